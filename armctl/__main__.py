@@ -1,0 +1,3 @@
+from armctl.cli.main import main
+
+main()

@@ -1,0 +1,1 @@
+"""The ``armctl`` command line: thin typer commands over the library."""

@@ -1,0 +1,92 @@
+"""Entry point of the ``armctl`` command.
+
+Each command lives in its own module under ``armctl.cli`` exposing ``register(app)``; those
+modules import only typer at import time, so ``armctl --help`` and ``armctl predict`` start
+fast. ``main()`` renders every expected error as one line (exit 2 for invalid input) and,
+when ``--json`` was given, also as ``{"ok": false, "error": ..., "exit_code": N}`` on stdout.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+import click
+import typer
+
+from armctl import __version__
+from armctl.errors import EXIT_INVALID, EXIT_SIGINT, ArmctlError
+
+COMMAND_MODULES = (
+    "armctl.cli.model_cmds",  # predict, reach, workspace, arm show
+    "armctl.cli.run_cmds",  # run
+    "armctl.cli.info_cmd",  # info
+    "armctl.cli.serial_cmds",  # emulate, ports
+    "armctl.cli.replay_cmd",  # replay
+    "armctl.cli.analysis_cmds",  # analyze, calibrate, import-markers
+    "armctl.cli.camera_cmds",  # cameras
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"armctl {__version__}")
+        raise typer.Exit(0)
+
+
+def build_app() -> typer.Typer:
+    app = typer.Typer(
+        name="armctl",
+        help="Run, log, replay and predict experiments on a pneumatic soft arm.\n\n"
+        "Units: mm, kPa, s, rad. Chambers are segment-major: s1c1,s1c2,s1c3,s2c1,...\n\n"
+        "Exit codes: 0 done, 1 failed/aborted, 2 invalid input, 130 SIGINT, 143 SIGTERM.",
+        no_args_is_help=True,
+        add_completion=False,
+        pretty_exceptions_enable=False,
+        rich_markup_mode=None,
+    )
+
+    @app.callback()
+    def _root(
+        version: bool = typer.Option(
+            False, "--version", callback=_version, is_eager=True, help="Print the version."
+        ),
+    ) -> None:
+        """armctl: soft-arm experiments from YAML protocols to MCAP logs."""
+
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).register(app)
+    return app
+
+
+def _error_line(msg: str, as_json: bool, code: int) -> int:
+    sys.stderr.write(f"armctl: error: {msg}\n")
+    if as_json:
+        from armctl.cli.common import dumps
+
+        sys.stdout.write(dumps({"ok": False, "error": msg, "exit_code": code}) + "\n")
+    return code
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = list(sys.argv[1:] if argv is None else argv)
+    as_json = "--json" in args
+    try:
+        app = build_app()
+        rc = app(args=args, prog_name="armctl", standalone_mode=False)
+        code = rc if isinstance(rc, int) else 0
+    except click.exceptions.Exit as e:
+        code = e.exit_code
+    except click.exceptions.UsageError as e:
+        hint = f" (see 'armctl {e.ctx.command_path.split(' ', 1)[-1]} --help')" if e.ctx else ""
+        code = _error_line(e.format_message() + hint, as_json, EXIT_INVALID)
+    except click.exceptions.Abort:
+        code = _error_line("interrupted", as_json, EXIT_SIGINT)
+    except KeyboardInterrupt:
+        code = _error_line("interrupted", as_json, EXIT_SIGINT)
+    except ArmctlError as e:
+        code = _error_line(str(e), as_json, e.exit_code)
+    except click.exceptions.ClickException as e:
+        code = _error_line(e.format_message(), as_json, e.exit_code)
+    sys.stdout.flush()
+    sys.exit(code)

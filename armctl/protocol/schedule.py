@@ -1,0 +1,58 @@
+"""The compiled form of a protocol: what the runner executes, sample by sample.
+
+A protocol (YAML) compiles to a :class:`Schedule`: a flat list of :class:`Segment`s at one
+sample rate. Within a segment the command moves linearly from ``start_kpa`` to ``end_kpa``
+over ``n_samples`` samples (sample k of n commands ``start + (end - start) * (k + 1) / n``, so
+the last sample reaches ``end_kpa``); holds have ``start == end``. A settle-hold may end
+early: once every channel's measured pressure is within ``settle_tol_kpa`` of the command for
+``settle_min_samples`` consecutive samples; ``n_samples`` is then its timeout.
+
+The schedule is plain data: summaries, limit checks and dry runs read it without hardware.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass(frozen=True, slots=True)
+class Segment:
+    step_index: int  # index of the protocol step (in the flattened step list) it comes from
+    kind: str  # "set" | "ramp" | "hold" | "settle" | "capture" | "vent"
+    label: str  # human-readable, e.g. "sweep s1c2 60 kPa rep 3/5"
+    start_kpa: np.ndarray  # (n_channels,) command at the segment's start (before sample 0)
+    end_kpa: np.ndarray  # (n_channels,) command reached at its last sample
+    n_samples: int  # length in samples (the timeout, for a settle-hold); >= 1
+    settle_tol_kpa: float | None = None
+    settle_min_samples: int = 0
+    capture: bool = False  # a capture mark at the segment's first sample
+    tags: dict[str, Any] = field(default_factory=dict)  # level_kpa, repetition, chambers, ...
+
+    def command(self, k: int) -> np.ndarray:
+        """Command (kPa) at sample ``k`` (0-based) of this segment."""
+        if self.n_samples <= 0:
+            return self.end_kpa
+        f = (k + 1) / self.n_samples
+        return self.start_kpa + (self.end_kpa - self.start_kpa) * f
+
+
+@dataclass(frozen=True, slots=True)
+class Schedule:
+    name: str
+    rate_hz: float
+    n_channels: int
+    segments: tuple[Segment, ...]
+    max_pressure_kpa: np.ndarray  # (n_channels,) interlock limit on measured pressure
+    max_slew_kpa_s: float | None = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def max_samples(self) -> int:
+        return sum(s.n_samples for s in self.segments)
+
+    @property
+    def max_duration_s(self) -> float:
+        return self.max_samples / self.rate_hz
