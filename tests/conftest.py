@@ -1,0 +1,23 @@
+"""Shared pytest settings. Area helpers live in tests/_<area>_helpers.py."""
+
+from __future__ import annotations
+
+import os
+import sys
+from pathlib import Path
+
+from hypothesis import HealthCheck, settings
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# Shared, noisy 2-core machines: no per-example deadlines; CI gets a fixed, derandomized profile.
+settings.register_profile(
+    "armctl", deadline=None, suppress_health_check=[HealthCheck.too_slow], max_examples=100
+)
+settings.register_profile(
+    "ci", parent=settings.get_profile("armctl"), derandomize=True, print_blob=True
+)
+settings.load_profile("ci" if os.environ.get("CI") else "armctl")
+
+# Subprocess tests run the same interpreter as pytest.
+os.environ.setdefault("ARMCTL_TEST_PYTHON", sys.executable)
