@@ -1,0 +1,300 @@
+"""Builders for the official Foxglove messages armctl logs, with every field filled.
+
+armctl works in millimetres; Foxglove's 3D panel works in metres. The builders take ``*_mm``
+arguments and write metres, so the arm shows at its real size. Times are int nanoseconds
+(epoch) and become ``{"sec", "nsec"}``. Rotations are quaternions ``(x, y, z, w)``.
+Pure Python (no numpy needed), cheap enough to call every sample; numpy arrays are accepted.
+
+    pose_in_frame(t_ns, "base", tip_mm)                       # foxglove.PoseInFrame
+    frame_transforms(t_ns, chain_transforms(frames_base))     # foxglove.FrameTransforms
+    scene_update_line_strip(t_ns, backbone_mm)                # foxglove.SceneUpdate
+    log_message(t_ns, "WARNING", "interlock tripped")         # foxglove.Log
+"""
+
+from __future__ import annotations
+
+import base64
+import math
+from collections.abc import Iterable, Sequence
+from typing import Any
+
+MM_TO_M = 1e-3
+IDENTITY_Q = (0.0, 0.0, 0.0, 1.0)
+LOG_LEVELS = {"UNKNOWN": 0, "DEBUG": 1, "INFO": 2, "WARNING": 3, "ERROR": 4, "FATAL": 5}
+LINE_STRIP, LINE_LOOP, LINE_LIST = 0, 1, 2
+DEFAULT_COLOR = (0.95, 0.55, 0.1, 1.0)
+
+
+def _aslist(a: Any) -> Any:
+    tolist = getattr(a, "tolist", None)
+    return tolist() if tolist is not None else a
+
+
+def timestamp(t_ns: int) -> dict[str, int]:
+    """``{"sec", "nsec"}`` of an int-nanosecond time (>= 0)."""
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    return {"sec": sec, "nsec": nsec}
+
+
+def duration(d_ns: int) -> dict[str, int]:
+    sec, nsec = divmod(int(d_ns), 1_000_000_000)
+    return {"sec": sec, "nsec": nsec}
+
+
+def vector3_mm(p_mm: Sequence[float]) -> dict[str, float]:
+    p = _aslist(p_mm)
+    return {"x": float(p[0]) * MM_TO_M, "y": float(p[1]) * MM_TO_M, "z": float(p[2]) * MM_TO_M}
+
+
+def quaternion(q: Sequence[float] = IDENTITY_Q) -> dict[str, float]:
+    q = _aslist(q)
+    return {"x": float(q[0]), "y": float(q[1]), "z": float(q[2]), "w": float(q[3])}
+
+
+def color(rgba: Sequence[float] = DEFAULT_COLOR) -> dict[str, float]:
+    return {"r": float(rgba[0]), "g": float(rgba[1]), "b": float(rgba[2]), "a": float(rgba[3])}
+
+
+def pose(position_mm: Sequence[float], orientation: Sequence[float] = IDENTITY_Q) -> dict:
+    return {"position": vector3_mm(position_mm), "orientation": quaternion(orientation)}
+
+
+def quaternion_from_matrix(m: Any) -> tuple[float, float, float, float]:
+    """Unit quaternion (x, y, z, w) of the rotation part of a 3x3 or 4x4 matrix."""
+    r = _aslist(m)
+    m00, m01, m02 = r[0][0], r[0][1], r[0][2]
+    m10, m11, m12 = r[1][0], r[1][1], r[1][2]
+    m20, m21, m22 = r[2][0], r[2][1], r[2][2]
+    tr = m00 + m11 + m22
+    if tr > 0.0:
+        s = math.sqrt(tr + 1.0) * 2.0
+        w, x, y, z = 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
+    elif m00 > m11 and m00 > m22:
+        s = math.sqrt(1.0 + m00 - m11 - m22) * 2.0
+        w, x, y, z = (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
+    elif m11 > m22:
+        s = math.sqrt(1.0 + m11 - m00 - m22) * 2.0
+        w, x, y, z = (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
+    else:
+        s = math.sqrt(1.0 + m22 - m00 - m11) * 2.0
+        w, x, y, z = (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
+    n = math.sqrt(x * x + y * y + z * z + w * w)
+    if w < 0.0:  # one canonical sign
+        n = -n
+    return (float(x / n), float(y / n), float(z / n), float(w / n))
+
+
+def pose_in_frame(
+    t_ns: int,
+    frame_id: str,
+    position_mm: Sequence[float],
+    orientation: Sequence[float] = IDENTITY_Q,
+) -> dict[str, Any]:
+    """foxglove.PoseInFrame (e.g. the predicted tip in frame "base")."""
+    return {
+        "timestamp": timestamp(t_ns),
+        "frame_id": frame_id,
+        "pose": pose(position_mm, orientation),
+    }
+
+
+def poses_in_frame(
+    t_ns: int, frame_id: str, positions_mm: Iterable[Sequence[float]]
+) -> dict[str, Any]:
+    """foxglove.PosesInFrame of positions with identity orientation (e.g. markers)."""
+    return {
+        "timestamp": timestamp(t_ns),
+        "frame_id": frame_id,
+        "poses": [pose(p) for p in _aslist(positions_mm)],
+    }
+
+
+def frame_transform(
+    t_ns: int,
+    parent: str,
+    child: str,
+    translation_mm: Sequence[float],
+    rotation: Sequence[float] = IDENTITY_Q,
+) -> dict[str, Any]:
+    """foxglove.FrameTransform: the pose of ``child`` in ``parent``."""
+    return {
+        "timestamp": timestamp(t_ns),
+        "parent_frame_id": parent,
+        "child_frame_id": child,
+        "translation": vector3_mm(translation_mm),
+        "rotation": quaternion(rotation),
+    }
+
+
+def frame_transform_from_matrix(t_ns: int, parent: str, child: str, m: Any) -> dict[str, Any]:
+    """foxglove.FrameTransform from a 4x4 homogeneous matrix (translation in mm)."""
+    r = _aslist(m)
+    return frame_transform(
+        t_ns, parent, child, (r[0][3], r[1][3], r[2][3]), quaternion_from_matrix(r)
+    )
+
+
+def _rigid_inverse(m: list[list[float]]) -> list[list[float]]:
+    rt = [[m[j][i] for j in range(3)] for i in range(3)]
+    t = [m[0][3], m[1][3], m[2][3]]
+    ti = [-(rt[i][0] * t[0] + rt[i][1] * t[1] + rt[i][2] * t[2]) for i in range(3)]
+    return [rt[0] + [ti[0]], rt[1] + [ti[1]], rt[2] + [ti[2]], [0.0, 0.0, 0.0, 1.0]]
+
+
+def _matmul4(a: list[list[float]], b: list[list[float]]) -> list[list[float]]:
+    return [[sum(a[i][k] * b[k][j] for k in range(4)) for j in range(4)] for i in range(4)]
+
+
+def segment_frame_names(n_segments: int) -> list[str]:
+    return [f"s{i + 1}_end" for i in range(n_segments)]
+
+
+def chain_transforms(
+    frames_base: Any,
+    *,
+    base: str = "base",
+    names: Sequence[str] | None = None,
+) -> list[tuple[str, str, list[list[float]]]]:
+    """(parent, child, 4x4 relative matrix) for segment end frames given in the base frame:
+    base -> s1_end -> s2_end -> ... (each child expressed in its parent)."""
+    frames = _aslist(frames_base)
+    names = list(names) if names is not None else segment_frame_names(len(frames))
+    out: list[tuple[str, str, list[list[float]]]] = []
+    parent, parent_inv = base, None
+    for name, f in zip(names, frames, strict=True):
+        rel = f if parent_inv is None else _matmul4(parent_inv, f)
+        out.append((parent, name, rel))
+        parent, parent_inv = name, _rigid_inverse(f)
+    return out
+
+
+def frame_transforms(t_ns: int, transforms: Iterable[tuple[str, str, Any]]) -> dict[str, Any]:
+    """foxglove.FrameTransforms from (parent, child, 4x4 matrix in mm) triples, e.g. the
+    output of :func:`chain_transforms`."""
+    return {"transforms": [frame_transform_from_matrix(t_ns, p, c, m) for p, c, m in transforms]}
+
+
+def scene_update_line_strip(
+    t_ns: int,
+    points_mm: Iterable[Sequence[float]],
+    *,
+    frame_id: str = "base",
+    entity_id: str = "backbone",
+    rgba: Sequence[float] = DEFAULT_COLOR,
+    thickness_mm: float = 4.0,
+    metadata: dict[str, str] | None = None,
+) -> dict[str, Any]:
+    """foxglove.SceneUpdate with one entity holding one LINE_STRIP through ``points_mm``
+    (Foxglove's 3D panel draws the arm's backbone with it)."""
+    pts = [
+        {"x": float(p[0]) * MM_TO_M, "y": float(p[1]) * MM_TO_M, "z": float(p[2]) * MM_TO_M}
+        for p in _aslist(points_mm)
+    ]
+    line = {
+        "type": LINE_STRIP,
+        "pose": pose((0.0, 0.0, 0.0)),
+        "thickness": float(thickness_mm) * MM_TO_M,
+        "scale_invariant": False,
+        "points": pts,
+        "color": color(rgba),
+        "colors": [],
+        "indices": [],
+    }
+    entity = {
+        "timestamp": timestamp(t_ns),
+        "frame_id": frame_id,
+        "id": entity_id,
+        "lifetime": duration(0),
+        "frame_locked": False,
+        "metadata": [{"key": str(k), "value": str(v)} for k, v in (metadata or {}).items()],
+        "arrows": [],
+        "cubes": [],
+        "spheres": [],
+        "cylinders": [],
+        "lines": [line],
+        "triangles": [],
+        "texts": [],
+        "models": [],
+    }
+    return {"deletions": [], "entities": [entity]}
+
+
+def log_message(
+    t_ns: int,
+    level: str | int,
+    message: str,
+    *,
+    name: str = "armctl",
+    file: str = "",
+    line: int = 0,
+) -> dict[str, Any]:
+    """foxglove.Log; ``level`` is a name (DEBUG, INFO, WARNING, ERROR, FATAL) or 0..5."""
+    lvl = LOG_LEVELS.get(level.upper(), 0) if isinstance(level, str) else int(level)
+    return {
+        "timestamp": timestamp(t_ns),
+        "level": lvl,
+        "message": str(message),
+        "name": name,
+        "file": file,
+        "line": int(line),
+    }
+
+
+def compressed_image(t_ns: int, frame_id: str, data: bytes, fmt: str) -> dict[str, Any]:
+    """foxglove.CompressedImage (``fmt``: "jpeg", "png", "webp", ...); data base64."""
+    return {
+        "timestamp": timestamp(t_ns),
+        "frame_id": frame_id,
+        "data": base64.b64encode(data).decode("ascii"),
+        "format": fmt,
+    }
+
+
+def raw_image(
+    t_ns: int, frame_id: str, width: int, height: int, encoding: str, step: int, data: bytes
+) -> dict[str, Any]:
+    """foxglove.RawImage (``encoding`` e.g. "mono8", ``step`` bytes per row); data base64."""
+    return {
+        "timestamp": timestamp(t_ns),
+        "frame_id": frame_id,
+        "width": int(width),
+        "height": int(height),
+        "encoding": encoding,
+        "step": int(step),
+        "data": base64.b64encode(data).decode("ascii"),
+    }
+
+
+def camera_calibration(
+    t_ns: int,
+    frame_id: str,
+    width: int,
+    height: int,
+    k: Sequence[float],
+    *,
+    d: Sequence[float] = (),
+    distortion_model: str = "plumb_bob",
+    r: Sequence[float] = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0),
+    p: Sequence[float] | None = None,
+) -> dict[str, Any]:
+    """foxglove.CameraCalibration; ``k`` row-major 3x3 intrinsics (pixels); ``p`` defaults to
+    [K | 0]."""
+    kk = [float(v) for v in _aslist(k)]
+    if len(kk) != 9:
+        raise ValueError("k must have 9 values (row-major 3x3)")
+    pp = (
+        [kk[0], kk[1], kk[2], 0.0, kk[3], kk[4], kk[5], 0.0, kk[6], kk[7], kk[8], 0.0]
+        if p is None
+        else [float(v) for v in _aslist(p)]
+    )
+    return {
+        "timestamp": timestamp(t_ns),
+        "frame_id": frame_id,
+        "width": int(width),
+        "height": int(height),
+        "distortion_model": distortion_model,
+        "D": [float(v) for v in _aslist(d)],
+        "K": kk,
+        "R": [float(v) for v in _aslist(r)],
+        "P": pp,
+    }

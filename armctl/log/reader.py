@@ -1,0 +1,417 @@
+"""Read an armctl MCAP log, complete or truncated, without ever modifying it.
+
+    log = open_log("runs/x.mcap")        # InputError (exit 2) if missing or not MCAP
+    log.truncated, log.error             # True + the reader's error text after a crash
+    log.topics()                         # {topic: TopicInfo(schema_name, count, first_ns, ...)}
+    log.metadata()                       # {"run": {...}, "run_status": {...}}
+    log.attachments()                    # [Attachment(name, media_type, data, ...)]
+    for topic, t_ns, obj in log.iter_messages(["/pressure/command"]):
+        ...
+
+A complete file (footer and summary present) is read through its index (messages in log-time
+order; a topic filter skips chunks without that topic). Otherwise the file is read as a
+stream (``NonSeekingReader``, file order) up to the first record that cannot be read: every
+complete chunk, attachment and metadata record before it is recovered, ``truncated`` becomes
+True and ``error`` says what stopped the read. Messages are JSON-decoded only for the
+topics asked for.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from armctl.errors import InputError
+
+MAGIC = b"\x89MCAP0\r\n"
+
+
+@dataclass
+class TopicInfo:
+    topic: str
+    schema_name: str
+    schema_encoding: str
+    message_encoding: str
+    channel_id: int
+    metadata: dict[str, str] = field(default_factory=dict)
+    count: int = 0
+    first_ns: int | None = None
+    last_ns: int | None = None
+
+    @property
+    def rate_hz(self) -> float | None:
+        if self.count < 2 or self.first_ns is None or self.last_ns is None:
+            return None
+        span = (self.last_ns - self.first_ns) / 1e9
+        return (self.count - 1) / span if span > 0 else None
+
+
+@dataclass
+class Attachment:
+    name: str
+    media_type: str
+    log_time_ns: int
+    create_time_ns: int
+    size: int
+    data: bytes | None = None  # None in attachment_index()
+
+    def text(self) -> str:
+        return (self.data or b"").decode("utf-8", errors="replace")
+
+
+@dataclass
+class Message:
+    topic: str
+    log_time_ns: int
+    publish_time_ns: int
+    sequence: int
+    schema_name: str
+    data: bytes
+
+    def decode(self) -> Any:
+        return json.loads(self.data)
+
+
+class Log:
+    """An opened log; see the module docstring. Cheap to create: reads lazily."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.truncated = False
+        self.error: str | None = None
+        self.profile = ""
+        self.library = ""
+        self._indexed = False
+        self._summary: Any = None
+        self._scan: _Scan | None = None
+        self._span_cache: dict[int, tuple[int | None, int | None]] | None = None
+        self._open()
+
+    # ----------------------------------------------------------------- opening
+    def _open(self) -> None:
+        from mcap.reader import SeekingReader
+
+        try:
+            size = self.path.stat().st_size
+            with open(self.path, "rb") as f:
+                head = f.read(len(MAGIC))
+                if head != MAGIC:
+                    raise InputError("not an MCAP file (bad magic)", file=str(self.path))
+                f.seek(max(0, size - len(MAGIC)))
+                tail = f.read(len(MAGIC))
+                f.seek(0)
+                reader = SeekingReader(f)
+                try:
+                    header = reader.get_header()
+                    self.profile, self.library = header.profile, header.library
+                except Exception as e:  # noqa: BLE001 - a file cut inside its header
+                    self.truncated = True
+                    self.error = f"header: {_err(e)}"
+                    return
+                if tail == MAGIC and size > 2 * len(MAGIC):
+                    try:
+                        self._summary = reader.get_summary()
+                    except Exception as e:  # noqa: BLE001 - garbage where a footer would be
+                        self._summary = None
+                        self.truncated = True
+                        self.error = f"summary: {_err(e)}"
+                    else:
+                        sm = self._summary
+                        self._indexed = (
+                            sm is not None
+                            and sm.statistics is not None
+                            and (bool(sm.chunk_indexes) or sm.statistics.message_count == 0)
+                        )
+                else:
+                    self.truncated = True
+        except FileNotFoundError:
+            raise InputError("no such file", file=str(self.path)) from None
+        except IsADirectoryError:
+            raise InputError("is a directory, not an MCAP file", file=str(self.path)) from None
+        except PermissionError:
+            raise InputError("permission denied", file=str(self.path)) from None
+        if not self._indexed:
+            self._scan = self._stream_scan()
+            if self._scan.error is not None:
+                self.truncated = True
+                self.error = self._scan.error if self.error is None else self.error
+            elif self.truncated and self.error is None:
+                self.error = "file ends without an MCAP footer (writer did not finish)"
+
+    def _stream_scan(self) -> _Scan:
+        """One pass over the stream: schemas, channels, counts, metadata, attachments."""
+        from mcap.records import Attachment as RAttachment
+        from mcap.records import Channel, Metadata, Schema
+        from mcap.records import Message as RMessage
+        from mcap.stream_reader import StreamReader
+
+        scan = _Scan()
+        with open(self.path, "rb") as f:
+            try:
+                for rec in StreamReader(f, skip_magic=False).records:
+                    if isinstance(rec, RMessage):
+                        scan.count(rec.channel_id, rec.log_time)
+                    elif isinstance(rec, Schema):
+                        scan.schemas[rec.id] = rec
+                    elif isinstance(rec, Channel):
+                        scan.channels[rec.id] = rec
+                    elif isinstance(rec, Metadata):
+                        scan.metadata[rec.name] = dict(rec.metadata)
+                    elif isinstance(rec, RAttachment):
+                        scan.attachments.append(_attachment(rec))
+            except Exception as e:  # noqa: BLE001 - stop at the first unreadable record
+                scan.error = _err(e)
+        return scan
+
+    # ----------------------------------------------------------------- summary data
+    @property
+    def complete(self) -> bool:
+        return not self.truncated
+
+    def _schema_of(self, schemas: dict[int, Any], sid: int) -> tuple[str, str]:
+        s = schemas.get(sid)
+        return (s.name, s.encoding) if s is not None else ("", "")
+
+    def _spans(self) -> dict[int, tuple[int | None, int | None]]:
+        if self._span_cache is None:
+            self._span_cache = _spans_from_index(self.path, self._summary)
+        return self._span_cache
+
+    def topics(self) -> dict[str, TopicInfo]:
+        """Every channel (including those with no messages) with counts and time span."""
+        out: dict[str, TopicInfo] = {}
+        if self._indexed:
+            s = self._summary
+            stats = s.statistics
+            counts = dict(stats.channel_message_counts) if stats is not None else {}
+            spans = self._spans()
+            for cid, ch in s.channels.items():
+                name, enc = self._schema_of(s.schemas, ch.schema_id)
+                first, last = spans.get(cid, (None, None))
+                out[ch.topic] = TopicInfo(
+                    ch.topic,
+                    name,
+                    enc,
+                    ch.message_encoding,
+                    cid,
+                    dict(ch.metadata),
+                    counts.get(cid, 0),
+                    first,
+                    last,
+                )
+            return out
+        scan = self._scan
+        assert scan is not None
+        for cid, ch in scan.channels.items():
+            name, enc = self._schema_of(scan.schemas, ch.schema_id)
+            n, first, last = scan.per_channel.get(cid, (0, None, None))
+            out[ch.topic] = TopicInfo(
+                ch.topic, name, enc, ch.message_encoding, cid, dict(ch.metadata), n, first, last
+            )
+        return out
+
+    @property
+    def message_count(self) -> int:
+        return sum(t.count for t in self.topics().values())
+
+    @property
+    def start_ns(self) -> int | None:
+        if self._indexed and self._summary.statistics is not None:
+            st = self._summary.statistics
+            return st.message_start_time if st.message_count else None
+        firsts = [t.first_ns for t in self.topics().values() if t.first_ns is not None]
+        return min(firsts) if firsts else None
+
+    @property
+    def end_ns(self) -> int | None:
+        if self._indexed and self._summary.statistics is not None:
+            st = self._summary.statistics
+            return st.message_end_time if st.message_count else None
+        lasts = [t.last_ns for t in self.topics().values() if t.last_ns is not None]
+        return max(lasts) if lasts else None
+
+    @property
+    def duration_s(self) -> float:
+        a, b = self.start_ns, self.end_ns
+        return (b - a) / 1e9 if a is not None and b is not None else 0.0
+
+    def schemas(self) -> dict[str, dict[str, Any]]:
+        """Schema name -> parsed JSON schema (jsonschema-encoded schemas only)."""
+        table = self._summary.schemas if self._indexed else self._scan.schemas  # type: ignore[union-attr]
+        out: dict[str, dict[str, Any]] = {}
+        for s in table.values():
+            if s.encoding == "jsonschema":
+                out[s.name] = json.loads(s.data)
+        return out
+
+    def metadata(self) -> dict[str, dict[str, str]]:
+        """Metadata records by name (a later record of the same name wins)."""
+        if not self._indexed:
+            return {k: dict(v) for k, v in self._scan.metadata.items()}  # type: ignore[union-attr]
+        from mcap.reader import SeekingReader
+
+        out: dict[str, dict[str, str]] = {}
+        with open(self.path, "rb") as f:
+            r = SeekingReader(f)
+            r._summary = self._summary  # reuse the summary already read
+            for m in r.iter_metadata():
+                out[m.name] = dict(m.metadata)
+        return out
+
+    def attachment_index(self) -> list[Attachment]:
+        """Attachments without their data (name, media type, size, times)."""
+        if not self._indexed:
+            return [
+                Attachment(a.name, a.media_type, a.log_time_ns, a.create_time_ns, a.size)
+                for a in self._scan.attachments  # type: ignore[union-attr]
+            ]
+        return [
+            Attachment(a.name, a.media_type, a.log_time, a.create_time, a.data_size)
+            for a in self._summary.attachment_indexes
+        ]
+
+    def attachments(self) -> list[Attachment]:
+        """Attachments with their data."""
+        if not self._indexed:
+            return list(self._scan.attachments)  # type: ignore[union-attr]
+        from mcap.reader import SeekingReader
+
+        with open(self.path, "rb") as f:
+            r = SeekingReader(f)
+            r._summary = self._summary
+            return [_attachment(a) for a in r.iter_attachments()]
+
+    def attachment(self, name: str) -> Attachment | None:
+        for a in self.attachments():
+            if a.name == name:
+                return a
+        return None
+
+    # ----------------------------------------------------------------- messages
+    def iter_raw(self, topics: Iterable[str] | str | None = None) -> Iterator[Message]:
+        """Undecoded messages (log-time order if indexed, else file order). Stops cleanly at
+        the first unreadable record, setting ``truncated`` and ``error``."""
+        from mcap.reader import NonSeekingReader, SeekingReader
+
+        wanted = [topics] if isinstance(topics, str) else (None if topics is None else list(topics))
+        with open(self.path, "rb") as f:
+            if self._indexed:
+                r = SeekingReader(f)
+                r._summary = self._summary
+                it = r.iter_messages(topics=wanted, log_time_order=True)
+            else:
+                it = NonSeekingReader(f).iter_messages(topics=wanted, log_time_order=False)
+            while True:
+                try:
+                    schema, channel, m = next(it)
+                except StopIteration:
+                    return
+                except Exception as e:  # noqa: BLE001 - truncated or corrupt data
+                    self.truncated = True
+                    if self.error is None:
+                        self.error = _err(e)
+                    return
+                yield Message(
+                    channel.topic,
+                    m.log_time,
+                    m.publish_time,
+                    m.sequence,
+                    schema.name if schema is not None else "",
+                    m.data,
+                )
+
+    def iter_messages(
+        self, topics: Iterable[str] | str | None = None
+    ) -> Iterator[tuple[str, int, Any]]:
+        """``(topic, log_time_ns, decoded JSON)`` for the topics asked for (all if None)."""
+        loads = json.loads
+        for m in self.iter_raw(topics):
+            yield m.topic, m.log_time_ns, loads(m.data)
+
+    def messages(self, topic: str) -> list[tuple[int, Any]]:
+        """All ``(log_time_ns, obj)`` of one topic."""
+        return [(t, obj) for _, t, obj in self.iter_messages([topic])]
+
+    def __repr__(self) -> str:
+        state = "truncated" if self.truncated else "complete"
+        return f"<Log {self.path} {state}>"
+
+
+class _Scan:
+    def __init__(self) -> None:
+        self.schemas: dict[int, Any] = {}
+        self.channels: dict[int, Any] = {}
+        self.per_channel: dict[int, tuple[int, int | None, int | None]] = {}
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.attachments: list[Attachment] = []
+        self.error: str | None = None
+
+    def count(self, cid: int, t: int) -> None:
+        n, a, b = self.per_channel.get(cid, (0, None, None))
+        self.per_channel[cid] = (
+            n + 1,
+            t if a is None or t < a else a,
+            t if b is None or t > b else b,
+        )
+
+
+def _spans_from_index(path: Path, summary: Any) -> dict[int, tuple[int | None, int | None]]:
+    """Exact per-channel first/last log time from the message index records, reading only
+    the chunks that can hold the extremes (no chunk is decompressed)."""
+    from mcap.records import MessageIndex
+    from mcap.stream_reader import StreamReader
+
+    by_channel: dict[int, list[Any]] = {}
+    for ci in summary.chunk_indexes:
+        for cid in ci.message_index_offsets:
+            by_channel.setdefault(cid, []).append(ci)
+    spans: dict[int, tuple[int | None, int | None]] = {}
+    with open(path, "rb") as f:
+
+        def times(ci: Any, cid: int) -> list[int]:
+            f.seek(ci.message_index_offsets[cid])
+            rec = next(StreamReader(f, skip_magic=True).records)
+            if not isinstance(rec, MessageIndex):
+                return []
+            return [t for t, _ in rec.records]
+
+        for cid, chunks in by_channel.items():
+            first: int | None = None
+            for ci in sorted(chunks, key=lambda c: c.message_start_time):
+                if first is not None and ci.message_start_time >= first:
+                    break
+                ts = times(ci, cid)
+                if ts:
+                    first = min(ts) if first is None else min(first, min(ts))
+            last: int | None = None
+            for ci in sorted(chunks, key=lambda c: c.message_end_time, reverse=True):
+                if last is not None and ci.message_end_time <= last:
+                    break
+                ts = times(ci, cid)
+                if ts:
+                    last = max(ts) if last is None else max(last, max(ts))
+            spans[cid] = (first, last)
+    return spans
+
+
+def _attachment(rec: Any) -> Attachment:
+    data = bytes(rec.data)
+    return Attachment(rec.name, rec.media_type, rec.log_time, rec.create_time, len(data), data)
+
+
+def _err(e: BaseException) -> str:
+    text = str(e)
+    if type(e).__name__ == "EndOfFile":
+        text = text or "the file ends inside a record (the writer did not finish)"
+    return f"{type(e).__name__}: {text}" if text else type(e).__name__
+
+
+def open_log(path: str | Path) -> Log:
+    """Open a log for reading (see the module docstring). InputError if missing/not MCAP."""
+    return Log(Path(path))
+
+
+__all__ = ["Attachment", "Log", "Message", "TopicInfo", "open_log"]

@@ -1,0 +1,294 @@
+"""The run log: one MCAP file per run, JSON messages with jsonschema schemas.
+
+    w = LogWriter("runs/x.mcap")                        # creates parent folders
+    w.register("/pressure/command", "armctl.PressureCommand")
+    w.write("/pressure/command", {...}, log_time_ns=t)  # thread-safe
+    w.attach("protocol.yaml", text.encode(), "application/yaml")
+    w.metadata("run", {"backend": "fake"})
+    w.close({"exit_code": "0", "reason": "done"})       # writes "run_status", finishes
+
+Crash safety: messages are buffered in a zstd chunk that is closed and handed to the OS at
+least every ``flush_interval_s`` (checked on every write and by a small background thread),
+so a crash or ``kill -9`` loses at most about that much. Attachments and metadata go to the OS
+as soon as they are written. :func:`armctl.log.reader.open_log` reads truncated files.
+
+Encoding: compact JSON, ``allow_nan=False``; NaN/inf become ``null``; numpy arrays and scalars
+are converted. Each channel numbers its messages 1, 2, 3, ... (MCAP ``sequence``).
+Writes after :meth:`LogWriter.close` are dropped and counted in ``dropped_after_close``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from armctl import __version__
+from armctl.log.schemas import encode_schema, get_schema
+
+PROFILE = "armctl"
+SCHEMA_ENCODING = "jsonschema"
+MESSAGE_ENCODING = "json"
+
+
+def _plain(o: Any) -> Any:
+    """JSON ``default`` hook: numpy arrays/scalars, tuples and sets to plain Python."""
+    tolist = getattr(o, "tolist", None)
+    if tolist is not None:
+        return tolist()
+    if isinstance(o, (set, frozenset, tuple)):
+        return list(o)
+    if isinstance(o, bytes):
+        import base64
+
+        return base64.b64encode(o).decode("ascii")
+    raise TypeError(f"cannot log a value of type {type(o).__name__}")
+
+
+def _finite(o: Any) -> Any:
+    """Replace non-finite floats by None (after converting numpy values)."""
+    if isinstance(o, float):
+        return o if math.isfinite(o) else None
+    if isinstance(o, dict):
+        return {k: _finite(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [_finite(v) for v in o]
+    if hasattr(o, "tolist") or isinstance(o, (set, frozenset)):
+        return _finite(_plain(o))
+    return o
+
+
+_ENCODER = json.JSONEncoder(
+    separators=(",", ":"), allow_nan=False, ensure_ascii=False, default=_plain
+)
+
+
+def encode_message(obj: Any) -> bytes:
+    """Compact strict JSON bytes; NaN/inf are written as null."""
+    try:
+        text = _ENCODER.encode(obj)
+    except ValueError:  # a NaN or inf somewhere: rare, so only then walk the object
+        text = _ENCODER.encode(_finite(obj))
+    return text.encode("utf-8")
+
+
+class _Channel:
+    __slots__ = ("id", "schema_name", "seq")
+
+    def __init__(self, channel_id: int, schema_name: str) -> None:
+        self.id = channel_id
+        self.schema_name = schema_name
+        self.seq = 0
+
+
+class LogWriter:
+    """Thread-safe MCAP writer for one run (see the module docstring)."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        chunk_size: int = 1024 * 1024,
+        flush_interval_s: float = 1.0,
+        compression: str = "zstd",
+    ) -> None:
+        from mcap.writer import CompressionType, Writer
+
+        if flush_interval_s <= 0:
+            raise ValueError("flush_interval_s must be > 0")
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        comp = {"zstd": CompressionType.ZSTD, "none": CompressionType.NONE}[compression]
+        self.flush_interval_s = float(flush_interval_s)
+        self._lock = threading.Lock()
+        self._file = open(self.path, "wb")  # noqa: SIM115 (closed in close())
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp)
+        import mcap
+
+        self._writer.start(
+            profile=PROFILE,
+            library=f"armctl/{__version__} mcap-python/{getattr(mcap, '__version__', '?')}",
+        )
+        self._file.flush()
+        self._schemas: dict[tuple[str, bytes], int] = {}
+        self._channels: dict[str, _Channel] = {}
+        self._pending = 0  # messages in the open chunk
+        self._last_flush = time.monotonic()
+        self._closed = False
+        self.message_count = 0
+        self.flush_count = 0
+        self.dropped_after_close = 0
+        self._stop = threading.Event()
+        self._flusher = threading.Thread(
+            target=self._flush_loop, name=f"armctl-log-flush:{self.path.name}", daemon=True
+        )
+        self._flusher.start()
+
+    # ------------------------------------------------------------------ registration
+    def register(
+        self,
+        topic: str,
+        schema_name: str,
+        schema: dict[str, Any] | None = None,
+        metadata: dict[str, str] | None = None,
+    ) -> int:
+        """Add a channel; returns its id. Registering the same topic and schema again returns
+        the existing id; the same topic with another schema is a ValueError."""
+        if schema is None:
+            schema = get_schema(schema_name)
+        data = encode_schema(schema)
+        with self._lock:
+            self._check_open()
+            ch = self._channels.get(topic)
+            if ch is not None:
+                if ch.schema_name != schema_name:
+                    raise ValueError(
+                        f"topic {topic!r} is already registered with schema {ch.schema_name!r}"
+                    )
+                return ch.id
+            sid = self._schemas.get((schema_name, data))
+            if sid is None:
+                sid = self._writer.register_schema(schema_name, SCHEMA_ENCODING, data)
+                self._schemas[(schema_name, data)] = sid
+            meta = {str(k): str(v) for k, v in (metadata or {}).items()}
+            cid = self._writer.register_channel(topic, MESSAGE_ENCODING, sid, meta)
+            self._channels[topic] = _Channel(cid, schema_name)
+            return cid
+
+    def topics(self) -> dict[str, str]:
+        """Registered topics -> schema names."""
+        with self._lock:
+            return {t: c.schema_name for t, c in self._channels.items()}
+
+    # ------------------------------------------------------------------ writing
+    def write(
+        self,
+        topic: str,
+        obj: Any,
+        log_time_ns: int,
+        publish_time_ns: int | None = None,
+    ) -> None:
+        """Log one message (a JSON-able dict) on a registered topic. Thread-safe."""
+        data = encode_message(obj)
+        log_time = int(log_time_ns)
+        pub = log_time if publish_time_ns is None else int(publish_time_ns)
+        with self._lock:
+            if self._closed:
+                self.dropped_after_close += 1
+                return
+            try:
+                ch = self._channels[topic]
+            except KeyError:
+                raise KeyError(f"topic {topic!r} is not registered") from None
+            ch.seq += 1
+            self._writer.add_message(ch.id, log_time, data, pub, ch.seq)
+            self.message_count += 1
+            self._pending += 1
+            if time.monotonic() - self._last_flush >= self.flush_interval_s:
+                self._flush_locked()
+
+    def write_encoded(
+        self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None
+    ) -> None:
+        """Like :meth:`write` for an already JSON-encoded message (bytes)."""
+        log_time = int(log_time_ns)
+        pub = log_time if publish_time_ns is None else int(publish_time_ns)
+        with self._lock:
+            if self._closed:
+                self.dropped_after_close += 1
+                return
+            ch = self._channels[topic]
+            ch.seq += 1
+            self._writer.add_message(ch.id, log_time, data, pub, ch.seq)
+            self.message_count += 1
+            self._pending += 1
+            if time.monotonic() - self._last_flush >= self.flush_interval_s:
+                self._flush_locked()
+
+    def attach(
+        self, name: str, data: bytes, media_type: str, log_time_ns: int | None = None
+    ) -> None:
+        """Store a file (protocol, arm, rig, ...) in the log; on disk when this returns."""
+        t = time.time_ns() if log_time_ns is None else int(log_time_ns)
+        with self._lock:
+            self._check_open()
+            self._writer.add_attachment(t, t, name, media_type, bytes(data))
+            self._file.flush()
+
+    def metadata(self, name: str, values: dict[str, Any]) -> None:
+        """Store a named string->string record (values are converted with str())."""
+        record = {str(k): _meta_str(v) for k, v in values.items()}
+        with self._lock:
+            self._check_open()
+            self._writer.add_metadata(name, record)
+            self._file.flush()
+
+    def flush(self) -> None:
+        """Close the open chunk and hand everything to the OS now."""
+        with self._lock:
+            if not self._closed:
+                self._flush_locked()
+
+    def close(self, status: dict[str, Any] | None = None) -> None:
+        """Write metadata ``run_status`` (``status`` plus ``closed_utc``) and finish the
+        file. Idempotent: later calls do nothing."""
+        with self._lock:
+            if self._closed:
+                return
+            record = {str(k): _meta_str(v) for k, v in (status or {}).items()}
+            record.setdefault("closed_utc", time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
+            try:
+                self._writer.add_metadata("run_status", record)
+                self._writer.finish()
+            finally:
+                self._closed = True
+                self._stop.set()
+                try:
+                    self._file.flush()
+                finally:
+                    self._file.close()
+        if self._flusher is not threading.current_thread():
+            self._flusher.join(timeout=2.0)
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def __enter__(self) -> LogWriter:
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        if exc is None:
+            self.close({"exit_code": "0", "reason": "done"})
+        else:
+            self.close({"exit_code": "1", "reason": f"{type(exc).__name__}: {exc}"})
+
+    # ------------------------------------------------------------------ internals
+    def _check_open(self) -> None:
+        if self._closed:
+            raise RuntimeError(f"log {self.path} is closed")
+
+    def _flush_locked(self) -> None:
+        self._writer.flush()  # closes the chunk and flushes the file object
+        self._pending = 0
+        self.flush_count += 1
+        self._last_flush = time.monotonic()
+
+    def _flush_loop(self) -> None:
+        period = min(0.25, self.flush_interval_s / 4)
+        while not self._stop.wait(period):
+            if self._pending and time.monotonic() - self._last_flush >= self.flush_interval_s:
+                with self._lock:
+                    if not self._closed and self._pending:
+                        self._flush_locked()
+
+
+def _meta_str(v: Any) -> str:
+    if isinstance(v, str):
+        return v
+    if isinstance(v, (dict, list, tuple)):
+        return json.dumps(v, default=_plain, separators=(",", ":"))
+    return str(v)
