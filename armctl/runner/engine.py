@@ -1,0 +1,531 @@
+"""The fixed-rate run loop and its safe state.
+
+    from armctl.runner.engine import run_schedule
+    result = run_schedule(schedule, backend, arm=arm, log=LogWriter(path), run_dir=path.parent)
+
+Timing: sample ``k`` is due at ``t0 + k * period`` (absolute deadlines on the monotonic
+clock, so nothing drifts). A sample that starts one period or more after its deadline is
+skipped and counted as missed; the schedule keeps wall time (the skipped commands are never
+sent). Per sample the loop commands ``Segment.command(j)`` through ``backend.exchange``,
+checks the interlock (any measured pressure above ``schedule.max_pressure_kpa``, or any
+fault flag from the backend, aborts within that sample), runs settle-hold logic, fires
+capture marks (observers' ``on_capture``) and hands ``(sample, t, command, reading)`` to ONE
+log thread (:mod:`armctl.runner.logthread`), which predicts, writes every topic and calls
+observers' ``on_sample``.
+
+Safe state, on every exit path (normal end, exception, Ctrl-C, SIGTERM, SIGHUP, backend
+error, interlock, observer or log fault): ``backend.vent()`` (retried once), the zero command
+logged, observers stopped, the log thread drained, ``log.close(status)`` and
+``backend.close()``. run_schedule owns ``backend`` and ``log`` once called: it opens the
+backend (unless ``open_backend=False``) and always closes both.
+"""
+
+from __future__ import annotations
+
+import array
+import contextlib
+import os
+import socket
+import sys
+import time
+import traceback
+from collections.abc import Callable, Iterable, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from armctl import __version__
+from armctl.errors import (
+    EXIT_FAILED,
+    EXIT_INVALID,
+    EXIT_OK,
+    EXIT_SIGINT,
+    ArmctlError,
+    BackendError,
+    InputError,
+    InterlockError,
+)
+from armctl.protocol.schedule import Schedule
+from armctl.runner.clock import as_clock
+from armctl.runner.logthread import LogThread, ProgressInfo
+from armctl.runner.observers import Observer, RunClock, RunContext
+from armctl.runner.publish import Publisher, channel_names
+from armctl.runner.result import RunResult
+from armctl.runner.signals import RunInterrupted, SignalGuard
+
+SWITCH_INTERVAL_S = 0.0005  # GIL hand-over while running (default 5 ms would hurt p99)
+
+
+class RunAborted(ArmctlError):
+    """An observer or the log thread reported a fault: the run stops through the safe state."""
+
+
+def _percentile(values: array.array, q: float) -> int | None:
+    if not len(values):
+        return None
+    return int(np.percentile(np.frombuffer(values, dtype=np.int64), q))
+
+
+def _check_compatible(schedule: Schedule, backend: Any, arm: Any) -> None:
+    n = schedule.n_channels
+    if int(getattr(backend, "n_channels", n)) != n:
+        raise InputError(
+            f"the schedule drives {n} chambers but backend {getattr(backend, 'name', '?')!r} "
+            f"has {backend.n_channels} channels",
+            field="backend",
+        )
+    if arm is not None and int(getattr(arm, "n_chambers", n)) != n:
+        raise InputError(
+            f"the schedule drives {n} chambers but the arm has {arm.n_chambers}", field="arm"
+        )
+    if not schedule.segments:
+        raise InputError("the schedule has no samples", field="steps")
+    if not (schedule.rate_hz > 0 and np.isfinite(schedule.rate_hz)):
+        raise InputError(f"invalid sample rate {schedule.rate_hz!r}", field="rate_hz")
+
+
+def run_schedule(
+    schedule: Schedule,
+    backend: Any,
+    *,
+    arm: Any,
+    log: Any,
+    observers: Sequence[Observer] = (),
+    run_dir: str | Path | None = None,
+    time_source: Any = None,
+    progress: Callable[[ProgressInfo], None] | None = None,
+    predict: bool = True,
+    run_meta: dict[str, Any] | None = None,
+    open_backend: bool = True,
+    install_signals: bool = True,
+    attach_arm: bool = True,
+    options: dict[str, Any] | None = None,
+) -> RunResult:
+    """Run ``schedule`` on ``backend``, logging to ``log``; return a :class:`RunResult`.
+
+    ``time_source``: None (the real monotonic clock), a :class:`armctl.runner.clock.LoopClock`
+    (e.g. ``VirtualClock`` to run without waiting) or a ``() -> ns`` callable.
+    ``progress(info)`` is called from the log thread about ten times a second.
+    ``run_meta`` is merged into the log's ``run`` metadata. Never raises for run-time faults:
+    they end up in ``result.exit_code``/``reason``; an incompatible schedule/backend/arm raises
+    :class:`InputError` after closing ``log`` and ``backend`` (nothing moved).
+    """
+    try:
+        _check_compatible(schedule, backend, arm)
+    except InputError as e:
+        _close_quietly(log, backend, {"exit_code": EXIT_INVALID, "reason": f"invalid input: {e}"})
+        raise
+    runner = _Run(
+        schedule, backend, arm, log, tuple(observers), run_dir, as_clock(time_source),
+        progress, predict, dict(run_meta or {}), open_backend, attach_arm, dict(options or {}),
+    )
+    if install_signals:
+        with SignalGuard() as guard:
+            return runner.run(guard)
+    return runner.run(None)
+
+
+def _close_quietly(log: Any, backend: Any, status: dict[str, Any]) -> None:
+    with contextlib.suppress(Exception):  # closing must not raise here
+        log.close({k: str(v) for k, v in status.items()})
+    with contextlib.suppress(Exception):
+        backend.close()
+
+
+class _Run:
+    def __init__(
+        self,
+        schedule: Schedule,
+        backend: Any,
+        arm: Any,
+        log: Any,
+        observers: tuple[Observer, ...],
+        run_dir: str | Path | None,
+        clock: Any,
+        progress: Callable[[ProgressInfo], None] | None,
+        predict: bool,
+        run_meta: dict[str, Any],
+        open_backend: bool,
+        attach_arm: bool,
+        options: dict[str, Any],
+    ) -> None:
+        self.schedule = schedule
+        self.backend = backend
+        self.arm = arm
+        self.log = log
+        self.observers = observers
+        self.run_dir = Path(run_dir) if run_dir is not None else Path(".")
+        self.clock = clock
+        self.progress = progress
+        self.predict = predict and arm is not None
+        self.run_meta = run_meta
+        self.open_backend = open_backend
+        self.attach_arm = attach_arm
+        self.options = options
+        self.names = channel_names(schedule.n_channels)
+        self.period_ns = max(1, round(1e9 / float(schedule.rate_hz)))
+        self.lateness = array.array("q")
+        self.samples = 0
+        self.missed = 0
+        self.captures = 0
+        self.settle_timeouts = 0
+        self.k = 0  # wall-time sample index of the next sample
+        self.t_first_ns: int | None = None
+        self.t_end_ns: int | None = None
+        self.last_command = np.zeros(schedule.n_channels)
+        self.started: list[Observer] = []
+        self.meta_written = False
+        self.publisher: Publisher | None = None
+        self.worker: LogThread | None = None
+        self.run_clock: RunClock | None = None
+
+    # ------------------------------------------------------------------ top level
+    def run(self, guard: SignalGuard | None) -> RunResult:
+        exit_code, reason, sig, err = EXIT_FAILED, "not started", None, None
+        old_switch = sys.getswitchinterval()
+        try:
+            try:
+                sys.setswitchinterval(SWITCH_INTERVAL_S)
+                self._setup()
+                self._loop()
+                exit_code, reason = EXIT_OK, "done"
+            finally:
+                if guard is not None:
+                    guard.armed = False  # attribute store: no handler can run before it
+        except RunInterrupted as e:
+            exit_code, reason, sig = e.exit_code, f"interrupted by {e.signame}", e.signame
+        except KeyboardInterrupt:
+            exit_code, reason, sig = EXIT_SIGINT, "interrupted by SIGINT", "SIGINT"
+        except InterlockError as e:
+            exit_code, reason = EXIT_FAILED, f"interlock: {e}"
+        except BackendError as e:
+            exit_code, reason = EXIT_FAILED, f"backend fault: {e}"
+        except RunAborted as e:
+            exit_code, reason = EXIT_FAILED, str(e)
+        except ArmctlError as e:
+            exit_code, reason = EXIT_FAILED, f"{type(e).__name__}: {e}"
+        except Exception as e:  # noqa: BLE001 - every error ends in the safe state
+            exit_code, reason = EXIT_FAILED, f"internal error: {type(e).__name__}: {e}"
+            err = "".join(traceback.format_exception(e)).strip()
+        except BaseException as e:  # SystemExit and friends: still the safe state
+            exit_code, reason = EXIT_FAILED, f"{type(e).__name__}: {e}"
+        result = self._safe_state(exit_code, reason, sig, err)
+        sys.setswitchinterval(old_switch)
+        if guard is not None and guard.received and result.signal is None:
+            # a signal arrived while finishing: report it, the safe state already ran
+            result.extra["signals_during_finish"] = len(guard.received)
+        return result
+
+    # ------------------------------------------------------------------ setup
+    def _setup(self) -> None:
+        self.publisher = Publisher(self.log, self.arm, self.schedule, predict=self.predict)
+        self.publisher.register()
+        mono0 = self.clock.now_ns()
+        self.run_clock = RunClock(mono0_ns=mono0, wall0_ns=time.time_ns())
+        self.worker = LogThread(
+            self.publisher,
+            self.observers,
+            self.progress,
+            rate_hz=self.schedule.rate_hz,
+            total_samples=self.schedule.max_samples,
+            run_clock=self.run_clock,
+        )
+        if self.attach_arm and self.arm is not None:
+            text = getattr(self.arm, "source_text", None)
+            if text:
+                src = str(getattr(self.arm, "source", "arm"))
+                name = Path(src).name if src not in ("built-in", "") else "default_arm.yaml"
+                self.log.attach(f"arm/{name}", text.encode("utf-8"), "application/yaml")
+        self.publisher.event(mono0, self.run_clock, None, "start", "info",
+                             f"run of {self.schedule.name!r} starting")
+        try:
+            if self.open_backend:
+                self.backend.open()
+        finally:
+            self._write_run_meta()
+        ctx = RunContext(
+            log=self.log,
+            run_dir=self.run_dir,
+            clock=self.run_clock,
+            rate_hz=float(self.schedule.rate_hz),
+            arm=self.arm,
+            schedule=self.schedule,
+            options=self.options,
+        )
+        for obs in self.observers:
+            obs.start(ctx)
+            self.started.append(obs)
+        self.worker.start()
+
+    def _write_run_meta(self) -> None:
+        if self.meta_written:
+            return
+        self.meta_written = True
+        try:
+            desc = self.backend.describe()
+        except Exception as e:  # noqa: BLE001
+            desc = {"error": f"describe failed: {e}"}
+        rc = self.run_clock
+        meta = {
+            "armctl_version": __version__,
+            "backend": getattr(self.backend, "name", "?"),
+            "backend_description": desc,
+            "host": socket.gethostname(),
+            "pid": os.getpid(),
+            "python": sys.version.split()[0],
+            "start_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime(rc.wall0_ns / 1e9)),
+            "start_wall_ns": rc.wall0_ns,
+            "start_mono_ns": rc.mono0_ns,
+            "protocol": self.schedule.name,
+            "rate_hz": float(self.schedule.rate_hz),
+            "n_channels": self.schedule.n_channels,
+            "channels": ",".join(self.names),
+            "max_samples": self.schedule.max_samples,
+            "max_duration_s": round(self.schedule.max_duration_s, 6),
+            "max_pressure_kpa": [float(x) for x in self.schedule.max_pressure_kpa],
+            "observers": ",".join(getattr(o, "name", "?") for o in self.observers),
+            "arm": str(getattr(self.arm, "source", "")),
+        }
+        meta.update(self.run_meta)
+        self.log.metadata("run", meta)
+
+    # ------------------------------------------------------------------ the loop
+    def _loop(self) -> None:
+        segs = self.schedule.segments
+        nseg = len(segs)
+        offsets = np.concatenate([[0], np.cumsum([s.n_samples for s in segs])]).tolist()
+        limit = np.asarray(self.schedule.max_pressure_kpa, dtype=float)
+        period = self.period_ns
+        clock = self.clock
+        sleep_until, now_ns = clock.sleep_until, clock.now_ns
+        exchange = self.backend.exchange
+        put = self.worker.put
+        lateness = self.lateness
+        observers = self.observers
+        worker = self.worker
+        run_clock = self.run_clock
+        SAMPLE, STEP, CAPTURE, EVENT = LogThread.SAMPLE, LogThread.STEP, LogThread.CAPTURE, \
+            LogThread.EVENT
+
+        seg_i, j = 0, 0
+        seg = segs[0]
+        entered = -1
+        settle_count = 0
+        pending_captures: list[tuple[int, Any]] = []
+        t0 = now_ns() + period  # first deadline one period ahead: setup jitter settles
+        self.t_first_ns = t0
+        k = 0
+        while seg_i < nseg:
+            deadline = t0 + k * period
+            sleep_until(deadline)
+            now = now_ns()
+            late = now - deadline
+            if late >= period:
+                skip = late // period
+                self.missed += skip
+                k += skip
+                late -= skip * period
+                # advance the schedule cursor over the skipped samples (wall time is kept)
+                settle_count = 0
+                left = skip
+                while left > 0 and seg_i < nseg:
+                    rem = seg.n_samples - j
+                    if left < rem:
+                        j += left
+                        left = 0
+                    else:
+                        left -= rem
+                        seg_i += 1
+                        j = 0
+                        if seg_i < nseg:
+                            seg = segs[seg_i]
+                            entered_at = k - left
+                            put((STEP, entered_at, now, seg_i))
+                            if seg.capture:
+                                pending_captures.append((entered_at, seg))
+                            entered = seg_i
+                put((EVENT, k, now, "missed", "warning",
+                     f"{skip} sample(s) missed (late by {(late + skip * period) / 1e6:.3f} ms)"))
+                if seg_i >= nseg:
+                    break
+            if seg_i != entered:
+                entered = seg_i
+                put((STEP, k, now, seg_i))
+                if seg.capture:
+                    pending_captures.append((k, seg))
+            if pending_captures:
+                for _at, cseg in pending_captures:
+                    for obs in observers:
+                        obs.on_capture(now, k, cseg.label, cseg.tags)
+                    put((CAPTURE, k, now, cseg))
+                    self.captures += 1
+                pending_captures.clear()
+
+            cmd = seg.command(j)
+            reading = exchange(cmd)
+            self.last_command = cmd
+            self.samples += 1
+            lateness.append(late)
+            m = reading.measured_kpa
+            put((SAMPLE, k, now, late, seg.step_index, cmd, reading, offsets[seg_i] + j, seg_i))
+            if reading.faults:
+                raise BackendError(
+                    f"fault flag(s) {', '.join(map(str, reading.faults))} at sample {k}"
+                )
+            over = m > limit
+            if over.any():
+                i = int(np.argmax(over))
+                raise InterlockError(
+                    f"{self.names[i]} measured {float(m[i]):.1f} kPa > limit "
+                    f"{float(limit[i]):.1f} kPa at sample {k} (t={(now - t0) / 1e9:.3f} s)"
+                )
+            if worker.fault is not None:
+                raise RunAborted(f"log fault: {worker.fault}")
+            for obs in observers:
+                f = obs.fault()
+                if f:
+                    raise RunAborted(f"observer {getattr(obs, 'name', '?')!r} fault: {f}")
+
+            # advance the cursor
+            j += 1
+            done = j >= seg.n_samples
+            tol = seg.settle_tol_kpa
+            if tol is not None:
+                if bool(np.all(np.abs(m - cmd) <= tol)):
+                    settle_count += 1
+                else:
+                    settle_count = 0
+                if settle_count >= max(1, seg.settle_min_samples):
+                    if not done:
+                        put((EVENT, k, now, "settled", "info",
+                             f"{seg.label}: settled after {j} samples"))
+                    done = True
+                elif done:
+                    self.settle_timeouts += 1
+                    put((EVENT, k, now, "settle_timeout", "warning",
+                         f"{seg.label}: did not settle within {seg.n_samples} samples"))
+            if done:
+                seg_i += 1
+                j = 0
+                settle_count = 0
+                if seg_i < nseg:
+                    seg = segs[seg_i]
+            k += 1
+            self.k = k
+        self.k = k
+        self.t_end_ns = now_ns()
+        del run_clock
+
+    # ------------------------------------------------------------------ safe state
+    def _safe_state(
+        self, exit_code: int, reason: str, sig: str | None, err: str | None
+    ) -> RunResult:
+        notes: list[str] = []
+        vented = False
+        if self.t_end_ns is None:
+            try:
+                self.t_end_ns = self.clock.now_ns()
+            except Exception:  # noqa: BLE001
+                self.t_end_ns = time.monotonic_ns()
+        # 1. zero pressure on every chamber (retry once)
+        for attempt in (1, 2):
+            try:
+                vented = bool(self.backend.vent())
+            except BaseException as e:  # noqa: BLE001 - vent must never stop the finalizer
+                notes.append(f"vent attempt {attempt} raised {type(e).__name__}: {e}")
+                vented = False
+            if vented:
+                break
+            notes.append(f"vent attempt {attempt} not confirmed")
+        t_vent = time.monotonic_ns() if self.run_clock is None else self._now_safe()
+        zeros = np.zeros(self.schedule.n_channels)
+        # 2. log the zero command and what happened
+        worker_ok = self.worker is not None and self.worker.is_alive()
+        level = "info" if exit_code == EXIT_OK else "error"
+        if self.publisher is not None and self.run_clock is not None:
+            msgs = [("end", level, f"run ended: {reason}")]
+            if err:
+                msgs.append(("traceback", "error", err))
+            msgs += [("vent", "info" if vented else "error", n) for n in notes]
+            msgs.append(("vent", "info" if vented else "error",
+                         "vented: every chamber commanded to 0 kPa" if vented
+                         else "VENT NOT CONFIRMED by the backend: check the rig"))
+            for name, lvl, text in msgs:
+                self._emit(worker_ok, (LogThread.EVENT, self.k, t_vent, name, lvl, text))
+            self._emit(worker_ok, (LogThread.FINAL, self.k, t_vent, zeros))
+        # 3. observers
+        for obs in reversed(self.started):
+            try:
+                obs.stop()
+            except BaseException as e:  # noqa: BLE001
+                notes.append(f"observer {getattr(obs, 'name', '?')!r} stop failed: {e}")
+        # 4. drain the log thread
+        stats: dict[str, int] = {}
+        if self.worker is not None:
+            if self.worker.is_alive() and not self.worker.stop(timeout_s=30.0):
+                notes.append("log thread did not finish within 30 s")
+            stats = self.worker.stats()
+            if self.worker.fault and "log fault" not in reason:
+                notes.append(f"log thread fault: {self.worker.fault}")
+        if not self.meta_written:
+            try:
+                self._write_run_meta()
+            except BaseException as e:  # noqa: BLE001
+                notes.append(f"run metadata failed: {e}")
+        t0 = self.t_first_ns
+        duration = 0.0 if t0 is None else max(0.0, (self.t_end_ns - t0) / 1e9)
+        result = RunResult(
+            exit_code=exit_code,
+            reason=reason,
+            samples=self.samples,
+            missed=self.missed,
+            lateness_p50_ns=_percentile(self.lateness, 50),
+            lateness_p99_ns=_percentile(self.lateness, 99),
+            lateness_max_ns=int(max(self.lateness)) if len(self.lateness) else None,
+            duration_s=round(duration, 6),
+            rate_hz=float(self.schedule.rate_hz),
+            max_samples=self.schedule.max_samples,
+            vented=vented,
+            captures=self.captures,
+            settle_timeouts=self.settle_timeouts,
+            predictions_dropped=stats.get("predictions_dropped", 0),
+            predictions_clipped=stats.get("predictions_clipped", 0),
+            prediction_errors=stats.get("prediction_errors", 0),
+            log_path=str(getattr(self.log, "path", "")) or None,
+            signal=sig,
+            error=err.splitlines()[-1] if err else None,
+        )
+        if notes:
+            result.extra["notes"] = notes
+        # 5. finish the log, 6. release the backend
+        status = result.status()
+        if notes:
+            status["notes"] = "; ".join(notes)
+        try:
+            self.log.close(status)
+        except BaseException as e:  # noqa: BLE001
+            result.extra.setdefault("notes", []).append(f"log close failed: {e}")
+        try:
+            self.backend.close()
+        except BaseException as e:  # noqa: BLE001
+            result.extra.setdefault("notes", []).append(f"backend close failed: {e}")
+        return result
+
+    def _now_safe(self) -> int:
+        try:
+            return int(self.clock.now_ns())
+        except Exception:  # noqa: BLE001
+            return time.monotonic_ns()
+
+    def _emit(self, via_worker: bool, item: tuple) -> None:
+        if via_worker and self.worker is not None:
+            self.worker.put(item)
+            return
+        with contextlib.suppress(BaseException):  # the log may be the thing that failed
+            self.publisher.handle_direct(item, self.run_clock)
+
+
+def iter_observers(items: Iterable[Observer | None]) -> tuple[Observer, ...]:
+    """Drop the ``None`` entries (an observer kind of "none")."""
+    return tuple(o for o in items if o is not None)
