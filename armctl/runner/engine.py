@@ -117,8 +117,19 @@ def run_schedule(
         _close_quietly(log, backend, {"exit_code": EXIT_INVALID, "reason": f"invalid input: {e}"})
         raise
     runner = _Run(
-        schedule, backend, arm, log, tuple(observers), run_dir, as_clock(time_source),
-        progress, predict, dict(run_meta or {}), open_backend, attach_arm, dict(options or {}),
+        schedule,
+        backend,
+        arm,
+        log,
+        tuple(observers),
+        run_dir,
+        as_clock(time_source),
+        progress,
+        predict,
+        dict(run_meta or {}),
+        open_backend,
+        attach_arm,
+        dict(options or {}),
     )
     if install_signals:
         with SignalGuard() as guard:
@@ -237,8 +248,9 @@ class _Run:
                 src = str(getattr(self.arm, "source", "arm"))
                 name = Path(src).name if src not in ("built-in", "") else "default_arm.yaml"
                 self.log.attach(f"arm/{name}", text.encode("utf-8"), "application/yaml")
-        self.publisher.event(mono0, self.run_clock, None, "start", "info",
-                             f"run of {self.schedule.name!r} starting")
+        self.publisher.event(
+            mono0, self.run_clock, None, "start", "info", f"run of {self.schedule.name!r} starting"
+        )
         try:
             if self.open_backend:
                 self.backend.open()
@@ -305,8 +317,12 @@ class _Run:
         observers = self.observers
         worker = self.worker
         run_clock = self.run_clock
-        SAMPLE, STEP, CAPTURE, EVENT = LogThread.SAMPLE, LogThread.STEP, LogThread.CAPTURE, \
-            LogThread.EVENT
+        SAMPLE, STEP, CAPTURE, EVENT = (
+            LogThread.SAMPLE,
+            LogThread.STEP,
+            LogThread.CAPTURE,
+            LogThread.EVENT,
+        )
 
         seg_i, j = 0, 0
         seg = segs[0]
@@ -345,8 +361,16 @@ class _Run:
                             if seg.capture:
                                 pending_captures.append((entered_at, seg))
                             entered = seg_i
-                put((EVENT, k, now, "missed", "warning",
-                     f"{skip} sample(s) missed (late by {(late + skip * period) / 1e6:.3f} ms)"))
+                put(
+                    (
+                        EVENT,
+                        k,
+                        now,
+                        "missed",
+                        "warning",
+                        f"{skip} sample(s) missed (late by {(late + skip * period) / 1e6:.3f} ms)",
+                    )
+                )
                 if seg_i >= nseg:
                     break
             if seg_i != entered:
@@ -398,13 +422,29 @@ class _Run:
                     settle_count = 0
                 if settle_count >= max(1, seg.settle_min_samples):
                     if not done:
-                        put((EVENT, k, now, "settled", "info",
-                             f"{seg.label}: settled after {j} samples"))
+                        put(
+                            (
+                                EVENT,
+                                k,
+                                now,
+                                "settled",
+                                "info",
+                                f"{seg.label}: settled after {j} samples",
+                            )
+                        )
                     done = True
                 elif done:
                     self.settle_timeouts += 1
-                    put((EVENT, k, now, "settle_timeout", "warning",
-                         f"{seg.label}: did not settle within {seg.n_samples} samples"))
+                    put(
+                        (
+                            EVENT,
+                            k,
+                            now,
+                            "settle_timeout",
+                            "warning",
+                            f"{seg.label}: did not settle within {seg.n_samples} samples",
+                        )
+                    )
             if done:
                 seg_i += 1
                 j = 0
@@ -448,9 +488,15 @@ class _Run:
             if err:
                 msgs.append(("traceback", "error", err))
             msgs += [("vent", "info" if vented else "error", n) for n in notes]
-            msgs.append(("vent", "info" if vented else "error",
-                         "vented: every chamber commanded to 0 kPa" if vented
-                         else "VENT NOT CONFIRMED by the backend: check the rig"))
+            msgs.append(
+                (
+                    "vent",
+                    "info" if vented else "error",
+                    "vented: every chamber commanded to 0 kPa"
+                    if vented
+                    else "VENT NOT CONFIRMED by the backend: check the rig",
+                )
+            )
             for name, lvl, text in msgs:
                 self._emit(worker_ok, (LogThread.EVENT, self.k, t_vent, name, lvl, text))
             self._emit(worker_ok, (LogThread.FINAL, self.k, t_vent, zeros))

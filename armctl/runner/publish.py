@@ -146,13 +146,26 @@ class Publisher:
             self.prediction_errors += 1
             return None
 
-    def _state(self, sample: int, t_mono: int, source: str, pr: Prediction | None,
-               why: str) -> dict[str, Any]:
+    def _state(
+        self, sample: int, t_mono: int, source: str, pr: Prediction | None, why: str
+    ) -> dict[str, Any]:
         if pr is None:
-            return {"sample": sample, "t_mono_ns": t_mono, "source": source,
-                    "tip_mm": [None, None, None], "segments": [], "error": why}
-        return {"sample": sample, "t_mono_ns": t_mono, "source": source, "tip_mm": pr.tip_mm,
-                "segments": pr.segments, "error": pr.error}
+            return {
+                "sample": sample,
+                "t_mono_ns": t_mono,
+                "source": source,
+                "tip_mm": [None, None, None],
+                "segments": [],
+                "error": why,
+            }
+        return {
+            "sample": sample,
+            "t_mono_ns": t_mono,
+            "source": source,
+            "tip_mm": pr.tip_mm,
+            "segments": pr.segments,
+            "error": pr.error,
+        }
 
     # ------------------------------------------------------------------ per sample
     def write_sample(
@@ -168,64 +181,139 @@ class Publisher:
     ) -> None:
         w = self.log.write
         measured = np.asarray(reading.measured_kpa, dtype=float)
-        w("/pressure/command",
-          {"sample": sample, "t_mono_ns": t_mono, "step_index": int(step_index),
-           "kpa": cmd.tolist()}, wall)
-        w("/pressure/measured",
-          {"sample": sample, "t_mono_ns": int(getattr(reading, "t_ns", t_mono)),
-           "kpa": _nullable(measured), "lateness_ns": int(lateness_ns),
-           "faults": [str(f) for f in reading.faults], "retries": int(reading.retries)}, wall)
+        w(
+            "/pressure/command",
+            {
+                "sample": sample,
+                "t_mono_ns": t_mono,
+                "step_index": int(step_index),
+                "kpa": cmd.tolist(),
+            },
+            wall,
+        )
+        w(
+            "/pressure/measured",
+            {
+                "sample": sample,
+                "t_mono_ns": int(getattr(reading, "t_ns", t_mono)),
+                "kpa": _nullable(measured),
+                "lateness_ns": int(lateness_ns),
+                "faults": [str(f) for f in reading.faults],
+                "retries": int(reading.retries),
+            },
+            wall,
+        )
         if not (predict and self.predict):
             return
         visual = sample % self.visual_every == 0
         pc = self._predict(cmd, backbone=False, clip=True)
         pm = self._predict(measured, backbone=visual, clip=True)
-        w("/prediction/state", self._state(sample, t_mono, "commanded", pc,
-                                           "prediction failed"), wall)
-        w("/prediction/state", self._state(sample, t_mono, "measured", pm,
-                                           "measured pressures unknown or prediction failed"),
-          wall)
+        w(
+            "/prediction/state",
+            self._state(sample, t_mono, "commanded", pc, "prediction failed"),
+            wall,
+        )
+        w(
+            "/prediction/state",
+            self._state(
+                sample, t_mono, "measured", pm, "measured pressures unknown or prediction failed"
+            ),
+            wall,
+        )
         if pc is not None:
-            w("/prediction/commanded/tip",
-              fx.pose_in_frame(wall, "base", pc.tip_mm, fx.quaternion_from_matrix(pc.frames[-1])),
-              wall)
+            w(
+                "/prediction/commanded/tip",
+                fx.pose_in_frame(wall, "base", pc.tip_mm, fx.quaternion_from_matrix(pc.frames[-1])),
+                wall,
+            )
         if pm is not None:
-            w("/prediction/tip",
-              fx.pose_in_frame(wall, "base", pm.tip_mm, fx.quaternion_from_matrix(pm.frames[-1])),
-              wall)
+            w(
+                "/prediction/tip",
+                fx.pose_in_frame(wall, "base", pm.tip_mm, fx.quaternion_from_matrix(pm.frames[-1])),
+                wall,
+            )
             if visual:
-                w("/tf", fx.frame_transforms(
-                    wall, fx.chain_transforms(pm.frames.tolist(), names=self.frame_names)), wall)
-                w("/prediction/backbone", fx.scene_update_line_strip(
-                    wall, np.asarray(pm.backbone_mm).reshape(-1, 3).tolist(),
-                    metadata={"source": "measured", "sample": str(sample)}), wall)
+                w(
+                    "/tf",
+                    fx.frame_transforms(
+                        wall, fx.chain_transforms(pm.frames.tolist(), names=self.frame_names)
+                    ),
+                    wall,
+                )
+                w(
+                    "/prediction/backbone",
+                    fx.scene_update_line_strip(
+                        wall,
+                        np.asarray(pm.backbone_mm).reshape(-1, 3).tolist(),
+                        metadata={"source": "measured", "sample": str(sample)},
+                    ),
+                    wall,
+                )
 
     def write_final(self, sample: int, t_mono: int, wall: int, zeros: np.ndarray) -> None:
         """The safe-state command (every chamber 0 kPa), step_index -1."""
-        self.log.write("/pressure/command",
-                       {"sample": sample, "t_mono_ns": t_mono, "step_index": -1,
-                        "kpa": zeros.tolist()}, wall)
+        self.log.write(
+            "/pressure/command",
+            {"sample": sample, "t_mono_ns": t_mono, "step_index": -1, "kpa": zeros.tolist()},
+            wall,
+        )
 
     def write_step(self, sample: int, wall: int, seg_index: int) -> None:
         seg = self.schedule.segments[seg_index]
-        self.log.write("/protocol/step",
-                       {"step_index": int(seg.step_index), "kind": seg.kind, "label": seg.label,
-                        "sample": sample, "n_samples": int(seg.n_samples),
-                        "tags": {**seg.tags, "segment_index": seg_index}}, wall)
+        self.log.write(
+            "/protocol/step",
+            {
+                "step_index": int(seg.step_index),
+                "kind": seg.kind,
+                "label": seg.label,
+                "sample": sample,
+                "n_samples": int(seg.n_samples),
+                "tags": {**seg.tags, "segment_index": seg_index},
+            },
+            wall,
+        )
 
     def write_capture(self, sample: int, t_mono: int, wall: int, seg: Any) -> None:
-        self.log.write("/protocol/capture",
-                       {"sample": sample, "t_mono_ns": t_mono, "step_index": int(seg.step_index),
-                        "label": seg.label, "tags": dict(seg.tags)}, wall)
+        self.log.write(
+            "/protocol/capture",
+            {
+                "sample": sample,
+                "t_mono_ns": t_mono,
+                "step_index": int(seg.step_index),
+                "label": seg.label,
+                "tags": dict(seg.tags),
+            },
+            wall,
+        )
 
-    def event(self, t_mono: int, run_clock: Any, sample: int | None, name: str, level: str,
-              message: str, details: dict[str, Any] | None = None) -> None:
+    def event(
+        self,
+        t_mono: int,
+        run_clock: Any,
+        sample: int | None,
+        name: str,
+        level: str,
+        message: str,
+        details: dict[str, Any] | None = None,
+    ) -> None:
         wall = run_clock.wall_ns(t_mono)
-        self.log.write("/log", fx.log_message(wall, _FX_LEVEL.get(level, "INFO"), message,
-                                              name="armctl.runner"), wall)
-        self.log.write("/run/event",
-                       {"t_mono_ns": t_mono, "sample": sample, "event": name, "level": level,
-                        "message": message, "details": details or {}}, wall)
+        self.log.write(
+            "/log",
+            fx.log_message(wall, _FX_LEVEL.get(level, "INFO"), message, name="armctl.runner"),
+            wall,
+        )
+        self.log.write(
+            "/run/event",
+            {
+                "t_mono_ns": t_mono,
+                "sample": sample,
+                "event": name,
+                "level": level,
+                "message": message,
+                "details": details or {},
+            },
+            wall,
+        )
 
     # ------------------------------------------------------------------ without the thread
     def handle_direct(self, item: tuple, run_clock: Any) -> None:

@@ -51,5 +51,7 @@ class RunResult:
         d.pop("extra")
         for key, val in late.items():
             d[f"lateness_{key}_ns"] = val
-        return {k: "" if v is None else str(v).lower() if isinstance(v, bool) else str(v)
-                for k, v in d.items()}
+        return {
+            k: "" if v is None else str(v).lower() if isinstance(v, bool) else str(v)
+            for k, v in d.items()
+        }
