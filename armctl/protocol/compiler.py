@@ -1,0 +1,710 @@
+"""Compiling a protocol into a :class:`~armctl.protocol.schedule.Schedule` and checking it whole.
+
+Compilation flattens the protocol (repeats unrolled, every sweep point its own step) into
+*drafts* at the protocol's nominal timing, checks every draft against the limits, the arm's
+calibrated range and the regulators' range, and only then scales durations by ``time_scale``
+into sample counts. Every draft remembers the YAML field that produced it, so an error names
+the offending step's file, line and field.
+
+Rules (docs/protocols.md has the long form):
+
+* Chambers start at 0 kPa. Pressures change linearly inside a segment; a ``set`` is a jump
+  executed in one sample.
+* ``limits.max_slew_kpa_s`` bounds every change except venting: a ramp's slope
+  (change / its nominal duration, after rounding to whole samples) and a ``set`` jump, which
+  counts as a ramp over one sample period (change x rate_hz). ``limits.max_step_kpa`` bounds
+  the change between two consecutive samples; with it, ``set`` jumps up to max_step_kpa are
+  accepted whatever the slew limit. Nothing is ever clamped or slowed down silently: a
+  violation is an error.
+* ``vent`` (and a sweep's vent phase) is exempt from slew and step limits: 0 kPa is the safe
+  state the runner also commands on every exit.
+* Durations are rounded to the nearest whole sample at ``rate_hz``; at nominal timing a
+  duration shorter than one sample is an error. ``time_scale`` multiplies every duration
+  afterwards (minimum one sample per segment); limits are checked at nominal timing.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from armctl.errors import InputError
+from armctl.protocol import chambers as ch
+from armctl.protocol.loader import ProtocolFile
+from armctl.protocol.models import (
+    MAX_RATE_HZ,
+    CaptureStep,
+    HoldStep,
+    RampStep,
+    RepeatStep,
+    SetStep,
+    Step,
+    SweepStep,
+    VentStep,
+)
+from armctl.protocol.schedule import Schedule, Segment
+from armctl.yamlio import Loc, _fmt_loc
+
+DEFAULT_MAX_PRESSURE_KPA = 100.0
+#: A commanded pressure within this fraction of its interlock limit earns a warning.
+INTERLOCK_MARGIN = 0.05
+
+
+@dataclass(frozen=True)
+class StepInfo:
+    """One entry of the flattened step list (what ``Segment.step_index`` indexes)."""
+
+    index: int
+    kind: str
+    label: str
+    loc: Loc
+    line: int | None
+    tags: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def field(self) -> str:
+        return _fmt_loc(self.loc)
+
+
+@dataclass
+class _Draft:
+    step_index: int
+    kind: str
+    label: str
+    start: np.ndarray
+    end: np.ndarray
+    duration_s: float | None  # nominal; None = exactly one sample
+    loc: Loc  # the field that sets the timing (or the step)
+    value_locs: dict[int, Loc]  # channel -> field that set its end value
+    settle: tuple[float, float] | None = None  # (tol_kpa, settle_s)
+    capture: bool = False
+    tags: dict[str, Any] = field(default_factory=dict)
+    ceil_samples: bool = False  # round the duration up (rate-given ramps never exceed the rate)
+    n_nominal: int = 1
+
+
+@dataclass
+class Compiled:
+    schedule: Schedule
+    arm: Any
+    protocol: ProtocolFile
+    rig: Any
+    time_scale: float
+    steps: list[StepInfo]
+    segment_locs: list[Loc]  # per schedule segment: the field that produced it
+    nominal_samples: list[int]  # per schedule segment, at time_scale 1
+    warnings: list[str] = field(default_factory=list)
+
+    def segment_source(self, i: int) -> tuple[str, int | None, str]:
+        """(file, line, field) of the YAML that produced schedule segment ``i``."""
+        loc = self.segment_locs[i]
+        return self.protocol.file, self.protocol.where(loc)[0], _fmt_loc(loc)
+
+
+def _nsamp(duration_s: float, rate_hz: float, ceil: bool = False) -> int:
+    x = duration_s * rate_hz
+    return math.ceil(x - 1e-9) if ceil else math.floor(x + 0.5)
+
+
+class _Compiler:
+    def __init__(self, pf: ProtocolFile, shape: ch.ChamberShape, rate_hz: float) -> None:
+        self.pf = pf
+        self.shape = shape
+        self.rate = rate_hz
+        self.names = shape.names()
+        self.cur = np.zeros(shape.n_chambers)
+        self.drafts: list[_Draft] = []
+        self.steps: list[StepInfo] = []
+        self.repeat: list[tuple[int, int]] = []  # (iteration, count) of enclosing repeats
+
+    # -- helpers ---------------------------------------------------------------------------
+    def err(self, msg: str, loc: Loc) -> InputError:
+        return self.pf.error(msg, loc)
+
+    def spec(self, fn, *args):
+        try:
+            return fn(*args)
+        except ch.SpecError as e:
+            raise self.err(e.message, e.loc) from None
+
+    def pressures(self, value: Any, loc: Loc) -> dict[int, tuple[float, Loc]]:
+        pmap = self.spec(ch.parse_pressure_map, value, loc)
+        return self.spec(ch.resolve_pressure_map, pmap, self.shape, loc)
+
+    def chamber_list(self, value: Any, loc: Loc) -> list[int]:
+        items = self.spec(ch.parse_chamber_list, value, loc)
+        return self.spec(ch.resolve_chamber_list, items, self.shape)
+
+    def describe(self, values: dict[int, float]) -> str:
+        if len(values) == self.shape.n_chambers and len(set(values.values())) == 1:
+            return f"all={next(iter(values.values())):g}"
+        return ",".join(f"{self.names[c]}={v:g}" for c, v in sorted(values.items()))
+
+    def new_step(self, kind: str, label: str, loc: Loc, tags: dict[str, Any] | None = None) -> int:
+        tags = dict(tags or {})
+        if self.repeat:
+            tags["repeat"] = [i for i, _ in self.repeat]
+            label += " [" + ", ".join(f"rep {i}/{n}" for i, n in self.repeat) + "]"
+        idx = len(self.steps)
+        self.steps.append(StepInfo(idx, kind, label, loc, self.pf.where(loc)[0], tags))
+        return idx
+
+    def add(
+        self,
+        step_index: int,
+        kind: str,
+        label: str,
+        end: np.ndarray,
+        duration_s: float | None,
+        loc: Loc,
+        value_locs: dict[int, Loc] | None = None,
+        **kw: Any,
+    ) -> None:
+        tags = dict(self.steps[step_index].tags)
+        tags.update(kw.pop("tags", {}))
+        self.drafts.append(
+            _Draft(
+                step_index,
+                kind,
+                label,
+                self.cur.copy(),
+                end.copy(),
+                duration_s,
+                loc,
+                value_locs or {},
+                tags=tags,
+                **kw,
+            )
+        )
+        self.cur = end.copy()
+
+    # -- steps -----------------------------------------------------------------------------
+    def run(self, steps: list[Step], loc: Loc) -> None:
+        for i, st in enumerate(steps):
+            self.step(st, (*loc, i))
+
+    def step(self, st: Step, loc: Loc) -> None:
+        if isinstance(st, SetStep):
+            vals = self.pressures(st.kpa, (*loc, "kpa"))
+            end = self.cur.copy()
+            for c, (v, _) in vals.items():
+                end[c] = v
+            label = st.label or f"set {self.describe({c: v for c, (v, _) in vals.items()})}"
+            idx = self.new_step("set", label, loc)
+            self.add(
+                idx, "set", label, end, None, (*loc, "kpa"), {c: vl for c, (_, vl) in vals.items()}
+            )
+        elif isinstance(st, RampStep):
+            vals = self.pressures(st.target_kpa, (*loc, "target_kpa"))
+            end = self.cur.copy()
+            for c, (v, _) in vals.items():
+                end[c] = v
+            target = self.describe({c: v for c, (v, _) in vals.items()})
+            ceil = False
+            if st.duration_s is not None:
+                dur, tloc = st.duration_s, (*loc, "duration_s")
+                label = st.label or f"ramp to {target} over {dur:g} s"
+            else:
+                assert st.rate_kpa_s is not None
+                delta = float(np.max(np.abs(end - self.cur)))
+                dur = delta / st.rate_kpa_s if delta > 0 else None
+                tloc, ceil = (*loc, "rate_kpa_s"), True
+                label = st.label or f"ramp to {target} at {st.rate_kpa_s:g} kPa/s"
+            idx = self.new_step("ramp", label, loc)
+            self.add(
+                idx,
+                "ramp",
+                label,
+                end,
+                dur,
+                tloc,
+                {c: vl for c, (_, vl) in vals.items()},
+                ceil_samples=ceil,
+            )
+        elif isinstance(st, HoldStep):
+            if st.settle is not None:
+                s = st.settle
+                label = st.label or (
+                    f"hold until settled within {s.tol_kpa:g} kPa for {s.settle_s:g} s "
+                    f"(timeout {s.timeout_s:g} s)"
+                )
+                idx = self.new_step("hold", label, loc)
+                self.add(
+                    idx,
+                    "settle",
+                    label,
+                    self.cur,
+                    s.timeout_s,
+                    (*loc, "settle"),
+                    settle=(s.tol_kpa, s.settle_s),
+                )
+            else:
+                assert st.duration_s is not None
+                label = st.label or f"hold {st.duration_s:g} s"
+                idx = self.new_step("hold", label, loc)
+                self.add(idx, "hold", label, self.cur, st.duration_s, (*loc, "duration_s"))
+        elif isinstance(st, CaptureStep):
+            label = st.label or "capture"
+            idx = self.new_step("capture", label, loc, dict(st.tags))
+            self.add(
+                idx,
+                "capture",
+                label,
+                self.cur,
+                st.duration_s,
+                (*loc, "duration_s") if st.duration_s else loc,
+                capture=True,
+            )
+        elif isinstance(st, VentStep):
+            if st.chambers is None:
+                chans = list(range(self.shape.n_chambers))
+                what = "all"
+            else:
+                chans = self.chamber_list(st.chambers, (*loc, "chambers"))
+                what = ",".join(self.names[c] for c in chans)
+            end = self.cur.copy()
+            end[chans] = 0.0
+            label = st.label or (
+                f"vent {what}" + (f" over {st.duration_s:g} s" if st.duration_s else "")
+            )
+            idx = self.new_step("vent", label, loc)
+            self.add(
+                idx,
+                "vent",
+                label,
+                end,
+                st.duration_s,
+                (*loc, "duration_s") if st.duration_s else loc,
+            )
+        elif isinstance(st, RepeatStep):
+            for it in range(1, st.count + 1):
+                self.repeat.append((it, st.count))
+                try:
+                    self.run(st.steps, (*loc, "steps"))
+                finally:
+                    self.repeat.pop()
+        elif isinstance(st, SweepStep):
+            self.sweep(st, loc)
+        else:  # pragma: no cover - the discriminated union admits nothing else
+            raise self.err(f"unknown step kind {getattr(st, 'kind', '?')!r}", loc)
+
+    def sweep_groups(self, st: SweepStep, loc: Loc) -> list[tuple[list[int], Loc]]:
+        groups: list[tuple[list[int], Loc]] = []
+        if st.chambers is not None:
+            for j, g in enumerate(st.chambers):
+                gl = (*loc, "chambers", j)
+                groups.append((self.chamber_list(g, gl), gl))
+        else:
+            assert st.segments is not None
+            per = self.shape.per_segment
+            for k, c in enumerate(st.segment_chambers):
+                if c > per:
+                    raise self.err(
+                        f"chamber {c} does not exist: segments have chambers 1..{per}",
+                        (*loc, "segment_chambers", k),
+                    )
+            if len(set(st.segment_chambers)) != len(st.segment_chambers):
+                raise self.err("a chamber is listed twice", (*loc, "segment_chambers"))
+            for j, s in enumerate(st.segments):
+                sl = (*loc, "segments", j)
+                if s > self.shape.n_segments:
+                    raise self.err(
+                        f"segment {s} does not exist: the arm has {self.shape.n_segments}", sl
+                    )
+                groups.append(([(s - 1) * per + c - 1 for c in st.segment_chambers], sl))
+        return groups
+
+    def sweep(self, st: SweepStep, loc: Loc) -> None:
+        groups = self.sweep_groups(st, loc)
+        per = self.shape.per_segment
+        axes = {
+            "group": range(len(groups)),
+            "level": range(len(st.levels_kpa)),
+            "repetition": range(st.repetitions),
+        }
+        R = st.repetitions
+        for combo in itertools.product(*(axes[a] for a in st.order)):
+            pos = dict(zip(st.order, combo, strict=True))
+            gi, li, ri = pos["group"], pos["level"], pos["repetition"]
+            chans, gloc = groups[gi]
+            level = st.levels_kpa[li]
+            lloc = (*loc, "levels_kpa", li)
+            segs = sorted({c // per + 1 for c in chans})
+            names = [self.names[c] for c in chans]
+            gname = "+".join(names)
+            tags = {
+                "sweep": st.name,
+                "level_kpa": level,
+                "repetition": ri + 1,
+                "repetitions": R,
+                "segment": segs[0] if len(segs) == 1 else None,
+                "segments": segs,
+                "chambers": names,
+                "group": gi + 1,
+                "level_index": li + 1,
+            }
+            plabel = f"{st.label or st.name} {gname} {level:g} kPa rep {ri + 1}/{R}"
+            idx = self.new_step("sweep", plabel, loc, tags)
+            up = self.cur.copy()
+            up[chans] = level
+            vlocs = dict.fromkeys(chans, lloc)
+            if st.rise_s > 0:
+                self.add(
+                    idx,
+                    "ramp",
+                    f"{plabel} rise",
+                    up,
+                    st.rise_s,
+                    (*loc, "rise_s"),
+                    vlocs,
+                    tags={"phase": "rise"},
+                )
+            else:
+                self.add(
+                    idx, "set", f"{plabel} rise", up, None, lloc, vlocs, tags={"phase": "rise"}
+                )
+            if st.settle is not None:
+                s = st.settle
+                self.add(
+                    idx,
+                    "settle",
+                    f"{plabel} settle",
+                    self.cur,
+                    s.timeout_s,
+                    (*loc, "settle"),
+                    settle=(s.tol_kpa, s.settle_s),
+                    tags={"phase": "settle"},
+                )
+            if st.capture:
+                self.add(
+                    idx,
+                    "capture",
+                    f"{plabel} capture",
+                    self.cur,
+                    None,
+                    loc,
+                    capture=True,
+                    tags={"phase": "capture"},
+                )
+            if st.hold_s > 0:
+                self.add(
+                    idx,
+                    "hold",
+                    f"{plabel} hold",
+                    self.cur,
+                    st.hold_s,
+                    (*loc, "hold_s"),
+                    tags={"phase": "hold"},
+                )
+            down = self.cur.copy()
+            down[chans] = 0.0
+            self.add(
+                idx,
+                "vent",
+                f"{plabel} vent",
+                down,
+                st.vent_s or None,
+                (*loc, "vent_s") if st.vent_s else loc,
+                tags={"phase": "vent"},
+            )
+            if st.rest_s > 0:
+                self.add(
+                    idx,
+                    "hold",
+                    f"{plabel} rest",
+                    self.cur,
+                    st.rest_s,
+                    (*loc, "rest_s"),
+                    tags={"phase": "rest"},
+                )
+            del gloc
+
+
+# -- limits -------------------------------------------------------------------------------
+def _max_pressure(pf: ProtocolFile, shape: ch.ChamberShape, rig: Any) -> np.ndarray:
+    loc: Loc = ("limits", "max_pressure_kpa")
+    try:
+        pmap = ch.parse_pressure_map(pf.model.limits.max_pressure_kpa, loc, "max_pressure_kpa")
+        vals = ch.resolve_pressure_map(pmap, shape, loc)
+    except ch.SpecError as e:
+        raise pf.error(e.message, e.loc) from None
+    lim = np.full(shape.n_chambers, DEFAULT_MAX_PRESSURE_KPA)
+    for c, (v, _) in vals.items():
+        lim[c] = v
+    reg = np.asarray(rig.max_kpa(), dtype=float)[: shape.n_chambers]
+    for c in range(shape.n_chambers):
+        if lim[c] <= 0:
+            raise pf.error(
+                f"max_pressure_kpa for {shape.name(c)} must be above 0", vals.get(c, (0, loc))[1]
+            )
+        if lim[c] > reg[c]:
+            model = getattr(rig.channels[c], "resolved_model", "regulator")
+            raise pf.error(
+                f"max_pressure_kpa {lim[c]:g} kPa for {shape.name(c)} is above the range of its "
+                f"regulator ({model}: {reg[c]:g} kPa, rig {getattr(rig, 'source', '?')})",
+                vals.get(c, (0, loc))[1],
+            )
+    return lim
+
+
+def _check_drafts(
+    cp: _Compiler,
+    drafts: list[_Draft],
+    max_kpa: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    arm_source: str,
+) -> None:
+    pf, names, rate = cp.pf, cp.names, cp.rate
+    limits = pf.model.limits
+    for d in drafts:
+        # timing at nominal scale
+        if d.duration_s is None:
+            d.n_nominal = 1
+        else:
+            n = _nsamp(d.duration_s, rate, d.ceil_samples)
+            if n < 1:
+                raise pf.error(
+                    f"{d.duration_s:g} s is shorter than one sample ({1 / rate:g} s at "
+                    f"{rate:g} Hz)",
+                    d.loc,
+                )
+            d.n_nominal = n
+        step_loc = cp.steps[d.step_index].loc
+        for c in range(len(d.end)):
+            v = float(d.end[c])
+            vloc = d.value_locs.get(c, step_loc)
+            if v > max_kpa[c] + 1e-9:
+                raise pf.error(
+                    f"{names[c]} would be commanded {v:g} kPa, above limits.max_pressure_kpa "
+                    f"({max_kpa[c]:g} kPa)",
+                    vloc,
+                )
+            if v != 0.0 and (v < lo[c] - 1e-9 or v > hi[c] + 1e-9):
+                raise pf.error(
+                    f"{names[c]} would be commanded {v:g} kPa, outside the arm's calibrated "
+                    f"range {lo[c]:g}..{hi[c]:g} kPa (arm {arm_source})",
+                    vloc,
+                )
+        if d.kind == "vent":
+            continue
+        delta = np.abs(d.end - d.start)
+        step = delta / d.n_nominal
+        slope = step * rate
+        for c in np.flatnonzero(delta > 1e-12):
+            c = int(c)
+            where = d.value_locs.get(c, d.loc) if d.kind == "set" else d.loc
+            if limits.max_step_kpa is not None and step[c] > limits.max_step_kpa + 1e-9:
+                raise pf.error(
+                    f"{names[c]} changes by {step[c]:g} kPa in one sample ({d.kind} from "
+                    f"{d.start[c]:g} to {d.end[c]:g} kPa), above limits.max_step_kpa "
+                    f"({limits.max_step_kpa:g} kPa)",
+                    where,
+                )
+            if (
+                limits.max_slew_kpa_s is not None
+                and slope[c] > limits.max_slew_kpa_s * (1 + 1e-9)
+                and not (d.kind == "set" and limits.max_step_kpa is not None)
+            ):
+                how = (
+                    f"a jump of {delta[c]:g} kPa in one sample ({1 / rate:g} s)"
+                    if d.kind == "set"
+                    else f"{delta[c]:g} kPa in {d.n_nominal / rate:g} s"
+                )
+                raise pf.error(
+                    f"{names[c]} slews at {slope[c]:g} kPa/s ({how}), above "
+                    f"limits.max_slew_kpa_s ({limits.max_slew_kpa_s:g} kPa/s)",
+                    where,
+                )
+
+
+def _warnings(cp: _Compiler, drafts: list[_Draft], max_kpa: np.ndarray, rig: Any) -> list[str]:
+    out: list[str] = []
+    if not drafts:
+        return out
+    names = cp.names
+    peak = np.max(np.stack([d.end for d in drafts]), axis=0)
+    for c in range(len(peak)):
+        if peak[c] > 0 and peak[c] >= max_kpa[c] * (1 - INTERLOCK_MARGIN):
+            out.append(
+                f"{names[c]} is commanded up to {peak[c]:g} kPa, within "
+                f"{INTERLOCK_MARGIN:.0%} of its interlock limit {max_kpa[c]:g} kPa: "
+                "measured overshoot or noise may abort the run"
+            )
+    try:
+        rmin = np.asarray(rig.min_kpa(), dtype=float)[: len(peak)]
+    except Exception:  # noqa: BLE001 - a rig without min_kpa simply gets no such warning
+        rmin = np.zeros(len(peak))
+    low = set()
+    for d in drafts:
+        for c in np.flatnonzero((d.end > 0) & (d.end < rmin)):
+            low.add(int(c))
+    for c in sorted(low):
+        out.append(
+            f"{names[c]} is commanded between 0 and {rmin[c]:g} kPa, below its regulator's "
+            "set range: the regulator vents there"
+        )
+    last = drafts[-1].end
+    if np.any(last != 0):
+        held = ", ".join(f"{names[c]}={last[c]:g}" for c in np.flatnonzero(last))
+        out.append(
+            f"the protocol ends pressurised ({held} kPa); the runner vents every chamber at the end"
+        )
+    return out
+
+
+# -- entry point --------------------------------------------------------------------------
+def _resolve_file(pf: ProtocolFile, rel: str, key: str, what: str) -> Path:
+    p = pf.resolve_path(rel)
+    if not p.exists():
+        raise pf.error(f"{what} file {rel!r} not found (looked for {p})", (key,))
+    if p.is_dir():
+        raise pf.error(f"{what} file {rel!r} is a directory ({p})", (key,))
+    return p
+
+
+def _load_arm(pf: ProtocolFile, arm: Any, arm_path: str | Path | None) -> Any:
+    if arm is not None:
+        return arm
+    from armctl.model import load_arm
+
+    if arm_path is not None:
+        return load_arm(arm_path)
+    if pf.model.arm is not None:
+        return load_arm(_resolve_file(pf, pf.model.arm, "arm", "arm"))
+    return load_arm(None)
+
+
+def _load_rig(pf: ProtocolFile, rig: Any, n_channels: int) -> Any:
+    from armctl.hal.rig import load_rig
+
+    if rig is not None and not isinstance(rig, (str, Path)):
+        if rig.n_channels < n_channels:
+            raise InputError(
+                f"the rig has {rig.n_channels} channels but the arm has {n_channels} chambers",
+                file=getattr(rig, "source", None),
+                field="channels",
+            )
+        return rig
+    if rig is not None:
+        return load_rig(rig, n_channels=n_channels)
+    if pf.model.rig is not None:
+        return load_rig(_resolve_file(pf, pf.model.rig, "rig", "rig"), n_channels=n_channels)
+    return load_rig(None, n_channels=n_channels)
+
+
+def _check_number(value: float, name: str, lo_exclusive: float, hi: float | None) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise InputError(f"must be a number, got {value!r}", field=name) from None
+    if not math.isfinite(v) or v <= lo_exclusive or (hi is not None and v > hi):
+        rng = f"above {lo_exclusive:g}" + (f" and at most {hi:g}" if hi is not None else "")
+        raise InputError(f"must be {rng}, got {value!r}", field=name)
+    return v
+
+
+def compile_protocol(
+    proto: ProtocolFile,
+    arm: Any = None,
+    *,
+    arm_path: str | Path | None = None,
+    rate_hz: float | None = None,
+    time_scale: float = 1.0,
+    rig: Any = None,
+) -> Compiled:
+    """Build the schedule and check it whole; every problem is an InputError naming the
+    protocol's file, line and field. See the module docstring for the rules."""
+    time_scale = _check_number(time_scale, "time_scale", 0.0, None)
+    rate = (
+        float(proto.model.rate_hz)
+        if rate_hz is None
+        else _check_number(rate_hz, "rate_hz", 0.0, MAX_RATE_HZ)
+    )
+    arm_obj = _load_arm(proto, arm, arm_path)
+    n_ch = int(arm_obj.n_chambers)
+    n_seg = int(arm_obj.n_segments)
+    if n_seg < 1 or n_ch % n_seg:
+        raise InputError(f"arm has {n_ch} chambers on {n_seg} segments", file=str(arm_obj.source))
+    shape = ch.ChamberShape(n_seg, n_ch // n_seg)
+    rig_obj = _load_rig(proto, rig, n_ch)
+    max_kpa = _max_pressure(proto, shape, rig_obj)
+    lo, hi = (np.asarray(x, dtype=float).reshape(n_ch) for x in arm_obj.pressure_range_kpa())
+
+    cp = _Compiler(proto, shape, rate)
+    cp.run(list(proto.model.steps), ("steps",))
+    if not cp.drafts:  # pragma: no cover - steps has min_length 1 and every step adds a draft
+        raise proto.error("the protocol has no steps", ("steps",))
+    _check_drafts(cp, cp.drafts, max_kpa, lo, hi, str(getattr(arm_obj, "source", "?")))
+
+    segments: list[Segment] = []
+    for d in cp.drafts:
+        if d.duration_s is None:
+            n = 1
+        else:
+            n = max(1, _nsamp(d.duration_s * time_scale, rate, d.ceil_samples))
+        settle_tol, settle_min = None, 0
+        if d.settle is not None:
+            settle_tol = float(d.settle[0])
+            settle_min = min(n, max(1, _nsamp(d.settle[1] * time_scale, rate)))
+        segments.append(
+            Segment(
+                step_index=d.step_index,
+                kind=d.kind,
+                label=d.label,
+                start_kpa=d.start.copy(),
+                end_kpa=d.end.copy(),
+                n_samples=n,
+                settle_tol_kpa=settle_tol,
+                settle_min_samples=settle_min,
+                capture=d.capture,
+                tags=dict(d.tags),
+            )
+        )
+    m = proto.model
+    meta: dict[str, Any] = {
+        "protocol": m.name,
+        "description": m.description,
+        "file": proto.file,
+        "metadata": dict(m.metadata),
+        "arm": str(getattr(arm_obj, "source", "?")),
+        "rig": str(getattr(rig_obj, "source", "?")),
+        "chambers": shape.names(),
+        "rate_hz": rate,
+        "protocol_rate_hz": float(m.rate_hz),
+        "time_scale": time_scale,
+        "limits": {
+            "max_pressure_kpa": max_kpa.tolist(),
+            "max_slew_kpa_s": m.limits.max_slew_kpa_s,
+            "max_step_kpa": m.limits.max_step_kpa,
+        },
+        "steps": [
+            {"index": s.index, "kind": s.kind, "label": s.label, "line": s.line, "tags": s.tags}
+            for s in cp.steps
+        ],
+    }
+    schedule = Schedule(
+        name=m.name,
+        rate_hz=rate,
+        n_channels=n_ch,
+        segments=tuple(segments),
+        max_pressure_kpa=max_kpa,
+        max_slew_kpa_s=m.limits.max_slew_kpa_s,
+        meta=meta,
+    )
+    return Compiled(
+        schedule=schedule,
+        arm=arm_obj,
+        protocol=proto,
+        rig=rig_obj,
+        time_scale=time_scale,
+        steps=cp.steps,
+        segment_locs=[d.loc for d in cp.drafts],
+        nominal_samples=[d.n_nominal for d in cp.drafts],
+        warnings=_warnings(cp, cp.drafts, max_kpa, rig_obj),
+    )

@@ -1,0 +1,106 @@
+"""Reading a protocol file: YAML with positions, the schema, and the syntax of pressure maps.
+
+``load_protocol(path)`` returns a :class:`ProtocolFile` or raises an InputError naming the
+file, line, column and field. Checks that need the arm (chamber names that exist, pressure
+ranges, limits) happen in :func:`armctl.protocol.compiler.compile_protocol`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from armctl.errors import InputError
+from armctl.protocol import chambers as ch
+from armctl.protocol.models import (
+    Protocol,
+    RampStep,
+    RepeatStep,
+    SetStep,
+    Step,
+    SweepStep,
+    VentStep,
+)
+from armctl.yamlio import Loc, _fmt_loc, locate, parse_yaml, validate_data
+
+
+@dataclass
+class ProtocolFile:
+    model: Protocol
+    path: Path
+    text: str
+    marks: dict[Loc, tuple[int, int]] = field(repr=False, default_factory=dict)
+
+    @property
+    def file(self) -> str:
+        return str(self.path)
+
+    def where(self, loc: Loc) -> tuple[int | None, int | None]:
+        """(line, column) of a field path, or of its nearest enclosing node."""
+        return locate(tuple(loc), self.marks)
+
+    def error(self, message: str, loc: Loc) -> InputError:
+        line, col = self.where(loc)
+        return InputError(
+            message, file=self.file, line=line, column=col, field=_fmt_loc(loc) or None
+        )
+
+    def resolve_path(self, rel: str) -> Path:
+        """A path written in the protocol, relative to the protocol file's directory."""
+        p = Path(rel).expanduser()
+        return p if p.is_absolute() else (self.path.parent / p)
+
+
+def iter_steps(steps: list[Step], loc: Loc) -> Iterator[tuple[Step, Loc]]:
+    """Every step (depth first, repeat bodies included once) with its field path."""
+    for i, st in enumerate(steps):
+        sloc = (*loc, i)
+        yield st, sloc
+        if isinstance(st, RepeatStep):
+            yield from iter_steps(st.steps, (*sloc, "steps"))
+
+
+def check_syntax(pf: ProtocolFile) -> None:
+    """Parse every pressure map and chamber list once, so their errors surface at load time."""
+    try:
+        ch.parse_pressure_map(pf.model.limits.max_pressure_kpa, ("limits", "max_pressure_kpa"))
+        for st, loc in iter_steps(pf.model.steps, ("steps",)):
+            if isinstance(st, SetStep):
+                ch.parse_pressure_map(st.kpa, (*loc, "kpa"))
+            elif isinstance(st, RampStep):
+                ch.parse_pressure_map(st.target_kpa, (*loc, "target_kpa"))
+            elif isinstance(st, VentStep) and st.chambers is not None:
+                ch.parse_chamber_list(st.chambers, (*loc, "chambers"))
+            elif isinstance(st, SweepStep) and st.chambers is not None:
+                for j, g in enumerate(st.chambers):
+                    ch.parse_chamber_list(g, (*loc, "chambers", j))
+    except ch.SpecError as e:
+        raise pf.error(e.message, e.loc) from None
+
+
+def load_protocol(path: str | Path) -> ProtocolFile:
+    """Read, parse and validate a protocol file. Every failure is an InputError."""
+    p = Path(path)
+    file = str(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise InputError("protocol file not found", file=file) from None
+    except IsADirectoryError:
+        raise InputError("is a directory, not a protocol file", file=file) from None
+    except UnicodeDecodeError:
+        raise InputError("not a text file (not UTF-8)", file=file) from None
+    except OSError as e:
+        raise InputError(f"cannot read: {e.strerror or e}", file=file) from None
+    data, marks = parse_yaml(text, file=file)
+    if data is None:
+        raise InputError("the protocol file is empty", file=file, line=1)
+    if not isinstance(data, dict):
+        raise InputError(
+            "expected a mapping (name:, steps:, ...) at the top level", file=file, line=1, column=1
+        )
+    model = validate_data(data, marks, Protocol, file=file)
+    pf = ProtocolFile(model=model, path=p, text=text, marks=marks)
+    check_syntax(pf)
+    return pf

@@ -1,0 +1,171 @@
+"""The protocol file's schema (pydantic v2; unknown keys are rejected everywhere).
+
+Every step is a mapping with a ``kind``: ``set``, ``ramp``, ``hold``, ``capture``, ``repeat``,
+``sweep`` or ``vent``. Pressure maps and chamber lists are kept as written (``Any``) and
+checked by :mod:`armctl.protocol.chambers` with their exact YAML location; everything else is
+typed here. docs/protocols.md documents every field.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+#: Seconds, > 0, finite; ints accepted, strings and booleans rejected.
+PosSeconds = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
+NonNegSeconds = Annotated[float, Field(strict=True, ge=0, allow_inf_nan=False)]
+PosFloat = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
+NonNegKpa = Annotated[float, Field(strict=True, ge=0, allow_inf_nan=False)]
+Count = Annotated[int, Field(strict=True, ge=1)]
+
+MAX_RATE_HZ = 10_000.0
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class SettleSpec(_Strict):
+    """End a hold once every measured pressure is within ``tol_kpa`` of its command for
+    ``settle_s`` in a row; give up (and go on) after ``timeout_s``."""
+
+    tol_kpa: PosFloat
+    settle_s: PosSeconds
+    timeout_s: PosSeconds
+
+    @model_validator(mode="after")
+    def _order(self) -> SettleSpec:
+        if self.timeout_s < self.settle_s:
+            raise ValueError(
+                f"timeout_s ({self.timeout_s:g}) must be at least settle_s ({self.settle_s:g})"
+            )
+        return self
+
+
+class SetStep(_Strict):
+    """Jump to the given pressures in one sample; chambers not named keep their pressure."""
+
+    kind: Literal["set"]
+    kpa: Any
+    label: str | None = None
+
+
+class RampStep(_Strict):
+    """Move linearly to ``target_kpa`` over ``duration_s`` (or at ``rate_kpa_s``)."""
+
+    kind: Literal["ramp"]
+    target_kpa: Any
+    duration_s: PosSeconds | None = None
+    rate_kpa_s: PosFloat | None = None
+    label: str | None = None
+
+    @model_validator(mode="after")
+    def _timing(self) -> RampStep:
+        if (self.duration_s is None) == (self.rate_kpa_s is None):
+            raise ValueError("give exactly one of duration_s or rate_kpa_s")
+        return self
+
+
+class HoldStep(_Strict):
+    """Keep the pressures for ``duration_s``, or until they settle (``settle``)."""
+
+    kind: Literal["hold"]
+    duration_s: PosSeconds | None = None
+    settle: SettleSpec | None = None
+    label: str | None = None
+
+    @model_validator(mode="after")
+    def _timing(self) -> HoldStep:
+        if (self.duration_s is None) == (self.settle is None):
+            raise ValueError("give exactly one of duration_s or settle")
+        return self
+
+
+class CaptureStep(_Strict):
+    """A capture mark: a measurement (and camera frames) is taken at its first sample."""
+
+    kind: Literal["capture"]
+    label: str | None = None
+    duration_s: PosSeconds | None = None  # hold this long after the mark (default 1 sample)
+    tags: dict[str, str | int | float | bool] = Field(default_factory=dict)
+
+
+class VentStep(_Strict):
+    """Command 0 kPa on the chambers (default every chamber), at once or over duration_s."""
+
+    kind: Literal["vent"]
+    chambers: Any = None
+    duration_s: PosSeconds | None = None
+    label: str | None = None
+
+
+class RepeatStep(_Strict):
+    """Run ``steps`` ``count`` times."""
+
+    kind: Literal["repeat"]
+    count: Count
+    steps: list[Step] = Field(min_length=1)
+    label: str | None = None
+
+
+SweepAxis = Literal["group", "level", "repetition"]
+
+
+class SweepStep(_Strict):
+    """levels x groups x repetitions: each point rises to the level, (settles,) is captured,
+    held, vented and rested. A group is one chamber or several pressurised together."""
+
+    kind: Literal["sweep"]
+    name: str = Field(min_length=1)
+    levels_kpa: list[NonNegKpa] = Field(min_length=1)
+    chambers: list[Any] | None = None
+    segments: list[Count] | None = None
+    segment_chambers: list[Count] = Field(default_factory=lambda: [1], min_length=1)
+    repetitions: Count = 1
+    rise_s: NonNegSeconds = 0.0
+    settle: SettleSpec | None = None
+    hold_s: NonNegSeconds = 0.0
+    vent_s: NonNegSeconds = 0.0
+    rest_s: NonNegSeconds = 0.0
+    capture: bool = True
+    order: list[SweepAxis] = Field(default_factory=lambda: ["group", "level", "repetition"])
+    label: str | None = None
+
+    @model_validator(mode="after")
+    def _check(self) -> SweepStep:
+        if (self.chambers is None) == (self.segments is None):
+            raise ValueError("give exactly one of chambers or segments")
+        if self.chambers is not None and not self.chambers:
+            raise ValueError("chambers must name at least one chamber or group")
+        if self.segments is not None and not self.segments:
+            raise ValueError("segments must name at least one segment")
+        if sorted(self.order) != ["group", "level", "repetition"]:
+            raise ValueError("order must list group, level and repetition once each")
+        return self
+
+
+Step = Annotated[
+    SetStep | RampStep | HoldStep | CaptureStep | VentStep | RepeatStep | SweepStep,
+    Field(discriminator="kind"),
+]
+RepeatStep.model_rebuild()
+
+
+class Limits(_Strict):
+    """Safety limits, checked over the whole compiled schedule before anything moves."""
+
+    max_pressure_kpa: Any = 100.0
+    max_slew_kpa_s: PosFloat | None = None
+    max_step_kpa: PosFloat | None = None
+
+
+class Protocol(_Strict):
+    name: str = Field(min_length=1)
+    description: str = ""
+    arm: str | None = None
+    rig: str | None = None
+    rate_hz: Annotated[float, Field(strict=True, gt=0, le=MAX_RATE_HZ, allow_inf_nan=False)] = 100.0
+    limits: Limits = Field(default_factory=Limits)
+    metadata: dict[str, str | int | float | bool] = Field(default_factory=dict)
+    steps: list[Step] = Field(min_length=1)
