@@ -66,10 +66,31 @@ _ENCODER = json.JSONEncoder(
 )
 
 
+def _make_fast_encode() -> Any:
+    """The json module's C encoder built once (json.dumps builds one per call, which is
+    half the cost of a small message); the plain encoder where it is unavailable."""
+    from json import encoder as je
+
+    make = getattr(je, "c_make_encoder", None)
+    if make is None:  # pragma: no cover - pure-Python json
+        return _ENCODER.encode
+    try:
+        c_enc = make(None, _plain, je.encode_basestring, None, ":", ",", False, False, False)
+        if "".join(c_enc({"a": [1.5, "\u00e9"]}, 0)) != '{"a":[1.5,"\u00e9"]}':
+            return _ENCODER.encode
+    except Exception:  # noqa: BLE001 - another Python's signature: use the public API
+        return _ENCODER.encode
+    join = "".join
+    return lambda obj: join(c_enc(obj, 0))
+
+
+_encode = _make_fast_encode()
+
+
 def encode_message(obj: Any) -> bytes:
     """Compact strict JSON bytes; NaN/inf are written as null."""
     try:
-        text = _ENCODER.encode(obj)
+        text = _encode(obj)
     except ValueError:  # a NaN or inf somewhere: rare, so only then walk the object
         text = _ENCODER.encode(_finite(obj))
     return text.encode("utf-8")
@@ -95,22 +116,24 @@ class LogWriter:
         flush_interval_s: float = 1.0,
         compression: str = "zstd",
     ) -> None:
-        from mcap.writer import CompressionType, Writer
+        import mcap
+
+        from armctl.log.mcap_file import McapFileWriter
 
         if flush_interval_s <= 0:
             raise ValueError("flush_interval_s must be > 0")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        comp = {"zstd": CompressionType.ZSTD, "none": CompressionType.NONE}[compression]
+        comp = {"zstd": "zstd", "none": ""}[compression]
         self.flush_interval_s = float(flush_interval_s)
         self._lock = threading.Lock()
         self._file = open(self.path, "wb")  # noqa: SIM115 (closed in close())
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp)
-        import mcap
-
-        self._writer.start(
+        self._writer = McapFileWriter(
+            self._file,
             profile=PROFILE,
-            library=f"armctl/{__version__} mcap-python/{getattr(mcap, '__version__', '?')}",
+            library=f"armctl/{__version__} (mcap records {getattr(mcap, '__version__', '?')})",
+            chunk_size=chunk_size,
+            compression=comp,
         )
         self._file.flush()
         self._schemas: dict[tuple[str, bytes], int] = {}
@@ -151,11 +174,12 @@ class LogWriter:
                 return ch.id
             sid = self._schemas.get((schema_name, data))
             if sid is None:
-                sid = self._writer.register_schema(schema_name, SCHEMA_ENCODING, data)
+                sid = self._writer.add_schema(schema_name, SCHEMA_ENCODING, data)
                 self._schemas[(schema_name, data)] = sid
             meta = {str(k): str(v) for k, v in (metadata or {}).items()}
-            cid = self._writer.register_channel(topic, MESSAGE_ENCODING, sid, meta)
+            cid = self._writer.add_channel(topic, MESSAGE_ENCODING, sid, meta)
             self._channels[topic] = _Channel(cid, schema_name)
+            self._file.flush()
             return cid
 
     def topics(self) -> dict[str, str]:
@@ -184,7 +208,7 @@ class LogWriter:
             except KeyError:
                 raise KeyError(f"topic {topic!r} is not registered") from None
             ch.seq += 1
-            self._writer.add_message(ch.id, log_time, data, pub, ch.seq)
+            self._writer.add_message(ch.id, ch.seq, log_time, pub, data)
             self.message_count += 1
             self._pending += 1
             if time.monotonic() - self._last_flush >= self.flush_interval_s:
@@ -202,7 +226,7 @@ class LogWriter:
                 return
             ch = self._channels[topic]
             ch.seq += 1
-            self._writer.add_message(ch.id, log_time, data, pub, ch.seq)
+            self._writer.add_message(ch.id, ch.seq, log_time, pub, data)
             self.message_count += 1
             self._pending += 1
             if time.monotonic() - self._last_flush >= self.flush_interval_s:
@@ -272,7 +296,8 @@ class LogWriter:
             raise RuntimeError(f"log {self.path} is closed")
 
     def _flush_locked(self) -> None:
-        self._writer.flush()  # closes the chunk and flushes the file object
+        self._writer.close_chunk()
+        self._file.flush()
         self._pending = 0
         self.flush_count += 1
         self._last_flush = time.monotonic()

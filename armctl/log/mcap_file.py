@@ -1,0 +1,310 @@
+"""A small chunked MCAP writer with a fast message path.
+
+Why not ``mcap.writer.Writer``: its ``add_message`` costs ~17 us per message on the lab
+machines (a dataclass, seven record-builder calls and statistics per message), which alone
+caps a log below the 50,000 msg/s target. Here a message is one ``struct.pack`` appended to
+the open chunk's buffer plus two list appends; everything else (header, schemas, channels,
+chunks, message indexes, attachments, metadata, statistics, summary, footer) is serialised
+by the ``mcap`` package's own record classes, so the file layout is the package's. Files are
+checked by mcap's reader (CRCs validated) and by the npm ``@mcap/core`` reader in the tests.
+
+Layout: magic, Header, then in the data section Schema/Channel records as they are registered
+(outside chunks, so a crash never loses them), zstd Chunks each followed by its MessageIndex
+records, Attachment and Metadata records; DataEnd; the summary (schemas, channels,
+statistics, chunk/attachment/metadata indexes, summary offsets); Footer; magic.
+Not thread-safe: :class:`armctl.log.writer.LogWriter` holds the lock.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from typing import IO, Any
+
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (
+    Attachment,
+    AttachmentIndex,
+    Channel,
+    Chunk,
+    ChunkIndex,
+    DataEnd,
+    Footer,
+    Header,
+    Metadata,
+    MetadataIndex,
+    Schema,
+    Statistics,
+    SummaryOffset,
+)
+
+MAGIC = b"\x89MCAP0\r\n"
+_MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish
+_MSG_FIXED = 2 + 4 + 8 + 8
+_MSG_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel, array byte length
+
+
+def _record_bytes(record: Any) -> bytes:
+    rb = RecordBuilder()
+    record.write(rb)
+    return rb.end()
+
+
+class _ChannelBuffer:
+    """Per-channel message index of the open chunk."""
+
+    __slots__ = ("times", "offsets")
+
+    def __init__(self) -> None:
+        self.times: list[int] = []
+        self.offsets: list[int] = []
+
+
+class McapFileWriter:
+    def __init__(
+        self,
+        stream: IO[bytes],
+        *,
+        profile: str,
+        library: str,
+        chunk_size: int = 1024 * 1024,
+        compression: str = "zstd",
+    ) -> None:
+        if compression not in ("zstd", ""):
+            raise ValueError("compression must be 'zstd' or ''")
+        if compression == "zstd":
+            import zstandard
+
+            self._compress = zstandard.ZstdCompressor(level=3).compress
+        self._stream = stream
+        self._compression = compression
+        self._chunk_size = chunk_size
+        self._pos = 0
+        self._schemas: dict[int, Schema] = {}
+        self._channels: dict[int, Channel] = {}
+        self._buffers: dict[int, _ChannelBuffer] = {}
+        self._chunk = bytearray()
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._attachment_indexes: list[AttachmentIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._counts: dict[int, int] = {}
+        self._message_count = 0
+        self._start: int | None = None
+        self._end: int | None = None
+        self._finished = False
+        self._emit(MAGIC)
+        self._emit(_record_bytes(Header(profile=profile, library=library)))
+
+    # ------------------------------------------------------------------ data section
+    def _emit(self, data: bytes | bytearray | memoryview) -> None:
+        self._stream.write(data)
+        self._pos += len(data)
+
+    def add_schema(self, name: str, encoding: str, data: bytes) -> int:
+        sid = len(self._schemas) + 1
+        schema = Schema(id=sid, name=name, encoding=encoding, data=data)
+        self._schemas[sid] = schema
+        self._emit(_record_bytes(schema))
+        return sid
+
+    def add_channel(
+        self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str]
+    ) -> int:
+        cid = len(self._channels) + 1
+        if cid > 0xFFFF:
+            raise ValueError("too many channels")
+        channel = Channel(
+            id=cid,
+            topic=topic,
+            message_encoding=message_encoding,
+            metadata=dict(metadata),
+            schema_id=schema_id,
+        )
+        self._channels[cid] = channel
+        self._buffers[cid] = _ChannelBuffer()
+        self._counts[cid] = 0
+        self._emit(_record_bytes(channel))
+        return cid
+
+    def add_message(
+        self, channel_id: int, sequence: int, log_time: int, publish_time: int, data: bytes
+    ) -> None:
+        """Append one message to the open chunk (closing it when it exceeds chunk_size)."""
+        chunk = self._chunk
+        buf = self._buffers[channel_id]
+        buf.times.append(log_time)
+        buf.offsets.append(len(chunk))
+        chunk += _MSG_HEAD.pack(
+            5, _MSG_FIXED + len(data), channel_id, sequence & 0xFFFFFFFF, log_time, publish_time
+        )
+        chunk += data
+        if len(chunk) >= self._chunk_size:
+            self.close_chunk()
+
+    @property
+    def chunk_pending(self) -> bool:
+        return bool(self._chunk)
+
+    def close_chunk(self) -> None:
+        """Compress and write the open chunk and its message indexes (no-op when empty)."""
+        if not self._chunk:
+            return
+        raw = bytes(self._chunk)
+        self._chunk = bytearray()
+        start = end = None
+        for buf in self._buffers.values():
+            if buf.times:
+                lo, hi = min(buf.times), max(buf.times)
+                start = lo if start is None or lo < start else start
+                end = hi if end is None or hi > end else end
+        assert start is not None and end is not None
+        data = self._compress(raw) if self._compression == "zstd" else raw
+        chunk = Chunk(
+            compression=self._compression,
+            data=data,
+            message_start_time=start,
+            message_end_time=end,
+            uncompressed_crc=zlib.crc32(raw),
+            uncompressed_size=len(raw),
+        )
+        chunk_bytes = _record_bytes(chunk)
+        chunk_start = self._pos
+        index_start = chunk_start + len(chunk_bytes)
+        offsets: dict[int, int] = {}
+        parts: list[bytes] = []
+        at = index_start
+        n = 0
+        for cid, buf in self._buffers.items():
+            k = len(buf.times)
+            if not k:
+                continue
+            pairs = [0] * (2 * k)
+            pairs[0::2] = buf.times
+            pairs[1::2] = buf.offsets
+            rec = _MSG_INDEX_HEAD.pack(7, 2 + 4 + 16 * k, cid, 16 * k) + struct.pack(
+                f"<{2 * k}Q", *pairs
+            )
+            offsets[cid] = at
+            at += len(rec)
+            parts.append(rec)
+            self._counts[cid] += k
+            n += k
+            buf.times = []
+            buf.offsets = []
+        self._emit(chunk_bytes)
+        self._emit(b"".join(parts))
+        self._chunk_indexes.append(
+            ChunkIndex(
+                message_start_time=start,
+                message_end_time=end,
+                chunk_start_offset=chunk_start,
+                chunk_length=len(chunk_bytes),
+                message_index_offsets=offsets,
+                message_index_length=at - index_start,
+                compression=self._compression,
+                compressed_size=len(data),
+                uncompressed_size=len(raw),
+            )
+        )
+        self._message_count += n
+        self._start = start if self._start is None else min(self._start, start)
+        self._end = end if self._end is None else max(self._end, end)
+
+    def add_attachment(
+        self, create_time: int, log_time: int, name: str, media_type: str, data: bytes
+    ) -> None:
+        rec = _record_bytes(
+            Attachment(
+                create_time=create_time,
+                log_time=log_time,
+                name=name,
+                media_type=media_type,
+                data=data,
+            )
+        )
+        self._attachment_indexes.append(
+            AttachmentIndex(
+                offset=self._pos,
+                length=len(rec),
+                log_time=log_time,
+                create_time=create_time,
+                data_size=len(data),
+                name=name,
+                media_type=media_type,
+            )
+        )
+        self._emit(rec)
+
+    def add_metadata(self, name: str, metadata: dict[str, str]) -> None:
+        rec = _record_bytes(Metadata(name=name, metadata=dict(metadata)))
+        self._metadata_indexes.append(MetadataIndex(offset=self._pos, length=len(rec), name=name))
+        self._emit(rec)
+
+    # ------------------------------------------------------------------ summary
+    def finish(self) -> None:
+        """Close the chunk, write DataEnd, the summary, the footer and the magic."""
+        if self._finished:
+            return
+        self.close_chunk()
+        self._emit(_record_bytes(DataEnd(data_section_crc=0)))
+        summary_start = self._pos
+        groups: list[tuple[int, list[bytes]]] = [
+            (Opcode.SCHEMA, [_record_bytes(s) for s in self._schemas.values()]),
+            (Opcode.CHANNEL, [_record_bytes(c) for c in self._channels.values()]),
+            (
+                Opcode.STATISTICS,
+                [
+                    _record_bytes(
+                        Statistics(
+                            message_count=self._message_count,
+                            schema_count=len(self._schemas),
+                            channel_count=len(self._channels),
+                            attachment_count=len(self._attachment_indexes),
+                            metadata_count=len(self._metadata_indexes),
+                            chunk_count=len(self._chunk_indexes),
+                            message_start_time=self._start or 0,
+                            message_end_time=self._end or 0,
+                            channel_message_counts=dict(self._counts),
+                        )
+                    )
+                ],
+            ),
+            (Opcode.CHUNK_INDEX, [_record_bytes(c) for c in self._chunk_indexes]),
+            (Opcode.ATTACHMENT_INDEX, [_record_bytes(a) for a in self._attachment_indexes]),
+            (Opcode.METADATA_INDEX, [_record_bytes(m) for m in self._metadata_indexes]),
+        ]
+        summary = bytearray()
+        offsets: list[SummaryOffset] = []
+        for opcode, records in groups:
+            if not records:
+                continue
+            group = b"".join(records)
+            offsets.append(
+                SummaryOffset(
+                    group_opcode=opcode,
+                    group_start=summary_start + len(summary),
+                    group_length=len(group),
+                )
+            )
+            summary += group
+        summary_offset_start = summary_start + len(summary)
+        for off in offsets:
+            summary += _record_bytes(off)
+        crc = zlib.crc32(summary)
+        crc = zlib.crc32(
+            struct.pack("<BQQQ", Opcode.FOOTER, 8 + 8 + 4, summary_start, summary_offset_start),
+            crc,
+        )
+        self._emit(summary)
+        self._emit(
+            _record_bytes(
+                Footer(
+                    summary_start=summary_start,
+                    summary_offset_start=summary_offset_start,
+                    summary_crc=crc,
+                )
+            )
+        )
+        self._emit(MAGIC)
+        self._finished = True
