@@ -1,0 +1,677 @@
+"""The camera observer: cameras streaming into a run's log and folder.
+
+Threads (none of them is the control loop):
+
+* one grab thread per camera: fires software triggers (from capture marks) or free-runs,
+  retrieves frames, maps their timestamps to the host clock, hands files to the writer and
+  events to the pairing thread; latches the device clock when idle;
+* the writer threads (:mod:`armctl.cameras.writer`): image files, SHA-256, frame metadata,
+  previews;
+* one pairing thread: matches each capture mark with a frame from every camera, writes
+  ``/camera/trigger`` and warns (``/log``) about missed and late frames.
+
+``on_capture`` only enqueues. A camera that fails or stops delivering sets :meth:`fault`, and
+the runner ends the run through the safe state.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import queue
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from armctl.cameras.base import CameraDevice, CameraError, CameraLost, Frame
+from armctl.cameras.clock import ClockFit
+from armctl.cameras.config import CamerasConfig, ResolvedCamera
+from armctl.cameras.schemas import CAMERA_CLOCK, CAMERA_FRAME, CAMERA_TRIGGER
+from armctl.cameras.writer import FrameJob, FrameWriter, PreviewJob
+
+LATCH_PERIOD_S = 0.25
+CLOCK_LOG_PERIOD_S = 1.0
+WARN_PERIOD_S = 2.0
+
+
+@dataclass
+class CameraCounters:
+    frames: int = 0
+    triggers: int = 0
+    missed: int = 0  # trigger without frame, or device frame counter gaps
+    late: int = 0  # paired frame further than late_ms from its mark, or a free-run gap
+    files_dropped: int = 0
+    incomplete: int = 0  # failed grab results
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(self.__dict__)
+
+
+@dataclass(slots=True)
+class _Trigger:
+    trigger_id: int
+    t_mark_ns: int
+    sample: int
+    label: str
+    tags: dict[str, Any]
+
+
+@dataclass
+class _Stream:
+    cfg: ResolvedCamera
+    dev: CameraDevice
+    fit: ClockFit | None
+    triggers: queue.Queue
+    counters: CameraCounters = field(default_factory=CameraCounters)
+    settings: dict[str, Any] = field(default_factory=dict)
+    thread: threading.Thread | None = None
+    last_preview_ns: int = 0
+    last_clock_log_ns: int = 0
+    last_block: int | None = None
+    last_frame_ns: int | None = None
+    last_frame_t: int | None = None
+    clock_source: str = "none"
+
+
+class CameraObserver:
+    """An :class:`armctl.runner.observers.Observer` for a set of cameras."""
+
+    def __init__(self, backend: str, config: CamerasConfig, devices: list[CameraDevice]) -> None:
+        self.name = "cameras"
+        self.backend = backend
+        self.config = config
+        self._devices = devices
+        self._streams: list[_Stream] = []
+        self._events: queue.Queue = queue.Queue()
+        self._stop = threading.Event()
+        self._fault: str | None = None
+        self._fault_lock = threading.Lock()
+        self._next_trigger = 0
+        self._ctx = None
+        self._writer: FrameWriter | None = None
+        self._pair_thread: threading.Thread | None = None
+        self._late_ns = 0
+        self._last_warn: dict[str, float] = {}
+        self._started = False
+        self._stopped = False
+        self.pairs_written = 0
+        self.pairs_complete = 0
+
+    # ------------------------------------------------------------------ Observer API
+    def start(self, ctx) -> None:  # noqa: ANN001 - RunContext
+        self._ctx = ctx
+        cfg = self.config
+        self._late_ns = int(
+            (cfg.late_ms * 1e6) if cfg.late_ms is not None else 1e9 / max(ctx.rate_hz, 1e-9)
+        )
+        opened: list[CameraDevice] = []
+        try:
+            for dev in self._devices:
+                dev.open()
+                opened.append(dev)
+        except Exception:
+            for d in opened:
+                d.close()
+            raise
+        log = ctx.log
+        log_dir = Path(getattr(log, "path", Path(ctx.run_dir) / "x")).parent
+        self._log_dir = log_dir
+        self._img_dir = Path(ctx.run_dir) / "cameras"
+        log.register("/camera/trigger", "armctl.CameraTrigger", schema=CAMERA_TRIGGER)
+        log.register("/log", "foxglove.Log")
+        for dev, rc in zip(self._devices, cfg.resolved(), strict=True):
+            fit = ClockFit(dev.tick_hz) if dev.tick_hz else None
+            s = _Stream(cfg=rc, dev=dev, fit=fit, triggers=queue.Queue(maxsize=64))
+            self._streams.append(s)
+            base = f"/camera/{rc.name}"
+            meta = {"serial": dev.info.serial, "backend": self.backend, "model": dev.info.model}
+            log.register(f"{base}/frame", "armctl.CameraFrame", schema=CAMERA_FRAME, metadata=meta)
+            log.register(f"{base}/clock", "armctl.CameraClock", schema=CAMERA_CLOCK, metadata=meta)
+            if cfg.preview is not None:
+                log.register(f"{base}/preview", "foxglove.CompressedImage", metadata=meta)
+            if rc.calibration is not None:
+                log.register(f"{base}/calibration", "foxglove.CameraCalibration", metadata=meta)
+        prev = cfg.preview
+        self._writer = FrameWriter(
+            image_format=cfg.image_format,
+            png_level=cfg.png_level,
+            queue_size=cfg.queue_frames * len(self._streams),
+            threads=cfg.writer_threads,
+            on_frame=self._frame_written,
+            on_preview=self._preview_ready,
+            on_error=self._set_fault,
+            preview_factor=prev.factor if prev else 8,
+            preview_format=prev.format if prev else "png",
+            jpeg_quality=prev.jpeg_quality if prev else 80,
+        )
+        self._writer.start()
+        try:
+            for s in self._streams:
+                s.dev.start(cfg.trigger, cfg.fps)
+                s.settings = {**_as_settings(s.cfg), **s.dev.settings()}
+                self._first_clock(s)
+        except Exception:
+            self._stop.set()
+            self._writer.close(timeout_s=2.0)
+            for s in self._streams:
+                s.dev.close()
+            raise
+        now = time.monotonic_ns()
+        wall = ctx.clock.wall_ns(now)
+        info = {}
+        for s in self._streams:
+            info[s.cfg.name] = {
+                "serial": s.dev.info.serial,
+                "model": s.dev.info.model,
+                "settings": s.settings,
+                "clock_source": s.clock_source,
+            }
+            if s.cfg.calibration is not None:
+                from armctl.log.foxglove import camera_calibration
+
+                cal = s.cfg.calibration
+                log.write(
+                    f"/camera/{s.cfg.name}/calibration",
+                    camera_calibration(
+                        wall,
+                        s.cfg.name,
+                        int(s.settings.get("width", s.cfg.width)),
+                        int(s.settings.get("height", s.cfg.height)),
+                        cal.K,
+                        d=cal.D,
+                        distortion_model=cal.distortion_model,
+                        r=cal.R,
+                        p=cal.projection(),
+                    ),
+                    wall,
+                )
+        log.metadata(
+            "cameras",
+            {
+                "backend": self.backend,
+                "trigger": cfg.trigger,
+                "fps": str(cfg.fps),
+                "image_format": cfg.image_format,
+                "images_dir": os.path.relpath(self._img_dir, self._log_dir),
+                "late_ns": str(self._late_ns),
+                "cameras": info,
+            },
+        )
+        self._pair_thread = threading.Thread(
+            target=self._pair_loop, name="armctl-cam-pair", daemon=True
+        )
+        self._pair_thread.start()
+        for s in self._streams:
+            s.last_frame_ns = now
+            s.thread = threading.Thread(
+                target=self._grab_loop, args=(s,), name=f"armctl-cam-grab:{s.cfg.name}", daemon=True
+            )
+            s.thread.start()
+        self._started = True
+
+    def on_capture(self, mono_ns: int, sample: int, label: str, tags: dict[str, Any]) -> None:
+        trig = _Trigger(self._next_trigger, int(mono_ns), int(sample), str(label), dict(tags))
+        self._next_trigger += 1
+        if self.config.trigger == "software":
+            for s in self._streams:
+                try:
+                    s.triggers.put_nowait(trig)
+                except queue.Full:
+                    self._events.put(("missed", s.cfg.name, trig.trigger_id, "trigger queue full"))
+        self._events.put(("capture", trig))
+
+    def on_sample(
+        self, mono_ns: int, sample: int, command_kpa: np.ndarray, measured_kpa: np.ndarray
+    ) -> None:
+        return None
+
+    def fault(self) -> str | None:
+        return self._fault
+
+    def status(self) -> dict[str, Any]:
+        """Counters for the run status: per camera and for the writer."""
+        w = self._writer.stats if self._writer else None
+        out: dict[str, Any] = {
+            "cameras_backend": self.backend,
+            "camera_pairs": self.pairs_written,
+            "camera_pairs_complete": self.pairs_complete,
+        }
+        for s in self._streams:
+            for k, v in s.counters.as_dict().items():
+                out[f"camera_{s.cfg.name}_{k}"] = v
+        if w is not None:
+            out.update(
+                camera_files=w.files,
+                camera_bytes=w.bytes,
+                camera_files_dropped=w.dropped,
+                camera_previews=w.previews,
+                camera_previews_dropped=w.previews_dropped,
+            )
+        if self._fault:
+            out["camera_fault"] = self._fault
+        return out
+
+    def stop(self) -> None:
+        if self._stopped:
+            return
+        self._stopped = True
+        self._stop.set()
+        try:
+            for s in self._streams:
+                if s.thread is not None:
+                    s.thread.join(timeout=max(self.config.trigger_timeout_s, 1.0) + 2.0)
+            for s in self._streams:
+                s.dev.stop()
+            if self._pair_thread is not None:
+                self._events.put(("stop",))
+                self._pair_thread.join(timeout=5.0)
+            if self._writer is not None:
+                self._writer.close(timeout_s=30.0)
+            if self._started:
+                for s in self._streams:
+                    self._log_clock(s, time.monotonic_ns(), force=True)
+                with contextlib.suppress(Exception):  # the log may already be closed
+                    self._ctx.log.metadata(
+                        "camera_status", {k: str(v) for k, v in self.status().items()}
+                    )
+        finally:
+            for s in self._streams:
+                s.dev.close()
+
+    # ------------------------------------------------------------------ internals
+    def _set_fault(self, msg: str) -> None:
+        with self._fault_lock:
+            if self._fault is None:
+                self._fault = msg
+        self._warn("fault", f"camera fault: {msg}", level="ERROR", every_s=0.0)
+
+    def _warn(self, key: str, msg: str, level: str = "WARNING", every_s: float = WARN_PERIOD_S):
+        now = time.monotonic()
+        if every_s and now - self._last_warn.get(key, -1e9) < every_s:
+            return
+        self._last_warn[key] = now
+        try:
+            from armctl.log.foxglove import log_message
+
+            t = self._ctx.clock.wall_ns(time.monotonic_ns())
+            self._ctx.log.write("/log", log_message(t, level, msg, name="armctl.cameras"), t)
+        except Exception:  # noqa: BLE001
+            pass
+
+    def _first_clock(self, s: _Stream) -> None:
+        pair = s.dev.latch()
+        if pair is not None and s.fit is not None:
+            s.fit.update(*pair)
+            s.clock_source = "latch"
+        elif s.fit is not None:
+            s.fit = ClockFit(s.fit.tick_hz, source="frame")
+            s.clock_source = "frame"  # until the first frame shows whether there are timestamps
+        self._log_clock(s, time.monotonic_ns(), force=True)
+
+    def _log_clock(self, s: _Stream, now: int, force: bool = False) -> None:
+        if not force and now - s.last_clock_log_ns < CLOCK_LOG_PERIOD_S * 1e9:
+            return
+        s.last_clock_log_ns = now
+        ctx = self._ctx
+        base = {"camera": s.cfg.name, "serial": s.dev.info.serial, "t_mono_ns": now}
+        if s.fit is None or not s.fit.ready or s.clock_source == "none":
+            msg = {
+                **base,
+                "source": "none",
+                "n": 0,
+                "tick_hz": None,
+                "slope_ns_per_tick": None,
+                "drift_ppm": None,
+                "ticks0": None,
+                "host0_mono_ns": None,
+                "envelope_shift_ns": None,
+                "residual_rms_ns": None,
+                "note": "device reports no timestamps: frame times are host times "
+                "(software trigger, else receive)",
+            }
+        else:
+            d = s.fit.as_dict()
+            note = (
+                "latched device clock vs host midpoint"
+                if d["source"] == "latch"
+                else "frame timestamps vs host receive, shifted to the lower envelope"
+            )
+            msg = {**base, **d, "note": note}
+        with contextlib.suppress(Exception):
+            ctx.log.write(f"/camera/{s.cfg.name}/clock", msg, ctx.clock.wall_ns(now))
+
+    def _grab_loop(self, s: _Stream) -> None:
+        cfg = self.config
+        name = s.cfg.name
+        next_latch = time.monotonic_ns()
+        try:
+            while not self._stop.is_set():
+                now = time.monotonic_ns()
+                if s.clock_source == "latch" and now >= next_latch:
+                    pair = s.dev.latch()
+                    if pair is not None:
+                        s.fit.update(*pair)
+                        self._log_clock(s, now)
+                    next_latch = now + int(LATCH_PERIOD_S * 1e9)
+                if cfg.trigger == "software":
+                    try:
+                        trig = s.triggers.get(timeout=0.02)
+                    except queue.Empty:
+                        s.last_frame_ns = time.monotonic_ns()  # nothing due: not lost
+                        continue
+                    t_fire = s.dev.trigger()
+                    s.counters.triggers += 1
+                    frame = self._grab_for(s, cfg.trigger_timeout_s)
+                    if frame is None:
+                        s.counters.missed += 1
+                        self._events.put(("missed", name, trig.trigger_id, "no frame"))
+                        self._warn(
+                            f"missed:{name}",
+                            f"camera {name}: no frame within {cfg.trigger_timeout_s} s of "
+                            f"trigger {trig.trigger_id} ({trig.label})",
+                        )
+                        if time.monotonic_ns() - s.last_frame_ns > cfg.lost_after_s * 1e9:
+                            raise CameraLost(
+                                f"camera {name} ({s.dev.info.serial}): no frame for "
+                                f"{cfg.lost_after_s} s"
+                            )
+                        continue
+                    self._handle(s, frame, trig, t_fire)
+                else:
+                    frame = self._grab_for(s, 0.1)
+                    if frame is None:
+                        if time.monotonic_ns() - s.last_frame_ns > cfg.lost_after_s * 1e9:
+                            raise CameraLost(
+                                f"camera {name} ({s.dev.info.serial}): no frame for "
+                                f"{cfg.lost_after_s} s"
+                            )
+                        continue
+                    self._handle(s, frame, None, None)
+        except CameraError as e:
+            self._set_fault(str(e))
+        except Exception as e:  # noqa: BLE001 - any failure of a camera ends the run safely
+            self._set_fault(f"camera {name}: {type(e).__name__}: {e}")
+
+    def _grab_for(self, s: _Stream, timeout_s: float) -> Frame | None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                return None
+            frame = s.dev.grab(min(left, 0.2))
+            if frame is not None:
+                if frame.image is None:  # a failed grab result: counted, not a frame
+                    s.counters.incomplete += 1
+                    self._warn(
+                        f"incomplete:{s.cfg.name}",
+                        f"camera {s.cfg.name}: incomplete frame {frame.block_id}: "
+                        f"{frame.extra.get('error', '')}",
+                    )
+                    continue
+                return frame
+            if self._stop.is_set() and self.config.trigger != "software":
+                return None
+
+    def _handle(self, s: _Stream, fr: Frame, trig: _Trigger | None, t_fire: int | None) -> None:
+        ctx = self._ctx
+        name = s.cfg.name
+        idx = s.counters.frames
+        s.counters.frames += 1
+        s.last_frame_ns = fr.t_receive_ns
+        # device frame counter gaps = frames the host never got
+        if fr.block_id is not None and s.last_block is not None and fr.block_id > s.last_block + 1:
+            gap = fr.block_id - s.last_block - 1
+            s.counters.missed += gap
+            self._warn(
+                f"gap:{name}", f"camera {name}: {gap} frame(s) lost before block {fr.block_id}"
+            )
+        if fr.block_id is not None:
+            s.last_block = fr.block_id
+        t_dev = None
+        if fr.device_ticks is not None and s.fit is not None:
+            if s.clock_source == "frame":
+                s.fit.update(fr.device_ticks, fr.t_receive_ns)
+                self._log_clock(s, fr.t_receive_ns)
+            t_dev = s.fit.to_host_ns(fr.device_ticks)
+        elif s.clock_source != "none" and fr.device_ticks is None:
+            s.clock_source = "none"
+            self._log_clock(s, fr.t_receive_ns, force=True)
+            self._warn(
+                f"clock:{name}",
+                f"camera {name}: no device timestamps; frame times are host times",
+                level="INFO",
+                every_s=0.0,
+            )
+        if t_dev is not None:
+            t_frame, src = t_dev, "device"
+        elif t_fire is not None:
+            t_frame, src = t_fire, "trigger"
+        else:
+            t_frame, src = fr.t_receive_ns, "receive"
+        if (
+            self.config.trigger == "free_run"
+            and s.last_frame_t is not None
+            and t_frame - s.last_frame_t > 1.5e9 / self.config.fps
+        ):
+            s.counters.late += 1
+            self._warn(
+                f"late:{name}",
+                f"camera {name}: {(t_frame - s.last_frame_t) / 1e6:.1f} ms between frames "
+                f"(expected {1e3 / self.config.fps:.1f} ms)",
+            )
+        s.last_frame_t = t_frame
+        wall = ctx.clock.wall_ns(t_frame)
+        st = s.settings
+        h, w = fr.image.shape[:2]
+        ext = "png" if self.config.image_format == "png" else "tiff"
+        path = self._img_dir / name / f"{name}-{idx:06d}.{ext}"
+        meta = {
+            "camera": name,
+            "serial": s.dev.info.serial,
+            "frame_index": idx,
+            "block_id": fr.block_id,
+            "trigger_id": trig.trigger_id if trig else None,
+            "label": trig.label if trig else None,
+            "sample": trig.sample if trig else None,
+            "t_receive_mono_ns": fr.t_receive_ns,
+            "t_receive_wall_ns": ctx.clock.wall_ns(fr.t_receive_ns),
+            "t_trigger_mono_ns": t_fire,
+            "device_ticks": fr.device_ticks,
+            "t_device_mono_ns": t_dev,
+            "t_frame_mono_ns": t_frame,
+            "t_frame_wall_ns": wall,
+            "t_source": src,
+            "exposure_us": float(st.get("exposure_us", s.cfg.exposure_us)),
+            "gain_db": float(st.get("gain_db", s.cfg.gain_db)),
+            "width": int(w),
+            "height": int(h),
+            "pixel_format": s.cfg.pixel_format,
+            "file": None,
+            "sha256": None,
+            "file_bytes": None,
+            "dropped": False,
+        }
+        job = FrameJob(
+            camera=name,
+            image=fr.image,
+            pixel_format=s.cfg.pixel_format,
+            path=path,
+            rel=os.path.relpath(path, self._log_dir),
+            meta=meta,
+            log_time_ns=wall,
+        )
+        writer = self._writer
+        if not writer.submit(job):
+            s.counters.files_dropped += 1
+            meta["dropped"] = True
+            ctx.log.write(f"/camera/{name}/frame", meta, wall)
+            self._warn(
+                "disk",
+                "disk cannot keep up: camera frames dropped (files not written)",
+                every_s=WARN_PERIOD_S,
+            )
+        prev = self.config.preview
+        if (
+            prev is not None
+            and prev.rate_hz > 0
+            and fr.t_receive_ns - s.last_preview_ns >= 1e9 / prev.rate_hz
+        ):
+            s.last_preview_ns = fr.t_receive_ns
+            ok = writer.submit_preview(PreviewJob(name, fr.image, s.cfg.pixel_format, wall, wall))
+            if not ok and writer.load > 0.5:
+                self._warn("preview", "writer queue over half full: previews dropped")
+        self._events.put(
+            ("frame", name, trig.trigger_id if trig else None, idx, fr.block_id, t_frame)
+        )
+
+    def _frame_written(self, job: FrameJob) -> None:
+        self._ctx.log.write(f"/camera/{job.camera}/frame", job.meta, job.log_time_ns)
+
+    def _preview_ready(self, job: PreviewJob, data: bytes) -> None:
+        from armctl.log.foxglove import compressed_image
+
+        fmt = self.config.preview.format if self.config.preview else "png"
+        self._ctx.log.write(
+            f"/camera/{job.camera}/preview",
+            compressed_image(job.t_ns, job.camera, data, fmt),
+            job.log_time_ns,
+        )
+
+    # ------------------------------------------------------------------ pairing
+    def _pair_loop(self) -> None:
+        names = [s.cfg.name for s in self._streams]
+        software = self.config.trigger == "software"
+        open_marks: dict[int, dict[str, Any]] = {}  # trigger_id -> {"trig", "frames": {}}
+        recent: dict[str, deque] = {n: deque(maxlen=16) for n in names}
+        early: dict[int, dict[str, Any]] = {}  # software: frames that beat their capture event
+        while True:
+            ev = self._events.get()
+            kind = ev[0]
+            if kind == "stop":
+                break
+            if kind == "capture":
+                trig: _Trigger = ev[1]
+                entry = {"trig": trig, "frames": {}}
+                open_marks[trig.trigger_id] = entry
+                if software:
+                    for n, info in early.pop(trig.trigger_id, {}).items():
+                        entry["frames"][n] = info
+                else:
+                    for n in names:
+                        self._nearest(entry, n, recent[n], final=False)
+            elif kind == "frame":
+                _, n, tid, idx, block, t_frame = ev
+                info = {"frame_index": idx, "block_id": block, "t_frame_mono_ns": t_frame}
+                if software:
+                    if tid in open_marks:
+                        open_marks[tid]["frames"][n] = info
+                    else:
+                        early.setdefault(tid, {})[n] = info
+                else:
+                    recent[n].append(info)
+                    for entry in open_marks.values():
+                        if n not in entry["frames"] or not entry["frames"][n].get("final"):
+                            self._nearest(
+                                entry, n, recent[n], final=t_frame >= entry["trig"].t_mark_ns
+                            )
+            elif kind == "missed":
+                _, n, tid, _why = ev
+                if tid in open_marks:
+                    open_marks[tid]["frames"][n] = None
+                else:
+                    early.setdefault(tid, {})[n] = None
+            for tid in [t for t, e in open_marks.items() if self._done(e, names, software)]:
+                self._emit_pair(open_marks.pop(tid), names)
+        for entry in open_marks.values():
+            if not software:
+                for n in names:
+                    self._nearest(entry, n, recent[n], final=True)
+            self._emit_pair(entry, names)
+
+    @staticmethod
+    def _nearest(entry: dict[str, Any], n: str, recent: deque, final: bool) -> None:
+        t_mark = entry["trig"].t_mark_ns
+        best = min(recent, key=lambda f: abs(f["t_frame_mono_ns"] - t_mark), default=None)
+        if best is not None:
+            entry["frames"][n] = {**best, "final": final}
+
+    @staticmethod
+    def _done(entry: dict[str, Any], names: list[str], software: bool) -> bool:
+        fr = entry["frames"]
+        if software:
+            return all(n in fr for n in names)
+        return all(n in fr and fr[n] is not None and fr[n].get("final") for n in names)
+
+    def _emit_pair(self, entry: dict[str, Any], names: list[str]) -> None:
+        trig: _Trigger = entry["trig"]
+        frames = []
+        complete = True
+        by_name = {s.cfg.name: s for s in self._streams}
+        for n in names:
+            info = entry["frames"].get(n)
+            if info is None:
+                complete = False
+                frames.append(
+                    {
+                        "camera": n,
+                        "frame_index": None,
+                        "block_id": None,
+                        "t_frame_mono_ns": None,
+                        "dt_ns": None,
+                        "status": "missed",
+                    }
+                )
+                if self.config.trigger == "free_run":
+                    by_name[n].counters.missed += 1
+                continue
+            dt = info["t_frame_mono_ns"] - trig.t_mark_ns
+            status = "late" if abs(dt) > self._late_ns else "ok"
+            if status == "late":
+                complete = False
+                by_name[n].counters.late += 1
+                self._warn(
+                    f"latepair:{n}",
+                    f"camera {n}: frame {info['frame_index']} is {dt / 1e6:.1f} ms from capture "
+                    f"'{trig.label}' (limit {self._late_ns / 1e6:.1f} ms)",
+                )
+            frames.append(
+                {
+                    "camera": n,
+                    "frame_index": info["frame_index"],
+                    "block_id": info["block_id"],
+                    "t_frame_mono_ns": info["t_frame_mono_ns"],
+                    "dt_ns": dt,
+                    "status": status,
+                }
+            )
+        msg = {
+            "trigger_id": trig.trigger_id,
+            "sample": trig.sample,
+            "label": trig.label,
+            "t_mark_mono_ns": trig.t_mark_ns,
+            "mode": self.config.trigger,
+            "complete": complete,
+            "frames": frames,
+        }
+        self.pairs_written += 1
+        self.pairs_complete += int(complete)
+        try:
+            t = self._ctx.clock.wall_ns(trig.t_mark_ns)
+            self._ctx.log.write("/camera/trigger", msg, t)
+        except Exception:  # noqa: BLE001
+            pass
+
+
+def _as_settings(c: ResolvedCamera) -> dict[str, Any]:
+    return {
+        "exposure_us": c.exposure_us,
+        "gain_db": c.gain_db,
+        "width": c.width,
+        "height": c.height,
+        "pixel_format": c.pixel_format,
+    }
