@@ -10,6 +10,9 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
+
+from pydantic import ValidationError
 
 from armctl.errors import InputError
 from armctl.protocol import chambers as ch
@@ -22,7 +25,7 @@ from armctl.protocol.models import (
     SweepStep,
     VentStep,
 )
-from armctl.yamlio import Loc, _fmt_loc, locate, parse_yaml, validate_data
+from armctl.yamlio import Loc, _clean_loc, _fmt_loc, locate, parse_yaml, validation_error
 
 
 @dataclass
@@ -31,6 +34,7 @@ class ProtocolFile:
     path: Path
     text: str
     marks: dict[Loc, tuple[int, int]] = field(repr=False, default_factory=dict)
+    data: Any = field(repr=False, default=None)  # the parsed YAML (plain Python)
 
     @property
     def file(self) -> str:
@@ -38,7 +42,7 @@ class ProtocolFile:
 
     def where(self, loc: Loc) -> tuple[int | None, int | None]:
         """(line, column) of a field path, or of its nearest enclosing node."""
-        return locate(tuple(loc), self.marks)
+        return where(tuple(loc), self.marks, self.data)
 
     def error(self, message: str, loc: Loc) -> InputError:
         line, col = self.where(loc)
@@ -50,6 +54,40 @@ class ProtocolFile:
         """A path written in the protocol, relative to the protocol file's directory."""
         p = Path(rel).expanduser()
         return p if p.is_absolute() else (self.path.parent / p)
+
+
+def _value_at(data: Any, loc: Loc) -> Any:
+    cur = data
+    for part in loc:
+        in_dict = isinstance(cur, dict) and part in cur
+        in_list = isinstance(cur, list) and isinstance(part, int) and 0 <= part < len(cur)
+        if in_dict or in_list:
+            cur = cur[part]
+        else:
+            return None
+    return cur
+
+
+def where(loc: Loc, marks: dict[Loc, tuple[int, int]], data: Any) -> tuple[int | None, int | None]:
+    """Like :func:`armctl.yamlio.locate`, but a mapping or list value written under its key
+    (``settle:`` then an indented block) is located at its key, where a reader looks."""
+    if loc and (*loc, "__key__") in marks and isinstance(_value_at(data, loc), (dict, list)):
+        return marks[(*loc, "__key__")]
+    return locate(loc, marks)
+
+
+def _validate(data: Any, marks: dict[Loc, tuple[int, int]], file: str) -> Protocol:
+    try:
+        return Protocol.model_validate(data)
+    except ValidationError as e:
+        err = validation_error(e, marks, data, file)
+        first = e.errors(include_url=False)[0]
+        loc = _clean_loc(tuple(first["loc"]), data)
+        if first["type"] != "extra_forbidden" and first["type"] != "missing":
+            err.line, err.column = where(loc, marks, data)
+        err.message = err.message.removeprefix("Value error, ")
+        err.args = (err.message,)
+        raise err from None
 
 
 def iter_steps(steps: list[Step], loc: Loc) -> Iterator[tuple[Step, Loc]]:
@@ -100,7 +138,7 @@ def load_protocol(path: str | Path) -> ProtocolFile:
         raise InputError(
             "expected a mapping (name:, steps:, ...) at the top level", file=file, line=1, column=1
         )
-    model = validate_data(data, marks, Protocol, file=file)
-    pf = ProtocolFile(model=model, path=p, text=text, marks=marks)
+    model = _validate(data, marks, file)
+    pf = ProtocolFile(model=model, path=p, text=text, marks=marks, data=data)
     check_syntax(pf)
     return pf

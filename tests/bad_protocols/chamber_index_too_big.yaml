@@ -1,0 +1,5 @@
+name: chamber-index
+steps:
+  - kind: set
+    kpa:
+      7: 10   # ERROR-LINE: chamber 7

@@ -1,0 +1,1 @@
+# ERROR-LINE: empty

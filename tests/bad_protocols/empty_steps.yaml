@@ -1,0 +1,2 @@
+name: empty-steps
+steps: []   # ERROR-LINE: at least 1

@@ -1,0 +1,4 @@
+name: infinite-duration
+steps:
+  - kind: hold
+    duration_s: .inf   # ERROR-LINE: finite

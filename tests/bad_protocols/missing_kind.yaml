@@ -1,0 +1,4 @@
+name: missing-kind
+steps:
+  - kind: vent
+  - duration_s: 1   # ERROR-LINE: kind

@@ -1,0 +1,3 @@
+description: no name   # ERROR-LINE: missing required field 'name'
+steps:
+  - kind: vent

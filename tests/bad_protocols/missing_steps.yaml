@@ -1,0 +1,2 @@
+name: no-steps   # ERROR-LINE: missing required field 'steps'
+rate_hz: 100

@@ -1,0 +1,5 @@
+name: pressure-nan
+steps:
+  - kind: set
+    kpa:
+      all: .nan   # ERROR-LINE: finite

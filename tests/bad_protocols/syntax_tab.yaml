@@ -1,0 +1,4 @@
+name: tab
+steps:
+  - kind: hold
+	duration_s: 1   # ERROR-LINE: syntax

@@ -1,0 +1,2 @@
+- kind: set   # ERROR-LINE: mapping
+  kpa: 10

@@ -1,0 +1,4 @@
+name: wrong-type-rate
+rate_hz: fast   # ERROR-LINE: valid number
+steps:
+  - kind: vent
