@@ -1,0 +1,254 @@
+"""The arm: a validated description plus its calibration and kinematics, ready to predict.
+
+    from armctl.model import load_arm
+    arm = load_arm()                       # built-in paper arm (armctl/data/default_arm.yaml)
+    fwd = arm.forward_pressures([40, 0, 0, 0, 50, 0])
+    fwd.tip_mm, fwd.frames, fwd.theta_rad, ...
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from armctl.errors import InputError, OutOfRangeError
+from armctl.model import kinematics as kin
+from armctl.model.calibration import ArmCalibration
+from armctl.model.schema import ArmConfig
+
+BUILTIN = "built-in"
+
+
+@dataclass(frozen=True)
+class Forward:
+    """Forward kinematics of a batch (leading dims ``...``)."""
+
+    tip_mm: np.ndarray  # (..., 3)
+    frames: np.ndarray  # (..., n_seg, 4, 4) end frame of each segment (after its dead section)
+    kappa_per_mm: np.ndarray  # (..., n_seg)
+    phi_rad: np.ndarray  # (..., n_seg)
+    theta_rad: np.ndarray  # (..., n_seg)
+    length_mm: np.ndarray  # (..., n_seg) arc length of the bending section
+    chamber_lengths_mm: np.ndarray  # (..., n_ch)
+    pressures_kpa: np.ndarray | None = None  # (..., n_ch) when computed from pressures
+
+    @property
+    def ends_mm(self) -> np.ndarray:
+        """End point of each segment (..., n_seg, 3)."""
+        return self.frames[..., :3, 3]
+
+
+class Arm:
+    """A loaded arm. Every array argument has the chambers (segment-major) on the last axis."""
+
+    def __init__(self, config: ArmConfig, source: str = BUILTIN, source_text: str = "") -> None:
+        self.config = config
+        self.source = source
+        self.source_text = source_text
+        self.n_segments = len(config.segments)
+        self.n_chambers = 3 * self.n_segments
+        self.chamber_names = config.chamber_names()
+        self.segment_names = config.segment_names()
+        self.geometry = kin.Geometry.build(
+            [s.chamber_offset_mm for s in config.segments],
+            [s.dead_length_mm for s in config.segments],
+            [s.chamber_angles_deg for s in config.segments],
+        )
+        self.calibration = ArmCalibration(config)
+        self._ik_table = None
+
+    def __repr__(self) -> str:
+        return f"Arm({self.config.name!r}, segments={self.n_segments}, source={self.source!r})"
+
+    # -- ranges and checks -------------------------------------------------------------
+    def pressure_range_kpa(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lo, hi), each (n_chambers,): the calibrated pressure range per chamber."""
+        return self.calibration.lo.copy(), self.calibration.hi.copy()
+
+    def check_pressures(self, p_kpa, field: str = "pressures_kpa") -> np.ndarray:
+        return self.calibration.check_pressures(p_kpa, field=field)
+
+    def check_lengths(self, l_mm, field: str = "lengths_mm") -> np.ndarray:
+        lengths = np.asarray(l_mm, dtype=float)
+        if lengths.ndim == 0 or lengths.shape[-1] != self.n_chambers:
+            raise InputError(
+                f"expected {self.n_chambers} chamber lengths (segment-major "
+                f"{','.join(self.chamber_names)}), got shape {lengths.shape}",
+                field=field,
+            )
+        bad = ~(np.isfinite(lengths) & (lengths > 0))
+        if bad.any():
+            idx = np.argwhere(bad)[0]
+            raise InputError(
+                f"{self.chamber_names[int(idx[-1])]} length {lengths[tuple(idx)]:g} mm must be a "
+                "positive finite number",
+                field=field,
+            )
+        return lengths
+
+    # -- calibration -------------------------------------------------------------------
+    def lengths_from_pressures(self, p_kpa) -> np.ndarray:
+        """Chamber lengths (mm) from pressures (kPa); OutOfRangeError outside the table."""
+        return self.calibration.lengths(p_kpa)
+
+    def pressures_from_lengths(self, l_mm) -> np.ndarray:
+        """Inverse of :meth:`lengths_from_pressures` (superposition model, Newton per
+        segment); OutOfRangeError when a chamber would need a pressure outside its table."""
+        return self.calibration.pressures(self.check_lengths(l_mm))
+
+    # -- kinematics --------------------------------------------------------------------
+    def forward_lengths(self, l_mm, *, _pressures=None) -> Forward:
+        lengths = self.check_lengths(l_mm)
+        length, ux, uy = kin.arc_coordinates(lengths, self.geometry)
+        if np.any(length <= 0):
+            raise InputError("chamber lengths give a non-positive arc length", field="lengths_mm")
+        theta = np.hypot(ux, uy)
+        frames = kin.chain(kin.segment_transforms(length, ux, uy, self.geometry))
+        return Forward(
+            tip_mm=frames[..., -1, :3, 3].copy(),
+            frames=frames,
+            kappa_per_mm=theta / length,
+            phi_rad=np.arctan2(uy, ux),
+            theta_rad=theta,
+            length_mm=length,
+            chamber_lengths_mm=lengths,
+            pressures_kpa=_pressures,
+        )
+
+    def forward_pressures(self, p_kpa) -> Forward:
+        p = self.check_pressures(p_kpa)
+        return self.forward_lengths(self.calibration.lengths(p, check=False), _pressures=p)
+
+    def tips_from_lengths(self, l_mm) -> np.ndarray:
+        """Tip positions only (..., 3): the fast path for big batches."""
+        return kin.tips_from_lengths(self.check_lengths(l_mm), self.geometry)
+
+    def tips_from_pressures(self, p_kpa) -> np.ndarray:
+        p = self.check_pressures(p_kpa)
+        return kin.tips_from_lengths(self.calibration.lengths(p, check=False), self.geometry)
+
+    def jacobian_lengths(self, l_mm) -> tuple[np.ndarray, np.ndarray]:
+        """(tip (..., 3), d tip/d lengths (..., 3, n_ch)), analytic."""
+        return kin.tip_jacobian_lengths(self.check_lengths(l_mm), self.geometry)
+
+    def jacobian_pressures(self, p_kpa, check: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """(tip (..., 3), d tip/d pressures (..., 3, n_ch)) through the calibration."""
+        lengths, block = self.calibration.lengths_and_jacobian(p_kpa, check=check)
+        tip, jl = kin.tip_jacobian_lengths(lengths, self.geometry)
+        shp = jl.shape[:-1] + (self.n_segments, 3)
+        jp = np.einsum("...isk,...skj->...isj", jl.reshape(shp), block)
+        return tip, jp.reshape(jl.shape)
+
+    def backbone_mm(self, l_mm, points_per_segment: int = 16) -> np.ndarray:
+        """Backbone polyline (..., 1 + n_seg (points_per_segment + 1), 3)."""
+        return kin.backbone_points(self.check_lengths(l_mm), self.geometry, points_per_segment)
+
+    # -- inverse kinematics ------------------------------------------------------------
+    def reach(self, target_mm, **kwargs):
+        """Pressures for a tip target; see :func:`armctl.model.ik.solve`."""
+        from armctl.model.ik import solve
+
+        return solve(self, target_mm, **kwargs)
+
+    # -- reporting ---------------------------------------------------------------------
+    def describe_dict(self) -> dict:
+        """Geometry summary used by ``predict`` and ``arm show``."""
+        lo, hi = self.pressure_range_kpa()
+        segs = []
+        for i, s in enumerate(self.config.segments):
+            segs.append(
+                {
+                    "name": self.segment_names[i],
+                    "chamber_offset_mm": s.chamber_offset_mm,
+                    "dead_length_mm": s.dead_length_mm,
+                    "chamber_angles_deg": list(s.chamber_angles_deg),
+                    "rest_lengths_mm": list(s.rest_lengths_mm),
+                    "pressure_range_kpa": [float(lo[3 * i]), float(hi[3 * i])],
+                    "chambers": self.chamber_names[3 * i : 3 * i + 3],
+                }
+            )
+        return {
+            "name": self.config.name,
+            "source": self.source,
+            "n_segments": self.n_segments,
+            "n_chambers": self.n_chambers,
+            "segments": segs,
+        }
+
+    def _forward_dict(self, fwd: Forward) -> dict:
+        segs = []
+        for i in range(self.n_segments):
+            segs.append(
+                {
+                    "name": self.segment_names[i],
+                    "kappa_per_mm": float(fwd.kappa_per_mm[i]),
+                    "phi_rad": float(fwd.phi_rad[i]),
+                    "theta_rad": float(fwd.theta_rad[i]),
+                    "length_mm": float(fwd.length_mm[i]),
+                    "chamber_lengths_mm": fwd.chamber_lengths_mm[3 * i : 3 * i + 3].tolist(),
+                    "end_mm": fwd.frames[i, :3, 3].tolist(),
+                }
+            )
+        out = {
+            "tip_mm": fwd.tip_mm.tolist(),
+            "segments": segs,
+            "arm": self.describe_dict(),
+        }
+        if fwd.pressures_kpa is not None:
+            out["pressures_kpa"] = fwd.pressures_kpa.tolist()
+        out["chamber_lengths_mm"] = fwd.chamber_lengths_mm.tolist()
+        return out
+
+    def predict_dict(self, p_kpa) -> dict:
+        """The ``armctl predict --json`` object for one configuration of pressures (kPa)."""
+        p = np.asarray(p_kpa, dtype=float)
+        if p.shape != (self.n_chambers,):
+            raise InputError(
+                f"expected {self.n_chambers} pressures, got shape {p.shape}",
+                field="pressures_kpa",
+            )
+        return self._forward_dict(self.forward_pressures(p))
+
+    def predict_lengths_dict(self, l_mm) -> dict:
+        """Like :meth:`predict_dict` from chamber lengths (mm)."""
+        lengths = np.asarray(l_mm, dtype=float)
+        if lengths.shape != (self.n_chambers,):
+            raise InputError(
+                f"expected {self.n_chambers} lengths, got shape {lengths.shape}",
+                field="lengths_mm",
+            )
+        return self._forward_dict(self.forward_lengths(lengths))
+
+
+BUILTIN_PATH = Path(__file__).resolve().parent.parent / "data" / "default_arm.yaml"
+
+
+def builtin_arm_text() -> str:
+    return BUILTIN_PATH.read_text(encoding="utf-8")
+
+
+def load_arm(path: str | Path | None = None) -> Arm:
+    """Load an arm file (None: the built-in default). Every problem is an InputError that
+    names the file, line and field."""
+    from armctl.yamlio import load_model, parse_yaml, validate_data
+
+    if path is None:
+        text = builtin_arm_text()
+        data, marks = parse_yaml(text, file="default_arm.yaml (built-in)")
+        cfg = validate_data(data, marks, ArmConfig, file="default_arm.yaml (built-in)")
+        return _checked(Arm(cfg, BUILTIN, text), None)
+    p = Path(path)
+    cfg = load_model(p, ArmConfig)
+    return _checked(Arm(cfg, str(p), p.read_text(encoding="utf-8")), str(p))
+
+
+def _checked(arm: Arm, file: str | None) -> Arm:
+    """Consistency a schema cannot see: the rest shape must be predictable."""
+    lo, _ = arm.pressure_range_kpa()
+    try:
+        arm.forward_pressures(lo)
+    except (InputError, OutOfRangeError) as e:
+        raise InputError(f"the arm is not usable at zero pressure: {e}", file=file) from None
+    return arm

@@ -1,0 +1,314 @@
+"""Pressure -> chamber length calibration: monotone PCHIP curves, superposition, inverse.
+
+Model (documented in docs/model.md and the built-in arm file). Per segment there are two
+identified curves, both tables of (pressure_kpa, length_mm) starting at 0 kPa:
+
+* ``actuated`` A(p): length of a chamber against its own pressure (strictly increasing),
+* ``passive``  P(p): length of each *other* chamber of the segment against the pressure of
+  the pressurised one (the paper pressurises one chamber and measures all three).
+
+When several chambers of a segment are pressurised, the elongations superpose linearly:
+
+    l_j = rest_j + [A(p_j) - A(0)] + sum_{k != j} [P(p_k) - P(0)]
+
+Curves are interpolated with monotone piecewise-cubic Hermite interpolation (PCHIP,
+Fritsch-Carlson with the Fritsch-Butland/Brodlie weighted harmonic mean slopes, the same
+choice as scipy.interpolate.PchipInterpolator), so a monotone table gives a monotone, C1 curve
+with no overshoot. Nothing is ever extrapolated: a pressure outside a chamber's table is an
+:class:`~armctl.errors.OutOfRangeError` naming the chamber and the range.
+
+The evaluator here is our own (not scipy) so one call over all chambers is a handful of numpy
+operations: every curve's intervals are stored in one bank, shifted apart along the pressure
+axis, and located with a single ``searchsorted``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from armctl.errors import OutOfRangeError
+
+
+def pchip_slopes(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Knot derivatives of the monotone PCHIP interpolant through (x, y)."""
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    h = np.diff(x)
+    m = np.diff(y) / h
+    n = x.size
+    d = np.zeros(n)
+    if n == 2:
+        d[:] = m[0]
+        return d
+    # interior: weighted harmonic mean where the neighbouring slopes agree in sign, else 0
+    m0, m1 = m[:-1], m[1:]
+    h0, h1 = h[:-1], h[1:]
+    w1 = 2.0 * h1 + h0
+    w2 = h1 + 2.0 * h0
+    same = (np.sign(m0) * np.sign(m1)) > 0
+    with np.errstate(divide="ignore", invalid="ignore"):
+        hm = (w1 + w2) / (w1 / m0 + w2 / m1)
+    d[1:-1] = np.where(same, hm, 0.0)
+    d[0] = _edge_slope(h[0], h[1], m[0], m[1])
+    d[-1] = _edge_slope(h[-1], h[-2], m[-1], m[-2])
+    return d
+
+
+def _edge_slope(h0: float, h1: float, m0: float, m1: float) -> float:
+    """One-sided three-point end slope, shape-preserving (as in scipy's PCHIP)."""
+    d = ((2.0 * h0 + h1) * m0 - h0 * m1) / (h0 + h1)
+    if np.sign(d) != np.sign(m0):
+        return 0.0
+    if np.sign(m0) != np.sign(m1) and abs(d) > abs(3.0 * m0):
+        return 3.0 * m0
+    return float(d)
+
+
+class Curve:
+    """One monotone PCHIP curve y(x) on [x[0], x[-1]]; evaluation, derivative and inverse."""
+
+    def __init__(self, x: Sequence[float], y: Sequence[float]) -> None:
+        self.x = np.asarray(x, dtype=float)
+        self.y = np.asarray(y, dtype=float)
+        if self.x.ndim != 1 or self.x.size < 2 or self.x.shape != self.y.shape:
+            raise ValueError("need matching 1-D tables of at least two points")
+        if not np.all(np.diff(self.x) > 0):
+            raise ValueError("x must be strictly increasing")
+        self.d = pchip_slopes(self.x, self.y)
+        h = np.diff(self.x)
+        m = np.diff(self.y) / h
+        d0, d1 = self.d[:-1], self.d[1:]
+        # y = c0 + t (c1 + t (c2 + t c3)), t = x - x_k on interval k
+        self.coef = np.stack(
+            [self.y[:-1], d0, (3.0 * m - 2.0 * d0 - d1) / h, (d0 + d1 - 2.0 * m) / h**2], axis=-1
+        )
+
+    @property
+    def lo(self) -> float:
+        return float(self.x[0])
+
+    @property
+    def hi(self) -> float:
+        return float(self.x[-1])
+
+    def _interval(self, xv: np.ndarray) -> np.ndarray:
+        k = np.searchsorted(self.x, xv, side="right") - 1
+        return np.clip(k, 0, self.x.size - 2)
+
+    def __call__(self, xv, nu: int = 0) -> np.ndarray:
+        """Value (nu=0) or first derivative (nu=1). No range check: see :meth:`check`."""
+        xv = np.asarray(xv, dtype=float)
+        k = self._interval(xv)
+        t = xv - self.x[k]
+        c = self.coef[k]
+        if nu == 0:
+            return c[..., 0] + t * (c[..., 1] + t * (c[..., 2] + t * c[..., 3]))
+        if nu == 1:
+            return c[..., 1] + t * (2.0 * c[..., 2] + t * 3.0 * c[..., 3])
+        raise ValueError("nu must be 0 or 1")
+
+    def inverse(self, yv) -> np.ndarray:
+        """x with y(x) = yv for a strictly increasing curve (yv inside [y[0], y[-1]]).
+
+        Safeguarded Newton on the bracketing interval (bisection when Newton leaves the
+        bracket); converges to a few ulp.
+        """
+        if not np.all(np.diff(self.y) > 0):
+            raise ValueError("inverse needs a strictly increasing curve")
+        yv = np.asarray(yv, dtype=float)
+        k = np.clip(np.searchsorted(self.y, yv, side="right") - 1, 0, self.x.size - 2)
+        a = np.zeros(yv.shape)
+        b = self.x[k + 1] - self.x[k]
+        c = self.coef[k]
+        target = yv - c[..., 0]
+        # start from the secant
+        t = np.clip(target / (self.y[k + 1] - self.y[k]) * b, a, b)
+        for _ in range(60):
+            f = t * (c[..., 1] + t * (c[..., 2] + t * c[..., 3])) - target
+            a = np.where(f < 0, t, a)
+            b = np.where(f > 0, t, b)
+            df = c[..., 1] + t * (2.0 * c[..., 2] + t * 3.0 * c[..., 3])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                tn = t - f / df
+            bad = ~((tn > a) & (tn < b)) | ~np.isfinite(tn)
+            tn = np.where(bad, 0.5 * (a + b), tn)
+            done = np.abs(tn - t) <= 4e-16 * (np.abs(self.x[k]) + np.abs(t) + 1e-300)
+            t = tn
+            if np.all(done | (f == 0)):
+                break
+        return self.x[k] + t
+
+
+class CurveBank:
+    """Many curves evaluated at once: ``eval(values)`` with values[..., i] on curve ``ids[i]``.
+
+    Each curve's interval starts are shifted by ``id * spacing`` and concatenated so one
+    ``searchsorted`` locates every value; values must already be inside their curve's range.
+    """
+
+    def __init__(self, curves: Sequence[Curve], ids: Sequence[int], zero_at_origin: bool) -> None:
+        self.curves = list(curves)
+        self.ids = np.asarray(ids, dtype=int)
+        span = max(max(abs(c.lo), abs(c.hi)) for c in self.curves)
+        self.spacing = 4.0 * span + 1.0
+        starts, coefs = [], []
+        for i, c in enumerate(self.curves):
+            starts.append(c.x[:-1] + i * self.spacing)
+            co = c.coef.copy()
+            if zero_at_origin:
+                co[:, 0] -= c.y[0]  # deltas from the 0 kPa value
+            coefs.append(co)
+        self.starts = np.concatenate(starts)
+        self.x0 = np.concatenate([c.x[:-1] for c in self.curves])
+        self.coef = np.concatenate(coefs)
+        self.shift = self.ids * self.spacing
+        self.lo = np.array([self.curves[i].lo for i in self.ids])
+        self.hi = np.array([self.curves[i].hi for i in self.ids])
+
+    def eval(self, v: np.ndarray, derivative: bool = False):
+        k = np.searchsorted(self.starts, v + self.shift, side="right") - 1
+        np.clip(k, 0, self.starts.size - 1, out=k)
+        t = v - self.x0[k]
+        c = self.coef[k]
+        c0, c1, c2, c3 = c[..., 0], c[..., 1], c[..., 2], c[..., 3]
+        y = c0 + t * (c1 + t * (c2 + t * c3))
+        if not derivative:
+            return y
+        return y, c1 + t * (2.0 * c2 + t * (3.0 * c3))
+
+
+class ArmCalibration:
+    """The pressure <-> length map of a whole arm (segment-major chambers)."""
+
+    def __init__(self, config) -> None:  # config: ArmConfig
+        self.n_segments = len(config.segments)
+        self.n_chambers = 3 * self.n_segments
+        self.names = config.chamber_names()
+        curves: list[Curve] = []
+        act_ids, pas_ids = [], []
+        self.actuated: list[Curve] = []
+        rest = []
+        for seg in config.segments:
+            cal = seg.calibration
+            a = Curve(cal.actuated.pressure_kpa, cal.actuated.length_mm)
+            if cal.passive is not None:
+                p = Curve(cal.passive.pressure_kpa, cal.passive.length_mm)
+            else:  # passive chambers keep their length
+                p = Curve([0.0, a.hi], [1.0, 1.0])
+            curves += [a, p]
+            self.actuated.append(a)
+            act_ids += [len(curves) - 2] * 3
+            pas_ids += [len(curves) - 1] * 3
+            rest += list(seg.rest_lengths_mm)
+        self.rest_mm = np.array(rest)
+        self.bank = CurveBank(curves, act_ids + pas_ids, zero_at_origin=True)
+        self.lo = np.array([self.actuated[i // 3].lo for i in range(self.n_chambers)])
+        self.hi = np.array([self.actuated[i // 3].hi for i in range(self.n_chambers)])
+        self.has_passive = any(s.calibration.passive is not None for s in config.segments)
+
+    # -- checks -------------------------------------------------------------------------
+    def check_pressures(self, p: np.ndarray, field: str = "pressures_kpa") -> np.ndarray:
+        p = np.asarray(p, dtype=float)
+        if p.ndim == 0 or p.shape[-1] != self.n_chambers:
+            raise OutOfRangeError(
+                f"expected {self.n_chambers} pressures (segment-major "
+                f"{','.join(self.names)}), got shape {p.shape}",
+                field=field,
+            )
+        bad = ~(np.isfinite(p) & (p >= self.lo) & (p <= self.hi))
+        if bad.any():
+            idx = np.argwhere(bad)[0]
+            ch = int(idx[-1])
+            where = f" (configuration {tuple(int(i) for i in idx[:-1])})" if p.ndim > 1 else ""
+            raise OutOfRangeError(
+                f"{self.names[ch]} pressure {p[tuple(idx)]:g} kPa is outside the calibrated "
+                f"range {self.lo[ch]:g}..{self.hi[ch]:g} kPa{where}; the calibration is never "
+                "extrapolated",
+                field=field,
+            )
+        return p
+
+    # -- forward ------------------------------------------------------------------------
+    def _superpose(self, da: np.ndarray, dp: np.ndarray) -> np.ndarray:
+        shp = dp.shape[:-1] + (self.n_segments, 3)
+        seg_sum = dp.reshape(shp).sum(axis=-1, keepdims=True)
+        return self.rest_mm + da + (seg_sum - dp.reshape(shp)).reshape(dp.shape)
+
+    def lengths(self, p: np.ndarray, check: bool = True) -> np.ndarray:
+        """Chamber lengths (mm) from pressures (kPa), shape (..., n_chambers)."""
+        if check:
+            p = self.check_pressures(p)
+        y = self.bank.eval(np.concatenate([p, p], axis=-1))
+        n = self.n_chambers
+        return self._superpose(y[..., :n], y[..., n:])
+
+    def lengths_and_jacobian(self, p: np.ndarray, check: bool = True):
+        """(lengths, dl/dp) with dl/dp of shape (..., n_segments, 3, 3) (block diagonal)."""
+        if check:
+            p = self.check_pressures(p)
+        y, dy = self.bank.eval(np.concatenate([p, p], axis=-1), derivative=True)
+        n = self.n_chambers
+        lengths = self._superpose(y[..., :n], y[..., n:])
+        shp = p.shape[:-1] + (self.n_segments, 3)
+        da = dy[..., :n].reshape(shp)
+        dpas = dy[..., n:].reshape(shp)
+        # block[j, k] = d l_j / d p_k: A'(p_j) on the diagonal, P'(p_k) off it
+        block = np.broadcast_to(dpas[..., None, :], shp + (3,)).copy()
+        i = np.arange(3)
+        block[..., i, i] = da
+        return lengths, block
+
+    # -- inverse ------------------------------------------------------------------------
+    def pressures(self, lengths: np.ndarray, tol_mm: float = 1e-9) -> np.ndarray:
+        """Pressures (kPa) that give ``lengths`` (mm) under the superposition model.
+
+        Solves the 3x3 system of each segment by Newton's method from the uncoupled
+        inverse, clamped to the calibrated range; lengths that need a pressure outside the
+        range raise OutOfRangeError naming the chamber.
+        """
+        lengths = np.asarray(lengths, dtype=float)
+        if lengths.ndim == 0 or lengths.shape[-1] != self.n_chambers:
+            raise OutOfRangeError(
+                f"expected {self.n_chambers} lengths, got shape {lengths.shape}",
+                field="lengths_mm",
+            )
+        if not np.all(np.isfinite(lengths)):
+            raise OutOfRangeError("lengths must be finite", field="lengths_mm")
+        # uncoupled start: invert each actuated curve on the clipped elongation
+        p = np.empty(lengths.shape)
+        for s, a in enumerate(self.actuated):
+            sl = slice(3 * s, 3 * s + 3)
+            y = lengths[..., sl] - self.rest_mm[sl] + a.y[0]
+            p[..., sl] = a.inverse(np.clip(y, a.y[0], a.y[-1]))
+        shp = lengths.shape[:-1] + (self.n_segments, 3)
+        for _ in range(50):
+            lp, block = self.lengths_and_jacobian(p, check=False)
+            r = lp - lengths
+            if np.all(np.abs(r) <= tol_mm * 0.01):
+                break
+            step = np.linalg.solve(block, r.reshape(shp)[..., None])[..., 0].reshape(p.shape)
+            p_new = np.clip(p - step, self.lo, self.hi)
+            if np.array_equal(p_new, p):
+                break
+            p = p_new
+        lp = self.lengths(p, check=False)
+        err = np.abs(lp - lengths)
+        if np.any(err > tol_mm):
+            idx = tuple(int(i) for i in np.argwhere(err > tol_mm)[0])
+            seg = idx[-1] // 3
+            sl = slice(3 * seg, 3 * seg + 3)
+            ps = p[idx[:-1]][sl]
+            # name the chamber of that segment whose pressure ran into a bound
+            at = np.flatnonzero((ps <= self.lo[sl]) | (ps >= self.hi[sl]))
+            ch = 3 * seg + (int(at[0]) if at.size else idx[-1] % 3)
+            want = ", ".join(f"{v:.6g}" for v in lengths[idx[:-1]][sl])
+            where = f" (configuration {idx[:-1]})" if lengths.ndim > 1 else ""
+            raise OutOfRangeError(
+                f"segment {seg + 1} lengths [{want}] mm would need {self.names[ch]} outside "
+                f"the calibrated range {self.lo[ch]:g}..{self.hi[ch]:g} kPa{where}; the "
+                "calibration is never extrapolated",
+                field="lengths_mm",
+            )
+        return p

@@ -1,0 +1,329 @@
+"""Piecewise-constant-curvature kinematics (paper eq. 2-9, conventions of facts.md section 2).
+
+Pure, vectorized numpy over any leading batch shape; the only Python loops run over segments.
+
+Per segment (chambers at angles alpha_j, offset d from the centre line):
+
+* linear, singularity-free arc coordinates from chamber lengths l = (l1, l2, l3):
+  ``l_j = L - d (u_x cos alpha_j + u_y sin alpha_j)``; for the default 90/210/330 deg this is
+  u_x = (l2 - l3) / (sqrt(3) d), u_y = (l2 + l3 - 2 l1) / (3 d), L = mean(l).
+  theta = hypot(u_x, u_y) (eq. 9), phi = atan2(u_y, u_x) (eq. 8 with atan2), kappa = theta/L
+  (eq. 7). phi points to the centre of curvature: a pressurised chamber bends away from itself.
+* bending transform, exact at kappa = 0: with K = [[0,0,u_x],[0,0,u_y],[-u_x,-u_y,0]],
+  R = I + a K + b K^2, p = L (b u_x, b u_y, a), a = sin(theta)/theta, b = (1-cos theta)/theta^2.
+  Evaluated through the half angle h = theta/2: q = sin(h)/h (1 at h = 0), a = q cos(h),
+  b = q^2/2 (= 0.5 sinc(theta/2pi)^2), cos(theta) = 1 - 2 sin(h)^2: no 1 - cos cancellation,
+  no epsilon, full relative accuracy down to theta = 0. This equals eq. 2 =
+  Rz(phi) Ry(theta) Rz(-phi) (no twist) wherever eq. 2 is defined.
+* segment transform = bend * Trans_z(dead) (eq. 3-4); the arm = product over segments (eq. 5).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """Per-segment constants, arrays of shape (n_segments, ...)."""
+
+    offset_mm: np.ndarray  # (n,) d
+    dead_mm: np.ndarray  # (n,)
+    angles_rad: np.ndarray  # (n, 3)
+    diff_to_u: np.ndarray  # (n, 2, 2): [u_x, u_y] = C @ [l2 - l1, l3 - l1]
+    mean_corr: np.ndarray  # (n, 2): L = mean(l) + d (u_x cbar + u_y sbar)
+    to_arc: np.ndarray  # (n, 3, 3): [L, u_x, u_y] = G @ l (the same map, linear)
+    from_arc: np.ndarray  # (n, 3, 3): l = G^-1 @ [L, u_x, u_y]
+
+    @property
+    def n_segments(self) -> int:
+        return int(self.offset_mm.shape[0])
+
+    @classmethod
+    def build(cls, offsets_mm, dead_mm, angles_deg) -> Geometry:
+        d = np.asarray(offsets_mm, dtype=float)
+        dead = np.asarray(dead_mm, dtype=float)
+        al = np.radians(np.asarray(angles_deg, dtype=float)).reshape(-1, 3)
+        c, s = np.cos(al), np.sin(al)
+        # exact zeros for the symmetric default angles (cos 90 deg etc. are not exact in floats)
+        c = np.where(np.abs(c) < 1e-15, 0.0, c)
+        s = np.where(np.abs(s) < 1e-15, 0.0, s)
+        n = d.size
+        # l_j - l_1 = -d [(c_j - c_1) u_x + (s_j - s_1) u_y], j = 2, 3
+        m = np.stack([np.stack([c[:, 1] - c[:, 0], s[:, 1] - s[:, 0]], -1),
+                      np.stack([c[:, 2] - c[:, 0], s[:, 2] - s[:, 0]], -1)], axis=-2)
+        diff_to_u = np.linalg.inv(-d[:, None, None] * m)
+        cbar, sbar = c.mean(axis=1), s.mean(axis=1)
+        cbar = np.where(np.abs(cbar) < 1e-15, 0.0, cbar)
+        sbar = np.where(np.abs(sbar) < 1e-15, 0.0, sbar)
+        mean_corr = d[:, None] * np.stack([cbar, sbar], -1)
+        from_arc = np.empty((n, 3, 3))
+        from_arc[:, :, 0] = 1.0
+        from_arc[:, :, 1] = -d[:, None] * c
+        from_arc[:, :, 2] = -d[:, None] * s
+        to_arc = np.linalg.inv(from_arc)
+        return cls(d, dead, al, diff_to_u, mean_corr, to_arc, from_arc)
+
+
+# ------------------------------------------------------------------------------------------
+# chamber lengths <-> arc parameters
+
+
+def arc_coordinates(lengths: np.ndarray, geom: Geometry):
+    """(L, u_x, u_y), each (..., n_seg), from chamber lengths (..., 3 n_seg).
+
+    Differences l2 - l1, l3 - l1 are taken first, so equal lengths give exactly u = 0.
+    """
+    lengths = np.asarray(lengths, dtype=float)
+    ls = lengths.reshape(lengths.shape[:-1] + (geom.n_segments, 3))
+    l1, l2, l3 = ls[..., 0], ls[..., 1], ls[..., 2]
+    d2 = l2 - l1
+    d3 = l3 - l1
+    cm = geom.diff_to_u
+    ux = cm[:, 0, 0] * d2 + cm[:, 0, 1] * d3
+    uy = cm[:, 1, 0] * d2 + cm[:, 1, 1] * d3
+    mean = (l1 + l2 + l3) / 3.0
+    length = mean + geom.mean_corr[:, 0] * ux + geom.mean_corr[:, 1] * uy
+    return length, ux, uy
+
+
+def arc_parameters(lengths: np.ndarray, geom: Geometry):
+    """(kappa_per_mm, phi_rad, theta_rad, length_mm), each (..., n_seg): paper eq. 7-9."""
+    length, ux, uy = arc_coordinates(lengths, geom)
+    theta = np.hypot(ux, uy)
+    phi = np.arctan2(uy, ux)
+    return theta / length, phi, theta, length
+
+
+def lengths_from_arc(kappa, phi, length, geom: Geometry) -> np.ndarray:
+    """Chamber lengths (..., 3 n_seg) from arc parameters (each (..., n_seg))."""
+    kappa, phi, length = np.broadcast_arrays(
+        np.asarray(kappa, float), np.asarray(phi, float), np.asarray(length, float)
+    )
+    theta = kappa * length
+    ux = theta * np.cos(phi)
+    uy = theta * np.sin(phi)
+    arc = np.stack([length, ux, uy], axis=-1)  # (..., n_seg, 3)
+    ls = np.einsum("sij,...sj->...si", geom.from_arc, arc)
+    return ls.reshape(ls.shape[:-2] + (3 * geom.n_segments,))
+
+
+# ------------------------------------------------------------------------------------------
+# bending functions
+
+
+def bend_coefficients(theta: np.ndarray):
+    """(a, b, cos theta) with a = sin(theta)/theta, b = (1 - cos theta)/theta^2, exact at 0."""
+    h = 0.5 * theta
+    s = np.sin(h)
+    q = np.divide(s, h, out=np.ones_like(h), where=h != 0)
+    a = q * np.cos(h)
+    b = 0.5 * q * q
+    cz = 1.0 - 2.0 * s * s
+    return a, b, cz
+
+
+# Taylor coefficients of A = a'(theta)/theta and B = b'(theta)/theta in powers of theta^2
+def _series(offset: int, n: int = 8) -> np.ndarray:
+    from math import factorial
+
+    return np.array(
+        [(-1) ** (j + 1) * (2 * j + 2) / factorial(2 * j + offset) for j in range(n)]
+    )
+
+
+_A_SERIES = _series(3)  # a'(t)/t = sum (-1)^(j+1) (2j+2) t^2j / (2j+3)!
+_B_SERIES = _series(4)  # b'(t)/t = sum (-1)^(j+1) (2j+2) t^2j / (2j+4)!
+_SERIES_BELOW = 0.5
+
+
+def _horner(coef: np.ndarray, x: np.ndarray) -> np.ndarray:
+    out = np.full_like(x, coef[-1])
+    for c in coef[-2::-1]:
+        out = out * x + c
+    return out
+
+
+def bend_derivatives(theta: np.ndarray, a: np.ndarray, b: np.ndarray):
+    """A = a'(theta)/theta and B = b'(theta)/theta (smooth, finite at 0)."""
+    t2 = theta * theta
+    small = theta < _SERIES_BELOW
+    ts = np.where(small, 1.0, theta)
+    t2s = ts * ts
+    # closed forms: A = (cos t - a)/t^2, B = (a - 2 b)/t^2
+    cos_t = 1.0 - b * t2  # = cos(theta)
+    a_closed = (cos_t - a) / t2s
+    b_closed = (a - 2.0 * b) / t2s
+    a_ser = _horner(_A_SERIES, t2)
+    b_ser = _horner(_B_SERIES, t2)
+    return np.where(small, a_ser, a_closed), np.where(small, b_ser, b_closed)
+
+
+# ------------------------------------------------------------------------------------------
+# forward kinematics
+
+
+def segment_transforms(length, ux, uy, geom: Geometry) -> np.ndarray:
+    """Homogeneous transforms bend * Trans_z(dead), shape (..., n_seg, 4, 4)."""
+    theta = np.hypot(ux, uy)
+    a, b, cz = bend_coefficients(theta)
+    dead = geom.dead_mm
+    m = length * b + dead * a
+    shp = np.shape(length) + (4, 4)
+    t = np.zeros(shp)
+    bux, buy = b * ux, b * uy
+    t[..., 0, 0] = 1.0 - bux * ux
+    t[..., 0, 1] = -bux * uy
+    t[..., 0, 2] = a * ux
+    t[..., 1, 0] = t[..., 0, 1]
+    t[..., 1, 1] = 1.0 - buy * uy
+    t[..., 1, 2] = a * uy
+    t[..., 2, 0] = -t[..., 0, 2]
+    t[..., 2, 1] = -t[..., 1, 2]
+    t[..., 2, 2] = cz
+    t[..., 0, 3] = ux * m
+    t[..., 1, 3] = uy * m
+    t[..., 2, 3] = length * a + dead * cz
+    t[..., 3, 3] = 1.0
+    return t
+
+
+def chain(transforms: np.ndarray) -> np.ndarray:
+    """Cumulative products T1, T1 T2, ... over the segment axis (..., n_seg, 4, 4)."""
+    out = np.empty_like(transforms)
+    out[..., 0, :, :] = transforms[..., 0, :, :]
+    for k in range(1, transforms.shape[-3]):
+        out[..., k, :, :] = out[..., k - 1, :, :] @ transforms[..., k, :, :]
+    return out
+
+
+def frames_from_lengths(lengths: np.ndarray, geom: Geometry) -> np.ndarray:
+    length, ux, uy = arc_coordinates(lengths, geom)
+    return chain(segment_transforms(length, ux, uy, geom))
+
+
+def _tips_block(lengths: np.ndarray, geom: Geometry) -> np.ndarray:
+    length, ux, uy = arc_coordinates(lengths, geom)
+    t2 = ux * ux + uy * uy
+    a, b, cz = bend_coefficients(np.sqrt(t2))
+    dead = geom.dead_mm
+    m = length * b + dead * a
+    tx, ty, tz = ux * m, uy * m, length * a + dead * cz
+    n = geom.n_segments
+    vx, vy, vz = tx[..., n - 1], ty[..., n - 1], tz[..., n - 1]
+    # v_k = t_k + R_k v_{k+1}, with R v = v + a K v + b K^2 v
+    for k in range(n - 2, -1, -1):
+        uxk, uyk, ak, bk = ux[..., k], uy[..., k], a[..., k], b[..., k]
+        w = uxk * vx + uyk * vy
+        g = ak * vz - bk * w
+        vx, vy, vz = (
+            tx[..., k] + vx + uxk * g,
+            ty[..., k] + vy + uyk * g,
+            tz[..., k] + cz[..., k] * vz - ak * w,
+        )
+    return np.stack([vx, vy, vz], axis=-1)
+
+
+def tips_from_lengths(lengths: np.ndarray, geom: Geometry, block: int = 8192) -> np.ndarray:
+    """Tip positions (..., 3) only: no frames built, processed in cache-sized blocks."""
+    lengths = np.asarray(lengths, dtype=float)
+    batch = lengths.shape[:-1]
+    flat = lengths.reshape(-1, lengths.shape[-1])
+    if flat.shape[0] <= block:
+        return _tips_block(flat, geom).reshape(batch + (3,))
+    out = np.empty((flat.shape[0], 3))
+    for s in range(0, flat.shape[0], block):
+        out[s : s + block] = _tips_block(flat[s : s + block], geom)
+    return out.reshape(batch + (3,))
+
+
+def tip_jacobian_lengths(lengths: np.ndarray, geom: Geometry):
+    """(tip (..., 3), d tip / d lengths (..., 3, 3 n_seg)), analytic.
+
+    tip = P_k + Q_k (t_k + R_k v_{k+1}) where (Q_k, P_k) is the base frame of segment k and
+    v_{k+1} the tip in the end frame of segment k; d tip/d q_k = Q_k (dt_k/dq + dR_k/dq v).
+    """
+    lengths = np.asarray(lengths, dtype=float)
+    length, ux, uy = arc_coordinates(lengths, geom)
+    theta = np.hypot(ux, uy)
+    a, b, cz = bend_coefficients(theta)
+    big_a, big_b = bend_derivatives(theta, a, b)
+    dead = geom.dead_mm
+    n = geom.n_segments
+    m = length * b + dead * a
+    tvec = np.stack([ux * m, uy * m, length * a + dead * cz], axis=-1)  # (..., n, 3)
+    rot = segment_transforms(length, ux, uy, geom)[..., :3, :3]  # (..., n, 3, 3)
+    batch = lengths.shape[:-1]
+    # backward: v[k] = tip of segments k.. in the base frame of segment k; v[n] = 0
+    v = np.zeros(batch + (n + 1, 3))
+    for k in range(n - 1, -1, -1):
+        v[..., k, :] = tvec[..., k, :] + np.einsum("...ij,...j->...i", rot[..., k, :, :],
+                                                   v[..., k + 1, :])
+    # forward: base rotation of each segment
+    q = np.empty(batch + (n, 3, 3))
+    q[..., 0, :, :] = np.eye(3)
+    for k in range(1, n):
+        q[..., k, :, :] = q[..., k - 1, :, :] @ rot[..., k - 1, :, :]
+    vn = v[..., 1:, :]  # v_{k+1} for each k
+    vx, vy, vz = vn[..., 0], vn[..., 1], vn[..., 2]
+    w = ux * vx + uy * vy
+    g = length * big_b + dead * big_a
+    zero = np.zeros_like(ux)
+    # d(t + R v)/dL
+    d_len = np.stack([ux * b, uy * b, a], axis=-1)
+    # d t/d ux, d t/d uy (cz' = -a u)
+    dt_x = np.stack([m + ux * ux * g, ux * uy * g, (length * big_a - dead * a) * ux], axis=-1)
+    dt_y = np.stack([ux * uy * g, m + uy * uy * g, (length * big_a - dead * a) * uy], axis=-1)
+    # d(R v)/d ux, d(R v)/d uy with v fixed (R v = v + a K v + b K^2 v)
+    dr_x = np.stack(
+        [
+            big_a * ux * ux * vz + a * vz - big_b * ux * ux * w - b * w - b * ux * vx,
+            big_a * ux * uy * vz - big_b * ux * uy * w - b * uy * vx,
+            -big_a * ux * w - a * vx - a * ux * vz,
+        ],
+        axis=-1,
+    )
+    dr_y = np.stack(
+        [
+            big_a * uy * ux * vz - big_b * uy * ux * w - b * ux * vy,
+            big_a * uy * uy * vz + a * vz - big_b * uy * uy * w - b * w - b * uy * vy,
+            -big_a * uy * w - a * vy - a * uy * vz,
+        ],
+        axis=-1,
+    )
+    del zero
+    local = np.stack([d_len, dt_x + dr_x, dt_y + dr_y], axis=-1)  # (..., n, 3, 3) cols L,ux,uy
+    d_arc = q @ local  # in the base frame
+    jl = d_arc @ geom.to_arc  # (..., n, 3, 3): d tip / d (l1, l2, l3) of segment k
+    jac = np.moveaxis(jl, -3, -2).reshape(batch + (3, 3 * n))
+    return v[..., 0, :], jac
+
+
+def backbone_points(lengths: np.ndarray, geom: Geometry, points_per_segment: int = 16):
+    """Backbone polyline (..., n_points, 3): base, each bending arc sampled uniformly in
+    arc length, then the end of each dead section. n_points = 1 + n_seg (points + 1)."""
+    lengths = np.asarray(lengths, dtype=float)
+    length, ux, uy = arc_coordinates(lengths, geom)
+    frames = chain(segment_transforms(length, ux, uy, geom))
+    n = geom.n_segments
+    batch = lengths.shape[:-1]
+    k = max(int(points_per_segment), 1)
+    s = np.arange(1, k + 1) / k  # fractions along the arc
+    pts = [np.zeros(batch + (1, 3))]
+    for i in range(n):
+        # partial arc: parameters scale with the fraction s (u -> s u, L -> s L)
+        uxs = ux[..., i, None] * s
+        uys = uy[..., i, None] * s
+        ls = length[..., i, None] * s
+        a, b, _ = bend_coefficients(np.hypot(uxs, uys))
+        local = np.stack([ls * b * uxs, ls * b * uys, ls * a], axis=-1)  # (..., k, 3)
+        if i == 0:
+            pts.append(local)
+        else:
+            base = frames[..., i - 1, :, :]
+            pts.append(np.einsum("...ij,...kj->...ki", base[..., :3, :3], local)
+                       + base[..., None, :3, 3])
+        pts.append(frames[..., i, None, :3, 3])
+    return np.concatenate(pts, axis=-2)

@@ -1,0 +1,158 @@
+"""The arm description file (YAML), validated with pydantic; unknown keys are rejected.
+
+An arm is 1..N segments, base first. Each segment has three chambers at ``chamber_angles_deg``
+(counter-clockwise from +x, default 90/210/330), ``chamber_offset_mm`` from the segment's
+centre line, rest chamber lengths, a rigid ("dead") section after the bending section, and a
+pressure -> length calibration (see :mod:`armctl.model.calibration` for how it is used).
+"""
+
+from __future__ import annotations
+
+import math
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+CHAMBERS_PER_SEGMENT = 3
+DEFAULT_ANGLES_DEG = (90.0, 210.0, 330.0)
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+def _check_finite(values: list[float], what: str) -> None:
+    for i, v in enumerate(values):
+        if not math.isfinite(v):
+            raise ValueError(f"{what}[{i}] is not finite")
+
+
+class CurveTable(_Strict):
+    """Identified (pressure, length) points of one chamber kind, in increasing pressure."""
+
+    pressure_kpa: list[float] = Field(min_length=2, description="strictly increasing, from 0 kPa")
+    length_mm: list[float] = Field(min_length=2, description="chamber length at each pressure")
+
+    @field_validator("pressure_kpa")
+    @classmethod
+    def _pressures(cls, v: list[float]) -> list[float]:
+        _check_finite(v, "pressure_kpa")
+        if v[0] != 0.0:
+            raise ValueError("must start at 0 kPa (the vented state every run returns to)")
+        for i in range(1, len(v)):
+            if not v[i] > v[i - 1]:
+                raise ValueError(f"must be strictly increasing (entry {i}: {v[i]} <= {v[i - 1]})")
+        return v
+
+    @field_validator("length_mm")
+    @classmethod
+    def _lengths(cls, v: list[float]) -> list[float]:
+        _check_finite(v, "length_mm")
+        for i, x in enumerate(v):
+            if not x > 0:
+                raise ValueError(f"entry {i} ({x}) must be a positive length")
+        return v
+
+    @model_validator(mode="after")
+    def _same_size(self) -> CurveTable:
+        if len(self.pressure_kpa) != len(self.length_mm):
+            raise ValueError(
+                f"pressure_kpa has {len(self.pressure_kpa)} points but length_mm has "
+                f"{len(self.length_mm)}"
+            )
+        return self
+
+
+class Calibration(_Strict):
+    """Per-segment pressure -> length curves.
+
+    ``actuated``: length of a chamber against its own pressure (strictly increasing).
+    ``passive``: length of each of the other two chambers of the segment against the pressure
+    of the pressurised one (optional; absent means the passive chambers keep their length).
+    """
+
+    actuated: CurveTable
+    passive: CurveTable | None = None
+
+    @field_validator("actuated")
+    @classmethod
+    def _increasing(cls, v: CurveTable) -> CurveTable:
+        ls = v.length_mm
+        for i in range(1, len(ls)):
+            if not ls[i] > ls[i - 1]:
+                raise ValueError(
+                    f"length_mm must be strictly increasing with pressure (entry {i}: "
+                    f"{ls[i]} <= {ls[i - 1]}), or the calibration cannot be inverted"
+                )
+        return v
+
+    @model_validator(mode="after")
+    def _passive_covers(self) -> Calibration:
+        if self.passive is not None and (
+            self.passive.pressure_kpa[-1] < self.actuated.pressure_kpa[-1]
+        ):
+            raise ValueError(
+                f"passive.pressure_kpa ends at {self.passive.pressure_kpa[-1]} kPa but actuated "
+                f"goes to {self.actuated.pressure_kpa[-1]} kPa: passive must cover the range"
+            )
+        return self
+
+
+class SegmentConfig(_Strict):
+    name: str | None = Field(default=None, description="label, default s1, s2, ...")
+    chamber_offset_mm: float = Field(gt=0, description="d: centre line to chamber (outer wall)")
+    chamber_angles_deg: tuple[float, float, float] = DEFAULT_ANGLES_DEG
+    rest_lengths_mm: tuple[float, float, float]
+    dead_length_mm: float = Field(ge=0, description="rigid section after the bending section")
+    calibration: Calibration
+
+    @field_validator("chamber_offset_mm", "dead_length_mm")
+    @classmethod
+    def _finite(cls, v: float) -> float:
+        if not math.isfinite(v):
+            raise ValueError("must be finite")
+        return v
+
+    @field_validator("rest_lengths_mm")
+    @classmethod
+    def _rest(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
+        _check_finite(list(v), "rest_lengths_mm")
+        for i, x in enumerate(v):
+            if not x > 0:
+                raise ValueError(f"entry {i} ({x}) must be a positive length")
+        return v
+
+    @field_validator("chamber_angles_deg")
+    @classmethod
+    def _angles(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
+        _check_finite(list(v), "chamber_angles_deg")
+        # the three chambers must span the plane: (cos, sin) differences not collinear
+        c = [math.cos(math.radians(a)) for a in v]
+        s = [math.sin(math.radians(a)) for a in v]
+        det = (c[1] - c[0]) * (s[2] - s[0]) - (c[2] - c[0]) * (s[1] - s[0])
+        if abs(det) < 0.1:
+            raise ValueError("the three chamber angles must be well spread around the axis")
+        return v
+
+
+class ArmConfig(_Strict):
+    name: str = "arm"
+    description: str | None = None
+    segments: list[SegmentConfig] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _names(self) -> ArmConfig:
+        names = self.segment_names()
+        if len(set(names)) != len(names):
+            raise ValueError(f"segment names must be unique, got {names}")
+        return self
+
+    def segment_names(self) -> list[str]:
+        return [s.name or f"s{i + 1}" for i, s in enumerate(self.segments)]
+
+    def chamber_names(self) -> list[str]:
+        """Segment-major chamber names s1c1, s1c2, s1c3, s2c1, ... (whatever the segment names)."""
+        return [
+            f"s{i + 1}c{j + 1}"
+            for i in range(len(self.segments))
+            for j in range(CHAMBERS_PER_SEGMENT)
+        ]
