@@ -1,0 +1,308 @@
+"""Fit the pressure -> chamber-length calibration from identification data (paper Fig. 5).
+
+Identification data: one segment at a time, one chamber pressurised at a level, the three
+chamber lengths of that segment measured (the paper: levels 40-80 kPa, five repetitions).
+Sources: a lengths CSV (:func:`read_lengths_csv`) or a log with markers, where lengths come
+from inverting the kinematics per segment (:mod:`armctl.analysis.lengths_from_markers`).
+
+Fit, per segment and per curve (``actuated``: the pressurised chamber; ``passive``: the other
+two): the mean length at each pressure level, then a weighted isotonic regression (pool
+adjacent violators) so the table is monotone -- non-decreasing for the actuated curve, and for
+the passive curve in the direction of its least-squares slope. The point at 0 kPa is the
+segment's rest length (the mean of the 0 kPa rows, or of the arm file it starts from when the
+data has none). Residuals are data minus the fitted table at the data's level.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from armctl.errors import InputError
+
+LENGTHS_COLUMNS = ("segment", "chamber", "pressure_kpa", "l1_mm", "l2_mm", "l3_mm")
+
+
+@dataclass
+class IdentRecord:
+    """Identification data as arrays (n rows). ``chamber`` is 1-3, 0 for a rest row."""
+
+    segment: np.ndarray  # (n,) 1-based
+    chamber: np.ndarray  # (n,) 1-based actuated chamber within the segment; 0 = none
+    pressure_kpa: np.ndarray  # (n,)
+    lengths_mm: np.ndarray  # (n, 3) the segment's three chamber lengths
+    repetition: np.ndarray | None = None
+    source: str = ""
+
+
+@dataclass
+class CurveFit:
+    pressure_kpa: np.ndarray  # fitted table, sorted, starts at 0
+    length_mm: np.ndarray
+    data_pressure_kpa: np.ndarray
+    data_length_mm: np.ndarray
+    residual_mm: np.ndarray
+    direction: int  # +1 non-decreasing, -1 non-increasing
+
+    def as_dict(self) -> dict[str, Any]:
+        r = self.residual_mm
+        return {
+            "table": [
+                [float(p), float(v)] for p, v in zip(self.pressure_kpa, self.length_mm, strict=True)
+            ],
+            "n_points": int(len(self.data_pressure_kpa)),
+            "direction": "increasing" if self.direction > 0 else "decreasing",
+            "residual_rms_mm": float(np.sqrt(np.mean(r**2))) if len(r) else None,
+            "residual_max_mm": float(np.max(np.abs(r))) if len(r) else None,
+        }
+
+
+@dataclass
+class SegmentFit:
+    segment: int  # 1-based
+    rest_mm: float
+    actuated: CurveFit
+    passive: CurveFit
+    warnings: list[str] = field(default_factory=list)
+
+
+def isotonic(y: np.ndarray, w: np.ndarray | None = None, increasing: bool = True) -> np.ndarray:
+    """Weighted least-squares monotone fit (pool adjacent violators), O(n)."""
+    y = np.asarray(y, dtype=float)
+    w = np.ones_like(y) if w is None else np.asarray(w, dtype=float)
+    if not increasing:
+        return -isotonic(-y, w, True)
+    vals: list[float] = []
+    wts: list[float] = []
+    cnt: list[int] = []
+    for yi, wi in zip(y, w, strict=True):
+        vals.append(float(yi))
+        wts.append(float(wi))
+        cnt.append(1)
+        while len(vals) > 1 and vals[-2] > vals[-1]:
+            wsum = wts[-2] + wts[-1]
+            v = (vals[-2] * wts[-2] + vals[-1] * wts[-1]) / wsum
+            c = cnt[-2] + cnt[-1]
+            vals[-2:], wts[-2:], cnt[-2:] = [v], [wsum], [c]
+    return np.repeat(vals, cnt)
+
+
+def fit_curve(
+    p: np.ndarray,
+    length: np.ndarray,
+    rest_mm: float,
+    direction: int | None = None,
+    level_decimals: int = 3,
+) -> CurveFit:
+    """Monotone table through level means, anchored at (0 kPa, rest_mm)."""
+    p = np.asarray(p, dtype=float)
+    length = np.asarray(length, dtype=float)
+    ok = np.isfinite(p) & np.isfinite(length)
+    p, length = p[ok], length[ok]
+    levels, inv = np.unique(np.round(p, level_decimals), return_inverse=True)
+    sums = np.bincount(inv, weights=length, minlength=len(levels))
+    counts = np.bincount(inv, minlength=len(levels)).astype(float)
+    means = sums / counts
+    if levels.size == 0 or levels[0] > 0:
+        levels = np.concatenate([[0.0], levels])
+        means = np.concatenate([[rest_mm], means])
+        counts = np.concatenate([[max(1.0, counts.max() if counts.size else 1.0)], counts])
+        inv = inv + 1
+    if direction is None:
+        if len(levels) > 1 and np.ptp(levels) > 0:
+            slope = np.polyfit(levels, means, 1, w=np.sqrt(counts))[0]
+        else:
+            slope = 0.0
+        direction = 1 if slope >= 0 else -1
+    fitted = isotonic(means, counts, increasing=direction > 0)
+    return CurveFit(
+        pressure_kpa=levels,
+        length_mm=fitted,
+        data_pressure_kpa=p,
+        data_length_mm=length,
+        residual_mm=length - fitted[inv],
+        direction=direction,
+    )
+
+
+def fit_segments(
+    rec: IdentRecord, rest_default_mm: dict[int, float] | None = None
+) -> list[SegmentFit]:
+    """Fit the actuated and passive curves of every segment present in ``rec``."""
+    out: list[SegmentFit] = []
+    for seg in sorted({int(s) for s in rec.segment}):
+        m = rec.segment == seg
+        ch = rec.chamber[m].astype(int)
+        p = rec.pressure_kpa[m]
+        ls = rec.lengths_mm[m]
+        warns: list[str] = []
+        rest_rows = (ch == 0) | (p == 0)
+        if rest_rows.any():
+            rest = float(np.nanmean(ls[rest_rows]))
+        elif rest_default_mm and seg in rest_default_mm:
+            rest = float(rest_default_mm[seg])
+            warns.append(f"segment {seg}: no 0 kPa rows, rest length {rest:.2f} mm from the arm")
+        else:
+            raise InputError(f"segment {seg}: no 0 kPa rows and no rest length to start from")
+        act = (ch >= 1) & (ch <= 3) & (p > 0)
+        if not act.any():
+            raise InputError(f"segment {seg}: no rows with a pressurised chamber")
+        idx = np.nonzero(act)[0]
+        a_len = ls[idx, ch[idx] - 1]
+        others = np.array([[j for j in range(3) if j != c - 1] for c in ch[idx]])
+        p_len = np.take_along_axis(ls[idx], others, axis=1)
+        actuated = fit_curve(p[idx], a_len, rest, direction=1)
+        passive = fit_curve(np.repeat(p[idx], 2), p_len.reshape(-1), rest)
+        if actuated.length_mm[-1] <= actuated.length_mm[0]:
+            warns.append(f"segment {seg}: the actuated chamber does not elongate with pressure")
+        out.append(SegmentFit(seg, rest, actuated, passive, warns))
+    return out
+
+
+def read_lengths_csv(path: str | Path) -> IdentRecord:
+    """Identification CSV: ``segment,chamber,pressure_kpa,l1_mm,l2_mm,l3_mm[,repetition]``.
+
+    ``segment`` and ``chamber`` are 1-based (``chamber`` = the pressurised chamber of that
+    segment, 0 for a rest row at 0 kPa); ``l1_mm..l3_mm`` the segment's three measured chamber
+    lengths. '#' starts a comment line; extra columns are ignored.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise InputError("file not found", file=str(path)) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"cannot read: {e}", file=str(path)) from None
+    header: dict[str, int] | None = None
+    seg, ch, pr, ls, rep = [], [], [], [], []
+    for lineno, row in enumerate(csv.reader(text.splitlines()), start=1):
+        if not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#"):
+            continue
+        cells = [c.strip() for c in row]
+        if header is None:
+            header = {c.lower(): i for i, c in enumerate(cells)}
+            missing = [c for c in LENGTHS_COLUMNS if c not in header]
+            if missing:
+                raise InputError(
+                    f"header is missing column(s) {', '.join(missing)} "
+                    f"(expected {','.join(LENGTHS_COLUMNS)})",
+                    file=str(path),
+                    line=lineno,
+                    field=missing[0],
+                )
+            continue
+
+        def num(
+            name: str, cells: list[str] = cells, ln: int = lineno, hdr: dict[str, int] = header
+        ) -> float:
+            i = hdr[name]
+            t = cells[i] if i < len(cells) else ""
+            try:
+                v = float(t)
+            except ValueError:
+                raise InputError(
+                    f"{t!r} is not a number", file=str(path), line=ln, field=name
+                ) from None
+            if not math.isfinite(v):
+                raise InputError(f"{t!r} is not finite", file=str(path), line=ln, field=name)
+            return v
+
+        s, c, pk = num("segment"), num("chamber"), num("pressure_kpa")
+        if s < 1 or s != int(s):
+            raise InputError(
+                "must be a segment number >= 1", file=str(path), line=lineno, field="segment"
+            )
+        if c not in (0, 1, 2, 3):
+            raise InputError(
+                "must be 1, 2 or 3 (0 for a rest row)", file=str(path), line=lineno, field="chamber"
+            )
+        if pk < 0:
+            raise InputError("must be >= 0", file=str(path), line=lineno, field="pressure_kpa")
+        lens = [num(f"l{j}_mm") for j in (1, 2, 3)]
+        for j, v in enumerate(lens, start=1):
+            if v <= 0:
+                raise InputError(
+                    "length must be > 0", file=str(path), line=lineno, field=f"l{j}_mm"
+                )
+        seg.append(int(s))
+        ch.append(int(c))
+        pr.append(pk)
+        ls.append(lens)
+        rep.append(num("repetition") if "repetition" in header else math.nan)
+    if header is None or not seg:
+        raise InputError(
+            f"no data rows (expected a header {','.join(LENGTHS_COLUMNS)} and rows)", file=str(path)
+        )
+    return IdentRecord(
+        np.array(seg),
+        np.array(ch),
+        np.array(pr, dtype=float),
+        np.array(ls, dtype=float),
+        np.array(rep),
+        source=str(p),
+    )
+
+
+def write_lengths_csv(path: str | Path, rec: IdentRecord) -> None:
+    with open(path, "w", encoding="utf-8", newline="") as f:
+        w = csv.writer(f)
+        w.writerow([*LENGTHS_COLUMNS, "repetition"])
+        reps = rec.repetition if rec.repetition is not None else np.full(len(rec.segment), -1)
+        for s, c, p, lens, r in zip(
+            rec.segment, rec.chamber, rec.pressure_kpa, rec.lengths_mm, reps, strict=True
+        ):
+            w.writerow(
+                [
+                    int(s),
+                    int(c),
+                    f"{p:g}",
+                    *(f"{v:.4f}" for v in lens),
+                    "" if not np.isfinite(r) else int(r),
+                ]
+            )
+
+
+def plot_fits(fits: list[SegmentFit], path: str) -> None:
+    """Fig. 5-like figure: length vs pressure (data and fit) and relative elongation."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.0, 3.6), dpi=110)
+    for f in fits:
+        for curve, style in ((f.actuated, "-"), (f.passive, "--")):
+            kind = "actuated" if curve is f.actuated else "passive"
+            (line,) = a1.plot(
+                curve.pressure_kpa,
+                curve.length_mm,
+                style,
+                marker="o",
+                ms=3,
+                label=f"segment {f.segment} {kind}",
+            )
+            a1.plot(
+                curve.data_pressure_kpa,
+                curve.data_length_mm,
+                ".",
+                color=line.get_color(),
+                alpha=0.4,
+            )
+        el = (f.actuated.length_mm - f.rest_mm) / f.rest_mm * 100
+        a2.plot(f.actuated.pressure_kpa, el, marker="o", ms=3, label=f"segment {f.segment}")
+    a1.set_xlabel("pressure (kPa)")
+    a1.set_ylabel("chamber length (mm)")
+    a1.legend(fontsize=7)
+    a1.grid(alpha=0.3)
+    a2.set_xlabel("pressure (kPa)")
+    a2.set_ylabel("elongation of the pressurised chamber (%)")
+    a2.legend(fontsize=7)
+    a2.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -1,0 +1,305 @@
+"""Location error as in the paper's Fig. 6, and repeatability across repetitions.
+
+A *trial* is one measurement point of a protocol: a pressure level (``level_kpa`` tag of the
+protocol step) and a repetition, with the predicted tip (the model's prediction from the
+MEASURED pressures) and the measured tip marker, each averaged over the trial's window.
+Following the paper's definition, the trial's location error is the Euclidean distance between
+the theoretical point and the average of the experimental points.
+
+Per level we report n (trials), mean, SD (sample SD, ddof=1; 0 for one trial), max and min of
+the error, and the repeatability: per-axis SD of the measured tip across repetitions and its
+RMS distance from the level's mean measured tip.
+
+Windows (how samples are picked, see :func:`trial_windows`): every capture mark opens a window
+from its sample over the still period that follows (the capture segment and the hold segments
+of the same protocol step after it, pressures unchanged), at most ``window_s`` long; without
+capture marks, the last ``window_s`` of every hold/settle step that carries a ``level_kpa``
+tag (rest and vent phases excluded).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class Trial:
+    level_kpa: float
+    repetition: int | None
+    label: str
+    sample_start: int
+    sample_end: int  # exclusive
+    predicted_mm: np.ndarray  # (3,)
+    measured_mm: np.ndarray  # (3,)
+    n_predicted: int = 0
+    n_measured: int = 0
+    tags: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def error_mm(self) -> float:
+        return float(np.linalg.norm(self.predicted_mm - self.measured_mm))
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "level_kpa": self.level_kpa,
+            "repetition": self.repetition,
+            "label": self.label,
+            "samples": [self.sample_start, self.sample_end],
+            "predicted_tip_mm": [float(v) for v in self.predicted_mm],
+            "measured_tip_mm": [float(v) for v in self.measured_mm],
+            "error_mm": self.error_mm,
+            "n_predicted": self.n_predicted,
+            "n_measured": self.n_measured,
+        }
+
+
+def _sd(x: np.ndarray) -> float:
+    return float(np.std(x, ddof=1)) if len(x) > 1 else 0.0
+
+
+def level_stats(trials: Sequence[Trial]) -> list[dict[str, Any]]:
+    """Fig. 6 statistics per pressure level, sorted by level."""
+    out: list[dict[str, Any]] = []
+    levels = sorted({t.level_kpa for t in trials})
+    for lv in levels:
+        group = [t for t in trials if t.level_kpa == lv]
+        err = np.array([t.error_mm for t in group])
+        meas = np.array([t.measured_mm for t in group])
+        pred = np.array([t.predicted_mm for t in group])
+        centre = meas.mean(axis=0)
+        spread = np.linalg.norm(meas - centre, axis=1)
+        out.append(
+            {
+                "level_kpa": lv,
+                "n": len(group),
+                "mean_mm": float(err.mean()),
+                "sd_mm": _sd(err),
+                "max_mm": float(err.max()),
+                "min_mm": float(err.min()),
+                "mean_predicted_tip_mm": pred.mean(axis=0).tolist(),
+                "mean_measured_tip_mm": centre.tolist(),
+                "repeatability": {
+                    "measured_sd_mm": [_sd(meas[:, k]) for k in range(3)],
+                    "rms_from_mean_mm": float(np.sqrt(np.mean(spread**2))),
+                    "max_from_mean_mm": float(spread.max()),
+                },
+            }
+        )
+    return out
+
+
+def summarize_trials(trials: Sequence[Trial]) -> dict[str, Any]:
+    """Everything ``armctl analyze --json`` reports about the trials."""
+    err = np.array([t.error_mm for t in trials]) if trials else np.zeros(0)
+    return {
+        "n_trials": len(trials),
+        "levels": level_stats(trials),
+        "overall": {
+            "mean_mm": float(err.mean()) if len(err) else None,
+            "sd_mm": _sd(err) if len(err) else None,
+            "max_mm": float(err.max()) if len(err) else None,
+        },
+        "trials": [t.as_dict() for t in trials],
+    }
+
+
+# --- windows from the protocol's step and capture records ------------------------------------
+
+
+@dataclass
+class Window:
+    start: int
+    end: int  # exclusive
+    level_kpa: float
+    repetition: int | None
+    label: str
+    tags: dict[str, Any]
+
+
+def _level(tags: dict[str, Any] | None) -> float | None:
+    if not tags:
+        return None
+    v = tags.get("level_kpa")
+    try:
+        return None if v is None else float(v)
+    except (TypeError, ValueError):
+        return None
+
+
+def _rep(tags: dict[str, Any]) -> int | None:
+    v = tags.get("repetition")
+    try:
+        return None if v is None else int(v)
+    except (TypeError, ValueError):
+        return None
+
+
+def trial_windows(
+    steps: Sequence[dict[str, Any]],
+    captures: Sequence[dict[str, Any]],
+    rate_hz: float,
+    n_samples_total: int,
+    window_s: float = 0.2,
+) -> list[Window]:
+    """Sample windows for the trials (see the module doc).
+
+    ``steps`` are ``armctl.ProtocolStep`` objects (sample, n_samples, step_index, tags),
+    ``captures`` ``armctl.Capture`` objects, both in log order.
+    """
+    win = max(1, int(round(window_s * rate_hz)))
+    steps = sorted(steps, key=lambda s: int(s.get("sample", 0)))
+    # a step's actual end: the next step's start (a settle may end early), else its n_samples
+    ends: list[int] = []
+    for i, s in enumerate(steps):
+        start = int(s.get("sample", 0))
+        planned = start + max(1, int(s.get("n_samples", 1) or 1))
+        nxt = int(steps[i + 1].get("sample", planned)) if i + 1 < len(steps) else planned
+        ends.append(min(planned, nxt) if i + 1 < len(steps) else min(planned, n_samples_total))
+    by_index: dict[int, tuple[dict[str, Any], int]] = {}
+    for s, e in zip(steps, ends, strict=True):
+        by_index.setdefault(int(s.get("step_index", -1)), (s, e))
+
+    out: list[Window] = []
+    tagged = [c for c in captures if _level(_merged_tags(c, by_index)) is not None]
+    if tagged:
+        for c in tagged:
+            tags = _merged_tags(c, by_index)
+            start = int(c.get("sample", 0))
+            end = _still_end(steps, ends, start, int(c.get("step_index", -1)))
+            end = max(start + 1, min(end, start + win))
+            out.append(
+                Window(
+                    start,
+                    end,
+                    _level(tags),
+                    _rep(tags),  # type: ignore[arg-type]
+                    str(c.get("label", "")),
+                    tags,
+                )
+            )
+        return out
+    for s, e in zip(steps, ends, strict=True):
+        tags = dict(s.get("tags") or {})
+        lv = _level(tags)
+        if lv is None or s.get("kind") not in (None, "hold", "settle", "capture"):
+            continue
+        if tags.get("phase") in ("rest", "vent", "rise"):
+            continue
+        start = max(int(s.get("sample", 0)), e - win)
+        if e > start:
+            out.append(Window(start, e, lv, _rep(tags), str(s.get("label", "")), tags))
+    return out
+
+
+_STILL = ("hold", "settle", "capture")
+
+
+def _still_end(
+    steps: Sequence[dict[str, Any]], ends: Sequence[int], sample: int, step_index: int
+) -> int:
+    """End of the still period a capture mark opens: the capture's own segment and the
+    following hold segments of the same protocol step (pressures unchanged)."""
+    i = _step_at(steps, ends, sample)
+    if i is None:
+        return sample + 1
+    end = ends[i]
+    for j in range(i + 1, len(steps)):
+        s = steps[j]
+        tags = s.get("tags") or {}
+        if (
+            int(s.get("step_index", -2)) != step_index
+            or s.get("kind") not in _STILL
+            or tags.get("phase") in ("rest", "vent", "rise")
+        ):
+            break
+        end = ends[j]
+    return end
+
+
+def _merged_tags(c: dict[str, Any], by_index: dict[int, tuple[dict[str, Any], int]]) -> dict:
+    tags: dict[str, Any] = {}
+    step = by_index.get(int(c.get("step_index", -1)))
+    if step is not None:
+        tags.update(step[0].get("tags") or {})
+    tags.update(c.get("tags") or {})
+    return tags
+
+
+def _step_at(steps: Sequence[dict[str, Any]], ends: Sequence[int], sample: int) -> int | None:
+    for i, s in enumerate(steps):
+        if int(s.get("sample", 0)) <= sample < ends[i]:
+            return i
+    return None
+
+
+def trials_from_arrays(
+    windows: Iterable[Window],
+    pred_samples: np.ndarray,
+    pred_tip: np.ndarray,
+    marker_samples: np.ndarray,
+    marker_tip: np.ndarray,
+) -> tuple[list[Trial], list[str]]:
+    """Average predictions and tip markers inside each window. Returns (trials, warnings).
+
+    ``pred_samples`` (n,) int with ``pred_tip`` (n, 3); ``marker_samples`` (m,) with
+    ``marker_tip`` (m, 3). Both sample arrays need not be sorted.
+    """
+    ps = np.asarray(pred_samples, dtype=np.int64)
+    ms = np.asarray(marker_samples, dtype=np.int64)
+    po, mo = np.argsort(ps, kind="stable"), np.argsort(ms, kind="stable")
+    ps, pt = ps[po], np.asarray(pred_tip, dtype=float).reshape(-1, 3)[po]
+    ms, mt = ms[mo], np.asarray(marker_tip, dtype=float).reshape(-1, 3)[mo]
+    trials: list[Trial] = []
+    warnings: list[str] = []
+    for w in windows:
+        a, b = np.searchsorted(ps, w.start), np.searchsorted(ps, w.end)
+        c, d = np.searchsorted(ms, w.start), np.searchsorted(ms, w.end)
+        pw = pt[a:b][np.isfinite(pt[a:b]).all(axis=1)]
+        mw = mt[c:d][np.isfinite(mt[c:d]).all(axis=1)]
+        if len(pw) == 0 or len(mw) == 0:
+            what = "predictions" if len(pw) == 0 else "tip markers"
+            warnings.append(
+                f"{w.label or 'trial'} ({w.level_kpa:g} kPa, samples {w.start}-{w.end}): "
+                f"no {what} in the window, skipped"
+            )
+            continue
+        trials.append(
+            Trial(
+                level_kpa=w.level_kpa,
+                repetition=w.repetition,
+                label=w.label,
+                sample_start=w.start,
+                sample_end=w.end,
+                predicted_mm=pw.mean(axis=0),
+                measured_mm=mw.mean(axis=0),
+                n_predicted=len(pw),
+                n_measured=len(mw),
+                tags=w.tags,
+            )
+        )
+    return trials, warnings
+
+
+def plot_levels(levels: list[dict[str, Any]], path: str, title: str = "Location error") -> None:
+    """Fig. 6-like plot: mean error per level with SD error bars."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.0, 3.6), dpi=110)
+    x = [lv["level_kpa"] for lv in levels]
+    y = [lv["mean_mm"] for lv in levels]
+    e = [lv["sd_mm"] for lv in levels]
+    ax.errorbar(x, y, yerr=e, marker="o", capsize=4, lw=1.5)
+    ax.set_xlabel("pressure level (kPa)")
+    ax.set_ylabel("location error (mm)")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)

@@ -1,0 +1,156 @@
+"""Marker CSV files (a real tracker's export, ProAnalyst style) and their clock alignment.
+
+CSV format (UTF-8, comma separated, one marker position per row)::
+
+    # lines starting with '#' are comments; blank lines are ignored
+    time_s,marker,x_mm,y_mm,z_mm
+    0.000,s1_end,0.12,-0.40,91.8
+    0.000,tip,0.31,-1.22,196.0
+    0.033,tip,0.30,-1.20,196.1
+
+* The header row is required; the five columns may come in any order, extra columns (e.g. a
+  frame number) are ignored. Marker names are free text; analysis looks for ``tip`` (and
+  ``s1_end``, ``s2_end`` ... for segment ends, as the fake tracker writes them).
+* Rows with the same ``time_s`` form one frame (one ``armctl.Markers`` message).
+* Positions are in the arm's base frame, mm. An empty x/y/z cell means "marker not seen".
+
+Clock alignment: CSV time t (s) maps to the run's host monotonic clock as
+``t_mono = t_ref + (t + offset_s) * 1e9`` where ``t_ref`` is the first capture mark of the log
+(``--align capture``, the default: start the tracker's clock at the first capture, e.g. a
+flash or a sync pulse) or the log's first command sample (``--align start``), and ``offset_s``
+is ``--offset-s`` (default 0). Each frame is assigned the command sample nearest in time;
+frames outside the log's sample range are dropped and counted.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from armctl.errors import InputError
+
+REQUIRED = ("time_s", "marker", "x_mm", "y_mm", "z_mm")
+
+
+@dataclass
+class MarkerTable:
+    time_s: np.ndarray  # (n,) per row
+    names: list[str]  # (n,)
+    position_mm: np.ndarray  # (n, 3), NaN where not seen
+    path: str
+
+    def frames(self) -> list[tuple[float, list[tuple[str, np.ndarray]]]]:
+        """Rows grouped by time (sorted): [(time_s, [(name, pos), ...]), ...]."""
+        order = np.argsort(self.time_s, kind="stable")
+        out: list[tuple[float, list[tuple[str, np.ndarray]]]] = []
+        for i in order:
+            t = float(self.time_s[i])
+            if not out or out[-1][0] != t:
+                out.append((t, []))
+            out[-1][1].append((self.names[i], self.position_mm[i]))
+        return out
+
+
+def read_marker_csv(path: str | Path) -> MarkerTable:
+    """Parse a marker CSV (format in the module doc). InputError names file, line and field."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise InputError("file not found", file=str(path)) from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise InputError(f"cannot read: {e}", file=str(path)) from None
+    rows = csv.reader(text.splitlines())
+    header: dict[str, int] | None = None
+    times: list[float] = []
+    names: list[str] = []
+    pos: list[list[float]] = []
+    for lineno, row in enumerate(rows, start=1):
+        if not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#"):
+            continue
+        cells = [c.strip() for c in row]
+        if header is None:
+            header = {c.lower(): i for i, c in enumerate(cells)}
+            missing = [c for c in REQUIRED if c not in header]
+            if missing:
+                raise InputError(
+                    f"header is missing column(s) {', '.join(missing)} "
+                    f"(expected {','.join(REQUIRED)})",
+                    file=str(path),
+                    line=lineno,
+                    field=missing[0],
+                )
+            continue
+
+        def cell(
+            name: str, row_cells: list[str] = cells, ln: int = lineno, hdr: dict[str, int] = header
+        ) -> str:
+            i = hdr[name]
+            if i >= len(row_cells):
+                raise InputError("missing value", file=str(path), line=ln, field=name)
+            return row_cells[i]
+
+        t = _number(cell("time_s"), path, lineno, "time_s", allow_empty=False)
+        name = cell("marker")
+        if not name:
+            raise InputError("empty marker name", file=str(path), line=lineno, field="marker")
+        xyz = [_number(cell(c), path, lineno, c, allow_empty=True) for c in REQUIRED[2:]]
+        times.append(t)
+        names.append(name)
+        pos.append(xyz)
+    if header is None:
+        raise InputError("no header row (expected time_s,marker,x_mm,y_mm,z_mm)", file=str(path))
+    if not times:
+        raise InputError("no marker rows after the header", file=str(path))
+    return MarkerTable(np.array(times), names, np.array(pos, dtype=float).reshape(-1, 3), str(p))
+
+
+def _number(text: str, path: str | Path, line: int, field: str, allow_empty: bool) -> float:
+    if text == "" and allow_empty:
+        return math.nan
+    try:
+        v = float(text)
+    except ValueError:
+        raise InputError(
+            f"{text!r} is not a number", file=str(path), line=line, field=field
+        ) from None
+    if not math.isfinite(v):
+        raise InputError(f"{text!r} is not finite", file=str(path), line=line, field=field)
+    return v
+
+
+def write_marker_csv(path: str | Path, rows: list[tuple[float, str, np.ndarray]]) -> None:
+    """Write rows (time_s, marker, xyz mm) in the documented format."""
+    with open(path, "w", encoding="utf-8", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(REQUIRED)
+        for t, name, xyz in rows:
+            w.writerow([f"{t:.6f}", name, *("" if not np.isfinite(v) else f"{v:.4f}" for v in xyz)])
+
+
+def align(
+    frame_times_s: np.ndarray,
+    ref_mono_ns: int,
+    offset_s: float,
+    cmd_samples: np.ndarray,
+    cmd_mono_ns: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Map CSV frame times to (t_mono_ns, nearest sample, inside-the-log mask)."""
+    t = ref_mono_ns + np.round((np.asarray(frame_times_s) + offset_s) * 1e9).astype(np.int64)
+    order = np.argsort(cmd_mono_ns, kind="stable")
+    cm, cs = np.asarray(cmd_mono_ns, dtype=np.int64)[order], np.asarray(cmd_samples)[order]
+    if len(cm) == 0:
+        return t, np.zeros(len(t), dtype=np.int64), np.zeros(len(t), dtype=bool)
+    i = np.clip(np.searchsorted(cm, t), 1, max(1, len(cm) - 1))
+    if len(cm) == 1:
+        nearest = np.zeros(len(t), dtype=np.int64)
+    else:
+        left, right = cm[i - 1], cm[i]
+        nearest = np.where(np.abs(t - left) <= np.abs(right - t), i - 1, i)
+    period = int(np.median(np.diff(cm))) if len(cm) > 1 else 0
+    inside = (t >= cm[0] - period // 2) & (t <= cm[-1] + period // 2)
+    return t, cs[nearest].astype(np.int64), inside

@@ -1,0 +1,223 @@
+"""Rebuild a :class:`Schedule` from a log's recorded ``/pressure/command`` samples.
+
+The recorded commands are compressed losslessly into segments: a run of samples whose
+per-sample change is constant (within ``tol_kpa``) is one linear segment (a hold if the change
+is zero), split wherever the recorded protocol step changes or a capture mark was recorded, so
+the replay's ``/protocol/step`` and ``/protocol/capture`` carry the original step indices,
+labels and tags (analysis of a replay log groups by level like the original).
+
+Timing: recorded sample k is replayed as sample k - first at ``rate * speed`` Hz, with the
+runner's absolute deadlines. Samples missing from the recording (a truncated chunk, or samples
+the original run missed) are filled by holding the previous command, so the replay keeps the
+recorded wall-clock timing; they are counted in ``gaps``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from armctl.protocol.schedule import Schedule, Segment
+
+
+@dataclass
+class Recorded:
+    """Recorded commands as arrays, sorted by sample, duplicates removed."""
+
+    sample: np.ndarray  # (n,) int64
+    t_mono_ns: np.ndarray  # (n,) int64
+    step_index: np.ndarray  # (n,) int64
+    kpa: np.ndarray  # (n, n_ch)
+    step_samples: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    steps: list[dict[str, Any]] = field(default_factory=list)  # ProtocolStep per step_samples
+    capture_samples: dict[int, dict[str, Any]] = field(default_factory=dict)  # sample -> Capture
+
+    @property
+    def n_channels(self) -> int:
+        return int(self.kpa.shape[1])
+
+
+def dense(rec: Recorded, first: int, last: int) -> tuple[np.ndarray, np.ndarray, int]:
+    """Commands and step indices for every sample first..last (inclusive), gaps held."""
+    n = last - first + 1
+    idx = np.searchsorted(rec.sample, np.arange(first, last + 1), side="right") - 1
+    have = idx >= 0
+    idx = np.where(have, idx, 0)
+    kpa = rec.kpa[idx].copy()
+    steps = rec.step_index[idx].copy()
+    if not have.all():
+        kpa[~have] = 0.0
+    present = np.isin(np.arange(first, last + 1), rec.sample)
+    return kpa, steps, int(n - present.sum())
+
+
+def _recorded_step(rec: Recorded, sample: int) -> tuple[int, dict[str, Any]]:
+    i = int(np.searchsorted(rec.step_samples, sample, side="right")) - 1
+    return (i, rec.steps[i]) if i >= 0 else (-1, {})
+
+
+def build_segments(
+    kpa: np.ndarray,
+    steps: np.ndarray,
+    prev_kpa: np.ndarray,
+    first_sample: int,
+    rec: Recorded,
+    tol_kpa: float = 1e-6,
+) -> list[Segment]:
+    """Lossless piecewise-linear segments for the dense command array ``kpa`` (n, n_ch).
+
+    Breaks where the per-sample change changes, where the recorded step index changes,
+    where a recorded ``/protocol/step`` started and at recorded capture marks.
+    """
+    n = len(kpa)
+    if n == 0:
+        return []
+    full = np.vstack([prev_kpa[None, :], kpa])
+    delta = np.diff(full, axis=0)  # (n, n_ch): change into each sample
+    brk = np.zeros(n, dtype=bool)
+    brk[0] = True
+    brk[1:] |= (np.abs(delta[1:] - delta[:-1]) > tol_kpa).any(axis=1)
+    brk[1:] |= steps[1:] != steps[:-1]
+    rel = rec.step_samples - first_sample
+    rel = rel[(rel > 0) & (rel < n)]
+    brk[rel] = True
+    cap = np.zeros(n, dtype=bool)
+    for cs in rec.capture_samples:
+        if 0 <= cs - first_sample < n:
+            cap[cs - first_sample] = True
+    brk |= cap
+    starts = np.flatnonzero(brk)
+    ends = np.append(starts[1:], n)
+    out: list[Segment] = []
+    for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
+        start_kpa = full[a]
+        end_kpa = kpa[b - 1]
+        moving = bool((np.abs(end_kpa - start_kpa) > tol_kpa).any())
+        _, st = _recorded_step(rec, first_sample + a)
+        si = int(steps[a])
+        rk = str(st.get("kind") or "")
+        if moving:
+            kind = (
+                "set"
+                if b - a == 1 and rk not in ("ramp", "vent")
+                else (rk if rk in ("ramp", "vent", "set") else "ramp")
+            )
+        else:
+            kind = "capture" if cap[a] else ("hold" if rk in ("", "settle", "ramp", "set") else rk)
+        label = str(st.get("label") or f"step {si}")
+        tags = {k: v for k, v in (st.get("tags") or {}).items() if k != "segment_index"}
+        c = rec.capture_samples.get(first_sample + a)
+        if c is not None:
+            tags.update(c.get("tags") or {})
+            label = str(c.get("label") or label)
+        out.append(
+            Segment(
+                step_index=si,
+                kind=kind,
+                label=label,
+                start_kpa=np.array(start_kpa, dtype=float),
+                end_kpa=np.array(end_kpa, dtype=float),
+                n_samples=int(b - a),
+                capture=bool(cap[a]),
+                tags=tags,
+            )
+        )
+    return out
+
+
+def ramp_segment(
+    frm: np.ndarray, to: np.ndarray, rate_hz: float, max_slew: float | None, label: str
+) -> Segment | None:
+    """A linear move respecting ``max_slew`` (kPa/s), or None if no move is needed."""
+    d = float(np.max(np.abs(to - frm))) if len(to) else 0.0
+    if d <= 1e-9 or max_slew is None:
+        return None
+    n = max(1, int(np.ceil(d / max_slew * rate_hz - 1e-9)))
+    return Segment(
+        step_index=-1,
+        kind="ramp",
+        label=label,
+        start_kpa=np.array(frm, float),
+        end_kpa=np.array(to, float),
+        n_samples=n,
+        tags={"replay": "ramp-in"},
+    )
+
+
+def schedule_from_recorded(
+    rec: Recorded,
+    *,
+    rate_hz: float,
+    speed: float = 1.0,
+    start_s: float | None = None,
+    end_s: float | None = None,
+    loop: int = 1,
+    max_pressure_kpa: np.ndarray,
+    max_slew_kpa_s: float | None = None,
+    name: str = "replay",
+) -> tuple[Schedule, dict[str, Any]]:
+    """The replay schedule and facts about it (samples, gaps, window)."""
+    s0 = int(rec.sample[0])
+    s_last = int(rec.sample[-1])
+    first = s0 if start_s is None else max(s0, s0 + int(np.ceil(start_s * rate_hz - 1e-9)))
+    last = s_last if end_s is None else min(s_last, s0 + int(np.ceil(end_s * rate_hz - 1e-9)) - 1)
+    if last < first:
+        from armctl.errors import InputError
+
+        raise InputError(
+            f"no recorded samples between --start {start_s} s and --end {end_s} s "
+            f"(the log has {(s_last - s0 + 1) / rate_hz:.3f} s)",
+            field="--start",
+        )
+    kpa, steps, gaps = dense(rec, first, last)
+    before = np.searchsorted(rec.sample, first) - 1
+    zero = np.zeros(rec.n_channels)
+    prev = rec.kpa[before] if (before >= 0 and first > s0) else zero
+    out_rate = rate_hz * speed
+    body = build_segments(kpa, steps, prev, first, rec)
+    segments: list[Segment] = []
+    ramp_in = 0
+    for i in range(max(1, loop)):
+        cur = zero if i == 0 else kpa[-1]
+        target = prev
+        # the arm starts vented (and each loop restarts from the last command): ramp to the
+        # first command's predecessor when a slew limit says a jump is not allowed
+        r = ramp_segment(cur, target, out_rate, max_slew_kpa_s, f"replay ramp-in (loop {i + 1})")
+        if r is not None:
+            segments.append(r)
+            ramp_in += r.n_samples
+        elif i > 0 and float(np.max(np.abs(cur - target))) > 1e-9:
+            pass  # no slew limit: the next segment starts from `prev`, a jump like a set step
+        segments.extend(body)
+    sched = Schedule(
+        name=name,
+        rate_hz=out_rate,
+        n_channels=rec.n_channels,
+        segments=tuple(segments),
+        max_pressure_kpa=np.asarray(max_pressure_kpa, dtype=float),
+        max_slew_kpa_s=max_slew_kpa_s,
+        meta={"replay": True},
+    )
+    facts = {
+        "first_sample": first,
+        "last_sample": last,
+        "samples_per_loop": last - first + 1,
+        "loops": max(1, loop),
+        "gaps_filled": gaps,
+        "ramp_in_samples": ramp_in,
+        "segments": len(segments),
+        "recorded_rate_hz": rate_hz,
+        "replay_rate_hz": out_rate,
+    }
+    return sched, facts
+
+
+def max_slew_of(schedule: Schedule) -> float:
+    """Largest per-sample command change in kPa/s over the schedule, jumps included."""
+    worst = 0.0
+    for s in schedule.segments:
+        d = float(np.max(np.abs(s.end_kpa - s.start_kpa))) / max(1, s.n_samples)
+        worst = max(worst, d * schedule.rate_hz)
+    return worst

@@ -1,0 +1,115 @@
+"""The fake rig's marker tracker: an Observer that logs ``/markers/measured``.
+
+``on_sample`` runs on the runner's log thread with every sample's MEASURED pressures; at the
+tracker rate (``tracker.rate_hz`` of the true-arm file, default 50 Hz) it computes the true
+arm's marker positions (each segment end and the tip), adds the tracker noise and writes one
+``armctl.Markers`` message. Marker times are the sample's host monotonic time, so analysis
+lines markers up with samples exactly.
+"""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from armctl.errors import InputError
+
+MARKERS_TOPIC = "/markers/measured"
+TRACKER_KINDS = ("none", "fake")
+
+
+def markers_message(
+    sample: int, t_mono_ns: int, source: str, names: list[str], pos: np.ndarray
+) -> dict[str, Any]:
+    """One ``armctl.Markers`` object; ``pos`` is (n_markers, 3) mm (NaN rows are left out)."""
+    markers = [
+        {"name": n, "position_mm": [float(v) for v in p]}
+        for n, p in zip(names, pos, strict=True)
+        if np.isfinite(p).all()
+    ]
+    return {
+        "sample": int(sample),
+        "t_mono_ns": int(t_mono_ns),
+        "source": source,
+        "markers": markers,
+    }
+
+
+class FakeTracker:
+    """Observer: true-arm markers from measured pressures at the tracker rate."""
+
+    name = "tracker-fake"
+
+    def __init__(self, true_arm: Any, rate_hz: float | None = None) -> None:
+        self.true_arm = true_arm
+        cfg = true_arm.config.tracker
+        self.rate_hz = float(rate_hz if rate_hz is not None else cfg.rate_hz)
+        self._period_ns = int(round(1e9 / self.rate_hz))
+        self._rng = np.random.default_rng(cfg.seed)
+        self._next_ns: int | None = None
+        self._ctx: Any = None
+        self._fault: str | None = None
+        self._lock = threading.Lock()
+        self.n_written = 0
+
+    def start(self, ctx: Any) -> None:
+        self._ctx = ctx
+        self._next_ns = None
+        meta = {
+            "tracker": "fake",
+            "rate_hz": f"{self.rate_hz:g}",
+            "true_arm": str(self.true_arm.source),
+            "noise_sd_mm": f"{self.true_arm.config.tracker.noise_sd_mm:g}",
+            "markers": ",".join(self.true_arm.names),
+        }
+        ctx.log.register(MARKERS_TOPIC, "armctl.Markers", metadata=meta)
+
+    def on_capture(self, mono_ns: int, sample: int, label: str, tags: dict[str, Any]) -> None:
+        return None  # the tracker films continuously; captures need nothing extra
+
+    def on_sample(
+        self, mono_ns: int, sample: int, command_kpa: np.ndarray, measured_kpa: np.ndarray
+    ) -> None:
+        if self._ctx is None or self._fault is not None:
+            return
+        with self._lock:
+            if self._next_ns is not None and mono_ns < self._next_ns:
+                return
+            # absolute tracker grid anchored at the first sample (no drift from lateness)
+            if self._next_ns is None:
+                self._next_ns = mono_ns
+            while self._next_ns <= mono_ns:
+                self._next_ns += self._period_ns
+            try:
+                p = np.asarray(measured_kpa, dtype=float)
+                if not np.isfinite(p).all():
+                    return  # a lost reading: a real tracker would still film, but we cannot
+                pos = self.true_arm.measure(p, self._rng)
+                msg = markers_message(sample, mono_ns, "fake-tracker", self.true_arm.names, pos)
+                self._ctx.log.write(MARKERS_TOPIC, msg, self._ctx.clock.wall_ns(mono_ns))
+                self.n_written += 1
+            except Exception as e:  # noqa: BLE001 - any tracker failure aborts the run safely
+                self._fault = f"fake tracker failed: {type(e).__name__}: {e}"
+
+    def fault(self) -> str | None:
+        return self._fault
+
+    def stop(self) -> None:
+        self._ctx = None
+
+
+def make_tracker(kind: str, true_arm_path: str | Path | None = None) -> FakeTracker | None:
+    """The observer for ``armctl run --tracker KIND`` (``none`` -> None). InputError if bad."""
+    kind = (kind or "none").strip().lower()
+    if kind == "none":
+        return None
+    if kind == "fake":
+        from armctl.analysis.truearm import load_true_arm
+
+        return FakeTracker(load_true_arm(true_arm_path))
+    raise InputError(
+        f"unknown tracker {kind!r} (choose from {', '.join(TRACKER_KINDS)})", field="--tracker"
+    )
