@@ -48,7 +48,7 @@ class DeviceInfo:
             "vendor": self.vendor,
             "backend": self.backend,
             "name": self.name,
-            **({"extra": self.extra} if self.extra else {}),
+            "extra": dict(self.extra),
         }
 
 

@@ -13,14 +13,17 @@ Where the pairs come from (``source``):
 * ``frame``: the frame's device timestamp paired with its host receive time. Receive time
   includes the transport delay, so the fit is shifted down to the lower envelope (the
   smallest residual seen): the mapping then estimates the time the frame *would* have arrived
-  with the least delay seen, an upper bound on exposure start.
+  with the least delay among the last 128 frames, an upper bound on exposure start.
 * ``none``: no device timestamps (pylon's camera emulation reports 0): frame times come from
   the host (the software trigger time, else the receive time) and the log says so.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections import deque
+from dataclasses import dataclass, field
+
+ENVELOPE_WINDOW = 128  # frame pairs the lower envelope is taken over
 
 
 @dataclass
@@ -37,6 +40,7 @@ class ClockFit:
     _cxy: float = 0.0
     _cyy: float = 0.0
     _min_resid: float = 0.0
+    _recent: deque = field(default_factory=lambda: deque(maxlen=ENVELOPE_WINDOW))
     _xmin: float = 0.0
     _xmax: float = 0.0
 
@@ -55,8 +59,8 @@ class ClockFit:
         self._cxy += dx * (y - self._my)
         self._cyy += dy * (y - self._my)
         if self.source == "frame":
-            r = y - self._predict(x)
-            self._min_resid = min(self._min_resid, r) if self.n > 1 else 0.0
+            self._recent.append((x, y))
+            self._min_resid = min(yy - self._predict(xx) for xx, yy in self._recent)
 
     @property
     def slope_ns_per_tick(self) -> float:
