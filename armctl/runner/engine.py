@@ -50,7 +50,7 @@ from armctl.protocol.schedule import Schedule
 from armctl.runner.clock import as_clock
 from armctl.runner.logthread import LogThread, ProgressInfo
 from armctl.runner.observers import Observer, RunClock, RunContext
-from armctl.runner.publish import Publisher, channel_names
+from armctl.runner.publish import PREDICTION_RATE_HZ, Publisher, channel_names
 from armctl.runner.result import RunResult
 from armctl.runner.signals import RunInterrupted, SignalGuard
 
@@ -101,13 +101,16 @@ def run_schedule(
     install_signals: bool = True,
     attach_arm: bool = True,
     options: dict[str, Any] | None = None,
+    prediction_rate_hz: float | None = PREDICTION_RATE_HZ,
 ) -> RunResult:
     """Run ``schedule`` on ``backend``, logging to ``log``; return a :class:`RunResult`.
 
     ``time_source``: None (the real monotonic clock), a :class:`armctl.runner.clock.LoopClock`
     (e.g. ``VirtualClock`` to run without waiting) or a ``() -> ns`` callable.
     ``progress(info)`` is called from the log thread about ten times a second.
-    ``run_meta`` is merged into the log's ``run`` metadata. Never raises for run-time faults:
+    Predictions are logged every sample up to ``prediction_rate_hz`` (None: every sample
+    whatever the rate), every n-th sample above it. ``run_meta`` is merged into the log's
+    ``run`` metadata. Never raises for run-time faults:
     they end up in ``result.exit_code``/``reason``; an incompatible schedule/backend/arm raises
     :class:`InputError` after closing ``log`` and ``backend`` (nothing moved).
     """
@@ -130,6 +133,7 @@ def run_schedule(
         open_backend,
         attach_arm,
         dict(options or {}),
+        prediction_rate_hz,
     )
     if install_signals:
         with SignalGuard() as guard:
@@ -160,7 +164,9 @@ class _Run:
         open_backend: bool,
         attach_arm: bool,
         options: dict[str, Any],
+        prediction_rate_hz: float | None,
     ) -> None:
+        self.prediction_rate_hz = prediction_rate_hz
         self.schedule = schedule
         self.backend = backend
         self.arm = arm
@@ -230,7 +236,13 @@ class _Run:
 
     # ------------------------------------------------------------------ setup
     def _setup(self) -> None:
-        self.publisher = Publisher(self.log, self.arm, self.schedule, predict=self.predict)
+        self.publisher = Publisher(
+            self.log,
+            self.arm,
+            self.schedule,
+            predict=self.predict,
+            prediction_rate_hz=self.prediction_rate_hz,
+        )
         self.publisher.register()
         mono0 = self.clock.now_ns()
         self.run_clock = RunClock(mono0_ns=mono0, wall0_ns=time.time_ns())

@@ -12,9 +12,11 @@
     /log                        foxglove.Log             human-readable run events
     /run/event                  armctl.RunEvent          the same events, machine-readable
 
-The 3D topics (backbone, /tf) are written at most at ``VISUAL_RATE_HZ`` (every n-th sample
-above it); pose and state topics every sample. Measured pressures outside the arm's
-calibrated range are clipped to it for the prediction and flagged (``error`` in ArmState);
+Predictions (state, tips) are written every sample up to ``prediction_rate_hz`` (default
+``PREDICTION_RATE_HZ``; every n-th sample above it, n = ceil(rate / cap)), the 3D topics
+(backbone, /tf) at most at ``VISUAL_RATE_HZ``. Pressure topics are written every sample.
+Measured pressures outside the arm's calibrated range are clipped to it for the prediction
+and flagged (``error`` in ArmState);
 unknown (NaN) measured pressures give no measured prediction. Predictions never raise.
 """
 
@@ -27,7 +29,8 @@ import numpy as np
 
 from armctl.log import foxglove as fx
 
-VISUAL_RATE_HZ = 100.0
+PREDICTION_RATE_HZ = 100.0  # default cap on prediction messages (every sample up to it)
+VISUAL_RATE_HZ = 50.0  # cap on the 3D topics (backbone, /tf)
 
 TOPICS: dict[str, str] = {
     "/pressure/command": "armctl.PressureCommand",
@@ -57,19 +60,22 @@ def _nullable(values: np.ndarray) -> list[float | None]:
 
 
 class Prediction:
-    """One configuration's kinematics, as the log topics need it."""
+    """One configuration's kinematics (row ``b`` of a batched Forward), as the topics need it."""
 
     __slots__ = ("tip_mm", "frames", "segments", "backbone_mm", "error")
 
-    def __init__(self, fwd: Any, backbone_mm: Any, n_segments: int, error: str | None) -> None:
-        frames = np.asarray(fwd.frames, dtype=float)
+    def __init__(
+        self, fwd: Any, b: int, backbone_mm: Any, n_segments: int, error: str | None
+    ) -> None:
+        frames = np.asarray(fwd.frames, dtype=float)[b]
         self.frames = frames
-        self.tip_mm = np.asarray(fwd.tip_mm, dtype=float).tolist()
-        cl = np.asarray(fwd.chamber_lengths_mm, dtype=float).tolist()
-        kap = np.atleast_1d(np.asarray(fwd.kappa_per_mm, dtype=float)).tolist()
-        phi = np.atleast_1d(np.asarray(fwd.phi_rad, dtype=float)).tolist()
-        th = np.atleast_1d(np.asarray(fwd.theta_rad, dtype=float)).tolist()
-        ln = np.atleast_1d(np.asarray(fwd.length_mm, dtype=float)).tolist()
+        self.tip_mm = np.asarray(fwd.tip_mm, dtype=float)[b].tolist()
+        cl = np.asarray(fwd.chamber_lengths_mm, dtype=float)[b].tolist()
+        kap = np.asarray(fwd.kappa_per_mm, dtype=float)[b].tolist()
+        phi = np.asarray(fwd.phi_rad, dtype=float)[b].tolist()
+        th = np.asarray(fwd.theta_rad, dtype=float)[b].tolist()
+        ln = np.asarray(fwd.length_mm, dtype=float)[b].tolist()
+        ends = frames[:, :3, 3].tolist()
         self.segments = [
             {
                 "kappa_per_mm": kap[i],
@@ -77,7 +83,7 @@ class Prediction:
                 "theta_rad": th[i],
                 "length_mm": ln[i],
                 "chamber_lengths_mm": cl[3 * i : 3 * i + 3],
-                "end_mm": frames[i, :3, 3].tolist(),
+                "end_mm": ends[i],
             }
             for i in range(n_segments)
         ]
@@ -88,14 +94,25 @@ class Prediction:
 class Publisher:
     """Registers the run's topics on a LogWriter and writes their messages."""
 
-    def __init__(self, log: Any, arm: Any, schedule: Any, *, predict: bool = True) -> None:
+    def __init__(
+        self,
+        log: Any,
+        arm: Any,
+        schedule: Any,
+        *,
+        predict: bool = True,
+        prediction_rate_hz: float | None = PREDICTION_RATE_HZ,
+    ) -> None:
         self.log = log
         self.arm = arm
         self.schedule = schedule
         self.predict = bool(predict and arm is not None)
         self.names = channel_names(schedule.n_channels)
         rate = float(schedule.rate_hz)
-        self.visual_every = max(1, math.ceil(rate / VISUAL_RATE_HZ - 1e-9))
+        cap = rate if not prediction_rate_hz else min(rate, float(prediction_rate_hz))
+        self.predict_every = max(1, math.ceil(rate / cap - 1e-9))
+        pred_rate = rate / self.predict_every
+        self.visual_ratio = max(1, math.ceil(pred_rate / VISUAL_RATE_HZ - 1e-9))
         self.clipped = 0
         self.prediction_errors = 0
         self._lo = self._hi = None
@@ -121,30 +138,54 @@ class Publisher:
             self.log.register(topic, schema, metadata=meta)
 
     # ------------------------------------------------------------------ predictions
-    def _predict(self, p_kpa: np.ndarray, *, backbone: bool, clip: bool) -> Prediction | None:
-        arm = self.arm
-        error = None
-        p = p_kpa
+    def _clip(self, p: np.ndarray) -> tuple[np.ndarray | None, str | None]:
+        """(pressures clipped to the calibrated range, note) or (None, why) if unknown."""
         if not np.all(np.isfinite(p)):
+            return None, "pressure unknown (NaN)"
+        q = np.minimum(np.maximum(p, self._lo), self._hi)
+        if not np.array_equal(q, p):
+            over = np.flatnonzero(q != p)
+            return q, "clipped to the calibrated range: " + ", ".join(
+                f"{self.names[i]} {p[i]:.2f} kPa" for i in over
+            )
+        return q, None
+
+    def predict_pair(
+        self, cmd: np.ndarray, measured: np.ndarray, *, backbone: bool
+    ) -> tuple[Prediction | None, Prediction | None]:
+        """Predictions from the commanded and the measured pressures, in one batched model
+        call; never raises (a failure gives None and is counted)."""
+        qc, note_c = self._clip(cmd)
+        qm, note_m = self._clip(measured)
+        if qm is not None and note_m is not None:
+            self.clipped += 1
+        rows = [q for q in (qc, qm) if q is not None]
+        if not rows:
             self.prediction_errors += 1
-            return None
-        if clip:
-            q = np.clip(p, self._lo, self._hi)
-            if not np.array_equal(q, p):
-                self.clipped += 1
-                over = np.flatnonzero(q != p)
-                error = "clipped to the calibrated range: " + ", ".join(
-                    f"{self.names[i]} {p[i]:.2f} kPa" for i in over
-                )
-                p = q
+            return None, None
+        arm = self.arm
         try:
-            lengths = arm.lengths_from_pressures(p)
+            lengths = arm.lengths_from_pressures(np.stack(rows))
             fwd = arm.forward_lengths(lengths)
-            bb = arm.backbone_mm(lengths) if backbone else None
-            return Prediction(fwd, bb, self.n_segments, error)
         except Exception:  # noqa: BLE001 - a prediction must never stop the run
             self.prediction_errors += 1
-            return None
+            return None, None
+        pc = pm = None
+        b = 0
+        if qc is not None:
+            pc = Prediction(fwd, 0, None, self.n_segments, note_c)
+            b = 1
+        if qm is not None:
+            bb = None
+            if backbone:
+                try:
+                    bb = arm.backbone_mm(lengths[b])
+                except Exception:  # noqa: BLE001
+                    self.prediction_errors += 1
+            pm = Prediction(fwd, b, bb, self.n_segments, note_m)
+        else:
+            self.prediction_errors += 1
+        return pc, pm
 
     def _state(
         self, sample: int, t_mono: int, source: str, pr: Prediction | None, why: str
@@ -203,11 +244,10 @@ class Publisher:
             },
             wall,
         )
-        if not (predict and self.predict):
+        if not (predict and self.predict) or sample % self.predict_every:
             return
-        visual = sample % self.visual_every == 0
-        pc = self._predict(cmd, backbone=False, clip=True)
-        pm = self._predict(measured, backbone=visual, clip=True)
+        visual = (sample // self.predict_every) % self.visual_ratio == 0
+        pc, pm = self.predict_pair(cmd, measured, backbone=visual)
         w(
             "/prediction/state",
             self._state(sample, t_mono, "commanded", pc, "prediction failed"),
@@ -232,7 +272,7 @@ class Publisher:
                 fx.pose_in_frame(wall, "base", pm.tip_mm, fx.quaternion_from_matrix(pm.frames[-1])),
                 wall,
             )
-            if visual:
+            if visual and pm.backbone_mm is not None:
                 w(
                     "/tf",
                     fx.frame_transforms(

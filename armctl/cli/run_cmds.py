@@ -1,0 +1,249 @@
+"""``armctl run PROTOCOL``: validate, run on a backend (default the fake rig), log to MCAP.
+
+Thin layer over :func:`armctl.runner.execute.prepare_run` / ``start_prepared``; heavy
+imports happen inside the command. docs/running.md is the long form.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from armctl.cli.common import JSON_HELP, emit
+
+RUN_HELP = """Run a pressure protocol and log everything to one MCAP file.
+
+Everything (protocol, limits, arm, rig, backend options, cameras, output path) is checked
+before anything moves: invalid input exits 2 and writes no log. On every exit (end, fault,
+interlock, Ctrl-C, SIGTERM, SIGHUP) every chamber is commanded to 0 kPa and the log is
+finished with the exit status.
+
+Exit codes: 0 done, 1 aborted (fault, interlock), 2 invalid input, 129 SIGHUP,
+130 SIGINT, 143 SIGTERM.
+"""
+
+
+def _kv(items: list[str] | None, flag: str) -> dict[str, str]:
+    from armctl.errors import InputError
+
+    out: dict[str, str] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise InputError(f"{item!r} is not KEY=VALUE", field=flag)
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _fmt_ms(ns: int | None) -> str:
+    return "-" if ns is None else f"{ns / 1e6:.3f} ms"
+
+
+def _print_summary(summary: dict[str, Any], con: Any) -> None:
+    from rich.table import Table
+
+    name = summary.get("name") or summary.get("protocol") or "protocol"
+    total = summary.get("total_duration_s", summary.get("max_duration_s"))
+    head = f"[bold]{name}[/bold]"
+    if total is not None:
+        head += f"  total {float(total):.2f} s"
+    if summary.get("min_duration_s") is not None:
+        head += f" (at least {float(summary['min_duration_s']):.2f} s)"
+    if summary.get("n_samples") is not None:
+        head += f", {summary['n_samples']} samples"
+    if summary.get("rate_hz") is not None:
+        head += f" at {float(summary['rate_hz']):g} Hz"
+    if summary.get("time_scale") not in (None, 1, 1.0):
+        head += f" (time scale {float(summary['time_scale']):g})"
+    con.print(head)
+    if summary.get("description"):
+        con.print(str(summary["description"]))
+    steps = summary.get("steps") or []
+    if steps:
+        t = Table(show_edge=False, pad_edge=False)
+        for col in ("#", "kind", "label", "line", "start s", "duration s"):
+            t.add_column(col, justify="right" if col in ("#", "line") else "left")
+        rate = float(summary.get("rate_hz") or 1.0)
+        for s in steps:
+            start = s.get("start_sample")
+            t.add_row(
+                str(s.get("index", "")),
+                str(s.get("kind", "")),
+                str(s.get("label", "")),
+                "" if s.get("line") is None else str(s["line"]),
+                "" if start is None else f"{start / rate:.2f}",
+                f"{float(s.get('duration_s', 0.0)):.2f}",
+            )
+        con.print(t)
+    env = summary.get("envelope_kpa")
+    if isinstance(env, dict) and env:
+        limits = (summary.get("limits") or {}).get("max_pressure_kpa") or []
+        t = Table(title="pressure envelope (kPa)", show_edge=False, pad_edge=False)
+        for col in ("chamber", "min", "max", "limit"):
+            t.add_column(col, justify="left" if col == "chamber" else "right")
+        for i, (chamber, v) in enumerate(env.items()):
+            lim = f"{float(limits[i]):g}" if i < len(limits) else ""
+            t.add_row(str(chamber), f"{float(v['min']):g}", f"{float(v['max']):g}", lim)
+        con.print(t)
+    caps = summary.get("captures")
+    if caps:
+        con.print(f"{len(caps)} capture mark(s)")
+    for w in summary.get("warnings") or []:
+        con.print(f"[yellow]warning:[/yellow] {w}")
+
+
+def _print_result(res: dict[str, Any], con: Any) -> None:
+    late = res["lateness_ns"]
+    status = "[green]done[/green]" if res["exit_code"] == 0 else f"[red]{res['reason']}[/red]"
+    con.print(f"run {status} (exit {res['exit_code']})")
+    con.print(
+        f"  {res['samples']} samples, {res['missed']} missed, {res['duration_s']:.2f} s; "
+        f"lateness p50 {_fmt_ms(late['p50'])}, p99 {_fmt_ms(late['p99'])}, "
+        f"max {_fmt_ms(late['max'])}"
+    )
+    if not res["vented"]:
+        con.print("  [red bold]vent NOT confirmed by the backend: check the rig[/red bold]")
+    for note in res.get("extra", {}).get("notes", []):
+        con.print(f"  note: {note}")
+    con.print(f"  log: {res['out']}")
+
+
+class _RichProgress:
+    """Step label, bar, elapsed and ETA on stderr, refreshed from the log thread."""
+
+    def __init__(self, total: int, name: str) -> None:
+        from rich.console import Console
+        from rich.progress import BarColumn, Progress, TextColumn
+
+        self.progress = Progress(
+            TextColumn("{task.description}", style="bold"),
+            BarColumn(),
+            TextColumn("{task.percentage:>3.0f}%"),
+            TextColumn("{task.fields[times]}"),
+            console=Console(stderr=True),
+            auto_refresh=False,
+            transient=False,
+        )
+        self.task = self.progress.add_task(name, total=max(1, total), times="")
+
+    def __enter__(self) -> _RichProgress:
+        self.progress.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.progress.stop()
+
+    def __call__(self, info: Any) -> None:
+        self.progress.update(
+            self.task,
+            completed=info.position,
+            description=(info.step_label or "")[:40],
+            times=f"{info.elapsed_s:6.1f} s, ETA <= {info.eta_s:.1f} s",
+        )
+        self.progress.refresh()
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("run", help=RUN_HELP)
+    def run(
+        protocol: Path = typer.Argument(..., help="Protocol YAML file (see docs/protocols.md)."),
+        out: Path = typer.Option(
+            None, "--out", help="MCAP log to write [default: runs/<UTC time>-<name>.mcap]."
+        ),
+        backend: str = typer.Option("fake", "--backend", help="Pressure backend: fake, itv0030."),
+        port: str = typer.Option(
+            None, "--port", help="Serial port or pyserial URL (itv0030 backend)."
+        ),
+        backend_opt: list[str] = typer.Option(
+            None, "--backend-opt", help="Backend option KEY=VALUE (repeatable; docs/hardware.md)."
+        ),
+        rig: Path = typer.Option(
+            None, "--rig", help="Rig file [default: the protocol's, or built-in]."
+        ),
+        arm: Path = typer.Option(
+            None, "--arm", help="Arm file [default: the protocol's, or built-in]."
+        ),
+        rate: float = typer.Option(
+            None, "--rate", help="Sample rate in Hz [default: the protocol's]."
+        ),
+        time_scale: float = typer.Option(
+            1.0,
+            "--time-scale",
+            help="Multiply every duration (0.1 = ten times faster; below 1: fake backend only).",
+        ),
+        dry_run: bool = typer.Option(
+            False,
+            "--dry-run",
+            help="Print steps, duration and pressure envelope; touch no hardware.",
+        ),
+        cameras: str = typer.Option("none", "--cameras", help="Cameras: none, fake, basler."),
+        camera_config: Path = typer.Option(None, "--camera-config", help="Camera config YAML."),
+        camera_opt: list[str] = typer.Option(
+            None, "--camera-opt", help="Camera option KEY=VALUE (repeatable)."
+        ),
+        tracker: str = typer.Option(
+            None,
+            "--tracker",
+            help="Marker tracker: none, fake [default: fake on the fake backend].",
+        ),
+        true_arm: Path = typer.Option(
+            None, "--true-arm", help="True-arm file for the fake tracker [default: built-in]."
+        ),
+        no_predict: bool = typer.Option(
+            False, "--no-predict", help="Do not log tip/backbone predictions."
+        ),
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display."),
+        as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
+    ) -> None:
+        from armctl.runner.execute import RunOptions, compile_run, prepare_run, start_prepared
+
+        if dry_run:
+            from armctl.protocol import summarize
+
+            if float(time_scale) <= 0:
+                from armctl.errors import InputError
+
+                raise InputError(f"must be above 0, got {time_scale!r}", field="--time-scale")
+            compiled = compile_run(protocol, arm=arm, rig=rig, rate_hz=rate, time_scale=time_scale)
+            summary = summarize(compiled)
+            emit(summary, as_json, lambda con: _print_summary(summary, con))
+            return
+
+        opts = RunOptions(
+            out=out,
+            backend=backend,
+            port=port,
+            backend_opts=_kv(backend_opt, "--backend-opt"),
+            rig=rig,
+            arm=arm,
+            rate_hz=rate,
+            time_scale=time_scale,
+            cameras=cameras,
+            camera_config=camera_config,
+            camera_opts=_kv(camera_opt, "--camera-opt"),
+            tracker=tracker,
+            true_arm=true_arm,
+            predict=not no_predict,
+            command_line=["armctl", *sys.argv[1:]],
+        )
+        prep = prepare_run(protocol, opts)
+        show = not quiet and sys.stderr.isatty()
+        if show:
+            sch = prep.compiled.schedule
+            with _RichProgress(sch.max_samples, sch.name) as bar:
+                opts.progress = bar
+                result = start_prepared(prep)
+        else:
+            result = start_prepared(prep)
+        res = result.to_dict()
+        if as_json:
+            emit(res, True)
+        else:
+            from armctl.cli.common import console
+
+            _print_result(res, console(stderr=result.exit_code != 0))
+        if result.exit_code != 0:
+            raise typer.Exit(result.exit_code)

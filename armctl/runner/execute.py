@@ -1,0 +1,293 @@
+"""``execute_protocol``: a protocol file to a finished run log (what ``armctl run`` calls).
+
+    from armctl.runner import execute_protocol
+    result = execute_protocol("protocols/demo.yaml", out="runs/demo.mcap", time_scale=0.2)
+    assert result.exit_code == 0, result.reason
+
+Everything is validated before the backend is opened and before the log exists: the
+protocol (schema, limits, slew, the arm's calibrated range, the regulators' range), the arm
+and rig files, the backend and its options, cameras and tracker, and the output path. Any
+problem raises :class:`armctl.errors.InputError` (the CLI exits 2): nothing moved, no log.
+
+``time_scale`` multiplies every duration of the protocol (0.1 runs ten times faster; limits
+are checked at nominal timing). Below 1 it is refused on any backend but ``fake``; on the fake
+rig the simulated regulators are sped up by the same factor (backend option ``time_scale``,
+unless given) so a sped-up run behaves like the real-time one.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from armctl.errors import InputError
+from armctl.runner.result import RunResult
+
+DEFAULT_RUNS_DIR = Path("runs")
+CAMERA_KINDS = ("none", "fake", "basler")
+TRACKER_KINDS = ("none", "fake")
+
+
+@dataclass
+class RunOptions:
+    """Everything ``armctl run`` accepts (field names are the keyword arguments of
+    :func:`execute_protocol`)."""
+
+    out: str | Path | None = None  # default runs/<UTC timestamp>-<protocol name>.mcap
+    backend: str = "fake"
+    port: str | None = None
+    backend_opts: dict[str, str] = field(default_factory=dict)
+    rig: str | Path | None = None
+    arm: str | Path | None = None
+    rate_hz: float | None = None
+    time_scale: float = 1.0
+    cameras: str = "none"
+    camera_config: str | Path | None = None
+    camera_opts: dict[str, str] = field(default_factory=dict)
+    tracker: str | None = None  # None: "fake" on the fake backend, "none" otherwise
+    true_arm: str | Path | None = None
+    predict: bool = True
+    runs_dir: str | Path = DEFAULT_RUNS_DIR
+    progress: Any = None  # callable(ProgressInfo), from the log thread
+    time_source: Any = None  # see run_schedule
+    install_signals: bool = True
+    command_line: list[str] | None = None  # recorded in the log's "run" metadata
+
+
+@dataclass
+class PreparedRun:
+    """A validated run, ready to start (nothing opened, no log yet)."""
+
+    compiled: Any
+    backend: Any
+    observers: list[Any]
+    out: Path
+    options: RunOptions
+    backend_options: dict[str, str]
+    tracker: str
+    info: dict[str, Any] = field(default_factory=dict)
+
+
+def _slug(text: str) -> str:
+    s = re.sub(r"[^A-Za-z0-9._-]+", "-", text.strip()).strip("-.")
+    return s[:60] or "run"
+
+
+def default_out_path(protocol_name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
+    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    return Path(runs_dir) / f"{stamp}-{_slug(protocol_name)}.mcap"
+
+
+def _check_out(out: Path) -> Path:
+    if out.suffix.lower() != ".mcap":
+        raise InputError(f"{out}: the log must be a .mcap file", field="--out")
+    if out.exists():
+        raise InputError(f"{out} already exists (choose another --out)", field="--out")
+    parent = out.parent if str(out.parent) else Path(".")
+    probe = parent
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise InputError(f"{out}: {probe} is not a directory", field="--out")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise InputError(f"{out}: {probe} is not writable", field="--out")
+    return out
+
+
+def compile_run(
+    protocol: str | Path,
+    *,
+    arm: str | Path | None = None,
+    rig: str | Path | None = None,
+    rate_hz: float | None = None,
+    time_scale: float = 1.0,
+) -> Any:
+    """Load and compile a protocol (the dry run's work): an ``armctl.protocol`` Compiled."""
+    from armctl.protocol import compile_protocol, load_protocol
+
+    proto = load_protocol(protocol)
+    return compile_protocol(proto, arm_path=arm, rate_hz=rate_hz, time_scale=time_scale, rig=rig)
+
+
+def _make_observers(opts: RunOptions, tracker: str) -> list[Any]:
+    observers: list[Any] = []
+    cams = (opts.cameras or "none").strip().lower()
+    if cams not in CAMERA_KINDS:
+        raise InputError(
+            f"unknown camera kind {opts.cameras!r} (choose from {', '.join(CAMERA_KINDS)})",
+            field="--cameras",
+        )
+    if cams != "none":
+        try:
+            from armctl.cameras import make_observer
+        except ImportError as e:
+            raise InputError(
+                f"cameras are not available in this build ({e})", field="--cameras"
+            ) from None
+        obs = make_observer(cams, opts.camera_config, dict(opts.camera_opts))
+        if obs is not None:
+            observers.append(obs)
+    elif opts.camera_config is not None or opts.camera_opts:
+        raise InputError(
+            "--camera-config/--camera-opt need --cameras fake|basler", field="--cameras"
+        )
+    if tracker != "none":
+        try:
+            from armctl.analysis.tracker import make_tracker
+        except ImportError as e:
+            raise InputError(
+                f"the marker tracker is not available ({e})", field="--tracker"
+            ) from None
+        obs = make_tracker(tracker, opts.true_arm)
+        if obs is not None:
+            observers.append(obs)
+    elif opts.true_arm is not None:
+        raise InputError("--true-arm needs --tracker fake", field="--true-arm")
+    return observers
+
+
+def _tracker_kind(opts: RunOptions) -> str:
+    if opts.tracker is not None:
+        kind = opts.tracker.strip().lower()
+        if kind not in TRACKER_KINDS:
+            raise InputError(
+                f"unknown tracker {opts.tracker!r} (choose from {', '.join(TRACKER_KINDS)})",
+                field="--tracker",
+            )
+        return kind
+    if opts.backend != "fake":
+        return "none"
+    try:  # the default on the fake rig, when the tracker is part of this build
+        import armctl.analysis.tracker  # noqa: F401
+    except ImportError:
+        return "none"
+    return "fake"
+
+
+def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
+    """Validate everything; raise InputError (nothing opened, no log) on any problem."""
+    from armctl.hal.registry import create_backend
+
+    if opts.time_scale is None or not float(opts.time_scale) > 0:
+        raise InputError(f"must be above 0, got {opts.time_scale!r}", field="--time-scale")
+    if float(opts.time_scale) < 1 and opts.backend != "fake":
+        raise InputError(
+            f"--time-scale {opts.time_scale:g} speeds the protocol up: only allowed on the fake "
+            f"backend, not {opts.backend!r} (real regulators and the slew limits run in real time)",
+            field="--time-scale",
+        )
+    compiled = compile_run(
+        protocol, arm=opts.arm, rig=opts.rig, rate_hz=opts.rate_hz, time_scale=opts.time_scale
+    )
+    schedule = compiled.schedule
+    bopts = {str(k): str(v) for k, v in (opts.backend_opts or {}).items()}
+    if opts.backend == "fake" and "time_scale" not in bopts and opts.time_scale != 1:
+        bopts["time_scale"] = repr(1.0 / float(opts.time_scale))
+    tracker = _tracker_kind(opts)
+    backend = create_backend(
+        opts.backend,
+        rig=compiled.rig,
+        port=opts.port,
+        options=bopts,
+        n_channels=schedule.n_channels,
+    )
+    observers = _make_observers(opts, tracker)
+    out = Path(opts.out) if opts.out else default_out_path(schedule.name, opts.runs_dir)
+    _check_out(out)
+    return PreparedRun(compiled, backend, observers, out, opts, bopts, tracker)
+
+
+def _rig_text(rig: Any) -> tuple[str, bytes] | None:
+    src = str(getattr(rig, "source", "") or "")
+    if src and src != "built-in" and Path(src).is_file():
+        return Path(src).name, Path(src).read_bytes()
+    with contextlib.suppress(Exception):
+        from importlib import resources
+
+        from armctl.hal.rig import BUILTIN_RIG
+
+        return BUILTIN_RIG, resources.files("armctl").joinpath("data", BUILTIN_RIG).read_bytes()
+    return None
+
+
+def start_prepared(prep: PreparedRun) -> RunResult:
+    """Open the log, attach the run's files and run (the safe state is run_schedule's)."""
+    from armctl import __version__
+    from armctl.log.writer import LogWriter
+    from armctl.runner.engine import run_schedule
+
+    opts = prep.options
+    compiled = prep.compiled
+    schedule = compiled.schedule
+    try:
+        log = LogWriter(prep.out)
+    except OSError as e:
+        for obs in prep.observers:
+            with contextlib.suppress(Exception):
+                obs.stop()
+        raise InputError(f"cannot write {prep.out}: {e.strerror or e}", field="--out") from None
+    run_dir = prep.out.with_suffix("")
+    try:
+        proto = compiled.protocol
+        log.attach(
+            f"protocol/{Path(proto.path).name}", proto.text.encode("utf-8"), "application/yaml"
+        )
+        rig = _rig_text(compiled.rig)
+        if rig is not None:
+            log.attach(f"rig/{rig[0]}", rig[1], "application/yaml")
+        meta: dict[str, Any] = {
+            "protocol_file": str(Path(proto.path).resolve()),
+            "description": schedule.meta.get("description") or "",
+            "time_scale": float(opts.time_scale),
+            "protocol_rate_hz": schedule.meta.get("protocol_rate_hz", schedule.rate_hz),
+            "rig": str(getattr(compiled.rig, "source", "")),
+            "backend_options": prep.backend_options,
+            "port": opts.port or "",
+            "cameras": opts.cameras,
+            "tracker": prep.tracker,
+            "out": str(prep.out),
+            "run_dir": str(run_dir),
+            "command_line": " ".join(opts.command_line or sys.argv),
+            "compile_warnings": list(getattr(compiled, "warnings", []) or []),
+            "armctl": __version__,
+        }
+        if schedule.meta.get("metadata"):
+            meta["protocol_metadata"] = schedule.meta["metadata"]
+    except BaseException as e:
+        log.close({"exit_code": "1", "reason": f"setup failed before any motion: {e}"})
+        with contextlib.suppress(Exception):
+            prep.backend.close()
+        raise
+    result = run_schedule(
+        schedule,
+        prep.backend,
+        arm=compiled.arm,
+        log=log,
+        observers=prep.observers,
+        run_dir=run_dir,
+        time_source=opts.time_source,
+        progress=opts.progress,
+        predict=opts.predict,
+        run_meta=meta,
+        install_signals=opts.install_signals,
+        options={"time_scale": float(opts.time_scale), "backend": opts.backend},
+    )
+    result.log_path = str(prep.out)
+    return result
+
+
+def execute_protocol(protocol: str | Path, **options: Any) -> RunResult:
+    """Validate, run and log ``protocol``; keyword arguments are :class:`RunOptions` fields.
+    InputError before anything moves; every run-time fault is in the result's exit_code."""
+    known = set(RunOptions.__dataclass_fields__)
+    unknown = set(options) - known
+    if unknown:
+        raise TypeError(f"execute_protocol: unknown option(s) {', '.join(sorted(unknown))}")
+    opts = RunOptions(**options)
+    return start_prepared(prepare_run(protocol, opts))
