@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:
     from armctl.protocol.compiler import Compiled, StepInfo, compile_protocol
-    from armctl.protocol.loader import ProtocolFile, load_protocol
+    from armctl.protocol.loader import ProtocolFile, load_protocol, loads_protocol
     from armctl.protocol.summary import summarize
 
 __all__ = [
@@ -24,6 +24,7 @@ __all__ = [
     "StepInfo",
     "compile_protocol",
     "load_protocol",
+    "loads_protocol",
     "summarize",
 ]
 
@@ -33,6 +34,7 @@ _WHERE = {
     "compile_protocol": "armctl.protocol.compiler",
     "ProtocolFile": "armctl.protocol.loader",
     "load_protocol": "armctl.protocol.loader",
+    "loads_protocol": "armctl.protocol.loader",
     "summarize": "armctl.protocol.summary",
 }
 

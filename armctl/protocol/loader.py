@@ -131,6 +131,14 @@ def load_protocol(path: str | Path) -> ProtocolFile:
         raise InputError("not a text file (not UTF-8)", file=file) from None
     except OSError as e:
         raise InputError(f"cannot read: {e.strerror or e}", file=file) from None
+    return loads_protocol(text, p)
+
+
+def loads_protocol(text: str, path: str | Path = "<protocol>") -> ProtocolFile:
+    """Parse and validate protocol text; ``path`` names it in errors and anchors relative
+    ``arm``/``rig`` paths (its directory)."""
+    p = Path(path)
+    file = str(path)
     data, marks = parse_yaml(text, file=file)
     if data is None:
         raise InputError("the protocol file is empty", file=file, line=1)

@@ -1,0 +1,128 @@
+"""The shipped protocols compile against the built-in arm and do what their files say."""
+
+from __future__ import annotations
+
+from collections import Counter
+
+import numpy as np
+import pytest
+
+from armctl.protocol import compile_protocol, load_protocol, summarize
+from tests._protocol_helpers import NAMES, PROTOCOLS, expand, reference, shipped
+
+
+@pytest.fixture(scope="module")
+def arm():
+    from armctl.model import load_arm
+
+    return load_arm(None)
+
+
+@pytest.fixture(scope="module")
+def compiled(arm):
+    return {p.name: compile_protocol(load_protocol(p), arm) for p in shipped()}
+
+
+def test_the_four_protocols_ship():
+    names = {p.name for p in shipped()}
+    assert {"demo.yaml", "identification.yaml", "s-motion.yaml", "workspace-sweep.yaml"} <= names
+
+
+@pytest.mark.parametrize("path", shipped(), ids=lambda p: p.name)
+def test_compiles_and_summary_matches_an_independent_walk(path, compiled):
+    c = compiled[path.name]
+    s = summarize(c)
+    ref = reference(path)
+    assert s["n_samples"] == ref["n_samples"] == c.schedule.max_samples
+    assert s["total_duration_s"] == pytest.approx(ref["duration_s"])
+    assert s["n_captures"] == ref["captures"]
+    for name in NAMES:
+        assert s["envelope_kpa"][name]["max"] == pytest.approx(ref["max_kpa"][name])
+    # the envelope is also what the samples themselves reach
+    cmd = expand(c.schedule)
+    assert cmd.shape == (s["n_samples"], 6)
+    np.testing.assert_allclose(cmd.max(axis=0), s["max_kpa"])
+    np.testing.assert_allclose(cmd.min(axis=0), s["min_kpa"])
+    assert cmd.min() >= 0
+    # step durations add up to the total, and every step names a line of the file
+    assert sum(st["n_samples"] for st in s["steps"]) == s["n_samples"]
+    n_lines = len(path.read_text().splitlines())
+    assert all(1 <= st["line"] <= n_lines for st in s["steps"])
+    # no shipped protocol needs a warning (margin to the interlock, ends vented)
+    assert s["warnings"] == []
+    assert np.all(cmd[-1] == 0)
+
+
+def test_demo_is_under_15_s(compiled):
+    s = summarize(compiled["demo.yaml"])
+    assert s["total_duration_s"] < 15.0
+    assert s["n_captures"] >= 3
+
+
+def _points(c, sweep: str):
+    """(segment tags per sweep point) from the compiled schedule."""
+    return [st for st in c.steps if st.kind == "sweep" and st.tags["sweep"] == sweep]
+
+
+def test_identification_is_the_papers_design(compiled):
+    c = compiled["identification.yaml"]
+    pts = _points(c, "identification")
+    assert len(pts) == 2 * 5 * 5
+    seen = Counter((p.tags["segment"], p.tags["level_kpa"]) for p in pts)
+    assert set(seen) == {(s, lv) for s in (1, 2) for lv in (40, 50, 60, 70, 80)}
+    assert set(seen.values()) == {5}
+    # segments are actuated separately: all of segment 1 before any of segment 2
+    segs = [p.tags["segment"] for p in pts]
+    assert segs == sorted(segs)
+    assert {tuple(p.tags["chambers"]) for p in pts} == {("s1c1",), ("s2c1",)}
+    reps = [p.tags["repetition"] for p in pts[:5]]
+    assert reps == [1, 2, 3, 4, 5]
+    # at each point's capture only that segment's chamber is at the level, others vented
+    caps = [seg for seg in c.schedule.segments if seg.capture]
+    assert len(caps) == 50
+    for seg in caps:
+        ch = NAMES.index(seg.tags["chambers"][0])
+        expect = np.zeros(6)
+        expect[ch] = seg.tags["level_kpa"]
+        np.testing.assert_array_equal(seg.start_kpa, expect)
+        assert seg.tags["phase"] == "capture"
+
+
+def test_s_motion_bends_the_segments_opposite_ways(compiled, arm):
+    c = compiled["s-motion.yaml"]
+    pts = _points(c, "s-motion")
+    assert sorted(Counter(p.tags["level_kpa"] for p in pts).items()) == [
+        (lv, 5) for lv in (40, 50, 60, 70, 80)
+    ]
+    caps = [seg for seg in c.schedule.segments if seg.capture]
+    assert len(caps) == 25
+    for seg in caps:
+        fwd = arm.forward_pressures(seg.start_kpa)
+        # bending directions in each segment's own frame point opposite ways
+        phi = np.asarray(fwd.phi_rad)
+        gap = abs((phi[1] - phi[0] + np.pi) % (2 * np.pi) - np.pi)
+        assert gap == pytest.approx(np.pi, abs=1e-6)
+        assert min(np.asarray(fwd.theta_rad)) > 0.05
+
+
+def test_workspace_sweep_covers_each_segment_and_both(compiled):
+    c = compiled["workspace-sweep.yaml"]
+    single = _points(c, "single-segment")
+    both = _points(c, "two-segment")
+    assert len(single) == 12 * 4 and len(both) == 9 * 3
+    assert {p.tags["segment"] for p in single} == {1, 2}
+    assert all(p.tags["segments"] == [1, 2] and p.tags["segment"] is None for p in both)
+
+
+@pytest.mark.parametrize("path", shipped(), ids=lambda p: p.name)
+def test_time_scale_shrinks_every_duration(path, arm, compiled):
+    fast = compile_protocol(load_protocol(path), arm, time_scale=0.01)
+    full = compiled[path.name]
+    assert len(fast.schedule.segments) == len(full.schedule.segments)
+    for a, b in zip(fast.schedule.segments, full.schedule.segments, strict=True):
+        assert a.n_samples == max(1, int(np.floor(b.n_samples * 0.01 + 0.5)))
+        np.testing.assert_array_equal(a.end_kpa, b.end_kpa)
+    # each segment shrinks 100x, up to rounding and the one-sample minimum
+    slack = len(full.schedule.segments)
+    assert fast.schedule.max_samples <= 0.01 * full.schedule.max_samples + slack
+    assert summarize(fast)["nominal_duration_s"] == summarize(full)["total_duration_s"]
