@@ -11,8 +11,8 @@ import numpy as np
 from mcap.reader import make_reader
 from PIL import Image
 
-from _camera_helpers import check_frames_at_captures, read_mcap, write_protocol
 from armctl.runner.execute import execute_protocol
+from tests._camera_helpers import check_frames_at_captures, read_mcap, write_protocol
 
 CAL = """\
 cameras:
