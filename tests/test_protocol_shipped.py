@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from armctl.protocol import compile_protocol, load_protocol, summarize
-from tests._protocol_helpers import NAMES, PROTOCOLS, expand, reference, shipped
+from tests._protocol_helpers import NAMES, expand, reference, shipped
 
 
 @pytest.fixture(scope="module")
