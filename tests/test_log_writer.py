@@ -1,0 +1,252 @@
+"""LogWriter: round trips through armctl's reader and mcap's own reader, schemas, threads."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import threading
+import time
+from collections import Counter
+
+import numpy as np
+import pytest
+from _log_helpers import T0, TOPICS, normalised, validation_errors, write_sample_log
+from mcap.reader import NonSeekingReader, make_reader
+
+from armctl.log.reader import open_log
+from armctl.log.schemas import SCHEMAS
+from armctl.log.writer import LogWriter, encode_message
+
+
+def test_round_trip_through_armctl_reader(tmp_path):
+    p = tmp_path / "runs" / "deep" / "a.mcap"  # parent folders are created
+    w = write_sample_log(p, 300)
+    log = open_log(p)
+    assert not log.truncated and log.error is None and log.complete
+    assert log.profile == "armctl"
+    topics = log.topics()
+    assert {t: i.count for t, i in topics.items()} == w["counts"]
+    assert {t: i.schema_name for t, i in topics.items() if t in TOPICS} == TOPICS
+    assert topics["/never/written"].count == 0
+    assert topics["/tf"].metadata == {"unit": "mm"}
+    assert log.start_ns == w["start_ns"] and log.end_ns == w["end_ns"]
+    assert log.duration_s == pytest.approx(2.99)
+    assert topics["/pressure/command"].rate_hz == pytest.approx(100.0)
+    assert topics["/prediction/backbone"].rate_hz == pytest.approx(10.0)
+    got: dict[str, list] = {t: [] for t in w["counts"]}
+    last_t = -1
+    for topic, t, obj in log.iter_messages():
+        assert t >= last_t  # indexed read is in log-time order
+        last_t = t
+        got[topic].append(obj)
+    for topic, objs in w["written"].items():
+        assert got[topic] == [normalised(o) for o in objs], topic
+    assert log.metadata() == {
+        "run": w["metadata"]["run"],
+        "run_status": {**w["metadata"]["run_status"], "closed_utc": ANY_UTC},
+    }
+    atts = {a.name: (a.data, a.media_type) for a in log.attachments()}
+    assert atts == w["attachments"]
+    idx = {a.name: a.size for a in log.attachment_index()}
+    assert idx == {k: len(v[0]) for k, v in w["attachments"].items()}
+
+
+class _AnyUtc:
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, str) and other.endswith("Z") and other[:2] == "20"
+
+
+ANY_UTC = _AnyUtc()
+
+
+def test_round_trip_through_mcap_package_reader(tmp_path):
+    p = tmp_path / "a.mcap"
+    w = write_sample_log(p, 200)
+    with open(p, "rb") as f:
+        r = make_reader(f, validate_crcs=True)
+        summary = r.get_summary()
+        assert summary is not None and summary.statistics is not None
+        assert summary.statistics.message_count == sum(w["counts"].values())
+        assert len(summary.chunk_indexes) > 1  # 64 KiB chunks: several
+        counts: Counter[str] = Counter()
+        seqs: dict[str, list[int]] = {}
+        for schema, channel, msg in r.iter_messages(log_time_order=True):
+            assert schema is not None and schema.encoding == "jsonschema"
+            assert channel.message_encoding == "json"
+            counts[channel.topic] += 1
+            seqs.setdefault(channel.topic, []).append(msg.sequence)
+            json.loads(msg.data)
+        assert {k: v for k, v in w["counts"].items() if v} == dict(counts)
+        for topic, s in seqs.items():  # per-channel sequence numbers 1, 2, 3, ...
+            assert s == list(range(1, len(s) + 1)), topic
+        assert sorted(a.name for a in r.iter_attachments()) == sorted(w["attachments"])
+        assert {m.name for m in r.iter_metadata()} == {"run", "run_status"}
+    # The same file read linearly, CRCs checked, gives the same messages.
+    with open(p, "rb") as f:
+        n = sum(1 for _ in NonSeekingReader(f, validate_crcs=True).iter_messages(
+            log_time_order=False))
+    assert n == sum(w["counts"].values())
+
+
+def test_every_message_validates_against_its_stored_schema(tmp_path):
+    p = tmp_path / "a.mcap"
+    w = write_sample_log(p, 120)
+    log = open_log(p)
+    stored = log.schemas()
+    # The stored schemas are exactly the built-in ones.
+    for name, schema in stored.items():
+        assert schema == SCHEMAS[name], name
+    by_topic = {t: i.schema_name for t, i in log.topics().items()}
+    n = 0
+    for topic, _, obj in log.iter_messages():
+        errs = validation_errors(stored[by_topic[topic]], obj)
+        assert not errs, (topic, errs[:3])
+        n += 1
+    assert n == sum(w["counts"].values()) > 600
+
+
+def test_schemas_reject_bad_messages():
+    cmd = SCHEMAS["armctl.PressureCommand"]
+    good = {"sample": 1, "t_mono_ns": 5, "step_index": 0, "kpa": [1.0, 2.0]}
+    assert not validation_errors(cmd, good)
+    assert validation_errors(cmd, {**good, "extra": 1})  # additionalProperties false
+    assert validation_errors(cmd, {k: v for k, v in good.items() if k != "kpa"})
+    assert validation_errors(cmd, {**good, "kpa": [None]})  # commands are never unknown
+    meas = SCHEMAS["armctl.PressureMeasured"]
+    ok = {"sample": 1, "t_mono_ns": 5, "kpa": [None, 3.0], "lateness_ns": 0, "faults": [],
+          "retries": 0}
+    assert not validation_errors(meas, ok)
+    assert validation_errors(SCHEMAS["armctl.ArmState"], {"sample": 1, "source": "guess",
+                                                          "tip_mm": [0, 0, 0], "segments": []})
+
+
+def test_nan_becomes_null_and_numpy_is_converted():
+    obj = {"a": float("nan"), "b": [1.0, float("inf")], "c": np.array([1.5, np.nan]),
+           "d": np.float32(2.5), "e": np.int64(3), "f": (1, 2)}
+    data = encode_message(obj)
+    assert json.loads(data) == {"a": None, "b": [1.0, None], "c": [1.5, None], "d": 2.5,
+                                "e": 3, "f": [1, 2]}
+    assert b" " not in data  # compact
+    assert json.loads(encode_message({"x": "é"})) == {"x": "é"}
+    with pytest.raises(TypeError):
+        encode_message({"x": object()})
+
+
+def test_register_rules(tmp_path):
+    w = LogWriter(tmp_path / "a.mcap")
+    a = w.register("/x", "armctl.PressureCommand")
+    assert w.register("/x", "armctl.PressureCommand") == a
+    with pytest.raises(ValueError, match="already registered"):
+        w.register("/x", "armctl.Capture")
+    with pytest.raises(KeyError, match="no built-in schema"):
+        w.register("/y", "armctl.NoSuchThing")
+    custom = {"type": "object", "properties": {"v": {"type": "number"}}, "required": ["v"]}
+    w.register("/cam/info", "cameras.FrameInfo", custom)
+    w.register("/cam2/info", "cameras.FrameInfo", custom)  # schema shared, not duplicated
+    with pytest.raises(KeyError, match="not registered"):
+        w.write("/nope", {}, T0)
+    w.write("/cam/info", {"v": 1.0}, T0)
+    w.close({"exit_code": "0"})
+    log = open_log(tmp_path / "a.mcap")
+    assert log.schemas()["cameras.FrameInfo"] == custom
+    with open(tmp_path / "a.mcap", "rb") as f:
+        assert len(make_reader(f).get_summary().schemas) == 2
+
+
+def test_close_is_idempotent_and_always_writes_run_status(tmp_path):
+    p = tmp_path / "a.mcap"
+    w = LogWriter(p)
+    w.register("/x", "armctl.RunEvent")
+    w.write("/x", {"t_mono_ns": 1, "event": "start"}, T0)
+    w.close({"exit_code": 143, "reason": "SIGTERM"})
+    w.close({"exit_code": "0", "reason": "second close ignored"})
+    assert w.closed
+    w.write("/x", {"t_mono_ns": 2, "event": "late"}, T0 + 1)  # dropped, counted
+    assert w.dropped_after_close == 1
+    with pytest.raises(RuntimeError):
+        w.attach("late.txt", b"x", "text/plain")
+    log = open_log(p)
+    st = log.metadata()["run_status"]
+    assert st["exit_code"] == "143" and st["reason"] == "SIGTERM"
+    assert log.topics()["/x"].count == 1
+    # An empty log (no messages) is still a valid file with run_status.
+    q = tmp_path / "empty.mcap"
+    LogWriter(q).close()
+    e = open_log(q)
+    assert not e.truncated and e.message_count == 0 and "run_status" in e.metadata()
+
+
+def test_context_manager_records_the_exception(tmp_path):
+    p = tmp_path / "a.mcap"
+    with pytest.raises(ZeroDivisionError), LogWriter(p) as w:
+        w.register("/x", "armctl.RunEvent")
+        raise ZeroDivisionError("boom")
+    st = open_log(p).metadata()["run_status"]
+    assert st["exit_code"] == "1" and "boom" in st["reason"]
+
+
+def test_flush_interval_puts_messages_on_disk_while_open(tmp_path):
+    p = tmp_path / "a.mcap"
+    w = LogWriter(p, flush_interval_s=0.2)
+    w.register("/x", "armctl.RunEvent")
+    w.attach("protocol.yaml", b"a: 1\n", "application/yaml")
+    for i in range(5):
+        w.write("/x", {"t_mono_ns": i, "event": "e"}, T0 + i)
+    # No further writes: the background flusher must still push the chunk out.
+    deadline = time.monotonic() + 3.0
+    while w.flush_count == 0 and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert w.flush_count >= 1
+    snap = tmp_path / "snap.mcap"
+    shutil.copyfile(p, snap)  # what a crash right now would leave
+    log = open_log(snap)
+    assert log.truncated and log.topics()["/x"].count == 5
+    assert [a.name for a in log.attachments()] == ["protocol.yaml"]
+    w.close({"exit_code": "0"})
+
+
+def test_flush_on_write_path_bounds_the_loss(tmp_path):
+    p = tmp_path / "a.mcap"
+    w = LogWriter(p, flush_interval_s=0.05, chunk_size=1 << 30)
+    w.register("/x", "armctl.RunEvent")
+    t_end = time.monotonic() + 0.6
+    i = 0
+    while time.monotonic() < t_end:
+        w.write("/x", {"t_mono_ns": i, "event": "e"}, T0 + i)
+        i += 1
+        time.sleep(0.002)
+    snap = tmp_path / "snap.mcap"
+    shutil.copyfile(p, snap)
+    recovered = open_log(snap).topics()["/x"].count
+    w.close()
+    # at most ~0.05 s (about 25 writes at 2 ms) plus scheduling noise can be missing
+    assert recovered >= i - 200 and recovered > 0
+    assert w.flush_count >= 5
+
+
+def test_threads_write_concurrently(tmp_path):
+    p = tmp_path / "a.mcap"
+    w = LogWriter(p, chunk_size=16 * 1024, flush_interval_s=0.05)
+    topics = [f"/t{k}" for k in range(4)]
+    for t in topics:
+        w.register(t, "armctl.RunEvent")
+    n = 2000
+
+    def work(topic: str) -> None:
+        for i in range(n):
+            w.write(topic, {"t_mono_ns": i, "event": topic}, T0 + i)
+
+    threads = [threading.Thread(target=work, args=(t,)) for t in topics]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    w.close({"exit_code": "0"})
+    log = open_log(p)
+    assert {t: i.count for t, i in log.topics().items()} == dict.fromkeys(topics, n)
+    per: dict[str, list[int]] = {t: [] for t in topics}
+    for m in log.iter_raw():
+        per[m.topic].append(m.sequence)
+        assert json.loads(m.data)["event"] == m.topic
+    for t in topics:
+        assert sorted(per[t]) == list(range(1, n + 1))
