@@ -99,3 +99,8 @@ def test_make_observer_kinds():
         make_observer("none", None, {"fps": "3"})
     obs = make_observer("fake", None, {"width": "64", "height": "48"})
     assert obs.name == "cameras" and len(obs._devices) == 2
+
+
+def test_serial_option_stays_a_string():
+    cfg = load_camera_config(None, {"left.serial": "0815", "right.serial": "22"})
+    assert [c.serial for c in cfg.resolved()] == ["0815", "22"]

@@ -186,6 +186,7 @@ _TOP_KEYS = {
 }  # fmt: skip
 _CAM_KEYS = set(CameraSettings.model_fields) - {"calibration", "fake"} | {"serial"}
 _FAKE_KEYS = set(FakeOptions.model_fields)
+_STRING_KEYS = {"serial", "pixel_format", "trigger", "image_format", "format"}
 
 
 def apply_options(data: dict[str, Any], options: dict[str, str]) -> dict[str, Any]:
@@ -200,7 +201,7 @@ def apply_options(data: dict[str, Any], options: dict[str, str]) -> dict[str, An
     names = [c.get("name") for c in data["cameras"]]
     for key, raw in options.items():
         where = f"--camera-opt {key}"
-        value: Any = _scalar(raw)
+        value: Any = raw if key.rsplit(".", 1)[-1] in _STRING_KEYS else _scalar(raw)
         cam: str | None = None
         field = key
         if "." in key:
@@ -285,7 +286,8 @@ def load_camera_config(
             return CamerasConfig.model_validate(data)
         except ValidationError as e:
             err = e.errors(include_url=False)[0]
-            loc = ".".join(str(x) for x in err["loc"])
+            loc = "".join(f"[{x}]" if isinstance(x, int) else f".{x}" for x in err["loc"])
+            loc = loc.lstrip(".")
             raise InputError(f"{err['msg']} (after --camera-opt)", file=file, field=loc) from None
     cfg = validate_data(data, marks, CamerasConfig, file=file)
     try:
