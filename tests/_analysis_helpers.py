@@ -1,0 +1,172 @@
+"""Helpers for the replay/analysis tests (area G): real runs on the fake rig, synthetic logs."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+PROTOCOLS = ROOT / "protocols"
+
+
+def run_protocol(
+    protocol: str | Path,
+    out: Path,
+    *,
+    time_scale: float = 0.02,
+    tracker: str = "fake",
+    true_arm: str | Path | None = None,
+    arm: str | Path | None = None,
+    seed: int = 0,
+    time_source: Any = None,
+) -> Any:
+    """Run a protocol on the fake rig (real clock, durations scaled) with the fake tracker."""
+    from armctl.analysis.tracker import make_tracker
+    from armctl.hal.registry import create_backend
+    from armctl.log.writer import LogWriter
+    from armctl.protocol import compile_protocol, load_protocol
+    from armctl.runner.engine import run_schedule
+
+    pf = load_protocol(protocol)
+    compiled = compile_protocol(pf, arm_path=arm, time_scale=time_scale)
+    be = create_backend(
+        "fake",
+        options={"seed": str(seed), "time_scale": f"{1.0 / time_scale:g}"},
+        n_channels=compiled.schedule.n_channels,
+    )
+    w = LogWriter(out)
+    w.attach(f"protocol/{Path(protocol).name}", pf.text.encode(), "application/yaml")
+    obs = make_tracker(tracker, true_arm)
+    return run_schedule(
+        compiled.schedule,
+        be,
+        arm=compiled.arm,
+        log=w,
+        observers=[o for o in (obs,) if o],
+        run_dir=out.parent,
+        time_source=time_source,
+        install_signals=False,
+    )
+
+
+def synthetic_log(
+    path: Path,
+    *,
+    n_samples: int,
+    rate_hz: float = 100.0,
+    n_channels: int = 6,
+    jitter_ns: int = 0,
+    predictions: bool = False,
+    seed: int = 0,
+    max_pressure_kpa: float = 100.0,
+) -> np.ndarray:
+    """A run-shaped log written with the LogWriter: commands (a slow multi-channel sine),
+    measured = command + noise, steps every 10 s. Returns the commands (n, n_ch)."""
+    import json
+
+    from armctl.log.writer import LogWriter
+    from armctl.runner.publish import Publisher
+
+    rng = np.random.default_rng(seed)
+    k = np.arange(n_samples)
+    t = k / rate_hz
+    phase = np.arange(n_channels) * 0.7
+    cmd = 30.0 + 25.0 * np.sin(2 * np.pi * t[:, None] / 20.0 + phase)
+    cmd = np.round(cmd, 6)
+    meas = cmd + rng.normal(0, 0.2, cmd.shape)
+    t0 = 1_000_000_000_000
+    period = 1e9 / rate_hz
+    mono = (t0 + k * period + rng.integers(0, jitter_ns + 1, n_samples)).astype(np.int64)
+    wall0 = 1_700_000_000_000_000_000
+    w = LogWriter(path)
+    for topic in ("/pressure/command", "/pressure/measured", "/protocol/step"):
+        w.register(
+            topic,
+            {
+                "/pressure/command": "armctl.PressureCommand",
+                "/pressure/measured": "armctl.PressureMeasured",
+                "/protocol/step": "armctl.ProtocolStep",
+            }[topic],
+        )
+    w.metadata(
+        "run",
+        {
+            "rate_hz": rate_hz,
+            "n_channels": n_channels,
+            "protocol": "synthetic",
+            "max_pressure_kpa": json.dumps([max_pressure_kpa] * n_channels),
+            "max_samples": n_samples,
+        },
+    )
+    pub = None
+    if predictions:
+        from types import SimpleNamespace
+
+        from armctl.model import load_arm
+
+        arm = load_arm(None)
+        pub = Publisher(w, arm, SimpleNamespace(n_channels=n_channels, rate_hz=rate_hz))
+        for tp, sc in (
+            ("/prediction/state", "armctl.ArmState"),
+            ("/prediction/tip", "foxglove.PoseInFrame"),
+            ("/prediction/commanded/tip", "foxglove.PoseInFrame"),
+            ("/prediction/backbone", "foxglove.SceneUpdate"),
+            ("/tf", "foxglove.FrameTransforms"),
+        ):
+            w.register(tp, sc)
+    step_every = int(10 * rate_hz)
+    for i in range(n_samples):
+        wall = wall0 + int(mono[i] - t0)
+        if i % step_every == 0:
+            w.write(
+                "/protocol/step",
+                {
+                    "step_index": i // step_every,
+                    "kind": "ramp",
+                    "label": f"block {i // step_every}",
+                    "sample": i,
+                    "n_samples": step_every,
+                    "tags": {},
+                },
+                wall,
+            )
+        if pub is not None:
+            from armctl.hal.base import Reading
+
+            pub.write_sample(
+                i,
+                int(mono[i]),
+                wall,
+                0,
+                i // step_every,
+                cmd[i],
+                Reading(meas[i], int(mono[i])),
+                True,
+            )
+        else:
+            w.write(
+                "/pressure/command",
+                {
+                    "sample": i,
+                    "t_mono_ns": int(mono[i]),
+                    "step_index": i // step_every,
+                    "kpa": cmd[i].tolist(),
+                },
+                wall,
+            )
+            w.write(
+                "/pressure/measured",
+                {
+                    "sample": i,
+                    "t_mono_ns": int(mono[i]),
+                    "kpa": meas[i].tolist(),
+                    "lateness_ns": 0,
+                    "faults": [],
+                    "retries": 0,
+                },
+                wall,
+            )
+    w.close({"exit_code": "0", "reason": "done"})
+    return cmd
