@@ -110,8 +110,9 @@ class Log:
                 except Exception as e:  # noqa: BLE001 - a file cut inside its header
                     self.truncated = True
                     self.error = f"header: {_err(e)}"
-                    return
-                if tail == MAGIC and size > 2 * len(MAGIC):
+                if self.truncated:
+                    pass
+                elif tail == MAGIC and size > 2 * len(MAGIC):
                     try:
                         self._summary = reader.get_summary()
                     except Exception as e:  # noqa: BLE001 - garbage where a footer would be
