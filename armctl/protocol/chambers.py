@@ -271,8 +271,9 @@ def resolve_pressure_map(
 ) -> dict[int, tuple[float, Loc]]:
     """Map parsed entries to {channel: (kPa, loc of the value)}.
 
-    A chamber named twice is an error, except that ``all`` (or a scalar) may be refined by
-    later, more specific entries (``{all: 0, s1c1: 40}``).
+    The most specific entry wins: a chamber (``s1c1`` or ``1``) over its segment (``s1``)
+    over ``all``, in any order (``{all: 0, s1: 20, s1c1: 40}``). A chamber named twice at
+    the same level is an error.
     """
     if pmap.list_len is not None and pmap.list_len != shape.n_chambers:
         raise SpecError(
@@ -280,18 +281,18 @@ def resolve_pressure_map(
             f"{shape.n_chambers} ({', '.join(shape.names())}), got {pmap.list_len}",
             loc,
         )
+    rank = {"all": 0, "segment": 1, "name": 2, "index": 2}
     out: dict[int, tuple[float, Loc]] = {}
-    from_all: set[int] = set()
+    level: dict[int, int] = {}
     for e in pmap.entries:
         chans = resolve_ref(e.ref, e.loc if e.ref.kind != "all" else loc, shape)
-        for ch in chans:
-            if ch in out and ch not in from_all:
-                raise SpecError(f"chamber {shape.name(ch)} is given twice", e.loc)
-            out[ch] = (e.kpa, e.loc)
-            if e.ref.kind == "all":
-                from_all.add(ch)
-            else:
-                from_all.discard(ch)
+        r = rank[e.ref.kind]
+        for c in chans:
+            if c in out and level[c] == r:
+                raise SpecError(f"chamber {shape.name(c)} is given twice", e.loc)
+            if c not in out or r > level[c]:
+                out[c] = (e.kpa, e.loc)
+                level[c] = r
     return out
 
 

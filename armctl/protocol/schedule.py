@@ -30,13 +30,28 @@ class Segment:
     settle_min_samples: int = 0
     capture: bool = False  # a capture mark at the segment's first sample
     tags: dict[str, Any] = field(default_factory=dict)  # level_kpa, repetition, chambers, ...
+    # per-channel bounds of the segment, so rounding never commands outside [start, end]
+    _lo: np.ndarray = field(init=False, repr=False, compare=False)
+    _hi: np.ndarray = field(init=False, repr=False, compare=False)
+    _delta: np.ndarray = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        start = np.asarray(self.start_kpa, dtype=float)
+        end = np.asarray(self.end_kpa, dtype=float)
+        object.__setattr__(self, "_delta", end - start)
+        object.__setattr__(self, "_lo", np.minimum(start, end))
+        object.__setattr__(self, "_hi", np.maximum(start, end))
 
     def command(self, k: int) -> np.ndarray:
-        """Command (kPa) at sample ``k`` (0-based) of this segment."""
-        if self.n_samples <= 0:
+        """Command (kPa) at sample ``k`` (0-based) of this segment. The last sample is exactly
+        ``end_kpa`` and no sample leaves [start, end] by floating-point rounding (a ramp to the
+        top of the calibrated range must not ask the model for 80.00000000000001 kPa)."""
+        if self.n_samples <= 0 or k + 1 >= self.n_samples:
             return self.end_kpa
-        f = (k + 1) / self.n_samples
-        return self.start_kpa + (self.end_kpa - self.start_kpa) * f
+        c = self._delta * ((k + 1) / self.n_samples)
+        c += self.start_kpa
+        np.maximum(c, self._lo, out=c)
+        return np.minimum(c, self._hi, out=c)
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,0 +1,468 @@
+"""Compilation rules: pressure maps, each step kind, sweeps, limits, time scale, sources."""
+
+from __future__ import annotations
+
+import shutil
+import textwrap
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from armctl.errors import InputError
+from armctl.protocol import compile_protocol, loads_protocol, summarize
+from tests._protocol_helpers import expand
+
+
+@pytest.fixture(scope="module")
+def arm():
+    from armctl.model import load_arm
+
+    return load_arm(None)
+
+
+def comp(text: str, arm, path="mem/p.yaml", **kw):
+    return compile_protocol(loads_protocol(textwrap.dedent(text), path), arm, **kw)
+
+
+def err(text: str, arm, **kw) -> InputError:
+    with pytest.raises(InputError) as ei:
+        comp(text, arm, **kw)
+    return ei.value
+
+
+def ends(c) -> list[list[float]]:
+    return [seg.end_kpa.tolist() for seg in c.schedule.segments]
+
+
+# -- pressure maps ---------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    "spec, expect",
+    [
+        ("12", [12] * 6),
+        ("[1, 2, 3, 4, 5, 6]", [1, 2, 3, 4, 5, 6]),
+        ("{s2c3: 7}", [0, 0, 0, 0, 0, 7]),
+        ("{4: 7, 1: 2}", [2, 0, 0, 7, 0, 0]),
+        ("{s1: 5}", [5, 5, 5, 0, 0, 0]),
+        ("{s2: [1, 2, 3]}", [0, 0, 0, 1, 2, 3]),
+        ("{s2: {c2: 9, 3: 4}}", [0, 0, 0, 0, 9, 4]),
+        ("{all: 3, s1c2: 30}", [3, 30, 3, 3, 3, 3]),
+        ("{S1C1: 8}", [8, 0, 0, 0, 0, 0]),
+    ],
+)
+def test_pressure_map_forms(arm, spec, expect):
+    c = comp(f"name: t\nsteps:\n  - kind: set\n    kpa: {spec}\n", arm)
+    assert ends(c) == [[float(x) for x in expect]]
+
+
+def test_set_keeps_chambers_it_does_not_name(arm):
+    c = comp(
+        """
+        name: t
+        steps:
+          - {kind: set, kpa: {s1c1: 5}}
+          - {kind: set, kpa: {s2c2: 6}}
+          - {kind: ramp, target_kpa: {s1c1: 0}, duration_s: 1}
+        """,
+        arm,
+    )
+    assert ends(c) == [[5, 0, 0, 0, 0, 0], [5, 0, 0, 0, 6, 0], [0, 0, 0, 0, 6, 0]]
+    assert [s.kind for s in c.schedule.segments] == ["set", "set", "ramp"]
+    assert [s.n_samples for s in c.schedule.segments] == [1, 1, 100]
+
+
+def test_ramp_is_linear_and_reaches_its_target(arm):
+    c = comp(
+        "name: t\nsteps:\n  - {kind: ramp, target_kpa: {s1c2: 40}, duration_s: 0.5}\n",
+        arm,
+        rate_hz=20,
+    )
+    cmd = expand(c.schedule)
+    assert cmd.shape == (10, 6)
+    np.testing.assert_allclose(cmd[:, 1], np.arange(1, 11) * 4.0)
+    assert np.all(cmd[:, [0, 2, 3, 4, 5]] == 0)
+
+
+def test_ramp_by_rate_never_exceeds_the_rate(arm):
+    c = comp(
+        """
+        name: t
+        steps:
+          - {kind: ramp, target_kpa: {s1c1: 10, s1c2: 25}, rate_kpa_s: 7}
+        """,
+        arm,
+    )
+    seg = c.schedule.segments[0]
+    assert seg.n_samples == 358  # ceil(25 / 7 * 100)
+    step = np.max(np.abs(np.diff(expand(c.schedule), axis=0)), axis=0)
+    assert step.max() * 100 <= 7.0
+
+
+def test_settle_hold_becomes_a_settle_segment(arm):
+    c = comp(
+        """
+        name: t
+        rate_hz: 200
+        steps:
+          - kind: set
+            kpa: 1
+          - kind: hold
+            settle: {tol_kpa: 1.5, settle_s: 0.25, timeout_s: 3}
+        """,
+        arm,
+    )
+    seg = c.schedule.segments[1]
+    assert seg.kind == "settle"
+    assert seg.n_samples == 600 and seg.settle_min_samples == 50
+    assert seg.settle_tol_kpa == 1.5
+    s = summarize(c)
+    assert s["total_duration_s"] == pytest.approx(3.005)
+    assert s["min_duration_s"] == pytest.approx(0.255)
+
+
+def test_capture_marks_and_tags(arm):
+    c = comp(
+        """
+        name: t
+        steps:
+          - {kind: set, kpa: {s1c1: 3}}
+          - {kind: capture, label: here, tags: {pose: bent}}
+          - {kind: capture, label: longer, duration_s: 0.5}
+        """,
+        arm,
+    )
+    s = summarize(c)
+    assert [(x["sample"], x["label"]) for x in s["captures"]] == [(1, "here"), (2, "longer")]
+    assert s["captures"][0]["tags"] == {"pose": "bent"}
+    assert s["captures"][0]["kpa"] == [3, 0, 0, 0, 0, 0]
+    assert [seg.n_samples for seg in c.schedule.segments] == [1, 1, 50]
+
+
+def test_vent_all_or_some_at_once_or_over_time(arm):
+    c = comp(
+        """
+        name: t
+        steps:
+          - {kind: set, kpa: 4}
+          - {kind: vent, chambers: [s1c2, 6]}
+          - {kind: vent, chambers: s2, duration_s: 0.2}
+          - {kind: vent}
+        """,
+        arm,
+    )
+    assert ends(c)[1:] == [[4, 0, 4, 4, 4, 0], [4, 0, 4, 0, 0, 0], [0] * 6]
+    assert [s.n_samples for s in c.schedule.segments] == [1, 1, 20, 1]
+    assert [s.kind for s in c.schedule.segments] == ["set", "vent", "vent", "vent"]
+
+
+def test_repeat_unrolls_with_labels_and_tags(arm):
+    c = comp(
+        """
+        name: t
+        steps:
+          - kind: repeat
+            count: 2
+            steps:
+              - kind: repeat
+                count: 3
+                steps:
+                  - {kind: ramp, target_kpa: 2, duration_s: 0.1, label: up}
+                  - {kind: vent}
+        """,
+        arm,
+    )
+    assert len(c.steps) == 12
+    assert c.steps[0].label == "up [rep 1/2, rep 1/3]"
+    assert c.steps[11].tags["repeat"] == [2, 3]
+    assert [s.step_index for s in c.schedule.segments] == list(range(12))
+    assert {s.line for s in c.steps} == {10, 11}
+
+
+def test_sweep_order_phases_and_tags(arm):
+    c = comp(
+        """
+        name: t
+        steps:
+          - kind: sweep
+            name: sw
+            chambers: [s1c2, [s2c1, s2c3]]
+            levels_kpa: [10, 20]
+            repetitions: 2
+            order: [level, group, repetition]
+            rise_s: 0.5
+            settle: {tol_kpa: 1, settle_s: 0.1, timeout_s: 1}
+            hold_s: 0.2
+            vent_s: 0.3
+            rest_s: 0.4
+        """,
+        arm,
+    )
+    pts = [(s.tags["level_kpa"], s.tags["group"], s.tags["repetition"]) for s in c.steps]
+    assert pts == [(lv, g, r) for lv in (10, 20) for g in (1, 2) for r in (1, 2)]
+    phases = [s.tags["phase"] for s in c.schedule.segments[:6]]
+    assert phases == ["rise", "settle", "capture", "hold", "vent", "rest"]
+    assert [s.n_samples for s in c.schedule.segments[:6]] == [50, 100, 1, 20, 30, 40]
+    seg = c.schedule.segments[14]  # the capture of point 3: level 10, group 2, rep 1
+    assert seg.capture and seg.tags["chambers"] == ["s2c1", "s2c3"]
+    assert seg.tags["segment"] == 2 and seg.tags["segments"] == [2]
+    np.testing.assert_array_equal(seg.start_kpa, [0, 0, 0, 10, 0, 10])
+    assert seg.tags["sweep"] == "sw" and seg.tags["level_kpa"] == 10
+    assert c.schedule.segments[4].kind == "vent"
+
+
+def test_sweep_by_segments(arm):
+    c = comp(
+        """
+        name: t
+        steps:
+          - kind: sweep
+            name: sw
+            segments: [2, 1]
+            segment_chambers: [2, 3]
+            levels_kpa: [30]
+        """,
+        arm,
+    )
+    caps = [s for s in c.schedule.segments if s.capture]
+    assert [s.tags["chambers"] for s in caps] == [["s2c2", "s2c3"], ["s1c2", "s1c3"]]
+    assert [s.tags["segment"] for s in caps] == [2, 1]
+
+
+# -- limits ----------------------------------------------------------------------------------
+def test_set_jump_under_slew_needs_max_step(arm):
+    text = """
+    name: t
+    limits: {max_slew_kpa_s: 50%s}
+    steps:
+      - {kind: set, kpa: {s1c1: 4}}
+    """
+    e = err(text % "", arm)
+    assert "jump of 4 kPa" in str(e) and e.line == 5
+    ok = comp(text % ", max_step_kpa: 4", arm)
+    assert ends(ok) == [[4, 0, 0, 0, 0, 0]]
+    e = err(text % ", max_step_kpa: 3.9", arm)
+    assert "max_step_kpa" in str(e)
+    # a jump small enough for the slew alone: 0.5 kPa in 10 ms = 50 kPa/s
+    ok = comp((text % "").replace("s1c1: 4", "s1c1: 0.5"), arm)
+    assert ends(ok) == [[0.5, 0, 0, 0, 0, 0]]
+
+
+def test_slew_boundary_is_inclusive_and_checked_per_sample(arm):
+    text = """
+    name: t
+    limits: {max_slew_kpa_s: 20}
+    steps:
+      - {kind: ramp, target_kpa: {s2c2: 40}, duration_s: %s}
+    """
+    comp(text % "2", arm)
+    e = err(text % "1.99", arm)
+    assert "slews at 20.1005 kPa/s" in str(e) and e.field == "steps[0].duration_s"
+
+
+def test_max_step_bounds_ramps_too(arm):
+    e = err(
+        """
+        name: t
+        rate_hz: 10
+        limits: {max_step_kpa: 2}
+        steps:
+          - {kind: ramp, target_kpa: 30, duration_s: 1}
+        """,
+        arm,
+    )
+    assert "changes by 3 kPa in one sample" in str(e)
+
+
+def test_vent_is_exempt_from_slew(arm):
+    c = comp(
+        """
+        name: t
+        limits: {max_slew_kpa_s: 10, max_step_kpa: 0.1}
+        steps:
+          - {kind: ramp, target_kpa: 60, duration_s: 6}
+          - {kind: vent}
+        """,
+        arm,
+    )
+    assert ends(c)[-1] == [0] * 6
+
+
+def test_rate_override_changes_the_set_jump_slew(arm):
+    text = """
+    name: t
+    limits: {max_slew_kpa_s: 100}
+    steps:
+      - {kind: set, kpa: {s1c1: 1}}
+    """
+    comp(text, arm, rate_hz=100)
+    e = err(text, arm, rate_hz=200)
+    assert "200 kPa/s" in str(e)
+
+
+def test_limits_are_checked_at_nominal_timing(arm):
+    text = """
+    name: t
+    limits: {max_slew_kpa_s: 10}
+    steps:
+      - {kind: ramp, target_kpa: 40, duration_s: 4}
+      - {kind: hold, duration_s: 0.004}
+    """
+    # fine at nominal timing ...
+    c = comp(text.replace("0.004", "1"), arm, time_scale=0.001)
+    assert [s.n_samples for s in c.schedule.segments] == [1, 1]  # one-sample minimum
+    assert c.schedule.meta["time_scale"] == 0.001
+    # ... and a duration below one sample is refused at nominal timing, whatever the scale
+    e = err(text, arm, time_scale=10)
+    assert "shorter than one sample" in str(e) and e.line == 6
+
+
+def test_per_chamber_limits_become_the_interlock_vector(arm):
+    c = comp(
+        """
+        name: t
+        limits:
+          max_pressure_kpa: {all: 70, s2: 50, s2c3: 45}
+        steps:
+          - {kind: vent}
+        """,
+        arm,
+    )
+    np.testing.assert_array_equal(c.schedule.max_pressure_kpa, [70, 70, 70, 50, 50, 45])
+    assert summarize(c)["limits"]["max_pressure_kpa"] == [70, 70, 70, 50, 50, 45]
+
+
+def test_unspecified_chambers_get_the_default_limit(arm):
+    c = comp("name: t\nlimits: {max_pressure_kpa: {s1c1: 30}}\nsteps: [{kind: vent}]\n", arm)
+    np.testing.assert_array_equal(c.schedule.max_pressure_kpa, [30, 100, 100, 100, 100, 100])
+
+
+def test_zero_limit_is_refused(arm):
+    e = err("name: t\nlimits: {max_pressure_kpa: 0}\nsteps: [{kind: vent}]\n", arm)
+    assert "above 0" in str(e) and e.line == 2
+
+
+def test_bad_flags(arm):
+    text = "name: t\nsteps: [{kind: vent}]\n"
+    for kw in ({"time_scale": 0}, {"time_scale": float("nan")}, {"rate_hz": -1}):
+        e = err(text, arm, **kw)
+        assert e.field in ("time_scale", "rate_hz") and e.exit_code == 2
+    assert err(text, arm, rate_hz=20000).field == "rate_hz"
+
+
+# -- warnings --------------------------------------------------------------------------------
+def test_warnings(arm):
+    c = comp(
+        """
+        name: t
+        limits: {max_pressure_kpa: 60}
+        steps:
+          - {kind: set, kpa: {s1c1: 58, s2c1: 0.5}}
+        """,
+        arm,
+    )
+    w = " | ".join(c.warnings)
+    assert "s1c1 is commanded up to 58 kPa, within 5%" in w
+    assert "s2c1 is commanded between 0 and 1 kPa" in w
+    assert "ends pressurised" in w
+    assert summarize(c)["warnings"] == c.warnings
+
+
+# -- files and sources -----------------------------------------------------------------------
+def test_arm_and_rig_paths_are_relative_to_the_protocol(tmp_path):
+    src = resources.files("armctl.data").joinpath("default_arm.yaml")
+    (tmp_path / "arms").mkdir()
+    with resources.as_file(src) as f:
+        shutil.copy(f, tmp_path / "arms" / "mine.yaml")
+    rig = tmp_path / "rig.yaml"
+    rig.write_text("name: r\ndefaults: {part: ITV0010-2BL}\nchannels: [{}, {}, {}, {}, {}, {}]\n")
+    p = tmp_path / "sub" / "p.yaml"
+    p.parent.mkdir()
+    p.write_text("name: t\narm: ../arms/mine.yaml\nrig: ../rig.yaml\nsteps: [{kind: vent}]\n")
+    from armctl.protocol import load_protocol
+
+    c = compile_protocol(load_protocol(p))
+    assert str(c.arm.source).endswith("mine.yaml")
+    assert c.rig.channels[0].max_kpa == 100
+    s = summarize(c)
+    assert s["arm"].endswith("mine.yaml") and s["rig"].endswith("rig.yaml")
+    # an explicit arm path or rig wins over the protocol's
+    c2 = compile_protocol(load_protocol(p), arm_path=tmp_path / "arms" / "mine.yaml", rig=None)
+    assert c2.arm.n_chambers == 6
+
+
+def test_bad_arm_file_is_named(tmp_path):
+    (tmp_path / "arm.yaml").write_text("segments: nope\n")
+    p = tmp_path / "p.yaml"
+    p.write_text("name: t\narm: arm.yaml\nsteps: [{kind: vent}]\n")
+    from armctl.protocol import load_protocol
+
+    with pytest.raises(InputError) as ei:
+        compile_protocol(load_protocol(p))
+    assert "arm.yaml" in str(ei.value) and ei.value.exit_code == 2
+
+
+def test_segment_sources_point_at_the_yaml(arm):
+    c = comp(
+        """
+        name: t
+        steps:
+          - kind: ramp
+            target_kpa: 2
+            duration_s: 1
+          - kind: sweep
+            name: s
+            chambers: [s1c1]
+            levels_kpa: [5]
+            rise_s: 0.5
+        """,
+        arm,
+    )
+    file, line, fld = c.segment_source(0)
+    assert (file, line, fld) == ("mem/p.yaml", 6, "steps[0].duration_s")
+    assert c.segment_source(1)[1:] == (11, "steps[1].rise_s")
+    assert c.segment_source(2)[1] == 7  # capture: the sweep step itself
+
+
+def test_schedule_meta_and_summary_shape(arm):
+    c = comp(
+        """
+        name: meta
+        description: d
+        metadata: {operator: ada, run: 3}
+        steps:
+          - {kind: set, kpa: 1, label: one}
+          - {kind: vent}
+        """,
+        arm,
+    )
+    m = c.schedule.meta
+    assert m["protocol"] == "meta" and m["metadata"] == {"operator": "ada", "run": 3}
+    assert m["chambers"] == ["s1c1", "s1c2", "s1c3", "s2c1", "s2c2", "s2c3"]
+    assert [s["label"] for s in m["steps"]] == ["one", "vent all"]
+    s = summarize(c)
+    for key in (
+        "steps",
+        "total_duration_s",
+        "envelope_kpa",
+        "n_samples",
+        "captures",
+        "rate_hz",
+        "chambers",
+    ):
+        assert key in s
+    assert s["steps"][0] == {
+        "index": 0,
+        "kind": "set",
+        "label": "one",
+        "line": 6,
+        "field": "steps[0]",
+        "start_sample": 0,
+        "n_samples": 1,
+        "duration_s": 0.01,
+        "min_duration_s": 0.01,
+        "nominal_duration_s": 0.01,
+        "tags": {},
+    }
+    import json
+
+    json.dumps(s, allow_nan=False)
