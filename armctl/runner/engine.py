@@ -405,16 +405,16 @@ class _Run:
             lateness.append(late)
             m = reading.measured_kpa
             put((SAMPLE, k, now, late, seg.step_index, cmd, reading, offsets[seg_i] + j, seg_i))
-            if reading.faults:
-                raise BackendError(
-                    f"fault flag(s) {', '.join(map(str, reading.faults))} at sample {k}"
-                )
             over = m > limit
             if over.any():
                 i = int(np.argmax(over))
                 raise InterlockError(
                     f"{self.names[i]} measured {float(m[i]):.1f} kPa > limit "
                     f"{float(limit[i]):.1f} kPa at sample {k} (t={(now - t0) / 1e9:.3f} s)"
+                )
+            if reading.faults:
+                raise BackendError(
+                    f"fault flag(s) {', '.join(map(str, reading.faults))} at sample {k}"
                 )
             if worker.fault is not None:
                 raise RunAborted(f"log fault: {worker.fault}")
@@ -490,6 +490,8 @@ class _Run:
             if vented:
                 break
             notes.append(f"vent attempt {attempt} not confirmed")
+        if not vented and exit_code == EXIT_OK:
+            exit_code, reason = EXIT_FAILED, "done, but the backend did not confirm the vent"
         t_vent = time.monotonic_ns() if self.run_clock is None else self._now_safe()
         zeros = np.zeros(self.schedule.n_channels)
         # 2. log the zero command and what happened

@@ -16,7 +16,8 @@ Predictions (state, tips) are written every sample up to ``prediction_rate_hz`` 
 ``PREDICTION_RATE_HZ``; every n-th sample above it, n = ceil(rate / cap)), the 3D topics
 (backbone, /tf) at most at ``VISUAL_RATE_HZ``. Pressure topics are written every sample.
 Measured pressures outside the arm's calibrated range are clipped to it for the prediction
-and flagged (``error`` in ArmState);
+and, when off by more than ``CLIP_NOTE_KPA`` (noise around 0 kPa is not), flagged (``error``
+in ArmState, counted in ``predictions_clipped``);
 unknown (NaN) measured pressures give no measured prediction. Predictions never raise.
 """
 
@@ -31,6 +32,7 @@ from armctl.log import foxglove as fx
 
 PREDICTION_RATE_HZ = 100.0  # default cap on prediction messages (every sample up to it)
 VISUAL_RATE_HZ = 50.0  # cap on the 3D topics (backbone, /tf)
+CLIP_NOTE_KPA = 0.5  # clipping by less than this (sensor noise around 0 kPa) is not flagged
 
 TOPICS: dict[str, str] = {
     "/pressure/command": "armctl.PressureCommand",
@@ -144,7 +146,9 @@ class Publisher:
             return None, "pressure unknown (NaN)"
         q = np.minimum(np.maximum(p, self._lo), self._hi)
         if not np.array_equal(q, p):
-            over = np.flatnonzero(q != p)
+            over = np.flatnonzero(np.abs(q - p) > CLIP_NOTE_KPA)
+            if not len(over):
+                return q, None
             return q, "clipped to the calibrated range: " + ", ".join(
                 f"{self.names[i]} {p[i]:.2f} kPa" for i in over
             )
