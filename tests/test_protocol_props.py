@@ -1,0 +1,171 @@
+"""Property tests of compilation on random protocols (hypothesis)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import yaml
+from hypothesis import given
+from hypothesis import strategies as st
+
+from armctl.errors import InputError
+from armctl.protocol import compile_protocol, loads_protocol, summarize
+from armctl.protocol.schedule import Segment
+from tests._protocol_helpers import NAMES, expand
+
+KPA = st.floats(0, 80, allow_nan=False).map(lambda x: round(x, 3))
+DUR = st.floats(0.05, 1.5, allow_nan=False).map(lambda x: round(x, 4))
+RATES = st.sampled_from([20.0, 50.0, 100.0, 250.0])
+
+
+@pytest.fixture(scope="module")
+def arm():
+    from armctl.model import load_arm
+
+    return load_arm(None)
+
+
+def pmap():
+    return st.one_of(
+        KPA,
+        st.lists(KPA, min_size=6, max_size=6),
+        st.dictionaries(st.sampled_from(NAMES), KPA, min_size=1, max_size=6),
+    )
+
+
+leaf = st.one_of(
+    st.builds(lambda m: {"kind": "set", "kpa": m}, pmap()),
+    st.builds(lambda m, d: {"kind": "ramp", "target_kpa": m, "duration_s": d}, pmap(), DUR),
+    st.builds(lambda d: {"kind": "hold", "duration_s": d}, DUR),
+    st.just({"kind": "capture"}),
+    st.just({"kind": "vent"}),
+)
+steps = st.lists(
+    st.one_of(
+        leaf,
+        st.builds(
+            lambda n, body: {"kind": "repeat", "count": n, "steps": body},
+            st.integers(1, 3),
+            st.lists(leaf, min_size=1, max_size=3),
+        ),
+    ),
+    min_size=1,
+    max_size=8,
+)
+
+
+def flat(ss: list[dict]) -> list[dict]:
+    out = []
+    for s in ss:
+        if s["kind"] == "repeat":
+            for _ in range(s["count"]):
+                out.extend(flat(s["steps"]))
+        else:
+            out.append(s)
+    return out
+
+
+def targets(s: dict) -> list[float]:
+    m = s.get("kpa", s.get("target_kpa"))
+    if isinstance(m, (int, float)):
+        return [float(m)]
+    if isinstance(m, list):
+        return [float(x) for x in m]
+    return [float(x) for x in m.values()]
+
+
+@given(steps=steps, rate=RATES)
+def test_commands_stay_within_segments_and_targets(arm, steps, rate):
+    text = yaml.safe_dump({"name": "p", "rate_hz": rate, "steps": steps})
+    c = compile_protocol(loads_protocol(text, "p.yaml"), arm)
+    sch = c.schedule
+    cmd = expand(sch)
+    named = [x for s in flat(steps) if s["kind"] in ("set", "ramp") for x in targets(s)]
+    given_max = max([0.0, *named])
+    # nothing exceeds the largest pressure the protocol names, nothing goes negative
+    assert cmd.min() >= 0.0
+    assert cmd.max() <= given_max
+    # within a segment every sample lies between its start and end; the last is the end
+    i = 0
+    for seg in sch.segments:
+        part = cmd[i : i + seg.n_samples]
+        lo = np.minimum(seg.start_kpa, seg.end_kpa)
+        hi = np.maximum(seg.start_kpa, seg.end_kpa)
+        assert np.all(part >= lo) and np.all(part <= hi)
+        assert np.array_equal(part[-1], seg.end_kpa)
+        i += seg.n_samples
+    # segments chain: each starts where the previous ended, from 0 kPa
+    prev = np.zeros(6)
+    for seg in sch.segments:
+        assert np.array_equal(seg.start_kpa, prev)
+        prev = seg.end_kpa
+    # durations add up: every timed step is its duration rounded to whole samples
+    expect = 0
+    for s in flat(steps):
+        expect += math.floor(s["duration_s"] * rate + 0.5) if "duration_s" in s else 1
+    assert sch.max_samples == expect
+    s = summarize(c)
+    assert s["n_samples"] == expect == sum(x["n_samples"] for x in s["steps"])
+    assert s["total_duration_s"] == pytest.approx(expect / rate)
+    np.testing.assert_array_equal(s["max_kpa"], cmd.max(axis=0))
+    assert s["n_captures"] == sum(1 for x in flat(steps) if x["kind"] == "capture")
+
+
+@given(steps=steps, scale=st.sampled_from([0.001, 0.01, 0.1, 0.5, 2.0]))
+def test_time_scale_keeps_pressures_and_order(arm, steps, scale):
+    text = yaml.safe_dump({"name": "p", "steps": steps})
+    pf = loads_protocol(text, "p.yaml")
+    full = compile_protocol(pf, arm)
+    fast = compile_protocol(pf, arm, time_scale=scale)
+    assert [s.label for s in fast.schedule.segments] == [s.label for s in full.schedule.segments]
+    for a, b in zip(fast.schedule.segments, full.schedule.segments, strict=True):
+        assert np.array_equal(a.end_kpa, b.end_kpa)
+        assert a.n_samples >= 1
+        if b.kind in ("ramp", "hold"):
+            assert abs(a.n_samples - b.n_samples * scale) <= 1 + 1e-9 or a.n_samples == 1
+
+
+@given(
+    level=st.floats(1, 80).map(lambda x: round(x, 2)),
+    dur=DUR,
+    slew=st.floats(1, 500).map(lambda x: round(x, 2)),
+)
+def test_slew_limit_accepts_exactly_the_slow_enough_ramps(arm, level, dur, slew):
+    text = yaml.safe_dump(
+        {
+            "name": "p",
+            "limits": {"max_slew_kpa_s": slew},
+            "steps": [{"kind": "ramp", "target_kpa": {"s1c1": level}, "duration_s": dur}],
+        }
+    )
+    n = math.floor(dur * 100 + 0.5)
+    slope = level / (n / 100)
+    try:
+        c = compile_protocol(loads_protocol(text, "p.yaml"), arm)
+    except InputError as e:
+        assert slope > slew
+        line = next(i for i, t in enumerate(text.splitlines(), 1) if "duration_s:" in t)
+        assert e.line == line and e.field == "steps[0].duration_s"
+        return
+    assert slope <= slew * (1 + 1e-9)
+    steps_kpa = np.abs(np.diff(np.vstack([np.zeros(6), expand(c.schedule)]), axis=0))
+    assert steps_kpa.max() * 100 <= slew * (1 + 1e-6)
+
+
+@given(
+    start=st.lists(KPA, min_size=6, max_size=6),
+    end=st.lists(KPA, min_size=6, max_size=6),
+    n=st.integers(1, 400),
+)
+def test_segment_command_is_exact_at_the_end_and_bounded(start, end, n):
+    seg = Segment(0, "ramp", "r", np.array(start), np.array(end), n)
+    lo, hi = np.minimum(start, end), np.maximum(start, end)
+    for k in range(n):
+        c = seg.command(k)
+        assert np.all(c >= lo) and np.all(c <= hi)
+    assert np.array_equal(seg.command(n - 1), np.array(end))
+    mid = seg.command(n // 2 - 1) if n >= 2 else seg.command(0)
+    f = (n // 2) / n if n >= 2 else 1.0
+    np.testing.assert_allclose(mid, np.array(start) + (np.array(end) - np.array(start)) * f)
