@@ -306,3 +306,62 @@ def plot_fits(fits: list[SegmentFit], path: str) -> None:
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
+
+
+MIN_STEP_MM = 1e-3
+
+
+def strictly_increasing(y: np.ndarray, step: float = MIN_STEP_MM) -> np.ndarray:
+    """``y`` made strictly increasing: a flat stretch gets ``step`` mm per point."""
+    out = np.array(y, dtype=float)
+    for i in range(1, len(out)):
+        out[i] = max(out[i], out[i - 1] + step)
+    return out
+
+
+def arm_config_with_fits(
+    base_config: Any, fits: list[SegmentFit], name: str | None = None
+) -> dict[str, Any]:
+    """The base arm's config as a dict with the fitted segments' calibration replaced."""
+    cfg = base_config.model_dump(mode="json")
+    n = len(cfg["segments"])
+    for f in fits:
+        if not 1 <= f.segment <= n:
+            raise InputError(f"the data has segment {f.segment} but the arm has {n} segments")
+        seg = cfg["segments"][f.segment - 1]
+        act = strictly_increasing(f.actuated.length_mm)
+        seg["rest_lengths_mm"] = [round(float(f.rest_mm), 4)] * 3
+        seg["calibration"] = {
+            "actuated": {
+                "pressure_kpa": [float(p) for p in f.actuated.pressure_kpa],
+                "length_mm": [round(float(v), 4) for v in act],
+            },
+            "passive": {
+                "pressure_kpa": [float(p) for p in f.passive.pressure_kpa],
+                "length_mm": [round(float(v), 4) for v in f.passive.length_mm],
+            },
+        }
+    if name:
+        cfg["name"] = name
+    return cfg
+
+
+def write_arm_yaml(path: str | Path, cfg: dict[str, Any], header: str) -> Any:
+    """Write the arm YAML (validated by loading it back with ``load_arm``); returns the Arm."""
+    import yaml
+
+    from armctl.model import load_arm
+
+    text = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
+    text += yaml.safe_dump(cfg, sort_keys=False, default_flow_style=None, width=100)
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    tmp = p.with_name(p.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    try:
+        load_arm(tmp)
+    except InputError as e:
+        tmp.unlink(missing_ok=True)
+        raise InputError(f"the fitted calibration is not a usable arm: {e}") from None
+    tmp.replace(p)
+    return load_arm(p)

@@ -212,7 +212,7 @@ def skipped_summary(data: RunData) -> dict[str, Any]:
         planned = int(data.metadata.get("run", {}).get("max_samples", "0"))
     except ValueError:
         planned = 0
-    if planned and len(s):
+    if planned and len(s) and data.truncated:
         out["planned_samples"] = planned
         out["samples_after_last"] = max(0, planned - int(s[-1]) - 1)
     if not data.final_command:

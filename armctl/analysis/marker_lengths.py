@@ -52,3 +52,68 @@ def solve_lengths(
         lengths[sl] = sol.x
         resid[i] = float(np.linalg.norm(sol.fun))
     return lengths, resid
+
+
+def solve_lengths_batch(
+    arm: Any,
+    markers_mm: np.ndarray,
+    guess_mm: np.ndarray,
+    iterations: int = 60,
+    tol_mm: float = 1e-7,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Vectorized :func:`solve_lengths` for W configurations at once.
+
+    ``markers_mm`` (W, n_seg, 3), ``guess_mm`` (W, n_ch). Levenberg-Marquardt per segment
+    (3x3 systems, finite-difference Jacobian from batched forward kinematics), base first.
+    Returns (lengths (W, n_ch), residual_mm (W, n_seg)).
+    """
+    n_seg = int(arm.n_segments)
+    L = np.array(guess_mm, dtype=float).copy()
+    W = L.shape[0]
+    resid = np.full((W, n_seg), np.nan)
+    floor = 0.2 * float(np.min(L)) if L.size else 1.0
+    h = 1e-5
+
+    def end_of(lengths: np.ndarray, i: int) -> np.ndarray:
+        fw = arm.forward_lengths(lengths)
+        if i == n_seg - 1:
+            return np.asarray(fw.tip_mm, dtype=float)
+        return np.asarray(fw.frames, dtype=float)[:, i, :3, 3]
+
+    for i in range(n_seg):
+        target = np.asarray(markers_mm[:, i], dtype=float)
+        ok = np.isfinite(target).all(axis=1)
+        if not ok.any():
+            break
+        sl = slice(3 * i, 3 * i + 3)
+        lam = np.full(W, 1e-3)
+        r = end_of(L, i) - target
+        cost = np.einsum("wi,wi->w", r, r)
+        for _ in range(iterations):
+            J = np.empty((W, 3, 3))
+            for k in range(3):
+                Lk = L.copy()
+                Lk[:, 3 * i + k] += h
+                J[:, :, k] = (end_of(Lk, i) - (r + target)) / h
+            JtJ = np.einsum("wik,wil->wkl", J, J)
+            g = np.einsum("wik,wi->wk", J, r)
+            A = JtJ + lam[:, None, None] * (
+                np.eye(3) * (np.einsum("wkk->wk", JtJ)[:, :, None] + 1e-9)
+            )
+            step = np.linalg.solve(A, -g[..., None])[..., 0]
+            step[~ok] = 0.0
+            Ln = L.copy()
+            Ln[:, sl] = np.maximum(L[:, sl] + step, floor)
+            rn = end_of(Ln, i) - target
+            cn = np.einsum("wi,wi->w", rn, rn)
+            better = (cn < cost) & ok
+            L[better] = Ln[better]
+            r[better] = rn[better]
+            cost[better] = cn[better]
+            lam = np.where(better, lam * 0.3, lam * 10.0)
+            if np.all(np.sqrt(cost[ok]) < tol_mm) or np.all(np.abs(step[ok]) < 1e-10):
+                break
+        resid[:, i] = np.where(ok, np.sqrt(cost), np.nan)
+        if not ok.all():
+            break
+    return L, resid

@@ -154,3 +154,129 @@ def align(
     period = int(np.median(np.diff(cm))) if len(cm) > 1 else 0
     inside = (t >= cm[0] - period // 2) & (t <= cm[-1] + period // 2)
     return t, cs[nearest].astype(np.int64), inside
+
+
+def import_markers(
+    log_path: str | Path,
+    csv_path: str | Path,
+    out: str | Path,
+    *,
+    align_to: str = "capture",
+    offset_s: float = 0.0,
+    source: str = "csv",
+) -> dict:
+    """Write ``out``: the log with the CSV's frames as ``/markers/measured`` (see the module
+    doc for the clock rule). The input log is only read. An existing ``/markers/measured``
+    is replaced (its message count is reported)."""
+    from armctl.analysis.logdata import TOPIC_MARKERS, load_run, sha256_of
+    from armctl.log.writer import LogWriter, encode_message
+
+    if align_to not in ("capture", "start"):
+        raise InputError(f"must be capture or start, got {align_to!r}", field="--align")
+    if not math.isfinite(offset_s):
+        raise InputError("must be finite", field="--offset-s")
+    src, dst = Path(log_path), Path(out)
+    if dst.resolve() == src.resolve():
+        raise InputError(
+            "the output must be a new file (the input log is never modified)", field="--out"
+        )
+    table = read_marker_csv(csv_path)
+    data, log = load_run(src, want_state=False, want_markers=False, want_measured=False)
+    cmd = data.command
+    if len(cmd) == 0:
+        raise InputError("the log has no pressure samples to align markers to", file=str(src))
+    if align_to == "capture":
+        if not data.captures:
+            raise InputError(
+                "the log has no capture mark to align to; use --align start (and --offset-s)",
+                file=str(src),
+                field="--align",
+            )
+        ref = int(data.captures[0]["t_mono_ns"])
+    else:
+        ref = int(cmd.t_mono_ns[0])
+    frames = table.frames()
+    times = np.array([f[0] for f in frames])
+    t_mono, samples, inside = align(times, ref, offset_s, cmd.sample, cmd.t_mono_ns)
+    wall_offset = int(np.median(cmd.log_time_ns - cmd.t_mono_ns))
+    msgs = []
+    for (_, rows), tm, s, ok in zip(frames, t_mono, samples, inside, strict=True):
+        if not ok:
+            continue
+        markers = [
+            {"name": n, "position_mm": None if not np.isfinite(p).all() else [float(v) for v in p]}
+            for n, p in rows
+        ]
+        obj = {"sample": int(s), "t_mono_ns": int(tm), "source": source, "markers": markers}
+        msgs.append((int(tm) + wall_offset, encode_message(obj)))
+    dropped = int((~inside).sum())
+    topics = log.topics()
+    schemas = log.schemas()
+    replaced = topics[TOPIC_MARKERS].count if TOPIC_MARKERS in topics else 0
+    w = LogWriter(dst)
+    try:
+        for tp, info in topics.items():
+            if tp == TOPIC_MARKERS:
+                continue
+            w.register(
+                tp, info.schema_name, schema=schemas.get(info.schema_name), metadata=info.metadata
+            )
+        w.register(
+            TOPIC_MARKERS,
+            "armctl.Markers",
+            metadata={
+                "tracker": "import",
+                "csv": str(Path(csv_path).name),
+                "align": align_to,
+                "offset_s": f"{offset_s:g}",
+            },
+        )
+        for a in log.attachments():
+            w.attach(a.name, a.data or b"", a.media_type, a.log_time_ns)
+        w.attach(f"markers/{Path(csv_path).name}", Path(csv_path).read_bytes(), "text/csv")
+        for name, rec in data.metadata.items():
+            if name != "run_status":
+                w.metadata(name, rec)
+        w.metadata(
+            "import_markers",
+            {
+                "source_path": str(src.resolve()),
+                "source_sha256": sha256_of(src),
+                "csv": str(Path(csv_path).resolve()),
+                "align": align_to,
+                "offset_s": f"{offset_s:g}",
+                "reference_mono_ns": str(ref),
+                "frames": str(len(msgs)),
+                "frames_dropped": str(dropped),
+            },
+        )
+        i = 0
+        for m in log.iter_raw():
+            if m.topic == TOPIC_MARKERS:
+                continue
+            while i < len(msgs) and msgs[i][0] <= m.log_time_ns:
+                w.write_encoded(TOPIC_MARKERS, msgs[i][1], msgs[i][0])
+                i += 1
+            w.write_encoded(m.topic, m.data, m.log_time_ns, m.publish_time_ns)
+        for lt, d in msgs[i:]:
+            w.write_encoded(TOPIC_MARKERS, d, lt)
+    except BaseException:
+        w.close({"exit_code": "1", "reason": "import-markers failed"})
+        raise
+    status = data.metadata.get("run_status") or {"exit_code": "0", "reason": "done"}
+    w.close(dict(status))
+    names = sorted({n for _, rows in frames for n, _ in rows})
+    return {
+        "ok": True,
+        "log": str(src),
+        "csv": str(csv_path),
+        "out": str(dst),
+        "align": align_to,
+        "offset_s": offset_s,
+        "reference_mono_ns": ref,
+        "frames": len(msgs),
+        "frames_dropped_outside_log": dropped,
+        "markers": names,
+        "replaced_marker_messages": replaced,
+        "source_truncated": data.truncated,
+    }

@@ -9,6 +9,10 @@ state on every exit, a new log with every topic of a run. The new log names its 
 replay achieved: the runner's lateness statistics and, read back from the new log, the
 achieved sample times against the schedule and against the recorded ones (scaled by speed).
 
+On the fake backend the simulated regulators run at the source run's simulation speed times
+``--rate`` (unless ``--backend-opt time_scale=...`` says otherwise), so a time-scaled run
+replays with the same physics.
+
 Limits: commands are checked against the recorded ``max_pressure_kpa`` and the rig's
 regulator range before anything moves; like ``armctl run --time-scale``, ``--rate`` speeds
 the recorded motion up without re-checking slew at the faster speed (limits are checked at
@@ -100,6 +104,17 @@ def _arm_for(data: Any, log: Any, arm_path: str | Path | None) -> Any:
             except InputError:
                 break
     return load_arm(None)
+
+
+def _recorded_fake_time_scale(data: Any) -> float:
+    """The source run's fake-rig ``time_scale`` option (1 if it used none or other hardware)."""
+    run = data.metadata.get("run", {})
+    try:
+        desc = json.loads(run.get("backend_description") or "{}")
+        ts = float((desc.get("options") or {}).get("time_scale", 1.0))
+    except (ValueError, TypeError, AttributeError):
+        return 1.0
+    return ts if np.isfinite(ts) and ts > 0 and desc.get("backend") == "fake" else 1.0
 
 
 def check_rate(rate: float) -> float:
@@ -323,9 +338,14 @@ def replay_log(
     out_path = Path(out) if out is not None else default_out(plan["schedule"].name)
     if out_path.resolve() == src.resolve():
         raise InputError("--out must not be the log being replayed", field="--out")
-    be = create_backend(
-        backend, rig=the_rig, port=port, options=backend_opts or {}, n_channels=n_ch
-    )
+    opts = dict(backend_opts or {})
+    if backend == "fake" and "time_scale" not in opts:
+        # the fake rig's physics follows the replay: recorded sim speed x replay speed
+        rec_ts = _recorded_fake_time_scale(plan["data"])
+        ts = rec_ts * plan["facts"]["replay_rate_hz"] / plan["facts"]["recorded_rate_hz"]
+        if ts != 1.0:
+            opts["time_scale"] = f"{ts:g}"
+    be = create_backend(backend, rig=the_rig, port=port, options=opts, n_channels=n_ch)
     from armctl.log.writer import LogWriter
     from armctl.runner.engine import run_schedule
 

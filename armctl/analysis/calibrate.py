@@ -1,0 +1,218 @@
+"""``armctl calibrate LOG.mcap|FILE.csv -o ARM.yaml``: fit the pressure -> length calibration.
+
+From a lengths CSV (:func:`armctl.analysis.calibration_fit.read_lengths_csv`), or from a log
+of the identification protocol with markers: every capture of a sweep point that pressurises
+one chamber of one segment gives a trial; the segment-end markers averaged over the trial's
+window are turned into chamber lengths by inverting the kinematics segment by segment
+(:mod:`armctl.analysis.marker_lengths`); the rest phases (0 kPa) give the rest lengths.
+The fit (:func:`fit_segments`) replaces the calibration of the fitted segments in the base arm
+(``--arm``, else the log's arm, else the built-in), and the result is written in the arm YAML
+format and loaded back with ``load_arm`` before the command succeeds.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from armctl.errors import InputError
+
+
+def _chamber_index(name: str) -> tuple[int, int] | None:
+    t = str(name).lower()
+    if t.startswith("s") and "c" in t:
+        seg, _, ch = t[1:].partition("c")
+        if seg.isdigit() and ch.isdigit():
+            return int(seg), int(ch)
+    return None
+
+
+def ident_from_log(path: str | Path, arm: Any, window_s: float = 0.2) -> tuple[Any, list[str]]:
+    """Identification data from a log's markers. Returns (IdentRecord, warnings)."""
+    from armctl.analysis.calibration_fit import IdentRecord
+    from armctl.analysis.location_error import Window, trial_windows
+    from armctl.analysis.logdata import load_run
+    from armctl.analysis.marker_lengths import segment_marker_names, solve_lengths_batch
+
+    data, _ = load_run(path, want_state=False)
+    n_seg = int(arm.n_segments)
+    if data.n_channels != int(arm.n_chambers):
+        raise InputError(
+            f"the log drives {data.n_channels} chambers but the arm has {arm.n_chambers}",
+            field="--arm",
+        )
+    names = segment_marker_names(n_seg)
+    missing = [n for n in names if n not in data.markers]
+    if missing:
+        raise InputError(
+            f"the log lacks marker(s) {', '.join(missing)} on /markers/measured (needed to "
+            "derive chamber lengths); import them with 'armctl import-markers'",
+            file=str(path),
+        )
+    n_total = int(data.command.sample[-1]) + 1
+    windows = trial_windows(data.steps, data.captures, data.rate_hz, n_total, window_s)
+    win = max(1, int(round(window_s * data.rate_hz)))
+    # rest windows: the last window_s of every rest phase
+    steps = data.steps
+    for i, s in enumerate(steps):
+        tags = s.get("tags") or {}
+        if tags.get("phase") != "rest":
+            continue
+        start = int(s.get("sample", 0))
+        end = (
+            int(steps[i + 1]["sample"])
+            if i + 1 < len(steps)
+            else start + int(s.get("n_samples", 1))
+        )
+        windows.append(Window(max(start, end - win), end, 0.0, None, "rest", {"rest": True}))
+    lo, hi = arm.pressure_range_kpa()
+    seg_l, ch_l, p_l, len_l, rep_l = [], [], [], [], []
+    warnings: list[str] = []
+    cs, cv = data.command.sample, data.command.values
+    rows: list[tuple[Any, list[int], int, np.ndarray, np.ndarray]] = []
+    for w in windows:
+        tags = w.tags
+        if tags.get("rest"):
+            seg_ids, chamber = list(range(1, n_seg + 1)), 0
+        else:
+            parsed = [_chamber_index(c) for c in (tags.get("chambers") or [])]
+            if len(parsed) != 1 or parsed[0] is None:
+                continue  # only single-chamber points identify a curve
+            seg_ids, chamber = [parsed[0][0]], parsed[0][1]
+        pos = []
+        for n in names:
+            mk = data.markers[n]
+            a, b = np.searchsorted(mk.sample, w.start), np.searchsorted(mk.sample, w.end)
+            v = mk.values[a:b]
+            v = v[np.isfinite(v).all(axis=1)]
+            pos.append(v.mean(axis=0) if len(v) else np.full(3, np.nan))
+        pos_a = np.array(pos)
+        a, b = np.searchsorted(cs, w.start), np.searchsorted(cs, w.end)
+        if not np.isfinite(pos_a).all() or b <= a:
+            warnings.append(f"{w.label}: no markers in samples {w.start}-{w.end}, skipped")
+            continue
+        p_cmd = np.clip(cv[a:b].mean(axis=0), lo, hi)
+        rows.append((w, seg_ids, chamber, pos_a, p_cmd))
+    if rows:
+        guess = np.asarray(arm.lengths_from_pressures(np.array([r[4] for r in rows])))
+        lengths, resid = solve_lengths_batch(arm, np.array([r[3] for r in rows]), guess)
+        for (w, seg_ids, chamber, _pos, _p), ln, rs in zip(rows, lengths, resid, strict=True):
+            if np.nanmax(rs) > 1.0:
+                warnings.append(f"{w.label}: markers matched only to {np.nanmax(rs):.2f} mm")
+            for sid in seg_ids:
+                seg_l.append(sid)
+                ch_l.append(chamber)
+                p_l.append(0.0 if chamber == 0 else float(w.level_kpa))
+                len_l.append(ln[3 * (sid - 1) : 3 * sid])
+                rep_l.append(np.nan if w.repetition is None else w.repetition)
+    if not seg_l:
+        raise InputError(
+            "no identification points in the log (capture marks of sweep points "
+            "that pressurise one chamber, with markers)",
+            file=str(path),
+        )
+    return IdentRecord(
+        np.array(seg_l),
+        np.array(ch_l),
+        np.array(p_l, dtype=float),
+        np.array(len_l, dtype=float),
+        np.array(rep_l, dtype=float),
+        source=str(path),
+    ), warnings
+
+
+def calibrate(
+    source: str | Path,
+    out: str | Path,
+    *,
+    arm_path: str | Path | None = None,
+    plot: str | Path | None = None,
+    window_s: float = 0.2,
+    lengths_csv: str | Path | None = None,
+) -> dict[str, Any]:
+    from armctl.analysis.calibration_fit import (
+        arm_config_with_fits,
+        fit_segments,
+        plot_fits,
+        read_lengths_csv,
+        write_arm_yaml,
+        write_lengths_csv,
+    )
+    from armctl.model import load_arm
+
+    src = Path(source)
+    warnings: list[str] = []
+    is_log = False
+    try:
+        with open(src, "rb") as f:
+            is_log = f.read(8) == b"\x89MCAP0\r\n"
+    except FileNotFoundError:
+        raise InputError("file not found", file=str(src)) from None
+    except OSError as e:
+        raise InputError(f"cannot read: {e}", file=str(src)) from None
+    base = None
+    if arm_path is not None:
+        base = load_arm(arm_path)
+    if is_log:
+        if base is None:
+            from armctl.analysis.replay import _arm_for
+            from armctl.log.reader import open_log
+
+            log = open_log(src)
+
+            class _D:
+                path = str(src)
+
+            base = _arm_for(_D, log, None)
+        rec, w = ident_from_log(src, base, window_s=window_s)
+        warnings += w
+        if lengths_csv is not None:
+            write_lengths_csv(lengths_csv, rec)
+    else:
+        if src.suffix.lower() == ".mcap":
+            raise InputError("not an MCAP file (bad magic)", file=str(src))
+        rec = read_lengths_csv(src)
+        if base is None:
+            base = load_arm(None)
+    rest_default = {
+        i + 1: float(np.mean(s.rest_lengths_mm)) for i, s in enumerate(base.config.segments)
+    }
+    fits = fit_segments(rec, rest_default)
+    for f in fits:
+        warnings += f.warnings
+    cfg = arm_config_with_fits(base.config, fits, name=f"{base.config.name}-calibrated")
+    header = (
+        f"Arm calibrated by 'armctl calibrate' from {src.name}\n"
+        f"(identification data: {len(rec.segment)} rows; base arm: {base.source}).\n"
+        "Fitted segments: " + ", ".join(str(f.segment) for f in fits) + ". Calibration tables:\n"
+        "mean length per pressure level, made monotone by isotonic regression; geometry\n"
+        "(chamber offset, angles, dead sections) is the base arm's."
+    )
+    arm = write_arm_yaml(out, cfg, header)
+    if plot is not None:
+        plot_fits(fits, str(plot))
+    return {
+        "ok": True,
+        "source": str(src),
+        "source_kind": "log" if is_log else "lengths-csv",
+        "out": str(out),
+        "base_arm": str(base.source),
+        "rows": int(len(rec.segment)),
+        "segments": [
+            {
+                "segment": f.segment,
+                "rest_mm": f.rest_mm,
+                "actuated": f.actuated.as_dict(),
+                "passive": f.passive.as_dict(),
+            }
+            for f in fits
+        ],
+        "pressure_range_kpa": [
+            float(np.min(arm.pressure_range_kpa()[0])),
+            float(np.max(arm.pressure_range_kpa()[1])),
+        ],
+        "plot": None if plot is None else str(plot),
+        "warnings": warnings,
+    }

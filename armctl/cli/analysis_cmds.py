@@ -1,0 +1,127 @@
+"""``armctl analyze``, ``armctl calibrate``, ``armctl import-markers``: the paper's analyses.
+
+Thin layer over :mod:`armctl.analysis` (docs/analysis.md is the long form).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from armctl.cli.common import JSON_HELP, emit
+
+ANALYZE_HELP = """Location error per pressure level (paper Fig. 6): distance between the predicted
+tip (from the measured pressures) and the measured tip marker, averaged over each capture's
+still window; mean, SD, max and n per level, and repeatability across repetitions."""
+
+CALIBRATE_HELP = """Fit the pressure-to-length calibration (paper Fig. 5) from identification
+data: a log with segment-end markers (lengths derived by inverting the kinematics) or a lengths
+CSV (segment,chamber,pressure_kpa,l1_mm,l2_mm,l3_mm). Writes an arm YAML that works with
+predict, run --arm and replay --predict-only."""
+
+IMPORT_HELP = """Add a tracker's marker export (CSV: time_s,marker,x_mm,y_mm,z_mm) to a log as
+/markers/measured, in a NEW log (the input is never modified). Clock rule: CSV time 0 is the
+log's first capture mark (--align capture) or its first sample (--align start), plus
+--offset-s."""
+
+
+def _levels_table(rep: dict[str, Any], con: Any) -> None:
+    from rich.table import Table
+
+    t = Table(title=f"location error ({rep['n_trials']} trials)", show_edge=False)
+    for c in ("level kPa", "n", "mean mm", "SD mm", "max mm", "repeat. RMS mm"):
+        t.add_column(c, justify="right")
+    for lv in rep["levels"]:
+        t.add_row(
+            f"{lv['level_kpa']:g}",
+            str(lv["n"]),
+            f"{lv['mean_mm']:.2f}",
+            f"{lv['sd_mm']:.2f}",
+            f"{lv['max_mm']:.2f}",
+            f"{lv['repeatability']['rms_from_mean_mm']:.2f}",
+        )
+    con.print(t)
+    for w in rep.get("warnings") or []:
+        con.print(f"[yellow]warning:[/yellow] {w}")
+    if rep.get("plot"):
+        con.print(f"plot: {rep['plot']}")
+
+
+def _calib_human(rep: dict[str, Any], con: Any) -> None:
+    con.print(
+        f"calibrated {len(rep['segments'])} segment(s) from {rep['rows']} rows "
+        f"({rep['source_kind']}) -> {rep['out']}"
+    )
+    for s in rep["segments"]:
+        a, p = s["actuated"], s["passive"]
+        pts = ", ".join(f"{x:g}:{y:.1f}" for x, y in a["table"])
+        con.print(
+            f"  segment {s['segment']}: rest {s['rest_mm']:.2f} mm; actuated {pts} "
+            f"(residual RMS {a['residual_rms_mm']:.3f} mm, max {a['residual_max_mm']:.3f})"
+            f"; passive RMS {p['residual_rms_mm']:.3f} mm"
+        )
+    for w in rep.get("warnings") or []:
+        con.print(f"[yellow]warning:[/yellow] {w}")
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("analyze", help=ANALYZE_HELP)
+    def analyze(
+        log: Path = typer.Argument(..., help="Run log (MCAP) with predictions and markers."),
+        plot: Path = typer.Option(None, "--plot", help="Write a Fig. 6-like PNG."),
+        window_s: float = typer.Option(0.2, "--window-s", help="Averaging window after a capture."),
+        marker: str = typer.Option("tip", "--marker", help="Marker compared with the tip."),
+        as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
+    ) -> None:
+        from armctl.analysis.analyze import analyze_log
+
+        rep = analyze_log(log, window_s=window_s, marker=marker, plot=plot)
+        emit(rep, as_json, lambda con: _levels_table(rep, con))
+
+    @app.command("calibrate", help=CALIBRATE_HELP)
+    def calibrate(
+        source: Path = typer.Argument(..., help="Identification log (MCAP) or lengths CSV."),
+        out: Path = typer.Option(..., "-o", "--out", help="Arm YAML to write."),
+        arm: Path = typer.Option(None, "--arm", help="Base arm [default: the log's, or built-in]."),
+        plot: Path = typer.Option(None, "--plot", help="Write a Fig. 5-like PNG."),
+        lengths_csv: Path = typer.Option(
+            None, "--lengths-csv", help="Also write the derived lengths (log input) as CSV."
+        ),
+        window_s: float = typer.Option(0.2, "--window-s", help="Averaging window after a capture."),
+        as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
+    ) -> None:
+        from armctl.analysis.calibrate import calibrate as run_calibrate
+
+        rep = run_calibrate(
+            source, out, arm_path=arm, plot=plot, window_s=window_s, lengths_csv=lengths_csv
+        )
+        emit(rep, as_json, lambda con: _calib_human(rep, con))
+
+    @app.command("import-markers", help=IMPORT_HELP)
+    def import_markers(
+        log: Path = typer.Argument(..., help="Run log (MCAP); only read."),
+        csv_file: Path = typer.Argument(..., help="Marker CSV (time_s,marker,x_mm,y_mm,z_mm)."),
+        out: Path = typer.Option(None, "-o", "--out", help="New log [default: LOG-markers.mcap]."),
+        align: str = typer.Option("capture", "--align", help="CSV time 0 = capture | start."),
+        offset_s: float = typer.Option(0.0, "--offset-s", help="Added to every CSV time (s)."),
+        as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
+    ) -> None:
+        from armctl.analysis.markers import import_markers as run_import
+
+        dest = out if out is not None else log.with_name(f"{log.stem}-markers.mcap")
+        rep = run_import(log, csv_file, dest, align_to=align, offset_s=offset_s)
+        emit(
+            rep,
+            as_json,
+            lambda con: con.print(
+                f"{rep['frames']} marker frame(s) ({', '.join(rep['markers'])}) added -> "
+                f"{rep['out']}"
+                + (
+                    f"; {rep['frames_dropped_outside_log']} outside the log dropped"
+                    if rep["frames_dropped_outside_log"]
+                    else ""
+                )
+            ),
+        )

@@ -1,0 +1,197 @@
+"""``armctl replay LOG.mcap``: re-drive a recorded run, or recompute its predictions.
+
+Thin layer over :mod:`armctl.analysis.replay` and :mod:`armctl.analysis.predict_only`.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from armctl.cli.common import JSON_HELP, emit
+
+REPLAY_HELP = """Replay a run log: send its recorded pressure commands again, with the recorded
+timing (absolute deadlines) scaled by --rate, the recorded pressure limit as interlock and the
+same safe state as 'armctl run' on every exit. Writes a new log naming its source (path and
+SHA-256) and reports the timing error achieved.
+
+With --predict-only --arm FILE: no hardware; every prediction is recomputed from the recorded
+pressures with another arm (or calibration) into a new log.
+
+A truncated log replays what it holds and says what was skipped. Exit codes: 0 done,
+1 aborted (fault, interlock), 2 invalid input (e.g. not an MCAP file), 130/143 signals.
+"""
+
+
+def _kv(items: list[str] | None) -> dict[str, str]:
+    from armctl.errors import InputError
+
+    out: dict[str, str] = {}
+    for item in items or []:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise InputError(f"{item!r} is not KEY=VALUE", field="--backend-opt")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _ms(ns: Any) -> str:
+    return "-" if ns is None else f"{float(ns) / 1e6:.3f} ms"
+
+
+def _human(rep: dict[str, Any], con: Any) -> None:
+    if rep.get("dry_run"):
+        con.print(f"[bold]{rep['protocol']}[/bold] (dry run, nothing moves)")
+        con.print(f"  source {rep['source']} sha256 {rep['source_sha256'][:16]}...")
+        con.print(
+            f"  {rep['n_samples']} samples at {rep['rate_hz']:g} Hz "
+            f"(x{rep['speed']:g}), {rep['duration_s']:.2f} s, {rep['loops']} loop(s), "
+            f"{rep['segments']} segments"
+        )
+        con.print(
+            f"  window {rep['window_s'][0]:.3f}-{rep['window_s'][1]:.3f} s of the log; "
+            f"peak kPa {', '.join(f'{v:g}' for v in rep['peak_kpa'])}"
+        )
+        _skipped(rep.get("skipped") or {}, con)
+        return
+    if rep.get("mode") == "predict-only":
+        con.print(
+            f"predict-only: {rep['samples']} samples re-predicted with {rep['arm']} "
+            f"({rep['samples_per_s']} samples/s)"
+        )
+        if rep["predictions_clipped"]:
+            con.print(
+                f"  {rep['predictions_clipped']} prediction(s) clipped to the calibrated range"
+            )
+        _skipped(rep.get("skipped") or {}, con)
+        con.print(f"  log: {rep['out']}")
+        return
+    late = rep["lateness_ns"]
+    ok = rep["exit_code"] == 0
+    con.print(
+        f"replay {'[green]done[/green]' if ok else '[red]' + rep['reason'] + '[/red]'} "
+        f"(exit {rep['exit_code']})"
+    )
+    con.print(
+        f"  {rep['samples']} samples, {rep['missed']} missed, {rep['duration_s']:.2f} s "
+        f"at x{rep['speed']:g}; lateness p50 {_ms(late['p50'])}, p99 {_ms(late['p99'])}, "
+        f"max {_ms(late['max'])}"
+    )
+    tm = rep.get("timing") or {}
+    if "vs_recorded_ns" in tm:
+        v = tm["vs_recorded_ns"]
+        con.print(
+            f"  vs recorded timing: p50 {_ms(v['p50'])}, p99 {_ms(v['p99'])}, "
+            f"max {_ms(v['max'])}, drift {_ms(tm['drift_vs_recorded_ns'])}"
+        )
+    if not rep.get("vented", True):
+        con.print("  [red bold]vent NOT confirmed by the backend: check the rig[/red bold]")
+    _skipped(rep.get("skipped") or {}, con)
+    con.print(f"  log: {rep['out']}")
+
+
+def _skipped(sk: dict[str, Any], con: Any) -> None:
+    if sk.get("truncated"):
+        con.print(
+            f"  [yellow]source log truncated[/yellow] ({sk.get('error')}): replayed up to "
+            f"sample {sk.get('last_sample')}"
+        )
+        if sk.get("samples_after_last"):
+            con.print(
+                f"  skipped: {sk['samples_after_last']} planned sample(s) after the truncation"
+            )
+    if sk.get("missing_samples_inside"):
+        con.print(
+            f"  {sk['missing_samples_inside']} sample(s) missing inside the log: the "
+            "previous command was held"
+        )
+    for n in sk.get("notes") or []:
+        if sk.get("truncated") or "safe-state" not in n:
+            con.print(f"  note: {n}")
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("replay", help=REPLAY_HELP)
+    def replay(
+        log: Path = typer.Argument(..., help="Run log (MCAP) to replay."),
+        backend: str = typer.Option("fake", "--backend", help="Pressure backend: fake, itv0030."),
+        port: str = typer.Option(None, "--port", help="Serial port or pyserial URL (itv0030)."),
+        backend_opt: list[str] = typer.Option(
+            None, "--backend-opt", help="Backend option KEY=VALUE (repeatable)."
+        ),
+        rig: Path = typer.Option(None, "--rig", help="Rig file [default: built-in]."),
+        rate: float = typer.Option(1.0, "--rate", help="Speed factor 0.1-10 (2 = twice as fast)."),
+        start: float = typer.Option(None, "--start", help="Start at S seconds into the log."),
+        end: float = typer.Option(None, "--end", help="Stop at S seconds into the log."),
+        loop: int = typer.Option(1, "--loop", help="Replay the window N times."),
+        dry_run: bool = typer.Option(False, "--dry-run", help="Plan only; touch no hardware."),
+        out: Path = typer.Option(
+            None, "--out", help="New log [default: runs/<UTC>-replay-*.mcap]."
+        ),
+        predict_only: bool = typer.Option(
+            False, "--predict-only", help="No hardware: recompute predictions with --arm."
+        ),
+        arm: Path = typer.Option(
+            None, "--arm", help="Arm file for predictions [default: the log's arm]."
+        ),
+        tracker: str = typer.Option(
+            None, "--tracker", help="Marker tracker: none, fake [default: fake on fake backend]."
+        ),
+        true_arm: Path = typer.Option(None, "--true-arm", help="True-arm file (fake tracker)."),
+        as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
+    ) -> None:
+        from armctl.errors import InputError
+
+        if predict_only:
+            from armctl.analysis.logdata import sha256_of
+            from armctl.analysis.predict_only import predict_only as run_predict
+            from armctl.log.reader import open_log
+            from armctl.model import load_arm
+
+            if arm is None:
+                raise InputError(
+                    "--predict-only needs --arm FILE (the arm to predict with)", field="--arm"
+                )
+            the_arm = load_arm(arm)
+            open_log(log)  # InputError (exit 2) for a missing or non-MCAP file
+            dest = (
+                out
+                if out is not None
+                else log.with_name(f"{log.stem}-predicted-{Path(arm).stem}.mcap")
+            )
+            if dest.resolve() == log.resolve():
+                raise InputError("--out must not be the source log", field="--out")
+            rep = run_predict(log, dest, the_arm, source_sha256=sha256_of(log))
+            emit(rep, as_json, lambda con: _human(rep, con))
+            return
+        from armctl.analysis.replay import replay_log
+
+        rep = replay_log(
+            log,
+            backend=backend,
+            port=port,
+            backend_opts=_kv(backend_opt),
+            rig=rig,
+            rate=rate,
+            start_s=start,
+            end_s=end,
+            loop=loop,
+            dry_run=dry_run,
+            out=out,
+            arm=arm,
+            tracker=tracker,
+            true_arm=true_arm,
+            command_line=["armctl", *sys.argv[1:]],
+        )
+        if as_json:
+            emit(rep, True)
+        else:
+            from armctl.cli.common import console
+
+            _human(rep, console(stderr=rep.get("exit_code", 0) != 0))
+        code = int(rep.get("exit_code", 0))
+        if code != 0:
+            raise typer.Exit(code)
