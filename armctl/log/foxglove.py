@@ -134,15 +134,32 @@ def frame_transform_from_matrix(t_ns: int, parent: str, child: str, m: Any) -> d
     )
 
 
-def _rigid_inverse(m: list[list[float]]) -> list[list[float]]:
-    rt = [[m[j][i] for j in range(3)] for i in range(3)]
-    t = [m[0][3], m[1][3], m[2][3]]
-    ti = [-(rt[i][0] * t[0] + rt[i][1] * t[1] + rt[i][2] * t[2]) for i in range(3)]
-    return [rt[0] + [ti[0]], rt[1] + [ti[1]], rt[2] + [ti[2]], [0.0, 0.0, 0.0, 1.0]]
-
-
-def _matmul4(a: list[list[float]], b: list[list[float]]) -> list[list[float]]:
-    return [[sum(a[i][k] * b[k][j] for k in range(4)) for j in range(4)] for i in range(4)]
+def _relative(a: list[list[float]], b: list[list[float]]) -> list[list[float]]:
+    """inv(a) @ b for rigid 4x4 transforms: R = Ra^T Rb, t = Ra^T (tb - ta). Unrolled."""
+    (a00, a01, a02, ax), (a10, a11, a12, ay), (a20, a21, a22, az) = a[0], a[1], a[2]
+    (b00, b01, b02, bx), (b10, b11, b12, by), (b20, b21, b22, bz) = b[0], b[1], b[2]
+    dx, dy, dz = bx - ax, by - ay, bz - az
+    return [
+        [
+            a00 * b00 + a10 * b10 + a20 * b20,
+            a00 * b01 + a10 * b11 + a20 * b21,
+            a00 * b02 + a10 * b12 + a20 * b22,
+            a00 * dx + a10 * dy + a20 * dz,
+        ],
+        [
+            a01 * b00 + a11 * b10 + a21 * b20,
+            a01 * b01 + a11 * b11 + a21 * b21,
+            a01 * b02 + a11 * b12 + a21 * b22,
+            a01 * dx + a11 * dy + a21 * dz,
+        ],
+        [
+            a02 * b00 + a12 * b10 + a22 * b20,
+            a02 * b01 + a12 * b11 + a22 * b21,
+            a02 * b02 + a12 * b12 + a22 * b22,
+            a02 * dx + a12 * dy + a22 * dz,
+        ],
+        [0.0, 0.0, 0.0, 1.0],
+    ]
 
 
 def segment_frame_names(n_segments: int) -> list[str]:
@@ -160,11 +177,10 @@ def chain_transforms(
     frames = _aslist(frames_base)
     names = list(names) if names is not None else segment_frame_names(len(frames))
     out: list[tuple[str, str, list[list[float]]]] = []
-    parent, parent_inv = base, None
+    parent, prev = base, None
     for name, f in zip(names, frames, strict=True):
-        rel = f if parent_inv is None else _matmul4(parent_inv, f)
-        out.append((parent, name, rel))
-        parent, parent_inv = name, _rigid_inverse(f)
+        out.append((parent, name, f if prev is None else _relative(prev, f)))
+        parent, prev = name, f
     return out
 
 
@@ -186,10 +202,8 @@ def scene_update_line_strip(
 ) -> dict[str, Any]:
     """foxglove.SceneUpdate with one entity holding one LINE_STRIP through ``points_mm``
     (Foxglove's 3D panel draws the arm's backbone with it)."""
-    pts = [
-        {"x": float(p[0]) * MM_TO_M, "y": float(p[1]) * MM_TO_M, "z": float(p[2]) * MM_TO_M}
-        for p in _aslist(points_mm)
-    ]
+    k = MM_TO_M
+    pts = [{"x": x * k, "y": y * k, "z": z * k} for x, y, z in _aslist(points_mm)]
     line = {
         "type": LINE_STRIP,
         "pose": pose((0.0, 0.0, 0.0)),
