@@ -194,8 +194,8 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     s, m = small, mix
     print(f"small messages ({s['messages']} x armctl.PressureCommand)")
-    print(f"  LogWriter.write         {s['msg_per_s']:>10,.0f} msg/s  ({s['us_per_msg']:.2f} us/msg,"
-          f" of which JSON encoding {s['encode_us_per_msg']:.2f} us)")
+    print(f"  LogWriter.write         {s['msg_per_s']:>10,.0f} msg/s  "
+          f"({s['us_per_msg']:.2f} us/msg, of which JSON encoding {s['encode_us_per_msg']:.2f} us)")
     print(f"  target                  {TARGET_MSG_S:>10,} msg/s  ratio {s['ratio_to_target']:.2f}x")
     print(f"  mcap Writer.add_message {s['mcap_writer_msg_per_s_without_encoding']:>10,.0f} msg/s"
           f"  ({s['mcap_writer_add_message_us']:.2f} us/msg, pre-encoded: writer alone)")
