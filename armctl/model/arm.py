@@ -104,7 +104,7 @@ class Arm:
         length, ux, uy = kin.arc_coordinates(lengths, self.geometry)
         if np.any(length <= 0):
             raise InputError("chamber lengths give a non-positive arc length", field="lengths_mm")
-        theta = np.hypot(ux, uy)
+        theta = np.sqrt(ux * ux + uy * uy)
         frames = kin.chain(kin.segment_transforms(length, ux, uy, self.geometry))
         return Forward(
             tip_mm=frames[..., -1, :3, 3].copy(),

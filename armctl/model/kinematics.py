@@ -92,7 +92,7 @@ def arc_coordinates(lengths: np.ndarray, geom: Geometry):
 def arc_parameters(lengths: np.ndarray, geom: Geometry):
     """(kappa_per_mm, phi_rad, theta_rad, length_mm), each (..., n_seg): paper eq. 7-9."""
     length, ux, uy = arc_coordinates(lengths, geom)
-    theta = np.hypot(ux, uy)
+    theta = np.sqrt(ux * ux + uy * uy)
     phi = np.arctan2(uy, ux)
     return theta / length, phi, theta, length
 
@@ -116,17 +116,12 @@ def lengths_from_arc(kappa, phi, length, geom: Geometry) -> np.ndarray:
 
 def bend_coefficients(theta: np.ndarray):
     """(a, b, cos theta) with a = sin(theta)/theta, b = (1 - cos theta)/theta^2, exact at 0."""
-    h = 0.5 * theta
-    s = np.sin(h)
-    q = np.divide(s, h, out=np.ones_like(h), where=h != 0)
-    a = q * np.cos(h)
-    b = 0.5 * q * q
-    cz = 1.0 - 2.0 * s * s
-    return a, b, cz
+    q, ch, sh = _half_angle(theta)
+    return q * ch, 0.5 * q * q, 1.0 - 2.0 * sh * sh
 
 
 # Taylor coefficients of A = a'(theta)/theta and B = b'(theta)/theta in powers of theta^2
-def _series(offset: int, n: int = 8) -> np.ndarray:
+def _series(offset: int, n: int = 6) -> np.ndarray:
     from math import factorial
 
     return np.array(
@@ -136,7 +131,7 @@ def _series(offset: int, n: int = 8) -> np.ndarray:
 
 _A_SERIES = _series(3)  # a'(t)/t = sum (-1)^(j+1) (2j+2) t^2j / (2j+3)!
 _B_SERIES = _series(4)  # b'(t)/t = sum (-1)^(j+1) (2j+2) t^2j / (2j+4)!
-_SERIES_BELOW = 0.5
+_SERIES_BELOW = 0.3
 
 
 def _horner(coef: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -147,12 +142,18 @@ def _horner(coef: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 def bend_derivatives(theta: np.ndarray, a: np.ndarray, b: np.ndarray):
-    """A = a'(theta)/theta and B = b'(theta)/theta (smooth, finite at 0)."""
+    """A = a'(theta)/theta and B = b'(theta)/theta (smooth, finite at 0).
+
+    Closed forms A = (cos theta - a)/theta^2, B = (a - 2 b)/theta^2 cancel badly near 0, so
+    below 0.3 rad the Taylor series is used instead (both accurate to ~1e-15 relative).
+    """
     t2 = theta * theta
     small = theta < _SERIES_BELOW
+    if not small.any():
+        cos_t = 1.0 - b * t2
+        return (cos_t - a) / t2, (a - 2.0 * b) / t2
     ts = np.where(small, 1.0, theta)
     t2s = ts * ts
-    # closed forms: A = (cos t - a)/t^2, B = (a - 2 b)/t^2
     cos_t = 1.0 - b * t2  # = cos(theta)
     a_closed = (cos_t - a) / t2s
     b_closed = (a - 2.0 * b) / t2s
@@ -167,7 +168,7 @@ def bend_derivatives(theta: np.ndarray, a: np.ndarray, b: np.ndarray):
 
 def segment_transforms(length, ux, uy, geom: Geometry) -> np.ndarray:
     """Homogeneous transforms bend * Trans_z(dead), shape (..., n_seg, 4, 4)."""
-    theta = np.hypot(ux, uy)
+    theta = np.sqrt(ux * ux + uy * uy)
     a, b, cz = bend_coefficients(theta)
     dead = geom.dead_mm
     m = length * b + dead * a
@@ -204,38 +205,59 @@ def frames_from_lengths(lengths: np.ndarray, geom: Geometry) -> np.ndarray:
     return chain(segment_transforms(length, ux, uy, geom))
 
 
-def _tips_block(lengths: np.ndarray, geom: Geometry) -> np.ndarray:
-    length, ux, uy = arc_coordinates(lengths, geom)
-    t2 = ux * ux + uy * uy
-    a, b, cz = bend_coefficients(np.sqrt(t2))
-    dead = geom.dead_mm
-    m = length * b + dead * a
-    tx, ty, tz = ux * m, uy * m, length * a + dead * cz
+def _half_angle(theta: np.ndarray):
+    """(q, cos h, sin h) at h = theta/2 with q = sin(h)/h, exactly 1 at h = 0 (no where)."""
+    h = 0.5 * theta
+    s = np.sin(h)
+    zero = h == 0.0
+    q = (s + zero) / (h + zero)  # at h == 0: (0 + 1)/(0 + 1) = 1; elsewhere exactly s/h
+    return q, np.cos(h), s
+
+
+def _tips_block(lt: np.ndarray, geom: Geometry) -> np.ndarray:
+    """Tips (3, m) from transposed chamber lengths lt (3 n_seg, m), row-contiguous."""
     n = geom.n_segments
-    vx, vy, vz = tx[..., n - 1], ty[..., n - 1], tz[..., n - 1]
+    cm = geom.diff_to_u
+    seg = []
+    for k in range(n):
+        l1, l2, l3 = lt[3 * k], lt[3 * k + 1], lt[3 * k + 2]
+        d2 = l2 - l1
+        d3 = l3 - l1
+        ux = cm[k, 0, 0] * d2 + cm[k, 0, 1] * d3
+        uy = cm[k, 1, 0] * d2 + cm[k, 1, 1] * d3
+        length = (l1 + l2 + l3) * (1.0 / 3.0)
+        if geom.mean_corr[k, 0] or geom.mean_corr[k, 1]:
+            length = length + geom.mean_corr[k, 0] * ux + geom.mean_corr[k, 1] * uy
+        q, ch, sh = _half_angle(np.sqrt(ux * ux + uy * uy))
+        a = q * ch
+        b = 0.5 * q * q
+        cz = 1.0 - 2.0 * sh * sh
+        dead = geom.dead_mm[k]
+        m = length * b + dead * a
+        seg.append((ux, uy, a, b, cz, ux * m, uy * m, length * a + dead * cz))
+    ux, uy, a, b, cz, vx, vy, vz = seg[-1]
     # v_k = t_k + R_k v_{k+1}, with R v = v + a K v + b K^2 v
     for k in range(n - 2, -1, -1):
-        uxk, uyk, ak, bk = ux[..., k], uy[..., k], a[..., k], b[..., k]
-        w = uxk * vx + uyk * vy
-        g = ak * vz - bk * w
-        vx, vy, vz = (
-            tx[..., k] + vx + uxk * g,
-            ty[..., k] + vy + uyk * g,
-            tz[..., k] + cz[..., k] * vz - ak * w,
-        )
-    return np.stack([vx, vy, vz], axis=-1)
+        ux, uy, a, b, cz, tx, ty, tz = seg[k]
+        w = ux * vx + uy * vy
+        g = a * vz - b * w
+        vx, vy, vz = tx + vx + ux * g, ty + vy + uy * g, tz + cz * vz - a * w
+    out = np.empty((3,) + np.shape(vx))
+    out[0], out[1], out[2] = vx, vy, vz
+    return out
 
 
-def tips_from_lengths(lengths: np.ndarray, geom: Geometry, block: int = 8192) -> np.ndarray:
+def tips_from_lengths(lengths: np.ndarray, geom: Geometry, block: int = 4096) -> np.ndarray:
     """Tip positions (..., 3) only: no frames built, processed in cache-sized blocks."""
     lengths = np.asarray(lengths, dtype=float)
     batch = lengths.shape[:-1]
     flat = lengths.reshape(-1, lengths.shape[-1])
-    if flat.shape[0] <= block:
-        return _tips_block(flat, geom).reshape(batch + (3,))
-    out = np.empty((flat.shape[0], 3))
-    for s in range(0, flat.shape[0], block):
-        out[s : s + block] = _tips_block(flat[s : s + block], geom)
+    nrow = flat.shape[0]
+    if nrow <= block:
+        return _tips_block(np.ascontiguousarray(flat.T), geom).T.reshape(batch + (3,))
+    out = np.empty((nrow, 3))
+    for s in range(0, nrow, block):
+        out[s : s + block] = _tips_block(np.ascontiguousarray(flat[s : s + block].T), geom).T
     return out.reshape(batch + (3,))
 
 
@@ -243,62 +265,68 @@ def tip_jacobian_lengths(lengths: np.ndarray, geom: Geometry):
     """(tip (..., 3), d tip / d lengths (..., 3, 3 n_seg)), analytic.
 
     tip = P_k + Q_k (t_k + R_k v_{k+1}) where (Q_k, P_k) is the base frame of segment k and
-    v_{k+1} the tip in the end frame of segment k; d tip/d q_k = Q_k (dt_k/dq + dR_k/dq v).
+    v_{k+1} the tip in the end frame of segment k; d tip/d q_k = Q_k (dt_k/dq + dR_k/dq v)
+    for q_k = (L, u_x, u_y), then through the linear map (L, u_x, u_y) = G l.
     """
     lengths = np.asarray(lengths, dtype=float)
-    length, ux, uy = arc_coordinates(lengths, geom)
-    theta = np.hypot(ux, uy)
-    a, b, cz = bend_coefficients(theta)
+    length, ux, uy = arc_coordinates(lengths, geom)  # (..., n)
+    t2 = ux * ux + uy * uy
+    theta = np.sqrt(t2)
+    q, ch, sh = _half_angle(theta)
+    a = q * ch
+    b = 0.5 * q * q
+    cz = 1.0 - 2.0 * sh * sh
     big_a, big_b = bend_derivatives(theta, a, b)
     dead = geom.dead_mm
     n = geom.n_segments
     m = length * b + dead * a
-    tvec = np.stack([ux * m, uy * m, length * a + dead * cz], axis=-1)  # (..., n, 3)
-    rot = segment_transforms(length, ux, uy, geom)[..., :3, :3]  # (..., n, 3, 3)
     batch = lengths.shape[:-1]
-    # backward: v[k] = tip of segments k.. in the base frame of segment k; v[n] = 0
-    v = np.zeros(batch + (n + 1, 3))
-    for k in range(n - 1, -1, -1):
-        v[..., k, :] = tvec[..., k, :] + np.einsum("...ij,...j->...i", rot[..., k, :, :],
-                                                   v[..., k + 1, :])
+    rot = np.empty(batch + (n, 3, 3))
+    bux, buy = b * ux, b * uy
+    aux, auy = a * ux, a * uy
+    rot[..., 0, 0] = 1.0 - bux * ux
+    rot[..., 0, 1] = rot[..., 1, 0] = -bux * uy
+    rot[..., 0, 2] = aux
+    rot[..., 1, 1] = 1.0 - buy * uy
+    rot[..., 1, 2] = auy
+    rot[..., 2, 0] = -aux
+    rot[..., 2, 1] = -auy
+    rot[..., 2, 2] = cz
+    tvec = np.empty(batch + (n, 3, 1))
+    tvec[..., 0, 0] = ux * m
+    tvec[..., 1, 0] = uy * m
+    tvec[..., 2, 0] = length * a + dead * cz
+    # backward: vn[k] = tip of segments k+1.. in the end frame of segment k (0 for the last)
+    vn = np.zeros(batch + (n, 3, 1))
+    for k in range(n - 2, -1, -1):
+        vn[..., k, :, :] = tvec[..., k + 1, :, :] + rot[..., k + 1, :, :] @ vn[..., k + 1, :, :]
+    tip = tvec[..., 0, :, :] + rot[..., 0, :, :] @ vn[..., 0, :, :]
     # forward: base rotation of each segment
-    q = np.empty(batch + (n, 3, 3))
-    q[..., 0, :, :] = np.eye(3)
+    qb = np.empty(batch + (n, 3, 3))
+    qb[..., 0, :, :] = np.eye(3)
     for k in range(1, n):
-        q[..., k, :, :] = q[..., k - 1, :, :] @ rot[..., k - 1, :, :]
-    vn = v[..., 1:, :]  # v_{k+1} for each k
-    vx, vy, vz = vn[..., 0], vn[..., 1], vn[..., 2]
+        qb[..., k, :, :] = qb[..., k - 1, :, :] @ rot[..., k - 1, :, :]
+    vx, vy, vz = vn[..., 0, 0], vn[..., 1, 0], vn[..., 2, 0]
     w = ux * vx + uy * vy
-    g = length * big_b + dead * big_a
-    zero = np.zeros_like(ux)
-    # d(t + R v)/dL
-    d_len = np.stack([ux * b, uy * b, a], axis=-1)
-    # d t/d ux, d t/d uy (cz' = -a u)
-    dt_x = np.stack([m + ux * ux * g, ux * uy * g, (length * big_a - dead * a) * ux], axis=-1)
-    dt_y = np.stack([ux * uy * g, m + uy * uy * g, (length * big_a - dead * a) * uy], axis=-1)
-    # d(R v)/d ux, d(R v)/d uy with v fixed (R v = v + a K v + b K^2 v)
-    dr_x = np.stack(
-        [
-            big_a * ux * ux * vz + a * vz - big_b * ux * ux * w - b * w - b * ux * vx,
-            big_a * ux * uy * vz - big_b * ux * uy * w - b * uy * vx,
-            -big_a * ux * w - a * vx - a * ux * vz,
-        ],
-        axis=-1,
-    )
-    dr_y = np.stack(
-        [
-            big_a * uy * ux * vz - big_b * uy * ux * w - b * ux * vy,
-            big_a * uy * uy * vz + a * vz - big_b * uy * uy * w - b * w - b * uy * vy,
-            -big_a * uy * w - a * vy - a * uy * vz,
-        ],
-        axis=-1,
-    )
-    del zero
-    local = np.stack([d_len, dt_x + dr_x, dt_y + dr_y], axis=-1)  # (..., n, 3, 3) cols L,ux,uy
-    d_arc = q @ local  # in the base frame
-    jl = d_arc @ geom.to_arc  # (..., n, 3, 3): d tip / d (l1, l2, l3) of segment k
-    jac = np.moveaxis(jl, -3, -2).reshape(batch + (3, 3 * n))
-    return v[..., 0, :], jac
+    g = length * big_b + dead * big_a  # d m / d u = g u
+    e = length * big_a - dead * a  # d t_z / d u = e u
+    ga = big_a * vz - big_b * w  # common factor of the dR/du v terms
+    awb = a * vz - b * w
+    local = np.empty(batch + (n, 3, 3))  # columns: d/dL, d/du_x, d/du_y
+    local[..., 0, 0] = bux
+    local[..., 1, 0] = buy
+    local[..., 2, 0] = a
+    # d t/d u_x + d(R v)/d u_x
+    uxx, uxy, uyy = ux * ux, ux * uy, uy * uy
+    local[..., 0, 1] = m + uxx * (g + ga) + awb - bux * vx
+    local[..., 1, 1] = uxy * (g + ga) - buy * vx
+    local[..., 2, 1] = ux * (e - big_a * w - a * vz) - a * vx
+    local[..., 0, 2] = uxy * (g + ga) - bux * vy
+    local[..., 1, 2] = m + uyy * (g + ga) + awb - buy * vy
+    local[..., 2, 2] = uy * (e - big_a * w - a * vz) - a * vy
+    jl = (qb @ local) @ geom.to_arc  # (..., n, 3, 3): d tip / d (l1, l2, l3) of segment k
+    jac = np.swapaxes(jl, -3, -2).reshape(batch + (3, 3 * n))
+    return tip[..., 0], jac
 
 
 def backbone_points(lengths: np.ndarray, geom: Geometry, points_per_segment: int = 16):
@@ -317,7 +345,7 @@ def backbone_points(lengths: np.ndarray, geom: Geometry, points_per_segment: int
         uxs = ux[..., i, None] * s
         uys = uy[..., i, None] * s
         ls = length[..., i, None] * s
-        a, b, _ = bend_coefficients(np.hypot(uxs, uys))
+        a, b, _ = bend_coefficients(np.sqrt(uxs * uxs + uys * uys))
         local = np.stack([ls * b * uxs, ls * b * uys, ls * a], axis=-1)  # (..., k, 3)
         if i == 0:
             pts.append(local)

@@ -1,0 +1,281 @@
+"""Model commands: ``armctl predict``, ``reach``, ``workspace`` and ``arm show``.
+
+Only typer is imported at module level; numpy and the model load inside the commands.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from armctl.cli.common import JSON_HELP, emit, parse_floats
+from armctl.errors import InputError
+
+ARM_HELP = "Arm description YAML (default: the built-in two-segment arm of the paper)."
+
+PREDICT_HELP = """Predict the tip position (mm) from chamber pressures or lengths.
+
+Pressures are kPa, lengths mm, segment-major: s1c1,s1c2,s1c3,s2c1,... Pressures go through
+the arm's calibration (never extrapolated: outside the table is an error, exit 2), then the
+piecewise-constant-curvature model. Example: armctl predict --pressures 40,0,0,0,50,0
+"""
+
+REACH_HELP = """Chamber pressures (kPa) that put the tip at X Y Z (mm), within the calibrated range.
+
+Negative coordinates are typed as values: armctl reach -12.5 3 150. A target the arm cannot
+reach gets the nearest reachable point found, with "reachable": false; that is an answer,
+not an error (exit 0).
+"""
+
+WORKSPACE_HELP = """Sample the pressure space and report the tip cloud's extent, outer reach
+and the hollow around the axis; optionally plot it (PNG).
+"""
+
+SHOW_HELP = "Show an arm description: geometry, calibrated ranges and calibration tables."
+
+
+def _load(arm_path: Path | None):
+    from armctl.model import load_arm
+
+    return load_arm(arm_path)
+
+
+def _check_count(values: list[float], arm, field: str) -> None:
+    if len(values) != arm.n_chambers:
+        raise InputError(
+            f"expected {arm.n_chambers} values (segment-major {','.join(arm.chamber_names)}), "
+            f"got {len(values)}",
+            field=field,
+        )
+
+
+def predict_cmd(
+    pressures: str | None,
+    lengths: str | None,
+    arm_path: Path | None,
+) -> dict[str, Any]:
+    """The library behind ``armctl predict``: returns the JSON object."""
+    if (pressures is None) == (lengths is None):
+        raise InputError("give exactly one of --pressures (kPa) or --lengths (mm)",
+                         field="--pressures/--lengths")
+    arm = _load(arm_path)
+    if pressures is not None:
+        values = parse_floats(pressures, "--pressures")
+        _check_count(values, arm, "--pressures")
+        for i, v in enumerate(values):
+            if v < 0:
+                raise InputError(
+                    f"{arm.chamber_names[i]} pressure {v:g} kPa is negative", field="--pressures"
+                )
+        try:
+            return arm.predict_dict(values)
+        except InputError as e:
+            e.field = "--pressures"
+            raise
+    values = parse_floats(lengths or "", "--lengths")
+    _check_count(values, arm, "--lengths")
+    try:
+        return arm.predict_lengths_dict(values)
+    except InputError as e:
+        e.field = "--lengths"
+        raise
+
+
+def _human_predict(obj: dict[str, Any]):
+    def show(con) -> None:
+        from rich.table import Table
+
+        x, y, z = obj["tip_mm"]
+        con.print(f"tip_mm  x {x:.3f}  y {y:.3f}  z {z:.3f}   (arm: {obj['arm']['source']})")
+        t = Table("segment", "kappa 1/mm", "phi rad", "theta rad", "L mm",
+                  "chamber lengths mm", "end mm")
+        for s in obj["segments"]:
+            t.add_row(
+                s["name"],
+                f"{s['kappa_per_mm']:.6f}",
+                f"{s['phi_rad']:.4f}",
+                f"{s['theta_rad']:.4f}",
+                f"{s['length_mm']:.3f}",
+                " ".join(f"{v:.3f}" for v in s["chamber_lengths_mm"]),
+                " ".join(f"{v:.3f}" for v in s["end_mm"]),
+            )
+        con.print(t)
+
+    return show
+
+
+def reach_cmd(x: float, y: float, z: float, arm_path: Path | None, tol_mm: float,
+              starts: int) -> dict[str, Any]:
+    import math
+
+    for name, v in (("X", x), ("Y", y), ("Z", z)):
+        if not math.isfinite(v):
+            raise InputError(f"{v} is not a finite number", field=name)
+    if not (tol_mm > 0 and math.isfinite(tol_mm)):
+        raise InputError("must be a positive number (mm)", field="--tol")
+    if starts < 1:
+        raise InputError("must be at least 1", field="--starts")
+    arm = _load(arm_path)
+    res = arm.reach([x, y, z], tol_mm=tol_mm, starts=starts)
+    out = res.to_dict()
+    out["chambers"] = arm.chamber_names
+    out["arm"] = {"name": arm.config.name, "source": arm.source}
+    return out
+
+
+def _human_reach(obj: dict[str, Any]):
+    def show(con) -> None:
+        state = "reachable" if obj["reachable"] else "NOT reachable: nearest point found"
+        con.print(
+            f"target {obj['target_mm']} mm -> {state} (residual {obj['residual_mm']:.3g} mm, "
+            f"{obj['iterations']} iterations)"
+        )
+        con.print("tip_mm " + " ".join(f"{v:.4f}" for v in obj["tip_mm"]))
+        con.print(
+            "pressures_kpa "
+            + "  ".join(f"{n}={v:.3f}" for n, v in zip(obj["chambers"], obj["pressures_kpa"],
+                                                       strict=True))
+        )
+
+    return show
+
+
+def workspace_cmd(samples: int, method: str, seed: int, plot: Path | None,
+                  arm_path: Path | None) -> dict[str, Any]:
+    from armctl.model import workspace
+
+    if plot is not None and plot.suffix.lower() != ".png":
+        raise InputError("the plot file must end in .png", field="--plot")
+    if samples < 1:
+        raise InputError("must be at least 1", field="--samples")
+    if samples > 5_000_000:
+        raise InputError("at most 5000000 samples", field="--samples")
+    if method not in workspace.METHODS:
+        raise InputError(f"choose one of {', '.join(workspace.METHODS)}", field="--method")
+    arm = _load(arm_path)
+    _, tips, info = workspace.compute(arm, samples=samples, method=method, seed=seed)
+    if plot is not None:
+        workspace.plot(tips, plot, info, title=arm.config.name)
+        info["plot"] = str(plot)
+    else:
+        info["plot"] = None
+    info["arm"] = {"name": arm.config.name, "source": arm.source}
+    return info
+
+
+def _human_workspace(obj: dict[str, Any]):
+    def show(con) -> None:
+        from rich.table import Table
+
+        t = Table("metric", "value")
+        for k in "xyz":
+            lo, hi = obj["extent_mm"][k]
+            t.add_row(f"extent {k} mm", f"{lo:.2f} .. {hi:.2f}  ({hi - lo:.2f})")
+        t.add_row("outer reach radius mm (from base)", f"{obj['outer_reach_radius_mm']:.2f}")
+        t.add_row("inner reach radius mm (from base)", f"{obj['inner_reach_radius_mm']:.2f}")
+        t.add_row("radial reach mm (from axis)", f"{obj['radial_reach_mm']:.2f}")
+        h = obj["hollow"]
+        t.add_row("hollow around the axis: radius mm",
+                  f"{h['radius_mm']:.2f} at z = {h['centre_mm'][2]:.2f}")
+        t.add_row("tips", f"{obj['count']} ({obj['method']})")
+        if obj.get("plot"):
+            t.add_row("plot", obj["plot"])
+        con.print(t)
+
+    return show
+
+
+def arm_show_cmd(arm_path: Path | None) -> dict[str, Any]:
+    arm = _load(arm_path)
+    out = arm.describe_dict()
+    out["config"] = arm.config.model_dump(mode="json")
+    return out
+
+
+def _human_arm(obj: dict[str, Any]):
+    def show(con) -> None:
+        from rich.table import Table
+
+        con.print(f"arm {obj['name']} ({obj['source']}): {obj['n_segments']} segments, "
+                  f"{obj['n_chambers']} chambers")
+        t = Table("segment", "chambers", "d mm", "angles deg", "rest mm", "dead mm",
+                  "range kPa")
+        for s in obj["segments"]:
+            t.add_row(s["name"], ",".join(s["chambers"]), f"{s['chamber_offset_mm']:g}",
+                      "/".join(f"{a:g}" for a in s["chamber_angles_deg"]),
+                      "/".join(f"{v:g}" for v in s["rest_lengths_mm"]),
+                      f"{s['dead_length_mm']:g}",
+                      f"{s['pressure_range_kpa'][0]:g}..{s['pressure_range_kpa'][1]:g}")
+        con.print(t)
+        for s, cfg in zip(obj["segments"], obj["config"]["segments"], strict=True):
+            cal = Table(f"{s['name']} kPa", "actuated mm", "passive mm")
+            act = cfg["calibration"]["actuated"]
+            pas = cfg["calibration"].get("passive")
+            pas_map = dict(zip(pas["pressure_kpa"], pas["length_mm"], strict=True)) if pas else {}
+            for p, v in zip(act["pressure_kpa"], act["length_mm"], strict=True):
+                pv = pas_map.get(p)
+                cal.add_row(f"{p:g}", f"{v:g}", "-" if pv is None else f"{pv:g}")
+            con.print(cal)
+
+    return show
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("predict", help=PREDICT_HELP)
+    def predict(
+        pressures: str | None = typer.Option(
+            None, "--pressures", help="Chamber pressures, kPa, comma-separated, segment-major."
+        ),
+        lengths: str | None = typer.Option(
+            None, "--lengths", help="Chamber lengths, mm, comma-separated, segment-major."
+        ),
+        arm: Path | None = typer.Option(None, "--arm", help=ARM_HELP),
+        as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
+    ) -> None:
+        obj = predict_cmd(pressures, lengths, arm)
+        emit(obj, as_json, _human_predict(obj))
+
+    @app.command(
+        "reach",
+        help=REACH_HELP,
+        context_settings={"ignore_unknown_options": True},
+    )
+    def reach(
+        x: float = typer.Argument(..., metavar="X", help="Target x, mm."),
+        y: float = typer.Argument(..., metavar="Y", help="Target y, mm."),
+        z: float = typer.Argument(..., metavar="Z", help="Target z, mm."),
+        arm: Path | None = typer.Option(None, "--arm", help=ARM_HELP),
+        tol: float = typer.Option(
+            1e-3, "--tol", help="Residual (mm) at or below which the target counts as reached."
+        ),
+        starts: int = typer.Option(4, "--starts", help="Starting points solved together."),
+        as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
+    ) -> None:
+        obj = reach_cmd(x, y, z, arm, tol, starts)
+        emit(obj, as_json, _human_reach(obj))
+
+    @app.command("workspace", help=WORKSPACE_HELP)
+    def workspace(
+        samples: int = typer.Option(20000, "--samples", help="Number of pressure samples."),
+        method: str = typer.Option("random", "--method", help="random (seeded) or grid."),
+        seed: int = typer.Option(0, "--seed", help="Seed of the random sampling."),
+        plot: Path | None = typer.Option(None, "--plot", help="Write a PNG plot here."),
+        arm: Path | None = typer.Option(None, "--arm", help=ARM_HELP),
+        as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
+    ) -> None:
+        obj = workspace_cmd(samples, method, seed, plot, arm)
+        emit(obj, as_json, _human_workspace(obj))
+
+    arm_app = typer.Typer(help="Inspect arm descriptions.", no_args_is_help=True)
+
+    @arm_app.command("show", help=SHOW_HELP)
+    def show(
+        arm: Path | None = typer.Option(None, "--arm", help=ARM_HELP),
+        as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
+    ) -> None:
+        obj = arm_show_cmd(arm)
+        emit(obj, as_json, _human_arm(obj))
+
+    app.add_typer(arm_app, name="arm")
