@@ -126,6 +126,23 @@ def test_missed_deadlines_are_skipped_and_wall_time_is_kept(tmp_path):
     assert any(o["event"] == "missed" for _, o in topics["/run/event"])
 
 
+def test_skipping_from_a_segment_start_still_logs_every_step(tmp_path):
+    sch = make_schedule([("a", A, 5), ("b", A, 1), ("cap c", Z, 1), ("d", Z, 1), ("e", A, 5)])
+    # the stall hits right when "b" is due (sample 5): b, c and d are skipped entirely
+    res, path = _run(tmp_path, sch, time_source=JumpClock(10_000_000, at=5, jump_periods=3.2))
+    assert res.exit_code == 0 and res.missed == 3
+    _, topics = read_log(path)
+    steps = [(o["label"], o["sample"]) for _, o in topics["/protocol/step"]]
+    assert sorted(steps, key=lambda s: s[1]) == [
+        ("a", 0),
+        ("b", 5),
+        ("cap c", 6),
+        ("d", 7),
+        ("e", 8),
+    ]
+    assert [o["sample"] for _, o in topics["/protocol/capture"]] == [8]
+
+
 def test_settle_hold_ends_early_when_measured_settles(tmp_path):
     # real clock at 200 Hz; the simulated regulators run 20x (tau 0.15 s -> 7.5 ms)
     back = create_backend("fake", options={"time_scale": "20", "noise_kpa": "0"})

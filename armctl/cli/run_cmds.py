@@ -96,19 +96,23 @@ def _print_summary(summary: dict[str, Any], con: Any) -> None:
 
 
 def _print_result(res: dict[str, Any], con: Any) -> None:
+    from rich.markup import escape
+
     late = res["lateness_ns"]
-    status = "[green]done[/green]" if res["exit_code"] == 0 else f"[red]{res['reason']}[/red]"
-    con.print(f"run {status} (exit {res['exit_code']})")
-    con.print(
+    ok = res["exit_code"] == 0
+    status = "[green]done[/green]" if ok else f"[red]{escape(res['reason'])}[/red]"
+    lines = [
+        f"run {status} (exit {res['exit_code']})",
         f"  {res['samples']} samples, {res['missed']} missed, {res['duration_s']:.2f} s; "
         f"lateness p50 {_fmt_ms(late['p50'])}, p99 {_fmt_ms(late['p99'])}, "
-        f"max {_fmt_ms(late['max'])}"
-    )
+        f"max {_fmt_ms(late['max'])}",
+    ]
     if not res["vented"]:
-        con.print("  [red bold]vent NOT confirmed by the backend: check the rig[/red bold]")
-    for note in res.get("extra", {}).get("notes", []):
-        con.print(f"  note: {note}")
-    con.print(f"  log: {res['out']}")
+        lines.append("  [red bold]vent NOT confirmed by the backend: check the rig[/red bold]")
+    lines += [f"  note: {escape(n)}" for n in res.get("extra", {}).get("notes", [])]
+    lines.append(f"  log: {escape(str(res['out']))}")
+    for line in lines:
+        con.print(line, soft_wrap=True)
 
 
 class _RichProgress:

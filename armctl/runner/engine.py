@@ -351,6 +351,11 @@ class _Run:
             late = now - deadline
             if late >= period:
                 skip = late // period
+                if seg_i != entered:  # the segment due now is skipped (partly): mark its start
+                    entered = seg_i
+                    put((STEP, k, now, seg_i))
+                    if seg.capture:
+                        pending_captures.append((k, seg))
                 self.missed += skip
                 k += skip
                 late -= skip * period
