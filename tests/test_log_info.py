@@ -81,7 +81,8 @@ def test_info_on_a_kill_9_log(tmp_path):
     assert info["exit_status"] == NOT_FINISHED and info["exit_code"] is None
     rec = info["recovered"]
     assert rec["time_span_s"] >= 1.0 and rec["messages"] >= 200
-    assert rec["per_topic"]["/pressure/command"] == rec["per_topic"]["/prediction/tip"] >= 100
+    n_cmd, n_tip = rec["per_topic"]["/pressure/command"], rec["per_topic"]["/prediction/tip"]
+    assert n_cmd >= 100 and n_cmd - 1 <= n_tip <= n_cmd
     assert info["protocol"] == "demo"
     assert [a["name"] for a in info["attachments"]] == ["protocol/demo.yaml"]
     r = CliRunner().invoke(_app(), ["info", str(p)])

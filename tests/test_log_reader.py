@@ -205,6 +205,39 @@ def test_kill_9_mid_write_loses_at_most_about_a_second(tmp_path):
     cmd = topics["/pressure/command"]
     # 2.5 s written, flushed every 1 s: at least 1 s (100 samples at 100 Hz) survives
     assert cmd.count >= 100 and log.duration_s >= 1.0, (cmd.count, log.duration_s)
-    assert topics["/prediction/tip"].count == cmd.count
+    # a flush may fall between the two writes of a sample
+    assert cmd.count - 1 <= topics["/prediction/tip"].count <= cmd.count
     samples = [obj["sample"] for _, obj in log.messages("/pressure/command")]
     assert samples == list(range(len(samples)))  # a gap-free prefix
+
+
+def test_out_of_order_writes_come_back_in_log_time_order(tmp_path):
+    """Late writers (a camera thread stamping the past) make chunks overlap in time."""
+    from armctl.log.writer import LogWriter
+
+    p = tmp_path / "ooo.mcap"
+    w = LogWriter(p, chunk_size=2048)
+    w.register("/a", "armctl.RunEvent")
+    w.register("/late", "armctl.RunEvent")
+    written = []
+    for i in range(3000):
+        t = T0 + i * 1_000_000
+        w.write("/a", {"t_mono_ns": i, "event": "a"}, t)
+        written.append(("/a", t, i))
+        if i % 7 == 0 and i >= 200:
+            tl = t - 150_000_000  # 150 samples in the past: several chunks back
+            w.write("/late", {"t_mono_ns": i, "event": "late"}, tl)
+            written.append(("/late", tl, i))
+    w.close({"exit_code": "0"})
+    with open(p, "rb") as fh:
+        chunks = make_reader(fh).get_summary().chunk_indexes
+    assert any(
+        b.message_start_time < a.message_end_time
+        for a, b in zip(chunks, chunks[1:], strict=False)
+    )
+    log = open_log(p)
+    got = [(topic, t, obj["t_mono_ns"]) for topic, t, obj in log.iter_messages()]
+    assert [t for _, t, _ in got] == sorted(t for _, t, _ in got)
+    assert sorted(got) == sorted(written)
+    late = [(topic, t, i) for topic, t, i in got if topic == "/late"]
+    assert [(topic, t, obj["t_mono_ns"]) for topic, t, obj in log.iter_messages("/late")] == late

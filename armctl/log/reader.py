@@ -18,7 +18,9 @@ topics asked for.
 
 from __future__ import annotations
 
+import bisect
 import json
+import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -292,45 +294,48 @@ class Log:
         return None
 
     # ----------------------------------------------------------------- messages
+    def _iter_tuples(
+        self, topics: Iterable[str] | str | None
+    ) -> Iterator[tuple[str, int, int, int, str, bytes]]:
+        """(topic, log_time, publish_time, sequence, schema_name, data) for wanted topics."""
+        wanted = {topics} if isinstance(topics, str) else (None if topics is None else set(topics))
+        try:
+            if self._indexed:
+                yield from _indexed_messages(self.path, self._summary, wanted)
+                return
+            from mcap.reader import NonSeekingReader
+
+            with open(self.path, "rb") as f:
+                it = NonSeekingReader(f).iter_messages(
+                    topics=None if wanted is None else sorted(wanted), log_time_order=False
+                )
+                for schema, channel, m in it:
+                    yield (
+                        channel.topic,
+                        m.log_time,
+                        m.publish_time,
+                        m.sequence,
+                        schema.name if schema is not None else "",
+                        m.data,
+                    )
+        except Exception as e:  # noqa: BLE001 - truncated or corrupt data: stop cleanly
+            self.truncated = True
+            if self.error is None:
+                self.error = _err(e)
+
     def iter_raw(self, topics: Iterable[str] | str | None = None) -> Iterator[Message]:
         """Undecoded messages (log-time order if indexed, else file order). Stops cleanly at
         the first unreadable record, setting ``truncated`` and ``error``."""
-        from mcap.reader import NonSeekingReader, SeekingReader
-
-        wanted = [topics] if isinstance(topics, str) else (None if topics is None else list(topics))
-        with open(self.path, "rb") as f:
-            if self._indexed:
-                r = SeekingReader(f)
-                r._summary = self._summary
-                it = r.iter_messages(topics=wanted, log_time_order=True)
-            else:
-                it = NonSeekingReader(f).iter_messages(topics=wanted, log_time_order=False)
-            while True:
-                try:
-                    schema, channel, m = next(it)
-                except StopIteration:
-                    return
-                except Exception as e:  # noqa: BLE001 - truncated or corrupt data
-                    self.truncated = True
-                    if self.error is None:
-                        self.error = _err(e)
-                    return
-                yield Message(
-                    channel.topic,
-                    m.log_time,
-                    m.publish_time,
-                    m.sequence,
-                    schema.name if schema is not None else "",
-                    m.data,
-                )
+        for t in self._iter_tuples(topics):
+            yield Message(*t)
 
     def iter_messages(
         self, topics: Iterable[str] | str | None = None
     ) -> Iterator[tuple[str, int, Any]]:
         """``(topic, log_time_ns, decoded JSON)`` for the topics asked for (all if None)."""
         loads = json.loads
-        for m in self.iter_raw(topics):
-            yield m.topic, m.log_time_ns, loads(m.data)
+        for topic, t, _, _, _, data in self._iter_tuples(topics):
+            yield topic, t, loads(data)
 
     def messages(self, topic: str) -> list[tuple[int, Any]]:
         """All ``(log_time_ns, obj)`` of one topic."""
@@ -396,6 +401,79 @@ def _spans_from_index(path: Path, summary: Any) -> dict[int, tuple[int | None, i
                     last = max(ts) if last is None else max(last, max(ts))
             spans[cid] = (first, last)
     return spans
+
+
+_MSG = struct.Struct("<HIQQ")  # channel, sequence, log time, publish time
+_REC = struct.Struct("<BQ")  # opcode, record length
+
+
+def _indexed_messages(
+    path: Path, summary: Any, wanted: set[str] | None
+) -> Iterator[tuple[str, int, int, int, str, bytes]]:
+    """Messages of an indexed file in log-time order (ties in file order).
+
+    Reads the chunks the index says can hold wanted topics, in order of their start time,
+    parses Message records with one ``struct.unpack_from`` each and only slices out the
+    wanted ones. Overlapping chunks are merged: a message is released once no chunk still to
+    be read can start before it."""
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Chunk
+
+    names: dict[int, tuple[str, str]] = {}
+    for cid, ch in summary.channels.items():
+        sch = summary.schemas.get(ch.schema_id)
+        names[cid] = (ch.topic, sch.name if sch is not None else "")
+    ids = {cid for cid, (topic, _) in names.items() if wanted is None or topic in wanted}
+    chunks = [
+        ci
+        for ci in summary.chunk_indexes
+        if not ci.message_index_offsets or any(c in ids for c in ci.message_index_offsets)
+    ]
+    chunks.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
+    decompress = _decompressor()
+    unpack_msg = _MSG.unpack_from
+    unpack_rec = _REC.unpack_from
+    pending: list[tuple[int, int, int, int, int, int, bytes]] = []
+    with open(path, "rb") as f:
+        for k, ci in enumerate(chunks):
+            f.seek(ci.chunk_start_offset + 1 + 8)
+            chunk = Chunk.read(ReadDataStream(f))
+            raw = decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
+            pos, end = 0, len(raw)
+            while pos < end:
+                opcode, length = unpack_rec(raw, pos)
+                body = pos + 9
+                if opcode == 0x05:
+                    cid, seq, lt, pt = unpack_msg(raw, body)
+                    if cid in ids:
+                        pending.append((lt, k, pos, cid, seq, pt, raw[body + 22 : body + length]))
+                pos = body + length
+            pending.sort()
+            bound = chunks[k + 1].message_start_time if k + 1 < len(chunks) else None
+            cut = len(pending) if bound is None else bisect.bisect_left(pending, (bound,))
+            for lt, _, _, cid, seq, pt, data in pending[:cut]:
+                topic, schema = names[cid]
+                yield topic, lt, pt, seq, schema, data
+            del pending[:cut]
+
+
+def _decompressor() -> Any:
+    import zstandard
+
+    zstd = zstandard.ZstdDecompressor()
+
+    def decompress(compression: str, data: bytes, size: int) -> bytes:
+        if compression == "":
+            return bytes(data)
+        if compression == "zstd":
+            return zstd.decompress(data, max_output_size=size)
+        if compression == "lz4":  # pragma: no cover - not written by armctl
+            import lz4.frame  # type: ignore[import-not-found]
+
+            return lz4.frame.decompress(data)
+        raise ValueError(f"unsupported chunk compression {compression!r}")
+
+    return decompress
 
 
 def _attachment(rec: Any) -> Attachment:
