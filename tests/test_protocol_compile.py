@@ -466,3 +466,20 @@ def test_schedule_meta_and_summary_shape(arm):
     import json
 
     json.dumps(s, allow_nan=False)
+
+
+def test_size_bound_is_checked_before_unrolling(arm):
+    from armctl.protocol.compiler import MAX_SEGMENTS
+
+    text = """
+    name: t
+    steps:
+      - kind: vent
+      - kind: repeat
+        count: %d
+        steps: [{kind: set, kpa: 1}, {kind: vent}]
+    """
+    e = err(text % (MAX_SEGMENTS // 2), arm)  # one more than the bound with the first vent
+    assert e.line == 6 and f"more than {MAX_SEGMENTS}" in str(e)
+    c = comp(text % 500, arm)
+    assert len(c.schedule.segments) == 1001

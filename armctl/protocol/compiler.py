@@ -51,6 +51,8 @@ from armctl.protocol.schedule import Schedule, Segment
 from armctl.yamlio import Loc, _fmt_loc
 
 DEFAULT_MAX_PRESSURE_KPA = 100.0
+#: Upper bound on the compiled schedule's length (memory: about 2 kB per segment).
+MAX_SEGMENTS = 100_000
 #: A commanded pressure within this fraction of its interlock limit earns a warning.
 INTERLOCK_MARGIN = 0.05
 
@@ -184,6 +186,28 @@ class _Compiler:
         self.cur = end.copy()
 
     # -- steps -----------------------------------------------------------------------------
+    def size(self, steps: list[Step], loc: Loc) -> int:
+        """Segments ``steps`` unroll to (upper bound), refusing more than MAX_SEGMENTS before
+        anything is built; the error names the repeat (or sweep) that crosses the bound."""
+        total = 0
+        for i, st in enumerate(steps):
+            sloc = (*loc, i)
+            if isinstance(st, RepeatStep):
+                n, where = st.count * self.size(st.steps, (*sloc, "steps")), (*sloc, "count")
+            elif isinstance(st, SweepStep):
+                groups = len(st.chambers if st.chambers is not None else st.segments or [])
+                n, where = groups * len(st.levels_kpa) * st.repetitions * 6, sloc
+            else:
+                n, where = 1, sloc
+            total += n
+            if n > MAX_SEGMENTS or total > MAX_SEGMENTS:
+                raise self.err(
+                    f"the protocol unrolls to more than {MAX_SEGMENTS} schedule segments; split "
+                    "it into several runs or reduce the repeat counts",
+                    where,
+                )
+        return total
+
     def run(self, steps: list[Step], loc: Loc) -> None:
         for i, st in enumerate(steps):
             self.step(st, (*loc, i))
@@ -637,6 +661,7 @@ def compile_protocol(
     lo, hi = (np.asarray(x, dtype=float).reshape(n_ch) for x in arm_obj.pressure_range_kpa())
 
     cp = _Compiler(proto, shape, rate)
+    cp.size(list(proto.model.steps), ("steps",))
     cp.run(list(proto.model.steps), ("steps",))
     if not cp.drafts:  # pragma: no cover - steps has min_length 1 and every step adds a draft
         raise proto.error("the protocol has no steps", ("steps",))
