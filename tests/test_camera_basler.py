@@ -101,3 +101,23 @@ def test_triggered_capture_inside_a_run(tmp_path):
     assert {f["serial"] for f in frames} == {"0815-0001"}
     clock = [o for t, _, o in got["msgs"] if t == "/camera/right/clock"]
     assert clock and clock[-1]["source"] == "none" and "no timestamps" in clock[-1]["note"]
+
+
+def test_camera_that_cannot_be_configured_fails_the_run_safely(tmp_path):
+    proto = write_protocol(tmp_path, n_captures=1, hold_s=0.1, rate_hz=50)
+    out = tmp_path / "run.mcap"
+    r = execute_protocol(
+        proto,
+        cameras="basler",
+        out=out,
+        install_signals=False,
+        tracker="none",
+        camera_opts={"right.width": "9000"},
+    )
+    assert r.exit_code == 1 and "width=9000 outside the device range" in r.reason
+    assert r.samples == 0  # nothing moved
+    # both emulated cameras were released: they open again at once
+    cams = create_cameras("basler", load_camera_config(None, {}))
+    for c in cams:
+        c.open()
+        c.close()

@@ -52,16 +52,23 @@ def encode_png(img: np.ndarray, level: int = 1) -> bytes:
     return (
         b"\x89PNG\r\n\x1a\n"
         + _chunk(b"IHDR", ihdr)
-        + _chunk(b"IDAT", zlib.compress(raw.tobytes(), level))
+        + _chunk(b"IDAT", zlib.compress(memoryview(raw.reshape(-1)), level))
         + _chunk(b"IEND", b"")
     )
 
 
 def encode_tiff(img: np.ndarray) -> bytes:
     """Baseline little-endian TIFF, one uncompressed strip."""
+    header, pixels = tiff_parts(img)
+    return header + bytes(pixels)
+
+
+def tiff_parts(img: np.ndarray) -> tuple[bytes, memoryview]:
+    """The TIFF as (header, pixel buffer): written one after the other without copying the
+    pixels (a copy of a 2 MB frame would hold the GIL while the control loop waits)."""
     h, w, ch, bits = _shape(img)
     data = np.ascontiguousarray(img).astype("<u2" if bits == 16 else np.uint8, copy=False)
-    pixels = data.tobytes()
+    pixels = memoryview(data.reshape(-1).view(np.uint8))
     n_tags = 11
     ifd_offset = 8
     ifd_size = 2 + n_tags * 12 + 4
@@ -100,7 +107,7 @@ def encode_tiff(img: np.ndarray) -> bytes:
         else:
             ifd += struct.pack("<HHII", tag, typ, count, value)
     ifd += struct.pack("<I", 0)
-    return b"II*\x00" + struct.pack("<I", ifd_offset) + ifd + extra + pixels
+    return b"II*\x00" + struct.pack("<I", ifd_offset) + ifd + extra, pixels
 
 
 def downscale(img: np.ndarray, factor: int) -> np.ndarray:

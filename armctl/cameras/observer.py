@@ -104,20 +104,33 @@ class CameraObserver:
 
     # ------------------------------------------------------------------ Observer API
     def start(self, ctx) -> None:  # noqa: ANN001 - RunContext
+        """Open the cameras, register the topics, start the threads. On any failure
+        everything opened so far is released before the error propagates (the runner then
+        ends the run through the safe state, exit 1)."""
+        try:
+            self._start(ctx)
+        except BaseException:
+            self._stop.set()
+            if self._writer is not None:
+                with contextlib.suppress(Exception):
+                    self._writer.close(timeout_s=2.0)
+            for s in self._streams:
+                if s.thread is not None:
+                    s.thread.join(timeout=2.0)
+            for dev in self._devices:
+                with contextlib.suppress(Exception):
+                    dev.close()
+            self._stopped = True
+            raise
+
+    def _start(self, ctx) -> None:  # noqa: ANN001
         self._ctx = ctx
         cfg = self.config
         self._late_ns = int(
             (cfg.late_ms * 1e6) if cfg.late_ms is not None else 1e9 / max(ctx.rate_hz, 1e-9)
         )
-        opened: list[CameraDevice] = []
-        try:
-            for dev in self._devices:
-                dev.open()
-                opened.append(dev)
-        except Exception:
-            for d in opened:
-                d.close()
-            raise
+        for dev in self._devices:
+            dev.open()
         log = ctx.log
         log_dir = Path(getattr(log, "path", Path(ctx.run_dir) / "x")).parent
         self._log_dir = log_dir
@@ -150,17 +163,10 @@ class CameraObserver:
             jpeg_quality=prev.jpeg_quality if prev else 80,
         )
         self._writer.start()
-        try:
-            for s in self._streams:
-                s.dev.start(cfg.trigger, cfg.fps)
-                s.settings = {**_as_settings(s.cfg), **s.dev.settings()}
-                self._first_clock(s)
-        except Exception:
-            self._stop.set()
-            self._writer.close(timeout_s=2.0)
-            for s in self._streams:
-                s.dev.close()
-            raise
+        for s in self._streams:
+            s.dev.start(cfg.trigger, cfg.fps)
+            s.settings = {**_as_settings(s.cfg), **s.dev.settings()}
+            self._first_clock(s)
         now = time.monotonic_ns()
         wall = ctx.clock.wall_ns(now)
         info = {}

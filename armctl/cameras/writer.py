@@ -22,7 +22,17 @@ from typing import Any
 
 import numpy as np
 
-from armctl.cameras.encode import downscale, encode_png, encode_tiff, to_preview8
+from armctl.cameras.encode import downscale, encode_png, tiff_parts, to_preview8
+
+WRITER_NICE = 5  # writer threads yield the CPU to the control loop on a busy machine
+
+
+def lower_priority(nice: int = WRITER_NICE) -> None:
+    """Raise this thread's nice value (Linux: per thread). Best effort, never raises."""
+    with contextlib.suppress(Exception):
+        tid = threading.get_native_id()
+        cur = os.getpriority(os.PRIO_PROCESS, tid)
+        os.setpriority(os.PRIO_PROCESS, tid, max(cur, nice))
 
 
 @dataclass(slots=True)
@@ -58,12 +68,15 @@ class WriterStats:
     per_camera: dict[str, dict[str, int]] = field(default_factory=dict)
 
 
-def encode_frame(image: np.ndarray, pixel_format: str, image_format: str, png_level: int) -> bytes:
+def encode_frame(
+    image: np.ndarray, pixel_format: str, image_format: str, png_level: int
+) -> list[bytes | memoryview]:
+    """The image file as a list of buffers to write one after the other."""
     if pixel_format == "BGR8" and image.ndim == 3:
         image = np.ascontiguousarray(image[..., ::-1])
     if image_format == "png":
-        return encode_png(image, png_level)
-    return encode_tiff(image)
+        return [encode_png(image, png_level)]
+    return list(tiff_parts(image))
 
 
 class FrameWriter:
@@ -153,21 +166,27 @@ class FrameWriter:
     def _frame_loop(self) -> None:
         import time
 
+        lower_priority()
         while True:
             job = self._frames.get()
             if job is None:
                 return
             t0 = time.perf_counter()
             try:
-                data = encode_frame(job.image, job.pixel_format, self.image_format, self.png_level)
-                digest = hashlib.sha256(data).hexdigest()
+                parts = encode_frame(job.image, job.pixel_format, self.image_format, self.png_level)
+                h = hashlib.sha256()
+                for part in parts:
+                    h.update(part)
+                digest = h.hexdigest()
+                size = sum(len(part) if isinstance(part, bytes) else part.nbytes for part in parts)
                 d = job.path.parent
                 if d not in self._made_dirs:
                     d.mkdir(parents=True, exist_ok=True)
                     self._made_dirs.add(d)
                 tmp = job.path.with_name(job.path.name + ".part")
                 with open(tmp, "wb") as f:
-                    f.write(data)
+                    for part in parts:
+                        f.write(part)
                 os.replace(tmp, job.path)
             except Exception as e:  # noqa: BLE001 - reported as a camera fault
                 with self._lock:
@@ -176,10 +195,10 @@ class FrameWriter:
                 continue
             job.meta["file"] = job.rel
             job.meta["sha256"] = digest
-            job.meta["file_bytes"] = len(data)
+            job.meta["file_bytes"] = size
             with self._lock:
                 self.stats.files += 1
-                self.stats.bytes += len(data)
+                self.stats.bytes += size
                 self.stats.seconds_busy += time.perf_counter() - t0
             try:
                 self._on_frame(job)
@@ -199,6 +218,7 @@ class FrameWriter:
         return encode_png(small, 6)
 
     def _preview_loop(self) -> None:
+        lower_priority()
         while True:
             job = self._previews.get()
             if job is None:
