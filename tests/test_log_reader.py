@@ -53,13 +53,13 @@ def test_topic_filter_only_decodes_wanted_topics(complete_log, monkeypatch):
     import armctl.log.reader as reader_mod
 
     calls = {"n": 0}
-    real = reader_mod.json.loads
+    real = reader_mod._loads
 
     def counting(data):
         calls["n"] += 1
         return real(data)
 
-    monkeypatch.setattr(reader_mod.json, "loads", counting)
+    monkeypatch.setattr(reader_mod, "_loads", counting)
     got = list(log.iter_messages(["/protocol/step", "/log"]))
     assert {t for t, _, _ in got} == {"/protocol/step", "/log"}
     assert len(got) == w["counts"]["/protocol/step"] + w["counts"]["/log"]

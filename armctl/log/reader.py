@@ -333,7 +333,7 @@ class Log:
         self, topics: Iterable[str] | str | None = None
     ) -> Iterator[tuple[str, int, Any]]:
         """``(topic, log_time_ns, decoded JSON)`` for the topics asked for (all if None)."""
-        loads = json.loads
+        loads = _loads
         for topic, t, _, _, _, data in self._iter_tuples(topics):
             yield topic, t, loads(data)
 
@@ -401,6 +401,22 @@ def _spans_from_index(path: Path, summary: Any) -> dict[int, tuple[int | None, i
                     last = max(ts) if last is None else max(last, max(ts))
             spans[cid] = (first, last)
     return spans
+
+
+_scan_once = json.JSONDecoder().scan_once
+
+
+def _loads(data: bytes) -> Any:
+    """json.loads for one message, minus its per-call overhead (the C scanner directly); the
+    full json.loads for anything unusual (whitespace around the value, errors)."""
+    try:
+        text = data.decode("utf-8")
+        obj, end = _scan_once(text, 0)
+        if end == len(text):
+            return obj
+    except (StopIteration, ValueError):
+        pass
+    return json.loads(data)
 
 
 _MSG = struct.Struct("<HIQQ")  # channel, sequence, log time, publish time
