@@ -19,8 +19,10 @@ Writes after :meth:`LogWriter.close` are dropped and counted in ``dropped_after_
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
+import os
 import threading
 import time
 from pathlib import Path
@@ -272,6 +274,8 @@ class LogWriter:
                 self._stop.set()
                 try:
                     self._file.flush()
+                    with contextlib.suppress(OSError):
+                        os.fsync(self._file.fileno())  # a finished log survives a power cut
                 finally:
                     self._file.close()
         if self._flusher is not threading.current_thread():
