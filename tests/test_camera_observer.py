@@ -143,3 +143,14 @@ def test_disk_pressure_drops_previews_then_files_never_samples(tmp_path):
     assert n_meas == r.samples and n_cmd >= r.samples
     written = [o for t, _, o in msgs if t == "/camera/left/frame" and not o["dropped"]]
     assert written and all((out.parent / o["file"]).is_file() for o in written)
+
+
+def test_camera_lost_between_captures_is_noticed(tmp_path):
+    # the left camera vanishes 0.3 s after start, while no frame is due: the run must still
+    # stop (within about 0.25 s), not carry on until the next capture step
+    opts = {"left.fail_after_s": "0.3", "width": "160", "height": "120"}
+    r, out = _run(tmp_path, opts=opts, n_captures=1, hold_s=1.5)
+    assert r.exit_code == 1 and "camera left" in r.reason
+    assert r.duration_s < 1.2
+    msgs, _ = read_mcap(out)
+    assert [o for t, _, o in msgs if t == "/pressure/command"][-1]["kpa"] == [0.0] * 6

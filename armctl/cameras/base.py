@@ -72,6 +72,9 @@ class CameraDevice(Protocol):
     def latch(self) -> tuple[int, int] | None:
         """(device ticks, host monotonic ns) sampled together, or None if unsupported."""
 
+    def check(self) -> None:
+        """Raise CameraLost if the device is gone (called about 4 times a second when idle)."""
+
     def settings(self) -> dict[str, Any]:
         """Values actually in effect: exposure_us, gain_db, width, height, pixel_format."""
 

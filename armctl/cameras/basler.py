@@ -244,6 +244,14 @@ class BaslerCamera:
         finally:
             res.Release()
 
+    def check(self) -> None:
+        try:
+            removed = self._cam is not None and self._cam.IsCameraDeviceRemoved()
+        except Exception as e:  # noqa: BLE001
+            raise CameraLost(f"camera {self.cfg.name}: {e}") from None
+        if removed:
+            raise CameraLost(f"camera {self.cfg.name} ({self.info.serial}) removed")
+
     def latch(self) -> tuple[int, int] | None:
         if self._latch_nodes is None:
             return None

@@ -99,6 +99,9 @@ class FakeCamera:
         ):
             raise CameraLost(f"camera {self.cfg.name} ({self.info.serial}) disconnected")
 
+    def check(self) -> None:
+        self._check_alive()
+
     def open(self) -> None:
         self._opened = True
 

@@ -358,11 +358,13 @@ class CameraObserver:
         try:
             while not self._stop.is_set():
                 now = time.monotonic_ns()
-                if s.clock_source == "latch" and now >= next_latch:
-                    pair = s.dev.latch()
-                    if pair is not None:
-                        s.fit.update(*pair)
-                        self._log_clock(s, now)
+                if now >= next_latch:
+                    s.dev.check()
+                    if s.clock_source == "latch":
+                        pair = s.dev.latch()
+                        if pair is not None:
+                            s.fit.update(*pair)
+                            self._log_clock(s, now)
                     next_latch = now + int(LATCH_PERIOD_S * 1e9)
                 if cfg.trigger == "software":
                     try:
