@@ -147,11 +147,16 @@ class _Compiler:
             return f"all={next(iter(values.values())):g}"
         return ",".join(f"{self.names[c]}={v:g}" for c, v in sorted(values.items()))
 
+    def repeat_suffix(self) -> str:
+        if not self.repeat:
+            return ""
+        return " [" + ", ".join(f"rep {i}/{n}" for i, n in self.repeat) + "]"
+
     def new_step(self, kind: str, label: str, loc: Loc, tags: dict[str, Any] | None = None) -> int:
         tags = dict(tags or {})
         if self.repeat:
             tags["repeat"] = [i for i, _ in self.repeat]
-            label += " [" + ", ".join(f"rep {i}/{n}" for i, n in self.repeat) + "]"
+        label += self.repeat_suffix()
         idx = len(self.steps)
         self.steps.append(StepInfo(idx, kind, label, loc, self.pf.where(loc)[0], tags))
         return idx
@@ -173,7 +178,7 @@ class _Compiler:
             _Draft(
                 step_index,
                 kind,
-                label,
+                label + self.repeat_suffix(),
                 self.cur.copy(),
                 end.copy(),
                 duration_s,
