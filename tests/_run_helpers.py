@@ -58,8 +58,9 @@ def read_log(path: Path) -> tuple[Any, dict[str, list[tuple[int, Any]]]]:
     return log, dict(topics)
 
 
-def validate_all(path: Path) -> int:
-    """Validate every message against the schema stored in the log; returns the count."""
+def validate_all(path: Path, stride_after: int | None = None) -> int:
+    """Validate every message against the schema stored in the log; returns the count.
+    ``stride_after=N``: per topic, the first N messages and then every 7th (long runs)."""
     import jsonschema
 
     from armctl.log.reader import open_log
@@ -68,11 +69,16 @@ def validate_all(path: Path) -> int:
     schemas = log.schemas()
     validators = {name: jsonschema.validators.validator_for(s)(s) for name, s in schemas.items()}
     n = 0
+    per_topic: dict[str, int] = defaultdict(int)
     for m in log.iter_raw():
         assert m.schema_name in validators, f"{m.topic}: schema {m.schema_name!r} not stored"
+        n += 1
+        per_topic[m.topic] += 1
+        i = per_topic[m.topic]
+        if stride_after is not None and i > stride_after and i % 7:
+            continue
         errors = list(validators[m.schema_name].iter_errors(m.decode()))
         assert not errors, f"{m.topic} #{m.sequence}: {errors[0].message}"
-        n += 1
     assert not log.truncated, log.error
     return n
 

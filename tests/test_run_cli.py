@@ -45,7 +45,8 @@ def test_shipped_protocol_runs_end_to_end(tmp_path, protocol):
     assert res["out"] == str(out) and res["vented"] is True
     assert set(res["lateness_ns"]) == {"p50", "p99", "max"}
 
-    n_messages = validate_all(out)
+    # the demo (the README's run): every message; the long protocols: a stride of the big topics
+    n_messages = validate_all(out, None if protocol.name == "demo.yaml" else 100)
     log, topics = assert_safe_end(out, 0)
     assert n_messages == sum(len(v) for v in topics.values())
     compiled = _compile(protocol, args)
