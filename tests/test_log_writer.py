@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import shutil
+import subprocess
+import sys
 import threading
 import time
 from collections import Counter
@@ -11,6 +13,8 @@ from collections import Counter
 import numpy as np
 import pytest
 from _log_helpers import T0, TOPICS, normalised, validation_errors, write_sample_log
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.reader import NonSeekingReader, make_reader
 
 from armctl.log.reader import open_log
@@ -250,3 +254,47 @@ def test_threads_write_concurrently(tmp_path):
         assert json.loads(m.data)["event"] == m.topic
     for t in topics:
         assert sorted(per[t]) == list(range(1, n + 1))
+
+
+_json_leaf = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(min_value=-(2**63), max_value=2**63 - 1),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=20),
+)
+_json = st.recursive(
+    _json_leaf,
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=5), st.dictionaries(st.text(max_size=8), inner, max_size=5)
+    ),
+    max_leaves=30,
+)
+
+
+@settings(max_examples=40)
+@given(objs=st.lists(st.dictionaries(st.text(max_size=8), _json, max_size=6), min_size=1,
+                     max_size=20),
+       times=st.lists(st.integers(min_value=0, max_value=2**63 - 1), min_size=20, max_size=20))
+def test_any_json_object_round_trips(tmp_path_factory, objs, times):
+    p = tmp_path_factory.mktemp("h") / "h.mcap"
+    w = LogWriter(p, chunk_size=512)
+    w.register("/any", "any", {"type": "object"})
+    for obj, t in zip(objs, times, strict=False):
+        w.write("/any", obj, t)
+    w.close()
+    got = list(open_log(p).iter_messages())
+    want = sorted(zip(times, range(len(objs)), objs, strict=False), key=lambda x: (x[0], x[1]))
+    assert [o for _, _, o in got] == [normalised(o) for _, _, o in want]
+    assert [t for _, t, _ in got] == [t for t, _, _ in want]
+
+
+def test_log_modules_import_without_mcap():
+    code = (
+        "import sys, armctl.cli.info_cmd, armctl.log.foxglove, armctl.log.schemas, "
+        "armctl.log.writer, armctl.log.reader; "
+        "bad = [m for m in ('mcap', 'numpy', 'zstandard') if m in sys.modules]; "
+        "assert not bad, bad"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
