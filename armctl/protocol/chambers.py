@@ -71,6 +71,7 @@ class PressureEntry:
 class PressureMap:
     entries: tuple[PressureEntry, ...]
     list_len: int | None = None  # given as a list of this many values (one per chamber)
+    segment_lists: tuple[tuple[int, int, Loc], ...] = ()  # (segment, values, loc) of s<i>: [...]
 
 
 @dataclass(frozen=True, slots=True)
@@ -178,14 +179,17 @@ def parse_pressure_map(v: Any, loc: Loc, what: str = "pressure") -> PressureMap:
         if not v:
             raise SpecError("an empty mapping names no chamber", loc)
         out: list[PressureEntry] = []
+        seg_lists: list[tuple[int, int, Loc]] = []
         for key, val in v.items():
             kloc = (*loc, key)
             ref = parse_ref(key, kloc)
             if ref.kind == "segment" and isinstance(val, (list, dict)):
                 out.extend(_segment_values(ref.segment, val, kloc, what))
+                if isinstance(val, list):
+                    seg_lists.append((ref.segment, len(val), kloc))
             else:
                 out.append(PressureEntry(ref, check_kpa(val, kloc, what), kloc))
-        return PressureMap(tuple(out))
+        return PressureMap(tuple(out), segment_lists=tuple(seg_lists))
     raise SpecError(
         f"expected a number, a list of numbers or a mapping of chambers to kPa, got {_show(v)}",
         loc,
@@ -281,6 +285,13 @@ def resolve_pressure_map(
             f"{shape.n_chambers} ({', '.join(shape.names())}), got {pmap.list_len}",
             loc,
         )
+    for seg, k, sloc in pmap.segment_lists:
+        if seg <= shape.n_segments and k != shape.per_segment:
+            raise SpecError(
+                f"a list for segment s{seg} gives one value per chamber: expected "
+                f"{shape.per_segment}, got {k}",
+                sloc,
+            )
     rank = {"all": 0, "segment": 1, "name": 2, "index": 2}
     out: dict[int, tuple[float, Loc]] = {}
     level: dict[int, int] = {}
