@@ -61,6 +61,8 @@ def synthetic_log(
     predictions: bool = False,
     seed: int = 0,
     max_pressure_kpa: float = 100.0,
+    shape: str = "sine",
+    measured: bool = True,
 ) -> np.ndarray:
     """A run-shaped log written with the LogWriter: commands (a slow multi-channel sine),
     measured = command + noise, steps every 10 s. Returns the commands (n, n_ch)."""
@@ -73,8 +75,13 @@ def synthetic_log(
     k = np.arange(n_samples)
     t = k / rate_hz
     phase = np.arange(n_channels) * 0.7
-    cmd = 30.0 + 25.0 * np.sin(2 * np.pi * t[:, None] / 20.0 + phase)
-    cmd = np.round(cmd, 6)
+    if shape == "sine":
+        cmd = 30.0 + 25.0 * np.sin(2 * np.pi * t[:, None] / 20.0 + phase)
+    else:  # 10 s blocks: 4 s ramp up, 3 s hold, 3 s ramp down (piecewise linear)
+        u = (t % 10.0)[:, None]
+        level = 20.0 + 10.0 * ((k // int(10 * rate_hz)) % 4)[:, None] + phase
+        cmd = np.where(u < 4, level * u / 4, np.where(u < 7, level, level * (10 - u) / 3))
+    cmd = np.round(cmd, 9)
     meas = cmd + rng.normal(0, 0.2, cmd.shape)
     t0 = 1_000_000_000_000
     period = 1e9 / rate_hz

@@ -233,7 +233,9 @@ def read_lengths_csv(path: str | Path) -> IdentRecord:
         ch.append(int(c))
         pr.append(pk)
         ls.append(lens)
-        rep.append(num("repetition") if "repetition" in header else math.nan)
+        ri = header.get("repetition")
+        has_rep = ri is not None and ri < len(cells) and cells[ri] != ""
+        rep.append(num("repetition") if has_rep else math.nan)
     if header is None or not seg:
         raise InputError(
             f"no data rows (expected a header {','.join(LENGTHS_COLUMNS)} and rows)", file=str(path)

@@ -53,11 +53,6 @@ def dense(rec: Recorded, first: int, last: int) -> tuple[np.ndarray, np.ndarray,
     return kpa, steps, int(n - present.sum())
 
 
-def _recorded_step(rec: Recorded, sample: int) -> tuple[int, dict[str, Any]]:
-    i = int(np.searchsorted(rec.step_samples, sample, side="right")) - 1
-    return (i, rec.steps[i]) if i >= 0 else (-1, {})
-
-
 def build_segments(
     kpa: np.ndarray,
     steps: np.ndarray,
@@ -90,14 +85,24 @@ def build_segments(
     brk |= cap
     starts = np.flatnonzero(brk)
     ends = np.append(starts[1:], n)
+    moving_all = (np.abs(kpa[ends - 1] - full[starts]) > tol_kpa).any(axis=1).tolist()
+    rec_i = (np.searchsorted(rec.step_samples, starts + first_sample, side="right") - 1).tolist()
+    info: dict[int, tuple[str, str, dict[str, Any]]] = {}  # recorded step -> kind, label, tags
     out: list[Segment] = []
-    for a, b in zip(starts.tolist(), ends.tolist(), strict=True):
-        start_kpa = full[a]
-        end_kpa = kpa[b - 1]
-        moving = bool((np.abs(end_kpa - start_kpa) > tol_kpa).any())
-        _, st = _recorded_step(rec, first_sample + a)
-        si = int(steps[a])
-        rk = str(st.get("kind") or "")
+    step_l = steps[starts].tolist()
+    cap_l = cap[starts].tolist()
+    for a, b, moving, ri, si, is_cap in zip(
+        starts.tolist(), ends.tolist(), moving_all, rec_i, step_l, cap_l, strict=True
+    ):
+        if ri not in info:
+            st = rec.steps[ri] if ri >= 0 else {}
+            info[ri] = (
+                str(st.get("kind") or ""),
+                str(st.get("label") or ""),
+                {k: v for k, v in (st.get("tags") or {}).items() if k != "segment_index"},
+            )
+        rk, label, tags = info[ri]
+        label = label or f"step {si}"
         if moving:
             kind = (
                 "set"
@@ -105,22 +110,20 @@ def build_segments(
                 else (rk if rk in ("ramp", "vent", "set") else "ramp")
             )
         else:
-            kind = "capture" if cap[a] else ("hold" if rk in ("", "settle", "ramp", "set") else rk)
-        label = str(st.get("label") or f"step {si}")
-        tags = {k: v for k, v in (st.get("tags") or {}).items() if k != "segment_index"}
-        c = rec.capture_samples.get(first_sample + a)
+            kind = "capture" if is_cap else ("hold" if rk in ("", "settle", "ramp", "set") else rk)
+        c = rec.capture_samples.get(first_sample + a) if is_cap else None
         if c is not None:
-            tags.update(c.get("tags") or {})
+            tags = {**tags, **(c.get("tags") or {})}
             label = str(c.get("label") or label)
         out.append(
             Segment(
                 step_index=si,
                 kind=kind,
                 label=label,
-                start_kpa=np.array(start_kpa, dtype=float),
-                end_kpa=np.array(end_kpa, dtype=float),
-                n_samples=int(b - a),
-                capture=bool(cap[a]),
+                start_kpa=full[a],
+                end_kpa=kpa[b - 1],
+                n_samples=b - a,
+                capture=is_cap,
                 tags=tags,
             )
         )
