@@ -169,3 +169,71 @@ def test_segment_command_is_exact_at_the_end_and_bounded(start, end, n):
     mid = seg.command(n // 2 - 1) if n >= 2 else seg.command(0)
     f = (n // 2) / n if n >= 2 else 1.0
     np.testing.assert_allclose(mid, np.array(start) + (np.array(end) - np.array(start)) * f)
+
+
+GROUPS = st.lists(
+    st.lists(st.sampled_from(NAMES), min_size=1, max_size=3, unique=True),
+    min_size=1,
+    max_size=3,
+)
+PHASE = st.sampled_from([0, 0.05, 0.2])
+
+
+@given(
+    groups=GROUPS,
+    levels=st.lists(st.integers(0, 80), min_size=1, max_size=4),
+    reps=st.integers(1, 3),
+    order=st.permutations(["group", "level", "repetition"]),
+    rise=PHASE,
+    hold=PHASE,
+    vent=PHASE,
+    rest=PHASE,
+    settle=st.booleans(),
+)
+def test_sweeps_visit_every_point_once_and_capture_at_the_level(
+    arm, groups, levels, reps, order, rise, hold, vent, rest, settle
+):
+    sweep = {
+        "kind": "sweep",
+        "name": "sw",
+        "chambers": groups,
+        "levels_kpa": levels,
+        "repetitions": reps,
+        "order": list(order),
+        "rise_s": rise,
+        "hold_s": hold,
+        "vent_s": vent,
+        "rest_s": rest,
+    }
+    if settle:
+        sweep["settle"] = {"tol_kpa": 1, "settle_s": 0.05, "timeout_s": 0.3}
+    text = yaml.safe_dump({"name": "p", "steps": [sweep]})
+    c = compile_protocol(loads_protocol(text, "p.yaml"), arm)
+    pts = [(s.tags["group"], s.tags["level_index"], s.tags["repetition"]) for s in c.steps]
+    expect = {
+        (g + 1, li + 1, r + 1)
+        for g in range(len(groups))
+        for li in range(len(levels))
+        for r in range(reps)
+    }
+    assert len(pts) == len(expect) and set(pts) == expect
+    # the outermost axis of `order` changes least often
+    key = {"group": 0, "level": 1, "repetition": 2}
+    seq = [tuple(p[key[a]] for a in order) for p in pts]
+    assert seq == sorted(seq)
+    caps = [s for s in c.schedule.segments if s.capture]
+    assert len(caps) == len(expect)
+    for seg in caps:
+        want = np.zeros(6)
+        want[[NAMES.index(n) for n in seg.tags["chambers"]]] = seg.tags["level_kpa"]
+        np.testing.assert_array_equal(seg.start_kpa, want)
+    per_point = (
+        (math.floor(rise * 100 + 0.5) if rise else 1)
+        + (30 if settle else 0)
+        + 1
+        + math.floor(hold * 100 + 0.5)
+        + (math.floor(vent * 100 + 0.5) if vent else 1)
+        + math.floor(rest * 100 + 0.5)
+    )
+    assert c.schedule.max_samples == per_point * len(expect)
+    assert np.all(c.schedule.segments[-1].end_kpa == 0)
