@@ -88,3 +88,26 @@ def test_drop_every_leaves_block_id_gaps():
     cam.start("free_run", 200)
     ids = [cam.grab(1.0).block_id for _ in range(4)]
     assert ids == [0, 1, 3, 4]
+
+
+def test_scene_markers_are_drawn_where_projected():
+    from armctl.cameras.fake import project
+
+    cam = _cam()
+    pts = np.array([[0.0, 0.0, 0.0], [10.0, -20.0, 150.0]])
+    cam.scene = lambda: pts
+    cam.open()
+    cam.start("software", 30)
+    cam.trigger()
+    img = cam.grab(1.0).image
+    uv = project(pts, 0, 2, 320, 240)
+    for u, v in uv.astype(int):
+        assert img[v, u] == 0 and img[v - 1 : v + 2, u - 1 : u + 2].max() == 0
+    # the other camera sees the same points shifted by the stereo baseline (disparity)
+    uv1 = project(pts, 1, 2, 320, 240)
+    assert np.all(uv1[:, 0] < uv[:, 0]) and np.allclose(uv1[:, 1], uv[:, 1])
+    # and without a scene those pixels hold the gradient (not 0)
+    cam.scene = None
+    cam.trigger()
+    plain = cam.grab(1.0).image
+    assert all(plain[v, u] != 0 for u, v in uv.astype(int))

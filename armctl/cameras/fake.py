@@ -2,7 +2,9 @@
 
 Frames are a diagonal gradient that shifts with the frame index plus bright square markers
 whose positions follow from the frame index and seed, so a frame's content is a pure function
-of (seed, frame index, size, pixel format). The device clock runs from ``clock_offset_s`` at a
+of (seed, frame index, size, pixel format); inside a run they also show the simulated arm's
+markers (base, segment ends, tip at the latest measured pressures) as dark squares, seen by a
+pinhole stereo pair (:func:`project`). The device clock runs from ``clock_offset_s`` at a
 rate off by ``drift_ppm`` and reports exposure start, so the host mapping is exercised; the
 frame reaches the host ``latency_ms`` later. Fault injection: ``fail_after_frames`` /
 ``fail_after_s`` make the camera disappear, ``drop_every`` loses frames silently.
@@ -14,6 +16,7 @@ import functools
 import queue
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -41,8 +44,48 @@ def _gradient(width: int, height: int) -> np.ndarray:
     return out
 
 
-def synth_image(seed: int, index: int, width: int, height: int, pixel_format: str) -> np.ndarray:
-    """The fake camera's frame ``index`` (deterministic)."""
+#: the fake stereo rig: cameras BASELINE_MM apart on x, DISTANCE_MM in front of the arm (on -y,
+#: looking along +y), at height AIM_Z_MM; focal length FOCAL_PX at 1600 px width
+BASELINE_MM = 48.0
+DISTANCE_MM = 600.0
+AIM_Z_MM = 100.0
+FOCAL_PX = 1200.0
+
+
+def project(
+    points_mm: np.ndarray,
+    cam_index: int,
+    n_cams: int,
+    width: int,
+    height: int,
+    K: list[float] | None = None,
+) -> np.ndarray:
+    """Pixel positions (n, 2) of arm-base-frame points (n, 3, mm) in fake camera ``cam_index``:
+    a pinhole (``K`` if a calibration is configured) at x = (i - (n-1)/2) * BASELINE_MM,
+    y = -DISTANCE_MM, z = AIM_Z_MM, looking along +y with image up = +z."""
+    pts = np.asarray(points_mm, dtype=float).reshape(-1, 3)
+    cx_mm = (cam_index - (n_cams - 1) / 2) * BASELINE_MM
+    if K is not None:
+        fx, fy, cx, cy = K[0], K[4], K[2], K[5]
+    else:
+        fx = fy = FOCAL_PX * width / 1600
+        cx, cy = width / 2, height / 2
+    depth = pts[:, 1] + DISTANCE_MM
+    u = cx + fx * (pts[:, 0] - cx_mm) / depth
+    v = cy - fy * (pts[:, 2] - AIM_Z_MM) / depth
+    return np.stack([u, v], axis=1)
+
+
+def synth_image(
+    seed: int,
+    index: int,
+    width: int,
+    height: int,
+    pixel_format: str,
+    markers_px: np.ndarray | None = None,
+) -> np.ndarray:
+    """The fake camera's frame ``index`` (deterministic): gradient, bright seed squares and,
+    if given, dark squares at ``markers_px`` (the simulated arm's markers)."""
     img = _gradient(width, height) + np.uint8((3 * index + 17 * seed) % 256)  # wraps mod 256
     rng = np.random.default_rng([seed, 7])
     n_markers = 5
@@ -53,6 +96,11 @@ def synth_image(seed: int, index: int, width: int, height: int, pixel_format: st
         cx = int((centers[k, 0] + 0.05 * np.cos(ang)) * width)
         cy = int((centers[k, 1] + 0.05 * np.sin(ang)) * height)
         img[max(cy - r, 0) : cy + r, max(cx - r, 0) : cx + r] = 255
+    if markers_px is not None:
+        for u, v in np.asarray(markers_px).reshape(-1, 2):
+            if np.isfinite(u) and np.isfinite(v) and 0 <= u < width and 0 <= v < height:
+                cu, cv = int(u), int(v)
+                img[max(cv - r, 0) : cv + r + 1, max(cu - r, 0) : cu + r + 1] = 0
     if pixel_format in ("Mono10", "Mono12", "Mono16"):
         bits = {"Mono10": 10, "Mono12": 12, "Mono16": 16}[pixel_format]
         return (img.astype(np.uint16) << (bits - 8)) | (img.astype(np.uint16) >> (16 - bits))
@@ -62,8 +110,12 @@ def synth_image(seed: int, index: int, width: int, height: int, pixel_format: st
 
 
 class FakeCamera:
-    def __init__(self, cfg: ResolvedCamera, index: int = 0) -> None:
+    def __init__(self, cfg: ResolvedCamera, index: int = 0, n_cams: int = 2) -> None:
         self.cfg = cfg
+        self.index = index
+        self.n_cams = n_cams
+        #: set by the observer: () -> marker positions (n, 3) mm in the arm base frame, or None
+        self.scene: Callable[[], np.ndarray | None] | None = None
         self.opt = cfg.fake
         serial = cfg.serial or f"FAKE-{index:04d}"
         self.info = DeviceInfo(
@@ -158,6 +210,7 @@ class FakeCamera:
                 self.cfg.width,
                 self.cfg.height,
                 self.cfg.pixel_format,
+                self._markers_px(),
             )
             self._delivered += 1
             return Frame(
@@ -167,6 +220,22 @@ class FakeCamera:
                 device_ticks=self._ticks(t_exp),
                 extra={"t_exposure_true_ns": t_exp},
             )
+
+    def _markers_px(self) -> np.ndarray | None:
+        if self.scene is None:
+            return None
+        pts = self.scene()
+        if pts is None:
+            return None
+        cal = self.cfg.calibration
+        return project(
+            pts,
+            self.index,
+            self.n_cams,
+            self.cfg.width,
+            self.cfg.height,
+            cal.K if cal is not None else None,
+        )
 
     def settings(self) -> dict[str, Any]:
         c = self.cfg

@@ -100,6 +100,9 @@ class CameraObserver:
         self._started = False
         self._stopped = False
         self.pairs_written = 0
+        self._arm = None
+        self._latest_kpa: np.ndarray | None = None
+        self._scene: tuple[bytes, np.ndarray | None] = (b"", None)
         self.pairs_complete = 0
 
     # ------------------------------------------------------------------ Observer API
@@ -131,6 +134,10 @@ class CameraObserver:
         )
         for dev in self._devices:
             dev.open()
+        if self.backend == "fake" and getattr(ctx, "arm", None) is not None:
+            self._arm = ctx.arm
+            for dev in self._devices:
+                dev.scene = self._scene_points
         log = ctx.log
         log_dir = Path(getattr(log, "path", Path(ctx.run_dir) / "x")).parent
         self._log_dir = log_dir
@@ -234,7 +241,26 @@ class CameraObserver:
     def on_sample(
         self, mono_ns: int, sample: int, command_kpa: np.ndarray, measured_kpa: np.ndarray
     ) -> None:
-        return None
+        if self._arm is not None:  # only the fake cameras draw the arm
+            m = np.asarray(measured_kpa, dtype=float)
+            self._latest_kpa = np.where(np.isfinite(m), m, np.asarray(command_kpa, dtype=float))
+
+    def _scene_points(self) -> np.ndarray | None:
+        """Marker positions (base, segment ends) of the simulated arm, mm; None if unknown."""
+        kpa = self._latest_kpa
+        if kpa is None:
+            return None
+        key = kpa.tobytes()
+        cached = self._scene  # one tuple: grab threads may race here harmlessly
+        if key == cached[0]:
+            return cached[1]
+        try:
+            fwd = self._arm.forward_pressures(np.clip(kpa, 0.0, None))
+            pts = np.vstack([np.zeros((1, 3)), np.asarray(fwd.frames)[:, :3, 3]])
+        except Exception:  # noqa: BLE001 - outside the calibration: no markers drawn
+            pts = None
+        self._scene = (key, pts)
+        return pts
 
     def fault(self) -> str | None:
         return self._fault

@@ -29,7 +29,7 @@ def create_cameras(backend: str, cfg: CamerasConfig) -> list[CameraDevice]:
     mod = _module(backend)
     cams = cfg.resolved()
     if backend == "fake":
-        return [mod.FakeCamera(c, i) for i, c in enumerate(cams)]
+        return [mod.FakeCamera(c, i, len(cams)) for i, c in enumerate(cams)]
     found = mod.list_devices()
     by_serial = {d.serial: d for d in found}
     taken = {c.serial for c in cams if c.serial}
