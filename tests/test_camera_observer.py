@@ -161,3 +161,31 @@ def test_camera_lost_between_captures_is_noticed(tmp_path):
     assert r.duration_s < 1.2
     msgs, _ = read_mcap(out)
     assert [o for t, _, o in msgs if t == "/pressure/command"][-1]["kpa"] == [0.0] * 6
+
+
+def test_clock_sources_without_latch_and_without_timestamps(tmp_path):
+    # no latch: the fit uses frame timestamps vs receive time (lower envelope)
+    opts = {"width": "160", "height": "120", "latch": "false", "latency_ms": "3"}
+    r, out = _run(tmp_path, opts=opts, n_captures=3, hold_s=0.2)
+    assert r.exit_code == 0, r.reason
+    msgs, meta = read_mcap(out)
+    frames = [o for t, _, o in msgs if t == "/camera/left/frame"]
+    assert {f["t_source"] for f in frames} == {"device"}
+    for f in frames:  # between the trigger (true exposure) and the receive time
+        assert f["t_trigger_mono_ns"] - 500_000 <= f["t_device_mono_ns"] <= f["t_receive_mono_ns"]
+    clocks = [o for t, _, o in msgs if t == "/camera/left/clock"]
+    assert clocks[-1]["source"] == "frame" and clocks[-1]["n"] == 3
+    # no timestamps at all: frame time is the trigger time, and the log says so
+    sub = tmp_path / "b"
+    sub.mkdir()
+    r, out = _run(
+        sub, opts={"width": "160", "height": "120", "timestamps": "false"}, n_captures=2, hold_s=0.2
+    )
+    assert r.exit_code == 0, r.reason
+    msgs, _ = read_mcap(out)
+    frames = [o for t, _, o in msgs if t == "/camera/right/frame"]
+    assert [f["t_source"] for f in frames] == ["trigger", "trigger"]
+    assert all(f["device_ticks"] is None and f["t_device_mono_ns"] is None for f in frames)
+    assert all(f["t_frame_mono_ns"] == f["t_trigger_mono_ns"] for f in frames)
+    assert [o for t, _, o in msgs if t == "/camera/right/clock"][-1]["source"] == "none"
+    assert any("no device timestamps" in o["message"] for t, _, o in msgs if t == "/log")

@@ -80,6 +80,8 @@ class FakeOptions(_Strict):
     fail_after_s: float | None = Field(None, ge=0, description="disappear T s after start")
     drop_every: int | None = Field(None, ge=2, description="silently lose every n-th frame")
     seed: int = 0
+    latch: bool = Field(True, description="the device clock can be latched on command")
+    timestamps: bool = Field(True, description="frames carry device timestamps")
 
 
 class CameraSettings(_Strict):
@@ -246,6 +248,8 @@ def _scalar(raw: str) -> Any:
     low = raw.strip().lower()
     if low in ("null", "none"):
         return None
+    if low in ("true", "false"):
+        return low == "true"
     try:
         return int(raw)
     except ValueError:

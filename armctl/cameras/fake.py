@@ -7,7 +7,9 @@ markers (base, segment ends, tip at the latest measured pressures) as dark squar
 pinhole stereo pair (:func:`project`). The device clock runs from ``clock_offset_s`` at a
 rate off by ``drift_ppm`` and reports exposure start, so the host mapping is exercised; the
 frame reaches the host ``latency_ms`` later. Fault injection: ``fail_after_frames`` /
-``fail_after_s`` make the camera disappear, ``drop_every`` loses frames silently.
+``fail_after_s`` make the camera disappear, ``drop_every`` loses frames silently;
+``latch=false`` / ``timestamps=false`` take away the clock latch / the frame timestamps (as
+some real cameras and pylon's emulation do).
 """
 
 from __future__ import annotations
@@ -172,6 +174,8 @@ class FakeCamera:
         return now
 
     def latch(self) -> tuple[int, int] | None:
+        if not self.opt.latch:
+            return None
         t0 = time.monotonic_ns()
         ticks = self._ticks(t0)
         t1 = time.monotonic_ns()
@@ -217,7 +221,7 @@ class FakeCamera:
                 image=img,
                 t_receive_ns=time.monotonic_ns(),
                 block_id=block,
-                device_ticks=self._ticks(t_exp),
+                device_ticks=self._ticks(t_exp) if self.opt.timestamps else None,
                 extra={"t_exposure_true_ns": t_exp},
             )
 
