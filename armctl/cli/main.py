@@ -11,8 +11,16 @@ from __future__ import annotations
 import importlib
 import sys
 
-import click
 import typer
+
+try:  # typer < 0.29 depends on click
+    from click.exceptions import Abort as _Abort
+    from click.exceptions import ClickException, UsageError
+    from click.exceptions import Exit as _Exit
+except ImportError:  # typer >= 0.29 vendors its own copy of click
+    from typer import Abort as _Abort
+    from typer import Exit as _Exit
+    from typer._click.exceptions import ClickException, UsageError
 
 from armctl import __version__
 from armctl.errors import EXIT_INVALID, EXIT_SIGINT, ArmctlError
@@ -75,18 +83,18 @@ def main(argv: list[str] | None = None) -> None:
         app = build_app()
         rc = app(args=args, prog_name="armctl", standalone_mode=False)
         code = rc if isinstance(rc, int) else 0
-    except click.exceptions.Exit as e:
+    except _Exit as e:
         code = e.exit_code
-    except click.exceptions.UsageError as e:
+    except UsageError as e:
         hint = f" (see 'armctl {e.ctx.command_path.split(' ', 1)[-1]} --help')" if e.ctx else ""
         code = _error_line(e.format_message() + hint, as_json, EXIT_INVALID)
-    except click.exceptions.Abort:
+    except _Abort:
         code = _error_line("interrupted", as_json, EXIT_SIGINT)
     except KeyboardInterrupt:
         code = _error_line("interrupted", as_json, EXIT_SIGINT)
     except ArmctlError as e:
         code = _error_line(str(e), as_json, e.exit_code)
-    except click.exceptions.ClickException as e:
+    except ClickException as e:
         code = _error_line(e.format_message(), as_json, e.exit_code)
     sys.stdout.flush()
     sys.exit(code)
