@@ -222,8 +222,13 @@ class ArmCalibration:
             idx = np.argwhere(bad)[0]
             ch = int(idx[-1])
             where = f" (configuration {tuple(int(i) for i in idx[:-1])})" if p.ndim > 1 else ""
+            v = p[tuple(idx)]
+            if not np.isfinite(v):
+                raise OutOfRangeError(
+                    f"{self.names[ch]} pressure {v} is not a finite number{where}", field=field
+                )
             raise OutOfRangeError(
-                f"{self.names[ch]} pressure {p[tuple(idx)]:g} kPa is outside the calibrated "
+                f"{self.names[ch]} pressure {v:g} kPa is outside the calibrated "
                 f"range {self.lo[ch]:g}..{self.hi[ch]:g} kPa{where}; the calibration is never "
                 "extrapolated",
                 field=field,

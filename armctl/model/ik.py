@@ -47,21 +47,22 @@ class IKResult:
 class StartTable:
     """Seeded samples of the pressure box and their tips, to pick starting points."""
 
-    def __init__(self, arm, n: int = 32768, seed: int = 12345) -> None:
+    def __init__(self, arm, n: int = 4096, seed: int = 12345) -> None:
         lo, hi = arm.pressure_range_kpa()
         rng = np.random.default_rng(seed)
         p = lo + (hi - lo) * rng.random((n, arm.n_chambers))
         p[0] = lo  # the rest shape
         self.pressures = p
         self.tips = arm.tips_from_pressures(p)
-        from scipy.spatial import cKDTree
-
-        self.tree = cKDTree(self.tips)
+        self._half_sq = 0.5 * np.einsum("ij,ij->i", self.tips, self.tips)
 
     def nearest(self, target: np.ndarray, k: int) -> np.ndarray:
-        k = min(k, self.pressures.shape[0])
-        _, idx = self.tree.query(target, k=k)
-        return self.pressures[np.atleast_1d(idx)]
+        """Pressures of the k samples whose tips are nearest ``target``, nearest first."""
+        # |x - t|^2 / 2 = |x|^2 / 2 - x.t + |t|^2 / 2, the last term common to all
+        d = self._half_sq - self.tips @ target
+        k = min(k, d.size)
+        idx = np.argpartition(d, k - 1)[:k]
+        return self.pressures[idx[np.argsort(d[idx])]]
 
 
 def _table(arm) -> StartTable:

@@ -7,9 +7,10 @@ Metrics (all mm, from the sampled cloud, so they converge as ``samples`` grows):
 * ``inner_reach_radius_mm``: smallest distance of a tip from the base origin;
 * ``radial_reach_mm``: largest distance of a tip from the z axis;
 * ``hollow``: the hollow around the axis, the largest ball centred on the arm's rest axis
-  (the z axis between the base and the tip at zero pressure) that contains no sampled tip:
-  ``radius_mm`` and ``centre_mm`` [0, 0, z]. With finite samples this over-estimates the true
-  hollow slightly; it converges as ``samples`` grows.
+  (the z axis between the base and the tip at zero pressure) that contains no sampled tip
+  and stays within the cloud's z range: ``radius_mm`` and ``centre_mm`` [0, 0, z]. With
+  finite samples this over-estimates the true hollow slightly; it converges as ``samples``
+  grows.
 """
 
 from __future__ import annotations
@@ -50,9 +51,12 @@ def _hollow(tips: np.ndarray, span: tuple[float, float] | None) -> tuple[float, 
         for s in range(0, z.size, 4096):
             d = rho2[s : s + 4096, None] + (z[s : s + 4096, None] - zc[None, :]) ** 2
             np.minimum(out, d.min(axis=0), out=out)
-        return np.sqrt(out)
+        # a ball poking out of the cloud's z range is not enclosed: not a hollow
+        return np.minimum(np.sqrt(out), np.minimum(zc - z.min(), z.max() - zc))
 
-    z0, z1 = (float(z.min()), float(z.max())) if span is None else span
+    z0, z1 = float(z.min()), float(z.max())
+    if span is not None:
+        z0, z1 = max(z0, span[0]), min(z1, span[1])
     zc = np.linspace(z0, z1, 257)
     r = radius(zc)
     for _ in range(3):  # refine around the best centre
