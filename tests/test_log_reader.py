@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 from _log_helpers import T0, write_sample_log
-from mcap.reader import make_reader
+from mcap.reader import NonSeekingReader, make_reader
 
 from armctl.errors import InputError
 from armctl.log.reader import open_log
@@ -67,6 +67,18 @@ def test_topic_filter_only_decodes_wanted_topics(complete_log, monkeypatch):
     assert [obj["step_index"] for _, obj in log.messages("/protocol/step")] == list(range(8))
 
 
+def _reference_count(f: Path) -> int:
+    """Messages mcap's NonSeekingReader yields (file order) before the first error."""
+    n = 0
+    with open(f, "rb") as fh:
+        try:
+            for _ in NonSeekingReader(fh).iter_messages(log_time_order=False):
+                n += 1
+        except Exception:  # noqa: BLE001 - the cut
+            pass
+    return n
+
+
 def test_truncated_at_many_points_recovers_a_growing_prefix(complete_log, tmp_path):
     p, w = complete_log
     data = p.read_bytes()
@@ -91,6 +103,7 @@ def test_truncated_at_many_points_recovers_a_growing_prefix(complete_log, tmp_pa
         assert log.truncated and log.error, cut
         n = log.message_count
         assert n == sum(1 for _ in log.iter_messages()), cut  # counts agree with iteration
+        assert n == _reference_count(f), cut  # and with mcap's own NonSeekingReader
         assert last <= n <= total, cut
         assert log.duration_s >= last_span
         last, last_span = n, log.duration_s
@@ -115,6 +128,16 @@ def test_truncated_file_still_has_attachments_and_run_metadata(complete_log, tmp
     assert log.metadata() == {"run": w["metadata"]["run"]}
     first = next(iter(log.iter_messages(["/pressure/command"])))
     assert first[1] == T0 and first[2]["sample"] == 0
+    # byte-identical to what mcap's NonSeekingReader recovers, in the same order
+    with open(f, "rb") as fh:
+        ref = []
+        try:
+            for _, ch, m in NonSeekingReader(fh).iter_messages(log_time_order=False):
+                ref.append((ch.topic, m.log_time, m.sequence, m.data))
+        except Exception:  # noqa: BLE001 - the cut
+            pass
+    ours = [(m.topic, m.log_time_ns, m.sequence, m.data) for m in log.iter_raw()]
+    assert ours == ref and len(ours) > 100
 
 
 @pytest.mark.parametrize(

@@ -19,6 +19,7 @@ topics asked for.
 from __future__ import annotations
 
 import bisect
+import io
 import json
 import struct
 from collections.abc import Iterable, Iterator
@@ -146,27 +147,22 @@ class Log:
 
     def _stream_scan(self) -> _Scan:
         """One pass over the stream: schemas, channels, counts, metadata, attachments."""
-        from mcap.records import Attachment as RAttachment
-        from mcap.records import Channel, Metadata, Schema
-        from mcap.records import Message as RMessage
-        from mcap.stream_reader import StreamReader
-
         scan = _Scan()
-        with open(self.path, "rb") as f:
-            try:
-                for rec in StreamReader(f, skip_magic=False).records:
-                    if isinstance(rec, RMessage):
-                        scan.count(rec.channel_id, rec.log_time)
-                    elif isinstance(rec, Schema):
-                        scan.schemas[rec.id] = rec
-                    elif isinstance(rec, Channel):
-                        scan.channels[rec.id] = rec
-                    elif isinstance(rec, Metadata):
-                        scan.metadata[rec.name] = dict(rec.metadata)
-                    elif isinstance(rec, RAttachment):
-                        scan.attachments.append(_attachment(rec))
-            except Exception as e:  # noqa: BLE001 - stop at the first unreadable record
-                scan.error = _err(e)
+        walker = _StreamWalker(self.path, topics=None, want_data=False)
+        try:
+            for item in walker:
+                if item[0] == "message":
+                    scan.count(item[3], item[5])
+                elif item[0] == "metadata":
+                    scan.metadata[item[1].name] = dict(item[1].metadata)
+                elif item[0] == "attachment":
+                    scan.attachments.append(_attachment(item[1]))
+        except Exception as e:  # noqa: BLE001 - stop at the first unreadable record
+            scan.error = _err(e)
+        scan.schemas = walker.schemas
+        scan.channels = walker.channels
+        if scan.error is None and not walker.footer:
+            scan.error = "the file ends without an MCAP footer (the writer did not finish)"
         return scan
 
     # ----------------------------------------------------------------- summary data
@@ -303,21 +299,10 @@ class Log:
             if self._indexed:
                 yield from _indexed_messages(self.path, self._summary, wanted)
                 return
-            from mcap.reader import NonSeekingReader
-
-            with open(self.path, "rb") as f:
-                it = NonSeekingReader(f).iter_messages(
-                    topics=None if wanted is None else sorted(wanted), log_time_order=False
-                )
-                for schema, channel, m in it:
-                    yield (
-                        channel.topic,
-                        m.log_time,
-                        m.publish_time,
-                        m.sequence,
-                        schema.name if schema is not None else "",
-                        m.data,
-                    )
+            for item in _StreamWalker(self.path, topics=wanted, want_data=True):
+                if item[0] == "message":
+                    _, topic, schema_name, _, seq, lt, pt, data = item
+                    yield topic, lt, pt, seq, schema_name, data
         except Exception as e:  # noqa: BLE001 - truncated or corrupt data: stop cleanly
             self.truncated = True
             if self.error is None:
@@ -490,6 +475,115 @@ def _decompressor() -> Any:
         raise ValueError(f"unsupported chunk compression {compression!r}")
 
     return decompress
+
+
+class _StreamWalker:
+    """Reads an MCAP file front to back like mcap's ``NonSeekingReader`` (same records, same
+    errors at a cut), but parses Message records with one ``struct`` call and only copies the
+    data of wanted topics. Yields ``("message", topic, schema_name, channel_id, sequence,
+    log_time, publish_time, data|None)``, ``("attachment", rec)``, ``("metadata", rec)``;
+    raises at the first record that cannot be read. ``footer`` tells whether it got to the
+    end of a finished file."""
+
+    def __init__(self, path: Path, *, topics: set[str] | None, want_data: bool) -> None:
+        self.path = path
+        self.topics = topics
+        self.want_data = want_data
+        self.schemas: dict[int, Any] = {}
+        self.channels: dict[int, Any] = {}
+        self.footer = False
+        self._names: dict[int, tuple[str, str, bool]] = {}
+
+    def _record(self, opcode: int, body: bytes) -> Any:
+        from mcap.data_stream import ReadDataStream
+        from mcap.records import Attachment as RAttachment
+        from mcap.records import Channel, Metadata, Schema
+
+        cls = {0x03: Schema, 0x04: Channel, 0x09: RAttachment, 0x0C: Metadata}[opcode]
+        return cls.read(ReadDataStream(io.BytesIO(body)))
+
+    def _add(self, opcode: int, body: bytes) -> None:
+        from mcap.exceptions import McapError
+
+        rec = self._record(opcode, body)
+        if opcode == 0x03:
+            self.schemas[rec.id] = rec
+            return
+        if rec.schema_id != 0 and rec.schema_id not in self.schemas:
+            raise McapError(f"no schema record found with id {rec.schema_id}")
+        self.channels[rec.id] = rec
+        sch = self.schemas.get(rec.schema_id)
+        wanted = self.topics is None or rec.topic in self.topics
+        self._names[rec.id] = (rec.topic, sch.name if sch is not None else "", wanted)
+
+    def _messages(self, buf: bytes, pos: int, end: int) -> Iterator[tuple]:
+        from mcap.exceptions import McapError
+
+        unpack_rec, unpack_msg = _REC.unpack_from, _MSG.unpack_from
+        names, want_data = self._names, self.want_data
+        while pos < end:
+            if end - pos < 9:
+                raise McapError("chunk ends inside a record header")
+            opcode, length = unpack_rec(buf, pos)
+            body = pos + 9
+            nxt = body + length
+            if nxt > end:
+                raise McapError("record runs past the end of its chunk")
+            if opcode == 0x05:
+                cid, seq, lt, pt = unpack_msg(buf, body)
+                info = names.get(cid)
+                if info is None:
+                    raise McapError(f"no channel record found with id {cid}")
+                if info[2]:
+                    data = buf[body + 22 : nxt] if want_data else None
+                    yield ("message", info[0], info[1], cid, seq, lt, pt, data)
+            elif opcode in (0x03, 0x04):
+                self._add(opcode, buf[body:nxt])
+            pos = nxt
+
+    def __iter__(self) -> Iterator[tuple]:
+        from mcap.exceptions import EndOfFile, InvalidMagic, McapError
+
+        decompress = _decompressor()
+        size = self.path.stat().st_size
+        with open(self.path, "rb") as f:
+            if f.read(len(MAGIC)) != MAGIC:
+                raise InvalidMagic(b"")
+            pos = len(MAGIC)
+            while True:
+                head = f.read(9)
+                if not head:
+                    return
+                if len(head) < 9:
+                    raise EndOfFile()
+                opcode, length = _REC.unpack(head)
+                if length > size - pos - 9:
+                    raise EndOfFile()
+                body = f.read(length)
+                pos += 9 + length
+                if opcode == 0x06:  # Chunk
+                    _, _, usize, _ = struct.unpack_from("<QQQI", body, 0)
+                    (clen,) = struct.unpack_from("<I", body, 28)
+                    compression = body[32 : 32 + clen].decode()
+                    at = 32 + clen
+                    (rlen,) = struct.unpack_from("<Q", body, at)
+                    raw = decompress(compression, body[at + 8 : at + 8 + rlen], usize)
+                    if len(raw) != usize:
+                        raise McapError("chunk decompressed to the wrong size")
+                    yield from self._messages(raw, 0, len(raw))
+                elif opcode == 0x05:  # a message outside chunks (unchunked files)
+                    yield from self._messages(head + body, 0, 9 + length)
+                elif opcode in (0x03, 0x04):
+                    self._add(opcode, body)
+                elif opcode == 0x09:
+                    yield ("attachment", self._record(opcode, body))
+                elif opcode == 0x0C:
+                    yield ("metadata", self._record(opcode, body))
+                elif opcode == 0x02:  # Footer
+                    self.footer = True
+                    return
+                elif opcode == 0x0F:  # DataEnd: the summary follows, nothing new in it
+                    continue
 
 
 def _attachment(rec: Any) -> Attachment:
