@@ -57,7 +57,9 @@ def run_case(
     path = out_dir / f"{name}.mcap"
     load0 = os.getloadavg()[0]
     t = time.perf_counter()
-    res = run_schedule(sch, backend, arm=load_arm(None), log=LogWriter(path), run_dir=out_dir)
+    res = run_schedule(
+        sch, backend, arm=load_arm(None), log=LogWriter(path), run_dir=out_dir, realtime=realtime
+    )
     wall = time.perf_counter() - t
     total = res.samples + res.missed
     missed_frac = res.missed / total if total else 0.0
@@ -75,6 +77,8 @@ def run_case(
         "lateness_p99_ms": (res.lateness_p99_ns or 0) / 1e6,
         "lateness_max_ms": (res.lateness_max_ns or 0) / 1e6,
         "predictions_dropped": res.predictions_dropped,
+        "realtime": realtime,
+        "notes": res.extra.get("notes", []),
         "wall_s": round(wall, 3),
         "log_bytes": path.stat().st_size,
         "loadavg_1min_before": round(load0, 2),
@@ -113,6 +117,11 @@ def main() -> int:
     ap.add_argument("--rates", default="100,1000", help="fake-backend rates in Hz (100,1000)")
     ap.add_argument("--no-serial", action="store_true", help="skip the itv0030-over-pty case")
     ap.add_argument("--json", action="store_true", help="one JSON object on stdout")
+    ap.add_argument(
+        "--realtime",
+        action="store_true",
+        help="also run the fake cases with the loop thread at SCHED_FIFO (needs root/CAP_SYS_NICE)",
+    )
     args = ap.parse_args()
 
     from armctl.hal.registry import create_backend
@@ -122,9 +131,12 @@ def main() -> int:
         out_dir = Path(tmp)
         for rate in (float(r) for r in args.rates.split(",") if r.strip()):
             name = f"fake-{rate:g}Hz"
-            results.append(run_case(name, rate, args.seconds, create_backend("fake"), out_dir))
-            if not args.json:
-                _print(results[-1])
+            for rt in (False, True) if args.realtime else (False,):
+                case = name + ("-realtime" if rt else "")
+                back = create_backend("fake")
+                results.append(run_case(case, rate, args.seconds, back, out_dir, realtime=rt))
+                if not args.json:
+                    _print(results[-1])
         if not args.no_serial:
             emu = start_emulator()
             if emu is None:
@@ -167,7 +179,8 @@ def _print(r: dict) -> None:
         f"{r['lateness_p50_ms']:.3f} ms, p99 {r['lateness_p99_ms']:.3f} ms "
         f"({r['p99_ratio_to_target']:.2f} x target 0.5 ms), max {r['lateness_max_ms']:.3f} ms; "
         f"predictions dropped {r['predictions_dropped']}; exit {r['exit_code']} ({r['reason']}); "
-        f"load {r['loadavg_1min_before']} -> {r['loadavg_1min_after']}",
+        f"load {r['loadavg_1min_before']} -> {r['loadavg_1min_after']}"
+        + (f"; notes: {'; '.join(r['notes'])}" if r.get("notes") else ""),
         flush=True,
     )
 

@@ -199,6 +199,12 @@ def register(app: typer.Typer) -> None:
         no_predict: bool = typer.Option(
             False, "--no-predict", help="Do not log tip/backbone predictions."
         ),
+        realtime: bool = typer.Option(
+            False,
+            "--realtime",
+            help="Ask for real-time priority (SCHED_FIFO) for the loop; needs root or "
+            "CAP_SYS_NICE, a note if refused.",
+        ),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display."),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
@@ -231,6 +237,7 @@ def register(app: typer.Typer) -> None:
             tracker=tracker,
             true_arm=true_arm,
             predict=not no_predict,
+            realtime=realtime,
             command_line=["armctl", *sys.argv[1:]],
         )
         prep = prepare_run(protocol, opts)

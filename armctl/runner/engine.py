@@ -29,7 +29,7 @@ import socket
 import sys
 import time
 import traceback
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -47,14 +47,14 @@ from armctl.errors import (
     InterlockError,
 )
 from armctl.protocol.schedule import Schedule
-from armctl.runner.clock import as_clock
+from armctl.runner.clock import MonotonicClock, as_clock
 from armctl.runner.logthread import LogThread, ProgressInfo
 from armctl.runner.observers import Observer, RunClock, RunContext
 from armctl.runner.publish import PREDICTION_RATE_HZ, Publisher, channel_names
 from armctl.runner.result import RunResult
 from armctl.runner.signals import RunInterrupted, SignalGuard
 
-SWITCH_INTERVAL_S = 0.0005  # GIL hand-over while running (default 5 ms would hurt p99)
+SWITCH_INTERVAL_S = 0.0001  # GIL hand-over while running (the default 5 ms would wreck p99)
 
 
 class RunAborted(ArmctlError):
@@ -65,6 +65,31 @@ def _percentile(values: array.array, q: float) -> int | None:
     if not len(values):
         return None
     return int(np.percentile(np.frombuffer(values, dtype=np.int64), q))
+
+
+@contextlib.contextmanager
+def realtime_priority(enabled: bool, priority: int = 50) -> Iterator[str | None]:
+    """SCHED_FIFO for the calling thread while inside (Linux; needs CAP_SYS_NICE or root).
+    Yields None on success or when not asked, else a note saying why it was not applied."""
+    if not enabled:
+        yield None
+        return
+    setter = getattr(os, "sched_setscheduler", None)
+    if setter is None or not hasattr(os, "SCHED_FIFO"):
+        yield "realtime priority is not available on this platform"
+        return
+    try:
+        old_policy, old_param = os.sched_getscheduler(0), os.sched_getparam(0)
+        prio = min(priority, os.sched_get_priority_max(os.SCHED_FIFO))
+        setter(0, os.SCHED_FIFO, os.sched_param(prio))
+    except OSError as e:
+        yield f"realtime priority refused by the OS ({e.strerror or e})"
+        return
+    try:
+        yield None
+    finally:
+        with contextlib.suppress(OSError):
+            setter(0, old_policy, old_param)
 
 
 def _check_compatible(schedule: Schedule, backend: Any, arm: Any) -> None:
@@ -102,6 +127,7 @@ def run_schedule(
     attach_arm: bool = True,
     options: dict[str, Any] | None = None,
     prediction_rate_hz: float | None = PREDICTION_RATE_HZ,
+    realtime: bool = False,
 ) -> RunResult:
     """Run ``schedule`` on ``backend``, logging to ``log``; return a :class:`RunResult`.
 
@@ -134,6 +160,7 @@ def run_schedule(
         attach_arm,
         dict(options or {}),
         prediction_rate_hz,
+        realtime,
     )
     if install_signals:
         with SignalGuard() as guard:
@@ -165,8 +192,11 @@ class _Run:
         attach_arm: bool,
         options: dict[str, Any],
         prediction_rate_hz: float | None,
+        realtime: bool = False,
     ) -> None:
         self.prediction_rate_hz = prediction_rate_hz
+        self.realtime = realtime
+        self.rt_notes: list[str] = []
         self.schedule = schedule
         self.backend = backend
         self.arm = arm
@@ -205,7 +235,10 @@ class _Run:
             try:
                 sys.setswitchinterval(SWITCH_INTERVAL_S)
                 self._setup()
-                self._loop()
+                with realtime_priority(self.realtime) as rt_note:
+                    if rt_note:
+                        self.rt_notes.append(rt_note)
+                    self._loop()
                 exit_code, reason = EXIT_OK, "done"
             finally:
                 if guard is not None:
@@ -280,6 +313,9 @@ class _Run:
         for obs in self.observers:
             obs.start(ctx)
             self.started.append(obs)
+        self.worker.realtime = self.realtime
+        if isinstance(self.clock, MonotonicClock):
+            self.worker.enable_yield(self.period_ns, self.clock.spin_ns)
         self.worker.start()
 
     def _write_run_meta(self) -> None:
@@ -346,6 +382,7 @@ class _Run:
         k = 0
         while seg_i < nseg:
             deadline = t0 + k * period
+            worker.next_deadline_ns = deadline  # the log thread keeps off the GIL around it
             sleep_until(deadline)
             now = now_ns()
             late = now - deadline
@@ -561,6 +598,7 @@ class _Run:
             signal=sig,
             error=err.splitlines()[-1] if err else None,
         )
+        notes = self.rt_notes + notes
         if notes:
             result.extra["notes"] = notes
         # 5. finish the log, 6. release the backend

@@ -57,6 +57,7 @@ class RunOptions:
     progress: Any = None  # callable(ProgressInfo), from the log thread
     time_source: Any = None  # see run_schedule
     install_signals: bool = True
+    realtime: bool = False  # SCHED_FIFO for the loop and log threads (best effort)
     command_line: list[str] | None = None  # recorded in the log's "run" metadata
 
 
@@ -276,6 +277,7 @@ def start_prepared(prep: PreparedRun) -> RunResult:
         predict=opts.predict,
         run_meta=meta,
         install_signals=opts.install_signals,
+        realtime=opts.realtime,
         options={"time_scale": float(opts.time_scale), "backend": opts.backend},
     )
     result.log_path = str(prep.out)

@@ -75,9 +75,30 @@ class LogThread:
         self._t_first: int | None = None
         self._last_progress = 0.0
         self._dead_observers: set[int] = set()
+        self.realtime = False
+        self.realtime_priority = 40
+        self.next_deadline_ns: int | None = None  # set by the loop before each sleep
+        self._guard_ns: int | None = None
+        self._after_ns = 0
+        self.rt_note: str | None = None
         self._position = 0
         self._sample = 0
         self._t_last = 0
+
+    def enable_yield(self, period_ns: int, spin_ns: int) -> None:
+        """Keep off the GIL from ``guard`` before each deadline until ``after`` it, so the
+        loop wakes, spins and runs its sample without waiting for this thread."""
+        self._guard_ns = min(period_ns // 3, spin_ns + 150_000)
+        self._after_ns = min(period_ns // 4, 150_000)
+        self.publisher.yield_point = self.yield_point
+
+    def yield_point(self) -> None:
+        nd = self.next_deadline_ns
+        if nd is None or self._guard_ns is None:
+            return
+        now = time.monotonic_ns()
+        if nd - self._guard_ns <= now < nd + self._after_ns:
+            time.sleep((nd + self._after_ns - now) * 1e-9)
 
     def start(self) -> None:
         self._thread.start()
@@ -104,6 +125,13 @@ class LogThread:
 
     # ------------------------------------------------------------------ the thread
     def _run(self) -> None:
+        if self.realtime:
+            from armctl.runner.engine import realtime_priority
+
+            # below the loop's priority, above everything else: a log thread preempted while
+            # holding the GIL would stall the loop (priority inversion)
+            self._rt = realtime_priority(True, priority=self.realtime_priority)
+            self.rt_note = self._rt.__enter__()
         get = self._q.get
         qsize = self._q.qsize
         while True:
@@ -111,6 +139,8 @@ class LogThread:
             if item is _STOP:
                 break
             self.items += 1
+            if self._guard_ns is not None:
+                self.yield_point()
             try:
                 self._handle(item, qsize())
             except Exception as e:  # noqa: BLE001 - reported to the loop, which aborts

@@ -52,6 +52,10 @@ PREDICTION_TOPICS: dict[str, str] = {
 _FX_LEVEL = {"debug": "DEBUG", "info": "INFO", "warning": "WARNING", "error": "ERROR"}
 
 
+def _no_yield() -> None:
+    return None
+
+
 def channel_names(n_channels: int) -> list[str]:
     """Segment-major chamber names: s1c1, s1c2, s1c3, s2c1, ..."""
     return [f"s{i // 3 + 1}c{i % 3 + 1}" for i in range(n_channels)]
@@ -117,6 +121,7 @@ class Publisher:
         self.visual_ratio = max(1, math.ceil(pred_rate / VISUAL_RATE_HZ - 1e-9))
         self.clipped = 0
         self.prediction_errors = 0
+        self.yield_point: Any = _no_yield  # the log thread's cooperative pause
         self._lo = self._hi = None
         self.n_segments = 0
         self.frame_names: list[str] = []
@@ -251,7 +256,10 @@ class Publisher:
         if not (predict and self.predict) or sample % self.predict_every:
             return
         visual = (sample // self.predict_every) % self.visual_ratio == 0
+        yp = self.yield_point
+        yp()
         pc, pm = self.predict_pair(cmd, measured, backbone=visual)
+        yp()
         w(
             "/prediction/state",
             self._state(sample, t_mono, "commanded", pc, "prediction failed"),
@@ -264,6 +272,7 @@ class Publisher:
             ),
             wall,
         )
+        yp()
         if pc is not None:
             w(
                 "/prediction/commanded/tip",
@@ -277,6 +286,7 @@ class Publisher:
                 wall,
             )
             if visual and pm.backbone_mm is not None:
+                yp()
                 w(
                     "/tf",
                     fx.frame_transforms(
@@ -284,6 +294,7 @@ class Publisher:
                     ),
                     wall,
                 )
+                yp()
                 w(
                     "/prediction/backbone",
                     fx.scene_update_line_strip(
