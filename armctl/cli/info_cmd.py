@@ -111,7 +111,10 @@ def _human(info: dict[str, Any], con: Any) -> None:
     state = "[bold red]TRUNCATED[/bold red]" if info["truncated"] else "complete"
     con.print(f"[bold]{info['path']}[/bold]  {state}")
     if info["truncated"]:
-        con.print(f"  the writer did not finish this log: {info['error']}")
+        con.print(
+            "  the log was not finished (the writer crashed, was killed, or is still running):"
+        )
+        con.print(f"  {info['error']}", markup=False, highlight=False)
         rec = info["recovered"]
         con.print(
             f"  recovered {rec['messages']} messages spanning {rec['time_span_s']:.3f} s"

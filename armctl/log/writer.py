@@ -267,6 +267,7 @@ class LogWriter:
             record = {str(k): _meta_str(v) for k, v in (status or {}).items()}
             record.setdefault("closed_utc", time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
             try:
+                self._writer.close_chunk()  # every message is on disk before run_status
                 self._writer.add_metadata("run_status", record)
                 self._writer.finish()
             finally:
