@@ -177,3 +177,112 @@ def synthetic_log(
             )
     w.close({"exit_code": "0", "reason": "done"})
     return cmd
+
+
+LEVELS = [40.0, 60.0, 80.0]
+INJECT = {40.0: 2.0, 60.0: 5.0, 80.0: 30.0}  # mm, along a per-trial random direction
+REPS = 4
+
+
+def injected_log(path: Path, seed: int = 0) -> dict[tuple[float, int], float]:
+    """A run-shaped log: per (level, rep) a rise, a capture, a hold; predicted tips on
+    /prediction/state and a tip marker offset by a known vector during the still window."""
+    from armctl.log.writer import LogWriter
+
+    rng = np.random.default_rng(seed)
+    w = LogWriter(path)
+    for tp, sc in (
+        ("/pressure/command", "armctl.PressureCommand"),
+        ("/protocol/step", "armctl.ProtocolStep"),
+        ("/protocol/capture", "armctl.Capture"),
+        ("/prediction/state", "armctl.ArmState"),
+        ("/markers/measured", "armctl.Markers"),
+    ):
+        w.register(tp, sc)
+    w.metadata("run", {"rate_hz": "100.0", "n_channels": "6"})
+    truth: dict[tuple[float, int], float] = {}
+    k = 0
+    si = 0
+    for lv in LEVELS:
+        for rep in range(1, REPS + 1):
+            tags = {"level_kpa": lv, "repetition": rep, "sweep": "s"}
+            d = rng.normal(size=3)
+            d /= np.linalg.norm(d)
+            off = d * INJECT[lv]
+            truth[(lv, rep)] = INJECT[lv]
+            for kind, n, phase in (
+                ("ramp", 10, "rise"),
+                ("capture", 1, "capture"),
+                ("hold", 30, "hold"),
+                ("vent", 10, "vent"),
+            ):
+                w.write(
+                    "/protocol/step",
+                    {
+                        "step_index": si,
+                        "kind": kind,
+                        "label": f"{lv} {rep}",
+                        "sample": k,
+                        "n_samples": n,
+                        "tags": {**tags, "phase": phase},
+                    },
+                    k * 10**7,
+                )
+                if kind == "capture":
+                    w.write(
+                        "/protocol/capture",
+                        {
+                            "sample": k,
+                            "t_mono_ns": k * 10**7,
+                            "step_index": si,
+                            "label": f"{lv} {rep}",
+                            "tags": {**tags, "phase": phase},
+                        },
+                        k * 10**7,
+                    )
+                for _ in range(n):
+                    tip = np.array([0.0, -lv / 2, 190.0 - lv / 10]) + rng.normal(0, 0.05, 3)
+                    still = kind in ("capture", "hold")
+                    w.write(
+                        "/pressure/command",
+                        {"sample": k, "t_mono_ns": k * 10**7, "step_index": si, "kpa": [lv] * 6},
+                        k * 10**7,
+                    )
+                    w.write(
+                        "/prediction/state",
+                        {
+                            "sample": k,
+                            "t_mono_ns": k * 10**7,
+                            "source": "measured",
+                            "tip_mm": tip.tolist(),
+                            "segments": [],
+                        },
+                        k * 10**7,
+                    )
+                    w.write(
+                        "/prediction/state",
+                        {
+                            "sample": k,
+                            "t_mono_ns": k * 10**7,
+                            "source": "commanded",
+                            "tip_mm": (tip + 100).tolist(),
+                            "segments": [],
+                        },
+                        k * 10**7,
+                    )
+                    if k % 2 == 0:  # a 50 Hz tracker
+                        m = tip + (off if still else 50.0)  # moving phases are far off
+                        w.write(
+                            "/markers/measured",
+                            {
+                                "sample": k,
+                                "t_mono_ns": k * 10**7,
+                                "source": "test",
+                                "markers": [{"name": "tip", "position_mm": m.tolist()}],
+                            },
+                            k * 10**7,
+                        )
+                    k += 1
+            si += 1
+    w.close({"exit_code": "0", "reason": "done"})
+    return truth

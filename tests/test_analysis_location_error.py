@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -20,118 +21,13 @@ from armctl.analysis.location_error import (
 )
 from armctl.errors import InputError
 
-LEVELS = [40.0, 60.0, 80.0]
-INJECT = {40.0: 2.0, 60.0: 5.0, 80.0: 30.0}  # mm, along a per-trial random direction
-REPS = 4
-
-
-def _injected_log(path: Path, seed: int = 0) -> dict[tuple[float, int], float]:
-    """A run-shaped log: per (level, rep) a rise, a capture, a hold; predicted tips on
-    /prediction/state and a tip marker offset by a known vector during the still window."""
-    from armctl.log.writer import LogWriter
-
-    rng = np.random.default_rng(seed)
-    w = LogWriter(path)
-    for tp, sc in (
-        ("/pressure/command", "armctl.PressureCommand"),
-        ("/protocol/step", "armctl.ProtocolStep"),
-        ("/protocol/capture", "armctl.Capture"),
-        ("/prediction/state", "armctl.ArmState"),
-        ("/markers/measured", "armctl.Markers"),
-    ):
-        w.register(tp, sc)
-    w.metadata("run", {"rate_hz": "100.0", "n_channels": "6"})
-    truth: dict[tuple[float, int], float] = {}
-    k = 0
-    si = 0
-    for lv in LEVELS:
-        for rep in range(1, REPS + 1):
-            tags = {"level_kpa": lv, "repetition": rep, "sweep": "s"}
-            d = rng.normal(size=3)
-            d /= np.linalg.norm(d)
-            off = d * INJECT[lv]
-            truth[(lv, rep)] = INJECT[lv]
-            for kind, n, phase in (
-                ("ramp", 10, "rise"),
-                ("capture", 1, "capture"),
-                ("hold", 30, "hold"),
-                ("vent", 10, "vent"),
-            ):
-                w.write(
-                    "/protocol/step",
-                    {
-                        "step_index": si,
-                        "kind": kind,
-                        "label": f"{lv} {rep}",
-                        "sample": k,
-                        "n_samples": n,
-                        "tags": {**tags, "phase": phase},
-                    },
-                    k * 10**7,
-                )
-                if kind == "capture":
-                    w.write(
-                        "/protocol/capture",
-                        {
-                            "sample": k,
-                            "t_mono_ns": k * 10**7,
-                            "step_index": si,
-                            "label": f"{lv} {rep}",
-                            "tags": {**tags, "phase": phase},
-                        },
-                        k * 10**7,
-                    )
-                for _ in range(n):
-                    tip = np.array([0.0, -lv / 2, 190.0 - lv / 10]) + rng.normal(0, 0.05, 3)
-                    still = kind in ("capture", "hold")
-                    w.write(
-                        "/pressure/command",
-                        {"sample": k, "t_mono_ns": k * 10**7, "step_index": si, "kpa": [lv] * 6},
-                        k * 10**7,
-                    )
-                    w.write(
-                        "/prediction/state",
-                        {
-                            "sample": k,
-                            "t_mono_ns": k * 10**7,
-                            "source": "measured",
-                            "tip_mm": tip.tolist(),
-                            "segments": [],
-                        },
-                        k * 10**7,
-                    )
-                    w.write(
-                        "/prediction/state",
-                        {
-                            "sample": k,
-                            "t_mono_ns": k * 10**7,
-                            "source": "commanded",
-                            "tip_mm": (tip + 100).tolist(),
-                            "segments": [],
-                        },
-                        k * 10**7,
-                    )
-                    if k % 2 == 0:  # a 50 Hz tracker
-                        m = tip + (off if still else 50.0)  # moving phases are far off
-                        w.write(
-                            "/markers/measured",
-                            {
-                                "sample": k,
-                                "t_mono_ns": k * 10**7,
-                                "source": "test",
-                                "markers": [{"name": "tip", "position_mm": m.tolist()}],
-                            },
-                            k * 10**7,
-                        )
-                    k += 1
-            si += 1
-    w.close({"exit_code": "0", "reason": "done"})
-    return truth
+sys.path.insert(0, str(Path(__file__).parent))
+from _analysis_helpers import INJECT, LEVELS, REPS, injected_log, synthetic_log  # noqa: E402
 
 
 def test_injected_error_is_recovered(tmp_path: Path) -> None:
     path = tmp_path / "inj.mcap"
-    truth = _injected_log(path)
+    truth = injected_log(path)
     rep = analyze_log(path, window_s=0.2, plot=tmp_path / "fig6.png")
     assert rep["n_trials"] == len(truth)
     by = {lv["level_kpa"]: lv for lv in rep["levels"]}
@@ -152,7 +48,7 @@ def test_analyze_cli_json(tmp_path: Path) -> None:
     from armctl.cli import analysis_cmds
 
     path = tmp_path / "inj.mcap"
-    _injected_log(path, seed=1)
+    injected_log(path, seed=1)
     app = typer.Typer()
     analysis_cmds.register(app)
     app.command("noop")(lambda: None)  # keep a multi-command app
@@ -164,11 +60,6 @@ def test_analyze_cli_json(tmp_path: Path) -> None:
 
 
 def test_analyze_without_markers_is_input_error(tmp_path: Path) -> None:
-    import sys
-
-    sys.path.insert(0, str(Path(__file__).parent))
-    from _analysis_helpers import synthetic_log
-
     p = tmp_path / "plain.mcap"
     synthetic_log(p, n_samples=200, predictions=True)
     with pytest.raises(InputError, match="marker"):

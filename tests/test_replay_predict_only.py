@@ -1,0 +1,105 @@
+"""``replay --predict-only``: predictions recomputed with another arm agree with predict."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import typer
+import yaml
+from typer.testing import CliRunner
+
+from armctl.analysis.logdata import load_run, sha256_of
+from armctl.analysis.predict_only import predict_only
+from armctl.cli import replay_cmd
+from armctl.log.reader import open_log
+from armctl.model import load_arm
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _analysis_helpers import synthetic_log  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def other_arm(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from armctl.model.arm import builtin_arm_text
+
+    data = yaml.safe_load(builtin_arm_text())
+    for seg in data["segments"]:
+        seg["chamber_offset_mm"] = 9.0
+        seg["dead_length_mm"] = 11.0
+    p = tmp_path_factory.mktemp("arm") / "other_arm.yaml"
+    p.write_text(yaml.safe_dump(data))
+    return p
+
+
+def _states(path: Path) -> dict[tuple[int, str], dict]:
+    out = {}
+    for _, _, o in open_log(path).iter_messages(["/prediction/state"]):
+        out[(o["sample"], o["source"])] = o
+    return out
+
+
+def test_predict_only_matches_predict(tmp_path: Path, other_arm: Path) -> None:
+    src = tmp_path / "run.mcap"
+    synthetic_log(src, n_samples=1000, predictions=True, seed=4)
+    before = sha256_of(src)
+    out = tmp_path / "repredicted.mcap"
+    arm = load_arm(other_arm)
+    rep = predict_only(src, out, arm, source_sha256=before, batch=300)  # batch edges inside
+    assert sha256_of(src) == before
+    assert rep["samples"] == 1000
+    data, _ = load_run(src)
+    new = _states(out)
+    old = _states(src)
+    assert len(new) == 2000
+    idx = np.random.default_rng(0).choice(1000, 30, replace=False).tolist() + [0, 299, 300, 999]
+    for k in idx:
+        p = np.clip(data.measured.values[k], 0, 80)
+        want = arm.predict_dict(p)  # what `armctl predict --pressures ... --arm` prints
+        got = new[(k, "measured")]
+        np.testing.assert_allclose(got["tip_mm"], want["tip_mm"], atol=1e-9)
+        for gs, ws in zip(got["segments"], want["segments"], strict=True):
+            for key in ("kappa_per_mm", "phi_rad", "theta_rad", "length_mm"):
+                assert gs[key] == pytest.approx(ws[key], abs=1e-9)
+            np.testing.assert_allclose(
+                gs["chamber_lengths_mm"], ws["chamber_lengths_mm"], atol=1e-9
+            )
+            np.testing.assert_allclose(gs["end_mm"], ws["end_mm"], atol=1e-9)
+        wc = arm.predict_dict(data.command.values[k])
+        np.testing.assert_allclose(new[(k, "commanded")]["tip_mm"], wc["tip_mm"], atol=1e-9)
+        # and it is a different arm from the recorded one
+        assert np.linalg.norm(np.subtract(old[(k, "measured")]["tip_mm"], got["tip_mm"])) > 0.1
+    # everything else is copied; the new log names its source
+    log = open_log(out)
+    assert log.topics()["/pressure/command"].count == 1000
+    assert log.metadata()["replay"]["source_sha256"] == before
+    assert any(a.name == "arm/other_arm.yaml" for a in log.attachments())
+    assert log.topics()["/prediction/tip"].count == 1000
+
+
+def test_predict_only_cli(tmp_path: Path, other_arm: Path) -> None:
+    src = tmp_path / "run.mcap"
+    synthetic_log(src, n_samples=300, predictions=True)
+    app = typer.Typer()
+    replay_cmd.register(app)
+    app.command("noop")(lambda: None)
+    out = tmp_path / "p.mcap"
+    r = CliRunner().invoke(
+        app,
+        [
+            "replay",
+            str(src),
+            "--predict-only",
+            "--arm",
+            str(other_arm),
+            "--out",
+            str(out),
+            "--json",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    assert '"mode": "predict-only"' in r.output and out.exists()
+    r = CliRunner().invoke(app, ["replay", str(src), "--predict-only"])
+    assert r.exit_code != 0 and "--arm" in str(r.exception)
