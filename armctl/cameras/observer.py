@@ -35,6 +35,7 @@ from armctl.cameras.schemas import CAMERA_CLOCK, CAMERA_FRAME, CAMERA_TRIGGER
 from armctl.cameras.writer import FrameJob, FrameWriter, PreviewJob
 
 LATCH_PERIOD_S = 0.25
+LATCH_SLACK_NS = 200_000  # a latch call this much slower than the fastest is discarded
 CLOCK_LOG_PERIOD_S = 1.0
 WARN_PERIOD_S = 2.0
 
@@ -76,6 +77,7 @@ class _Stream:
     last_frame_ns: int | None = None
     last_frame_t: int | None = None
     clock_source: str = "none"
+    latch_best_ns: int = 1 << 62
 
 
 class CameraObserver:
@@ -336,7 +338,9 @@ class CameraObserver:
             pass
 
     def _first_clock(self, s: _Stream) -> None:
-        pair = s.dev.latch()
+        pair = self._latch(s)
+        if pair is None:
+            pair = self._latch(s)  # a second try if the first was preempted
         if pair is not None and s.fit is not None:
             s.fit.update(*pair)
             s.clock_source = "latch"
@@ -344,6 +348,19 @@ class CameraObserver:
             s.fit = ClockFit(s.fit.tick_hz, source="frame")
             s.clock_source = "frame"  # until the first frame shows whether there are timestamps
         self._log_clock(s, time.monotonic_ns(), force=True)
+
+    def _latch(self, s: _Stream) -> tuple[int, int] | None:
+        """One latch pair, or None if unsupported or if the call took much longer than the
+        fastest one seen (the thread was preempted: its midpoint would be off)."""
+        t0 = time.monotonic_ns()
+        pair = s.dev.latch()
+        dt = time.monotonic_ns() - t0
+        if pair is None:
+            return None
+        best = s.latch_best_ns = min(s.latch_best_ns, dt)
+        if dt > max(LATCH_SLACK_NS, 2 * best) and s.fit is not None and s.fit.n > 0:
+            return None
+        return pair
 
     def _log_clock(self, s: _Stream, now: int, force: bool = False) -> None:
         if not force and now - s.last_clock_log_ns < CLOCK_LOG_PERIOD_S * 1e9:
@@ -387,7 +404,7 @@ class CameraObserver:
                 if now >= next_latch:
                     s.dev.check()
                     if s.clock_source == "latch":
-                        pair = s.dev.latch()
+                        pair = self._latch(s)
                         if pair is not None:
                             s.fit.update(*pair)
                             self._log_clock(s, now)
