@@ -184,13 +184,15 @@ INJECT = {40.0: 2.0, 60.0: 5.0, 80.0: 30.0}  # mm, along a per-trial random dire
 REPS = 4
 
 
-def injected_log(path: Path, seed: int = 0) -> dict[tuple[float, int], float]:
+def injected_log(
+    path: Path, seed: int = 0, chunk_size: int = 1024 * 1024
+) -> dict[tuple[float, int], float]:
     """A run-shaped log: per (level, rep) a rise, a capture, a hold; predicted tips on
     /prediction/state and a tip marker offset by a known vector during the still window."""
     from armctl.log.writer import LogWriter
 
     rng = np.random.default_rng(seed)
-    w = LogWriter(path)
+    w = LogWriter(path, chunk_size=chunk_size)
     for tp, sc in (
         ("/pressure/command", "armctl.PressureCommand"),
         ("/protocol/step", "armctl.ProtocolStep"),
