@@ -99,7 +99,7 @@ def assert_safe_end(path: Path, exit_code: int) -> tuple[Any, dict]:
     assert cmds, "no command logged"
     last = cmds[-1]
     assert last["step_index"] == -1 and np.allclose(last["kpa"], 0.0), last
-    assert last["sample"] >= max(c["sample"] for c in cmds)
+    assert all(c["sample"] < last["sample"] for c in cmds[:-1]), "zero command not last"
     events = [o["event"] for _, o in topics.get("/run/event", [])]
     assert events[0] == "start" and "end" in events and "vent" in events, events
     return log, topics

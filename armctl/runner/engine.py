@@ -442,6 +442,7 @@ class _Run:
 
             cmd = seg.command(j)
             reading = exchange(cmd)
+            self.k = k + 1  # the next free sample index (the final zero command's, if we stop)
             self.last_command = cmd
             self.samples += 1
             lateness.append(late)
@@ -568,6 +569,8 @@ class _Run:
             if self.worker.is_alive() and not self.worker.stop(timeout_s=30.0):
                 notes.append("log thread did not finish within 30 s")
             stats = self.worker.stats()
+            if self.worker.rt_note:
+                notes.append(f"log thread: {self.worker.rt_note}")
             if self.worker.fault and "log fault" not in reason:
                 notes.append(f"log thread fault: {self.worker.fault}")
         if not self.meta_written:
