@@ -125,9 +125,18 @@ class Arm:
         """Tip positions only (..., 3): the fast path for big batches."""
         return kin.tips_from_lengths(self.check_lengths(l_mm), self.geometry)
 
-    def tips_from_pressures(self, p_kpa) -> np.ndarray:
+    def tips_from_pressures(self, p_kpa, block: int = 4096) -> np.ndarray:
+        """Tip positions only (..., 3) from pressures, in cache-sized blocks."""
         p = self.check_pressures(p_kpa)
-        return kin.tips_from_lengths(self.calibration.lengths(p, check=False), self.geometry)
+        flat = p.reshape(-1, self.n_chambers)
+        if flat.shape[0] <= block:
+            lengths = self.calibration.lengths(flat, check=False)
+            return kin.tips_from_lengths(lengths, self.geometry).reshape(p.shape[:-1] + (3,))
+        out = np.empty((flat.shape[0], 3))
+        for s in range(0, flat.shape[0], block):
+            lengths = self.calibration.lengths(flat[s : s + block], check=False)
+            out[s : s + block] = kin.tips_from_lengths(lengths, self.geometry, block=block)
+        return out.reshape(p.shape[:-1] + (3,))
 
     def jacobian_lengths(self, l_mm) -> tuple[np.ndarray, np.ndarray]:
         """(tip (..., 3), d tip/d lengths (..., 3, n_ch)), analytic."""

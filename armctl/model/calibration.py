@@ -144,36 +144,63 @@ class Curve:
 class CurveBank:
     """Many curves evaluated at once: ``eval(values)`` with values[..., i] on curve ``ids[i]``.
 
-    Each curve's interval starts are shifted by ``id * spacing`` and concatenated so one
-    ``searchsorted`` locates every value; values must already be inside their curve's range.
+    All curves' intervals live in one table. The interval of a value is found in O(1): a
+    per-curve uniform cell grid (cell = the curve's smallest knot spacing, so a cell holds at
+    most one knot) maps the value to a candidate interval, corrected by at most one step
+    each way. Values must already be inside their curve's range (see ``check_pressures``).
     """
 
     def __init__(self, curves: Sequence[Curve], ids: Sequence[int], zero_at_origin: bool) -> None:
         self.curves = list(curves)
-        self.ids = np.asarray(ids, dtype=int)
-        span = max(max(abs(c.lo), abs(c.hi)) for c in self.curves)
-        self.spacing = 4.0 * span + 1.0
-        starts, coefs = [], []
-        for i, c in enumerate(self.curves):
-            starts.append(c.x[:-1] + i * self.spacing)
+        self.ids = np.asarray(ids, dtype=np.intp)
+        x0s, x1s, coefs, luts = [], [], [], []
+        first = 0
+        lut_start, cell_lo, cell_inv, cell_max = [], [], [], []
+        for c in self.curves:
+            nint = c.x.size - 1
+            x0s.append(c.x[:-1])
+            x1 = c.x[1:].copy()
+            x1[-1] = np.inf  # the last interval is closed on the right (x == hi belongs to it)
+            x1s.append(x1)
             co = c.coef.copy()
             if zero_at_origin:
                 co[:, 0] -= c.y[0]  # deltas from the 0 kPa value
             coefs.append(co)
-        self.starts = np.concatenate(starts)
-        self.x0 = np.concatenate([c.x[:-1] for c in self.curves])
-        self.coef = np.concatenate(coefs)
-        self.shift = self.ids * self.spacing
+            h = float(np.min(np.diff(c.x)))
+            ncell = int(np.ceil((c.hi - c.lo) / h)) + 1
+            starts = c.lo + h * np.arange(ncell)
+            local = np.clip(np.searchsorted(c.x, starts, side="right") - 1, 0, nint - 1)
+            lut_start.append(sum(len(u) for u in luts))
+            luts.append(local + first)
+            cell_lo.append(c.lo)
+            cell_inv.append(1.0 / h)
+            cell_max.append(ncell - 1)
+            first += nint
+        self.x0 = np.concatenate(x0s)
+        self.x1 = np.concatenate(x1s)
+        coef = np.concatenate(coefs)
+        self.c0, self.c1, self.c2, self.c3 = (np.ascontiguousarray(coef[:, j]) for j in range(4))
+        self.lut = np.concatenate(luts).astype(np.intp)
+        self.col_lut = np.asarray(lut_start, dtype=np.intp)[self.ids]
+        self.col_lo = np.asarray(cell_lo)[self.ids]
+        self.col_inv = np.asarray(cell_inv)[self.ids]
+        self.col_max = np.asarray(cell_max, dtype=np.intp)[self.ids]
         self.lo = np.array([self.curves[i].lo for i in self.ids])
         self.hi = np.array([self.curves[i].hi for i in self.ids])
 
+    def interval(self, v: np.ndarray) -> np.ndarray:
+        cell = ((v - self.col_lo) * self.col_inv).astype(np.intp)
+        np.clip(cell, 0, self.col_max, out=cell)
+        k = self.lut[cell + self.col_lut]
+        k += v >= self.x1[k]  # a knot inside the cell, or rounding just below a knot
+        k -= v < self.x0[k]  # rounding just above a knot
+        return k
+
     def eval(self, v: np.ndarray, derivative: bool = False):
-        k = np.searchsorted(self.starts, v + self.shift, side="right") - 1
-        np.clip(k, 0, self.starts.size - 1, out=k)
+        k = self.interval(v)
         t = v - self.x0[k]
-        c = self.coef[k]
-        c0, c1, c2, c3 = c[..., 0], c[..., 1], c[..., 2], c[..., 3]
-        y = c0 + t * (c1 + t * (c2 + t * c3))
+        c1, c2, c3 = self.c1[k], self.c2[k], self.c3[k]
+        y = self.c0[k] + t * (c1 + t * (c2 + t * c3))
         if not derivative:
             return y
         return y, c1 + t * (2.0 * c2 + t * (3.0 * c3))
@@ -237,9 +264,9 @@ class ArmCalibration:
 
     # -- forward ------------------------------------------------------------------------
     def _superpose(self, da: np.ndarray, dp: np.ndarray) -> np.ndarray:
-        shp = dp.shape[:-1] + (self.n_segments, 3)
-        seg_sum = dp.reshape(shp).sum(axis=-1, keepdims=True)
-        return self.rest_mm + da + (seg_sum - dp.reshape(shp)).reshape(dp.shape)
+        d3 = dp.reshape(dp.shape[:-1] + (self.n_segments, 3))
+        seg_sum = d3[..., 0] + d3[..., 1] + d3[..., 2]
+        return self.rest_mm + da + (seg_sum[..., None] - d3).reshape(dp.shape)
 
     def lengths(self, p: np.ndarray, check: bool = True) -> np.ndarray:
         """Chamber lengths (mm) from pressures (kPa), shape (..., n_chambers)."""
