@@ -298,3 +298,16 @@ def test_log_modules_import_without_mcap():
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
     assert r.returncode == 0, r.stderr
+
+
+def test_write_encoded_passes_bytes_through(tmp_path):
+    p = tmp_path / "a.mcap"
+    w = LogWriter(p)
+    w.register("/x", "armctl.RunEvent")
+    raw = b'{"t_mono_ns":7,"event":"copied"}'
+    w.write_encoded("/x", raw, T0, publish_time_ns=T0 - 5)
+    w.write("/x", {"t_mono_ns": 8, "event": "normal"}, T0 + 1)
+    w.close()
+    msgs = list(open_log(p).iter_raw())
+    assert msgs[0].data == raw and msgs[0].publish_time_ns == T0 - 5 and msgs[0].sequence == 1
+    assert msgs[1].sequence == 2 and msgs[1].publish_time_ns == T0 + 1
