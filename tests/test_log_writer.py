@@ -311,3 +311,17 @@ def test_write_encoded_passes_bytes_through(tmp_path):
     msgs = list(open_log(p).iter_raw())
     assert msgs[0].data == raw and msgs[0].publish_time_ns == T0 - 5 and msgs[0].sequence == 1
     assert msgs[1].sequence == 2 and msgs[1].publish_time_ns == T0 + 1
+
+
+def test_uncompressed_logs_read_the_same(tmp_path):
+    a, b = tmp_path / "z.mcap", tmp_path / "n.mcap"
+    for p, comp in ((a, "zstd"), (b, "none")):
+        w = LogWriter(p, compression=comp, chunk_size=4096)
+        w.register("/x", "armctl.RunEvent")
+        for i in range(500):
+            w.write("/x", {"t_mono_ns": i, "event": "e", "message": "m" * 20}, T0 + i)
+        w.close()
+    assert list(open_log(a).iter_messages()) == list(open_log(b).iter_messages())
+    assert a.stat().st_size < b.stat().st_size / 3
+    with pytest.raises(ValueError, match="compression"):
+        LogWriter(tmp_path / "c.mcap", compression="lz4")

@@ -126,7 +126,9 @@ class LogWriter:
             raise ValueError("flush_interval_s must be > 0")
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        comp = {"zstd": "zstd", "none": ""}[compression]
+        if compression not in ("zstd", "none"):
+            raise ValueError("compression must be 'zstd' or 'none'")
+        comp = "" if compression == "none" else "zstd"
         self.flush_interval_s = float(flush_interval_s)
         self._lock = threading.Lock()
         self._file = open(self.path, "wb")  # noqa: SIM115 (closed in close())
