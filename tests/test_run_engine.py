@@ -300,3 +300,44 @@ def test_prediction_rate_cap_at_high_rates(tmp_path):
     samples = sorted({o["sample"] for _, o in topics["/prediction/state"]})
     assert samples == list(range(0, 40, 4))  # 400 Hz capped at 100 Hz: every 4th sample
     assert len(topics["/prediction/backbone"]) == 5  # 3D topics at most 50 Hz
+
+
+class NoPortBackend(FakeBackend):
+    """A backend whose port turns out not to exist when it is opened."""
+
+    def __init__(self) -> None:
+        from armctl.hal.rig import load_rig
+
+        super().__init__(load_rig(None))
+
+    def open(self) -> None:
+        raise InputError("serial port /dev/ttyNOPE does not exist", field="--port")
+
+
+def test_input_error_before_motion_raises_after_the_safe_state(tmp_path):
+    path = tmp_path / "noport.mcap"
+    obs = RecordingObserver()
+    with pytest.raises(InputError, match="does not exist"):
+        run_schedule(
+            make_schedule([("up", A, 5)]),
+            NoPortBackend(),
+            arm=ARM,
+            log=LogWriter(path),
+            run_dir=tmp_path,
+            observers=[obs],
+        )
+    log, topics = read_log(path)
+    status = log.metadata()["run_status"]
+    assert status["exit_code"] == "2" and status["samples"] == "0"
+    assert "/pressure/command" not in topics or commands(topics)[-1]["step_index"] == -1
+    assert not obs.started
+
+
+def test_a_command_the_backend_refuses_mid_run_is_a_fault(tmp_path):
+    # a hand-built schedule past the regulators' 500 kPa (compile_protocol would refuse it)
+    sch = make_schedule([("up", A, 5), ("way up", [600.0, 0, 0, 0, 0, 0], 20)], max_kpa=900)
+    res, path = _run(tmp_path, sch)
+    assert res.exit_code == 1 and res.reason.startswith("OutOfRangeError"), res.reason
+    ok = [bool(np.all(sch.segments[1].command(j) <= 500)) for j in range(20)]
+    assert res.samples == 5 + ok.index(False)  # the first refused command ends the run
+    assert_safe_end(path, 1)

@@ -134,6 +134,10 @@ def _cases(tmp_path: Path) -> dict[str, tuple[list[str], str]]:
         "negative-rate": ([str(DEMO), "--rate", "-5"], "rate"),
         "missing-arm": ([str(DEMO), "--arm", str(tmp_path / "arm.yaml")], "arm.yaml"),
         "missing-rig": ([str(DEMO), "--rig", str(tmp_path / "rig.yaml")], "rig.yaml"),
+        "missing-serial-port": (
+            [str(DEMO), "--backend", "itv0030", "--port", str(tmp_path / "ttyNOPE")],
+            "--port: .*ttyNOPE",
+        ),
     }
 
 

@@ -107,7 +107,7 @@ def _print_result(res: dict[str, Any], con: Any) -> None:
         f"lateness p50 {_fmt_ms(late['p50'])}, p99 {_fmt_ms(late['p99'])}, "
         f"max {_fmt_ms(late['max'])}",
     ]
-    if not res["vented"]:
+    if not res["vented"] and not res.get("extra", {}).get("nothing_commanded"):
         lines.append("  [red bold]vent NOT confirmed by the backend: check the rig[/red bold]")
     lines += [f"  note: {escape(n)}" for n in res.get("extra", {}).get("notes", [])]
     lines.append(f"  log: {escape(str(res['out']))}")

@@ -137,8 +137,10 @@ def run_schedule(
     Predictions are logged every sample up to ``prediction_rate_hz`` (None: every sample
     whatever the rate), every n-th sample above it. ``run_meta`` is merged into the log's
     ``run`` metadata. Never raises for run-time faults:
-    they end up in ``result.exit_code``/``reason``; an incompatible schedule/backend/arm raises
-    :class:`InputError` after closing ``log`` and ``backend`` (nothing moved).
+    they end up in ``result.exit_code``/``reason``. Invalid input found before the first
+    exchange (an incompatible schedule/backend/arm, a serial port that does not exist, an
+    observer's bad configuration) raises :class:`InputError` after the safe state, with the
+    log closed (``run_status`` exit code 2) and the backend closed: nothing moved.
     """
     try:
         _check_compatible(schedule, backend, arm)
@@ -222,6 +224,7 @@ class _Run:
         self.t_end_ns: int | None = None
         self.last_command = np.zeros(schedule.n_channels)
         self.started: list[Observer] = []
+        self.moved = False  # set before the first exchange: from then on it is not "input"
         self.meta_written = False
         self.publisher: Publisher | None = None
         self.worker: LogThread | None = None
@@ -230,6 +233,7 @@ class _Run:
     # ------------------------------------------------------------------ top level
     def run(self, guard: SignalGuard | None) -> RunResult:
         exit_code, reason, sig, err = EXIT_FAILED, "not started", None, None
+        input_error: InputError | None = None
         old_switch = sys.getswitchinterval()
         try:
             try:
@@ -253,6 +257,11 @@ class _Run:
             exit_code, reason = EXIT_FAILED, f"backend fault: {e}"
         except RunAborted as e:
             exit_code, reason = EXIT_FAILED, str(e)
+        except InputError as e:
+            if self.moved:  # e.g. a command the backend refuses mid-run: a fault
+                exit_code, reason = EXIT_FAILED, f"{type(e).__name__}: {e}"
+            else:  # e.g. the serial port does not exist: invalid input, nothing moved
+                exit_code, reason, input_error = EXIT_INVALID, f"invalid input: {e}", e
         except ArmctlError as e:
             exit_code, reason = EXIT_FAILED, f"{type(e).__name__}: {e}"
         except Exception as e:  # noqa: BLE001 - every error ends in the safe state
@@ -265,6 +274,8 @@ class _Run:
         if guard is not None and guard.received and result.signal is None:
             # a signal arrived while finishing: report it, the safe state already ran
             result.extra["signals_during_finish"] = len(guard.received)
+        if input_error is not None:
+            raise input_error
         return result
 
     # ------------------------------------------------------------------ setup
@@ -441,6 +452,7 @@ class _Run:
                 pending_captures.clear()
 
             cmd = seg.command(j)
+            self.moved = True
             reading = exchange(cmd)
             self.k = k + 1  # the next free sample index (the final zero command's, if we stop)
             self.last_command = cmd
@@ -533,6 +545,8 @@ class _Run:
             if vented:
                 break
             notes.append(f"vent attempt {attempt} not confirmed")
+        if not self.moved and not vented:  # nothing was ever commanded: nothing to vent
+            notes = [n for n in notes if "not confirmed" not in n]
         if not vented and exit_code == EXIT_OK:
             exit_code, reason = EXIT_FAILED, "done, but the backend did not confirm the vent"
         t_vent = time.monotonic_ns() if self.run_clock is None else self._now_safe()
@@ -545,15 +559,13 @@ class _Run:
             if err:
                 msgs.append(("traceback", "error", err))
             msgs += [("vent", "info" if vented else "error", n) for n in notes]
-            msgs.append(
-                (
-                    "vent",
-                    "info" if vented else "error",
-                    "vented: every chamber commanded to 0 kPa"
-                    if vented
-                    else "VENT NOT CONFIRMED by the backend: check the rig",
-                )
-            )
+            if vented:
+                vent_msg = "vented: every chamber commanded to 0 kPa"
+            elif not self.moved:
+                vent_msg = "nothing was commanded; the vent sent anyway was not confirmed"
+            else:
+                vent_msg = "VENT NOT CONFIRMED by the backend: check the rig"
+            msgs.append(("vent", "info" if vented or not self.moved else "error", vent_msg))
             for name, lvl, text in msgs:
                 self._emit(worker_ok, (LogThread.EVENT, self.k, t_vent, name, lvl, text))
             self._emit(worker_ok, (LogThread.FINAL, self.k, t_vent, zeros))
@@ -602,6 +614,8 @@ class _Run:
             error=err.splitlines()[-1] if err else None,
         )
         notes = self.rt_notes + notes
+        if not self.moved:
+            result.extra["nothing_commanded"] = True
         if notes:
             result.extra["notes"] = notes
         # 5. finish the log, 6. release the backend

@@ -265,21 +265,27 @@ def start_prepared(prep: PreparedRun) -> RunResult:
         with contextlib.suppress(Exception):
             prep.backend.close()
         raise
-    result = run_schedule(
-        schedule,
-        prep.backend,
-        arm=compiled.arm,
-        log=log,
-        observers=prep.observers,
-        run_dir=run_dir,
-        time_source=opts.time_source,
-        progress=opts.progress,
-        predict=opts.predict,
-        run_meta=meta,
-        install_signals=opts.install_signals,
-        realtime=opts.realtime,
-        options={"time_scale": float(opts.time_scale), "backend": opts.backend},
-    )
+    try:
+        result = run_schedule(
+            schedule,
+            prep.backend,
+            arm=compiled.arm,
+            log=log,
+            observers=prep.observers,
+            run_dir=run_dir,
+            time_source=opts.time_source,
+            progress=opts.progress,
+            predict=opts.predict,
+            run_meta=meta,
+            install_signals=opts.install_signals,
+            realtime=opts.realtime,
+            options={"time_scale": float(opts.time_scale), "backend": opts.backend},
+        )
+    except InputError:
+        # nothing moved (e.g. the serial port does not exist): no log of a run that never was
+        with contextlib.suppress(OSError):
+            prep.out.unlink()
+        raise
     result.log_path = str(prep.out)
     return result
 

@@ -42,6 +42,8 @@ class RunResult:
             "max": d.pop("lateness_max_ns"),
         }
         d["out"] = d.pop("log_path")
+        if d["error"] is None and not self.ok:
+            d["error"] = self.reason  # the shape of armctl's JSON errors: ok, error, exit_code
         return d
 
     def status(self) -> dict[str, str]:
