@@ -20,33 +20,19 @@ def run_protocol(
     true_arm: str | Path | None = None,
     arm: str | Path | None = None,
     seed: int = 0,
-    time_source: Any = None,
 ) -> Any:
-    """Run a protocol on the fake rig (real clock, durations scaled) with the fake tracker."""
-    from armctl.analysis.tracker import make_tracker
-    from armctl.hal.registry import create_backend
-    from armctl.log.writer import LogWriter
-    from armctl.protocol import compile_protocol, load_protocol
-    from armctl.runner.engine import run_schedule
+    """Run a protocol on the fake rig through the runner (like ``armctl run --time-scale``)
+    with the fake marker tracker."""
+    from armctl.runner.execute import execute_protocol
 
-    pf = load_protocol(protocol)
-    compiled = compile_protocol(pf, arm_path=arm, time_scale=time_scale)
-    be = create_backend(
-        "fake",
-        options={"seed": str(seed), "time_scale": f"{1.0 / time_scale:g}"},
-        n_channels=compiled.schedule.n_channels,
-    )
-    w = LogWriter(out)
-    w.attach(f"protocol/{Path(protocol).name}", pf.text.encode(), "application/yaml")
-    obs = make_tracker(tracker, true_arm)
-    return run_schedule(
-        compiled.schedule,
-        be,
-        arm=compiled.arm,
-        log=w,
-        observers=[o for o in (obs,) if o],
-        run_dir=out.parent,
-        time_source=time_source,
+    return execute_protocol(
+        protocol,
+        out=out,
+        time_scale=time_scale,
+        tracker=tracker,
+        true_arm=true_arm,
+        arm=arm,
+        backend_opts={"seed": str(seed)},
         install_signals=False,
     )
 
