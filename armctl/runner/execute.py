@@ -138,6 +138,17 @@ def _make_observers(opts: RunOptions, tracker: str) -> list[Any]:
         raise InputError(
             "--camera-config/--camera-opt need --cameras fake|basler", field="--cameras"
         )
+    try:
+        _add_tracker(observers, opts, tracker)
+    except BaseException:
+        for obs in observers:  # a camera observer made above may hold devices
+            with contextlib.suppress(Exception):
+                obs.stop()
+        raise
+    return observers
+
+
+def _add_tracker(observers: list[Any], opts: RunOptions, tracker: str) -> None:
     if tracker != "none":
         try:
             from armctl.analysis.tracker import make_tracker
@@ -150,7 +161,6 @@ def _make_observers(opts: RunOptions, tracker: str) -> list[Any]:
             observers.append(obs)
     elif opts.true_arm is not None:
         raise InputError("--true-arm needs --tracker fake", field="--true-arm")
-    return observers
 
 
 def _tracker_kind(opts: RunOptions) -> str:
@@ -191,6 +201,8 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
     if opts.backend == "fake" and "time_scale" not in bopts and opts.time_scale != 1:
         bopts["time_scale"] = repr(1.0 / float(opts.time_scale))
     tracker = _tracker_kind(opts)
+    out = Path(opts.out) if opts.out else default_out_path(schedule.name, opts.runs_dir)
+    _check_out(out)
     backend = create_backend(
         opts.backend,
         rig=compiled.rig,
@@ -198,9 +210,7 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
         options=bopts,
         n_channels=schedule.n_channels,
     )
-    observers = _make_observers(opts, tracker)
-    out = Path(opts.out) if opts.out else default_out_path(schedule.name, opts.runs_dir)
-    _check_out(out)
+    observers = _make_observers(opts, tracker)  # last: cameras may hold devices once made
     return PreparedRun(compiled, backend, observers, out, opts, bopts, tracker)
 
 
