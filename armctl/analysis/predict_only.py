@@ -4,8 +4,11 @@ Copies every record of the source log except the prediction topics (``/predictio
 ``/tf``) into a new log, and writes new predictions from the RECORDED pressures with another
 arm: the same topics and message shapes as a run (:mod:`armctl.runner.publish`), computed in
 vectorized batches (calibration, forward kinematics and backbone for a whole batch at once).
-As in a run, pressures outside the arm's calibrated range are clipped to it and flagged in
-``ArmState.error``; unknown (NaN) measured pressures give no measured prediction.
+Backbone (``/prediction/backbone``) and ``/tf`` are written at most at ``visual_rate_hz``
+(default the runner's rate, :data:`armctl.runner.publish.VISUAL_RATE_HZ`); backbone points are
+rounded to 1 um. As in a run, pressures outside the arm's calibrated range are clipped to it
+and flagged in ``ArmState.error``; unknown (NaN) measured pressures give no measured
+prediction.
 """
 
 from __future__ import annotations
@@ -74,9 +77,12 @@ class BatchPredictor:
             bb = np.full((len(p),), None, dtype=object)
             idx = np.flatnonzero(vis)
             if len(idx):
+                # backbone points in metres (Foxglove), rounded to 1 um: same schema and
+                # shape as a run's, a fraction of the JSON encoding cost
                 pts = np.asarray(self.arm.backbone_mm(lengths[idx]), dtype=float)
+                pts = np.round(pts.reshape(len(idx), -1, 3) * 1e-3, 6).tolist()
                 for k, i in enumerate(idx):
-                    bb[i] = pts[k].reshape(-1, 3).tolist()
+                    bb[i] = [{"x": x, "y": y, "z": z} for x, y, z in pts[k]]
             out["backbone"] = bb
         return out
 
@@ -143,6 +149,7 @@ def predict_only(
     *,
     source_sha256: str,
     batch: int = BATCH,
+    visual_rate_hz: float | None = None,
 ) -> dict[str, Any]:
     """Write ``out``: the source log with every prediction recomputed by ``arm``."""
     from armctl.analysis.logdata import load_run, skipped_summary
@@ -157,7 +164,10 @@ def predict_only(
             f"the log drives {data.n_channels} chambers but the arm has {arm.n_chambers}",
             field="--arm",
         )
-    visual_every = max(1, int(np.ceil(data.rate_hz / VISUAL_RATE_HZ - 1e-9)))
+    vis_rate = VISUAL_RATE_HZ if visual_rate_hz is None else float(visual_rate_hz)
+    if not (np.isfinite(vis_rate) and vis_rate > 0):
+        raise InputError(f"must be > 0 Hz, got {visual_rate_hz!r}", field="--visual-rate")
+    visual_every = max(1, int(np.ceil(data.rate_hz / vis_rate - 1e-9)))
     pred = BatchPredictor(arm, visual_every)
     topics = log.topics()
     schemas = log.schemas()
@@ -231,13 +241,11 @@ def predict_only(
                 bb = mb["backbone"][mi - ms]
                 if bb is not None:
                     wr("/tf", pred.tf(mb, mi - ms, wall), wall)
-                    wr(
-                        "/prediction/backbone",
-                        pred.fx.scene_update_line_strip(
-                            wall, bb, metadata={"source": "measured", "sample": str(s)}
-                        ),
-                        wall,
+                    scene = pred.fx.scene_update_line_strip(
+                        wall, [], metadata={"source": "measured", "sample": str(s)}
                     )
+                    scene["entities"][0]["lines"][0]["points"] = bb
+                    wr("/prediction/backbone", scene, wall)
             n_written += 1
         skipped = skipped_summary(data)
         w.metadata(

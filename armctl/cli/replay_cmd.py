@@ -141,6 +141,9 @@ def register(app: typer.Typer) -> None:
             None, "--tracker", help="Marker tracker: none, fake [default: fake on fake backend]."
         ),
         true_arm: Path = typer.Option(None, "--true-arm", help="True-arm file (fake tracker)."),
+        visual_rate: float = typer.Option(
+            None, "--visual-rate", help="Predict-only: backbone and /tf rate in Hz [100]."
+        ),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.errors import InputError
@@ -164,7 +167,9 @@ def register(app: typer.Typer) -> None:
             )
             if dest.resolve() == log.resolve():
                 raise InputError("--out must not be the source log", field="--out")
-            rep = run_predict(log, dest, the_arm, source_sha256=sha256_of(log))
+            rep = run_predict(
+                log, dest, the_arm, source_sha256=sha256_of(log), visual_rate_hz=visual_rate
+            )
             emit(rep, as_json, lambda con: _human(rep, con))
             return
         from armctl.analysis.replay import replay_log
