@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 import yaml
@@ -172,3 +174,43 @@ def test_passive_lengths_longer_than_actuated_are_unusable(tmp_path):
     text = TWO_SEG_YAML.replace("[80.0, 80.4, 81.2, 83.0]", "[80.0, 81.0, 83.0, 90.0]")
     arm = load_arm(_write(tmp_path, text))
     assert np.all(np.isfinite(arm.forward_pressures([10, 20, 30, 0, 0, 0]).tip_mm))
+
+
+def test_single_configuration_path_equals_the_vectorized_kernels():
+    # one configuration runs in plain floats (armctl.model.single); batches in numpy
+    arm = load_arm()
+    rng = np.random.default_rng(9)
+    p = rng.uniform(0.0, 80.0, (200, 6))
+    p[0] = 0.0
+    p[1] = 80.0
+    batch = arm.forward_pressures(p)
+    jb_tip, jb = arm.jacobian_pressures(p)
+    for i in range(p.shape[0]):
+        one = arm.forward_pressures(p[i])
+        np.testing.assert_allclose(one.frames, batch.frames[i], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(one.chamber_lengths_mm, batch.chamber_lengths_mm[i],
+                                   rtol=0, atol=1e-12)
+        for name in ("kappa_per_mm", "theta_rad", "length_mm"):
+            np.testing.assert_allclose(getattr(one, name), getattr(batch, name)[i], rtol=1e-12,
+                                       atol=1e-15)
+        assert np.all(np.cos(one.phi_rad - batch.phi_rad[i]) > 1 - 1e-12)
+        np.testing.assert_allclose(arm.tips_from_pressures(list(p[i])), batch.tip_mm[i],
+                                   atol=1e-12)
+        tip, jac = arm.jacobian_pressures(p[i])
+        np.testing.assert_allclose(jac, jb[i], atol=1e-12)
+        lengths = batch.chamber_lengths_mm[i]
+        np.testing.assert_allclose(arm.jacobian_lengths(lengths)[1],
+                                   arm.jacobian_lengths(lengths[None])[1][0], atol=1e-12)
+        np.testing.assert_allclose(arm.tips_from_lengths(lengths), batch.tip_mm[i], atol=1e-12)
+
+
+@pytest.mark.parametrize("bad", [[-1, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 80.01],
+                                 [0, 0, float("nan"), 0, 0, 0]])
+def test_single_and_batch_paths_raise_the_same_error(bad):
+    arm = load_arm()
+    with pytest.raises(InputError) as one:
+        arm.forward_pressures(bad)
+    with pytest.raises(InputError) as many:
+        arm.forward_pressures(np.array([bad, bad], dtype=float))
+    drop = re.compile(r" \(configuration \([^)]*\)\)")
+    assert str(one.value) == drop.sub("", str(many.value))

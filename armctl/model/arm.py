@@ -8,6 +8,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -58,6 +59,7 @@ class Arm:
         )
         self.calibration = ArmCalibration(config)
         self._ik_table = None
+        self._single = None
 
     def __repr__(self) -> str:
         return f"Arm({self.config.name!r}, segments={self.n_segments}, source={self.source!r})"
@@ -88,9 +90,71 @@ class Arm:
             )
         return lengths
 
+    # -- one configuration in plain floats (the runner predicts every sample) ----------
+    @property
+    def single(self):
+        """The pure-float model of this arm (:class:`armctl.model.single.SingleArm`)."""
+        if getattr(self, "_single", None) is None:
+            from armctl.model.single import SingleArm
+
+            self._single = SingleArm(self)
+        return self._single
+
+    def _one(self, values):
+        """values as a list of floats if it is ONE configuration, else None."""
+        if isinstance(values, np.ndarray):
+            if values.shape != (self.n_chambers,):
+                return None
+            return values.tolist()
+        if isinstance(values, (list, tuple)) and len(values) == self.n_chambers:
+            try:
+                return [float(v) for v in values]
+            except (TypeError, ValueError):
+                return None
+        return None
+
+    def _one_pressures(self, p_kpa):
+        """ONE valid configuration of pressures as floats, else None (the array path then
+        validates and raises the same errors)."""
+        one = self._one(p_kpa)
+        if one is None:
+            return None
+        lo, hi = self.single.lo, self.single.hi
+        for i, v in enumerate(one):
+            if not (lo[i] <= v <= hi[i]):  # also false for NaN
+                return None
+        return one
+
+    def _one_lengths(self, l_mm):
+        one = self._one(l_mm)
+        if one is None:
+            return None
+        for v in one:
+            if not (0.0 < v < math.inf):
+                return None
+        return one
+
+    def _forward_one(self, lengths: list[float], pressures: list[float] | None) -> Forward:
+        tip, frames, kappa, phi, theta, length = self.single.forward(lengths)
+        if not all(v > 0 for v in length):
+            raise InputError("chamber lengths give a non-positive arc length", field="lengths_mm")
+        return Forward(
+            tip_mm=np.array(tip),
+            frames=np.array(frames),
+            kappa_per_mm=np.array(kappa),
+            phi_rad=np.array(phi),
+            theta_rad=np.array(theta),
+            length_mm=np.array(length),
+            chamber_lengths_mm=np.array(lengths),
+            pressures_kpa=None if pressures is None else np.array(pressures),
+        )
+
     # -- calibration -------------------------------------------------------------------
     def lengths_from_pressures(self, p_kpa) -> np.ndarray:
         """Chamber lengths (mm) from pressures (kPa); OutOfRangeError outside the table."""
+        one = self._one_pressures(p_kpa)
+        if one is not None:
+            return np.array(self.single.lengths(one))
         return self.calibration.lengths(p_kpa)
 
     def pressures_from_lengths(self, l_mm) -> np.ndarray:
@@ -100,6 +164,10 @@ class Arm:
 
     # -- kinematics --------------------------------------------------------------------
     def forward_lengths(self, l_mm, *, _pressures=None) -> Forward:
+        """Forward kinematics from chamber lengths (mm), any batch shape (..., n_ch)."""
+        one = self._one_lengths(l_mm)
+        if one is not None:
+            return self._forward_one(one, None)
         lengths = self.check_lengths(l_mm)
         length, ux, uy = kin.arc_coordinates(lengths, self.geometry)
         if np.any(length <= 0):
@@ -118,15 +186,25 @@ class Arm:
         )
 
     def forward_pressures(self, p_kpa) -> Forward:
+        """Forward kinematics from pressures (kPa) through the calibration."""
+        one = self._one_pressures(p_kpa)
+        if one is not None:
+            return self._forward_one(self.single.lengths(one), one)
         p = self.check_pressures(p_kpa)
         return self.forward_lengths(self.calibration.lengths(p, check=False), _pressures=p)
 
     def tips_from_lengths(self, l_mm) -> np.ndarray:
         """Tip positions only (..., 3): the fast path for big batches."""
+        one = self._one_lengths(l_mm)
+        if one is not None:
+            return np.array(self.single.forward(one)[0])
         return kin.tips_from_lengths(self.check_lengths(l_mm), self.geometry)
 
     def tips_from_pressures(self, p_kpa, block: int = 4096) -> np.ndarray:
         """Tip positions only (..., 3) from pressures, in cache-sized blocks."""
+        one = self._one_pressures(p_kpa)
+        if one is not None:
+            return np.array(self.single.tip_pressures(one))
         p = self.check_pressures(p_kpa)
         flat = p.reshape(-1, self.n_chambers)
         if flat.shape[0] <= block:
@@ -140,10 +218,18 @@ class Arm:
 
     def jacobian_lengths(self, l_mm) -> tuple[np.ndarray, np.ndarray]:
         """(tip (..., 3), d tip/d lengths (..., 3, n_ch)), analytic."""
+        one = self._one_lengths(l_mm)
+        if one is not None:
+            tip, jac = self.single.tip_and_jacobian(one)
+            return np.array(tip), np.array(jac)
         return kin.tip_jacobian_lengths(self.check_lengths(l_mm), self.geometry)
 
     def jacobian_pressures(self, p_kpa, check: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """(tip (..., 3), d tip/d pressures (..., 3, n_ch)) through the calibration."""
+        one = self._one_pressures(p_kpa)
+        if one is not None:
+            tip, jac = self.single.tip_and_jacobian_pressures(one)
+            return np.array(tip), np.array(jac)
         lengths, block = self.calibration.lengths_and_jacobian(p_kpa, check=check)
         tip, jl = kin.tip_jacobian_lengths(lengths, self.geometry)
         shp = jl.shape[:-1] + (self.n_segments, 3)

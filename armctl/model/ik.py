@@ -3,8 +3,11 @@
 Damped least squares (Levenberg-Marquardt) on the pressures with the analytic Jacobian of the
 tip through the calibration, bounded to each chamber's calibrated range by projection (a
 chamber sitting on a bound whose descent direction points outward is frozen for the step).
-Several starts run together as one vectorized batch: the pressures of the ``starts`` samples
-of a seeded table whose tips are nearest the target (the table is built once per arm).
+Several starts: the pressures of the ``starts`` samples of a seeded table (built once per
+arm, vectorized) whose tips are nearest the target, tried nearest first until one reaches
+the tolerance. The iterations run on one configuration at a time in plain floats
+(:mod:`armctl.model.single`, the same formulas as the vectorized kernels), which is ~10x
+cheaper than numpy calls on 6-element arrays.
 
 A target the arm cannot reach converges to the nearest reachable point found (a local
 minimum of the distance over the calibrated box): ``reachable`` is then false and
@@ -13,6 +16,7 @@ minimum of the distance over the calibrated box): ``reachable`` is then false an
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -71,6 +75,76 @@ def _table(arm) -> StartTable:
     return arm._ik_table
 
 
+def _solve3(a, r):
+    """Solve the symmetric positive definite 3x3 system a x = r (Cramer's rule)."""
+    (a00, a01, a02), (_, a11, a12), (_, _, a22) = a
+    c00 = a11 * a22 - a12 * a12
+    c01 = a02 * a12 - a01 * a22
+    c02 = a01 * a12 - a02 * a11
+    det = a00 * c00 + a01 * c01 + a02 * c02
+    c11 = a00 * a22 - a02 * a02
+    c12 = a01 * a02 - a00 * a12
+    c22 = a00 * a11 - a01 * a01
+    r0, r1, r2 = r
+    return ((c00 * r0 + c01 * r1 + c02 * r2) / det,
+            (c01 * r0 + c11 * r1 + c12 * r2) / det,
+            (c02 * r0 + c12 * r1 + c22 * r2) / det)
+
+
+def _lm(sa, target, p, lo, hi, stop: float, max_iter: int):
+    """Bounded Levenberg-Marquardt from one start: (p, tip, err, iterations)."""
+    n = len(p)
+    tx, ty, tz = target
+    tip, jac = sa.tip_and_jacobian_pressures(p)
+    e = (tx - tip[0], ty - tip[1], tz - tip[2])
+    err = math.sqrt(e[0] * e[0] + e[1] * e[1] + e[2] * e[2])
+    mu = 1e-6
+    it = 0
+    j0, j1, j2 = jac
+    while it < max_iter and err > stop:
+        it += 1
+        cols = []
+        for j in range(n):
+            g = j0[j] * e[0] + j1[j] * e[1] + j2[j] * e[2]  # descent direction J^T e
+            if (p[j] <= lo[j] and g < 0.0) or (p[j] >= hi[j] and g > 0.0):
+                continue  # frozen on its bound for this step
+            cols.append(j)
+        a00 = a01 = a02 = a11 = a12 = a22 = 0.0
+        for j in cols:
+            x, y, z = j0[j], j1[j], j2[j]
+            a00 += x * x
+            a01 += x * y
+            a02 += x * z
+            a11 += y * y
+            a12 += y * z
+            a22 += z * z
+        scale = (a00 + a11 + a22) / 3.0
+        if scale <= 0.0:
+            break
+        dmp = mu * scale
+        y0, y1, y2 = _solve3(((a00 + dmp, a01, a02), (a01, a11 + dmp, a12),
+                              (a02, a12, a22 + dmp)), e)
+        p_new = list(p)
+        for j in cols:
+            v = p[j] + j0[j] * y0 + j1[j] * y1 + j2[j] * y2
+            p_new[j] = lo[j] if v < lo[j] else (hi[j] if v > hi[j] else v)
+        tip_n, jac_n = sa.tip_and_jacobian_pressures(p_new)
+        e_n = (tx - tip_n[0], ty - tip_n[1], tz - tip_n[2])
+        err_n = math.sqrt(e_n[0] * e_n[0] + e_n[1] * e_n[1] + e_n[2] * e_n[2])
+        if err_n < err:
+            gain = err - err_n
+            p, tip, e, err = p_new, tip_n, e_n, err_n
+            j0, j1, j2 = jac_n
+            mu = max(mu * 0.1, 1e-12)
+            if gain <= 1e-12 * (err + 1e-12):
+                break  # converged to a point it cannot improve (the nearest reachable)
+        else:
+            mu *= 10.0
+            if mu > 1e6:
+                break
+    return p, tip, err, it
+
+
 def solve(
     arm,
     target_mm,
@@ -82,8 +156,10 @@ def solve(
 ) -> IKResult:
     """Pressures whose predicted tip is ``target_mm`` (3,), within the calibrated range.
 
-    ``tol_mm``: the residual at or below which the target counts as reached. ``starts``:
-    how many starting points run together. ``initial_kpa``: optional extra start (n_ch,).
+    ``tol_mm``: the residual at or below which the target counts as reached. ``starts``: how
+    many starting points (nearest table samples) may be tried, in order of their tip's
+    distance to the target, until one reaches the tolerance; an unreachable target tries them
+    all and keeps the nearest point. ``initial_kpa``: an extra first start (n_ch,).
     """
     target = np.asarray(target_mm, dtype=float)
     if target.shape != (3,) or not np.all(np.isfinite(target)):
@@ -91,51 +167,30 @@ def solve(
                          field="target_mm")
     if not (tol_mm > 0 and np.isfinite(tol_mm)):
         raise InputError("the tolerance must be a positive number", field="tol_mm")
-    lo, hi = arm.pressure_range_kpa()
-    p = _table(arm).nearest(target, max(int(starts), 1))
+    sa = arm.single
+    lo, hi = sa.lo, sa.hi
+    candidates = [list(map(float, row)) for row in _table(arm).nearest(target, max(starts, 1))]
     if initial_kpa is not None:
         p0 = arm.check_pressures(np.asarray(initial_kpa, dtype=float), field="initial_kpa")
-        p = np.vstack([p0[None, :], p])
+        candidates.insert(0, [float(v) for v in p0])
     stop = 0.01 * tol_mm  # polish a little below the tolerance (converges quadratically)
-    tip, jac = arm.jacobian_pressures(p, check=False)
-    err_v = target - tip
-    err = np.sqrt(np.einsum("ij,ij->i", err_v, err_v))
-    mu = np.full(err.shape, 1e-6)
-    eye = np.eye(3)
-    it = 0
-    stalled = np.zeros(err.shape, dtype=bool)
-    while it < max_iter:
-        if err.min() <= stop or stalled.all():
+    tgt = [float(v) for v in target]
+    best = None
+    total = 0
+    for p0 in candidates:
+        p, tip, err, it = _lm(sa, tgt, p0, lo, hi, stop, max_iter)
+        total += it
+        if best is None or err < best[2]:
+            best = (p, tip, err)
+        if err <= tol_mm:
             break
-        it += 1
-        # freeze chambers on a bound whose descent direction (J^T e) points outward
-        grad = np.einsum("sij,si->sj", jac, err_v)
-        free = ~(((p <= lo) & (grad < 0)) | ((p >= hi) & (grad > 0)))
-        jf = jac * free[:, None, :]
-        jjt = jf @ np.swapaxes(jf, 1, 2)
-        scale = np.trace(jjt, axis1=1, axis2=2) / 3.0 + 1e-30
-        y = np.linalg.solve(jjt + (mu * scale)[:, None, None] * eye, err_v[..., None])
-        p_new = np.clip(p + (np.swapaxes(jf, 1, 2) @ y)[..., 0], lo, hi)
-        tip_n, jac_n = arm.jacobian_pressures(p_new, check=False)
-        ev_n = target - tip_n
-        err_n = np.sqrt(np.einsum("ij,ij->i", ev_n, ev_n))
-        better = err_n < err
-        gain = np.where(better, err - err_n, 0.0)
-        # a start has stalled when steps no longer help (tiny gain or huge damping)
-        stalled = (~better & (mu > 1e6)) | (better & (gain <= 1e-12 * (err + 1e-12)))
-        p = np.where(better[:, None], p_new, p)
-        tip = np.where(better[:, None], tip_n, tip)
-        jac = np.where(better[:, None, None], jac_n, jac)
-        err_v = np.where(better[:, None], ev_n, err_v)
-        err = np.where(better, err_n, err)
-        mu = np.where(better, np.maximum(mu * 0.1, 1e-12), mu * 10.0)
-    best = int(np.argmin(err))
+    p, tip, err = best
     return IKResult(
         target_mm=target,
-        pressures_kpa=p[best].copy(),
-        tip_mm=tip[best].copy(),
-        residual_mm=float(err[best]),
-        reachable=bool(err[best] <= tol_mm),
-        iterations=it,
+        pressures_kpa=np.array(p),
+        tip_mm=np.array(tip),
+        residual_mm=float(err),
+        reachable=bool(err <= tol_mm),
+        iterations=total,
         tol_mm=float(tol_mm),
     )
