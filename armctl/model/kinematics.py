@@ -215,7 +215,11 @@ def _half_angle(theta: np.ndarray):
 
 
 def _tips_block(lt: np.ndarray, geom: Geometry) -> np.ndarray:
-    """Tips (3, m) from transposed chamber lengths lt (3 n_seg, m), row-contiguous."""
+    """Tips (3, m) from transposed chamber lengths lt (3 n_seg, m), row-contiguous.
+
+    The same formulas as :func:`segment_transforms` and :func:`chain`, with the fewest
+    array operations: no matrices, the chain folded from the tip down.
+    """
     n = geom.n_segments
     cm = geom.diff_to_u
     seg = []
@@ -223,25 +227,45 @@ def _tips_block(lt: np.ndarray, geom: Geometry) -> np.ndarray:
         l1, l2, l3 = lt[3 * k], lt[3 * k + 1], lt[3 * k + 2]
         d2 = l2 - l1
         d3 = l3 - l1
-        ux = cm[k, 0, 0] * d2 + cm[k, 0, 1] * d3
-        uy = cm[k, 1, 0] * d2 + cm[k, 1, 1] * d3
+        c00, c01, c10, c11 = (float(v) for v in cm[k].ravel())
+        if c00 == -c01 and c10 == c11:  # symmetric chambers (the default angles)
+            ux = (d2 - d3) * c00
+            uy = (d2 + d3) * c10
+        else:
+            ux = c00 * d2 + c01 * d3
+            uy = c10 * d2 + c11 * d3
         length = (l1 + l2 + l3) * (1.0 / 3.0)
         if geom.mean_corr[k, 0] or geom.mean_corr[k, 1]:
             length = length + geom.mean_corr[k, 0] * ux + geom.mean_corr[k, 1] * uy
-        q, ch, sh = _half_angle(np.sqrt(ux * ux + uy * uy))
+        t2 = ux * ux + uy * uy
+        q, ch, _ = _half_angle(np.sqrt(t2))
         a = q * ch
-        b = 0.5 * q * q
-        cz = 1.0 - 2.0 * sh * sh
-        dead = geom.dead_mm[k]
-        m = length * b + dead * a
-        seg.append((ux, uy, a, b, cz, ux * m, uy * m, length * a + dead * cz))
+        b = q * q
+        b *= 0.5
+        cz = 1.0 - b * t2  # = cos(theta), absolute accuracy ~1e-16
+        dead = float(geom.dead_mm[k])
+        m = length * b
+        if dead:
+            m += dead * a
+        tz = length * a
+        if dead:
+            tz += dead * cz
+        seg.append((ux, uy, a, b, cz, ux * m, uy * m, tz))
     ux, uy, a, b, cz, vx, vy, vz = seg[-1]
     # v_k = t_k + R_k v_{k+1}, with R v = v + a K v + b K^2 v
     for k in range(n - 2, -1, -1):
         ux, uy, a, b, cz, tx, ty, tz = seg[k]
-        w = ux * vx + uy * vy
-        g = a * vz - b * w
-        vx, vy, vz = tx + vx + ux * g, ty + vy + uy * g, tz + cz * vz - a * w
+        w = ux * vx
+        w += uy * vy
+        g = a * vz
+        g -= b * w
+        vx += tx
+        vx += ux * g
+        vy += ty
+        vy += uy * g
+        vz *= cz
+        vz += tz
+        vz -= a * w
     out = np.empty((3,) + np.shape(vx))
     out[0], out[1], out[2] = vx, vy, vz
     return out
