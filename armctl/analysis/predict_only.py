@@ -142,6 +142,18 @@ class BatchPredictor:
         )
 
 
+def _sample_of(data: bytes) -> int:
+    """The ``sample`` field of a JSON message (fast path for the writer's compact JSON)."""
+    if data.startswith(b'{"sample":'):
+        end = data.find(b",", 10)
+        if end > 10:
+            try:
+                return int(data[10:end])
+            except ValueError:
+                pass
+    return int(json.loads(data)["sample"])
+
+
 def predict_only(
     src: str | Path,
     out: str | Path,
@@ -224,8 +236,7 @@ def predict_only(
             w.write_encoded(m.topic, m.data, m.log_time_ns, m.publish_time_ns)
             if m.topic != "/pressure/measured":
                 continue
-            o = json.loads(m.data)
-            s = int(o["sample"])
+            s = _sample_of(m.data)
             wall = m.log_time_ns
             ci, mi = cmd_idx.get(s), meas_idx.get(s)
             if ci is None or mi is None:

@@ -141,6 +141,9 @@ def register(app: typer.Typer) -> None:
             None, "--tracker", help="Marker tracker: none, fake [default: fake on fake backend]."
         ),
         true_arm: Path = typer.Option(None, "--true-arm", help="True-arm file (fake tracker)."),
+        no_predict: bool = typer.Option(
+            False, "--no-predict", help="Replay without logging tip/backbone predictions."
+        ),
         visual_rate: float = typer.Option(
             None, "--visual-rate", help="Predict-only: backbone and /tf rate in Hz [100]."
         ),
@@ -189,6 +192,7 @@ def register(app: typer.Typer) -> None:
             arm=arm,
             tracker=tracker,
             true_arm=true_arm,
+            predict=not no_predict,
             command_line=["armctl", *sys.argv[1:]],
         )
         if as_json:
