@@ -168,7 +168,7 @@ def bench_ik(arm, n: int, n_scipy: int) -> dict:
             x0,
             jac=lambda x: arm.jacobian_pressures(np.clip(x, lo, hi))[1],
             bounds=(lo, hi),
-            xtol=1e-15, ftol=1e-15, gtol=1e-15,
+            xtol=1e-12, ftol=1e-12, gtol=1e-12,
         )
         st.append(time.perf_counter() - t0)
         sres.append(float(np.linalg.norm(sol.fun)))

@@ -22,9 +22,9 @@ def test_builtin_arm_is_the_papers_two_segment_arm():
     assert arm.source_text == BUILTIN_PATH.read_text()
     assert "ASSUMPTIONS" in arm.source_text and "superposition" in arm.source_text
     s1, s2 = arm.config.segments
-    assert s1.rest_lengths_mm == (76.1, 76.1, 76.1) and s2.rest_lengths_mm == (89.0, 89.0, 89.0)
+    assert s1.rest_lengths_mm == [76.1] * 3 and s2.rest_lengths_mm == [89.0] * 3
     assert s1.dead_length_mm == 8.0 and s2.dead_length_mm == 8.0
-    assert s1.chamber_angles_deg == (90.0, 210.0, 330.0)
+    assert s1.chamber_angles_deg == [90.0, 210.0, 330.0]
     lo, hi = arm.pressure_range_kpa()
     assert lo.tolist() == [0.0] * 6 and hi.tolist() == [80.0] * 6
     assert arm.chamber_names == ["s1c1", "s1c2", "s1c3", "s2c1", "s2c2", "s2c3"]
@@ -33,7 +33,7 @@ def test_builtin_arm_is_the_papers_two_segment_arm():
 def test_model_dump_is_yaml_that_loads_back(tmp_path):
     arm = load_arm()
     p = tmp_path / "dumped.yaml"
-    p.write_text(yaml.safe_dump(arm.config.model_dump(mode="json")))
+    p.write_text(yaml.safe_dump(arm.config.model_dump()))  # plain dump is YAML-able
     again = load_arm(p)
     assert again.config == arm.config
     assert again.source == str(p)

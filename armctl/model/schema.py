@@ -100,8 +100,10 @@ class Calibration(_Strict):
 class SegmentConfig(_Strict):
     name: str | None = Field(default=None, description="label, default s1, s2, ...")
     chamber_offset_mm: float = Field(gt=0, description="d: centre line to chamber (outer wall)")
-    chamber_angles_deg: tuple[float, float, float] = DEFAULT_ANGLES_DEG
-    rest_lengths_mm: tuple[float, float, float]
+    chamber_angles_deg: list[float] = Field(
+        default_factory=lambda: list(DEFAULT_ANGLES_DEG), min_length=3, max_length=3
+    )
+    rest_lengths_mm: list[float] = Field(min_length=3, max_length=3)
     dead_length_mm: float = Field(ge=0, description="rigid section after the bending section")
     calibration: Calibration
 
@@ -114,8 +116,8 @@ class SegmentConfig(_Strict):
 
     @field_validator("rest_lengths_mm")
     @classmethod
-    def _rest(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
-        _check_finite(list(v), "rest_lengths_mm")
+    def _rest(cls, v: list[float]) -> list[float]:
+        _check_finite(v, "rest_lengths_mm")
         for i, x in enumerate(v):
             if not x > 0:
                 raise ValueError(f"entry {i} ({x}) must be a positive length")
@@ -123,8 +125,8 @@ class SegmentConfig(_Strict):
 
     @field_validator("chamber_angles_deg")
     @classmethod
-    def _angles(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
-        _check_finite(list(v), "chamber_angles_deg")
+    def _angles(cls, v: list[float]) -> list[float]:
+        _check_finite(v, "chamber_angles_deg")
         # the three chambers must span the plane: (cos, sin) differences not collinear
         c = [math.cos(math.radians(a)) for a in v]
         s = [math.sin(math.radians(a)) for a in v]
