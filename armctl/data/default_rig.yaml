@@ -25,7 +25,7 @@ board:
   baud: 115200
   watchdog_ms: 500
   banner_timeout_s: 3.0
-  reply_timeout_s: 0.05
+  reply_timeout_s: 0.02
   retries: 3
 sim:
   tau_s: 0.15

@@ -148,7 +148,7 @@ class BoardConfig(_Strict):
         500, ge=20, le=60_000, description="board vents every channel after this much silence"
     )
     banner_timeout_s: float = Field(3.0, ge=0.0, le=60.0)
-    reply_timeout_s: float = Field(0.05, gt=0.0, le=10.0)
+    reply_timeout_s: float = Field(0.02, gt=0.0, le=10.0)
     retries: int = Field(3, ge=0, le=20)
 
 

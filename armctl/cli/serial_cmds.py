@@ -1,0 +1,124 @@
+"""``armctl emulate`` (the board emulator) and ``armctl ports`` (serial ports on this machine).
+
+``armctl.wire.emulator`` runs the same ``emulate`` command on its own
+(``python -m armctl.wire.emulator``), sharing the option parsing defined here.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import typer
+
+from armctl.cli.common import JSON_HELP, emit
+
+EMULATE_HELP = (
+    "Emulate the regulator board (wire protocol v1, docs/wire-protocol.md).\n\n"
+    "The first line on stdout is the device path (--pty, the default) or the socket:// URL "
+    "(--tcp) to pass as --port. It serves until SIGTERM or SIGINT (exit 0), on the fake "
+    "backend's simulated regulators.\n\n"
+    "Fault injection: --corrupt-rate (fraction of bytes, both directions), --drop-rate "
+    "(fraction of replies), --latency-ms, --stick CH@S (freeze a channel's output at S "
+    "seconds), --no-supply CH@S, --die-after S (stop answering), --exit-after S (exit "
+    "abruptly, exit code 3). Channels are 1-based numbers or chamber names like s1c2; "
+    "@S is optional."
+)
+
+
+def register_emulate(app: typer.Typer) -> None:
+    @app.command("emulate", help=EMULATE_HELP)
+    def emulate(
+        pty: bool = typer.Option(False, "--pty", help="Serve a pseudo-terminal (default)."),
+        tcp: str | None = typer.Option(
+            None, "--tcp", metavar="HOST:PORT", help="Serve TCP instead (port 0: any free)."
+        ),
+        baud: int = typer.Option(115200, "--baud", help="Line rate the bytes are paced at."),
+        corrupt_rate: float = typer.Option(0.0, "--corrupt-rate", help="Fraction of bytes."),
+        drop_rate: float = typer.Option(0.0, "--drop-rate", help="Fraction of replies."),
+        latency_ms: float = typer.Option(0.0, "--latency-ms", help="Added reply latency."),
+        stick: list[str] = typer.Option([], "--stick", metavar="CH@S", help="Freeze a channel."),
+        no_supply: list[str] = typer.Option(
+            [], "--no-supply", metavar="CH@S", help="A channel loses its supply."
+        ),
+        die_after: float | None = typer.Option(
+            None, "--die-after", metavar="S", help="Stop answering after S seconds."
+        ),
+        exit_after: float | None = typer.Option(
+            None, "--exit-after", metavar="S", help="Exit abruptly after S seconds."
+        ),
+        watchdog_ms: int | None = typer.Option(
+            None, "--watchdog-ms", help="Board watchdog (default: the rig file's, 500)."
+        ),
+        boot_ms: float = typer.Option(
+            0.0, "--boot-ms", help="Delay before the ready banner after a reset/connect."
+        ),
+        seed: int = typer.Option(0, "--seed", help="Seed of noise and fault injection."),
+        noise_kpa: float | None = typer.Option(None, "--noise-kpa", help="Monitor noise."),
+        time_scale: float = typer.Option(
+            1.0, "--time-scale", help="Simulated seconds per real second (physics only)."
+        ),
+        rig: str | None = typer.Option(None, "--rig", help="Rig file (default: built-in)."),
+        as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
+    ) -> None:
+        from armctl.errors import InputError
+        from armctl.wire.emulator import EmulatorOptions, run_emulator
+
+        if pty and tcp is not None:
+            raise InputError("choose one of --pty and --tcp", field="--tcp")
+        opts = EmulatorOptions(
+            pty=tcp is None,
+            tcp=tcp,
+            baud=baud,
+            corrupt_rate=corrupt_rate,
+            drop_rate=drop_rate,
+            latency_ms=latency_ms,
+            stick=list(stick),
+            no_supply=list(no_supply),
+            die_after=die_after,
+            exit_after=exit_after,
+            watchdog_ms=watchdog_ms,
+            boot_ms=boot_ms,
+            seed=seed,
+            noise_kpa=noise_kpa,
+            time_scale=time_scale,
+            rig=rig,
+            as_json=as_json,
+        )
+        raise typer.Exit(run_emulator(opts))
+
+
+def list_ports() -> list[dict[str, Any]]:
+    from serial.tools import list_ports as lp
+
+    out = []
+    for p in sorted(lp.comports(), key=lambda p: p.device):
+        out.append(
+            {
+                "device": p.device,
+                "description": p.description,
+                "hwid": p.hwid,
+                "vid": p.vid,
+                "pid": p.pid,
+                "serial_number": p.serial_number,
+                "manufacturer": p.manufacturer,
+            }
+        )
+    return out
+
+
+def register(app: typer.Typer) -> None:
+    register_emulate(app)
+
+    @app.command("ports")
+    def ports(as_json: bool = typer.Option(False, "--json", help=JSON_HELP)) -> None:
+        """List serial ports (pyserial's list_ports): pass one as --port to the itv0030 backend."""
+        found = list_ports()
+
+        def human(con) -> None:
+            if not found:
+                con.print("no serial ports found (an emulator: armctl emulate --pty)")
+                return
+            for p in found:
+                con.print(f"{p['device']}  {p['description']}  {p['hwid']}")
+
+        emit({"ok": True, "ports": found, "count": len(found)}, as_json, human)
