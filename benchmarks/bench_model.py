@@ -157,8 +157,8 @@ def bench_ik(arm, n: int, n_scipy: int) -> dict:
         res.append(r.residual_mm)
     times = np.array(times)
     res = np.array(res)
-    # scipy on the same targets (a subset), same start (the nearest table sample), same
-    # bounds, the same analytic Jacobian
+    # scipy on the same targets (a subset: it is slow), same start (the nearest table
+    # sample), same bounds, the same analytic Jacobian, its default method (trf)
     st, sres = [], []
     for t in targets[:n_scipy]:
         t0 = time.perf_counter()
@@ -167,8 +167,7 @@ def bench_ik(arm, n: int, n_scipy: int) -> dict:
             lambda x, t=t: arm.tips_from_pressures(np.clip(x, lo, hi)) - t,
             x0,
             jac=lambda x: arm.jacobian_pressures(np.clip(x, lo, hi))[1],
-            bounds=(lo, hi),
-            xtol=1e-12, ftol=1e-12, gtol=1e-12,
+            bounds=(lo, hi),  # default tolerances (1e-8): enough for 1e-3 mm here
         )
         st.append(time.perf_counter() - t0)
         sres.append(float(np.linalg.norm(sol.fun)))
@@ -216,7 +215,7 @@ def main() -> None:
     ap.add_argument("--fk", type=int, default=1_000_000)
     ap.add_argument("--loop", type=int, default=5000)
     ap.add_argument("--ik", type=int, default=1000)
-    ap.add_argument("--scipy", type=int, default=200)
+    ap.add_argument("--scipy", type=int, default=100)
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
     pinned = pin_one_core()
@@ -252,8 +251,9 @@ def main() -> None:
           f" {100 * ik['solved_fraction_1e-3mm']:.1f} % (targets <= 1 ms, <= 5 ms, >= 99.5 %);"
           f" start table built once in {ik['table_build_s'] * 1e3:.0f} ms")
     print(f"  scipy.optimize.least_squares (first {ik['scipy_targets']} targets, same start,"
-          f" bounds and analytic Jacobian): median {ik['scipy_median_ms']:.2f} ms, p95 "
-          f"{ik['scipy_p95_ms']:.2f} ms, solved {100 * ik['scipy_solved_fraction_1e-3mm']:.1f} %;"
+          f" bounds and analytic Jacobian, default trf): median {ik['scipy_median_ms']:.2f} ms,"
+          f" p95 {ik['scipy_p95_ms']:.2f} ms,"
+          f" solved {100 * ik['scipy_solved_fraction_1e-3mm']:.1f} %;"
           f" ratio scipy/ours (median) {ik['ratio_scipy_over_ours_median']:.1f}x")
     print(f"start-up (median of 7): python -c pass {su['python_pass_s'] * 1e3:.0f} ms, "
           f"python -c 'import numpy' {su['python_import_numpy_s'] * 1e3:.0f} ms, "
