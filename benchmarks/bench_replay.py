@@ -215,20 +215,21 @@ def ms(ns: float | None) -> str:
     return "-" if ns is None else f"{ns / 1e6:.3f} ms"
 
 
-def bench_replay(tmp: Path, seconds: float, rate: float) -> dict:
+def bench_replay(tmp: Path, seconds: float, rate: float, predict: bool = True) -> dict:
     from armctl.analysis.replay import replay_log
 
     src = tmp / f"rec_{int(seconds)}s.mcap"
-    command_log(src, int(seconds * 100))
+    if not src.exists():
+        command_log(src, int(seconds * 100))
     t = time.perf_counter()
-    rep = replay_log(
-        src, rate=rate, out=tmp / f"replay_{int(seconds)}s_x{rate:g}.mcap", tracker="none"
-    )
+    out = tmp / f"replay_{int(seconds)}s_x{rate:g}_{'p' if predict else 'np'}.mcap"
+    rep = replay_log(src, rate=rate, out=out, tracker="none", predict=predict)
     wall = time.perf_counter() - t
     late, tm = rep["lateness_ns"], rep["timing"]
     vr = tm.get("vs_recorded_ns", {})
     print(
-        f"replay {seconds:g} s log at --rate {rate:g} ({100 * rate:g} Hz loop): exit "
+        f"replay {seconds:g} s log at --rate {rate:g} ({100 * rate:g} Hz loop"
+        f"{'' if predict else ', --no-predict'}): exit "
         f"{rep['exit_code']}, {rep['samples']} samples, {rep['missed']} missed, "
         f"{wall:.1f} s wall"
     )
@@ -243,6 +244,7 @@ def bench_replay(tmp: Path, seconds: float, rate: float) -> dict:
     )
     return {
         "seconds": seconds,
+        "predict": predict,
         "rate": rate,
         "samples": rep["samples"],
         "missed": rep["missed"],
