@@ -43,29 +43,37 @@ def sample_pressures(arm, samples: int, method: str = "random", seed: int = 0) -
 
 
 def _hollow(tips: np.ndarray, span: tuple[float, float] | None) -> tuple[float, float]:
+    """(radius, centre z) of the largest tip-free ball centred on the axis within ``span``."""
     rho2 = tips[:, 0] ** 2 + tips[:, 1] ** 2
     z = tips[:, 2]
-
-    def radius(zc: np.ndarray) -> np.ndarray:
-        out = np.full(zc.shape, np.inf)
-        for s in range(0, z.size, 4096):
-            d = rho2[s : s + 4096, None] + (z[s : s + 4096, None] - zc[None, :]) ** 2
-            np.minimum(out, d.min(axis=0), out=out)
-        # a ball poking out of the cloud's z range is not enclosed: not a hollow
-        return np.minimum(np.sqrt(out), np.minimum(zc - z.min(), z.max() - zc))
-
-    z0, z1 = float(z.min()), float(z.max())
+    zmin, zmax = float(z.min()), float(z.max())
+    z0, z1 = zmin, zmax
     if span is not None:
         z0, z1 = max(z0, span[0]), min(z1, span[1])
+
+    def radius(zc: np.ndarray, r2: np.ndarray, zz: np.ndarray) -> np.ndarray:
+        out = np.full(zc.shape, np.inf)
+        for s in range(0, zz.size, 4096):
+            d = r2[s : s + 4096, None] + (zz[s : s + 4096, None] - zc[None, :]) ** 2
+            np.minimum(out, d.min(axis=0), out=out)
+        # a ball poking out of the cloud's z range is not enclosed: not a hollow
+        return np.minimum(np.sqrt(out), np.minimum(zc - zmin, zmax - zc))
+
     zc = np.linspace(z0, z1, 257)
-    r = radius(zc)
+    # a subsample bounds every radius from above, so tips farther from the axis than the
+    # largest bound can never be the nearest one: drop them before the full pass
+    bound = float(radius(zc, rho2[:20000], z[:20000]).max())
+    keep = rho2 <= bound * bound
+    rho2, zk = rho2[keep], z[keep]
+    if zk.size == 0:
+        return bound, float(zc[0])
+    r = radius(zc, rho2, zk)
     for _ in range(3):  # refine around the best centre
         i = int(np.argmax(r))
-        step = zc[1] - zc[0] if zc.size > 1 else 0.0
-        zc = np.linspace(zc[max(i - 1, 0)], zc[min(i + 1, zc.size - 1)], 65)
-        r = radius(zc)
-        if step == 0.0:
+        if z1 <= z0:
             break
+        zc = np.linspace(zc[max(i - 1, 0)], zc[min(i + 1, zc.size - 1)], 65)
+        r = radius(zc, rho2, zk)
     i = int(np.argmax(r))
     return float(r[i]), float(zc[i])
 
