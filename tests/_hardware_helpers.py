@@ -1,0 +1,110 @@
+"""Hardware-area test helpers: an exact-exchange fake serial port and an emulator process.
+
+``ExpectedSerial`` is the only mock in the hardware tests (PyMeasure's expected_protocol
+pattern): every write must equal the next expected bytes, its scripted reply is fed back,
+and :meth:`ExpectedSerial.assert_all_used` checks that every pair was consumed.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+from collections.abc import Iterator
+
+PY = os.environ.get("ARMCTL_TEST_PYTHON", sys.executable)
+
+
+class ExpectedSerial:
+    def __init__(self, pairs: list[tuple[bytes | None, bytes | None]]) -> None:
+        self.pairs = list(pairs)
+        self.i = 0
+        self.rx = bytearray()
+        self.closed = False
+        self.kwargs: dict = {}
+        self.fail_read: BaseException | None = None
+        self.fail_write: BaseException | None = None
+        self._deliver_unsolicited()
+
+    def _deliver_unsolicited(self) -> None:
+        while self.i < len(self.pairs) and self.pairs[self.i][0] is None:
+            self.rx += self.pairs[self.i][1] or b""
+            self.i += 1
+
+    # the part of pyserial's API the driver uses
+    def __call__(self, port: str, **kwargs) -> ExpectedSerial:  # as a serial_factory
+        self.kwargs = dict(kwargs, port=port)
+        return self
+
+    def write(self, data: bytes) -> int:
+        if self.fail_write is not None:
+            raise self.fail_write
+        assert self.i < len(self.pairs), f"unexpected write {bytes(data).hex(' ')}"
+        want, reply = self.pairs[self.i]
+        assert bytes(data) == want, (
+            f"write #{self.i}: got {bytes(data).hex(' ')}, expected {want.hex(' ')}"
+        )
+        self.i += 1
+        self.rx += reply or b""
+        self._deliver_unsolicited()
+        return len(data)
+
+    def read(self, n: int = 1) -> bytes:
+        if self.fail_read is not None:
+            raise self.fail_read
+        out = bytes(self.rx[:n])
+        del self.rx[:n]
+        return out
+
+    @property
+    def in_waiting(self) -> int:
+        return len(self.rx)
+
+    def close(self) -> None:
+        self.closed = True
+
+    def assert_all_used(self) -> None:
+        assert self.i == len(self.pairs), f"{len(self.pairs) - self.i} expected exchanges unused"
+        assert not self.rx, f"unread reply bytes left: {bytes(self.rx).hex(' ')}"
+
+
+def emulator_cmd(*args: str) -> list[str]:
+    return [PY, "-m", "armctl.wire.emulator", *args]
+
+
+class EmulatorProcess:
+    def __init__(self, *args: str) -> None:
+        self.proc = subprocess.Popen(
+            emulator_cmd(*args),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        line = self.proc.stdout.readline().strip()
+        if not line:
+            err = self.proc.stderr.read()
+            raise RuntimeError(f"emulator did not start: {err}")
+        self.first_line = line
+        self.url = line
+
+    def stop(self, sig: int = signal.SIGTERM, timeout: float = 5.0) -> int:
+        if self.proc.poll() is None:
+            self.proc.send_signal(sig)
+        try:
+            return self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            return self.proc.wait()
+
+
+@contextlib.contextmanager
+def emulator(*args: str) -> Iterator[EmulatorProcess]:
+    emu = EmulatorProcess(*args)
+    try:
+        yield emu
+    finally:
+        emu.stop()
+        emu.proc.stdout.close()
+        emu.proc.stderr.close()
