@@ -206,11 +206,15 @@ def frames_from_lengths(lengths: np.ndarray, geom: Geometry) -> np.ndarray:
 
 
 def _half_angle(theta: np.ndarray):
-    """(q, cos h, sin h) at h = theta/2 with q = sin(h)/h, exactly 1 at h = 0 (no where)."""
+    """(q, cos h, sin h) at h = theta/2 with q = sin(h)/h, exactly 1 at h = 0."""
     h = 0.5 * theta
     s = np.sin(h)
-    zero = h == 0.0
-    q = (s + zero) / (h + zero)  # at h == 0: (0 + 1)/(0 + 1) = 1; elsewhere exactly s/h
+    with np.errstate(invalid="ignore"):
+        q = s / h  # exactly s/h; 0/0 at h == 0 is set to its limit 1 just below
+    if np.ndim(q) == 0:
+        q = np.float64(1.0) if h == 0.0 else q
+    else:
+        q[h == 0.0] = 1.0
     return q, np.cos(h), s
 
 
