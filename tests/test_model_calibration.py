@@ -143,3 +143,34 @@ def test_lengths_outside_the_calibration_are_errors_not_extrapolations():
         ARM.pressures_from_lengths([76.1, 76.1, 76.1, 80.0, 89.0, 89.0])  # shorter than rest
     with pytest.raises(InputError, match="positive"):
         ARM.pressures_from_lengths([76.1, -1, 76.1, 89.0, 89.0, 89.0])
+
+
+def test_curves_on_a_shared_finer_knot_set_are_the_same_curves(tmp_path):
+    a = Curve([0, 20, 40, 60], [80.0, 84.0, 92.0, 110.0])
+    knots = np.union1d(a.x, [0, 7.5, 33.3, 59.0, 60])
+    pieces = a.on_knots(knots)
+    xs = np.linspace(0, 60, 3001)
+    k = np.clip(np.searchsorted(knots, xs, side="right") - 1, 0, knots.size - 2)
+    t = xs - knots[k]
+    c = pieces.coef[k]
+    y = c[:, 0] + t * (c[:, 1] + t * (c[:, 2] + t * c[:, 3]))
+    np.testing.assert_allclose(y, a(xs), rtol=1e-14)
+    # an arm whose passive table has other knots (and a wider range) than the actuated one
+    text = TWO_SEG_YAML.replace(
+        "        pressure_kpa: [0, 20, 40, 60]\n        length_mm: [80.0, 80.4, 81.2, 83.0]",
+        "        pressure_kpa: [0, 15, 45, 70]\n        length_mm: [80.0, 80.3, 81.5, 84.0]")
+    assert text != TWO_SEG_YAML
+    path = tmp_path / "arm.yaml"
+    path.write_text(text)
+    arm = load_arm(path)
+    act = PchipInterpolator([0, 20, 40, 60], [80.0, 84.0, 92.0, 110.0])
+    pas = PchipInterpolator([0, 15, 45, 70], [80.0, 80.3, 81.5, 84.0])
+    rng = np.random.default_rng(5)
+    p = rng.uniform(0, 60, (500, 6))
+    lens = arm.lengths_from_pressures(p)
+    dp = pas(p[:, :3]) - 80.0
+    expect = 80.0 + act(p[:, :3]) - 80.0 + (dp.sum(axis=1, keepdims=True) - dp)
+    np.testing.assert_allclose(lens[:, :3], expect, rtol=1e-13)
+    for i in range(5):  # the single-configuration path too
+        np.testing.assert_allclose(arm.lengths_from_pressures(p[i]), lens[i], rtol=1e-13)
+    np.testing.assert_allclose(arm.pressures_from_lengths(lens), p, atol=1e-7)

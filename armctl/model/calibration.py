@@ -85,6 +85,20 @@ class Curve:
             [self.y[:-1], d0, (3.0 * m - 2.0 * d0 - d1) / h, (d0 + d1 - 2.0 * m) / h**2], axis=-1
         )
 
+    def on_knots(self, knots: np.ndarray) -> Pieces:
+        """The same piecewise cubic re-expressed on a finer knot set (which must contain this
+        curve's knots inside its span): exact Taylor shift of each piece."""
+        knots = np.asarray(knots, dtype=float)
+        k = np.clip(np.searchsorted(self.x, knots[:-1], side="right") - 1, 0, self.x.size - 2)
+        d = knots[:-1] - self.x[k]
+        c = self.coef[k]
+        c0, c1, c2, c3 = c[:, 0], c[:, 1], c[:, 2], c[:, 3]
+        coef = np.stack(
+            [c0 + d * (c1 + d * (c2 + d * c3)), c1 + d * (2.0 * c2 + 3.0 * c3 * d),
+             c2 + 3.0 * c3 * d, c3], axis=-1)
+        coef[d == 0.0] = c[d == 0.0]  # unchanged pieces stay bit-identical
+        return Pieces(knots, coef, float(self.y[0]))
+
     @property
     def lo(self) -> float:
         return float(self.x[0])
@@ -141,6 +155,24 @@ class Curve:
         return self.x[k] + t
 
 
+class Pieces:
+    """A piecewise cubic: knots ``x``, per-interval coefficients ``coef`` (t = x - x_k), and
+    its value ``y0`` at the first knot (what elongations are measured from)."""
+
+    def __init__(self, x: np.ndarray, coef: np.ndarray, y0: float) -> None:
+        self.x = np.asarray(x, dtype=float)
+        self.coef = np.asarray(coef, dtype=float)
+        self.y = np.array([y0])
+
+    @property
+    def lo(self) -> float:
+        return float(self.x[0])
+
+    @property
+    def hi(self) -> float:
+        return float(self.x[-1])
+
+
 class CurveBank:
     """Many curves evaluated at once: ``eval(values)`` with values[..., i] on curve ``ids[i]``.
 
@@ -150,7 +182,8 @@ class CurveBank:
     each way. Values must already be inside their curve's range (see ``check_pressures``).
     """
 
-    def __init__(self, curves: Sequence[Curve], ids: Sequence[int], zero_at_origin: bool) -> None:
+    def __init__(self, curves: Sequence[Curve | Pieces], ids: Sequence[int],
+                 zero_at_origin: bool) -> None:
         self.curves = list(curves)
         self.ids = np.asarray(ids, dtype=np.intp)
         x0s, x1s, coefs, luts = [], [], [], []
@@ -198,7 +231,10 @@ class CurveBank:
 
     def eval(self, v: np.ndarray, derivative: bool = False):
         k = self.interval(v)
-        t = v - self.x0[k]
+        return self.poly(k, v - self.x0[k], derivative)
+
+    def poly(self, k: np.ndarray, t: np.ndarray, derivative: bool = False):
+        """Value (and slope) on intervals ``k`` at offsets ``t`` from their left knots."""
         c1, c2, c3 = self.c1[k], self.c2[k], self.c3[k]
         y = self.c0[k] + t * (c1 + t * (c2 + t * c3))
         if not derivative:
@@ -213,24 +249,27 @@ class ArmCalibration:
         self.n_segments = len(config.segments)
         self.n_chambers = 3 * self.n_segments
         self.names = config.chamber_names()
-        curves: list[Curve] = []
-        act_ids, pas_ids = [], []
+        act_pieces, pas_pieces, ids = [], [], []
         self.actuated: list[Curve] = []
         rest = []
-        for seg in config.segments:
+        for s, seg in enumerate(config.segments):
             cal = seg.calibration
             a = Curve(cal.actuated.pressure_kpa, cal.actuated.length_mm)
             if cal.passive is not None:
                 p = Curve(cal.passive.pressure_kpa, cal.passive.length_mm)
             else:  # passive chambers keep their length
                 p = Curve([0.0, a.hi], [1.0, 1.0])
-            curves += [a, p]
+            # both curves on one knot set (the union within the calibrated range), so one
+            # interval lookup per chamber serves the actuated and the passive curve
+            knots = np.union1d(a.x, p.x[p.x <= a.hi])
+            act_pieces.append(a.on_knots(knots))
+            pas_pieces.append(p.on_knots(knots))
             self.actuated.append(a)
-            act_ids += [len(curves) - 2] * 3
-            pas_ids += [len(curves) - 1] * 3
+            ids += [s] * 3
             rest += list(seg.rest_lengths_mm)
         self.rest_mm = np.array(rest)
-        self.bank = CurveBank(curves, act_ids + pas_ids, zero_at_origin=True)
+        self.act_bank = CurveBank(act_pieces, ids, zero_at_origin=True)
+        self.pas_bank = CurveBank(pas_pieces, ids, zero_at_origin=True)
         self.lo = np.array([self.actuated[i // 3].lo for i in range(self.n_chambers)])
         self.hi = np.array([self.actuated[i // 3].hi for i in range(self.n_chambers)])
         self.has_passive = any(s.calibration.passive is not None for s in config.segments)
@@ -272,20 +311,22 @@ class ArmCalibration:
         """Chamber lengths (mm) from pressures (kPa), shape (..., n_chambers)."""
         if check:
             p = self.check_pressures(p)
-        y = self.bank.eval(np.concatenate([p, p], axis=-1))
-        n = self.n_chambers
-        return self._superpose(y[..., :n], y[..., n:])
+        k = self.act_bank.interval(p)
+        t = p - self.act_bank.x0[k]
+        return self._superpose(self.act_bank.poly(k, t), self.pas_bank.poly(k, t))
 
     def lengths_and_jacobian(self, p: np.ndarray, check: bool = True):
         """(lengths, dl/dp) with dl/dp of shape (..., n_segments, 3, 3) (block diagonal)."""
         if check:
             p = self.check_pressures(p)
-        y, dy = self.bank.eval(np.concatenate([p, p], axis=-1), derivative=True)
-        n = self.n_chambers
-        lengths = self._superpose(y[..., :n], y[..., n:])
+        k = self.act_bank.interval(p)
+        t = p - self.act_bank.x0[k]
+        ya, dya = self.act_bank.poly(k, t, derivative=True)
+        yp, dyp = self.pas_bank.poly(k, t, derivative=True)
+        lengths = self._superpose(ya, yp)
         shp = p.shape[:-1] + (self.n_segments, 3)
-        da = dy[..., :n].reshape(shp)
-        dpas = dy[..., n:].reshape(shp)
+        da = dya.reshape(shp)
+        dpas = dyp.reshape(shp)
         # block[j, k] = d l_j / d p_k: A'(p_j) on the diagonal, P'(p_k) off it
         block = np.broadcast_to(dpas[..., None, :], shp + (3,)).copy()
         i = np.arange(3)

@@ -17,7 +17,8 @@ from armctl.model.kinematics import _A_SERIES, _B_SERIES, _SERIES_BELOW
 
 
 class _Piecewise:
-    """A PCHIP curve as Python lists, values relative to y(0) (the elongation)."""
+    """A PCHIP curve (:class:`~armctl.model.calibration.Pieces`) as Python lists, values
+    relative to y(0) (the elongation)."""
 
     __slots__ = ("c0", "c1", "c2", "c3", "x", "xs")
 
@@ -91,11 +92,8 @@ class SingleArm:
         self.rest = [float(v) for v in cal.rest_mm]
         self.lo = [float(v) for v in cal.lo]
         self.hi = [float(v) for v in cal.hi]
-        bank = cal.bank
-        curves = bank.curves
-        ids = [int(i) for i in bank.ids]
-        self.act = [_Piecewise(curves[ids[3 * k]]) for k in range(self.n)]
-        self.pas = [_Piecewise(curves[ids[self.nc + 3 * k]]) for k in range(self.n)]
+        self.act = [_Piecewise(c) for c in cal.act_bank.curves]
+        self.pas = [_Piecewise(c) for c in cal.pas_bank.curves]
 
     # -- calibration -------------------------------------------------------------------
     def lengths(self, p) -> list[float]:
