@@ -11,8 +11,19 @@ from typer.main import get_command
 from armctl.cli.main import build_app
 
 EXPECTED = {
-    "predict", "reach", "workspace", "arm", "run", "info", "emulate", "ports",
-    "replay", "analyze", "calibrate", "import-markers", "cameras",
+    "predict",
+    "reach",
+    "workspace",
+    "arm",
+    "run",
+    "info",
+    "emulate",
+    "ports",
+    "replay",
+    "analyze",
+    "calibrate",
+    "import-markers",
+    "cameras",
 }
 
 
@@ -29,10 +40,12 @@ def _leaf_commands():
 
 def test_every_expected_command_exists():
     names = {n.split()[0] for n, _ in _leaf_commands()}
-    assert EXPECTED <= names, f"missing: {sorted(EXPECTED - names)}"
+    assert names >= EXPECTED, f"missing: {sorted(EXPECTED - names)}"
 
 
-@pytest.mark.parametrize("name,cmd", _leaf_commands(), ids=lambda v: v if isinstance(v, str) else "")
+@pytest.mark.parametrize(
+    "name,cmd", _leaf_commands(), ids=lambda v: v if isinstance(v, str) else ""
+)
 def test_every_command_has_json(name, cmd):
     opts = {o for p in cmd.params for o in getattr(p, "opts", [])}
     assert "--json" in opts, f"armctl {name} has no --json"
