@@ -214,3 +214,15 @@ def test_single_and_batch_paths_raise_the_same_error(bad):
         arm.forward_pressures(np.array([bad, bad], dtype=float))
     drop = re.compile(r" \(configuration \([^)]*\)\)")
     assert str(one.value) == drop.sub("", str(many.value))
+
+
+def test_arm_from_text_like_a_log_attachment():
+    from armctl.model import arm_from_text
+
+    arm = arm_from_text(TWO_SEG_YAML, "run.mcap:arm.yaml")
+    assert arm.source == "run.mcap:arm.yaml" and arm.source_text == TWO_SEG_YAML
+    with pytest.raises(InputError) as e:
+        arm_from_text(TWO_SEG_YAML.replace("dead_length_mm: 5.0", "dead_length_mm: -5"), "x")
+    assert e.value.file == "x" and e.value.line == 5
+    with pytest.raises(InputError):
+        arm_from_text("- 1\n- 2\n", "x")

@@ -339,6 +339,17 @@ def load_arm(path: str | Path | None = None) -> Arm:
     return _checked(Arm(cfg, str(p), p.read_text(encoding="utf-8")), str(p))
 
 
+def arm_from_text(text: str, source: str) -> Arm:
+    """An arm from YAML text (e.g. a log attachment); ``source`` names it in errors."""
+    from armctl.yamlio import parse_yaml, validate_data
+
+    data, marks = parse_yaml(text, file=source)
+    if not isinstance(data, dict):
+        raise InputError("expected a mapping at the top level", file=source, line=1)
+    cfg = validate_data(data, marks, ArmConfig, file=source)
+    return _checked(Arm(cfg, source, text), source)
+
+
 def _checked(arm: Arm, file: str | None) -> Arm:
     """Consistency a schema cannot see: the rest shape must be predictable."""
     lo, _ = arm.pressure_range_kpa()
