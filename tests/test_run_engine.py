@@ -341,3 +341,20 @@ def test_a_command_the_backend_refuses_mid_run_is_a_fault(tmp_path):
     ok = [bool(np.all(sch.segments[1].command(j) <= 500)) for j in range(20)]
     assert res.samples == 5 + ok.index(False)  # the first refused command ends the run
     assert_safe_end(path, 1)
+
+
+def test_realtime_run_restores_the_scheduling_policy(tmp_path):
+    import os
+    import threading
+
+    before = os.sched_getscheduler(0)
+    helper = threading.Thread(target=threading.Event().wait, args=(3,), daemon=True)
+    helper.start()
+    helper_before = os.sched_getscheduler(helper.native_id)
+    res, path = _run(tmp_path, make_schedule([("up", A, 20)]), time_source=None, realtime=True)
+    assert res.exit_code == 0
+    notes = res.extra.get("notes", [])
+    assert not notes or all("realtime priority" in n for n in notes), notes
+    assert os.sched_getscheduler(0) == before
+    assert os.sched_getscheduler(helper.native_id) == helper_before
+    assert_safe_end(path, 0)

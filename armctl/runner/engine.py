@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import array
 import contextlib
+import gc
 import os
 import socket
 import sys
@@ -90,6 +91,33 @@ def realtime_priority(enabled: bool, priority: int = 50) -> Iterator[str | None]
     finally:
         with contextlib.suppress(OSError):
             setter(0, old_policy, old_param)
+
+
+def raise_helper_threads(priority: int = 10) -> list[tuple[int, int, Any]]:
+    """SCHED_FIFO ``priority`` for every other thread of this process (log flusher, camera
+    and tracker threads): a helper preempted while holding the interpreter lock would stall
+    the real-time loop (priority inversion). Returns what :func:`restore_threads` needs."""
+    import threading
+
+    changed: list[tuple[int, int, Any]] = []
+    me = threading.get_ident()
+    for t in threading.enumerate():
+        tid = getattr(t, "native_id", None)
+        if tid is None or t.ident == me or t.name == "armctl-run-log":
+            continue
+        try:
+            old = (os.sched_getscheduler(tid), os.sched_getparam(tid))
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        except (OSError, AttributeError):
+            continue
+        changed.append((tid, *old))
+    return changed
+
+
+def restore_threads(changed: list[tuple[int, int, Any]]) -> None:
+    for tid, policy, param in changed:
+        with contextlib.suppress(OSError):  # the thread may be gone
+            os.sched_setscheduler(tid, policy, param)
 
 
 def _check_compatible(schedule: Schedule, backend: Any, arm: Any) -> None:
@@ -199,6 +227,7 @@ class _Run:
         self.prediction_rate_hz = prediction_rate_hz
         self.realtime = realtime
         self.rt_notes: list[str] = []
+        self.helpers: list[tuple[int, int, Any]] = []
         self.schedule = schedule
         self.backend = backend
         self.arm = arm
@@ -235,13 +264,20 @@ class _Run:
         exit_code, reason, sig, err = EXIT_FAILED, "not started", None, None
         input_error: InputError | None = None
         old_switch = sys.getswitchinterval()
+        gc_was_enabled = gc.isenabled()
         try:
             try:
                 sys.setswitchinterval(SWITCH_INTERVAL_S)
+                # no automatic collection pauses in the loop: what exists now is frozen out of
+                # the collector, the log thread collects the rest between deadlines
+                gc.freeze()
+                gc.disable()
                 self._setup()
                 with realtime_priority(self.realtime) as rt_note:
                     if rt_note:
                         self.rt_notes.append(rt_note)
+                    elif self.realtime:
+                        self.helpers = raise_helper_threads()
                     self._loop()
                 exit_code, reason = EXIT_OK, "done"
             finally:
@@ -269,8 +305,12 @@ class _Run:
             err = "".join(traceback.format_exception(e)).strip()
         except BaseException as e:  # SystemExit and friends: still the safe state
             exit_code, reason = EXIT_FAILED, f"{type(e).__name__}: {e}"
+        restore_threads(self.helpers)
         result = self._safe_state(exit_code, reason, sig, err)
         sys.setswitchinterval(old_switch)
+        gc.unfreeze()
+        if gc_was_enabled:
+            gc.enable()
         if guard is not None and guard.received and result.signal is None:
             # a signal arrived while finishing: report it, the safe state already ran
             result.extra["signals_during_finish"] = len(guard.received)

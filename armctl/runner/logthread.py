@@ -10,6 +10,7 @@ never a pressure record. A failure here (a write error, an observer raising) is 
 
 from __future__ import annotations
 
+import gc
 import queue
 import threading
 import time
@@ -78,6 +79,9 @@ class LogThread:
         self.realtime = False
         self.realtime_priority = 40
         self.next_deadline_ns: int | None = None  # set by the loop before each sleep
+        self.gc_interval_s = 2.0
+        self.gc_collections = 0
+        self._last_gc = time.monotonic()
         self._guard_ns: int | None = None
         self._after_ns = 0
         self.rt_note: str | None = None
@@ -141,12 +145,29 @@ class LogThread:
             self.items += 1
             if self._guard_ns is not None:
                 self.yield_point()
+            if self.items % 512 == 0 and not gc.isenabled():
+                # the loop runs with automatic GC off (no pauses at random points): collect
+                # here, right after a deadline, where a pause costs the loop nothing
+                self._collect()
             try:
                 self._handle(item, qsize())
             except Exception as e:  # noqa: BLE001 - reported to the loop, which aborts
                 if self.fault is None:
                     self.fault = f"{type(e).__name__}: {e}"
         self._report_progress(force=True)
+
+    def _collect(self) -> None:
+        now = time.monotonic()
+        if now - self._last_gc < self.gc_interval_s:
+            return
+        self._last_gc = now
+        nd = self.next_deadline_ns
+        if nd is not None and self._guard_ns is not None:
+            wait = nd + self._after_ns - time.monotonic_ns()
+            if 0 < wait < 50_000_000:
+                time.sleep(wait * 1e-9)  # start right after the loop's next sample
+        self.gc_collections += 1
+        gc.collect()
 
     def _handle(self, item: tuple, backlog: int) -> None:
         kind = item[0]
