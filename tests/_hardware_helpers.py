@@ -70,14 +70,17 @@ class ExpectedSerial:
         assert not self.rx, f"unread reply bytes left: {bytes(self.rx).hex(' ')}"
 
 
-def emulator_cmd(*args: str) -> list[str]:
-    return [PY, "-m", "armctl.wire.emulator", *args]
+def emulator_cmd(*args: str, standalone: bool = False) -> list[str]:
+    """``python -m armctl emulate ...`` (the CLI); ``standalone``: ``-m armctl.wire.emulator``."""
+    if standalone:
+        return [PY, "-m", "armctl.wire.emulator", *args]
+    return [PY, "-m", "armctl", "emulate", *args]
 
 
 class EmulatorProcess:
-    def __init__(self, *args: str) -> None:
+    def __init__(self, *args: str, standalone: bool = False) -> None:
         self.proc = subprocess.Popen(
-            emulator_cmd(*args),
+            emulator_cmd(*args, standalone=standalone),
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
             text=True,
@@ -100,8 +103,8 @@ class EmulatorProcess:
 
 
 @contextlib.contextmanager
-def emulator(*args: str) -> Iterator[EmulatorProcess]:
-    emu = EmulatorProcess(*args)
+def emulator(*args: str, standalone: bool = False) -> Iterator[EmulatorProcess]:
+    emu = EmulatorProcess(*args, standalone=standalone)
     try:
         yield emu
     finally:

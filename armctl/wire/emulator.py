@@ -90,7 +90,7 @@ def _parse_channel_times(items: list[str], n: int, flag: str) -> list[tuple[int,
         try:
             idx = channel_index(ch, n, flag)
         except InputError as e:
-            raise InputError(e.message, field=flag) from None
+            raise InputError(e.message.split(": ", 1)[-1], field=flag) from None
         out.append((idx, t))
     return out
 
@@ -238,10 +238,13 @@ class Emulator:
     def _on_signal(self, signum, frame) -> None:  # noqa: ARG002
         self.stop = True
 
-    def serve(self) -> None:
-        o = self.opts
+    def install_signal_handlers(self) -> None:
         for sig in (signal.SIGTERM, signal.SIGINT):
             signal.signal(sig, self._on_signal)
+
+    def serve(self) -> None:
+        o = self.opts
+        self.install_signal_handlers()
         board, tr = self.board, self.transport
         rx: deque[tuple[float, bytes]] = deque()
         tx: deque[tuple[float, bytes]] = deque()
@@ -336,6 +339,7 @@ def run_emulator(opts: EmulatorOptions, out=None) -> int:
 
     out = out or sys.stdout
     emu = Emulator(opts)
+    emu.install_signal_handlers()  # before the URL goes out: a caller may signal at once
     if opts.as_json:
         line = json.dumps(
             {
