@@ -248,3 +248,22 @@ def test_property_uniform_scaling_scales_the_tip(ls, k):
     g2 = kin.Geometry.build(np.array(D) * k, np.array(DEAD) * k, [[90, 210, 330]] * 3)
     np.testing.assert_allclose(kin.tips_from_lengths(ls * k, g2),
                                k * kin.tips_from_lengths(ls, GEOM3), rtol=1e-11, atol=1e-9)
+
+
+def test_polynomial_half_angle_equals_the_trigonometric_one():
+    # the batch tip kernel evaluates sin(h)/h and cos(h) as polynomials up to theta ~ 2 pi
+    theta = np.concatenate([[0.0, 1e-12, 1e-8, 1e-4], np.linspace(0.0, 6.32, 20001)])
+    q, ch = kin._half_angle_sq(theta * theta)
+    tl = theta.astype(np.longdouble) / 2  # reference in extended precision
+    q_ref = np.where(tl == 0, 1, np.sin(tl) / np.where(tl == 0, 1, tl))
+    ch_ref = np.cos(tl)
+    assert np.abs(q - q_ref).max() <= 5e-16
+    assert np.abs((q - q_ref) / q_ref)[:10000].max() <= 5e-16  # full relative accuracy near 0
+    assert np.abs(ch - ch_ref).max() <= 1.5e-15
+    assert q[0] == 1.0 and ch[0] == 1.0
+    # beyond the polynomial range the trigonometric path takes over
+    big = np.array([0.5, 7.0, 9.0, 20.0, 40.0])
+    q, ch = kin._half_angle_sq(big * big)
+    q_ref, ch_ref, _ = kin._half_angle(big)
+    np.testing.assert_array_equal(q, q_ref)
+    np.testing.assert_array_equal(ch, ch_ref)

@@ -20,6 +20,7 @@ Per segment (chambers at angles alpha_j, offset d from the centre line):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -122,10 +123,8 @@ def bend_coefficients(theta: np.ndarray):
 
 # Taylor coefficients of A = a'(theta)/theta and B = b'(theta)/theta in powers of theta^2
 def _series(offset: int, n: int = 6) -> np.ndarray:
-    from math import factorial
-
     return np.array(
-        [(-1) ** (j + 1) * (2 * j + 2) / factorial(2 * j + offset) for j in range(n)]
+        [(-1) ** (j + 1) * (2 * j + 2) / math.factorial(2 * j + offset) for j in range(n)]
     )
 
 
@@ -168,8 +167,11 @@ def bend_derivatives(theta: np.ndarray, a: np.ndarray, b: np.ndarray):
 
 def segment_transforms(length, ux, uy, geom: Geometry) -> np.ndarray:
     """Homogeneous transforms bend * Trans_z(dead), shape (..., n_seg, 4, 4)."""
-    theta = np.sqrt(ux * ux + uy * uy)
-    a, b, cz = bend_coefficients(theta)
+    t2 = np.asarray(ux * ux + uy * uy)
+    q, ch = _half_angle_sq(t2)
+    a = q * ch
+    b = 0.5 * q * q
+    cz = 1.0 - b * t2
     dead = geom.dead_mm
     m = length * b + dead * a
     shp = np.shape(length) + (4, 4)
@@ -218,6 +220,37 @@ def _half_angle(theta: np.ndarray):
     return q, np.cos(h), s
 
 
+# sin(r)/r and cos(r) as polynomials in x = r^2, for r = theta/4 <= 1.58 (theta <= 2 pi): the
+# truncation is below 2e-17 there; numpy's float64 sin/cos are scalar libm calls, these are a
+# few dozen vectorized multiply-adds (about 2.5x faster) and share no branch at theta = 0.
+_Q_POLY = tuple((-1) ** k / math.factorial(2 * k + 1) for k in range(11))
+_C_POLY = tuple((-1) ** k / math.factorial(2 * k) for k in range(12))
+_POLY_MAX_T2 = 40.0  # theta^2 bound of the polynomial path (theta <= 6.32 rad, ~2 pi)
+
+
+def _half_angle_sq(t2: np.ndarray):
+    """(q, cos h) at h = theta/2 from theta^2, with q = sin(h)/h (exactly 1 at 0)."""
+    if t2.size == 0 or float(t2.max()) > _POLY_MAX_T2:
+        q, ch, _ = _half_angle(np.sqrt(t2))
+        return q, ch
+    x = t2 * (1.0 / 16.0)  # (theta/4)^2
+    q = np.full_like(x, _Q_POLY[-1])
+    for c in _Q_POLY[-2::-1]:
+        q *= x
+        q += c
+    cq = np.full_like(x, _C_POLY[-1])
+    for c in _C_POLY[-2::-1]:
+        cq *= x
+        cq += c
+    # double the angle: sin(2r)/(2r) = q cos r, cos(2r) = 1 - 2 sin(r)^2 = 1 - 2 x q^2
+    ch = q * q
+    ch *= x
+    ch *= -2.0
+    ch += 1.0
+    q *= cq
+    return q, ch
+
+
 def _tips_block(lt: np.ndarray, geom: Geometry) -> np.ndarray:
     """Tips (3, m) from transposed chamber lengths lt (3 n_seg, m), row-contiguous.
 
@@ -242,7 +275,7 @@ def _tips_block(lt: np.ndarray, geom: Geometry) -> np.ndarray:
         if geom.mean_corr[k, 0] or geom.mean_corr[k, 1]:
             length = length + geom.mean_corr[k, 0] * ux + geom.mean_corr[k, 1] * uy
         t2 = ux * ux + uy * uy
-        q, ch, _ = _half_angle(np.sqrt(t2))
+        q, ch = _half_angle_sq(t2)
         a = q * ch
         b = q * q
         b *= 0.5
