@@ -13,8 +13,10 @@ import signal
 import subprocess
 import sys
 from collections.abc import Iterator
+from pathlib import Path
 
 PY = os.environ.get("ARMCTL_TEST_PYTHON", sys.executable)
+ROOT = Path(__file__).resolve().parents[1]
 
 
 class ExpectedSerial:
