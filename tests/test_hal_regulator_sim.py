@@ -136,3 +136,14 @@ def test_advance_without_dt_uses_the_clock():
     b.start_clock()
     t[0] += 0.25
     assert b.advance() == pytest.approx(0.5)
+
+
+def test_lagging_ramps_are_not_faults():
+    # a long ramp at 80 kPa/s with tau 0.15 s lags 12 kPa (> the 10 kPa tolerance) for 2 s
+    b = _bank()
+    mon = FaultMonitor(b)
+    for kpa in (*np.linspace(0, 160, 200), *np.linspace(160, 0, 200)):
+        b.command(np.full(6, kpa))
+        b.advance(0.01)
+        mon.update(b.measured_kpa())
+        assert mon.names() == (), kpa

@@ -230,9 +230,10 @@ class FaultMonitor:
 
     Per channel, with ``tol = fault_tol_fs * F.S.`` and ``T = fault_time_s``:
     over-pressure when the monitor reads above 102 % F.S. (at once) or above setpoint + tol
-    for T while moving; stuck when |monitor - setpoint| > tol for T and the monitor has moved
-    less than tol over that time; no supply when the setpoint is above tol and the monitor
-    stays below tol for T. Channels without a monitor report nothing.
+    for T while rising by more than tol; stuck when |monitor - setpoint| > tol for T and the
+    monitor has moved less than tol over that time; no supply when the setpoint is above tol
+    and the monitor stays below tol for T. Channels without a monitor report nothing. A
+    regulator lagging a ramp (falling or rising toward the setpoint) is not a fault.
     """
 
     def __init__(self, bank: RegulatorBank) -> None:
@@ -270,10 +271,11 @@ class FaultMonitor:
         self._since = np.where(new, t, np.where(bad, self._since, np.nan))
         self._at_start = np.where(new, m, self._at_start)
         held = bad & (t - self._since >= self.hold_s)
-        moved = np.abs(m - self._at_start) > self.tol
+        drift = m - self._at_start
         no_supply = held & (sp > self.tol) & (m < self.tol)
-        stuck = held & ~moved & ~no_supply
-        over = (m > 1.02 * b.max_kpa) | (held & (err > 0) & moved)
+        stuck = held & (np.abs(drift) <= self.tol) & ~no_supply
+        # above the setpoint and still rising (a lagging ramp-down falls: not a fault)
+        over = (m > 1.02 * b.max_kpa) | (held & (err > 0) & (drift > self.tol))
         self.flags = np.stack([over, stuck, no_supply], axis=1) & b.has_monitor[:, None]
         self._any = bool(self.flags.any())
         return self.flags
