@@ -226,3 +226,10 @@ def test_arm_from_text_like_a_log_attachment():
     assert e.value.file == "x" and e.value.line == 5
     with pytest.raises(InputError):
         arm_from_text("- 1\n- 2\n", "x")
+
+
+def test_builtin_fast_parse_equals_the_checked_loader(tmp_path):
+    # the built-in file is parsed with libyaml; the same text through yamlio gives the same arm
+    p = tmp_path / "copy.yaml"
+    p.write_text(BUILTIN_PATH.read_text())
+    assert load_arm(p).config == load_arm().config

@@ -331,8 +331,14 @@ def load_arm(path: str | Path | None = None) -> Arm:
 
     if path is None:
         text = builtin_arm_text()
-        data, marks = parse_yaml(text, file="default_arm.yaml (built-in)")
-        cfg = validate_data(data, marks, ArmConfig, file="default_arm.yaml (built-in)")
+        name = "default_arm.yaml (built-in)"
+        try:  # the shipped file is tested: parse it with libyaml (fast start-up) ...
+            import yaml
+
+            data, marks = yaml.load(text, Loader=yaml.CSafeLoader), {}
+        except (AttributeError, ImportError):  # ... or with the position-tracking loader
+            data, marks = parse_yaml(text, file=name)
+        cfg = validate_data(data, marks, ArmConfig, file=name)
         return _checked(Arm(cfg, BUILTIN, text), None)
     p = Path(path)
     cfg = load_model(p, ArmConfig)
