@@ -47,7 +47,8 @@ def build_app() -> typer.Typer:
         name="armctl",
         help="Run, log, replay and predict experiments on a pneumatic soft arm.\n\n"
         "Units: mm, kPa, s, rad. Chambers are segment-major: s1c1,s1c2,s1c3,s2c1,...\n\n"
-        "Exit codes: 0 done, 1 failed/aborted, 2 invalid input, 130 SIGINT, 143 SIGTERM.",
+        "Exit codes: 0 done, 1 failed/aborted, 2 invalid input, 129 SIGHUP, 130 SIGINT, "
+        "143 SIGTERM.",
         no_args_is_help=True,
         add_completion=False,
         pretty_exceptions_enable=False,
