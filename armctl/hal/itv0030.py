@@ -98,6 +98,7 @@ class Itv0030Backend:
         self.identity: P.Identity | None = None
         self.decoder = FrameDecoder(length_ok=self._length_ok)
         self._seq = 0
+        self._expect_len = 1
         self._lock = threading.RLock()
         self._dead: str | None = None
         self._opened = False
@@ -137,8 +138,11 @@ class Itv0030Backend:
         self._last_tx = time.monotonic()
 
     def _need(self) -> int:
-        """Bytes still missing from the frame at the head of the decoder's buffer."""
+        """Bytes still missing from the frame at the head of the decoder's buffer (with an
+        empty buffer: the expected reply, so one read returns as soon as it is complete)."""
         buf = self.decoder.buf
+        if not buf:
+            return self._expect_len
         if len(buf) >= 3 and buf[0] == P.SYNC[0] and buf[1] == P.SYNC[1]:
             return max(1, P.OVERHEAD + buf[2] - len(buf))
         return 1
@@ -162,6 +166,10 @@ class Itv0030Backend:
     def _attempt(self, seq: int, expect: int, timeout: float, during_open: bool) -> Frame:
         deadline = time.monotonic() + timeout
         dec = self.decoder
+        if during_open:
+            self._expect_len = 1  # a banner or a reply of unknown size
+        else:
+            self._expect_len = P.OVERHEAD + (P.reply_length(expect, self.n_channels) or 0)
         crc0, junk0 = dec.crc_errors, dec.discarded
         while True:
             frames = self._poll(deadline)

@@ -47,6 +47,7 @@ class Board:
             rig, seed=seed, time_scale=time_scale, tau_s=tau_s, noise_kpa=noise_kpa, clock=clock
         )
         self.faults = FaultMonitor(self.bank)
+        self._all_monitors = bool(self.bank.has_monitor.all())
         self.decoder = FrameDecoder()
         self.crc_errors = 0
         self.frames_handled = 0
@@ -93,6 +94,8 @@ class Board:
         return f
 
     def channel_flags(self) -> list[int]:
+        if self._all_monitors and not self.faults._any:
+            return [0] * self.n
         fl = self.faults.flags
         out = []
         for i in range(self.n):
@@ -109,18 +112,24 @@ class Board:
         return out
 
     def _monitor(self) -> tuple[list[int], list[int]]:
-        kpa = self.bank.measured_kpa()
+        b = self.bank
+        kpa = b.adc_to_kpa(b.monitor_adc())  # finite everywhere; absent monitors masked below
         self.faults.update(kpa)
-        dk = np.rint(np.nan_to_num(kpa, nan=0.0) * P.DKPA_PER_KPA)
-        dk = np.clip(dk, -32768, 32767).astype(np.int64)
-        dk[~self.bank.has_monitor] = 0
+        dk = np.rint(kpa * P.DKPA_PER_KPA).astype(np.int64)
+        dk = np.minimum(np.maximum(dk, -32768), 32767)
+        if not self._all_monitors:
+            dk[~b.has_monitor] = 0
         return dk.tolist(), self.channel_flags()
 
     # -- periodic -------------------------------------------------------------------------
     def tick(self, now: float | None = None) -> None:
+        """Periodic duties (100 Hz): physics, monitor health checks, the watchdog."""
         now = self.clock() if now is None else now
         self.bank.advance()
         self.faults.update(self.bank.measured_kpa())
+        self._watchdog(now)
+
+    def _watchdog(self, now: float) -> None:
         if self.armed and not self.tripped and (now - self.last_rx) * 1000.0 > self.watchdog_ms:
             self._vent()
             self.tripped = True
@@ -151,7 +160,8 @@ class Board:
 
     def handle(self, fr: Frame, now: float | None = None) -> bytes:
         now = self.clock() if now is None else now
-        self.tick(now)
+        self.bank.advance()
+        self._watchdog(now)
         self.last_rx = now
         self.armed = True
         self.frames_handled += 1

@@ -3,8 +3,8 @@
 ``armctl emulate [--pty | --tcp HOST:PORT] ...`` (or ``python -m armctl.wire.emulator ...``,
 same options) prints the device path or URL it serves as its first stdout line, then serves
 :class:`armctl.wire.board.Board` (the same simulated regulators as the fake backend) until
-SIGTERM/SIGINT. Bytes are paced both ways at 10 bit-times per byte (8N1): a frame from the
-host is acted on when its last byte would have arrived, a reply is delivered when its last
+SIGTERM/SIGINT. Bytes are paced both ways at 10 bit-times per byte (8N1): the reply to a frame
+starts when the frame's last byte would have arrived and is delivered when its own last
 byte would have been sent. Fault injection: corrupted bytes (both directions), dropped
 replies, added latency, stuck channels, a hung board (``--die-after``), an abrupt exit
 (``--exit-after``).
@@ -246,7 +246,6 @@ class Emulator:
         o = self.opts
         self.install_signal_handlers()
         board, tr = self.board, self.transport
-        rx: deque[tuple[float, bytes]] = deque()
         tx: deque[tuple[float, bytes]] = deque()
         rx_busy = tx_busy = 0.0
         start = time.monotonic()
@@ -264,7 +263,6 @@ class Emulator:
         def boot(now: float) -> None:
             nonlocal boot_until, rx_busy, tx_busy
             board.reset()
-            rx.clear()
             tx.clear()
             rx_busy = tx_busy = now
             boot_until = now + o.boot_ms / 1000.0
@@ -285,8 +283,6 @@ class Emulator:
             while self.no_supply and board.bank.t_s >= self.no_supply[0][1]:
                 board.bank.set_supply(False, self.no_supply.pop(0)[0])
             wake = next_tick
-            if rx:
-                wake = min(wake, rx[0][0])
             if tx:
                 wake = min(wake, tx[0][0])
             timeout = min(max(wake - now, 0.0), 0.05)
@@ -304,25 +300,20 @@ class Emulator:
                     continue
                 data = tr.read(ready[0])
                 if data is None:  # TCP client went away
-                    rx.clear()
                     tx.clear()
                 elif data and not dead and now >= boot_until:
                     self.stats["rx_bytes"] += len(data)
                     data = self._corrupt(data)
-                    t0 = max(now, rx_busy)
-                    rx_busy = t0 + len(data) * self.byte_s
-                    rx.append((rx_busy, data))
-            while rx and rx[0][0] <= now:
-                _, data = rx.popleft()
-                if dead:
-                    continue
-                for rep in board.receive(data, now):
-                    self.stats["frames"] += 1
-                    if o.drop_rate > 0.0 and self.rng.random() < o.drop_rate:
-                        self.stats["dropped"] += 1
-                        continue
-                    self.stats["replies"] += 1
-                    send(rep, now + latency)
+                    # the frame is complete when its last byte would have arrived; the
+                    # board's answer starts then (processing now saves a wake-up)
+                    rx_busy = max(now, rx_busy) + len(data) * self.byte_s
+                    for rep in board.receive(data, now):
+                        self.stats["frames"] += 1
+                        if o.drop_rate > 0.0 and self.rng.random() < o.drop_rate:
+                            self.stats["dropped"] += 1
+                            continue
+                        self.stats["replies"] += 1
+                        send(rep, rx_busy + latency)
             while tx and tx[0][0] <= now:
                 _, frame = tx.popleft()
                 if not dead:

@@ -155,10 +155,11 @@ class Readings:
     channel_flags: tuple[int, ...]
 
     def pack(self) -> bytes:
-        out = bytearray([self.board_flags])
-        for m, f in zip(self.monitor_dkpa, self.channel_flags, strict=True):
-            out += struct.pack("<hB", m, f)
-        return bytes(out)
+        n = len(self.monitor_dkpa)
+        vals: list[int] = [0] * (2 * n)
+        vals[0::2] = self.monitor_dkpa
+        vals[1::2] = self.channel_flags
+        return struct.pack("<B" + "hB" * n, self.board_flags, *vals)
 
     @classmethod
     def unpack(cls, p: bytes, n: int) -> Readings:
