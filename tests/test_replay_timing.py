@@ -55,7 +55,9 @@ def test_ten_minute_log_at_rate_10_has_no_drift(ten_minutes, tmp_path: Path) -> 
     assert abs(err[-1]) <= JITTER_NS / 10 + 1  # no drift at the end of ten minutes
     t = rep["timing"]
     assert t["vs_schedule_ns"]["max"] == 0.0 and t["drift_vs_schedule_ns"] == 0.0
-    assert t["vs_recorded_ns"]["max"] == pytest.approx(np.max(np.abs(err)), abs=1.0)
+    centred = err - np.median(err)
+    assert t["vs_recorded_ns"]["max"] == pytest.approx(np.max(np.abs(centred)), abs=1.0)
+    assert abs(t["drift_vs_recorded_ns"]) <= JITTER_NS / 10
     meta = open_log(out).metadata()
     assert meta["replay"]["source_sha256"] == rep["source_sha256"]
     assert len(rep["source_sha256"]) == 64

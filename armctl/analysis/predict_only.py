@@ -26,13 +26,9 @@ BATCH = 8192
 
 def arm_from_text(text: str, name: str) -> Any:
     """An Arm from YAML text (e.g. a log attachment). InputError names ``name``."""
-    from armctl.model.arm import Arm, _checked
-    from armctl.model.schema import ArmConfig
-    from armctl.yamlio import parse_yaml, validate_data
+    from armctl.model import arm_from_text as _from_text
 
-    data, marks = parse_yaml(text, file=name)
-    cfg = validate_data(data, marks, ArmConfig, file=name)
-    return _checked(Arm(cfg, name, text), name)
+    return _from_text(text, name)
 
 
 class BatchPredictor:

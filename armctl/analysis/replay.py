@@ -255,7 +255,7 @@ def timing_report(out: str | Path, plan: dict[str, Any]) -> dict[str, Any]:
         return out_d
     err = (t - t[0]) - (s - s[0]) * period
     out_d["vs_schedule_ns"] = _stats(err)
-    out_d["drift_vs_schedule_ns"] = float(err[-1] - err[0])
+    out_d["drift_vs_schedule_ns"] = _drift(s * period, err)
     # recorded: the first loop's body
     rec = plan["data"].command
     first, n_body = f["first_sample"], f["samples_per_loop"]
@@ -273,19 +273,32 @@ def timing_report(out: str | Path, plan: dict[str, Any]) -> dict[str, Any]:
         a = np.array(pairs, dtype=np.float64)
         e = (a[:, 1] - a[0, 1]) - (a[:, 0] - a[0, 0]) / speed
         out_d["vs_recorded_ns"] = _stats(e)
-        out_d["drift_vs_recorded_ns"] = float(e[-1] - e[0])
+        out_d["drift_vs_recorded_ns"] = _drift(a[:, 1], e)
         out_d["compared_samples"] = len(pairs)
     return out_d
 
 
 def _stats(e: np.ndarray) -> dict[str, float]:
-    a = np.abs(e)
+    """|error| percentiles around the constant offset (the median: a late first sample shifts
+    every later one equally, which is not a timing error), and that offset."""
+    off = float(np.median(e))
+    a = np.abs(e - off)
     return {
         "p50": float(np.percentile(a, 50)),
         "p99": float(np.percentile(a, 99)),
         "max": float(a.max()),
-        "mean": float(e.mean()),
+        "offset": off,
     }
+
+
+def _drift(t: np.ndarray, e: np.ndarray) -> float:
+    """Drift over the replay (ns): the least-squares slope of the error times the span."""
+    t = np.asarray(t, dtype=np.float64)
+    span = float(t[-1] - t[0])
+    if span <= 0 or len(t) < 2:
+        return 0.0
+    slope = np.polyfit(t - t[0], np.asarray(e, dtype=np.float64), 1)[0]
+    return float(slope * span)
 
 
 def default_out(name: str) -> Path:
