@@ -103,3 +103,22 @@ def test_predict_only_cli(tmp_path: Path, other_arm: Path) -> None:
     assert '"mode": "predict-only"' in r.output and out.exists()
     r = CliRunner().invoke(app, ["replay", str(src), "--predict-only"])
     assert r.exit_code != 0 and "--arm" in str(r.exception)
+
+
+def test_predict_only_backbone_matches_the_model(tmp_path: Path, other_arm: Path) -> None:
+    src = tmp_path / "run.mcap"
+    synthetic_log(src, n_samples=50, predictions=True, seed=2)
+    out = tmp_path / "bb.mcap"
+    arm = load_arm(other_arm)
+    predict_only(src, out, arm, source_sha256="x", visual_rate_hz=20.0)
+    data, _ = load_run(src)
+    msgs = [o for _, _, o in open_log(out).iter_messages(["/prediction/backbone"])]
+    assert len(msgs) == 10  # 100 Hz log, backbone at 20 Hz: every 5th sample
+    for o in msgs:
+        ent = o["entities"][0]
+        k = int({m["key"]: m["value"] for m in ent["metadata"]}["sample"])
+        assert k % 5 == 0
+        p = np.clip(data.measured.values[k], 0, 80)
+        want = np.asarray(arm.backbone_mm(arm.lengths_from_pressures(p))).reshape(-1, 3)
+        got = np.array([[q["x"], q["y"], q["z"]] for q in ent["lines"][0]["points"]]) * 1e3
+        np.testing.assert_allclose(got, want, atol=1e-3)  # rounded to 1 um
