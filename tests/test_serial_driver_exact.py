@@ -240,9 +240,8 @@ def test_vent_confirmed():
 def test_missing_port_is_input_error():
     with pytest.raises(InputError, match="needs --port"):
         Itv0030Backend(load_rig())
-    b = Itv0030Backend(load_rig(), port="/dev/does-not-exist-armctl")
     with pytest.raises(InputError, match="does not exist"):
-        b.open()
+        Itv0030Backend(load_rig(), port="/dev/does-not-exist-armctl")
 
 
 def _sp(cmd: np.ndarray) -> bytes:

@@ -75,3 +75,21 @@ def test_board_vanishing_mid_run_aborts_through_the_safe_state_path(tmp_path):
     log = open_log(out)
     assert not log.truncated
     assert log.metadata()["run_status"]["exit_code"] == "1"
+
+
+@pytest.mark.parametrize(
+    ("opts", "needle"),
+    [
+        (["--port", "/dev/armctl-no-such-port"], "serial port /dev/armctl-no-such-port does not"),
+        ([], "backend itv0030 needs --port"),
+        (["--port", "loop://", "--backend-opt", "retries=many"], "retries='many'"),
+    ],
+)
+def test_bad_serial_choices_exit_2_without_a_log(tmp_path, opts, needle):
+    out = tmp_path / "never.mcap"
+    cmd = [PY, "-m", "armctl", "run", DEMO, "--backend", "itv0030", "--out", str(out), *opts]
+    p = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], p.stderr
+    assert not out.exists()

@@ -89,6 +89,8 @@ class Itv0030Backend:
         self.heartbeat_enabled = heartbeat
         self.check_rig = check_rig
         self._factory = serial_factory
+        if serial_factory is None:
+            self._check_port_exists()  # before anything else happens (runs: no log, exit 2)
         self.max_kpa = rig.max_kpa()
         self._fs_dkpa = np.rint(self.max_kpa * P.DKPA_PER_KPA).astype(np.int64)
         self._has_monitor = np.array([c.has_monitor for c in rig.channels], dtype=bool)
@@ -253,11 +255,14 @@ class Itv0030Backend:
             )
             self._hb_thread.start()
 
-    def _open_port(self) -> None:
+    def _check_port_exists(self) -> None:
         if "://" not in self.port and not os.path.exists(self.port):
             raise InputError(
                 f"serial port {self.port} does not exist (see 'armctl ports')", field="--port"
             )
+
+    def _open_port(self) -> None:
+        self._check_port_exists()
         kwargs = {"baudrate": self.baud, "timeout": min(POLL_S, self.timeout_s)}
         try:
             if self._factory is not None:
