@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from armctl.errors import InputError
 from armctl.hal.rig import load_rig
 from armctl.wire import protocol as P
 from armctl.wire.board import Board
@@ -129,3 +130,15 @@ def test_channel_flags_from_the_monitor(board):
     rd = P.Readings.unpack(r.payload, 6)
     assert rd.channel_flags[1] == P.CF_NO_SUPPLY and rd.channel_flags[0] == 0
     assert rd.board_flags & P.BF_FAULT
+
+
+def test_sixteen_channels_fit_every_frame_and_seventeen_are_refused():
+    clk = Clock()
+    b = Board(load_rig(None, n_channels=16), clock=clk, noise_kpa=0.0)
+    b.clk = clk
+    rd = P.ReadAll.unpack(ask(b, 1, P.READ).payload, 16)
+    assert len(rd.setpoint_dkpa) == 16
+    r = ask(b, 2, P.SET_READ, sp(*([10.0] * 16)))
+    assert len(P.Readings.unpack(r.payload, 16).monitor_dkpa) == 16
+    with pytest.raises(InputError, match="at most 16"):
+        Board(load_rig(None, n_channels=17))

@@ -13,6 +13,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from armctl.errors import InputError
 from armctl.hal.regulator_sim import FaultMonitor, RegulatorBank
 from armctl.hal.rig import RigConfig
 from armctl.wire import protocol as P
@@ -35,7 +36,11 @@ class Board:
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if rig.n_channels > P.MAX_CHANNELS:
-            raise ValueError(f"a v1 board has at most {P.MAX_CHANNELS} channels")
+            raise InputError(
+                f"{rig.n_channels} channels: a v1 board has at most {P.MAX_CHANNELS}",
+                file=None if rig.source == "built-in" else rig.source,
+                field="channels",
+            )
         self.rig = rig
         self.n = rig.n_channels
         self.clock = clock

@@ -20,7 +20,7 @@ SYNC = b"\xa5\x5a"
 HEADER_LEN = 5  # sync(2) len(1) seq(1) cmd(1)
 CRC_LEN = 2
 OVERHEAD = HEADER_LEN + CRC_LEN
-MAX_PAYLOAD = 64
+MAX_PAYLOAD = 96  # READ for 16 channels is 81 bytes
 MAX_CHANNELS = 16
 DKPA_PER_KPA = 10  # wire pressure unit: 0.1 kPa
 
