@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from armctl.errors import InputError
 from armctl.hal.rig import load_rig
@@ -142,3 +144,15 @@ def test_sixteen_channels_fit_every_frame_and_seventeen_are_refused():
     assert len(P.Readings.unpack(r.payload, 16).monitor_dkpa) == 16
     with pytest.raises(InputError, match="at most 16"):
         Board(load_rig(None, n_channels=17))
+
+
+@given(st.binary(max_size=2048))
+def test_random_bytes_never_move_the_board(data):
+    clk = Clock()
+    b = Board(load_rig(), clock=clk, noise_kpa=0.0)
+    for i in range(0, len(data), 13):
+        for rep in b.receive(data[i : i + 13]):
+            (fr,) = FrameDecoder().feed(rep)
+            assert fr.cmd == P.ERROR and fr.payload[1] == P.ERR_CRC  # only NAKs come back
+    assert b.setpoints_dkpa == [0] * 6 and b.frames_handled == 0
+    assert not b.armed  # no valid frame: the watchdog was never even armed
