@@ -91,34 +91,41 @@ WATCHDOG_MIN_MS = 20
 WATCHDOG_MAX_MS = 60000
 
 
+# payload length = a + b * n_channels
+_REQUEST_LEN = {
+    IDENTIFY: (0, 0),
+    SET_ALL: (0, 2),
+    SET_READ: (0, 2),
+    READ: (0, 0),
+    STATUS: (1, 0),
+    VENT_ALL: (0, 0),
+    HEARTBEAT: (0, 0),
+    CONFIG: (2, 0),
+}
+_REPLY_LEN = {
+    IDENTIFY | REPLY_BIT: (10, 2),
+    READY: (10, 2),
+    SET_ALL | REPLY_BIT: (1, 0),
+    SET_READ | REPLY_BIT: (1, 3),
+    READ | REPLY_BIT: (1, 5),
+    STATUS | REPLY_BIT: (11, 1),
+    VENT_ALL | REPLY_BIT: (1, 0),
+    HEARTBEAT | REPLY_BIT: (1, 0),
+    CONFIG | REPLY_BIT: (2, 0),
+    ERROR: (3, 0),
+}
+
+
 def request_length(cmd: int, n_channels: int) -> int | None:
     """Payload length of a command for a board with ``n_channels`` (None: unknown command)."""
-    return {
-        IDENTIFY: 0,
-        SET_ALL: 2 * n_channels,
-        SET_READ: 2 * n_channels,
-        READ: 0,
-        STATUS: 1,
-        VENT_ALL: 0,
-        HEARTBEAT: 0,
-        CONFIG: 2,
-    }.get(cmd)
+    ab = _REQUEST_LEN.get(cmd)
+    return None if ab is None else ab[0] + ab[1] * n_channels
 
 
 def reply_length(cmd: int, n_channels: int) -> int | None:
     """Payload length of a reply id (``cmd | REPLY_BIT``, ERROR or READY)."""
-    return {
-        IDENTIFY | REPLY_BIT: 10 + 2 * n_channels,
-        READY: 10 + 2 * n_channels,
-        SET_ALL | REPLY_BIT: 1,
-        SET_READ | REPLY_BIT: 1 + 3 * n_channels,
-        READ | REPLY_BIT: 1 + 5 * n_channels,
-        STATUS | REPLY_BIT: 11 + n_channels,
-        VENT_ALL | REPLY_BIT: 1,
-        HEARTBEAT | REPLY_BIT: 1,
-        CONFIG | REPLY_BIT: 2,
-        ERROR: 3,
-    }.get(cmd)
+    ab = _REPLY_LEN.get(cmd)
+    return None if ab is None else ab[0] + ab[1] * n_channels
 
 
 # -- payloads -----------------------------------------------------------------------------
