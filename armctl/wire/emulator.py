@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 
 from armctl.errors import InputError
 
+SPIN_S = 0.0003  # replies due sooner than this are waited for by spinning, not by a timer
 EXIT_ABRUPT = 3  # exit code of --exit-after (os._exit, nothing cleaned up)
 
 
@@ -286,6 +287,11 @@ class Emulator:
             if tx:
                 wake = min(wake, tx[0][0])
             timeout = min(max(wake - now, 0.0), 0.05)
+            if tx and tx[0][0] - now < SPIN_S:
+                # a reply is due within the timer's slack: wait for it precisely
+                while time.monotonic() < tx[0][0]:
+                    pass
+                timeout = 0.0
             if o.exit_after is not None:
                 timeout = min(timeout, max(0.0, start + o.exit_after - now))
             try:
