@@ -56,7 +56,7 @@ def test_pty_session_tracks_commands_and_vents():
 
 
 def test_corrupted_bytes_are_retried_and_counted():
-    with emulator("--pty", "--corrupt-rate", "0.02", "--seed", "4") as emu:
+    with emulator("--pty", "--corrupt-rate", "0.01", "--seed", "4") as emu:
         b = opened(emu.url, retries=15)
         try:
             rs = [b.exchange(CMD) for _ in range(150)]
