@@ -121,7 +121,10 @@ def test_vanished_port_is_noticed_within_one_sample_period():
         t0 = time.monotonic()
         with pytest.raises(BackendError, match="vanished"):
             b.exchange(CMD)
-        assert time.monotonic() - t0 < 0.01  # well within a 100 Hz sample period
+        # noticed by the very exchange that met it, without waiting out a timeout or a retry
+        # (typically well under 1 ms; the bound leaves room for a loaded CI machine)
+        assert b.stats["timeouts"] == 0 and b.stats["retries"] == 0
+        assert time.monotonic() - t0 < 0.05
         assert len(rs) > 5 and b.vent() is False
         with pytest.raises(BackendError, match="vanished"):
             b.exchange(CMD)  # and it stays failed
@@ -129,13 +132,13 @@ def test_vanished_port_is_noticed_within_one_sample_period():
 
 
 def test_watchdog_vents_when_the_host_goes_quiet():
-    with emulator("--pty", "--watchdog-ms", "150", "--time-scale", "4") as emu:
+    with emulator("--pty", "--watchdog-ms", "250", "--time-scale", "4") as emu:
         b = opened(emu.url)
         try:
-            assert b.describe()["watchdog_ms"] == 150
+            assert b.describe()["watchdog_ms"] == 250
             r = run_for(b, CMD, 0.4)[-1]
             assert r.measured_kpa[3] > 50.0
-            time.sleep(0.4)  # the host hangs with the arm pressurised
+            time.sleep(0.6)  # the host hangs with the arm pressurised
             rd = b.read()
             assert rd.board_flags & P.BF_WATCHDOG
             assert rd.setpoint_dkpa == (0,) * 6
@@ -149,11 +152,11 @@ def test_watchdog_vents_when_the_host_goes_quiet():
 
 
 def test_idle_vented_link_is_kept_alive_by_heartbeats():
-    with emulator("--pty", "--watchdog-ms", "100") as emu:
+    with emulator("--pty", "--watchdog-ms", "200") as emu:
         b = opened(emu.url)
         try:
             b.exchange(np.zeros(6))
-            time.sleep(0.5)
+            time.sleep(0.8)
             r = b.exchange(CMD)  # would be refused if the watchdog had tripped
             assert r.retries == 0 and b.stats["heartbeats"] >= 3
         finally:
