@@ -44,7 +44,8 @@ def _construct(node: yaml.Node, path: Loc, marks: dict[Loc, tuple[int, int]], lo
                     field=_fmt_loc((*path, key)),
                 )
             # the key's own position, used when the key itself is the problem (unknown key)
-            marks[(*path, key, "__key__")] = (knode.start_mark.line + 1, knode.start_mark.column + 1)
+            kmark = knode.start_mark
+            marks[(*path, key, "__key__")] = (kmark.line + 1, kmark.column + 1)
             out[key] = _construct(vnode, (*path, key), marks, loader)
         return out
     if isinstance(node, yaml.SequenceNode):
@@ -105,10 +106,9 @@ def _clean_loc(loc: Loc, data: Any) -> Loc:
     out: list[int | str] = []
     cur = data
     for part in loc:
-        if isinstance(cur, dict) and part in cur:
-            out.append(part)
-            cur = cur[part]
-        elif isinstance(cur, list) and isinstance(part, int) and 0 <= part < len(cur):
+        if (isinstance(cur, dict) and part in cur) or (
+            isinstance(cur, list) and isinstance(part, int) and 0 <= part < len(cur)
+        ):
             out.append(part)
             cur = cur[part]
         elif isinstance(cur, (dict, list)):
