@@ -9,6 +9,7 @@ when ``--json`` was given, also as ``{"ok": false, "error": ..., "exit_code": N}
 from __future__ import annotations
 
 import importlib
+import signal
 import sys
 
 import typer
@@ -23,7 +24,7 @@ except ImportError:  # typer >= 0.29 vendors its own copy of click
     from typer._click.exceptions import ClickException, UsageError
 
 from armctl import __version__
-from armctl.errors import EXIT_INVALID, EXIT_SIGINT, ArmctlError
+from armctl.errors import EXIT_INVALID, EXIT_SIGHUP, EXIT_SIGINT, EXIT_SIGTERM, ArmctlError
 
 COMMAND_MODULES = (
     "armctl.cli.model_cmds",  # predict, reach, workspace, arm show
@@ -97,5 +98,11 @@ def main(argv: list[str] | None = None) -> None:
         code = _error_line(str(e), as_json, e.exit_code)
     except ClickException as e:
         code = _error_line(e.format_message(), as_json, e.exit_code)
+    if code in (EXIT_SIGHUP, EXIT_SIGINT, EXIT_SIGTERM):
+        # The run already reached its safe state; a second Ctrl-C (or TERM/HUP) during
+        # interpreter shutdown must not turn exit 130/143/129 into death by signal.
+        for sig in (signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)):
+            if sig is not None:
+                signal.signal(sig, signal.SIG_IGN)
     sys.stdout.flush()
     sys.exit(code)
