@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 
+from armctl.analysis.csv_table import CsvRow, CsvTable
 from armctl.errors import InputError
 
 LENGTHS_COLUMNS = ("segment", "chamber", "pressure_kpa", "l1_mm", "l2_mm", "l3_mm")
@@ -171,72 +172,30 @@ def read_lengths_csv(path: str | Path) -> IdentRecord:
     segment, 0 for a rest row at 0 kPa); ``l1_mm..l3_mm`` the segment's three measured chamber
     lengths. '#' starts a comment line; extra columns are ignored.
     """
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError("file not found", file=str(path)) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"cannot read: {e}", file=str(path)) from None
-    header: dict[str, int] | None = None
+    table = CsvTable(path, LENGTHS_COLUMNS)
     seg, ch, pr, ls, rep = [], [], [], [], []
-    for lineno, row in enumerate(csv.reader(text.splitlines()), start=1):
-        if not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#"):
-            continue
-        cells = [c.strip() for c in row]
-        if header is None:
-            header = {c.lower(): i for i, c in enumerate(cells)}
-            missing = [c for c in LENGTHS_COLUMNS if c not in header]
-            if missing:
-                raise InputError(
-                    f"header is missing column(s) {', '.join(missing)} "
-                    f"(expected {','.join(LENGTHS_COLUMNS)})",
-                    file=str(path),
-                    line=lineno,
-                    field=missing[0],
-                )
-            continue
+    for row in table:
 
-        def num(
-            name: str, cells: list[str] = cells, ln: int = lineno, hdr: dict[str, int] = header
-        ) -> float:
-            i = hdr[name]
-            t = cells[i] if i < len(cells) else ""
-            try:
-                v = float(t)
-            except ValueError:
-                raise InputError(
-                    f"{t!r} is not a number", file=str(path), line=ln, field=name
-                ) from None
-            if not math.isfinite(v):
-                raise InputError(f"{t!r} is not finite", file=str(path), line=ln, field=name)
-            return v
+        def num(name: str, row: CsvRow = row) -> float:
+            return row.number(name, default="")  # a short row: '' is not a number
 
         s, c, pk = num("segment"), num("chamber"), num("pressure_kpa")
         if s < 1 or s != int(s):
-            raise InputError(
-                "must be a segment number >= 1", file=str(path), line=lineno, field="segment"
-            )
+            raise row.error("must be a segment number >= 1", "segment")
         if c not in (0, 1, 2, 3):
-            raise InputError(
-                "must be 1, 2 or 3 (0 for a rest row)", file=str(path), line=lineno, field="chamber"
-            )
+            raise row.error("must be 1, 2 or 3 (0 for a rest row)", "chamber")
         if pk < 0:
-            raise InputError("must be >= 0", file=str(path), line=lineno, field="pressure_kpa")
+            raise row.error("must be >= 0", "pressure_kpa")
         lens = [num(f"l{j}_mm") for j in (1, 2, 3)]
         for j, v in enumerate(lens, start=1):
             if v <= 0:
-                raise InputError(
-                    "length must be > 0", file=str(path), line=lineno, field=f"l{j}_mm"
-                )
+                raise row.error("length must be > 0", f"l{j}_mm")
         seg.append(int(s))
         ch.append(int(c))
         pr.append(pk)
         ls.append(lens)
-        ri = header.get("repetition")
-        has_rep = ri is not None and ri < len(cells) and cells[ri] != ""
-        rep.append(num("repetition") if has_rep else math.nan)
-    if header is None or not seg:
+        rep.append(num("repetition") if row.has("repetition") else math.nan)
+    if table.header is None or not seg:
         raise InputError(
             f"no data rows (expected a header {','.join(LENGTHS_COLUMNS)} and rows)", file=str(path)
         )
@@ -246,7 +205,7 @@ def read_lengths_csv(path: str | Path) -> IdentRecord:
         np.array(pr, dtype=float),
         np.array(ls, dtype=float),
         np.array(rep),
-        source=str(p),
+        source=str(table.path),
     )
 
 

@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from armctl.analysis.csv_table import CsvTable
 from armctl.errors import InputError
 
 REQUIRED = ("time_s", "marker", "x_mm", "y_mm", "z_mm")
@@ -57,70 +58,26 @@ class MarkerTable:
 
 def read_marker_csv(path: str | Path) -> MarkerTable:
     """Parse a marker CSV (format in the module doc). InputError names file, line and field."""
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError("file not found", file=str(path)) from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise InputError(f"cannot read: {e}", file=str(path)) from None
-    rows = csv.reader(text.splitlines())
-    header: dict[str, int] | None = None
+    table = CsvTable(path, REQUIRED)
     times: list[float] = []
     names: list[str] = []
     pos: list[list[float]] = []
-    for lineno, row in enumerate(rows, start=1):
-        if not row or all(not c.strip() for c in row) or row[0].lstrip().startswith("#"):
-            continue
-        cells = [c.strip() for c in row]
-        if header is None:
-            header = {c.lower(): i for i, c in enumerate(cells)}
-            missing = [c for c in REQUIRED if c not in header]
-            if missing:
-                raise InputError(
-                    f"header is missing column(s) {', '.join(missing)} "
-                    f"(expected {','.join(REQUIRED)})",
-                    file=str(path),
-                    line=lineno,
-                    field=missing[0],
-                )
-            continue
-
-        def cell(
-            name: str, row_cells: list[str] = cells, ln: int = lineno, hdr: dict[str, int] = header
-        ) -> str:
-            i = hdr[name]
-            if i >= len(row_cells):
-                raise InputError("missing value", file=str(path), line=ln, field=name)
-            return row_cells[i]
-
-        t = _number(cell("time_s"), path, lineno, "time_s", allow_empty=False)
-        name = cell("marker")
+    for row in table:
+        t = row.number("time_s")
+        name = row.cell("marker")
         if not name:
-            raise InputError("empty marker name", file=str(path), line=lineno, field="marker")
-        xyz = [_number(cell(c), path, lineno, c, allow_empty=True) for c in REQUIRED[2:]]
+            raise row.error("empty marker name", "marker")
+        xyz = [row.number(c, allow_empty=True) for c in REQUIRED[2:]]
         times.append(t)
         names.append(name)
         pos.append(xyz)
-    if header is None:
+    if table.header is None:
         raise InputError("no header row (expected time_s,marker,x_mm,y_mm,z_mm)", file=str(path))
     if not times:
         raise InputError("no marker rows after the header", file=str(path))
-    return MarkerTable(np.array(times), names, np.array(pos, dtype=float).reshape(-1, 3), str(p))
-
-
-def _number(text: str, path: str | Path, line: int, field: str, allow_empty: bool) -> float:
-    if text == "" and allow_empty:
-        return math.nan
-    try:
-        v = float(text)
-    except ValueError:
-        raise InputError(
-            f"{text!r} is not a number", file=str(path), line=line, field=field
-        ) from None
-    if not math.isfinite(v):
-        raise InputError(f"{text!r} is not finite", file=str(path), line=line, field=field)
-    return v
+    return MarkerTable(
+        np.array(times), names, np.array(pos, dtype=float).reshape(-1, 3), str(table.path)
+    )
 
 
 def write_marker_csv(path: str | Path, rows: list[tuple[float, str, np.ndarray]]) -> None:

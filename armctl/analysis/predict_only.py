@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from armctl.runner.publish import arm_state, segment_entries
+
 PREDICTION_PREFIXES = ("/prediction/", "/tf")
 BATCH = 8192
 
@@ -87,14 +89,9 @@ class BatchPredictor:
     ) -> dict[str, Any]:
         if not b["ok"][i]:
             self.unknown += 1
-            return {
-                "sample": sample,
-                "t_mono_ns": t_mono,
-                "source": source,
-                "tip_mm": [None, None, None],
-                "segments": [],
-                "error": "measured pressures unknown or prediction failed",
-            }
+            return arm_state(
+                sample, t_mono, source, None, [], "measured pressures unknown or prediction failed"
+            )
         err = None
         if b["clipped"][i]:
             self.clipped += 1
@@ -103,27 +100,16 @@ class BatchPredictor:
             err = "clipped to the calibrated range: " + ", ".join(
                 f"{self.names[c]} {p[c]:.2f} kPa" for c in np.flatnonzero(q != p)
             )
-        fr = b["frames"][i]
-        cl = b["cl"][i].tolist()
-        segs = [
-            {
-                "kappa_per_mm": float(b["kappa"][i, s]),
-                "phi_rad": float(b["phi"][i, s]),
-                "theta_rad": float(b["theta"][i, s]),
-                "length_mm": float(b["length"][i, s]),
-                "chamber_lengths_mm": cl[3 * s : 3 * s + 3],
-                "end_mm": fr[s, :3, 3].tolist(),
-            }
-            for s in range(self.n_seg)
-        ]
-        return {
-            "sample": sample,
-            "t_mono_ns": t_mono,
-            "source": source,
-            "tip_mm": b["tip"][i].tolist(),
-            "segments": segs,
-            "error": err,
-        }
+        segs = segment_entries(
+            b["kappa"][i].tolist(),
+            b["phi"][i].tolist(),
+            b["theta"][i].tolist(),
+            b["length"][i].tolist(),
+            b["cl"][i].tolist(),
+            b["frames"][i][:, :3, 3].tolist(),
+            self.n_seg,
+        )
+        return arm_state(sample, t_mono, source, b["tip"][i].tolist(), segs, err)
 
     def pose(self, b: dict[str, Any], i: int, wall: int) -> dict[str, Any]:
         fx = self.fx

@@ -16,6 +16,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from armctl.errors import OutOfRangeError
+
 
 @dataclass(slots=True)
 class Reading:
@@ -26,6 +28,18 @@ class Reading:
     faults: tuple[str, ...] = ()  # board/channel fault flags seen in this exchange
     retries: int = 0  # how many retries this exchange needed (serial backends)
     extra: dict[str, Any] = field(default_factory=dict)
+
+
+def reject_out_of_range(cmd: np.ndarray, ok: np.ndarray, max_kpa: np.ndarray) -> None:
+    """OutOfRangeError for the first channel whose ``ok`` mask is False (the safety contract:
+    out-of-range commands are rejected, never clamped)."""
+    if not ok.all():
+        i = int(np.flatnonzero(~ok)[0])
+        raise OutOfRangeError(
+            f"channel {i + 1}: {cmd[i]!r} kPa is outside 0..{max_kpa[i]:g} kPa "
+            "(commands are rejected, never clamped)",
+            field="command_kpa",
+        )
 
 
 @runtime_checkable

@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from armctl.errors import BackendError, InputError, OutOfRangeError
-from armctl.hal.base import Reading
+from armctl.errors import BackendError, InputError
+from armctl.hal.base import Reading, reject_out_of_range
 from armctl.hal.registry import OPT_FIELD, opt_bool, opt_float, opt_int
 from armctl.hal.regulator_sim import FaultMonitor, RegulatorBank
 from armctl.hal.rig import RigConfig
@@ -187,14 +187,7 @@ class FakeBackend:
             raise BackendError(
                 f"fake backend: expected {self.n_channels} commands, got shape {cmd.shape}"
             )
-        ok = self.bank.in_range(cmd)
-        if not ok.all():
-            i = int(np.flatnonzero(~ok)[0])
-            raise OutOfRangeError(
-                f"channel {i + 1}: {cmd[i]!r} kPa is outside 0..{self.max_kpa[i]:g} kPa "
-                "(commands are rejected, never clamped)",
-                field="command_kpa",
-            )
+        reject_out_of_range(cmd, self.bank.in_range(cmd), self.max_kpa)
         self.exchanges += 1
         if self.fail_after is not None and self.exchanges > self.fail_after:
             raise BackendError(

@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-from armctl.errors import BackendError, InputError, OutOfRangeError
-from armctl.hal.base import Reading
+from armctl.errors import BackendError, InputError
+from armctl.hal.base import Reading, reject_out_of_range
 from armctl.hal.registry import opt_bool, opt_float, opt_int
 from armctl.hal.rig import RigConfig
 from armctl.wire import protocol as P
@@ -360,14 +360,7 @@ class Itv0030Backend:
         n = self.n_channels
         if cmd.shape != (n,):
             raise BackendError(f"itv0030: expected {n} commands, got shape {cmd.shape}")
-        ok = (cmd >= 0.0) & (cmd <= self.max_kpa)
-        if not ok.all():
-            i = int(np.flatnonzero(~ok)[0])
-            raise OutOfRangeError(
-                f"channel {i + 1}: {cmd[i]!r} kPa is outside 0..{self.max_kpa[i]:g} kPa "
-                "(commands are rejected, never clamped)",
-                field="command_kpa",
-            )
+        reject_out_of_range(cmd, (cmd >= 0.0) & (cmd <= self.max_kpa), self.max_kpa)
         dk = np.minimum(np.rint(cmd * P.DKPA_PER_KPA).astype(np.int64), self._fs_dkpa)
         payload = self._set_fmt.pack(*dk.tolist())
         reply, retries = self._request(P.SET_READ, payload)

@@ -200,23 +200,7 @@ class LogWriter:
         publish_time_ns: int | None = None,
     ) -> None:
         """Log one message (a JSON-able dict) on a registered topic. Thread-safe."""
-        data = encode_message(obj)
-        log_time = int(log_time_ns)
-        pub = log_time if publish_time_ns is None else int(publish_time_ns)
-        with self._lock:
-            if self._closed:
-                self.dropped_after_close += 1
-                return
-            try:
-                ch = self._channels[topic]
-            except KeyError:
-                raise KeyError(f"topic {topic!r} is not registered") from None
-            ch.seq += 1
-            self._writer.add_message(ch.id, ch.seq, log_time, pub, data)
-            self.message_count += 1
-            self._pending += 1
-            if time.monotonic() - self._last_flush >= self.flush_interval_s:
-                self._flush_locked()
+        self.write_encoded(topic, encode_message(obj), log_time_ns, publish_time_ns)
 
     def write_encoded(
         self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None
@@ -228,7 +212,10 @@ class LogWriter:
             if self._closed:
                 self.dropped_after_close += 1
                 return
-            ch = self._channels[topic]
+            try:
+                ch = self._channels[topic]
+            except KeyError:
+                raise KeyError(f"topic {topic!r} is not registered") from None
             ch.seq += 1
             self._writer.add_message(ch.id, ch.seq, log_time, pub, data)
             self.message_count += 1

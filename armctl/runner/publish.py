@@ -65,6 +65,48 @@ def _nullable(values: np.ndarray) -> list[float | None]:
     return [float(v) if math.isfinite(v) else None for v in values.tolist()]
 
 
+def segment_entries(
+    kappa: list[float],
+    phi: list[float],
+    theta: list[float],
+    length: list[float],
+    chamber_lengths: list[float],
+    ends: list[list[float]],
+    n_segments: int,
+) -> list[dict[str, Any]]:
+    """``ArmState.segments`` from per-segment lists (chamber lengths: 3 per segment)."""
+    return [
+        {
+            "kappa_per_mm": kappa[i],
+            "phi_rad": phi[i],
+            "theta_rad": theta[i],
+            "length_mm": length[i],
+            "chamber_lengths_mm": chamber_lengths[3 * i : 3 * i + 3],
+            "end_mm": ends[i],
+        }
+        for i in range(n_segments)
+    ]
+
+
+def arm_state(
+    sample: int,
+    t_mono: int,
+    source: str,
+    tip_mm: list[float] | None,
+    segments: list[dict[str, Any]],
+    error: str | None,
+) -> dict[str, Any]:
+    """An ``armctl.ArmState`` message; ``tip_mm`` None: no prediction (``error`` says why)."""
+    return {
+        "sample": sample,
+        "t_mono_ns": t_mono,
+        "source": source,
+        "tip_mm": [None, None, None] if tip_mm is None else tip_mm,
+        "segments": segments,
+        "error": error,
+    }
+
+
 class Prediction:
     """One configuration's kinematics (row ``b`` of a batched Forward), as the topics need it."""
 
@@ -82,17 +124,7 @@ class Prediction:
         th = np.asarray(fwd.theta_rad, dtype=float)[b].tolist()
         ln = np.asarray(fwd.length_mm, dtype=float)[b].tolist()
         ends = frames[:, :3, 3].tolist()
-        self.segments = [
-            {
-                "kappa_per_mm": kap[i],
-                "phi_rad": phi[i],
-                "theta_rad": th[i],
-                "length_mm": ln[i],
-                "chamber_lengths_mm": cl[3 * i : 3 * i + 3],
-                "end_mm": ends[i],
-            }
-            for i in range(n_segments)
-        ]
+        self.segments = segment_entries(kap, phi, th, ln, cl, ends, n_segments)
         self.backbone_mm = backbone_mm
         self.error = error
 
@@ -200,22 +232,8 @@ class Publisher:
         self, sample: int, t_mono: int, source: str, pr: Prediction | None, why: str
     ) -> dict[str, Any]:
         if pr is None:
-            return {
-                "sample": sample,
-                "t_mono_ns": t_mono,
-                "source": source,
-                "tip_mm": [None, None, None],
-                "segments": [],
-                "error": why,
-            }
-        return {
-            "sample": sample,
-            "t_mono_ns": t_mono,
-            "source": source,
-            "tip_mm": pr.tip_mm,
-            "segments": pr.segments,
-            "error": pr.error,
-        }
+            return arm_state(sample, t_mono, source, None, [], why)
+        return arm_state(sample, t_mono, source, pr.tip_mm, pr.segments, pr.error)
 
     # ------------------------------------------------------------------ per sample
     def write_sample(
