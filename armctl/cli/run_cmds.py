@@ -91,6 +91,13 @@ def _print_summary(summary: dict[str, Any], con: Any) -> None:
     caps = summary.get("captures")
     if caps:
         con.print(f"{len(caps)} capture mark(s)")
+    cams = summary.get("cameras") or {}
+    if cams.get("backend", "none") != "none":
+        from rich.markup import escape
+
+        where = cams.get("config") or "built-in pair left/right"
+        opts = " ".join(f"{k}={v}" for k, v in (cams.get("options") or {}).items())
+        con.print(escape(f"cameras: {cams['backend']} ({where})" + (f", {opts}" if opts else "")))
     for w in summary.get("warnings") or []:
         con.print(f"[yellow]warning:[/yellow] {w}")
 
@@ -183,10 +190,18 @@ def register(app: typer.Typer) -> None:
             "--dry-run",
             help="Print steps, duration and pressure envelope; touch no hardware.",
         ),
-        cameras: str = typer.Option("none", "--cameras", help="Cameras: none, fake, basler."),
-        camera_config: Path = typer.Option(None, "--camera-config", help="Camera config YAML."),
+        cameras: str = typer.Option(
+            None,
+            "--cameras",
+            help="Cameras: none, fake, basler [default: the protocol's cameras: block, else none].",
+        ),
+        camera_config: Path = typer.Option(
+            None, "--camera-config", help="Camera config YAML [default: the protocol's]."
+        ),
         camera_opt: list[str] = typer.Option(
-            None, "--camera-opt", help="Camera option KEY=VALUE (repeatable)."
+            None,
+            "--camera-opt",
+            help="Camera option KEY=VALUE (repeatable; over the protocol's options).",
         ),
         tracker: str = typer.Option(
             None,
@@ -217,8 +232,14 @@ def register(app: typer.Typer) -> None:
                 from armctl.errors import InputError
 
                 raise InputError(f"must be above 0, got {time_scale!r}", field="--time-scale")
+            from armctl.protocol.cameras import resolve_cameras
+
             compiled = compile_run(protocol, arm=arm, rig=rig, rate_hz=rate, time_scale=time_scale)
+            cams = resolve_cameras(
+                compiled.protocol, cameras, camera_config, _kv(camera_opt, "--camera-opt")
+            )
             summary = summarize(compiled)
+            summary["cameras"] = cams.meta()
             emit(summary, as_json, lambda con: _print_summary(summary, con))
             return
 

@@ -115,6 +115,9 @@ def check_syntax(pf: ProtocolFile) -> None:
                     ch.parse_chamber_list(g, (*loc, "chambers", j))
     except ch.SpecError as e:
         raise pf.error(e.message, e.loc) from None
+    from armctl.protocol.cameras import check_options_syntax  # imports this module
+
+    check_options_syntax(pf)
 
 
 def load_protocol(path: str | Path) -> ProtocolFile:
@@ -136,7 +139,7 @@ def load_protocol(path: str | Path) -> ProtocolFile:
 
 def loads_protocol(text: str, path: str | Path = "<protocol>") -> ProtocolFile:
     """Parse and validate protocol text; ``path`` names it in errors and anchors relative
-    ``arm``/``rig`` paths (its directory)."""
+    ``arm``/``rig``/``cameras.config`` paths (its directory)."""
     p = Path(path)
     file = str(path)
     data, marks = parse_yaml(text, file=file)

@@ -160,6 +160,17 @@ class Limits(_Strict):
     max_step_kpa: PosFloat | None = None
 
 
+class CamerasSpec(_Strict):
+    """The protocol's cameras (``armctl run --cameras/--camera-config/--camera-opt`` override
+    it): a backend, an optional camera config file (relative to the protocol file) and
+    ``--camera-opt`` style overrides. Checked against the camera config before anything moves
+    (:mod:`armctl.protocol.cameras`)."""
+
+    backend: Literal["fake", "basler"]
+    config: str | None = Field(None, min_length=1)
+    options: dict[str, Any] = Field(default_factory=dict)
+
+
 class Protocol(_Strict):
     name: str = Field(min_length=1)
     description: str = ""
@@ -168,4 +179,5 @@ class Protocol(_Strict):
     rate_hz: Annotated[float, Field(strict=True, gt=0, le=MAX_RATE_HZ, allow_inf_nan=False)] = 100.0
     limits: Limits = Field(default_factory=Limits)
     metadata: dict[str, str | int | float | bool] = Field(default_factory=dict)
+    cameras: CamerasSpec | None = None
     steps: list[Step] = Field(min_length=1)

@@ -6,7 +6,8 @@
 
 Everything is validated before the backend is opened and before the log exists: the
 protocol (schema, limits, slew, the arm's calibrated range, the regulators' range), the arm
-and rig files, the backend and its options, cameras and tracker, and the output path. Any
+and rig files, the backend and its options, cameras (the protocol's ``cameras:`` block merged
+with the camera flags: :mod:`armctl.protocol.cameras`) and tracker, and the output path. Any
 problem raises :class:`armctl.errors.InputError` (the CLI exits 2): nothing moved, no log.
 
 ``time_scale`` multiplies every duration of the protocol (0.1 runs ten times faster; limits
@@ -24,10 +25,13 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from armctl.errors import InputError
 from armctl.runner.result import RunResult
+
+if TYPE_CHECKING:
+    from armctl.protocol.cameras import CameraSetup
 
 DEFAULT_RUNS_DIR = Path("runs")
 CAMERA_KINDS = ("none", "fake", "basler")
@@ -47,7 +51,7 @@ class RunOptions:
     arm: str | Path | None = None
     rate_hz: float | None = None
     time_scale: float = 1.0
-    cameras: str = "none"
+    cameras: str | None = None  # None: the protocol's ``cameras:`` block, else "none"
     camera_config: str | Path | None = None
     camera_opts: dict[str, str] = field(default_factory=dict)
     tracker: str | None = None  # None: "fake" on the fake backend, "none" otherwise
@@ -72,6 +76,7 @@ class PreparedRun:
     options: RunOptions
     backend_options: dict[str, str]
     tracker: str
+    cameras: CameraSetup | None = None  # the effective cameras (armctl.protocol.cameras)
     info: dict[str, Any] = field(default_factory=dict)
 
 
@@ -116,28 +121,18 @@ def compile_run(
     return compile_protocol(proto, arm_path=arm, rate_hz=rate_hz, time_scale=time_scale, rig=rig)
 
 
-def _make_observers(opts: RunOptions, tracker: str) -> list[Any]:
+def _make_observers(opts: RunOptions, tracker: str, cameras: CameraSetup) -> list[Any]:
     observers: list[Any] = []
-    cams = (opts.cameras or "none").strip().lower()
-    if cams not in CAMERA_KINDS:
-        raise InputError(
-            f"unknown camera kind {opts.cameras!r} (choose from {', '.join(CAMERA_KINDS)})",
-            field="--cameras",
-        )
-    if cams != "none":
+    if cameras.enabled:
         try:
             from armctl.cameras import make_observer
         except ImportError as e:
             raise InputError(
                 f"cameras are not available in this build ({e})", field="--cameras"
             ) from None
-        obs = make_observer(cams, opts.camera_config, dict(opts.camera_opts))
+        obs = make_observer(cameras.backend, cameras.config, dict(cameras.options))
         if obs is not None:
             observers.append(obs)
-    elif opts.camera_config is not None or opts.camera_opts:
-        raise InputError(
-            "--camera-config/--camera-opt need --cameras fake|basler", field="--cameras"
-        )
     try:
         _add_tracker(observers, opts, tracker)
     except BaseException:
@@ -184,6 +179,7 @@ def _tracker_kind(opts: RunOptions) -> str:
 def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
     """Validate everything; raise InputError (nothing opened, no log) on any problem."""
     from armctl.hal.registry import create_backend
+    from armctl.protocol.cameras import resolve_cameras
 
     if opts.time_scale is None or not float(opts.time_scale) > 0:
         raise InputError(f"must be above 0, got {opts.time_scale!r}", field="--time-scale")
@@ -203,6 +199,9 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
     tracker = _tracker_kind(opts)
     out = Path(opts.out) if opts.out else default_out_path(schedule.name, opts.runs_dir)
     _check_out(out)
+    cameras = resolve_cameras(
+        compiled.protocol, opts.cameras, opts.camera_config, dict(opts.camera_opts or {})
+    )
     backend = create_backend(
         opts.backend,
         rig=compiled.rig,
@@ -210,8 +209,8 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
         options=bopts,
         n_channels=schedule.n_channels,
     )
-    observers = _make_observers(opts, tracker)  # last: cameras may hold devices once made
-    return PreparedRun(compiled, backend, observers, out, opts, bopts, tracker)
+    observers = _make_observers(opts, tracker, cameras)  # last: cameras may hold devices
+    return PreparedRun(compiled, backend, observers, out, opts, bopts, tracker, cameras)
 
 
 def _rig_text(rig: Any) -> tuple[str, bytes] | None:
@@ -252,6 +251,9 @@ def start_prepared(prep: PreparedRun) -> RunResult:
         rig = _rig_text(compiled.rig)
         if rig is not None:
             log.attach(f"rig/{rig[0]}", rig[1], "application/yaml")
+        cam_cfg = prep.cameras.config if prep.cameras and prep.cameras.enabled else None
+        if cam_cfg is not None and cam_cfg.is_file():
+            log.attach(f"cameras/{cam_cfg.name}", cam_cfg.read_bytes(), "application/yaml")
         meta: dict[str, Any] = {
             "protocol_file": str(Path(proto.path).resolve()),
             "description": schedule.meta.get("description") or "",
@@ -260,7 +262,8 @@ def start_prepared(prep: PreparedRun) -> RunResult:
             "rig": str(getattr(compiled.rig, "source", "")),
             "backend_options": prep.backend_options,
             "port": opts.port or "",
-            "cameras": opts.cameras,
+            "cameras": prep.cameras.backend if prep.cameras else "none",
+            "camera_setup": prep.cameras.meta() if prep.cameras else {},
             "tracker": prep.tracker,
             "out": str(prep.out),
             "run_dir": str(run_dir),
