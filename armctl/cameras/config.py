@@ -119,6 +119,12 @@ class CamerasConfig(_Strict):
     queue_frames: int = Field(16, ge=1, le=1024, description="bounded writer queue per camera")
     writer_threads: int = Field(2, ge=1, le=16)
     trigger_timeout_s: float = Field(2.0, gt=0, le=60, description="triggered frame overdue")
+    stop_grace_s: float = Field(
+        0.5,
+        ge=0,
+        le=60,
+        description="at the end of a run, wait at most this long for frames already triggered",
+    )
     late_ms: float | None = Field(
         None,
         gt=0,
@@ -184,7 +190,7 @@ def default_config() -> CamerasConfig:
 
 _TOP_KEYS = {
     "trigger", "fps", "image_format", "png_level", "queue_frames", "writer_threads",
-    "trigger_timeout_s", "late_ms", "lost_after_s",
+    "trigger_timeout_s", "stop_grace_s", "late_ms", "lost_after_s",
 }  # fmt: skip
 _CAM_KEYS = set(CameraSettings.model_fields) - {"calibration", "fake"} | {"serial"}
 _FAKE_KEYS = set(FakeOptions.model_fields)

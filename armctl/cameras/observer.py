@@ -91,6 +91,8 @@ class CameraObserver:
         self._streams: list[_Stream] = []
         self._events: queue.Queue = queue.Queue()
         self._stop = threading.Event()
+        # monotonic time (s) after which no grab waits any longer (set by stop())
+        self._grab_deadline = float("inf")
         self._fault: str | None = None
         self._fault_lock = threading.Lock()
         self._next_trigger = 0
@@ -294,11 +296,25 @@ class CameraObserver:
         if self._stopped:
             return
         self._stopped = True
-        self._stop.set()
+        # Frames already triggered (or whose trigger is still queued) are waited for, at most
+        # ``stop_grace_s``: the run's last capture step may be a few ms before the end. The
+        # runner has vented the backend before stopping observers, so this never delays it.
+        deadline = time.monotonic() + self.config.stop_grace_s
+        self._grab_deadline = deadline  # a grab in progress gives up by then (-> missed)
+        try:
+            while (
+                self._fault is None
+                and time.monotonic() < deadline
+                and any(self._outstanding(s) for s in self._streams)
+            ):
+                time.sleep(0.002)
+        finally:
+            self._stop.set()
         try:
             for s in self._streams:
                 if s.thread is not None:
-                    s.thread.join(timeout=max(self.config.trigger_timeout_s, 1.0) + 2.0)
+                    # a grab returns within 0.2 s of the deadline (one dev.grab slice)
+                    s.thread.join(timeout=max(deadline - time.monotonic(), 0.0) + 1.0)
             for s in self._streams:
                 s.dev.stop()
             if self._pair_thread is not None:
@@ -318,6 +334,11 @@ class CameraObserver:
                 s.dev.close()
 
     # ------------------------------------------------------------------ internals
+    @staticmethod
+    def _outstanding(s: _Stream) -> bool:
+        """Triggers of this camera queued or fired whose frame is not yet handled."""
+        return bool(s.triggers.unfinished_tasks) and s.thread is not None and s.thread.is_alive()
+
     def _set_fault(self, msg: str) -> None:
         with self._fault_lock:
             if self._fault is None:
@@ -415,24 +436,29 @@ class CameraObserver:
                     except queue.Empty:
                         s.last_frame_ns = time.monotonic_ns()  # nothing due: not lost
                         continue
-                    t_fire = s.dev.trigger()
-                    s.counters.triggers += 1
-                    frame = self._grab_for(s, cfg.trigger_timeout_s)
-                    if frame is None:
-                        s.counters.missed += 1
-                        self._events.put(("missed", name, trig.trigger_id, "no frame"))
-                        self._warn(
-                            f"missed:{name}",
-                            f"camera {name}: no frame within {cfg.trigger_timeout_s} s of "
-                            f"trigger {trig.trigger_id} ({trig.label})",
-                        )
-                        if time.monotonic_ns() - s.last_frame_ns > cfg.lost_after_s * 1e9:
-                            raise CameraLost(
-                                f"camera {name} ({s.dev.info.serial}): no frame for "
-                                f"{cfg.lost_after_s} s"
+                    try:
+                        t_fire = s.dev.trigger()
+                        s.counters.triggers += 1
+                        frame = self._grab_for(s, cfg.trigger_timeout_s)
+                        if frame is None:
+                            s.counters.missed += 1
+                            self._events.put(("missed", name, trig.trigger_id, "no frame"))
+                            self._warn(
+                                f"missed:{name}",
+                                f"camera {name}: no frame within "
+                                f"{cfg.trigger_timeout_s} s of trigger {trig.trigger_id} "
+                                f"({trig.label})"
+                                + (" (end of run)" if self._stop.is_set() else ""),
                             )
-                        continue
-                    self._handle(s, frame, trig, t_fire)
+                            if time.monotonic_ns() - s.last_frame_ns > cfg.lost_after_s * 1e9:
+                                raise CameraLost(
+                                    f"camera {name} ({s.dev.info.serial}): no frame for "
+                                    f"{cfg.lost_after_s} s"
+                                )
+                            continue
+                        self._handle(s, frame, trig, t_fire)
+                    finally:
+                        s.triggers.task_done()
                 else:
                     frame = self._grab_for(s, 0.1)
                     if frame is None:
@@ -447,11 +473,30 @@ class CameraObserver:
             self._set_fault(str(e))
         except Exception as e:  # noqa: BLE001 - any failure of a camera ends the run safely
             self._set_fault(f"camera {name}: {type(e).__name__}: {e}")
+        finally:
+            self._drain_triggers(s)
+
+    def _drain_triggers(self, s: _Stream) -> None:
+        """Triggers never fired (the run ended or the camera failed first): missed."""
+        while True:
+            try:
+                trig = s.triggers.get_nowait()
+            except queue.Empty:
+                return
+            s.counters.missed += 1
+            self._events.put(("missed", s.cfg.name, trig.trigger_id, "not triggered"))
+            self._warn(
+                f"missed:{s.cfg.name}",
+                f"camera {s.cfg.name}: trigger {trig.trigger_id} ({trig.label}) not fired "
+                "before the end of the run",
+            )
+            s.triggers.task_done()
 
     def _grab_for(self, s: _Stream, timeout_s: float) -> Frame | None:
         deadline = time.monotonic() + timeout_s
         while True:
-            left = deadline - time.monotonic()
+            # stop() may shorten the wait while we grab: never past its grace period
+            left = min(deadline, self._grab_deadline) - time.monotonic()
             if left <= 0:
                 return None
             frame = s.dev.grab(min(left, 0.2))
