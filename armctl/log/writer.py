@@ -223,6 +223,28 @@ class LogWriter:
             if time.monotonic() - self._last_flush >= self.flush_interval_s:
                 self._flush_locked()
 
+    def write_encoded_many(self, items: list[tuple[str, bytes, int, int | None]]) -> None:
+        """Like :meth:`write_encoded` for many ``(topic, data, log_time_ns, publish_time_ns)``
+        in order, under one lock acquisition (bulk writers: ``replay --predict-only``)."""
+        with self._lock:
+            if self._closed:
+                self.dropped_after_close += len(items)
+                return
+            channels = self._channels
+            add = self._writer.add_message
+            for topic, data, log_time, pub in items:
+                try:
+                    ch = channels[topic]
+                except KeyError:
+                    raise KeyError(f"topic {topic!r} is not registered") from None
+                ch.seq += 1
+                log_time = int(log_time)
+                add(ch.id, ch.seq, log_time, log_time if pub is None else int(pub), data)
+                self.message_count += 1
+                self._pending += 1
+            if time.monotonic() - self._last_flush >= self.flush_interval_s:
+                self._flush_locked()
+
     def attach(
         self, name: str, data: bytes, media_type: str, log_time_ns: int | None = None
     ) -> None:
