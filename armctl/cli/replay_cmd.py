@@ -145,7 +145,7 @@ def register(app: typer.Typer) -> None:
             False, "--no-predict", help="Replay without logging tip/backbone predictions."
         ),
         visual_rate: float = typer.Option(
-            None, "--visual-rate", help="Predict-only: backbone and /tf rate in Hz [100]."
+            None, "--visual-rate", help="Predict-only: backbone and /tf rate in Hz [50]."
         ),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
