@@ -26,6 +26,14 @@ def _check_finite(values: list[float], what: str) -> None:
             raise ValueError(f"{what}[{i}] is not finite")
 
 
+def _check_positive_lengths(values: list[float], what: str) -> list[float]:
+    _check_finite(values, what)
+    for i, x in enumerate(values):
+        if not x > 0:
+            raise ValueError(f"entry {i} ({x}) must be a positive length")
+    return values
+
+
 class CurveTable(_Strict):
     """Identified (pressure, length) points of one chamber kind, in increasing pressure."""
 
@@ -46,11 +54,7 @@ class CurveTable(_Strict):
     @field_validator("length_mm")
     @classmethod
     def _lengths(cls, v: list[float]) -> list[float]:
-        _check_finite(v, "length_mm")
-        for i, x in enumerate(v):
-            if not x > 0:
-                raise ValueError(f"entry {i} ({x}) must be a positive length")
-        return v
+        return _check_positive_lengths(v, "length_mm")
 
     @model_validator(mode="after")
     def _same_size(self) -> CurveTable:
@@ -117,11 +121,7 @@ class SegmentConfig(_Strict):
     @field_validator("rest_lengths_mm")
     @classmethod
     def _rest(cls, v: list[float]) -> list[float]:
-        _check_finite(v, "rest_lengths_mm")
-        for i, x in enumerate(v):
-            if not x > 0:
-                raise ValueError(f"entry {i} ({x}) must be a positive length")
-        return v
+        return _check_positive_lengths(v, "rest_lengths_mm")
 
     @field_validator("chamber_angles_deg")
     @classmethod
