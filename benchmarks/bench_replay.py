@@ -85,9 +85,9 @@ def hour_log(path: Path, n: int, rate_hz: float = 100.0) -> None:
     """An analysable run: 10 s sweep points (2 s rise, capture, 6 s hold, 2 s vent) at
     40-80 kPa in the S-motion group, predictions from measured pressures (the built-in arm,
     computed in batches) and 50 Hz tip markers from the true arm."""
-    from armctl.analysis.predict_only import BatchPredictor
-    from armctl.analysis.truearm import load_true_arm
     from armctl.log.writer import LogWriter
+    from armctl.replay.predict_only import BatchPredictor
+    from armctl.sim.truearm import load_true_arm
 
     rng = np.random.default_rng(1)
     ta = load_true_arm(None)
@@ -216,7 +216,7 @@ def ms(ns: float | None) -> str:
 
 
 def bench_replay(tmp: Path, seconds: float, rate: float, predict: bool = True) -> dict:
-    from armctl.analysis.replay import replay_log
+    from armctl.replay.drive import replay_log
 
     src = tmp / f"rec_{int(seconds)}s.mcap"
     if not src.exists():
@@ -274,8 +274,8 @@ def main() -> int:
     results["replay"].append(bench_replay(tmp, r10, 10.0, predict=False))
 
     from armctl.analysis.analyze import analyze_log
-    from armctl.analysis.predict_only import predict_only
     from armctl.model import load_arm
+    from armctl.replay.predict_only import predict_only
 
     n = 36_000 if args.quick else 360_000
     hour = tmp / "hour.mcap"

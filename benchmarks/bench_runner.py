@@ -95,11 +95,11 @@ def run_case(
 
 def start_emulator() -> tuple[subprocess.Popen, str] | None:
     try:
-        import armctl.wire.emulator  # noqa: F401
+        import armctl.cli.emulate  # noqa: F401
     except ImportError:
         return None
     proc = subprocess.Popen(
-        [sys.executable, "-m", "armctl.wire.emulator", "--pty"],
+        [sys.executable, "-m", "armctl.cli.emulate", "--pty"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         text=True,

@@ -79,8 +79,8 @@ def main() -> int:
     result = {"levels": rep["levels"], "n_trials": rep["n_trials"], "log": str(log)}
     if args.arm:
         from armctl.analysis.logdata import sha256_of
-        from armctl.analysis.predict_only import predict_only
         from armctl.model import load_arm
+        from armctl.replay.predict_only import predict_only
 
         re_log = out / "fig6_s_motion_repredicted.mcap"
         predict_only(log, re_log, load_arm(args.arm), source_sha256=sha256_of(log))

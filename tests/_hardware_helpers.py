@@ -73,9 +73,9 @@ class ExpectedSerial:
 
 
 def emulator_cmd(*args: str, standalone: bool = False) -> list[str]:
-    """``python -m armctl emulate ...`` (the CLI); ``standalone``: ``-m armctl.wire.emulator``."""
+    """``python -m armctl emulate ...`` (the CLI); ``standalone``: ``-m armctl.cli.emulate``."""
     if standalone:
-        return [PY, "-m", "armctl.wire.emulator", *args]
+        return [PY, "-m", "armctl.cli.emulate", *args]
     return [PY, "-m", "armctl", "emulate", *args]
 
 

@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from armctl.analysis.tracker import make_tracker
-from armctl.analysis.truearm import DEFAULT_TRUE_ARM, load_true_arm
 from armctl.errors import InputError
+from armctl.sim.tracker import make_tracker
+from armctl.sim.truearm import DEFAULT_TRUE_ARM, load_true_arm
 
 IDEAL = """
 ballooning: {gradual_per_kpa: 0.0, steep_gain: 0.0, length_loss: 0.0}

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from armctl.hal.regulator_sim import FaultMonitor, RegulatorBank
 from armctl.hal.rig import load_rig
+from armctl.sim.regulators import FaultMonitor, RegulatorBank
 
 
 def _bank(**kw) -> RegulatorBank:

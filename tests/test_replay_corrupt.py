@@ -11,8 +11,8 @@ import pytest
 
 from armctl.analysis.analyze import analyze_log
 from armctl.analysis.logdata import load_run
-from armctl.analysis.replay import replay_log
 from armctl.errors import EXIT_INVALID, InputError
+from armctl.replay.drive import replay_log
 from armctl.runner.clock import VirtualClock
 
 sys.path.insert(0, str(Path(__file__).parent))

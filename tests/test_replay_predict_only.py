@@ -12,10 +12,10 @@ import yaml
 from typer.testing import CliRunner
 
 from armctl.analysis.logdata import load_run, sha256_of
-from armctl.analysis.predict_only import predict_only
 from armctl.cli import replay_cmd
 from armctl.log.reader import open_log
 from armctl.model import load_arm
+from armctl.replay.predict_only import predict_only
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _analysis_helpers import synthetic_log  # noqa: E402

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 
 from armctl.analysis.logdata import load_run
-from armctl.analysis.predict_only import BatchPredictor, predict_only
 from armctl.log import foxglove as fx
 from armctl.log.reader import open_log
 from armctl.log.writer import encode_message
 from armctl.model import load_arm
+from armctl.replay.predict_only import BatchPredictor, predict_only
 
 sys.path.insert(0, str(Path(__file__).parent))
 from _analysis_helpers import synthetic_log  # noqa: E402

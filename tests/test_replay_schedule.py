@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from armctl.analysis.replay_schedule import Recorded, max_slew_of, schedule_from_recorded
 from armctl.errors import InputError
+from armctl.replay.schedule import Recorded, max_slew_of, schedule_from_recorded
 
 
 def _replayed(sched) -> np.ndarray:  # noqa: ANN001

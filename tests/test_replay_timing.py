@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from armctl.analysis.logdata import load_run
-from armctl.analysis.replay import replay_log
 from armctl.errors import InputError
 from armctl.log.reader import open_log
+from armctl.replay.drive import replay_log
 from armctl.runner.clock import VirtualClock
 
 sys.path.insert(0, str(Path(__file__).parent))

@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 
 from armctl.errors import InputError
 from armctl.hal.rig import load_rig
+from armctl.sim.board import Board
 from armctl.wire import protocol as P
-from armctl.wire.board import Board
 from armctl.wire.codec import FrameDecoder, encode_frame
 
 

@@ -157,8 +157,8 @@ def calibrate(
         base = load_arm(arm_path)
     if is_log:
         if base is None:
-            from armctl.analysis.replay import _arm_for
             from armctl.log.reader import open_log
+            from armctl.replay.drive import _arm_for
 
             log = open_log(src)
 

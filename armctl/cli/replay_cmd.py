@@ -1,6 +1,6 @@
 """``armctl replay LOG.mcap``: re-drive a recorded run, or recompute its predictions.
 
-Thin layer over :mod:`armctl.analysis.replay` and :mod:`armctl.analysis.predict_only`.
+Thin layer over :mod:`armctl.replay.drive` and :mod:`armctl.replay.predict_only`.
 """
 
 from __future__ import annotations
@@ -153,9 +153,9 @@ def register(app: typer.Typer) -> None:
 
         if predict_only:
             from armctl.analysis.logdata import sha256_of
-            from armctl.analysis.predict_only import predict_only as run_predict
             from armctl.log.reader import open_log
             from armctl.model import load_arm
+            from armctl.replay.predict_only import predict_only as run_predict
 
             if arm is None:
                 raise InputError(
@@ -175,7 +175,7 @@ def register(app: typer.Typer) -> None:
             )
             emit(rep, as_json, lambda con: _human(rep, con))
             return
-        from armctl.analysis.replay import replay_log
+        from armctl.replay.drive import replay_log
 
         rep = replay_log(
             log,

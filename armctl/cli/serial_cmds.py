@@ -1,7 +1,7 @@
 """``armctl emulate`` (the board emulator) and ``armctl ports`` (serial ports on this machine).
 
-``armctl.wire.emulator`` runs the same ``emulate`` command on its own
-(``python -m armctl.wire.emulator``), sharing the option parsing defined here.
+``armctl.cli.emulate`` runs the same ``emulate`` command on its own
+(``python -m armctl.cli.emulate``), sharing the option parsing defined here.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ def register_emulate(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.errors import InputError
-        from armctl.wire.emulator import EmulatorOptions, run_emulator
+        from armctl.sim.emulator import EmulatorOptions, run_emulator
 
         if pty and tcp is not None:
             raise InputError("choose one of --pty and --tcp", field="--tcp")

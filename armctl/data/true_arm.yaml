@@ -1,4 +1,4 @@
-# The "true" arm: what the fake rig's marker tracker sees (armctl.analysis.truearm).
+# The "true" arm: what the fake rig's marker tracker sees (armctl.sim.truearm).
 #
 # It is deliberately NOT the prediction model. It starts from an arm description (the same
 # piecewise-constant-curvature kinematics and pressure->length calibration the model uses) and

@@ -1,6 +1,6 @@
 """The fake rig: simulated ITV00x0 regulators (``--backend fake``, the default).
 
-The physics is :class:`armctl.hal.regulator_sim.RegulatorBank` (the same code the serial
+The physics is :class:`armctl.sim.regulators.RegulatorBank` (the same code the serial
 board emulator runs), advanced by real elapsed time at every exchange. Options (strings, from
 ``--backend-opt KEY=VALUE``; docs/hardware.md lists them with examples):
 
@@ -30,8 +30,8 @@ import numpy as np
 from armctl.errors import BackendError, InputError
 from armctl.hal.base import Reading, reject_out_of_range
 from armctl.hal.registry import OPT_FIELD, opt_bool, opt_float, opt_int
-from armctl.hal.regulator_sim import FaultMonitor, RegulatorBank
 from armctl.hal.rig import RigConfig
+from armctl.sim.regulators import FaultMonitor, RegulatorBank
 
 
 @dataclass(frozen=True, slots=True)

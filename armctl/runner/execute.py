@@ -146,7 +146,7 @@ def _make_observers(opts: RunOptions, tracker: str, cameras: CameraSetup) -> lis
 def _add_tracker(observers: list[Any], opts: RunOptions, tracker: str) -> None:
     if tracker != "none":
         try:
-            from armctl.analysis.tracker import make_tracker
+            from armctl.sim.tracker import make_tracker
         except ImportError as e:
             raise InputError(
                 f"the marker tracker is not available ({e})", field="--tracker"
@@ -170,7 +170,7 @@ def _tracker_kind(opts: RunOptions) -> str:
     if opts.backend != "fake":
         return "none"
     try:  # the default on the fake rig, when the tracker is part of this build
-        import armctl.analysis.tracker  # noqa: F401
+        import armctl.sim.tracker  # noqa: F401
     except ImportError:
         return "none"
     return "fake"

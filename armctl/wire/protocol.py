@@ -1,7 +1,7 @@
 """Wire protocol v1 between armctl and the regulator board: ids, codes and payload layouts.
 
 docs/wire-protocol.md is the human specification; this module is its machine form and the
-emulator (armctl.wire.board) is its executable one. All multi-byte fields little-endian.
+emulator (armctl.sim.board) is its executable one. All multi-byte fields little-endian.
 
 Units on the wire: pressures are integers in 0.1 kPa ("dkPa"): setpoints ``u16``,
 monitor readings ``i16`` (the monitor may read slightly below zero). They do not depend

@@ -107,7 +107,7 @@ def make_tracker(kind: str, true_arm_path: str | Path | None = None) -> FakeTrac
     if kind == "none":
         return None
     if kind == "fake":
-        from armctl.analysis.truearm import load_true_arm
+        from armctl.sim.truearm import load_true_arm
 
         return FakeTracker(load_true_arm(true_arm_path))
     raise InputError(

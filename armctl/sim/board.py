@@ -2,7 +2,7 @@
 
 :class:`Board` takes received bytes and returns reply frames; :meth:`Board.tick` runs its
 periodic duties (regulator physics, monitor fault checks at 100 Hz, the watchdog). The
-emulator (armctl.wire.emulator) wraps it with a pty or TCP socket, baud pacing and fault
+emulator (armctl.sim.emulator) wraps it with a pty or TCP socket, baud pacing and fault
 injection. Firmware for a real board implements the same behaviour (docs/wire-protocol.md).
 """
 
@@ -14,8 +14,8 @@ from collections.abc import Callable
 import numpy as np
 
 from armctl.errors import InputError
-from armctl.hal.regulator_sim import FaultMonitor, RegulatorBank
 from armctl.hal.rig import RigConfig
+from armctl.sim.regulators import FaultMonitor, RegulatorBank
 from armctl.wire import protocol as P
 from armctl.wire.codec import Frame, FrameDecoder, encode_frame
 

@@ -1,7 +1,7 @@
 """``armctl replay``: re-drive a log's recorded pressure commands through a backend.
 
 The recorded ``/pressure/command`` samples become a :class:`Schedule`
-(:mod:`armctl.analysis.replay_schedule`) that :func:`armctl.runner.engine.run_schedule` runs
+(:mod:`armctl.replay.schedule`) that :func:`armctl.runner.engine.run_schedule` runs
 exactly like ``armctl run`` does a protocol: absolute deadlines at ``rate * speed`` Hz, the
 recorded interlock limit (the log's ``run`` metadata ``max_pressure_kpa``), the same safe
 state on every exit, a new log with every topic of a run. The new log names its source
@@ -77,7 +77,7 @@ def recorded_limits(data: Any, log: Any) -> tuple[np.ndarray, float | None, str]
 
 
 def _recorded(data: Any) -> Any:
-    from armctl.analysis.replay_schedule import Recorded
+    from armctl.replay.schedule import Recorded
 
     steps = [s for s in data.steps if int(s.get("step_index", 0)) >= 0]
     return Recorded(
@@ -92,8 +92,8 @@ def _recorded(data: Any) -> Any:
 
 
 def _arm_for(data: Any, log: Any, arm_path: str | Path | None) -> Any:
-    from armctl.analysis.predict_only import arm_from_text
     from armctl.model import load_arm
+    from armctl.replay.predict_only import arm_from_text
 
     if arm_path is not None:
         return load_arm(arm_path)
@@ -136,7 +136,7 @@ def plan_replay(
 ) -> dict[str, Any]:
     """Read the log and build the replay schedule; checks limits. Touches no hardware."""
     from armctl.analysis.logdata import load_run, sha256_of, skipped_summary
-    from armctl.analysis.replay_schedule import schedule_from_recorded
+    from armctl.replay.schedule import schedule_from_recorded
 
     speed = check_rate(rate)
     if loop < 1:
@@ -330,9 +330,9 @@ def replay_log(
     command_line: list[str] | None = None,
 ) -> dict[str, Any]:
     """Replay ``src`` (see the module doc). Returns the report (``armctl replay --json``)."""
-    from armctl.analysis.tracker import make_tracker
     from armctl.hal.registry import create_backend
     from armctl.hal.rig import load_rig
+    from armctl.sim.tracker import make_tracker
 
     src = Path(src)
     plan = plan_replay(src, rate=rate, start_s=start_s, end_s=end_s, loop=loop)

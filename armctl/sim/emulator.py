@@ -1,8 +1,8 @@
 """The board emulator: wire protocol v1 over a pty or a TCP socket, paced at the baud rate.
 
-``armctl emulate [--pty | --tcp HOST:PORT] ...`` (or ``python -m armctl.wire.emulator ...``,
+``armctl emulate [--pty | --tcp HOST:PORT] ...`` (or ``python -m armctl.sim.emulator ...``,
 same options) prints the device path or URL it serves as its first stdout line, then serves
-:class:`armctl.wire.board.Board` (the same simulated regulators as the fake backend) until
+:class:`armctl.sim.board.Board` (the same simulated regulators as the fake backend) until
 SIGTERM/SIGINT. Bytes are paced both ways at 10 bit-times per byte (8N1): the reply to a frame
 starts when the frame's last byte would have arrived and is delivered when its own last
 byte would have been sent. Fault injection: corrupted bytes (both directions), dropped
@@ -195,7 +195,7 @@ class Emulator:
 
     def __init__(self, opts: EmulatorOptions) -> None:
         from armctl.hal.rig import load_rig
-        from armctl.wire.board import Board
+        from armctl.sim.board import Board
 
         opts.validate()
         self.opts = opts
@@ -357,35 +357,3 @@ def run_emulator(opts: EmulatorOptions, out=None) -> int:
         "armctl emulate: stopped; " + ", ".join(f"{k} {v}" for k, v in emu.stats.items()) + "\n"
     )
     return 0
-
-
-def main(argv: list[str] | None = None) -> None:
-    """``python -m armctl.wire.emulator``: the ``armctl emulate`` command on its own."""
-    import typer
-
-    from armctl.cli import serial_cmds
-    from armctl.errors import ArmctlError
-
-    app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
-    serial_cmds.register_emulate(app)
-    try:
-        app(args=argv, prog_name="armctl-emulate", standalone_mode=False)
-        code = 0
-    except ArmctlError as e:
-        sys.stderr.write(f"armctl: error: {e}\n")
-        code = e.exit_code
-    except SystemExit as e:
-        code = int(e.code or 0)
-    except Exception as e:  # click's Exit/usage errors (click may be vendored by typer)
-        if hasattr(e, "format_message"):
-            sys.stderr.write(f"armctl: error: {e.format_message()}\n")
-            code = int(getattr(e, "exit_code", 2) or 2)
-        elif hasattr(e, "exit_code"):
-            code = int(e.exit_code)
-        else:
-            raise
-    sys.exit(code)
-
-
-if __name__ == "__main__":
-    main()
