@@ -86,12 +86,12 @@ def hour_log(path: Path, n: int, rate_hz: float = 100.0) -> None:
     40-80 kPa in the S-motion group, predictions from measured pressures (the built-in arm,
     computed in batches) and 50 Hz tip markers from the true arm."""
     from armctl.log.writer import LogWriter
-    from armctl.replay.predict_only import BatchPredictor
+    from armctl.predict import Predictor
     from armctl.sim.truearm import load_true_arm
 
     rng = np.random.default_rng(1)
     ta = load_true_arm(None)
-    bp = BatchPredictor(ta.arm, visual_every=10**9)
+    bp = Predictor(ta.arm)
     per = int(10 * rate_hz)
     k = np.arange(n)
     j = k % per
@@ -128,8 +128,8 @@ def hour_log(path: Path, n: int, rate_hz: float = 100.0) -> None:
     B = 20000
     for s0 in range(0, n, B):
         sl = slice(s0, min(n, s0 + B))
-        bm = bp.batch(meas[sl], k[sl], visual=False)
-        bc = bp.batch(cmd[sl], k[sl], visual=False)
+        walls = 1_700_000_000_000_000_000 + (mono[sl] - t0)
+        items, offsets = bp.encode(k[sl], mono[sl], walls, cmd[sl], meas[sl], k[sl] < 0)
         mk = ta.measure(meas[sl], rng)
         for r, i in enumerate(range(sl.start, sl.stop)):
             wall = 1_700_000_000_000_000_000 + int(mono[i] - t0)
@@ -192,8 +192,9 @@ def hour_log(path: Path, n: int, rate_hz: float = 100.0) -> None:
                 },
                 wall,
             )
-            w.write("/prediction/state", bp.state(bc, r, i, int(mono[i]), "commanded"), wall)
-            w.write("/prediction/state", bp.state(bm, r, i, int(mono[i]), "measured"), wall)
+            for tp, data, t, _ in items[offsets[r] : offsets[r + 1]]:
+                if tp == "/prediction/state":
+                    w.write_encoded(tp, data, t)
             if i % 2 == 0:
                 w.write(
                     "/markers/measured",

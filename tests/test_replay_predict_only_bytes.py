@@ -1,71 +1,69 @@
-"""``replay --predict-only`` writes the bytes the per-message dict builders would write."""
+"""One prediction path: a run's prediction messages and ``replay --predict-only``'s for the
+same log and arm are the same bytes, clip notes included."""
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 
+from _run_helpers import armctl
 from armctl.analysis.logdata import load_run
-from armctl.log import foxglove as fx
 from armctl.log.reader import open_log
-from armctl.log.writer import encode_message
-from armctl.model import load_arm
-from armctl.replay.predict_only import BatchPredictor, predict_only
+from armctl.model import arm_from_text, load_arm
+from armctl.predict import PREDICTION_TOPICS, Predictor
+from armctl.replay.predict_only import predict_only
 
-sys.path.insert(0, str(Path(__file__).parent))
-from _analysis_helpers import synthetic_log  # noqa: E402
-
-
-def _reference(src: Path, arm, visual_every: int) -> list[tuple[str, int, bytes]]:
-    """The prediction messages built one by one from dicts (the pre-template path)."""
-    data, log = load_run(src, want_state=False, want_markers=False)
-    pred = BatchPredictor(arm, visual_every)
-    cb = pred.batch(data.command.values, data.command.sample, visual=False)
-    mb = pred.batch(data.measured.values, data.measured.sample, visual=True)
-    ci_of = {int(s): i for i, s in enumerate(data.command.sample)}
-    mi_of = {int(s): i for i, s in enumerate(data.measured.sample)}
-    out = []
-    for _, wall, o in log.iter_messages(["/pressure/measured"]):
-        s = int(o["sample"])
-        ci, mi = ci_of[s], mi_of[s]
-        t = int(data.command.t_mono_ns[ci])
-        out.append(("/prediction/state", wall, pred.state(cb, ci, s, t, "commanded")))
-        out.append(("/prediction/state", wall, pred.state(mb, mi, s, t, "measured")))
-        out.append(("/prediction/commanded/tip", wall, pred.pose(cb, ci, wall)))
-        if mb["ok"][mi]:
-            out.append(("/prediction/tip", wall, pred.pose(mb, mi, wall)))
-            bb = mb["backbone"][mi]
-            if bb is not None:
-                out.append(("/tf", wall, pred.tf(mb, mi, wall)))
-                scene = fx.scene_update_line_strip(
-                    wall, [], metadata={"source": "measured", "sample": str(s)}
-                )
-                scene["entities"][0]["lines"][0]["points"] = bb
-                out.append(("/prediction/backbone", wall, scene))
-    return [(tp, wall, encode_message(o)) for tp, wall, o in out]
+FIXTURES = Path(__file__).parent / "fixtures"
 
 
-def test_predict_only_bytes_equal_the_dict_builders(tmp_path: Path) -> None:
-    src = tmp_path / "run.mcap"
-    synthetic_log(src, n_samples=700, predictions=True, seed=5)
-    arm = load_arm(None)
-    out = tmp_path / "p.mcap"
-    rep = predict_only(src, out, arm, source_sha256="x", batch=256, visual_rate_hz=50.0)
-    assert rep["samples"] == 700
-    topics = {
-        "/prediction/state",
-        "/prediction/tip",
-        "/prediction/commanded/tip",
-        "/tf",
-        "/prediction/backbone",
-    }
-    got = [(m.topic, m.log_time_ns, m.data) for m in open_log(out).iter_raw(topics)]
-    want = _reference(src, arm, visual_every=2)
-    assert len(got) == len(want)
-    # same log-time order; within one time the writer's order is the reference's order
-    assert got == want
-    assert rep["predictions_clipped"] > 0 or np.all(
-        load_run(src)[0].measured.values <= arm.pressure_range_kpa()[1]
+def _predictions(path: Path) -> list[tuple[str, int, bytes]]:
+    return [(m.topic, m.log_time_ns, m.data) for m in open_log(path).iter_raw(PREDICTION_TOPICS)]
+
+
+def test_a_run_and_predict_only_write_the_same_prediction_bytes(tmp_path: Path) -> None:
+    run = tmp_path / "run.mcap"
+    r = armctl(
+        "run", str(FIXTURES / "small_sweep.yaml"), "--time-scale", "0.05", "--out", str(run),
+        "-q", "--json",
     )
+    assert r.returncode == 0, r.stderr
+    log = open_log(run)
+    att = next(a for a in log.attachments() if a.name.startswith("arm/"))
+    arm = arm_from_text(att.data.decode(), att.name)
+    out = tmp_path / "again.mcap"
+    # small batches: the run predicts one sample at a time, predict-only many
+    rep = predict_only(run, out, arm, source_sha256="x", batch=37)
+    want, got = _predictions(run), _predictions(out)
+    assert len(want) > 300 and {t for t, _, _ in want} == set(PREDICTION_TOPICS)
+    assert got == want
+    # the run's noise around 0 kPa is clipped silently, real clips are noted, in both
+    notes = [m for t, _, m in want if t == "/prediction/state" and b'"error":"clipped' in m]
+    data, _ = load_run(run)
+    lo, _ = arm.pressure_range_kpa()
+    below = (data.measured.values < lo).any(axis=1).sum()
+    assert below > len(notes)
+    assert rep["predictions_clipped"] == sum(b'"source":"measured"' in m for m in notes)
+
+
+def test_batch_size_does_not_change_the_bytes() -> None:
+    arm = load_arm(None)
+    rng = np.random.default_rng(3)
+    n = 40
+    lo, hi = arm.pressure_range_kpa()
+    cmd = rng.uniform(lo - 5, hi + 5, (n, arm.n_chambers))
+    meas = cmd + rng.normal(0, 0.3, cmd.shape)
+    meas[5, 2] = np.nan
+    s = np.arange(n)
+    args = (s, 1000 + s, 10**18 + s, cmd, meas, s % 2 == 0)
+    whole, _ = Predictor(arm).encode(*args)
+    one = Predictor(arm)
+    rows = []
+    for i in range(n):
+        items, off = one.encode(*(a[i : i + 1] for a in args))
+        assert off == [0, len(items)]
+        rows += items
+    assert rows == whole
+    states = [d for t, d, _, _ in whole if t == "/prediction/state"]
+    assert b'"error":"measured pressures unknown' in states[11]
+    assert sum(t == "/prediction/tip" for t, *_ in whole) == n - 1

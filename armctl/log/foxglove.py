@@ -3,7 +3,9 @@
 armctl works in millimetres; Foxglove's 3D panel works in metres. The builders take ``*_mm``
 arguments and write metres, so the arm shows at its real size. Times are int nanoseconds
 (epoch) and become ``{"sec", "nsec"}``. Rotations are quaternions ``(x, y, z, w)``.
-Pure Python (no numpy needed), cheap enough to call every sample; numpy arrays are accepted.
+Cheap enough to call every sample; numpy arrays are accepted (numpy is imported only by
+the rotation helpers). The rotation math is
+:mod:`armctl.geometry` (the prediction messages use the same functions on whole batches).
 
     pose_in_frame(t_ns, "base", tip_mm)                       # foxglove.PoseInFrame
     frame_transforms(t_ns, chain_transforms(frames_base))     # foxglove.FrameTransforms
@@ -14,7 +16,6 @@ Pure Python (no numpy needed), cheap enough to call every sample; numpy arrays a
 from __future__ import annotations
 
 import base64
-import math
 from collections.abc import Iterable, Sequence
 from typing import Any
 
@@ -61,27 +62,12 @@ def pose(position_mm: Sequence[float], orientation: Sequence[float] = IDENTITY_Q
 
 def quaternion_from_matrix(m: Any) -> tuple[float, float, float, float]:
     """Unit quaternion (x, y, z, w) of the rotation part of a 3x3 or 4x4 matrix."""
-    r = _aslist(m)
-    m00, m01, m02 = r[0][0], r[0][1], r[0][2]
-    m10, m11, m12 = r[1][0], r[1][1], r[1][2]
-    m20, m21, m22 = r[2][0], r[2][1], r[2][2]
-    tr = m00 + m11 + m22
-    if tr > 0.0:
-        s = math.sqrt(tr + 1.0) * 2.0
-        w, x, y, z = 0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s
-    elif m00 > m11 and m00 > m22:
-        s = math.sqrt(1.0 + m00 - m11 - m22) * 2.0
-        w, x, y, z = (m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s
-    elif m11 > m22:
-        s = math.sqrt(1.0 + m11 - m00 - m22) * 2.0
-        w, x, y, z = (m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s
-    else:
-        s = math.sqrt(1.0 + m22 - m00 - m11) * 2.0
-        w, x, y, z = (m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s
-    n = math.sqrt(x * x + y * y + z * z + w * w)
-    if w < 0.0:  # one canonical sign
-        n = -n
-    return (float(x / n), float(y / n), float(z / n), float(w / n))
+    import numpy as np
+
+    from armctl.geometry import quaternions
+
+    x, y, z, w = quaternions(np.asarray(_aslist(m), dtype=float)[None])[0].tolist()
+    return (x, y, z, w)
 
 
 def pose_in_frame(
@@ -134,32 +120,13 @@ def frame_transform_from_matrix(t_ns: int, parent: str, child: str, m: Any) -> d
     )
 
 
-def _relative(a: list[list[float]], b: list[list[float]]) -> list[list[float]]:
-    """inv(a) @ b for rigid 4x4 transforms: R = Ra^T Rb, t = Ra^T (tb - ta). Unrolled."""
-    (a00, a01, a02, ax), (a10, a11, a12, ay), (a20, a21, a22, az) = a[0], a[1], a[2]
-    (b00, b01, b02, bx), (b10, b11, b12, by), (b20, b21, b22, bz) = b[0], b[1], b[2]
-    dx, dy, dz = bx - ax, by - ay, bz - az
-    return [
-        [
-            a00 * b00 + a10 * b10 + a20 * b20,
-            a00 * b01 + a10 * b11 + a20 * b21,
-            a00 * b02 + a10 * b12 + a20 * b22,
-            a00 * dx + a10 * dy + a20 * dz,
-        ],
-        [
-            a01 * b00 + a11 * b10 + a21 * b20,
-            a01 * b01 + a11 * b11 + a21 * b21,
-            a01 * b02 + a11 * b12 + a21 * b22,
-            a01 * dx + a11 * dy + a21 * dz,
-        ],
-        [
-            a02 * b00 + a12 * b10 + a22 * b20,
-            a02 * b01 + a12 * b11 + a22 * b21,
-            a02 * b02 + a12 * b12 + a22 * b22,
-            a02 * dx + a12 * dy + a22 * dz,
-        ],
-        [0.0, 0.0, 0.0, 1.0],
-    ]
+def _relative(a: Any, b: Any) -> list[list[float]]:
+    """inv(a) @ b for rigid 4x4 transforms (:func:`armctl.geometry.relative`)."""
+    import numpy as np
+
+    from armctl.geometry import relative
+
+    return relative(np.asarray(a, dtype=float)[None], np.asarray(b, dtype=float)[None])[0].tolist()
 
 
 def segment_frame_names(n_segments: int) -> list[str]:

@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import orjson
+
 from armctl.errors import InputError
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -75,7 +77,7 @@ class Message:
     data: bytes
 
     def decode(self) -> Any:
-        return json.loads(self.data)
+        return _loads(self.data)
 
 
 class Log:
@@ -388,20 +390,9 @@ def _spans_from_index(path: Path, summary: Any) -> dict[int, tuple[int | None, i
     return spans
 
 
-_scan_once = json.JSONDecoder().scan_once
-
-
-def _loads(data: bytes) -> Any:
-    """json.loads for one message, minus its per-call overhead (the C scanner directly); the
-    full json.loads for anything unusual (whitespace around the value, errors)."""
-    try:
-        text = data.decode("utf-8")
-        obj, end = _scan_once(text, 0)
-        if end == len(text):
-            return obj
-    except (StopIteration, ValueError):
-        pass
-    return json.loads(data)
+def _loads(data: bytes | memoryview) -> Any:
+    """The one decode path for a message's JSON (orjson: bytes or memoryview, no copy)."""
+    return orjson.loads(data)
 
 
 _MSG = struct.Struct("<HIQQ")  # channel, sequence, log time, publish time

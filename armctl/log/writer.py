@@ -12,8 +12,8 @@ least every ``flush_interval_s`` (checked on every write and by a small backgrou
 so a crash or ``kill -9`` loses at most about that much. Attachments and metadata go to the OS
 as soon as they are written. :func:`armctl.log.reader.open_log` reads truncated files.
 
-Encoding: compact JSON, ``allow_nan=False``; NaN/inf become ``null``; numpy arrays and scalars
-are converted. Each channel numbers its messages 1, 2, 3, ... (MCAP ``sequence``).
+Encoding: compact JSON by orjson (numpy arrays and scalars directly); NaN/inf become ``null``.
+Each channel numbers its messages 1, 2, 3, ... (MCAP ``sequence``).
 Writes after :meth:`LogWriter.close` are dropped and counted in ``dropped_after_close``.
 """
 
@@ -27,6 +27,8 @@ import threading
 import time
 from pathlib import Path
 from typing import Any
+
+import orjson
 
 from armctl import __version__
 from armctl.log.schemas import encode_schema, get_schema
@@ -66,36 +68,17 @@ def _finite(o: Any) -> Any:
 _ENCODER = json.JSONEncoder(
     separators=(",", ":"), allow_nan=False, ensure_ascii=False, default=_plain
 )
-
-
-def _make_fast_encode() -> Any:
-    """The json module's C encoder built once (json.dumps builds one per call, which is
-    half the cost of a small message); the plain encoder where it is unavailable."""
-    from json import encoder as je
-
-    make = getattr(je, "c_make_encoder", None)
-    if make is None:  # pragma: no cover - pure-Python json
-        return _ENCODER.encode
-    try:
-        c_enc = make(None, _plain, je.encode_basestring, None, ":", ",", False, False, False)
-        if "".join(c_enc({"a": [1.5, "\u00e9"]}, 0)) != '{"a":[1.5,"\u00e9"]}':
-            return _ENCODER.encode
-    except Exception:  # noqa: BLE001 - another Python's signature: use the public API
-        return _ENCODER.encode
-    join = "".join
-    return lambda obj: join(c_enc(obj, 0))
-
-
-_encode = _make_fast_encode()
+_OPTIONS = orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_NON_STR_KEYS
+_dumps = orjson.dumps
 
 
 def encode_message(obj: Any) -> bytes:
-    """Compact strict JSON bytes; NaN/inf are written as null."""
+    """Compact strict JSON bytes (orjson: numpy arrays and scalars directly); NaN/inf are
+    written as null."""
     try:
-        text = _encode(obj)
-    except ValueError:  # a NaN or inf somewhere: rare, so only then walk the object
-        text = _ENCODER.encode(_finite(obj))
-    return text.encode("utf-8")
+        return _dumps(obj, default=_plain, option=_OPTIONS)
+    except orjson.JSONEncodeError:  # e.g. an int beyond 64 bits: the json module's way
+        return _ENCODER.encode(_finite(obj)).encode("utf-8")
 
 
 class _Channel:

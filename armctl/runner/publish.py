@@ -15,10 +15,9 @@
 Predictions (state, tips) are written every sample up to ``prediction_rate_hz`` (default
 ``PREDICTION_RATE_HZ``; every n-th sample above it, n = ceil(rate / cap)), the 3D topics
 (backbone, /tf) at most at ``VISUAL_RATE_HZ``. Pressure topics are written every sample.
-Measured pressures outside the arm's calibrated range are clipped to it for the prediction
-and, when off by more than ``CLIP_NOTE_KPA`` (noise around 0 kPa is not), flagged (``error``
-in ArmState, counted in ``predictions_clipped``);
-unknown (NaN) measured pressures give no measured prediction. Predictions never raise.
+The prediction messages (and their rules: clipping, notes, unknown pressures) come from
+:class:`armctl.predict.Predictor`, one sample at a time: the same bytes ``replay
+--predict-only`` writes for the whole log. Predictions never raise.
 """
 
 from __future__ import annotations
@@ -29,10 +28,9 @@ from typing import Any
 import numpy as np
 
 from armctl.log import foxglove as fx
+from armctl.predict import PREDICTION_TOPICS, VISUAL_RATE_HZ, Predictor, channel_names
 
 PREDICTION_RATE_HZ = 100.0  # default cap on prediction messages (every sample up to it)
-VISUAL_RATE_HZ = 50.0  # cap on the 3D topics (backbone, /tf)
-CLIP_NOTE_KPA = 0.5  # clipping by less than this (sensor noise around 0 kPa) is not flagged
 
 TOPICS: dict[str, str] = {
     "/pressure/command": "armctl.PressureCommand",
@@ -42,13 +40,6 @@ TOPICS: dict[str, str] = {
     "/log": "foxglove.Log",
     "/run/event": "armctl.RunEvent",
 }
-PREDICTION_TOPICS: dict[str, str] = {
-    "/prediction/state": "armctl.ArmState",
-    "/prediction/tip": "foxglove.PoseInFrame",
-    "/prediction/commanded/tip": "foxglove.PoseInFrame",
-    "/prediction/backbone": "foxglove.SceneUpdate",
-    "/tf": "foxglove.FrameTransforms",
-}
 _FX_LEVEL = {"debug": "DEBUG", "info": "INFO", "warning": "WARNING", "error": "ERROR"}
 
 
@@ -56,77 +47,8 @@ def _no_yield() -> None:
     return None
 
 
-def channel_names(n_channels: int) -> list[str]:
-    """Segment-major chamber names: s1c1, s1c2, s1c3, s2c1, ..."""
-    return [f"s{i // 3 + 1}c{i % 3 + 1}" for i in range(n_channels)]
-
-
 def _nullable(values: np.ndarray) -> list[float | None]:
     return [float(v) if math.isfinite(v) else None for v in values.tolist()]
-
-
-def segment_entries(
-    kappa: list[float],
-    phi: list[float],
-    theta: list[float],
-    length: list[float],
-    chamber_lengths: list[float],
-    ends: list[list[float]],
-    n_segments: int,
-) -> list[dict[str, Any]]:
-    """``ArmState.segments`` from per-segment lists (chamber lengths: 3 per segment)."""
-    return [
-        {
-            "kappa_per_mm": kappa[i],
-            "phi_rad": phi[i],
-            "theta_rad": theta[i],
-            "length_mm": length[i],
-            "chamber_lengths_mm": chamber_lengths[3 * i : 3 * i + 3],
-            "end_mm": ends[i],
-        }
-        for i in range(n_segments)
-    ]
-
-
-def arm_state(
-    sample: int,
-    t_mono: int,
-    source: str,
-    tip_mm: list[float] | None,
-    segments: list[dict[str, Any]],
-    error: str | None,
-) -> dict[str, Any]:
-    """An ``armctl.ArmState`` message; ``tip_mm`` None: no prediction (``error`` says why)."""
-    return {
-        "sample": sample,
-        "t_mono_ns": t_mono,
-        "source": source,
-        "tip_mm": [None, None, None] if tip_mm is None else tip_mm,
-        "segments": segments,
-        "error": error,
-    }
-
-
-class Prediction:
-    """One configuration's kinematics (row ``b`` of a batched Forward), as the topics need it."""
-
-    __slots__ = ("tip_mm", "frames", "segments", "backbone_mm", "error")
-
-    def __init__(
-        self, fwd: Any, b: int, backbone_mm: Any, n_segments: int, error: str | None
-    ) -> None:
-        frames = np.asarray(fwd.frames, dtype=float)[b]
-        self.frames = frames
-        self.tip_mm = np.asarray(fwd.tip_mm, dtype=float)[b].tolist()
-        cl = np.asarray(fwd.chamber_lengths_mm, dtype=float)[b].tolist()
-        kap = np.asarray(fwd.kappa_per_mm, dtype=float)[b].tolist()
-        phi = np.asarray(fwd.phi_rad, dtype=float)[b].tolist()
-        th = np.asarray(fwd.theta_rad, dtype=float)[b].tolist()
-        ln = np.asarray(fwd.length_mm, dtype=float)[b].tolist()
-        ends = frames[:, :3, 3].tolist()
-        self.segments = segment_entries(kap, phi, th, ln, cl, ends, n_segments)
-        self.backbone_mm = backbone_mm
-        self.error = error
 
 
 class Publisher:
@@ -151,18 +73,8 @@ class Publisher:
         self.predict_every = max(1, math.ceil(rate / cap - 1e-9))
         pred_rate = rate / self.predict_every
         self.visual_ratio = max(1, math.ceil(pred_rate / VISUAL_RATE_HZ - 1e-9))
-        self.clipped = 0
-        self.prediction_errors = 0
         self.yield_point: Any = _no_yield  # the log thread's cooperative pause
-        self._lo = self._hi = None
-        self.n_segments = 0
-        self.frame_names: list[str] = []
-        if self.predict:
-            lo, hi = arm.pressure_range_kpa()
-            self._lo = np.asarray(lo, dtype=float)
-            self._hi = np.asarray(hi, dtype=float)
-            self.n_segments = int(arm.n_segments)
-            self.frame_names = fx.segment_frame_names(self.n_segments)
+        self.predictor = Predictor(arm) if self.predict else None
 
     def register(self) -> None:
         topics = dict(TOPICS)
@@ -175,65 +87,6 @@ class Publisher:
             elif topic == "/prediction/commanded/tip":
                 meta = {"source": "commanded", "units": "m (Foxglove)"}
             self.log.register(topic, schema, metadata=meta)
-
-    # ------------------------------------------------------------------ predictions
-    def _clip(self, p: np.ndarray) -> tuple[np.ndarray | None, str | None]:
-        """(pressures clipped to the calibrated range, note) or (None, why) if unknown."""
-        if not np.all(np.isfinite(p)):
-            return None, "pressure unknown (NaN)"
-        q = np.minimum(np.maximum(p, self._lo), self._hi)
-        if not np.array_equal(q, p):
-            over = np.flatnonzero(np.abs(q - p) > CLIP_NOTE_KPA)
-            if not len(over):
-                return q, None
-            return q, "clipped to the calibrated range: " + ", ".join(
-                f"{self.names[i]} {p[i]:.2f} kPa" for i in over
-            )
-        return q, None
-
-    def predict_pair(
-        self, cmd: np.ndarray, measured: np.ndarray, *, backbone: bool
-    ) -> tuple[Prediction | None, Prediction | None]:
-        """Predictions from the commanded and the measured pressures, in one batched model
-        call; never raises (a failure gives None and is counted)."""
-        qc, note_c = self._clip(cmd)
-        qm, note_m = self._clip(measured)
-        if qm is not None and note_m is not None:
-            self.clipped += 1
-        rows = [q for q in (qc, qm) if q is not None]
-        if not rows:
-            self.prediction_errors += 1
-            return None, None
-        arm = self.arm
-        try:
-            lengths = arm.lengths_from_pressures(np.stack(rows))
-            fwd = arm.forward_lengths(lengths)
-        except Exception:  # noqa: BLE001 - a prediction must never stop the run
-            self.prediction_errors += 1
-            return None, None
-        pc = pm = None
-        b = 0
-        if qc is not None:
-            pc = Prediction(fwd, 0, None, self.n_segments, note_c)
-            b = 1
-        if qm is not None:
-            bb = None
-            if backbone:
-                try:
-                    bb = arm.backbone_mm(lengths[b])
-                except Exception:  # noqa: BLE001
-                    self.prediction_errors += 1
-            pm = Prediction(fwd, b, bb, self.n_segments, note_m)
-        else:
-            self.prediction_errors += 1
-        return pc, pm
-
-    def _state(
-        self, sample: int, t_mono: int, source: str, pr: Prediction | None, why: str
-    ) -> dict[str, Any]:
-        if pr is None:
-            return arm_state(sample, t_mono, source, None, [], why)
-        return arm_state(sample, t_mono, source, pr.tip_mm, pr.segments, pr.error)
 
     # ------------------------------------------------------------------ per sample
     def write_sample(
@@ -274,54 +127,27 @@ class Publisher:
         if not (predict and self.predict) or sample % self.predict_every:
             return
         visual = (sample // self.predict_every) % self.visual_ratio == 0
-        yp = self.yield_point
-        yp()
-        pc, pm = self.predict_pair(cmd, measured, backbone=visual)
-        yp()
-        w(
-            "/prediction/state",
-            self._state(sample, t_mono, "commanded", pc, "prediction failed"),
-            wall,
+        self.yield_point()
+        items, _ = self.predictor.encode(
+            np.array([sample]),
+            np.array([t_mono]),
+            np.array([wall]),
+            np.asarray(cmd, dtype=float)[None],
+            measured[None],
+            np.array([visual]),
         )
-        w(
-            "/prediction/state",
-            self._state(
-                sample, t_mono, "measured", pm, "measured pressures unknown or prediction failed"
-            ),
-            wall,
-        )
-        yp()
-        if pc is not None:
-            w(
-                "/prediction/commanded/tip",
-                fx.pose_in_frame(wall, "base", pc.tip_mm, fx.quaternion_from_matrix(pc.frames[-1])),
-                wall,
-            )
-        if pm is not None:
-            w(
-                "/prediction/tip",
-                fx.pose_in_frame(wall, "base", pm.tip_mm, fx.quaternion_from_matrix(pm.frames[-1])),
-                wall,
-            )
-            if visual and pm.backbone_mm is not None:
-                yp()
-                w(
-                    "/tf",
-                    fx.frame_transforms(
-                        wall, fx.chain_transforms(pm.frames.tolist(), names=self.frame_names)
-                    ),
-                    wall,
-                )
-                yp()
-                w(
-                    "/prediction/backbone",
-                    fx.scene_update_line_strip(
-                        wall,
-                        np.asarray(pm.backbone_mm).reshape(-1, 3).tolist(),
-                        metadata={"source": "measured", "sample": str(sample)},
-                    ),
-                    wall,
-                )
+        self.yield_point()
+        we = self.log.write_encoded
+        for topic, data, t, _ in items:
+            we(topic, data, t)
+
+    @property
+    def clipped(self) -> int:
+        return self.predictor.clipped if self.predictor is not None else 0
+
+    @property
+    def prediction_errors(self) -> int:
+        return self.predictor.errors if self.predictor is not None else 0
 
     def write_final(self, sample: int, t_mono: int, wall: int, zeros: np.ndarray) -> None:
         """The safe-state command (every chamber 0 kPa), step_index -1."""

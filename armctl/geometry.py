@@ -1,0 +1,73 @@
+"""Rigid-transform math on stacks of matrices (numpy), shared by the Foxglove builders and
+the prediction messages: one implementation, so a single pose and a batch of poses give
+bit-identical numbers.
+
+    quaternions(m)      (n, >=3, >=3) rotation parts -> (n, 4) unit quaternions x, y, z, w
+    relative(a, b)      (n, 4, 4) rigid transforms -> inv(a) @ b, unrolled
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def quaternions(m: np.ndarray) -> np.ndarray:
+    """Unit quaternions (x, y, z, w) of the rotation parts of (n, >=3, >=3) matrices, with
+    one canonical sign (w >= 0). Returns (n, 4)."""
+    m = np.asarray(m, dtype=float)
+    m00, m01, m02 = m[:, 0, 0], m[:, 0, 1], m[:, 0, 2]
+    m10, m11, m12 = m[:, 1, 0], m[:, 1, 1], m[:, 1, 2]
+    m20, m21, m22 = m[:, 2, 0], m[:, 2, 1], m[:, 2, 2]
+    tr = m00 + m11 + m22
+    out = np.empty((len(m), 4))
+    c1 = tr > 0.0
+    c2 = ~c1 & (m00 > m11) & (m00 > m22)
+    c3 = ~c1 & ~c2 & (m11 > m22)
+    c4 = ~(c1 | c2 | c3)
+    with np.errstate(all="ignore"):
+        if c1.any():
+            i = c1
+            s = np.sqrt(tr[i] + 1.0) * 2.0
+            out[i, 3] = 0.25 * s
+            out[i, 0] = (m21[i] - m12[i]) / s
+            out[i, 1] = (m02[i] - m20[i]) / s
+            out[i, 2] = (m10[i] - m01[i]) / s
+        if c2.any():
+            i = c2
+            s = np.sqrt(1.0 + m00[i] - m11[i] - m22[i]) * 2.0
+            out[i, 3] = (m21[i] - m12[i]) / s
+            out[i, 0] = 0.25 * s
+            out[i, 1] = (m01[i] + m10[i]) / s
+            out[i, 2] = (m02[i] + m20[i]) / s
+        if c3.any():
+            i = c3
+            s = np.sqrt(1.0 + m11[i] - m00[i] - m22[i]) * 2.0
+            out[i, 3] = (m02[i] - m20[i]) / s
+            out[i, 0] = (m01[i] + m10[i]) / s
+            out[i, 1] = 0.25 * s
+            out[i, 2] = (m12[i] + m21[i]) / s
+        if c4.any():
+            i = c4
+            s = np.sqrt(1.0 + m22[i] - m00[i] - m11[i]) * 2.0
+            out[i, 3] = (m10[i] - m01[i]) / s
+            out[i, 0] = (m02[i] + m20[i]) / s
+            out[i, 1] = (m12[i] + m21[i]) / s
+            out[i, 2] = 0.25 * s
+        x, y, z, w = out[:, 0], out[:, 1], out[:, 2], out[:, 3]
+        n = np.sqrt(x * x + y * y + z * z + w * w)
+        n = np.where(w < 0.0, -n, n)
+        return out / n[:, None]
+
+
+def relative(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """inv(a) @ b for (n, 4, 4) stacks of rigid transforms: R = Ra^T Rb, t = Ra^T (tb - ta)."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    r = np.zeros(a.shape)
+    d = [b[:, i, 3] - a[:, i, 3] for i in range(3)]
+    for i in range(3):
+        for j in range(3):
+            r[:, i, j] = a[:, 0, i] * b[:, 0, j] + a[:, 1, i] * b[:, 1, j] + a[:, 2, i] * b[:, 2, j]
+        r[:, i, 3] = a[:, 0, i] * d[0] + a[:, 1, i] * d[1] + a[:, 2, i] * d[2]
+    r[:, 3, 3] = 1.0
+    return r
