@@ -9,9 +9,10 @@ by the ``mcap`` package's own record classes, so the file layout is the package'
 checked by mcap's reader (CRCs validated) and by the npm ``@mcap/core`` reader in the tests.
 
 Layout: magic, Header, then in the data section Schema/Channel records as they are registered
-(outside chunks, so a crash never loses them), zstd Chunks each followed by its MessageIndex
-records, Attachment and Metadata records; DataEnd; the summary (schemas, channels,
-statistics, chunk/attachment/metadata indexes, summary offsets); Footer; magic.
+(outside chunks, so a crash never loses them), zstd Chunks (one channel per chunk, so
+a reader decompresses only the topics it reads) each followed by its MessageIndex record,
+Attachment and Metadata records; DataEnd; the summary (schemas, channels, statistics,
+chunk/attachment/metadata indexes, summary offsets); Footer; magic.
 Not thread-safe: :class:`armctl.log.writer.LogWriter` holds the lock.
 """
 
@@ -51,12 +52,13 @@ def _record_bytes(record: Any) -> bytes:
     return rb.end()
 
 
-class _ChannelBuffer:
-    """Per-channel message index of the open chunk."""
+class _OpenChunk:
+    """The open chunk of one channel: its records and their message index."""
 
-    __slots__ = ("times", "offsets")
+    __slots__ = ("data", "times", "offsets")
 
     def __init__(self) -> None:
+        self.data = bytearray()
         self.times: list[int] = []
         self.offsets: list[int] = []
 
@@ -83,8 +85,7 @@ class McapFileWriter:
         self._pos = 0
         self._schemas: dict[int, Schema] = {}
         self._channels: dict[int, Channel] = {}
-        self._buffers: dict[int, _ChannelBuffer] = {}
-        self._chunk = bytearray()
+        self._open: dict[int, _OpenChunk] = {}
         self._chunk_indexes: list[ChunkIndex] = []
         self._attachment_indexes: list[AttachmentIndex] = []
         self._metadata_indexes: list[MetadataIndex] = []
@@ -122,7 +123,7 @@ class McapFileWriter:
             schema_id=schema_id,
         )
         self._channels[cid] = channel
-        self._buffers[cid] = _ChannelBuffer()
+        self._open[cid] = _OpenChunk()
         self._counts[cid] = 0
         self._emit(_record_bytes(channel))
         return cid
@@ -130,9 +131,10 @@ class McapFileWriter:
     def add_message(
         self, channel_id: int, sequence: int, log_time: int, publish_time: int, data: bytes
     ) -> None:
-        """Append one message to the open chunk (closing it when it exceeds chunk_size)."""
-        chunk = self._chunk
-        buf = self._buffers[channel_id]
+        """Append one message to its channel's open chunk (closing that chunk when it exceeds
+        chunk_size)."""
+        buf = self._open[channel_id]
+        chunk = buf.data
         buf.times.append(log_time)
         buf.offsets.append(len(chunk))
         chunk += _MSG_HEAD.pack(
@@ -140,25 +142,24 @@ class McapFileWriter:
         )
         chunk += data
         if len(chunk) >= self._chunk_size:
-            self.close_chunk()
+            self._close(channel_id, buf)
 
     @property
     def chunk_pending(self) -> bool:
-        return bool(self._chunk)
+        return any(b.data for b in self._open.values())
 
     def close_chunk(self) -> None:
-        """Compress and write the open chunk and its message indexes (no-op when empty)."""
-        if not self._chunk:
-            return
-        raw = bytes(self._chunk)
-        self._chunk = bytearray()
-        start = end = None
-        for buf in self._buffers.values():
-            if buf.times:
-                lo, hi = min(buf.times), max(buf.times)
-                start = lo if start is None or lo < start else start
-                end = hi if end is None or hi > end else end
-        assert start is not None and end is not None
+        """Compress and write every open chunk and its message index (no-op when empty)."""
+        for cid, buf in self._open.items():
+            if buf.data:
+                self._close(cid, buf)
+
+    def _close(self, cid: int, buf: _OpenChunk) -> None:
+        """One channel per chunk: a reader decompresses only the topics it asks for."""
+        raw = bytes(buf.data)
+        times, offs = buf.times, buf.offsets
+        buf.data, buf.times, buf.offsets = bytearray(), [], []
+        start, end = min(times), max(times)
         data = self._compress(raw) if self._compression == "zstd" else raw
         chunk = Chunk(
             compression=self._compression,
@@ -171,43 +172,30 @@ class McapFileWriter:
         chunk_bytes = _record_bytes(chunk)
         chunk_start = self._pos
         index_start = chunk_start + len(chunk_bytes)
-        offsets: dict[int, int] = {}
-        parts: list[bytes] = []
-        at = index_start
-        n = 0
-        for cid, buf in self._buffers.items():
-            k = len(buf.times)
-            if not k:
-                continue
-            pairs = [0] * (2 * k)
-            pairs[0::2] = buf.times
-            pairs[1::2] = buf.offsets
-            rec = _MSG_INDEX_HEAD.pack(7, 2 + 4 + 16 * k, cid, 16 * k) + struct.pack(
-                f"<{2 * k}Q", *pairs
-            )
-            offsets[cid] = at
-            at += len(rec)
-            parts.append(rec)
-            self._counts[cid] += k
-            n += k
-            buf.times = []
-            buf.offsets = []
+        k = len(times)
+        pairs = [0] * (2 * k)
+        pairs[0::2] = times
+        pairs[1::2] = offs
+        rec = _MSG_INDEX_HEAD.pack(7, 2 + 4 + 16 * k, cid, 16 * k) + struct.pack(
+            f"<{2 * k}Q", *pairs
+        )
+        self._counts[cid] += k
         self._emit(chunk_bytes)
-        self._emit(b"".join(parts))
+        self._emit(rec)
         self._chunk_indexes.append(
             ChunkIndex(
                 message_start_time=start,
                 message_end_time=end,
                 chunk_start_offset=chunk_start,
                 chunk_length=len(chunk_bytes),
-                message_index_offsets=offsets,
-                message_index_length=at - index_start,
+                message_index_offsets={cid: index_start},
+                message_index_length=len(rec),
                 compression=self._compression,
                 compressed_size=len(data),
                 uncompressed_size=len(raw),
             )
         )
-        self._message_count += n
+        self._message_count += k
         self._start = start if self._start is None else min(self._start, start)
         self._end = end if self._end is None else max(self._end, end)
 

@@ -1,0 +1,255 @@
+"""Whole-command speed on a one-hour 100 Hz run log, BEFORE and AFTER in one run (issue 11).
+
+The log: the identification protocol (protocols/identification.yaml) with as many repetitions
+per level as make ``--minutes`` (one hour: about 360 000 samples at 100 Hz), written the way a run on the
+fake rig writes it: the compiled schedule's commands, measured pressures (command + 0.2 kPa
+noise, clipped at 0), protocol steps and captures (the runner's Publisher), every prediction
+topic (armctl.predict, the runner's path: state and tips every sample, backbone and /tf at
+50 Hz) and 50 Hz true-arm markers (the fake tracker's messages). Settle holds end after their
+minimum settle time.
+
+Then every command runs as a subprocess (start-up included), once with the code of
+``--before`` (a git revision, extracted with ``git archive`` into a temporary folder) and once
+with this working tree, alternating, best of ``--repeat``:
+
+    armctl replay LOG --predict-only --arm ARM --out X --json       samples/s
+    armctl analyze LOG --json                                       samples/s
+    armctl calibrate LOG -o X --json                                samples/s
+    armctl predict --pressures 40,0,0,0,50,0 --json                 s, vs python -c "import numpy"
+
+    .venv/bin/python benchmarks/bench_speed.py [--before main] [--minutes 60] [--repeat 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+PY = sys.executable
+
+
+def _protocol(tmp: Path, repetitions: int) -> Path:
+    text = (ROOT / "protocols" / "identification.yaml").read_text()
+    text = text.replace("repetitions: 5", f"repetitions: {repetitions}", 1)
+    p = tmp / "identification-long.yaml"
+    p.write_text(text)
+    return p
+
+
+def run_log(path: Path, minutes: float) -> int:
+    """Write the benchmark log (see the module docstring); returns its sample count."""
+    from armctl.log.writer import LogWriter
+    from armctl.model import load_arm
+    from armctl.predict import Predictor
+    from armctl.protocol.compiler import compile_protocol
+    from armctl.protocol.loader import load_protocol
+    from armctl.runner.publish import Publisher
+    from armctl.sim.tracker import MARKERS_TOPIC, markers_message
+    from armctl.sim.truearm import load_true_arm
+
+    arm = load_arm(None)
+
+    def schedule(reps: int):
+        return compile_protocol(load_protocol(_protocol(path.parent, reps)), arm).schedule
+
+    def length(s) -> int:
+        return sum(
+            max(1, g.settle_min_samples) if g.settle_tol_kpa is not None else g.n_samples
+            for g in s.segments
+        )
+
+    one = length(schedule(1))
+    sched = schedule(max(1, int(np.ceil(minutes * 60 * 100 / one))))
+    rate = float(sched.rate_hz)
+    cmds, steps, starts = [], [], []
+    for si, seg in enumerate(sched.segments):
+        n = seg.n_samples
+        if seg.settle_tol_kpa is not None:
+            n = max(1, seg.settle_min_samples)
+        starts.append((len(cmds), si, n))
+        for k in range(n):
+            cmds.append(np.array(seg.command(k), dtype=float))
+            steps.append(seg.step_index)
+    cmd = np.array(cmds)
+    n = len(cmd)
+    rng = np.random.default_rng(1)
+    meas = np.clip(cmd + rng.normal(0, 0.2, cmd.shape), 0, None)
+    t0 = 10**12
+    k = np.arange(n)
+    mono = (t0 + k * (1e9 / rate)).astype(np.int64)
+    walls = 1_700_000_000_000_000_000 + (mono - t0)
+    w = LogWriter(path)
+    pub = Publisher(w, arm, sched)
+    pub.register()
+    w.register(MARKERS_TOPIC, "armctl.Markers")
+    w.attach("arm/default_arm.yaml", arm.source_text.encode(), "application/yaml")
+    w.metadata(
+        "run",
+        {
+            "rate_hz": rate,
+            "n_channels": sched.n_channels,
+            "channels": ",".join(pub.names),
+            "protocol": sched.name,
+            "max_pressure_kpa": json.dumps(sched.max_pressure_kpa.tolist()),
+            "max_samples": n,
+            "backend": "fake",
+        },
+    )
+    ta = load_true_arm(None)
+    seg_at = {a: (si, m) for a, si, m in starts}
+    pred = Predictor(arm)
+    batch = 8192
+    for a in range(0, n, batch):
+        sl = slice(a, min(n, a + batch))
+        items, off = pred.encode(k[sl], mono[sl], walls[sl], cmd[sl], meas[sl], k[sl] % 2 == 0)
+        mk = ta.measure(meas[sl], rng)
+        for r, i in enumerate(range(sl.start, sl.stop)):
+            wall = int(walls[i])
+            got = seg_at.get(i)
+            if got is not None:
+                pub.write_step(i, wall, got[0])
+                seg = sched.segments[got[0]]
+                if seg.capture:
+                    pub.write_capture(i, int(mono[i]), wall, seg)
+            w.write(
+                "/pressure/command",
+                {"sample": i, "t_mono_ns": int(mono[i]), "step_index": steps[i], "kpa": cmd[i]},
+                wall,
+            )
+            w.write(
+                "/pressure/measured",
+                {
+                    "sample": i,
+                    "t_mono_ns": int(mono[i]),
+                    "kpa": meas[i],
+                    "lateness_ns": 0,
+                    "faults": [],
+                    "retries": 0,
+                },
+                wall,
+            )
+            for tp, data, t, _ in items[off[r] : off[r + 1]]:
+                w.write_encoded(tp, data, t)
+            if i % 2 == 0:
+                w.write(
+                    MARKERS_TOPIC,
+                    markers_message(i, int(mono[i]), "fake-tracker", ta.names, mk[r]),
+                    wall,
+                )
+    pub.write_final(n, int(mono[-1]) + 10**7, int(walls[-1]) + 10**7, np.zeros(sched.n_channels))
+    w.close({"exit_code": "0", "reason": "done"})
+    return n
+
+
+def _tree(before: str, tmp: Path) -> Path:
+    """The package at git revision ``before``, extracted into ``tmp/before``."""
+    dest = tmp / "before"
+    dest.mkdir()
+    arch = subprocess.run(
+        ["git", "-C", str(ROOT), "archive", before, "armctl"], capture_output=True, check=True
+    ).stdout
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=arch, check=True)
+    return dest
+
+
+def _timed(tree: Path, *args: str) -> tuple[float, subprocess.CompletedProcess]:
+    env = {**os.environ, "PYTHONPATH": str(tree)}
+    t = time.perf_counter()
+    r = subprocess.run([PY, *args], capture_output=True, text=True, env=env, cwd=tree)
+    return time.perf_counter() - t, r
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--before", default="main", help="git revision to compare with [main]")
+    ap.add_argument("--minutes", type=float, default=60.0, help="log length [60]")
+    ap.add_argument("--repeat", type=int, default=2, help="runs per command, best kept [2]")
+    ap.add_argument("--out", type=Path, default=None, help="keep the files here")
+    args = ap.parse_args()
+    tmpdir = tempfile.TemporaryDirectory() if args.out is None else None
+    tmp = Path(tmpdir.name) if tmpdir is not None else args.out
+    tmp.mkdir(parents=True, exist_ok=True)
+    sys.path.insert(0, str(ROOT))
+    log = tmp / "hour.mcap"
+    arm = ROOT / "armctl" / "data" / "default_arm.yaml"
+    t = time.perf_counter()
+    n = run_log(log, args.minutes)
+    print(
+        f"log: {n} samples ({n / 100 / 60:.0f} min at 100 Hz), "
+        f"{log.stat().st_size / 1e6:.0f} MB, written in {time.perf_counter() - t:.0f} s"
+    )
+    trees = {"before": _tree(args.before, tmp), "after": ROOT}
+    cmds = {
+        "predict-only": lambda tag: [
+            "-m",
+            "armctl",
+            "replay",
+            str(log),
+            "--predict-only",
+            "--arm",
+            str(arm),
+            "--out",
+            str(tmp / f"pred-{tag}.mcap"),
+            "--json",
+        ],
+        "analyze": lambda tag: ["-m", "armctl", "analyze", str(log), "--json"],
+        "calibrate": lambda tag: [
+            "-m",
+            "armctl",
+            "calibrate",
+            str(log),
+            "-o",
+            str(tmp / f"cal-{tag}.yaml"),
+            "--json",
+        ],
+    }
+    results: dict[str, dict[str, float]] = {}
+    for name, argv in cmds.items():
+        best: dict[str, float] = {}
+        for _ in range(args.repeat):
+            for tag, tree in trees.items():
+                for f in tmp.glob(f"*-{tag}.*"):
+                    f.unlink()
+                dt, r = _timed(tree, *argv(tag))
+                if r.returncode != 0:
+                    print(f"{name} ({tag}) failed: {r.stderr.strip()[:300]}")
+                    return 1
+                best[tag] = min(best.get(tag, dt), dt)
+        results[name] = {tag: n / dt for tag, dt in best.items()}
+        print(
+            f"{name:13s} before {n / best['before']:>9,.0f} samples/s ({best['before']:.1f} s)"
+            f"   after {n / best['after']:>9,.0f} samples/s ({best['after']:.1f} s)"
+        )
+    start: dict[str, float] = {}
+    for _ in range(max(3, args.repeat)):
+        for tag, argv in (
+            ("numpy", ["-c", "import numpy"]),
+            ("before", ["-m", "armctl", "predict", "--pressures", "40,0,0,0,50,0", "--json"]),
+            ("after", ["-m", "armctl", "predict", "--pressures", "40,0,0,0,50,0", "--json"]),
+        ):
+            dt, r = _timed(trees.get(tag, ROOT), *argv)
+            assert r.returncode == 0, r.stderr
+            start[tag] = min(start.get(tag, dt), dt)
+    print(
+        f"predict start-up: numpy {start['numpy']:.3f} s; before {start['before']:.3f} s "
+        f"({start['before'] / start['numpy']:.1f}x), after {start['after']:.3f} s "
+        f"({start['after'] / start['numpy']:.1f}x)"
+    )
+    results["predict_startup_s"] = start
+    print("\n" + json.dumps(results))
+    if tmpdir is not None:
+        tmpdir.cleanup()
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
