@@ -174,15 +174,21 @@ def main() -> int:
     ap.add_argument("--minutes", type=float, default=60.0, help="log length [60]")
     ap.add_argument("--repeat", type=int, default=2, help="runs per command, best kept [2]")
     ap.add_argument("--out", type=Path, default=None, help="keep the files here")
+    ap.add_argument("--log", type=Path, default=None, help="use this log (made by an earlier run)")
     args = ap.parse_args()
     tmpdir = tempfile.TemporaryDirectory() if args.out is None else None
     tmp = Path(tmpdir.name) if tmpdir is not None else args.out
     tmp.mkdir(parents=True, exist_ok=True)
     sys.path.insert(0, str(ROOT))
-    log = tmp / "hour.mcap"
+    log = tmp / "hour.mcap" if args.log is None else args.log
     arm = ROOT / "armctl" / "data" / "default_arm.yaml"
     t = time.perf_counter()
-    n = run_log(log, args.minutes)
+    if args.log is None:
+        n = run_log(log, args.minutes)
+    else:
+        from armctl.analysis.logdata import load_run
+
+        n = len(load_run(log, want_state=False, want_markers=False)[0].command)
     print(
         f"log: {n} samples ({n / 100 / 60:.0f} min at 100 Hz), "
         f"{log.stat().st_size / 1e6:.0f} MB, written in {time.perf_counter() - t:.0f} s"

@@ -1,12 +1,14 @@
 """Read what analysis and replay need from a run log, in one pass, as numpy arrays.
 
+Only the chunks of the topics asked for are decompressed; each topic is decoded in one
+orjson call (:meth:`armctl.log.reader.Log.read_json`).
+
 Never modifies the log. A truncated or corrupt log yields what could be read, with
 ``truncated``/``error`` set and ``skipped`` describing what is missing.
 """
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -59,22 +61,91 @@ class RunData:
         return not self.truncated and "run_status" in self.metadata
 
 
-def _series(rows: list[tuple[int, int, list[Any], int]], width: int) -> Series:
-    if not rows:
-        return Series(
+Columns = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # sample, t_mono, values, log t
+
+
+def _columns(
+    lt: list[int], objs: list[Any], key: str, keep: np.ndarray | None = None, t_default: Any = None
+) -> Columns:
+    """(sample, t_mono_ns, values, log time) of decoded messages (``keep``: a row mask)."""
+    if keep is not None:
+        objs = [o for o, k in zip(objs, keep.tolist(), strict=True) if k]
+        lt = [t for t, k in zip(lt, keep.tolist(), strict=True) if k]
+    s = np.array([o["sample"] for o in objs], dtype=np.int64)
+    if t_default is None:
+        t = np.array([o["t_mono_ns"] for o in objs], dtype=np.int64)
+    else:
+        t = np.array([o.get("t_mono_ns", t_default) for o in objs], dtype=np.int64)
+    v = np.array([o[key] for o in objs], dtype=float)  # None -> NaN
+    return s, t, v, np.array(lt, dtype=np.int64)
+
+
+def _rows_columns(rows: list[tuple[int, int, list[Any], int]]) -> Columns:
+    return (
+        np.array([r[0] for r in rows], dtype=np.int64),
+        np.array([r[1] for r in rows], dtype=np.int64),
+        np.array([r[2] for r in rows], dtype=float),
+        np.array([r[3] for r in rows], dtype=np.int64),
+    )
+
+
+def _rows_slowly(decoded: Any) -> tuple[Any, Columns, Columns, bool, int]:
+    """The columns message by message, skipping (and counting) the malformed ones."""
+    cmd, steps, meas, state = [], [], [], []
+    final, bad = False, 0
+    for t, o in zip(*decoded(TOPIC_COMMAND), strict=True):
+        try:
+            si = int(o.get("step_index", 0))
+            if si < 0:
+                final = True
+                continue
+            cmd.append((int(o["sample"]), int(o["t_mono_ns"]), [float(x) for x in o["kpa"]], t))
+            steps.append(si)
+        except (KeyError, TypeError, ValueError, AttributeError):
+            bad += 1
+    for t, o in zip(*decoded(TOPIC_MEASURED), strict=True):
+        try:
+            kpa = [np.nan if x is None else float(x) for x in o["kpa"]]
+            meas.append((int(o["sample"]), int(o["t_mono_ns"]), kpa, t))
+        except (KeyError, TypeError, ValueError, AttributeError):
+            bad += 1
+    for t, o in zip(*decoded(TOPIC_STATE), strict=True):
+        try:
+            if o.get("source") == "measured":
+                tip = [np.nan if x is None else float(x) for x in o.get("tip_mm") or [None] * 3]
+                state.append((int(o["sample"]), int(o.get("t_mono_ns", 0)), tip, t))
+        except (KeyError, TypeError, ValueError, AttributeError):
+            bad += 1
+    cols = _rows_columns(cmd)
+    return (
+        (cols, np.array(steps, dtype=np.int64)),
+        _rows_columns(meas),
+        _rows_columns(state),
+        final,
+        bad,
+    )
+
+
+def _series(cols: Columns, width: int, extra: np.ndarray | None = None) -> tuple[Series, Any]:
+    """A Series sorted by sample, each sample once (duplicates: the first kept); ``extra``
+    (a per-row column) comes back in the same order."""
+    s, t, v, lt = cols
+    n = len(s)
+    if not n:
+        empty = Series(
             np.zeros(0, np.int64),
             np.zeros(0, np.int64),
             np.zeros((0, width)),
             np.zeros(0, np.int64),
         )
-    rows.sort(key=lambda r: r[0])
-    s = np.fromiter((r[0] for r in rows), np.int64, len(rows))
-    t = np.fromiter((r[1] for r in rows), np.int64, len(rows))
-    lt = np.fromiter((r[3] for r in rows), np.int64, len(rows))
-    v = np.array([[np.nan if x is None else x for x in r[2]] for r in rows], dtype=float)
-    keep = np.ones(len(s), dtype=bool)
-    keep[1:] = s[1:] != s[:-1]  # a sample appears once (duplicates: keep the first)
-    return Series(s[keep], t[keep], v.reshape(len(rows), width)[keep], lt[keep])
+        return empty, (None if extra is None else np.zeros(0, np.int64))
+    order = np.argsort(s, kind="stable")
+    s = s[order]
+    keep = np.ones(n, dtype=bool)
+    keep[1:] = s[1:] != s[:-1]
+    idx = order[keep]
+    series = Series(s[keep], t[idx], v.reshape(n, width)[idx], lt[idx])
+    return series, (None if extra is None else extra[idx])
 
 
 def load_run(
@@ -85,6 +156,15 @@ def load_run(
     want_measured: bool = True,
 ) -> tuple[RunData, Any]:
     """Read a log. Returns (RunData, the open reader). InputError if not an armctl log."""
+    from armctl.log.reader import no_gc
+
+    with no_gc():
+        return _load_run(path, want_state, want_markers, want_measured)
+
+
+def _load_run(
+    path: str | Path, want_state: bool, want_markers: bool, want_measured: bool
+) -> tuple[RunData, Any]:
     from armctl.log.reader import open_log
 
     log = open_log(path)
@@ -101,51 +181,52 @@ def load_run(
         wanted.append(TOPIC_STATE)
     if want_markers and TOPIC_MARKERS in topics:
         wanted.append(TOPIC_MARKERS)
-    cmd_rows: list[tuple[int, int, list[Any], int]] = []
-    cmd_step: dict[int, int] = {}
-    meas_rows: list[tuple[int, int, list[Any], int]] = []
-    state_rows: list[tuple[int, int, list[Any], int]] = []
-    mark_rows: dict[str, list[tuple[int, int, list[Any], int]]] = {}
-    steps: list[dict[str, Any]] = []
-    captures: list[dict[str, Any]] = []
+    # the measured tip is all analysis needs of a state: decode up to its segments
+    got = log.read_json(wanted, until={TOPIC_STATE: b',"segments":'})
+    states = got.get(TOPIC_STATE, ([], []))
+    if any(not isinstance(o, dict) or "tip_mm" not in o for o in states[1]):
+        states = log.read_json([TOPIC_STATE])[TOPIC_STATE]  # another key order: whole
+    got[TOPIC_STATE] = states
+    bad = log.undecoded
+
+    def decoded(topic: str) -> tuple[list[int], list[Any]]:
+        return got.get(topic, ([], []))
+
     final = False
-    bad = 0
-    loads = json.loads
-    for m in log.iter_raw(wanted):
+    try:  # the fast path: whole columns at once
+        lt, objs = decoded(TOPIC_COMMAND)
+        si = np.array([o.get("step_index", 0) for o in objs], dtype=np.int64)
+        final = bool((si < 0).any())
+        keep = si >= 0
+        cmd_cols = (_columns(lt, objs, "kpa", keep), si[keep])
+        meas_cols = _columns(*decoded(TOPIC_MEASURED), "kpa")
+        lt, objs = decoded(TOPIC_STATE)
+        measured = np.array([o.get("source") == "measured" for o in objs], dtype=bool)
+        for o in objs:
+            if not o.get("tip_mm"):
+                o["tip_mm"] = [None, None, None]
+        state_cols = _columns(lt, objs, "tip_mm", measured, t_default=0)
+    except (KeyError, TypeError, ValueError, AttributeError):
+        cmd_cols = meas_cols = state_cols = None
+    mark_rows: dict[str, list[tuple[int, int, list[Any], int]]] = {}
+    for t, o in zip(*decoded(TOPIC_MARKERS), strict=True):
         try:
-            o = loads(m.data)
-            tp = m.topic
-            if tp == TOPIC_COMMAND:
-                si = int(o.get("step_index", 0))
-                if si < 0:
-                    final = True
-                    continue
-                s = int(o["sample"])
-                cmd_rows.append((s, int(o["t_mono_ns"]), o["kpa"], m.log_time_ns))
-                cmd_step.setdefault(s, si)
-            elif tp == TOPIC_MEASURED:
-                meas_rows.append((int(o["sample"]), int(o["t_mono_ns"]), o["kpa"], m.log_time_ns))
-            elif tp == TOPIC_STATE:
-                if o.get("source") == "measured":
-                    tip = o.get("tip_mm") or [None, None, None]
-                    state_rows.append(
-                        (int(o["sample"]), int(o.get("t_mono_ns", 0)), tip, m.log_time_ns)
-                    )
-            elif tp == TOPIC_MARKERS:
-                for mk in o.get("markers", []):
-                    pos = mk.get("position_mm") or [None, None, None]
-                    mark_rows.setdefault(str(mk["name"]), []).append(
-                        (int(o["sample"]), int(o["t_mono_ns"]), pos, m.log_time_ns)
-                    )
-            elif tp == TOPIC_STEP:
-                steps.append(o)
-            elif tp == TOPIC_CAPTURE:
-                captures.append(o)
-        except (KeyError, TypeError, ValueError):
+            for mk in o.get("markers", []):
+                pos = mk.get("position_mm") or [None, None, None]
+                mark_rows.setdefault(str(mk["name"]), []).append(
+                    (int(o["sample"]), int(o["t_mono_ns"]), pos, t)
+                )
+        except (KeyError, TypeError, ValueError, AttributeError):
             bad += 1
-    n_ch = int(run.get("n_channels") or (len(cmd_rows[0][2]) if cmd_rows else 0))
-    command = _series(cmd_rows, n_ch)
-    step_arr = np.array([cmd_step[int(s)] for s in command.sample], dtype=np.int64)
+    steps = [o for o in decoded(TOPIC_STEP)[1] if isinstance(o, dict)]
+    captures = [o for o in decoded(TOPIC_CAPTURE)[1] if isinstance(o, dict)]
+    if cmd_cols is None:  # an odd message somewhere: row by row, skipping what is wrong
+        cmd_cols, meas_cols, state_cols, final, n_bad = _rows_slowly(decoded)
+        bad += n_bad
+    n_ch = int(run.get("n_channels") or (cmd_cols[0][2].shape[1] if len(cmd_cols[0][0]) else 0))
+    command, step_arr = _series(cmd_cols[0], n_ch, cmd_cols[1])
+    measured_s, _ = _series(meas_cols, n_ch)
+    state_s, _ = _series(state_cols, 3)
     rate = _rate(run, command)
     notes: list[str] = []
     if bad:
@@ -156,11 +237,11 @@ def load_run(
         n_channels=n_ch,
         command=command,
         command_step=step_arr,
-        measured=_series(meas_rows, n_ch),
+        measured=measured_s,
         steps=sorted(steps, key=lambda s: int(s.get("sample", 0))),
         captures=sorted(captures, key=lambda c: int(c.get("sample", 0))),
-        markers={k: _series(v, 3) for k, v in mark_rows.items()},
-        predicted_tip=_series(state_rows, 3) if state_rows else None,
+        markers={k: _series(_rows_columns(v), 3)[0] for k, v in mark_rows.items()},
+        predicted_tip=state_s if len(state_s) else None,
         metadata=meta,
         truncated=bool(log.truncated),
         error=log.error,

@@ -131,8 +131,8 @@ class McapFileWriter:
     def add_message(
         self, channel_id: int, sequence: int, log_time: int, publish_time: int, data: bytes
     ) -> None:
-        """Append one message to its channel's open chunk (closing that chunk when it exceeds
-        chunk_size)."""
+        """Append one message to its channel's open chunk. When that chunk exceeds chunk_size
+        every open chunk is closed, so a cut file loses about the same span of every topic."""
         buf = self._open[channel_id]
         chunk = buf.data
         buf.times.append(log_time)
@@ -142,7 +142,7 @@ class McapFileWriter:
         )
         chunk += data
         if len(chunk) >= self._chunk_size:
-            self._close(channel_id, buf)
+            self.close_chunk()
 
     @property
     def chunk_pending(self) -> bool:

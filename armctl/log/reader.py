@@ -19,6 +19,8 @@ topics asked for.
 from __future__ import annotations
 
 import bisect
+import contextlib
+import gc
 import io
 import json
 import struct
@@ -93,6 +95,7 @@ class Log:
         self._summary: Any = None
         self._scan: _Scan | None = None
         self._span_cache: dict[int, tuple[int | None, int | None]] | None = None
+        self.undecoded = 0  # messages read_json could not decode
         self._open()
 
     # ----------------------------------------------------------------- opening
@@ -316,6 +319,50 @@ class Log:
         for t in self._iter_tuples(topics):
             yield Message(*t)
 
+    def read_json(
+        self, topics: Iterable[str], *, until: dict[str, bytes] | None = None
+    ) -> dict[str, tuple[list[int], list[Any]]]:
+        """Bulk read and decode: topic -> (log times, decoded messages) for the topics asked
+        for, each topic in the order :meth:`iter_raw` gives (log-time order when indexed).
+
+        An indexed file's chunks are cut into one JSON array per topic with numpy (the message
+        index gives each message's place) and decoded by one orjson call; only the chunks of
+        the topics asked for are decompressed. ``until[topic]``: decode each message only up
+        to the first occurrence of these bytes (e.g. ``b',"segments":'``), closing the object
+        there: a projection for messages whose wanted fields come first; the caller checks the
+        fields it needs are there. Undecodable messages are left out (counted in
+        ``self.undecoded``). A truncated file takes the streaming path."""
+        wanted = list(dict.fromkeys(topics))
+        until = until or {}
+        if self._indexed:
+            try:
+                return _bulk_json(self.path, self._summary, wanted, until, self)
+            except Exception as e:  # noqa: BLE001 - unreadable chunk: as iter_raw would
+                self.truncated = True
+                if self.error is None:
+                    self.error = _err(e)
+                return {t: ([], []) for t in wanted}
+        out: dict[str, tuple[list[int], list[Any]]] = {t: ([], []) for t in wanted}
+        datas: dict[str, list[bytes]] = {t: [] for t in wanted}
+        for topic, lt, _, _, _, data in self._iter_tuples(wanted):
+            cut = until.get(topic)
+            if cut is not None:
+                k = data.find(cut)
+                if k > 0:
+                    data = data[:k] + b"}"
+            out[topic][0].append(lt)
+            datas[topic].append(data)
+        for t in wanted:
+            objs, bad = loads_many(datas[t])
+            if bad:  # keep times and objects paired: one by one
+                good = [(lt, _try_loads(d)) for lt, d in zip(out[t][0], datas[t], strict=True)]
+                good = [(lt, o) for lt, o in good if o is not None]
+                out[t] = ([g[0] for g in good], [g[1] for g in good])
+                self.undecoded += bad
+            else:
+                out[t] = (out[t][0], objs)
+        return out
+
     def iter_messages(
         self, topics: Iterable[str] | str | None = None
     ) -> Iterator[tuple[str, int, Any]]:
@@ -393,6 +440,26 @@ def _spans_from_index(path: Path, summary: Any) -> dict[int, tuple[int | None, i
 def _loads(data: bytes | memoryview) -> Any:
     """The one decode path for a message's JSON (orjson: bytes or memoryview, no copy)."""
     return orjson.loads(data)
+
+
+def loads_many(datas: list[bytes]) -> tuple[list[Any], int]:
+    """Decode many JSON messages in one call: (objects, number that could not be decoded and
+    are left out)."""
+    if not datas:
+        return [], 0
+    try:
+        objs = orjson.loads(b"[" + b",".join(datas) + b"]")
+        if len(objs) == len(datas):
+            return objs, 0
+    except orjson.JSONDecodeError:
+        pass
+    objs, bad = [], 0  # one bad message (or one holding a top-level comma list): one by one
+    for d in datas:
+        try:
+            objs.append(orjson.loads(d))
+        except orjson.JSONDecodeError:
+            bad += 1
+    return objs, bad
 
 
 _MSG = struct.Struct("<HIQQ")  # channel, sequence, log time, publish time
@@ -594,4 +661,107 @@ def open_log(path: str | Path) -> Log:
     return Log(Path(path))
 
 
-__all__ = ["Attachment", "Log", "Message", "TopicInfo", "open_log"]
+@contextlib.contextmanager
+def no_gc() -> Iterator[None]:
+    """No cyclic garbage collection inside (bulk decoding makes millions of containers,
+    none of them cyclic: each collection pass would walk them all again)."""
+    on = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if on:
+            gc.enable()
+
+
+def _try_loads(data: bytes) -> Any:
+    try:
+        return orjson.loads(data)
+    except orjson.JSONDecodeError:
+        return None
+
+
+def _bulk_json(
+    path: Path, summary: Any, topics: list[str], until: dict[str, bytes], log: Log
+) -> dict[str, tuple[list[int], list[Any]]]:
+    """:meth:`Log.read_json` for an indexed file (see there)."""
+    import numpy as np
+    from mcap.data_stream import ReadDataStream
+    from mcap.records import Chunk
+
+    ids = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in topics}
+    chunks = [ci for ci in summary.chunk_indexes if any(c in ids for c in ci.message_index_offsets)]
+    chunks.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
+    times: dict[str, list[Any]] = {t: [] for t in topics}
+    parts: dict[str, list[bytes]] = {t: [] for t in topics}
+    decompress = _decompressor()
+    head = np.arange(8)
+    with open(path, "rb") as f:
+        for ci in chunks:
+            f.seek(ci.chunk_start_offset + 1 + 8)
+            chunk = Chunk.read(ReadDataStream(f))
+            raw = decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
+            buf = np.frombuffer(raw, np.uint8)
+            for cid, at in ci.message_index_offsets.items():
+                topic = ids.get(cid)
+                if topic is None:
+                    continue
+                f.seek(at)
+                opcode, _, _, alen = struct.unpack("<BQHI", f.read(15))
+                if opcode != 0x07:
+                    raise ValueError(f"no message index at offset {at}")
+                pairs = np.frombuffer(f.read(alen), "<u8").reshape(-1, 2).astype(np.int64)
+                if not len(pairs):
+                    continue
+                offs = pairs[:, 1]
+                rec_len = buf[offs[:, None] + 1 + head].view("<u8").ravel().astype(np.int64)
+                start = offs + 30  # the message's JSON starts after start
+                end = offs + 9 + rec_len
+                if (end > len(buf)).any() or (rec_len < 22).any():
+                    raise ValueError("a message index points outside its chunk")
+                cut = until.get(topic)
+                if cut is not None:  # each message up to ``cut``, closed with "}"
+                    find = raw.find
+                    pieces = []
+                    for a, b in zip((start + 1).tolist(), end.tolist(), strict=True):
+                        k = find(cut, a, b)
+                        pieces.append(raw[a:k] + b"}" if k > 0 else raw[a:b])
+                    parts[topic].append(b",".join(pieces))
+                    times[topic].append(pairs[:, 0])
+                    continue
+                mv = memoryview(raw)
+                parts[topic].append(
+                    b",".join(
+                        [mv[a:b] for a, b in zip((start + 1).tolist(), end.tolist(), strict=True)]
+                    )
+                )
+                times[topic].append(pairs[:, 0])
+    out: dict[str, tuple[list[int], list[Any]]] = {}
+    for t in topics:
+        lts = np.concatenate(times[t]).tolist() if times[t] else []
+        text = b",".join(parts[t])
+        with no_gc():
+            try:
+                objs = orjson.loads(b"[" + text + b"]") if text else []
+            except orjson.JSONDecodeError:
+                objs = None
+        if objs is None or len(objs) != len(lts):  # a corrupt message: one by one
+            pairs_out = []
+            for _, lt, _, _, _, data in _indexed_messages(path, summary, {t}):
+                cut = until.get(t)
+                if cut is not None:
+                    k = data.find(cut)
+                    if k > 0:
+                        data = data[:k] + b"}"
+                o = _try_loads(data)
+                if o is None:
+                    log.undecoded += 1
+                else:
+                    pairs_out.append((lt, o))
+            out[t] = ([p[0] for p in pairs_out], [p[1] for p in pairs_out])
+        else:
+            out[t] = (lts, objs)
+    return out
+
+
+__all__ = ["Attachment", "Log", "Message", "TopicInfo", "loads_many", "open_log"]

@@ -159,31 +159,34 @@ class Predictor:
     # ------------------------------------------------------------------ messages
     def _states(self, k: Kinematics) -> list[Any]:
         """Per row (tip_mm, segments, error) of its ArmState, or None: no prediction."""
-        ns = self.n_seg
-        tips = k.tip.tolist()
-        kap, phi, th, ln = k.kappa.tolist(), k.phi.tolist(), k.theta.tolist(), k.length.tolist()
-        cl = k.chamber_lengths.tolist()
-        ends = k.frames[:, :, :3, 3].tolist()
-        ok = k.ok.tolist()
-        out: list[Any] = []
-        for i in range(len(ok)):
-            if not ok[i]:
-                out.append(None)
-                continue
-            c, e = cl[i], ends[i]
-            segs = [
-                {
-                    "kappa_per_mm": kap[i][s],
-                    "phi_rad": phi[i][s],
-                    "theta_rad": th[i][s],
-                    "length_mm": ln[i][s],
-                    "chamber_lengths_mm": c[3 * s : 3 * s + 3],
-                    "end_mm": e[s],
-                }
-                for s in range(ns)
-            ]
-            out.append((tips[i], segs, k.notes[i]))
-        return out
+        per_seg = []
+        for s in range(self.n_seg):
+            per_seg.append(
+                [
+                    {
+                        "kappa_per_mm": a,
+                        "phi_rad": b,
+                        "theta_rad": c,
+                        "length_mm": d,
+                        "chamber_lengths_mm": e,
+                        "end_mm": f,
+                    }
+                    for a, b, c, d, e, f in zip(
+                        k.kappa[:, s].tolist(),
+                        k.phi[:, s].tolist(),
+                        k.theta[:, s].tolist(),
+                        k.length[:, s].tolist(),
+                        k.chamber_lengths[:, 3 * s : 3 * s + 3].tolist(),
+                        k.frames[:, s, :3, 3].tolist(),
+                        strict=True,
+                    )
+                ]
+            )
+        segs = [list(row) for row in zip(*per_seg, strict=True)]
+        return [
+            (tip, sg, note) if ok else None
+            for tip, sg, note, ok in zip(k.tip.tolist(), segs, k.notes, k.ok.tolist(), strict=True)
+        ]
 
     def encode(
         self,
@@ -330,28 +333,61 @@ class Predictor:
 
     @staticmethod
     def _points_text(pts: np.ndarray) -> list[orjson.Fragment]:
-        """The ``points`` array of each backbone, encoded in bulk: one orjson call for the
-        whole batch with sentinel numbers where the keys go, turned into the keys by
-        ``bytes.replace`` (numbers never contain them), split per row."""
-        m, k, _ = pts.shape
-        arr = np.empty((m, k, 5))
-        arr[:, :, 0] = pts[:, :, 0]
-        arr[:, :, 1] = _SENT_Y
-        arr[:, :, 2] = pts[:, :, 1]
-        arr[:, :, 3] = _SENT_Z
-        arr[:, :, 4] = pts[:, :, 2]
-        text = orjson.dumps(arr, option=orjson.OPT_SERIALIZE_NUMPY)
-        text = (
-            text[3:-3]
-            .replace(b"]],[[", b"\n")
-            .replace(b"],[", b'},{"x":')
-            .replace(_SENT_Y_TEXT, b',"y":')
-            .replace(_SENT_Z_TEXT, b',"z":')
-        )
-        return [orjson.Fragment(b'[{"x":' + row + b"}]") for row in text.split(b"\n")]
+        """The ``points`` array of each backbone (metres, rounded to 1 um), as JSON text
+        built for the whole batch at once by :func:`points_json`."""
+        return [orjson.Fragment(t) for t in points_json(pts)]
 
 
-_SENT_Y = 7.25e300  # never a backbone coordinate in metres
-_SENT_Z = 9.75e300
-_SENT_Y_TEXT = b"," + orjson.dumps(_SENT_Y) + b","
-_SENT_Z_TEXT = b"," + orjson.dumps(_SENT_Z) + b","
+_POINT_KEYS = (b'{"x":', b',"y":', b',"z":')
+_NUM = 11  # sign, 3 integer digits, point, 6 decimals
+
+
+def points_json(pts_m: np.ndarray) -> list[bytes]:
+    """``[{"x":..,"y":..,"z":..},...]`` for each row of (m, k, 3) coordinates in metres that
+    are multiples of 1e-6 (rounded to 1 um): numbers as exact decimals with at most six
+    places, trailing zeros dropped (0.0123, -0.5, 1.0), formatted with numpy for the whole
+    batch. Rows with a non-finite or >= 1 km value are encoded by orjson (null for NaN)."""
+    m, k, _ = pts_m.shape
+    if m == 0:
+        return []
+    with np.errstate(invalid="ignore"):
+        big = ~np.isfinite(pts_m) | (np.abs(pts_m) >= 999.0)
+        ki = np.rint(np.where(big, 0.0, pts_m) * 1e6).astype(np.int64)
+    a = np.abs(ki)
+    ip, fp = np.divmod(a, 1_000_000)
+    num = np.empty((m, k, 3, _NUM), np.uint8)
+    keep = np.empty((m, k, 3, _NUM), bool)
+    num[..., 0] = ord("-")
+    keep[..., 0] = ki < 0
+    for j, p in enumerate((100, 10, 1)):
+        num[..., 1 + j] = 48 + (ip // p) % 10
+        keep[..., 1 + j] = ip >= p
+    keep[..., 3] = True
+    num[..., 4] = ord(".")
+    keep[..., 4] = True
+    for j in range(6):
+        num[..., 5 + j] = 48 + (fp // 10 ** (5 - j)) % 10
+        keep[..., 5 + j] = (fp % 10 ** (6 - j)) != 0
+    keep[..., 5] = True
+    width = 3 * (5 + _NUM) + 2
+    text = np.empty((m, k, width), np.uint8)
+    mask = np.ones((m, k, width), bool)
+    for c in range(3):
+        at = c * (5 + _NUM)
+        text[:, :, at : at + 5] = np.frombuffer(_POINT_KEYS[c], np.uint8)
+        text[:, :, at + 5 : at + 5 + _NUM] = num[:, :, c]
+        mask[:, :, at + 5 : at + 5 + _NUM] = keep[:, :, c]
+    text[:, :, -2:] = np.frombuffer(b"},", np.uint8)
+    mask[:, -1, -1] = False  # no comma after the last point
+    flat = text[mask].tobytes()
+    ends = np.cumsum(mask.reshape(m, -1).sum(axis=1)).tolist()
+    out, start = [], 0
+    bad = big.reshape(m, -1).any(axis=1).tolist()
+    for r, end in enumerate(ends):
+        if bad[r]:
+            pts = pts_m[r].tolist()
+            out.append(orjson.dumps([{"x": x, "y": y, "z": z} for x, y, z in pts]))
+        else:
+            out.append(b"[" + flat[start:end] + b"]")
+        start = end
+    return out
