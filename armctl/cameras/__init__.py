@@ -5,7 +5,8 @@
     run_schedule(..., observers=[obs])
 
 Backends (lazy, so pypylon only loads for ``basler``): ``fake`` (synthetic, deterministic)
-and ``basler`` (pypylon; ``pip install 'armctl[basler]'``). See docs/cameras.md.
+and ``basler`` (pypylon; ``pip install 'armctl[basler]'``), and plugins
+(:mod:`armctl.cameras.registry`). See docs/cameras.md.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from armctl.cameras.observer import CameraObserver
 
-KINDS = ("none", "fake", "basler")
 
 
 def make_observer(
@@ -30,12 +30,14 @@ def make_observer(
     devices (CameraError, exit 1, if a configured camera is not connected); the devices are
     opened by ``Observer.start``.
     """
+    from armctl.cameras.registry import camera_kinds
     from armctl.errors import InputError
 
     kind = (kind or "none").strip().lower()
-    if kind not in KINDS:
+    if kind not in camera_kinds():
         raise InputError(
-            f"unknown camera backend {kind!r} (choose from: {', '.join(KINDS)})", field="--cameras"
+            f"unknown camera backend {kind!r} (choose from: {', '.join(camera_kinds())})",
+            field="--cameras",
         )
     if kind == "none":
         if config_path is not None or options:
@@ -52,4 +54,4 @@ def make_observer(
     return CameraObserver(kind, cfg, devices)
 
 
-__all__ = ["KINDS", "make_observer"]
+__all__ = ["make_observer"]

@@ -138,9 +138,10 @@ class CameraObserver:
         )
         for dev in self._devices:
             dev.open()
-        if self.backend == "fake" and getattr(ctx, "arm", None) is not None:
+        filming = [d for d in self._devices if hasattr(d, "scene")]  # simulated cameras
+        if filming and getattr(ctx, "arm", None) is not None:  # they film the predicted arm
             self._arm = ctx.arm
-            for dev in self._devices:
+            for dev in filming:
                 dev.scene = self._scene_points
         log = ctx.log
         log_dir = Path(getattr(log, "path", Path(ctx.run_dir) / "x")).parent

@@ -22,16 +22,17 @@ def register(app: typer.Typer) -> None:
         Exit 1 if a backend asked for by name is unavailable.
         """
         from armctl.cameras.base import CameraError
+        from armctl.cameras.registry import REGISTRY, list_devices
         from armctl.errors import EXIT_FAILED, InputError
 
-        names = ["fake", "basler"] if backend == "all" else [backend]
+        known = REGISTRY.names()
+        names = known if backend == "all" else [backend]
         for n in names:
-            if n not in ("fake", "basler"):
+            if n not in known:
                 raise InputError(
-                    f"unknown camera backend {n!r} (choose from: fake, basler, all)",
+                    f"unknown camera backend {n!r} (choose from: {', '.join(known)}, all)",
                     field="--backend",
                 )
-        from armctl.cameras.registry import list_devices
 
         found: list[dict] = []
         status: dict[str, dict] = {}

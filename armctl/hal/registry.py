@@ -5,19 +5,21 @@
     backend.open(); reading = backend.exchange(cmd_kpa); backend.vent(); backend.close()
 
 ``BACKENDS`` maps a name to ``"module:Class"``; the module is imported only when that backend
-is created, so ``armctl --help`` does not pay for pyserial or numpy. Each backend class
+is created, so ``armctl --help`` does not pay for pyserial or numpy. Other packages add
+backends through the entry point group ``armctl.backends`` (:mod:`armctl.plugins`,
+docs/hardware.md). Each backend class
 declares ``OPTIONS``: ``{key: (parser, help)}``; ``--backend-opt KEY=VALUE`` strings are
 parsed here and every mistake is an :class:`InputError` naming the option.
 """
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from armctl.errors import InputError
+from armctl.plugins import Registry
 
 if TYPE_CHECKING:
     from armctl.hal.base import PressureBackend
@@ -29,24 +31,18 @@ BACKENDS: dict[str, str] = {
 }
 
 OPT_FIELD = "--backend-opt"
+REGISTRY = Registry("armctl.backends", BACKENDS, what="backend", field="--backend")
 
 OptionSpec = tuple[Callable[[str], Any], str]
 
 
 def available_backends() -> list[str]:
-    return sorted(BACKENDS)
+    """Built-in and installed (entry point) backend names."""
+    return REGISTRY.names()
 
 
 def backend_class(name: str) -> type:
-    try:
-        target = BACKENDS[name]
-    except KeyError:
-        raise InputError(
-            f"unknown backend {name!r} (available: {', '.join(available_backends())})",
-            field="--backend",
-        ) from None
-    module, _, cls = target.partition(":")
-    return getattr(importlib.import_module(module), cls)
+    return REGISTRY.load(name)
 
 
 def parse_backend_opts(items: Iterable[str] | None) -> dict[str, str]:

@@ -25,7 +25,6 @@ from armctl.errors import InputError
 from armctl.protocol.loader import ProtocolFile
 from armctl.yamlio import _fmt_loc
 
-CAMERA_KINDS = ("none", "fake", "basler")
 _AFTER = " (after --camera-opt)"
 
 
@@ -95,10 +94,12 @@ def resolve_cameras(
     validated (no device is touched). Raises InputError."""
     spec = pf.model.cameras
     cli_opts = {str(k): str(v) for k, v in (camera_opts or {}).items()}
+    from armctl.cameras.registry import camera_kinds
+
     kind = None if cameras is None else str(cameras).strip().lower()
-    if kind is not None and kind not in CAMERA_KINDS:
+    if kind is not None and kind not in camera_kinds():
         raise InputError(
-            f"unknown camera kind {cameras!r} (choose from {', '.join(CAMERA_KINDS)})",
+            f"unknown camera kind {cameras!r} (choose from {', '.join(camera_kinds())})",
             field="--cameras",
         )
     if kind == "none":

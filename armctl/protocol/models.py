@@ -10,7 +10,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 #: Seconds, > 0, finite; ints accepted, strings and booleans rejected.
 PosSeconds = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
@@ -166,9 +166,20 @@ class CamerasSpec(_Strict):
     ``--camera-opt`` style overrides. Checked against the camera config before anything moves
     (:mod:`armctl.protocol.cameras`)."""
 
-    backend: Literal["fake", "basler"]
+    backend: str
     config: str | None = Field(None, min_length=1)
     options: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("backend")
+    @classmethod
+    def _known_backend(cls, v: str) -> str:
+        from armctl.cameras.registry import REGISTRY
+
+        if v not in REGISTRY or v == "none":
+            raise ValueError(
+                f"unknown camera backend {v!r} (choose from {', '.join(REGISTRY.names())})"
+            )
+        return v
 
 
 class Protocol(_Strict):

@@ -332,7 +332,8 @@ def replay_log(
     """Replay ``src`` (see the module doc). Returns the report (``armctl replay --json``)."""
     from armctl.hal.registry import create_backend
     from armctl.hal.rig import load_rig
-    from armctl.sim.tracker import make_tracker
+    from armctl.runner.execute import default_tracker
+    from armctl.trackers import make_tracker
 
     src = Path(src)
     plan = plan_replay(src, rate=rate, start_s=start_s, end_s=end_s, loop=loop)
@@ -346,8 +347,7 @@ def replay_log(
         raise InputError(
             f"the log drives {n_ch} chambers but the arm has {the_arm.n_chambers}", field="--arm"
         )
-    kind = tracker if tracker is not None else ("fake" if backend == "fake" else "none")
-    obs = make_tracker(kind, true_arm)
+    obs = make_tracker(default_tracker(tracker, backend), true_arm)
     out_path = Path(out) if out is not None else default_out(plan["schedule"].name)
     if out_path.resolve() == src.resolve():
         raise InputError("--out must not be the log being replayed", field="--out")

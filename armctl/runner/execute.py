@@ -34,8 +34,6 @@ if TYPE_CHECKING:
     from armctl.protocol.cameras import CameraSetup
 
 DEFAULT_RUNS_DIR = Path("runs")
-CAMERA_KINDS = ("none", "fake", "basler")
-TRACKER_KINDS = ("none", "fake")
 
 
 @dataclass
@@ -144,13 +142,9 @@ def _make_observers(opts: RunOptions, tracker: str, cameras: CameraSetup) -> lis
 
 
 def _add_tracker(observers: list[Any], opts: RunOptions, tracker: str) -> None:
+    from armctl.trackers import make_tracker
+
     if tracker != "none":
-        try:
-            from armctl.sim.tracker import make_tracker
-        except ImportError as e:
-            raise InputError(
-                f"the marker tracker is not available ({e})", field="--tracker"
-            ) from None
         obs = make_tracker(tracker, opts.true_arm)
         if obs is not None:
             observers.append(obs)
@@ -158,22 +152,18 @@ def _add_tracker(observers: list[Any], opts: RunOptions, tracker: str) -> None:
         raise InputError("--true-arm needs --tracker fake", field="--true-arm")
 
 
+def default_tracker(tracker: str | None, backend: str) -> str:
+    """The tracker a run or replay uses: ``tracker`` if given (checked), else ``fake`` on the
+    fake backend (when this build has it) and ``none`` on hardware."""
+    from armctl.trackers import REGISTRY, check_kind
+
+    if tracker is not None:
+        return check_kind(tracker)
+    return "fake" if backend == "fake" and "fake" in REGISTRY else "none"
+
+
 def _tracker_kind(opts: RunOptions) -> str:
-    if opts.tracker is not None:
-        kind = opts.tracker.strip().lower()
-        if kind not in TRACKER_KINDS:
-            raise InputError(
-                f"unknown tracker {opts.tracker!r} (choose from {', '.join(TRACKER_KINDS)})",
-                field="--tracker",
-            )
-        return kind
-    if opts.backend != "fake":
-        return "none"
-    try:  # the default on the fake rig, when the tracker is part of this build
-        import armctl.sim.tracker  # noqa: F401
-    except ImportError:
-        return "none"
-    return "fake"
+    return default_tracker(opts.tracker, opts.backend)
 
 
 def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:

@@ -113,3 +113,10 @@ def make_tracker(kind: str, true_arm_path: str | Path | None = None) -> FakeTrac
     raise InputError(
         f"unknown tracker {kind!r} (choose from {', '.join(TRACKER_KINDS)})", field="--tracker"
     )
+
+
+def create_fake_tracker(true_arm_path: str | Path | None = None) -> FakeTracker:
+    """The ``fake`` entry of :data:`armctl.trackers.TRACKERS`."""
+    from armctl.sim.truearm import load_true_arm
+
+    return FakeTracker(load_true_arm(true_arm_path))
