@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _analysis_helpers import PROTOCOLS, run_protocol
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -20,9 +20,6 @@ from armctl.analysis.calibration_fit import (
 )
 from armctl.errors import InputError
 from armctl.model import load_arm
-
-sys.path.insert(0, str(Path(__file__).parent))
-from _analysis_helpers import PROTOCOLS, run_protocol  # noqa: E402
 
 
 @given(st.lists(st.floats(-100, 100), min_size=1, max_size=30))

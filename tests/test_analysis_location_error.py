@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import typer
+from _analysis_helpers import INJECT, LEVELS, REPS, injected_log, synthetic_log
 from typer.testing import CliRunner
 
 from armctl.analysis.analyze import analyze_log
@@ -20,9 +20,6 @@ from armctl.analysis.location_error import (
     trials_from_arrays,
 )
 from armctl.errors import InputError
-
-sys.path.insert(0, str(Path(__file__).parent))
-from _analysis_helpers import INJECT, LEVELS, REPS, injected_log, synthetic_log  # noqa: E402
 
 
 def test_injected_error_is_recovered(tmp_path: Path) -> None:

@@ -2,21 +2,18 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import typer
+from _analysis_helpers import injected_log, synthetic_log
 from typer.testing import CliRunner
 
 from armctl.analysis.analyze import analyze_log
 from armctl.analysis.logdata import load_run, sha256_of
 from armctl.analysis.markers import import_markers, read_marker_csv, write_marker_csv
 from armctl.errors import InputError
-
-sys.path.insert(0, str(Path(__file__).parent))
-from _analysis_helpers import injected_log, synthetic_log  # noqa: E402
 
 
 def test_csv_errors_name_line_and_field(tmp_path: Path) -> None:

@@ -9,9 +9,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
-
-sys.path.insert(0, str(Path(__file__).parent))
-from _analysis_helpers import ROOT, synthetic_log  # noqa: E402
+from _analysis_helpers import ROOT, synthetic_log
 
 PY = os.environ.get("ARMCTL_TEST_PYTHON", sys.executable)
 

@@ -3,20 +3,17 @@ input error (exit 2) -- never a traceback."""
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _analysis_helpers import injected_log, synthetic_log
 
 from armctl.analysis.analyze import analyze_log
 from armctl.analysis.logdata import load_run
 from armctl.errors import EXIT_INVALID, InputError
 from armctl.replay.drive import replay_log
 from armctl.runner.clock import VirtualClock
-
-sys.path.insert(0, str(Path(__file__).parent))
-from _analysis_helpers import injected_log, synthetic_log  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 import typer
 import yaml
+from _analysis_helpers import synthetic_log
 from typer.testing import CliRunner
 
 from armctl.analysis.logdata import load_run, sha256_of
@@ -16,9 +16,6 @@ from armctl.cli import replay_cmd
 from armctl.log.reader import open_log
 from armctl.model import load_arm
 from armctl.replay.predict_only import predict_only
-
-sys.path.insert(0, str(Path(__file__).parent))
-from _analysis_helpers import synthetic_log  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -6,8 +6,8 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-
 from _run_helpers import armctl
+
 from armctl.analysis.logdata import load_run
 from armctl.log.reader import open_log
 from armctl.model import arm_from_text, load_arm

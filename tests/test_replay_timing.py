@@ -2,20 +2,17 @@
 
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _analysis_helpers import synthetic_log
 
 from armctl.analysis.logdata import load_run
 from armctl.errors import InputError
 from armctl.log.reader import open_log
 from armctl.replay.drive import replay_log
 from armctl.runner.clock import VirtualClock
-
-sys.path.insert(0, str(Path(__file__).parent))
-from _analysis_helpers import synthetic_log  # noqa: E402
 
 JITTER_NS = 200_000  # the recording's own sample-time jitter (0..0.2 ms)
 

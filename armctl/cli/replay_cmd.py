@@ -12,6 +12,7 @@ from typing import Any
 import typer
 
 from armctl.cli.common import JSON_HELP, emit
+from armctl.keyvalue import parse_key_values
 
 REPLAY_HELP = """Replay a run log: send its recorded pressure commands again, with the recorded
 timing (absolute deadlines) scaled by --rate, the recorded pressure limit as interlock and the
@@ -24,18 +25,6 @@ pressures with another arm (or calibration) into a new log.
 A truncated log replays what it holds and says what was skipped. Exit codes: 0 done,
 1 aborted (fault, interlock), 2 invalid input (e.g. not an MCAP file), 130/143 signals.
 """
-
-
-def _kv(items: list[str] | None) -> dict[str, str]:
-    from armctl.errors import InputError
-
-    out: dict[str, str] = {}
-    for item in items or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise InputError(f"{item!r} is not KEY=VALUE", field="--backend-opt")
-        out[key.strip()] = value.strip()
-    return out
 
 
 def _ms(ns: Any) -> str:
@@ -181,7 +170,7 @@ def register(app: typer.Typer) -> None:
             log,
             backend=backend,
             port=port,
-            backend_opts=_kv(backend_opt),
+            backend_opts=parse_key_values(backend_opt, "--backend-opt"),
             rig=rig,
             rate=rate,
             start_s=start,

@@ -13,6 +13,7 @@ from typing import Any
 import typer
 
 from armctl.cli.common import JSON_HELP, emit
+from armctl.keyvalue import parse_key_values
 
 RUN_HELP = """Run a pressure protocol and log everything to one MCAP file.
 
@@ -24,18 +25,6 @@ finished with the exit status.
 Exit codes: 0 done, 1 aborted (fault, interlock), 2 invalid input, 129 SIGHUP,
 130 SIGINT, 143 SIGTERM.
 """
-
-
-def _kv(items: list[str] | None, flag: str) -> dict[str, str]:
-    from armctl.errors import InputError
-
-    out: dict[str, str] = {}
-    for item in items or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise InputError(f"{item!r} is not KEY=VALUE", field=flag)
-        out[key.strip()] = value.strip()
-    return out
 
 
 def _fmt_ms(ns: int | None) -> str:
@@ -236,7 +225,10 @@ def register(app: typer.Typer) -> None:
 
             compiled = compile_run(protocol, arm=arm, rig=rig, rate_hz=rate, time_scale=time_scale)
             cams = resolve_cameras(
-                compiled.protocol, cameras, camera_config, _kv(camera_opt, "--camera-opt")
+                compiled.protocol,
+                cameras,
+                camera_config,
+                parse_key_values(camera_opt, "--camera-opt"),
             )
             summary = summarize(compiled)
             summary["cameras"] = cams.meta()
@@ -247,14 +239,14 @@ def register(app: typer.Typer) -> None:
             out=out,
             backend=backend,
             port=port,
-            backend_opts=_kv(backend_opt, "--backend-opt"),
+            backend_opts=parse_key_values(backend_opt, "--backend-opt"),
             rig=rig,
             arm=arm,
             rate_hz=rate,
             time_scale=time_scale,
             cameras=cameras,
             camera_config=camera_config,
-            camera_opts=_kv(camera_opt, "--camera-opt"),
+            camera_opts=parse_key_values(camera_opt, "--camera-opt"),
             tracker=tracker,
             true_arm=true_arm,
             predict=not no_predict,

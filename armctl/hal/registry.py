@@ -47,14 +47,9 @@ def backend_class(name: str) -> type:
 
 def parse_backend_opts(items: Iterable[str] | None) -> dict[str, str]:
     """``["seed=3", "noise_kpa=0.5"]`` -> ``{"seed": "3", "noise_kpa": "0.5"}``."""
-    out: dict[str, str] = {}
-    for item in items or ():
-        key, sep, value = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise InputError(f"{item!r} is not KEY=VALUE", field=OPT_FIELD)
-        out[key] = value.strip()
-    return out
+    from armctl.keyvalue import parse_key_values
+
+    return parse_key_values(items, OPT_FIELD)
 
 
 def parse_options(name: str, cls: type, options: Mapping[str, str]) -> dict[str, Any]:

@@ -24,7 +24,6 @@ rate is added (and between loops, from the last command back to the first).
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 from typing import Any
 
@@ -301,12 +300,6 @@ def _drift(t: np.ndarray, e: np.ndarray) -> float:
     return float(slope * span)
 
 
-def default_out(name: str) -> Path:
-    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-    safe = "".join(c if c.isalnum() or c in "-_" else "-" for c in name)[:60]
-    return Path("runs") / f"{stamp}-replay-{safe}.mcap"
-
-
 def replay_log(
     src: str | Path,
     *,
@@ -332,7 +325,7 @@ def replay_log(
     """Replay ``src`` (see the module doc). Returns the report (``armctl replay --json``)."""
     from armctl.hal.registry import create_backend
     from armctl.hal.rig import load_rig
-    from armctl.runner.execute import default_tracker
+    from armctl.runner.setup import backend_options, default_out_path, default_tracker
     from armctl.trackers import make_tracker
 
     src = Path(src)
@@ -348,16 +341,16 @@ def replay_log(
             f"the log drives {n_ch} chambers but the arm has {the_arm.n_chambers}", field="--arm"
         )
     obs = make_tracker(default_tracker(tracker, backend), true_arm)
-    out_path = Path(out) if out is not None else default_out(plan["schedule"].name)
+    out_path = Path(out) if out is not None else default_out_path("replay-" + plan["schedule"].name)
     if out_path.resolve() == src.resolve():
         raise InputError("--out must not be the log being replayed", field="--out")
-    opts = dict(backend_opts or {})
-    if backend == "fake" and "time_scale" not in opts:
-        # the fake rig's physics follows the replay: recorded sim speed x replay speed
-        rec_ts = _recorded_fake_time_scale(plan["data"])
-        ts = rec_ts * plan["facts"]["replay_rate_hz"] / plan["facts"]["recorded_rate_hz"]
-        if ts != 1.0:
-            opts["time_scale"] = f"{ts:g}"
+    # the fake rig's physics follows the replay: recorded sim speed x replay speed
+    speed = (
+        _recorded_fake_time_scale(plan["data"])
+        * plan["facts"]["replay_rate_hz"]
+        / plan["facts"]["recorded_rate_hz"]
+    )
+    opts = backend_options(backend, backend_opts, speed)
     be = create_backend(backend, rig=the_rig, port=port, options=opts, n_channels=n_ch)
     from armctl.log.writer import LogWriter
     from armctl.runner.engine import run_schedule

@@ -20,20 +20,17 @@ from __future__ import annotations
 
 import contextlib
 import os
-import re
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from armctl.errors import InputError
 from armctl.runner.result import RunResult
+from armctl.runner.setup import DEFAULT_RUNS_DIR, backend_options, default_out_path, default_tracker
 
 if TYPE_CHECKING:
     from armctl.protocol.cameras import CameraSetup
-
-DEFAULT_RUNS_DIR = Path("runs")
 
 
 @dataclass
@@ -76,16 +73,6 @@ class PreparedRun:
     tracker: str
     cameras: CameraSetup | None = None  # the effective cameras (armctl.protocol.cameras)
     info: dict[str, Any] = field(default_factory=dict)
-
-
-def _slug(text: str) -> str:
-    s = re.sub(r"[^A-Za-z0-9._-]+", "-", text.strip()).strip("-.")
-    return s[:60] or "run"
-
-
-def default_out_path(protocol_name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
-    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-    return Path(runs_dir) / f"{stamp}-{_slug(protocol_name)}.mcap"
 
 
 def _check_out(out: Path) -> Path:
@@ -152,16 +139,6 @@ def _add_tracker(observers: list[Any], opts: RunOptions, tracker: str) -> None:
         raise InputError("--true-arm needs --tracker fake", field="--true-arm")
 
 
-def default_tracker(tracker: str | None, backend: str) -> str:
-    """The tracker a run or replay uses: ``tracker`` if given (checked), else ``fake`` on the
-    fake backend (when this build has it) and ``none`` on hardware."""
-    from armctl.trackers import REGISTRY, check_kind
-
-    if tracker is not None:
-        return check_kind(tracker)
-    return "fake" if backend == "fake" and "fake" in REGISTRY else "none"
-
-
 def _tracker_kind(opts: RunOptions) -> str:
     return default_tracker(opts.tracker, opts.backend)
 
@@ -183,9 +160,7 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
         protocol, arm=opts.arm, rig=opts.rig, rate_hz=opts.rate_hz, time_scale=opts.time_scale
     )
     schedule = compiled.schedule
-    bopts = {str(k): str(v) for k, v in (opts.backend_opts or {}).items()}
-    if opts.backend == "fake" and "time_scale" not in bopts and opts.time_scale != 1:
-        bopts["time_scale"] = repr(1.0 / float(opts.time_scale))
+    bopts = backend_options(opts.backend, opts.backend_opts, 1.0 / float(opts.time_scale))
     tracker = _tracker_kind(opts)
     out = Path(opts.out) if opts.out else default_out_path(schedule.name, opts.runs_dir)
     _check_out(out)
