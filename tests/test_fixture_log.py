@@ -1,0 +1,60 @@
+"""A log written by armctl 0.1.0 before issue 11 (tests/fixtures/small_sweep.mcap: json
+module encoding, one chunk for all topics) still replays, analyses and re-predicts."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from _run_helpers import armctl
+
+from armctl.analysis.logdata import load_run
+from armctl.log.reader import open_log
+
+FIX = Path(__file__).parent / "fixtures"
+LOG = FIX / "small_sweep.mcap"
+
+
+def test_the_old_log_analyses_as_it_did() -> None:
+    r = armctl("analyze", str(LOG), "--json")
+    assert r.returncode == 0, r.stderr
+    got = json.loads(r.stdout)
+    want = json.loads((FIX / "small_sweep.analyze.json").read_text())  # 0.1.0's own output
+    for rep in (got, want):
+        rep.pop("elapsed_s")
+        rep.pop("log")
+    assert got == want
+
+
+def test_the_old_log_replays(tmp_path: Path) -> None:
+    out = tmp_path / "replay.mcap"
+    r = armctl("replay", str(LOG), "--out", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    old, _ = load_run(LOG)
+    new, _ = load_run(out)
+    # every replayed sample commands the recorded pressures (a loaded machine may miss one)
+    assert len(new.command) >= len(old.command) - 5
+    assert np.array_equal(new.command.values, old.command.values[new.command.sample])
+    assert [s["label"] for s in new.steps] == [s["label"] for s in old.steps]
+
+
+def test_the_old_log_re_predicts_to_its_own_predictions(tmp_path: Path) -> None:
+    log = open_log(LOG)
+    att = next(a for a in log.attachments() if a.name.startswith("arm/"))
+    arm = tmp_path / "arm.yaml"
+    arm.write_bytes(att.data)
+    out = tmp_path / "pred.mcap"
+    r = armctl("replay", str(LOG), "--predict-only", "--arm", str(arm), "--out", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    topics = ["/prediction/state", "/prediction/tip", "/prediction/commanded/tip", "/tf"]
+    old = {t: [o for _, _, o in log.iter_messages([t])] for t in topics}
+    new = {t: [o for _, _, o in open_log(out).iter_messages([t])] for t in topics}
+    for t in topics:
+        assert len(new[t]) == len(old[t]) > 40, t
+    for a, b in zip(old["/prediction/state"], new["/prediction/state"], strict=True):
+        assert (a["sample"], a["source"]) == (b["sample"], b["source"])
+        np.testing.assert_allclose(b["tip_mm"], a["tip_mm"], rtol=0, atol=1e-9)
+    for a, b in zip(old["/tf"], new["/tf"], strict=True):
+        ta, tb = a["transforms"][-1]["translation"], b["transforms"][-1]["translation"]
+        np.testing.assert_allclose([tb[k] for k in "xyz"], [ta[k] for k in "xyz"], atol=1e-12)
