@@ -1,9 +1,10 @@
 """Entry point of the ``armctl`` command.
 
 Each command lives in its own module under ``armctl.cli`` exposing ``register(app)``; those
-modules import only typer at import time, so ``armctl --help`` and ``armctl predict`` start
-fast. ``main()`` renders every expected error as one line (exit 2 for invalid input) and,
-when ``--json`` was given, also as ``{"ok": false, "error": ..., "exit_code": N}`` on stdout.
+modules import only typer at import time, so ``armctl --help`` starts fast; a plain
+``armctl predict`` does not import typer at all (:mod:`armctl.cli.predict_cmd`). ``main()``
+renders every expected error as one line (exit 2 for invalid input) and, when ``--json``
+was given, also as ``{"ok": false, "error": ..., "exit_code": N}`` on stdout.
 """
 
 from __future__ import annotations
@@ -11,17 +12,7 @@ from __future__ import annotations
 import importlib
 import signal
 import sys
-
-import typer
-
-try:  # typer < 0.29 depends on click
-    from click.exceptions import Abort as _Abort
-    from click.exceptions import ClickException, UsageError
-    from click.exceptions import Exit as _Exit
-except ImportError:  # typer >= 0.29 vendors its own copy of click
-    from typer import Abort as _Abort
-    from typer import Exit as _Exit
-    from typer._click.exceptions import ClickException, UsageError
+from typing import TYPE_CHECKING, Any
 
 from armctl import __version__
 from armctl.errors import EXIT_INVALID, EXIT_SIGHUP, EXIT_SIGINT, EXIT_SIGTERM, ArmctlError
@@ -36,14 +27,31 @@ COMMAND_MODULES = (
     "armctl.cli.camera_cmds",  # cameras
 )
 
+if TYPE_CHECKING:
+    import typer
+
+
+def _click_exceptions() -> tuple[Any, Any, Any, Any]:
+    """(Abort, Exit, ClickException, UsageError) of the installed typer."""
+    try:  # typer < 0.29 depends on click
+        from click.exceptions import Abort, ClickException, Exit, UsageError
+    except ImportError:  # typer >= 0.29 vendors its own copy of click
+        from typer import Abort, Exit
+        from typer._click.exceptions import ClickException, UsageError
+    return Abort, Exit, ClickException, UsageError
+
 
 def _version(value: bool) -> None:
+    import typer
+
     if value:
         typer.echo(f"armctl {__version__}")
         raise typer.Exit(0)
 
 
 def build_app() -> typer.Typer:
+    import typer
+
     app = typer.Typer(
         name="armctl",
         help="Run, log, replay and predict experiments on a pneumatic soft arm.\n\n"
@@ -81,6 +89,20 @@ def _error_line(msg: str, as_json: bool, code: int) -> int:
 def main(argv: list[str] | None = None) -> None:
     args = list(sys.argv[1:] if argv is None else argv)
     as_json = "--json" in args
+    from armctl.cli.predict_cmd import fast_args, fast_main
+
+    fast = fast_args(args)
+    if fast is not None:  # a one-shot prediction: typer is not even imported
+        try:
+            fast_main(fast)
+            code = 0
+        except KeyboardInterrupt:
+            code = _error_line("interrupted", as_json, EXIT_SIGINT)
+        except ArmctlError as e:
+            code = _error_line(str(e), as_json, e.exit_code)
+        sys.stdout.flush()
+        sys.exit(code)
+    _Abort, _Exit, ClickException, UsageError = _click_exceptions()
     try:
         app = build_app()
         rc = app(args=args, prog_name="armctl", standalone_mode=False)

@@ -10,7 +10,8 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import JSON_HELP, emit, parse_floats
+from armctl.cli.common import JSON_HELP, emit
+from armctl.cli.predict_cmd import _human_predict, _load, predict_cmd
 from armctl.errors import InputError
 
 ARM_HELP = "Arm description YAML (default: the built-in two-segment arm of the paper)."
@@ -34,76 +35,6 @@ and the hollow around the axis; optionally plot it (PNG).
 """
 
 SHOW_HELP = "Show an arm description: geometry, calibrated ranges and calibration tables."
-
-
-def _load(arm_path: Path | None):
-    from armctl.model import load_arm
-
-    return load_arm(arm_path)
-
-
-def _check_count(values: list[float], arm, field: str) -> None:
-    if len(values) != arm.n_chambers:
-        raise InputError(
-            f"expected {arm.n_chambers} values (segment-major {','.join(arm.chamber_names)}), "
-            f"got {len(values)}",
-            field=field,
-        )
-
-
-def predict_cmd(
-    pressures: str | None,
-    lengths: str | None,
-    arm_path: Path | None,
-) -> dict[str, Any]:
-    """The library behind ``armctl predict``: returns the JSON object."""
-    if (pressures is None) == (lengths is None):
-        raise InputError("give exactly one of --pressures (kPa) or --lengths (mm)",
-                         field="--pressures/--lengths")
-    arm = _load(arm_path)
-    if pressures is not None:
-        values = parse_floats(pressures, "--pressures")
-        _check_count(values, arm, "--pressures")
-        for i, v in enumerate(values):
-            if v < 0:
-                raise InputError(
-                    f"{arm.chamber_names[i]} pressure {v:g} kPa is negative", field="--pressures"
-                )
-        try:
-            return arm.predict_dict(values)
-        except InputError as e:
-            e.field = "--pressures"
-            raise
-    values = parse_floats(lengths or "", "--lengths")
-    _check_count(values, arm, "--lengths")
-    try:
-        return arm.predict_lengths_dict(values)
-    except InputError as e:
-        e.field = "--lengths"
-        raise
-
-
-def _human_predict(obj: dict[str, Any]):
-    def show(con) -> None:
-        from rich.table import Table
-
-        x, y, z = obj["tip_mm"]
-        con.print(f"tip_mm  x {x:.3f}  y {y:.3f}  z {z:.3f}   (arm: {obj['arm']['source']})")
-        t = Table("segment", "kappa 1/mm", "phi rad", "theta rad", "L mm",
-                  "chamber lengths mm", "end mm")
-        for s in obj["segments"]:
-            t.add_row(
-                s["name"],
-                f"{s['kappa_per_mm']:.6f}",
-                f"{s['phi_rad']:.4f}",
-                f"{s['theta_rad']:.4f}",
-                f"{s['length_mm']:.3f}",
-                " ".join(f"{v:.3f}" for v in s["chamber_lengths_mm"]),
-                " ".join(f"{v:.3f}" for v in s["end_mm"]),
-            )
-        con.print(t)
-
-    return show
 
 
 def reach_cmd(x: float, y: float, z: float, arm_path: Path | None, tol_mm: float,
