@@ -81,6 +81,15 @@ def encode_message(obj: Any) -> bytes:
         return _ENCODER.encode(_finite(obj)).encode("utf-8")
 
 
+def encode_many(objs: list[Any]) -> list[bytes]:
+    """:func:`encode_message` for many objects (one Python loop, orjson's fast path)."""
+    dumps, plain, opts = _dumps, _plain, _OPTIONS
+    try:
+        return [dumps(o, default=plain, option=opts) for o in objs]
+    except orjson.JSONEncodeError:
+        return [encode_message(o) for o in objs]
+
+
 class _Channel:
     __slots__ = ("id", "schema_name", "seq")
 

@@ -28,7 +28,7 @@ import orjson
 
 from armctl.geometry import quaternions, relative
 from armctl.log import foxglove as fx
-from armctl.log.writer import encode_message
+from armctl.log.writer import encode_many, encode_message
 
 VISUAL_RATE_HZ = 50.0  # cap on the 3D topics (backbone, /tf)
 CLIP_NOTE_KPA = 0.5  # clipping by less than this (sensor noise around 0 kPa) is not noted
@@ -225,74 +225,69 @@ class Predictor:
         self.errors += int(np.count_nonzero(~kc.ok)) + int(np.count_nonzero(~km.ok))
         self.clipped += sum(1 for i in range(n) if okm[i] and km.notes[i] is not None)
 
-        enc = encode_message
+        sec, nsec = np.divmod(np.asarray(wall_ns, dtype=np.int64), _BILLION)
+        stamps = [{"sec": a, "nsec": b} for a, b in zip(sec.tolist(), nsec.tolist(), strict=True)]
+        rows = list(zip(samples_l, t_l, strict=True))
+        state_c = encode_many(
+            [
+                _state(s, t, "commanded", st, WHY_COMMANDED)
+                for (s, t), st in zip(rows, st_c, strict=True)
+            ]
+        )
+        state_m = encode_many(
+            [
+                _state(s, t, "measured", st, WHY_MEASURED)
+                for (s, t), st in zip(rows, st_m, strict=True)
+            ]
+        )
+        tip_c = _pose_msgs(stamps, pose_c)
+        tip_m = _pose_msgs(stamps, pose_m)
+        vis_l = vrows.tolist()
+        parents = ["base", *self.frame_names[:-1]]
+        tf_msgs = encode_many(
+            [
+                {
+                    "transforms": [
+                        {
+                            "timestamp": stamps[i],
+                            "parent_frame_id": par,
+                            "child_frame_id": child,
+                            "translation": tr,
+                            "rotation": rot,
+                        }
+                        for par, child, (tr, rot) in zip(
+                            parents, self.frame_names, tf_rows[r], strict=True
+                        )
+                    ]
+                }
+                for r, i in enumerate(vis_l)
+            ]
+        )
         scene = self._scene
         entity = scene["entities"][0]
         smeta = entity["metadata"][1]
         line = entity["lines"][0]
-        parents = ["base", *self.frame_names[:-1]]
+        scenes = []
+        for r, i in enumerate(vis_l):  # one skeleton, refilled: orjson reads it at dumps time
+            entity["timestamp"] = stamps[i]
+            smeta["value"] = str(samples_l[i])
+            line["points"] = bb_text[r]
+            scenes.append(encode_message(scene))
         items: list[Item] = []
         push = items.append
         offsets = [0]
         for i in range(n):
-            s, t, wall = samples_l[i], t_l[i], wall_l[i]
-            for src, st, why in (
-                ("commanded", st_c[i], WHY_COMMANDED),
-                ("measured", st_m[i], WHY_MEASURED),
-            ):
-                if st is None:
-                    msg = {
-                        "sample": s,
-                        "t_mono_ns": t,
-                        "source": src,
-                        "tip_mm": [None, None, None],
-                        "segments": [],
-                        "error": why,
-                    }
-                else:
-                    msg = {
-                        "sample": s,
-                        "t_mono_ns": t,
-                        "source": src,
-                        "tip_mm": st[0],
-                        "segments": st[1],
-                        "error": st[2],
-                    }
-                push(("/prediction/state", enc(msg), wall, None))
-            sec, nsec = divmod(wall, _BILLION)
-            ts = {"sec": sec, "nsec": nsec}
-            for topic, pose in (
-                ("/prediction/commanded/tip", pose_c[i]),
-                ("/prediction/tip", pose_m[i]),
-            ):
-                if pose is not None:
-                    push(
-                        (
-                            topic,
-                            enc({"timestamp": ts, "frame_id": "base", "pose": pose}),
-                            wall,
-                            None,
-                        )
-                    )
+            wall = wall_l[i]
+            push(("/prediction/state", state_c[i], wall, None))
+            push(("/prediction/state", state_m[i], wall, None))
+            if tip_c[i] is not None:
+                push(("/prediction/commanded/tip", tip_c[i], wall, None))
+            if tip_m[i] is not None:
+                push(("/prediction/tip", tip_m[i], wall, None))
             r = vis_at.get(i)
             if r is not None:
-                tfs = [
-                    {
-                        "timestamp": ts,
-                        "parent_frame_id": par,
-                        "child_frame_id": child,
-                        "translation": tr,
-                        "rotation": rot,
-                    }
-                    for par, child, (tr, rot) in zip(
-                        parents, self.frame_names, tf_rows[r], strict=True
-                    )
-                ]
-                push(("/tf", enc({"transforms": tfs}), wall, None))
-                entity["timestamp"] = ts
-                smeta["value"] = str(s)
-                line["points"] = bb_text[r]
-                push(("/prediction/backbone", enc(scene), wall, None))
+                push(("/tf", tf_msgs[r], wall, None))
+                push(("/prediction/backbone", scenes[r], wall, None))
             offsets.append(len(items))
         return items, offsets
 
@@ -336,6 +331,34 @@ class Predictor:
         """The ``points`` array of each backbone (metres, rounded to 1 um), as JSON text
         built for the whole batch at once by :func:`points_json`."""
         return [orjson.Fragment(t) for t in points_json(pts)]
+
+
+def _state(sample: int, t: int, source: str, st: Any, why: str) -> dict[str, Any]:
+    if st is None:
+        return {
+            "sample": sample,
+            "t_mono_ns": t,
+            "source": source,
+            "tip_mm": [None, None, None],
+            "segments": [],
+            "error": why,
+        }
+    return {
+        "sample": sample,
+        "t_mono_ns": t,
+        "source": source,
+        "tip_mm": st[0],
+        "segments": st[1],
+        "error": st[2],
+    }
+
+
+def _pose_msgs(stamps: list[dict[str, int]], poses: list[Any]) -> list[bytes | None]:
+    """Encoded PoseInFrame per row (None where the row has no prediction)."""
+    return [
+        None if p is None else encode_message({"timestamp": ts, "frame_id": "base", "pose": p})
+        for ts, p in zip(stamps, poses, strict=True)
+    ]
 
 
 _POINT_KEYS = (b'{"x":', b',"y":', b',"z":')
