@@ -2,8 +2,8 @@
 
 The log: the identification protocol (protocols/identification.yaml) with as many
 repetitions per level as make ``--minutes`` (one hour: about 360 000 samples at 100 Hz),
-written the way a run on the fake rig writes it: the compiled schedule's commands, measured pressures (command + 0.2 kPa
-noise, clipped at 0), protocol steps and captures (the runner's Publisher), every prediction
+written the way a run on the fake rig writes it: the compiled schedule's commands, measured
+pressures (command + 0.2 kPa noise, clipped at 0), protocol steps and captures (the runner's Publisher), every prediction
 topic (armctl.predict, the runner's path: state and tips every sample, backbone and /tf at
 50 Hz) and 50 Hz true-arm markers (the fake tracker's messages). Settle holds end after their
 minimum settle time.

@@ -72,16 +72,10 @@ def parse_options(name: str, cls: type, options: Mapping[str, str]) -> dict[str,
 
 
 def resolve_rig(rig: RigConfig | str | Path | None, n_channels: int) -> RigConfig:
-    from armctl.hal.rig import RigConfig, load_rig
+    from armctl.hal.rig import RigConfig, check_channels, load_rig
 
     if isinstance(rig, RigConfig):
-        if rig.n_channels != n_channels:
-            raise InputError(
-                f"the rig has {rig.n_channels} channels but the arm has {n_channels} chambers",
-                file=None if rig.source == "built-in" else rig.source,
-                field="channels",
-            )
-        return rig
+        return check_channels(rig, n_channels)
     return load_rig(rig, n_channels=n_channels)
 
 

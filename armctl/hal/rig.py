@@ -242,10 +242,19 @@ def load_rig(path: str | Path | None = None, n_channels: int | None = None) -> R
     rig = load_model(path, RigConfig)
     rig._source = str(path)
     rig._source_text = Path(path).read_text(encoding="utf-8")
-    if n_channels is not None and rig.n_channels != n_channels:
+    if n_channels is not None:
+        check_channels(rig, n_channels)
+    return rig
+
+
+def check_channels(rig: RigConfig, n_channels: int) -> RigConfig:
+    """The one rig-vs-arm check: the rig drives exactly the arm's chambers (one regulator
+    per chamber). InputError naming the rig file otherwise."""
+    if rig.n_channels != n_channels:
+        src = getattr(rig, "source", None)
         raise InputError(
             f"the rig has {rig.n_channels} channels but the arm has {n_channels} chambers",
-            file=str(path),
+            file=None if src in (None, "built-in") else str(src),
             field="channels",
         )
     return rig

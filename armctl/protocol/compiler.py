@@ -610,16 +610,10 @@ def _load_arm(pf: ProtocolFile, arm: Any, arm_path: str | Path | None) -> Any:
 
 
 def _load_rig(pf: ProtocolFile, rig: Any, n_channels: int) -> Any:
-    from armctl.hal.rig import load_rig
+    from armctl.hal.rig import check_channels, load_rig
 
     if rig is not None and not isinstance(rig, (str, Path)):
-        if rig.n_channels < n_channels:
-            raise InputError(
-                f"the rig has {rig.n_channels} channels but the arm has {n_channels} chambers",
-                file=getattr(rig, "source", None),
-                field="channels",
-            )
-        return rig
+        return check_channels(rig, n_channels)
     if rig is not None:
         return load_rig(rig, n_channels=n_channels)
     if pf.model.rig is not None:
