@@ -30,15 +30,10 @@ def make_observer(
     devices (CameraError, exit 1, if a configured camera is not connected); the devices are
     opened by ``Observer.start``.
     """
-    from armctl.cameras.registry import camera_kinds
+    from armctl.cameras.registry import check_camera_kind
     from armctl.errors import InputError
 
-    kind = (kind or "none").strip().lower()
-    if kind not in camera_kinds():
-        raise InputError(
-            f"unknown camera backend {kind!r} (choose from: {', '.join(camera_kinds())})",
-            field="--cameras",
-        )
+    kind = check_camera_kind(kind)
     if kind == "none":
         if config_path is not None or options:
             raise InputError(

@@ -34,6 +34,20 @@ def camera_kinds() -> tuple[str, ...]:
     return ("none", *REGISTRY.names())
 
 
+def check_camera_kind(kind: str | None) -> str:
+    """The normalised camera kind (``None`` -> ``none``); InputError (``--cameras``) if it
+    is not one of :func:`camera_kinds`."""
+    from armctl.errors import InputError
+
+    k = (kind or "none").strip().lower()
+    if k not in camera_kinds():
+        raise InputError(
+            f"unknown camera backend {kind!r} (choose from: {', '.join(camera_kinds())})",
+            field="--cameras",
+        )
+    return k
+
+
 class SerialMatched:
     """Devices found by ``list_devices``, opened with ``open_device(camera, device_info)``."""
 

@@ -94,14 +94,9 @@ def resolve_cameras(
     validated (no device is touched). Raises InputError."""
     spec = pf.model.cameras
     cli_opts = {str(k): str(v) for k, v in (camera_opts or {}).items()}
-    from armctl.cameras.registry import camera_kinds
+    from armctl.cameras.registry import check_camera_kind
 
-    kind = None if cameras is None else str(cameras).strip().lower()
-    if kind is not None and kind not in camera_kinds():
-        raise InputError(
-            f"unknown camera kind {cameras!r} (choose from {', '.join(camera_kinds())})",
-            field="--cameras",
-        )
+    kind = None if cameras is None else check_camera_kind(str(cameras))
     if kind == "none":
         if camera_config is not None or cli_opts:
             raise InputError(
