@@ -3,10 +3,10 @@
 The log: the identification protocol (protocols/identification.yaml) with as many
 repetitions per level as make ``--minutes`` (one hour: about 360 000 samples at 100 Hz),
 written the way a run on the fake rig writes it: the compiled schedule's commands, measured
-pressures (command + 0.2 kPa noise, clipped at 0), protocol steps and captures (the runner's Publisher), every prediction
-topic (armctl.predict, the runner's path: state and tips every sample, backbone and /tf at
-50 Hz) and 50 Hz true-arm markers (the fake tracker's messages). Settle holds end after their
-minimum settle time.
+pressures (command + 0.2 kPa noise, clipped at 0), protocol steps and captures (the
+runner's Publisher), every prediction topic (armctl.predict, the runner's path: state and
+tips every sample, backbone and /tf at 50 Hz) and 50 Hz true-arm markers (the fake
+tracker's messages). Settle holds end after their minimum settle time.
 
 Then every command runs as a subprocess (start-up included), once with the code of
 ``--before`` (a git revision, extracted with ``git archive`` into a temporary folder) and once

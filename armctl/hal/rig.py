@@ -182,8 +182,8 @@ class RigConfig(_Strict):
             if ch.model is None:
                 ch.model = _part_model(ch.part) or "ITV0030"  # type: ignore[assignment]
             if ch.input_signal is None:
-                ch.input_signal = (  # type: ignore[assignment]
-                    _part_signal(ch.part) or d.input_signal or "0-5V"
+                ch.input_signal = (
+                    _part_signal(ch.part) or d.input_signal or "0-5V"  # type: ignore[assignment]
                 )
             if ch.dac_bits is None:
                 ch.dac_bits = d.dac_bits or 12

@@ -557,7 +557,7 @@ class _StreamWalker:
         from mcap.records import Attachment as RAttachment
         from mcap.records import Channel, Metadata, Schema
 
-        cls = {0x03: Schema, 0x04: Channel, 0x09: RAttachment, 0x0C: Metadata}[opcode]
+        cls: Any = {0x03: Schema, 0x04: Channel, 0x09: RAttachment, 0x0C: Metadata}[opcode]
         return cls.read(ReadDataStream(io.BytesIO(body)))
 
     def _add(self, opcode: int, body: bytes) -> None:

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -335,7 +336,8 @@ def load_arm(path: str | Path | None = None) -> Arm:
         try:  # the shipped file is tested: parse it with libyaml (fast start-up) ...
             import yaml
 
-            data, marks = yaml.load(text, Loader=yaml.CSafeLoader), {}
+            marks: dict[Any, Any] = {}
+            data = yaml.load(text, Loader=yaml.CSafeLoader)
         except (AttributeError, ImportError):  # ... or with the position-tracking loader
             data, marks = parse_yaml(text, file=name)
         cfg = validate_data(data, marks, ArmConfig, file=name)

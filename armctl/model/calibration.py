@@ -25,6 +25,7 @@ axis, and located with a single ``searchsorted``.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -186,7 +187,10 @@ class CurveBank:
                  zero_at_origin: bool) -> None:
         self.curves = list(curves)
         self.ids = np.asarray(ids, dtype=np.intp)
-        x0s, x1s, coefs, luts = [], [], [], []
+        x0s: list[Any] = []
+        x1s: list[Any] = []
+        coefs: list[Any] = []
+        luts: list[Any] = []
         first = 0
         lut_start, cell_lo, cell_inv, cell_max = [], [], [], []
         for c in self.curves:

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -175,7 +176,7 @@ def solve(
         candidates.insert(0, [float(v) for v in p0])
     stop = 0.01 * tol_mm  # polish a little below the tolerance (converges quadratically)
     tgt = [float(v) for v in target]
-    best = None
+    best: tuple[Any, Any, float] | None = None
     total = 0
     for p0 in candidates:
         p, tip, err, it = _lm(sa, tgt, p0, lo, hi, stop, max_iter)
@@ -184,6 +185,7 @@ def solve(
             best = (p, tip, err)
         if err <= tol_mm:
             break
+    assert best is not None  # candidates is never empty
     p, tip, err = best
     return IKResult(
         target_mm=target,

@@ -214,7 +214,7 @@ def _half_angle(theta: np.ndarray):
     with np.errstate(invalid="ignore"):
         q = s / h  # exactly s/h; 0/0 at h == 0 is set to its limit 1 just below
     if np.ndim(q) == 0:
-        q = np.float64(1.0) if h == 0.0 else q
+        q = np.float64(1.0) if h == 0.0 else q  # type: ignore[assignment]
     else:
         q[h == 0.0] = 1.0
     return q, np.cos(h), s

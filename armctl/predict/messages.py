@@ -44,7 +44,7 @@ WHY_COMMANDED = "prediction failed"
 WHY_MEASURED = "measured pressures unknown or prediction failed"
 _BILLION = 1_000_000_000
 
-Item = tuple[str, bytes, int, None]
+Item = tuple[str, bytes, int, Any]
 
 
 def channel_names(n_channels: int) -> list[str]:
@@ -240,8 +240,8 @@ class Predictor:
                 for (s, t), st in zip(rows, st_m, strict=True)
             ]
         )
-        tip_c = _pose_msgs(stamps, pose_c)
-        tip_m = _pose_msgs(stamps, pose_m)
+        tip_c: list[Any] = _pose_msgs(stamps, pose_c)
+        tip_m: list[Any] = _pose_msgs(stamps, pose_m)
         vis_l = vrows.tolist()
         parents = ["base", *self.frame_names[:-1]]
         tf_msgs = encode_many(
@@ -284,10 +284,10 @@ class Predictor:
                 push(("/prediction/commanded/tip", tip_c[i], wall, None))
             if tip_m[i] is not None:
                 push(("/prediction/tip", tip_m[i], wall, None))
-            r = vis_at.get(i)
-            if r is not None:
-                push(("/tf", tf_msgs[r], wall, None))
-                push(("/prediction/backbone", scenes[r], wall, None))
+            v = vis_at.get(i)
+            if v is not None:
+                push(("/tf", tf_msgs[v], wall, None))
+                push(("/prediction/backbone", scenes[v], wall, None))
             offsets.append(len(items))
         return items, offsets
 

@@ -378,6 +378,7 @@ class _Run:
         except Exception as e:  # noqa: BLE001
             desc = {"error": f"describe failed: {e}"}
         rc = self.run_clock
+        assert rc is not None
         meta = {
             "armctl_version": __version__,
             "backend": getattr(self.backend, "name", "?"),
@@ -411,10 +412,11 @@ class _Run:
         clock = self.clock
         sleep_until, now_ns = clock.sleep_until, clock.now_ns
         exchange = self.backend.exchange
-        put = self.worker.put
+        worker = self.worker
+        assert worker is not None
+        put = worker.put
         lateness = self.lateness
         observers = self.observers
-        worker = self.worker
         run_clock = self.run_clock
         SAMPLE, STEP, CAPTURE, EVENT = (
             LogThread.SAMPLE,
@@ -683,7 +685,8 @@ class _Run:
             self.worker.put(item)
             return
         with contextlib.suppress(BaseException):  # the log may be the thing that failed
-            self.publisher.handle_direct(item, self.run_clock)
+            if self.publisher is not None:
+                self.publisher.handle_direct(item, self.run_clock)
 
 
 def iter_observers(items: Iterable[Observer | None]) -> tuple[Observer, ...]:

@@ -124,10 +124,11 @@ class Publisher:
             },
             wall,
         )
-        if not (predict and self.predict) or sample % self.predict_every:
+        if not (predict and self.predictor is not None) or sample % self.predict_every:
             return
         visual = (sample // self.predict_every) % self.visual_ratio == 0
         self.yield_point()
+        assert self.predictor is not None
         items, _ = self.predictor.encode(
             np.array([sample]),
             np.array([t_mono]),
