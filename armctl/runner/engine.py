@@ -49,7 +49,9 @@ from armctl.errors import (
 )
 from armctl.protocol.schedule import Schedule
 from armctl.runner.clock import MonotonicClock, as_clock
+from armctl.runner.cursor import ScheduleCursor
 from armctl.runner.logthread import LogThread, ProgressInfo
+from armctl.runner.messages import Capture, Event, Final, Kind, Sample, Step
 from armctl.runner.observers import Observer, RunClock, RunContext
 from armctl.runner.publish import PREDICTION_RATE_HZ, Publisher, channel_names
 from armctl.runner.result import RunResult
@@ -404,9 +406,8 @@ class _Run:
 
     # ------------------------------------------------------------------ the loop
     def _loop(self) -> None:
-        segs = self.schedule.segments
-        nseg = len(segs)
-        offsets = np.concatenate([[0], np.cumsum([s.n_samples for s in segs])]).tolist()
+        cur = ScheduleCursor(self.schedule)
+        segs = cur.segments
         limit = np.asarray(self.schedule.max_pressure_kpa, dtype=float)
         period = self.period_ns
         clock = self.clock
@@ -417,23 +418,20 @@ class _Run:
         put = worker.put
         lateness = self.lateness
         observers = self.observers
-        run_clock = self.run_clock
-        SAMPLE, STEP, CAPTURE, EVENT = (
-            LogThread.SAMPLE,
-            LogThread.STEP,
-            LogThread.CAPTURE,
-            LogThread.EVENT,
-        )
+        SAMPLE, STEP, CAPTURE, EVENT = Kind.SAMPLE, Kind.STEP, Kind.CAPTURE, Kind.EVENT
 
-        seg_i, j = 0, 0
-        seg = segs[0]
-        entered = -1
-        settle_count = 0
         pending_captures: list[tuple[int, Any]] = []
+
+        def entered(entries: list[tuple[int, int]], now: int) -> None:
+            for at, si in entries:
+                put(Step(STEP, at, now, si))
+                if segs[si].capture:
+                    pending_captures.append((at, segs[si]))
+
         t0 = now_ns() + period  # first deadline one period ahead: setup jitter settles
         self.t_first_ns = t0
         k = 0
-        while seg_i < nseg:
+        while not cur.done:
             deadline = t0 + k * period
             worker.next_deadline_ns = deadline  # the log thread keeps off the GIL around it
             sleep_until(deadline)
@@ -441,35 +439,13 @@ class _Run:
             late = now - deadline
             if late >= period:
                 skip = late // period
-                if seg_i != entered:  # the segment due now is skipped (partly): mark its start
-                    entered = seg_i
-                    put((STEP, k, now, seg_i))
-                    if seg.capture:
-                        pending_captures.append((k, seg))
+                # the schedule moves on over the skipped samples (wall time is kept)
+                entered(cur.skip(k, skip), now)
                 self.missed += skip
                 k += skip
                 late -= skip * period
-                # advance the schedule cursor over the skipped samples (wall time is kept)
-                settle_count = 0
-                left = skip
-                while left > 0 and seg_i < nseg:
-                    rem = seg.n_samples - j
-                    if left < rem:
-                        j += left
-                        left = 0
-                    else:
-                        left -= rem
-                        seg_i += 1
-                        j = 0
-                        if seg_i < nseg:
-                            seg = segs[seg_i]
-                            entered_at = k - left
-                            put((STEP, entered_at, now, seg_i))
-                            if seg.capture:
-                                pending_captures.append((entered_at, seg))
-                            entered = seg_i
                 put(
-                    (
+                    Event(
                         EVENT,
                         k,
                         now,
@@ -478,22 +454,19 @@ class _Run:
                         f"{skip} sample(s) missed (late by {(late + skip * period) / 1e6:.3f} ms)",
                     )
                 )
-                if seg_i >= nseg:
+                if cur.done:
                     break
-            if seg_i != entered:
-                entered = seg_i
-                put((STEP, k, now, seg_i))
-                if seg.capture:
-                    pending_captures.append((k, seg))
+            entered(cur.enter(k), now)
             if pending_captures:
                 for _at, cseg in pending_captures:
                     for obs in observers:
                         obs.on_capture(now, k, cseg.label, cseg.tags)
-                    put((CAPTURE, k, now, cseg))
+                    put(Capture(CAPTURE, k, now, cseg))
                     self.captures += 1
                 pending_captures.clear()
 
-            cmd = seg.command(j)
+            seg = cur.seg
+            cmd = cur.command()
             self.moved = True
             reading = exchange(cmd)
             self.k = k + 1  # the next free sample index (the final zero command's, if we stop)
@@ -501,7 +474,7 @@ class _Run:
             self.samples += 1
             lateness.append(late)
             m = reading.measured_kpa
-            put((SAMPLE, k, now, late, seg.step_index, cmd, reading, offsets[seg_i] + j, seg_i))
+            put(Sample(SAMPLE, k, now, late, seg.step_index, cmd, reading, cur.position, cur.seg_i))
             over = m > limit
             if over.any():
                 i = int(np.argmax(over))
@@ -520,53 +493,15 @@ class _Run:
                 if f:
                     raise RunAborted(f"observer {getattr(obs, 'name', '?')!r} fault: {f}")
 
-            # advance the cursor
-            j += 1
-            done = j >= seg.n_samples
-            tol = seg.settle_tol_kpa
-            if tol is not None:
-                if bool(np.all(np.abs(m - cmd) <= tol)):
-                    settle_count += 1
-                else:
-                    settle_count = 0
-                if settle_count >= max(1, seg.settle_min_samples):
-                    if not done:
-                        put(
-                            (
-                                EVENT,
-                                k,
-                                now,
-                                "settled",
-                                "info",
-                                f"{seg.label}: settled after {j} samples",
-                            )
-                        )
-                    done = True
-                elif done:
-                    self.settle_timeouts += 1
-                    put(
-                        (
-                            EVENT,
-                            k,
-                            now,
-                            "settle_timeout",
-                            "warning",
-                            f"{seg.label}: did not settle within {seg.n_samples} samples",
-                        )
-                    )
-            if done:
-                seg_i += 1
-                j = 0
-                settle_count = 0
-                if seg_i < nseg:
-                    seg = segs[seg_i]
+            event = cur.advance(m, cmd)
+            if event is not None:
+                put(Event(EVENT, k, now, *event))
+                self.settle_timeouts = cur.settle_timeouts
             k += 1
             self.k = k
         self.k = k
         self.t_end_ns = now_ns()
-        del run_clock
 
-    # ------------------------------------------------------------------ safe state
     def _safe_state(
         self, exit_code: int, reason: str, sig: str | None, err: str | None
     ) -> RunResult:
@@ -609,8 +544,8 @@ class _Run:
                 vent_msg = "VENT NOT CONFIRMED by the backend: check the rig"
             msgs.append(("vent", "info" if vented or not self.moved else "error", vent_msg))
             for name, lvl, text in msgs:
-                self._emit(worker_ok, (LogThread.EVENT, self.k, t_vent, name, lvl, text))
-            self._emit(worker_ok, (LogThread.FINAL, self.k, t_vent, zeros))
+                self._emit(worker_ok, Event(Kind.EVENT, self.k, t_vent, name, lvl, text))
+            self._emit(worker_ok, Final(Kind.FINAL, self.k, t_vent, zeros))
         # 3. observers
         for obs in reversed(self.started):
             try:

@@ -1,8 +1,9 @@
 """The one log thread of a run: everything slow happens here, never in the control loop.
 
-The loop ``put``s small tuples on a ``queue.SimpleQueue`` (no lock held by the loop); this
-thread predicts, writes every topic (:class:`armctl.runner.publish.Publisher`), calls the
-observers' ``on_sample`` and reports progress. When it falls behind by more than
+The loop ``put``s small typed items (:mod:`armctl.runner.messages`) on a
+``queue.SimpleQueue`` (no lock held by the loop); this thread predicts, writes every topic
+(:class:`armctl.runner.publish.Publisher`), calls the observers' ``on_sample`` and reports
+progress. When it falls behind by more than
 ``max_backlog_s`` of samples it skips predictions (counted in ``predictions_dropped``) but
 never a pressure record. A failure here (a write error, an observer raising) is stored in
 ``fault``; the loop polls it every sample and stops the run through the safe state.
@@ -17,6 +18,8 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
+
+from armctl.runner.messages import Kind
 
 _STOP = object()
 
@@ -42,7 +45,7 @@ class ProgressInfo:
 
 
 class LogThread:
-    SAMPLE, STEP, CAPTURE, EVENT, FINAL = range(5)
+    SAMPLE, STEP, CAPTURE, EVENT, FINAL = Kind  # the item kinds (armctl.runner.messages)
 
     def __init__(
         self,

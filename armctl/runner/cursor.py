@@ -1,0 +1,108 @@
+"""Where a run is in its schedule (:class:`ScheduleCursor`): plain state, no threads, no
+clock, so segment entry, skipped samples and settle-holds are tested on their own.
+
+The loop asks the cursor for the command of the current sample, tells it the measured
+pressures after the exchange (:meth:`ScheduleCursor.advance`), and, when it woke up late by
+whole periods, how many samples it skipped (:meth:`ScheduleCursor.skip`: wall time is kept,
+the schedule moves on). Segment entries come back as ``(sample, segment index)`` pairs so
+the loop logs each ``/protocol/step`` (and each capture mark) exactly once.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from armctl.protocol.schedule import Schedule, Segment
+
+
+class ScheduleCursor:
+    def __init__(self, schedule: Schedule) -> None:
+        self.segments: tuple[Segment, ...] = schedule.segments
+        self.n = len(self.segments)
+        self.offsets = np.concatenate(
+            [[0], np.cumsum([s.n_samples for s in self.segments])]
+        ).tolist()
+        self.seg_i = 0  # current segment
+        self.j = 0  # sample within it
+        self.seg = self.segments[0]
+        self.entered = -1  # the last segment whose start was reported
+        self.settle_count = 0
+        self.settle_timeouts = 0
+
+    @property
+    def done(self) -> bool:
+        return self.seg_i >= self.n
+
+    @property
+    def position(self) -> int:
+        """Samples of the schedule done before the current one (settle-holds that end early
+        skip ahead)."""
+        return self.offsets[self.seg_i] + self.j
+
+    def command(self) -> np.ndarray:
+        return self.seg.command(self.j)
+
+    def enter(self, sample: int) -> list[tuple[int, int]]:
+        """``[(sample, segment)]`` if the current segment starts now (not reported yet)."""
+        if self.seg_i == self.entered:
+            return []
+        self.entered = self.seg_i
+        return [(sample, self.seg_i)]
+
+    def skip(self, sample: int, n: int) -> list[tuple[int, int]]:
+        """``n`` samples from ``sample`` on were missed: move on by ``n`` samples. Returns the
+        segments entered (the current one, if it was not reported, at ``sample``; each later
+        one at the sample where it would have started)."""
+        entries = self.enter(sample)
+        self.settle_count = 0
+        left = n
+        while left > 0 and self.seg_i < self.n:
+            rem = self.seg.n_samples - self.j
+            if left < rem:
+                self.j += left
+                left = 0
+            else:
+                left -= rem
+                self.seg_i += 1
+                self.j = 0
+                if self.seg_i < self.n:
+                    self.seg = self.segments[self.seg_i]
+                    self.entered = self.seg_i
+                    entries.append((sample + n - left, self.seg_i))
+        return entries
+
+    def advance(self, measured: np.ndarray, cmd: np.ndarray) -> tuple[str, str, str] | None:
+        """After the exchange of the current sample: move on one sample (or to the next
+        segment when a settle-hold has settled). Returns an event ``(name, level, message)``
+        when a settle-hold ends (settled early, or timed out), else None."""
+        seg = self.seg
+        self.j += 1
+        j = self.j
+        done = j >= seg.n_samples
+        event: Any = None
+        tol = seg.settle_tol_kpa
+        if tol is not None:
+            if bool(np.all(np.abs(measured - cmd) <= tol)):
+                self.settle_count += 1
+            else:
+                self.settle_count = 0
+            if self.settle_count >= max(1, seg.settle_min_samples):
+                if not done:
+                    event = ("settled", "info", f"{seg.label}: settled after {j} samples")
+                done = True
+            elif done:
+                self.settle_timeouts += 1
+                event = (
+                    "settle_timeout",
+                    "warning",
+                    f"{seg.label}: did not settle within {seg.n_samples} samples",
+                )
+        if done:
+            self.seg_i += 1
+            self.j = 0
+            self.settle_count = 0
+            if self.seg_i < self.n:
+                self.seg = self.segments[self.seg_i]
+        return event
