@@ -31,6 +31,7 @@ import sys
 import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +48,7 @@ from armctl.errors import (
     InputError,
     InterlockError,
 )
+from armctl.hal.base import PressureBackend
 from armctl.protocol.schedule import Schedule
 from armctl.runner.clock import MonotonicClock, as_clock
 from armctl.runner.cursor import ScheduleCursor
@@ -122,7 +124,7 @@ def restore_threads(changed: list[tuple[int, int, Any]]) -> None:
             os.sched_setscheduler(tid, policy, param)
 
 
-def _check_compatible(schedule: Schedule, backend: Any, arm: Any) -> None:
+def _check_compatible(schedule: Schedule, backend: PressureBackend, arm: Any) -> None:
     n = schedule.n_channels
     if int(getattr(backend, "n_channels", n)) != n:
         raise InputError(
@@ -142,7 +144,7 @@ def _check_compatible(schedule: Schedule, backend: Any, arm: Any) -> None:
 
 def run_schedule(
     schedule: Schedule,
-    backend: Any,
+    backend: PressureBackend,
     *,
     arm: Any,
     log: Any,
@@ -152,9 +154,7 @@ def run_schedule(
     progress: Callable[[ProgressInfo], None] | None = None,
     predict: bool = True,
     run_meta: dict[str, Any] | None = None,
-    open_backend: bool = True,
     install_signals: bool = True,
-    attach_arm: bool = True,
     options: dict[str, Any] | None = None,
     prediction_rate_hz: float | None = PREDICTION_RATE_HZ,
     realtime: bool = False,
@@ -178,21 +178,21 @@ def run_schedule(
         _close_quietly(log, backend, {"exit_code": EXIT_INVALID, "reason": f"invalid input: {e}"})
         raise
     runner = _Run(
-        schedule,
-        backend,
-        arm,
-        log,
-        tuple(observers),
-        run_dir,
-        as_clock(time_source),
-        progress,
-        predict,
-        dict(run_meta or {}),
-        open_backend,
-        attach_arm,
-        dict(options or {}),
-        prediction_rate_hz,
-        realtime,
+        RunSpec(
+            schedule=schedule,
+            backend=backend,
+            arm=arm,
+            log=log,
+            observers=tuple(observers),
+            run_dir=Path(run_dir) if run_dir is not None else Path("."),
+            clock=as_clock(time_source),
+            progress=progress,
+            predict=predict,
+            run_meta=dict(run_meta or {}),
+            options=dict(options or {}),
+            prediction_rate_hz=prediction_rate_hz,
+            realtime=realtime,
+        )
     )
     if install_signals:
         with SignalGuard() as guard:
@@ -200,49 +200,50 @@ def run_schedule(
     return runner.run(None)
 
 
-def _close_quietly(log: Any, backend: Any, status: dict[str, Any]) -> None:
+def _close_quietly(log: Any, backend: PressureBackend, status: dict[str, Any]) -> None:
     with contextlib.suppress(Exception):  # closing must not raise here
         log.close({k: str(v) for k, v in status.items()})
     with contextlib.suppress(Exception):
         backend.close()
 
 
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything one run is made of (what :func:`run_schedule` was given)."""
+
+    schedule: Schedule
+    backend: PressureBackend
+    arm: Any  # armctl.model.Arm, or None: no predictions
+    log: Any  # armctl.log.writer.LogWriter (or anything with its methods)
+    observers: tuple[Observer, ...]
+    run_dir: Path
+    clock: Any  # armctl.runner.clock.LoopClock
+    progress: Callable[[ProgressInfo], None] | None
+    predict: bool
+    run_meta: dict[str, Any]
+    options: dict[str, Any]  # handed to observers (RunContext.options)
+    prediction_rate_hz: float | None
+    realtime: bool = False
+
+
 class _Run:
-    def __init__(
-        self,
-        schedule: Schedule,
-        backend: Any,
-        arm: Any,
-        log: Any,
-        observers: tuple[Observer, ...],
-        run_dir: str | Path | None,
-        clock: Any,
-        progress: Callable[[ProgressInfo], None] | None,
-        predict: bool,
-        run_meta: dict[str, Any],
-        open_backend: bool,
-        attach_arm: bool,
-        options: dict[str, Any],
-        prediction_rate_hz: float | None,
-        realtime: bool = False,
-    ) -> None:
-        self.prediction_rate_hz = prediction_rate_hz
-        self.realtime = realtime
+    def __init__(self, spec: RunSpec) -> None:
+        self.spec = spec
+        self.prediction_rate_hz = spec.prediction_rate_hz
+        self.realtime = spec.realtime
         self.rt_notes: list[str] = []
         self.helpers: list[tuple[int, int, Any]] = []
-        self.schedule = schedule
-        self.backend = backend
-        self.arm = arm
-        self.log = log
-        self.observers = observers
-        self.run_dir = Path(run_dir) if run_dir is not None else Path(".")
-        self.clock = clock
-        self.progress = progress
-        self.predict = predict and arm is not None
-        self.run_meta = run_meta
-        self.open_backend = open_backend
-        self.attach_arm = attach_arm
-        self.options = options
+        self.schedule = schedule = spec.schedule
+        self.backend = spec.backend
+        self.arm = spec.arm
+        self.log = spec.log
+        self.observers = spec.observers
+        self.run_dir = spec.run_dir
+        self.clock = spec.clock
+        self.progress = spec.progress
+        self.predict = spec.predict and spec.arm is not None
+        self.run_meta = spec.run_meta
+        self.options = spec.options
         self.names = channel_names(schedule.n_channels)
         self.period_ns = max(1, round(1e9 / float(schedule.rate_hz)))
         self.lateness = array.array("q")
@@ -340,7 +341,7 @@ class _Run:
             total_samples=self.schedule.max_samples,
             run_clock=self.run_clock,
         )
-        if self.attach_arm and self.arm is not None:
+        if self.arm is not None:
             text = getattr(self.arm, "source_text", None)
             if text:
                 src = str(getattr(self.arm, "source", "arm"))
@@ -350,8 +351,7 @@ class _Run:
             mono0, self.run_clock, None, "start", "info", f"run of {self.schedule.name!r} starting"
         )
         try:
-            if self.open_backend:
-                self.backend.open()
+            self.backend.open()
         finally:
             self._write_run_meta()
         ctx = RunContext(

@@ -30,6 +30,7 @@ from armctl.runner.result import RunResult
 from armctl.runner.setup import DEFAULT_RUNS_DIR, backend_options, default_out_path, default_tracker
 
 if TYPE_CHECKING:
+    from armctl.hal.base import PressureBackend
     from armctl.protocol.cameras import CameraSetup
 
 
@@ -65,7 +66,7 @@ class PreparedRun:
     """A validated run, ready to start (nothing opened, no log yet)."""
 
     compiled: Any
-    backend: Any
+    backend: PressureBackend
     observers: list[Any]
     out: Path
     options: RunOptions
