@@ -7,7 +7,8 @@ Threads (none of them is the control loop):
   events to the pairing thread; latches the device clock when idle;
 * the writer threads (:mod:`armctl.cameras.writer`): image files, SHA-256, frame metadata,
   previews;
-* one pairing thread: matches each capture mark with a frame from every camera, writes
+* one pairing thread: feeds :class:`armctl.cameras.pairing.TriggerPairing` (each capture
+  mark matched with a frame from every camera, tested without threads), writes
   ``/camera/trigger`` and warns (``/log``) about missed and late frames.
 
 ``on_capture`` only enqueues. A camera that fails or stops delivering sets :meth:`fault`, and
@@ -21,7 +22,6 @@ import os
 import queue
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,6 +31,7 @@ import numpy as np
 from armctl.cameras.base import CameraDevice, CameraError, CameraLost, Frame
 from armctl.cameras.clock import ClockFit
 from armctl.cameras.config import CamerasConfig, ResolvedCamera
+from armctl.cameras.pairing import Pair, Trigger, TriggerPairing
 from armctl.cameras.schemas import CAMERA_CLOCK, CAMERA_FRAME, CAMERA_TRIGGER
 from armctl.cameras.writer import FrameJob, FrameWriter, PreviewJob
 
@@ -53,13 +54,7 @@ class CameraCounters:
         return dict(self.__dict__)
 
 
-@dataclass(slots=True)
-class _Trigger:
-    trigger_id: int
-    t_mark_ns: int
-    sample: int
-    label: str
-    tags: dict[str, Any]
+_Trigger = Trigger
 
 
 @dataclass
@@ -641,124 +636,33 @@ class CameraObserver:
 
     # ------------------------------------------------------------------ pairing
     def _pair_loop(self) -> None:
-        names = [s.cfg.name for s in self._streams]
-        software = self.config.trigger == "software"
-        open_marks: dict[int, dict[str, Any]] = {}  # trigger_id -> {"trig", "frames": {}}
-        recent: dict[str, deque] = {n: deque(maxlen=16) for n in names}
-        early: dict[int, dict[str, Any]] = {}  # software: frames that beat their capture event
+        """Feed the pairing (:class:`armctl.cameras.pairing.TriggerPairing`) the grab
+        threads' events; log each pair it completes."""
+        pairing = TriggerPairing(
+            [s.cfg.name for s in self._streams], self.config.trigger, self._late_ns
+        )
         while True:
             ev = self._events.get()
-            kind = ev[0]
-            if kind == "stop":
+            if ev[0] == "stop":
                 break
-            if kind == "capture":
-                trig: _Trigger = ev[1]
-                entry = {"trig": trig, "frames": {}}
-                open_marks[trig.trigger_id] = entry
-                if software:
-                    for n, info in early.pop(trig.trigger_id, {}).items():
-                        entry["frames"][n] = info
-                else:
-                    for n in names:
-                        self._nearest(entry, n, recent[n], final=False)
-            elif kind == "frame":
-                _, n, tid, idx, block, t_frame = ev
-                info = {"frame_index": idx, "block_id": block, "t_frame_mono_ns": t_frame}
-                if software:
-                    if tid in open_marks:
-                        open_marks[tid]["frames"][n] = info
-                    else:
-                        early.setdefault(tid, {})[n] = info
-                else:
-                    recent[n].append(info)
-                    for entry in open_marks.values():
-                        if n not in entry["frames"] or not entry["frames"][n].get("final"):
-                            self._nearest(
-                                entry, n, recent[n], final=t_frame >= entry["trig"].t_mark_ns
-                            )
-            elif kind == "missed":
-                _, n, tid, _why = ev
-                if tid in open_marks:
-                    open_marks[tid]["frames"][n] = None
-                else:
-                    early.setdefault(tid, {})[n] = None
-            for tid in [t for t, e in open_marks.items() if self._done(e, names, software)]:
-                self._emit_pair(open_marks.pop(tid), names)
-        for entry in open_marks.values():
-            if not software:
-                for n in names:
-                    self._nearest(entry, n, recent[n], final=True)
-            self._emit_pair(entry, names)
+            for pair in pairing.feed(ev):
+                self._emit_pair(pair)
+        for pair in pairing.finish():
+            self._emit_pair(pair)
 
-    @staticmethod
-    def _nearest(entry: dict[str, Any], n: str, recent: deque, final: bool) -> None:
-        t_mark = entry["trig"].t_mark_ns
-        best = min(recent, key=lambda f: abs(f["t_frame_mono_ns"] - t_mark), default=None)
-        if best is not None:
-            entry["frames"][n] = {**best, "final": final}
-
-    @staticmethod
-    def _done(entry: dict[str, Any], names: list[str], software: bool) -> bool:
-        fr = entry["frames"]
-        if software:
-            return all(n in fr for n in names)
-        return all(n in fr and fr[n] is not None and fr[n].get("final") for n in names)
-
-    def _emit_pair(self, entry: dict[str, Any], names: list[str]) -> None:
-        trig: _Trigger = entry["trig"]
-        frames = []
-        complete = True
+    def _emit_pair(self, pair: Pair) -> None:
         by_name = {s.cfg.name: s for s in self._streams}
-        for n in names:
-            info = entry["frames"].get(n)
-            if info is None:
-                complete = False
-                frames.append(
-                    {
-                        "camera": n,
-                        "frame_index": None,
-                        "block_id": None,
-                        "t_frame_mono_ns": None,
-                        "dt_ns": None,
-                        "status": "missed",
-                    }
-                )
-                if self.config.trigger == "free_run":
-                    by_name[n].counters.missed += 1
-                continue
-            dt = info["t_frame_mono_ns"] - trig.t_mark_ns
-            status = "late" if abs(dt) > self._late_ns else "ok"
-            if status == "late":
-                complete = False
-                by_name[n].counters.late += 1
-                self._warn(
-                    f"latepair:{n}",
-                    f"camera {n}: frame {info['frame_index']} is {dt / 1e6:.1f} ms from capture "
-                    f"'{trig.label}' (limit {self._late_ns / 1e6:.1f} ms)",
-                )
-            frames.append(
-                {
-                    "camera": n,
-                    "frame_index": info["frame_index"],
-                    "block_id": info["block_id"],
-                    "t_frame_mono_ns": info["t_frame_mono_ns"],
-                    "dt_ns": dt,
-                    "status": status,
-                }
-            )
-        msg = {
-            "trigger_id": trig.trigger_id,
-            "sample": trig.sample,
-            "label": trig.label,
-            "t_mark_mono_ns": trig.t_mark_ns,
-            "mode": self.config.trigger,
-            "complete": complete,
-            "frames": frames,
-        }
+        if self.config.trigger == "free_run":
+            for n in pair.missed:
+                by_name[n].counters.missed += 1
+        for n, text in pair.late:
+            by_name[n].counters.late += 1
+            self._warn(f"latepair:{n}", text)
+        msg = pair.message
         self.pairs_written += 1
-        self.pairs_complete += int(complete)
+        self.pairs_complete += int(msg["complete"])
         try:
-            t = self._ctx.clock.wall_ns(trig.t_mark_ns)
+            t = self._ctx.clock.wall_ns(msg["t_mark_mono_ns"])
             self._ctx.log.write("/camera/trigger", msg, t)
         except Exception:  # noqa: BLE001
             pass
