@@ -65,5 +65,9 @@ class BackendError(ArmctlError):
     """A pressure backend failed (timeout, lost port, board fault). Runs abort with exit 1."""
 
 
+class WriteError(ArmctlError):
+    """An output could not be written (disk full, file-size limit, I/O error): exit 1."""
+
+
 class InterlockError(ArmctlError):
     """A measured value crossed a safety limit during a run."""

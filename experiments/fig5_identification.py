@@ -43,7 +43,9 @@ def main() -> int:
     run_fake(proto, log, args.time_scale or 0.02)
     arm_out = out / "fig5_calibrated_arm.yaml"
     lengths = out / "fig5_lengths.csv"
-    rep = calibrate(log, arm_out, plot=out / "fig5_identification.png", lengths_csv=lengths)
+    rep = calibrate(
+        log, arm_out, plot=out / "fig5_identification.png", lengths_csv=lengths, force=True
+    )
     rec = read_lengths_csv(lengths)
     model = load_arm(None)
     rows = []

@@ -33,7 +33,7 @@ def main() -> int:
     ts = args.time_scale or (0.02 if not args.quick else 0.02)
     log = out / "fig6_s_motion.mcap"
     run_fake(proto, log, ts)
-    rep = analyze_log(log, plot=out / "fig6_location_error.png")
+    rep = analyze_log(log, plot=out / "fig6_location_error.png", force=True)
     rows = []
     for lv in rep["levels"]:
         rows.append(
@@ -83,7 +83,9 @@ def main() -> int:
         from armctl.replay.predict_only import predict_only
 
         re_log = out / "fig6_s_motion_repredicted.mcap"
-        predict_only(log, re_log, load_arm(args.arm), source_sha256=sha256_of(log))
+        predict_only(
+            log, re_log, load_arm(args.arm), source_sha256=sha256_of(log), force=True
+        )
         rep2 = analyze_log(re_log)
         rows2 = [
             [f"{lv['level_kpa']:g}", lv["n"], lv["mean_mm"], lv["sd_mm"], lv["max_mm"]]

@@ -25,6 +25,7 @@ def analyze_log(
     window_s: float = 0.2,
     marker: str = TIP_MARKER,
     plot: str | Path | None = None,
+    force: bool = False,
 ) -> dict[str, Any]:
     from armctl.analysis.location_error import (
         plot_levels,
@@ -33,7 +34,10 @@ def analyze_log(
         trials_from_arrays,
     )
     from armctl.analysis.logdata import load_run
+    from armctl.outputs import PLOT_SUFFIXES, check_output
 
+    if plot is not None:
+        check_output(plot, "--plot", force=force, suffix=PLOT_SUFFIXES)
     if not (np.isfinite(window_s) and window_s > 0):
         raise InputError(f"must be > 0 s, got {window_s!r}", field="--window-s")
     t0 = time.perf_counter()
@@ -84,6 +88,8 @@ def analyze_log(
             raise InputError(
                 "nothing to plot: no trial had both predictions and markers", field="--plot"
             )
-        plot_levels(out["levels"], str(plot), title=f"Location error ({Path(path).name})")
+        plot_levels(
+            out["levels"], plot, title=f"Location error ({Path(path).name})", force=force
+        )
         out["plot"] = str(plot)
     return out

@@ -131,6 +131,7 @@ def calibrate(
     plot: str | Path | None = None,
     window_s: float = 0.2,
     lengths_csv: str | Path | None = None,
+    force: bool = False,
 ) -> dict[str, Any]:
     from armctl.analysis.calibration_fit import (
         arm_config_with_fits,
@@ -141,7 +142,14 @@ def calibrate(
         write_lengths_csv,
     )
     from armctl.model import load_arm
+    from armctl.outputs import PLOT_SUFFIXES, check_output
 
+    # every output is checked before any work (a bad --plot must not fail after -o is written)
+    check_output(out, "--out", force=force)
+    if plot is not None:
+        check_output(plot, "--plot", force=force, suffix=PLOT_SUFFIXES)
+    if lengths_csv is not None:
+        check_output(lengths_csv, "--lengths-csv", force=force)
     src = Path(source)
     warnings: list[str] = []
     is_log = False
@@ -169,7 +177,7 @@ def calibrate(
         rec, w = ident_from_log(src, base, window_s=window_s)
         warnings += w
         if lengths_csv is not None:
-            write_lengths_csv(lengths_csv, rec)
+            write_lengths_csv(lengths_csv, rec, force=force)
     else:
         if src.suffix.lower() == ".mcap":
             raise InputError("not an MCAP file (bad magic)", file=str(src))
@@ -190,9 +198,9 @@ def calibrate(
         "mean length per pressure level, made monotone by isotonic regression; geometry\n"
         "(chamber offset, angles, dead sections) is the base arm's."
     )
-    arm = write_arm_yaml(out, cfg, header)
+    arm = write_arm_yaml(out, cfg, header, force=force)
     if plot is not None:
-        plot_fits(fits, str(plot))
+        plot_fits(fits, plot, force=force)
     return {
         "ok": True,
         "source": str(src),

@@ -209,8 +209,10 @@ def read_lengths_csv(path: str | Path) -> IdentRecord:
     )
 
 
-def write_lengths_csv(path: str | Path, rec: IdentRecord) -> None:
-    with open(path, "w", encoding="utf-8", newline="") as f:
+def write_lengths_csv(path: str | Path, rec: IdentRecord, force: bool = False) -> None:
+    from armctl.outputs import open_output
+
+    with open_output(path, force=force, text=True, flag="--lengths-csv") as f:
         w = csv.writer(f)
         w.writerow([*LENGTHS_COLUMNS, "repetition"])
         reps = rec.repetition if rec.repetition is not None else np.full(len(rec.segment), -1)
@@ -228,9 +230,11 @@ def write_lengths_csv(path: str | Path, rec: IdentRecord) -> None:
             )
 
 
-def plot_fits(fits: list[SegmentFit], path: str) -> None:
+def plot_fits(fits: list[SegmentFit], path: str | Path, force: bool = False) -> None:
     """Fig. 5-like figure: length vs pressure (data and fit) and relative elongation."""
     import matplotlib
+
+    from armctl.outputs import save_figure
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -265,8 +269,10 @@ def plot_fits(fits: list[SegmentFit], path: str) -> None:
     a2.legend(fontsize=7)
     a2.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        save_figure(fig, path, force=force)
+    finally:
+        plt.close(fig)
 
 
 MIN_STEP_MM = 1e-3
@@ -307,22 +313,18 @@ def arm_config_with_fits(
     return cfg
 
 
-def write_arm_yaml(path: str | Path, cfg: dict[str, Any], header: str) -> Any:
-    """Write the arm YAML (validated by loading it back with ``load_arm``); returns the Arm."""
+def write_arm_yaml(path: str | Path, cfg: dict[str, Any], header: str, force: bool = False) -> Any:
+    """Write the arm YAML (validated by loading it back first); returns the Arm."""
     import yaml
 
-    from armctl.model import load_arm
+    from armctl.model import arm_from_text
+    from armctl.outputs import write_output
 
     text = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
     text += yaml.safe_dump(cfg, sort_keys=False, default_flow_style=None, width=100)
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
     try:
-        load_arm(tmp)
+        arm = arm_from_text(text, str(path))
     except InputError as e:
-        tmp.unlink(missing_ok=True)
         raise InputError(f"the fitted calibration is not a usable arm: {e}") from None
-    tmp.replace(p)
-    return load_arm(p)
+    write_output(path, text, force=force, flag="--out")
+    return arm

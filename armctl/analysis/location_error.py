@@ -21,6 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -284,9 +285,16 @@ def trials_from_arrays(
     return trials, warnings
 
 
-def plot_levels(levels: list[dict[str, Any]], path: str, title: str = "Location error") -> None:
+def plot_levels(
+    levels: list[dict[str, Any]],
+    path: str | Path,
+    title: str = "Location error",
+    force: bool = False,
+) -> None:
     """Fig. 6-like plot: mean error per level with SD error bars."""
     import matplotlib
+
+    from armctl.outputs import save_figure
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -301,5 +309,7 @@ def plot_levels(levels: list[dict[str, Any]], path: str, title: str = "Location 
     ax.set_title(title)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        save_figure(fig, path, force=force)
+    finally:
+        plt.close(fig)

@@ -80,9 +80,13 @@ def read_marker_csv(path: str | Path) -> MarkerTable:
     )
 
 
-def write_marker_csv(path: str | Path, rows: list[tuple[float, str, np.ndarray]]) -> None:
+def write_marker_csv(
+    path: str | Path, rows: list[tuple[float, str, np.ndarray]], force: bool = False
+) -> None:
     """Write rows (time_s, marker, xyz mm) in the documented format."""
-    with open(path, "w", encoding="utf-8", newline="") as f:
+    from armctl.outputs import open_output
+
+    with open_output(path, force=force, text=True) as f:
         w = csv.writer(f)
         w.writerow(REQUIRED)
         for t, name, xyz in rows:
@@ -121,12 +125,14 @@ def import_markers(
     align_to: str = "capture",
     offset_s: float = 0.0,
     source: str = "csv",
+    force: bool = False,
 ) -> dict:
     """Write ``out``: the log with the CSV's frames as ``/markers/measured`` (see the module
     doc for the clock rule). The input log is only read. An existing ``/markers/measured``
     is replaced (its message count is reported)."""
     from armctl.analysis.logdata import TOPIC_MARKERS, load_run, sha256_of
     from armctl.log.writer import LogWriter, encode_message
+    from armctl.outputs import check_output
 
     if align_to not in ("capture", "start"):
         raise InputError(f"must be capture or start, got {align_to!r}", field="--align")
@@ -137,6 +143,7 @@ def import_markers(
         raise InputError(
             "the output must be a new file (the input log is never modified)", field="--out"
         )
+    check_output(dst, "--out", force=force, suffix=".mcap")
     table = read_marker_csv(csv_path)
     data, log = load_run(src, want_state=False, want_markers=False, want_measured=False)
     cmd = data.command
@@ -170,7 +177,7 @@ def import_markers(
     topics = log.topics()
     schemas = log.schemas()
     replaced = topics[TOPIC_MARKERS].count if TOPIC_MARKERS in topics else 0
-    w = LogWriter(dst)
+    w = LogWriter(dst, force=force)
     try:
         for tp, info in topics.items():
             if tp == TOPIC_MARKERS:

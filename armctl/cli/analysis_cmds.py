@@ -10,7 +10,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import JSON_HELP, emit
+from armctl.cli.common import FORCE_HELP, JSON_HELP, emit
 
 ANALYZE_HELP = """Location error per pressure level (paper Fig. 6): distance between the predicted
 tip (from the measured pressures) and the measured tip marker, averaged over each capture's
@@ -73,11 +73,12 @@ def register(app: typer.Typer) -> None:
         plot: Path = typer.Option(None, "--plot", help="Write a Fig. 6-like PNG."),
         window_s: float = typer.Option(0.2, "--window-s", help="Averaging window after a capture."),
         marker: str = typer.Option("tip", "--marker", help="Marker compared with the tip."),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.analysis.analyze import analyze_log
 
-        rep = analyze_log(log, window_s=window_s, marker=marker, plot=plot)
+        rep = analyze_log(log, window_s=window_s, marker=marker, plot=plot, force=force)
         emit(rep, as_json, lambda con: _levels_table(rep, con))
 
     @app.command("calibrate", help=CALIBRATE_HELP)
@@ -90,12 +91,19 @@ def register(app: typer.Typer) -> None:
             None, "--lengths-csv", help="Also write the derived lengths (log input) as CSV."
         ),
         window_s: float = typer.Option(0.2, "--window-s", help="Averaging window after a capture."),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.analysis.calibrate import calibrate as run_calibrate
 
         rep = run_calibrate(
-            source, out, arm_path=arm, plot=plot, window_s=window_s, lengths_csv=lengths_csv
+            source,
+            out,
+            arm_path=arm,
+            plot=plot,
+            window_s=window_s,
+            lengths_csv=lengths_csv,
+            force=force,
         )
         emit(rep, as_json, lambda con: _calib_human(rep, con))
 
@@ -106,12 +114,13 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(None, "-o", "--out", help="New log [default: LOG-markers.mcap]."),
         align: str = typer.Option("capture", "--align", help="CSV time 0 = capture | start."),
         offset_s: float = typer.Option(0.0, "--offset-s", help="Added to every CSV time (s)."),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.analysis.markers import import_markers as run_import
 
         dest = out if out is not None else log.with_name(f"{log.stem}-markers.mcap")
-        rep = run_import(log, csv_file, dest, align_to=align, offset_s=offset_s)
+        rep = run_import(log, csv_file, dest, align_to=align, offset_s=offset_s, force=force)
         emit(
             rep,
             as_json,

@@ -15,6 +15,7 @@ from typing import Any
 from armctl.errors import InputError
 
 JSON_HELP = "Print one JSON object on stdout instead of tables (stable shape, see README)."
+FORCE_HELP = "Replace existing output files (atomically); without it an existing file is exit 2."
 
 
 def _default(o: Any) -> Any:

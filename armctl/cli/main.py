@@ -81,6 +81,8 @@ def _error_line(msg: str, as_json: bool, code: int) -> int:
 def main(argv: list[str] | None = None) -> None:
     args = list(sys.argv[1:] if argv is None else argv)
     as_json = "--json" in args
+    if hasattr(signal, "SIGXFSZ"):  # a file-size limit is a write error (EFBIG), not death
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     try:
         app = build_app()
         rc = app(args=args, prog_name="armctl", standalone_mode=False)

@@ -10,7 +10,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import JSON_HELP, emit, parse_floats
+from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, parse_floats
 from armctl.errors import InputError
 
 ARM_HELP = "Arm description YAML (default: the built-in two-segment arm of the paper)."
@@ -143,11 +143,12 @@ def _human_reach(obj: dict[str, Any]):
 
 
 def workspace_cmd(samples: int, method: str, seed: int, plot: Path | None,
-                  arm_path: Path | None) -> dict[str, Any]:
+                  arm_path: Path | None, force: bool = False) -> dict[str, Any]:
     from armctl.model import workspace
+    from armctl.outputs import check_output
 
-    if plot is not None and plot.suffix.lower() != ".png":
-        raise InputError("the plot file must end in .png", field="--plot")
+    if plot is not None:
+        check_output(plot, "--plot", force=force, suffix=".png")
     if samples < 1:
         raise InputError("must be at least 1", field="--samples")
     if samples > 5_000_000:
@@ -157,7 +158,7 @@ def workspace_cmd(samples: int, method: str, seed: int, plot: Path | None,
     arm = _load(arm_path)
     _, tips, info = workspace.compute(arm, samples=samples, method=method, seed=seed)
     if plot is not None:
-        workspace.plot(tips, plot, info, title=arm.config.name)
+        workspace.plot(tips, plot, info, title=arm.config.name, force=force)
         info["plot"] = str(plot)
     else:
         info["plot"] = None
@@ -263,9 +264,10 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="Seed of the random sampling."),
         plot: Path | None = typer.Option(None, "--plot", help="Write a PNG plot here."),
         arm: Path | None = typer.Option(None, "--arm", help=ARM_HELP),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
-        obj = workspace_cmd(samples, method, seed, plot, arm)
+        obj = workspace_cmd(samples, method, seed, plot, arm, force)
         emit(obj, as_json, _human_workspace(obj))
 
     arm_app = typer.Typer(help="Inspect arm descriptions.", no_args_is_help=True)

@@ -11,7 +11,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import JSON_HELP, emit
+from armctl.cli.common import FORCE_HELP, JSON_HELP, emit
 
 REPLAY_HELP = """Replay a run log: send its recorded pressure commands again, with the recorded
 timing (absolute deadlines) scaled by --rate, the recorded pressure limit as interlock and the
@@ -147,6 +147,7 @@ def register(app: typer.Typer) -> None:
         visual_rate: float = typer.Option(
             None, "--visual-rate", help="Predict-only: backbone and /tf rate in Hz [50]."
         ),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.errors import InputError
@@ -155,14 +156,13 @@ def register(app: typer.Typer) -> None:
             from armctl.analysis.logdata import sha256_of
             from armctl.log.reader import open_log
             from armctl.model import load_arm
+            from armctl.outputs import check_output
             from armctl.replay.predict_only import predict_only as run_predict
 
             if arm is None:
                 raise InputError(
                     "--predict-only needs --arm FILE (the arm to predict with)", field="--arm"
                 )
-            the_arm = load_arm(arm)
-            open_log(log)  # InputError (exit 2) for a missing or non-MCAP file
             dest = (
                 out
                 if out is not None
@@ -170,8 +170,16 @@ def register(app: typer.Typer) -> None:
             )
             if dest.resolve() == log.resolve():
                 raise InputError("--out must not be the source log", field="--out")
+            check_output(dest, "--out", force=force, suffix=".mcap")
+            the_arm = load_arm(arm)
+            open_log(log)  # InputError (exit 2) for a missing or non-MCAP file
             rep = run_predict(
-                log, dest, the_arm, source_sha256=sha256_of(log), visual_rate_hz=visual_rate
+                log,
+                dest,
+                the_arm,
+                source_sha256=sha256_of(log),
+                visual_rate_hz=visual_rate,
+                force=force,
             )
             emit(rep, as_json, lambda con: _human(rep, con))
             return
@@ -194,6 +202,7 @@ def register(app: typer.Typer) -> None:
             true_arm=true_arm,
             predict=not no_predict,
             command_line=["armctl", *sys.argv[1:]],
+            force=force,
         )
         if as_json:
             emit(rep, True)

@@ -12,7 +12,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import JSON_HELP, emit
+from armctl.cli.common import FORCE_HELP, JSON_HELP, emit
 
 RUN_HELP = """Run a pressure protocol and log everything to one MCAP file.
 
@@ -221,6 +221,7 @@ def register(app: typer.Typer) -> None:
             "CAP_SYS_NICE, a note if refused.",
         ),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display."),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.runner.execute import RunOptions, compile_run, prepare_run, start_prepared
@@ -259,6 +260,7 @@ def register(app: typer.Typer) -> None:
             true_arm=true_arm,
             predict=not no_predict,
             realtime=realtime,
+            force=force,
             command_line=["armctl", *sys.argv[1:]],
         )
         prep = prepare_run(protocol, opts)

@@ -19,10 +19,8 @@ Writes after :meth:`LogWriter.close` are dropped and counted in ``dropped_after_
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
-import os
 import threading
 import time
 from pathlib import Path
@@ -117,21 +115,24 @@ class LogWriter:
         chunk_size: int = 1024 * 1024,
         flush_interval_s: float = 1.0,
         compression: str = "zstd",
+        force: bool = False,
     ) -> None:
         import mcap
 
         from armctl.log.mcap_file import McapFileWriter
+        from armctl.outputs import OutputFile
 
         if flush_interval_s <= 0:
             raise ValueError("flush_interval_s must be > 0")
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         if compression not in ("zstd", "none"):
             raise ValueError("compression must be 'zstd' or 'none'")
         comp = "" if compression == "none" else "zstd"
         self.flush_interval_s = float(flush_interval_s)
         self._lock = threading.Lock()
-        self._file = open(self.path, "wb")  # noqa: SIM115 (closed in close())
+        # created exclusively (O_EXCL); with force, written beside and renamed at close
+        self._output = OutputFile(self.path, force=force, streaming=True, flag="--out")
+        self._file = self._output.file
         self._writer = McapFileWriter(
             self._file,
             profile=PROFILE,
@@ -284,12 +285,7 @@ class LogWriter:
             finally:
                 self._closed = True
                 self._stop.set()
-                try:
-                    self._file.flush()
-                    with contextlib.suppress(OSError):
-                        os.fsync(self._file.fileno())  # a finished log survives a power cut
-                finally:
-                    self._file.close()
+                self._output.commit()  # fsync: a finished log survives a power cut
         if self._flusher is not threading.current_thread():
             self._flusher.join(timeout=2.0)
 

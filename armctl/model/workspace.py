@@ -107,9 +107,11 @@ def compute(arm, samples: int = 20000, method: str = "random", seed: int = 0):
 
 
 def plot(tips: np.ndarray, path: str | Path, info: dict, title: str = "workspace",
-         max_points: int = 20000) -> Path:
+         max_points: int = 20000, force: bool = False) -> Path:
     """Write a PNG: a 3-D view and the xy, xz, yz projections (matplotlib, Agg)."""
     import matplotlib
+
+    from armctl.outputs import save_figure
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -149,10 +151,7 @@ def plot(tips: np.ndarray, path: str | Path, info: dict, title: str = "workspace
     )
     fig.tight_layout()
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path)
-    except OSError as e:
-        raise InputError(f"cannot write the plot: {e}", file=str(path), field="plot") from None
+        save_figure(fig, path, force=force)
     finally:
         plt.close(fig)
     return path

@@ -328,13 +328,17 @@ def replay_log(
     progress: Any = None,
     install_signals: bool = True,
     command_line: list[str] | None = None,
+    force: bool = False,
 ) -> dict[str, Any]:
     """Replay ``src`` (see the module doc). Returns the report (``armctl replay --json``)."""
     from armctl.hal.registry import create_backend
     from armctl.hal.rig import load_rig
+    from armctl.outputs import check_output
     from armctl.sim.tracker import make_tracker
 
     src = Path(src)
+    if out is not None:
+        check_output(out, "--out", force=force, suffix=".mcap")
     plan = plan_replay(src, rate=rate, start_s=start_s, end_s=end_s, loop=loop)
     n_ch = plan["data"].n_channels
     the_rig = load_rig(rig, n_channels=n_ch)
@@ -349,6 +353,7 @@ def replay_log(
     kind = tracker if tracker is not None else ("fake" if backend == "fake" else "none")
     obs = make_tracker(kind, true_arm)
     out_path = Path(out) if out is not None else default_out(plan["schedule"].name)
+    check_output(out_path, "--out", force=force, suffix=".mcap")
     if out_path.resolve() == src.resolve():
         raise InputError("--out must not be the log being replayed", field="--out")
     opts = dict(backend_opts or {})
@@ -362,7 +367,7 @@ def replay_log(
     from armctl.log.writer import LogWriter
     from armctl.runner.engine import run_schedule
 
-    w = LogWriter(out_path)
+    w = LogWriter(out_path, force=force)
     f = plan["facts"]
     replay_meta = {
         "source_path": str(src.resolve()),

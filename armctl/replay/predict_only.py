@@ -379,6 +379,7 @@ def predict_only(
     source_sha256: str,
     batch: int = BATCH,
     visual_rate_hz: float | None = None,
+    force: bool = False,
 ) -> dict[str, Any]:
     """Write ``out``: the source log with every prediction recomputed by ``arm``."""
     from armctl.analysis.logdata import load_run, skipped_summary
@@ -400,7 +401,7 @@ def predict_only(
     pred = BatchPredictor(arm, visual_every)
     topics = log.topics()
     schemas = log.schemas()
-    w = LogWriter(out)
+    w = LogWriter(out, force=force)
     try:
         for tp, info in topics.items():
             if tp.startswith(PREDICTION_PREFIXES):

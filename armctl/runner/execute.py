@@ -19,7 +19,6 @@ unless given) so a sped-up run behaves like the real-time one.
 from __future__ import annotations
 
 import contextlib
-import os
 import re
 import sys
 import time
@@ -27,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from armctl.errors import InputError
+from armctl.errors import ArmctlError, InputError
 from armctl.runner.result import RunResult
 
 if TYPE_CHECKING:
@@ -57,6 +56,7 @@ class RunOptions:
     tracker: str | None = None  # None: "fake" on the fake backend, "none" otherwise
     true_arm: str | Path | None = None
     predict: bool = True
+    force: bool = False  # replace an existing --out (armctl.outputs)
     runs_dir: str | Path = DEFAULT_RUNS_DIR
     progress: Any = None  # callable(ProgressInfo), from the log thread
     time_source: Any = None  # see run_schedule
@@ -90,19 +90,17 @@ def default_out_path(protocol_name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR
     return Path(runs_dir) / f"{stamp}-{_slug(protocol_name)}.mcap"
 
 
-def _check_out(out: Path) -> Path:
-    if out.suffix.lower() != ".mcap":
-        raise InputError(f"{out}: the log must be a .mcap file", field="--out")
-    if out.exists():
-        raise InputError(f"{out} already exists (choose another --out)", field="--out")
-    parent = out.parent if str(out.parent) else Path(".")
-    probe = parent
-    while not probe.exists() and probe != probe.parent:
-        probe = probe.parent
-    if not probe.is_dir():
-        raise InputError(f"{out}: {probe} is not a directory", field="--out")
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise InputError(f"{out}: {probe} is not writable", field="--out")
+def _check_out(out: Path, force: bool, cameras: bool = False) -> Path:
+    """The log path (and, with cameras, its frame folder) follows armctl.outputs' rule."""
+    from armctl.outputs import check_output
+
+    check_output(out, "--out", force=force, suffix=".mcap")
+    frames = out.with_suffix("") / "cameras"
+    if cameras and not force and frames.exists():
+        raise InputError(
+            f"frame folder {frames} already exists (use --force to write into it)",
+            field="--out",
+        )
     return out
 
 
@@ -198,10 +196,10 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
         bopts["time_scale"] = repr(1.0 / float(opts.time_scale))
     tracker = _tracker_kind(opts)
     out = Path(opts.out) if opts.out else default_out_path(schedule.name, opts.runs_dir)
-    _check_out(out)
     cameras = resolve_cameras(
         compiled.protocol, opts.cameras, opts.camera_config, dict(opts.camera_opts or {})
     )
+    _check_out(out, opts.force, cameras.enabled)
     backend = create_backend(
         opts.backend,
         rig=compiled.rig,
@@ -236,11 +234,13 @@ def start_prepared(prep: PreparedRun) -> RunResult:
     compiled = prep.compiled
     schedule = compiled.schedule
     try:
-        log = LogWriter(prep.out)
-    except OSError as e:
+        log = LogWriter(prep.out, force=opts.force)
+    except (OSError, ArmctlError) as e:
         for obs in prep.observers:
             with contextlib.suppress(Exception):
                 obs.stop()
+        if isinstance(e, ArmctlError):
+            raise
         raise InputError(f"cannot write {prep.out}: {e.strerror or e}", field="--out") from None
     run_dir = prep.out.with_suffix("")
     try:
