@@ -19,6 +19,9 @@ from collections.abc import Iterator
 from pathlib import Path
 
 from armctl.errors import InputError
+from armctl.yamlio import read_text_file
+
+MAX_CSV_BYTES = 256 * 1024 * 1024  # a regular file of at most 256 MiB (docs/analysis.md)
 
 
 def parse_number(
@@ -85,12 +88,7 @@ class CsvTable:
         self.path = Path(path)
         self.required = required
         self.header: dict[str, int] | None = None
-        try:
-            self.text = self.path.read_text(encoding="utf-8-sig")
-        except FileNotFoundError:
-            raise InputError("file not found", file=self.file) from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise InputError(f"cannot read: {e}", file=self.file) from None
+        self.text = read_text_file(self.path, MAX_CSV_BYTES, "CSV file")
 
     def __iter__(self) -> Iterator[CsvRow]:
         self.header = None

@@ -270,7 +270,7 @@ def load_camera_config(
     path: str | Path | None, options: dict[str, str] | None = None
 ) -> CamerasConfig:
     """Load and validate ``path`` (None: the default pair), then apply ``--camera-opt``."""
-    from armctl.yamlio import parse_yaml, validate_data
+    from armctl.yamlio import parse_yaml, read_yaml_file, validate_data
 
     options = dict(options or {})
     if path is None:
@@ -279,14 +279,8 @@ def load_camera_config(
         marks: dict = {}
         file = None
     else:
-        p = Path(path)
         file = str(path)
-        try:
-            text = p.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise InputError("file not found", file=file, field="--camera-config") from None
-        except (OSError, UnicodeDecodeError) as e:
-            raise InputError(f"cannot read: {e}", file=file) from None
+        text = read_yaml_file(path, "camera config file")
         data, marks = parse_yaml(text, file=file)
         if not isinstance(data, dict):
             raise InputError("expected a mapping with a 'cameras' list", file=file, line=1)

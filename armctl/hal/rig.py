@@ -23,7 +23,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, model_validator
 
 from armctl.errors import InputError
-from armctl.yamlio import load_model, parse_yaml, validate_data
+from armctl.yamlio import loads_model, parse_yaml, read_yaml_file, validate_data
 
 RegulatorModel = Literal["ITV0010", "ITV0030", "ITV0050"]
 InputSignal = Literal["0-5V", "0-10V"]
@@ -239,9 +239,10 @@ def load_rig(path: str | Path | None = None, n_channels: int | None = None) -> R
         rig = validate_data(data, marks, RigConfig, file=BUILTIN_RIG)
         rig._source, rig._source_text = "built-in", text
         return rig
-    rig = load_model(path, RigConfig)
+    text = read_yaml_file(path, "rig file")
+    rig = loads_model(text, RigConfig, str(path))
     rig._source = str(path)
-    rig._source_text = Path(path).read_text(encoding="utf-8")
+    rig._source_text = text
     if n_channels is not None and rig.n_channels != n_channels:
         raise InputError(
             f"the rig has {rig.n_channels} channels but the arm has {n_channels} chambers",

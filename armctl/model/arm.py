@@ -327,7 +327,7 @@ def builtin_arm_text() -> str:
 def load_arm(path: str | Path | None = None) -> Arm:
     """Load an arm file (None: the built-in default). Every problem is an InputError that
     names the file, line and field."""
-    from armctl.yamlio import load_model, parse_yaml, validate_data
+    from armctl.yamlio import loads_model, parse_yaml, read_yaml_file, validate_data
 
     if path is None:
         text = builtin_arm_text()
@@ -341,8 +341,9 @@ def load_arm(path: str | Path | None = None) -> Arm:
         cfg = validate_data(data, marks, ArmConfig, file=name)
         return _checked(Arm(cfg, BUILTIN, text), None)
     p = Path(path)
-    cfg = load_model(p, ArmConfig)
-    return _checked(Arm(cfg, str(p), p.read_text(encoding="utf-8")), str(p))
+    text = read_yaml_file(p, "arm file")
+    cfg = loads_model(text, ArmConfig, str(p))
+    return _checked(Arm(cfg, str(p), text), str(p))
 
 
 def arm_from_text(text: str, source: str) -> Arm:

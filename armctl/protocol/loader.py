@@ -25,7 +25,15 @@ from armctl.protocol.models import (
     SweepStep,
     VentStep,
 )
-from armctl.yamlio import Loc, _clean_loc, _fmt_loc, locate, parse_yaml, validation_error
+from armctl.yamlio import (
+    Loc,
+    _clean_loc,
+    _fmt_loc,
+    locate,
+    parse_yaml,
+    read_yaml_file,
+    validation_error,
+)
 
 
 @dataclass
@@ -122,19 +130,7 @@ def check_syntax(pf: ProtocolFile) -> None:
 
 def load_protocol(path: str | Path) -> ProtocolFile:
     """Read, parse and validate a protocol file. Every failure is an InputError."""
-    p = Path(path)
-    file = str(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise InputError("protocol file not found", file=file) from None
-    except IsADirectoryError:
-        raise InputError("is a directory, not a protocol file", file=file) from None
-    except UnicodeDecodeError:
-        raise InputError("not a text file (not UTF-8)", file=file) from None
-    except OSError as e:
-        raise InputError(f"cannot read: {e.strerror or e}", file=file) from None
-    return loads_protocol(text, p)
+    return loads_protocol(read_yaml_file(path, "protocol file"), Path(path))
 
 
 def loads_protocol(text: str, path: str | Path = "<protocol>") -> ProtocolFile:
