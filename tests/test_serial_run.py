@@ -44,24 +44,52 @@ def test_demo_runs_end_to_end_on_the_serial_backend(tmp_path):
     assert res["exit_code"] == 0 and res["vented"] is True
     log, ms = measured(out)
     assert len(ms) == res["samples"] > 500
-    peak = max(max(m["kpa"]) for m in ms)
+    peak = max(max(m["kpa"]) for m in ms if m.get("confirmed", True))
     assert peak > 30.0  # the regulators really moved
+    assert res["unconfirmed"] <= 0.1 * res["samples"]  # a clean link (some CPU contention)
     assert last_command(log)["kpa"] == [0.0] * 6
     desc = json.loads(log.metadata()["run"]["backend_description"])
     assert desc["backend"] == "itv0030" and desc["protocol"] == "1.0"
 
 
 @pytest.mark.slow
-def test_demo_completes_at_one_percent_byte_corruption_with_retries_logged(tmp_path):
+@pytest.mark.parametrize(
+    "fault", [("--corrupt-rate", "0.01"), ("--corrupt-rate", "0.02"), ("--drop-rate", "0.05")]
+)
+def test_demo_completes_on_a_noisy_link_with_default_options(tmp_path, fault):
     out = tmp_path / "noisy.mcap"
-    with emulator("--pty", "--corrupt-rate", "0.01", "--seed", "7") as emu:
-        p, res = run(emu.url, out, "--backend-opt", "retries=15")
+    with emulator("--pty", *fault, "--seed", "7") as emu:
+        p, res = run(emu.url, out)  # default options: the time budget rides it through
     assert p.returncode == 0, p.stderr
+    assert res["exit_code"] == 0 and res["vented"] is True
     log, ms = measured(out)
-    retried = [m for m in ms if m["retries"] > 0]
-    assert len(retried) >= 20  # about a third of the exchanges meet a damaged byte
-    assert sum(m["retries"] for m in ms) >= len(retried)
+    unconfirmed = [m for m in ms if m.get("confirmed") is False]
+    assert len(unconfirmed) == res["unconfirmed"] > 0  # counted in the summary and the log
+    assert all(v is None for m in unconfirmed for v in m["kpa"])  # unknown, not invented
+    assert log.metadata()["run_status"]["unconfirmed"] == str(res["unconfirmed"])
     assert last_command(log)["kpa"] == [0.0] * 6
+    from armctl.cli.info_cmd import log_info
+
+    assert log_info(out)["unconfirmed"] == res["unconfirmed"]
+
+
+@pytest.mark.slow
+def test_a_dying_board_ends_the_run_within_the_link_timeout(tmp_path):
+    out = tmp_path / "dies.mcap"
+    with emulator("--pty", "--die-after", "3") as emu:
+        p, res = run(emu.url, out, "--backend-opt", "link_timeout_ms=100")
+    assert p.returncode == 1, p.stderr
+    assert "the link to the board" in res["reason"] and "is down" in res["reason"]
+    assert p.stderr.count("\n") <= 4 and "Traceback" not in p.stderr
+    import re
+
+    silent_ms = float(re.search(r"no valid reply for (\d+) ms", res["reason"]).group(1))
+    # link_timeout_ms (100) plus at most one sample (10 ms); slack for a loaded machine
+    assert 100 <= silent_ms <= 100 + 10 + 40
+    log = open_log(out)
+    assert not log.truncated and log.metadata()["run_status"]["exit_code"] == "1"
+    events = [m["event"] for _t, _s, m in log.iter_messages(["/run/event"])]
+    assert "end" in events and "vent" in events  # through the safe state
 
 
 @pytest.mark.slow

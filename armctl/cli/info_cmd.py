@@ -32,6 +32,13 @@ def _utc(ns: int | None) -> str | None:
     return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(sec)) + f".{frac // 10**6:03d}Z"
 
 
+def _int_or_none(text: str | None) -> int | None:
+    try:
+        return int(text) if text not in (None, "") else None
+    except ValueError:
+        return None
+
+
 def log_info(path: str | Path) -> dict[str, Any]:
     """The ``armctl info --json`` object for one log (stable shape, see docs/log-format.md)."""
     from armctl.log.reader import open_log
@@ -89,6 +96,7 @@ def log_info(path: str | Path) -> dict[str, Any]:
         "exit_status": exit_status,
         "exit_code": exit_code,
         "reason": reason,
+        "unconfirmed": _int_or_none((status or {}).get("unconfirmed")),
         "attachments": [
             {"name": a.name, "media_type": a.media_type, "size_bytes": a.size}
             for a in log.attachment_index()
@@ -126,6 +134,10 @@ def _human(info: dict[str, Any], con: Any) -> None:
     )
     con.print(f"  protocol {info['protocol'] or '-'}   backend {info['backend'] or '-'}")
     con.print(f"  exit status {info['exit_status']}")
+    if info.get("unconfirmed"):
+        con.print(
+            f"  {info['unconfirmed']} sample(s) unconfirmed: no valid reply from the board in time"
+        )
     table = Table("topic", "schema", "messages", "rate (Hz)", box=None, pad_edge=False)
     for t in info["topics"]:
         rate = "-" if t["rate_hz"] is None else f"{t['rate_hz']:.2f}"

@@ -110,7 +110,9 @@ def _print_result(res: dict[str, Any], con: Any) -> None:
     status = "[green]done[/green]" if ok else f"[red]{escape(res['reason'])}[/red]"
     lines = [
         f"run {status} (exit {res['exit_code']})",
-        f"  {res['samples']} samples, {res['missed']} missed, {res['duration_s']:.2f} s; "
+        f"  {res['samples']} samples, {res['missed']} missed, "
+        + (f"{res['unconfirmed']} unconfirmed, " if res.get("unconfirmed") else "")
+        + f"{res['duration_s']:.2f} s; "
         f"lateness p50 {_fmt_ms(late['p50'])}, p99 {_fmt_ms(late['p99'])}, "
         f"max {_fmt_ms(late['max'])}",
     ]

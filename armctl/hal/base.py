@@ -27,6 +27,7 @@ class Reading:
     t_ns: int  # host monotonic time (time.monotonic_ns) when the reading was taken
     faults: tuple[str, ...] = ()  # board/channel fault flags seen in this exchange
     retries: int = 0  # how many retries this exchange needed (serial backends)
+    confirmed: bool = True  # False: no valid reply in time; the command may not have arrived
     extra: dict[str, Any] = field(default_factory=dict)
 
 

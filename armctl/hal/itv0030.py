@@ -6,12 +6,23 @@
     backend.vent(); backend.close()
 
 The port goes through ``serial.serial_for_url`` (device path, ``socket://``, ``loop://``,
-``spy://``). Every request has a timeout; a reply that is missing, corrupted (CRC), NAKed or
-stale (wrong sequence number) is retried with a fresh sequence number up to ``retries``
-times, then :class:`BackendError`. A vanished port (SerialException/OSError, EOF) is a
-BackendError on the exchange that meets it. While every setpoint is zero a background
-thread sends HEARTBEAT when the link is idle; while anything is pressurised only exchanges
-feed the board's watchdog, so a hung host gets the arm vented by the board.
+``spy://``). A reply that is missing, corrupted (CRC), NAKed or stale (wrong sequence number)
+is asked for again with a fresh sequence number.
+
+The run loop's exchange works to a TIME BUDGET, not a number of attempts: the runner tells
+the backend its sample period (:meth:`Itv0030Backend.set_sample_period`) and one exchange
+never takes longer than :data:`BUDGET_FRACTION` of it. An exchange that got no valid reply in
+its budget returns an unconfirmed :class:`Reading` (``confirmed=False``, measured unknown);
+the next sample sends the latest setpoint. Only when no exchange has succeeded for
+``link_timeout_ms`` (default :data:`LINK_TIMEOUT_PERIODS` sample periods, at least
+:data:`LINK_TIMEOUT_MIN_MS`, always below the board's watchdog) is it a
+:class:`BackendError`, and the run ends through the safe state. Other requests (handshake,
+vent, diagnostics) are retried up to ``retries`` times. A vanished port
+(SerialException/OSError, EOF) is a BackendError on the exchange that meets it.
+
+While every setpoint is zero a background thread sends HEARTBEAT when the link is idle;
+while anything is pressurised only exchanges feed the board's watchdog, so a hung host gets
+the arm vented by the board.
 Options (``--backend-opt``) are listed in ``OPTIONS`` and in docs/hardware.md.
 """
 
@@ -34,7 +45,11 @@ from armctl.hal.rig import RigConfig
 from armctl.wire import protocol as P
 from armctl.wire.codec import Frame, FrameDecoder, encode_frame
 
-POLL_S = 0.005  # granularity of the read loop while waiting for bytes
+POLL_S = 0.001  # granularity of the read loop while waiting for bytes
+BUDGET_FRACTION = 0.7  # an exchange takes at most this fraction of the sample period
+LINK_TIMEOUT_PERIODS = 20  # default link_timeout_ms: this many sample periods ...
+LINK_TIMEOUT_MIN_MS = 150.0  # ... but at least this long ...
+LINK_TIMEOUT_WATCHDOG_FRACTION = 0.5  # ... and at most this fraction of the board watchdog
 
 
 class _Retry(Exception):
@@ -44,11 +59,32 @@ class _Retry(Exception):
         self.reason = reason
 
 
+class _LinkMiss(Exception):
+    """Internal: no valid reply within an exchange's time budget."""
+
+    def __init__(self, reason: str, attempts: int) -> None:
+        self.reason = reason
+        self.attempts = attempts
+
+
+def _describe_miss(reason: str, timeout: float) -> str:
+    return {
+        "timeout": f"no reply within {timeout * 1000:.0f} ms",
+        "crc": "corrupted replies",
+        "nak": "the board kept receiving corrupted frames",
+    }.get(reason, reason)
+
+
 class Itv0030Backend:
     OPTIONS = {
         "baud": (opt_int(300, 4_000_000), "line rate (default: rig board.baud, 115200)"),
         "timeout_ms": (opt_float(1.0, 10_000.0), "reply timeout per attempt (default 20 ms)"),
-        "retries": (opt_int(0, 50), "retries per request before failing (default 3)"),
+        "retries": (opt_int(0, 50), "retries of non-sample requests (default 3)"),
+        "link_timeout_ms": (
+            opt_float(1.0, 60_000.0),
+            "abort when no exchange succeeded for this long (default: rig board.link_timeout_ms, "
+            "else 20 sample periods, at least 150 ms, at most half the watchdog)",
+        ),
         "banner_timeout_s": (opt_float(0.0, 120.0), "wait for the board at open (default 3)"),
         "watchdog_ms": (opt_int(20, 60_000), "set the board watchdog at open"),
         "heartbeat": (opt_bool, "keep an idle, vented link alive (default true)"),
@@ -69,6 +105,7 @@ class Itv0030Backend:
         watchdog_ms: int | None = None,
         heartbeat: bool = True,
         check_rig: bool = True,
+        link_timeout_ms: float | None = None,
         serial_factory: Callable[..., Any] | None = None,
     ) -> None:
         if not port:
@@ -86,6 +123,14 @@ class Itv0030Backend:
         self.retries = b.retries if retries is None else retries
         self.banner_timeout_s = b.banner_timeout_s if banner_timeout_s is None else banner_timeout_s
         self.watchdog_ms = watchdog_ms
+        lt = link_timeout_ms if link_timeout_ms is not None else b.link_timeout_ms
+        self._link_timeout_opt = None if lt is None else float(lt) / 1000.0
+        self.link_timeout_s = self._link_timeout_opt or LINK_TIMEOUT_MIN_MS / 1000.0
+        self.sample_period_s: float | None = None
+        self.budget_s = self.timeout_s * (self.retries + 1)  # set by set_sample_period()
+        self._last_ok: float | None = None  # monotonic time of the last valid reply
+        self._link_started = False
+        self._round_trip_s = 0.0  # SET_READ request + reply on the wire (set_sample_period)
         self.heartbeat_enabled = heartbeat
         self.check_rig = check_rig
         self._factory = serial_factory
@@ -116,6 +161,7 @@ class Itv0030Backend:
             "nak": 0,
             "stale": 0,
             "heartbeats": 0,
+            "unconfirmed": 0,
         }
 
     # -- framing helpers ----------------------------------------------------------------
@@ -181,6 +227,10 @@ class Itv0030Backend:
                         raise _Retry("banner")
                     self._dead = f"the board on {self.port} reset during the run (ready banner)"
                     raise BackendError(self._dead + "; it vents every channel on reset")
+                if f.cmd & P.REPLY_BIT:
+                    # a valid reply, even a late one to an earlier request: the board is
+                    # alive and receiving our frames (what link_timeout_ms watches)
+                    self._last_ok = time.monotonic()
                 if f.seq != seq:
                     self.stats["stale"] += 1
                     continue
@@ -204,8 +254,13 @@ class Itv0030Backend:
         retries: int | None = None,
         timeout: float | None = None,
         during_open: bool = False,
+        deadline: float | None = None,
     ) -> tuple[Frame, int]:
-        """Send ``cmd`` until a paired reply arrives; returns (reply, retries used)."""
+        """Send ``cmd`` until a paired reply arrives; returns (reply, retries used).
+
+        Without ``deadline``: up to ``retries`` retries, then BackendError. With ``deadline``
+        (monotonic s): attempts as long as the deadline allows, each cut to the time left,
+        then :class:`_LinkMiss` (the caller decides)."""
         if self._dead:
             raise BackendError(self._dead)
         if self.ser is None:
@@ -214,27 +269,33 @@ class Itv0030Backend:
         timeout = self.timeout_s if timeout is None else timeout
         expect = cmd | P.REPLY_BIT
         reason = "timeout"
+        attempt = 0
         with self._lock:
-            for attempt in range(retries + 1):
+            while True:
+                wait = timeout
+                if deadline is not None:
+                    wait = min(timeout, deadline - time.monotonic())
+                    # an attempt that cannot finish in time would only keep the line busy
+                    # into the next sample: stop instead
+                    if wait <= 0 or (attempt and wait < self._round_trip_s):
+                        raise _LinkMiss(reason, attempt)
+                elif attempt > retries:
+                    break
                 seq = self._next_seq()
                 self._write(encode_frame(seq, cmd, payload))
                 try:
-                    return self._attempt(seq, expect, timeout, during_open), attempt
+                    return self._attempt(seq, expect, wait, during_open), attempt
                 except _Retry as r:
                     reason = r.reason
                     if reason in ("timeout", "crc", "nak"):
                         self.stats["timeouts" if reason == "timeout" else reason] += 1
                     if reason == "banner":
                         raise
+                attempt += 1
         name = P.COMMAND_NAMES.get(cmd, hex(cmd))
-        what = {
-            "timeout": f"no reply within {timeout * 1000:.0f} ms",
-            "crc": "corrupted replies",
-            "nak": "the board kept receiving corrupted frames",
-        }.get(reason, reason)
         raise BackendError(
             f"board on {self.port}: no valid reply to {name} after {retries + 1} attempts "
-            f"(last: {what})"
+            f"(last: {_describe_miss(reason, timeout)})"
         )
 
     # -- PressureBackend ------------------------------------------------------------------
@@ -363,7 +424,20 @@ class Itv0030Backend:
         reject_out_of_range(cmd, (cmd >= 0.0) & (cmd <= self.max_kpa), self.max_kpa)
         dk = np.minimum(np.rint(cmd * P.DKPA_PER_KPA).astype(np.int64), self._fs_dkpa)
         payload = self._set_fmt.pack(*dk.tolist())
-        reply, retries = self._request(P.SET_READ, payload)
+        t_start = time.monotonic()
+        if not self._link_started:  # the link's clock starts with the first exchange
+            self._link_started = True
+            self._last_ok = t_start
+        if self.sample_period_s is None:  # outside a run loop: up to ``retries`` retries
+            reply, retries = self._request(P.SET_READ, payload)
+        else:
+            try:
+                reply, retries = self._request(
+                    P.SET_READ, payload, deadline=t_start + self.budget_s
+                )
+            except _LinkMiss as miss:
+                return self._unconfirmed(miss, dk)
+        self._last_ok = time.monotonic()
         self._idle = not dk.any()
         vals = self._read_fmt.unpack(reply.payload)
         flags = vals[0]
@@ -379,6 +453,74 @@ class Itv0030Backend:
         self.stats["exchanges"] += 1
         self.stats["retries"] += retries
         return Reading(measured_kpa=mon, t_ns=time.monotonic_ns(), faults=faults, retries=retries)
+
+    def _unconfirmed(self, miss: _LinkMiss, dk: np.ndarray) -> Reading:
+        """No valid reply within the budget: an unconfirmed sample, or, once no exchange has
+        succeeded for link_timeout_s, the BackendError that ends the run."""
+        now = time.monotonic()
+        self.stats["unconfirmed"] += 1
+        silent = now - (self._last_ok or now)
+        if silent >= self.link_timeout_s:
+            # not marked dead: the safe state still tries to vent (the watchdog backs it up)
+            raise BackendError(
+                f"the link to the board on {self.port} is down: no valid reply for "
+                f"{silent * 1000:.0f} ms (link_timeout_ms {self.link_timeout_s * 1000:g}; last: "
+                f"{_describe_miss(miss.reason, self.budget_s)})"
+            )
+        if dk.any():
+            self._idle = False  # the board may hold this setpoint: no idle heartbeats
+        return Reading(
+            measured_kpa=np.full(self.n_channels, np.nan),
+            t_ns=time.monotonic_ns(),
+            retries=max(0, miss.attempts - 1),
+            confirmed=False,
+        )
+
+    def set_sample_period(self, period_s: float) -> None:
+        """Fit exchanges to the run loop (called by the runner before its first sample): each
+        takes at most BUDGET_FRACTION of ``period_s``; the default link timeout follows.
+        InputError when the link is too slow for the rate or the timeout is not below the
+        board's watchdog."""
+        period_s = float(period_s)
+        reply_len = P.reply_length(P.SET_READ | P.REPLY_BIT, self.n_channels) or 0
+        frame_s = 10.0 / self.baud * (2 * P.OVERHEAD + 2 * self.n_channels + reply_len)
+        poll = min(POLL_S, BUDGET_FRACTION * period_s / 8.0)
+        budget = BUDGET_FRACTION * period_s - poll  # a read may overrun the deadline by a poll
+        if frame_s > budget:
+            raise InputError(
+                f"one exchange takes {frame_s * 1000:.2f} ms at {self.baud} baud, more than "
+                f"{budget * 1000:.2f} ms ({BUDGET_FRACTION:g} of the {period_s * 1000:g} ms "
+                "sample period): lower --rate or raise the baud rate",
+                field="--rate",
+            )
+        self.sample_period_s = period_s
+        self.budget_s = budget
+        self._round_trip_s = frame_s
+        if self.ser is not None and getattr(self.ser, "timeout", None) != poll:
+            with contextlib.suppress(Exception):
+                self.ser.timeout = poll  # reads return by the budget's deadline
+        wd_s = (self.identity.watchdog_ms if self.identity else self._board_watchdog_ms()) / 1e3
+        if self._link_timeout_opt is not None:
+            lt = self._link_timeout_opt
+            if lt >= wd_s:
+                raise InputError(
+                    f"link_timeout_ms {lt * 1000:g} must be below the board watchdog "
+                    f"({wd_s * 1000:g} ms)",
+                    field="link_timeout_ms",
+                )
+            if lt < period_s:
+                raise InputError(
+                    f"link_timeout_ms {lt * 1000:g} is shorter than one sample "
+                    f"({period_s * 1000:g} ms)",
+                    field="link_timeout_ms",
+                )
+        else:
+            lt = max(LINK_TIMEOUT_PERIODS * period_s, LINK_TIMEOUT_MIN_MS / 1000.0)
+            lt = min(lt, LINK_TIMEOUT_WATCHDOG_FRACTION * wd_s)
+        self.link_timeout_s = lt
+
+    def _board_watchdog_ms(self) -> int:
+        return int(self.watchdog_ms or self.rig.board.watchdog_ms)
 
     def vent(self) -> bool:
         if self.ser is None or self._dead:
@@ -444,5 +586,7 @@ class Itv0030Backend:
             "watchdog_ms": ident.watchdog_ms if ident else None,
             "timeout_ms": self.timeout_s * 1000.0,
             "retries_allowed": self.retries,
+            "exchange_budget_ms": round(self.budget_s * 1000.0, 3),
+            "link_timeout_ms": round(self.link_timeout_s * 1000.0, 3),
             "stats": dict(self.stats),
         }

@@ -150,6 +150,12 @@ class BoardConfig(_Strict):
     banner_timeout_s: float = Field(3.0, ge=0.0, le=60.0)
     reply_timeout_s: float = Field(0.02, gt=0.0, le=10.0)
     retries: int = Field(3, ge=0, le=20)
+    link_timeout_ms: float | None = Field(
+        None,
+        gt=0.0,
+        le=60_000.0,
+        description="abort a run when no exchange succeeded for this long (below watchdog_ms)",
+    )
 
 
 class SimConfig(_Strict):

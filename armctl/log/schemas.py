@@ -109,7 +109,12 @@ ARMCTL_SCHEMAS: dict[str, dict[str, Any]] = {
             "lateness_ns": _INT,
             "faults": {"type": "array", "items": _STR},
             "retries": _UINT,
+            "confirmed": {
+                "type": "boolean",
+                "description": "false: no valid reply in time (serial link); kpa unknown",
+            },
         },
+        required=["sample", "t_mono_ns", "kpa", "lateness_ns", "faults", "retries"],
     ),
     "armctl.ProtocolStep": _obj(
         "armctl.ProtocolStep",

@@ -245,6 +245,7 @@ class _Run:
         self.period_ns = max(1, round(1e9 / float(schedule.rate_hz)))
         self.lateness = array.array("q")
         self.samples = 0
+        self.unconfirmed = 0  # exchanges without a valid reply in time (serial backends)
         self.missed = 0
         self.captures = 0
         self.settle_timeouts = 0
@@ -350,6 +351,9 @@ class _Run:
         try:
             if self.open_backend:
                 self.backend.open()
+            fit = getattr(self.backend, "set_sample_period", None)
+            if fit is not None:  # serial backends: an exchange's time budget, link timeout
+                fit(self.period_ns / 1e9)
         finally:
             self._write_run_meta()
         ctx = RunContext(
@@ -497,6 +501,9 @@ class _Run:
             self.k = k + 1  # the next free sample index (the final zero command's, if we stop)
             self.last_command = cmd
             self.samples += 1
+            confirmed = reading.confirmed
+            if not confirmed:
+                self.unconfirmed += 1
             lateness.append(late)
             m = reading.measured_kpa
             put((SAMPLE, k, now, late, seg.step_index, cmd, reading, offsets[seg_i] + j, seg_i))
@@ -523,7 +530,9 @@ class _Run:
             done = j >= seg.n_samples
             tol = seg.settle_tol_kpa
             if tol is not None:
-                if bool(np.all(np.abs(m - cmd) <= tol)):
+                if not confirmed:
+                    pass  # nothing measured: neither settled nor unsettled
+                elif bool(np.all(np.abs(m - cmd) <= tol)):
                     settle_count += 1
                 else:
                     settle_count = 0
@@ -636,6 +645,7 @@ class _Run:
             exit_code=exit_code,
             reason=reason,
             samples=self.samples,
+            unconfirmed=self.unconfirmed,
             missed=self.missed,
             lateness_p50_ns=_percentile(self.lateness, 50),
             lateness_p99_ns=_percentile(self.lateness, 99),

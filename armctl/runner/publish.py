@@ -268,6 +268,7 @@ class Publisher:
                 "lateness_ns": int(lateness_ns),
                 "faults": [str(f) for f in reading.faults],
                 "retries": int(reading.retries),
+                "confirmed": bool(getattr(reading, "confirmed", True)),
             },
             wall,
         )

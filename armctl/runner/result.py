@@ -11,6 +11,7 @@ class RunResult:
     exit_code: int  # 0 done, 1 fault/interlock, 2 invalid input, 129/130/143 signals
     reason: str  # "done", "interlock: ...", "backend fault: ...", "SIGINT", ...
     samples: int = 0  # samples executed (one backend exchange each)
+    unconfirmed: int = 0  # samples whose exchange got no valid reply in time (serial link)
     missed: int = 0  # samples skipped because the loop was more than one period late
     lateness_p50_ns: int | None = None  # start of a sample after its deadline
     lateness_p99_ns: int | None = None
