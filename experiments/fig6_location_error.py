@@ -33,9 +33,9 @@ def main() -> int:
     ts = args.time_scale or (0.02 if not args.quick else 0.02)
     log = out / "fig6_s_motion.mcap"
     run_fake(proto, log, ts)
-    rep = analyze_log(log, plot=out / "fig6_location_error.png")
+    rep = analyze_log(log, plot=out / "fig6_location_error.png", paper=True)
     rows = []
-    for lv in rep["levels"]:
+    for lv in rep["groups"]:
         rows.append(
             [
                 f"{lv['level_kpa']:g}",
@@ -49,7 +49,7 @@ def main() -> int:
     table = md_table(
         ["level kPa", "n", "mean error mm", "SD mm", "max mm", "repeatability RMS mm"], rows
     )
-    by = {lv["level_kpa"]: lv for lv in rep["levels"]}
+    by = {lv["level_kpa"]: lv for lv in rep["groups"]}
     low = [lv for k, lv in by.items() if k <= 70]
     worst_low = max(low, key=lambda lv: lv["mean_mm"]) if low else None
     sd_low = max(low, key=lambda lv: lv["sd_mm"]) if low else None
@@ -76,7 +76,7 @@ def main() -> int:
         "ballooning, whose parameters were FITTED to the paper's curve "
         "(armctl/data/true_arm.yaml): a reproduction of the shape, not evidence."
     )
-    result = {"levels": rep["levels"], "n_trials": rep["n_trials"], "log": str(log)}
+    result = {"levels": rep["groups"], "n_trials": rep["n_trials"], "log": str(log)}
     if args.arm:
         from armctl.analysis.logdata import sha256_of
         from armctl.model import load_arm
@@ -87,7 +87,7 @@ def main() -> int:
         rep2 = analyze_log(re_log)
         rows2 = [
             [f"{lv['level_kpa']:g}", lv["n"], lv["mean_mm"], lv["sd_mm"], lv["max_mm"]]
-            for lv in rep2["levels"]
+            for lv in rep2["groups"]
         ]
         lines += [
             "",
@@ -95,7 +95,7 @@ def main() -> int:
             "",
             md_table(["level kPa", "n", "mean error mm", "SD mm", "max mm"], rows2),
         ]
-        result["repredicted"] = rep2["levels"]
+        result["repredicted"] = rep2["groups"]
     lines += ["", "## Compared with the paper", "", *cmp, ""]
     (out / "fig6_location_error.md").write_text("\n".join(lines))
     (out / "fig6_location_error.json").write_text(json.dumps(result, indent=1))

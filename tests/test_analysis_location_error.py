@@ -15,7 +15,7 @@ from armctl.analysis.analyze import analyze_log
 from armctl.analysis.location_error import (
     Trial,
     Window,
-    level_stats,
+    group_stats,
     trial_windows,
     trials_from_arrays,
 )
@@ -30,7 +30,7 @@ def test_injected_error_is_recovered(tmp_path: Path) -> None:
     truth = injected_log(path)
     rep = analyze_log(path, window_s=0.2, plot=tmp_path / "fig6.png")
     assert rep["n_trials"] == len(truth)
-    by = {lv["level_kpa"]: lv for lv in rep["levels"]}
+    by = {lv["level_kpa"]: lv for lv in rep["groups"]}
     for lv in LEVELS:
         s = by[lv]
         assert s["n"] == REPS
@@ -55,8 +55,8 @@ def test_analyze_cli_json(tmp_path: Path) -> None:
     r = CliRunner().invoke(app, ["analyze", str(path), "--json"])
     assert r.exit_code == 0, r.output
     obj = json.loads(r.output)
-    assert [lv["level_kpa"] for lv in obj["levels"]] == LEVELS
-    assert set(obj["levels"][0]) >= {"n", "mean_mm", "sd_mm", "max_mm", "repeatability"}
+    assert [lv["level_kpa"] for lv in obj["groups"]] == LEVELS
+    assert set(obj["groups"][0]) >= {"n", "mean_mm", "sd_mm", "max_mm", "repeatability"}
 
 
 def test_analyze_without_markers_is_input_error(tmp_path: Path) -> None:
@@ -66,12 +66,12 @@ def test_analyze_without_markers_is_input_error(tmp_path: Path) -> None:
         analyze_log(p)
 
 
-def test_level_stats_sample_sd() -> None:
+def test_group_stats_sample_sd() -> None:
     z = np.zeros(3)
     trials = [
         Trial(50.0, r, "", 0, 1, z, np.array([e, 0, 0])) for r, e in enumerate([1.0, 2.0, 4.0])
     ]
-    (s,) = level_stats(trials)
+    (s,) = group_stats(trials)
     assert s["mean_mm"] == pytest.approx(7 / 3)
     assert s["sd_mm"] == pytest.approx(np.std([1, 2, 4], ddof=1))
     assert s["max_mm"] == 4.0 and s["min_mm"] == 1.0 and s["n"] == 3

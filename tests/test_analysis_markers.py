@@ -95,6 +95,6 @@ def test_import_cli_and_analysis_of_the_result(tmp_path: Path) -> None:
     r = CliRunner().invoke(app, ["import-markers", str(log), str(csv), "-o", str(out), "--json"])
     assert r.exit_code == 0, r.output
     a, b = analyze_log(log), analyze_log(out)
-    assert [lv["mean_mm"] for lv in a["levels"]] == pytest.approx(
-        [lv["mean_mm"] for lv in b["levels"]], abs=1e-3
+    assert [lv["mean_mm"] for lv in a["groups"]] == pytest.approx(
+        [lv["mean_mm"] for lv in b["groups"]], abs=1e-3
     )

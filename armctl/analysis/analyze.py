@@ -8,6 +8,7 @@ and windows: :mod:`armctl.analysis.location_error`.
 
 from __future__ import annotations
 
+import re
 import time
 from pathlib import Path
 from typing import Any
@@ -25,9 +26,14 @@ def analyze_log(
     window_s: float = 0.2,
     marker: str = TIP_MARKER,
     plot: str | Path | None = None,
+    paper: bool = False,
 ) -> dict[str, Any]:
+    """Location error per commanded group. ``marker`` is compared with the matching
+    prediction: ``tip`` with the predicted tip, ``s<k>_end`` with segment k's predicted end.
+    ``paper`` adds the paper's reported Fig. 6 values to the plot."""
     from armctl.analysis.location_error import (
-        plot_levels,
+        assign_chambers,
+        plot_groups,
         summarize_trials,
         trial_windows,
         trials_from_arrays,
@@ -37,7 +43,14 @@ def analyze_log(
     if not (np.isfinite(window_s) and window_s > 0):
         raise InputError(f"must be > 0 s, got {window_s!r}", field="--window-s")
     t0 = time.perf_counter()
-    data, _ = load_run(path, want_measured=False)
+    end = re.fullmatch(r"s(\d+)_end", marker)
+    if marker != TIP_MARKER and end is None:
+        raise InputError(
+            f"{marker!r} has no prediction to compare with: use 'tip' or 's<k>_end' "
+            "(the end of segment k)",
+            field="--marker",
+        )
+    data, _ = load_run(path, want_measured=False, want_segment_ends=end is not None)
     if data.predicted_tip is None or len(data.predicted_tip) == 0:
         raise InputError(
             "the log has no tip predictions (/prediction/state): run with "
@@ -59,16 +72,30 @@ def analyze_log(
             "level_kpa tags (use a sweep step)",
             file=str(path),
         )
+    pred = data.predicted_tip if end is None else data.predicted_ends.get(marker)
+    if pred is None:
+        raise InputError(
+            f"the log's predictions have no segment {end.group(1) if end else ''} "
+            f"to compare {marker!r} with",
+            file=str(path),
+        )
+    names = (data.metadata.get("run", {}).get("channels") or "").split(",")
+    if len(names) != data.n_channels:
+        names = [f"ch{i + 1}" for i in range(data.n_channels)]
+    assign_chambers(windows, data.command.sample, data.command.values, names)
     mk = data.markers[marker]
     trials, warnings = trials_from_arrays(
-        windows, data.predicted_tip.sample, data.predicted_tip.values, mk.sample, mk.values
+        windows, pred.sample, pred.values, mk.sample, mk.values
     )
     out = summarize_trials(trials)
+    protocol = data.metadata.get("run", {}).get("protocol") or Path(path).stem
     out.update(
         {
             "ok": True,
             "log": str(path),
+            "protocol": protocol,
             "marker": marker,
+            "predicted": "tip" if end is None else f"segment {end.group(1)} end",
             "window_s": window_s,
             "rate_hz": data.rate_hz,
             "samples": int(len(data.command)),
@@ -80,10 +107,16 @@ def analyze_log(
     if data.truncated:
         out["warnings"].append(f"the log is truncated ({data.error}); analysed what was read")
     if plot is not None:
-        if not out["levels"]:
+        if not out["groups"]:
             raise InputError(
                 "nothing to plot: no trial had both predictions and markers", field="--plot"
             )
-        plot_levels(out["levels"], str(plot), title=f"Location error ({Path(path).name})")
+        what = "tip" if end is None else f"segment {end.group(1)} end"
+        plot_groups(
+            out["groups"],
+            str(plot),
+            title=f"Location error of the {what}: protocol {protocol} ({Path(path).name})",
+            paper=paper,
+        )
         out["plot"] = str(plot)
     return out

@@ -6,9 +6,10 @@ MEASURED pressures) and the measured tip marker, each averaged over the trial's 
 Following the paper's definition, the trial's location error is the Euclidean distance between
 the theoretical point and the average of the experimental points.
 
-Per level we report n (trials), mean, SD (sample SD, ddof=1; 0 for one trial), max and min of
+Per group of trials that commanded the same thing (sweep, chambers, level; see
+:data:`GROUPING`) we report n (trials), mean, SD (sample SD, ddof=1; 0 for one trial), max and min of
 the error, and the repeatability: per-axis SD of the measured tip across repetitions and its
-RMS distance from the level's mean measured tip.
+RMS distance from the group's mean measured point.
 
 Windows (how samples are picked, see :func:`trial_windows`): every capture mark opens a window
 from its sample over the still period that follows (the capture segment and the hold segments
@@ -38,6 +39,7 @@ class Trial:
     n_predicted: int = 0
     n_measured: int = 0
     tags: dict[str, Any] = field(default_factory=dict)
+    chambers: tuple[str, ...] = ()
 
     @property
     def error_mm(self) -> float:
@@ -45,12 +47,13 @@ class Trial:
 
     def as_dict(self) -> dict[str, Any]:
         return {
+            "group": group_name(group_key(self)),
             "level_kpa": self.level_kpa,
             "repetition": self.repetition,
             "label": self.label,
             "samples": [self.sample_start, self.sample_end],
-            "predicted_tip_mm": [float(v) for v in self.predicted_mm],
-            "measured_tip_mm": [float(v) for v in self.measured_mm],
+            "predicted_mm": [float(v) for v in self.predicted_mm],
+            "measured_mm": [float(v) for v in self.measured_mm],
             "error_mm": self.error_mm,
             "n_predicted": self.n_predicted,
             "n_measured": self.n_measured,
@@ -61,12 +64,37 @@ def _sd(x: np.ndarray) -> float:
     return float(np.std(x, ddof=1)) if len(x) > 1 else 0.0
 
 
-def level_stats(trials: Sequence[Trial]) -> list[dict[str, Any]]:
-    """Fig. 6 statistics per pressure level, sorted by level."""
+GROUPING = (
+    "trials are grouped by what was commanded: the sweep (its name), the chambers pressurised "
+    "together and the level; for tagged steps outside a sweep, the chambers above 0 kPa at "
+    "the window and the level_kpa tag"
+)
+
+
+def group_key(t: Trial) -> tuple[str, tuple[str, ...], float]:
+    """What a trial commanded: (sweep name or '', chambers pressurised, level)."""
+    return (str(t.tags.get("sweep") or ""), tuple(t.chambers), t.level_kpa)
+
+
+def group_name(key: tuple[str, tuple[str, ...], float]) -> str:
+    sweep, chambers, level = key
+    what = "+".join(chambers) or "no chamber"
+    return f"{sweep + ': ' if sweep else ''}{what} {level:g} kPa"
+
+
+def group_stats(trials: Sequence[Trial]) -> list[dict[str, Any]]:
+    """Fig. 6 statistics per group of trials that commanded the same thing (see GROUPING).
+
+    Groups come in protocol order of their (sweep, chambers), then by level."""
+    first: dict[tuple[str, tuple[str, ...]], int] = {}
+    groups: dict[tuple[str, tuple[str, ...], float], list[Trial]] = {}
+    for t in trials:
+        k = group_key(t)
+        first.setdefault(k[:2], len(first))
+        groups.setdefault(k, []).append(t)
     out: list[dict[str, Any]] = []
-    levels = sorted({t.level_kpa for t in trials})
-    for lv in levels:
-        group = [t for t in trials if t.level_kpa == lv]
+    for key in sorted(groups, key=lambda k: (first[k[:2]], k[2])):
+        group = groups[key]
         err = np.array([t.error_mm for t in group])
         meas = np.array([t.measured_mm for t in group])
         pred = np.array([t.predicted_mm for t in group])
@@ -74,14 +102,17 @@ def level_stats(trials: Sequence[Trial]) -> list[dict[str, Any]]:
         spread = np.linalg.norm(meas - centre, axis=1)
         out.append(
             {
-                "level_kpa": lv,
+                "group": group_name(key),
+                "sweep": key[0] or None,
+                "chambers": list(key[1]),
+                "level_kpa": key[2],
                 "n": len(group),
                 "mean_mm": float(err.mean()),
                 "sd_mm": _sd(err),
                 "max_mm": float(err.max()),
                 "min_mm": float(err.min()),
-                "mean_predicted_tip_mm": pred.mean(axis=0).tolist(),
-                "mean_measured_tip_mm": centre.tolist(),
+                "mean_predicted_mm": pred.mean(axis=0).tolist(),
+                "mean_measured_mm": centre.tolist(),
                 "repeatability": {
                     "measured_sd_mm": [_sd(meas[:, k]) for k in range(3)],
                     "rms_from_mean_mm": float(np.sqrt(np.mean(spread**2))),
@@ -97,7 +128,8 @@ def summarize_trials(trials: Sequence[Trial]) -> dict[str, Any]:
     err = np.array([t.error_mm for t in trials]) if trials else np.zeros(0)
     return {
         "n_trials": len(trials),
-        "levels": level_stats(trials),
+        "grouping": GROUPING,
+        "groups": group_stats(trials),
         "overall": {
             "mean_mm": float(err.mean()) if len(err) else None,
             "sd_mm": _sd(err) if len(err) else None,
@@ -105,6 +137,26 @@ def summarize_trials(trials: Sequence[Trial]) -> dict[str, Any]:
         },
         "trials": [t.as_dict() for t in trials],
     }
+
+
+def assign_chambers(
+    windows: Sequence[Window],
+    command_samples: np.ndarray,
+    command_kpa: np.ndarray,
+    names: Sequence[str],
+) -> None:
+    """Set each window's ``chambers``: the sweep's ``chambers`` tag, else the chambers
+    commanded above 0 kPa at the window's first sample."""
+    cs = np.asarray(command_samples, dtype=np.int64)
+    for w in windows:
+        tagged = w.tags.get("chambers")
+        if isinstance(tagged, list) and tagged:
+            w.chambers = tuple(str(c) for c in tagged)
+            continue
+        i = int(np.searchsorted(cs, w.start, side="right")) - 1
+        if 0 <= i < len(cs):
+            row = np.asarray(command_kpa[i], dtype=float)
+            w.chambers = tuple(n for n, v in zip(names, row, strict=False) if v > 0)
 
 
 # --- windows from the protocol's step and capture records ------------------------------------
@@ -118,6 +170,7 @@ class Window:
     repetition: int | None
     label: str
     tags: dict[str, Any]
+    chambers: tuple[str, ...] = ()
 
 
 def _level(tags: dict[str, Any] | None) -> float | None:
@@ -279,27 +332,74 @@ def trials_from_arrays(
                 n_predicted=len(pw),
                 n_measured=len(mw),
                 tags=w.tags,
+                chambers=w.chambers,
             )
         )
     return trials, warnings
 
 
-def plot_levels(levels: list[dict[str, Any]], path: str, title: str = "Location error") -> None:
-    """Fig. 6-like plot: mean error per level with SD error bars."""
+# The paper's Fig. 6 as its text reports it (S motion, five repetitions): the mean stays
+# below 5.8 mm up to 70 kPa (largest SD 0.59 mm at 60 kPa); 39.5 mm, SD 3.32 mm at 80 kPa.
+PAPER_FIG6 = {"below_mm_to_70": 5.8, "sd_60_mm": 0.59, "mean_80_mm": 39.5, "sd_80_mm": 3.32}
+
+
+def plot_groups(
+    groups: list[dict[str, Any]], path: str, title: str, *, paper: bool = False
+) -> None:
+    """Fig. 6-like plot: mean error per level with +-1 SD error bars, one line per commanded
+    chamber set (sweep and chambers), n written at each point."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5.0, 3.6), dpi=110)
-    x = [lv["level_kpa"] for lv in levels]
-    y = [lv["mean_mm"] for lv in levels]
-    e = [lv["sd_mm"] for lv in levels]
-    ax.errorbar(x, y, yerr=e, marker="o", capsize=4, lw=1.5)
+    series: dict[str, list[dict[str, Any]]] = {}
+    for g in groups:
+        name = (f"{g['sweep']}: " if g["sweep"] else "") + ("+".join(g["chambers"]) or "-")
+        series.setdefault(name, []).append(g)
+    fig, ax = plt.subplots(figsize=(6.0, 4.2), dpi=110)
+    many = len(series) > 8
+    for name, gs in series.items():
+        x = [g["level_kpa"] for g in gs]
+        y = [g["mean_mm"] for g in gs]
+        ax.errorbar(
+            x,
+            y,
+            yerr=[g["sd_mm"] for g in gs],
+            marker="o",
+            ms=3 if many else 5,
+            capsize=3 if many else 4,
+            lw=0.8 if many else 1.5,
+            label=None if many else f"{name}",
+        )
+        if not many:
+            for xi, yi, g in zip(x, y, gs, strict=True):
+                ax.annotate(
+                    f"n={g['n']}", (xi, yi), textcoords="offset points", xytext=(5, -10),
+                    fontsize=7, color="0.35",
+                )
+    if paper:
+        ax.errorbar(
+            [80.0], [PAPER_FIG6["mean_80_mm"]], yerr=[PAPER_FIG6["sd_80_mm"]], marker="s",
+            color="0.4", ls="none", capsize=4, label="paper, 80 kPa (mean, SD)",
+        )
+        ax.hlines(
+            PAPER_FIG6["below_mm_to_70"], 40, 70, colors="0.4", linestyles="--",
+            label=f"paper: below {PAPER_FIG6['below_mm_to_70']} mm up to 70 kPa",
+        )
+    ns = sorted({g["n"] for g in groups})
+    n_text = f"n = {ns[0]}" if len(ns) == 1 else f"n = {ns[0]}-{ns[-1]}"
+    note = f"error bars: \u00b11 SD (sample SD) over the trials of each point, {n_text} per point"
+    if many:
+        note += f"; {len(series)} chamber sets"
     ax.set_xlabel("pressure level (kPa)")
     ax.set_ylabel("location error (mm)")
-    ax.set_title(title)
+    ax.set_title(title, fontsize=10)
+    ax.margins(x=0.08)
     ax.grid(alpha=0.3)
-    fig.tight_layout()
+    if not many or paper:
+        ax.legend(fontsize=7, loc="upper left")
+    fig.text(0.01, 0.01, note, fontsize=7, color="0.3")
+    fig.tight_layout(rect=(0, 0.04, 1, 1))
     fig.savefig(path)
     plt.close(fig)

@@ -53,6 +53,8 @@ class RunData:
     error: str | None = None
     final_command: bool = False  # the safe-state zero command was found
     notes: list[str] = field(default_factory=list)
+    # segment k's predicted end ("s<k>_end", source measured); only with want_segment_ends
+    predicted_ends: dict[str, Series] = field(default_factory=dict)
 
     @property
     def complete_run(self) -> bool:
@@ -83,6 +85,7 @@ def load_run(
     want_state: bool = True,
     want_markers: bool = True,
     want_measured: bool = True,
+    want_segment_ends: bool = False,
 ) -> tuple[RunData, Any]:
     """Read a log. Returns (RunData, the open reader). InputError if not an armctl log."""
     from armctl.log.reader import open_log
@@ -105,6 +108,7 @@ def load_run(
     cmd_step: dict[int, int] = {}
     meas_rows: list[tuple[int, int, list[Any], int]] = []
     state_rows: list[tuple[int, int, list[Any], int]] = []
+    end_rows: dict[str, list[tuple[int, int, list[Any], int]]] = {}
     mark_rows: dict[str, list[tuple[int, int, list[Any], int]]] = {}
     steps: list[dict[str, Any]] = []
     captures: list[dict[str, Any]] = []
@@ -131,6 +135,12 @@ def load_run(
                     state_rows.append(
                         (int(o["sample"]), int(o.get("t_mono_ns", 0)), tip, m.log_time_ns)
                     )
+                    if want_segment_ends:
+                        for k, seg in enumerate(o.get("segments") or []):
+                            end = seg.get("end_mm") or [None, None, None]
+                            end_rows.setdefault(f"s{k + 1}_end", []).append(
+                                (int(o["sample"]), int(o.get("t_mono_ns", 0)), end, m.log_time_ns)
+                            )
             elif tp == TOPIC_MARKERS:
                 for mk in o.get("markers", []):
                     pos = mk.get("position_mm") or [None, None, None]
@@ -161,6 +171,7 @@ def load_run(
         captures=sorted(captures, key=lambda c: int(c.get("sample", 0))),
         markers={k: _series(v, 3) for k, v in mark_rows.items()},
         predicted_tip=_series(state_rows, 3) if state_rows else None,
+        predicted_ends={k: _series(v, 3) for k, v in end_rows.items()},
         metadata=meta,
         truncated=bool(log.truncated),
         error=log.error,

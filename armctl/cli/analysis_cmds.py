@@ -10,7 +10,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import JSON_HELP, emit
+from armctl.cli.common import JSON_HELP, emit, print_warnings
 
 ANALYZE_HELP = """Location error per pressure level (paper Fig. 6): distance between the predicted
 tip (from the measured pressures) and the measured tip marker, averaged over each capture's
@@ -28,25 +28,34 @@ log's first capture mark (--align capture) or its first sample (--align start), 
 
 
 def _levels_table(rep: dict[str, Any], con: Any) -> None:
+    from rich.markup import escape
     from rich.table import Table
 
-    t = Table(title=f"location error ({rep['n_trials']} trials)", show_edge=False)
+    t = Table(
+        title=f"location error of the {rep['predicted']} ({rep['n_trials']} trials, "
+        f"protocol {escape(rep['protocol'])})",
+        show_edge=False,
+    )
+    for c in ("sweep", "chambers"):
+        t.add_column(c, no_wrap=True)
     for c in ("level kPa", "n", "mean mm", "SD mm", "max mm", "repeat. RMS mm"):
         t.add_column(c, justify="right")
-    for lv in rep["levels"]:
+    for g in rep["groups"]:
         t.add_row(
-            f"{lv['level_kpa']:g}",
-            str(lv["n"]),
-            f"{lv['mean_mm']:.2f}",
-            f"{lv['sd_mm']:.2f}",
-            f"{lv['max_mm']:.2f}",
-            f"{lv['repeatability']['rms_from_mean_mm']:.2f}",
+            escape(g["sweep"] or "-"),
+            escape("+".join(g["chambers"]) or "-"),
+            f"{g['level_kpa']:g}",
+            str(g["n"]),
+            f"{g['mean_mm']:.2f}",
+            f"{g['sd_mm']:.2f}",
+            f"{g['max_mm']:.2f}",
+            f"{g['repeatability']['rms_from_mean_mm']:.2f}",
         )
     con.print(t)
-    for w in rep.get("warnings") or []:
-        con.print(f"[yellow]warning:[/yellow] {w}")
+    con.print(f"groups: {escape(rep['grouping'])}")
+    print_warnings(con, rep.get("warnings"))
     if rep.get("plot"):
-        con.print(f"plot: {rep['plot']}")
+        con.print(f"plot: {escape(str(rep['plot']))}")
 
 
 def _calib_human(rep: dict[str, Any], con: Any) -> None:
@@ -62,8 +71,7 @@ def _calib_human(rep: dict[str, Any], con: Any) -> None:
             f"(residual RMS {a['residual_rms_mm']:.3f} mm, max {a['residual_max_mm']:.3f})"
             f"; passive RMS {p['residual_rms_mm']:.3f} mm"
         )
-    for w in rep.get("warnings") or []:
-        con.print(f"[yellow]warning:[/yellow] {w}")
+    print_warnings(con, rep.get("warnings"))
 
 
 def register(app: typer.Typer) -> None:
@@ -72,12 +80,19 @@ def register(app: typer.Typer) -> None:
         log: Path = typer.Argument(..., help="Run log (MCAP) with predictions and markers."),
         plot: Path = typer.Option(None, "--plot", help="Write a Fig. 6-like PNG."),
         window_s: float = typer.Option(0.2, "--window-s", help="Averaging window after a capture."),
-        marker: str = typer.Option("tip", "--marker", help="Marker compared with the tip."),
+        marker: str = typer.Option(
+            "tip",
+            "--marker",
+            help="Marker compared with its prediction: tip, or s<k>_end (segment k's end).",
+        ),
+        paper: bool = typer.Option(
+            False, "--paper", help="Show the paper's reported Fig. 6 values on the plot."
+        ),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.analysis.analyze import analyze_log
 
-        rep = analyze_log(log, window_s=window_s, marker=marker, plot=plot)
+        rep = analyze_log(log, window_s=window_s, marker=marker, plot=plot, paper=paper)
         emit(rep, as_json, lambda con: _levels_table(rep, con))
 
     @app.command("calibrate", help=CALIBRATE_HELP)

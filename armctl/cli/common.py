@@ -49,10 +49,21 @@ def dumps(obj: Any) -> str:
     return json.dumps(_finite(json.loads(json.dumps(obj, default=_default))), allow_nan=False)
 
 
+# Tables printed to a file or a pipe are not cut at rich's default 80 columns.
+PIPE_WIDTH = 200
+
+
 def console(stderr: bool = False):
+    """A rich console for human output: no highlighting, no re-wrapping of long text lines
+    (soft wrap: the terminal wraps them), and wide tables when not writing to a terminal."""
+    import os
+
     from rich.console import Console
 
-    return Console(stderr=stderr, highlight=False)
+    stream = sys.stderr if stderr else sys.stdout
+    tty = hasattr(stream, "isatty") and stream.isatty()
+    width = None if tty or os.environ.get("COLUMNS") else PIPE_WIDTH
+    return Console(stderr=stderr, highlight=False, soft_wrap=True, width=width)
 
 
 def emit(obj: Any, as_json: bool, human: Callable[[Any], None] | None = None) -> None:
@@ -64,6 +75,14 @@ def emit(obj: Any, as_json: bool, human: Callable[[Any], None] | None = None) ->
         human(console())
     else:
         console().print_json(dumps(obj))
+
+
+def print_warnings(con: Any, warnings: Any) -> None:
+    """Each warning as one 'warning: ...' line; the text is data, never rich markup."""
+    from rich.markup import escape
+
+    for w in warnings or []:
+        con.print(f"[yellow]warning:[/yellow] {escape(str(w))}")
 
 
 def parse_floats(text: str, name: str, count: int | None = None) -> list[float]:
