@@ -7,8 +7,8 @@ Following the paper's definition, the trial's location error is the Euclidean di
 the theoretical point and the average of the experimental points.
 
 Per group of trials that commanded the same thing (sweep, chambers, level; see
-:data:`GROUPING`) we report n (trials), mean, SD (sample SD, ddof=1; 0 for one trial), max and min of
-the error, and the repeatability: per-axis SD of the measured tip across repetitions and its
+:data:`GROUPING`) we report n (trials), mean, SD (sample SD, ddof=1; 0 for one trial), max
+and min of the error, and the repeatability: per-axis SD of the measured tip across repetitions and its
 RMS distance from the group's mean measured point.
 
 Windows (how samples are picked, see :func:`trial_windows`): every capture mark opens a window
