@@ -8,7 +8,8 @@ the theoretical point and the average of the experimental points.
 
 Per group of trials that commanded the same thing (sweep, chambers, level; see
 :data:`GROUPING`) we report n (trials), mean, SD (sample SD, ddof=1; 0 for one trial), max
-and min of the error, and the repeatability: per-axis SD of the measured tip across repetitions and its
+and min of the error, and the repeatability: per-axis SD of the measured tip across
+repetitions and its
 RMS distance from the group's mean measured point.
 
 Windows (how samples are picked, see :func:`trial_windows`): every capture mark opens a window
@@ -375,16 +376,30 @@ def plot_groups(
         if not many:
             for xi, yi, g in zip(x, y, gs, strict=True):
                 ax.annotate(
-                    f"n={g['n']}", (xi, yi), textcoords="offset points", xytext=(5, -10),
-                    fontsize=7, color="0.35",
+                    f"n={g['n']}",
+                    (xi, yi),
+                    textcoords="offset points",
+                    xytext=(5, -10),
+                    fontsize=7,
+                    color="0.35",
                 )
     if paper:
         ax.errorbar(
-            [80.0], [PAPER_FIG6["mean_80_mm"]], yerr=[PAPER_FIG6["sd_80_mm"]], marker="s",
-            color="0.4", ls="none", capsize=4, label="paper, 80 kPa (mean, SD)",
+            [80.0],
+            [PAPER_FIG6["mean_80_mm"]],
+            yerr=[PAPER_FIG6["sd_80_mm"]],
+            marker="s",
+            color="0.4",
+            ls="none",
+            capsize=4,
+            label="paper, 80 kPa (mean, SD)",
         )
         ax.hlines(
-            PAPER_FIG6["below_mm_to_70"], 40, 70, colors="0.4", linestyles="--",
+            PAPER_FIG6["below_mm_to_70"],
+            40,
+            70,
+            colors="0.4",
+            linestyles="--",
             label=f"paper: below {PAPER_FIG6['below_mm_to_70']} mm up to 70 kPa",
         )
     ns = sorted({g["n"] for g in groups})
