@@ -42,7 +42,11 @@ def test_default_arm_workspace_is_seeded_and_hollow():
     h = m["hollow"]
     d = np.linalg.norm(tips - np.array(h["centre_mm"]), axis=1)
     assert d.min() >= h["radius_mm"] - 1e-9 and h["radius_mm"] > 10.0
-    assert m["extent_mm"]["z"][1] <= 76.1 + 89.0 + 16.0 + 41.1 + 85.0 + 1e-9
+    # every chamber at its top (actuated plus two passive elongations) is a corner, sampled
+    top = float(ARM.tips_from_pressures(ARM.pressure_range_kpa()[1])[2])
+    assert m["extent_mm"]["z"][1] == pytest.approx(top, abs=1e-9)
+    assert m["outer_reach_radius_mm"] == pytest.approx(top, abs=1e-9)
+    assert m["extremes"]["outer_reach"]["pressures_kpa"] == [80.0] * 6
 
 
 def test_grid_sampling_covers_the_corners():

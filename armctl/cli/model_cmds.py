@@ -167,22 +167,47 @@ def workspace_cmd(samples: int, method: str, seed: int, plot: Path | None,
 
 def _human_workspace(obj: dict[str, Any]):
     def show(con) -> None:
+        from rich.markup import escape
         from rich.table import Table
 
-        t = Table("metric", "value")
+        from armctl.model.workspace import decimals
+
+        u = obj["uncertainty_mm"]
+
+        def fig(v: float, key: str) -> str:
+            d = decimals(u[key])
+            return f"{v:.{d}f}" + (f" (+-{u[key]:.{d}f})" if u[key] > 0 else "")
+
+        t = Table("metric", "value", "configuration (kPa)")
+        ex = obj["extremes"]
+
+        def conf(name: str) -> str:
+            return ",".join(f"{p:.3g}" for p in ex[name]["pressures_kpa"])
+
         for k in "xyz":
             lo, hi = obj["extent_mm"][k]
-            t.add_row(f"extent {k} mm", f"{lo:.2f} .. {hi:.2f}  ({hi - lo:.2f})")
-        t.add_row("outer reach radius mm (from base)", f"{obj['outer_reach_radius_mm']:.2f}")
-        t.add_row("inner reach radius mm (from base)", f"{obj['inner_reach_radius_mm']:.2f}")
-        t.add_row("radial reach mm (from axis)", f"{obj['radial_reach_mm']:.2f}")
+            t.add_row(f"extent {k} min mm", fig(lo, f"extent_{k}_min_mm"), conf(f"{k}_min"))
+            t.add_row(f"extent {k} max mm", fig(hi, f"extent_{k}_max_mm"), conf(f"{k}_max"))
+        for key, label, name in (
+            ("outer_reach_radius_mm", "outer reach radius mm (from base)", "outer_reach"),
+            ("inner_reach_radius_mm", "inner reach radius mm (from base)", "inner_reach"),
+            ("radial_reach_mm", "radial reach mm (from axis)", "radial_reach"),
+        ):
+            t.add_row(label, fig(obj[key], key), conf(name))
         h = obj["hollow"]
         t.add_row("hollow around the axis: radius mm",
-                  f"{h['radius_mm']:.2f} at z = {h['centre_mm'][2]:.2f}")
-        t.add_row("tips", f"{obj['count']} ({obj['method']})")
+                  f"{fig(h['radius_mm'], 'hollow_radius_mm')} at z = {h['centre_mm'][2]:.1f}", "")
+        smp = obj["sampling"]
+        how = (
+            f"{smp['corners']} corners, {smp['faces']} on faces, {smp['interior']} inside"
+            if "corners" in smp else f"{smp['grid_levels']} levels per chamber"
+        )
+        t.add_row("tips", f"{obj['count']} ({obj['method']}: {how})", "")
         if obj.get("plot"):
-            t.add_row("plot", obj["plot"])
+            t.add_row("plot", escape(obj["plot"]), "")
         con.print(t)
+        if obj["method"] == "random":
+            con.print("(+-: how far the figure moves when half the random samples are left out)")
 
     return show
 

@@ -11,6 +11,14 @@ Metrics (all mm, from the sampled cloud, so they converge as ``samples`` grows):
   and stays within the cloud's z range: ``radius_mm`` and ``centre_mm`` [0, 0, z]. With
   finite samples this over-estimates the true hollow slightly; it converges as ``samples``
   grows.
+
+Random sampling alone misses the extremes (the straight arm at full pressure is a corner of
+the pressure box), so ``method="random"`` always includes the box's corners (when
+``samples`` >= 2 * 2**n_chambers, n_chambers <= 12) and spends a third of the remaining
+samples on its faces (each chamber pinned to a bound with probability 1/2); the rest is
+uniform inside. ``compute`` also reports the configuration behind every extreme
+(``extremes``) and how far each figure moves when half the random samples are left out
+(``uncertainty_mm``): figures are printed to that precision.
 """
 
 from __future__ import annotations
@@ -24,15 +32,44 @@ from armctl.errors import InputError
 METHODS = ("random", "grid")
 
 
+def corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Every corner of the pressure box, (2**n, n)."""
+    n = len(lo)
+    bits = (np.arange(2**n)[:, None] >> np.arange(n)[None, :]) & 1
+    return np.where(bits == 1, hi, lo).astype(float)
+
+
+MAX_CORNER_CHAMBERS = 12
+
+
+def _random_parts(arm, samples: int, seed: int) -> tuple[np.ndarray, int]:
+    """(pressures, how many leading rows are fixed corners): corners, faces, interior."""
+    lo, hi = arm.pressure_range_kpa()
+    n = arm.n_chambers
+    rng = np.random.default_rng(seed)
+    fixed = (
+        corners(lo, hi)
+        if n <= MAX_CORNER_CHAMBERS and samples >= 2 * 2**n
+        else np.zeros((0, n))
+    )
+    n_rest = int(samples) - len(fixed)
+    u = rng.random((n_rest, n))
+    n_face = n_rest // 3
+    pin = rng.random((n_face, n)) < 0.5
+    face = u[:n_face]
+    face[pin] = rng.integers(0, 2, int(pin.sum()))
+    return np.vstack([fixed, lo + (hi - lo) * u]), len(fixed)
+
+
 def sample_pressures(arm, samples: int, method: str = "random", seed: int = 0) -> np.ndarray:
-    """Pressures (N, n_ch) covering the calibrated box: seeded uniform, or a full grid of
-    ``round(samples ** (1 / n_ch))`` levels per chamber (at least 2)."""
+    """Pressures (N, n_ch) covering the calibrated box: seeded random with the corners and
+    faces included (module doc), or a full grid of ``round(samples ** (1 / n_ch))`` levels
+    per chamber (at least 2)."""
     if samples < 1:
         raise InputError("must be at least 1", field="samples")
     lo, hi = arm.pressure_range_kpa()
     if method == "random":
-        rng = np.random.default_rng(seed)
-        return lo + (hi - lo) * rng.random((int(samples), arm.n_chambers))
+        return _random_parts(arm, samples, seed)[0]
     if method == "grid":
         levels = max(2, int(round(samples ** (1.0 / arm.n_chambers))))
         axes = [np.linspace(lo[i], hi[i], levels) for i in range(arm.n_chambers)]
@@ -95,14 +132,89 @@ def metrics(tips: np.ndarray, axis_span: tuple[float, float] | None = None) -> d
     }
 
 
+def extremes(pressures: np.ndarray, tips: np.ndarray) -> dict:
+    """The sampled configuration behind each extreme: pressures, tip and the value."""
+    dist = np.linalg.norm(tips, axis=1)
+    radial = np.hypot(tips[:, 0], tips[:, 1])
+    picks = {
+        "outer_reach": (int(np.argmax(dist)), dist),
+        "inner_reach": (int(np.argmin(dist)), dist),
+        "radial_reach": (int(np.argmax(radial)), radial),
+    }
+    for i, k in enumerate("xyz"):
+        picks[f"{k}_min"] = (int(np.argmin(tips[:, i])), tips[:, i])
+        picks[f"{k}_max"] = (int(np.argmax(tips[:, i])), tips[:, i])
+    return {
+        name: {
+            "value_mm": float(v[j]),
+            "pressures_kpa": pressures[j].tolist(),
+            "tip_mm": tips[j].tolist(),
+        }
+        for name, (j, v) in picks.items()
+    }
+
+
+def _figures(m: dict) -> dict[str, float]:
+    out = {f"extent_{k}_{e}_mm": m["extent_mm"][k][i] for k in "xyz" for i, e in
+           enumerate(("min", "max"))}
+    for k in ("outer_reach_radius_mm", "inner_reach_radius_mm", "radial_reach_mm"):
+        out[k] = m[k]
+    out["hollow_radius_mm"] = m["hollow"]["radius_mm"]
+    return out
+
+
+def uncertainty(tips: np.ndarray, n_fixed: int, span, full: dict) -> dict[str, float]:
+    """How far each figure moves when every other random sample is left out (the fixed
+    corners kept): the largest change over the two halves. 0 for a deterministic grid."""
+    rest = np.arange(n_fixed, len(tips))
+    ref = _figures(full)
+    out = dict.fromkeys(ref, 0.0)
+    if len(rest) < 4:
+        return out
+    for half in (rest[0::2], rest[1::2]):
+        m = metrics(np.vstack([tips[:n_fixed], tips[half]]), axis_span=span)
+        for k, v in _figures(m).items():
+            out[k] = max(out[k], abs(v - ref[k]))
+    return out
+
+
+def decimals(u: float) -> int:
+    """Decimals that show a figure to one significant digit of its uncertainty (0-3); 2 for a
+    figure no half of the samples changes."""
+    if not np.isfinite(u) or u <= 0:
+        return 2
+    return int(min(3, max(0, -np.floor(np.log10(u)))))
+
+
 def compute(arm, samples: int = 20000, method: str = "random", seed: int = 0):
-    """(pressures (N, n_ch), tips (N, 3), metrics dict)."""
-    p = sample_pressures(arm, samples, method, seed)
+    """(pressures (N, n_ch), tips (N, 3), metrics dict with ``extremes``, ``sampling`` and
+    ``uncertainty_mm``)."""
+    if method == "random":
+        if samples < 1:
+            raise InputError("must be at least 1", field="samples")
+        p, n_fixed = _random_parts(arm, samples, seed)
+    else:
+        p, n_fixed = sample_pressures(arm, samples, method, seed), 0
     tips = arm.tips_from_pressures(p)
     lo, _ = arm.pressure_range_kpa()
     rest_z = float(arm.tips_from_pressures(lo)[2])
-    out = metrics(tips, axis_span=(min(0.0, rest_z), max(0.0, rest_z)))
-    out.update({"method": method, "seed": seed if method == "random" else None})
+    span = (min(0.0, rest_z), max(0.0, rest_z))
+    out = metrics(tips, axis_span=span)
+    n_face = (len(p) - n_fixed) // 3 if method == "random" else 0
+    out.update({
+        "method": method,
+        "seed": seed if method == "random" else None,
+        "sampling": {
+            "corners": n_fixed,
+            "faces": n_face,
+            "interior": len(p) - n_fixed - n_face,
+        } if method == "random" else {"grid_levels": int(round(len(p) ** (1 / p.shape[1])))},
+        "extremes": extremes(p, tips),
+        "uncertainty_mm": (
+            uncertainty(tips, n_fixed, span, out) if method == "random"
+            else dict.fromkeys(_figures(out), 0.0)
+        ),
+    })
     return p, tips, out
 
 
