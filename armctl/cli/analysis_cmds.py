@@ -28,12 +28,11 @@ log's first capture mark (--align capture) or its first sample (--align start), 
 
 
 def _levels_table(rep: dict[str, Any], con: Any) -> None:
-    from rich.markup import escape
     from rich.table import Table
 
     t = Table(
         title=f"location error of the {rep['predicted']} ({rep['n_trials']} trials, "
-        f"protocol {escape(rep['protocol'])})",
+        f"protocol {rep['protocol']})",
         show_edge=False,
     )
     for c in ("sweep", "chambers"):
@@ -42,8 +41,8 @@ def _levels_table(rep: dict[str, Any], con: Any) -> None:
         t.add_column(c, justify="right")
     for g in rep["groups"]:
         t.add_row(
-            escape(g["sweep"] or "-"),
-            escape("+".join(g["chambers"]) or "-"),
+            g["sweep"] or "-",
+            "+".join(g["chambers"]) or "-",
             f"{g['level_kpa']:g}",
             str(g["n"]),
             f"{g['mean_mm']:.2f}",
@@ -52,10 +51,10 @@ def _levels_table(rep: dict[str, Any], con: Any) -> None:
             f"{g['repeatability']['rms_from_mean_mm']:.2f}",
         )
     con.print(t)
-    con.print(f"groups: {escape(rep['grouping'])}")
+    con.print(f"groups: {rep['grouping']}")
     print_warnings(con, rep.get("warnings"))
     if rep.get("plot"):
-        con.print(f"plot: {escape(str(rep['plot']))}")
+        con.print(f"plot: {rep['plot']}")
 
 
 def _calib_human(rep: dict[str, Any], con: Any) -> None:

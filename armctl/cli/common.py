@@ -54,8 +54,10 @@ PIPE_WIDTH = 200
 
 
 def console(stderr: bool = False):
-    """A rich console for human output: no highlighting, no re-wrapping of long text lines
-    (soft wrap: the terminal wraps them), and wide tables when not writing to a terminal."""
+    """A rich console for human output. Markup is OFF: labels, paths and messages are data
+    and print as they are ('[rep 1/2]', 'armctl[basler]'); style with ``style=`` or
+    :func:`styled`. No highlighting, no re-wrapping of long text lines (soft wrap: the
+    terminal wraps them), and wide tables when not writing to a terminal."""
     import os
 
     from rich.console import Console
@@ -63,7 +65,14 @@ def console(stderr: bool = False):
     stream = sys.stderr if stderr else sys.stdout
     tty = hasattr(stream, "isatty") and stream.isatty()
     width = None if tty or os.environ.get("COLUMNS") else PIPE_WIDTH
-    return Console(stderr=stderr, highlight=False, soft_wrap=True, width=width)
+    return Console(stderr=stderr, highlight=False, soft_wrap=True, width=width, markup=False)
+
+
+def styled(*parts: str | tuple[str, str]):
+    """A rich Text from plain strings and (text, style) pairs; no markup is parsed."""
+    from rich.text import Text
+
+    return Text.assemble(*parts)
 
 
 def emit(obj: Any, as_json: bool, human: Callable[[Any], None] | None = None) -> None:
@@ -79,10 +88,8 @@ def emit(obj: Any, as_json: bool, human: Callable[[Any], None] | None = None) ->
 
 def print_warnings(con: Any, warnings: Any) -> None:
     """Each warning as one 'warning: ...' line; the text is data, never rich markup."""
-    from rich.markup import escape
-
     for w in warnings or []:
-        con.print(f"[yellow]warning:[/yellow] {escape(str(w))}")
+        con.print(styled(("warning:", "yellow"), f" {w}"))
 
 
 def parse_floats(text: str, name: str, count: int | None = None) -> list[float]:

@@ -12,7 +12,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import JSON_HELP, emit
+from armctl.cli.common import JSON_HELP, emit, styled
 
 INFO_HELP = """Summarise an MCAP run log: duration, topics (schema, count, rate), protocol,
 backend, exit status, attachments and metadata.
@@ -108,13 +108,13 @@ def log_info(path: str | Path) -> dict[str, Any]:
 def _human(info: dict[str, Any], con: Any) -> None:
     from rich.table import Table
 
-    state = "[bold red]TRUNCATED[/bold red]" if info["truncated"] else "complete"
-    con.print(f"[bold]{info['path']}[/bold]  {state}")
+    state = ("TRUNCATED", "bold red") if info["truncated"] else "complete"
+    con.print(styled((str(info["path"]), "bold"), "  ", state))
     if info["truncated"]:
         con.print(
             "  the log was not finished (the writer crashed, was killed, or is still running):"
         )
-        con.print(f"  {info['error']}", markup=False, highlight=False)
+        con.print(f"  {info['error']}")
         rec = info["recovered"]
         con.print(
             f"  recovered {rec['messages']} messages spanning {rec['time_span_s']:.3f} s"
@@ -137,9 +137,9 @@ def _human(info: dict[str, Any], con: Any) -> None:
             at.add_row(a["name"], a["media_type"], str(a["size_bytes"]))
         con.print(at)
     for name, record in info["metadata"].items():
-        con.print(f"[bold]metadata {name}[/bold]")
+        con.print(f"metadata {name}", style="bold")
         for k, v in record.items():
-            con.print(f"  {k}: {v}", markup=False, highlight=False)
+            con.print(f"  {k}: {v}")
 
 
 def register(app: typer.Typer) -> None:

@@ -167,7 +167,6 @@ def workspace_cmd(samples: int, method: str, seed: int, plot: Path | None,
 
 def _human_workspace(obj: dict[str, Any]):
     def show(con) -> None:
-        from rich.markup import escape
         from rich.table import Table
 
         from armctl.model.workspace import decimals
@@ -204,7 +203,7 @@ def _human_workspace(obj: dict[str, Any]):
         )
         t.add_row("tips", f"{obj['count']} ({obj['method']}: {how})", "")
         if obj.get("plot"):
-            t.add_row("plot", escape(obj["plot"]), "")
+            t.add_row("plot", obj["plot"], "")
         con.print(t)
         if obj["method"] == "random":
             con.print("(+-: how far the figure moves when half the random samples are left out)")

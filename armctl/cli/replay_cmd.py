@@ -11,7 +11,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import JSON_HELP, emit
+from armctl.cli.common import JSON_HELP, emit, styled
 
 REPLAY_HELP = """Replay a run log: send its recorded pressure commands again, with the recorded
 timing (absolute deadlines) scaled by --rate, the recorded pressure limit as interlock and the
@@ -44,7 +44,7 @@ def _ms(ns: Any) -> str:
 
 def _human(rep: dict[str, Any], con: Any) -> None:
     if rep.get("dry_run"):
-        con.print(f"[bold]{rep['protocol']}[/bold] (dry run, nothing moves)")
+        con.print(styled((str(rep["protocol"]), "bold"), " (dry run, nothing moves)"))
         con.print(f"  source {rep['source']} sha256 {rep['source_sha256'][:16]}...")
         con.print(
             f"  {rep['n_samples']} samples at {rep['rate_hz']:g} Hz "
@@ -71,10 +71,8 @@ def _human(rep: dict[str, Any], con: Any) -> None:
         return
     late = rep["lateness_ns"]
     ok = rep["exit_code"] == 0
-    con.print(
-        f"replay {'[green]done[/green]' if ok else '[red]' + rep['reason'] + '[/red]'} "
-        f"(exit {rep['exit_code']})"
-    )
+    status = ("done", "green") if ok else (str(rep["reason"]), "red")
+    con.print(styled("replay ", status, f" (exit {rep['exit_code']})"))
     con.print(
         f"  {rep['samples']} samples, {rep['missed']} missed, {rep['duration_s']:.2f} s "
         f"at x{rep['speed']:g}; lateness p50 {_ms(late['p50'])}, p99 {_ms(late['p99'])}, "
@@ -88,7 +86,7 @@ def _human(rep: dict[str, Any], con: Any) -> None:
             f"max {_ms(v['max'])}, drift {_ms(tm['drift_vs_recorded_ns'])}"
         )
     if not rep.get("vented", True):
-        con.print("  [red bold]vent NOT confirmed by the backend: check the rig[/red bold]")
+        con.print(styled(("  vent NOT confirmed by the backend: check the rig", "red bold")))
     _skipped(rep.get("skipped") or {}, con)
     con.print(f"  log: {rep['out']}")
 
@@ -96,8 +94,11 @@ def _human(rep: dict[str, Any], con: Any) -> None:
 def _skipped(sk: dict[str, Any], con: Any) -> None:
     if sk.get("truncated"):
         con.print(
-            f"  [yellow]source log truncated[/yellow] ({sk.get('error')}): replayed up to "
-            f"sample {sk.get('last_sample')}"
+            styled(
+                "  ",
+                ("source log truncated", "yellow"),
+                f" ({sk.get('error')}): replayed up to sample {sk.get('last_sample')}",
+            )
         )
         if sk.get("samples_after_last"):
             con.print(

@@ -12,7 +12,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import JSON_HELP, emit
+from armctl.cli.common import JSON_HELP, emit, print_warnings, styled
 
 RUN_HELP = """Run a pressure protocol and log everything to one MCAP file.
 
@@ -47,7 +47,7 @@ def _print_summary(summary: dict[str, Any], con: Any) -> None:
 
     name = summary.get("name") or summary.get("protocol") or "protocol"
     total = summary.get("total_duration_s", summary.get("max_duration_s"))
-    head = f"[bold]{name}[/bold]"
+    head = ""
     if total is not None:
         head += f"  total {float(total):.2f} s"
     if summary.get("min_duration_s") is not None:
@@ -58,7 +58,7 @@ def _print_summary(summary: dict[str, Any], con: Any) -> None:
         head += f" at {float(summary['rate_hz']):g} Hz"
     if summary.get("time_scale") not in (None, 1, 1.0):
         head += f" (time scale {float(summary['time_scale']):g})"
-    con.print(head)
+    con.print(styled((str(name), "bold"), head))
     if summary.get("description"):
         con.print(str(summary["description"]))
     steps = summary.get("steps") or []
@@ -93,31 +93,26 @@ def _print_summary(summary: dict[str, Any], con: Any) -> None:
         con.print(f"{len(caps)} capture mark(s)")
     cams = summary.get("cameras") or {}
     if cams.get("backend", "none") != "none":
-        from rich.markup import escape
-
         where = cams.get("config") or "built-in pair left/right"
         opts = " ".join(f"{k}={v}" for k, v in (cams.get("options") or {}).items())
-        con.print(escape(f"cameras: {cams['backend']} ({where})" + (f", {opts}" if opts else "")))
-    for w in summary.get("warnings") or []:
-        con.print(f"[yellow]warning:[/yellow] {w}")
+        con.print(f"cameras: {cams['backend']} ({where})" + (f", {opts}" if opts else ""))
+    print_warnings(con, summary.get("warnings"))
 
 
 def _print_result(res: dict[str, Any], con: Any) -> None:
-    from rich.markup import escape
-
     late = res["lateness_ns"]
     ok = res["exit_code"] == 0
-    status = "[green]done[/green]" if ok else f"[red]{escape(res['reason'])}[/red]"
-    lines = [
-        f"run {status} (exit {res['exit_code']})",
+    status = ("done", "green") if ok else (str(res["reason"]), "red")
+    lines: list[Any] = [
+        styled("run ", status, f" (exit {res['exit_code']})"),
         f"  {res['samples']} samples, {res['missed']} missed, {res['duration_s']:.2f} s; "
         f"lateness p50 {_fmt_ms(late['p50'])}, p99 {_fmt_ms(late['p99'])}, "
         f"max {_fmt_ms(late['max'])}",
     ]
     if not res["vented"] and not res.get("extra", {}).get("nothing_commanded"):
-        lines.append("  [red bold]vent NOT confirmed by the backend: check the rig[/red bold]")
-    lines += [f"  note: {escape(n)}" for n in res.get("extra", {}).get("notes", [])]
-    lines.append(f"  log: {escape(str(res['out']))}")
+        lines.append(styled(("  vent NOT confirmed by the backend: check the rig", "red bold")))
+    lines += [f"  note: {n}" for n in res.get("extra", {}).get("notes", [])]
+    lines.append(f"  log: {res['out']}")
     for line in lines:
         con.print(line, soft_wrap=True)
 
@@ -130,11 +125,11 @@ class _RichProgress:
         from rich.progress import BarColumn, Progress, TextColumn
 
         self.progress = Progress(
-            TextColumn("{task.description}", style="bold"),
+            TextColumn("{task.description}", style="bold", markup=False),
             BarColumn(),
             TextColumn("{task.percentage:>3.0f}%"),
             TextColumn("{task.fields[times]}"),
-            console=Console(stderr=True),
+            console=Console(stderr=True, markup=False),
             auto_refresh=False,
             transient=False,
         )
