@@ -218,25 +218,7 @@ def register(app: typer.Typer) -> None:
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display."),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
-        from armctl.runner.execute import RunOptions, compile_run, prepare_run, start_prepared
-
-        if dry_run:
-            from armctl.protocol import summarize
-
-            if float(time_scale) <= 0:
-                from armctl.errors import InputError
-
-                raise InputError(f"must be above 0, got {time_scale!r}", field="--time-scale")
-            from armctl.protocol.cameras import resolve_cameras
-
-            compiled = compile_run(protocol, arm=arm, rig=rig, rate_hz=rate, time_scale=time_scale)
-            cams = resolve_cameras(
-                compiled.protocol, cameras, camera_config, _kv(camera_opt, "--camera-opt")
-            )
-            summary = summarize(compiled)
-            summary["cameras"] = cams.meta()
-            emit(summary, as_json, lambda con: _print_summary(summary, con))
-            return
+        from armctl.runner.execute import RunOptions, check_run, prepare_run, start_prepared
 
         opts = RunOptions(
             out=out,
@@ -256,6 +238,15 @@ def register(app: typer.Typer) -> None:
             realtime=realtime,
             command_line=["armctl", *sys.argv[1:]],
         )
+        if dry_run:
+            from armctl.protocol import summarize
+
+            checked = check_run(protocol, opts)  # every option, as the run checks them
+            summary = summarize(checked.compiled)
+            summary["cameras"] = checked.cameras.meta()
+            emit(summary, as_json, lambda con: _print_summary(summary, con))
+            return
+
         prep = prepare_run(protocol, opts)
         show = not quiet and sys.stderr.isatty()
         if show:

@@ -24,7 +24,6 @@ rate is added (and between loops, from the last command back to the first).
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 from typing import Any
 
@@ -301,12 +300,6 @@ def _drift(t: np.ndarray, e: np.ndarray) -> float:
     return float(slope * span)
 
 
-def default_out(name: str) -> Path:
-    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-    safe = "".join(c if c.isalnum() or c in "-_" else "-" for c in name)[:60]
-    return Path("runs") / f"{stamp}-replay-{safe}.mcap"
-
-
 def replay_log(
     src: str | Path,
     *,
@@ -330,8 +323,9 @@ def replay_log(
     command_line: list[str] | None = None,
 ) -> dict[str, Any]:
     """Replay ``src`` (see the module doc). Returns the report (``armctl replay --json``)."""
-    from armctl.hal.registry import create_backend
+    from armctl.hal.registry import backend_class, create_backend
     from armctl.hal.rig import load_rig
+    from armctl.runner.execute import unique_out_path
     from armctl.sim.tracker import make_tracker
 
     src = Path(src)
@@ -339,8 +333,8 @@ def replay_log(
     n_ch = plan["data"].n_channels
     the_rig = load_rig(rig, n_channels=n_ch)
     check_rig(plan, the_rig)
-    if dry_run:
-        return plan_summary(plan)
+    # every option is checked before the dry run returns, as the replay itself would
+    backend_class(backend)
     the_arm = _arm_for(plan["data"], plan["log"], arm)
     if int(the_arm.n_chambers) != n_ch:
         raise InputError(
@@ -348,8 +342,7 @@ def replay_log(
         )
     kind = tracker if tracker is not None else ("fake" if backend == "fake" else "none")
     obs = make_tracker(kind, true_arm)
-    out_path = Path(out) if out is not None else default_out(plan["schedule"].name)
-    if out_path.resolve() == src.resolve():
+    if out is not None and Path(out).resolve() == src.resolve():
         raise InputError("--out must not be the log being replayed", field="--out")
     opts = dict(backend_opts or {})
     if backend == "fake" and "time_scale" not in opts:
@@ -359,6 +352,9 @@ def replay_log(
         if ts != 1.0:
             opts["time_scale"] = f"{ts:g}"
     be = create_backend(backend, rig=the_rig, port=port, options=opts, n_channels=n_ch)
+    if dry_run:
+        return plan_summary(plan)
+    out_path = Path(out) if out is not None else unique_out_path(f"replay-{plan['schedule'].name}")
     from armctl.log.writer import LogWriter
     from armctl.runner.engine import run_schedule
 

@@ -86,8 +86,32 @@ def _slug(text: str) -> str:
 
 
 def default_out_path(protocol_name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
-    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    """``runs/<UTC time to the millisecond>-<name>.mcap`` (not reserved: see unique_out_path)."""
+    now_ms = time.time_ns() // 1_000_000
+    stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(now_ms // 1000)) + f".{now_ms % 1000:03d}Z"
     return Path(runs_dir) / f"{stamp}-{_slug(protocol_name)}.mcap"
+
+
+def unique_out_path(name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
+    """A default log path nobody else has: :func:`default_out_path`, reserved by an exclusive
+    create (an empty file the log writer then fills); a name already taken, even by another
+    process in the same millisecond, gets ``-2``, ``-3``, ... appended."""
+    base = default_out_path(name, runs_dir)
+    try:
+        base.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise InputError(f"cannot create {base.parent}: {e.strerror or e}", field="--out") from None
+    for k in range(1, 1000):
+        path = base if k == 1 else base.with_name(f"{base.stem}-{k}{base.suffix}")
+        try:
+            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+        except FileExistsError:
+            continue
+        except OSError as e:
+            raise InputError(f"cannot create {path}: {e.strerror or e}", field="--out") from None
+        os.close(fd)
+        return path
+    raise InputError(f"no free log name like {base} (999 taken)", field="--out")
 
 
 def _check_out(out: Path) -> Path:
@@ -176,11 +200,25 @@ def _tracker_kind(opts: RunOptions) -> str:
     return "fake"
 
 
-def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
-    """Validate everything; raise InputError (nothing opened, no log) on any problem."""
-    from armctl.hal.registry import create_backend
+@dataclass
+class CheckedRun:
+    """Every option of a run checked against the compiled protocol (nothing opened)."""
+
+    compiled: Any
+    backend: Any  # built, not opened
+    backend_options: dict[str, str]
+    tracker: str
+    cameras: CameraSetup
+
+
+def check_run(protocol: str | Path, opts: RunOptions) -> CheckedRun:
+    """Validate the protocol and every option, as the dry run and the run both do: the
+    backend name first, then the time scale, the protocol, backend options and port,
+    tracker, cameras and ``--out`` when given. InputError on any problem; nothing opens."""
+    from armctl.hal.registry import backend_class, create_backend
     from armctl.protocol.cameras import resolve_cameras
 
+    backend_class(opts.backend)  # "unknown backend" before any rule about backends
     if opts.time_scale is None or not float(opts.time_scale) > 0:
         raise InputError(f"must be above 0, got {opts.time_scale!r}", field="--time-scale")
     if float(opts.time_scale) < 1 and opts.backend != "fake":
@@ -197,8 +235,10 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
     if opts.backend == "fake" and "time_scale" not in bopts and opts.time_scale != 1:
         bopts["time_scale"] = repr(1.0 / float(opts.time_scale))
     tracker = _tracker_kind(opts)
-    out = Path(opts.out) if opts.out else default_out_path(schedule.name, opts.runs_dir)
-    _check_out(out)
+    if tracker == "none" and opts.true_arm is not None:
+        raise InputError("--true-arm needs --tracker fake", field="--true-arm")
+    if opts.out:
+        _check_out(Path(opts.out))
     cameras = resolve_cameras(
         compiled.protocol, opts.cameras, opts.camera_config, dict(opts.camera_opts or {})
     )
@@ -209,8 +249,23 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
         options=bopts,
         n_channels=schedule.n_channels,
     )
-    observers = _make_observers(opts, tracker, cameras)  # last: cameras may hold devices
-    return PreparedRun(compiled, backend, observers, out, opts, bopts, tracker, cameras)
+    return CheckedRun(compiled, backend, bopts, tracker, cameras)
+
+
+def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
+    """Validate everything; raise InputError (nothing opened, no log) on any problem."""
+    c = check_run(protocol, opts)
+    out = Path(opts.out) if opts.out else unique_out_path(c.compiled.schedule.name, opts.runs_dir)
+    try:
+        observers = _make_observers(opts, c.tracker, c.cameras)  # last: cameras hold devices
+    except BaseException:
+        if not opts.out:  # the reserved, still empty default log
+            with contextlib.suppress(OSError):
+                out.unlink()
+        raise
+    return PreparedRun(
+        c.compiled, c.backend, observers, out, opts, c.backend_options, c.tracker, c.cameras
+    )
 
 
 def _rig_text(rig: Any) -> tuple[str, bytes] | None:
