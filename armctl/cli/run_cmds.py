@@ -248,6 +248,10 @@ def register(app: typer.Typer) -> None:
             return
 
         prep = prepare_run(protocol, opts)
+        if prep.compiled.warnings:  # the dry run's warnings, before anything moves
+            from armctl.cli.common import console
+
+            print_warnings(console(stderr=True), prep.compiled.warnings)
         show = not quiet and sys.stderr.isatty()
         if show:
             sch = prep.compiled.schedule

@@ -347,6 +347,8 @@ class _Run:
         self.publisher.event(
             mono0, self.run_clock, None, "start", "info", f"run of {self.schedule.name!r} starting"
         )
+        for w in self.run_meta.get("compile_warnings") or []:  # the dry run's warnings
+            self.publisher.event(mono0, self.run_clock, None, "warning", "warning", str(w))
         try:
             if self.open_backend:
                 self.backend.open()

@@ -355,6 +355,7 @@ def start_prepared(prep: PreparedRun) -> RunResult:
             prep.out.unlink()
         raise
     result.log_path = str(prep.out)
+    result.warnings = list(meta["compile_warnings"])
     return result
 
 

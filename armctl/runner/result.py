@@ -28,6 +28,7 @@ class RunResult:
     signal: str | None = None  # SIGINT / SIGTERM / SIGHUP when a signal ended the run
     error: str | None = None  # exception summary when an unexpected error ended the run
     extra: dict[str, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)  # the protocol's (as in the dry run)
 
     @property
     def ok(self) -> bool:
@@ -51,6 +52,7 @@ class RunResult:
         d = self.to_dict()
         late = d.pop("lateness_ns")
         d.pop("extra")
+        d.pop("warnings")  # in the run metadata as compile_warnings
         for key, val in late.items():
             d[f"lateness_{key}_ns"] = val
         return {
