@@ -76,7 +76,10 @@ def styled(*parts: str | tuple[str, str]):
 
 
 def emit(obj: Any, as_json: bool, human: Callable[[Any], None] | None = None) -> None:
-    """Print ``obj`` as one JSON line (``--json``) or through ``human(console)``."""
+    """Print ``obj`` as one JSON line (``--json``) or through ``human(console)``. Every
+    object has ``"ok"``: a result that does not say otherwise succeeded."""
+    if isinstance(obj, dict) and "ok" not in obj:
+        obj = {"ok": True, **obj}
     if as_json:
         sys.stdout.write(dumps(obj) + "\n")
         sys.stdout.flush()

@@ -6,6 +6,8 @@ mcap) are imported inside the command so ``armctl`` starts fast.
 
 from __future__ import annotations
 
+import json
+import math
 import time
 from pathlib import Path
 from typing import Any
@@ -30,6 +32,29 @@ def _utc(ns: int | None) -> str | None:
         return None
     sec, frac = divmod(int(ns), 10**9)
     return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(sec)) + f".{frac // 10**6:03d}Z"
+
+
+def meta_value(text: str) -> Any:
+    """A metadata string as the JSON value it holds: the writer stores lists and dicts as
+    JSON text and numbers and booleans with str(); those come back as lists, dicts, numbers and
+    booleans (a number
+    only when it prints back exactly, so '007' or '1e3' stay strings); the rest stays text."""
+    if text in ("true", "false", "True", "False"):
+        return text.lower() == "true"
+    t = text.strip()
+    if t[:1] in ("[", "{"):
+        try:
+            return json.loads(t)
+        except ValueError:
+            return text
+    for kind in (int, float):
+        try:
+            v = kind(text)
+        except ValueError:
+            continue
+        if str(v) == text and (kind is int or math.isfinite(v)):
+            return v
+    return text
 
 
 def log_info(path: str | Path) -> dict[str, Any]:
@@ -93,7 +118,9 @@ def log_info(path: str | Path) -> dict[str, Any]:
             {"name": a.name, "media_type": a.media_type, "size_bytes": a.size}
             for a in log.attachment_index()
         ],
-        "metadata": meta,
+        "metadata": {
+            name: {k: meta_value(v) for k, v in record.items()} for name, record in meta.items()
+        },
         "recovered": None,
     }
     if log.truncated:
@@ -139,7 +166,7 @@ def _human(info: dict[str, Any], con: Any) -> None:
     for name, record in info["metadata"].items():
         con.print(f"metadata {name}", style="bold")
         for k, v in record.items():
-            con.print(f"  {k}: {v}")
+            con.print(f"  {k}: {v if isinstance(v, str) else json.dumps(v)}")
 
 
 def register(app: typer.Typer) -> None:

@@ -1,5 +1,5 @@
-# Built-in arm: the two-segment pneumatic soft arm of the paper (shared/reference/paper.md,
-# section II.B and III.B). Units: mm, kPa, degrees. Segment 1 is the base side ("upper"),
+# Built-in arm: the two-segment pneumatic soft arm of the paper "Design, Fabrication and
+# Kinematic Modeling of a 3D-motion Soft Robotic Arm" (section II.B and III.B; docs/rig.md). Units: mm, kPa, degrees. Segment 1 is the base side ("upper"),
 # segment 2 the distal one ("lower"). Chambers are segment-major: s1c1, s1c2, s1c3, s2c1, ...
 #
 # What comes from the paper:
