@@ -107,10 +107,12 @@ def ident_from_log(path: str | Path, arm: Any, window_s: float = 0.2) -> tuple[A
                 p_l.append(0.0 if chamber == 0 else float(w.level_kpa))
                 len_l.append(ln[3 * (sid - 1) : 3 * sid])
                 rep_l.append(np.nan if w.repetition is None else w.repetition)
-    if not seg_l:
+    if not any(c != 0 for c in ch_l):
         raise InputError(
-            "no identification points in the log (capture marks of sweep points "
-            "that pressurise one chamber, with markers)",
+            f"no identification steps in the log (protocol {data.metadata.get('run', {}).get('protocol') or '?'}): "
+            "calibration needs sweep points that pressurise one chamber of a segment at a "
+            "time, with segment-end markers; run protocols/identification.yaml (a sweep with "
+            "segments and segment_chambers) with --tracker fake or import the markers",
             file=str(path),
         )
     return IdentRecord(
@@ -192,7 +194,7 @@ def calibrate(
     )
     arm = write_arm_yaml(out, cfg, header)
     if plot is not None:
-        plot_fits(fits, str(plot))
+        plot_fits(fits, str(plot), title=f"Pressure-length calibration from {src.name}")
     return {
         "ok": True,
         "source": str(src),

@@ -152,7 +152,11 @@ def fit_segments(
             raise InputError(f"segment {seg}: no 0 kPa rows and no rest length to start from")
         act = (ch >= 1) & (ch <= 3) & (p > 0)
         if not act.any():
-            raise InputError(f"segment {seg}: no rows with a pressurised chamber")
+            raise InputError(
+                f"segment {seg}: no rows with a pressurised chamber (identification data "
+                "pressurises one chamber of the segment at a time, as "
+                "protocols/identification.yaml does)"
+            )
         idx = np.nonzero(act)[0]
         a_len = ls[idx, ch[idx] - 1]
         others = np.array([[j for j in range(3) if j != c - 1] for c in ch[idx]])
@@ -228,42 +232,61 @@ def write_lengths_csv(path: str | Path, rec: IdentRecord) -> None:
             )
 
 
-def plot_fits(fits: list[SegmentFit], path: str) -> None:
-    """Fig. 5-like figure: length vs pressure (data and fit) and relative elongation."""
+def plot_fits(
+    fits: list[SegmentFit], path: str, title: str = "Pressure-length calibration"
+) -> None:
+    """Fig. 5-like figure: length vs pressure and relative elongation. Raw points (every
+    measured row) are small dots; the fitted table's knots are circles; the curve through them
+    is the monotone PCHIP interpolant the model evaluates, not straight segments."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.0, 3.6), dpi=110)
+    from armctl.model.calibration import Curve
+
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.5, 4.0), dpi=110)
+    colors: dict[int, str] = {}
     for f in fits:
         for curve, style in ((f.actuated, "-"), (f.passive, "--")):
-            kind = "actuated" if curve is f.actuated else "passive"
-            (line,) = a1.plot(
-                curve.pressure_kpa,
-                curve.length_mm,
-                style,
-                marker="o",
-                ms=3,
-                label=f"segment {f.segment} {kind}",
-            )
+            kind = "pressurised chamber" if curve is f.actuated else "passive chambers"
+            x = np.asarray(curve.pressure_kpa, dtype=float)
+            y = np.asarray(curve.length_mm, dtype=float)
+            xs = np.linspace(x[0], x[-1], 200)
+            ys = Curve(x, y)(xs) if len(x) > 1 else np.full_like(xs, y[0])
+            (line,) = a1.plot(xs, ys, style, lw=1.4, label=f"segment {f.segment}, {kind}: fit")
+            colors.setdefault(f.segment, line.get_color())
+            a1.plot(x, y, "o", ms=4, mfc="none", color=line.get_color())
             a1.plot(
                 curve.data_pressure_kpa,
                 curve.data_length_mm,
                 ".",
+                ms=3,
                 color=line.get_color(),
-                alpha=0.4,
+                alpha=0.45,
             )
-        el = (f.actuated.length_mm - f.rest_mm) / f.rest_mm * 100
-        a2.plot(f.actuated.pressure_kpa, el, marker="o", ms=3, label=f"segment {f.segment}")
+        x = np.asarray(f.actuated.pressure_kpa, dtype=float)
+        y = np.asarray(f.actuated.length_mm, dtype=float)
+        xs = np.linspace(x[0], x[-1], 200)
+        ys = Curve(x, y)(xs) if len(x) > 1 else np.full_like(xs, y[0])
+        (line,) = a2.plot(
+            xs, (ys - f.rest_mm) / f.rest_mm * 100, lw=1.4, label=f"segment {f.segment}: fit"
+        )
+        a2.plot(x, (y - f.rest_mm) / f.rest_mm * 100, "o", ms=4, mfc="none", color=line.get_color())
+    # one legend entry each for what the marker styles mean
+    a1.plot([], [], "o", ms=4, mfc="none", color="0.3", label="fitted table (knots)")
+    a1.plot([], [], ".", ms=3, color="0.3", alpha=0.6, label="measured rows")
     a1.set_xlabel("pressure (kPa)")
     a1.set_ylabel("chamber length (mm)")
-    a1.legend(fontsize=7)
+    a1.set_title("chamber length", fontsize=9)
+    a1.legend(fontsize=6.5)
     a1.grid(alpha=0.3)
     a2.set_xlabel("pressure (kPa)")
-    a2.set_ylabel("elongation of the pressurised chamber (%)")
+    a2.set_ylabel("elongation (%)")
+    a2.set_title("elongation of the pressurised chamber", fontsize=9)
     a2.legend(fontsize=7)
     a2.grid(alpha=0.3)
+    fig.suptitle(title + " (curves: monotone PCHIP, as the model interpolates)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
