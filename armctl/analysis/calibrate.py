@@ -108,8 +108,9 @@ def ident_from_log(path: str | Path, arm: Any, window_s: float = 0.2) -> tuple[A
                 len_l.append(ln[3 * (sid - 1) : 3 * sid])
                 rep_l.append(np.nan if w.repetition is None else w.repetition)
     if not any(c != 0 for c in ch_l):
+        proto = data.metadata.get("run", {}).get("protocol") or "?"
         raise InputError(
-            f"no identification steps in the log (protocol {data.metadata.get('run', {}).get('protocol') or '?'}): "
+            f"no identification steps in the log (protocol {proto}): "
             "calibration needs sweep points that pressurise one chamber of a segment at a "
             "time, with segment-end markers; run protocols/identification.yaml (a sweep with "
             "segments and segment_chambers) with --tracker fake or import the markers",
