@@ -23,23 +23,12 @@ def _plot(clouds: dict[str, np.ndarray], path) -> None:  # noqa: ANN001
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig = plt.figure(figsize=(10, 4.2), dpi=100)
+    from armctl.model.workspace import cloud_3d
+
+    fig = plt.figure(figsize=(14, 4.8), dpi=100)
     for k, (title, pts) in enumerate(clouds.items()):
         ax = fig.add_subplot(1, len(clouds), k + 1, projection="3d")
-        ax.scatter(
-            pts[:, 0],
-            pts[:, 1],
-            pts[:, 2],
-            s=1 if len(pts) > 500 else 12,
-            c=pts[:, 2],
-            cmap="viridis",
-            rasterized=True,
-        )
-        ax.scatter([0], [0], [0], c="red", s=15)
-        ax.set_title(title, fontsize=9)
-        ax.set_xlabel("x mm")
-        ax.set_ylabel("y mm")
-        ax.set_zlabel("z mm")
+        cloud_3d(fig, ax, pts, title)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)
@@ -85,16 +74,19 @@ def main() -> int:
     measured, groups = [], []
     for w in wins:
         a, b = np.searchsorted(tip.sample, w.start), np.searchsorted(tip.sample, w.end)
-        if b > a:
-            measured.append(tip.values[a:b].mean(axis=0))
-            groups.append(str(w.tags.get("sweep")))
+        if b <= a:  # a short window between two tracker samples: take the nearest one
+            a = int(np.clip(np.searchsorted(tip.sample, w.start), 1, len(tip.sample)) - 1)
+            b = a + 1
+        measured.append(tip.values[a:b].mean(axis=0))
+        groups.append(str(w.tags.get("sweep")))
     measured = np.array(measured)
+    assert len(measured) == len(data.captures), "one measured tip per capture of the log"
     mm = ws.metrics(measured)
     _plot(
         {
             "model: segment 1 alone (end of s1)": single_end,
             "model: two segments (tip)": double,
-            f"fake rig: measured tips ({len(measured)} captures)": measured,
+            f"fake rig: measured tips ({len(measured)} of {len(data.captures)} captures)": measured,
         },
         out / "fig3_workspace.png",
     )
@@ -131,7 +123,7 @@ def main() -> int:
         f"{PAPER['two_segment_diameter_mm']:g} mm across, hollow about "
         f"{PAPER['two_segment_hollow_mm']:g} mm)",
         "- the scale differs from the paper on purpose: the paper gives no chamber offset d and "
-        "its figure's scale does not follow from its own chamber lengths (facts.md section 1); "
+        "its figure's scale does not follow from its own chamber lengths (docs/rig.md); "
         "the built-in arm assumes d = 12 mm and was NOT tuned to Fig. 3. The shape (a curved "
         "shell for one segment, a hollow around the axis for two) is what compares.",
         f"- the measured cloud is the sweep's {len(measured)} capture points (single chambers, "

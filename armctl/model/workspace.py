@@ -218,6 +218,26 @@ def compute(arm, samples: int = 20000, method: str = "random", seed: int = 0):
     return p, tips, out
 
 
+def cloud_3d(fig, ax, tips: np.ndarray, title: str | None = None, colorbar: bool = True) -> None:
+    """Draw a tip cloud on a 3-D axis: points coloured by z with a colour bar, the base
+    origin marked, labels with room to fit (shared by ``plot`` and experiments/fig3)."""
+    sc = ax.scatter(tips[:, 0], tips[:, 1], tips[:, 2], s=0.4 if len(tips) > 500 else 10,
+                    c=tips[:, 2], cmap="viridis", rasterized=True)
+    ax.scatter([0], [0], [0], c="red", s=14, label="base (origin)")
+    ax.set_xlabel("x (mm)", labelpad=6)
+    ax.set_ylabel("y (mm)", labelpad=6)
+    ax.set_zlabel("z (mm)", labelpad=8)
+    ax.tick_params(labelsize=7)
+    ax.set_box_aspect(None, zoom=0.82)  # keeps the z label inside the axes box
+    if title:
+        ax.set_title(title, fontsize=9)
+    ax.legend(fontsize=7, loc="upper left")
+    if colorbar:
+        cb = fig.colorbar(sc, ax=ax, shrink=0.6, pad=0.12)
+        cb.set_label("z of the point (mm)", fontsize=8)
+        cb.ax.tick_params(labelsize=7)
+
+
 def plot(tips: np.ndarray, path: str | Path, info: dict, title: str = "workspace",
          max_points: int = 20000) -> Path:
     """Write a PNG: a 3-D view and the xy, xz, yz projections (matplotlib, Agg)."""
@@ -225,37 +245,43 @@ def plot(tips: np.ndarray, path: str | Path, info: dict, title: str = "workspace
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.lines import Line2D
 
     path = Path(path)
     if path.suffix.lower() != ".png":
         raise InputError("the plot file must end in .png", field="plot")
     tips = np.asarray(tips, dtype=float)
+    shown = tips.shape[0]
     if tips.shape[0] > max_points:
         idx = np.random.default_rng(0).choice(tips.shape[0], max_points, replace=False)
         tips = tips[idx]
-    fig = plt.figure(figsize=(9, 7.5), dpi=90)
+        shown = max_points
+    fig = plt.figure(figsize=(10, 8), dpi=90)
     ax = fig.add_subplot(2, 2, 1, projection="3d")
-    ax.scatter(tips[:, 0], tips[:, 1], tips[:, 2], s=0.3, c=tips[:, 2], cmap="viridis",
-               rasterized=True)
-    ax.scatter([0], [0], [0], c="red", s=12)
-    ax.set_xlabel("x mm")
-    ax.set_ylabel("y mm")
-    ax.set_zlabel("z mm")
+    cloud_3d(fig, ax, tips, "3-D view")
     hollow = info["hollow"]
     for k, (i, j) in enumerate([(0, 1), (0, 2), (1, 2)]):
         a = fig.add_subplot(2, 2, k + 2)
         a.scatter(tips[:, i], tips[:, j], s=0.3, c="tab:blue", alpha=0.4, rasterized=True)
         a.plot([0], [0], "r.", ms=6)
+        handles = [
+            Line2D([], [], ls="none", marker="o", ms=3, color="tab:blue", label="tips"),
+            Line2D([], [], ls="none", marker=".", ms=6, color="red", label="base (origin)"),
+        ]
         if j == 2:  # the hollow around the axis
             zc = hollow["centre_mm"][2]
             a.add_patch(plt.Circle((0.0, zc), hollow["radius_mm"], fill=False, color="red",
                                    lw=1.0, ls="--"))
-        a.set_xlabel("xyz"[i] + " mm")
-        a.set_ylabel("xyz"[j] + " mm")
+            handles.append(Line2D([], [], color="red", lw=1.0, ls="--",
+                                  label=f"hollow (radius {hollow['radius_mm']:.1f} mm)"))
+        a.set_xlabel("xyz"[i] + " (mm)")
+        a.set_ylabel("xyz"[j] + " (mm)")
         a.set_aspect("equal", adjustable="datalim")
         a.grid(True, lw=0.3)
+        a.legend(handles=handles, fontsize=7, loc="upper right")
+    count = f"{info['count']} tips" + (f" ({shown} drawn)" if shown < info["count"] else "")
     fig.suptitle(
-        f"{title}: {info['count']} tips; outer reach {info['outer_reach_radius_mm']:.1f} mm, "
+        f"{title}: {count}; outer reach {info['outer_reach_radius_mm']:.1f} mm, "
         f"hollow radius {hollow['radius_mm']:.1f} mm",
         fontsize=10,
     )
