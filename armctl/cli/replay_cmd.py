@@ -148,11 +148,37 @@ def register(app: typer.Typer) -> None:
         visual_rate: float = typer.Option(
             None, "--visual-rate", help="Predict-only: backbone and /tf rate in Hz [50]."
         ),
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display."),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.errors import InputError
 
         if predict_only:
+            # no hardware and no timing: refuse what would otherwise be silently ignored
+            given = [
+                flag
+                for flag, used in (
+                    ("--rate", rate != 1.0),
+                    ("--backend", backend != "fake"),
+                    ("--port", port is not None),
+                    ("--backend-opt", bool(backend_opt)),
+                    ("--start", start is not None),
+                    ("--end", end is not None),
+                    ("--loop", loop != 1),
+                    ("--tracker", tracker is not None),
+                    ("--true-arm", true_arm is not None),
+                    ("--no-predict", no_predict),
+                    ("--dry-run", dry_run),
+                )
+                if used
+            ]
+            if given:
+                raise InputError(
+                    f"{', '.join(given)} {'does' if len(given) == 1 else 'do'} not apply to "
+                    "--predict-only (no hardware, no "
+                    "timing: every recorded sample is re-predicted)",
+                    field=given[0],
+                )
             from armctl.analysis.logdata import sha256_of
             from armctl.log.reader import open_log
             from armctl.model import load_arm
@@ -178,24 +204,35 @@ def register(app: typer.Typer) -> None:
             return
         from armctl.replay.drive import replay_log
 
-        rep = replay_log(
-            log,
-            backend=backend,
-            port=port,
-            backend_opts=_kv(backend_opt),
-            rig=rig,
-            rate=rate,
-            start_s=start,
-            end_s=end,
-            loop=loop,
-            dry_run=dry_run,
-            out=out,
-            arm=arm,
-            tracker=tracker,
-            true_arm=true_arm,
-            predict=not no_predict,
-            command_line=["armctl", *sys.argv[1:]],
-        )
+        bar = None
+        if not quiet and not dry_run and sys.stderr.isatty():
+            from armctl.cli.run_cmds import _RichProgress
+
+            bar = _RichProgress(1, f"replay {log.name}")
+            bar.progress.start()
+        try:
+            rep = replay_log(
+                log,
+                backend=backend,
+                port=port,
+                backend_opts=_kv(backend_opt),
+                rig=rig,
+                rate=rate,
+                start_s=start,
+                end_s=end,
+                loop=loop,
+                dry_run=dry_run,
+                out=out,
+                arm=arm,
+                tracker=tracker,
+                true_arm=true_arm,
+                predict=not no_predict,
+                command_line=["armctl", *sys.argv[1:]],
+                progress=bar,
+            )
+        finally:
+            if bar is not None:
+                bar.progress.stop()
         if as_json:
             emit(rep, True)
         else:

@@ -146,6 +146,7 @@ class _RichProgress:
         self.progress.update(
             self.task,
             completed=info.position,
+            total=max(1, info.total),
             description=(info.step_label or "")[:40],
             times=f"{info.elapsed_s:6.1f} s, ETA <= {info.eta_s:.1f} s",
         )

@@ -169,8 +169,10 @@ def schedule_from_recorded(
     if last < first:
         from armctl.errors import InputError
 
+        a = "the log's start" if start_s is None else f"--start {start_s:g} s"
+        b = "the log's end" if end_s is None else f"--end {end_s:g} s"
         raise InputError(
-            f"no recorded samples between --start {start_s} s and --end {end_s} s "
+            f"no recorded samples between {a} and {b} "
             f"(the log has {(s_last - s0 + 1) / rate_hz:.3f} s)",
             field="--start",
         )
