@@ -62,11 +62,19 @@ def read_marker_csv(path: str | Path) -> MarkerTable:
     times: list[float] = []
     names: list[str] = []
     pos: list[list[float]] = []
+    seen: dict[tuple[float, str], int] = {}
     for row in table:
         t = row.number("time_s")
         name = row.cell("marker")
         if not name:
             raise row.error("empty marker name", "marker")
+        first = seen.setdefault((t, name), row.line)
+        if first != row.line:
+            raise row.error(
+                f"marker {name!r} at time_s {t:g} again (first on line {first}): one position "
+                "per marker and frame",
+                "marker",
+            )
         xyz = [row.number(c, allow_empty=True) for c in REQUIRED[2:]]
         times.append(t)
         names.append(name)

@@ -6,6 +6,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 from typing import Any
 
 import typer
@@ -84,7 +86,12 @@ def register_emulate(app: typer.Typer) -> None:
             rig=rig,
             as_json=as_json,
         )
-        raise typer.Exit(run_emulator(opts))
+        code = run_emulator(opts)
+        # stopped and closed (SIGTERM/SIGINT): leave at once; the interpreter's teardown
+        # would add ~0.1-1 s on a loaded machine to a process a test or script waits for
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
 
 
 def list_ports() -> list[dict[str, Any]]:
