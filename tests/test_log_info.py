@@ -61,7 +61,10 @@ def test_info_json_on_a_complete_log(full_log):
     assert {a["name"]: a["size_bytes"] for a in info["attachments"]} == {
         k: len(v[0]) for k, v in w["attachments"].items()
     }
-    assert info["metadata"]["run"] == w["metadata"]["run"]
+    # metadata strings come back as the JSON values they hold (numbers, lists, ...)
+    from armctl.cli.info_cmd import meta_value
+
+    assert info["metadata"]["run"] == {k: meta_value(v) for k, v in w["metadata"]["run"].items()}
 
 
 def test_info_human_output(full_log):
