@@ -266,10 +266,27 @@ def test_info_metadata_values_are_json_values(demo_log: Path) -> None:
     assert replay["ok"] is True
 
 
-def test_json_shapes_are_documented() -> None:
+def _documented_keys(command: str) -> set[str]:
+    """Top-level keys of ``command``'s row in docs/json.md."""
     doc = (ROOT / "docs" / "json.md").read_text()
-    for cmd in ("predict", "reach", "workspace", "arm show", "run --dry-run", "info", "analyze"):
-        assert f"| `{cmd}` |" in doc, cmd
+    row = next(ln for ln in doc.splitlines() if ln.startswith(f"| `{command}` |"))
+    keys = row.split("|")[2].strip().strip("`")
+    keys = re.sub(r"\{[^}]*\}|\[\]|\([^)]*\)", "", keys)
+    return {k.strip() for k in keys.split(",") if k.strip()}
+
+
+def test_json_shapes_are_documented(demo_log: Path) -> None:
+    cases = {
+        "predict": ["predict", "--pressures", "40,0,0,0,50,0"],
+        "reach": ["reach", "0", "0", "200"],
+        "workspace": ["workspace", "--samples", "200"],
+        "arm show": ["arm", "show"],
+        "run --dry-run": ["run", str(PROTOCOLS / "demo.yaml"), "--dry-run"],
+        "info": ["info", str(demo_log)],
+        "replay --dry-run": ["replay", str(demo_log), "--dry-run"],
+    }
+    for name, args in cases.items():
+        assert set(_json(armctl(*args, "--json"))) == _documented_keys(name), name
 
 
 # -- 9. the README stands alone --

@@ -340,6 +340,7 @@ def run_emulator(opts: EmulatorOptions, out=None) -> int:
     if opts.as_json:
         line = json.dumps(
             {
+                "ok": True,
                 "url": emu.url,
                 "mode": "tcp" if opts.tcp is not None else "pty",
                 "baud": opts.baud,
