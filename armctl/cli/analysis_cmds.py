@@ -12,9 +12,10 @@ import typer
 
 from armctl.cli.common import JSON_HELP, emit, print_warnings
 
-ANALYZE_HELP = """Location error per pressure level (paper Fig. 6): distance between the predicted
-tip (from the measured pressures) and the measured tip marker, averaged over each capture's
-still window; mean, SD, max and n per level, and repeatability across repetitions."""
+ANALYZE_HELP = """Location error (paper Fig. 6): distance between the predicted point (from the
+measured pressures) and its marker, averaged over each capture's still window; mean, SD, max
+and n per group of trials that commanded the same thing (sweep, chambers, level), and
+repeatability across repetitions."""
 
 CALIBRATE_HELP = """Fit the pressure-to-length calibration (paper Fig. 5) from identification
 data: a log with segment-end markers (lengths derived by inverting the kinematics) or a lengths
