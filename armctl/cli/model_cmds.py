@@ -175,7 +175,8 @@ def _human_workspace(obj: dict[str, Any]):
 
         def fig(v: float, key: str) -> str:
             d = decimals(u[key])
-            return f"{v:.{d}f}" + (f" (+-{u[key]:.{d}f})" if u[key] > 0 else "")
+            shown = round(u[key], d)
+            return f"{v:.{d}f}" + (f" (+-{shown:.{d}f})" if shown > 0 else "")
 
         t = Table("metric", "value", "configuration (kPa)")
         ex = obj["extremes"]

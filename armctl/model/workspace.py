@@ -16,9 +16,10 @@ Random sampling alone misses the extremes (the straight arm at full pressure is 
 the pressure box), so ``method="random"`` always includes the box's corners (when
 ``samples`` >= 2 * 2**n_chambers, n_chambers <= 12) and spends a third of the remaining
 samples on its faces (each chamber pinned to a bound with probability 1/2); the rest is
-uniform inside. ``compute`` also reports the configuration behind every extreme
-(``extremes``) and how far each figure moves when half the random samples are left out
-(``uncertainty_mm``): figures are printed to that precision.
+uniform inside. ``compute`` refines every extreme from its best sample by projected gradient
+ascent (:func:`extremes`), reports the configuration behind it (``extremes``) and how far
+each figure moves when half the random samples are left out (``uncertainty_mm``): figures
+are printed to that precision.
 """
 
 from __future__ import annotations
@@ -48,9 +49,7 @@ def _random_parts(arm, samples: int, seed: int) -> tuple[np.ndarray, int]:
     n = arm.n_chambers
     rng = np.random.default_rng(seed)
     fixed = (
-        corners(lo, hi)
-        if n <= MAX_CORNER_CHAMBERS and samples >= 2 * 2**n
-        else np.zeros((0, n))
+        corners(lo, hi) if n <= MAX_CORNER_CHAMBERS and samples >= 2 * 2**n else np.zeros((0, n))
     )
     n_rest = int(samples) - len(fixed)
     u = rng.random((n_rest, n))
@@ -75,8 +74,9 @@ def sample_pressures(arm, samples: int, method: str = "random", seed: int = 0) -
         axes = [np.linspace(lo[i], hi[i], levels) for i in range(arm.n_chambers)]
         mesh = np.meshgrid(*axes, indexing="ij")
         return np.stack([m.ravel() for m in mesh], axis=-1)
-    raise InputError(f"unknown method {method!r} (choose from {', '.join(METHODS)})",
-                     field="method")
+    raise InputError(
+        f"unknown method {method!r} (choose from {', '.join(METHODS)})", field="method"
+    )
 
 
 def _hollow(tips: np.ndarray, span: tuple[float, float] | None) -> tuple[float, float]:
@@ -132,47 +132,118 @@ def metrics(tips: np.ndarray, axis_span: tuple[float, float] | None = None) -> d
     }
 
 
-def extremes(pressures: np.ndarray, tips: np.ndarray) -> dict:
-    """The sampled configuration behind each extreme: pressures, tip and the value."""
-    dist = np.linalg.norm(tips, axis=1)
-    radial = np.hypot(tips[:, 0], tips[:, 1])
-    picks = {
-        "outer_reach": (int(np.argmax(dist)), dist),
-        "inner_reach": (int(np.argmin(dist)), dist),
-        "radial_reach": (int(np.argmax(radial)), radial),
-    }
-    for i, k in enumerate("xyz"):
-        picks[f"{k}_min"] = (int(np.argmin(tips[:, i])), tips[:, i])
-        picks[f"{k}_max"] = (int(np.argmax(tips[:, i])), tips[:, i])
+# Each extreme: (feature index in _features, sign: +1 largest, -1 smallest).
+EXTREMES = {
+    "outer_reach": (0, 1.0),
+    "inner_reach": (0, -1.0),
+    "radial_reach": (1, 1.0),
+    "x_min": (2, -1.0),
+    "x_max": (2, 1.0),
+    "y_min": (3, -1.0),
+    "y_max": (3, 1.0),
+    "z_min": (4, -1.0),
+    "z_max": (4, 1.0),
+}
+
+
+def _features(tips: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(values (m, 5), gradients (m, 5, 3)) of |tip|, hypot(x, y), x, y, z."""
+    t = np.asarray(tips, dtype=float).reshape(-1, 3)
+    n = np.linalg.norm(t, axis=1)
+    r = np.hypot(t[:, 0], t[:, 1])
+    vals = np.stack([n, r, t[:, 0], t[:, 1], t[:, 2]], axis=1)
+    grads = np.zeros((len(t), 5, 3))
+    grads[:, 0] = t / np.where(n > 0, n, 1.0)[:, None]
+    grads[:, 1, :2] = t[:, :2] / np.where(r > 0, r, 1.0)[:, None]
+    grads[:, 2, 0] = grads[:, 3, 1] = grads[:, 4, 2] = 1.0
+    return vals, grads
+
+
+def extremes(arm, pressures: np.ndarray, tips: np.ndarray, iterations: int = 40) -> dict:
+    """The configuration behind each extreme: the best sample, then improved by projected
+    gradient ascent inside the pressure box (analytic Jacobian, all extremes in one batch),
+    so a figure is never worse than the samples' and usually the box's true local extreme.
+    Returns {name: {value_mm, sampled_value_mm, pressures_kpa, tip_mm}}."""
+    vals, _ = _features(tips)
+    idx = np.array([f for f, _ in EXTREMES.values()])
+    sign = np.array([s for _, s in EXTREMES.values()])
+    rows = np.arange(len(idx))
+    start = [int(np.argmax(sg * vals[:, f])) for f, sg in zip(idx, sign, strict=True)]
+    p = np.array(pressures[start], dtype=float)
+    sampled = vals[start, idx] * 1.0
+    lo, hi = arm.pressure_range_kpa()
+    t = np.asarray(arm.tips_from_pressures(p))
+    best = sign * _features(t)[0][rows, idx]
+    step = np.full(len(idx), 5.0)  # kPa along the unit gradient
+    for _ in range(iterations):
+        t, jac = arm.jacobian_pressures(p)
+        g = np.einsum("mi,min->mn", sign[:, None] * _features(t)[1][rows, idx], jac)
+        g[((p <= lo) & (g < 0)) | ((p >= hi) & (g > 0))] = 0.0  # pinned on a bound
+        norm = np.linalg.norm(g, axis=1)
+        live = (norm > 1e-12) & (step > 1e-3)  # converged to 0.001 kPa
+        if not live.any():
+            break
+        q = np.clip(p + (step / np.where(norm > 0, norm, 1.0))[:, None] * g, lo, hi)
+        v = sign * _features(np.asarray(arm.tips_from_pressures(q)))[0][rows, idx]
+        up = live & (v > best + 1e-12)
+        p[up], best[up] = q[up], v[up]
+        step = np.where(up, step * 1.5, step * 0.5)
+    t = np.asarray(arm.tips_from_pressures(p)).reshape(-1, 3)
+    final = _features(t)[0][rows, idx]
     return {
         name: {
-            "value_mm": float(v[j]),
-            "pressures_kpa": pressures[j].tolist(),
-            "tip_mm": tips[j].tolist(),
+            "value_mm": float(final[k]),
+            "sampled_value_mm": float(sampled[k]),
+            "pressures_kpa": p[k].tolist(),
+            "tip_mm": t[k].tolist(),
         }
-        for name, (j, v) in picks.items()
+        for k, name in enumerate(EXTREMES)
     }
+
+
+def _apply_extremes(m: dict, ex: dict) -> None:
+    """Put the refined extremes into the metrics (they only ever widen them)."""
+    m["outer_reach_radius_mm"] = ex["outer_reach"]["value_mm"]
+    m["inner_reach_radius_mm"] = ex["inner_reach"]["value_mm"]
+    m["radial_reach_mm"] = ex["radial_reach"]["value_mm"]
+    for k in "xyz":
+        m["extent_mm"][k] = [ex[f"{k}_min"]["value_mm"], ex[f"{k}_max"]["value_mm"]]
+    m["size_mm"] = [m["extent_mm"][k][1] - m["extent_mm"][k][0] for k in "xyz"]
 
 
 def _figures(m: dict) -> dict[str, float]:
-    out = {f"extent_{k}_{e}_mm": m["extent_mm"][k][i] for k in "xyz" for i, e in
-           enumerate(("min", "max"))}
+    out = {
+        f"extent_{k}_{e}_mm": m["extent_mm"][k][i]
+        for k in "xyz"
+        for i, e in enumerate(("min", "max"))
+    }
     for k in ("outer_reach_radius_mm", "inner_reach_radius_mm", "radial_reach_mm"):
         out[k] = m[k]
     out["hollow_radius_mm"] = m["hollow"]["radius_mm"]
     return out
 
 
-def uncertainty(tips: np.ndarray, n_fixed: int, span, full: dict) -> dict[str, float]:
+def _summary(arm, p: np.ndarray, tips: np.ndarray, span) -> dict:
+    m = metrics(tips, axis_span=span)
+    m["extremes"] = extremes(arm, p, tips)
+    _apply_extremes(m, m["extremes"])
+    return m
+
+
+def uncertainty(
+    arm, p: np.ndarray, tips: np.ndarray, n_fixed: int, span, full: dict
+) -> dict[str, float]:
     """How far each figure moves when every other random sample is left out (the fixed
-    corners kept): the largest change over the two halves. 0 for a deterministic grid."""
+    corners kept; extremes refined the same way): the largest change over the two halves.
+    0 for a deterministic grid."""
     rest = np.arange(n_fixed, len(tips))
     ref = _figures(full)
     out = dict.fromkeys(ref, 0.0)
     if len(rest) < 4:
         return out
     for half in (rest[0::2], rest[1::2]):
-        m = metrics(np.vstack([tips[:n_fixed], tips[half]]), axis_span=span)
+        keep = np.concatenate([np.arange(n_fixed), half])
+        m = _summary(arm, p[keep], tips[keep], span)
         for k, v in _figures(m).items():
             out[k] = max(out[k], abs(v - ref[k]))
     return out
@@ -199,30 +270,41 @@ def compute(arm, samples: int = 20000, method: str = "random", seed: int = 0):
     lo, _ = arm.pressure_range_kpa()
     rest_z = float(arm.tips_from_pressures(lo)[2])
     span = (min(0.0, rest_z), max(0.0, rest_z))
-    out = metrics(tips, axis_span=span)
+    out = _summary(arm, p, tips, span)
     n_face = (len(p) - n_fixed) // 3 if method == "random" else 0
-    out.update({
-        "method": method,
-        "seed": seed if method == "random" else None,
-        "sampling": {
-            "corners": n_fixed,
-            "faces": n_face,
-            "interior": len(p) - n_fixed - n_face,
-        } if method == "random" else {"grid_levels": int(round(len(p) ** (1 / p.shape[1])))},
-        "extremes": extremes(p, tips),
-        "uncertainty_mm": (
-            uncertainty(tips, n_fixed, span, out) if method == "random"
-            else dict.fromkeys(_figures(out), 0.0)
-        ),
-    })
+    out.update(
+        {
+            "method": method,
+            "seed": seed if method == "random" else None,
+            "sampling": {
+                "corners": n_fixed,
+                "faces": n_face,
+                "interior": len(p) - n_fixed - n_face,
+            }
+            if method == "random"
+            else {"grid_levels": int(round(len(p) ** (1 / p.shape[1])))},
+            "uncertainty_mm": (
+                uncertainty(arm, p, tips, n_fixed, span, out)
+                if method == "random"
+                else dict.fromkeys(_figures(out), 0.0)
+            ),
+        }
+    )
     return p, tips, out
 
 
 def cloud_3d(fig, ax, tips: np.ndarray, title: str | None = None, colorbar: bool = True) -> None:
     """Draw a tip cloud on a 3-D axis: points coloured by z with a colour bar, the base
     origin marked, labels with room to fit (shared by ``plot`` and experiments/fig3)."""
-    sc = ax.scatter(tips[:, 0], tips[:, 1], tips[:, 2], s=0.4 if len(tips) > 500 else 10,
-                    c=tips[:, 2], cmap="viridis", rasterized=True)
+    sc = ax.scatter(
+        tips[:, 0],
+        tips[:, 1],
+        tips[:, 2],
+        s=0.4 if len(tips) > 500 else 10,
+        c=tips[:, 2],
+        cmap="viridis",
+        rasterized=True,
+    )
     ax.scatter([0], [0], [0], c="red", s=14, label="base (origin)")
     ax.set_xlabel("x (mm)", labelpad=6)
     ax.set_ylabel("y (mm)", labelpad=6)
@@ -238,8 +320,13 @@ def cloud_3d(fig, ax, tips: np.ndarray, title: str | None = None, colorbar: bool
         cb.ax.tick_params(labelsize=7)
 
 
-def plot(tips: np.ndarray, path: str | Path, info: dict, title: str = "workspace",
-         max_points: int = 20000) -> Path:
+def plot(
+    tips: np.ndarray,
+    path: str | Path,
+    info: dict,
+    title: str = "workspace",
+    max_points: int = 20000,
+) -> Path:
     """Write a PNG: a 3-D view and the xy, xz, yz projections (matplotlib, Agg)."""
     import matplotlib
 
@@ -270,10 +357,19 @@ def plot(tips: np.ndarray, path: str | Path, info: dict, title: str = "workspace
         ]
         if j == 2:  # the hollow around the axis
             zc = hollow["centre_mm"][2]
-            a.add_patch(plt.Circle((0.0, zc), hollow["radius_mm"], fill=False, color="red",
-                                   lw=1.0, ls="--"))
-            handles.append(Line2D([], [], color="red", lw=1.0, ls="--",
-                                  label=f"hollow (radius {hollow['radius_mm']:.1f} mm)"))
+            a.add_patch(
+                plt.Circle((0.0, zc), hollow["radius_mm"], fill=False, color="red", lw=1.0, ls="--")
+            )
+            handles.append(
+                Line2D(
+                    [],
+                    [],
+                    color="red",
+                    lw=1.0,
+                    ls="--",
+                    label=f"hollow (radius {hollow['radius_mm']:.1f} mm)",
+                )
+            )
         a.set_xlabel("xyz"[i] + " (mm)")
         a.set_ylabel("xyz"[j] + " (mm)")
         a.set_aspect("equal", adjustable="datalim")
