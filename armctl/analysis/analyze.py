@@ -27,6 +27,7 @@ def analyze_log(
     marker: str = TIP_MARKER,
     plot: str | Path | None = None,
     paper: bool = False,
+    force: bool = False,
 ) -> dict[str, Any]:
     """Location error per commanded group. ``marker`` is compared with the matching
     prediction: ``tip`` with the predicted tip, ``s<k>_end`` with segment k's predicted end.
@@ -39,7 +40,10 @@ def analyze_log(
         trials_from_arrays,
     )
     from armctl.analysis.logdata import load_run
+    from armctl.outputs import PLOT_SUFFIXES, check_output
 
+    if plot is not None:
+        check_output(plot, "--plot", force=force, suffix=PLOT_SUFFIXES)
     if not (np.isfinite(window_s) and window_s > 0):
         raise InputError(f"must be > 0 s, got {window_s!r}", field="--window-s")
     t0 = time.perf_counter()
@@ -117,6 +121,7 @@ def analyze_log(
             str(plot),
             title=f"Location error of the {what}: protocol {protocol} ({Path(path).name})",
             paper=paper,
+            force=force,
         )
         out["plot"] = str(plot)
     return out

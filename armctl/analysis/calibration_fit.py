@@ -213,8 +213,10 @@ def read_lengths_csv(path: str | Path) -> IdentRecord:
     )
 
 
-def write_lengths_csv(path: str | Path, rec: IdentRecord) -> None:
-    with open(path, "w", encoding="utf-8", newline="") as f:
+def write_lengths_csv(path: str | Path, rec: IdentRecord, force: bool = False) -> None:
+    from armctl.outputs import open_output
+
+    with open_output(path, force=force, text=True, flag="--lengths-csv") as f:
         w = csv.writer(f)
         w.writerow([*LENGTHS_COLUMNS, "repetition"])
         reps = rec.repetition if rec.repetition is not None else np.full(len(rec.segment), -1)
@@ -233,12 +235,17 @@ def write_lengths_csv(path: str | Path, rec: IdentRecord) -> None:
 
 
 def plot_fits(
-    fits: list[SegmentFit], path: str, title: str = "Pressure-length calibration"
+    fits: list[SegmentFit],
+    path: str | Path,
+    title: str = "Pressure-length calibration",
+    force: bool = False,
 ) -> None:
     """Fig. 5-like figure: length vs pressure and relative elongation. Raw points (every
     measured row) are small dots; the fitted table's knots are circles; the curve through them
     is the monotone PCHIP interpolant the model evaluates, not straight segments."""
     import matplotlib
+
+    from armctl.outputs import save_figure
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -270,7 +277,11 @@ def plot_fits(
         xs = np.linspace(x[0], x[-1], 200)
         ys = Curve(x, y)(xs) if len(x) > 1 else np.full_like(xs, y[0])
         (line,) = a2.plot(
-            xs, (ys - f.rest_mm) / f.rest_mm * 100, lw=1.4, label=f"segment {f.segment}: fit"
+            xs,
+            (ys - f.rest_mm) / f.rest_mm * 100,
+            lw=1.4,
+            color=colors[f.segment],
+            label=f"segment {f.segment}: fit",
         )
         a2.plot(x, (y - f.rest_mm) / f.rest_mm * 100, "o", ms=4, mfc="none", color=line.get_color())
     # one legend entry each for what the marker styles mean
@@ -288,8 +299,10 @@ def plot_fits(
     a2.grid(alpha=0.3)
     fig.suptitle(title + " (curves: monotone PCHIP, as the model interpolates)", fontsize=10)
     fig.tight_layout()
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        save_figure(fig, path, force=force)
+    finally:
+        plt.close(fig)
 
 
 MIN_STEP_MM = 1e-3
@@ -330,22 +343,18 @@ def arm_config_with_fits(
     return cfg
 
 
-def write_arm_yaml(path: str | Path, cfg: dict[str, Any], header: str) -> Any:
-    """Write the arm YAML (validated by loading it back with ``load_arm``); returns the Arm."""
+def write_arm_yaml(path: str | Path, cfg: dict[str, Any], header: str, force: bool = False) -> Any:
+    """Write the arm YAML (validated by loading it back first); returns the Arm."""
     import yaml
 
-    from armctl.model import load_arm
+    from armctl.model import arm_from_text
+    from armctl.outputs import write_output
 
     text = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
     text += yaml.safe_dump(cfg, sort_keys=False, default_flow_style=None, width=100)
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    tmp = p.with_name(p.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
     try:
-        load_arm(tmp)
+        arm = arm_from_text(text, str(path))
     except InputError as e:
-        tmp.unlink(missing_ok=True)
         raise InputError(f"the fitted calibration is not a usable arm: {e}") from None
-    tmp.replace(p)
-    return load_arm(p)
+    write_output(path, text, force=force, flag="--out")
+    return arm

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -345,11 +346,18 @@ PAPER_FIG6 = {"below_mm_to_70": 5.8, "sd_60_mm": 0.59, "mean_80_mm": 39.5, "sd_8
 
 
 def plot_groups(
-    groups: list[dict[str, Any]], path: str, title: str, *, paper: bool = False
+    groups: list[dict[str, Any]],
+    path: str | Path,
+    title: str,
+    *,
+    paper: bool = False,
+    force: bool = False,
 ) -> None:
     """Fig. 6-like plot: mean error per level with +-1 SD error bars, one line per commanded
     chamber set (sweep and chambers), n written at each point."""
     import matplotlib
+
+    from armctl.outputs import save_figure
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -416,5 +424,7 @@ def plot_groups(
         ax.legend(fontsize=7, loc="upper left")
     fig.text(0.01, 0.01, note, fontsize=7, color="0.3")
     fig.tight_layout(rect=(0, 0.04, 1, 1))
-    fig.savefig(path)
-    plt.close(fig)
+    try:
+        save_figure(fig, path, force=force)
+    finally:
+        plt.close(fig)

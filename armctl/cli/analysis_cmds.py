@@ -10,7 +10,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import JSON_HELP, emit, print_warnings
+from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, print_warnings
 
 ANALYZE_HELP = """Location error (paper Fig. 6): distance between the predicted point (from the
 measured pressures) and its marker, averaged over each capture's still window; mean, SD, max
@@ -88,11 +88,14 @@ def register(app: typer.Typer) -> None:
         paper: bool = typer.Option(
             False, "--paper", help="Show the paper's reported Fig. 6 values on the plot."
         ),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.analysis.analyze import analyze_log
 
-        rep = analyze_log(log, window_s=window_s, marker=marker, plot=plot, paper=paper)
+        rep = analyze_log(
+            log, window_s=window_s, marker=marker, plot=plot, paper=paper, force=force
+        )
         emit(rep, as_json, lambda con: _levels_table(rep, con))
 
     @app.command("calibrate", help=CALIBRATE_HELP)
@@ -105,12 +108,19 @@ def register(app: typer.Typer) -> None:
             None, "--lengths-csv", help="Also write the derived lengths (log input) as CSV."
         ),
         window_s: float = typer.Option(0.2, "--window-s", help="Averaging window after a capture."),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.analysis.calibrate import calibrate as run_calibrate
 
         rep = run_calibrate(
-            source, out, arm_path=arm, plot=plot, window_s=window_s, lengths_csv=lengths_csv
+            source,
+            out,
+            arm_path=arm,
+            plot=plot,
+            window_s=window_s,
+            lengths_csv=lengths_csv,
+            force=force,
         )
         emit(rep, as_json, lambda con: _calib_human(rep, con))
 
@@ -121,12 +131,13 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(None, "-o", "--out", help="New log [default: LOG-markers.mcap]."),
         align: str = typer.Option("capture", "--align", help="CSV time 0 = capture | start."),
         offset_s: float = typer.Option(0.0, "--offset-s", help="Added to every CSV time (s)."),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.analysis.markers import import_markers as run_import
 
         dest = out if out is not None else log.with_name(f"{log.stem}-markers.mcap")
-        rep = run_import(log, csv_file, dest, align_to=align, offset_s=offset_s)
+        rep = run_import(log, csv_file, dest, align_to=align, offset_s=offset_s, force=force)
         emit(
             rep,
             as_json,

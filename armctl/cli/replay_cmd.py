@@ -11,7 +11,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import JSON_HELP, emit, styled
+from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, styled
 
 REPLAY_HELP = """Replay a run log: send its recorded pressure commands again, with the recorded
 timing (absolute deadlines) scaled by --rate, the recorded pressure limit as interlock and the
@@ -149,6 +149,7 @@ def register(app: typer.Typer) -> None:
             None, "--visual-rate", help="Predict-only: backbone and /tf rate in Hz [50]."
         ),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display."),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.errors import InputError
@@ -182,14 +183,13 @@ def register(app: typer.Typer) -> None:
             from armctl.analysis.logdata import sha256_of
             from armctl.log.reader import open_log
             from armctl.model import load_arm
+            from armctl.outputs import check_output
             from armctl.replay.predict_only import predict_only as run_predict
 
             if arm is None:
                 raise InputError(
                     "--predict-only needs --arm FILE (the arm to predict with)", field="--arm"
                 )
-            the_arm = load_arm(arm)
-            open_log(log)  # InputError (exit 2) for a missing or non-MCAP file
             dest = (
                 out
                 if out is not None
@@ -197,8 +197,16 @@ def register(app: typer.Typer) -> None:
             )
             if dest.resolve() == log.resolve():
                 raise InputError("--out must not be the source log", field="--out")
+            check_output(dest, "--out", force=force, suffix=".mcap")
+            the_arm = load_arm(arm)
+            open_log(log)  # InputError (exit 2) for a missing or non-MCAP file
             rep = run_predict(
-                log, dest, the_arm, source_sha256=sha256_of(log), visual_rate_hz=visual_rate
+                log,
+                dest,
+                the_arm,
+                source_sha256=sha256_of(log),
+                visual_rate_hz=visual_rate,
+                force=force,
             )
             emit(rep, as_json, lambda con: _human(rep, con))
             return
@@ -229,6 +237,7 @@ def register(app: typer.Typer) -> None:
                 predict=not no_predict,
                 command_line=["armctl", *sys.argv[1:]],
                 progress=bar,
+                force=force,
             )
         finally:
             if bar is not None:

@@ -321,14 +321,18 @@ def replay_log(
     progress: Any = None,
     install_signals: bool = True,
     command_line: list[str] | None = None,
+    force: bool = False,
 ) -> dict[str, Any]:
     """Replay ``src`` (see the module doc). Returns the report (``armctl replay --json``)."""
     from armctl.hal.registry import backend_class, create_backend
     from armctl.hal.rig import load_rig
-    from armctl.runner.execute import unique_out_path
+    from armctl.outputs import check_output
+    from armctl.runner.execute import free_out_path, open_log_writer
     from armctl.sim.tracker import make_tracker
 
     src = Path(src)
+    if out is not None:
+        check_output(out, "--out", force=force, suffix=".mcap")
     plan = plan_replay(src, rate=rate, start_s=start_s, end_s=end_s, loop=loop)
     n_ch = plan["data"].n_channels
     the_rig = load_rig(rig, n_channels=n_ch)
@@ -342,7 +346,9 @@ def replay_log(
         )
     kind = tracker if tracker is not None else ("fake" if backend == "fake" else "none")
     obs = make_tracker(kind, true_arm)
-    if out is not None and Path(out).resolve() == src.resolve():
+    out_path = Path(out) if out is not None else free_out_path(f"replay-{plan['schedule'].name}")
+    check_output(out_path, "--out", force=force, suffix=".mcap")
+    if out_path.resolve() == src.resolve():
         raise InputError("--out must not be the log being replayed", field="--out")
     opts = dict(backend_opts or {})
     if backend == "fake" and "time_scale" not in opts:
@@ -354,11 +360,9 @@ def replay_log(
     be = create_backend(backend, rig=the_rig, port=port, options=opts, n_channels=n_ch)
     if dry_run:
         return plan_summary(plan)
-    out_path = Path(out) if out is not None else unique_out_path(f"replay-{plan['schedule'].name}")
-    from armctl.log.writer import LogWriter
     from armctl.runner.engine import run_schedule
 
-    w = LogWriter(out_path)
+    w, out_path = open_log_writer(out_path, out is not None, force)
     f = plan["facts"]
     replay_meta = {
         "source_path": str(src.resolve()),

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from armctl.errors import InputError
+from armctl.errors import ArmctlError, InputError
 from armctl.runner.result import RunResult
 
 if TYPE_CHECKING:
@@ -57,6 +57,7 @@ class RunOptions:
     tracker: str | None = None  # None: "fake" on the fake backend, "none" otherwise
     true_arm: str | Path | None = None
     predict: bool = True
+    force: bool = False  # replace an existing --out (armctl.outputs)
     runs_dir: str | Path = DEFAULT_RUNS_DIR
     progress: Any = None  # callable(ProgressInfo), from the log thread
     time_source: Any = None  # see run_schedule
@@ -86,47 +87,40 @@ def _slug(text: str) -> str:
 
 
 def default_out_path(protocol_name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
-    """``runs/<UTC time to the millisecond>-<name>.mcap`` (not reserved: see unique_out_path)."""
+    """``runs/<UTC time to the millisecond>-<name>.mcap`` (see free_out_path)."""
     now_ms = time.time_ns() // 1_000_000
     stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(now_ms // 1000)) + f".{now_ms % 1000:03d}Z"
     return Path(runs_dir) / f"{stamp}-{_slug(protocol_name)}.mcap"
 
 
-def unique_out_path(name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
-    """A default log path nobody else has: :func:`default_out_path`, reserved by an exclusive
-    create (an empty file the log writer then fills); a name already taken, even by another
-    process in the same millisecond, gets ``-2``, ``-3``, ... appended."""
+def free_out_path(name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
+    """:func:`default_out_path`, or with ``-2``, ``-3``, ... appended if that name is taken.
+    The log writer creates it exclusively (O_EXCL); a name another process takes in between
+    is retried by :func:`_open_default_log`."""
     base = default_out_path(name, runs_dir)
-    try:
-        base.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise InputError(f"cannot create {base.parent}: {e.strerror or e}", field="--out") from None
-    for k in range(1, 1000):
-        path = base if k == 1 else base.with_name(f"{base.stem}-{k}{base.suffix}")
-        try:
-            fd = os.open(path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-        except FileExistsError:
-            continue
-        except OSError as e:
-            raise InputError(f"cannot create {path}: {e.strerror or e}", field="--out") from None
-        os.close(fd)
-        return path
+    for path in _candidates(base):
+        if not os.path.lexists(path):
+            return path
     raise InputError(f"no free log name like {base} (999 taken)", field="--out")
 
 
-def _check_out(out: Path) -> Path:
-    if out.suffix.lower() != ".mcap":
-        raise InputError(f"{out}: the log must be a .mcap file", field="--out")
-    if out.exists():
-        raise InputError(f"{out} already exists (choose another --out)", field="--out")
-    parent = out.parent if str(out.parent) else Path(".")
-    probe = parent
-    while not probe.exists() and probe != probe.parent:
-        probe = probe.parent
-    if not probe.is_dir():
-        raise InputError(f"{out}: {probe} is not a directory", field="--out")
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise InputError(f"{out}: {probe} is not writable", field="--out")
+def _candidates(base: Path):
+    yield base
+    for k in range(2, 1000):
+        yield base.with_name(f"{base.stem}-{k}{base.suffix}")
+
+
+def _check_out(out: Path, force: bool, cameras: bool = False) -> Path:
+    """The log path (and, with cameras, its frame folder) follows armctl.outputs' rule."""
+    from armctl.outputs import check_output
+
+    check_output(out, "--out", force=force, suffix=".mcap")
+    frames = out.with_suffix("") / "cameras"
+    if cameras and not force and frames.exists():
+        raise InputError(
+            f"frame folder {frames} already exists (use --force to write into it)",
+            field="--out",
+        )
     return out
 
 
@@ -209,6 +203,7 @@ class CheckedRun:
     backend_options: dict[str, str]
     tracker: str
     cameras: CameraSetup
+    out: Path  # --out, else a free default name (runs/<UTC ms>-<name>.mcap)
 
 
 def check_run(protocol: str | Path, opts: RunOptions) -> CheckedRun:
@@ -237,11 +232,11 @@ def check_run(protocol: str | Path, opts: RunOptions) -> CheckedRun:
     tracker = _tracker_kind(opts)
     if tracker == "none" and opts.true_arm is not None:
         raise InputError("--true-arm needs --tracker fake", field="--true-arm")
-    if opts.out:
-        _check_out(Path(opts.out))
+    out = Path(opts.out) if opts.out else free_out_path(schedule.name, opts.runs_dir)
     cameras = resolve_cameras(
         compiled.protocol, opts.cameras, opts.camera_config, dict(opts.camera_opts or {})
     )
+    _check_out(out, opts.force, cameras.enabled)
     backend = create_backend(
         opts.backend,
         rig=compiled.rig,
@@ -249,23 +244,35 @@ def check_run(protocol: str | Path, opts: RunOptions) -> CheckedRun:
         options=bopts,
         n_channels=schedule.n_channels,
     )
-    return CheckedRun(compiled, backend, bopts, tracker, cameras)
+    return CheckedRun(compiled, backend, bopts, tracker, cameras, out)
 
 
 def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
     """Validate everything; raise InputError (nothing opened, no log) on any problem."""
     c = check_run(protocol, opts)
-    out = Path(opts.out) if opts.out else unique_out_path(c.compiled.schedule.name, opts.runs_dir)
-    try:
-        observers = _make_observers(opts, c.tracker, c.cameras)  # last: cameras hold devices
-    except BaseException:
-        if not opts.out:  # the reserved, still empty default log
-            with contextlib.suppress(OSError):
-                out.unlink()
-        raise
+    observers = _make_observers(opts, c.tracker, c.cameras)  # last: cameras may hold devices
     return PreparedRun(
-        c.compiled, c.backend, observers, out, opts, c.backend_options, c.tracker, c.cameras
+        c.compiled, c.backend, observers, c.out, opts, c.backend_options, c.tracker, c.cameras
     )
+
+
+def open_log_writer(out: Path, given: bool, force: bool = False) -> tuple[Any, Path]:
+    """(LogWriter, its path). A given ``--out`` follows the output rule (``force``); a default
+    name that another run created meanwhile (same millisecond) moves on to ``-2``, ``-3``..."""
+    from armctl.log.writer import LogWriter
+
+    if given:
+        return LogWriter(out, force=force), out
+    for path in _candidates(out):
+        if os.path.lexists(path):
+            continue
+        try:
+            return LogWriter(path), path
+        except InputError:
+            if os.path.lexists(path):  # taken between the check and the exclusive create
+                continue
+            raise
+    raise InputError(f"no free log name like {out} (999 taken)", field="--out")
 
 
 def _rig_text(rig: Any) -> tuple[str, bytes] | None:
@@ -284,18 +291,19 @@ def _rig_text(rig: Any) -> tuple[str, bytes] | None:
 def start_prepared(prep: PreparedRun) -> RunResult:
     """Open the log, attach the run's files and run (the safe state is run_schedule's)."""
     from armctl import __version__
-    from armctl.log.writer import LogWriter
     from armctl.runner.engine import run_schedule
 
     opts = prep.options
     compiled = prep.compiled
     schedule = compiled.schedule
     try:
-        log = LogWriter(prep.out)
-    except OSError as e:
+        log, prep.out = open_log_writer(prep.out, bool(opts.out), opts.force)
+    except (OSError, ArmctlError) as e:
         for obs in prep.observers:
             with contextlib.suppress(Exception):
                 obs.stop()
+        if isinstance(e, ArmctlError):
+            raise
         raise InputError(f"cannot write {prep.out}: {e.strerror or e}", field="--out") from None
     run_dir = prep.out.with_suffix("")
     try:
