@@ -19,6 +19,7 @@ unless given) so a sped-up run behaves like the real-time one.
 from __future__ import annotations
 
 import contextlib
+import os
 import re
 import sys
 import time
@@ -86,8 +87,27 @@ def _slug(text: str) -> str:
 
 
 def default_out_path(protocol_name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
-    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    """``runs/<UTC time to the millisecond>-<name>.mcap`` (see free_out_path)."""
+    now_ms = time.time_ns() // 1_000_000
+    stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(now_ms // 1000)) + f".{now_ms % 1000:03d}Z"
     return Path(runs_dir) / f"{stamp}-{_slug(protocol_name)}.mcap"
+
+
+def free_out_path(name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
+    """:func:`default_out_path`, or with ``-2``, ``-3``, ... appended if that name is taken.
+    The log writer creates it exclusively (O_EXCL); a name another process takes in between
+    is retried by :func:`_open_default_log`."""
+    base = default_out_path(name, runs_dir)
+    for path in _candidates(base):
+        if not os.path.lexists(path):
+            return path
+    raise InputError(f"no free log name like {base} (999 taken)", field="--out")
+
+
+def _candidates(base: Path):
+    yield base
+    for k in range(2, 1000):
+        yield base.with_name(f"{base.stem}-{k}{base.suffix}")
 
 
 def _check_out(out: Path, force: bool, cameras: bool = False) -> Path:
@@ -174,11 +194,26 @@ def _tracker_kind(opts: RunOptions) -> str:
     return "fake"
 
 
-def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
-    """Validate everything; raise InputError (nothing opened, no log) on any problem."""
-    from armctl.hal.registry import create_backend
+@dataclass
+class CheckedRun:
+    """Every option of a run checked against the compiled protocol (nothing opened)."""
+
+    compiled: Any
+    backend: Any  # built, not opened
+    backend_options: dict[str, str]
+    tracker: str
+    cameras: CameraSetup
+    out: Path  # --out, else a free default name (runs/<UTC ms>-<name>.mcap)
+
+
+def check_run(protocol: str | Path, opts: RunOptions) -> CheckedRun:
+    """Validate the protocol and every option, as the dry run and the run both do: the
+    backend name first, then the time scale, the protocol, backend options and port,
+    tracker, cameras and ``--out`` when given. InputError on any problem; nothing opens."""
+    from armctl.hal.registry import backend_class, create_backend
     from armctl.protocol.cameras import resolve_cameras
 
+    backend_class(opts.backend)  # "unknown backend" before any rule about backends
     if opts.time_scale is None or not float(opts.time_scale) > 0:
         raise InputError(f"must be above 0, got {opts.time_scale!r}", field="--time-scale")
     if float(opts.time_scale) < 1 and opts.backend != "fake":
@@ -195,7 +230,9 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
     if opts.backend == "fake" and "time_scale" not in bopts and opts.time_scale != 1:
         bopts["time_scale"] = repr(1.0 / float(opts.time_scale))
     tracker = _tracker_kind(opts)
-    out = Path(opts.out) if opts.out else default_out_path(schedule.name, opts.runs_dir)
+    if tracker == "none" and opts.true_arm is not None:
+        raise InputError("--true-arm needs --tracker fake", field="--true-arm")
+    out = Path(opts.out) if opts.out else free_out_path(schedule.name, opts.runs_dir)
     cameras = resolve_cameras(
         compiled.protocol, opts.cameras, opts.camera_config, dict(opts.camera_opts or {})
     )
@@ -207,8 +244,35 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
         options=bopts,
         n_channels=schedule.n_channels,
     )
-    observers = _make_observers(opts, tracker, cameras)  # last: cameras may hold devices
-    return PreparedRun(compiled, backend, observers, out, opts, bopts, tracker, cameras)
+    return CheckedRun(compiled, backend, bopts, tracker, cameras, out)
+
+
+def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
+    """Validate everything; raise InputError (nothing opened, no log) on any problem."""
+    c = check_run(protocol, opts)
+    observers = _make_observers(opts, c.tracker, c.cameras)  # last: cameras may hold devices
+    return PreparedRun(
+        c.compiled, c.backend, observers, c.out, opts, c.backend_options, c.tracker, c.cameras
+    )
+
+
+def open_log_writer(out: Path, given: bool, force: bool = False) -> tuple[Any, Path]:
+    """(LogWriter, its path). A given ``--out`` follows the output rule (``force``); a default
+    name that another run created meanwhile (same millisecond) moves on to ``-2``, ``-3``..."""
+    from armctl.log.writer import LogWriter
+
+    if given:
+        return LogWriter(out, force=force), out
+    for path in _candidates(out):
+        if os.path.lexists(path):
+            continue
+        try:
+            return LogWriter(path), path
+        except InputError:
+            if os.path.lexists(path):  # taken between the check and the exclusive create
+                continue
+            raise
+    raise InputError(f"no free log name like {out} (999 taken)", field="--out")
 
 
 def _rig_text(rig: Any) -> tuple[str, bytes] | None:
@@ -227,14 +291,13 @@ def _rig_text(rig: Any) -> tuple[str, bytes] | None:
 def start_prepared(prep: PreparedRun) -> RunResult:
     """Open the log, attach the run's files and run (the safe state is run_schedule's)."""
     from armctl import __version__
-    from armctl.log.writer import LogWriter
     from armctl.runner.engine import run_schedule
 
     opts = prep.options
     compiled = prep.compiled
     schedule = compiled.schedule
     try:
-        log = LogWriter(prep.out, force=opts.force)
+        log, prep.out = open_log_writer(prep.out, bool(opts.out), opts.force)
     except (OSError, ArmctlError) as e:
         for obs in prep.observers:
             with contextlib.suppress(Exception):
@@ -300,6 +363,7 @@ def start_prepared(prep: PreparedRun) -> RunResult:
             prep.out.unlink()
         raise
     result.log_path = str(prep.out)
+    result.warnings = list(meta["compile_warnings"])
     return result
 
 
