@@ -6,6 +6,7 @@ import os
 import sys
 from pathlib import Path
 
+import pytest
 from hypothesis import HealthCheck, settings
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -21,3 +22,10 @@ settings.load_profile("ci" if os.environ.get("CI") else "armctl")
 
 # Subprocess tests run the same interpreter as pytest.
 os.environ.setdefault("ARMCTL_TEST_PYTHON", sys.executable)
+
+
+@pytest.fixture(params=("emulator", "firmware"))
+def target(request) -> str:
+    """The board a driver-vs-board test runs against: the Python emulator, or the firmware
+    in simavr (``armctl emulate --firmware``); see _hardware_helpers.target_emulator."""
+    return request.param

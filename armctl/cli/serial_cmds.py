@@ -21,7 +21,26 @@ EMULATE_HELP = (
     "(fraction of replies), --latency-ms, --stick CH@S (freeze a channel's output at S "
     "seconds), --no-supply CH@S, --die-after S (stop answering), --exit-after S (exit "
     "abruptly, exit code 3). Channels are 1-based numbers or chamber names like s1c2; "
-    "@S is optional."
+    "@S is optional.\n\n"
+    "--firmware [ELF]: serve the board's real firmware (firmware/, built with make if "
+    "needed) on a simulated ATmega2560 instead, with MCP4922 DACs and regulator models "
+    "around it; --dac-log FILE writes every DAC update as a JSON line. Fault injection is "
+    "not available there."
+)
+
+# options of the Python emulator only (name, default)
+_EMULATOR_ONLY = (
+    ("--tcp", None),
+    ("--corrupt-rate", 0.0),
+    ("--drop-rate", 0.0),
+    ("--latency-ms", 0.0),
+    ("--stick", []),
+    ("--no-supply", []),
+    ("--die-after", None),
+    ("--exit-after", None),
+    ("--watchdog-ms", None),
+    ("--boot-ms", 0.0),
+    ("--time-scale", 1.0),
 )
 
 
@@ -58,13 +77,29 @@ def register_emulate(app: typer.Typer) -> None:
             1.0, "--time-scale", help="Simulated seconds per real second (physics only)."
         ),
         rig: str | None = typer.Option(None, "--rig", help="Rig file (default: built-in)."),
+        firmware: bool = typer.Option(
+            False, "--firmware", help="Serve the board firmware in simavr (ELF: default build)."
+        ),
+        elf: str | None = typer.Argument(None, metavar="[ELF]", help="With --firmware."),
+        dac_log: str | None = typer.Option(
+            None, "--dac-log", metavar="FILE", help="With --firmware: DAC updates, JSON lines."
+        ),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.errors import InputError
-        from armctl.sim.emulator import EmulatorOptions, run_emulator
 
         if pty and tcp is not None:
             raise InputError("choose one of --pty and --tcp", field="--tcp")
+        if firmware:
+            given = locals()
+            for flag, default in _EMULATOR_ONLY:
+                if given[flag[2:].replace("-", "_")] != default:
+                    raise InputError("not available with --firmware", field=flag)
+            raise typer.Exit(_emulate_firmware(elf, dac_log, baud, seed, noise_kpa, rig, as_json))
+        if elf is not None or dac_log is not None:
+            raise InputError("an ELF and --dac-log need --firmware", field="--firmware")
+        from armctl.sim.emulator import EmulatorOptions, run_emulator
+
         opts = EmulatorOptions(
             pty=tcp is None,
             tcp=tcp,
@@ -85,6 +120,34 @@ def register_emulate(app: typer.Typer) -> None:
             as_json=as_json,
         )
         raise typer.Exit(run_emulator(opts))
+
+
+def _emulate_firmware(
+    elf: str | None,
+    dac_log: str | None,
+    baud: int,
+    seed: int,
+    noise_kpa: float | None,
+    rig_path: str | None,
+    as_json: bool,
+) -> int:
+    from pathlib import Path
+
+    from armctl.board import firmware as fw
+    from armctl.errors import InputError
+    from armctl.hal.rig import load_rig
+
+    rig = load_rig(rig_path)
+    if elf is not None and not Path(elf).is_file():
+        raise InputError(f"{elf} does not exist", field="ELF")
+    log = Path(dac_log) if dac_log else None
+    if log is not None and log.exists():
+        raise InputError(f"{log} exists: remove it or choose another file", field="--dac-log")
+    target = Path(elf) if elf else fw.default_elf(baud)
+    fw.build()
+    cmd = fw.harness_command(target, rig, baud=baud, dac_log=log, seed=seed, noise_kpa=noise_kpa)
+    info = {"baud": baud, "firmware": str(target), "n_channels": rig.n_channels}
+    return fw.serve(cmd, as_json=as_json, info=info)
 
 
 def list_ports() -> list[dict[str, Any]]:
