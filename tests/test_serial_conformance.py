@@ -4,59 +4,14 @@ resynchronisation after garbage, the banner at reset and the watchdog trip."""
 
 from __future__ import annotations
 
-import os
 import random
-import select
 import time
-import tty
 
 import pytest
-from _hardware_helpers import target_emulator
+from _hardware_helpers import Link, target_emulator
 
 from armctl.wire import protocol as P
-from armctl.wire.codec import Frame, FrameDecoder, encode_frame
-
-
-class Link:
-    """The host end of the pty, raw, without the driver: bytes out, frames back."""
-
-    def __init__(self, path: str) -> None:
-        self.fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
-        tty.setraw(self.fd)
-        self.dec = FrameDecoder()
-        self.pending: list[Frame] = []
-
-    def frames(self, count: int, timeout: float = 1.0) -> list[Frame]:
-        end = time.monotonic() + timeout
-        while len(self.pending) < count:
-            left = end - time.monotonic()
-            if left <= 0:
-                break
-            r, _, _ = select.select([self.fd], [], [], left)
-            if r:
-                self.pending += self.dec.feed(os.read(self.fd, 4096))
-        out, self.pending = self.pending[:count], self.pending[count:]
-        assert len(out) == count, f"expected {count} frames, got {out}"
-        return out
-
-    def drain(self, quiet: float = 0.2) -> list[Frame]:
-        """Every frame that arrives until the line has been quiet for ``quiet`` seconds."""
-        while select.select([self.fd], [], [], quiet)[0]:
-            self.pending += self.dec.feed(os.read(self.fd, 4096))
-        out, self.pending = self.pending, []
-        return out
-
-    def send(self, data: bytes) -> None:
-        os.write(self.fd, data)
-
-    def ask(self, seq: int, cmd: int, payload: bytes = b"") -> Frame:
-        self.send(encode_frame(seq, cmd, payload))
-        (fr,) = self.frames(1)
-        assert fr.seq == seq
-        return fr
-
-    def close(self) -> None:
-        os.close(self.fd)
+from armctl.wire.codec import FrameDecoder, encode_frame
 
 
 @pytest.fixture

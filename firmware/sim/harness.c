@@ -162,6 +162,18 @@ static avr_cycle_count_t pump(avr_t *a, avr_cycle_count_t when, void *param) {
     return when + PUMP_CYCLES;
 }
 
+/* A reset (the AVR watchdog) drops every cycle timer: re-arm ours after the core's hook. */
+static void (*core_reset)(avr_t *a);
+static uint64_t resets;
+
+static void reset_hook(avr_t *a) {
+    if (core_reset) core_reset(a);
+    resets++;
+    avr_cycle_timer_register(a, PUMP_CYCLES, pump, NULL);
+    if (rxq_len) avr_cycle_timer_register(a, cycles_per_byte, rx_pace, NULL);
+    uart_xoff = 0;
+}
+
 static void sleep_hook(avr_t *a, avr_cycle_count_t how_long) {
     (void)a;
     st.sleep_cycles += how_long; /* the wall-clock lock happens in pump() */
@@ -297,6 +309,8 @@ int main(int argc, char **argv) {
     avr->frequency = F_CPU;
     avr->vcc = avr->avcc = avr->aref = 5000;
     avr->sleep = sleep_hook;
+    core_reset = avr->reset;
+    avr->reset = reset_hook;
 
     for (int i = 0; i < N_CH; i++) {
         regulator_init(&regs[i], &rp);
@@ -361,13 +375,13 @@ int main(int argc, char **argv) {
             "{\"stopped\": true, \"state\": %d, \"sim_s\": %.6f, \"cycles\": %llu, "
             "\"sleep_cycles\": %llu, \"busy_max_cycles\": %llu, \"busy_mean_cycles\": %.1f, "
             "\"frames\": %llu, \"dac_updates\": %llu, \"rx_bytes\": %llu, \"tx_bytes\": %llu, "
-            "\"max_lag_ms\": %.3f}\n",
+            "\"max_lag_ms\": %.3f, \"resets\": %llu}\n",
             state, t, (unsigned long long)avr->cycle, (unsigned long long)st.sleep_cycles,
             (unsigned long long)st.busy_max,
             st.busy_count ? (double)st.busy_sum / (double)st.busy_count : 0.0,
             (unsigned long long)st.busy_count, (unsigned long long)st.dac_updates,
             (unsigned long long)st.rx_bytes, (unsigned long long)st.tx_bytes,
-            st.max_lag_s * 1000.0);
+            st.max_lag_s * 1000.0, (unsigned long long)resets);
     if (dac_log) fclose(dac_log);
     close(pty_master);
     close(pty_slave);
