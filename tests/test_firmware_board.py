@@ -1,0 +1,85 @@
+"""``armctl board info|test|flash`` against the firmware in simavr (and, for a failing
+channel, against the emulator with a stuck regulator)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+
+import pytest
+from _hardware_helpers import PY, emulator
+
+from armctl.board import firmware as fw
+
+
+def board(*args: str, timeout: float = 120) -> tuple[subprocess.CompletedProcess, dict]:
+    p = subprocess.run(
+        [PY, "-m", "armctl", "board", *args, "--json"],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+    return p, json.loads(p.stdout.strip().splitlines()[-1])
+
+
+def test_info_identifies_the_firmware():
+    with emulator("--firmware") as emu:
+        p, res = board("info", "--port", emu.url)
+    assert p.returncode == 0, p.stderr
+    assert res["ok"] is True and res["protocol"] == "1.0" and res["n_channels"] == 6
+    assert (res["board_id"], res["board_name"]) == ("0x31464d41", "AMF1")
+    assert res["full_scale_kpa"] == [500.0] * 6 and res["full_scale_matches_rig"] is True
+    assert res["watchdog_ms"] == 500 and res["board_flags"] == ["vented"]
+    assert [c["name"] for c in res["channels"]][:2] == ["s1c1", "s1c2"]
+    assert all(abs(c["monitor_kpa"]) < 1.5 and c["flags"] == [] for c in res["channels"])
+
+
+@pytest.mark.slow
+def test_test_steps_every_channel_and_passes_on_the_firmware():
+    with emulator("--firmware") as emu:
+        p, res = board("test", "--port", emu.url, "--hold-s", "0.5", "--max-kpa", "40")
+        _, after = board("info", "--port", emu.url)
+    assert p.returncode == 0, p.stderr
+    assert res["ok"] is True and res["tol_kpa"] == 10.0 and len(res["channels"]) == 6
+    for c in res["channels"]:
+        assert c["ok"] and c["problem"] == ""
+        assert abs(c["reached_kpa"] - 40.0) < 4.0 and abs(c["offset_kpa"]) < 4.0
+        assert 0.2 < c["response_s"] < 0.6  # tau 0.15 s: t90 about 0.35 s
+        assert c["others_max_kpa"] < 2.0 and abs(c["vented_kpa"]) < 5.0
+    assert all(c["setpoint_kpa"] == 0.0 for c in after["channels"])  # vented at the end
+
+
+def test_test_fails_a_channel_whose_regulator_does_not_follow():
+    with emulator("--pty", "--stick", "s1c2", "--time-scale", "4") as emu:
+        p, res = board("test", "--port", emu.url, "--hold-s", "0.3")
+    assert p.returncode == 1 and res["ok"] is False
+    bad = [c["channel"] for c in res["channels"] if not c["ok"]]
+    assert bad == [2] and "monitor reached" in res["channels"][1]["problem"]
+
+
+def test_flash_dry_run_prints_the_exact_avrdude_command(tmp_path):
+    hex_file = tmp_path / "fw.hex"
+    hex_file.write_text(":00000001FF\n")
+    p, res = board("flash", "--port", "/dev/ttyACM0", "--hex", str(hex_file), "--dry-run")
+    assert p.returncode == 0 and res["dry_run"] is True
+    want = f"avrdude -p m2560 -c wiring -P /dev/ttyACM0 -b 115200 -D -U flash:w:{hex_file}:i"
+    assert " ".join(res["command"]) == want
+    cmd = [PY, "-m", "armctl", "board", "flash", "--port", "/dev/ttyACM0", "--dry-run"]
+    plain = subprocess.run(cmd, capture_output=True, text=True, timeout=60)
+    assert plain.returncode == 0  # the default HEX is the built firmware
+    assert plain.stdout.strip() == want.replace(str(hex_file), str(fw.HEX))
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["test", "--port", "/dev/null", "--max-kpa", "600"], "--max-kpa: 600 kPa is not in"),
+        (["flash", "--port", "/dev/x", "--hex", "/nonexistent.hex"], "--hex: /nonexistent.hex"),
+        (["info", "--port", "/dev/armctl-none"], "serial port /dev/armctl-none does not exist"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(args, needle):
+    p, res = board(*args, timeout=60)
+    assert p.returncode == 2 and res["ok"] is False
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and needle in lines[0], p.stderr
