@@ -14,7 +14,7 @@ HDR      := $(wildcard src/*.h)
 CC_AVR   := avr-gcc
 OBJCOPY  := avr-objcopy
 AVRSIZE  := avr-size
-AVRFLAGS := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -Os -std=gnu11 -Wall -Wextra -Werror \
+AVRFLAGS := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -O2 -std=gnu11 -Wall -Wextra -Werror \
             -ffunction-sections -fdata-sections -Wl,--gc-sections
 HOSTCC   ?= cc
 SIMFLAGS := -O2 -std=gnu11 -Wall -Wextra -I/usr/include/simavr

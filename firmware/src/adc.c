@@ -15,8 +15,15 @@
     ((int32_t)((65536.0 * MON_V_MIN_MV * FULL_SCALE_DKPA) / MON_V_SPAN_MV + 0.5))
 
 static volatile uint16_t sums[N_CHANNELS];
+static volatile int16_t dkpa[N_CHANNELS]; /* converted once per new sum, in the ISR */
 static uint16_t acc;
 static uint8_t count, chan;
+
+static int16_t to_dkpa(uint16_t sum) {
+    /* + half an LSB per sample: each conversion truncates */
+    int32_t q = (int32_t)(sum + ADC_OVERSAMPLE / 2) * GAIN_Q16 - OFFSET_Q16 + 32768;
+    return (int16_t)(q >> 16); /* -1250 .. 5625 dkPa: no clamping needed */
+}
 
 void adc_init(void) {
     DIDR0 = 0x3F;                        /* digital input buffers off on ADC0-5 */
@@ -30,6 +37,7 @@ ISR(ADC_vect) {
     acc += ADC;
     if (++count == ADC_OVERSAMPLE) {
         sums[chan] = acc;
+        dkpa[chan] = to_dkpa(acc);
         acc = 0;
         count = 0;
         chan = (chan + 1 == N_CHANNELS) ? 0 : chan + 1;
@@ -46,7 +54,7 @@ uint16_t adc_sum(uint8_t channel) {
 
 int16_t adc_monitor_dkpa(uint8_t channel) {
     if (!(MONITOR_MASK & (1u << channel))) return 0;
-    /* + half an LSB per sample: each conversion truncates */
-    int32_t q = (int32_t)(adc_sum(channel) + ADC_OVERSAMPLE / 2) * GAIN_Q16 - OFFSET_Q16 + 32768;
-    return (int16_t)(q >> 16); /* -1250 .. 5625 dkPa: no clamping needed */
+    int16_t v;
+    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) { v = dkpa[channel]; }
+    return v;
 }

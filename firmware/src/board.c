@@ -33,9 +33,9 @@ static inline void put16(uint8_t *p, uint16_t v) {
  * fixed-point estimate corrected to the exact quotient (a 32-bit division costs ~650
  * cycles per channel on the AVR; this ~80). */
 static uint16_t dac_code(uint16_t sp, uint16_t fs) {
-    static const uint32_t k = ((uint32_t)DAC_MAX_CODE << 16) / FULL_SCALE_DKPA;
-    uint16_t c = (uint16_t)(((uint32_t)sp * k + 32768u) >> 16);
-    int32_t r = (int32_t)sp * DAC_MAX_CODE + fs / 2 - (int32_t)c * fs;
+    static const uint16_t k = ((uint32_t)DAC_MAX_CODE << 16) / FULL_SCALE_DKPA;
+    uint16_t c = (uint16_t)(((uint32_t)sp * k + 32768u) >> 16); /* 16 x 16 -> 32 bits */
+    int32_t r = (int32_t)((uint32_t)sp * DAC_MAX_CODE + fs / 2) - (int32_t)((uint32_t)c * fs);
     while (r < 0) { c--; r += fs; }
     while (r >= (int32_t)fs) { c++; r -= fs; }
     return c;
@@ -43,6 +43,7 @@ static uint16_t dac_code(uint16_t sp, uint16_t fs) {
 
 static void apply(const uint16_t *sp) {
     for (uint8_t i = 0; i < N_CHANNELS; i++) {
+        if (sp[i] == setpoint[i]) continue; /* its DAC already holds that code */
         setpoint[i] = sp[i];
         dac_set(i, dac_code(sp[i], full_scale[i]));
     }
@@ -138,17 +139,14 @@ static int16_t request_length(uint8_t cmd) {
     }
 }
 
-/* Monitor readings with channel flags, 3 or 5 bytes per channel (with the setpoint). */
-static uint8_t readings(uint8_t *p, uint8_t with_setpoint) {
+/* READ: monitor readings, channel flags and setpoints, 5 bytes per channel. */
+static uint8_t readings(uint8_t *p) {
     uint8_t k = 1;
     for (uint8_t i = 0; i < N_CHANNELS; i++) {
         put16(p + k, (uint16_t)adc_monitor_dkpa(i));
         p[k + 2] = chflags[i];
-        k += 3;
-        if (with_setpoint) {
-            put16(p + k, setpoint[i]);
-            k += 2;
-        }
+        put16(p + k + 3, setpoint[i]);
+        k += 5;
     }
     return k;
 }
@@ -184,14 +182,29 @@ void board_on_frame(uint8_t seq, uint8_t cmd, const uint8_t *p, uint8_t len) {
             error(seq, cmd, WP_ERR_WATCHDOG, WP_DETAIL_NONE);
             goto done;
         }
-        if (cmd == WP_CMD_SET_READ) n = readings(out, 0); /* sampled before applying */
+        uint8_t any = 0;
+        for (uint8_t i = 0; i < N_CHANNELS; i++) any |= sp[i] != 0;
+        /* The reply streams out while it is computed: flags as after applying, then the
+         * readings sampled before applying; the DAC codes are computed while the UART
+         * sends it, so its last byte leaves after they are applied (a SET_READ reply takes
+         * over 4000 cycles on the wire even at 1 Mbaud; applying all six about 2000). */
+        uint8_t flags = (board_flags() & ~WP_BF_VENTED) | (any ? 0 : WP_BF_VENTED);
+        if (cmd == WP_CMD_SET_ALL) {
+            frame_send(seq, rid, &flags, 1);
+        } else {
+            frame_begin(seq, rid, WP_REP_SET_READ_A + WP_REP_SET_READ_B * N_CHANNELS);
+            frame_put(flags);
+            for (uint8_t i = 0; i < N_CHANNELS; i++) {
+                frame_put16((uint16_t)adc_monitor_dkpa(i));
+                frame_put(chflags[i]);
+            }
+            frame_end();
+        }
         apply(sp);
-        out[0] = board_flags();
-        if (cmd == WP_CMD_SET_ALL) n = 1;
-        break;
+        goto done;
     }
     case WP_CMD_READ:
-        n = readings(out, 1);
+        n = readings(out);
         out[0] = board_flags();
         break;
     case WP_CMD_IDENTIFY:

@@ -59,12 +59,37 @@ void frame_push(uint8_t byte) {
     scan();
 }
 
+/* Streaming writer: bytes go to the UART as they are produced, so the reply's first
+ * bytes are on the wire while the rest is computed. */
+static uint16_t tx_crc;
+
+void frame_begin(uint8_t seq, uint8_t cmd, uint8_t len) {
+    uart_putc(WP_SYNC0);
+    uart_putc(WP_SYNC1);
+    tx_crc = 0xFFFF;
+    frame_put(len);
+    frame_put(seq);
+    frame_put(cmd);
+}
+
+void frame_put(uint8_t b) {
+    tx_crc = _crc_xmodem_update(tx_crc, b);
+    uart_putc(b);
+}
+
+void frame_put16(uint16_t v) {
+    frame_put((uint8_t)v);
+    frame_put((uint8_t)(v >> 8));
+}
+
+void frame_end(void) {
+    uint16_t crc = tx_crc;
+    uart_putc((uint8_t)crc);
+    uart_putc((uint8_t)(crc >> 8));
+}
+
 void frame_send(uint8_t seq, uint8_t cmd, const uint8_t *payload, uint8_t len) {
-    uint8_t head[WP_HEADER_LEN] = {WP_SYNC0, WP_SYNC1, len, seq, cmd};
-    uint16_t crc = frame_crc(head + 2, 3, 0xFFFF);
-    crc = frame_crc(payload, len, crc);
-    uint8_t tail[2] = {(uint8_t)crc, (uint8_t)(crc >> 8)};
-    uart_write(head, WP_HEADER_LEN);
-    uart_write(payload, len);
-    uart_write(tail, 2);
+    frame_begin(seq, cmd, len);
+    while (len--) frame_put(*payload++);
+    frame_end();
 }

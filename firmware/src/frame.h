@@ -13,5 +13,10 @@ void frame_reset(void);
 void frame_push(uint8_t byte);
 uint16_t frame_crc(const uint8_t *p, uint8_t n, uint16_t crc);
 void frame_send(uint8_t seq, uint8_t cmd, const uint8_t *payload, uint8_t len);
+/* The same frame written piece by piece: begin, exactly len payload bytes, end. */
+void frame_begin(uint8_t seq, uint8_t cmd, uint8_t len);
+void frame_put(uint8_t byte);
+void frame_put16(uint16_t v);
+void frame_end(void);
 
 #endif

@@ -16,9 +16,9 @@ static volatile uint8_t rx_buf[RX_SIZE], tx_buf[TX_SIZE];
 static volatile uint8_t rx_head, rx_tail, tx_head, tx_tail;
 
 void uart_init(void) {
+    UCSR0A = _BV(U2X0); /* before UBRR: simavr derives the rate when UBRR is written */
     UBRR0H = (uint8_t)(UBRR_VALUE >> 8);
     UBRR0L = (uint8_t)UBRR_VALUE;
-    UCSR0A = _BV(U2X0);
     UCSR0C = _BV(UCSZ01) | _BV(UCSZ00); /* 8N1 */
     UCSR0B = _BV(RXEN0) | _BV(TXEN0) | _BV(RXCIE0);
 }
@@ -50,12 +50,11 @@ int16_t uart_getc(void) {
 
 uint8_t uart_rx_waiting(void) { return rx_head != rx_tail; }
 
-void uart_write(const uint8_t *p, uint8_t n) {
-    while (n--) {
-        uint8_t next = (tx_head + 1) & (TX_SIZE - 1);
-        while (next == tx_tail) wdt_reset(); /* the UDRE interrupt drains it */
-        tx_buf[tx_head] = *p++;
-        tx_head = next;
-        UCSR0B |= _BV(UDRIE0);
-    }
+void uart_putc(uint8_t b) {
+    uint8_t head = tx_head;
+    uint8_t next = (head + 1) & (TX_SIZE - 1);
+    while (next == tx_tail) wdt_reset(); /* full: the UDRE interrupt drains it */
+    tx_buf[head] = b;
+    tx_head = next;
+    UCSR0B |= _BV(UDRIE0);
 }

@@ -5,7 +5,7 @@
 
 void uart_init(void);
 int16_t uart_getc(void); /* -1 when nothing is waiting */
-void uart_write(const uint8_t *p, uint8_t n); /* waits while the TX ring is full */
+void uart_putc(uint8_t byte); /* waits while the TX ring is full */
 uint8_t uart_rx_waiting(void);
 
 #endif
