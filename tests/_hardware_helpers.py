@@ -13,6 +13,7 @@ import select
 import signal
 import subprocess
 import sys
+import termios
 import time
 import tty
 from collections.abc import Iterator
@@ -134,7 +135,7 @@ class Link:
 
     def __init__(self, path: str) -> None:
         self.fd = os.open(path, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
-        tty.setraw(self.fd)
+        tty.setraw(self.fd, termios.TCSANOW)  # not TCSAFLUSH: keep a banner already sent
         self.dec = FrameDecoder()
         self.pending: list[Frame] = []
 
