@@ -7,6 +7,11 @@ the last sample reaches ``end_kpa``); holds have ``start == end``. A settle-hold
 early: once every channel's measured pressure is within ``settle_tol_kpa`` of the command for
 ``settle_min_samples`` consecutive samples; ``n_samples`` is then its timeout.
 
+A *live* segment (``live`` set, e.g. a closed-loop ``goto``) takes its command from an object
+instead: the loop calls ``live.command()`` every sample (it must return a new array, cheap and
+never blocking) and ends the segment as soon as ``live.done`` is true; ``n_samples`` is then its
+timeout. The object is updated from elsewhere (the log thread, by a marker tracker).
+
 The schedule is plain data: summaries, limit checks and dry runs read it without hardware.
 """
 
@@ -30,6 +35,7 @@ class Segment:
     settle_min_samples: int = 0
     capture: bool = False  # a capture mark at the segment's first sample
     tags: dict[str, Any] = field(default_factory=dict)  # level_kpa, repetition, chambers, ...
+    live: Any = field(default=None, compare=False)  # a LiveSetpoint (see the module docstring)
     # per-channel bounds of the segment, so rounding never commands outside [start, end]
     _lo: np.ndarray = field(init=False, repr=False, compare=False)
     _hi: np.ndarray = field(init=False, repr=False, compare=False)

@@ -9,7 +9,9 @@ skipped and counted as missed; the schedule keeps wall time (the skipped command
 sent). Per sample the loop commands ``Segment.command(j)`` through ``backend.exchange``,
 checks the interlock (any measured pressure above ``schedule.max_pressure_kpa``, or any
 fault flag from the backend, aborts within that sample), runs settle-hold logic, fires
-capture marks (observers' ``on_capture``) and hands ``(sample, t, command, reading)`` to ONE
+capture marks (observers' ``on_capture``), takes a live segment's command from its
+controller (``Segment.live``: read each sample, ends the segment when done) and hands
+``(sample, t, command, reading)`` to ONE
 log thread (:mod:`armctl.runner.logthread`), which predicts, writes every topic and calls
 observers' ``on_sample``.
 
@@ -491,7 +493,8 @@ class _Run:
                     self.captures += 1
                 pending_captures.clear()
 
-            cmd = seg.command(j)
+            live = seg.live
+            cmd = seg.command(j) if live is None else live.command()
             self.moved = True
             reading = exchange(cmd)
             self.k = k + 1  # the next free sample index (the final zero command's, if we stop)
@@ -520,7 +523,7 @@ class _Run:
 
             # advance the cursor
             j += 1
-            done = j >= seg.n_samples
+            done = j >= seg.n_samples or (live is not None and live.done)
             tol = seg.settle_tol_kpa
             if tol is not None:
                 if bool(np.all(np.abs(m - cmd) <= tol)):

@@ -10,6 +10,7 @@ lines markers up with samples exactly.
 from __future__ import annotations
 
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -54,6 +55,13 @@ class FakeTracker:
         self._fault: str | None = None
         self._lock = threading.Lock()
         self.n_written = 0
+        self._t0_ns: int | None = None
+        self.listeners: list[Callable[[int, int, list[str], np.ndarray], None]] = []
+
+    def add_listener(self, fn: Callable[[int, int, list[str], np.ndarray], None]) -> None:
+        """Call ``fn(t_mono_ns, sample, names, positions (n_markers, 3) mm, NaN = not seen)``
+        on the log thread after each measurement is logged (closed-loop control)."""
+        self.listeners.append(fn)
 
     def start(self, ctx: Any) -> None:
         self._ctx = ctx
@@ -81,6 +89,7 @@ class FakeTracker:
             # absolute tracker grid anchored at the first sample (no drift from lateness)
             if self._next_ns is None:
                 self._next_ns = mono_ns
+                self._t0_ns = mono_ns
             while self._next_ns <= mono_ns:
                 self._next_ns += self._period_ns
             try:
@@ -88,9 +97,14 @@ class FakeTracker:
                 if not np.isfinite(p).all():
                     return  # a lost reading: a real tracker would still film, but we cannot
                 pos = self.true_arm.measure(p, self._rng)
+                lose = self.true_arm.config.tracker.lose_tip_after_s
+                if lose is not None and mono_ns - (self._t0_ns or mono_ns) >= lose * 1e9:
+                    pos[-1] = np.nan  # fault injection: the tip marker is no longer seen
                 msg = markers_message(sample, mono_ns, "fake-tracker", self.true_arm.names, pos)
                 self._ctx.log.write(MARKERS_TOPIC, msg, self._ctx.clock.wall_ns(mono_ns))
                 self.n_written += 1
+                for fn in self.listeners:
+                    fn(mono_ns, sample, self.true_arm.names, pos)
             except Exception as e:  # noqa: BLE001 - any tracker failure aborts the run safely
                 self._fault = f"fake tracker failed: {type(e).__name__}: {e}"
 

@@ -61,6 +61,9 @@ class TrackerConfig(_Strict):
     )
     noise_sd_mm: float = Field(0.40, ge=0)
     seed: int | None = 1
+    lose_tip_after_s: float | None = Field(
+        None, ge=0, description="fault injection: the tip marker is not seen from this time on"
+    )
 
 
 class TrueArmConfig(_Strict):

@@ -1,0 +1,357 @@
+"""``goto``: put the tip at a target with measured markers in the loop (what ``armctl goto`` calls).
+
+    from armctl.control import goto
+    res = goto([-20, 10, 150], out="runs/goto.mcap", tolerance_mm=0.5)
+    res.exit_code, res.converged, res.final_error_mm, res.to_dict()
+
+Everything is validated before anything moves (target, options, arm, rig, backend, tracker,
+output path): InputError, exit 2, no log. The run itself is an ordinary run of the runner
+(:func:`armctl.runner.engine.run_schedule`): one schedule segment whose command comes from a
+:class:`armctl.control.loop.TipLoop`, the same log, safe state and signal handling as
+``armctl run``. Exit 0: converged (or an unreachable target's nearest point); 1: the loop gave
+up (iteration limit, the error stopped shrinking, timeout, the tracker lost the tip) or any
+other run fault, always through the safe state; 130/143/129: a signal.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import sys
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from armctl.control.loop import LoopOutcome, LoopSettings, TipLoop
+from armctl.errors import EXIT_FAILED, EXIT_OK, InputError
+
+TRACKERS = ("fake", "stereo")
+DEFAULT_RATE_HZ = 100.0
+DEFAULT_MAX_PRESSURE_KPA = 100.0  # interlock on measured pressure (as for protocols)
+
+
+@dataclass
+class GotoOptions:
+    """Everything ``armctl goto`` accepts (keyword arguments of :func:`goto`)."""
+
+    tolerance_mm: float = 0.5
+    max_iterations: int = 15
+    tracker: str = "fake"
+    true_arm: str | Path | None = None
+    backend: str = "fake"
+    port: str | None = None
+    backend_opts: dict[str, str] = field(default_factory=dict)
+    rig: str | Path | None = None
+    arm: Any = None  # a path, an Arm, or None (built-in)
+    rate_hz: float = DEFAULT_RATE_HZ
+    out: str | Path | None = None
+    force: bool = False
+    runs_dir: str | Path = "runs"
+    timeout_s: float = 60.0
+    hold_s: float = 0.0
+    max_pressure_kpa: float | None = None  # commands stay at or below (default: calibrated)
+    max_step_kpa: float = 2.0  # per sample
+    max_correction_kpa: float = 10.0  # per iteration
+    time_scale: float = 1.0  # < 1 speeds the fake rig up (regulators, tracker, timeouts)
+    learn: str | Path | None = None  # write the learned arm file here
+    install_signals: bool = True
+    command_line: list[str] | None = None
+    # test hooks: extra observers and a tracker object to use instead of ``tracker``
+    tracker_object: Any = None
+
+
+@dataclass
+class GotoResult:
+    exit_code: int
+    reason: str
+    target_mm: list[float]
+    outcome: LoopOutcome
+    reachable_model: bool
+    ik: dict[str, Any]
+    run: dict[str, Any]
+    log: str | None
+    learned: dict[str, Any] | None = None
+
+    @property
+    def converged(self) -> bool:
+        return self.outcome.converged
+
+    @property
+    def report(self):
+        """The point reported: the last iteration if converged, else the best one."""
+        o = self.outcome
+        return o.last if o.converged else o.best
+
+    @property
+    def final_error_mm(self) -> float | None:
+        r = self.report
+        return None if r is None else float(r.error_norm_mm)
+
+    def to_dict(self) -> dict[str, Any]:
+        o = self.outcome
+        r = self.report
+        return {
+            "ok": self.exit_code == EXIT_OK,
+            "exit_code": self.exit_code,
+            "reason": self.reason,
+            "target_mm": self.target_mm,
+            "tip_mm": None if r is None else r.tip_mm.tolist(),
+            "pressures_kpa": None if r is None else r.command_kpa.tolist(),
+            "measured_kpa": None if r is None else r.measured_kpa.tolist(),
+            "open_loop_error_mm": o.open_loop_error_mm,
+            "final_error_mm": self.final_error_mm,
+            "iterations": o.iterations,
+            "converged": o.converged,
+            "reachable": bool(self.reachable_model or o.converged),
+            "stopped": o.stopped or None,
+            "time_to_converge_s": o.t_converge_s,
+            "errors_mm": [float(i.error_norm_mm) for i in o.history],
+            "ik": self.ik,
+            "log": self.log,
+            "learned": self.learned,
+            "run": self.run,
+        }
+
+
+def _check_out(path: Path, force: bool, suffix: str, flag: str) -> Path:
+    if path.suffix.lower() != suffix:
+        raise InputError(f"{path}: must be a {suffix} file", field=flag)
+    if path.exists() and not force:
+        raise InputError(f"{path} already exists (give --force to replace it)", field=flag)
+    if path.is_dir():
+        raise InputError(f"{path} is a directory", field=flag)
+    probe = path.parent if str(path.parent) else Path(".")
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
+        raise InputError(f"{path}: {probe} is not a writable directory", field=flag)
+    return path
+
+
+def _number(v: Any, name: str, lo: float, *, lo_open: bool = True, integer: bool = False):
+    try:
+        x = int(v) if integer else float(v)
+    except (TypeError, ValueError):
+        raise InputError(f"must be a number, got {v!r}", field=name) from None
+    if integer and x != v:
+        raise InputError(f"must be a whole number, got {v!r}", field=name)
+    bad = not np.isfinite(x) or (x <= lo if lo_open else x < lo)
+    if bad:
+        raise InputError(f"must be {'above' if lo_open else 'at least'} {lo:g}, got {v!r}",
+                         field=name)
+    return x
+
+
+def validate_target(target_mm: Any) -> np.ndarray:
+    t = np.asarray(target_mm, dtype=float) if target_mm is not None else np.array([])
+    if t.shape != (3,) or not np.isfinite(t).all():
+        raise InputError("the target must be three finite numbers (X Y Z in mm)",
+                         field="target_mm")
+    return t
+
+
+def command_box(arm: Any, max_pressure_kpa: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi) every goto command stays in: the calibrated range, capped by the limit."""
+    lo, hi = (np.asarray(x, dtype=float) for x in arm.pressure_range_kpa())
+    if max_pressure_kpa is not None:
+        if max_pressure_kpa <= float(np.max(lo)):
+            raise InputError(
+                f"{max_pressure_kpa:g} kPa leaves no room above the calibrated minimum",
+                field="--max-pressure-kpa",
+            )
+        hi = np.minimum(hi, float(max_pressure_kpa))
+    return lo, hi
+
+
+def make_tracker(kind: str, true_arm: Any, time_scale: float) -> Any:
+    """The live marker tracker: an observer with ``add_listener`` (InputError if none)."""
+    kind = (kind or "").strip().lower()
+    if kind not in TRACKERS:
+        raise InputError(f"unknown tracker {kind!r} (choose from {', '.join(TRACKERS)})",
+                         field="--tracker")
+    if kind == "fake":
+        from armctl.sim.tracker import FakeTracker
+        from armctl.sim.truearm import load_true_arm
+
+        ta = load_true_arm(true_arm)
+        return FakeTracker(ta, rate_hz=ta.config.tracker.rate_hz / time_scale)
+    try:
+        from armctl.sim.tracker import make_tracker as make_run_tracker
+
+        tr = make_run_tracker(kind, true_arm)
+    except InputError:
+        raise InputError(
+            "the stereo tracker is not available in this build (use --tracker fake)",
+            field="--tracker",
+        ) from None
+    if not hasattr(tr, "add_listener"):
+        raise InputError(f"tracker {kind!r} does not deliver live markers", field="--tracker")
+    return tr
+
+
+def _load_arm(arm: Any) -> Any:
+    if arm is not None and not isinstance(arm, (str, Path)):
+        return arm
+    from armctl.model import load_arm
+
+    return load_arm(arm)
+
+
+@dataclass
+class Prepared:
+    arm: Any
+    rig: Any
+    backend: Any
+    tracker: Any
+    loop: TipLoop
+    schedule: Any
+    out: Path
+    ik: Any
+    opts: GotoOptions
+    bopts: dict[str, str]
+
+
+def settings_from(opts: GotoOptions) -> LoopSettings:
+    return LoopSettings(
+        tolerance_mm=opts.tolerance_mm,
+        max_iterations=opts.max_iterations,
+        max_step_kpa=opts.max_step_kpa,
+        max_correction_kpa=opts.max_correction_kpa,
+        hold_s=opts.hold_s,
+        timeout_s=opts.timeout_s,
+    )
+
+
+def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
+    """Validate everything and build the run; InputError (nothing opened) on any problem."""
+    from armctl.hal.registry import create_backend
+    from armctl.hal.rig import load_rig
+    from armctl.protocol.schedule import Schedule, Segment
+    from armctl.runner.execute import default_out_path
+
+    target = validate_target(target_mm)
+    _number(opts.tolerance_mm, "--tolerance-mm", 0.0)
+    _number(opts.max_iterations, "--max-iterations", 1, lo_open=False, integer=True)
+    _number(opts.rate_hz, "--rate", 0.0)
+    _number(opts.timeout_s, "--timeout-s", 0.0)
+    _number(opts.hold_s, "--hold-s", 0.0, lo_open=False)
+    _number(opts.max_step_kpa, "--max-step-kpa", 0.0)
+    _number(opts.max_correction_kpa, "--max-correction-kpa", 0.0)
+    ts = _number(opts.time_scale, "--time-scale", 0.0)
+    if ts < 1 and opts.backend != "fake":
+        raise InputError("a time scale below 1 is only allowed on the fake backend",
+                         field="--time-scale")
+    if opts.max_pressure_kpa is not None:
+        _number(opts.max_pressure_kpa, "--max-pressure-kpa", 0.0)
+    arm = _load_arm(opts.arm)
+    rig = load_rig(opts.rig, n_channels=arm.n_chambers)
+    lo, hi = command_box(arm, opts.max_pressure_kpa)
+    interlock = np.minimum(np.asarray(rig.max_kpa(), float)[: arm.n_chambers],
+                           DEFAULT_MAX_PRESSURE_KPA)
+    if np.any(hi > interlock):
+        raise InputError(
+            f"commands up to {float(np.max(hi)):g} kPa would exceed the interlock limit "
+            f"{float(np.min(interlock)):g} kPa of the rig", field="--max-pressure-kpa")
+    out = Path(opts.out) if opts.out else default_out_path("goto", opts.runs_dir)
+    _check_out(out, opts.force, ".mcap", "--out")
+    if opts.learn is not None:
+        _check_out(Path(opts.learn), opts.force, ".yaml", "--learn")
+    ik = arm.reach(target, tol_mm=min(0.01, 0.1 * float(opts.tolerance_mm)))
+    bopts = {str(k): str(v) for k, v in (opts.backend_opts or {}).items()}
+    if opts.backend == "fake" and "time_scale" not in bopts and ts != 1:
+        bopts["time_scale"] = repr(1.0 / ts)
+    tracker = opts.tracker_object or make_tracker(opts.tracker, opts.true_arm, ts)
+    loop = TipLoop(
+        arm, target, ik.pressures_kpa, lo, hi,
+        settings=settings_from(opts), reachable=ik.reachable,
+        ik_residual_mm=float(ik.residual_mm), rate_hz=float(opts.rate_hz), time_scale=ts,
+        label=f"goto {' '.join(f'{v:g}' for v in target)}",
+    )
+    tracker.add_listener(loop.on_markers)
+    backend = create_backend(opts.backend, rig=rig, port=opts.port, options=bopts,
+                             n_channels=arm.n_chambers)
+    n = max(1, int(round((opts.timeout_s * ts + 1.0) * opts.rate_hz)))
+    zeros = np.zeros(arm.n_chambers)
+    seg = Segment(step_index=0, kind="goto", label=loop.label, start_kpa=zeros,
+                  end_kpa=loop.start_kpa, n_samples=n,
+                  tags={"target_mm": target.tolist()}, live=loop)
+    schedule = Schedule(
+        name="goto", rate_hz=float(opts.rate_hz), n_channels=arm.n_chambers, segments=(seg,),
+        max_pressure_kpa=interlock,
+        meta={"protocol": "goto", "steps": [{"index": 0, "kind": "goto", "label": loop.label}]},
+    )
+    return Prepared(arm, rig, backend, tracker, loop, schedule, out, ik, opts, bopts)
+
+
+def run_prepared(prep: Prepared) -> GotoResult:
+    """Run a prepared goto (the safe state is the runner's) and report."""
+    from armctl import __version__
+    from armctl.log.writer import LogWriter
+    from armctl.runner.engine import run_schedule
+    from armctl.runner.execute import _rig_text
+
+    opts = prep.opts
+    # with --force the log is written next to the old file and replaces it at the end
+    tmp = prep.out.with_name(f".{prep.out.name}.part") if prep.out.exists() else None
+    try:
+        log = LogWriter(tmp or prep.out)
+    except OSError as e:
+        raise InputError(f"cannot write {prep.out}: {e.strerror or e}", field="--out") from None
+    rig = _rig_text(prep.rig)
+    if rig is not None:
+        log.attach(f"rig/{rig[0]}", rig[1], "application/yaml")
+    meta = {
+        "command": "goto",
+        "target_mm": ",".join(f"{v:g}" for v in prep.loop.target),
+        "tolerance_mm": float(opts.tolerance_mm),
+        "max_iterations": int(opts.max_iterations),
+        "tracker": getattr(prep.tracker, "name", "?"),
+        "time_scale": float(opts.time_scale),
+        "backend_options": prep.bopts,
+        "out": str(prep.out),
+        "command_line": " ".join(opts.command_line or sys.argv),
+        "armctl": __version__,
+    }
+    result = run_schedule(
+        prep.schedule, prep.backend, arm=prep.arm, log=log,
+        observers=[prep.tracker, prep.loop], run_dir=prep.out.with_suffix(""),
+        run_meta=meta, install_signals=opts.install_signals,
+        options={"time_scale": float(opts.time_scale), "backend": opts.backend},
+    )
+    if tmp is not None:
+        os.replace(tmp, prep.out)
+    outcome = prep.loop.outcome
+    code, reason = result.exit_code, result.reason
+    if code == EXIT_OK and not prep.loop.done:
+        code, reason = EXIT_FAILED, "goto timed out before the loop finished"
+    learned = None
+    if opts.learn is not None and outcome.history:
+        from armctl.control.learn import learn_arm
+
+        learned = learn_arm(prep.arm, prep.loop.observations, opts.learn)
+    run = result.to_dict()
+    run = {k: run[k] for k in ("samples", "missed", "duration_s", "rate_hz", "vented",
+                              "signal", "lateness_ns", "extra")}
+    return GotoResult(
+        exit_code=code, reason=reason, target_mm=prep.loop.target.tolist(), outcome=outcome,
+        reachable_model=bool(prep.ik.reachable), ik=prep.ik.to_dict(), run=run,
+        log=str(prep.out), learned=learned,
+    )
+
+
+def goto(target_mm: Any, **options: Any) -> GotoResult:
+    """Validate, run and log one closed-loop goto; keywords are :class:`GotoOptions` fields."""
+    known = set(GotoOptions.__dataclass_fields__)
+    unknown = set(options) - known
+    if unknown:
+        raise TypeError(f"goto: unknown option(s) {', '.join(sorted(unknown))}")
+    opts = GotoOptions(**options)
+    prep = prepare(target_mm, opts)
+    try:
+        return run_prepared(prep)
+    finally:
+        with contextlib.suppress(Exception):
+            prep.backend.close()
+
