@@ -15,14 +15,14 @@ attribute store) and owns ``_last``; everything else happens on the log thread.
 One iteration: the command reaches the setpoint, always from below: every move first dips
 ``backoff_kpa`` under the new command and then rises to it (a regulator with a dead band and
 hysteresis, like the ITV0030's 0.2 % and 0.5 % of 500 kPa F.S., then ends every move on the
-same branch, so its output is the command minus a constant offset and small corrections are
-not swallowed by the dead band); the regulators settle (at least ``settle_min_s``, then the
-mean measured pressure of the last ``settle_window`` samples moves by at most
-``settle_tol_kpa`` against the window before, or ``settle_timeout_s`` passed);
-``n_markers`` fresh tip measurements (``n_markers_fine`` near the target) are averaged with
-the measured pressures over the same time; the error to the target decides: within the tolerance -> converged (hold ``hold_s``,
-then done); otherwise a damped correction through the Jacobian (the model's at the first
-measured point, then Broyden-updated from each observed move of the measured pressures).
+same branch, so its output is the command minus a constant offset and small corrections are not
+swallowed by the dead band); the regulators settle (at least ``settle_min_s``, then the mean
+measured pressure of the last ``settle_window`` samples moves by at most ``settle_tol_kpa``
+against the window before, or ``settle_timeout_s`` passed); ``n_markers`` fresh tip
+measurements (``n_markers_fine`` near the target) are averaged with the measured pressures over
+the same time; the error to the target decides: within the tolerance -> converged (hold
+``hold_s``, then done); otherwise a damped correction through the Jacobian (the model's at the
+first measured point, then Broyden-updated from each observed move of the measured pressures).
 It gives up at the iteration limit or when ``patience`` iterations in a row did not improve on
 the best error: a fault (the run aborts through the safe state, exit 1), except for a target
 the model already called unreachable, where stopping at the nearest point is the answer.

@@ -11,9 +11,8 @@ checks the interlock (any measured pressure above ``schedule.max_pressure_kpa``,
 fault flag from the backend, aborts within that sample), runs settle-hold logic, fires
 capture marks (observers' ``on_capture``), takes a live segment's command from its
 controller (``Segment.live``: read each sample, ends the segment when done) and hands
-``(sample, t, command, reading)`` to ONE
-log thread (:mod:`armctl.runner.logthread`), which predicts, writes every topic and calls
-observers' ``on_sample``.
+``(sample, t, command, reading)`` to ONE log thread (:mod:`armctl.runner.logthread`), which
+predicts, writes every topic and calls observers' ``on_sample``.
 
 Safe state, on every exit path (normal end, exception, Ctrl-C, SIGTERM, SIGHUP, backend
 error, interlock, observer or log fault): ``backend.vent()`` (retried once), the zero command
