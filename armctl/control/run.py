@@ -314,12 +314,17 @@ def run_prepared(prep: Prepared) -> GotoResult:
         "command_line": " ".join(opts.command_line or sys.argv),
         "armctl": __version__,
     }
-    result = run_schedule(
-        prep.schedule, prep.backend, arm=prep.arm, log=log,
-        observers=[prep.tracker, prep.loop], run_dir=prep.out.with_suffix(""),
-        run_meta=meta, install_signals=opts.install_signals,
-        options={"time_scale": float(opts.time_scale), "backend": opts.backend},
-    )
+    try:
+        result = run_schedule(
+            prep.schedule, prep.backend, arm=prep.arm, log=log,
+            observers=[prep.tracker, prep.loop], run_dir=prep.out.with_suffix(""),
+            run_meta=meta, install_signals=opts.install_signals,
+            options={"time_scale": float(opts.time_scale), "backend": opts.backend},
+        )
+    except InputError:  # nothing moved (e.g. no such serial port): no log of a run never run
+        with contextlib.suppress(OSError):
+            (tmp or prep.out).unlink()
+        raise
     if tmp is not None:
         os.replace(tmp, prep.out)
     outcome = prep.loop.outcome
