@@ -1,0 +1,118 @@
+"""Closed-loop goto on the fake rig: final error, open-loop error, iterations and time to converge.
+
+Targets: the true arm's noiseless tip marker (armctl/data/true_arm.yaml: ballooning, marker
+offset) at seeded uniform random pressures over the calibrated box, so every target is one the
+simulated arm really reaches. Each target is one real ``goto`` run (runner, log, safe state)
+with the fake tracker (Table I noise) on the fake rig, sped up by ``--time-scale`` (regulators,
+tracker and timeouts together; times are reported in experiment seconds).
+
+Reported per target, then as median / p95 / max:
+
+* final error, measured: the tracker's averaged tip at the reported point against the target
+  (what the loop judges its tolerance on);
+* final error, true: the true arm's noiseless tip at the mean measured pressures of the
+  reported point (what the benchmark's target, p95 <= 1 mm, is about);
+* open-loop error: the measured error after the open-loop start from IK (iteration 0);
+* iterations (corrections) and time to converge (experiment s) of the converged runs.
+
+    .venv/bin/python benchmarks/bench_control.py [--n 200] [--seed 0] [--time-scale 0.25]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+
+def stats(values) -> dict[str, float | None]:
+    v = np.asarray([x for x in values if x is not None], dtype=float)
+    if not v.size:
+        return {"n": 0, "median": None, "p95": None, "max": None}
+    return {"n": int(v.size), "median": float(np.median(v)),
+            "p95": float(np.percentile(v, 95)), "max": float(v.max())}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--n", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--time-scale", type=float, default=0.25)
+    ap.add_argument("--rate", type=float, default=200.0)
+    ap.add_argument("--tolerance-mm", type=float, default=0.5)
+    ap.add_argument("--json", type=Path, help="also write every target's figures here")
+    args = ap.parse_args()
+
+    from armctl.control import goto
+    from armctl.model import load_arm
+    from armctl.sim.truearm import load_true_arm
+
+    arm = load_arm()
+    ta = load_true_arm()
+    lo, hi = arm.pressure_range_kpa()
+    rng = np.random.default_rng(args.seed)
+    pressures = lo + (hi - lo) * rng.random((args.n, arm.n_chambers))
+    targets = ta.positions(pressures)[:, -1]
+    rows = []
+    t_all = time.perf_counter()
+    with tempfile.TemporaryDirectory() as tmp:
+        for i, target in enumerate(targets):
+            t0 = time.perf_counter()
+            res = goto(target, arm=arm, out=Path(tmp) / f"g{i}.mcap", time_scale=args.time_scale,
+                       rate_hz=args.rate, tolerance_mm=args.tolerance_mm)
+            d = res.to_dict()
+            rep = res.report
+            true_err = None
+            if rep is not None:
+                true_err = float(np.linalg.norm(ta.positions(rep.measured_kpa)[-1] - target))
+            rows.append({
+                "target_mm": target.tolist(),
+                "pressures_kpa": pressures[i].tolist(),
+                "exit_code": d["exit_code"],
+                "stopped": d["stopped"],
+                "converged": d["converged"],
+                "final_error_mm": d["final_error_mm"],
+                "true_final_error_mm": true_err,
+                "open_loop_error_mm": d["open_loop_error_mm"],
+                "iterations": d["iterations"],
+                "time_to_converge_s": d["time_to_converge_s"],
+                "wall_s": time.perf_counter() - t0,
+            })
+            Path(tmp, f"g{i}.mcap").unlink(missing_ok=True)
+            if (i + 1) % 20 == 0:
+                print(f"  {i + 1}/{args.n} targets, {time.perf_counter() - t_all:.0f} s",
+                      file=sys.stderr, flush=True)
+    conv = [r for r in rows if r["converged"]]
+    codes: dict[str, int] = {}
+    for r in rows:
+        codes[str(r["exit_code"])] = codes.get(str(r["exit_code"]), 0) + 1
+    summary = {
+        "targets": args.n,
+        "seed": args.seed,
+        "time_scale": args.time_scale,
+        "rate_hz": args.rate,
+        "tolerance_mm": args.tolerance_mm,
+        "converged": len(conv),
+        "exit_codes": codes,
+        "final_error_measured_mm": stats(r["final_error_mm"] for r in rows),
+        "final_error_true_mm": stats(r["true_final_error_mm"] for r in rows),
+        "open_loop_error_mm": stats(r["open_loop_error_mm"] for r in rows),
+        "iterations_converged": stats(r["iterations"] for r in conv),
+        "time_to_converge_s": stats(r["time_to_converge_s"] for r in conv),
+        "wall_s_per_target": stats(r["wall_s"] for r in rows),
+    }
+    print(json.dumps(summary, indent=1))
+    if args.json:
+        args.json.write_text(json.dumps({"summary": summary, "rows": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
