@@ -31,7 +31,6 @@ the model already called unreachable, where stopping at the nearest point is the
 from __future__ import annotations
 
 import math
-import time
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
@@ -67,7 +66,6 @@ class LoopSettings:
     lost_timeout_s: float = 1.0
     hold_s: float = 0.0
     min_broyden_kpa: float = 1.0  # smaller observed moves are noise: no update
-    timeout_s: float = 60.0  # the whole loop, from its first sample
 
 
 @dataclass
@@ -111,7 +109,7 @@ class TipLoop:
         rate_hz: float = 100.0,
         time_scale: float = 1.0,
         label: str = "goto",
-        initial_kpa: np.ndarray | None = None,
+        open_loop: bool = False,
         observations: list[tuple[np.ndarray, np.ndarray]] | None = None,
     ) -> None:
         self.arm = arm
@@ -126,13 +124,15 @@ class TipLoop:
         self.rate_hz = float(rate_hz)
         self.time_scale = float(time_scale)
         self.label = label
-        # loop-thread state
-        n = self.start_kpa.size
-        self._last = np.zeros(n) if initial_kpa is None else np.asarray(initial_kpa, float)
+        self.open_loop = bool(open_loop)  # one move and one measurement, no correction
+        self.next_loop: TipLoop | None = None  # primed with the learned correction when done
+        # loop-thread state (the plan is made at the first command, from the command then)
+        self._last = np.zeros(self.start_kpa.size)
         self._setpoint = self.start_kpa.copy()
-        self._plan = self._route(self._last, self._setpoint)
+        self._plan: tuple[np.ndarray, ...] | None = None
         self._plan_seen: tuple[np.ndarray, ...] | None = None
         self._leg = 0
+        self.first_sample: int | None = None  # set by the loop thread at its first command
         self.done = False
         # log-thread state
         self.outcome = LoopOutcome()
@@ -163,9 +163,13 @@ class TipLoop:
         dip = np.where(changed, np.maximum(final - back, self.lo), final)
         return (dip, final) if changed.any() else (final,)
 
-    def command(self) -> np.ndarray:
-        """The next command (loop thread): towards the plan's waypoints, at most
-        ``max_step_kpa`` per sample and chamber."""
+    def command(self, k: int, last_kpa: np.ndarray) -> np.ndarray:
+        """The command of sample ``k`` (loop thread; ``last_kpa`` the previous command):
+        towards the plan's waypoints, at most ``max_step_kpa`` per sample and chamber."""
+        if self._plan is None:  # the segment starts: route from where the previous one ended
+            self._last = np.array(last_kpa, dtype=float)
+            self._plan = self._route(self._last, self._setpoint)
+            self.first_sample = k
         plan = self._plan  # one attribute read: a whole plan, old or new
         if plan is not self._plan_seen:
             self._plan_seen, self._leg = plan, 0
@@ -183,8 +187,6 @@ class TipLoop:
         self._ctx = ctx
         ctx.log.register(TARGET_TOPIC, "armctl.ControlTarget")
         ctx.log.register(ERROR_TOPIC, "armctl.ControlError")
-        now = time.monotonic_ns()
-        self._write_target(now, None)
 
     def _write_target(self, t_ns: int, sample: int | None) -> None:
         msg = {
@@ -223,18 +225,19 @@ class TipLoop:
     ) -> None:
         if self._ctx is None or self.done or self._fault is not None:
             return
+        first = self.first_sample
+        if first is None or sample < first:
+            return  # another segment's sample: this target is not active yet
         if self._t_start is None:
             self._t_start = mono_ns
             self._last_tip_ns = mono_ns
+            self._write_target(mono_ns, sample)
         if self._last_tip_ns is not None and (
             self._elapsed_s(self._last_tip_ns, mono_ns) > self.s.lost_timeout_s
         ):
             self._fail(
                 f"the tracker lost the tip marker (not seen for {self.s.lost_timeout_s:g} s)"
             )
-            return
-        if self._elapsed_s(self._t_start, mono_ns) > self.s.timeout_s:
-            self._fail(f"goto timed out after {self.s.timeout_s:g} s")
             return
         m = np.asarray(measured_kpa, dtype=float)
         if not np.isfinite(m).all():
@@ -267,7 +270,7 @@ class TipLoop:
 
     def on_markers(self, mono_ns: int, sample: int, names: list[str], pos: np.ndarray) -> None:
         """Marker listener (log thread): one tracker measurement."""
-        if self._ctx is None or self.done or self._fault is not None:
+        if self._ctx is None or self.done or self._fault is not None or self._t_start is None:
             return
         try:
             i = names.index(TIP_MARKER)
@@ -322,7 +325,9 @@ class TipLoop:
             self._since_best += 1
             self._mu = min(self._mu * 4.0, 10.0)
         decision, nxt = "correct", None
-        if err <= s.tolerance_mm:
+        if self.open_loop:
+            decision = "open"
+        elif err <= s.tolerance_mm:
             decision = "converged"
         elif self._since_best >= s.patience:
             decision = "nearest" if not self.reachable else "stalled"
@@ -345,11 +350,14 @@ class TipLoop:
             self._plan = self._route(cmd, nxt)  # one store: the loop sees all or nothing
             return
         out.stopped = {"converged": "converged", "nearest": "nearest", "stalled": "stalled",
-                       "limit": "iteration limit"}[decision]
+                       "limit": "iteration limit", "open": "open loop"}[decision]
         if decision == "converged":
             out.converged = True
             out.t_converge_s = self._elapsed_s(self._t_start, t_ns)
-        if decision in ("converged", "nearest"):
+        if decision in ("converged", "nearest", "open"):
+            if self.next_loop is not None:  # before done: the next segment starts primed
+                model_tip = self.arm.tips_from_pressures(np.clip(p, self.lo, self.hi))
+                self.next_loop.prime(y - np.asarray(model_tip, dtype=float), p)
             self._hold_left = int(round(s.hold_s * self.time_scale * self.rate_hz))
             self._phase = "holding"
             if self._hold_left <= 0:
@@ -361,6 +369,17 @@ class TipLoop:
             f"goto did not converge ({why}): best error {best.error_norm_mm:.3f} mm at "
             f"iteration {best.index}, tolerance {s.tolerance_mm:g} mm"
         )
+
+    def prime(self, offset_mm: np.ndarray, from_kpa: np.ndarray) -> None:
+        """Start from the learned tip correction (log thread, before this loop's segment
+        begins): the open-loop start aims the model at ``target - offset``, IK started from
+        ``from_kpa`` (where the previous target ended, so a path moves smoothly)."""
+        self.aim = self.target - np.asarray(offset_mm, dtype=float)
+        res = self.arm.reach(self.aim, tol_mm=0.01, initial_kpa=np.clip(from_kpa, self.lo,
+                                                                         self.hi))
+        self.ik_residual_mm = float(res.residual_mm)
+        self.start_kpa = np.clip(res.pressures_kpa, self.lo, self.hi)
+        self._setpoint = self.start_kpa.copy()
 
     def _write_error(self, t_ns, sample, it, e, cmd, p, nxt, decision) -> None:
         cond = condition_number(self._jac) if self._jac is not None else None

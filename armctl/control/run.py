@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from armctl.control.loop import LoopOutcome, LoopSettings, TipLoop
-from armctl.errors import EXIT_FAILED, EXIT_OK, InputError
+from armctl.errors import EXIT_OK, InputError
 
 TRACKERS = ("fake", "stereo")
 DEFAULT_RATE_HZ = 100.0
@@ -220,7 +220,6 @@ def settings_from(opts: GotoOptions) -> LoopSettings:
         max_step_kpa=opts.max_step_kpa,
         max_correction_kpa=opts.max_correction_kpa,
         hold_s=opts.hold_s,
-        timeout_s=opts.timeout_s,
     )
 
 
@@ -272,7 +271,7 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
     tracker.add_listener(loop.on_markers)
     backend = create_backend(opts.backend, rig=rig, port=opts.port, options=bopts,
                              n_channels=arm.n_chambers)
-    n = max(1, int(round((opts.timeout_s * ts + 1.0) * opts.rate_hz)))
+    n = max(1, int(round((opts.timeout_s + opts.hold_s) * ts * opts.rate_hz)))  # timeout
     zeros = np.zeros(arm.n_chambers)
     seg = Segment(step_index=0, kind="goto", label=loop.label, start_kpa=zeros,
                   end_kpa=loop.start_kpa, n_samples=n,
@@ -329,8 +328,6 @@ def run_prepared(prep: Prepared) -> GotoResult:
         os.replace(tmp, prep.out)
     outcome = prep.loop.outcome
     code, reason = result.exit_code, result.reason
-    if code == EXIT_OK and not prep.loop.done:
-        code, reason = EXIT_FAILED, "goto timed out before the loop finished"
     learned = None
     if opts.learn is not None and outcome.history:
         from armctl.control.learn import learn_arm

@@ -198,7 +198,7 @@ ARMCTL_SCHEMAS: dict[str, dict[str, Any]] = {
             "next_command_kpa": {"type": ["array", "null"], "items": _NUM},
             "jacobian_condition": {"type": ["number", "null"]},
             "markers_averaged": _UINT,
-            "decision": {"enum": ["correct", "converged", "nearest", "stalled", "limit"]},
+            "decision": {"enum": ["correct", "converged", "nearest", "stalled", "limit", "open"]},
         },
     ),
     "armctl.RunEvent": _obj(

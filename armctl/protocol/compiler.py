@@ -39,7 +39,9 @@ from armctl.protocol.loader import ProtocolFile
 from armctl.protocol.models import (
     MAX_RATE_HZ,
     CaptureStep,
+    GotoStep,
     HoldStep,
+    PathStep,
     RampStep,
     RepeatStep,
     SetStep,
@@ -118,6 +120,7 @@ class _Compiler:
         self.pf = pf
         self.shape = shape
         self.rate = rate_hz
+        self.arm: Any = None  # set by compile_protocol
         self.names = shape.names()
         self.cur = np.zeros(shape.n_chambers)
         self.drafts: list[_Draft] = []
@@ -319,6 +322,10 @@ class _Compiler:
                     self.repeat.pop()
         elif isinstance(st, SweepStep):
             self.sweep(st, loc)
+        elif isinstance(st, (GotoStep, PathStep)):
+            from armctl.control.steps import compile_tip_step
+
+            compile_tip_step(self, st, loc)
         else:  # pragma: no cover - the discriminated union admits nothing else
             raise self.err(f"unknown step kind {getattr(st, 'kind', '?')!r}", loc)
 
@@ -491,7 +498,16 @@ def _check_drafts(
 ) -> None:
     pf, names, rate = cp.pf, cp.names, cp.rate
     limits = pf.model.limits
+    after_goto = False  # a closed loop ends at pressures known only at run time
     for d in drafts:
+        if after_goto and d.kind not in ("goto", "vent"):
+            raise pf.error(
+                "only goto, path or vent steps may follow a goto or path step (where a closed "
+                "loop ends is known only at run time)",
+                cp.steps[d.step_index].loc,
+            )
+        after_goto = d.kind == "goto" or (after_goto and not (d.kind == "vent"
+                                                              and not d.end.any()))
         # timing at nominal scale
         if d.duration_s is None:
             d.n_nominal = 1
@@ -520,7 +536,7 @@ def _check_drafts(
                     f"range {lo[c]:g}..{hi[c]:g} kPa (arm {arm_source})",
                     vloc,
                 )
-        if d.kind == "vent":
+        if d.kind in ("vent", "goto"):  # a goto is rate-limited by the controller at run time
             continue
         delta = np.abs(d.end - d.start)
         step = delta / d.n_nominal
@@ -666,6 +682,7 @@ def compile_protocol(
     lo, hi = (np.asarray(x, dtype=float).reshape(n_ch) for x in arm_obj.pressure_range_kpa())
 
     cp = _Compiler(proto, shape, rate)
+    cp.arm = arm_obj  # tip-space steps (goto, path) are checked against its workspace
     cp.size(list(proto.model.steps), ("steps",))
     cp.run(list(proto.model.steps), ("steps",))
     if not cp.drafts:  # pragma: no cover - steps has min_length 1 and every step adds a draft

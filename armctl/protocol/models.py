@@ -1,7 +1,8 @@
 """The protocol file's schema (pydantic v2; unknown keys are rejected everywhere).
 
 Every step is a mapping with a ``kind``: ``set``, ``ramp``, ``hold``, ``capture``, ``repeat``,
-``sweep`` or ``vent``. Pressure maps and chamber lists are kept as written (``Any``) and
+``sweep``, ``vent``, or the tip-space ``goto`` and ``path`` (closed loop,
+:mod:`armctl.control`). Pressure maps and chamber lists are kept as written (``Any``) and
 checked by :mod:`armctl.protocol.chambers` with their exact YAML location; everything else is
 typed here. docs/protocols.md documents every field.
 """
@@ -145,8 +146,43 @@ class SweepStep(_Strict):
         return self
 
 
+TipMm = Annotated[
+    list[Annotated[float, Field(strict=True, allow_inf_nan=False)]],
+    Field(min_length=3, max_length=3),
+]
+
+
+class GotoStep(_Strict):
+    """Closed loop: bring the measured tip to ``tip_mm`` within ``tolerance_mm`` (needs a live
+    tracker); the run aborts (exit 1, safe state) if it cannot within ``timeout_s``."""
+
+    kind: Literal["goto"]
+    tip_mm: TipMm
+    tolerance_mm: PosFloat = 0.5
+    timeout_s: PosSeconds = 20.0
+    max_iterations: Count = 15
+    hold_s: NonNegSeconds = 0.0
+    label: str | None = None
+
+
+class PathStep(_Strict):
+    """A tip-space path: ``closed`` runs the closed loop at every waypoint; ``learned`` runs it
+    at the first and the last and goes open loop in between, with the tip correction learned
+    at the waypoint before (measured tip minus the model's tip)."""
+
+    kind: Literal["path"]
+    waypoints_mm: list[TipMm] = Field(min_length=2)
+    mode: Literal["closed", "learned"] = "closed"
+    tolerance_mm: PosFloat = 0.5
+    timeout_s: PosSeconds = 20.0  # per waypoint
+    max_iterations: Count = 15
+    hold_s: NonNegSeconds = 0.0  # per waypoint
+    label: str | None = None
+
+
 Step = Annotated[
-    SetStep | RampStep | HoldStep | CaptureStep | VentStep | RepeatStep | SweepStep,
+    SetStep | RampStep | HoldStep | CaptureStep | VentStep | RepeatStep | SweepStep | GotoStep
+    | PathStep,
     Field(discriminator="kind"),
 ]
 RepeatStep.model_rebuild()

@@ -8,9 +8,10 @@ early: once every channel's measured pressure is within ``settle_tol_kpa`` of th
 ``settle_min_samples`` consecutive samples; ``n_samples`` is then its timeout.
 
 A *live* segment (``live`` set, e.g. a closed-loop ``goto``) takes its command from an object
-instead: the loop calls ``live.command()`` every sample (it must return a new array, cheap and
-never blocking) and ends the segment as soon as ``live.done`` is true; ``n_samples`` is then its
-timeout. The object is updated from elsewhere (the log thread, by a marker tracker).
+instead: the loop calls ``live.command(k, last_kpa)`` every sample (``k`` the sample index,
+``last_kpa`` the previous command; it must return a new array, cheap and never blocking) and
+ends the segment as soon as ``live.done`` is true; ``n_samples`` is its timeout (reaching it
+first aborts the run). The object is updated from elsewhere (the log thread, by a tracker).
 
 The schedule is plain data: summaries, limit checks and dry runs read it without hardware.
 """

@@ -493,7 +493,7 @@ class _Run:
                 pending_captures.clear()
 
             live = seg.live
-            cmd = seg.command(j) if live is None else live.command()
+            cmd = seg.command(j) if live is None else live.command(k, self.last_command)
             self.moved = True
             reading = exchange(cmd)
             self.k = k + 1  # the next free sample index (the final zero command's, if we stop)
@@ -523,6 +523,8 @@ class _Run:
             # advance the cursor
             j += 1
             done = j >= seg.n_samples or (live is not None and live.done)
+            if done and live is not None and not live.done:
+                raise RunAborted(f"{seg.label}: not done within {seg.n_samples} samples")
             tol = seg.settle_tol_kpa
             if tol is not None:
                 if bool(np.all(np.abs(m - cmd) <= tol)):

@@ -210,6 +210,16 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
         n_channels=schedule.n_channels,
     )
     observers = _make_observers(opts, tracker, cameras)  # last: cameras may hold devices
+    if any(s.kind == "goto" for s in schedule.segments):  # closed-loop steps: live segments
+        from armctl.control.steps import attach_loops
+
+        try:
+            observers += attach_loops(compiled, observers, float(opts.time_scale))
+        except BaseException:
+            for obs in observers:
+                with contextlib.suppress(Exception):
+                    obs.stop()
+            raise
     return PreparedRun(compiled, backend, observers, out, opts, bopts, tracker, cameras)
 
 
