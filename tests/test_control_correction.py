@@ -74,3 +74,13 @@ def test_broyden_satisfies_the_secant_condition_and_is_rank_one():
 def test_condition_number():
     assert condition_number(np.diag([4.0, 2.0, 1.0])) == pytest.approx(4.0)
     assert condition_number(np.zeros((3, 6))) == float("inf")
+
+
+def test_the_floor_lift_moves_low_chambers_up_without_moving_the_tip():
+    jac, _ = _case()
+    p = np.array([0.0, 0.0, 30.0, 40.0, 50.0, 60.0])
+    box = (np.zeros(6), np.full(6, 80.0))
+    dp = damped_step(jac, np.zeros(3), p, *box, damping=1e-9, floor_kpa=5.0)
+    assert np.allclose(jac @ dp, 0.0, atol=1e-9)  # in the null space: the tip stays
+    assert dp[0] > 0 and dp[1] > 0
+    assert np.all(p + dp >= 0.0)

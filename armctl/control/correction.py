@@ -6,7 +6,10 @@ Pure functions on small numpy arrays (no I/O, no threads), so they are tested di
   order, ``J dp ~ e``, as damped least squares (Levenberg-Marquardt, the minimum-norm solution
   ``J^T (J J^T + lambda I)^-1 e``), scaled by a gain, with every chamber kept inside
   ``[lo, hi]`` (a chamber that would leave its box is pinned there and the others solved
-  again) and the largest change capped at ``max_kpa``.
+  again) and the largest change capped at ``max_kpa``. With ``floor_kpa``, chambers below it
+  are first lifted towards it in the null space of ``J`` (the arm is redundant: six chambers
+  for three coordinates), which leaves the tip where it is to first order and keeps chambers
+  out of the regulators' venting range near 0 kPa, where they cannot be controlled.
 * :func:`broyden_update`: Broyden's rank-one ("good") update of the tip/pressure Jacobian from
   one observed move ``(dp, dy)``: the smallest change of ``J`` with ``J_new dp = dy``.
 """
@@ -26,6 +29,7 @@ def damped_step(
     damping: float,
     gain: float = 1.0,
     max_kpa: float | None = None,
+    floor_kpa: np.ndarray | float | None = None,
 ) -> np.ndarray:
     """A pressure change (n_ch,) towards ``p + dp`` with ``jac @ dp ~ gain * error_mm``.
 
@@ -40,6 +44,14 @@ def damped_step(
     n = p.size
     free = np.ones(n, dtype=bool)
     dp = np.zeros(n)
+    if floor_kpa is not None:  # redundancy: lift chambers off the floor in J's null space
+        lift = np.maximum(np.asarray(floor_kpa, dtype=float) - p, 0.0)
+        if lift.any():
+            proj = np.eye(n) - np.linalg.pinv(jac) @ jac
+            dp = proj @ lift
+            p = p + dp
+            e = e - jac @ dp  # ~0: the lift leaves the tip where it is, to first order
+    step = np.zeros(n)
     for _ in range(n + 1):
         jf = jac[:, free]
         if jf.shape[1] == 0:
@@ -47,15 +59,16 @@ def damped_step(
         a = jf @ jf.T
         lam = damping * max(float(np.trace(a)) / 3.0, 1e-12)
         # the chambers pinned on a bound contribute their pinned move to the residual
-        r = e - jac[:, ~free] @ dp[~free]
-        dp[free] = jf.T @ np.linalg.solve(a + lam * np.eye(a.shape[0]), r)
-        new = p + dp
+        r = e - jac[:, ~free] @ step[~free]
+        step[free] = jf.T @ np.linalg.solve(a + lam * np.eye(a.shape[0]), r)
+        new = p + step
         out = free & ((new < lo) | (new > hi))
         if not out.any():
             break
-        dp[out] = np.clip(new[out], lo[out], hi[out]) - p[out]
+        step[out] = np.clip(new[out], lo[out], hi[out]) - p[out]
         free &= ~out
-    dp = np.clip(p + dp, lo, hi) - p
+    p0 = np.asarray(p_kpa, dtype=float)
+    dp = np.clip(p + step, lo, hi) - p0
     if max_kpa is not None:
         big = float(np.max(np.abs(dp))) if dp.size else 0.0
         if big > max_kpa:

@@ -58,6 +58,7 @@ class LoopSettings:
     settle_window: int = 10
     settle_min_s: float = 0.5
     settle_timeout_s: float = 2.0
+    floor_kpa: float = 5.0  # corrections lift chambers below this in the null space
     backoff_kpa: float = 4.0  # dip below each new command (rounded up to whole max steps)
     n_markers: int = 10  # tip measurements averaged per iteration ...
     n_markers_fine: int = 40  # ... and once the error is within fine_factor x tolerance
@@ -335,7 +336,8 @@ class TipLoop:
             decision = "nearest" if not self.reachable else "limit"
         else:
             dp = damped_step(self._jac, e, cmd, self.lo, self.hi, damping=self._mu,
-                             gain=s.gain, max_kpa=s.max_correction_kpa)
+                             gain=s.gain, max_kpa=s.max_correction_kpa,
+                             floor_kpa=np.minimum(s.floor_kpa, self.hi))
             if float(np.max(np.abs(dp))) < 1e-6:  # pinned on the bounds: nowhere to go
                 decision = "nearest" if not self.reachable else "stalled"
             else:
