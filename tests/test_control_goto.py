@@ -138,3 +138,30 @@ def test_an_existing_log_is_refused_unless_forced(tmp_path):
     assert res.exit_code == 0
     read_log(out)  # replaced by a real log
     assert not [p for p in tmp_path.iterdir() if p.name.endswith(".part")]
+
+
+def test_learn_writes_an_arm_whose_open_loop_starts_closer(tmp_path):
+    from armctl.model import load_arm
+    from armctl.sim.truearm import load_true_arm
+
+    learned = tmp_path / "learned.yaml"
+    res = goto(_true_tip([30, 30, 10, 10, 40, 25]), out=tmp_path / "a.mcap", learn=learned,
+               **FAST)
+    assert res.exit_code == 0, res.reason
+    rep = res.to_dict()["learned"]
+    assert rep["path"] == str(learned) and rep["observations"] == len(res.outcome.history)
+    assert rep["rms_after_mm"] < rep["rms_before_mm"]
+    new, old = load_arm(learned), load_arm()
+    assert new.config.segments[1].dead_length_mm != old.config.segments[1].dead_length_mm
+    # a nearby target the loop never visited: the learned model's IK lands the true arm closer
+    ta = load_true_arm()
+    other = _true_tip([20, 30, 10, 10, 30, 40])
+
+    def open_loop_error(arm):
+        p = arm.reach(other, tol_mm=1e-3).pressures_kpa
+        return float(np.linalg.norm(ta.positions(p)[-1] - other))
+
+    assert open_loop_error(new) < 0.5 * open_loop_error(old)
+    # refused without --force the next time
+    with pytest.raises(InputError, match="already exists"):
+        goto(other, out=tmp_path / "b.mcap", learn=learned, **FAST)
