@@ -25,7 +25,10 @@ the same time; the error to the target decides: within the tolerance -> converge
 first measured point, then Broyden-updated from each observed move of the measured pressures).
 It gives up at the iteration limit or when ``patience`` iterations in a row did not improve on
 the best error: a fault (the run aborts through the safe state, exit 1), except for a target
-the model already called unreachable, where stopping at the nearest point is the answer.
+outside the workspace (the model's IK says so, or the best point has a chamber at its upper
+limit and is more than 3x the tolerance off), where the nearest point is the answer
+("nearest", exit 0, reachable false). When the model's Jacobian pins every chamber on its
+bounds, one probe move off the bounds lets the Broyden update learn what the model gets wrong.
 """
 
 from __future__ import annotations
@@ -59,6 +62,7 @@ class LoopSettings:
     settle_min_s: float = 0.5
     settle_timeout_s: float = 2.0
     floor_kpa: float = 5.0  # corrections lift chambers below this in the null space
+    probe_kpa: float = 4.0  # off-bound probe when the model's Jacobian pins every chamber
     backoff_kpa: float = 4.0  # dip below each new command (rounded up to whole max steps)
     n_markers: int = 10  # tip measurements averaged per iteration ...
     n_markers_fine: int = 40  # ... and once the error is within fine_factor x tolerance
@@ -148,6 +152,7 @@ class TipLoop:
         self._jac: np.ndarray | None = None
         self._prev: Iteration | None = None
         self._since_best = 0
+        self._probed = False
         self._mu = self.s.damping
         self._hold_left = 0
         self._last_tip_ns: int | None = None
@@ -290,6 +295,16 @@ class TipLoop:
             except Exception as e:  # noqa: BLE001 - a controller failure aborts the run safely
                 self._fail(f"controller failed: {type(e).__name__}: {e}")
 
+    def _outside(self) -> bool:
+        """Is the target outside the workspace? The model says so, or the arm's best point
+        has a chamber at its upper limit and is clearly (3x the tolerance) off: the real arm
+        cannot get closer than that boundary point (e.g. ballooning at 80 kPa)."""
+        best = self.outcome.best
+        if not self.reachable:
+            return True
+        return bool(best is not None and best.error_norm_mm > 3 * self.s.tolerance_mm
+                    and np.any(best.command_kpa >= self.hi - 1e-9))
+
     def _n_markers(self) -> int:
         last = self.outcome.last
         fine = last is not None and last.error_norm_mm <= self.s.fine_factor * self.s.tolerance_mm
@@ -331,15 +346,24 @@ class TipLoop:
         elif err <= s.tolerance_mm:
             decision = "converged"
         elif self._since_best >= s.patience:
-            decision = "nearest" if not self.reachable else "stalled"
+            decision = "nearest" if self._outside() else "stalled"
         elif it.index >= s.max_iterations:
-            decision = "nearest" if not self.reachable else "limit"
+            decision = "nearest" if self._outside() else "limit"
         else:
             dp = damped_step(self._jac, e, cmd, self.lo, self.hi, damping=self._mu,
                              gain=s.gain, max_kpa=s.max_correction_kpa,
                              floor_kpa=np.minimum(s.floor_kpa, self.hi))
+            if float(np.max(np.abs(dp))) < 1e-6 and not self._probed:
+                # pinned on the bounds by the Jacobian: probe once, moving the chambers off
+                # their bounds, so the Broyden update learns what the model gets wrong there
+                self._probed = True
+                at_hi = cmd >= self.hi - 1e-9
+                at_lo = cmd <= self.lo + 1e-9
+                probe = min(s.probe_kpa, s.max_correction_kpa)
+                dp = np.where(at_hi, -probe, np.where(at_lo, probe, 0.0))
+                dp = np.clip(cmd + dp, self.lo, self.hi) - cmd
             if float(np.max(np.abs(dp))) < 1e-6:  # pinned on the bounds: nowhere to go
-                decision = "nearest" if not self.reachable else "stalled"
+                decision = "nearest" if self._outside() else "stalled"
             else:
                 nxt = cmd + dp
         self._write_error(t_ns, sample, it, e, cmd, p, nxt, decision)

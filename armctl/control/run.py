@@ -56,6 +56,7 @@ class GotoOptions:
     max_correction_kpa: float = 10.0  # per iteration
     time_scale: float = 1.0  # < 1 speeds the fake rig up (regulators, tracker, timeouts)
     learn: str | Path | None = None  # write the learned arm file here
+    ik_start_kpa: Any = None  # IK's first start (e.g. the configuration a target came from)
     install_signals: bool = True
     command_line: list[str] | None = None
     # test hooks: extra observers and a tracker object to use instead of ``tracker``
@@ -104,7 +105,7 @@ class GotoResult:
             "final_error_mm": self.final_error_mm,
             "iterations": o.iterations,
             "converged": o.converged,
-            "reachable": bool(self.reachable_model or o.converged),
+            "reachable": bool(o.converged or (self.reachable_model and o.stopped != "nearest")),
             "stopped": o.stopped or None,
             "time_to_converge_s": o.t_converge_s,
             "errors_mm": [float(i.error_norm_mm) for i in o.history],
@@ -257,7 +258,8 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
     _check_out(out, opts.force, ".mcap", "--out")
     if opts.learn is not None:
         _check_out(Path(opts.learn), opts.force, ".yaml", "--learn")
-    ik = arm.reach(target, tol_mm=min(0.01, 0.1 * float(opts.tolerance_mm)))
+    ik = arm.reach(target, tol_mm=min(0.01, 0.1 * float(opts.tolerance_mm)),
+                   initial_kpa=opts.ik_start_kpa)
     bopts = {str(k): str(v) for k, v in (opts.backend_opts or {}).items()}
     if opts.backend == "fake" and "time_scale" not in bopts and ts != 1:
         bopts["time_scale"] = repr(1.0 / ts)
