@@ -39,7 +39,7 @@ def arm():
 
 def test_docs_have_examples_for_every_step_kind():
     text = "\n".join(_blocks())
-    for kind in ("set", "ramp", "hold", "capture", "vent", "repeat", "sweep"):
+    for kind in ("set", "ramp", "hold", "capture", "vent", "repeat", "sweep", "goto", "path"):
         assert f"kind: {kind}" in text
 
 
