@@ -220,7 +220,15 @@ def _cases(d: Path) -> dict[str, tuple[list[str], Path]]:
             ["workspace", "--samples", "200", "--plot", str(ex / "ws.png")],
             ex / "ws.png",
         ),
+        "goto --out": ([*GOTO, "--out", str(ex / "goto.mcap")], ex / "goto.mcap"),
+        "goto --learn": (
+            [*GOTO, "--out", str(d / "g.mcap"), "--learn", str(ex / "learned.yaml")],
+            ex / "learned.yaml",
+        ),
     }
+
+
+GOTO = ["goto", "0", "0", "400", "--time-scale", "0.25", "--rate", "200"]  # quick: out of reach
 
 
 CASES = list(_cases(Path("/x")))
@@ -251,6 +259,7 @@ def test_no_writer_replaces_an_existing_file(work: Path, case: str) -> None:
         "import-markers -o",
         "calibrate -o",
         "workspace --plot",
+        "goto --out",
     ],
 )
 def test_force_replaces(work: Path, case: str) -> None:

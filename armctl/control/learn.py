@@ -84,7 +84,7 @@ def fit_geometry(arm: Any, pressures_kpa: np.ndarray, tips_mm: np.ndarray,
 
 
 def learn_arm(arm: Any, observations: list[tuple[np.ndarray, np.ndarray]],
-              path: str | Path) -> dict[str, Any]:
+              path: str | Path, force: bool = False) -> dict[str, Any]:
     """Fit ``observations`` [(pressures, tip), ...] and write the corrected arm file."""
     from armctl.analysis.calibration_fit import write_arm_yaml
 
@@ -96,6 +96,6 @@ def learn_arm(arm: Any, observations: list[tuple[np.ndarray, np.ndarray]],
         f"observed (pressure, tip) pairs\n(tip rms {report['rms_before_mm']:.3f} mm before, "
         f"{report['rms_after_mm']:.3f} mm after); base arm: {arm.source}"
     )
-    write_arm_yaml(path, fitted.config.model_dump(mode="json"), header)
+    write_arm_yaml(path, fitted.config.model_dump(mode="json"), header, force=force)
     report["path"] = str(path)
     return report

@@ -16,7 +16,6 @@ other run fault, always through the safe state; 130/143/129: a signal.
 from __future__ import annotations
 
 import contextlib
-import os
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -116,21 +115,6 @@ class GotoResult:
         }
 
 
-def _check_out(path: Path, force: bool, suffix: str, flag: str) -> Path:
-    if path.suffix.lower() != suffix:
-        raise InputError(f"{path}: must be a {suffix} file", field=flag)
-    if path.exists() and not force:
-        raise InputError(f"{path} already exists (give --force to replace it)", field=flag)
-    if path.is_dir():
-        raise InputError(f"{path} is a directory", field=flag)
-    probe = path.parent if str(path.parent) else Path(".")
-    while not probe.exists() and probe != probe.parent:
-        probe = probe.parent
-    if not probe.is_dir() or not os.access(probe, os.W_OK | os.X_OK):
-        raise InputError(f"{path}: {probe} is not a writable directory", field=flag)
-    return path
-
-
 def _number(v: Any, name: str, lo: float, *, lo_open: bool = True, integer: bool = False):
     try:
         x = int(v) if integer else float(v)
@@ -228,6 +212,7 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
     """Validate everything and build the run; InputError (nothing opened) on any problem."""
     from armctl.hal.registry import create_backend
     from armctl.hal.rig import load_rig
+    from armctl.outputs import check_output
     from armctl.protocol.schedule import Schedule, Segment
     from armctl.runner.execute import default_out_path
 
@@ -255,9 +240,9 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
             f"commands up to {float(np.max(hi)):g} kPa would exceed the interlock limit "
             f"{float(np.min(interlock)):g} kPa of the rig", field="--max-pressure-kpa")
     out = Path(opts.out) if opts.out else default_out_path("goto", opts.runs_dir)
-    _check_out(out, opts.force, ".mcap", "--out")
+    check_output(out, "--out", force=opts.force, suffix=".mcap")
     if opts.learn is not None:
-        _check_out(Path(opts.learn), opts.force, ".yaml", "--learn")
+        check_output(opts.learn, "--learn", force=opts.force, suffix=(".yaml", ".yml"))
     ik = arm.reach(target, tol_mm=min(0.01, 0.1 * float(opts.tolerance_mm)),
                    initial_kpa=opts.ik_start_kpa)
     bopts = {str(k): str(v) for k, v in (opts.backend_opts or {}).items()}
@@ -294,10 +279,8 @@ def run_prepared(prep: Prepared) -> GotoResult:
     from armctl.runner.execute import _rig_text
 
     opts = prep.opts
-    # with --force the log is written next to the old file and replaces it at the end
-    tmp = prep.out.with_name(f".{prep.out.name}.part") if prep.out.exists() else None
     try:
-        log = LogWriter(tmp or prep.out)
+        log = LogWriter(prep.out, force=opts.force)  # with force: replaced when closed
     except OSError as e:
         raise InputError(f"cannot write {prep.out}: {e.strerror or e}", field="--out") from None
     rig = _rig_text(prep.rig)
@@ -324,17 +307,15 @@ def run_prepared(prep: Prepared) -> GotoResult:
         )
     except InputError:  # nothing moved (e.g. no such serial port): no log of a run never run
         with contextlib.suppress(OSError):
-            (tmp or prep.out).unlink()
+            prep.out.unlink()
         raise
-    if tmp is not None:
-        os.replace(tmp, prep.out)
     outcome = prep.loop.outcome
     code, reason = result.exit_code, result.reason
     learned = None
     if opts.learn is not None and outcome.history:
         from armctl.control.learn import learn_arm
 
-        learned = learn_arm(prep.arm, prep.loop.observations, opts.learn)
+        learned = learn_arm(prep.arm, prep.loop.observations, opts.learn, force=opts.force)
     run = result.to_dict()
     run = {k: run[k] for k in ("samples", "missed", "duration_s", "rate_hz", "vented",
                               "signal", "lateness_ns", "extra")}
