@@ -58,8 +58,6 @@ class GotoOptions:
     ik_start_kpa: Any = None  # IK's first start (e.g. the configuration a target came from)
     install_signals: bool = True
     command_line: list[str] | None = None
-    # test hooks: extra observers and a tracker object to use instead of ``tracker``
-    tracker_object: Any = None
 
 
 @dataclass
@@ -248,7 +246,7 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
     bopts = {str(k): str(v) for k, v in (opts.backend_opts or {}).items()}
     if opts.backend == "fake" and "time_scale" not in bopts and ts != 1:
         bopts["time_scale"] = repr(1.0 / ts)
-    tracker = opts.tracker_object or make_tracker(opts.tracker, opts.true_arm, ts)
+    tracker = make_tracker(opts.tracker, opts.true_arm, ts)
     loop = TipLoop(
         arm, target, ik.pressures_kpa, lo, hi,
         settings=settings_from(opts), reachable=ik.reachable,
