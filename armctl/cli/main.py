@@ -35,6 +35,7 @@ COMMAND_MODULES = (
     "armctl.cli.analysis_cmds",  # analyze, calibrate, import-markers
     "armctl.cli.camera_cmds",  # cameras
     "armctl.cli.board_cmds",  # board info, board test, board flash
+    "armctl.cli.control_cmds",  # goto
 )
 
 

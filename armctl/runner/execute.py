@@ -251,6 +251,16 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
     """Validate everything; raise InputError (nothing opened, no log) on any problem."""
     c = check_run(protocol, opts)
     observers = _make_observers(opts, c.tracker, c.cameras)  # last: cameras may hold devices
+    if any(s.kind == "goto" for s in c.compiled.schedule.segments):  # closed loop: live segments
+        from armctl.control.steps import attach_loops
+
+        try:
+            observers += attach_loops(c.compiled, observers, float(opts.time_scale))
+        except BaseException:
+            for obs in observers:
+                with contextlib.suppress(Exception):
+                    obs.stop()
+            raise
     return PreparedRun(
         c.compiled, c.backend, observers, c.out, opts, c.backend_options, c.tracker, c.cameras
     )
