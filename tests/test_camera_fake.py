@@ -101,13 +101,20 @@ def test_scene_markers_are_drawn_where_projected():
     cam.trigger()
     img = cam.grab(1.0).image
     uv = project(pts, 0, 2, 320, 240)
-    for u, v in uv.astype(int):
-        assert img[v, u] == 0 and img[v - 1 : v + 2, u - 1 : u + 2].max() == 0
+    for u, v in np.rint(uv).astype(int):  # round dark blobs on a background above 100
+        assert img[v, u] < 70 and img[v - 1 : v + 2, u - 1 : u + 2].mean() < 80
     # the other camera sees the same points shifted by the stereo baseline (disparity)
     uv1 = project(pts, 1, 2, 320, 240)
-    assert np.all(uv1[:, 0] < uv[:, 0]) and np.allclose(uv1[:, 1], uv[:, 1])
+    assert np.all(uv1[:, 0] < uv[:, 0]) and np.allclose(uv1[:, 1], uv[:, 1], atol=1.0)
     # and without a scene those pixels hold the gradient (not 0)
     cam.scene = None
     cam.trigger()
     plain = cam.grab(1.0).image
-    assert all(plain[v, u] != 0 for u, v in uv.astype(int))
+    assert all(plain[v, u] > 100 for u, v in np.rint(uv).astype(int))
+
+
+def test_background_never_wraps_into_a_dark_wedge():
+    # issue 10 item 13: the gradient's per-frame shift overflowed uint8 into a black wedge
+    for index in range(0, 200, 7):
+        img = synth_image(0, index, 160, 120, "Mono8")
+        assert img.min() > 90, index

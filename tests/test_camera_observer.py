@@ -73,13 +73,13 @@ def test_triggered_frames_at_every_capture(tmp_path):
     prev = [o for t, _, o in msgs if t == "/camera/left/preview"]
     assert prev and prev[0]["format"] == "png"
     assert Image.open(io.BytesIO(base64.b64decode(prev[0]["data"]))).size == (100, 75)
-    # the fake frames show the simulated arm: its base marker is a dark square where the
+    # the fake frames show the simulated arm: its base marker is a dark blob where the
     # fake stereo pair projects the base frame's origin
     from armctl.cameras.fake import project
 
-    u2, v2 = project(np.zeros((1, 3)), 1, 2, 400, 300)[0].astype(int)
+    u2, v2 = np.rint(project(np.zeros((1, 3)), 1, 2, 400, 300)[0]).astype(int)
     right = [o for t, _, o in msgs if t == "/camera/right/frame"][0]
-    assert np.asarray(Image.open(out.parent / right["file"]))[v2, u2] == 0
+    assert np.asarray(Image.open(out.parent / right["file"]))[v2, u2] < 70
     status = meta["camera_status"]
     assert status["camera_left_missed"] == "0" and status["camera_pairs_complete"] == "3"
     assert json.loads(meta["cameras"]["cameras"])["left"]["clock_source"] == "latch"

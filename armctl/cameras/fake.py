@@ -1,10 +1,11 @@
 """A deterministic synthetic camera with its own simulated clock (no hardware needed).
 
-Frames are a diagonal gradient that shifts with the frame index plus bright square markers
-whose positions follow from the frame index and seed, so a frame's content is a pure function
-of (seed, frame index, size, pixel format); inside a run they also show the simulated arm's
-markers (base, segment ends, tip at the latest measured pressures) as dark squares, seen by a
-pinhole stereo pair (:func:`project`). The device clock runs from ``clock_offset_s`` at a
+Frames are a grey gradient whose level shifts with the frame index (bouncing, never wrapping)
+plus bright squares whose positions follow from the frame index and seed, with blur,
+vignetting and noise seeded by both, so a frame's content is a pure function of (seed, frame
+index, size, pixel format); inside a run they also show the simulated true arm's markers
+(base, segment ends, tip at the latest measured pressures) as round dark blobs, rendered
+through the paper's stereo pair with lens distortion (:func:`rig_camera`, :func:`project`). The device clock runs from ``clock_offset_s`` at a
 rate off by ``drift_ppm`` and reports exposure start, so the host mapping is exercised; the
 frame reaches the host ``latency_ms`` later. Fault injection: ``fail_after_frames`` /
 ``fail_after_s`` make the camera disappear, ``drop_every`` loses frames silently;
@@ -25,6 +26,7 @@ import numpy as np
 
 from armctl.cameras.base import CameraLost, DeviceInfo, Frame
 from armctl.cameras.config import ResolvedCamera
+from armctl.vision.camera import BASELINE_MM, paper_rig
 
 N_LISTED = 2
 
@@ -36,22 +38,25 @@ def list_devices() -> list[DeviceInfo]:
     ]
 
 
-@functools.lru_cache(maxsize=4)
-def _gradient(width: int, height: int) -> np.ndarray:
-    yy = np.arange(height, dtype=np.int32)[:, None]
-    xx = np.arange(width, dtype=np.int32)[None, :]
-    base = (xx * 255 // max(width - 1, 1) + yy * 255 // max(height - 1, 1)) // 2
-    out = base.astype(np.uint8)
-    out.flags.writeable = False
-    return out
+#: the fake stereo rig is the paper's pair (armctl.vision.camera.paper_rig): 48 mm apart on x,
+#: on the arm's -y side at about 63 degrees to its axis, 1600 x 1200 (scaled to other sizes)
 
 
-#: the fake stereo rig: cameras BASELINE_MM apart on x, DISTANCE_MM in front of the arm (on -y,
-#: looking along +y), at height AIM_Z_MM; focal length FOCAL_PX at 1600 px width
-BASELINE_MM = 48.0
-DISTANCE_MM = 600.0
-AIM_Z_MM = 100.0
-FOCAL_PX = 1200.0
+@functools.lru_cache(maxsize=16)
+def rig_camera(cam_index: int, n_cams: int, width: int, height: int, K: tuple | None = None):
+    """Camera ``cam_index`` of the fake rig (a CameraModel in the arm's base frame): the
+    paper's pair at this resolution; more cameras continue the row ``BASELINE_MM`` apart."""
+    import numpy as _np
+
+    from armctl.vision.camera import CameraModel
+
+    pair = paper_rig(width, height)
+    c = pair[min(cam_index, 1)]
+    t = c.t.copy()
+    if cam_index > 1:  # further cameras continue the row along x
+        t = t - c.R @ _np.array([(cam_index - 1) * BASELINE_MM, 0.0, 0.0])
+    Km = _np.array(K, dtype=float).reshape(3, 3) if K is not None else c.K
+    return CameraModel(width, height, Km, c.dist, c.R, t, c.name, c.serial)
 
 
 def project(
@@ -62,20 +67,10 @@ def project(
     height: int,
     K: list[float] | None = None,
 ) -> np.ndarray:
-    """Pixel positions (n, 2) of arm-base-frame points (n, 3, mm) in fake camera ``cam_index``:
-    a pinhole (``K`` if a calibration is configured) at x = (i - (n-1)/2) * BASELINE_MM,
-    y = -DISTANCE_MM, z = AIM_Z_MM, looking along +y with image up = +z."""
-    pts = np.asarray(points_mm, dtype=float).reshape(-1, 3)
-    cx_mm = (cam_index - (n_cams - 1) / 2) * BASELINE_MM
-    if K is not None:
-        fx, fy, cx, cy = K[0], K[4], K[2], K[5]
-    else:
-        fx = fy = FOCAL_PX * width / 1600
-        cx, cy = width / 2, height / 2
-    depth = pts[:, 1] + DISTANCE_MM
-    u = cx + fx * (pts[:, 0] - cx_mm) / depth
-    v = cy - fy * (pts[:, 2] - AIM_Z_MM) / depth
-    return np.stack([u, v], axis=1)
+    """Pixel positions (n, 2) of arm-base-frame points (n, 3, mm) in fake camera ``cam_index``
+    (distortion included; ``K`` replaces the intrinsics if a calibration is configured)."""
+    cam = rig_camera(cam_index, n_cams, width, height, tuple(K) if K is not None else None)
+    return cam.project(np.asarray(points_mm, dtype=float).reshape(-1, 3))
 
 
 def synth_image(
@@ -85,30 +80,38 @@ def synth_image(
     height: int,
     pixel_format: str,
     markers_px: np.ndarray | None = None,
+    radii_px: np.ndarray | None = None,
+    style=None,  # noqa: ANN001 - armctl.vision.render.Style
 ) -> np.ndarray:
-    """The fake camera's frame ``index`` (deterministic): gradient, bright seed squares and,
-    if given, dark squares at ``markers_px`` (the simulated arm's markers)."""
-    img = _gradient(width, height) + np.uint8((3 * index + 17 * seed) % 256)  # wraps mod 256
+    """The fake camera's frame ``index`` (deterministic): a grey gradient whose level shifts
+    with the index without ever wrapping, bright seed squares and, if given, the simulated
+    arm's markers as round dark blobs at ``markers_px`` (radius ``radii_px``), with blur,
+    vignetting and sensor noise seeded by (seed, index)."""
+    from armctl.vision.render import Style, background, draw_blobs, finish
+
+    style = style if style is not None else Style()
+    img = background(width, height, 3 * index + 17 * seed).astype(np.float32)
     rng = np.random.default_rng([seed, 7])
-    n_markers = 5
-    centers = rng.uniform(0.15, 0.85, size=(n_markers, 2))
+    n_squares = 5
+    centers = rng.uniform(0.15, 0.85, size=(n_squares, 2))
     r = max(2, min(width, height) // 60)
-    for k in range(n_markers):
+    for k in range(n_squares):
         ang = 0.05 * index + k
         cx = int((centers[k, 0] + 0.05 * np.cos(ang)) * width)
         cy = int((centers[k, 1] + 0.05 * np.sin(ang)) * height)
         img[max(cy - r, 0) : cy + r, max(cx - r, 0) : cx + r] = 255
     if markers_px is not None:
-        for u, v in np.asarray(markers_px).reshape(-1, 2):
-            if np.isfinite(u) and np.isfinite(v) and 0 <= u < width and 0 <= v < height:
-                cu, cv = int(u), int(v)
-                img[max(cv - r, 0) : cv + r + 1, max(cu - r, 0) : cu + r + 1] = 0
+        pts = np.asarray(markers_px, dtype=float).reshape(-1, 2)
+        radii = np.full(len(pts), float(r)) if radii_px is None else np.asarray(radii_px, float)
+        grey = float(np.dot(style.marker_rgb, (0.299, 0.587, 0.114)))
+        draw_blobs(img, pts, radii, grey, style.blur_px)
+    out = finish(img, style, np.random.default_rng([seed, index, 11]), blur=False)
     if pixel_format in ("Mono10", "Mono12", "Mono16"):
         bits = {"Mono10": 10, "Mono12": 12, "Mono16": 16}[pixel_format]
-        return (img.astype(np.uint16) << (bits - 8)) | (img.astype(np.uint16) >> (16 - bits))
+        return (out.astype(np.uint16) << (bits - 8)) | (out.astype(np.uint16) >> (16 - bits))
     if pixel_format in ("RGB8", "BGR8"):
-        return np.stack([img, 255 - img, img // 2], axis=-1)
-    return img
+        return np.stack([out, out, out], axis=-1)
+    return out
 
 
 class FakeCamera:
@@ -208,13 +211,15 @@ class FakeCamera:
             if self.opt.drop_every and (block + 1) % self.opt.drop_every == 0:
                 continue  # lost on the way: the host never sees this block
             self._check_alive()
+            px, radii = self._markers_px()
             img = synth_image(
                 self.opt.seed,
                 block,
                 self.cfg.width,
                 self.cfg.height,
                 self.cfg.pixel_format,
-                self._markers_px(),
+                px,
+                radii,
             )
             self._delivered += 1
             return Frame(
@@ -225,21 +230,25 @@ class FakeCamera:
                 extra={"t_exposure_true_ns": t_exp},
             )
 
-    def _markers_px(self) -> np.ndarray | None:
+    def _markers_px(self) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """Pixel centres and radii of the scene's markers in this camera (or None, None)."""
         if self.scene is None:
-            return None
+            return None, None
         pts = self.scene()
         if pts is None:
-            return None
+            return None, None
+        from armctl.vision.render import Style, marker_radius_px
+
         cal = self.cfg.calibration
-        return project(
-            pts,
+        cam = rig_camera(
             self.index,
             self.n_cams,
             self.cfg.width,
             self.cfg.height,
-            cal.K if cal is not None else None,
+            tuple(cal.K) if cal is not None else None,
         )
+        pts = np.asarray(pts, dtype=float).reshape(-1, 3)
+        return cam.project(pts), marker_radius_px(cam, pts, Style().marker_diameter_mm)
 
     def settings(self) -> dict[str, Any]:
         c = self.cfg

@@ -105,6 +105,7 @@ class CameraObserver:
         self._stopped = False
         self.pairs_written = 0
         self._arm = None
+        self.true_arm_path: str | Path | None = None  # the fake frames' true arm (None: built-in)
         self._latest_kpa: np.ndarray | None = None
         self._scene: tuple[bytes, np.ndarray | None] = (b"", None)
         self.pairs_complete = 0
@@ -139,7 +140,9 @@ class CameraObserver:
         for dev in self._devices:
             dev.open()
         if self.backend == "fake" and getattr(ctx, "arm", None) is not None:
-            self._arm = ctx.arm
+            from armctl.sim.truearm import load_true_arm
+
+            self._arm = load_true_arm(self.true_arm_path)  # what the fake tracker sees too
             for dev in self._devices:
                 dev.scene = self._scene_points
         log = ctx.log
@@ -250,7 +253,8 @@ class CameraObserver:
             self._latest_kpa = np.where(np.isfinite(m), m, np.asarray(command_kpa, dtype=float))
 
     def _scene_points(self) -> np.ndarray | None:
-        """Marker positions (base, segment ends) of the simulated arm, mm; None if unknown."""
+        """Marker positions (base, segment ends, tip) of the simulated true arm, mm; None if
+        unknown."""
         kpa = self._latest_kpa
         if kpa is None:
             return None
@@ -258,9 +262,10 @@ class CameraObserver:
         cached = self._scene  # one tuple: grab threads may race here harmlessly
         if key == cached[0]:
             return cached[1]
-        try:
-            fwd = self._arm.forward_pressures(np.clip(kpa, 0.0, None))
-            pts = np.vstack([np.zeros((1, 3)), np.asarray(fwd.frames)[:, :3, 3]])
+        try:  # the true arm's markers, noiseless, after the base marker at the origin
+            pts = np.vstack([np.zeros((1, 3)), self._arm.positions(kpa)])
+            if not np.isfinite(pts).all():
+                pts = None
         except Exception:  # noqa: BLE001 - outside the calibration: no markers drawn
             pts = None
         self._scene = (key, pts)

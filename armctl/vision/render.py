@@ -63,14 +63,21 @@ def marker_radius_px(cam: CameraModel, points: np.ndarray, diameter_mm: float) -
 
 
 def draw_blobs(
-    img: np.ndarray, centers: np.ndarray, radii: np.ndarray, value: float | np.ndarray
+    img: np.ndarray,
+    centers: np.ndarray,
+    radii: np.ndarray,
+    value: float | np.ndarray,
+    blur_px: float = 0.0,
 ) -> None:
-    """Anti-aliased filled discs into ``img`` (float32, (h, w) or (h, w, 3)), in place."""
+    """Anti-aliased filled discs into ``img`` (float32, (h, w) or (h, w, 3)), in place, each
+    blurred by ``blur_px`` (Gaussian sigma) on its own patch."""
+    import cv2
+
     h, w = img.shape[:2]
     for (u, v), r in zip(np.asarray(centers).reshape(-1, 2), np.asarray(radii).ravel(), strict=True):
         if not (np.isfinite(u) and np.isfinite(v) and np.isfinite(r)) or r <= 0:
             continue
-        pad = int(math.ceil(r + 2))
+        pad = int(math.ceil(r + 2 + 3 * blur_px))
         x0, x1 = max(int(u) - pad, 0), min(int(u) + pad + 2, w)
         y0, y1 = max(int(v) - pad, 0), min(int(v) + pad + 2, h)
         if x0 >= x1 or y0 >= y1:
@@ -81,6 +88,8 @@ def draw_blobs(
         ys = (np.arange(y0, y1, dtype=np.float32)[:, None] + sub[None, :]).ravel() - v
         inside = (xs[None, :] ** 2 + ys[:, None] ** 2) <= r * r
         a = inside.reshape(y1 - y0, 4, x1 - x0, 4).mean(axis=(1, 3)).astype(np.float32)
+        if blur_px > 0:
+            a = cv2.GaussianBlur(a, (0, 0), blur_px, borderType=cv2.BORDER_CONSTANT)
         patch = img[y0:y1, x0:x1]
         if patch.ndim == 3:
             a = a[..., None]
@@ -88,19 +97,34 @@ def draw_blobs(
         patch += a * value
 
 
-def finish(img: np.ndarray, style: Style, rng: np.random.Generator | None) -> np.ndarray:
-    """Blur, vignetting, noise and quantisation of a float32 rendering -> uint8."""
+def finish(
+    img: np.ndarray, style: Style, rng: np.random.Generator | None, blur: bool = True
+) -> np.ndarray:
+    """Blur (unless the blobs were blurred already), vignetting, noise and quantisation of a
+    float32 rendering -> uint8. The noise comes from a small cached bank of fields (picked
+    and shifted by ``rng``): cheap, and still different in every frame."""
     import cv2
 
-    if style.blur_px > 0:
+    if blur and style.blur_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), style.blur_px)
     h, w = img.shape[:2]
     if style.vignetting > 0:
         v = _vignette(w, h, float(style.vignetting))
         img = img * (v if img.ndim == 2 else v[..., None])
     if style.noise > 0 and rng is not None:
-        img = img + rng.standard_normal(img.shape, dtype=np.float32) * np.float32(style.noise)
+        bank = _noise_bank(img.shape, float(style.noise))
+        k, shift = int(rng.integers(len(bank))), int(rng.integers(img.shape[1]))
+        img = img + np.roll(bank[k], shift, axis=1)
     return np.clip(img + 0.5, 0, 255).astype(np.uint8)
+
+
+@functools.lru_cache(maxsize=4)
+def _noise_bank(shape: tuple[int, ...], sigma: float, n: int = 4) -> list[np.ndarray]:
+    rng = np.random.default_rng(12345)
+    bank = [rng.standard_normal(shape, dtype=np.float32) * np.float32(sigma) for _ in range(n)]
+    for b in bank:
+        b.flags.writeable = False
+    return bank
 
 
 def render_markers(
@@ -127,8 +151,8 @@ def render_markers(
             if color
             else float(np.dot(style.marker_rgb, (0.299, 0.587, 0.114)))
         )
-        draw_blobs(img, uv, r, val)
-    return finish(img, style, rng)
+        draw_blobs(img, uv, r, val, style.blur_px)
+    return finish(img, style, rng, blur=False)
 
 
 def render_board(
