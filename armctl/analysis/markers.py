@@ -125,8 +125,8 @@ def import_markers(
     """Write ``out``: the log with the CSV's frames as ``/markers/measured`` (see the module
     doc for the clock rule). The input log is only read. An existing ``/markers/measured``
     is replaced (its message count is reported)."""
-    from armctl.analysis.logdata import TOPIC_MARKERS, load_run, sha256_of
-    from armctl.log.writer import LogWriter, encode_message
+    from armctl.analysis.logdata import load_run, sha256_of
+    from armctl.log.writer import encode_message
 
     if align_to not in ("capture", "start"):
         raise InputError(f"must be capture or start, got {align_to!r}", field="--align")
@@ -167,34 +167,19 @@ def import_markers(
         obj = {"sample": int(s), "t_mono_ns": int(tm), "source": source, "markers": markers}
         msgs.append((int(tm) + wall_offset, encode_message(obj)))
     dropped = int((~inside).sum())
-    topics = log.topics()
-    schemas = log.schemas()
-    replaced = topics[TOPIC_MARKERS].count if TOPIC_MARKERS in topics else 0
-    w = LogWriter(dst)
-    try:
-        for tp, info in topics.items():
-            if tp == TOPIC_MARKERS:
-                continue
-            w.register(
-                tp, info.schema_name, schema=schemas.get(info.schema_name), metadata=info.metadata
-            )
-        w.register(
-            TOPIC_MARKERS,
-            "armctl.Markers",
-            metadata={
-                "tracker": "import",
-                "csv": str(Path(csv_path).name),
-                "align": align_to,
-                "offset_s": f"{offset_s:g}",
-            },
-        )
-        for a in log.attachments():
-            w.attach(a.name, a.data or b"", a.media_type, a.log_time_ns)
-        w.attach(f"markers/{Path(csv_path).name}", Path(csv_path).read_bytes(), "text/csv")
-        for name, rec in data.metadata.items():
-            if name != "run_status":
-                w.metadata(name, rec)
-        w.metadata(
+    replaced = replace_markers(
+        log,
+        data,
+        dst,
+        msgs,
+        tracker_meta={
+            "tracker": "import",
+            "csv": str(Path(csv_path).name),
+            "align": align_to,
+            "offset_s": f"{offset_s:g}",
+        },
+        attachments=[(f"markers/{Path(csv_path).name}", Path(csv_path).read_bytes(), "text/csv")],
+        record=(
             "import_markers",
             {
                 "source_path": str(src.resolve()),
@@ -206,22 +191,9 @@ def import_markers(
                 "frames": str(len(msgs)),
                 "frames_dropped": str(dropped),
             },
-        )
-        i = 0
-        for m in log.iter_raw():
-            if m.topic == TOPIC_MARKERS:
-                continue
-            while i < len(msgs) and msgs[i][0] <= m.log_time_ns:
-                w.write_encoded(TOPIC_MARKERS, msgs[i][1], msgs[i][0])
-                i += 1
-            w.write_encoded(m.topic, m.data, m.log_time_ns, m.publish_time_ns)
-        for lt, d in msgs[i:]:
-            w.write_encoded(TOPIC_MARKERS, d, lt)
-    except BaseException:
-        w.close({"exit_code": "1", "reason": "import-markers failed"})
-        raise
-    status = data.metadata.get("run_status") or {"exit_code": "0", "reason": "done"}
-    w.close(dict(status))
+        ),
+        what="import-markers",
+    )
     names = sorted({n for _, rows in frames for n, _ in rows})
     return {
         "ok": True,
@@ -237,3 +209,59 @@ def import_markers(
         "replaced_marker_messages": replaced,
         "source_truncated": data.truncated,
     }
+
+
+def replace_markers(
+    log,  # noqa: ANN001 - armctl.log.reader.Log (the input, only read)
+    data,  # noqa: ANN001 - its armctl.analysis.logdata.RunData
+    dst: str | Path,
+    msgs: list[tuple[int, bytes]],
+    *,
+    tracker_meta: dict[str, str],
+    attachments: list[tuple[str, bytes, str]],
+    record: tuple[str, dict[str, str]],
+    what: str,
+) -> int:
+    """Write ``dst``: a copy of ``log`` whose ``/markers/measured`` is ``msgs`` (log time ns,
+    encoded ``armctl.Markers``), merged in time order; returns how many marker messages the
+    input had (replaced). Shared by ``import-markers`` and ``track``."""
+    from armctl.analysis.logdata import TOPIC_MARKERS
+    from armctl.log.writer import LogWriter
+
+    msgs = sorted(msgs, key=lambda m: m[0])
+    topics = log.topics()
+    schemas = log.schemas()
+    replaced = topics[TOPIC_MARKERS].count if TOPIC_MARKERS in topics else 0
+    w = LogWriter(dst)
+    try:
+        for tp, info in topics.items():
+            if tp == TOPIC_MARKERS:
+                continue
+            w.register(
+                tp, info.schema_name, schema=schemas.get(info.schema_name), metadata=info.metadata
+            )
+        w.register(TOPIC_MARKERS, "armctl.Markers", metadata=tracker_meta)
+        for a in log.attachments():
+            w.attach(a.name, a.data or b"", a.media_type, a.log_time_ns)
+        for name, blob, media in attachments:
+            w.attach(name, blob, media)
+        for name, rec in data.metadata.items():
+            if name != "run_status":
+                w.metadata(name, rec)
+        w.metadata(*record)
+        i = 0
+        for m in log.iter_raw():
+            if m.topic == TOPIC_MARKERS:
+                continue
+            while i < len(msgs) and msgs[i][0] <= m.log_time_ns:
+                w.write_encoded(TOPIC_MARKERS, msgs[i][1], msgs[i][0])
+                i += 1
+            w.write_encoded(m.topic, m.data, m.log_time_ns, m.publish_time_ns)
+        for lt, d in msgs[i:]:
+            w.write_encoded(TOPIC_MARKERS, d, lt)
+    except BaseException:
+        w.close({"exit_code": "1", "reason": f"{what} failed"})
+        raise
+    status = data.metadata.get("run_status") or {"exit_code": "0", "reason": "done"}
+    w.close(dict(status))
+    return replaced

@@ -34,6 +34,7 @@ COMMAND_MODULES = (
     "armctl.cli.replay_cmd",  # replay
     "armctl.cli.analysis_cmds",  # analyze, calibrate, import-markers
     "armctl.cli.camera_cmds",  # cameras
+    "armctl.cli.stereo_cmds",  # stereo board|calibrate|check, track
 )
 
 

@@ -158,7 +158,12 @@ ARMCTL_SCHEMAS: dict[str, dict[str, Any]] = {
                 "type": "array",
                 "items": {
                     "type": "object",
-                    "properties": {"name": _STR, "position_mm": _VEC3_OR_NULL},
+                    "properties": {
+                        "name": _STR,
+                        "position_mm": _VEC3_OR_NULL,
+                        "residual_px": {"type": ["number", "null"]},
+                        "seen": {"type": "boolean"},
+                    },
                     "required": ["name", "position_mm"],
                     "additionalProperties": False,
                 },

@@ -109,8 +109,9 @@ def calibrate_stereo(
     if len(both) < min_views:
         seen_markers = sum(d.n_markers for v in views for d in v.det)
         hint = (
-            " (ArUco markers were seen but no board corners: does the board file match the images?)"
-            if seen_markers and not any(d.ok for v in views for d in v.det)
+            f" (no image shows this board; {seen_markers} ArUco markers of its dictionary "
+            "seen: does the board file match the images?)"
+            if not any(d.ok for v in views for d in v.det)
             else ""
         )
         raise InputError(
@@ -148,9 +149,7 @@ def calibrate_stereo(
         if c == 1:  # x1 = R x0 + T -> x0 = R^T (x1 - T)
             Rb, tb = R.T @ Rb, R.T @ (tb - T)
         poses.append(np.concatenate([_rvec(Rb), tb]))
-    x0 = np.concatenate(
-        [_intr(K0, D0, n_dist), _intr(K1, D1, n_dist), _rvec(R), T, *poses]
-    )
+    x0 = np.concatenate([_intr(K0, D0, n_dist), _intr(K1, D1, n_dist), _rvec(R), T, *poses])
     ni = 4 + n_dist
 
     def unpack(x: np.ndarray):
@@ -249,7 +248,9 @@ def register_arm(
     obj = sf.board.corners_mm() if sf.board else None
     common = _common(view)
     if obj is None or common.size < MIN_CORNERS:
-        raise InputError(f"the registration view {view.name} does not show the board in both cameras")
+        raise InputError(
+            f"the registration view {view.name} does not show the board in both cameras"
+        )
     X = st.triangulate(_px(view.det[0], common), _px(view.det[1], common))[0]
     # rigid fit board -> camera 0 (Kabsch)
     A = obj[common]

@@ -71,13 +71,13 @@ class CameraModel:
         K = self.K.copy()
         K[0] *= sx
         K[1] *= sy
-        return CameraModel(width, height, K, self.dist.copy(), self.R, self.t, self.name, self.serial)
+        return CameraModel(
+            width, height, K, self.dist.copy(), self.R, self.t, self.name, self.serial
+        )
 
     def rays(self) -> np.ndarray:
         """Normalised undistorted image coordinates (h, w, 2) of every pixel centre (cached)."""
-        return _rays(
-            self.width, self.height, tuple(self.K.ravel()), tuple(self.dist.ravel())
-        )
+        return _rays(self.width, self.height, tuple(self.K.ravel()), tuple(self.dist.ravel()))
 
 
 @functools.lru_cache(maxsize=8)

@@ -74,7 +74,9 @@ def draw_blobs(
     import cv2
 
     h, w = img.shape[:2]
-    for (u, v), r in zip(np.asarray(centers).reshape(-1, 2), np.asarray(radii).ravel(), strict=True):
+    for (u, v), r in zip(
+        np.asarray(centers).reshape(-1, 2), np.asarray(radii).ravel(), strict=True
+    ):
         if not (np.isfinite(u) and np.isfinite(v) and np.isfinite(r)) or r <= 0:
             continue
         pad = int(math.ceil(r + 2 + 3 * blur_px))
@@ -175,7 +177,11 @@ def render_board(
     # board frame <- camera frame: a camera ray x_c = s * (x, y, 1)
     Rcb = Rb.T @ cam.R.T  # camera -> board rotation
     c_b = Rb.T @ (cam.center_mm - tb)  # camera centre in board coordinates
-    dx = Rcb[:, 0, None, None] * rays[..., 0] + Rcb[:, 1, None, None] * rays[..., 1] + Rcb[:, 2, None, None]
+    dx = (
+        Rcb[:, 0, None, None] * rays[..., 0]
+        + Rcb[:, 1, None, None] * rays[..., 1]
+        + Rcb[:, 2, None, None]
+    )
     with np.errstate(divide="ignore", invalid="ignore"):
         s = -c_b[2] / dx[2]
     qx = c_b[0] + s * dx[0]
@@ -186,7 +192,9 @@ def render_board(
     mx[~valid] = -10
     my[~valid] = -10
     bg = background(cam.width, cam.height, 0).astype(np.float32)
-    warped = cv2.remap(tex, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0)
+    warped = cv2.remap(
+        tex, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=-1.0
+    )
     img = np.where(warped >= 0, warped * 0.85 + 10, bg).astype(np.float32)  # paper is not 255
     return finish(img, style, rng)
 

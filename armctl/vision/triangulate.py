@@ -53,7 +53,9 @@ class Stereo:
         if len(p) == 0:
             return np.zeros((0, 2))
         crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 30, 1e-10)
-        return cv2.undistortPoints(p, cam.K, cam.dist, None, np.eye(3), np.eye(3), crit).reshape(-1, 2)
+        return cv2.undistortPoints(p, cam.K, cam.dist, None, np.eye(3), np.eye(3), crit).reshape(
+            -1, 2
+        )
 
     def epipolar_px(self, px0: np.ndarray, px1: np.ndarray) -> np.ndarray:
         """(n0, n1) distances (px of camera 1) of every point of camera 1 to the epipolar
@@ -93,7 +95,9 @@ class Stereo:
         )
         return X, r
 
-    def _refine(self, X: np.ndarray, px0: np.ndarray, px1: np.ndarray, iters: int = 3) -> np.ndarray:
+    def _refine(
+        self, X: np.ndarray, px0: np.ndarray, px1: np.ndarray, iters: int = 3
+    ) -> np.ndarray:
         """Gauss-Newton on the 4 pixel residuals of each point (numeric Jacobian)."""
         obs = np.concatenate([px0, px1], axis=1)  # (n, 4)
         eps = 1e-3

@@ -1,0 +1,353 @@
+"""Markers from stereo frames: match, triangulate, name (order along the arm, continuity).
+
+:class:`MarkerTracker` turns one frame pair into named marker positions in the arm's base
+frame. :func:`track_log` does it for every frame pair of a run (``/camera/<name>/frame``
+paired by ``/camera/trigger``) and writes ``/markers/measured`` in the schema the fake
+tracker and ``import-markers`` use, plus each marker's reprojection residual (px) and
+``seen``; markers not found are logged as not seen (``position_mm: null``), never invented.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from armctl.errors import InputError
+from armctl.vision.blobs import MarkerFile, detect_blobs
+from armctl.vision.triangulate import Stereo
+
+
+def default_names(n_segments: int = 2) -> list[str]:
+    """base, s1_end, ..., tip: the order along the arm from its fixed base."""
+    return ["base"] + [f"s{i + 1}_end" for i in range(n_segments - 1)] + ["tip"]
+
+
+@dataclass
+class TrackResult:
+    names: list[str]
+    position_mm: np.ndarray  # (n_names, 3), NaN = not seen
+    residual_px: np.ndarray  # (n_names,), NaN = not seen
+    blobs_px: list[np.ndarray]  # per camera, every blob found
+    matched_px: list[np.ndarray] = field(default_factory=list)  # per camera, per name (NaN)
+
+
+@dataclass
+class MarkerTracker:
+    stereo: Stereo
+    markers: MarkerFile = field(default_factory=MarkerFile)
+    names: list[str] = field(default_factory=default_names)
+    max_epipolar_px: float = 2.0
+    max_residual_px: float = 1.5
+    gate_mm: float = 25.0  # furthest a marker may move between two frames
+    base_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    _last: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self._last = None
+
+    def process(self, img0: np.ndarray, img1: np.ndarray) -> TrackResult:
+        b0, b1 = detect_blobs(img0, self.markers), detect_blobs(img1, self.markers)
+        return self.from_blobs(b0.px, b1.px)
+
+    def from_blobs(self, px0: np.ndarray, px1: np.ndarray) -> TrackResult:
+        n = len(self.names)
+        pos = np.full((n, 3), np.nan)
+        res = np.full(n, np.nan)
+        mpx = [np.full((n, 2), np.nan), np.full((n, 2), np.nan)]
+        i0, i1 = self._match(px0, px1)
+        if len(i0):
+            X, r = self.stereo.triangulate(px0[i0], px1[i1])
+            ok = (r <= self.max_residual_px) & (X[:, 2] > 0)
+            X, r, i0, i1 = X[ok], r[ok], i0[ok], i1[ok]
+            P = self.stereo.to_arm(X)
+            slots = self._name(P)
+            for k, s in enumerate(slots):
+                if s >= 0:
+                    pos[s], res[s] = P[k], r[k]
+                    mpx[0][s], mpx[1][s] = px0[i0[k]], px1[i1[k]]
+        seen = np.isfinite(pos).all(axis=1)
+        if seen.any():
+            last = self._last if self._last is not None else np.full((n, 3), np.nan)
+            last[seen] = pos[seen]
+            self._last = last
+        return TrackResult(self.names, pos, res, [px0, px1], mpx)
+
+    def _match(self, px0: np.ndarray, px1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Mutually best pairs under the epipolar limit; an ambiguous blob (a second
+        candidate nearly as close to its line) is left out rather than guessed."""
+        if len(px0) == 0 or len(px1) == 0:
+            return np.zeros(0, dtype=int), np.zeros(0, dtype=int)
+        d = self.stereo.epipolar_px(px0, px1)
+        out0, out1 = [], []
+        for a in range(len(px0)):
+            b = int(np.argmin(d[a]))
+            if d[a, b] > self.max_epipolar_px or int(np.argmin(d[:, b])) != a:
+                continue
+            row = np.sort(d[a])
+            col = np.sort(d[:, b])
+            if (len(row) > 1 and row[1] < self.max_epipolar_px) or (
+                len(col) > 1 and col[1] < self.max_epipolar_px
+            ):
+                continue  # two candidates on the same line: cannot tell
+            out0.append(a)
+            out1.append(b)
+        return np.array(out0, dtype=int), np.array(out1, dtype=int)
+
+    def _name(self, P: np.ndarray) -> list[int]:
+        """The name slot of each point (-1: unnamed). With a history: nearest previous
+        position within the gate (one-to-one). Without: the point nearest the base is the
+        base, the others follow by distance from it, and only if every marker is there."""
+        from scipy.optimize import linear_sum_assignment
+
+        n = len(self.names)
+        slots = [-1] * len(P)
+        if len(P) == 0:
+            return slots
+        base = np.asarray(self.base_mm, dtype=float)
+        ref = self._last.copy() if self._last is not None else np.full((n, 3), np.nan)
+        ref[0] = base  # the base never moves
+        known = np.isfinite(ref).all(axis=1)
+        if known.sum() == n or (known.sum() > 1 and len(P) <= known.sum()):
+            cost = np.linalg.norm(P[:, None, :] - ref[None, :, :], axis=2)
+            cost[:, ~known] = 1e6
+            rows, cols = linear_sum_assignment(cost)
+            for r_, c_ in zip(rows, cols, strict=True):
+                if cost[r_, c_] <= self.gate_mm:
+                    slots[r_] = int(c_)
+            return slots
+        if len(P) == n:
+            order = np.argsort(np.linalg.norm(P - base, axis=1))
+            if np.linalg.norm(P[order[0]] - base) <= self.gate_mm:
+                for s, k in enumerate(order):
+                    slots[int(k)] = s
+            return slots
+        d = np.linalg.norm(P - base, axis=1)  # only the base can be named safely
+        k = int(np.argmin(d))
+        if d[k] <= self.gate_mm:
+            slots[k] = 0
+        return slots
+
+
+def markers_record(sample: int, t_mono_ns: int, source: str, r: TrackResult) -> dict[str, Any]:
+    """One ``armctl.Markers`` message; markers not seen are listed with ``position_mm: null``."""
+    out = []
+    for name, p, res in zip(r.names, r.position_mm, r.residual_px, strict=True):
+        seen = bool(np.isfinite(p).all())
+        out.append(
+            {
+                "name": name,
+                "position_mm": [float(v) for v in p] if seen else None,
+                "residual_px": round(float(res), 4) if seen else None,
+                "seen": seen,
+            }
+        )
+    return {"sample": int(sample), "t_mono_ns": int(t_mono_ns), "source": source, "markers": out}
+
+
+# ----------------------------------------------------------------------------- logs
+
+
+@dataclass
+class FramePair:
+    trigger_id: int
+    sample: int
+    t_mono_ns: int
+    label: str
+    files: list[Path | None]  # per camera (None: no frame or no file)
+
+
+@dataclass
+class LogFrames:
+    cameras: list[str]
+    serials: list[str]
+    sizes: list[tuple[int, int]]
+    pairs: list[FramePair]
+    missing: list[str]  # frame files named in the log but not on disk
+
+
+def log_frames(log: Any, cameras: list[str] | None = None) -> LogFrames:
+    """The frame pairs of a run (``/camera/trigger`` -> ``/camera/<name>/frame`` files)."""
+    topics = log.topics()
+    names = sorted(
+        t.split("/")[2] for t in topics if t.startswith("/camera/") and t.endswith("/frame")
+    )
+    if cameras is not None:
+        absent = [c for c in cameras if c not in names]
+        if absent:
+            raise InputError(
+                f"the log has no frames of camera {', '.join(absent)} (it has: "
+                f"{', '.join(names) or 'none'})",
+                file=str(log.path),
+            )
+        names = list(cameras)
+    if len(names) < 2:
+        raise InputError(
+            f"the log has frames of {len(names)} camera(s), a stereo pair needs 2 "
+            "(was the run made with --cameras?)",
+            file=str(log.path),
+        )
+    names = names[:2]
+    serials = [topics[f"/camera/{n}/frame"].metadata.get("serial", "") for n in names]
+    base = Path(log.path).parent
+    frames: dict[str, dict[int, dict]] = {n: {} for n in names}
+    sizes: list[tuple[int, int]] = [(0, 0), (0, 0)]
+    for topic, _, obj in log.iter_messages([f"/camera/{n}/frame" for n in names]):
+        n = topic.split("/")[2]
+        frames[n][int(obj["frame_index"])] = obj
+        sizes[names.index(n)] = (int(obj.get("width", 0)), int(obj.get("height", 0)))
+    pairs: list[FramePair] = []
+    missing: list[str] = []
+    for _, _, trig in log.iter_messages(["/camera/trigger"]):
+        files: list[Path | None] = []
+        for n in names:
+            fr = next((f for f in trig.get("frames", []) if f.get("camera") == n), None)
+            obj = (
+                frames[n].get(fr["frame_index"])
+                if fr and fr.get("frame_index") is not None
+                else None
+            )
+            if obj is None or not obj.get("file"):
+                files.append(None)
+                continue
+            path = base / obj["file"]
+            if not path.is_file():
+                missing.append(str(path))
+                files.append(None)
+                continue
+            files.append(path)
+        pairs.append(
+            FramePair(
+                int(trig.get("trigger_id", len(pairs))),
+                int(trig.get("sample", 0)),
+                int(trig.get("t_mark_mono_ns", 0)),
+                str(trig.get("label", "")),
+                files,
+            )
+        )
+    return LogFrames(names, serials, sizes, pairs, missing)
+
+
+def read_image(path: Path) -> np.ndarray | None:
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    return img
+
+
+def check_cameras(sf: Any, lf: LogFrames, stereo_path: str) -> None:
+    """InputError if the stereo file was made for other cameras or another image size."""
+    want = [c.serial for c in sf.cameras]
+    if all(want) and all(lf.serials) and want != lf.serials:
+        raise InputError(
+            f"made for cameras {', '.join(want)}, but the log's cameras are "
+            f"{', '.join(lf.serials)} (calibrate this pair)",
+            file=stereo_path,
+            field="cameras",
+        )
+    for s in lf.sizes:
+        if s != (0, 0) and list(s) != list(sf.image_size):
+            raise InputError(
+                f"made for {sf.image_size[0]}x{sf.image_size[1]} images, the log's frames are "
+                f"{s[0]}x{s[1]}",
+                file=stereo_path,
+                field="image_size",
+            )
+
+
+def track_log(
+    log_path: str | Path,
+    stereo_path: str | Path,
+    out: str | Path,
+    *,
+    marker_file: str | Path | None = None,
+    names: list[str] | None = None,
+) -> dict[str, Any]:
+    """``armctl track``: write ``out`` = the log with ``/markers/measured`` from its frames."""
+    from armctl.analysis.logdata import load_run, sha256_of
+    from armctl.analysis.markers import replace_markers
+    from armctl.log.writer import encode_message
+    from armctl.vision.blobs import load_marker_file
+    from armctl.vision.stereo_file import load_stereo
+
+    src, dst = Path(log_path), Path(out)
+    if dst.resolve() == src.resolve():
+        raise InputError(
+            "the output must be a new file (the input log is never modified)", field="-o"
+        )
+    sf = load_stereo(stereo_path)
+    mf = load_marker_file(marker_file)
+    data, log = load_run(src, want_state=False, want_markers=False, want_measured=False)
+    cams = [c.name for c in sf.cameras]
+    try:
+        lf = log_frames(log, cams)
+    except InputError:
+        lf = log_frames(log)  # other names: the serial check below decides
+    check_cameras(sf, lf, str(stereo_path))
+    n_seg = max(1, data.command.values.shape[1] // 3) if len(data.command) else 2
+    tracker = MarkerTracker(Stereo.from_file(sf), mf, names or default_names(n_seg))
+    cmd = data.command
+    wall_offset = int(np.median(cmd.log_time_ns - cmd.t_mono_ns)) if len(cmd) else 0
+    msgs: list[tuple[int, bytes]] = []
+    counts = {"pairs": len(lf.pairs), "tracked": 0, "incomplete_pairs": 0, "unreadable": 0}
+    seen = dict.fromkeys(tracker.names, 0)
+    res_all: list[float] = []
+    for fp in lf.pairs:
+        if any(f is None for f in fp.files):
+            counts["incomplete_pairs"] += 1
+            r = tracker.from_blobs(np.zeros((0, 2)), np.zeros((0, 2)))
+        else:
+            imgs = [read_image(f) for f in fp.files]
+            if any(i is None for i in imgs):
+                counts["unreadable"] += 1
+                r = tracker.from_blobs(np.zeros((0, 2)), np.zeros((0, 2)))
+            else:
+                r = tracker.process(imgs[0], imgs[1])
+                counts["tracked"] += 1
+        for n, p, rr in zip(r.names, r.position_mm, r.residual_px, strict=True):
+            if np.isfinite(p).all():
+                seen[n] += 1
+                res_all.append(float(rr))
+        rec = markers_record(fp.sample, fp.t_mono_ns, "stereo", r)
+        msgs.append((fp.t_mono_ns + wall_offset, encode_message(rec)))
+    replaced = replace_markers(
+        log,
+        data,
+        dst,
+        msgs,
+        tracker_meta={
+            "tracker": "stereo",
+            "stereo": Path(stereo_path).name,
+            "markers": ",".join(tracker.names),
+        },
+        attachments=[
+            ("stereo/" + Path(stereo_path).name, Path(stereo_path).read_bytes(), "application/yaml")
+        ],
+        record=(
+            "track",
+            {
+                "source_path": str(src.resolve()),
+                "source_sha256": sha256_of(src),
+                "stereo": str(Path(stereo_path).resolve()),
+                "pairs": str(counts["pairs"]),
+                "missing_files": str(len(lf.missing)),
+            },
+        ),
+        what="track",
+    )
+    return {
+        "ok": True,
+        "log": str(src),
+        "out": str(dst),
+        "stereo": str(stereo_path),
+        "cameras": lf.cameras,
+        **counts,
+        "missing_files": len(lf.missing),
+        "missing": lf.missing[:20],
+        "seen": seen,
+        "not_seen": {n: counts["pairs"] - v for n, v in seen.items()},
+        "residual_px_mean": float(np.mean(res_all)) if res_all else None,
+        "replaced_marker_messages": replaced,
+    }
