@@ -107,6 +107,7 @@ class CameraObserver:
         self._arm = None
         self.true_arm_path: str | Path | None = None  # the fake frames' true arm (None: built-in)
         self._latest_kpa: np.ndarray | None = None
+        self._capture_kpa: np.ndarray | None = None
         self._scene: tuple[bytes, np.ndarray | None] = (b"", None)
         self.pairs_complete = 0
 
@@ -235,6 +236,10 @@ class CameraObserver:
         self._started = True
 
     def on_capture(self, mono_ns: int, sample: int, label: str, tags: dict[str, Any]) -> None:
+        if self._arm is not None and self.config.trigger == "software":
+            # the fake cameras draw the arm as it was at the capture, whenever each one
+            # renders: a consistent stereo pair (a reference copy, nothing computed here)
+            self._capture_kpa = self._latest_kpa
         trig = _Trigger(self._next_trigger, int(mono_ns), int(sample), str(label), dict(tags))
         self._next_trigger += 1
         if self.config.trigger == "software":
@@ -255,7 +260,7 @@ class CameraObserver:
     def _scene_points(self) -> np.ndarray | None:
         """Marker positions (base, segment ends, tip) of the simulated true arm, mm; None if
         unknown."""
-        kpa = self._latest_kpa
+        kpa = self._capture_kpa if self.config.trigger == "software" else self._latest_kpa
         if kpa is None:
             return None
         key = kpa.tobytes()

@@ -97,9 +97,10 @@ class MarkerTracker:
         return np.array(out0, dtype=int), np.array(out1, dtype=int)
 
     def _name(self, P: np.ndarray) -> list[int]:
-        """The name slot of each point (-1: unnamed). With a history: nearest previous
-        position within the gate (one-to-one). Without: the point nearest the base is the
-        base, the others follow by distance from it, and only if every marker is there."""
+        """The name slot of each point (-1: unnamed). Every marker seen: by distance from
+        the base (the order along the arm). Some missing: the nearest previous position of
+        each name within the gate (one-to-one; the base never moves), so a marker is never
+        named by a guess; without a history only the base can be named."""
         from scipy.optimize import linear_sum_assignment
 
         n = len(self.names)
@@ -107,27 +108,28 @@ class MarkerTracker:
         if len(P) == 0:
             return slots
         base = np.asarray(self.base_mm, dtype=float)
-        ref = self._last.copy() if self._last is not None else np.full((n, 3), np.nan)
-        ref[0] = base  # the base never moves
-        known = np.isfinite(ref).all(axis=1)
-        if known.sum() == n or (known.sum() > 1 and len(P) <= known.sum()):
-            cost = np.linalg.norm(P[:, None, :] - ref[None, :, :], axis=2)
-            cost[:, ~known] = 1e6
-            rows, cols = linear_sum_assignment(cost)
-            for r_, c_ in zip(rows, cols, strict=True):
-                if cost[r_, c_] <= self.gate_mm:
-                    slots[r_] = int(c_)
-            return slots
+        dist = np.linalg.norm(P - base, axis=1)
         if len(P) == n:
-            order = np.argsort(np.linalg.norm(P - base, axis=1))
-            if np.linalg.norm(P[order[0]] - base) <= self.gate_mm:
+            order = np.argsort(dist)
+            if dist[order[0]] <= self.gate_mm:
                 for s, k in enumerate(order):
                     slots[int(k)] = s
+                return slots
+        near = int(np.argmin(dist))
+        rest = [k for k in range(len(P)) if not (k == near and dist[k] <= self.gate_mm)]
+        if len(rest) == n - 1 and len(P) < n:  # only the base is hidden (e.g. behind s1_end)
+            for s, k in enumerate(sorted(rest, key=lambda k: dist[k])):
+                slots[k] = s + 1
             return slots
-        d = np.linalg.norm(P - base, axis=1)  # only the base can be named safely
-        k = int(np.argmin(d))
-        if d[k] <= self.gate_mm:
-            slots[k] = 0
+        ref = self._last.copy() if self._last is not None else np.full((n, 3), np.nan)
+        ref[0] = base
+        known = np.isfinite(ref).all(axis=1)
+        cost = np.linalg.norm(P[:, None, :] - ref[None, :, :], axis=2)
+        cost[:, ~known] = 1e6
+        rows, cols = linear_sum_assignment(cost)
+        for r_, c_ in zip(rows, cols, strict=True):
+            if cost[r_, c_] <= self.gate_mm:
+                slots[r_] = int(c_)
         return slots
 
 

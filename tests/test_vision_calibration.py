@@ -1,0 +1,174 @@
+"""Stereo calibration on rendered board views whose truth is known (reduced resolution)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _vision_helpers import BOARD_IN_ARM, write_views  # noqa: E402
+
+from armctl.cameras.fake import rig_camera  # noqa: E402
+from armctl.vision.board import BoardSpec, board_yaml  # noqa: E402
+from armctl.vision.camera import relative_pose  # noqa: E402
+from armctl.vision.stereo_file import load_stereo  # noqa: E402
+
+W, H = 800, 600
+ARMCTL = [sys.executable, "-m", "armctl"]
+
+
+def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([*ARMCTL, *args], cwd=cwd, capture_output=True, text=True, timeout=120)
+
+
+@pytest.fixture(scope="module")
+def bench(tmp_path_factory) -> dict:
+    tmp = tmp_path_factory.mktemp("stereo")
+    cams = [rig_camera(i, 2, W, H) for i in range(2)]
+    spec = BoardSpec()
+    (tmp / "board.yaml").write_text(board_yaml(spec))
+    d0, d1 = write_views(tmp / "views", cams, spec, 9, seed=1)
+    h0, h1 = write_views(tmp / "held", cams, spec, 3, seed=7, registration=False)
+    r = _cli(
+        "stereo", "calibrate", "--board", "board.yaml", str(d0), str(d1), "-o", "stereo.yaml",
+        "--arm-view", "zreg", f"--board-in-arm={BOARD_IN_ARM}", "--plot", "res.png", "--json",
+        cwd=tmp,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    return {"tmp": tmp, "cams": cams, "res": json.loads(r.stdout), "held": (h0, h1)}
+
+
+def test_calibration_recovers_focal_lengths_baseline_and_distortion(bench) -> None:
+    sf = load_stereo(bench["tmp"] / "stereo.yaml")
+    cams = bench["cams"]
+    for cal, truth in zip(sf.cameras, cams, strict=True):
+        K = np.array(cal.K).reshape(3, 3)
+        assert abs(K[0, 0] / truth.K[0, 0] - 1) < 0.005
+        assert abs(K[1, 1] / truth.K[1, 1] - 1) < 0.005
+        # distortion: the recovered model moves pixels where the true one does (< 0.5 px
+        # over the inner 70 % of the image, where the true one moves them by up to ~3 px), and k1 has the true sign and size
+        est = truth.__class__(W, H, K, np.array(cal.D))
+        xs, ys = np.meshgrid(np.linspace(0.15 * W, 0.85 * W, 9), np.linspace(0.15 * H, 0.85 * H, 7))
+        rays = np.c_[(xs.ravel() - K[0, 2]) / K[0, 0], (ys.ravel() - K[1, 2]) / K[1, 1]]
+        pts = np.c_[rays * 500, np.full(len(rays), 500.0)]
+        ideal = pts[:, :2] / 500 * [K[0, 0], K[1, 1]] + [K[0, 2], K[1, 2]]
+        d_est = est.project(pts) - ideal
+        tr = truth.__class__(W, H, K, truth.dist)
+        d_true = tr.project(pts) - ideal
+        assert np.abs(d_est - d_true).max() < 0.5
+        assert abs(cal.D[0] - truth.dist[0]) < 0.02
+    _, T = relative_pose(*cams)
+    assert abs(sf.baseline_mm / np.linalg.norm(T) - 1) < 0.005
+    assert abs(sf.baseline_mm - 48.0) < 0.24
+    assert sf.rms_px is not None and sf.rms_px < 0.3
+    assert (bench["tmp"] / "res.png").stat().st_size > 1000
+    # registration: the arm frame is where the rig really is (camera 0's centre)
+    T_arm = sf.arm_transform()
+    c0 = T_arm[:3, 3]
+    assert np.linalg.norm(c0 - cams[0].center_mm) < 1.5
+
+
+def test_check_table_i_beats_the_paper(bench) -> None:
+    h0, h1 = bench["held"]
+    r = _cli(
+        "stereo", "check", "--stereo", "stereo.yaml", str(h0), str(h1), "--json", cwd=bench["tmp"]
+    )
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["ok"] and res["n_pairs"] > 100
+    assert res["mean_mm"] < 0.3 and res["max_mm"] < 1.0
+    assert res["min_mm"] <= res["mean_mm"] <= res["max_mm"]
+
+
+def test_bad_inputs_exit_2_with_one_line(bench, tmp_path) -> None:
+    import cv2
+
+    tmp = bench["tmp"]
+    d0, d1 = tmp / "views" / "cam0", tmp / "views" / "cam1"
+    # an existing output without --force
+    r = _cli(
+        "stereo",
+        "calibrate",
+        "--board",
+        "board.yaml",
+        str(d0),
+        str(d1),
+        "-o",
+        "stereo.yaml",
+        cwd=tmp,
+    )
+    assert r.returncode == 2 and "already exists" in r.stderr and r.stderr.count("\n") == 1
+    # different image sizes
+    odd = tmp_path / "odd"
+    odd.mkdir()
+    for i, f in enumerate(sorted(d1.iterdir())):
+        img = cv2.imread(str(f), 0)
+        cv2.imwrite(str(odd / f.name), img if i else cv2.resize(img, (640, 480)))
+    r = _cli(
+        "stereo",
+        "calibrate",
+        "--board",
+        str(tmp / "board.yaml"),
+        str(d0),
+        str(odd),
+        "-o",
+        "s.yaml",
+        cwd=tmp_path,
+    )
+    assert r.returncode == 2 and "one size" in r.stderr and r.stderr.count("\n") == 1
+    # a board file that does not match the images
+    (tmp_path / "other.yaml").write_text(
+        board_yaml(BoardSpec(columns=5, rows=4, dictionary="DICT_4X4_50"))
+    )
+    r = _cli(
+        "stereo",
+        "calibrate",
+        "--board",
+        "other.yaml",
+        str(d0),
+        str(d1),
+        "-o",
+        "s.yaml",
+        cwd=tmp_path,
+    )
+    assert r.returncode == 2 and "does the board file match" in r.stderr
+    # too few views: the count is named
+    few0, few1 = tmp_path / "f0", tmp_path / "f1"
+    few0.mkdir()
+    few1.mkdir()
+    for f in sorted(d0.iterdir())[:2]:
+        (few0 / f.name).write_bytes(f.read_bytes())
+        (few1 / f.name).write_bytes((d1 / f.name).read_bytes())
+    r = _cli(
+        "stereo",
+        "calibrate",
+        "--board",
+        str(tmp / "board.yaml"),
+        str(few0),
+        str(few1),
+        "-o",
+        "s.yaml",
+        "--json",
+        cwd=tmp_path,
+    )
+    assert r.returncode == 2 and "2 of 2" in r.stderr and json.loads(r.stdout)["ok"] is False
+    assert not (tmp_path / "s.yaml").exists()
+
+
+def test_board_command_writes_png_and_yaml(tmp_path) -> None:
+    r = _cli(
+        "stereo", "board", "-o", "b.png", "--squares", "6x4", "--dpi", "100", "--json", cwd=tmp_path
+    )
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["board"]["columns"] == 6 and res["board"]["rows"] == 4
+    assert (tmp_path / "b.yaml").exists() and (tmp_path / "b.png").stat().st_size > 1000
+    r = _cli("stereo", "board", "-o", "b.png", cwd=tmp_path)
+    assert r.returncode == 2 and "--force" in r.stderr
+    r = _cli("stereo", "board", "-o", "c.png", "--squares", "7by5", cwd=tmp_path)
+    assert r.returncode == 2 and "--squares" in r.stderr
