@@ -99,23 +99,32 @@ def sample_messages(i: int, t_ns: int, *, backbone_every: int = 10) -> list[tupl
         out.append(
             (
                 "/run/event",
-                {"t_mono_ns": t_ns, "sample": i, "event": "step", "level": "info",
-                 "message": "next step", "details": {"k": 1}},
+                {
+                    "t_mono_ns": t_ns,
+                    "sample": i,
+                    "event": "step",
+                    "level": "info",
+                    "message": "next step",
+                    "details": {"k": 1},
+                },
             )
         )
     if i % 25 == 0:
         out.append(
             (
                 "/protocol/capture",
-                {"sample": i, "t_mono_ns": t_ns, "step_index": i // 50, "label": "c",
-                 "tags": {}},
+                {"sample": i, "t_mono_ns": t_ns, "step_index": i // 50, "label": "c", "tags": {}},
             )
         )
         out.append(
             (
                 "/markers",
-                {"sample": i, "t_mono_ns": t_ns, "source": "fake",
-                 "markers": [{"name": "tip", "position_mm": [1.0, 2.0, 3.0]}]},
+                {
+                    "sample": i,
+                    "t_mono_ns": t_ns,
+                    "source": "fake",
+                    "markers": [{"name": "tip", "position_mm": [1.0, 2.0, 3.0]}],
+                },
             )
         )
     if i % backbone_every == 0:

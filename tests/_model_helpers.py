@@ -52,8 +52,14 @@ def ode_tip(segments, rtol: float = 1e-12) -> tuple[np.ndarray, list[np.ndarray]
             rr = y[3:].reshape(3, 3)
             return np.concatenate([rr[:, 2], (rr @ uh).ravel()])
 
-        sol = solve_ivp(rhs, (0.0, length), np.concatenate([p, r.ravel()]), method="DOP853",
-                        rtol=rtol, atol=1e-13)
+        sol = solve_ivp(
+            rhs,
+            (0.0, length),
+            np.concatenate([p, r.ravel()]),
+            method="DOP853",
+            rtol=rtol,
+            atol=1e-13,
+        )
         y = sol.y[:, -1]
         p, r = y[:3], y[3:].reshape(3, 3)
         p = p + dead * r[:, 2]
@@ -83,21 +89,32 @@ def eq2(phi: float, theta: float, kappa: float) -> np.ndarray:
     """Paper eq. 2 literally (undefined at kappa = 0)."""
     c, s = math.cos, math.sin
     r = 1.0 / kappa
-    return np.array([
-        [c(phi) ** 2 * c(theta) + s(phi) ** 2, c(phi) * s(phi) * (c(theta) - 1),
-         c(phi) * s(theta), r * c(phi) * (1 - c(theta))],
-        [c(phi) * s(phi) * (c(theta) - 1), s(phi) ** 2 * c(theta) + c(phi) ** 2,
-         s(phi) * s(theta), r * s(phi) * (1 - c(theta))],
-        [-c(phi) * s(theta), -s(phi) * s(theta), c(theta), r * s(theta)],
-        [0, 0, 0, 1],
-    ])
+    return np.array(
+        [
+            [
+                c(phi) ** 2 * c(theta) + s(phi) ** 2,
+                c(phi) * s(phi) * (c(theta) - 1),
+                c(phi) * s(theta),
+                r * c(phi) * (1 - c(theta)),
+            ],
+            [
+                c(phi) * s(phi) * (c(theta) - 1),
+                s(phi) ** 2 * c(theta) + c(phi) ** 2,
+                s(phi) * s(theta),
+                r * s(phi) * (1 - c(theta)),
+            ],
+            [-c(phi) * s(theta), -s(phi) * s(theta), c(theta), r * s(theta)],
+            [0, 0, 0, 1],
+        ]
+    )
 
 
 def armctl(*args: str, timeout: float = 60) -> subprocess.CompletedProcess:
     """Run ``python -m armctl ...`` in a fresh process."""
     py = os.environ.get("ARMCTL_TEST_PYTHON", sys.executable)
-    return subprocess.run([py, "-m", "armctl", *args], capture_output=True, text=True,
-                          timeout=timeout)
+    return subprocess.run(
+        [py, "-m", "armctl", *args], capture_output=True, text=True, timeout=timeout
+    )
 
 
 def one_line_error(stderr: str) -> str:

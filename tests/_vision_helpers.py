@@ -10,9 +10,10 @@ import numpy as np
 from armctl.vision.board import BoardSpec
 from armctl.vision.render import board_poses, render_board, rotation
 
-#: the registration board of the fake bench: standing upright 40 mm in front of the arm,
-#: its x along the arm's x, its rows running down the arm (-z), centred at the aim point
-BOARD_IN_ARM = "-105,-40,205,-90,0,0"
+#: the registration board of the fake bench: standing upright 40 mm in front of the arm
+#: (on the cameras' side, -x), its columns along the arm's -y, its rows down the arm (-z),
+#: centred at the aim point (0, 0, 130)
+BOARD_IN_ARM = "-40,105,205,-69.282,69.282,-69.282"
 
 
 def board_in_arm() -> tuple[np.ndarray, np.ndarray]:

@@ -74,22 +74,35 @@ def test_scene_update_line_strip_is_valid():
 
 def _rot(axis: str, a: float) -> np.ndarray:
     c, s = math.cos(a), math.sin(a)
-    r = {"x": [[1, 0, 0], [0, c, -s], [0, s, c]], "y": [[c, 0, s], [0, 1, 0], [-s, 0, c]],
-         "z": [[c, -s, 0], [s, c, 0], [0, 0, 1]]}[axis]
+    r = {
+        "x": [[1, 0, 0], [0, c, -s], [0, s, c]],
+        "y": [[c, 0, s], [0, 1, 0], [-s, 0, c]],
+        "z": [[c, -s, 0], [s, c, 0], [0, 0, 1]],
+    }[axis]
     return np.array(r, dtype=float)
 
 
 def _quat_to_matrix(q: tuple[float, float, float, float]) -> np.ndarray:
     x, y, z, w = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-        [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-        [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-    ])
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
 
 
-@pytest.mark.parametrize("angles", [(0.0, 0.0, 0.0), (0.3, -1.2, 2.0), (math.pi, 0.1, 0.0),
-                                    (0.0, math.pi, 0.5), (1.0, 1.0, math.pi)])
+@pytest.mark.parametrize(
+    "angles",
+    [
+        (0.0, 0.0, 0.0),
+        (0.3, -1.2, 2.0),
+        (math.pi, 0.1, 0.0),
+        (0.0, math.pi, 0.5),
+        (1.0, 1.0, math.pi),
+    ],
+)
 def test_quaternion_from_matrix_round_trips(angles):
     r = _rot("z", angles[0]) @ _rot("y", angles[1]) @ _rot("x", angles[2])
     q = fx.quaternion_from_matrix(r)
@@ -112,8 +125,9 @@ def test_frame_transforms_chain_recomposes_the_base_frames():
     _check("foxglove.FrameTransforms", m)
     first = m["transforms"][0]
     assert first["translation"] == pytest.approx({"x": 0.02, "y": -0.005, "z": 0.14})
-    assert np.allclose(_quat_to_matrix(tuple(first["rotation"][k] for k in "xyzw")),
-                       f1[:3, :3], atol=1e-12)
+    assert np.allclose(
+        _quat_to_matrix(tuple(first["rotation"][k] for k in "xyzw")), f1[:3, :3], atol=1e-12
+    )
     _check("foxglove.FrameTransform", first)
 
 
@@ -130,8 +144,9 @@ def test_image_and_calibration_builders():
     _check("foxglove.CompressedImage", ci)
     ri = fx.raw_image(T, "cam0", 4, 2, "mono8", 4, bytes(8))
     _check("foxglove.RawImage", ri)
-    cal = fx.camera_calibration(T, "cam0", 1600, 1200, [1000, 0, 800, 0, 1000, 600, 0, 0, 1],
-                                d=[0.1, 0.0, 0.0, 0.0, 0.0])
+    cal = fx.camera_calibration(
+        T, "cam0", 1600, 1200, [1000, 0, 800, 0, 1000, 600, 0, 0, 1], d=[0.1, 0.0, 0.0, 0.0, 0.0]
+    )
     _check("foxglove.CameraCalibration", cal)
     assert cal["P"][:3] == [1000.0, 0.0, 800.0] and len(cal["P"]) == 12
     with pytest.raises(ValueError):

@@ -90,7 +90,9 @@ def test_info_on_a_kill_9_log(tmp_path):
     # the same through the real entry point, as a user runs it
     s = subprocess.run(
         [sys.executable, "-m", "armctl", "info", str(p), "--json"],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert s.returncode == 0, s.stderr
     obj = json.loads(s.stdout)
@@ -122,7 +124,9 @@ def test_info_subprocess_bad_input_is_one_line_exit_2(tmp_path, which):
         p.write_bytes(b"\x00" * 64)
     s = subprocess.run(
         [sys.executable, "-m", "armctl", "info", str(p)],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert s.returncode == 2
     lines = [ln for ln in s.stderr.splitlines() if ln.strip()]
@@ -133,7 +137,9 @@ def test_info_subprocess_on_a_complete_log(full_log):
     p, w = full_log
     s = subprocess.run(
         [sys.executable, "-m", "armctl", "info", str(p), "--json"],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert s.returncode == 0, s.stderr
     obj = json.loads(s.stdout)

@@ -88,8 +88,17 @@ def test_truncated_at_many_points_recovers_a_growing_prefix(complete_log, tmp_pa
             m for m in make_reader(fh).get_summary().metadata_indexes if m.name == "run_status"
         ]
     status_end = status_index.offset + status_index.length
-    cuts = sorted({*range(0, len(data), max(1, len(data) // 37)), 8, 9, 40, len(data) - 1,
-                   status_end - 1, status_end})
+    cuts = sorted(
+        {
+            *range(0, len(data), max(1, len(data) // 37)),
+            8,
+            9,
+            40,
+            len(data) - 1,
+            status_end - 1,
+            status_end,
+        }
+    )
     last = -1
     last_span = 0.0
     for cut in cuts:
@@ -142,8 +151,11 @@ def test_truncated_file_still_has_attachments_and_run_metadata(complete_log, tmp
 
 @pytest.mark.parametrize(
     "content,match",
-    [(b"", "not an MCAP file"), (b"hello world, not mcap", "not an MCAP file"),
-     (b"PK\x03\x04" + bytes(100), "not an MCAP file")],
+    [
+        (b"", "not an MCAP file"),
+        (b"hello world, not mcap", "not an MCAP file"),
+        (b"PK\x03\x04" + bytes(100), "not an MCAP file"),
+    ],
 )
 def test_not_mcap_is_input_error(tmp_path, content, match):
     f = tmp_path / "x.mcap"
@@ -255,8 +267,7 @@ def test_out_of_order_writes_come_back_in_log_time_order(tmp_path):
     with open(p, "rb") as fh:
         chunks = make_reader(fh).get_summary().chunk_indexes
     assert any(
-        b.message_start_time < a.message_end_time
-        for a, b in zip(chunks, chunks[1:], strict=False)
+        b.message_start_time < a.message_end_time for a, b in zip(chunks, chunks[1:], strict=False)
     )
     log = open_log(p)
     got = [(topic, t, obj["t_mono_ns"]) for topic, t, obj in log.iter_messages()]

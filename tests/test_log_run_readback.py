@@ -30,9 +30,22 @@ REQUIRED = {
 def run_log(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("run") / "demo.mcap"
     r = subprocess.run(
-        [sys.executable, "-m", "armctl", "run", str(ROOT / "protocols" / "demo.yaml"),
-         "--out", str(out), "--time-scale", "0.2", "--json"],
-        capture_output=True, text=True, timeout=180, cwd=ROOT,
+        [
+            sys.executable,
+            "-m",
+            "armctl",
+            "run",
+            str(ROOT / "protocols" / "demo.yaml"),
+            "--out",
+            str(out),
+            "--time-scale",
+            "0.2",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=180,
+        cwd=ROOT,
     )
     assert r.returncode == 0, r.stderr
     return out
@@ -88,12 +101,13 @@ def test_js_reader_and_info_agree(run_log):
     ours = {t: i.count for t, i in log.topics().items()}
     js = run_js("read.mjs", str(run_log))
     assert {t: v["count"] for t, v in js["topics"].items()} == ours
-    assert all(v["sequence_errors"] == 0 and v["decode_errors"] == 0
-               for v in js["topics"].values())
+    assert all(v["sequence_errors"] == 0 and v["decode_errors"] == 0 for v in js["topics"].values())
     assert js["metadata"] == log.metadata()
     r = subprocess.run(
         [sys.executable, "-m", "armctl", "info", str(run_log), "--json"],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert r.returncode == 0, r.stderr
     info = json.loads(r.stdout)

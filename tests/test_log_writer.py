@@ -87,8 +87,9 @@ def test_round_trip_through_mcap_package_reader(tmp_path):
         assert {m.name for m in r.iter_metadata()} == {"run", "run_status"}
     # The same file read linearly, CRCs checked, gives the same messages.
     with open(p, "rb") as f:
-        n = sum(1 for _ in NonSeekingReader(f, validate_crcs=True).iter_messages(
-            log_time_order=False))
+        n = sum(
+            1 for _ in NonSeekingReader(f, validate_crcs=True).iter_messages(log_time_order=False)
+        )
     assert n == sum(w["counts"].values())
 
 
@@ -117,19 +118,39 @@ def test_schemas_reject_bad_messages():
     assert validation_errors(cmd, {k: v for k, v in good.items() if k != "kpa"})
     assert validation_errors(cmd, {**good, "kpa": [None]})  # commands are never unknown
     meas = SCHEMAS["armctl.PressureMeasured"]
-    ok = {"sample": 1, "t_mono_ns": 5, "kpa": [None, 3.0], "lateness_ns": 0, "faults": [],
-          "retries": 0}
+    ok = {
+        "sample": 1,
+        "t_mono_ns": 5,
+        "kpa": [None, 3.0],
+        "lateness_ns": 0,
+        "faults": [],
+        "retries": 0,
+    }
     assert not validation_errors(meas, ok)
-    assert validation_errors(SCHEMAS["armctl.ArmState"], {"sample": 1, "source": "guess",
-                                                          "tip_mm": [0, 0, 0], "segments": []})
+    assert validation_errors(
+        SCHEMAS["armctl.ArmState"],
+        {"sample": 1, "source": "guess", "tip_mm": [0, 0, 0], "segments": []},
+    )
 
 
 def test_nan_becomes_null_and_numpy_is_converted():
-    obj = {"a": float("nan"), "b": [1.0, float("inf")], "c": np.array([1.5, np.nan]),
-           "d": np.float32(2.5), "e": np.int64(3), "f": (1, 2)}
+    obj = {
+        "a": float("nan"),
+        "b": [1.0, float("inf")],
+        "c": np.array([1.5, np.nan]),
+        "d": np.float32(2.5),
+        "e": np.int64(3),
+        "f": (1, 2),
+    }
     data = encode_message(obj)
-    assert json.loads(data) == {"a": None, "b": [1.0, None], "c": [1.5, None], "d": 2.5,
-                                "e": 3, "f": [1, 2]}
+    assert json.loads(data) == {
+        "a": None,
+        "b": [1.0, None],
+        "c": [1.5, None],
+        "d": 2.5,
+        "e": 3,
+        "f": [1, 2],
+    }
     assert b" " not in data  # compact
     assert json.loads(encode_message({"x": "é"})) == {"x": "é"}
     with pytest.raises(TypeError):
@@ -273,9 +294,10 @@ _json = st.recursive(
 
 
 @settings(max_examples=40)
-@given(objs=st.lists(st.dictionaries(st.text(max_size=8), _json, max_size=6), min_size=1,
-                     max_size=20),
-       times=st.lists(st.integers(min_value=0, max_value=2**63 - 1), min_size=20, max_size=20))
+@given(
+    objs=st.lists(st.dictionaries(st.text(max_size=8), _json, max_size=6), min_size=1, max_size=20),
+    times=st.lists(st.integers(min_value=0, max_value=2**63 - 1), min_size=20, max_size=20),
+)
 def test_any_json_object_round_trips(tmp_path_factory, objs, times):
     p = tmp_path_factory.mktemp("h") / "h.mcap"
     w = LogWriter(p, chunk_size=512)

@@ -38,8 +38,9 @@ def test_model_dump_is_yaml_that_loads_back(tmp_path):
     assert again.config == arm.config
     assert again.source == str(p)
     x = np.array([10.0, 20, 30, 40, 50, 60])
-    np.testing.assert_array_equal(again.forward_pressures(x).tip_mm,
-                                  arm.forward_pressures(x).tip_mm)
+    np.testing.assert_array_equal(
+        again.forward_pressures(x).tip_mm, arm.forward_pressures(x).tip_mm
+    )
 
 
 def test_forward_object_fields_and_consistency():
@@ -56,8 +57,7 @@ def test_forward_object_fields_and_consistency():
     np.testing.assert_allclose(f.tip_mm[1], [0, 0, 76.1 + 89.0 + 16.0], atol=1e-12)
     # against the ODE oracle through the whole pressure -> tip chain
     for i in range(3):
-        segs = [(f.kappa_per_mm[i, k], f.phi_rad[i, k], f.length_mm[i, k], 8.0)
-                for k in range(2)]
+        segs = [(f.kappa_per_mm[i, k], f.phi_rad[i, k], f.length_mm[i, k], 8.0) for k in range(2)]
         np.testing.assert_allclose(f.tip_mm[i], ode_tip(segs)[0], atol=1e-8)
     bb = arm.backbone_mm(f.chamber_lengths_mm, points_per_segment=16)
     assert bb.shape == (3, 1 + 2 * 17, 3)
@@ -71,8 +71,13 @@ def test_pressure_jacobian_matches_finite_differences():
         p = rng.uniform(1.0, 79.0, 6)
         _, jac = arm.jacobian_pressures(p)
         h = 1e-5
-        num = np.stack([(arm.tips_from_pressures(p + h * e) - arm.tips_from_pressures(p - h * e))
-                        / (2 * h) for e in np.eye(6)], axis=-1)
+        num = np.stack(
+            [
+                (arm.tips_from_pressures(p + h * e) - arm.tips_from_pressures(p - h * e)) / (2 * h)
+                for e in np.eye(6)
+            ],
+            axis=-1,
+        )
         # PCHIP is C1 (not C2) at the knots: FD error is larger there
         np.testing.assert_allclose(jac, num, atol=2e-5 * max(1.0, np.abs(num).max()))
 
@@ -83,8 +88,14 @@ def test_predict_dict_shape():
     assert set(d) >= {"tip_mm", "segments", "arm"}
     assert len(d["tip_mm"]) == 3 and len(d["segments"]) == 2
     for s in d["segments"]:
-        assert set(s) >= {"kappa_per_mm", "phi_rad", "theta_rad", "length_mm",
-                          "chamber_lengths_mm", "end_mm"}
+        assert set(s) >= {
+            "kappa_per_mm",
+            "phi_rad",
+            "theta_rad",
+            "length_mm",
+            "chamber_lengths_mm",
+            "end_mm",
+        }
         assert len(s["chamber_lengths_mm"]) == 3 and len(s["end_mm"]) == 3
     for s in d["arm"]["segments"]:
         assert set(s) >= {"chamber_offset_mm", "dead_length_mm", "chamber_angles_deg"}
@@ -113,8 +124,9 @@ def test_user_arm_file_loads(tmp_path):
 
 
 def test_unknown_key_is_rejected_with_line(tmp_path):
-    text = TWO_SEG_YAML.replace("    dead_length_mm: 5.0\n", "    dead_length_mm: 5.0\n"
-                                "    dead_lenght_mm: 5.0\n")
+    text = TWO_SEG_YAML.replace(
+        "    dead_length_mm: 5.0\n", "    dead_length_mm: 5.0\n    dead_lenght_mm: 5.0\n"
+    )
     e = _err(tmp_path, text)
     assert e.line == _line_of(text, "dead_lenght_mm") and e.column == 5
     assert "dead_lenght_mm" in str(e) and e.file.endswith("arm.yaml")
@@ -128,24 +140,51 @@ def _line_of(text: str, needle: str) -> int:
 def test_bad_values_name_line_and_field(tmp_path):
     y = TWO_SEG_YAML
     cases = [
-        (y.replace("chamber_offset_mm: 9.0", "chamber_offset_mm: -9.0"),
-         "segments[1].chamber_offset_mm", "-9.0"),
-        (y.replace("[90.0, 99.0, 130.0]", "[90.0, 99.0, 95.0]"),
-         "segments[1].calibration.actuated", None),
-        (y.replace("pressure_kpa: [0, 30, 60]", "pressure_kpa: [5, 30, 60]"),
-         "segments[1].calibration.actuated.pressure_kpa", "[5, 30, 60]"),
-        (y.replace("pressure_kpa: [0, 30, 60]", "pressure_kpa: [0, 30]"),
-         "segments[1].calibration.actuated", None),
-        (y.replace("rest_lengths_mm: [90.0, 90.0, 90.0]", "rest_lengths_mm: [90.0]"),
-         "segments[1].rest_lengths_mm", "[90.0]"),
-        (y.replace("rest_lengths_mm: [80.0, 80.0, 80.0]", "rest_lengths_mm: [80.0, abc, 80.0]"),
-         "segments[0].rest_lengths_mm[1]", "abc"),
-        (y.replace("  - chamber_offset_mm: 10.0\n",
-                   "  - chamber_angles_deg: [0, 1, 2]\n    chamber_offset_mm: 10.0\n"),
-         "segments[0].chamber_angles_deg", "[0, 1, 2]"),
-        (y.replace("        length_mm: [80.0, 80.4, 81.2, 83.0]\n",
-                   "        length_mm: [80.0, 80.4]\n"),
-         "segments[0].calibration.passive", None),
+        (
+            y.replace("chamber_offset_mm: 9.0", "chamber_offset_mm: -9.0"),
+            "segments[1].chamber_offset_mm",
+            "-9.0",
+        ),
+        (
+            y.replace("[90.0, 99.0, 130.0]", "[90.0, 99.0, 95.0]"),
+            "segments[1].calibration.actuated",
+            None,
+        ),
+        (
+            y.replace("pressure_kpa: [0, 30, 60]", "pressure_kpa: [5, 30, 60]"),
+            "segments[1].calibration.actuated.pressure_kpa",
+            "[5, 30, 60]",
+        ),
+        (
+            y.replace("pressure_kpa: [0, 30, 60]", "pressure_kpa: [0, 30]"),
+            "segments[1].calibration.actuated",
+            None,
+        ),
+        (
+            y.replace("rest_lengths_mm: [90.0, 90.0, 90.0]", "rest_lengths_mm: [90.0]"),
+            "segments[1].rest_lengths_mm",
+            "[90.0]",
+        ),
+        (
+            y.replace("rest_lengths_mm: [80.0, 80.0, 80.0]", "rest_lengths_mm: [80.0, abc, 80.0]"),
+            "segments[0].rest_lengths_mm[1]",
+            "abc",
+        ),
+        (
+            y.replace(
+                "  - chamber_offset_mm: 10.0\n",
+                "  - chamber_angles_deg: [0, 1, 2]\n    chamber_offset_mm: 10.0\n",
+            ),
+            "segments[0].chamber_angles_deg",
+            "[0, 1, 2]",
+        ),
+        (
+            y.replace(
+                "        length_mm: [80.0, 80.4, 81.2, 83.0]\n", "        length_mm: [80.0, 80.4]\n"
+            ),
+            "segments[0].calibration.passive",
+            None,
+        ),
     ]
     for text, field, needle in cases:
         e = _err(tmp_path, text)
@@ -188,24 +227,27 @@ def test_single_configuration_path_equals_the_vectorized_kernels():
     for i in range(p.shape[0]):
         one = arm.forward_pressures(p[i])
         np.testing.assert_allclose(one.frames, batch.frames[i], rtol=0, atol=1e-12)
-        np.testing.assert_allclose(one.chamber_lengths_mm, batch.chamber_lengths_mm[i],
-                                   rtol=0, atol=1e-12)
+        np.testing.assert_allclose(
+            one.chamber_lengths_mm, batch.chamber_lengths_mm[i], rtol=0, atol=1e-12
+        )
         for name in ("kappa_per_mm", "theta_rad", "length_mm"):
-            np.testing.assert_allclose(getattr(one, name), getattr(batch, name)[i], rtol=1e-12,
-                                       atol=1e-15)
+            np.testing.assert_allclose(
+                getattr(one, name), getattr(batch, name)[i], rtol=1e-12, atol=1e-15
+            )
         assert np.all(np.cos(one.phi_rad - batch.phi_rad[i]) > 1 - 1e-12)
-        np.testing.assert_allclose(arm.tips_from_pressures(list(p[i])), batch.tip_mm[i],
-                                   atol=1e-12)
+        np.testing.assert_allclose(arm.tips_from_pressures(list(p[i])), batch.tip_mm[i], atol=1e-12)
         tip, jac = arm.jacobian_pressures(p[i])
         np.testing.assert_allclose(jac, jb[i], atol=1e-12)
         lengths = batch.chamber_lengths_mm[i]
-        np.testing.assert_allclose(arm.jacobian_lengths(lengths)[1],
-                                   arm.jacobian_lengths(lengths[None])[1][0], atol=1e-12)
+        np.testing.assert_allclose(
+            arm.jacobian_lengths(lengths)[1], arm.jacobian_lengths(lengths[None])[1][0], atol=1e-12
+        )
         np.testing.assert_allclose(arm.tips_from_lengths(lengths), batch.tip_mm[i], atol=1e-12)
 
 
-@pytest.mark.parametrize("bad", [[-1, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 80.01],
-                                 [0, 0, float("nan"), 0, 0, 0]])
+@pytest.mark.parametrize(
+    "bad", [[-1, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 80.01], [0, 0, float("nan"), 0, 0, 0]]
+)
 def test_single_and_batch_paths_raise_the_same_error(bad):
     arm = load_arm()
     with pytest.raises(InputError) as one:

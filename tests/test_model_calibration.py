@@ -26,8 +26,10 @@ def test_arm(tmp_path_factory):
 def test_pchip_matches_scipy_on_tables():
     rng = np.random.default_rng(0)
     tables = [
-        ([0, 10, 20, 30, 40, 50, 60, 70, 80], [76.1, 77.1, 78.3, 79.7, 81.5, 84.1, 89.6, 99.6,
-                                               117.2]),
+        (
+            [0, 10, 20, 30, 40, 50, 60, 70, 80],
+            [76.1, 77.1, 78.3, 79.7, 81.5, 84.1, 89.6, 99.6, 117.2],
+        ),
         ([0, 5, 7, 30, 31, 80], [1, 1.5, 1.5, 4, 9, 9.5]),  # flat piece and a jump
         ([0, 1], [3.0, 5.0]),
         (np.cumsum(rng.uniform(0.5, 5, 12)) - 0.5, np.cumsum(rng.uniform(0, 3, 12))),
@@ -114,8 +116,9 @@ def test_pressure_length_pressure_round_trip_on_both_arms(test_arm):
 @given(st.lists(st.floats(0.0, 80.0), min_size=6, max_size=6))
 def test_property_round_trip_default_arm(p):
     p = np.array(p)
-    np.testing.assert_allclose(ARM.pressures_from_lengths(ARM.lengths_from_pressures(p)), p,
-                               atol=1e-7)
+    np.testing.assert_allclose(
+        ARM.pressures_from_lengths(ARM.lengths_from_pressures(p)), p, atol=1e-7
+    )
 
 
 def test_out_of_range_pressure_names_the_chamber_and_range():
@@ -158,7 +161,8 @@ def test_curves_on_a_shared_finer_knot_set_are_the_same_curves(tmp_path):
     # an arm whose passive table has other knots (and a wider range) than the actuated one
     text = TWO_SEG_YAML.replace(
         "        pressure_kpa: [0, 20, 40, 60]\n        length_mm: [80.0, 80.4, 81.2, 83.0]",
-        "        pressure_kpa: [0, 15, 45, 70]\n        length_mm: [80.0, 80.3, 81.5, 84.0]")
+        "        pressure_kpa: [0, 15, 45, 70]\n        length_mm: [80.0, 80.3, 81.5, 84.0]",
+    )
     assert text != TWO_SEG_YAML
     path = tmp_path / "arm.yaml"
     path.write_text(text)

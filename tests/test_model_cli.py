@@ -47,8 +47,10 @@ def test_predict_json_shape_and_values():
         assert keys <= set(s)
         assert s["theta_rad"] == pytest.approx(float(fwd.theta_rad[i]))
         assert s["end_mm"] == fwd.frames[i, :3, 3].tolist()
-    assert [set(s) >= {"chamber_offset_mm", "dead_length_mm", "chamber_angles_deg"}
-            for s in obj["arm"]["segments"]] == [True, True]
+    assert [
+        set(s) >= {"chamber_offset_mm", "dead_length_mm", "chamber_angles_deg"}
+        for s in obj["arm"]["segments"]
+    ] == [True, True]
     assert obj["arm"]["segments"][0]["chamber_angles_deg"] == [90.0, 210.0, 330.0]
 
 
@@ -103,8 +105,9 @@ def test_reach_takes_negative_coordinates_as_values(order):
     assert obj["target_mm"] == [-12.5, 3.0, 150.0]
     assert obj["reachable"] is True and obj["residual_mm"] <= 1e-3
     np.testing.assert_allclose(obj["tip_mm"], [-12.5, 3.0, 150.0], atol=1e-3)
-    np.testing.assert_allclose(load_arm().tips_from_pressures(obj["pressures_kpa"]),
-                               obj["tip_mm"], atol=1e-9)
+    np.testing.assert_allclose(
+        load_arm().tips_from_pressures(obj["pressures_kpa"]), obj["tip_mm"], atol=1e-9
+    )
 
 
 def test_reach_unreachable_is_an_answer_not_an_error():
@@ -163,8 +166,7 @@ def test_subprocess_reach_negative_value_as_written():
         (["predict", "--pressures", "1,2"], "expected 6"),
         (["predict", "--pressures", "0,0,90,0,0,0"], "s1c3 pressure 90 kPa"),
         (["reach", "1", "2", "abc"], "Z"),
-        (["predict", "--pressures", "0,0,0,0,0,0", "--arm", "/nonexistent/arm.yaml"],
-         "not found"),
+        (["predict", "--pressures", "0,0,0,0,0,0", "--arm", "/nonexistent/arm.yaml"], "not found"),
     ],
 )
 def test_subprocess_bad_input_is_one_line_exit_2(args, text):

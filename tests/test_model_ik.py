@@ -26,8 +26,7 @@ def test_reachable_targets_are_solved_in_range():
         assert r.reachable and r.residual_mm <= 1e-3
         assert np.all(r.pressures_kpa >= lo) and np.all(r.pressures_kpa <= hi)
         # the reported tip is the model's tip of the reported pressures
-        np.testing.assert_allclose(ARM.tips_from_pressures(r.pressures_kpa), r.tip_mm,
-                                   atol=1e-12)
+        np.testing.assert_allclose(ARM.tips_from_pressures(r.pressures_kpa), r.tip_mm, atol=1e-12)
         assert np.linalg.norm(r.tip_mm - t) == pytest.approx(r.residual_mm, abs=1e-12)
         assert r.iterations >= 0
 

@@ -142,8 +142,13 @@ def test_naive_eq2_agrees_where_defined_and_frames_carry_no_twist():
         # Rz(phi) Ry(theta) Rz(-phi)
         cz, sz = math.cos(phi), math.sin(phi)
         rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
-        ry = np.array([[math.cos(theta), 0, math.sin(theta)], [0, 1, 0],
-                       [-math.sin(theta), 0, math.cos(theta)]])
+        ry = np.array(
+            [
+                [math.cos(theta), 0, math.sin(theta)],
+                [0, 1, 0],
+                [-math.sin(theta), 0, math.cos(theta)],
+            ]
+        )
         np.testing.assert_allclose(f[:3, :3], rz @ ry @ rz.T, atol=1e-12)
 
 
@@ -170,8 +175,11 @@ def test_batches_any_leading_shape_match_single_calls():
         np.testing.assert_allclose(tj[i, j], tips[i, j], atol=1e-10)
     # the blocked path (more rows than one block) equals the direct one
     big = rng.uniform(70, 120, (10000, 9))
-    np.testing.assert_allclose(kin.tips_from_lengths(big, GEOM3, block=1024),
-                               kin.tips_from_lengths(big, GEOM3, block=20000), atol=0)
+    np.testing.assert_allclose(
+        kin.tips_from_lengths(big, GEOM3, block=1024),
+        kin.tips_from_lengths(big, GEOM3, block=20000),
+        atol=0,
+    )
 
 
 def test_backbone_passes_through_segment_ends_and_lies_on_the_arc():
@@ -202,8 +210,9 @@ def test_jacobian_matches_finite_differences():
         for i in range(9):
             e = np.zeros(9)
             e[i] = h
-            num[:, i] = (kin.tips_from_lengths(ls + e, geom)
-                         - kin.tips_from_lengths(ls - e, geom)) / (2 * h)
+            num[:, i] = (
+                kin.tips_from_lengths(ls + e, geom) - kin.tips_from_lengths(ls - e, geom)
+            ) / (2 * h)
         np.testing.assert_allclose(jac, num, rtol=0, atol=1e-7 * max(1.0, np.abs(num).max()))
 
 
@@ -237,8 +246,9 @@ def test_property_cyclic_chamber_shift_rotates_the_arm_by_120_deg(ls):
     shifted = ls.reshape(3, 3)[:, [2, 0, 1]].ravel()  # chamber j takes chamber j-1's length
     c, s = math.cos(2 * math.pi / 3), math.sin(2 * math.pi / 3)
     rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-    np.testing.assert_allclose(kin.tips_from_lengths(shifted, GEOM3),
-                               rz @ kin.tips_from_lengths(ls, GEOM3), atol=1e-9)
+    np.testing.assert_allclose(
+        kin.tips_from_lengths(shifted, GEOM3), rz @ kin.tips_from_lengths(ls, GEOM3), atol=1e-9
+    )
 
 
 @given(lengths_st, st.floats(0.5, 2.0))
@@ -246,8 +256,12 @@ def test_property_uniform_scaling_scales_the_tip(ls, k):
     # scaling every length, offset and dead section by k scales the whole arm by k
     ls = np.array(ls)
     g2 = kin.Geometry.build(np.array(D) * k, np.array(DEAD) * k, [[90, 210, 330]] * 3)
-    np.testing.assert_allclose(kin.tips_from_lengths(ls * k, g2),
-                               k * kin.tips_from_lengths(ls, GEOM3), rtol=1e-11, atol=1e-9)
+    np.testing.assert_allclose(
+        kin.tips_from_lengths(ls * k, g2),
+        k * kin.tips_from_lengths(ls, GEOM3),
+        rtol=1e-11,
+        atol=1e-9,
+    )
 
 
 def test_polynomial_half_angle_equals_the_trigonometric_one():

@@ -38,8 +38,8 @@ def list_devices() -> list[DeviceInfo]:
     ]
 
 
-#: the fake stereo rig is the paper's pair (armctl.vision.camera.paper_rig): 48 mm apart on x,
-#: on the arm's -y side at about 63 degrees to its axis, 1600 x 1200 (scaled to other sizes)
+#: the fake stereo rig is the paper's pair (armctl.vision.camera.paper_rig): 48 mm apart, on
+#: the arm's -x side at about 63 degrees to its axis, 1600 x 1200 (scaled to other sizes)
 
 
 @functools.lru_cache(maxsize=16)
@@ -53,8 +53,8 @@ def rig_camera(cam_index: int, n_cams: int, width: int, height: int, K: tuple | 
     pair = paper_rig(width, height)
     c = pair[min(cam_index, 1)]
     t = c.t.copy()
-    if cam_index > 1:  # further cameras continue the row along x
-        t = t - c.R @ _np.array([(cam_index - 1) * BASELINE_MM, 0.0, 0.0])
+    if cam_index > 1:  # further cameras continue the row along the image's x axis
+        t = t - _np.array([(cam_index - 1) * BASELINE_MM, 0.0, 0.0])
     Km = _np.array(K, dtype=float).reshape(3, 3) if K is not None else c.K
     return CameraModel(width, height, Km, c.dist, c.R, t, c.name, c.serial)
 
@@ -87,10 +87,10 @@ def synth_image(
     with the index without ever wrapping, bright seed squares and, if given, the simulated
     arm's markers as round dark blobs at ``markers_px`` (radius ``radii_px``), with blur,
     vignetting and sensor noise seeded by (seed, index)."""
-    from armctl.vision.render import Style, background, draw_blobs, finish
+    from armctl.vision.render import Style, add_noise, draw_blobs, vignetted_background
 
     style = style if style is not None else Style()
-    img = background(width, height, 3 * index + 17 * seed).astype(np.float32)
+    img = vignetted_background(width, height, 3 * index + 17 * seed, style.vignetting).copy()
     rng = np.random.default_rng([seed, 7])
     n_squares = 5
     centers = rng.uniform(0.15, 0.85, size=(n_squares, 2))
@@ -99,13 +99,15 @@ def synth_image(
         ang = 0.05 * index + k
         cx = int((centers[k, 0] + 0.05 * np.cos(ang)) * width)
         cy = int((centers[k, 1] + 0.05 * np.sin(ang)) * height)
-        img[max(cy - r, 0) : cy + r, max(cx - r, 0) : cx + r] = 255
+        img[max(cy - r, 0) : cy + r, max(cx - r, 0) : cx + r] = 240
     if markers_px is not None:
         pts = np.asarray(markers_px, dtype=float).reshape(-1, 2)
         radii = np.full(len(pts), float(r)) if radii_px is None else np.asarray(radii_px, float)
         grey = float(np.dot(style.marker_rgb, (0.299, 0.587, 0.114)))
         draw_blobs(img, pts, radii, grey, style.blur_px)
-    out = finish(img, style, np.random.default_rng([seed, index, 11]), blur=False)
+    if style.noise > 0:
+        add_noise(img, style.noise, np.random.default_rng([seed, index, 11]))
+    out = img
     if pixel_format in ("Mono10", "Mono12", "Mono16"):
         bits = {"Mono10": 10, "Mono12": 12, "Mono16": 16}[pixel_format]
         return (out.astype(np.uint16) << (bits - 8)) | (out.astype(np.uint16) >> (16 - bits))

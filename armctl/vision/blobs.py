@@ -7,7 +7,7 @@ A marker file (YAML, all optional)::
     threshold: 40           # grey levels between marker and local background
     min_area_px: 6
     max_area_px: 20000
-    min_circularity: 0.6
+    min_roundness: 0.75     # smallest minor/major axis ratio (two touching markers fail it)
 
 Detection: the image (grey, or the distance to the marker colour for colour frames) is
 compared with a heavily blurred copy (the local background, so vignetting and gradients do
@@ -32,7 +32,7 @@ class MarkerFile(BaseModel):
     threshold: float = Field(40.0, gt=0, le=255)
     min_area_px: float = Field(6.0, ge=1)
     max_area_px: float = Field(20000.0, gt=1)
-    min_circularity: float = Field(0.6, ge=0, le=1)
+    min_roundness: float = Field(0.75, ge=0, le=1)
 
     @field_validator("color")
     @classmethod
@@ -94,7 +94,7 @@ def detect_blobs(img: np.ndarray, mf: MarkerFile = MarkerFile()) -> Blobs:
             continue
         if bw > 3 * bh or bh > 3 * bw:
             continue
-        if area < mf.min_circularity * np.pi * (max(bw, bh) / 2) ** 2:
+        if area < 0.5 * np.pi * (max(bw, bh) / 2) ** 2:
             continue
         pad = 3
         x0, y0, x1, y1 = x - pad, y - pad, x + bw + pad, y + bh + pad
@@ -117,6 +117,15 @@ def detect_blobs(img: np.ndarray, mf: MarkerFile = MarkerFile()) -> Blobs:
         # weights above a floor: the background's noise does not pull the centre
         wgt = np.clip(c - 0.25 * peak, 0, None)
         tot = float(wgt.sum())
-        pts.append((float((wgt * xx).sum() / tot), float((wgt * yy).sum() / tot)))
+        cx, cy = float((wgt * xx).sum() / tot), float((wgt * yy).sum() / tot)
+        dx, dy = xx - cx, yy - cy
+        cov = np.array(
+            [[(wgt * dx * dx).sum(), (wgt * dx * dy).sum()], [0.0, (wgt * dy * dy).sum()]]
+        )
+        cov[1, 0] = cov[0, 1]
+        ev = np.linalg.eigvalsh(cov)
+        if ev[0] <= 0 or np.sqrt(ev[0] / ev[1]) < mf.min_roundness:
+            continue  # not round: two markers overlapping, or a marker cut by something
+        pts.append((cx, cy))
         rad.append(float(np.sqrt(np.count_nonzero(c > 0.5 * peak) / np.pi)))
     return Blobs(np.array(pts, dtype=float).reshape(-1, 2), np.array(rad, dtype=float))

@@ -127,21 +127,23 @@ def paper_rig(
 ) -> list[CameraModel]:
     """The paper's stereo pair in the arm's base frame (z along the arm at rest).
 
-    Both cameras stand on the arm's -y side, ``distance_mm`` from the aim point on the arm's
-    axis, their optical axes at ``angle_deg`` to the arm's axis (looking slightly down),
-    ``baseline_mm`` apart along x (so the arm runs down the image and epipolar lines cross
-    it), both aimed at the same point. ``focal_px`` is for 1600 px width and scales with it.
+    Both cameras stand on the arm's -x side (they see the S motion, which bends the arm in
+    the y-z plane, from the side), ``distance_mm`` from the aim point on the arm's axis,
+    their optical axes parallel and at ``angle_deg`` to the arm's axis (looking slightly
+    down), ``baseline_mm`` apart along y (the arm runs down the image and the epipolar lines
+    cross it). ``focal_px`` is for 1600 px width and scales with it.
     """
     aim = np.array(AIM_MM)
     a = math.radians(angle_deg)
-    view = np.array([0.0, math.sin(a), -math.cos(a)])  # from the camera to the aim point
+    view = np.array([math.sin(a), 0.0, -math.cos(a)])  # from the camera to the aim point
     mid = aim - distance_mm * view
     cams = []
     f = focal_px * width / WIDTH
     K = np.array([[f, 0, (width - 1) / 2 + 3.0], [0, f, (height - 1) / 2 - 2.0], [0, 0, 1]])
+    R, _ = look_at(mid, aim, np.array([0.0, 0.0, 1.0]))
     for i, (name, serial) in enumerate(zip(names, serials, strict=True)):
-        eye = mid + np.array([(i - 0.5) * baseline_mm, 0.0, 0.0])
-        R, t = look_at(eye, aim, np.array([0.0, 0.0, 1.0]))
+        eye = mid + (i - 0.5) * baseline_mm * R[0]  # along the image's x axis
+        t = -R @ eye
         Ki = K.copy()
         Ki[0, 0] *= 1.0 + 0.002 * i  # two real lenses never agree exactly
         cams.append(CameraModel(width, height, Ki, np.array(distortion), R, t, name, serial))

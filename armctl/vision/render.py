@@ -45,6 +45,36 @@ def _background(width: int, height: int, phase: int) -> np.ndarray:
     return out
 
 
+@functools.lru_cache(maxsize=64)
+def vignetted_background(width: int, height: int, index: int, amount: float) -> np.ndarray:
+    """:func:`background` with vignetting applied (uint8, cached: cheap per frame)."""
+    img = _background(width, height, int(index) % 50).astype(np.float32)
+    out = np.clip(img * _vignette(width, height, amount) + 0.5, 0, 255).astype(np.uint8)
+    out.flags.writeable = False
+    return out
+
+
+def add_noise(img: np.ndarray, sigma: float, rng: np.random.Generator) -> None:
+    """Add Gaussian-like sensor noise to a uint8 image in place (saturating, from a cached
+    field picked at a random column offset: cheap enough for every frame)."""
+    import cv2
+
+    h, w = img.shape[:2]
+    pos, neg = _noise_u8(h, w, float(sigma))
+    off = int(rng.integers(0, 64))
+    cv2.add(img, pos[:, off : off + w], dst=img)
+    cv2.subtract(img, neg[:, off : off + w], dst=img)
+
+
+@functools.lru_cache(maxsize=4)
+def _noise_u8(h: int, w: int, sigma: float) -> tuple[np.ndarray, np.ndarray]:
+    n = np.random.default_rng(4321).standard_normal((h, w + 64), dtype=np.float32) * sigma
+    n = np.rint(n)
+    pos = np.clip(n, 0, 255).astype(np.uint8)
+    neg = np.clip(-n, 0, 255).astype(np.uint8)
+    return pos, neg
+
+
 @functools.lru_cache(maxsize=8)
 def _vignette(width: int, height: int, amount: float) -> np.ndarray:
     yy = (np.arange(height, dtype=np.float32)[:, None] - (height - 1) / 2) / (height / 2)
@@ -95,8 +125,12 @@ def draw_blobs(
         patch = img[y0:y1, x0:x1]
         if patch.ndim == 3:
             a = a[..., None]
-        patch *= 1.0 - a
-        patch += a * value
+        if patch.dtype == np.float32:
+            patch *= 1.0 - a
+            patch += a * value
+        else:  # an integer image: blend in float on the patch only
+            f = patch.astype(np.float32) * (1.0 - a) + a * value
+            patch[...] = np.clip(f + 0.5, 0, 255).astype(patch.dtype)
 
 
 def finish(

@@ -43,6 +43,9 @@ class MarkerTracker:
     max_residual_px: float = 1.5
     gate_mm: float = 25.0  # furthest a marker may move between two frames
     base_mm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: farthest each marker can be from the base (mm, per name; None: unknown). A marker
+    #: seen farther than every other marker can reach is named by that alone.
+    reach_mm: list[float] | None = None
     _last: np.ndarray | None = None
 
     def reset(self) -> None:
@@ -121,16 +124,36 @@ class MarkerTracker:
             for s, k in enumerate(sorted(rest, key=lambda k: dist[k])):
                 slots[k] = s + 1
             return slots
+        if self.reach_mm is not None and n > 2:
+            far = [k for k in rest if dist[k] > self.reach_mm[-2]]
+            if len(far) == 1:  # only the tip reaches that far
+                slots[far[0]] = n - 1
         ref = self._last.copy() if self._last is not None else np.full((n, 3), np.nan)
         ref[0] = base
+        taken = {s for s in slots if s >= 0}
+        ref[list(taken)] = np.nan
+        free = [k for k in range(len(P)) if slots[k] < 0]
         known = np.isfinite(ref).all(axis=1)
-        cost = np.linalg.norm(P[:, None, :] - ref[None, :, :], axis=2)
+        cost = np.linalg.norm(P[free][:, None, :] - ref[None, :, :], axis=2)
         cost[:, ~known] = 1e6
         rows, cols = linear_sum_assignment(cost)
         for r_, c_ in zip(rows, cols, strict=True):
             if cost[r_, c_] <= self.gate_mm:
-                slots[r_] = int(c_)
+                slots[free[r_]] = int(c_)
         return slots
+
+
+def arm_reach_mm(arm: Any, margin: float = 1.1) -> list[float]:
+    """Per marker (base, segment ends, tip): the farthest it can be from the base, from the
+    arm's rest geometry stretched by each segment's largest elongation (plus a margin)."""
+    lo, hi = arm.pressure_range_kpa()
+    rest_p = np.clip(np.zeros(arm.n_chambers), lo, hi)
+    rest = np.asarray(arm.lengths_from_pressures(rest_p), dtype=float).reshape(-1, 3)
+    top = np.asarray(arm.lengths_from_pressures(np.asarray(hi, float)), dtype=float).reshape(-1, 3)
+    frames = np.asarray(arm.forward_pressures(rest_p).frames, dtype=float)
+    ends = np.vstack([np.zeros(3), frames[:, :3, 3]])
+    steps = np.linalg.norm(np.diff(ends, axis=0), axis=1) * top.max(axis=1) / rest.mean(axis=1)
+    return [0.0, *(np.cumsum(steps) * margin + 5.0).tolist()]
 
 
 def markers_record(sample: int, t_mono_ns: int, source: str, r: TrackResult) -> dict[str, Any]:
@@ -290,6 +313,9 @@ def track_log(
     check_cameras(sf, lf, str(stereo_path))
     n_seg = max(1, data.command.values.shape[1] // 3) if len(data.command) else 2
     tracker = MarkerTracker(Stereo.from_file(sf), mf, names or default_names(n_seg))
+    arm = _log_arm(log)
+    if arm is not None and arm.n_segments + 1 == len(tracker.names):
+        tracker.reach_mm = arm_reach_mm(arm)
     cmd = data.command
     wall_offset = int(np.median(cmd.log_time_ns - cmd.t_mono_ns)) if len(cmd) else 0
     msgs: list[tuple[int, bytes]] = []
@@ -353,3 +379,17 @@ def track_log(
         "residual_px_mean": float(np.mean(res_all)) if res_all else None,
         "replaced_marker_messages": replaced,
     }
+
+
+def _log_arm(log: Any) -> Any:
+    """The arm the run used (its ``arm/`` attachment), else the built-in one; None if
+    neither can be read."""
+    from armctl.model import arm_from_text, load_arm
+
+    try:
+        for a in log.attachments():
+            if a.name.startswith("arm/"):
+                return arm_from_text(a.text(), a.name)
+        return load_arm(None)
+    except Exception:  # noqa: BLE001 - naming then works without the reach rule
+        return None

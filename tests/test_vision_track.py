@@ -1,0 +1,181 @@
+"""Markers from frames: end to end on the fake rig (run -> track -> analyze), robustness."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).parent))
+from _vision_helpers import BOARD_IN_ARM, write_views  # noqa: E402
+
+from armctl.cameras.fake import rig_camera  # noqa: E402
+from armctl.vision.blobs import detect_blobs  # noqa: E402
+from armctl.vision.board import BoardSpec, board_yaml  # noqa: E402
+from armctl.vision.render import Style, render_markers  # noqa: E402
+from armctl.vision.track import MarkerTracker  # noqa: E402
+from armctl.vision.triangulate import Stereo  # noqa: E402
+
+W, H = 800, 600
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "armctl", *args],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory) -> dict:
+    from armctl.runner.execute import execute_protocol
+
+    tmp = tmp_path_factory.mktemp("track")
+    cams = [rig_camera(i, 2, W, H) for i in range(2)]
+    spec = BoardSpec()
+    (tmp / "board.yaml").write_text(board_yaml(spec))
+    d0, d1 = write_views(tmp / "views", cams, spec, 8, seed=2)
+    r = _cli(
+        "stereo", "calibrate", "--board", "board.yaml", str(d0), str(d1), "-o", "stereo.yaml",
+        "--arm-view", "zreg", f"--board-in-arm={BOARD_IN_ARM}", cwd=tmp,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    proto = tmp / "s.yaml"
+    text = (ROOT / "protocols" / "s-motion.yaml").read_text()
+    proto.write_text(text.replace("repetitions: 5", "repetitions: 1"))
+    res = execute_protocol(
+        proto,
+        out=tmp / "run.mcap",
+        time_scale=0.02,
+        tracker="fake",
+        cameras="fake",
+        camera_opts={"width": str(W), "height": str(H), "image_format": "png"},
+        install_signals=False,
+    )
+    assert res.exit_code == 0, res.reason
+    return {"tmp": tmp, "cams": cams}
+
+
+def test_run_track_analyze_matches_the_fake_tracker(run) -> None:
+    from armctl.analysis.analyze import analyze_log
+    from armctl.log.reader import open_log
+
+    tmp = run["tmp"]
+    r = _cli("track", "run.mcap", "--stereo", "stereo.yaml", "-o", "t.mcap", "--json", cwd=tmp)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["pairs"] == 5 and res["tracked"] == 5 and res["missing_files"] == 0
+    assert res["seen"] == {"base": 5, "s1_end": 5, "tip": 5}
+    log = open_log(tmp / "t.mcap")
+    msgs = [o for _, o in log.messages("/markers/measured")]
+    assert len(msgs) == 5 and all(m["source"] == "stereo" for m in msgs)
+    # against the truth: the simulated true arm at the pressures of the capture
+    from armctl.sim.truearm import load_true_arm
+
+    true_arm = load_true_arm()
+    kpa = {o["sample"]: o["kpa"] for _, o in log.messages("/pressure/measured")}
+    for m in msgs:
+        assert [mk["name"] for mk in m["markers"]] == ["base", "s1_end", "tip"]
+        assert all(mk["seen"] and 0 <= mk["residual_px"] < 0.5 for mk in m["markers"])
+        got = np.array([mk["position_mm"] for mk in m["markers"]])
+        truth = np.vstack([np.zeros(3), true_arm.positions(np.array(kpa[m["sample"] - 1]))])
+        assert np.linalg.norm(got - truth, axis=1).max() < 1.0
+    fake = {lv["level_kpa"]: lv for lv in analyze_log(tmp / "run.mcap")["levels"]}
+    stereo = {lv["level_kpa"]: lv for lv in analyze_log(tmp / "t.mcap")["levels"]}
+    assert set(fake) == set(stereo) == {40.0, 50.0, 60.0, 70.0, 80.0}
+    for k in fake:
+        # the fake tracker adds 0.4 mm noise per axis and averages a still window; stereo
+        # measures one frame: agreement to about the sum of both errors
+        assert abs(fake[k]["mean_mm"] - stereo[k]["mean_mm"]) < 1.2, k
+    assert stereo[80.0]["mean_mm"] > 5 * stereo[50.0]["mean_mm"]  # the paper's 80 kPa jump
+    # an existing output is refused
+    r = _cli("track", "run.mcap", "--stereo", "stereo.yaml", "-o", "t.mcap", cwd=tmp)
+    assert r.returncode == 2 and "--force" in r.stderr
+
+
+def test_missing_frames_are_named_skipped_counted(run, tmp_path) -> None:
+    import shutil
+
+    tmp = run["tmp"]
+    shutil.copy(tmp / "run.mcap", tmp_path / "run.mcap")
+    shutil.copytree(tmp / "run", tmp_path / "run")
+    gone = sorted((tmp_path / "run" / "cameras" / "right").iterdir())[1]
+    gone.unlink()
+    r = _cli("track", "run.mcap", "--stereo", str(tmp / "stereo.yaml"), "--json", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["missing_files"] == 1 and gone.name in res["missing"][0]
+    assert res["incomplete_pairs"] == 1 and res["tracked"] == 4
+    assert (tmp_path / "run-tracked.mcap").exists()
+
+
+def test_stereo_file_for_other_cameras_is_refused(run, tmp_path) -> None:
+    tmp = run["tmp"]
+    text = (tmp / "stereo.yaml").read_text().replace("serial: ''", "serial: X-1", 1)
+    text = text.replace("serial: ''", "serial: X-2", 1)
+    (tmp_path / "other.yaml").write_text(text)
+    r = _cli("track", str(tmp / "run.mcap"), "--stereo", "other.yaml", "-o", "o.mcap", cwd=tmp_path)
+    assert r.returncode == 2 and "made for cameras X-1, X-2" in r.stderr
+    assert r.stderr.count("\n") == 1 and not (tmp_path / "o.mcap").exists()
+
+
+def _scene():
+    cams = [rig_camera(i, 2, W, H) for i in range(2)]
+    pts = np.array([[0.0, 0.0, 0.0], [0.0, -18.0, 87.0], [0.0, -18.0, 192.0]])
+    return cams, pts, Stereo.from_models(*cams)
+
+
+def test_rendered_markers_are_measured_within_target() -> None:
+    cams, pts, st = _scene()
+    errs = []
+    for k in range(6):
+        p = pts + [3.0 * k, -2.0 * k, 0]
+        p[0] = 0
+        imgs = [
+            render_markers(c, p, index=k, rng=np.random.default_rng([k, i]))
+            for i, c in enumerate(cams)
+        ]
+        r = MarkerTracker(st).process(*imgs)
+        errs.append(np.linalg.norm(r.position_mm - p, axis=1))
+    e = np.concatenate(errs)
+    assert np.isfinite(e).all() and e.mean() < 0.3 and e.max() < 0.6
+
+
+def test_occluded_marker_and_marker_missing_in_one_camera() -> None:
+    cams, pts, st = _scene()
+    imgs = [render_markers(c, pts, rng=np.random.default_rng(i)) for i, c in enumerate(cams)]
+    tr = MarkerTracker(st)
+    full = tr.process(*imgs)
+    assert np.isfinite(full.position_mm).all()
+    # the tip missing in camera 1 only: not seen, never invented; the others still named
+    one = render_markers(cams[1], pts[:2], rng=np.random.default_rng(5))
+    r = tr.process(imgs[0], one)
+    assert np.isnan(r.position_mm[2]).all() and np.isfinite(r.position_mm[:2]).all()
+    assert np.linalg.norm(r.position_mm[1] - pts[1]) < 0.5
+    # s1_end occluded in both cameras (continuity names the tip)
+    both = [render_markers(c, pts[[0, 2]], rng=np.random.default_rng(9)) for c in cams]
+    r = tr.process(*both)
+    assert np.isnan(r.position_mm[1]).all()
+    assert np.linalg.norm(r.position_mm[2] - pts[2]) < 0.5
+
+
+def test_blurred_frame_still_measured_and_blank_frame_not_seen() -> None:
+    cams, pts, st = _scene()
+    blur = Style(blur_px=2.5, noise=3.0)
+    imgs = [
+        render_markers(c, pts, style=blur, rng=np.random.default_rng(i)) for i, c in enumerate(cams)
+    ]
+    r = MarkerTracker(st).process(*imgs)
+    assert np.linalg.norm(r.position_mm - pts, axis=1).max() < 1.0
+    blank = [render_markers(c, np.zeros((0, 3)), rng=np.random.default_rng(3)) for c in cams]
+    assert len(detect_blobs(blank[0]).px) == 0
+    r = MarkerTracker(st).process(*blank)
+    assert np.isnan(r.position_mm).all() and np.isnan(r.residual_px).all()
