@@ -90,7 +90,7 @@ def synth_image(
     from armctl.vision.render import Style, add_noise, draw_blobs, vignetted_background
 
     style = style if style is not None else Style()
-    img = vignetted_background(width, height, 3 * index + 17 * seed, style.vignetting).copy()
+    img = vignetted_background(width, height, 3 * index + 17 * seed, style.vignetting)
     rng = np.random.default_rng([seed, 7])
     n_squares = 5
     centers = rng.uniform(0.15, 0.85, size=(n_squares, 2))

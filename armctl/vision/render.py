@@ -31,25 +31,37 @@ class Style:
 def background(width: int, height: int, index: int = 0) -> np.ndarray:
     """A smooth grey gradient (uint8, 128..253) whose level shifts with ``index`` and bounces
     back (a triangle wave): it never wraps around, so no dark wedge appears."""
-    return _background(width, height, int(index) % 50)
+    import cv2
+
+    return cv2.add(_gradient(width, height), _shift(index))
 
 
-@functools.lru_cache(maxsize=64)
-def _background(width: int, height: int, phase: int) -> np.ndarray:
-    shift = 25 - abs(phase - 25)  # 0..25..0 over 50 frames
+def _shift(index: int) -> int:
+    phase = int(index) % 50
+    return 25 - abs(phase - 25)  # 0..25..0 over 50 frames
+
+
+@functools.lru_cache(maxsize=4)
+def _gradient(width: int, height: int) -> np.ndarray:
     yy = np.arange(height, dtype=np.int32)[:, None]
     xx = np.arange(width, dtype=np.int32)[None, :]
-    base = 128 + (xx * 50 // max(width - 1, 1) + yy * 50 // max(height - 1, 1)) + shift
+    base = 128 + (xx * 50 // max(width - 1, 1) + yy * 50 // max(height - 1, 1))
     out = np.clip(base, 0, 255).astype(np.uint8)
     out.flags.writeable = False
     return out
 
 
-@functools.lru_cache(maxsize=64)
 def vignetted_background(width: int, height: int, index: int, amount: float) -> np.ndarray:
-    """:func:`background` with vignetting applied (uint8, cached: cheap per frame)."""
-    img = _background(width, height, int(index) % 50).astype(np.float32)
-    out = np.clip(img * _vignette(width, height, amount) + 0.5, 0, 255).astype(np.uint8)
+    """:func:`background` with vignetting (a new uint8 array from a cached base: cheap)."""
+    import cv2
+
+    return cv2.add(_vignetted(width, height, float(amount)), _shift(index))
+
+
+@functools.lru_cache(maxsize=4)
+def _vignetted(width: int, height: int, amount: float) -> np.ndarray:
+    img = _gradient(width, height).astype(np.float32) * _vignette(width, height, amount)
+    out = np.clip(img + 0.5, 0, 255).astype(np.uint8)
     out.flags.writeable = False
     return out
 
