@@ -7,10 +7,10 @@ index, size, pixel format); inside a run they also show the simulated true arm's
 (base, segment ends, tip at the latest measured pressures) as round dark blobs, rendered
 through the paper's stereo pair with lens distortion (:func:`rig_camera`, :func:`project`).
 The device clock runs from ``clock_offset_s`` at a rate off by ``drift_ppm`` and reports
-exposure start, so the host mapping is exercised; the frame reaches the host ``latency_ms`` later. Fault injection: ``fail_after_frames`` /
-``fail_after_s`` make the camera disappear, ``drop_every`` loses frames silently;
-``latch=false`` / ``timestamps=false`` take away the clock latch / the frame timestamps (as
-some real cameras and pylon's emulation do).
+exposure start, so the host mapping is exercised; the frame reaches the host ``latency_ms``
+later. Fault injection: ``fail_after_frames`` / ``fail_after_s`` make the camera disappear,
+``drop_every`` loses frames silently; ``latch=false`` / ``timestamps=false`` take away the
+clock latch / the frame timestamps (as some real cameras and pylon's emulation do).
 """
 
 from __future__ import annotations

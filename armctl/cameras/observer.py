@@ -106,6 +106,9 @@ class CameraObserver:
         self.pairs_written = 0
         self._arm = None
         self.true_arm_path: str | Path | None = None  # the fake frames' true arm (None: built-in)
+        #: called from the grab threads with (camera name, trigger or None, image) for every
+        #: frame received; a listener must never block (e.g. the live stereo tracker)
+        self.frame_listeners: list[Any] = []
         self._latest_kpa: np.ndarray | None = None
         self._capture_kpa: np.ndarray | None = None
         self._scene: tuple[bytes, np.ndarray | None] = (b"", None)
@@ -602,6 +605,11 @@ class CameraObserver:
             "file_bytes": None,
             "dropped": False,
         }
+        for listener in self.frame_listeners:
+            try:
+                listener(name, trig, fr.image)
+            except Exception as e:  # noqa: BLE001 - a listener must not stop the cameras
+                self._warn(f"listener:{name}", f"frame listener failed: {e}")
         job = FrameJob(
             camera=name,
             image=fr.image,

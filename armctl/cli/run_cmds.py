@@ -206,7 +206,14 @@ def register(app: typer.Typer) -> None:
         tracker: str = typer.Option(
             None,
             "--tracker",
-            help="Marker tracker: none, fake [default: fake on the fake backend].",
+            help="Marker tracker: none, fake, stereo (needs --stereo) [default: fake on the "
+            "fake backend].",
+        ),
+        stereo: Path = typer.Option(
+            None,
+            "--stereo",
+            help="stereo.yaml (armctl stereo calibrate): log its camera calibrations; the "
+            "stereo tracker measures with it.",
         ),
         true_arm: Path = typer.Option(
             None, "--true-arm", help="True-arm file for the fake tracker [default: built-in]."
@@ -257,6 +264,7 @@ def register(app: typer.Typer) -> None:
             camera_opts=_kv(camera_opt, "--camera-opt"),
             tracker=tracker,
             true_arm=true_arm,
+            stereo=stereo,
             predict=not no_predict,
             realtime=realtime,
             command_line=["armctl", *sys.argv[1:]],

@@ -108,6 +108,12 @@ def register(app: typer.Typer) -> None:
             "deg [default: the board frame is the arm frame].",
         ),
         min_views: int = typer.Option(4, "--min-views", help="Fewest usable view pairs."),
+        names: str = typer.Option(
+            None, "--names", help="Camera names NAME0,NAME1 [default: the log's, or left,right]."
+        ),
+        serials: str = typer.Option(
+            None, "--serials", help="Camera serials S0,S1 [default: the log's, or none]."
+        ),
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
@@ -126,9 +132,13 @@ def register(app: typer.Typer) -> None:
         if plot is not None:
             check_new(plot, force, "--plot")
         spec = load_board(board_file)
-        pairs, names, serials = image_pairs(list(sources))
+        pairs, cam_names, cam_serials = image_pairs(list(sources))
+        cam_names = _pair(names, "--names") or cam_names
+        cam_serials = _pair(serials, "--serials") or cam_serials
         views = detect_views(spec, pairs)
-        sf, info = calibrate_stereo(spec, views, names=names, serials=serials, min_views=min_views)
+        sf, info = calibrate_stereo(
+            spec, views, names=cam_names, serials=cam_serials, min_views=min_views
+        )
         if arm_view is not None:
             match = [v for v in views if v.name == arm_view]
             if not match and arm_view.isdigit() and int(arm_view) < len(views):
@@ -254,6 +264,17 @@ def register(app: typer.Typer) -> None:
                 con.print(f"{res['missing_files']} frame files missing, skipped: {first} ...")
 
         emit(res, as_json, human)
+
+
+def _pair(text: str | None, field: str) -> list[str] | None:
+    from armctl.errors import InputError
+
+    if text is None:
+        return None
+    parts = [p.strip() for p in text.split(",")]
+    if len(parts) != 2 or not all(parts):
+        raise InputError(f"expected two comma-separated values, got {text!r}", field=field)
+    return parts
 
 
 def _check_size(sf: Any, pairs: list, where: str) -> None:

@@ -312,3 +312,39 @@ def camera_calibration(
         "R": [float(v) for v in _aslist(r)],
         "P": pp,
     }
+
+
+def image_annotations(
+    t_ns: int,
+    circles: Sequence[tuple[float, float, float, Sequence[float]]] = (),
+    texts: Sequence[tuple[float, float, str, Sequence[float]]] = (),
+) -> dict[str, Any]:
+    """foxglove.ImageAnnotations: ``circles`` as (x px, y px, diameter px, rgba outline),
+    ``texts`` as (x px, y px, text, rgba colour); no point annotations."""
+    ts = timestamp(t_ns)
+    clear = color((0.0, 0.0, 0.0, 0.0))
+    return {
+        "circles": [
+            {
+                "timestamp": ts,
+                "position": {"x": float(x), "y": float(y)},
+                "diameter": float(d),
+                "thickness": 2.0,
+                "fill_color": clear,
+                "outline_color": color(c),
+            }
+            for x, y, d, c in circles
+        ],
+        "points": [],
+        "texts": [
+            {
+                "timestamp": ts,
+                "position": {"x": float(x), "y": float(y)},
+                "text": str(s),
+                "font_size": 14.0,
+                "text_color": color(c),
+                "background_color": color((0.0, 0.0, 0.0, 0.5)),
+            }
+            for x, y, s, c in texts
+        ],
+    }

@@ -31,6 +31,7 @@ FOXGLOVE_NAMES = (
     "CompressedImage",
     "RawImage",
     "CameraCalibration",
+    "ImageAnnotations",
 )
 
 _INT = {"type": "integer"}

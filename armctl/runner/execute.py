@@ -35,7 +35,7 @@ if TYPE_CHECKING:
 
 DEFAULT_RUNS_DIR = Path("runs")
 CAMERA_KINDS = ("none", "fake", "basler")
-TRACKER_KINDS = ("none", "fake")
+TRACKER_KINDS = ("none", "fake", "stereo")
 
 
 @dataclass
@@ -56,6 +56,7 @@ class RunOptions:
     camera_opts: dict[str, str] = field(default_factory=dict)
     tracker: str | None = None  # None: "fake" on the fake backend, "none" otherwise
     true_arm: str | Path | None = None
+    stereo: str | Path | None = None  # stereo.yaml: calibrations logged; --tracker stereo
     predict: bool = True
     runs_dir: str | Path = DEFAULT_RUNS_DIR
     progress: Any = None  # callable(ProgressInfo), from the log thread
@@ -133,7 +134,9 @@ def _make_observers(opts: RunOptions, tracker: str, cameras: CameraSetup) -> lis
         obs = make_observer(cameras.backend, cameras.config, dict(cameras.options))
         if obs is not None:
             observers.append(obs)
+            obs.true_arm_path = opts.true_arm
     try:
+        _add_stereo(observers, opts, tracker)
         _add_tracker(observers, opts, tracker)
     except BaseException:
         for obs in observers:  # a camera observer made above may hold devices
@@ -143,7 +146,26 @@ def _make_observers(opts: RunOptions, tracker: str, cameras: CameraSetup) -> lis
     return observers
 
 
+def _add_stereo(observers: list[Any], opts: RunOptions, tracker: str) -> None:
+    """``--stereo FILE``: log its calibrations; with ``--tracker stereo`` also measure the
+    markers live from the cameras' frames (armctl.vision.live)."""
+    if opts.stereo is None:
+        if tracker == "stereo":
+            raise InputError("--tracker stereo needs --stereo stereo.yaml", field="--stereo")
+        return
+    cams = next((o for o in observers if hasattr(o, "frame_listeners")), None)
+    if cams is None:
+        raise InputError("--stereo needs cameras (--cameras fake|basler)", field="--stereo")
+    from armctl.vision.live import StereoLiveTracker
+
+    live = StereoLiveTracker(opts.stereo, live=tracker == "stereo")
+    live.attach(cams)
+    observers.append(live)
+
+
 def _add_tracker(observers: list[Any], opts: RunOptions, tracker: str) -> None:
+    if tracker == "stereo":
+        return  # added by _add_stereo
     if tracker != "none":
         try:
             from armctl.sim.tracker import make_tracker

@@ -10,6 +10,7 @@ import numpy as np
 
 from armctl.errors import InputError
 
+DEFAULT_NAMES = ("left", "right")  # the default camera pair's names (armctl.cameras.config)
 IMAGE_EXT = {".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg", ".pgm"}
 
 
@@ -82,8 +83,7 @@ def image_pairs(
                     file=str(f),
                 )
         pairs.append((fa.stem, imgs))
-    names = [sources[0].name or "cam0", sources[1].name or "cam1"]
-    return pairs, names, ["", ""]
+    return pairs, list(DEFAULT_NAMES), ["", ""]
 
 
 def _from_log(path: Path, cameras: list[str] | None) -> tuple[list, list[str], list[str]]:

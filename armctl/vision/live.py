@@ -1,0 +1,211 @@
+"""``armctl run --tracker stereo --stereo stereo.yaml``: markers measured during the run.
+
+The camera observer hands every frame of a capture step to :meth:`StereoLiveTracker.on_frame`
+(a non-blocking put into a bounded queue: when the tracker falls behind, frames are dropped
+and counted, the control loop and the cameras never wait). A worker thread pairs the two
+cameras' frames by trigger id, measures the markers (:class:`~armctl.vision.track.MarkerTracker`)
+and logs ``/markers/measured`` (as ``armctl track`` does) and ``/camera/<name>/annotations``
+(``foxglove.ImageAnnotations`` over the previews). With ``--stereo`` the run also logs
+``foxglove.CameraCalibration`` for each camera (:func:`calibration_messages`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import queue
+import threading
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from armctl.errors import InputError
+from armctl.vision.track import MarkerTracker, TrackResult, default_names, markers_record
+
+MARKERS_TOPIC = "/markers/measured"
+NAME_COLORS = [(0.2, 0.8, 0.2, 1.0), (0.2, 0.6, 1.0, 1.0), (1.0, 0.3, 0.2, 1.0)]
+
+
+def calibration_messages(sf: Any, t_ns: int) -> list[tuple[str, dict[str, Any]]]:
+    """(topic, foxglove.CameraCalibration) per camera of a stereo file (R and P of the
+    unrectified pair: identity and [K|0] for camera 0, [K R | K T] for camera 1)."""
+    from armctl.log.foxglove import camera_calibration
+
+    w, h = sf.image_size
+    out = []
+    R1 = np.asarray(sf.R, float).reshape(3, 3)
+    T1 = np.asarray(sf.T_mm, float)
+    for i, c in enumerate(sf.cameras):
+        K = np.asarray(c.K, float).reshape(3, 3)
+        P = np.hstack([K, np.zeros((3, 1))]) if i == 0 else K @ np.hstack([R1, T1[:, None]])
+        msg = camera_calibration(
+            t_ns, c.name, w, h, K.ravel().tolist(), d=c.D, p=P.ravel().tolist()
+        )
+        out.append((f"/camera/{c.name}/calibration", msg))
+    return out
+
+
+def annotations(r: TrackResult, cam: int, t_ns: int, scale: float = 1.0) -> dict[str, Any]:
+    """Every blob found (grey circles) and the named markers (coloured, labelled) of one
+    camera, in the coordinates of an image ``scale`` times the frame's size."""
+    from armctl.log.foxglove import image_annotations
+
+    def sc(v: float) -> float:  # a block-mean downscale by 1/scale: pixel centres move too
+        return (v + 0.5) * scale - 0.5
+
+    circles = [(sc(x), sc(y), 10.0, (0.7, 0.7, 0.7, 0.8)) for x, y in r.blobs_px[cam]]
+    texts = []
+    for k, (name, (x, y)) in enumerate(zip(r.names, r.matched_px[cam], strict=True)):
+        if np.isfinite(x) and np.isfinite(y):
+            col = NAME_COLORS[min(k, len(NAME_COLORS) - 1)] if k < 2 else NAME_COLORS[-1]
+            circles.append((sc(x), sc(y), 16.0, col))
+            texts.append((sc(x) + 10, sc(y) - 10, name, col))
+    return image_annotations(t_ns, circles, texts)
+
+
+class StereoLiveTracker:
+    """Observer measuring the markers from the camera observer's frames during a run."""
+
+    name = "tracker-stereo"
+
+    def __init__(self, stereo_path: str | Path, live: bool = True, queue_pairs: int = 4) -> None:
+        from armctl.vision.stereo_file import load_stereo
+        from armctl.vision.triangulate import Stereo
+
+        self.stereo_path = Path(stereo_path)
+        self.sf = load_stereo(stereo_path)
+        self.live = live
+        self.cameras = [c.name for c in self.sf.cameras]
+        self.tracker = MarkerTracker(Stereo.from_file(self.sf), names=default_names())
+        self._q: queue.Queue = queue.Queue(maxsize=2 * queue_pairs)
+        self._ctx: Any = None
+        self._thread: threading.Thread | None = None
+        self._pending: dict[int, dict[str, Any]] = {}
+        self._fault: str | None = None
+        self.scale: dict[str, float] = {}
+        self.n_written = 0
+        self.n_dropped = 0
+
+    def attach(self, camera_observer: Any) -> None:
+        """Check the stereo file against the cameras and subscribe to their frames."""
+        cfgs = {c.name: c for c in camera_observer.config.resolved()}
+        devs = {
+            c.name: d
+            for c, d in zip(
+                camera_observer.config.resolved(), camera_observer._devices, strict=True
+            )
+        }
+        missing = [n for n in self.cameras if n not in cfgs]
+        if missing:
+            raise InputError(
+                f"made for cameras {', '.join(self.cameras)}; this run has {', '.join(cfgs)}",
+                file=str(self.stereo_path),
+                field="cameras",
+            )
+        for c in self.sf.cameras:
+            serial = devs[c.name].info.serial
+            if c.serial and serial and c.serial != serial:
+                raise InputError(
+                    f"camera {c.name}: made for serial {c.serial}, this camera is {serial}",
+                    file=str(self.stereo_path),
+                    field="cameras",
+                )
+            rc = cfgs[c.name]
+            if [rc.width, rc.height] != list(self.sf.image_size):
+                raise InputError(
+                    f"made for {self.sf.image_size[0]}x{self.sf.image_size[1]} images, camera "
+                    f"{c.name} records {rc.width}x{rc.height}",
+                    file=str(self.stereo_path),
+                    field="image_size",
+                )
+        prev = camera_observer.config.preview
+        self.scale = {n: (1.0 / prev.factor if prev else 1.0) for n in self.cameras}
+        if self.live:
+            camera_observer.frame_listeners.append(self.on_frame)
+
+    # ------------------------------------------------------------ Observer API
+    def start(self, ctx: Any) -> None:
+        self._ctx = ctx
+        now = ctx.clock.wall_ns(__import__("time").monotonic_ns())
+        for topic, msg in calibration_messages(self.sf, now):
+            with contextlib.suppress(ValueError):  # the camera config has its own
+                ctx.log.register(topic, "foxglove.CameraCalibration")
+                ctx.log.write(topic, msg, now)
+        if not self.live:
+            return
+        ctx.log.register(
+            MARKERS_TOPIC,
+            "armctl.Markers",
+            metadata={
+                "tracker": "stereo",
+                "stereo": self.stereo_path.name,
+                "markers": ",".join(self.tracker.names),
+            },
+        )
+        for n in self.cameras:
+            ctx.log.register(f"/camera/{n}/annotations", "foxglove.ImageAnnotations")
+        self._thread = threading.Thread(target=self._work, name="armctl-stereo", daemon=True)
+        self._thread.start()
+
+    def on_frame(self, camera: str, trigger: Any, image: np.ndarray) -> None:
+        """From the camera observer's grab thread: never blocks."""
+        if trigger is None or camera not in self.cameras or self._ctx is None:
+            return
+        try:
+            self._q.put_nowait(
+                (camera, trigger.trigger_id, trigger.sample, trigger.t_mark_ns, image)
+            )
+        except queue.Full:
+            self.n_dropped += 1
+
+    def on_capture(self, mono_ns: int, sample: int, label: str, tags: dict[str, Any]) -> None:
+        return None
+
+    def on_sample(self, mono_ns: int, sample: int, command_kpa: Any, measured_kpa: Any) -> None:
+        return None
+
+    def fault(self) -> str | None:
+        return self._fault
+
+    def stop(self) -> None:
+        if self._thread is not None:
+            self._q.put(None)
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        if self._ctx is not None and self.live:
+            with contextlib.suppress(Exception):
+                self._ctx.log.metadata(
+                    "stereo_tracker",
+                    {"pairs_written": str(self.n_written), "frames_dropped": str(self.n_dropped)},
+                )
+        self._ctx = None
+
+    # ------------------------------------------------------------ worker
+    def _work(self) -> None:
+        while True:
+            item = self._q.get()
+            if item is None:
+                return
+            cam, tid, sample, t_mark, img = item
+            entry = self._pending.setdefault(tid, {"sample": sample, "t": t_mark})
+            entry[cam] = img
+            if not all(n in entry for n in self.cameras):
+                if len(self._pending) > 8:  # a partner frame that never came
+                    self._pending.pop(min(self._pending))
+                continue
+            self._pending.pop(tid)
+            try:
+                r = self.tracker.process(entry[self.cameras[0]], entry[self.cameras[1]])
+                ctx = self._ctx
+                wall = ctx.clock.wall_ns(entry["t"])
+                ctx.log.write(
+                    MARKERS_TOPIC, markers_record(entry["sample"], entry["t"], "stereo", r), wall
+                )
+                for i, n in enumerate(self.cameras):
+                    ctx.log.write(
+                        f"/camera/{n}/annotations", annotations(r, i, wall, self.scale[n]), wall
+                    )
+                self.n_written += 1
+            except Exception as e:  # noqa: BLE001 - a tracker failure ends the run safely
+                self._fault = f"stereo tracker failed: {type(e).__name__}: {e}"
+                return
