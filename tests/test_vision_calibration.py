@@ -51,7 +51,8 @@ def test_calibration_recovers_focal_lengths_baseline_and_distortion(bench) -> No
         assert abs(K[0, 0] / truth.K[0, 0] - 1) < 0.005
         assert abs(K[1, 1] / truth.K[1, 1] - 1) < 0.005
         # distortion: the recovered model moves pixels where the true one does (< 0.5 px
-        # over the inner 70 % of the image, where the true one moves them by up to ~3 px), and k1 has the true sign and size
+        # over the inner 70 % of the image, where the true one moves them by up to ~3 px),
+        # and k1 has the true sign and size
         est = truth.__class__(W, H, K, np.array(cal.D))
         xs, ys = np.meshgrid(np.linspace(0.15 * W, 0.85 * W, 9), np.linspace(0.15 * H, 0.85 * H, 7))
         rays = np.c_[(xs.ravel() - K[0, 2]) / K[0, 0], (ys.ravel() - K[1, 2]) / K[1, 1]]

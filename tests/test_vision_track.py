@@ -54,7 +54,7 @@ def run(tmp_path_factory) -> dict:
     res = execute_protocol(
         proto,
         out=tmp / "run.mcap",
-        time_scale=0.02,
+        time_scale=0.1,  # faster, and the arm still moves inside the analysis windows
         tracker="fake",
         cameras="fake",
         camera_opts={"width": str(W), "height": str(H), "image_format": "png"},
@@ -92,8 +92,9 @@ def test_run_track_analyze_matches_the_fake_tracker(run) -> None:
     stereo = {lv["level_kpa"]: lv for lv in analyze_log(tmp / "t.mcap")["levels"]}
     assert set(fake) == set(stereo) == {40.0, 50.0, 60.0, 70.0, 80.0}
     for k in fake:
-        # the fake tracker adds 0.4 mm noise per axis and averages a still window; stereo
-        # measures one frame: agreement to about the sum of both errors
+        # the fake tracker adds 0.4 mm noise per axis (0.64 mm mean 3-D error) and averages
+        # its still window; stereo measures the capture's frame pair: agreement to about
+        # the sum of both errors
         assert abs(fake[k]["mean_mm"] - stereo[k]["mean_mm"]) < 1.2, k
     assert stereo[80.0]["mean_mm"] > 5 * stereo[50.0]["mean_mm"]  # the paper's 80 kPa jump
     # an existing output is refused
@@ -179,3 +180,77 @@ def test_blurred_frame_still_measured_and_blank_frame_not_seen() -> None:
     assert len(detect_blobs(blank[0]).px) == 0
     r = MarkerTracker(st).process(*blank)
     assert np.isnan(r.position_mm).all() and np.isnan(r.residual_px).all()
+
+
+def test_foxglove_topics_are_valid_and_the_layout_shows_them(run) -> None:
+    import jsonschema
+
+    from armctl.log.reader import open_log
+    from armctl.log.schemas import SCHEMAS
+
+    tmp = run["tmp"]
+    out = tmp / "t.mcap"
+    if not out.exists():
+        assert (
+            _cli("track", "run.mcap", "--stereo", "stereo.yaml", "-o", "t.mcap", cwd=tmp).returncode
+            == 0
+        )
+    log = open_log(out)
+    topics = log.topics()
+    for tp in ("/markers/scene", "/camera/left/annotations", "/camera/right/annotations"):
+        msgs = log.messages(tp)
+        assert len(msgs) == 5, tp
+        for _, o in msgs:
+            jsonschema.validate(o, SCHEMAS[topics[tp].schema_name])
+    ann = log.messages("/camera/left/annotations")[0][1]
+    assert [t["text"] for t in ann["texts"]] == ["base", "s1_end", "tip"]
+    # annotations are drawn over the previews (1/8 of the frame by default)
+    assert all(0 <= c["position"]["x"] < W / 8 for c in ann["circles"])
+    layout = json.loads((ROOT / "docs" / "foxglove" / "armctl-layout.json").read_text())
+
+    def panels(node):  # noqa: ANN001
+        return [node] if isinstance(node, str) else panels(node["first"]) + panels(node["second"])
+
+    assert set(panels(layout["layout"])) == set(layout["configById"])
+    used = set()
+    for cfg in layout["configById"].values():
+        used |= {t for t, v in cfg.get("topics", {}).items() if v["visible"]}
+        im = cfg.get("imageMode", {})
+        used |= {im["imageTopic"], *im["annotations"]} if "imageTopic" in im else set()
+        used |= {p["value"].split(".")[0] for p in cfg.get("paths", [])}
+    assert used <= set(topics), used - set(topics)
+
+
+def test_live_stereo_tracker_during_a_run(run, tmp_path) -> None:
+    from armctl.errors import InputError
+    from armctl.log.reader import open_log
+    from armctl.runner.execute import execute_protocol
+
+    tmp = run["tmp"]
+    opts = {"width": str(W), "height": str(H), "image_format": "png"}
+    res = execute_protocol(
+        tmp / "s.yaml",
+        out=tmp_path / "live.mcap",
+        time_scale=0.02,
+        tracker="stereo",
+        stereo=tmp / "stereo.yaml",
+        cameras="fake",
+        camera_opts=opts,
+        install_signals=False,
+    )
+    assert res.exit_code == 0, res.reason
+    log = open_log(tmp_path / "live.mcap")
+    msgs = [o for _, o in log.messages("/markers/measured")]
+    assert len(msgs) == 5 and all(m["source"] == "stereo" for m in msgs)
+    assert all(mk["seen"] for m in msgs for mk in m["markers"])
+    cal = log.messages("/camera/right/calibration")
+    assert len(cal) == 1 and abs(cal[0][1]["P"][3] / cal[0][1]["K"][0] + 48) < 1.0  # -B
+    assert log.metadata()["stereo_tracker"]["pairs_written"] == "5"
+    with pytest.raises(InputError, match="needs --stereo"):
+        execute_protocol(tmp / "s.yaml", out=tmp_path / "x.mcap", tracker="stereo", cameras="fake")
+    with pytest.raises(InputError, match="1600x1200"):
+        execute_protocol(
+            tmp / "s.yaml", out=tmp_path / "y.mcap", tracker="stereo",
+            stereo=tmp / "stereo.yaml", cameras="fake",
+        )  # fmt: skip
+    assert not (tmp_path / "x.mcap").exists() and not (tmp_path / "y.mcap").exists()

@@ -221,26 +221,34 @@ def replace_markers(
     attachments: list[tuple[str, bytes, str]],
     record: tuple[str, dict[str, str]],
     what: str,
+    extra: dict[str, tuple[str, list[tuple[int, bytes]]]] | None = None,
 ) -> int:
     """Write ``dst``: a copy of ``log`` whose ``/markers/measured`` is ``msgs`` (log time ns,
     encoded ``armctl.Markers``), merged in time order; returns how many marker messages the
-    input had (replaced). Shared by ``import-markers`` and ``track``."""
+    input had (replaced). ``extra`` {topic: (schema name, msgs)} replaces further topics the
+    same way. Shared by ``import-markers`` and ``track``."""
     from armctl.analysis.logdata import TOPIC_MARKERS
     from armctl.log.writer import LogWriter
 
-    msgs = sorted(msgs, key=lambda m: m[0])
+    extra = extra or {}
+    stream = [(t, TOPIC_MARKERS, d) for t, d in msgs]
+    stream += [(t, tp, d) for tp, (_, ms) in extra.items() for t, d in ms]
+    stream.sort(key=lambda m: m[0])
+    replaced_topics = {TOPIC_MARKERS, *extra}
     topics = log.topics()
     schemas = log.schemas()
     replaced = topics[TOPIC_MARKERS].count if TOPIC_MARKERS in topics else 0
     w = LogWriter(dst)
     try:
         for tp, info in topics.items():
-            if tp == TOPIC_MARKERS:
+            if tp in replaced_topics:
                 continue
             w.register(
                 tp, info.schema_name, schema=schemas.get(info.schema_name), metadata=info.metadata
             )
         w.register(TOPIC_MARKERS, "armctl.Markers", metadata=tracker_meta)
+        for tp, (schema_name, _) in extra.items():
+            w.register(tp, schema_name)
         for a in log.attachments():
             w.attach(a.name, a.data or b"", a.media_type, a.log_time_ns)
         for name, blob, media in attachments:
@@ -251,14 +259,14 @@ def replace_markers(
         w.metadata(*record)
         i = 0
         for m in log.iter_raw():
-            if m.topic == TOPIC_MARKERS:
+            if m.topic in replaced_topics:
                 continue
-            while i < len(msgs) and msgs[i][0] <= m.log_time_ns:
-                w.write_encoded(TOPIC_MARKERS, msgs[i][1], msgs[i][0])
+            while i < len(stream) and stream[i][0] <= m.log_time_ns:
+                w.write_encoded(stream[i][1], stream[i][2], stream[i][0])
                 i += 1
             w.write_encoded(m.topic, m.data, m.log_time_ns, m.publish_time_ns)
-        for lt, d in msgs[i:]:
-            w.write_encoded(TOPIC_MARKERS, d, lt)
+        for lt, tp, d in stream[i:]:
+            w.write_encoded(tp, d, lt)
     except BaseException:
         w.close({"exit_code": "1", "reason": f"{what} failed"})
         raise

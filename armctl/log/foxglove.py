@@ -348,3 +348,52 @@ def image_annotations(
             for x, y, s, c in texts
         ],
     }
+
+
+def scene_update_spheres(
+    t_ns: int,
+    points_mm: Iterable[Sequence[float]],
+    *,
+    frame_id: str = "base",
+    entity_id: str = "markers",
+    rgba: Sequence[float] = (0.2, 0.8, 0.3, 1.0),
+    diameter_mm: float = 6.0,
+    labels: Sequence[str] = (),
+) -> dict[str, Any]:
+    """foxglove.SceneUpdate with one entity of spheres at ``points_mm`` (e.g. the measured
+    markers), each labelled by ``labels`` if given."""
+    k = MM_TO_M
+    pts = [list(p) for p in _aslist(points_mm)]
+    d = float(diameter_mm) * k
+    spheres = [
+        {"pose": pose((x, y, z)), "size": {"x": d, "y": d, "z": d}, "color": color(rgba)}
+        for x, y, z in pts
+    ]
+    texts = [
+        {
+            "pose": pose((x, y, z + 2 * diameter_mm)),
+            "billboard": True,
+            "font_size": 12.0,
+            "scale_invariant": True,
+            "color": color(rgba),
+            "text": str(t),
+        }
+        for (x, y, z), t in zip(pts, labels, strict=False)
+    ]
+    entity = {
+        "timestamp": timestamp(t_ns),
+        "frame_id": frame_id,
+        "id": entity_id,
+        "lifetime": duration(0),
+        "frame_locked": False,
+        "metadata": [],
+        "arrows": [],
+        "cubes": [],
+        "spheres": spheres,
+        "cylinders": [],
+        "lines": [],
+        "triangles": [],
+        "texts": texts,
+        "models": [],
+    }
+    return {"deletions": [], "entities": [entity]}

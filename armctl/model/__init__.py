@@ -1,6 +1,6 @@
 """The arm model: description, pressure <-> length calibration, PCC kinematics, IK, workspace.
 
-    from armctl.model import load_arm, Arm
+from armctl.model import load_arm, Arm
 """
 
 from armctl.model.arm import Arm, Forward, arm_from_text, load_arm

@@ -1,9 +1,9 @@
 """The arm: a validated description plus its calibration and kinematics, ready to predict.
 
-    from armctl.model import load_arm
-    arm = load_arm()                       # built-in paper arm (armctl/data/default_arm.yaml)
-    fwd = arm.forward_pressures([40, 0, 0, 0, 50, 0])
-    fwd.tip_mm, fwd.frames, fwd.theta_rad, ...
+from armctl.model import load_arm
+arm = load_arm()                       # built-in paper arm (armctl/data/default_arm.yaml)
+fwd = arm.forward_pressures([40, 0, 0, 0, 50, 0])
+fwd.tip_mm, fwd.frames, fwd.theta_rad, ...
 """
 
 from __future__ import annotations

@@ -94,8 +94,14 @@ class Curve:
         c = self.coef[k]
         c0, c1, c2, c3 = c[:, 0], c[:, 1], c[:, 2], c[:, 3]
         coef = np.stack(
-            [c0 + d * (c1 + d * (c2 + d * c3)), c1 + d * (2.0 * c2 + 3.0 * c3 * d),
-             c2 + 3.0 * c3 * d, c3], axis=-1)
+            [
+                c0 + d * (c1 + d * (c2 + d * c3)),
+                c1 + d * (2.0 * c2 + 3.0 * c3 * d),
+                c2 + 3.0 * c3 * d,
+                c3,
+            ],
+            axis=-1,
+        )
         coef[d == 0.0] = c[d == 0.0]  # unchanged pieces stay bit-identical
         return Pieces(knots, coef, float(self.y[0]))
 
@@ -182,8 +188,9 @@ class CurveBank:
     each way. Values must already be inside their curve's range (see ``check_pressures``).
     """
 
-    def __init__(self, curves: Sequence[Curve | Pieces], ids: Sequence[int],
-                 zero_at_origin: bool) -> None:
+    def __init__(
+        self, curves: Sequence[Curve | Pieces], ids: Sequence[int], zero_at_origin: bool
+    ) -> None:
         self.curves = list(curves)
         self.ids = np.asarray(ids, dtype=np.intp)
         x0s, x1s, coefs, luts = [], [], [], []

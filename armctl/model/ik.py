@@ -86,9 +86,11 @@ def _solve3(a, r):
     c12 = a01 * a02 - a00 * a12
     c22 = a00 * a11 - a01 * a01
     r0, r1, r2 = r
-    return ((c00 * r0 + c01 * r1 + c02 * r2) / det,
-            (c01 * r0 + c11 * r1 + c12 * r2) / det,
-            (c02 * r0 + c12 * r1 + c22 * r2) / det)
+    return (
+        (c00 * r0 + c01 * r1 + c02 * r2) / det,
+        (c01 * r0 + c11 * r1 + c12 * r2) / det,
+        (c02 * r0 + c12 * r1 + c22 * r2) / det,
+    )
 
 
 def _lm(sa, target, p, lo, hi, stop: float, max_iter: int):
@@ -122,8 +124,9 @@ def _lm(sa, target, p, lo, hi, stop: float, max_iter: int):
         if scale <= 0.0:
             break
         dmp = mu * scale
-        y0, y1, y2 = _solve3(((a00 + dmp, a01, a02), (a01, a11 + dmp, a12),
-                              (a02, a12, a22 + dmp)), e)
+        y0, y1, y2 = _solve3(
+            ((a00 + dmp, a01, a02), (a01, a11 + dmp, a12), (a02, a12, a22 + dmp)), e
+        )
         p_new = list(p)
         for j in cols:
             v = p[j] + j0[j] * y0 + j1[j] * y1 + j2[j] * y2
@@ -163,8 +166,9 @@ def solve(
     """
     target = np.asarray(target_mm, dtype=float)
     if target.shape != (3,) or not np.all(np.isfinite(target)):
-        raise InputError("the target must be three finite numbers (x, y, z in mm)",
-                         field="target_mm")
+        raise InputError(
+            "the target must be three finite numbers (x, y, z in mm)", field="target_mm"
+        )
     if not (tol_mm > 0 and np.isfinite(tol_mm)):
         raise InputError("the tolerance must be a positive number", field="tol_mm")
     sa = arm.single

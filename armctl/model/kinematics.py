@@ -53,8 +53,13 @@ class Geometry:
         s = np.where(np.abs(s) < 1e-15, 0.0, s)
         n = d.size
         # l_j - l_1 = -d [(c_j - c_1) u_x + (s_j - s_1) u_y], j = 2, 3
-        m = np.stack([np.stack([c[:, 1] - c[:, 0], s[:, 1] - s[:, 0]], -1),
-                      np.stack([c[:, 2] - c[:, 0], s[:, 2] - s[:, 0]], -1)], axis=-2)
+        m = np.stack(
+            [
+                np.stack([c[:, 1] - c[:, 0], s[:, 1] - s[:, 0]], -1),
+                np.stack([c[:, 2] - c[:, 0], s[:, 2] - s[:, 0]], -1),
+            ],
+            axis=-2,
+        )
         diff_to_u = np.linalg.inv(-d[:, None, None] * m)
         cbar, sbar = c.mean(axis=1), s.mean(axis=1)
         cbar = np.where(np.abs(cbar) < 1e-15, 0.0, cbar)
@@ -412,7 +417,8 @@ def backbone_points(lengths: np.ndarray, geom: Geometry, points_per_segment: int
             pts.append(local)
         else:
             base = frames[..., i - 1, :, :]
-            pts.append(np.einsum("...ij,...kj->...ki", base[..., :3, :3], local)
-                       + base[..., None, :3, 3])
+            pts.append(
+                np.einsum("...ij,...kj->...ki", base[..., :3, :3], local) + base[..., None, :3, 3]
+            )
         pts.append(frames[..., i, None, :3, 3])
     return np.concatenate(pts, axis=-2)

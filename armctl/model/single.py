@@ -36,8 +36,7 @@ class _Piecewise:
         k = bisect_right(self.xs, v)
         t = v - self.x[k]
         c1, c2, c3 = self.c1[k], self.c2[k], self.c3[k]
-        return (self.c0[k] + t * (c1 + t * (c2 + t * c3)),
-                c1 + t * (2.0 * c2 + t * (3.0 * c3)))
+        return (self.c0[k] + t * (c1 + t * (c2 + t * c3)), c1 + t * (2.0 * c2 + t * (3.0 * c3)))
 
     def value(self, v: float) -> float:
         k = bisect_right(self.xs, v)
@@ -68,12 +67,21 @@ def _mm3(a, b):
     a0, a1, a2 = a
     b0, b1, b2 = b
     return (
-        (a0[0] * b0[0] + a0[1] * b1[0] + a0[2] * b2[0], a0[0] * b0[1] + a0[1] * b1[1]
-         + a0[2] * b2[1], a0[0] * b0[2] + a0[1] * b1[2] + a0[2] * b2[2]),
-        (a1[0] * b0[0] + a1[1] * b1[0] + a1[2] * b2[0], a1[0] * b0[1] + a1[1] * b1[1]
-         + a1[2] * b2[1], a1[0] * b0[2] + a1[1] * b1[2] + a1[2] * b2[2]),
-        (a2[0] * b0[0] + a2[1] * b1[0] + a2[2] * b2[0], a2[0] * b0[1] + a2[1] * b1[1]
-         + a2[2] * b2[1], a2[0] * b0[2] + a2[1] * b1[2] + a2[2] * b2[2]),
+        (
+            a0[0] * b0[0] + a0[1] * b1[0] + a0[2] * b2[0],
+            a0[0] * b0[1] + a0[1] * b1[1] + a0[2] * b2[1],
+            a0[0] * b0[2] + a0[1] * b1[2] + a0[2] * b2[2],
+        ),
+        (
+            a1[0] * b0[0] + a1[1] * b1[0] + a1[2] * b2[0],
+            a1[0] * b0[1] + a1[1] * b1[1] + a1[2] * b2[1],
+            a1[0] * b0[2] + a1[1] * b1[2] + a1[2] * b2[2],
+        ),
+        (
+            a2[0] * b0[0] + a2[1] * b1[0] + a2[2] * b2[0],
+            a2[0] * b0[1] + a2[1] * b1[1] + a2[2] * b2[1],
+            a2[0] * b0[2] + a2[1] * b1[2] + a2[2] * b2[2],
+        ),
     )
 
 
@@ -103,9 +111,11 @@ class SingleArm:
             p1, p2, p3 = p[3 * k], p[3 * k + 1], p[3 * k + 2]
             q1, q2, q3 = pas.value(p1), pas.value(p2), pas.value(p3)
             r = self.rest
-            out += [r[3 * k] + act.value(p1) + q2 + q3,
-                    r[3 * k + 1] + act.value(p2) + q1 + q3,
-                    r[3 * k + 2] + act.value(p3) + q1 + q2]
+            out += [
+                r[3 * k] + act.value(p1) + q2 + q3,
+                r[3 * k + 1] + act.value(p2) + q1 + q3,
+                r[3 * k + 2] + act.value(p3) + q1 + q2,
+            ]
         return out
 
     def lengths_and_slopes(self, p):
@@ -116,12 +126,18 @@ class SingleArm:
             a = [act.value_slope(p[3 * k + j]) for j in range(3)]
             q = [pas.value_slope(p[3 * k + j]) for j in range(3)]
             r = self.rest
-            out += [r[3 * k] + a[0][0] + q[1][0] + q[2][0],
-                    r[3 * k + 1] + a[1][0] + q[0][0] + q[2][0],
-                    r[3 * k + 2] + a[2][0] + q[0][0] + q[1][0]]
-            blocks.append([[a[0][1], q[1][1], q[2][1]],
-                           [q[0][1], a[1][1], q[2][1]],
-                           [q[0][1], q[1][1], a[2][1]]])
+            out += [
+                r[3 * k] + a[0][0] + q[1][0] + q[2][0],
+                r[3 * k + 1] + a[1][0] + q[0][0] + q[2][0],
+                r[3 * k + 2] + a[2][0] + q[0][0] + q[1][0],
+            ]
+            blocks.append(
+                [
+                    [a[0][1], q[1][1], q[2][1]],
+                    [q[0][1], a[1][1], q[2][1]],
+                    [q[0][1], q[1][1], a[2][1]],
+                ]
+            )
         return out, blocks
 
     # -- kinematics --------------------------------------------------------------------
@@ -153,19 +169,30 @@ class SingleArm:
             s00, s01, s02 = 1.0 - b * ux * ux, -b * ux * uy, a * ux
             s11, s12 = 1.0 - b * uy * uy, a * uy
             s10, s20, s21, s22 = s01, -s02, -s12, cz
-            px, py, pz = (px + r00 * tx + r01 * ty + r02 * tz,
-                          py + r10 * tx + r11 * ty + r12 * tz,
-                          pz + r20 * tx + r21 * ty + r22 * tz)
+            px, py, pz = (
+                px + r00 * tx + r01 * ty + r02 * tz,
+                py + r10 * tx + r11 * ty + r12 * tz,
+                pz + r20 * tx + r21 * ty + r22 * tz,
+            )
             r00, r01, r02, r10, r11, r12, r20, r21, r22 = (
-                r00 * s00 + r01 * s10 + r02 * s20, r00 * s01 + r01 * s11 + r02 * s21,
+                r00 * s00 + r01 * s10 + r02 * s20,
+                r00 * s01 + r01 * s11 + r02 * s21,
                 r00 * s02 + r01 * s12 + r02 * s22,
-                r10 * s00 + r11 * s10 + r12 * s20, r10 * s01 + r11 * s11 + r12 * s21,
+                r10 * s00 + r11 * s10 + r12 * s20,
+                r10 * s01 + r11 * s11 + r12 * s21,
                 r10 * s02 + r11 * s12 + r12 * s22,
-                r20 * s00 + r21 * s10 + r22 * s20, r20 * s01 + r21 * s11 + r22 * s21,
+                r20 * s00 + r21 * s10 + r22 * s20,
+                r20 * s01 + r21 * s11 + r22 * s21,
                 r20 * s02 + r21 * s12 + r22 * s22,
             )
-            frames.append([[r00, r01, r02, px], [r10, r11, r12, py], [r20, r21, r22, pz],
-                           [0.0, 0.0, 0.0, 1.0]])
+            frames.append(
+                [
+                    [r00, r01, r02, px],
+                    [r10, r11, r12, py],
+                    [r20, r21, r22, pz],
+                    [0.0, 0.0, 0.0, 1.0],
+                ]
+            )
             kap.append(theta / length)
             phis.append(math.atan2(uy, ux))
             ths.append(theta)
@@ -184,20 +211,37 @@ class SingleArm:
             big_a, big_b = _bend_derivatives(theta, a, b)
             dead = self.dead[k]
             m = length * b + dead * a
-            rot = ((1.0 - b * ux * ux, -b * ux * uy, a * ux),
-                   (-b * ux * uy, 1.0 - b * uy * uy, a * uy),
-                   (-a * ux, -a * uy, cz))
-            seg.append((length, ux, uy, a, b, big_a, big_b, dead, m, rot,
-                        (ux * m, uy * m, length * a + dead * cz)))
+            rot = (
+                (1.0 - b * ux * ux, -b * ux * uy, a * ux),
+                (-b * ux * uy, 1.0 - b * uy * uy, a * uy),
+                (-a * ux, -a * uy, cz),
+            )
+            seg.append(
+                (
+                    length,
+                    ux,
+                    uy,
+                    a,
+                    b,
+                    big_a,
+                    big_b,
+                    dead,
+                    m,
+                    rot,
+                    (ux * m, uy * m, length * a + dead * cz),
+                )
+            )
         # backward: vn[k] = tip of segments k+1.. in the end frame of segment k
         vn = [None] * n
         v = (0.0, 0.0, 0.0)
         for k in range(n - 1, -1, -1):
             vn[k] = v
             rot, t = seg[k][9], seg[k][10]
-            v = (t[0] + rot[0][0] * v[0] + rot[0][1] * v[1] + rot[0][2] * v[2],
-                 t[1] + rot[1][0] * v[0] + rot[1][1] * v[1] + rot[1][2] * v[2],
-                 t[2] + rot[2][0] * v[0] + rot[2][1] * v[1] + rot[2][2] * v[2])
+            v = (
+                t[0] + rot[0][0] * v[0] + rot[0][1] * v[1] + rot[0][2] * v[2],
+                t[1] + rot[1][0] * v[0] + rot[1][1] * v[1] + rot[1][2] * v[2],
+                t[2] + rot[2][0] * v[0] + rot[2][1] * v[1] + rot[2][2] * v[2],
+            )
         tip = list(v)
         jac = [[0.0] * self.nc for _ in range(3)]
         q = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
@@ -210,9 +254,11 @@ class SingleArm:
             gg = g + big_a * vz - big_b * w
             awb = a * vz - b * w
             ez = e - big_a * w - a * vz
-            loc = ((b * ux, m + ux * ux * gg + awb - b * ux * vx, ux * uy * gg - b * ux * vy),
-                   (b * uy, ux * uy * gg - b * uy * vx, m + uy * uy * gg + awb - b * uy * vy),
-                   (a, ux * ez - a * vx, uy * ez - a * vy))
+            loc = (
+                (b * ux, m + ux * ux * gg + awb - b * ux * vx, ux * uy * gg - b * ux * vy),
+                (b * uy, ux * uy * gg - b * uy * vx, m + uy * uy * gg + awb - b * uy * vy),
+                (a, ux * ez - a * vx, uy * ez - a * vy),
+            )
             ta = self.to_arc[k]
             # base-frame derivative wrt (L, ux, uy), then wrt the three chamber lengths
             dl = _mm3(_mm3(q, loc), ta)

@@ -38,8 +38,9 @@ def sample_pressures(arm, samples: int, method: str = "random", seed: int = 0) -
         axes = [np.linspace(lo[i], hi[i], levels) for i in range(arm.n_chambers)]
         mesh = np.meshgrid(*axes, indexing="ij")
         return np.stack([m.ravel() for m in mesh], axis=-1)
-    raise InputError(f"unknown method {method!r} (choose from {', '.join(METHODS)})",
-                     field="method")
+    raise InputError(
+        f"unknown method {method!r} (choose from {', '.join(METHODS)})", field="method"
+    )
 
 
 def _hollow(tips: np.ndarray, span: tuple[float, float] | None) -> tuple[float, float]:
@@ -106,8 +107,13 @@ def compute(arm, samples: int = 20000, method: str = "random", seed: int = 0):
     return p, tips, out
 
 
-def plot(tips: np.ndarray, path: str | Path, info: dict, title: str = "workspace",
-         max_points: int = 20000) -> Path:
+def plot(
+    tips: np.ndarray,
+    path: str | Path,
+    info: dict,
+    title: str = "workspace",
+    max_points: int = 20000,
+) -> Path:
     """Write a PNG: a 3-D view and the xy, xz, yz projections (matplotlib, Agg)."""
     import matplotlib
 
@@ -123,8 +129,9 @@ def plot(tips: np.ndarray, path: str | Path, info: dict, title: str = "workspace
         tips = tips[idx]
     fig = plt.figure(figsize=(9, 7.5), dpi=90)
     ax = fig.add_subplot(2, 2, 1, projection="3d")
-    ax.scatter(tips[:, 0], tips[:, 1], tips[:, 2], s=0.3, c=tips[:, 2], cmap="viridis",
-               rasterized=True)
+    ax.scatter(
+        tips[:, 0], tips[:, 1], tips[:, 2], s=0.3, c=tips[:, 2], cmap="viridis", rasterized=True
+    )
     ax.scatter([0], [0], [0], c="red", s=12)
     ax.set_xlabel("x mm")
     ax.set_ylabel("y mm")
@@ -136,8 +143,9 @@ def plot(tips: np.ndarray, path: str | Path, info: dict, title: str = "workspace
         a.plot([0], [0], "r.", ms=6)
         if j == 2:  # the hollow around the axis
             zc = hollow["centre_mm"][2]
-            a.add_patch(plt.Circle((0.0, zc), hollow["radius_mm"], fill=False, color="red",
-                                   lw=1.0, ls="--"))
+            a.add_patch(
+                plt.Circle((0.0, zc), hollow["radius_mm"], fill=False, color="red", lw=1.0, ls="--")
+            )
         a.set_xlabel("xyz"[i] + " mm")
         a.set_ylabel("xyz"[j] + " mm")
         a.set_aspect("equal", adjustable="datalim")

@@ -23,6 +23,7 @@ from armctl.errors import InputError
 from armctl.vision.track import MarkerTracker, TrackResult, default_names, markers_record
 
 MARKERS_TOPIC = "/markers/measured"
+SCENE_TOPIC = "/markers/scene"  # the measured markers for Foxglove's 3D panel
 NAME_COLORS = [(0.2, 0.8, 0.2, 1.0), (0.2, 0.6, 1.0, 1.0), (1.0, 0.3, 0.2, 1.0)]
 
 
@@ -53,14 +54,28 @@ def annotations(r: TrackResult, cam: int, t_ns: int, scale: float = 1.0) -> dict
     def sc(v: float) -> float:  # a block-mean downscale by 1/scale: pixel centres move too
         return (v + 0.5) * scale - 0.5
 
-    circles = [(sc(x), sc(y), 10.0, (0.7, 0.7, 0.7, 0.8)) for x, y in r.blobs_px[cam]]
+    small, big = max(4.0, 24.0 * scale), max(6.0, 36.0 * scale)
+    circles = [(sc(x), sc(y), small, (0.7, 0.7, 0.7, 0.8)) for x, y in r.blobs_px[cam]]
     texts = []
     for k, (name, (x, y)) in enumerate(zip(r.names, r.matched_px[cam], strict=True)):
         if np.isfinite(x) and np.isfinite(y):
-            col = NAME_COLORS[min(k, len(NAME_COLORS) - 1)] if k < 2 else NAME_COLORS[-1]
-            circles.append((sc(x), sc(y), 16.0, col))
-            texts.append((sc(x) + 10, sc(y) - 10, name, col))
+            col = NAME_COLORS[min(k, len(NAME_COLORS) - 1)]
+            circles.append((sc(x), sc(y), big, col))
+            texts.append((sc(x) + big / 2, sc(y) - big / 2, name, col))
     return image_annotations(t_ns, circles, texts)
+
+
+def marker_scene(r: TrackResult, t_ns: int) -> dict[str, Any]:
+    """foxglove.SceneUpdate: a sphere per marker seen, labelled, in the arm's base frame."""
+    from armctl.log.foxglove import scene_update_spheres
+
+    seen = np.isfinite(r.position_mm).all(axis=1)
+    return scene_update_spheres(
+        t_ns,
+        r.position_mm[seen].tolist(),
+        labels=[n for n, s in zip(r.names, seen, strict=True) if s],
+        entity_id="markers-measured",
+    )
 
 
 class StereoLiveTracker:
@@ -142,6 +157,7 @@ class StereoLiveTracker:
                 "markers": ",".join(self.tracker.names),
             },
         )
+        ctx.log.register(SCENE_TOPIC, "foxglove.SceneUpdate")
         for n in self.cameras:
             ctx.log.register(f"/camera/{n}/annotations", "foxglove.ImageAnnotations")
         self._thread = threading.Thread(target=self._work, name="armctl-stereo", daemon=True)
@@ -201,6 +217,7 @@ class StereoLiveTracker:
                 ctx.log.write(
                     MARKERS_TOPIC, markers_record(entry["sample"], entry["t"], "stereo", r), wall
                 )
+                ctx.log.write(SCENE_TOPIC, marker_scene(r, wall), wall)
                 for i, n in enumerate(self.cameras):
                     ctx.log.write(
                         f"/camera/{n}/annotations", annotations(r, i, wall, self.scale[n]), wall

@@ -319,6 +319,13 @@ def track_log(
     cmd = data.command
     wall_offset = int(np.median(cmd.log_time_ns - cmd.t_mono_ns)) if len(cmd) else 0
     msgs: list[tuple[int, bytes]] = []
+    from armctl.vision.live import SCENE_TOPIC, annotations, marker_scene
+
+    scale = _preview_scale(log, lf)
+    notes: dict[str, tuple[str, list[tuple[int, bytes]]]] = {
+        f"/camera/{n}/annotations": ("foxglove.ImageAnnotations", []) for n in lf.cameras
+    }
+    notes[SCENE_TOPIC] = ("foxglove.SceneUpdate", [])
     counts = {"pairs": len(lf.pairs), "tracked": 0, "incomplete_pairs": 0, "unreadable": 0}
     seen = dict.fromkeys(tracker.names, 0)
     res_all: list[float] = []
@@ -339,7 +346,12 @@ def track_log(
                 seen[n] += 1
                 res_all.append(float(rr))
         rec = markers_record(fp.sample, fp.t_mono_ns, "stereo", r)
-        msgs.append((fp.t_mono_ns + wall_offset, encode_message(rec)))
+        wall = fp.t_mono_ns + wall_offset
+        msgs.append((wall, encode_message(rec)))
+        notes[SCENE_TOPIC][1].append((wall, encode_message(marker_scene(r, wall))))
+        for i, n in enumerate(lf.cameras):
+            ann = annotations(r, i, wall, scale[i])
+            notes[f"/camera/{n}/annotations"][1].append((wall, encode_message(ann)))
     replaced = replace_markers(
         log,
         data,
@@ -364,6 +376,7 @@ def track_log(
             },
         ),
         what="track",
+        extra=notes,
     )
     return {
         "ok": True,
@@ -393,3 +406,23 @@ def _log_arm(log: Any) -> Any:
         return load_arm(None)
     except Exception:  # noqa: BLE001 - naming then works without the reach rule
         return None
+
+
+def _preview_scale(log: Any, lf: LogFrames) -> list[float]:
+    """Per camera: preview width / frame width (annotations are drawn over the previews,
+    the only images in the log); 1 without previews."""
+    import base64
+
+    import cv2
+
+    out = []
+    for n, (w, _) in zip(lf.cameras, lf.sizes, strict=True):
+        s = 1.0
+        for _, _, obj in log.iter_messages([f"/camera/{n}/preview"]):
+            buf = np.frombuffer(base64.b64decode(obj.get("data", "")), dtype=np.uint8)
+            img = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if buf.size else None
+            if img is not None and w:
+                s = img.shape[1] / w
+            break
+        out.append(s)
+    return out
