@@ -77,7 +77,8 @@ def test_run_track_analyze_matches_the_fake_tracker(run) -> None:
     log = open_log(tmp / "t.mcap")
     msgs = [o for _, o in log.messages("/markers/measured")]
     assert len(msgs) == 5 and all(m["source"] == "stereo" for m in msgs)
-    # against the truth: the simulated true arm at the pressures of the capture
+    # against the truth: the simulated true arm at the measured pressures of the capture
+    # step (what the fake cameras draw)
     from armctl.sim.truearm import load_true_arm
 
     true_arm = load_true_arm()
@@ -86,16 +87,42 @@ def test_run_track_analyze_matches_the_fake_tracker(run) -> None:
         assert [mk["name"] for mk in m["markers"]] == ["base", "s1_end", "tip"]
         assert all(mk["seen"] and 0 <= mk["residual_px"] < 0.5 for mk in m["markers"])
         got = np.array([mk["position_mm"] for mk in m["markers"]])
-        truth = np.vstack([np.zeros(3), true_arm.positions(np.array(kpa[m["sample"] - 1]))])
+        truth = np.vstack([np.zeros(3), true_arm.positions(np.array(kpa[m["sample"]]))])
         assert np.linalg.norm(got - truth, axis=1).max() < 1.0
+    # Fig. 6 from the stereo markers = Fig. 6 from the true markers of the same instants
+    # (a copy of the log whose /markers/measured is the noiseless truth), within the stereo
+    # error; the fake tracker's table (noise 0.4 mm per axis, averaged over each still
+    # window while the cameras see the capture's instant) agrees more loosely
+    from armctl.analysis.logdata import load_run
+    from armctl.analysis.markers import replace_markers
+    from armctl.log.writer import encode_message
+
+    data, src = load_run(tmp / "run.mcap", want_state=False, want_markers=False)
+    off = int(np.median(data.command.log_time_ns - data.command.t_mono_ns))
+    truth_msgs = []
+    for m in msgs:
+        pos = np.vstack([np.zeros(3), true_arm.positions(np.array(kpa[m["sample"]]))])
+        rec = {
+            "sample": m["sample"],
+            "t_mono_ns": m["t_mono_ns"],
+            "source": "truth",
+            "markers": [
+                {"name": n, "position_mm": p.tolist()}
+                for n, p in zip(("base", "s1_end", "tip"), pos, strict=True)
+            ],
+        }
+        truth_msgs.append((m["t_mono_ns"] + off, encode_message(rec)))
+    replace_markers(
+        src, data, tmp / "truth.mcap", truth_msgs, tracker_meta={"tracker": "truth"},
+        attachments=[], record=("truth", {}), what="test",
+    )  # fmt: skip
+    truth_t = {lv["level_kpa"]: lv for lv in analyze_log(tmp / "truth.mcap")["levels"]}
     fake = {lv["level_kpa"]: lv for lv in analyze_log(tmp / "run.mcap")["levels"]}
     stereo = {lv["level_kpa"]: lv for lv in analyze_log(tmp / "t.mcap")["levels"]}
-    assert set(fake) == set(stereo) == {40.0, 50.0, 60.0, 70.0, 80.0}
+    assert set(fake) == set(stereo) == set(truth_t) == {40.0, 50.0, 60.0, 70.0, 80.0}
     for k in fake:
-        # the fake tracker adds 0.4 mm noise per axis (0.64 mm mean 3-D error) and averages
-        # its still window; stereo measures the capture's frame pair: agreement to about
-        # the sum of both errors
-        assert abs(fake[k]["mean_mm"] - stereo[k]["mean_mm"]) < 1.2, k
+        assert abs(truth_t[k]["mean_mm"] - stereo[k]["mean_mm"]) < 0.5, k
+        assert abs(fake[k]["mean_mm"] - stereo[k]["mean_mm"]) < 4.0, k
     assert stereo[80.0]["mean_mm"] > 5 * stereo[50.0]["mean_mm"]  # the paper's 80 kPa jump
     # an existing output is refused
     r = _cli("track", "run.mcap", "--stereo", "stereo.yaml", "-o", "t.mcap", cwd=tmp)

@@ -111,6 +111,8 @@ class CameraObserver:
         self.frame_listeners: list[Any] = []
         self._latest_kpa: np.ndarray | None = None
         self._capture_kpa: np.ndarray | None = None
+        self._capture_sample: int | None = None
+        self._capture_ready = threading.Event()
         self._scene: tuple[bytes, np.ndarray | None] = (b"", None)
         self.pairs_complete = 0
 
@@ -240,9 +242,11 @@ class CameraObserver:
 
     def on_capture(self, mono_ns: int, sample: int, label: str, tags: dict[str, Any]) -> None:
         if self._arm is not None and self.config.trigger == "software":
-            # the fake cameras draw the arm as it was at the capture, whenever each one
-            # renders: a consistent stereo pair (a reference copy, nothing computed here)
-            self._capture_kpa = self._latest_kpa
+            # the fake cameras draw the arm at the capture step's measured pressures (set by
+            # on_sample for that sample; the grab threads wait briefly for it), so both
+            # cameras show the same instant and the log says which one
+            self._capture_ready.clear()
+            self._capture_sample = int(sample)
         trig = _Trigger(self._next_trigger, int(mono_ns), int(sample), str(label), dict(tags))
         self._next_trigger += 1
         if self.config.trigger == "software":
@@ -259,11 +263,20 @@ class CameraObserver:
         if self._arm is not None:  # only the fake cameras draw the arm
             m = np.asarray(measured_kpa, dtype=float)
             self._latest_kpa = np.where(np.isfinite(m), m, np.asarray(command_kpa, dtype=float))
+            want = self._capture_sample
+            if want is not None and sample >= want:
+                self._capture_kpa = self._latest_kpa
+                self._capture_sample = None
+                self._capture_ready.set()
 
     def _scene_points(self) -> np.ndarray | None:
         """Marker positions (base, segment ends, tip) of the simulated true arm, mm; None if
         unknown."""
-        kpa = self._capture_kpa if self.config.trigger == "software" else self._latest_kpa
+        if self.config.trigger == "software":
+            self._capture_ready.wait(0.25)  # the log thread may be a few samples behind
+            kpa = self._capture_kpa
+        else:
+            kpa = self._latest_kpa
         if kpa is None:
             return None
         key = kpa.tobytes()
