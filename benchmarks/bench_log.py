@@ -109,15 +109,37 @@ def build_sample(i: int, t: int) -> list[tuple[str, dict]]:
         ("/pressure/command", {"sample": i, "t_mono_ns": t, "step_index": 3, "kpa": kpa}),
         (
             "/pressure/measured",
-            {"sample": i, "t_mono_ns": t, "kpa": meas, "lateness_ns": 41_000, "faults": [],
-             "retries": 0},
+            {
+                "sample": i,
+                "t_mono_ns": t,
+                "kpa": meas,
+                "lateness_ns": 41_000,
+                "faults": [],
+                "retries": 0,
+            },
         ),
         ("/prediction/tip", fx.pose_in_frame(t, "base", tip)),
         ("/prediction/commanded/tip", fx.pose_in_frame(t, "base", tip)),
-        ("/prediction/state", {"sample": i, "t_mono_ns": t, "source": "measured",
-                               "tip_mm": tip, "segments": [seg, seg]}),
-        ("/prediction/state", {"sample": i, "t_mono_ns": t, "source": "commanded",
-                               "tip_mm": tip, "segments": [seg, seg]}),
+        (
+            "/prediction/state",
+            {
+                "sample": i,
+                "t_mono_ns": t,
+                "source": "measured",
+                "tip_mm": tip,
+                "segments": [seg, seg],
+            },
+        ),
+        (
+            "/prediction/state",
+            {
+                "sample": i,
+                "t_mono_ns": t,
+                "source": "commanded",
+                "tip_mm": tip,
+                "segments": [seg, seg],
+            },
+        ),
         ("/tf", fx.frame_transforms(t, fx.chain_transforms(frames))),
     ]
     if i % BACKBONE_EVERY == 0:
@@ -194,21 +216,33 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     s, m = small, mix
     print(f"small messages ({s['messages']} x armctl.PressureCommand)")
-    print(f"  LogWriter.write         {s['msg_per_s']:>10,.0f} msg/s  "
-          f"({s['us_per_msg']:.2f} us/msg, of which JSON encoding {s['encode_us_per_msg']:.2f} us)")
+    print(
+        f"  LogWriter.write         {s['msg_per_s']:>10,.0f} msg/s  "
+        f"({s['us_per_msg']:.2f} us/msg, of which JSON encoding {s['encode_us_per_msg']:.2f} us)"
+    )
     print(f"  target                  {TARGET_MSG_S:>10,} msg/s  ratio {s['ratio_to_target']:.2f}x")
-    print(f"  mcap Writer.add_message {s['mcap_writer_msg_per_s_without_encoding']:>10,.0f} msg/s"
-          f"  ({s['mcap_writer_add_message_us']:.2f} us/msg, pre-encoded: writer alone)")
+    print(
+        f"  mcap Writer.add_message {s['mcap_writer_msg_per_s_without_encoding']:>10,.0f} msg/s"
+        f"  ({s['mcap_writer_add_message_us']:.2f} us/msg, pre-encoded: writer alone)"
+    )
     print(f"  on disk                 {s['bytes_per_msg']:.1f} bytes/msg (zstd)")
-    print(f"run mix ({m['samples']} samples, {m['messages_per_sample']:.1f} msg/sample; "
-          f"backbone every {BACKBONE_EVERY}th)")
-    print(f"  write                   {m['write_msg_per_s']:>10,.0f} msg/s  ratio "
-          f"{m['write_ratio_to_target']:.2f}x target")
-    print(f"  cost per sample         {m['write_us_per_sample']:.1f} us logging + "
-          f"{m['build_us_per_sample']:.1f} us building messages")
-    print(f"  size per sample         {m['bytes_per_sample_on_disk']:.0f} bytes on disk "
-          f"({m['json_bytes_per_sample']:.0f} bytes JSON, zstd {m['compression_ratio']:.1f}x); "
-          f"{m['mb_per_hour_at_100hz']:.0f} MB/hour at 100 Hz")
+    print(
+        f"run mix ({m['samples']} samples, {m['messages_per_sample']:.1f} msg/sample; "
+        f"backbone every {BACKBONE_EVERY}th)"
+    )
+    print(
+        f"  write                   {m['write_msg_per_s']:>10,.0f} msg/s  ratio "
+        f"{m['write_ratio_to_target']:.2f}x target"
+    )
+    print(
+        f"  cost per sample         {m['write_us_per_sample']:.1f} us logging + "
+        f"{m['build_us_per_sample']:.1f} us building messages"
+    )
+    print(
+        f"  size per sample         {m['bytes_per_sample_on_disk']:.0f} bytes on disk "
+        f"({m['json_bytes_per_sample']:.0f} bytes JSON, zstd {m['compression_ratio']:.1f}x); "
+        f"{m['mb_per_hour_at_100hz']:.0f} MB/hour at 100 Hz"
+    )
     print(f"  logging alone sustains  {m['max_sample_rate_hz_log_only']:,.0f} samples/s")
     print(f"  read back (open_log)    {m['read_msg_per_s']:>10,.0f} msg/s")
     print("(wall-clock on a shared machine: noisy)")

@@ -80,12 +80,14 @@ def loop_fk(lengths: np.ndarray, geom) -> np.ndarray:
                 px, pz = r * (1 - ct), r * st
             else:
                 px, pz = 0.0, length
-            bend = np.array([
-                [cp * cp * ct + sp * sp, cp * sp * (ct - 1), cp * st, cp * px],
-                [cp * sp * (ct - 1), sp * sp * ct + cp * cp, sp * st, sp * px],
-                [-cp * st, -sp * st, ct, pz],
-                [0.0, 0.0, 0.0, 1.0],
-            ])
+            bend = np.array(
+                [
+                    [cp * cp * ct + sp * sp, cp * sp * (ct - 1), cp * st, cp * px],
+                    [cp * sp * (ct - 1), sp * sp * ct + cp * cp, sp * st, sp * px],
+                    [-cp * st, -sp * st, ct, pz],
+                    [0.0, 0.0, 0.0, 1.0],
+                ]
+            )
             dead = np.eye(4)
             dead[2, 3] = geom.dead_mm[k]
             t = t @ bend @ dead
@@ -105,8 +107,9 @@ def bench_fk(arm, n: int, n_loop: int) -> dict:
     t_frames = best_of(lambda: arm.forward_lengths(lengths[: n // 10]), 1) * 10
     sub = lengths[:n_loop]
     t_loop = best_of(lambda: loop_fk(sub, arm.geometry), 1)
-    np.testing.assert_allclose(loop_fk(sub[:50], arm.geometry),
-                               kin.tips_from_lengths(sub[:50], arm.geometry), atol=1e-9)
+    np.testing.assert_allclose(
+        loop_fk(sub[:50], arm.geometry), kin.tips_from_lengths(sub[:50], arm.geometry), atol=1e-9
+    )
     per_loop = t_loop / n_loop
     return {
         "configs": n,
@@ -125,9 +128,11 @@ def bench_single(arm) -> dict:
     n = 2000
     arm.forward_pressures(p)
     out = {}
-    for name, fn in (("forward_pressures_us", lambda: arm.forward_pressures(p)),
-                     ("tips_from_pressures_us", lambda: arm.tips_from_pressures(p)),
-                     ("predict_dict_us", lambda: arm.predict_dict(p))):
+    for name, fn in (
+        ("forward_pressures_us", lambda: arm.forward_pressures(p)),
+        ("tips_from_pressures_us", lambda: arm.tips_from_pressures(p)),
+        ("predict_dict_us", lambda: arm.predict_dict(p)),
+    ):
         best = math.inf
         for _ in range(3):
             t0 = time.perf_counter()
@@ -232,33 +237,49 @@ def main() -> None:
         print(json.dumps(out))
         return
     fk, ik, su, sg = out["fk"], out["ik"], out["startup"], out["single"]
-    print(f"pinned: {pinned}; one tiny numpy op (4 elements) {out['reference_numpy_op_us']:.2f} us"
-          f" at start, {out['reference_numpy_op_us_end']:.2f} us at end")
+    print(
+        f"pinned: {pinned}; one tiny numpy op (4 elements) {out['reference_numpy_op_us']:.2f} us"
+        f" at start, {out['reference_numpy_op_us_end']:.2f} us at end"
+    )
     print(f"FK batch {fk['configs']:.0e} configs (default arm, tips only, best of 3):")
-    print(f"  from chamber lengths  {fk['tips_per_s_from_lengths'] / 1e6:8.2f} M tips/s"
-          "   (target >= 5)")
-    print(f"  from pressures        {fk['tips_per_s_from_pressures'] / 1e6:8.2f} M tips/s"
-          "   (calibration included)")
+    print(
+        f"  from chamber lengths  {fk['tips_per_s_from_lengths'] / 1e6:8.2f} M tips/s"
+        "   (target >= 5)"
+    )
+    print(
+        f"  from pressures        {fk['tips_per_s_from_pressures'] / 1e6:8.2f} M tips/s"
+        "   (calibration included)"
+    )
     print(f"  with all frames       {fk['forward_with_frames_per_s'] / 1e6:8.2f} M configs/s")
-    print(f"  per-config loop of 4x4 numpy products: {fk['loop_us_per_config']:.1f} us/config"
-          f" (measured on {fk['loop_configs_measured']}, extrapolated to {fk['configs']:.0e}:"
-          f" {fk['loop_extrapolated_s']:.1f} s); batch is {fk['ratio_vs_loop']:.0f}x faster")
-    print(f"single configuration: forward_pressures {sg['forward_pressures_us']:.1f} us, "
-          f"tips_from_pressures {sg['tips_from_pressures_us']:.1f} us, predict_dict "
-          f"{sg['predict_dict_us']:.1f} us")
+    print(
+        f"  per-config loop of 4x4 numpy products: {fk['loop_us_per_config']:.1f} us/config"
+        f" (measured on {fk['loop_configs_measured']}, extrapolated to {fk['configs']:.0e}:"
+        f" {fk['loop_extrapolated_s']:.1f} s); batch is {fk['ratio_vs_loop']:.0f}x faster"
+    )
+    print(
+        f"single configuration: forward_pressures {sg['forward_pressures_us']:.1f} us, "
+        f"tips_from_pressures {sg['tips_from_pressures_us']:.1f} us, predict_dict "
+        f"{sg['predict_dict_us']:.1f} us"
+    )
     print(f"IK over {ik['targets']} reachable targets (tips of random pressures):")
-    print(f"  ours  median {ik['median_ms']:.3f} ms, p95 {ik['p95_ms']:.3f} ms, solved to 1e-3 mm"
-          f" {100 * ik['solved_fraction_1e-3mm']:.1f} % (targets <= 1 ms, <= 5 ms, >= 99.5 %);"
-          f" start table built once in {ik['table_build_s'] * 1e3:.0f} ms")
-    print(f"  scipy.optimize.least_squares (first {ik['scipy_targets']} targets, same start,"
-          f" bounds and analytic Jacobian, default trf): median {ik['scipy_median_ms']:.2f} ms,"
-          f" p95 {ik['scipy_p95_ms']:.2f} ms,"
-          f" solved {100 * ik['scipy_solved_fraction_1e-3mm']:.1f} %;"
-          f" ratio scipy/ours (median) {ik['ratio_scipy_over_ours_median']:.1f}x")
-    print(f"start-up (median of 7): python -c pass {su['python_pass_s'] * 1e3:.0f} ms, "
-          f"python -c 'import numpy' {su['python_import_numpy_s'] * 1e3:.0f} ms, "
-          f"armctl predict {su['armctl_predict_s'] * 1e3:.0f} ms "
-          f"({su['ratio_predict_over_pass']:.1f}x python -c pass)")
+    print(
+        f"  ours  median {ik['median_ms']:.3f} ms, p95 {ik['p95_ms']:.3f} ms, solved to 1e-3 mm"
+        f" {100 * ik['solved_fraction_1e-3mm']:.1f} % (targets <= 1 ms, <= 5 ms, >= 99.5 %);"
+        f" start table built once in {ik['table_build_s'] * 1e3:.0f} ms"
+    )
+    print(
+        f"  scipy.optimize.least_squares (first {ik['scipy_targets']} targets, same start,"
+        f" bounds and analytic Jacobian, default trf): median {ik['scipy_median_ms']:.2f} ms,"
+        f" p95 {ik['scipy_p95_ms']:.2f} ms,"
+        f" solved {100 * ik['scipy_solved_fraction_1e-3mm']:.1f} %;"
+        f" ratio scipy/ours (median) {ik['ratio_scipy_over_ours_median']:.1f}x"
+    )
+    print(
+        f"start-up (median of 7): python -c pass {su['python_pass_s'] * 1e3:.0f} ms, "
+        f"python -c 'import numpy' {su['python_import_numpy_s'] * 1e3:.0f} ms, "
+        f"armctl predict {su['armctl_predict_s'] * 1e3:.0f} ms "
+        f"({su['ratio_predict_over_pass']:.1f}x python -c pass)"
+    )
 
 
 if __name__ == "__main__":

@@ -32,7 +32,6 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 
 def main() -> int:
@@ -45,14 +44,19 @@ def main() -> int:
 
     import cv2
 
-    from _vision_helpers import BOARD_IN_ARM, board_in_arm
     from armctl.cameras.fake import rig_camera
     from armctl.sim.truearm import load_true_arm
     from armctl.vision.board import BoardSpec
     from armctl.vision.calibrate import calibrate_stereo, detect_views, register_arm
     from armctl.vision.camera import relative_pose
     from armctl.vision.check import PAPER_TABLE_I, stereo_check
-    from armctl.vision.render import board_poses, render_board, render_markers
+    from armctl.vision.render import (
+        REGISTRATION_BOARD,
+        board_poses,
+        pose_matrix,
+        render_board,
+        render_markers,
+    )
     from armctl.vision.track import MarkerTracker, arm_reach_mm
     from armctl.vision.triangulate import Stereo
 
@@ -74,11 +78,12 @@ def main() -> int:
 
     cal_views = views_of([(f"v{i}", p) for i, p in enumerate(poses[: args.views])])
     held = views_of([(f"h{i}", p) for i, p in enumerate(poses[args.views :])])
-    reg = views_of([("reg", board_in_arm())])[0]
+    T_reg = pose_matrix(REGISTRATION_BOARD)
+    reg = views_of([("reg", (T_reg[:3, :3], T_reg[:3, 3]))])[0]
     t1 = time.perf_counter()
     sf, _ = calibrate_stereo(spec, cal_views, names=("left", "right"))
     t2 = time.perf_counter()
-    sf.arm_from_camera0 = register_arm(sf, reg, _pose(BOARD_IN_ARM)).ravel().tolist()
+    sf.arm_from_camera0 = register_arm(sf, reg, T_reg).ravel().tolist()
     _, T = relative_pose(*cams)
     focal_err = [abs(c.K[0] / m.K[0, 0] - 1) * 100 for c, m in zip(sf.cameras, cams, strict=True)]
     out["calibration"] = {
@@ -174,7 +179,8 @@ def main() -> int:
         )
         print(
             f"calibration ({c['views']} views, 1600x1200): RMS {c['rms_px']:.3f} px "
-            f"(target <= 0.2), baseline {c['baseline_mm']:.3f} mm ({c['baseline_error_pct']:.3f} %), "
+            f"(target <= 0.2), baseline {c['baseline_mm']:.3f} mm "
+            f"({c['baseline_error_pct']:.3f} %), "
             f"focal errors {', '.join(f'{v:.3f} %' for v in c['focal_error_pct'])}"
         )
         print(
@@ -193,16 +199,6 @@ def main() -> int:
             "(2 threads, reading TIFF files); target >= 30"
         )
     return 0
-
-
-def _pose(text: str) -> np.ndarray:
-    from armctl.vision.render import rotation
-
-    v = [float(x) for x in text.split(",")]
-    T = np.eye(4)
-    T[:3, :3] = rotation(*v[3:])
-    T[:3, 3] = v[:3]
-    return T
 
 
 if __name__ == "__main__":

@@ -6,7 +6,12 @@ tracker (the simulated true arm of armctl/data/true_arm.yaml), analyses the log 
 Optionally (--arm FILE) also re-predicts the same log with another arm (e.g. the one
 fig5_identification.py calibrated) and reports its error.
 
-    python experiments/fig6_location_error.py [--quick] [--arm FILE]
+    python experiments/fig6_location_error.py [--quick] [--arm FILE] [--measure stereo]
+
+``--measure stereo`` runs the paper's whole measurement chain instead of the fake tracker:
+calibration views of a ChArUco board rendered through the fake stereo pair, ``armctl stereo
+calibrate`` (with the registration view), the run with ``--cameras fake`` (frames of the
+simulated true arm's markers), ``armctl track``, then ``analyze`` on the tracked log.
 """
 
 from __future__ import annotations
@@ -20,6 +25,12 @@ from _common import PAPER, PROTOCOLS, md_table, parser, reduced_protocol, run_fa
 def main() -> int:
     ap = parser(__doc__)
     ap.add_argument("--arm", default=None, help="also re-predict with this arm file")
+    ap.add_argument(
+        "--measure",
+        choices=("fake", "stereo"),
+        default="fake",
+        help="markers from the fake tracker, or measured from the fake cameras' frames",
+    )
     args = ap.parse_args()
     setup_path()
     from armctl.analysis.analyze import analyze_log
@@ -32,7 +43,11 @@ def main() -> int:
         proto = reduced_protocol(proto, out, {"repetitions: 5": "repetitions: 2"})
     ts = args.time_scale or (0.02 if not args.quick else 0.02)
     log = out / "fig6_s_motion.mcap"
-    run_fake(proto, log, ts)
+    stereo_info = None
+    if args.measure == "stereo":
+        log, stereo_info = _stereo_chain(proto, out, ts, quick=args.quick)
+    else:
+        run_fake(proto, log, ts)
     rep = analyze_log(log, plot=out / "fig6_location_error.png")
     rows = []
     for lv in rep["levels"]:
@@ -53,7 +68,10 @@ def main() -> int:
     low = [lv for k, lv in by.items() if k <= 70]
     worst_low = max(low, key=lambda lv: lv["mean_mm"]) if low else None
     sd_low = max(low, key=lambda lv: lv["sd_mm"]) if low else None
-    lines = ["# Fig. 6: location error (fake rig, simulated true arm)", "", table]
+    how = "fake tracker" if stereo_info is None else "stereo measurement of the fake frames"
+    lines = [f"# Fig. 6: location error (fake rig, simulated true arm, {how})", "", table]
+    if stereo_info is not None:
+        lines += ["", stereo_info["text"]]
     cmp = []
     if worst_low:
         cmp.append(
@@ -77,6 +95,8 @@ def main() -> int:
         "(armctl/data/true_arm.yaml): a reproduction of the shape, not evidence."
     )
     result = {"levels": rep["levels"], "n_trials": rep["n_trials"], "log": str(log)}
+    if stereo_info is not None:
+        result["stereo"] = {k: v for k, v in stereo_info.items() if k != "text"}
     if args.arm:
         from armctl.analysis.logdata import sha256_of
         from armctl.model import load_arm
@@ -102,6 +122,54 @@ def main() -> int:
     print("\n".join(lines))
     print(f"fig6 done in {time.perf_counter() - t0:.1f} s -> {out}")
     return 0
+
+
+def _stereo_chain(proto, out, ts, quick: bool):  # noqa: ANN001, ANN202
+    """Calibrate the fake pair from rendered board views, run with fake cameras, track."""
+    from armctl.cameras.fake import rig_camera
+    from armctl.vision.board import BoardSpec
+    from armctl.vision.calibrate import calibrate_stereo, detect_views, register_arm
+    from armctl.vision.render import REGISTRATION_BOARD, board_view_images, pose_matrix
+    from armctl.vision.stereo_file import stereo_yaml
+    from armctl.vision.track import track_log
+
+    w, h = (800, 600) if quick else (1600, 1200)
+    cams = [rig_camera(i, 2, w, h) for i in range(2)]
+    spec = BoardSpec()
+    views = detect_views(spec, list(board_view_images(cams, spec, 8 if quick else 14, seed=3)))
+    reg = [v for v in views if v.name == "zreg"][0]
+    sf, _ = calibrate_stereo(
+        spec,
+        [v for v in views if v is not reg],
+        names=("left", "right"),
+        serials=("FAKE-0000", "FAKE-0001"),
+    )
+    sf.arm_from_camera0 = register_arm(sf, reg, pose_matrix(REGISTRATION_BOARD)).ravel().tolist()
+    stereo = out / "fig6_stereo.yaml"
+    stereo.write_text(stereo_yaml(sf))
+    raw = out / "fig6_s_motion_frames.mcap"
+    import shutil
+
+    shutil.rmtree(raw.with_suffix(""), ignore_errors=True)
+    opts = {"width": str(w), "height": str(h), "image_format": "png" if quick else "tiff"}
+    run_fake(proto, raw, ts, cameras="fake", camera_opts=opts)
+    tracked = out / "fig6_s_motion.mcap"
+    tracked.unlink(missing_ok=True)
+    res = track_log(raw, stereo, tracked)
+    text = (
+        f"Markers measured from {res['tracked']} of {res['pairs']} frame pairs "
+        f"({w}x{h}) with a calibration from {len(sf.views)} rendered board views (RMS "
+        f"{sf.rms_px:.3f} px, baseline {sf.baseline_mm:.3f} mm); markers seen: "
+        + ", ".join(f"{k} {v}" for k, v in res["seen"].items())
+        + f"; mean reprojection residual {res['residual_px_mean'] or float('nan'):.3f} px."
+    )
+    return tracked, {
+        "text": text,
+        "rms_px": sf.rms_px,
+        "baseline_mm": sf.baseline_mm,
+        "pairs": res["pairs"],
+        "seen": res["seen"],
+    }
 
 
 if __name__ == "__main__":

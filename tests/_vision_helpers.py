@@ -1,4 +1,4 @@
-"""Helpers for the vision tests: rendered board views and a stereo file of the fake rig."""
+"""Helpers for the vision tests: rendered board views of the fake bench in two folders."""
 
 from __future__ import annotations
 
@@ -8,32 +8,26 @@ import cv2
 import numpy as np
 
 from armctl.vision.board import BoardSpec
-from armctl.vision.render import board_poses, render_board, rotation
+from armctl.vision.render import REGISTRATION_BOARD, board_view_images, pose_matrix
 
-#: the registration board of the fake bench: standing upright 40 mm in front of the arm
-#: (on the cameras' side, -x), its columns along the arm's -y, its rows down the arm (-z),
-#: centred at the aim point (0, 0, 130)
-BOARD_IN_ARM = "-40,105,205,-69.282,69.282,-69.282"
+#: the registration board of the fake bench, as ``--board-in-arm`` takes it
+BOARD_IN_ARM = ",".join(f"{v:g}" for v in REGISTRATION_BOARD)
 
 
 def board_in_arm() -> tuple[np.ndarray, np.ndarray]:
-    v = [float(x) for x in BOARD_IN_ARM.split(",")]
-    return rotation(*v[3:]), np.array(v[:3])
+    T = pose_matrix(REGISTRATION_BOARD)
+    return T[:3, :3], T[:3, 3]
 
 
 def write_views(
     folder: Path, cams: list, spec: BoardSpec, n: int, seed: int = 0, registration: bool = True
 ) -> tuple[Path, Path]:
-    """Board views of the cams (posed in the arm frame) as cam0/ and cam1/ PNG folders;
-    with ``registration`` the last view ("zreg") is the board at BOARD_IN_ARM."""
+    """Board views (cams posed in the arm frame) as cam0/ and cam1/ PNG folders; with
+    ``registration`` the last view ("zreg") is the board at REGISTRATION_BOARD."""
     d0, d1 = folder / "cam0", folder / "cam1"
     d0.mkdir(parents=True)
     d1.mkdir(parents=True)
-    poses = [(f"v{i:02d}", p) for i, p in enumerate(board_poses(cams[0], spec, n, seed=seed))]
-    if registration:
-        poses.append(("zreg", board_in_arm()))
-    for name, (R, t) in poses:
-        for k, (c, d) in enumerate(zip(cams, (d0, d1), strict=True)):
-            img = render_board(c, spec, R, t, rng=np.random.default_rng([seed, k, len(name)]))
+    for name, imgs in board_view_images(cams, spec, n, seed=seed, registration=registration):
+        for img, d in zip(imgs, (d0, d1), strict=True):
             cv2.imwrite(str(d / f"{name}.png"), img)
     return d0, d1

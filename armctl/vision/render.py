@@ -259,6 +259,20 @@ def _texture(spec: BoardSpec, ppm: float, margin_mm: float) -> np.ndarray:
     return tex
 
 
+#: the fake bench's registration board in the arm's base frame (x, y, z mm, rotation vector
+#: deg): upright 40 mm in front of the arm on the cameras' side (-x), columns along the arm's
+#: -y, rows down the arm (-z), centred at the rig's aim point (0, 0, 130)
+REGISTRATION_BOARD = (-40.0, 105.0, 205.0, -69.282, 69.282, -69.282)
+
+
+def pose_matrix(pose: tuple[float, ...] | list[float]) -> np.ndarray:
+    """4x4 from (x, y, z mm, rx, ry, rz rotation vector deg)."""
+    T = np.eye(4)
+    T[:3, :3] = rotation(*pose[3:6])
+    T[:3, 3] = pose[:3]
+    return T
+
+
 def rotation(rx_deg: float, ry_deg: float, rz_deg: float) -> np.ndarray:
     """Rotation matrix of a rotation vector given in degrees (Rodrigues)."""
     import cv2
@@ -289,3 +303,28 @@ def board_poses(
         tw = cam.R.T @ (tc - cam.t)
         out.append((Rw, tw))
     return out
+
+
+def board_view_images(
+    cams: list[CameraModel],
+    spec: BoardSpec,
+    n: int,
+    seed: int = 0,
+    registration: bool = True,
+    style: Style = Style(),
+):  # noqa: ANN201 - yields (name, [image per camera])
+    """Rendered calibration views of the fake bench: ``n`` poses spread over camera 0's view
+    ("v00", ...), then, with ``registration``, the board at :data:`REGISTRATION_BOARD`
+    ("zreg")."""
+    poses = [(f"v{i:02d}", p) for i, p in enumerate(board_poses(cams[0], spec, n, seed=seed))]
+    if registration:
+        T = pose_matrix(REGISTRATION_BOARD)
+        poses.append(("zreg", (T[:3, :3], T[:3, 3])))
+    for k, (name, (R, t)) in enumerate(poses):
+        yield (
+            name,
+            [
+                render_board(c, spec, R, t, style=style, rng=np.random.default_rng([seed, k, i]))
+                for i, c in enumerate(cams)
+            ],
+        )
