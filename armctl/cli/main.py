@@ -36,6 +36,7 @@ COMMAND_MODULES = (
     "armctl.cli.camera_cmds",  # cameras
     "armctl.cli.board_cmds",  # board info, board test, board flash
     "armctl.cli.control_cmds",  # goto
+    "armctl.cli.stereo_cmds",  # stereo board|calibrate|check, track
 )
 
 
