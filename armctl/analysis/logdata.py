@@ -50,12 +50,12 @@ class RunData:
     captures: list[dict[str, Any]]
     markers: dict[str, Series]  # marker name -> positions (n, 3)
     predicted_tip: Series | None  # /prediction/state source=measured
-    # segment k's predicted end ("s<k>_end", source measured); only with want_segment_ends
-    predicted_ends: dict[str, Series] = field(default_factory=dict)
     metadata: dict[str, dict[str, str]]
     truncated: bool = False
     error: str | None = None
     final_command: bool = False  # the safe-state zero command was found
+    # segment k's predicted end ("s<k>_end", source measured); only with want_segment_ends
+    predicted_ends: dict[str, Series] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
     @property
