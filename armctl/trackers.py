@@ -15,6 +15,7 @@ from armctl.plugins import Registry
 
 TRACKERS: dict[str, str] = {
     "fake": "armctl.sim.tracker:create_fake_tracker",
+    "stereo": "armctl.vision.live:create_stereo_tracker",
 }
 REGISTRY = Registry("armctl.trackers", TRACKERS, what="tracker", field="--tracker")
 

@@ -21,10 +21,13 @@ def test_the_old_log_analyses_as_it_did() -> None:
     assert r.returncode == 0, r.stderr
     got = json.loads(r.stdout)
     want = json.loads((FIX / "small_sweep.analyze.json").read_text())  # 0.1.0's own output
-    for rep in (got, want):
-        rep.pop("elapsed_s")
-        rep.pop("log")
-    assert got == want
+    # the report has grown since (groups; the tip fields renamed for stereo markers): every
+    # number 0.1.0 reported is unchanged
+    renamed = {"predicted_tip_mm": "predicted_mm", "measured_tip_mm": "measured_mm"}
+    assert len(got["trials"]) == len(want["trials"]) == want["n_trials"] == 4
+    for g, w in zip(got["trials"], want["trials"], strict=True):
+        assert {k: g[renamed.get(k, k)] for k in w} == w
+    assert got["overall"] == want["overall"]
 
 
 def test_the_old_log_replays(tmp_path: Path) -> None:

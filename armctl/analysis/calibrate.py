@@ -107,10 +107,13 @@ def ident_from_log(path: str | Path, arm: Any, window_s: float = 0.2) -> tuple[A
                 p_l.append(0.0 if chamber == 0 else float(w.level_kpa))
                 len_l.append(ln[3 * (sid - 1) : 3 * sid])
                 rep_l.append(np.nan if w.repetition is None else w.repetition)
-    if not seg_l:
+    if not any(c != 0 for c in ch_l):
+        proto = data.metadata.get("run", {}).get("protocol") or "?"
         raise InputError(
-            "no identification points in the log (capture marks of sweep points "
-            "that pressurise one chamber, with markers)",
+            f"no identification steps in the log (protocol {proto}): "
+            "calibration needs sweep points that pressurise one chamber of a segment at a "
+            "time, with segment-end markers; run protocols/identification.yaml (a sweep with "
+            "segments and segment_chambers) with --tracker fake or import the markers",
             file=str(path),
         )
     return IdentRecord(
@@ -131,6 +134,7 @@ def calibrate(
     plot: str | Path | None = None,
     window_s: float = 0.2,
     lengths_csv: str | Path | None = None,
+    force: bool = False,
 ) -> dict[str, Any]:
     from armctl.analysis.calibration_fit import (
         arm_config_with_fits,
@@ -141,7 +145,14 @@ def calibrate(
         write_lengths_csv,
     )
     from armctl.model import load_arm
+    from armctl.outputs import PLOT_SUFFIXES, check_output
 
+    # every output is checked before any work (a bad --plot must not fail after -o is written)
+    check_output(out, "--out", force=force)
+    if plot is not None:
+        check_output(plot, "--plot", force=force, suffix=PLOT_SUFFIXES)
+    if lengths_csv is not None:
+        check_output(lengths_csv, "--lengths-csv", force=force)
     src = Path(source)
     warnings: list[str] = []
     is_log = False
@@ -169,7 +180,7 @@ def calibrate(
         rec, w = ident_from_log(src, base, window_s=window_s)
         warnings += w
         if lengths_csv is not None:
-            write_lengths_csv(lengths_csv, rec)
+            write_lengths_csv(lengths_csv, rec, force=force)
     else:
         if src.suffix.lower() == ".mcap":
             raise InputError("not an MCAP file (bad magic)", file=str(src))
@@ -190,9 +201,11 @@ def calibrate(
         "mean length per pressure level, made monotone by isotonic regression; geometry\n"
         "(chamber offset, angles, dead sections) is the base arm's."
     )
-    arm = write_arm_yaml(out, cfg, header)
+    arm = write_arm_yaml(out, cfg, header, force=force)
     if plot is not None:
-        plot_fits(fits, str(plot))
+        plot_fits(
+            fits, plot, title=f"Pressure-length calibration from {src.name}", force=force
+        )
     return {
         "ok": True,
         "source": str(src),

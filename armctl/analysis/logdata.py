@@ -54,6 +54,8 @@ class RunData:
     truncated: bool = False
     error: str | None = None
     final_command: bool = False  # the safe-state zero command was found
+    # segment k's predicted end ("s<k>_end", source measured); only with want_segment_ends
+    predicted_ends: dict[str, Series] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
 
     @property
@@ -154,16 +156,17 @@ def load_run(
     want_state: bool = True,
     want_markers: bool = True,
     want_measured: bool = True,
+    want_segment_ends: bool = False,
 ) -> tuple[RunData, Any]:
     """Read a log. Returns (RunData, the open reader). InputError if not an armctl log."""
     from armctl.log.reader import no_gc
 
     with no_gc():
-        return _load_run(path, want_state, want_markers, want_measured)
+        return _load_run(path, want_state, want_markers, want_measured, want_segment_ends)
 
 
 def _load_run(
-    path: str | Path, want_state: bool, want_markers: bool, want_measured: bool
+    path: str | Path, want_state: bool, want_markers: bool, want_measured: bool, want_ends: bool
 ) -> tuple[RunData, Any]:
     from armctl.log.reader import open_log
 
@@ -181,8 +184,9 @@ def _load_run(
         wanted.append(TOPIC_STATE)
     if want_markers and TOPIC_MARKERS in topics:
         wanted.append(TOPIC_MARKERS)
-    # the measured tip is all analysis needs of a state: decode up to its segments
-    got = log.read_json(wanted, until={TOPIC_STATE: b',"segments":'})
+    # the measured tip is all analysis needs of a state, unless the segment ends are asked for:
+    # decode up to its segments
+    got = log.read_json(wanted, until={} if want_ends else {TOPIC_STATE: b',"segments":'})
     states = got.get(TOPIC_STATE, ([], []))
     if any(not isinstance(o, dict) or "tip_mm" not in o for o in states[1]):
         states = log.read_json([TOPIC_STATE])[TOPIC_STATE]  # another key order: whole
@@ -218,6 +222,18 @@ def _load_run(
                 )
         except (KeyError, TypeError, ValueError, AttributeError):
             bad += 1
+    end_rows: dict[str, list[tuple[int, int, list[Any], int]]] = {}
+    for t, o in zip(*decoded(TOPIC_STATE), strict=True) if want_ends else ():
+        try:
+            if o.get("source") != "measured":
+                continue
+            for k, seg in enumerate(o.get("segments") or []):
+                end = seg.get("end_mm") or [None, None, None]
+                end_rows.setdefault(f"s{k + 1}_end", []).append(
+                    (int(o["sample"]), int(o.get("t_mono_ns", 0)), end, t)
+                )
+        except (KeyError, TypeError, ValueError, AttributeError):
+            bad += 1
     steps = [o for o in decoded(TOPIC_STEP)[1] if isinstance(o, dict)]
     captures = [o for o in decoded(TOPIC_CAPTURE)[1] if isinstance(o, dict)]
     if cmd_cols is None:  # an odd message somewhere: row by row, skipping what is wrong
@@ -242,6 +258,7 @@ def _load_run(
         captures=sorted(captures, key=lambda c: int(c.get("sample", 0))),
         markers={k: _series(_rows_columns(v), 3)[0] for k, v in mark_rows.items()},
         predicted_tip=state_s if len(state_s) else None,
+        predicted_ends={k: _series(_rows_columns(v), 3)[0] for k, v in end_rows.items()},
         metadata=meta,
         truncated=bool(log.truncated),
         error=log.error,

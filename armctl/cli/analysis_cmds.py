@@ -10,11 +10,12 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import JSON_HELP, emit
+from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, print_warnings
 
-ANALYZE_HELP = """Location error per pressure level (paper Fig. 6): distance between the predicted
-tip (from the measured pressures) and the measured tip marker, averaged over each capture's
-still window; mean, SD, max and n per level, and repeatability across repetitions."""
+ANALYZE_HELP = """Location error (paper Fig. 6): distance between the predicted point (from the
+measured pressures) and its marker, averaged over each capture's still window; mean, SD, max
+and n per group of trials that commanded the same thing (sweep, chambers, level), and
+repeatability across repetitions."""
 
 CALIBRATE_HELP = """Fit the pressure-to-length calibration (paper Fig. 5) from identification
 data: a log with segment-end markers (lengths derived by inverting the kinematics) or a lengths
@@ -30,21 +31,29 @@ log's first capture mark (--align capture) or its first sample (--align start), 
 def _levels_table(rep: dict[str, Any], con: Any) -> None:
     from rich.table import Table
 
-    t = Table(title=f"location error ({rep['n_trials']} trials)", show_edge=False)
+    t = Table(
+        title=f"location error of the {rep['predicted']} ({rep['n_trials']} trials, "
+        f"protocol {rep['protocol']})",
+        show_edge=False,
+    )
+    for c in ("sweep", "chambers"):
+        t.add_column(c, no_wrap=True)
     for c in ("level kPa", "n", "mean mm", "SD mm", "max mm", "repeat. RMS mm"):
         t.add_column(c, justify="right")
-    for lv in rep["levels"]:
+    for g in rep["groups"]:
         t.add_row(
-            f"{lv['level_kpa']:g}",
-            str(lv["n"]),
-            f"{lv['mean_mm']:.2f}",
-            f"{lv['sd_mm']:.2f}",
-            f"{lv['max_mm']:.2f}",
-            f"{lv['repeatability']['rms_from_mean_mm']:.2f}",
+            g["sweep"] or "-",
+            "+".join(g["chambers"]) or "-",
+            f"{g['level_kpa']:g}",
+            str(g["n"]),
+            f"{g['mean_mm']:.2f}",
+            f"{g['sd_mm']:.2f}",
+            f"{g['max_mm']:.2f}",
+            f"{g['repeatability']['rms_from_mean_mm']:.2f}",
         )
     con.print(t)
-    for w in rep.get("warnings") or []:
-        con.print(f"[yellow]warning:[/yellow] {w}")
+    con.print(f"groups: {rep['grouping']}")
+    print_warnings(con, rep.get("warnings"))
     if rep.get("plot"):
         con.print(f"plot: {rep['plot']}")
 
@@ -62,8 +71,7 @@ def _calib_human(rep: dict[str, Any], con: Any) -> None:
             f"(residual RMS {a['residual_rms_mm']:.3f} mm, max {a['residual_max_mm']:.3f})"
             f"; passive RMS {p['residual_rms_mm']:.3f} mm"
         )
-    for w in rep.get("warnings") or []:
-        con.print(f"[yellow]warning:[/yellow] {w}")
+    print_warnings(con, rep.get("warnings"))
 
 
 def register(app: typer.Typer) -> None:
@@ -72,12 +80,22 @@ def register(app: typer.Typer) -> None:
         log: Path = typer.Argument(..., help="Run log (MCAP) with predictions and markers."),
         plot: Path = typer.Option(None, "--plot", help="Write a Fig. 6-like PNG."),
         window_s: float = typer.Option(0.2, "--window-s", help="Averaging window after a capture."),
-        marker: str = typer.Option("tip", "--marker", help="Marker compared with the tip."),
+        marker: str = typer.Option(
+            "tip",
+            "--marker",
+            help="Marker compared with its prediction: tip, or s<k>_end (segment k's end).",
+        ),
+        paper: bool = typer.Option(
+            False, "--paper", help="Show the paper's reported Fig. 6 values on the plot."
+        ),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.analysis.analyze import analyze_log
 
-        rep = analyze_log(log, window_s=window_s, marker=marker, plot=plot)
+        rep = analyze_log(
+            log, window_s=window_s, marker=marker, plot=plot, paper=paper, force=force
+        )
         emit(rep, as_json, lambda con: _levels_table(rep, con))
 
     @app.command("calibrate", help=CALIBRATE_HELP)
@@ -90,12 +108,19 @@ def register(app: typer.Typer) -> None:
             None, "--lengths-csv", help="Also write the derived lengths (log input) as CSV."
         ),
         window_s: float = typer.Option(0.2, "--window-s", help="Averaging window after a capture."),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.analysis.calibrate import calibrate as run_calibrate
 
         rep = run_calibrate(
-            source, out, arm_path=arm, plot=plot, window_s=window_s, lengths_csv=lengths_csv
+            source,
+            out,
+            arm_path=arm,
+            plot=plot,
+            window_s=window_s,
+            lengths_csv=lengths_csv,
+            force=force,
         )
         emit(rep, as_json, lambda con: _calib_human(rep, con))
 
@@ -106,12 +131,13 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(None, "-o", "--out", help="New log [default: LOG-markers.mcap]."),
         align: str = typer.Option("capture", "--align", help="CSV time 0 = capture | start."),
         offset_s: float = typer.Option(0.0, "--offset-s", help="Added to every CSV time (s)."),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.analysis.markers import import_markers as run_import
 
         dest = out if out is not None else log.with_name(f"{log.stem}-markers.mcap")
-        rep = run_import(log, csv_file, dest, align_to=align, offset_s=offset_s)
+        rep = run_import(log, csv_file, dest, align_to=align, offset_s=offset_s, force=force)
         emit(
             rep,
             as_json,

@@ -25,6 +25,9 @@ COMMAND_MODULES = (
     "armctl.cli.replay_cmd",  # replay
     "armctl.cli.analysis_cmds",  # analyze, calibrate, import-markers
     "armctl.cli.camera_cmds",  # cameras
+    "armctl.cli.board_cmds",  # board info, board test, board flash
+    "armctl.cli.control_cmds",  # goto
+    "armctl.cli.stereo_cmds",  # stereo board|calibrate|check, track
 )
 
 if TYPE_CHECKING:
@@ -89,6 +92,8 @@ def _error_line(msg: str, as_json: bool, code: int) -> int:
 def main(argv: list[str] | None = None) -> None:
     args = list(sys.argv[1:] if argv is None else argv)
     as_json = "--json" in args
+    if hasattr(signal, "SIGXFSZ"):  # a file-size limit is a write error (EFBIG), not death
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     from armctl.cli.predict_cmd import fast_args, fast_main
 
     fast = fast_args(args)

@@ -279,3 +279,88 @@ def camera_calibration(
         "R": [float(v) for v in _aslist(r)],
         "P": pp,
     }
+
+
+def image_annotations(
+    t_ns: int,
+    circles: Sequence[tuple[float, float, float, Sequence[float]]] = (),
+    texts: Sequence[tuple[float, float, str, Sequence[float]]] = (),
+) -> dict[str, Any]:
+    """foxglove.ImageAnnotations: ``circles`` as (x px, y px, diameter px, rgba outline),
+    ``texts`` as (x px, y px, text, rgba colour); no point annotations."""
+    ts = timestamp(t_ns)
+    clear = color((0.0, 0.0, 0.0, 0.0))
+    return {
+        "circles": [
+            {
+                "timestamp": ts,
+                "position": {"x": float(x), "y": float(y)},
+                "diameter": float(d),
+                "thickness": 2.0,
+                "fill_color": clear,
+                "outline_color": color(c),
+            }
+            for x, y, d, c in circles
+        ],
+        "points": [],
+        "texts": [
+            {
+                "timestamp": ts,
+                "position": {"x": float(x), "y": float(y)},
+                "text": str(s),
+                "font_size": 14.0,
+                "text_color": color(c),
+                "background_color": color((0.0, 0.0, 0.0, 0.5)),
+            }
+            for x, y, s, c in texts
+        ],
+    }
+
+
+def scene_update_spheres(
+    t_ns: int,
+    points_mm: Iterable[Sequence[float]],
+    *,
+    frame_id: str = "base",
+    entity_id: str = "markers",
+    rgba: Sequence[float] = (0.2, 0.8, 0.3, 1.0),
+    diameter_mm: float = 6.0,
+    labels: Sequence[str] = (),
+) -> dict[str, Any]:
+    """foxglove.SceneUpdate with one entity of spheres at ``points_mm`` (e.g. the measured
+    markers), each labelled by ``labels`` if given."""
+    k = MM_TO_M
+    pts = [list(p) for p in _aslist(points_mm)]
+    d = float(diameter_mm) * k
+    spheres = [
+        {"pose": pose((x, y, z)), "size": {"x": d, "y": d, "z": d}, "color": color(rgba)}
+        for x, y, z in pts
+    ]
+    texts = [
+        {
+            "pose": pose((x, y, z + 2 * diameter_mm)),
+            "billboard": True,
+            "font_size": 12.0,
+            "scale_invariant": True,
+            "color": color(rgba),
+            "text": str(t),
+        }
+        for (x, y, z), t in zip(pts, labels, strict=False)
+    ]
+    entity = {
+        "timestamp": timestamp(t_ns),
+        "frame_id": frame_id,
+        "id": entity_id,
+        "lifetime": duration(0),
+        "frame_locked": False,
+        "metadata": [],
+        "arrows": [],
+        "cubes": [],
+        "spheres": spheres,
+        "cylinders": [],
+        "lines": [],
+        "triangles": [],
+        "texts": texts,
+        "models": [],
+    }
+    return {"deletions": [], "entities": [entity]}

@@ -321,27 +321,33 @@ def replay_log(
     progress: Any = None,
     install_signals: bool = True,
     command_line: list[str] | None = None,
+    force: bool = False,
 ) -> dict[str, Any]:
     """Replay ``src`` (see the module doc). Returns the report (``armctl replay --json``)."""
-    from armctl.hal.registry import create_backend
+    from armctl.hal.registry import backend_class, create_backend
     from armctl.hal.rig import load_rig
-    from armctl.runner.setup import backend_options, default_out_path, default_tracker
+    from armctl.outputs import check_output
+    from armctl.runner.execute import open_log_writer
+    from armctl.runner.setup import backend_options, default_tracker, free_out_path
     from armctl.trackers import make_tracker
 
     src = Path(src)
+    if out is not None:
+        check_output(out, "--out", force=force, suffix=".mcap")
     plan = plan_replay(src, rate=rate, start_s=start_s, end_s=end_s, loop=loop)
     n_ch = plan["data"].n_channels
     the_rig = load_rig(rig, n_channels=n_ch)
     check_rig(plan, the_rig)
-    if dry_run:
-        return plan_summary(plan)
+    # every option is checked before the dry run returns, as the replay itself would
+    backend_class(backend)
     the_arm = _arm_for(plan["data"], plan["log"], arm)
     if int(the_arm.n_chambers) != n_ch:
         raise InputError(
             f"the log drives {n_ch} chambers but the arm has {the_arm.n_chambers}", field="--arm"
         )
     obs = make_tracker(default_tracker(tracker, backend), true_arm)
-    out_path = Path(out) if out is not None else default_out_path("replay-" + plan["schedule"].name)
+    out_path = Path(out) if out is not None else free_out_path(f"replay-{plan['schedule'].name}")
+    check_output(out_path, "--out", force=force, suffix=".mcap")
     if out_path.resolve() == src.resolve():
         raise InputError("--out must not be the log being replayed", field="--out")
     # the fake rig's physics follows the replay: recorded sim speed x replay speed
@@ -352,10 +358,11 @@ def replay_log(
     )
     opts = backend_options(backend, backend_opts, speed)
     be = create_backend(backend, rig=the_rig, port=port, options=opts, n_channels=n_ch)
-    from armctl.log.writer import LogWriter
+    if dry_run:
+        return plan_summary(plan)
     from armctl.runner.engine import run_schedule
 
-    w = LogWriter(out_path)
+    w, out_path = open_log_writer(out_path, out is not None, force)
     f = plan["facts"]
     replay_meta = {
         "source_path": str(src.resolve()),

@@ -41,8 +41,13 @@ class ScheduleCursor:
         skip ahead)."""
         return self.offsets[self.seg_i] + self.j
 
-    def command(self) -> np.ndarray:
-        return self.seg.command(self.j)
+    def command(self, sample: int = 0, last: np.ndarray | None = None) -> np.ndarray:
+        """The current sample's command; a live (closed-loop) segment computes it from the
+        sample index and the last command sent."""
+        live = getattr(self.seg, "live", None)
+        if live is None:
+            return self.seg.command(self.j)
+        return live.command(sample, last)
 
     def enter(self, sample: int) -> list[tuple[int, int]]:
         """``[(sample, segment)]`` if the current segment starts now (not reported yet)."""
@@ -73,18 +78,29 @@ class ScheduleCursor:
                     entries.append((sample + n - left, self.seg_i))
         return entries
 
-    def advance(self, measured: np.ndarray, cmd: np.ndarray) -> tuple[str, str, str] | None:
+    def advance(
+        self, measured: np.ndarray, cmd: np.ndarray, confirmed: bool = True
+    ) -> tuple[str, str, str] | None:
         """After the exchange of the current sample: move on one sample (or to the next
-        segment when a settle-hold has settled). Returns an event ``(name, level, message)``
-        when a settle-hold ends (settled early, or timed out), else None."""
+        segment when a settle-hold has settled or a live segment is done). Returns an event
+        ``(name, level, message)`` when a settle-hold ends (settled early, or timed out),
+        else None. ``confirmed`` False (nothing was measured): neither settled nor not.
+        RunAborted if a live segment is not done within its samples."""
         seg = self.seg
         self.j += 1
         j = self.j
-        done = j >= seg.n_samples
+        live = getattr(seg, "live", None)
+        done = j >= seg.n_samples or (live is not None and live.done)
+        if done and live is not None and not live.done:
+            from armctl.runner.engine import RunAborted
+
+            raise RunAborted(f"{seg.label}: not done within {seg.n_samples} samples")
         event: Any = None
         tol = seg.settle_tol_kpa
         if tol is not None:
-            if bool(np.all(np.abs(measured - cmd) <= tol)):
+            if not confirmed:
+                pass  # nothing measured: neither settled nor unsettled
+            elif bool(np.all(np.abs(measured - cmd) <= tol)):
                 self.settle_count += 1
             else:
                 self.settle_count = 0

@@ -9,9 +9,10 @@ skipped and counted as missed; the schedule keeps wall time (the skipped command
 sent). Per sample the loop commands ``Segment.command(j)`` through ``backend.exchange``,
 checks the interlock (any measured pressure above ``schedule.max_pressure_kpa``, or any
 fault flag from the backend, aborts within that sample), runs settle-hold logic, fires
-capture marks (observers' ``on_capture``) and hands ``(sample, t, command, reading)`` to ONE
-log thread (:mod:`armctl.runner.logthread`), which predicts, writes every topic and calls
-observers' ``on_sample``.
+capture marks (observers' ``on_capture``), takes a live segment's command from its
+controller (``Segment.live``: read each sample, ends the segment when done) and hands
+``(sample, t, command, reading)`` to ONE log thread (:mod:`armctl.runner.logthread`), which
+predicts, writes every topic and calls observers' ``on_sample``.
 
 Safe state, on every exit path (normal end, exception, Ctrl-C, SIGTERM, SIGHUP, backend
 error, interlock, observer or log fault): ``backend.vent()`` (retried once), the zero command
@@ -248,6 +249,7 @@ class _Run:
         self.period_ns = max(1, round(1e9 / float(schedule.rate_hz)))
         self.lateness = array.array("q")
         self.samples = 0
+        self.unconfirmed = 0  # exchanges without a valid reply in time (serial backends)
         self.missed = 0
         self.captures = 0
         self.settle_timeouts = 0
@@ -350,8 +352,13 @@ class _Run:
         self.publisher.event(
             mono0, self.run_clock, None, "start", "info", f"run of {self.schedule.name!r} starting"
         )
+        for w in self.run_meta.get("compile_warnings") or []:  # the dry run's warnings
+            self.publisher.event(mono0, self.run_clock, None, "warning", "warning", str(w))
         try:
             self.backend.open()
+            fit = getattr(self.backend, "set_sample_period", None)
+            if fit is not None:  # serial backends: an exchange's time budget, link timeout
+                fit(self.period_ns / 1e9)
         finally:
             self._write_run_meta()
         ctx = RunContext(
@@ -466,12 +473,15 @@ class _Run:
                 pending_captures.clear()
 
             seg = cur.seg
-            cmd = cur.command()
+            cmd = cur.command(k, self.last_command)
             self.moved = True
             reading = exchange(cmd)
             self.k = k + 1  # the next free sample index (the final zero command's, if we stop)
             self.last_command = cmd
             self.samples += 1
+            confirmed = reading.confirmed
+            if not confirmed:
+                self.unconfirmed += 1
             lateness.append(late)
             m = reading.measured_kpa
             put(Sample(SAMPLE, k, now, late, seg.step_index, cmd, reading, cur.position, cur.seg_i))
@@ -493,7 +503,7 @@ class _Run:
                 if f:
                     raise RunAborted(f"observer {getattr(obs, 'name', '?')!r} fault: {f}")
 
-            event = cur.advance(m, cmd)
+            event = cur.advance(m, cmd, confirmed)
             if event is not None:
                 put(Event(EVENT, k, now, *event))
                 self.settle_timeouts = cur.settle_timeouts
@@ -573,6 +583,7 @@ class _Run:
             exit_code=exit_code,
             reason=reason,
             samples=self.samples,
+            unconfirmed=self.unconfirmed,
             missed=self.missed,
             lateness_p50_ns=_percentile(self.lateness, 50),
             lateness_p99_ns=_percentile(self.lateness, 99),

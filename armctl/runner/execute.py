@@ -25,9 +25,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from armctl.errors import InputError
+from armctl.errors import ArmctlError, InputError
 from armctl.runner.result import RunResult
-from armctl.runner.setup import DEFAULT_RUNS_DIR, backend_options, default_out_path, default_tracker
+from armctl.runner.setup import (
+    DEFAULT_RUNS_DIR,
+    _candidates,
+    backend_options,
+    default_tracker,
+    free_out_path,
+)
 
 if TYPE_CHECKING:
     from armctl.hal.base import PressureBackend
@@ -52,7 +58,9 @@ class RunOptions:
     camera_opts: dict[str, str] = field(default_factory=dict)
     tracker: str | None = None  # None: "fake" on the fake backend, "none" otherwise
     true_arm: str | Path | None = None
+    stereo: str | Path | None = None  # stereo.yaml: calibrations logged; --tracker stereo
     predict: bool = True
+    force: bool = False  # replace an existing --out (armctl.outputs)
     runs_dir: str | Path = DEFAULT_RUNS_DIR
     progress: Any = None  # callable(ProgressInfo), from the log thread
     time_source: Any = None  # see run_schedule
@@ -76,19 +84,17 @@ class PreparedRun:
     info: dict[str, Any] = field(default_factory=dict)
 
 
-def _check_out(out: Path) -> Path:
-    if out.suffix.lower() != ".mcap":
-        raise InputError(f"{out}: the log must be a .mcap file", field="--out")
-    if out.exists():
-        raise InputError(f"{out} already exists (choose another --out)", field="--out")
-    parent = out.parent if str(out.parent) else Path(".")
-    probe = parent
-    while not probe.exists() and probe != probe.parent:
-        probe = probe.parent
-    if not probe.is_dir():
-        raise InputError(f"{out}: {probe} is not a directory", field="--out")
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise InputError(f"{out}: {probe} is not writable", field="--out")
+def _check_out(out: Path, force: bool, cameras: bool = False) -> Path:
+    """The log path (and, with cameras, its frame folder) follows armctl.outputs' rule."""
+    from armctl.outputs import check_output
+
+    check_output(out, "--out", force=force, suffix=".mcap")
+    frames = out.with_suffix("") / "cameras"
+    if cameras and not force and frames.exists():
+        raise InputError(
+            f"frame folder {frames} already exists (use --force to write into it)",
+            field="--out",
+        )
     return out
 
 
@@ -119,7 +125,9 @@ def _make_observers(opts: RunOptions, tracker: str, cameras: CameraSetup) -> lis
         obs = make_observer(cameras.backend, cameras.config, dict(cameras.options))
         if obs is not None:
             observers.append(obs)
+            obs.true_arm_path = opts.true_arm
     try:
+        _add_stereo(observers, opts, tracker)
         _add_tracker(observers, opts, tracker)
     except BaseException:
         for obs in observers:  # a camera observer made above may hold devices
@@ -129,9 +137,28 @@ def _make_observers(opts: RunOptions, tracker: str, cameras: CameraSetup) -> lis
     return observers
 
 
+def _add_stereo(observers: list[Any], opts: RunOptions, tracker: str) -> None:
+    """``--stereo FILE``: log its calibrations; with ``--tracker stereo`` also measure the
+    markers live from the cameras' frames (armctl.vision.live)."""
+    if opts.stereo is None:
+        if tracker == "stereo":
+            raise InputError("--tracker stereo needs --stereo stereo.yaml", field="--stereo")
+        return
+    cams = next((o for o in observers if hasattr(o, "frame_listeners")), None)
+    if cams is None:
+        raise InputError("--stereo needs cameras (--cameras fake|basler)", field="--stereo")
+    from armctl.vision.live import StereoLiveTracker
+
+    live = StereoLiveTracker(opts.stereo, live=tracker == "stereo")
+    live.attach(cams)
+    observers.append(live)
+
+
 def _add_tracker(observers: list[Any], opts: RunOptions, tracker: str) -> None:
     from armctl.trackers import make_tracker
 
+    if tracker == "stereo":
+        return  # added by _add_stereo
     if tracker != "none":
         obs = make_tracker(tracker, opts.true_arm)
         if obs is not None:
@@ -144,11 +171,26 @@ def _tracker_kind(opts: RunOptions) -> str:
     return default_tracker(opts.tracker, opts.backend)
 
 
-def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
-    """Validate everything; raise InputError (nothing opened, no log) on any problem."""
-    from armctl.hal.registry import create_backend
+@dataclass
+class CheckedRun:
+    """Every option of a run checked against the compiled protocol (nothing opened)."""
+
+    compiled: Any
+    backend: Any  # built, not opened
+    backend_options: dict[str, str]
+    tracker: str
+    cameras: CameraSetup
+    out: Path  # --out, else a free default name (runs/<UTC ms>-<name>.mcap)
+
+
+def check_run(protocol: str | Path, opts: RunOptions) -> CheckedRun:
+    """Validate the protocol and every option, as the dry run and the run both do: the
+    backend name first, then the time scale, the protocol, backend options and port,
+    tracker, cameras and ``--out`` when given. InputError on any problem; nothing opens."""
+    from armctl.hal.registry import backend_class, create_backend
     from armctl.protocol.cameras import resolve_cameras
 
+    backend_class(opts.backend)  # "unknown backend" before any rule about backends
     if opts.time_scale is None or not float(opts.time_scale) > 0:
         raise InputError(f"must be above 0, got {opts.time_scale!r}", field="--time-scale")
     if float(opts.time_scale) < 1 and opts.backend != "fake":
@@ -163,11 +205,13 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
     schedule = compiled.schedule
     bopts = backend_options(opts.backend, opts.backend_opts, 1.0 / float(opts.time_scale))
     tracker = _tracker_kind(opts)
-    out = Path(opts.out) if opts.out else default_out_path(schedule.name, opts.runs_dir)
-    _check_out(out)
+    if tracker == "none" and opts.true_arm is not None:
+        raise InputError("--true-arm needs --tracker fake", field="--true-arm")
+    out = Path(opts.out) if opts.out else free_out_path(schedule.name, opts.runs_dir)
     cameras = resolve_cameras(
         compiled.protocol, opts.cameras, opts.camera_config, dict(opts.camera_opts or {})
     )
+    _check_out(out, opts.force, cameras.enabled)
     backend = create_backend(
         opts.backend,
         rig=compiled.rig,
@@ -175,8 +219,45 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
         options=bopts,
         n_channels=schedule.n_channels,
     )
-    observers = _make_observers(opts, tracker, cameras)  # last: cameras may hold devices
-    return PreparedRun(compiled, backend, observers, out, opts, bopts, tracker, cameras)
+    return CheckedRun(compiled, backend, bopts, tracker, cameras, out)
+
+
+def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
+    """Validate everything; raise InputError (nothing opened, no log) on any problem."""
+    c = check_run(protocol, opts)
+    observers = _make_observers(opts, c.tracker, c.cameras)  # last: cameras may hold devices
+    if any(s.kind == "goto" for s in c.compiled.schedule.segments):  # closed loop: live segments
+        from armctl.control.steps import attach_loops
+
+        try:
+            observers += attach_loops(c.compiled, observers, float(opts.time_scale))
+        except BaseException:
+            for obs in observers:
+                with contextlib.suppress(Exception):
+                    obs.stop()
+            raise
+    return PreparedRun(
+        c.compiled, c.backend, observers, c.out, opts, c.backend_options, c.tracker, c.cameras
+    )
+
+
+def open_log_writer(out: Path, given: bool, force: bool = False) -> tuple[Any, Path]:
+    """(LogWriter, its path). A given ``--out`` follows the output rule (``force``); a default
+    name that another run created meanwhile (same millisecond) moves on to ``-2``, ``-3``..."""
+    from armctl.log.writer import LogWriter
+
+    if given:
+        return LogWriter(out, force=force), out
+    for path in _candidates(out):
+        if os.path.lexists(path):
+            continue
+        try:
+            return LogWriter(path), path
+        except InputError:
+            if os.path.lexists(path):  # taken between the check and the exclusive create
+                continue
+            raise
+    raise InputError(f"no free log name like {out} (999 taken)", field="--out")
 
 
 def _rig_text(rig: Any) -> tuple[str, bytes] | None:
@@ -195,18 +276,19 @@ def _rig_text(rig: Any) -> tuple[str, bytes] | None:
 def start_prepared(prep: PreparedRun) -> RunResult:
     """Open the log, attach the run's files and run (the safe state is run_schedule's)."""
     from armctl import __version__
-    from armctl.log.writer import LogWriter
     from armctl.runner.engine import run_schedule
 
     opts = prep.options
     compiled = prep.compiled
     schedule = compiled.schedule
     try:
-        log = LogWriter(prep.out)
-    except OSError as e:
+        log, prep.out = open_log_writer(prep.out, bool(opts.out), opts.force)
+    except (OSError, ArmctlError) as e:
         for obs in prep.observers:
             with contextlib.suppress(Exception):
                 obs.stop()
+        if isinstance(e, ArmctlError):
+            raise
         raise InputError(f"cannot write {prep.out}: {e.strerror or e}", field="--out") from None
     run_dir = prep.out.with_suffix("")
     try:
@@ -266,6 +348,7 @@ def start_prepared(prep: PreparedRun) -> RunResult:
             prep.out.unlink()
         raise
     result.log_path = str(prep.out)
+    result.warnings = list(meta["compile_warnings"])
     return result
 
 

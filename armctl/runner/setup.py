@@ -3,8 +3,10 @@ default tracker and the fake rig's simulation speed."""
 
 from __future__ import annotations
 
+import os
 import re
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 DEFAULT_RUNS_DIR = Path("runs")
@@ -17,9 +19,29 @@ def slug(text: str) -> str:
 
 
 def default_out_path(name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
-    """``runs/<UTC time>-<name>.mcap``."""
-    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    """``runs/<UTC time to the millisecond>-<name>.mcap`` (see free_out_path)."""
+    now_ms = time.time_ns() // 1_000_000
+    stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(now_ms // 1000)) + f".{now_ms % 1000:03d}Z"
     return Path(runs_dir) / f"{stamp}-{slug(name)}.mcap"
+
+
+def free_out_path(name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
+    """:func:`default_out_path`, or with ``-2``, ``-3``, ... appended if that name is taken.
+    The log writer creates it exclusively (O_EXCL); a name another process takes in between
+    is retried by :func:`armctl.runner.execute.open_log_writer`."""
+    from armctl.errors import InputError
+
+    base = default_out_path(name, runs_dir)
+    for path in _candidates(base):
+        if not os.path.lexists(path):
+            return path
+    raise InputError(f"no free log name like {base} (999 taken)", field="--out")
+
+
+def _candidates(base: Path) -> Iterator[Path]:
+    yield base
+    for k in range(2, 1000):
+        yield base.with_name(f"{base.stem}-{k}{base.suffix}")
 
 
 def default_tracker(tracker: str | None, backend: str) -> str:
