@@ -89,13 +89,14 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help="Replace an existing --out/--learn."),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
-        from armctl.cli.run_cmds import _kv
         from armctl.control.run import GotoOptions, prepare, run_prepared
+        from armctl.keyvalue import parse_key_values
 
         opts = GotoOptions(
             tolerance_mm=tolerance_mm, max_iterations=max_iterations, tracker=tracker,
             true_arm=true_arm, backend=backend, port=port,
-            backend_opts=_kv(backend_opt, "--backend-opt"), rig=rig, arm=arm, rate_hz=rate,
+            backend_opts=parse_key_values(backend_opt, "--backend-opt"),
+            rig=rig, arm=arm, rate_hz=rate,
             out=out, force=force, timeout_s=timeout_s, hold_s=hold_s,
             max_pressure_kpa=max_pressure_kpa, max_step_kpa=max_step_kpa,
             time_scale=time_scale, learn=learn, command_line=["armctl", *sys.argv[1:]],

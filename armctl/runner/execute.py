@@ -27,10 +27,11 @@ from typing import TYPE_CHECKING, Any
 
 from armctl.errors import ArmctlError, InputError
 from armctl.runner.result import RunResult
-from armctl.runner.setup import (
+from armctl.runner.setup import (  # default_out_path: also imported from here (goto)
     DEFAULT_RUNS_DIR,
     _candidates,
     backend_options,
+    default_out_path,  # noqa: F401
     default_tracker,
     free_out_path,
 )
