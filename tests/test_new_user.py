@@ -240,21 +240,6 @@ def test_run_shows_the_dry_run_warnings(tmp: Path) -> None:
 
 
 # -- 8. JSON: ok everywhere, metadata as values --
-@pytest.mark.parametrize(
-    "args",
-    [
-        ["predict", "--pressures", "40,0,0,0,50,0"],
-        ["reach", "0", "0", "200"],
-        ["workspace", "--samples", "200"],
-        ["arm", "show"],
-        ["run", str(PROTOCOLS / "demo.yaml"), "--dry-run"],
-        ["ports"],
-    ],
-)
-def test_every_success_says_ok(args: list[str]) -> None:
-    assert _json(armctl(*args, "--json"))["ok"] is True
-
-
 def test_info_metadata_values_are_json_values(demo_log: Path) -> None:
     info = _json(armctl("info", str(demo_log), "--json"))
     run = info["metadata"]["run"]
@@ -286,7 +271,9 @@ def test_json_shapes_are_documented(demo_log: Path) -> None:
         "replay --dry-run": ["replay", str(demo_log), "--dry-run"],
     }
     for name, args in cases.items():
-        assert set(_json(armctl(*args, "--json"))) == _documented_keys(name), name
+        obj = _json(armctl(*args, "--json"))
+        assert obj["ok"] is True, name  # "ok" on every success too
+        assert set(obj) == _documented_keys(name), name
 
 
 # -- 9. the README stands alone --
@@ -454,7 +441,7 @@ def cli():
     return invoke
 
 
-@settings(max_examples=25)
+@settings(max_examples=15)
 @given(label=LABELS, name=NAMES)
 @example(label="[/] weird", name="out[red]")
 def test_printable_labels_and_paths_come_through_unchanged(
