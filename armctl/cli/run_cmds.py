@@ -105,7 +105,9 @@ def _print_result(res: dict[str, Any], con: Any) -> None:
     status = ("done", "green") if ok else (str(res["reason"]), "red")
     lines: list[Any] = [
         styled("run ", status, f" (exit {res['exit_code']})"),
-        f"  {res['samples']} samples, {res['missed']} missed, {res['duration_s']:.2f} s; "
+        f"  {res['samples']} samples, {res['missed']} missed, "
+        + (f"{res['unconfirmed']} unconfirmed, " if res.get("unconfirmed") else "")
+        + f"{res['duration_s']:.2f} s; "
         f"lateness p50 {_fmt_ms(late['p50'])}, p99 {_fmt_ms(late['p99'])}, "
         f"max {_fmt_ms(late['max'])}",
     ]
@@ -202,7 +204,14 @@ def register(app: typer.Typer) -> None:
         tracker: str = typer.Option(
             None,
             "--tracker",
-            help="Marker tracker: none, fake [default: fake on the fake backend].",
+            help="Marker tracker: none, fake, stereo (needs --stereo) [default: fake on the "
+            "fake backend].",
+        ),
+        stereo: Path = typer.Option(
+            None,
+            "--stereo",
+            help="stereo.yaml (armctl stereo calibrate): log its camera calibrations; the "
+            "stereo tracker measures with it.",
         ),
         true_arm: Path = typer.Option(
             None, "--true-arm", help="True-arm file for the fake tracker [default: built-in]."
@@ -236,6 +245,7 @@ def register(app: typer.Typer) -> None:
             camera_opts=_kv(camera_opt, "--camera-opt"),
             tracker=tracker,
             true_arm=true_arm,
+            stereo=stereo,
             predict=not no_predict,
             realtime=realtime,
             force=force,

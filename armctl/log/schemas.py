@@ -31,6 +31,7 @@ FOXGLOVE_NAMES = (
     "CompressedImage",
     "RawImage",
     "CameraCalibration",
+    "ImageAnnotations",
 )
 
 _INT = {"type": "integer"}
@@ -109,7 +110,12 @@ ARMCTL_SCHEMAS: dict[str, dict[str, Any]] = {
             "lateness_ns": _INT,
             "faults": {"type": "array", "items": _STR},
             "retries": _UINT,
+            "confirmed": {
+                "type": "boolean",
+                "description": "false: no valid reply in time (serial link); kpa unknown",
+            },
         },
+        required=["sample", "t_mono_ns", "kpa", "lateness_ns", "faults", "retries"],
     ),
     "armctl.ProtocolStep": _obj(
         "armctl.ProtocolStep",
@@ -158,11 +164,52 @@ ARMCTL_SCHEMAS: dict[str, dict[str, Any]] = {
                 "type": "array",
                 "items": {
                     "type": "object",
-                    "properties": {"name": _STR, "position_mm": _VEC3_OR_NULL},
+                    "properties": {
+                        "name": _STR,
+                        "position_mm": _VEC3_OR_NULL,
+                        "residual_px": {"type": ["number", "null"]},
+                        "seen": {"type": "boolean"},
+                    },
                     "required": ["name", "position_mm"],
                     "additionalProperties": False,
                 },
             },
+        },
+    ),
+    "armctl.ControlTarget": _obj(
+        "armctl.ControlTarget",
+        "A closed-loop tip target (goto or path waypoint) and the open-loop start from IK.",
+        {
+            "t_mono_ns": _INT,
+            "sample": {"type": ["integer", "null"]},
+            "target_mm": _VEC3,
+            "aim_mm": _VEC3,
+            "tolerance_mm": _NUM,
+            "max_iterations": _UINT,
+            "start_kpa": {"type": "array", "items": _NUM},
+            "ik_residual_mm": _NUM,
+            "reachable": {"type": "boolean"},
+            "label": _STR,
+        },
+    ),
+    "armctl.ControlError": _obj(
+        "armctl.ControlError",
+        "One closed-loop iteration: the measured tip (averaged markers after the regulators "
+        "settled), its error to the target, the pressures and the Jacobian's condition number.",
+        {
+            "t_mono_ns": _INT,
+            "sample": _UINT,
+            "iteration": _UINT,
+            "target_mm": _VEC3,
+            "tip_mm": _VEC3,
+            "error_mm": _VEC3,
+            "error_norm_mm": _NUM,
+            "command_kpa": {"type": "array", "items": _NUM},
+            "measured_kpa": {"type": "array", "items": _NUM},
+            "next_command_kpa": {"type": ["array", "null"], "items": _NUM},
+            "jacobian_condition": {"type": ["number", "null"]},
+            "markers_averaged": _UINT,
+            "decision": {"enum": ["correct", "converged", "nearest", "stalled", "limit", "open"]},
         },
     ),
     "armctl.RunEvent": _obj(

@@ -327,8 +327,8 @@ def replay_log(
     from armctl.hal.registry import backend_class, create_backend
     from armctl.hal.rig import load_rig
     from armctl.outputs import check_output
-    from armctl.runner.execute import free_out_path, open_log_writer
-    from armctl.sim.tracker import make_tracker
+    from armctl.runner.execute import default_tracker, free_out_path, open_log_writer
+    from armctl.trackers import make_tracker
 
     src = Path(src)
     if out is not None:
@@ -344,8 +344,7 @@ def replay_log(
         raise InputError(
             f"the log drives {n_ch} chambers but the arm has {the_arm.n_chambers}", field="--arm"
         )
-    kind = tracker if tracker is not None else ("fake" if backend == "fake" else "none")
-    obs = make_tracker(kind, true_arm)
+    obs = make_tracker(default_tracker(tracker, backend), true_arm)
     out_path = Path(out) if out is not None else free_out_path(f"replay-{plan['schedule'].name}")
     check_output(out_path, "--out", force=force, suffix=".mcap")
     if out_path.resolve() == src.resolve():

@@ -34,8 +34,6 @@ if TYPE_CHECKING:
     from armctl.protocol.cameras import CameraSetup
 
 DEFAULT_RUNS_DIR = Path("runs")
-CAMERA_KINDS = ("none", "fake", "basler")
-TRACKER_KINDS = ("none", "fake")
 
 
 @dataclass
@@ -56,6 +54,7 @@ class RunOptions:
     camera_opts: dict[str, str] = field(default_factory=dict)
     tracker: str | None = None  # None: "fake" on the fake backend, "none" otherwise
     true_arm: str | Path | None = None
+    stereo: str | Path | None = None  # stereo.yaml: calibrations logged; --tracker stereo
     predict: bool = True
     force: bool = False  # replace an existing --out (armctl.outputs)
     runs_dir: str | Path = DEFAULT_RUNS_DIR
@@ -151,7 +150,9 @@ def _make_observers(opts: RunOptions, tracker: str, cameras: CameraSetup) -> lis
         obs = make_observer(cameras.backend, cameras.config, dict(cameras.options))
         if obs is not None:
             observers.append(obs)
+            obs.true_arm_path = opts.true_arm
     try:
+        _add_stereo(observers, opts, tracker)
         _add_tracker(observers, opts, tracker)
     except BaseException:
         for obs in observers:  # a camera observer made above may hold devices
@@ -161,14 +162,29 @@ def _make_observers(opts: RunOptions, tracker: str, cameras: CameraSetup) -> lis
     return observers
 
 
+def _add_stereo(observers: list[Any], opts: RunOptions, tracker: str) -> None:
+    """``--stereo FILE``: log its calibrations; with ``--tracker stereo`` also measure the
+    markers live from the cameras' frames (armctl.vision.live)."""
+    if opts.stereo is None:
+        if tracker == "stereo":
+            raise InputError("--tracker stereo needs --stereo stereo.yaml", field="--stereo")
+        return
+    cams = next((o for o in observers if hasattr(o, "frame_listeners")), None)
+    if cams is None:
+        raise InputError("--stereo needs cameras (--cameras fake|basler)", field="--stereo")
+    from armctl.vision.live import StereoLiveTracker
+
+    live = StereoLiveTracker(opts.stereo, live=tracker == "stereo")
+    live.attach(cams)
+    observers.append(live)
+
+
 def _add_tracker(observers: list[Any], opts: RunOptions, tracker: str) -> None:
+    from armctl.trackers import make_tracker
+
+    if tracker == "stereo":
+        return  # added by _add_stereo
     if tracker != "none":
-        try:
-            from armctl.sim.tracker import make_tracker
-        except ImportError as e:
-            raise InputError(
-                f"the marker tracker is not available ({e})", field="--tracker"
-            ) from None
         obs = make_tracker(tracker, opts.true_arm)
         if obs is not None:
             observers.append(obs)
@@ -176,22 +192,18 @@ def _add_tracker(observers: list[Any], opts: RunOptions, tracker: str) -> None:
         raise InputError("--true-arm needs --tracker fake", field="--true-arm")
 
 
+def default_tracker(tracker: str | None, backend: str) -> str:
+    """The tracker a run or replay uses: ``tracker`` if given (checked), else ``fake`` on the
+    fake backend (when this build has it) and ``none`` on hardware."""
+    from armctl.trackers import REGISTRY, check_kind
+
+    if tracker is not None:
+        return check_kind(tracker)
+    return "fake" if backend == "fake" and "fake" in REGISTRY else "none"
+
+
 def _tracker_kind(opts: RunOptions) -> str:
-    if opts.tracker is not None:
-        kind = opts.tracker.strip().lower()
-        if kind not in TRACKER_KINDS:
-            raise InputError(
-                f"unknown tracker {opts.tracker!r} (choose from {', '.join(TRACKER_KINDS)})",
-                field="--tracker",
-            )
-        return kind
-    if opts.backend != "fake":
-        return "none"
-    try:  # the default on the fake rig, when the tracker is part of this build
-        import armctl.sim.tracker  # noqa: F401
-    except ImportError:
-        return "none"
-    return "fake"
+    return default_tracker(opts.tracker, opts.backend)
 
 
 @dataclass
@@ -251,6 +263,16 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
     """Validate everything; raise InputError (nothing opened, no log) on any problem."""
     c = check_run(protocol, opts)
     observers = _make_observers(opts, c.tracker, c.cameras)  # last: cameras may hold devices
+    if any(s.kind == "goto" for s in c.compiled.schedule.segments):  # closed loop: live segments
+        from armctl.control.steps import attach_loops
+
+        try:
+            observers += attach_loops(c.compiled, observers, float(opts.time_scale))
+        except BaseException:
+            for obs in observers:
+                with contextlib.suppress(Exception):
+                    obs.stop()
+            raise
     return PreparedRun(
         c.compiled, c.backend, observers, c.out, opts, c.backend_options, c.tracker, c.cameras
     )
