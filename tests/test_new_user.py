@@ -80,8 +80,9 @@ def ident_log(tmp: Path) -> Path:
 def demo_log(tmp: Path) -> Path:
     proto = PROTOCOLS / "demo.yaml"
     out = tmp / "demo.mcap"
-    r = armctl("run", str(proto), "--time-scale", "0.1", "-q", "--out", str(out))
+    r = armctl("run", str(proto), "--time-scale", "0.1", "-q", "--json", "--out", str(out))
     assert r.returncode == 0, r.stderr
+    (tmp / "demo-result.json").write_text(r.stdout)  # the run's --json result
     return out
 
 
@@ -270,6 +271,8 @@ def test_json_shapes_are_documented(demo_log: Path) -> None:
         "info": ["info", str(demo_log)],
         "replay --dry-run": ["replay", str(demo_log), "--dry-run"],
     }
+    run = json.loads((demo_log.parent / "demo-result.json").read_text())
+    assert run["ok"] is True and set(run) == _documented_keys("run")
     for name, args in cases.items():
         obj = _json(armctl(*args, "--json"))
         assert obj["ok"] is True, name  # "ok" on every success too
