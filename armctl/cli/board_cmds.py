@@ -53,7 +53,7 @@ def register(app: typer.Typer) -> None:
                 )  # fmt: skip
             con.print(t)
             if not res["full_scale_matches_rig"]:
-                con.print("[yellow]the board's full scales differ from the rig file[/]")
+                con.print("the board's full scales differ from the rig file", style="yellow")
 
         emit(res, as_json, human)
 

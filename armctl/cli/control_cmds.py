@@ -29,9 +29,7 @@ the tracker lost the tip) or any run fault, 2 invalid input, 130/143 interrupted
 
 
 def _human(obj: dict[str, Any]):
-    def show(con) -> None:
-        from rich.markup import escape
-
+    def show(con) -> None:  # con prints text as it is (no markup: armctl.cli.common.console)
         fe, oe = obj.get("final_error_mm"), obj.get("open_loop_error_mm")
         state = "converged" if obj["converged"] else (obj.get("stopped") or "stopped")
         if not obj["reachable"]:
@@ -43,10 +41,10 @@ def _human(obj: dict[str, Any]):
             con.print("  tip_mm " + " ".join(f"{v:.3f}" for v in obj["tip_mm"]))
             con.print("  pressures_kpa " + " ".join(f"{v:.2f}" for v in obj["pressures_kpa"]))
         if not obj["ok"]:
-            con.print(f"  [red]{escape(obj['reason'])}[/red]")
+            con.print(f"  {obj['reason']}", style="red")
         if obj.get("learned"):
-            con.print(f"  learned arm: {escape(str(obj['learned']['path']))}")
-        con.print(f"  log: {escape(str(obj['log']))}")
+            con.print(f"  learned arm: {obj['learned']['path']}")
+        con.print(f"  log: {obj['log']}")
 
     return show
 
