@@ -229,6 +229,35 @@ class McapFileWriter:
         self._metadata_indexes.append(MetadataIndex(offset=self._pos, length=len(rec), name=name))
         self._emit(rec)
 
+    def copy_chunk(self, chunk_record: bytes, index_record: bytes, ci: Any, cid: int) -> None:
+        """Append a one-channel chunk read verbatim from another file (its Chunk record and
+        its MessageIndex record, bytes as stored) for channel ``cid`` of this file, which
+        must be the id the chunk's messages carry."""
+        (k,) = struct.unpack_from("<I", index_record, 1 + 8 + 2)
+        n = k // 16
+        chunk_start = self._pos
+        self._emit(chunk_record)
+        index_start = self._pos
+        self._emit(index_record)
+        self._chunk_indexes.append(
+            ChunkIndex(
+                message_start_time=ci.message_start_time,
+                message_end_time=ci.message_end_time,
+                chunk_start_offset=chunk_start,
+                chunk_length=len(chunk_record),
+                message_index_offsets={cid: index_start},
+                message_index_length=len(index_record),
+                compression=ci.compression,
+                compressed_size=ci.compressed_size,
+                uncompressed_size=ci.uncompressed_size,
+            )
+        )
+        self._counts[cid] += n
+        self._message_count += n
+        start, end = ci.message_start_time, ci.message_end_time
+        self._start = start if self._start is None else min(self._start, start)
+        self._end = end if self._end is None else max(self._end, end)
+
     # ------------------------------------------------------------------ summary
     def finish(self) -> None:
         """Close the chunk, write DataEnd, the summary, the footer and the magic."""

@@ -238,6 +238,34 @@ class LogWriter:
             if time.monotonic() - self._last_flush >= self.flush_interval_s:
                 self._flush_locked()
 
+    def copy_chunks(self, path: str | Path, chunks: list[tuple[Any, int]]) -> int:
+        """Copy one-channel chunks of another armctl log verbatim (no decompression):
+        ``chunks`` are ``(ChunkIndex, channel id)`` of ``path``, the channel registered here
+        under the same id. Returns the number of messages copied (``replay --predict-only``
+        copies the recorded topics this way)."""
+        n = 0
+        with self._lock, open(path, "rb") as f:
+            self._check_open()
+            self._flush_locked()
+            for ci, cid in chunks:
+                f.seek(ci.chunk_start_offset)
+                chunk = f.read(ci.chunk_length)
+                f.seek(ci.message_index_offsets[cid])
+                index = f.read(ci.message_index_length)
+                before = self._writer._counts[cid]
+                self._writer.copy_chunk(chunk, index, ci, cid)
+                n += self._writer._counts[cid] - before
+            self._channels_seq_from_counts()
+            self.message_count += n
+            self._file.flush()
+        return n
+
+    def _channels_seq_from_counts(self) -> None:
+        """After copying: a channel's next sequence number continues after its copies."""
+        counts = self._writer._counts
+        for ch in self._channels.values():
+            ch.seq = max(ch.seq, counts.get(ch.id, 0))
+
     def attach(
         self, name: str, data: bytes, media_type: str, log_time_ns: int | None = None
     ) -> None:

@@ -63,6 +63,22 @@ class _Rows:
         self._items: list[Any] = []
         self._offsets: list[int] = []
 
+    def write_all(self, w: Any) -> int:
+        """Every row's predictions, a batch at a time, to ``w``. Returns the rows."""
+        n = len(self.samples)
+        for a in range(0, n, self.batch):
+            sl = slice(a, a + self.batch)
+            items, _ = self.pred.encode(
+                self.samples[sl],
+                self.t_mono[sl],
+                self.wall[sl],
+                self.cmd[sl],
+                self.meas[sl],
+                self.visual[sl],
+            )
+            w.write_encoded_many(items)
+        return n
+
     def messages(self, sample: int) -> list[Any]:
         """The prediction messages of ``sample`` (once; [] if it has none)."""
         r = self.row_of.pop(sample, None)
@@ -82,6 +98,55 @@ class _Rows:
             self._start = a
         k = r - self._start
         return self._items[self._offsets[k] : self._offsets[k + 1]]
+
+
+def _pred_meta(topic: str, arm: Any) -> dict[str, str]:
+    return {
+        "source": "commanded" if "commanded" in topic else "measured",
+        "units": "m (Foxglove)",
+        "arm": str(arm.source),
+    }
+
+
+def _chunk_copy_plan(log: Any) -> list[tuple[Any, int]] | None:
+    """``(ChunkIndex, channel id)`` of every chunk holding a recorded (non-prediction) topic,
+    in file order, when each such chunk holds one channel (logs written since issue 11);
+    None otherwise (older logs: copied message by message)."""
+    summary = getattr(log, "_summary", None)
+    if not getattr(log, "_indexed", False) or summary is None:
+        return None
+    names = {cid: ch.topic for cid, ch in summary.channels.items()}
+    plan = []
+    for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+        cids = list(ci.message_index_offsets)
+        recorded = [c for c in cids if not names.get(c, "").startswith(PREDICTION_PREFIXES)]
+        if not recorded:
+            continue
+        if len(cids) != 1:
+            return None
+        plan.append((ci, cids[0]))
+    return plan
+
+
+def _copy_and_predict(log: Any, topics: dict[str, Any], rows: _Rows, w: Any) -> int:
+    """Older logs: every recorded message copied, each measured sample's predictions after
+    it. Returns the samples predicted."""
+    n_written = 0
+    pending: list[tuple[str, bytes, int, int | None]] = []
+    push, extend = pending.append, pending.extend
+    copy_topics = [tp for tp in topics if not tp.startswith(PREDICTION_PREFIXES)]
+    for m in log.iter_raw(copy_topics):
+        if len(pending) >= 4096:
+            w.write_encoded_many(pending)
+            pending.clear()
+        push((m.topic, m.data, m.log_time_ns, m.publish_time_ns))
+        if m.topic == "/pressure/measured":
+            got = rows.messages(_sample_of(m.data))
+            if got:
+                extend(got)
+                n_written += 1
+    w.write_encoded_many(pending)
+    return n_written
 
 
 def predict_only(
@@ -116,19 +181,21 @@ def predict_only(
     schemas = log.schemas()
     w = LogWriter(out, force=force)
     try:
-        for tp, info in topics.items():
-            if tp.startswith(PREDICTION_PREFIXES):
-                continue
-            w.register(
-                tp, info.schema_name, schema=schemas.get(info.schema_name), metadata=info.metadata
-            )
+        plan = _chunk_copy_plan(log)
+        ids: dict[str, int] = {}
+        # in the source's channel order, so that copied chunks keep their channel ids
+        for info in sorted(topics.values(), key=lambda i: i.channel_id):
+            tp = info.topic
+            if tp in PREDICTION_TOPICS:
+                ids[tp] = w.register(tp, PREDICTION_TOPICS[tp], metadata=_pred_meta(tp, arm))
+            elif not tp.startswith(PREDICTION_PREFIXES) or plan is not None:
+                schema = schemas.get(info.schema_name)
+                ids[tp] = w.register(tp, info.schema_name, schema=schema, metadata=info.metadata)
         for tp, schema in PREDICTION_TOPICS.items():
-            meta = {
-                "source": "commanded" if "commanded" in tp else "measured",
-                "units": "m (Foxglove)",
-                "arm": str(arm.source),
-            }
-            w.register(tp, schema, metadata=meta)
+            if tp not in ids:
+                w.register(tp, schema, metadata=_pred_meta(tp, arm))
+        if plan is not None and any(ids[i.topic] != i.channel_id for i in topics.values()):
+            plan = None  # another writer's channel ids: copy message by message
         for a in log.attachments():
             if a.name.startswith("arm/"):
                 continue
@@ -146,22 +213,11 @@ def predict_only(
             w.metadata(name, rec)
 
         rows = _Rows(data, pred, visual_every, batch)
-        n_written = 0
-        pending: list[tuple[str, bytes, int, int | None]] = []
-        push, extend = pending.append, pending.extend
-        copy_topics = [tp for tp in topics if not tp.startswith(PREDICTION_PREFIXES)]
-        for m in log.iter_raw(copy_topics):
-            if len(pending) >= 4096:
-                w.write_encoded_many(pending)
-                pending.clear()
-            push((m.topic, m.data, m.log_time_ns, m.publish_time_ns))
-            if m.topic == "/pressure/measured":
-                got = rows.messages(_sample_of(m.data))
-                if got:
-                    extend(got)
-                    n_written += 1
-        w.write_encoded_many(pending)
-        pending.clear()
+        if plan is not None:  # recorded topics: their chunks as stored; then the predictions
+            w.copy_chunks(src, plan)
+            n_written = rows.write_all(w)
+        else:
+            n_written = _copy_and_predict(log, topics, rows, w)
         skipped = skipped_summary(data)
         w.metadata(
             "replay",
