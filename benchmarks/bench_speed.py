@@ -38,6 +38,7 @@ PY = sys.executable
 
 
 def _protocol(tmp: Path, repetitions: int) -> Path:
+    tmp.mkdir(parents=True, exist_ok=True)
     text = (ROOT / "protocols" / "identification.yaml").read_text()
     text = text.replace("repetitions: 5", f"repetitions: {repetitions}", 1)
     p = tmp / "identification-long.yaml"
@@ -175,6 +176,9 @@ def main() -> int:
     ap.add_argument("--repeat", type=int, default=2, help="runs per command, best kept [2]")
     ap.add_argument("--out", type=Path, default=None, help="keep the files here")
     ap.add_argument("--log", type=Path, default=None, help="use this log (made by an earlier run)")
+    ap.add_argument(
+        "--commands", default="predict-only,analyze,calibrate,startup", help="what to time"
+    )
     args = ap.parse_args()
     tmpdir = tempfile.TemporaryDirectory() if args.out is None else None
     tmp = Path(tmpdir.name) if tmpdir is not None else args.out
@@ -218,8 +222,11 @@ def main() -> int:
             "--json",
         ],
     }
+    wanted = set(args.commands.split(","))
     results: dict[str, dict[str, float]] = {}
     for name, argv in cmds.items():
+        if name not in wanted:
+            continue
         best: dict[str, float] = {}
         for _ in range(args.repeat):
             for tag, tree in trees.items():
@@ -236,7 +243,7 @@ def main() -> int:
             f"   after {n / best['after']:>9,.0f} samples/s ({best['after']:.1f} s)"
         )
     start: dict[str, float] = {}
-    for _ in range(max(3, args.repeat)):
+    for _ in range(max(3, args.repeat) if "startup" in wanted else 0):
         for tag, argv in (
             ("numpy", ["-c", "import numpy"]),
             ("before", ["-m", "armctl", "predict", "--pressures", "40,0,0,0,50,0", "--json"]),
@@ -245,11 +252,12 @@ def main() -> int:
             dt, r = _timed(trees.get(tag, ROOT), *argv)
             assert r.returncode == 0, r.stderr
             start[tag] = min(start.get(tag, dt), dt)
-    print(
-        f"predict start-up: numpy {start['numpy']:.3f} s; before {start['before']:.3f} s "
-        f"({start['before'] / start['numpy']:.1f}x), after {start['after']:.3f} s "
-        f"({start['after'] / start['numpy']:.1f}x)"
-    )
+    if start:
+        print(
+            f"predict start-up: numpy {start['numpy']:.3f} s; before {start['before']:.3f} s "
+            f"({start['before'] / start['numpy']:.1f}x), after {start['after']:.3f} s "
+            f"({start['after'] / start['numpy']:.1f}x)"
+        )
     results["predict_startup_s"] = start
     print("\n" + json.dumps(results))
     if tmpdir is not None:

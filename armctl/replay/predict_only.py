@@ -160,6 +160,21 @@ def predict_only(
     force: bool = False,
 ) -> dict[str, Any]:
     """Write ``out``: the source log with every prediction recomputed by ``arm``."""
+    from armctl.log.reader import no_gc
+
+    with no_gc():  # millions of short-lived acyclic containers: no collection passes
+        return _predict_only(src, out, arm, source_sha256, batch, visual_rate_hz, force)
+
+
+def _predict_only(
+    src: str | Path,
+    out: str | Path,
+    arm: Any,
+    source_sha256: str,
+    batch: int,
+    visual_rate_hz: float | None,
+    force: bool,
+) -> dict[str, Any]:
     from armctl.analysis.logdata import load_run, skipped_summary
     from armctl.errors import InputError
     from armctl.log.writer import LogWriter
