@@ -37,6 +37,9 @@ def ident_from_log(path: str | Path, arm: Any, window_s: float = 0.2) -> tuple[A
     from armctl.analysis.marker_lengths import segment_marker_names, solve_lengths_batch
 
     data, _ = load_run(path, want_state=False)
+    warnings = list(data.notes)
+    if data.truncated:
+        warnings.append(f"the log is truncated ({data.error}); used what was read")
     n_seg = int(arm.n_segments)
     if data.n_channels != int(arm.n_chambers):
         raise InputError(
@@ -69,7 +72,6 @@ def ident_from_log(path: str | Path, arm: Any, window_s: float = 0.2) -> tuple[A
         windows.append(Window(max(start, end - win), end, 0.0, None, "rest", {"rest": True}))
     lo, hi = arm.pressure_range_kpa()
     seg_l, ch_l, p_l, len_l, rep_l = [], [], [], [], []
-    warnings: list[str] = []
     cs, cv = data.command.sample, data.command.values
     rows: list[tuple[Any, list[int], int, np.ndarray, np.ndarray]] = []
     for w in windows:

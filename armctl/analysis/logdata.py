@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from armctl.errors import InputError
+from armctl.log import shapes
 
 TOPIC_COMMAND = "/pressure/command"
 TOPIC_MEASURED = "/pressure/measured"
@@ -111,45 +112,48 @@ def load_run(
     final = False
     bad = 0
     loads = json.loads
+    n_ch = _n_channels(run)
     for m in log.iter_raw(wanted):
-        try:
+        try:  # every message's shape is checked (armctl.log.shapes): a bad one is skipped
             o = loads(m.data)
             tp = m.topic
             if tp == TOPIC_COMMAND:
-                si = int(o.get("step_index", 0))
+                si = shapes.integer(shapes.mapping(o, tp).get("step_index", 0), "step_index")
                 if si < 0:
                     final = True
                     continue
-                s = int(o["sample"])
-                cmd_rows.append((s, int(o["t_mono_ns"]), o["kpa"], m.log_time_ns))
+                if n_ch is None:
+                    n_ch = len(o.get("kpa") or ()) or None
+                s, t, kpa = shapes.sample_row(o, "kpa", n_ch or 0)
+                cmd_rows.append((s, t, kpa, m.log_time_ns))
                 cmd_step.setdefault(s, si)
             elif tp == TOPIC_MEASURED:
-                meas_rows.append((int(o["sample"]), int(o["t_mono_ns"]), o["kpa"], m.log_time_ns))
+                s, t, kpa = shapes.sample_row(o, "kpa", n_ch or 0)
+                meas_rows.append((s, t, kpa, m.log_time_ns))
             elif tp == TOPIC_STATE:
-                if o.get("source") == "measured":
-                    tip = o.get("tip_mm") or [None, None, None]
-                    state_rows.append(
-                        (int(o["sample"]), int(o.get("t_mono_ns", 0)), tip, m.log_time_ns)
-                    )
+                if shapes.mapping(o, tp).get("source") == "measured":
+                    if o.get("tip_mm") is None:
+                        o = {**o, "tip_mm": [None, None, None]}
+                    s, t, tip = shapes.sample_row(o, "tip_mm", 3, t_default=0)
+                    state_rows.append((s, t, tip, m.log_time_ns))
             elif tp == TOPIC_MARKERS:
-                for mk in o.get("markers", []):
-                    pos = mk.get("position_mm") or [None, None, None]
-                    mark_rows.setdefault(str(mk["name"]), []).append(
-                        (int(o["sample"]), int(o["t_mono_ns"]), pos, m.log_time_ns)
-                    )
+                s, t, items = shapes.markers(o)
+                for name, pos in items:
+                    mark_rows.setdefault(name, []).append((s, t, pos, m.log_time_ns))
             elif tp == TOPIC_STEP:
-                steps.append(o)
+                steps.append(shapes.step(o))
             elif tp == TOPIC_CAPTURE:
-                captures.append(o)
-        except (KeyError, TypeError, ValueError):
+                captures.append(shapes.capture(o))
+        except (KeyError, TypeError, ValueError, AttributeError, RecursionError):
             bad += 1
-    n_ch = int(run.get("n_channels") or (len(cmd_rows[0][2]) if cmd_rows else 0))
+    n_ch = n_ch or 0
     command = _series(cmd_rows, n_ch)
     step_arr = np.array([cmd_step[int(s)] for s in command.sample], dtype=np.int64)
     rate = _rate(run, command)
     notes: list[str] = []
     if bad:
-        notes.append(f"{bad} message(s) could not be decoded and were skipped")
+        notes.append(f"{bad} message(s) could not be decoded or had the wrong shape; skipped")
+    notes += [f"damaged log: {w}" for w in log.warnings]
     data = RunData(
         path=str(path),
         rate_hz=rate,
@@ -170,6 +174,14 @@ def load_run(
     return data, log
 
 
+def _n_channels(run: dict[str, str]) -> int | None:
+    try:
+        n = int(run.get("n_channels") or 0)
+    except ValueError:
+        return None
+    return n if 0 < n <= 64 else None
+
+
 def _rate(run: dict[str, str], cmd: Series) -> float:
     try:
         r = float(run.get("rate_hz", "nan"))
@@ -182,7 +194,10 @@ def _rate(run: dict[str, str], cmd: Series) -> float:
         dt = np.diff(cmd.t_mono_ns)
         ok = ds > 0
         if ok.any():
-            return float(1e9 / np.median(dt[ok] / ds[ok]))
+            with np.errstate(all="ignore"):
+                r = float(1e9 / np.median(dt[ok] / ds[ok]))
+            if np.isfinite(r) and 0 < r <= 1e6:
+                return r
     raise InputError("cannot tell the log's sample rate (no run metadata, < 2 samples)")
 
 

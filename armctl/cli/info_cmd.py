@@ -104,6 +104,8 @@ def log_info(path: str | Path) -> dict[str, Any]:
         "metadata": meta,
         "recovered": None,
     }
+    out["skipped"] = log.skipped  # damaged parts (chunks, records, a damaged index)
+    out["warnings"] = list(log.warnings)
     if log.truncated:
         out["recovered"] = {
             "messages": n,
@@ -114,6 +116,7 @@ def log_info(path: str | Path) -> dict[str, Any]:
 
 
 def _human(info: dict[str, Any], con: Any) -> None:
+    from rich.markup import escape
     from rich.table import Table
 
     state = "[bold red]TRUNCATED[/bold red]" if info["truncated"] else "complete"
@@ -134,6 +137,8 @@ def _human(info: dict[str, Any], con: Any) -> None:
     )
     con.print(f"  protocol {info['protocol'] or '-'}   backend {info['backend'] or '-'}")
     con.print(f"  exit status {info['exit_status']}")
+    for w in info.get("warnings") or []:
+        con.print(f"  [yellow]damaged:[/yellow] {escape(w)}")
     if info.get("unconfirmed"):
         con.print(
             f"  {info['unconfirmed']} sample(s) unconfirmed: no valid reply from the board in time"

@@ -14,6 +14,14 @@ stream (``NonSeekingReader``, file order) up to the first record that cannot be 
 complete chunk, attachment and metadata record before it is recovered, ``truncated`` becomes
 True and ``error`` says what stopped the read. Messages are JSON-decoded only for the
 topics asked for.
+
+Damage (bit flips, zeroed blocks, lengths that claim more than the file holds) never raises
+anything but :class:`InputError` and never reads more than the file holds: every length
+field is checked against the file (or its record) before anything is allocated, every chunk's
+CRC is checked, a damaged chunk or record is skipped (``log.warnings`` says what, at which
+offset), and a damaged index makes the reader fall back to reading the file front to back.
+Counting a truncated file (``armctl info``) reads the message index records after each chunk
+instead of decompressing it.
 """
 
 from __future__ import annotations
@@ -22,6 +30,7 @@ import bisect
 import io
 import json
 import struct
+import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +39,8 @@ from typing import Any
 from armctl.errors import InputError
 
 MAGIC = b"\x89MCAP0\r\n"
+MAX_CHUNK_BYTES = 256 * 1024 * 1024  # largest uncompressed chunk accepted (armctl writes 1 MiB)
+MAX_WARNINGS = 20  # warnings kept per log (the count of skipped parts is always exact)
 
 
 @dataclass
@@ -91,7 +102,28 @@ class Log:
         self._summary: Any = None
         self._scan: _Scan | None = None
         self._span_cache: dict[int, tuple[int | None, int | None]] | None = None
+        self.warnings: list[str] = []  # what was skipped (damaged chunks, records, index)
+        self.skipped = 0  # how many damaged parts were skipped
         self._open()
+
+    def warn(self, text: str) -> None:
+        self.skipped += 1
+        if len(self.warnings) < MAX_WARNINGS:
+            self.warnings.append(text)
+        elif len(self.warnings) == MAX_WARNINGS:
+            self.warnings.append("... (more damaged parts skipped)")
+
+    def _degrade(self, what: str, e: BaseException) -> None:
+        """The index is damaged: forget it and read the file front to back."""
+        self.warn(f"the log's index is damaged ({what}: {_err(e)}); read front to back")
+        self._indexed = False
+        self._summary = None
+        self._span_cache = None
+        self._scan = self._stream_scan()
+        if self._scan.error is not None:
+            self.truncated = True
+            if self.error is None:
+                self.error = self._scan.error
 
     # ----------------------------------------------------------------- opening
     def _open(self) -> None:
@@ -131,12 +163,22 @@ class Log:
                         )
                 else:
                     self.truncated = True
+        except InputError:
+            raise
         except FileNotFoundError:
             raise InputError("no such file", file=str(self.path)) from None
         except IsADirectoryError:
             raise InputError("is a directory, not an MCAP file", file=str(self.path)) from None
         except PermissionError:
             raise InputError("permission denied", file=str(self.path)) from None
+        except OSError as e:
+            raise InputError(f"cannot read: {e.strerror or e}", file=str(self.path)) from None
+        if self._indexed:
+            try:
+                self._check_index()
+            except Exception as e:  # noqa: BLE001 - any damage: read the file as a stream
+                self._degrade("summary", e)
+            return
         if not self._indexed:
             self._scan = self._stream_scan()
             if self._scan.error is not None:
@@ -148,11 +190,13 @@ class Log:
     def _stream_scan(self) -> _Scan:
         """One pass over the stream: schemas, channels, counts, metadata, attachments."""
         scan = _Scan()
-        walker = _StreamWalker(self.path, topics=None, want_data=False)
+        walker = _StreamWalker(self.path, topics=None, want_data=False, warn=self.warn, count=True)
         try:
             for item in walker:
                 if item[0] == "message":
                     scan.count(item[3], item[5])
+                elif item[0] == "counted":
+                    scan.count_many(*item[1:])
                 elif item[0] == "metadata":
                     scan.metadata[item[1].name] = dict(item[1].metadata)
                 elif item[0] == "attachment":
@@ -164,6 +208,30 @@ class Log:
         if scan.error is None and not walker.footer:
             scan.error = "the file ends without an MCAP footer (the writer did not finish)"
         return scan
+
+    def _check_index(self) -> None:
+        """Every offset and length of the summary lies inside the file (ValueError if not)."""
+        size = self.path.stat().st_size
+        sm = self._summary
+        for ci in sm.chunk_indexes:
+            if ci.chunk_start_offset + ci.chunk_length > size or ci.chunk_length < 9:
+                raise ValueError(f"chunk index claims bytes past the end of the file ({size})")
+            for off in ci.message_index_offsets.values():
+                if off + 15 > size:
+                    raise ValueError("a message index offset lies past the end of the file")
+        for ix in [*sm.attachment_indexes, *sm.metadata_indexes]:
+            if ix.offset + ix.length > size:
+                raise ValueError(f"an index entry claims bytes past the end of the file ({size})")
+
+    def _indexed_call(self, what: str, fn: Any) -> Any:
+        """``fn()`` on the indexed file; on damage, degrade to the stream scan (None)."""
+        if not self._indexed:
+            return None
+        try:
+            return fn()
+        except Exception as e:  # noqa: BLE001 - a damaged index or record
+            self._degrade(what, e)
+            return None
 
     # ----------------------------------------------------------------- summary data
     @property
@@ -181,27 +249,33 @@ class Log:
 
     def topics(self) -> dict[str, TopicInfo]:
         """Every channel (including those with no messages) with counts and time span."""
+        got = self._indexed_call("message index", self._indexed_topics)
+        return got if got is not None else self._scanned_topics()
+
+    def _indexed_topics(self) -> dict[str, TopicInfo]:
         out: dict[str, TopicInfo] = {}
-        if self._indexed:
-            s = self._summary
-            stats = s.statistics
-            counts = dict(stats.channel_message_counts) if stats is not None else {}
-            spans = self._spans()
-            for cid, ch in s.channels.items():
-                name, enc = self._schema_of(s.schemas, ch.schema_id)
-                first, last = spans.get(cid, (None, None))
-                out[ch.topic] = TopicInfo(
-                    ch.topic,
-                    name,
-                    enc,
-                    ch.message_encoding,
-                    cid,
-                    dict(ch.metadata),
-                    counts.get(cid, 0),
-                    first,
-                    last,
-                )
-            return out
+        s = self._summary
+        stats = s.statistics
+        counts = dict(stats.channel_message_counts) if stats is not None else {}
+        spans = self._spans()
+        for cid, ch in s.channels.items():
+            name, enc = self._schema_of(s.schemas, ch.schema_id)
+            first, last = spans.get(cid, (None, None))
+            out[ch.topic] = TopicInfo(
+                ch.topic,
+                name,
+                enc,
+                ch.message_encoding,
+                cid,
+                dict(ch.metadata),
+                counts.get(cid, 0),
+                first,
+                last,
+            )
+        return out
+
+    def _scanned_topics(self) -> dict[str, TopicInfo]:
+        out: dict[str, TopicInfo] = {}
         scan = self._scan
         assert scan is not None
         for cid, ch in scan.channels.items():
@@ -238,18 +312,29 @@ class Log:
         return (b - a) / 1e9 if a is not None and b is not None else 0.0
 
     def schemas(self) -> dict[str, dict[str, Any]]:
-        """Schema name -> parsed JSON schema (jsonschema-encoded schemas only)."""
+        """Schema name -> parsed JSON schema (jsonschema-encoded schemas only; a damaged one
+        is left out with a warning)."""
         table = self._summary.schemas if self._indexed else self._scan.schemas  # type: ignore[union-attr]
         out: dict[str, dict[str, Any]] = {}
         for s in table.values():
             if s.encoding == "jsonschema":
-                out[s.name] = json.loads(s.data)
+                try:
+                    obj = json.loads(s.data)
+                except (ValueError, UnicodeDecodeError) as e:
+                    self.warn(f"schema {s.name!r} is damaged ({type(e).__name__}); left out")
+                    continue
+                if isinstance(obj, dict):
+                    out[s.name] = obj
         return out
 
     def metadata(self) -> dict[str, dict[str, str]]:
         """Metadata records by name (a later record of the same name wins)."""
-        if not self._indexed:
-            return {k: dict(v) for k, v in self._scan.metadata.items()}  # type: ignore[union-attr]
+        got = self._indexed_call("metadata index", self._indexed_metadata)
+        if got is not None:
+            return got
+        return {k: dict(v) for k, v in self._scan.metadata.items()}  # type: ignore[union-attr]
+
+    def _indexed_metadata(self) -> dict[str, dict[str, str]]:
         from mcap.reader import SeekingReader
 
         out: dict[str, dict[str, str]] = {}
@@ -274,8 +359,12 @@ class Log:
 
     def attachments(self) -> list[Attachment]:
         """Attachments with their data."""
-        if not self._indexed:
-            return list(self._scan.attachments)  # type: ignore[union-attr]
+        got = self._indexed_call("attachment index", self._indexed_attachments)
+        if got is not None:
+            return got
+        return list(self._scan.attachments)  # type: ignore[union-attr]
+
+    def _indexed_attachments(self) -> list[Attachment]:
         from mcap.reader import SeekingReader
 
         with open(self.path, "rb") as f:
@@ -297,9 +386,9 @@ class Log:
         wanted = {topics} if isinstance(topics, str) else (None if topics is None else set(topics))
         try:
             if self._indexed:
-                yield from _indexed_messages(self.path, self._summary, wanted)
+                yield from _indexed_messages(self.path, self._summary, wanted, self.warn)
                 return
-            for item in _StreamWalker(self.path, topics=wanted, want_data=True):
+            for item in _StreamWalker(self.path, topics=wanted, want_data=True, warn=self.warn):
                 if item[0] == "message":
                     _, topic, schema_name, _, seq, lt, pt, data = item
                     yield topic, lt, pt, seq, schema_name, data
@@ -339,6 +428,14 @@ class _Scan:
         self.metadata: dict[str, dict[str, str]] = {}
         self.attachments: list[Attachment] = []
         self.error: str | None = None
+
+    def count_many(self, cid: int, n: int, first: int, last: int) -> None:
+        m, a, b = self.per_channel.get(cid, (0, None, None))
+        self.per_channel[cid] = (
+            m + n,
+            first if a is None or first < a else a,
+            last if b is None or last > b else b,
+        )
 
     def count(self, cid: int, t: int) -> None:
         n, a, b = self.per_channel.get(cid, (0, None, None))
@@ -408,8 +505,47 @@ _MSG = struct.Struct("<HIQQ")  # channel, sequence, log time, publish time
 _REC = struct.Struct("<BQ")  # opcode, record length
 
 
+def _read_record(f: Any, offset: int, length: int, size: int, opcode: int) -> bytes:
+    """The body of the record at ``offset`` whose full length (with its 9-byte header) is
+    ``length``, checked against the file ``size`` before reading (ValueError if damaged)."""
+    if offset < 0 or length < 9 or offset + length > size:
+        raise ValueError(f"record at offset {offset} claims bytes past the end of the file")
+    f.seek(offset)
+    head = f.read(9)
+    op, n = _REC.unpack(head)
+    if op != opcode or n != length - 9:
+        raise ValueError(f"no record of kind 0x{opcode:02x} at offset {offset}")
+    body = f.read(n)
+    if len(body) != n:
+        raise ValueError(f"record at offset {offset} is cut short")
+    return body
+
+
+def _chunk_body(body: bytes | memoryview, decompress: Any) -> bytes:
+    """Decompressed records of a Chunk record body: every length checked against the record
+    before use, the size bounded, the CRC verified (ValueError if damaged)."""
+    if len(body) < 40:
+        raise ValueError("chunk record too short")
+    _, _, usize, crc, clen = struct.unpack_from("<QQQII", body, 0)
+    at = 32 + clen
+    if at + 8 > len(body):
+        raise ValueError("chunk header runs past its record")
+    compression = bytes(body[32:at]).decode("ascii", errors="replace")
+    (rlen,) = struct.unpack_from("<Q", body, at)
+    if rlen > len(body) - at - 8:
+        raise ValueError("chunk data length claims more than its record holds")
+    if usize > MAX_CHUNK_BYTES:
+        raise ValueError(f"chunk claims {usize} uncompressed bytes (limit {MAX_CHUNK_BYTES})")
+    raw = decompress(compression, body[at + 8 : at + 8 + rlen], usize)
+    if len(raw) != usize:
+        raise ValueError("chunk decompressed to the wrong size")
+    if crc and zlib.crc32(raw) != crc:
+        raise ValueError("chunk CRC mismatch")
+    return raw
+
+
 def _indexed_messages(
-    path: Path, summary: Any, wanted: set[str] | None
+    path: Path, summary: Any, wanted: set[str] | None, warn: Any = None
 ) -> Iterator[tuple[str, int, int, int, str, bytes]]:
     """Messages of an indexed file in log-time order (ties in file order).
 
@@ -417,9 +553,6 @@ def _indexed_messages(
     parses Message records with one ``struct.unpack_from`` each and only slices out the
     wanted ones. Overlapping chunks are merged: a message is released once no chunk still to
     be read can start before it."""
-    from mcap.data_stream import ReadDataStream
-    from mcap.records import Chunk
-
     names: dict[int, tuple[str, str]] = {}
     for cid, ch in summary.channels.items():
         sch = summary.schemas.get(ch.schema_id)
@@ -435,15 +568,27 @@ def _indexed_messages(
     unpack_msg = _MSG.unpack_from
     unpack_rec = _REC.unpack_from
     pending: list[tuple[int, int, int, int, int, int, bytes]] = []
+    size = path.stat().st_size
     with open(path, "rb") as f:
         for k, ci in enumerate(chunks):
-            f.seek(ci.chunk_start_offset + 1 + 8)
-            chunk = Chunk.read(ReadDataStream(f))
-            raw = decompress(chunk.compression, chunk.data, chunk.uncompressed_size)
+            try:
+                body = _read_record(f, ci.chunk_start_offset, ci.chunk_length, size, 0x06)
+                raw = _chunk_body(body, decompress)
+            except Exception as e:  # noqa: BLE001 - a damaged chunk: skip it, say so
+                if warn is None:
+                    raise
+                warn(f"chunk at offset {ci.chunk_start_offset} skipped: {_err(e)}")
+                continue
             pos, end = 0, len(raw)
             while pos < end:
+                if end - pos < 9:
+                    break
                 opcode, length = unpack_rec(raw, pos)
                 body = pos + 9
+                if body + length > end or (opcode == 0x05 and length < 22):
+                    if warn is not None:
+                        warn(f"chunk at offset {ci.chunk_start_offset}: a record runs past it")
+                    break
                 if opcode == 0x05:
                     cid, seq, lt, pt = unpack_msg(raw, body)
                     if cid in ids:
@@ -453,7 +598,7 @@ def _indexed_messages(
             bound = chunks[k + 1].message_start_time if k + 1 < len(chunks) else None
             cut = len(pending) if bound is None else bisect.bisect_left(pending, (bound,))
             for lt, _, _, cid, seq, pt, data in pending[:cut]:
-                topic, schema = names[cid]
+                topic, schema = names.get(cid, ("", ""))
                 yield topic, lt, pt, seq, schema, data
             del pending[:cut]
 
@@ -467,6 +612,9 @@ def _decompressor() -> Any:
         if compression == "":
             return bytes(data)
         if compression == "zstd":
+            claimed = zstandard.get_frame_parameters(data).content_size
+            if claimed != zstandard.CONTENTSIZE_UNKNOWN and claimed != size:
+                raise ValueError(f"zstd frame claims {claimed} bytes, the chunk {size}")
             return zstd.decompress(data, max_output_size=size)
         if compression == "lz4":  # pragma: no cover - not written by armctl
             import lz4.frame  # type: ignore[import-not-found]
@@ -485,14 +633,25 @@ class _StreamWalker:
     raises at the first record that cannot be read. ``footer`` tells whether it got to the
     end of a finished file."""
 
-    def __init__(self, path: Path, *, topics: set[str] | None, want_data: bool) -> None:
+    def __init__(
+        self,
+        path: Path,
+        *,
+        topics: set[str] | None,
+        want_data: bool,
+        warn: Any = None,
+        count: bool = False,
+    ) -> None:
         self.path = path
         self.topics = topics
         self.want_data = want_data
+        self.warn = warn  # None: raise at the first damaged record; else skip it and say so
+        self.count = count  # count messages from the message index records where possible
         self.schemas: dict[int, Any] = {}
         self.channels: dict[int, Any] = {}
         self.footer = False
         self._names: dict[int, tuple[str, str, bool]] = {}
+        self._unknown: set[int] = set()
 
     def _record(self, opcode: int, body: bytes) -> Any:
         from mcap.data_stream import ReadDataStream
@@ -510,11 +669,19 @@ class _StreamWalker:
             self.schemas[rec.id] = rec
             return
         if rec.schema_id != 0 and rec.schema_id not in self.schemas:
-            raise McapError(f"no schema record found with id {rec.schema_id}")
+            if self.warn is None:
+                raise McapError(f"no schema record found with id {rec.schema_id}")
+            self.warn(f"channel {rec.topic!r}: its schema record is missing or damaged")
         self.channels[rec.id] = rec
         sch = self.schemas.get(rec.schema_id)
         wanted = self.topics is None or rec.topic in self.topics
         self._names[rec.id] = (rec.topic, sch.name if sch is not None else "", wanted)
+
+    def _skip(self, what: str, pos: int, e: BaseException) -> None:
+        """A damaged record: raise (no ``warn``) or skip it and say so."""
+        if self.warn is None:
+            raise e
+        self.warn(f"{what} at offset {pos} skipped: {_err(e)}")
 
     def _messages(self, buf: bytes, pos: int, end: int) -> Iterator[tuple]:
         from mcap.exceptions import McapError
@@ -527,63 +694,125 @@ class _StreamWalker:
             opcode, length = unpack_rec(buf, pos)
             body = pos + 9
             nxt = body + length
-            if nxt > end:
+            if nxt > end or (opcode == 0x05 and length < 22):
                 raise McapError("record runs past the end of its chunk")
             if opcode == 0x05:
                 cid, seq, lt, pt = unpack_msg(buf, body)
                 info = names.get(cid)
                 if info is None:
-                    raise McapError(f"no channel record found with id {cid}")
-                if info[2]:
+                    if self.warn is None:
+                        raise McapError(f"no channel record found with id {cid}")
+                    if cid not in self._unknown:
+                        self._unknown.add(cid)
+                        self.warn(f"messages of channel {cid} skipped: no channel record")
+                elif info[2]:
                     data = buf[body + 22 : nxt] if want_data else None
                     yield ("message", info[0], info[1], cid, seq, lt, pt, data)
             elif opcode in (0x03, 0x04):
                 self._add(opcode, buf[body:nxt])
             pos = nxt
 
+    def _chunk(self, f: Any, pos: int, body: bytes | None, length: int, decompress: Any):
+        """The messages of the chunk record at ``pos`` (its body read now if None)."""
+        if body is None:
+            here = f.tell()
+            f.seek(pos + 9)
+            body = f.read(length)
+            f.seek(here)
+        try:
+            raw = _chunk_body(body, decompress)
+            return list(self._messages(raw, 0, len(raw)))
+        except Exception as e:  # noqa: BLE001 - zstd, CRC or record errors: a damaged chunk
+            self._skip("chunk", pos, e)
+            return []
+
+    def _index_counts(self, body: bytes) -> tuple[int, int, int, int] | None:
+        """(channel, count, first, last) of a MessageIndex record body, None if unusable."""
+        if len(body) < 6:
+            return None
+        cid, alen = struct.unpack_from("<HI", body, 0)
+        if alen % 16 or alen > len(body) - 6 or cid not in self._names:
+            return None
+        n = alen // 16
+        if not n:
+            return (cid, 0, 0, 0)
+        import numpy as np
+
+        times = np.frombuffer(body, "<u8", count=2 * n, offset=6)[0::2]
+        return (cid, n, int(times.min()), int(times.max()))
+
     def __iter__(self) -> Iterator[tuple]:
-        from mcap.exceptions import EndOfFile, InvalidMagic, McapError
+        from mcap.exceptions import EndOfFile, InvalidMagic
 
         decompress = _decompressor()
         size = self.path.stat().st_size
+        # count mode: a chunk is counted from the MessageIndex records that follow it; it is
+        # decompressed only if they are missing or unusable (pending: [pos, length, counts, ok])
+        pending: list[Any] | None = None
+
+        def settle(index_complete: bool) -> Iterator[tuple]:
+            nonlocal pending
+            if pending is None:
+                return
+            cpos, clen, counts, ok = pending
+            pending = None
+            if ok and index_complete and counts:
+                for c in counts:
+                    if c[1]:
+                        yield ("counted", *c)
+            else:
+                yield from self._chunk(f, cpos, None, clen, decompress)
+
         with open(self.path, "rb") as f:
             if f.read(len(MAGIC)) != MAGIC:
                 raise InvalidMagic(b"")
             pos = len(MAGIC)
             while True:
                 head = f.read(9)
-                if not head:
-                    return
                 if len(head) < 9:
+                    yield from settle(False)
+                    if not head:
+                        return
                     raise EndOfFile()
                 opcode, length = _REC.unpack(head)
-                if length > size - pos - 9:
+                if length > size - pos - 9:  # a cut, or a length no file here can hold
+                    yield from settle(opcode != 0x07)
                     raise EndOfFile()
-                body = f.read(length)
+                if opcode != 0x07:
+                    yield from settle(True)
+                rec_pos = pos
                 pos += 9 + length
+                if opcode == 0x06 and self.count:  # Chunk, counted from its index
+                    f.seek(length, 1)
+                    pending = [rec_pos, length, [], True]
+                    continue
+                body = f.read(length)
+                if opcode == 0x07:  # MessageIndex
+                    if pending is not None:
+                        got = self._index_counts(body)
+                        if got is None:
+                            pending[3] = False
+                        else:
+                            pending[2].append(got)
+                    continue
                 if opcode == 0x06:  # Chunk
-                    _, _, usize, _ = struct.unpack_from("<QQQI", body, 0)
-                    (clen,) = struct.unpack_from("<I", body, 28)
-                    compression = body[32 : 32 + clen].decode()
-                    at = 32 + clen
-                    (rlen,) = struct.unpack_from("<Q", body, at)
-                    raw = decompress(compression, body[at + 8 : at + 8 + rlen], usize)
-                    if len(raw) != usize:
-                        raise McapError("chunk decompressed to the wrong size")
-                    yield from self._messages(raw, 0, len(raw))
-                elif opcode == 0x05:  # a message outside chunks (unchunked files)
-                    yield from self._messages(head + body, 0, 9 + length)
-                elif opcode in (0x03, 0x04):
-                    self._add(opcode, body)
-                elif opcode == 0x09:
-                    yield ("attachment", self._record(opcode, body))
-                elif opcode == 0x0C:
-                    yield ("metadata", self._record(opcode, body))
-                elif opcode == 0x02:  # Footer
+                    yield from self._chunk(f, rec_pos, body, length, decompress)
+                    continue
+                try:
+                    if opcode == 0x05:  # a message outside chunks (unchunked files)
+                        yield from self._messages(head + body, 0, 9 + length)
+                    elif opcode in (0x03, 0x04):
+                        self._add(opcode, body)
+                    elif opcode == 0x09:
+                        yield ("attachment", self._record(opcode, body))
+                    elif opcode == 0x0C:
+                        yield ("metadata", self._record(opcode, body))
+                except Exception as e:  # noqa: BLE001 - a damaged record
+                    self._skip(f"record 0x{opcode:02x}", rec_pos, e)
+                    continue
+                if opcode == 0x02:  # Footer
                     self.footer = True
                     return
-                elif opcode == 0x0F:  # DataEnd: the summary follows, nothing new in it
-                    continue
 
 
 def _attachment(rec: Any) -> Attachment:

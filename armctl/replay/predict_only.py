@@ -477,7 +477,10 @@ def predict_only(
             push((m.topic, m.data, m.log_time_ns, m.publish_time_ns))
             if m.topic != "/pressure/measured":
                 continue
-            s = _sample_of(m.data)
+            try:
+                s = _sample_of(m.data)
+            except (ValueError, KeyError, TypeError, OverflowError):
+                continue  # a damaged message: copied, not re-predicted
             wall = m.log_time_ns
             ci, mi = cmd_idx.get(s), meas_idx.get(s)
             if ci is None or mi is None:
