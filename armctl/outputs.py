@@ -189,6 +189,20 @@ class OutputFile:
             return
         self._remove_tmp()
 
+    def abandon(self) -> None:
+        """After a write failure: close without fsync and keep what was written (a streaming
+        log stays where it is; a forced one still replaces the old file, as asked)."""
+        if self.done:
+            return
+        self.done = True
+        with contextlib.suppress(OSError):
+            self.file.close()
+        if self.tmp is not None:
+            try:
+                os.replace(self.tmp, self.path)
+            except OSError:
+                self._remove_tmp()
+
     def discard(self) -> None:
         if self.done:
             return

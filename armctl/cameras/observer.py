@@ -169,6 +169,7 @@ class CameraObserver:
             on_frame=self._frame_written,
             on_preview=self._preview_ready,
             on_error=self._set_fault,
+            on_drop=lambda msg: self._warn("disk", msg, every_s=1.0),
             preview_factor=prev.factor if prev else 8,
             preview_format=prev.format if prev else "png",
             jpeg_quality=prev.jpeg_quality if prev else 80,
@@ -285,6 +286,7 @@ class CameraObserver:
                 camera_files=w.files,
                 camera_bytes=w.bytes,
                 camera_files_dropped=w.dropped,
+                camera_files_dropped_disk_full=w.dropped_disk,
                 camera_previews=w.previews,
                 camera_previews_dropped=w.previews_dropped,
             )

@@ -1,6 +1,9 @@
 """Frame files and previews, written by their own threads behind bounded queues.
 
-Nothing here runs on the control loop. A grab thread hands each frame to :meth:`submit`
+Nothing here runs on the control loop. A frame that cannot be written because the disk is
+full (or a file-size or quota limit is hit) is dropped and counted (``dropped_disk``) with a
+warning through ``on_drop``; it is not a camera fault, and the pressure loop never waits.
+A grab thread hands each frame to :meth:`submit`
 (never blocks: a full queue drops the frame's file, counts it and says so) and, when a preview
 is due, to :meth:`submit_preview`, which is refused while the frame queue is more than half
 full: under disk pressure previews go first, frames second, pressure samples never (they do
@@ -11,6 +14,7 @@ log and its SHA-256) is logged by the writer thread once the file is on disk.
 from __future__ import annotations
 
 import contextlib
+import errno
 import hashlib
 import os
 import queue
@@ -24,6 +28,7 @@ import numpy as np
 
 from armctl.cameras.encode import downscale, encode_png, tiff_parts, to_preview8
 
+DISK_FULL = {errno.ENOSPC, errno.EFBIG, errno.EDQUOT}
 WRITER_NICE = 5  # writer threads yield the CPU to the control loop on a busy machine
 
 
@@ -64,6 +69,7 @@ class WriterStats:
     previews: int = 0
     previews_dropped: int = 0
     errors: int = 0
+    dropped_disk: int = 0  # frames not written: disk full, file-size or quota limit
     seconds_busy: float = 0.0
     per_camera: dict[str, dict[str, int]] = field(default_factory=dict)
 
@@ -93,6 +99,7 @@ class FrameWriter:
         preview_factor: int = 8,
         preview_format: str = "png",
         jpeg_quality: int = 80,
+        on_drop: Callable[[str], None] | None = None,
     ) -> None:
         self.image_format = image_format
         self.png_level = png_level
@@ -104,6 +111,7 @@ class FrameWriter:
         self._on_frame = on_frame
         self._on_preview = on_preview
         self._on_error = on_error
+        self._on_drop = on_drop
         self._lock = threading.Lock()
         self.stats = WriterStats()
         self._threads = [
@@ -184,10 +192,21 @@ class FrameWriter:
                     d.mkdir(parents=True, exist_ok=True)
                     self._made_dirs.add(d)
                 tmp = job.path.with_name(job.path.name + ".part")
-                with open(tmp, "wb") as f:
-                    for part in parts:
-                        f.write(part)
-                os.replace(tmp, job.path)
+                try:
+                    with open(tmp, "wb") as f:
+                        for part in parts:
+                            f.write(part)
+                    os.replace(tmp, job.path)
+                except OSError as e:
+                    if e.errno not in DISK_FULL:
+                        raise
+                    with contextlib.suppress(OSError):
+                        tmp.unlink()
+                    with self._lock:
+                        self.stats.dropped_disk += 1
+                    if self._on_drop is not None:
+                        self._on_drop(f"frame {job.rel} dropped: {e.strerror or e}")
+                    continue
             except Exception as e:  # noqa: BLE001 - reported as a camera fault
                 with self._lock:
                     self.stats.errors += 1

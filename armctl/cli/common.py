@@ -67,6 +67,14 @@ def emit(obj: Any, as_json: bool, human: Callable[[Any], None] | None = None) ->
         console().print_json(dumps(obj))
 
 
+def report_log_failure(res: dict[str, Any]) -> None:
+    """The first stderr line of a run whose log could not be written (disk full, ...)."""
+    msg = (res.get("extra") or {}).get("log_failure")
+    if msg:
+        sys.stderr.write(f"armctl: error: {msg}; the run was stopped and vented\n")
+        sys.stderr.flush()
+
+
 def parse_floats(text: str, name: str, count: int | None = None) -> list[float]:
     """Parse '40,0,0,0,50,0' (commas and/or spaces). Raises InputError naming ``name``."""
     parts = [p for p in text.replace(",", " ").split() if p]

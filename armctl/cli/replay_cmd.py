@@ -11,7 +11,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import FORCE_HELP, JSON_HELP, emit
+from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, report_log_failure
 
 REPLAY_HELP = """Replay a run log: send its recorded pressure commands again, with the recorded
 timing (absolute deadlines) scaled by --rate, the recorded pressure limit as interlock and the
@@ -204,6 +204,7 @@ def register(app: typer.Typer) -> None:
             command_line=["armctl", *sys.argv[1:]],
             force=force,
         )
+        report_log_failure(rep)
         if as_json:
             emit(rep, True)
         else:

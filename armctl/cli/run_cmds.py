@@ -12,7 +12,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import FORCE_HELP, JSON_HELP, emit
+from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, report_log_failure
 
 RUN_HELP = """Run a pressure protocol and log everything to one MCAP file.
 
@@ -275,6 +275,7 @@ def register(app: typer.Typer) -> None:
         else:
             result = start_prepared(prep)
         res = result.to_dict()
+        report_log_failure(res)
         if as_json:
             emit(res, True)
         else:

@@ -12,6 +12,14 @@ least every ``flush_interval_s`` (checked on every write and by a small backgrou
 so a crash or ``kill -9`` loses at most about that much. Attachments and metadata go to the OS
 as soon as they are written. :func:`armctl.log.reader.open_log` reads truncated files.
 
+Write failures (disk full, file-size limit, I/O error) are sticky and never raise from the
+message path or from another thread: the first one is kept in :attr:`LogWriter.failure`
+(e.g. "No space left on device (ENOSPC)"), every later message is dropped (counted in
+``dropped_after_failure``) and nothing more is appended, so what reached the disk stays a
+readable (truncated) log. The runner polls ``failure`` every sample and stops the run
+through the safe state. ``register``/``attach``/``metadata`` raise
+:class:`armctl.errors.WriteError` once the log has failed.
+
 Encoding: compact JSON, ``allow_nan=False``; NaN/inf become ``null``; numpy arrays and scalars
 are converted. Each channel numbers its messages 1, 2, 3, ... (MCAP ``sequence``).
 Writes after :meth:`LogWriter.close` are dropped and counted in ``dropped_after_close``.
@@ -19,6 +27,7 @@ Writes after :meth:`LogWriter.close` are dropped and counted in ``dropped_after_
 
 from __future__ import annotations
 
+import errno
 import json
 import math
 import threading
@@ -27,6 +36,7 @@ from pathlib import Path
 from typing import Any
 
 from armctl import __version__
+from armctl.errors import ArmctlError, WriteError
 from armctl.log.schemas import encode_schema, get_schema
 
 PROFILE = "armctl"
@@ -149,6 +159,8 @@ class LogWriter:
         self.message_count = 0
         self.flush_count = 0
         self.dropped_after_close = 0
+        self.dropped_after_failure = 0
+        self.failure: str | None = None  # why the log could not be written (sticky)
         self._stop = threading.Event()
         self._flusher = threading.Thread(
             target=self._flush_loop, name=f"armctl-log-flush:{self.path.name}", daemon=True
@@ -177,14 +189,19 @@ class LogWriter:
                         f"topic {topic!r} is already registered with schema {ch.schema_name!r}"
                     )
                 return ch.id
-            sid = self._schemas.get((schema_name, data))
-            if sid is None:
-                sid = self._writer.add_schema(schema_name, SCHEMA_ENCODING, data)
-                self._schemas[(schema_name, data)] = sid
-            meta = {str(k): str(v) for k, v in (metadata or {}).items()}
-            cid = self._writer.add_channel(topic, MESSAGE_ENCODING, sid, meta)
-            self._channels[topic] = _Channel(cid, schema_name)
-            self._file.flush()
+            self._check_failed()
+            try:
+                sid = self._schemas.get((schema_name, data))
+                if sid is None:
+                    sid = self._writer.add_schema(schema_name, SCHEMA_ENCODING, data)
+                    self._schemas[(schema_name, data)] = sid
+                meta = {str(k): str(v) for k, v in (metadata or {}).items()}
+                cid = self._writer.add_channel(topic, MESSAGE_ENCODING, sid, meta)
+                self._channels[topic] = _Channel(cid, schema_name)
+                self._file.flush()
+            except OSError as e:
+                self._fail(e)
+                self._check_failed()
             return cid
 
     def topics(self) -> dict[str, str]:
@@ -210,41 +227,47 @@ class LogWriter:
         log_time = int(log_time_ns)
         pub = log_time if publish_time_ns is None else int(publish_time_ns)
         with self._lock:
-            if self._closed:
-                self.dropped_after_close += 1
+            if self._closed or self.failure is not None:
+                self._count_dropped(1)
                 return
             try:
                 ch = self._channels[topic]
             except KeyError:
                 raise KeyError(f"topic {topic!r} is not registered") from None
             ch.seq += 1
-            self._writer.add_message(ch.id, ch.seq, log_time, pub, data)
-            self.message_count += 1
-            self._pending += 1
-            if time.monotonic() - self._last_flush >= self.flush_interval_s:
-                self._flush_locked()
+            try:
+                self._writer.add_message(ch.id, ch.seq, log_time, pub, data)
+                self.message_count += 1
+                self._pending += 1
+                if time.monotonic() - self._last_flush >= self.flush_interval_s:
+                    self._flush_locked()
+            except OSError as e:
+                self._fail(e)
 
     def write_encoded_many(self, items: list[tuple[str, bytes, int, int | None]]) -> None:
         """Like :meth:`write_encoded` for many ``(topic, data, log_time_ns, publish_time_ns)``
         in order, under one lock acquisition (bulk writers: ``replay --predict-only``)."""
         with self._lock:
-            if self._closed:
-                self.dropped_after_close += len(items)
+            if self._closed or self.failure is not None:
+                self._count_dropped(len(items))
                 return
             channels = self._channels
             add = self._writer.add_message
-            for topic, data, log_time, pub in items:
-                try:
-                    ch = channels[topic]
-                except KeyError:
-                    raise KeyError(f"topic {topic!r} is not registered") from None
-                ch.seq += 1
-                log_time = int(log_time)
-                add(ch.id, ch.seq, log_time, log_time if pub is None else int(pub), data)
-                self.message_count += 1
-                self._pending += 1
-            if time.monotonic() - self._last_flush >= self.flush_interval_s:
-                self._flush_locked()
+            try:
+                for topic, data, log_time, pub in items:
+                    try:
+                        ch = channels[topic]
+                    except KeyError:
+                        raise KeyError(f"topic {topic!r} is not registered") from None
+                    ch.seq += 1
+                    log_time = int(log_time)
+                    add(ch.id, ch.seq, log_time, log_time if pub is None else int(pub), data)
+                    self.message_count += 1
+                    self._pending += 1
+                if time.monotonic() - self._last_flush >= self.flush_interval_s:
+                    self._flush_locked()
+            except OSError as e:
+                self._fail(e)
 
     def attach(
         self, name: str, data: bytes, media_type: str, log_time_ns: int | None = None
@@ -253,22 +276,35 @@ class LogWriter:
         t = time.time_ns() if log_time_ns is None else int(log_time_ns)
         with self._lock:
             self._check_open()
-            self._writer.add_attachment(t, t, name, media_type, bytes(data))
-            self._file.flush()
+            self._check_failed()
+            try:
+                self._writer.add_attachment(t, t, name, media_type, bytes(data))
+                self._file.flush()
+            except OSError as e:
+                self._fail(e)
+                self._check_failed()
 
     def metadata(self, name: str, values: dict[str, Any]) -> None:
         """Store a named string->string record (values are converted with str())."""
         record = {str(k): _meta_str(v) for k, v in values.items()}
         with self._lock:
             self._check_open()
-            self._writer.add_metadata(name, record)
-            self._file.flush()
+            self._check_failed()
+            try:
+                self._writer.add_metadata(name, record)
+                self._file.flush()
+            except OSError as e:
+                self._fail(e)
+                self._check_failed()
 
     def flush(self) -> None:
         """Close the open chunk and hand everything to the OS now."""
         with self._lock:
-            if not self._closed:
-                self._flush_locked()
+            if not self._closed and self.failure is None:
+                try:
+                    self._flush_locked()
+                except OSError as e:
+                    self._fail(e)
 
     def close(self, status: dict[str, Any] | None = None) -> None:
         """Write metadata ``run_status`` (``status`` plus ``closed_utc``) and finish the
@@ -279,13 +315,22 @@ class LogWriter:
             record = {str(k): _meta_str(v) for k, v in (status or {}).items()}
             record.setdefault("closed_utc", time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()))
             try:
-                self._writer.close_chunk()  # every message is on disk before run_status
-                self._writer.add_metadata("run_status", record)
-                self._writer.finish()
+                if self.failure is None:
+                    self._writer.close_chunk()  # every message is on disk before run_status
+                    self._writer.add_metadata("run_status", record)
+                    self._writer.finish()
+            except OSError as e:
+                self._fail(e)
             finally:
                 self._closed = True
                 self._stop.set()
-                self._output.commit()  # fsync: a finished log survives a power cut
+                if self.failure is None:
+                    try:
+                        self._output.commit()  # fsync: a finished log survives a power cut
+                    except ArmctlError as e:
+                        self.failure = str(e)
+                if self.failure is not None:
+                    self._output.abandon()  # keep what reached the disk: a truncated log
         if self._flusher is not threading.current_thread():
             self._flusher.join(timeout=2.0)
 
@@ -307,6 +352,23 @@ class LogWriter:
         if self._closed:
             raise RuntimeError(f"log {self.path} is closed")
 
+    def _check_failed(self) -> None:
+        if self.failure is not None:
+            raise WriteError(f"the log {self.path} could not be written: {self.failure}")
+
+    def _fail(self, e: OSError) -> None:
+        """Remember the first write failure; nothing more is appended to the file."""
+        if self.failure is None:
+            name = errno.errorcode.get(e.errno or 0)
+            why = e.strerror or str(e)
+            self.failure = f"{why} ({name})" if name else why
+
+    def _count_dropped(self, n: int) -> None:
+        if self._closed:
+            self.dropped_after_close += n
+        else:
+            self.dropped_after_failure += n
+
     def _flush_locked(self) -> None:
         self._writer.close_chunk()
         self._file.flush()
@@ -319,8 +381,11 @@ class LogWriter:
         while not self._stop.wait(period):
             if self._pending and time.monotonic() - self._last_flush >= self.flush_interval_s:
                 with self._lock:
-                    if not self._closed and self._pending:
-                        self._flush_locked()
+                    if not self._closed and self._pending and self.failure is None:
+                        try:
+                            self._flush_locked()
+                        except OSError as e:
+                            self._fail(e)
 
 
 def _meta_str(v: Any) -> str:

@@ -62,6 +62,10 @@ class RunAborted(ArmctlError):
     """An observer or the log thread reported a fault: the run stops through the safe state."""
 
 
+class LogWriteFailed(ArmctlError):
+    """The log could not be written (disk full, file-size limit, I/O error)."""
+
+
 def _percentile(values: array.array, q: float) -> int | None:
     if not len(values):
         return None
@@ -292,7 +296,7 @@ class _Run:
             exit_code, reason = EXIT_FAILED, f"interlock: {e}"
         except BackendError as e:
             exit_code, reason = EXIT_FAILED, f"backend fault: {e}"
-        except RunAborted as e:
+        except (RunAborted, LogWriteFailed) as e:
             exit_code, reason = EXIT_FAILED, str(e)
         except InputError as e:
             if self.moved:  # e.g. a command the backend refuses mid-run: a fault
@@ -419,6 +423,8 @@ class _Run:
         lateness = self.lateness
         observers = self.observers
         worker = self.worker
+        log = self.log
+        log_can_fail = hasattr(log, "failure")  # LogWriter: sticky write failures
         run_clock = self.run_clock
         SAMPLE, STEP, CAPTURE, EVENT = (
             LogThread.SAMPLE,
@@ -518,6 +524,8 @@ class _Run:
                 raise BackendError(
                     f"fault flag(s) {', '.join(map(str, reading.faults))} at sample {k}"
                 )
+            if log_can_fail and log.failure is not None:
+                raise LogWriteFailed(f"the log could not be written: {log.failure}")
             if worker.fault is not None:
                 raise RunAborted(f"log fault: {worker.fault}")
             for obs in observers:
@@ -666,6 +674,11 @@ class _Run:
         notes = self.rt_notes + notes
         if not self.moved:
             result.extra["nothing_commanded"] = True
+        failure = getattr(self.log, "failure", None)
+        if failure is not None:  # the CLI's first stderr line
+            result.extra["log_failure"] = (
+                f"the log {result.log_path} could not be written: {failure}"
+            )
         if notes:
             result.extra["notes"] = notes
         # 5. finish the log, 6. release the backend
