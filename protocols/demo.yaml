@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=protocol.schema.json
 # A short tour of the arm (at most 9.1 s): bend segment 1, bend segment 2 the other way,
 # combine them into an "S", breathe all six chambers twice, vent.
 # Dry run:  armctl run protocols/demo.yaml --dry-run

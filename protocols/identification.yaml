@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=protocol.schema.json
 # Pressure-length identification, paper section II.C.1 (Fig. 5): segment 1 (base side,
 # "upper") and segment 2 (distal, "lower") actuated separately at 40, 50, 60, 70 and 80 kPa,
 # five repetitions per level. One chamber of the segment (c1) is pressurised, so the segment

@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=protocol.schema.json
 # Kinematic-model location error, paper section II.C.2 (Fig. 6): the arm in an "S" -- the two
 # segments bending opposite ways -- at 40, 50, 60, 70 and 80 kPa, five repetitions per level.
 #

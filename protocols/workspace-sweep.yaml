@@ -1,3 +1,4 @@
+# yaml-language-server: $schema=protocol.schema.json
 # Workspace sweep (paper Fig. 3, measured instead of simulated): visit a spread of bending
 # directions and magnitudes for each segment alone, then for both segments together, and
 # capture the tip at every point.

@@ -34,6 +34,7 @@ COMMAND_MODULES = (
     "armctl.cli.replay_cmd",  # replay
     "armctl.cli.analysis_cmds",  # analyze, calibrate, import-markers
     "armctl.cli.camera_cmds",  # cameras
+    "armctl.cli.protocol_cmds",  # protocol schema
 )
 
 
