@@ -86,7 +86,7 @@ def test_link_timeout_must_be_below_the_watchdog_and_the_link_fast_enough():
     b.open()
     b.set_sample_period(PERIOD)
     d = b.describe()
-    assert d["link_timeout_ms"] == 200.0  # default: 20 periods (at least 150 ms, < watchdog/2)
+    assert d["link_timeout_ms"] == 350.0  # default: 0.7 of the board's 500 ms watchdog
     assert d["exchange_budget_ms"] < PERIOD * 1000
 
 

@@ -14,8 +14,8 @@ the backend its sample period (:meth:`Itv0030Backend.set_sample_period`) and one
 never takes longer than :data:`BUDGET_FRACTION` of it. An exchange that got no valid reply in
 its budget returns an unconfirmed :class:`Reading` (``confirmed=False``, measured unknown);
 the next sample sends the latest setpoint. Only when no exchange has succeeded for
-``link_timeout_ms`` (default :data:`LINK_TIMEOUT_PERIODS` sample periods, at least
-:data:`LINK_TIMEOUT_MIN_MS`, always below the board's watchdog) is it a
+``link_timeout_ms`` (default :data:`LINK_TIMEOUT_WATCHDOG_FRACTION` of the board's watchdog,
+350 ms of 500 ms, 35 sample periods at 100 Hz; always below the watchdog) is it a
 :class:`BackendError`, and the run ends through the safe state. Other requests (handshake,
 vent, diagnostics) are retried up to ``retries`` times. A vanished port
 (SerialException/OSError, EOF) is a BackendError on the exchange that meets it.
@@ -47,9 +47,8 @@ from armctl.wire.codec import Frame, FrameDecoder, encode_frame
 
 POLL_S = 0.001  # granularity of the read loop while waiting for bytes
 BUDGET_FRACTION = 0.7  # an exchange takes at most this fraction of the sample period
-LINK_TIMEOUT_PERIODS = 20  # default link_timeout_ms: this many sample periods ...
-LINK_TIMEOUT_MIN_MS = 150.0  # ... but at least this long ...
-LINK_TIMEOUT_WATCHDOG_FRACTION = 0.5  # ... and at most this fraction of the board watchdog
+LINK_TIMEOUT_WATCHDOG_FRACTION = 0.7  # default link_timeout_ms: this fraction of the watchdog
+LINK_TIMEOUT_MIN_PERIODS = 3  # ... but at least this many sample periods (below 0.9 watchdog)
 
 
 class _Retry(Exception):
@@ -83,7 +82,7 @@ class Itv0030Backend:
         "link_timeout_ms": (
             opt_float(1.0, 60_000.0),
             "abort when no exchange succeeded for this long (default: rig board.link_timeout_ms, "
-            "else 20 sample periods, at least 150 ms, at most half the watchdog)",
+            "else 0.7 of the board watchdog: 350 ms of 500 ms)",
         ),
         "banner_timeout_s": (opt_float(0.0, 120.0), "wait for the board at open (default 3)"),
         "watchdog_ms": (opt_int(20, 60_000), "set the board watchdog at open"),
@@ -125,7 +124,9 @@ class Itv0030Backend:
         self.watchdog_ms = watchdog_ms
         lt = link_timeout_ms if link_timeout_ms is not None else b.link_timeout_ms
         self._link_timeout_opt = None if lt is None else float(lt) / 1000.0
-        self.link_timeout_s = self._link_timeout_opt or LINK_TIMEOUT_MIN_MS / 1000.0
+        self.link_timeout_s = self._link_timeout_opt or (
+            LINK_TIMEOUT_WATCHDOG_FRACTION * self._board_watchdog_ms() / 1000.0
+        )
         self.sample_period_s: float | None = None
         self.budget_s = self.timeout_s * (self.retries + 1)  # set by set_sample_period()
         self._last_ok: float | None = None  # monotonic time of the last valid reply
@@ -515,8 +516,8 @@ class Itv0030Backend:
                     field="link_timeout_ms",
                 )
         else:
-            lt = max(LINK_TIMEOUT_PERIODS * period_s, LINK_TIMEOUT_MIN_MS / 1000.0)
-            lt = min(lt, LINK_TIMEOUT_WATCHDOG_FRACTION * wd_s)
+            lt = LINK_TIMEOUT_WATCHDOG_FRACTION * wd_s
+            lt = max(lt, min(LINK_TIMEOUT_MIN_PERIODS * period_s, 0.9 * wd_s))
         self.link_timeout_s = lt
 
     def _board_watchdog_ms(self) -> int:
