@@ -45,10 +45,16 @@ def work(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return d
 
 
-def chunk_offsets(path: Path) -> list[tuple[int, int]]:
+def chunk_offsets(path: Path, topic: str = "/pressure/command") -> list[tuple[int, int]]:
+    """(offset, length) of the chunks holding ``topic`` (every reader reads it)."""
     log = open_log(path)
     assert log.complete
-    return [(c.chunk_start_offset, c.chunk_length) for c in log._summary.chunk_indexes]
+    cid = log.topics()[topic].channel_id
+    return [
+        (c.chunk_start_offset, c.chunk_length)
+        for c in log._summary.chunk_indexes
+        if cid in c.message_index_offsets
+    ]
 
 
 def damaged(src: Path, dst: Path, kind: str, rng: random.Random) -> Path:

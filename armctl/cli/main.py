@@ -34,6 +34,9 @@ COMMAND_MODULES = (
     "armctl.cli.replay_cmd",  # replay
     "armctl.cli.analysis_cmds",  # analyze, calibrate, import-markers
     "armctl.cli.camera_cmds",  # cameras
+    "armctl.cli.board_cmds",  # board info, board test, board flash
+    "armctl.cli.control_cmds",  # goto
+    "armctl.cli.stereo_cmds",  # stereo board|calibrate|check, track
     "armctl.cli.protocol_cmds",  # protocol schema
 )
 

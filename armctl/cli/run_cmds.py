@@ -12,7 +12,14 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, report_log_failure
+from armctl.cli.common import (
+    FORCE_HELP,
+    JSON_HELP,
+    emit,
+    print_warnings,
+    report_log_failure,
+    styled,
+)
 
 RUN_HELP = """Run a pressure protocol and log everything to one MCAP file.
 
@@ -47,7 +54,7 @@ def _print_summary(summary: dict[str, Any], con: Any) -> None:
 
     name = summary.get("name") or summary.get("protocol") or "protocol"
     total = summary.get("total_duration_s", summary.get("max_duration_s"))
-    head = f"[bold]{name}[/bold]"
+    head = ""
     if total is not None:
         head += f"  total {float(total):.2f} s"
     if summary.get("min_duration_s") is not None:
@@ -58,7 +65,7 @@ def _print_summary(summary: dict[str, Any], con: Any) -> None:
         head += f" at {float(summary['rate_hz']):g} Hz"
     if summary.get("time_scale") not in (None, 1, 1.0):
         head += f" (time scale {float(summary['time_scale']):g})"
-    con.print(head)
+    con.print(styled((str(name), "bold"), head))
     if summary.get("description"):
         con.print(str(summary["description"]))
     steps = summary.get("steps") or []
@@ -93,23 +100,18 @@ def _print_summary(summary: dict[str, Any], con: Any) -> None:
         con.print(f"{len(caps)} capture mark(s)")
     cams = summary.get("cameras") or {}
     if cams.get("backend", "none") != "none":
-        from rich.markup import escape
-
         where = cams.get("config") or "built-in pair left/right"
         opts = " ".join(f"{k}={v}" for k, v in (cams.get("options") or {}).items())
-        con.print(escape(f"cameras: {cams['backend']} ({where})" + (f", {opts}" if opts else "")))
-    for w in summary.get("warnings") or []:
-        con.print(f"[yellow]warning:[/yellow] {w}")
+        con.print(f"cameras: {cams['backend']} ({where})" + (f", {opts}" if opts else ""))
+    print_warnings(con, summary.get("warnings"))
 
 
 def _print_result(res: dict[str, Any], con: Any) -> None:
-    from rich.markup import escape
-
     late = res["lateness_ns"]
     ok = res["exit_code"] == 0
-    status = "[green]done[/green]" if ok else f"[red]{escape(res['reason'])}[/red]"
-    lines = [
-        f"run {status} (exit {res['exit_code']})",
+    status = ("done", "green") if ok else (str(res["reason"]), "red")
+    lines: list[Any] = [
+        styled("run ", status, f" (exit {res['exit_code']})"),
         f"  {res['samples']} samples, {res['missed']} missed, "
         + (f"{res['unconfirmed']} unconfirmed, " if res.get("unconfirmed") else "")
         + f"{res['duration_s']:.2f} s; "
@@ -117,9 +119,9 @@ def _print_result(res: dict[str, Any], con: Any) -> None:
         f"max {_fmt_ms(late['max'])}",
     ]
     if not res["vented"] and not res.get("extra", {}).get("nothing_commanded"):
-        lines.append("  [red bold]vent NOT confirmed by the backend: check the rig[/red bold]")
-    lines += [f"  note: {escape(n)}" for n in res.get("extra", {}).get("notes", [])]
-    lines.append(f"  log: {escape(str(res['out']))}")
+        lines.append(styled(("  vent NOT confirmed by the backend: check the rig", "red bold")))
+    lines += [f"  note: {n}" for n in res.get("extra", {}).get("notes", [])]
+    lines.append(f"  log: {res['out']}")
     for line in lines:
         con.print(line, soft_wrap=True)
 
@@ -132,11 +134,11 @@ class _RichProgress:
         from rich.progress import BarColumn, Progress, TextColumn
 
         self.progress = Progress(
-            TextColumn("{task.description}", style="bold"),
+            TextColumn("{task.description}", style="bold", markup=False),
             BarColumn(),
             TextColumn("{task.percentage:>3.0f}%"),
             TextColumn("{task.fields[times]}"),
-            console=Console(stderr=True),
+            console=Console(stderr=True, markup=False),
             auto_refresh=False,
             transient=False,
         )
@@ -153,6 +155,7 @@ class _RichProgress:
         self.progress.update(
             self.task,
             completed=info.position,
+            total=max(1, info.total),
             description=(info.step_label or "")[:40],
             times=f"{info.elapsed_s:6.1f} s, ETA <= {info.eta_s:.1f} s",
         )
@@ -208,7 +211,14 @@ def register(app: typer.Typer) -> None:
         tracker: str = typer.Option(
             None,
             "--tracker",
-            help="Marker tracker: none, fake [default: fake on the fake backend].",
+            help="Marker tracker: none, fake, stereo (needs --stereo) [default: fake on the "
+            "fake backend].",
+        ),
+        stereo: Path = typer.Option(
+            None,
+            "--stereo",
+            help="stereo.yaml (armctl stereo calibrate): log its camera calibrations; the "
+            "stereo tracker measures with it.",
         ),
         true_arm: Path = typer.Option(
             None, "--true-arm", help="True-arm file for the fake tracker [default: built-in]."
@@ -226,25 +236,7 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
-        from armctl.runner.execute import RunOptions, compile_run, prepare_run, start_prepared
-
-        if dry_run:
-            from armctl.protocol import summarize
-
-            if float(time_scale) <= 0:
-                from armctl.errors import InputError
-
-                raise InputError(f"must be above 0, got {time_scale!r}", field="--time-scale")
-            from armctl.protocol.cameras import resolve_cameras
-
-            compiled = compile_run(protocol, arm=arm, rig=rig, rate_hz=rate, time_scale=time_scale)
-            cams = resolve_cameras(
-                compiled.protocol, cameras, camera_config, _kv(camera_opt, "--camera-opt")
-            )
-            summary = summarize(compiled)
-            summary["cameras"] = cams.meta()
-            emit(summary, as_json, lambda con: _print_summary(summary, con))
-            return
+        from armctl.runner.execute import RunOptions, check_run, prepare_run, start_prepared
 
         opts = RunOptions(
             out=out,
@@ -260,12 +252,26 @@ def register(app: typer.Typer) -> None:
             camera_opts=_kv(camera_opt, "--camera-opt"),
             tracker=tracker,
             true_arm=true_arm,
+            stereo=stereo,
             predict=not no_predict,
             realtime=realtime,
             force=force,
             command_line=["armctl", *sys.argv[1:]],
         )
+        if dry_run:
+            from armctl.protocol import summarize
+
+            checked = check_run(protocol, opts)  # every option, as the run checks them
+            summary = summarize(checked.compiled)
+            summary["cameras"] = checked.cameras.meta()
+            emit(summary, as_json, lambda con: _print_summary(summary, con))
+            return
+
         prep = prepare_run(protocol, opts)
+        if prep.compiled.warnings:  # the dry run's warnings, before anything moves
+            from armctl.cli.common import console
+
+            print_warnings(console(stderr=True), prep.compiled.warnings)
         show = not quiet and sys.stderr.isatty()
         if show:
             sch = prep.compiled.schedule
