@@ -32,6 +32,7 @@ import sys
 import time
 import traceback
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -48,9 +49,12 @@ from armctl.errors import (
     InputError,
     InterlockError,
 )
+from armctl.hal.base import PressureBackend
 from armctl.protocol.schedule import Schedule
 from armctl.runner.clock import MonotonicClock, as_clock
+from armctl.runner.cursor import ScheduleCursor
 from armctl.runner.logthread import LogThread, ProgressInfo
+from armctl.runner.messages import Capture, Event, Final, Kind, Sample, Step
 from armctl.runner.observers import Observer, RunClock, RunContext
 from armctl.runner.publish import PREDICTION_RATE_HZ, Publisher, channel_names
 from armctl.runner.result import RunResult
@@ -125,7 +129,7 @@ def restore_threads(changed: list[tuple[int, int, Any]]) -> None:
             os.sched_setscheduler(tid, policy, param)
 
 
-def _check_compatible(schedule: Schedule, backend: Any, arm: Any) -> None:
+def _check_compatible(schedule: Schedule, backend: PressureBackend, arm: Any) -> None:
     n = schedule.n_channels
     if int(getattr(backend, "n_channels", n)) != n:
         raise InputError(
@@ -145,7 +149,7 @@ def _check_compatible(schedule: Schedule, backend: Any, arm: Any) -> None:
 
 def run_schedule(
     schedule: Schedule,
-    backend: Any,
+    backend: PressureBackend,
     *,
     arm: Any,
     log: Any,
@@ -155,9 +159,7 @@ def run_schedule(
     progress: Callable[[ProgressInfo], None] | None = None,
     predict: bool = True,
     run_meta: dict[str, Any] | None = None,
-    open_backend: bool = True,
     install_signals: bool = True,
-    attach_arm: bool = True,
     options: dict[str, Any] | None = None,
     prediction_rate_hz: float | None = PREDICTION_RATE_HZ,
     realtime: bool = False,
@@ -181,21 +183,21 @@ def run_schedule(
         _close_quietly(log, backend, {"exit_code": EXIT_INVALID, "reason": f"invalid input: {e}"})
         raise
     runner = _Run(
-        schedule,
-        backend,
-        arm,
-        log,
-        tuple(observers),
-        run_dir,
-        as_clock(time_source),
-        progress,
-        predict,
-        dict(run_meta or {}),
-        open_backend,
-        attach_arm,
-        dict(options or {}),
-        prediction_rate_hz,
-        realtime,
+        RunSpec(
+            schedule=schedule,
+            backend=backend,
+            arm=arm,
+            log=log,
+            observers=tuple(observers),
+            run_dir=Path(run_dir) if run_dir is not None else Path("."),
+            clock=as_clock(time_source),
+            progress=progress,
+            predict=predict,
+            run_meta=dict(run_meta or {}),
+            options=dict(options or {}),
+            prediction_rate_hz=prediction_rate_hz,
+            realtime=realtime,
+        )
     )
     if install_signals:
         with SignalGuard() as guard:
@@ -203,49 +205,50 @@ def run_schedule(
     return runner.run(None)
 
 
-def _close_quietly(log: Any, backend: Any, status: dict[str, Any]) -> None:
+def _close_quietly(log: Any, backend: PressureBackend, status: dict[str, Any]) -> None:
     with contextlib.suppress(Exception):  # closing must not raise here
         log.close({k: str(v) for k, v in status.items()})
     with contextlib.suppress(Exception):
         backend.close()
 
 
+@dataclass(frozen=True)
+class RunSpec:
+    """Everything one run is made of (what :func:`run_schedule` was given)."""
+
+    schedule: Schedule
+    backend: PressureBackend
+    arm: Any  # armctl.model.Arm, or None: no predictions
+    log: Any  # armctl.log.writer.LogWriter (or anything with its methods)
+    observers: tuple[Observer, ...]
+    run_dir: Path
+    clock: Any  # armctl.runner.clock.LoopClock
+    progress: Callable[[ProgressInfo], None] | None
+    predict: bool
+    run_meta: dict[str, Any]
+    options: dict[str, Any]  # handed to observers (RunContext.options)
+    prediction_rate_hz: float | None
+    realtime: bool = False
+
+
 class _Run:
-    def __init__(
-        self,
-        schedule: Schedule,
-        backend: Any,
-        arm: Any,
-        log: Any,
-        observers: tuple[Observer, ...],
-        run_dir: str | Path | None,
-        clock: Any,
-        progress: Callable[[ProgressInfo], None] | None,
-        predict: bool,
-        run_meta: dict[str, Any],
-        open_backend: bool,
-        attach_arm: bool,
-        options: dict[str, Any],
-        prediction_rate_hz: float | None,
-        realtime: bool = False,
-    ) -> None:
-        self.prediction_rate_hz = prediction_rate_hz
-        self.realtime = realtime
+    def __init__(self, spec: RunSpec) -> None:
+        self.spec = spec
+        self.prediction_rate_hz = spec.prediction_rate_hz
+        self.realtime = spec.realtime
         self.rt_notes: list[str] = []
         self.helpers: list[tuple[int, int, Any]] = []
-        self.schedule = schedule
-        self.backend = backend
-        self.arm = arm
-        self.log = log
-        self.observers = observers
-        self.run_dir = Path(run_dir) if run_dir is not None else Path(".")
-        self.clock = clock
-        self.progress = progress
-        self.predict = predict and arm is not None
-        self.run_meta = run_meta
-        self.open_backend = open_backend
-        self.attach_arm = attach_arm
-        self.options = options
+        self.schedule = schedule = spec.schedule
+        self.backend = spec.backend
+        self.arm = spec.arm
+        self.log = spec.log
+        self.observers = spec.observers
+        self.run_dir = spec.run_dir
+        self.clock = spec.clock
+        self.progress = spec.progress
+        self.predict = spec.predict and spec.arm is not None
+        self.run_meta = spec.run_meta
+        self.options = spec.options
         self.names = channel_names(schedule.n_channels)
         self.period_ns = max(1, round(1e9 / float(schedule.rate_hz)))
         self.lateness = array.array("q")
@@ -344,7 +347,7 @@ class _Run:
             total_samples=self.schedule.max_samples,
             run_clock=self.run_clock,
         )
-        if self.attach_arm and self.arm is not None:
+        if self.arm is not None:
             text = getattr(self.arm, "source_text", None)
             if text:
                 src = str(getattr(self.arm, "source", "arm"))
@@ -356,8 +359,7 @@ class _Run:
         for w in self.run_meta.get("compile_warnings") or []:  # the dry run's warnings
             self.publisher.event(mono0, self.run_clock, None, "warning", "warning", str(w))
         try:
-            if self.open_backend:
-                self.backend.open()
+            self.backend.open()
             fit = getattr(self.backend, "set_sample_period", None)
             if fit is not None:  # serial backends: an exchange's time budget, link timeout
                 fit(self.period_ns / 1e9)
@@ -389,6 +391,7 @@ class _Run:
         except Exception as e:  # noqa: BLE001
             desc = {"error": f"describe failed: {e}"}
         rc = self.run_clock
+        assert rc is not None
         meta = {
             "armctl_version": __version__,
             "backend": getattr(self.backend, "name", "?"),
@@ -414,37 +417,34 @@ class _Run:
 
     # ------------------------------------------------------------------ the loop
     def _loop(self) -> None:
-        segs = self.schedule.segments
-        nseg = len(segs)
-        offsets = np.concatenate([[0], np.cumsum([s.n_samples for s in segs])]).tolist()
+        cur = ScheduleCursor(self.schedule)
+        segs = cur.segments
         limit = np.asarray(self.schedule.max_pressure_kpa, dtype=float)
         period = self.period_ns
         clock = self.clock
         sleep_until, now_ns = clock.sleep_until, clock.now_ns
         exchange = self.backend.exchange
-        put = self.worker.put
+        worker = self.worker
+        assert worker is not None
+        put = worker.put
         lateness = self.lateness
         observers = self.observers
-        worker = self.worker
         log = self.log
         log_can_fail = hasattr(log, "failure")  # LogWriter: sticky write failures
-        run_clock = self.run_clock
-        SAMPLE, STEP, CAPTURE, EVENT = (
-            LogThread.SAMPLE,
-            LogThread.STEP,
-            LogThread.CAPTURE,
-            LogThread.EVENT,
-        )
+        SAMPLE, STEP, CAPTURE, EVENT = Kind.SAMPLE, Kind.STEP, Kind.CAPTURE, Kind.EVENT
 
-        seg_i, j = 0, 0
-        seg = segs[0]
-        entered = -1
-        settle_count = 0
         pending_captures: list[tuple[int, Any]] = []
+
+        def entered(entries: list[tuple[int, int]], now: int) -> None:
+            for at, si in entries:
+                put(Step(STEP, at, now, si))
+                if segs[si].capture:
+                    pending_captures.append((at, segs[si]))
+
         t0 = now_ns() + period  # first deadline one period ahead: setup jitter settles
         self.t_first_ns = t0
         k = 0
-        while seg_i < nseg:
+        while not cur.done:
             deadline = t0 + k * period
             worker.next_deadline_ns = deadline  # the log thread keeps off the GIL around it
             sleep_until(deadline)
@@ -452,35 +452,13 @@ class _Run:
             late = now - deadline
             if late >= period:
                 skip = late // period
-                if seg_i != entered:  # the segment due now is skipped (partly): mark its start
-                    entered = seg_i
-                    put((STEP, k, now, seg_i))
-                    if seg.capture:
-                        pending_captures.append((k, seg))
+                # the schedule moves on over the skipped samples (wall time is kept)
+                entered(cur.skip(k, skip), now)
                 self.missed += skip
                 k += skip
                 late -= skip * period
-                # advance the schedule cursor over the skipped samples (wall time is kept)
-                settle_count = 0
-                left = skip
-                while left > 0 and seg_i < nseg:
-                    rem = seg.n_samples - j
-                    if left < rem:
-                        j += left
-                        left = 0
-                    else:
-                        left -= rem
-                        seg_i += 1
-                        j = 0
-                        if seg_i < nseg:
-                            seg = segs[seg_i]
-                            entered_at = k - left
-                            put((STEP, entered_at, now, seg_i))
-                            if seg.capture:
-                                pending_captures.append((entered_at, seg))
-                            entered = seg_i
                 put(
-                    (
+                    Event(
                         EVENT,
                         k,
                         now,
@@ -489,23 +467,19 @@ class _Run:
                         f"{skip} sample(s) missed (late by {(late + skip * period) / 1e6:.3f} ms)",
                     )
                 )
-                if seg_i >= nseg:
+                if cur.done:
                     break
-            if seg_i != entered:
-                entered = seg_i
-                put((STEP, k, now, seg_i))
-                if seg.capture:
-                    pending_captures.append((k, seg))
+            entered(cur.enter(k), now)
             if pending_captures:
                 for _at, cseg in pending_captures:
                     for obs in observers:
                         obs.on_capture(now, k, cseg.label, cseg.tags)
-                    put((CAPTURE, k, now, cseg))
+                    put(Capture(CAPTURE, k, now, cseg))
                     self.captures += 1
                 pending_captures.clear()
 
-            live = seg.live
-            cmd = seg.command(j) if live is None else live.command(k, self.last_command)
+            seg = cur.seg
+            cmd = cur.command(k, self.last_command)
             self.moved = True
             reading = exchange(cmd)
             self.k = k + 1  # the next free sample index (the final zero command's, if we stop)
@@ -516,7 +490,7 @@ class _Run:
                 self.unconfirmed += 1
             lateness.append(late)
             m = reading.measured_kpa
-            put((SAMPLE, k, now, late, seg.step_index, cmd, reading, offsets[seg_i] + j, seg_i))
+            put(Sample(SAMPLE, k, now, late, seg.step_index, cmd, reading, cur.position, cur.seg_i))
             over = m > limit
             if over.any():
                 i = int(np.argmax(over))
@@ -537,57 +511,15 @@ class _Run:
                 if f:
                     raise RunAborted(f"observer {getattr(obs, 'name', '?')!r} fault: {f}")
 
-            # advance the cursor
-            j += 1
-            done = j >= seg.n_samples or (live is not None and live.done)
-            if done and live is not None and not live.done:
-                raise RunAborted(f"{seg.label}: not done within {seg.n_samples} samples")
-            tol = seg.settle_tol_kpa
-            if tol is not None:
-                if not confirmed:
-                    pass  # nothing measured: neither settled nor unsettled
-                elif bool(np.all(np.abs(m - cmd) <= tol)):
-                    settle_count += 1
-                else:
-                    settle_count = 0
-                if settle_count >= max(1, seg.settle_min_samples):
-                    if not done:
-                        put(
-                            (
-                                EVENT,
-                                k,
-                                now,
-                                "settled",
-                                "info",
-                                f"{seg.label}: settled after {j} samples",
-                            )
-                        )
-                    done = True
-                elif done:
-                    self.settle_timeouts += 1
-                    put(
-                        (
-                            EVENT,
-                            k,
-                            now,
-                            "settle_timeout",
-                            "warning",
-                            f"{seg.label}: did not settle within {seg.n_samples} samples",
-                        )
-                    )
-            if done:
-                seg_i += 1
-                j = 0
-                settle_count = 0
-                if seg_i < nseg:
-                    seg = segs[seg_i]
+            event = cur.advance(m, cmd, confirmed)
+            if event is not None:
+                put(Event(EVENT, k, now, *event))
+                self.settle_timeouts = cur.settle_timeouts
             k += 1
             self.k = k
         self.k = k
         self.t_end_ns = now_ns()
-        del run_clock
 
-    # ------------------------------------------------------------------ safe state
     def _safe_state(
         self, exit_code: int, reason: str, sig: str | None, err: str | None
     ) -> RunResult:
@@ -630,8 +562,8 @@ class _Run:
                 vent_msg = "VENT NOT CONFIRMED by the backend: check the rig"
             msgs.append(("vent", "info" if vented or not self.moved else "error", vent_msg))
             for name, lvl, text in msgs:
-                self._emit(worker_ok, (LogThread.EVENT, self.k, t_vent, name, lvl, text))
-            self._emit(worker_ok, (LogThread.FINAL, self.k, t_vent, zeros))
+                self._emit(worker_ok, Event(Kind.EVENT, self.k, t_vent, name, lvl, text))
+            self._emit(worker_ok, Final(Kind.FINAL, self.k, t_vent, zeros))
         # 3. observers
         for obs in reversed(self.started):
             try:
@@ -712,7 +644,8 @@ class _Run:
             self.worker.put(item)
             return
         with contextlib.suppress(BaseException):  # the log may be the thing that failed
-            self.publisher.handle_direct(item, self.run_clock)
+            if self.publisher is not None:
+                self.publisher.handle_direct(item, self.run_clock)
 
 
 def iter_observers(items: Iterable[Observer | None]) -> tuple[Observer, ...]:

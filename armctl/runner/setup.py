@@ -1,0 +1,64 @@
+"""What ``armctl run`` and ``armctl replay`` set up the same way: the default log path, the
+default tracker and the fake rig's simulation speed."""
+
+from __future__ import annotations
+
+import os
+import re
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+DEFAULT_RUNS_DIR = Path("runs")
+
+
+def slug(text: str) -> str:
+    """A file-name-safe form of a protocol name."""
+    s = re.sub(r"[^A-Za-z0-9._-]+", "-", text.strip()).strip("-.")
+    return s[:60] or "run"
+
+
+def default_out_path(name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
+    """``runs/<UTC time to the millisecond>-<name>.mcap`` (see free_out_path)."""
+    now_ms = time.time_ns() // 1_000_000
+    stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(now_ms // 1000)) + f".{now_ms % 1000:03d}Z"
+    return Path(runs_dir) / f"{stamp}-{slug(name)}.mcap"
+
+
+def free_out_path(name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
+    """:func:`default_out_path`, or with ``-2``, ``-3``, ... appended if that name is taken.
+    The log writer creates it exclusively (O_EXCL); a name another process takes in between
+    is retried by :func:`armctl.runner.execute.open_log_writer`."""
+    from armctl.errors import InputError
+
+    base = default_out_path(name, runs_dir)
+    for path in _candidates(base):
+        if not os.path.lexists(path):
+            return path
+    raise InputError(f"no free log name like {base} (999 taken)", field="--out")
+
+
+def _candidates(base: Path) -> Iterator[Path]:
+    yield base
+    for k in range(2, 1000):
+        yield base.with_name(f"{base.stem}-{k}{base.suffix}")
+
+
+def default_tracker(tracker: str | None, backend: str) -> str:
+    """The tracker of a run or replay: ``tracker`` if given (checked, InputError), else
+    ``fake`` on the fake backend (when this build has it) and ``none`` on hardware."""
+    from armctl.trackers import REGISTRY, check_kind
+
+    if tracker is not None:
+        return check_kind(tracker)
+    return "fake" if backend == "fake" and "fake" in REGISTRY else "none"
+
+
+def backend_options(backend: str, options: dict[str, str] | None, sim_speed: float) -> dict:
+    """The backend options with, on the fake rig, the simulation sped up by ``sim_speed``
+    (``time_scale``) unless the user set it: a sped-up run or replay then behaves like the
+    real-time one."""
+    opts = {str(k): str(v) for k, v in (options or {}).items()}
+    if backend == "fake" and "time_scale" not in opts and sim_speed != 1.0:
+        opts["time_scale"] = repr(float(sim_speed))
+    return opts
