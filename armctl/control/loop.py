@@ -67,7 +67,9 @@ class LoopSettings:
     n_markers: int = 10  # tip measurements averaged per iteration ...
     n_markers_fine: int = 40  # ... and once the error is within fine_factor x tolerance
     fine_factor: float = 4.0
-    patience: int = 4
+    patience: int = 4  # iterations without a better best error ...
+    patience_fine: int = 8  # ... and once the best is within 2x the tolerance (noise-limited)
+    gain_fine: float = 0.7  # correction gain once within fine_factor x the tolerance
     lost_timeout_s: float = 1.0
     hold_s: float = 0.0
     min_broyden_kpa: float = 1.0  # smaller observed moves are noise: no update
@@ -345,13 +347,15 @@ class TipLoop:
             decision = "open"
         elif err <= s.tolerance_mm:
             decision = "converged"
-        elif self._since_best >= s.patience:
+        elif self._since_best >= (s.patience_fine if out.best.error_norm_mm
+                                  <= 2 * s.tolerance_mm else s.patience):
             decision = "nearest" if self._outside() else "stalled"
         elif it.index >= s.max_iterations:
             decision = "nearest" if self._outside() else "limit"
         else:
+            fine = err <= s.fine_factor * s.tolerance_mm
             dp = damped_step(self._jac, e, cmd, self.lo, self.hi, damping=self._mu,
-                             gain=s.gain, max_kpa=s.max_correction_kpa,
+                             gain=s.gain_fine if fine else s.gain, max_kpa=s.max_correction_kpa,
                              floor_kpa=np.minimum(s.floor_kpa, self.hi))
             if float(np.max(np.abs(dp))) < 1e-6 and not self._probed:
                 # pinned on the bounds by the Jacobian: probe once, moving the chambers off
