@@ -61,7 +61,10 @@ def test_info_json_on_a_complete_log(full_log):
     assert {a["name"]: a["size_bytes"] for a in info["attachments"]} == {
         k: len(v[0]) for k, v in w["attachments"].items()
     }
-    assert info["metadata"]["run"] == w["metadata"]["run"]
+    # metadata strings come back as the JSON values they hold (numbers, lists, ...)
+    from armctl.cli.info_cmd import meta_value
+
+    assert info["metadata"]["run"] == {k: meta_value(v) for k, v in w["metadata"]["run"].items()}
 
 
 def test_info_human_output(full_log):
@@ -90,7 +93,9 @@ def test_info_on_a_kill_9_log(tmp_path):
     # the same through the real entry point, as a user runs it
     s = subprocess.run(
         [sys.executable, "-m", "armctl", "info", str(p), "--json"],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert s.returncode == 0, s.stderr
     obj = json.loads(s.stdout)
@@ -122,7 +127,9 @@ def test_info_subprocess_bad_input_is_one_line_exit_2(tmp_path, which):
         p.write_bytes(b"\x00" * 64)
     s = subprocess.run(
         [sys.executable, "-m", "armctl", "info", str(p)],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert s.returncode == 2
     lines = [ln for ln in s.stderr.splitlines() if ln.strip()]
@@ -133,7 +140,9 @@ def test_info_subprocess_on_a_complete_log(full_log):
     p, w = full_log
     s = subprocess.run(
         [sys.executable, "-m", "armctl", "info", str(p), "--json"],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert s.returncode == 0, s.stderr
     obj = json.loads(s.stdout)

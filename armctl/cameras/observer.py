@@ -105,7 +105,14 @@ class CameraObserver:
         self._stopped = False
         self.pairs_written = 0
         self._arm = None
+        self.true_arm_path: str | Path | None = None  # the fake frames' true arm (None: built-in)
+        #: called from the grab threads with (camera name, trigger or None, image) for every
+        #: frame received; a listener must never block (e.g. the live stereo tracker)
+        self.frame_listeners: list[Any] = []
         self._latest_kpa: np.ndarray | None = None
+        self._capture_kpa: np.ndarray | None = None
+        self._capture_sample: int | None = None
+        self._capture_ready = threading.Event()
         self._scene: tuple[bytes, np.ndarray | None] = (b"", None)
         self.pairs_complete = 0
 
@@ -138,9 +145,12 @@ class CameraObserver:
         )
         for dev in self._devices:
             dev.open()
-        if self.backend == "fake" and getattr(ctx, "arm", None) is not None:
-            self._arm = ctx.arm
-            for dev in self._devices:
+        filming = [d for d in self._devices if hasattr(d, "scene")]  # simulated cameras
+        if filming and getattr(ctx, "arm", None) is not None:  # they film the true arm
+            from armctl.sim.truearm import load_true_arm
+
+            self._arm = load_true_arm(self.true_arm_path)  # what the fake tracker sees too
+            for dev in filming:
                 dev.scene = self._scene_points
         log = ctx.log
         log_dir = Path(getattr(log, "path", Path(ctx.run_dir) / "x")).parent
@@ -232,6 +242,12 @@ class CameraObserver:
         self._started = True
 
     def on_capture(self, mono_ns: int, sample: int, label: str, tags: dict[str, Any]) -> None:
+        if self._arm is not None and self.config.trigger == "software":
+            # the fake cameras draw the arm at the capture step's measured pressures (set by
+            # on_sample for that sample; the grab threads wait briefly for it), so both
+            # cameras show the same instant and the log says which one
+            self._capture_ready.clear()
+            self._capture_sample = int(sample)
         trig = _Trigger(self._next_trigger, int(mono_ns), int(sample), str(label), dict(tags))
         self._next_trigger += 1
         if self.config.trigger == "software":
@@ -248,19 +264,30 @@ class CameraObserver:
         if self._arm is not None:  # only the fake cameras draw the arm
             m = np.asarray(measured_kpa, dtype=float)
             self._latest_kpa = np.where(np.isfinite(m), m, np.asarray(command_kpa, dtype=float))
+            want = self._capture_sample
+            if want is not None and sample >= want:
+                self._capture_kpa = self._latest_kpa
+                self._capture_sample = None
+                self._capture_ready.set()
 
     def _scene_points(self) -> np.ndarray | None:
-        """Marker positions (base, segment ends) of the simulated arm, mm; None if unknown."""
-        kpa = self._latest_kpa
+        """Marker positions (base, segment ends, tip) of the simulated true arm, mm; None if
+        unknown."""
+        if self.config.trigger == "software":
+            self._capture_ready.wait(0.25)  # the log thread may be a few samples behind
+            kpa = self._capture_kpa
+        else:
+            kpa = self._latest_kpa
         if kpa is None:
             return None
         key = kpa.tobytes()
         cached = self._scene  # one tuple: grab threads may race here harmlessly
         if key == cached[0]:
             return cached[1]
-        try:
-            fwd = self._arm.forward_pressures(np.clip(kpa, 0.0, None))
-            pts = np.vstack([np.zeros((1, 3)), np.asarray(fwd.frames)[:, :3, 3]])
+        try:  # the true arm's markers, noiseless, after the base marker at the origin
+            pts = np.vstack([np.zeros((1, 3)), self._arm.positions(kpa)])
+            if not np.isfinite(pts).all():
+                pts = None
         except Exception:  # noqa: BLE001 - outside the calibration: no markers drawn
             pts = None
         self._scene = (key, pts)
@@ -592,6 +619,11 @@ class CameraObserver:
             "file_bytes": None,
             "dropped": False,
         }
+        for listener in self.frame_listeners:
+            try:
+                listener(name, trig, fr.image)
+            except Exception as e:  # noqa: BLE001 - a listener must not stop the cameras
+                self._warn(f"listener:{name}", f"frame listener failed: {e}")
         job = FrameJob(
             camera=name,
             image=fr.image,

@@ -50,14 +50,37 @@ def dumps(obj: Any) -> str:
     return json.dumps(_finite(json.loads(json.dumps(obj, default=_default))), allow_nan=False)
 
 
+# Tables printed to a file or a pipe are not cut at rich's default 80 columns.
+PIPE_WIDTH = 200
+
+
 def console(stderr: bool = False):
+    """A rich console for human output. Markup is OFF: labels, paths and messages are data
+    and print as they are ('[rep 1/2]', 'armctl[basler]'); style with ``style=`` or
+    :func:`styled`. No highlighting, no re-wrapping of long text lines (soft wrap: the
+    terminal wraps them), and wide tables when not writing to a terminal."""
+    import os
+
     from rich.console import Console
 
-    return Console(stderr=stderr, highlight=False)
+    stream = sys.stderr if stderr else sys.stdout
+    tty = hasattr(stream, "isatty") and stream.isatty()
+    width = None if tty or os.environ.get("COLUMNS") else PIPE_WIDTH
+    return Console(stderr=stderr, highlight=False, soft_wrap=True, width=width, markup=False)
+
+
+def styled(*parts: str | tuple[str, str]):
+    """A rich Text from plain strings and (text, style) pairs; no markup is parsed."""
+    from rich.text import Text
+
+    return Text.assemble(*parts)
 
 
 def emit(obj: Any, as_json: bool, human: Callable[[Any], None] | None = None) -> None:
-    """Print ``obj`` as one JSON line (``--json``) or through ``human(console)``."""
+    """Print ``obj`` as one JSON line (``--json``) or through ``human(console)``. Every
+    object has ``"ok"``: a result that does not say otherwise succeeded."""
+    if isinstance(obj, dict) and "ok" not in obj:
+        obj = {"ok": True, **obj}
     if as_json:
         sys.stdout.write(dumps(obj) + "\n")
         sys.stdout.flush()
@@ -65,6 +88,12 @@ def emit(obj: Any, as_json: bool, human: Callable[[Any], None] | None = None) ->
         human(console())
     else:
         console().print_json(dumps(obj))
+
+
+def print_warnings(con: Any, warnings: Any) -> None:
+    """Each warning as one 'warning: ...' line; the text is data, never rich markup."""
+    for w in warnings or []:
+        con.print(styled(("warning:", "yellow"), f" {w}"))
 
 
 def parse_floats(text: str, name: str, count: int | None = None) -> list[float]:

@@ -6,13 +6,15 @@ mcap) are imported inside the command so ``armctl`` starts fast.
 
 from __future__ import annotations
 
+import json
+import math
 import time
 from pathlib import Path
 from typing import Any
 
 import typer
 
-from armctl.cli.common import JSON_HELP, emit
+from armctl.cli.common import JSON_HELP, emit, styled
 
 INFO_HELP = """Summarise an MCAP run log: duration, topics (schema, count, rate), protocol,
 backend, exit status, attachments and metadata.
@@ -30,6 +32,36 @@ def _utc(ns: int | None) -> str | None:
         return None
     sec, frac = divmod(int(ns), 10**9)
     return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(sec)) + f".{frac // 10**6:03d}Z"
+
+
+def _int_or_none(text: str | None) -> int | None:
+    try:
+        return int(text) if text not in (None, "") else None
+    except ValueError:
+        return None
+
+
+def meta_value(text: str) -> Any:
+    """A metadata string as the JSON value it holds: the writer stores lists and dicts as
+    JSON text and numbers and booleans with str(); those come back as lists, dicts, numbers and
+    booleans (a number
+    only when it prints back exactly, so '007' or '1e3' stay strings); the rest stays text."""
+    if text in ("true", "false", "True", "False"):
+        return text.lower() == "true"
+    t = text.strip()
+    if t[:1] in ("[", "{"):
+        try:
+            return json.loads(t)
+        except ValueError:
+            return text
+    for kind in (int, float):
+        try:
+            v = kind(text)
+        except ValueError:
+            continue
+        if str(v) == text and (kind is int or math.isfinite(v)):
+            return v
+    return text
 
 
 def log_info(path: str | Path) -> dict[str, Any]:
@@ -89,11 +121,14 @@ def log_info(path: str | Path) -> dict[str, Any]:
         "exit_status": exit_status,
         "exit_code": exit_code,
         "reason": reason,
+        "unconfirmed": _int_or_none((status or {}).get("unconfirmed")),
         "attachments": [
             {"name": a.name, "media_type": a.media_type, "size_bytes": a.size}
             for a in log.attachment_index()
         ],
-        "metadata": meta,
+        "metadata": {
+            name: {k: meta_value(v) for k, v in record.items()} for name, record in meta.items()
+        },
         "recovered": None,
     }
     if log.truncated:
@@ -108,13 +143,13 @@ def log_info(path: str | Path) -> dict[str, Any]:
 def _human(info: dict[str, Any], con: Any) -> None:
     from rich.table import Table
 
-    state = "[bold red]TRUNCATED[/bold red]" if info["truncated"] else "complete"
-    con.print(f"[bold]{info['path']}[/bold]  {state}")
+    state = ("TRUNCATED", "bold red") if info["truncated"] else "complete"
+    con.print(styled((str(info["path"]), "bold"), "  ", state))
     if info["truncated"]:
         con.print(
             "  the log was not finished (the writer crashed, was killed, or is still running):"
         )
-        con.print(f"  {info['error']}", markup=False, highlight=False)
+        con.print(f"  {info['error']}")
         rec = info["recovered"]
         con.print(
             f"  recovered {rec['messages']} messages spanning {rec['time_span_s']:.3f} s"
@@ -126,6 +161,10 @@ def _human(info: dict[str, Any], con: Any) -> None:
     )
     con.print(f"  protocol {info['protocol'] or '-'}   backend {info['backend'] or '-'}")
     con.print(f"  exit status {info['exit_status']}")
+    if info.get("unconfirmed"):
+        con.print(
+            f"  {info['unconfirmed']} sample(s) unconfirmed: no valid reply from the board in time"
+        )
     table = Table("topic", "schema", "messages", "rate (Hz)", box=None, pad_edge=False)
     for t in info["topics"]:
         rate = "-" if t["rate_hz"] is None else f"{t['rate_hz']:.2f}"
@@ -137,9 +176,9 @@ def _human(info: dict[str, Any], con: Any) -> None:
             at.add_row(a["name"], a["media_type"], str(a["size_bytes"]))
         con.print(at)
     for name, record in info["metadata"].items():
-        con.print(f"[bold]metadata {name}[/bold]")
+        con.print(f"metadata {name}", style="bold")
         for k, v in record.items():
-            con.print(f"  {k}: {v}", markup=False, highlight=False)
+            con.print(f"  {k}: {v if isinstance(v, str) else json.dumps(v)}")
 
 
 def register(app: typer.Typer) -> None:

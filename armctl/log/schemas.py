@@ -31,6 +31,7 @@ FOXGLOVE_NAMES = (
     "CompressedImage",
     "RawImage",
     "CameraCalibration",
+    "ImageAnnotations",
 )
 
 _INT = {"type": "integer"}
@@ -109,7 +110,12 @@ ARMCTL_SCHEMAS: dict[str, dict[str, Any]] = {
             "lateness_ns": _INT,
             "faults": {"type": "array", "items": _STR},
             "retries": _UINT,
+            "confirmed": {
+                "type": "boolean",
+                "description": "false: no valid reply in time (serial link); kpa unknown",
+            },
         },
+        required=["sample", "t_mono_ns", "kpa", "lateness_ns", "faults", "retries"],
     ),
     "armctl.ProtocolStep": _obj(
         "armctl.ProtocolStep",
@@ -158,7 +164,12 @@ ARMCTL_SCHEMAS: dict[str, dict[str, Any]] = {
                 "type": "array",
                 "items": {
                     "type": "object",
-                    "properties": {"name": _STR, "position_mm": _VEC3_OR_NULL},
+                    "properties": {
+                        "name": _STR,
+                        "position_mm": _VEC3_OR_NULL,
+                        "residual_px": {"type": ["number", "null"]},
+                        "seen": {"type": "boolean"},
+                    },
                     "required": ["name", "position_mm"],
                     "additionalProperties": False,
                 },
