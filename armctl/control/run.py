@@ -26,7 +26,6 @@ import numpy as np
 from armctl.control.loop import LoopOutcome, LoopSettings, TipLoop
 from armctl.errors import EXIT_OK, InputError
 
-TRACKERS = ("fake", "stereo")
 DEFAULT_RATE_HZ = 100.0
 DEFAULT_MAX_PRESSURE_KPA = 100.0  # interlock on measured pressure (as for protocols)
 
@@ -149,28 +148,24 @@ def command_box(arm: Any, max_pressure_kpa: float | None) -> tuple[np.ndarray, n
 
 
 def make_tracker(kind: str, true_arm: Any, time_scale: float) -> Any:
-    """The live marker tracker: an observer with ``add_listener`` (InputError if none)."""
-    kind = (kind or "").strip().lower()
-    if kind not in TRACKERS:
-        raise InputError(f"unknown tracker {kind!r} (choose from {', '.join(TRACKERS)})",
-                         field="--tracker")
-    if kind == "fake":
+    """The live marker tracker: an observer with ``add_listener`` (InputError if none). The
+    fake tracker's rate follows ``time_scale`` (it films the sped-up simulated arm)."""
+    from armctl.trackers import check_kind
+    from armctl.trackers import make_tracker as make_run_tracker
+
+    k = check_kind(kind)
+    if k == "none":
+        raise InputError("goto needs a live marker tracker (--tracker fake)", field="--tracker")
+    if k == "fake":
         from armctl.sim.tracker import FakeTracker
         from armctl.sim.truearm import load_true_arm
 
         ta = load_true_arm(true_arm)
         return FakeTracker(ta, rate_hz=ta.config.tracker.rate_hz / time_scale)
-    try:
-        from armctl.sim.tracker import make_tracker as make_run_tracker
-
-        tr = make_run_tracker(kind, true_arm)
-    except InputError:
-        raise InputError(
-            "the stereo tracker is not available in this build (use --tracker fake)",
-            field="--tracker",
-        ) from None
+    tr = make_run_tracker(k, true_arm)
     if not hasattr(tr, "add_listener"):
-        raise InputError(f"tracker {kind!r} does not deliver live markers", field="--tracker")
+        raise InputError(f"tracker {k!r} does not deliver live markers to a closed loop",
+                         field="--tracker")
     return tr
 
 
