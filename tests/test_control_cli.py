@@ -16,13 +16,24 @@ KEYS = {"target_mm", "tip_mm", "pressures_kpa", "open_loop_error_mm", "final_err
         "iterations", "converged", "reachable", "log", "ok", "exit_code"}
 
 
+def _documented_keys() -> set[str]:
+    """Top-level keys of goto's row in docs/json.md."""
+    import re
+
+    doc = (ROOT / "docs" / "json.md").read_text()
+    row = next(ln for ln in doc.splitlines() if ln.startswith("| `goto` |"))
+    keys = re.sub(r"\{[^}]*\}|\([^)]*\)", "", row.split("|")[2].strip().split("`")[1])
+    return {k.strip() for k in keys.split(",") if k.strip()}
+
+
 def test_goto_json_with_negative_coordinates(tmp_path):
     out = tmp_path / "g.mcap"
     r = armctl("goto", "-40", "30", "150", "--time-scale", "0.25", "--rate", "200",
                "--out", str(out), "--json")
     assert r.returncode == 0, r.stderr
     obj = json.loads(r.stdout)
-    assert set(obj) >= KEYS and obj["ok"] and obj["converged"]
+    assert set(obj) == _documented_keys() and set(obj) >= KEYS
+    assert obj["ok"] and obj["converged"]
     assert obj["target_mm"] == [-40.0, 30.0, 150.0] and obj["log"] == str(out)
     assert obj["final_error_mm"] <= 0.5
     err = np.linalg.norm(np.subtract(obj["tip_mm"], obj["target_mm"]))
