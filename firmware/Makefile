@@ -1,6 +1,7 @@
 # armctl reference board firmware (ATmega2560) and its simavr harness.
 #   make                 firmware (115200 baud), the 1 Mbaud and hang-test builds, the harness
 #   make BAUD=1000000    the default build at 1,000,000 baud instead
+#   make EXTRA=-DX=Y     override a src/config.h value (e.g. -DOVERPRESSURE_TRIP=0)
 #   make size            flash and RAM use (avr-size)
 #   make header          regenerate src/wire_protocol.h from armctl/wire/protocol.py
 # Needs Debian's gcc-avr, avr-libc, and for the harness libsimavr-dev and libelf-dev.
@@ -15,7 +16,7 @@ CC_AVR   := avr-gcc
 OBJCOPY  := avr-objcopy
 AVRSIZE  := avr-size
 AVRFLAGS := -mmcu=$(MCU) -DF_CPU=$(F_CPU) -O2 -std=gnu11 -Wall -Wextra -Werror \
-            -ffunction-sections -fdata-sections -Wl,--gc-sections
+            -ffunction-sections -fdata-sections -Wl,--gc-sections $(EXTRA)
 HOSTCC   ?= cc
 SIMFLAGS := -O2 -std=gnu11 -Wall -Wextra -I/usr/include/simavr
 SIMLIBS  := -lsimavr -lelf -lm

@@ -19,7 +19,9 @@
 #define N_CHANNELS 6
 /* Full scale of each channel's regulator in dkPa (ITV0030: 500.0 kPa) and the lowest
  * settable pressure (below it the regulator vents; informs the health checks only). */
-#define FULL_SCALE_DKPA 5000
+#ifndef FULL_SCALE_DKPA
+#define FULL_SCALE_DKPA 5000 /* make EXTRA=-DFULL_SCALE_DKPA=9000 for ITV0050s */
+#endif
 #define MIN_SET_DKPA 10
 #define DAC_MAX_CODE 4095 /* 12-bit MCP4922 */
 
