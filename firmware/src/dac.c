@@ -2,7 +2,6 @@
 
 #include <avr/interrupt.h>
 #include <avr/io.h>
-#include <util/atomic.h>
 
 #include "config.h"
 
@@ -16,7 +15,11 @@ static volatile int8_t busy = -1; /* channel being sent, -1 idle */
 static volatile uint8_t phase;  /* 0: high byte on the wire, 1: low byte */
 static uint16_t cur;            /* the word on the wire */
 
-static inline void cs_low(uint8_t ch) { PORTB &= ~_BV(PB4 + (ch >> 1)); }
+_Static_assert(N_CHANNELS == 6, "three MCP4922, two outputs each");
+static const uint8_t cs_bit[N_CHANNELS] = {
+    _BV(PB4), _BV(PB4), _BV(PB5), _BV(PB5), _BV(PB6), _BV(PB6),
+};
+static inline void cs_low(uint8_t ch) { PORTB &= ~cs_bit[ch]; }
 static inline void cs_high(void) { PORTB |= CS_MASK; }
 
 void dac_init_zero(void) {
@@ -69,12 +72,13 @@ ISR(SPI_STC_vect) {
 
 void dac_set(uint8_t channel, uint16_t code) {
     uint16_t w = DAC_WORD(channel, code);
-    ATOMIC_BLOCK(ATOMIC_RESTORESTATE) {
-        if (word_[channel] == w) return; /* sent, on the wire or queued already */
-        word_[channel] = w;
-        dirty |= _BV(channel);
-        if (busy < 0) start_next();
-    }
+    if (word_[channel] == w) return; /* sent, on the wire or queued already */
+    uint8_t sreg = SREG;
+    cli();
+    word_[channel] = w;
+    dirty |= _BV(channel);
+    if (busy < 0) start_next();
+    SREG = sreg;
 }
 
 uint8_t dac_idle(void) { return busy < 0 && !dirty; }
