@@ -35,6 +35,8 @@ COMMAND_MODULES = (
     "armctl.cli.analysis_cmds",  # analyze, calibrate, import-markers
     "armctl.cli.camera_cmds",  # cameras
     "armctl.cli.board_cmds",  # board info, board test, board flash
+    "armctl.cli.control_cmds",  # goto
+    "armctl.cli.stereo_cmds",  # stereo board|calibrate|check, track
 )
 
 
@@ -82,6 +84,8 @@ def _error_line(msg: str, as_json: bool, code: int) -> int:
 def main(argv: list[str] | None = None) -> None:
     args = list(sys.argv[1:] if argv is None else argv)
     as_json = "--json" in args
+    if hasattr(signal, "SIGXFSZ"):  # a file-size limit is a write error (EFBIG), not death
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     try:
         app = build_app()
         rc = app(args=args, prog_name="armctl", standalone_mode=False)

@@ -10,7 +10,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import JSON_HELP, emit, parse_floats
+from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, parse_floats
 from armctl.errors import InputError
 
 ARM_HELP = "Arm description YAML (default: the built-in two-segment arm of the paper)."
@@ -143,11 +143,12 @@ def _human_reach(obj: dict[str, Any]):
 
 
 def workspace_cmd(samples: int, method: str, seed: int, plot: Path | None,
-                  arm_path: Path | None) -> dict[str, Any]:
+                  arm_path: Path | None, force: bool = False) -> dict[str, Any]:
     from armctl.model import workspace
+    from armctl.outputs import check_output
 
-    if plot is not None and plot.suffix.lower() != ".png":
-        raise InputError("the plot file must end in .png", field="--plot")
+    if plot is not None:
+        check_output(plot, "--plot", force=force, suffix=".png")
     if samples < 1:
         raise InputError("must be at least 1", field="--samples")
     if samples > 5_000_000:
@@ -157,7 +158,7 @@ def workspace_cmd(samples: int, method: str, seed: int, plot: Path | None,
     arm = _load(arm_path)
     _, tips, info = workspace.compute(arm, samples=samples, method=method, seed=seed)
     if plot is not None:
-        workspace.plot(tips, plot, info, title=arm.config.name)
+        workspace.plot(tips, plot, info, title=arm.config.name, force=force)
         info["plot"] = str(plot)
     else:
         info["plot"] = None
@@ -169,20 +170,45 @@ def _human_workspace(obj: dict[str, Any]):
     def show(con) -> None:
         from rich.table import Table
 
-        t = Table("metric", "value")
+        from armctl.model.workspace import decimals
+
+        u = obj["uncertainty_mm"]
+
+        def fig(v: float, key: str) -> str:
+            d = decimals(u[key])
+            shown = round(u[key], d)
+            return f"{v:.{d}f}" + (f" (+-{shown:.{d}f})" if shown > 0 else "")
+
+        t = Table("metric", "value", "configuration (kPa)")
+        ex = obj["extremes"]
+
+        def conf(name: str) -> str:
+            return ",".join(f"{p:.3g}" for p in ex[name]["pressures_kpa"])
+
         for k in "xyz":
             lo, hi = obj["extent_mm"][k]
-            t.add_row(f"extent {k} mm", f"{lo:.2f} .. {hi:.2f}  ({hi - lo:.2f})")
-        t.add_row("outer reach radius mm (from base)", f"{obj['outer_reach_radius_mm']:.2f}")
-        t.add_row("inner reach radius mm (from base)", f"{obj['inner_reach_radius_mm']:.2f}")
-        t.add_row("radial reach mm (from axis)", f"{obj['radial_reach_mm']:.2f}")
+            t.add_row(f"extent {k} min mm", fig(lo, f"extent_{k}_min_mm"), conf(f"{k}_min"))
+            t.add_row(f"extent {k} max mm", fig(hi, f"extent_{k}_max_mm"), conf(f"{k}_max"))
+        for key, label, name in (
+            ("outer_reach_radius_mm", "outer reach radius mm (from base)", "outer_reach"),
+            ("inner_reach_radius_mm", "inner reach radius mm (from base)", "inner_reach"),
+            ("radial_reach_mm", "radial reach mm (from axis)", "radial_reach"),
+        ):
+            t.add_row(label, fig(obj[key], key), conf(name))
         h = obj["hollow"]
         t.add_row("hollow around the axis: radius mm",
-                  f"{h['radius_mm']:.2f} at z = {h['centre_mm'][2]:.2f}")
-        t.add_row("tips", f"{obj['count']} ({obj['method']})")
+                  f"{fig(h['radius_mm'], 'hollow_radius_mm')} at z = {h['centre_mm'][2]:.1f}", "")
+        smp = obj["sampling"]
+        how = (
+            f"{smp['corners']} corners, {smp['faces']} on faces, {smp['interior']} inside"
+            if "corners" in smp else f"{smp['grid_levels']} levels per chamber"
+        )
+        t.add_row("tips", f"{obj['count']} ({obj['method']}: {how})", "")
         if obj.get("plot"):
-            t.add_row("plot", obj["plot"])
+            t.add_row("plot", obj["plot"], "")
         con.print(t)
+        if obj["method"] == "random":
+            con.print("(+-: how far the figure moves when half the random samples are left out)")
 
     return show
 
@@ -263,9 +289,10 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="Seed of the random sampling."),
         plot: Path | None = typer.Option(None, "--plot", help="Write a PNG plot here."),
         arm: Path | None = typer.Option(None, "--arm", help=ARM_HELP),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
-        obj = workspace_cmd(samples, method, seed, plot, arm)
+        obj = workspace_cmd(samples, method, seed, plot, arm, force)
         emit(obj, as_json, _human_workspace(obj))
 
     arm_app = typer.Typer(help="Inspect arm descriptions.", no_args_is_help=True)

@@ -11,7 +11,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import JSON_HELP, emit
+from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, styled
 
 REPLAY_HELP = """Replay a run log: send its recorded pressure commands again, with the recorded
 timing (absolute deadlines) scaled by --rate, the recorded pressure limit as interlock and the
@@ -44,7 +44,7 @@ def _ms(ns: Any) -> str:
 
 def _human(rep: dict[str, Any], con: Any) -> None:
     if rep.get("dry_run"):
-        con.print(f"[bold]{rep['protocol']}[/bold] (dry run, nothing moves)")
+        con.print(styled((str(rep["protocol"]), "bold"), " (dry run, nothing moves)"))
         con.print(f"  source {rep['source']} sha256 {rep['source_sha256'][:16]}...")
         con.print(
             f"  {rep['n_samples']} samples at {rep['rate_hz']:g} Hz "
@@ -71,10 +71,8 @@ def _human(rep: dict[str, Any], con: Any) -> None:
         return
     late = rep["lateness_ns"]
     ok = rep["exit_code"] == 0
-    con.print(
-        f"replay {'[green]done[/green]' if ok else '[red]' + rep['reason'] + '[/red]'} "
-        f"(exit {rep['exit_code']})"
-    )
+    status = ("done", "green") if ok else (str(rep["reason"]), "red")
+    con.print(styled("replay ", status, f" (exit {rep['exit_code']})"))
     con.print(
         f"  {rep['samples']} samples, {rep['missed']} missed, {rep['duration_s']:.2f} s "
         f"at x{rep['speed']:g}; lateness p50 {_ms(late['p50'])}, p99 {_ms(late['p99'])}, "
@@ -88,7 +86,7 @@ def _human(rep: dict[str, Any], con: Any) -> None:
             f"max {_ms(v['max'])}, drift {_ms(tm['drift_vs_recorded_ns'])}"
         )
     if not rep.get("vented", True):
-        con.print("  [red bold]vent NOT confirmed by the backend: check the rig[/red bold]")
+        con.print(styled(("  vent NOT confirmed by the backend: check the rig", "red bold")))
     _skipped(rep.get("skipped") or {}, con)
     con.print(f"  log: {rep['out']}")
 
@@ -96,8 +94,11 @@ def _human(rep: dict[str, Any], con: Any) -> None:
 def _skipped(sk: dict[str, Any], con: Any) -> None:
     if sk.get("truncated"):
         con.print(
-            f"  [yellow]source log truncated[/yellow] ({sk.get('error')}): replayed up to "
-            f"sample {sk.get('last_sample')}"
+            styled(
+                "  ",
+                ("source log truncated", "yellow"),
+                f" ({sk.get('error')}): replayed up to sample {sk.get('last_sample')}",
+            )
         )
         if sk.get("samples_after_last"):
             con.print(
@@ -147,22 +148,48 @@ def register(app: typer.Typer) -> None:
         visual_rate: float = typer.Option(
             None, "--visual-rate", help="Predict-only: backbone and /tf rate in Hz [50]."
         ),
+        quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display."),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.errors import InputError
 
         if predict_only:
+            # no hardware and no timing: refuse what would otherwise be silently ignored
+            given = [
+                flag
+                for flag, used in (
+                    ("--rate", rate != 1.0),
+                    ("--backend", backend != "fake"),
+                    ("--port", port is not None),
+                    ("--backend-opt", bool(backend_opt)),
+                    ("--start", start is not None),
+                    ("--end", end is not None),
+                    ("--loop", loop != 1),
+                    ("--tracker", tracker is not None),
+                    ("--true-arm", true_arm is not None),
+                    ("--no-predict", no_predict),
+                    ("--dry-run", dry_run),
+                )
+                if used
+            ]
+            if given:
+                raise InputError(
+                    f"{', '.join(given)} {'does' if len(given) == 1 else 'do'} not apply to "
+                    "--predict-only (no hardware, no "
+                    "timing: every recorded sample is re-predicted)",
+                    field=given[0],
+                )
             from armctl.analysis.logdata import sha256_of
             from armctl.log.reader import open_log
             from armctl.model import load_arm
+            from armctl.outputs import check_output
             from armctl.replay.predict_only import predict_only as run_predict
 
             if arm is None:
                 raise InputError(
                     "--predict-only needs --arm FILE (the arm to predict with)", field="--arm"
                 )
-            the_arm = load_arm(arm)
-            open_log(log)  # InputError (exit 2) for a missing or non-MCAP file
             dest = (
                 out
                 if out is not None
@@ -170,31 +197,51 @@ def register(app: typer.Typer) -> None:
             )
             if dest.resolve() == log.resolve():
                 raise InputError("--out must not be the source log", field="--out")
+            check_output(dest, "--out", force=force, suffix=".mcap")
+            the_arm = load_arm(arm)
+            open_log(log)  # InputError (exit 2) for a missing or non-MCAP file
             rep = run_predict(
-                log, dest, the_arm, source_sha256=sha256_of(log), visual_rate_hz=visual_rate
+                log,
+                dest,
+                the_arm,
+                source_sha256=sha256_of(log),
+                visual_rate_hz=visual_rate,
+                force=force,
             )
             emit(rep, as_json, lambda con: _human(rep, con))
             return
         from armctl.replay.drive import replay_log
 
-        rep = replay_log(
-            log,
-            backend=backend,
-            port=port,
-            backend_opts=_kv(backend_opt),
-            rig=rig,
-            rate=rate,
-            start_s=start,
-            end_s=end,
-            loop=loop,
-            dry_run=dry_run,
-            out=out,
-            arm=arm,
-            tracker=tracker,
-            true_arm=true_arm,
-            predict=not no_predict,
-            command_line=["armctl", *sys.argv[1:]],
-        )
+        bar = None
+        if not quiet and not dry_run and sys.stderr.isatty():
+            from armctl.cli.run_cmds import _RichProgress
+
+            bar = _RichProgress(1, f"replay {log.name}")
+            bar.progress.start()
+        try:
+            rep = replay_log(
+                log,
+                backend=backend,
+                port=port,
+                backend_opts=_kv(backend_opt),
+                rig=rig,
+                rate=rate,
+                start_s=start,
+                end_s=end,
+                loop=loop,
+                dry_run=dry_run,
+                out=out,
+                arm=arm,
+                tracker=tracker,
+                true_arm=true_arm,
+                predict=not no_predict,
+                command_line=["armctl", *sys.argv[1:]],
+                progress=bar,
+                force=force,
+            )
+        finally:
+            if bar is not None:
+                bar.progress.stop()
         if as_json:
             emit(rep, True)
         else:

@@ -9,9 +9,10 @@ skipped and counted as missed; the schedule keeps wall time (the skipped command
 sent). Per sample the loop commands ``Segment.command(j)`` through ``backend.exchange``,
 checks the interlock (any measured pressure above ``schedule.max_pressure_kpa``, or any
 fault flag from the backend, aborts within that sample), runs settle-hold logic, fires
-capture marks (observers' ``on_capture``) and hands ``(sample, t, command, reading)`` to ONE
-log thread (:mod:`armctl.runner.logthread`), which predicts, writes every topic and calls
-observers' ``on_sample``.
+capture marks (observers' ``on_capture``), takes a live segment's command from its
+controller (``Segment.live``: read each sample, ends the segment when done) and hands
+``(sample, t, command, reading)`` to ONE log thread (:mod:`armctl.runner.logthread`), which
+predicts, writes every topic and calls observers' ``on_sample``.
 
 Safe state, on every exit path (normal end, exception, Ctrl-C, SIGTERM, SIGHUP, backend
 error, interlock, observer or log fault): ``backend.vent()`` (retried once), the zero command
@@ -245,6 +246,7 @@ class _Run:
         self.period_ns = max(1, round(1e9 / float(schedule.rate_hz)))
         self.lateness = array.array("q")
         self.samples = 0
+        self.unconfirmed = 0  # exchanges without a valid reply in time (serial backends)
         self.missed = 0
         self.captures = 0
         self.settle_timeouts = 0
@@ -347,9 +349,14 @@ class _Run:
         self.publisher.event(
             mono0, self.run_clock, None, "start", "info", f"run of {self.schedule.name!r} starting"
         )
+        for w in self.run_meta.get("compile_warnings") or []:  # the dry run's warnings
+            self.publisher.event(mono0, self.run_clock, None, "warning", "warning", str(w))
         try:
             if self.open_backend:
                 self.backend.open()
+            fit = getattr(self.backend, "set_sample_period", None)
+            if fit is not None:  # serial backends: an exchange's time budget, link timeout
+                fit(self.period_ns / 1e9)
         finally:
             self._write_run_meta()
         ctx = RunContext(
@@ -491,12 +498,16 @@ class _Run:
                     self.captures += 1
                 pending_captures.clear()
 
-            cmd = seg.command(j)
+            live = seg.live
+            cmd = seg.command(j) if live is None else live.command(k, self.last_command)
             self.moved = True
             reading = exchange(cmd)
             self.k = k + 1  # the next free sample index (the final zero command's, if we stop)
             self.last_command = cmd
             self.samples += 1
+            confirmed = reading.confirmed
+            if not confirmed:
+                self.unconfirmed += 1
             lateness.append(late)
             m = reading.measured_kpa
             put((SAMPLE, k, now, late, seg.step_index, cmd, reading, offsets[seg_i] + j, seg_i))
@@ -520,10 +531,14 @@ class _Run:
 
             # advance the cursor
             j += 1
-            done = j >= seg.n_samples
+            done = j >= seg.n_samples or (live is not None and live.done)
+            if done and live is not None and not live.done:
+                raise RunAborted(f"{seg.label}: not done within {seg.n_samples} samples")
             tol = seg.settle_tol_kpa
             if tol is not None:
-                if bool(np.all(np.abs(m - cmd) <= tol)):
+                if not confirmed:
+                    pass  # nothing measured: neither settled nor unsettled
+                elif bool(np.all(np.abs(m - cmd) <= tol)):
                     settle_count += 1
                 else:
                     settle_count = 0
@@ -636,6 +651,7 @@ class _Run:
             exit_code=exit_code,
             reason=reason,
             samples=self.samples,
+            unconfirmed=self.unconfirmed,
             missed=self.missed,
             lateness_p50_ns=_percentile(self.lateness, 50),
             lateness_p99_ns=_percentile(self.lateness, 99),
