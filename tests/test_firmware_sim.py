@@ -88,14 +88,22 @@ def test_demo_run_end_to_end_on_the_firmware(tmp_path):
     assert res["exit_code"] == 0 and res["vented"] is True
     mlog = open_log(out)
     cmds = [np.array(m["kpa"]) for _t, _ts, m in mlog.iter_messages(["/pressure/command"])]
-    meas = [np.array(m["kpa"]) for _t, _ts, m in mlog.iter_messages(["/pressure/measured"])]
-    assert len(meas) > 500 and max(m.max() for m in meas) > 30.0  # the regulators moved
+    samples = [m for _t, _ts, m in mlog.iter_messages(["/pressure/measured"])]
+    # a reply later than the driver's time budget (0.7 of the 10 ms period) is an unconfirmed
+    # sample: rare on an idle machine, more when the simulator competes for a loaded CPU
+    confirmed = [m["confirmed"] for m in samples]
+    assert len(samples) > 500 and sum(confirmed) >= 0.75 * len(samples)
+    meas = [np.array(m["kpa"], dtype=float) for m in samples]  # unconfirmed: NaN
+    assert np.nanmax(np.array(meas)) > 30.0  # the regulators moved
     # measured follows command wherever the command has been steady for 0.4 s (> 2.5 tau)
     assert len(cmds) >= len(meas)
     steady = [
         (c, m)
         for k, (c, m) in enumerate(zip(cmds, meas, strict=False))
-        if k >= 40 and c.max() > 10 and all((cmds[j] == c).all() for j in range(k - 40, k))
+        if k >= 40
+        and confirmed[k]
+        and c.max() > 10
+        and all((cmds[j] == c).all() for j in range(k - 40, k))
     ]
     assert len(steady) >= 20
     assert max(float(np.abs(m - c).max()) for c, m in steady) < 4.0

@@ -143,13 +143,13 @@ def _emulate_firmware(
     from armctl.board import firmware as fw
     from armctl.errors import InputError
     from armctl.hal.rig import load_rig
+    from armctl.outputs import check_output
 
     rig = load_rig(rig_path)
     if elf is not None and not Path(elf).is_file():
         raise InputError(f"{elf} does not exist", field="ELF")
-    log = Path(dac_log) if dac_log else None
-    if log is not None and log.exists():
-        raise InputError(f"{log} exists: remove it or choose another file", field="--dac-log")
+    # the harness streams the log (line by line, so it can be read while it runs)
+    log = check_output(dac_log, "--dac-log") if dac_log else None
     target = Path(elf) if elf else fw.default_elf(baud)
     fw.build()
     cmd = fw.harness_command(target, rig, baud=baud, dac_log=log, seed=seed, noise_kpa=noise_kpa)
