@@ -164,8 +164,9 @@ def main() -> None:
               f"retries {r['retries']})")  # fmt: skip
         print(f"  cycles per frame: worst {r['busy_max_cycles']}, mean {r['busy_mean_cycles']}; "
               f"{r['active_cycles_per_exchange']:.0f} per exchange with its interrupts "
-              f"(CPU load {r['cpu_load']:.1%}); at 1 kHz: load {r['cpu_load_at_1khz']:.1%}, "
-              f"headroom {r['headroom_at_1khz']:.1%}")  # fmt: skip
+              f"(CPU load {r['cpu_load']:.1%})")  # fmt: skip
+    print(f"at 1 kHz (1 Mbaud figures): CPU load {fast['cpu_load_at_1khz']:.1%}, headroom "
+          f"{fast['headroom_at_1khz']:.1%}")  # fmt: skip
     print("targets met" if res["targets_met"] else "targets NOT met")
 
 
