@@ -61,6 +61,17 @@ def test_power_up_writes_zero_to_every_dac_first(tmp_path):
     assert all(e["volts"] == 0.0 and e["t_s"] < 0.005 for e in first)  # before anything else
 
 
+def test_an_existing_dac_log_is_refused(tmp_path):
+    log = tmp_path / "dac.jsonl"
+    log.write_text("keep\n")
+    p = subprocess.run(
+        [PY, "-m", "armctl", "emulate", "--firmware", "--dac-log", str(log)],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert p.returncode == 2 and p.stdout == "" and log.read_text() == "keep\n"
+    assert "--dac-log: already exists" in p.stderr and len(p.stderr.splitlines()) == 1
+
+
 def run_demo(port: str, out: Path, *opts: str) -> subprocess.Popen:
     cmd = [PY, "-m", "armctl", "run", DEMO, "--backend", "itv0030", "--port", port]
     cmd += ["--out", str(out), "--json", "-q", *opts]

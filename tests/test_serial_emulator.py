@@ -204,6 +204,10 @@ def test_loop_url_opens_but_no_board_answers():
         (["--corrupt-rate", "2"], "--corrupt-rate: 2.0 is not a fraction"),
         (["--stick", "9"], "--stick: channel '9' is not 1..6"),
         (["--pty", "--tcp", "nohost"], "choose one of --pty and --tcp"),
+        (["--firmware", "--corrupt-rate", "0.1"], "--corrupt-rate: not available with --firmware"),
+        (["--dac-log", "dac.jsonl"], "--firmware: an ELF and --dac-log need --firmware"),
+        (["--firmware", "/no/such.elf"], "ELF: /no/such.elf does not exist"),
+        (["--firmware", "--baud", "9600"], "--baud: no firmware build runs at 9600 baud"),
     ],
 )
 def test_emulator_bad_options_exit_2_with_one_line(args, needle):
