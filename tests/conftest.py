@@ -25,7 +25,7 @@ os.environ.setdefault("ARMCTL_TEST_PYTHON", sys.executable)
 
 
 @pytest.fixture(params=("emulator", "firmware"))
-def target(request) -> str:
+def board_target(request) -> str:
     """The board a driver-vs-board test runs against: the Python emulator, or the firmware
     in simavr (``armctl emulate --firmware``); see _hardware_helpers.target_emulator."""
     return request.param

@@ -1,5 +1,5 @@
-"""Wire protocol v1, byte by byte over a real pty, against both boards (``target``): the
-Python emulator and the firmware in simavr. Every command, every error code, the CRC NAK,
+"""Wire protocol v1, byte by byte over a real pty, against both boards (``board_target``):
+the Python emulator and the firmware in simavr. Every command, every error code, the CRC NAK,
 resynchronisation after garbage, the banner at reset and the watchdog trip."""
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ from armctl.wire.codec import FrameDecoder, encode_frame
 
 
 @pytest.fixture
-def link(target):
-    with target_emulator(target, "--noise-kpa", "0") as emu:
+def link(board_target):
+    with target_emulator(board_target, "--noise-kpa", "0") as emu:
         lk = Link(emu.url)
         try:
             yield lk
@@ -101,7 +101,7 @@ def test_crc_failures_are_nakked_and_frames_behind_garbage_found(link):
     assert P.ReadAll.unpack(link.ask(11, P.READ).payload, 6).setpoint_dkpa == (0,) * 6
 
 
-def test_random_bytes_get_only_naks_and_move_nothing(link, target):
+def test_random_bytes_get_only_naks_and_move_nothing(link, board_target):
     link.frames(1, timeout=3.0)
     rng = random.Random(3)
     data = bytes(rng.randrange(256) for _ in range(1500))
@@ -118,7 +118,7 @@ def test_random_bytes_get_only_naks_and_move_nothing(link, target):
     assert all(f.cmd == P.ERROR and f.payload[1] == P.ERR_CRC for f in naks)
     got = [(f.seq, f.payload[0]) for f in naks]
     assert len(expected) >= 10
-    if target == "firmware":
+    if board_target == "firmware":
         assert got == expected  # every failed candidate, in order
     else:  # the emulator NAKs at most the last 8 failures of each chunk it reads
         it = iter(expected)

@@ -1,7 +1,7 @@
 """The itv0030 driver against the board emulator in a separate process, over a real pty
 (the code path of real hardware) and over TCP, for each injected fault. Tests taking the
-``target`` fixture run against both boards: the Python emulator and the firmware in simavr
-(``armctl emulate --firmware``), which runs in real time and has no fault injection."""
+``board_target`` fixture run against both boards: the Python emulator and the firmware in
+simavr (``armctl emulate --firmware``), which runs in real time and has no fault injection."""
 
 from __future__ import annotations
 
@@ -36,15 +36,16 @@ def opened(url: str, **opts):
     return b
 
 
-def test_pty_session_tracks_commands_and_vents(target):
-    with target_emulator(target, "--time-scale", "5", "--json", firmware_args=("--json",)) as emu:
+def test_pty_session_tracks_commands_and_vents(board_target):
+    args = ("--time-scale", "5", "--json")
+    with target_emulator(board_target, *args, firmware_args=("--json",)) as emu:
         info = json.loads(emu.first_line)
         assert info["mode"] == "pty" and info["url"].startswith("/dev/")
         b = opened(info["url"])
         try:
             d = b.describe()
             assert d["protocol"] == "1.0" and d["n_channels"] == 6 and d["board_id"]
-            r = run_for(b, CMD, 0.5 if target == "emulator" else 1.0)[-1]
+            r = run_for(b, CMD, 0.5 if board_target == "emulator" else 1.0)[-1]
             np.testing.assert_allclose(r.measured_kpa, CMD, atol=3.0)
             assert r.retries == 0 and r.faults == ()
             assert b.vent() is True
@@ -133,10 +134,10 @@ def test_vanished_port_is_noticed_within_one_sample_period():
         b.close()
 
 
-def test_watchdog_vents_when_the_host_goes_quiet(target):
-    with target_emulator(target, "--watchdog-ms", "250", "--time-scale", "4") as emu:
+def test_watchdog_vents_when_the_host_goes_quiet(board_target):
+    with target_emulator(board_target, "--watchdog-ms", "250", "--time-scale", "4") as emu:
         # the firmware's default is compiled in: the host sets 250 ms by CONFIG
-        b = opened(emu.url, **({"watchdog_ms": 250} if target == "firmware" else {}))
+        b = opened(emu.url, **({"watchdog_ms": 250} if board_target == "firmware" else {}))
         try:
             assert b.describe()["watchdog_ms"] == 250
             r = run_for(b, CMD, 0.4)[-1]
@@ -154,9 +155,9 @@ def test_watchdog_vents_when_the_host_goes_quiet(target):
             b.close()
 
 
-def test_idle_vented_link_is_kept_alive_by_heartbeats(target):
-    with target_emulator(target, "--watchdog-ms", "200") as emu:
-        b = opened(emu.url, **({"watchdog_ms": 200} if target == "firmware" else {}))
+def test_idle_vented_link_is_kept_alive_by_heartbeats(board_target):
+    with target_emulator(board_target, "--watchdog-ms", "200") as emu:
+        b = opened(emu.url, **({"watchdog_ms": 200} if board_target == "firmware" else {}))
         try:
             b.exchange(np.zeros(6))
             time.sleep(0.8)
@@ -180,9 +181,9 @@ def test_tcp_mode_with_a_resetting_board_and_its_banner():
             b.close()
 
 
-def test_spy_url_logs_the_traffic(tmp_path, target):
+def test_spy_url_logs_the_traffic(tmp_path, board_target):
     log = tmp_path / "spy.txt"
-    with target_emulator(target) as emu:
+    with target_emulator(board_target) as emu:
         b = opened(f"spy://{emu.url}?file={log}")
         b.exchange(CMD)
         b.close()
