@@ -124,7 +124,7 @@ def emulator(*args: str, standalone: bool = False) -> Iterator[EmulatorProcess]:
 # -- both targets (the ``target`` fixture in conftest.py) ---------------------------------
 def target_emulator(target: str, *args: str, firmware_args: tuple[str, ...] = ()):
     """``emulator(...)`` for ``target``: ``--pty *args`` for the Python emulator,
-    ``--firmware *firmware_args`` for the firmware (which has no fault injection)."""
+    ``--firmware *firmware_args`` for the firmware (no line faults, no time scale)."""
     if target == "firmware":
         return emulator("--firmware", *firmware_args)
     return emulator("--pty", *args)

@@ -178,8 +178,30 @@ def test_hung_firmware_is_reset_by_the_avr_watchdog_and_vents(tmp_path):
     assert 0.25 <= after[0]["t_s"] - entries[up]["t_s"] < 1.0
 
 
+def test_health_checks_flag_a_stuck_channel_and_a_lost_supply():
+    from armctl.hal.registry import create_backend
+
+    cmd = np.array([40.0, 0.0, 20.0, 60.0, 0.0, 30.0])
+    with emulator("--firmware", "--stick", "s1c3@2", "--no-supply", "4") as emu:
+        b = create_backend("itv0030", port=emu.url)
+        b.open()
+        try:
+            while b.status().uptime_ms < 2600:  # s1c3 freezes at 2 s (simulated), tracking
+                r = b.exchange(cmd)
+                time.sleep(0.01)
+            assert r.faults == ("ch4:no_supply",)  # commanded 60 kPa for > 1 s, reads ~0
+            t0 = time.monotonic()
+            while time.monotonic() - t0 < 1.4:
+                r = b.exchange(np.zeros(6))
+                time.sleep(0.01)
+        finally:
+            b.close()
+    assert r.faults == ("ch3:stuck",)  # commanded 0, still reads ~20 kPa, not moving
+    assert r.measured_kpa[2] > 15.0 and abs(r.measured_kpa[0]) < 2.0
+
+
 @contextlib.contextmanager
-def harness(*extra: str, overpressure: str | None = None, log: Path | None = None):
+def harness(*extra: str, overpressure=(), log: Path | None = None):
     fw.build()
     cmd = fw.harness_command(fw.ELF, load_rig(), dac_log=log, overpressure=overpressure)
     proc = subprocess.Popen([*cmd, *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -194,7 +216,7 @@ def harness(*extra: str, overpressure: str | None = None, log: Path | None = Non
 
 def test_over_pressure_trip_vents_every_channel(tmp_path):
     log = tmp_path / "dac.jsonl"
-    with harness(overpressure="3@0.6", log=log) as url:  # ch3 fails open at 0.6 s
+    with harness(overpressure=[(2, 0.6)], log=log) as url:  # ch3 fails open at 0.6 s
         lk = Link(url)
         lk.frames(1, timeout=3.0)
         lk.ask(1, P.STATUS, b"\x01")

@@ -1,7 +1,7 @@
 """The itv0030 driver against the board emulator in a separate process, over a real pty
 (the code path of real hardware) and over TCP, for each injected fault. Tests taking the
 ``board_target`` fixture run against both boards: the Python emulator and the firmware in
-simavr (``armctl emulate --firmware``), which runs in real time and has no fault injection."""
+simavr (``armctl emulate --firmware``), which runs in real time and injects no line faults."""
 
 from __future__ import annotations
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+from collections.abc import Sequence
 from pathlib import Path
 
 from armctl.errors import ArmctlError, InputError
@@ -63,9 +64,13 @@ def harness_command(
     dac_log: Path | None = None,
     seed: int = 0,
     noise_kpa: float | None = None,
-    overpressure: str | None = None,
+    stick: Sequence[tuple[int, float]] = (),
+    no_supply: Sequence[tuple[int, float]] = (),
+    overpressure: Sequence[tuple[int, float]] = (),
 ) -> list[str]:
-    """The harness command line for ``elf``, with the rig's regulator parameters."""
+    """The harness command line for ``elf``, with the rig's regulator parameters. Faults are
+    (0-based channel, simulated seconds): a frozen output, a lost supply, a regulator failed
+    open at 105 % of full scale."""
     ch = rig.channels[0]
     if rig.n_channels != 6 or any(c.max_kpa != ch.max_kpa for c in rig.channels):
         raise InputError(
@@ -86,8 +91,10 @@ def harness_command(
     ]  # fmt: skip
     if dac_log is not None:
         cmd += ["--dac-log", str(dac_log)]
-    if overpressure is not None:
-        cmd += ["--overpressure", overpressure]
+    faults = {"--stick": stick, "--no-supply": no_supply, "--overpressure": overpressure}
+    for flag, items in faults.items():
+        for ch, t_s in items:
+            cmd += [flag, f"{ch + 1}@{t_s:g}"]
     return cmd
 
 

@@ -26,8 +26,8 @@ EMULATE_HELP = (
     "@S is optional.\n\n"
     "--firmware [ELF]: serve the board's real firmware (firmware/, built with make if "
     "needed) on a simulated ATmega2560 instead, with MCP4922 DACs and regulator models "
-    "around it; --dac-log FILE writes every DAC update as a JSON line. Fault injection is "
-    "not available there."
+    "around it; --dac-log FILE writes every DAC update as a JSON line. Of the fault "
+    "injections only --stick and --no-supply apply there."
 )
 
 # options of the Python emulator only (name, default)
@@ -36,8 +36,6 @@ _EMULATOR_ONLY = (
     ("--corrupt-rate", 0.0),
     ("--drop-rate", 0.0),
     ("--latency-ms", 0.0),
-    ("--stick", []),
-    ("--no-supply", []),
     ("--die-after", None),
     ("--exit-after", None),
     ("--watchdog-ms", None),
@@ -97,7 +95,11 @@ def register_emulate(app: typer.Typer) -> None:
             for flag, default in _EMULATOR_ONLY:
                 if given[flag[2:].replace("-", "_")] != default:
                     raise InputError("not available with --firmware", field=flag)
-            raise typer.Exit(_emulate_firmware(elf, dac_log, baud, seed, noise_kpa, rig, as_json))
+            raise typer.Exit(
+                _emulate_firmware(
+                    elf, dac_log, baud, seed, noise_kpa, rig, as_json, list(stick), list(no_supply)
+                )
+            )
         if elf is not None or dac_log is not None:
             raise InputError("an ELF and --dac-log need --firmware", field="--firmware")
         from armctl.sim.emulator import EmulatorOptions, run_emulator
@@ -137,6 +139,8 @@ def _emulate_firmware(
     noise_kpa: float | None,
     rig_path: str | None,
     as_json: bool,
+    stick: list[str],
+    no_supply: list[str],
 ) -> int:
     from pathlib import Path
 
@@ -144,6 +148,7 @@ def _emulate_firmware(
     from armctl.errors import InputError
     from armctl.hal.rig import load_rig
     from armctl.outputs import check_output
+    from armctl.sim.emulator import _parse_channel_times
 
     rig = load_rig(rig_path)
     if elf is not None and not Path(elf).is_file():
@@ -152,7 +157,17 @@ def _emulate_firmware(
     log = check_output(dac_log, "--dac-log") if dac_log else None
     target = Path(elf) if elf else fw.default_elf(baud)
     fw.build()
-    cmd = fw.harness_command(target, rig, baud=baud, dac_log=log, seed=seed, noise_kpa=noise_kpa)
+    n = rig.n_channels
+    cmd = fw.harness_command(
+        target,
+        rig,
+        baud=baud,
+        dac_log=log,
+        seed=seed,
+        noise_kpa=noise_kpa,
+        stick=_parse_channel_times(stick, n, "--stick"),
+        no_supply=_parse_channel_times(no_supply, n, "--no-supply"),
+    )
     info = {"baud": baud, "firmware": str(target), "n_channels": rig.n_channels}
     return fw.serve(cmd, as_json=as_json, info=info)
 

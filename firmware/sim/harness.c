@@ -3,7 +3,8 @@
  *
  *   armctl-board-sim FIRMWARE.elf [--baud 115200] [--dac-log FILE] [--max-kpa 500]
  *       [--min-kpa 1] [--tau-s 0.15] [--dead-band-fs 0.002] [--hysteresis-fs 0.005]
- *       [--noise-kpa 0.2] [--input-v 5] [--seed 0] [--overpressure CH@S]
+ *       [--noise-kpa 0.2] [--input-v 5] [--seed 0] [--overpressure CH@S] [--stick CH@S]
+ *       [--no-supply CH@S]   (faults of regulator CH, 1-based, from S simulated seconds)
  *
  * - UART0 <-> a pty whose path is the first line on stdout; bytes to the AVR are paced at
  *   the line rate (10 bits per byte).
@@ -257,13 +258,25 @@ static double num(const char *flag, const char *text) {
     return v;
 }
 
+/* CH[@S]: regulator CH (1-based) from S simulated seconds (default 0). */
+static void fault_at(const char *flag, const char *text, double at[N_CH]) {
+    char *end;
+    long ch = strtol(text, &end, 10);
+    if (end == text || ch < 1 || ch > N_CH || (*end && *end != '@')) {
+        fprintf(stderr, "armctl-board-sim: error: %s: %s is not CH[@S] with CH 1..6\n", flag,
+                text);
+        exit(2);
+    }
+    at[ch - 1] = *end == '@' ? num(flag, end + 1) : 0.0;
+}
+
 int main(int argc, char **argv) {
     const char *elf = NULL, *log_path = NULL;
     double baud = 115200.0;
     regulator_params rp = {500.0, 1.0, 0.15, 0.002, 0.005, 0.2, 5.0};
     double db_fs = 0.002, hy_fs = 0.005;
-    int over_ch = -1;
-    double over_at = 0.0;
+    double over_at[N_CH], stick_at[N_CH], nosup_at[N_CH];
+    for (int i = 0; i < N_CH; i++) over_at[i] = stick_at[i] = nosup_at[i] = -1.0;
     for (int i = 1; i < argc; i++) {
         const char *a = argv[i];
         if (a[0] != '-') {
@@ -282,12 +295,10 @@ int main(int argc, char **argv) {
         else if (!strcmp(a, "--noise-kpa")) rp.noise_kpa = num(a, v);
         else if (!strcmp(a, "--input-v")) rp.input_v = num(a, v);
         else if (!strcmp(a, "--seed")) rng ^= (uint64_t)num(a, v) * 0x2545F4914F6CDD1DULL;
-        else if (!strcmp(a, "--overpressure")) {
-            over_ch = atoi(v) - 1;
-            const char *at = strchr(v, '@');
-            over_at = at ? num(a, at + 1) : 0.0;
-            if (over_ch < 0 || over_ch >= N_CH) die("--overpressure: channel is not 1..6: ", v);
-        } else
+        else if (!strcmp(a, "--overpressure")) fault_at(a, v, over_at);
+        else if (!strcmp(a, "--stick")) fault_at(a, v, stick_at);
+        else if (!strcmp(a, "--no-supply")) fault_at(a, v, nosup_at);
+        else
             die("unknown option ", a);
     }
     if (!elf) die("usage: armctl-board-sim FIRMWARE.elf [options]", NULL);
@@ -314,10 +325,12 @@ int main(int argc, char **argv) {
 
     for (int i = 0; i < N_CH; i++) {
         regulator_init(&regs[i], &rp);
-        if (i == over_ch) {
+        if (over_at[i] >= 0.0) {
             regs[i].forced_kpa = rp.max_kpa * 1.05;
-            regs[i].forced_at_s = over_at;
+            regs[i].forced_at_s = over_at[i];
         }
+        regs[i].stuck_at_s = stick_at[i];
+        regs[i].no_supply_at_s = nosup_at[i];
     }
     mcp4922_init(&dacs, 5.0, dac_update, NULL);
     if (log_path && !(dac_log = fopen(log_path, "w"))) die("cannot write --dac-log ", log_path);

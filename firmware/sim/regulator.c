@@ -8,6 +8,7 @@ void regulator_init(regulator *r, const regulator_params *p) {
     r->direction = 1.0;
     r->forced_kpa = -1.0;
     r->forced_at_s = 0.0;
+    r->stuck_at_s = r->no_supply_at_s = -1.0;
 }
 
 void regulator_advance(regulator *r, double t_s) {
@@ -18,7 +19,9 @@ void regulator_advance(regulator *r, double t_s) {
         r->out_kpa = r->forced_kpa;
         return;
     }
-    r->out_kpa += (r->target_kpa - r->out_kpa) * (1.0 - exp(-dt / r->p.tau_s));
+    if (r->stuck_at_s >= 0.0 && t_s >= r->stuck_at_s) return;
+    double target = (r->no_supply_at_s >= 0.0 && t_s >= r->no_supply_at_s) ? 0.0 : r->target_kpa;
+    r->out_kpa += (target - r->out_kpa) * (1.0 - exp(-dt / r->p.tau_s));
 }
 
 void regulator_command_volts(regulator *r, double volts, double t_s) {

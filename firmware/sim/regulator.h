@@ -13,6 +13,8 @@ typedef struct {
     double setpoint_kpa, target_kpa, out_kpa, direction, t_s;
     double forced_kpa; /* < 0: none; else the output is held there (failed open) */
     double forced_at_s;
+    double stuck_at_s;     /* from then on the output is frozen (< 0: never) */
+    double no_supply_at_s; /* from then on the output decays to 0 (< 0: never) */
 } regulator;
 
 void regulator_init(regulator *r, const regulator_params *p);
