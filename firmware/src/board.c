@@ -30,8 +30,8 @@ static inline void put16(uint8_t *p, uint16_t v) {
 }
 
 /* DAC code = round(setpoint / full scale * 4095) (halves up), sp <= fs: a 16.16
- * fixed-point estimate corrected to the exact quotient (a 32-bit division costs ~650
- * cycles per channel on the AVR; this ~80). */
+ * fixed-point estimate corrected to the exact quotient, without a 32-bit division (a
+ * library call of several hundred cycles on the AVR). */
 static uint16_t dac_code(uint16_t sp, uint16_t fs) {
     static const uint16_t k = ((uint32_t)DAC_MAX_CODE << 16) / FULL_SCALE_DKPA;
     uint16_t c = (uint16_t)(((uint32_t)sp * k + 32768u) >> 16); /* 16 x 16 -> 32 bits */
