@@ -14,7 +14,8 @@ reprojection RMS, tracking throughput; all on rendered 1600 x 1200 frames whose 
    Table I: mean 0.6381, SD 0.2484, max 1.1573, min 0.2891 mm).
 4. Throughput: frame pairs/s of ``MarkerTracker.process`` (detection, matching,
    triangulation, naming) on in-memory 1600 x 1200 frames, one thread and two threads; and
-   with the frames read from TIFF files first. Target >= 30 pairs/s.
+   as ``armctl track`` runs it: TIFF files read and detected on two threads, matched and
+   named in order. Target >= 30 pairs/s.
 
 Figures depend on the machine and on what else runs on it: report them as measured.
 """
@@ -42,10 +43,11 @@ def main() -> int:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
 
-    import cv2
 
+    from armctl.cameras.encode import encode_tiff
     from armctl.cameras.fake import rig_camera
     from armctl.sim.truearm import load_true_arm
+    from armctl.vision.blobs import MarkerFile
     from armctl.vision.board import BoardSpec
     from armctl.vision.calibrate import calibrate_stereo, detect_views, register_arm
     from armctl.vision.camera import relative_pose
@@ -57,7 +59,7 @@ def main() -> int:
         render_board,
         render_markers,
     )
-    from armctl.vision.track import MarkerTracker, arm_reach_mm
+    from armctl.vision.track import MarkerTracker, arm_reach_mm, detect_pair
     from armctl.vision.triangulate import Stereo
 
     out: dict = {"resolution": [1600, 1200]}
@@ -150,17 +152,17 @@ def main() -> int:
         files = []
         for i, (a, b) in enumerate(frames[:10]):
             fa, fb = Path(d) / f"a{i}.tiff", Path(d) / f"b{i}.tiff"
-            cv2.imwrite(str(fa), a)
-            cv2.imwrite(str(fb), b)
+            fa.write_bytes(encode_tiff(a))  # as the cameras write them (uncompressed)
+            fb.write_bytes(encode_tiff(b))
             files.append((fa, fb))
 
-        def job_files(ab):  # noqa: ANN001
-            return MarkerTracker(st).process(*(cv2.imread(str(f), 0) for f in ab))
-
         work = [files[i % len(files)] for i in range(args.pairs)]
-        with ThreadPoolExecutor(2) as ex:
+        mf = MarkerFile()
+        tr = MarkerTracker(st)
+        with ThreadPoolExecutor(2) as ex:  # as armctl track does it
             t = time.perf_counter()
-            list(ex.map(job_files, work))
+            for det in ex.map(lambda ab: detect_pair(list(ab), mf), work):
+                tr.from_blobs(*det)
             two_files = len(work) / (time.perf_counter() - t)
     out["throughput_pairs_per_s"] = {
         "one_thread": one,

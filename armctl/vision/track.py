@@ -258,8 +258,17 @@ def log_frames(log: Any, cameras: list[str] | None = None) -> LogFrames:
 def read_image(path: Path) -> np.ndarray | None:
     import cv2
 
-    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    return img
+    return cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+
+
+def detect_pair(files: list[Path | None], mf: MarkerFile) -> tuple[np.ndarray, np.ndarray] | str:
+    """Blob centres of a frame pair read from its files, or "incomplete" / "unreadable"."""
+    if any(f is None for f in files):
+        return "incomplete"
+    imgs = [read_image(f) for f in files if f is not None]
+    if any(i is None for i in imgs):
+        return "unreadable"
+    return detect_blobs(imgs[0], mf).px, detect_blobs(imgs[1], mf).px
 
 
 def check_cameras(sf: Any, lf: LogFrames, stereo_path: str) -> None:
@@ -329,29 +338,29 @@ def track_log(
     counts = {"pairs": len(lf.pairs), "tracked": 0, "incomplete_pairs": 0, "unreadable": 0}
     seen = dict.fromkeys(tracker.names, 0)
     res_all: list[float] = []
-    for fp in lf.pairs:
-        if any(f is None for f in fp.files):
-            counts["incomplete_pairs"] += 1
-            r = tracker.from_blobs(np.zeros((0, 2)), np.zeros((0, 2)))
-        else:
-            imgs = [read_image(f) for f in fp.files]
-            if any(i is None for i in imgs):
-                counts["unreadable"] += 1
-                r = tracker.from_blobs(np.zeros((0, 2)), np.zeros((0, 2)))
+    from concurrent.futures import ThreadPoolExecutor
+
+    none = np.zeros((0, 2))
+    with ThreadPoolExecutor(2) as pool:  # reading and detection in parallel, naming in order
+        detected = pool.map(lambda fp: detect_pair(fp.files, mf), lf.pairs)
+        for fp, det in zip(lf.pairs, detected, strict=True):
+            if isinstance(det, str):  # "incomplete" or "unreadable"
+                counts[det if det == "unreadable" else "incomplete_pairs"] += 1
+                r = tracker.from_blobs(none, none)
             else:
-                r = tracker.process(imgs[0], imgs[1])
+                r = tracker.from_blobs(*det)
                 counts["tracked"] += 1
-        for n, p, rr in zip(r.names, r.position_mm, r.residual_px, strict=True):
-            if np.isfinite(p).all():
-                seen[n] += 1
-                res_all.append(float(rr))
-        rec = markers_record(fp.sample, fp.t_mono_ns, "stereo", r)
-        wall = fp.t_mono_ns + wall_offset
-        msgs.append((wall, encode_message(rec)))
-        notes[SCENE_TOPIC][1].append((wall, encode_message(marker_scene(r, wall))))
-        for i, n in enumerate(lf.cameras):
-            ann = annotations(r, i, wall, scale[i])
-            notes[f"/camera/{n}/annotations"][1].append((wall, encode_message(ann)))
+            for n, p, rr in zip(r.names, r.position_mm, r.residual_px, strict=True):
+                if np.isfinite(p).all():
+                    seen[n] += 1
+                    res_all.append(float(rr))
+            rec = markers_record(fp.sample, fp.t_mono_ns, "stereo", r)
+            wall = fp.t_mono_ns + wall_offset
+            msgs.append((wall, encode_message(rec)))
+            notes[SCENE_TOPIC][1].append((wall, encode_message(marker_scene(r, wall))))
+            for i, n in enumerate(lf.cameras):
+                ann = annotations(r, i, wall, scale[i])
+                notes[f"/camera/{n}/annotations"][1].append((wall, encode_message(ann)))
     replaced = replace_markers(
         log,
         data,
