@@ -27,15 +27,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from armctl.errors import InputError
+from armctl.errors import ArmctlError, InputError
 from armctl.runner.result import RunResult
 
 if TYPE_CHECKING:
     from armctl.protocol.cameras import CameraSetup
 
 DEFAULT_RUNS_DIR = Path("runs")
-CAMERA_KINDS = ("none", "fake", "basler")
-TRACKER_KINDS = ("none", "fake", "stereo")
 
 
 @dataclass
@@ -58,6 +56,7 @@ class RunOptions:
     true_arm: str | Path | None = None
     stereo: str | Path | None = None  # stereo.yaml: calibrations logged; --tracker stereo
     predict: bool = True
+    force: bool = False  # replace an existing --out (armctl.outputs)
     runs_dir: str | Path = DEFAULT_RUNS_DIR
     progress: Any = None  # callable(ProgressInfo), from the log thread
     time_source: Any = None  # see run_schedule
@@ -87,23 +86,40 @@ def _slug(text: str) -> str:
 
 
 def default_out_path(protocol_name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
-    stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+    """``runs/<UTC time to the millisecond>-<name>.mcap`` (see free_out_path)."""
+    now_ms = time.time_ns() // 1_000_000
+    stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(now_ms // 1000)) + f".{now_ms % 1000:03d}Z"
     return Path(runs_dir) / f"{stamp}-{_slug(protocol_name)}.mcap"
 
 
-def _check_out(out: Path) -> Path:
-    if out.suffix.lower() != ".mcap":
-        raise InputError(f"{out}: the log must be a .mcap file", field="--out")
-    if out.exists():
-        raise InputError(f"{out} already exists (choose another --out)", field="--out")
-    parent = out.parent if str(out.parent) else Path(".")
-    probe = parent
-    while not probe.exists() and probe != probe.parent:
-        probe = probe.parent
-    if not probe.is_dir():
-        raise InputError(f"{out}: {probe} is not a directory", field="--out")
-    if not os.access(probe, os.W_OK | os.X_OK):
-        raise InputError(f"{out}: {probe} is not writable", field="--out")
+def free_out_path(name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
+    """:func:`default_out_path`, or with ``-2``, ``-3``, ... appended if that name is taken.
+    The log writer creates it exclusively (O_EXCL); a name another process takes in between
+    is retried by :func:`_open_default_log`."""
+    base = default_out_path(name, runs_dir)
+    for path in _candidates(base):
+        if not os.path.lexists(path):
+            return path
+    raise InputError(f"no free log name like {base} (999 taken)", field="--out")
+
+
+def _candidates(base: Path):
+    yield base
+    for k in range(2, 1000):
+        yield base.with_name(f"{base.stem}-{k}{base.suffix}")
+
+
+def _check_out(out: Path, force: bool, cameras: bool = False) -> Path:
+    """The log path (and, with cameras, its frame folder) follows armctl.outputs' rule."""
+    from armctl.outputs import check_output
+
+    check_output(out, "--out", force=force, suffix=".mcap")
+    frames = out.with_suffix("") / "cameras"
+    if cameras and not force and frames.exists():
+        raise InputError(
+            f"frame folder {frames} already exists (use --force to write into it)",
+            field="--out",
+        )
     return out
 
 
@@ -164,15 +180,11 @@ def _add_stereo(observers: list[Any], opts: RunOptions, tracker: str) -> None:
 
 
 def _add_tracker(observers: list[Any], opts: RunOptions, tracker: str) -> None:
+    from armctl.trackers import make_tracker
+
     if tracker == "stereo":
         return  # added by _add_stereo
     if tracker != "none":
-        try:
-            from armctl.sim.tracker import make_tracker
-        except ImportError as e:
-            raise InputError(
-                f"the marker tracker is not available ({e})", field="--tracker"
-            ) from None
         obs = make_tracker(tracker, opts.true_arm)
         if obs is not None:
             observers.append(obs)
@@ -180,29 +192,40 @@ def _add_tracker(observers: list[Any], opts: RunOptions, tracker: str) -> None:
         raise InputError("--true-arm needs --tracker fake", field="--true-arm")
 
 
+def default_tracker(tracker: str | None, backend: str) -> str:
+    """The tracker a run or replay uses: ``tracker`` if given (checked), else ``fake`` on the
+    fake backend (when this build has it) and ``none`` on hardware."""
+    from armctl.trackers import REGISTRY, check_kind
+
+    if tracker is not None:
+        return check_kind(tracker)
+    return "fake" if backend == "fake" and "fake" in REGISTRY else "none"
+
+
 def _tracker_kind(opts: RunOptions) -> str:
-    if opts.tracker is not None:
-        kind = opts.tracker.strip().lower()
-        if kind not in TRACKER_KINDS:
-            raise InputError(
-                f"unknown tracker {opts.tracker!r} (choose from {', '.join(TRACKER_KINDS)})",
-                field="--tracker",
-            )
-        return kind
-    if opts.backend != "fake":
-        return "none"
-    try:  # the default on the fake rig, when the tracker is part of this build
-        import armctl.sim.tracker  # noqa: F401
-    except ImportError:
-        return "none"
-    return "fake"
+    return default_tracker(opts.tracker, opts.backend)
 
 
-def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
-    """Validate everything; raise InputError (nothing opened, no log) on any problem."""
-    from armctl.hal.registry import create_backend
+@dataclass
+class CheckedRun:
+    """Every option of a run checked against the compiled protocol (nothing opened)."""
+
+    compiled: Any
+    backend: Any  # built, not opened
+    backend_options: dict[str, str]
+    tracker: str
+    cameras: CameraSetup
+    out: Path  # --out, else a free default name (runs/<UTC ms>-<name>.mcap)
+
+
+def check_run(protocol: str | Path, opts: RunOptions) -> CheckedRun:
+    """Validate the protocol and every option, as the dry run and the run both do: the
+    backend name first, then the time scale, the protocol, backend options and port,
+    tracker, cameras and ``--out`` when given. InputError on any problem; nothing opens."""
+    from armctl.hal.registry import backend_class, create_backend
     from armctl.protocol.cameras import resolve_cameras
 
+    backend_class(opts.backend)  # "unknown backend" before any rule about backends
     if opts.time_scale is None or not float(opts.time_scale) > 0:
         raise InputError(f"must be above 0, got {opts.time_scale!r}", field="--time-scale")
     if float(opts.time_scale) < 1 and opts.backend != "fake":
@@ -219,11 +242,13 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
     if opts.backend == "fake" and "time_scale" not in bopts and opts.time_scale != 1:
         bopts["time_scale"] = repr(1.0 / float(opts.time_scale))
     tracker = _tracker_kind(opts)
-    out = Path(opts.out) if opts.out else default_out_path(schedule.name, opts.runs_dir)
-    _check_out(out)
+    if tracker == "none" and opts.true_arm is not None:
+        raise InputError("--true-arm needs --tracker fake", field="--true-arm")
+    out = Path(opts.out) if opts.out else free_out_path(schedule.name, opts.runs_dir)
     cameras = resolve_cameras(
         compiled.protocol, opts.cameras, opts.camera_config, dict(opts.camera_opts or {})
     )
+    _check_out(out, opts.force, cameras.enabled)
     backend = create_backend(
         opts.backend,
         rig=compiled.rig,
@@ -231,8 +256,45 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
         options=bopts,
         n_channels=schedule.n_channels,
     )
-    observers = _make_observers(opts, tracker, cameras)  # last: cameras may hold devices
-    return PreparedRun(compiled, backend, observers, out, opts, bopts, tracker, cameras)
+    return CheckedRun(compiled, backend, bopts, tracker, cameras, out)
+
+
+def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
+    """Validate everything; raise InputError (nothing opened, no log) on any problem."""
+    c = check_run(protocol, opts)
+    observers = _make_observers(opts, c.tracker, c.cameras)  # last: cameras may hold devices
+    if any(s.kind == "goto" for s in c.compiled.schedule.segments):  # closed loop: live segments
+        from armctl.control.steps import attach_loops
+
+        try:
+            observers += attach_loops(c.compiled, observers, float(opts.time_scale))
+        except BaseException:
+            for obs in observers:
+                with contextlib.suppress(Exception):
+                    obs.stop()
+            raise
+    return PreparedRun(
+        c.compiled, c.backend, observers, c.out, opts, c.backend_options, c.tracker, c.cameras
+    )
+
+
+def open_log_writer(out: Path, given: bool, force: bool = False) -> tuple[Any, Path]:
+    """(LogWriter, its path). A given ``--out`` follows the output rule (``force``); a default
+    name that another run created meanwhile (same millisecond) moves on to ``-2``, ``-3``..."""
+    from armctl.log.writer import LogWriter
+
+    if given:
+        return LogWriter(out, force=force), out
+    for path in _candidates(out):
+        if os.path.lexists(path):
+            continue
+        try:
+            return LogWriter(path), path
+        except InputError:
+            if os.path.lexists(path):  # taken between the check and the exclusive create
+                continue
+            raise
+    raise InputError(f"no free log name like {out} (999 taken)", field="--out")
 
 
 def _rig_text(rig: Any) -> tuple[str, bytes] | None:
@@ -251,18 +313,19 @@ def _rig_text(rig: Any) -> tuple[str, bytes] | None:
 def start_prepared(prep: PreparedRun) -> RunResult:
     """Open the log, attach the run's files and run (the safe state is run_schedule's)."""
     from armctl import __version__
-    from armctl.log.writer import LogWriter
     from armctl.runner.engine import run_schedule
 
     opts = prep.options
     compiled = prep.compiled
     schedule = compiled.schedule
     try:
-        log = LogWriter(prep.out)
-    except OSError as e:
+        log, prep.out = open_log_writer(prep.out, bool(opts.out), opts.force)
+    except (OSError, ArmctlError) as e:
         for obs in prep.observers:
             with contextlib.suppress(Exception):
                 obs.stop()
+        if isinstance(e, ArmctlError):
+            raise
         raise InputError(f"cannot write {prep.out}: {e.strerror or e}", field="--out") from None
     run_dir = prep.out.with_suffix("")
     try:
@@ -322,6 +385,7 @@ def start_prepared(prep: PreparedRun) -> RunResult:
             prep.out.unlink()
         raise
     result.log_path = str(prep.out)
+    result.warnings = list(meta["compile_warnings"])
     return result
 
 

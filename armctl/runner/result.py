@@ -11,6 +11,7 @@ class RunResult:
     exit_code: int  # 0 done, 1 fault/interlock, 2 invalid input, 129/130/143 signals
     reason: str  # "done", "interlock: ...", "backend fault: ...", "SIGINT", ...
     samples: int = 0  # samples executed (one backend exchange each)
+    unconfirmed: int = 0  # samples whose exchange got no valid reply in time (serial link)
     missed: int = 0  # samples skipped because the loop was more than one period late
     lateness_p50_ns: int | None = None  # start of a sample after its deadline
     lateness_p99_ns: int | None = None
@@ -28,6 +29,7 @@ class RunResult:
     signal: str | None = None  # SIGINT / SIGTERM / SIGHUP when a signal ended the run
     error: str | None = None  # exception summary when an unexpected error ended the run
     extra: dict[str, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)  # the protocol's (as in the dry run)
 
     @property
     def ok(self) -> bool:
@@ -51,6 +53,7 @@ class RunResult:
         d = self.to_dict()
         late = d.pop("lateness_ns")
         d.pop("extra")
+        d.pop("warnings")  # in the run metadata as compile_warnings
         for key, val in late.items():
             d[f"lateness_{key}_ns"] = val
         return {

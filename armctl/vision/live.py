@@ -226,3 +226,12 @@ class StereoLiveTracker:
             except Exception as e:  # noqa: BLE001 - a tracker failure ends the run safely
                 self._fault = f"stereo tracker failed: {type(e).__name__}: {e}"
                 return
+
+
+def create_stereo_tracker(true_arm_path: Any = None) -> Any:
+    """The tracker registry's entry for ``stereo``: the run builds the live tracker itself
+    (:func:`armctl.runner.execute._add_stereo`), since it needs ``--stereo`` and the cameras."""
+    from armctl.errors import InputError
+
+    raise InputError("--tracker stereo needs a run with --stereo stereo.yaml and cameras",
+                     field="--tracker")
