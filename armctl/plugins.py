@@ -40,9 +40,7 @@ class Registry:
             from importlib.metadata import entry_points
 
             self._plugins = {
-                ep.name: ep
-                for ep in entry_points(group=self.group)
-                if ep.name not in self.builtins
+                ep.name: ep for ep in entry_points(group=self.group) if ep.name not in self.builtins
             }
         return self._plugins
 

@@ -116,9 +116,9 @@ def test_run_track_analyze_matches_the_fake_tracker(run) -> None:
         src, data, tmp / "truth.mcap", truth_msgs, tracker_meta={"tracker": "truth"},
         attachments=[], record=("truth", {}), what="test",
     )  # fmt: skip
-    truth_t = {lv["level_kpa"]: lv for lv in analyze_log(tmp / "truth.mcap")["levels"]}
-    fake = {lv["level_kpa"]: lv for lv in analyze_log(tmp / "run.mcap")["levels"]}
-    stereo = {lv["level_kpa"]: lv for lv in analyze_log(tmp / "t.mcap")["levels"]}
+    truth_t = {lv["level_kpa"]: lv for lv in analyze_log(tmp / "truth.mcap")["groups"]}
+    fake = {lv["level_kpa"]: lv for lv in analyze_log(tmp / "run.mcap")["groups"]}
+    stereo = {lv["level_kpa"]: lv for lv in analyze_log(tmp / "t.mcap")["groups"]}
     assert set(fake) == set(stereo) == set(truth_t) == {40.0, 50.0, 60.0, 70.0, 80.0}
     for k in fake:
         assert abs(truth_t[k]["mean_mm"] - stereo[k]["mean_mm"]) < 0.5, k

@@ -88,9 +88,7 @@ def analyze_log(
         names = [f"ch{i + 1}" for i in range(data.n_channels)]
     assign_chambers(windows, data.command.sample, data.command.values, names)
     mk = data.markers[marker]
-    trials, warnings = trials_from_arrays(
-        windows, pred.sample, pred.values, mk.sample, mk.values
-    )
+    trials, warnings = trials_from_arrays(windows, pred.sample, pred.values, mk.sample, mk.values)
     out = summarize_trials(trials)
     protocol = data.metadata.get("run", {}).get("protocol") or Path(path).stem
     out.update(

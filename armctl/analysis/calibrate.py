@@ -203,9 +203,7 @@ def calibrate(
     )
     arm = write_arm_yaml(out, cfg, header, force=force)
     if plot is not None:
-        plot_fits(
-            fits, plot, title=f"Pressure-length calibration from {src.name}", force=force
-        )
+        plot_fits(fits, plot, title=f"Pressure-length calibration from {src.name}", force=force)
     return {
         "ok": True,
         "source": str(src),

@@ -18,7 +18,6 @@ if TYPE_CHECKING:
     from armctl.cameras.observer import CameraObserver
 
 
-
 def make_observer(
     kind: str | None,
     config_path: str | Path | None = None,

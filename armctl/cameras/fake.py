@@ -1,11 +1,12 @@
 """A deterministic synthetic camera with its own simulated clock (no hardware needed).
 
-Frames are a grey gradient whose level shifts with the frame index (bouncing, never wrapping)
-plus bright squares whose positions follow from the frame index and seed, with blur,
-vignetting and noise seeded by both, so a frame's content is a pure function of (seed, frame
-index, size, pixel format); inside a run they also show the simulated true arm's markers
-(base, segment ends, tip at the latest measured pressures) as round dark blobs, rendered
-through the paper's stereo pair with lens distortion (:func:`rig_camera`, :func:`project`).
+Frames are a vignetted grey gradient whose level shifts with the frame index (bouncing, never
+wrapping) plus bright squares whose positions follow from the frame index and seed, so a
+frame's content is a pure function of (seed, frame index, size, pixel format); inside a run
+they also show the simulated true arm's markers (base, segment ends, tip at the capture's
+measured pressures) as round dark blobs (blurred, with sensor noise seeded by seed and index),
+rendered through the paper's stereo pair with lens distortion (:func:`rig_camera`,
+:func:`project`).
 The device clock runs from ``clock_offset_s`` at a rate off by ``drift_ppm`` and reports
 exposure start, so the host mapping is exercised; the frame reaches the host ``latency_ms``
 later. Fault injection: ``fail_after_frames`` / ``fail_after_s`` make the camera disappear,
@@ -87,7 +88,7 @@ def synth_image(
     with the index without ever wrapping, bright seed squares and, if given, the simulated
     arm's markers as round dark blobs at ``markers_px`` (radius ``radii_px``), with blur,
     vignetting and sensor noise seeded by (seed, index)."""
-    from armctl.vision.render import Style, add_noise, draw_blobs, vignetted_background
+    from armctl.vision.render import Style, draw_blobs, vignetted_background
 
     style = style if style is not None else Style()
     img = vignetted_background(width, height, 3 * index + 17 * seed, style.vignetting)
@@ -104,9 +105,10 @@ def synth_image(
         pts = np.asarray(markers_px, dtype=float).reshape(-1, 2)
         radii = np.full(len(pts), float(r)) if radii_px is None else np.asarray(radii_px, float)
         grey = float(np.dot(style.marker_rgb, (0.299, 0.587, 0.114)))
-        draw_blobs(img, pts, radii, grey, style.blur_px)
-    if style.noise > 0:
-        add_noise(img, style.noise, np.random.default_rng([seed, index, 11]))
+        # sensor noise around the markers only: what the measurement sees, and the frames
+        # stay as cheap to write as plain gradients
+        noise_rng = np.random.default_rng([seed, index, 11])
+        draw_blobs(img, pts, radii, grey, style.blur_px, style.noise, noise_rng)
     out = img
     if pixel_format in ("Mono10", "Mono12", "Mono16"):
         bits = {"Mono10": 10, "Mono12": 12, "Mono16": 16}[pixel_format]

@@ -38,8 +38,9 @@ def _human(obj: dict[str, Any]):
             state += " (target NOT reachable: nearest point found)"
         con.print(f"goto {obj['target_mm']} mm: {state}, exit {obj['exit_code']}")
         if fe is not None:
-            con.print(f"  error {fe:.3f} mm after {obj['iterations']} corrections "
-                      f"(open loop {oe:.3f} mm)")
+            con.print(
+                f"  error {fe:.3f} mm after {obj['iterations']} corrections (open loop {oe:.3f} mm)"
+            )
             con.print("  tip_mm " + " ".join(f"{v:.3f}" for v in obj["tip_mm"]))
             con.print("  pressures_kpa " + " ".join(f"{v:.2f}" for v in obj["pressures_kpa"]))
         if not obj["ok"]:
@@ -93,12 +94,25 @@ def register(app: typer.Typer) -> None:
         from armctl.control.run import GotoOptions, prepare, run_prepared
 
         opts = GotoOptions(
-            tolerance_mm=tolerance_mm, max_iterations=max_iterations, tracker=tracker,
-            true_arm=true_arm, backend=backend, port=port,
-            backend_opts=_kv(backend_opt, "--backend-opt"), rig=rig, arm=arm, rate_hz=rate,
-            out=out, force=force, timeout_s=timeout_s, hold_s=hold_s,
-            max_pressure_kpa=max_pressure_kpa, max_step_kpa=max_step_kpa,
-            time_scale=time_scale, learn=learn, command_line=["armctl", *sys.argv[1:]],
+            tolerance_mm=tolerance_mm,
+            max_iterations=max_iterations,
+            tracker=tracker,
+            true_arm=true_arm,
+            backend=backend,
+            port=port,
+            backend_opts=_kv(backend_opt, "--backend-opt"),
+            rig=rig,
+            arm=arm,
+            rate_hz=rate,
+            out=out,
+            force=force,
+            timeout_s=timeout_s,
+            hold_s=hold_s,
+            max_pressure_kpa=max_pressure_kpa,
+            max_step_kpa=max_step_kpa,
+            time_scale=time_scale,
+            learn=learn,
+            command_line=["armctl", *sys.argv[1:]],
         )
         prep = prepare([x, y, z], opts)
         res = run_prepared(prep)

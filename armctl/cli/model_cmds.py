@@ -58,8 +58,9 @@ def predict_cmd(
 ) -> dict[str, Any]:
     """The library behind ``armctl predict``: returns the JSON object."""
     if (pressures is None) == (lengths is None):
-        raise InputError("give exactly one of --pressures (kPa) or --lengths (mm)",
-                         field="--pressures/--lengths")
+        raise InputError(
+            "give exactly one of --pressures (kPa) or --lengths (mm)", field="--pressures/--lengths"
+        )
     arm = _load(arm_path)
     if pressures is not None:
         values = parse_floats(pressures, "--pressures")
@@ -89,8 +90,9 @@ def _human_predict(obj: dict[str, Any]):
 
         x, y, z = obj["tip_mm"]
         con.print(f"tip_mm  x {x:.3f}  y {y:.3f}  z {z:.3f}   (arm: {obj['arm']['source']})")
-        t = Table("segment", "kappa 1/mm", "phi rad", "theta rad", "L mm",
-                  "chamber lengths mm", "end mm")
+        t = Table(
+            "segment", "kappa 1/mm", "phi rad", "theta rad", "L mm", "chamber lengths mm", "end mm"
+        )
         for s in obj["segments"]:
             t.add_row(
                 s["name"],
@@ -106,8 +108,9 @@ def _human_predict(obj: dict[str, Any]):
     return show
 
 
-def reach_cmd(x: float, y: float, z: float, arm_path: Path | None, tol_mm: float,
-              starts: int) -> dict[str, Any]:
+def reach_cmd(
+    x: float, y: float, z: float, arm_path: Path | None, tol_mm: float, starts: int
+) -> dict[str, Any]:
     import math
 
     for name, v in (("X", x), ("Y", y), ("Z", z)):
@@ -135,15 +138,22 @@ def _human_reach(obj: dict[str, Any]):
         con.print("tip_mm " + " ".join(f"{v:.4f}" for v in obj["tip_mm"]))
         con.print(
             "pressures_kpa "
-            + "  ".join(f"{n}={v:.3f}" for n, v in zip(obj["chambers"], obj["pressures_kpa"],
-                                                       strict=True))
+            + "  ".join(
+                f"{n}={v:.3f}" for n, v in zip(obj["chambers"], obj["pressures_kpa"], strict=True)
+            )
         )
 
     return show
 
 
-def workspace_cmd(samples: int, method: str, seed: int, plot: Path | None,
-                  arm_path: Path | None, force: bool = False) -> dict[str, Any]:
+def workspace_cmd(
+    samples: int,
+    method: str,
+    seed: int,
+    plot: Path | None,
+    arm_path: Path | None,
+    force: bool = False,
+) -> dict[str, Any]:
     from armctl.model import workspace
     from armctl.outputs import check_output
 
@@ -196,12 +206,16 @@ def _human_workspace(obj: dict[str, Any]):
         ):
             t.add_row(label, fig(obj[key], key), conf(name))
         h = obj["hollow"]
-        t.add_row("hollow around the axis: radius mm",
-                  f"{fig(h['radius_mm'], 'hollow_radius_mm')} at z = {h['centre_mm'][2]:.1f}", "")
+        t.add_row(
+            "hollow around the axis: radius mm",
+            f"{fig(h['radius_mm'], 'hollow_radius_mm')} at z = {h['centre_mm'][2]:.1f}",
+            "",
+        )
         smp = obj["sampling"]
         how = (
             f"{smp['corners']} corners, {smp['faces']} on faces, {smp['interior']} inside"
-            if "corners" in smp else f"{smp['grid_levels']} levels per chamber"
+            if "corners" in smp
+            else f"{smp['grid_levels']} levels per chamber"
         )
         t.add_row("tips", f"{obj['count']} ({obj['method']}: {how})", "")
         if obj.get("plot"):
@@ -224,16 +238,21 @@ def _human_arm(obj: dict[str, Any]):
     def show(con) -> None:
         from rich.table import Table
 
-        con.print(f"arm {obj['name']} ({obj['source']}): {obj['n_segments']} segments, "
-                  f"{obj['n_chambers']} chambers")
-        t = Table("segment", "chambers", "d mm", "angles deg", "rest mm", "dead mm",
-                  "range kPa")
+        con.print(
+            f"arm {obj['name']} ({obj['source']}): {obj['n_segments']} segments, "
+            f"{obj['n_chambers']} chambers"
+        )
+        t = Table("segment", "chambers", "d mm", "angles deg", "rest mm", "dead mm", "range kPa")
         for s in obj["segments"]:
-            t.add_row(s["name"], ",".join(s["chambers"]), f"{s['chamber_offset_mm']:g}",
-                      "/".join(f"{a:g}" for a in s["chamber_angles_deg"]),
-                      "/".join(f"{v:g}" for v in s["rest_lengths_mm"]),
-                      f"{s['dead_length_mm']:g}",
-                      f"{s['pressure_range_kpa'][0]:g}..{s['pressure_range_kpa'][1]:g}")
+            t.add_row(
+                s["name"],
+                ",".join(s["chambers"]),
+                f"{s['chamber_offset_mm']:g}",
+                "/".join(f"{a:g}" for a in s["chamber_angles_deg"]),
+                "/".join(f"{v:g}" for v in s["rest_lengths_mm"]),
+                f"{s['dead_length_mm']:g}",
+                f"{s['pressure_range_kpa'][0]:g}..{s['pressure_range_kpa'][1]:g}",
+            )
         con.print(t)
         for s, cfg in zip(obj["segments"], obj["config"]["segments"], strict=True):
             cal = Table(f"{s['name']} kPa", "actuated mm", "passive mm")

@@ -55,11 +55,11 @@ def register(app: typer.Typer) -> None:
         from pydantic import ValidationError
 
         from armctl.errors import InputError
+        from armctl.outputs import check_output, write_output
         from armctl.vision.board import BoardSpec, board_yaml, parse_squares
-        from armctl.vision.sources import check_new, write_atomic
 
-        if out.suffix.lower() != ".png":
-            raise InputError(f"{out}: the board image must be a .png", field="-o")
+        check_output(out, "-o", force=force, suffix=".png")
+        yml = check_output(out.with_suffix(".yaml"), "-o", force=force)
         cols, rows = parse_squares(squares)
         try:
             spec = BoardSpec(
@@ -71,13 +71,10 @@ def register(app: typer.Typer) -> None:
             raise InputError(
                 err["msg"], field="--" + str(err["loc"][0] if err["loc"] else "board")
             ) from None
-        yml = out.with_suffix(".yaml")
-        check_new(out, force, "-o")
-        check_new(yml, force, "-o")
         img = spec.image()
         ok, buf = cv2.imencode(".png", img)
-        write_atomic(out, buf.tobytes())
-        write_atomic(yml, board_yaml(spec).encode())
+        write_output(out, buf.tobytes(), force=force, flag="-o")
+        write_output(yml, board_yaml(spec), force=force, flag="-o")
         res = {
             "ok": True,
             "image": str(out),
@@ -123,14 +120,15 @@ def register(app: typer.Typer) -> None:
         JSON: {"ok", "out", "rms_px", "baseline_mm", "cameras", "views", "views_without_board",
         "views_in_one_camera", "n_views"}. Too few views: exit 2 with the count."""
         from armctl.errors import InputError
+        from armctl.outputs import PLOT_SUFFIXES, check_output, write_output
         from armctl.vision.board import load_board
         from armctl.vision.calibrate import calibrate_stereo, detect_views, register_arm
-        from armctl.vision.sources import check_new, image_pairs, write_atomic
+        from armctl.vision.sources import image_pairs
         from armctl.vision.stereo_file import stereo_yaml
 
-        check_new(out, force, "-o")
+        check_output(out, "-o", force=force, suffix=(".yaml", ".yml"))
         if plot is not None:
-            check_new(plot, force, "--plot")
+            check_output(plot, "--plot", force=force, suffix=PLOT_SUFFIXES)
         spec = load_board(board_file)
         pairs, cam_names, cam_serials = image_pairs(list(sources))
         cam_names = _pair(names, "--names") or cam_names
@@ -149,9 +147,9 @@ def register(app: typer.Typer) -> None:
             sf.arm_from_camera0 = [float(v) for v in T.ravel()]
         elif board_in_arm is not None:
             raise InputError("needs --arm-view", field="--board-in-arm")
-        write_atomic(out, stereo_yaml(sf).encode())
+        write_output(out, stereo_yaml(sf), force=force, flag="-o")
         if plot is not None:
-            _plot_views(sf, plot)
+            _plot_views(sf, plot, force)
         res = {
             "ok": True,
             "out": str(out),
@@ -238,21 +236,10 @@ def register(app: typer.Typer) -> None:
 
         JSON: {"ok", "out", "pairs", "tracked", "incomplete_pairs", "missing_files", "missing",
         "seen", "not_seen", "residual_px_mean", ...}."""
-        import os
-
-        from armctl.vision.sources import check_new
         from armctl.vision.track import track_log
 
         dst = out if out is not None else log.with_name(log.stem + "-tracked.mcap")
-        check_new(dst, force, "-o")
-        tmp = dst.with_name(f".{dst.name}.part")
-        try:
-            res = track_log(log, stereo_file, tmp, marker_file=markers)
-            os.replace(tmp, dst)
-        finally:
-            if tmp.exists():
-                tmp.unlink()
-        res["out"] = str(dst)
+        res = track_log(log, stereo_file, dst, marker_file=markers, force=force)
 
         def human(con: Any) -> None:
             con.print(
@@ -290,7 +277,7 @@ def _check_size(sf: Any, pairs: list, where: str) -> None:
             )
 
 
-def _plot_views(sf: Any, path: Path) -> None:
+def _plot_views(sf: Any, path: Path, force: bool) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -308,7 +295,9 @@ def _plot_views(sf: Any, path: Path) -> None:
     ax.set_title(f"stereo calibration: overall {sf.rms_px:.3f} px")
     ax.legend()
     fig.tight_layout()
-    tmp = path.with_name(f".{path.name}.part.png")
-    fig.savefig(tmp, dpi=100)
-    plt.close(fig)
-    tmp.replace(path)
+    from armctl.outputs import save_figure
+
+    try:
+        save_figure(fig, path, force=force)
+    finally:
+        plt.close(fig)

@@ -37,8 +37,9 @@ def arm_with(arm: Any, keys: list[tuple[int, str]], values: np.ndarray) -> Any:
     return Arm(ArmConfig.model_validate(cfg), arm.source, arm.source_text)
 
 
-def fit_geometry(arm: Any, pressures_kpa: np.ndarray, tips_mm: np.ndarray,
-                 iterations: int = 12) -> tuple[Any, dict[str, Any]]:
+def fit_geometry(
+    arm: Any, pressures_kpa: np.ndarray, tips_mm: np.ndarray, iterations: int = 12
+) -> tuple[Any, dict[str, Any]]:
     """(fitted Arm, report) for observations (n, n_ch) kPa -> (n, 3) mm."""
     lo, hi = arm.pressure_range_kpa()
     p = np.clip(np.asarray(pressures_kpa, dtype=float), lo, hi)
@@ -79,12 +80,20 @@ def fit_geometry(arm: Any, pressures_kpa: np.ndarray, tips_mm: np.ndarray,
         for (i, k), a, b in zip(keys, theta0, theta, strict=True)
     }
     fitted = arm_with(arm, keys, np.round(theta, 4))
-    return fitted, {"observations": int(len(y)), "rms_before_mm": rms0, "rms_after_mm": rms1,
-                    "changes": changes}
+    return fitted, {
+        "observations": int(len(y)),
+        "rms_before_mm": rms0,
+        "rms_after_mm": rms1,
+        "changes": changes,
+    }
 
 
-def learn_arm(arm: Any, observations: list[tuple[np.ndarray, np.ndarray]],
-              path: str | Path, force: bool = False) -> dict[str, Any]:
+def learn_arm(
+    arm: Any,
+    observations: list[tuple[np.ndarray, np.ndarray]],
+    path: str | Path,
+    force: bool = False,
+) -> dict[str, Any]:
     """Fit ``observations`` [(pressures, tip), ...] and write the corrected arm file."""
     from armctl.analysis.calibration_fit import write_arm_yaml
 

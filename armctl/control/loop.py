@@ -302,8 +302,11 @@ class TipLoop:
         best = self.outcome.best
         if not self.reachable:
             return True
-        return bool(best is not None and best.error_norm_mm > 3 * self.s.tolerance_mm
-                    and np.any(best.command_kpa >= self.hi - 1e-9))
+        return bool(
+            best is not None
+            and best.error_norm_mm > 3 * self.s.tolerance_mm
+            and np.any(best.command_kpa >= self.hi - 1e-9)
+        )
 
     def _n_markers(self) -> int:
         last = self.outcome.last
@@ -350,9 +353,17 @@ class TipLoop:
         elif it.index >= s.max_iterations:
             decision = "nearest" if self._outside() else "limit"
         else:
-            dp = damped_step(self._jac, e, cmd, self.lo, self.hi, damping=self._mu,
-                             gain=s.gain, max_kpa=s.max_correction_kpa,
-                             floor_kpa=np.minimum(s.floor_kpa, self.hi))
+            dp = damped_step(
+                self._jac,
+                e,
+                cmd,
+                self.lo,
+                self.hi,
+                damping=self._mu,
+                gain=s.gain,
+                max_kpa=s.max_correction_kpa,
+                floor_kpa=np.minimum(s.floor_kpa, self.hi),
+            )
             if float(np.max(np.abs(dp))) < 1e-6 and not self._probed:
                 # pinned on the bounds by the Jacobian: probe once, moving the chambers off
                 # their bounds, so the Broyden update learns what the model gets wrong there
@@ -375,8 +386,13 @@ class TipLoop:
             self._setpoint = nxt
             self._plan = self._route(cmd, nxt)  # one store: the loop sees all or nothing
             return
-        out.stopped = {"converged": "converged", "nearest": "nearest", "stalled": "stalled",
-                       "limit": "iteration limit", "open": "open loop"}[decision]
+        out.stopped = {
+            "converged": "converged",
+            "nearest": "nearest",
+            "stalled": "stalled",
+            "limit": "iteration limit",
+            "open": "open loop",
+        }[decision]
         if decision == "converged":
             out.converged = True
             out.t_converge_s = self._elapsed_s(self._t_start, t_ns)
@@ -401,8 +417,7 @@ class TipLoop:
         begins): the open-loop start aims the model at ``target - offset``, IK started from
         ``from_kpa`` (where the previous target ended, so a path moves smoothly)."""
         self.aim = self.target - np.asarray(offset_mm, dtype=float)
-        res = self.arm.reach(self.aim, tol_mm=0.01, initial_kpa=np.clip(from_kpa, self.lo,
-                                                                         self.hi))
+        res = self.arm.reach(self.aim, tol_mm=0.01, initial_kpa=np.clip(from_kpa, self.lo, self.hi))
         self.ik_residual_mm = float(res.residual_mm)
         self.start_kpa = np.clip(res.pressures_kpa, self.lo, self.hi)
         self._setpoint = self.start_kpa.copy()

@@ -122,16 +122,16 @@ def _number(v: Any, name: str, lo: float, *, lo_open: bool = True, integer: bool
         raise InputError(f"must be a whole number, got {v!r}", field=name)
     bad = not np.isfinite(x) or (x <= lo if lo_open else x < lo)
     if bad:
-        raise InputError(f"must be {'above' if lo_open else 'at least'} {lo:g}, got {v!r}",
-                         field=name)
+        raise InputError(
+            f"must be {'above' if lo_open else 'at least'} {lo:g}, got {v!r}", field=name
+        )
     return x
 
 
 def validate_target(target_mm: Any) -> np.ndarray:
     t = np.asarray(target_mm, dtype=float) if target_mm is not None else np.array([])
     if t.shape != (3,) or not np.isfinite(t).all():
-        raise InputError("the target must be three finite numbers (X Y Z in mm)",
-                         field="target_mm")
+        raise InputError("the target must be three finite numbers (X Y Z in mm)", field="target_mm")
     return t
 
 
@@ -152,8 +152,9 @@ def make_tracker(kind: str, true_arm: Any, time_scale: float) -> Any:
     """The live marker tracker: an observer with ``add_listener`` (InputError if none)."""
     kind = (kind or "").strip().lower()
     if kind not in TRACKERS:
-        raise InputError(f"unknown tracker {kind!r} (choose from {', '.join(TRACKERS)})",
-                         field="--tracker")
+        raise InputError(
+            f"unknown tracker {kind!r} (choose from {', '.join(TRACKERS)})", field="--tracker"
+        )
     if kind == "fake":
         from armctl.sim.tracker import FakeTracker
         from armctl.sim.truearm import load_true_arm
@@ -224,45 +225,68 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
     _number(opts.max_correction_kpa, "--max-correction-kpa", 0.0)
     ts = _number(opts.time_scale, "--time-scale", 0.0)
     if ts < 1 and opts.backend != "fake":
-        raise InputError("a time scale below 1 is only allowed on the fake backend",
-                         field="--time-scale")
+        raise InputError(
+            "a time scale below 1 is only allowed on the fake backend", field="--time-scale"
+        )
     if opts.max_pressure_kpa is not None:
         _number(opts.max_pressure_kpa, "--max-pressure-kpa", 0.0)
     arm = _load_arm(opts.arm)
     rig = load_rig(opts.rig, n_channels=arm.n_chambers)
     lo, hi = command_box(arm, opts.max_pressure_kpa)
-    interlock = np.minimum(np.asarray(rig.max_kpa(), float)[: arm.n_chambers],
-                           DEFAULT_MAX_PRESSURE_KPA)
+    interlock = np.minimum(
+        np.asarray(rig.max_kpa(), float)[: arm.n_chambers], DEFAULT_MAX_PRESSURE_KPA
+    )
     if np.any(hi > interlock):
         raise InputError(
             f"commands up to {float(np.max(hi)):g} kPa would exceed the interlock limit "
-            f"{float(np.min(interlock)):g} kPa of the rig", field="--max-pressure-kpa")
+            f"{float(np.min(interlock)):g} kPa of the rig",
+            field="--max-pressure-kpa",
+        )
     out = Path(opts.out) if opts.out else default_out_path("goto", opts.runs_dir)
     check_output(out, "--out", force=opts.force, suffix=".mcap")
     if opts.learn is not None:
         check_output(opts.learn, "--learn", force=opts.force, suffix=(".yaml", ".yml"))
-    ik = arm.reach(target, tol_mm=min(0.01, 0.1 * float(opts.tolerance_mm)),
-                   initial_kpa=opts.ik_start_kpa)
+    ik = arm.reach(
+        target, tol_mm=min(0.01, 0.1 * float(opts.tolerance_mm)), initial_kpa=opts.ik_start_kpa
+    )
     bopts = {str(k): str(v) for k, v in (opts.backend_opts or {}).items()}
     if opts.backend == "fake" and "time_scale" not in bopts and ts != 1:
         bopts["time_scale"] = repr(1.0 / ts)
     tracker = make_tracker(opts.tracker, opts.true_arm, ts)
     loop = TipLoop(
-        arm, target, ik.pressures_kpa, lo, hi,
-        settings=settings_from(opts), reachable=ik.reachable,
-        ik_residual_mm=float(ik.residual_mm), rate_hz=float(opts.rate_hz), time_scale=ts,
+        arm,
+        target,
+        ik.pressures_kpa,
+        lo,
+        hi,
+        settings=settings_from(opts),
+        reachable=ik.reachable,
+        ik_residual_mm=float(ik.residual_mm),
+        rate_hz=float(opts.rate_hz),
+        time_scale=ts,
         label=f"goto {' '.join(f'{v:g}' for v in target)}",
     )
     tracker.add_listener(loop.on_markers)
-    backend = create_backend(opts.backend, rig=rig, port=opts.port, options=bopts,
-                             n_channels=arm.n_chambers)
+    backend = create_backend(
+        opts.backend, rig=rig, port=opts.port, options=bopts, n_channels=arm.n_chambers
+    )
     n = max(1, int(round((opts.timeout_s + opts.hold_s) * ts * opts.rate_hz)))  # timeout
     zeros = np.zeros(arm.n_chambers)
-    seg = Segment(step_index=0, kind="goto", label=loop.label, start_kpa=zeros,
-                  end_kpa=loop.start_kpa, n_samples=n,
-                  tags={"target_mm": target.tolist()}, live=loop)
+    seg = Segment(
+        step_index=0,
+        kind="goto",
+        label=loop.label,
+        start_kpa=zeros,
+        end_kpa=loop.start_kpa,
+        n_samples=n,
+        tags={"target_mm": target.tolist()},
+        live=loop,
+    )
     schedule = Schedule(
-        name="goto", rate_hz=float(opts.rate_hz), n_channels=arm.n_chambers, segments=(seg,),
+        name="goto",
+        rate_hz=float(opts.rate_hz),
+        n_channels=arm.n_chambers,
+        segments=(seg,),
         max_pressure_kpa=interlock,
         meta={"protocol": "goto", "steps": [{"index": 0, "kind": "goto", "label": loop.label}]},
     )
@@ -298,9 +322,14 @@ def run_prepared(prep: Prepared) -> GotoResult:
     }
     try:
         result = run_schedule(
-            prep.schedule, prep.backend, arm=prep.arm, log=log,
-            observers=[prep.tracker, prep.loop], run_dir=prep.out.with_suffix(""),
-            run_meta=meta, install_signals=opts.install_signals,
+            prep.schedule,
+            prep.backend,
+            arm=prep.arm,
+            log=log,
+            observers=[prep.tracker, prep.loop],
+            run_dir=prep.out.with_suffix(""),
+            run_meta=meta,
+            install_signals=opts.install_signals,
             options={"time_scale": float(opts.time_scale), "backend": opts.backend},
         )
     except InputError:  # nothing moved (e.g. no such serial port): no log of a run never run
@@ -315,12 +344,29 @@ def run_prepared(prep: Prepared) -> GotoResult:
 
         learned = learn_arm(prep.arm, prep.loop.observations, opts.learn, force=opts.force)
     run = result.to_dict()
-    run = {k: run[k] for k in ("samples", "missed", "duration_s", "rate_hz", "vented",
-                              "signal", "lateness_ns", "extra")}
+    run = {
+        k: run[k]
+        for k in (
+            "samples",
+            "missed",
+            "duration_s",
+            "rate_hz",
+            "vented",
+            "signal",
+            "lateness_ns",
+            "extra",
+        )
+    }
     return GotoResult(
-        exit_code=code, reason=reason, target_mm=prep.loop.target.tolist(), outcome=outcome,
-        reachable_model=bool(prep.ik.reachable), ik=prep.ik.to_dict(), run=run,
-        log=str(prep.out), learned=learned,
+        exit_code=code,
+        reason=reason,
+        target_mm=prep.loop.target.tolist(),
+        outcome=outcome,
+        reachable_model=bool(prep.ik.reachable),
+        ik=prep.ik.to_dict(),
+        run=run,
+        log=str(prep.out),
+        learned=learned,
     )
 
 
@@ -337,4 +383,3 @@ def goto(target_mm: Any, **options: Any) -> GotoResult:
     finally:
         with contextlib.suppress(Exception):
             prep.backend.close()
-

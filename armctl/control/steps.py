@@ -65,8 +65,16 @@ def compile_tip_step(cp: Any, st: Any, loc: tuple) -> None:
             "ik_residual_mm": float(res.residual_mm),
             "waypoint": i,
         }
-        cp.add(idx, "goto", label, np.asarray(p, dtype=float), st.timeout_s + st.hold_s,
-               (*loc, "timeout_s"), dict.fromkeys(range(len(p)), tloc), tags=tags)
+        cp.add(
+            idx,
+            "goto",
+            label,
+            np.asarray(p, dtype=float),
+            st.timeout_s + st.hold_s,
+            (*loc, "timeout_s"),
+            dict.fromkeys(range(len(p)), tloc),
+            tags=tags,
+        )
 
 
 def _max_step(schedule: Any) -> float:
@@ -106,13 +114,23 @@ def attach_loops(compiled: Any, observers: list[Any], time_scale: float) -> list
             continue
         t = seg.tags
         settings = LoopSettings(
-            tolerance_mm=t["tolerance_mm"], max_iterations=t["max_iterations"],
-            max_step_kpa=step, hold_s=t["hold_s"],
+            tolerance_mm=t["tolerance_mm"],
+            max_iterations=t["max_iterations"],
+            max_step_kpa=step,
+            hold_s=t["hold_s"],
         )
         loop = TipLoop(
-            arm, np.asarray(t["tip_mm"]), seg.end_kpa, lo, hi, settings=settings,
-            ik_residual_mm=t["ik_residual_mm"], rate_hz=sch.rate_hz, time_scale=time_scale,
-            label=seg.label, open_loop=t["open_loop"],
+            arm,
+            np.asarray(t["tip_mm"]),
+            seg.end_kpa,
+            lo,
+            hi,
+            settings=settings,
+            ik_residual_mm=t["ik_residual_mm"],
+            rate_hz=sch.rate_hz,
+            time_scale=time_scale,
+            label=seg.label,
+            open_loop=t["open_loop"],
         )
         if prev is not None:
             prev.next_loop = loop

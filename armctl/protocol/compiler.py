@@ -506,8 +506,7 @@ def _check_drafts(
                 "loop ends is known only at run time)",
                 cp.steps[d.step_index].loc,
             )
-        after_goto = d.kind == "goto" or (after_goto and not (d.kind == "vent"
-                                                              and not d.end.any()))
+        after_goto = d.kind == "goto" or (after_goto and not (d.kind == "vent" and not d.end.any()))
         # timing at nominal scale
         if d.duration_s is None:
             d.n_nominal = 1

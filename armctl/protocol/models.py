@@ -181,7 +181,14 @@ class PathStep(_Strict):
 
 
 Step = Annotated[
-    SetStep | RampStep | HoldStep | CaptureStep | VentStep | RepeatStep | SweepStep | GotoStep
+    SetStep
+    | RampStep
+    | HoldStep
+    | CaptureStep
+    | VentStep
+    | RepeatStep
+    | SweepStep
+    | GotoStep
     | PathStep,
     Field(discriminator="kind"),
 ]

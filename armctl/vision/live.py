@@ -233,5 +233,6 @@ def create_stereo_tracker(true_arm_path: Any = None) -> Any:
     (:func:`armctl.runner.execute._add_stereo`), since it needs ``--stereo`` and the cameras."""
     from armctl.errors import InputError
 
-    raise InputError("--tracker stereo needs a run with --stereo stereo.yaml and cameras",
-                     field="--tracker")
+    raise InputError(
+        "--tracker stereo needs a run with --stereo stereo.yaml and cameras", field="--tracker"
+    )

@@ -66,27 +66,6 @@ def _vignetted(width: int, height: int, amount: float) -> np.ndarray:
     return out
 
 
-def add_noise(img: np.ndarray, sigma: float, rng: np.random.Generator) -> None:
-    """Add Gaussian-like sensor noise to a uint8 image in place (saturating, from a cached
-    field picked at a random column offset: cheap enough for every frame)."""
-    import cv2
-
-    h, w = img.shape[:2]
-    pos, neg = _noise_u8(h, w, float(sigma))
-    off = int(rng.integers(0, 64))
-    cv2.add(img, pos[:, off : off + w], dst=img)
-    cv2.subtract(img, neg[:, off : off + w], dst=img)
-
-
-@functools.lru_cache(maxsize=4)
-def _noise_u8(h: int, w: int, sigma: float) -> tuple[np.ndarray, np.ndarray]:
-    n = np.random.default_rng(4321).standard_normal((h, w + 64), dtype=np.float32) * sigma
-    n = np.rint(n)
-    pos = np.clip(n, 0, 255).astype(np.uint8)
-    neg = np.clip(-n, 0, 255).astype(np.uint8)
-    return pos, neg
-
-
 @functools.lru_cache(maxsize=8)
 def _vignette(width: int, height: int, amount: float) -> np.ndarray:
     yy = (np.arange(height, dtype=np.float32)[:, None] - (height - 1) / 2) / (height / 2)
@@ -110,9 +89,12 @@ def draw_blobs(
     radii: np.ndarray,
     value: float | np.ndarray,
     blur_px: float = 0.0,
+    noise: float = 0.0,
+    rng: np.random.Generator | None = None,
 ) -> None:
     """Anti-aliased filled discs into ``img`` (float32, (h, w) or (h, w, 3)), in place, each
-    blurred by ``blur_px`` (Gaussian sigma) on its own patch."""
+    blurred by ``blur_px`` (Gaussian sigma) on its own patch; ``noise`` (grey levels, with
+    ``rng``) adds sensor noise to those patches only."""
     import cv2
 
     h, w = img.shape[:2]
@@ -137,11 +119,12 @@ def draw_blobs(
         patch = img[y0:y1, x0:x1]
         if patch.ndim == 3:
             a = a[..., None]
+        f = patch.astype(np.float32) * (1.0 - a) + a * value
+        if noise > 0 and rng is not None:
+            f += rng.standard_normal(f.shape, dtype=np.float32) * np.float32(noise)
         if patch.dtype == np.float32:
-            patch *= 1.0 - a
-            patch += a * value
-        else:  # an integer image: blend in float on the patch only
-            f = patch.astype(np.float32) * (1.0 - a) + a * value
+            patch[...] = f
+        else:  # an integer image: blended in float on the patch only
             patch[...] = np.clip(f + 0.5, 0, 255).astype(patch.dtype)
 
 

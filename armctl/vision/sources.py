@@ -1,9 +1,7 @@
-"""Where calibration images come from: two folders matched by file-name order, or a run log;
-and the output-file rule (never replace without --force; replace atomically)."""
+"""Where calibration images come from: two folders matched by file-name order, or a run log."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
@@ -12,25 +10,6 @@ from armctl.errors import InputError
 
 DEFAULT_NAMES = ("left", "right")  # the default camera pair's names (armctl.cameras.config)
 IMAGE_EXT = {".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg", ".pgm"}
-
-
-def check_new(path: str | Path, force: bool, field: str) -> Path:
-    p = Path(path)
-    if p.exists() and not force:
-        raise InputError(f"{p} already exists (use --force to replace it)", field=field)
-    if p.exists() and p.is_dir():
-        raise InputError(f"{p} is a directory", field=field)
-    parent = p.parent if str(p.parent) else Path(".")
-    if not parent.is_dir():
-        raise InputError(f"{parent} is not a directory", field=field)
-    return p
-
-
-def write_atomic(path: str | Path, data: bytes) -> None:
-    p = Path(path)
-    tmp = p.with_name(f".{p.name}.part")
-    tmp.write_bytes(data)
-    os.replace(tmp, p)
 
 
 def _images(folder: Path) -> list[Path]:

@@ -298,11 +298,14 @@ def track_log(
     *,
     marker_file: str | Path | None = None,
     names: list[str] | None = None,
+    force: bool = False,
 ) -> dict[str, Any]:
-    """``armctl track``: write ``out`` = the log with ``/markers/measured`` from its frames."""
+    """``armctl track``: write ``out`` = the log with ``/markers/measured`` from its frames
+    (an existing ``out`` only with ``force``; InputError before any work otherwise)."""
     from armctl.analysis.logdata import load_run, sha256_of
     from armctl.analysis.markers import replace_markers
     from armctl.log.writer import encode_message
+    from armctl.outputs import check_output
     from armctl.vision.blobs import load_marker_file
     from armctl.vision.stereo_file import load_stereo
 
@@ -311,6 +314,7 @@ def track_log(
         raise InputError(
             "the output must be a new file (the input log is never modified)", field="-o"
         )
+    check_output(dst, "-o", force=force, suffix=".mcap")
     sf = load_stereo(stereo_path)
     mf = load_marker_file(marker_file)
     data, log = load_run(src, want_state=False, want_markers=False, want_measured=False)
@@ -386,6 +390,7 @@ def track_log(
         ),
         what="track",
         extra=notes,
+        force=force,
     )
     return {
         "ok": True,
