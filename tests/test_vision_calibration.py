@@ -173,3 +173,23 @@ def test_board_command_writes_png_and_yaml(tmp_path) -> None:
     assert r.returncode == 2 and "--force" in r.stderr
     r = _cli("stereo", "board", "-o", "c.png", "--squares", "7by5", cwd=tmp_path)
     assert r.returncode == 2 and "--squares" in r.stderr
+
+
+def _documented_keys(command: str) -> set[str]:
+    import re
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "json.md").read_text()
+    row = next(ln for ln in doc.splitlines() if ln.startswith(f"| `{command}` |"))
+    keys = re.sub(r"\{[^}]*\}|\[\]|\([^)]*\)", "", row.split("|")[2].strip().strip("`"))
+    return {k.strip() for k in keys.split(",") if k.strip()}
+
+
+def test_json_shapes_are_documented(bench) -> None:
+    assert set(bench["res"]) == _documented_keys("stereo calibrate")
+    h0, h1 = bench["held"]
+    r = _cli(
+        "stereo", "check", "--stereo", "stereo.yaml", str(h0), str(h1), "--json", cwd=bench["tmp"]
+    )
+    assert set(json.loads(r.stdout)) == _documented_keys("stereo check")
+    r = _cli("stereo", "board", "-o", "doc.png", "--dpi", "60", "--json", cwd=bench["tmp"])
+    assert set(json.loads(r.stdout)) == _documented_keys("stereo board")

@@ -72,6 +72,9 @@ def test_run_track_analyze_matches_the_fake_tracker(run) -> None:
     r = _cli("track", "run.mcap", "--stereo", "stereo.yaml", "-o", "t.mcap", "--json", cwd=tmp)
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
+    doc = (ROOT / "docs" / "json.md").read_text()
+    row = next(ln for ln in doc.splitlines() if ln.startswith("| `track` |"))
+    assert set(res) == {k.strip() for k in row.split("|")[2].strip(" `").split(",")}
     assert res["pairs"] == 5 and res["tracked"] == 5 and res["missing_files"] == 0
     assert res["seen"] == {"base": 5, "s1_end": 5, "tip": 5}
     log = open_log(tmp / "t.mcap")
