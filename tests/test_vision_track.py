@@ -284,3 +284,27 @@ def test_live_stereo_tracker_during_a_run(run, tmp_path) -> None:
             stereo=tmp / "stereo.yaml", cameras="fake",
         )  # fmt: skip
     assert not (tmp_path / "x.mcap").exists() and not (tmp_path / "y.mcap").exists()
+
+
+def test_coloured_markers_are_found_by_colour() -> None:
+    from armctl.vision.blobs import MarkerFile
+
+    cams, pts, st = _scene()
+    red = Style(marker_rgb=(210, 40, 30))
+    imgs = [
+        render_markers(c, pts, style=red, color=True, rng=np.random.default_rng(i))
+        for i, c in enumerate(cams)
+    ]
+    assert imgs[0].ndim == 3
+    r = MarkerTracker(st, MarkerFile(color=(210, 40, 30))).process(*imgs)
+    assert np.linalg.norm(r.position_mm - pts, axis=1).max() < 0.5
+    # looking for another colour finds nothing: not seen, never invented
+    r = MarkerTracker(st, MarkerFile(color=(30, 200, 40))).process(*imgs)
+    assert np.isnan(r.position_mm).all()
+
+
+def test_calibrate_from_a_run_log_without_board_views_names_the_count(run) -> None:
+    tmp = run["tmp"]
+    r = _cli("stereo", "calibrate", "--board", "board.yaml", "run.mcap", "-o", "s2.yaml", cwd=tmp)
+    assert r.returncode == 2 and "0 of 5" in r.stderr and r.stderr.count("\n") == 1
+    assert not (tmp / "s2.yaml").exists()
