@@ -100,6 +100,7 @@ class StereoLiveTracker:
         self.scale: dict[str, float] = {}
         self.n_written = 0
         self.n_dropped = 0
+        self._pool: Any = None
 
     def attach(self, camera_observer: Any) -> None:
         """Check the stereo file against the cameras and subscribe to their frames."""
@@ -160,6 +161,7 @@ class StereoLiveTracker:
         ctx.log.register(SCENE_TOPIC, "foxglove.SceneUpdate")
         for n in self.cameras:
             ctx.log.register(f"/camera/{n}/annotations", "foxglove.ImageAnnotations")
+        self._pool = _start_pool(self.tracker.markers)
         self._thread = threading.Thread(target=self._work, name="armctl-stereo", daemon=True)
         self._thread.start()
 
@@ -188,6 +190,9 @@ class StereoLiveTracker:
             self._q.put(None)
             self._thread.join(timeout=5.0)
             self._thread = None
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
         if self._ctx is not None and self.live:
             with contextlib.suppress(Exception):
                 self._ctx.log.metadata(
@@ -198,6 +203,9 @@ class StereoLiveTracker:
 
     # ------------------------------------------------------------ worker
     def _work(self) -> None:
+        from armctl.cameras.writer import lower_priority
+
+        lower_priority()  # like the frame writers: the control loop comes first
         while True:
             item = self._q.get()
             if item is None:
@@ -211,7 +219,12 @@ class StereoLiveTracker:
                 continue
             self._pending.pop(tid)
             try:
-                r = self.tracker.process(entry[self.cameras[0]], entry[self.cameras[1]])
+                a, b = entry[self.cameras[0]], entry[self.cameras[1]]
+                if self._pool is not None:  # detection in the helper process: no GIL shared
+                    px0, px1 = self._pool.submit(detect_images, a, b, self.tracker.markers).result()
+                else:
+                    px0, px1 = detect_images(a, b, self.tracker.markers)
+                r = self.tracker.from_blobs(px0, px1)
                 ctx = self._ctx
                 wall = ctx.clock.wall_ns(entry["t"])
                 ctx.log.write(
@@ -226,6 +239,29 @@ class StereoLiveTracker:
             except Exception as e:  # noqa: BLE001 - a tracker failure ends the run safely
                 self._fault = f"stereo tracker failed: {type(e).__name__}: {e}"
                 return
+
+
+def detect_images(a: np.ndarray, b: np.ndarray, mf: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Blob centres of a frame pair (runs in the helper process)."""
+    from armctl.vision.blobs import detect_blobs
+
+    return detect_blobs(a, mf).px, detect_blobs(b, mf).px
+
+
+def _start_pool(mf: Any) -> Any:
+    """One helper process (spawned, so no thread of the run is forked) for the detection,
+    warmed up before the run's first sample; None (detection in the worker thread) if it
+    cannot start."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    try:
+        pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
+        blank = np.zeros((16, 16), dtype=np.uint8)
+        pool.submit(detect_images, blank, blank, mf).result(timeout=60)
+        return pool
+    except Exception:  # noqa: BLE001 - fall back to the thread
+        return None
 
 
 def create_stereo_tracker(true_arm_path: Any = None) -> Any:
