@@ -66,7 +66,7 @@ def test_calibration_recovers_focal_lengths_baseline_and_distortion(bench) -> No
     _, T = relative_pose(*cams)
     assert abs(sf.baseline_mm / np.linalg.norm(T) - 1) < 0.005
     assert abs(sf.baseline_mm - 48.0) < 0.24
-    assert sf.rms_px is not None and sf.rms_px < 0.3
+    assert sf.rms_px is not None and sf.rms_px < 0.1  # target 0.2 px
     assert (bench["tmp"] / "res.png").stat().st_size > 1000
     # registration: the arm frame is where the rig really is (camera 0's centre)
     T_arm = sf.arm_transform()
@@ -82,7 +82,7 @@ def test_check_table_i_beats_the_paper(bench) -> None:
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
     assert res["ok"] and res["n_pairs"] > 100
-    assert res["mean_mm"] < 0.3 and res["max_mm"] < 1.0
+    assert res["mean_mm"] < 0.15 and res["max_mm"] < 0.6  # Table I: 0.64, 1.16
     assert res["min_mm"] <= res["mean_mm"] <= res["max_mm"]
 
 

@@ -119,7 +119,7 @@ def detect_board(spec: BoardSpec, image: np.ndarray) -> tuple[np.ndarray, np.nda
         return np.zeros(0, dtype=int), np.zeros((0, 2)), n_m
     pts = corners.reshape(-1, 2).astype(np.float32)
     crit = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-4)
-    win = max(3, min(11, int(0.15 * _square_px(pts, ids.ravel(), spec))))
+    win = max(2, min(11, int(0.1 * _square_px(pts, ids.ravel(), spec))))
     pts = cv2.cornerSubPix(img, pts.reshape(-1, 1, 2), (win, win), (-1, -1), crit)
     return ids.ravel().astype(int), pts.reshape(-1, 2).astype(float), n_m
 

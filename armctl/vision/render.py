@@ -200,7 +200,11 @@ def render_board(
     import cv2
 
     ppm = 8.0  # texture pixels per mm
-    tex = _texture(spec, ppm, margin_mm)
+    # pre-filter the texture to the pixel footprint at the board's distance (no aliasing)
+    centre = np.asarray(board_R, float) @ np.array([*(np.array(spec.size_mm) / 2), 0.0])
+    depth = float(cam.to_camera(centre + np.asarray(board_t, float))[0, 2])
+    footprint_mm = max(depth, 1.0) / cam.K[0, 0]
+    tex = _texture(spec, ppm, margin_mm, round(0.6 * ppm * footprint_mm, 1))
     rays = cam.rays()  # (h, w, 2) normalised
     Rb, tb = np.asarray(board_R, float), np.asarray(board_t, float)
     # board frame <- camera frame: a camera ray x_c = s * (x, y, 1)
@@ -228,16 +232,16 @@ def render_board(
     return finish(img, style, rng)
 
 
-@functools.lru_cache(maxsize=4)
-def _texture(spec: BoardSpec, ppm: float, margin_mm: float) -> np.ndarray:
+@functools.lru_cache(maxsize=16)
+def _texture(spec: BoardSpec, ppm: float, margin_mm: float, sigma: float) -> np.ndarray:
     import cv2
 
     w, h = spec.size_mm
     m = int(round(margin_mm * ppm))
     board = spec.texture(ppm).astype(np.float32)
     tex = cv2.copyMakeBorder(board, m, m, m, m, cv2.BORDER_CONSTANT, value=255.0)
-    # pre-filter to about the pixel footprint (~0.25 mm at the rig's distance): no aliasing
-    tex = cv2.GaussianBlur(tex, (0, 0), 0.6 * ppm * 0.25)
+    if sigma > 0:
+        tex = cv2.GaussianBlur(tex, (0, 0), sigma)
     tex.flags.writeable = False
     return tex
 
