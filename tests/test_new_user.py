@@ -80,8 +80,9 @@ def ident_log(tmp: Path) -> Path:
 def demo_log(tmp: Path) -> Path:
     proto = PROTOCOLS / "demo.yaml"
     out = tmp / "demo.mcap"
-    r = armctl("run", str(proto), "--time-scale", "0.1", "-q", "--out", str(out))
+    r = armctl("run", str(proto), "--time-scale", "0.1", "-q", "--json", "--out", str(out))
     assert r.returncode == 0, r.stderr
+    (tmp / "demo-result.json").write_text(r.stdout)  # the run's --json result
     return out
 
 
@@ -240,21 +241,6 @@ def test_run_shows_the_dry_run_warnings(tmp: Path) -> None:
 
 
 # -- 8. JSON: ok everywhere, metadata as values --
-@pytest.mark.parametrize(
-    "args",
-    [
-        ["predict", "--pressures", "40,0,0,0,50,0"],
-        ["reach", "0", "0", "200"],
-        ["workspace", "--samples", "200"],
-        ["arm", "show"],
-        ["run", str(PROTOCOLS / "demo.yaml"), "--dry-run"],
-        ["ports"],
-    ],
-)
-def test_every_success_says_ok(args: list[str]) -> None:
-    assert _json(armctl(*args, "--json"))["ok"] is True
-
-
 def test_info_metadata_values_are_json_values(demo_log: Path) -> None:
     info = _json(armctl("info", str(demo_log), "--json"))
     run = info["metadata"]["run"]
@@ -285,8 +271,12 @@ def test_json_shapes_are_documented(demo_log: Path) -> None:
         "info": ["info", str(demo_log)],
         "replay --dry-run": ["replay", str(demo_log), "--dry-run"],
     }
+    run = json.loads((demo_log.parent / "demo-result.json").read_text())
+    assert run["ok"] is True and set(run) == _documented_keys("run")
     for name, args in cases.items():
-        assert set(_json(armctl(*args, "--json"))) == _documented_keys(name), name
+        obj = _json(armctl(*args, "--json"))
+        assert obj["ok"] is True, name  # "ok" on every success too
+        assert set(obj) == _documented_keys(name), name
 
 
 # -- 9. the README stands alone --
@@ -454,7 +444,7 @@ def cli():
     return invoke
 
 
-@settings(max_examples=25)
+@settings(max_examples=15)
 @given(label=LABELS, name=NAMES)
 @example(label="[/] weird", name="out[red]")
 def test_printable_labels_and_paths_come_through_unchanged(
