@@ -14,6 +14,7 @@ sys.path.insert(0, str(Path(__file__).parent))
 from _vision_helpers import BOARD_IN_ARM, write_views  # noqa: E402
 
 from armctl.cameras.fake import rig_camera  # noqa: E402
+from armctl.errors import InputError  # noqa: E402
 from armctl.vision.blobs import detect_blobs  # noqa: E402
 from armctl.vision.board import BoardSpec, board_yaml  # noqa: E402
 from armctl.vision.render import Style, render_markers  # noqa: E402
@@ -308,3 +309,41 @@ def test_calibrate_from_a_run_log_without_board_views_names_the_count(run) -> No
     r = _cli("stereo", "calibrate", "--board", "board.yaml", "run.mcap", "-o", "s2.yaml", cwd=tmp)
     assert r.returncode == 2 and "0 of 5" in r.stderr and r.stderr.count("\n") == 1
     assert not (tmp / "s2.yaml").exists()
+
+
+def test_fake_cameras_film_the_board_and_a_run_log_calibrates(run, tmp_path) -> None:
+    from armctl.runner.execute import execute_protocol
+    from armctl.vision.stereo_file import load_stereo
+
+    tmp = run["tmp"]
+    opts = {"width": str(W), "height": str(H), "image_format": "png"}
+    opts |= {"board": str(tmp / "board.yaml"), "board_views": "4"}
+    res = execute_protocol(
+        tmp / "s.yaml",
+        out=tmp_path / "boards.mcap",
+        time_scale=0.02,
+        tracker="none",
+        cameras="fake",
+        camera_opts=opts,
+        install_signals=False,
+    )
+    assert res.exit_code == 0, res.reason
+    r = _cli(
+        "stereo", "calibrate", "--board", str(tmp / "board.yaml"), "boards.mcap",
+        "-o", "s.yaml", "--arm-view", "4", f"--board-in-arm={BOARD_IN_ARM}", "--json",
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert len(out["views"]) == 5 and out["rms_px"] < 0.1
+    sf = load_stereo(tmp_path / "s.yaml")
+    assert [c.name for c in sf.cameras] == ["left", "right"]
+    assert [c.serial for c in sf.cameras] == ["FAKE-0000", "FAKE-0001"]  # from the log
+    assert abs(sf.baseline_mm - 48.0) < 0.5
+    c0 = sf.arm_transform()[:3, 3]  # camera 0's centre in the arm frame
+    assert np.linalg.norm(c0 - run["cams"][0].center_mm) < 2.0
+    # a board file that does not exist is refused before the run starts
+    bad = {**opts, "board": str(tmp_path / "nope.yaml")}
+    with pytest.raises(InputError, match="nope.yaml"):
+        execute_protocol(tmp / "s.yaml", out=tmp_path / "b2.mcap", cameras="fake", camera_opts=bad)
+    assert not (tmp_path / "b2.mcap").exists()

@@ -82,6 +82,10 @@ class FakeOptions(_Strict):
     seed: int = 0
     latch: bool = Field(True, description="the device clock can be latched on command")
     timestamps: bool = Field(True, description="frames carry device timestamps")
+    board: str | None = Field(
+        None, description="board.yaml: film this ChArUco board at known poses, not the arm"
+    )
+    board_views: int = Field(12, ge=1, le=200, description="board poses before the cycle repeats")
 
 
 class CameraSettings(_Strict):
@@ -194,7 +198,7 @@ _TOP_KEYS = {
 }  # fmt: skip
 _CAM_KEYS = set(CameraSettings.model_fields) - {"calibration", "fake"} | {"serial"}
 _FAKE_KEYS = set(FakeOptions.model_fields)
-_STRING_KEYS = {"serial", "pixel_format", "trigger", "image_format", "format"}
+_STRING_KEYS = {"serial", "pixel_format", "trigger", "image_format", "format", "board"}
 
 
 def apply_options(data: dict[str, Any], options: dict[str, str]) -> dict[str, Any]:

@@ -109,13 +109,52 @@ def synth_image(
         # stay as cheap to write as plain gradients
         noise_rng = np.random.default_rng([seed, index, 11])
         draw_blobs(img, pts, radii, grey, style.blur_px, style.noise, noise_rng)
-    out = img
+    return as_format(img, pixel_format)
+
+
+def as_format(out: np.ndarray, pixel_format: str) -> np.ndarray:
+    """A uint8 grey frame in the camera's pixel format."""
     if pixel_format in ("Mono10", "Mono12", "Mono16"):
         bits = {"Mono10": 10, "Mono12": 12, "Mono16": 16}[pixel_format]
         return (out.astype(np.uint16) << (bits - 8)) | (out.astype(np.uint16) >> (16 - bits))
     if pixel_format in ("RGB8", "BGR8"):
         return np.stack([out, out, out], axis=-1)
     return out
+
+
+def board_frame(
+    spec,  # noqa: ANN001 - armctl.vision.board.BoardSpec
+    cam_index: int,
+    n_cams: int,
+    width: int,
+    height: int,
+    block: int,
+    n_views: int,
+    seed: int,
+    K: tuple | None = None,
+) -> np.ndarray:
+    """Frame ``block`` of a fake camera filming the calibration board (uint8): the board at
+    pose ``block % (n_views + 1)`` of :func:`armctl.vision.render.board_view_images`'s poses
+    (the last one is the registration board), the same in every camera of the rig."""
+    from armctl.vision.render import REGISTRATION_BOARD, pose_matrix, render_board
+
+    poses = _board_poses(spec, n_cams, width, height, n_views, seed)
+    k = block % (len(poses) + 1)
+    if k < len(poses):
+        R, t = poses[k]
+    else:
+        T = pose_matrix(REGISTRATION_BOARD)
+        R, t = T[:3, :3], T[:3, 3]
+    cam = rig_camera(cam_index, n_cams, width, height, K)
+    return render_board(cam, spec, R, t, rng=np.random.default_rng([seed, block, cam_index]))
+
+
+@functools.lru_cache(maxsize=4)
+def _board_poses(spec, n_cams: int, width: int, height: int, n_views: int, seed: int):  # noqa: ANN001, ANN202
+    """The board poses of :func:`board_frame` (spread over camera 0's view)."""
+    from armctl.vision.render import board_poses
+
+    return board_poses(rig_camera(0, n_cams, width, height), spec, n_views, seed=seed)
 
 
 class FakeCamera:
@@ -126,6 +165,11 @@ class FakeCamera:
         #: set by the observer: () -> marker positions (n, 3) mm in the arm base frame, or None
         self.scene: Callable[[], np.ndarray | None] | None = None
         self.opt = cfg.fake
+        self.board = None  # a BoardSpec: film the calibration board instead of the arm
+        if self.opt.board is not None:
+            from armctl.vision.board import load_board
+
+            self.board = load_board(self.opt.board)
         serial = cfg.serial or f"FAKE-{index:04d}"
         self.info = DeviceInfo(
             serial=serial, model="Fake 1600x1200", vendor="armctl", backend="fake"
@@ -215,16 +259,33 @@ class FakeCamera:
             if self.opt.drop_every and (block + 1) % self.opt.drop_every == 0:
                 continue  # lost on the way: the host never sees this block
             self._check_alive()
-            px, radii = self._markers_px()
-            img = synth_image(
-                self.opt.seed,
-                block,
-                self.cfg.width,
-                self.cfg.height,
-                self.cfg.pixel_format,
-                px,
-                radii,
-            )
+            if self.board is not None:
+                cal = self.cfg.calibration
+                img = as_format(
+                    board_frame(
+                        self.board,
+                        self.index,
+                        self.n_cams,
+                        self.cfg.width,
+                        self.cfg.height,
+                        block,
+                        self.opt.board_views,
+                        self.opt.seed,
+                        tuple(cal.K) if cal is not None else None,
+                    ),
+                    self.cfg.pixel_format,
+                )
+            else:
+                px, radii = self._markers_px()
+                img = synth_image(
+                    self.opt.seed,
+                    block,
+                    self.cfg.width,
+                    self.cfg.height,
+                    self.cfg.pixel_format,
+                    px,
+                    radii,
+                )
             self._delivered += 1
             return Frame(
                 image=img,
