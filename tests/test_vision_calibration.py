@@ -66,7 +66,7 @@ def test_calibration_recovers_focal_lengths_baseline_and_distortion(bench) -> No
     _, T = relative_pose(*cams)
     assert abs(sf.baseline_mm / np.linalg.norm(T) - 1) < 0.005
     assert abs(sf.baseline_mm - 48.0) < 0.24
-    assert sf.rms_px is not None and sf.rms_px < 0.3
+    assert sf.rms_px is not None and sf.rms_px < 0.1  # target 0.2 px
     assert (bench["tmp"] / "res.png").stat().st_size > 1000
     # registration: the arm frame is where the rig really is (camera 0's centre)
     T_arm = sf.arm_transform()
@@ -82,7 +82,7 @@ def test_check_table_i_beats_the_paper(bench) -> None:
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
     assert res["ok"] and res["n_pairs"] > 100
-    assert res["mean_mm"] < 0.3 and res["max_mm"] < 1.0
+    assert res["mean_mm"] < 0.15 and res["max_mm"] < 0.6  # Table I: 0.64, 1.16
     assert res["min_mm"] <= res["mean_mm"] <= res["max_mm"]
 
 
@@ -173,3 +173,23 @@ def test_board_command_writes_png_and_yaml(tmp_path) -> None:
     assert r.returncode == 2 and "--force" in r.stderr
     r = _cli("stereo", "board", "-o", "c.png", "--squares", "7by5", cwd=tmp_path)
     assert r.returncode == 2 and "--squares" in r.stderr
+
+
+def _documented_keys(command: str) -> set[str]:
+    import re
+
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "json.md").read_text()
+    row = next(ln for ln in doc.splitlines() if ln.startswith(f"| `{command}` |"))
+    keys = re.sub(r"\{[^}]*\}|\[\]|\([^)]*\)", "", row.split("|")[2].strip().strip("`"))
+    return {k.strip() for k in keys.split(",") if k.strip()}
+
+
+def test_json_shapes_are_documented(bench) -> None:
+    assert set(bench["res"]) == _documented_keys("stereo calibrate")
+    h0, h1 = bench["held"]
+    r = _cli(
+        "stereo", "check", "--stereo", "stereo.yaml", str(h0), str(h1), "--json", cwd=bench["tmp"]
+    )
+    assert set(json.loads(r.stdout)) == _documented_keys("stereo check")
+    r = _cli("stereo", "board", "-o", "doc.png", "--dpi", "60", "--json", cwd=bench["tmp"])
+    assert set(json.loads(r.stdout)) == _documented_keys("stereo board")

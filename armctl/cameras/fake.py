@@ -1,11 +1,12 @@
 """A deterministic synthetic camera with its own simulated clock (no hardware needed).
 
-Frames are a grey gradient whose level shifts with the frame index (bouncing, never wrapping)
-plus bright squares whose positions follow from the frame index and seed, with blur,
-vignetting and noise seeded by both, so a frame's content is a pure function of (seed, frame
-index, size, pixel format); inside a run they also show the simulated true arm's markers
-(base, segment ends, tip at the latest measured pressures) as round dark blobs, rendered
-through the paper's stereo pair with lens distortion (:func:`rig_camera`, :func:`project`).
+Frames are a vignetted grey gradient whose level shifts with the frame index (bouncing, never
+wrapping) plus bright squares whose positions follow from the frame index and seed, so a
+frame's content is a pure function of (seed, frame index, size, pixel format); inside a run
+they also show the simulated true arm's markers (base, segment ends, tip at the capture's
+measured pressures) as round dark blobs (blurred, with sensor noise seeded by seed and index),
+rendered through the paper's stereo pair with lens distortion (:func:`rig_camera`,
+:func:`project`).
 The device clock runs from ``clock_offset_s`` at a rate off by ``drift_ppm`` and reports
 exposure start, so the host mapping is exercised; the frame reaches the host ``latency_ms``
 later. Fault injection: ``fail_after_frames`` / ``fail_after_s`` make the camera disappear,
@@ -87,7 +88,7 @@ def synth_image(
     with the index without ever wrapping, bright seed squares and, if given, the simulated
     arm's markers as round dark blobs at ``markers_px`` (radius ``radii_px``), with blur,
     vignetting and sensor noise seeded by (seed, index)."""
-    from armctl.vision.render import Style, add_noise, draw_blobs, vignetted_background
+    from armctl.vision.render import Style, draw_blobs, vignetted_background
 
     style = style if style is not None else Style()
     img = vignetted_background(width, height, 3 * index + 17 * seed, style.vignetting)
@@ -104,16 +105,56 @@ def synth_image(
         pts = np.asarray(markers_px, dtype=float).reshape(-1, 2)
         radii = np.full(len(pts), float(r)) if radii_px is None else np.asarray(radii_px, float)
         grey = float(np.dot(style.marker_rgb, (0.299, 0.587, 0.114)))
-        draw_blobs(img, pts, radii, grey, style.blur_px)
-    if style.noise > 0:
-        add_noise(img, style.noise, np.random.default_rng([seed, index, 11]))
-    out = img
+        # sensor noise around the markers only: what the measurement sees, and the frames
+        # stay as cheap to write as plain gradients
+        noise_rng = np.random.default_rng([seed, index, 11])
+        draw_blobs(img, pts, radii, grey, style.blur_px, style.noise, noise_rng)
+    return as_format(img, pixel_format)
+
+
+def as_format(out: np.ndarray, pixel_format: str) -> np.ndarray:
+    """A uint8 grey frame in the camera's pixel format."""
     if pixel_format in ("Mono10", "Mono12", "Mono16"):
         bits = {"Mono10": 10, "Mono12": 12, "Mono16": 16}[pixel_format]
         return (out.astype(np.uint16) << (bits - 8)) | (out.astype(np.uint16) >> (16 - bits))
     if pixel_format in ("RGB8", "BGR8"):
         return np.stack([out, out, out], axis=-1)
     return out
+
+
+def board_frame(
+    spec,  # noqa: ANN001 - armctl.vision.board.BoardSpec
+    cam_index: int,
+    n_cams: int,
+    width: int,
+    height: int,
+    block: int,
+    n_views: int,
+    seed: int,
+    K: tuple | None = None,
+) -> np.ndarray:
+    """Frame ``block`` of a fake camera filming the calibration board (uint8): the board at
+    pose ``block % (n_views + 1)`` of :func:`armctl.vision.render.board_view_images`'s poses
+    (the last one is the registration board), the same in every camera of the rig."""
+    from armctl.vision.render import REGISTRATION_BOARD, pose_matrix, render_board
+
+    poses = _board_poses(spec, n_cams, width, height, n_views, seed)
+    k = block % (len(poses) + 1)
+    if k < len(poses):
+        R, t = poses[k]
+    else:
+        T = pose_matrix(REGISTRATION_BOARD)
+        R, t = T[:3, :3], T[:3, 3]
+    cam = rig_camera(cam_index, n_cams, width, height, K)
+    return render_board(cam, spec, R, t, rng=np.random.default_rng([seed, block, cam_index]))
+
+
+@functools.lru_cache(maxsize=4)
+def _board_poses(spec, n_cams: int, width: int, height: int, n_views: int, seed: int):  # noqa: ANN001, ANN202
+    """The board poses of :func:`board_frame` (spread over camera 0's view)."""
+    from armctl.vision.render import board_poses
+
+    return board_poses(rig_camera(0, n_cams, width, height), spec, n_views, seed=seed)
 
 
 class FakeCamera:
@@ -124,6 +165,11 @@ class FakeCamera:
         #: set by the observer: () -> marker positions (n, 3) mm in the arm base frame, or None
         self.scene: Callable[[], np.ndarray | None] | None = None
         self.opt = cfg.fake
+        self.board = None  # a BoardSpec: film the calibration board instead of the arm
+        if self.opt.board is not None:
+            from armctl.vision.board import load_board
+
+            self.board = load_board(self.opt.board)
         serial = cfg.serial or f"FAKE-{index:04d}"
         self.info = DeviceInfo(
             serial=serial, model="Fake 1600x1200", vendor="armctl", backend="fake"
@@ -213,16 +259,33 @@ class FakeCamera:
             if self.opt.drop_every and (block + 1) % self.opt.drop_every == 0:
                 continue  # lost on the way: the host never sees this block
             self._check_alive()
-            px, radii = self._markers_px()
-            img = synth_image(
-                self.opt.seed,
-                block,
-                self.cfg.width,
-                self.cfg.height,
-                self.cfg.pixel_format,
-                px,
-                radii,
-            )
+            if self.board is not None:
+                cal = self.cfg.calibration
+                img = as_format(
+                    board_frame(
+                        self.board,
+                        self.index,
+                        self.n_cams,
+                        self.cfg.width,
+                        self.cfg.height,
+                        block,
+                        self.opt.board_views,
+                        self.opt.seed,
+                        tuple(cal.K) if cal is not None else None,
+                    ),
+                    self.cfg.pixel_format,
+                )
+            else:
+                px, radii = self._markers_px()
+                img = synth_image(
+                    self.opt.seed,
+                    block,
+                    self.cfg.width,
+                    self.cfg.height,
+                    self.cfg.pixel_format,
+                    px,
+                    radii,
+                )
             self._delivered += 1
             return Frame(
                 image=img,

@@ -28,6 +28,7 @@ COMMAND_MODULES = (
     "armctl.cli.board_cmds",  # board info, board test, board flash
     "armctl.cli.control_cmds",  # goto
     "armctl.cli.stereo_cmds",  # stereo board|calibrate|check, track
+    "armctl.cli.protocol_cmds",  # protocol schema
 )
 
 if TYPE_CHECKING:

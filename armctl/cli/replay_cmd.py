@@ -11,7 +11,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, styled
+from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, report_log_failure, styled
 from armctl.keyvalue import parse_key_values
 
 REPLAY_HELP = """Replay a run log: send its recorded pressure commands again, with the recorded
@@ -231,6 +231,7 @@ def register(app: typer.Typer) -> None:
         finally:
             if bar is not None:
                 bar.progress.stop()
+        report_log_failure(rep)
         if as_json:
             emit(rep, True)
         else:

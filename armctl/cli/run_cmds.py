@@ -12,7 +12,14 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, print_warnings, styled
+from armctl.cli.common import (
+    FORCE_HELP,
+    JSON_HELP,
+    emit,
+    print_warnings,
+    report_log_failure,
+    styled,
+)
 from armctl.keyvalue import parse_key_values
 
 RUN_HELP = """Run a pressure protocol and log everything to one MCAP file.
@@ -263,6 +270,7 @@ def register(app: typer.Typer) -> None:
         else:
             result = start_prepared(prep)
         res = result.to_dict()
+        report_log_failure(res)
         if as_json:
             emit(res, True)
         else:

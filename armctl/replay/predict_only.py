@@ -115,6 +115,8 @@ def _chunk_copy_plan(log: Any) -> list[tuple[Any, int]] | None:
     summary = getattr(log, "_summary", None)
     if not getattr(log, "_indexed", False) or summary is None:
         return None
+    if log.truncated or getattr(log, "skipped", 0):  # damaged parts: never copied as stored
+        return None
     names = {cid: ch.topic for cid, ch in summary.channels.items()}
     plan = []
     for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
@@ -141,7 +143,11 @@ def _copy_and_predict(log: Any, topics: dict[str, Any], rows: _Rows, w: Any) -> 
             pending.clear()
         push((m.topic, m.data, m.log_time_ns, m.publish_time_ns))
         if m.topic == "/pressure/measured":
-            got = rows.messages(_sample_of(m.data))
+            try:
+                s = _sample_of(m.data)
+            except (ValueError, KeyError, TypeError, OverflowError, orjson.JSONDecodeError):
+                continue  # a damaged message: copied, not re-predicted
+            got = rows.messages(s)
             if got:
                 extend(got)
                 n_written += 1
