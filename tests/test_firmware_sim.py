@@ -182,11 +182,14 @@ def test_health_checks_flag_a_stuck_channel_and_a_lost_supply():
     from armctl.hal.registry import create_backend
 
     cmd = np.array([40.0, 0.0, 20.0, 60.0, 0.0, 30.0])
-    with emulator("--firmware", "--stick", "s1c3@2", "--no-supply", "4") as emu:
+    with emulator("--firmware", "--stick", "s1c3@3", "--no-supply", "4") as emu:
         b = create_backend("itv0030", port=emu.url)
         b.open()
         try:
-            while b.status().uptime_ms < 2600:  # s1c3 freezes at 2 s (simulated), tracking
+            u0 = b.status().uptime_ms
+            assert u0 < 2200, "too slow to start: s1c3 would freeze before it settles"
+            # s1c3 freezes at 3 s (simulated) while tracking its 20 kPa
+            while b.status().uptime_ms < max(3600, u0 + 1500):
                 r = b.exchange(cmd)
                 time.sleep(0.01)
             assert r.faults == ("ch4:no_supply",)  # commanded 60 kPa for > 1 s, reads ~0
