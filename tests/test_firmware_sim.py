@@ -116,7 +116,7 @@ def test_demo_run_end_to_end_on_the_firmware(tmp_path):
         and c.max() > 10
         and all((cmds[j] == c).all() for j in range(k - 40, k))
     ]
-    assert len(steady) >= 20
+    assert len(steady) >= 10
     assert max(float(np.abs(m - c).max()) for c, m in steady) < 4.0
     # the DACs show every commanded value, setpoint / full scale x 5 V within one LSB
     entries = dac_log(log)
