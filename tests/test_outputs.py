@@ -298,3 +298,14 @@ def test_a_plot_into_a_bad_folder_fails_before_any_work(work: Path) -> None:
     )
     assert r.returncode == 0, r.stderr  # missing folders are created, for every writer
     assert out.is_file() and (work / "new" / "deeper" / "fig.png").stat().st_size > 1000
+
+
+def test_frame_files_never_land_in_an_existing_frame_folder(work: Path) -> None:
+    out = work / "frames-run.mcap"
+    frames = work / "frames-run" / "cameras"
+    frames.mkdir(parents=True)
+    (frames / "left").mkdir()
+    r = armctl("run", str(PROTOCOLS / "demo.yaml"), "--time-scale", "0.05", "-q",
+               "--cameras", "fake", "--out", str(out))
+    assert r.returncode == 2 and "frame folder" in r.stderr and str(frames) in r.stderr
+    assert not out.exists() and os.listdir(frames) == ["left"]

@@ -108,7 +108,7 @@ def _cases(tmp_path: Path) -> dict[str, tuple[list[str], str]]:
                     DEMO_TEXT.replace("target_kpa: {s1c1: 50}", "target_kpa: {s1c1: 150}", 1),
                 )
             ],
-            r"p\.yaml:14",
+            rf"p\.yaml:{_line_of(DEMO_TEXT, 'target_kpa: {s1c1: 50}')}:",
         ),
         "time-scale-zero": ([str(DEMO), "--time-scale", "0"], "--time-scale"),
         "fast-on-real-hw": (

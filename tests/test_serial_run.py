@@ -95,7 +95,7 @@ def test_a_dying_board_ends_the_run_within_the_link_timeout(tmp_path):
 @pytest.mark.slow
 def test_board_vanishing_mid_run_aborts_through_the_safe_state_path(tmp_path):
     out = tmp_path / "vanish.mcap"
-    with emulator("--pty", "--exit-after", "1.5") as emu:
+    with emulator("--pty", "--exit-after", "4") as emu:  # after the (loaded) start-up
         p, res = run(emu.url, out)
     assert p.returncode == 1, p.stderr
     assert res["exit_code"] == 1 and "vanished" in (res.get("error") or "")
