@@ -188,8 +188,8 @@ class RigConfig(_Strict):
             if ch.model is None:
                 ch.model = _part_model(ch.part) or "ITV0030"  # type: ignore[assignment]
             if ch.input_signal is None:
-                ch.input_signal = (  # type: ignore[assignment]
-                    _part_signal(ch.part) or d.input_signal or "0-5V"
+                ch.input_signal = (
+                    _part_signal(ch.part) or d.input_signal or "0-5V"  # type: ignore[assignment]
                 )
             if ch.dac_bits is None:
                 ch.dac_bits = d.dac_bits or 12
@@ -249,10 +249,19 @@ def load_rig(path: str | Path | None = None, n_channels: int | None = None) -> R
     rig = loads_model(text, RigConfig, str(path))
     rig._source = str(path)
     rig._source_text = text
-    if n_channels is not None and rig.n_channels != n_channels:
+    if n_channels is not None:
+        check_channels(rig, n_channels)
+    return rig
+
+
+def check_channels(rig: RigConfig, n_channels: int) -> RigConfig:
+    """The one rig-vs-arm check: the rig drives exactly the arm's chambers (one regulator
+    per chamber). InputError naming the rig file otherwise."""
+    if rig.n_channels != n_channels:
+        src = getattr(rig, "source", None)
         raise InputError(
             f"the rig has {rig.n_channels} channels but the arm has {n_channels} chambers",
-            file=str(path),
+            file=None if src in (None, "built-in") else str(src),
             field="channels",
         )
     return rig

@@ -327,7 +327,8 @@ def replay_log(
     from armctl.hal.registry import backend_class, create_backend
     from armctl.hal.rig import load_rig
     from armctl.outputs import check_output
-    from armctl.runner.execute import default_tracker, free_out_path, open_log_writer
+    from armctl.runner.execute import open_log_writer
+    from armctl.runner.setup import backend_options, default_tracker, free_out_path
     from armctl.trackers import make_tracker
 
     src = Path(src)
@@ -349,13 +350,13 @@ def replay_log(
     check_output(out_path, "--out", force=force, suffix=".mcap")
     if out_path.resolve() == src.resolve():
         raise InputError("--out must not be the log being replayed", field="--out")
-    opts = dict(backend_opts or {})
-    if backend == "fake" and "time_scale" not in opts:
-        # the fake rig's physics follows the replay: recorded sim speed x replay speed
-        rec_ts = _recorded_fake_time_scale(plan["data"])
-        ts = rec_ts * plan["facts"]["replay_rate_hz"] / plan["facts"]["recorded_rate_hz"]
-        if ts != 1.0:
-            opts["time_scale"] = f"{ts:g}"
+    # the fake rig's physics follows the replay: recorded sim speed x replay speed
+    speed = (
+        _recorded_fake_time_scale(plan["data"])
+        * plan["facts"]["replay_rate_hz"]
+        / plan["facts"]["recorded_rate_hz"]
+    )
+    opts = backend_options(backend, backend_opts, speed)
     be = create_backend(backend, rig=the_rig, port=port, options=opts, n_channels=n_ch)
     if dry_run:
         return plan_summary(plan)
