@@ -81,17 +81,21 @@ def test_run_track_analyze_matches_the_fake_tracker(run) -> None:
     log = open_log(tmp / "t.mcap")
     msgs = [o for _, o in log.messages("/markers/measured")]
     assert len(msgs) == 5 and all(m["source"] == "stereo" for m in msgs)
-    # against the truth: the simulated true arm at the measured pressures of the capture
-    # step (what the fake cameras draw)
+    # against the truth: the simulated true arm at the measured pressures the fake cameras
+    # drew for each capture (the latest known then; the run's "fake_scene" metadata says which)
     from armctl.sim.truearm import load_true_arm
 
     true_arm = load_true_arm()
     kpa = {o["sample"]: o["kpa"] for _, o in log.messages("/pressure/measured")}
+    drawn = json.loads(log.metadata()["fake_scene"]["drawn_sample_by_trigger"])
+    trig = {o["sample"]: o["trigger_id"] for _, o in log.messages("/camera/trigger")}
+    truth_sample = {s: drawn[str(t)] for s, t in trig.items()}
     for m in msgs:
         assert [mk["name"] for mk in m["markers"]] == ["base", "s1_end", "tip"]
         assert all(mk["seen"] and 0 <= mk["residual_px"] < 0.5 for mk in m["markers"])
         got = np.array([mk["position_mm"] for mk in m["markers"]])
-        truth = np.vstack([np.zeros(3), true_arm.positions(np.array(kpa[m["sample"]]))])
+        truth_kpa = np.array(kpa[truth_sample[m["sample"]]])
+        truth = np.vstack([np.zeros(3), true_arm.positions(truth_kpa)])
         assert np.linalg.norm(got - truth, axis=1).max() < 1.0
     # Fig. 6 from the stereo markers = Fig. 6 from the true markers of the same instants
     # (a copy of the log whose /markers/measured is the noiseless truth), within the stereo
@@ -105,7 +109,7 @@ def test_run_track_analyze_matches_the_fake_tracker(run) -> None:
     off = int(np.median(data.command.log_time_ns - data.command.t_mono_ns))
     truth_msgs = []
     for m in msgs:
-        pos = np.vstack([np.zeros(3), true_arm.positions(np.array(kpa[m["sample"]]))])
+        pos = np.vstack([np.zeros(3), true_arm.positions(np.array(kpa[truth_sample[m["sample"]]]))])
         rec = {
             "sample": m["sample"],
             "t_mono_ns": m["t_mono_ns"],

@@ -208,6 +208,24 @@ class FakeCamera:
         self._check_alive()
 
     def open(self) -> None:
+        # warm up what the first frame needs (OpenCV's import, the camera model, the first
+        # rendering) here, not on the first trigger, so captures are served on time
+        cal = self.cfg.calibration
+        cam = rig_camera(
+            self.index,
+            self.n_cams,
+            self.cfg.width,
+            self.cfg.height,
+            tuple(cal.K) if cal is not None else None,
+        )
+        cam.project(np.zeros((1, 3)))
+        c = self.cfg
+        synth_image(self.opt.seed, 0, c.width, c.height, c.pixel_format, np.array([[1.0, 1.0]]))
+        if self.board is not None:
+            board_frame(
+                self.board, self.index, self.n_cams, self.cfg.width, self.cfg.height, 0,
+                self.opt.board_views, self.opt.seed, tuple(cal.K) if cal is not None else None,
+            )  # fmt: skip
         self._opened = True
 
     def start(self, trigger: str, fps: float) -> None:

@@ -111,8 +111,8 @@ class CameraObserver:
         self.frame_listeners: list[Any] = []
         self._latest_kpa: np.ndarray | None = None
         self._capture_kpa: np.ndarray | None = None
-        self._capture_sample: int | None = None
-        self._capture_ready = threading.Event()
+        self._latest_sample: int | None = None
+        self._drawn: dict[int, int | None] = {}  # trigger id -> sample whose pressures were drawn
         self._scene: tuple[bytes, np.ndarray | None] = (b"", None)
         self.pairs_complete = 0
 
@@ -150,6 +150,7 @@ class CameraObserver:
             from armctl.sim.truearm import load_true_arm
 
             self._arm = load_true_arm(self.true_arm_path)  # what the fake tracker sees too
+            self._arm.positions(np.zeros(self._arm.n_chambers))  # warm up before the run
             for dev in filming:
                 dev.scene = self._scene_points
         log = ctx.log
@@ -243,11 +244,11 @@ class CameraObserver:
 
     def on_capture(self, mono_ns: int, sample: int, label: str, tags: dict[str, Any]) -> None:
         if self._arm is not None and self.config.trigger == "software":
-            # the fake cameras draw the arm at the capture step's measured pressures (set by
-            # on_sample for that sample; the grab threads wait briefly for it), so both
-            # cameras show the same instant and the log says which one
-            self._capture_ready.clear()
-            self._capture_sample = int(sample)
+            # the fake cameras draw the arm at the latest measured pressures as of this
+            # capture (references, nothing computed on the loop), so both cameras show the
+            # same instant; which sample that was goes into the "fake_scene" metadata
+            self._capture_kpa = self._latest_kpa
+            self._drawn[self._next_trigger] = self._latest_sample
         trig = _Trigger(self._next_trigger, int(mono_ns), int(sample), str(label), dict(tags))
         self._next_trigger += 1
         if self.config.trigger == "software":
@@ -263,21 +264,13 @@ class CameraObserver:
     ) -> None:
         if self._arm is not None:  # only the fake cameras draw the arm
             m = np.asarray(measured_kpa, dtype=float)
-            self._latest_kpa = np.where(np.isfinite(m), m, np.asarray(command_kpa, dtype=float))
-            want = self._capture_sample
-            if want is not None and sample >= want:
-                self._capture_kpa = self._latest_kpa
-                self._capture_sample = None
-                self._capture_ready.set()
+            kpa = np.where(np.isfinite(m), m, np.asarray(command_kpa, dtype=float))
+            self._latest_kpa, self._latest_sample = kpa, int(sample)
 
     def _scene_points(self) -> np.ndarray | None:
         """Marker positions (base, segment ends, tip) of the simulated true arm, mm; None if
         unknown."""
-        if self.config.trigger == "software":
-            self._capture_ready.wait(0.25)  # the log thread may be a few samples behind
-            kpa = self._capture_kpa
-        else:
-            kpa = self._latest_kpa
+        kpa = self._capture_kpa if self.config.trigger == "software" else self._latest_kpa
         if kpa is None:
             return None
         key = kpa.tobytes()
@@ -356,6 +349,16 @@ class CameraObserver:
                     self._ctx.log.metadata(
                         "camera_status", {k: str(v) for k, v in self.status().items()}
                     )
+                    if self._arm is not None and self.config.trigger == "software":
+                        self._ctx.log.metadata(
+                            "fake_scene",
+                            {
+                                "true_arm": str(self._arm.source),
+                                "drawn_sample_by_trigger": {
+                                    str(k): v for k, v in self._drawn.items()
+                                },
+                            },
+                        )
         finally:
             for s in self._streams:
                 s.dev.close()
