@@ -3,10 +3,10 @@
 Frames are a vignetted grey gradient whose level shifts with the frame index (bouncing, never
 wrapping) plus bright squares whose positions follow from the frame index and seed, so a
 frame's content is a pure function of (seed, frame index, size, pixel format); inside a run
-they also show the simulated true arm's markers (base, segment ends, tip at the capture's
-measured pressures) as round dark blobs (blurred, with sensor noise seeded by seed and index),
-rendered through the paper's stereo pair with lens distortion (:func:`rig_camera`,
-:func:`project`).
+they also show the simulated true arm's markers (base, segment ends, tip at the latest
+measured pressures as of the capture) as round dark blobs (blurred, with sensor noise seeded
+by seed and index), rendered through the paper's stereo pair with lens distortion
+(:func:`rig_camera`, :func:`project`).
 The device clock runs from ``clock_offset_s`` at a rate off by ``drift_ppm`` and reports
 exposure start, so the host mapping is exercised; the frame reaches the host ``latency_ms``
 later. Fault injection: ``fail_after_frames`` / ``fail_after_s`` make the camera disappear,
