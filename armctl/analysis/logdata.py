@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from armctl.errors import InputError
+from armctl.log import shapes
 
 TOPIC_COMMAND = "/pressure/command"
 TOPIC_MEASURED = "/pressure/measured"
@@ -82,41 +83,56 @@ def _columns(
     return s, t, v, np.array(lt, dtype=np.int64)
 
 
-def _rows_columns(rows: list[tuple[int, int, list[Any], int]]) -> Columns:
+def _rows_columns(rows: list[tuple[int, int, list[Any], int]], width: int = 0) -> Columns:
     return (
         np.array([r[0] for r in rows], dtype=np.int64),
         np.array([r[1] for r in rows], dtype=np.int64),
-        np.array([r[2] for r in rows], dtype=float),
+        np.array([r[2] for r in rows], dtype=float).reshape(len(rows), -1 if rows else width),
         np.array([r[3] for r in rows], dtype=np.int64),
     )
 
 
-def _rows_slowly(decoded: Any) -> tuple[Any, Columns, Columns, bool, int]:
-    """The columns message by message, skipping (and counting) the malformed ones."""
+def _columns_ok(cols: Columns, width: int | None) -> bool:
+    """A fast-path column set has the documented shape (else: row by row)."""
+    s, t, v, _ = cols
+    if v.ndim != 2 or (width is not None and len(s) and v.shape[1] != width):
+        return False
+    if len(s) and (s.min() < 0 or np.abs(t).max() >= shapes.MAX_INT):
+        return False
+    return bool(np.isfinite(v[~np.isnan(v)]).all())
+
+
+def _rows_slowly(decoded: Any, n_ch: int | None) -> tuple[Any, Columns, Columns, bool, int]:
+    """The columns message by message, each message's shape checked (armctl.log.shapes),
+    skipping (and counting) the malformed ones."""
     cmd, steps, meas, state = [], [], [], []
     final, bad = False, 0
     for t, o in zip(*decoded(TOPIC_COMMAND), strict=True):
         try:
-            si = int(o.get("step_index", 0))
+            si = shapes.integer(shapes.mapping(o, "command").get("step_index", 0), "step_index")
             if si < 0:
                 final = True
                 continue
-            cmd.append((int(o["sample"]), int(o["t_mono_ns"]), [float(x) for x in o["kpa"]], t))
+            if n_ch is None:
+                n_ch = len(o.get("kpa") or ()) or None
+            s, tm, kpa = shapes.sample_row(o, "kpa", n_ch or 0)
+            cmd.append((s, tm, kpa, t))
             steps.append(si)
-        except (KeyError, TypeError, ValueError, AttributeError):
+        except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
             bad += 1
     for t, o in zip(*decoded(TOPIC_MEASURED), strict=True):
         try:
-            kpa = [np.nan if x is None else float(x) for x in o["kpa"]]
-            meas.append((int(o["sample"]), int(o["t_mono_ns"]), kpa, t))
-        except (KeyError, TypeError, ValueError, AttributeError):
+            s, tm, kpa = shapes.sample_row(o, "kpa", n_ch or 0)
+            meas.append((s, tm, kpa, t))
+        except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
             bad += 1
     for t, o in zip(*decoded(TOPIC_STATE), strict=True):
         try:
-            if o.get("source") == "measured":
-                tip = [np.nan if x is None else float(x) for x in o.get("tip_mm") or [None] * 3]
-                state.append((int(o["sample"]), int(o.get("t_mono_ns", 0)), tip, t))
-        except (KeyError, TypeError, ValueError, AttributeError):
+            if shapes.mapping(o, "state").get("source") == "measured":
+                if o.get("tip_mm") is None:
+                    o = {**o, "tip_mm": [None, None, None]}
+                state.append((*shapes.sample_row(o, "tip_mm", 3, t_default=0), t))
+        except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
             bad += 1
     cols = _rows_columns(cmd)
     return (
@@ -197,6 +213,7 @@ def _load_run(
         return got.get(topic, ([], []))
 
     final = False
+    n_ch0 = _n_channels(run)
     try:  # the fast path: whole columns at once
         lt, objs = decoded(TOPIC_COMMAND)
         si = np.array([o.get("step_index", 0) for o in objs], dtype=np.int64)
@@ -210,43 +227,55 @@ def _load_run(
             if not o.get("tip_mm"):
                 o["tip_mm"] = [None, None, None]
         state_cols = _columns(lt, objs, "tip_mm", measured, t_default=0)
-    except (KeyError, TypeError, ValueError, AttributeError):
+        if not (
+            _columns_ok(cmd_cols[0], n_ch0)
+            and _columns_ok(meas_cols, n_ch0 or cmd_cols[0][2].shape[1])
+            and _columns_ok(state_cols, 3)
+        ):
+            raise ValueError("a message of the wrong shape")
+    except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
         cmd_cols = meas_cols = state_cols = None
     mark_rows: dict[str, list[tuple[int, int, list[Any], int]]] = {}
     for t, o in zip(*decoded(TOPIC_MARKERS), strict=True):
         try:
-            for mk in o.get("markers", []):
-                pos = mk.get("position_mm") or [None, None, None]
-                mark_rows.setdefault(str(mk["name"]), []).append(
-                    (int(o["sample"]), int(o["t_mono_ns"]), pos, t)
-                )
-        except (KeyError, TypeError, ValueError, AttributeError):
+            sm, tm, items = shapes.markers(o)
+            for name, pos in items:
+                mark_rows.setdefault(name, []).append((sm, tm, pos, t))
+        except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
             bad += 1
     end_rows: dict[str, list[tuple[int, int, list[Any], int]]] = {}
     for t, o in zip(*decoded(TOPIC_STATE), strict=True) if want_ends else ():
         try:
             if o.get("source") != "measured":
                 continue
+            sm = shapes.integer(o.get("sample"), "sample", 0)
+            tm = shapes.integer(o.get("t_mono_ns", 0), "t_mono_ns")
             for k, seg in enumerate(o.get("segments") or []):
-                end = seg.get("end_mm") or [None, None, None]
-                end_rows.setdefault(f"s{k + 1}_end", []).append(
-                    (int(o["sample"]), int(o.get("t_mono_ns", 0)), end, t)
-                )
-        except (KeyError, TypeError, ValueError, AttributeError):
+                end = shapes.mapping(seg, "segment").get("end_mm")
+                end = [np.nan] * 3 if end is None else shapes.vector(end, 3, "end_mm")
+                end_rows.setdefault(f"s{k + 1}_end", []).append((sm, tm, end, t))
+        except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
             bad += 1
-    steps = [o for o in decoded(TOPIC_STEP)[1] if isinstance(o, dict)]
-    captures = [o for o in decoded(TOPIC_CAPTURE)[1] if isinstance(o, dict)]
+    steps, captures = [], []
+    for dest, topic, check in ((steps, TOPIC_STEP, shapes.step), (captures, TOPIC_CAPTURE,
+                                                                   shapes.capture)):
+        for o in decoded(topic)[1]:
+            try:
+                dest.append(check(o))
+            except shapes.BadShape:
+                bad += 1
     if cmd_cols is None:  # an odd message somewhere: row by row, skipping what is wrong
-        cmd_cols, meas_cols, state_cols, final, n_bad = _rows_slowly(decoded)
+        cmd_cols, meas_cols, state_cols, final, n_bad = _rows_slowly(decoded, n_ch0)
         bad += n_bad
-    n_ch = int(run.get("n_channels") or (cmd_cols[0][2].shape[1] if len(cmd_cols[0][0]) else 0))
+    n_ch = n_ch0 or (cmd_cols[0][2].shape[1] if len(cmd_cols[0][0]) else 0)
     command, step_arr = _series(cmd_cols[0], n_ch, cmd_cols[1])
     measured_s, _ = _series(meas_cols, n_ch)
     state_s, _ = _series(state_cols, 3)
     rate = _rate(run, command)
     notes: list[str] = []
     if bad:
-        notes.append(f"{bad} message(s) could not be decoded and were skipped")
+        notes.append(f"{bad} message(s) could not be decoded or had the wrong shape; skipped")
+    notes += [f"damaged log: {w}" for w in log.warnings]
     data = RunData(
         path=str(path),
         rate_hz=rate,
@@ -268,6 +297,14 @@ def _load_run(
     return data, log
 
 
+def _n_channels(run: dict[str, str]) -> int | None:
+    try:
+        n = int(run.get("n_channels") or 0)
+    except ValueError:
+        return None
+    return n if 0 < n <= 64 else None
+
+
 def _rate(run: dict[str, str], cmd: Series) -> float:
     try:
         r = float(run.get("rate_hz", "nan"))
@@ -280,7 +317,10 @@ def _rate(run: dict[str, str], cmd: Series) -> float:
         dt = np.diff(cmd.t_mono_ns)
         ok = ds > 0
         if ok.any():
-            return float(1e9 / np.median(dt[ok] / ds[ok]))
+            with np.errstate(all="ignore"):
+                r = float(1e9 / np.median(dt[ok] / ds[ok]))
+            if np.isfinite(r) and 0 < r <= 1e6:
+                return r
     raise InputError("cannot tell the log's sample rate (no run metadata, < 2 samples)")
 
 

@@ -90,6 +90,14 @@ def emit(obj: Any, as_json: bool, human: Callable[[Any], None] | None = None) ->
         console().print_json(dumps(obj))
 
 
+def report_log_failure(res: dict[str, Any]) -> None:
+    """The first stderr line of a run whose log could not be written (disk full, ...)."""
+    msg = (res.get("extra") or {}).get("log_failure")
+    if msg:
+        sys.stderr.write(f"armctl: error: {msg}; the run was stopped and vented\n")
+        sys.stderr.flush()
+
+
 def print_warnings(con: Any, warnings: Any) -> None:
     """Each warning as one 'warning: ...' line; the text is data, never rich markup."""
     for w in warnings or []:

@@ -36,9 +36,8 @@ def _human(obj: dict[str, Any]):
             state += " (target NOT reachable: nearest point found)"
         con.print(f"goto {obj['target_mm']} mm: {state}, exit {obj['exit_code']}")
         if fe is not None:
-            con.print(
-                f"  error {fe:.3f} mm after {obj['iterations']} corrections (open loop {oe:.3f} mm)"
-            )
+            con.print(f"  error {fe:.3f} mm after {obj['iterations']} corrections "
+                      f"(open loop {oe:.3f} mm)")
             con.print("  tip_mm " + " ".join(f"{v:.3f}" for v in obj["tip_mm"]))
             con.print("  pressures_kpa " + " ".join(f"{v:.2f}" for v in obj["pressures_kpa"]))
         if not obj["ok"]:
@@ -88,29 +87,17 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help="Replace an existing --out/--learn."),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
-        from armctl.cli.run_cmds import _kv
         from armctl.control.run import GotoOptions, prepare, run_prepared
+        from armctl.keyvalue import parse_key_values
 
         opts = GotoOptions(
-            tolerance_mm=tolerance_mm,
-            max_iterations=max_iterations,
-            tracker=tracker,
-            true_arm=true_arm,
-            backend=backend,
-            port=port,
-            backend_opts=_kv(backend_opt, "--backend-opt"),
-            rig=rig,
-            arm=arm,
-            rate_hz=rate,
-            out=out,
-            force=force,
-            timeout_s=timeout_s,
-            hold_s=hold_s,
-            max_pressure_kpa=max_pressure_kpa,
-            max_step_kpa=max_step_kpa,
-            time_scale=time_scale,
-            learn=learn,
-            command_line=["armctl", *sys.argv[1:]],
+            tolerance_mm=tolerance_mm, max_iterations=max_iterations, tracker=tracker,
+            true_arm=true_arm, backend=backend, port=port,
+            backend_opts=parse_key_values(backend_opt, "--backend-opt"),
+            rig=rig, arm=arm, rate_hz=rate,
+            out=out, force=force, timeout_s=timeout_s, hold_s=hold_s,
+            max_pressure_kpa=max_pressure_kpa, max_step_kpa=max_step_kpa,
+            time_scale=time_scale, learn=learn, command_line=["armctl", *sys.argv[1:]],
         )
         prep = prepare([x, y, z], opts)
         res = run_prepared(prep)

@@ -10,7 +10,8 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, parse_floats
+from armctl.cli.common import FORCE_HELP, JSON_HELP, emit
+from armctl.cli.predict_cmd import _human_predict, _load, predict_cmd
 from armctl.errors import InputError
 
 ARM_HELP = "Arm description YAML (default: the built-in two-segment arm of the paper)."
@@ -36,81 +37,8 @@ and the hollow around the axis; optionally plot it (PNG).
 SHOW_HELP = "Show an arm description: geometry, calibrated ranges and calibration tables."
 
 
-def _load(arm_path: Path | None):
-    from armctl.model import load_arm
-
-    return load_arm(arm_path)
-
-
-def _check_count(values: list[float], arm, field: str) -> None:
-    if len(values) != arm.n_chambers:
-        raise InputError(
-            f"expected {arm.n_chambers} values (segment-major {','.join(arm.chamber_names)}), "
-            f"got {len(values)}",
-            field=field,
-        )
-
-
-def predict_cmd(
-    pressures: str | None,
-    lengths: str | None,
-    arm_path: Path | None,
-) -> dict[str, Any]:
-    """The library behind ``armctl predict``: returns the JSON object."""
-    if (pressures is None) == (lengths is None):
-        raise InputError(
-            "give exactly one of --pressures (kPa) or --lengths (mm)", field="--pressures/--lengths"
-        )
-    arm = _load(arm_path)
-    if pressures is not None:
-        values = parse_floats(pressures, "--pressures")
-        _check_count(values, arm, "--pressures")
-        for i, v in enumerate(values):
-            if v < 0:
-                raise InputError(
-                    f"{arm.chamber_names[i]} pressure {v:g} kPa is negative", field="--pressures"
-                )
-        try:
-            return arm.predict_dict(values)
-        except InputError as e:
-            e.field = "--pressures"
-            raise
-    values = parse_floats(lengths or "", "--lengths")
-    _check_count(values, arm, "--lengths")
-    try:
-        return arm.predict_lengths_dict(values)
-    except InputError as e:
-        e.field = "--lengths"
-        raise
-
-
-def _human_predict(obj: dict[str, Any]):
-    def show(con) -> None:
-        from rich.table import Table
-
-        x, y, z = obj["tip_mm"]
-        con.print(f"tip_mm  x {x:.3f}  y {y:.3f}  z {z:.3f}   (arm: {obj['arm']['source']})")
-        t = Table(
-            "segment", "kappa 1/mm", "phi rad", "theta rad", "L mm", "chamber lengths mm", "end mm"
-        )
-        for s in obj["segments"]:
-            t.add_row(
-                s["name"],
-                f"{s['kappa_per_mm']:.6f}",
-                f"{s['phi_rad']:.4f}",
-                f"{s['theta_rad']:.4f}",
-                f"{s['length_mm']:.3f}",
-                " ".join(f"{v:.3f}" for v in s["chamber_lengths_mm"]),
-                " ".join(f"{v:.3f}" for v in s["end_mm"]),
-            )
-        con.print(t)
-
-    return show
-
-
-def reach_cmd(
-    x: float, y: float, z: float, arm_path: Path | None, tol_mm: float, starts: int
-) -> dict[str, Any]:
+def reach_cmd(x: float, y: float, z: float, arm_path: Path | None, tol_mm: float,
+              starts: int) -> dict[str, Any]:
     import math
 
     for name, v in (("X", x), ("Y", y), ("Z", z)):
@@ -138,22 +66,15 @@ def _human_reach(obj: dict[str, Any]):
         con.print("tip_mm " + " ".join(f"{v:.4f}" for v in obj["tip_mm"]))
         con.print(
             "pressures_kpa "
-            + "  ".join(
-                f"{n}={v:.3f}" for n, v in zip(obj["chambers"], obj["pressures_kpa"], strict=True)
-            )
+            + "  ".join(f"{n}={v:.3f}" for n, v in zip(obj["chambers"], obj["pressures_kpa"],
+                                                       strict=True))
         )
 
     return show
 
 
-def workspace_cmd(
-    samples: int,
-    method: str,
-    seed: int,
-    plot: Path | None,
-    arm_path: Path | None,
-    force: bool = False,
-) -> dict[str, Any]:
+def workspace_cmd(samples: int, method: str, seed: int, plot: Path | None,
+                  arm_path: Path | None, force: bool = False) -> dict[str, Any]:
     from armctl.model import workspace
     from armctl.outputs import check_output
 
@@ -206,16 +127,12 @@ def _human_workspace(obj: dict[str, Any]):
         ):
             t.add_row(label, fig(obj[key], key), conf(name))
         h = obj["hollow"]
-        t.add_row(
-            "hollow around the axis: radius mm",
-            f"{fig(h['radius_mm'], 'hollow_radius_mm')} at z = {h['centre_mm'][2]:.1f}",
-            "",
-        )
+        t.add_row("hollow around the axis: radius mm",
+                  f"{fig(h['radius_mm'], 'hollow_radius_mm')} at z = {h['centre_mm'][2]:.1f}", "")
         smp = obj["sampling"]
         how = (
             f"{smp['corners']} corners, {smp['faces']} on faces, {smp['interior']} inside"
-            if "corners" in smp
-            else f"{smp['grid_levels']} levels per chamber"
+            if "corners" in smp else f"{smp['grid_levels']} levels per chamber"
         )
         t.add_row("tips", f"{obj['count']} ({obj['method']}: {how})", "")
         if obj.get("plot"):
@@ -238,21 +155,16 @@ def _human_arm(obj: dict[str, Any]):
     def show(con) -> None:
         from rich.table import Table
 
-        con.print(
-            f"arm {obj['name']} ({obj['source']}): {obj['n_segments']} segments, "
-            f"{obj['n_chambers']} chambers"
-        )
-        t = Table("segment", "chambers", "d mm", "angles deg", "rest mm", "dead mm", "range kPa")
+        con.print(f"arm {obj['name']} ({obj['source']}): {obj['n_segments']} segments, "
+                  f"{obj['n_chambers']} chambers")
+        t = Table("segment", "chambers", "d mm", "angles deg", "rest mm", "dead mm",
+                  "range kPa")
         for s in obj["segments"]:
-            t.add_row(
-                s["name"],
-                ",".join(s["chambers"]),
-                f"{s['chamber_offset_mm']:g}",
-                "/".join(f"{a:g}" for a in s["chamber_angles_deg"]),
-                "/".join(f"{v:g}" for v in s["rest_lengths_mm"]),
-                f"{s['dead_length_mm']:g}",
-                f"{s['pressure_range_kpa'][0]:g}..{s['pressure_range_kpa'][1]:g}",
-            )
+            t.add_row(s["name"], ",".join(s["chambers"]), f"{s['chamber_offset_mm']:g}",
+                      "/".join(f"{a:g}" for a in s["chamber_angles_deg"]),
+                      "/".join(f"{v:g}" for v in s["rest_lengths_mm"]),
+                      f"{s['dead_length_mm']:g}",
+                      f"{s['pressure_range_kpa'][0]:g}..{s['pressure_range_kpa'][1]:g}")
         con.print(t)
         for s, cfg in zip(obj["segments"], obj["config"]["segments"], strict=True):
             cal = Table(f"{s['name']} kPa", "actuated mm", "passive mm")

@@ -12,7 +12,15 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, print_warnings, styled
+from armctl.cli.common import (
+    FORCE_HELP,
+    JSON_HELP,
+    emit,
+    print_warnings,
+    report_log_failure,
+    styled,
+)
+from armctl.keyvalue import parse_key_values
 
 RUN_HELP = """Run a pressure protocol and log everything to one MCAP file.
 
@@ -24,18 +32,6 @@ finished with the exit status.
 Exit codes: 0 done, 1 aborted (fault, interlock), 2 invalid input, 129 SIGHUP,
 130 SIGINT, 143 SIGTERM.
 """
-
-
-def _kv(items: list[str] | None, flag: str) -> dict[str, str]:
-    from armctl.errors import InputError
-
-    out: dict[str, str] = {}
-    for item in items or []:
-        key, sep, value = item.partition("=")
-        if not sep or not key.strip():
-            raise InputError(f"{item!r} is not KEY=VALUE", field=flag)
-        out[key.strip()] = value.strip()
-    return out
 
 
 def _fmt_ms(ns: int | None) -> str:
@@ -235,14 +231,14 @@ def register(app: typer.Typer) -> None:
             out=out,
             backend=backend,
             port=port,
-            backend_opts=_kv(backend_opt, "--backend-opt"),
+            backend_opts=parse_key_values(backend_opt, "--backend-opt"),
             rig=rig,
             arm=arm,
             rate_hz=rate,
             time_scale=time_scale,
             cameras=cameras,
             camera_config=camera_config,
-            camera_opts=_kv(camera_opt, "--camera-opt"),
+            camera_opts=parse_key_values(camera_opt, "--camera-opt"),
             tracker=tracker,
             true_arm=true_arm,
             stereo=stereo,
@@ -274,6 +270,7 @@ def register(app: typer.Typer) -> None:
         else:
             result = start_prepared(prep)
         res = result.to_dict()
+        report_log_failure(res)
         if as_json:
             emit(res, True)
         else:

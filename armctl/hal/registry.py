@@ -47,14 +47,9 @@ def backend_class(name: str) -> type:
 
 def parse_backend_opts(items: Iterable[str] | None) -> dict[str, str]:
     """``["seed=3", "noise_kpa=0.5"]`` -> ``{"seed": "3", "noise_kpa": "0.5"}``."""
-    out: dict[str, str] = {}
-    for item in items or ():
-        key, sep, value = item.partition("=")
-        key = key.strip()
-        if not sep or not key:
-            raise InputError(f"{item!r} is not KEY=VALUE", field=OPT_FIELD)
-        out[key] = value.strip()
-    return out
+    from armctl.keyvalue import parse_key_values
+
+    return parse_key_values(items, OPT_FIELD)
 
 
 def parse_options(name: str, cls: type, options: Mapping[str, str]) -> dict[str, Any]:
@@ -77,16 +72,10 @@ def parse_options(name: str, cls: type, options: Mapping[str, str]) -> dict[str,
 
 
 def resolve_rig(rig: RigConfig | str | Path | None, n_channels: int) -> RigConfig:
-    from armctl.hal.rig import RigConfig, load_rig
+    from armctl.hal.rig import RigConfig, check_channels, load_rig
 
     if isinstance(rig, RigConfig):
-        if rig.n_channels != n_channels:
-            raise InputError(
-                f"the rig has {rig.n_channels} channels but the arm has {n_channels} chambers",
-                file=None if rig.source == "built-in" else rig.source,
-                field="channels",
-            )
-        return rig
+        return check_channels(rig, n_channels)
     return load_rig(rig, n_channels=n_channels)
 
 

@@ -156,7 +156,11 @@ def predict_only(
                 pending.clear()
             push((m.topic, m.data, m.log_time_ns, m.publish_time_ns))
             if m.topic == "/pressure/measured":
-                got = rows.messages(_sample_of(m.data))
+                try:
+                    s = _sample_of(m.data)
+                except (ValueError, KeyError, TypeError, OverflowError, orjson.JSONDecodeError):
+                    continue  # a damaged message: copied, not re-predicted
+                got = rows.messages(s)
                 if got:
                     extend(got)
                     n_written += 1

@@ -20,20 +20,25 @@ from __future__ import annotations
 
 import contextlib
 import os
-import re
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from armctl.errors import ArmctlError, InputError
 from armctl.runner.result import RunResult
+from armctl.runner.setup import (  # default_out_path: also imported from here (goto)
+    DEFAULT_RUNS_DIR,
+    _candidates,
+    backend_options,
+    default_out_path,  # noqa: F401
+    default_tracker,
+    free_out_path,
+)
 
 if TYPE_CHECKING:
+    from armctl.hal.base import PressureBackend
     from armctl.protocol.cameras import CameraSetup
-
-DEFAULT_RUNS_DIR = Path("runs")
 
 
 @dataclass
@@ -70,7 +75,7 @@ class PreparedRun:
     """A validated run, ready to start (nothing opened, no log yet)."""
 
     compiled: Any
-    backend: Any
+    backend: PressureBackend
     observers: list[Any]
     out: Path
     options: RunOptions
@@ -78,35 +83,6 @@ class PreparedRun:
     tracker: str
     cameras: CameraSetup | None = None  # the effective cameras (armctl.protocol.cameras)
     info: dict[str, Any] = field(default_factory=dict)
-
-
-def _slug(text: str) -> str:
-    s = re.sub(r"[^A-Za-z0-9._-]+", "-", text.strip()).strip("-.")
-    return s[:60] or "run"
-
-
-def default_out_path(protocol_name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
-    """``runs/<UTC time to the millisecond>-<name>.mcap`` (see free_out_path)."""
-    now_ms = time.time_ns() // 1_000_000
-    stamp = time.strftime("%Y%m%dT%H%M%S", time.gmtime(now_ms // 1000)) + f".{now_ms % 1000:03d}Z"
-    return Path(runs_dir) / f"{stamp}-{_slug(protocol_name)}.mcap"
-
-
-def free_out_path(name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
-    """:func:`default_out_path`, or with ``-2``, ``-3``, ... appended if that name is taken.
-    The log writer creates it exclusively (O_EXCL); a name another process takes in between
-    is retried by :func:`_open_default_log`."""
-    base = default_out_path(name, runs_dir)
-    for path in _candidates(base):
-        if not os.path.lexists(path):
-            return path
-    raise InputError(f"no free log name like {base} (999 taken)", field="--out")
-
-
-def _candidates(base: Path):
-    yield base
-    for k in range(2, 1000):
-        yield base.with_name(f"{base.stem}-{k}{base.suffix}")
 
 
 def _check_out(out: Path, force: bool, cameras: bool = False) -> Path:
@@ -192,16 +168,6 @@ def _add_tracker(observers: list[Any], opts: RunOptions, tracker: str) -> None:
         raise InputError("--true-arm needs --tracker fake", field="--true-arm")
 
 
-def default_tracker(tracker: str | None, backend: str) -> str:
-    """The tracker a run or replay uses: ``tracker`` if given (checked), else ``fake`` on the
-    fake backend (when this build has it) and ``none`` on hardware."""
-    from armctl.trackers import REGISTRY, check_kind
-
-    if tracker is not None:
-        return check_kind(tracker)
-    return "fake" if backend == "fake" and "fake" in REGISTRY else "none"
-
-
 def _tracker_kind(opts: RunOptions) -> str:
     return default_tracker(opts.tracker, opts.backend)
 
@@ -238,9 +204,7 @@ def check_run(protocol: str | Path, opts: RunOptions) -> CheckedRun:
         protocol, arm=opts.arm, rig=opts.rig, rate_hz=opts.rate_hz, time_scale=opts.time_scale
     )
     schedule = compiled.schedule
-    bopts = {str(k): str(v) for k, v in (opts.backend_opts or {}).items()}
-    if opts.backend == "fake" and "time_scale" not in bopts and opts.time_scale != 1:
-        bopts["time_scale"] = repr(1.0 / float(opts.time_scale))
+    bopts = backend_options(opts.backend, opts.backend_opts, 1.0 / float(opts.time_scale))
     tracker = _tracker_kind(opts)
     if tracker == "none" and opts.true_arm is not None:
         raise InputError("--true-arm needs --tracker fake", field="--true-arm")
