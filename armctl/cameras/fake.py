@@ -3,10 +3,10 @@
 Frames are a vignetted grey gradient whose level shifts with the frame index (bouncing, never
 wrapping) plus bright squares whose positions follow from the frame index and seed, so a
 frame's content is a pure function of (seed, frame index, size, pixel format); inside a run
-they also show the simulated true arm's markers (base, segment ends, tip at the capture's
-measured pressures) as round dark blobs (blurred, with sensor noise seeded by seed and index),
-rendered through the paper's stereo pair with lens distortion (:func:`rig_camera`,
-:func:`project`).
+they also show the simulated true arm's markers (base, segment ends, tip at the latest
+measured pressures as of the capture) as round dark blobs (blurred, with sensor noise seeded
+by seed and index), rendered through the paper's stereo pair with lens distortion
+(:func:`rig_camera`, :func:`project`).
 The device clock runs from ``clock_offset_s`` at a rate off by ``drift_ppm`` and reports
 exposure start, so the host mapping is exercised; the frame reaches the host ``latency_ms``
 later. Fault injection: ``fail_after_frames`` / ``fail_after_s`` make the camera disappear,
@@ -208,6 +208,24 @@ class FakeCamera:
         self._check_alive()
 
     def open(self) -> None:
+        # warm up what the first frame needs (OpenCV's import, the camera model, the first
+        # rendering) here, not on the first trigger, so captures are served on time
+        cal = self.cfg.calibration
+        cam = rig_camera(
+            self.index,
+            self.n_cams,
+            self.cfg.width,
+            self.cfg.height,
+            tuple(cal.K) if cal is not None else None,
+        )
+        cam.project(np.zeros((1, 3)))
+        c = self.cfg
+        synth_image(self.opt.seed, 0, c.width, c.height, c.pixel_format, np.array([[1.0, 1.0]]))
+        if self.board is not None:
+            board_frame(
+                self.board, self.index, self.n_cams, self.cfg.width, self.cfg.height, 0,
+                self.opt.board_views, self.opt.seed, tuple(cal.K) if cal is not None else None,
+            )  # fmt: skip
         self._opened = True
 
     def start(self, trigger: str, fps: float) -> None:
