@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -22,6 +23,8 @@ PLUGIN = Path(__file__).parent / "data" / "armctl-tinydaq"
 @pytest.fixture(scope="module")
 def plugin_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
     target = tmp_path_factory.mktemp("plugin-site")
+    src = tmp_path_factory.mktemp("plugin-src") / PLUGIN.name  # builds leave files beside it
+    shutil.copytree(PLUGIN, src)
     r = subprocess.run(
         [
             sys.executable,
@@ -34,7 +37,7 @@ def plugin_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
             "--no-index",
             "--target",
             str(target),
-            str(PLUGIN),
+            str(src),
         ],
         capture_output=True,
         text=True,
