@@ -627,8 +627,8 @@ def _indexed_messages(
     with open(path, "rb") as f:
         for k, ci in enumerate(chunks):
             try:
-                body = _read_record(f, ci.chunk_start_offset, ci.chunk_length, size, 0x06)
-                raw = _chunk_body(body, decompress)
+                record = _read_record(f, ci.chunk_start_offset, ci.chunk_length, size, 0x06)
+                raw = _chunk_body(record, decompress)
             except Exception as e:  # noqa: BLE001 - a damaged chunk: skip it, say so
                 if warn is None:
                     raise
