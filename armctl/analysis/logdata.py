@@ -95,11 +95,39 @@ def _rows_columns(rows: list[tuple[int, int, list[Any], int]], width: int = 0) -
 def _columns_ok(cols: Columns, width: int | None) -> bool:
     """A fast-path column set has the documented shape (else: row by row)."""
     s, t, v, _ = cols
+    if not len(s):  # a topic not asked for (or empty): nothing to check
+        return True
     if v.ndim != 2 or (width is not None and len(s) and v.shape[1] != width):
         return False
     if len(s) and (s.min() < 0 or np.abs(t).max() >= shapes.MAX_INT):
         return False
     return bool(np.isfinite(v[~np.isnan(v)]).all())
+
+
+def _markers_columns(lt: list[int], objs: list[Any]) -> dict[str, Columns] | None:
+    """Marker name -> columns when every message names the same markers in the same order
+    (the usual log) and has the documented shape; None otherwise (then message by message)."""
+    if not objs:
+        return {}
+    try:
+        names = [m["name"] for m in objs[0]["markers"]]
+        if not all(isinstance(n, str) for n in names) or len(set(names)) != len(names):
+            return None
+        if any([m["name"] for m in o["markers"]] != names for o in objs):
+            return None
+        k = len(names)
+        pos = np.array(
+            [[m["position_mm"] for m in o["markers"]] for o in objs], dtype=float
+        ).reshape(len(objs), k, 3)
+        s = np.array([o["sample"] for o in objs], dtype=np.int64)
+        t = np.array([o["t_mono_ns"] for o in objs], dtype=np.int64)
+    except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
+        return None
+    lts = np.array(lt, dtype=np.int64)
+    cols = {n: (s, t, pos[:, i, :], lts) for i, n in enumerate(names)}
+    if not all(_columns_ok(c, 3) for c in cols.values()):
+        return None
+    return cols
 
 
 def _rows_slowly(decoded: Any, n_ch: int | None) -> tuple[Any, Columns, Columns, bool, int]:
@@ -229,14 +257,15 @@ def _load_run(
         state_cols = _columns(lt, objs, "tip_mm", measured, t_default=0)
         if not (
             _columns_ok(cmd_cols[0], n_ch0)
-            and _columns_ok(meas_cols, n_ch0 or cmd_cols[0][2].shape[1])
+            and _columns_ok(meas_cols, n_ch0 or cmd_cols[0][2].shape[-1])
             and _columns_ok(state_cols, 3)
         ):
             raise ValueError("a message of the wrong shape")
     except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
         cmd_cols = meas_cols = state_cols = None
     mark_rows: dict[str, list[tuple[int, int, list[Any], int]]] = {}
-    for t, o in zip(*decoded(TOPIC_MARKERS), strict=True):
+    mark_fast = _markers_columns(*decoded(TOPIC_MARKERS))
+    for t, o in zip(*decoded(TOPIC_MARKERS), strict=True) if mark_fast is None else ():
         try:
             sm, tm, items = shapes.markers(o)
             for name, pos in items:
@@ -285,7 +314,11 @@ def _load_run(
         measured=measured_s,
         steps=sorted(steps, key=lambda s: int(s.get("sample", 0))),
         captures=sorted(captures, key=lambda c: int(c.get("sample", 0))),
-        markers={k: _series(_rows_columns(v), 3)[0] for k, v in mark_rows.items()},
+        markers=(
+            {k: _series(_rows_columns(v), 3)[0] for k, v in mark_rows.items()}
+            if mark_fast is None
+            else {k: _series(c, 3)[0] for k, c in mark_fast.items()}
+        ),
         predicted_tip=state_s if len(state_s) else None,
         predicted_ends={k: _series(_rows_columns(v), 3)[0] for k, v in end_rows.items()},
         metadata=meta,
