@@ -275,3 +275,27 @@ def test_builtin_fast_parse_equals_the_checked_loader(tmp_path):
     p = tmp_path / "copy.yaml"
     p.write_text(BUILTIN_PATH.read_text())
     assert load_arm(p).config == load_arm().config
+
+
+def test_builtin_plain_view_is_the_validated_model():
+    """The built-in arm is built from a pydantic-free view (fast start-up); its lazily
+    validated config equals the view, and the model matches one built from the config."""
+    from armctl.model.plain import ArmView
+
+    arm = load_arm()
+    assert isinstance(arm.spec, ArmView)
+    cfg = arm.config
+    assert isinstance(cfg, ArmConfig)
+    dumped = cfg.model_dump()
+    view = arm.spec
+    assert view.name == dumped["name"] and view.description == dumped["description"]
+    for v, d in zip(view.segments, dumped["segments"], strict=True):
+        for key in ("name", "chamber_offset_mm", "chamber_angles_deg", "rest_lengths_mm",
+                    "dead_length_mm"):
+            assert getattr(v, key) == d[key], key
+        for kind in ("actuated", "passive"):
+            curve = getattr(v.calibration, kind)
+            assert vars(curve) == d["calibration"][kind]
+    ref = Arm(cfg, arm.source, arm.source_text)
+    p = [40, 0, 0, 0, 50, 0]
+    assert ref.predict_dict(p) == arm.predict_dict(p)

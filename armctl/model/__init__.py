@@ -3,7 +3,16 @@
 from armctl.model import load_arm, Arm
 """
 
+from typing import Any
+
 from armctl.model.arm import Arm, Forward, arm_from_text, load_arm
-from armctl.model.schema import ArmConfig
+
+
+def __getattr__(name: str) -> Any:  # ArmConfig imports pydantic: only when asked for
+    if name == "ArmConfig":
+        from armctl.model.schema import ArmConfig
+
+        return ArmConfig
+    raise AttributeError(f"module 'armctl.model' has no attribute {name!r}")
 
 __all__ = ["Arm", "ArmConfig", "Forward", "arm_from_text", "load_arm"]

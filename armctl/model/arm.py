@@ -11,14 +11,17 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from armctl.errors import InputError, OutOfRangeError
 from armctl.model import kinematics as kin
 from armctl.model.calibration import ArmCalibration
-from armctl.model.schema import ArmConfig
+from armctl.model.plain import ArmView
+
+if TYPE_CHECKING:
+    from armctl.model.schema import ArmConfig
 
 BUILTIN = "built-in"
 
@@ -45,8 +48,14 @@ class Forward:
 class Arm:
     """A loaded arm. Every array argument has the chambers (segment-major) on the last axis."""
 
-    def __init__(self, config: ArmConfig, source: str = BUILTIN, source_text: str = "") -> None:
-        self.config = config
+    def __init__(
+        self, config: ArmConfig | ArmView, source: str = BUILTIN, source_text: str = ""
+    ) -> None:
+        # ``spec``: what the model reads (a validated ArmConfig, or the built-in arm's plain
+        # view, validated into ``config`` on first use: see armctl.model.plain)
+        self.spec = config
+        self._config = None if isinstance(config, ArmView) else config
+        self._raw: dict[str, Any] | None = None
         self.source = source
         self.source_text = source_text
         self.n_segments = len(config.segments)
@@ -62,8 +71,18 @@ class Arm:
         self._ik_table = None
         self._single = None
 
+    @property
+    def config(self) -> ArmConfig:
+        """The validated description (the built-in arm's is validated here, once)."""
+        if self._config is None:
+            from armctl.model.schema import ArmConfig
+            from armctl.yamlio import validate_data
+
+            self._config = validate_data(self._raw, {}, ArmConfig, file=_BUILTIN_NAME)
+        return self._config
+
     def __repr__(self) -> str:
-        return f"Arm({self.config.name!r}, segments={self.n_segments}, source={self.source!r})"
+        return f"Arm({self.spec.name!r}, segments={self.n_segments}, source={self.source!r})"
 
     # -- ranges and checks -------------------------------------------------------------
     def pressure_range_kpa(self) -> tuple[np.ndarray, np.ndarray]:
@@ -253,7 +272,7 @@ class Arm:
         """Geometry summary used by ``predict`` and ``arm show``."""
         lo, hi = self.pressure_range_kpa()
         segs = []
-        for i, s in enumerate(self.config.segments):
+        for i, s in enumerate(self.spec.segments):
             segs.append(
                 {
                     "name": self.segment_names[i],
@@ -266,7 +285,7 @@ class Arm:
                 }
             )
         return {
-            "name": self.config.name,
+            "name": self.spec.name,
             "source": self.source,
             "n_segments": self.n_segments,
             "n_chambers": self.n_chambers,
@@ -318,6 +337,7 @@ class Arm:
         return self._forward_dict(self.forward_lengths(lengths))
 
 
+_BUILTIN_NAME = "default_arm.yaml (built-in)"
 BUILTIN_PATH = Path(__file__).resolve().parent.parent / "data" / "default_arm.yaml"
 
 
@@ -328,20 +348,31 @@ def builtin_arm_text() -> str:
 def load_arm(path: str | Path | None = None) -> Arm:
     """Load an arm file (None: the built-in default). Every problem is an InputError that
     names the file, line and field."""
-    from armctl.yamlio import loads_model, parse_yaml, read_yaml_file, validate_data
-
     if path is None:
         text = builtin_arm_text()
-        name = "default_arm.yaml (built-in)"
         try:  # the shipped file is tested: parse it with libyaml (fast start-up) ...
             import yaml
 
             marks: dict[Any, Any] = {}
             data = yaml.load(text, Loader=yaml.CSafeLoader)
         except (AttributeError, ImportError):  # ... or with the position-tracking loader
-            data, marks = parse_yaml(text, file=name)
-        cfg = validate_data(data, marks, ArmConfig, file=name)
-        return _checked(Arm(cfg, BUILTIN, text), None)
+            from armctl.yamlio import parse_yaml
+
+            data, marks = parse_yaml(text, file=_BUILTIN_NAME)
+        try:  # validated by Arm.config when first asked for (pydantic is slow to import)
+            arm = Arm(ArmView(data), BUILTIN, text)
+        except (KeyError, TypeError, ValueError, AttributeError):  # not the shipped file
+            arm = None
+        if arm is None:
+            from armctl.model.schema import ArmConfig
+            from armctl.yamlio import validate_data
+
+            arm = Arm(validate_data(data, marks, ArmConfig, file=_BUILTIN_NAME), BUILTIN, text)
+        arm._raw = data
+        return _checked(arm, None)
+    from armctl.model.schema import ArmConfig
+    from armctl.yamlio import loads_model, read_yaml_file
+
     p = Path(path)
     text = read_yaml_file(p, "arm file")
     cfg = loads_model(text, ArmConfig, str(p))
@@ -350,6 +381,7 @@ def load_arm(path: str | Path | None = None) -> Arm:
 
 def arm_from_text(text: str, source: str) -> Arm:
     """An arm from YAML text (e.g. a log attachment); ``source`` names it in errors."""
+    from armctl.model.schema import ArmConfig
     from armctl.yamlio import parse_yaml, validate_data
 
     data, marks = parse_yaml(text, file=source)

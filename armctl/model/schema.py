@@ -12,8 +12,8 @@ import math
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
-CHAMBERS_PER_SEGMENT = 3
-DEFAULT_ANGLES_DEG = (90.0, 210.0, 330.0)
+from armctl.model import plain
+from armctl.model.plain import DEFAULT_ANGLES_DEG
 
 
 class _Strict(BaseModel):
@@ -149,12 +149,8 @@ class ArmConfig(_Strict):
         return self
 
     def segment_names(self) -> list[str]:
-        return [s.name or f"s{i + 1}" for i, s in enumerate(self.segments)]
+        return plain.segment_names(self.segments)
 
     def chamber_names(self) -> list[str]:
         """Segment-major chamber names s1c1, s1c2, s1c3, s2c1, ... (whatever the segment names)."""
-        return [
-            f"s{i + 1}c{j + 1}"
-            for i in range(len(self.segments))
-            for j in range(CHAMBERS_PER_SEGMENT)
-        ]
+        return plain.chamber_names(len(self.segments))
