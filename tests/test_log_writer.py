@@ -347,3 +347,41 @@ def test_uncompressed_logs_read_the_same(tmp_path):
     assert a.stat().st_size < b.stat().st_size / 3
     with pytest.raises(ValueError, match="compression"):
         LogWriter(tmp_path / "c.mcap", compression="lz4")
+
+
+def test_add_messages_writes_the_records_add_message_writes():
+    """The bulk path (numpy-assembled record headers) writes the records one add_message
+    per record writes (sequence, times, bytes), across calls and chunk boundaries."""
+    import io
+
+    from armctl.log.mcap_file import McapFileWriter
+
+    data = [b'{"sample":%d}' % i + b" " * (i % 7) for i in range(3000)]
+    times = [1_700_000_000_000_000_000 + 10_000_000 * i for i in range(3000)]
+
+    def written(bulk: bool) -> bytes:
+        out = io.BytesIO()
+        w = McapFileWriter(out, profile="armctl", library="t", chunk_size=16_384)
+        sid = w.add_schema("s", "jsonschema", b"{}")
+        cid = w.add_channel("/a", "json", sid, {})
+        if bulk:
+            for a in range(0, 3000, 700):
+                w.add_messages(cid, a + 1, times[a : a + 700], data[a : a + 700])
+        else:
+            for i, (t, d) in enumerate(zip(times, data, strict=True)):
+                w.add_message(cid, i + 1, t, t, d)
+        w.finish()
+        return out.getvalue()
+
+    bulk, single = written(True), written(False)
+    assert len(bulk) > 50_000
+    # the chunks may be cut at other records (the bulk path checks the size per call), so
+    # compare the message records as a reader sees them
+    def records(b: bytes) -> list[tuple[int, int, int, bytes]]:
+        return [
+            (m.sequence, m.log_time, m.publish_time, m.data)
+            for _, _, m in make_reader(io.BytesIO(b)).iter_messages(log_time_order=False)
+        ]
+
+    assert records(bulk) == records(single)
+    assert len(records(bulk)) == 3000

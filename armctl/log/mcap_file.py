@@ -43,6 +43,8 @@ from mcap.records import (
 MAGIC = b"\x89MCAP0\r\n"
 _MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish
 _MSG_FIXED = 2 + 4 + 8 + 8
+_MSG_DTYPE = [("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"), ("log", "<u8"),
+              ("pub", "<u8")]  # _MSG_HEAD as a packed numpy record
 _MSG_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel, array byte length
 
 
@@ -141,6 +143,42 @@ class McapFileWriter:
             5, _MSG_FIXED + len(data), channel_id, sequence & 0xFFFFFFFF, log_time, publish_time
         )
         chunk += data
+        if len(chunk) >= self._chunk_size:
+            self.close_chunk()
+
+    def add_messages(
+        self, channel_id: int, first_sequence: int, log_times: list[int], data: list[bytes]
+    ) -> None:
+        """Append many messages of one channel (publish time = log time, sequence numbers
+        from ``first_sequence``) to its open chunk, the record headers assembled with numpy
+        for all of them at once; the records are those :meth:`add_message` writes. Then
+        every open chunk is closed if this one exceeds chunk_size."""
+        import numpy as np
+
+        n = len(data)
+        if not n:
+            return
+        buf = self._open[channel_id]
+        chunk = buf.data
+        sizes = np.fromiter(map(len, data), np.int64, n)
+        heads = np.zeros(n, _MSG_DTYPE)
+        heads["op"] = 5
+        heads["len"] = _MSG_FIXED + sizes
+        heads["ch"] = channel_id
+        heads["seq"] = (first_sequence + np.arange(n, dtype=np.int64)) & 0xFFFFFFFF
+        heads["log"] = log_times
+        heads["pub"] = heads["log"]
+        rec = sizes + _MSG_HEAD.size
+        starts = np.cumsum(rec) - rec  # each record's offset in the new bytes
+        out = np.empty(int(rec.sum()), np.uint8)
+        is_head = np.zeros(len(out), bool)
+        head_at = (starts[:, None] + np.arange(_MSG_HEAD.size)).ravel()
+        is_head[head_at] = True
+        out[head_at] = heads.view(np.uint8)
+        out[~is_head] = np.frombuffer(b"".join(data), np.uint8)
+        buf.offsets.extend((starts + len(chunk)).tolist())
+        buf.times.extend(heads["log"].tolist())
+        chunk += out.tobytes()
         if len(chunk) >= self._chunk_size:
             self.close_chunk()
 

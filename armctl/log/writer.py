@@ -261,6 +261,27 @@ class LogWriter:
             except OSError as e:
                 self._fail(e)
 
+    def write_encoded_topic(self, topic: str, data: list[bytes], log_times: list[int]) -> None:
+        """Many already-encoded messages of ONE topic in order, publish time = log time, their
+        record headers assembled at once (bulk writers: ``replay --predict-only``)."""
+        with self._lock:
+            if self._closed or self.failure is not None:
+                self._count_dropped(len(data))
+                return
+            try:
+                ch = self._channels[topic]
+            except KeyError:
+                raise KeyError(f"topic {topic!r} is not registered") from None
+            try:
+                self._writer.add_messages(ch.id, ch.seq + 1, log_times, data)
+                ch.seq += len(data)
+                self.message_count += len(data)
+                self._pending += len(data)
+                if time.monotonic() - self._last_flush >= self.flush_interval_s:
+                    self._flush_locked()
+            except OSError as e:
+                self._fail(e)
+
     def copy_chunks(self, path: str | Path, chunks: list[tuple[Any, int]]) -> int:
         """Copy one-channel chunks of another armctl log verbatim (no decompression):
         ``chunks`` are ``(ChunkIndex, channel id)`` of ``path``, the channel registered here

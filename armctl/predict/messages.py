@@ -67,6 +67,19 @@ class Kinematics(NamedTuple):
     chamber_lengths: np.ndarray  # (n, n_ch)
 
 
+class _Encoded(NamedTuple):
+    """One batch's encoded messages, per topic (tips: None where a row has none)."""
+
+    wall: list[int]  # log time per row
+    state_c: list[bytes]
+    state_m: list[bytes]
+    tip_c: list[bytes | None]
+    tip_m: list[bytes | None]
+    visual_rows: list[int]  # the rows with /tf and a backbone, ascending
+    tf: list[bytes]
+    scenes: list[bytes]
+
+
 class Predictor:
     """Predictions of an arm and their encoded messages, for batches of samples."""
 
@@ -199,6 +212,61 @@ class Predictor:
     ) -> tuple[list[Item], list[int]]:
         """Every prediction message of n samples: ``(items, offsets)``, row i's messages are
         ``items[offsets[i]:offsets[i + 1]]`` (topic, JSON bytes, log time, None)."""
+        e = self._encoded(samples, t_mono_ns, wall_ns, cmd_kpa, measured_kpa, visual)
+        vis_at = dict(zip(e.visual_rows, range(len(e.visual_rows)), strict=True))
+        items: list[Item] = []
+        push = items.append
+        offsets = [0]
+        for i, wall in enumerate(e.wall):
+            push(("/prediction/state", e.state_c[i], wall, None))
+            push(("/prediction/state", e.state_m[i], wall, None))
+            if e.tip_c[i] is not None:
+                push(("/prediction/commanded/tip", e.tip_c[i], wall, None))
+            if e.tip_m[i] is not None:
+                push(("/prediction/tip", e.tip_m[i], wall, None))
+            v = vis_at.get(i)
+            if v is not None:
+                push(("/tf", e.tf[v], wall, None))
+                push(("/prediction/backbone", e.scenes[v], wall, None))
+            offsets.append(len(items))
+        return items, offsets
+
+    def encode_topics(
+        self,
+        samples: np.ndarray,
+        t_mono_ns: np.ndarray,
+        wall_ns: np.ndarray,
+        cmd_kpa: np.ndarray,
+        measured_kpa: np.ndarray,
+        visual: np.ndarray,
+    ) -> dict[str, tuple[np.ndarray, list[bytes]]]:
+        """The messages of :meth:`encode` by topic: ``topic -> (row of each message, JSON
+        bytes)``, rows ascending (bulk writers: ``replay --predict-only``)."""
+        e = self._encoded(samples, t_mono_ns, wall_ns, cmd_kpa, measured_kpa, visual)
+        n = len(e.wall)
+        state = [b""] * (2 * n)
+        state[0::2] = e.state_c
+        state[1::2] = e.state_m
+        tc = [i for i, m in enumerate(e.tip_c) if m is not None]
+        tm = [i for i, m in enumerate(e.tip_m) if m is not None]
+        vis = np.asarray(e.visual_rows, dtype=np.int64)
+        return {
+            "/prediction/state": (np.repeat(np.arange(n), 2), state),
+            "/prediction/commanded/tip": (np.asarray(tc, np.int64), [e.tip_c[i] for i in tc]),
+            "/prediction/tip": (np.asarray(tm, np.int64), [e.tip_m[i] for i in tm]),
+            "/tf": (vis, e.tf),
+            "/prediction/backbone": (vis, e.scenes),
+        }
+
+    def _encoded(
+        self,
+        samples: np.ndarray,
+        t_mono_ns: np.ndarray,
+        wall_ns: np.ndarray,
+        cmd_kpa: np.ndarray,
+        measured_kpa: np.ndarray,
+        visual: np.ndarray,
+    ) -> _Encoded:
         samples_l = np.asarray(samples, dtype=np.int64).tolist()
         t_l = np.asarray(t_mono_ns, dtype=np.int64).tolist()
         wall_l = np.asarray(wall_ns, dtype=np.int64).tolist()
@@ -213,7 +281,6 @@ class Predictor:
         if pts is not None:
             pts = pts[bb_ok]
         bb_text = self._points_text(pts) if pts is not None and len(vrows) else []
-        vis_at = dict(zip(vrows.tolist(), range(len(vrows)), strict=True))
         tf_rows = self._tf_rows(km.frames[vrows]) if len(vrows) else []
 
         st_c = self._states(kc)
@@ -273,23 +340,7 @@ class Predictor:
             smeta["value"] = str(samples_l[i])
             line["points"] = bb_text[r]
             scenes.append(encode_message(scene))
-        items: list[Item] = []
-        push = items.append
-        offsets = [0]
-        for i in range(n):
-            wall = wall_l[i]
-            push(("/prediction/state", state_c[i], wall, None))
-            push(("/prediction/state", state_m[i], wall, None))
-            if tip_c[i] is not None:
-                push(("/prediction/commanded/tip", tip_c[i], wall, None))
-            if tip_m[i] is not None:
-                push(("/prediction/tip", tip_m[i], wall, None))
-            v = vis_at.get(i)
-            if v is not None:
-                push(("/tf", tf_msgs[v], wall, None))
-                push(("/prediction/backbone", scenes[v], wall, None))
-            offsets.append(len(items))
-        return items, offsets
+        return _Encoded(wall_l, state_c, state_m, tip_c, tip_m, vis_l, tf_msgs, scenes)
 
     def _poses(self, k: Kinematics) -> list[Any]:
         """Per row the ``pose`` of a PoseInFrame (tip in metres, end orientation), or None."""

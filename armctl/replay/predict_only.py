@@ -19,6 +19,7 @@ import orjson
 
 PREDICTION_PREFIXES = ("/prediction/", "/tf")
 BATCH = 8192
+WRITE_ROWS = 512  # rows whose messages are written per topic at once (chunks fill together)
 
 
 def arm_from_text(text: str, name: str) -> Any:
@@ -64,11 +65,13 @@ class _Rows:
         self._offsets: list[int] = []
 
     def write_all(self, w: Any) -> int:
-        """Every row's predictions, a batch at a time, to ``w``. Returns the rows."""
+        """Every row's predictions, a batch at a time, to ``w``, each topic's messages of
+        :data:`WRITE_ROWS` rows written at once (the topics' chunks fill together). Returns
+        the rows."""
         n = len(self.samples)
         for a in range(0, n, self.batch):
             sl = slice(a, a + self.batch)
-            items, _ = self.pred.encode(
+            topics = self.pred.encode_topics(
                 self.samples[sl],
                 self.t_mono[sl],
                 self.wall[sl],
@@ -76,7 +79,13 @@ class _Rows:
                 self.meas[sl],
                 self.visual[sl],
             )
-            w.write_encoded_many(items)
+            wall = self.wall[sl]
+            m = len(wall)
+            for r in range(0, m, WRITE_ROWS):
+                for topic, (rows, data) in topics.items():
+                    i, j = np.searchsorted(rows, [r, r + WRITE_ROWS]).tolist()
+                    if j > i:
+                        w.write_encoded_topic(topic, data[i:j], wall[rows[i:j]].tolist())
         return n
 
     def messages(self, sample: int) -> list[Any]:
