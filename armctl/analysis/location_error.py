@@ -221,10 +221,14 @@ def trial_windows(
     out: list[Window] = []
     tagged = [c for c in captures if _level(_merged_tags(c, by_index)) is not None]
     if tagged:
+        spans = (
+            np.array([int(s.get("sample", 0)) for s in steps], dtype=np.int64),
+            np.array(ends, dtype=np.int64),
+        )
         for c in tagged:
             tags = _merged_tags(c, by_index)
             start = int(c.get("sample", 0))
-            end = _still_end(steps, ends, start, int(c.get("step_index", -1)))
+            end = _still_end(steps, ends, spans, start, int(c.get("step_index", -1)))
             end = max(start + 1, min(end, start + win))
             out.append(
                 Window(
@@ -254,11 +258,16 @@ _STILL = ("hold", "settle", "capture")
 
 
 def _still_end(
-    steps: Sequence[dict[str, Any]], ends: Sequence[int], sample: int, step_index: int
+    steps: Sequence[dict[str, Any]],
+    ends: Sequence[int],
+    spans: tuple[np.ndarray, np.ndarray],
+    sample: int,
+    step_index: int,
 ) -> int:
     """End of the still period a capture mark opens: the capture's own segment and the
-    following hold segments of the same protocol step (pressures unchanged)."""
-    i = _step_at(steps, ends, sample)
+    following hold segments of the same protocol step (pressures unchanged). ``spans``:
+    (start, end) sample of each step, as arrays."""
+    i = _step_at(spans, sample)
     if i is None:
         return sample + 1
     end = ends[i]
@@ -284,11 +293,11 @@ def _merged_tags(c: dict[str, Any], by_index: dict[int, tuple[dict[str, Any], in
     return tags
 
 
-def _step_at(steps: Sequence[dict[str, Any]], ends: Sequence[int], sample: int) -> int | None:
-    for i, s in enumerate(steps):
-        if int(s.get("sample", 0)) <= sample < ends[i]:
-            return i
-    return None
+def _step_at(spans: tuple[np.ndarray, np.ndarray], sample: int) -> int | None:
+    """The first step whose [start, end) holds ``sample``."""
+    starts, ends = spans
+    hit = np.flatnonzero((starts <= sample) & (sample < ends))
+    return int(hit[0]) if len(hit) else None
 
 
 def trials_from_arrays(
