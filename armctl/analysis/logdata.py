@@ -83,6 +83,20 @@ def _columns(
     return s, t, v, np.array(lt, dtype=np.int64)
 
 
+def _state_columns(lt: list[int], objs: list[Any]) -> Columns:
+    """The measured tips of decoded ArmStates (null or empty ``tip_mm``: NaN); KeyError when
+    a measured state has no ``tip_mm`` key (cut before it: another key order)."""
+    rows = [i for i, o in enumerate(objs) if o.get("source") == "measured"]
+    mine = [objs[i] for i in rows]
+    nan3 = [None, None, None]
+    return (
+        np.array([o["sample"] for o in mine], dtype=np.int64),
+        np.array([o.get("t_mono_ns", 0) for o in mine], dtype=np.int64),
+        np.array([o["tip_mm"] or nan3 for o in mine], dtype=float),
+        np.array(lt, dtype=np.int64)[rows] if rows else np.zeros(0, np.int64),
+    )
+
+
 def _rows_columns(rows: list[tuple[int, int, list[Any], int]], width: int = 0) -> Columns:
     return (
         np.array([r[0] for r in rows], dtype=np.int64),
@@ -230,11 +244,14 @@ def _load_run(
         wanted.append(TOPIC_MARKERS)
     # the measured tip is all analysis needs of a state, unless the segment ends are asked for:
     # decode up to its segments
-    got = log.read_json(wanted, until={} if want_ends else {TOPIC_STATE: b',"segments":'})
-    states = got.get(TOPIC_STATE, ([], []))
-    if any(not isinstance(o, dict) or "tip_mm" not in o for o in states[1]):
-        states = log.read_json([TOPIC_STATE])[TOPIC_STATE]  # another key order: whole
-    got[TOPIC_STATE] = states
+    cut = not want_ends and TOPIC_STATE in wanted
+    got = log.read_json(wanted, until={TOPIC_STATE: b',"segments":'} if cut else {})
+    try:
+        state_cols: Columns | None = _state_columns(*got.get(TOPIC_STATE, ([], [])))
+    except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
+        state_cols = None
+    if cut and state_cols is None:  # another key order, or an odd message: whole
+        got[TOPIC_STATE] = log.read_json([TOPIC_STATE])[TOPIC_STATE]
     bad = log.undecoded
 
     def decoded(topic: str) -> tuple[list[int], list[Any]]:
@@ -249,12 +266,8 @@ def _load_run(
         keep = si >= 0
         cmd_cols = (_columns(lt, objs, "kpa", keep), si[keep])
         meas_cols = _columns(*decoded(TOPIC_MEASURED), "kpa")
-        lt, objs = decoded(TOPIC_STATE)
-        measured = np.array([o.get("source") == "measured" for o in objs], dtype=bool)
-        for o in objs:
-            if not o.get("tip_mm"):
-                o["tip_mm"] = [None, None, None]
-        state_cols = _columns(lt, objs, "tip_mm", measured, t_default=0)
+        if state_cols is None:
+            state_cols = _state_columns(*decoded(TOPIC_STATE))
         if not (
             _columns_ok(cmd_cols[0], n_ch0)
             and _columns_ok(meas_cols, n_ch0 or cmd_cols[0][2].shape[-1])

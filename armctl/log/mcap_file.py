@@ -80,7 +80,8 @@ class McapFileWriter:
         if compression == "zstd":
             import zstandard
 
-            self._compress = zstandard.ZstdCompressor(level=3).compress
+            # level 1: half the time of 3, about the same size on these JSON chunks
+            self._compress = zstandard.ZstdCompressor(level=1).compress
         self._stream = stream
         self._compression = compression
         self._chunk_size = chunk_size
