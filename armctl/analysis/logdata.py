@@ -244,13 +244,20 @@ def _load_run(
         wanted.append(TOPIC_MARKERS)
     # the measured tip is all analysis needs of a state, unless the segment ends are asked for:
     # decode up to its segments
+    # (and only the measured ones are decoded)
     cut = not want_ends and TOPIC_STATE in wanted
-    got = log.read_json(wanted, until={TOPIC_STATE: b',"segments":'} if cut else {})
+    got = log.read_json(
+        wanted,
+        until={TOPIC_STATE: b',"segments":'} if cut else {},
+        having={TOPIC_STATE: b'"source":"measured"'} if cut else {},
+    )
     try:
         state_cols: Columns | None = _state_columns(*got.get(TOPIC_STATE, ([], [])))
+        if cut and state_cols is not None and not len(state_cols[0]):
+            state_cols = None  # none found that way: look at every state
     except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
         state_cols = None
-    if cut and state_cols is None:  # another key order, or an odd message: whole
+    if cut and state_cols is None:  # another key order or spacing, an odd message: whole
         got[TOPIC_STATE] = log.read_json([TOPIC_STATE])[TOPIC_STATE]
     bad = log.undecoded
 

@@ -409,7 +409,11 @@ class Log:
             yield Message(*t)
 
     def read_json(
-        self, topics: Iterable[str], *, until: dict[str, bytes] | None = None
+        self,
+        topics: Iterable[str],
+        *,
+        until: dict[str, bytes] | None = None,
+        having: dict[str, bytes] | None = None,
     ) -> dict[str, tuple[list[int], list[Any]]]:
         """Bulk read and decode: topic -> (log times, decoded messages) for the topics asked
         for, each topic in the order :meth:`iter_raw` gives (log-time order when indexed).
@@ -419,23 +423,25 @@ class Log:
         the topics asked for are decompressed. ``until[topic]``: decode each message only up
         to the first occurrence of these bytes (e.g. ``b',"segments":'``), closing the object
         there: a projection for messages whose wanted fields come first; the caller checks the
-        fields it needs are there. Undecodable messages are left out (counted in
-        ``self.undecoded``). A truncated file takes the streaming path."""
+        fields it needs are there. ``having[topic]``: only the messages holding these bytes
+        (before the cut; e.g. ``b'"source":"measured"'``), the others are not decoded.
+        Undecodable messages are left out (counted in ``self.undecoded``). A truncated file
+        takes the streaming path."""
         wanted = list(dict.fromkeys(topics))
         until = until or {}
+        having = having or {}
         if self._indexed:
             try:
-                return _bulk_json(self.path, self._summary, wanted, until, self)
+                return _bulk_json(self.path, self._summary, wanted, until, self, having)
             except Exception as e:  # noqa: BLE001 - a damaged index: read front to back
                 self._degrade("chunk index", e)
         out: dict[str, tuple[list[int], list[Any]]] = {t: ([], []) for t in wanted}
         datas: dict[str, list[bytes]] = {t: [] for t in wanted}
         for topic, lt, _, _, _, data in self._iter_tuples(wanted):
-            cut = until.get(topic)
-            if cut is not None:
-                k = data.find(cut)
-                if k > 0:
-                    data = data[:k] + b"}"
+            got = _projected(data, until.get(topic), having.get(topic))
+            if got is None:
+                continue
+            data = got
             out[topic][0].append(lt)
             datas[topic].append(data)
         for t in wanted:
@@ -907,8 +913,25 @@ def _try_loads(data: bytes) -> Any:
         return None
 
 
+def _projected(data: bytes, cut: bytes | None, having: bytes | None) -> bytes | None:
+    """One message for :meth:`Log.read_json`: up to ``cut`` (closed with "}"), or None when
+    it does not hold ``having``."""
+    if cut is not None:
+        k = data.find(cut)
+        if k > 0:
+            data = data[:k] + b"}"
+    if having is not None and having not in data:
+        return None
+    return data
+
+
 def _bulk_json(
-    path: Path, summary: Any, topics: list[str], until: dict[str, bytes], log: Log
+    path: Path,
+    summary: Any,
+    topics: list[str],
+    until: dict[str, bytes],
+    log: Log,
+    having: dict[str, bytes],
 ) -> dict[str, tuple[list[int], list[Any]]]:
     """:meth:`Log.read_json` for an indexed file (see there)."""
     import numpy as np
@@ -950,6 +973,20 @@ def _bulk_json(
                     if (end > len(buf)).any() or (rec_len < 22).any():
                         raise ValueError("a message index points outside its chunk")
                     cut = until.get(topic)
+                    want = having.get(topic)
+                    if want is not None:  # only the messages holding ``want`` (up to cut)
+                        find = raw.find
+                        pieces, kept = [], []
+                        spans = zip((start + 1).tolist(), end.tolist(), strict=True)
+                        for i, (a, b) in enumerate(spans):
+                            k = find(cut, a, b) if cut is not None else -1
+                            e = k if k > 0 else b
+                            if find(want, a, e) >= 0:
+                                pieces.append(raw[a:k] + b"}" if k > 0 else raw[a:b])
+                                kept.append(i)
+                        if pieces:
+                            got.append((topic, b",".join(pieces), pairs[kept, 0]))
+                        continue
                     if cut is not None:  # each message up to ``cut``, closed with "}"
                         find = raw.find
                         pieces = []
@@ -980,12 +1017,10 @@ def _bulk_json(
             pairs_out = []
             quiet = lambda _msg: None  # noqa: E731 - skipped chunks were reported above
             for _, lt, _, _, _, data in _indexed_messages(path, summary, {t}, quiet):
-                cut = until.get(t)
-                if cut is not None:
-                    k = data.find(cut)
-                    if k > 0:
-                        data = data[:k] + b"}"
-                o = _try_loads(data)
+                got_one = _projected(data, until.get(t), having.get(t))
+                if got_one is None:
+                    continue
+                o = _try_loads(got_one)
                 if o is None:
                     log.undecoded += 1
                 else:
