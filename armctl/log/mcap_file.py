@@ -171,15 +171,13 @@ class McapFileWriter:
         heads["pub"] = heads["log"]
         rec = sizes + _MSG_HEAD.size
         starts = np.cumsum(rec) - rec  # each record's offset in the new bytes
-        out = np.empty(int(rec.sum()), np.uint8)
-        is_head = np.zeros(len(out), bool)
-        head_at = (starts[:, None] + np.arange(_MSG_HEAD.size)).ravel()
-        is_head[head_at] = True
-        out[head_at] = heads.view(np.uint8)
-        out[~is_head] = np.frombuffer(b"".join(data), np.uint8)
+        hb, h = heads.tobytes(), _MSG_HEAD.size
+        parts = [b""] * (2 * n)  # header, message, header, message, ...
+        parts[0::2] = [hb[i : i + h] for i in range(0, h * n, h)]
+        parts[1::2] = data
         buf.offsets.extend((starts + len(chunk)).tolist())
         buf.times.extend(heads["log"].tolist())
-        chunk += out.tobytes()
+        chunk += b"".join(parts)
         if len(chunk) >= self._chunk_size:
             self.close_chunk()
 
