@@ -43,7 +43,7 @@ class ArmView:
     def __init__(self, data: dict[str, Any]) -> None:
         self.name: str = data.get("name", "arm")
         self.description: str | None = data.get("description")
-        self.segments = [
+        self.segments: list[Any] = [
             SimpleNamespace(
                 name=s.get("name"),
                 chamber_offset_mm=float(s["chamber_offset_mm"]),

@@ -220,10 +220,11 @@ class Predictor:
         for i, wall in enumerate(e.wall):
             push(("/prediction/state", e.state_c[i], wall, None))
             push(("/prediction/state", e.state_m[i], wall, None))
-            if e.tip_c[i] is not None:
-                push(("/prediction/commanded/tip", e.tip_c[i], wall, None))
-            if e.tip_m[i] is not None:
-                push(("/prediction/tip", e.tip_m[i], wall, None))
+            tip_c, tip_m = e.tip_c[i], e.tip_m[i]
+            if tip_c is not None:
+                push(("/prediction/commanded/tip", tip_c, wall, None))
+            if tip_m is not None:
+                push(("/prediction/tip", tip_m, wall, None))
             v = vis_at.get(i)
             if v is not None:
                 push(("/tf", e.tf[v], wall, None))
@@ -249,11 +250,13 @@ class Predictor:
         state[1::2] = e.state_m
         tc = [i for i, m in enumerate(e.tip_c) if m is not None]
         tm = [i for i, m in enumerate(e.tip_m) if m is not None]
+        tip_c = [m for m in e.tip_c if m is not None]
+        tip_m = [m for m in e.tip_m if m is not None]
         vis = np.asarray(e.visual_rows, dtype=np.int64)
         return {
             "/prediction/state": (np.repeat(np.arange(n), 2), state),
-            "/prediction/commanded/tip": (np.asarray(tc, np.int64), [e.tip_c[i] for i in tc]),
-            "/prediction/tip": (np.asarray(tm, np.int64), [e.tip_m[i] for i in tm]),
+            "/prediction/commanded/tip": (np.asarray(tc, np.int64), tip_c),
+            "/prediction/tip": (np.asarray(tm, np.int64), tip_m),
             "/tf": (vis, e.tf),
             "/prediction/backbone": (vis, e.scenes),
         }
