@@ -27,7 +27,7 @@ import numpy as np
 
 from armctl.cameras.base import CameraLost, DeviceInfo, Frame
 from armctl.cameras.config import ResolvedCamera
-from armctl.vision.camera import BASELINE_MM, paper_rig
+from armctl.vision.camera import BASELINE_MM, CameraModel, paper_rig
 
 N_LISTED = 2
 
@@ -210,23 +210,28 @@ class FakeCamera:
     def open(self) -> None:
         # warm up what the first frame needs (OpenCV's import, the camera model, the first
         # rendering) here, not on the first trigger, so captures are served on time
-        cal = self.cfg.calibration
-        cam = rig_camera(
-            self.index,
-            self.n_cams,
-            self.cfg.width,
-            self.cfg.height,
-            tuple(cal.K) if cal is not None else None,
-        )
-        cam.project(np.zeros((1, 3)))
+        self._camera().project(np.zeros((1, 3)))
         c = self.cfg
         synth_image(self.opt.seed, 0, c.width, c.height, c.pixel_format, np.array([[1.0, 1.0]]))
         if self.board is not None:
-            board_frame(
-                self.board, self.index, self.n_cams, self.cfg.width, self.cfg.height, 0,
-                self.opt.board_views, self.opt.seed, tuple(cal.K) if cal is not None else None,
-            )  # fmt: skip
+            self._board_image(0)
         self._opened = True
+
+    def _K(self) -> tuple[float, ...] | None:
+        cal = self.cfg.calibration
+        return tuple(cal.K) if cal is not None else None
+
+    def _camera(self) -> CameraModel:
+        """This camera's model in the fake rig (its calibration's K when it has one)."""
+        return rig_camera(self.index, self.n_cams, self.cfg.width, self.cfg.height, self._K())
+
+    def _board_image(self, block: int) -> np.ndarray:
+        """The board view this camera sees for frame ``block`` (before pixel conversion)."""
+        c = self.cfg
+        return board_frame(
+            self.board, self.index, self.n_cams, c.width, c.height, block,
+            self.opt.board_views, self.opt.seed, self._K(),
+        )  # fmt: skip
 
     def start(self, trigger: str, fps: float) -> None:
         self._mode = trigger
@@ -278,21 +283,7 @@ class FakeCamera:
                 continue  # lost on the way: the host never sees this block
             self._check_alive()
             if self.board is not None:
-                cal = self.cfg.calibration
-                img = as_format(
-                    board_frame(
-                        self.board,
-                        self.index,
-                        self.n_cams,
-                        self.cfg.width,
-                        self.cfg.height,
-                        block,
-                        self.opt.board_views,
-                        self.opt.seed,
-                        tuple(cal.K) if cal is not None else None,
-                    ),
-                    self.cfg.pixel_format,
-                )
+                img = as_format(self._board_image(block), self.cfg.pixel_format)
             else:
                 px, radii = self._markers_px()
                 img = synth_image(
@@ -322,14 +313,7 @@ class FakeCamera:
             return None, None
         from armctl.vision.render import Style, marker_radius_px
 
-        cal = self.cfg.calibration
-        cam = rig_camera(
-            self.index,
-            self.n_cams,
-            self.cfg.width,
-            self.cfg.height,
-            tuple(cal.K) if cal is not None else None,
-        )
+        cam = self._camera()
         pts = np.asarray(pts, dtype=float).reshape(-1, 3)
         return cam.project(pts), marker_radius_px(cam, pts, Style().marker_diameter_mm)
 
