@@ -43,6 +43,7 @@ from armctl.errors import InputError, WriteError
 __all__ = [
     "PLOT_SUFFIXES",
     "OutputFile",
+    "check_new_log",
     "check_output",
     "open_output",
     "save_figure",
@@ -87,6 +88,20 @@ def check_output(
     if not os.access(probe, os.W_OK | os.X_OK):
         raise InputError(f"folder {probe} is not writable", file=str(p), field=flag)
     return p
+
+
+def check_new_log(
+    path: str | Path, source: str | Path, flag: str, *, force: bool = False
+) -> tuple[Path, Path]:
+    """:func:`check_output` for a ``.mcap`` log derived from the log ``source`` (a copy with
+    new topics): the output must not be ``source`` itself. Returns (source, path) as Paths."""
+    src, dst = Path(source), Path(path)
+    if dst.resolve() == src.resolve():
+        raise InputError(
+            "the output must be a new file (the input log is never modified)", field=flag
+        )
+    check_output(dst, flag, force=force, suffix=".mcap")
+    return src, dst
 
 
 def _fsync_dir(d: Path) -> None:

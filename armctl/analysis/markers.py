@@ -140,18 +140,13 @@ def import_markers(
     is replaced (its message count is reported)."""
     from armctl.analysis.logdata import load_run, sha256_of
     from armctl.log.writer import encode_message
-    from armctl.outputs import check_output
+    from armctl.outputs import check_new_log
 
     if align_to not in ("capture", "start"):
         raise InputError(f"must be capture or start, got {align_to!r}", field="--align")
     if not math.isfinite(offset_s):
         raise InputError("must be finite", field="--offset-s")
-    src, dst = Path(log_path), Path(out)
-    if dst.resolve() == src.resolve():
-        raise InputError(
-            "the output must be a new file (the input log is never modified)", field="--out"
-        )
-    check_output(dst, "--out", force=force, suffix=".mcap")
+    src, dst = check_new_log(out, log_path, "--out", force=force)
     table = read_marker_csv(csv_path)
     data, log = load_run(src, want_state=False, want_markers=False, want_measured=False)
     cmd = data.command

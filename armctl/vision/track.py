@@ -305,16 +305,11 @@ def track_log(
     from armctl.analysis.logdata import load_run, sha256_of
     from armctl.analysis.markers import replace_markers
     from armctl.log.writer import encode_message
-    from armctl.outputs import check_output
+    from armctl.outputs import check_new_log
     from armctl.vision.blobs import load_marker_file
     from armctl.vision.stereo_file import load_stereo
 
-    src, dst = Path(log_path), Path(out)
-    if dst.resolve() == src.resolve():
-        raise InputError(
-            "the output must be a new file (the input log is never modified)", field="-o"
-        )
-    check_output(dst, "-o", force=force, suffix=".mcap")
+    src, dst = check_new_log(out, log_path, "-o", force=force)
     sf = load_stereo(stereo_path)
     mf = load_marker_file(marker_file)
     data, log = load_run(src, want_state=False, want_markers=False, want_measured=False)
