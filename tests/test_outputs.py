@@ -309,3 +309,19 @@ def test_frame_files_never_land_in_an_existing_frame_folder(work: Path) -> None:
                "--cameras", "fake", "--out", str(out))
     assert r.returncode == 2 and "frame folder" in r.stderr and str(frames) in r.stderr
     assert not out.exists() and os.listdir(frames) == ["left"]
+
+
+def test_a_derived_log_is_never_its_input(tmp_path: Path) -> None:
+    from armctl.outputs import check_new_log
+
+    src = tmp_path / "run.mcap"
+    src.write_bytes(SENTINEL)
+    (tmp_path / "sub").mkdir()
+    for same in (src, tmp_path / "sub" / ".." / "run.mcap"):
+        with pytest.raises(InputError, match="must be a new file") as ei:
+            check_new_log(same, src, "-o", force=True)
+        assert "-o" in str(ei.value)
+    with pytest.raises(InputError, match=r"must be a \.mcap file"):
+        check_new_log(tmp_path / "out.txt", src, "--out")
+    assert check_new_log(tmp_path / "out.mcap", src, "--out") == (src, tmp_path / "out.mcap")
+    assert src.read_bytes() == SENTINEL
