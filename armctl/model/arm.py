@@ -17,7 +17,7 @@ import numpy as np
 
 from armctl.errors import InputError, OutOfRangeError
 from armctl.model import kinematics as kin
-from armctl.model.calibration import ArmCalibration
+from armctl.model.calibration import ArmCalibration, chamber_array
 from armctl.model.schema import ArmConfig
 
 BUILTIN = "built-in"
@@ -74,13 +74,7 @@ class Arm:
         return self.calibration.check_pressures(p_kpa, field=field)
 
     def check_lengths(self, l_mm, field: str = "lengths_mm") -> np.ndarray:
-        lengths = np.asarray(l_mm, dtype=float)
-        if lengths.ndim == 0 or lengths.shape[-1] != self.n_chambers:
-            raise InputError(
-                f"expected {self.n_chambers} chamber lengths (segment-major "
-                f"{','.join(self.chamber_names)}), got shape {lengths.shape}",
-                field=field,
-            )
+        lengths = chamber_array(l_mm, self.chamber_names, "chamber lengths", field, InputError)
         bad = ~(np.isfinite(lengths) & (lengths > 0))
         if bad.any():
             idx = np.argwhere(bad)[0]

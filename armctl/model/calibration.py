@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from armctl.errors import OutOfRangeError
+from armctl.errors import InputError, OutOfRangeError
 
 
 def pchip_slopes(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -65,6 +65,20 @@ def _edge_slope(h0: float, h1: float, m0: float, m1: float) -> float:
     if np.sign(m0) != np.sign(m1) and abs(d) > abs(3.0 * m0):
         return 3.0 * m0
     return float(d)
+
+
+def chamber_array(
+    values: Any, names: Sequence[str], what: str, field: str, error: type[InputError]
+) -> np.ndarray:
+    """``values`` as floats with one entry per chamber (``names``, segment-major) on the last
+    axis, or ``error`` naming ``what`` they are (``"pressures"``) and the shape they have."""
+    a = np.asarray(values, dtype=float)
+    if a.ndim == 0 or a.shape[-1] != len(names):
+        raise error(
+            f"expected {len(names)} {what} (segment-major {','.join(names)}), got shape {a.shape}",
+            field=field,
+        )
+    return a
 
 
 class Curve:
@@ -287,13 +301,7 @@ class ArmCalibration:
 
     # -- checks -------------------------------------------------------------------------
     def check_pressures(self, p: np.ndarray, field: str = "pressures_kpa") -> np.ndarray:
-        p = np.asarray(p, dtype=float)
-        if p.ndim == 0 or p.shape[-1] != self.n_chambers:
-            raise OutOfRangeError(
-                f"expected {self.n_chambers} pressures (segment-major "
-                f"{','.join(self.names)}), got shape {p.shape}",
-                field=field,
-            )
+        p = chamber_array(p, self.names, "pressures", field, OutOfRangeError)
         bad = ~(np.isfinite(p) & (p >= self.lo) & (p <= self.hi))
         if bad.any():
             idx = np.argwhere(bad)[0]
