@@ -81,7 +81,21 @@ def chamber_array(
     return a
 
 
-class Curve:
+class _Knots:
+    """What a curve on knots ``x`` (ascending) shares: its domain [lo, hi]."""
+
+    x: np.ndarray
+
+    @property
+    def lo(self) -> float:
+        return float(self.x[0])
+
+    @property
+    def hi(self) -> float:
+        return float(self.x[-1])
+
+
+class Curve(_Knots):
     """One monotone PCHIP curve y(x) on [x[0], x[-1]]; evaluation, derivative and inverse."""
 
     def __init__(self, x: Sequence[float], y: Sequence[float]) -> None:
@@ -119,14 +133,6 @@ class Curve:
         )
         coef[d == 0.0] = c[d == 0.0]  # unchanged pieces stay bit-identical
         return Pieces(knots, coef, float(self.y[0]))
-
-    @property
-    def lo(self) -> float:
-        return float(self.x[0])
-
-    @property
-    def hi(self) -> float:
-        return float(self.x[-1])
 
     def _interval(self, xv: np.ndarray) -> np.ndarray:
         k = np.searchsorted(self.x, xv, side="right") - 1
@@ -176,7 +182,7 @@ class Curve:
         return self.x[k] + t
 
 
-class Pieces:
+class Pieces(_Knots):
     """A piecewise cubic: knots ``x``, per-interval coefficients ``coef`` (t = x - x_k), and
     its value ``y0`` at the first knot (what elongations are measured from)."""
 
@@ -184,14 +190,6 @@ class Pieces:
         self.x = np.asarray(x, dtype=float)
         self.coef = np.asarray(coef, dtype=float)
         self.y = np.array([y0])
-
-    @property
-    def lo(self) -> float:
-        return float(self.x[0])
-
-    @property
-    def hi(self) -> float:
-        return float(self.x[-1])
 
 
 class CurveBank:
