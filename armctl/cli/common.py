@@ -98,6 +98,23 @@ def report_log_failure(res: dict[str, Any]) -> None:
         sys.stderr.flush()
 
 
+def finish_run(
+    res: dict[str, Any], as_json: bool, human: Callable[[dict[str, Any], Any], None]
+) -> None:
+    """How ``run`` and ``replay`` end: the log-failure line, the report (``--json`` on stdout,
+    else ``human(res, console)``, on stderr when the run failed), then the run's exit code."""
+    report_log_failure(res)
+    code = int(res.get("exit_code", 0))
+    if as_json:
+        emit(res, True)
+    else:
+        human(res, console(stderr=code != 0))
+    if code != 0:
+        import typer
+
+        raise typer.Exit(code)
+
+
 def print_warnings(con: Any, warnings: Any) -> None:
     """Each warning as one 'warning: ...' line; the text is data, never rich markup."""
     for w in warnings or []:

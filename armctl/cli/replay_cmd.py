@@ -11,7 +11,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, report_log_failure, styled
+from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, finish_run, styled
 from armctl.keyvalue import parse_key_values
 
 REPLAY_HELP = """Replay a run log: send its recorded pressure commands again, with the recorded
@@ -231,13 +231,4 @@ def register(app: typer.Typer) -> None:
         finally:
             if bar is not None:
                 bar.progress.stop()
-        report_log_failure(rep)
-        if as_json:
-            emit(rep, True)
-        else:
-            from armctl.cli.common import console
-
-            _human(rep, console(stderr=rep.get("exit_code", 0) != 0))
-        code = int(rep.get("exit_code", 0))
-        if code != 0:
-            raise typer.Exit(code)
+        finish_run(rep, as_json, _human)

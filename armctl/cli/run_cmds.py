@@ -16,8 +16,8 @@ from armctl.cli.common import (
     FORCE_HELP,
     JSON_HELP,
     emit,
+    finish_run,
     print_warnings,
-    report_log_failure,
     styled,
 )
 from armctl.keyvalue import parse_key_values
@@ -269,13 +269,4 @@ def register(app: typer.Typer) -> None:
                 result = start_prepared(prep)
         else:
             result = start_prepared(prep)
-        res = result.to_dict()
-        report_log_failure(res)
-        if as_json:
-            emit(res, True)
-        else:
-            from armctl.cli.common import console
-
-            _print_result(res, console(stderr=result.exit_code != 0))
-        if result.exit_code != 0:
-            raise typer.Exit(result.exit_code)
+        finish_run(result.to_dict(), as_json, _print_result)
