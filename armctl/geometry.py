@@ -18,6 +18,7 @@ def quaternions(m: np.ndarray) -> np.ndarray:
     m00, m01, m02 = m[:, 0, 0], m[:, 0, 1], m[:, 0, 2]
     m10, m11, m12 = m[:, 1, 0], m[:, 1, 1], m[:, 1, 2]
     m20, m21, m22 = m[:, 2, 0], m[:, 2, 1], m[:, 2, 2]
+    e = ((m00, m01, m02), (m10, m11, m12), (m20, m21, m22))
     tr = m00 + m11 + m22
     out = np.empty((len(m), 4))
     c1 = tr > 0.0
@@ -32,27 +33,16 @@ def quaternions(m: np.ndarray) -> np.ndarray:
             out[i, 0] = (m21[i] - m12[i]) / s
             out[i, 1] = (m02[i] - m20[i]) / s
             out[i, 2] = (m10[i] - m01[i]) / s
-        if c2.any():
-            i = c2
-            s = np.sqrt(1.0 + m00[i] - m11[i] - m22[i]) * 2.0
-            out[i, 3] = (m21[i] - m12[i]) / s
-            out[i, 0] = 0.25 * s
-            out[i, 1] = (m01[i] + m10[i]) / s
-            out[i, 2] = (m02[i] + m20[i]) / s
-        if c3.any():
-            i = c3
-            s = np.sqrt(1.0 + m11[i] - m00[i] - m22[i]) * 2.0
-            out[i, 3] = (m02[i] - m20[i]) / s
-            out[i, 0] = (m01[i] + m10[i]) / s
-            out[i, 1] = 0.25 * s
-            out[i, 2] = (m12[i] + m21[i]) / s
-        if c4.any():
-            i = c4
-            s = np.sqrt(1.0 + m22[i] - m00[i] - m11[i]) * 2.0
-            out[i, 3] = (m10[i] - m01[i]) / s
-            out[i, 0] = (m02[i] + m20[i]) / s
-            out[i, 1] = (m12[i] + m21[i]) / s
-            out[i, 2] = 0.25 * s
+        # otherwise from the largest diagonal element k: one formula with the axes renamed
+        # (a < b the other two, (p, q) = (k + 1, k + 2) mod 3 the cyclic pair)
+        for k, a, b, i in ((0, 1, 2, c2), (1, 0, 2, c3), (2, 0, 1, c4)):
+            if i.any():
+                p, q = (k + 1) % 3, (k + 2) % 3
+                s = np.sqrt(1.0 + e[k][k][i] - e[a][a][i] - e[b][b][i]) * 2.0
+                out[i, 3] = (e[q][p][i] - e[p][q][i]) / s
+                out[i, k] = 0.25 * s
+                out[i, a] = (e[k][a][i] + e[a][k][i]) / s
+                out[i, b] = (e[k][b][i] + e[b][k][i]) / s
         x, y, z, w = out[:, 0], out[:, 1], out[:, 2], out[:, 3]
         n = np.sqrt(x * x + y * y + z * z + w * w)
         n = np.where(w < 0.0, -n, n)
