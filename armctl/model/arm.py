@@ -291,24 +291,21 @@ class Arm:
         out["chamber_lengths_mm"] = fwd.chamber_lengths_mm.tolist()
         return out
 
+    def _one_configuration(self, values, what: str, field: str) -> np.ndarray:
+        """``values`` as the floats of one configuration, (n_chambers,), else InputError."""
+        a = np.asarray(values, dtype=float)
+        if a.shape != (self.n_chambers,):
+            raise InputError(f"expected {self.n_chambers} {what}, got shape {a.shape}", field=field)
+        return a
+
     def predict_dict(self, p_kpa) -> dict:
         """The ``armctl predict --json`` object for one configuration of pressures (kPa)."""
-        p = np.asarray(p_kpa, dtype=float)
-        if p.shape != (self.n_chambers,):
-            raise InputError(
-                f"expected {self.n_chambers} pressures, got shape {p.shape}",
-                field="pressures_kpa",
-            )
+        p = self._one_configuration(p_kpa, "pressures", "pressures_kpa")
         return self._forward_dict(self.forward_pressures(p))
 
     def predict_lengths_dict(self, l_mm) -> dict:
         """Like :meth:`predict_dict` from chamber lengths (mm)."""
-        lengths = np.asarray(l_mm, dtype=float)
-        if lengths.shape != (self.n_chambers,):
-            raise InputError(
-                f"expected {self.n_chambers} lengths, got shape {lengths.shape}",
-                field="lengths_mm",
-            )
+        lengths = self._one_configuration(l_mm, "lengths", "lengths_mm")
         return self._forward_dict(self.forward_lengths(lengths))
 
 
