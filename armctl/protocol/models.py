@@ -27,6 +27,12 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
+def _exactly_one(model: BaseModel, a: str, b: str) -> None:
+    """ValueError unless exactly one of the fields ``a`` and ``b`` of ``model`` is given."""
+    if (getattr(model, a) is None) == (getattr(model, b) is None):
+        raise ValueError(f"give exactly one of {a} or {b}")
+
+
 class SettleSpec(_Strict):
     """End a hold once every measured pressure is within ``tol_kpa`` of its command for
     ``settle_s`` in a row; give up (and go on) after ``timeout_s``."""
@@ -63,8 +69,7 @@ class RampStep(_Strict):
 
     @model_validator(mode="after")
     def _timing(self) -> RampStep:
-        if (self.duration_s is None) == (self.rate_kpa_s is None):
-            raise ValueError("give exactly one of duration_s or rate_kpa_s")
+        _exactly_one(self, "duration_s", "rate_kpa_s")
         return self
 
 
@@ -78,8 +83,7 @@ class HoldStep(_Strict):
 
     @model_validator(mode="after")
     def _timing(self) -> HoldStep:
-        if (self.duration_s is None) == (self.settle is None):
-            raise ValueError("give exactly one of duration_s or settle")
+        _exactly_one(self, "duration_s", "settle")
         return self
 
 
@@ -135,8 +139,7 @@ class SweepStep(_Strict):
 
     @model_validator(mode="after")
     def _check(self) -> SweepStep:
-        if (self.chambers is None) == (self.segments is None):
-            raise ValueError("give exactly one of chambers or segments")
+        _exactly_one(self, "chambers", "segments")
         if self.chambers is not None and not self.chambers:
             raise ValueError("chambers must name at least one chamber or group")
         if self.segments is not None and not self.segments:
