@@ -184,6 +184,16 @@ class ResolvedCamera(_Strict):
     calibration: Calibration | None = None
     fake: FakeOptions
 
+    def settings(self) -> dict[str, Any]:
+        """The settings the camera is asked for (a device adds what it reports itself)."""
+        return {
+            "exposure_us": self.exposure_us,
+            "gain_db": self.gain_db,
+            "width": self.width,
+            "height": self.height,
+            "pixel_format": self.pixel_format,
+        }
+
 
 def default_config() -> CamerasConfig:
     """The paper's pair: two 1600 x 1200 cameras "left" and "right", software-triggered."""

@@ -318,14 +318,7 @@ class FakeCamera:
         return cam.project(pts), marker_radius_px(cam, pts, Style().marker_diameter_mm)
 
     def settings(self) -> dict[str, Any]:
-        c = self.cfg
-        return {
-            "exposure_us": c.exposure_us,
-            "gain_db": c.gain_db,
-            "width": c.width,
-            "height": c.height,
-            "pixel_format": c.pixel_format,
-        }
+        return self.cfg.settings()
 
     def stop(self) -> None:
         self._mode = "software"
