@@ -19,7 +19,7 @@ import hashlib
 import os
 import queue
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -171,14 +171,17 @@ class FrameWriter:
         with contextlib.suppress(queue.Full):
             q.put(None, timeout=timeout_s)
 
+    @staticmethod
+    def _jobs(q: queue.Queue) -> Iterator[Any]:
+        """A writer thread's jobs from ``q``, at lower priority, until the stop mark (None)."""
+        lower_priority()
+        while (job := q.get()) is not None:
+            yield job
+
     def _frame_loop(self) -> None:
         import time
 
-        lower_priority()
-        while True:
-            job = self._frames.get()
-            if job is None:
-                return
+        for job in self._jobs(self._frames):
             t0 = time.perf_counter()
             try:
                 parts = encode_frame(job.image, job.pixel_format, self.image_format, self.png_level)
@@ -237,11 +240,7 @@ class FrameWriter:
         return encode_png(small, 6)
 
     def _preview_loop(self) -> None:
-        lower_priority()
-        while True:
-            job = self._previews.get()
-            if job is None:
-                return
+        for job in self._jobs(self._previews):
             if self._on_preview is None:
                 continue
             try:
