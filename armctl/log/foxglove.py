@@ -38,8 +38,8 @@ def timestamp(t_ns: int) -> dict[str, int]:
 
 
 def duration(d_ns: int) -> dict[str, int]:
-    sec, nsec = divmod(int(d_ns), 1_000_000_000)
-    return {"sec": sec, "nsec": nsec}
+    """``{"sec", "nsec"}`` of an int-nanosecond duration (the same split as a timestamp)."""
+    return timestamp(d_ns)
 
 
 def vector3_mm(p_mm: Sequence[float]) -> dict[str, float]:
