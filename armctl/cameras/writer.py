@@ -133,27 +133,29 @@ class FrameWriter:
         """Fraction of the frame queue in use (0..1)."""
         return self._frames.qsize() / max(self._frames.maxsize, 1)
 
-    def submit(self, job: FrameJob) -> bool:
+    @staticmethod
+    def _offer(q: queue.Queue, job: Any) -> bool:
+        """Queue ``job`` without waiting; False if ``q`` is full."""
         try:
-            self._frames.put_nowait(job)
-            return True
+            q.put_nowait(job)
         except queue.Full:
-            with self._lock:
-                self.stats.dropped += 1
             return False
+        return True
+
+    def submit(self, job: FrameJob) -> bool:
+        if self._offer(self._frames, job):
+            return True
+        with self._lock:
+            self.stats.dropped += 1
+        return False
 
     def submit_preview(self, job: PreviewJob) -> bool:
-        if self.load > 0.5:
-            with self._lock:
-                self.stats.previews_dropped += 1
-            return False
-        try:
-            self._previews.put_nowait(job)
+        """Queue a preview unless frames wait (the frame queue over half full) or it is full."""
+        if self.load <= 0.5 and self._offer(self._previews, job):
             return True
-        except queue.Full:
-            with self._lock:
-                self.stats.previews_dropped += 1
-            return False
+        with self._lock:
+            self.stats.previews_dropped += 1
+        return False
 
     def close(self, timeout_s: float = 20.0) -> bool:
         """Write what is queued, then stop the threads. True if everything was written."""
