@@ -109,6 +109,7 @@ class CameraObserver:
         self._capture_sample: int | None = None
         self._capture_ready = threading.Event()
         self._scene: tuple[bytes, np.ndarray | None] = (b"", None)
+        self._t0_ns: int | None = None  # the run's first sample (the true arm's fault clock)
         self.pairs_complete = 0
 
     # ------------------------------------------------------------------ Observer API
@@ -258,6 +259,8 @@ class CameraObserver:
         self, mono_ns: int, sample: int, command_kpa: np.ndarray, measured_kpa: np.ndarray
     ) -> None:
         if self._arm is not None:  # only the fake cameras draw the arm
+            if self._t0_ns is None:
+                self._t0_ns = int(mono_ns)
             m = np.asarray(measured_kpa, dtype=float)
             self._latest_kpa = np.where(np.isfinite(m), m, np.asarray(command_kpa, dtype=float))
             want = self._capture_sample
@@ -279,14 +282,21 @@ class CameraObserver:
         key = kpa.tobytes()
         cached = self._scene  # one tuple: grab threads may race here harmlessly
         if key == cached[0]:
-            return cached[1]
-        try:  # the true arm's markers, noiseless, after the base marker at the origin
-            pts = np.vstack([np.zeros((1, 3)), self._arm.positions(kpa)])
-            if not np.isfinite(pts).all():
+            pts = cached[1]
+        else:
+            try:  # the true arm's markers, noiseless, after the base marker at the origin
+                pts = np.vstack([np.zeros((1, 3)), self._arm.positions(kpa)])
+                if not np.isfinite(pts).all():
+                    pts = None
+            except Exception:  # noqa: BLE001 - outside the calibration: no markers drawn
                 pts = None
-        except Exception:  # noqa: BLE001 - outside the calibration: no markers drawn
-            pts = None
-        self._scene = (key, pts)
+            self._scene = (key, pts)
+        lose = self._arm.config.tracker.lose_tip_after_s  # fault injection, as the fake tracker
+        t0 = self._t0_ns
+        if pts is not None and lose is not None and t0 is not None and (
+            time.monotonic_ns() - t0 >= lose * 1e9
+        ):
+            pts = pts[:-1]  # the tip marker is hidden from the cameras
         return pts
 
     def fault(self) -> str | None:

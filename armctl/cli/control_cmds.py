@@ -57,9 +57,21 @@ def register(app: typer.Typer) -> None:
         z: float = typer.Argument(..., metavar="Z", help="Target z, mm."),
         tolerance_mm: float = typer.Option(0.5, "--tolerance-mm", help="Stop within this, mm."),
         max_iterations: int = typer.Option(15, "--max-iterations", help="Corrections at most."),
-        tracker: str = typer.Option("fake", "--tracker", help="Marker tracker: fake, stereo."),
+        tracker: str = typer.Option(
+            "fake", "--tracker", help="Marker tracker: fake, stereo (needs --stereo, --cameras)."
+        ),
         true_arm: Path = typer.Option(
-            None, "--true-arm", help="True-arm file for the fake tracker [default: built-in]."
+            None, "--true-arm", help="True-arm file of the fake rig [default: built-in]."
+        ),
+        stereo: Path = typer.Option(
+            None, "--stereo", help="stereo.yaml (armctl stereo calibrate) for --tracker stereo."
+        ),
+        cameras: str = typer.Option(
+            None, "--cameras", help="The stereo tracker's cameras: fake, basler."
+        ),
+        camera_config: Path = typer.Option(None, "--camera-config", help="Camera config YAML."),
+        camera_opt: list[str] = typer.Option(
+            None, "--camera-opt", help="Camera option KEY=VALUE (repeatable)."
         ),
         backend: str = typer.Option("fake", "--backend", help="Pressure backend: fake, itv0030."),
         port: str = typer.Option(None, "--port", help="Serial port (itv0030 backend)."),
@@ -92,7 +104,8 @@ def register(app: typer.Typer) -> None:
 
         opts = GotoOptions(
             tolerance_mm=tolerance_mm, max_iterations=max_iterations, tracker=tracker,
-            true_arm=true_arm, backend=backend, port=port,
+            true_arm=true_arm, stereo=stereo, cameras=cameras, camera_config=camera_config,
+            camera_opts=parse_key_values(camera_opt, "--camera-opt"), backend=backend, port=port,
             backend_opts=parse_key_values(backend_opt, "--backend-opt"),
             rig=rig, arm=arm, rate_hz=rate,
             out=out, force=force, timeout_s=timeout_s, hold_s=hold_s,

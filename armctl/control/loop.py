@@ -160,6 +160,7 @@ class TipLoop:
         self._last_tip_ns: int | None = None
         self._t_start: int | None = None
         self._cmd_at_measure: np.ndarray | None = None
+        self._measure_t: int | None = None  # when the measuring phase began (mono ns)
 
     # ------------------------------------------------------------------ loop thread
     def _route(self, current: np.ndarray, final: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -217,6 +218,11 @@ class TipLoop:
     def fault(self) -> str | None:
         return self._fault
 
+    def wants_markers(self) -> bool:
+        """Is this target active (a tracker that films on demand, the stereo one, asks)?"""
+        return (self._ctx is not None and self._t_start is not None and not self.done
+                and self._fault is None)
+
     def stop(self) -> None:
         self._ctx = None
 
@@ -273,6 +279,7 @@ class TipLoop:
                 self._phase = "measuring"
                 self._tips, self._press = [], []
                 self._cmd_at_measure = np.array(command_kpa, dtype=float)
+                self._measure_t = mono_ns
         elif self._phase == "measuring":
             self._press.append(m)
 
@@ -287,9 +294,9 @@ class TipLoop:
         tip = np.asarray(pos[i], dtype=float)
         if not np.isfinite(tip).all():
             return  # not seen: on_sample notices when it has been too long
-        self._last_tip_ns = mono_ns
-        if self._phase != "measuring":
-            return
+        self._last_tip_ns = max(mono_ns, self._last_tip_ns or mono_ns)
+        if self._phase != "measuring" or mono_ns < (self._measure_t or 0):
+            return  # a frame filmed before the regulators settled (delivered late)
         self._tips.append(tip)
         if len(self._tips) >= self._n_markers() and self._press:
             try:

@@ -38,6 +38,10 @@ class GotoOptions:
     max_iterations: int = 15
     tracker: str = "fake"
     true_arm: str | Path | None = None
+    stereo: str | Path | None = None  # stereo.yaml (armctl stereo calibrate): --tracker stereo
+    cameras: str | None = None  # the stereo tracker's cameras: fake | basler
+    camera_config: str | Path | None = None
+    camera_opts: dict[str, str] = field(default_factory=dict)
     backend: str = "fake"
     port: str | None = None
     backend_opts: dict[str, str] = field(default_factory=dict)
@@ -149,13 +153,15 @@ def command_box(arm: Any, max_pressure_kpa: float | None) -> tuple[np.ndarray, n
 
 def make_tracker(kind: str, true_arm: Any, time_scale: float) -> Any:
     """The live marker tracker: an observer with ``add_listener`` (InputError if none). The
-    fake tracker's rate follows ``time_scale`` (it films the sped-up simulated arm)."""
+    fake tracker's rate follows ``time_scale`` (it films the sped-up simulated arm); the
+    stereo one needs cameras and a stereo file (:func:`make_observers`)."""
     from armctl.trackers import check_kind
     from armctl.trackers import make_tracker as make_run_tracker
 
     k = check_kind(kind)
     if k == "none":
-        raise InputError("goto needs a live marker tracker (--tracker fake)", field="--tracker")
+        raise InputError("goto needs a live marker tracker (--tracker fake|stereo)",
+                         field="--tracker")
     if k == "fake":
         from armctl.sim.tracker import FakeTracker
         from armctl.sim.truearm import load_true_arm
@@ -167,6 +173,44 @@ def make_tracker(kind: str, true_arm: Any, time_scale: float) -> Any:
         raise InputError(f"tracker {k!r} does not deliver live markers to a closed loop",
                          field="--tracker")
     return tr
+
+
+def camera_setup(opts: GotoOptions) -> Any:
+    """The cameras of a goto (``--cameras``, ``--camera-config``, ``--camera-opt``), checked
+    as ``armctl run`` checks them (nothing opened)."""
+    from armctl.cameras.config import load_camera_config
+    from armctl.cameras.registry import check_camera_kind
+    from armctl.protocol.cameras import CameraSetup
+
+    kind = check_camera_kind(opts.cameras or "none")
+    cfg = None if opts.camera_config is None else Path(opts.camera_config)
+    options = {str(k): str(v) for k, v in (opts.camera_opts or {}).items()}
+    if kind == "none":
+        if cfg is not None or options:
+            raise InputError("--camera-config/--camera-opt need --cameras fake|basler",
+                             field="--cameras")
+        return CameraSetup()
+    load_camera_config(cfg, options)
+    return CameraSetup(kind, cfg, options, {"backend": "command line"})
+
+
+def make_observers(opts: GotoOptions, time_scale: float, cameras: Any) -> tuple[list[Any], Any]:
+    """(the run's observers before the loop, the tracker among them). The stereo tracker
+    comes with its camera observer (as in ``armctl run``: :mod:`armctl.runner.execute`)."""
+    from armctl.trackers import check_kind
+
+    k = check_kind(opts.tracker)
+    if k != "stereo":
+        if cameras.enabled or opts.stereo is not None:
+            raise InputError("--cameras and --stereo go with --tracker stereo in goto",
+                             field="--cameras" if cameras.enabled else "--stereo")
+        tracker = make_tracker(k, opts.true_arm, time_scale)
+        return [tracker], tracker
+    from armctl.runner.execute import RunOptions, _make_observers
+
+    observers = _make_observers(RunOptions(stereo=opts.stereo, true_arm=opts.true_arm), k,
+                                cameras)
+    return observers, next(o for o in observers if hasattr(o, "add_listener"))
 
 
 def _load_arm(arm: Any) -> Any:
@@ -184,6 +228,7 @@ class Prepared:
     backend: Any
     tracker: Any
     loop: TipLoop
+    observers: list[Any]
     schedule: Any
     out: Path
     ik: Any
@@ -207,7 +252,7 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
     from armctl.hal.rig import load_rig
     from armctl.outputs import check_output
     from armctl.protocol.schedule import Schedule, Segment
-    from armctl.runner.execute import default_out_path
+    from armctl.runner.execute import _check_out, default_out_path
 
     target = validate_target(target_mm)
     _number(opts.tolerance_mm, "--tolerance-mm", 0.0)
@@ -232,8 +277,9 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
         raise InputError(
             f"commands up to {float(np.max(hi)):g} kPa would exceed the interlock limit "
             f"{float(np.min(interlock)):g} kPa of the rig", field="--max-pressure-kpa")
+    cameras = camera_setup(opts)
     out = Path(opts.out) if opts.out else default_out_path("goto", opts.runs_dir)
-    check_output(out, "--out", force=opts.force, suffix=".mcap")
+    _check_out(out, opts.force, cameras.enabled)
     if opts.learn is not None:
         check_output(opts.learn, "--learn", force=opts.force, suffix=(".yaml", ".yml"))
     ik = arm.reach(target, tol_mm=min(0.01, 0.1 * float(opts.tolerance_mm)),
@@ -241,16 +287,22 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
     bopts = {str(k): str(v) for k, v in (opts.backend_opts or {}).items()}
     if opts.backend == "fake" and "time_scale" not in bopts and ts != 1:
         bopts["time_scale"] = repr(1.0 / ts)
-    tracker = make_tracker(opts.tracker, opts.true_arm, ts)
+    observers, tracker = make_observers(opts, ts, cameras)  # last: cameras may hold devices
     loop = TipLoop(
         arm, target, ik.pressures_kpa, lo, hi,
         settings=settings_from(opts), reachable=ik.reachable,
         ik_residual_mm=float(ik.residual_mm), rate_hz=float(opts.rate_hz), time_scale=ts,
         label=f"goto {' '.join(f'{v:g}' for v in target)}",
     )
-    tracker.add_listener(loop.on_markers)
-    backend = create_backend(opts.backend, rig=rig, port=opts.port, options=bopts,
-                             n_channels=arm.n_chambers)
+    try:
+        tracker.add_listener(loop.on_markers)
+        backend = create_backend(opts.backend, rig=rig, port=opts.port, options=bopts,
+                                 n_channels=arm.n_chambers)
+    except BaseException:
+        for obs in observers:
+            with contextlib.suppress(Exception):
+                obs.stop()
+        raise
     n = max(1, int(round((opts.timeout_s + opts.hold_s) * ts * opts.rate_hz)))  # timeout
     zeros = np.zeros(arm.n_chambers)
     seg = Segment(step_index=0, kind="goto", label=loop.label, start_kpa=zeros,
@@ -261,7 +313,8 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
         max_pressure_kpa=interlock,
         meta={"protocol": "goto", "steps": [{"index": 0, "kind": "goto", "label": loop.label}]},
     )
-    return Prepared(arm, rig, backend, tracker, loop, schedule, out, ik, opts, bopts)
+    return Prepared(arm, rig, backend, tracker, loop, [*observers, loop], schedule, out, ik,
+                    opts, bopts)
 
 
 def run_prepared(prep: Prepared) -> GotoResult:
@@ -294,7 +347,7 @@ def run_prepared(prep: Prepared) -> GotoResult:
     try:
         result = run_schedule(
             prep.schedule, prep.backend, arm=prep.arm, log=log,
-            observers=[prep.tracker, prep.loop], run_dir=prep.out.with_suffix(""),
+            observers=prep.observers, run_dir=prep.out.with_suffix(""),
             run_meta=meta, install_signals=opts.install_signals,
             options={"time_scale": float(opts.time_scale), "backend": opts.backend},
         )

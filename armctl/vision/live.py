@@ -7,6 +7,15 @@ cameras' frames by trigger id, measures the markers (:class:`~armctl.vision.trac
 and logs ``/markers/measured`` (as ``armctl track`` does) and ``/camera/<name>/annotations``
 (``foxglove.ImageAnnotations`` over the previews). With ``--stereo`` the run also logs
 ``foxglove.CameraCalibration`` for each camera (:func:`calibration_messages`).
+
+Closed loop (``armctl goto --tracker stereo``, protocol ``goto``/``path`` steps): a listener
+added with :meth:`StereoLiveTracker.add_listener` gets every measurement as
+``fn(t_mono_ns, sample, names, positions mm)`` (NaN rows: not seen; never invented), on the
+log thread (measurements are handed over from the worker and delivered by ``on_sample``), as
+the fake tracker does. While a listener wants markers (its owner's ``wants_markers()``, if it
+has one), the tracker fires the software-triggered cameras itself from ``on_sample``: one
+trigger at a time (the next once the last pair is measured, or after ``trigger_timeout_s``),
+at most ``trigger_hz``, so the queue stays bounded and the pressure loop never waits.
 """
 
 from __future__ import annotations
@@ -14,6 +23,8 @@ from __future__ import annotations
 import contextlib
 import queue
 import threading
+from collections import deque
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -82,6 +93,8 @@ class StereoLiveTracker:
     """Observer measuring the markers from the camera observer's frames during a run."""
 
     name = "tracker-stereo"
+    trigger_hz = 50.0  # closed loop: at most this many software triggers per second (wall)
+    trigger_timeout_s = 0.5  # a trigger whose pair never got measured is given up after this
 
     def __init__(self, stereo_path: str | Path, live: bool = True, queue_pairs: int = 4) -> None:
         from armctl.vision.stereo_file import load_stereo
@@ -101,6 +114,26 @@ class StereoLiveTracker:
         self.n_written = 0
         self.n_dropped = 0
         self._pool: Any = None
+        self._cams: Any = None
+        self.listeners: list[Callable[[int, int, list[str], np.ndarray], None]] = []
+        self._measured: deque[tuple[int, int, list[str], np.ndarray]] = deque(maxlen=64)
+        self._trigger_t: int | None = None  # mono time of the trigger in flight (closed loop)
+        self._done_t = -1  # mark time of the last pair measured
+        self.n_triggered = 0
+
+    def add_listener(self, fn: Callable[[int, int, list[str], np.ndarray], None]) -> None:
+        """Call ``fn(t_mono_ns, sample, names, positions (n_markers, 3) mm, NaN = not seen)``
+        on the log thread for every measurement (closed-loop control); the time and sample
+        are the frames' capture mark. Needs software-triggered cameras (the tracker fires
+        them while a listener wants markers)."""
+        cams = self._cams
+        if cams is not None and cams.config.trigger != "software":
+            raise InputError(
+                "a closed loop with the stereo tracker needs software-triggered cameras "
+                f"(camera trigger is {cams.config.trigger!r})",
+                field="--camera-opt",
+            )
+        self.listeners.append(fn)
 
     def attach(self, camera_observer: Any) -> None:
         """Check the stereo file against the cameras and subscribe to their frames."""
@@ -138,6 +171,7 @@ class StereoLiveTracker:
         self.scale = {n: (1.0 / prev.factor if prev else 1.0) for n in self.cameras}
         if self.live:
             camera_observer.frame_listeners.append(self.on_frame)
+            self._cams = camera_observer
 
     # ------------------------------------------------------------ Observer API
     def start(self, ctx: Any) -> None:
@@ -180,7 +214,24 @@ class StereoLiveTracker:
         return None
 
     def on_sample(self, mono_ns: int, sample: int, command_kpa: Any, measured_kpa: Any) -> None:
-        return None
+        """Log thread: deliver the measurements made since the last sample to the listeners
+        and fire the cameras when a listener wants markers (never blocks)."""
+        if not self.listeners or self._ctx is None:
+            return
+        while self._measured:
+            t, k, names, pos = self._measured.popleft()
+            for fn in self.listeners:
+                fn(t, k, names, pos)
+        busy = self._trigger_t is not None and self._done_t < self._trigger_t
+        if busy and mono_ns - self._trigger_t < self.trigger_timeout_s * 1e9:
+            return
+        if self._trigger_t is not None and mono_ns - self._trigger_t < 1e9 / self.trigger_hz:
+            return
+        if not any(_wants(fn) for fn in self.listeners):
+            return
+        self._trigger_t = mono_ns
+        self.n_triggered += 1
+        self._cams.on_capture(mono_ns, sample, "stereo tracker", {"tracker": "stereo"})
 
     def fault(self) -> str | None:
         return self._fault
@@ -197,7 +248,11 @@ class StereoLiveTracker:
             with contextlib.suppress(Exception):
                 self._ctx.log.metadata(
                     "stereo_tracker",
-                    {"pairs_written": str(self.n_written), "frames_dropped": str(self.n_dropped)},
+                    {
+                        "pairs_written": str(self.n_written),
+                        "frames_dropped": str(self.n_dropped),
+                        "triggered": str(self.n_triggered),
+                    },
                 )
         self._ctx = None
 
@@ -236,9 +291,19 @@ class StereoLiveTracker:
                         f"/camera/{n}/annotations", annotations(r, i, wall, self.scale[n]), wall
                     )
                 self.n_written += 1
+                if self.listeners:  # to the log thread (on_sample), in order
+                    self._measured.append((entry["t"], entry["sample"], r.names, r.position_mm))
+                self._done_t = entry["t"]
             except Exception as e:  # noqa: BLE001 - a tracker failure ends the run safely
                 self._fault = f"stereo tracker failed: {type(e).__name__}: {e}"
                 return
+
+
+def _wants(fn: Any) -> bool:
+    """Does a listener want markers now? Its owner's ``wants_markers()`` (a TipLoop: while
+    its target is active), else always."""
+    wants = getattr(getattr(fn, "__self__", None), "wants_markers", None)
+    return True if wants is None else bool(wants())
 
 
 def detect_images(a: np.ndarray, b: np.ndarray, mf: Any) -> tuple[np.ndarray, np.ndarray]:
