@@ -196,8 +196,19 @@ class StereoLiveTracker:
         for n in self.cameras:
             ctx.log.register(f"/camera/{n}/annotations", "foxglove.ImageAnnotations")
         self._pool = _start_pool(self.tracker.markers)
+        self._warm_up()
         self._thread = threading.Thread(target=self._work, name="armctl-stereo", daemon=True)
         self._thread.start()
+
+    def _warm_up(self) -> None:
+        """Pay the first measurement's one-off costs (imports: ~0.7 s) before the run's first
+        sample, so a closed loop's first marker is not late."""
+        from scipy.optimize import linear_sum_assignment  # noqa: F401 - what naming imports
+
+        w, h = self.sf.image_size
+        px = np.array([[w / 2.0, h / 2.0], [w / 4.0, h / 4.0]])
+        self.tracker.from_blobs(px, px)
+        self.tracker.reset()
 
     def on_frame(self, camera: str, trigger: Any, image: np.ndarray) -> None:
         """From the camera observer's grab thread: never blocks."""
