@@ -99,7 +99,8 @@ def attach_loops(compiled: Any, observers: list[Any], time_scale: float) -> list
     trackers = [o for o in observers if hasattr(o, "add_listener")]
     if not trackers:
         raise InputError(
-            "goto and path steps need a live marker tracker (--tracker fake)", field="--tracker"
+            "goto and path steps need a live marker tracker (--tracker fake|stereo)",
+            field="--tracker",
         )
     arm = compiled.arm
     lo, hi = (np.asarray(x, dtype=float) for x in arm.pressure_range_kpa())
