@@ -25,6 +25,21 @@ ELF_1M = BUILD_DIR / "armctl-board-1m.elf"
 ELF_HANG = BUILD_DIR / "armctl-board-hang.elf"  # test build: hangs on HEARTBEAT
 
 
+def elf_problem(path: Path) -> str | None:
+    """Why ``path`` is not an AVR firmware image the harness can load (None if it is one): the
+    ELF magic, 32-bit little-endian, machine EM_AVR (83)."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(20)
+    except OSError as e:
+        return f"cannot be read ({e.strerror})"
+    if head[:4] != b"\x7fELF":
+        return "not an ELF file (build one with make -C firmware)"
+    if head[4] != 1 or head[5] != 1 or int.from_bytes(head[18:20], "little") != 83:
+        return "an ELF file, but not an AVR (8-bit Atmel) firmware image"
+    return None
+
+
 def default_elf(baud: int) -> Path:
     """The shipped build for a line rate (115200 or 1000000 baud)."""
     if baud == 1_000_000:

@@ -153,6 +153,8 @@ def _emulate_firmware(
     rig = load_rig(rig_path)
     if elf is not None and not Path(elf).is_file():
         raise InputError(f"{elf} does not exist", field="ELF")
+    if elf is not None and fw.elf_problem(Path(elf)):
+        raise InputError(f"{elf}: {fw.elf_problem(Path(elf))}", field="ELF")
     # the harness streams the log (line by line, so it can be read while it runs)
     log = check_output(dac_log, "--dac-log") if dac_log else None
     target = Path(elf) if elf else fw.default_elf(baud)

@@ -29,7 +29,9 @@ Options (``--backend-opt``) are listed in ``OPTIONS`` and in docs/hardware.md.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
+import stat
 import struct
 import threading
 import time
@@ -318,9 +320,16 @@ class Itv0030Backend:
             self._hb_thread.start()
 
     def _check_port_exists(self) -> None:
-        if "://" not in self.port and not os.path.exists(self.port):
+        if "://" in self.port:
+            return
+        if not os.path.exists(self.port):
             raise InputError(
                 f"serial port {self.port} does not exist (see 'armctl ports')", field="--port"
+            )
+        if not stat.S_ISCHR(os.stat(self.port).st_mode):
+            raise InputError(
+                f"{self.port} is not a serial port (not a character device; see 'armctl ports')",
+                field="--port",
             )
 
     def _open_port(self) -> None:
@@ -336,6 +345,10 @@ class Itv0030Backend:
         except InputError:
             raise
         except Exception as e:
+            if getattr(e, "errno", None) == errno.ENOTTY or "Inappropriate ioctl" in str(e):
+                raise InputError(
+                    f"{self.port} is not a serial port ({e})", field="--port"
+                ) from None
             raise BackendError(f"cannot open serial port {self.port}: {e}") from None
 
     def _handshake(self) -> None:
