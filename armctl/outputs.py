@@ -7,7 +7,7 @@
     with open_output(out, force=force) as f:        # binary file, written atomically
         f.write(data)                               # (text=True: a UTF-8 text file)
     write_output(out, text_or_bytes, force=force)   # the same in one call
-    save_figure(fig, out, force=force)              # a matplotlib figure
+    save_figure(fig, out, force=force)              # a matplotlib figure (then closed)
 
 The rule:
 
@@ -273,10 +273,16 @@ def open_output(
 def save_figure(
     fig: Any, path: str | Path, *, force: bool = False, flag: str | None = "--plot"
 ) -> Path:
-    """Save a matplotlib figure atomically; the format is the suffix (PLOT_SUFFIXES)."""
+    """Save a matplotlib figure atomically, then close it (saved or not); the format is the
+    suffix (PLOT_SUFFIXES)."""
+    import matplotlib.pyplot as plt
+
     fmt = Path(path).suffix.lstrip(".").lower() or "png"
-    with open_output(path, force=force, flag=flag) as f:
-        fig.savefig(f, format=fmt)
+    try:
+        with open_output(path, force=force, flag=flag) as f:
+            fig.savefig(f, format=fmt)
+    finally:
+        plt.close(fig)
     return Path(path)
 
 

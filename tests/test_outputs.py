@@ -325,3 +325,19 @@ def test_a_derived_log_is_never_its_input(tmp_path: Path) -> None:
         check_new_log(tmp_path / "out.txt", src, "--out")
     assert check_new_log(tmp_path / "out.mcap", src, "--out") == (src, tmp_path / "out.mcap")
     assert src.read_bytes() == SENTINEL
+
+
+def test_save_figure_closes_the_figure_saved_or_not(tmp_path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from armctl.outputs import save_figure
+
+    out = tmp_path / "fig.png"
+    save_figure(plt.figure(), out)
+    assert out.read_bytes().startswith(b"\x89PNG") and plt.get_fignums() == []
+    with pytest.raises(InputError, match="already exists"):
+        save_figure(plt.figure(), out)
+    assert plt.get_fignums() == []

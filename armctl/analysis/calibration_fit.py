@@ -299,10 +299,7 @@ def plot_fits(
     a2.grid(alpha=0.3)
     fig.suptitle(title + " (curves: monotone PCHIP, as the model interpolates)", fontsize=10)
     fig.tight_layout()
-    try:
-        save_figure(fig, path, force=force)
-    finally:
-        plt.close(fig)
+    save_figure(fig, path, force=force)
 
 
 MIN_STEP_MM = 1e-3

@@ -424,7 +424,4 @@ def plot_groups(
         ax.legend(fontsize=7, loc="upper left")
     fig.text(0.01, 0.01, note, fontsize=7, color="0.3")
     fig.tight_layout(rect=(0, 0.04, 1, 1))
-    try:
-        save_figure(fig, path, force=force)
-    finally:
-        plt.close(fig)
+    save_figure(fig, path, force=force)

@@ -297,7 +297,4 @@ def _plot_views(sf: Any, path: Path, force: bool) -> None:
     fig.tight_layout()
     from armctl.outputs import save_figure
 
-    try:
-        save_figure(fig, path, force=force)
-    finally:
-        plt.close(fig)
+    save_figure(fig, path, force=force)

@@ -385,8 +385,5 @@ def plot(
         fontsize=10,
     )
     fig.tight_layout()
-    try:
-        save_figure(fig, path, force=force)
-    finally:
-        plt.close(fig)
+    save_figure(fig, path, force=force)
     return path
