@@ -186,13 +186,11 @@ class ResolvedCamera(_Strict):
 
     def settings(self) -> dict[str, Any]:
         """The settings the camera is asked for (a device adds what it reports itself)."""
-        return {
-            "exposure_us": self.exposure_us,
-            "gain_db": self.gain_db,
-            "width": self.width,
-            "height": self.height,
-            "pixel_format": self.pixel_format,
-        }
+        return {k: getattr(self, k) for k in REQUESTED_SETTINGS}
+
+
+#: what :meth:`ResolvedCamera.settings` lists, in this order
+REQUESTED_SETTINGS = ("exposure_us", "gain_db", "width", "height", "pixel_format")
 
 
 def default_config() -> CamerasConfig:
