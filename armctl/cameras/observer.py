@@ -184,7 +184,7 @@ class CameraObserver:
         self._writer.start()
         for s in self._streams:
             s.dev.start(cfg.trigger, cfg.fps)
-            s.settings = {**_as_settings(s.cfg), **s.dev.settings()}
+            s.settings = {**s.cfg.settings(), **s.dev.settings()}
             self._first_clock(s)
         now = time.monotonic_ns()
         wall = ctx.clock.wall_ns(now)
@@ -487,11 +487,7 @@ class CameraObserver:
                                 f"({trig.label})"
                                 + (" (end of run)" if self._stop.is_set() else ""),
                             )
-                            if time.monotonic_ns() - s.last_frame_ns > cfg.lost_after_s * 1e9:
-                                raise CameraLost(
-                                    f"camera {name} ({s.dev.info.serial}): no frame for "
-                                    f"{cfg.lost_after_s} s"
-                                )
+                            _check_not_lost(s, name, cfg.lost_after_s)
                             continue
                         self._handle(s, frame, trig, t_fire)
                     finally:
@@ -499,11 +495,7 @@ class CameraObserver:
                 else:
                     frame = self._grab_for(s, 0.1)
                     if frame is None:
-                        if time.monotonic_ns() - s.last_frame_ns > cfg.lost_after_s * 1e9:
-                            raise CameraLost(
-                                f"camera {name} ({s.dev.info.serial}): no frame for "
-                                f"{cfg.lost_after_s} s"
-                            )
+                        _check_not_lost(s, name, cfg.lost_after_s)
                         continue
                     self._handle(s, frame, None, None)
         except CameraError as e:
@@ -714,11 +706,7 @@ class CameraObserver:
             pass
 
 
-def _as_settings(c: ResolvedCamera) -> dict[str, Any]:
-    return {
-        "exposure_us": c.exposure_us,
-        "gain_db": c.gain_db,
-        "width": c.width,
-        "height": c.height,
-        "pixel_format": c.pixel_format,
-    }
+def _check_not_lost(s: Any, name: str, lost_after_s: float) -> None:
+    """CameraLost when stream ``s`` has had no frame for ``lost_after_s``."""
+    if time.monotonic_ns() - s.last_frame_ns > lost_after_s * 1e9:
+        raise CameraLost(f"camera {name} ({s.dev.info.serial}): no frame for {lost_after_s} s")
