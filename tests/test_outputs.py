@@ -309,3 +309,35 @@ def test_frame_files_never_land_in_an_existing_frame_folder(work: Path) -> None:
                "--cameras", "fake", "--out", str(out))
     assert r.returncode == 2 and "frame folder" in r.stderr and str(frames) in r.stderr
     assert not out.exists() and os.listdir(frames) == ["left"]
+
+
+def test_a_derived_log_is_never_its_input(tmp_path: Path) -> None:
+    from armctl.outputs import check_new_log
+
+    src = tmp_path / "run.mcap"
+    src.write_bytes(SENTINEL)
+    (tmp_path / "sub").mkdir()
+    for same in (src, tmp_path / "sub" / ".." / "run.mcap"):
+        with pytest.raises(InputError, match="must be a new file") as ei:
+            check_new_log(same, src, "-o", force=True)
+        assert "-o" in str(ei.value)
+    with pytest.raises(InputError, match=r"must be a \.mcap file"):
+        check_new_log(tmp_path / "out.txt", src, "--out")
+    assert check_new_log(tmp_path / "out.mcap", src, "--out") == (src, tmp_path / "out.mcap")
+    assert src.read_bytes() == SENTINEL
+
+
+def test_save_figure_closes_the_figure_saved_or_not(tmp_path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from armctl.outputs import save_figure
+
+    out = tmp_path / "fig.png"
+    save_figure(plt.figure(), out)
+    assert out.read_bytes().startswith(b"\x89PNG") and plt.get_fignums() == []
+    with pytest.raises(InputError, match="already exists"):
+        save_figure(plt.figure(), out)
+    assert plt.get_fignums() == []

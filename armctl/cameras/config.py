@@ -184,6 +184,14 @@ class ResolvedCamera(_Strict):
     calibration: Calibration | None = None
     fake: FakeOptions
 
+    def settings(self) -> dict[str, Any]:
+        """The settings the camera is asked for (a device adds what it reports itself)."""
+        return {k: getattr(self, k) for k in REQUESTED_SETTINGS}
+
+
+#: what :meth:`ResolvedCamera.settings` lists, in this order
+REQUESTED_SETTINGS = ("exposure_us", "gain_db", "width", "height", "pixel_format")
+
 
 def default_config() -> CamerasConfig:
     """The paper's pair: two 1600 x 1200 cameras "left" and "right", software-triggered."""

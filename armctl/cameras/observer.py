@@ -109,6 +109,7 @@ class CameraObserver:
         self._latest_sample: int | None = None
         self._drawn: dict[int, int | None] = {}  # trigger id -> sample whose pressures were drawn
         self._scene: tuple[bytes, np.ndarray | None] = (b"", None)
+        self._t0_ns: int | None = None  # the run's first sample (the true arm's fault clock)
         self.pairs_complete = 0
 
     # ------------------------------------------------------------------ Observer API
@@ -183,7 +184,7 @@ class CameraObserver:
         self._writer.start()
         for s in self._streams:
             s.dev.start(cfg.trigger, cfg.fps)
-            s.settings = {**_as_settings(s.cfg), **s.dev.settings()}
+            s.settings = {**s.cfg.settings(), **s.dev.settings()}
             self._first_clock(s)
         now = time.monotonic_ns()
         wall = ctx.clock.wall_ns(now)
@@ -259,6 +260,8 @@ class CameraObserver:
         self, mono_ns: int, sample: int, command_kpa: np.ndarray, measured_kpa: np.ndarray
     ) -> None:
         if self._arm is not None:  # only the fake cameras draw the arm
+            if self._t0_ns is None:
+                self._t0_ns = int(mono_ns)
             m = np.asarray(measured_kpa, dtype=float)
             kpa = np.where(np.isfinite(m), m, np.asarray(command_kpa, dtype=float))
             self._latest_kpa, self._latest_sample = kpa, int(sample)
@@ -272,14 +275,21 @@ class CameraObserver:
         key = kpa.tobytes()
         cached = self._scene  # one tuple: grab threads may race here harmlessly
         if key == cached[0]:
-            return cached[1]
-        try:  # the true arm's markers, noiseless, after the base marker at the origin
-            pts = np.vstack([np.zeros((1, 3)), self._arm.positions(kpa)])
-            if not np.isfinite(pts).all():
+            pts = cached[1]
+        else:
+            try:  # the true arm's markers, noiseless, after the base marker at the origin
+                pts = np.vstack([np.zeros((1, 3)), self._arm.positions(kpa)])
+                if not np.isfinite(pts).all():
+                    pts = None
+            except Exception:  # noqa: BLE001 - outside the calibration: no markers drawn
                 pts = None
-        except Exception:  # noqa: BLE001 - outside the calibration: no markers drawn
-            pts = None
-        self._scene = (key, pts)
+            self._scene = (key, pts)
+        lose = self._arm.config.tracker.lose_tip_after_s  # fault injection, as the fake tracker
+        t0 = self._t0_ns
+        if pts is not None and lose is not None and t0 is not None and (
+            time.monotonic_ns() - t0 >= lose * 1e9
+        ):
+            pts = pts[:-1]  # the tip marker is hidden from the cameras
         return pts
 
     def fault(self) -> str | None:
@@ -477,11 +487,7 @@ class CameraObserver:
                                 f"({trig.label})"
                                 + (" (end of run)" if self._stop.is_set() else ""),
                             )
-                            if time.monotonic_ns() - s.last_frame_ns > cfg.lost_after_s * 1e9:
-                                raise CameraLost(
-                                    f"camera {name} ({s.dev.info.serial}): no frame for "
-                                    f"{cfg.lost_after_s} s"
-                                )
+                            _check_not_lost(s, name, cfg.lost_after_s)
                             continue
                         self._handle(s, frame, trig, t_fire)
                     finally:
@@ -489,11 +495,7 @@ class CameraObserver:
                 else:
                     frame = self._grab_for(s, 0.1)
                     if frame is None:
-                        if time.monotonic_ns() - s.last_frame_ns > cfg.lost_after_s * 1e9:
-                            raise CameraLost(
-                                f"camera {name} ({s.dev.info.serial}): no frame for "
-                                f"{cfg.lost_after_s} s"
-                            )
+                        _check_not_lost(s, name, cfg.lost_after_s)
                         continue
                     self._handle(s, frame, None, None)
         except CameraError as e:
@@ -704,11 +706,7 @@ class CameraObserver:
             pass
 
 
-def _as_settings(c: ResolvedCamera) -> dict[str, Any]:
-    return {
-        "exposure_us": c.exposure_us,
-        "gain_db": c.gain_db,
-        "width": c.width,
-        "height": c.height,
-        "pixel_format": c.pixel_format,
-    }
+def _check_not_lost(s: Any, name: str, lost_after_s: float) -> None:
+    """CameraLost when stream ``s`` has had no frame for ``lost_after_s``."""
+    if time.monotonic_ns() - s.last_frame_ns > lost_after_s * 1e9:
+        raise CameraLost(f"camera {name} ({s.dev.info.serial}): no frame for {lost_after_s} s")

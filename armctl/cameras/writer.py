@@ -19,7 +19,7 @@ import hashlib
 import os
 import queue
 import threading
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -133,27 +133,29 @@ class FrameWriter:
         """Fraction of the frame queue in use (0..1)."""
         return self._frames.qsize() / max(self._frames.maxsize, 1)
 
-    def submit(self, job: FrameJob) -> bool:
+    @staticmethod
+    def _offer(q: queue.Queue, job: Any) -> bool:
+        """Queue ``job`` without waiting; False if ``q`` is full."""
         try:
-            self._frames.put_nowait(job)
-            return True
+            q.put_nowait(job)
         except queue.Full:
-            with self._lock:
-                self.stats.dropped += 1
             return False
+        return True
+
+    def submit(self, job: FrameJob) -> bool:
+        if self._offer(self._frames, job):
+            return True
+        with self._lock:
+            self.stats.dropped += 1
+        return False
 
     def submit_preview(self, job: PreviewJob) -> bool:
-        if self.load > 0.5:
-            with self._lock:
-                self.stats.previews_dropped += 1
-            return False
-        try:
-            self._previews.put_nowait(job)
+        """Queue a preview unless frames wait (the frame queue over half full) or it is full."""
+        if self.load <= 0.5 and self._offer(self._previews, job):
             return True
-        except queue.Full:
-            with self._lock:
-                self.stats.previews_dropped += 1
-            return False
+        with self._lock:
+            self.stats.previews_dropped += 1
+        return False
 
     def close(self, timeout_s: float = 20.0) -> bool:
         """Write what is queued, then stop the threads. True if everything was written."""
@@ -171,14 +173,17 @@ class FrameWriter:
         with contextlib.suppress(queue.Full):
             q.put(None, timeout=timeout_s)
 
+    @staticmethod
+    def _jobs(q: queue.Queue) -> Iterator[Any]:
+        """A writer thread's jobs from ``q``, at lower priority, until the stop mark (None)."""
+        lower_priority()
+        while (job := q.get()) is not None:
+            yield job
+
     def _frame_loop(self) -> None:
         import time
 
-        lower_priority()
-        while True:
-            job = self._frames.get()
-            if job is None:
-                return
+        for job in self._jobs(self._frames):
             t0 = time.perf_counter()
             try:
                 parts = encode_frame(job.image, job.pixel_format, self.image_format, self.png_level)
@@ -237,11 +242,7 @@ class FrameWriter:
         return encode_png(small, 6)
 
     def _preview_loop(self) -> None:
-        lower_priority()
-        while True:
-            job = self._previews.get()
-            if job is None:
-                return
+        for job in self._jobs(self._previews):
             if self._on_preview is None:
                 continue
             try:

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from armctl.errors import OutOfRangeError
+from armctl.errors import InputError, OutOfRangeError
 
 
 def pchip_slopes(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -67,7 +67,35 @@ def _edge_slope(h0: float, h1: float, m0: float, m1: float) -> float:
     return float(d)
 
 
-class Curve:
+def chamber_array(
+    values: Any, names: Sequence[str], what: str, field: str, error: type[InputError]
+) -> np.ndarray:
+    """``values`` as floats with one entry per chamber (``names``, segment-major) on the last
+    axis, or ``error`` naming ``what`` they are (``"pressures"``) and the shape they have."""
+    a = np.asarray(values, dtype=float)
+    if a.ndim == 0 or a.shape[-1] != len(names):
+        raise error(
+            f"expected {len(names)} {what} (segment-major {','.join(names)}), got shape {a.shape}",
+            field=field,
+        )
+    return a
+
+
+class _Knots:
+    """What a curve on knots ``x`` (ascending) shares: its domain [lo, hi]."""
+
+    x: np.ndarray
+
+    @property
+    def lo(self) -> float:
+        return float(self.x[0])
+
+    @property
+    def hi(self) -> float:
+        return float(self.x[-1])
+
+
+class Curve(_Knots):
     """One monotone PCHIP curve y(x) on [x[0], x[-1]]; evaluation, derivative and inverse."""
 
     def __init__(self, x: Sequence[float], y: Sequence[float]) -> None:
@@ -105,14 +133,6 @@ class Curve:
         )
         coef[d == 0.0] = c[d == 0.0]  # unchanged pieces stay bit-identical
         return Pieces(knots, coef, float(self.y[0]))
-
-    @property
-    def lo(self) -> float:
-        return float(self.x[0])
-
-    @property
-    def hi(self) -> float:
-        return float(self.x[-1])
 
     def _interval(self, xv: np.ndarray) -> np.ndarray:
         k = np.searchsorted(self.x, xv, side="right") - 1
@@ -162,7 +182,7 @@ class Curve:
         return self.x[k] + t
 
 
-class Pieces:
+class Pieces(_Knots):
     """A piecewise cubic: knots ``x``, per-interval coefficients ``coef`` (t = x - x_k), and
     its value ``y0`` at the first knot (what elongations are measured from)."""
 
@@ -170,14 +190,6 @@ class Pieces:
         self.x = np.asarray(x, dtype=float)
         self.coef = np.asarray(coef, dtype=float)
         self.y = np.array([y0])
-
-    @property
-    def lo(self) -> float:
-        return float(self.x[0])
-
-    @property
-    def hi(self) -> float:
-        return float(self.x[-1])
 
 
 class CurveBank:
@@ -287,13 +299,7 @@ class ArmCalibration:
 
     # -- checks -------------------------------------------------------------------------
     def check_pressures(self, p: np.ndarray, field: str = "pressures_kpa") -> np.ndarray:
-        p = np.asarray(p, dtype=float)
-        if p.ndim == 0 or p.shape[-1] != self.n_chambers:
-            raise OutOfRangeError(
-                f"expected {self.n_chambers} pressures (segment-major "
-                f"{','.join(self.names)}), got shape {p.shape}",
-                field=field,
-            )
+        p = chamber_array(p, self.names, "pressures", field, OutOfRangeError)
         bad = ~(np.isfinite(p) & (p >= self.lo) & (p <= self.hi))
         if bad.any():
             idx = np.argwhere(bad)[0]
