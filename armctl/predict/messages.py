@@ -232,18 +232,10 @@ class Predictor:
             offsets.append(len(items))
         return items, offsets
 
-    def encode_topics(
-        self,
-        samples: np.ndarray,
-        t_mono_ns: np.ndarray,
-        wall_ns: np.ndarray,
-        cmd_kpa: np.ndarray,
-        measured_kpa: np.ndarray,
-        visual: np.ndarray,
-    ) -> dict[str, tuple[np.ndarray, list[bytes]]]:
-        """The messages of :meth:`encode` by topic: ``topic -> (row of each message, JSON
-        bytes)``, rows ascending (bulk writers: ``replay --predict-only``)."""
-        e = self._encoded(samples, t_mono_ns, wall_ns, cmd_kpa, measured_kpa, visual)
+    def encode_topics(self, *batch: np.ndarray) -> dict[str, tuple[np.ndarray, list[bytes]]]:
+        """The messages of :meth:`encode` (same arguments) by topic: ``topic -> (row of each
+        message, JSON bytes)``, rows ascending (bulk writers: ``replay --predict-only``)."""
+        e = self._encoded(*batch)
         n = len(e.wall)
         state = [b""] * (2 * n)
         state[0::2] = e.state_c
@@ -261,15 +253,9 @@ class Predictor:
             "/prediction/backbone": (vis, e.scenes),
         }
 
-    def _encoded(
-        self,
-        samples: np.ndarray,
-        t_mono_ns: np.ndarray,
-        wall_ns: np.ndarray,
-        cmd_kpa: np.ndarray,
-        measured_kpa: np.ndarray,
-        visual: np.ndarray,
-    ) -> _Encoded:
+    def _encoded(self, *batch: np.ndarray) -> _Encoded:
+        """The arguments of :meth:`encode`, encoded per topic."""
+        samples, t_mono_ns, wall_ns, cmd_kpa, measured_kpa, visual = batch
         samples_l = np.asarray(samples, dtype=np.int64).tolist()
         t_l = np.asarray(t_mono_ns, dtype=np.int64).tolist()
         wall_l = np.asarray(wall_ns, dtype=np.int64).tolist()
