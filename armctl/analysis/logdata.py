@@ -320,7 +320,7 @@ def _load_run(
     command, step_arr = _series(cmd_cols[0], n_ch, cmd_cols[1])
     measured_s, _ = _series(meas_cols, n_ch)
     state_s, _ = _series(state_cols, 3)
-    rate = _rate(run, command)
+    rate = _rate(run, command, path)
     notes: list[str] = []
     if bad:
         notes.append(f"{bad} message(s) could not be decoded or had the wrong shape; skipped")
@@ -358,7 +358,7 @@ def _n_channels(run: dict[str, str]) -> int | None:
     return n if 0 < n <= 64 else None
 
 
-def _rate(run: dict[str, str], cmd: Series) -> float:
+def _rate(run: dict[str, str], cmd: Series, path: str | Path) -> float:
     try:
         r = float(run.get("rate_hz", "nan"))
         if np.isfinite(r) and r > 0:
@@ -374,7 +374,9 @@ def _rate(run: dict[str, str], cmd: Series) -> float:
                 r = float(1e9 / np.median(dt[ok] / ds[ok]))
             if np.isfinite(r) and 0 < r <= 1e6:
                 return r
-    raise InputError("cannot tell the log's sample rate (no run metadata, < 2 samples)")
+    raise InputError(
+        "cannot tell the log's sample rate (no run metadata, < 2 samples)", file=str(path)
+    )
 
 
 def sha256_of(path: str | Path) -> str:
