@@ -216,25 +216,7 @@ class LogWriter:
         self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None
     ) -> None:
         """Like :meth:`write` for an already JSON-encoded message (bytes)."""
-        log_time = int(log_time_ns)
-        pub = log_time if publish_time_ns is None else int(publish_time_ns)
-        with self._lock:
-            if self._closed or self.failure is not None:
-                self._count_dropped(1)
-                return
-            try:
-                ch = self._channels[topic]
-            except KeyError:
-                raise KeyError(f"topic {topic!r} is not registered") from None
-            ch.seq += 1
-            try:
-                self._writer.add_message(ch.id, ch.seq, log_time, pub, data)
-                self.message_count += 1
-                self._pending += 1
-                if time.monotonic() - self._last_flush >= self.flush_interval_s:
-                    self._flush_locked()
-            except OSError as e:
-                self._fail(e)
+        self.write_encoded_many([(topic, data, log_time_ns, publish_time_ns)])
 
     def write_encoded_many(self, items: list[tuple[str, bytes, int, int | None]]) -> None:
         """Like :meth:`write_encoded` for many ``(topic, data, log_time_ns, publish_time_ns)``

@@ -71,14 +71,7 @@ class _Rows:
         n = len(self.samples)
         for a in range(0, n, self.batch):
             sl = slice(a, a + self.batch)
-            topics = self.pred.encode_topics(
-                self.samples[sl],
-                self.t_mono[sl],
-                self.wall[sl],
-                self.cmd[sl],
-                self.meas[sl],
-                self.visual[sl],
-            )
+            topics = self.pred.encode_topics(*self._batch(sl))
             wall = self.wall[sl]
             m = len(wall)
             for r in range(0, m, WRITE_ROWS):
@@ -88,6 +81,13 @@ class _Rows:
                         w.write_encoded_topic(topic, data[i:j], wall[rows[i:j]].tolist())
         return n
 
+    def _batch(self, sl: slice) -> tuple[Any, ...]:
+        """The encoder's arguments for rows ``sl``."""
+        return (
+            self.samples[sl], self.t_mono[sl], self.wall[sl], self.cmd[sl], self.meas[sl],
+            self.visual[sl],
+        )  # fmt: skip
+
     def messages(self, sample: int) -> list[Any]:
         """The prediction messages of ``sample`` (once; [] if it has none)."""
         r = self.row_of.pop(sample, None)
@@ -96,14 +96,7 @@ class _Rows:
         if not (0 <= r - self._start < len(self._offsets) - 1):
             a = (r // self.batch) * self.batch
             sl = slice(a, a + self.batch)
-            self._items, self._offsets = self.pred.encode(
-                self.samples[sl],
-                self.t_mono[sl],
-                self.wall[sl],
-                self.cmd[sl],
-                self.meas[sl],
-                self.visual[sl],
-            )
+            self._items, self._offsets = self.pred.encode(*self._batch(sl))
             self._start = a
         k = r - self._start
         return self._items[self._offsets[k] : self._offsets[k + 1]]
