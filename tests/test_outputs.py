@@ -336,8 +336,10 @@ def test_save_figure_closes_the_figure_saved_or_not(tmp_path: Path) -> None:
     from armctl.outputs import save_figure
 
     out = tmp_path / "fig.png"
-    save_figure(plt.figure(), out)
-    assert out.read_bytes().startswith(b"\x89PNG") and plt.get_fignums() == []
+    fig = plt.figure()  # other tests in this process may hold figures of their own
+    save_figure(fig, out)
+    assert out.read_bytes().startswith(b"\x89PNG") and fig.number not in plt.get_fignums()
+    fig = plt.figure()
     with pytest.raises(InputError, match="already exists"):
-        save_figure(plt.figure(), out)
-    assert plt.get_fignums() == []
+        save_figure(fig, out)
+    assert fig.number not in plt.get_fignums()
