@@ -11,10 +11,10 @@ import random
 import resource
 import struct
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from _run_helpers import PROTOCOLS, PY, armctl
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -28,9 +28,6 @@ from armctl.log.writer import LogWriter
 from armctl.model import load_arm
 from armctl.replay.drive import replay_log
 from armctl.replay.predict_only import predict_only
-
-sys.path.insert(0, str(Path(__file__).parent))
-from _run_helpers import PROTOCOLS, PY, armctl  # noqa: E402
 
 
 @pytest.fixture(scope="module")

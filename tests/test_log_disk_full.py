@@ -9,16 +9,14 @@ import contextlib
 import json
 import resource
 import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).parent))
-from _camera_helpers import write_protocol  # noqa: E402
-from _run_helpers import PROTOCOLS, PY, ROOT  # noqa: E402
+from _camera_helpers import write_protocol
+from _run_helpers import PROTOCOLS, PY, ROOT
 
-from armctl.cli.info_cmd import log_info  # noqa: E402
-from armctl.log.reader import open_log  # noqa: E402
+from armctl.cli.info_cmd import log_info
+from armctl.log.reader import open_log
 
 
 def _limited(limit: int):

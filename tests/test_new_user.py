@@ -8,15 +8,12 @@ import re
 import shutil
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
-
-sys.path.insert(0, str(Path(__file__).parent))
-from _run_helpers import PROTOCOLS, PY, ROOT, armctl  # noqa: E402
+from _run_helpers import PROTOCOLS, PY, ROOT, armctl
 
 TINY = """\
 name: tiny

@@ -6,18 +6,15 @@ from __future__ import annotations
 import os
 import signal
 import subprocess
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _run_helpers import PROTOCOLS, PY, armctl
 
 from armctl.errors import InputError
 from armctl.outputs import OutputFile, check_output, open_output, write_output
-
-sys.path.insert(0, str(Path(__file__).parent))
-from _run_helpers import PROTOCOLS, PY, armctl  # noqa: E402
 
 SENTINEL = b"precious data, never to be replaced\n"
 

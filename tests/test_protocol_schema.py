@@ -4,19 +4,16 @@ accepts, flags structural mistakes, and is what the shipped protocols point thei
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 import jsonschema
 import pytest
 import yaml
+from _run_helpers import PROTOCOLS, armctl
 
 from armctl.errors import InputError
 from armctl.protocol import load_protocol
 from armctl.protocol.json_schema import MODELINE, protocol_json_schema
-
-sys.path.insert(0, str(Path(__file__).parent))
-from _run_helpers import PROTOCOLS, armctl  # noqa: E402
 
 BAD = Path(__file__).parent / "bad_protocols"
 VALIDATOR = jsonschema.Draft202012Validator(protocol_json_schema())

@@ -3,27 +3,19 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _run_helpers import armctl
+from _vision_helpers import BOARD_IN_ARM, write_views
 
-sys.path.insert(0, str(Path(__file__).parent))
-from _vision_helpers import BOARD_IN_ARM, write_views  # noqa: E402
-
-from armctl.cameras.fake import rig_camera  # noqa: E402
-from armctl.vision.board import BoardSpec, board_yaml  # noqa: E402
-from armctl.vision.camera import relative_pose  # noqa: E402
-from armctl.vision.stereo_file import load_stereo  # noqa: E402
+from armctl.cameras.fake import rig_camera
+from armctl.vision.board import BoardSpec, board_yaml
+from armctl.vision.camera import relative_pose
+from armctl.vision.stereo_file import load_stereo
 
 W, H = 800, 600
-ARMCTL = [sys.executable, "-m", "armctl"]
-
-
-def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run([*ARMCTL, *args], cwd=cwd, capture_output=True, text=True, timeout=120)
 
 
 @pytest.fixture(scope="module")
@@ -34,7 +26,7 @@ def bench(tmp_path_factory) -> dict:
     (tmp / "board.yaml").write_text(board_yaml(spec))
     d0, d1 = write_views(tmp / "views", cams, spec, 9, seed=1)
     h0, h1 = write_views(tmp / "held", cams, spec, 3, seed=7, registration=False)
-    r = _cli(
+    r = armctl(
         "stereo", "calibrate", "--board", "board.yaml", str(d0), str(d1), "-o", "stereo.yaml",
         "--arm-view", "zreg", f"--board-in-arm={BOARD_IN_ARM}", "--plot", "res.png", "--json",
         cwd=tmp,
@@ -76,7 +68,7 @@ def test_calibration_recovers_focal_lengths_baseline_and_distortion(bench) -> No
 
 def test_check_table_i_beats_the_paper(bench) -> None:
     h0, h1 = bench["held"]
-    r = _cli(
+    r = armctl(
         "stereo", "check", "--stereo", "stereo.yaml", str(h0), str(h1), "--json", cwd=bench["tmp"]
     )
     assert r.returncode == 0, r.stderr
@@ -92,7 +84,7 @@ def test_bad_inputs_exit_2_with_one_line(bench, tmp_path) -> None:
     tmp = bench["tmp"]
     d0, d1 = tmp / "views" / "cam0", tmp / "views" / "cam1"
     # an existing output without --force
-    r = _cli(
+    r = armctl(
         "stereo",
         "calibrate",
         "--board",
@@ -110,7 +102,7 @@ def test_bad_inputs_exit_2_with_one_line(bench, tmp_path) -> None:
     for i, f in enumerate(sorted(d1.iterdir())):
         img = cv2.imread(str(f), 0)
         cv2.imwrite(str(odd / f.name), img if i else cv2.resize(img, (640, 480)))
-    r = _cli(
+    r = armctl(
         "stereo",
         "calibrate",
         "--board",
@@ -126,7 +118,7 @@ def test_bad_inputs_exit_2_with_one_line(bench, tmp_path) -> None:
     (tmp_path / "other.yaml").write_text(
         board_yaml(BoardSpec(columns=5, rows=4, dictionary="DICT_4X4_50"))
     )
-    r = _cli(
+    r = armctl(
         "stereo",
         "calibrate",
         "--board",
@@ -145,7 +137,7 @@ def test_bad_inputs_exit_2_with_one_line(bench, tmp_path) -> None:
     for f in sorted(d0.iterdir())[:2]:
         (few0 / f.name).write_bytes(f.read_bytes())
         (few1 / f.name).write_bytes((d1 / f.name).read_bytes())
-    r = _cli(
+    r = armctl(
         "stereo",
         "calibrate",
         "--board",
@@ -162,16 +154,16 @@ def test_bad_inputs_exit_2_with_one_line(bench, tmp_path) -> None:
 
 
 def test_board_command_writes_png_and_yaml(tmp_path) -> None:
-    r = _cli(
+    r = armctl(
         "stereo", "board", "-o", "b.png", "--squares", "6x4", "--dpi", "100", "--json", cwd=tmp_path
     )
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
     assert res["board"]["columns"] == 6 and res["board"]["rows"] == 4
     assert (tmp_path / "b.yaml").exists() and (tmp_path / "b.png").stat().st_size > 1000
-    r = _cli("stereo", "board", "-o", "b.png", cwd=tmp_path)
+    r = armctl("stereo", "board", "-o", "b.png", cwd=tmp_path)
     assert r.returncode == 2 and "--force" in r.stderr
-    r = _cli("stereo", "board", "-o", "c.png", "--squares", "7by5", cwd=tmp_path)
+    r = armctl("stereo", "board", "-o", "c.png", "--squares", "7by5", cwd=tmp_path)
     assert r.returncode == 2 and "--squares" in r.stderr
 
 
@@ -187,9 +179,9 @@ def _documented_keys(command: str) -> set[str]:
 def test_json_shapes_are_documented(bench) -> None:
     assert set(bench["res"]) == _documented_keys("stereo calibrate")
     h0, h1 = bench["held"]
-    r = _cli(
+    r = armctl(
         "stereo", "check", "--stereo", "stereo.yaml", str(h0), str(h1), "--json", cwd=bench["tmp"]
     )
     assert set(json.loads(r.stdout)) == _documented_keys("stereo check")
-    r = _cli("stereo", "board", "-o", "doc.png", "--dpi", "60", "--json", cwd=bench["tmp"])
+    r = armctl("stereo", "board", "-o", "doc.png", "--dpi", "60", "--json", cwd=bench["tmp"])
     assert set(json.loads(r.stdout)) == _documented_keys("stereo board")

@@ -3,36 +3,25 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from _run_helpers import armctl
+from _vision_helpers import BOARD_IN_ARM, write_views
 
-sys.path.insert(0, str(Path(__file__).parent))
-from _vision_helpers import BOARD_IN_ARM, write_views  # noqa: E402
-
-from armctl.cameras.fake import rig_camera  # noqa: E402
-from armctl.errors import InputError  # noqa: E402
-from armctl.vision.blobs import detect_blobs  # noqa: E402
-from armctl.vision.board import BoardSpec, board_yaml  # noqa: E402
-from armctl.vision.render import Style, render_markers  # noqa: E402
-from armctl.vision.track import MarkerTracker  # noqa: E402
-from armctl.vision.triangulate import Stereo  # noqa: E402
+from armctl.cameras.fake import rig_camera
+from armctl.errors import InputError
+from armctl.vision.blobs import detect_blobs
+from armctl.vision.board import BoardSpec, board_yaml
+from armctl.vision.render import Style, render_markers
+from armctl.vision.track import MarkerTracker
+from armctl.vision.triangulate import Stereo
 
 W, H = 800, 600
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _cli(*args: str, cwd: Path) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "armctl", *args],
-        cwd=cwd,
-        capture_output=True,
-        text=True,
-        timeout=180,
-    )
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +33,7 @@ def run(tmp_path_factory) -> dict:
     spec = BoardSpec()
     (tmp / "board.yaml").write_text(board_yaml(spec))
     d0, d1 = write_views(tmp / "views", cams, spec, 8, seed=2)
-    r = _cli(
+    r = armctl(
         "stereo", "calibrate", "--board", "board.yaml", str(d0), str(d1), "-o", "stereo.yaml",
         "--arm-view", "zreg", f"--board-in-arm={BOARD_IN_ARM}", cwd=tmp,
     )  # fmt: skip
@@ -70,7 +59,7 @@ def test_run_track_analyze_matches_the_fake_tracker(run) -> None:
     from armctl.log.reader import open_log
 
     tmp = run["tmp"]
-    r = _cli("track", "run.mcap", "--stereo", "stereo.yaml", "-o", "t.mcap", "--json", cwd=tmp)
+    r = armctl("track", "run.mcap", "--stereo", "stereo.yaml", "-o", "t.mcap", "--json", cwd=tmp)
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
     doc = (ROOT / "docs" / "json.md").read_text()
@@ -133,7 +122,7 @@ def test_run_track_analyze_matches_the_fake_tracker(run) -> None:
         assert abs(fake[k]["mean_mm"] - stereo[k]["mean_mm"]) < 4.0, k
     assert stereo[80.0]["mean_mm"] > 5 * stereo[50.0]["mean_mm"]  # the paper's 80 kPa jump
     # an existing output is refused
-    r = _cli("track", "run.mcap", "--stereo", "stereo.yaml", "-o", "t.mcap", cwd=tmp)
+    r = armctl("track", "run.mcap", "--stereo", "stereo.yaml", "-o", "t.mcap", cwd=tmp)
     assert r.returncode == 2 and "--force" in r.stderr
 
 
@@ -145,7 +134,7 @@ def test_missing_frames_are_named_skipped_counted(run, tmp_path) -> None:
     shutil.copytree(tmp / "run", tmp_path / "run")
     gone = sorted((tmp_path / "run" / "cameras" / "right").iterdir())[1]
     gone.unlink()
-    r = _cli("track", "run.mcap", "--stereo", str(tmp / "stereo.yaml"), "--json", cwd=tmp_path)
+    r = armctl("track", "run.mcap", "--stereo", str(tmp / "stereo.yaml"), "--json", cwd=tmp_path)
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
     assert res["missing_files"] == 1 and gone.name in res["missing"][0]
@@ -158,7 +147,9 @@ def test_stereo_file_for_other_cameras_is_refused(run, tmp_path) -> None:
     text = (tmp / "stereo.yaml").read_text().replace("serial: ''", "serial: X-1", 1)
     text = text.replace("serial: ''", "serial: X-2", 1)
     (tmp_path / "other.yaml").write_text(text)
-    r = _cli("track", str(tmp / "run.mcap"), "--stereo", "other.yaml", "-o", "o.mcap", cwd=tmp_path)
+    r = armctl(
+        "track", str(tmp / "run.mcap"), "--stereo", "other.yaml", "-o", "o.mcap", cwd=tmp_path
+    )
     assert r.returncode == 2 and "made for cameras X-1, X-2" in r.stderr
     assert r.stderr.count("\n") == 1 and not (tmp_path / "o.mcap").exists()
 
@@ -226,10 +217,8 @@ def test_foxglove_topics_are_valid_and_the_layout_shows_them(run) -> None:
     tmp = run["tmp"]
     out = tmp / "t.mcap"
     if not out.exists():
-        assert (
-            _cli("track", "run.mcap", "--stereo", "stereo.yaml", "-o", "t.mcap", cwd=tmp).returncode
-            == 0
-        )
+        r = armctl("track", "run.mcap", "--stereo", "stereo.yaml", "-o", "t.mcap", cwd=tmp)
+        assert r.returncode == 0
     log = open_log(out)
     topics = log.topics()
     for tp in ("/markers/scene", "/camera/left/annotations", "/camera/right/annotations"):
@@ -310,7 +299,7 @@ def test_coloured_markers_are_found_by_colour() -> None:
 
 def test_calibrate_from_a_run_log_without_board_views_names_the_count(run) -> None:
     tmp = run["tmp"]
-    r = _cli("stereo", "calibrate", "--board", "board.yaml", "run.mcap", "-o", "s2.yaml", cwd=tmp)
+    r = armctl("stereo", "calibrate", "--board", "board.yaml", "run.mcap", "-o", "s2.yaml", cwd=tmp)
     assert r.returncode == 2 and "0 of 5" in r.stderr and r.stderr.count("\n") == 1
     assert not (tmp / "s2.yaml").exists()
 
@@ -332,7 +321,7 @@ def test_fake_cameras_film_the_board_and_a_run_log_calibrates(run, tmp_path) -> 
         install_signals=False,
     )
     assert res.exit_code == 0, res.reason
-    r = _cli(
+    r = armctl(
         "stereo", "calibrate", "--board", str(tmp / "board.yaml"), "boards.mcap",
         "-o", "s.yaml", "--arm-view", "4", f"--board-in-arm={BOARD_IN_ARM}", "--json",
         cwd=tmp_path,

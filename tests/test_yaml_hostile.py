@@ -4,11 +4,11 @@ InputError naming the file (and line:col where there is one), quickly, nothing b
 from __future__ import annotations
 
 import os
-import sys
 import time
 from pathlib import Path
 
 import pytest
+from _run_helpers import PROTOCOLS, armctl
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -19,9 +19,6 @@ from armctl.model import load_arm
 from armctl.protocol import load_protocol
 from armctl.sim.truearm import load_true_arm
 from armctl.yamlio import MAX_BYTES, MAX_DEPTH, parse_yaml
-
-sys.path.insert(0, str(Path(__file__).parent))
-from _run_helpers import PROTOCOLS, armctl  # noqa: E402
 
 
 def _laughs(levels: int = 9, width: int = 9) -> str:
