@@ -157,6 +157,30 @@ def frame_transforms(t_ns: int, transforms: Iterable[tuple[str, str, Any]]) -> d
     return {"transforms": [frame_transform_from_matrix(t_ns, p, c, m) for p, c, m in transforms]}
 
 
+_PRIMITIVES = ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models")
+
+
+def _scene_update(
+    t_ns: int,
+    frame_id: str,
+    entity_id: str,
+    metadata: dict[str, str] | None,
+    **primitives: list[dict[str, Any]],
+) -> dict[str, Any]:
+    """foxglove.SceneUpdate with one never-expiring entity holding ``primitives`` (lines=...,
+    spheres=...; the other primitive lists empty), keys in the schema's order."""
+    entity: dict[str, Any] = {
+        "timestamp": timestamp(t_ns),
+        "frame_id": frame_id,
+        "id": entity_id,
+        "lifetime": duration(0),
+        "frame_locked": False,
+        "metadata": [{"key": str(k), "value": str(v)} for k, v in (metadata or {}).items()],
+    }
+    entity.update((name, primitives.get(name, [])) for name in _PRIMITIVES)
+    return {"deletions": [], "entities": [entity]}
+
+
 def scene_update_line_strip(
     t_ns: int,
     points_mm: Iterable[Sequence[float]],
@@ -181,23 +205,7 @@ def scene_update_line_strip(
         "colors": [],
         "indices": [],
     }
-    entity = {
-        "timestamp": timestamp(t_ns),
-        "frame_id": frame_id,
-        "id": entity_id,
-        "lifetime": duration(0),
-        "frame_locked": False,
-        "metadata": [{"key": str(k), "value": str(v)} for k, v in (metadata or {}).items()],
-        "arrows": [],
-        "cubes": [],
-        "spheres": [],
-        "cylinders": [],
-        "lines": [line],
-        "triangles": [],
-        "texts": [],
-        "models": [],
-    }
-    return {"deletions": [], "entities": [entity]}
+    return _scene_update(t_ns, frame_id, entity_id, metadata, lines=[line])
 
 
 def log_message(
@@ -347,20 +355,4 @@ def scene_update_spheres(
         }
         for (x, y, z), t in zip(pts, labels, strict=False)
     ]
-    entity = {
-        "timestamp": timestamp(t_ns),
-        "frame_id": frame_id,
-        "id": entity_id,
-        "lifetime": duration(0),
-        "frame_locked": False,
-        "metadata": [],
-        "arrows": [],
-        "cubes": [],
-        "spheres": spheres,
-        "cylinders": [],
-        "lines": [],
-        "triangles": [],
-        "texts": texts,
-        "models": [],
-    }
-    return {"deletions": [], "entities": [entity]}
+    return _scene_update(t_ns, frame_id, entity_id, None, spheres=spheres, texts=texts)
