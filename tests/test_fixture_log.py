@@ -11,6 +11,7 @@ from _run_helpers import armctl
 
 from armctl.analysis.logdata import load_run
 from armctl.log.reader import open_log
+from armctl.predict.messages import RESOLUTION
 
 FIX = Path(__file__).parent / "fixtures"
 LOG = FIX / "small_sweep.mcap"
@@ -57,7 +58,10 @@ def test_the_old_log_re_predicts_to_its_own_predictions(tmp_path: Path) -> None:
         assert len(new[t]) == len(old[t]) > 40, t
     for a, b in zip(old["/prediction/state"], new["/prediction/state"], strict=True):
         assert (a["sample"], a["source"]) == (b["sample"], b["source"])
-        np.testing.assert_allclose(b["tip_mm"], a["tip_mm"], rtol=0, atol=1e-9)
+        # written at 0.1 um since (RESOLUTION): within half a step of the old full doubles
+        np.testing.assert_allclose(b["tip_mm"], a["tip_mm"], rtol=0, atol=RESOLUTION["mm"] / 2)
     for a, b in zip(old["/tf"], new["/tf"], strict=True):
         ta, tb = a["transforms"][-1]["translation"], b["transforms"][-1]["translation"]
-        np.testing.assert_allclose([tb[k] for k in "xyz"], [ta[k] for k in "xyz"], atol=1e-12)
+        np.testing.assert_allclose(
+            [tb[k] for k in "xyz"], [ta[k] for k in "xyz"], rtol=0, atol=RESOLUTION["m"] / 2
+        )

@@ -15,6 +15,7 @@ from armctl.analysis.logdata import load_run, sha256_of
 from armctl.cli import replay_cmd
 from armctl.log.reader import open_log
 from armctl.model import load_arm
+from armctl.predict.messages import RESOLUTION
 from armctl.replay.predict_only import predict_only
 
 
@@ -29,6 +30,10 @@ def other_arm(tmp_path_factory: pytest.TempPathFactory) -> Path:
     p = tmp_path_factory.mktemp("arm") / "other_arm.yaml"
     p.write_text(yaml.safe_dump(data))
     return p
+
+
+# half a step of the logged resolution (armctl.predict.messages.RESOLUTION), plus rounding
+HALF = {k: v / 2 * (1 + 1e-9) + 1e-12 for k, v in RESOLUTION.items()}
 
 
 def _states(path: Path) -> dict[tuple[int, str], dict]:
@@ -56,16 +61,20 @@ def test_predict_only_matches_predict(tmp_path: Path, other_arm: Path) -> None:
         p = np.clip(data.measured.values[k], 0, 80)
         want = arm.predict_dict(p)  # what `armctl predict --pressures ... --arm` prints
         got = new[(k, "measured")]
-        np.testing.assert_allclose(got["tip_mm"], want["tip_mm"], atol=1e-9)
+        # the log holds each number rounded to its resolution: within half a step of it
+        np.testing.assert_allclose(got["tip_mm"], want["tip_mm"], rtol=0, atol=HALF["mm"])
         for gs, ws in zip(got["segments"], want["segments"], strict=True):
-            for key in ("kappa_per_mm", "phi_rad", "theta_rad", "length_mm"):
-                assert gs[key] == pytest.approx(ws[key], abs=1e-9)
+            for key, res in (("kappa_per_mm", "kappa_per_mm"), ("phi_rad", "rad"),
+                             ("theta_rad", "rad"), ("length_mm", "mm")):  # fmt: skip
+                assert gs[key] == pytest.approx(ws[key], rel=0, abs=HALF[res])
             np.testing.assert_allclose(
-                gs["chamber_lengths_mm"], ws["chamber_lengths_mm"], atol=1e-9
+                gs["chamber_lengths_mm"], ws["chamber_lengths_mm"], rtol=0, atol=HALF["mm"]
             )
-            np.testing.assert_allclose(gs["end_mm"], ws["end_mm"], atol=1e-9)
+            np.testing.assert_allclose(gs["end_mm"], ws["end_mm"], rtol=0, atol=HALF["mm"])
         wc = arm.predict_dict(data.command.values[k])
-        np.testing.assert_allclose(new[(k, "commanded")]["tip_mm"], wc["tip_mm"], atol=1e-9)
+        np.testing.assert_allclose(
+            new[(k, "commanded")]["tip_mm"], wc["tip_mm"], rtol=0, atol=HALF["mm"]
+        )
         # and it is a different arm from the recorded one
         assert np.linalg.norm(np.subtract(old[(k, "measured")]["tip_mm"], got["tip_mm"])) > 0.1
     # everything else is copied; the new log names its source

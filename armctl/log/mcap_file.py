@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import struct
 import zlib
+from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from typing import IO, Any
 
 from mcap.data_stream import RecordBuilder
@@ -43,9 +45,33 @@ from mcap.records import (
 MAGIC = b"\x89MCAP0\r\n"
 _MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish
 _MSG_FIXED = 2 + 4 + 8 + 8
-_MSG_DTYPE = [("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"), ("log", "<u8"),
-              ("pub", "<u8")]  # _MSG_HEAD as a packed numpy record
+_MSG_DTYPE = [
+    ("op", "u1"),
+    ("len", "<u8"),
+    ("ch", "<u2"),
+    ("seq", "<u4"),
+    ("log", "<u8"),
+    ("pub", "<u8"),
+]  # _MSG_HEAD as a packed numpy record
 _MSG_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel, array byte length
+
+
+def message_headers(channel_id: int, sequences: Any, log_times: Any, sizes: Any) -> list[bytes]:
+    """The Message record header of each of n messages (publish time = log time) of
+    ``sizes`` bytes, built with numpy for all at once."""
+    import numpy as np
+
+    sizes = np.asarray(sizes, dtype=np.int64)
+    n = len(sizes)
+    heads = np.zeros(n, _MSG_DTYPE)
+    heads["op"] = 5
+    heads["len"] = _MSG_FIXED + sizes
+    heads["ch"] = channel_id
+    heads["seq"] = np.asarray(sequences, dtype=np.int64) & 0xFFFFFFFF
+    heads["log"] = log_times
+    heads["pub"] = heads["log"]
+    hb, h = heads.tobytes(), _MSG_HEAD.size
+    return [hb[i : i + h] for i in range(0, h * n, h)]
 
 
 def _record_bytes(record: Any) -> bytes:
@@ -74,7 +100,10 @@ class McapFileWriter:
         library: str,
         chunk_size: int = 1024 * 1024,
         compression: str = "zstd",
+        background: bool = False,
     ) -> None:
+        """``background``: chunks are compressed in a worker thread while the caller goes
+        on (bulk writers); records other than chunks wait for the chunks before them."""
         if compression not in ("zstd", ""):
             raise ValueError("compression must be 'zstd' or ''")
         if compression == "zstd":
@@ -97,6 +126,11 @@ class McapFileWriter:
         self._start: int | None = None
         self._end: int | None = None
         self._finished = False
+        self._pending: deque[tuple[int, bytes, list[int], list[int], Any]] = deque()
+        self._max_pending = 4
+        self._pool: ThreadPoolExecutor | None = None
+        if background:
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="armctl-mcap-compress")
         self._emit(MAGIC)
         self._emit(_record_bytes(Header(profile=profile, library=library)))
 
@@ -106,6 +140,7 @@ class McapFileWriter:
         self._pos += len(data)
 
     def add_schema(self, name: str, encoding: str, data: bytes) -> int:
+        self.drain()
         sid = len(self._schemas) + 1
         schema = Schema(id=sid, name=name, encoding=encoding, data=data)
         self._schemas[sid] = schema
@@ -115,6 +150,7 @@ class McapFileWriter:
     def add_channel(
         self, topic: str, message_encoding: str, schema_id: int, metadata: dict[str, str]
     ) -> int:
+        self.drain()
         cid = len(self._channels) + 1
         if cid > 0xFFFF:
             raise ValueError("too many channels")
@@ -159,25 +195,26 @@ class McapFileWriter:
         n = len(data)
         if not n:
             return
+        sizes = np.fromiter(map(len, data), np.int64, n)
+        seq = first_sequence + np.arange(n, dtype=np.int64)
+        parts = [b""] * (2 * n)  # header, message, header, message, ...
+        parts[0::2] = message_headers(channel_id, seq, log_times, sizes)
+        parts[1::2] = data
+        rec = sizes + _MSG_HEAD.size
+        offsets = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(rec, out=offsets[1:])
+        self.add_records(channel_id, b"".join(parts), offsets, log_times)
+
+    def add_records(self, channel_id: int, body: Any, offsets: Any, log_times: Any) -> None:
+        """Append Message records already framed (``body``: n records one after another,
+        ``offsets`` their n + 1 offsets in it, ``log_times`` theirs) to the channel's open
+        chunk; then every open chunk is closed if this one exceeds chunk_size."""
         buf = self._open[channel_id]
         chunk = buf.data
-        sizes = np.fromiter(map(len, data), np.int64, n)
-        heads = np.zeros(n, _MSG_DTYPE)
-        heads["op"] = 5
-        heads["len"] = _MSG_FIXED + sizes
-        heads["ch"] = channel_id
-        heads["seq"] = (first_sequence + np.arange(n, dtype=np.int64)) & 0xFFFFFFFF
-        heads["log"] = log_times
-        heads["pub"] = heads["log"]
-        rec = sizes + _MSG_HEAD.size
-        starts = np.cumsum(rec) - rec  # each record's offset in the new bytes
-        hb, h = heads.tobytes(), _MSG_HEAD.size
-        parts = [b""] * (2 * n)  # header, message, header, message, ...
-        parts[0::2] = [hb[i : i + h] for i in range(0, h * n, h)]
-        parts[1::2] = data
-        buf.offsets.extend((starts + len(chunk)).tolist())
-        buf.times.extend(heads["log"].tolist())
-        chunk += b"".join(parts)
+        at = len(chunk)
+        buf.offsets.extend((offsets[:-1] + at).tolist())
+        buf.times.extend(log_times.tolist() if hasattr(log_times, "tolist") else log_times)
+        chunk += body
         if len(chunk) >= self._chunk_size:
             self.close_chunk()
 
@@ -196,14 +233,41 @@ class McapFileWriter:
         raw = bytes(buf.data)
         times, offs = buf.times, buf.offsets
         buf.data, buf.times, buf.offsets = bytearray(), [], []
-        start, end = min(times), max(times)
+        if self._pool is None:
+            self._emit_chunk(cid, raw, times, offs, self._pack(raw))
+            return
+        # zstd and crc32 release the GIL: the caller goes on encoding meanwhile
+        self._pending.append((cid, raw, times, offs, self._pool.submit(self._pack, raw)))
+        while self._pending and (
+            self._pending[0][4].done() or len(self._pending) > self._max_pending
+        ):
+            self._emit_pending()
+
+    def _pack(self, raw: bytes) -> tuple[bytes, int]:
+        """(stored bytes, crc32 of raw) of a chunk."""
         data = self._compress(raw) if self._compression == "zstd" else raw
+        return data, zlib.crc32(raw)
+
+    def _emit_pending(self) -> None:
+        cid, raw, times, offs, fut = self._pending.popleft()
+        self._emit_chunk(cid, raw, times, offs, fut.result())
+
+    def drain(self) -> None:
+        """Write every chunk still being compressed (in order); other records follow them."""
+        while self._pending:
+            self._emit_pending()
+
+    def _emit_chunk(
+        self, cid: int, raw: bytes, times: list[int], offs: list[int], packed: tuple[bytes, int]
+    ) -> None:
+        data, crc = packed
+        start, end = min(times), max(times)
         chunk = Chunk(
             compression=self._compression,
             data=data,
             message_start_time=start,
             message_end_time=end,
-            uncompressed_crc=zlib.crc32(raw),
+            uncompressed_crc=crc,
             uncompressed_size=len(raw),
         )
         chunk_bytes = _record_bytes(chunk)
@@ -239,6 +303,7 @@ class McapFileWriter:
     def add_attachment(
         self, create_time: int, log_time: int, name: str, media_type: str, data: bytes
     ) -> None:
+        self.drain()
         rec = _record_bytes(
             Attachment(
                 create_time=create_time,
@@ -262,6 +327,7 @@ class McapFileWriter:
         self._emit(rec)
 
     def add_metadata(self, name: str, metadata: dict[str, str]) -> None:
+        self.drain()
         rec = _record_bytes(Metadata(name=name, metadata=dict(metadata)))
         self._metadata_indexes.append(MetadataIndex(offset=self._pos, length=len(rec), name=name))
         self._emit(rec)
@@ -270,6 +336,7 @@ class McapFileWriter:
         """Append a one-channel chunk read verbatim from another file (its Chunk record and
         its MessageIndex record, bytes as stored) for channel ``cid`` of this file, which
         must be the id the chunk's messages carry."""
+        self.drain()
         (k,) = struct.unpack_from("<I", index_record, 1 + 8 + 2)
         n = k // 16
         chunk_start = self._pos
@@ -301,6 +368,9 @@ class McapFileWriter:
         if self._finished:
             return
         self.close_chunk()
+        self.drain()
+        if self._pool is not None:
+            self._pool.shutdown()
         self._emit(_record_bytes(DataEnd(data_section_crc=0)))
         summary_start = self._pos
         groups: list[tuple[int, list[bytes]]] = [

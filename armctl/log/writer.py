@@ -118,7 +118,10 @@ class LogWriter:
         flush_interval_s: float = 1.0,
         compression: str = "zstd",
         force: bool = False,
+        background: bool = False,
     ) -> None:
+        """``background``: compress chunks in a worker thread (bulk writers, see
+        :class:`armctl.log.mcap_file.McapFileWriter`)."""
         import mcap
 
         from armctl.log.mcap_file import McapFileWriter
@@ -141,6 +144,7 @@ class LogWriter:
             library=f"armctl/{__version__} (mcap records {getattr(mcap, '__version__', '?')})",
             chunk_size=chunk_size,
             compression=comp,
+            background=background,
         )
         self._file.flush()
         self._schemas: dict[tuple[str, bytes], int] = {}
@@ -259,6 +263,36 @@ class LogWriter:
                 ch.seq += len(data)
                 self.message_count += len(data)
                 self._pending += len(data)
+                if time.monotonic() - self._last_flush >= self.flush_interval_s:
+                    self._flush_locked()
+            except OSError as e:
+                self._fail(e)
+
+    def next_sequence(self, topic: str) -> tuple[int, int]:
+        """``(channel id, sequence number of its next message)`` of a registered topic, for
+        :meth:`write_records` (one writer thread)."""
+        with self._lock:
+            try:
+                ch = self._channels[topic]
+            except KeyError:
+                raise KeyError(f"topic {topic!r} is not registered") from None
+            return ch.id, ch.seq + 1
+
+    def write_records(self, topic: str, body: Any, offsets: Any, log_times: Any) -> None:
+        """n Message records of ONE topic already framed with the channel id and the
+        sequence numbers from :meth:`next_sequence` (:class:`armctl.log.jsontext.Template`
+        with ``head``): ``body``, their n + 1 ``offsets`` in it, their log times."""
+        n = len(offsets) - 1
+        with self._lock:
+            if self._closed or self.failure is not None:
+                self._count_dropped(n)
+                return
+            ch = self._channels[topic]
+            try:
+                self._writer.add_records(ch.id, body, offsets, log_times)
+                ch.seq += n
+                self.message_count += n
+                self._pending += n
                 if time.monotonic() - self._last_flush >= self.flush_interval_s:
                     self._flush_locked()
             except OSError as e:
@@ -394,6 +428,7 @@ class LogWriter:
 
     def _flush_locked(self) -> None:
         self._writer.close_chunk()
+        self._writer.drain()
         self._file.flush()
         self._pending = 0
         self.flush_count += 1

@@ -15,8 +15,14 @@ Rules (the same for a run and for ``replay --predict-only``):
   ``ArmState.error`` and the row counts in :attr:`Predictor.clipped` (measured rows);
 * a row with an unknown (NaN) pressure, or whose kinematics fail, has no prediction: its state
   says why (``tip_mm`` nulls, no segments) and no pose is written;
-* backbone points are in metres (Foxglove), rounded to 1 um; positions in metres, everything
-  else in mm and rad. Encoding: :func:`armctl.log.writer.encode_message` (orjson).
+* numbers are written at a fixed resolution (:data:`RESOLUTION`): lengths and positions in
+  mm to 0.1 um, positions in metres (Foxglove) to 0.1 um, backbone points to 1 um, angles
+  and quaternion components to 1e-9, curvature to 1e-12 /mm. That is far below what the
+  model or any marker can tell, and it lets the text of thousands of messages be rendered
+  at once from integer arrays (:class:`armctl.log.jsontext.Template`), byte for byte what
+  :func:`armctl.log.writer.encode_message` (orjson) writes for the same rounded message.
+  Rows the templates cannot hold (no prediction, a clip note, a huge or non-finite value)
+  are built as dicts and encoded by orjson.
 """
 
 from __future__ import annotations
@@ -24,11 +30,12 @@ from __future__ import annotations
 from typing import Any, NamedTuple
 
 import numpy as np
-import orjson
 
 from armctl.geometry import quaternions, relative
 from armctl.log import foxglove as fx
-from armctl.log.writer import encode_many, encode_message
+from armctl.log.jsontext import Slot, Template, render, rounded, split
+from armctl.log.mcap_file import message_headers
+from armctl.log.writer import encode_message
 
 VISUAL_RATE_HZ = 50.0  # cap on the 3D topics (backbone, /tf)
 CLIP_NOTE_KPA = 0.5  # clipping by less than this (sensor noise around 0 kPa) is not noted
@@ -67,24 +74,43 @@ class Kinematics(NamedTuple):
     chamber_lengths: np.ndarray  # (n, n_ch)
 
 
-class _Encoded(NamedTuple):
-    """One batch's encoded messages, per topic (tips: None where a row has none)."""
+# decimals of each kind of number (see the module doc)
+MM_DECIMALS = 4
+M_DECIMALS = 7
+BACKBONE_DECIMALS = 6
+ANGLE_DECIMALS = 9
+QUAT_DECIMALS = 9
+KAPPA_DECIMALS = 12
+RESOLUTION = {
+    "mm": 10.0**-MM_DECIMALS,
+    "m": 10.0**-M_DECIMALS,
+    "backbone_m": 10.0**-BACKBONE_DECIMALS,
+    "rad": 10.0**-ANGLE_DECIMALS,
+    "quaternion": 10.0**-QUAT_DECIMALS,
+    "kappa_per_mm": 10.0**-KAPPA_DECIMALS,
+}
 
-    wall: list[int]  # log time per row
-    state_c: list[bytes]
-    state_m: list[bytes]
-    tip_c: list[bytes | None]
-    tip_m: list[bytes | None]
-    visual_rows: list[int]  # the rows with /tf and a backbone, ascending
-    tf: list[bytes]
-    scenes: list[bytes]
+
+class Rendered(NamedTuple):
+    """One topic's messages for a batch: the row of each, their text (records when rendered
+    with a head) one after another and the n + 1 offsets."""
+
+    rows: np.ndarray
+    body: bytes
+    offsets: np.ndarray
+
+
+Head = Any  # (topic, count) -> (channel id, first sequence number); None: no record headers
 
 
 class Predictor:
     """Predictions of an arm and their encoded messages, for batches of samples."""
 
-    def __init__(self, arm: Any) -> None:
+    def __init__(self, arm: Any, *, templates: bool = True) -> None:
+        """``templates=False``: every message built as a dict and encoded by orjson, one by
+        one (the reference the templates are tested against; slow)."""
         self.arm = arm
+        self.use_templates = templates
         lo, hi = arm.pressure_range_kpa()
         self.lo = np.asarray(lo, dtype=float)
         self.hi = np.asarray(hi, dtype=float)
@@ -94,9 +120,7 @@ class Predictor:
         self.clipped = 0  # measured rows whose clip was noted
         self.unknown = 0  # measured rows without a prediction (NaN pressure)
         self.errors = 0  # predictions that could not be computed (kinematics, backbone)
-        # message skeletons, filled per row (orjson reads them at dumps time)
-        self._scene = fx.scene_update_line_strip(0, [], metadata={"source": "measured"})
-        self._scene["entities"][0]["metadata"].append({"key": "sample", "value": ""})
+        self._templates: dict[tuple[Any, ...], Template] = {}  # by message kind, on first use
 
     # ------------------------------------------------------------------ numbers
     def _notes(self, p: np.ndarray, q: np.ndarray, finite: np.ndarray) -> list[str | None]:
@@ -167,40 +191,9 @@ class Predictor:
                 return None, ok
             pts = np.zeros((len(lengths), *rows[0].shape))
             pts[ok] = np.stack(rows)
-        return np.round(pts * fx.MM_TO_M, 6), ok
+        return pts * fx.MM_TO_M, ok
 
     # ------------------------------------------------------------------ messages
-    def _states(self, k: Kinematics) -> list[Any]:
-        """Per row (tip_mm, segments, error) of its ArmState, or None: no prediction."""
-        per_seg = []
-        for s in range(self.n_seg):
-            per_seg.append(
-                [
-                    {
-                        "kappa_per_mm": a,
-                        "phi_rad": b,
-                        "theta_rad": c,
-                        "length_mm": d,
-                        "chamber_lengths_mm": e,
-                        "end_mm": f,
-                    }
-                    for a, b, c, d, e, f in zip(
-                        k.kappa[:, s].tolist(),
-                        k.phi[:, s].tolist(),
-                        k.theta[:, s].tolist(),
-                        k.length[:, s].tolist(),
-                        k.chamber_lengths[:, 3 * s : 3 * s + 3].tolist(),
-                        k.frames[:, s, :3, 3].tolist(),
-                        strict=True,
-                    )
-                ]
-            )
-        segs = [list(row) for row in zip(*per_seg, strict=True)]
-        return [
-            (tip, sg, note) if ok else None
-            for tip, sg, note, ok in zip(k.tip.tolist(), segs, k.notes, k.ok.tolist(), strict=True)
-        ]
-
     def encode(
         self,
         samples: np.ndarray,
@@ -212,54 +205,38 @@ class Predictor:
     ) -> tuple[list[Item], list[int]]:
         """Every prediction message of n samples: ``(items, offsets)``, row i's messages are
         ``items[offsets[i]:offsets[i + 1]]`` (topic, JSON bytes, log time, None)."""
-        e = self._encoded(samples, t_mono_ns, wall_ns, cmd_kpa, measured_kpa, visual)
-        vis_at = dict(zip(e.visual_rows, range(len(e.visual_rows)), strict=True))
+        got = self.render(samples, t_mono_ns, wall_ns, cmd_kpa, measured_kpa, visual)
+        wall = np.asarray(wall_ns, dtype=np.int64).reshape(-1).tolist()
+        per_row: list[list[Item]] = [[] for _ in wall]
+        for topic in _ROW_ORDER:  # a row's messages in this order, topic by topic
+            r = got[topic]
+            for row, data in zip(r.rows.tolist(), split(r.body, r.offsets), strict=True):
+                per_row[row].append((topic, data, wall[row], None))
         items: list[Item] = []
-        push = items.append
         offsets = [0]
-        for i, wall in enumerate(e.wall):
-            push(("/prediction/state", e.state_c[i], wall, None))
-            push(("/prediction/state", e.state_m[i], wall, None))
-            tip_c, tip_m = e.tip_c[i], e.tip_m[i]
-            if tip_c is not None:
-                push(("/prediction/commanded/tip", tip_c, wall, None))
-            if tip_m is not None:
-                push(("/prediction/tip", tip_m, wall, None))
-            v = vis_at.get(i)
-            if v is not None:
-                push(("/tf", e.tf[v], wall, None))
-                push(("/prediction/backbone", e.scenes[v], wall, None))
+        for msgs in per_row:
+            items.extend(msgs)
             offsets.append(len(items))
         return items, offsets
 
-    def encode_topics(self, *batch: np.ndarray) -> dict[str, tuple[np.ndarray, list[bytes]]]:
-        """The messages of :meth:`encode` (same arguments) by topic: ``topic -> (row of each
-        message, JSON bytes)``, rows ascending (bulk writers: ``replay --predict-only``)."""
-        e = self._encoded(*batch)
-        n = len(e.wall)
-        state = [b""] * (2 * n)
-        state[0::2] = e.state_c
-        state[1::2] = e.state_m
-        tc = [i for i, m in enumerate(e.tip_c) if m is not None]
-        tm = [i for i, m in enumerate(e.tip_m) if m is not None]
-        tip_c = [m for m in e.tip_c if m is not None]
-        tip_m = [m for m in e.tip_m if m is not None]
-        vis = np.asarray(e.visual_rows, dtype=np.int64)
-        return {
-            "/prediction/state": (np.repeat(np.arange(n), 2), state),
-            "/prediction/commanded/tip": (np.asarray(tc, np.int64), tip_c),
-            "/prediction/tip": (np.asarray(tm, np.int64), tip_m),
-            "/tf": (vis, e.tf),
-            "/prediction/backbone": (vis, e.scenes),
-        }
-
-    def _encoded(self, *batch: np.ndarray) -> _Encoded:
-        """The arguments of :meth:`encode`, encoded per topic."""
-        samples, t_mono_ns, wall_ns, cmd_kpa, measured_kpa, visual = batch
-        samples_l = np.asarray(samples, dtype=np.int64).tolist()
-        t_l = np.asarray(t_mono_ns, dtype=np.int64).tolist()
-        wall_l = np.asarray(wall_ns, dtype=np.int64).tolist()
-        n = len(samples_l)
+    def render(
+        self,
+        samples: np.ndarray,
+        t_mono_ns: np.ndarray,
+        wall_ns: np.ndarray,
+        cmd_kpa: np.ndarray,
+        measured_kpa: np.ndarray,
+        visual: np.ndarray,
+        head: Head = None,
+    ) -> dict[str, Rendered]:
+        """The messages of :meth:`encode` (same arguments) by topic, each topic's text in
+        one piece (bulk writers: ``replay --predict-only``). With ``head`` (a function of
+        (topic, count) giving (channel id, first sequence number)) each message is an MCAP
+        Message record, ready for :meth:`armctl.log.writer.LogWriter.write_records`."""
+        samples = np.asarray(samples, dtype=np.int64).reshape(-1)
+        t_mono = np.asarray(t_mono_ns, dtype=np.int64).reshape(-1)
+        wall = np.asarray(wall_ns, dtype=np.int64).reshape(-1)
+        n = len(samples)
         kc = self.kinematics(cmd_kpa)
         km = self.kinematics(measured_kpa)
         vis = np.asarray(visual, dtype=bool).reshape(n) & km.ok
@@ -269,108 +246,171 @@ class Predictor:
         vrows = vrows[bb_ok]
         if pts is not None:
             pts = pts[bb_ok]
-        bb_text = self._points_text(pts) if pts is not None and len(vrows) else []
-        tf_rows = self._tf_rows(km.frames[vrows]) if len(vrows) else []
-
-        st_c = self._states(kc)
-        st_m = self._states(km)
-        pose_c = self._poses(kc)
-        pose_m = self._poses(km)
-        okm = km.ok.tolist()
         self.unknown += int(np.count_nonzero(~km.ok))
         self.errors += int(np.count_nonzero(~kc.ok)) + int(np.count_nonzero(~km.ok))
-        self.clipped += sum(1 for i in range(n) if okm[i] and km.notes[i] is not None)
+        self.clipped += sum(1 for i in np.flatnonzero(km.ok).tolist() if km.notes[i] is not None)
+        sec, nsec = np.divmod(wall, _BILLION)
+        stamp = np.stack([sec, nsec], axis=1)
+        ids = np.stack([samples, t_mono], axis=1)
+        out = {
+            "/prediction/state": self._states(kc, km, ids, wall, head),
+            "/prediction/commanded/tip": self._tips("/prediction/commanded/tip", kc, stamp, wall,
+                                                    head),
+            "/prediction/tip": self._tips("/prediction/tip", km, stamp, wall, head),
+        }  # fmt: skip
+        if len(vrows) and pts is not None:
+            out["/tf"] = self._tf(km.frames[vrows], vrows, stamp[vrows], wall[vrows], head)
+            out["/prediction/backbone"] = self._scenes(
+                pts, vrows, np.concatenate([stamp[vrows], samples[vrows, None]], axis=1),
+                wall[vrows], head,
+            )  # fmt: skip
+        else:
+            none = Rendered(np.zeros(0, np.int64), b"", np.zeros(1, np.int64))
+            out["/tf"] = out["/prediction/backbone"] = none
+        return out
 
-        sec, nsec = np.divmod(np.asarray(wall_ns, dtype=np.int64), _BILLION)
-        stamps = [{"sec": a, "nsec": b} for a, b in zip(sec.tolist(), nsec.tolist(), strict=True)]
-        rows = list(zip(samples_l, t_l, strict=True))
-        state_c = encode_many(
-            [
-                _state(s, t, "commanded", st, WHY_COMMANDED)
-                for (s, t), st in zip(rows, st_c, strict=True)
-            ]
-        )
-        state_m = encode_many(
-            [
-                _state(s, t, "measured", st, WHY_MEASURED)
-                for (s, t), st in zip(rows, st_m, strict=True)
-            ]
-        )
-        tip_c: list[Any] = _pose_msgs(stamps, pose_c)
-        tip_m: list[Any] = _pose_msgs(stamps, pose_m)
-        vis_l = vrows.tolist()
-        parents = ["base", *self.frame_names[:-1]]
-        tf_msgs = encode_many(
-            [
-                {
-                    "transforms": [
-                        {
-                            "timestamp": stamps[i],
-                            "parent_frame_id": par,
-                            "child_frame_id": child,
-                            "translation": tr,
-                            "rotation": rot,
-                        }
-                        for par, child, (tr, rot) in zip(
-                            parents, self.frame_names, tf_rows[r], strict=True
-                        )
-                    ]
-                }
-                for r, i in enumerate(vis_l)
-            ]
-        )
-        scene = self._scene
-        entity = scene["entities"][0]
-        smeta = entity["metadata"][1]
-        line = entity["lines"][0]
-        scenes = []
-        for r, i in enumerate(vis_l):  # one skeleton, refilled: orjson reads it at dumps time
-            entity["timestamp"] = stamps[i]
-            smeta["value"] = str(samples_l[i])
-            line["points"] = bb_text[r]
-            scenes.append(encode_message(scene))
-        return _Encoded(wall_l, state_c, state_m, tip_c, tip_m, vis_l, tf_msgs, scenes)
-
-    def _poses(self, k: Kinematics) -> list[Any]:
-        """Per row the ``pose`` of a PoseInFrame (tip in metres, end orientation), or None."""
-        pos = (k.tip * fx.MM_TO_M).tolist()
-        quat = quaternions(k.frames[:, -1]).tolist()
-        ok = k.ok.tolist()
-        return [
-            {
-                "position": {"x": p[0], "y": p[1], "z": p[2]},
-                "orientation": {"x": q[0], "y": q[1], "z": q[2], "w": q[3]},
-            }
-            if ok[i]
-            else None
-            for i, (p, q) in enumerate(zip(pos, quat, strict=True))
-        ]
-
-    def _tf_rows(self, frames: np.ndarray) -> list[list[tuple[dict, dict]]]:
-        """Per row, per segment (translation, rotation) of base -> s1_end -> s2_end ..."""
-        rel = [frames[:, 0]] + [
-            relative(frames[:, j - 1], frames[:, j]) for j in range(1, self.n_seg)
-        ]
-        per_seg = []
-        for m in rel:
-            tr = (m[:, :3, 3] * fx.MM_TO_M).tolist()
-            q = quaternions(m).tolist()
-            per_seg.append(
-                [
-                    (
-                        {"x": a[0], "y": a[1], "z": a[2]},
-                        {"x": b[0], "y": b[1], "z": b[2], "w": b[3]},
-                    )
-                    for a, b in zip(tr, q, strict=True)
-                ]
+    # one topic each ----------------------------------------------------------------
+    def _states(
+        self, kc: Kinematics, km: Kinematics, ids: np.ndarray, wall: np.ndarray, head: Head
+    ) -> Rendered:
+        """Two ArmStates per row (commanded, then measured), rows in order."""
+        n, ns = len(ids), self.n_seg
+        srcs = ((kc, "commanded", WHY_COMMANDED), (km, "measured", WHY_MEASURED))
+        items, values = [], []
+        for k, source, _ in srcs:
+            mm = np.concatenate(
+                [k.tip]
+                + [
+                    np.concatenate(
+                        [
+                            k.length[:, s : s + 1],
+                            k.chamber_lengths[:, 3 * s : 3 * s + 3],
+                            k.frames[:, s, :3, 3],
+                        ],
+                        axis=1,
+                    )  # fmt: skip
+                    for s in range(ns)
+                ],
+                axis=1,
             )
-        return [list(row) for row in zip(*per_seg, strict=True)]
+            rad = np.stack([k.phi, k.theta], axis=2).reshape(n, 2 * ns)
+            groups = {"i": ids, "mm": mm, "rad": rad, "k": k.kappa}
+            tpl = self._template(("state", source), lambda s=source: _state_skeleton(s, ns))
+            items.append((tpl, groups))
+            values.append(groups)
+        plain = np.empty(2 * n, dtype=bool)
+        for t, (k, _, _) in enumerate(srcs):
+            plain[t::2] = k.ok & np.array([x is None for x in k.notes], dtype=bool)
 
-    @staticmethod
-    def _points_text(pts: np.ndarray) -> list[orjson.Fragment]:
-        """The ``points`` array of each backbone (metres, rounded to 1 um), as JSON text
-        built for the whole batch at once by :func:`points_json`."""
-        return [orjson.Fragment(t) for t in points_json(pts)]
+        def one(j: int) -> bytes:
+            r, t = divmod(j, 2)
+            k, source, why = srcs[t]
+            g = values[t]
+            sample, tm = int(ids[r, 0]), int(ids[r, 1])
+            if not k.ok[r]:
+                return encode_message(_state(sample, tm, source, None, why))
+            mm = rounded(g["mm"][r], MM_DECIMALS).tolist()
+            rad = rounded(g["rad"][r], ANGLE_DECIMALS).tolist()
+            ka = rounded(g["k"][r], KAPPA_DECIMALS).tolist()
+            segs = [
+                _segment(ka[s], rad[2 * s], rad[2 * s + 1], mm[3 + 7 * s : 10 + 7 * s])
+                for s in range(ns)
+            ]
+            return encode_message(_state(sample, tm, source, (mm[:3], segs, k.notes[r]), why))
+
+        rows = np.repeat(np.arange(n, dtype=np.int64), 2)
+        plain &= self.use_templates
+        return _topic("/prediction/state", items, plain, one, rows, np.repeat(wall, 2), head)
+
+    def _tips(
+        self, topic: str, k: Kinematics, stamp: np.ndarray, wall: np.ndarray, head: Head
+    ) -> Rendered:
+        """PoseInFrame of the rows with a prediction: tip in metres, end orientation."""
+        rows = np.flatnonzero(k.ok)
+        pos = k.tip[rows] * fx.MM_TO_M
+        quat = quaternions(k.frames[rows, -1])
+        st = stamp[rows]
+        tpl = self._template(("pose",), _pose_skeleton)
+
+        def one(r: int) -> bytes:
+            s = st[r].tolist()
+            p = rounded(pos[r], M_DECIMALS).tolist()
+            q = rounded(quat[r], QUAT_DECIMALS).tolist()
+            return encode_message(_pose_msg({"sec": s[0], "nsec": s[1]}, p, q))
+
+        items = [(tpl, {"i": st, "m": pos, "q": quat})]
+        plain = np.full(len(rows), self.use_templates)
+        return _topic(topic, items, plain, one, rows, wall[rows], head)
+
+    def _tf(
+        self, frames: np.ndarray, rows: np.ndarray, stamp: np.ndarray, wall: np.ndarray,
+        head: Head,
+    ) -> Rendered:  # fmt: skip
+        """FrameTransforms base -> s1_end -> s2_end ... (metres) of the visual rows."""
+        ns = self.n_seg
+        rel = [frames[:, 0]] + [relative(frames[:, j - 1], frames[:, j]) for j in range(1, ns)]
+        tr = np.concatenate([m[:, :3, 3] * fx.MM_TO_M for m in rel], axis=1)
+        rot = np.concatenate([quaternions(m) for m in rel], axis=1)
+        names = self.frame_names
+        parents = ["base", *names[:-1]]
+        tpl = self._template(("tf",), lambda: _tf_skeleton(parents, names))
+
+        def one(r: int) -> bytes:
+            s = stamp[r].tolist()
+            t = rounded(tr[r], M_DECIMALS).reshape(ns, 3).tolist()
+            q = rounded(rot[r], QUAT_DECIMALS).reshape(ns, 4).tolist()
+            return encode_message(_tf_msg({"sec": s[0], "nsec": s[1]}, parents, names, t, q))
+
+        items = [(tpl, {"i": np.tile(stamp, (1, ns)), "m": tr, "q": rot})]
+        return _topic("/tf", items, np.full(len(rows), self.use_templates), one, rows, wall, head)
+
+    def _scenes(
+        self, pts: np.ndarray, rows: np.ndarray, ints: np.ndarray, wall: np.ndarray, head: Head
+    ) -> Rendered:
+        """SceneUpdate with the backbone line strip (metres, 1 um) of the visual rows;
+        ``ints`` per row: sec, nsec, sample."""
+        m, kp, _ = pts.shape
+        flat = pts.reshape(m, 3 * kp)
+        tpl = self._template(("scene", kp), lambda: _scene_skeleton(kp))
+
+        def one(r: int) -> bytes:
+            s, ns_, sample = ints[r].tolist()
+            p = rounded(flat[r], BACKBONE_DECIMALS).reshape(kp, 3).tolist()
+            return encode_message(_scene_msg({"sec": s, "nsec": ns_}, str(sample), p))
+
+        items = [(tpl, {"i": ints, "p": flat})]
+        plain = np.full(m, self.use_templates)
+        return _topic("/prediction/backbone", items, plain, one, rows, wall, head)
+
+    def _template(self, key: tuple[Any, ...], make: Any) -> Template:
+        tpl = self._templates.get(key)
+        if tpl is None:
+            tpl = self._templates[key] = Template(make())
+        return tpl
+
+
+_ROW_ORDER = (
+    "/prediction/state",
+    "/prediction/commanded/tip",
+    "/prediction/tip",
+    "/tf",
+    "/prediction/backbone",
+)
+
+
+# ---------------------------------------------------------------------- message builders
+# One builder per message: called with Slots they make the templates, with numbers the
+# messages of the rows the templates cannot hold; so both write the same keys in one order.
+def _segment(kappa: Any, phi: Any, theta: Any, mm7: list[Any]) -> dict[str, Any]:
+    """One segment of an ArmState; ``mm7``: length, 3 chamber lengths, end (x, y, z)."""
+    return {
+        "kappa_per_mm": kappa,
+        "phi_rad": phi,
+        "theta_rad": theta,
+        "length_mm": mm7[0],
+        "chamber_lengths_mm": mm7[1:4],
+        "end_mm": mm7[4:7],
+    }
 
 
 def _state(sample: int, t: int, source: str, st: Any, why: str) -> dict[str, Any]:
@@ -393,64 +433,128 @@ def _state(sample: int, t: int, source: str, st: Any, why: str) -> dict[str, Any
     }
 
 
-def _pose_msgs(stamps: list[dict[str, int]], poses: list[Any]) -> list[bytes | None]:
-    """Encoded PoseInFrame per row (None where the row has no prediction)."""
-    return [
-        None if p is None else encode_message({"timestamp": ts, "frame_id": "base", "pose": p})
-        for ts, p in zip(stamps, poses, strict=True)
-    ]
+def _state_skeleton(source: str, n_seg: int) -> dict[str, Any]:
+    mm = [Slot("mm", c, MM_DECIMALS) for c in range(3 + 7 * n_seg)]
+    segs = [
+        _segment(Slot("k", s, KAPPA_DECIMALS), Slot("rad", 2 * s, ANGLE_DECIMALS),
+                 Slot("rad", 2 * s + 1, ANGLE_DECIMALS), mm[3 + 7 * s : 10 + 7 * s])
+        for s in range(n_seg)
+    ]  # fmt: skip
+    return _state(Slot("i", 0), Slot("i", 1), source, (mm[:3], segs, None), "")  # type: ignore[arg-type]
 
 
-_POINT_KEYS = (b'{"x":', b',"y":', b',"z":')
-_NUM = 11  # sign, 3 integer digits, point, 6 decimals
+def _xyz(v: list[Any]) -> dict[str, Any]:
+    return {"x": v[0], "y": v[1], "z": v[2]}
 
 
-def points_json(pts_m: np.ndarray) -> list[bytes]:
-    """``[{"x":..,"y":..,"z":..},...]`` for each row of (m, k, 3) coordinates in metres that
-    are multiples of 1e-6 (rounded to 1 um): numbers as exact decimals with at most six
-    places, trailing zeros dropped (0.0123, -0.5, 1.0), formatted with numpy for the whole
-    batch. Rows with a non-finite or >= 1 km value are encoded by orjson (null for NaN)."""
-    m, k, _ = pts_m.shape
-    if m == 0:
-        return []
-    with np.errstate(invalid="ignore"):
-        big = ~np.isfinite(pts_m) | (np.abs(pts_m) >= 999.0)
-        ki = np.rint(np.where(big, 0.0, pts_m) * 1e6).astype(np.int64)
-    a = np.abs(ki)
-    ip, fp = np.divmod(a, 1_000_000)
-    num = np.empty((m, k, 3, _NUM), np.uint8)
-    keep = np.empty((m, k, 3, _NUM), bool)
-    num[..., 0] = ord("-")
-    keep[..., 0] = ki < 0
-    for j, p in enumerate((100, 10, 1)):
-        num[..., 1 + j] = 48 + (ip // p) % 10
-        keep[..., 1 + j] = ip >= p
-    keep[..., 3] = True
-    num[..., 4] = ord(".")
-    keep[..., 4] = True
-    for j in range(6):
-        num[..., 5 + j] = 48 + (fp // 10 ** (5 - j)) % 10
-        keep[..., 5 + j] = (fp % 10 ** (6 - j)) != 0
-    keep[..., 5] = True
-    width = 3 * (5 + _NUM) + 2
-    text = np.empty((m, k, width), np.uint8)
-    mask = np.ones((m, k, width), bool)
-    for c in range(3):
-        at = c * (5 + _NUM)
-        text[:, :, at : at + 5] = np.frombuffer(_POINT_KEYS[c], np.uint8)
-        text[:, :, at + 5 : at + 5 + _NUM] = num[:, :, c]
-        mask[:, :, at + 5 : at + 5 + _NUM] = keep[:, :, c]
-    text[:, :, -2:] = np.frombuffer(b"},", np.uint8)
-    mask[:, -1, -1] = False  # no comma after the last point
-    flat = text[mask].tobytes()
-    ends = np.cumsum(mask.reshape(m, -1).sum(axis=1)).tolist()
-    out, start = [], 0
-    bad = big.reshape(m, -1).any(axis=1).tolist()
-    for r, end in enumerate(ends):
-        if bad[r]:
-            pts = pts_m[r].tolist()
-            out.append(orjson.dumps([{"x": x, "y": y, "z": z} for x, y, z in pts]))
-        else:
-            out.append(b"[" + flat[start:end] + b"]")
-        start = end
-    return out
+def _xyzw(v: list[Any]) -> dict[str, Any]:
+    return {"x": v[0], "y": v[1], "z": v[2], "w": v[3]}
+
+
+def _pose_msg(stamp: dict[str, Any], pos: list[Any], quat: list[Any]) -> dict[str, Any]:
+    return {
+        "timestamp": stamp,
+        "frame_id": "base",
+        "pose": {"position": _xyz(pos), "orientation": _xyzw(quat)},
+    }
+
+
+def _pose_skeleton() -> dict[str, Any]:
+    return _pose_msg(
+        {"sec": Slot("i", 0), "nsec": Slot("i", 1)},
+        [Slot("m", c, M_DECIMALS) for c in range(3)],
+        [Slot("q", c, QUAT_DECIMALS) for c in range(4)],
+    )
+
+
+def _tf_msg(
+    stamp: Any, parents: list[str], children: list[str], tr: list[Any], rot: list[Any]
+) -> dict[str, Any]:
+    """``stamp``: one timestamp for every transform, or one per transform."""
+    stamps = stamp if isinstance(stamp, list) else [stamp] * len(children)
+    return {
+        "transforms": [
+            {
+                "timestamp": ts,
+                "parent_frame_id": par,
+                "child_frame_id": child,
+                "translation": _xyz(t),
+                "rotation": _xyzw(q),
+            }
+            for ts, par, child, t, q in zip(stamps, parents, children, tr, rot, strict=True)
+        ]
+    }
+
+
+def _tf_skeleton(parents: list[str], children: list[str]) -> dict[str, Any]:
+    ns = len(children)
+    stamps = [{"sec": Slot("i", 2 * j), "nsec": Slot("i", 2 * j + 1)} for j in range(ns)]
+    tr = [[Slot("m", 3 * j + c, M_DECIMALS) for c in range(3)] for j in range(ns)]
+    rot = [[Slot("q", 4 * j + c, QUAT_DECIMALS) for c in range(4)] for j in range(ns)]
+    return _tf_msg(stamps, parents, children, tr, rot)
+
+
+def _scene_msg(stamp: dict[str, Any], sample: Any, pts: list[Any]) -> dict[str, Any]:
+    """foxglove.SceneUpdate: the backbone line strip (points in metres) of one sample."""
+    scene = fx.scene_update_line_strip(0, [], metadata={"source": "measured"})
+    entity = scene["entities"][0]
+    entity["timestamp"] = stamp
+    entity["metadata"].append({"key": "sample", "value": sample})
+    entity["lines"][0]["points"] = [_xyz(p) for p in pts]
+    return scene
+
+
+def _scene_skeleton(k: int) -> dict[str, Any]:
+    pts = [[Slot("p", 3 * j + c, BACKBONE_DECIMALS) for c in range(3)] for j in range(k)]
+    stamp = {"sec": Slot("i", 0), "nsec": Slot("i", 1)}
+    return _scene_msg(stamp, Slot("i", 2, quoted=True), pts)
+
+
+# ---------------------------------------------------------------------- rendering
+def _topic(
+    topic: str, items: list[tuple[Template, dict[str, np.ndarray]]], plain: np.ndarray,
+    one: Any, rows: np.ndarray, wall: np.ndarray, head: Head,
+) -> Rendered:  # fmt: skip
+    """The m messages of one topic (``items``: templates rendered row by row, see
+    :func:`armctl.log.jsontext.render`); message j is written by ``one(j)`` (a dict
+    through orjson) where it is not ``plain`` or the template could not hold a value."""
+    m = len(plain)
+    h = None
+    if head is not None:
+        ch, seq0 = head(topic, m)
+        h = (ch, seq0 + np.arange(m, dtype=np.int64), wall)
+    body, offs, bad = render(items, h)
+    redo = np.flatnonzero(bad | ~plain)
+    if len(redo):
+        body, offs = _patched(body, offs, redo.tolist(), one, h)
+    return Rendered(np.asarray(rows, dtype=np.int64), body, offs)
+
+
+def _patched(
+    body: bytes, offs: np.ndarray, redo: list[int], one: Any,
+    head: tuple[int, np.ndarray, np.ndarray] | None,
+) -> tuple[bytes, np.ndarray]:  # fmt: skip
+    """``body`` with messages ``redo`` (ascending) replaced by ``one(j)``, framed like the
+    others."""
+    o = offs.tolist()
+    lens = np.diff(offs)
+    pieces: list[bytes] = []
+    done = 0  # messages already in pieces
+    for j in redo:
+        pieces.append(body[o[done] : o[j]])
+        data = one(j)
+        if head is not None:
+            data = _framed(head[0], head[1][j : j + 1], head[2][j : j + 1], [data])[0]
+        pieces.append(data)
+        lens[j] = len(data)
+        done = j + 1
+    pieces.append(body[o[done] :])
+    offsets = np.zeros(len(offs), dtype=np.int64)
+    np.cumsum(lens, out=offsets[1:])
+    return b"".join(pieces), offsets
+
+
+def _framed(ch: int, seq: np.ndarray, wall: np.ndarray, msgs: list[bytes]) -> list[bytes]:
+    """Each message with its MCAP Message record header in front."""
+    heads = message_headers(ch, seq, wall, np.fromiter(map(len, msgs), np.int64, len(msgs)))
+    return [h + d for h, d in zip(heads, msgs, strict=True)]

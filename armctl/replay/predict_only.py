@@ -65,20 +65,21 @@ class _Rows:
         self._offsets: list[int] = []
 
     def write_all(self, w: Any) -> int:
-        """Every row's predictions, a batch at a time, to ``w``, each topic's messages of
-        :data:`WRITE_ROWS` rows written at once (the topics' chunks fill together). Returns
-        the rows."""
+        """Every row's predictions, a batch at a time, to ``w``: each topic's messages
+        rendered as MCAP records for the whole batch, then written :data:`WRITE_ROWS` rows
+        at a time per topic (the topics' chunks fill together). Returns the rows."""
         n = len(self.samples)
         for a in range(0, n, self.batch):
             sl = slice(a, a + self.batch)
-            topics = self.pred.encode_topics(*self._batch(sl))
+            topics = self.pred.render(*self._batch(sl), head=lambda tp, _n: w.next_sequence(tp))
             wall = self.wall[sl]
-            m = len(wall)
-            for r in range(0, m, WRITE_ROWS):
-                for topic, (rows, data) in topics.items():
-                    i, j = np.searchsorted(rows, [r, r + WRITE_ROWS]).tolist()
+            for r in range(0, len(wall), WRITE_ROWS):
+                for topic, got in topics.items():
+                    i, j = np.searchsorted(got.rows, [r, r + WRITE_ROWS]).tolist()
                     if j > i:
-                        w.write_encoded_topic(topic, data[i:j], wall[rows[i:j]].tolist())
+                        o = got.offsets[i : j + 1]
+                        body = memoryview(got.body)[o[0] : o[-1]]
+                        w.write_records(topic, body, o - o[0], wall[got.rows[i:j]])
         return n
 
     def _batch(self, sl: slice) -> tuple[Any, ...]:
@@ -202,7 +203,7 @@ def _predict_only(
     pred = Predictor(arm)
     topics = log.topics()
     schemas = log.schemas()
-    w = LogWriter(out, force=force)
+    w = LogWriter(out, force=force, background=True, flush_interval_s=60.0)
     try:
         plan = _chunk_copy_plan(log)
         ids: dict[str, int] = {}
