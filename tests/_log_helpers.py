@@ -14,6 +14,7 @@ from jsonschema import validators
 
 from armctl.log import foxglove as fx
 from armctl.log.writer import LogWriter
+from armctl.predict.messages import RESOLUTION
 
 ROOT = Path(__file__).resolve().parents[1]
 JS_DIR = ROOT / "tests" / "js"
@@ -33,6 +34,10 @@ TOPICS = {
 }
 
 T0 = 1_800_000_000_000_000_000  # an epoch time in ns (2027)
+
+# half a step of the resolution predictions are logged at, plus float rounding: what a
+# logged prediction may differ from the model's double by
+HALF_STEP = {k: v / 2 * (1 + 1e-9) + 1e-12 for k, v in RESOLUTION.items()}
 
 
 def _rot_z(a: float, t: tuple[float, float, float]) -> list[list[float]]:

@@ -9,13 +9,13 @@ import pytest
 import typer
 import yaml
 from _analysis_helpers import synthetic_log
+from _log_helpers import HALF_STEP
 from typer.testing import CliRunner
 
 from armctl.analysis.logdata import load_run, sha256_of
 from armctl.cli import replay_cmd
 from armctl.log.reader import open_log
 from armctl.model import load_arm
-from armctl.predict.messages import RESOLUTION
 from armctl.replay.predict_only import predict_only
 
 
@@ -30,10 +30,6 @@ def other_arm(tmp_path_factory: pytest.TempPathFactory) -> Path:
     p = tmp_path_factory.mktemp("arm") / "other_arm.yaml"
     p.write_text(yaml.safe_dump(data))
     return p
-
-
-# half a step of the logged resolution (armctl.predict.messages.RESOLUTION), plus rounding
-HALF = {k: v / 2 * (1 + 1e-9) + 1e-12 for k, v in RESOLUTION.items()}
 
 
 def _states(path: Path) -> dict[tuple[int, str], dict]:
@@ -62,18 +58,18 @@ def test_predict_only_matches_predict(tmp_path: Path, other_arm: Path) -> None:
         want = arm.predict_dict(p)  # what `armctl predict --pressures ... --arm` prints
         got = new[(k, "measured")]
         # the log holds each number rounded to its resolution: within half a step of it
-        np.testing.assert_allclose(got["tip_mm"], want["tip_mm"], rtol=0, atol=HALF["mm"])
+        np.testing.assert_allclose(got["tip_mm"], want["tip_mm"], rtol=0, atol=HALF_STEP["mm"])
         for gs, ws in zip(got["segments"], want["segments"], strict=True):
             for key, res in (("kappa_per_mm", "kappa_per_mm"), ("phi_rad", "rad"),
                              ("theta_rad", "rad"), ("length_mm", "mm")):  # fmt: skip
-                assert gs[key] == pytest.approx(ws[key], rel=0, abs=HALF[res])
+                assert gs[key] == pytest.approx(ws[key], rel=0, abs=HALF_STEP[res])
             np.testing.assert_allclose(
-                gs["chamber_lengths_mm"], ws["chamber_lengths_mm"], rtol=0, atol=HALF["mm"]
+                gs["chamber_lengths_mm"], ws["chamber_lengths_mm"], rtol=0, atol=HALF_STEP["mm"]
             )
-            np.testing.assert_allclose(gs["end_mm"], ws["end_mm"], rtol=0, atol=HALF["mm"])
+            np.testing.assert_allclose(gs["end_mm"], ws["end_mm"], rtol=0, atol=HALF_STEP["mm"])
         wc = arm.predict_dict(data.command.values[k])
         np.testing.assert_allclose(
-            new[(k, "commanded")]["tip_mm"], wc["tip_mm"], rtol=0, atol=HALF["mm"]
+            new[(k, "commanded")]["tip_mm"], wc["tip_mm"], rtol=0, atol=HALF_STEP["mm"]
         )
         # and it is a different arm from the recorded one
         assert np.linalg.norm(np.subtract(old[(k, "measured")]["tip_mm"], got["tip_mm"])) > 0.1

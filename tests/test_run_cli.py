@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _log_helpers import HALF_STEP
 from _run_helpers import (
     PROTOCOLS,
     ROOT,
@@ -79,7 +80,8 @@ def test_shipped_protocol_runs_end_to_end(tmp_path, protocol):
     for st in states[:: max(1, len(states) // 60)]:
         k = st["sample"]
         p = by_sample[k] if st["source"] == "commanded" else np.clip(meas[k], lo, hi)
-        np.testing.assert_allclose(st["tip_mm"], arm.forward_pressures(p).tip_mm, atol=1e-9)
+        want = arm.forward_pressures(p).tip_mm
+        np.testing.assert_allclose(st["tip_mm"], want, rtol=0, atol=HALF_STEP["mm"])
     assert len(topics["/prediction/tip"]) == len(topics["/prediction/commanded/tip"])
     assert topics["/prediction/backbone"] and topics["/tf"]
     line = topics["/prediction/backbone"][0][1]["entities"][0]["lines"][0]

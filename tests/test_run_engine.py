@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from _log_helpers import HALF_STEP
 from _run_helpers import (
     RecordingObserver,
     assert_safe_end,
@@ -19,6 +20,7 @@ from armctl.hal.fake import FakeBackend
 from armctl.hal.registry import create_backend
 from armctl.log.writer import LogWriter
 from armctl.model import load_arm
+from armctl.predict.messages import RESOLUTION
 from armctl.runner.clock import VirtualClock
 from armctl.runner.engine import run_schedule
 
@@ -69,17 +71,19 @@ def test_commands_steps_captures_predictions(tmp_path):
         k = st["sample"]
         p = cmds[k]["kpa"] if st["source"] == "commanded" else np.clip(meas[k], lo, hi)
         want = ARM.forward_pressures(p)
-        np.testing.assert_allclose(st["tip_mm"], want.tip_mm, atol=1e-9)
+        np.testing.assert_allclose(st["tip_mm"], want.tip_mm, rtol=0, atol=HALF_STEP["mm"])
         np.testing.assert_allclose(
-            [s["theta_rad"] for s in st["segments"]], want.theta_rad, atol=1e-12
-        )
+            [s["theta_rad"] for s in st["segments"]], want.theta_rad, rtol=0,
+            atol=HALF_STEP["rad"],
+        )  # fmt: skip
     tips = [o for _, o in topics["/prediction/tip"]]
     meas_states = [s for s in states if s["source"] == "measured"]
     for tip, st in zip(tips, meas_states, strict=True):
         pos = tip["pose"]["position"]
         np.testing.assert_allclose(
-            [pos["x"], pos["y"], pos["z"]], np.array(st["tip_mm"]) / 1000, atol=1e-12
-        )
+            [pos["x"], pos["y"], pos["z"]], np.array(st["tip_mm"]) / 1000, rtol=0,
+            atol=RESOLUTION["m"],  # the same value on the same 0.1 um grid
+        )  # fmt: skip
     tf = topics["/tf"][0][1]["transforms"]
     assert [(t["parent_frame_id"], t["child_frame_id"]) for t in tf] == [
         ("base", "s1_end"),

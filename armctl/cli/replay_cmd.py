@@ -169,7 +169,6 @@ def register(app: typer.Typer) -> None:
                     "timing: every recorded sample is re-predicted)",
                     field=given[0],
                 )
-            from armctl.analysis.logdata import sha256_of
             from armctl.log.reader import open_log
             from armctl.model import load_arm
             from armctl.outputs import check_output
@@ -189,14 +188,7 @@ def register(app: typer.Typer) -> None:
             check_output(dest, "--out", force=force, suffix=".mcap")
             the_arm = load_arm(arm)
             open_log(log)  # InputError (exit 2) for a missing or non-MCAP file
-            rep = run_predict(
-                log,
-                dest,
-                the_arm,
-                source_sha256=sha256_of(log),
-                visual_rate_hz=visual_rate,
-                force=force,
-            )
+            rep = run_predict(log, dest, the_arm, visual_rate_hz=visual_rate, force=force)
             emit(rep, as_json, lambda con: _human(rep, con))
             return
         from armctl.replay.drive import replay_log

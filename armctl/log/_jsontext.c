@@ -262,6 +262,7 @@ static PyObject *render(PyObject *self, PyObject *args) {
     char *base = PyBytes_AS_STRING(out), *p = base, *badp = PyBytes_AS_STRING(bad);
     int64_t *off = (int64_t *)PyBytes_AS_STRING(offs);
     Py_ssize_t k = 0; /* message index */
+    Py_BEGIN_ALLOW_THREADS /* only our buffers from here: other threads may run */
     for (Py_ssize_t r = 0; r < n; r++) {
         for (Py_ssize_t t = 0; t < T; t++, k++) {
             const tpl_t *tp = &tpls[t];
@@ -303,6 +304,7 @@ static PyObject *render(PyObject *self, PyObject *args) {
         }
     }
     off[m] = p - base;
+    Py_END_ALLOW_THREADS
     if (_PyBytes_Resize(&out, p - base) < 0) goto done;
     result = PyTuple_Pack(3, out, offs, bad);
 done:

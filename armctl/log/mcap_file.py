@@ -30,7 +30,6 @@ from mcap.records import (
     Attachment,
     AttachmentIndex,
     Channel,
-    Chunk,
     ChunkIndex,
     DataEnd,
     Footer,
@@ -54,6 +53,8 @@ _MSG_DTYPE = [
     ("pub", "<u8"),
 ]  # _MSG_HEAD as a packed numpy record
 _MSG_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel, array byte length
+# Chunk: opcode, record length, start, end, uncompressed size, crc, compression name length
+_CHUNK_HEAD = struct.Struct("<BQQQQII")
 
 
 def message_headers(channel_id: int, sequences: Any, log_times: Any, sizes: Any) -> list[bytes]:
@@ -81,14 +82,41 @@ def _record_bytes(record: Any) -> bytes:
 
 
 class _OpenChunk:
-    """The open chunk of one channel: its records and their message index."""
+    """The open chunk of one channel: its records and their message index (log times and
+    offsets: Python ints from single messages, numpy arrays from bulk ones, in order)."""
 
-    __slots__ = ("data", "times", "offsets")
+    __slots__ = ("data", "times", "offsets", "parts")
 
     def __init__(self) -> None:
         self.data = bytearray()
         self.times: list[int] = []
         self.offsets: list[int] = []
+        self.parts: list[tuple[Any, Any]] = []
+
+    def add_bulk(self, times: Any, offsets: Any) -> None:
+        import numpy as np
+
+        if self.times:
+            self.parts.append((np.array(self.times, np.int64), np.array(self.offsets, np.int64)))
+            self.times, self.offsets = [], []
+        self.parts.append((times, offsets))
+
+    def take(self) -> tuple[bytearray, Any]:
+        """(records, message index as (k, 2) uint64 log time, offset), the chunk emptied."""
+        import numpy as np
+
+        parts = self.parts
+        if self.times or not parts:
+            parts = [*parts, (np.array(self.times, np.int64), np.array(self.offsets, np.int64))]
+        index = np.empty((sum(len(t) for t, _ in parts), 2), dtype="<u8")
+        at = 0
+        for t, o in parts:
+            index[at : at + len(t), 0] = t
+            index[at : at + len(t), 1] = o
+            at += len(t)
+        data = self.data
+        self.data, self.times, self.offsets, self.parts = bytearray(), [], [], []
+        return data, index
 
 
 class McapFileWriter:
@@ -209,11 +237,11 @@ class McapFileWriter:
         """Append Message records already framed (``body``: n records one after another,
         ``offsets`` their n + 1 offsets in it, ``log_times`` theirs) to the channel's open
         chunk; then every open chunk is closed if this one exceeds chunk_size."""
+        import numpy as np
+
         buf = self._open[channel_id]
         chunk = buf.data
-        at = len(chunk)
-        buf.offsets.extend((offsets[:-1] + at).tolist())
-        buf.times.extend(log_times.tolist() if hasattr(log_times, "tolist") else log_times)
+        buf.add_bulk(np.asarray(log_times, np.int64), np.asarray(offsets[:-1]) + len(chunk))
         chunk += body
         if len(chunk) >= self._chunk_size:
             self.close_chunk()
@@ -230,27 +258,25 @@ class McapFileWriter:
 
     def _close(self, cid: int, buf: _OpenChunk) -> None:
         """One channel per chunk: a reader decompresses only the topics it asks for."""
-        raw = bytes(buf.data)
-        times, offs = buf.times, buf.offsets
-        buf.data, buf.times, buf.offsets = bytearray(), [], []
+        raw, index = buf.take()
         if self._pool is None:
-            self._emit_chunk(cid, raw, times, offs, self._pack(raw))
+            self._emit_chunk(cid, raw, index, self._pack(raw))
             return
         # zstd and crc32 release the GIL: the caller goes on encoding meanwhile
-        self._pending.append((cid, raw, times, offs, self._pool.submit(self._pack, raw)))
+        self._pending.append((cid, raw, index, self._pool.submit(self._pack, raw)))
         while self._pending and (
-            self._pending[0][4].done() or len(self._pending) > self._max_pending
+            self._pending[0][3].done() or len(self._pending) > self._max_pending
         ):
             self._emit_pending()
 
-    def _pack(self, raw: bytes) -> tuple[bytes, int]:
+    def _pack(self, raw: bytearray) -> tuple[bytes | bytearray, int]:
         """(stored bytes, crc32 of raw) of a chunk."""
         data = self._compress(raw) if self._compression == "zstd" else raw
         return data, zlib.crc32(raw)
 
     def _emit_pending(self) -> None:
-        cid, raw, times, offs, fut = self._pending.popleft()
-        self._emit_chunk(cid, raw, times, offs, fut.result())
+        cid, raw, index, fut = self._pending.popleft()
+        self._emit_chunk(cid, raw, index, fut.result())
 
     def drain(self) -> None:
         """Write every chunk still being compressed (in order); other records follow them."""
@@ -258,37 +284,32 @@ class McapFileWriter:
             self._emit_pending()
 
     def _emit_chunk(
-        self, cid: int, raw: bytes, times: list[int], offs: list[int], packed: tuple[bytes, int]
+        self, cid: int, raw: bytearray, index: Any, packed: tuple[bytes | bytearray, int]
     ) -> None:
+        """The Chunk record (its header packed here, the data written as it is) and its
+        MessageIndex record."""
         data, crc = packed
-        start, end = min(times), max(times)
-        chunk = Chunk(
-            compression=self._compression,
-            data=data,
-            message_start_time=start,
-            message_end_time=end,
-            uncompressed_crc=crc,
-            uncompressed_size=len(raw),
-        )
-        chunk_bytes = _record_bytes(chunk)
+        start, end = int(index[:, 0].min()), int(index[:, 0].max())
+        comp = self._compression.encode()
+        head = _CHUNK_HEAD.pack(
+            0x06, 8 + 8 + 8 + 4 + 4 + len(comp) + 8 + len(data), start, end, len(raw), crc,
+            len(comp),
+        ) + comp + struct.pack("<Q", len(data))  # fmt: skip
         chunk_start = self._pos
-        index_start = chunk_start + len(chunk_bytes)
-        k = len(times)
-        pairs = [0] * (2 * k)
-        pairs[0::2] = times
-        pairs[1::2] = offs
-        rec = _MSG_INDEX_HEAD.pack(7, 2 + 4 + 16 * k, cid, 16 * k) + struct.pack(
-            f"<{2 * k}Q", *pairs
-        )
+        chunk_length = len(head) + len(data)
+        index_start = chunk_start + chunk_length
+        k = len(index)
+        rec = _MSG_INDEX_HEAD.pack(7, 2 + 4 + 16 * k, cid, 16 * k) + index.tobytes()
         self._counts[cid] += k
-        self._emit(chunk_bytes)
+        self._emit(head)
+        self._emit(data)
         self._emit(rec)
         self._chunk_indexes.append(
             ChunkIndex(
                 message_start_time=start,
                 message_end_time=end,
                 chunk_start_offset=chunk_start,
-                chunk_length=len(chunk_bytes),
+                chunk_length=chunk_length,
                 message_index_offsets={cid: index_start},
                 message_index_length=len(rec),
                 compression=self._compression,

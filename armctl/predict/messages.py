@@ -233,6 +233,22 @@ class Predictor:
         one piece (bulk writers: ``replay --predict-only``). With ``head`` (a function of
         (topic, count) giving (channel id, first sequence number)) each message is an MCAP
         Message record, ready for :meth:`armctl.log.writer.LogWriter.write_records`."""
+        jobs = self.prepare(samples, t_mono_ns, wall_ns, cmd_kpa, measured_kpa, visual, head)
+        return {topic: job.run() for topic, job in jobs.items()}
+
+    def prepare(
+        self,
+        samples: np.ndarray,
+        t_mono_ns: np.ndarray,
+        wall_ns: np.ndarray,
+        cmd_kpa: np.ndarray,
+        measured_kpa: np.ndarray,
+        visual: np.ndarray,
+        head: Head = None,
+    ) -> dict[str, Job]:
+        """:meth:`render` in two steps: the predictions and every number now, the text when
+        each topic's :meth:`Job.run` is called (the C renderer releases the GIL, so a bulk
+        writer renders one batch in a thread while it predicts the next)."""
         samples = np.asarray(samples, dtype=np.int64).reshape(-1)
         t_mono = np.asarray(t_mono_ns, dtype=np.int64).reshape(-1)
         wall = np.asarray(wall_ns, dtype=np.int64).reshape(-1)
@@ -265,14 +281,15 @@ class Predictor:
                 wall[vrows], head,
             )  # fmt: skip
         else:
-            none = Rendered(np.zeros(0, np.int64), b"", np.zeros(1, np.int64))
-            out["/tf"] = out["/prediction/backbone"] = none
-        return out
+            out["/tf"] = out["/prediction/backbone"] = Job(
+                "", [], np.zeros(0, bool), None, np.zeros(0, np.int64), None
+            )
+        return out  # fmt: skip
 
     # one topic each ----------------------------------------------------------------
     def _states(
         self, kc: Kinematics, km: Kinematics, ids: np.ndarray, wall: np.ndarray, head: Head
-    ) -> Rendered:
+    ) -> Job:
         """Two ArmStates per row (commanded, then measured), rows in order."""
         n, ns = len(ids), self.n_seg
         srcs = ((kc, "commanded", WHY_COMMANDED), (km, "measured", WHY_MEASURED))
@@ -324,7 +341,7 @@ class Predictor:
 
     def _tips(
         self, topic: str, k: Kinematics, stamp: np.ndarray, wall: np.ndarray, head: Head
-    ) -> Rendered:
+    ) -> Job:
         """PoseInFrame of the rows with a prediction: tip in metres, end orientation."""
         rows = np.flatnonzero(k.ok)
         pos = k.tip[rows] * fx.MM_TO_M
@@ -345,7 +362,7 @@ class Predictor:
     def _tf(
         self, frames: np.ndarray, rows: np.ndarray, stamp: np.ndarray, wall: np.ndarray,
         head: Head,
-    ) -> Rendered:  # fmt: skip
+    ) -> Job:  # fmt: skip
         """FrameTransforms base -> s1_end -> s2_end ... (metres) of the visual rows."""
         ns = self.n_seg
         rel = [frames[:, 0]] + [relative(frames[:, j - 1], frames[:, j]) for j in range(1, ns)]
@@ -366,7 +383,7 @@ class Predictor:
 
     def _scenes(
         self, pts: np.ndarray, rows: np.ndarray, ints: np.ndarray, wall: np.ndarray, head: Head
-    ) -> Rendered:
+    ) -> Job:
         """SceneUpdate with the backbone line strip (metres, 1 um) of the visual rows;
         ``ints`` per row: sec, nsec, sample."""
         m, kp, _ = pts.shape
@@ -511,23 +528,42 @@ def _scene_skeleton(k: int) -> dict[str, Any]:
 
 
 # ---------------------------------------------------------------------- rendering
+class Job(NamedTuple):
+    """One topic's messages of a batch, numbers ready, text not yet rendered."""
+
+    topic: str
+    items: list[tuple[Template, dict[str, np.ndarray]]]
+    plain: np.ndarray  # per message: the template may write it
+    one: Any  # one(j): message j built as a dict, JSON bytes
+    rows: np.ndarray  # the row of each message
+    head: tuple[int, np.ndarray, np.ndarray] | None
+
+    def run(self) -> Rendered:
+        """The messages (see :func:`_topic`); safe in another thread."""
+        rows = np.asarray(self.rows, dtype=np.int64)
+        if not len(self.plain):
+            return Rendered(rows, b"", np.zeros(1, np.int64))
+        body, offs, bad = render(self.items, self.head)
+        redo = np.flatnonzero(bad | ~self.plain)
+        if len(redo):
+            body, offs = _patched(body, offs, redo.tolist(), self.one, self.head)
+        return Rendered(rows, body, offs)
+
+
 def _topic(
     topic: str, items: list[tuple[Template, dict[str, np.ndarray]]], plain: np.ndarray,
     one: Any, rows: np.ndarray, wall: np.ndarray, head: Head,
-) -> Rendered:  # fmt: skip
+) -> Job:  # fmt: skip
     """The m messages of one topic (``items``: templates rendered row by row, see
     :func:`armctl.log.jsontext.render`); message j is written by ``one(j)`` (a dict
-    through orjson) where it is not ``plain`` or the template could not hold a value."""
+    through orjson) where it is not ``plain`` or the template could not hold a value.
+    ``head`` is asked for the sequence numbers now."""
     m = len(plain)
     h = None
     if head is not None:
         ch, seq0 = head(topic, m)
         h = (ch, seq0 + np.arange(m, dtype=np.int64), wall)
-    body, offs, bad = render(items, h)
-    redo = np.flatnonzero(bad | ~plain)
-    if len(redo):
-        body, offs = _patched(body, offs, redo.tolist(), one, h)
-    return Rendered(np.asarray(rows, dtype=np.int64), body, offs)
+    return Job(topic, items, plain, one, rows, h)
 
 
 def _patched(

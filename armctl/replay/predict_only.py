@@ -66,20 +66,46 @@ class _Rows:
 
     def write_all(self, w: Any) -> int:
         """Every row's predictions, a batch at a time, to ``w``: each topic's messages
-        rendered as MCAP records for the whole batch, then written :data:`WRITE_ROWS` rows
-        at a time per topic (the topics' chunks fill together). Returns the rows."""
-        n = len(self.samples)
-        for a in range(0, n, self.batch):
-            sl = slice(a, a + self.batch)
-            topics = self.pred.render(*self._batch(sl), head=lambda tp, _n: w.next_sequence(tp))
+        rendered as MCAP records for the whole batch (in a thread, while the next batch is
+        predicted), then written :data:`WRITE_ROWS` rows at a time per topic (the topics'
+        chunks fill together). Returns the rows."""
+        from concurrent.futures import ThreadPoolExecutor
+
+        seq: dict[str, list[int]] = {}
+
+        def head(topic: str, count: int) -> tuple[int, int]:
+            """Sequence numbers are handed out here, ahead of the writes (same order)."""
+            if topic not in seq:
+                seq[topic] = list(w.next_sequence(topic))
+            ch, first = seq[topic]
+            seq[topic][1] += count
+            return ch, first
+
+        def write(jobs: Any, sl: slice) -> None:
             wall = self.wall[sl]
             for r in range(0, len(wall), WRITE_ROWS):
-                for topic, got in topics.items():
+                for topic, got in jobs.items():
                     i, j = np.searchsorted(got.rows, [r, r + WRITE_ROWS]).tolist()
                     if j > i:
                         o = got.offsets[i : j + 1]
                         body = memoryview(got.body)[o[0] : o[-1]]
                         w.write_records(topic, body, o - o[0], wall[got.rows[i:j]])
+
+        def run_all(jobs: Any) -> dict[str, Any]:
+            return {topic: job.run() for topic, job in jobs.items()}
+
+        n = len(self.samples)
+        pending = None
+        with ThreadPoolExecutor(1, thread_name_prefix="armctl-render") as pool:
+            for a in range(0, n, self.batch):
+                sl = slice(a, a + self.batch)
+                jobs = self.pred.prepare(*self._batch(sl), head=head)
+                nxt = (pool.submit(run_all, jobs), sl)
+                if pending is not None:
+                    write(pending[0].result(), pending[1])
+                pending = nxt
+            if pending is not None:
+                write(pending[0].result(), pending[1])
         return n
 
     def _batch(self, sl: slice) -> tuple[Any, ...]:
@@ -163,16 +189,22 @@ def predict_only(
     out: str | Path,
     arm: Any,
     *,
-    source_sha256: str,
+    source_sha256: str | None = None,
     batch: int = BATCH,
     visual_rate_hz: float | None = None,
     force: bool = False,
 ) -> dict[str, Any]:
-    """Write ``out``: the source log with every prediction recomputed by ``arm``."""
+    """Write ``out``: the source log with every prediction recomputed by ``arm``.
+    ``source_sha256``: the source's, when known (else hashed in a thread meanwhile)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from armctl.analysis.logdata import sha256_of
     from armctl.log.reader import no_gc
 
-    with no_gc():  # millions of short-lived acyclic containers: no collection passes
-        return _predict_only(src, out, arm, source_sha256, batch, visual_rate_hz, force)
+    with ThreadPoolExecutor(1, thread_name_prefix="armctl-sha256") as pool, no_gc():
+        # hashlib releases the GIL: the hash costs no time beside the predictions
+        sha = pool.submit(sha256_of, src) if source_sha256 is None else None
+        return _predict_only(src, out, arm, source_sha256 or "", batch, visual_rate_hz, force, sha)
 
 
 def _predict_only(
@@ -183,6 +215,7 @@ def _predict_only(
     batch: int,
     visual_rate_hz: float | None,
     force: bool,
+    sha: Any = None,
 ) -> dict[str, Any]:
     from armctl.analysis.logdata import load_run, skipped_summary
     from armctl.errors import InputError
@@ -243,6 +276,8 @@ def _predict_only(
         else:
             n_written = _copy_and_predict(log, topics, rows, w)
         skipped = skipped_summary(data)
+        if sha is not None:
+            source_sha256 = sha.result()
         w.metadata(
             "replay",
             {
@@ -279,3 +314,4 @@ def _predict_only(
         "samples_per_s": round(n_written / elapsed, 1) if elapsed > 0 else None,
         "skipped": skipped,
     }
+
