@@ -154,7 +154,7 @@ class McapFileWriter:
         self._start: int | None = None
         self._end: int | None = None
         self._finished = False
-        self._pending: deque[tuple[int, bytes, list[int], list[int], Any]] = deque()
+        self._pending: deque[tuple[int, bytearray, Any, Any]] = deque()  # cid, raw, index, job
         self._max_pending = 4
         self._pool: ThreadPoolExecutor | None = None
         if background:
