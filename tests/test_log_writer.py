@@ -359,9 +359,11 @@ def test_add_messages_writes_the_records_add_message_writes():
     data = [b'{"sample":%d}' % i + b" " * (i % 7) for i in range(3000)]
     times = [1_700_000_000_000_000_000 + 10_000_000 * i for i in range(3000)]
 
-    def written(bulk: bool) -> bytes:
+    def written(bulk: bool, background: bool = False) -> bytes:
         out = io.BytesIO()
-        w = McapFileWriter(out, profile="armctl", library="t", chunk_size=16_384)
+        w = McapFileWriter(
+            out, profile="armctl", library="t", chunk_size=16_384, background=background
+        )
         sid = w.add_schema("s", "jsonschema", b"{}")
         cid = w.add_channel("/a", "json", sid, {})
         if bulk:
@@ -385,3 +387,6 @@ def test_add_messages_writes_the_records_add_message_writes():
 
     assert records(bulk) == records(single)
     assert len(records(bulk)) == 3000
+    # chunks compressed by the worker threads: the same file, byte for byte
+    assert written(True, background=True) == bulk
+    assert written(False, background=True) == single

@@ -19,6 +19,7 @@ Not thread-safe: :class:`armctl.log.writer.LogWriter` holds the lock.
 from __future__ import annotations
 
 import struct
+import threading
 import zlib
 from collections import deque
 from concurrent.futures import ThreadPoolExecutor
@@ -130,15 +131,16 @@ class McapFileWriter:
         compression: str = "zstd",
         background: bool = False,
     ) -> None:
-        """``background``: chunks are compressed in a worker thread while the caller goes
-        on (bulk writers); records other than chunks wait for the chunks before them."""
+        """``background``: chunks are compressed by two worker threads while the caller
+        goes on (bulk writers); records other than chunks wait for the chunks before them."""
         if compression not in ("zstd", ""):
             raise ValueError("compression must be 'zstd' or ''")
         if compression == "zstd":
             import zstandard
 
             # level 1: half the time of 3, about the same size on these JSON chunks
-            self._compress = zstandard.ZstdCompressor(level=1).compress
+            self._zstd = zstandard
+        self._local = threading.local()  # a ZstdCompressor is not thread-safe: one per thread
         self._stream = stream
         self._compression = compression
         self._chunk_size = chunk_size
@@ -155,10 +157,10 @@ class McapFileWriter:
         self._end: int | None = None
         self._finished = False
         self._pending: deque[tuple[int, bytearray, Any, Any]] = deque()  # cid, raw, index, job
-        self._max_pending = 4
+        self._max_pending = 6  # chunks in flight (2 workers: both cores when free)
         self._pool: ThreadPoolExecutor | None = None
         if background:
-            self._pool = ThreadPoolExecutor(1, thread_name_prefix="armctl-mcap-compress")
+            self._pool = ThreadPoolExecutor(2, thread_name_prefix="armctl-mcap-compress")
         self._emit(MAGIC)
         self._emit(_record_bytes(Header(profile=profile, library=library)))
 
@@ -271,7 +273,12 @@ class McapFileWriter:
 
     def _pack(self, raw: bytearray) -> tuple[bytes | bytearray, int]:
         """(stored bytes, crc32 of raw) of a chunk."""
-        data = self._compress(raw) if self._compression == "zstd" else raw
+        if self._compression != "zstd":
+            return raw, zlib.crc32(raw)
+        comp = getattr(self._local, "compress", None)
+        if comp is None:
+            comp = self._local.compress = self._zstd.ZstdCompressor(level=1).compress
+        data = comp(raw)
         return data, zlib.crc32(raw)
 
     def _emit_pending(self) -> None:

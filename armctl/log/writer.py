@@ -89,15 +89,6 @@ def encode_message(obj: Any) -> bytes:
         return _ENCODER.encode(_finite(obj)).encode("utf-8")
 
 
-def encode_many(objs: list[Any]) -> list[bytes]:
-    """:func:`encode_message` for many objects (one Python loop, orjson's fast path)."""
-    dumps, plain, opts = _dumps, _plain, _OPTIONS
-    try:
-        return [dumps(o, default=plain, option=opts) for o in objs]
-    except orjson.JSONEncodeError:
-        return [encode_message(o) for o in objs]
-
-
 class _Channel:
     __slots__ = ("id", "schema_name", "seq")
 
@@ -242,27 +233,6 @@ class LogWriter:
                     add(ch.id, ch.seq, log_time, log_time if pub is None else int(pub), data)
                     self.message_count += 1
                     self._pending += 1
-                if time.monotonic() - self._last_flush >= self.flush_interval_s:
-                    self._flush_locked()
-            except OSError as e:
-                self._fail(e)
-
-    def write_encoded_topic(self, topic: str, data: list[bytes], log_times: list[int]) -> None:
-        """Many already-encoded messages of ONE topic in order, publish time = log time, their
-        record headers assembled at once (bulk writers: ``replay --predict-only``)."""
-        with self._lock:
-            if self._closed or self.failure is not None:
-                self._count_dropped(len(data))
-                return
-            try:
-                ch = self._channels[topic]
-            except KeyError:
-                raise KeyError(f"topic {topic!r} is not registered") from None
-            try:
-                self._writer.add_messages(ch.id, ch.seq + 1, log_times, data)
-                ch.seq += len(data)
-                self.message_count += len(data)
-                self._pending += len(data)
                 if time.monotonic() - self._last_flush >= self.flush_interval_s:
                     self._flush_locked()
             except OSError as e:

@@ -315,3 +315,4 @@ def _predict_only(
         "skipped": skipped,
     }
 
+
