@@ -83,27 +83,45 @@ def _record_bytes(record: Any) -> bytes:
 
 
 class _OpenChunk:
-    """The open chunk of one channel: its records and their message index (log times and
-    offsets: Python ints from single messages, numpy arrays from bulk ones, in order)."""
+    """The open chunk of one channel: its records and their message index. Single messages
+    go to ``tail``; bulk records stay the caller's buffers (``pieces``), never copied before
+    compression. Log times and offsets: Python ints from single messages, numpy arrays from
+    bulk ones, in order."""
 
-    __slots__ = ("data", "times", "offsets", "parts")
+    __slots__ = ("tail", "pieces", "size", "times", "offsets", "parts")
 
     def __init__(self) -> None:
-        self.data = bytearray()
+        self.tail = bytearray()
+        self.pieces: list[Any] = []
+        self.size = 0  # bytes of records in the chunk
         self.times: list[int] = []
         self.offsets: list[int] = []
         self.parts: list[tuple[Any, Any]] = []
 
-    def add_bulk(self, times: Any, offsets: Any) -> None:
+    def add(self, record_head: bytes, data: bytes, log_time: int) -> None:
+        self.times.append(log_time)
+        self.offsets.append(self.size)
+        self.tail += record_head
+        self.tail += data
+        self.size += len(record_head) + len(data)
+
+    def add_bulk(self, body: Any, times: Any, offsets: Any) -> None:
+        """Records ``body`` (kept as it is) with their log times and offsets in ``body``."""
         import numpy as np
 
         if self.times:
             self.parts.append((np.array(self.times, np.int64), np.array(self.offsets, np.int64)))
             self.times, self.offsets = [], []
-        self.parts.append((times, offsets))
+        if self.tail:
+            self.pieces.append(self.tail)
+            self.tail = bytearray()
+        self.parts.append((times, offsets + self.size))
+        self.pieces.append(body)
+        self.size += len(body)
 
-    def take(self) -> tuple[bytearray, Any]:
-        """(records, message index as (k, 2) uint64 log time, offset), the chunk emptied."""
+    def take(self) -> tuple[list[Any], int, Any]:
+        """(record pieces, their size, message index as (k, 2) uint64 log time, offset); the
+        chunk is emptied."""
         import numpy as np
 
         parts = self.parts
@@ -115,9 +133,11 @@ class _OpenChunk:
             index[at : at + len(t), 0] = t
             index[at : at + len(t), 1] = o
             at += len(t)
-        data = self.data
-        self.data, self.times, self.offsets, self.parts = bytearray(), [], [], []
-        return data, index
+        pieces = [*self.pieces, self.tail] if self.tail else self.pieces
+        size = self.size
+        self.tail, self.pieces, self.size = bytearray(), [], 0
+        self.times, self.offsets, self.parts = [], [], []
+        return pieces, size, index
 
 
 class McapFileWriter:
@@ -156,7 +176,7 @@ class McapFileWriter:
         self._start: int | None = None
         self._end: int | None = None
         self._finished = False
-        self._pending: deque[tuple[int, bytearray, Any, Any]] = deque()  # cid, raw, index, job
+        self._pending: deque[tuple[int, int, Any, Any]] = deque()  # cid, size, index, job
         self._max_pending = 6  # chunks in flight (2 workers: both cores when free)
         self._pool: ThreadPoolExecutor | None = None
         if background:
@@ -203,14 +223,11 @@ class McapFileWriter:
         """Append one message to its channel's open chunk. When that chunk exceeds chunk_size
         every open chunk is closed, so a cut file loses about the same span of every topic."""
         buf = self._open[channel_id]
-        chunk = buf.data
-        buf.times.append(log_time)
-        buf.offsets.append(len(chunk))
-        chunk += _MSG_HEAD.pack(
+        head = _MSG_HEAD.pack(
             5, _MSG_FIXED + len(data), channel_id, sequence & 0xFFFFFFFF, log_time, publish_time
         )
-        chunk += data
-        if len(chunk) >= self._chunk_size:
+        buf.add(head, data, log_time)
+        if buf.size >= self._chunk_size:
             self.close_chunk()
 
     def add_messages(
@@ -242,64 +259,67 @@ class McapFileWriter:
         import numpy as np
 
         buf = self._open[channel_id]
-        chunk = buf.data
-        buf.add_bulk(np.asarray(log_times, np.int64), np.asarray(offsets[:-1]) + len(chunk))
-        chunk += body
-        if len(chunk) >= self._chunk_size:
+        buf.add_bulk(body, np.asarray(log_times, np.int64), np.asarray(offsets[:-1]))
+        if buf.size >= self._chunk_size:
             self.close_chunk()
 
     @property
     def chunk_pending(self) -> bool:
-        return any(b.data for b in self._open.values())
+        return any(b.size for b in self._open.values())
 
     def close_chunk(self) -> None:
         """Compress and write every open chunk and its message index (no-op when empty)."""
         for cid, buf in self._open.items():
-            if buf.data:
+            if buf.size:
                 self._close(cid, buf)
 
     def _close(self, cid: int, buf: _OpenChunk) -> None:
         """One channel per chunk: a reader decompresses only the topics it asks for."""
-        raw, index = buf.take()
+        pieces, size, index = buf.take()
         if self._pool is None:
-            self._emit_chunk(cid, raw, index, self._pack(raw))
+            self._emit_chunk(cid, size, index, self._pack(pieces, size))
             return
         # zstd and crc32 release the GIL: the caller goes on encoding meanwhile
-        self._pending.append((cid, raw, index, self._pool.submit(self._pack, raw)))
+        self._pending.append((cid, size, index, self._pool.submit(self._pack, pieces, size)))
         while self._pending and (
             self._pending[0][3].done() or len(self._pending) > self._max_pending
         ):
             self._emit_pending()
 
-    def _pack(self, raw: bytearray) -> tuple[bytes | bytearray, int]:
-        """(stored bytes, crc32 of raw) of a chunk."""
+    def _pack(self, pieces: list[Any], size: int) -> tuple[Any, int]:
+        """(stored bytes, crc32 of the records) of a chunk's records, given in pieces."""
+        crc = 0
+        for p in pieces:
+            crc = zlib.crc32(p, crc)
         if self._compression != "zstd":
-            return raw, zlib.crc32(raw)
-        comp = getattr(self._local, "compress", None)
+            return (pieces[0] if len(pieces) == 1 else b"".join(pieces)), crc
+        comp = getattr(self._local, "zstd", None)
         if comp is None:
-            comp = self._local.compress = self._zstd.ZstdCompressor(level=1).compress
-        data = comp(raw)
-        return data, zlib.crc32(raw)
+            comp = self._local.zstd = self._zstd.ZstdCompressor(level=1)
+        if len(pieces) == 1:
+            return comp.compress(pieces[0]), crc
+        stream = comp.compressobj(size=size)  # the frame states the content size, as compress()
+        out = [stream.compress(p) for p in pieces]
+        out.append(stream.flush())
+        return b"".join(out), crc
 
     def _emit_pending(self) -> None:
-        cid, raw, index, fut = self._pending.popleft()
-        self._emit_chunk(cid, raw, index, fut.result())
+        cid, size, index, fut = self._pending.popleft()
+        self._emit_chunk(cid, size, index, fut.result())
 
     def drain(self) -> None:
         """Write every chunk still being compressed (in order); other records follow them."""
         while self._pending:
             self._emit_pending()
 
-    def _emit_chunk(
-        self, cid: int, raw: bytearray, index: Any, packed: tuple[bytes | bytearray, int]
-    ) -> None:
+    def _emit_chunk(self, cid: int, size: int, index: Any, packed: tuple[Any, int]) -> None:
         """The Chunk record (its header packed here, the data written as it is) and its
         MessageIndex record."""
         data, crc = packed
         start, end = int(index[:, 0].min()), int(index[:, 0].max())
         comp = self._compression.encode()
         head = _CHUNK_HEAD.pack(
-            0x06, 8 + 8 + 8 + 4 + 4 + len(comp) + 8 + len(data), start, end, len(raw), crc,
+            0x06, 8 + 8 + 8 + 4 + 4 + len(comp) + 8 + len(data), start, end, size, crc,
             len(comp),
         ) + comp + struct.pack("<Q", len(data))  # fmt: skip
         chunk_start = self._pos
@@ -321,7 +341,7 @@ class McapFileWriter:
                 message_index_length=len(rec),
                 compression=self._compression,
                 compressed_size=len(data),
-                uncompressed_size=len(raw),
+                uncompressed_size=size,
             )
         )
         self._message_count += k

@@ -653,7 +653,9 @@ def _indexed_messages(
                 if opcode == 0x05:
                     cid, seq, lt, pt = unpack_msg(raw, body)
                     if cid in ids:
-                        pending.append((lt, k, pos, cid, seq, pt, raw[body + 22 : body + length]))
+                        # ties in log time: in the order written (chunk offset, then place)
+                        at = ci.chunk_start_offset
+                        pending.append((lt, at, pos, cid, seq, pt, raw[body + 22 : body + length]))
                 pos = body + length
             pending.sort()
             bound = chunks[k + 1].message_start_time if k + 1 < len(chunks) else None
