@@ -18,6 +18,8 @@ Not thread-safe: :class:`armctl.log.writer.LogWriter` holds the lock.
 
 from __future__ import annotations
 
+import contextlib
+import os
 import struct
 import threading
 import zlib
@@ -56,6 +58,14 @@ _MSG_DTYPE = [
 _MSG_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel, array byte length
 # Chunk: opcode, record length, start, end, uncompressed size, crc, compression name length
 _CHUNK_HEAD = struct.Struct("<BQQQQII")
+
+
+_WRITEBACK_BYTES = 64 * 1024 * 1024  # background writers start a writeback this often
+
+
+def _datasync(fd: int) -> None:
+    with contextlib.suppress(OSError):  # only a head start: the final fsync still decides
+        (getattr(os, "fdatasync", None) or os.fsync)(fd)
 
 
 def message_headers(channel_id: int, sequences: Any, log_times: Any, sizes: Any) -> list[bytes]:
@@ -177,6 +187,7 @@ class McapFileWriter:
         self._end: int | None = None
         self._finished = False
         self._pending: deque[tuple[int, int, Any, Any]] = deque()  # cid, size, index, job
+        self._synced = 0  # file position of the last writeback
         self._max_pending = 6  # chunks in flight (2 workers: both cores when free)
         self._pool: ThreadPoolExecutor | None = None
         if background:
@@ -307,6 +318,18 @@ class McapFileWriter:
         cid, size, index, fut = self._pending.popleft()
         self._emit_chunk(cid, size, index, fut.result())
 
+    def _writeback(self) -> None:
+        """Start writing what is in the file to the disk (fdatasync in a worker), so that
+        the final fsync of a big bulk-written log has little left to do."""
+        self._synced = self._pos
+        try:
+            fd = self._stream.fileno()
+            self._stream.flush()
+        except (AttributeError, OSError, ValueError):  # not a file (tests: BytesIO)
+            return
+        assert self._pool is not None
+        self._pool.submit(_datasync, fd)
+
     def drain(self) -> None:
         """Write every chunk still being compressed (in order); other records follow them."""
         while self._pending:
@@ -331,6 +354,8 @@ class McapFileWriter:
         self._emit(head)
         self._emit(data)
         self._emit(rec)
+        if self._pool is not None and self._pos - self._synced >= _WRITEBACK_BYTES:
+            self._writeback()
         self._chunk_indexes.append(
             ChunkIndex(
                 message_start_time=start,
