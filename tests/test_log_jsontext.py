@@ -193,3 +193,18 @@ def test_predictor_records_match_its_messages() -> None:
             op, length, ch, sq, lt, _ = struct.unpack_from("<BQHIQQ", rec)
             assert (op, ch, sq, rec[31:]) == (5, 4, 100 + k, data)
             assert lt == batch[2][r.rows[k]] and length == len(rec) - 9
+
+
+def test_held_commands_are_computed_once_with_the_same_bytes() -> None:
+    """Runs of equal commanded rows (holds) are predicted once per run: the messages are
+    those of the rows one by one."""
+    arm, batch = _batch(120, 3)
+    s, t, w, cmd, meas, vis = batch
+    cmd = np.repeat(cmd[::20], 20, axis=0)  # 6 holds of 20 samples
+    held = (s, t, w, cmd, meas, vis)
+    bulk, _ = Predictor(arm).encode(*held)
+    one = []
+    p = Predictor(arm)
+    for i in range(120):
+        one += p.encode(*(a[i : i + 1] for a in held))[0]
+    assert bulk == one

@@ -158,19 +158,30 @@ class Predictor:
         n = len(p)
         finite = np.isfinite(p).all(axis=1)
         q = np.clip(np.where(finite[:, None], p, self.lo), self.lo, self.hi)
-        lengths, fw, ok = self._forward(q)
-        ns = self.n_seg
+        # commands hold for many samples: each run of equal rows is computed once
+        new = np.ones(n, dtype=bool)
+        if n > 1:
+            new[1:] = (q[1:] != q[:-1]).any(axis=1)
+        runs = int(np.count_nonzero(new))
+        at = np.cumsum(new) - 1 if 2 * runs < n else None
+        lengths, fw, ok = self._forward(q if at is None else q[new])
+        m, ns = (n if at is None else runs), self.n_seg
+
+        def rows(v: Any, *shape: int) -> np.ndarray:
+            a = np.asarray(v, dtype=float).reshape(m, *shape)
+            return a if at is None else a[at]
+
         return Kinematics(
-            ok=finite & ok,
+            ok=finite & (ok if at is None else ok[at]),
             notes=self._notes(p, q, finite),
-            lengths=lengths,
-            tip=np.asarray(fw.tip_mm, dtype=float).reshape(n, 3),
-            frames=np.asarray(fw.frames, dtype=float).reshape(n, ns, 4, 4),
-            kappa=np.asarray(fw.kappa_per_mm, dtype=float).reshape(n, ns),
-            phi=np.asarray(fw.phi_rad, dtype=float).reshape(n, ns),
-            theta=np.asarray(fw.theta_rad, dtype=float).reshape(n, ns),
-            length=np.asarray(fw.length_mm, dtype=float).reshape(n, ns),
-            chamber_lengths=np.asarray(fw.chamber_lengths_mm, dtype=float).reshape(n, 3 * ns),
+            lengths=lengths if at is None else lengths[at],
+            tip=rows(fw.tip_mm, 3),
+            frames=rows(fw.frames, ns, 4, 4),
+            kappa=rows(fw.kappa_per_mm, ns),
+            phi=rows(fw.phi_rad, ns),
+            theta=rows(fw.theta_rad, ns),
+            length=rows(fw.length_mm, ns),
+            chamber_lengths=rows(fw.chamber_lengths_mm, 3 * ns),
         )
 
     def _backbone(self, lengths: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:

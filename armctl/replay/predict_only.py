@@ -83,9 +83,11 @@ class _Rows:
 
         def write(jobs: Any, sl: slice) -> None:
             wall = self.wall[sl]
-            for r in range(0, len(wall), WRITE_ROWS):
+            edges = np.arange(0, len(wall) + WRITE_ROWS, WRITE_ROWS)
+            cuts = {tp: np.searchsorted(g.rows, edges).tolist() for tp, g in jobs.items()}
+            for k in range(len(edges) - 1):
                 for topic, got in jobs.items():
-                    i, j = np.searchsorted(got.rows, [r, r + WRITE_ROWS]).tolist()
+                    i, j = cuts[topic][k], cuts[topic][k + 1]
                     if j > i:
                         o = got.offsets[i : j + 1]
                         body = memoryview(got.body)[o[0] : o[-1]]
