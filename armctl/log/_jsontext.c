@@ -37,11 +37,24 @@ static const char DIG2[201] =
     "40414243444546474849505152535455565758596061626364656667686970717273747576777879"
     "8081828384858687888990919293949596979899";
 
-/* decimal digits of a (1 for 0) */
+static const uint64_t P10[20] = {
+    1ULL, 10ULL, 100ULL, 1000ULL, 10000ULL, 100000ULL, 1000000ULL, 10000000ULL,
+    100000000ULL, 1000000000ULL, 10000000000ULL, 100000000000ULL, 1000000000000ULL,
+    10000000000000ULL, 100000000000000ULL, 1000000000000000ULL, 10000000000000000ULL,
+    100000000000000000ULL, 1000000000000000000ULL, 10000000000000000000ULL};
+
+/* decimal digits of a (1 for 0): from its bit length (log10(2) ~ 1233 / 4096), then one
+   comparison */
 static inline int ndigits(uint64_t a) {
+#if defined(__GNUC__) || defined(__clang__)
+    if (a == 0) return 1;
+    int t = ((64 - __builtin_clzll(a)) * 1233) >> 12; /* a has t or t + 1 digits */
+    return t + 1 - (a < P10[t] ? 1 : 0);
+#else
     int q = 1;
     for (uint64_t t = 10; q < 20 && a >= t; t *= 10) q++;
     return q;
+#endif
 }
 
 /* exactly `count` decimal digits of a (leading zeros) ending just before `end`; written
