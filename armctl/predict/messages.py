@@ -230,36 +230,18 @@ class Predictor:
             offsets.append(len(items))
         return items, offsets
 
-    def render(
-        self,
-        samples: np.ndarray,
-        t_mono_ns: np.ndarray,
-        wall_ns: np.ndarray,
-        cmd_kpa: np.ndarray,
-        measured_kpa: np.ndarray,
-        visual: np.ndarray,
-        head: Head = None,
-    ) -> dict[str, Rendered]:
+    def render(self, *batch: np.ndarray, head: Head = None) -> dict[str, Rendered]:
         """The messages of :meth:`encode` (same arguments) by topic, each topic's text in
         one piece (bulk writers: ``replay --predict-only``). With ``head`` (a function of
         (topic, count) giving (channel id, first sequence number)) each message is an MCAP
         Message record, ready for :meth:`armctl.log.writer.LogWriter.write_records`."""
-        jobs = self.prepare(samples, t_mono_ns, wall_ns, cmd_kpa, measured_kpa, visual, head)
-        return {topic: job.run() for topic, job in jobs.items()}
+        return {topic: job.run() for topic, job in self.prepare(*batch, head=head).items()}
 
-    def prepare(
-        self,
-        samples: np.ndarray,
-        t_mono_ns: np.ndarray,
-        wall_ns: np.ndarray,
-        cmd_kpa: np.ndarray,
-        measured_kpa: np.ndarray,
-        visual: np.ndarray,
-        head: Head = None,
-    ) -> dict[str, Job]:
+    def prepare(self, *batch: np.ndarray, head: Head = None) -> dict[str, Job]:
         """:meth:`render` in two steps: the predictions and every number now, the text when
         each topic's :meth:`Job.run` is called (the C renderer releases the GIL, so a bulk
         writer renders one batch in a thread while it predicts the next)."""
+        samples, t_mono_ns, wall_ns, cmd_kpa, measured_kpa, visual = batch
         samples = np.asarray(samples, dtype=np.int64).reshape(-1)
         t_mono = np.asarray(t_mono_ns, dtype=np.int64).reshape(-1)
         wall = np.asarray(wall_ns, dtype=np.int64).reshape(-1)
