@@ -250,9 +250,12 @@ class Arm:
         jp = np.einsum("...isk,...skj->...isj", jl.reshape(shp), block)
         return tip, jp.reshape(jl.shape)
 
-    def backbone_mm(self, l_mm, points_per_segment: int = 16) -> np.ndarray:
-        """Backbone polyline (..., 1 + n_seg (points_per_segment + 1), 3)."""
-        return kin.backbone_points(self.check_lengths(l_mm), self.geometry, points_per_segment)
+    def backbone_mm(self, l_mm, points_per_segment: int = 16, frames=None) -> np.ndarray:
+        """Backbone polyline (..., 1 + n_seg (points_per_segment + 1), 3); ``frames``: the
+        segment end frames of these lengths (``forward_lengths(l_mm).frames``), if known."""
+        return kin.backbone_points(
+            self.check_lengths(l_mm), self.geometry, points_per_segment, frames=frames
+        )
 
     # -- inverse kinematics ------------------------------------------------------------
     def reach(self, target_mm, **kwargs):

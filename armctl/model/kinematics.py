@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -395,12 +396,16 @@ def tip_jacobian_lengths(lengths: np.ndarray, geom: Geometry):
     return tip[..., 0], jac
 
 
-def backbone_points(lengths: np.ndarray, geom: Geometry, points_per_segment: int = 16):
+def backbone_points(
+    lengths: np.ndarray, geom: Geometry, points_per_segment: int = 16, frames: Any = None
+):
     """Backbone polyline (..., n_points, 3): base, each bending arc sampled uniformly in
-    arc length, then the end of each dead section. n_points = 1 + n_seg (points + 1)."""
+    arc length, then the end of each dead section. n_points = 1 + n_seg (points + 1).
+    ``frames``: the segment end frames of these lengths when already computed."""
     lengths = np.asarray(lengths, dtype=float)
     length, ux, uy = arc_coordinates(lengths, geom)
-    frames = chain(segment_transforms(length, ux, uy, geom))
+    if frames is None:
+        frames = chain(segment_transforms(length, ux, uy, geom))
     n = geom.n_segments
     batch = lengths.shape[:-1]
     k = max(int(points_per_segment), 1)

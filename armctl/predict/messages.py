@@ -184,12 +184,15 @@ class Predictor:
             chamber_lengths=rows(fw.chamber_lengths_mm, 3 * ns),
         )
 
-    def _backbone(self, lengths: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
-        """Backbone points in metres rounded to 1 um (m, k, 3) and which rows succeeded."""
+    def _backbone(
+        self, lengths: np.ndarray, frames: np.ndarray
+    ) -> tuple[np.ndarray | None, np.ndarray]:
+        """Backbone points in metres (m, k, 3) of lengths whose segment frames are known,
+        and which rows succeeded."""
         if not len(lengths):
             return None, np.zeros(0, dtype=bool)
         try:
-            pts = np.asarray(self.arm.backbone_mm(lengths), dtype=float)
+            pts = np.asarray(self.arm.backbone_mm(lengths, frames=frames), dtype=float)
             ok = np.ones(len(lengths), dtype=bool)
         except Exception:  # noqa: BLE001
             rows, ok = [], np.ones(len(lengths), dtype=bool)
@@ -250,7 +253,7 @@ class Predictor:
         km = self.kinematics(measured_kpa)
         vis = np.asarray(visual, dtype=bool).reshape(n) & km.ok
         vrows = np.flatnonzero(vis)
-        pts, bb_ok = self._backbone(km.lengths[vrows])
+        pts, bb_ok = self._backbone(km.lengths[vrows], km.frames[vrows])
         self.errors += int(np.count_nonzero(~bb_ok))
         vrows = vrows[bb_ok]
         if pts is not None:
