@@ -215,20 +215,48 @@ def load_run(
     want_markers: bool = True,
     want_measured: bool = True,
     want_segment_ends: bool = False,
+    log: Any = None,
 ) -> tuple[RunData, Any]:
-    """Read a log. Returns (RunData, the open reader). InputError if not an armctl log."""
-    from armctl.log.reader import no_gc
+    """Read a log. Returns (RunData, the open reader). InputError if not an armctl log.
+
+    ``log``: the log already opened (:func:`armctl.log.reader.open_log`) and not read yet.
+
+    The per-sample topics are first read through the compact layouts of
+    :mod:`armctl.log.fastjson` (no message decoded one by one); if any message does not fit
+    them, or anything else is not as the usual log has it, the log is read again from the
+    start the general way (each message decoded and checked), so the result never depends on
+    which way was taken."""
+    from armctl.log.reader import no_gc, open_log
 
     with no_gc():
-        return _load_run(path, want_state, want_markers, want_measured, want_segment_ends)
+        log = open_log(path) if log is None else log
+        if log.indexed:
+            try:
+                return _load_run(
+                    path, log, want_state, want_markers, want_measured, want_segment_ends, True
+                )
+            except _NoFast:
+                log = open_log(path)  # afresh: nothing read, warned or counted yet
+        return _load_run(
+            path, log, want_state, want_markers, want_measured, want_segment_ends, False
+        )
+
+
+class _NoFast(Exception):
+    """The compact layouts do not hold for this log: read it the general way."""
 
 
 def _load_run(
-    path: str | Path, want_state: bool, want_markers: bool, want_measured: bool, want_ends: bool
+    path: str | Path,
+    log: Any,
+    want_state: bool,
+    want_markers: bool,
+    want_measured: bool,
+    want_ends: bool,
+    fast: bool,
 ) -> tuple[RunData, Any]:
-    from armctl.log.reader import open_log
+    from armctl.log import fastjson
 
-    log = open_log(path)
     topics = log.topics()
     if TOPIC_COMMAND not in topics:
         what = "truncated before any pressure command" if log.truncated else "no /pressure/command"
@@ -246,19 +274,44 @@ def _load_run(
     # decode up to its segments
     # (and only the measured ones are decoded)
     cut = not want_ends and TOPIC_STATE in wanted
-    got = log.read_json(
+    specs: dict[str, Any] = {}
+    marker_names: list[list[str]] = []
+    if fast:
+
+        def fixed(layout: tuple[Any, int]) -> Any:
+            return lambda _first: layout
+
+        def markers_spec(first: bytes) -> Any:
+            names = fastjson.marker_names(first)
+            if names is not None:
+                marker_names.append(names)
+            return fastjson.markers_layout(first)
+
+        specs[TOPIC_COMMAND] = fixed(fastjson.COMMANDS)
+        if cut:
+            specs[TOPIC_STATE] = fixed(fastjson.STATE_TIPS)
+        if TOPIC_MARKERS in wanted:
+            specs[TOPIC_MARKERS] = markers_spec
+    got, quick = log.read_columns(
         wanted,
         until={TOPIC_STATE: b',"segments":'} if cut else {},
         having={TOPIC_STATE: b'"source":"measured"'} if cut else {},
+        fast=specs,
     )
-    try:
-        state_cols: Columns | None = _state_columns(*got.get(TOPIC_STATE, ([], [])))
-        if cut and state_cols is not None and not len(state_cols[0]):
-            state_cols = None  # none found that way: look at every state
-    except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
-        state_cols = None
-    if cut and state_cols is None:  # another key order or spacing, an odd message: whole
-        got[TOPIC_STATE] = log.read_json([TOPIC_STATE])[TOPIC_STATE]
+    if any(v is None for v in quick.values()):
+        raise _NoFast
+    state_cols: Columns | None
+    if TOPIC_STATE in quick:
+        state_cols = quick[TOPIC_STATE]
+    else:
+        try:
+            state_cols = _state_columns(*got.get(TOPIC_STATE, ([], [])))
+            if cut and state_cols is not None and not len(state_cols[0]):
+                state_cols = None  # none found that way: look at every state
+        except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
+            state_cols = None
+        if cut and state_cols is None:  # another key order or spacing, an odd message: whole
+            got[TOPIC_STATE] = log.read_json([TOPIC_STATE])[TOPIC_STATE]
     bad = log.undecoded
 
     def decoded(topic: str) -> tuple[list[int], list[Any]]:
@@ -267,11 +320,19 @@ def _load_run(
     final = False
     n_ch0 = _n_channels(run)
     try:  # the fast path: whole columns at once
-        lt, objs = decoded(TOPIC_COMMAND)
-        si = np.array([o.get("step_index", 0) for o in objs], dtype=np.int64)
-        final = bool((si < 0).any())
-        keep = si >= 0
-        cmd_cols = (_columns(lt, objs, "kpa", keep), si[keep])
+        if TOPIC_COMMAND in quick:
+            s, t, si, v, lt = quick[TOPIC_COMMAND]
+            keep = si >= 0
+            if not keep.any():
+                raise _NoFast
+            final = bool((si < 0).any())
+            cmd_cols = ((s[keep], t[keep], v[keep], lt[keep]), si[keep])
+        else:
+            lt, objs = decoded(TOPIC_COMMAND)
+            si = np.array([o.get("step_index", 0) for o in objs], dtype=np.int64)
+            final = bool((si < 0).any())
+            keep = si >= 0
+            cmd_cols = (_columns(lt, objs, "kpa", keep), si[keep])
         meas_cols = _columns(*decoded(TOPIC_MEASURED), "kpa")
         if state_cols is None:
             state_cols = _state_columns(*decoded(TOPIC_STATE))
@@ -282,9 +343,24 @@ def _load_run(
         ):
             raise ValueError("a message of the wrong shape")
     except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
+        if fast:
+            raise _NoFast from None
         cmd_cols = meas_cols = state_cols = None
+    if TOPIC_MARKERS in quick:
+        s, t, pos, lt = quick[TOPIC_MARKERS]
+        names = marker_names[0]
+        if len(set(names)) != len(names):
+            raise _NoFast
+        mark_fast: dict[str, Columns] | None = {
+            n: (s, t, pos[:, i, :], lt) for i, n in enumerate(names)
+        }
+        if not all(_columns_ok(c, 3) for c in mark_fast.values()):  # type: ignore[union-attr]
+            raise _NoFast
+    else:
+        mark_fast = _markers_columns(*decoded(TOPIC_MARKERS))
+        if fast and mark_fast is None:
+            raise _NoFast
     mark_rows: dict[str, list[tuple[int, int, list[Any], int]]] = {}
-    mark_fast = _markers_columns(*decoded(TOPIC_MARKERS))
     for t, o in zip(*decoded(TOPIC_MARKERS), strict=True) if mark_fast is None else ():
         try:
             sm, tm, items = shapes.markers(o)

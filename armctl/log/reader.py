@@ -42,6 +42,8 @@ import orjson
 
 from armctl.errors import InputError
 
+FastSpec = Any  # (first message bytes) -> (extract, row width) | None: armctl.log.fastjson
+
 MAGIC = b"\x89MCAP0\r\n"
 MAX_CHUNK_BYTES = 256 * 1024 * 1024  # largest uncompressed chunk accepted (armctl writes 1 MiB)
 MAX_WARNINGS = 20  # warnings kept per log (the count of skipped parts is always exact)
@@ -243,6 +245,11 @@ class Log:
     def complete(self) -> bool:
         return not self.truncated
 
+    @property
+    def indexed(self) -> bool:
+        """Read through the file's index (a complete file whose summary is undamaged)."""
+        return self._indexed
+
     def _schema_of(self, schemas: dict[int, Any], sid: int) -> tuple[str, str]:
         s = schemas.get(sid)
         return (s.name, s.encoding) if s is not None else ("", "")
@@ -427,24 +434,45 @@ class Log:
         (before the cut; e.g. ``b'"source":"measured"'``), the others are not decoded.
         Undecodable messages are left out (counted in ``self.undecoded``). A truncated file
         takes the streaming path."""
+        return self.read_columns(topics, until=until, having=having)[0]
+
+    def read_columns(
+        self,
+        topics: Iterable[str],
+        *,
+        until: dict[str, bytes] | None = None,
+        having: dict[str, bytes] | None = None,
+        fast: dict[str, FastSpec] | None = None,
+    ) -> tuple[dict[str, tuple[list[int], list[Any]]], dict[str, Any]]:
+        """:meth:`read_json`, and for the topics of ``fast`` columns read without decoding
+        each message (:mod:`armctl.log.fastjson`): ``fast[topic](first message)`` gives the
+        (extract, row width) of the topic's layout (None: none). Returns (decoded, columns):
+        ``columns[topic]`` is the tuple of column arrays of every message of ``topic`` read
+        (the same messages, in the same order, :meth:`read_json` would decode), or None when
+        the layout did not hold for every message, when the topic has no messages or when the
+        file is not indexed; the fast topics are not in ``decoded`` (nothing of them is
+        decoded, ``undecoded`` does not count them). Damaged chunks are skipped and reported
+        as :meth:`read_json` does."""
         wanted = list(dict.fromkeys(topics))
         until = until or {}
         having = having or {}
+        fast = {t: f for t, f in (fast or {}).items() if t in wanted}
         if self._indexed:
             try:
-                return _bulk_json(self.path, self._summary, wanted, until, self, having)
+                return _bulk_json(self.path, self._summary, wanted, until, self, having, fast)
             except Exception as e:  # noqa: BLE001 - a damaged index: read front to back
                 self._degrade("chunk index", e)
-        out: dict[str, tuple[list[int], list[Any]]] = {t: ([], []) for t in wanted}
-        datas: dict[str, list[bytes]] = {t: [] for t in wanted}
-        for topic, lt, _, _, _, data in self._iter_tuples(wanted):
+        general = [t for t in wanted if t not in fast]
+        out: dict[str, tuple[list[int], list[Any]]] = {t: ([], []) for t in general}
+        datas: dict[str, list[bytes]] = {t: [] for t in general}
+        for topic, lt, _, _, _, data in self._iter_tuples(general):
             got = _projected(data, until.get(topic), having.get(topic))
             if got is None:
                 continue
             data = got
             out[topic][0].append(lt)
             datas[topic].append(data)
-        for t in wanted:
+        for t in general:
             objs, bad = loads_many(datas[t])
             if bad:  # keep times and objects paired: one by one
                 good = [(lt, _try_loads(d)) for lt, d in zip(out[t][0], datas[t], strict=True)]
@@ -453,7 +481,7 @@ class Log:
                 self.undecoded += bad
             else:
                 out[t] = (out[t][0], objs)
-        return out
+        return out, dict.fromkeys(fast)
 
     def iter_messages(
         self, topics: Iterable[str] | str | None = None
@@ -925,6 +953,135 @@ def _projected(data: bytes, cut: bytes | None, having: bytes | None) -> bytes | 
     return data
 
 
+def _chunk_bodies(f: Any, chunks: list[Any], size: int) -> Iterator[tuple[Any, Any]]:
+    """(chunk index, its decompressed records or the exception that stopped it), in the
+    order of ``chunks``. The records are read here and decompressed and CRC-checked in two
+    threads (zstd and crc32 let go of the GIL), up to AHEAD chunks ahead."""
+    import threading
+    from collections import deque
+    from concurrent.futures import ThreadPoolExecutor
+
+    local = threading.local()
+
+    def work(body: bytes) -> bytes:
+        dec = getattr(local, "decompress", None)
+        if dec is None:
+            dec = local.decompress = _decompressor()
+        return _chunk_body(body, dec)
+
+    if WORKERS == 0:
+        for ci in chunks:
+            try:
+                body = _read_record(f, ci.chunk_start_offset, ci.chunk_length, size, 0x06)
+                yield ci, work(body)
+            except Exception as e:  # noqa: BLE001
+                yield ci, e
+        return
+    ahead: deque[tuple[Any, Any]] = deque()
+    with ThreadPoolExecutor(max_workers=WORKERS, thread_name_prefix="armctl-chunks") as pool:
+        todo = iter(chunks)
+
+        def submit() -> None:
+            ci = next(todo, None)
+            if ci is None:
+                return
+            try:
+                body = _read_record(f, ci.chunk_start_offset, ci.chunk_length, size, 0x06)
+            except Exception as e:  # noqa: BLE001 - reported with the chunk
+                ahead.append((ci, e))
+                return
+            ahead.append((ci, pool.submit(work, body)))
+
+        for _ in range(AHEAD):
+            submit()
+        while ahead:
+            ci, job = ahead.popleft()
+            submit()
+            if isinstance(job, BaseException):
+                yield ci, job
+                continue
+            try:
+                yield ci, job.result()
+            except Exception as e:  # noqa: BLE001 - zstd, size or CRC errors: a damaged chunk
+                yield ci, e
+
+
+WORKERS = 2  # threads decompressing chunks (0: none, in the calling thread)
+FAST_BATCH = 65536  # messages per call of a fast layout
+AHEAD = 32  # chunks read and decompressed ahead (about 1 MiB each in armctl's logs)
+
+
+class _FastTopic:
+    """The fast-layout columns of one topic, gathered chunk by chunk (see read_columns): the
+    first bytes of each message go into a batch matrix, and each full batch is read by the
+    layout at once."""
+
+    def __init__(self, spec: FastSpec) -> None:
+        self.spec = spec
+        self.layout: Any = None
+        self.failed = False
+        self.buf: Any = None
+        self.fill = 0
+        self.lengths: list[Any] = []
+        self.lts: list[Any] = []
+        self.parts: list[tuple[Any, ...]] = []
+
+    def add(self, raw: bytes, starts: Any, ends: Any, lts: Any) -> None:
+        import numpy as np
+
+        from armctl.log.fastjson import PAD_ROWS, rows_at
+
+        if self.failed:
+            return
+        if self.layout is None:
+            try:
+                self.layout = self.spec(raw[int(starts[0]) : int(ends[0])])
+            except Exception:  # noqa: BLE001 - a layout that cannot be made: the general path
+                self.layout = None
+            if self.layout is None:
+                self.failed = True
+                return
+        n = len(starts)
+        if self.buf is None or self.fill + n + PAD_ROWS > len(self.buf):
+            self.flush()
+            if self.buf is None or n + PAD_ROWS > len(self.buf):
+                width = self.layout[1]
+                self.buf = np.zeros((max(FAST_BATCH, n) + PAD_ROWS, width), np.uint8)
+        rows_at(raw, starts, self.buf.shape[1], out=self.buf[self.fill : self.fill + n])
+        self.fill += n
+        self.lengths.append(ends - starts)
+        self.lts.append(lts)
+
+    def flush(self) -> None:
+        import numpy as np
+
+        from armctl.log.fastjson import PAD_ROWS
+
+        if self.failed or not self.fill:
+            return
+        rows = self.buf[: self.fill + PAD_ROWS]
+        lengths, lts = np.concatenate(self.lengths), np.concatenate(self.lts)
+        self.fill, self.lengths, self.lts = 0, [], []
+        try:
+            part = self.layout[0](rows, lengths, lts)
+        except Exception:  # noqa: BLE001 - orjson refused a token, a big int: the general path
+            part = None
+        if part is None:
+            self.failed = True
+            self.parts, self.buf = [], None
+        else:
+            self.parts.append(part)
+
+    def result(self) -> tuple[Any, ...] | None:
+        import numpy as np
+
+        self.flush()
+        self.buf = None
+        if self.failed or not self.parts:
+            return None
+        return tuple(np.concatenate([p[i] for p in self.parts]) for i in range(len(self.parts[0])))
+
+
 def _bulk_json(
     path: Path,
     summary: Any,
@@ -932,24 +1089,28 @@ def _bulk_json(
     until: dict[str, bytes],
     log: Log,
     having: dict[str, bytes],
-) -> dict[str, tuple[list[int], list[Any]]]:
-    """:meth:`Log.read_json` for an indexed file (see there)."""
+    fast: dict[str, FastSpec] | None = None,
+) -> tuple[dict[str, tuple[list[int], list[Any]]], dict[str, Any]]:
+    """:meth:`Log.read_columns` for an indexed file (see there)."""
     import numpy as np
 
+    fast = fast or {}
+    quick = {t: _FastTopic(f) for t, f in fast.items()}
+    general = [t for t in topics if t not in fast]
     ids = {cid: ch.topic for cid, ch in summary.channels.items() if ch.topic in topics}
     chunks = [ci for ci in summary.chunk_indexes if any(c in ids for c in ci.message_index_offsets)]
     chunks.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
-    times: dict[str, list[Any]] = {t: [] for t in topics}
-    parts: dict[str, list[bytes]] = {t: [] for t in topics}
-    decompress = _decompressor()
+    times: dict[str, list[Any]] = {t: [] for t in general}
+    parts: dict[str, list[bytes]] = {t: [] for t in general}
     head = np.arange(8)
     size = path.stat().st_size
     with open(path, "rb") as f:
-        for ci in chunks:
+        for ci, raw in _chunk_bodies(f, chunks, size):
             got: list[tuple[str, bytes, Any]] = []
+            rows: list[tuple[str, Any, Any, Any]] = []
             try:  # a damaged chunk or message index: skip the chunk, say so
-                body = _read_record(f, ci.chunk_start_offset, ci.chunk_length, size, 0x06)
-                raw = _chunk_body(body, decompress)
+                if isinstance(raw, BaseException):
+                    raise raw
                 buf = np.frombuffer(raw, np.uint8)
                 for cid, at in ci.message_index_offsets.items():
                     topic = ids.get(cid)
@@ -972,6 +1133,9 @@ def _bulk_json(
                     end = offs + 9 + rec_len
                     if (end > len(buf)).any() or (rec_len < 22).any():
                         raise ValueError("a message index points outside its chunk")
+                    if topic in quick:
+                        rows.append((topic, start + 1, end, pairs[:, 0]))
+                        continue
                     cut = until.get(topic)
                     want = having.get(topic)
                     if want is not None:  # only the messages holding ``want`` (up to cut)
@@ -1004,8 +1168,10 @@ def _bulk_json(
             for topic, text, lts in got:
                 parts[topic].append(text)
                 times[topic].append(lts)
+            for topic, a, b, lts in rows:
+                quick[topic].add(raw, a, b, lts)
     out: dict[str, tuple[list[int], list[Any]]] = {}
-    for t in topics:
+    for t in general:
         lts = np.concatenate(times[t]).tolist() if times[t] else []
         text = b",".join(parts[t])
         with no_gc():
@@ -1028,7 +1194,7 @@ def _bulk_json(
             out[t] = ([p[0] for p in pairs_out], [p[1] for p in pairs_out])
         else:
             out[t] = (lts, objs)
-    return out
+    return out, {t: q.result() for t, q in quick.items()}
 
 
 __all__ = ["Attachment", "Log", "Message", "TopicInfo", "loads_many", "open_log"]
