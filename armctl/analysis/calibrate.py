@@ -29,14 +29,18 @@ def _chamber_index(name: str) -> tuple[int, int] | None:
     return None
 
 
-def ident_from_log(path: str | Path, arm: Any, window_s: float = 0.2) -> tuple[Any, list[str]]:
-    """Identification data from a log's markers. Returns (IdentRecord, warnings)."""
+def ident_from_log(
+    path: str | Path, arm: Any, window_s: float = 0.2, log: Any = None
+) -> tuple[Any, list[str]]:
+    """Identification data from a log's markers. Returns (IdentRecord, warnings). ``log``:
+    the log already opened and not read yet (see :func:`armctl.analysis.logdata.load_run`)."""
     from armctl.analysis.calibration_fit import IdentRecord
     from armctl.analysis.location_error import Window, trial_windows
     from armctl.analysis.logdata import load_run
     from armctl.analysis.marker_lengths import segment_marker_names, solve_lengths_batch
 
-    data, _ = load_run(path, want_state=False)
+    # the commands, steps, captures and markers: the measured pressures play no part
+    data, _ = load_run(path, want_state=False, want_measured=False, log=log)
     warnings = list(data.notes)
     if data.truncated:
         warnings.append(f"the log is truncated ({data.error}); used what was read")
@@ -169,6 +173,7 @@ def calibrate(
     if arm_path is not None:
         base = load_arm(arm_path)
     if is_log:
+        log = None
         if base is None:
             from armctl.log.reader import open_log
             from armctl.replay.drive import _arm_for
@@ -179,7 +184,9 @@ def calibrate(
                 path = str(src)
 
             base = _arm_for(_D, log, None)
-        rec, w = ident_from_log(src, base, window_s=window_s)
+            if log.skipped:  # reading the arm found damage: read the log afresh
+                log = None
+        rec, w = ident_from_log(src, base, window_s=window_s, log=log)
         warnings += w
         if lengths_csv is not None:
             write_lengths_csv(lengths_csv, rec, force=force)
