@@ -156,7 +156,13 @@ class Log:
                     pass
                 elif tail == MAGIC and size > 2 * len(MAGIC):
                     try:
-                        self._summary = reader.get_summary()
+                        self._summary = _quick_summary(f, size)
+                    except Exception:  # noqa: BLE001 - anything unusual: mcap's own reader
+                        f.seek(0)
+                        self._summary = _NOT_READ
+                    try:
+                        if self._summary is _NOT_READ:
+                            self._summary = reader.get_summary()
                     except Exception as e:  # noqa: BLE001 - garbage where a footer would be
                         self._summary = None
                         self.truncated = True
@@ -902,6 +908,105 @@ class _StreamWalker:
                 if opcode == 0x02:  # Footer
                     self.footer = True
                     return
+
+
+_NOT_READ = object()
+_CHUNK_INDEX = struct.Struct("<QQQQI")  # start, end time; chunk offset, length; offsets size
+
+
+def _quick_summary(f: Any, size: int) -> Any:
+    """The summary section as mcap's ``SeekingReader.get_summary`` reads it, with the many
+    ChunkIndex records parsed by ``struct`` (the other records by mcap's own classes). Only
+    for a summary whose every record is exactly as long as its fields, followed by the footer
+    and the closing magic; anything else raises (ValueError), and the caller asks mcap."""
+    from mcap import records as R
+    from mcap.data_stream import ReadDataStream
+    from mcap.reader import FOOTER_SIZE
+    from mcap.summary import Summary
+
+    f.seek(size - FOOTER_SIZE - len(MAGIC))
+    tail = f.read(FOOTER_SIZE + len(MAGIC))
+    opcode, length = _REC.unpack_from(tail, 0)
+    if opcode != 0x02 or length != FOOTER_SIZE - 9 or tail[FOOTER_SIZE:] != MAGIC:
+        raise ValueError("no plain footer")
+    summary_start = struct.unpack_from("<Q", tail, 9)[0]
+    if summary_start == 0:
+        return None
+    if not max(len(MAGIC), size - (64 << 20)) < summary_start <= size - len(tail):
+        raise ValueError("summary start outside the file's last 64 MiB")
+    f.seek(summary_start)
+    buf = f.read(size - summary_start)
+    classes: dict[int, Any] = {
+        0x03: R.Schema,
+        0x04: R.Channel,
+        0x0A: R.AttachmentIndex,
+        0x0B: R.Statistics,
+        0x0D: R.MetadataIndex,
+        0x0E: R.SummaryOffset,
+    }
+    summary = Summary()
+    pos, end = 0, len(buf) - len(MAGIC)
+    unpack_ci = _CHUNK_INDEX.unpack_from
+    while True:
+        if pos + 9 > end:
+            raise ValueError("summary runs past the footer")
+        opcode, length = _REC.unpack_from(buf, pos)
+        body = pos + 9
+        nxt = body + length
+        if nxt > end:
+            raise ValueError("summary record runs past the footer")
+        if opcode == 0x08:  # ChunkIndex
+            t0, t1, offset, clen, olen = unpack_ci(buf, body)
+            at = body + 36
+            if olen % 10 or at + olen + 12 > nxt:
+                raise ValueError("odd chunk index")
+            offsets = {}
+            for k in range(at, at + olen, 10):
+                cid, off = struct.unpack_from("<HQ", buf, k)
+                offsets[cid] = off
+            at += olen
+            mi_len, slen = struct.unpack_from("<QI", buf, at)
+            at += 12
+            compression = str(buf[at : at + slen], "utf-8")
+            at += slen
+            if at + 16 != nxt:
+                raise ValueError("odd chunk index")
+            csize, usize = struct.unpack_from("<QQ", buf, at)
+            summary.chunk_indexes.append(
+                R.ChunkIndex(
+                    message_index_offsets=offsets,
+                    chunk_start_offset=offset,
+                    chunk_length=clen,
+                    compression=compression,
+                    compressed_size=csize,
+                    message_end_time=t1,
+                    message_index_length=mi_len,
+                    message_start_time=t0,
+                    uncompressed_size=usize,
+                )
+            )
+        elif opcode == 0x02:  # Footer: the one read above, then the magic
+            if nxt != end:
+                raise ValueError("a footer inside the summary")
+            return summary
+        elif opcode in classes:
+            stream = ReadDataStream(io.BytesIO(buf[body:nxt]))
+            rec = classes[opcode].read(stream)
+            if stream.count != length:
+                raise ValueError("odd summary record")
+            if opcode == 0x0B:
+                summary.statistics = rec
+            elif opcode == 0x03:
+                summary.schemas[rec.id] = rec
+            elif opcode == 0x04:
+                summary.channels[rec.id] = rec
+            elif opcode == 0x0A:
+                summary.attachment_indexes.append(rec)
+            elif opcode == 0x0D:
+                summary.metadata_indexes.append(rec)
+        else:
+            raise ValueError(f"record 0x{opcode:02x} in the summary")
+        pos = nxt
 
 
 def _attachment(rec: Any) -> Attachment:
