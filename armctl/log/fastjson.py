@@ -2,15 +2,20 @@
 
 armctl's writer makes compact JSON with its keys in a fixed order (``{"sample":1,
 "t_mono_ns":2,...}``). For the topics analysis reads in bulk, a *layout* says exactly which
-bytes each message holds: literal pieces (keys, punctuation, constant strings) and tokens
-between them (an integer, or a list of numbers in brackets). :class:`Cursor` checks a layout
-on many messages at once (each message is a row of a uint8 matrix: its first bytes) and
-finds where each token is; the tokens are then decoded by one orjson call per kind over a
-flat ``[tok,tok,...]`` array, after a check that they hold only the bytes their kind may
-hold. A layout either holds for every message of the batch (then the columns are exactly
-what decoding each message would give) or the layout says so (``None``) and the caller takes
-the general path: any other key order, spacing, a message of another shape, a number orjson
-refuses, a list of the wrong length.
+bytes each message holds: literal pieces (keys, punctuation, constant strings), integers and
+lists of numbers between them. A batch of messages is a uint8 matrix (a row holds the first
+bytes of one message). The ends of the integers are found row by row (``np.strings.find``);
+rows whose integers have the same lengths form a group in which every later piece up to the
+first list sits at the same column: literals are compared and integers (digits only, no
+leading zero, at most 18 of them) are read column by column. Lists are found by their ``]``
+and decoded by one orjson call per group over a flat ``[x,y,z,"|",...]`` array, after a check
+that they hold only the bytes of numbers, nulls and commas; the ``"|"`` after each list shows
+a list of another length.
+
+A layout either holds for every message of the batch (then its columns are exactly what
+decoding each message would give) or it says so (``None``) and the caller takes the general
+path: any other key order, spacing, a message of another shape, a number orjson refuses, a
+list of the wrong length.
 
 The layouts (:data:`STATE_TIPS`, :data:`COMMANDS`, :func:`markers_layout`) give, per batch
 of messages, a tuple of column arrays (log times included) or None.
@@ -28,11 +33,16 @@ Part = tuple[np.ndarray, ...]
 Extract = Callable[[np.ndarray, np.ndarray, np.ndarray], "Part | None"]
 Layout = tuple[Extract, int]  # (extract, row width in bytes)
 
-INT_BYTES = b"-0123456789"  # an integer token (orjson checks the grammar)
 LIST_BYTES = b"0123456789.eE+-nul,"  # inside a list of numbers or nulls
-PAD_ROWS = 4  # zero rows after the last one (windows near the end stay inside)
-MAX_INT_BYTES = 18  # longer integer tokens are left to the general path (int64, exactly)
-QUOTE, COMMA, CLOSE = ord('"'), ord(","), ord("]")
+PAD_ROWS = 4  # rows after the last one (a row's window may run into them)
+MAX_INT_DIGITS = 18  # longer integers are left to the general path (int64, exactly)
+COMMA, CLOSE = ord(","), ord("]")
+
+_strings: Any = getattr(np, "strings", None) or np.char  # numpy < 2: the slower np.char
+
+
+class _No(Exception):
+    """The layout does not hold for this batch."""
 
 
 def rows_at(raw: bytes, starts: np.ndarray, width: int, out: np.ndarray | None = None) -> Any:
@@ -58,187 +68,127 @@ def rows_at(raw: bytes, starts: np.ndarray, width: int, out: np.ndarray | None =
     return out
 
 
-_strings: Any = getattr(np, "strings", None) or np.char  # numpy < 2: the slower np.char
+def _need(cond: Any) -> None:
+    if not bool(np.all(cond)):
+        raise _No
 
 
-def _find(text: np.ndarray, sub: bytes, start: int) -> np.ndarray:
-    """Where ``sub`` first occurs in each bytes item of ``text`` from ``start`` (-1: nowhere)."""
-    return np.asarray(_strings.find(text, sub, start), dtype=np.int64)
+class _Rows:
+    """A batch: ``m`` (n, W) uint8 with PAD_ROWS spare rows after, the messages' lengths,
+    and ``s``, the rows as bytes strings for ``np.strings``."""
 
-
-def _words(text: bytes) -> tuple[np.ndarray, np.ndarray]:
-    """``text`` as little-endian 64-bit words and the mask of the bytes it fills."""
-    k = -(-len(text) // 8)
-    pad = text + bytes(8 * k - len(text))
-    mask = b"\xff" * len(text) + bytes(8 * k - len(text))
-    return np.frombuffer(pad, "<u8"), np.frombuffer(mask, "<u8")
-
-
-def _same(g: np.ndarray, text: bytes) -> np.ndarray:
-    """Rows of ``g`` (n, >= len(text) rounded up to 8 bytes) that start with ``text``."""
-    words, mask = _words(text)
-    w = g[:, : 8 * len(words)].view("<u8")
-    hit = (w[:, 0] & mask[0]) == words[0]
-    for j in range(1, len(words)):
-        hit &= (w[:, j] & mask[j]) == words[j]
-    return hit
-
-
-class Span:
-    """Where a token lies in each row (offset, length), and the window it was found in
-    (``g``, the token from column ``k``)."""
-
-    __slots__ = ("g", "k", "length", "start")
-
-    def __init__(self, start: np.ndarray, length: np.ndarray, g: np.ndarray, k: int) -> None:
-        self.start, self.length, self.g, self.k = start, length, g, k
-
-
-class Cursor:
-    """Walks a layout over ``rows`` (at least n + PAD_ROWS rows of W bytes; row i holds the
-    first W bytes of message i, whose length is ``lengths[i]``). ``ok`` says which rows still
-    match; ``pos`` is each row's offset."""
-
-    def __init__(self, rows: np.ndarray, lengths: np.ndarray) -> None:
+    def __init__(self, m: np.ndarray, lengths: np.ndarray) -> None:
+        self.m = m
         self.n = len(lengths)
-        self.width = rows.shape[1]
-        self.flat = rows.reshape(-1)
-        self.spare = (rows.shape[0] - self.n) * self.width  # bytes after the last row
-        self.base = np.arange(self.n, dtype=np.int64) * self.width
-        self.lengths = lengths.astype(np.int64)
-        self.pos = np.zeros(self.n, dtype=np.int64)
-        self.ok = np.ones(self.n, dtype=bool)
-        self.rows = np.arange(self.n, dtype=np.int64)
+        self.width = m.shape[1]
+        self.lengths = lengths
+        self.s = m[: self.n].view(f"S{self.width}").reshape(-1)
 
-    def window(self, width: int, rows: np.ndarray | None = None) -> np.ndarray:
-        """(n, width) bytes of every row (of ``rows``, a mask) from its offset ``pos`` (a
-        row's bytes are followed by the next row's); ``width`` rounded up to 8 bytes."""
-        width = 8 * (-(-width // 8))
-        if width > self.spare:
-            raise ValueError(f"a window of {width} bytes (at most {self.spare})")
-        where = self.base + np.minimum(self.pos, self.width)
-        if rows is not None:
-            where = where[rows]
-        view = np.ndarray(
-            (len(self.flat) - width + 1,), f"V{width}", buffer=self.flat, strides=(1,)
-        )
-        return view[where].view(np.uint8).reshape(len(where), width)
+    def find(self, sub: bytes, start: Any) -> np.ndarray:
+        """Where ``sub`` first is in each row from ``start`` (-1: nowhere in the row)."""
+        return np.asarray(_strings.find(self.s, sub, start), dtype=np.int64)
 
-    def lit(self, text: bytes) -> None:
-        """The bytes ``text`` come next."""
-        self.ok &= _same(self.window(len(text)), text)
-        self.pos += len(text)
+    def lit(self, text: bytes, start: Any) -> None:
+        """Every row has ``text`` at column ``start`` (its own, if an array)."""
+        if isinstance(start, int):
+            if start + len(text) > self.width:
+                raise _No
+            _need(self.m[: self.n, start : start + len(text)] == np.frombuffer(text, np.uint8))
+        else:
+            _need(np.asarray(_strings.startswith(self.s, text, start)))
 
-    def choice(self, texts: list[bytes]) -> np.ndarray:
-        """One of ``texts`` comes next: its index per row (-1: none, the row fails)."""
-        g = self.window(max(len(t) for t in texts))
-        which = np.full(self.n, -1, dtype=np.int64)
-        step = np.zeros(self.n, dtype=np.int64)
-        for k, t in enumerate(texts):
-            hit = (which < 0) & _same(g, t)
-            which[hit] = k
-            step[hit] = len(t)
-        self.ok &= which >= 0
-        self.pos += step
-        return which
+    def has(self, text: bytes, start: np.ndarray) -> np.ndarray:
+        """Which rows have ``text`` at their column ``start``."""
+        return np.asarray(_strings.startswith(self.s, text, start), dtype=bool)
 
-    def token(
-        self, lead: bytes, end: int, width: int, *, quotes: bool = False, wide: int = 0
-    ) -> Span:
-        """The bytes ``lead``, then a non-empty token ended by the byte ``end`` (``]``: a
-        list token, ``[`` ... ``]``, brackets included; else the end is not part of it and
-        the token is at most MAX_INT_BYTES long): its Span. ``quotes``: the token holds no
-        quote. The token and its end lie within the next ``width`` bytes after ``lead``,
-        else within ``wide`` (then read again, wider)."""
-        k = len(lead)
-        g = self.window(k + width)
-        if lead:
-            self.ok &= _same(g, lead)
-        n_in = self._stop(g, k, end, quotes)
-        if wide > width and ((n_in == 0) & self.ok).any():  # a long token: all again, wider
-            g = self.window(k + wide)
-            n_in = self._stop(g, k, end, quotes)
-        self.ok &= n_in > 0
-        if end != CLOSE:
-            self.ok &= n_in <= MAX_INT_BYTES
-        start = self.pos + k
-        self.pos = start + n_in
-        return Span(start, n_in, g, k)
-
-    def _stop(self, g: np.ndarray, k: int, end: int, quotes: bool) -> np.ndarray:
-        """Per row: the length of the token at column ``k`` of ``g`` (its end included if a
-        list), 0 if it does not end inside ``g`` (or a list does not start with ``[``)."""
-        text = g.view(f"S{g.shape[1]}").reshape(-1)  # a row's last zero bytes do not matter
-        lo = k + 1 if end == CLOSE else k
-        at = _find(text, bytes((end,)), lo)
-        got = at >= 0
-        if quotes:
-            q = _find(text, b'"', lo)
-            got &= (q < 0) | (q > at)
-        if end == CLOSE:
-            got &= (at > lo) & (g[:, k] == ord("["))
-            at = at + 1
-        return np.where(got, at - k, 0)
-
-    def end(self, whole: bool) -> None:
-        """The layout ends here: at the message's end (``whole``), else anywhere inside it;
-        either way inside the row."""
-        self.ok &= self.pos <= self.width
-        self.ok &= (self.pos == self.lengths) if whole else (self.pos <= self.lengths)
-
-    @staticmethod
-    def _text(spans: list[Span], keep: np.ndarray | None, inner: bool, sep: bytes) -> bytes:
-        """The tokens of ``spans`` of the ``keep`` rows (all if None), row by row, each
-        followed by a comma and ``sep``; ``inner``: without their first and last byte (a
-        list's brackets)."""
-        cols, masks = [], []
-        cut = 1 if inner else 0
-        for sp in spans:
-            g = sp.g if keep is None else sp.g[keep]
-            ln = sp.length if keep is None else sp.length[keep]
-            lo = sp.k + cut
-            hi = (ln - 2 * cut).astype(np.int16)  # the comma goes there
-            w = int(hi.max()) + 1
-            g = g[:, lo : lo + w].copy()
-            g.reshape(-1)[np.arange(len(g), dtype=np.int64) * w + hi] = COMMA
-            cols.append(g)
-            masks.append(np.arange(w, dtype=np.int16) <= hi[:, None])
-            if sep:
-                cols.append(np.broadcast_to(np.frombuffer(sep, np.uint8), (len(g), len(sep))))
-                masks.append(np.ones((len(g), len(sep)), dtype=bool))
-        g = cols[0] if len(cols) == 1 else np.concatenate(cols, axis=1)
-        mask = masks[0] if len(masks) == 1 else np.concatenate(masks, axis=1)
-        return bytes(g[mask].data)
-
-    def ints(self, spans: list[Span], keep: np.ndarray | None) -> np.ndarray | None:
-        """(m, len(spans)) int64 of the integer tokens of the ``keep`` rows (None: all;
-        None is returned when not all are JSON integers)."""
-        text = self._text(spans, keep, False, b"")
-        if text.translate(None, INT_BYTES + b","):
-            return None
-        items = orjson.loads(b"[" + text[:-1] + b"]")
-        m = self.n if keep is None else int(np.count_nonzero(keep))
-        if len(items) != m * len(spans):
-            return None
-        return np.array(items, dtype=np.int64).reshape(m, len(spans))
+    def ints(self, lo: np.ndarray, hi: np.ndarray, signed: bool = False) -> np.ndarray:
+        """The integers in columns [lo, hi) of each row (``signed``: a ``-`` may lead): JSON
+        integers (no leading zero), at most MAX_INT_DIGITS digits. Read column by column
+        in groups of rows whose integer is at the same place."""
+        out = np.zeros(self.n, dtype=np.int64)
+        for idx in _groups(lo * 4096 + hi):
+            a, b = int(lo[idx[0]]), int(hi[idx[0]])
+            if not 0 < b - a <= MAX_INT_DIGITS + signed or b > self.width:
+                raise _No
+            block = self.m[idx, a:b] if len(idx) < self.n else self.m[: self.n, a:b]
+            digits = block.astype(np.int64) - 48
+            first = block[:, 0]
+            many = np.full(len(idx), b - a > 1)
+            neg = np.zeros(len(idx), dtype=bool)
+            if signed and b - a > 1:
+                neg = first == ord("-")
+                if neg.any():
+                    digits[neg, 0] = 0
+                    first = np.where(neg, block[:, 1], first)
+                    many = np.where(neg, b - a - 1 > 1, many)
+            if b - a > MAX_INT_DIGITS and not neg.all():
+                raise _No
+            _need((digits >= 0) & (digits <= 9))
+            _need(~((first == ord("0")) & many))  # a leading zero: not JSON
+            value = digits @ (10 ** np.arange(b - a - 1, -1, -1, dtype=np.int64))
+            out[idx] = np.where(neg, -value, value)
+        return out
 
     def lists(
-        self, spans: list[Span], keep: np.ndarray | None, width: int | None
-    ) -> np.ndarray | None:
-        """(m, len(spans), width) float of the list tokens of the ``keep`` rows, null -> NaN
-        (None: a list that is not ``width`` numbers or nulls; ``width`` None: the lists are
-        all as long as the first one). The lists are decoded as one flat list with a ``"|"``
-        after each: a list of another length shifts the next ``"|"`` off its place."""
-        m = (self.n if keep is None else int(np.count_nonzero(keep))) * len(spans)
-        text = self._text(spans, keep, True, b'"|",')
-        if text.translate(None, LIST_BYTES + b'"|') or text.count(b'"') != 2 * m:
-            return None
+        self, start: np.ndarray, stop: np.ndarray, width: int | None, rows: np.ndarray | None
+    ) -> np.ndarray:
+        """(m, k) float: the lists whose inner bytes are [start, stop) in each row (of
+        ``rows``, a mask; the ``]`` at ``stop``), null -> NaN; all as long as ``width``
+        (None: as the first)."""
+        at = np.arange(self.n, dtype=np.int64) * self.width + start
+        span = stop - start
+        if rows is not None:
+            at, span = at[rows], span[rows]
+        n = len(at)
+        w = int(span.max()) + 1
+        if w > self.width:
+            raise _No
+        flat = self.m.reshape(-1)
+        view = np.ndarray((len(flat) - w + 1,), f"V{w}", buffer=flat, strides=(1,))
+        g = view[at].view(np.uint8).reshape(n, w)
+        g.reshape(-1)[np.arange(n, dtype=np.int64) * w + span] = COMMA
+        sep = np.broadcast_to(np.frombuffer(b'"|",', np.uint8), (n, 4))
+        mask = np.concatenate(
+            [
+                np.arange(w, dtype=np.int16) <= span.astype(np.int16)[:, None],
+                np.ones((n, 4), dtype=bool),
+            ],
+            axis=1,
+        )
+        text = bytes(np.concatenate([g, sep], axis=1)[mask].data)
+        if text.translate(None, LIST_BYTES + b'"|') or text.count(b'"') != 2 * n:
+            raise _No
         items = orjson.loads(b"[" + text[:-1] + b"]")
-        k = len(items) // m - 1 if width is None else width
-        if len(items) != m * (k + 1) or items[k :: k + 1].count("|") != m:
-            return None
+        k = len(items) // n - 1 if width is None else width
+        if len(items) != n * (k + 1) or items[k :: k + 1].count("|") != n:
+            raise _No
         del items[k :: k + 1]
-        return np.array(items, dtype=float).reshape(m // len(spans), len(spans), k)
+        return np.array(items, dtype=float).reshape(n, k)
+
+
+def _groups(key: np.ndarray) -> list[np.ndarray]:
+    """Row indices of each distinct ``key``, in row order within a group."""
+    if (key == key[0]).all():
+        return [np.arange(len(key))]
+    order = np.argsort(key, kind="stable")
+    sk = key[order]
+    return np.split(order, np.flatnonzero(sk[1:] != sk[:-1]) + 1)
+
+
+def _int_ends(r: _Rows, lead: int, seps: list[int]) -> list[np.ndarray]:
+    """The column of the comma ending each of the leading integers: the first after column
+    ``lead``, the next after it plus ``seps[0]`` (the literal between them), ..."""
+    ends: list[np.ndarray] = []
+    for k, sep in enumerate([0, *seps]):
+        at = lead if k == 0 else ends[-1] + sep
+        e = r.find(b",", at)
+        _need(e > at)
+        ends.append(e)
+    return ends
+
+
+_MEASURED = b',"source":"measured","tip_mm":['
+_COMMANDED = b',"source":"commanded","tip_mm":['
 
 
 def _state_tips(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part | None:
@@ -246,42 +196,52 @@ def _state_tips(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part 
     t_mono_ns, tip (n, 3), log time) of the ``measured`` states. Every message must have
     the layout, the ``commanded`` ones too (then none of them holds ``"source":"measured"``
     before its cut, and the general path would leave them out)."""
-    c = Cursor(rows, lengths)
-    s = c.token(b'{"sample":', COMMA, 24, quotes=True)
-    t = c.token(b',"t_mono_ns":', COMMA, 24, quotes=True)
-    which = c.choice([b',"source":"measured"', b',"source":"commanded"'])
-    tip = c.token(b',"tip_mm":', CLOSE, 72, quotes=True, wide=200)
-    c.lit(b',"segments":')
-    c.end(whole=False)
-    if not c.ok.all():
+    try:
+        r = _Rows(rows, lengths)
+        r.lit(b'{"sample":', 0)
+        e1, e2 = _int_ends(r, 10, [13])
+        r.lit(b',"t_mono_ns":', e1)
+        meas = r.has(_MEASURED, e2)
+        _need(meas | r.has(_COMMANDED, e2))
+        p = np.where(meas, e2 + len(_MEASURED), e2 + len(_COMMANDED))  # after the tip's [
+        e3 = r.find(b"]", p)
+        _need(e3 > p)
+        _need(r.find(b'"', p) == e3 + 2)  # none in the tip: the first is the one of "segments"
+        r.lit(b'],"segments":', e3)
+        _need(e3 + 13 <= np.minimum(r.lengths, r.width))
+        if not meas.any():
+            return None
+        s = r.ints(np.full(r.n, 10), e1)
+        t = r.ints(e1 + 13, e2)
+        tip = r.lists(p, e3, 3, meas)
+        return s[meas], t[meas], tip, lts[meas]
+    except (_No, ValueError, OverflowError, orjson.JSONDecodeError):
         return None
-    keep = which == 0
-    if not keep.any():
-        return None
-    ints = c.ints([s, t], keep)
-    vals = c.lists([tip], keep, 3)
-    if ints is None or vals is None:
-        return None
-    return ints[:, 0], ints[:, 1], vals[:, 0, :], lts[keep]
 
 
 def _commands(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part | None:
     """``/pressure/command``: (sample, t_mono_ns, step_index, kpa (n, k), log time); every
     message ``{"sample":..,"t_mono_ns":..,"step_index":..,"kpa":[k numbers]}``, the same k."""
-    c = Cursor(rows, lengths)
-    s = c.token(b'{"sample":', COMMA, 24)
-    t = c.token(b',"t_mono_ns":', COMMA, 24)
-    si = c.token(b',"step_index":', COMMA, 24)
-    kpa = c.token(b',"kpa":', CLOSE, 64, wide=200)
-    c.lit(b"}")
-    c.end(whole=True)
-    if not c.ok.all():
+    try:
+        r = _Rows(rows, lengths)
+        r.lit(b'{"sample":', 0)
+        e1, e2, e3 = _int_ends(r, 10, [13, 14])
+        r.lit(b',"t_mono_ns":', e1)
+        r.lit(b',"step_index":', e2)
+        r.lit(b',"kpa":[', e3)
+        p = e3 + 8
+        e4 = r.find(b"]", p)
+        _need(e4 > p)
+        q = r.find(b'"', p)
+        _need((q < 0) | (q > e4))
+        r.lit(b"]}", e4)
+        _need((e4 + 2 == r.lengths) & (r.lengths <= r.width))
+        s = r.ints(np.full(r.n, 10), e1)
+        t = r.ints(e1 + 13, e2)
+        si = r.ints(e2 + 14, e3, signed=True)
+        return s, t, si, r.lists(p, e4, None, None), lts
+    except (_No, ValueError, OverflowError, orjson.JSONDecodeError):
         return None
-    ints = c.ints([s, t, si], None)
-    vals = c.lists([kpa], None, None)
-    if ints is None or vals is None:
-        return None
-    return ints[:, 0], ints[:, 1], ints[:, 2], vals[:, 0, :], lts
 
 
 def markers_layout(first: bytes) -> Layout | None:
@@ -296,28 +256,37 @@ def markers_layout(first: bytes) -> Layout | None:
     try:
         src = orjson.loads(first)["source"]
         head = b',"source":' + orjson.dumps(src) + b',"markers":['
-        items = [b'{"name":' + orjson.dumps(n) + b',"position_mm":' for n in names]
+        items = [b'{"name":' + orjson.dumps(n) + b',"position_mm":[' for n in names]
     except (orjson.JSONDecodeError, orjson.JSONEncodeError, TypeError, KeyError):
         return None
     k = len(names)
     width = 8 * (-(-(64 + len(head) + sum(len(i) for i in items) + k * 84) // 8))
 
     def extract(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part | None:
-        c = Cursor(rows, lengths)
-        s = c.token(b'{"sample":', COMMA, 24)
-        t = c.token(b',"t_mono_ns":', COMMA, 24)
-        spans = []
-        for j, item in enumerate(items):
-            spans.append(c.token((head if j == 0 else b"},") + item, CLOSE, 72, wide=200))
-        c.lit(b"}]}")
-        c.end(whole=True)
-        if not c.ok.all():
+        try:
+            r = _Rows(rows, lengths)
+            r.lit(b'{"sample":', 0)
+            e1, e2 = _int_ends(r, 10, [13])
+            r.lit(b',"t_mono_ns":', e1)
+            r.lit(head + items[0], e2)
+            p = e2 + len(head) + len(items[0])
+            pos = np.zeros((r.n, k, 3))
+            for j in range(k):
+                e = r.find(b"]", p)
+                _need(e > p)
+                q = r.find(b'"', p)
+                nxt = b"]}]}" if j == k - 1 else b"]}," + items[j + 1]
+                if j == k - 1:
+                    _need((q < 0) | (q > e))
+                else:
+                    _need(q == e + 4)  # none in the list: the first is the one of "name"
+                r.lit(nxt, e)
+                pos[:, j] = r.lists(p, e, 3, None)
+                p = e + len(nxt)
+            _need((p == r.lengths) & (r.lengths <= r.width))
+            return r.ints(np.full(r.n, 10), e1), r.ints(e1 + 13, e2), pos, lts
+        except (_No, ValueError, OverflowError, orjson.JSONDecodeError):
             return None
-        ints = c.ints([s, t], None)
-        vals = c.lists(spans, None, 3)
-        if ints is None or vals is None:
-            return None
-        return ints[:, 0], ints[:, 1], vals, lts
 
     return extract, width
 

@@ -1112,7 +1112,7 @@ def _chunk_bodies(f: Any, chunks: list[Any], size: int) -> Iterator[tuple[Any, A
 
 
 WORKERS = 2  # threads decompressing chunks (0: none, in the calling thread)
-FAST_BATCH = 65536  # messages per call of a fast layout
+FAST_BATCH = 16384  # messages per call of a fast layout
 AHEAD = 32  # chunks read and decompressed ahead (about 1 MiB each in armctl's logs)
 
 
