@@ -38,6 +38,11 @@ PAD_ROWS = 4  # rows after the last one (a row's window may run into them)
 MAX_INT_DIGITS = 18  # longer integers are left to the general path (int64, exactly)
 COMMA, CLOSE = ord(","), ord("]")
 
+_ZEROS = np.uint64(0x3030303030303030)  # eight "0"
+_HIGH = np.uint64(0xF0F0F0F0F0F0F0F0)
+_SIXES = np.uint64(0x0606060606060606)
+# _MASKS[k]: the last k bytes of a little-endian word (the word's most significant bytes)
+_MASKS = np.array([((1 << 64) - 1) ^ ((1 << (8 * (8 - k))) - 1) for k in range(9)], np.uint64)
 _strings: Any = getattr(np, "strings", None) or np.char  # numpy < 2: the slower np.char
 
 
@@ -103,31 +108,34 @@ class _Rows:
 
     def ints(self, lo: np.ndarray, hi: np.ndarray, signed: bool = False) -> np.ndarray:
         """The integers in columns [lo, hi) of each row (``signed``: a ``-`` may lead): JSON
-        integers (no leading zero), at most MAX_INT_DIGITS digits. Read column by column
-        in groups of rows whose integer is at the same place."""
-        out = np.zeros(self.n, dtype=np.int64)
-        for idx in _groups(lo * 4096 + hi):
-            a, b = int(lo[idx[0]]), int(hi[idx[0]])
-            if not 0 < b - a <= MAX_INT_DIGITS + signed or b > self.width:
-                raise _No
-            block = self.m[idx, a:b] if len(idx) < self.n else self.m[: self.n, a:b]
-            digits = block.astype(np.int64) - 48
-            first = block[:, 0]
-            many = np.full(len(idx), b - a > 1)
-            neg = np.zeros(len(idx), dtype=bool)
-            if signed and b - a > 1:
-                neg = first == ord("-")
-                if neg.any():
-                    digits[neg, 0] = 0
-                    first = np.where(neg, block[:, 1], first)
-                    many = np.where(neg, b - a - 1 > 1, many)
-            if b - a > MAX_INT_DIGITS and not neg.all():
-                raise _No
-            _need((digits >= 0) & (digits <= 9))
-            _need(~((first == ord("0")) & many))  # a leading zero: not JSON
-            value = digits @ (10 ** np.arange(b - a - 1, -1, -1, dtype=np.int64))
-            out[idx] = np.where(neg, -value, value)
-        return out
+        integers (no leading zero), at most MAX_INT_DIGITS digits. Read 8 digits at a time,
+        each 8 bytes as one 64-bit word (the bytes before the integer taken as zeros)."""
+        flat = self.m.reshape(-1)
+        base = np.arange(self.n, dtype=np.int64) * self.width
+        if (lo < 8).any() or (hi > self.width).any():
+            raise _No
+        neg = np.zeros(self.n, dtype=bool)
+        if signed:
+            neg = (flat[base + lo] == ord("-")) & (hi - lo > 1)
+        d0 = lo + neg  # the first digit's column
+        n_dig = hi - d0
+        _need((n_dig > 0) & (n_dig <= MAX_INT_DIGITS))
+        _need(~((flat[base + d0] == ord("0")) & (n_dig > 1)))  # a leading zero: not JSON
+        words = np.ndarray((len(flat) - 7,), "<u8", buffer=flat, strides=(1,))
+        value = np.zeros(self.n, dtype=np.uint64)
+        for j in range(-(-int(n_dig.max()) // 8)):  # the words ending at hi, hi - 8, ...
+            x = words[base + hi - 8 * (j + 1)]
+            keep = np.clip(n_dig - 8 * j, 0, 8)  # digits in this word (its last bytes)
+            mask = _MASKS[keep]
+            x = (x & mask) | (_ZEROS & ~mask)
+            _need(((x & _HIGH) == _ZEROS) & (((x + _SIXES) & _HIGH) == _ZEROS))
+            x = x - _ZEROS
+            x = (x * np.uint64(10) + (x >> np.uint64(8))) & np.uint64(0x00FF00FF00FF00FF)
+            x = (x * np.uint64(100) + (x >> np.uint64(16))) & np.uint64(0x0000FFFF0000FFFF)
+            x = (x * np.uint64(10000) + (x >> np.uint64(32))) & np.uint64(0xFFFFFFFF)
+            value += x * np.uint64(10 ** (8 * j))
+        v = value.astype(np.int64)
+        return np.where(neg, -v, v)
 
     def lists(
         self, start: np.ndarray, stop: np.ndarray, width: int | None, rows: np.ndarray | None
