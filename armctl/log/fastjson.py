@@ -138,32 +138,35 @@ class _Rows:
         return np.where(neg, -v, v)
 
     def lists(
-        self, start: np.ndarray, stop: np.ndarray, width: int | None, rows: np.ndarray | None
+        self,
+        spans: list[tuple[np.ndarray, np.ndarray]],
+        width: int | None,
+        rows: np.ndarray | None,
     ) -> np.ndarray:
-        """(m, k) float: the lists whose inner bytes are [start, stop) in each row (of
-        ``rows``, a mask; the ``]`` at ``stop``), null -> NaN; all as long as ``width``
-        (None: as the first)."""
-        at = np.arange(self.n, dtype=np.int64) * self.width + start
-        span = stop - start
-        if rows is not None:
-            at, span = at[rows], span[rows]
-        n = len(at)
-        w = int(span.max()) + 1
-        if w > self.width:
-            raise _No
+        """(m, len(spans), k) float: per row (of ``rows``, a mask), the lists whose inner
+        bytes are [start, stop) for each (start, stop) of ``spans`` (the ``]`` at stop), null
+        -> NaN; all as long as ``width`` (None: as the first). One orjson call."""
         flat = self.m.reshape(-1)
-        view = np.ndarray((len(flat) - w + 1,), f"V{w}", buffer=flat, strides=(1,))
-        g = view[at].view(np.uint8).reshape(n, w)
-        g.reshape(-1)[np.arange(n, dtype=np.int64) * w + span] = COMMA
-        sep = np.broadcast_to(np.frombuffer(b'"|",', np.uint8), (n, 4))
-        mask = np.concatenate(
-            [
+        base = np.arange(self.n, dtype=np.int64) * self.width
+        cols, masks = [], []
+        for start, stop in spans:
+            at, span = base + start, stop - start
+            if rows is not None:
+                at, span = at[rows], span[rows]
+            w = int(span.max()) + 1
+            if w > self.width:
+                raise _No
+            view = np.ndarray((len(flat) - w + 1,), f"V{w}", buffer=flat, strides=(1,))
+            g = view[at].view(np.uint8).reshape(len(at), w)
+            g.reshape(-1)[np.arange(len(at), dtype=np.int64) * w + span] = COMMA
+            cols += [g, np.broadcast_to(np.frombuffer(b'"|",', np.uint8), (len(at), 4))]
+            masks += [
                 np.arange(w, dtype=np.int16) <= span.astype(np.int16)[:, None],
-                np.ones((n, 4), dtype=bool),
-            ],
-            axis=1,
-        )
-        text = bytes(np.concatenate([g, sep], axis=1)[mask].data)
+                np.ones((len(at), 4), dtype=bool),
+            ]
+        m = len(cols[0])
+        n = m * len(spans)  # lists
+        text = bytes(np.concatenate(cols, axis=1)[np.concatenate(masks, axis=1)].data)
         if text.translate(None, LIST_BYTES + b'"|') or text.count(b'"') != 2 * n:
             raise _No
         items = orjson.loads(b"[" + text[:-1] + b"]")
@@ -171,7 +174,7 @@ class _Rows:
         if len(items) != n * (k + 1) or items[k :: k + 1].count("|") != n:
             raise _No
         del items[k :: k + 1]
-        return np.array(items, dtype=float).reshape(n, k)
+        return np.array(items, dtype=float).reshape(m, len(spans), k)
 
 
 def _groups(key: np.ndarray) -> list[np.ndarray]:
@@ -221,7 +224,7 @@ def _state_tips(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part 
             return None
         s = r.ints(np.full(r.n, 10), e1)
         t = r.ints(e1 + 13, e2)
-        tip = r.lists(p, e3, 3, meas)
+        tip = r.lists([(p, e3)], 3, meas)[:, 0, :]
         return s[meas], t[meas], tip, lts[meas]
     except (_No, ValueError, OverflowError, orjson.JSONDecodeError):
         return None
@@ -247,7 +250,7 @@ def _commands(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part | 
         s = r.ints(np.full(r.n, 10), e1)
         t = r.ints(e1 + 13, e2)
         si = r.ints(e2 + 14, e3, signed=True)
-        return s, t, si, r.lists(p, e4, None, None), lts
+        return s, t, si, r.lists([(p, e4)], None, None)[:, 0, :], lts
     except (_No, ValueError, OverflowError, orjson.JSONDecodeError):
         return None
 
@@ -278,7 +281,7 @@ def markers_layout(first: bytes) -> Layout | None:
             r.lit(b',"t_mono_ns":', e1)
             r.lit(head + items[0], e2)
             p = e2 + len(head) + len(items[0])
-            pos = np.zeros((r.n, k, 3))
+            spans = []
             for j in range(k):
                 e = r.find(b"]", p)
                 _need(e > p)
@@ -289,9 +292,10 @@ def markers_layout(first: bytes) -> Layout | None:
                 else:
                     _need(q == e + 4)  # none in the list: the first is the one of "name"
                 r.lit(nxt, e)
-                pos[:, j] = r.lists(p, e, 3, None)
+                spans.append((p, e))
                 p = e + len(nxt)
             _need((p == r.lengths) & (r.lengths <= r.width))
+            pos = r.lists(spans, 3, None)
             return r.ints(np.full(r.n, 10), e1), r.ints(e1 + 13, e2), pos, lts
         except (_No, ValueError, OverflowError, orjson.JSONDecodeError):
             return None

@@ -1207,7 +1207,6 @@ def _bulk_json(
     chunks.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
     times: dict[str, list[Any]] = {t: [] for t in general}
     parts: dict[str, list[bytes]] = {t: [] for t in general}
-    head = np.arange(8)
     size = path.stat().st_size
     with open(path, "rb") as f:
         for ci, raw in _chunk_bodies(f, chunks, size):
@@ -1217,6 +1216,7 @@ def _bulk_json(
                 if isinstance(raw, BaseException):
                     raise raw
                 buf = np.frombuffer(raw, np.uint8)
+                words = np.ndarray((max(0, len(raw) - 7),), "<u8", buffer=raw, strides=(1,))
                 for cid, at in ci.message_index_offsets.items():
                     topic = ids.get(cid)
                     if topic is None:
@@ -1233,7 +1233,7 @@ def _bulk_json(
                     offs = pairs[:, 1]
                     if (offs < 0).any() or (offs + 30 > len(buf)).any():
                         raise ValueError("a message index points outside its chunk")
-                    rec_len = buf[offs[:, None] + 1 + head].view("<u8").ravel().astype(np.int64)
+                    rec_len = words[offs + 1].astype(np.int64)  # each record's length
                     start = offs + 30  # the message's JSON starts after start
                     end = offs + 9 + rec_len
                     if (end > len(buf)).any() or (rec_len < 22).any():
