@@ -106,15 +106,20 @@ class _Rows:
         """Which rows have ``text`` at their column ``start``."""
         return np.asarray(_strings.startswith(self.s, text, start), dtype=bool)
 
-    def ints(self, lo: np.ndarray, hi: np.ndarray, signed: bool = False) -> np.ndarray:
-        """The integers in columns [lo, hi) of each row (``signed``: a ``-`` may lead): JSON
-        integers (no leading zero), at most MAX_INT_DIGITS digits. Read 8 digits at a time,
-        each 8 bytes as one 64-bit word (the bytes before the integer taken as zeros)."""
+    def ints(
+        self, lo: np.ndarray, hi: np.ndarray, signed: bool = False, rows: np.ndarray | None = None
+    ) -> np.ndarray:
+        """The integers in columns [lo, hi) of each row (of ``rows``, a mask; ``signed``: a
+        ``-`` may lead): JSON integers (no leading zero), at most MAX_INT_DIGITS digits. Read
+        8 digits at a time, each 8 bytes as one 64-bit word (the bytes before the integer
+        taken as zeros)."""
         flat = self.m.reshape(-1)
         base = np.arange(self.n, dtype=np.int64) * self.width
+        if rows is not None:
+            lo, hi, base = lo[rows], hi[rows], base[rows]
         if (lo < 8).any() or (hi > self.width).any():
             raise _No
-        neg = np.zeros(self.n, dtype=bool)
+        neg = np.zeros(len(base), dtype=bool)
         if signed:
             neg = (flat[base + lo] == ord("-")) & (hi - lo > 1)
         d0 = lo + neg  # the first digit's column
@@ -122,7 +127,7 @@ class _Rows:
         _need((n_dig > 0) & (n_dig <= MAX_INT_DIGITS))
         _need(~((flat[base + d0] == ord("0")) & (n_dig > 1)))  # a leading zero: not JSON
         words = np.ndarray((len(flat) - 7,), "<u8", buffer=flat, strides=(1,))
-        value = np.zeros(self.n, dtype=np.uint64)
+        value = np.zeros(len(base), dtype=np.uint64)
         for j in range(-(-int(n_dig.max()) // 8)):  # the words ending at hi, hi - 8, ...
             x = words[base + hi - 8 * (j + 1)]
             keep = np.clip(n_dig - 8 * j, 0, 8)  # digits in this word (its last bytes)
@@ -144,8 +149,9 @@ class _Rows:
         rows: np.ndarray | None,
     ) -> np.ndarray:
         """(m, len(spans), k) float: per row (of ``rows``, a mask), the lists whose inner
-        bytes are [start, stop) for each (start, stop) of ``spans`` (the ``]`` at stop), null
-        -> NaN; all as long as ``width`` (None: as the first). One orjson call."""
+        bytes are [start, stop) for each (start, stop) of ``spans`` (the ``]`` at stop, no
+        quote inside: the callers check), null -> NaN; all as long as ``width`` (None: as the
+        first). One orjson call."""
         flat = self.m.reshape(-1)
         base = np.arange(self.n, dtype=np.int64) * self.width
         cols, masks = [], []
@@ -167,7 +173,7 @@ class _Rows:
         m = len(cols[0])
         n = m * len(spans)  # lists
         text = bytes(np.concatenate(cols, axis=1)[np.concatenate(masks, axis=1)].data)
-        if text.translate(None, LIST_BYTES + b'"|') or text.count(b'"') != 2 * n:
+        if text.translate(None, LIST_BYTES + b'"|'):  # a "|" of a list: orjson refuses it
             raise _No
         items = orjson.loads(b"[" + text[:-1] + b"]")
         k = len(items) // n - 1 if width is None else width
@@ -212,6 +218,8 @@ def _state_tips(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part 
         r.lit(b'{"sample":', 0)
         e1, e2 = _int_ends(r, 10, [13])
         r.lit(b',"t_mono_ns":', e1)
+        _need(r.find(b'"', 10) == e1 + 1)  # no quote in the sample: the first of "t_mono_ns"
+        _need(r.find(b'"', e1 + 13) == e2 + 1)  # nor in t_mono_ns
         meas = r.has(_MEASURED, e2)
         _need(meas | r.has(_COMMANDED, e2))
         p = np.where(meas, e2 + len(_MEASURED), e2 + len(_COMMANDED))  # after the tip's [
@@ -222,10 +230,10 @@ def _state_tips(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part 
         _need(e3 + 13 <= np.minimum(r.lengths, r.width))
         if not meas.any():
             return None
-        s = r.ints(np.full(r.n, 10), e1)
-        t = r.ints(e1 + 13, e2)
+        s = r.ints(np.full(r.n, 10), e1, rows=meas)  # (the commanded ones are not decoded)
+        t = r.ints(e1 + 13, e2, rows=meas)
         tip = r.lists([(p, e3)], 3, meas)[:, 0, :]
-        return s[meas], t[meas], tip, lts[meas]
+        return s, t, tip, lts[meas]
     except (_No, ValueError, OverflowError, orjson.JSONDecodeError):
         return None
 
