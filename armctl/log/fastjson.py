@@ -37,6 +37,7 @@ LIST_BYTES = b"0123456789.eE+-nul,"  # inside a list of numbers or nulls
 PAD_ROWS = 4  # rows after the last one (a row's window may run into them)
 MAX_INT_DIGITS = 18  # longer integers are left to the general path (int64, exactly)
 COMMA, CLOSE = ord(","), ord("]")
+_SEP = b',"|",'  # after each list, in place of its "]"
 
 _ZEROS = np.uint64(0x3030303030303030)  # eight "0"
 _HIGH = np.uint64(0xF0F0F0F0F0F0F0F0)
@@ -159,20 +160,25 @@ class _Rows:
             at, span = base + start, stop - start
             if rows is not None:
                 at, span = at[rows], span[rows]
-            w = int(span.max()) + 1
+            w = int(span.max()) + len(_SEP)
             if w > self.width:
                 raise _No
             view = np.ndarray((len(flat) - w + 1,), f"V{w}", buffer=flat, strides=(1,))
             g = view[at].view(np.uint8).reshape(len(at), w)
-            g.reshape(-1)[np.arange(len(at), dtype=np.int64) * w + span] = COMMA
-            cols += [g, np.broadcast_to(np.frombuffer(b'"|",', np.uint8), (len(at), 4))]
-            masks += [
-                np.arange(w, dtype=np.int16) <= span.astype(np.int16)[:, None],
-                np.ones((len(at), 4), dtype=bool),
-            ]
+            end = np.arange(len(at), dtype=np.int64) * w + span
+            gf = g.reshape(-1)
+            for j, byte in enumerate(_SEP):  # the list's "]" and what follows: ,"|",
+                gf[end + j] = byte
+            cols.append(g)
+            masks.append(
+                np.arange(w, dtype=np.int16) < (span + len(_SEP)).astype(np.int16)[:, None]
+            )
         m = len(cols[0])
         n = m * len(spans)  # lists
-        text = bytes(np.concatenate(cols, axis=1)[np.concatenate(masks, axis=1)].data)
+        if len(cols) == 1:
+            text = bytes(cols[0][masks[0]].data)
+        else:
+            text = bytes(np.concatenate(cols, axis=1)[np.concatenate(masks, axis=1)].data)
         if text.translate(None, LIST_BYTES + b'"|'):  # a "|" of a list: orjson refuses it
             raise _No
         items = orjson.loads(b"[" + text[:-1] + b"]")
