@@ -22,6 +22,12 @@ CRC is checked, a damaged chunk or record is skipped (``log.warnings`` says what
 offset), and a damaged index makes the reader fall back to reading the file front to back.
 Counting a truncated file (``armctl info``) reads the message index records after each chunk
 instead of decompressing it.
+
+Speed: the summary's many ChunkIndex records are parsed with ``struct`` (mcap's reader for any
+summary that is not plainly well formed); chunks are decompressed and CRC-checked in two
+threads a few chunks ahead of the reading; :meth:`Log.read_columns` reads the per-sample topics
+of armctl's writer as numpy columns through fixed layouts (:mod:`armctl.log.fastjson`), and
+says when a topic does not fit its layout so the caller can take the general path.
 """
 
 from __future__ import annotations
