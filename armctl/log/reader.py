@@ -1101,7 +1101,8 @@ def _chunk_bodies(f: Any, chunks: list[Any], size: int) -> Iterator[tuple[Any, A
             except Exception as e:  # noqa: BLE001 - reported with the chunk
                 ahead.append((ci, e))
                 return
-            ahead.append((ci, pool.submit(work, body)))
+            # a small chunk is decompressed here when its turn comes (a thread costs more)
+            ahead.append((ci, body if len(body) < SMALL_CHUNK else pool.submit(work, body)))
 
         for _ in range(AHEAD):
             submit()
@@ -1112,14 +1113,17 @@ def _chunk_bodies(f: Any, chunks: list[Any], size: int) -> Iterator[tuple[Any, A
                 yield ci, job
                 continue
             try:
-                yield ci, job.result()
+                got = work(job) if isinstance(job, bytes) else job.result()
             except Exception as e:  # noqa: BLE001 - zstd, size or CRC errors: a damaged chunk
                 yield ci, e
+                continue
+            yield ci, got
 
 
 WORKERS = 2  # threads decompressing chunks (0: none, in the calling thread)
 FAST_BATCH = 16384  # messages per call of a fast layout
 AHEAD = 32  # chunks read and decompressed ahead (about 1 MiB each in armctl's logs)
+SMALL_CHUNK = 16384  # chunk records smaller than this are decompressed in the reading thread
 
 
 class _FastTopic:
