@@ -1241,12 +1241,12 @@ def _bulk_json(
                     if not len(pairs):
                         continue
                     offs = pairs[:, 1]
-                    if (offs < 0).any() or (offs + 30 > len(buf)).any():
+                    if offs.min() < 0 or offs.max() + 30 > len(buf):
                         raise ValueError("a message index points outside its chunk")
                     rec_len = words[offs + 1].astype(np.int64)  # each record's length
                     start = offs + 30  # the message's JSON starts after start
                     end = offs + 9 + rec_len
-                    if (end > len(buf)).any() or (rec_len < 22).any():
+                    if end.max() > len(buf) or rec_len.min() < 22:
                         raise ValueError("a message index points outside its chunk")
                     if topic in quick:
                         rows.append((topic, start + 1, end, pairs[:, 0]))
