@@ -26,9 +26,11 @@ from armctl.log.writer import LogWriter
 
 FIXTURE = Path(__file__).parent / "fixtures" / "small_sweep.mcap"
 STATE, COMMAND, MARKERS = logdata.TOPIC_STATE, logdata.TOPIC_COMMAND, logdata.TOPIC_MARKERS
-KINDS = {  # load_run's arguments for analyze, calibrate, and everything
+MEASURED = logdata.TOPIC_MEASURED
+KINDS = {  # load_run's arguments for analyze, calibrate, predict-only, and everything
     "analyze": {"want_measured": False},
     "calibrate": {"want_state": False, "want_measured": False},
+    "predict-only": {"want_state": False, "want_markers": False},
     "all": {},
 }
 
@@ -122,8 +124,9 @@ def test_the_fixture_takes_the_fast_path_and_gets_the_general_result(kind: str) 
     data, general, fast = both_ways(FIXTURE, **KINDS[kind])
     assert fast, "the usual log must not fall back"
     same_run(data, general)
-    assert data.predicted_tip is not None or kind == "calibrate"
-    assert "tip" in data.markers and len(data.command) > 50
+    assert data.predicted_tip is not None or kind in ("calibrate", "predict-only")
+    assert ("tip" in data.markers or kind == "predict-only") and len(data.command) > 50
+    assert len(data.measured) > 50 or not KINDS[kind].get("want_measured", True)
 
 
 def test_columns_match_decoding_each_message() -> None:
@@ -197,6 +200,19 @@ def _dup_source(data: bytes) -> bytes:  # a commanded state that ends up measure
     return data.replace(b',"segments":', b',"source":"measured","segments":', 1)
 
 
+def _mkpa(data: bytes, kpa: bytes) -> bytes:
+    """A measured message with another ``kpa`` (the fields after it kept)."""
+    a = data.index(b',"kpa":') + len(b',"kpa":')
+    return data[:a] + kpa + data[data.index(b',"lateness_ns"') :]
+
+
+def _kpa_last(data: bytes) -> bytes:
+    """The same measured message with ``kpa`` moved to the end."""
+    o = json.loads(data)
+    o["kpa"] = o.pop("kpa")
+    return json.dumps(o, separators=(",", ":")).encode()
+
+
 ODD = {
     "state: a second source key": (STATE, 0, _dup_source, False),
     "state: tip null": (STATE, 1, lambda d: _tip(d, b"null"), False),
@@ -233,6 +249,19 @@ ODD = {
     "command: step_index 007": (COMMAND, 3, lambda d: _step(d, b"007"), False),
     "command: a trailing key": (COMMAND, 3, lambda d: d[:-1] + b',"x":1}', False),
     "command: not JSON": (COMMAND, 3, lambda d: d[:-1], False),
+    "measured: a shorter kpa": (MEASURED, 4, lambda d: _mkpa(d, b"[1.0,2.0]"), False),
+    "measured: kpa with nulls": (MEASURED, 4, lambda d: _mkpa(d, b"[null,1,2,3,4,null]"), True),
+    "measured: kpa null": (MEASURED, 4, lambda d: _mkpa(d, b"null"), False),
+    "measured: kpa last": (MEASURED, 4, _kpa_last, False),
+    "measured: quote in kpa": (MEASURED, 4, lambda d: _mkpa(d, b'[1,"a",2,3,4,5]'), False),
+    "measured: not JSON": (MEASURED, 4, lambda d: d[:-1], False),
+    "measured: a fault": (
+        MEASURED,
+        4,
+        lambda d: d.replace(b'"faults":[]', b'"faults":["x"]'),
+        False,
+    ),
+    "measured: a trailing key": (MEASURED, 4, lambda d: d[:-1] + b',"x":1}', False),
     "markers: another name": (MARKERS, 2, lambda d: d.replace(b'"tip"', b'"top"', 1), False),
     "markers: a marker left out": (MARKERS, 2, lambda d: _one_marker(d), False),
     "markers: another source": (
@@ -277,8 +306,12 @@ def _one_marker(data: bytes) -> bytes:
 def test_one_odd_message_gives_the_general_result(tmp_path: Path, case: str) -> None:
     topic, k, edit, fast_expected = ODD[case]
     log = rewrite(FIXTURE, tmp_path / "odd.mcap", _one(topic, k, edit))
-    kinds = ["analyze", "all"] if topic == STATE else list(KINDS)
-    for kind in kinds:
+    reads = {  # the kinds that read the topic (predict-only reads neither states nor markers)
+        STATE: ["analyze", "all"],
+        MARKERS: ["analyze", "calibrate", "all"],
+        MEASURED: ["predict-only", "all"],
+    }
+    for kind in reads.get(topic, list(KINDS)):
         data, general, fast = both_ways(log, **KINDS[kind])
         same_run(data, general)
         assert fast == fast_expected, (kind, fast)

@@ -288,6 +288,8 @@ def _load_run(
             return fastjson.markers_layout(first)
 
         specs[TOPIC_COMMAND] = fixed(fastjson.COMMANDS)
+        if TOPIC_MEASURED in wanted:
+            specs[TOPIC_MEASURED] = fixed(fastjson.MEASURED)
         if cut:
             specs[TOPIC_STATE] = fixed(fastjson.STATE_TIPS)
         if TOPIC_MARKERS in wanted:
@@ -333,7 +335,11 @@ def _load_run(
             final = bool((si < 0).any())
             keep = si >= 0
             cmd_cols = (_columns(lt, objs, "kpa", keep), si[keep])
-        meas_cols = _columns(*decoded(TOPIC_MEASURED), "kpa")
+        if TOPIC_MEASURED in quick:
+            s, t, v, lt = quick[TOPIC_MEASURED]
+            meas_cols = (s, t, v, lt)
+        else:
+            meas_cols = _columns(*decoded(TOPIC_MEASURED), "kpa")
         if state_cols is None:
             state_cols = _state_columns(*decoded(TOPIC_STATE))
         if not (

@@ -338,5 +338,47 @@ def marker_names(first: bytes) -> list[str] | None:
     return names
 
 
+def _measured(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part | None:
+    """``/pressure/measured``: (sample, t_mono_ns, kpa (n, k), log time); every message
+    ``{"sample":..,"t_mono_ns":..,"kpa":[k numbers or nulls],"lateness_ns":..,"faults":[],
+    "retries":..}`` with ``,"confirmed":true|false`` or not before the end, the same k, the
+    whole message in the row (a fault named, another key, a longer message: None)."""
+    try:
+        r = _Rows(rows, lengths)
+        _need(r.lengths <= r.width)
+        r.lit(b'{"sample":', 0)
+        e1, e2 = _int_ends(r, 10, [13])
+        r.lit(b',"t_mono_ns":', e1)
+        r.lit(b',"kpa":[', e2)
+        p = e2 + 8
+        e3 = r.find(b"]", p)
+        _need(e3 > p)
+        q = r.find(b'"', p)
+        _need(q == e3 + 2)  # none in the list: the first is the one of "lateness_ns"
+        r.lit(b'],"lateness_ns":', e3)
+        a = e3 + 16
+        e4 = r.find(b",", a)
+        _need(e4 > a)
+        r.ints(a, e4, signed=True)  # digits only (the value is not used)
+        r.lit(b',"faults":[],"retries":', e4)
+        b = e4 + 23
+        c, z = r.find(b",", b), r.find(b"}", b)
+        e5 = np.where((c > 0) & (c < z), c, z)
+        _need(e5 > b)
+        r.ints(b, e5)
+        ends = (
+            (r.has(b"}", e5) & (e5 + 1 == r.lengths))
+            | (r.has(b',"confirmed":true}', e5) & (e5 + 18 == r.lengths))
+            | (r.has(b',"confirmed":false}', e5) & (e5 + 19 == r.lengths))
+        )
+        _need(ends)
+        s = r.ints(np.full(r.n, 10), e1)
+        t = r.ints(e1 + 13, e2)
+        return s, t, r.lists([(p, e3)], None, None)[:, 0, :], lts
+    except (_No, ValueError, OverflowError, orjson.JSONDecodeError):
+        return None
+
+
 STATE_TIPS: Layout = (_state_tips, 224)
 COMMANDS: Layout = (_commands, 224)
+MEASURED: Layout = (_measured, 256)
