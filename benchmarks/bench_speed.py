@@ -197,6 +197,12 @@ def main() -> int:
         f"log: {n} samples ({n / 100 / 60:.0f} min at 100 Hz), "
         f"{log.stat().st_size / 1e6:.0f} MB, written in {time.perf_counter() - t:.0f} s"
     )
+    t = time.perf_counter()
+    acc = 0
+    for i in range(10_000_000):  # the machine's speed, to read the figures by
+        acc += i
+    print(f"machine: a 10 M-step Python loop takes {time.perf_counter() - t:.2f} s, "
+          f"load average {os.getloadavg()[0]:.2f}")  # fmt: skip
     trees = {"before": _tree(args.before, tmp), "after": ROOT}
     cmds = {
         "predict-only": lambda tag: [
