@@ -164,6 +164,7 @@ def _tree(before: str, tmp: Path) -> Path:
 
 def _timed(tree: Path, *args: str) -> tuple[float, subprocess.CompletedProcess]:
     env = {**os.environ, "PYTHONPATH": str(tree)}
+    env.pop("PYTHONDONTWRITEBYTECODE", None)  # as installed: bytecode cached after a first run
     t = time.perf_counter()
     r = subprocess.run([PY, *args], capture_output=True, text=True, env=env, cwd=tree)
     return time.perf_counter() - t, r
