@@ -31,6 +31,29 @@ COMMAND_MODULES = (
     "armctl.cli.protocol_cmds",  # protocol schema
 )
 
+# the first word of each command -> the module that registers it: a command line builds only
+# its own command (a CLI of every command costs typer ~0.25 s of start-up)
+COMMAND_OF = {
+    "predict": "armctl.cli.model_cmds",
+    "reach": "armctl.cli.model_cmds",
+    "workspace": "armctl.cli.model_cmds",
+    "arm": "armctl.cli.model_cmds",
+    "run": "armctl.cli.run_cmds",
+    "info": "armctl.cli.info_cmd",
+    "emulate": "armctl.cli.serial_cmds",
+    "ports": "armctl.cli.serial_cmds",
+    "replay": "armctl.cli.replay_cmd",
+    "analyze": "armctl.cli.analysis_cmds",
+    "calibrate": "armctl.cli.analysis_cmds",
+    "import-markers": "armctl.cli.analysis_cmds",
+    "cameras": "armctl.cli.camera_cmds",
+    "board": "armctl.cli.board_cmds",
+    "goto": "armctl.cli.control_cmds",
+    "stereo": "armctl.cli.stereo_cmds",
+    "track": "armctl.cli.stereo_cmds",
+    "protocol": "armctl.cli.protocol_cmds",
+}
+
 if TYPE_CHECKING:
     import typer
 
@@ -53,7 +76,8 @@ def _version(value: bool) -> None:
         raise typer.Exit(0)
 
 
-def build_app() -> typer.Typer:
+def build_app(only: str | None = None) -> typer.Typer:
+    """The CLI: every command, or only those of module ``only`` (see :data:`COMMAND_OF`)."""
     import typer
 
     app = typer.Typer(
@@ -76,7 +100,7 @@ def build_app() -> typer.Typer:
     ) -> None:
         """armctl: soft-arm experiments from YAML protocols to MCAP logs."""
 
-    for name in COMMAND_MODULES:
+    for name in COMMAND_MODULES if only is None else (only,):
         importlib.import_module(name).register(app)
     return app
 
@@ -110,7 +134,7 @@ def main(argv: list[str] | None = None) -> None:
         sys.exit(code)
     _Abort, _Exit, ClickException, UsageError = _click_exceptions()
     try:
-        app = build_app()
+        app = build_app(COMMAND_OF.get(args[0]) if args else None)
         rc = app(args=args, prog_name="armctl", standalone_mode=False)
         code = rc if isinstance(rc, int) else 0
     except _Exit as e:
