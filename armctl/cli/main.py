@@ -140,7 +140,7 @@ def main(argv: list[str] | None = None) -> None:
     except _Exit as e:
         code = e.exit_code
     except UsageError as e:
-        hint = f" (see 'armctl {e.ctx.command_path.split(' ', 1)[-1]} --help')" if e.ctx else ""
+        hint = f" (see '{e.ctx.command_path} --help')" if e.ctx else ""
         code = _error_line(e.format_message() + hint, as_json, EXIT_INVALID)
     except _Abort:
         code = _error_line("interrupted", as_json, EXIT_SIGINT)
