@@ -275,7 +275,9 @@ static PyObject *render(PyObject *self, PyObject *args) {
     char *base = PyBytes_AS_STRING(out), *p = base, *badp = PyBytes_AS_STRING(bad);
     int64_t *off = (int64_t *)PyBytes_AS_STRING(offs);
     Py_ssize_t k = 0; /* message index */
-    Py_BEGIN_ALLOW_THREADS /* only our buffers from here: other threads may run */
+    /* only our buffers from here: other threads may run while a big batch renders (a few
+       messages, as the runner's, keep the GIL: two hand-overs would cost more) */
+    PyThreadState *released = m >= 256 ? PyEval_SaveThread() : NULL;
     for (Py_ssize_t r = 0; r < n; r++) {
         for (Py_ssize_t t = 0; t < T; t++, k++) {
             const tpl_t *tp = &tpls[t];
@@ -317,7 +319,7 @@ static PyObject *render(PyObject *self, PyObject *args) {
         }
     }
     off[m] = p - base;
-    Py_END_ALLOW_THREADS
+    if (released != NULL) PyEval_RestoreThread(released);
     if (_PyBytes_Resize(&out, p - base) < 0) goto done;
     result = PyTuple_Pack(3, out, offs, bad);
 done:
