@@ -6,6 +6,7 @@ import json
 import math
 import shutil
 import subprocess
+from collections.abc import Callable
 from functools import lru_cache
 from pathlib import Path
 from typing import Any
@@ -13,6 +14,7 @@ from typing import Any
 from jsonschema import validators
 
 from armctl.log import foxglove as fx
+from armctl.log.reader import open_log
 from armctl.log.writer import LogWriter
 from armctl.predict.messages import RESOLUTION
 
@@ -234,3 +236,23 @@ def run_js(script: str, *args: str) -> dict[str, Any]:
     )
     assert r.returncode == 0, f"node {script} failed ({r.returncode}): {r.stderr}"
     return json.loads(r.stdout)
+
+
+def rewrite(src: Path, dst: Path, change: Callable[[str, bytes, int], bytes]) -> Path:
+    """``src`` with each message's JSON replaced by ``change(topic, data, k)`` (k: the
+    message's number within its topic)."""
+    log = open_log(src)
+    w = LogWriter(dst, force=True)
+    for tp, info in log.topics().items():
+        w.register(tp, info.schema_name, log.schemas().get(info.schema_name), info.metadata)
+    for a in log.attachments():
+        w.attach(a.name, a.data or b"", a.media_type, a.log_time_ns)
+    for name, rec in log.metadata().items():
+        if name != "run_status":
+            w.metadata(name, rec)
+    count: dict[str, int] = {}
+    for m in log.iter_raw():
+        k = count[m.topic] = count.get(m.topic, -1) + 1
+        w.write_encoded(m.topic, change(m.topic, m.data, k), m.log_time_ns, m.publish_time_ns)
+    w.close(log.metadata().get("run_status", {}))
+    return dst

@@ -14,6 +14,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from _log_helpers import rewrite
 from _run_helpers import PROTOCOLS, PY, armctl
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
@@ -24,7 +25,6 @@ from armctl.analysis.markers import import_markers
 from armctl.cli.info_cmd import log_info
 from armctl.errors import InputError
 from armctl.log.reader import open_log
-from armctl.log.writer import LogWriter
 from armctl.model import load_arm
 from armctl.replay.drive import replay_log
 from armctl.replay.predict_only import predict_only
@@ -34,9 +34,21 @@ from armctl.replay.predict_only import predict_only
 def work(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("damaged")
     for proto, ts in (("s-motion.yaml", "0.005"), ("identification.yaml", "0.004")):
-        r = armctl("run", str(PROTOCOLS / proto), "--time-scale", ts, "--rate", "200",
-                   "--tracker", "fake", "--out", str(d / f"{proto[:-5]}.mcap"), "-q",
-                   "--backend-opt", "seed=1")
+        r = armctl(
+            "run",
+            str(PROTOCOLS / proto),
+            "--time-scale",
+            ts,
+            "--rate",
+            "200",
+            "--tracker",
+            "fake",
+            "--out",
+            str(d / f"{proto[:-5]}.mcap"),
+            "-q",
+            "--backend-opt",
+            "seed=1",
+        )
         assert r.returncode == 0, r.stderr
     (d / "m.csv").write_text("time_s,marker,x_mm,y_mm,z_mm\n0.0,tip,0,0,300\n0.4,tip,1,0,300\n")
     return d
@@ -86,27 +98,18 @@ WEIRD = [None, -1, 2**70, 1.5, "x", [], {}, [None], ["a"] * 6, {"a": 1}, True]
 
 def wrong_shapes(src: Path, dst: Path, topic: str, rng: random.Random) -> Path:
     """The log with some messages of ``topic`` replaced by valid JSON of the wrong shape."""
-    log = open_log(src)
-    w = LogWriter(dst, force=True)
-    for tp, info in log.topics().items():
-        w.register(tp, info.schema_name, log.schemas().get(info.schema_name), info.metadata)
-    for a in log.attachments():
-        w.attach(a.name, a.data or b"", a.media_type, a.log_time_ns)
-    for name, rec in log.metadata().items():
-        if name != "run_status":
-            w.metadata(name, rec)
-    for m in log.iter_raw():
-        data = m.data
-        if m.topic == topic and rng.random() < 0.3:
-            o = json.loads(data)
-            if isinstance(o, dict) and rng.random() < 0.8:
-                o[rng.choice([*o, "sample"])] = rng.choice(WEIRD)
-            else:
-                o = rng.choice(WEIRD)
-            data = json.dumps(o).encode()
-        w.write_encoded(m.topic, data, m.log_time_ns, m.publish_time_ns)
-    w.close(log.metadata().get("run_status", {}))
-    return dst
+
+    def change(tp: str, data: bytes, _k: int) -> bytes:
+        if tp != topic or rng.random() >= 0.3:
+            return data
+        o = json.loads(data)
+        if isinstance(o, dict) and rng.random() < 0.8:
+            o[rng.choice([*o, "sample"])] = rng.choice(WEIRD)
+        else:
+            o = rng.choice(WEIRD)
+        return json.dumps(o).encode()
+
+    return rewrite(src, dst, change)
 
 
 ARM = load_arm(None)
@@ -126,10 +129,9 @@ def every_reader(log: Path, ident: Path, work: Path) -> list[str]:
             "skipped"
         ]["notes"],
         "analyze": lambda: analyze_log(log)["warnings"],
-        "import-markers": lambda: import_markers(
-            log, work / "m.csv", out, align_to="start", force=True
-        )
-        and [],
+        "import-markers": lambda: (
+            import_markers(log, work / "m.csv", out, align_to="start", force=True) and []
+        ),
         "calibrate": lambda: calibrate(ident, work / "arm.yaml", force=True)["warnings"],
     }
     for name, call in calls.items():
@@ -166,8 +168,15 @@ def test_every_reader_copes_with_damage(work: Path, kind: str) -> None:
 
 
 @pytest.mark.parametrize(
-    "topic", ["/pressure/command", "/pressure/measured", "/protocol/step", "/protocol/capture",
-              "/prediction/state", "/markers/measured"],
+    "topic",
+    [
+        "/pressure/command",
+        "/pressure/measured",
+        "/protocol/step",
+        "/protocol/capture",
+        "/prediction/state",
+        "/markers/measured",
+    ],
 )
 def test_valid_json_of_the_wrong_shape_is_skipped_and_counted(work: Path, topic: str) -> None:
     rng = random.Random(topic)
@@ -191,8 +200,13 @@ def test_cli_damaged_log_is_a_warning_or_one_line(work: Path) -> None:
     else:
         assert len(r.stderr.strip().splitlines()) == 1
     magic = damaged(work / "s-motion.mcap", work / "cli-magic.mcap", "wrong magic", rng)
-    r = armctl("replay", str(magic), "--predict-only", "--arm",
-               str(Path(__file__).parents[1] / "armctl/data/default_arm.yaml"))
+    r = armctl(
+        "replay",
+        str(magic),
+        "--predict-only",
+        "--arm",
+        str(Path(__file__).parents[1] / "armctl/data/default_arm.yaml"),
+    )
     assert r.returncode == 2 and r.stderr.strip().endswith("not an MCAP file (bad magic)")
 
 
@@ -217,8 +231,9 @@ def test_memory_stays_bounded(work: Path, kind: str) -> None:
     limit = 1_500_000_000  # 1.5 GB of address space: an allocation of a claimed size fails
     soft, hard = resource.getrlimit(resource.RLIMIT_AS)
     assert hard == resource.RLIM_INFINITY or hard >= limit
-    r = subprocess.run([PY, "-c", _LIMITED, str(bad), str(limit)], capture_output=True,
-                       text=True, timeout=120)
+    r = subprocess.run(
+        [PY, "-c", _LIMITED, str(bad), str(limit)], capture_output=True, text=True, timeout=120
+    )
     assert r.returncode == 0, r.stderr[-2000:]
 
 

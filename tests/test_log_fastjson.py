@@ -14,6 +14,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from _log_helpers import rewrite
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -33,26 +34,6 @@ KINDS = {  # load_run's arguments for analyze, calibrate, predict-only, and ever
     "predict-only": {"want_state": False, "want_markers": False},
     "all": {},
 }
-
-
-def rewrite(src: Path, dst: Path, change: Callable[[str, bytes, int], bytes]) -> Path:
-    """``src`` with each message's JSON replaced by ``change(topic, data, k)`` (k: the
-    message's number within its topic)."""
-    log = open_log(src)
-    w = LogWriter(dst, force=True)
-    for tp, info in log.topics().items():
-        w.register(tp, info.schema_name, log.schemas().get(info.schema_name), info.metadata)
-    for a in log.attachments():
-        w.attach(a.name, a.data or b"", a.media_type, a.log_time_ns)
-    for name, rec in log.metadata().items():
-        if name != "run_status":
-            w.metadata(name, rec)
-    count: dict[str, int] = {}
-    for m in log.iter_raw():
-        k = count[m.topic] = count.get(m.topic, -1) + 1
-        w.write_encoded(m.topic, change(m.topic, m.data, k), m.log_time_ns, m.publish_time_ns)
-    w.close(log.metadata().get("run_status", {}))
-    return dst
 
 
 def both_ways(path: Path, **kw: Any) -> tuple[Any, Any, bool]:

@@ -244,19 +244,27 @@ def _state_tips(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part 
         return None
 
 
+def _pressures_lead(r: _Rows, keys: list[bytes]) -> tuple[list[np.ndarray], Any, np.ndarray]:
+    """A pressure message's start ``{"sample":I,K1:I,...,"kpa":[``, ``keys`` the literals
+    after each integer but the last: (the integers' ends, where the kpa list's numbers start,
+    the column of its ``]``)."""
+    r.lit(b'{"sample":', 0)
+    ends = _int_ends(r, 10, [len(k) for k in keys])
+    for k, e in zip(keys, ends, strict=False):
+        r.lit(k, e)
+    r.lit(b',"kpa":[', ends[-1])
+    p = ends[-1] + 8
+    close = r.find(b"]", p)
+    _need(close > p)
+    return ends, p, close
+
+
 def _commands(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part | None:
     """``/pressure/command``: (sample, t_mono_ns, step_index, kpa (n, k), log time); every
     message ``{"sample":..,"t_mono_ns":..,"step_index":..,"kpa":[k numbers]}``, the same k."""
     try:
         r = _Rows(rows, lengths)
-        r.lit(b'{"sample":', 0)
-        e1, e2, e3 = _int_ends(r, 10, [13, 14])
-        r.lit(b',"t_mono_ns":', e1)
-        r.lit(b',"step_index":', e2)
-        r.lit(b',"kpa":[', e3)
-        p = e3 + 8
-        e4 = r.find(b"]", p)
-        _need(e4 > p)
+        (e1, e2, e3), p, e4 = _pressures_lead(r, [b',"t_mono_ns":', b',"step_index":'])
         q = r.find(b'"', p)
         _need((q < 0) | (q > e4))
         r.lit(b"]}", e4)
@@ -346,13 +354,7 @@ def _measured(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part | 
     try:
         r = _Rows(rows, lengths)
         _need(r.lengths <= r.width)
-        r.lit(b'{"sample":', 0)
-        e1, e2 = _int_ends(r, 10, [13])
-        r.lit(b',"t_mono_ns":', e1)
-        r.lit(b',"kpa":[', e2)
-        p = e2 + 8
-        e3 = r.find(b"]", p)
-        _need(e3 > p)
+        (e1, e2), p, e3 = _pressures_lead(r, [b',"t_mono_ns":'])
         q = r.find(b'"', p)
         _need(q == e3 + 2)  # none in the list: the first is the one of "lateness_ns"
         r.lit(b'],"lateness_ns":', e3)
