@@ -21,18 +21,10 @@ import tempfile
 import time
 from pathlib import Path
 
+from bench_speed import _tree  # the package at a git revision, in tmp/before
+
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
-
-
-def _tree(rev: str, tmp: Path) -> Path:
-    dest = tmp / "before"
-    dest.mkdir()
-    arch = subprocess.run(
-        ["git", "-C", str(ROOT), "archive", rev, "armctl"], capture_output=True, check=True
-    ).stdout
-    subprocess.run(["tar", "-x", "-C", str(dest)], input=arch, check=True)
-    return dest
 
 
 def hour_log(path: Path, tmp: Path, minutes: float) -> int:
