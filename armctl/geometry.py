@@ -26,7 +26,13 @@ def quaternions(m: np.ndarray) -> np.ndarray:
     c3 = ~c1 & ~c2 & (m11 > m22)
     c4 = ~(c1 | c2 | c3)
     with np.errstate(all="ignore"):
-        if c1.any():
+        if c1.all():  # every rotation below 180 degrees (an arm's): no row selection
+            s = np.sqrt(tr + 1.0) * 2.0
+            out[:, 3] = 0.25 * s
+            out[:, 0] = (m21 - m12) / s
+            out[:, 1] = (m02 - m20) / s
+            out[:, 2] = (m10 - m01) / s
+        elif c1.any():
             i = c1
             s = np.sqrt(tr[i] + 1.0) * 2.0
             out[i, 3] = 0.25 * s

@@ -410,20 +410,28 @@ def backbone_points(
     batch = lengths.shape[:-1]
     k = max(int(points_per_segment), 1)
     s = np.arange(1, k + 1) / k  # fractions along the arc
-    pts = [np.zeros(batch + (1, 3))]
+    s2 = s * s
+    out = np.empty(batch + (1 + n * (k + 1), 3))
+    out[..., 0, :] = 0.0
     for i in range(n):
-        # partial arc: parameters scale with the fraction s (u -> s u, L -> s L)
-        uxs = ux[..., i, None] * s
-        uys = uy[..., i, None] * s
-        ls = length[..., i, None] * s
-        a, b, _ = bend_coefficients(np.sqrt(uxs * uxs + uys * uys))
-        local = np.stack([ls * b * uxs, ls * b * uys, ls * a], axis=-1)  # (..., k, 3)
+        # partial arc: parameters scale with the fraction s (u -> s u, L -> s L), so
+        # theta^2 -> s^2 theta^2; the bending functions from theta^2 (no sin, cos or sqrt)
+        uxi, uyi, li = ux[..., i, None], uy[..., i, None], length[..., i, None]
+        q, ch = _half_angle_sq((uxi * uxi + uyi * uyi) * s2)
+        a = q * ch
+        lbs = li * (0.5 * q * q) * s2  # (L s) b (s), b = (1 - cos theta) / theta^2
+        lx, ly, lz = lbs * uxi, lbs * uyi, li * s * a
+        at = 1 + i * (k + 1)
+        seg = out[..., at : at + k, :]
         if i == 0:
-            pts.append(local)
+            seg[..., 0], seg[..., 1], seg[..., 2] = lx, ly, lz
         else:
-            base = frames[..., i - 1, :, :]
-            # R local + t for every point (matmul: ~10x einsum's speed on these stacks)
-            rot_t = np.swapaxes(base[..., :3, :3], -1, -2)
-            pts.append(np.matmul(local, rot_t) + base[..., None, :3, 3])
-        pts.append(frames[..., i, None, :3, 3])
-    return np.concatenate(pts, axis=-2)
+            base = frames[..., i - 1, None, :, :]  # R local + t for every point
+            for r in range(3):
+                v = base[..., r, 0] * lx
+                v += base[..., r, 1] * ly
+                v += base[..., r, 2] * lz
+                v += base[..., r, 3]
+                seg[..., r] = v
+        out[..., at + k, :] = frames[..., i, :3, 3]
+    return out
