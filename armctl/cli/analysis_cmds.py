@@ -92,7 +92,9 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.analysis.analyze import analyze_log
+        from armctl.log.heap import keep_freed_memory
 
+        keep_freed_memory()
         rep = analyze_log(
             log, window_s=window_s, marker=marker, plot=plot, paper=paper, force=force
         )
@@ -112,7 +114,9 @@ def register(app: typer.Typer) -> None:
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.analysis.calibrate import calibrate as run_calibrate
+        from armctl.log.heap import keep_freed_memory
 
+        keep_freed_memory()
         rep = run_calibrate(
             source,
             out,

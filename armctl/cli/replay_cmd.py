@@ -169,6 +169,7 @@ def register(app: typer.Typer) -> None:
                     "timing: every recorded sample is re-predicted)",
                     field=given[0],
                 )
+            from armctl.log.heap import keep_freed_memory
             from armctl.log.reader import open_log
             from armctl.model import load_arm
             from armctl.outputs import check_output
@@ -188,6 +189,7 @@ def register(app: typer.Typer) -> None:
             check_output(dest, "--out", force=force, suffix=".mcap")
             the_arm = load_arm(arm)
             open_log(log)  # InputError (exit 2) for a missing or non-MCAP file
+            keep_freed_memory()
             rep = run_predict(log, dest, the_arm, visual_rate_hz=visual_rate, force=force)
             emit(rep, as_json, lambda con: _human(rep, con))
             return

@@ -276,6 +276,36 @@ class McapFileWriter:
         if buf.size >= self._chunk_size:
             self.close_chunk()
 
+    def add_record_groups(self, groups: list[tuple[int, Any, Any, Any, Any]], n_rows: int) -> None:
+        """Message records already framed, of several channels, for rows 0 .. n_rows - 1 (a
+        batch of samples): per channel ``(id, body, offsets (m + 1), log times (m), rows
+        (m, ascending): each record's row)``. All open chunks close together at the first
+        row where one of them reaches chunk_size, as with :meth:`add_message`, so that every
+        chunk holds one slice of its channel's body (compressed in one piece)."""
+        import numpy as np
+
+        bounds = np.arange(n_rows + 1)
+        cuts = []  # per group: its first record at each row (n_rows + 1), their offsets
+        for _, _, offsets, _, rows in groups:
+            at = np.searchsorted(np.asarray(rows), bounds)
+            cuts.append((at, np.asarray(offsets)[at]))
+        start = 0
+        while start < n_rows:
+            cut = n_rows
+            for (cid, *_), (_, edge) in zip(groups, cuts, strict=True):
+                need = self._chunk_size - self._open[cid].size + int(edge[start])
+                cut = min(cut, max(start + 1, int(np.searchsorted(edge, need))))
+            for (cid, body, offsets, times, _), (at, edge) in zip(groups, cuts, strict=True):
+                i, j = int(at[start]), int(at[cut])
+                if j > i:
+                    a = int(edge[start])
+                    piece = memoryview(body)[a : int(edge[cut])]
+                    o = np.asarray(offsets[i:j], np.int64) - a
+                    self._open[cid].add_bulk(piece, np.asarray(times[i:j], np.int64), o)
+            if any(self._open[cid].size >= self._chunk_size for cid, *_ in groups):
+                self.close_chunk()
+            start = cut
+
     @property
     def chunk_pending(self) -> bool:
         return any(b.size for b in self._open.values())
@@ -301,20 +331,15 @@ class McapFileWriter:
 
     def _pack(self, pieces: list[Any], size: int) -> tuple[Any, int]:
         """(stored bytes, crc32 of the records) of a chunk's records, given in pieces."""
-        crc = 0
-        for p in pieces:
-            crc = zlib.crc32(p, crc)
+        # one piece: zstd's one-shot path (streaming pieces costs 15 % more than a copy)
+        data = pieces[0] if len(pieces) == 1 else b"".join(pieces)
+        crc = zlib.crc32(data)
         if self._compression != "zstd":
-            return (pieces[0] if len(pieces) == 1 else b"".join(pieces)), crc
+            return data, crc
         comp = getattr(self._local, "zstd", None)
         if comp is None:
             comp = self._local.zstd = self._zstd.ZstdCompressor(compression_params=self._params)
-        if len(pieces) == 1:
-            return comp.compress(pieces[0]), crc
-        stream = comp.compressobj(size=size)  # the frame states the content size, as compress()
-        out = [stream.compress(p) for p in pieces]
-        out.append(stream.flush())
-        return b"".join(out), crc
+        return comp.compress(data), crc
 
     def _emit_pending(self) -> None:
         cid, size, index, fut = self._pending.popleft()

@@ -240,7 +240,7 @@ class LogWriter:
 
     def next_sequence(self, topic: str) -> tuple[int, int]:
         """``(channel id, sequence number of its next message)`` of a registered topic, for
-        :meth:`write_records` (one writer thread)."""
+        :meth:`write_record_groups` (one writer thread)."""
         with self._lock:
             try:
                 ch = self._channels[topic]
@@ -248,19 +248,26 @@ class LogWriter:
                 raise KeyError(f"topic {topic!r} is not registered") from None
             return ch.id, ch.seq + 1
 
-    def write_records(self, topic: str, body: Any, offsets: Any, log_times: Any) -> None:
-        """n Message records of ONE topic already framed with the channel id and the
-        sequence numbers from :meth:`next_sequence` (:class:`armctl.log.jsontext.Template`
-        with ``head``): ``body``, their n + 1 ``offsets`` in it, their log times."""
-        n = len(offsets) - 1
+    def write_record_groups(
+        self, groups: list[tuple[str, Any, Any, Any, Any]], n_rows: int
+    ) -> None:
+        """Message records of several topics for rows 0 .. n_rows - 1 (a batch of samples),
+        already framed with the channel ids and the sequence numbers of :meth:`next_sequence`
+        (:class:`armctl.log.jsontext.Template` with ``head``): per topic ``(topic, body, n + 1
+        offsets in it, n log times, n rows (ascending))``. The topics' chunks are cut at the
+        same rows (:meth:`McapFileWriter.add_record_groups`)."""
         with self._lock:
+            n = sum(len(g[3]) for g in groups)
             if self._closed or self.failure is not None:
                 self._count_dropped(n)
                 return
-            ch = self._channels[topic]
+            chans = [self._channels[g[0]] for g in groups]
             try:
-                self._writer.add_records(ch.id, body, offsets, log_times)
-                ch.seq += n
+                self._writer.add_record_groups(
+                    [(ch.id, *g[1:]) for ch, g in zip(chans, groups, strict=True)], n_rows
+                )
+                for ch, g in zip(chans, groups, strict=True):
+                    ch.seq += len(g[3])
                 self.message_count += n
                 self._pending += n
                 if time.monotonic() - self._last_flush >= self.flush_interval_s:

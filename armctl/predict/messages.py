@@ -237,7 +237,7 @@ class Predictor:
         """The messages of :meth:`encode` (same arguments) by topic, each topic's text in
         one piece (bulk writers: ``replay --predict-only``). With ``head`` (a function of
         (topic, count) giving (channel id, first sequence number)) each message is an MCAP
-        Message record, ready for :meth:`armctl.log.writer.LogWriter.write_records`."""
+        Message record, ready for :meth:`armctl.log.writer.LogWriter.write_record_groups`."""
         return {topic: job.run() for topic, job in self.prepare(*batch, head=head).items()}
 
     def prepare(self, *batch: np.ndarray, head: Head = None) -> dict[str, Job]:

@@ -19,7 +19,6 @@ import orjson
 
 PREDICTION_PREFIXES = ("/prediction/", "/tf")
 BATCH = 8192
-WRITE_ROWS = 512  # rows whose messages are written per topic at once (chunks fill together)
 
 
 def arm_from_text(text: str, name: str) -> Any:
@@ -67,8 +66,8 @@ class _Rows:
     def write_all(self, w: Any) -> int:
         """Every row's predictions, a batch at a time, to ``w``: each topic's messages
         rendered as MCAP records for the whole batch (in a thread, while the next batch is
-        predicted), then written :data:`WRITE_ROWS` rows at a time per topic (the topics'
-        chunks fill together). Returns the rows."""
+        predicted), then written for all topics at once, their chunks cut at the same rows.
+        Returns the rows."""
         from concurrent.futures import ThreadPoolExecutor
 
         seq: dict[str, list[int]] = {}
@@ -83,15 +82,8 @@ class _Rows:
 
         def write(jobs: Any, sl: slice) -> None:
             wall = self.wall[sl]
-            edges = np.arange(0, len(wall) + WRITE_ROWS, WRITE_ROWS)
-            cuts = {tp: np.searchsorted(g.rows, edges).tolist() for tp, g in jobs.items()}
-            for k in range(len(edges) - 1):
-                for topic, got in jobs.items():
-                    i, j = cuts[topic][k], cuts[topic][k + 1]
-                    if j > i:
-                        o = got.offsets[i : j + 1]
-                        body = memoryview(got.body)[o[0] : o[-1]]
-                        w.write_records(topic, body, o - o[0], wall[got.rows[i:j]])
+            groups = [(tp, g.body, g.offsets, wall[g.rows], g.rows) for tp, g in jobs.items()]
+            w.write_record_groups(groups, len(wall))
 
         def run_all(jobs: Any) -> dict[str, Any]:
             return {topic: job.run() for topic, job in jobs.items()}
