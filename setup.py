@@ -15,7 +15,12 @@ setup(
             ["armctl/log/_jsontext.c"],
             optional=True,
             libraries=[] if os.name == "nt" else ["m"],
-            extra_compile_args=["-O2", "-Wall", "-Wextra", "-Werror=implicit-function-declaration"],
+            # -ffp-contract=off: v * 10**d is rounded before the rint trick adds 1.5 * 2**52
+            # (a fused multiply-add would round once, unlike numpy in the Python renderer)
+            extra_compile_args=[]
+            if os.name == "nt"
+            else ["-O2", "-Wall", "-Wextra", "-Werror=implicit-function-declaration",
+                  "-ffp-contract=off"],
         )
     ]
 )

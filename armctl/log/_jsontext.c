@@ -73,9 +73,11 @@ static inline void write_digits(char *end, uint64_t a, int count) {
     if (count) *--p = (char)('0' + a % 10);
 }
 
-/* copy n bytes in 16-byte blocks: src has 15 readable bytes after n, dst 15 writable */
-static inline char *copy16s(char *p, const char *src, Py_ssize_t n) {
-    for (Py_ssize_t i = 0; i < n; i += 16) memcpy(p + i, src + i, 16);
+/* copy n bytes in 16-byte blocks (one at least): src has 16 readable bytes after n, dst 16
+   writable */
+static inline char *copy_lit(char *p, const char *src, Py_ssize_t n) {
+    memcpy(p, src, 16);
+    for (Py_ssize_t i = 16; i < n; i += 16) memcpy(p + i, src + i, 16);
     return p + n;
 }
 
@@ -89,6 +91,86 @@ static char *put_int(char *p, int64_t v) {
     return p + q;
 }
 
+/* a / 10**d, d = 0..15, as a division by a constant (a multiplication): a division by a
+   variable costs as much as writing the number */
+static inline uint64_t div_pow10(uint64_t a, int d) {
+    switch (d) {
+#define DIV_CASE(k, c) \
+    case k:            \
+        return a / c;
+        DIV_CASE(1, 10ULL)
+        DIV_CASE(2, 100ULL)
+        DIV_CASE(3, 1000ULL)
+        DIV_CASE(4, 10000ULL)
+        DIV_CASE(5, 100000ULL)
+        DIV_CASE(6, 1000000ULL)
+        DIV_CASE(7, 10000000ULL)
+        DIV_CASE(8, 100000000ULL)
+        DIV_CASE(9, 1000000000ULL)
+        DIV_CASE(10, 10000000000ULL)
+        DIV_CASE(11, 100000000000ULL)
+        DIV_CASE(12, 1000000000000ULL)
+        DIV_CASE(13, 10000000000000ULL)
+        DIV_CASE(14, 100000000000000ULL)
+        DIV_CASE(15, 1000000000000000ULL)
+#undef DIV_CASE
+    default:
+        return a;
+    }
+}
+
+/* The 8 decimal digits of n < 10**8 (leading zeros) as one 64-bit word, digit i in byte i
+   (values 0-9): two lanes of 4 digits, split into lanes of 2, then of 1, by multiplications
+   (x * 5243 >> 19 is x / 100 below 43699; x * 103 >> 10 is x / 10 below 179). */
+static inline uint64_t digits8(uint32_t n) {
+    uint64_t x = (uint64_t)(n / 10000) | ((uint64_t)(n % 10000) << 32);
+    uint64_t h = ((x * 5243) >> 19) & 0x0000007F0000007FULL;
+    x = h | ((x - h * 100) << 16);
+    uint64_t t = ((x * 103) >> 10) & 0x000F000F000F000FULL;
+    return t | ((x - t * 10) << 8);
+}
+
+#if (defined(__GNUC__) || defined(__clang__)) && defined(__BYTE_ORDER__) && \
+    __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+/* how many of the 8 digits of digits8 come before its trailing zeros (1 for none) */
+static inline int kept_digits(uint64_t v) { return v ? 8 - (__builtin_clzll(v) >> 3) : 1; }
+
+/* the 8 digits of digits8 as text at p, digit 0 first (one store, nothing read back) */
+static inline void store8(char *p, uint64_t v) {
+    v += 0x3030303030303030ULL;
+    memcpy(p, &v, 8);
+}
+#else /* the same, byte by byte (several times slower) */
+static inline int kept_digits(uint64_t v) {
+    int kept = 8;
+    while (kept > 1 && (v >> (8 * (kept - 1))) == 0) kept--;
+    return kept;
+}
+
+static inline void store8(char *p, uint64_t v) {
+    for (int i = 0; i < 8; i++) p[i] = (char)('0' + ((v >> (8 * i)) & 0xFF));
+}
+#endif
+
+/* the d digits of frac < 10**d (d = 1..15, leading zeros) at p without their trailing
+   zeros, one digit at least; returns the end. Written 8 digits at a time: the output has
+   room (SLOT_MAX) for the digits past the end. */
+static inline char *put_fraction(char *p, uint64_t frac, int d) {
+    if (d <= 8) {
+        uint64_t v = digits8((uint32_t)(frac * P10[8 - d]));
+        store8(p, v);
+        return p + kept_digits(v);
+    }
+    uint64_t f = frac * P10[16 - d]; /* 16 digits */
+    uint64_t v1 = digits8((uint32_t)(f / 100000000ULL));
+    uint32_t low = (uint32_t)(f % 100000000ULL);
+    store8(p, v1);
+    if (!low) return p + kept_digits(v1);
+    uint64_t v2 = digits8(low);
+    store8(p + 8, v2);
+    return p + 8 + kept_digits(v2);
+}
+
 /* ki / 10**d as orjson writes that double (see the file comment) */
 static char *put_fixed(char *p, int64_t ki, int d) {
     if (ki == 0) {
@@ -97,30 +179,36 @@ static char *put_fixed(char *p, int64_t ki, int d) {
     }
     if (ki < 0) *p++ = '-';
     uint64_t a = magnitude(ki);
-    int sig = ndigits(a);
-    if (d >= 6 && sig <= d - 5) { /* below 1e-5 (a < 10**(d-5)): D[.DDD]e-E */
-        write_digits(p + 1 + sig, a, sig); /* at p+1.., then the first digit moves left */
-        p[0] = p[1];
-        char *last = p + 1 + sig; /* trailing zeros are not significant */
-        while (last[-1] == '0') last--;
-        if (last - p > 2) {
-            p[1] = '.';
-            p = last;
+    if (d >= 6 && a < P10[d - 5]) { /* below 1e-5: D[.DDD]e-E */
+        int sig = ndigits(a);     /* < d - 5 <= 10 */
+        char *e;
+        if (sig <= 8) {
+            uint64_t v = digits8((uint32_t)(a * P10[8 - sig])); /* the first digit in byte 0 */
+            int kept = kept_digits(v);
+            store8(p + 1, v); /* at p+1.., then the first digit moves left */
+            p[0] = (char)('0' + (v & 0xFF));
+            e = p + (kept > 1 ? 1 + kept : 1);
         } else {
-            p += 1;
+            write_digits(p + 1 + sig, a, sig);
+            p[0] = p[1];
+            e = p + 1 + sig; /* trailing zeros are not significant */
+            while (e[-1] == '0') e--;
+            if (e - p <= 2) e = p + 1; /* one digit: no '.' */
         }
-        *p++ = 'e';
-        *p++ = '-';
-        return put_int(p, d + 1 - sig);
+        p[1] = '.'; /* overwritten by 'e' when no decimal follows: "7e-8" */
+        *e++ = 'e';
+        *e++ = '-';
+        return put_int(e, d + 1 - sig);
     }
-    int ni = sig > d ? sig - d : 1; /* integer digits */
-    write_digits(p + 1 + ni + d, a, ni + d); /* at p+1.., then the integer part moves left */
-    for (int i = 0; i < ni; i++) p[i] = p[i + 1];
-    p[ni] = '.';
-    char *last = p + 1 + ni + d;
-    if (d == 0) *last++ = '0'; /* "5.0" */
-    while (last > p + ni + 2 && last[-1] == '0') last--; /* at least one decimal: "1.0" */
-    return last;
+    if (d == 0) { /* "5.0" */
+        p = put_int(p, (int64_t)a);
+        memcpy(p, ".0", 2);
+        return p + 2;
+    }
+    uint64_t whole = div_pow10(a, d), frac = a - whole * P10[d];
+    p = put_int(p, (int64_t)whole); /* "0" below 1 */
+    *p++ = '.';
+    return put_fraction(p, frac, d); /* at least one decimal: "1.0" */
 }
 
 static void put_le(char *p, uint64_t v, int n) {
@@ -129,6 +217,9 @@ static void put_le(char *p, uint64_t v, int n) {
         v >>= 8;
     }
 }
+
+static const double F10[16] = {1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7,
+                               1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15};
 
 typedef struct {
     int32_t array, column, decimals;
@@ -143,7 +234,17 @@ typedef struct { /* one template, checked */
     Py_buffer slots_buf;
     Py_buffer *bufs;
     Py_ssize_t *cols;
+    struct op *ops; /* per slot: its literal before it and where its values are */
 } tpl_t;
+
+typedef struct op {         /* a slot, ready: */
+    const char *lit;          /* the literal before it (16 readable bytes at least) */
+    const char *base;         /* its value in row 0 */
+    Py_ssize_t lit_len;       /* */
+    Py_ssize_t stride;        /* bytes from one row's value to the next */
+    int dec;                  /* -1: an int64, else the decimals of a float64 */
+    double scale;             /* 10**dec */
+} op_t;
 
 static void tpl_release(tpl_t *t) {
     if (t->slots_buf.obj != NULL) PyBuffer_Release(&t->slots_buf);
@@ -153,6 +254,7 @@ static void tpl_release(tpl_t *t) {
     PyMem_Free(t->cols);
     PyMem_Free(t->lit_block);
     PyMem_Free(t->lit_at);
+    PyMem_Free(t->ops);
 }
 
 static int tpl_get(PyObject *spec, Py_ssize_t n, tpl_t *t) {
@@ -223,11 +325,24 @@ static int tpl_get(PyObject *spec, Py_ssize_t n, tpl_t *t) {
             return -1;
         }
     }
+    t->ops = PyMem_Calloc((size_t)t->n_slot + 1, sizeof(op_t));
+    if (t->ops == NULL) {
+        PyErr_NoMemory();
+        return -1;
+    }
+    for (Py_ssize_t k = 0; k <= t->n_slot; k++) {
+        op_t *o = &t->ops[k];
+        o->lit = t->lit_block + t->lit_at[k];
+        o->lit_len = t->lit_at[k + 1] - t->lit_at[k];
+        if (k == t->n_slot || !n) continue;
+        slot_t sl = t->slots[k];
+        o->base = (const char *)t->bufs[sl.array].buf + 8 * sl.column;
+        o->stride = 8 * t->cols[sl.array];
+        o->dec = sl.decimals;
+        o->scale = F10[sl.decimals < 0 ? 0 : sl.decimals];
+    }
     return 0;
 }
-
-static const double F10[16] = {1e0, 1e1, 1e2, 1e3, 1e4, 1e5, 1e6, 1e7,
-                               1e8, 1e9, 1e10, 1e11, 1e12, 1e13, 1e14, 1e15};
 
 static PyObject *render(PyObject *self, PyObject *args) {
     (void)self;
@@ -286,27 +401,25 @@ static PyObject *render(PyObject *self, PyObject *args) {
             if (have_head) p += 31;
             char *text = p;
             char flag = 0;
-            for (Py_ssize_t s = 0; s <= tp->n_slot; s++) {
-                Py_ssize_t a0 = tp->lit_at[s];
-                p = copy16s(p, tp->lit_block + a0, tp->lit_at[s + 1] - a0);
-                if (s == tp->n_slot) break;
-                slot_t sl = tp->slots[s];
-                Py_ssize_t at = r * tp->cols[sl.array] + sl.column;
-                if (sl.decimals < 0) {
-                    p = put_int(p, ((const int64_t *)tp->bufs[sl.array].buf)[at]);
+            const op_t *o = tp->ops;
+            for (Py_ssize_t s = 0; s < tp->n_slot; s++, o++) {
+                p = copy_lit(p, o->lit, o->lit_len);
+                const char *src = o->base + r * o->stride;
+                if (o->dec < 0) {
+                    p = put_int(p, *(const int64_t *)src);
                     continue;
                 }
-                double x = ((const double *)tp->bufs[sl.array].buf)[at] * F10[sl.decimals];
-                double q = 0.0;
-                if (fabs(x) < 2251799813685248.0) { /* 2**51: rint by the 1.5 * 2**52 trick */
-                    q = (x + 6755399441055744.0) - 6755399441055744.0;
-                }
-                if (!(fabs(q) < 1e15) || !(fabs(x) < 2251799813685248.0)) {
-                    flag = 1; /* NaN, inf or too large: written another way */
+                /* rint by the 1.5 * 2**52 trick: exact below 2**51, and any x beyond gives
+                   |q| >= 1e15 too (as NaN and inf do): written another way */
+                double q = (*(const double *)src * o->scale + 6755399441055744.0) -
+                           6755399441055744.0;
+                if (!(fabs(q) < 1e15)) {
+                    flag = 1;
                     q = 0.0;
                 }
-                p = put_fixed(p, (int64_t)q, sl.decimals);
+                p = put_fixed(p, (int64_t)q, o->dec);
             }
+            p = copy_lit(p, o->lit, o->lit_len);
             badp[k] = flag;
             if (have_head) {
                 rec[0] = 5;
