@@ -19,6 +19,7 @@ import orjson
 
 PREDICTION_PREFIXES = ("/prediction/", "/tf")
 BATCH = 8192
+AHEAD = 2  # batches predicted and not yet written (memory: about 25 MB of text each)
 
 
 def arm_from_text(text: str, name: str) -> Any:
@@ -64,11 +65,13 @@ class _Rows:
         self._offsets: list[int] = []
 
     def write_all(self, w: Any) -> int:
-        """Every row's predictions, a batch at a time, to ``w``: each topic's messages
-        rendered as MCAP records for the whole batch (in a thread, while the next batch is
-        predicted), then written for all topics at once, their chunks cut at the same rows.
-        Returns the rows."""
-        from concurrent.futures import ThreadPoolExecutor
+        """Every row's predictions, a batch at a time, to ``w``. This thread predicts; a
+        second one renders each batch's messages as MCAP records and writes them for all
+        topics at once (their chunks cut at the same rows), up to :data:`AHEAD` batches
+        behind, so that neither waits for the other or for the compression. Returns the
+        rows."""
+        from collections import deque
+        from concurrent.futures import Future, ThreadPoolExecutor
 
         seq: dict[str, list[int]] = {}
 
@@ -80,26 +83,23 @@ class _Rows:
             seq[topic][1] += count
             return ch, first
 
-        def write(jobs: Any, sl: slice) -> None:
+        def render_and_write(jobs: Any, sl: slice) -> None:
             wall = self.wall[sl]
-            groups = [(tp, g.body, g.offsets, wall[g.rows], g.rows) for tp, g in jobs.items()]
+            got = {topic: job.run() for topic, job in jobs.items()}
+            groups = [(tp, g.body, g.offsets, wall[g.rows], g.rows) for tp, g in got.items()]
             w.write_record_groups(groups, len(wall))
 
-        def run_all(jobs: Any) -> dict[str, Any]:
-            return {topic: job.run() for topic, job in jobs.items()}
-
         n = len(self.samples)
-        pending = None
+        behind: deque[Future[None]] = deque()
         with ThreadPoolExecutor(1, thread_name_prefix="armctl-render") as pool:
             for a in range(0, n, self.batch):
                 sl = slice(a, a + self.batch)
                 jobs = self.pred.prepare(*self._batch(sl), head=head)
-                nxt = (pool.submit(run_all, jobs), sl)
-                if pending is not None:
-                    write(pending[0].result(), pending[1])
-                pending = nxt
-            if pending is not None:
-                write(pending[0].result(), pending[1])
+                behind.append(pool.submit(render_and_write, jobs, sl))  # in order: one thread
+                while len(behind) > AHEAD or (behind and behind[0].done()):
+                    behind.popleft().result()  # (its exception, if any)
+            while behind:
+                behind.popleft().result()
         return n
 
     def _batch(self, sl: slice) -> tuple[Any, ...]:
