@@ -64,6 +64,7 @@ class Kinematics(NamedTuple):
 
     ok: np.ndarray  # (n,) bool
     notes: list[str | None]  # clip note per row (None: nothing worth noting)
+    noted: np.ndarray  # (n,) bool: the rows with a note
     lengths: np.ndarray  # (n, n_ch) chamber lengths (mm) of the clipped pressures
     tip: np.ndarray  # (n, 3) mm
     frames: np.ndarray  # (n, n_seg, 4, 4) segment end frames in the base frame (mm)
@@ -123,15 +124,19 @@ class Predictor:
         self._templates: dict[tuple[Any, ...], Template] = {}  # by message kind, on first use
 
     # ------------------------------------------------------------------ numbers
-    def _notes(self, p: np.ndarray, q: np.ndarray, finite: np.ndarray) -> list[str | None]:
+    def _notes(
+        self, p: np.ndarray, q: np.ndarray, finite: np.ndarray
+    ) -> tuple[list[str | None], np.ndarray]:
+        """(the clip note of each row, which rows have one)."""
         over = (np.abs(q - p) > CLIP_NOTE_KPA) & finite[:, None]
+        noted = over.any(axis=1)
         notes: list[str | None] = [None] * len(p)
         names = self.names
-        for i in np.flatnonzero(over.any(axis=1)).tolist():
+        for i in np.flatnonzero(noted).tolist():
             notes[i] = "clipped to the calibrated range: " + ", ".join(
                 f"{names[c]} {p[i, c]:.2f} kPa" for c in np.flatnonzero(over[i]).tolist()
             )
-        return notes
+        return notes, noted
 
     def _forward(self, q: np.ndarray) -> tuple[np.ndarray, Any, np.ndarray]:
         """(lengths, Forward, ok) for clipped pressures; rows that fail get NaN, ok False."""
@@ -171,9 +176,11 @@ class Predictor:
             a = np.asarray(v, dtype=float).reshape(m, *shape)
             return a if at is None else a[at]
 
+        notes, noted = self._notes(p, q, finite)
         return Kinematics(
             ok=finite & (ok if at is None else ok[at]),
-            notes=self._notes(p, q, finite),
+            notes=notes,
+            noted=noted,
             lengths=lengths if at is None else lengths[at],
             tip=rows(fw.tip_mm, 3),
             frames=rows(fw.frames, ns, 4, 4),
@@ -260,7 +267,7 @@ class Predictor:
             pts = pts[bb_ok]
         self.unknown += int(np.count_nonzero(~km.ok))
         self.errors += int(np.count_nonzero(~kc.ok)) + int(np.count_nonzero(~km.ok))
-        self.clipped += sum(1 for i in np.flatnonzero(km.ok).tolist() if km.notes[i] is not None)
+        self.clipped += int(np.count_nonzero(km.ok & km.noted))
         sec, nsec = np.divmod(wall, _BILLION)
         stamp = np.stack([sec, nsec], axis=1)
         ids = np.stack([samples, t_mono], axis=1)
@@ -313,7 +320,7 @@ class Predictor:
             values.append(groups)
         plain = np.empty(2 * n, dtype=bool)
         for t, (k, _, _) in enumerate(srcs):
-            plain[t::2] = k.ok & np.array([x is None for x in k.notes], dtype=bool)
+            plain[t::2] = k.ok & ~k.noted
 
         def one(j: int) -> bytes:
             r, t = divmod(j, 2)
