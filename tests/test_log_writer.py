@@ -390,3 +390,79 @@ def test_add_messages_writes_the_records_add_message_writes():
     # chunks compressed by the worker threads: the same file, byte for byte
     assert written(True, background=True) == bulk
     assert written(False, background=True) == single
+
+
+def test_record_groups_cut_every_channel_at_the_same_rows():
+    """add_record_groups (predict-only's bulk path): the records of several channels, batch
+    after batch, come back as written (independent reader); every chunk is closed at a row
+    where the others are closed too, and none exceeds the chunk size by more than one row."""
+    import io
+
+    from mcap.records import Chunk, MessageIndex
+    from mcap.stream_reader import StreamReader
+
+    from armctl.log.mcap_file import McapFileWriter, message_headers
+
+    t0 = 1_700_000_000_000_000_000
+    rows_total, chunk_size = 3000, 16_384
+    # per channel: how many messages per row (0 on odd rows: 1, 2 on some) and their size
+    shapes = {"/a": (lambda r: 1, 90), "/b": (lambda r: 1 - r % 2, 700), "/c": (lambda r: 2, 40)}
+
+    def batch(name: str, lo: int, hi: int, seq0: int, cid: int):
+        per, size = shapes[name]
+        rows = np.array([r for r in range(lo, hi) for _ in range(per(r))], dtype=np.int64)
+        data = [b'{"row":%d,"pad":"%s"}' % (r, b"x" * (size + r % 5)) for r in rows.tolist()]
+        times = t0 + 1_000_000 * rows
+        heads = message_headers(cid, seq0 + np.arange(len(rows)), times, [len(d) for d in data])
+        recs = [h + d for h, d in zip(heads, data, strict=True)]
+        offsets = np.concatenate([[0], np.cumsum([len(x) for x in recs])]).astype(np.int64)
+        return (cid, b"".join(recs), offsets, times, rows - lo), data, times
+
+    out = io.BytesIO()
+    w = McapFileWriter(out, profile="armctl", library="t", chunk_size=chunk_size, background=True)
+    sid = w.add_schema("s", "jsonschema", b"{}")
+    cids = {name: w.add_channel(name, "json", sid, {}) for name in shapes}
+    want: dict[int, list[tuple[int, bytes]]] = {c: [] for c in cids.values()}
+    seq = dict.fromkeys(cids.values(), 1)
+    for lo in range(0, rows_total, 700):  # batches, the last one short
+        hi = min(lo + 700, rows_total)
+        groups = []
+        for name, cid in cids.items():
+            g, data, times = batch(name, lo, hi, seq[cid], cid)
+            seq[cid] += len(data)
+            want[cid] += list(zip(times.tolist(), data, strict=True))
+            groups.append(g)
+        w.add_record_groups(groups, hi - lo)
+    w.finish()
+    raw = out.getvalue()
+
+    got: dict[int, list[tuple[int, bytes]]] = {c: [] for c in cids.values()}
+    seqs: dict[int, list[int]] = {c: [] for c in cids.values()}
+    for _, ch, m in make_reader(io.BytesIO(raw)).iter_messages(log_time_order=False):
+        got[ch.id].append((m.log_time, m.data))
+        seqs[ch.id].append(m.sequence)
+    assert got == want
+    assert all(s == list(range(1, len(s) + 1)) for s in seqs.values())
+
+    # the chunks in file order with the rows they hold (first, last)
+    spans = []
+    for rec in StreamReader(io.BytesIO(raw), emit_chunks=True).records:
+        if isinstance(rec, Chunk):
+            spans.append([rec.uncompressed_size, None, rec])
+        elif isinstance(rec, MessageIndex):
+            rows = [(t - t0) // 1_000_000 for t, _ in rec.records]
+            spans[-1][1] = (rec.channel_id, min(rows), max(rows))
+    assert len(spans) > 20
+    biggest_row = max(size + 60 for _, size in shapes.values()) * 2
+    assert all(size <= chunk_size + biggest_row for size, _, _ in spans)
+    # chunks closed together come one after another, one per channel in channel order; every
+    # row of such a group comes before every row of the next group (the same cut for all)
+    closes: list[list[tuple[int, int, int]]] = []
+    for _, (cid, first, last), _ in spans:
+        if not closes or cid <= closes[-1][-1][0]:
+            closes.append([])
+        closes[-1].append((cid, first, last))
+    assert len(closes) > 8
+    assert sum(len(c) > 1 for c in closes) > 8
+    for now, nxt in zip(closes[:-1], closes[1:], strict=True):
+        assert max(last for _, _, last in now) < min(first for _, first, _ in nxt)
