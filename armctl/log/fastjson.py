@@ -210,8 +210,20 @@ def _int_ends(r: _Rows, lead: int, seps: list[int]) -> list[np.ndarray]:
     return ends
 
 
+# the literal pieces of the layouts (the numpy extracts and the C programs both use these)
+_SAMPLE = b'{"sample":'  # every layout's start
+_T_MONO = b',"t_mono_ns":'
+_STEP = b',"step_index":'
+_KPA = b',"kpa":['
+_COMMAND_END = b"]}"
+_LATENESS = b'],"lateness_ns":'
+_RETRIES = b',"faults":[],"retries":'
+_MEASURED_ENDS = (b"}", b',"confirmed":true}', b',"confirmed":false}')
 _MEASURED = b',"source":"measured","tip_mm":['
 _COMMANDED = b',"source":"commanded","tip_mm":['
+_SEGMENTS = b'],"segments":'
+_MARKER_NEXT = b"]},"  # after a marker's position, before the next one's item
+_MARKERS_END = b"]}]}"
 
 
 def _state_tips(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part | None:
@@ -221,23 +233,24 @@ def _state_tips(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part 
     before its cut, and the general path would leave them out)."""
     try:
         r = _Rows(rows, lengths)
-        r.lit(b'{"sample":', 0)
-        e1, e2 = _int_ends(r, 10, [13])
-        r.lit(b',"t_mono_ns":', e1)
-        _need(r.find(b'"', 10) == e1 + 1)  # no quote in the sample: the first of "t_mono_ns"
-        _need(r.find(b'"', e1 + 13) == e2 + 1)  # nor in t_mono_ns
+        lead = len(_SAMPLE)
+        r.lit(_SAMPLE, 0)
+        e1, e2 = _int_ends(r, lead, [len(_T_MONO)])
+        r.lit(_T_MONO, e1)
+        _need(r.find(b'"', lead) == e1 + 1)  # no quote in the sample: the first of "t_mono_ns"
+        _need(r.find(b'"', e1 + len(_T_MONO)) == e2 + 1)  # nor in t_mono_ns
         meas = r.has(_MEASURED, e2)
         _need(meas | r.has(_COMMANDED, e2))
         p = np.where(meas, e2 + len(_MEASURED), e2 + len(_COMMANDED))  # after the tip's [
         e3 = r.find(b"]", p)
         _need(e3 > p)
         _need(r.find(b'"', p) == e3 + 2)  # none in the tip: the first is the one of "segments"
-        r.lit(b'],"segments":', e3)
-        _need(e3 + 13 <= np.minimum(r.lengths, r.width))
+        r.lit(_SEGMENTS, e3)
+        _need(e3 + len(_SEGMENTS) <= np.minimum(r.lengths, r.width))
         if not meas.any():
             return None
-        s = r.ints(np.full(r.n, 10), e1, rows=meas)  # (the commanded ones are not decoded)
-        t = r.ints(e1 + 13, e2, rows=meas)
+        s = r.ints(np.full(r.n, lead), e1, rows=meas)  # (the commanded ones are not decoded)
+        t = r.ints(e1 + len(_T_MONO), e2, rows=meas)
         tip = r.lists([(p, e3)], 3, meas)[:, 0, :]
         return s, t, tip, lts[meas]
     except (_No, ValueError, OverflowError, orjson.JSONDecodeError):
@@ -248,12 +261,12 @@ def _pressures_lead(r: _Rows, keys: list[bytes]) -> tuple[list[np.ndarray], Any,
     """A pressure message's start ``{"sample":I,K1:I,...,"kpa":[``, ``keys`` the literals
     after each integer but the last: (the integers' ends, where the kpa list's numbers start,
     the column of its ``]``)."""
-    r.lit(b'{"sample":', 0)
-    ends = _int_ends(r, 10, [len(k) for k in keys])
+    r.lit(_SAMPLE, 0)
+    ends = _int_ends(r, len(_SAMPLE), [len(k) for k in keys])
     for k, e in zip(keys, ends, strict=False):
         r.lit(k, e)
-    r.lit(b',"kpa":[', ends[-1])
-    p = ends[-1] + 8
+    r.lit(_KPA, ends[-1])
+    p = ends[-1] + len(_KPA)
     close = r.find(b"]", p)
     _need(close > p)
     return ends, p, close
@@ -264,14 +277,14 @@ def _commands(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part | 
     message ``{"sample":..,"t_mono_ns":..,"step_index":..,"kpa":[k numbers]}``, the same k."""
     try:
         r = _Rows(rows, lengths)
-        (e1, e2, e3), p, e4 = _pressures_lead(r, [b',"t_mono_ns":', b',"step_index":'])
+        (e1, e2, e3), p, e4 = _pressures_lead(r, [_T_MONO, _STEP])
         q = r.find(b'"', p)
         _need((q < 0) | (q > e4))
-        r.lit(b"]}", e4)
-        _need((e4 + 2 == r.lengths) & (r.lengths <= r.width))
-        s = r.ints(np.full(r.n, 10), e1)
-        t = r.ints(e1 + 13, e2)
-        si = r.ints(e2 + 14, e3, signed=True)
+        r.lit(_COMMAND_END, e4)
+        _need((e4 + len(_COMMAND_END) == r.lengths) & (r.lengths <= r.width))
+        s = r.ints(np.full(r.n, len(_SAMPLE)), e1)
+        t = r.ints(e1 + len(_T_MONO), e2)
+        si = r.ints(e2 + len(_STEP), e3, signed=True)
         return s, t, si, r.lists([(p, e4)], None, None)[:, 0, :], lts
     except (_No, ValueError, OverflowError, orjson.JSONDecodeError):
         return None
@@ -298,9 +311,9 @@ def markers_layout(first: bytes) -> Layout | None:
     def extract(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part | None:
         try:
             r = _Rows(rows, lengths)
-            r.lit(b'{"sample":', 0)
-            e1, e2 = _int_ends(r, 10, [13])
-            r.lit(b',"t_mono_ns":', e1)
+            r.lit(_SAMPLE, 0)
+            e1, e2 = _int_ends(r, len(_SAMPLE), [len(_T_MONO)])
+            r.lit(_T_MONO, e1)
             r.lit(head + items[0], e2)
             p = e2 + len(head) + len(items[0])
             spans = []
@@ -308,7 +321,7 @@ def markers_layout(first: bytes) -> Layout | None:
                 e = r.find(b"]", p)
                 _need(e > p)
                 q = r.find(b'"', p)
-                nxt = b"]}]}" if j == k - 1 else b"]}," + items[j + 1]
+                nxt = _MARKERS_END if j == k - 1 else _MARKER_NEXT + items[j + 1]
                 if j == k - 1:
                     _need((q < 0) | (q > e))
                 else:
@@ -318,7 +331,8 @@ def markers_layout(first: bytes) -> Layout | None:
                 p = e + len(nxt)
             _need((p == r.lengths) & (r.lengths <= r.width))
             pos = r.lists(spans, 3, None)
-            return r.ints(np.full(r.n, 10), e1), r.ints(e1 + 13, e2), pos, lts
+            s = r.ints(np.full(r.n, len(_SAMPLE)), e1)
+            return s, r.ints(e1 + len(_T_MONO), e2), pos, lts
         except (_No, ValueError, OverflowError, orjson.JSONDecodeError):
             return None
 
@@ -354,28 +368,26 @@ def _measured(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part | 
     try:
         r = _Rows(rows, lengths)
         _need(r.lengths <= r.width)
-        (e1, e2), p, e3 = _pressures_lead(r, [b',"t_mono_ns":'])
+        (e1, e2), p, e3 = _pressures_lead(r, [_T_MONO])
         q = r.find(b'"', p)
         _need(q == e3 + 2)  # none in the list: the first is the one of "lateness_ns"
-        r.lit(b'],"lateness_ns":', e3)
-        a = e3 + 16
+        r.lit(_LATENESS, e3)
+        a = e3 + len(_LATENESS)
         e4 = r.find(b",", a)
         _need(e4 > a)
         r.ints(a, e4, signed=True)  # digits only (the value is not used)
-        r.lit(b',"faults":[],"retries":', e4)
-        b = e4 + 23
+        r.lit(_RETRIES, e4)
+        b = e4 + len(_RETRIES)
         c, z = r.find(b",", b), r.find(b"}", b)
         e5 = np.where((c > 0) & (c < z), c, z)
         _need(e5 > b)
         r.ints(b, e5)
-        ends = (
-            (r.has(b"}", e5) & (e5 + 1 == r.lengths))
-            | (r.has(b',"confirmed":true}', e5) & (e5 + 18 == r.lengths))
-            | (r.has(b',"confirmed":false}', e5) & (e5 + 19 == r.lengths))
-        )
+        ends = np.zeros(r.n, dtype=bool)
+        for end in _MEASURED_ENDS:  # "}", or ',"confirmed":true}' or false, then the end
+            ends |= r.has(end, e5) & (e5 + len(end) == r.lengths)
         _need(ends)
-        s = r.ints(np.full(r.n, 10), e1)
-        t = r.ints(e1 + 13, e2)
+        s = r.ints(np.full(r.n, len(_SAMPLE)), e1)
+        t = r.ints(e1 + len(_T_MONO), e2)
         return s, t, r.lists([(p, e3)], None, None)[:, 0, :], lts
     except (_No, ValueError, OverflowError, orjson.JSONDecodeError):
         return None
