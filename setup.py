@@ -1,12 +1,17 @@
-"""Build the optional C renderer of armctl.log.jsontext (all metadata is in pyproject.toml).
+"""Build the optional C parts (all metadata is in pyproject.toml): the renderer of
+armctl.log.jsontext and the layout parser of armctl.log.fastjson.
 
 ``optional=True``: without a C compiler the install still succeeds and armctl uses its
-pure-Python renderer, which writes the same bytes (slower: see docs/logs.md).
+pure-Python renderer, which writes the same bytes, and its numpy layouts, which read the same
+columns (slower: see docs/logs.md).
 """
 
 import os
 
 from setuptools import Extension, setup
+
+FLAGS = ["-O2", "-Wall", "-Wextra", "-Werror=implicit-function-declaration"]
+LIBS = [] if os.name == "nt" else ["m"]
 
 setup(
     ext_modules=[
@@ -14,8 +19,15 @@ setup(
             "armctl.log._jsontext",
             ["armctl/log/_jsontext.c"],
             optional=True,
-            libraries=[] if os.name == "nt" else ["m"],
-            extra_compile_args=["-O2", "-Wall", "-Wextra", "-Werror=implicit-function-declaration"],
-        )
+            libraries=LIBS,
+            extra_compile_args=FLAGS,
+        ),
+        Extension(
+            "armctl.log._fastjson",
+            ["armctl/log/_fastjson.c"],
+            optional=True,
+            libraries=LIBS,
+            extra_compile_args=FLAGS,
+        ),
     ]
 )

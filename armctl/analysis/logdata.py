@@ -278,7 +278,7 @@ def _load_run(
     marker_names: list[list[str]] = []
     if fast:
 
-        def fixed(layout: tuple[Any, int]) -> Any:
+        def fixed(layout: fastjson.Layout) -> Any:
             return lambda _first: layout
 
         def markers_spec(first: bytes) -> Any:

@@ -17,21 +17,39 @@ decoding each message would give) or it says so (``None``) and the caller takes 
 path: any other key order, spacing, a message of another shape, a number orjson refuses, a
 list of the wrong length.
 
-The layouts (:data:`STATE_TIPS`, :data:`COMMANDS`, :func:`markers_layout`) give, per batch
-of messages, a tuple of column arrays (log times included) or None.
+The layouts (:data:`STATE_TIPS`, :data:`COMMANDS`, :data:`MEASURED`,
+:func:`markers_layout`) give, per batch of messages, a tuple of column arrays (log times
+included) or None.
+
+The C parser (``_fastjson.c``, built at install when a compiler is there; :func:`has_c_parser`)
+reads the same layouts straight from a chunk, message by message, with no copy into a matrix:
+each layout also has a :class:`Program`, made here from the same literal pieces as its numpy
+extract, and :func:`c_columns` gives the same columns as the extract for the messages it
+accepts, or None (a message the layout does not fit, or a number the parser does not convert
+exactly: then the numpy extract reads those messages). ``ARMCTL_FASTJSON_C=0`` in the
+environment (or ``_c = None`` here) leaves the C parser out.
 """
 
 from __future__ import annotations
 
+import os
+import struct
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import orjson
 
+try:
+    from armctl.log import _fastjson as _c  # type: ignore[attr-defined]
+except ImportError:  # no compiler at install time: the numpy layouts only
+    _c = None
+if os.environ.get("ARMCTL_FASTJSON_C", "1") == "0":  # the numpy layouts, C parser or not
+    _c = None
+
 Part = tuple[np.ndarray, ...]
 Extract = Callable[[np.ndarray, np.ndarray, np.ndarray], "Part | None"]
-Layout = tuple[Extract, int]  # (extract, row width in bytes)
+Layout = tuple[Extract, int, "Program"]  # (numpy extract, row width in bytes, C program)
 
 LIST_BYTES = b"0123456789.eE+-nul,"  # inside a list of numbers or nulls
 PAD_ROWS = 4  # rows after the last one (a row's window may run into them)
@@ -226,6 +244,109 @@ _MARKER_NEXT = b"]},"  # after a marker's position, before the next one's item
 _MARKERS_END = b"]}]}"
 
 
+# The C parser's program: records of four int32 (op, a, b, c); see _fastjson.c
+_LIT, _INT, _SELECT, _LIST, _CHOICE, _END = 1, 2, 3, 4, 5, 6
+_SIGNED, _LAZY, _BRACE = 1, 2, 4
+Step = tuple[Any, ...]
+
+
+def lit(text: bytes) -> Step:
+    """These bytes."""
+    return ("lit", text)
+
+
+def integer(col: int = -1, signed: bool = False, brace: bool = False, lazy: bool = False) -> Step:
+    """An integer up to the first ``,`` (``brace``: or ``}``) as :meth:`_Rows.ints` reads it,
+    into int column ``col`` (-1: checked, not kept). ``lazy``: checked only in the messages
+    kept (see :func:`select`); in the others only that it has no ``"`` (the state layout)."""
+    return ("int", col, _SIGNED * signed | _BRACE * brace | _LAZY * lazy)
+
+
+def select(keep: bytes, skip: bytes) -> Step:
+    """``keep`` here: the message is read; ``skip``: only its layout is checked."""
+    return ("select", keep, skip)
+
+
+def numbers(col: int, k: int | None = None) -> Step:
+    """A list's numbers or nulls up to its ``]``, ``k`` of them (None: as many as the first
+    message's), appended to float column ``col``'s row."""
+    return ("list", col, -1 if k is None else k)
+
+
+def choice(*texts: bytes) -> Step:
+    """One of these bytes (none a prefix of another)."""
+    return ("choice", *texts)
+
+
+def end(whole: bool = True) -> Step:
+    """``whole``: the message ends here; else the rest is not looked at."""
+    return ("end", whole)
+
+
+class Program:
+    """A layout for the C parser: its steps (:func:`lit`, :func:`integer`, ...), the numpy
+    layout's row width (the bytes of a message looked at) and the shape of each float
+    column's row (-1: the list's length), e.g. ``(3,)`` or ``(k, 3)``."""
+
+    def __init__(self, width: int, steps: list[Step], shapes: list[tuple[int, ...]]) -> None:
+        lits: list[bytes] = []
+        ops: list[tuple[int, int, int, int]] = []
+        n_int = 0
+
+        def at(*texts: bytes) -> int:
+            lits.extend(texts)
+            return len(lits) - len(texts)
+
+        for step in steps:
+            kind = step[0]
+            if kind == "lit":
+                ops.append((_LIT, at(step[1]), 0, 0))
+            elif kind == "int":
+                ops.append((_INT, step[1], step[2], 0))
+                n_int = max(n_int, step[1] + 1)
+            elif kind == "select":
+                ops.append((_SELECT, at(step[1]), at(step[2]), 0))
+            elif kind == "list":
+                ops.append((_LIST, step[1], step[2], 0))
+            elif kind == "choice":
+                texts = step[1:]
+                if any(a != b and b.startswith(a) for a in texts for b in texts):
+                    raise ValueError("a choice between a text and its prefix")
+                ops.append((_CHOICE, at(*texts), len(texts), 0))
+            elif kind == "end":
+                ops.append((_END, int(step[1]), 0, 0))
+            else:
+                raise ValueError(f"not a step: {kind!r}")
+        code = struct.pack(f"={4 * len(ops)}i", *[v for op in ops for v in op])
+        self.width, self.steps, self.shapes = width, steps, shapes
+        self.code = (width, code, tuple(lits), n_int, len(shapes))
+
+
+def has_c_parser() -> bool:
+    """The C parser was built (and is not switched off)."""
+    return _c is not None
+
+
+def c_columns(
+    program: Program, raw: bytes, starts: np.ndarray, ends: np.ndarray, lts: np.ndarray
+) -> Part | None:
+    """The columns of ``program``'s layout for the messages ``raw[starts[i]:ends[i]]`` (int64
+    arrays) with their log times ``lts``, read by the C parser: those the numpy extract
+    gives for the same messages, or None (the parser refused them, or is not built)."""
+    if _c is None:
+        return None
+    got = _c.parse(raw, starts, ends, program.code)
+    if got is None:
+        return None
+    n, ints, floats, widths, kept = got
+    cols = [np.frombuffer(b, np.int64) for b in ints]
+    for b, w, shape in zip(floats, widths, program.shapes, strict=True):
+        dims = tuple(w if d == -1 else d for d in shape)
+        cols.append(np.frombuffer(b, np.float64).reshape((n, *dims)))
+    cols.append(lts if kept is None else lts[np.frombuffer(kept, np.bool_)])
+    return tuple(cols)
+
+
 def _state_tips(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part | None:
     """``/prediction/state`` read up to ``,"segments":`` (the fields before it): (sample,
     t_mono_ns, tip (n, 3), log time) of the ``measured`` states. Every message must have
@@ -307,6 +428,10 @@ def markers_layout(first: bytes) -> Layout | None:
         return None
     k = len(names)
     width = 8 * (-(-(64 + len(head) + sum(len(i) for i in items) + k * 84) // 8))
+    steps = [lit(_SAMPLE), integer(0), lit(_T_MONO), integer(1), lit(head + items[0])]
+    for j in range(k):
+        steps += [numbers(0, 3), lit(_MARKERS_END if j == k - 1 else _MARKER_NEXT + items[j + 1])]
+    program = Program(width, [*steps, end()], [(k, 3)])
 
     def extract(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part | None:
         try:
@@ -336,7 +461,7 @@ def markers_layout(first: bytes) -> Layout | None:
         except (_No, ValueError, OverflowError, orjson.JSONDecodeError):
             return None
 
-    return extract, width
+    return extract, width, program
 
 
 def marker_names(first: bytes) -> list[str] | None:
@@ -393,6 +518,42 @@ def _measured(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part | 
         return None
 
 
-STATE_TIPS: Layout = (_state_tips, 224)
-COMMANDS: Layout = (_commands, 224)
-MEASURED: Layout = (_measured, 256)
+_STATE_STEPS = [  # the commanded states: their layout checked, nothing read
+    lit(_SAMPLE),
+    integer(0, lazy=True),
+    lit(_T_MONO),
+    integer(1, lazy=True),
+    select(_MEASURED, _COMMANDED),
+    numbers(0, 3),
+    lit(_SEGMENTS),
+    end(whole=False),
+]
+_COMMAND_STEPS = [
+    lit(_SAMPLE),
+    integer(0),
+    lit(_T_MONO),
+    integer(1),
+    lit(_STEP),
+    integer(2, signed=True),
+    lit(_KPA),
+    numbers(0),
+    lit(_COMMAND_END),
+    end(),
+]
+_MEASURED_STEPS = [
+    lit(_SAMPLE),
+    integer(0),
+    lit(_T_MONO),
+    integer(1),
+    lit(_KPA),
+    numbers(0),
+    lit(_LATENESS),
+    integer(signed=True),  # lateness_ns, retries: checked, not kept
+    lit(_RETRIES),
+    integer(brace=True),
+    choice(*_MEASURED_ENDS),
+    end(),
+]
+STATE_TIPS: Layout = (_state_tips, 224, Program(224, _STATE_STEPS, [(3,)]))
+COMMANDS: Layout = (_commands, 224, Program(224, _COMMAND_STEPS, [(-1,)]))
+MEASURED: Layout = (_measured, 256, Program(256, _MEASURED_STEPS, [(-1,)]))

@@ -48,7 +48,7 @@ import orjson
 
 from armctl.errors import InputError
 
-FastSpec = Any  # (first message bytes) -> (extract, row width) | None: armctl.log.fastjson
+FastSpec = Any  # (first message bytes) -> fastjson.Layout | None: see armctl.log.fastjson
 
 MAGIC = b"\x89MCAP0\r\n"
 MAX_CHUNK_BYTES = 256 * 1024 * 1024  # largest uncompressed chunk accepted (armctl writes 1 MiB)
@@ -458,7 +458,8 @@ class Log:
     ) -> tuple[dict[str, tuple[list[int], list[Any]]], dict[str, Any]]:
         """:meth:`read_json`, and for the topics of ``fast`` columns read without decoding
         each message (:mod:`armctl.log.fastjson`): ``fast[topic](first message)`` gives the
-        (extract, row width) of the topic's layout (None: none). Returns (decoded, columns):
+        topic's layout (numpy extract, row width[, C program]; None: none), read by the C
+        parser when it is built (see _FastTopic). Returns (decoded, columns):
         ``columns[topic]`` is the tuple of column arrays of every message of ``topic`` read
         (the same messages, in the same order, :meth:`read_json` would decode), or None when
         the layout did not hold for every message, when the topic has no messages or when the
@@ -1129,23 +1130,38 @@ SMALL_CHUNK = 16384  # chunk records smaller than this are decompressed in the r
 
 
 class _FastTopic:
-    """The fast-layout columns of one topic, gathered chunk by chunk (see read_columns): the
-    first bytes of each message go into a batch matrix, and each full batch is read by the
-    layout at once."""
+    """The fast-layout columns of one topic, gathered chunk by chunk (see read_columns).
+
+    With the C parser (:func:`armctl.log.fastjson.has_c_parser`) each chunk's messages are
+    read where they are, by the layout's program; a chunk it refuses is read by the numpy
+    extract alone. Without it, the first bytes of each message go into a batch matrix, and
+    each full batch is read by the numpy extract at once.
+
+    Either way the outcome is the numpy batches': the C path keeps count of where they would
+    end and applies their two rules that span messages: a batch with no message kept (the
+    state layout's commanded states only) is refused, and so is one with lists of two
+    lengths (a list "as long as the first")."""
 
     def __init__(self, spec: FastSpec) -> None:
         self.spec = spec
         self.layout: Any = None
+        self.program: Any = None  # the layout's C program, when the C parser reads it
         self.failed = False
         self.buf: Any = None
         self.fill = 0
         self.lengths: list[Any] = []
         self.lts: list[Any] = []
         self.parts: list[tuple[Any, ...]] = []
+        self.rows = 0  # (C path) the numpy buffer's rows (0: none yet)
+        self.kept = 0  # (C path) rows read in the current batch
+        self.shape: Any = None  # (C path) the current batch's column shapes
+        self.c_chunks = 0  # chunks the C parser read
+        self.numpy_reads = 0  # chunks (C path) or batches the numpy extract read
 
     def add(self, raw: bytes, starts: Any, ends: Any, lts: Any) -> None:
         import numpy as np
 
+        from armctl.log import fastjson
         from armctl.log.fastjson import PAD_ROWS, rows_at
 
         if self.failed:
@@ -1158,7 +1174,12 @@ class _FastTopic:
             if self.layout is None:
                 self.failed = True
                 return
+            if len(self.layout) > 2 and fastjson.has_c_parser():
+                self.program = self.layout[2]
         n = len(starts)
+        if self.program is not None:
+            self._add_c(raw, starts, ends, lts)
+            return
         if self.buf is None or self.fill + n + PAD_ROWS > len(self.buf):
             self.flush()
             if self.buf is None or n + PAD_ROWS > len(self.buf):
@@ -1169,12 +1190,65 @@ class _FastTopic:
         self.lengths.append(ends - starts)
         self.lts.append(lts)
 
+    def _add_c(self, raw: bytes, starts: Any, ends: Any, lts: Any) -> None:
+        import numpy as np
+
+        from armctl.log import fastjson
+        from armctl.log.fastjson import PAD_ROWS, rows_at
+
+        n = len(starts)
+        if not self.rows or self.fill + n + PAD_ROWS > self.rows:  # a numpy batch ends here
+            self.flush()
+            if self.failed:
+                return
+            if not self.rows or n + PAD_ROWS > self.rows:
+                self.rows = max(FAST_BATCH, n) + PAD_ROWS
+        try:
+            part = fastjson.c_columns(self.program, raw, starts, ends, lts)
+        except Exception:  # noqa: BLE001 - as a refusal: the numpy extract decides
+            part = None
+        if part is None:  # a number the parser does not convert, or not the layout
+            width = self.layout[1]
+            buf = np.zeros((n + PAD_ROWS, width), np.uint8)
+            rows_at(raw, starts, width, out=buf[:n])
+            try:
+                part = self.layout[0](buf, ends - starts, lts)
+            except Exception:  # noqa: BLE001 - as in flush
+                part = None
+            self.numpy_reads += 1
+            if part is None:
+                self._fail()
+                return
+        else:
+            self.c_chunks += 1
+        self.fill += n
+        if not len(part[0]):
+            return
+        shape = tuple(c.shape[1:] for c in part)
+        if self.shape is None:
+            self.shape = shape
+        elif shape != self.shape:  # lists of two lengths in one batch: the numpy one refuses
+            self._fail()
+            return
+        self.kept += len(part[0])
+        self.parts.append(part)
+
+    def _fail(self) -> None:
+        self.failed = True
+        self.parts, self.buf = [], None
+
     def flush(self) -> None:
         import numpy as np
 
         from armctl.log.fastjson import PAD_ROWS
 
         if self.failed or not self.fill:
+            return
+        if self.program is not None:  # (C path) the batch's end: its parts are read already
+            empty = not self.kept
+            self.fill, self.kept, self.shape = 0, 0, None
+            if empty:  # the numpy extract finds no row to keep: None
+                self._fail()
             return
         rows = self.buf[: self.fill + PAD_ROWS]
         lengths, lts = np.concatenate(self.lengths), np.concatenate(self.lts)
@@ -1183,9 +1257,9 @@ class _FastTopic:
             part = self.layout[0](rows, lengths, lts)
         except Exception:  # noqa: BLE001 - orjson refused a token, a big int: the general path
             part = None
+        self.numpy_reads += 1
         if part is None:
-            self.failed = True
-            self.parts, self.buf = [], None
+            self._fail()
         else:
             self.parts.append(part)
 
