@@ -238,11 +238,16 @@ def run_js(script: str, *args: str) -> dict[str, Any]:
     return json.loads(r.stdout)
 
 
-def rewrite(src: Path, dst: Path, change: Callable[[str, bytes, int], bytes]) -> Path:
+def rewrite(
+    src: Path,
+    dst: Path,
+    change: Callable[[str, bytes, int], bytes],
+    chunk_size: int = 1024 * 1024,
+) -> Path:
     """``src`` with each message's JSON replaced by ``change(topic, data, k)`` (k: the
-    message's number within its topic)."""
+    message's number within its topic), in chunks of about ``chunk_size`` bytes."""
     log = open_log(src)
-    w = LogWriter(dst, force=True)
+    w = LogWriter(dst, force=True, chunk_size=chunk_size)
     for tp, info in log.topics().items():
         w.register(tp, info.schema_name, log.schemas().get(info.schema_name), info.metadata)
     for a in log.attachments():

@@ -42,9 +42,10 @@
  *   - M == 0: a zero (whatever E);
  *   - M <= 2**53 and |E| <= 22: one IEEE multiplication or division by an exact power of
  *     ten (Clinger's fast path: one correctly rounded operation on exact operands);
- *   - |E| <= 27 (5**27 < 2**63): exact integer arithmetic in 128 bits, rounded once to the
- *     nearest double, ties to even: M * 5**E, or floor(M * 2**s / 5**-E) and its remainder,
- *     then scaled by a power of two (exact: every such value is a normal double);
+ *   - -54 <= E <= 27: exact integer arithmetic in 128 bits (5**54 < 2**127, 5**27 < 2**63),
+ *     rounded once to the nearest double, ties to even: M * 5**E, or q = floor(M * 2**s /
+ *     5**-E) (55 or 56 bits) and whether a remainder is left, then scaled by a power of two
+ *     (exact: every such value is a normal double);
  *   - anything else is refused. No strtod (nor anything that depends on the locale).
  *
  * The GIL is released while the messages are read.
@@ -98,40 +99,20 @@ static const double F10[23] = {1e0,  1e1,  1e2,  1e3,  1e4,  1e5,  1e6,  1e7,
                                1e8,  1e9,  1e10, 1e11, 1e12, 1e13, 1e14, 1e15,
                                1e16, 1e17, 1e18, 1e19, 1e20, 1e21, 1e22};
 
-#define MAX_EXACT_E 27
-static const uint64_t P5[MAX_EXACT_E + 1] = {1ULL,
-                                             5ULL,
-                                             25ULL,
-                                             125ULL,
-                                             625ULL,
-                                             3125ULL,
-                                             15625ULL,
-                                             78125ULL,
-                                             390625ULL,
-                                             1953125ULL,
-                                             9765625ULL,
-                                             48828125ULL,
-                                             244140625ULL,
-                                             1220703125ULL,
-                                             6103515625ULL,
-                                             30517578125ULL,
-                                             152587890625ULL,
-                                             762939453125ULL,
-                                             3814697265625ULL,
-                                             19073486328125ULL,
-                                             95367431640625ULL,
-                                             476837158203125ULL,
-                                             2384185791015625ULL,
-                                             11920928955078125ULL,
-                                             59604644775390625ULL,
-                                             298023223876953125ULL,
-                                             1490116119384765625ULL,
-                                             7450580596923828125ULL};
+#define MAX_EXACT_E 27   /* m * 10**e exactly for 0 <= e <= 27 (5**27 < 2**63) */
+#define MIN_EXACT_E (-54) /* m / 10**k exactly for k <= 54 (5**54 < 2**127) */
 
 static inline int is_digit(unsigned char c) { return c >= '0' && c <= '9'; }
 
 #ifdef __SIZEOF_INT128__
 __extension__ typedef unsigned __int128 u128;
+
+static u128 P5[-MIN_EXACT_E + 1]; /* 5**k, made at import */
+
+static void make_powers(void) {
+    P5[0] = 1;
+    for (int k = 1; k <= -MIN_EXACT_E; k++) P5[k] = P5[k - 1] * 5;
+}
 
 static inline int bits64(uint64_t x) { /* x > 0 */
 #if defined(__GNUC__) || defined(__clang__)
@@ -151,11 +132,11 @@ static inline int bits128(u128 x) { /* x > 0 */
     return hi ? 64 + bits64(hi) : bits64((uint64_t)x);
 }
 
-/* q (at least 54 bits) plus a fraction below 1 (`low_rest`: nonzero if there is one)
-   rounded to 53 bits, ties to even; *shift: the bits dropped */
+/* q plus a fraction below 1 (sticky: nonzero if there is one) rounded to 53 bits, ties to
+   even; *shift: the bits dropped (a sticky q has at least 55 bits) */
 static inline uint64_t round53(u128 q, int sticky, int *shift) {
     int nb = bits128(q);
-    if (nb <= 53) { /* (only when sticky is 0: exact) */
+    if (nb <= 53) {
         *shift = 0;
         return (uint64_t)q;
     }
@@ -168,7 +149,8 @@ static inline uint64_t round53(u128 q, int sticky, int *shift) {
     return mant;
 }
 
-/* m * 10**e (m > 0, |e| <= MAX_EXACT_E) correctly rounded */
+/* m * 10**e (m > 0, MIN_EXACT_E <= e <= MAX_EXACT_E) correctly rounded: every such value is
+   a normal double, so the one rounding is that of the 53-bit mantissa */
 static int exact_scaled(uint64_t m, int e, double *out) {
     int sh;
     if (e >= 0) {
@@ -177,17 +159,35 @@ static int exact_scaled(uint64_t m, int e, double *out) {
         *out = ldexp((double)mant, sh + e);
         return 0;
     }
-    uint64_t d = P5[-e];
-    int s = 55 + bits64(d) - bits64(m); /* the quotient gets 55 or 56 bits */
+    /* m / 10**k = m / 5**k * 2**-k: q = floor(m * 2**s / 5**k) with 55 or 56 bits, and
+       whether a remainder is left */
+    u128 d = P5[-e], q, r;
+    int s = 55 + bits128(d) - bits64(m);
     if (s < 0) s = 0;
-    u128 n = ((u128)m) << s; /* below 2**(55 + 64) */
-    u128 q = n / d;
-    uint64_t r = (uint64_t)(n % d);
-    uint64_t mant = round53(q, r != 0, &sh); /* q has at least 55 bits: sh >= 2 */
-    *out = ldexp((double)mant, sh - s + e);  /* m / 10**k = m / 5**k * 2**-k */
+    if (bits128(d) <= 64) { /* m * 2**s has at most 55 + 64 bits */
+        u128 n = ((u128)m) << s;
+        q = n / d;
+        r = n % d;
+    } else { /* m < d: the quotient's bits one by one (r < d < 2**127: 2r fits) */
+        int t = bits128(d) - bits64(m) - 1; /* m * 2**t < d: those bits are zeros */
+        r = ((u128)m) << t;
+        q = 0;
+        for (int i = t; i < s; i++) {
+            r <<= 1;
+            q <<= 1;
+            if (r >= d) {
+                r -= d;
+                q |= 1;
+            }
+        }
+    }
+    uint64_t mant = round53(q, r != 0, &sh);
+    *out = ldexp((double)mant, sh - s + e);
     return 0;
 }
 #else
+static void make_powers(void) {}
+
 static int exact_scaled(uint64_t m, int e, double *out) {
     (void)m;
     (void)e;
@@ -263,7 +263,7 @@ static int parse_number(const unsigned char *s, Py_ssize_t *pos, Py_ssize_t lim,
     double d;
     if (m <= (1ULL << 53) && e10 >= -22 && e10 <= 22) {
         d = e10 >= 0 ? (double)m * F10[e10] : (double)m / F10[-e10];
-    } else if (e10 >= -MAX_EXACT_E && e10 <= MAX_EXACT_E) {
+    } else if (e10 >= MIN_EXACT_E && e10 <= MAX_EXACT_E) {
         if (exact_scaled(m, (int)e10, &d) < 0) return -1;
     } else {
         return -1;
@@ -654,4 +654,7 @@ static struct PyModuleDef module = {
     PyModuleDef_HEAD_INIT, "_fastjson", "C parser of armctl.log.fastjson's layouts", -1,
     methods, NULL, NULL, NULL, NULL};
 
-PyMODINIT_FUNC PyInit__fastjson(void) { return PyModule_Create(&module); }
+PyMODINIT_FUNC PyInit__fastjson(void) {
+    make_powers();
+    return PyModule_Create(&module);
+}
