@@ -837,7 +837,9 @@ def test_numbers_in_messages_are_orjsons(
     except orjson.JSONDecodeError:
         objs = None
     too_long = any(len(str(abs(v))) > 18 for v in written)  # the general path reads them
-    if objs is None or too_long:
+    width = (fastjson.MEASURED if measured else fastjson.COMMANDS)[1]
+    too_wide = lengths.max() > width  # (the layout's row)
+    if objs is None or too_long or too_wide:
         assert got is None
         return
     assert got is not None
