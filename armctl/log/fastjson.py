@@ -17,21 +17,39 @@ decoding each message would give) or it says so (``None``) and the caller takes 
 path: any other key order, spacing, a message of another shape, a number orjson refuses, a
 list of the wrong length.
 
-The layouts (:data:`STATE_TIPS`, :data:`COMMANDS`, :func:`markers_layout`) give, per batch
-of messages, a tuple of column arrays (log times included) or None.
+The layouts (:data:`STATE_TIPS`, :data:`COMMANDS`, :data:`MEASURED`,
+:func:`markers_layout`) give, per batch of messages, a tuple of column arrays (log times
+included) or None.
+
+The C parser (``_fastjson.c``, built at install when a compiler is there; :func:`has_c_parser`)
+reads the same layouts straight from a chunk, message by message, with no copy into a matrix:
+each layout also has a :class:`Program`, made here from the same literal pieces as its numpy
+extract, and :func:`c_columns` gives the same columns as the extract for the messages it
+accepts, or None (a message the layout does not fit, or a number the parser does not convert
+exactly: then the numpy extract reads those messages). ``ARMCTL_FASTJSON_C=0`` in the
+environment (or ``_c = None`` here) leaves the C parser out.
 """
 
 from __future__ import annotations
 
+import os
+import struct
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 import orjson
 
+try:
+    from armctl.log import _fastjson as _c  # type: ignore[attr-defined]
+except ImportError:  # no compiler at install time: the numpy layouts only
+    _c = None
+if os.environ.get("ARMCTL_FASTJSON_C", "1") == "0":  # the numpy layouts, C parser or not
+    _c = None
+
 Part = tuple[np.ndarray, ...]
 Extract = Callable[[np.ndarray, np.ndarray, np.ndarray], "Part | None"]
-Layout = tuple[Extract, int]  # (extract, row width in bytes)
+Layout = tuple[Extract, int, "Program"]  # (numpy extract, row width in bytes, C program)
 
 LIST_BYTES = b"0123456789.eE+-nul,"  # inside a list of numbers or nulls
 PAD_ROWS = 4  # rows after the last one (a row's window may run into them)
@@ -210,8 +228,123 @@ def _int_ends(r: _Rows, lead: int, seps: list[int]) -> list[np.ndarray]:
     return ends
 
 
+# the literal pieces of the layouts (the numpy extracts and the C programs both use these)
+_SAMPLE = b'{"sample":'  # every layout's start
+_T_MONO = b',"t_mono_ns":'
+_STEP = b',"step_index":'
+_KPA = b',"kpa":['
+_COMMAND_END = b"]}"
+_LATENESS = b'],"lateness_ns":'
+_RETRIES = b',"faults":[],"retries":'
+_MEASURED_ENDS = (b"}", b',"confirmed":true}', b',"confirmed":false}')
 _MEASURED = b',"source":"measured","tip_mm":['
 _COMMANDED = b',"source":"commanded","tip_mm":['
+_SEGMENTS = b'],"segments":'
+_MARKER_NEXT = b"]},"  # after a marker's position, before the next one's item
+_MARKERS_END = b"]}]}"
+
+
+# The C parser's program: records of four int32 (op, a, b, c); see _fastjson.c
+_LIT, _INT, _SELECT, _LIST, _CHOICE, _END = 1, 2, 3, 4, 5, 6
+_SIGNED, _LAZY, _BRACE = 1, 2, 4
+Step = tuple[Any, ...]
+
+
+def lit(text: bytes) -> Step:
+    """These bytes."""
+    return ("lit", text)
+
+
+def integer(col: int = -1, signed: bool = False, brace: bool = False, lazy: bool = False) -> Step:
+    """An integer up to the first ``,`` (``brace``: or ``}``) as :meth:`_Rows.ints` reads it,
+    into int column ``col`` (-1: checked, not kept). ``lazy``: checked only in the messages
+    kept (see :func:`select`); in the others only that it has no ``"`` (the state layout)."""
+    return ("int", col, _SIGNED * signed | _BRACE * brace | _LAZY * lazy)
+
+
+def select(keep: bytes, skip: bytes) -> Step:
+    """``keep`` here: the message is read; ``skip``: only its layout is checked."""
+    return ("select", keep, skip)
+
+
+def numbers(col: int, k: int | None = None) -> Step:
+    """A list's numbers or nulls up to its ``]``, ``k`` of them (None: as many as the first
+    message's), appended to float column ``col``'s row."""
+    return ("list", col, -1 if k is None else k)
+
+
+def choice(*texts: bytes) -> Step:
+    """One of these bytes (none a prefix of another)."""
+    return ("choice", *texts)
+
+
+def end(whole: bool = True) -> Step:
+    """``whole``: the message ends here; else the rest is not looked at."""
+    return ("end", whole)
+
+
+class Program:
+    """A layout for the C parser: its steps (:func:`lit`, :func:`integer`, ...), the numpy
+    layout's row width (the bytes of a message looked at) and the shape of each float
+    column's row (-1: the list's length), e.g. ``(3,)`` or ``(k, 3)``."""
+
+    def __init__(self, width: int, steps: list[Step], shapes: list[tuple[int, ...]]) -> None:
+        lits: list[bytes] = []
+        ops: list[tuple[int, int, int, int]] = []
+        n_int = 0
+
+        def at(*texts: bytes) -> int:
+            lits.extend(texts)
+            return len(lits) - len(texts)
+
+        for step in steps:
+            kind = step[0]
+            if kind == "lit":
+                ops.append((_LIT, at(step[1]), 0, 0))
+            elif kind == "int":
+                ops.append((_INT, step[1], step[2], 0))
+                n_int = max(n_int, step[1] + 1)
+            elif kind == "select":
+                ops.append((_SELECT, at(step[1]), at(step[2]), 0))
+            elif kind == "list":
+                ops.append((_LIST, step[1], step[2], 0))
+            elif kind == "choice":
+                texts = step[1:]
+                if any(a != b and b.startswith(a) for a in texts for b in texts):
+                    raise ValueError("a choice between a text and its prefix")
+                ops.append((_CHOICE, at(*texts), len(texts), 0))
+            elif kind == "end":
+                ops.append((_END, int(step[1]), 0, 0))
+            else:
+                raise ValueError(f"not a step: {kind!r}")
+        code = struct.pack(f"={4 * len(ops)}i", *[v for op in ops for v in op])
+        self.width, self.steps, self.shapes = width, steps, shapes
+        self.code = (width, code, tuple(lits), n_int, len(shapes))
+
+
+def has_c_parser() -> bool:
+    """The C parser was built (and is not switched off)."""
+    return _c is not None
+
+
+def c_columns(
+    program: Program, raw: bytes, starts: np.ndarray, ends: np.ndarray, lts: np.ndarray
+) -> Part | None:
+    """The columns of ``program``'s layout for the messages ``raw[starts[i]:ends[i]]`` (int64
+    arrays) with their log times ``lts``, read by the C parser: those the numpy extract
+    gives for the same messages, or None (the parser refused them, or is not built)."""
+    if _c is None:
+        return None
+    got = _c.parse(raw, starts, ends, program.code)
+    if got is None:
+        return None
+    n, ints, floats, widths, kept = got
+    cols = [np.frombuffer(b, np.int64) for b in ints]
+    for b, w, shape in zip(floats, widths, program.shapes, strict=True):
+        dims = tuple(w if d == -1 else d for d in shape)
+        cols.append(np.frombuffer(b, np.float64).reshape((n, *dims)))
+    cols.append(lts if kept is None else lts[np.frombuffer(kept, np.bool_)])
+    return tuple(cols)
 
 
 def _state_tips(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part | None:
@@ -221,23 +354,24 @@ def _state_tips(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part 
     before its cut, and the general path would leave them out)."""
     try:
         r = _Rows(rows, lengths)
-        r.lit(b'{"sample":', 0)
-        e1, e2 = _int_ends(r, 10, [13])
-        r.lit(b',"t_mono_ns":', e1)
-        _need(r.find(b'"', 10) == e1 + 1)  # no quote in the sample: the first of "t_mono_ns"
-        _need(r.find(b'"', e1 + 13) == e2 + 1)  # nor in t_mono_ns
+        lead = len(_SAMPLE)
+        r.lit(_SAMPLE, 0)
+        e1, e2 = _int_ends(r, lead, [len(_T_MONO)])
+        r.lit(_T_MONO, e1)
+        _need(r.find(b'"', lead) == e1 + 1)  # no quote in the sample: the first of "t_mono_ns"
+        _need(r.find(b'"', e1 + len(_T_MONO)) == e2 + 1)  # nor in t_mono_ns
         meas = r.has(_MEASURED, e2)
         _need(meas | r.has(_COMMANDED, e2))
         p = np.where(meas, e2 + len(_MEASURED), e2 + len(_COMMANDED))  # after the tip's [
         e3 = r.find(b"]", p)
         _need(e3 > p)
         _need(r.find(b'"', p) == e3 + 2)  # none in the tip: the first is the one of "segments"
-        r.lit(b'],"segments":', e3)
-        _need(e3 + 13 <= np.minimum(r.lengths, r.width))
+        r.lit(_SEGMENTS, e3)
+        _need(e3 + len(_SEGMENTS) <= np.minimum(r.lengths, r.width))
         if not meas.any():
             return None
-        s = r.ints(np.full(r.n, 10), e1, rows=meas)  # (the commanded ones are not decoded)
-        t = r.ints(e1 + 13, e2, rows=meas)
+        s = r.ints(np.full(r.n, lead), e1, rows=meas)  # (the commanded ones are not decoded)
+        t = r.ints(e1 + len(_T_MONO), e2, rows=meas)
         tip = r.lists([(p, e3)], 3, meas)[:, 0, :]
         return s, t, tip, lts[meas]
     except (_No, ValueError, OverflowError, orjson.JSONDecodeError):
@@ -248,12 +382,12 @@ def _pressures_lead(r: _Rows, keys: list[bytes]) -> tuple[list[np.ndarray], Any,
     """A pressure message's start ``{"sample":I,K1:I,...,"kpa":[``, ``keys`` the literals
     after each integer but the last: (the integers' ends, where the kpa list's numbers start,
     the column of its ``]``)."""
-    r.lit(b'{"sample":', 0)
-    ends = _int_ends(r, 10, [len(k) for k in keys])
+    r.lit(_SAMPLE, 0)
+    ends = _int_ends(r, len(_SAMPLE), [len(k) for k in keys])
     for k, e in zip(keys, ends, strict=False):
         r.lit(k, e)
-    r.lit(b',"kpa":[', ends[-1])
-    p = ends[-1] + 8
+    r.lit(_KPA, ends[-1])
+    p = ends[-1] + len(_KPA)
     close = r.find(b"]", p)
     _need(close > p)
     return ends, p, close
@@ -264,14 +398,14 @@ def _commands(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part | 
     message ``{"sample":..,"t_mono_ns":..,"step_index":..,"kpa":[k numbers]}``, the same k."""
     try:
         r = _Rows(rows, lengths)
-        (e1, e2, e3), p, e4 = _pressures_lead(r, [b',"t_mono_ns":', b',"step_index":'])
+        (e1, e2, e3), p, e4 = _pressures_lead(r, [_T_MONO, _STEP])
         q = r.find(b'"', p)
         _need((q < 0) | (q > e4))
-        r.lit(b"]}", e4)
-        _need((e4 + 2 == r.lengths) & (r.lengths <= r.width))
-        s = r.ints(np.full(r.n, 10), e1)
-        t = r.ints(e1 + 13, e2)
-        si = r.ints(e2 + 14, e3, signed=True)
+        r.lit(_COMMAND_END, e4)
+        _need((e4 + len(_COMMAND_END) == r.lengths) & (r.lengths <= r.width))
+        s = r.ints(np.full(r.n, len(_SAMPLE)), e1)
+        t = r.ints(e1 + len(_T_MONO), e2)
+        si = r.ints(e2 + len(_STEP), e3, signed=True)
         return s, t, si, r.lists([(p, e4)], None, None)[:, 0, :], lts
     except (_No, ValueError, OverflowError, orjson.JSONDecodeError):
         return None
@@ -294,13 +428,17 @@ def markers_layout(first: bytes) -> Layout | None:
         return None
     k = len(names)
     width = 8 * (-(-(64 + len(head) + sum(len(i) for i in items) + k * 84) // 8))
+    steps = [lit(_SAMPLE), integer(0), lit(_T_MONO), integer(1), lit(head + items[0])]
+    for j in range(k):
+        steps += [numbers(0, 3), lit(_MARKERS_END if j == k - 1 else _MARKER_NEXT + items[j + 1])]
+    program = Program(width, [*steps, end()], [(k, 3)])
 
     def extract(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part | None:
         try:
             r = _Rows(rows, lengths)
-            r.lit(b'{"sample":', 0)
-            e1, e2 = _int_ends(r, 10, [13])
-            r.lit(b',"t_mono_ns":', e1)
+            r.lit(_SAMPLE, 0)
+            e1, e2 = _int_ends(r, len(_SAMPLE), [len(_T_MONO)])
+            r.lit(_T_MONO, e1)
             r.lit(head + items[0], e2)
             p = e2 + len(head) + len(items[0])
             spans = []
@@ -308,7 +446,7 @@ def markers_layout(first: bytes) -> Layout | None:
                 e = r.find(b"]", p)
                 _need(e > p)
                 q = r.find(b'"', p)
-                nxt = b"]}]}" if j == k - 1 else b"]}," + items[j + 1]
+                nxt = _MARKERS_END if j == k - 1 else _MARKER_NEXT + items[j + 1]
                 if j == k - 1:
                     _need((q < 0) | (q > e))
                 else:
@@ -318,11 +456,12 @@ def markers_layout(first: bytes) -> Layout | None:
                 p = e + len(nxt)
             _need((p == r.lengths) & (r.lengths <= r.width))
             pos = r.lists(spans, 3, None)
-            return r.ints(np.full(r.n, 10), e1), r.ints(e1 + 13, e2), pos, lts
+            s = r.ints(np.full(r.n, len(_SAMPLE)), e1)
+            return s, r.ints(e1 + len(_T_MONO), e2), pos, lts
         except (_No, ValueError, OverflowError, orjson.JSONDecodeError):
             return None
 
-    return extract, width
+    return extract, width, program
 
 
 def marker_names(first: bytes) -> list[str] | None:
@@ -354,33 +493,67 @@ def _measured(rows: np.ndarray, lengths: np.ndarray, lts: np.ndarray) -> Part | 
     try:
         r = _Rows(rows, lengths)
         _need(r.lengths <= r.width)
-        (e1, e2), p, e3 = _pressures_lead(r, [b',"t_mono_ns":'])
+        (e1, e2), p, e3 = _pressures_lead(r, [_T_MONO])
         q = r.find(b'"', p)
         _need(q == e3 + 2)  # none in the list: the first is the one of "lateness_ns"
-        r.lit(b'],"lateness_ns":', e3)
-        a = e3 + 16
+        r.lit(_LATENESS, e3)
+        a = e3 + len(_LATENESS)
         e4 = r.find(b",", a)
         _need(e4 > a)
         r.ints(a, e4, signed=True)  # digits only (the value is not used)
-        r.lit(b',"faults":[],"retries":', e4)
-        b = e4 + 23
+        r.lit(_RETRIES, e4)
+        b = e4 + len(_RETRIES)
         c, z = r.find(b",", b), r.find(b"}", b)
         e5 = np.where((c > 0) & (c < z), c, z)
         _need(e5 > b)
         r.ints(b, e5)
-        ends = (
-            (r.has(b"}", e5) & (e5 + 1 == r.lengths))
-            | (r.has(b',"confirmed":true}', e5) & (e5 + 18 == r.lengths))
-            | (r.has(b',"confirmed":false}', e5) & (e5 + 19 == r.lengths))
-        )
+        ends = np.zeros(r.n, dtype=bool)
+        for end in _MEASURED_ENDS:  # "}", or ',"confirmed":true}' or false, then the end
+            ends |= r.has(end, e5) & (e5 + len(end) == r.lengths)
         _need(ends)
-        s = r.ints(np.full(r.n, 10), e1)
-        t = r.ints(e1 + 13, e2)
+        s = r.ints(np.full(r.n, len(_SAMPLE)), e1)
+        t = r.ints(e1 + len(_T_MONO), e2)
         return s, t, r.lists([(p, e3)], None, None)[:, 0, :], lts
     except (_No, ValueError, OverflowError, orjson.JSONDecodeError):
         return None
 
 
-STATE_TIPS: Layout = (_state_tips, 224)
-COMMANDS: Layout = (_commands, 224)
-MEASURED: Layout = (_measured, 256)
+_STATE_STEPS = [  # the commanded states: their layout checked, nothing read
+    lit(_SAMPLE),
+    integer(0, lazy=True),
+    lit(_T_MONO),
+    integer(1, lazy=True),
+    select(_MEASURED, _COMMANDED),
+    numbers(0, 3),
+    lit(_SEGMENTS),
+    end(whole=False),
+]
+_COMMAND_STEPS = [
+    lit(_SAMPLE),
+    integer(0),
+    lit(_T_MONO),
+    integer(1),
+    lit(_STEP),
+    integer(2, signed=True),
+    lit(_KPA),
+    numbers(0),
+    lit(_COMMAND_END),
+    end(),
+]
+_MEASURED_STEPS = [
+    lit(_SAMPLE),
+    integer(0),
+    lit(_T_MONO),
+    integer(1),
+    lit(_KPA),
+    numbers(0),
+    lit(_LATENESS),
+    integer(signed=True),  # lateness_ns, retries: checked, not kept
+    lit(_RETRIES),
+    integer(brace=True),
+    choice(*_MEASURED_ENDS),
+    end(),
+]
+STATE_TIPS: Layout = (_state_tips, 224, Program(224, _STATE_STEPS, [(3,)]))
+COMMANDS: Layout = (_commands, 224, Program(224, _COMMAND_STEPS, [(-1,)]))
+MEASURED: Layout = (_measured, 256, Program(256, _MEASURED_STEPS, [(-1,)]))
