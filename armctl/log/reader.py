@@ -607,6 +607,25 @@ _MSG = struct.Struct("<HIQQ")  # channel, sequence, log time, publish time
 _REC = struct.Struct("<BQ")  # opcode, record length
 
 
+@contextlib.contextmanager
+def _mapped(f: Any) -> Iterator[Any]:
+    """The file memory-mapped (seek and read as a file), or the file itself where it cannot
+    be mapped. Thousands of small seeks and reads (a record, its message index, ...) then
+    cost no system call, and the thread does not let go of the GIL for each: with the chunk
+    threads running, getting it back again took as long as the read itself."""
+    import mmap
+
+    try:
+        m = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
+    except (OSError, ValueError, AttributeError, io.UnsupportedOperation):  # empty, a pipe
+        yield f
+        return
+    try:
+        yield m
+    finally:
+        m.close()
+
+
 def _read_record(f: Any, offset: int, length: int, size: int, opcode: int) -> bytes:
     """The body of the record at ``offset`` whose full length (with its 9-byte header) is
     ``length``, checked against the file ``size`` before reading (ValueError if damaged)."""
@@ -1294,7 +1313,7 @@ def _bulk_json(
     times: dict[str, list[Any]] = {t: [] for t in general}
     parts: dict[str, list[bytes]] = {t: [] for t in general}
     size = path.stat().st_size
-    with open(path, "rb") as f:
+    with open(path, "rb") as fh, _mapped(fh) as f:
         for ci, raw in _chunk_bodies(f, chunks, size):
             got: list[tuple[str, bytes, Any]] = []
             rows: list[tuple[str, Any, Any, Any]] = []
