@@ -550,7 +550,7 @@ def _spans_from_index(path: Path, summary: Any) -> dict[int, tuple[int | None, i
         for cid in ci.message_index_offsets:
             by_channel.setdefault(cid, []).append(ci)
     spans: dict[int, tuple[int | None, int | None]] = {}
-    with open(path, "rb") as f:
+    with open(path, "rb") as fh, _mapped(fh) as f:
 
         def times(ci: Any, cid: int) -> list[int]:
             f.seek(ci.message_index_offsets[cid])
@@ -690,7 +690,7 @@ def _indexed_messages(
     unpack_rec = _REC.unpack_from
     pending: list[tuple[int, int, int, int, int, int, bytes]] = []
     size = path.stat().st_size
-    with open(path, "rb") as f:
+    with open(path, "rb") as fh, _mapped(fh) as f:
         for k, ci in enumerate(chunks):
             try:
                 record = _read_record(f, ci.chunk_start_offset, ci.chunk_length, size, 0x06)
