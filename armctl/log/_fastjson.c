@@ -196,6 +196,59 @@ static int exact_scaled(uint64_t m, int e, double *out) {
 }
 #endif
 
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+#define SWAR 1 /* eight digits at a time in a 64-bit word (its first byte the lowest) */
+#else
+#define SWAR 0
+#endif
+
+/* digits of x, 0 < x < 10**8 */
+static inline int digits8(uint64_t x) {
+    int n = 1;
+    for (uint64_t t = 10; n < 8 && x >= t; t *= 10) n++;
+    return n;
+}
+
+/* the digits from s[q] on (up to lim) into *m, *nsig its significant digits so far (leading
+   zeros are not); past MAX_SIG_DIGITS the others are left out and *too_long is set. Returns
+   where the digits end */
+static inline Py_ssize_t digit_run(const unsigned char *s, Py_ssize_t q, Py_ssize_t lim,
+                                   uint64_t *m, int *nsig, int *too_long) {
+#if SWAR
+    while (q + 8 <= lim && *nsig <= MAX_SIG_DIGITS - 8) { /* *m * 10**8 + x: below 10**19 */
+        uint64_t w;
+        memcpy(&w, s + q, 8);
+        if ((w & 0xF0F0F0F0F0F0F0F0ULL) != 0x3030303030303030ULL ||
+            ((w + 0x0606060606060606ULL) & 0xF0F0F0F0F0F0F0F0ULL) != 0x3030303030303030ULL)
+            break; /* not eight digits */
+        uint64_t x = w - 0x3030303030303030ULL;
+        x = (x * 10 + (x >> 8)) & 0x00FF00FF00FF00FFULL;
+        x = (x * 100 + (x >> 16)) & 0x0000FFFF0000FFFFULL;
+        x = (x * 10000 + (x >> 32)) & 0xFFFFFFFFULL;
+        if (*m != 0) {
+            *nsig += 8;
+        } else if (x != 0) {
+            *nsig = digits8(x);
+        }
+        *m = *m * 100000000ULL + x;
+        q += 8;
+    }
+#endif
+    while (q < lim && is_digit(s[q])) {
+        unsigned d = (unsigned)(s[q] - '0');
+        if (*m != 0 || d != 0) {
+            if (*nsig < MAX_SIG_DIGITS) {
+                *m = *m * 10 + d;
+                (*nsig)++;
+            } else {
+                *too_long = 1;
+            }
+        }
+        q++;
+    }
+    return q;
+}
+
 /* the JSON number at *pos (the bytes up to lim); 0 and *pos after it, or -1: refused */
 static int parse_number(const unsigned char *s, Py_ssize_t *pos, Py_ssize_t lim, double *out) {
     Py_ssize_t q = *pos;
@@ -210,33 +263,15 @@ static int parse_number(const unsigned char *s, Py_ssize_t *pos, Py_ssize_t lim,
     if (s[q] == '0') {
         q++; /* a digit after it: the list refuses it (not ',' nor ']') */
     } else {
-        while (q < lim && is_digit(s[q])) {
-            if (nsig < MAX_SIG_DIGITS) {
-                m = m * 10 + (uint64_t)(s[q] - '0');
-                nsig++;
-            } else {
-                too_long = 1;
-            }
-            q++;
-        }
+        q = digit_run(s, q, lim, &m, &nsig, &too_long);
     }
     if (q < lim && s[q] == '.') {
         q++;
         is_float = 1;
         if (q >= lim || !is_digit(s[q])) return -1;
-        while (q < lim && is_digit(s[q])) {
-            unsigned d = (unsigned)(s[q] - '0');
-            if (m != 0 || d != 0) { /* leading zeros are not significant */
-                if (nsig < MAX_SIG_DIGITS) {
-                    m = m * 10 + d;
-                    nsig++;
-                } else {
-                    too_long = 1;
-                }
-            }
-            e10--;
-            q++;
-        }
+        Py_ssize_t f0 = q;
+        q = digit_run(s, q, lim, &m, &nsig, &too_long);
+        e10 -= q - f0;
     }
     if (q < lim && (s[q] == 'e' || s[q] == 'E')) {
         q++;
@@ -269,6 +304,28 @@ static int parse_number(const unsigned char *s, Py_ssize_t *pos, Py_ssize_t lim,
         return -1;
     }
     *out = neg ? -d : d;
+    return 0;
+}
+
+/* the integer at pos as fastjson's _Rows.ints reads it, up to the first non-digit (*stop);
+   0 or -1 */
+static inline int int_at(const unsigned char *s, Py_ssize_t pos, Py_ssize_t lim, int is_signed,
+                         int64_t *out, Py_ssize_t *stop) {
+    int neg = 0;
+    if (is_signed && pos < lim && s[pos] == '-') { /* "-" alone: no digit, refused */
+        neg = 1;
+        pos++;
+    }
+    Py_ssize_t q = pos;
+    int64_t v = 0;
+    while (q < lim && is_digit(s[q])) {
+        if (q - pos >= MAX_INT_DIGITS) return -1;
+        v = v * 10 + (s[q] - '0');
+        q++;
+    }
+    if (q == pos || (q - pos > 1 && s[pos] == '0')) return -1;
+    *out = neg ? -v : v;
+    *stop = q;
     return 0;
 }
 
@@ -313,20 +370,21 @@ static int parse_row(const prog_t *p, const unsigned char *s, Py_ssize_t len, ro
         case OP_INT: {
             int brace = (op->b & F_BRACE) != 0;
             Py_ssize_t q = pos;
-            while (q < lim && s[q] != ',' && !(brace && s[q] == '}')) {
-                if (s[q] == '"') return -1;
-                q++;
-            }
-            if (q >= lim || q == pos) return -1;
-            if (op->b & F_LAZY) {
+            if (op->b & F_LAZY) { /* up to the first ',', no '"': read if the message is kept */
+                while (q < lim && s[q] != ',' && !(brace && s[q] == '}')) {
+                    if (s[q] == '"') return -1;
+                    q++;
+                }
+                if (q >= lim || q == pos) return -1;
                 int i = row->n_lazy++;
                 row->lazy_lo[i] = pos;
                 row->lazy_hi[i] = q;
                 row->lazy_col[i] = op->a;
                 row->lazy_flags[i] = op->b;
-            } else {
+            } else { /* digits then the ',': the digits are all up to the first ',' */
                 int64_t v;
-                if (int_value(s, pos, q, op->b & F_SIGNED, &v) < 0) return -1;
+                if (int_at(s, pos, lim, op->b & F_SIGNED, &v, &q) < 0) return -1;
+                if (q >= lim || !(s[q] == ',' || (brace && s[q] == '}'))) return -1;
                 if (op->a >= 0) row->ints[op->a] = v;
             }
             pos = q;
