@@ -409,24 +409,15 @@ def backbone_points(
     n = geom.n_segments
     batch = lengths.shape[:-1]
     k = max(int(points_per_segment), 1)
-    s = np.arange(1, k + 1) / k  # fractions along the arc
-    s2 = s * s
     out = np.empty(batch + (1 + n * (k + 1), 3))
     out[..., 0, :] = 0.0
     for i in range(n):
-        # partial arc: parameters scale with the fraction s (u -> s u, L -> s L), so
-        # theta^2 -> s^2 theta^2; the bending functions from theta^2 (no sin, cos or sqrt)
-        uxi, uyi, li = ux[..., i, None], uy[..., i, None], length[..., i, None]
-        q, ch = _half_angle_sq((uxi * uxi + uyi * uyi) * s2)
-        a = q * ch
-        lbs = li * (0.5 * q * q) * s2  # (L s) b (s), b = (1 - cos theta) / theta^2
-        lx, ly, lz = lbs * uxi, lbs * uyi, li * s * a
         at = 1 + i * (k + 1)
         seg = out[..., at : at + k, :]
-        if i == 0:
-            seg[..., 0], seg[..., 1], seg[..., 2] = lx, ly, lz
-        else:
-            base = frames[..., i - 1, None, :, :]  # R local + t for every point
+        _arc_points(length[..., i], ux[..., i], uy[..., i], k, seg)
+        if i > 0:  # into the base frame: R local + t for every point
+            base = frames[..., i - 1, None, :, :]
+            lx, ly, lz = seg[..., 0].copy(), seg[..., 1].copy(), seg[..., 2].copy()
             for r in range(3):
                 v = base[..., r, 0] * lx
                 v += base[..., r, 1] * ly
@@ -435,3 +426,31 @@ def backbone_points(
                 seg[..., r] = v
         out[..., at + k, :] = frames[..., i, :3, 3]
     return out
+
+
+def _arc_points(length, ux, uy, k: int, out: np.ndarray) -> None:
+    """The k points at arc fractions j/k (j = 1..k) of bending sections (L, u_x, u_y), each
+    (...,), in their own base frame, into ``out`` (..., k, 3).
+
+    With g = theta / (2k), q_j = sin(j g) / (j g) and c_j = cos(j g), the point at s = j/k is
+    (u_x w, u_y w, L j q_j c_j / k) with w = L j^2 q_j^2 / (2 k^2): L s^2 b(s theta) u and
+    L s a(s theta) written with sin(2 j g) = 2 sin(j g) cos(j g), 1 - cos(2 j g) =
+    2 sin^2(j g). q_1 and c_1 come from theta^2 (:func:`_half_angle_sq`), the others from the
+    angle-addition recurrence q_{j+1} = (j q_j c_1 + c_j q_1) / (j + 1), c_{j+1} = c_j c_1 -
+    j g^2 q_j q_1: no sin, cos, sqrt or division by theta, exact at theta = 0 (q = c = 1),
+    a rounding error growing like j (about 1e-15 relative at j = 16)."""
+    t2 = ux * ux + uy * uy
+    q1, c1 = _half_angle_sq(np.asarray(t2 / (k * k)))  # at h = theta / (2k) = g
+    g2 = t2 * (1.0 / (4 * k * k))
+    qs = np.empty((k,) + np.shape(t2))  # q_j, c_j for j = 1..k (rows: contiguous writes)
+    cs = np.empty_like(qs)
+    qs[0], cs[0] = q1, c1
+    for j in range(1, k):
+        q, c = qs[j - 1], cs[j - 1]
+        qs[j] = (j * q * c1 + c * q1) / (j + 1)
+        cs[j] = c * c1 - j * g2 * q * q1
+    jj = np.arange(1, k + 1, dtype=float).reshape((k,) + (1,) * np.ndim(t2))
+    w = (length * (1.0 / (2 * k * k))) * (jj * jj) * (qs * qs)  # (k, ...)
+    out[..., 0] = np.moveaxis(w * ux, 0, -1)
+    out[..., 1] = np.moveaxis(w * uy, 0, -1)
+    out[..., 2] = np.moveaxis(length * (jj / k) * qs * cs, 0, -1)
