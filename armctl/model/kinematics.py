@@ -234,18 +234,29 @@ _C_POLY = tuple((-1) ** k / math.factorial(2 * k) for k in range(12))
 _POLY_MAX_T2 = 40.0  # theta^2 bound of the polynomial path (theta <= 6.32 rad, ~2 pi)
 
 
+def _terms(poly: tuple[float, ...], x_max: float) -> tuple[float, ...]:
+    """The leading terms of an alternating series in x that leave out less than 1e-18 below
+    x_max (the first term left out bounds the error): smaller angles, fewer terms."""
+    for n in range(1, len(poly)):
+        if abs(poly[n]) * x_max**n < 1e-18:
+            return poly[:n]
+    return poly
+
+
 def _half_angle_sq(t2: np.ndarray):
     """(q, cos h) at h = theta/2 from theta^2, with q = sin(h)/h (exactly 1 at 0)."""
-    if t2.size == 0 or float(t2.max()) > _POLY_MAX_T2:
+    t_max = float(t2.max()) if t2.size else 0.0
+    if t2.size == 0 or t_max > _POLY_MAX_T2:
         q, ch, _ = _half_angle(np.sqrt(t2))
         return q, ch
     x = t2 * (1.0 / 16.0)  # (theta/4)^2
-    q = np.full_like(x, _Q_POLY[-1])
-    for c in _Q_POLY[-2::-1]:
+    qp, cp = _terms(_Q_POLY, t_max / 16.0), _terms(_C_POLY, t_max / 16.0)
+    q = np.full_like(x, qp[-1])
+    for c in qp[-2::-1]:
         q *= x
         q += c
-    cq = np.full_like(x, _C_POLY[-1])
-    for c in _C_POLY[-2::-1]:
+    cq = np.full_like(x, cp[-1])
+    for c in cp[-2::-1]:
         cq *= x
         cq += c
     # double the angle: sin(2r)/(2r) = q cos r, cos(2r) = 1 - 2 sin(r)^2 = 1 - 2 x q^2
