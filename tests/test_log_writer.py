@@ -466,3 +466,21 @@ def test_record_groups_cut_every_channel_at_the_same_rows():
     assert sum(len(c) > 1 for c in closes) > 8
     for now, nxt in zip(closes[:-1], closes[1:], strict=True):
         assert max(last for _, _, last in now) < min(first for _, first, _ in nxt)
+
+
+def test_chunk_crcs_are_zlibs_and_come_from_isal_where_it_installs():
+    """armctl.log.crc gives zlib's CRC-32 (what MCAP readers check), from ISA-L on the
+    machines its wheel installs on (pyproject's marker), so a missing speed-up shows."""
+    import platform
+    import random
+    import zlib
+
+    from armctl.log import crc
+
+    rng = random.Random(7)
+    for n in (0, 1, 15, 16, 17, 255, 4096, 1 << 20):
+        data = rng.randbytes(n)
+        assert crc.crc32(data) == zlib.crc32(data)
+        assert crc.crc32(data[n // 2 :], crc.crc32(data[: n // 2])) == zlib.crc32(data)
+    if platform.machine() in ("x86_64", "AMD64", "aarch64", "arm64"):
+        assert crc.fast()

@@ -44,6 +44,8 @@ from mcap.records import (
     SummaryOffset,
 )
 
+from armctl.log.crc import crc32
+
 MAGIC = b"\x89MCAP0\r\n"
 _MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish
 _MSG_FIXED = 2 + 4 + 8 + 8
@@ -333,7 +335,7 @@ class McapFileWriter:
         """(stored bytes, crc32 of the records) of a chunk's records, given in pieces."""
         # one piece: zstd's one-shot path (streaming pieces costs 15 % more than a copy)
         data = pieces[0] if len(pieces) == 1 else b"".join(pieces)
-        crc = zlib.crc32(data)
+        crc = crc32(data)
         if self._compression != "zstd":
             return data, crc
         comp = getattr(self._local, "zstd", None)

@@ -38,7 +38,6 @@ import gc
 import io
 import json
 import struct
-import zlib
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -47,6 +46,7 @@ from typing import Any
 import orjson
 
 from armctl.errors import InputError
+from armctl.log.crc import crc32
 
 FastSpec = Any  # (first message bytes) -> fastjson.Layout | None: see armctl.log.fastjson
 
@@ -660,7 +660,7 @@ def _chunk_body(body: bytes | memoryview, decompress: Any) -> bytes:
     raw = decompress(compression, body[at + 8 : at + 8 + rlen], usize)
     if len(raw) != usize:
         raise ValueError("chunk decompressed to the wrong size")
-    if crc and zlib.crc32(raw) != crc:
+    if crc and crc32(raw) != crc:
         raise ValueError("chunk CRC mismatch")
     return raw
 
