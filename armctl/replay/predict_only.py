@@ -19,6 +19,8 @@ import orjson
 
 PREDICTION_PREFIXES = ("/prediction/", "/tf")
 BATCH = 8192
+CHUNK_BYTES = 2 << 20  # a run's 1 MiB halves what a cut file loses; a bulk copy has no cut:
+# half as many chunks to index and compress (9 % less time on the one-hour log)
 AHEAD = 2  # batches predicted and not yet written (memory: about 25 MB of text each)
 
 
@@ -230,7 +232,9 @@ def _predict_only(
     pred = Predictor(arm)
     topics = log.topics()
     schemas = log.schemas()
-    w = LogWriter(out, force=force, background=True, flush_interval_s=60.0)
+    w = LogWriter(
+        out, force=force, background=True, flush_interval_s=60.0, chunk_size=CHUNK_BYTES
+    )
     try:
         plan = _chunk_copy_plan(log)
         ids: dict[str, int] = {}
