@@ -152,13 +152,27 @@ def run_log(path: Path, minutes: float) -> int:
 
 
 def _tree(before: str, tmp: Path) -> Path:
-    """The package at git revision ``before``, extracted into ``tmp/before``."""
+    """The package at git revision ``before``, extracted into ``tmp/before``, with its C
+    extensions built in place when it has any (as ``pip install`` builds them)."""
     dest = tmp / "before"
     dest.mkdir()
+    names = ["armctl"]
+    has_setup = subprocess.run(
+        ["git", "-C", str(ROOT), "cat-file", "-e", f"{before}:setup.py"], capture_output=True
+    ).returncode == 0  # fmt: skip
+    if has_setup:
+        names.append("setup.py")
     arch = subprocess.run(
-        ["git", "-C", str(ROOT), "archive", before, "armctl"], capture_output=True, check=True
+        ["git", "-C", str(ROOT), "archive", before, *names], capture_output=True, check=True
     ).stdout
     subprocess.run(["tar", "-x", "-C", str(dest)], input=arch, check=True)
+    if has_setup:
+        subprocess.run(
+            [PY, "setup.py", "-q", "build_ext", "--inplace"],
+            cwd=dest, capture_output=True, check=True,
+        )  # fmt: skip
+        print(f"before: {before}, C extensions built: "
+              f"{sorted(p.name.split('.')[0] for p in dest.glob('armctl/**/*.so'))}")  # fmt: skip
     return dest
 
 

@@ -59,7 +59,7 @@ class _Rows:
         self.cmd = data.command.values[pos]
         self.meas = data.measured.values[has]
         self.visual = self.samples % visual_every == 0
-        self.row_of = dict(zip(self.samples.tolist(), range(len(self.samples)), strict=True))
+        self.row_of: dict[int, int] | None = None  # sample -> row, for messages() only
         self.pred = pred
         self.batch = batch
         self._start = -1
@@ -113,6 +113,8 @@ class _Rows:
 
     def messages(self, sample: int) -> list[Any]:
         """The prediction messages of ``sample`` (once; [] if it has none)."""
+        if self.row_of is None:
+            self.row_of = dict(zip(self.samples.tolist(), range(len(self.samples)), strict=True))
         r = self.row_of.pop(sample, None)
         if r is None:
             return []
