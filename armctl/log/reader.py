@@ -542,22 +542,29 @@ class _Scan:
 def _spans_from_index(path: Path, summary: Any) -> dict[int, tuple[int | None, int | None]]:
     """Exact per-channel first/last log time from the message index records, reading only
     the chunks that can hold the extremes (no chunk is decompressed)."""
-    from mcap.records import MessageIndex
-    from mcap.stream_reader import StreamReader
+    import numpy as np
 
     by_channel: dict[int, list[Any]] = {}
     for ci in summary.chunk_indexes:
         for cid in ci.message_index_offsets:
             by_channel.setdefault(cid, []).append(ci)
     spans: dict[int, tuple[int | None, int | None]] = {}
+    size = path.stat().st_size
     with open(path, "rb") as fh, _mapped(fh) as f:
 
-        def times(ci: Any, cid: int) -> list[int]:
-            f.seek(ci.message_index_offsets[cid])
-            rec = next(StreamReader(f, skip_magic=True).records)
-            if not isinstance(rec, MessageIndex):
-                return []
-            return [t for t, _ in rec.records]
+        def times(ci: Any, cid: int) -> Any:
+            """The log times of a MessageIndex record (none if another record is there)."""
+            at = ci.message_index_offsets[cid]
+            f.seek(at)
+            head = f.read(15)
+            if len(head) < 15:
+                raise ValueError(f"message index at offset {at} past the end of the file")
+            op, _, _, alen = struct.unpack("<BQHI", head)
+            if op != 0x07:
+                return np.zeros(0, np.uint64)
+            if alen % 16 or alen > size - at - 15:
+                raise ValueError(f"message index at offset {at} claims bytes it does not hold")
+            return np.frombuffer(f.read(alen), "<u8")[0::2]
 
         for cid, chunks in by_channel.items():
             first: int | None = None
@@ -565,15 +572,15 @@ def _spans_from_index(path: Path, summary: Any) -> dict[int, tuple[int | None, i
                 if first is not None and ci.message_start_time >= first:
                     break
                 ts = times(ci, cid)
-                if ts:
-                    first = min(ts) if first is None else min(first, min(ts))
+                if len(ts):
+                    first = int(ts.min()) if first is None else min(first, int(ts.min()))
             last: int | None = None
             for ci in sorted(chunks, key=lambda c: c.message_end_time, reverse=True):
                 if last is not None and ci.message_end_time <= last:
                     break
                 ts = times(ci, cid)
-                if ts:
-                    last = max(ts) if last is None else max(last, max(ts))
+                if len(ts):
+                    last = int(ts.max()) if last is None else max(last, int(ts.max()))
             spans[cid] = (first, last)
     return spans
 
@@ -1332,7 +1339,8 @@ def _bulk_json(
                     opcode, _, _, alen = struct.unpack("<BQHI", f.read(15))
                     if opcode != 0x07 or alen % 16 or alen > size - at - 15:
                         raise ValueError(f"no message index at offset {at}")
-                    pairs = np.frombuffer(f.read(alen), "<u8").reshape(-1, 2).astype(np.int64)
+                    # (int64 as astype would give, without a copy: the same bits)
+                    pairs = np.frombuffer(f.read(alen), "<i8").reshape(-1, 2)
                     if not len(pairs):
                         continue
                     offs = pairs[:, 1]
