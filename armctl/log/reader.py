@@ -1093,21 +1093,57 @@ def _projected(data: bytes, cut: bytes | None, having: bytes | None) -> bytes | 
     return data
 
 
-def _chunk_bodies(f: Any, chunks: list[Any], size: int) -> Iterator[tuple[Any, Any]]:
+def _message_rows(
+    read_at: Any, at: int, size: int, raw: bytes, words: Any
+) -> tuple[Any, Any, Any] | None:
+    """(log times, where each JSON message starts, where it ends) in ``raw`` (a chunk's
+    records) of the MessageIndex record at file offset ``at`` (``read_at(offset, n)`` reads
+    the file; ``words``: raw's bytes as overlapping little-endian uint64); None when it
+    lists none. ValueError when the index or its offsets are damaged."""
+    import numpy as np
+
+    if at < 0 or at + 15 > size:
+        raise ValueError(f"message index offset {at} past the end of the file")
+    opcode, _, _, alen = struct.unpack("<BQHI", read_at(at, 15))
+    if opcode != 0x07 or alen % 16 or alen > size - at - 15:
+        raise ValueError(f"no message index at offset {at}")
+    # (int64 as astype would give, without a copy: the same bits)
+    pairs = np.frombuffer(read_at(at + 15, alen), "<i8").reshape(-1, 2)
+    if not len(pairs):
+        return None
+    offs = pairs[:, 1]
+    if offs.min() < 0 or offs.max() + 30 > len(raw):
+        raise ValueError("a message index points outside its chunk")
+    rec_len = words[offs + 1].astype(np.int64)  # each record's length
+    start = offs + 31  # the message's JSON starts here
+    end = offs + 9 + rec_len
+    if end.max() > len(raw) or rec_len.min() < 22:
+        raise ValueError("a message index points outside its chunk")
+    return pairs[:, 0], start, end
+
+
+def _chunk_bodies(
+    f: Any, chunks: list[Any], size: int, then: Any = None
+) -> Iterator[tuple[Any, Any]]:
     """(chunk index, its decompressed records or the exception that stopped it), in the
     order of ``chunks``. The records are read here and decompressed and CRC-checked in two
-    threads (zstd and crc32 let go of the GIL), up to AHEAD chunks ahead."""
+    threads (zstd and crc32 let go of the GIL), up to AHEAD chunks ahead; ``then(ci, raw)``
+    is called in the thread after (work done ahead for the caller: its own business, and
+    it must not raise)."""
     import threading
     from collections import deque
     from concurrent.futures import ThreadPoolExecutor
 
     local = threading.local()
 
-    def work(body: bytes) -> bytes:
+    def work(body: bytes, ci: Any = None) -> bytes:
         dec = getattr(local, "decompress", None)
         if dec is None:
             dec = local.decompress = _decompressor()
-        return _chunk_body(body, dec)
+        raw = _chunk_body(body, dec)
+        if then is not None and ci is not None:
+            then(ci, raw)
+        return raw
 
     if WORKERS == 0:
         for ci in chunks:
@@ -1131,7 +1167,7 @@ def _chunk_bodies(f: Any, chunks: list[Any], size: int) -> Iterator[tuple[Any, A
                 ahead.append((ci, e))
                 return
             # a small chunk is decompressed here when its turn comes (a thread costs more)
-            ahead.append((ci, body if len(body) < SMALL_CHUNK else pool.submit(work, body)))
+            ahead.append((ci, body if len(body) < SMALL_CHUNK else pool.submit(work, body, ci)))
 
         for _ in range(AHEAD):
             submit()
@@ -1184,7 +1220,9 @@ class _FastTopic:
         self.c_chunks = 0  # chunks the C parser read
         self.numpy_reads = 0  # chunks (C path) or batches the numpy extract read
 
-    def add(self, raw: bytes, starts: Any, ends: Any, lts: Any) -> None:
+    def add(self, raw: bytes, starts: Any, ends: Any, lts: Any, pre: Any = None) -> None:
+        """The messages ``raw[starts[i]:ends[i]]`` with their log times; ``pre``: (program,
+        columns or None) :meth:`c_part` gave for them already (in a chunk thread)."""
         import numpy as np
 
         from armctl.log import fastjson
@@ -1204,7 +1242,7 @@ class _FastTopic:
                 self.program = self.layout[2]
         n = len(starts)
         if self.program is not None:
-            self._add_c(raw, starts, ends, lts)
+            self._add_c(raw, starts, ends, lts, pre)
             return
         if self.buf is None or self.fill + n + PAD_ROWS > len(self.buf):
             self.flush()
@@ -1216,10 +1254,20 @@ class _FastTopic:
         self.lengths.append(ends - starts)
         self.lts.append(lts)
 
-    def _add_c(self, raw: bytes, starts: Any, ends: Any, lts: Any) -> None:
+    @staticmethod
+    def c_part(program: Any, raw: bytes, starts: Any, ends: Any, lts: Any) -> Any:
+        """The C parser's columns of these messages, None if it refuses them (safe in any
+        thread)."""
+        from armctl.log import fastjson
+
+        try:
+            return fastjson.c_columns(program, raw, starts, ends, lts)
+        except Exception:  # noqa: BLE001 - as a refusal: the numpy extract decides
+            return None
+
+    def _add_c(self, raw: bytes, starts: Any, ends: Any, lts: Any, pre: Any = None) -> None:
         import numpy as np
 
-        from armctl.log import fastjson
         from armctl.log.fastjson import PAD_ROWS, rows_at
 
         n = len(starts)
@@ -1229,10 +1277,10 @@ class _FastTopic:
                 return
             if not self.rows or n + PAD_ROWS > self.rows:
                 self.rows = max(FAST_BATCH, n) + PAD_ROWS
-        try:
-            part = fastjson.c_columns(self.program, raw, starts, ends, lts)
-        except Exception:  # noqa: BLE001 - as a refusal: the numpy extract decides
-            part = None
+        if pre is not None and pre[0] is self.program:
+            part = pre[1]
+        else:
+            part = self.c_part(self.program, raw, starts, ends, lts)
         if part is None:  # a number the parser does not convert, or not the layout
             width = self.layout[1]
             buf = np.zeros((n + PAD_ROWS, width), np.uint8)
@@ -1321,45 +1369,57 @@ def _bulk_json(
     parts: dict[str, list[bytes]] = {t: [] for t in general}
     size = path.stat().st_size
     with open(path, "rb") as fh, _mapped(fh) as f:
-        for ci, raw in _chunk_bodies(f, chunks, size):
+
+        def read_at(offset: int, n: int) -> bytes:
+            f.seek(offset)
+            return f.read(n)
+
+        ready: dict[tuple[int, int], Any] = {}  # (chunk offset, channel): parsed in a thread
+        then = None
+        if hasattr(f, "__getitem__"):  # a memory map: the threads read it without seeking
+
+            def then(ci: Any, raw: bytes) -> None:
+                """The C parser's columns of the fast topics of a chunk, in the chunk
+                thread (the same call the loop below would make, done ahead)."""
+                try:
+                    words = np.ndarray((max(0, len(raw) - 7),), "<u8", buffer=raw, strides=(1,))
+                    for cid, at in ci.message_index_offsets.items():
+                        q = quick.get(ids.get(cid, ""))
+                        program = q.program if q is not None else None
+                        if program is None or q is None or q.failed:
+                            continue
+                        got = _message_rows(lambda o, k: f[o : o + k], at, size, raw, words)
+                        if got is not None:
+                            part = q.c_part(program, raw, got[1], got[2], got[0])
+                            ready[ci.chunk_start_offset, cid] = (program, part)
+                except Exception:  # noqa: BLE001 - the loop reads it again, and says why
+                    return
+
+        for ci, raw in _chunk_bodies(f, chunks, size, then):
             got: list[tuple[str, bytes, Any]] = []
-            rows: list[tuple[str, Any, Any, Any]] = []
+            rows: list[tuple[str, Any, Any, Any, Any]] = []
             try:  # a damaged chunk or message index: skip the chunk, say so
                 if isinstance(raw, BaseException):
                     raise raw
-                buf = np.frombuffer(raw, np.uint8)
                 words = np.ndarray((max(0, len(raw) - 7),), "<u8", buffer=raw, strides=(1,))
                 for cid, at in ci.message_index_offsets.items():
                     topic = ids.get(cid)
                     if topic is None:
                         continue
-                    if at < 0 or at + 15 > size:
-                        raise ValueError(f"message index offset {at} past the end of the file")
-                    f.seek(at)
-                    opcode, _, _, alen = struct.unpack("<BQHI", f.read(15))
-                    if opcode != 0x07 or alen % 16 or alen > size - at - 15:
-                        raise ValueError(f"no message index at offset {at}")
-                    # (int64 as astype would give, without a copy: the same bits)
-                    pairs = np.frombuffer(f.read(alen), "<i8").reshape(-1, 2)
-                    if not len(pairs):
+                    found = _message_rows(read_at, at, size, raw, words)
+                    if found is None:
                         continue
-                    offs = pairs[:, 1]
-                    if offs.min() < 0 or offs.max() + 30 > len(buf):
-                        raise ValueError("a message index points outside its chunk")
-                    rec_len = words[offs + 1].astype(np.int64)  # each record's length
-                    start = offs + 30  # the message's JSON starts after start
-                    end = offs + 9 + rec_len
-                    if end.max() > len(buf) or rec_len.min() < 22:
-                        raise ValueError("a message index points outside its chunk")
+                    lts, start, end = found
                     if topic in quick:
-                        rows.append((topic, start + 1, end, pairs[:, 0]))
+                        pre = ready.pop((ci.chunk_start_offset, cid), None)
+                        rows.append((topic, start, end, lts, pre))
                         continue
                     cut = until.get(topic)
                     want = having.get(topic)
                     if want is not None:  # only the messages holding ``want`` (up to cut)
                         find = raw.find
                         pieces, kept = [], []
-                        spans = zip((start + 1).tolist(), end.tolist(), strict=True)
+                        spans = zip(start.tolist(), end.tolist(), strict=True)
                         for i, (a, b) in enumerate(spans):
                             k = find(cut, a, b) if cut is not None else -1
                             e = k if k > 0 else b
@@ -1367,27 +1427,27 @@ def _bulk_json(
                                 pieces.append(raw[a:k] + b"}" if k > 0 else raw[a:b])
                                 kept.append(i)
                         if pieces:
-                            got.append((topic, b",".join(pieces), pairs[kept, 0]))
+                            got.append((topic, b",".join(pieces), lts[kept]))
                         continue
                     if cut is not None:  # each message up to ``cut``, closed with "}"
                         find = raw.find
                         pieces = []
-                        for a, b in zip((start + 1).tolist(), end.tolist(), strict=True):
+                        for a, b in zip(start.tolist(), end.tolist(), strict=True):
                             k = find(cut, a, b)
                             pieces.append(raw[a:k] + b"}" if k > 0 else raw[a:b])
-                        got.append((topic, b",".join(pieces), pairs[:, 0]))
+                        got.append((topic, b",".join(pieces), lts))
                         continue
                     mv = memoryview(raw)
-                    spans = zip((start + 1).tolist(), end.tolist(), strict=True)
-                    got.append((topic, b",".join([mv[a:b] for a, b in spans]), pairs[:, 0]))
+                    spans = zip(start.tolist(), end.tolist(), strict=True)
+                    got.append((topic, b",".join([mv[a:b] for a, b in spans]), lts))
             except Exception as e:  # noqa: BLE001
                 log.warn(f"chunk at offset {ci.chunk_start_offset} skipped: {_err(e)}")
                 continue
             for topic, text, lts in got:
                 parts[topic].append(text)
                 times[topic].append(lts)
-            for topic, a, b, lts in rows:
-                quick[topic].add(raw, a, b, lts)
+            for topic, a, b, lts, pre in rows:
+                quick[topic].add(raw, a, b, lts, pre)
     out: dict[str, tuple[list[int], list[Any]]] = {}
     for t in general:
         lts = np.concatenate(times[t]).tolist() if times[t] else []
