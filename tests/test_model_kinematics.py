@@ -281,3 +281,19 @@ def test_polynomial_half_angle_equals_the_trigonometric_one():
     q_ref, ch_ref, _ = kin._half_angle(big)
     np.testing.assert_array_equal(q, q_ref)
     np.testing.assert_array_equal(ch, ch_ref)
+
+
+def test_backbone_many_rows_equal_the_same_rows_one_by_one():
+    """Backbone points of many sections (the angle-addition recurrence, RECURRENCE_ROWS and
+    up) equal those of the same sections one at a time (the bending functions at every
+    fraction), straight, nearly straight and random bends, to 1e-12 mm."""
+    rng = np.random.default_rng(11)
+    n = kin.RECURRENCE_ROWS + 44
+    base = rng.uniform(70, 120, (n, 9))
+    base[:5] = 95.0  # straight sections: exactly on the axis both ways
+    base[5:10] = base[5:10].mean(axis=1, keepdims=True) + rng.normal(0, 1e-7, (5, 9))
+    many = kin.backbone_points(base, GEOM3, 16)
+    for i in range(n):
+        one = kin.backbone_points(base[i], GEOM3, 16)
+        np.testing.assert_allclose(many[i], one, rtol=0, atol=1e-12)
+    assert (many[:5, :, :2] == 0.0).all()
