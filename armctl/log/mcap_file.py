@@ -96,9 +96,9 @@ def _record_bytes(record: Any) -> bytes:
 
 class _OpenChunk:
     """The open chunk of one channel: its records and their message index. Single messages
-    go to ``tail``; bulk records stay the caller's buffers (``pieces``), never copied before
-    compression. Log times and offsets: Python ints from single messages, numpy arrays from
-    bulk ones, in order."""
+    go to ``tail``; bulk records stay the caller's buffers (``pieces``) until compression
+    (joined then, if there are several). Log times and offsets: Python ints from single
+    messages, numpy arrays from bulk ones, in order."""
 
     __slots__ = ("tail", "pieces", "size", "times", "offsets", "parts")
 
@@ -322,16 +322,16 @@ class McapFileWriter:
         """One channel per chunk: a reader decompresses only the topics it asks for."""
         pieces, size, index = buf.take()
         if self._pool is None:
-            self._emit_chunk(cid, size, index, self._pack(pieces, size))
+            self._emit_chunk(cid, size, index, self._pack(pieces))
             return
         # zstd and crc32 release the GIL: the caller goes on encoding meanwhile
-        self._pending.append((cid, size, index, self._pool.submit(self._pack, pieces, size)))
+        self._pending.append((cid, size, index, self._pool.submit(self._pack, pieces)))
         while self._pending and (
             self._pending[0][3].done() or len(self._pending) > self._max_pending
         ):
             self._emit_pending()
 
-    def _pack(self, pieces: list[Any], size: int) -> tuple[Any, int]:
+    def _pack(self, pieces: list[Any]) -> tuple[Any, int]:
         """(stored bytes, crc32 of the records) of a chunk's records, given in pieces."""
         # one piece: zstd's one-shot path (streaming pieces costs 15 % more than a copy)
         data = pieces[0] if len(pieces) == 1 else b"".join(pieces)
