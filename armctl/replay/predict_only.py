@@ -66,11 +66,11 @@ class _Rows:
         self._items: list[Any] = []
         self._offsets: list[int] = []
 
-    def write_all(self, w: Any, first: Any = None) -> int:
+    def write_all(self, w: Any, first_job: Any = None) -> int:
         """Every row's predictions, a batch at a time, to ``w``. This thread predicts; a
         second one renders each batch's messages as MCAP records and writes them for all
         topics at once (their chunks cut at the same rows), up to :data:`AHEAD` batches
-        behind, so that neither waits for the other or for the compression. ``first()`` is
+        behind, so that neither waits for the other or for the compression. ``first_job()`` is
         the writing thread's first job (the copy of the recorded chunks, while the first
         batch is predicted). Returns the rows."""
         from collections import deque
@@ -93,10 +93,10 @@ class _Rows:
             w.write_record_groups(groups, len(wall))
 
         n = len(self.samples)
-        behind: deque[Future[None]] = deque()
+        behind: deque[Future[Any]] = deque()
         with ThreadPoolExecutor(1, thread_name_prefix="armctl-render") as pool:
-            if first is not None:
-                behind.append(pool.submit(first))
+            if first_job is not None:
+                behind.append(pool.submit(first_job))
             for a in range(0, n, self.batch):
                 sl = slice(a, a + self.batch)
                 jobs = self.pred.prepare(*self._batch(sl), head=head)
@@ -274,7 +274,7 @@ def _predict_only(
 
         rows = _Rows(data, pred, visual_every, batch)
         if plan is not None:  # recorded topics: their chunks as stored; then the predictions
-            n_written = rows.write_all(w, first=lambda: w.copy_chunks(src, plan))
+            n_written = rows.write_all(w, first_job=lambda: w.copy_chunks(src, plan))
         else:
             n_written = _copy_and_predict(log, topics, rows, w)
         skipped = skipped_summary(data)
