@@ -4,13 +4,12 @@ armctl's writer makes compact JSON with its keys in a fixed order (``{"sample":1
 "t_mono_ns":2,...}``). For the topics analysis reads in bulk, a *layout* says exactly which
 bytes each message holds: literal pieces (keys, punctuation, constant strings), integers and
 lists of numbers between them. A batch of messages is a uint8 matrix (a row holds the first
-bytes of one message). The ends of the integers are found row by row (``np.strings.find``);
-rows whose integers have the same lengths form a group in which every later piece up to the
-first list sits at the same column: literals are compared and integers (digits only, no
-leading zero, at most 18 of them) are read column by column. Lists are found by their ``]``
-and decoded by one orjson call per group over a flat ``[x,y,z,"|",...]`` array, after a check
-that they hold only the bytes of numbers, nulls and commas; the ``"|"`` after each list shows
-a list of another length.
+bytes of one message). The ends of the integers and lists are found row by row
+(``np.strings.find``), the literals are compared at each row's own column, and the integers
+(digits only, no leading zero, at most 18 of them) are read eight digits per 64-bit word.
+Lists are found by their ``]`` and decoded by one orjson call per batch over a flat
+``[x,y,z,"|",...]`` array, after a check that they hold only the bytes of numbers, nulls and
+commas; the ``"|"`` after each list shows a list of another length.
 
 A layout either holds for every message of the batch (then its columns are exactly what
 decoding each message would give) or it says so (``None``) and the caller takes the general
@@ -205,15 +204,6 @@ class _Rows:
             raise _No
         del items[k :: k + 1]
         return np.array(items, dtype=float).reshape(m, len(spans), k)
-
-
-def _groups(key: np.ndarray) -> list[np.ndarray]:
-    """Row indices of each distinct ``key``, in row order within a group."""
-    if (key == key[0]).all():
-        return [np.arange(len(key))]
-    order = np.argsort(key, kind="stable")
-    sk = key[order]
-    return np.split(order, np.flatnonzero(sk[1:] != sk[:-1]) + 1)
 
 
 def _int_ends(r: _Rows, lead: int, seps: list[int]) -> list[np.ndarray]:
