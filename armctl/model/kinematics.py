@@ -246,7 +246,7 @@ def _terms(poly: tuple[float, ...], x_max: float) -> tuple[float, ...]:
 def _half_angle_sq(t2: np.ndarray):
     """(q, cos h) at h = theta/2 from theta^2, with q = sin(h)/h (exactly 1 at 0)."""
     t_max = float(t2.max()) if t2.size else 0.0
-    if t2.size == 0 or t_max > _POLY_MAX_T2:
+    if t_max > _POLY_MAX_T2:
         q, ch, _ = _half_angle(np.sqrt(t2))
         return q, ch
     x = t2 * (1.0 / 16.0)  # (theta/4)^2
@@ -454,7 +454,7 @@ def _arc_points(length, ux, uy, k: int, out: np.ndarray) -> None:
     2 sin(j g) cos(j g), 1 - cos(2 j g) = 2 sin^2(j g)); q_1, c_1 from theta^2, the others
     from the angle-addition recurrence q_{j+1} = (j q_j c_1 + c_j q_1) / (j + 1), c_{j+1} =
     c_j c_1 - j g^2 q_j q_1: 2.3x faster on 4096 rows, a rounding error growing like j
-    (about 1e-15 relative at j = 16; the two agree to 1e-13 mm, tested)."""
+    (about 1e-15 relative at j = 16; the two agree to 1e-12 mm, tested)."""
     t2 = ux * ux + uy * uy
     if np.size(t2) < RECURRENCE_ROWS:
         s = np.arange(1, k + 1) / k
