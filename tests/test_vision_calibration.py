@@ -167,6 +167,109 @@ def test_board_command_writes_png_and_yaml(tmp_path) -> None:
     assert r.returncode == 2 and "--squares" in r.stderr
 
 
+@pytest.mark.parametrize("dpi", [100, 300])
+def test_board_png_prints_true_to_size(tmp_path, dpi) -> None:
+    """The PNG's pHYs chunk (read by Pillow, an independent reader) holds the dpi, and at
+    that dpi the drawn squares are square_mm wide (measured from the detected corners)."""
+    from PIL import Image
+
+    from armctl.vision.board import detect_board, load_board
+    from armctl.vision.png_dpi import read_dpi
+    from armctl.vision.sources import load_image
+
+    r = armctl("stereo", "board", "-o", "b.png", "--square-mm", "25", "--marker-mm", "18",
+               "--dpi", str(dpi), cwd=tmp_path)  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    png = (tmp_path / "b.png").read_bytes()
+    with Image.open(tmp_path / "b.png") as im:
+        pil_dpi = im.info["dpi"]
+    ours = read_dpi(png)
+    assert ours is not None
+    for got in (*pil_dpi, *ours):
+        assert abs(got - dpi) < 0.01
+    spec = load_board(tmp_path / "b.yaml")
+    ids, px, _ = detect_board(spec, load_image(tmp_path / "b.png"))
+    assert len(ids) == spec.n_corners
+    pos = dict(zip(ids.tolist(), px, strict=True))
+    cols = spec.columns - 1
+    steps = [np.linalg.norm(pos[i + 1] - pos[i]) for i in pos if (i + 1) % cols and i + 1 in pos]
+    steps += [np.linalg.norm(pos[i + cols] - pos[i]) for i in pos if i + cols in pos]
+    square_px = 25.0 * pil_dpi[0] / 25.4
+    assert abs(float(np.median(steps)) - square_px) < 1.0
+    # the whole board spans columns x square_mm at that dpi, within a pixel
+    span = pos[cols - 1][0] - pos[0][0]
+    assert abs(span - (cols - 1) * square_px) < 1.0
+
+
+def test_png_dpi_rewrites_an_existing_phys_chunk() -> None:
+    import cv2
+
+    from armctl.vision.png_dpi import read_dpi, with_dpi
+
+    ok, buf = cv2.imencode(".png", np.zeros((4, 6), np.uint8))
+    png = buf.tobytes()
+    assert read_dpi(png) is None  # OpenCV writes none
+    twice = with_dpi(with_dpi(png, 72), 600)
+    assert twice.count(b"pHYs") == 1
+    dpi = read_dpi(twice)
+    assert dpi is not None and abs(dpi[0] - 600) < 0.02
+    back = cv2.imdecode(np.frombuffer(twice, np.uint8), cv2.IMREAD_UNCHANGED)
+    assert back.shape == (4, 6) and not back.any()
+    with pytest.raises(ValueError):
+        with_dpi(b"GIF89a", 300)
+
+
+def test_check_on_the_calibration_views_warns_not_held_out(bench, tmp_path) -> None:
+    tmp = bench["tmp"]
+    d0, d1 = tmp / "views" / "cam0", tmp / "views" / "cam1"
+    r = armctl("stereo", "check", "--stereo", "stereo.yaml", str(d0), str(d1), "--json", cwd=tmp)
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    n_own = len(list(d0.iterdir()))
+    assert len(res["not_held_out"]) == res["n_views"] == n_own
+    assert len(res["warnings"]) == 1 and "not held out" in res["warnings"][0]
+    assert "warning:" in r.stderr and "not held out" in r.stderr
+    # the same views as TIFF files: the pixels are hashed, not the files
+    import cv2
+
+    t0, t1 = tmp_path / "t0", tmp_path / "t1"
+    t0.mkdir()
+    t1.mkdir()
+    for src, dst in ((d0, t0), (d1, t1)):
+        for f in sorted(src.iterdir())[:3]:
+            cv2.imwrite(str(dst / (f.stem + ".tif")), cv2.imread(str(f), cv2.IMREAD_UNCHANGED))
+    h0, h1 = bench["held"]
+    for f in sorted(h0.iterdir()):  # one held-out view among them
+        cv2.imwrite(str(t0 / "zz_held.tif"), cv2.imread(str(f), cv2.IMREAD_UNCHANGED))
+        cv2.imwrite(str(t1 / "zz_held.tif"), cv2.imread(str(h1 / f.name), cv2.IMREAD_UNCHANGED))
+        break
+    r = armctl("stereo", "check", "--stereo", str(tmp / "stereo.yaml"), str(t0), str(t1),
+               "--json", cwd=tmp_path)  # fmt: skip
+    res = json.loads(r.stdout)
+    assert r.returncode == 0 and sorted(res["not_held_out"]) == sorted(
+        f.stem for f in sorted(d0.iterdir())[:3]
+    )
+    assert "3 of 4" in res["warnings"][0]
+    # held-out views: no warning
+    r = armctl("stereo", "check", "--stereo", "stereo.yaml", str(h0), str(h1), cwd=tmp)
+    assert r.returncode == 0 and "warning" not in r.stderr
+
+
+def test_check_with_an_older_stereo_file_says_it_cannot_tell(bench, tmp_path) -> None:
+    import yaml
+
+    data = yaml.safe_load((bench["tmp"] / "stereo.yaml").read_text())
+    for v in data["views"]:
+        del v["sha256"]
+    (tmp_path / "old.yaml").write_text(yaml.safe_dump(data))
+    h0, h1 = bench["held"]
+    r = armctl("stereo", "check", "--stereo", "old.yaml", str(h0), str(h1), "--json",
+               cwd=tmp_path)  # fmt: skip
+    res = json.loads(r.stdout)
+    assert r.returncode == 0 and res["not_held_out"] == []
+    assert "cannot tell" in res["warnings"][0]
+
+
 def _documented_keys(command: str) -> set[str]:
     import re
 

@@ -7,7 +7,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import JSON_HELP, emit
+from armctl.cli.common import JSON_HELP, console, emit, print_warnings
 
 FORCE_HELP = "Replace an existing output file."
 
@@ -57,6 +57,7 @@ def register(app: typer.Typer) -> None:
         from armctl.errors import InputError
         from armctl.outputs import check_output, write_output
         from armctl.vision.board import BoardSpec, board_yaml, parse_squares
+        from armctl.vision.png_dpi import with_dpi
 
         check_output(out, "-o", force=force, suffix=".png")
         yml = check_output(out.with_suffix(".yaml"), "-o", force=force)
@@ -73,7 +74,8 @@ def register(app: typer.Typer) -> None:
             ) from None
         img = spec.image()
         ok, buf = cv2.imencode(".png", img)
-        write_output(out, buf.tobytes(), force=force, flag="-o")
+        # OpenCV writes no pHYs chunk: without it a print "at 100 %" is not true to size
+        write_output(out, with_dpi(buf.tobytes(), spec.dpi), force=force, flag="-o")
         write_output(yml, board_yaml(spec), force=force, flag="-o")
         res = {
             "ok": True,
@@ -86,7 +88,10 @@ def register(app: typer.Typer) -> None:
         emit(
             res,
             as_json,
-            lambda con: con.print(f"wrote {out} ({img.shape[1]}x{img.shape[0]} px) and {yml}"),
+            lambda con: con.print(
+                f"wrote {out} ({img.shape[1]}x{img.shape[0]} px at {spec.dpi} dpi: print at "
+                f"100 % for {spec.square_mm:g} mm squares) and {yml}"
+            ),
         )
 
     @stereo.command("calibrate")
@@ -188,8 +193,11 @@ def register(app: typer.Typer) -> None:
         """Stereo-space error as in the paper's Table I: distances between triangulated board
         corners against the board's truth.
 
+        Views the calibration was made from (the stereo file records their digests) are
+        named in a warning: their error is the fit's, not a held-out one.
+
         JSON: {"ok", "mean_mm", "sd_mm", "max_mm", "min_mm", "n_pairs", "n_views",
-        "views_without_board", "paper_table_i"}."""
+        "views_without_board", "paper_table_i", "not_held_out", "warnings"}."""
         from armctl.vision.board import load_board
         from armctl.vision.calibrate import detect_views
         from armctl.vision.check import stereo_check
@@ -202,6 +210,8 @@ def register(app: typer.Typer) -> None:
         pairs, _, serials = image_pairs(list(sources))
         _check_size(sf, pairs, str(stereo_file))
         res = stereo_check(sf, detect_views(sf.board, pairs) if sf.board else [])
+        if res["warnings"]:
+            print_warnings(console(stderr=True), res["warnings"])
 
         def human(con: Any) -> None:
             from rich.table import Table

@@ -39,6 +39,20 @@ class ViewPair:
     det: list[Detection]  # one per camera
     size: tuple[int, int] = (0, 0)
     extra: dict = field(default_factory=dict)
+    sha256: str = ""  # of both images' pixels (view_digest): which views a calibration saw
+
+
+def view_digest(imgs: Sequence[np.ndarray]) -> str:
+    """SHA-256 of a view pair's decoded pixels (shape, type and bytes of each image): the
+    same view read from PNG, TIFF or a log's frame files has the same digest."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for im in imgs:
+        a = np.ascontiguousarray(im)
+        h.update(f"{a.shape}|{a.dtype.str}|".encode())
+        h.update(memoryview(a).cast("B"))
+    return h.hexdigest()
 
 
 def detect_views(
@@ -49,7 +63,7 @@ def detect_views(
     for name, imgs in pairs:
         dets = [Detection(*detect_board(spec, im)) for im in imgs]
         h, w = imgs[0].shape[:2]
-        out.append(ViewPair(name, dets, (w, h)))
+        out.append(ViewPair(name, dets, (w, h), sha256=view_digest(imgs)))
     return out
 
 
@@ -198,7 +212,12 @@ def calibrate_stereo(
                 sq[c].append(r)
                 rms.append(round(float(np.sqrt(np.mean(r.reshape(-1, 2) ** 2) * 2)), 4))
         view_results.append(
-            ViewResult(view=v.name, rms_px=rms, corners=[len(v.det[0].ids), len(v.det[1].ids)])
+            ViewResult(
+                view=v.name,
+                rms_px=rms,
+                corners=[len(v.det[0].ids), len(v.det[1].ids)],
+                sha256=v.sha256 or None,
+            )
         )
     cam_rms = [float(np.sqrt(np.mean(np.concatenate(s).reshape(-1, 2) ** 2) * 2)) for s in sq]
     allr = np.concatenate([np.concatenate(s) for s in sq]).reshape(-1, 2)

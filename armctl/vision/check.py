@@ -41,6 +41,7 @@ def stereo_check(sf: StereoFile, views: list[ViewPair]) -> dict[str, Any]:
     if not errs:
         raise InputError(f"no view shows the board in both cameras ({len(views)} views)")
     e = np.concatenate(errs)
+    own, warnings = held_out(sf, [v for v in views if v.name in used])
     return {
         "ok": True,
         "mean_mm": float(e.mean()),
@@ -51,4 +52,29 @@ def stereo_check(sf: StereoFile, views: list[ViewPair]) -> dict[str, Any]:
         "n_views": len(used),
         "views_without_board": skipped,
         "paper_table_i": PAPER_TABLE_I,
+        "not_held_out": own,
+        "warnings": warnings,
     }
+
+
+def held_out(sf: StereoFile, views: list[ViewPair]) -> tuple[list[str], list[str]]:
+    """The checked views the calibration was made from (same pixels: the digests its
+    ``views`` record), and the warnings to print: the error of a calibration on its own
+    views is a fit residual, not the held-out error of Table I."""
+    known = {v.sha256: v.view for v in sf.views if v.sha256}
+    if not known:
+        if not sf.views:
+            return [], []
+        return [], [
+            "the stereo file records no view digests (written by an older armctl): cannot "
+            "tell whether these views are held out; recalibrate to record them"
+        ]
+    own = [v.name for v in views if v.sha256 in known]
+    if not own:
+        return [], []
+    names = ", ".join(own[:5]) + (f" and {len(own) - 5} more" if len(own) > 5 else "")
+    return own, [
+        f"{len(own)} of {len(views)} checked views are the calibration's own views, not held "
+        f"out ({names}): this measures the fit, not the stereo-space error; check on views "
+        "taken for the check and not used to calibrate"
+    ]

@@ -32,6 +32,10 @@ class ViewResult(_Strict):
     view: str
     rms_px: list[float | None]
     corners: list[int]
+    # SHA-256 of the view's pixels (armctl.vision.calibrate.view_digest), so that
+    # ``stereo check`` can tell held-out views from the calibration's own; None in files
+    # written before it was recorded
+    sha256: str | None = Field(None, pattern="^[0-9a-f]{64}$")
 
 
 class StereoFile(_Strict):
