@@ -37,13 +37,14 @@ def test_a_run_and_predict_only_write_the_same_prediction_bytes(tmp_path: Path) 
     want, got = _predictions(run), _predictions(out)
     assert len(want) > 300 and {t for t, _, _ in want} == set(PREDICTION_TOPICS)
     assert got == want
-    # the run's noise around 0 kPa is clipped silently, real clips are noted, in both
+    # the fake rig's monitors never read below 0 kPa (the arm's range starts there): no clip
+    # notes, none counted, in both
     notes = [m for t, _, m in want if t == "/prediction/state" and b'"error":"clipped' in m]
     data, _ = load_run(run)
     lo, _ = arm.pressure_range_kpa()
-    below = (data.measured.values < lo).any(axis=1).sum()
-    assert below > len(notes)
-    assert rep["predictions_clipped"] == sum(b'"source":"measured"' in m for m in notes)
+    assert np.min(lo) == 0.0 and data.measured.values.min() >= 0.0
+    assert (data.measured.values == 0.0).any()  # vented chambers read exactly 0
+    assert rep["predictions_clipped"] == sum(b'"source":"measured"' in m for m in notes) == 0
 
 
 def test_batch_size_does_not_change_the_bytes() -> None:

@@ -11,8 +11,9 @@ Per sample, in this order, all at the sample's log time:
 Rules (the same for a run and for ``replay --predict-only``):
 
 * pressures outside the arm's calibrated range are clipped to it; a chamber clipped by more
-  than :data:`CLIP_NOTE_KPA` (sensor noise around 0 kPa is not) is named in
-  ``ArmState.error`` and the row counts in :attr:`Predictor.clipped` (measured rows);
+  than :data:`CLIP_NOTE_KPA` is named in ``ArmState.error`` and the row counts in
+  :attr:`Predictor.clipped` (measured rows); a reading from 0 down to
+  -:data:`VENTED_NOISE_KPA` kPa gauge (a vented chamber's sensor noise) is taken as 0 kPa;
 * a row with an unknown (NaN) pressure, or whose kinematics fail, has no prediction: its state
   says why (``tip_mm`` nulls, no segments) and no pose is written;
 * numbers are written at a fixed resolution (:data:`RESOLUTION`): lengths and positions in
@@ -39,6 +40,7 @@ from armctl.log.writer import encode_message
 
 VISUAL_RATE_HZ = 50.0  # cap on the 3D topics (backbone, /tf)
 CLIP_NOTE_KPA = 0.5  # clipping by less than this (sensor noise around 0 kPa) is not noted
+VENTED_NOISE_KPA = 2.0  # readings from 0 down to -this kPa gauge count as 0 kPa (noise)
 
 PREDICTION_TOPICS: dict[str, str] = {
     "/prediction/state": "armctl.ArmState",
@@ -128,7 +130,9 @@ class Predictor:
         self, p: np.ndarray, q: np.ndarray, finite: np.ndarray
     ) -> tuple[list[str | None], np.ndarray]:
         """(the clip note of each row, which rows have one)."""
-        over = (np.abs(q - p) > CLIP_NOTE_KPA) & finite[:, None]
+        # a vented chamber's reading a little below 0 kPa gauge is noise, not a clip
+        ref = np.where((p < 0.0) & (p >= -VENTED_NOISE_KPA), 0.0, p)
+        over = (np.abs(q - ref) > CLIP_NOTE_KPA) & finite[:, None]
         noted = over.any(axis=1)
         notes: list[str | None] = [None] * len(p)
         names = self.names

@@ -4,7 +4,8 @@ One :class:`RegulatorBank` is the physics behind both the fake backend and the s
 emulator (``armctl emulate``). Per channel, a command goes through the board's DAC
 (quantised to ``dac_bits``), the regulator (first-order response with time constant
 ``tau_s``, a dead band, hysteresis, venting below its minimum set pressure) and back through
-the monitor output (1-5 V for 0-100 % F.S.) read by an ADC (quantised, with noise).
+the monitor output (1-5 V for 0-100 % F.S.) read by an ADC (quantised, with noise). The
+monitor never reads below 0 kPa gauge: noise and rounding around 0 kPa read as 0.
 
 Faults: a stuck channel (output frozen), no supply (output decays to ~0 whatever the
 command), and an injected over-pressure (from time T the output sits at a given pressure
@@ -217,7 +218,9 @@ class RegulatorBank:
         return np.minimum(np.maximum(codes, 0), self.adc_max)
 
     def adc_to_kpa(self, codes: np.ndarray) -> np.ndarray:
-        return codes * self._kpa_per_adc + self._kpa_at_adc0
+        """Monitor pressure (kPa gauge) of ADC codes, never below 0: the monitor's noise and
+        the ADC's rounding around 0 kPa read as 0 (a vented chamber is at 0 kPa gauge)."""
+        return np.maximum(codes * self._kpa_per_adc + self._kpa_at_adc0, 0.0)
 
     def measured_kpa(self) -> np.ndarray:
         """Monitor pressures as the board's ADC sees them; NaN where no monitor is fitted."""
