@@ -4,8 +4,13 @@ A protocol (YAML) compiles to a :class:`Schedule`: a flat list of :class:`Segmen
 sample rate. Within a segment the command moves linearly from ``start_kpa`` to ``end_kpa``
 over ``n_samples`` samples (sample k of n commands ``start + (end - start) * (k + 1) / n``, so
 the last sample reaches ``end_kpa``); holds have ``start == end``. A settle-hold may end
-early: once every channel's measured pressure is within ``settle_tol_kpa`` of the command for
-``settle_min_samples`` consecutive samples; ``n_samples`` is then its timeout.
+early: once every channel's *filtered* error (measured minus command, through a first-order
+low-pass filter whose time constant is ``settle_filter_samples`` samples, i.e.
+:data:`SETTLE_FILTER_S` times the time scale in seconds) is within ``settle_tol_kpa`` for
+``settle_min_samples`` consecutive samples; ``n_samples`` is then its timeout. The filter's
+time constant and the window are both fixed in seconds, so settling means the same at every
+sample rate: per-sample monitor noise averages out instead of breaking a streak that is ten
+times longer, in samples, at 1 kHz than at 100 Hz.
 
 A *live* segment (``live`` set, e.g. a closed-loop ``goto``) takes its command from an object
 instead: the loop calls ``live.command(k, last_kpa)`` every sample (``k`` the sample index,
@@ -23,6 +28,10 @@ from typing import Any
 
 import numpy as np
 
+# Time constant (s, at time scale 1) of the low-pass filter a settle-hold judges the error
+# through: well above the monitor's per-sample noise, well below the ITV regulators' ~0.15 s.
+SETTLE_FILTER_S = 0.05
+
 
 @dataclass(frozen=True, slots=True)
 class Segment:
@@ -34,6 +43,7 @@ class Segment:
     n_samples: int  # length in samples (the timeout, for a settle-hold); >= 1
     settle_tol_kpa: float | None = None
     settle_min_samples: int = 0
+    settle_filter_samples: float = 0.0  # settle filter time constant in samples (0: unfiltered)
     capture: bool = False  # a capture mark at the segment's first sample
     tags: dict[str, Any] = field(default_factory=dict)  # level_kpa, repetition, chambers, ...
     live: Any = field(default=None, compare=False)  # a LiveSetpoint (see the module docstring)

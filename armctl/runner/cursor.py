@@ -6,10 +6,18 @@ pressures after the exchange (:meth:`ScheduleCursor.advance`), and, when it woke
 whole periods, how many samples it skipped (:meth:`ScheduleCursor.skip`: wall time is kept,
 the schedule moves on). Segment entries come back as ``(sample, segment index)`` pairs so
 the loop logs each ``/protocol/step`` (and each capture mark) exactly once.
+
+A settle-hold judges the error (measured minus command, per channel) through a first-order
+low-pass filter, ``f += a * (err - f)`` with ``a = 1 - exp(-1 / settle_filter_samples)``,
+started at the hold's first measured error; it has settled once every channel's ``|f|`` has
+been within ``settle_tol_kpa`` for ``settle_min_samples`` consecutive samples. Both lengths
+are fixed in seconds by the compiler, so the rule does not depend on the sample rate.
+Unconfirmed samples leave the filter and the streak as they are; skipped samples restart both.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -30,6 +38,8 @@ class ScheduleCursor:
         self.entered = -1  # the last segment whose start was reported
         self.settle_count = 0
         self.settle_timeouts = 0
+        self.settle_err: np.ndarray | None = None  # the settle-hold's filtered error (kPa)
+        self._settle_a = 1.0
 
     @property
     def done(self) -> bool:
@@ -62,6 +72,7 @@ class ScheduleCursor:
         one at the sample where it would have started)."""
         entries = self.enter(sample)
         self.settle_count = 0
+        self.settle_err = None
         left = n
         while left > 0 and self.seg_i < self.n:
             rem = self.seg.n_samples - self.j
@@ -98,12 +109,11 @@ class ScheduleCursor:
         event: Any = None
         tol = seg.settle_tol_kpa
         if tol is not None:
-            if not confirmed:
-                pass  # nothing measured: neither settled nor unsettled
-            elif bool(np.all(np.abs(measured - cmd) <= tol)):
-                self.settle_count += 1
-            else:
-                self.settle_count = 0
+            if confirmed:  # else nothing was measured: neither settled nor unsettled
+                if self._filter_error(measured - cmd, seg) <= tol:
+                    self.settle_count += 1
+                else:
+                    self.settle_count = 0
             if self.settle_count >= max(1, seg.settle_min_samples):
                 if not done:
                     event = ("settled", "info", f"{seg.label}: settled after {j} samples")
@@ -119,6 +129,20 @@ class ScheduleCursor:
             self.seg_i += 1
             self.j = 0
             self.settle_count = 0
+            self.settle_err = None
             if self.seg_i < self.n:
                 self.seg = self.segments[self.seg_i]
         return event
+
+    def _filter_error(self, err: np.ndarray, seg: Segment) -> float:
+        """Feed one sample's error to the settle filter; the largest filtered ``|error|``
+        (NaN, which never settles, where a channel has no monitor)."""
+        f = self.settle_err
+        if f is None:
+            tau = seg.settle_filter_samples
+            self._settle_a = -math.expm1(-1.0 / tau) if tau > 0 else 1.0
+            f = np.array(err, dtype=float)
+        else:
+            f += self._settle_a * (err - f)
+        self.settle_err = f
+        return float(np.max(np.abs(f)))
