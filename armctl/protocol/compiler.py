@@ -49,7 +49,7 @@ from armctl.protocol.models import (
     SweepStep,
     VentStep,
 )
-from armctl.protocol.schedule import Schedule, Segment
+from armctl.protocol.schedule import SETTLE_FILTER_S, Schedule, Segment
 from armctl.yamlio import Loc, _fmt_loc
 
 DEFAULT_MAX_PRESSURE_KPA = 100.0
@@ -688,10 +688,11 @@ def compile_protocol(
             n = 1
         else:
             n = max(1, _nsamp(d.duration_s * time_scale, rate, d.ceil_samples))
-        settle_tol, settle_min = None, 0
+        settle_tol, settle_min, settle_filter = None, 0, 0.0
         if d.settle is not None:
             settle_tol = float(d.settle[0])
             settle_min = min(n, max(1, _nsamp(d.settle[1] * time_scale, rate)))
+            settle_filter = SETTLE_FILTER_S * time_scale * rate  # fixed in seconds, not samples
         segments.append(
             Segment(
                 step_index=d.step_index,
@@ -702,6 +703,7 @@ def compile_protocol(
                 n_samples=n,
                 settle_tol_kpa=settle_tol,
                 settle_min_samples=settle_min,
+                settle_filter_samples=settle_filter,
                 capture=d.capture,
                 tags=dict(d.tags),
             )
