@@ -84,8 +84,15 @@ def _node(nodemap, *names: str):
 
 class BaslerCamera:
     def __init__(self, cfg: ResolvedCamera, device: DeviceInfo) -> None:
+        from armctl.hal.portlock import claim_device
+
         self.cfg = cfg
         self.info = device
+        # one camera, one process: claimed when matched (before any log exists), released
+        # by close(); another armctl process is PortInUse, exit 2 (armctl.hal.portlock)
+        self._claim = claim_device(
+            "camera-basler", device.serial, f"camera {cfg.name} ({device.serial})", "--cameras"
+        )
         self.tick_hz: float | None = None
         self._cam = None
         self._mode = "software"
@@ -300,3 +307,6 @@ class BaslerCamera:
                 self._cam.Close()
         except Exception:  # noqa: BLE001
             pass
+        claim, self._claim = self._claim, None
+        if claim is not None:
+            claim.release()

@@ -367,8 +367,8 @@ class CameraObserver:
                             },
                         )
         finally:
-            for s in self._streams:
-                s.dev.close()
+            for dev in self._devices:  # started or not: a device may hold a claim
+                dev.close()
 
     # ------------------------------------------------------------------ internals
     @staticmethod

@@ -66,23 +66,28 @@ class SerialMatched:
         by_serial = {d.serial: d for d in found}
         taken = {c.serial for c in cams if c.serial}
         free = [d for d in found if d.serial not in taken]
-        out = []
-        for c in cams:
-            if c.serial:
-                dev = by_serial.get(c.serial)
-                if dev is None:
-                    raise CameraError(
-                        f"camera {c.name}: no {self.name} camera with serial {c.serial} "
-                        f"(connected: {', '.join(by_serial) or 'none'})"
-                    )
-            else:
-                if not free:
-                    raise CameraError(
-                        f"camera {c.name}: not enough {self.name} cameras connected "
-                        f"({len(found)} found, {len(cams)} configured)"
-                    )
-                dev = free.pop(0)
-            out.append(self.open_device(c, dev))
+        out: list[CameraDevice] = []
+        try:
+            for c in cams:
+                if c.serial:
+                    dev = by_serial.get(c.serial)
+                    if dev is None:
+                        raise CameraError(
+                            f"camera {c.name}: no {self.name} camera with serial {c.serial} "
+                            f"(connected: {', '.join(by_serial) or 'none'})"
+                        )
+                else:
+                    if not free:
+                        raise CameraError(
+                            f"camera {c.name}: not enough {self.name} cameras connected "
+                            f"({len(found)} found, {len(cams)} configured)"
+                        )
+                    dev = free.pop(0)
+                out.append(self.open_device(c, dev))
+        except BaseException:
+            for d in out:  # release what was built (a device may hold a claim)
+                d.close()
+            raise
         return out
 
 

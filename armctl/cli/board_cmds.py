@@ -147,9 +147,16 @@ def register(app: typer.Typer) -> None:
             res = {"ok": True, "command": cmd, "dry_run": True, "exit_code": None}
             emit(res, as_json, lambda con: print(" ".join(cmd)))
             return
-        if shutil.which("avrdude") is None:
-            raise ArmctlError("avrdude is not installed (apt-get install avrdude)")
-        p = subprocess.run(cmd, check=False)
+        from armctl.hal.portlock import claim_port
+
+        claim = claim_port(port)  # not while a run (or another flash) has the board
+        try:
+            if shutil.which("avrdude") is None:
+                raise ArmctlError("avrdude is not installed (apt-get install avrdude)")
+            p = subprocess.run(cmd, check=False)
+        finally:
+            if claim is not None:
+                claim.release()
         res = {"ok": p.returncode == 0, "command": cmd, "dry_run": False, "exit_code": p.returncode}
         emit(res, as_json, lambda con: con.print("flashed" if res["ok"] else "avrdude failed"))
         if not res["ok"]:

@@ -42,6 +42,7 @@ import numpy as np
 
 from armctl.errors import BackendError, InputError
 from armctl.hal.base import Reading, reject_out_of_range
+from armctl.hal.portlock import Claim, PortInUse, claim_port, flock_holder, port_device
 from armctl.hal.registry import opt_bool, opt_float, opt_int
 from armctl.hal.rig import RigConfig
 from armctl.wire import protocol as P
@@ -137,8 +138,12 @@ class Itv0030Backend:
         self.heartbeat_enabled = heartbeat
         self.check_rig = check_rig
         self._factory = serial_factory
+        self._claim: Claim | None = None
         if serial_factory is None:
             self._check_port_exists()  # before anything else happens (runs: no log, exit 2)
+            # one rig, one process: claimed when built, before any log exists; a second
+            # process is PortInUse (exit 2) and never touches the port (armctl.hal.portlock)
+            self._claim = claim_port(port)
         self.max_kpa = rig.max_kpa()
         self._fs_dkpa = np.rint(self.max_kpa * P.DKPA_PER_KPA).astype(np.int64)
         self._has_monitor = np.array([c.has_monitor for c in rig.channels], dtype=bool)
@@ -334,6 +339,8 @@ class Itv0030Backend:
 
     def _open_port(self) -> None:
         self._check_port_exists()
+        if self._factory is None and (self._claim is None or not self._claim.held):
+            self._claim = claim_port(self.port)  # released by close(): claim it again
         kwargs = {"baudrate": self.baud, "timeout": min(POLL_S, self.timeout_s)}
         try:
             if self._factory is not None:
@@ -341,10 +348,16 @@ class Itv0030Backend:
             else:
                 import serial
 
-                self.ser = serial.serial_for_url(self.port, write_timeout=1.0, **kwargs)
+                # exclusive: flock() on the device before pyserial changes its settings or
+                # flushes it, against a process that left no lock file
+                self.ser = serial.serial_for_url(
+                    self.port, write_timeout=1.0, exclusive=True, **kwargs
+                )
         except InputError:
             raise
         except Exception as e:
+            if "exclusively lock" in str(e):  # flocked by a process without a lock file
+                raise PortInUse(self.port, flock_holder(port_device(self.port))) from None
             if getattr(e, "errno", None) == errno.ENOTTY or "Inappropriate ioctl" in str(e):
                 raise InputError(
                     f"{self.port} is not a serial port ({e})", field="--port"
@@ -558,6 +571,9 @@ class Itv0030Backend:
         self._hb_thread = None
         self._close_port()
         self._opened = False
+        claim, self._claim = self._claim, None
+        if claim is not None:
+            claim.release()
 
     def _close_port(self) -> None:
         ser, self.ser = self.ser, None
