@@ -117,6 +117,22 @@ def test_reach_unreachable_is_an_answer_not_an_error():
     assert res.exit_code == 0 and "NOT reachable" in res.output
 
 
+def test_reach_min_pressure_objective_json():
+    target = load_arm().tips_from_pressures(np.array([40.0, 0, 0, 0, 50.0, 0]))
+    args = ["reach", *(repr(float(v)) for v in target), "--json"]
+    default = _json(args)
+    least = _json([*args, "--objective", "min-pressure"])
+    assert default["objective"] == "any" and least["objective"] == "min-pressure"
+    assert least["reachable"] is True and least["residual_mm"] <= 1e-3
+    assert least["total_pressure_kpa"] == pytest.approx(sum(least["pressures_kpa"]), rel=1e-9)
+    assert least["total_pressure_kpa"] < default["total_pressure_kpa"]
+    np.testing.assert_allclose(least["pressures_kpa"], [40, 0, 0, 0, 50, 0], atol=0.05)
+    res = RUN.invoke(APP, ["reach", "0", "0", "150", "--objective", "min-pressure"])
+    assert res.exit_code == 0 and "objective min-pressure: total pressure" in res.output
+    res = RUN.invoke(APP, ["reach", "0", "0", "150", "--objective", "cheapest"])
+    assert isinstance(res.exception, InputError) and res.exception.field == "--objective"
+
+
 def test_reach_bad_input():
     assert RUN.invoke(APP, ["reach", "1", "2"]).exit_code == 2
     assert RUN.invoke(APP, ["reach", "1", "2", "z"]).exit_code == 2

@@ -1,13 +1,19 @@
-"""Inverse kinematics: reachable targets, bounds, unreachable targets, against scipy."""
+"""Inverse kinematics: reachable targets, bounds, unreachable targets, against scipy; no false
+"unreachable" (built-in and calibrated arms, goto and protocol checks); the min-pressure
+objective."""
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
+from _run_helpers import armctl
 from scipy.optimize import least_squares
 
 from armctl.errors import InputError
 from armctl.model import load_arm
+from armctl.model.arm import arm_from_text
 
 ARM = load_arm()
 
@@ -79,3 +85,134 @@ def test_result_dict_shape():
     assert set(d) >= {"pressures_kpa", "tip_mm", "residual_mm", "reachable", "iterations"}
     assert len(d["pressures_kpa"]) == 6 and len(d["tip_mm"]) == 3
     assert d["reachable"] is True
+
+
+# -- no false "unreachable" ------------------------------------------------------------------
+
+DATA = Path(__file__).parent / "data"
+
+ASYMMETRIC_ARM = """name: asymmetric-calibrated-like
+segments:
+- chamber_offset_mm: 11.5
+  chamber_angles_deg: [92.0, 207.0, 334.0]
+  rest_lengths_mm: [78.1, 78.9, 78.5]
+  dead_length_mm: 8.0
+  calibration:
+    actuated: {pressure_kpa: [0, 40, 50, 60, 70, 80],
+               length_mm: [78.5, 83.6, 86.0, 91.1, 100.5, 114.3]}
+    passive: {pressure_kpa: [0, 40, 50, 60, 70, 80],
+              length_mm: [78.5, 78.9, 79.2, 79.8, 80.9, 84.0]}
+- chamber_offset_mm: 12.4
+  chamber_angles_deg: [88.0, 213.0, 329.0]
+  rest_lengths_mm: [88.6, 89.4, 89.1]
+  dead_length_mm: 7.5
+  calibration:
+    actuated: {pressure_kpa: [0, 40, 50, 60, 70, 80],
+               length_mm: [89.0, 98.6, 103.1, 115.2, 138.4, 171.3]}
+    passive: {pressure_kpa: [0, 40, 50, 60, 70, 80],
+              length_mm: [89.0, 90.1, 90.6, 92.3, 96.6, 107.7]}
+"""
+
+
+def _arms():
+    return {
+        "built-in": ARM,
+        "calibrated": load_arm(DATA / "calibrated_arm.yaml"),
+        "asymmetric": arm_from_text(ASYMMETRIC_ARM, "asymmetric.yaml"),
+    }
+
+
+@pytest.mark.parametrize("name", ["built-in", "calibrated", "asymmetric"])
+def test_every_random_reachable_target_is_reached(name):
+    arm = _arms()[name]
+    lo, hi = arm.pressure_range_kpa()
+    p = lo + (hi - lo) * np.random.default_rng(2024).random((2000, arm.n_chambers))
+    missed = [t for t in arm.tips_from_pressures(p) if not arm.reach(t).reachable]
+    assert missed == []
+
+
+# targets the first round (the 4 nearest table samples) misses by 13-16 mm: the tips of these
+# pressures (hard-coded inputs, found by a search over random pressures)
+HARD = [
+    ("built-in", [67.9, 65.5, 32.4, 26.5, 24.7, 71.5]),
+    ("calibrated", [37.3, 68.3, 4.2, 71.5, 14.3, 77.3]),
+]
+
+
+@pytest.mark.parametrize(("name", "pressures"), HARD)
+def test_ik_tries_harder_before_calling_a_target_unreachable(name, pressures):
+    arm = _arms()[name]
+    target = arm.tips_from_pressures(np.array(pressures))
+    first_round = arm.reach(target, tol_mm=0.01, retry_starts=0)
+    assert not first_round.reachable and first_round.residual_mm > 5.0  # the old answer
+    r = arm.reach(target, tol_mm=0.01)
+    assert r.reachable and r.residual_mm <= 0.01
+    np.testing.assert_allclose(arm.tips_from_pressures(r.pressures_kpa), target, atol=0.01)
+
+
+def test_a_protocol_goto_to_a_hard_target_is_accepted_at_load(tmp_path):
+    arm_file = DATA / "calibrated_arm.yaml"
+    arm = load_arm(arm_file)
+    tip = [round(float(v), 4) for v in arm.tips_from_pressures(np.array(HARD[1][1]))]
+    assert not arm.reach(tip, tol_mm=0.01, retry_starts=0).reachable  # refused before
+    p = tmp_path / "hard.yaml"
+    p.write_text(f"name: hard\nsteps:\n  - kind: goto\n    tip_mm: {tip}\n")
+    r = armctl("run", str(p), "--arm", str(arm_file), "--dry-run", "--json")
+    assert r.returncode == 0, r.stderr
+
+
+def test_goto_to_a_hard_target_converges_instead_of_stopping_at_nearest(tmp_path):
+    from armctl.control import goto
+    from armctl.sim.truearm import load_true_arm
+
+    # the true arm's tip at these pressures: the model's first round misses it by 16 mm
+    target = load_true_arm().positions(np.array([9.4, 61.1, 65.4, 69.5, 6.2, 0.9]))[-1]
+    assert not ARM.reach(target, tol_mm=0.01, retry_starts=0).reachable
+    res = goto(target, out=tmp_path / "g.mcap", tolerance_mm=0.5, time_scale=0.25, rate_hz=200.0)
+    d = res.to_dict()
+    assert res.exit_code == 0, d["reason"]
+    assert d["ik"]["reachable"] and d["reachable"] and d["stopped"] == "converged"
+    assert d["final_error_mm"] <= 0.5
+
+
+# -- the min-pressure objective ----------------------------------------------------------------
+
+
+def test_min_pressure_reaches_the_target_with_less_total_pressure():
+    lo, hi = ARM.pressure_range_kpa()
+    p = lo + (hi - lo) * np.random.default_rng(31).random((8, 6))
+    for t in ARM.tips_from_pressures(p):
+        default = ARM.reach(t)
+        least = ARM.reach(t, objective="min-pressure")
+        assert least.objective == "min-pressure" and default.objective == "any"
+        assert least.reachable and least.residual_mm <= 1e-3
+        np.testing.assert_allclose(ARM.tips_from_pressures(least.pressures_kpa), t, atol=1e-3)
+        assert np.all(least.pressures_kpa >= lo) and np.all(least.pressures_kpa <= hi)
+        assert least.total_pressure_kpa < default.total_pressure_kpa - 1.0
+        assert least.total_pressure_kpa == pytest.approx(float(np.sum(least.pressures_kpa)))
+
+
+@pytest.mark.parametrize("name", ["built-in", "calibrated"])
+@pytest.mark.parametrize(
+    "pressures", [[40, 0, 0, 0, 50, 0], [0, 60, 0, 0, 0, 70], [0, 0, 55, 0, 65, 0]]
+)
+def test_min_pressure_uses_one_chamber_per_segment_when_that_reaches(name, pressures):
+    arm = _arms()[name]
+    target = arm.tips_from_pressures(np.array(pressures, dtype=float))
+    r = arm.reach(target, objective="min-pressure")
+    assert r.reachable
+    on = np.array(pressures) > 0
+    assert np.all(r.pressures_kpa[~on] <= 0.05)  # the other chambers near 0 kPa
+    assert r.total_pressure_kpa <= sum(pressures) + 0.05
+    assert arm.reach(target).total_pressure_kpa > r.total_pressure_kpa + 5.0  # the default
+
+
+def test_min_pressure_of_an_unreachable_target_is_the_nearest_point():
+    r = ARM.reach([0.0, 0.0, 400.0], objective="min-pressure")
+    assert not r.reachable and r.objective == "min-pressure"
+    assert r.residual_mm == pytest.approx(ARM.reach([0.0, 0.0, 400.0]).residual_mm, abs=1e-6)
+
+
+def test_an_unknown_objective_is_an_input_error():
+    with pytest.raises(InputError, match="objective"):
+        ARM.reach([0.0, 0.0, 150.0], objective="fastest")

@@ -27,7 +27,8 @@ REACH_HELP = """Chamber pressures (kPa) that put the tip at X Y Z (mm), within t
 
 Negative coordinates are typed as values: armctl reach -12.5 3 150. A target the arm cannot
 reach gets the nearest reachable point found, with "reachable": false; that is an answer,
-not an error (exit 0).
+not an error (exit 0). --objective min-pressure: among the pressures that reach the target,
+the least total pressure (e.g. one chamber per segment instead of all six).
 """
 
 WORKSPACE_HELP = """Sample the pressure space and report the tip cloud's extent, outer reach
@@ -38,8 +39,10 @@ SHOW_HELP = "Show an arm description: geometry, calibrated ranges and calibratio
 
 
 def reach_cmd(x: float, y: float, z: float, arm_path: Path | None, tol_mm: float,
-              starts: int) -> dict[str, Any]:
+              starts: int, objective: str = "any") -> dict[str, Any]:
     import math
+
+    from armctl.model.ik import OBJECTIVES
 
     for name, v in (("X", x), ("Y", y), ("Z", z)):
         if not math.isfinite(v):
@@ -48,8 +51,10 @@ def reach_cmd(x: float, y: float, z: float, arm_path: Path | None, tol_mm: float
         raise InputError("must be a positive number (mm)", field="--tol")
     if starts < 1:
         raise InputError("must be at least 1", field="--starts")
+    if objective not in OBJECTIVES:
+        raise InputError(f"choose one of {', '.join(OBJECTIVES)}", field="--objective")
     arm = _load(arm_path)
-    res = arm.reach([x, y, z], tol_mm=tol_mm, starts=starts)
+    res = arm.reach([x, y, z], tol_mm=tol_mm, starts=starts, objective=objective)
     out = res.to_dict()
     out["chambers"] = arm.chamber_names
     out["arm"] = {"name": arm.config.name, "source": arm.source}
@@ -63,6 +68,8 @@ def _human_reach(obj: dict[str, Any]):
             f"target {obj['target_mm']} mm -> {state} (residual {obj['residual_mm']:.3g} mm, "
             f"{obj['iterations']} iterations)"
         )
+        con.print(f"objective {obj['objective']}: total pressure "
+                  f"{obj['total_pressure_kpa']:.3f} kPa")
         con.print("tip_mm " + " ".join(f"{v:.4f}" for v in obj["tip_mm"]))
         con.print(
             "pressures_kpa "
@@ -207,10 +214,16 @@ def register(app: typer.Typer) -> None:
         tol: float = typer.Option(
             1e-3, "--tol", help="Residual (mm) at or below which the target counts as reached."
         ),
-        starts: int = typer.Option(4, "--starts", help="Starting points solved together."),
+        starts: int = typer.Option(
+            4, "--starts", help="Starting points of the first round (nearest table samples)."
+        ),
+        objective: str = typer.Option(
+            "any", "--objective",
+            help="any (the first solution found) or min-pressure (the least total pressure).",
+        ),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
-        obj = reach_cmd(x, y, z, arm, tol, starts)
+        obj = reach_cmd(x, y, z, arm, tol, starts, objective)
         emit(obj, as_json, _human_reach(obj))
 
     @app.command("workspace", help=WORKSPACE_HELP)
