@@ -50,7 +50,8 @@ def synthetic_log(
     shape: str = "sine",
     measured: bool = True,
 ) -> np.ndarray:
-    """A run-shaped log written with the LogWriter: commands (a slow multi-channel sine),
+    """A run-shaped log written with the LogWriter: commands (a slow multi-channel sine faded in
+    from 0 kPa over 2 s, or ramped blocks),
     measured = command + noise, steps every 10 s. Returns the commands (n, n_ch)."""
     import json
 
@@ -62,7 +63,12 @@ def synthetic_log(
     t = k / rate_hz
     phase = np.arange(n_channels) * 0.7
     if shape == "sine":
-        cmd = 30.0 + 25.0 * np.sin(2 * np.pi * t[:, None] / 20.0 + phase)
+        # faded in over 2 s: a run starts vented and never jumps beyond its slew limit
+        fade = np.clip(t / 2.0, 0.0, 1.0)[:, None]
+        cmd = fade * (30.0 + 25.0 * np.sin(2 * np.pi * t[:, None] / 20.0 + phase))
+    elif shape == "jump":  # vented, then channel 4 (s2c1) jumps to 40 kPa at 1 s
+        cmd = np.zeros((n_samples, n_channels))
+        cmd[t >= 1.0, 3] = 40.0
     else:  # 10 s blocks: 4 s ramp up, 3 s hold, 3 s ramp down (piecewise linear)
         u = (t % 10.0)[:, None]
         level = 20.0 + 10.0 * ((k // int(10 * rate_hz)) % 4)[:, None] + phase

@@ -49,11 +49,12 @@ def test_piecewise_commands_are_reproduced_exactly(pieces, seed) -> None:  # noq
     assert facts["gaps_filled"] == 0
 
 
-def test_gaps_hold_the_previous_command_and_keep_time() -> None:
-    kpa = np.array([[1.0], [2.0], [3.0], [4.0]])
+def test_gaps_are_interpolated_and_keep_time() -> None:
+    kpa = np.array([[1.0], [2.0], [5.0], [6.0]])
     rec = _rec(kpa, samples=np.array([0, 1, 4, 5]))
     sched, facts = schedule_from_recorded(rec, rate_hz=100.0, max_pressure_kpa=np.array([50.0]))
-    np.testing.assert_allclose(_replayed(sched)[:, 0], [1, 2, 2, 2, 3, 4])
+    # a missed sample is not a jump: 2 -> 5 over three samples, as the run's ramp went
+    np.testing.assert_allclose(_replayed(sched)[:, 0], [1, 2, 3, 4, 5, 6])
     assert facts["gaps_filled"] == 2 and sched.max_samples == 6
 
 

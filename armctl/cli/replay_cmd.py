@@ -11,7 +11,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, finish_run, styled
+from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, finish_run, print_warnings, styled
 from armctl.keyvalue import parse_key_values
 
 REPLAY_HELP = """Replay a run log: send its recorded pressure commands again, with the recorded
@@ -44,6 +44,16 @@ def _human(rep: dict[str, Any], con: Any) -> None:
             f"  window {rep['window_s'][0]:.3f}-{rep['window_s'][1]:.3f} s of the log; "
             f"peak kPa {', '.join(f'{v:g}' for v in rep['peak_kpa'])}"
         )
+        lim = rep["limits"]
+        step = lim.get("max_step_kpa")
+        con.print(
+            f"  peak slew kPa/s {', '.join(f'{v:g}' for v in rep['peak_slew_kpa_s'])} "
+            f"(venting excepted) at time scale {rep['protocol_time_scale']:g}; limit "
+            f"{lim['max_slew_kpa_s']:g} kPa/s ({lim['max_slew_from']})"
+            + (f", set jumps up to {step:g} kPa" if step else "")
+        )
+        con.print("  envelope: every replayed sample is inside (pressure, slew, step, range)")
+        print_warnings(con, rep.get("warnings"))
         _skipped(rep.get("skipped") or {}, con)
         return
     if rep.get("mode") == "predict-only":
@@ -76,6 +86,7 @@ def _human(rep: dict[str, Any], con: Any) -> None:
         )
     if not rep.get("vented", True):
         con.print(styled(("  vent NOT confirmed by the backend: check the rig", "red bold")))
+    print_warnings(con, rep.get("warnings"))
     _skipped(rep.get("skipped") or {}, con)
     con.print(f"  log: {rep['out']}")
 
@@ -96,7 +107,7 @@ def _skipped(sk: dict[str, Any], con: Any) -> None:
     if sk.get("missing_samples_inside"):
         con.print(
             f"  {sk['missing_samples_inside']} sample(s) missing inside the log: the "
-            "previous command was held"
+            "commands were interpolated across them"
         )
     for n in sk.get("notes") or []:
         if sk.get("truncated") or "safe-state" not in n:

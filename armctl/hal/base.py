@@ -62,3 +62,14 @@ class PressureBackend(Protocol):
 
     def describe(self) -> dict[str, Any]:
         """JSON-able description for the log's metadata (backend, port, board id, ...)."""
+
+
+@runtime_checkable
+class Paced(Protocol):
+    """A backend whose exchanges must fit the run loop's sample period (serial links).
+
+    The runner (and ``replay``'s checks, before any file exists) calls
+    :meth:`set_sample_period` once before the first sample."""
+
+    def set_sample_period(self, period_s: float) -> None:
+        """Fit one exchange into ``period_s``; InputError when the link is too slow for it."""

@@ -13,16 +13,21 @@ On the fake backend the simulated regulators run at the source run's simulation 
 ``--rate`` (unless ``--backend-opt time_scale=...`` says otherwise), so a time-scaled run
 replays with the same physics.
 
-Limits: commands are checked against the recorded ``max_pressure_kpa`` and the rig's
-regulator range before anything moves; like ``armctl run --time-scale``, ``--rate`` speeds
-the recorded motion up without re-checking slew at the faster speed (limits are checked at
-the recorded timing, where the original run passed). When ``--start`` begins at a non-zero
-command and the protocol had ``limits.max_slew_kpa_s``, a ramp-in from 0 kPa at that slew
-rate is added (and between loops, from the last command back to the first).
+Limits: before anything moves (and in the dry run, which reports exactly what the replay
+would do) everything the replay will send is checked with the same rules as ``armctl run``
+(:mod:`armctl.replay.envelope`): the recorded interlock limit and the regulators' range, the
+slew limit (the recorded protocol's, else the rig's ``default_max_slew_kpa_s``) on ramps and
+jumps with venting exempt, ``max_step_kpa``, the arm's calibrated range, and the rule that
+motion faster than protocol time (the log's own ``--time-scale`` divided by ``--rate``) is for
+the fake backend only. A violation is exit 2 naming the first offending sample. A serial
+backend's exchange must fit the replay's sample period (checked before any file exists). The
+replay starts vented: when the first replayed command is not 0 kPa, a ramp-in at the slew
+limit is added (and between loops, from the last command back to the first).
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 from pathlib import Path
 from typing import Any
@@ -50,29 +55,58 @@ def _protocol_limits(log: Any) -> dict[str, Any]:
     return {}
 
 
-def recorded_limits(data: Any, log: Any) -> tuple[np.ndarray, float | None, str]:
-    """(max_pressure_kpa per channel, max_slew_kpa_s or None, where they came from)."""
+def _positive(x: Any) -> float | None:
+    """A positive finite number from metadata (a JSON string or a number), else None."""
+    if isinstance(x, str):
+        try:
+            x = json.loads(x) if x.strip() else None
+        except ValueError:
+            return None
+    if isinstance(x, bool) or not isinstance(x, (int, float)):
+        return None
+    v = float(x)
+    return v if np.isfinite(v) and v > 0 else None
+
+
+def recorded_limits(data: Any, log: Any) -> dict[str, Any]:
+    """The recorded run's limits: ``max_pressure_kpa`` (per channel), ``max_slew_kpa_s`` and
+    ``max_step_kpa`` (None where the run had none) and ``from`` (where they were read)."""
     run = data.metadata.get("run", {})
     lim = _protocol_limits(log)
-    slew = lim.get("max_slew_kpa_s")
-    slew = float(slew) if isinstance(slew, (int, float)) and slew > 0 else None
+    slew = _positive(run.get("max_slew_kpa_s"))
+    slew_from = str(run.get("max_slew_from") or "the recorded run's limit") if slew else None
+    if slew is None:
+        slew = _positive(lim.get("max_slew_kpa_s"))
+        slew_from = "limits.max_slew_kpa_s of the recorded protocol" if slew else None
+    step = _positive(run.get("max_step_kpa"))
+    if step is None:
+        step = _positive(lim.get("max_step_kpa"))
+    out: dict[str, Any] = {"max_slew_kpa_s": slew, "max_slew_from": slew_from, "max_step_kpa": step}
     raw = run.get("max_pressure_kpa")
     if raw:
         try:
-            vals = json.loads(raw)
+            vals = json.loads(raw) if isinstance(raw, str) else raw
             arr = np.broadcast_to(np.asarray(vals, dtype=float), (data.n_channels,)).copy()
             if np.isfinite(arr).all():
-                return arr, slew, "log metadata run.max_pressure_kpa"
+                return {**out, "max_pressure_kpa": arr, "from": "log metadata run.max_pressure_kpa"}
         except (ValueError, TypeError):
             pass
     mp = lim.get("max_pressure_kpa")
-    if isinstance(mp, (int, float)):
-        return np.full(data.n_channels, float(mp)), slew, "attached protocol limits"
+    if isinstance(mp, (int, float)) and not isinstance(mp, bool):
+        arr = np.full(data.n_channels, float(mp))
+        return {**out, "max_pressure_kpa": arr, "from": "attached protocol limits"}
     raise InputError(
         "the log records no pressure limit (no run.max_pressure_kpa metadata and no attached "
         "protocol limits): refusing to replay without the recorded interlock",
         file=data.path,
     )
+
+
+def recorded_time_scale(data: Any) -> float:
+    """The recorded run's protocol time scale (``run --time-scale``; a replay records the one
+    it ran at); 1 for logs that name none."""
+    v = _positive(data.metadata.get("run", {}).get("time_scale"))
+    return 1.0 if v is None else v
 
 
 def _recorded(data: Any) -> Any:
@@ -132,9 +166,12 @@ def plan_replay(
     start_s: float | None = None,
     end_s: float | None = None,
     loop: int = 1,
+    rig: str | Path | None = None,
 ) -> dict[str, Any]:
-    """Read the log and build the replay schedule; checks limits. Touches no hardware."""
+    """Read the log and build the replay schedule with its limits. Touches no hardware; the
+    envelope (:func:`check_envelope`) needs the backend and the arm besides."""
     from armctl.analysis.logdata import load_run, sha256_of, skipped_summary
+    from armctl.hal.rig import load_rig
     from armctl.replay.schedule import schedule_from_recorded
 
     speed = check_rate(rate)
@@ -155,8 +192,17 @@ def plan_replay(
             + (f" ({data.error})" if data.error else ""),
             file=str(p),
         )
+    the_rig = load_rig(rig, n_channels=data.n_channels)
     sha = sha256_of(p)
-    max_kpa, slew, limits_from = recorded_limits(data, log)
+    limits = recorded_limits(data, log)
+    warnings: list[str] = []
+    if limits["max_slew_kpa_s"] is None:
+        limits["max_slew_kpa_s"] = float(the_rig.default_max_slew_kpa_s)
+        limits["max_slew_from"] = f"default_max_slew_kpa_s of the rig ({the_rig.source})"
+        warnings.append(
+            f"the recorded protocol sets no limits.max_slew_kpa_s: checking and ramping in at "
+            f"the rig's default {limits['max_slew_kpa_s']:g} kPa/s ({the_rig.source})"
+        )
     rec = _recorded(data)
     name = data.metadata.get("run", {}).get("protocol") or p.stem
     sched, facts = schedule_from_recorded(
@@ -166,50 +212,109 @@ def plan_replay(
         start_s=start_s,
         end_s=end_s,
         loop=loop,
-        max_pressure_kpa=max_kpa,
-        max_slew_kpa_s=slew,
+        max_pressure_kpa=limits["max_pressure_kpa"],
+        max_slew_kpa_s=limits["max_slew_kpa_s"],
         name=f"replay of {name}",
     )
+    sched.meta["limits"] = {
+        "max_pressure_kpa": np.asarray(limits["max_pressure_kpa"], dtype=float).tolist(),
+        "max_slew_kpa_s": limits["max_slew_kpa_s"],
+        "max_slew_from": limits["max_slew_from"],
+        "max_step_kpa": limits["max_step_kpa"],
+    }
     peak = np.max(np.stack([np.maximum(s.start_kpa, s.end_kpa) for s in sched.segments]), axis=0)
-    over = np.flatnonzero(peak > max_kpa + 1e-9)
-    if over.size:
-        c = int(over[0])
-        raise InputError(
-            f"recorded command {peak[c]:g} kPa on channel {c + 1} is above the "
-            f"recorded limit {max_kpa[c]:g} kPa",
-            file=str(p),
-        )
-    skipped = skipped_summary(data)
     return {
         "source": str(p),
         "source_sha256": sha,
         "data": data,
         "log": log,
+        "rig": the_rig,
         "schedule": sched,
         "facts": facts,
-        "limits": {
-            "max_pressure_kpa": max_kpa.tolist(),
-            "max_slew_kpa_s": slew,
-            "from": limits_from,
-        },
-        "skipped": skipped,
+        "limits": limits,
+        "recorded_time_scale": recorded_time_scale(data),
+        "speed": speed,
+        "skipped": skipped_summary(data),
         "peak_kpa": peak.tolist(),
+        "warnings": warnings,
     }
 
 
-def check_rig(plan: dict[str, Any], rig: Any) -> None:
-    """Every replayed command must lie inside the regulators' range."""
-    reg = rig.max_kpa
-    reg = np.asarray(reg() if callable(reg) else reg, dtype=float)
-    peak = np.asarray(plan["peak_kpa"])
-    over = np.flatnonzero(peak > reg + 1e-9)
-    if over.size:
-        c = int(over[0])
-        raise InputError(
-            f"recorded command {peak[c]:g} kPa on channel {c + 1} is above "
-            f"the regulator's range {reg[c]:g} kPa",
-            field="--rig",
+def _channel_names(plan: dict[str, Any]) -> list[str]:
+    n = plan["data"].n_channels
+    names = str(plan["data"].metadata.get("run", {}).get("channels") or "").split(",")
+    return names if len(names) == n and all(names) else [f"channel {c + 1}" for c in range(n)]
+
+
+def _recorded_at(plan: dict[str, Any], k: int) -> int | None:
+    """The recorded sample that replay sample ``k`` sends (None inside a ramp-in)."""
+    f = plan["facts"]
+    body = 0
+    pos = 0
+    for seg in plan["schedule"].segments:
+        ramp = seg.tags.get("replay") == "ramp-in"
+        if ramp:
+            body = 0
+        if k < pos + seg.n_samples:
+            return None if ramp else int(f["first_sample"]) + body + (k - pos)
+        pos += seg.n_samples
+        if not ramp:
+            body += seg.n_samples
+    return None
+
+
+def check_envelope(plan: dict[str, Any], backend: str, arm: Any) -> None:
+    """Check everything the replay will send against the run's envelope (module
+    armctl.replay.envelope): InputError naming the first offending sample. Adds the
+    envelope, the protocol time scale and the peak slew to the plan."""
+    from armctl.replay import envelope as ev
+
+    tau = ev.protocol_time_scale(plan["recorded_time_scale"], plan["speed"])
+    ev.check_time_scale(tau, backend, plan["recorded_time_scale"], plan["speed"])
+    lo, hi = (np.asarray(x, dtype=float).reshape(-1) for x in arm.pressure_range_kpa())
+    lim = plan["limits"]
+    env = ev.Envelope(
+        max_pressure_kpa=np.asarray(lim["max_pressure_kpa"], dtype=float),
+        max_slew_kpa_s=float(lim["max_slew_kpa_s"]),
+        slew_from=str(lim["max_slew_from"]),
+        max_step_kpa=lim["max_step_kpa"],
+        range_lo_kpa=lo,
+        range_hi_kpa=hi,
+        regulator_max_kpa=np.asarray(plan["rig"].max_kpa(), dtype=float),
+    )
+    sched = plan["schedule"]
+    bad = ev.first_violation(sched, env, tau)
+    if bad is not None:
+        names = _channel_names(plan)
+        r = _recorded_at(plan, bad.sample)
+        rate = plan["facts"]["recorded_rate_hz"]
+        where = (
+            "a ramp-in the replay adds"
+            if r is None
+            else f"recorded sample {r}, {r / rate:.3f} s into the log"
         )
+        raise InputError(
+            f"replay sample {bad.sample} at {bad.t_s:.3f} s ({where}): {names[bad.channel]} "
+            f"{bad.what}; nothing was sent",
+            file=plan["source"],
+        )
+    plan["envelope"] = env
+    plan["protocol_time_scale"] = tau
+    plan["peak_slew_kpa_s"] = ev.peak_slew(sched).tolist()
+    if tau < 1.0:
+        plan["warnings"].append(
+            f"the recorded motion runs at time scale {tau:g} ({1 / tau:.3g}x faster than its "
+            "protocol): the fake rig only; slew is checked at protocol timing"
+        )
+
+
+def check_pacing(be: Any, plan: dict[str, Any]) -> None:
+    """A paced backend (serial) must fit one exchange in the replay's sample period: checked
+    here, before any file exists, as the runner would at its first sample."""
+    from armctl.hal.base import Paced
+
+    if isinstance(be, Paced):
+        be.set_sample_period(1.0 / float(plan["schedule"].rate_hz))
 
 
 def plan_summary(plan: dict[str, Any]) -> dict[str, Any]:
@@ -235,9 +340,29 @@ def plan_summary(plan: dict[str, Any]) -> dict[str, Any]:
         "gaps_filled": f["gaps_filled"],
         "ramp_in_samples": f["ramp_in_samples"],
         "peak_kpa": plan["peak_kpa"],
-        "limits": plan["limits"],
+        "peak_slew_kpa_s": plan["peak_slew_kpa_s"],
+        "recorded_time_scale": plan["recorded_time_scale"],
+        "protocol_time_scale": plan["protocol_time_scale"],
+        "limits": _limits_report(plan),
         "skipped": plan["skipped"],
+        "warnings": list(plan["warnings"]),
     }
+
+
+def _limits_report(plan: dict[str, Any]) -> dict[str, Any]:
+    lim = plan["limits"]
+    out = {
+        "max_pressure_kpa": np.asarray(lim["max_pressure_kpa"], dtype=float).tolist(),
+        "max_slew_kpa_s": lim["max_slew_kpa_s"],
+        "max_slew_from": lim["max_slew_from"],
+        "max_step_kpa": lim["max_step_kpa"],
+        "from": lim["from"],
+    }
+    env = plan.get("envelope")
+    if env is not None:
+        out["calibrated_range_kpa"] = env.to_dict()["calibrated_range_kpa"]
+        out["regulator_max_kpa"] = env.to_dict()["regulator_max_kpa"]
+    return out
 
 
 def timing_report(out: str | Path, plan: dict[str, Any]) -> dict[str, Any]:
@@ -323,9 +448,11 @@ def replay_log(
     command_line: list[str] | None = None,
     force: bool = False,
 ) -> dict[str, Any]:
-    """Replay ``src`` (see the module doc). Returns the report (``armctl replay --json``)."""
+    """Replay ``src`` (see the module doc). Returns the report (``armctl replay --json``).
+
+    Every check that can refuse (options, the log, the envelope, the backend's pacing) runs
+    before any file is created, in the dry run too: an InputError leaves no new file."""
     from armctl.hal.registry import backend_class, create_backend
-    from armctl.hal.rig import load_rig
     from armctl.outputs import check_output
     from armctl.runner.execute import open_log_writer
     from armctl.runner.setup import backend_options, default_tracker, free_out_path
@@ -334,17 +461,15 @@ def replay_log(
     src = Path(src)
     if out is not None:
         check_output(out, "--out", force=force, suffix=".mcap")
-    plan = plan_replay(src, rate=rate, start_s=start_s, end_s=end_s, loop=loop)
+    backend_class(backend)  # "unknown backend" before any rule about backends
+    plan = plan_replay(src, rate=rate, start_s=start_s, end_s=end_s, loop=loop, rig=rig)
     n_ch = plan["data"].n_channels
-    the_rig = load_rig(rig, n_channels=n_ch)
-    check_rig(plan, the_rig)
-    # every option is checked before the dry run returns, as the replay itself would
-    backend_class(backend)
     the_arm = _arm_for(plan["data"], plan["log"], arm)
     if int(the_arm.n_chambers) != n_ch:
         raise InputError(
             f"the log drives {n_ch} chambers but the arm has {the_arm.n_chambers}", field="--arm"
         )
+    check_envelope(plan, backend, the_arm)
     obs = make_tracker(default_tracker(tracker, backend), true_arm)
     out_path = Path(out) if out is not None else free_out_path(f"replay-{plan['schedule'].name}")
     check_output(out_path, "--out", force=force, suffix=".mcap")
@@ -357,7 +482,8 @@ def replay_log(
         / plan["facts"]["recorded_rate_hz"]
     )
     opts = backend_options(backend, backend_opts, speed)
-    be = create_backend(backend, rig=the_rig, port=port, options=opts, n_channels=n_ch)
+    be = create_backend(backend, rig=plan["rig"], port=port, options=opts, n_channels=n_ch)
+    check_pacing(be, plan)
     if dry_run:
         return plan_summary(plan)
     from armctl.runner.engine import run_schedule
@@ -386,25 +512,36 @@ def replay_log(
         w.close({"exit_code": "1", "reason": "replay setup failed"})
         be.close()
         raise
+    lim = plan["limits"]
     run_meta = {
         "replay_of": str(src.resolve()),
         "replay_sha256": plan["source_sha256"],
         "replay_speed": replay_meta["speed"],
+        # what a replay of this replay must know: the time scale it ran at, its limits
+        "time_scale": plan["protocol_time_scale"],
+        "max_slew_from": lim["max_slew_from"],
         "command_line": " ".join(command_line or []),
+        "compile_warnings": list(plan["warnings"]),
     }
-    result = run_schedule(
-        plan["schedule"],
-        be,
-        arm=the_arm,
-        log=w,
-        observers=[o for o in (obs,) if o],
-        run_dir=out_path.parent,
-        time_source=time_source,
-        progress=progress,
-        predict=predict,
-        run_meta=run_meta,
-        install_signals=install_signals,
-    )
+    try:
+        result = run_schedule(
+            plan["schedule"],
+            be,
+            arm=the_arm,
+            log=w,
+            observers=[o for o in (obs,) if o],
+            run_dir=out_path.parent,
+            time_source=time_source,
+            progress=progress,
+            predict=predict,
+            run_meta=run_meta,
+            install_signals=install_signals,
+        )
+    except InputError:
+        # nothing moved (e.g. the serial port does not exist): no log of a replay that never was
+        with contextlib.suppress(OSError):
+            out_path.unlink()
+        raise
     rep = result.to_dict()
     rep.update(
         {
@@ -416,7 +553,10 @@ def replay_log(
             "loops": f["loops"],
             "gaps_filled": f["gaps_filled"],
             "skipped": plan["skipped"],
-            "limits": plan["limits"],
+            "limits": _limits_report(plan),
+            "protocol_time_scale": plan["protocol_time_scale"],
+            "peak_slew_kpa_s": plan["peak_slew_kpa_s"],
+            "warnings": list(plan["warnings"]),
         }
     )
     try:

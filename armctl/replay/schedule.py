@@ -9,7 +9,9 @@ labels and tags (analysis of a replay log groups by level like the original).
 Timing: recorded sample k is replayed as sample k - first at ``rate * speed`` Hz, with the
 runner's absolute deadlines. Samples missing from the recording (a truncated chunk, or samples
 the original run missed) are filled by holding the previous command, so the replay keeps the
-recorded wall-clock timing; they are counted in ``gaps``.
+recorded wall-clock timing, and interpolated linearly between the recorded commands on either
+side (holding, then jumping, would break the slew limit the run kept); they are counted in
+``gaps``.
 """
 
 from __future__ import annotations
@@ -40,16 +42,24 @@ class Recorded:
 
 
 def dense(rec: Recorded, first: int, last: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """Commands and step indices for every sample first..last (inclusive), gaps held."""
+    """Commands and step indices for every sample first..last (inclusive). A gap (samples
+    the run missed, a truncated chunk) is filled by interpolating linearly between the
+    recorded commands on either side, never by holding and then jumping (a jump would exceed
+    the slew limit the run kept); before the first recorded sample the arm is vented."""
     n = last - first + 1
-    idx = np.searchsorted(rec.sample, np.arange(first, last + 1), side="right") - 1
+    want = np.arange(first, last + 1)
+    idx = np.searchsorted(rec.sample, want, side="right") - 1
     have = idx >= 0
     idx = np.where(have, idx, 0)
-    kpa = rec.kpa[idx].copy()
     steps = rec.step_index[idx].copy()
-    if not have.all():
-        kpa[~have] = 0.0
-    present = np.isin(np.arange(first, last + 1), rec.sample)
+    present = np.isin(want, rec.sample)
+    kpa = rec.kpa[idx].copy()
+    if not present.all():
+        # the run started vented: 0 kPa just before its sample 0
+        xs = np.concatenate([[-1.0], rec.sample.astype(np.float64)])
+        for c in range(rec.kpa.shape[1]):
+            ys = np.concatenate([[0.0], rec.kpa[:, c]])
+            kpa[~present, c] = np.interp(want[~present], xs, ys)
     return kpa, steps, int(n - present.sum())
 
 
@@ -162,7 +172,7 @@ def schedule_from_recorded(
     name: str = "replay",
 ) -> tuple[Schedule, dict[str, Any]]:
     """The replay schedule and facts about it (samples, gaps, window)."""
-    s0 = int(rec.sample[0])
+    s0 = min(0, int(rec.sample[0]))  # a run's samples count from 0, even if it missed sample 0
     s_last = int(rec.sample[-1])
     first = s0 if start_s is None else max(s0, s0 + int(np.ceil(start_s * rate_hz - 1e-9)))
     last = s_last if end_s is None else min(s_last, s0 + int(np.ceil(end_s * rate_hz - 1e-9)) - 1)

@@ -49,7 +49,7 @@ from armctl.errors import (
     InputError,
     InterlockError,
 )
-from armctl.hal.base import PressureBackend
+from armctl.hal.base import Paced, PressureBackend
 from armctl.protocol.schedule import Schedule
 from armctl.runner.clock import MonotonicClock, as_clock
 from armctl.runner.cursor import ScheduleCursor
@@ -360,9 +360,8 @@ class _Run:
             self.publisher.event(mono0, self.run_clock, None, "warning", "warning", str(w))
         try:
             self.backend.open()
-            fit = getattr(self.backend, "set_sample_period", None)
-            if fit is not None:  # serial backends: an exchange's time budget, link timeout
-                fit(self.period_ns / 1e9)
+            if isinstance(self.backend, Paced):  # serial: an exchange's time budget, link timeout
+                self.backend.set_sample_period(self.period_ns / 1e9)
         finally:
             self._write_run_meta()
         ctx = RunContext(
@@ -392,6 +391,7 @@ class _Run:
             desc = {"error": f"describe failed: {e}"}
         rc = self.run_clock
         assert rc is not None
+        limits = self.schedule.meta.get("limits") or {}
         meta = {
             "armctl_version": __version__,
             "backend": getattr(self.backend, "name", "?"),
@@ -409,6 +409,10 @@ class _Run:
             "max_samples": self.schedule.max_samples,
             "max_duration_s": round(self.schedule.max_duration_s, 6),
             "max_pressure_kpa": [float(x) for x in self.schedule.max_pressure_kpa],
+            # the envelope a replay of this log is checked against (armctl.replay.envelope)
+            "max_slew_kpa_s": self.schedule.max_slew_kpa_s or "",
+            "max_step_kpa": limits.get("max_step_kpa") or "",
+            "max_slew_from": limits.get("max_slew_from") or "",
             "observers": ",".join(getattr(o, "name", "?") for o in self.observers),
             "arm": str(getattr(self.arm, "source", "")),
         }

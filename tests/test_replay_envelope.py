@@ -1,0 +1,297 @@
+"""Replay obeys the same envelope as run (issue 24 §1-2): what a replay will send is checked
+whole before anything moves (slew at protocol timing, max step, the recorded limit, the
+arm's range, the time-scale rule for real backends, the serial link's pacing), a refusal is
+exit 2 naming the first offending sample and leaves no file, and a property test checks from
+the logs that neither the runner nor a replay ever sends faster than the limits."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _analysis_helpers import synthetic_log
+from _hardware_helpers import emulator
+from _run_helpers import armctl
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from armctl.log.reader import open_log
+
+SLOW_RAMP = """\
+name: slew50
+rate_hz: {rate}
+limits: {{max_pressure_kpa: 100, max_slew_kpa_s: 50}}
+steps:
+  - {{kind: ramp, target_kpa: {{s1c1: 40, s2c2: 20}}, duration_s: {ramp_s}}}
+  - {{kind: hold, duration_s: 0.2}}
+  - {{kind: ramp, target_kpa: {{s1c1: 10}}, duration_s: 0.6}}
+  - {{kind: vent, duration_s: 0.1}}
+"""
+
+
+def _write(tmp: Path, name: str, text: str) -> Path:
+    p = tmp / name
+    p.write_text(text)
+    return p
+
+
+def _run(protocol: Path, out: Path, *opts: str) -> dict:
+    r = armctl("run", str(protocol), "--out", str(out), "--json", "-q", *opts)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+@pytest.fixture(scope="module")
+def half_speed_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A protocol at max_slew 50 kPa/s (ramps at 40-50) run on the fake rig at time scale 0.5:
+    its recorded commands rise at up to 100 kPa/s."""
+    tmp = tmp_path_factory.mktemp("half")
+    proto = _write(tmp, "slew50.yaml", SLOW_RAMP.format(rate=100, ramp_s=0.8))
+    out = tmp / "half.mcap"
+    _run(proto, out, "--time-scale", "0.5")
+    return out
+
+
+def _commands(path: Path) -> tuple[dict, np.ndarray, np.ndarray, dict[int, str]]:
+    """(run metadata, samples, kpa (n, ch), {first sample of a step: its kind})."""
+    log = open_log(path)
+    run = log.metadata()["run"]
+    rows = [(m["sample"], m["kpa"]) for _t, _ts, m in log.iter_messages(["/pressure/command"])]
+    steps = {m["sample"]: m["kind"] for _t, _ts, m in log.iter_messages(["/protocol/step"])}
+    rows.sort()
+    return (
+        run,
+        np.array([r[0] for r in rows], dtype=np.int64),
+        np.array([r[1] for r in rows], dtype=float),
+        steps,
+    )
+
+
+def envelope_breaches(path: Path) -> list[str]:
+    """Every consecutive pair of logged commands whose change is faster than the logged
+    limits allow (an independent reading of the rules, from the log alone): slew judged at
+    protocol timing (times min(time_scale, 1)), venting exempt, one-sample set jumps up to
+    max_step_kpa accepted, no sample above max_pressure_kpa."""
+    run, s, kpa, steps = _commands(path)
+    rate = float(run["rate_hz"])
+    ts = min(float(run.get("time_scale") or 1.0), 1.0)
+    slew = float(run["max_slew_kpa_s"])
+    step = float(run["max_step_kpa"]) if run.get("max_step_kpa") else None
+    top = np.asarray(json.loads(run["max_pressure_kpa"]), dtype=float)
+    starts = np.array(sorted(steps))
+    kinds = [steps[k] for k in sorted(steps)]
+    out = []
+    if (kpa > top + 1e-9).any():
+        out.append("above max_pressure_kpa")
+    prev_s, prev = -1, np.zeros(kpa.shape[1])
+    for i in range(len(s)):
+        k = int(np.searchsorted(starts, s[i], side="right") - 1)
+        kind = kinds[k] if k >= 0 else "?"
+        gap = int(s[i] - prev_s)
+        d = np.abs(kpa[i] - prev)
+        if kind != "vent" and d.max() > 1e-6:
+            jump_ok = step is not None and gap == 1 and kind == "set"
+            if step is not None and d.max() / gap > step + 1e-6:
+                out.append(f"sample {s[i]}: {d.max() / gap:g} kPa in one sample")
+            if not jump_ok and d.max() / gap * rate * ts > slew * (1 + 1e-6) + 1e-6 * rate:
+                out.append(f"sample {s[i]} ({kind}): {d.max() / gap * rate:g} kPa/s")
+        prev_s, prev = int(s[i]), kpa[i]
+    return out
+
+
+# -- the holes the issue found ------------------------------------------------------------
+def test_a_time_scaled_log_does_not_replay_faster_on_a_real_backend(half_speed_log: Path):
+    r = armctl(
+        "replay", str(half_speed_log), "--backend", "itv0030", "--port", "/dev/null", "--dry-run"
+    )
+    assert r.returncode == 2
+    line = r.stderr.strip()
+    assert line.count("\n") == 0 and "--rate" in line and "time scale 0.5" in line, line
+    assert "use --rate 0.5 or lower" in line
+
+
+def test_rate_10_is_refused_on_a_real_backend_and_reported_on_the_fake_one(half_speed_log):
+    r = armctl(
+        "replay",
+        str(half_speed_log),
+        "--rate",
+        "10",
+        "--dry-run",
+        "--json",
+        "--backend",
+        "itv0030",
+        "--port",
+        "/dev/null",
+    )
+    assert r.returncode == 2
+    assert json.loads(r.stdout)["ok"] is False and "time scale 0.05" in r.stderr
+    r = armctl("replay", str(half_speed_log), "--rate", "10", "--dry-run", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    # the dry run says what would be sent: 20x protocol time, the physical slew, the limit
+    assert d["protocol_time_scale"] == pytest.approx(0.05)
+    assert max(d["peak_slew_kpa_s"]) == pytest.approx(1000.0, rel=1e-6)  # 50 kPa/s x 20
+    assert d["limits"]["max_slew_kpa_s"] == 50.0
+    assert any("fake rig only" in w for w in d["warnings"])
+
+
+def test_replay_on_the_emulated_board_keeps_the_protocols_slew(half_speed_log, tmp_path):
+    out = tmp_path / "board.mcap"
+    with emulator("--pty") as emu:
+        r = armctl(
+            "replay",
+            str(half_speed_log),
+            "--backend",
+            "itv0030",
+            "--port",
+            emu.url,
+            "--rate",
+            "0.5",
+            "--out",
+            str(out),
+            "--json",
+            "-q",
+            timeout=60,
+        )
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["protocol_time_scale"] == pytest.approx(1.0)
+    assert envelope_breaches(out) == []
+    run, s, kpa, steps = _commands(out)
+    rate = float(run["rate_hz"])
+    assert rate == pytest.approx(50.0)
+    vent = min(k for k, kind in steps.items() if kind == "vent")
+    keep = s < vent  # venting is exempt (0 kPa is the safe state)
+    slew = np.abs(np.diff(kpa[keep], axis=0)).max(axis=1) / (np.diff(s[keep]) / rate)
+    assert 45.0 < slew.max() <= 50.0 + 1e-6  # the ramp really ran at its protocol's 50 kPa/s
+
+
+def test_a_recorded_jump_is_refused_naming_the_first_offending_sample(tmp_path):
+    log = tmp_path / "jump.mcap"
+    synthetic_log(log, n_samples=300, shape="jump")
+    out = tmp_path / "never.mcap"
+    r = armctl("replay", str(log), "--out", str(out), "--json")
+    assert r.returncode == 2
+    err = r.stderr.strip()
+    assert err.count("\n") == 0, err
+    assert "replay sample 100 at 1.000 s" in err and "recorded sample 100" in err
+    assert "channel 4 slews at 4000 kPa/s (a jump in one sample)" in err
+    assert "default_max_slew_kpa_s of the rig" in err  # the log's protocol set no slew
+    assert not out.exists()  # a refusal leaves nothing behind
+
+
+def test_without_a_recorded_slew_the_rigs_default_applies_with_a_warning(tmp_path):
+    log = tmp_path / "sine.mcap"
+    synthetic_log(log, n_samples=400)
+    r = armctl("replay", str(log), "--dry-run", "--json")
+    assert r.returncode == 0, r.stderr
+    d = json.loads(r.stdout)
+    assert d["limits"]["max_slew_kpa_s"] == 100.0
+    assert "rig" in d["limits"]["max_slew_from"]
+    assert any("sets no limits.max_slew_kpa_s" in w for w in d["warnings"])
+
+
+def test_a_narrower_arm_range_is_checked(half_speed_log, tmp_path):
+    from importlib import resources
+
+    import yaml
+
+    from armctl.model import load_arm
+
+    arm = yaml.safe_load(resources.files("armctl").joinpath("data", "default_arm.yaml").read_text())
+    for seg in arm["segments"]:  # calibrated to 30 kPa only
+        for table in seg["calibration"].values():
+            table["pressure_kpa"] = table["pressure_kpa"][:4]
+            table["length_mm"] = table["length_mm"][:4]
+    narrow = tmp_path / "narrow.yaml"
+    narrow.write_text(yaml.safe_dump(arm))
+    _lo, hi = load_arm(narrow).pressure_range_kpa()
+    assert float(np.max(hi)) == 30.0
+    r = armctl("replay", str(half_speed_log), "--arm", str(narrow), "--dry-run")
+    assert r.returncode == 2
+    assert "s1c1 commanded 40 kPa, outside the arm's calibrated range 0..30 kPa" in r.stderr
+
+
+def test_a_link_too_slow_for_the_rate_is_refused_before_any_file(tmp_path):
+    proto = _write(tmp_path, "fast.yaml", SLOW_RAMP.format(rate=1000, ramp_s=0.8))
+    src = tmp_path / "khz.mcap"
+    _run(proto, src)
+    out = tmp_path / "replayed.mcap"
+    for extra in ([], ["--dry-run"]):
+        r = armctl(
+            "replay",
+            str(src),
+            "--backend",
+            "itv0030",
+            "--port",
+            "/dev/null",
+            "--out",
+            str(out),
+            *extra,
+        )
+        assert r.returncode == 2
+        assert "one exchange takes" in r.stderr and "--rate" in r.stderr
+        assert not out.exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["fast.yaml", "khz.mcap"]
+
+
+# -- the property: nothing the runner or a replay sends exceeds the limits ----------------
+@st.composite
+def protocols(draw: st.DrawFn) -> tuple[str, float]:
+    slew = draw(st.sampled_from([20.0, 50.0, 100.0]))
+    step = draw(st.sampled_from([None, 2.0, 5.0]))
+    rate = draw(st.sampled_from([50, 100, 200]))
+    lines = [
+        "name: prop",
+        f"rate_hz: {rate}",
+        f"limits: {{max_pressure_kpa: 100, max_slew_kpa_s: {slew:g}"
+        + ("}" if step is None else f", max_step_kpa: {step:g}}}"),
+        "steps:",
+    ]
+    cur = np.zeros(6)
+    for _ in range(draw(st.integers(1, 4))):
+        kind = draw(st.sampled_from(["ramp", "ramp", "set", "hold", "vent"]))
+        c = draw(st.integers(0, 5))
+        name = f"s{c // 3 + 1}c{c % 3 + 1}"
+        if kind == "ramp":
+            level = draw(st.integers(0, 60))
+            dur = max(abs(level - cur[c]) / slew, 1.0 / rate) * draw(st.sampled_from([1.0, 1.5]))
+            dur = np.ceil(dur * rate) / rate
+            lines.append(
+                f"  - {{kind: ramp, target_kpa: {{{name}: {level}}}, duration_s: {dur:g}}}"
+            )
+            cur[c] = level
+        elif kind == "set" and step is not None:
+            level = max(0.0, min(60.0, cur[c] + draw(st.sampled_from([-step, step / 2, step]))))
+            lines.append(f"  - {{kind: set, kpa: {{{name}: {level:g}}}}}")
+            cur[c] = level
+        elif kind == "vent":
+            lines.append("  - {kind: vent, duration_s: 0.05}")
+            cur[:] = 0
+        else:
+            lines.append("  - {kind: hold, duration_s: 0.1}")
+    lines.append("  - {kind: vent, duration_s: 0.05}")
+    return "\n".join(lines) + "\n", draw(st.sampled_from([0.5, 1.0]))
+
+
+@settings(
+    max_examples=6,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+)
+@given(protocols(), st.sampled_from([0.5, 1.0, 3.0]))
+def test_no_run_or_replay_sends_faster_than_its_limits(tmp_path, case, rate):
+    text, ts = case
+    d = tmp_path / f"p{abs(hash((text, ts, rate))) % 10**8}"
+    d.mkdir()
+    proto = _write(d, "p.yaml", text)
+    run_log = d / "run.mcap"
+    _run(proto, run_log, "--time-scale", str(ts))
+    assert envelope_breaches(run_log) == [], text
+    rep_log = d / "replay.mcap"
+    r = armctl("replay", str(run_log), "--rate", str(rate), "--out", str(rep_log), "--json", "-q")
+    assert r.returncode == 0, r.stderr
+    assert envelope_breaches(rep_log) == [], (text, ts, rate)
