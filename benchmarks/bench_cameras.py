@@ -1,6 +1,6 @@
 """Camera benchmarks (issue 6): control-loop timing with cameras streaming, frame write speed.
 
-    .venv/bin/python benchmarks/bench_cameras.py [--duration 10] [--no-basler] [--json]
+    .venv/bin/python benchmarks/bench_cameras.py [--duration 10] [--no-basler] [--json] [--quick]
 
 1. Runner lateness at 100 Hz on the fake rig, measured by the runner itself (RunResult p50,
    p99, max, missed samples) for: no cameras; two fake cameras free-running at 30 fps
@@ -55,6 +55,8 @@ def run_lateness(tmp: Path, duration_s: float, cameras: str, opts: dict[str, str
         install_signals=False,
         tracker="none",
     )
+    if r.exit_code != 0:
+        raise SystemExit(f"the {cameras} run failed: exit {r.exit_code}, {r.reason}")
     row = {
         "cameras": cameras,
         "exit_code": r.exit_code,
@@ -147,7 +149,10 @@ def main() -> int:
     ap.add_argument("--no-basler", action="store_true", help="skip the pylon emulation run")
     ap.add_argument("--dir", type=Path, default=None, help="scratch folder (default: a temp dir)")
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="a few seconds: 0.3 s holds, 4 frames")
     a = ap.parse_args()
+    if a.quick:
+        a.duration, a.frames = 0.3, 4
     stream = {"trigger": "free_run", "fps": "30", "image_format": "tiff"}
     with tempfile.TemporaryDirectory(dir=a.dir) as d:
         tmp = Path(d)

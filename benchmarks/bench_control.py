@@ -24,6 +24,7 @@ wall-clock speed, so compare the two at ``--time-scale 1 --rate 100``.
 
     .venv/bin/python benchmarks/bench_control.py [--n 200] [--seed 0] [--time-scale 0.25]
     .venv/bin/python benchmarks/bench_control.py --n 15 --tracker both --time-scale 1 --rate 100
+    .venv/bin/python benchmarks/bench_control.py --quick     # a smoke run: 2 targets
 """
 
 from __future__ import annotations
@@ -111,7 +112,10 @@ def main() -> None:
     ap.add_argument("--width", type=int, default=800, help="fake camera width (stereo)")
     ap.add_argument("--height", type=int, default=600, help="fake camera height (stereo)")
     ap.add_argument("--json", type=Path, help="also write every target's figures here")
+    ap.add_argument("--quick", action="store_true", help="a few seconds: 2 targets, fake tracker")
     args = ap.parse_args()
+    if args.quick:
+        args.n, args.time_scale, args.tracker = 2, 0.1, "fake"
     trackers = ("fake", "stereo") if args.tracker == "both" else (args.tracker,)
 
     from armctl.control import goto

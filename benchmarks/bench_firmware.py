@@ -18,7 +18,7 @@ Targets (issue 12): >= 80 % of the limit at 115200 baud and >= 1000 exchanges/s 
 (the 1 Mbaud ratio is printed too). simavr 1.6 frames UART bytes as 11 bits (it always
 counts a parity bit), so the simulated board sends 10 % slower than real 8N1 hardware.
 
-    .venv/bin/python benchmarks/bench_firmware.py [--seconds 4] [--json]
+    .venv/bin/python benchmarks/bench_firmware.py [--seconds 4] [--json] [--quick]
 
 Figures from one run on a shared machine are noisy (the host side is Python over a pty):
 report them as measured.
@@ -139,12 +139,50 @@ def sizes() -> dict:
     }
 
 
+def missing_toolchain() -> str | None:
+    """What the firmware build needs and this machine lacks (None: all there). Only then may
+    ``--quick`` skip the simavr part: a build that fails with the tools present is an error."""
+    import shutil
+    from pathlib import Path
+
+    need = {"avr-gcc": "gcc-avr", "avr-size": "binutils-avr", "make": "make"}
+    absent = [f"{tool} ({pkg})" for tool, pkg in need.items() if shutil.which(tool) is None]
+    if not Path("/usr/include/simavr/sim_avr.h").is_file() and not fw.HARNESS.is_file():
+        absent.append("simavr headers (libsimavr-dev)")
+    return ", ".join(absent) or None
+
+
+def line_limits() -> list[dict]:
+    """The wire protocol's SET_READ exchange and the line's limit, without the firmware."""
+    n = 6
+    req = P.OVERHEAD + P.request_length(P.SET_READ, n)
+    rep = P.OVERHEAD + P.reply_length(P.SET_READ | P.REPLY_BIT, n)
+    return [
+        {"baud": b, "bytes_per_exchange": req + rep, "limit_per_s": round(b / 10 / (req + rep), 1)}
+        for b in (115200, 1_000_000)
+    ]
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=4.0)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument(
+        "--quick", action="store_true",
+        help="a few seconds: 0.4 s per baud rate; without the AVR toolchain, the line limits "
+        "only (the reason is printed)",
+    )  # fmt: skip
     a = ap.parse_args()
-    idle = idle_load()
+    if a.quick:
+        a.seconds = 0.4
+        absent = missing_toolchain()
+        if absent is not None:
+            for r in line_limits():
+                print(f"{r['baud']} baud: {r['bytes_per_exchange']} bytes per SET_READ "
+                      f"exchange, line limit {r['limit_per_s']:.1f} exchanges/s")  # fmt: skip
+            print(f"skipped the simavr measurement: not installed: {absent}")
+            return
+    idle = idle_load(0.3 if a.quick else 1.5)
     runs = [measure(b, a.seconds, idle) for b in (115200, 1_000_000)]
     res = {"size": sizes(), "idle_cpu_load": round(idle, 3), "runs": runs}
     fast = res["runs"][1]

@@ -1,15 +1,16 @@
 """Fuzzing campaign: hostile inputs tried per loader and per log reader, and crashes.
 
-    .venv/bin/python benchmarks/bench_fuzz.py [--yaml 2000] [--logs 150] [--seed 0]
+    .venv/bin/python benchmarks/bench_fuzz.py [--yaml 2000] [--logs 150] [--seed 0] [--quick]
 
 A crash is any exception other than armctl's InputError (exit 2), or a call that takes
-longer than 20 s (a hang), or an input file that changed. YAML: random texts built from
-hostile pieces (anchors, aliases, merge keys, tags, deep brackets, huge and overflowing
-numbers, control characters, bad encodings) and random bytes, through each of the five file
-loaders (protocol, arm, rig, camera config, true arm); also the time of the slowest refusal.
-Logs: a real fake-rig run's log (s-motion and identification) damaged at random (truncation,
-bit flips, zeroed blocks, huge u64 lengths, wrong magic) through info, replay --dry-run,
-predict-only, analyze, import-markers and calibrate.
+longer than 20 s (a hang), or an input file that changed; any crash makes the exit status 1
+(the examples are printed). YAML: random texts built from hostile pieces (anchors,
+aliases, merge keys, tags, deep brackets, huge and overflowing numbers, control characters,
+bad encodings) and random bytes, through each of the five file loaders (protocol, arm,
+rig, camera config, true arm); also the time of the slowest refusal. Logs: a real fake-rig
+run's log (s-motion and identification) damaged at random (truncation, bit flips, zeroed
+blocks, huge u64 lengths, wrong magic) through info, replay --dry-run, predict-only,
+analyze, import-markers and calibrate.
 """
 
 from __future__ import annotations
@@ -190,7 +191,10 @@ def main() -> int:
     ap.add_argument("--logs", type=int, default=150, help="damaged logs per reader")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument("--quick", action="store_true", help="a few seconds: 40 texts, 2 logs")
     args = ap.parse_args()
+    if args.quick:
+        args.yaml, args.logs = 40, 2
     signal.signal(signal.SIGALRM, _alarm)
     rng = random.Random(args.seed)
     with tempfile.TemporaryDirectory() as d:
@@ -198,9 +202,13 @@ def main() -> int:
         out = {"loaders": fuzz_yaml(args.yaml, rng, tmp), "readers": fuzz_logs(args.logs, rng, tmp)}
     total = sum(v["crashes"] for g in out.values() for v in g.values())
     print(f"total crashes: {total}")
+    for group in out.values():
+        for name, st in group.items():
+            for ex in st["examples"]:
+                print(f"  {name}: {ex}")
     if args.json:
         args.json.write_text(json.dumps(out, indent=1))
-    return 0
+    return 1 if total else 0  # a crash is a bug, not a figure
 
 
 if __name__ == "__main__":

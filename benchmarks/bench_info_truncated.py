@@ -1,6 +1,6 @@
 """``armctl info`` on a truncated one-hour log, BEFORE and AFTER in one run (issues 9 and 11).
 
-    .venv/bin/python benchmarks/bench_info_truncated.py [--before 2be9daa] [--minutes 60]
+    .venv/bin/python benchmarks/bench_info_truncated.py [--before 2be9daa] [--minutes 60] [--quick]
 
 Writes a log shaped like a one-hour 100 Hz run (every message of a real fake-rig run of
 protocols/demo.yaml, repeated with shifted times: the runner's message mix and sizes), cuts it
@@ -65,7 +65,13 @@ def main() -> int:
     ap.add_argument("--minutes", type=float, default=60.0)
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    ap.add_argument(
+        "--quick", action="store_true",
+        help="a few seconds: a 12 s log, one run, this tree against itself (no build)",
+    )  # fmt: skip
     args = ap.parse_args()
+    if args.quick:
+        args.minutes, args.repeat = 0.2, 1
     sys.path.insert(0, str(ROOT))
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
@@ -78,7 +84,11 @@ def main() -> int:
             g.write(f.read(int(size * 0.97)))  # inside a chunk near the end
         print(f"log: {n} messages, {size / 1e6:.0f} MB, cut to 97 % "
               f"(written in {time.perf_counter() - t:.0f} s)")
-        trees = {"before": _tree(args.before, tmp), "after": ROOT}
+        if args.quick:  # extracting and building --before takes longer than the quick run
+            print("quick: 'before' is this tree too (no git extraction, no build)")
+            trees = {"before": ROOT, "after": ROOT}
+        else:
+            trees = {"before": _tree(args.before, tmp), "after": ROOT}
         res: dict[str, dict] = {}
         for tag, tree in trees.items():
             env = {**os.environ, "PYTHONPATH": str(tree)}

@@ -1,6 +1,7 @@
 """The serial link under faults: run completion and missed readbacks, and link death to safe state.
 
     .venv/bin/python benchmarks/bench_link.py [--trials 3] [--deaths 20] [--json out.json]
+    .venv/bin/python benchmarks/bench_link.py --quick    # a smoke run on a 1.5 s protocol
 
 1. ``armctl run protocols/demo.yaml --backend itv0030`` over a pty against ``armctl emulate``
    with default options, at byte corruption 0.1, 0.5, 1, 2 and 5 % (both directions) and at
@@ -33,6 +34,15 @@ sys.path.insert(0, str(ROOT / "tests"))
 sys.path.insert(0, str(ROOT))
 PY = sys.executable
 DEMO = ROOT / "protocols" / "demo.yaml"
+QUICK_PROTOCOL = """\
+name: bench-link-quick
+rate_hz: 100
+limits: {max_pressure_kpa: 100, max_slew_kpa_s: 100}
+steps:
+  - {kind: ramp, target_kpa: {s1c1: 20}, duration_s: 0.4}
+  - {kind: hold, duration_s: 0.8}
+  - {kind: vent, duration_s: 0.3}
+"""
 
 
 def _emulator(*args: str) -> subprocess.Popen:
@@ -55,10 +65,12 @@ def _stop(p: subprocess.Popen) -> None:
         p.wait()
 
 
-def noisy_runs(trials: int, tmp: Path) -> list[dict]:
+def noisy_runs(trials: int, tmp: Path, protocol: Path = DEMO, quick: bool = False) -> list[dict]:
     rows = []
     settings = [("--corrupt-rate", r) for r in ("0.001", "0.005", "0.01", "0.02", "0.05")]
     settings += [("--drop-rate", r) for r in ("0.01", "0.05", "0.1")]
+    if quick:
+        settings = [("--corrupt-rate", "0.01")]
     for flag, rate in settings:
         done = 0
         unconfirmed = samples = 0
@@ -68,7 +80,7 @@ def noisy_runs(trials: int, tmp: Path) -> list[dict]:
             out = tmp / f"run-{flag[2:]}-{rate}-{k}.mcap"
             try:
                 r = subprocess.run(
-                    [PY, "-m", "armctl", "run", str(DEMO), "--backend", "itv0030", "--port",
+                    [PY, "-m", "armctl", "run", str(protocol), "--backend", "itv0030", "--port",
                      emu.url, "--out", str(out), "--json", "-q"],  # type: ignore[attr-defined]
                     capture_output=True, text=True, timeout=120,
                 )
@@ -95,13 +107,13 @@ def noisy_runs(trials: int, tmp: Path) -> list[dict]:
     return rows
 
 
-def link_deaths(n: int, tmp: Path) -> dict:
+def link_deaths(n: int, tmp: Path, protocol: Path = DEMO, freeze_s: float = 1.5) -> dict:
     from armctl.hal.registry import create_backend
     from armctl.log.writer import LogWriter
     from armctl.runner.engine import run_schedule
     from armctl.runner.execute import compile_run
 
-    compiled = compile_run(DEMO)
+    compiled = compile_run(protocol)
     lags_ms, silences_ms = [], []
     for k in range(n):
         emu = _emulator()
@@ -119,7 +131,7 @@ def link_deaths(n: int, tmp: Path) -> dict:
             t_kill: list[int] = []
 
             def freeze(pid=emu.pid, t_kill=t_kill) -> None:
-                time.sleep(1.5)
+                time.sleep(freeze_s)
                 t_kill.append(time.monotonic_ns())
                 os.kill(pid, signal.SIGSTOP)
 
@@ -151,11 +163,21 @@ def main() -> int:
     ap.add_argument("--trials", type=int, default=3)
     ap.add_argument("--deaths", type=int, default=20)
     ap.add_argument("--json", type=Path, default=None)
+    ap.add_argument(
+        "--quick", action="store_true",
+        help="a few seconds: a 1.5 s protocol, 1 % corruption, one trial, one death",
+    )  # fmt: skip
     args = ap.parse_args()
+    if args.quick:
+        args.trials, args.deaths = 1, 1
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        out = {"noisy": noisy_runs(args.trials, tmp) if args.trials else [],
-               "death": link_deaths(args.deaths, tmp) if args.deaths else None}
+        proto, freeze_s = DEMO, 1.5
+        if args.quick:
+            proto, freeze_s = tmp / "quick.yaml", 0.6
+            proto.write_text(QUICK_PROTOCOL)
+        out = {"noisy": noisy_runs(args.trials, tmp, proto, args.quick) if args.trials else [],
+               "death": link_deaths(args.deaths, tmp, proto, freeze_s) if args.deaths else None}
     if out["death"]:
         dd = out["death"]["to_safe_state_ms"]
         print(f"link death -> safe state: p50 {dd['p50']} ms, max {dd['max']} ms over "

@@ -1,6 +1,7 @@
 """Log writing throughput and the log's cost per run sample.
 
     .venv/bin/python benchmarks/bench_log.py [--messages 200000] [--samples 20000] [--json]
+    .venv/bin/python benchmarks/bench_log.py --quick     # a smoke run: 20,000 and 2,000
 
 Measures, in one run:
 1. small-message throughput of LogWriter.write (a PressureCommand per message), against the
@@ -206,7 +207,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--messages", type=int, default=200_000)
     ap.add_argument("--samples", type=int, default=20_000)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="a few seconds: 20,000 and 2,000")
     a = ap.parse_args(argv)
+    if a.quick:
+        a.messages, a.samples = 20_000, 2_000
     with tempfile.TemporaryDirectory() as d:
         small = bench_small(a.messages, Path(d) / "small.mcap")
         mix = bench_mix(a.samples, Path(d) / "mix.mcap")

@@ -1,6 +1,6 @@
 """Arm-model figures, measured in one run: batch FK, IK, CLI start-up.
 
-    python benchmarks/bench_model.py [--json] [--fk N] [--ik N] [--scipy N]
+    python benchmarks/bench_model.py [--json] [--fk N] [--ik N] [--scipy N] [--quick]
 
 Pinned to one core (os.sched_setaffinity) with BLAS/OpenMP thread pools limited to one
 thread (environment before numpy loads, threadpoolctl when installed). Every figure and
@@ -222,7 +222,12 @@ def main() -> None:
     ap.add_argument("--ik", type=int, default=1000)
     ap.add_argument("--scipy", type=int, default=100)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument(
+        "--quick", action="store_true", help="a few seconds: 20,000 FK, 30 IK, one start-up each"
+    )
     a = ap.parse_args()
+    if a.quick:
+        a.fk, a.loop, a.ik, a.scipy = 20_000, 200, 30, 5
     pinned = pin_one_core()
     from armctl.model import load_arm
 
@@ -231,7 +236,7 @@ def main() -> None:
     out["fk"] = bench_fk(arm, a.fk, a.loop)
     out["single"] = bench_single(arm)
     out["ik"] = bench_ik(arm, a.ik, a.scipy)
-    out["startup"] = bench_startup()
+    out["startup"] = bench_startup(1 if a.quick else 7)
     out["reference_numpy_op_us_end"] = reference_op_us()
     if a.json:
         print(json.dumps(out))
@@ -275,7 +280,8 @@ def main() -> None:
         f" ratio scipy/ours (median) {ik['ratio_scipy_over_ours_median']:.1f}x"
     )
     print(
-        f"start-up (median of 7): python -c pass {su['python_pass_s'] * 1e3:.0f} ms, "
+        f"start-up (median of {1 if a.quick else 7}): "
+        f"python -c pass {su['python_pass_s'] * 1e3:.0f} ms, "
         f"python -c 'import numpy' {su['python_import_numpy_s'] * 1e3:.0f} ms, "
         f"armctl predict {su['armctl_predict_s'] * 1e3:.0f} ms "
         f"({su['ratio_predict_over_pass']:.1f}x python -c pass)"

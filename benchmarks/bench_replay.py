@@ -257,7 +257,10 @@ def bench_replay(tmp: Path, seconds: float, rate: float, predict: bool = True) -
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--quick", action="store_true", help="shorter logs (a smoke run)")
+    ap.add_argument(
+        "--quick", action="store_true",
+        help="a few seconds: 1 s and 10 s logs, a 30 s synthetic log (a smoke run)",
+    )  # fmt: skip
     ap.add_argument("--out", type=Path, default=None, help="keep the logs here")
     args = ap.parse_args()
     tmpdir = None
@@ -268,8 +271,8 @@ def main() -> int:
         tmp = args.out
         tmp.mkdir(parents=True, exist_ok=True)
     results: dict = {"replay": []}
-    r1 = 5.0 if args.quick else 20.0
-    r10 = 60.0 if args.quick else 600.0
+    r1 = 1.0 if args.quick else 20.0
+    r10 = 10.0 if args.quick else 600.0
     results["replay"].append(bench_replay(tmp, r1, 1.0))
     results["replay"].append(bench_replay(tmp, r10, 10.0))
     results["replay"].append(bench_replay(tmp, r10, 10.0, predict=False))
@@ -278,24 +281,24 @@ def main() -> int:
     from armctl.model import load_arm
     from armctl.replay.predict_only import predict_only
 
-    n = 36_000 if args.quick else 360_000
+    n = 3_000 if args.quick else 360_000
     hour = tmp / "hour.mcap"
     t = time.perf_counter()
     hour_log(hour, n)
     print(
         f"\nsynthetic {n / 100 / 60:g}-minute 100 Hz log: {n} samples, "
-        f"{hour.stat().st_size / 1e6:.0f} MB, written in {time.perf_counter() - t:.0f} s"
+        f"{hour.stat().st_size / 1e6:.1f} MB, written in {time.perf_counter() - t:.1f} s"
     )
     t = time.perf_counter()
     rep = analyze_log(hour)
     dt = time.perf_counter() - t
     print(
         f"analyze: {n / dt:,.0f} samples/s ({dt:.1f} s, {rep['n_trials']} trials, "
-        f"{len(rep['levels'])} levels)"
+        f"{len(rep['groups'])} groups)"
     )
     results["analyze_samples_per_s"] = n / dt
     arm = load_arm(None)
-    for vis in (100.0,) if not args.quick else (100.0, 10.0):
+    for vis in (100.0,) if args.quick else (100.0, 10.0):
         t = time.perf_counter()
         pr = predict_only(
             hour, tmp / f"hour_pred_{vis:g}.mcap", arm, source_sha256="bench", visual_rate_hz=vis

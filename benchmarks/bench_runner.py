@@ -3,6 +3,7 @@
     .venv/bin/python benchmarks/bench_runner.py                # 60 s at 100 Hz and at 1 kHz (fake)
     .venv/bin/python benchmarks/bench_runner.py --seconds 10   # shorter
     .venv/bin/python benchmarks/bench_runner.py --json         # one JSON object
+    .venv/bin/python benchmarks/bench_runner.py --quick        # a smoke run: 1 s per case
 
 Each case runs the real run loop (run_schedule) with the real monotonic clock, logging to an
 MCAP file with predictions on (the default prediction cap applies), on the fake rig; and, if
@@ -122,7 +123,10 @@ def main() -> int:
         action="store_true",
         help="also run the fake cases with the loop thread at SCHED_FIFO (needs root/CAP_SYS_NICE)",
     )
+    ap.add_argument("--quick", action="store_true", help="a few seconds: 1 s per case")
     args = ap.parse_args()
+    if args.quick:
+        args.seconds = 1.0
 
     from armctl.hal.registry import create_backend
 
@@ -165,6 +169,10 @@ def main() -> int:
     }
     if args.json:
         print(json.dumps(summary))
+    failed = [r["case"] for r in results if r.get("exit_code", 0) != 0]
+    if failed:  # a run that did not finish gives no figures to report
+        print(f"runs failed: {', '.join(failed)}", file=sys.stderr)
+        return 1
     return 0
 
 

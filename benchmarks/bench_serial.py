@@ -5,7 +5,7 @@ backend on it and runs back-to-back exchanges for ``--seconds``. The theoretical
 one request frame plus one reply frame per exchange at 10 bit-times per byte (8N1):
 for six channels 19 + 26 = 45 bytes, 256 exchanges/s at 115200 baud. Target: >= 80 %.
 
-    .venv/bin/python benchmarks/bench_serial.py [--seconds 5] [--baud 115200] [--json]
+    .venv/bin/python benchmarks/bench_serial.py [--seconds 5] [--baud 115200] [--json] [--quick]
 
 Figures from one run on a shared machine are noisy: report them as measured.
 """
@@ -29,7 +29,10 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--baud", type=int, default=115200)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="a few seconds: 1 s of exchanges")
     a = ap.parse_args()
+    if a.quick:
+        a.seconds = 1.0
 
     emu = subprocess.Popen(
         [sys.executable, "-m", "armctl", "emulate", "--pty", "--baud", str(a.baud)],

@@ -18,6 +18,7 @@ with this working tree, alternating, best of ``--repeat``:
     armctl predict --pressures 40,0,0,0,50,0 --json                 s, vs python -c "import numpy"
 
     .venv/bin/python benchmarks/bench_speed.py [--before main] [--minutes 60] [--repeat 2]
+    .venv/bin/python benchmarks/bench_speed.py --quick     # a smoke run of every command
 """
 
 from __future__ import annotations
@@ -194,7 +195,13 @@ def main() -> int:
     ap.add_argument(
         "--commands", default="predict-only,analyze,calibrate,startup", help="what to time"
     )
+    ap.add_argument(
+        "--quick", action="store_true",
+        help="a few seconds: a 30 s log, one run each, this tree against itself (no build)",
+    )  # fmt: skip
     args = ap.parse_args()
+    if args.quick:
+        args.minutes, args.repeat = 0.5, 1
     tmpdir = tempfile.TemporaryDirectory() if args.out is None else None
     tmp = Path(tmpdir.name) if tmpdir is not None else args.out
     tmp.mkdir(parents=True, exist_ok=True)
@@ -214,11 +221,16 @@ def main() -> int:
     )
     t = time.perf_counter()
     acc = 0
-    for i in range(10_000_000):  # the machine's speed, to read the figures by
+    steps = 1_000_000 if args.quick else 10_000_000
+    for i in range(steps):  # the machine's speed, to read the figures by
         acc += i
-    print(f"machine: a 10 M-step Python loop takes {time.perf_counter() - t:.2f} s, "
-          f"load average {os.getloadavg()[0]:.2f}")  # fmt: skip
-    trees = {"before": _tree(args.before, tmp), "after": ROOT}
+    print(f"machine: a {steps // 1_000_000} M-step Python loop takes "
+          f"{time.perf_counter() - t:.2f} s, load average {os.getloadavg()[0]:.2f}")  # fmt: skip
+    if args.quick:  # extracting and building --before takes longer than the whole quick run
+        print("quick: 'before' is this tree too (no git extraction, no build)")
+        trees = {"before": ROOT, "after": ROOT}
+    else:
+        trees = {"before": _tree(args.before, tmp), "after": ROOT}
     cmds = {
         "predict-only": lambda tag: [
             "-m",
@@ -264,7 +276,7 @@ def main() -> int:
             f"   after {n / best['after']:>9,.0f} samples/s ({best['after']:.1f} s)"
         )
     start: dict[str, float] = {}
-    for _ in range(max(3, args.repeat) if "startup" in wanted else 0):
+    for _ in range((1 if args.quick else max(3, args.repeat)) if "startup" in wanted else 0):
         for tag, argv in (
             ("numpy", ["-c", "import numpy"]),
             ("before", ["-m", "armctl", "predict", "--pressures", "40,0,0,0,50,0", "--json"]),

@@ -2,6 +2,7 @@
 reprojection RMS, tracking throughput; all on rendered 1600 x 1200 frames whose truth is known.
 
     .venv/bin/python benchmarks/bench_vision.py [--views 14] [--scenes 40] [--pairs 60] [--json]
+    .venv/bin/python benchmarks/bench_vision.py --quick     # a smoke run at 800 x 600
 
 1. Calibration: board views at known poses rendered through the paper's pair (lens
    distortion, blur 0.7 px, noise 2 grey levels, vignetting), calibrated by
@@ -41,8 +42,15 @@ def main() -> int:
     ap.add_argument("--scenes", type=int, default=40)
     ap.add_argument("--pairs", type=int, default=60)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument(
+        "--quick", action="store_true",
+        help="a few seconds: 800 x 600 frames, 5 views (2 held out), 3 scenes, 4 pairs",
+    )  # fmt: skip
     args = ap.parse_args()
-
+    W, H = (800, 600) if args.quick else (1600, 1200)
+    n_held = 2 if args.quick else 4
+    if args.quick:
+        args.views, args.scenes, args.pairs = 5, 3, 4
 
     from armctl.cameras.encode import encode_tiff
     from armctl.cameras.fake import rig_camera
@@ -62,11 +70,11 @@ def main() -> int:
     from armctl.vision.track import MarkerTracker, arm_reach_mm, detect_pair
     from armctl.vision.triangulate import Stereo
 
-    out: dict = {"resolution": [1600, 1200]}
-    cams = [rig_camera(i, 2, 1600, 1200) for i in range(2)]
+    out: dict = {"resolution": [W, H]}
+    cams = [rig_camera(i, 2, W, H) for i in range(2)]
     spec = BoardSpec()
     t0 = time.perf_counter()
-    poses = board_poses(cams[0], spec, args.views + 4, seed=11)
+    poses = board_poses(cams[0], spec, args.views + n_held, seed=11)
 
     def views_of(items):  # noqa: ANN001
         pairs = []
@@ -180,7 +188,7 @@ def main() -> int:
             out["throughput_pairs_per_s"],
         )
         print(
-            f"calibration ({c['views']} views, 1600x1200): RMS {c['rms_px']:.3f} px "
+            f"calibration ({c['views']} views, {W}x{H}): RMS {c['rms_px']:.3f} px "
             f"(target <= 0.2), baseline {c['baseline_mm']:.3f} mm "
             f"({c['baseline_error_pct']:.3f} %), "
             f"focal errors {', '.join(f'{v:.3f} %' for v in c['focal_error_pct'])}"
@@ -196,7 +204,7 @@ def main() -> int:
             "(target mean <= 0.3, max <= 0.6)"
         )
         print(
-            f"throughput at 1600x1200: {th['one_thread']:.1f} pairs/s (1 thread), "
+            f"throughput at {W}x{H}: {th['one_thread']:.1f} pairs/s (1 thread), "
             f"{th['two_threads']:.1f} (2 threads), {th['two_threads_from_tiff']:.1f} "
             "(2 threads, reading TIFF files); target >= 30"
         )

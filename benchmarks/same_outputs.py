@@ -5,6 +5,7 @@ Runs both commands on each log with the code of ``--before`` (a git revision, ex
 the JSON printed (``elapsed_s``, a timing, left out) and the calibrated arm YAML (bytes).
 
     .venv/bin/python benchmarks/same_outputs.py [--before main] LOG [LOG ...]
+    .venv/bin/python benchmarks/same_outputs.py --quick [--before main]   # a fast s-motion run
 
 Exit status 0 when everything is the same, 1 otherwise (the differences are printed).
 """
@@ -45,12 +46,29 @@ def _json(text: str) -> object:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("logs", nargs="+", type=Path)
+    ap.add_argument("logs", nargs="*", type=Path)
     ap.add_argument("--before", default="main", help="git revision to compare with [main]")
+    ap.add_argument(
+        "--quick", action="store_true", help="a few seconds: on the log of a fast s-motion run"
+    )
     args = ap.parse_args()
+    if not args.logs and not args.quick:
+        ap.error("give LOG files, or --quick")
     same = True
     with tempfile.TemporaryDirectory() as tmp_name:
         tmp = Path(tmp_name)
+        if args.quick and not args.logs:
+            demo = tmp / "s-motion.mcap"
+            r = subprocess.run(
+                [PY, "-m", "armctl", "run", str(ROOT / "protocols" / "s-motion.yaml"),
+                 "--time-scale", "0.005", "--rate", "200", "--tracker", "fake", "--out",
+                 str(demo), "-q"],
+                capture_output=True, text=True, cwd=ROOT,
+            )  # fmt: skip
+            if r.returncode != 0:
+                print(f"the demo run failed: {r.stderr.strip()[:300]}")
+                return 1
+            args.logs = [demo]
         before = tmp / "before"
         before.mkdir()
         arch = subprocess.run(
