@@ -24,13 +24,14 @@ steps:
   - kind: ramp
     label: {label}
     target_kpa: {{s1c1: 20}}
-    duration_s: 0.1
+    duration_s: 0.2
   - kind: capture
     label: "[red]cap[/red] [rep 1/2]"
   - kind: vent
 """
 
-# near the limit, a chamber below the regulator's minimum, ends pressurised
+# no slew limit (the rig's default applies), near the limit, a chamber below the regulator's
+# minimum, ends pressurised
 WARN = """\
 name: warn
 rate_hz: 100
@@ -40,7 +41,7 @@ steps:
   - kind: ramp
     label: near the limit
     target_kpa: {s1c1: 78, s1c2: 0.5}
-    duration_s: 0.2
+    duration_s: 1.0
 """
 
 
@@ -225,7 +226,9 @@ def test_run_shows_the_dry_run_warnings(tmp: Path) -> None:
     proto = tmp / "warn.yaml"
     proto.write_text(WARN)
     dry = _json(armctl("run", str(proto), "--dry-run", "--json"))
-    assert len(dry["warnings"]) == 3
+    assert len(dry["warnings"]) == 4
+    assert "default slew limit of 100 kPa/s" in dry["warnings"][0]
+    assert dry["limits"]["max_slew_kpa_s"] == 100 and dry["limits"]["max_slew_from"] == "rig"
     out = tmp / "warn.mcap"
     r = armctl("run", str(proto), "--time-scale", "0.2", "--json", "--out", str(out))
     res = _json(r)

@@ -51,7 +51,9 @@ def ends(c) -> list[list[float]]:
     ],
 )
 def test_pressure_map_forms(arm, spec, expect):
-    c = comp(f"name: t\nsteps:\n  - kind: set\n    kpa: {spec}\n", arm)
+    # max_step_kpa admits the deliberate one-sample jumps (set jumps are slew-tested below)
+    text = f"name: t\nlimits: {{max_step_kpa: 30}}\nsteps:\n  - kind: set\n    kpa: {spec}\n"
+    c = comp(text, arm)
     assert ends(c) == [[float(x) for x in expect]]
 
 
@@ -59,6 +61,7 @@ def test_set_keeps_chambers_it_does_not_name(arm):
     c = comp(
         """
         name: t
+        limits: {max_step_kpa: 6}
         steps:
           - {kind: set, kpa: {s1c1: 5}}
           - {kind: set, kpa: {s2c2: 6}}
@@ -103,6 +106,7 @@ def test_settle_hold_becomes_a_settle_segment(arm):
         """
         name: t
         rate_hz: 200
+        limits: {max_step_kpa: 1}
         steps:
           - kind: set
             kpa: 1
@@ -124,6 +128,7 @@ def test_capture_marks_and_tags(arm):
     c = comp(
         """
         name: t
+        limits: {max_step_kpa: 3}
         steps:
           - {kind: set, kpa: {s1c1: 3}}
           - {kind: capture, label: here, tags: {pose: bent}}
@@ -142,6 +147,7 @@ def test_vent_all_or_some_at_once_or_over_time(arm):
     c = comp(
         """
         name: t
+        limits: {max_step_kpa: 4}
         steps:
           - {kind: set, kpa: 4}
           - {kind: vent, chambers: [s1c2, 6]}
@@ -220,6 +226,7 @@ def test_sweep_by_segments(arm):
             segments: [2, 1]
             segment_chambers: [2, 3]
             levels_kpa: [30]
+            rise_s: 0.5
         """,
         arm,
     )
@@ -354,7 +361,7 @@ def test_warnings(arm):
     c = comp(
         """
         name: t
-        limits: {max_pressure_kpa: 60}
+        limits: {max_pressure_kpa: 60, max_step_kpa: 58}
         steps:
           - {kind: set, kpa: {s1c1: 58, s2c1: 0.5}}
         """,
@@ -483,3 +490,88 @@ def test_size_bound_is_checked_before_unrolling(arm):
     assert e.line == 6 and f"more than {MAX_SEGMENTS}" in str(e)
     c = comp(text % 500, arm)
     assert len(c.schedule.segments) == 1001
+
+
+# -- the rig's default slew limit ------------------------------------------------------------
+def _rig_file(tmp_path, slew: str) -> str:
+    p = tmp_path / "rig.yaml"
+    p.write_text(
+        f"name: r\ndefault_max_slew_kpa_s: {slew}\nchannels: [{{}}, {{}}, {{}}, {{}}, {{}}, {{}}]\n"
+    )
+    return str(p)
+
+
+def test_a_protocol_without_a_slew_limit_gets_the_rigs_default(arm):
+    c = comp("name: t\nsteps:\n  - {kind: ramp, target_kpa: {s1c1: 50}, duration_s: 0.5}\n", arm)
+    assert c.rig.default_max_slew_kpa_s == 100.0
+    assert c.schedule.max_slew_kpa_s == 100.0
+    lim = c.schedule.meta["limits"]
+    assert (lim["max_slew_kpa_s"], lim["max_slew_from"]) == (100.0, "rig")
+    s = summarize(c)
+    assert (s["limits"]["max_slew_kpa_s"], s["limits"]["max_slew_from"]) == (100.0, "rig")
+    assert "no limits.max_slew_kpa_s" in c.warnings[0]
+    assert "100 kPa/s" in c.warnings[0] and "rig built-in" in c.warnings[0]
+    # the protocol's own limit wins, with no warning
+    c = comp(
+        "name: t\nlimits: {max_slew_kpa_s: 400}\n"
+        "steps:\n  - {kind: ramp, target_kpa: {s1c1: 50}, duration_s: 0.125}\n",
+        arm,
+    )
+    assert c.schedule.max_slew_kpa_s == 400.0
+    assert c.schedule.meta["limits"]["max_slew_from"] == "protocol"
+    assert not any("max_slew_kpa_s" in w for w in c.warnings)
+
+
+def test_the_default_refuses_a_one_sample_jump_and_fast_ramps(arm):
+    e = err("name: t\nsteps:\n  - {kind: set, kpa: {s1c1: 60}}\n", arm)
+    assert "6000 kPa/s" in str(e) and "default_max_slew_kpa_s" in str(e)
+    assert e.field == "steps[0].kpa.s1c1" and e.line == 3 and e.exit_code == 2
+    e = err("name: t\nsteps:\n  - {kind: ramp, target_kpa: {s1c1: 50}, duration_s: 0.49}\n", arm)
+    assert "102.041 kPa/s" in str(e) and e.field == "steps[0].duration_s"
+    # max_step_kpa keeps its meaning: set jumps up to it are accepted whatever the slew
+    c = comp("name: t\nlimits: {max_step_kpa: 5}\nsteps:\n  - {kind: set, kpa: {s1c1: 5}}\n", arm)
+    assert ends(c) == [[5, 0, 0, 0, 0, 0]]
+    assert "max_step_kpa" in str(
+        err("name: t\nlimits: {max_step_kpa: 5}\nsteps:\n  - {kind: set, kpa: {s1c1: 6}}\n", arm)
+    )
+    # venting stays exempt
+    c = comp(
+        "name: t\nsteps:\n  - {kind: ramp, target_kpa: 80, duration_s: 0.8}\n  - {kind: vent}\n",
+        arm,
+    )
+    assert ends(c)[-1] == [0] * 6
+
+
+def test_the_default_comes_from_the_rig_file(arm, tmp_path):
+    rig = _rig_file(tmp_path, "20")
+    text = "name: t\nsteps:\n  - {kind: ramp, target_kpa: {s2c2: 40}, duration_s: %s}\n"
+    c = comp(text % "2", arm, rig=rig)
+    assert c.schedule.max_slew_kpa_s == 20.0 and rig in c.warnings[0]
+    e = err(text % "1.5", arm, rig=rig)
+    assert "26.6667 kPa/s" in str(e) and f"rig {rig}" in str(e)
+
+
+@pytest.mark.parametrize("value", ["-5", "0", ".nan", ".inf", "fast", "true"])
+def test_bad_rig_defaults_are_exit_2_naming_the_rig_field(arm, tmp_path, value, capsys):
+    rig = _rig_file(tmp_path, value)
+    e = err("name: t\nsteps: [{kind: vent}]\n", arm, rig=rig)
+    assert e.exit_code == 2 and e.file == rig and e.line == 2
+    assert e.field == "default_max_slew_kpa_s"
+    from armctl.cli.main import main
+
+    p = tmp_path / "p.yaml"
+    p.write_text("name: t\nsteps: [{kind: vent}]\n")
+    with pytest.raises(SystemExit) as ei:
+        main(["run", str(p), "--rig", rig, "--dry-run"])
+    assert ei.value.code == 2
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert len(lines) == 1 and f"{rig}:2:" in lines[0] and "default_max_slew_kpa_s" in lines[0]
+
+
+def test_a_rig_object_with_a_bad_default_is_refused(arm):
+    from armctl.hal.rig import load_rig
+
+    rig = load_rig(None)
+    rig.default_max_slew_kpa_s = float("nan")  # assigned after validation
+    e = err("name: t\nsteps: [{kind: vent}]\n", arm, rig=rig)
+    assert e.field == "default_max_slew_kpa_s" and e.exit_code == 2

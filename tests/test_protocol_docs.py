@@ -26,7 +26,9 @@ def _as_protocol(block: str) -> str | None:
         return "name: doc\n" + block + "steps:\n  - kind: vent\n"
     if block.startswith("kpa:"):  # the pressure-map gallery: one `set` per line
         lines = [ln.split("#")[0].strip() for ln in block.splitlines() if ln.strip()]
-        return "name: doc\nsteps:\n" + "".join(f"  - kind: set\n    {ln}\n" for ln in lines)
+        # the gallery shows map syntax, so its jumps are declared deliberate (max_step_kpa)
+        head = "name: doc\nlimits: {max_step_kpa: 40}\nsteps:\n"
+        return head + "".join(f"  - kind: set\n    {ln}\n" for ln in lines)
     return None
 
 

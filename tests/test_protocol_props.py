@@ -18,6 +18,9 @@ from tests._protocol_helpers import NAMES, expand
 KPA = st.floats(0, 80, allow_nan=False).map(lambda x: round(x, 3))
 DUR = st.floats(0.05, 1.5, allow_nan=False).map(lambda x: round(x, 4))
 RATES = st.sampled_from([20.0, 50.0, 100.0, 250.0])
+#: For the tests of structure (not of the slew limit, tested on its own below): random jumps
+#: and ramps break the rig's default slew limit, so these protocols state a loose one.
+LOOSE = {"max_slew_kpa_s": 100_000}
 
 
 @pytest.fixture(scope="module")
@@ -78,7 +81,7 @@ def targets(s: dict) -> list[float]:
 
 @given(steps=steps, rate=RATES)
 def test_commands_stay_within_segments_and_targets(arm, steps, rate):
-    text = yaml.safe_dump({"name": "p", "rate_hz": rate, "steps": steps})
+    text = yaml.safe_dump({"name": "p", "rate_hz": rate, "limits": LOOSE, "steps": steps})
     c = compile_protocol(loads_protocol(text, "p.yaml"), arm)
     sch = c.schedule
     cmd = expand(sch)
@@ -115,7 +118,7 @@ def test_commands_stay_within_segments_and_targets(arm, steps, rate):
 
 @given(steps=steps, scale=st.sampled_from([0.001, 0.01, 0.1, 0.5, 2.0]))
 def test_time_scale_keeps_pressures_and_order(arm, steps, scale):
-    text = yaml.safe_dump({"name": "p", "steps": steps})
+    text = yaml.safe_dump({"name": "p", "limits": LOOSE, "steps": steps})
     pf = loads_protocol(text, "p.yaml")
     full = compile_protocol(pf, arm)
     fast = compile_protocol(pf, arm, time_scale=scale)
@@ -207,7 +210,7 @@ def test_sweeps_visit_every_point_once_and_capture_at_the_level(
     }
     if settle:
         sweep["settle"] = {"tol_kpa": 1, "settle_s": 0.05, "timeout_s": 0.3}
-    text = yaml.safe_dump({"name": "p", "steps": [sweep]})
+    text = yaml.safe_dump({"name": "p", "limits": LOOSE, "steps": [sweep]})
     c = compile_protocol(loads_protocol(text, "p.yaml"), arm)
     pts = [(s.tags["group"], s.tags["level_index"], s.tags["repetition"]) for s in c.steps]
     expect = {

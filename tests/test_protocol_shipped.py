@@ -126,3 +126,18 @@ def test_time_scale_shrinks_every_duration(path, arm, compiled):
     slack = len(full.schedule.segments)
     assert fast.schedule.max_samples <= 0.01 * full.schedule.max_samples + slack
     assert summarize(fast)["nominal_duration_s"] == summarize(full)["total_duration_s"]
+
+
+@pytest.mark.parametrize("path", shipped(), ids=lambda p: p.name)
+def test_shipped_protocols_pass_the_rigs_default_slew_limit(path):
+    """Without their own max_slew_kpa_s, every shipped protocol still compiles under the
+    built-in rig's default (so the default protects without refusing the lab's protocols)."""
+    import yaml
+
+    from armctl.protocol import loads_protocol
+
+    doc = yaml.safe_load(path.read_text(encoding="utf-8"))
+    doc.setdefault("limits", {}).pop("max_slew_kpa_s", None)
+    c = compile_protocol(loads_protocol(yaml.safe_dump(doc), path))
+    assert c.schedule.meta["limits"]["max_slew_from"] == "rig"
+    assert c.schedule.max_slew_kpa_s == 100.0

@@ -3,6 +3,11 @@
 # ADC on every monitor output. Chamber order is segment-major: s1c1, s1c2, s1c3, s2c1, ...
 # Every field is documented in docs/hardware.md.
 name: paper-rig-6x-itv0030
+# The slew limit (kPa/s) of every protocol that sets no limits.max_slew_kpa_s. The ITV0030
+# answers a step within about 0.1 s: at 100 kPa/s a command moves at most 10 kPa in that
+# time, so the measured pressure keeps up and a soft chamber is never shock-inflated. The
+# shipped protocols move at 50-100 kPa/s.
+default_max_slew_kpa_s: 100
 defaults:
   part: ITV0030-2BL
   model: ITV0030

@@ -8,6 +8,7 @@ entry per channel in segment-major chamber order, each optionally overriding ``d
     channels: [{name: s1c1}, {name: s1c2}, ...]
     board: {baud: 115200, watchdog_ms: 500, banner_timeout_s: 3.0}
     sim: {tau_s: 0.15, noise_kpa: 0.2}
+    default_max_slew_kpa_s: 100   # for protocols without limits.max_slew_kpa_s
 
 ``load_rig(None)`` returns the built-in rig (six ITV0030-2BL, 0-5 V input, 12-bit DAC,
 1-5 V monitor read by a 12-bit ADC). Every field is documented in docs/hardware.md.
@@ -169,8 +170,22 @@ class SimConfig(_Strict):
     fault_tol_fs: float = Field(0.02, gt=0.0, le=1.0, description="monitor error tolerated")
 
 
+#: The slew limit a protocol without ``limits.max_slew_kpa_s`` gets (kPa/s): an ITV0030
+#: follows a step within about 0.1 s, so at 100 kPa/s the command moves at most 10 kPa per
+#: response time and the measured pressure (what the interlock watches) keeps up with it; the
+#: shipped protocols move at 50-100 kPa/s. docs/hardware.md gives the long form.
+DEFAULT_MAX_SLEW_KPA_S = 100.0
+
+
 class RigConfig(_Strict):
     name: str = "rig"
+    default_max_slew_kpa_s: float = Field(
+        DEFAULT_MAX_SLEW_KPA_S,
+        strict=True,
+        gt=0.0,
+        allow_inf_nan=False,
+        description="slew limit (kPa/s) for protocols without limits.max_slew_kpa_s",
+    )
     defaults: ChannelConfig = Field(default_factory=ChannelConfig)
     channels: list[ChannelConfig] = Field(min_length=1, max_length=32)
     board: BoardConfig = Field(default_factory=BoardConfig)

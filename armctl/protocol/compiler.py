@@ -12,10 +12,11 @@ Rules (docs/protocols.md has the long form):
   executed in one sample.
 * ``limits.max_slew_kpa_s`` bounds every change except venting: a ramp's slope
   (change / its nominal duration, after rounding to whole samples) and a ``set`` jump, which
-  counts as a ramp over one sample period (change x rate_hz). ``limits.max_step_kpa`` bounds
-  the change between two consecutive samples; with it, ``set`` jumps up to max_step_kpa are
-  accepted whatever the slew limit. Nothing is ever clamped or slowed down silently: a
-  violation is an error.
+  counts as a ramp over one sample period (change x rate_hz). A protocol without it gets the
+  rig file's ``default_max_slew_kpa_s`` (and a warning saying so). ``limits.max_step_kpa``
+  bounds the change between two consecutive samples; with it, ``set`` jumps up to
+  max_step_kpa are accepted whatever the slew limit. Nothing is ever clamped or slowed down
+  silently: a violation is an error.
 * ``vent`` (and a sweep's vent phase) is exempt from slew and step limits: 0 kPa is the safe
   state the runner also commands on every exit.
 * Durations are rounded to the nearest whole sample at ``rate_hz``; at nominal timing a
@@ -488,6 +489,38 @@ def _max_pressure(pf: ProtocolFile, shape: ch.ChamberShape, rig: Any) -> np.ndar
     return lim
 
 
+@dataclass(frozen=True)
+class SlewLimit:
+    """The slew limit in force: the protocol's ``limits.max_slew_kpa_s``, else the rig's
+    ``default_max_slew_kpa_s``."""
+
+    kpa_s: float
+    source: str  # "protocol" | "rig"
+    rig: str  # the rig file (or "built-in")
+
+    def name(self) -> str:
+        if self.source == "protocol":
+            return f"limits.max_slew_kpa_s ({self.kpa_s:g} kPa/s)"
+        return (
+            f"the rig's default slew limit ({self.kpa_s:g} kPa/s, default_max_slew_kpa_s of "
+            f"rig {self.rig}; the protocol sets no limits.max_slew_kpa_s)"
+        )
+
+
+def _slew_limit(pf: ProtocolFile, rig: Any) -> SlewLimit:
+    src = str(getattr(rig, "source", "?"))
+    if pf.model.limits.max_slew_kpa_s is not None:
+        return SlewLimit(float(pf.model.limits.max_slew_kpa_s), "protocol", src)
+    v = rig.default_max_slew_kpa_s
+    if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v) or v <= 0:
+        raise InputError(
+            f"must be a number of kPa/s above 0, got {v!r}",
+            file=None if src == "built-in" else src,
+            field="default_max_slew_kpa_s",
+        )
+    return SlewLimit(float(v), "rig", src)
+
+
 def _check_drafts(
     cp: _Compiler,
     drafts: list[_Draft],
@@ -495,6 +528,7 @@ def _check_drafts(
     lo: np.ndarray,
     hi: np.ndarray,
     arm_source: str,
+    slew: SlewLimit,
 ) -> None:
     pf, names, rate = cp.pf, cp.names, cp.rate
     limits = pf.model.limits
@@ -550,10 +584,8 @@ def _check_drafts(
                     f"({limits.max_step_kpa:g} kPa)",
                     where,
                 )
-            if (
-                limits.max_slew_kpa_s is not None
-                and slope[c] > limits.max_slew_kpa_s * (1 + 1e-9)
-                and not (d.kind == "set" and limits.max_step_kpa is not None)
+            if slope[c] > slew.kpa_s * (1 + 1e-9) and not (
+                d.kind == "set" and limits.max_step_kpa is not None
             ):
                 how = (
                     f"a jump of {delta[c]:g} kPa in one sample ({1 / rate:g} s)"
@@ -561,8 +593,7 @@ def _check_drafts(
                     else f"{delta[c]:g} kPa in {d.n_nominal / rate:g} s"
                 )
                 raise pf.error(
-                    f"{names[c]} slews at {slope[c]:g} kPa/s ({how}), above "
-                    f"limits.max_slew_kpa_s ({limits.max_slew_kpa_s:g} kPa/s)",
+                    f"{names[c]} slews at {slope[c]:g} kPa/s ({how}), above {slew.name()}",
                     where,
                 )
 
@@ -600,6 +631,15 @@ def _warnings(cp: _Compiler, drafts: list[_Draft], max_kpa: np.ndarray, rig: Any
             f"the protocol ends pressurised ({held} kPa); the runner vents every chamber at the end"
         )
     return out
+
+
+def _slew_warning(slew: SlewLimit) -> list[str]:
+    if slew.source == "protocol":
+        return []
+    return [
+        f"the protocol sets no limits.max_slew_kpa_s: every command is held to the rig's "
+        f"default slew limit of {slew.kpa_s:g} kPa/s (default_max_slew_kpa_s, rig {slew.rig})"
+    ]
 
 
 # -- entry point --------------------------------------------------------------------------
@@ -672,6 +712,7 @@ def compile_protocol(
     shape = ch.ChamberShape(n_seg, n_ch // n_seg)
     rig_obj = _load_rig(proto, rig, n_ch)
     max_kpa = _max_pressure(proto, shape, rig_obj)
+    slew = _slew_limit(proto, rig_obj)
     lo, hi = (np.asarray(x, dtype=float).reshape(n_ch) for x in arm_obj.pressure_range_kpa())
 
     cp = _Compiler(proto, shape, rate)
@@ -680,7 +721,7 @@ def compile_protocol(
     cp.run(list(proto.model.steps), ("steps",))
     if not cp.drafts:  # pragma: no cover - steps has min_length 1 and every step adds a draft
         raise proto.error("the protocol has no steps", ("steps",))
-    _check_drafts(cp, cp.drafts, max_kpa, lo, hi, str(getattr(arm_obj, "source", "?")))
+    _check_drafts(cp, cp.drafts, max_kpa, lo, hi, str(getattr(arm_obj, "source", "?")), slew)
 
     segments: list[Segment] = []
     for d in cp.drafts:
@@ -722,7 +763,8 @@ def compile_protocol(
         "time_scale": time_scale,
         "limits": {
             "max_pressure_kpa": max_kpa.tolist(),
-            "max_slew_kpa_s": m.limits.max_slew_kpa_s,
+            "max_slew_kpa_s": slew.kpa_s,
+            "max_slew_from": slew.source,
             "max_step_kpa": m.limits.max_step_kpa,
         },
         "steps": [
@@ -736,7 +778,7 @@ def compile_protocol(
         n_channels=n_ch,
         segments=tuple(segments),
         max_pressure_kpa=max_kpa,
-        max_slew_kpa_s=m.limits.max_slew_kpa_s,
+        max_slew_kpa_s=slew.kpa_s,
         meta=meta,
     )
     return Compiled(
@@ -748,5 +790,5 @@ def compile_protocol(
         steps=cp.steps,
         segment_locs=[d.loc for d in cp.drafts],
         nominal_samples=[d.n_nominal for d in cp.drafts],
-        warnings=_warnings(cp, cp.drafts, max_kpa, rig_obj),
+        warnings=_slew_warning(slew) + _warnings(cp, cp.drafts, max_kpa, rig_obj),
     )

@@ -103,6 +103,7 @@ def summarize(compiled: Compiled) -> dict[str, Any]:
         "limits": {
             "max_pressure_kpa": [float(x) for x in sch.max_pressure_kpa],
             "max_slew_kpa_s": lim.get("max_slew_kpa_s"),
+            "max_slew_from": lim.get("max_slew_from"),  # "protocol" or "rig" (its default)
             "max_step_kpa": lim.get("max_step_kpa"),
         },
         "n_captures": len(captures),
