@@ -98,8 +98,9 @@ def test_windows_without_captures_use_settled_holds() -> None:
 
 def test_trial_without_markers_is_reported() -> None:
     ws = [Window(0, 10, 40.0, 1, "a", {}), Window(10, 20, 40.0, 2, "b", {})]
-    trials, warns = trials_from_arrays(
+    trials, warns, dropped = trials_from_arrays(
         ws, np.arange(20), np.zeros((20, 3)), np.arange(5), np.ones((5, 3))
     )
     assert len(trials) == 1 and trials[0].error_mm == pytest.approx(np.sqrt(3))
     assert len(warns) == 1 and "no tip markers" in warns[0]
+    assert dropped == [ws[1]]

@@ -1,13 +1,15 @@
-"""``armctl analyze LOG``: location error per pressure level (paper Fig. 6) from a run log.
+"""``armctl analyze LOG``: location error per commanded group (paper Fig. 6) from a run log.
 
 Predicted tip: ``/prediction/state`` with source ``measured`` (the model's prediction from the
 measured pressures, what the paper's MATLAB simulation did with measured lengths). Measured
 tip: the ``tip`` marker of ``/markers/measured`` (the fake tracker or an imported CSV). Trials
-and windows: :mod:`armctl.analysis.location_error`.
+and windows: :mod:`armctl.analysis.trial_windows`; statistics:
+:mod:`armctl.analysis.location_error`; the plot: :mod:`armctl.analysis.fig6_plot`.
 """
 
 from __future__ import annotations
 
+import math
 import re
 import time
 from pathlib import Path
@@ -18,6 +20,56 @@ import numpy as np
 from armctl.errors import InputError
 
 TIP_MARKER = "tip"
+
+
+def tracker_period_samples(markers: Any, rate_hz: float, meta_rate_hz: str | None) -> int:
+    """One tracker period in samples, as the log has it: the longest of the marker channel's
+    ``rate_hz`` metadata (the fake tracker writes it) and the spacing of 99 % of the marker
+    samples (a tracker on its own clock gives 1-3 samples between markers at 50 Hz and
+    100 Hz)."""
+    try:
+        hz = float(meta_rate_hz) if meta_rate_hz else math.nan
+    except ValueError:
+        hz = math.nan
+    period = max(1, math.ceil(rate_hz / hz - 1e-9)) if math.isfinite(hz) and hz > 0 else 1
+    s = np.unique(np.asarray(markers.sample, dtype=np.int64))
+    if len(s) > 1:
+        period = max(period, int(np.ceil(np.quantile(np.diff(s), 0.99))))
+    return period
+
+
+def _marker_error(marker: str, have: list[str], n_segments: int | None, path: str) -> InputError:
+    """The error for a marker the log does not have, naming the valid ones."""
+    valid = [TIP_MARKER] + ([f"s{k}_end" for k in range(1, n_segments)] if n_segments else [])
+    listed = ", ".join(valid) if n_segments else ", ".join(sorted(have)) or "none"
+    end = re.fullmatch(r"s(\d+)_end", marker)
+    if n_segments and end is not None and int(end.group(1)) == n_segments:
+        return InputError(
+            f"{marker!r}: on this {n_segments}-segment arm the end of the last segment is the "
+            f"'tip' marker (use --marker tip); valid markers: {listed}",
+            field="--marker",
+        )
+    if n_segments and end is not None and int(end.group(1)) > n_segments:
+        return InputError(
+            f"{marker!r}: the arm has {n_segments} segment(s); valid markers: {listed}",
+            field="--marker",
+        )
+    return InputError(
+        f"the log has no {marker!r} marker on /markers/measured (markers: "
+        f"{', '.join(sorted(have)) or 'none'}); run with --tracker fake or add a tracker "
+        "export with 'armctl import-markers'",
+        file=path,
+    )
+
+
+def _fix_hint(n: int, period: int, rate_hz: float) -> str:
+    ms = 1000.0 * period / rate_hz
+    return (
+        f"{n} trial(s) had no marker sample in their window: a capture needs a still period "
+        f"of at least one tracker period ({period} sample(s), {ms:g} ms) around it; in the "
+        "protocol put a hold before the capture (`- kind: hold` with `duration_s` or `settle`) "
+        "or give the capture a `duration_s`; in a sweep, use `settle` or `hold_s`"
+    )
 
 
 def analyze_log(
@@ -31,15 +83,11 @@ def analyze_log(
 ) -> dict[str, Any]:
     """Location error per commanded group. ``marker`` is compared with the matching
     prediction: ``tip`` with the predicted tip, ``s<k>_end`` with segment k's predicted end.
-    ``paper`` adds the paper's reported Fig. 6 values to the plot."""
-    from armctl.analysis.location_error import (
-        assign_chambers,
-        plot_groups,
-        summarize_trials,
-        trial_windows,
-        trials_from_arrays,
-    )
-    from armctl.analysis.logdata import load_run
+    ``paper`` adds the paper's reported Fig. 6 values to the plot when they apply."""
+    from armctl.analysis.fig6_plot import paper_comparable, plot_groups
+    from armctl.analysis.location_error import summarize_trials, trials_from_arrays
+    from armctl.analysis.logdata import TOPIC_MARKERS, load_run
+    from armctl.analysis.trial_windows import assign_chambers, trial_windows
     from armctl.outputs import PLOT_SUFFIXES, check_output
 
     if plot is not None:
@@ -51,29 +99,33 @@ def analyze_log(
     if marker != TIP_MARKER and end is None:
         raise InputError(
             f"{marker!r} has no prediction to compare with: use 'tip' or 's<k>_end' "
-            "(the end of segment k)",
+            "(the end of segment k, below the last)",
             field="--marker",
         )
-    data, _ = load_run(path, want_measured=False, want_segment_ends=end is not None)
+    data, log = load_run(path, want_measured=False, want_segment_ends=end is not None)
     if data.predicted_tip is None or len(data.predicted_tip) == 0:
         raise InputError(
             "the log has no tip predictions (/prediction/state): run with "
             "predictions on, or make them with 'armctl replay --predict-only'",
             file=str(path),
         )
+    n_seg = len(data.predicted_ends) or None
     if marker not in data.markers:
-        have = ", ".join(sorted(data.markers)) or "none"
-        raise InputError(
-            f"the log has no {marker!r} marker on /markers/measured (markers: {have}); run "
-            "with --tracker fake or add a tracker export with 'armctl import-markers'",
-            file=str(path),
-        )
+        raise _marker_error(marker, list(data.markers), n_seg, str(path))
     n_total = int(data.command.sample[-1]) + 1 if len(data.command) else 0
-    windows = trial_windows(data.steps, data.captures, data.rate_hz, n_total, window_s)
+    mk = data.markers[marker]
+    info = log.topics().get(TOPIC_MARKERS)
+    period = tracker_period_samples(
+        mk, data.rate_hz, (info.metadata or {}).get("rate_hz") if info is not None else None
+    )
+    windows = trial_windows(
+        data.steps, data.captures, data.rate_hz, n_total, window_s, min_samples=period
+    )
     if not windows:
         raise InputError(
-            "no pressure levels to analyse: the protocol's steps carry no "
-            "level_kpa tags (use a sweep step)",
+            "nothing to analyse: the log has no capture marks and no hold steps with a "
+            "level_kpa tag (add `- kind: capture` steps where the arm is still, or use a "
+            "sweep step)",
             file=str(path),
         )
     pred = data.predicted_tip if end is None else data.predicted_ends.get(marker)
@@ -87,10 +139,22 @@ def analyze_log(
     if len(names) != data.n_channels:
         names = [f"ch{i + 1}" for i in range(data.n_channels)]
     assign_chambers(windows, data.command.sample, data.command.values, names)
-    mk = data.markers[marker]
-    trials, warnings = trials_from_arrays(windows, pred.sample, pred.values, mk.sample, mk.values)
+    trials, warnings, no_markers = trials_from_arrays(
+        windows, pred.sample, pred.values, mk.sample, mk.values, marker=marker
+    )
+    if no_markers:
+        warnings.append(_fix_hint(len(no_markers), period, data.rate_hz))
     out = summarize_trials(trials)
     protocol = data.metadata.get("run", {}).get("protocol") or Path(path).stem
+    overlay: dict[str, Any] | None = None
+    if paper:
+        ok, why = paper_comparable(out["groups"])
+        overlay = {"drawn": bool(ok and plot is not None), "comparable": ok, "reason": why}
+        if why:
+            warnings.append(why)
+        elif plot is None:
+            overlay["reason"] = "--paper changes only the plot: add --plot FILE.png"
+            warnings.append(overlay["reason"])
     out.update(
         {
             "ok": True,
@@ -100,7 +164,9 @@ def analyze_log(
             "predicted": "tip" if end is None else f"segment {end.group(1)} end",
             "window_s": window_s,
             "rate_hz": data.rate_hz,
+            "tracker_period_samples": period,
             "samples": int(len(data.command)),
+            "paper_overlay": overlay,
             "warnings": warnings + list(data.notes),
             "truncated": data.truncated,
             "elapsed_s": round(time.perf_counter() - t0, 4),
@@ -118,7 +184,7 @@ def analyze_log(
             out["groups"],
             str(plot),
             title=f"Location error of the {what}: protocol {protocol} ({Path(path).name})",
-            paper=paper,
+            paper=bool(overlay and overlay["drawn"]),
             force=force,
         )
         out["plot"] = str(plot)

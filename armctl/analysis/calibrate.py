@@ -132,6 +132,23 @@ def ident_from_log(
     ), warnings
 
 
+def _distinct_outputs(paths: dict[str, str | Path | None]) -> None:
+    """Two outputs at one path would make the second write refuse after the first: refuse
+    up front."""
+    seen: dict[Path, str] = {}
+    for flag, p in paths.items():
+        if p is None:
+            continue
+        key = Path(p).resolve()
+        if key in seen:
+            raise InputError(
+                f"is also the {seen[key]} file: give each output its own path",
+                file=str(p),
+                field=flag,
+            )
+        seen[key] = flag
+
+
 def calibrate(
     source: str | Path,
     out: str | Path,
@@ -142,16 +159,18 @@ def calibrate(
     lengths_csv: str | Path | None = None,
     force: bool = False,
 ) -> dict[str, Any]:
+    """Fit, check, then write: every check that can refuse (exit 2) runs before the first
+    file is created, so a refusal leaves nothing behind."""
     from armctl.analysis.calibration_fit import (
         arm_config_with_fits,
+        arm_yaml,
         fit_segments,
         plot_fits,
         read_lengths_csv,
-        write_arm_yaml,
         write_lengths_csv,
     )
     from armctl.model import load_arm
-    from armctl.outputs import PLOT_SUFFIXES, check_output
+    from armctl.outputs import PLOT_SUFFIXES, check_output, write_output
 
     # every output is checked before any work (a bad --plot must not fail after -o is written)
     check_output(out, "--out", force=force)
@@ -159,12 +178,15 @@ def calibrate(
         check_output(plot, "--plot", force=force, suffix=PLOT_SUFFIXES)
     if lengths_csv is not None:
         check_output(lengths_csv, "--lengths-csv", force=force)
+    _distinct_outputs(
+        {"--out": out, "--plot": plot, "--lengths-csv": lengths_csv, "source": source}
+    )
     src = Path(source)
     warnings: list[str] = []
     is_log = False
     try:
-        with open(src, "rb") as f:
-            is_log = f.read(8) == b"\x89MCAP0\r\n"
+        with open(src, "rb") as fh:
+            is_log = fh.read(8) == b"\x89MCAP0\r\n"
     except FileNotFoundError:
         raise InputError("file not found", file=str(src)) from None
     except OSError as e:
@@ -188,9 +210,13 @@ def calibrate(
                 log = None
         rec, w = ident_from_log(src, base, window_s=window_s, log=log)
         warnings += w
-        if lengths_csv is not None:
-            write_lengths_csv(lengths_csv, rec, force=force)
     else:
+        if lengths_csv is not None:
+            raise InputError(
+                "--lengths-csv saves the lengths derived from a log's markers; the source is "
+                "already a lengths CSV",
+                field="--lengths-csv",
+            )
         if src.suffix.lower() == ".mcap":
             raise InputError("not an MCAP file (bad magic)", file=str(src))
         rec = read_lengths_csv(src)
@@ -203,16 +229,35 @@ def calibrate(
     for f in fits:
         warnings += f.warnings
     cfg = arm_config_with_fits(base.config, fits, name=f"{base.config.name}-calibrated")
+    fitted = [f.segment for f in fits]
+    from_base = [k for k in range(1, len(base.config.segments) + 1) if k not in fitted]
     header = (
         f"Arm calibrated by 'armctl calibrate' from {src.name}\n"
         f"(identification data: {len(rec.segment)} rows; base arm: {base.source}).\n"
-        "Fitted segments: " + ", ".join(str(f.segment) for f in fits) + ". Calibration tables:\n"
-        "mean length per pressure level, made monotone by isotonic regression; geometry\n"
-        "(chamber offset, angles, dead sections) is the base arm's."
+        "Fitted segments: "
+        + ", ".join(str(k) for k in fitted)
+        + ". "
+        + (
+            "Taken from the base arm (no pressurised rows in the data): segment(s) "
+            + ", ".join(str(k) for k in from_base)
+            + ".\n"
+            if from_base
+            else "\n"
+        )
+        + "Calibration tables: mean length per pressure level, made monotone by isotonic\n"
+        "regression; geometry (chamber offset, angles, dead sections) is the base arm's."
     )
-    arm = write_arm_yaml(out, cfg, header, force=force)
+    text, arm = arm_yaml(out, cfg, header)
+    # nothing above wrote a file; from here on only writing (a failure is exit 1)
+    write_output(out, text, force=force, flag="--out")
+    if lengths_csv is not None:
+        write_lengths_csv(lengths_csv, rec, force=force)
     if plot is not None:
-        plot_fits(fits, plot, title=f"Pressure-length calibration from {src.name}", force=force)
+        title = f"Pressure-length calibration from {src.name}"
+        if from_base:
+            which = ", ".join(map(str, from_base))
+            title += f"\nsegment(s) {which}: the base arm's (no data), not shown"
+        plot_fits(fits, plot, title=title, force=force)
     return {
         "ok": True,
         "source": str(src),
@@ -229,10 +274,13 @@ def calibrate(
             }
             for f in fits
         ],
+        "fitted_segments": fitted,
+        "segments_from_base_arm": from_base,
         "pressure_range_kpa": [
             float(np.min(arm.pressure_range_kpa()[0])),
             float(np.max(arm.pressure_range_kpa()[1])),
         ],
         "plot": None if plot is None else str(plot),
+        "lengths_csv": None if lengths_csv is None else str(lengths_csv),
         "warnings": warnings,
     }

@@ -134,9 +134,18 @@ def fit_curve(
 def fit_segments(
     rec: IdentRecord, rest_default_mm: dict[int, float] | None = None
 ) -> list[SegmentFit]:
-    """Fit the actuated and passive curves of every segment present in ``rec``."""
+    """Fit the actuated and passive curves of every segment with rows that pressurise one of
+    its chambers; a segment with only rest rows (or none) is not fitted (the caller takes it
+    from the base arm). InputError when no segment has such rows."""
     out: list[SegmentFit] = []
-    for seg in sorted({int(s) for s in rec.segment}):
+    pressurised = (rec.chamber >= 1) & (rec.chamber <= 3) & (rec.pressure_kpa > 0)
+    if not pressurised.any():
+        raise InputError(
+            "no rows with a pressurised chamber in any segment (identification data "
+            "pressurises one chamber of a segment at a time, as "
+            "protocols/identification.yaml does)"
+        )
+    for seg in sorted({int(s) for s in rec.segment[pressurised]}):
         m = rec.segment == seg
         ch = rec.chamber[m].astype(int)
         p = rec.pressure_kpa[m]
@@ -151,12 +160,6 @@ def fit_segments(
         else:
             raise InputError(f"segment {seg}: no 0 kPa rows and no rest length to start from")
         act = (ch >= 1) & (ch <= 3) & (p > 0)
-        if not act.any():
-            raise InputError(
-                f"segment {seg}: no rows with a pressurised chamber (identification data "
-                "pressurises one chamber of the segment at a time, as "
-                "protocols/identification.yaml does)"
-            )
         idx = np.nonzero(act)[0]
         a_len = ls[idx, ch[idx] - 1]
         others = np.array([[j for j in range(3) if j != c - 1] for c in ch[idx]])
@@ -340,12 +343,12 @@ def arm_config_with_fits(
     return cfg
 
 
-def write_arm_yaml(path: str | Path, cfg: dict[str, Any], header: str, force: bool = False) -> Any:
-    """Write the arm YAML (validated by loading it back first); returns the Arm."""
+def arm_yaml(path: str | Path, cfg: dict[str, Any], header: str) -> tuple[str, Any]:
+    """(the arm YAML text, the Arm loaded back from it): InputError, before anything is
+    written, when the fitted calibration is not a usable arm."""
     import yaml
 
     from armctl.model import arm_from_text
-    from armctl.outputs import write_output
 
     text = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
     text += yaml.safe_dump(cfg, sort_keys=False, default_flow_style=None, width=100)
@@ -353,5 +356,13 @@ def write_arm_yaml(path: str | Path, cfg: dict[str, Any], header: str, force: bo
         arm = arm_from_text(text, str(path))
     except InputError as e:
         raise InputError(f"the fitted calibration is not a usable arm: {e}") from None
+    return text, arm
+
+
+def write_arm_yaml(path: str | Path, cfg: dict[str, Any], header: str, force: bool = False) -> Any:
+    """Write the arm YAML (validated by loading it back first); returns the Arm."""
+    from armctl.outputs import write_output
+
+    text, arm = arm_yaml(path, cfg, header)
     write_output(path, text, force=force, flag="--out")
     return arm

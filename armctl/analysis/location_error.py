@@ -1,32 +1,44 @@
 """Location error as in the paper's Fig. 6, and repeatability across repetitions.
 
-A *trial* is one measurement point of a protocol: a pressure level (``level_kpa`` tag of the
-protocol step) and a repetition, with the predicted tip (the model's prediction from the
-MEASURED pressures) and the measured tip marker, each averaged over the trial's window.
-Following the paper's definition, the trial's location error is the Euclidean distance between
-the theoretical point and the average of the experimental points.
+A *trial* is one measurement point of a protocol (a capture mark, see
+:mod:`armctl.analysis.trial_windows`): what was commanded (a sweep's ``level_kpa`` tag, else
+the chambers above 0 kPa at the capture and their levels) and a repetition, with the predicted
+tip (the model's prediction from the MEASURED pressures) and the measured tip marker, each
+averaged over the trial's window. Following the paper's definition, the trial's location error
+is the Euclidean distance between the theoretical point and the average of the experimental
+points.
 
-Per group of trials that commanded the same thing (sweep, chambers, level; see
-:data:`GROUPING`) we report n (trials), mean, SD (sample SD, ddof=1; 0 for one trial), max
-and min of the error, and the repeatability: per-axis SD of the measured tip across
-repetitions and its
-RMS distance from the group's mean measured point.
-
-Windows (how samples are picked, see :func:`trial_windows`): every capture mark opens a window
-from its sample over the still period that follows (the capture segment and the hold segments
-of the same protocol step after it, pressures unchanged), at most ``window_s`` long; without
-capture marks, the last ``window_s`` of every hold/settle step that carries a ``level_kpa``
-tag (rest and vent phases excluded).
+Per group of trials that commanded the same thing (see :data:`GROUPING`) we report n (trials),
+mean, SD (sample SD, ddof=1), max and min of the error, and the repeatability: per-axis SD of
+the measured tip across repetitions and its RMS and largest distance from the group's mean
+measured point. With one trial the SD and the repeatability are undefined: ``None`` (JSON
+``null``), never 0.
 """
 
 from __future__ import annotations
 
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from armctl.analysis.trial_windows import Window, assign_chambers, trial_windows
+
+__all__ = [
+    "GROUPING",
+    "Trial",
+    "Window",
+    "assign_chambers",
+    "group_key",
+    "group_name",
+    "group_stats",
+    "summarize_trials",
+    "trial_windows",
+    "trials_from_arrays",
+]
+
+GroupKey = tuple[str, tuple[str, ...], float, tuple[float, ...]]
 
 
 @dataclass
@@ -42,6 +54,8 @@ class Trial:
     n_measured: int = 0
     tags: dict[str, Any] = field(default_factory=dict)
     chambers: tuple[str, ...] = ()
+    levels_kpa: tuple[float, ...] = ()  # commanded level of each chamber at the capture
+    level_tagged: bool = True  # level_kpa is the step's tag (else: from the commands)
 
     @property
     def error_mm(self) -> float:
@@ -59,27 +73,41 @@ class Trial:
             "error_mm": self.error_mm,
             "n_predicted": self.n_predicted,
             "n_measured": self.n_measured,
+            "chambers": list(self.chambers),
+            "levels_kpa": [_finite_or_none(v) for v in self.levels_kpa],
         }
 
 
-def _sd(x: np.ndarray) -> float:
-    return float(np.std(x, ddof=1)) if len(x) > 1 else 0.0
+def _finite_or_none(v: float) -> float | None:
+    return float(v) if np.isfinite(v) else None
+
+
+def _sd(x: np.ndarray) -> float | None:
+    """Sample SD (ddof=1); None (undefined) for fewer than two values."""
+    return float(np.std(x, ddof=1)) if len(x) > 1 else None
 
 
 GROUPING = (
-    "trials are grouped by what was commanded: the sweep (its name), the chambers pressurised "
-    "together and the level; for tagged steps outside a sweep, the chambers above 0 kPa at "
-    "the window and the level_kpa tag"
+    "trials are grouped by what was commanded: in a sweep, the sweep (its name), the chambers "
+    "pressurised together and the level; outside a sweep, the chambers above 0 kPa at the "
+    "capture and their commanded levels (a level_kpa tag, where given, is the level)"
 )
 
 
-def group_key(t: Trial) -> tuple[str, tuple[str, ...], float]:
-    """What a trial commanded: (sweep name or '', chambers pressurised, level)."""
-    return (str(t.tags.get("sweep") or ""), tuple(t.chambers), t.level_kpa)
+def group_key(t: Trial) -> GroupKey:
+    """What a trial commanded: (sweep name or '', chambers pressurised, level, the chambers'
+    levels when they differ and no tag names the level, else ())."""
+    levels: tuple[float, ...] = ()
+    if not t.level_tagged and len(set(t.levels_kpa)) > 1:
+        levels = tuple(t.levels_kpa)
+    return (str(t.tags.get("sweep") or ""), tuple(t.chambers), t.level_kpa, levels)
 
 
-def group_name(key: tuple[str, tuple[str, ...], float]) -> str:
-    sweep, chambers, level = key
+def group_name(key: GroupKey) -> str:
+    sweep, chambers, level, levels = key
+    if levels:
+        what = " + ".join(f"{c} {v:g}" for c, v in zip(chambers, levels, strict=True))
+        return f"{sweep + ': ' if sweep else ''}{what} kPa"
     what = "+".join(chambers) or "no chamber"
     return f"{sweep + ': ' if sweep else ''}{what} {level:g} kPa"
 
@@ -89,25 +117,27 @@ def group_stats(trials: Sequence[Trial]) -> list[dict[str, Any]]:
 
     Groups come in protocol order of their (sweep, chambers), then by level."""
     first: dict[tuple[str, tuple[str, ...]], int] = {}
-    groups: dict[tuple[str, tuple[str, ...], float], list[Trial]] = {}
+    groups: dict[GroupKey, list[Trial]] = {}
     for t in trials:
         k = group_key(t)
         first.setdefault(k[:2], len(first))
         groups.setdefault(k, []).append(t)
     out: list[dict[str, Any]] = []
-    for key in sorted(groups, key=lambda k: (first[k[:2]], k[2])):
+    for key in sorted(groups, key=lambda k: (first[k[:2]], k[2], k[3])):
         group = groups[key]
         err = np.array([t.error_mm for t in group])
         meas = np.array([t.measured_mm for t in group])
         pred = np.array([t.predicted_mm for t in group])
         centre = meas.mean(axis=0)
         spread = np.linalg.norm(meas - centre, axis=1)
+        one = len(group) < 2
         out.append(
             {
                 "group": group_name(key),
                 "sweep": key[0] or None,
                 "chambers": list(key[1]),
                 "level_kpa": key[2],
+                "levels_kpa": [_finite_or_none(v) for v in group[0].levels_kpa],
                 "n": len(group),
                 "mean_mm": float(err.mean()),
                 "sd_mm": _sd(err),
@@ -117,8 +147,8 @@ def group_stats(trials: Sequence[Trial]) -> list[dict[str, Any]]:
                 "mean_measured_mm": centre.tolist(),
                 "repeatability": {
                     "measured_sd_mm": [_sd(meas[:, k]) for k in range(3)],
-                    "rms_from_mean_mm": float(np.sqrt(np.mean(spread**2))),
-                    "max_from_mean_mm": float(spread.max()),
+                    "rms_from_mean_mm": None if one else float(np.sqrt(np.mean(spread**2))),
+                    "max_from_mean_mm": None if one else float(spread.max()),
                 },
             }
         )
@@ -134,170 +164,11 @@ def summarize_trials(trials: Sequence[Trial]) -> dict[str, Any]:
         "groups": group_stats(trials),
         "overall": {
             "mean_mm": float(err.mean()) if len(err) else None,
-            "sd_mm": _sd(err) if len(err) else None,
+            "sd_mm": _sd(err),
             "max_mm": float(err.max()) if len(err) else None,
         },
         "trials": [t.as_dict() for t in trials],
     }
-
-
-def assign_chambers(
-    windows: Sequence[Window],
-    command_samples: np.ndarray,
-    command_kpa: np.ndarray,
-    names: Sequence[str],
-) -> None:
-    """Set each window's ``chambers``: the sweep's ``chambers`` tag, else the chambers
-    commanded above 0 kPa at the window's first sample."""
-    cs = np.asarray(command_samples, dtype=np.int64)
-    for w in windows:
-        tagged = w.tags.get("chambers")
-        if isinstance(tagged, list) and tagged:
-            w.chambers = tuple(str(c) for c in tagged)
-            continue
-        i = int(np.searchsorted(cs, w.start, side="right")) - 1
-        if 0 <= i < len(cs):
-            row = np.asarray(command_kpa[i], dtype=float)
-            w.chambers = tuple(n for n, v in zip(names, row, strict=False) if v > 0)
-
-
-# --- windows from the protocol's step and capture records ------------------------------------
-
-
-@dataclass
-class Window:
-    start: int
-    end: int  # exclusive
-    level_kpa: float
-    repetition: int | None
-    label: str
-    tags: dict[str, Any]
-    chambers: tuple[str, ...] = ()
-
-
-def _level(tags: dict[str, Any] | None) -> float | None:
-    if not tags:
-        return None
-    v = tags.get("level_kpa")
-    try:
-        return None if v is None else float(v)
-    except (TypeError, ValueError):
-        return None
-
-
-def _rep(tags: dict[str, Any]) -> int | None:
-    v = tags.get("repetition")
-    try:
-        return None if v is None else int(v)
-    except (TypeError, ValueError):
-        return None
-
-
-def trial_windows(
-    steps: Sequence[dict[str, Any]],
-    captures: Sequence[dict[str, Any]],
-    rate_hz: float,
-    n_samples_total: int,
-    window_s: float = 0.2,
-) -> list[Window]:
-    """Sample windows for the trials (see the module doc).
-
-    ``steps`` are ``armctl.ProtocolStep`` objects (sample, n_samples, step_index, tags),
-    ``captures`` ``armctl.Capture`` objects, both in log order.
-    """
-    win = max(1, int(round(window_s * rate_hz)))
-    steps = sorted(steps, key=lambda s: int(s.get("sample", 0)))
-    # a step's actual end: the next step's start (a settle may end early), else its n_samples
-    ends: list[int] = []
-    for i, s in enumerate(steps):
-        start = int(s.get("sample", 0))
-        planned = start + max(1, int(s.get("n_samples", 1) or 1))
-        nxt = int(steps[i + 1].get("sample", planned)) if i + 1 < len(steps) else planned
-        ends.append(min(planned, nxt) if i + 1 < len(steps) else min(planned, n_samples_total))
-    by_index: dict[int, tuple[dict[str, Any], int]] = {}
-    for s, e in zip(steps, ends, strict=True):
-        by_index.setdefault(int(s.get("step_index", -1)), (s, e))
-
-    out: list[Window] = []
-    tagged = [c for c in captures if _level(_merged_tags(c, by_index)) is not None]
-    if tagged:
-        spans = (
-            np.array([int(s.get("sample", 0)) for s in steps], dtype=np.int64),
-            np.array(ends, dtype=np.int64),
-        )
-        for c in tagged:
-            tags = _merged_tags(c, by_index)
-            start = int(c.get("sample", 0))
-            end = _still_end(steps, ends, spans, start, int(c.get("step_index", -1)))
-            end = max(start + 1, min(end, start + win))
-            out.append(
-                Window(
-                    start,
-                    end,
-                    _level(tags),
-                    _rep(tags),  # type: ignore[arg-type]
-                    str(c.get("label", "")),
-                    tags,
-                )
-            )
-        return out
-    for s, e in zip(steps, ends, strict=True):
-        tags = dict(s.get("tags") or {})
-        lv = _level(tags)
-        if lv is None or s.get("kind") not in (None, "hold", "settle", "capture"):
-            continue
-        if tags.get("phase") in ("rest", "vent", "rise"):
-            continue
-        start = max(int(s.get("sample", 0)), e - win)
-        if e > start:
-            out.append(Window(start, e, lv, _rep(tags), str(s.get("label", "")), tags))
-    return out
-
-
-_STILL = ("hold", "settle", "capture")
-
-
-def _still_end(
-    steps: Sequence[dict[str, Any]],
-    ends: Sequence[int],
-    spans: tuple[np.ndarray, np.ndarray],
-    sample: int,
-    step_index: int,
-) -> int:
-    """End of the still period a capture mark opens: the capture's own segment and the
-    following hold segments of the same protocol step (pressures unchanged). ``spans``:
-    (start, end) sample of each step, as arrays."""
-    i = _step_at(spans, sample)
-    if i is None:
-        return sample + 1
-    end = ends[i]
-    for j in range(i + 1, len(steps)):
-        s = steps[j]
-        tags = s.get("tags") or {}
-        if (
-            int(s.get("step_index", -2)) != step_index
-            or s.get("kind") not in _STILL
-            or tags.get("phase") in ("rest", "vent", "rise")
-        ):
-            break
-        end = ends[j]
-    return end
-
-
-def _merged_tags(c: dict[str, Any], by_index: dict[int, tuple[dict[str, Any], int]]) -> dict:
-    tags: dict[str, Any] = {}
-    step = by_index.get(int(c.get("step_index", -1)))
-    if step is not None:
-        tags.update(step[0].get("tags") or {})
-    tags.update(c.get("tags") or {})
-    return tags
-
-
-def _step_at(spans: tuple[np.ndarray, np.ndarray], sample: int) -> int | None:
-    """The first step whose [start, end) holds ``sample``."""
-    starts, ends = spans
-    hit = np.flatnonzero((starts <= sample) & (sample < ends))
-    return int(hit[0]) if len(hit) else None
 
 
 def trials_from_arrays(
@@ -306,8 +177,10 @@ def trials_from_arrays(
     pred_tip: np.ndarray,
     marker_samples: np.ndarray,
     marker_tip: np.ndarray,
-) -> tuple[list[Trial], list[str]]:
-    """Average predictions and tip markers inside each window. Returns (trials, warnings).
+    marker: str = "tip",
+) -> tuple[list[Trial], list[str], list[Window]]:
+    """Average predictions and markers inside each window. Returns (trials, warnings, the
+    windows skipped for want of markers).
 
     ``pred_samples`` (n,) int with ``pred_tip`` (n, 3); ``marker_samples`` (m,) with
     ``marker_tip`` (m, 3). Both sample arrays need not be sorted.
@@ -319,21 +192,25 @@ def trials_from_arrays(
     ms, mt = ms[mo], np.asarray(marker_tip, dtype=float).reshape(-1, 3)[mo]
     trials: list[Trial] = []
     warnings: list[str] = []
+    no_markers: list[Window] = []
     for w in windows:
+        level = 0.0 if w.level_kpa is None else float(w.level_kpa)
         a, b = np.searchsorted(ps, w.start), np.searchsorted(ps, w.end)
         c, d = np.searchsorted(ms, w.start), np.searchsorted(ms, w.end)
         pw = pt[a:b][np.isfinite(pt[a:b]).all(axis=1)]
         mw = mt[c:d][np.isfinite(mt[c:d]).all(axis=1)]
         if len(pw) == 0 or len(mw) == 0:
-            what = "predictions" if len(pw) == 0 else "tip markers"
+            what = "predictions" if len(pw) == 0 else f"{marker} markers"
+            if len(pw):
+                no_markers.append(w)
             warnings.append(
-                f"{w.label or 'trial'} ({w.level_kpa:g} kPa, samples {w.start}-{w.end}): "
+                f"{w.label or 'trial'} ({level:g} kPa, samples {w.start}-{w.end}): "
                 f"no {what} in the window, skipped"
             )
             continue
         trials.append(
             Trial(
-                level_kpa=w.level_kpa,
+                level_kpa=level,
                 repetition=w.repetition,
                 label=w.label,
                 sample_start=w.start,
@@ -344,93 +221,8 @@ def trials_from_arrays(
                 n_measured=len(mw),
                 tags=w.tags,
                 chambers=w.chambers,
+                levels_kpa=w.levels_kpa,
+                level_tagged=w.level_tagged,
             )
         )
-    return trials, warnings
-
-
-# The paper's Fig. 6 as its text reports it (S motion, five repetitions): the mean stays
-# below 5.8 mm up to 70 kPa (largest SD 0.59 mm at 60 kPa); 39.5 mm, SD 3.32 mm at 80 kPa.
-PAPER_FIG6 = {"below_mm_to_70": 5.8, "sd_60_mm": 0.59, "mean_80_mm": 39.5, "sd_80_mm": 3.32}
-
-
-def plot_groups(
-    groups: list[dict[str, Any]],
-    path: str | Path,
-    title: str,
-    *,
-    paper: bool = False,
-    force: bool = False,
-) -> None:
-    """Fig. 6-like plot: mean error per level with +-1 SD error bars, one line per commanded
-    chamber set (sweep and chambers), n written at each point."""
-    import matplotlib
-
-    from armctl.outputs import save_figure
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    series: dict[str, list[dict[str, Any]]] = {}
-    for g in groups:
-        name = (f"{g['sweep']}: " if g["sweep"] else "") + ("+".join(g["chambers"]) or "-")
-        series.setdefault(name, []).append(g)
-    fig, ax = plt.subplots(figsize=(6.0, 4.2), dpi=110)
-    many = len(series) > 8
-    for name, gs in series.items():
-        x = [g["level_kpa"] for g in gs]
-        y = [g["mean_mm"] for g in gs]
-        ax.errorbar(
-            x,
-            y,
-            yerr=[g["sd_mm"] for g in gs],
-            marker="o",
-            ms=3 if many else 5,
-            capsize=3 if many else 4,
-            lw=0.8 if many else 1.5,
-            label=None if many else f"{name}",
-        )
-        if not many:
-            for xi, yi, g in zip(x, y, gs, strict=True):
-                ax.annotate(
-                    f"n={g['n']}",
-                    (xi, yi),
-                    textcoords="offset points",
-                    xytext=(5, -10),
-                    fontsize=7,
-                    color="0.35",
-                )
-    if paper:
-        ax.errorbar(
-            [80.0],
-            [PAPER_FIG6["mean_80_mm"]],
-            yerr=[PAPER_FIG6["sd_80_mm"]],
-            marker="s",
-            color="0.4",
-            ls="none",
-            capsize=4,
-            label="paper, 80 kPa (mean, SD)",
-        )
-        ax.hlines(
-            PAPER_FIG6["below_mm_to_70"],
-            40,
-            70,
-            colors="0.4",
-            linestyles="--",
-            label=f"paper: below {PAPER_FIG6['below_mm_to_70']} mm up to 70 kPa",
-        )
-    ns = sorted({g["n"] for g in groups})
-    n_text = f"n = {ns[0]}" if len(ns) == 1 else f"n = {ns[0]}-{ns[-1]}"
-    note = f"error bars: \u00b11 SD (sample SD) over the trials of each point, {n_text} per point"
-    if many:
-        note += f"; {len(series)} chamber sets"
-    ax.set_xlabel("pressure level (kPa)")
-    ax.set_ylabel("location error (mm)")
-    ax.set_title(title, fontsize=10)
-    ax.margins(x=0.08)
-    ax.grid(alpha=0.3)
-    if not many or paper:
-        ax.legend(fontsize=7, loc="upper left")
-    fig.text(0.01, 0.01, note, fontsize=7, color="0.3")
-    fig.tight_layout(rect=(0, 0.04, 1, 1))
-    save_figure(fig, path, force=force)
+    return trials, warnings, no_markers

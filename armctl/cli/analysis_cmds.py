@@ -28,6 +28,11 @@ log's first capture mark (--align capture) or its first sample (--align start), 
 --offset-s."""
 
 
+def _mm(v: float | None) -> str:
+    """A figure in mm for a table; '-' where it is undefined (an SD of one trial)."""
+    return "-" if v is None else f"{v:.2f}"
+
+
 def _levels_table(rep: dict[str, Any], con: Any) -> None:
     from rich.table import Table
 
@@ -41,15 +46,20 @@ def _levels_table(rep: dict[str, Any], con: Any) -> None:
     for c in ("level kPa", "n", "mean mm", "SD mm", "max mm", "repeat. RMS mm"):
         t.add_column(c, justify="right")
     for g in rep["groups"]:
+        levels = [v for v in g.get("levels_kpa") or [] if v is not None]
+        if len(set(levels)) > 1:  # chambers at different levels: each one's level
+            chambers = " + ".join(f"{c} {v:g}" for c, v in zip(g["chambers"], levels, strict=False))
+        else:
+            chambers = "+".join(g["chambers"]) or "-"
         t.add_row(
             g["sweep"] or "-",
-            "+".join(g["chambers"]) or "-",
+            chambers,
             f"{g['level_kpa']:g}",
             str(g["n"]),
-            f"{g['mean_mm']:.2f}",
-            f"{g['sd_mm']:.2f}",
-            f"{g['max_mm']:.2f}",
-            f"{g['repeatability']['rms_from_mean_mm']:.2f}",
+            _mm(g["mean_mm"]),
+            _mm(g["sd_mm"]),
+            _mm(g["max_mm"]),
+            _mm(g["repeatability"]["rms_from_mean_mm"]),
         )
     con.print(t)
     con.print(f"groups: {rep['grouping']}")
@@ -60,7 +70,8 @@ def _levels_table(rep: dict[str, Any], con: Any) -> None:
 
 def _calib_human(rep: dict[str, Any], con: Any) -> None:
     con.print(
-        f"calibrated {len(rep['segments'])} segment(s) from {rep['rows']} rows "
+        f"calibrated {len(rep['segments'])} segment(s) (fitted: "
+        f"{', '.join(str(k) for k in rep['fitted_segments'])}) from {rep['rows']} rows "
         f"({rep['source_kind']}) -> {rep['out']}"
     )
     for s in rep["segments"]:
@@ -71,11 +82,18 @@ def _calib_human(rep: dict[str, Any], con: Any) -> None:
             f"(residual RMS {a['residual_rms_mm']:.3f} mm, max {a['residual_max_mm']:.3f})"
             f"; passive RMS {p['residual_rms_mm']:.3f} mm"
         )
+    for k in rep.get("segments_from_base_arm") or []:
+        con.print(
+            f"  segment {k}: from the base arm {rep['base_arm']} (no pressurised rows for it "
+            "in the data)"
+        )
     print_warnings(con, rep.get("warnings"))
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("analyze", help=ANALYZE_HELP)
+    @app.command(
+        "analyze", help=ANALYZE_HELP, short_help="Location error of a run log (paper Fig. 6)."
+    )
     def analyze(
         log: Path = typer.Argument(..., help="Run log (MCAP) with predictions and markers."),
         plot: Path = typer.Option(None, "--plot", help="Write a Fig. 6-like PNG."),
@@ -100,7 +118,9 @@ def register(app: typer.Typer) -> None:
         )
         emit(rep, as_json, lambda con: _levels_table(rep, con))
 
-    @app.command("calibrate", help=CALIBRATE_HELP)
+    @app.command(
+        "calibrate", help=CALIBRATE_HELP, short_help="Fit the pressure-to-length tables (Fig. 5)."
+    )
     def calibrate(
         source: Path = typer.Argument(..., help="Identification log (MCAP) or lengths CSV."),
         out: Path = typer.Option(..., "-o", "--out", help="Arm YAML to write."),
@@ -128,7 +148,9 @@ def register(app: typer.Typer) -> None:
         )
         emit(rep, as_json, lambda con: _calib_human(rep, con))
 
-    @app.command("import-markers", help=IMPORT_HELP)
+    @app.command(
+        "import-markers", help=IMPORT_HELP, short_help="Add a tracker's marker CSV to a log."
+    )
     def import_markers(
         log: Path = typer.Argument(..., help="Run log (MCAP); only read."),
         csv_file: Path = typer.Argument(..., help="Marker CSV (time_s,marker,x_mm,y_mm,z_mm)."),
