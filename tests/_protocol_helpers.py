@@ -131,43 +131,68 @@ class _Walk:
             else:
                 raise AssertionError(k)
 
+    def _point(self, st: dict, g: list[int], level: float, last: bool) -> None:
+        q = list(self.p)
+        for c in g:
+            q[c] = float(level)
+        self.to(q)
+        if st.get("rise_s", 0):
+            self.seconds(st["rise_s"])
+        else:
+            self.samples += 1
+        if "settle" in st:
+            self.seconds(st["settle"]["timeout_s"])
+        if st.get("capture", True):
+            self.captures += 1
+            self.samples += 1
+        if st.get("hold_s", 0):
+            self.seconds(st["hold_s"])
+        if not last:
+            return
+        q = list(self.p)
+        for c in g:
+            q[c] = 0.0
+        self.to(q)
+        if st.get("vent_s", 0):
+            self.seconds(st["vent_s"])
+        else:
+            self.samples += 1
+        if st.get("rest_s", 0):
+            self.seconds(st["rest_s"])
+
     def sweep(self, st: dict) -> None:
-        if "segments" in st:
+        """Samples, envelope and captures do not depend on the order of the points, so the
+        walk goes group by group (a staircase or a loop: levels in a row, one vent)."""
+        levels = st["levels_kpa"]
+        if isinstance(levels, dict):  # {chamber or "a+b": [levels]}
+            groups = [
+                ([c for r in str(k).split("+") for c in _chans(_ref(r))], v)
+                for k, v in levels.items()
+            ]
+        elif "segments" in st:
             per = st.get("segment_chambers", [1])
-            groups = [[(s - 1) * 3 + c - 1 for c in per] for s in st["segments"]]
+            groups = [([(s - 1) * 3 + c - 1 for c in per], levels) for s in st["segments"]]
         else:
             groups = [
-                [c for r in (g if isinstance(g, list) else [g]) for c in _chans(r)]
+                ([c for r in (g if isinstance(g, list) else [g]) for c in _chans(r)], levels)
                 for g in st["chambers"]
             ]
-        for _g in groups:
-            for level in st["levels_kpa"]:
-                for _r in range(st.get("repetitions", 1)):
-                    q = list(self.p)
-                    for c in _g:
-                        q[c] = float(level)
-                    self.to(q)
-                    if st.get("rise_s", 0):
-                        self.seconds(st["rise_s"])
-                    else:
-                        self.samples += 1
-                    if "settle" in st:
-                        self.seconds(st["settle"]["timeout_s"])
-                    if st.get("capture", True):
-                        self.captures += 1
-                        self.samples += 1
-                    if st.get("hold_s", 0):
-                        self.seconds(st["hold_s"])
-                    q = list(self.p)
-                    for c in _g:
-                        q[c] = 0.0
-                    self.to(q)
-                    if st.get("vent_s", 0):
-                        self.seconds(st["vent_s"])
-                    else:
-                        self.samples += 1
-                    if st.get("rest_s", 0):
-                        self.seconds(st["rest_s"])
+        mode = st.get("return", "vent")
+        for g, lv in groups:
+            for _r in range(st.get("repetitions", 1)):
+                if mode == "vent":
+                    for level in lv:
+                        self._point(st, g, level, last=True)
+                    continue
+                seq = list(lv) + (list(lv[-2::-1]) if mode == "down" else [])
+                for i, level in enumerate(seq):
+                    self._point(st, g, level, last=i == len(seq) - 1)
+
+
+def _ref(text: str):
+    """A chamber reference written as a mapping key: 4 -> 4, "s1c1" -> "s1c1"."""
+    t = text.strip().lower()
+    return int(t) if t.isdigit() else t
 
 
 def reference(path: Path) -> dict:

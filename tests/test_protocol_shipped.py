@@ -23,9 +23,15 @@ def compiled(arm):
     return {p.name: compile_protocol(load_protocol(p), arm) for p in shipped()}
 
 
-def test_the_four_protocols_ship():
+def test_the_five_protocols_ship():
     names = {p.name for p in shipped()}
-    assert {"demo.yaml", "identification.yaml", "s-motion.yaml", "workspace-sweep.yaml"} <= names
+    assert {
+        "demo.yaml",
+        "identification.yaml",
+        "s-motion.yaml",
+        "workspace-sweep.yaml",
+        "hysteresis.yaml",
+    } <= names
 
 
 @pytest.mark.parametrize("path", shipped(), ids=lambda p: p.name)
@@ -112,6 +118,41 @@ def test_workspace_sweep_covers_each_segment_and_both(compiled):
     assert len(single) == 12 * 4 and len(both) == 9 * 3
     assert {p.tags["segment"] for p in single} == {1, 2}
     assert all(p.tags["segments"] == [1, 2] and p.tags["segment"] is None for p in both)
+
+
+def test_hysteresis_loops_up_and_down_without_venting(compiled):
+    c = compiled["hysteresis.yaml"]
+    pts = _points(c, "hysteresis")
+    loop = [20, 40, 60, 80, 60, 40, 20]
+    assert len(pts) == 2 * 3 * len(loop)
+    # s1c1's three loops, then s2c1's: each loop up through the levels and back down
+    for k in range(6):
+        run = pts[k * 7 : (k + 1) * 7]
+        assert [p.tags["level_kpa"] for p in run] == loop
+        assert [p.tags["direction"] for p in run] == ["up"] * 4 + ["down"] * 3
+        assert {p.tags["repetition"] for p in run} == {k % 3 + 1}
+        assert {tuple(p.tags["chambers"]) for p in run} == {("s1c1",) if k < 3 else ("s2c1",)}
+    assert "hysteresis s1c1 60 kPa down rep 1/3" in pts[4].label
+    # the chamber is never vented inside a loop: one vent (and rest) per loop
+    segs = [s for s in c.schedule.segments if s.tags.get("sweep") == "hysteresis"]
+    assert sum(s.tags["phase"] == "vent" for s in segs) == 6
+    assert sum(s.tags["phase"] == "fall" for s in segs) == 6 * 3
+    cmd = expand(c.schedule)
+    ch = [NAMES.index("s1c1"), NAMES.index("s2c1")]
+    first_vent = next(i for i, s in enumerate(c.schedule.segments) if s.tags.get("phase") == "vent")
+    before = sum(s.n_samples for s in c.schedule.segments[:first_vent])
+    start = sum(s.n_samples for s in c.schedule.segments[:3])  # vent, rest, first rise
+    assert cmd[start:before, ch[0]].min() >= 20.0  # the first loop stays at or above 20 kPa
+    # at each capture only the group's chamber is at the point's level
+    for seg in (s for s in segs if s.capture):
+        expect = np.zeros(6)
+        expect[NAMES.index(seg.tags["chambers"][0])] = seg.tags["level_kpa"]
+        np.testing.assert_array_equal(seg.start_kpa, expect)
+    # every move between levels respects the protocol's 50 kPa/s
+    moving = [s for s in segs if s.tags["phase"] in ("rise", "fall")]
+    for seg in moving:
+        slope = np.abs(seg.end_kpa - seg.start_kpa).max() * c.schedule.rate_hz / seg.n_samples
+        assert slope <= 50.0 * (1 + 1e-9)
 
 
 @pytest.mark.parametrize("path", shipped(), ids=lambda p: p.name)

@@ -241,6 +241,17 @@ def parse_chamber_list(v: Any, loc: Loc) -> list[tuple[ChamberRef, Loc]]:
     return [(parse_ref(v, loc), loc)]
 
 
+def parse_group_key(key: Any, loc: Loc) -> list[tuple[ChamberRef, Loc]]:
+    """A key of a sweep's ``levels_kpa`` mapping: one chamber reference (``s1c1``, ``4``,
+    ``s2``, ``all``) or several joined by ``+`` (``s1c1+s1c2``), pressurised together."""
+    if isinstance(key, str) and "+" in key:
+        parts = [x.strip() for x in key.split("+")]
+        if any(not x for x in parts):
+            raise SpecError(f"a group joins chambers with '+' (s1c1+s1c2), got {key!r}", loc)
+        return [(parse_ref(x, loc), loc) for x in parts]
+    return [(parse_ref(key, loc), loc)]
+
+
 def resolve_ref(ref: ChamberRef, loc: Loc, shape: ChamberShape) -> list[int]:
     """Channel indices (0-based) a reference names on this arm."""
     n = shape.n_chambers

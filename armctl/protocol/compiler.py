@@ -26,7 +26,6 @@ Rules (docs/protocols.md has the long form):
 
 from __future__ import annotations
 
-import itertools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -91,6 +90,22 @@ class _Draft:
     tags: dict[str, Any] = field(default_factory=dict)
     ceil_samples: bool = False  # round the duration up (rate-given ramps never exceed the rate)
     n_nominal: int = 1
+
+
+@dataclass(frozen=True)
+class _SweepGroup:
+    chambers: list[int]  # channel indices pressurised together
+    loc: Loc  # the YAML entry that names the group
+    levels: list[float]
+    level_locs: list[Loc]
+
+
+@dataclass(frozen=True)
+class _Point:
+    group: int  # 0-based indices into the sweep's groups, the group's levels, repetitions
+    level: int
+    repetition: int
+    direction: str | None  # "up" | "down" (return: hold or down), None (return: vent)
 
 
 @dataclass
@@ -204,8 +219,14 @@ class _Compiler:
             if isinstance(st, RepeatStep):
                 n, where = st.count * self.size(st.steps, (*sloc, "steps")), (*sloc, "count")
             elif isinstance(st, SweepStep):
-                groups = len(st.chambers if st.chambers is not None else st.segments or [])
-                n, where = groups * len(st.levels_kpa) * st.repetitions * 6, sloc
+                if isinstance(st.levels_kpa, dict):
+                    points = sum(len(v) for v in st.levels_kpa.values())
+                else:
+                    groups = len(st.chambers if st.chambers is not None else st.segments or [])
+                    points = groups * len(st.levels_kpa)
+                if st.return_ == "down":
+                    points *= 2
+                n, where = points * st.repetitions * 6, sloc
             else:
                 n, where = 1, sloc
             total += n
@@ -330,12 +351,24 @@ class _Compiler:
         else:  # pragma: no cover - the discriminated union admits nothing else
             raise self.err(f"unknown step kind {getattr(st, 'kind', '?')!r}", loc)
 
-    def sweep_groups(self, st: SweepStep, loc: Loc) -> list[tuple[list[int], Loc]]:
-        groups: list[tuple[list[int], Loc]] = []
+    def sweep_groups(self, st: SweepStep, loc: Loc) -> list[_SweepGroup]:
+        """The sweep's groups, each with its levels and their YAML locations."""
+        if isinstance(st.levels_kpa, dict):
+            out = []
+            for key, levels in st.levels_kpa.items():
+                kloc = (*loc, "levels_kpa", key)
+                items = self.spec(ch.parse_group_key, key, kloc)
+                chans = self.spec(ch.resolve_chamber_list, items, self.shape)
+                klocs: list[Loc] = [(*kloc, i) for i in range(len(levels))]
+                out.append(_SweepGroup(chans, kloc, [float(v) for v in levels], klocs))
+            return out
+        levels = [float(v) for v in st.levels_kpa]
+        llocs: list[Loc] = [(*loc, "levels_kpa", i) for i in range(len(levels))]
+        groups: list[_SweepGroup] = []
         if st.chambers is not None:
             for j, g in enumerate(st.chambers):
                 gl = (*loc, "chambers", j)
-                groups.append((self.chamber_list(g, gl), gl))
+                groups.append(_SweepGroup(self.chamber_list(g, gl), gl, levels, llocs))
         else:
             assert st.segments is not None
             per = self.shape.per_segment
@@ -353,113 +386,176 @@ class _Compiler:
                     raise self.err(
                         f"segment {s} does not exist: the arm has {self.shape.n_segments}", sl
                     )
-                groups.append(([(s - 1) * per + c - 1 for c in st.segment_chambers], sl))
+                chans = [(s - 1) * per + c - 1 for c in st.segment_chambers]
+                groups.append(_SweepGroup(chans, sl, levels, llocs))
         return groups
+
+    def sweep_runs(self, st: SweepStep, loc: Loc, groups: list[_SweepGroup]) -> list[list[_Point]]:
+        """The sweep's points in the order they run, cut into runs: the points between a rise
+        from 0 kPa and the vent (one point each with ``return: vent``)."""
+        order = st.loop_order
+        R = st.repetitions
+        if st.return_ == "vent":
+            pts = [
+                {"group": g, "level": li, "repetition": r}
+                for g, grp in enumerate(groups)
+                for li in range(len(grp.levels))
+                for r in range(R)
+            ]
+            pts.sort(key=lambda p: tuple(p[a] for a in order))
+            return [[_Point(p["group"], p["level"], p["repetition"], None)] for p in pts]
+        if order[-1] != "level":
+            raise self.err(
+                f"with return: {st.return_} the levels run in a row without venting, so order "
+                "must end with level (e.g. [group, repetition, level])",
+                (*loc, "order"),
+            )
+        outer = [a for a in order if a != "level"]
+        units = [{"group": g, "repetition": r} for g in range(len(groups)) for r in range(R)]
+        units.sort(key=lambda u: tuple(u[a] for a in outer))
+        runs: list[list[_Point]] = []
+        for u in units:
+            g, r = u["group"], u["repetition"]
+            levels = groups[g].levels
+            if st.return_ == "down":
+                if len(levels) < 2:
+                    raise self.err(
+                        "return: down (a hysteresis loop) needs at least two levels",
+                        groups[g].loc if isinstance(st.levels_kpa, dict) else (*loc, "levels_kpa"),
+                    )
+                for i in range(1, len(levels)):
+                    if levels[i] <= levels[i - 1]:
+                        raise self.err(
+                            f"return: down goes up through the levels and back: they must rise "
+                            f"({levels[i]:g} kPa after {levels[i - 1]:g} kPa)",
+                            groups[g].level_locs[i],
+                        )
+                seq = [(li, "up") for li in range(len(levels))]
+                seq += [(li, "down") for li in range(len(levels) - 2, -1, -1)]
+            else:
+                seq, prev = [], 0.0
+                for li, v in enumerate(levels):
+                    seq.append((li, "down" if v < prev else "up"))
+                    prev = v
+            runs.append([_Point(g, li, r, d) for li, d in seq])
+        return runs
 
     def sweep(self, st: SweepStep, loc: Loc) -> None:
         groups = self.sweep_groups(st, loc)
+        for run in self.sweep_runs(st, loc, groups):
+            for k, pt in enumerate(run):
+                self.sweep_point(st, loc, groups[pt.group], pt, last=k == len(run) - 1)
+
+    def point_label(self, st: SweepStep, gname: str, level: float, pt: _Point) -> str:
+        """ "<sweep> <group> <level> kPa [up|down] rep i/n"; the group is left out when the
+        sweep's label or name already says it (a sweep named s2c1 over s2c1)."""
+        title = st.label or st.name
+        words = [title] if gname in title.split() else [title, gname]
+        words.append(f"{level:g} kPa")
+        if pt.direction is not None:
+            words.append(pt.direction)
+        words.append(f"rep {pt.repetition + 1}/{st.repetitions}")
+        return " ".join(words)
+
+    def sweep_point(
+        self, st: SweepStep, loc: Loc, grp: _SweepGroup, pt: _Point, last: bool
+    ) -> None:
+        """One point: move to its level (a rise, or a fall in a hysteresis loop's way down),
+        settle, capture, hold; the last point of a run is then vented and rested."""
         per = self.shape.per_segment
-        axes = {
-            "group": range(len(groups)),
-            "level": range(len(st.levels_kpa)),
-            "repetition": range(st.repetitions),
+        chans = grp.chambers
+        level = grp.levels[pt.level]
+        lloc = grp.level_locs[pt.level]
+        segs = sorted({c // per + 1 for c in chans})
+        names = [self.names[c] for c in chans]
+        tags: dict[str, Any] = {
+            "sweep": st.name,
+            "level_kpa": level,
+            "repetition": pt.repetition + 1,
+            "repetitions": st.repetitions,
+            "segment": segs[0] if len(segs) == 1 else None,
+            "segments": segs,
+            "chambers": names,
+            "group": pt.group + 1,
+            "level_index": pt.level + 1,
         }
-        R = st.repetitions
-        for combo in itertools.product(*(axes[a] for a in st.order)):
-            pos = dict(zip(st.order, combo, strict=True))
-            gi, li, ri = pos["group"], pos["level"], pos["repetition"]
-            chans, gloc = groups[gi]
-            level = st.levels_kpa[li]
-            lloc = (*loc, "levels_kpa", li)
-            segs = sorted({c // per + 1 for c in chans})
-            names = [self.names[c] for c in chans]
-            gname = "+".join(names)
-            tags = {
-                "sweep": st.name,
-                "level_kpa": level,
-                "repetition": ri + 1,
-                "repetitions": R,
-                "segment": segs[0] if len(segs) == 1 else None,
-                "segments": segs,
-                "chambers": names,
-                "group": gi + 1,
-                "level_index": li + 1,
-            }
-            plabel = f"{st.label or st.name} {gname} {level:g} kPa rep {ri + 1}/{R}"
-            idx = self.new_step("sweep", plabel, loc, tags)
-            up = self.cur.copy()
-            up[chans] = level
-            vlocs = dict.fromkeys(chans, lloc)
-            if st.rise_s > 0:
-                self.add(
-                    idx,
-                    "ramp",
-                    f"{plabel} rise",
-                    up,
-                    st.rise_s,
-                    (*loc, "rise_s"),
-                    vlocs,
-                    tags={"phase": "rise"},
-                )
-            else:
-                self.add(
-                    idx, "set", f"{plabel} rise", up, None, lloc, vlocs, tags={"phase": "rise"}
-                )
-            if st.settle is not None:
-                s = st.settle
-                self.add(
-                    idx,
-                    "settle",
-                    f"{plabel} settle",
-                    self.cur,
-                    s.timeout_s,
-                    (*loc, "settle"),
-                    settle=(s.tol_kpa, s.settle_s),
-                    tags={"phase": "settle"},
-                )
-            if st.capture:
-                self.add(
-                    idx,
-                    "capture",
-                    f"{plabel} capture",
-                    self.cur,
-                    None,
-                    loc,
-                    capture=True,
-                    tags={"phase": "capture"},
-                )
-            if st.hold_s > 0:
-                self.add(
-                    idx,
-                    "hold",
-                    f"{plabel} hold",
-                    self.cur,
-                    st.hold_s,
-                    (*loc, "hold_s"),
-                    tags={"phase": "hold"},
-                )
-            down = self.cur.copy()
-            down[chans] = 0.0
+        if pt.direction is not None:
+            tags["direction"] = pt.direction
+        plabel = self.point_label(st, "+".join(names), level, pt)
+        idx = self.new_step("sweep", plabel, loc, tags)
+        to = self.cur.copy()
+        to[chans] = level
+        vlocs = dict.fromkeys(chans, lloc)
+        move = "fall" if pt.direction == "down" else "rise"
+        if st.rise_s > 0:
             self.add(
                 idx,
-                "vent",
-                f"{plabel} vent",
-                down,
-                st.vent_s or None,
-                (*loc, "vent_s") if st.vent_s else loc,
-                tags={"phase": "vent"},
+                "ramp",
+                f"{plabel} {move}",
+                to,
+                st.rise_s,
+                (*loc, "rise_s"),
+                vlocs,
+                tags={"phase": move},
             )
-            if st.rest_s > 0:
-                self.add(
-                    idx,
-                    "hold",
-                    f"{plabel} rest",
-                    self.cur,
-                    st.rest_s,
-                    (*loc, "rest_s"),
-                    tags={"phase": "rest"},
-                )
-            del gloc
+        else:
+            self.add(idx, "set", f"{plabel} {move}", to, None, lloc, vlocs, tags={"phase": move})
+        if st.settle is not None:
+            s = st.settle
+            self.add(
+                idx,
+                "settle",
+                f"{plabel} settle",
+                self.cur,
+                s.timeout_s,
+                (*loc, "settle"),
+                settle=(s.tol_kpa, s.settle_s),
+                tags={"phase": "settle"},
+            )
+        if st.capture:
+            self.add(
+                idx,
+                "capture",
+                f"{plabel} capture",
+                self.cur,
+                None,
+                loc,
+                capture=True,
+                tags={"phase": "capture"},
+            )
+        if st.hold_s > 0:
+            self.add(
+                idx,
+                "hold",
+                f"{plabel} hold",
+                self.cur,
+                st.hold_s,
+                (*loc, "hold_s"),
+                tags={"phase": "hold"},
+            )
+        if not last:
+            return
+        down = self.cur.copy()
+        down[chans] = 0.0
+        self.add(
+            idx,
+            "vent",
+            f"{plabel} vent",
+            down,
+            st.vent_s or None,
+            (*loc, "vent_s") if st.vent_s else loc,
+            tags={"phase": "vent"},
+        )
+        if st.rest_s > 0:
+            self.add(
+                idx,
+                "hold",
+                f"{plabel} rest",
+                self.cur,
+                st.rest_s,
+                (*loc, "rest_s"),
+                tags={"phase": "rest"},
+            )
 
 
 # -- limits -------------------------------------------------------------------------------

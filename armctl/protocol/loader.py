@@ -121,6 +121,9 @@ def check_syntax(pf: ProtocolFile) -> None:
             elif isinstance(st, SweepStep) and st.chambers is not None:
                 for j, g in enumerate(st.chambers):
                     ch.parse_chamber_list(g, (*loc, "chambers", j))
+            if isinstance(st, SweepStep) and isinstance(st.levels_kpa, dict):
+                for key in st.levels_kpa:
+                    ch.parse_group_key(key, (*loc, "levels_kpa", key))
     except ch.SpecError as e:
         raise pf.error(e.message, e.loc) from None
     from armctl.protocol.cameras import check_options_syntax  # imports this module

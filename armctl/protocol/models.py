@@ -11,7 +11,15 @@ from __future__ import annotations
 
 from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    Tag,
+    field_validator,
+    model_validator,
+)
 
 #: Seconds, > 0, finite; ints accepted, strings and booleans rejected.
 PosSeconds = Annotated[float, Field(strict=True, gt=0, allow_inf_nan=False)]
@@ -115,19 +123,50 @@ class RepeatStep(_Strict):
 
 
 SweepAxis = Literal["group", "level", "repetition"]
+#: What a sweep does between its levels: ``vent`` (each point rises from 0 kPa and is vented),
+#: ``hold`` (a staircase: level to level without venting, vented at the end) or ``down`` (a
+#: hysteresis loop: up through the levels, back down through them, vented at the end).
+SweepReturn = Literal["vent", "hold", "down"]
+LevelList = Annotated[list[NonNegKpa], Field(min_length=1)]
+#: ``levels_kpa`` as a mapping: each chamber (``s1c1``, ``4``, ``s2``) or group of chambers
+#: pressurised together (``s1c1+s1c2``) with its own levels.
+GroupLevels = Annotated[dict[Any, LevelList], Field(min_length=1)]  # keys: chambers.parse_group_key
+
+
+def _levels_form(v: Any) -> str:
+    return "map" if isinstance(v, dict) else "list"
+
+
+#: A list (every group the same levels) or a mapping (each group its own); errors name only
+#: the form that was written.
+LevelsKpa = Annotated[
+    Annotated[LevelList, Tag("list")] | Annotated[GroupLevels, Tag("map")],
+    Discriminator(_levels_form),
+]
 
 
 class SweepStep(_Strict):
-    """levels x groups x repetitions: each point rises to the level, (settles,) is captured,
-    held, vented and rested. A group is one chamber or several pressurised together."""
+    """levels x groups x repetitions: each point rises to the level, (settles,) is captured and
+    held; with ``return: vent`` (the default) every point is then vented and rested, with
+    ``hold`` or ``down`` only the last point of each run through the levels. A group is one
+    chamber or several pressurised together; ``levels_kpa`` may give each group its levels."""
 
     kind: Literal["sweep"]
     name: str = Field(min_length=1)
-    levels_kpa: list[NonNegKpa] = Field(min_length=1)
+    levels_kpa: LevelsKpa = Field(
+        description="kPa: a list of levels for every group, or a mapping from a chamber or "
+        "group (s1c1, 4, s2, s1c1+s1c2) to its own levels"
+    )
     chambers: list[Any] | None = None
     segments: list[Count] | None = None
     segment_chambers: list[Count] = Field(default_factory=lambda: [1], min_length=1)
     repetitions: Count = 1
+    return_: SweepReturn = Field(
+        "vent",
+        alias="return",
+        description="between levels: vent (each point from 0 kPa), hold (a staircase) or down "
+        "(a hysteresis loop: up through the levels and back down); hold and down vent at the end",
+    )
     rise_s: NonNegSeconds = 0.0
     settle: SettleSpec | None = None
     hold_s: NonNegSeconds = 0.0
@@ -137,9 +176,26 @@ class SweepStep(_Strict):
     order: list[SweepAxis] = Field(default_factory=lambda: ["group", "level", "repetition"])
     label: str | None = None
 
+    @field_validator("levels_kpa", mode="before")
+    @classmethod
+    def _levels_is_list_or_mapping(cls, v: Any) -> Any:
+        if not isinstance(v, (list, dict)):
+            raise ValueError(
+                "levels_kpa is a list of levels ([20, 40]) or a mapping from chambers to their "
+                f"levels ({{s1c1: [20, 40], s2c1: [10, 30]}}), got {v!r}"
+            )
+        return v
+
     @model_validator(mode="after")
     def _check(self) -> SweepStep:
-        _exactly_one(self, "chambers", "segments")
+        if isinstance(self.levels_kpa, dict):
+            if self.chambers is not None or self.segments is not None:
+                raise ValueError(
+                    "levels_kpa as a mapping names the groups itself: leave out chambers and "
+                    "segments"
+                )
+        else:
+            _exactly_one(self, "chambers", "segments")
         if self.chambers is not None and not self.chambers:
             raise ValueError("chambers must name at least one chamber or group")
         if self.segments is not None and not self.segments:
@@ -147,6 +203,14 @@ class SweepStep(_Strict):
         if sorted(self.order) != ["group", "level", "repetition"]:
             raise ValueError("order must list group, level and repetition once each")
         return self
+
+    @property
+    def loop_order(self) -> list[SweepAxis]:
+        """The loop nesting, outermost first. With ``return: hold`` or ``down`` the levels run
+        in a row (innermost), so the default is then [group, repetition, level]."""
+        if self.return_ != "vent" and "order" not in self.model_fields_set:
+            return ["group", "repetition", "level"]
+        return list(self.order)
 
 
 TipMm = Annotated[
