@@ -142,6 +142,23 @@ def test_missing_frames_are_named_skipped_counted(run, tmp_path) -> None:
     assert (tmp_path / "run-tracked.mcap").exists()
 
 
+def test_track_reports_progress_per_pair_and_q_is_accepted(run, tmp_path) -> None:
+    from armctl.vision.track import track_log
+
+    tmp = run["tmp"]
+    calls: list[tuple[int, int]] = []
+    res = track_log(tmp / "run.mcap", tmp / "stereo.yaml", tmp_path / "p.mcap",
+                    progress=lambda done, total: calls.append((done, total)))  # fmt: skip
+    n = res["pairs"]
+    assert n > 0 and calls == [(k, n) for k in range(1, n + 1)]
+    for flag in ("-q", "--quiet"):
+        out = tmp_path / f"q{flag}.mcap"
+        r = armctl("track", str(tmp / "run.mcap"), "--stereo", str(tmp / "stereo.yaml"),
+                   "-o", str(out), flag, "--json", cwd=tmp_path)  # fmt: skip
+        assert r.returncode == 0, r.stderr
+        assert json.loads(r.stdout)["tracked"] == res["tracked"] and out.exists()
+
+
 def test_stereo_file_for_other_cameras_is_refused(run, tmp_path) -> None:
     tmp = run["tmp"]
     text = (tmp / "stereo.yaml").read_text().replace("serial: ''", "serial: X-1", 1)

@@ -12,10 +12,11 @@ PORT_HELP = "Serial port of the board (see 'armctl ports'), or the firmware simu
 def register(app: typer.Typer) -> None:
     board_app = typer.Typer(
         help="Bring up the regulator board: identify it, test each channel, flash it.",
+        short_help="Bring up the regulator board: info, test, flash.",
         no_args_is_help=True,
     )
 
-    @board_app.command("info")
+    @board_app.command("info", short_help="Identify the board, its channels and watchdog.")
     def info(
         port: str = typer.Option(..., "--port", help=PORT_HELP),
         rig: str | None = typer.Option(None, "--rig", help="Rig file (default: built-in)."),
@@ -57,7 +58,7 @@ def register(app: typer.Typer) -> None:
 
         emit(res, as_json, human)
 
-    @board_app.command("test")
+    @board_app.command("test", short_help="Step each channel; check its monitor follows.")
     def test(
         port: str = typer.Option(..., "--port", help=PORT_HELP),
         max_kpa: float = typer.Option(30.0, "--max-kpa", help="Step pressure per channel."),
@@ -108,7 +109,7 @@ def register(app: typer.Typer) -> None:
         if not res["ok"]:
             raise typer.Exit(EXIT_FAILED)
 
-    @board_app.command("flash")
+    @board_app.command("flash", short_help="Flash the firmware onto a Mega 2560 (avrdude).")
     def flash(
         port: str | None = typer.Option(
             None, "--port", help="The Mega's serial port (default: the only Arduino found)."

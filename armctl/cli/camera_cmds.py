@@ -8,7 +8,7 @@ from armctl.cli.common import JSON_HELP, emit
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("cameras")
+    @app.command("cameras", short_help="List connected cameras per backend.")
     def cameras(
         backend: str = typer.Option(
             "all", "--backend", help="fake, basler or all (basler needs armctl[basler])."

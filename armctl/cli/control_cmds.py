@@ -13,6 +13,7 @@ from typing import Any
 import typer
 
 from armctl.cli.common import JSON_HELP, emit
+from armctl.cli.progress import quiet_option, showing
 
 GOTO_HELP = """Put the tip at X Y Z (mm) with measured markers in the loop.
 
@@ -50,7 +51,12 @@ def _human(obj: dict[str, Any]):
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("goto", help=GOTO_HELP, context_settings={"ignore_unknown_options": True})
+    @app.command(
+        "goto",
+        help=GOTO_HELP,
+        short_help="Put the tip at X Y Z with markers in the loop.",
+        context_settings={"ignore_unknown_options": True},
+    )
     def goto(
         x: float = typer.Argument(..., metavar="X", help="Target x, mm."),
         y: float = typer.Argument(..., metavar="Y", help="Target y, mm."),
@@ -97,6 +103,7 @@ def register(app: typer.Typer) -> None:
             None, "--learn", help="Write the arm file corrected by what the loop observed."
         ),
         force: bool = typer.Option(False, "--force", help="Replace an existing --out/--learn."),
+        quiet: bool = quiet_option(),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.control.run import GotoOptions, prepare, run_prepared
@@ -113,7 +120,14 @@ def register(app: typer.Typer) -> None:
             time_scale=time_scale, learn=learn, command_line=["armctl", *sys.argv[1:]],
         )
         prep = prepare([x, y, z], opts)
-        res = run_prepared(prep)
+        if showing(quiet):  # the bar's end is the timeout: ETA is an upper bound
+            from armctl.cli.run_cmds import _RichProgress
+
+            with _RichProgress(prep.schedule.max_samples, prep.loop.label) as bar:
+                prep.opts.progress = bar
+                res = run_prepared(prep)
+        else:
+            res = run_prepared(prep)
         obj = res.to_dict()
         if not obj["ok"]:
             obj["error"] = obj["reason"]

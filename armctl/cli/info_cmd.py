@@ -187,7 +187,9 @@ def _human(info: dict[str, Any], con: Any) -> None:
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("info", help=INFO_HELP)
+    @app.command(
+        "info", help=INFO_HELP, short_help="Summarise a run log: duration, topics, outcome."
+    )
     def info_cmd(
         log: Path = typer.Argument(..., help="The MCAP log (e.g. runs/<time>-<protocol>.mcap)."),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),

@@ -187,7 +187,11 @@ def _human_arm(obj: dict[str, Any]):
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("predict", help=PREDICT_HELP)
+    @app.command(
+        "predict",
+        help=PREDICT_HELP,
+        short_help="Tip position (mm) from chamber pressures or lengths.",
+    )
     def predict(
         pressures: str | None = typer.Option(
             None, "--pressures", help="Chamber pressures, kPa, comma-separated, segment-major."
@@ -211,6 +215,7 @@ def register(app: typer.Typer) -> None:
         y: float = typer.Argument(..., metavar="Y", help="Target y, mm."),
         z: float = typer.Argument(..., metavar="Z", help="Target z, mm."),
         arm: Path | None = typer.Option(None, "--arm", help=ARM_HELP),
+        short_help="Chamber pressures that put the tip at X Y Z (IK).",
         tol: float = typer.Option(
             1e-3, "--tol", help="Residual (mm) at or below which the target counts as reached."
         ),
@@ -226,7 +231,9 @@ def register(app: typer.Typer) -> None:
         obj = reach_cmd(x, y, z, arm, tol, starts, objective)
         emit(obj, as_json, _human_reach(obj))
 
-    @app.command("workspace", help=WORKSPACE_HELP)
+    @app.command(
+        "workspace", help=WORKSPACE_HELP, short_help="The tip cloud: extent, outer reach, hollow."
+    )
     def workspace(
         samples: int = typer.Option(20000, "--samples", help="Number of pressure samples."),
         method: str = typer.Option("random", "--method", help="random (seeded) or grid."),
@@ -239,9 +246,15 @@ def register(app: typer.Typer) -> None:
         obj = workspace_cmd(samples, method, seed, plot, arm, force)
         emit(obj, as_json, _human_workspace(obj))
 
-    arm_app = typer.Typer(help="Inspect arm descriptions.", no_args_is_help=True)
+    arm_app = typer.Typer(
+        help="Inspect arm descriptions.",
+        short_help="Inspect arm descriptions.",
+        no_args_is_help=True,
+    )
 
-    @arm_app.command("show", help=SHOW_HELP)
+    @arm_app.command(
+        "show", help=SHOW_HELP, short_help="An arm's geometry, ranges and calibration tables."
+    )
     def show(
         arm: Path | None = typer.Option(None, "--arm", help=ARM_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),

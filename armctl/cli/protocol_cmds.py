@@ -18,9 +18,15 @@ so that an editor with the YAML language server checks the file as you type
 
 
 def register(app: typer.Typer) -> None:
-    proto = typer.Typer(help="Protocol files: the JSON Schema for editors.", no_args_is_help=True)
+    proto = typer.Typer(
+        help="Protocol files: the JSON Schema for editors.",
+        short_help="Protocol files: the JSON Schema for editors.",
+        no_args_is_help=True,
+    )
 
-    @proto.command("schema", help=SCHEMA_HELP)
+    @proto.command(
+        "schema", help=SCHEMA_HELP, short_help="Print the JSON Schema of protocol files."
+    )
     def schema(
         out: Path = typer.Option(None, "-o", "--out", help="Write the schema to this file."),
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),

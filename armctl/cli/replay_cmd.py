@@ -12,6 +12,7 @@ from typing import Any
 import typer
 
 from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, finish_run, print_warnings, styled
+from armctl.cli.progress import quiet_option
 from armctl.keyvalue import parse_key_values
 
 REPLAY_HELP = """Replay a run log: send its recorded pressure commands again, with the recorded
@@ -115,7 +116,9 @@ def _skipped(sk: dict[str, Any], con: Any) -> None:
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("replay", help=REPLAY_HELP)
+    @app.command(
+        "replay", help=REPLAY_HELP, short_help="Replay a log's commands, or re-predict it offline."
+    )
     def replay(
         log: Path = typer.Argument(..., help="Run log (MCAP) to replay."),
         backend: str = typer.Option("fake", "--backend", help="Pressure backend: fake, itv0030."),
@@ -148,7 +151,7 @@ def register(app: typer.Typer) -> None:
         visual_rate: float = typer.Option(
             None, "--visual-rate", help="Predict-only: backbone and /tf rate in Hz [50]."
         ),
-        quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display."),
+        quiet: bool = quiet_option(),
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:

@@ -20,6 +20,7 @@ from armctl.cli.common import (
     print_warnings,
     styled,
 )
+from armctl.cli.progress import quiet_option
 from armctl.keyvalue import parse_key_values
 
 RUN_HELP = """Run a pressure protocol and log everything to one MCAP file.
@@ -152,7 +153,9 @@ class _RichProgress:
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("run", help=RUN_HELP)
+    @app.command(
+        "run", help=RUN_HELP, short_help="Run a protocol and log everything to one MCAP file."
+    )
     def run(
         protocol: Path = typer.Argument(..., help="Protocol YAML file (see docs/protocols.md)."),
         out: Path = typer.Option(
@@ -221,7 +224,7 @@ def register(app: typer.Typer) -> None:
             help="Ask for real-time priority (SCHED_FIFO) for the loop; needs root or "
             "CAP_SYS_NICE, a note if refused.",
         ),
-        quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress display."),
+        quiet: bool = quiet_option(),
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:

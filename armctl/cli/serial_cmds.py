@@ -45,7 +45,9 @@ _EMULATOR_ONLY = (
 
 
 def register_emulate(app: typer.Typer) -> None:
-    @app.command("emulate", help=EMULATE_HELP)
+    @app.command(
+        "emulate", help=EMULATE_HELP, short_help="Emulate the regulator board on a pty or TCP."
+    )
     def emulate(
         pty: bool = typer.Option(False, "--pty", help="Serve a pseudo-terminal (default)."),
         tcp: str | None = typer.Option(
@@ -196,7 +198,7 @@ def list_ports() -> list[dict[str, Any]]:
 def register(app: typer.Typer) -> None:
     register_emulate(app)
 
-    @app.command("ports")
+    @app.command("ports", short_help="List serial ports to pass as --port.")
     def ports(as_json: bool = typer.Option(False, "--json", help=JSON_HELP)) -> None:
         """List serial ports (pyserial's list_ports): pass one as --port to the itv0030 backend."""
         found = list_ports()

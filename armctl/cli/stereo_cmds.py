@@ -8,6 +8,7 @@ from typing import Any
 import typer
 
 from armctl.cli.common import JSON_HELP, console, emit, print_warnings
+from armctl.cli.progress import CountBar, quiet_option, showing
 
 FORCE_HELP = "Replace an existing output file."
 
@@ -31,11 +32,12 @@ def _parse_pose(text: str | None) -> Any:
 def register(app: typer.Typer) -> None:
     stereo = typer.Typer(
         help="Stereo calibration: print a board, calibrate the pair, check it (Table I).",
+        short_help="Stereo calibration: board, calibrate, check.",
         no_args_is_help=True,
     )
     app.add_typer(stereo, name="stereo")
 
-    @stereo.command("board")
+    @stereo.command("board", short_help="Draw a ChArUco board to print (PNG and YAML).")
     def board(
         out: Path = typer.Option(
             ..., "-o", "--out", help="Board image (.png); board.yaml beside it."
@@ -94,7 +96,7 @@ def register(app: typer.Typer) -> None:
             ),
         )
 
-    @stereo.command("calibrate")
+    @stereo.command("calibrate", short_help="Calibrate the camera pair from board views.")
     def calibrate(
         sources: list[Path] = typer.Argument(..., help="CAM0_DIR CAM1_DIR, or one LOG.mcap."),
         board_file: Path = typer.Option(..., "--board", help="board.yaml of the printed board."),
@@ -179,7 +181,7 @@ def register(app: typer.Typer) -> None:
 
         emit(res, as_json, human)
 
-    @stereo.command("check")
+    @stereo.command("check", short_help="Stereo-space error on held-out views (Table I).")
     def check(
         sources: list[Path] = typer.Argument(
             ..., help="CAM0_DIR CAM1_DIR (held-out views) or LOG.mcap."
@@ -228,7 +230,7 @@ def register(app: typer.Typer) -> None:
 
         emit(res, as_json, human)
 
-    @app.command("track")
+    @app.command("track", short_help="Measure the markers in a run's camera frames.")
     def track(
         log: Path = typer.Argument(..., help="Run log with camera frames."),
         stereo_file: Path = typer.Option(..., "--stereo", help="stereo.yaml of this camera pair."),
@@ -239,6 +241,7 @@ def register(app: typer.Typer) -> None:
             None, "--markers", help="Marker file (size, colour; docs/vision.md)."
         ),
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
+        quiet: bool = quiet_option(),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         """Measure the markers in a run's frames: a NEW log with /markers/measured (base,
@@ -249,7 +252,12 @@ def register(app: typer.Typer) -> None:
         from armctl.vision.track import track_log
 
         dst = out if out is not None else log.with_name(log.stem + "-tracked.mcap")
-        res = track_log(log, stereo_file, dst, marker_file=markers, force=force)
+        if showing(quiet):
+            with CountBar(0, f"track {log.name}", "frame pairs") as bar:
+                res = track_log(log, stereo_file, dst, marker_file=markers, force=force,
+                                progress=bar)  # fmt: skip
+        else:
+            res = track_log(log, stereo_file, dst, marker_file=markers, force=force)
 
         def human(con: Any) -> None:
             con.print(

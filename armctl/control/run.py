@@ -61,6 +61,7 @@ class GotoOptions:
     ik_start_kpa: Any = None  # IK's first start (e.g. the configuration a target came from)
     install_signals: bool = True
     command_line: list[str] | None = None
+    progress: Any = None  # called with the runner's ProgressInfo ~10 times a second (a bar)
 
 
 @dataclass
@@ -348,7 +349,7 @@ def run_prepared(prep: Prepared) -> GotoResult:
         result = run_schedule(
             prep.schedule, prep.backend, arm=prep.arm, log=log,
             observers=prep.observers, run_dir=prep.out.with_suffix(""),
-            run_meta=meta, install_signals=opts.install_signals,
+            run_meta=meta, install_signals=opts.install_signals, progress=opts.progress,
             options={"time_scale": float(opts.time_scale), "backend": opts.backend},
         )
     except InputError:  # nothing moved (e.g. no such serial port): no log of a run never run

@@ -9,6 +9,7 @@ tracker and ``import-markers`` use, plus each marker's reprojection residual (px
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -299,9 +300,11 @@ def track_log(
     marker_file: str | Path | None = None,
     names: list[str] | None = None,
     force: bool = False,
+    progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, Any]:
     """``armctl track``: write ``out`` = the log with ``/markers/measured`` from its frames
-    (an existing ``out`` only with ``force``; InputError before any work otherwise)."""
+    (an existing ``out`` only with ``force``; InputError before any work otherwise).
+    ``progress(done, total)`` is called after each frame pair."""
     from armctl.analysis.logdata import load_run, sha256_of
     from armctl.analysis.markers import replace_markers
     from armctl.log.writer import encode_message
@@ -360,6 +363,8 @@ def track_log(
             for i, n in enumerate(lf.cameras):
                 ann = annotations(r, i, wall, scale[i])
                 notes[f"/camera/{n}/annotations"][1].append((wall, encode_message(ann)))
+            if progress is not None:
+                progress(len(msgs), counts["pairs"])
     replaced = replace_markers(
         log,
         data,
