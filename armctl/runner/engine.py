@@ -23,7 +23,6 @@ backend (unless ``open_backend=False``) and always closes both.
 
 from __future__ import annotations
 
-import array
 import contextlib
 import gc
 import os
@@ -53,6 +52,7 @@ from armctl.hal.base import Paced, PressureBackend
 from armctl.protocol.schedule import Schedule
 from armctl.runner.clock import MonotonicClock, as_clock
 from armctl.runner.cursor import ScheduleCursor
+from armctl.runner.lateness import LatenessStats
 from armctl.runner.logthread import LogThread, ProgressInfo
 from armctl.runner.messages import Capture, Event, Final, Kind, Sample, Step
 from armctl.runner.observers import Observer, RunClock, RunContext
@@ -69,12 +69,6 @@ class RunAborted(ArmctlError):
 
 class LogWriteFailed(ArmctlError):
     """The log could not be written (disk full, file-size limit, I/O error)."""
-
-
-def _percentile(values: array.array, q: float) -> int | None:
-    if not len(values):
-        return None
-    return int(np.percentile(np.frombuffer(values, dtype=np.int64), q))
 
 
 @contextlib.contextmanager
@@ -251,7 +245,7 @@ class _Run:
         self.options = spec.options
         self.names = channel_names(schedule.n_channels)
         self.period_ns = max(1, round(1e9 / float(schedule.rate_hz)))
-        self.lateness = array.array("q")
+        self.lateness = LatenessStats()  # constant memory, however long the run
         self.samples = 0
         self.unconfirmed = 0  # exchanges without a valid reply in time (serial backends)
         self.missed = 0
@@ -431,7 +425,7 @@ class _Run:
         worker = self.worker
         assert worker is not None
         put = worker.put
-        lateness = self.lateness
+        lateness = self.lateness.add
         observers = self.observers
         log = self.log
         log_can_fail = hasattr(log, "failure")  # LogWriter: sticky write failures
@@ -492,7 +486,7 @@ class _Run:
             confirmed = reading.confirmed
             if not confirmed:
                 self.unconfirmed += 1
-            lateness.append(late)
+            lateness(late)
             m = reading.measured_kpa
             put(Sample(SAMPLE, k, now, late, seg.step_index, cmd, reading, cur.position, cur.seg_i))
             over = m > limit
@@ -597,9 +591,9 @@ class _Run:
             samples=self.samples,
             unconfirmed=self.unconfirmed,
             missed=self.missed,
-            lateness_p50_ns=_percentile(self.lateness, 50),
-            lateness_p99_ns=_percentile(self.lateness, 99),
-            lateness_max_ns=int(max(self.lateness)) if len(self.lateness) else None,
+            lateness_p50_ns=self.lateness.percentile(50),
+            lateness_p99_ns=self.lateness.percentile(99),
+            lateness_max_ns=self.lateness.max_ns,
             duration_s=round(duration, 6),
             rate_hz=float(self.schedule.rate_hz),
             max_samples=self.schedule.max_samples,
