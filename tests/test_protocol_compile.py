@@ -575,3 +575,276 @@ def test_a_rig_object_with_a_bad_default_is_refused(arm):
     rig.default_max_slew_kpa_s = float("nan")  # assigned after validation
     e = err("name: t\nsteps: [{kind: vent}]\n", arm, rig=rig)
     assert e.field == "default_max_slew_kpa_s" and e.exit_code == 2
+
+
+# -- sweeps: staircase, hysteresis loop, per-group levels ------------------------------------
+def _sweep_points(c) -> list[tuple]:
+    return [
+        (s.tags["chambers"], s.tags["level_kpa"], s.tags.get("direction"), s.tags["repetition"])
+        for s in c.steps
+    ]
+
+
+def test_staircase_goes_level_to_level_and_vents_at_the_end(arm):
+    c = comp(
+        """
+        name: t
+        limits: {max_slew_kpa_s: 50}
+        steps:
+          - kind: sweep
+            name: stairs
+            chambers: [s1c2]
+            levels_kpa: [10, 30, 20]
+            return: hold
+            repetitions: 2
+            rise_s: 0.6
+            hold_s: 0.2
+            vent_s: 0.3
+            rest_s: 0.4
+        """,
+        arm,
+    )
+    assert _sweep_points(c) == [
+        (["s1c2"], lv, d, r) for r in (1, 2) for lv, d in ((10, "up"), (30, "up"), (20, "down"))
+    ]
+    phases = [(s.step_index, s.tags["phase"]) for s in c.schedule.segments]
+    # no vent inside a staircase: rise, capture, hold per level, then vent and rest once
+    assert phases[:11] == [
+        (0, "rise"), (0, "capture"), (0, "hold"),
+        (1, "rise"), (1, "capture"), (1, "hold"),
+        (2, "fall"), (2, "capture"), (2, "hold"), (2, "vent"), (2, "rest"),
+    ]  # fmt: skip
+    moves = [s for s in c.schedule.segments if s.tags["phase"] in ("rise", "fall")]
+    assert [(s.start_kpa[1], s.end_kpa[1], s.n_samples) for s in moves[:3]] == [
+        (0, 10, 60),
+        (10, 30, 60),
+        (30, 20, 60),
+    ]
+    caps = [s for s in c.schedule.segments if s.capture]
+    assert [s.start_kpa[1] for s in caps] == [10, 30, 20] * 2
+    assert [s.label for s in c.steps[:3]] == [
+        "stairs s1c2 10 kPa up rep 1/2",
+        "stairs s1c2 30 kPa up rep 1/2",
+        "stairs s1c2 20 kPa down rep 1/2",
+    ]
+    # per step: 60 + 1 + 20 samples, plus vent and rest on the last of each run
+    assert c.schedule.max_samples == 2 * (3 * 81 + 30 + 40)
+
+
+def test_hysteresis_loop_goes_up_and_back_down(arm):
+    c = comp(
+        """
+        name: t
+        limits: {max_slew_kpa_s: 50}
+        steps:
+          - kind: sweep
+            name: loop
+            segments: [2, 1]
+            levels_kpa: [20, 40, 60]
+            return: down
+            rise_s: 0.4
+            settle: {tol_kpa: 1, settle_s: 0.1, timeout_s: 1}
+        """,
+        arm,
+    )
+    loop = [(20, "up"), (40, "up"), (60, "up"), (40, "down"), (20, "down")]
+    assert _sweep_points(c) == [([g], lv, d, 1) for g in ("s2c1", "s1c1") for lv, d in loop]
+    assert [s.tags["level_index"] for s in c.steps[:5]] == [1, 2, 3, 2, 1]
+    vents = [s for s in c.schedule.segments if s.kind == "vent"]
+    assert [s.step_index for s in vents] == [4, 9]  # one vent per loop, after its last point
+    cmd = expand(c.schedule)
+    n_loop = sum(s.n_samples for s in c.schedule.segments if s.step_index < 5)
+    assert cmd[39 : n_loop - 1, 3].min() == pytest.approx(20.0)  # s2c1 never vented in its loop
+    assert np.all(cmd[:n_loop, :3] == 0)
+    # the rise from 0 kPa and each move of 20 kPa take rise_s: 50 kPa/s
+    steps_kpa = np.abs(np.diff(np.vstack([np.zeros(6), cmd]), axis=0))
+    vent_rows = np.concatenate(
+        [
+            np.arange(a, a + s.n_samples)
+            for a, s in zip(
+                np.cumsum([0] + [s.n_samples for s in c.schedule.segments])[:-1],
+                c.schedule.segments,
+                strict=True,
+            )
+            if s.kind == "vent"
+        ]
+    )
+    steps_kpa[vent_rows] = 0
+    assert steps_kpa.max() * 100 <= 50 * (1 + 1e-9)
+
+
+def test_hysteresis_needs_rising_levels_and_level_last(arm):
+    text = """
+    name: t
+    limits: {max_slew_kpa_s: 50}
+    steps:
+      - kind: sweep
+        name: loop
+        chambers: [s1c1]
+        levels_kpa: [20, 40, 30]
+        return: down
+        rise_s: 1
+    """
+    e = err(text, arm)
+    assert e.field == "steps[0].levels_kpa[2]" and "must rise" in str(e) and e.line == 8
+    e = err(text.replace("[20, 40, 30]", "[20]"), arm)
+    assert "at least two levels" in str(e) and e.field == "steps[0].levels_kpa"
+    e = err(
+        text.replace("[20, 40, 30]", "[20, 40]").rstrip()
+        + "\n        order: [level, group, repetition]\n",
+        arm,
+    )
+    assert e.field == "steps[0].order" and "order must end with level" in str(e)
+    # an explicit order that ends with level is fine: repetition outermost here
+    c = comp(
+        text.replace("[20, 40, 30]", "[20, 40]")
+        .replace("chambers: [s1c1]", "chambers: [s1c1, s1c2]")
+        .rstrip()
+        + "\n        repetitions: 2\n        order: [repetition, group, level]\n",
+        arm,
+    )
+    assert [(p[0][0], p[3]) for p in _sweep_points(c)] == [
+        (ch, r) for r in (1, 2) for ch in ("s1c1", "s1c2") for _ in range(3)
+    ]
+
+
+def test_moves_between_levels_are_slew_checked(arm):
+    text = """
+    name: t
+    limits: {max_slew_kpa_s: 50%s}
+    steps:
+      - kind: sweep
+        name: stairs
+        chambers: [s1c1]
+        levels_kpa: [20, 60]
+        return: hold
+        rise_s: %s
+    """
+    comp(text % ("", "0.8"), arm)  # 40 kPa in 0.8 s
+    e = err(text % ("", "0.5"), arm)  # 40 kPa in 0.5 s: the move between the levels
+    assert "80 kPa/s (40 kPa in 0.5 s)" in str(e) and e.field == "steps[0].rise_s"
+    # rise_s: 0 moves in one sample, checked as a set jump: named at the level
+    e = err(text % (", max_step_kpa: 30", "0"), arm)
+    assert "changes by 40 kPa in one sample" in str(e) and e.field == "steps[0].levels_kpa[1]"
+    c = comp(text % (", max_step_kpa: 40", "0"), arm)
+    assert [s.n_samples for s in c.schedule.segments if s.tags["phase"] in ("rise", "fall")] == [
+        1,
+        1,
+    ]
+
+
+def test_per_group_levels(arm):
+    c = comp(
+        """
+        name: t
+        limits: {max_slew_kpa_s: 100}
+        steps:
+          - kind: sweep
+            name: own
+            levels_kpa:
+              s1c1: [20, 40]
+              s2c2+s2c3: [10, 30, 50]
+              4: [15]
+            rise_s: 1
+        """,
+        arm,
+    )
+    assert [(p[0], p[1]) for p in _sweep_points(c)] == [
+        (["s1c1"], 20),
+        (["s1c1"], 40),
+        (["s2c2", "s2c3"], 10),
+        (["s2c2", "s2c3"], 30),
+        (["s2c2", "s2c3"], 50),
+        (["s2c1"], 15),
+    ]
+    assert [s.tags["group"] for s in c.steps] == [1, 1, 2, 2, 2, 3]
+    assert [s.tags["level_index"] for s in c.steps] == [1, 2, 1, 2, 3, 1]
+    assert all("direction" not in s.tags for s in c.steps)  # return: vent, as before
+    caps = [s for s in c.schedule.segments if s.capture]
+    np.testing.assert_array_equal(caps[3].start_kpa, [0, 0, 0, 0, 30, 30])
+    assert c.steps[3].label == "own s2c2+s2c3 30 kPa rep 1/1"
+
+
+def test_per_group_levels_with_the_level_axis_outermost(arm):
+    c = comp(
+        """
+        name: t
+        steps:
+          - kind: sweep
+            name: own
+            levels_kpa: {s1c1: [20, 40], s2c1: [10, 30, 50]}
+            order: [level, group, repetition]
+            rise_s: 1
+        """,
+        arm,
+    )
+    assert [(p[0][0], p[1]) for p in _sweep_points(c)] == [
+        ("s1c1", 20), ("s2c1", 10), ("s1c1", 40), ("s2c1", 30), ("s2c1", 50)
+    ]  # fmt: skip
+
+
+def test_per_group_level_errors_name_the_entry(arm):
+    base = """
+    name: t
+    steps:
+      - kind: sweep
+        name: own
+        levels_kpa:
+          s1c1: [20, 40]
+          %s
+        rise_s: 1
+    """
+    e = err(base % "s3c1: [10]", arm)
+    assert e.field == "steps[0].levels_kpa.s3c1" and e.line == 8 and "unknown chamber" in str(e)
+    e = err(base % "s2c1: [10, 90]", arm)
+    assert e.field == "steps[0].levels_kpa.s2c1[1]" and "90 kPa" in str(e)
+    e = err(base % "s2c1: []", arm)
+    assert e.field == "steps[0].levels_kpa.s2c1" and e.line == 8
+    e = err(base % "s2c1+: [10]", arm)
+    assert "joins chambers with '+'" in str(e)
+    e = err(
+        base.replace("levels_kpa:", "chambers: [s1c1]\n        levels_kpa:") % "s2c1: [10]", arm
+    )
+    assert "leave out chambers and segments" in str(e)
+    e = err(
+        base.replace("levels_kpa:\n          s1c1: [20, 40]\n          %s", "levels_kpa: 20"), arm
+    )
+    assert e.field == "steps[0].levels_kpa" and "a list of levels" in str(e)
+
+
+def test_unknown_return_mode_is_named(arm):
+    e = err(
+        "name: t\nsteps:\n  - kind: sweep\n    name: s\n    chambers: [s1c1]\n"
+        "    levels_kpa: [1]\n    return: up\n",
+        arm,
+    )
+    assert e.field == "steps[0].return" and e.line == 7 and "'vent', 'hold' or 'down'" in str(e)
+
+
+def test_sweep_labels_do_not_repeat_the_group(arm):
+    c = comp(
+        """
+        name: t
+        steps:
+          - kind: sweep
+            name: s2c1
+            chambers: [s2c1]
+            levels_kpa: [20]
+            rise_s: 1
+          - kind: sweep
+            name: each
+            label: s1c1 sweep
+            chambers: [s1c1, s1c2]
+            levels_kpa: [20]
+            rise_s: 1
+        """,
+        arm,
+    )
+    assert [s.label for s in c.steps] == [
+        "s2c1 20 kPa rep 1/1",
+        "s1c1 sweep 20 kPa rep 1/1",
+        "s1c1 sweep s1c2 20 kPa rep 1/1",
+    ]
+    seg_labels = [s.label for s in c.schedule.segments]
+    assert seg_labels[:2] == ["s2c1 20 kPa rep 1/1 rise", "s2c1 20 kPa rep 1/1 capture"]
+    assert not any("s2c1 s2c1" in lb for lb in seg_labels)

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 import yaml
-from hypothesis import given
+from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from armctl.errors import InputError
@@ -240,3 +240,100 @@ def test_sweeps_visit_every_point_once_and_capture_at_the_level(
     )
     assert c.schedule.max_samples == per_point * len(expect)
     assert np.all(c.schedule.segments[-1].end_kpa == 0)
+
+
+@given(
+    groups=GROUPS,
+    levels=st.lists(st.integers(1, 80), min_size=1, max_size=4),
+    reps=st.integers(1, 2),
+    mode=st.sampled_from(["hold", "down"]),
+    rise=st.sampled_from([0.05, 0.2, 0.5, 1.0]),
+    slew=st.sampled_from([None, 50, 100, 400]),
+)
+def test_staircases_and_loops_keep_the_slew_limit_and_vent_once_per_run(
+    arm, groups, levels, reps, mode, rise, slew
+):
+    if mode == "down":
+        levels = sorted(set(levels))
+        assume(len(levels) >= 2)
+    sweep = {
+        "kind": "sweep",
+        "name": "sw",
+        "chambers": groups,
+        "levels_kpa": levels,
+        "repetitions": reps,
+        "return": mode,
+        "rise_s": rise,
+        "hold_s": 0.05,
+    }
+    doc = {"name": "p", "steps": [sweep]}
+    if slew is not None:
+        doc["limits"] = {"max_slew_kpa_s": slew}
+    text = yaml.safe_dump(doc, sort_keys=False)
+    limit = 100.0 if slew is None else float(slew)  # None: the built-in rig's default
+    run = list(levels) + (levels[-2::-1] if mode == "down" else [])
+    moves = [abs(b - a) for a, b in zip([0, *run[:-1]], run, strict=True)]
+    n = math.floor(rise * 100 + 0.5)
+    fast = max(moves) * 100 / n > limit * (1 + 1e-9)
+    try:
+        c = compile_protocol(loads_protocol(text, "p.yaml"), arm)
+    except InputError as e:
+        assert fast and e.field == "steps[0].rise_s"
+        return
+    assert not fast
+    # the points: group by group, repetition by repetition, the levels in a row
+    pts = [(s.tags["group"], s.tags["repetition"], s.tags["level_kpa"]) for s in c.steps]
+    assert pts == [
+        (g + 1, r + 1, lv) for g in range(len(groups)) for r in range(reps) for lv in run
+    ]
+    if mode == "down":
+        dirs = [s.tags["direction"] for s in c.steps[: len(run)]]
+        assert dirs == ["up"] * len(levels) + ["down"] * (len(levels) - 1)
+    segs = c.schedule.segments
+    # one vent per run, as the last segment of the run's last point
+    vents = [i for i, s in enumerate(segs) if s.kind == "vent"]
+    last_points = [k * len(run) + len(run) - 1 for k in range(len(groups) * reps)]
+    assert [segs[i].step_index for i in vents] == last_points
+    # captures at the level, the group's other chambers at 0
+    for seg in (s for s in segs if s.capture):
+        want = np.zeros(6)
+        want[[NAMES.index(x) for x in seg.tags["chambers"]]] = seg.tags["level_kpa"]
+        np.testing.assert_array_equal(seg.start_kpa, want)
+    # sample to sample, nothing but a vent changes faster than the limit (checked from the
+    # commands the runner would send)
+    prev = np.zeros(6)
+    for seg in segs:
+        for k in range(seg.n_samples):
+            cmd = seg.command(k)
+            if seg.kind != "vent":
+                assert np.abs(cmd - prev).max() * 100 <= limit * (1 + 1e-9)
+            prev = cmd
+    assert np.all(prev == 0)
+
+
+@given(
+    level=st.floats(0.1, 80).map(lambda x: round(x, 2)),
+    dur=st.one_of(st.none(), DUR),
+    rate=RATES,
+)
+def test_without_a_slew_limit_the_rigs_default_decides(arm, level, dur, rate):
+    """No limits.max_slew_kpa_s: a set jump (dur None) or a ramp is accepted exactly when it
+    moves at most at the built-in rig's 100 kPa/s, and a refusal names the step's field."""
+    step = (
+        {"kind": "set", "kpa": {"s2c1": level}}
+        if dur is None
+        else {"kind": "ramp", "target_kpa": {"s2c1": level}, "duration_s": dur}
+    )
+    text = yaml.safe_dump({"name": "p", "rate_hz": rate, "steps": [step]})
+    n = 1 if dur is None else math.floor(dur * rate + 0.5)
+    assume(n >= 1)
+    slope = level * rate / n
+    try:
+        c = compile_protocol(loads_protocol(text, "p.yaml"), arm)
+    except InputError as e:
+        assert slope > 100 * (1 + 1e-9)
+        assert e.field == ("steps[0].kpa.s2c1" if dur is None else "steps[0].duration_s")
+        assert "default slew limit (100 kPa/s" in str(e)
+        return
+    assert slope <= 100 * (1 + 1e-9)
+    assert c.schedule.max_slew_kpa_s == 100.0 and "default slew limit" in c.warnings[0]
