@@ -134,8 +134,15 @@ def _human_workspace(obj: dict[str, Any]):
         ):
             t.add_row(label, fig(obj[key], key), conf(name))
         h = obj["hollow"]
-        t.add_row("hollow around the axis: radius mm",
-                  f"{fig(h['radius_mm'], 'hollow_radius_mm')} at z = {h['centre_mm'][2]:.1f}", "")
+        if h["z_range_mm"] is None:
+            t.add_row("hollow around the axis", "none (the tip reaches the axis)", "")
+        else:
+            t.add_row("hollow around the axis: radius mm",
+                      f"{fig(h['radius_mm'], 'hollow_radius_mm')} at z = {h['centre_mm'][2]:.1f}",
+                      "")
+            t.add_row("hollow from z .. to z mm",
+                      f"{h['z_range_mm'][0]:.1f} .. {h['z_range_mm'][1]:.1f} "
+                      f"(slices of {h['slice_mm']:.1f} mm)", "")
         smp = obj["sampling"]
         how = (
             f"{smp['corners']} corners, {smp['faces']} on faces, {smp['interior']} inside"
@@ -208,6 +215,7 @@ def register(app: typer.Typer) -> None:
     @app.command(
         "reach",
         help=REACH_HELP,
+        short_help="Chamber pressures that put the tip at X Y Z (IK).",
         context_settings={"ignore_unknown_options": True},
     )
     def reach(
@@ -215,7 +223,6 @@ def register(app: typer.Typer) -> None:
         y: float = typer.Argument(..., metavar="Y", help="Target y, mm."),
         z: float = typer.Argument(..., metavar="Z", help="Target z, mm."),
         arm: Path | None = typer.Option(None, "--arm", help=ARM_HELP),
-        short_help="Chamber pressures that put the tip at X Y Z (IK).",
         tol: float = typer.Option(
             1e-3, "--tol", help="Residual (mm) at or below which the target counts as reached."
         ),

@@ -6,11 +6,11 @@ Metrics (all mm, from the sampled cloud, so they converge as ``samples`` grows):
 * ``outer_reach_radius_mm``: largest distance of a tip from the base origin;
 * ``inner_reach_radius_mm``: smallest distance of a tip from the base origin;
 * ``radial_reach_mm``: largest distance of a tip from the z axis;
-* ``hollow``: the hollow around the axis, the largest ball centred on the arm's rest axis
-  (the z axis between the base and the tip at zero pressure) that contains no sampled tip
-  and stays within the cloud's z range: ``radius_mm`` and ``centre_mm`` [0, 0, z]. With
-  finite samples this over-estimates the true hollow slightly; it converges as ``samples``
-  grows.
+* ``hollow``: the region around the z axis the tip cannot reach, per height slice
+  (:mod:`armctl.model.hollow`): ``radius_mm`` and ``centre_mm`` of its widest slice between
+  the base and the tip at rest, ``z_range_mm``, ``slice_mm`` and the per-slice ``profile``.
+  From samples a slice's radius can only be too large; :func:`compute` lowers each by
+  descent from the samples nearest the axis, so it converges fast as ``samples`` grows.
 
 Random sampling alone misses the extremes (the straight arm at full pressure is a corner of
 the pressure box), so ``method="random"`` always includes the box's corners (when
@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from armctl.errors import InputError
+from armctl.model.hollow import hollow_from_tips, refine_hollow
 
 METHODS = ("random", "grid")
 
@@ -79,48 +80,11 @@ def sample_pressures(arm, samples: int, method: str = "random", seed: int = 0) -
     )
 
 
-def _hollow(tips: np.ndarray, span: tuple[float, float] | None) -> tuple[float, float]:
-    """(radius, centre z) of the largest tip-free ball centred on the axis within ``span``."""
-    rho2 = tips[:, 0] ** 2 + tips[:, 1] ** 2
-    z = tips[:, 2]
-    zmin, zmax = float(z.min()), float(z.max())
-    z0, z1 = zmin, zmax
-    if span is not None:
-        z0, z1 = max(z0, span[0]), min(z1, span[1])
-
-    def radius(zc: np.ndarray, r2: np.ndarray, zz: np.ndarray) -> np.ndarray:
-        out = np.full(zc.shape, np.inf)
-        for s in range(0, zz.size, 4096):
-            d = r2[s : s + 4096, None] + (zz[s : s + 4096, None] - zc[None, :]) ** 2
-            np.minimum(out, d.min(axis=0), out=out)
-        # a ball poking out of the cloud's z range is not enclosed: not a hollow
-        return np.minimum(np.sqrt(out), np.minimum(zc - zmin, zmax - zc))
-
-    zc = np.linspace(z0, z1, 257)
-    # a subsample bounds every radius from above, so tips farther from the axis than the
-    # largest bound can never be the nearest one: drop them before the full pass
-    bound = float(radius(zc, rho2[:20000], z[:20000]).max())
-    keep = rho2 <= bound * bound
-    rho2, zk = rho2[keep], z[keep]
-    if zk.size == 0:
-        return bound, float(zc[0])
-    r = radius(zc, rho2, zk)
-    for _ in range(3):  # refine around the best centre
-        i = int(np.argmax(r))
-        if z1 <= z0:
-            break
-        zc = np.linspace(zc[max(i - 1, 0)], zc[min(i + 1, zc.size - 1)], 65)
-        r = radius(zc, rho2, zk)
-    i = int(np.argmax(r))
-    return float(r[i]), float(zc[i])
-
-
 def metrics(tips: np.ndarray, axis_span: tuple[float, float] | None = None) -> dict:
     """Workspace metrics of a tip cloud (N, 3); ``axis_span``: z range of hollow centres."""
     tips = np.asarray(tips, dtype=float).reshape(-1, 3)
     lo, hi = tips.min(axis=0), tips.max(axis=0)
     dist = np.linalg.norm(tips, axis=1)
-    radius, zc = _hollow(tips, axis_span)
     return {
         "count": int(tips.shape[0]),
         "extent_mm": {k: [float(lo[i]), float(hi[i])] for i, k in enumerate("xyz")},
@@ -128,7 +92,7 @@ def metrics(tips: np.ndarray, axis_span: tuple[float, float] | None = None) -> d
         "outer_reach_radius_mm": float(dist.max()),
         "inner_reach_radius_mm": float(dist.min()),
         "radial_reach_mm": float(np.hypot(tips[:, 0], tips[:, 1]).max()),
-        "hollow": {"radius_mm": radius, "centre_mm": [0.0, 0.0, zc]},
+        "hollow": hollow_from_tips(tips, axis_span),
     }
 
 
@@ -225,6 +189,7 @@ def _figures(m: dict) -> dict[str, float]:
 
 def _summary(arm, p: np.ndarray, tips: np.ndarray, span) -> dict:
     m = metrics(tips, axis_span=span)
+    m["hollow"] = refine_hollow(arm, p, tips, m["hollow"], span)
     m["extremes"] = extremes(arm, p, tips)
     _apply_extremes(m, m["extremes"])
     return m
@@ -320,6 +285,90 @@ def cloud_3d(fig, ax, tips: np.ndarray, title: str | None = None, colorbar: bool
         cb.ax.tick_params(labelsize=7)
 
 
+def _hollow_run(hollow: dict) -> list[dict]:
+    """The profile slices of the reported hollow (its run of consecutive hollow slices)."""
+    if hollow["z_range_mm"] is None:
+        return []
+    z0, z1 = hollow["z_range_mm"]
+    return [s for s in hollow["profile"] if s["hollow"] and z0 <= s["z_mm"][0] < z1]
+
+
+def _draw_hollow_3d(ax, run: list[dict]) -> None:
+    """The hollow as a translucent surface of revolution (its stepped wall)."""
+    if not run:
+        return
+    z = np.array([v for s in run for v in s["z_mm"]])
+    r = np.array([s["radius_mm"] for s in run for _ in (0, 1)])
+    a = np.linspace(0.0, 2 * np.pi, 37)
+    ax.plot_surface(
+        r[:, None] * np.cos(a)[None, :],
+        r[:, None] * np.sin(a)[None, :],
+        np.repeat(z[:, None], a.size, axis=1),
+        color="red",
+        alpha=0.35,
+        linewidth=0,
+        shade=False,
+    )
+
+
+def _section_xy(a, tips: np.ndarray, hollow: dict) -> None:
+    """The tips of the reported hollow slice (``centre_mm``) seen from above, with its
+    tip-free disc."""
+    zc = None if hollow["centre_mm"] is None else hollow["centre_mm"][2]
+    widest = next((s for s in _hollow_run(hollow) if s["z_mm"][0] <= zc <= s["z_mm"][1]), None)
+    if widest is None:
+        a.set_title("no hollow around the axis", fontsize=9)
+        a.scatter(tips[:, 0], tips[:, 1], s=0.3, c="tab:blue", alpha=0.4, rasterized=True)
+        return
+    z0, z1 = widest["z_mm"]
+    m = (tips[:, 2] >= z0) & (tips[:, 2] < z1)
+    a.scatter(
+        tips[m, 0],
+        tips[m, 1],
+        s=1.5,
+        c="tab:blue",
+        alpha=0.6,
+        rasterized=True,
+        label=f"tips in the slice ({int(m.sum())})",
+    )
+    a.add_patch(
+        _disc(
+            (0.0, 0.0),
+            widest["radius_mm"],
+            label=(f"hollow there: radius {widest['radius_mm']:.1f} mm"),
+        )
+    )
+    a.set_title(f"section at z {z0:.0f}..{z1:.0f} mm (the reported hollow slice)", fontsize=9)
+
+
+def _disc(centre, radius: float, label: str):
+    from matplotlib.patches import Circle
+
+    return Circle(centre, radius, facecolor=(1, 0, 0, 0.25), edgecolor="red", lw=1.0, label=label)
+
+
+def _radial(a, tips: np.ndarray, hollow: dict) -> None:
+    """Distance from the axis against height: a solid of revolution's meridian section, the
+    hollow shaded (no tip falls in it)."""
+    rho = np.hypot(tips[:, 0], tips[:, 1])
+    a.scatter(rho, tips[:, 2], s=0.3, c="tab:blue", alpha=0.4, rasterized=True, label="tips")
+    run = _hollow_run(hollow)
+    for i, s in enumerate(run):
+        a.fill_betweenx(
+            s["z_mm"],
+            0.0,
+            s["radius_mm"],
+            color="red",
+            alpha=0.3,
+            lw=0,
+            label="hollow (per slice)" if i == 0 else None,
+        )
+    a.set_xlim(left=0.0)
+    a.set_xlabel("distance from the z axis (mm)")
+    a.set_ylabel("z (mm)")
+    a.set_title("distance from the axis by height", fontsize=9)
+
+
 def plot(
     tips: np.ndarray,
     path: str | Path,
@@ -328,60 +377,68 @@ def plot(
     max_points: int = 20000,
     force: bool = False,
 ) -> Path:
-    """Write a PNG: a 3-D view and the xy, xz, yz projections (matplotlib, Agg)."""
+    """Write a PNG (matplotlib, Agg): a 3-D view cut open with the hollow in red, the section
+    through the hollow's reported slice seen from above, the xz projection, and the distance
+    from the axis against height with the hollow shaded."""
     import matplotlib
 
     from armctl.outputs import save_figure
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.lines import Line2D
 
     path = Path(path)
     if path.suffix.lower() != ".png":
         raise InputError("the plot file must end in .png", field="plot")
-    tips = np.asarray(tips, dtype=float)
+    full = np.asarray(tips, dtype=float)
+    tips = full
     shown = tips.shape[0]
     if tips.shape[0] > max_points:
         idx = np.random.default_rng(0).choice(tips.shape[0], max_points, replace=False)
         tips = tips[idx]
         shown = max_points
+    hollow = info["hollow"]
     fig = plt.figure(figsize=(10, 8), dpi=90)
     ax = fig.add_subplot(2, 2, 1, projection="3d")
-    cloud_3d(fig, ax, tips, "3-D view")
-    hollow = info["hollow"]
-    for k, (i, j) in enumerate([(0, 1), (0, 2), (1, 2)]):
+    # cut open toward the viewer (matplotlib's default view looks from -y): the far half
+    far = tips[tips[:, 1] >= 0.0]
+    cloud_3d(fig, ax, far if len(far) else tips, "3-D view, near half (y < 0) cut away")
+    _draw_hollow_3d(ax, _hollow_run(hollow))
+    panels = [
+        lambda a: _section_xy(a, full, hollow),
+        lambda a: a.scatter(
+            tips[:, 0],
+            tips[:, 2],
+            s=0.3,
+            c="tab:blue",
+            alpha=0.4,
+            rasterized=True,
+            label="tips (projected)",
+        ),
+        lambda a: _radial(a, tips, hollow),
+    ]
+    labels: list[tuple[str, str] | None] = [("x (mm)", "y (mm)"), ("x (mm)", "z (mm)"), None]
+    for k, (draw, xy) in enumerate(zip(panels, labels, strict=True)):
         a = fig.add_subplot(2, 2, k + 2)
-        a.scatter(tips[:, i], tips[:, j], s=0.3, c="tab:blue", alpha=0.4, rasterized=True)
-        a.plot([0], [0], "r.", ms=6)
-        handles = [
-            Line2D([], [], ls="none", marker="o", ms=3, color="tab:blue", label="tips"),
-            Line2D([], [], ls="none", marker=".", ms=6, color="red", label="base (origin)"),
-        ]
-        if j == 2:  # the hollow around the axis
-            zc = hollow["centre_mm"][2]
-            a.add_patch(
-                plt.Circle((0.0, zc), hollow["radius_mm"], fill=False, color="red", lw=1.0, ls="--")
-            )
-            handles.append(
-                Line2D(
-                    [],
-                    [],
-                    color="red",
-                    lw=1.0,
-                    ls="--",
-                    label=f"hollow (radius {hollow['radius_mm']:.1f} mm)",
-                )
-            )
-        a.set_xlabel("xyz"[i] + " (mm)")
-        a.set_ylabel("xyz"[j] + " (mm)")
-        a.set_aspect("equal", adjustable="datalim")
+        draw(a)
+        a.plot([0], [0], "r.", ms=6, label="base (origin)")
+        if xy is not None:
+            a.set_xlabel(xy[0])
+            a.set_ylabel(xy[1])
+            a.set_aspect("equal", adjustable="datalim")
         a.grid(True, lw=0.3)
-        a.legend(handles=handles, fontsize=7, loc="upper right")
+        a.legend(fontsize=7, loc="upper right", markerscale=3)
     count = f"{info['count']} tips" + (f" ({shown} drawn)" if shown < info["count"] else "")
+    if hollow["z_range_mm"] is None:
+        about = "no hollow around the axis"
+    else:
+        z0, z1 = hollow["z_range_mm"]
+        about = (
+            f"hollow radius {hollow['radius_mm']:.1f} mm at z {hollow['centre_mm'][2]:.0f} mm "
+            f"(hollow from z {z0:.0f} to {z1:.0f} mm)"
+        )
     fig.suptitle(
-        f"{title}: {count}; outer reach {info['outer_reach_radius_mm']:.1f} mm, "
-        f"hollow radius {hollow['radius_mm']:.1f} mm",
+        f"{title}: {count}; outer reach {info['outer_reach_radius_mm']:.1f} mm, {about}",
         fontsize=10,
     )
     fig.tight_layout()
