@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+from _float_helpers import assert_close
 from _run_helpers import armctl
 
 from armctl.analysis.logdata import load_run
@@ -23,12 +24,13 @@ def test_the_old_log_analyses_as_it_did() -> None:
     got = json.loads(r.stdout)
     want = json.loads((FIX / "small_sweep.analyze.json").read_text())  # 0.1.0's own output
     # the report has grown since (groups; the tip fields renamed for stereo markers): every
-    # number 0.1.0 reported is unchanged
+    # number 0.1.0 reported is unchanged, to rounding (computed through numpy, whose kernels
+    # differ from CPU to CPU: 2.075282038046785 here, 2.0752820380467853 on another x86-64)
     renamed = {"predicted_tip_mm": "predicted_mm", "measured_tip_mm": "measured_mm"}
     assert len(got["trials"]) == len(want["trials"]) == want["n_trials"] == 4
     for g, w in zip(got["trials"], want["trials"], strict=True):
-        assert {k: g[renamed.get(k, k)] for k in w} == w
-    assert got["overall"] == want["overall"]
+        assert_close({k: g[renamed.get(k, k)] for k in w}, w)
+    assert_close(got["overall"], want["overall"])
 
 
 def test_the_old_log_replays(tmp_path: Path) -> None:
