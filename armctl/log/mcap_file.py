@@ -182,7 +182,10 @@ class McapFileWriter:
         self._schemas: dict[int, Schema] = {}
         self._channels: dict[int, Channel] = {}
         self._open: dict[int, _OpenChunk] = {}
-        self._chunk_indexes: list[ChunkIndex] = []
+        # the summary's ChunkIndex records, serialised as each chunk is written (~100 bytes a
+        # chunk instead of ~300 as objects: a run at 1 kHz closes ~13 chunks a second)
+        self._chunk_index_records = bytearray()
+        self._chunk_count = 0
         self._attachment_indexes: list[AttachmentIndex] = []
         self._metadata_indexes: list[MetadataIndex] = []
         self._counts: dict[int, int] = {}
@@ -385,7 +388,7 @@ class McapFileWriter:
         self._emit(rec)
         if self._pool is not None and self._pos - self._synced >= _WRITEBACK_BYTES:
             self._writeback()
-        self._chunk_indexes.append(
+        self._add_chunk_index(
             ChunkIndex(
                 message_start_time=start,
                 message_end_time=end,
@@ -445,7 +448,7 @@ class McapFileWriter:
         self._emit(chunk_record)
         index_start = self._pos
         self._emit(index_record)
-        self._chunk_indexes.append(
+        self._add_chunk_index(
             ChunkIndex(
                 message_start_time=ci.message_start_time,
                 message_end_time=ci.message_end_time,
@@ -463,6 +466,10 @@ class McapFileWriter:
         start, end = ci.message_start_time, ci.message_end_time
         self._start = start if self._start is None else min(self._start, start)
         self._end = end if self._end is None else max(self._end, end)
+
+    def _add_chunk_index(self, ci: ChunkIndex) -> None:
+        self._chunk_index_records += _record_bytes(ci)
+        self._chunk_count += 1
 
     # ------------------------------------------------------------------ summary
     def finish(self) -> None:
@@ -488,7 +495,7 @@ class McapFileWriter:
                             channel_count=len(self._channels),
                             attachment_count=len(self._attachment_indexes),
                             metadata_count=len(self._metadata_indexes),
-                            chunk_count=len(self._chunk_indexes),
+                            chunk_count=self._chunk_count,
                             message_start_time=self._start or 0,
                             message_end_time=self._end or 0,
                             channel_message_counts=dict(self._counts),
@@ -496,7 +503,7 @@ class McapFileWriter:
                     )
                 ],
             ),
-            (Opcode.CHUNK_INDEX, [_record_bytes(c) for c in self._chunk_indexes]),
+            (Opcode.CHUNK_INDEX, [bytes(self._chunk_index_records)] if self._chunk_count else []),
             (Opcode.ATTACHMENT_INDEX, [_record_bytes(a) for a in self._attachment_indexes]),
             (Opcode.METADATA_INDEX, [_record_bytes(m) for m in self._metadata_indexes]),
         ]
