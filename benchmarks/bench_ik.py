@@ -6,8 +6,10 @@ For the built-in arm and a calibrated arm (tests/data/calibrated_arm.yaml: `armc
 output from protocols/identification.yaml on the fake rig), over N random reachable targets
 (the tips of uniform random pressures in the calibrated range, seeded):
 
-* time per solve (median, p95, max; default objective, tolerance 1e-3 mm), the per-arm start
-  table and workspace cloud built beforehand (their build times printed apart);
+* time per solve (wall clock: median, p95, max; and the median of the thread's CPU time,
+  which other processes on a shared machine do not inflate; default objective, tolerance
+  1e-3 mm), the per-arm start table and workspace cloud built beforehand (their build times
+  printed apart);
 * how many targets come back "unreachable" (wanted: 0), and how many the first round alone
   (4 nearest table samples, no retry) would have missed: what the retry round rescues;
 * for the first M targets, the min-pressure objective: median time and the total pressure
@@ -54,11 +56,12 @@ def bench_arm(arm, n: int, n_min: int, seed: int = 7) -> dict:
     lo, hi = arm.pressure_range_kpa()
     p = lo + (hi - lo) * np.random.default_rng(seed).random((n, arm.n_chambers))
     targets = arm.tips_from_pressures(p)
-    times, missed, first_missed = [], 0, 0
+    times, cpu, missed, first_missed = [], [], 0, 0
     for t in targets:
-        t0 = time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         r = arm.reach(t)
         times.append(time.perf_counter() - t0)
+        cpu.append(time.thread_time() - c0)
         missed += not r.reachable
         first_missed += not arm.reach(t, retry_starts=0).reachable
     ms = np.array(times) * 1e3
@@ -77,6 +80,7 @@ def bench_arm(arm, n: int, n_min: int, seed: int = 7) -> dict:
         "median_ms": float(np.median(ms)),
         "p95_ms": float(np.percentile(ms, 95)),
         "max_ms": float(ms.max()),
+        "cpu_median_ms": float(np.median(cpu) * 1e3),
         "unreachable": int(missed),
         "first_round_only_unreachable": int(first_missed),
         "min_pressure_targets": len(mp_times),
@@ -110,7 +114,8 @@ def main() -> None:
         print(
             f"{name:>10}: {r['unreachable']} of {r['targets']} unreachable (wanted 0; the first"
             f" round alone: {r['first_round_only_unreachable']}); per solve median"
-            f" {r['median_ms']:.3f} ms (wanted <= 0.2), p95 {r['p95_ms']:.3f} ms,"
+            f" {r['median_ms']:.3f} ms (wanted <= 0.2; CPU time {r['cpu_median_ms']:.3f} ms),"
+            f" p95 {r['p95_ms']:.3f} ms,"
             f" max {r['max_ms']:.1f} ms; table {r['table_build_ms']:.0f} ms,"
             f" cloud {r['cloud_build_ms']:.0f} ms once per arm"
         )

@@ -216,3 +216,16 @@ def test_min_pressure_of_an_unreachable_target_is_the_nearest_point():
 def test_an_unknown_objective_is_an_input_error():
     with pytest.raises(InputError, match="objective"):
         ARM.reach([0.0, 0.0, 150.0], objective="fastest")
+
+
+def test_warm_builds_the_per_arm_caches_once():
+    from armctl.model import ik
+
+    arm = arm_from_text(ASYMMETRIC_ARM, "asymmetric.yaml")
+    ik.warm(arm)
+    table, cloud = ik._table(arm), ik._cloud(arm)
+    ik.warm(arm)
+    assert ik._table(arm) is table and ik._cloud(arm) is cloud
+    assert cloud.pressures.shape == (ik.RETRY_SAMPLES, 6)
+    lo, hi = arm.pressure_range_kpa()  # the workspace sampling: the box's corners included
+    assert (cloud.pressures == lo).all(axis=1).any() and (cloud.pressures == hi).all(axis=1).any()

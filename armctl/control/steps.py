@@ -103,6 +103,9 @@ def attach_loops(compiled: Any, observers: list[Any], time_scale: float) -> list
             field="--tracker",
         )
     arm = compiled.arm
+    from armctl.model.ik import warm
+
+    warm(arm)  # a loop primes the next one with IK during the run: nothing to build then
     lo, hi = (np.asarray(x, dtype=float) for x in arm.pressure_range_kpa())
     hi = np.minimum(hi, np.asarray(sch.max_pressure_kpa, dtype=float))
     step = _max_step(sch)

@@ -126,6 +126,13 @@ def _cloud(arm) -> StartTable:
     return c
 
 
+def warm(arm) -> None:
+    """Build the arm's start table and workspace cloud now (both are cached per arm), so that
+    no later solve pays for them: e.g. before a run whose loop thread may call IK."""
+    _table(arm)
+    _cloud(arm)
+
+
 def _solve3(a, r):
     """Solve the symmetric positive definite 3x3 system a x = r (Cramer's rule)."""
     (a00, a01, a02), (_, a11, a12), (_, _, a22) = a
