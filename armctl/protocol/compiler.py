@@ -447,8 +447,8 @@ class _Compiler:
                 self.sweep_point(st, loc, groups[pt.group], pt, last=k == len(run) - 1)
 
     def point_label(self, st: SweepStep, gname: str, level: float, pt: _Point) -> str:
-        """ "<sweep> <group> <level> kPa [up|down] rep i/n"; the group is left out when the
-        sweep's label or name already says it (a sweep named s2c1 over s2c1)."""
+        """A point's label, ``<sweep> <group> <level> kPa [up|down] rep i/n``; the group is left
+        out when the sweep's label or name already says it (a sweep named s2c1 over s2c1)."""
         title = st.label or st.name
         words = [title] if gname in title.split() else [title, gname]
         words.append(f"{level:g} kPa")
@@ -460,8 +460,8 @@ class _Compiler:
     def sweep_point(
         self, st: SweepStep, loc: Loc, grp: _SweepGroup, pt: _Point, last: bool
     ) -> None:
-        """One point: move to its level (a rise, or a fall in a hysteresis loop's way down),
-        settle, capture, hold; the last point of a run is then vented and rested."""
+        """One point: move to its level (a rise, or a fall when the level is below the one
+        before), settle, capture, hold; the last point of a run is then vented and rested."""
         per = self.shape.per_segment
         chans = grp.chambers
         level = grp.levels[pt.level]
