@@ -4,10 +4,10 @@ The cloud's z range is cut into ``HOLLOW_SLICES`` slices of equal height (half-o
 one closed). In each slice, ``radius_mm`` is the smallest distance of a tip from the z axis:
 the disc of that radius around the axis at that height holds no tip, so the hollow is the
 solid of revolution {(x, y, z): hypot(x, y) < radius(z)} made of those discs. A slice counts
-as hollow when its tips surround the axis (the axis lies inside their convex hull seen from
-above: no angular gap of half a turn between neighbouring tips) and stay farther than
-``AXIS_REACHED_MM`` from it; where the tip comes that close the axis is reachable at that
-height.
+as hollow when its tips (at least ``MIN_SLICE_TIPS``) surround the axis (the axis lies inside
+their convex hull seen from above: no angular gap of half a turn between neighbouring tips)
+and stay farther than ``AXIS_REACHED_MM`` from it; where the tip comes that close the axis is
+reachable at that height.
 
 From samples alone each radius can only be too large (a sparse slice misses the tips nearest
 the axis). :func:`refine_hollow` lowers it to the nearest approach the descent finds: from the
@@ -33,6 +33,7 @@ import numpy as np
 
 HOLLOW_SLICES = 64
 AXIS_REACHED_MM = 0.5
+MIN_SLICE_TIPS = 8  # fewer tips in a slice say nothing about what they surround
 STARTS_PER_THIRD = 3  # samples nearest the axis per slice and third of the turn
 CONTINUATION_SWEEPS = 3
 AXIS_TOL_MM = 0.25  # the IK check of a hollow slice's axis point (module doc) ...
@@ -50,7 +51,8 @@ def _edges(z: np.ndarray, slices: int) -> np.ndarray:
 
 
 def _enclosed(tips: np.ndarray, k: np.ndarray, slices: int) -> np.ndarray:
-    """Per slice: do its tips surround the axis (no angular gap of half a turn or more)?"""
+    """Per slice: do its tips (at least MIN_SLICE_TIPS) surround the axis (no angular gap of
+    half a turn or more between neighbours)?"""
     ang = np.arctan2(tips[:, 1], tips[:, 0])
     order = np.lexsort((ang, k))
     ks, a = k[order], ang[order]
@@ -58,7 +60,7 @@ def _enclosed(tips: np.ndarray, k: np.ndarray, slices: int) -> np.ndarray:
     bounds = np.searchsorted(ks, np.arange(slices + 1))
     for i in range(slices):
         s = a[bounds[i] : bounds[i + 1]]
-        if s.size >= 3:
+        if s.size >= MIN_SLICE_TIPS:
             gaps = np.diff(np.concatenate([s, s[:1] + 2 * np.pi]))
             out[i] = bool(gaps.max() < np.pi)
     return out
