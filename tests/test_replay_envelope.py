@@ -295,3 +295,12 @@ def test_no_run_or_replay_sends_faster_than_its_limits(tmp_path, case, rate):
     r = armctl("replay", str(run_log), "--rate", str(rate), "--out", str(rep_log), "--json", "-q")
     assert r.returncode == 0, r.stderr
     assert envelope_breaches(rep_log) == [], (text, ts, rate)
+
+
+def test_a_log_too_fast_for_any_rate_says_so(tmp_path):
+    proto = _write(tmp_path, "slew50.yaml", SLOW_RAMP.format(rate=100, ramp_s=0.8))
+    src = tmp_path / "fast.mcap"
+    _run(proto, src, "--time-scale", "0.05")
+    r = armctl("replay", str(src), "--backend", "itv0030", "--port", "/dev/null", "--dry-run")
+    assert r.returncode == 2
+    assert "no --rate is slow enough (the lowest is 0.1): replay it on the fake backend" in r.stderr

@@ -270,7 +270,7 @@ def check_envelope(plan: dict[str, Any], backend: str, arm: Any) -> None:
     from armctl.replay import envelope as ev
 
     tau = ev.protocol_time_scale(plan["recorded_time_scale"], plan["speed"])
-    ev.check_time_scale(tau, backend, plan["recorded_time_scale"], plan["speed"])
+    ev.check_time_scale(tau, backend, plan["recorded_time_scale"], plan["speed"], RATE_MIN)
     lo, hi = (np.asarray(x, dtype=float).reshape(-1) for x in arm.pressure_range_kpa())
     lim = plan["limits"]
     env = ev.Envelope(

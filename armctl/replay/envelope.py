@@ -73,19 +73,27 @@ def protocol_time_scale(recorded_time_scale: float, speed: float) -> float:
     return float(recorded_time_scale) / float(speed)
 
 
-def check_time_scale(tau: float, backend: str, recorded_time_scale: float, speed: float) -> None:
-    """The run's rule: faster than protocol time only on the fake backend."""
+def check_time_scale(
+    tau: float, backend: str, recorded_time_scale: float, speed: float, min_rate: float
+) -> None:
+    """The run's rule: faster than protocol time only on the fake backend (``min_rate``: the
+    slowest ``--rate`` there is, for the advice)."""
     if tau < 1.0 - REL_TOL and backend != "fake":
         rec = (
             f"the log was recorded at time scale {recorded_time_scale:g} (--time-scale) and "
             if recorded_time_scale != 1.0
             else ""
         )
+        fix = (
+            f"use --rate {recorded_time_scale:g} or lower"
+            if recorded_time_scale >= min_rate
+            else f"no --rate is slow enough (the lowest is {min_rate:g}): replay it on the "
+            "fake backend"
+        )
         raise InputError(
             f"{rec}--rate {speed:g} replays it at time scale {tau:g}, {1 / tau:.3g}x faster "
             f"than its protocol: only allowed on the fake backend, not {backend!r} (real "
-            f"regulators and the slew limits run in real time); use --rate "
-            f"{recorded_time_scale:g} or lower",
+            f"regulators and the slew limits run in real time); {fix}",
             field="--rate",
         )
 
