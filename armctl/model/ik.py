@@ -24,10 +24,11 @@ found (a local minimum of the distance over the calibrated box), ``reachable`` i
 Objectives (``objective``): ``any`` (default) returns the first solution found, which may
 co-pressurise every chamber. ``min-pressure`` returns, among solutions that reach the target,
 the one with the least total pressure sum(p) (kPa): SLSQP (scipy) minimises sum(p) subject to
-tip(p) = target and the calibrated bounds, from the ``any`` solution and from the nearest
-cloud samples with the lowest total pressure, and each result is polished by the
-least-squares iterations to the tolerance; the lowest total that reaches the target wins
-(never higher than the ``any`` solution's).
+tip(p) = target and the calibrated bounds, from the ``any`` solution, from the nearest
+cloud samples with the lowest total pressure and from the nearest samples with at most two
+chambers per segment pressurised (:mod:`armctl.model.ik_min_pressure`); each result is
+polished by the least-squares iterations to the tolerance, and the lowest total that reaches
+the target wins (never higher than the ``any`` solution's).
 """
 
 from __future__ import annotations
