@@ -300,14 +300,16 @@ def _draw_hollow_3d(ax, run: list[dict]) -> None:
     z = np.array([v for s in run for v in s["z_mm"]])
     r = np.array([s["radius_mm"] for s in run for _ in (0, 1)])
     a = np.linspace(0.0, 2 * np.pi, 37)
+    ax.computed_zorder = False  # drawn over the far half of the cloud, which lies behind it
     ax.plot_surface(
         r[:, None] * np.cos(a)[None, :],
         r[:, None] * np.sin(a)[None, :],
         np.repeat(z[:, None], a.size, axis=1),
         color="red",
-        alpha=0.35,
+        alpha=0.5,
         linewidth=0,
         shade=False,
+        zorder=5,
     )
 
 
