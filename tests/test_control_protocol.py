@@ -9,8 +9,11 @@ from _run_helpers import armctl, assert_safe_end, validate_all
 
 from armctl.runner import execute_protocol
 
+# the loop's own step (2 kPa a sample at 200 Hz) as the slew limit: without one the rig's
+# default (100 kPa/s) halves the loop's pace and the timing under test gets tight
 PATH = """name: tip-path
 rate_hz: 200
+limits: {max_slew_kpa_s: 400}
 steps:
   - kind: path
     mode: learned
