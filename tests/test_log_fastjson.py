@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 import orjson
 import pytest
+from _float_helpers import assert_close
 from _log_helpers import rewrite
 from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
@@ -188,7 +189,9 @@ def test_other_writers_take_the_general_path_with_the_same_result(
     for rep in (a, b):
         rep.pop("elapsed_s")
         rep.pop("log")
-    assert a == b
+    # the parsed columns are equal bit for bit (same_run); the report computed from them
+    # through numpy (whose kernels depend on the arrays' layout and the CPU) to rounding
+    assert_close(a, b)
 
 
 def _one(topic: str, k: int, edit: Callable[[bytes], bytes]) -> Callable[[str, bytes, int], bytes]:

@@ -40,13 +40,14 @@ def test_predict_json_shape_and_values():
     obj = _json(["predict", "--pressures", "40,0,0,0,50,0", "--json"])
     arm = load_arm()
     fwd = arm.forward_pressures([40, 0, 0, 0, 50, 0])
-    assert obj["tip_mm"] == fwd.tip_mm.tolist()
+    # predict_dict's single-configuration path against the batch path: equal to rounding
+    assert obj["tip_mm"] == pytest.approx(fwd.tip_mm.tolist(), rel=1e-9, abs=1e-12)
     assert len(obj["segments"]) == 2
     keys = {"kappa_per_mm", "phi_rad", "theta_rad", "length_mm", "chamber_lengths_mm", "end_mm"}
     for i, s in enumerate(obj["segments"]):
         assert keys <= set(s)
         assert s["theta_rad"] == pytest.approx(float(fwd.theta_rad[i]))
-        assert s["end_mm"] == fwd.frames[i, :3, 3].tolist()
+        assert s["end_mm"] == pytest.approx(fwd.frames[i, :3, 3].tolist(), rel=1e-9, abs=1e-12)
     assert [
         set(s) >= {"chamber_offset_mm", "dead_length_mm", "chamber_angles_deg"}
         for s in obj["arm"]["segments"]
@@ -166,7 +167,8 @@ def test_subprocess_predict_json():
     r = armctl("predict", "--pressures", "40,0,0,0,50,0", "--json")
     assert r.returncode == 0, r.stderr
     obj = json.loads(r.stdout)
-    assert obj["tip_mm"] == load_arm().forward_pressures([40, 0, 0, 0, 50, 0]).tip_mm.tolist()
+    want = load_arm().forward_pressures([40, 0, 0, 0, 50, 0]).tip_mm.tolist()
+    assert obj["tip_mm"] == pytest.approx(want, rel=1e-9, abs=1e-12)
 
 
 def test_subprocess_reach_negative_value_as_written():
