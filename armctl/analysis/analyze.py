@@ -9,7 +9,6 @@ and windows: :mod:`armctl.analysis.trial_windows`; statistics:
 
 from __future__ import annotations
 
-import math
 import re
 import time
 from pathlib import Path
@@ -17,25 +16,12 @@ from typing import Any
 
 import numpy as np
 
+from armctl.analysis.trial_windows import tracker_period_samples
 from armctl.errors import InputError
 
+__all__ = ["TIP_MARKER", "analyze_log", "tracker_period_samples"]
+
 TIP_MARKER = "tip"
-
-
-def tracker_period_samples(markers: Any, rate_hz: float, meta_rate_hz: str | None) -> int:
-    """One tracker period in samples, as the log has it: the longest of the marker channel's
-    ``rate_hz`` metadata (the fake tracker writes it) and the spacing of 99 % of the marker
-    samples (a tracker on its own clock gives 1-3 samples between markers at 50 Hz and
-    100 Hz)."""
-    try:
-        hz = float(meta_rate_hz) if meta_rate_hz else math.nan
-    except ValueError:
-        hz = math.nan
-    period = max(1, math.ceil(rate_hz / hz - 1e-9)) if math.isfinite(hz) and hz > 0 else 1
-    s = np.unique(np.asarray(markers.sample, dtype=np.int64))
-    if len(s) > 1:
-        period = max(period, int(np.ceil(np.quantile(np.diff(s), 0.99))))
-    return period
 
 
 def _marker_error(marker: str, have: list[str], n_segments: int | None, path: str) -> InputError:

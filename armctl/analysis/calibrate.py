@@ -35,12 +35,12 @@ def ident_from_log(
     """Identification data from a log's markers. Returns (IdentRecord, warnings). ``log``:
     the log already opened and not read yet (see :func:`armctl.analysis.logdata.load_run`)."""
     from armctl.analysis.calibration_fit import IdentRecord
-    from armctl.analysis.location_error import Window, trial_windows
-    from armctl.analysis.logdata import load_run
+    from armctl.analysis.logdata import TOPIC_MARKERS, load_run
     from armctl.analysis.marker_lengths import segment_marker_names, solve_lengths_batch
+    from armctl.analysis.trial_windows import Window, tracker_period_samples, trial_windows
 
     # the commands, steps, captures and markers: the measured pressures play no part
-    data, _ = load_run(path, want_state=False, want_measured=False, log=log)
+    data, opened = load_run(path, want_state=False, want_measured=False, log=log)
     warnings = list(data.notes)
     if data.truncated:
         warnings.append(f"the log is truncated ({data.error}); used what was read")
@@ -59,7 +59,15 @@ def ident_from_log(
             file=str(path),
         )
     n_total = int(data.command.sample[-1]) + 1
-    windows = trial_windows(data.steps, data.captures, data.rate_hz, n_total, window_s)
+    info = opened.topics().get(TOPIC_MARKERS)
+    period = tracker_period_samples(
+        data.markers[names[-1]],
+        data.rate_hz,
+        (info.metadata or {}).get("rate_hz") if info is not None else None,
+    )
+    windows = trial_windows(
+        data.steps, data.captures, data.rate_hz, n_total, window_s, min_samples=period
+    )
     win = max(1, int(round(window_s * data.rate_hz)))
     # rest windows: the last window_s of every rest phase
     steps = data.steps

@@ -15,6 +15,7 @@ hold/settle step that carries a ``level_kpa`` tag (rest and vent phases excluded
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -63,6 +64,22 @@ def _rep(tags: dict[str, Any]) -> int | None:
 def _still(step: dict[str, Any]) -> bool:
     tags = step.get("tags") or {}
     return step.get("kind") in _STILL and tags.get("phase") not in _MOVING_PHASES
+
+
+def tracker_period_samples(markers: Any, rate_hz: float, meta_rate_hz: str | None) -> int:
+    """One tracker period in samples, as the log has it: the longest of the marker channel's
+    ``rate_hz`` metadata (the fake tracker writes it) and the spacing of 99 % of the marker
+    samples (a tracker on its own clock gives 1-3 samples between markers at 50 Hz and
+    100 Hz)."""
+    try:
+        hz = float(meta_rate_hz) if meta_rate_hz else math.nan
+    except ValueError:
+        hz = math.nan
+    period = max(1, math.ceil(rate_hz / hz - 1e-9)) if math.isfinite(hz) and hz > 0 else 1
+    s = np.unique(np.asarray(markers.sample, dtype=np.int64))
+    if len(s) > 1:
+        period = max(period, int(np.ceil(np.quantile(np.diff(s), 0.99))))
+    return period
 
 
 def trial_windows(

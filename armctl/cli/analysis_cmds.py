@@ -97,14 +97,16 @@ def register(app: typer.Typer) -> None:
     def analyze(
         log: Path = typer.Argument(..., help="Run log (MCAP) with predictions and markers."),
         plot: Path = typer.Option(None, "--plot", help="Write a Fig. 6-like PNG."),
-        window_s: float = typer.Option(0.2, "--window-s", help="Averaging window after a capture."),
+        window_s: float = typer.Option(
+            0.2, "--window-s", help="Averaging window at a capture (s), at least a tracker period."
+        ),
         marker: str = typer.Option(
             "tip",
             "--marker",
-            help="Marker compared with its prediction: tip, or s<k>_end (segment k's end).",
+            help="Marker compared with its prediction: tip, or s<k>_end (a segment not the last).",
         ),
         paper: bool = typer.Option(
-            False, "--paper", help="Show the paper's reported Fig. 6 values on the plot."
+            False, "--paper", help="Show the paper's Fig. 6 values on the plot (S-motion logs)."
         ),
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
