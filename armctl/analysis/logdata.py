@@ -144,9 +144,25 @@ def _markers_columns(lt: list[int], objs: list[Any]) -> dict[str, Columns] | Non
     return cols
 
 
-def _rows_slowly(decoded: Any, n_ch: int | None) -> tuple[Any, Columns, Columns, bool, int]:
+def _table_columns(tb: np.ndarray, command: bool) -> tuple[Columns, np.ndarray]:
+    """(sample, t_mono_ns, kpa, log time) of a pressure topic's table, and its step indices
+    (commands; zeros for the measured topic)."""
+    cols = (
+        tb["sample"].astype(np.int64),
+        tb["t_mono_ns"].astype(np.int64),
+        np.ascontiguousarray(tb["kpa"], dtype=float),
+        tb["log_time_ns"].astype(np.int64),
+    )
+    si = tb["step_index"].astype(np.int64) if command else np.zeros(len(tb), np.int64)
+    return cols, si
+
+
+def _rows_slowly(
+    decoded: Any, n_ch: int | None, tables: dict[str, Any] | None = None
+) -> tuple[Any, Columns, Columns, bool, int]:
     """The columns message by message, each message's shape checked (armctl.log.shapes),
-    skipping (and counting) the malformed ones."""
+    skipping (and counting) the malformed ones (binary topics come from ``tables``)."""
+    tables = tables or {}
     cmd, steps, meas, state = [], [], [], []
     final, bad = False, 0
     for t, o in zip(*decoded(TOPIC_COMMAND), strict=True):
@@ -176,14 +192,13 @@ def _rows_slowly(decoded: Any, n_ch: int | None) -> tuple[Any, Columns, Columns,
                 state.append((*shapes.sample_row(o, "tip_mm", 3, t_default=0), t))
         except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
             bad += 1
-    cols = _rows_columns(cmd)
-    return (
-        (cols, np.array(steps, dtype=np.int64)),
-        _rows_columns(meas),
-        _rows_columns(state),
-        final,
-        bad,
-    )
+    cmd_cols: Any = (_rows_columns(cmd), np.array(steps, dtype=np.int64))
+    if TOPIC_COMMAND in tables:
+        cols, si = tables[TOPIC_COMMAND]
+        final, keep = bool((si < 0).any()), si >= 0
+        cmd_cols = (tuple(c[keep] for c in cols), si[keep])
+    meas_cols = tables[TOPIC_MEASURED][0] if TOPIC_MEASURED in tables else _rows_columns(meas)
+    return (cmd_cols, meas_cols, _rows_columns(state), final, bad)
 
 
 def _series(cols: Columns, width: int, extra: np.ndarray | None = None) -> tuple[Series, Any]:
@@ -274,6 +289,13 @@ def _load_run(
     # decode up to its segments
     # (and only the measured ones are decoded)
     cut = not want_ends and TOPIC_STATE in wanted
+    # binary (format 2) pressure topics: read as columns, exactly as written
+    tables = {
+        t: _table_columns(log.table(t), t == TOPIC_COMMAND)
+        for t in (TOPIC_COMMAND, TOPIC_MEASURED)
+        if t in wanted and log.layout(t) is not None
+    }
+    wanted = [t for t in wanted if t not in tables]
     specs: dict[str, Any] = {}
     marker_names: list[list[str]] = []
     if fast:
@@ -287,7 +309,8 @@ def _load_run(
                 marker_names.append(names)
             return fastjson.markers_layout(first)
 
-        specs[TOPIC_COMMAND] = fixed(fastjson.COMMANDS)
+        if TOPIC_COMMAND in wanted:
+            specs[TOPIC_COMMAND] = fixed(fastjson.COMMANDS)
         if TOPIC_MEASURED in wanted:
             specs[TOPIC_MEASURED] = fixed(fastjson.MEASURED)
         if cut:
@@ -322,7 +345,12 @@ def _load_run(
     final = False
     n_ch0 = _n_channels(run)
     try:  # the fast path: whole columns at once
-        if TOPIC_COMMAND in quick:
+        if TOPIC_COMMAND in tables:
+            cols, si = tables[TOPIC_COMMAND]
+            final = bool((si < 0).any())
+            keep = si >= 0
+            cmd_cols = (tuple(c[keep] for c in cols), si[keep])
+        elif TOPIC_COMMAND in quick:
             s, t, si, v, lt = quick[TOPIC_COMMAND]
             keep = si >= 0
             if not keep.any():
@@ -335,7 +363,9 @@ def _load_run(
             final = bool((si < 0).any())
             keep = si >= 0
             cmd_cols = (_columns(lt, objs, "kpa", keep), si[keep])
-        if TOPIC_MEASURED in quick:
+        if TOPIC_MEASURED in tables:
+            meas_cols = tables[TOPIC_MEASURED][0]
+        elif TOPIC_MEASURED in quick:
             s, t, v, lt = quick[TOPIC_MEASURED]
             meas_cols = (s, t, v, lt)
         else:
@@ -396,7 +426,7 @@ def _load_run(
             except shapes.BadShape:
                 bad += 1
     if cmd_cols is None:  # an odd message somewhere: row by row, skipping what is wrong
-        cmd_cols, meas_cols, state_cols, final, n_bad = _rows_slowly(decoded, n_ch0)
+        cmd_cols, meas_cols, state_cols, final, n_bad = _rows_slowly(decoded, n_ch0, tables)
         bad += n_bad
     n_ch = n_ch0 or (cmd_cols[0][2].shape[1] if len(cmd_cols[0][0]) else 0)
     command, step_arr = _series(cmd_cols[0], n_ch, cmd_cols[1])

@@ -41,12 +41,15 @@ import struct
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import orjson
 
 from armctl.errors import InputError
 from armctl.log.crc import crc32
+
+if TYPE_CHECKING:
+    from armctl.log import cdr
 
 FastSpec = Any  # (first message bytes) -> fastjson.Layout | None: see armctl.log.fastjson
 
@@ -117,6 +120,7 @@ class Log:
         self.warnings: list[str] = []  # what was skipped (damaged chunks, records, index)
         self.skipped = 0  # how many damaged parts were skipped
         self.undecoded = 0  # messages read_json could not decode
+        self._layouts: dict[str, cdr.Layout] | None = None
         self._open()
 
     def warn(self, text: str) -> None:
@@ -132,6 +136,7 @@ class Log:
         self._indexed = False
         self._summary = None
         self._span_cache = None
+        self._layouts = None
         self._scan = self._stream_scan()
         if self._scan.error is not None:
             self.truncated = True
@@ -499,10 +504,136 @@ class Log:
     def iter_messages(
         self, topics: Iterable[str] | str | None = None
     ) -> Iterator[tuple[str, int, Any]]:
-        """``(topic, log_time_ns, decoded JSON)`` for the topics asked for (all if None)."""
+        """``(topic, log_time_ns, decoded message)`` for the topics asked for (all if None):
+        JSON as decoded by orjson, a binary (CDR) message as a dict of its fields (fixed
+        arrays as lists). A binary message of the wrong length is left out and counted in
+        ``undecoded``."""
         loads = _loads
+        binary = self._binary_layouts()
+        if binary:
+            from armctl.log import cdr
         for topic, t, _, _, _, data in self._iter_tuples(topics):
-            yield topic, t, loads(data)
+            lay = binary.get(topic)
+            if lay is None:
+                yield topic, t, loads(data)
+                continue
+            if len(data) != lay.length or bytes(data[:4]) != cdr.HEADER:
+                self.undecoded += 1
+                continue
+            yield topic, t, cdr.as_dicts(lay, lay.unpack(data))[0]
+
+    # ----------------------------------------------------------------- binary topics
+    @property
+    def format(self) -> int:
+        """The log format: 2 for logs with binary per-sample topics (metadata ``log``), 1
+        for every log written before."""
+        v = self.metadata().get("log", {}).get("format", "1")
+        return int(v) if v.isdigit() else 1
+
+    def _binary_layouts(self) -> dict[str, cdr.Layout]:
+        """topic -> Layout of every channel with ``cdr`` messages of a fixed-size ros2msg
+        schema (a schema outside that subset, or damaged: not read as columns, warned)."""
+        if self._layouts is not None:
+            return self._layouts
+        sm: Any = self._summary if self._indexed else self._scan
+        out: dict[str, cdr.Layout] = {}
+        binary = [
+            ch
+            for ch in (sm.channels.values() if sm is not None else ())
+            if ch.message_encoding == "cdr"
+        ]
+        if binary:
+            from armctl.log import cdr
+
+            for ch in binary:
+                sch = sm.schemas.get(ch.schema_id)
+                if ch.message_encoding != "cdr" or sch is None or sch.encoding != "ros2msg":
+                    continue
+                try:
+                    out[ch.topic] = cdr.parse_msg(sch.name, bytes(sch.data).decode("utf-8"))
+                except (cdr.SchemaError, UnicodeDecodeError) as e:
+                    self.warn(f"topic {ch.topic}: schema not readable as columns ({e})")
+        self._layouts = out
+        return out
+
+    def raw_schema(self, topic: str) -> tuple[str, str, bytes, str] | None:
+        """(schema name, schema encoding, schema bytes, message encoding) of a topic, as
+        stored (to copy a channel into another log verbatim); None for an unknown topic."""
+        sm: Any = self._summary if self._indexed else self._scan
+        for ch in (sm.channels if sm is not None else {}).values():
+            if ch.topic == topic:
+                sch = sm.schemas.get(ch.schema_id)
+                if sch is None:
+                    return None
+                return sch.name, sch.encoding, bytes(sch.data), ch.message_encoding
+        return None
+
+    def layout(self, topic: str) -> cdr.Layout | None:
+        """The fixed-size layout of a binary topic (None for JSON topics)."""
+        return self._binary_layouts().get(topic)
+
+    def table(self, topic: str) -> Any:
+        """Every message of a per-sample topic as one numpy structured array in log-time
+        order: ``log_time_ns`` (int64), then the message's fields (fixed arrays as (n, k)
+        columns; e.g. ``t["kpa"]``, ``t["sample"]``). Binary topics are read without parsing
+        (:mod:`armctl.log.columns`); the per-sample topics of format-1 logs (JSON) are decoded
+        by orjson into the same columns (:mod:`armctl.log.topics`). ``.to_pandas()``-like
+        use: ``pandas.DataFrame({k: t[k] for k in t.dtype.names})``. A topic that is neither
+        is an InputError; damaged chunks are skipped with a warning."""
+        lay = self.layout(topic)
+        if lay is None:
+            from armctl.log.topics import format1_table
+
+            info = self.topics().get(topic)
+            if info is None:
+                raise InputError(f"the log has no topic {topic}", file=str(self.path))
+            got = format1_table(self, topic, info.schema_name)
+            if got is None:
+                raise InputError(
+                    f"{topic} ({info.schema_name}) is not a per-sample topic: read it with "
+                    "iter_messages",
+                    file=str(self.path),
+                )
+            return got
+        if self._indexed:
+            try:
+                return self._indexed_table(topic, lay)
+            except Exception as e:  # noqa: BLE001 - a damaged index: read front to back
+                self._degrade("chunk index", e)
+        from armctl.log import columns
+
+        items = ((t, data) for _, t, _, _, _, data in self._iter_tuples([topic]))
+        return columns.from_messages(lay, items, self.warn)
+
+    def _indexed_table(self, topic: str, lay: cdr.Layout) -> Any:
+        import numpy as np
+
+        from armctl.log import columns
+
+        cid = next(c for c, ch in self._summary.channels.items() if ch.topic == topic)
+        chunks = [ci for ci in self._summary.chunk_indexes if cid in ci.message_index_offsets]
+        chunks.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
+        decompress = _decompressor()
+        size = self.path.stat().st_size
+        parts = []
+        bad = 0
+        with open(self.path, "rb") as fh, _mapped(fh) as f:
+            for ci in chunks:
+                try:
+                    pairs = columns.message_index(f, ci.message_index_offsets[cid], size, cid)
+                    if not len(pairs):
+                        continue
+                    record = _read_record(f, ci.chunk_start_offset, ci.chunk_length, size, 0x06)
+                    raw = _chunk_body(record, decompress)
+                except Exception as e:  # noqa: BLE001 - a damaged chunk: skip it, say so
+                    self.warn(f"chunk at offset {ci.chunk_start_offset} skipped: {_err(e)}")
+                    continue
+                recs, b = columns.gather(raw, pairs[:, 1].astype(np.int64), cid, lay)
+                bad += b
+                parts.append(recs)
+        if bad:
+            self.warn(f"{topic}: {bad} record(s) that are not {lay.name} messages left out")
+        return columns.to_table(lay, parts)
 
     def messages(self, topic: str) -> list[tuple[int, Any]]:
         """All ``(log_time_ns, obj)`` of one topic."""

@@ -33,7 +33,7 @@ import math
 import threading
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import orjson
 
@@ -41,9 +41,16 @@ from armctl import __version__
 from armctl.errors import ArmctlError, WriteError
 from armctl.log.schemas import encode_schema, get_schema
 
+if TYPE_CHECKING:
+    from armctl.log.cdr import Layout
+
 PROFILE = "armctl"
+#: the log format this writer writes once a binary topic is registered (metadata ``log``)
+FORMAT = 2
 SCHEMA_ENCODING = "jsonschema"
 MESSAGE_ENCODING = "json"
+ROS2MSG = "ros2msg"  # binary topics (armctl.log.cdr): schema encoding ...
+CDR = "cdr"  # ... and message encoding
 
 
 def _plain(o: Any) -> Any:
@@ -90,11 +97,12 @@ def encode_message(obj: Any) -> bytes:
 
 
 class _Channel:
-    __slots__ = ("id", "schema_name", "seq")
+    __slots__ = ("id", "schema_name", "schema_data", "seq")
 
-    def __init__(self, channel_id: int, schema_name: str) -> None:
+    def __init__(self, channel_id: int, schema_name: str, schema_data: bytes) -> None:
         self.id = channel_id
         self.schema_name = schema_name
+        self.schema_data = schema_data
         self.seq = 0
 
 
@@ -140,6 +148,7 @@ class LogWriter:
         self._file.flush()
         self._schemas: dict[tuple[str, bytes], int] = {}
         self._channels: dict[str, _Channel] = {}
+        self._binary = False  # a binary (CDR) topic registered: metadata "log" written
         self._pending = 0  # messages in the open chunk
         self._last_flush = time.monotonic()
         self._closed = False
@@ -162,16 +171,61 @@ class LogWriter:
         schema: dict[str, Any] | None = None,
         metadata: dict[str, str] | None = None,
     ) -> int:
-        """Add a channel; returns its id. Registering the same topic and schema again returns
-        the existing id; the same topic with another schema is a ValueError."""
+        """Add a JSON channel; returns its id. Registering the same topic and schema again
+        returns the existing id; the same topic with another schema is a ValueError."""
         if schema is None:
             schema = get_schema(schema_name)
-        data = encode_schema(schema)
+        return self._register(
+            topic, schema_name, SCHEMA_ENCODING, encode_schema(schema), MESSAGE_ENCODING, metadata
+        )
+
+    def register_layout(
+        self, topic: str, layout: Layout, metadata: dict[str, str] | None = None
+    ) -> int:
+        """Add a binary channel of fixed-size CDR messages (:mod:`armctl.log.cdr`): schema
+        encoding ``ros2msg`` (the layout's text), message encoding ``cdr``. Write its messages
+        with :meth:`write_encoded` (``layout.pack(...)`` or rows of ``layout.empty(n)``)."""
+        if not self._binary:  # the log says its format once it holds a binary topic
+            self._binary = True
+            self.metadata("log", {"format": str(FORMAT)})
+        return self._register(
+            topic,
+            layout.name,
+            ROS2MSG,
+            layout.msg_text.encode("utf-8"),
+            CDR,
+            metadata,
+        )
+
+    def register_raw(
+        self,
+        topic: str,
+        schema: tuple[str, str, bytes, str],
+        metadata: dict[str, str] | None = None,
+    ) -> int:
+        """Add a channel with another log's schema as stored: ``(schema name, schema
+        encoding, schema bytes, message encoding)`` (:meth:`armctl.log.reader.Log.raw_schema`)."""
+        name, encoding, data, message_encoding = schema
+        if message_encoding == CDR and not self._binary:
+            self._binary = True
+            self.metadata("log", {"format": str(FORMAT)})
+        return self._register(topic, name, encoding, data, message_encoding, metadata)
+
+    def _register(
+        self,
+        topic: str,
+        schema_name: str,
+        schema_encoding: str,
+        data: bytes,
+        message_encoding: str,
+        metadata: dict[str, str] | None,
+    ) -> int:
         with self._lock:
             self._check_open()
             ch = self._channels.get(topic)
             if ch is not None:
-                if ch.schema_name != schema_name:
+                binary = schema_encoding == ROS2MSG  # a layout's size is part of its schema
+                if ch.schema_name != schema_name or (binary and ch.schema_data != data):
                     raise ValueError(
                         f"topic {topic!r} is already registered with schema {ch.schema_name!r}"
                     )
@@ -180,11 +234,11 @@ class LogWriter:
             try:
                 sid = self._schemas.get((schema_name, data))
                 if sid is None:
-                    sid = self._writer.add_schema(schema_name, SCHEMA_ENCODING, data)
+                    sid = self._writer.add_schema(schema_name, schema_encoding, data)
                     self._schemas[(schema_name, data)] = sid
                 meta = {str(k): str(v) for k, v in (metadata or {}).items()}
-                cid = self._writer.add_channel(topic, MESSAGE_ENCODING, sid, meta)
-                self._channels[topic] = _Channel(cid, schema_name)
+                cid = self._writer.add_channel(topic, message_encoding, sid, meta)
+                self._channels[topic] = _Channel(cid, schema_name, data)
                 self._file.flush()
             except OSError as e:
                 self._fail(e)

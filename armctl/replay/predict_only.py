@@ -31,6 +31,13 @@ def arm_from_text(text: str, name: str) -> Any:
     return _from_text(text, name)
 
 
+def _binary_sample(data: bytes, at: int) -> int:
+    """The ``sample`` field (uint64 at ``at``) of a binary message."""
+    if len(data) < at + 8:
+        raise ValueError("message too short")
+    return int.from_bytes(data[at : at + 8], "little")
+
+
 def _sample_of(data: bytes) -> int:
     """The ``sample`` field of a JSON message (fast path for the writer's compact JSON)."""
     if data.startswith(b'{"sample":'):
@@ -167,6 +174,8 @@ def _copy_and_predict(log: Any, topics: dict[str, Any], rows: _Rows, w: Any) -> 
     pending: list[tuple[str, bytes, int, int | None]] = []
     push, extend = pending.append, pending.extend
     copy_topics = [tp for tp in topics if not tp.startswith(PREDICTION_PREFIXES)]
+    lay = log.layout("/pressure/measured")
+    at = None if lay is None else lay.offsets["sample"]
     for m in log.iter_raw(copy_topics):
         if len(pending) >= 4096:
             w.write_encoded_many(pending)
@@ -174,7 +183,7 @@ def _copy_and_predict(log: Any, topics: dict[str, Any], rows: _Rows, w: Any) -> 
         push((m.topic, m.data, m.log_time_ns, m.publish_time_ns))
         if m.topic == "/pressure/measured":
             try:
-                s = _sample_of(m.data)
+                s = _sample_of(m.data) if at is None else _binary_sample(m.data, at)
             except (ValueError, KeyError, TypeError, OverflowError, orjson.JSONDecodeError):
                 continue  # a damaged message: copied, not re-predicted
             got = rows.messages(s)
@@ -248,6 +257,10 @@ def _predict_only(
             tp = info.topic
             if tp in PREDICTION_TOPICS:
                 ids[tp] = w.register(tp, PREDICTION_TOPICS[tp], metadata=_pred_meta(tp, arm))
+            elif log.layout(tp) is not None:  # a binary topic: its schema as stored
+                raw = log.raw_schema(tp)
+                assert raw is not None
+                ids[tp] = w.register_raw(tp, raw, metadata=info.metadata)
             elif not tp.startswith(PREDICTION_PREFIXES) or plan is not None:
                 schema = schemas.get(info.schema_name)
                 ids[tp] = w.register(tp, info.schema_name, schema=schema, metadata=info.metadata)
@@ -266,7 +279,7 @@ def _predict_only(
             "application/yaml",
         )
         for name, rec in data.metadata.items():
-            if name in ("run_status",):
+            if name in ("run_status", "log"):  # "log": written with the first binary topic
                 continue
             if name == "run":
                 rec = {**rec, "arm": str(arm.source), "predicted_by": "replay --predict-only"}

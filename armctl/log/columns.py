@@ -1,0 +1,131 @@
+"""Columnar reads of a binary topic: its fixed-size CDR messages straight onto numpy.
+
+A binary topic's messages all have one length (:mod:`armctl.log.cdr`), so in a decompressed
+chunk each of its Message records is ``31 + length`` bytes: opcode (1), record length (8),
+channel id (2), sequence (4), log time (8), publish time (8), then the message. The chunk's
+MessageIndex record gives every record's offset; the records are gathered with one numpy
+indexing operation and viewed through the layout's dtype (with the 31-byte record header as
+a prefix). No message is parsed one by one and nothing is converted: the floats are the
+bytes the writer wrote.
+
+Every gathered record is checked (opcode, record length, channel id, CDR header); a record
+that fails is left out and counted, a damaged chunk is skipped with a warning, as the rest of
+the reader does (:mod:`armctl.log.reader`).
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import numpy as np
+
+from armctl.log.cdr import HEADER, Layout
+
+RECORD_PREFIX = 31  # opcode u8, length u64, channel u16, sequence u32, log time, publish time
+
+
+def record_dtype(layout: Layout) -> np.dtype:
+    """One Message record of ``layout``'s messages: the header fields, then the message."""
+    msg = layout.dtype(prefix=RECORD_PREFIX)
+    own: Any = msg.fields  # a structured dtype: never None
+    mine = list(own)
+    names = ["_op", "_len", "_cid", "sequence", "log_time_ns", "publish_time_ns", *mine]
+    formats: list[Any] = ["u1", "<u8", "<u2", "<u4", "<u8", "<u8"]
+    formats += [own[n][0] for n in mine]
+    offsets = [0, 1, 9, 11, 15, 23] + [own[n][1] for n in mine]
+    return np.dtype(
+        {"names": names, "formats": formats, "offsets": offsets, "itemsize": msg.itemsize}
+    )
+
+
+def table_dtype(layout: Layout) -> np.dtype:
+    """What :func:`gather` returns: ``log_time_ns`` (int64), then the layout's fields."""
+    fields: list[tuple[Any, ...]] = [("log_time_ns", "<i8")]
+    own: Any = layout.dtype().fields
+    for f in layout.fields:
+        base = np.dtype(own[f.name][0])
+        fields.append((f.name, base.base, base.shape) if base.shape else (f.name, base))
+    return np.dtype(fields)
+
+
+def gather(raw: bytes | memoryview, offsets: np.ndarray, cid: int, layout: Layout) -> tuple:
+    """``(records, bad)``: the records of channel ``cid`` at ``offsets`` of the decompressed
+    chunk ``raw`` as a structured array (``record_dtype``), and how many offsets did not hold
+    one (left out)."""
+    rd = record_dtype(layout)
+    buf = np.frombuffer(raw, dtype=np.uint8)
+    offsets = np.asarray(offsets, dtype=np.int64)
+    fits = (offsets >= 0) & (offsets + rd.itemsize <= len(buf))
+    offs = offsets[fits]
+    if not len(offs):
+        return np.zeros(0, dtype=rd), int(len(offsets))
+    stride = rd.itemsize
+    if len(offs) > 1 and np.all(np.diff(offs) == stride):  # one run of records: a view
+        recs = buf[offs[0] : offs[0] + stride * len(offs)].view(rd)
+    else:
+        idx = offs[:, None] + np.arange(stride, dtype=np.int64)
+        recs = buf[idx].reshape(-1).view(rd)
+    ok = (
+        (recs["_op"] == 0x05)
+        & (recs["_len"] == stride - 9)
+        & (recs["_cid"] == cid)
+        & (recs["_cdr"] == np.void(HEADER))
+    )
+    bad = int(len(offsets) - len(offs) + np.count_nonzero(~ok))
+    return (recs if ok.all() else recs[ok]), bad
+
+
+def to_table(layout: Layout, parts: Iterable[np.ndarray]) -> np.ndarray:
+    """Records of several chunks as one table in log-time order (ties keep file order)."""
+    parts = [p for p in parts if len(p)]
+    out = np.zeros(sum(len(p) for p in parts), dtype=table_dtype(layout))
+    pos = 0
+    for p in parts:
+        n = len(p)
+        out["log_time_ns"][pos : pos + n] = p["log_time_ns"]
+        for f in layout.fields:
+            out[f.name][pos : pos + n] = p[f.name]
+        pos += n
+    if len(out) > 1 and np.any(np.diff(out["log_time_ns"]) < 0):
+        out = out[np.argsort(out["log_time_ns"], kind="stable")]
+    return out
+
+
+def from_messages(layout: Layout, items: Iterable[tuple[int, bytes]], warn: Callable) -> Any:
+    """A table from ``(log_time_ns, message bytes)`` pairs (the stream reader's way, for a
+    file without an index); messages of the wrong length are left out and counted."""
+    times: list[int] = []
+    datas: list[bytes] = []
+    bad = 0
+    n = layout.length
+    for t, d in items:
+        if len(d) == n and bytes(d[:4]) == HEADER:
+            times.append(t)
+            datas.append(bytes(d))
+        else:
+            bad += 1
+    arr = layout.unpack(b"".join(datas)) if datas else np.zeros(0, dtype=layout.dtype())
+    out = np.zeros(len(arr), dtype=table_dtype(layout))
+    out["log_time_ns"] = np.asarray(times, dtype=np.int64)
+    for f in layout.fields:
+        out[f.name] = arr[f.name]
+    if bad:
+        warn(f"{layout.name}: {bad} message(s) of the wrong length left out")
+    return out
+
+
+_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel id, array bytes
+
+
+def message_index(f: Any, offset: int, size: int, cid: int) -> np.ndarray:
+    """(n, 2) uint64 (log time, offset) pairs of the MessageIndex record of ``cid`` at
+    ``offset`` (ValueError if damaged)."""
+    if offset < 0 or offset + _INDEX_HEAD.size > size:
+        raise ValueError(f"message index at offset {offset} lies past the end of the file")
+    f.seek(offset)
+    op, length, ch, alen = _INDEX_HEAD.unpack(f.read(_INDEX_HEAD.size))
+    if op != 0x07 or ch != cid or alen % 16 or alen + 6 > length or alen > size - offset - 15:
+        raise ValueError(f"no message index of channel {cid} at offset {offset}")
+    return np.frombuffer(f.read(alen), dtype="<u8").reshape(-1, 2)
