@@ -5,17 +5,36 @@ sum, a norm, a sine or a matrix product may differ in the last bits from one x86
 to the next (tests/test_fixture_log.py once failed on 2.075282038046785 against
 2.0752820380467853). Only bytes armctl writes itself, compared within one machine, are
 compared exactly. To see a test fail the way another CPU would make it fail, run it with
-``NPY_DISABLE_CPU_FEATURES="AVX512_ICL X86_V4"`` (or also ``X86_V3``) and
-``OPENBLAS_CORETYPE=Haswell`` (or ``Prescott``).
+one of :data:`OTHER_KERNELS` in the environment (``NPY_DISABLE_CPU_FEATURES``,
+``OPENBLAS_CORETYPE``).
 """
 
 from __future__ import annotations
 
 import math
 import numbers
+import platform
 from typing import Any
 
 REL = 1e-9  # relative tolerance for floats computed through numpy (ample: they differ ~1e-16)
+
+#: environments that make numpy (and OpenBLAS) pick the kernels of other x86-64 CPUs: a
+#: subprocess run with one computes as another machine would (names numpy does not know, or
+#: features this CPU lacks, are ignored). "avx2": no AVX-512 (OpenBLAS's Haswell kernels);
+#: "sse": no AVX either (Prescott's).
+_X86 = platform.machine() in ("x86_64", "AMD64")
+OTHER_KERNELS = {
+    "avx2": {
+        "NPY_DISABLE_CPU_FEATURES": "AVX512_SPR AVX512_ICL AVX512_SKX AVX512F X86_V4",
+        **({"OPENBLAS_CORETYPE": "Haswell"} if _X86 else {}),
+    },
+    "sse": {
+        "NPY_DISABLE_CPU_FEATURES": (
+            "AVX512_SPR AVX512_ICL AVX512_SKX AVX512F X86_V4 AVX2 FMA3 X86_V3"
+        ),
+        **({"OPENBLAS_CORETYPE": "Prescott"} if _X86 else {}),
+    },
+}
 
 
 def close_diff(

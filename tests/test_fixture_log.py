@@ -4,10 +4,12 @@ module encoding, one chunk for all topics) still replays, analyses and re-predic
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
-from _float_helpers import assert_close
+import pytest
+from _float_helpers import OTHER_KERNELS, assert_close
 from _run_helpers import armctl
 
 from armctl.analysis.logdata import load_run
@@ -25,12 +27,35 @@ def test_the_old_log_analyses_as_it_did() -> None:
     want = json.loads((FIX / "small_sweep.analyze.json").read_text())  # 0.1.0's own output
     # the report has grown since (groups; the tip fields renamed for stereo markers): every
     # number 0.1.0 reported is unchanged, to rounding (computed through numpy, whose kernels
-    # differ from CPU to CPU: 2.075282038046785 here, 2.0752820380467853 on another x86-64)
+    # differ from CPU to CPU: 0.1.0 wrote 2.0752820380467853, another x86-64 computes
+    # 2.075282038046785)
     renamed = {"predicted_tip_mm": "predicted_mm", "measured_tip_mm": "measured_mm"}
     assert len(got["trials"]) == len(want["trials"]) == want["n_trials"] == 4
     for g, w in zip(got["trials"], want["trials"], strict=True):
         assert_close({k: g[renamed.get(k, k)] for k in w}, w)
     assert_close(got["overall"], want["overall"])
+
+
+@pytest.fixture(scope="module")
+def analysed_here() -> dict:
+    r = armctl("analyze", str(LOG), "--json")
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+@pytest.mark.parametrize("kernels", sorted(OTHER_KERNELS))
+def test_the_old_log_analyses_the_same_with_other_cpus_kernels(analysed_here, kernels) -> None:
+    """numpy's (and OpenBLAS's) kernels of other x86-64 CPUs give the same report to
+    rounding; exactly, they need not: the fourth trial's error_mm, 2.0752820380467853 when
+    0.1.0 wrote the fixture, came out as 2.075282038046785 on another machine."""
+    env = {**os.environ, **OTHER_KERNELS[kernels]}
+    other = armctl("analyze", str(LOG), "--json", env=env)
+    assert other.returncode == 0, other.stderr
+    a, b = dict(analysed_here), json.loads(other.stdout)
+    for rep in (a, b):
+        rep.pop("elapsed_s")
+    assert a["n_trials"] == 4 and a["overall"]["mean_mm"] > 0
+    assert_close(b, a)
 
 
 def test_the_old_log_replays(tmp_path: Path) -> None:
