@@ -462,6 +462,7 @@ def replay_log(
     if out is not None:
         check_output(out, "--out", force=force, suffix=".mcap")
     backend_class(backend)  # "unknown backend" before any rule about backends
+    obs = make_tracker(default_tracker(tracker, backend), true_arm)  # options before the log
     plan = plan_replay(src, rate=rate, start_s=start_s, end_s=end_s, loop=loop, rig=rig)
     n_ch = plan["data"].n_channels
     the_arm = _arm_for(plan["data"], plan["log"], arm)
@@ -470,7 +471,6 @@ def replay_log(
             f"the log drives {n_ch} chambers but the arm has {the_arm.n_chambers}", field="--arm"
         )
     check_envelope(plan, backend, the_arm)
-    obs = make_tracker(default_tracker(tracker, backend), true_arm)
     out_path = Path(out) if out is not None else free_out_path(f"replay-{plan['schedule'].name}")
     check_output(out_path, "--out", force=force, suffix=".mcap")
     if out_path.resolve() == src.resolve():

@@ -18,6 +18,8 @@ moves twice as fast as its protocol. As for ``run``:
 
 Exemptions are the compiler's: venting (a recorded ``vent`` step) is exempt from slew and step
 limits; a one-sample ``set`` jump is accepted up to ``max_step_kpa`` when the protocol set one.
+``max_step_kpa`` bounds the change per sample at protocol timing too (times ``min(tau, 1)``),
+except a one-sample ``set``, which is one sample at any time scale.
 The slew limit is the recorded protocol's ``limits.max_slew_kpa_s``, else the rig file's
 ``default_max_slew_kpa_s`` (with a warning), so a log never replays without one.
 """
@@ -155,13 +157,17 @@ def first_violation(schedule: Schedule, env: Envelope, tau: float) -> Violation 
         ),
     ]
     if env.max_step_kpa is not None:
+        # per sample at protocol timing, as the compiler checks it; a one-sample set is one
+        # sample at any time scale
         mx = env.max_step_kpa
+        nominal = np.where(jump, step, step * judge)
         checks.append(
             (
-                moving & (step > mx + ABS_TOL_KPA),
+                moving & (nominal > mx + ABS_TOL_KPA),
                 first,
-                lambda i, c: f"changes by {step[i, c]:g} kPa in one sample, above "
-                f"limits.max_step_kpa ({mx:g} kPa)",
+                lambda i, c: f"changes by {step[i, c]:g} kPa in one sample"
+                + ("" if jump[i, 0] or judge == 1.0 else f" ({nominal[i, c]:g} at protocol timing)")
+                + f", above limits.max_step_kpa ({mx:g} kPa)",
             )
         )
     # the compiler's rule: with max_step_kpa, set jumps up to it are accepted whatever the slew
