@@ -8,14 +8,10 @@ real pseudo-terminal (stdout on a pipe, as a script reading --json would have it
 from __future__ import annotations
 
 import json
-import os
-import pty
-import subprocess
-import sys
-import threading
 from pathlib import Path
 
 import pytest
+from _pty_helpers import on_a_terminal
 from typer.main import get_command
 
 from armctl.cli.main import build_app
@@ -52,48 +48,15 @@ def test_q_is_only_offered_where_it_hides_something() -> None:
     assert with_q == set(PROGRESS_COMMANDS)
 
 
-def _on_a_terminal(*args: str, cwd: Path) -> tuple[int, str, str]:
-    """(exit code, stdout, what the terminal showed on stderr)."""
-    master, slave = pty.openpty()
-    env = {**os.environ, "COLUMNS": "120", "TERM": "xterm"}
-    p = subprocess.Popen(
-        [sys.executable, "-m", "armctl", *args],
-        stdin=subprocess.DEVNULL,
-        stdout=subprocess.PIPE,
-        stderr=slave,
-        cwd=cwd,
-        env=env,
-    )
-    os.close(slave)
-    chunks: list[bytes] = []
-
-    def drain() -> None:
-        while True:
-            try:
-                b = os.read(master, 4096)
-            except OSError:  # EIO: the child closed the terminal
-                return
-            if not b:
-                return
-            chunks.append(b)
-
-    t = threading.Thread(target=drain, daemon=True)
-    t.start()
-    out, _ = p.communicate(timeout=120)
-    t.join(10)
-    os.close(master)
-    return p.returncode, out.decode(), b"".join(chunks).decode(errors="replace")
-
-
 GOTO = ("goto", "10", "-5", "180", "--time-scale", "0.1", "--timeout-s", "20", "--json")
 
 
 @pytest.mark.parametrize("flag", ["-q", "--quiet"])
 def test_goto_shows_its_bar_on_a_terminal_and_q_hides_it(tmp_path, flag) -> None:
-    code, out, term = _on_a_terminal(*GOTO, "--out", "a.mcap", cwd=tmp_path)
+    code, out, term = on_a_terminal(*GOTO, "--out", "a.mcap", cwd=tmp_path)
     assert code in (0, 1) and json.loads(out)["log"].endswith("a.mcap")
     assert "goto 10 -5 180" in term and "ETA" in term  # the runner's bar, with its label
-    code_q, out_q, term_q = _on_a_terminal(*GOTO, "--out", "b.mcap", flag, cwd=tmp_path)
+    code_q, out_q, term_q = on_a_terminal(*GOTO, "--out", "b.mcap", flag, cwd=tmp_path)
     assert code_q in (0, 1) and json.loads(out_q)["log"].endswith("b.mcap")
     assert "ETA" not in term_q and "goto 10 -5 180" not in term_q
     assert (tmp_path / "a.mcap").stat().st_size > 0 and (tmp_path / "b.mcap").stat().st_size > 0
@@ -102,9 +65,9 @@ def test_goto_shows_its_bar_on_a_terminal_and_q_hides_it(tmp_path, flag) -> None
 def test_run_q_hides_the_bar_and_keeps_the_result(tmp_path) -> None:
     demo = str(ROOT / "protocols" / "demo.yaml")
     args = ("run", demo, "--time-scale", "0.1", "--json")
-    code, out, term = _on_a_terminal(*args, "--out", "a.mcap", cwd=tmp_path)
+    code, out, term = on_a_terminal(*args, "--out", "a.mcap", cwd=tmp_path)
     assert code == 0 and "ETA" in term
-    code, out_q, term_q = _on_a_terminal(*args, "--out", "b.mcap", "-q", cwd=tmp_path)
+    code, out_q, term_q = on_a_terminal(*args, "--out", "b.mcap", "-q", cwd=tmp_path)
     assert code == 0 and "ETA" not in term_q
     for text in (out, out_q):  # the same result either way (a settle-hold's length varies)
         res = json.loads(text)

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _pty_helpers import on_a_terminal
 from _run_helpers import armctl
 from _vision_helpers import BOARD_IN_ARM, write_views
 
@@ -151,12 +152,15 @@ def test_track_reports_progress_per_pair_and_q_is_accepted(run, tmp_path) -> Non
                     progress=lambda done, total: calls.append((done, total)))  # fmt: skip
     n = res["pairs"]
     assert n > 0 and calls == [(k, n) for k in range(1, n + 1)]
+    # on a terminal: the count of frame pairs on stderr; -q/--quiet: nothing there
+    args = ("track", str(tmp / "run.mcap"), "--stereo", str(tmp / "stereo.yaml"), "--json")
+    code, out, term = on_a_terminal(*args, "-o", "bar.mcap", cwd=tmp_path)
+    assert code == 0 and json.loads(out)["tracked"] == res["tracked"]
+    assert f"{n}/{n}" in term and "frame pairs" in term
     for flag in ("-q", "--quiet"):
-        out = tmp_path / f"q{flag}.mcap"
-        r = armctl("track", str(tmp / "run.mcap"), "--stereo", str(tmp / "stereo.yaml"),
-                   "-o", str(out), flag, "--json", cwd=tmp_path)  # fmt: skip
-        assert r.returncode == 0, r.stderr
-        assert json.loads(r.stdout)["tracked"] == res["tracked"] and out.exists()
+        code, out, term = on_a_terminal(*args, "-o", f"q{flag}.mcap", flag, cwd=tmp_path)
+        assert code == 0 and json.loads(out)["tracked"] == res["tracked"]
+        assert "frame pairs" not in term and (tmp_path / f"q{flag}.mcap").exists()
 
 
 def test_stereo_file_for_other_cameras_is_refused(run, tmp_path) -> None:
