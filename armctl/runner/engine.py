@@ -52,6 +52,7 @@ from armctl.hal.base import Paced, PressureBackend
 from armctl.protocol.schedule import Schedule
 from armctl.runner.clock import MonotonicClock, as_clock
 from armctl.runner.cursor import ScheduleCursor
+from armctl.runner.heap import fix_mmap_threshold
 from armctl.runner.lateness import LatenessStats
 from armctl.runner.logthread import LogThread, ProgressInfo
 from armctl.runner.messages import Capture, Event, Final, Kind, Sample, Step
@@ -275,6 +276,7 @@ class _Run:
                 # the collector, the log thread collects the rest between deadlines
                 gc.freeze()
                 gc.disable()
+                fix_mmap_threshold()  # big temporaries (camera frames) never fragment the heap
                 self._setup()
                 with realtime_priority(self.realtime) as rt_note:
                     if rt_note:
