@@ -1,11 +1,11 @@
 """The Fig. 6-like plot of ``armctl analyze --plot``, and when the paper's values apply.
 
-Mean location error per level with +-1 SD error bars (sample SD over the group's trials; no
-bar where n = 1, the SD being undefined), one series per commanded chamber set, the y axis
-from 0. The trial count of each point is written under the level on the x axis
-(``40`` / ``n=5``), where labels cannot overlap the data or each other; series at the same
-level are spread a little apart so that their bars do not cover each other. The legend sits
-below the axes, off the bars.
+Mean location error per level with +-1 SD error bars (sample SD over the group's trials; no bar
+where n = 1, the SD being undefined), one series per commanded chamber set (and per direction,
+``(up)`` / ``(down)``, in a hysteresis sweep), the y axis from 0. The trial count of each point
+is written under the level on the x axis (``40`` / ``n=5``), where labels cannot overlap the
+data or each other; series at the same level are spread a little apart so that their bars do
+not cover each other. The legend sits below the axes, off the bars.
 
 ``--paper`` overlays the paper's reported values only when the log has an S-motion series:
 one chamber of segment 1 and the other two of segment 2 pressurised together (the paper's
@@ -69,6 +69,8 @@ def _series(groups: list[dict[str, Any]]) -> dict[str, list[dict[str, Any]]]:
             what = " + ".join(f"{c} {v:g}" for c, v in zip(g["chambers"], levels, strict=False))
             what += " kPa"
         name = (f"{g['sweep']}: " if g["sweep"] else "") + what
+        if g.get("direction"):  # a hysteresis sweep: going up and going down, two series
+            name += f" ({g['direction']})"
         out.setdefault(name, []).append(g)
     return out
 

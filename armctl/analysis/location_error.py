@@ -2,7 +2,8 @@
 
 A *trial* is one measurement point of a protocol (a capture mark, see
 :mod:`armctl.analysis.trial_windows`): what was commanded (a sweep's ``level_kpa`` tag, else
-the chambers above 0 kPa at the capture and their levels) and a repetition, with the predicted
+the chambers above 0 kPa at the capture and their levels; in a hysteresis sweep, whether the
+level was reached going up or coming down) and a repetition, with the predicted
 tip (the model's prediction from the MEASURED pressures) and the measured tip marker, each
 averaged over the trial's window. Following the paper's definition, the trial's location error
 is the Euclidean distance between the theoretical point and the average of the experimental
@@ -38,7 +39,9 @@ __all__ = [
     "trials_from_arrays",
 ]
 
-GroupKey = tuple[str, tuple[str, ...], float, tuple[float, ...]]
+GroupKey = tuple[str, tuple[str, ...], float, tuple[float, ...], str]
+# a hysteresis sweep's direction tag (sweep ``return: down``): up before down at a level
+_DIRECTION_ORDER = {"": 0, "up": 1, "down": 2}
 
 
 @dataclass
@@ -65,6 +68,7 @@ class Trial:
         return {
             "group": group_name(group_key(self)),
             "level_kpa": self.level_kpa,
+            "direction": self.direction,
             "repetition": self.repetition,
             "label": self.label,
             "samples": [self.sample_start, self.sample_end],
@@ -76,6 +80,13 @@ class Trial:
             "chambers": list(self.chambers),
             "levels_kpa": [_finite_or_none(v) for v in self.levels_kpa],
         }
+
+    @property
+    def direction(self) -> str | None:
+        """The sweep's ``direction`` tag (``up`` / ``down``, sweep ``return: down`` or
+        ``hold``), None without one."""
+        d = self.tags.get("direction")
+        return str(d) if d else None
 
 
 def _finite_or_none(v: float) -> float | None:
@@ -90,32 +101,37 @@ def _sd(x: np.ndarray) -> float | None:
 GROUPING = (
     "trials are grouped by what was commanded: in a sweep, the sweep (its name), the chambers "
     "pressurised together and the level; outside a sweep, the chambers above 0 kPa at the "
-    "capture and their commanded levels (a level_kpa tag, where given, is the level)"
+    "capture and their commanded levels (a level_kpa tag, where given, is the level); a "
+    "level reached going up and going down (a sweep's direction tag) are separate groups"
 )
 
 
 def group_key(t: Trial) -> GroupKey:
     """What a trial commanded: (sweep name or '', chambers pressurised, level, the chambers'
-    levels when they differ and no tag names the level, else ())."""
+    levels when they differ and no tag names the level, else (), the direction tag
+    ``up`` / ``down`` or '')."""
     levels: tuple[float, ...] = ()
     if not t.level_tagged and len(set(t.levels_kpa)) > 1:
         levels = tuple(t.levels_kpa)
-    return (str(t.tags.get("sweep") or ""), tuple(t.chambers), t.level_kpa, levels)
+    sweep = str(t.tags.get("sweep") or "")
+    return (sweep, tuple(t.chambers), t.level_kpa, levels, t.direction or "")
 
 
 def group_name(key: GroupKey) -> str:
-    sweep, chambers, level, levels = key
+    sweep, chambers, level, levels, direction = key
+    way = f" {direction}" if direction else ""
     if levels:
         what = " + ".join(f"{c} {v:g}" for c, v in zip(chambers, levels, strict=True))
-        return f"{sweep + ': ' if sweep else ''}{what} kPa"
+        return f"{sweep + ': ' if sweep else ''}{what} kPa{way}"
     what = "+".join(chambers) or "no chamber"
-    return f"{sweep + ': ' if sweep else ''}{what} {level:g} kPa"
+    return f"{sweep + ': ' if sweep else ''}{what} {level:g} kPa{way}"
 
 
 def group_stats(trials: Sequence[Trial]) -> list[dict[str, Any]]:
     """Fig. 6 statistics per group of trials that commanded the same thing (see GROUPING).
 
-    Groups come in protocol order of their (sweep, chambers), then by level."""
+    Groups come in protocol order of their (sweep, chambers), then by level (at a level:
+    up, then down)."""
     first: dict[tuple[str, tuple[str, ...]], int] = {}
     groups: dict[GroupKey, list[Trial]] = {}
     for t in trials:
@@ -123,7 +139,9 @@ def group_stats(trials: Sequence[Trial]) -> list[dict[str, Any]]:
         first.setdefault(k[:2], len(first))
         groups.setdefault(k, []).append(t)
     out: list[dict[str, Any]] = []
-    for key in sorted(groups, key=lambda k: (first[k[:2]], k[2], k[3])):
+    for key in sorted(
+        groups, key=lambda k: (first[k[:2]], k[2], k[3], _DIRECTION_ORDER.get(k[4], 3), k[4])
+    ):
         group = groups[key]
         err = np.array([t.error_mm for t in group])
         meas = np.array([t.measured_mm for t in group])
@@ -137,6 +155,7 @@ def group_stats(trials: Sequence[Trial]) -> list[dict[str, Any]]:
                 "sweep": key[0] or None,
                 "chambers": list(key[1]),
                 "level_kpa": key[2],
+                "direction": key[4] or None,
                 "levels_kpa": [_finite_or_none(v) for v in group[0].levels_kpa],
                 "n": len(group),
                 "mean_mm": float(err.mean()),

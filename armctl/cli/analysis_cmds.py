@@ -14,8 +14,8 @@ from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, print_warnings
 
 ANALYZE_HELP = """Location error (paper Fig. 6): distance between the predicted point (from the
 measured pressures) and its marker, averaged over each capture's still window; mean, SD, max
-and n per group of trials that commanded the same thing (sweep, chambers, level), and
-repeatability across repetitions."""
+and n per group of trials that commanded the same thing (sweep, chambers, level, and up or
+down in a hysteresis sweep), and repeatability across repetitions."""
 
 CALIBRATE_HELP = """Fit the pressure-to-length calibration (paper Fig. 5) from identification
 data: a log with segment-end markers (lengths derived by inverting the kinematics) or a lengths
@@ -43,7 +43,12 @@ def _levels_table(rep: dict[str, Any], con: Any) -> None:
     )
     for c in ("sweep", "chambers"):
         t.add_column(c, no_wrap=True)
-    for c in ("level kPa", "n", "mean mm", "SD mm", "max mm", "repeat. RMS mm"):
+    t.add_column("level kPa", justify="right")
+    # a hysteresis sweep's levels are reached going up and going down: separate groups
+    directed = any(g.get("direction") for g in rep["groups"])
+    if directed:
+        t.add_column("up/down")
+    for c in ("n", "mean mm", "SD mm", "max mm", "repeat. RMS mm"):
         t.add_column(c, justify="right")
     for g in rep["groups"]:
         levels = [v for v in g.get("levels_kpa") or [] if v is not None]
@@ -51,10 +56,12 @@ def _levels_table(rep: dict[str, Any], con: Any) -> None:
             chambers = " + ".join(f"{c} {v:g}" for c, v in zip(g["chambers"], levels, strict=False))
         else:
             chambers = "+".join(g["chambers"]) or "-"
+        way = [g.get("direction") or "-"] if directed else []
         t.add_row(
             g["sweep"] or "-",
             chambers,
             f"{g['level_kpa']:g}",
+            *way,
             str(g["n"]),
             _mm(g["mean_mm"]),
             _mm(g["sd_mm"]),
