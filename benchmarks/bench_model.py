@@ -95,6 +95,29 @@ def loop_fk(lengths: np.ndarray, geom) -> np.ndarray:
     return out
 
 
+def terms_arm(arm):
+    """The arm with every term beyond PCC (docs/model.md): per-chamber curves, ballooning
+    d(p) on each segment, marker offsets and gravity sag."""
+    import copy
+
+    import yaml
+
+    from armctl.model.arm import arm_from_text
+
+    cfg = arm.config.model_dump(mode="json", exclude_none=True)
+    for seg in cfg["segments"]:
+        cal = seg.pop("calibration")
+        seg["chamber_calibration"] = [copy.deepcopy(cal) for _ in range(3)]
+        d = seg["chamber_offset_mm"]
+        seg["ballooning"] = {
+            "pressure_kpa": [0, 40, 70, 80],
+            "offset_mm": [d, d * 1.02, d * 1.06, d * 1.2],
+        }
+        seg["marker_offset_mm"] = [0.3, 0.2, 2.4]
+    cfg["gravity_sag"] = {"per_mm2": 1e-5}
+    return arm_from_text(yaml.safe_dump(cfg), "bench terms arm")
+
+
 def bench_fk(arm, n: int, n_loop: int) -> dict:
     from armctl.model import kinematics as kin
 
@@ -104,6 +127,8 @@ def bench_fk(arm, n: int, n_loop: int) -> dict:
     lengths = arm.lengths_from_pressures(p)
     t_len = best_of(lambda: kin.tips_from_lengths(lengths, arm.geometry))
     t_prs = best_of(lambda: arm.tips_from_pressures(p))
+    with_terms = terms_arm(arm)
+    t_terms = best_of(lambda: with_terms.tips_from_pressures(p))
     t_frames = best_of(lambda: arm.forward_lengths(lengths[: n // 10]), 1) * 10
     sub = lengths[:n_loop]
     t_loop = best_of(lambda: loop_fk(sub, arm.geometry), 1)
@@ -115,6 +140,7 @@ def bench_fk(arm, n: int, n_loop: int) -> dict:
         "configs": n,
         "tips_per_s_from_lengths": n / t_len,
         "tips_per_s_from_pressures": n / t_prs,
+        "tips_per_s_from_pressures_with_terms": n / t_terms,
         "forward_with_frames_per_s": n / t_frames,
         "loop_configs_measured": n_loop,
         "loop_us_per_config": per_loop * 1e6,
@@ -254,6 +280,10 @@ def main() -> None:
     print(
         f"  from pressures        {fk['tips_per_s_from_pressures'] / 1e6:8.2f} M tips/s"
         "   (calibration included)"
+    )
+    print(
+        f"  ... with every term   {fk['tips_per_s_from_pressures_with_terms'] / 1e6:8.2f} M tips/s"
+        "   (per-chamber curves, ballooning, marker offsets, sag; target >= 4)"
     )
     print(f"  with all frames       {fk['forward_with_frames_per_s'] / 1e6:8.2f} M configs/s")
     print(

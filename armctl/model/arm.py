@@ -19,6 +19,7 @@ from armctl.errors import InputError, OutOfRangeError
 from armctl.model import kinematics as kin
 from armctl.model.calibration import ArmCalibration, chamber_array
 from armctl.model.plain import ArmView
+from armctl.model.terms import ModelTerms
 
 if TYPE_CHECKING:
     from armctl.model.schema import ArmConfig
@@ -38,11 +39,19 @@ class Forward:
     length_mm: np.ndarray  # (..., n_seg) arc length of the bending section
     chamber_lengths_mm: np.ndarray  # (..., n_ch)
     pressures_kpa: np.ndarray | None = None  # (..., n_ch) when computed from pressures
+    # (..., n_seg, 3) the segment-end markers (marker offsets, gravity sag) when the arm has
+    # such terms; None: the markers are the segment ends (the paper's model)
+    markers_mm: np.ndarray | None = None
 
     @property
     def ends_mm(self) -> np.ndarray:
         """End point of each segment (..., n_seg, 3)."""
         return self.frames[..., :3, 3]
+
+    @property
+    def marker_points_mm(self) -> np.ndarray:
+        """Where each segment-end marker is predicted (..., n_seg, 3); the last is the tip."""
+        return self.ends_mm if self.markers_mm is None else self.markers_mm
 
 
 class Arm:
@@ -68,6 +77,7 @@ class Arm:
             [s.chamber_angles_deg for s in config.segments],
         )
         self.calibration = ArmCalibration(config)
+        self.terms = ModelTerms(config)  # ballooning, marker offsets, sag (often none)
         self._ik_table = None
         self._single = None
 
@@ -149,7 +159,9 @@ class Arm:
         return one
 
     def _forward_one(self, lengths: list[float], pressures: list[float] | None) -> Forward:
-        tip, frames, kappa, phi, theta, length = self.single.forward(lengths)
+        sa = self.single
+        scales = sa.scales(pressures) if pressures is not None and sa.has_balloon else None
+        tip, frames, kappa, phi, theta, length, markers = sa.forward(lengths, scales)
         if not all(v > 0 for v in length):
             raise InputError("chamber lengths give a non-positive arc length", field="lengths_mm")
         return Forward(
@@ -161,6 +173,7 @@ class Arm:
             length_mm=np.array(length),
             chamber_lengths_mm=np.array(lengths),
             pressures_kpa=None if pressures is None else np.array(pressures),
+            markers_mm=None if markers is None else np.array(markers),
         )
 
     # -- calibration -------------------------------------------------------------------
@@ -186,10 +199,16 @@ class Arm:
         length, ux, uy = kin.arc_coordinates(lengths, self.geometry)
         if np.any(length <= 0):
             raise InputError("chamber lengths give a non-positive arc length", field="lengths_mm")
+        if _pressures is not None and self.terms.balloon_segments:
+            for k, sc in enumerate(self.terms.scale_rows(_pressures)):
+                if sc is not None:
+                    ux[..., k] *= sc
+                    uy[..., k] *= sc
         theta = np.sqrt(ux * ux + uy * uy)
         frames = kin.chain(kin.segment_transforms(length, ux, uy, self.geometry))
+        markers = self.terms.markers(frames) if self.terms.active else None
         return Forward(
-            tip_mm=frames[..., -1, :3, 3].copy(),
+            tip_mm=frames[..., -1, :3, 3].copy() if markers is None else markers[..., -1, :],
             frames=frames,
             kappa_per_mm=theta / length,
             phi_rad=np.arctan2(uy, ux),
@@ -197,6 +216,7 @@ class Arm:
             length_mm=length,
             chamber_lengths_mm=lengths,
             pressures_kpa=_pressures,
+            markers_mm=markers,
         )
 
     def forward_pressures(self, p_kpa) -> Forward:
@@ -212,7 +232,18 @@ class Arm:
         one = self._one_lengths(l_mm)
         if one is not None:
             return np.array(self.single.forward(one)[0])
-        return kin.tips_from_lengths(self.check_lengths(l_mm), self.geometry)
+        lengths = self.check_lengths(l_mm)
+        if not self.terms.active:
+            return kin.tips_from_lengths(lengths, self.geometry)
+        return self._tips(lengths, None)
+
+    def _tips(self, lengths: np.ndarray, p: np.ndarray | None, block: int = 4096) -> np.ndarray:
+        """Tips with the model's terms (ballooning from ``p`` when given, marker, sag)."""
+        t = self.terms
+        scales = t.scale_rows(p) if p is not None and t.balloon_segments else None
+        off = t.marker_mm[-1] if t.has_markers else None
+        sag = (t.sag_per_mm2, t.sag_dir) if t.has_sag else None
+        return kin.tips_from_lengths(lengths, self.geometry, block, scales, off, sag)
 
     def tips_from_pressures(self, p_kpa, block: int = 4096) -> np.ndarray:
         """Tip positions only (..., 3) from pressures, in cache-sized blocks."""
@@ -221,13 +252,20 @@ class Arm:
             return np.array(self.single.tip_pressures(one))
         p = self.check_pressures(p_kpa)
         flat = p.reshape(-1, self.n_chambers)
+        active = self.terms.active
         if flat.shape[0] <= block:
             lengths = self.calibration.lengths(flat, check=False)
+            if active:
+                return self._tips(lengths, flat).reshape(p.shape[:-1] + (3,))
             return kin.tips_from_lengths(lengths, self.geometry).reshape(p.shape[:-1] + (3,))
         out = np.empty((flat.shape[0], 3))
         for s in range(0, flat.shape[0], block):
-            lengths = self.calibration.lengths(flat[s : s + block], check=False)
-            out[s : s + block] = kin.tips_from_lengths(lengths, self.geometry, block=block)
+            part = flat[s : s + block]
+            lengths = self.calibration.lengths(part, check=False)
+            if active:
+                out[s : s + block] = self._tips(lengths, part, block)
+            else:
+                out[s : s + block] = kin.tips_from_lengths(lengths, self.geometry, block=block)
         return out.reshape(p.shape[:-1] + (3,))
 
     def jacobian_lengths(self, l_mm) -> tuple[np.ndarray, np.ndarray]:
@@ -236,7 +274,17 @@ class Arm:
         if one is not None:
             tip, jac = self.single.tip_and_jacobian(one)
             return np.array(tip), np.array(jac)
-        return kin.tip_jacobian_lengths(self.check_lengths(l_mm), self.geometry)
+        lengths = self.check_lengths(l_mm)
+        if not self.terms.active:
+            return kin.tip_jacobian_lengths(lengths, self.geometry)
+        length, ux, uy = kin.arc_coordinates(lengths, self.geometry)
+        tip, ja = kin.tip_jacobian_arc(length, ux, uy, self.geometry, self._tip_offset())
+        jl = ja @ self.geometry.to_arc
+        jac = np.swapaxes(jl, -3, -2).reshape(lengths.shape[:-1] + (3, self.n_chambers))
+        return self.terms.sag(tip), self.terms.sag_jacobian(tip, jac)
+
+    def _tip_offset(self) -> np.ndarray | None:
+        return self.terms.marker_mm[-1] if self.terms.has_markers else None
 
     def jacobian_pressures(self, p_kpa, check: bool = True) -> tuple[np.ndarray, np.ndarray]:
         """(tip (..., 3), d tip/d pressures (..., 3, n_ch)) through the calibration."""
@@ -245,10 +293,36 @@ class Arm:
             tip, jac = self.single.tip_and_jacobian_pressures(one)
             return np.array(tip), np.array(jac)
         lengths, block = self.calibration.lengths_and_jacobian(p_kpa, check=check)
-        tip, jl = kin.tip_jacobian_lengths(lengths, self.geometry)
-        shp = jl.shape[:-1] + (self.n_segments, 3)
-        jp = np.einsum("...isk,...skj->...isj", jl.reshape(shp), block)
-        return tip, jp.reshape(jl.shape)
+        if not self.terms.active:
+            tip, jl = kin.tip_jacobian_lengths(lengths, self.geometry)
+            shp = jl.shape[:-1] + (self.n_segments, 3)
+            jp = np.einsum("...isk,...skj->...isj", jl.reshape(shp), block)
+            return tip, jp.reshape(jl.shape)
+        return self._jacobian_terms(np.asarray(p_kpa, dtype=float), lengths, block)
+
+    def _jacobian_terms(self, p: np.ndarray, lengths: np.ndarray, block: np.ndarray):
+        """d tip / d p with ballooning (u = s(p_max) u_0(l)), the tip marker and sag."""
+        g, t = self.geometry, self.terms
+        length, ux0, uy0 = kin.arc_coordinates(lengths, g)
+        sc = np.ones(length.shape)
+        dsc = np.zeros(length.shape)
+        jmax = np.zeros(length.shape, dtype=np.intp)
+        if t.balloon_segments:
+            s, ds, j = t.scales(p)
+            idx = t.balloon_segments
+            sc[..., idx], dsc[..., idx], jmax[..., idx] = s, ds, j
+        tip, ja = kin.tip_jacobian_arc(length, ux0 * sc, uy0 * sc, g, self._tip_offset())
+        # d arc / d l = diag(1, s, s) G
+        scaled = g.to_arc * np.stack([np.ones_like(sc), sc, sc], axis=-1)[..., None]
+        jl = ja @ scaled  # (..., n, 3, 3)
+        jp = jl @ block
+        extra = (ja[..., :, 1] * ux0[..., None] + ja[..., :, 2] * uy0[..., None]) * dsc[
+            ..., None
+        ]  # (..., n, 3): d tip / d p_max through the scale
+        onehot = np.arange(3) == jmax[..., None]  # (..., n, 3)
+        jp = jp + extra[..., :, None] * onehot[..., None, :]
+        jac = np.swapaxes(jp, -3, -2).reshape(p.shape[:-1] + (3, self.n_chambers))
+        return t.sag(tip), t.sag_jacobian(tip, jac)
 
     def backbone_mm(self, l_mm, points_per_segment: int = 16, frames=None) -> np.ndarray:
         """Backbone polyline (..., 1 + n_seg (points_per_segment + 1), 3); ``frames``: the

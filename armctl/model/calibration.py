@@ -247,19 +247,20 @@ class CurveBank:
     def interval(self, v: np.ndarray) -> np.ndarray:
         cell = ((v - self.col_lo) * self.col_inv).astype(np.intp)
         np.clip(cell, 0, self.col_max, out=cell)
-        k = self.lut[cell + self.col_lut]
-        k += v >= self.x1[k]  # a knot inside the cell, or rounding just below a knot
-        k -= v < self.x0[k]  # rounding just above a knot
+        # np.take: the same elements as fancy indexing, several times faster on 2-D indices
+        k = np.take(self.lut, cell + self.col_lut)
+        k += v >= np.take(self.x1, k)  # a knot inside the cell, or rounding just below a knot
+        k -= v < np.take(self.x0, k)  # rounding just above a knot
         return k
 
     def eval(self, v: np.ndarray, derivative: bool = False):
         k = self.interval(v)
-        return self.poly(k, v - self.x0[k], derivative)
+        return self.poly(k, v - np.take(self.x0, k), derivative)
 
     def poly(self, k: np.ndarray, t: np.ndarray, derivative: bool = False):
         """Value (and slope) on intervals ``k`` at offsets ``t`` from their left knots."""
-        c1, c2, c3 = self.c1[k], self.c2[k], self.c3[k]
-        y = self.c0[k] + t * (c1 + t * (c2 + t * c3))
+        c1, c2, c3 = np.take(self.c1, k), np.take(self.c2, k), np.take(self.c3, k)
+        y = np.take(self.c0, k) + t * (c1 + t * (c2 + t * c3))
         if not derivative:
             return y
         return y, c1 + t * (2.0 * c2 + t * (3.0 * c3))
@@ -269,33 +270,44 @@ class ArmCalibration:
     """The pressure <-> length map of a whole arm (segment-major chambers)."""
 
     def __init__(self, config) -> None:  # config: ArmConfig
+        from armctl.model.plain import chamber_curves
+
         self.n_segments = len(config.segments)
         self.n_chambers = 3 * self.n_segments
         self.names = config.chamber_names()
-        act_pieces, pas_pieces, ids = [], [], []
-        self.actuated: list[Curve] = []
+        act_pieces: list[Pieces] = []
+        pas_pieces: list[Pieces] = []
+        ids: list[int] = []
+        self.actuated: list[Curve] = []  # per chamber (segment-major)
         rest = []
-        for s, seg in enumerate(config.segments):
-            cal = seg.calibration
-            a = Curve(cal.actuated.pressure_kpa, cal.actuated.length_mm)
-            if cal.passive is not None:
-                p = Curve(cal.passive.pressure_kpa, cal.passive.length_mm)
-            else:  # passive chambers keep their length
-                p = Curve([0.0, a.hi], [1.0, 1.0])
-            # both curves on one knot set (the union within the calibrated range), so one
-            # interval lookup per chamber serves the actuated and the passive curve
-            knots = np.union1d(a.x, p.x[p.x <= a.hi])
-            act_pieces.append(a.on_knots(knots))
-            pas_pieces.append(p.on_knots(knots))
-            self.actuated.append(a)
-            ids += [s] * 3
+        for seg in config.segments:
+            built: dict[int, int] = {}  # one curve set shared by chambers is built once
+            for cal in chamber_curves(seg):
+                at = built.get(id(cal))
+                if at is None:
+                    a = Curve(cal.actuated.pressure_kpa, cal.actuated.length_mm)
+                    if cal.passive is not None:
+                        p = Curve(cal.passive.pressure_kpa, cal.passive.length_mm)
+                    else:  # passive chambers keep their length
+                        p = Curve([0.0, a.hi], [1.0, 1.0])
+                    # both curves on one knot set (the union within the calibrated range), so
+                    # one interval lookup per chamber serves the actuated and the passive curve
+                    knots = np.union1d(a.x, p.x[p.x <= a.hi])
+                    at = built[id(cal)] = len(act_pieces)
+                    act_pieces.append(a.on_knots(knots))
+                    pas_pieces.append(p.on_knots(knots))
+                    self.actuated.append(a)
+                ids.append(at)
             rest += list(seg.rest_lengths_mm)
+        self.curve_of = list(ids)  # chamber -> index into self.actuated
         self.rest_mm = np.array(rest)
         self.act_bank = CurveBank(act_pieces, ids, zero_at_origin=True)
         self.pas_bank = CurveBank(pas_pieces, ids, zero_at_origin=True)
-        self.lo = np.array([self.actuated[i // 3].lo for i in range(self.n_chambers)])
-        self.hi = np.array([self.actuated[i // 3].hi for i in range(self.n_chambers)])
-        self.has_passive = any(s.calibration.passive is not None for s in config.segments)
+        self.lo = np.array([self.actuated[i].lo for i in ids])
+        self.hi = np.array([self.actuated[i].hi for i in ids])
+        self.has_passive = any(
+            c.passive is not None for s in config.segments for c in chamber_curves(s)
+        )
 
     # -- checks -------------------------------------------------------------------------
     def check_pressures(self, p: np.ndarray, field: str = "pressures_kpa") -> np.ndarray:
@@ -329,7 +341,7 @@ class ArmCalibration:
         if check:
             p = self.check_pressures(p)
         k = self.act_bank.interval(p)
-        t = p - self.act_bank.x0[k]
+        t = p - np.take(self.act_bank.x0, k)
         return self._superpose(self.act_bank.poly(k, t), self.pas_bank.poly(k, t))
 
     def lengths_and_jacobian(self, p: np.ndarray, check: bool = True):
@@ -337,7 +349,7 @@ class ArmCalibration:
         if check:
             p = self.check_pressures(p)
         k = self.act_bank.interval(p)
-        t = p - self.act_bank.x0[k]
+        t = p - np.take(self.act_bank.x0, k)
         ya, dya = self.act_bank.poly(k, t, derivative=True)
         yp, dyp = self.pas_bank.poly(k, t, derivative=True)
         lengths = self._superpose(ya, yp)
@@ -368,10 +380,11 @@ class ArmCalibration:
             raise OutOfRangeError("lengths must be finite", field="lengths_mm")
         # uncoupled start: invert each actuated curve on the clipped elongation
         p = np.empty(lengths.shape)
-        for s, a in enumerate(self.actuated):
-            sl = slice(3 * s, 3 * s + 3)
-            y = lengths[..., sl] - self.rest_mm[sl] + a.y[0]
-            p[..., sl] = a.inverse(np.clip(y, a.y[0], a.y[-1]))
+        of = np.asarray(self.curve_of)
+        for c, a in enumerate(self.actuated):  # the chambers sharing a curve at once
+            cols = np.flatnonzero(of == c)
+            y = lengths[..., cols] - self.rest_mm[cols] + a.y[0]
+            p[..., cols] = a.inverse(np.clip(y, a.y[0], a.y[-1]))
         shp = lengths.shape[:-1] + (self.n_segments, 3)
         for _ in range(50):
             lp, block = self.lengths_and_jacobian(p, check=False)

@@ -268,11 +268,16 @@ def _half_angle_sq(t2: np.ndarray):
     return q, ch
 
 
-def _tips_block(lt: np.ndarray, geom: Geometry) -> np.ndarray:
+def _tips_block(
+    lt: np.ndarray, geom: Geometry, scales: Any = None, tip_offset: Any = None, sag: Any = None
+) -> np.ndarray:
     """Tips (3, m) from transposed chamber lengths lt (3 n_seg, m), row-contiguous.
 
     The same formulas as :func:`segment_transforms` and :func:`chain`, with the fewest
-    array operations: no matrices, the chain folded from the tip down.
+    array operations: no matrices, the chain folded from the tip down. ``scales``: per
+    segment None or (m,) factors on the arc coordinates u (ballooning, armctl.model.terms);
+    ``tip_offset``: a point (3,) in the last segment's end frame (the tip marker); ``sag``:
+    (c, g) moves the tip along the unit vector g by c r^2, r its distance from the axis g.
     """
     n = geom.n_segments
     cm = geom.diff_to_u
@@ -291,6 +296,9 @@ def _tips_block(lt: np.ndarray, geom: Geometry) -> np.ndarray:
         length = (l1 + l2 + l3) * (1.0 / 3.0)
         if geom.mean_corr[k, 0] or geom.mean_corr[k, 1]:
             length = length + geom.mean_corr[k, 0] * ux + geom.mean_corr[k, 1] * uy
+        if scales is not None and scales[k] is not None:
+            ux = ux * scales[k]
+            uy = uy * scales[k]
         t2 = ux * ux + uy * uy
         q, ch = _half_angle_sq(t2)
         a = q * ch
@@ -305,9 +313,16 @@ def _tips_block(lt: np.ndarray, geom: Geometry) -> np.ndarray:
         if dead:
             tz += dead * cz
         seg.append((ux, uy, a, b, cz, ux * m, uy * m, tz))
-    ux, uy, a, b, cz, vx, vy, vz = seg[-1]
+    if tip_offset is None:
+        ux, uy, a, b, cz, vx, vy, vz = seg[-1]
+        first = n - 2
+    else:  # start from the marker in the last end frame: v_n = offset
+        ox, oy, oz = (float(v) for v in tip_offset)
+        shape = np.shape(seg[-1][0])
+        vx, vy, vz = np.full(shape, ox), np.full(shape, oy), np.full(shape, oz)
+        first = n - 1
     # v_k = t_k + R_k v_{k+1}, with R v = v + a K v + b K^2 v
-    for k in range(n - 2, -1, -1):
+    for k in range(first, -1, -1):
         ux, uy, a, b, cz, tx, ty, tz = seg[k]
         w = ux * vx
         w += uy * vy
@@ -321,21 +336,47 @@ def _tips_block(lt: np.ndarray, geom: Geometry) -> np.ndarray:
         vz += tz
         vz -= a * w
     out = np.empty((3,) + np.shape(vx))
+    if sag is not None:
+        c, (gx, gy, gz) = sag[0], (float(v) for v in sag[1])
+        al = vx * gx + vy * gy + vz * gz
+        ax, ay, az = vx - al * gx, vy - al * gy, vz - al * gz
+        r2 = ax * ax
+        r2 += ay * ay
+        r2 += az * az
+        r2 *= c
+        vx += r2 * gx
+        vy += r2 * gy
+        vz += r2 * gz
     out[0], out[1], out[2] = vx, vy, vz
     return out
 
 
-def tips_from_lengths(lengths: np.ndarray, geom: Geometry, block: int = 4096) -> np.ndarray:
-    """Tip positions (..., 3) only: no frames built, processed in cache-sized blocks."""
+def tips_from_lengths(
+    lengths: np.ndarray,
+    geom: Geometry,
+    block: int = 4096,
+    scales: Any = None,
+    tip_offset: Any = None,
+    sag: Any = None,
+) -> np.ndarray:
+    """Tip positions (..., 3) only: no frames built, processed in cache-sized blocks.
+    ``scales`` (per segment None or an array of the batch shape) and ``tip_offset``: see
+    :func:`_tips_block`."""
     lengths = np.asarray(lengths, dtype=float)
     batch = lengths.shape[:-1]
     flat = lengths.reshape(-1, lengths.shape[-1])
     nrow = flat.shape[0]
+    sc = None if scales is None else [None if v is None else np.ravel(v) for v in scales]
     if nrow <= block:
-        return _tips_block(np.ascontiguousarray(flat.T), geom).T.reshape(batch + (3,))
+        return _tips_block(np.ascontiguousarray(flat.T), geom, sc, tip_offset, sag).T.reshape(
+            batch + (3,)
+        )
     out = np.empty((nrow, 3))
     for s in range(0, nrow, block):
-        out[s : s + block] = _tips_block(np.ascontiguousarray(flat[s : s + block].T), geom).T
+        part = None if sc is None else [None if v is None else v[s : s + block] for v in sc]
+        out[s : s + block] = _tips_block(
+            np.ascontiguousarray(flat[s : s + block].T), geom, part, tip_offset, sag
+        ).T
     return out.reshape(batch + (3,))
 
 
@@ -348,6 +389,17 @@ def tip_jacobian_lengths(lengths: np.ndarray, geom: Geometry):
     """
     lengths = np.asarray(lengths, dtype=float)
     length, ux, uy = arc_coordinates(lengths, geom)  # (..., n)
+    tip, ja = tip_jacobian_arc(length, ux, uy, geom)
+    jl = ja @ geom.to_arc  # (..., n, 3, 3): d tip / d (l1, l2, l3) of segment k
+    n = geom.n_segments
+    jac = np.swapaxes(jl, -3, -2).reshape(lengths.shape[:-1] + (3, 3 * n))
+    return tip, jac
+
+
+def tip_jacobian_arc(length, ux, uy, geom: Geometry, tip_offset: Any = None):
+    """(tip (..., 3), d tip / d (L, u_x, u_y) of each segment (..., n_seg, 3, 3)), analytic;
+    ``tip_offset``: the tip point (3,) in the last segment's end frame (default its origin)."""
+    length, ux, uy = (np.asarray(v, dtype=float) for v in (length, ux, uy))
     t2 = ux * ux + uy * uy
     theta = np.sqrt(t2)
     q, ch, sh = _half_angle(theta)
@@ -358,7 +410,7 @@ def tip_jacobian_lengths(lengths: np.ndarray, geom: Geometry):
     dead = geom.dead_mm
     n = geom.n_segments
     m = length * b + dead * a
-    batch = lengths.shape[:-1]
+    batch = length.shape[:-1]
     rot = np.empty(batch + (n, 3, 3))
     bux, buy = b * ux, b * uy
     aux, auy = a * ux, a * uy
@@ -376,6 +428,8 @@ def tip_jacobian_lengths(lengths: np.ndarray, geom: Geometry):
     tvec[..., 2, 0] = length * a + dead * cz
     # backward: vn[k] = tip of segments k+1.. in the end frame of segment k (0 for the last)
     vn = np.zeros(batch + (n, 3, 1))
+    if tip_offset is not None:
+        vn[..., n - 1, :, 0] = tip_offset
     for k in range(n - 2, -1, -1):
         vn[..., k, :, :] = tvec[..., k + 1, :, :] + rot[..., k + 1, :, :] @ vn[..., k + 1, :, :]
     tip = tvec[..., 0, :, :] + rot[..., 0, :, :] @ vn[..., 0, :, :]
@@ -402,9 +456,7 @@ def tip_jacobian_lengths(lengths: np.ndarray, geom: Geometry):
     local[..., 0, 2] = uxy * (g + ga) - bux * vy
     local[..., 1, 2] = m + uyy * (g + ga) + awb - buy * vy
     local[..., 2, 2] = uy * (e - big_a * w - a * vz) - a * vy
-    jl = (qb @ local) @ geom.to_arc  # (..., n, 3, 3): d tip / d (l1, l2, l3) of segment k
-    jac = np.swapaxes(jl, -3, -2).reshape(batch + (3, 3 * n))
-    return tip[..., 0], jac
+    return tip[..., 0], qb @ local
 
 
 def backbone_points(

@@ -25,6 +25,26 @@ def chamber_names(n_segments: int) -> list[str]:
     return [f"s{i + 1}c{j + 1}" for i in range(n_segments) for j in range(CHAMBERS_PER_SEGMENT)]
 
 
+def chamber_curves(seg: Any) -> list[Any]:
+    """The calibration of each of a segment's chambers: its ``chamber_calibration`` (three
+    per-chamber curve sets) when given, else the segment's ``calibration`` three times."""
+    per = getattr(seg, "chamber_calibration", None)
+    if per is not None:
+        return list(per)
+    return [seg.calibration] * CHAMBERS_PER_SEGMENT
+
+
+def has_model_terms(spec: Any) -> bool:
+    """Whether an arm uses any term beyond the paper's model (ballooning, markers, sag)."""
+    if getattr(spec, "gravity_sag", None) is not None:
+        return True
+    return any(
+        getattr(s, "ballooning", None) is not None
+        or getattr(s, "marker_offset_mm", None) is not None
+        for s in spec.segments
+    )
+
+
 def _floats(v: list[Any]) -> list[float]:
     return [float(x) for x in v]
 
@@ -54,9 +74,19 @@ class ArmView:
                     actuated=_curve(s["calibration"]["actuated"]),
                     passive=_curve(s["calibration"].get("passive")),
                 ),
+                chamber_calibration=None,
+                ballooning=None,
+                marker_offset_mm=None,
             )
             for s in data["segments"]
         ]
+        for s in data["segments"]:  # the built-in arm is the paper's: none of the new terms
+            for key in ("chamber_calibration", "ballooning", "marker_offset_mm"):
+                if s.get(key) is not None:
+                    raise ValueError(f"{key}: not read by the plain view")
+        if data.get("gravity_sag") is not None:
+            raise ValueError("gravity_sag: not read by the plain view")
+        self.gravity_sag = None
 
     def segment_names(self) -> list[str]:
         return segment_names(self.segments)

@@ -34,6 +34,16 @@ def _check_positive_lengths(values: list[float], what: str) -> list[float]:
     return values
 
 
+def _check_pressure_knots(v: list[float]) -> list[float]:
+    _check_finite(v, "pressure_kpa")
+    if v[0] != 0.0:
+        raise ValueError("must start at 0 kPa (the vented state every run returns to)")
+    for i in range(1, len(v)):
+        if not v[i] > v[i - 1]:
+            raise ValueError(f"must be strictly increasing (entry {i}: {v[i]} <= {v[i - 1]})")
+    return v
+
+
 class CurveTable(_Strict):
     """Identified (pressure, length) points of one chamber kind, in increasing pressure."""
 
@@ -43,13 +53,7 @@ class CurveTable(_Strict):
     @field_validator("pressure_kpa")
     @classmethod
     def _pressures(cls, v: list[float]) -> list[float]:
-        _check_finite(v, "pressure_kpa")
-        if v[0] != 0.0:
-            raise ValueError("must start at 0 kPa (the vented state every run returns to)")
-        for i in range(1, len(v)):
-            if not v[i] > v[i - 1]:
-                raise ValueError(f"must be strictly increasing (entry {i}: {v[i]} <= {v[i - 1]})")
-        return v
+        return _check_pressure_knots(v)
 
     @field_validator("length_mm")
     @classmethod
@@ -101,6 +105,65 @@ class Calibration(_Strict):
         return self
 
 
+class Ballooning(_Strict):
+    """The effective chamber offset d(p) against the segment's highest chamber pressure: a
+    non-decreasing table starting at 0 kPa with the segment's ``chamber_offset_mm``."""
+
+    pressure_kpa: list[float] = Field(min_length=2, description="strictly increasing, from 0 kPa")
+    offset_mm: list[float] = Field(min_length=2, description="effective offset d(p), mm")
+
+    @field_validator("pressure_kpa")
+    @classmethod
+    def _pressures(cls, v: list[float]) -> list[float]:
+        return _check_pressure_knots(v)
+
+    @field_validator("offset_mm")
+    @classmethod
+    def _offsets(cls, v: list[float]) -> list[float]:
+        _check_positive_lengths(v, "offset_mm")
+        for i in range(1, len(v)):
+            if v[i] < v[i - 1]:
+                raise ValueError(
+                    f"must not decrease with pressure (entry {i}: {v[i]} < {v[i - 1]})"
+                )
+        return v
+
+    @model_validator(mode="after")
+    def _same_size(self) -> Ballooning:
+        if len(self.pressure_kpa) != len(self.offset_mm):
+            raise ValueError(
+                f"pressure_kpa has {len(self.pressure_kpa)} points but offset_mm has "
+                f"{len(self.offset_mm)}"
+            )
+        return self
+
+
+class GravitySag(_Strict):
+    """Each marker moves along ``direction`` (base frame) by per_mm2 * r^2, r its distance
+    from the base's axis along ``direction``."""
+
+    per_mm2: float = Field(ge=0, description="sag (mm) per squared lever arm (mm^2)")
+    direction: list[float] = Field(
+        default_factory=lambda: [0.0, 0.0, -1.0], min_length=3, max_length=3
+    )
+
+    @field_validator("per_mm2")
+    @classmethod
+    def _finite(cls, v: float) -> float:
+        if not math.isfinite(v):
+            raise ValueError("must be finite")
+        return v
+
+    @field_validator("direction")
+    @classmethod
+    def _unit(cls, v: list[float]) -> list[float]:
+        _check_finite(v, "direction")
+        n = math.sqrt(sum(x * x for x in v))
+        if not n > 0:
+            raise ValueError("must be a non-zero vector")
+        return [x / n for x in v]
+
+
 class SegmentConfig(_Strict):
     name: str | None = Field(default=None, description="label, default s1, s2, ...")
     chamber_offset_mm: float = Field(gt=0, description="d: centre line to chamber (outer wall)")
@@ -109,7 +172,53 @@ class SegmentConfig(_Strict):
     )
     rest_lengths_mm: list[float] = Field(min_length=3, max_length=3)
     dead_length_mm: float = Field(ge=0, description="rigid section after the bending section")
-    calibration: Calibration
+    calibration: Calibration | None = Field(
+        default=None, description="the segment's curves (every chamber); see chamber_calibration"
+    )
+    chamber_calibration: list[Calibration] | None = Field(
+        default=None,
+        min_length=3,
+        max_length=3,
+        description="per-chamber curves c1, c2, c3 (override calibration): a chamber's own "
+        "length against its pressure, and the others' against it",
+    )
+    ballooning: Ballooning | None = Field(default=None, description="effective offset d(p)")
+    marker_offset_mm: list[float] | None = Field(
+        default=None,
+        min_length=3,
+        max_length=3,
+        description="the segment-end marker in the segment's end frame (mm)",
+    )
+
+    @field_validator("marker_offset_mm")
+    @classmethod
+    def _marker(cls, v: list[float] | None) -> list[float] | None:
+        if v is not None:
+            _check_finite(v, "marker_offset_mm")
+        return v
+
+    @model_validator(mode="after")
+    def _curves(self) -> SegmentConfig:
+        if self.calibration is None and self.chamber_calibration is None:
+            raise ValueError("needs calibration (the segment's curves) or chamber_calibration")
+        if self.ballooning is not None:
+            b = self.ballooning
+            if abs(b.offset_mm[0] - self.chamber_offset_mm) > 1e-9 * self.chamber_offset_mm:
+                raise ValueError(
+                    f"ballooning.offset_mm starts at {b.offset_mm[0]} mm but chamber_offset_mm "
+                    f"is {self.chamber_offset_mm}: d(0) is the chamber offset"
+                )
+            top = max(c.actuated.pressure_kpa[-1] for c in self.curves())
+            if b.pressure_kpa[-1] < top:
+                raise ValueError(
+                    f"ballooning.pressure_kpa ends at {b.pressure_kpa[-1]} kPa but the "
+                    f"calibration goes to {top} kPa: it must cover the range"
+                )
+        return self
+
+    def curves(self) -> list[Calibration]:
+        """The curves of chambers c1, c2, c3 (the per-chamber ones, else the segment's)."""
+        return plain.chamber_curves(self)
 
     @field_validator("chamber_offset_mm", "dead_length_mm")
     @classmethod
@@ -140,6 +249,7 @@ class ArmConfig(_Strict):
     name: str = "arm"
     description: str | None = None
     segments: list[SegmentConfig] = Field(min_length=1)
+    gravity_sag: GravitySag | None = Field(default=None, description="optional marker sag")
 
     @model_validator(mode="after")
     def _names(self) -> ArmConfig:

@@ -22,11 +22,11 @@ class _Piecewise:
 
     __slots__ = ("c0", "c1", "c2", "c3", "x", "xs")
 
-    def __init__(self, curve) -> None:
+    def __init__(self, curve, relative: bool = True) -> None:
         self.x = [float(v) for v in curve.x]
         self.xs = self.x[1:-1]  # interior knots for bisect
         co = curve.coef
-        y0 = float(curve.y[0])
+        y0 = float(curve.y[0]) if relative else 0.0
         self.c0 = [float(v) - y0 for v in co[:, 0]]
         self.c1 = [float(v) for v in co[:, 1]]
         self.c2 = [float(v) for v in co[:, 2]]
@@ -100,21 +100,57 @@ class SingleArm:
         self.rest = [float(v) for v in cal.rest_mm]
         self.lo = [float(v) for v in cal.lo]
         self.hi = [float(v) for v in cal.hi]
-        self.act = [_Piecewise(c) for c in cal.act_bank.curves]
-        self.pas = [_Piecewise(c) for c in cal.pas_bank.curves]
+        act = [_Piecewise(c) for c in cal.act_bank.curves]
+        pas = [_Piecewise(c) for c in cal.pas_bank.curves]
+        self.act = [act[i] for i in cal.curve_of]  # per chamber
+        self.pas = [pas[i] for i in cal.curve_of]
+        t = arm.terms
+        self.active = t.active
+        self.balloon: list[tuple[float, _Piecewise] | None] = [None] * self.n  # per segment
+        for i, k in enumerate(t.balloon_segments):
+            self.balloon[k] = (float(t.offset0[k]), _Piecewise(t.balloon_curves[i], False))
+        self.has_balloon = bool(t.balloon_segments)
+        self.marker = [tuple(float(v) for v in row) for row in t.marker_mm]
+        self.tip_offset = self.marker[-1] if t.has_markers else None
+        self.sag = (t.sag_per_mm2, tuple(float(v) for v in t.sag_dir)) if t.has_sag else None
+
+    # -- terms (armctl.model.terms) --------------------------------------------------------
+    def scales(self, p, derivative: bool = False):
+        """Per segment (scale d / d(p), d scale / d p_max, the argmax chamber) or None."""
+        out: list = [None] * self.n
+        for k, bl in enumerate(self.balloon):
+            if bl is None:
+                continue
+            trio = p[3 * k : 3 * k + 3]
+            j = max(range(3), key=trio.__getitem__)  # the first maximum, as numpy's argmax
+            d0, curve = bl
+            dv, ddv = curve.value_slope(trio[j])
+            sc = d0 / dv
+            out[k] = (sc, -sc * ddv / dv, j)
+        return out
+
+    def _sag(self, x: float, y: float, z: float) -> tuple[float, float, float]:
+        if self.sag is None:
+            return x, y, z
+        c, (gx, gy, gz) = self.sag
+        al = x * gx + y * gy + z * gz
+        ax, ay, az = x - al * gx, y - al * gy, z - al * gz
+        s = c * (ax * ax + ay * ay + az * az)
+        return x + s * gx, y + s * gy, z + s * gz
 
     # -- calibration -------------------------------------------------------------------
     def lengths(self, p) -> list[float]:
         out = []
+        act, pas = self.act, self.pas
         for k in range(self.n):
-            act, pas = self.act[k], self.pas[k]
-            p1, p2, p3 = p[3 * k], p[3 * k + 1], p[3 * k + 2]
-            q1, q2, q3 = pas.value(p1), pas.value(p2), pas.value(p3)
+            i = 3 * k
+            p1, p2, p3 = p[i], p[i + 1], p[i + 2]
+            q1, q2, q3 = pas[i].value(p1), pas[i + 1].value(p2), pas[i + 2].value(p3)
             r = self.rest
             out += [
-                r[3 * k] + act.value(p1) + q2 + q3,
-                r[3 * k + 1] + act.value(p2) + q1 + q3,
-                r[3 * k + 2] + act.value(p3) + q1 + q2,
+                r[i] + act[i].value(p1) + q2 + q3,
+                r[i + 1] + act[i + 1].value(p2) + q1 + q3,
+                r[i + 2] + act[i + 2].value(p3) + q1 + q2,
             ]
         return out
 
@@ -122,9 +158,8 @@ class SingleArm:
         """(lengths, per segment 3x3 d l / d p)."""
         out, blocks = [], []
         for k in range(self.n):
-            act, pas = self.act[k], self.pas[k]
-            a = [act.value_slope(p[3 * k + j]) for j in range(3)]
-            q = [pas.value_slope(p[3 * k + j]) for j in range(3)]
+            a = [self.act[3 * k + j].value_slope(p[3 * k + j]) for j in range(3)]
+            q = [self.pas[3 * k + j].value_slope(p[3 * k + j]) for j in range(3)]
             r = self.rest
             out += [
                 r[3 * k] + a[0][0] + q[1][0] + q[2][0],
@@ -153,14 +188,18 @@ class SingleArm:
             length = length + cx * ux + cy * uy
         return length, ux, uy
 
-    def forward(self, ls):
-        """(tip, frames [n][4][4], kappa, phi, theta, length) for chamber lengths ls."""
+    def forward(self, ls, scales=None):
+        """(tip, frames [n][4][4], kappa, phi, theta, length, markers [n][3] or None) for
+        chamber lengths ls; ``scales``: :meth:`scales` of the pressures (ballooning)."""
         r00 = r11 = r22 = 1.0
         r01 = r02 = r10 = r12 = r20 = r21 = 0.0
         px = py = pz = 0.0
         frames, kap, phis, ths, lens = [], [], [], [], []
         for k in range(self.n):
             length, ux, uy = self._arc(ls, k)
+            if scales is not None and scales[k] is not None:
+                ux *= scales[k][0]
+                uy *= scales[k][0]
             theta = math.sqrt(ux * ux + uy * uy)
             a, b, cz = _bend(theta)
             dead = self.dead[k]
@@ -197,15 +236,33 @@ class SingleArm:
             phis.append(math.atan2(uy, ux))
             ths.append(theta)
             lens.append(length)
-        return [px, py, pz], frames, kap, phis, ths, lens
+        if not self.active:
+            return [px, py, pz], frames, kap, phis, ths, lens, None
+        markers = []
+        for f, (ox, oy, oz) in zip(frames, self.marker, strict=True):
+            markers.append(
+                list(
+                    self._sag(
+                        f[0][3] + f[0][0] * ox + f[0][1] * oy + f[0][2] * oz,
+                        f[1][3] + f[1][0] * ox + f[1][1] * oy + f[1][2] * oz,
+                        f[2][3] + f[2][0] * ox + f[2][1] * oy + f[2][2] * oz,
+                    )
+                )
+            )
+        return list(markers[-1]), frames, kap, phis, ths, lens, markers
 
-    def tip_and_jacobian(self, ls, blocks=None):
+    def tip_and_jacobian(self, ls, blocks=None, scales=None):
         """(tip [3], J [3][nc]) with respect to lengths, or to pressures given the
-        calibration slope blocks."""
+        calibration slope blocks (and the ballooning ``scales`` of the pressures)."""
         n = self.n
         seg = []
+        arcs0 = []
         for k in range(n):
             length, ux, uy = self._arc(ls, k)
+            arcs0.append((ux, uy))
+            if scales is not None and scales[k] is not None:
+                ux *= scales[k][0]
+                uy *= scales[k][0]
             theta = math.sqrt(ux * ux + uy * uy)
             a, b, cz = _bend(theta)
             big_a, big_b = _bend_derivatives(theta, a, b)
@@ -233,7 +290,7 @@ class SingleArm:
             )
         # backward: vn[k] = tip of segments k+1.. in the end frame of segment k
         vn = [None] * n
-        v = (0.0, 0.0, 0.0)
+        v = (0.0, 0.0, 0.0) if self.tip_offset is None else self.tip_offset
         for k in range(n - 1, -1, -1):
             vn[k] = v
             rot, t = seg[k][9], seg[k][10]
@@ -260,18 +317,41 @@ class SingleArm:
                 (a, ux * ez - a * vx, uy * ez - a * vy),
             )
             ta = self.to_arc[k]
+            sc = None if scales is None else scales[k]
+            if sc is not None:  # u = scale * u_0(l)
+                ta = (ta[0], [sc[0] * v for v in ta[1]], [sc[0] * v for v in ta[2]])
             # base-frame derivative wrt (L, ux, uy), then wrt the three chamber lengths
-            dl = _mm3(_mm3(q, loc), ta)
+            qloc = _mm3(q, loc)
+            dl = _mm3(qloc, ta)
             if blocks is not None:
                 dl = _mm3(dl, blocks[k])
+                if sc is not None:  # the scale's own dependence on the highest pressure
+                    ux0, uy0 = arcs0[k]
+                    j, ds = sc[2], sc[1]
+                    dl = [list(r) for r in dl]
+                    for i in range(3):
+                        dl[i][j] += ds * (qloc[i][1] * ux0 + qloc[i][2] * uy0)
             for i in range(3):
                 jac[i][3 * k : 3 * k + 3] = dl[i]
             q = _mm3(q, rot)
+        if self.sag is not None:
+            c, g = self.sag
+            al = tip[0] * g[0] + tip[1] * g[1] + tip[2] * g[2]
+            across = [tip[i] - al * g[i] for i in range(3)]
+            row = [sum(across[i] * jac[i][c_] for i in range(3)) for c_ in range(self.nc)]
+            jac = [
+                [jac[i][c_] + 2.0 * c * g[i] * row[c_] for c_ in range(self.nc)] for i in range(3)
+            ]
+            tip = list(self._sag(*tip))
         return tip, jac
 
     def tip_and_jacobian_pressures(self, p):
         ls, blocks = self.lengths_and_slopes(p)
+        if self.has_balloon:
+            return self.tip_and_jacobian(ls, blocks, self.scales(p))
         return self.tip_and_jacobian(ls, blocks)
 
     def tip_pressures(self, p) -> list[float]:
+        if self.has_balloon:
+            return self.forward(self.lengths(p), self.scales(p))[0]
         return self.forward(self.lengths(p))[0]

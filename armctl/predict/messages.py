@@ -75,6 +75,8 @@ class Kinematics(NamedTuple):
     theta: np.ndarray
     length: np.ndarray
     chamber_lengths: np.ndarray  # (n, n_ch)
+    ends: np.ndarray  # (n, n_seg, 3) predicted segment-end markers (the frames' origins when
+    # the arm has no marker offsets or sag)
 
 
 # decimals of each kind of number (see the module doc)
@@ -144,22 +146,22 @@ class Predictor:
 
     def _forward(self, q: np.ndarray) -> tuple[np.ndarray, Any, np.ndarray]:
         """(lengths, Forward, ok) for clipped pressures; rows that fail get NaN, ok False."""
-        arm = self.arm
+        arm = self.arm  # forward_pressures: the one prediction path (the arm's every term)
         try:
-            lengths = arm.lengths_from_pressures(q)
-            return lengths, arm.forward_lengths(lengths), np.ones(len(q), dtype=bool)
+            fw = arm.forward_pressures(q)
+            return fw.chamber_lengths_mm, fw, np.ones(len(q), dtype=bool)
         except Exception:  # noqa: BLE001 - a prediction never raises: find the bad rows
             pass
         ok = np.ones(len(q), dtype=bool)
         good = q.copy()
         for i in range(len(q)):
             try:
-                arm.forward_lengths(arm.lengths_from_pressures(q[i : i + 1]))
+                arm.forward_pressures(q[i : i + 1])
             except Exception:  # noqa: BLE001
                 ok[i] = False
                 good[i] = self.lo
-        lengths = arm.lengths_from_pressures(good)
-        return lengths, arm.forward_lengths(lengths), ok
+        fw = arm.forward_pressures(good)
+        return fw.chamber_lengths_mm, fw, ok
 
     def kinematics(self, p_kpa: np.ndarray) -> Kinematics:
         """Predictions for pressures (n, n_ch): clipped, noted, forward kinematics."""
@@ -193,6 +195,7 @@ class Predictor:
             theta=rows(fw.theta_rad, ns),
             length=rows(fw.length_mm, ns),
             chamber_lengths=rows(fw.chamber_lengths_mm, 3 * ns),
+            ends=rows(fw.marker_points_mm, ns, 3),
         )
 
     def _backbone(
@@ -309,7 +312,7 @@ class Predictor:
                         [
                             k.length[:, s : s + 1],
                             k.chamber_lengths[:, 3 * s : 3 * s + 3],
-                            k.frames[:, s, :3, 3],
+                            k.ends[:, s],
                         ],
                         axis=1,
                     )  # fmt: skip
