@@ -122,7 +122,7 @@ def test_one_channel_out_of_tolerance_holds_the_settle() -> None:
     assert t is not None and 1.0 + SETTLE_S < t < 1.0 + SETTLE_S + 0.2, t
 
 
-def test_unconfirmed_samples_keep_the_filter_and_skips_restart_it() -> None:
+def test_unconfirmed_and_skipped_samples_keep_the_filter_and_the_streak() -> None:
     sched = _hold(1000, 1.0)
     cur = ScheduleCursor(sched)
     cur.advance(np.full(6, LEVEL), cur.command())
@@ -133,11 +133,32 @@ def test_unconfirmed_samples_keep_the_filter_and_skips_restart_it() -> None:
     cur.advance(np.full(6, np.nan), cur.command(), confirmed=False)
     assert cur.settle_count == 10
     np.testing.assert_allclose(cur.settle_err, before, rtol=1e-12)
-    cur.skip(12, 3)
-    assert cur.settle_count == 0 and cur.settle_err is None
-    # a channel without a monitor (NaN) never settles
+    cur.skip(12, 3)  # three missed samples inside the hold
+    assert cur.seg_i == 1 and cur.settle_count == 10
+    np.testing.assert_allclose(cur.settle_err, before, rtol=1e-12)
+    # a channel without a monitor (NaN) breaks the streak and never settles
     cur.advance(np.r_[np.full(5, LEVEL), np.nan], cur.command())
     assert cur.settle_count == 0
+    # a skip past the hold's end starts the next segment without its state
+    cur.skip(20, sched.segments[1].n_samples - cur.j)
+    assert cur.seg_i == 2 and cur.settle_count == 0 and cur.settle_err is None
+
+
+def test_missed_samples_do_not_stop_a_hold_from_settling() -> None:
+    # every third sample missed (a loaded host at 1 kHz): the hold still settles
+    sched = _hold(1000, 1.0)
+    rng = np.random.default_rng(0)
+    cur = ScheduleCursor(sched)
+    cur.advance(np.full(6, LEVEL), cur.command())
+    k, event = 1, None
+    while cur.seg_i == 1 and event is None:
+        if k % 3 == 0:
+            cur.skip(k, 1)
+        else:
+            event = cur.advance(LEVEL + 0.5 + rng.normal(0.0, 0.2, 6), cur.command())
+        k += 1
+    assert event is not None and event[0] == "settled", event
+    assert k < 1 + 1.5 * SETTLE_S * 1000 + 5  # 500 measured samples in a row, 250 missed
 
 
 def test_the_compiler_fixes_the_filter_in_seconds(tmp_path) -> None:

@@ -12,7 +12,9 @@ low-pass filter, ``f += a * (err - f)`` with ``a = 1 - exp(-1 / settle_filter_sa
 started at the hold's first measured error; it has settled once every channel's ``|f|`` has
 been within ``settle_tol_kpa`` for ``settle_min_samples`` consecutive samples. Both lengths
 are fixed in seconds by the compiler, so the rule does not depend on the sample rate.
-Unconfirmed samples leave the filter and the streak as they are; skipped samples restart both.
+Unconfirmed and skipped (missed) samples leave the filter and the streak as they are: a
+late host is no evidence that the pressure moved, and on a loaded machine at 1 kHz restarting
+the streak at every missed sample timed out most holds. A new segment starts both afresh.
 """
 
 from __future__ import annotations
@@ -71,8 +73,7 @@ class ScheduleCursor:
         segments entered (the current one, if it was not reported, at ``sample``; each later
         one at the sample where it would have started)."""
         entries = self.enter(sample)
-        self.settle_count = 0
-        self.settle_err = None
+        first = self.seg_i
         left = n
         while left > 0 and self.seg_i < self.n:
             rem = self.seg.n_samples - self.j
@@ -87,6 +88,9 @@ class ScheduleCursor:
                     self.seg = self.segments[self.seg_i]
                     self.entered = self.seg_i
                     entries.append((sample + n - left, self.seg_i))
+        if self.seg_i != first:  # a settle-hold's filter and streak are its own
+            self.settle_count = 0
+            self.settle_err = None
         return entries
 
     def advance(
