@@ -1,20 +1,29 @@
 # yaml-language-server: $schema=protocol.schema.json
-# Pressure-length identification, paper section II.C.1 (Fig. 5): segment 1 (base side,
-# "upper") and segment 2 (distal, "lower") actuated separately at 40, 50, 60, 70 and 80 kPa,
-# five repetitions per level. One chamber of the segment (c1) is pressurised, so the segment
-# bends; the lengths of all three chambers of that segment are measured at the capture mark.
+# Identification of the whole arm from its markers (docs/analysis.md, "The identification
+# protocol: why each pose"): 191 capture poses, single chambers, pairs, whole segments, both
+# segments together and mixed levels, 0-80 kPa. Every pose is captured after the measured
+# pressure settles (within 2 kPa for 0.5 s, at most 5 s), with the arm still for 0.5-1 s.
 #
-# Each of the 2 x 5 x 5 = 50 points: rise to the level in 2 s, wait until the measured
-# pressure settles (within 2 kPa for 0.5 s, at most 5 s), capture, hold 1 s for the cameras,
-# vent in 2 s, rest 2 s at 0 kPa. At most 50 x 12.01 s = about 10 minutes.
-# Every point's segments are tagged {sweep, level_kpa, repetition, segment, chambers, ...}.
+#   1. identification (50): the paper's II.C.1 design (Fig. 5): c1 of segment 1, then of
+#      segment 2, at 40-80 kPa, five repetitions each, vented between points. The repetitions
+#      measure the marker noise and the arm's repeatability.
+#   2. rest (3 + 3): the vented arm at the start and at the end (rest lengths, marker offsets).
+#   3. single-chamber (66): each of the six chambers alone, a staircase up through
+#      10-80 kPa, dense from 60 kPa where ballooning sets in (60, 66, 70, 74, 77, 80).
+#   4. pairs (24): two chambers of one segment together, 30-80 kPa.
+#   5. whole-segment (6): all three chambers of a segment at once (elongation, no bend).
+#   6. two-segment (19): chambers of both segments together, bending the same way (C) or
+#      opposite ways (S, as in protocols/s-motion.yaml), 40-80 kPa.
+#   7. mixed (10 x 2): chambers of both segments at different levels, twice.
 #
+# At most about 29 minutes (every settle to its timeout), at least about 15.
 #   armctl run protocols/identification.yaml --dry-run
 #   armctl run protocols/identification.yaml --time-scale 0.01        # fake rig, seconds
 name: identification
 description: >-
-  Paper II.C.1 pressure-length identification: segment 1 and segment 2 separately,
-  chamber c1 at 40-80 kPa, five repetitions each.
+  Marker-based identification of the whole arm: the paper's II.C.1 points (c1, 40-80 kPa,
+  five repetitions), rest poses, every chamber alone on a staircase dense at high pressure,
+  pairs, whole segments, both segments together and mixed levels: 191 captures, 0-80 kPa.
 rate_hz: 100
 limits:
   max_pressure_kpa: 100
@@ -22,12 +31,21 @@ limits:
 metadata:
   paper_section: II.C.1
   figure: "5"
+  captures: 191
 steps:
   - kind: vent
     label: start vented
-  - kind: hold
-    label: rest before the sweep
-    duration_s: 2.0
+  - kind: repeat
+    count: 3
+    steps:
+      - kind: hold
+        label: rest
+        duration_s: 1.0
+      - kind: capture
+        label: rest at the start
+        tags: {pose: rest}
+        duration_s: 0.5
+  # 1. the paper's design: repetitions for the noise
   - kind: sweep
     name: identification
     segments: [1, 2]            # one segment at a time, segment-major order below
@@ -40,3 +58,122 @@ steps:
     hold_s: 1.0
     vent_s: 2.0
     rest_s: 2.0
+  # 3. every chamber alone: per-chamber curves, angles and offsets; dense where it balloons
+  - kind: sweep
+    name: single-chamber
+    chambers: [s1c1, s1c2, s1c3, s2c1, s2c2, s2c3]
+    levels_kpa: [10, 20, 30, 40, 50, 60, 66, 70, 74, 77, 80]
+    return: hold                # a staircase up, vented after 80 kPa: always from below
+    rise_s: 0.5                 # 10 kPa steps at 20 kPa/s (the first 10 kPa too)
+    settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}
+    hold_s: 0.5
+    vent_s: 2.0
+    rest_s: 2.0
+  # 4. two chambers of a segment: superposition, the passive chambers, a bent ballooned pair
+  - kind: sweep
+    name: pairs
+    chambers:
+      - [s1c1, s1c2]
+      - [s1c2, s1c3]
+      - [s1c1, s1c3]
+      - [s2c1, s2c2]
+      - [s2c2, s2c3]
+      - [s2c1, s2c3]
+    levels_kpa: [30, 60, 75, 80]
+    rise_s: 2.0
+    settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}
+    hold_s: 0.5
+    vent_s: 1.5
+    rest_s: 1.5
+  # 5. a whole segment: the mean elongation and its loss to ballooning, without a bend
+  - kind: sweep
+    name: whole-segment
+    levels_kpa:
+      s1: [40, 70, 80]
+      s2: [40, 70, 80]
+    rise_s: 2.0
+    settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}
+    hold_s: 0.5
+    vent_s: 1.5
+    rest_s: 1.5
+  # 6. both segments together: segment 1 carries segment 2 bent (C and S shapes)
+  - kind: sweep
+    name: two-segment
+    levels_kpa:
+      s1c1+s2c1: [40, 60, 70, 80]          # C: both bend the same way
+      s1c1+s2c2+s2c3: [40, 55, 70, 80]     # S: the S-motion's pose
+      s1c2+s2c3: [40, 60, 75, 80]
+      s1c3+s2c2: [40, 60, 75, 80]
+      s1c2+s1c3+s2c1: [50, 70, 80]         # S the other way
+    rise_s: 2.0
+    settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}
+    hold_s: 0.5
+    vent_s: 1.5
+    rest_s: 1.5
+  # 7. mixed levels on both segments (each segment balloons at its own pressure), twice
+  - kind: repeat
+    count: 2
+    steps:
+      - {kind: ramp, target_kpa: {s1c1: 70, s1c2: 30, s2c3: 50}, duration_s: 2.0}
+      - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+      - {kind: capture, label: mixed 1, tags: {pose: mixed, mixed: 1}, duration_s: 0.5}
+      - {kind: vent, duration_s: 1.5}
+      - {kind: hold, duration_s: 1.5}
+      - {kind: ramp, target_kpa: {s1c2: 80, s2c1: 40, s2c2: 65}, duration_s: 2.0}
+      - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+      - {kind: capture, label: mixed 2, tags: {pose: mixed, mixed: 2}, duration_s: 0.5}
+      - {kind: vent, duration_s: 1.5}
+      - {kind: hold, duration_s: 1.5}
+      - {kind: ramp, target_kpa: {s1c1: 20, s1c3: 60, s2c2: 80}, duration_s: 2.0}
+      - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+      - {kind: capture, label: mixed 3, tags: {pose: mixed, mixed: 3}, duration_s: 0.5}
+      - {kind: vent, duration_s: 1.5}
+      - {kind: hold, duration_s: 1.5}
+      - {kind: ramp, target_kpa: {s1c1: 45, s2c1: 75, s2c3: 25}, duration_s: 2.0}
+      - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+      - {kind: capture, label: mixed 4, tags: {pose: mixed, mixed: 4}, duration_s: 0.5}
+      - {kind: vent, duration_s: 1.5}
+      - {kind: hold, duration_s: 1.5}
+      - {kind: ramp, target_kpa: {s1c2: 65, s1c3: 35, s2c2: 35, s2c3: 70}, duration_s: 2.0}
+      - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+      - {kind: capture, label: mixed 5, tags: {pose: mixed, mixed: 5}, duration_s: 0.5}
+      - {kind: vent, duration_s: 1.5}
+      - {kind: hold, duration_s: 1.5}
+      - {kind: ramp, target_kpa: {s1c1: 80, s1c3: 50, s2c1: 60, s2c2: 20}, duration_s: 2.0}
+      - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+      - {kind: capture, label: mixed 6, tags: {pose: mixed, mixed: 6}, duration_s: 0.5}
+      - {kind: vent, duration_s: 1.5}
+      - {kind: hold, duration_s: 1.5}
+      - {kind: ramp, target_kpa: {s1c3: 75, s2c1: 80, s2c3: 45}, duration_s: 2.0}
+      - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+      - {kind: capture, label: mixed 7, tags: {pose: mixed, mixed: 7}, duration_s: 0.5}
+      - {kind: vent, duration_s: 1.5}
+      - {kind: hold, duration_s: 1.5}
+      - {kind: ramp, target_kpa: {s1c1: 30, s1c2: 55, s2c2: 55, s2c3: 78}, duration_s: 2.0}
+      - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+      - {kind: capture, label: mixed 8, tags: {pose: mixed, mixed: 8}, duration_s: 0.5}
+      - {kind: vent, duration_s: 1.5}
+      - {kind: hold, duration_s: 1.5}
+      - {kind: ramp, target_kpa: {s1c2: 40, s2c1: 20, s2c2: 72, s2c3: 68}, duration_s: 2.0}
+      - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+      - {kind: capture, label: mixed 9, tags: {pose: mixed, mixed: 9}, duration_s: 0.5}
+      - {kind: vent, duration_s: 1.5}
+      - {kind: hold, duration_s: 1.5}
+      - kind: ramp
+        target_kpa: {s1c1: 60, s1c2: 62, s1c3: 25, s2c1: 50, s2c3: 80}
+        duration_s: 2.0
+      - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+      - {kind: capture, label: mixed 10, tags: {pose: mixed, mixed: 10}, duration_s: 0.5}
+      - {kind: vent, duration_s: 1.5}
+      - {kind: hold, duration_s: 1.5}
+  # 2. the vented arm again at the end (has anything crept?)
+  - kind: repeat
+    count: 3
+    steps:
+      - kind: hold
+        label: rest
+        duration_s: 1.0
+      - kind: capture
+        label: rest at the end
+        tags: {pose: rest}
+        duration_s: 0.5

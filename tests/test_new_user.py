@@ -95,18 +95,27 @@ def test_analyze_keeps_segments_apart(ident_log: Path, tmp: Path) -> None:
     rep = _json(armctl("analyze", str(ident_log), "--json"))
     groups = rep["groups"]
     assert "commanded" in rep["grouping"]
-    # identification: segment 1 and segment 2 at five levels each, never pooled
-    assert len(groups) == 10
-    assert {tuple(g["chambers"]) for g in groups} == {("s1c1",), ("s2c1",)}
-    assert all(g["sweep"] == "identification" and 1 <= g["n"] <= 5 for g in groups)
+    # identification's paper points: segment 1 and segment 2 at five levels each, never
+    # pooled with each other or with the protocol's other sweeps (single chambers, pairs, ...)
+    paper = [g for g in groups if g["sweep"] == "identification"]
+    assert len(paper) == 10
+    assert {tuple(g["chambers"]) for g in paper} == {("s1c1",), ("s2c1",)}
+    assert all(1 <= g["n"] <= 5 for g in paper)
+    assert {g["sweep"] for g in groups} >= {"identification", "single-chamber", "pairs"}
+    singles = [g for g in groups if g["sweep"] == "single-chamber"]
+    assert len(singles) == 6 * 11 and all(g["n"] == 1 for g in singles)
     # at this speed a capture window may miss the 50 Hz tracker: such trials are skipped
     skipped = [w for w in rep["warnings"] if "skipped" in w]
-    assert sum(g["n"] for g in groups) == rep["n_trials"] == 50 - len(skipped) >= 40
-    for g in groups:  # a group's trials are repetitions of one pose: they agree closely
+    assert sum(g["n"] for g in groups) == rep["n_trials"] == 191 - len(skipped) >= 170
+    for g in paper:  # a group's trials are repetitions of one pose: they agree closely
         assert g["repeatability"]["rms_from_mean_mm"] < 5.0
     human = armctl("analyze", str(ident_log))
     assert human.returncode == 0
-    rows80 = [ln for ln in human.stdout.splitlines() if re.search(r"│\s+80\s+│", ln)]
+    rows80 = [
+        ln
+        for ln in human.stdout.splitlines()
+        if re.search(r"│\s+80\s+│", ln) and ln.lstrip().startswith("identification")
+    ]
     assert len(rows80) == 2 and "s1c1" in rows80[0] and "s2c1" in rows80[1]
     assert "grouped by what was commanded" in human.stdout
 
@@ -118,7 +127,7 @@ def test_analyze_segment_marker_compares_like_with_like(ident_log: Path) -> None
     # while segment 2 bends, segment 1 stays straight: its predicted end is the straight
     # segment 1 (76.1 mm + 8 mm dead section), wherever the tip goes
     s2_groups = [g for g in s1["groups"] if g["chambers"] == ["s2c1"]]
-    assert len(s2_groups) == 5
+    assert len(s2_groups) == 5 + 11  # the paper's points and the single-chamber staircase
     for g in s2_groups:
         assert g["mean_predicted_mm"] == pytest.approx([0.0, 0.0, 84.1], abs=1.0)
     tips = [g["mean_predicted_mm"] for g in tip["groups"] if g["chambers"] == ["s2c1"]]

@@ -70,7 +70,7 @@ def _points(c, sweep: str):
     return [st for st in c.steps if st.kind == "sweep" and st.tags["sweep"] == sweep]
 
 
-def test_identification_is_the_papers_design(compiled):
+def test_identification_keeps_the_papers_design(compiled):
     c = compiled["identification.yaml"]
     pts = _points(c, "identification")
     assert len(pts) == 2 * 5 * 5
@@ -84,7 +84,11 @@ def test_identification_is_the_papers_design(compiled):
     reps = [p.tags["repetition"] for p in pts[:5]]
     assert reps == [1, 2, 3, 4, 5]
     # at each point's capture only that segment's chamber is at the level, others vented
-    caps = [seg for seg in c.schedule.segments if seg.capture]
+    caps = [
+        seg
+        for seg in c.schedule.segments
+        if seg.capture and seg.tags.get("sweep") == "identification"
+    ]
     assert len(caps) == 50
     for seg in caps:
         ch = NAMES.index(seg.tags["chambers"][0])
@@ -92,6 +96,66 @@ def test_identification_is_the_papers_design(compiled):
         expect[ch] = seg.tags["level_kpa"]
         np.testing.assert_array_equal(seg.start_kpa, expect)
         assert seg.tags["phase"] == "capture"
+
+
+def _capture_kpa(c) -> list[tuple[dict, np.ndarray]]:
+    return [(seg.tags, np.asarray(seg.start_kpa)) for seg in c.schedule.segments if seg.capture]
+
+
+def test_identification_identifies_the_whole_arm(compiled):
+    """At most 200 capture poses, up to 80 kPa: rest, every chamber alone (dense where the
+    chambers balloon), pairs, whole segments, both segments together, mixed levels; every
+    capture still and settled."""
+    c = compiled["identification.yaml"]
+    caps = _capture_kpa(c)
+    assert 150 <= len(caps) <= 200
+    kpa = np.array([k for _, k in caps])
+    assert kpa.max() == 80.0 and kpa.min() == 0.0
+    on = kpa > 0
+    # rest poses, at the start and at the end
+    rest = [i for i, (t, k) in enumerate(caps) if not k.any()]
+    assert len(rest) >= 4 and rest[0] < 5 and rest[-1] == len(caps) - 1
+    # every chamber alone at 10 or more levels, at least 6 of them from 60 kPa up
+    for ch in range(6):
+        levels = {float(k[ch]) for k, o in zip(kpa, on, strict=True) if o.sum() == 1 and o[ch]}
+        assert len(levels) >= 10 and len({lv for lv in levels if lv >= 60}) >= 6, (ch, levels)
+    # two chambers of one segment together, each pair of each segment
+    pairs = {
+        tuple(np.flatnonzero(o))
+        for o in on
+        if o.sum() == 2 and len({int(i) // 3 for i in np.flatnonzero(o)}) == 1
+    }
+    assert len(pairs) == 6
+    # a whole segment at once
+    assert {tuple(np.flatnonzero(o)) for o in on if o.sum() == 3} >= {(0, 1, 2), (3, 4, 5)}
+    # both segments pressurised together: at equal and at different levels, at 80 kPa too
+    both = [(o, k) for o, k in zip(on, kpa, strict=True) if o[:3].any() and o[3:].any()]
+    assert len(both) >= 30
+    assert any(len(set(k[o].tolist())) > 2 for o, k in both)  # mixed levels
+    assert any(k.max() == 80.0 for _, k in both)
+    # repeats: some poses are captured several times (noise, repeatability)
+    reps = Counter(tuple(k.tolist()) for k in kpa)
+    assert sum(n >= 2 for n in reps.values()) >= 10 and max(reps.values()) >= 5
+    # every sweep capture follows a settle; every capture outside one a hold or settle
+    segs = c.schedule.segments
+    for i, seg in enumerate(segs):
+        if seg.capture:
+            assert segs[i - 1].kind in ("settle", "hold"), seg.label
+            np.testing.assert_array_equal(segs[i - 1].end_kpa, seg.start_kpa)
+
+
+def test_identification_staircases_rise_only(compiled):
+    """The single-chamber sweep reaches every level from below (return: hold), so a
+    hysteretic arm is measured on one branch; it vents after each chamber's 80 kPa."""
+    c = compiled["identification.yaml"]
+    pts = _points(c, "single-chamber")
+    assert len(pts) == 6 * 11
+    assert {p.tags["direction"] for p in pts} == {"up"}
+    for k in range(6):
+        run = pts[k * 11 : (k + 1) * 11]
+        levels = [p.tags["level_kpa"] for p in run]
+        assert levels == sorted(levels) and levels[-1] == 80
+        assert len({tuple(p.tags["chambers"]) for p in run}) == 1
 
 
 def test_s_motion_bends_the_segments_opposite_ways(compiled, arm):

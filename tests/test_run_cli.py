@@ -101,7 +101,7 @@ def test_dry_run_touches_nothing(tmp_path):
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["protocol"] == "identification" and s["n_samples"] > 50_000
-    assert s["n_captures"] == 50 and s["total_duration_s"] > 500
+    assert s["n_captures"] == 191 and s["total_duration_s"] > 500
     assert not (tmp_path / "runs").exists()
     human = armctl("run", str(PROTOCOLS / "demo.yaml"), "--dry-run", cwd=tmp_path)
     assert human.returncode == 0 and "pressure envelope" in human.stdout

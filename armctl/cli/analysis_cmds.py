@@ -41,8 +41,8 @@ def _levels_table(rep: dict[str, Any], con: Any) -> None:
         f"protocol {rep['protocol']})",
         show_edge=False,
     )
-    for c in ("sweep", "chambers"):
-        t.add_column(c, no_wrap=True)
+    t.add_column("sweep", no_wrap=True)
+    t.add_column("chambers", min_width=14)  # wraps: mixed poses name each chamber's level
     t.add_column("level kPa", justify="right")
     # a hysteresis sweep's levels are reached going up and going down: separate groups
     directed = any(g.get("direction") for g in rep["groups"])
