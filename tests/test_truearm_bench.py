@@ -269,3 +269,27 @@ def test_bad_true_arm_files_name_line_and_field(
     r = armctl("run", str(PROTOCOLS / "demo.yaml"), "--true-arm", str(path), "--out", str(out))
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert f"{path}:{line}" in r.stderr and not out.exists()
+
+
+@pytest.mark.parametrize("name", FIXTURES)
+def test_the_identification_protocol_runs_on_every_fixture(name: str, tmp_path: Path) -> None:
+    from tests._run_helpers import read_log, speed_args
+
+    proto = PROTOCOLS / "identification.yaml"
+    out = tmp_path / f"{name}.mcap"
+    true = DATA / f"{name}.yaml"
+    r = armctl("run", str(proto), "--true-arm", str(true), *speed_args(proto), "-q",
+               "--out", str(out))  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    log, topics = read_log(out)
+    assert log.topics()["/markers/measured"].metadata["true_arm"] == str(true)
+    ta = load_true_arm(true)
+    # the logged markers are the fixture's true arm at the logged pressures (plus its noise)
+    meas = {o["sample"]: np.array(o["kpa"], float) for _, o in topics["/pressure/measured"]}
+    marks = [o for _, o in topics["/markers/measured"]]
+    assert len(marks) > 20
+    sd = ta.config.tracker.noise_sd_mm
+    for m in marks[:: max(1, len(marks) // 20)]:
+        want = ta.positions(meas[m["sample"]])
+        got = np.array([x["position_mm"] for x in m["markers"]])
+        assert np.abs(got - want).max() < 6 * sd + 1e-3
