@@ -100,3 +100,37 @@ def test_max_slew_of_counts_jumps() -> None:
     kpa = np.array([[0.0], [10.0], [10.0]])
     sched, _ = schedule_from_recorded(_rec(kpa), rate_hz=100.0, max_pressure_kpa=np.array([50.0]))
     assert max_slew_of(sched) == pytest.approx(1000.0)
+
+
+def _stepped(kpa, samples, kinds_at):  # noqa: ANN001 - (n, 1) kPa, recorded samples, steps
+    starts = sorted(kinds_at)
+    steps = [{"step_index": i, "kind": kinds_at[s], "sample": s} for i, s in enumerate(starts)]
+    si = np.searchsorted(np.array(starts), samples, side="right") - 1
+    return Recorded(
+        sample=np.asarray(samples, np.int64),
+        t_mono_ns=np.asarray(samples, np.int64) * 10_000_000,
+        step_index=si.astype(np.int64),
+        kpa=np.asarray(kpa, float),
+        step_samples=np.array(starts, np.int64),
+        steps=steps,
+    )
+
+
+def test_a_gap_at_a_step_boundary_belongs_to_the_next_recorded_step() -> None:
+    # a ramp (1 kPa per sample) whose last sample 3 was missed, then a vent from sample 4
+    rec = _stepped([[1.0], [2.0], [3.0], [2.0], [0.0]], [0, 1, 2, 4, 5], {0: "ramp", 4: "vent"})
+    sched, facts = schedule_from_recorded(rec, rate_hz=100.0, max_pressure_kpa=np.array([50.0]))
+    got = _replayed(sched)[:, 0]
+    np.testing.assert_allclose(got, [1, 2, 3, 2.5, 2, 0])
+    kinds = [s.kind for s in sched.segments for _ in range(s.n_samples)]
+    assert kinds[3] == "vent"  # the change was sent in the vent step: exempt, as in the run
+    assert kinds[:3] == ["ramp"] * 3 and facts["gaps_filled"] == 1
+
+
+def test_a_gap_before_a_set_holds_so_the_set_stays_one_jump() -> None:
+    kinds = {0: "hold", 3: "set", 4: "hold"}
+    rec = _stepped([[0.0], [0.0], [4.0], [4.0]], [0, 1, 3, 4], kinds)
+    sched, _ = schedule_from_recorded(rec, rate_hz=100.0, max_pressure_kpa=np.array([50.0]))
+    np.testing.assert_allclose(_replayed(sched)[:, 0], [0, 0, 0, 4, 4])
+    jump = [s for s in sched.segments if s.kind == "set"]
+    assert len(jump) == 1 and jump[0].n_samples == 1

@@ -41,26 +41,38 @@ class Recorded:
         return int(self.kpa.shape[1])
 
 
-def dense(rec: Recorded, first: int, last: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """Commands and step indices for every sample first..last (inclusive). A gap (samples
-    the run missed, a truncated chunk) is filled by interpolating linearly between the
-    recorded commands on either side, never by holding and then jumping (a jump would exceed
-    the slew limit the run kept); before the first recorded sample the arm is vented."""
-    n = last - first + 1
+def dense(
+    rec: Recorded, first: int, last: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, int]:
+    """Commands, step indices and the recorded sample each replayed sample stands for, for
+    every sample first..last (inclusive), and the number of gaps filled.
+
+    A gap (samples the run missed, a truncated chunk) is filled by interpolating linearly
+    between the recorded commands on either side (from 0 kPa before the first one: the run
+    started vented), never by holding and then jumping, which would exceed the slew limit
+    the run kept. A gap sample belongs to the next recorded sample's step: the run sent that
+    change at that sample (a vent stays exempt, a ramp keeps its slope). Before a recorded
+    ``set`` step the gap holds the previous command, so the set stays a one-sample jump."""
     want = np.arange(first, last + 1)
-    idx = np.searchsorted(rec.sample, want, side="right") - 1
-    have = idx >= 0
-    idx = np.where(have, idx, 0)
-    steps = rec.step_index[idx].copy()
-    present = np.isin(want, rec.sample)
-    kpa = rec.kpa[idx].copy()
-    if not present.all():
-        # the run started vented: 0 kPa just before its sample 0
+    nxt = np.minimum(np.searchsorted(rec.sample, want, side="left"), len(rec.sample) - 1)
+    present = rec.sample[nxt] == want
+    eff = rec.sample[nxt].astype(np.int64)
+    steps = rec.step_index[nxt].copy()
+    kpa = rec.kpa[nxt].copy()
+    gap = ~present
+    if gap.any():
         xs = np.concatenate([[-1.0], rec.sample.astype(np.float64)])
         for c in range(rec.kpa.shape[1]):
             ys = np.concatenate([[0.0], rec.kpa[:, c]])
-            kpa[~present, c] = np.interp(want[~present], xs, ys)
-    return kpa, steps, int(n - present.sum())
+            kpa[gap, c] = np.interp(want[gap], xs, ys)
+        ri = np.searchsorted(rec.step_samples, eff, side="right") - 1
+        kinds = np.array([str(s.get("kind") or "") for s in rec.steps] + [""])
+        before_set = gap & (kinds[np.where(ri >= 0, ri, len(rec.steps))] == "set")
+        if before_set.any():
+            prev = np.searchsorted(rec.sample, want[before_set], side="right") - 1
+            held = np.where((prev >= 0)[:, None], rec.kpa[np.maximum(prev, 0)], 0.0)
+            kpa[before_set] = held
+    return kpa, steps, eff, int(gap.sum())
 
 
 def build_segments(
@@ -70,6 +82,7 @@ def build_segments(
     first_sample: int,
     rec: Recorded,
     tol_kpa: float = 1e-6,
+    eff: np.ndarray | None = None,
 ) -> list[Segment]:
     """Lossless piecewise-linear segments for the dense command array ``kpa`` (n, n_ch).
 
@@ -85,9 +98,11 @@ def build_segments(
     brk[0] = True
     brk[1:] |= (np.abs(delta[1:] - delta[:-1]) > tol_kpa).any(axis=1)
     brk[1:] |= steps[1:] != steps[:-1]
-    rel = rec.step_samples - first_sample
-    rel = rel[(rel > 0) & (rel < n)]
-    brk[rel] = True
+    # the recorded /protocol/step each sample belongs to (``eff``: a gap sample's is the
+    # next recorded sample's, see dense)
+    at = np.arange(first_sample, first_sample + n) if eff is None else eff
+    ri_all = np.searchsorted(rec.step_samples, at, side="right") - 1
+    brk[1:] |= ri_all[1:] != ri_all[:-1]
     cap = np.zeros(n, dtype=bool)
     for cs in rec.capture_samples:
         if 0 <= cs - first_sample < n:
@@ -96,7 +111,7 @@ def build_segments(
     starts = np.flatnonzero(brk)
     ends = np.append(starts[1:], n)
     moving_all = (np.abs(kpa[ends - 1] - full[starts]) > tol_kpa).any(axis=1).tolist()
-    rec_i = (np.searchsorted(rec.step_samples, starts + first_sample, side="right") - 1).tolist()
+    rec_i = ri_all[starts].tolist()
     info: dict[int, tuple[str, str, dict[str, Any]]] = {}  # recorded step -> kind, label, tags
     out: list[Segment] = []
     step_l = steps[starts].tolist()
@@ -186,12 +201,12 @@ def schedule_from_recorded(
             f"(the log has {(s_last - s0 + 1) / rate_hz:.3f} s)",
             field="--start",
         )
-    kpa, steps, gaps = dense(rec, first, last)
+    kpa, steps, eff, gaps = dense(rec, first, last)
     before = np.searchsorted(rec.sample, first) - 1
     zero = np.zeros(rec.n_channels)
     prev = rec.kpa[before] if (before >= 0 and first > s0) else zero
     out_rate = rate_hz * speed
-    body = build_segments(kpa, steps, prev, first, rec)
+    body = build_segments(kpa, steps, prev, first, rec, eff=eff)
     segments: list[Segment] = []
     ramp_in = 0
     for i in range(max(1, loop)):
