@@ -24,6 +24,7 @@ COMMAND_MODULES = (
     "armctl.cli.serial_cmds",  # emulate, ports
     "armctl.cli.replay_cmd",  # replay
     "armctl.cli.analysis_cmds",  # analyze, calibrate, import-markers
+    "armctl.cli.compare_arms_cmd",  # compare-arms
     "armctl.cli.camera_cmds",  # cameras
     "armctl.cli.board_cmds",  # board info, board test, board flash
     "armctl.cli.control_cmds",  # goto
@@ -46,6 +47,7 @@ COMMAND_OF = {
     "analyze": "armctl.cli.analysis_cmds",
     "calibrate": "armctl.cli.analysis_cmds",
     "import-markers": "armctl.cli.analysis_cmds",
+    "compare-arms": "armctl.cli.compare_arms_cmd",
     "cameras": "armctl.cli.camera_cmds",
     "board": "armctl.cli.board_cmds",
     "goto": "armctl.cli.control_cmds",
