@@ -199,6 +199,14 @@ def test_bad_input_is_one_line_exit_2(work: dict[str, Path], tmp_path: Path) -> 
     not_log.write_bytes(b"not an mcap file")
     line = _error(armctl("compare-arms", str(not_log), "--arm", "built-in", "--arm", wide))
     assert str(not_log) in line
+    # a run without a marker tracker has nothing to compare with
+    bare = tmp_path / "bare.mcap"
+    r = armctl("run", str(ROOT / "protocols" / "demo.yaml"), "--tracker", "none",
+               "--time-scale", "0.1", "-q", "--out", str(bare))  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    line = _error(armctl("compare-arms", str(bare), "--arm", "built-in", "--arm", wide))
+    assert "no 'tip' marker" in line and str(bare) in line
+    bare.unlink()
     r = armctl("compare-arms", log, "--arm", "built-in", "--json")
     assert r.returncode == 2 and json.loads(r.stdout)["ok"] is False
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.yaml", "one.yaml", "x.mcap"]
