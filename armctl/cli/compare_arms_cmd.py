@@ -74,7 +74,10 @@ def register(app: typer.Typer) -> None:
     def compare_arms(
         log: Path = typer.Argument(..., help="Run log (MCAP) with measured pressures and markers."),
         arm: list[str] = typer.Option(
-            ..., "--arm", help="An arm file to compare, or 'built-in' (give two or more)."
+            ...,
+            "--arm",
+            metavar="<file|built-in>",
+            help="An arm file to compare, or 'built-in' (give two or more).",
         ),
         window_s: float = typer.Option(
             0.2, "--window-s", help="Averaging window at a capture (s), at least a tracker period."
