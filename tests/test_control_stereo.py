@@ -41,8 +41,10 @@ def _true_arm():
 
 
 def _stereo_goto(stereo, target, out, **kw):
+    # 50 Hz: the loop's 2 kPa a sample is the rig's default slew limit (100 kPa/s); at 100 Hz
+    # it would be held to 1 kPa a sample, the regulators' dead band (docs/control.md)
     return goto(target, out=out, tracker="stereo", stereo=stereo, cameras="fake",
-                camera_opts=CAMS, time_scale=TS, install_signals=False, **kw)
+                camera_opts=CAMS, time_scale=TS, rate_hz=50.0, install_signals=False, **kw)
 
 
 def test_goto_with_the_stereo_tracker_converges(stereo, tmp_path):
@@ -91,8 +93,8 @@ def test_protocol_goto_step_with_the_stereo_tracker(stereo, tmp_path):
 
     tip = _true_arm().positions(np.array([0, 40.0, 0, 30, 0, 0]))[-1]
     target = [round(float(v), 1) for v in tip]
-    proto = tmp_path / "p.yaml"
-    proto.write_text(f"name: g\nsteps:\n  - kind: goto\n    tip_mm: {target}\n"
+    proto = tmp_path / "p.yaml"  # 50 Hz: 2 kPa a sample within the rig's 100 kPa/s
+    proto.write_text(f"name: g\nrate_hz: 50\nsteps:\n  - kind: goto\n    tip_mm: {target}\n"
                      "    tolerance_mm: 0.5\n    timeout_s: 40\n  - kind: vent\n")
     out = tmp_path / "p.mcap"
     res = execute_protocol(proto, out=out, tracker="stereo", stereo=stereo, cameras="fake",

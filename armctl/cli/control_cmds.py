@@ -92,7 +92,9 @@ def register(app: typer.Typer) -> None:
         max_pressure_kpa: float = typer.Option(
             None, "--max-pressure-kpa", help="Command at most this [default: calibrated max]."
         ),
-        max_step_kpa: float = typer.Option(2.0, "--max-step-kpa", help="Per-sample change."),
+        max_step_kpa: float = typer.Option(
+            2.0, "--max-step-kpa", help="Per-sample change (held to the rig's slew limit)."
+        ),
         time_scale: float = typer.Option(
             1.0, "--time-scale", help="Below 1 speeds the fake rig up (fake backend only)."
         ),

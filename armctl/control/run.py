@@ -237,11 +237,29 @@ class Prepared:
     bopts: dict[str, str]
 
 
-def settings_from(opts: GotoOptions) -> LoopSettings:
+def max_step_from(opts: GotoOptions, rig: Any) -> tuple[float, float]:
+    """(the loop's per-sample step, the slew limit in force): ``--max-step-kpa`` held to the
+    rig file's ``default_max_slew_kpa_s`` at ``--rate`` (and ``--time-scale``, judged at
+    protocol timing as for a protocol; :func:`armctl.control.steps.loop_max_step_kpa`)."""
+    from armctl.control.steps import loop_max_step_kpa
+
+    slew = float(rig.default_max_slew_kpa_s)
+    step = loop_max_step_kpa(
+        float(opts.max_step_kpa),
+        max_slew_kpa_s=slew,
+        rate_hz=float(opts.rate_hz),
+        time_scale=float(opts.time_scale),
+    )
+    return step, slew
+
+
+def settings_from(opts: GotoOptions, max_step_kpa: float | None = None) -> LoopSettings:
+    """The loop's settings; ``max_step_kpa``: the step in force (:func:`max_step_from`),
+    else ``opts.max_step_kpa`` as given."""
     return LoopSettings(
         tolerance_mm=opts.tolerance_mm,
         max_iterations=opts.max_iterations,
-        max_step_kpa=opts.max_step_kpa,
+        max_step_kpa=opts.max_step_kpa if max_step_kpa is None else max_step_kpa,
         max_correction_kpa=opts.max_correction_kpa,
         hold_s=opts.hold_s,
     )
@@ -272,6 +290,7 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
     arm = _load_arm(opts.arm)
     rig = load_rig(opts.rig, n_channels=arm.n_chambers)
     lo, hi = command_box(arm, opts.max_pressure_kpa)
+    step, slew = max_step_from(opts, rig)
     interlock = np.minimum(np.asarray(rig.max_kpa(), float)[: arm.n_chambers],
                            DEFAULT_MAX_PRESSURE_KPA)
     if np.any(hi > interlock):
@@ -291,7 +310,7 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
     observers, tracker = make_observers(opts, ts, cameras)  # last: cameras may hold devices
     loop = TipLoop(
         arm, target, ik.pressures_kpa, lo, hi,
-        settings=settings_from(opts), reachable=ik.reachable,
+        settings=settings_from(opts, step), reachable=ik.reachable,
         ik_residual_mm=float(ik.residual_mm), rate_hz=float(opts.rate_hz), time_scale=ts,
         label=f"goto {' '.join(f'{v:g}' for v in target)}",
     )
@@ -311,8 +330,13 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
                   tags={"target_mm": target.tolist()}, live=loop)
     schedule = Schedule(
         name="goto", rate_hz=float(opts.rate_hz), n_channels=arm.n_chambers, segments=(seg,),
-        max_pressure_kpa=interlock,
-        meta={"protocol": "goto", "steps": [{"index": 0, "kind": "goto", "label": loop.label}]},
+        max_pressure_kpa=interlock, max_slew_kpa_s=slew,
+        meta={
+            "protocol": "goto",
+            "steps": [{"index": 0, "kind": "goto", "label": loop.label}],
+            # the rig's default slew limit is in force (a replay of the log is checked on it)
+            "limits": {"max_slew_kpa_s": slew, "max_slew_from": "rig", "max_step_kpa": None},
+        },
     )
     return Prepared(arm, rig, backend, tracker, loop, [*observers, loop], schedule, out, ik,
                     opts, bopts)
@@ -338,6 +362,7 @@ def run_prepared(prep: Prepared) -> GotoResult:
         "target_mm": ",".join(f"{v:g}" for v in prep.loop.target),
         "tolerance_mm": float(opts.tolerance_mm),
         "max_iterations": int(opts.max_iterations),
+        "loop_step_kpa": float(prep.loop.s.max_step_kpa),  # per sample, within the slew limit
         "tracker": getattr(prep.tracker, "name", "?"),
         "time_scale": float(opts.time_scale),
         "backend_options": prep.bopts,

@@ -23,6 +23,7 @@ import numpy as np
 
 from armctl.errors import InputError
 
+#: The closed loop's own pace (per sample), capped further by the slew limit in force
 DEFAULT_MAX_STEP_KPA = 2.0
 IK_TOL_MM = 0.01
 
@@ -77,14 +78,42 @@ def compile_tip_step(cp: Any, st: Any, loc: tuple) -> None:
         )
 
 
-def _max_step(schedule: Any) -> float:
-    lim = schedule.meta.get("limits", {})
-    step = DEFAULT_MAX_STEP_KPA
-    if lim.get("max_step_kpa"):
-        step = min(step, float(lim["max_step_kpa"]))
-    if lim.get("max_slew_kpa_s"):
-        step = min(step, float(lim["max_slew_kpa_s"]) / float(schedule.rate_hz))
+def loop_max_step_kpa(
+    pace_kpa: float,
+    *,
+    max_slew_kpa_s: float,
+    rate_hz: float,
+    time_scale: float = 1.0,
+    max_step_kpa: float | None = None,
+) -> float:
+    """The per-sample step of a closed loop: its pace ``pace_kpa``, held to the slew limit
+    in force (and ``limits.max_step_kpa``) judged at protocol timing, as the compiler judges a
+    ramp: at time scale ``ts`` below 1 (fake rig) a sample is ``ts / rate_hz`` s of protocol
+    time, so a change of ``d`` per sample slews at ``d * rate_hz * ts``; at ``ts >= 1`` the
+    physical slew ``d * rate_hz`` itself (as armctl.replay.envelope)."""
+    judge = min(float(time_scale), 1.0)
+    step = min(float(pace_kpa), float(max_slew_kpa_s) / (float(rate_hz) * judge))
+    if max_step_kpa:
+        step = min(step, float(max_step_kpa) / judge)
     return step
+
+
+def _max_step(schedule: Any, time_scale: float) -> float:
+    """A protocol's goto/path loops: the compiled limits (the protocol's slew limit, else the
+    rig's default: ``schedule.max_slew_kpa_s``) at the run's rate and time scale."""
+    lim = schedule.meta.get("limits", {})
+    slew = schedule.max_slew_kpa_s or lim.get("max_slew_kpa_s")
+    if not slew:  # pragma: no cover - the compiler always sets one (protocol or rig)
+        from armctl.hal.rig import DEFAULT_MAX_SLEW_KPA_S
+
+        slew = DEFAULT_MAX_SLEW_KPA_S
+    return loop_max_step_kpa(
+        DEFAULT_MAX_STEP_KPA,
+        max_slew_kpa_s=float(slew),
+        rate_hz=float(schedule.rate_hz),
+        time_scale=time_scale,
+        max_step_kpa=lim.get("max_step_kpa"),
+    )
 
 
 def attach_loops(compiled: Any, observers: list[Any], time_scale: float) -> list[Any]:
@@ -108,7 +137,7 @@ def attach_loops(compiled: Any, observers: list[Any], time_scale: float) -> list
     warm(arm)  # a loop primes the next one with IK during the run: nothing to build then
     lo, hi = (np.asarray(x, dtype=float) for x in arm.pressure_range_kpa())
     hi = np.minimum(hi, np.asarray(sch.max_pressure_kpa, dtype=float))
-    step = _max_step(sch)
+    step = _max_step(sch, time_scale)
     segs, loops = [], []
     prev = None
     for seg in sch.segments:
