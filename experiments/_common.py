@@ -74,8 +74,27 @@ def run_fake(protocol: Path, out: Path, time_scale: float, **kw: Any) -> Any:
     return res
 
 
+def sample_sd(values: list[float | None]) -> float | None:
+    """Sample SD (ddof=1) of the values given (None left out); None (undefined) for fewer
+    than two, as ``armctl analyze`` reports an n = 1 group's ``sd_mm``."""
+    import numpy as np
+
+    v = [float(x) for x in values if x is not None]
+    return float(np.std(v, ddof=1)) if len(v) > 1 else None
+
+
+def fmt_mm(v: float | None, spec: str = ".2f") -> str:
+    """A figure for a text line; '-' where it is undefined (None: an SD of one trial)."""
+    return "-" if v is None else format(v, spec)
+
+
 def md_table(header: list[str], rows: list[list[Any]]) -> str:
+    """A markdown table; floats to two decimals, None (undefined, e.g. an SD of n = 1) as
+    '-'."""
+
     def fmt(v: Any) -> str:
+        if v is None:
+            return "-"
         return f"{v:.2f}" if isinstance(v, float) else str(v)
 
     lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]

@@ -63,7 +63,8 @@ def main() -> int:
                     f"{lv:g}",
                     int(k.sum()),
                     float(act.mean()),
-                    float(act.std(ddof=1)) if k.sum() > 1 else 0.0,
+                    # sample SD; undefined ('-') for one trial, never 0
+                    float(act.std(ddof=1)) if k.sum() > 1 else None,
                     float((act.mean() - rest) / rest * 100),
                     built_in,
                 ]

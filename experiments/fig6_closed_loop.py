@@ -18,7 +18,7 @@ import json
 import time
 
 import numpy as np
-from _common import md_table, parser, setup_path
+from _common import md_table, parser, sample_sd, setup_path
 
 LEVELS_KPA = (40.0, 50.0, 60.0, 70.0, 80.0)
 S_CHAMBERS = (0, 4, 5)  # s1c1, s2c2, s2c3
@@ -53,16 +53,20 @@ def main() -> int:
                                             "open_loop_error_mm", "final_error_mm",
                                             "iterations", "time_to_converge_s")})
             log.unlink(missing_ok=True)
-        ol = [x["open_loop_error_mm"] for x in runs]
-        cl = [x["final_error_mm"] for x in runs]
+        # a run that never measured the tip has no error (None): left out of the figures
+        ol = [x["open_loop_error_mm"] for x in runs if x["open_loop_error_mm"] is not None]
+        cl = [x["final_error_mm"] for x in runs if x["final_error_mm"] is not None]
         it = [x["iterations"] for x in runs]
         conv = sum(x["converged"] for x in runs)
         result.append({"level_kpa": level, "target_mm": target.tolist(), "runs": runs})
         stops = sorted({x["stopped"] for x in runs})
-        rows.append([f"{level:g}", len(runs), float(np.mean(ol)), float(np.std(ol)),
-                     float(np.mean(cl)), float(np.max(cl)), float(np.median(it)),
+        ol_mean = float(np.mean(ol)) if ol else None
+        cl_mean = float(np.mean(cl)) if cl else None
+        # sample SD as analyze reports it: undefined (None, '-') for one run
+        rows.append([f"{level:g}", len(runs), ol_mean, sample_sd(ol),
+                     cl_mean, float(np.max(cl)) if cl else None, float(np.median(it)),
                      f"{conv}/{len(runs)}", ", ".join(stops)])
-        print(f"{level:g} kPa: open loop {np.mean(ol):.2f} mm, closed loop {np.mean(cl):.2f} mm "
+        print(f"{level:g} kPa: open loop {_mm(ol_mean)} mm, closed loop {_mm(cl_mean)} mm "
               f"({conv}/{len(runs)} converged)", flush=True)
     table = md_table(["level kPa", "n", "open-loop mean mm", "open-loop SD mm",
                       "closed-loop mean mm", "closed-loop max mm", "iterations (median)",
@@ -82,6 +86,10 @@ def main() -> int:
     return 0
 
 
+def _mm(v: float | None) -> str:
+    return "-" if v is None else f"{v:.2f}"
+
+
 def _plot(rows: list[list], path) -> None:
     import matplotlib
 
@@ -90,9 +98,12 @@ def _plot(rows: list[list], path) -> None:
 
     lv = [float(r[0]) for r in rows]
     fig, ax = plt.subplots(figsize=(6, 4), dpi=100)
-    ax.errorbar(lv, [r[2] for r in rows], yerr=[r[3] for r in rows], marker="o", capsize=3,
+    nan = float("nan")  # a level without a figure is a gap; no bar where the SD is undefined
+    ax.errorbar(lv, [nan if r[2] is None else r[2] for r in rows],
+                yerr=[0.0 if r[3] is None else r[3] for r in rows], marker="o", capsize=3,
                 label="open loop (model IK)")
-    ax.plot(lv, [r[4] for r in rows], marker="s", label="closed loop (goto, mean)")
+    ax.plot(lv, [nan if r[4] is None else r[4] for r in rows], marker="s",
+            label="closed loop (goto, mean)")
     ax.axhline(1.0, color="grey", ls="--", lw=0.8, label="1 mm")
     ax.set_yscale("log")
     ax.set_xlabel("pressure level kPa (s1c1, s2c2, s2c3)")

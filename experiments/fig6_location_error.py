@@ -6,7 +6,11 @@ tracker (the simulated true arm of armctl/data/true_arm.yaml), analyses the log 
 Optionally (--arm FILE) also re-predicts the same log with another arm (e.g. the one
 fig5_identification.py calibrated) and reports its error.
 
-    python experiments/fig6_location_error.py [--quick] [--arm FILE] [--measure stereo]
+    python experiments/fig6_location_error.py [--quick] [--repetitions N] [--arm FILE]
+        [--measure stereo]
+
+``--repetitions N`` runs each level N times instead of the protocol's five (``--quick``: 2);
+with N = 1 the SDs are undefined and shown as '-' (``null`` in the JSON).
 
 ``--measure stereo`` runs the paper's whole measurement chain instead of the fake tracker:
 calibration views of a ChArUco board rendered through the fake stereo pair, ``armctl stereo
@@ -19,12 +23,24 @@ from __future__ import annotations
 import json
 import time
 
-from _common import PAPER, PROTOCOLS, md_table, parser, reduced_protocol, run_fake, setup_path
+from _common import (
+    PAPER,
+    PROTOCOLS,
+    fmt_mm,
+    md_table,
+    parser,
+    reduced_protocol,
+    run_fake,
+    setup_path,
+)
 
 
 def main() -> int:
     ap = parser(__doc__)
     ap.add_argument("--arm", default=None, help="also re-predict with this arm file")
+    ap.add_argument(
+        "--repetitions", type=int, default=None, help="repetitions per level (quick: 2)"
+    )
     ap.add_argument(
         "--measure",
         choices=("fake", "stereo"),
@@ -39,8 +55,11 @@ def main() -> int:
     out = args.out
     out.mkdir(parents=True, exist_ok=True)
     proto = PROTOCOLS / "s-motion.yaml"
-    if args.quick:
-        proto = reduced_protocol(proto, out, {"repetitions: 5": "repetitions: 2"})
+    reps = args.repetitions if args.repetitions is not None else (2 if args.quick else None)
+    if reps is not None:
+        if reps < 1:
+            raise SystemExit(f"--repetitions must be at least 1, got {reps}")
+        proto = reduced_protocol(proto, out, {"repetitions: 5": f"repetitions: {reps}"})
     ts = args.time_scale or (0.02 if not args.quick else 0.02)
     log = out / "fig6_s_motion.mcap"
     stereo_info = None
@@ -67,7 +86,9 @@ def main() -> int:
     by = {lv["level_kpa"]: lv for lv in rep["groups"]}
     low = [lv for k, lv in by.items() if k <= 70]
     worst_low = max(low, key=lambda lv: lv["mean_mm"]) if low else None
-    sd_low = max(low, key=lambda lv: lv["sd_mm"]) if low else None
+    # the largest SD among the groups that have one (n = 1: sd_mm is None, undefined)
+    with_sd = [lv for lv in low if lv["sd_mm"] is not None]
+    sd_low = max(with_sd, key=lambda lv: lv["sd_mm"]) if with_sd else None
     how = "fake tracker" if stereo_info is None else "stereo measurement of the fake frames"
     lines = [f"# Fig. 6: location error (fake rig, simulated true arm, {how})", "", table]
     if stereo_info is not None:
@@ -79,14 +100,18 @@ def main() -> int:
             f"{worst_low['level_kpa']:g} kPa (paper: below {PAPER['fig6_below_mm_to_70']}"
             f" mm; 'less than {PAPER['fig6_low_pressure_mm']} mm' at low pressure)"
         )
-        cmp.append(
-            f"- up to 70 kPa: largest SD {sd_low['sd_mm']:.2f} mm at "
-            f"{sd_low['level_kpa']:g} kPa (paper: {PAPER['fig6_max_sd_to_70'][1]} mm at "
-            f"{PAPER['fig6_max_sd_to_70'][0]:g} kPa)"
-        )
+        sd_kpa = PAPER["fig6_max_sd_to_70"]
+        paper_sd = f"paper: {sd_kpa[1]} mm at {sd_kpa[0]:g} kPa"
+        if sd_low is not None:
+            cmp.append(
+                f"- up to 70 kPa: largest SD {sd_low['sd_mm']:.2f} mm at "
+                f"{sd_low['level_kpa']:g} kPa ({paper_sd})"
+            )
+        else:
+            cmp.append(f"- up to 70 kPa: SD undefined (one trial per level; {paper_sd})")
     if 80.0 in by:
         cmp.append(
-            f"- 80 kPa: {by[80.0]['mean_mm']:.2f} mm, SD {by[80.0]['sd_mm']:.2f} mm "
+            f"- 80 kPa: {by[80.0]['mean_mm']:.2f} mm, SD {fmt_mm(by[80.0]['sd_mm'])} mm "
             f"(paper: {PAPER['fig6_80_mean_mm']} mm, SD {PAPER['fig6_80_sd_mm']} mm)"
         )
     cmp.append(
@@ -103,9 +128,7 @@ def main() -> int:
         from armctl.replay.predict_only import predict_only
 
         re_log = out / "fig6_s_motion_repredicted.mcap"
-        predict_only(
-            log, re_log, load_arm(args.arm), source_sha256=sha256_of(log), force=True
-        )
+        predict_only(log, re_log, load_arm(args.arm), source_sha256=sha256_of(log), force=True)
         rep2 = analyze_log(re_log)
         rows2 = [
             [f"{lv['level_kpa']:g}", lv["n"], lv["mean_mm"], lv["sd_mm"], lv["max_mm"]]

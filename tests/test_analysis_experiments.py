@@ -58,3 +58,18 @@ def test_fig3_workspace(out: Path) -> None:
     assert res["measured"]["count"] > 10
     assert (out / "fig3_workspace.png").stat().st_size > 1000
     assert "paper: about 40 mm across" in text
+
+
+def test_fig6_with_one_trial_per_level_shows_no_sd(tmp_path: Path) -> None:
+    """n = 1: analyze's sd_mm is null; the script's table shows '-' and says so, no crash."""
+    text = _run("fig6_location_error.py", tmp_path, "--repetitions", "1")
+    res = json.loads((tmp_path / "fig6_location_error.json").read_text())
+    assert res["levels"] and all(lv["n"] == 1 for lv in res["levels"])
+    assert all(lv["sd_mm"] is None for lv in res["levels"])
+    rows = [
+        r
+        for r in (tmp_path / "fig6_location_error.md").read_text().splitlines()
+        if r.startswith("| 80 |")
+    ]
+    assert rows and rows[0].split("|")[4].strip() == "-"  # the SD column
+    assert "SD undefined" in text and "SD - mm" in text
