@@ -17,12 +17,39 @@ from armctl.analysis.calibration_fit import IdentRecord, fit_segments
 from armctl.errors import InputError
 from armctl.model import load_arm
 
+PAPER_IDENTIFICATION = """\
+name: identification
+description: the paper's II.C.1 pressure-length identification (Fig. 5)
+rate_hz: 100
+limits: {max_pressure_kpa: 100, max_slew_kpa_s: 50}
+steps:
+  - kind: vent
+    label: start vented
+  - kind: hold
+    label: rest before the sweep
+    duration_s: 2.0
+  - kind: sweep
+    name: identification
+    segments: [1, 2]
+    segment_chambers: [1]
+    levels_kpa: [40, 50, 60, 70, 80]
+    repetitions: 5
+    order: [group, level, repetition]
+    rise_s: 2.0
+    settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}
+    hold_s: 1.0
+    vent_s: 2.0
+    rest_s: 2.0
+"""
+# the paper's design (the shipped protocols/identification.yaml identifies the whole arm for
+# `calibrate --method markers`; the Fig. 5 tables are fitted from this one)
+
 
 @pytest.fixture(scope="module")
 def seg1_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """protocols/identification.yaml reduced to segment 1 (two levels, one repetition)."""
     d = tmp_path_factory.mktemp("seg1")
-    text = (PROTOCOLS / "identification.yaml").read_text()
+    text = PAPER_IDENTIFICATION
     for a, b in (
         ("segments: [1, 2]", "segments: [1]"),
         ("levels_kpa: [40, 50, 60, 70, 80]", "levels_kpa: [50, 80]"),
@@ -42,6 +69,8 @@ def test_one_segment_fitted_the_other_from_the_base_arm(seg1_log: Path, tmp_path
     r = armctl(
         "calibrate",
         str(seg1_log),
+        "--method",
+        "tables",
         "-o",
         str(out),
         "--lengths-csv",
@@ -66,7 +95,9 @@ def test_one_segment_fitted_the_other_from_the_base_arm(seg1_log: Path, tmp_path
     arm = load_arm(out)  # a usable arm
     assert arm.n_segments == 2
     assert csv.stat().st_size > 0 and png.stat().st_size > 1000
-    human = armctl("calibrate", str(seg1_log), "-o", str(tmp_path / "again.yaml"))
+    human = armctl(
+        "calibrate", str(seg1_log), "--method", "tables", "-o", str(tmp_path / "again.yaml")
+    )
     assert human.returncode == 0, human.stderr
     assert "fitted: 1" in human.stdout
     assert "segment 2: from the base arm" in human.stdout
@@ -110,6 +141,8 @@ def test_a_calibrate_refusal_leaves_no_file(seg1_log: Path, tmp_path: Path) -> N
     r = armctl(
         "calibrate",
         str(demo),
+        "--method",
+        "tables",
         "-o",
         str(d / "arm.yaml"),
         "--lengths-csv",
@@ -122,7 +155,14 @@ def test_a_calibrate_refusal_leaves_no_file(seg1_log: Path, tmp_path: Path) -> N
     assert _new_files(d, before) == []
     # two outputs at one path: refused before anything is written
     r = armctl(
-        "calibrate", str(seg1_log), "-o", str(d / "x.csv"), "--lengths-csv", str(d / "x.csv")
+        "calibrate",
+        str(seg1_log),
+        "--method",
+        "tables",
+        "-o",
+        str(d / "x.csv"),
+        "--lengths-csv",
+        str(d / "x.csv"),
     )
     assert r.returncode == 2 and "--lengths-csv" in r.stderr, r.stderr
     assert _new_files(d, before) == []
@@ -134,6 +174,8 @@ def test_a_calibrate_refusal_leaves_no_file(seg1_log: Path, tmp_path: Path) -> N
     r = armctl(
         "calibrate",
         str(seg1_log),
+        "--method",
+        "tables",
         "-o",
         str(d / "arm.yaml"),
         "--arm",

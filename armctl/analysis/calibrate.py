@@ -166,9 +166,18 @@ def calibrate(
     window_s: float = 0.2,
     lengths_csv: str | Path | None = None,
     force: bool = False,
+    gravity: bool = False,
+    method: str = "tables",
 ) -> dict[str, Any]:
     """Fit, check, then write: every check that can refuse (exit 2) runs before the first
-    file is created, so a refusal leaves nothing behind."""
+    file is created, so a refusal leaves nothing behind.
+
+    ``method`` (logs): ``markers``, the whole model fitted to the marker samples with
+    held-out validation (:func:`_calibrate_markers`; the CLI's default), or ``tables``, the
+    paper's Fig. 5 tables from chamber lengths derived per pose (this function's default, for
+    the library callers that reproduce Fig. 5)."""
+    if method not in ("markers", "tables"):
+        raise InputError(f"unknown method {method!r}: markers or tables", field="--method")
     from armctl.analysis.calibration_fit import (
         arm_config_with_fits,
         arm_yaml,
@@ -216,6 +225,21 @@ def calibrate(
             base = _arm_for(_D, log, None)
             if log.skipped:  # reading the arm found damage: read the log afresh
                 log = None
+    if is_log and method == "markers":
+        if lengths_csv is not None:
+            raise InputError(
+                "--method markers fits the marker positions themselves (no chamber lengths "
+                "are derived); --lengths-csv goes with --method tables",
+                field="--lengths-csv",
+            )
+        return _calibrate_markers(
+            src, out, base, log, window_s=window_s, plot=plot, force=force, gravity=gravity
+        )
+    if gravity:
+        raise InputError(
+            "--gravity needs a log with markers and --method markers", field="--gravity"
+        )
+    if is_log:
         rec, w = ident_from_log(src, base, window_s=window_s, log=log)
         warnings += w
     else:
@@ -230,6 +254,7 @@ def calibrate(
         rec = read_lengths_csv(src)
         if base is None:
             base = load_arm(None)
+    assert base is not None
     rest_default = {
         i + 1: float(np.mean(s.rest_lengths_mm)) for i, s in enumerate(base.config.segments)
     }
@@ -290,5 +315,52 @@ def calibrate(
         ],
         "plot": None if plot is None else str(plot),
         "lengths_csv": None if lengths_csv is None else str(lengths_csv),
+        "warnings": warnings,
+    }
+
+
+def _calibrate_markers(
+    src: Path,
+    out: str | Path,
+    base: Any,
+    log: Any,
+    *,
+    window_s: float,
+    plot: str | Path | None,
+    force: bool,
+    gravity: bool,
+) -> dict[str, Any]:
+    """The log path: the whole model fitted to the markers, validated on held-out groups
+    (armctl.analysis.identify). Refused (nothing written, ``refused`` true) when a held-out
+    group is worse than with the base arm, unless ``force``."""
+    from armctl.analysis.calibration_fit import arm_yaml
+    from armctl.analysis.identify import header_for, identify, plot_identification, spec_dict
+    from armctl.analysis.identify_data import captures_from_log
+    from armctl.outputs import write_output
+
+    caps, warnings = captures_from_log(src, base, window_s=window_s, log=log)
+    rep = identify(caps, base, gravity=gravity)
+    full, space = rep.pop("_fit"), rep.pop("_space")
+    del space
+    cfg = spec_dict(full.spec)
+    cfg["name"] = f"{base.spec.name}-identified"
+    text, arm = arm_yaml(out, cfg, header_for(src, base, rep))
+    refused = bool(rep["worse_groups"]) and not force
+    if not refused:
+        write_output(out, text, force=force, flag="--out")
+        if plot is not None:
+            plot_identification(caps, base, full, rep["per_group"], Path(plot))
+    lo, hi = arm.pressure_range_kpa()
+    return {
+        "ok": not refused,
+        "refused": refused,
+        "written": not refused,
+        "source": str(src),
+        "source_kind": "log-markers",
+        "out": str(out),
+        "base_arm": str(base.source),
+        "pressure_range_kpa": [float(np.min(lo)), float(np.max(hi))],
+        **rep,
+        "plot": None if plot is None or refused else str(plot),
         "warnings": warnings,
     }

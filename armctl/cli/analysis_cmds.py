@@ -17,10 +17,13 @@ measured pressures) and its marker, averaged over each capture's still window; m
 and n per group of trials that commanded the same thing (sweep, chambers, level, and up or
 down in a hysteresis sweep), and repeatability across repetitions."""
 
-CALIBRATE_HELP = """Fit the pressure-to-length calibration (paper Fig. 5) from identification
-data: a log with segment-end markers (lengths derived by inverting the kinematics) or a lengths
-CSV (segment,chamber,pressure_kpa,l1_mm,l2_mm,l3_mm). Writes an arm YAML that works with
-predict, run --arm and replay --predict-only."""
+CALIBRATE_HELP = """Identify the arm from identification data. A log with segment-end markers:
+the whole model (rest lengths, per-chamber curves, chamber angles, ballooning d(p), marker
+offsets, optionally gravity sag) fitted to every marker sample by robust least squares, with
+held-out validation by capture group; exit 1 and nothing written when a held-out group is worse
+than the base arm (unless --force). --method tables, or a lengths CSV
+(segment,chamber,pressure_kpa,l1_mm,l2_mm,l3_mm): the paper's Fig. 5 tables. Writes an arm YAML
+that works with predict, run --arm and replay --predict-only."""
 
 IMPORT_HELP = """Add a tracker's marker export (CSV: time_s,marker,x_mm,y_mm,z_mm) to a log as
 /markers/measured, in a NEW log (the input is never modified). Clock rule: CSV time 0 is the
@@ -75,7 +78,53 @@ def _levels_table(rep: dict[str, Any], con: Any) -> None:
         con.print(f"plot: {rep['plot']}")
 
 
+def _identify_human(rep: dict[str, Any], con: Any) -> None:
+    from rich.table import Table
+
+    t = Table(
+        title=f"tip error per capture group ({rep['captures']} captures, {rep['folds']} folds "
+        "by group), mm: mean / p95 / max",
+        show_edge=False,
+    )
+    for c in ("group", "n", "base arm", "in-sample", "held-out", ""):
+        t.add_column(c, no_wrap=True, justify="left" if c == "group" else "right")
+
+    def f(e: dict[str, Any]) -> str:
+        if e["mean_mm"] is None:
+            return "-"
+        return f"{e['mean_mm']:.2f} / {e['p95_mm']:.2f} / {e['max_mm']:.2f}"
+
+    for r in rep["per_group"]:
+        t.add_row(
+            r["group"], str(r["base"]["n"]), f(r["base"]), f(r["in_sample"]), f(r["held_out"]),
+            "WORSE" if r["worse_than_base"] else "",
+        )  # fmt: skip
+    con.print(t)
+    held = rep["held_parameters"]
+    con.print(
+        f"fit: {rep['marker_samples']} marker samples, RMS {rep['fit_rms_mm']:.3f} mm, "
+        f"{rep['fit_seconds']:.1f} s; held at the base arm's values ({len(held)}): "
+        + (", ".join(held) if held else "none")
+    )
+    if rep["worse_groups"]:
+        con.print(
+            f"HELD-OUT ERROR WORSE THAN THE BASE ARM in {len(rep['worse_groups'])} "
+            f"group(s): {', '.join(rep['worse_groups'])}"
+        )
+        con.print(
+            "nothing written (use --force to write it anyway)"
+            if rep["refused"]
+            else f"written anyway (--force) -> {rep['out']}"
+        )
+    else:
+        con.print(f"every held-out group at or below the base arm's error -> {rep['out']}")
+    print_warnings(con, rep.get("warnings"))
+
+
 def _calib_human(rep: dict[str, Any], con: Any) -> None:
+    if rep.get("source_kind") == "log-markers":
+        _identify_human(rep, con)
+        return
     con.print(
         f"calibrated {len(rep['segments'])} segment(s) (fitted: "
         f"{', '.join(str(k) for k in rep['fitted_segments'])}) from {rep['rows']} rows "
@@ -139,6 +188,16 @@ def register(app: typer.Typer) -> None:
             None, "--lengths-csv", help="Also write the derived lengths (log input) as CSV."
         ),
         window_s: float = typer.Option(0.2, "--window-s", help="Averaging window after a capture."),
+        method: str = typer.Option(
+            "markers",
+            "--method",
+            help="Log input: markers (fit the whole model to the marker samples, validated "
+            "on held-out capture groups) or tables (the paper's Fig. 5 tables from lengths "
+            "derived per pose).",
+        ),
+        gravity: bool = typer.Option(
+            False, "--gravity", help="Also fit a gravity sag coefficient (--method markers)."
+        ),
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
@@ -154,8 +213,12 @@ def register(app: typer.Typer) -> None:
             window_s=window_s,
             lengths_csv=lengths_csv,
             force=force,
+            gravity=gravity,
+            method=method,
         )
         emit(rep, as_json, lambda con: _calib_human(rep, con))
+        if rep.get("refused"):  # a held-out group worse than the base arm: nothing written
+            raise typer.Exit(1)
 
     @app.command(
         "import-markers", help=IMPORT_HELP, short_help="Add a tracker's marker CSV to a log."

@@ -58,7 +58,11 @@ class Arm:
     """A loaded arm. Every array argument has the chambers (segment-major) on the last axis."""
 
     def __init__(
-        self, config: ArmConfig | ArmView, source: str = BUILTIN, source_text: str = ""
+        self,
+        config: ArmConfig | ArmView,
+        source: str = BUILTIN,
+        source_text: str = "",
+        curve_cache: dict | None = None,
     ) -> None:
         # ``spec``: what the model reads (a validated ArmConfig, or the built-in arm's plain
         # view, validated into ``config`` on first use: see armctl.model.plain)
@@ -76,8 +80,8 @@ class Arm:
             [s.dead_length_mm for s in config.segments],
             [s.chamber_angles_deg for s in config.segments],
         )
-        self.calibration = ArmCalibration(config)
-        self.terms = ModelTerms(config)  # ballooning, marker offsets, sag (often none)
+        self.calibration = ArmCalibration(config, curve_cache)
+        self.terms = ModelTerms(config, curve_cache)  # ballooning, markers, sag (often none)
         self._ik_table = None
         self._single = None
 

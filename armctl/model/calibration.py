@@ -266,10 +266,41 @@ class CurveBank:
         return y, c1 + t * (2.0 * c2 + t * (3.0 * c3))
 
 
+def _chamber_pieces(cal: Any, cache: dict | None) -> tuple[Curve, Pieces, Pieces]:
+    """(actuated curve, its pieces, the passive pieces) of one chamber's curve set."""
+    key = None
+    if cache is not None:
+        pas = cal.passive
+        key = (
+            tuple(cal.actuated.pressure_kpa),
+            tuple(cal.actuated.length_mm),
+            None if pas is None else (tuple(pas.pressure_kpa), tuple(pas.length_mm)),
+        )
+        hit = cache.get(key)
+        if hit is not None:
+            return hit
+    a = Curve(cal.actuated.pressure_kpa, cal.actuated.length_mm)
+    if cal.passive is not None:
+        p = Curve(cal.passive.pressure_kpa, cal.passive.length_mm)
+    else:  # passive chambers keep their length
+        p = Curve([0.0, a.hi], [1.0, 1.0])
+    # both curves on one knot set (the union within the calibrated range), so one interval
+    # lookup per chamber serves the actuated and the passive curve
+    knots = np.union1d(a.x, p.x[p.x <= a.hi])
+    out = (a, a.on_knots(knots), p.on_knots(knots))
+    if cache is not None:
+        if len(cache) > 4096:
+            cache.clear()
+        cache[key] = out
+    return out
+
+
 class ArmCalibration:
     """The pressure <-> length map of a whole arm (segment-major chambers)."""
 
-    def __init__(self, config) -> None:  # config: ArmConfig
+    def __init__(self, config, curve_cache: dict | None = None) -> None:  # config: ArmConfig
+        """``curve_cache``: a dict kept by a caller that builds many arms differing in a few
+        curves (the identification fit): built curves are reused by their tables."""
         from armctl.model.plain import chamber_curves
 
         self.n_segments = len(config.segments)
@@ -285,17 +316,10 @@ class ArmCalibration:
             for cal in chamber_curves(seg):
                 at = built.get(id(cal))
                 if at is None:
-                    a = Curve(cal.actuated.pressure_kpa, cal.actuated.length_mm)
-                    if cal.passive is not None:
-                        p = Curve(cal.passive.pressure_kpa, cal.passive.length_mm)
-                    else:  # passive chambers keep their length
-                        p = Curve([0.0, a.hi], [1.0, 1.0])
-                    # both curves on one knot set (the union within the calibrated range), so
-                    # one interval lookup per chamber serves the actuated and the passive curve
-                    knots = np.union1d(a.x, p.x[p.x <= a.hi])
+                    a, ap, pp = _chamber_pieces(cal, curve_cache)
                     at = built[id(cal)] = len(act_pieces)
-                    act_pieces.append(a.on_knots(knots))
-                    pas_pieces.append(p.on_knots(knots))
+                    act_pieces.append(ap)
+                    pas_pieces.append(pp)
                     self.actuated.append(a)
                 ids.append(at)
             rest += list(seg.rest_lengths_mm)

@@ -23,10 +23,21 @@ import numpy as np
 from armctl.model.calibration import Curve, CurveBank
 
 
+def _bank(curve: Curve, cache: dict | None) -> CurveBank:
+    if cache is None:
+        return CurveBank([curve], [0], False)
+    key = ("balloon", curve.x.tobytes(), curve.y.tobytes())
+    bank = cache.get(key)
+    if bank is None:
+        bank = cache[key] = CurveBank([curve], [0], False)
+    return bank
+
+
 class ModelTerms:
     """The extra terms of one arm, ready for the vectorized kernels."""
 
-    def __init__(self, spec: Any) -> None:
+    def __init__(self, spec: Any, cache: dict | None = None) -> None:
+        """``cache``: see :class:`armctl.model.calibration.ArmCalibration`."""
         segs = spec.segments
         self.n_segments = len(segs)
         self.balloon_segments = [k for k, s in enumerate(segs) if s.ballooning is not None]
@@ -35,7 +46,7 @@ class ModelTerms:
             for k in self.balloon_segments
         ]
         # one bank per segment, evaluated on 1-D arrays of p_max (contiguous, fast)
-        self.balloon_banks = [CurveBank([c], [0], False) for c in self.balloon_curves]
+        self.balloon_banks = [_bank(c, cache) for c in self.balloon_curves]
         self.offset0 = np.array([float(s.chamber_offset_mm) for s in segs])
         off = [s.marker_offset_mm for s in segs]
         self.has_markers = any(o is not None for o in off)

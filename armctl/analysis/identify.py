@@ -1,0 +1,251 @@
+"""``armctl calibrate LOG.mcap``: identify the whole arm from its markers, with held-out
+validation (docs/analysis.md).
+
+1. Captures and their marker samples (:mod:`armctl.analysis.identify_data`).
+2. The fit on every capture (:mod:`armctl.analysis.identify_fit`).
+3. Folds by capture group (never by sample): each fold's groups are left out, the model is
+   refitted on the others (from the full fit's solution, the same free parameters) and
+   predicts the left-out groups. Per group: the base arm's tip error, the calibrated arm's
+   in-sample error and its held-out error (mean, p95, max, n over the group's captures).
+4. A group whose held-out mean error is above the base arm's by more than the marker noise
+   can explain (2 SD of the group's mean: 2 s / sqrt(m), s the fit's per-sample residual RMS,
+   m the group's marker samples) makes the calibration refused: nothing is written unless
+   ``force`` (the CLI then exits 1). Groups above the base arm within that margin are listed
+   (``above_base_groups``) but do not refuse.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from armctl.analysis.identify_data import Captures
+from armctl.analysis.identify_fit import (
+    FitResult,
+    ParamSpace,
+    fit,
+    folds,
+    group_stats,
+    predict_markers,
+    tip_errors,
+)
+
+N_FOLDS = 5
+
+
+def spec_dict(spec: Any) -> dict[str, Any]:
+    """The fitted spec as arm-file data (the ArmConfig layout)."""
+    segs = []
+    for s in spec.segments:
+        d: dict[str, Any] = {}
+        if s.name is not None:
+            d["name"] = s.name
+        d["chamber_offset_mm"] = float(s.chamber_offset_mm)
+        d["chamber_angles_deg"] = [round(float(a), 6) for a in s.chamber_angles_deg]
+        d["rest_lengths_mm"] = [round(float(v), 6) for v in s.rest_lengths_mm]
+        d["dead_length_mm"] = float(s.dead_length_mm)
+        d["chamber_calibration"] = [
+            {
+                kind: {
+                    "pressure_kpa": [float(x) for x in getattr(c, kind).pressure_kpa],
+                    "length_mm": [round(float(y), 6) for y in getattr(c, kind).length_mm],
+                }
+                for kind in ("actuated", "passive")
+            }
+            for c in s.chamber_calibration
+        ]
+        if s.ballooning is not None:
+            off = [float(s.chamber_offset_mm)] + [
+                round(float(v), 6) for v in s.ballooning.offset_mm[1:]
+            ]
+            for i in range(1, len(off)):  # rounding must not make it decrease
+                off[i] = max(off[i], off[i - 1])
+            d["ballooning"] = {
+                "pressure_kpa": [float(x) for x in s.ballooning.pressure_kpa],
+                "offset_mm": off,
+            }
+        if s.marker_offset_mm is not None:
+            d["marker_offset_mm"] = [round(float(v), 6) for v in s.marker_offset_mm]
+        segs.append(d)
+    out: dict[str, Any] = {"name": spec.name}
+    if spec.description:
+        out["description"] = spec.description
+    out["segments"] = segs
+    if spec.gravity_sag is not None:
+        out["gravity_sag"] = {
+            "per_mm2": float(spec.gravity_sag.per_mm2),
+            "direction": [float(v) for v in spec.gravity_sag.direction],
+        }
+    return out
+
+
+def dense_levels(caps: Captures, base: Any, at_least: int = 4, apart_kpa: float = 2.0):
+    """Pressures (kPa, whole) that at least ``at_least`` captures hold as a segment's
+    highest pressure, at least ``apart_kpa`` from the base arm's knots and from each other
+    (measured pressures scatter around a commanded level): where the ballooning table gets
+    knots of its own."""
+    n = int(base.n_segments)
+    p = caps.pressures_kpa if caps.commanded_kpa is None else caps.commanded_kpa
+    pm = np.round(p.reshape(-1, n, 3).max(axis=-1)).ravel()
+    vals, counts = np.unique(pm[pm > 0], return_counts=True)
+    taken = [float(x) for c in base.calibration.actuated for x in c.x]
+    out: list[float] = []
+    for v, c in sorted(zip(vals, counts, strict=True), key=lambda t: -t[1]):
+        if c >= at_least and all(abs(v - t) >= apart_kpa for t in taken + out):
+            out.append(float(v))
+    return sorted(out)
+
+
+def validate(caps: Captures, space: ParamSpace, full: FitResult, k: int = N_FOLDS):
+    """(per-group rows, fold of each capture): base, in-sample and held-out tip errors."""
+    fold = folds(caps.groups, k)
+    held_out = np.full(caps.n, np.nan)
+    free = np.array([n not in full.held_reasons for n in space.names])
+    for f in np.unique(fold):
+        train = fold != f
+        if not train.any():
+            continue
+        r = fit(caps.subset(train), space, start=full.values, free=free, hold=False, max_nfev=8)
+        held_out[~train] = tip_errors(r.arm, caps.subset(~train))
+    base = group_stats(tip_errors(space.base, caps), caps.groups)
+    ins = group_stats(tip_errors(full.arm, caps), caps.groups)
+    out = group_stats(held_out, caps.groups)
+    rows = []
+    n_samples = np.bincount(caps.sample_capture, minlength=caps.n)
+    for g in base:
+        strict = (
+            out[g]["mean_mm"] is not None
+            and base[g]["mean_mm"] is not None
+            and out[g]["mean_mm"] > base[g]["mean_mm"]
+        )
+        m = int(sum(n_samples[i] for i in range(caps.n) if caps.groups[i] == g))
+        # what the marker noise alone can move a group's mean error by (2 SD of its mean)
+        margin = 2.0 * full.rms_mm / np.sqrt(max(m, 1))
+        worse = strict and out[g]["mean_mm"] > base[g]["mean_mm"] + margin
+        fi = sorted({int(fold[i]) for i in range(caps.n) if caps.groups[i] == g})
+        rows.append(
+            {
+                "group": g,
+                "fold": fi[0],
+                "base": base[g],
+                "in_sample": ins[g],
+                "held_out": out[g],
+                "worse_than_base": bool(worse),
+                "above_base": bool(strict),
+                "noise_margin_mm": float(margin),
+            }
+        )
+    return rows, fold
+
+
+def identify(
+    caps: Captures, base: Any, *, gravity: bool = False, k: int = N_FOLDS
+) -> dict[str, Any]:
+    """Fit + validation; returns the report (with ``_fit`` and ``_space`` for the caller)."""
+    space = ParamSpace(base, gravity=gravity, balloon_levels=dense_levels(caps, base))
+    full = fit(caps, space)
+    t0 = time.perf_counter()
+    rows, fold = validate(caps, space, full, k)
+    t_val = time.perf_counter() - t0
+    params = []
+    for n, v, b, sd in zip(full.names, full.values, space.base_values(), full.sd, strict=True):
+        params.append(
+            {
+                "name": n,
+                "value": float(v),
+                "base": float(b),
+                "sd": None if not np.isfinite(sd) else float(sd),
+                "held": n in full.held_reasons,
+                "why_held": full.held_reasons.get(n),
+            }
+        )
+    all_base = tip_errors(base, caps)
+    all_in = tip_errors(full.arm, caps)
+    return {
+        "captures": caps.n,
+        "marker_samples": full.n_samples,
+        "groups": len(rows),
+        "folds": int(fold.max()) + 1,
+        "fit_seconds": full.seconds,
+        "validation_seconds": t_val,
+        "fit_evaluations": full.nfev,
+        "fit_rms_mm": full.rms_mm,
+        "tip_error_mm": {
+            "base_mean": float(np.nanmean(all_base)),
+            "in_sample_mean": float(np.nanmean(all_in)),
+        },
+        "per_group": rows,
+        "worse_groups": [r["group"] for r in rows if r["worse_than_base"]],
+        "above_base_groups": [r["group"] for r in rows if r["above_base"]],
+        "parameters": params,
+        "held_parameters": list(full.held),
+        "not_fitted": {
+            "chamber_offset_mm": "a common scale of d and the chambers' length differences "
+            "moves no marker: kept at the base arm's",
+            "dead_length_mm": "the base arm's (the last one is the tip marker's z offset)",
+        },
+        "_fit": full,
+        "_space": space,
+    }
+
+
+def plot_identification(caps: Captures, base: Any, full: FitResult, rows: list, path: Path):
+    """Measured against fitted marker positions per marker, and before/after per group."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    mean = caps.mean_markers()
+    fitted = predict_markers(full.arm, caps.pressures_kpa)
+    before = predict_markers(base, caps.pressures_kpa)
+    n_m = mean.shape[1]
+    fig, axes = plt.subplots(2, n_m + 1, figsize=(5 * (n_m + 1), 9))
+    for m in range(n_m):
+        for row, pred, what in ((0, before, "base arm"), (1, fitted, "calibrated")):
+            ax = axes[row, m]
+            for a, col in zip(range(3), ("tab:red", "tab:green", "tab:blue"), strict=True):
+                ax.scatter(mean[:, m, a], pred[:, m, a], s=6, c=col, label="xyz"[a])
+            lim = [np.nanmin(mean[:, m]), np.nanmax(mean[:, m])]
+            ax.plot(lim, lim, "k-", lw=0.6)
+            ax.set_title(f"{caps.marker_names[m]}: {what}")
+            ax.set_xlabel("measured (mm)")
+            ax.set_ylabel("predicted (mm)")
+            ax.legend(fontsize=7)
+    ax = axes[0, n_m]
+    x = np.arange(len(rows))
+    for off, key, lab in ((-0.27, "base", "base"), (0, "in_sample", "in-sample"),
+                          (0.27, "held_out", "held-out")):  # fmt: skip
+        ax.bar(x + off, [r[key]["mean_mm"] or 0 for r in rows], 0.27, label=lab)
+    ax.set_ylabel("mean tip error (mm)")
+    ax.set_title("tip error per capture group")
+    ax.set_xticks(x, [r["group"] for r in rows], rotation=90, fontsize=5)
+    ax.legend(fontsize=7)
+    ax = axes[1, n_m]
+    err_b = tip_errors(base, caps)
+    err_f = tip_errors(full.arm, caps)
+    pmax = caps.pressures_kpa.max(axis=1)
+    ax.scatter(pmax, err_b, s=6, label="base arm")
+    ax.scatter(pmax, err_f, s=6, label="calibrated (in-sample)")
+    ax.set_xlabel("highest chamber pressure (kPa)")
+    ax.set_ylabel("tip error (mm)")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+
+
+def header_for(src: Path, base: Any, rep: dict[str, Any]) -> str:
+    held = rep["held_parameters"]
+    return (
+        f"Arm identified by 'armctl calibrate' from the markers of {src.name}\n"
+        f"({rep['captures']} captures, {rep['marker_samples']} marker samples, "
+        f"{rep['groups']} groups; base arm: {base.source}).\n"
+        f"Robust least squares on every marker sample; fit RMS {rep['fit_rms_mm']:.3f} mm.\n"
+        f"Held at the base arm's values ({len(held)}): "
+        + (", ".join(held) if held else "none")
+        + ".\nchamber_offset_mm and dead_length_mm are the base arm's (markers cannot tell d)."
+    )

@@ -1,0 +1,273 @@
+"""The marker fit (armctl.analysis.identify_fit / identify): a known arm is recovered from
+noiseless markers, noisy markers give SDs that cover the truth, folds never split a capture
+group, and `armctl calibrate` on a fake-rig log writes an identified arm or refuses (exit 1,
+nothing written) when a held-out group is worse than the base arm."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from armctl.analysis.identify import identify, spec_dict
+from armctl.analysis.identify_data import Captures
+from armctl.analysis.identify_fit import ParamSpace, fit, folds, predict_markers
+from armctl.model import load_arm
+from armctl.model.arm import Arm, arm_from_text
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _poses() -> tuple[np.ndarray, list[str]]:
+    """Every chamber alone on a staircase, pairs of a segment, both segments together."""
+    ps, gs = [], []
+    for c in range(6):
+        for lv in (10, 20, 30, 40, 50, 60, 70, 75, 80):
+            p = np.zeros(6)
+            p[c] = lv
+            ps.append(p)
+            gs.append(f"c{c + 1} {lv}")
+        for lv in (30, 60, 80):
+            p = np.zeros(6)
+            p[c], p[3 * (c // 3) + (c + 1) % 3] = lv, lv / 2
+            ps.append(p)
+            gs.append(f"c{c + 1}+ {lv}")
+    for lv in (40, 60, 80):
+        for j in range(3):
+            p = np.zeros(6)
+            p[j], p[3 + (j + 1) % 3] = lv, lv
+            ps.append(p)
+            gs.append(f"both c{j + 1} {lv}")
+    ps.append(np.zeros(6))
+    gs.append("rest")
+    return np.array(ps), gs
+
+
+def _truth(space: ParamSpace) -> np.ndarray:
+    rng = np.random.default_rng(4)
+    v = space.base_values().copy()
+    for i, p in enumerate(space.params):
+        if p.kind == "rest":
+            v[i] += rng.normal(0, 0.8)
+        elif p.kind == "angle":
+            v[i] += rng.normal(0, 3.0)
+        elif p.kind == "marker":
+            v[i] += (0.5, -0.4, 2.4)[p.index[0]]
+        elif p.kind == "step":
+            v[i] *= 1.0 + rng.normal(0, 0.05)
+        elif p.kind == "balloon" and space.bknots[p.segment][p.index[0]] >= 70:
+            v[i] = 0.04
+    return v
+
+
+def _captures(arm: Arm, poses, groups, n: int, sd: float, seed: int = 0) -> Captures:
+    rng = np.random.default_rng(seed)
+    m = predict_markers(arm, poses)  # (c, 2, 3)
+    samples = np.repeat(m, n, axis=0) + rng.normal(0.0, sd, (len(poses) * n,) + m.shape[1:])
+    return Captures(
+        poses,
+        list(groups),
+        list(groups),
+        np.repeat(np.arange(len(poses)), n),
+        samples,
+        ["s1_end", "tip"],
+    )
+
+
+@pytest.fixture(scope="module")
+def known():
+    base = load_arm()
+    space = ParamSpace(base, gravity=False)
+    truth = _truth(space)
+    return base, space, truth, Arm(space.spec(truth), "truth")
+
+
+def test_known_arm_recovered_from_noiseless_markers(known):
+    base, space, truth, arm = known
+    poses, groups = _poses()
+    res = fit(_captures(arm, poses, groups, 1, 0.0), space)
+    # the weak priors (toward the base arm, smooth curves) bias a noiseless fit a little
+    tol = {"rest": 0.4, "angle": 0.1, "marker": 0.4, "step": 0.4, "passive": 0.4}
+    checked = 0
+    for i, p in enumerate(space.params):
+        if p.name in res.held_reasons or p.kind not in tol:
+            continue
+        t = tol[p.kind]
+        if p.kind == "step":  # the 80 kPa steps are 18-37 mm long: 2 %
+            t = max(t, 0.02 * truth[i])
+        if p.kind == "passive":  # what smoothness prior there is pulls most on these: 10 %
+            t = max(t, 0.1 * abs(truth[i]))
+            if space.knots[p.segment][p.index[1]] >= 75:
+                # at the top knot, the passive curve, the actuated step and d(p) trade off;
+                # only pairs at unequal levels tell them apart
+                t = 1.5
+        if p.name.startswith("s2.rest") or p.name == "s2.marker_z_mm":
+            # the last segment's mean length and its marker's z along the tip axis move the
+            # tip alike but for the bend: the weakest direction of the fit (SD ~1.3 mm at
+            # 0.4 mm noise, next test)
+            t = 1.0
+        assert abs(res.values[i] - truth[i]) <= t, (p.name, res.values[i], truth[i])
+        checked += 1
+    assert checked >= 50  # rest lengths, angles, marker offsets, the curves' steps
+    # the top of the ballooning (exercised at 75 and 80 kPa) is found
+    d = {p.name: res.values[i] for i, p in enumerate(space.params)}
+    assert d["s1.ballooning_step_80kPa"] == pytest.approx(0.04, abs=0.01)
+    assert d["s2.ballooning_step_80kPa"] == pytest.approx(0.04, abs=0.01)
+    assert res.rms_mm < 0.05
+    # what no pose reaches is held at the base arm's value, and said so
+    for name in res.held:
+        i = space.names.index(name)
+        assert res.values[i] == space.base_values()[i]
+
+
+def test_noise_gives_uncertainties_that_cover_the_truth(known):
+    base, space, truth, arm = known
+    poses, groups = _poses()
+    res = fit(_captures(arm, poses, groups, 4, 0.4, seed=2), space)
+    z = []
+    for i, p in enumerate(space.params):
+        if p.name in res.held_reasons or p.kind not in ("rest", "angle", "marker", "step"):
+            continue
+        assert np.isfinite(res.sd[i]) and res.sd[i] > 0
+        z.append((res.values[i] - truth[i]) / res.sd[i])
+    z = np.abs(np.array(z))
+    assert len(z) >= 50
+    assert np.mean(z <= 2.0) >= 0.8  # ~95 % expected within 2 SD; priors pull a little
+    assert z.max() <= 5.0
+
+
+def test_folds_never_split_a_capture_group():
+    rng = np.random.default_rng(1)
+    for trial in range(20):
+        groups = [f"g{int(v)}" for v in rng.integers(0, 3 + trial, size=40)]
+        f = folds(groups, 5)
+        for g in set(groups):
+            assert len({int(f[i]) for i in range(len(groups)) if groups[i] == g}) == 1
+        assert f.max() + 1 == min(5, len(set(groups)))
+
+
+def test_identify_reports_every_group_and_held_parameters(known):
+    base, space, truth, arm = known
+    poses, groups = _poses()
+    caps = _captures(arm, poses, groups, 2, 0.3, seed=5)
+    rep = identify(caps, base, k=3)
+    assert {r["group"] for r in rep["per_group"]} == set(groups)
+    for r in rep["per_group"]:
+        for key in ("base", "in_sample", "held_out"):
+            assert set(r[key]) == {"mean_mm", "p95_mm", "max_mm", "n"}
+        above = r["held_out"]["mean_mm"] > r["base"]["mean_mm"]
+        assert r["above_base"] == above
+        assert r["worse_than_base"] == (
+            above and r["held_out"]["mean_mm"] > r["base"]["mean_mm"] + r["noise_margin_mm"]
+        )
+    # the base arm lacks the 2.4 mm marker offset: the identified arm is far better
+    assert rep["tip_error_mm"]["in_sample_mean"] < 0.5 * rep["tip_error_mm"]["base_mean"]
+    held = [p for p in rep["parameters"] if p["held"]]
+    assert {p["name"] for p in held} == set(rep["held_parameters"])
+    assert all(p["sd"] is None and p["why_held"] for p in held)
+    # the fitted spec is a valid arm file that predicts what the fit predicted
+    written = arm_from_text(yaml.safe_dump(spec_dict(rep["_fit"].spec)), "fitted.yaml")
+    np.testing.assert_allclose(
+        written.tips_from_pressures(poses), rep["_fit"].arm.tips_from_pressures(poses), atol=1e-5
+    )
+
+
+# ------------------------------------------------------------------ the command on a real log
+PROTOCOL = """\
+name: tiny-identification
+rate_hz: 100
+limits: {max_pressure_kpa: 100, max_slew_kpa_s: 50}
+steps:
+  - {kind: vent}
+  - {kind: hold, duration_s: 1.0}
+  - kind: sweep
+    name: single
+    chambers: [s1c1, s1c2, s1c3, s2c1, s2c2, s2c3]
+    levels_kpa: [40, 70, 80]
+    rise_s: 2.0
+    settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}
+    hold_s: 1.0
+    vent_s: 1.0
+    rest_s: 1.0
+  - kind: sweep
+    name: both
+    levels_kpa:
+      s1c1+s2c2: [50, 80]
+      s1c2+s2c3: [60, 80]
+      s1c3+s2c1: [40, 75]
+    rise_s: 2.0
+    settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}
+    hold_s: 1.0
+    vent_s: 1.0
+    rest_s: 1.0
+"""
+
+
+def _armctl(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "armctl", *args], capture_output=True, text=True, cwd=ROOT
+    )
+
+
+@pytest.fixture(scope="module")
+def rig_log(tmp_path_factory):
+    d = tmp_path_factory.mktemp("ident")
+    (d / "p.yaml").write_text(PROTOCOL)
+    log = d / "ident.mcap"
+    r = _armctl("run", str(d / "p.yaml"), "--out", str(log), "--time-scale", "0.05", "-q")
+    assert r.returncode == 0, r.stderr
+    return d, log
+
+
+def test_calibrate_fits_the_markers_of_a_rig_log(rig_log):
+    d, log = rig_log
+    out = d / "identified.yaml"
+    r = _armctl("calibrate", str(log), "-o", str(out), "--json", "--plot", str(d / "p.png"))
+    assert r.returncode in (0, 1), r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["source_kind"] == "log-markers"
+    assert rep["captures"] >= 20 and rep["folds"] == 5
+    assert rep["tip_error_mm"]["in_sample_mean"] < 0.3 * rep["tip_error_mm"]["base_mean"]
+    if r.returncode == 0:
+        arm = load_arm(out)
+        assert arm.terms.active  # marker offsets, ballooning
+        assert (d / "p.png").stat().st_size > 10_000
+    else:  # refused: nothing written, the groups named
+        assert rep["refused"] and rep["worse_groups"] and not out.exists()
+
+
+def test_calibrate_refuses_when_held_out_is_worse_than_the_base(rig_log):
+    """Base arm = the fake rig's own true arm without its noise (its markers and ballooning
+    as model terms): nothing can beat it on held-out groups, so calibrate refuses."""
+    d, log = rig_log
+    from armctl.sim.truearm import load_true_arm
+
+    ta = load_true_arm()
+    cfg = load_arm().config.model_dump(mode="json", exclude_none=True)
+    lo, hi = ta.arm.pressure_range_kpa()
+    grid = np.linspace(0, float(hi[0]), 81)
+    for seg in cfg["segments"]:
+        dd = seg["chamber_offset_mm"]
+        g = np.array([float(ta.offset_growth(np.array([p]))[0]) for p in grid])
+        seg["ballooning"] = {
+            "pressure_kpa": grid.tolist(),
+            "offset_mm": (dd * (1 + g - g[0])).tolist(),
+        }
+        seg["marker_offset_mm"] = [0.0, 0.0, 2.4]
+    truth = d / "truth.yaml"
+    truth.write_text(yaml.safe_dump(cfg))
+    out = d / "refused.yaml"
+    r = _armctl("calibrate", str(log), "-o", str(out), "--arm", str(truth))
+    assert r.returncode == 1, (r.stdout, r.stderr)
+    assert "WORSE THAN THE BASE ARM" in r.stdout
+    assert "nothing written" in r.stdout
+    assert not out.exists()
+    r = _armctl("calibrate", str(log), "-o", str(out), "--arm", str(truth), "--force", "--json")
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    assert rep["worse_groups"] and rep["written"] and out.exists()
