@@ -117,7 +117,9 @@ def summary(rows: list[dict], fit_s: float) -> dict:
     }
 
 
-def run_full(true_arm: str | None, n_random: int, tmp: Path, time_scale: float) -> dict:
+def run_full(
+    true_arm: str | None, n_random: int, tmp: Path, time_scale: float, gravity: bool = False
+) -> dict:
     from armctl.analysis.identify_data import captures_from_log
     from armctl.model import load_arm
 
@@ -134,7 +136,10 @@ def run_full(true_arm: str | None, n_random: int, tmp: Path, time_scale: float) 
         armctl("run", str(pr), "--out", str(out), "--time-scale", str(time_scale), "--force", *ta)
         logs[name] = out
     t0 = time.perf_counter()
-    rep = armctl("calibrate", str(logs["identification"]), "-o", str(tmp / "arm.yaml"), "--force")
+    extra = ["--gravity"] if gravity else []
+    rep = armctl(
+        "calibrate", str(logs["identification"]), "-o", str(tmp / "arm.yaml"), "--force", *extra
+    )
     wall = time.perf_counter() - t0
     base = load_arm()
     arm = load_arm(tmp / "arm.yaml")
@@ -231,6 +236,7 @@ def main() -> None:
     ap.add_argument("--true-arm", action="append", default=None)
     ap.add_argument("--random", type=int, default=30, help="random combined poses (full run)")
     ap.add_argument("--time-scale", type=float, default=0.05)
+    ap.add_argument("--gravity", action="store_true", help="calibrate --gravity")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args()
@@ -241,7 +247,7 @@ def main() -> None:
             res = run_quick(t)
         else:
             with tempfile.TemporaryDirectory() as d:
-                res = run_full(t, a.random, Path(d), a.time_scale)
+                res = run_full(t, a.random, Path(d), a.time_scale, a.gravity)
         out.append(res)
         if not a.json:
             print_result(res)

@@ -193,7 +193,10 @@ def identify(
 
 
 def plot_identification(caps: Captures, base: Any, full: FitResult, rows: list, path: Path):
-    """Measured against fitted marker positions per marker, and before/after per group."""
+    """Per marker: measured against fitted positions (x, y, z), and the residual of the base
+    and the calibrated arm against the highest chamber pressure; per group: the calibrated
+    arm's in-sample and held-out mean tip error against the base arm's; tip error against
+    pressure."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -202,36 +205,53 @@ def plot_identification(caps: Captures, base: Any, full: FitResult, rows: list, 
     mean = caps.mean_markers()
     fitted = predict_markers(full.arm, caps.pressures_kpa)
     before = predict_markers(base, caps.pressures_kpa)
+    pmax = caps.pressures_kpa.max(axis=1)
     n_m = mean.shape[1]
-    fig, axes = plt.subplots(2, n_m + 1, figsize=(5 * (n_m + 1), 9))
+    fig, axes = plt.subplots(2, n_m + 1, figsize=(5.2 * (n_m + 1), 9.5))
     for m in range(n_m):
-        for row, pred, what in ((0, before, "base arm"), (1, fitted, "calibrated")):
-            ax = axes[row, m]
-            for a, col in zip(range(3), ("tab:red", "tab:green", "tab:blue"), strict=True):
-                ax.scatter(mean[:, m, a], pred[:, m, a], s=6, c=col, label="xyz"[a])
-            lim = [np.nanmin(mean[:, m]), np.nanmax(mean[:, m])]
-            ax.plot(lim, lim, "k-", lw=0.6)
-            ax.set_title(f"{caps.marker_names[m]}: {what}")
-            ax.set_xlabel("measured (mm)")
-            ax.set_ylabel("predicted (mm)")
-            ax.legend(fontsize=7)
+        ax = axes[0, m]
+        for a, col in zip(range(3), ("tab:red", "tab:green", "tab:blue"), strict=True):
+            ax.scatter(mean[:, m, a], fitted[:, m, a], s=6, c=col, label="xyz"[a])
+        lim = [float(np.nanmin(mean[:, m])), float(np.nanmax(mean[:, m]))]
+        ax.plot(lim, lim, "k-", lw=0.6)
+        ax.set_title(f"{caps.marker_names[m]}: measured against fitted (calibrated arm)")
+        ax.set_xlabel("measured (mm)")
+        ax.set_ylabel("fitted (mm)")
+        ax.legend(fontsize=7)
+        ax = axes[1, m]
+        ax.scatter(pmax, np.linalg.norm(before[:, m] - mean[:, m], axis=-1), s=6, label="base")
+        ax.scatter(
+            pmax, np.linalg.norm(fitted[:, m] - mean[:, m], axis=-1), s=6, label="calibrated"
+        )
+        ax.set_yscale("log")
+        ax.set_title(f"{caps.marker_names[m]}: |fitted - measured| per capture")
+        ax.set_xlabel("highest chamber pressure (kPa)")
+        ax.set_ylabel("distance (mm)")
+        ax.legend(fontsize=7)
     ax = axes[0, n_m]
-    x = np.arange(len(rows))
-    for off, key, lab in ((-0.27, "base", "base"), (0, "in_sample", "in-sample"),
-                          (0.27, "held_out", "held-out")):  # fmt: skip
-        ax.bar(x + off, [r[key]["mean_mm"] or 0 for r in rows], 0.27, label=lab)
-    ax.set_ylabel("mean tip error (mm)")
-    ax.set_title("tip error per capture group")
-    ax.set_xticks(x, [r["group"] for r in rows], rotation=90, fontsize=5)
+    b = np.array([r["base"]["mean_mm"] or np.nan for r in rows])
+    ins = np.array([r["in_sample"]["mean_mm"] or np.nan for r in rows])
+    out = np.array([r["held_out"]["mean_mm"] or np.nan for r in rows])
+    worse = np.array([r["worse_than_base"] for r in rows], bool)
+    ax.scatter(b, ins, s=10, label="in-sample", marker="x")
+    ax.scatter(b, out, s=10, label="held-out")
+    if worse.any():
+        ax.scatter(b[worse], out[worse], s=40, facecolors="none", edgecolors="r",
+                   label="held-out worse than base")  # fmt: skip
+    lim = [float(np.nanmin([b, ins, out])), float(np.nanmax([b, ins, out]))]
+    ax.plot(lim, lim, "k-", lw=0.6)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel("base arm: mean tip error of the group (mm)")
+    ax.set_ylabel("calibrated arm (mm)")
+    ax.set_title(f"per group ({len(rows)}): below the line is better")
     ax.legend(fontsize=7)
     ax = axes[1, n_m]
-    err_b = tip_errors(base, caps)
-    err_f = tip_errors(full.arm, caps)
-    pmax = caps.pressures_kpa.max(axis=1)
-    ax.scatter(pmax, err_b, s=6, label="base arm")
-    ax.scatter(pmax, err_f, s=6, label="calibrated (in-sample)")
+    ax.scatter(pmax, tip_errors(base, caps), s=6, label="base arm")
+    ax.scatter(pmax, tip_errors(full.arm, caps), s=6, label="calibrated (in-sample)")
     ax.set_xlabel("highest chamber pressure (kPa)")
     ax.set_ylabel("tip error (mm)")
+    ax.set_title("tip error per capture")
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=90)
