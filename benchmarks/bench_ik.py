@@ -33,6 +33,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 CALIBRATED = Path(__file__).resolve().parent.parent / "tests" / "data" / "calibrated_arm.yaml"
+IDENTIFIED = Path(__file__).resolve().parent.parent / "tests" / "data" / "identified_arm.yaml"
 
 
 def pin_one_core() -> str:
@@ -101,7 +102,11 @@ def main() -> None:
     pinned = pin_one_core()
     from armctl.model import load_arm
 
-    arms = {"built-in": load_arm(), "calibrated": load_arm(CALIBRATED)}
+    arms = {
+        "built-in": load_arm(),
+        "calibrated": load_arm(CALIBRATED),
+        "identified": load_arm(IDENTIFIED),  # every model term (armctl calibrate on markers)
+    }
     out = {
         "pinned": pinned,
         "arms": {k: bench_arm(v, a.targets, a.min_pressure) for k, v in arms.items()},

@@ -191,3 +191,16 @@ def test_bad_terms_name_the_field(edit, message):
         arm_from_text(_yaml(cfg), "bad.yaml")
     assert message in str(e.value)
     assert "bad.yaml" in str(e.value)
+
+
+def test_an_identified_arm_file_predicts_and_reaches():
+    """tests/data/identified_arm.yaml: `armctl calibrate` on a fake-rig identification run
+    (per-chamber curves, ballooning, marker offsets)."""
+    arm = load_arm("tests/data/identified_arm.yaml")
+    assert arm.terms.active and arm.terms.balloon_segments == [0, 1] and arm.terms.has_markers
+    p = _rand_p(arm, 50, seed=9)
+    tips = arm.tips_from_pressures(p)
+    for i in range(0, 50, 7):
+        res = arm.reach(tips[i])
+        assert res.reachable and res.residual_mm <= 1e-3
+        np.testing.assert_allclose(arm.tips_from_pressures(res.pressures_kpa), tips[i], atol=2e-3)
