@@ -44,8 +44,8 @@ def hour_log(path: Path, tmp: Path, minutes: float) -> int:
     t0, t1 = msgs[0][2], msgs[-1][2]
     span = t1 - t0 + 10_000_000
     w = LogWriter(path)
-    for tp, info in src.topics().items():
-        w.register(tp, info.schema_name, src.schemas().get(info.schema_name), info.metadata)
+    for tp in src.topics():
+        w.copy_channel(src, tp)
     for a in src.attachments():
         w.attach(a.name, a.data or b"", a.media_type)
     w.metadata("run", src.metadata()["run"])

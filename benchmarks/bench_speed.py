@@ -8,9 +8,12 @@ runner's Publisher), every prediction topic (armctl.predict, the runner's path: 
 tips every sample, backbone and /tf at 50 Hz) and 50 Hz true-arm markers (the fake
 tracker's messages). Settle holds end after their minimum settle time.
 
-Then every command runs as a subprocess (start-up included), once with the code of
-``--before`` (a git revision, extracted with ``git archive`` into a temporary folder) and once
-with this working tree, alternating, best of ``--repeat``:
+The log is written twice, as log format 2 (what a run writes now: binary pressure topics)
+for this tree and as format 1 (JSON) for ``--before``, which may not read format 2; the
+sizes of both are printed. Then every command runs as a subprocess (start-up included), once
+with the code of ``--before`` (a git revision, extracted with ``git archive`` into a
+temporary folder) on the format-1 log and once with this working tree on the format-2 log,
+alternating, best of ``--repeat``:
 
     armctl replay LOG --predict-only --arm ARM --out X --json       samples/s
     armctl analyze LOG --json                                       samples/s
@@ -47,8 +50,10 @@ def _protocol(tmp: Path, repetitions: int) -> Path:
     return p
 
 
-def run_log(path: Path, minutes: float) -> int:
-    """Write the benchmark log (see the module docstring); returns its sample count."""
+def run_log(path: Path, minutes: float, fmt: int = 2) -> int:
+    """Write the benchmark log (see the module docstring); returns its sample count.
+    ``fmt``: the log format, 2 (binary pressure topics, what a run writes now) or 1 (JSON
+    pressure topics, what an older tree can read): the same run either way."""
     from armctl.log.writer import LogWriter
     from armctl.model import load_arm
     from armctl.predict import Predictor
@@ -89,9 +94,20 @@ def run_log(path: Path, minutes: float) -> int:
     k = np.arange(n)
     mono = (t0 + k * (1e9 / rate)).astype(np.int64)
     walls = 1_700_000_000_000_000_000 + (mono - t0)
+    from armctl.log import cdr
+    from armctl.predict import PREDICTION_TOPICS
+    from armctl.runner.publish import TOPICS
+
     w = LogWriter(path)
     pub = Publisher(w, arm, sched)
-    pub.register()
+    if fmt == 2:
+        pub.register()
+    else:  # format 1: every topic JSON, as older trees wrote it
+        names = {"channels": ",".join(pub.names)}
+        for tp, sc in {**TOPICS, **PREDICTION_TOPICS}.items():
+            w.register(tp, sc, metadata=names if tp.startswith("/pressure") else None)
+    lay_c, lay_m = pub.binary["/pressure/command"], pub.binary["/pressure/measured"]
+    zeros = [0] * sched.n_channels
     w.register(MARKERS_TOPIC, "armctl.Markers")
     w.attach("arm/default_arm.yaml", arm.source_text.encode(), "application/yaml")
     w.metadata(
@@ -122,23 +138,29 @@ def run_log(path: Path, minutes: float) -> int:
                 seg = sched.segments[got[0]]
                 if seg.capture:
                     pub.write_capture(i, int(mono[i]), wall, seg)
-            w.write(
-                "/pressure/command",
-                {"sample": i, "t_mono_ns": int(mono[i]), "step_index": steps[i], "kpa": cmd[i]},
-                wall,
-            )
-            w.write(
-                "/pressure/measured",
-                {
-                    "sample": i,
-                    "t_mono_ns": int(mono[i]),
-                    "kpa": meas[i],
-                    "lateness_ns": 0,
-                    "faults": [],
-                    "retries": 0,
-                },
-                wall,
-            )
+            if fmt == 2:
+                c = lay_c.packer.pack(cdr.HEADER, i, int(mono[i]), steps[i], *cmd[i])
+                m = lay_m.packer.pack(cdr.HEADER, i, int(mono[i]), 0, *meas[i], *zeros, 0, 1)
+                w.write_encoded("/pressure/command", c, wall)
+                w.write_encoded("/pressure/measured", m, wall)
+            else:
+                w.write(
+                    "/pressure/command",
+                    {"sample": i, "t_mono_ns": int(mono[i]), "step_index": steps[i], "kpa": cmd[i]},
+                    wall,
+                )
+                w.write(
+                    "/pressure/measured",
+                    {
+                        "sample": i,
+                        "t_mono_ns": int(mono[i]),
+                        "kpa": meas[i],
+                        "lateness_ns": 0,
+                        "faults": [],
+                        "retries": 0,
+                    },
+                    wall,
+                )
             for tp, data, t, _ in items[off[r] : off[r + 1]]:
                 w.write_encoded(tp, data, t)
             if i % 2 == 0:
@@ -147,7 +169,16 @@ def run_log(path: Path, minutes: float) -> int:
                     markers_message(i, int(mono[i]), "fake-tracker", ta.names, mk[r]),
                     wall,
                 )
-    pub.write_final(n, int(mono[-1]) + 10**7, int(walls[-1]) + 10**7, np.zeros(sched.n_channels))
+    if fmt == 2:
+        pub.write_final(
+            n, int(mono[-1]) + 10**7, int(walls[-1]) + 10**7, np.zeros(sched.n_channels)
+        )
+    else:
+        w.write(
+            "/pressure/command",
+            {"sample": n, "t_mono_ns": int(mono[-1]) + 10**7, "step_index": -1, "kpa": zeros},
+            int(walls[-1]) + 10**7,
+        )
     w.close({"exit_code": "0", "reason": "done"})
     return n
 
@@ -207,18 +238,24 @@ def main() -> int:
     tmp.mkdir(parents=True, exist_ok=True)
     sys.path.insert(0, str(ROOT))
     log = tmp / "hour.mcap" if args.log is None else args.log
+    log1 = tmp / "hour-format1.mcap"  # the same run as format 1, for a --before tree
     arm = ROOT / "armctl" / "data" / "default_arm.yaml"
     t = time.perf_counter()
     if args.log is None:
         n = run_log(log, args.minutes)
+        run_log(log1, args.minutes, fmt=1)
     else:
         from armctl.analysis.logdata import load_run
 
         n = len(load_run(log, want_state=False, want_markers=False)[0].command)
+        log1 = log
     print(
-        f"log: {n} samples ({n / 100 / 60:.0f} min at 100 Hz), "
-        f"{log.stat().st_size / 1e6:.0f} MB, written in {time.perf_counter() - t:.0f} s"
+        f"log: {n} samples ({n / 100 / 60:.0f} min at 100 Hz), format 2 "
+        f"{log.stat().st_size / 1e6:.0f} MB, format 1 {log1.stat().st_size / 1e6:.0f} MB "
+        f"({log.stat().st_size / log1.stat().st_size:.2f}x), both written in "
+        f"{time.perf_counter() - t:.0f} s"
     )
+    logs = {"before": log1, "after": log}
     t = time.perf_counter()
     acc = 0
     steps = 1_000_000 if args.quick else 10_000_000
@@ -236,7 +273,7 @@ def main() -> int:
             "-m",
             "armctl",
             "replay",
-            str(log),
+            str(logs[tag]),
             "--predict-only",
             "--arm",
             str(arm),
@@ -244,12 +281,12 @@ def main() -> int:
             str(tmp / f"pred-{tag}.mcap"),
             "--json",
         ],
-        "analyze": lambda tag: ["-m", "armctl", "analyze", str(log), "--json"],
+        "analyze": lambda tag: ["-m", "armctl", "analyze", str(logs[tag]), "--json"],
         "calibrate": lambda tag: [
             "-m",
             "armctl",
             "calibrate",
-            str(log),
+            str(logs[tag]),
             "-o",
             str(tmp / f"cal-{tag}.yaml"),
             "--json",

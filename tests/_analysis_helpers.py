@@ -52,9 +52,11 @@ def synthetic_log(
 ) -> np.ndarray:
     """A run-shaped log written with the LogWriter: commands (a slow multi-channel sine faded in
     from 0 kPa over 2 s, or ramped blocks),
-    measured = command + noise, steps every 10 s. Returns the commands (n, n_ch)."""
+    measured = command + noise (``measured=False``: no measured topic), steps every 10 s.
+    Returns the commands (n, n_ch)."""
     import json
 
+    from armctl.log import cdr, topics
     from armctl.log.writer import LogWriter
     from armctl.runner.publish import Publisher
 
@@ -80,15 +82,11 @@ def synthetic_log(
     mono = (t0 + k * period + rng.integers(0, jitter_ns + 1, n_samples)).astype(np.int64)
     wall0 = 1_700_000_000_000_000_000
     w = LogWriter(path)
-    for topic in ("/pressure/command", "/pressure/measured", "/protocol/step"):
-        w.register(
-            topic,
-            {
-                "/pressure/command": "armctl.PressureCommand",
-                "/pressure/measured": "armctl.PressureMeasured",
-                "/protocol/step": "armctl.ProtocolStep",
-            }[topic],
-        )
+    # the pressure topics as a run writes them (log format 2: binary records)
+    lay_cmd, lay_meas = topics.pressure_command(n_channels), topics.pressure_measured(n_channels)
+    w.register_layout("/pressure/command", lay_cmd)
+    w.register_layout("/pressure/measured", lay_meas)
+    w.register("/protocol/step", "armctl.ProtocolStep")
     w.metadata(
         "run",
         {
@@ -107,6 +105,7 @@ def synthetic_log(
 
         arm = load_arm(None)
         pub = Publisher(w, arm, SimpleNamespace(n_channels=n_channels, rate_hz=rate_hz))
+        assert pub.binary["/pressure/measured"].msg_text == lay_meas.msg_text
         for tp, sc in (
             ("/prediction/state", "armctl.ArmState"),
             ("/prediction/tip", "foxglove.PoseInFrame"),
@@ -145,28 +144,12 @@ def synthetic_log(
                 True,
             )
         else:
-            w.write(
-                "/pressure/command",
-                {
-                    "sample": i,
-                    "t_mono_ns": int(mono[i]),
-                    "step_index": i // step_every,
-                    "kpa": cmd[i].tolist(),
-                },
-                wall,
-            )
-            w.write(
-                "/pressure/measured",
-                {
-                    "sample": i,
-                    "t_mono_ns": int(mono[i]),
-                    "kpa": meas[i].tolist(),
-                    "lateness_ns": 0,
-                    "faults": [],
-                    "retries": 0,
-                },
-                wall,
-            )
+            c = lay_cmd.packer.pack(cdr.HEADER, i, int(mono[i]), i // step_every, *cmd[i])
+            w.write_encoded("/pressure/command", c, wall)
+            if measured:
+                zeros = [0] * n_channels
+                m = lay_meas.packer.pack(cdr.HEADER, i, int(mono[i]), 0, *meas[i], *zeros, 0, 1)
+                w.write_encoded("/pressure/measured", m, wall)
     w.close({"exit_code": "0", "reason": "done"})
     return cmd
 

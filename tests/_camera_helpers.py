@@ -57,15 +57,34 @@ def run_armctl(args: list[str], env: dict[str, str] | None = None, timeout: floa
     )
 
 
+def _fields(obj: Any) -> dict[str, Any]:
+    """A decoded ROS 2 message (mcap-ros2-support) as a dict, arrays as lists."""
+    out = {}
+    for k in obj.__slots__:
+        v = getattr(obj, k)
+        out[k] = list(v) if isinstance(v, (list, tuple, bytes)) else v
+    return out
+
+
 def read_mcap(path: Path) -> tuple[list[tuple[str, int, dict[str, Any]]], dict[str, dict]]:
-    """Messages (topic, log_time, decoded JSON) and metadata, read with mcap's own reader."""
+    """Messages (topic, log_time, decoded) and metadata, read with mcap's own reader: JSON
+    with the json module, binary (CDR) topics with mcap-ros2-support (as dicts)."""
     from mcap.reader import make_reader
+    from mcap_ros2.decoder import DecoderFactory
 
     msgs = []
+    cdr = DecoderFactory()
+    decoders: dict[int, Any] = {}
     with open(path, "rb") as f:
         reader = make_reader(f)
-        for _schema, channel, message in reader.iter_messages(log_time_order=True):
-            msgs.append((channel.topic, message.log_time, json.loads(message.data)))
+        for schema, channel, message in reader.iter_messages(log_time_order=True):
+            if channel.message_encoding == "cdr":
+                if channel.id not in decoders:
+                    decoders[channel.id] = cdr.decoder_for("cdr", schema)
+                obj = decoders[channel.id](message.data)
+                msgs.append((channel.topic, message.log_time, _fields(obj)))
+            else:
+                msgs.append((channel.topic, message.log_time, json.loads(message.data)))
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
     return msgs, meta
 

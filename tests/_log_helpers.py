@@ -244,12 +244,12 @@ def rewrite(
     change: Callable[[str, bytes, int], bytes],
     chunk_size: int = 1024 * 1024,
 ) -> Path:
-    """``src`` with each message's JSON replaced by ``change(topic, data, k)`` (k: the
+    """``src`` with each message's bytes replaced by ``change(topic, data, k)`` (k: the
     message's number within its topic), in chunks of about ``chunk_size`` bytes."""
     log = open_log(src)
     w = LogWriter(dst, force=True, chunk_size=chunk_size)
-    for tp, info in log.topics().items():
-        w.register(tp, info.schema_name, log.schemas().get(info.schema_name), info.metadata)
+    for tp in log.topics():
+        w.copy_channel(log, tp)
     for a in log.attachments():
         w.attach(a.name, a.data or b"", a.media_type, a.log_time_ns)
     for name, rec in log.metadata().items():

@@ -59,7 +59,8 @@ def read_log(path: Path) -> tuple[Any, dict[str, list[tuple[int, Any]]]]:
 
 
 def validate_all(path: Path, stride_after: int | None = None) -> int:
-    """Validate every message against the schema stored in the log; returns the count.
+    """Validate every message against the schema stored in the log (JSON topics; a binary
+    topic's messages have their layout's length and CDR header); returns the count.
     ``stride_after=N``: per topic, the first N messages and then every 7th (long runs)."""
     import jsonschema
 
@@ -71,8 +72,12 @@ def validate_all(path: Path, stride_after: int | None = None) -> int:
     n = 0
     per_topic: dict[str, int] = defaultdict(int)
     for m in log.iter_raw():
-        assert m.schema_name in validators, f"{m.topic}: schema {m.schema_name!r} not stored"
         n += 1
+        lay = log.layout(m.topic)
+        if lay is not None:  # a binary topic: every message of its layout's fixed length
+            assert len(m.data) == lay.length and m.data[:4] == b"\x00\x01\x00\x00", m.topic
+            continue
+        assert m.schema_name in validators, f"{m.topic}: schema {m.schema_name!r} not stored"
         per_topic[m.topic] += 1
         i = per_topic[m.topic]
         if stride_after is not None and i > stride_after and i % 7:

@@ -99,9 +99,15 @@ WEIRD = [None, -1, 2**70, 1.5, "x", [], {}, [None], ["a"] * 6, {"a": 1}, True]
 def wrong_shapes(src: Path, dst: Path, topic: str, rng: random.Random) -> Path:
     """The log with some messages of ``topic`` replaced by valid JSON of the wrong shape."""
 
+    binary = open_log(src).layout(topic) is not None  # log format 2's CDR records
+
     def change(tp: str, data: bytes, _k: int) -> bytes:
         if tp != topic or rng.random() >= 0.3:
             return data
+        if binary:  # the wrong shape of a binary message: another length, or not CDR
+            return rng.choice(
+                [data[: rng.randrange(len(data))], data + b"\x00" * 8, b'{"sample": 1}']
+            )
         o = json.loads(data)
         if isinstance(o, dict) and rng.random() < 0.8:
             o[rng.choice([*o, "sample"])] = rng.choice(WEIRD)

@@ -1,5 +1,6 @@
 """A real `armctl run` log (fake rig, demo protocol sped up): every topic read back, every
-message valid against its stored schema, the same counts through npm @mcap/core, and
+JSON message valid against its stored schema and every binary one of its layout, the same
+counts and the same decoded values through npm @mcap/core with Foxglove's CDR decoder, and
 `armctl info` on it."""
 
 from __future__ import annotations
@@ -16,8 +17,8 @@ from armctl.log.reader import open_log
 from armctl.log.schemas import SCHEMAS
 
 REQUIRED = {
-    "/pressure/command": "armctl.PressureCommand",
-    "/pressure/measured": "armctl.PressureMeasured",
+    "/pressure/command": "armctl/msg/PressureCommand",  # binary (log format 2)
+    "/pressure/measured": "armctl/msg/PressureMeasured",
     "/protocol/step": "armctl.ProtocolStep",
     "/prediction/tip": "foxglove.PoseInFrame",
     "/prediction/backbone": "foxglove.SceneUpdate",
@@ -62,10 +63,15 @@ def test_every_topic_reads_back_and_validates(run_log):
     for name, schema in stored.items():
         if name in SCHEMAS:
             assert schema == SCHEMAS[name], name  # built-in schemas stored verbatim
+    assert log.format == 2
     counts = dict.fromkeys(topics, 0)
     for topic, _, obj in log.iter_messages():
-        errs = validation_errors(stored[topics[topic].schema_name], obj)
-        assert not errs, (topic, errs[:3])
+        lay = log.layout(topic)
+        if lay is None:
+            errs = validation_errors(stored[topics[topic].schema_name], obj)
+            assert not errs, (topic, errs[:3])
+        else:
+            assert set(obj) == {f.name for f in lay.fields}, topic
         counts[topic] += 1
     assert counts == {t: i.count for t, i in topics.items()}
     # the backbone is one entity with one line strip Foxglove can draw
@@ -103,6 +109,19 @@ def test_js_reader_and_info_agree(run_log):
     assert {t: v["count"] for t, v in js["topics"].items()} == ours
     assert all(v["sequence_errors"] == 0 and v["decode_errors"] == 0 for v in js["topics"].values())
     assert js["metadata"] == log.metadata()
+    for topic in ("/pressure/command", "/pressure/measured"):  # Foxglove's CDR decoder agrees
+        (_, _, ours_first), *_ = log.iter_messages([topic])
+        theirs = js["topics"][topic]["first"]
+        assert set(theirs) == set(ours_first), topic
+        for k, v in ours_first.items():
+            got = theirs[k]
+            if isinstance(v, list):
+                exact = pytest.approx(v, rel=0, abs=0, nan_ok=True)
+                assert [float(x) for x in got] == exact, (topic, k)
+            elif isinstance(v, bool):
+                assert got is v, (topic, k)
+            else:
+                assert int(got) == v, (topic, k)
     r = subprocess.run(
         [sys.executable, "-m", "armctl", "info", str(run_log), "--json"],
         capture_output=True,

@@ -3,6 +3,8 @@ path ending in the safe state. Real fake backend, real MCAP writer and reader.""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 from _log_helpers import HALF_STEP
@@ -277,8 +279,8 @@ def test_unknown_and_out_of_range_measurements_never_crash(tmp_path):
     errors = [s["error"] or "" for s in meas_states]
     assert sum(e.startswith("clipped to the calibrated range: s1c1 300.00") for e in errors) == 10
     assert sum(s["tip_mm"] == [None, None, None] for s in meas_states) == 10
-    nulls = [o["kpa"][1] for _, o in topics["/pressure/measured"]]
-    assert nulls.count(None) == 10
+    unknown = [o["kpa"][1] for _, o in topics["/pressure/measured"]]
+    assert sum(math.isnan(v) for v in unknown) == 10  # NaN: not reported (log format 2)
 
 
 def test_incompatible_schedule_is_input_error_and_log_is_closed(tmp_path):

@@ -5,6 +5,7 @@ mid-run (safe-state path: exit 1, one clear message, log finished)."""
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 
 import pytest
@@ -65,7 +66,8 @@ def test_demo_completes_on_a_noisy_link_with_default_options(tmp_path, fault):
     log, ms = measured(out)
     unconfirmed = [m for m in ms if m.get("confirmed") is False]
     assert len(unconfirmed) == res["unconfirmed"] > 0  # counted in the summary and the log
-    assert all(v is None for m in unconfirmed for v in m["kpa"])  # unknown, not invented
+    # unknown, not invented (null in format 1, NaN in format 2's binary records)
+    assert all(v is None or math.isnan(v) for m in unconfirmed for v in m["kpa"])
     assert log.metadata()["run_status"]["unconfirmed"] == str(res["unconfirmed"])
     assert last_command(log)["kpa"] == [0.0] * 6
     from armctl.cli.info_cmd import log_info

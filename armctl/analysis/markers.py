@@ -248,16 +248,13 @@ def replace_markers(
     stream.sort(key=lambda m: m[0])
     replaced_topics = {TOPIC_MARKERS, *extra}
     topics = log.topics()
-    schemas = log.schemas()
     replaced = topics[TOPIC_MARKERS].count if TOPIC_MARKERS in topics else 0
     w = LogWriter(dst, force=force)
     try:
-        for tp, info in topics.items():
+        for tp in topics:
             if tp in replaced_topics:
                 continue
-            w.register(
-                tp, info.schema_name, schema=schemas.get(info.schema_name), metadata=info.metadata
-            )
+            w.copy_channel(log, tp)
         w.register(TOPIC_MARKERS, "armctl.Markers", metadata=tracker_meta)
         for tp, (schema_name, _) in extra.items():
             w.register(tp, schema_name)

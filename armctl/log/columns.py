@@ -112,7 +112,7 @@ def from_messages(layout: Layout, items: Iterable[tuple[int, bytes]], warn: Call
     for f in layout.fields:
         out[f.name] = arr[f.name]
     if bad:
-        warn(f"{layout.name}: {bad} message(s) of the wrong length left out")
+        warn(f"{layout.name}: {bad} message(s) of the wrong shape (length) left out")
     return out
 
 

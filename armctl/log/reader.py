@@ -632,7 +632,10 @@ class Log:
                 bad += b
                 parts.append(recs)
         if bad:
-            self.warn(f"{topic}: {bad} record(s) that are not {lay.name} messages left out")
+            self.warn(
+                f"{topic}: {bad} message(s) of the wrong shape left out (not {lay.length}-byte "
+                f"{lay.name} records)"
+            )
         return columns.to_table(lay, parts)
 
     def messages(self, topic: str) -> list[tuple[int, Any]]:

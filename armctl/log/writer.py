@@ -211,6 +211,17 @@ class LogWriter:
             self.metadata("log", {"format": str(FORMAT)})
         return self._register(topic, name, encoding, data, message_encoding, metadata)
 
+    def copy_channel(self, log: Any, topic: str) -> int:
+        """Register ``topic`` of another log (:class:`armctl.log.reader.Log`) here with its
+        schema and metadata as stored, JSON or binary (a log derived from another: replay
+        --predict-only, import-markers, track). A channel whose schema record is missing is
+        registered with the built-in schema of its name."""
+        info = log.topics()[topic]
+        raw = log.raw_schema(topic)
+        if raw is None:
+            return self.register(topic, info.schema_name, metadata=info.metadata)
+        return self.register_raw(topic, raw, info.metadata)
+
     def _register(
         self,
         topic: str,

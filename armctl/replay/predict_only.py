@@ -245,7 +245,6 @@ def _predict_only(
     visual_every = max(1, int(np.ceil(data.rate_hz / vis_rate - 1e-9)))
     pred = Predictor(arm)
     topics = log.topics()
-    schemas = log.schemas()
     w = LogWriter(
         out, force=force, background=True, flush_interval_s=60.0, chunk_size=CHUNK_BYTES
     )
@@ -257,13 +256,8 @@ def _predict_only(
             tp = info.topic
             if tp in PREDICTION_TOPICS:
                 ids[tp] = w.register(tp, PREDICTION_TOPICS[tp], metadata=_pred_meta(tp, arm))
-            elif log.layout(tp) is not None:  # a binary topic: its schema as stored
-                raw = log.raw_schema(tp)
-                assert raw is not None
-                ids[tp] = w.register_raw(tp, raw, metadata=info.metadata)
             elif not tp.startswith(PREDICTION_PREFIXES) or plan is not None:
-                schema = schemas.get(info.schema_name)
-                ids[tp] = w.register(tp, info.schema_name, schema=schema, metadata=info.metadata)
+                ids[tp] = w.copy_channel(log, tp)  # its schema as stored (JSON or binary)
         for tp, schema in PREDICTION_TOPICS.items():
             if tp not in ids:
                 w.register(tp, schema, metadata=_pred_meta(tp, arm))

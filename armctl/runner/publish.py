@@ -1,7 +1,7 @@
 """Every topic a run writes, and how each message is built (called from the log thread).
 
-    /pressure/command           armctl.PressureCommand   every sample (and the final zeros)
-    /pressure/measured          armctl.PressureMeasured  every sample
+    /pressure/command           armctl/msg/PressureCommand   every sample (and the final zeros), CDR
+    /pressure/measured          armctl/msg/PressureMeasured  every sample, CDR
     /protocol/step              armctl.ProtocolStep      when a schedule segment starts
     /protocol/capture           armctl.Capture           at each capture mark
     /prediction/state           armctl.ArmState          every sample, source commanded + measured
@@ -28,6 +28,8 @@ from typing import Any
 import numpy as np
 
 from armctl.log import foxglove as fx
+from armctl.log import topics as lt
+from armctl.log.cdr import HEADER
 from armctl.predict import PREDICTION_TOPICS, VISUAL_RATE_HZ, Predictor, channel_names
 
 PREDICTION_RATE_HZ = 100.0  # default cap on prediction messages (every sample up to it)
@@ -45,10 +47,6 @@ _FX_LEVEL = {"debug": "DEBUG", "info": "INFO", "warning": "WARNING", "error": "E
 
 def _no_yield() -> None:
     return None
-
-
-def _nullable(values: np.ndarray) -> list[float | None]:
-    return [float(v) if math.isfinite(v) else None for v in values.tolist()]
 
 
 class Publisher:
@@ -75,6 +73,16 @@ class Publisher:
         self.visual_ratio = max(1, math.ceil(pred_rate / VISUAL_RATE_HZ - 1e-9))
         self.yield_point: Any = _no_yield  # the log thread's cooperative pause
         self.predictor = Predictor(arm) if self.predict else None
+        n = int(schedule.n_channels)
+        # the per-sample pressure topics: fixed-size CDR records (armctl.log.topics)
+        self.binary = {
+            "/pressure/command": lt.pressure_command(n),
+            "/pressure/measured": lt.pressure_measured(n),
+        }
+        self._pack_command = self.binary["/pressure/command"].packer.pack
+        self._pack_measured = self.binary["/pressure/measured"].packer.pack
+        self._no_faults = [0] * n
+        self._last_faults: tuple[Any, ...] = ()
 
     def register(self) -> None:
         topics = dict(TOPICS)
@@ -82,6 +90,9 @@ class Publisher:
             topics.update(PREDICTION_TOPICS)
         for topic, schema in topics.items():
             meta = {"channels": ",".join(self.names)} if topic.startswith("/pressure") else None
+            if topic in self.binary:
+                self.log.register_layout(topic, self.binary[topic], metadata=meta)
+                continue
             if topic in ("/prediction/tip", "/prediction/backbone", "/tf"):
                 meta = {"source": "measured", "units": "m (Foxglove)"}
             elif topic == "/prediction/commanded/tip":
@@ -100,31 +111,32 @@ class Publisher:
         reading: Any,
         predict: bool,
     ) -> None:
-        w = self.log.write
+        we = self.log.write_encoded
         measured = np.asarray(reading.measured_kpa, dtype=float)
-        w(
+        n = len(self.names)
+        we(
             "/pressure/command",
-            {
-                "sample": sample,
-                "t_mono_ns": t_mono,
-                "step_index": int(step_index),
-                "kpa": cmd.tolist(),
-            },
+            self._pack_command(HEADER, sample, t_mono, int(step_index), *cmd.tolist()),
             wall,
         )
-        w(
+        faults = lt.fault_masks(reading.faults, n) if reading.faults else self._no_faults
+        we(
             "/pressure/measured",
-            {
-                "sample": sample,
-                "t_mono_ns": int(getattr(reading, "t_ns", t_mono)),
-                "kpa": _nullable(measured),
-                "lateness_ns": int(lateness_ns),
-                "faults": [str(f) for f in reading.faults],
-                "retries": int(reading.retries),
-                "confirmed": bool(getattr(reading, "confirmed", True)),
-            },
+            self._pack_measured(
+                HEADER,
+                sample,
+                int(reading.t_ns),
+                int(lateness_ns),
+                *measured.tolist(),
+                *faults,
+                min(int(reading.retries), 0xFFFF),
+                bool(reading.confirmed),
+            ),
             wall,
         )
+        if reading.faults and tuple(reading.faults) != self._last_faults:
+            self._fault_text(sample, t_mono, wall, reading.faults)
+        self._last_faults = tuple(reading.faults)
         if not (predict and self.predictor is not None) or sample % self.predict_every:
             return
         visual = (sample // self.predict_every) % self.visual_ratio == 0
@@ -153,9 +165,22 @@ class Publisher:
 
     def write_final(self, sample: int, t_mono: int, wall: int, zeros: np.ndarray) -> None:
         """The safe-state command (every chamber 0 kPa), step_index -1."""
+        data = self._pack_command(HEADER, sample, t_mono, -1, *zeros.tolist())
+        self.log.write_encoded("/pressure/command", data, wall)
+
+    def _fault_text(self, sample: int, t_mono: int, wall: int, faults: Any) -> None:
+        """The fault names behind the measured topic's bit masks, when they change (text that
+        varies goes to the event topic, docs/log-format.md)."""
         self.log.write(
-            "/pressure/command",
-            {"sample": sample, "t_mono_ns": t_mono, "step_index": -1, "kpa": zeros.tolist()},
+            "/run/event",
+            {
+                "t_mono_ns": t_mono,
+                "sample": sample,
+                "event": "faults",
+                "level": "warning",
+                "message": ", ".join(str(f) for f in faults),
+                "details": {"faults": [str(f) for f in faults]},
+            },
             wall,
         )
 

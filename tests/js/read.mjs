@@ -4,9 +4,13 @@
 //   node tests/js/read.mjs --stream LOG.mcap   # stream reader (also reads truncated files)
 //
 // Prints one JSON object: topics (schema, encodings, message count, first/last log time as
-// decimal strings, sequence problems, JSON decode failures), schemas (parsed), attachments
-// (name, media type, size), metadata, statistics. CRCs are validated where present.
+// decimal strings, sequence problems, decode failures: JSON, or ROS 2 CDR decoded from the
+// channel's ros2msg schema by Foxglove's own decoder, whose first message is printed as
+// `first`), schemas (parsed JSON schemas; ros2msg ones as text), attachments (name, media
+// type, size), metadata, statistics. CRCs are validated where present.
 import { open, readFile } from "node:fs/promises";
+import { parse as parseMsg } from "@foxglove/rosmsg";
+import { MessageReader } from "@foxglove/rosmsg2-serialization";
 import { McapIndexedReader, McapStreamReader } from "@mcap/core";
 import { FileHandleReadable } from "@mcap/nodejs";
 import { loadDecompressHandlers } from "@mcap/support";
@@ -22,8 +26,29 @@ if (!path) {
 const textDecoder = new TextDecoder();
 const decompressHandlers = await loadDecompressHandlers();
 
+function cdrReader(channel, schema) {
+  if (channel.messageEncoding !== "cdr" || !schema || schema.encoding !== "ros2msg") return null;
+  try {
+    return new MessageReader(parseMsg(textDecoder.decode(schema.data), { ros2: true }));
+  } catch {
+    return undefined; // a schema Foxglove's parser refuses: every message a decode error
+  }
+}
+
+function plain(v) {
+  if (typeof v === "bigint") return v.toString();
+  if (ArrayBuffer.isView(v)) return Array.from(v, plain);
+  if (Array.isArray(v)) return v.map(plain);
+  if (v !== null && typeof v === "object") {
+    return Object.fromEntries(Object.entries(v).map(([k, x]) => [k, plain(x)]));
+  }
+  if (typeof v === "number" && !Number.isFinite(v)) return String(v); // NaN, inf in JSON
+  return v;
+}
+
 function newTopic(channel, schema) {
   return {
+    _cdr: cdrReader(channel, schema),
     schema: schema ? schema.name : "",
     schema_encoding: schema ? schema.encoding : "",
     message_encoding: channel.messageEncoding,
@@ -45,20 +70,26 @@ function countMessage(t, msg) {
   if (t._lastSeq !== null && msg.sequence !== t._lastSeq + 1) t.sequence_errors += 1;
   t._lastSeq = msg.sequence;
   try {
-    const obj = JSON.parse(textDecoder.decode(msg.data));
+    if (t._cdr === undefined) throw new Error("no decoder");
+    const obj = t._cdr ? t._cdr.readMessage(msg.data) : JSON.parse(textDecoder.decode(msg.data));
     if (obj === null || typeof obj !== "object") t.decode_errors += 1;
+    else if (t._cdr && t.first === undefined) t.first = plain(obj);
   } catch {
     t.decode_errors += 1;
   }
 }
 
 function schemaJson(schema) {
+  if (schema.encoding === "ros2msg") return textDecoder.decode(schema.data);
   if (schema.encoding !== "jsonschema") return null;
   return JSON.parse(textDecoder.decode(schema.data));
 }
 
 function finish(out, topics) {
-  for (const t of Object.values(topics)) delete t._lastSeq;
+  for (const t of Object.values(topics)) {
+    delete t._lastSeq;
+    delete t._cdr;
+  }
   out.topics = topics;
   out.message_count = Object.values(topics).reduce((a, t) => a + t.count, 0);
   process.stdout.write(JSON.stringify(out) + "\n");
