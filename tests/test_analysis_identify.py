@@ -271,3 +271,24 @@ def test_calibrate_refuses_when_held_out_is_worse_than_the_base(rig_log):
     assert r.returncode == 0, r.stderr
     rep = json.loads(r.stdout)
     assert rep["worse_groups"] and rep["written"] and out.exists()
+
+
+def test_fig6_redone_with_the_identified_model(tmp_path):
+    """experiments/fig6_identified.py --quick: the shipped identification protocol on the fake
+    rig, calibrate, then the S-motion (never fitted): better than the paper's model at every
+    level, and no collapse at 80 kPa."""
+    r = subprocess.run(
+        [sys.executable, str(ROOT / "experiments" / "fig6_identified.py"), "--quick", "--out",
+         str(tmp_path)],
+        capture_output=True, text=True, timeout=600, cwd=ROOT,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr[-3000:]
+    res = json.loads((tmp_path / "fig6_identified.json").read_text())
+    levels = {lv["level_kpa"]: lv for lv in res["levels"]}
+    assert set(levels) == {40.0, 50.0, 60.0, 70.0, 80.0}
+    for lv in levels.values():
+        assert lv["identified_mean_mm"] < lv["paper_model_mean_mm"]
+    assert levels[80.0]["paper_model_mean_mm"] > 20.0  # the paper's model collapses there
+    assert levels[80.0]["identified_mean_mm"] < 5.8
+    assert (tmp_path / "fig6_identified.png").stat().st_size > 10_000
+    assert load_arm(tmp_path / "fig6_identified_arm.yaml").terms.active
