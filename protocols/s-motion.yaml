@@ -36,7 +36,9 @@ steps:
     repetitions: 5
     order: [level, repetition, group]
     rise_s: 2.0
-    settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}
+    # tol_kpa above the ITV0030's static accuracy (hysteresis plus dead band: up to about
+    # 2.3 kPa off the command after a slow ramp), so a settled regulator is never a timeout
+    settle: {tol_kpa: 2.5, settle_s: 0.5, timeout_s: 5.0}
     hold_s: 2.0
     vent_s: 2.0
     rest_s: 2.0
