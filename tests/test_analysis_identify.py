@@ -292,3 +292,24 @@ def test_fig6_redone_with_the_identified_model(tmp_path):
     assert levels[80.0]["identified_mean_mm"] < 5.8
     assert (tmp_path / "fig6_identified.png").stat().st_size > 10_000
     assert load_arm(tmp_path / "fig6_identified_arm.yaml").terms.active
+
+
+def test_gravity_sag_is_fitted_with_its_sign():
+    """--gravity: a sag toward +z (an arm hanging down) is a negative coefficient along the
+    default -z; the file written has it positive with the direction flipped."""
+    base = load_arm()
+    space = ParamSpace(base, gravity=True)
+    truth = _truth(space)
+    truth[space.names.index("gravity_per_mm2")] = -5e-4
+    arm = Arm(space.spec(truth), "truth")
+    poses, groups = _poses()
+    res = fit(_captures(arm, poses, groups, 2, 0.3, seed=7), space)
+    c = res.values[space.names.index("gravity_per_mm2")]
+    assert c == pytest.approx(-5e-4, rel=0.1)
+    d = spec_dict(res.spec)
+    assert d["gravity_sag"]["per_mm2"] == pytest.approx(-c)
+    assert d["gravity_sag"]["direction"] == [0.0, 0.0, 1.0]
+    written = arm_from_text(yaml.safe_dump(d), "g.yaml")
+    np.testing.assert_allclose(
+        written.tips_from_pressures(poses), res.arm.tips_from_pressures(poses), atol=1e-5
+    )

@@ -75,9 +75,11 @@ def spec_dict(spec: Any) -> dict[str, Any]:
         out["description"] = spec.description
     out["segments"] = segs
     if spec.gravity_sag is not None:
+        c = float(spec.gravity_sag.per_mm2)
+        sign = 1.0 if c >= 0 else -1.0  # the file's coefficient is >= 0: flip the direction
         out["gravity_sag"] = {
-            "per_mm2": float(spec.gravity_sag.per_mm2),
-            "direction": [float(v) for v in spec.gravity_sag.direction],
+            "per_mm2": abs(c),
+            "direction": [sign * float(v) for v in spec.gravity_sag.direction],
         }
     return out
 

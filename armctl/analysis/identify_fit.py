@@ -14,7 +14,8 @@ Parameters, per segment (bounds and weak priors from the base arm):
 * the chamber angles (a twisted or uneven segment);
 * the ballooning d(p) / d at the knots, as non-negative steps from 1;
 * the segment-end marker's offset in the segment's end frame;
-* with ``gravity``: the arm's sag coefficient.
+* with ``gravity``: the arm's sag coefficient, signed along the base arm's sag direction
+  (default -z; the file written has it positive with the direction flipped when negative).
 
 The chamber offset d is never fitted: a common scale of d and of the chambers' length
 differences leaves every marker where it is, so markers cannot tell it (the report says so).
@@ -47,7 +48,7 @@ PRIOR = {  # prior SD per kind of parameter
     "angle": 10.0,
     "balloon": 0.3,
     "marker": 10.0,
-    "gravity": 1e-4,
+    "gravity": 1e-3,
 }
 TR_SOLVER = "lsmr"  # iterative trust-region steps: half the time of the SVD, the same fit
 HELD_RATIO = 0.5  # posterior SD above this fraction of the prior SD: not determined
@@ -169,7 +170,8 @@ class ParamSpace:
         self.sag_dir = list(sag.direction) if sag is not None else [0.0, 0.0, -1.0]
         self.sag_base = float(sag.per_mm2) if sag is not None else 0.0
         if gravity:
-            self._add("gravity_per_mm2", "gravity", -1, (), self.sag_base, 0.0)
+            # signed along the base arm's direction (default -z): negative sags the other way
+            self._add("gravity_per_mm2", "gravity", -1, (), self.sag_base, -np.inf)
 
     def _add(self, name: str, kind: str, seg: int, index: tuple, base: float, lo: float) -> None:
         self.params.append(Param(name, kind, seg, index, float(base), lo, np.inf))
@@ -286,7 +288,7 @@ class ParamSpace:
             )
         gs = (
             SimpleNamespace(per_mm2=sag, direction=self.sag_dir)
-            if (self.gravity and sag > 0) or (not self.gravity and self.sag_base > 0)
+            if (self.gravity and sag != 0) or (not self.gravity and self.sag_base > 0)
             else None
         )
         return _Spec(base.name, getattr(base, "description", None), segs, gs)
