@@ -241,6 +241,24 @@ def test_calibrate_fits_the_markers_of_a_rig_log(rig_log):
         assert rep["refused"] and rep["worse_groups"] and not out.exists()
 
 
+def test_calibrate_json_is_the_documented_shape(rig_log):
+    import re
+
+    d, log = rig_log
+    r = _armctl("calibrate", str(log), "-o", str(d / "shape.yaml"), "--json", "--force")
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    doc = (ROOT / "docs" / "json.md").read_text()
+    row = next(ln for ln in doc.splitlines() if ln.startswith("| `calibrate` (a log"))
+    text = row.split("|")[2].strip().split("`")[1]
+    nested = dict(re.findall(r"(\w+)\[?\]? \{([^}]*)\}", text))
+    top = {k.strip().removesuffix("[]") for k in re.sub(r"\{[^}]*\}", "", text).split(",")}
+    assert set(rep) == top
+    for key, inner in nested.items():
+        got = rep[key][0] if isinstance(rep[key], list) else rep[key]
+        assert set(got) == {k.strip() for k in inner.split(",")}, key
+
+
 def test_calibrate_refuses_when_held_out_is_worse_than_the_base(rig_log):
     """Base arm = the fake rig's own true arm without its noise (its markers and ballooning
     as model terms): nothing can beat it on held-out groups, so calibrate refuses."""
