@@ -378,7 +378,7 @@ class Arm:
                     "theta_rad": float(fwd.theta_rad[i]),
                     "length_mm": float(fwd.length_mm[i]),
                     "chamber_lengths_mm": fwd.chamber_lengths_mm[3 * i : 3 * i + 3].tolist(),
-                    "end_mm": fwd.frames[i, :3, 3].tolist(),
+                    "end_mm": fwd.marker_points_mm[i].tolist(),  # its marker (model terms)
                 }
             )
         out = {
