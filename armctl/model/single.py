@@ -121,10 +121,14 @@ class SingleArm:
         for k, bl in enumerate(self.balloon):
             if bl is None:
                 continue
-            trio = p[3 * k : 3 * k + 3]
-            j = max(range(3), key=trio.__getitem__)  # the first maximum, as numpy's argmax
+            i = 3 * k
+            j, pm = 0, p[i]  # the first maximum, as numpy's argmax
+            if p[i + 1] > pm:
+                j, pm = 1, p[i + 1]
+            if p[i + 2] > pm:
+                j, pm = 2, p[i + 2]
             d0, curve = bl
-            dv, ddv = curve.value_slope(trio[j])
+            dv, ddv = curve.value_slope(pm)
             sc = d0 / dv
             out[k] = (sc, -sc * ddv / dv, j)
         return out
@@ -188,7 +192,7 @@ class SingleArm:
             length = length + cx * ux + cy * uy
         return length, ux, uy
 
-    def forward(self, ls, scales=None):
+    def forward(self, ls, scales=None, markers: bool = True):
         """(tip, frames [n][4][4], kappa, phi, theta, length, markers [n][3] or None) for
         chamber lengths ls; ``scales``: :meth:`scales` of the pressures (ballooning)."""
         r00 = r11 = r22 = 1.0
@@ -238,9 +242,17 @@ class SingleArm:
             lens.append(length)
         if not self.active:
             return [px, py, pz], frames, kap, phis, ths, lens, None
-        markers = []
+        if not markers:  # the tip marker only
+            f, (ox, oy, oz) = frames[-1], self.marker[-1]
+            tip = self._sag(
+                f[0][3] + f[0][0] * ox + f[0][1] * oy + f[0][2] * oz,
+                f[1][3] + f[1][0] * ox + f[1][1] * oy + f[1][2] * oz,
+                f[2][3] + f[2][0] * ox + f[2][1] * oy + f[2][2] * oz,
+            )
+            return list(tip), frames, kap, phis, ths, lens, None
+        points = []
         for f, (ox, oy, oz) in zip(frames, self.marker, strict=True):
-            markers.append(
+            points.append(
                 list(
                     self._sag(
                         f[0][3] + f[0][0] * ox + f[0][1] * oy + f[0][2] * oz,
@@ -249,7 +261,7 @@ class SingleArm:
                     )
                 )
             )
-        return list(markers[-1]), frames, kap, phis, ths, lens, markers
+        return list(points[-1]), frames, kap, phis, ths, lens, points
 
     def tip_and_jacobian(self, ls, blocks=None, scales=None):
         """(tip [3], J [3][nc]) with respect to lengths, or to pressures given the
@@ -318,21 +330,22 @@ class SingleArm:
             )
             ta = self.to_arc[k]
             sc = None if scales is None else scales[k]
-            if sc is not None:  # u = scale * u_0(l)
-                ta = (ta[0], [sc[0] * v for v in ta[1]], [sc[0] * v for v in ta[2]])
             # base-frame derivative wrt (L, ux, uy), then wrt the three chamber lengths
             qloc = _mm3(q, loc)
-            dl = _mm3(qloc, ta)
+            if sc is None:
+                dl = _mm3(qloc, ta)
+            else:  # u = scale * u_0(l): d/d u_0 = scale * d/d u
+                s0 = sc[0]
+                dl = _mm3(tuple((r[0], r[1] * s0, r[2] * s0) for r in qloc), ta)
             if blocks is not None:
                 dl = _mm3(dl, blocks[k])
-                if sc is not None:  # the scale's own dependence on the highest pressure
-                    ux0, uy0 = arcs0[k]
-                    j, ds = sc[2], sc[1]
-                    dl = [list(r) for r in dl]
-                    for i in range(3):
-                        dl[i][j] += ds * (qloc[i][1] * ux0 + qloc[i][2] * uy0)
             for i in range(3):
                 jac[i][3 * k : 3 * k + 3] = dl[i]
+            if blocks is not None and sc is not None:  # the scale's own d / d p_max
+                ux0, uy0 = arcs0[k]
+                c = 3 * k + sc[2]
+                for i in range(3):
+                    jac[i][c] += sc[1] * (qloc[i][1] * ux0 + qloc[i][2] * uy0)
             q = _mm3(q, rot)
         if self.sag is not None:
             c, g = self.sag
@@ -353,5 +366,5 @@ class SingleArm:
 
     def tip_pressures(self, p) -> list[float]:
         if self.has_balloon:
-            return self.forward(self.lengths(p), self.scales(p))[0]
-        return self.forward(self.lengths(p))[0]
+            return self.forward(self.lengths(p), self.scales(p), markers=False)[0]
+        return self.forward(self.lengths(p), markers=False)[0]
