@@ -306,7 +306,16 @@ def test_calibrate_and_workspace_plots(ident_log: Path, tmp: Path) -> None:
     fig5 = tmp / "fig5.png"
     _json(
         armctl(
-            "calibrate", str(ident_log), "-o", str(tmp / "cal.yaml"), "--plot", str(fig5), "--json"
+            # --force: at 1/100 of the time a capture may be unsettled, and the held-out check
+            # may then refuse (exit 1, nothing written); the plots are what is tested here
+            "calibrate",
+            str(ident_log),
+            "-o",
+            str(tmp / "cal.yaml"),
+            "--plot",
+            str(fig5),
+            "--json",
+            "--force",
         )
     )
     ws = tmp / "ws.png"

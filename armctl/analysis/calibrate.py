@@ -335,10 +335,10 @@ def _calibrate_markers(
     group is worse than with the base arm, unless ``force``."""
     from armctl.analysis.calibration_fit import arm_yaml
     from armctl.analysis.identify import header_for, identify, plot_identification, spec_dict
-    from armctl.analysis.identify_data import captures_from_log
+    from armctl.analysis.identify_data import MIN_GROUPS, captures_from_log
     from armctl.outputs import write_output
 
-    caps, warnings = captures_from_log(src, base, window_s=window_s, log=log)
+    caps, warnings = captures_from_log(src, base, window_s=window_s, log=log, min_groups=MIN_GROUPS)
     rep = identify(caps, base, gravity=gravity)
     full, space = rep.pop("_fit"), rep.pop("_space")
     del space

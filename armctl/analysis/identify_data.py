@@ -67,8 +67,18 @@ class Captures:
         )
 
 
-def captures_from_log(path: str | Path, arm: Any, window_s: float = 0.2, log: Any = None):
-    """(Captures, warnings) from a log with segment-end markers (see the module doc)."""
+MIN_GROUPS = 10  # fewer capture groups cannot both fit the arm and hold some out
+
+
+def captures_from_log(
+    path: str | Path,
+    arm: Any,
+    window_s: float = 0.2,
+    log: Any = None,
+    min_groups: int = 0,
+):
+    """(Captures, warnings) from a log with segment-end markers (see the module doc);
+    InputError when fewer than ``min_groups`` capture groups have markers."""
     from armctl.analysis.location_error import Trial, group_key, group_name
     from armctl.analysis.logdata import TOPIC_MARKERS, load_run
     from armctl.analysis.marker_lengths import segment_marker_names
@@ -149,8 +159,16 @@ def captures_from_log(path: str | Path, arm: Any, window_s: float = 0.2, log: An
         labels.append(w.label)
         cap.append(np.full(times.size, len(ps) - 1))
         samples.append(block)
-    if not ps:
+    if len(set(groups)) < max(min_groups, 1):
         proto = data.metadata.get("run", {}).get("protocol") or "?"
+        if ps:
+            raise InputError(
+                f"{len(ps)} captures in {len(set(groups))} capture groups with markers "
+                f"(protocol {proto}): identifying the arm, with groups held out to validate "
+                f"it, needs at least {min_groups} groups; run protocols/identification.yaml "
+                "(--tracker fake on the fake rig) or import its markers",
+                file=str(path),
+            )
         raise InputError(
             f"no captures with markers in the log (protocol {proto}): the fit needs capture "
             "marks (or sweep points) with every segment-end marker; run "
