@@ -17,7 +17,7 @@ alternating, best of ``--repeat``:
 
     armctl replay LOG --predict-only --arm ARM --out X --json       samples/s
     armctl analyze LOG --json                                       samples/s
-    armctl calibrate LOG -o X --json                                samples/s
+    armctl calibrate LOG -o X --json [--method tables]              samples/s
     armctl predict --pressures 40,0,0,0,50,0 --json                 s, vs python -c "import numpy"
 
     .venv/bin/python benchmarks/bench_speed.py [--before main] [--minutes 60] [--repeat 2]
@@ -289,7 +289,11 @@ def main() -> int:
             str(logs[tag]),
             "-o",
             str(tmp / f"cal-{tag}.yaml"),
+            "--force",
             "--json",
+            # the Fig. 5 tables path, what older trees' calibrate does (the marker fit of issue
+            # 19 is timed by bench_identify.py)
+            *(["--method", "tables"] if tag == "after" or args.quick else []),
         ],
     }
     wanted = set(args.commands.split(","))

@@ -49,6 +49,7 @@ def synthetic_log(
     max_pressure_kpa: float = 100.0,
     shape: str = "sine",
     measured: bool = True,
+    chunk_size: int = 1024 * 1024,
 ) -> np.ndarray:
     """A run-shaped log written with the LogWriter: commands (a slow multi-channel sine faded in
     from 0 kPa over 2 s, or ramped blocks),
@@ -81,7 +82,7 @@ def synthetic_log(
     period = 1e9 / rate_hz
     mono = (t0 + k * period + rng.integers(0, jitter_ns + 1, n_samples)).astype(np.int64)
     wall0 = 1_700_000_000_000_000_000
-    w = LogWriter(path)
+    w = LogWriter(path, chunk_size=chunk_size)
     # the pressure topics as a run writes them (log format 2: binary records)
     lay_cmd, lay_meas = topics.pressure_command(n_channels), topics.pressure_measured(n_channels)
     w.register_layout("/pressure/command", lay_cmd)

@@ -19,7 +19,8 @@ from armctl.runner.clock import VirtualClock
 @pytest.fixture(scope="module")
 def complete(tmp_path_factory: pytest.TempPathFactory) -> Path:
     p = tmp_path_factory.mktemp("corrupt") / "full.mcap"
-    synthetic_log(p, n_samples=6000, shape="steps", measured=False)
+    # several chunks, so that a cut leaves some complete ones
+    synthetic_log(p, n_samples=6000, shape="steps", measured=False, chunk_size=64 * 1024)
     return p
 
 
