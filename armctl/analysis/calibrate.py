@@ -35,39 +35,16 @@ def ident_from_log(
     """Identification data from a log's markers. Returns (IdentRecord, warnings). ``log``:
     the log already opened and not read yet (see :func:`armctl.analysis.logdata.load_run`)."""
     from armctl.analysis.calibration_fit import IdentRecord
-    from armctl.analysis.logdata import TOPIC_MARKERS, load_run
-    from armctl.analysis.marker_lengths import segment_marker_names, solve_lengths_batch
-    from armctl.analysis.trial_windows import Window, tracker_period_samples, trial_windows
+    from armctl.analysis.marker_lengths import solve_lengths_batch
+    from armctl.analysis.trial_windows import Window, marker_run
 
     # the commands, steps, captures and markers: the measured pressures play no part
-    data, opened = load_run(path, want_state=False, want_measured=False, log=log)
-    warnings = list(data.notes)
-    if data.truncated:
-        warnings.append(f"the log is truncated ({data.error}); used what was read")
+    mr = marker_run(
+        path, arm, window_s, log=log, want_measured=False, need="needed to derive chamber "
+        "lengths"
+    )  # fmt: skip
+    data, warnings, names, windows = mr.data, mr.warnings, mr.marker_names, mr.windows
     n_seg = int(arm.n_segments)
-    if data.n_channels != int(arm.n_chambers):
-        raise InputError(
-            f"the log drives {data.n_channels} chambers but the arm has {arm.n_chambers}",
-            field="--arm",
-        )
-    names = segment_marker_names(n_seg)
-    missing = [n for n in names if n not in data.markers]
-    if missing:
-        raise InputError(
-            f"the log lacks marker(s) {', '.join(missing)} on /markers/measured (needed to "
-            "derive chamber lengths); import them with 'armctl import-markers'",
-            file=str(path),
-        )
-    n_total = int(data.command.sample[-1]) + 1
-    info = opened.topics().get(TOPIC_MARKERS)
-    period = tracker_period_samples(
-        data.markers[names[-1]],
-        data.rate_hz,
-        (info.metadata or {}).get("rate_hz") if info is not None else None,
-    )
-    windows = trial_windows(
-        data.steps, data.captures, data.rate_hz, n_total, window_s, min_samples=period
-    )
     win = max(1, int(round(window_s * data.rate_hz)))
     # rest windows: the last window_s of every rest phase
     steps = data.steps

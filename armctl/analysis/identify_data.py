@@ -80,38 +80,14 @@ def captures_from_log(
     """(Captures, warnings) from a log with segment-end markers (see the module doc);
     InputError when fewer than ``min_groups`` capture groups have markers."""
     from armctl.analysis.location_error import Trial, group_key, group_name
-    from armctl.analysis.logdata import TOPIC_MARKERS, load_run
-    from armctl.analysis.marker_lengths import segment_marker_names
-    from armctl.analysis.trial_windows import assign_chambers, tracker_period_samples, trial_windows
+    from armctl.analysis.trial_windows import assign_chambers, marker_run
 
-    data, opened = load_run(path, want_state=False, want_measured=True, log=log)
-    warnings = list(data.notes)
-    if data.truncated:
-        warnings.append(f"the log is truncated ({data.error}); used what was read")
+    mr = marker_run(
+        path, arm, window_s, log=log, want_measured=True, need="the fit needs every segment-end "
+        "marker"
+    )  # fmt: skip
+    data, warnings, names, windows = mr.data, mr.warnings, mr.marker_names, mr.windows
     n_seg = int(arm.n_segments)
-    if data.n_channels != int(arm.n_chambers):
-        raise InputError(
-            f"the log drives {data.n_channels} chambers but the arm has {arm.n_chambers}",
-            field="--arm",
-        )
-    names = segment_marker_names(n_seg)
-    missing = [n for n in names if n not in data.markers]
-    if missing:
-        raise InputError(
-            f"the log lacks marker(s) {', '.join(missing)} on /markers/measured (the fit needs "
-            "every segment-end marker); import them with 'armctl import-markers'",
-            file=str(path),
-        )
-    n_total = int(data.command.sample[-1]) + 1 if len(data.command) else 0
-    info = opened.topics().get(TOPIC_MARKERS)
-    period = tracker_period_samples(
-        data.markers[names[-1]],
-        data.rate_hz,
-        (info.metadata or {}).get("rate_hz") if info is not None else None,
-    )
-    windows = trial_windows(
-        data.steps, data.captures, data.rate_hz, n_total, window_s, min_samples=period
-    )
     ch_names = (data.metadata.get("run", {}).get("channels") or "").split(",")
     if len(ch_names) != data.n_channels:
         ch_names = list(arm.chamber_names)

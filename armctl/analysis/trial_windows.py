@@ -226,3 +226,56 @@ def assign_chambers(
             known = [v for v in w.levels_kpa if np.isfinite(v)]
             w.level_kpa = max(known) if known else 0.0
             w.level_tagged = False
+
+
+@dataclass
+class MarkerRun:
+    """A run log read for a marker-based analysis: its data, the open reader, what to warn
+    about, the segment-end marker names and the capture windows."""
+
+    data: Any  # armctl.analysis.logdata.RunData
+    log: Any  # armctl.log.reader.Log
+    warnings: list[str]
+    marker_names: list[str]
+    windows: list[Any]
+
+
+def marker_run(
+    path: Any, arm: Any, window_s: float, *, log: Any = None, want_measured: bool, need: str
+) -> MarkerRun:
+    """Read ``path`` for an analysis that needs every segment-end marker (calibrate's two
+    methods): the chamber count checked against ``arm``, the markers present (else an
+    InputError saying what they are ``need``-ed for), the capture windows at the tracker's
+    rate."""
+    from armctl.analysis.logdata import TOPIC_MARKERS, load_run
+    from armctl.analysis.marker_lengths import segment_marker_names
+    from armctl.errors import InputError
+
+    data, opened = load_run(path, want_state=False, want_measured=want_measured, log=log)
+    warnings = list(data.notes)
+    if data.truncated:
+        warnings.append(f"the log is truncated ({data.error}); used what was read")
+    if data.n_channels != int(arm.n_chambers):
+        raise InputError(
+            f"the log drives {data.n_channels} chambers but the arm has {arm.n_chambers}",
+            field="--arm",
+        )
+    names = segment_marker_names(int(arm.n_segments))
+    missing = [n for n in names if n not in data.markers]
+    if missing:
+        raise InputError(
+            f"the log lacks marker(s) {', '.join(missing)} on /markers/measured ({need}); "
+            "import them with 'armctl import-markers'",
+            file=str(path),
+        )
+    n_total = int(data.command.sample[-1]) + 1 if len(data.command) else 0
+    info = opened.topics().get(TOPIC_MARKERS)
+    period = tracker_period_samples(
+        data.markers[names[-1]],
+        data.rate_hz,
+        (info.metadata or {}).get("rate_hz") if info is not None else None,
+    )
+    windows = trial_windows(
+        data.steps, data.captures, data.rate_hz, n_total, window_s, min_samples=period
+    )
+    return MarkerRun(data, opened, warnings, names, windows)
