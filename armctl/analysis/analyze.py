@@ -72,8 +72,8 @@ def analyze_log(
     ``paper`` adds the paper's reported Fig. 6 values to the plot when they apply."""
     from armctl.analysis.fig6_plot import paper_comparable, plot_groups
     from armctl.analysis.location_error import summarize_trials, trials_from_arrays
-    from armctl.analysis.logdata import TOPIC_MARKERS, load_run
-    from armctl.analysis.trial_windows import assign_chambers, trial_windows
+    from armctl.analysis.logdata import load_run
+    from armctl.analysis.trial_windows import assign_chambers, run_windows
     from armctl.outputs import PLOT_SUFFIXES, check_output
 
     if plot is not None:
@@ -98,15 +98,8 @@ def analyze_log(
     n_seg = len(data.predicted_ends) or None
     if marker not in data.markers:
         raise _marker_error(marker, list(data.markers), n_seg, str(path))
-    n_total = int(data.command.sample[-1]) + 1 if len(data.command) else 0
     mk = data.markers[marker]
-    info = log.topics().get(TOPIC_MARKERS)
-    period = tracker_period_samples(
-        mk, data.rate_hz, (info.metadata or {}).get("rate_hz") if info is not None else None
-    )
-    windows = trial_windows(
-        data.steps, data.captures, data.rate_hz, n_total, window_s, min_samples=period
-    )
+    windows, period = run_windows(data, log, mk, window_s)
     if not windows:
         raise InputError(
             "nothing to analyse: the log has no capture marks and no hold steps with a "

@@ -110,8 +110,8 @@ def compare_arms(
         group_stats,
         trials_from_arrays,
     )
-    from armctl.analysis.logdata import TOPIC_MARKERS, load_run
-    from armctl.analysis.trial_windows import assign_chambers, tracker_period_samples, trial_windows
+    from armctl.analysis.logdata import load_run
+    from armctl.analysis.trial_windows import assign_chambers, run_windows
 
     t0 = time.perf_counter()
     if not (np.isfinite(window_s) and window_s > 0):
@@ -129,15 +129,8 @@ def compare_arms(
     n_seg = int(loaded[0][1].n_segments)
     if marker not in data.markers or (end is not None and not 1 <= int(end.group(1)) < n_seg):
         raise _marker_error(marker, list(data.markers), n_seg, str(path))
-    n_total = int(data.command.sample[-1]) + 1 if len(data.command) else 0
     mk = data.markers[marker]
-    info = log.topics().get(TOPIC_MARKERS)
-    period = tracker_period_samples(
-        mk, data.rate_hz, (info.metadata or {}).get("rate_hz") if info is not None else None
-    )
-    windows = trial_windows(
-        data.steps, data.captures, data.rate_hz, n_total, window_s, min_samples=period
-    )
+    windows, period = run_windows(data, log, mk, window_s)
     if not windows:
         raise InputError(
             "nothing to compare: the log has no capture marks and no hold steps with a "

@@ -418,8 +418,10 @@ def _load_run(
         except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
             bad += 1
     steps, captures = [], []
-    for dest, topic, check in ((steps, TOPIC_STEP, shapes.step), (captures, TOPIC_CAPTURE,
-                                                                   shapes.capture)):
+    for dest, topic, check in (
+        (steps, TOPIC_STEP, shapes.step),
+        (captures, TOPIC_CAPTURE, shapes.capture),
+    ):
         for o in decoded(topic)[1]:
             try:
                 dest.append(check(o))

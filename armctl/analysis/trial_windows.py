@@ -247,7 +247,7 @@ def marker_run(
     methods): the chamber count checked against ``arm``, the markers present (else an
     InputError saying what they are ``need``-ed for), the capture windows at the tracker's
     rate."""
-    from armctl.analysis.logdata import TOPIC_MARKERS, load_run
+    from armctl.analysis.logdata import load_run
     from armctl.analysis.marker_lengths import segment_marker_names
     from armctl.errors import InputError
 
@@ -268,14 +268,22 @@ def marker_run(
             "import them with 'armctl import-markers'",
             file=str(path),
         )
+    windows, _ = run_windows(data, opened, data.markers[names[-1]], window_s)
+    return MarkerRun(data, opened, warnings, names, windows)
+
+
+def run_windows(data: Any, log: Any, markers: Any, window_s: float) -> tuple[list[Any], int]:
+    """(capture windows, tracker period in samples) of a read run (``data``: RunData,
+    ``log``: its reader), each window long enough to hold samples of ``markers`` (a Series)
+    at the tracker's rate."""
+    from armctl.analysis.logdata import TOPIC_MARKERS
+
     n_total = int(data.command.sample[-1]) + 1 if len(data.command) else 0
-    info = opened.topics().get(TOPIC_MARKERS)
+    info = log.topics().get(TOPIC_MARKERS)
     period = tracker_period_samples(
-        data.markers[names[-1]],
-        data.rate_hz,
-        (info.metadata or {}).get("rate_hz") if info is not None else None,
+        markers, data.rate_hz, (info.metadata or {}).get("rate_hz") if info is not None else None
     )
     windows = trial_windows(
         data.steps, data.captures, data.rate_hz, n_total, window_s, min_samples=period
     )
-    return MarkerRun(data, opened, warnings, names, windows)
+    return windows, period
