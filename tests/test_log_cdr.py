@@ -163,3 +163,22 @@ def test_format_1_logs_give_the_same_columns(tmp_path: Path) -> None:
     np.testing.assert_allclose(t["kpa"][first], data.measured.values, rtol=0, atol=0)
     c = log.table("/pressure/command")
     assert (c["step_index"] == -1).sum() == 1  # the final safe-state zeros
+
+
+def test_a_chunk_zstd_cannot_shrink_is_stored_uncompressed(tmp_path: Path) -> None:
+    lay = cdr.Layout("t/msg/Noise", (cdr.Field("noise", "uint8", 20_000),))
+    rng = np.random.default_rng(3)
+    noise = rng.integers(0, 256, (40, 20_000), dtype=np.uint8)  # a chunk a message
+    p = tmp_path / "noise.mcap"
+    w = LogWriter(p, chunk_size=8192)
+    w.register_layout("/noise", lay)
+    w.register("/log", "foxglove.Log")
+    for i, row in enumerate(noise):
+        w.write_encoded("/noise", lay.pack(noise=row), i)
+    w.close({"exit_code": "0"})
+    log = open_log(p)
+    assert {c.compression for c in log._summary.chunk_indexes} == {""}  # never inflated
+    assert np.array_equal(log.table("/noise")["noise"], noise)
+    with open(p, "rb") as f:  # mcap's own reader, CRCs checked
+        got = [m.data for _s, _c, m in make_reader(f).iter_messages()]
+    assert len(got) == 40 and all(len(d) == lay.length for d in got)

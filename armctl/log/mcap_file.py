@@ -334,17 +334,21 @@ class McapFileWriter:
         ):
             self._emit_pending()
 
-    def _pack(self, pieces: list[Any]) -> tuple[Any, int]:
-        """(stored bytes, crc32 of the records) of a chunk's records, given in pieces."""
+    def _pack(self, pieces: list[Any]) -> tuple[Any, int, str]:
+        """(stored bytes, crc32 of the records, compression) of a chunk's records, given in
+        pieces. A chunk zstd does not make smaller is stored uncompressed (compression "")."""
         # one piece: zstd's one-shot path (streaming pieces costs 15 % more than a copy)
         data = pieces[0] if len(pieces) == 1 else b"".join(pieces)
         crc = crc32(data)
         if self._compression != "zstd":
-            return data, crc
+            return data, crc, ""
         comp = getattr(self._local, "zstd", None)
         if comp is None:
             comp = self._local.zstd = self._zstd.ZstdCompressor(compression_params=self._params)
-        return comp.compress(data), crc
+        packed = comp.compress(data)
+        if len(packed) >= len(data):
+            return data, crc, ""
+        return packed, crc, "zstd"
 
     def _emit_pending(self) -> None:
         cid, size, index, fut = self._pending.popleft()
@@ -367,12 +371,14 @@ class McapFileWriter:
         while self._pending:
             self._emit_pending()
 
-    def _emit_chunk(self, cid: int, size: int, index: Any, packed: tuple[Any, int]) -> None:
+    def _emit_chunk(
+        self, cid: int, size: int, index: Any, packed: tuple[Any, int, str]
+    ) -> None:
         """The Chunk record (its header packed here, the data written as it is) and its
         MessageIndex record."""
-        data, crc = packed
+        data, crc, compression = packed
         start, end = int(index[:, 0].min()), int(index[:, 0].max())
-        comp = self._compression.encode()
+        comp = compression.encode()
         head = _CHUNK_HEAD.pack(
             0x06, 8 + 8 + 8 + 4 + 4 + len(comp) + 8 + len(data), start, end, size, crc,
             len(comp),
@@ -396,7 +402,7 @@ class McapFileWriter:
                 chunk_length=chunk_length,
                 message_index_offsets={cid: index_start},
                 message_index_length=len(rec),
-                compression=self._compression,
+                compression=compression,
                 compressed_size=len(data),
                 uncompressed_size=size,
             )
