@@ -264,3 +264,31 @@ def injected_log(
             si += 1
     w.close({"exit_code": "0", "reason": "done"})
     return truth
+
+
+# the paper's II.C.1 identification design (the Fig. 5 tables are fitted from it; the shipped
+# protocols/identification.yaml identifies the whole arm for `calibrate --method markers`)
+PAPER_IDENTIFICATION = """\
+name: identification
+description: the paper's II.C.1 pressure-length identification (Fig. 5)
+rate_hz: 100
+limits: {max_pressure_kpa: 100, max_slew_kpa_s: 50}
+steps:
+  - kind: vent
+    label: start vented
+  - kind: hold
+    label: rest before the sweep
+    duration_s: 2.0
+  - kind: sweep
+    name: identification
+    segments: [1, 2]
+    segment_chambers: [1]
+    levels_kpa: [40, 50, 60, 70, 80]
+    repetitions: 5
+    order: [group, level, repetition]
+    rise_s: 2.0
+    settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}
+    hold_s: 1.0
+    vent_s: 2.0
+    rest_s: 2.0
+"""

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _analysis_helpers import run_protocol
+from _analysis_helpers import PAPER_IDENTIFICATION, run_protocol
 from hypothesis import given
 from hypothesis import strategies as st
 
@@ -36,32 +36,6 @@ def test_isotonic_is_monotone_and_optimal(y: list[float]) -> None:
             assert np.sum((g - y_a) ** 2) >= np.sum((f - y_a) ** 2) - 1e-9
 
 
-PAPER_IDENTIFICATION = """\
-name: identification
-description: the paper's II.C.1 pressure-length identification (Fig. 5)
-rate_hz: 100
-limits: {max_pressure_kpa: 100, max_slew_kpa_s: 50}
-steps:
-  - kind: vent
-    label: start vented
-  - kind: hold
-    label: rest before the sweep
-    duration_s: 2.0
-  - kind: sweep
-    name: identification
-    segments: [1, 2]
-    segment_chambers: [1]
-    levels_kpa: [40, 50, 60, 70, 80]
-    repetitions: 5
-    order: [group, level, repetition]
-    rise_s: 2.0
-    settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}
-    hold_s: 1.0
-    vent_s: 2.0
-    rest_s: 2.0
-"""
-# the paper's design (the shipped protocols/identification.yaml identifies the whole arm for
-# `calibrate --method markers`; the Fig. 5 tables are fitted from this one)
 
 
 def _ident_from_arm(arm, levels, reps, noise, rng) -> IdentRecord:  # noqa: ANN001
