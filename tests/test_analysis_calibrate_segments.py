@@ -18,7 +18,6 @@ from armctl.errors import InputError
 from armctl.model import load_arm
 
 
-
 @pytest.fixture(scope="module")
 def seg1_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """protocols/identification.yaml reduced to segment 1 (two levels, one repetition)."""

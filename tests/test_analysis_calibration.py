@@ -36,8 +36,6 @@ def test_isotonic_is_monotone_and_optimal(y: list[float]) -> None:
             assert np.sum((g - y_a) ** 2) >= np.sum((f - y_a) ** 2) - 1e-9
 
 
-
-
 def _ident_from_arm(arm, levels, reps, noise, rng) -> IdentRecord:  # noqa: ANN001
     seg, ch, p, ls, rep = [], [], [], [], []
     for s in (1, 2):
