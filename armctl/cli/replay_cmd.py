@@ -49,9 +49,9 @@ def _human(rep: dict[str, Any], con: Any) -> None:
         step = lim.get("max_step_kpa")
         con.print(
             f"  peak slew kPa/s {', '.join(f'{v:g}' for v in rep['peak_slew_kpa_s'])} "
-            f"(venting excepted) at time scale {rep['protocol_time_scale']:g}; limit "
-            f"{lim['max_slew_kpa_s']:g} kPa/s ({lim['max_slew_from']})"
-            + (f", set jumps up to {step:g} kPa" if step else "")
+            f"(venting{' and set jumps' if step else ''} excepted) at time scale "
+            f"{rep['protocol_time_scale']:g}; limit {lim['max_slew_kpa_s']:g} kPa/s "
+            f"({lim['max_slew_from']})" + (f", set jumps up to {step:g} kPa" if step else "")
         )
         con.print("  envelope: every replayed sample is inside (pressure, slew, step, range)")
         print_warnings(con, rep.get("warnings"))

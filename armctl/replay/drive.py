@@ -300,7 +300,9 @@ def check_envelope(plan: dict[str, Any], backend: str, arm: Any) -> None:
         )
     plan["envelope"] = env
     plan["protocol_time_scale"] = tau
-    plan["peak_slew_kpa_s"] = ev.peak_slew(sched).tolist()
+    plan["peak_slew_kpa_s"] = ev.peak_slew(
+        sched, exempt_jumps=env.max_step_kpa is not None
+    ).tolist()
     if tau < 1.0:
         plan["warnings"].append(
             f"the recorded motion runs at time scale {tau:g} ({1 / tau:.3g}x faster than its "

@@ -108,11 +108,18 @@ def slew_per_segment(schedule: Schedule) -> np.ndarray:
     return d * float(schedule.rate_hz)
 
 
-def peak_slew(schedule: Schedule, exempt_vent: bool = True) -> np.ndarray:
-    """(n_ch,) the largest replayed slew per chamber (kPa/s), venting excluded if asked."""
+def peak_slew(schedule: Schedule, exempt_jumps: bool = False) -> np.ndarray:
+    """(n_ch,) the largest replayed slew per chamber (kPa/s) of what the slew limit judges:
+    venting left out, and one-sample ``set`` jumps too when ``exempt_jumps`` (a protocol with
+    ``max_step_kpa``, which bounds them instead)."""
     sl = slew_per_segment(schedule)
-    if exempt_vent and len(sl):
-        keep = np.array([s.kind != "vent" for s in schedule.segments])
+    if len(sl):
+        keep = np.array(
+            [
+                s.kind != "vent" and not (exempt_jumps and s.kind == "set" and s.n_samples == 1)
+                for s in schedule.segments
+            ]
+        )
         sl = sl[keep]
     return sl.max(axis=0) if len(sl) else np.zeros(schedule.n_channels)
 
