@@ -71,3 +71,11 @@ class WriteError(ArmctlError):
 
 class InterlockError(ArmctlError):
     """A measured value crossed a safety limit during a run."""
+
+
+class RunAborted(ArmctlError):
+    """An observer or the log thread reported a fault: the run stops through the safe state."""
+
+
+class LogWriteFailed(ArmctlError):
+    """The log could not be written (disk full, file-size limit, I/O error)."""

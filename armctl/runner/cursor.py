@@ -24,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from armctl.errors import RunAborted
 from armctl.protocol.schedule import Schedule, Segment
 
 
@@ -107,8 +108,6 @@ class ScheduleCursor:
         live = getattr(seg, "live", None)
         done = j >= seg.n_samples or (live is not None and live.done)
         if done and live is not None and not live.done:
-            from armctl.runner.engine import RunAborted
-
             raise RunAborted(f"{seg.label}: not done within {seg.n_samples} samples")
         event: Any = None
         tol = seg.settle_tol_kpa

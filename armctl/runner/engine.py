@@ -30,7 +30,7 @@ import socket
 import sys
 import time
 import traceback
-from collections.abc import Callable, Iterable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -47,6 +47,8 @@ from armctl.errors import (
     BackendError,
     InputError,
     InterlockError,
+    LogWriteFailed,
+    RunAborted,
 )
 from armctl.hal.base import Paced, PressureBackend
 from armctl.protocol.schedule import Schedule
@@ -58,70 +60,11 @@ from armctl.runner.logthread import LogThread, ProgressInfo
 from armctl.runner.messages import Capture, Event, Final, Kind, Sample, Step
 from armctl.runner.observers import Observer, RunClock, RunContext
 from armctl.runner.publish import PREDICTION_RATE_HZ, Publisher, channel_names
+from armctl.runner.realtime import raise_helper_threads, realtime_priority, restore_threads
 from armctl.runner.result import RunResult
 from armctl.runner.signals import RunInterrupted, SignalGuard
 
 SWITCH_INTERVAL_S = 0.0001  # GIL hand-over while running (the default 5 ms would wreck p99)
-
-
-class RunAborted(ArmctlError):
-    """An observer or the log thread reported a fault: the run stops through the safe state."""
-
-
-class LogWriteFailed(ArmctlError):
-    """The log could not be written (disk full, file-size limit, I/O error)."""
-
-
-@contextlib.contextmanager
-def realtime_priority(enabled: bool, priority: int = 50) -> Iterator[str | None]:
-    """SCHED_FIFO for the calling thread while inside (Linux; needs CAP_SYS_NICE or root).
-    Yields None on success or when not asked, else a note saying why it was not applied."""
-    if not enabled:
-        yield None
-        return
-    setter = getattr(os, "sched_setscheduler", None)
-    if setter is None or not hasattr(os, "SCHED_FIFO"):
-        yield "realtime priority is not available on this platform"
-        return
-    try:
-        old_policy, old_param = os.sched_getscheduler(0), os.sched_getparam(0)
-        prio = min(priority, os.sched_get_priority_max(os.SCHED_FIFO))
-        setter(0, os.SCHED_FIFO, os.sched_param(prio))
-    except OSError as e:
-        yield f"realtime priority refused by the OS ({e.strerror or e})"
-        return
-    try:
-        yield None
-    finally:
-        with contextlib.suppress(OSError):
-            setter(0, old_policy, old_param)
-
-
-def raise_helper_threads(priority: int = 10) -> list[tuple[int, int, Any]]:
-    """SCHED_FIFO ``priority`` for every other thread of this process (log flusher, camera
-    and tracker threads): a helper preempted while holding the interpreter lock would stall
-    the real-time loop (priority inversion). Returns what :func:`restore_threads` needs."""
-    import threading
-
-    changed: list[tuple[int, int, Any]] = []
-    me = threading.get_ident()
-    for t in threading.enumerate():
-        tid = getattr(t, "native_id", None)
-        if tid is None or t.ident == me or t.name == "armctl-run-log":
-            continue
-        try:
-            old = (os.sched_getscheduler(tid), os.sched_getparam(tid))
-            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
-        except (OSError, AttributeError):
-            continue
-        changed.append((tid, *old))
-    return changed
-
-
-def restore_threads(changed: list[tuple[int, int, Any]]) -> None:
-    for tid, policy, param in changed:
-        with contextlib.suppress(OSError):  # the thread may be gone
-            os.sched_setscheduler(tid, policy, param)
 
 
 def _check_compatible(schedule: Schedule, backend: PressureBackend, arm: Any) -> None:

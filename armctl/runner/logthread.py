@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from armctl.runner.messages import Kind
+from armctl.runner.realtime import LOG_THREAD_NAME, realtime_priority
 
 _STOP = object()
 
@@ -73,7 +74,7 @@ class LogThread:
         self.predictions_dropped = 0
         self.items = 0
         self.max_backlog_seen = 0
-        self._thread = threading.Thread(target=self._run, name="armctl-run-log", daemon=True)
+        self._thread = threading.Thread(target=self._run, name=LOG_THREAD_NAME, daemon=True)
         self._label = ""
         self._step_index = -1
         self._t_first: int | None = None
@@ -133,8 +134,6 @@ class LogThread:
     # ------------------------------------------------------------------ the thread
     def _run(self) -> None:
         if self.realtime:
-            from armctl.runner.engine import realtime_priority
-
             # below the loop's priority, above everything else: a log thread preempted while
             # holding the GIL would stall the loop (priority inversion)
             self._rt = realtime_priority(True, priority=self.realtime_priority)

@@ -31,6 +31,7 @@ from armctl.log import foxglove as fx
 from armctl.log import topics as lt
 from armctl.log.cdr import HEADER
 from armctl.predict import PREDICTION_TOPICS, VISUAL_RATE_HZ, Predictor, channel_names
+from armctl.runner.messages import Kind
 
 PREDICTION_RATE_HZ = 100.0  # default cap on prediction messages (every sample up to it)
 
@@ -244,12 +245,10 @@ class Publisher:
     # ------------------------------------------------------------------ without the thread
     def handle_direct(self, item: tuple, run_clock: Any) -> None:
         """Write one log-thread item from the calling thread (when the thread is gone)."""
-        from armctl.runner.logthread import LogThread
-
         kind = item[0]
-        if kind == LogThread.EVENT:
+        if kind == Kind.EVENT:
             _, sample, t, name, level, msg = item
             self.event(t, run_clock, sample, name, level, msg)
-        elif kind == LogThread.FINAL:
+        elif kind == Kind.FINAL:
             _, sample, t, zeros = item
             self.write_final(sample, t, run_clock.wall_ns(t), zeros)
