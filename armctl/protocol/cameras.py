@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from armctl.errors import InputError
-from armctl.protocol.loader import ProtocolFile
+from armctl.protocol.protocol_file import ProtocolFile
 from armctl.yamlio import _fmt_loc
 
 _AFTER = " (after --camera-opt)"

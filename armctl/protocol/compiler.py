@@ -35,7 +35,6 @@ import numpy as np
 
 from armctl.errors import InputError
 from armctl.protocol import chambers as ch
-from armctl.protocol.loader import ProtocolFile
 from armctl.protocol.models import (
     MAX_RATE_HZ,
     CaptureStep,
@@ -49,6 +48,7 @@ from armctl.protocol.models import (
     SweepStep,
     VentStep,
 )
+from armctl.protocol.protocol_file import ProtocolFile
 from armctl.protocol.schedule import SETTLE_FILTER_S, Schedule, Segment
 from armctl.yamlio import Loc, _fmt_loc
 

@@ -8,7 +8,6 @@ ranges, limits) happen in :func:`armctl.protocol.compiler.compile_protocol`.
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +15,7 @@ from pydantic import ValidationError
 
 from armctl.errors import InputError
 from armctl.protocol import chambers as ch
+from armctl.protocol.cameras import check_options_syntax
 from armctl.protocol.models import (
     Protocol,
     RampStep,
@@ -25,63 +25,14 @@ from armctl.protocol.models import (
     SweepStep,
     VentStep,
 )
+from armctl.protocol.protocol_file import ProtocolFile, where
 from armctl.yamlio import (
     Loc,
     _clean_loc,
-    _fmt_loc,
-    locate,
     parse_yaml,
     read_yaml_file,
     validation_error,
 )
-
-
-@dataclass
-class ProtocolFile:
-    model: Protocol
-    path: Path
-    text: str
-    marks: dict[Loc, tuple[int, int]] = field(repr=False, default_factory=dict)
-    data: Any = field(repr=False, default=None)  # the parsed YAML (plain Python)
-
-    @property
-    def file(self) -> str:
-        return str(self.path)
-
-    def where(self, loc: Loc) -> tuple[int | None, int | None]:
-        """(line, column) of a field path, or of its nearest enclosing node."""
-        return where(tuple(loc), self.marks, self.data)
-
-    def error(self, message: str, loc: Loc) -> InputError:
-        line, col = self.where(loc)
-        return InputError(
-            message, file=self.file, line=line, column=col, field=_fmt_loc(loc) or None
-        )
-
-    def resolve_path(self, rel: str) -> Path:
-        """A path written in the protocol, relative to the protocol file's directory."""
-        p = Path(rel).expanduser()
-        return p if p.is_absolute() else (self.path.parent / p)
-
-
-def _value_at(data: Any, loc: Loc) -> Any:
-    cur = data
-    for part in loc:
-        in_dict = isinstance(cur, dict) and part in cur
-        in_list = isinstance(cur, list) and isinstance(part, int) and 0 <= part < len(cur)
-        if in_dict or in_list:
-            cur = cur[part]
-        else:
-            return None
-    return cur
-
-
-def where(loc: Loc, marks: dict[Loc, tuple[int, int]], data: Any) -> tuple[int | None, int | None]:
-    """Like :func:`armctl.yamlio.locate`, but a mapping or list value written under its key
-    (``settle:`` then an indented block) is located at its key, where a reader looks."""
-    if loc and (*loc, "__key__") in marks and isinstance(_value_at(data, loc), (dict, list)):
-        return marks[(*loc, "__key__")]
-    return locate(loc, marks)
 
 
 def _validate(data: Any, marks: dict[Loc, tuple[int, int]], file: str) -> Protocol:
@@ -126,8 +77,6 @@ def check_syntax(pf: ProtocolFile) -> None:
                     ch.parse_group_key(key, (*loc, "levels_kpa", key))
     except ch.SpecError as e:
         raise pf.error(e.message, e.loc) from None
-    from armctl.protocol.cameras import check_options_syntax  # imports this module
-
     check_options_syntax(pf)
 
 
