@@ -18,6 +18,7 @@ import numpy as np
 
 from armctl.errors import InputError
 from armctl.vision.blobs import MarkerFile, detect_blobs
+from armctl.vision.scene import SCENE_TOPIC, annotations, marker_scene
 from armctl.vision.triangulate import Stereo
 
 
@@ -330,8 +331,6 @@ def track_log(
     cmd = data.command
     wall_offset = int(np.median(cmd.log_time_ns - cmd.t_mono_ns)) if len(cmd) else 0
     msgs: list[tuple[int, bytes]] = []
-    from armctl.vision.live import SCENE_TOPIC, annotations, marker_scene
-
     scale = _preview_scale(log, lf)
     notes: dict[str, tuple[str, list[tuple[int, bytes]]]] = {
         f"/camera/{n}/annotations": ("foxglove.ImageAnnotations", []) for n in lf.cameras
