@@ -19,6 +19,8 @@ import weakref
 
 import numpy as np
 
+from armctl.model.ik_search import StartTable, _cloud, _lm
+
 CANDIDATES = 512  # nearest cloud samples considered for extra starts ...
 LOW_STARTS = 6  # ... of which this many with the lowest total pressure are tried
 SPARSE_SAMPLES = 32768
@@ -40,8 +42,6 @@ def sparse_pressures(arm, n: int = SPARSE_SAMPLES, seed: int = 11) -> np.ndarray
 
 
 def _sparse(arm):
-    from armctl.model.ik import StartTable
-
     t = _SPARSE.get(arm)
     if t is None:
         t = _SPARSE[arm] = StartTable(arm, pressures=sparse_pressures(arm))
@@ -90,8 +90,6 @@ def _snap(sa, target: np.ndarray, q: list[float], tip, err: float, tol_mm: float
 def least_pressure(arm, first, search, max_iter: int):
     """The min-pressure answer from the ``any`` answer ``first`` (an IKResult) and the
     ``_Search`` that found it."""
-    from armctl.model.ik import _cloud, _lm
-
     if not first.reachable:
         return dataclasses.replace(first, objective="min-pressure")
     lo, hi = arm.pressure_range_kpa()
