@@ -7,7 +7,6 @@ mcap) are imported inside the command so ``armctl`` starts fast.
 from __future__ import annotations
 
 import json
-import math
 import time
 from pathlib import Path
 from typing import Any
@@ -15,6 +14,7 @@ from typing import Any
 import typer
 
 from armctl.cli.common import JSON_HELP, emit, styled
+from armctl.log.meta_values import meta_value
 
 INFO_HELP = """Summarise an MCAP run log: duration, topics (schema, count, rate), protocol,
 backend, exit status, attachments and metadata.
@@ -39,29 +39,6 @@ def _int_or_none(text: str | None) -> int | None:
         return int(text) if text not in (None, "") else None
     except ValueError:
         return None
-
-
-def meta_value(text: str) -> Any:
-    """A metadata string as the JSON value it holds: the writer stores lists and dicts as
-    JSON text and numbers and booleans with str(); those come back as lists, dicts, numbers and
-    booleans (a number
-    only when it prints back exactly, so '007' or '1e3' stay strings); the rest stays text."""
-    if text in ("true", "false", "True", "False"):
-        return text.lower() == "true"
-    t = text.strip()
-    if t[:1] in ("[", "{"):
-        try:
-            return json.loads(t)
-        except ValueError:
-            return text
-    for kind in (int, float):
-        try:
-            v = kind(text)
-        except ValueError:
-            continue
-        if str(v) == text and (kind is int or math.isfinite(v)):
-            return v
-    return text
 
 
 def log_info(path: str | Path) -> dict[str, Any]:
