@@ -1,0 +1,178 @@
+"""The import graph of armctl/, read with ``ast``: no circles between modules, and nothing
+below armctl/cli/ imports armctl.cli.
+
+Every ``import`` and ``from ... import`` counts, at module level and inside functions alike
+(an import inside a function still ties the two modules together; it only hides the circle
+until the function runs). ``from pkg import name`` is an edge to ``pkg.name`` when that is a
+module, else to ``pkg`` (its ``__init__``). Imports under ``if TYPE_CHECKING:`` are left out:
+they never run.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import armctl
+
+PACKAGE = Path(armctl.__file__).parent
+
+
+def _module_name(path: Path) -> str:
+    parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+    if parts[-1] == "__init__":
+        parts.pop()
+    return ".".join(parts)
+
+
+MODULES = {_module_name(p): p for p in sorted(PACKAGE.rglob("*.py"))}
+
+
+def _type_checking_only(node: ast.AST) -> bool:
+    test = node.test if isinstance(node, ast.If) else None
+    return (isinstance(test, ast.Name) and test.id == "TYPE_CHECKING") or (
+        isinstance(test, ast.Attribute) and test.attr == "TYPE_CHECKING"
+    )
+
+
+def _runtime_nodes(node: ast.AST):
+    """Every node below ``node`` except the bodies of ``if TYPE_CHECKING:``."""
+    for child in ast.iter_child_nodes(node):
+        if _type_checking_only(child):
+            for other in child.orelse:  # type: ignore[attr-defined]
+                yield other
+                yield from _runtime_nodes(other)
+            continue
+        yield child
+        yield from _runtime_nodes(child)
+
+
+def imported_modules(name: str, path: Path) -> dict[str, int]:
+    """The armctl modules ``name`` imports -> the line of the first such import."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    package = name.split(".") if path.name == "__init__.py" else name.split(".")[:-1]
+    found: dict[str, int] = {}
+    for node in _runtime_nodes(tree):
+        targets: list[str] = []
+        if isinstance(node, ast.Import):
+            targets = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package[: len(package) - (node.level - 1)]
+                source = ".".join([*base, *([node.module] if node.module else [])])
+            else:
+                source = node.module or ""
+            targets = [
+                f"{source}.{a.name}" if f"{source}.{a.name}" in MODULES else source
+                for a in node.names
+            ]
+        for t in targets:
+            if t in MODULES and t != name:
+                found.setdefault(t, node.lineno)
+    return found
+
+
+GRAPH = {name: imported_modules(name, path) for name, path in MODULES.items()}
+
+
+def strongly_connected(graph: dict[str, dict[str, int]]) -> list[list[str]]:
+    """Tarjan's components of more than one module (each one holds a circle)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on_stack: set[str] = set()
+    out: list[list[str]] = []
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on_stack.add(v)
+        for w in graph[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on_stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on_stack.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return out
+
+
+def a_cycle(graph: dict[str, dict[str, int]], comp: list[str]) -> list[str]:
+    """One circle through the first module of ``comp``: a -> b -> ... -> a."""
+    members, start = set(comp), comp[0]
+    path, seen = [start], {start}
+
+    def walk(v: str) -> bool:
+        for w in sorted(graph[v]):
+            if w == start:
+                return True
+            if w in members and w not in seen:
+                seen.add(w)
+                path.append(w)
+                if walk(w):
+                    return True
+                path.pop()
+        return False
+
+    walk(start)
+    return [*path, start]
+
+
+def describe(graph: dict[str, dict[str, int]], cycle: list[str]) -> str:
+    hops = [f"{a} (line {graph[a][b]}) -> {b}" for a, b in zip(cycle, cycle[1:], strict=False)]
+    return "\n    ".join(hops)
+
+
+def test_the_graph_reader_sees_both_kinds_of_import() -> None:
+    # module level: the engine imports its cursor; inside a function: main imports typer's
+    # commands' common helpers (a start-up import of the CLI)
+    assert "armctl.runner.cursor" in GRAPH["armctl.runner.engine"]
+    assert "armctl.cli.common" in GRAPH["armctl.cli.main"]
+    # `from armctl.log import topics` names the module armctl.log.topics
+    assert "armctl.log.topics" in GRAPH["armctl.runner.publish"]
+
+
+def test_the_circle_finder_finds_a_circle() -> None:
+    graph = {"a": {"b": 1}, "b": {"c": 2}, "c": {"a": 3, "d": 4}, "d": {}}
+    comps = strongly_connected(graph)
+    assert comps == [["a", "b", "c"]]
+    assert a_cycle(graph, comps[0]) == ["a", "b", "c", "a"]
+    assert "c (line 3) -> a" in describe(graph, a_cycle(graph, comps[0]))
+
+
+def test_no_import_circles_between_modules() -> None:
+    comps = strongly_connected(GRAPH)
+    report = "\n".join(
+        f"  {len(c)} modules: {', '.join(c)}\n    {describe(GRAPH, a_cycle(GRAPH, c))}"
+        for c in comps
+    )
+    assert not comps, f"import circles in armctl/:\n{report}"
+
+
+def _in_cli(name: str) -> bool:
+    return name == "armctl.cli" or name.startswith("armctl.cli.")
+
+
+def test_nothing_below_cli_imports_cli() -> None:
+    # armctl/__main__.py (``python -m armctl``) is the command itself, above cli/
+    bad = [
+        f"{name} (line {line}) imports {target}"
+        for name, targets in GRAPH.items()
+        if not _in_cli(name) and name != "armctl.__main__"
+        for target, line in targets.items()
+        if _in_cli(target)
+    ]
+    assert not bad, "the library imports the CLI:\n  " + "\n  ".join(bad)
