@@ -33,7 +33,7 @@ import math
 import threading
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import orjson
 
@@ -96,14 +96,38 @@ def encode_message(obj: Any) -> bytes:
         return _ENCODER.encode(_finite(obj)).encode("utf-8")
 
 
-class _Channel:
-    __slots__ = ("id", "schema_name", "schema_data", "seq")
+@runtime_checkable
+class LogSink(Protocol):
+    """Something that sees what the log gets as it is written (:meth:`LogWriter.add_sink`;
+    the live view, :mod:`armctl.live`). Called from the writing thread, outside the writer's
+    lock; it must be quick and never block. A sink that raises is dropped (the log goes on)."""
 
-    def __init__(self, channel_id: int, schema_name: str, schema_data: bytes) -> None:
+    def on_channel(
+        self,
+        topic: str,
+        schema_name: str,
+        schema_encoding: str,
+        schema_data: bytes,
+        message_encoding: str,
+        metadata: dict[str, str],
+    ) -> None: ...
+
+    def on_message(self, topic: str, data: bytes, log_time_ns: int) -> None: ...
+
+    def on_close(self, status: dict[str, str]) -> None: ...
+
+
+class _Channel:
+    __slots__ = ("id", "schema_name", "schema_data", "seq", "info")
+
+    def __init__(
+        self, channel_id: int, schema_name: str, schema_data: bytes, info: tuple = ()
+    ) -> None:
         self.id = channel_id
         self.schema_name = schema_name
         self.schema_data = schema_data
         self.seq = 0
+        self.info = info  # (schema encoding, message encoding, metadata): for sinks
 
 
 class LogWriter:
@@ -157,6 +181,8 @@ class LogWriter:
         self.dropped_after_close = 0
         self.dropped_after_failure = 0
         self.failure: str | None = None  # why the log could not be written (sticky)
+        self._sinks: tuple[LogSink, ...] = ()
+        self.sink_failure: str | None = None  # why a sink was dropped
         self._stop = threading.Event()
         self._flusher = threading.Thread(
             target=self._flush_loop, name=f"armctl-log-flush:{self.path.name}", daemon=True
@@ -249,12 +275,39 @@ class LogWriter:
                     self._schemas[(schema_name, data)] = sid
                 meta = {str(k): str(v) for k, v in (metadata or {}).items()}
                 cid = self._writer.add_channel(topic, message_encoding, sid, meta)
-                self._channels[topic] = _Channel(cid, schema_name, data)
+                info = (schema_encoding, message_encoding, meta)
+                self._channels[topic] = _Channel(cid, schema_name, data, info)
                 self._file.flush()
             except OSError as e:
                 self._fail(e)
                 self._check_failed()
-            return cid
+        for sink in self._sinks:
+            try:
+                sink.on_channel(topic, schema_name, schema_encoding, data, *info[1:])
+            except Exception as e:  # noqa: BLE001 - a viewer never stops the log
+                self._drop_sink(sink, e)
+        return cid
+
+    # ------------------------------------------------------------------ sinks
+    def add_sink(self, sink: LogSink) -> None:
+        """Show ``sink`` every channel (those registered so far at once) and every message
+        written by :meth:`write`/:meth:`write_encoded`/:meth:`write_encoded_many` from now on,
+        then the close status (the bulk copies of ``replay --predict-only`` are not shown)."""
+        if not isinstance(sink, LogSink):
+            raise TypeError(f"{type(sink).__name__} is not a LogSink")
+        with self._lock:
+            chans = [(t, c.schema_name, c.schema_data, c.info) for t, c in self._channels.items()]
+            self._sinks = (*self._sinks, sink)
+        try:
+            for topic, name, data, (enc, msg_enc, meta) in chans:
+                sink.on_channel(topic, name, enc, data, msg_enc, meta)
+        except Exception as e:  # noqa: BLE001 - a viewer never stops the log
+            self._drop_sink(sink, e)
+
+    def _drop_sink(self, sink: LogSink, e: Exception) -> None:
+        self._sinks = tuple(s for s in self._sinks if s is not sink)
+        if self.sink_failure is None:
+            self.sink_failure = f"{type(sink).__name__}: {type(e).__name__}: {e}"
 
     def topics(self) -> dict[str, str]:
         """Registered topics -> schema names."""
@@ -302,6 +355,12 @@ class LogWriter:
                     self._flush_locked()
             except OSError as e:
                 self._fail(e)
+        for sink in self._sinks:
+            try:
+                for topic, data, log_time, _ in items:
+                    sink.on_message(topic, data, int(log_time))
+            except Exception as e:  # noqa: BLE001 - a viewer never stops the log
+                self._drop_sink(sink, e)
 
     def next_sequence(self, topic: str) -> tuple[int, int]:
         """``(channel id, sequence number of its next message)`` of a registered topic, for
@@ -430,6 +489,11 @@ class LogWriter:
                         self.failure = str(e)
                 if self.failure is not None:
                     self._output.abandon()  # keep what reached the disk: a truncated log
+        for sink in self._sinks:
+            try:
+                sink.on_close(record)
+            except Exception as e:  # noqa: BLE001 - a viewer never stops the log
+                self._drop_sink(sink, e)
         if self._flusher is not threading.current_thread():
             self._flusher.join(timeout=2.0)
 

@@ -1,0 +1,193 @@
+"""The live view's server: a Foxglove WebSocket server on its own foxglove-sdk ``Context``,
+mirroring everything a :class:`armctl.log.writer.LogWriter` gets.
+
+    live = start_live(parse_address("127.0.0.1:8765"))  # InputError (exit 2): port in use
+    live.attach(log)   # every channel, with the log's schema name, encoding and bytes
+    ...                # every message: the log's bytes at the log's time
+    live.stop()
+
+It is a :class:`armctl.log.writer.LogSink`: the writer calls it from the thread that writes
+(the run's log thread; camera previews from the camera writer, at the preview rate), never
+from the control loop. ``Channel.log`` hands the bytes to the SDK, whose own threads do the
+network I/O; a slow or stuck client loses its oldest data, it never delays the log.
+
+Read-only: no capabilities are advertised (no client publish, services, parameters, asset
+fetches): whatever a client sends is refused by the SDK and nothing reaches the run.
+Steps, captures, warnings and the exit status go out as server status messages
+(:mod:`armctl.live.status`).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import socket
+import threading
+import time
+from typing import Any
+
+from armctl.errors import InputError
+from armctl.live.address import FLAG, LiveAddress
+from armctl.live.status import ERROR, INFO, STATUS_TOPICS, WARNING, exit_status, status_of
+
+SERVER_NAME = "armctl"
+LAYOUT_DOC = "docs/foxglove/armctl-layout.json"
+MISSING_HINT = "--live needs the foxglove-sdk package: pip install 'armctl[live]'"
+
+
+def _foxglove() -> Any:
+    try:
+        import foxglove
+    except ImportError:
+        raise InputError(MISSING_HINT, field=FLAG) from None
+    return foxglove
+
+
+class LiveServer:
+    """A running live view (see the module docstring). Made by :func:`start_live`."""
+
+    def __init__(self, foxglove: Any, context: Any, server: Any, address: LiveAddress) -> None:
+        self._fx = foxglove
+        self._context = context
+        self._server = server
+        self.address = address
+        self.port = int(server.port)
+        self._channels: dict[str, Any] = {}
+        self._levels = {
+            INFO: foxglove.StatusLevel.Info,
+            WARNING: foxglove.StatusLevel.Warning,
+            ERROR: foxglove.StatusLevel.Error,
+        }
+        self._lock = threading.Lock()  # channels are made from more than one writing thread
+        self.stopped = False
+        self.messages = 0  # messages handed to the SDK
+        self.statuses = 0
+
+    # ------------------------------------------------------------------ where
+    @property
+    def url(self) -> str:
+        return self.address.url(self.port)
+
+    def app_url(self) -> str:
+        """The Foxglove web app opening this server, else the ws:// URL."""
+        url = None
+        with contextlib.suppress(Exception):
+            url = self._server.app_url()
+        return url or self.url
+
+    def start_lines(self) -> list[str]:
+        """What a run prints when the server is up: the URL, the layout, the warning of a
+        non-loopback bind."""
+        lines = [
+            f"live: {self.url} (read-only), open {self.app_url()}",
+            f"live: in Foxglove, Layout > Import from file... > {LAYOUT_DOC}",
+        ]
+        warn = self.address.exposed_warning(self.port)
+        return [warn, *lines] if warn else lines
+
+    # ------------------------------------------------------------------ LogSink
+    def attach(self, log: Any) -> None:
+        """Mirror ``log`` (a LogWriter) from now on, with the channels it has already."""
+        log.add_sink(self)
+
+    def on_channel(
+        self,
+        topic: str,
+        schema_name: str,
+        schema_encoding: str,
+        schema_data: bytes,
+        message_encoding: str,
+        metadata: dict[str, str],
+    ) -> None:
+        from foxglove.channel import Channel
+
+        with self._lock:
+            if topic in self._channels or self.stopped:
+                return
+            schema = self._fx.Schema(name=schema_name, encoding=schema_encoding, data=schema_data)
+            self._channels[topic] = Channel(
+                topic,
+                schema=schema,
+                message_encoding=message_encoding,
+                context=self._context,
+                metadata=dict(metadata),
+            )
+
+    def on_message(self, topic: str, data: bytes, log_time_ns: int) -> None:
+        ch = self._channels.get(topic)
+        if ch is None:
+            return
+        ch.log(data, log_time=log_time_ns)
+        self.messages += 1
+        if topic in STATUS_TOPICS:
+            st = status_of(topic, data)
+            if st is not None:
+                self.status(*st)
+
+    def on_close(self, status: dict[str, str]) -> None:
+        self.status(*exit_status(status))
+
+    # ------------------------------------------------------------------ status, stop
+    def status(self, message: str, level: str = INFO, status_id: str | None = None) -> None:
+        """A line in Foxglove's problems panel (the same id replaces the previous line)."""
+        if self.stopped:
+            return
+        self._server.publish_status(message, self._levels.get(level, self._levels[INFO]),
+                                    id=status_id)
+        self.statuses += 1
+
+    def stop(self) -> None:
+        """Close the channels and the server (the port is free when this returns).
+        Idempotent."""
+        with self._lock:
+            if self.stopped:
+                return
+            self.stopped = True
+            channels, self._channels = list(self._channels.values()), {}
+        for ch in channels:
+            with contextlib.suppress(Exception):
+                ch.close()
+        self._server.stop()
+        _wait_unbound(self.address.host, self.port)
+
+    def __enter__(self) -> LiveServer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+
+def _wait_unbound(host: str, port: int, timeout_s: float = 2.0) -> None:
+    """The SDK closes its listening socket on its own thread: wait until a new server could
+    bind the port (a run that ends can be followed by another on the same port at once)."""
+    family = socket.AF_INET6 if ":" in host else socket.AF_INET
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        with socket.socket(family) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind(("127.0.0.1" if host == "localhost" else host, port))
+                return
+            except OSError:
+                time.sleep(0.005)
+
+
+def start_live(address: LiveAddress, *, name: str = SERVER_NAME) -> LiveServer:
+    """Start the server (before the backend opens and the log exists). InputError (exit 2)
+    when foxglove-sdk is missing or the port cannot be bound (in use, not allowed, an
+    address this machine does not have)."""
+    fx = _foxglove()
+    context = fx.Context()
+    try:
+        server = fx.start_server(
+            name=name,
+            host=address.host,
+            port=address.port,
+            capabilities=[],  # read-only: no client publish, services, parameters, assets
+            context=context,
+        )
+    except RuntimeError as e:
+        why = str(e).removeprefix("FoxgloveError: ")
+        if "in use" in why:
+            why = f"port {address.port} is in use (another run or viewer?): pick another port"
+        raise InputError(f"cannot serve on {address.url()}: {why}", field=FLAG) from None
+    return LiveServer(fx, context, server, address)
