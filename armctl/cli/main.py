@@ -17,44 +17,24 @@ from typing import TYPE_CHECKING, Any
 from armctl import __version__
 from armctl.errors import EXIT_INVALID, EXIT_SIGHUP, EXIT_SIGINT, EXIT_SIGTERM, ArmctlError
 
-COMMAND_MODULES = (
-    "armctl.cli.model_cmds",  # predict, reach, workspace, arm show
-    "armctl.cli.run_cmds",  # run
-    "armctl.cli.info_cmd",  # info
-    "armctl.cli.serial_cmds",  # emulate, ports
-    "armctl.cli.replay_cmd",  # replay
-    "armctl.cli.analysis_cmds",  # analyze, calibrate, import-markers
-    "armctl.cli.compare_arms_cmd",  # compare-arms
-    "armctl.cli.camera_cmds",  # cameras
-    "armctl.cli.board_cmds",  # board info, board test, board flash
-    "armctl.cli.control_cmds",  # goto
-    "armctl.cli.stereo_cmds",  # stereo board|calibrate|check, track
-    "armctl.cli.protocol_cmds",  # protocol schema
-)
-
-# the first word of each command -> the module that registers it: a command line builds only
-# its own command (a CLI of every command costs typer ~0.25 s of start-up)
-COMMAND_OF = {
-    "predict": "armctl.cli.model_cmds",
-    "reach": "armctl.cli.model_cmds",
-    "workspace": "armctl.cli.model_cmds",
-    "arm": "armctl.cli.model_cmds",
-    "run": "armctl.cli.run_cmds",
-    "info": "armctl.cli.info_cmd",
-    "emulate": "armctl.cli.serial_cmds",
-    "ports": "armctl.cli.serial_cmds",
-    "replay": "armctl.cli.replay_cmd",
-    "analyze": "armctl.cli.analysis_cmds",
-    "calibrate": "armctl.cli.analysis_cmds",
-    "import-markers": "armctl.cli.analysis_cmds",
-    "compare-arms": "armctl.cli.compare_arms_cmd",
-    "cameras": "armctl.cli.camera_cmds",
-    "board": "armctl.cli.board_cmds",
-    "goto": "armctl.cli.control_cmds",
-    "stereo": "armctl.cli.stereo_cmds",
-    "track": "armctl.cli.stereo_cmds",
-    "protocol": "armctl.cli.protocol_cmds",
+# every command module -> the first words of the commands it registers. `armctl --help`
+# registers them all, in this order; a command line builds only the module of its first word
+# (a CLI of every command costs typer ~0.25 s of start-up)
+COMMANDS: dict[str, tuple[str, ...]] = {
+    "armctl.cli.model_cmds": ("predict", "reach", "workspace", "arm"),
+    "armctl.cli.run_cmds": ("run",),
+    "armctl.cli.info_cmd": ("info",),
+    "armctl.cli.serial_cmds": ("emulate", "ports"),
+    "armctl.cli.replay_cmd": ("replay",),
+    "armctl.cli.analysis_cmds": ("analyze", "calibrate", "import-markers"),
+    "armctl.cli.compare_arms_cmd": ("compare-arms",),
+    "armctl.cli.camera_cmds": ("cameras",),
+    "armctl.cli.board_cmds": ("board",),
+    "armctl.cli.control_cmds": ("goto",),
+    "armctl.cli.stereo_cmds": ("stereo", "track"),
+    "armctl.cli.protocol_cmds": ("protocol",),
 }
+COMMAND_OF = {word: module for module, words in COMMANDS.items() for word in words}
 
 if TYPE_CHECKING:
     import typer
@@ -102,7 +82,7 @@ def build_app(only: str | None = None) -> typer.Typer:
     ) -> None:
         """armctl: soft-arm experiments from YAML protocols to MCAP logs."""
 
-    for name in COMMAND_MODULES if only is None else (only,):
+    for name in COMMANDS if only is None else (only,):
         importlib.import_module(name).register(app)
     return app
 
