@@ -10,20 +10,31 @@ bytes the writer wrote.
 
 Every gathered record is checked (opcode, record length, channel id, CDR header); a record
 that fails is left out and counted, a damaged chunk is skipped with a warning, as the rest of
-the reader does (:mod:`armctl.log.reader`).
+the reader does (:mod:`armctl.log.reader`). :func:`indexed_table` is ``Log.table`` on a
+finished log; :func:`from_messages` the same columns from messages read as a stream.
 """
 
 from __future__ import annotations
 
-import struct
 from collections.abc import Callable, Iterable
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from armctl.log.cdr import HEADER, Layout
+from armctl.log.records import (
+    MESSAGE_HEAD,
+    Opcode,
+    chunk_body,
+    decompressor,
+    err,
+    mapped,
+    read_record,
+)
+from armctl.log.summary import message_index
 
-RECORD_PREFIX = 31  # opcode u8, length u64, channel u16, sequence u32, log time, publish time
+RECORD_PREFIX = MESSAGE_HEAD  # opcode u8, length u64, channel u16, sequence u32, two times
 
 
 def record_dtype(layout: Layout) -> np.dtype:
@@ -68,7 +79,7 @@ def gather(raw: bytes | memoryview, offsets: np.ndarray, cid: int, layout: Layou
         idx = offs[:, None] + np.arange(stride, dtype=np.int64)
         recs = buf[idx].reshape(-1).view(rd)
     ok = (
-        (recs["_op"] == 0x05)
+        (recs["_op"] == Opcode.MESSAGE)
         & (recs["_len"] == stride - 9)
         & (recs["_cid"] == cid)
         & (recs["_cdr"] == np.void(HEADER))
@@ -116,16 +127,35 @@ def from_messages(layout: Layout, items: Iterable[tuple[int, bytes]], warn: Call
     return out
 
 
-_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel id, array bytes
-
-
-def message_index(f: Any, offset: int, size: int, cid: int) -> np.ndarray:
-    """(n, 2) uint64 (log time, offset) pairs of the MessageIndex record of ``cid`` at
-    ``offset`` (ValueError if damaged)."""
-    if offset < 0 or offset + _INDEX_HEAD.size > size:
-        raise ValueError(f"message index at offset {offset} lies past the end of the file")
-    f.seek(offset)
-    op, length, ch, alen = _INDEX_HEAD.unpack(f.read(_INDEX_HEAD.size))
-    if op != 0x07 or ch != cid or alen % 16 or alen + 6 > length or alen > size - offset - 15:
-        raise ValueError(f"no message index of channel {cid} at offset {offset}")
-    return np.frombuffer(f.read(alen), dtype="<u8").reshape(-1, 2)
+def indexed_table(
+    path: Path, summary: Any, topic: str, layout: Layout, warn: Callable[[str], None]
+) -> np.ndarray:
+    """Every message of the binary ``topic`` of a finished log as one table (see the module
+    docstring); a damaged chunk is skipped and reported through ``warn``."""
+    cid = next(c for c, ch in summary.channels.items() if ch.topic == topic)
+    chunks = [ci for ci in summary.chunk_indexes if cid in ci.message_index_offsets]
+    chunks.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
+    decompress = decompressor()
+    size = path.stat().st_size
+    parts = []
+    bad = 0
+    with open(path, "rb") as fh, mapped(fh) as f:
+        for ci in chunks:
+            try:
+                pairs = message_index(f, ci.message_index_offsets[cid], size, cid)
+                if not len(pairs):
+                    continue
+                record = read_record(f, ci.chunk_start_offset, ci.chunk_length, size, Opcode.CHUNK)
+                raw = chunk_body(record, decompress)
+            except Exception as e:  # noqa: BLE001 - a damaged chunk: skip it, say so
+                warn(f"chunk at offset {ci.chunk_start_offset} skipped: {err(e)}")
+                continue
+            recs, b = gather(raw, pairs[:, 1].astype(np.int64), cid, layout)
+            bad += b
+            parts.append(recs)
+    if bad:
+        warn(
+            f"{topic}: {bad} message(s) of the wrong shape left out (not {layout.length}-byte "
+            f"{layout.name} records)"
+        )
+    return to_table(layout, parts)

@@ -45,8 +45,9 @@ from mcap.records import (
 )
 
 from armctl.log.crc import crc32
+from armctl.log.records import MAGIC
+from armctl.log.records import MESSAGE_INDEX_HEAD as _MSG_INDEX_HEAD
 
-MAGIC = b"\x89MCAP0\r\n"
 _MSG_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log, publish
 _MSG_FIXED = 2 + 4 + 8 + 8
 _MSG_DTYPE = [
@@ -57,7 +58,6 @@ _MSG_DTYPE = [
     ("log", "<u8"),
     ("pub", "<u8"),
 ]  # _MSG_HEAD as a packed numpy record
-_MSG_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel, array byte length
 # Chunk: opcode, record length, start, end, uncompressed size, crc, compression name length
 _CHUNK_HEAD = struct.Struct("<BQQQQII")
 
