@@ -33,6 +33,8 @@ COMMANDS: dict[str, tuple[str, ...]] = {
     "armctl.cli.control_cmds": ("goto",),
     "armctl.cli.stereo_cmds": ("stereo", "track"),
     "armctl.cli.protocol_cmds": ("protocol",),
+    "armctl.cli.export_cmd": ("export",),
+    "armctl.cli.runs_cmd": ("runs",),
 }
 COMMAND_OF = {word: module for module, words in COMMANDS.items() for word in words}
 

@@ -1,0 +1,115 @@
+"""``armctl export LOG.mcap|DIR -o OUT``: a run log's topics as Parquet, .mat or CSV tables.
+
+Thin layer over :mod:`armctl.export.job`; pyarrow and scipy are imported only when a table is
+written, so ``armctl --help`` does not load them.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, styled
+from armctl.cli.progress import CountBar, quiet_option, showing
+
+EXPORT_HELP = """Export a run log (or every .mcap log in a folder) as tables: one per topic,
+named after it (/pressure/measured -> pressure_measured), each with log_time_ns (int64) and
+t_s (seconds from the run's start); chamber columns by chamber and unit (s1c1_kpa, ...),
+markers wide (markers_tip_position_x_mm, ...), protocol steps with their end times.
+
+Formats: parquet (needs pyarrow: pip install 'armctl[export]'; OUT/<table>.parquet, a folder
+gives OUT/run=<name>/<table>.parquet for DuckDB/polars globs), mat (OUT.mat, one struct per
+table plus meta; a folder gives OUT/<name>.mat), csv (OUT/<table>.csv and OUT/meta.json).
+The run's metadata and the log's sha256 go with every export. See docs/analysis.md.
+"""
+
+
+def _split_topics(text: str | None) -> list[str] | None:
+    if text is None:
+        return None
+    from armctl.errors import InputError
+
+    topics = [t.strip() for t in text.split(",") if t.strip()]
+    if not topics:
+        raise InputError("expected a comma-separated list of topics", field="--topics")
+    return topics
+
+
+def export_logs(
+    inputs: list[Path],
+    out: Path,
+    fmt: str,
+    *,
+    force: bool,
+    topics: list[str] | None = None,
+    start: float | None = None,
+    end: float | None = None,
+    quiet: bool = False,
+    folder: bool | None = None,
+) -> dict[str, Any]:
+    """Plan (every check), then export with a progress bar when stderr is a terminal."""
+    from armctl.errors import InputError
+    from armctl.export.job import plan_export, run_export
+    from armctl.export.tables import Window
+
+    for flag, v in (("--start", start), ("--end", end)):
+        if v is not None and v < 0:
+            raise InputError("must be >= 0 (seconds from the run's start)", field=flag)
+    if start is not None and end is not None and end < start:
+        raise InputError(f"must not be before --start ({start})", field="--end")
+    job = plan_export(inputs, out, fmt, force=force, topics=topics, folder=folder)
+    window = Window(start, end)
+    if showing(quiet) and job.n_tables > 1:
+        with CountBar(job.n_tables, "export", "tables") as bar:
+            return run_export(job, window, bar)
+    return run_export(job, window)
+
+
+def _human(res: dict[str, Any], con: Any) -> None:
+    for r in res["runs"]:
+        state = "  (truncated log: what it holds)" if r["truncated"] else ""
+        con.print(styled((r["source"], "bold"), f" -> {len(r['files'])} file(s){state}"))
+        for t in r["tables"]:
+            con.print(f"  {t['name']:<28} {t['rows']:>9} rows  {t['file']}")
+        for w in r["warnings"]:
+            con.print(styled(("warning:", "yellow"), f" {w}"))
+    for s in res["skipped"]:
+        con.print(styled(("skipped:", "yellow"), f" {s}"))
+    con.print(
+        f"{res['rows']} rows ({res['samples']} samples) as {res['format']} in "
+        f"{res['elapsed_s']:.2f} s -> {res['out']}"
+    )
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("export", help=EXPORT_HELP, short_help="Export a log's topics as tables.")
+    def export_cmd(
+        source: Path = typer.Argument(..., help="A run log (.mcap) or a folder of logs."),
+        out: Path = typer.Option(..., "-o", "--out", help="Output folder (or FILE.mat)."),
+        fmt: str = typer.Option("parquet", "--format", help="parquet, csv or mat."),
+        topics: str = typer.Option(
+            None, "--topics", help="Only these topics, comma-separated [default: all]."
+        ),
+        start: float = typer.Option(None, "--start", help="From S seconds after the start."),
+        end: float = typer.Option(None, "--end", help="Up to S seconds after the start."),
+        quiet: bool = quiet_option(),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
+        as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
+    ) -> None:
+        from armctl.export.job import find_logs
+
+        logs, folder = find_logs(source)
+        res = export_logs(
+            logs,
+            out,
+            fmt,
+            force=force,
+            topics=_split_topics(topics),
+            start=start,
+            end=end,
+            quiet=quiet,
+            folder=folder,
+        )
+        emit(res, as_json, lambda con: _human(res, con))

@@ -1,0 +1,100 @@
+"""``armctl runs [DIR]``: a folder of run logs as a table, filtered with SQL, exported.
+
+Thin layer over :mod:`armctl.catalogue`; the index beside the logs makes a second listing
+cheap. ``--export OUT --format F`` exports the logs listed (:mod:`armctl.export`).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import typer
+
+from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, styled
+from armctl.cli.progress import quiet_option
+
+RUNS_HELP = """List the run logs (*.mcap) of a folder: name, start, duration, protocol, arm,
+rig, backend, exit code, samples, topics, lab metadata and the log's state (complete,
+truncated, damaged, unreadable). Only each log's summary and metadata are read; an index
+(DIR/.armctl-runs.sqlite, keyed by path, size and mtime) caches them.
+
+--where is an SQL expression over the fields (e.g. "protocol = 's-motion' and exit_code = 0");
+--sort names a field (-field: descending). The fields are listed by --json and in
+docs/analysis.md.
+"""
+
+SHOWN = ("name", "start_utc", "duration_s", "protocol", "arm", "backend", "exit_code", "samples")
+
+
+def list_runs(folder: Path, where: str | None, sort: str | None) -> dict[str, Any]:
+    """The ``armctl runs --json`` object."""
+    import time
+
+    from armctl.catalogue import index, query
+    from armctl.catalogue.fields import FIELDS
+    from armctl.errors import InputError
+
+    if not folder.is_dir():
+        raise InputError("not a folder", file=str(folder))
+    started = time.perf_counter()
+    logs = sorted(p for p in folder.glob("*.mcap") if p.is_file())
+    db, where_index, read = index.refresh(folder, logs)
+    try:
+        rows = query.select(db, where_index, where, sort)
+    finally:
+        db.close()
+    return {
+        "ok": True,
+        "folder": str(folder),
+        "index": None if where_index is None else str(where_index),
+        "logs_read": read,
+        "count": len(rows),
+        "fields": [{"name": n, "type": t, "meaning": m} for n, t, m in FIELDS],
+        "runs": rows,
+        "elapsed_s": round(time.perf_counter() - started, 3),
+    }
+
+
+def _human(res: dict[str, Any], con: Any) -> None:
+    from rich.table import Table
+
+    table = Table(*SHOWN, "state", box=None, pad_edge=False)
+    for r in res["runs"]:
+        cells = ["-" if r[k] is None else str(r[k]) for k in SHOWN]
+        table.add_row(*cells, r["state"])
+    con.print(table)
+    for r in res["runs"]:
+        if r["state"] != "complete":
+            con.print(styled((f"{r['name']}: {r['state']}", "yellow"), f" ({r['error']})"))
+    con.print(f"{res['count']} run(s) in {res['folder']}")
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("runs", help=RUNS_HELP, short_help="List a folder of run logs; filter; export.")
+    def runs_cmd(
+        folder: Path = typer.Argument(Path("runs"), help="Folder of logs [default: runs]."),
+        where: str = typer.Option(None, "--where", help="SQL expression over the fields."),
+        sort: str = typer.Option(None, "--sort", help="Sort by FIELD (-FIELD: descending)."),
+        export: Path = typer.Option(None, "--export", help="Export the runs listed to OUT."),
+        fmt: str = typer.Option("parquet", "--format", help="Export format: parquet, csv, mat."),
+        quiet: bool = quiet_option(),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
+        as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
+    ) -> None:
+        res = list_runs(folder, where, sort)
+        if export is not None:
+            from armctl.cli.export_cmd import export_logs
+            from armctl.errors import InputError
+
+            paths = [Path(r["path"]) for r in res["runs"] if r["state"] != "unreadable"]
+            if not paths:
+                raise InputError("no readable log is listed: nothing to export", field="--export")
+            res["export"] = export_logs(paths, export, fmt, force=force, quiet=quiet, folder=True)
+        emit(res, as_json, lambda con: _human(res, con))
+        if export is not None and not as_json:
+            ex = res["export"]
+            con_line = f"exported {len(ex['runs'])} run(s), {ex['rows']} rows -> {ex['out']}"
+            from armctl.cli.common import console
+
+            console().print(con_line)

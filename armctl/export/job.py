@@ -1,0 +1,235 @@
+"""The whole export of one log or a folder of logs (``armctl export``, ``armctl runs --export``).
+
+    job = plan_export([Path("runs/a.mcap")], Path("out"), "parquet", force=False)  # checks
+    result = run_export(job, Window(start_s=5.0), progress=None)                 # writes
+
+:func:`plan_export` opens every log (summary only), names every table and checks every output
+file (no replacing without ``force``, writable folders, .mat size from the fixed layouts)
+before anything is read or written. Layout of the output ``OUT``:
+
+- one log: ``OUT/<table>.parquet`` | ``OUT/<table>.csv`` + ``OUT/meta.json`` | ``OUT`` is the
+  ``.mat`` file;
+- a folder: ``OUT/run=<name>/<table>.parquet`` (hive partitioning: DuckDB and polars read
+  every run at once with a glob, ``run`` becomes a column) | ``OUT/run=<name>/<table>.csv`` +
+  ``meta.json`` | ``OUT/<name>.mat``.
+
+Parquet and CSV tables are written as soon as each is read (one table in memory at a time,
+besides the log's); a .mat file holds every table of its log and is written once.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from armctl.errors import InputError
+from armctl.export import tables as tb
+from armctl.export.names import run_name
+from armctl.outputs import check_output
+
+FORMATS = ("parquet", "csv", "mat")
+SUFFIX = {"parquet": ".parquet", "csv": ".csv"}
+Progress = Callable[[int, int], None]
+
+
+@dataclass
+class LogJob:
+    log: Any
+    run: str
+    plans: list[tb.TablePlan]
+    files: dict[str, Path]  # table name -> output file (.mat: one file for every table)
+    meta_file: Path | None = None
+
+
+@dataclass
+class ExportJob:
+    fmt: str
+    out: Path
+    force: bool
+    logs: list[LogJob]
+    folder: bool
+    skipped: list[str] = field(default_factory=list)  # folder inputs that are not logs
+
+    @property
+    def n_tables(self) -> int:
+        return sum(len(j.plans) for j in self.logs)
+
+
+def find_logs(path: Path) -> tuple[list[Path], bool]:
+    """(logs, is_folder): a folder's ``*.mcap`` files (not its subfolders), sorted by name."""
+    if path.is_dir():
+        logs = sorted(p for p in path.glob("*.mcap") if p.is_file())
+        if not logs:
+            raise InputError("no .mcap logs in this folder", file=str(path))
+        return logs, True
+    if not path.exists():
+        raise InputError("no such file or folder", file=str(path))
+    return [path], False
+
+
+def _files(fmt: str, out: Path, folder: bool, run: str, names: list[str]) -> tuple[dict, Any]:
+    if fmt == "mat":
+        target = out / f"{run}.mat" if folder else out
+        return dict.fromkeys(names, target), None
+    base = out / f"run={run}" if folder else out
+    files = {n: base / f"{n}{SUFFIX[fmt]}" for n in names}
+    return files, (base / "meta.json" if fmt == "csv" else None)
+
+
+def _check_outputs(job: ExportJob) -> None:
+    out = job.out
+    if job.fmt == "mat" and not job.folder:
+        check_output(out, "-o", force=job.force, suffix=".mat")
+    elif out.exists() and not out.is_dir():
+        raise InputError("is a file; the export writes a folder here", file=str(out), field="-o")
+    seen: set[Path] = set()
+    for j in job.logs:
+        for p in [*j.files.values(), *([j.meta_file] if j.meta_file else [])]:
+            if p not in seen:
+                seen.add(p)
+                check_output(p, "-o", force=job.force)
+        if job.fmt == "mat":
+            from armctl.export.mat_out import check_size
+
+            for p in j.plans:
+                check_size(p.name, p.row_bytes * p.count, str(j.log.path))
+
+
+def plan_export(
+    inputs: list[Path],
+    out: Path,
+    fmt: str,
+    *,
+    force: bool = False,
+    topics: list[str] | None = None,
+    folder: bool | None = None,
+) -> ExportJob:
+    """Open the logs, plan their tables, check every output (see the module doc)."""
+    from armctl.log.reader import open_log
+
+    if fmt not in FORMATS:
+        raise InputError(f"unknown format {fmt!r} (one of {', '.join(FORMATS)})", field="--format")
+    if fmt == "parquet":
+        from armctl.export.parquet_out import require
+
+        require()
+    folder = len(inputs) != 1 if folder is None else folder
+    job = ExportJob(fmt, out, force, [], folder)
+    used: set[str] = set()
+    for path in inputs:
+        try:
+            log = open_log(path)
+        except InputError as e:
+            if not folder:
+                raise
+            job.skipped.append(str(e))
+            continue
+        names = log.topics()
+        want = topics if not folder or topics is None else [t for t in topics if t in names]
+        plans = tb.plan_tables(log, want)
+        run = run_name(path.stem)
+        k = 2
+        while run in used:
+            run, k = f"{run_name(path.stem)}_{k}", k + 1
+        used.add(run)
+        files, meta_file = _files(fmt, out, folder, run, [p.name for p in plans])
+        job.logs.append(LogJob(log, run, plans, files, meta_file))
+    if not job.logs:
+        raise InputError("none of the files is a readable log: " + "; ".join(job.skipped))
+    if folder and topics is not None:
+        have = {p.topic for j in job.logs for p in j.plans}
+        missing = [t for t in topics if t not in have]
+        if missing:
+            raise InputError(f"no log has topic {', '.join(missing)}", field="--topics")
+    _check_outputs(job)
+    return job
+
+
+def _table_info(plan: tb.TablePlan, cols: dict | None) -> dict[str, Any]:
+    info: dict[str, Any] = {"topic": plan.topic, "schema": plan.schema}
+    if cols is not None:
+        info["rows"] = len(next(iter(cols.values())))
+        info["columns"] = list(cols)
+    return info
+
+
+def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) -> dict[str, Any]:
+    from armctl.export.meta import export_meta
+
+    t0 = tb.run_start_ns(j.log)
+    infos = {p.name: _table_info(p, None) for p in j.plans}
+    meta = export_meta(j.log, infos, t0)
+    mat_tables: dict[str, dict] = {}
+    rows: dict[str, int] = {}
+    for p in j.plans:
+        cols = tb.read_tables(j.log, [p], window)[p.name]
+        rows[p.name] = len(cols["log_time_ns"])
+        infos[p.name] = _table_info(p, cols)
+        if job.fmt == "parquet":
+            from armctl.export import parquet_out
+
+            parquet_out.write(j.files[p.name], cols, meta, p.name, force=job.force)
+        elif job.fmt == "csv":
+            from armctl.export import csv_out
+
+            csv_out.write(j.files[p.name], cols, force=job.force)
+        else:
+            mat_tables[p.name] = cols
+        tick(1, 0)
+    meta["tables"] = infos
+    meta["warnings"] = list(j.log.warnings)
+    if job.fmt == "mat":
+        from armctl.export import mat_out
+
+        mat_out.write(next(iter(j.files.values())), mat_tables, meta, force=job.force)
+    elif job.fmt == "csv" and j.meta_file is not None:
+        from armctl.export import csv_out
+
+        csv_out.write_meta(j.meta_file, meta, force=job.force)
+    files = sorted({str(f) for f in j.files.values()})
+    if j.meta_file is not None:
+        files.append(str(j.meta_file))
+    samples = sum(rows[p.name] for p in j.plans if p.topic == "/pressure/measured")
+    return {
+        "source": str(j.log.path),
+        "run": j.run,
+        "truncated": bool(j.log.truncated),
+        "source_sha256": meta["source_sha256"],
+        "samples": samples,
+        "tables": [
+            {"name": p.name, "topic": p.topic, "rows": rows[p.name], "file": str(j.files[p.name])}
+            for p in j.plans
+        ],
+        "files": files,
+        "warnings": list(j.log.warnings),
+    }
+
+
+def run_export(
+    job: ExportJob, window: tb.Window = tb.Window(), progress: Progress | None = None
+) -> dict[str, Any]:
+    """Read and write everything ``job`` planned; the ``--json`` result."""
+    started = time.perf_counter()
+    done = 0
+
+    def tick(n: int, _total: int) -> None:
+        nonlocal done
+        done += n
+        if progress is not None:
+            progress(done, job.n_tables)
+
+    runs = [_export_log(job, j, window, tick) for j in job.logs]
+    return {
+        "ok": True,
+        "format": job.fmt,
+        "out": str(job.out),
+        "layout": "hive" if job.folder and job.fmt != "mat" else "flat",
+        "runs": runs,
+        "samples": sum(r["samples"] for r in runs),
+        "rows": sum(t["rows"] for r in runs for t in r["tables"]),
+        "skipped": job.skipped,
+        "elapsed_s": round(time.perf_counter() - started, 3),
+    }

@@ -1,0 +1,64 @@
+"""What goes with every export of a log: its metadata records, where it came from, what was
+exported. One JSON-able dict: Parquet key-value metadata (key ``armctl``, and a few flat keys),
+the ``meta`` struct of a .mat file, ``meta.json`` beside CSV tables."""
+
+from __future__ import annotations
+
+import hashlib
+import time
+from pathlib import Path
+from typing import Any
+
+from armctl import __version__
+
+MAX_ATTACHED_TEXT = 1 << 20  # YAML attachments up to this size go in the metadata as text
+
+
+def sha256_file(path: Path, block: int = 1 << 20) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        while chunk := f.read(block):
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def export_meta(log: Any, tables: dict[str, dict[str, Any]], t0_ns: int) -> dict[str, Any]:
+    """The metadata of one exported log; ``tables``: name -> {topic, schema, rows, columns}."""
+    from armctl.cli.info_cmd import meta_value  # the metadata strings as the values they hold
+
+    records = {
+        name: {k: meta_value(v) for k, v in rec.items()} for name, rec in log.metadata().items()
+    }
+    run = records.get("run", {})
+    status = records.get("run_status", {})
+    attached = {
+        a.name: a.text()
+        for a in log.attachments()
+        if a.media_type == "application/yaml" and len(a.data) <= MAX_ATTACHED_TEXT
+    }
+    path = Path(log.path)
+    return {
+        "source": path.name,
+        "source_sha256": sha256_file(path),
+        "source_size_bytes": path.stat().st_size,
+        "log_format": log.format,
+        "truncated": bool(log.truncated),
+        "warnings": list(log.warnings),
+        "protocol": run.get("protocol"),
+        "arm": run.get("arm"),
+        "rig": run.get("rig"),
+        "backend": run.get("backend"),
+        "command_line": run.get("command_line"),
+        "armctl_version": run.get("armctl_version"),
+        "python": run.get("python"),
+        "exit_code": status.get("exit_code"),
+        "reason": status.get("reason"),
+        "run_start_ns": t0_ns,
+        "time": "log_time_ns: the message's log time (ns, Unix epoch); t_s: seconds from "
+        "run_start_ns",
+        "exported_by": f"armctl {__version__}",
+        "exported_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "tables": tables,
+        "metadata": records,
+        "attachments": attached,
+    }

@@ -1,0 +1,153 @@
+"""One log's tables: what will be exported (from the summary alone) and reading them.
+
+Every topic is one table named after it (:func:`armctl.export.names.table_name`); each starts
+with ``log_time_ns`` (int64, exact) and ``t_s`` (float64, seconds from the run's start: the
+``run`` metadata's ``start_wall_ns``, else the first message). Per-sample topics (the binary
+ones, and the pressure topics of format 1 logs) are read as columns by ``Log.table``; every
+other topic is JSON, read in one pass and flattened (:mod:`armctl.export.flatten`).
+
+The protocol-step table also says when each step ends (``end_log_time_ns``, ``end_t_s``: the
+next step's start, the last step's at the log's end), so a sample joins to its step by time
+(or by ``step_index``, which the pressure tables carry).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from armctl.errors import InputError
+from armctl.export import flatten
+from armctl.export.names import table_name, unique
+
+STEP_TOPIC = "/protocol/step"
+TIME_COLUMNS = ("log_time_ns", "t_s")
+
+
+@dataclass(frozen=True)
+class TablePlan:
+    name: str  # table name: a MATLAB identifier, unique in the export of one log
+    topic: str
+    schema: str
+    count: int  # messages in the log (before a --start/--end window)
+    row_bytes: int  # bytes per row when known from a fixed layout, else 0
+
+
+@dataclass(frozen=True)
+class Window:
+    start_s: float | None = None
+    end_s: float | None = None
+
+    def mask(self, t_s: np.ndarray) -> np.ndarray | None:
+        if self.start_s is None and self.end_s is None:
+            return None
+        keep = np.ones(len(t_s), dtype=bool)
+        if self.start_s is not None:
+            keep &= t_s >= self.start_s
+        if self.end_s is not None:
+            keep &= t_s <= self.end_s
+        return keep
+
+
+def plan_tables(log: Any, topics: list[str] | None = None) -> list[TablePlan]:
+    """The tables of ``log`` (every topic, or ``topics`` in that order): summary only. A topic
+    the log does not have is an InputError listing those it has."""
+    info = log.topics()
+    if topics is None:
+        chosen = sorted(info)
+    else:
+        missing = [t for t in topics if t not in info]
+        if missing:
+            raise InputError(
+                f"the log has no topic {', '.join(missing)} (it has: {', '.join(sorted(info))})",
+                file=str(log.path),
+                field="--topics",
+            )
+        chosen = list(dict.fromkeys(topics))
+    taken: set[str] = {"meta"}
+    out = []
+    for topic in chosen:
+        ti = info[topic]
+        lay = log.layout(topic)
+        row = 0 if lay is None else 8 + lay.length
+        name = unique(table_name(topic), taken)
+        out.append(TablePlan(name, topic, ti.schema_name, ti.count, row))
+    return out
+
+
+def run_start_ns(log: Any) -> int:
+    """The run's start (``run`` metadata ``start_wall_ns``), else the first message's time."""
+    text = log.metadata().get("run", {}).get("start_wall_ns", "")
+    if text.isdigit():
+        return int(text)
+    return int(log.start_ns or 0)
+
+
+def channels_of(log: Any, topic: str) -> list[str]:
+    """The chamber names of a topic (its channel's ``channels`` metadata, else the run's)."""
+    ti = log.topics().get(topic)
+    text = (ti.metadata.get("channels") if ti is not None else None) or log.metadata().get(
+        "run", {}
+    ).get("channels", "")
+    return [c for c in text.split(",") if c]
+
+
+def _with_time(times: np.ndarray, cols: flatten.Columns, t0: int) -> flatten.Columns:
+    lt = np.asarray(times, dtype=np.int64)
+    out: flatten.Columns = {"log_time_ns": lt, "t_s": (lt - np.int64(t0)) / 1e9}
+    out.update((k, v) for k, v in cols.items() if k not in TIME_COLUMNS)
+    return out
+
+
+def _step_ends(cols: flatten.Columns, end_ns: int | None, t0: int) -> None:
+    lt = cols["log_time_ns"]
+    ends = np.empty(len(lt), dtype=np.int64)
+    if len(lt):
+        ends[:-1] = lt[1:]
+        ends[-1] = max(int(lt[-1]), int(end_ns or lt[-1]))
+    cols["end_log_time_ns"] = ends
+    cols["end_t_s"] = (ends - np.int64(t0)) / 1e9
+
+
+def _cut(cols: flatten.Columns, keep: np.ndarray | None) -> flatten.Columns:
+    return cols if keep is None else {k: v[keep] for k, v in cols.items()}
+
+
+def read_tables(
+    log: Any, plans: list[TablePlan], window: Window = Window(), progress: Any = None
+) -> dict[str, flatten.Columns]:
+    """table name -> columns for every plan, in plan order; ``progress(done, total)`` after
+    each table."""
+    t0 = run_start_ns(log)
+    json_topics = []
+    got: dict[str, flatten.Columns] = {}
+    for p in plans:
+        try:
+            arr = log.table(p.topic)
+        except InputError:  # not a per-sample topic: JSON, read below
+            json_topics.append(p.topic)
+            continue
+        cols = flatten.from_structured(arr, channels_of(log, p.topic))
+        got[p.topic] = _with_time(cols.pop("log_time_ns"), cols, t0)
+    if json_topics:
+        for topic, (times, objs) in log.read_json(json_topics).items():
+            cols = flatten.from_json(objs, TIME_COLUMNS)
+            got[topic] = _with_time(np.asarray(times, dtype=np.int64), cols, t0)
+    out: dict[str, flatten.Columns] = {}
+    for i, p in enumerate(plans):
+        cols = got[p.topic]
+        if p.topic == STEP_TOPIC:
+            _step_ends(cols, log.end_ns, t0)
+            keep = None
+            if window.start_s is not None or window.end_s is not None:
+                lo = -np.inf if window.start_s is None else window.start_s
+                hi = np.inf if window.end_s is None else window.end_s
+                keep = (cols["end_t_s"] >= lo) & (cols["t_s"] <= hi)
+        else:
+            keep = window.mask(cols["t_s"])
+        out[p.name] = _cut(cols, keep)
+        if progress is not None:
+            progress(i + 1, len(plans))
+    return out
