@@ -107,14 +107,15 @@ def synthetic_log(
         arm = load_arm(None)
         pub = Publisher(w, arm, SimpleNamespace(n_channels=n_channels, rate_hz=rate_hz))
         assert pub.binary["/pressure/measured"].msg_text == lay_meas.msg_text
-        for tp, sc in (
-            ("/prediction/state", "armctl.ArmState"),
-            ("/prediction/tip", "foxglove.PoseInFrame"),
-            ("/prediction/commanded/tip", "foxglove.PoseInFrame"),
-            ("/prediction/backbone", "foxglove.SceneUpdate"),
-            ("/tf", "foxglove.FrameTransforms"),
-        ):
-            w.register(tp, sc)
+        from armctl.predict import PREDICTION_TOPICS
+
+        assert pub.predictor is not None
+        binary = pub.predictor.layouts()  # the run's own: states and tips in CDR
+        for tp, sc in PREDICTION_TOPICS.items():
+            if tp in binary:
+                w.register_layout(tp, binary[tp])
+            else:
+                w.register(tp, sc)
     step_every = int(10 * rate_hz)
     for i in range(n_samples):
         wall = wall0 + int(mono[i] - t0)

@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 
 from armctl.analysis.logdata import load_run, sha256_of
 from armctl.cli import replay_cmd
+from armctl.log import topics
 from armctl.log.reader import open_log
 from armctl.model import load_arm
 from armctl.replay.predict_only import predict_only
@@ -32,11 +33,11 @@ def other_arm(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return p
 
 
-def _states(path: Path) -> dict[tuple[int, str], dict]:
-    out = {}
-    for _, _, o in open_log(path).iter_messages(["/prediction/state"]):
-        out[(o["sample"], o["source"])] = o
-    return out
+def _states(path: Path) -> dict[tuple[int, str], np.void]:
+    """(sample, source) -> that ArmState's row of ``Log.table``."""
+    t = open_log(path).table("/prediction/state")
+    names = {v: k for k, v in topics.SOURCE.items()}
+    return {(int(r["sample"]), names[int(r["source"])]): r for r in t}
 
 
 def test_predict_only_matches_predict(tmp_path: Path, other_arm: Path) -> None:
@@ -59,14 +60,17 @@ def test_predict_only_matches_predict(tmp_path: Path, other_arm: Path) -> None:
         got = new[(k, "measured")]
         # the log holds each number rounded to its resolution: within half a step of it
         np.testing.assert_allclose(got["tip_mm"], want["tip_mm"], rtol=0, atol=HALF_STEP["mm"])
-        for gs, ws in zip(got["segments"], want["segments"], strict=True):
+        for s, ws in enumerate(want["segments"]):
             for key, res in (("kappa_per_mm", "kappa_per_mm"), ("phi_rad", "rad"),
                              ("theta_rad", "rad"), ("length_mm", "mm")):  # fmt: skip
-                assert gs[key] == pytest.approx(ws[key], rel=0, abs=HALF_STEP[res])
+                assert got[key][s] == pytest.approx(ws[key], rel=0, abs=HALF_STEP[res])
             np.testing.assert_allclose(
-                gs["chamber_lengths_mm"], ws["chamber_lengths_mm"], rtol=0, atol=HALF_STEP["mm"]
+                got["chamber_lengths_mm"][3 * s : 3 * s + 3], ws["chamber_lengths_mm"], rtol=0,
+                atol=HALF_STEP["mm"],
+            )  # fmt: skip
+            np.testing.assert_allclose(
+                got["end_mm"][3 * s : 3 * s + 3], ws["end_mm"], rtol=0, atol=HALF_STEP["mm"]
             )
-            np.testing.assert_allclose(gs["end_mm"], ws["end_mm"], rtol=0, atol=HALF_STEP["mm"])
         wc = arm.predict_dict(data.command.values[k])
         np.testing.assert_allclose(
             new[(k, "commanded")]["tip_mm"], wc["tip_mm"], rtol=0, atol=HALF_STEP["mm"]

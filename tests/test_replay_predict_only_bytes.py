@@ -6,12 +6,15 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import orjson
 from _run_helpers import armctl
 
 from armctl.analysis.logdata import load_run
+from armctl.log import topics
 from armctl.log.reader import open_log
 from armctl.model import arm_from_text, load_arm
 from armctl.predict import PREDICTION_TOPICS, Predictor
+from armctl.predict.messages import TOPIC_EVENT
 from armctl.replay.predict_only import predict_only
 
 FIXTURES = Path(__file__).parent / "fixtures"
@@ -35,16 +38,18 @@ def test_a_run_and_predict_only_write_the_same_prediction_bytes(tmp_path: Path) 
     # small batches: the run predicts one sample at a time, predict-only many
     rep = predict_only(run, out, arm, source_sha256="x", batch=37)
     want, got = _predictions(run), _predictions(out)
-    assert len(want) > 300 and {t for t, _, _ in want} == set(PREDICTION_TOPICS)
+    assert len(want) > 300 and {t for t, _, _ in want} == set(PREDICTION_TOPICS) - {TOPIC_EVENT}
     assert got == want
     # the fake rig's monitors never read below 0 kPa (the arm's range starts there): no clip
     # notes, none counted, in both
-    notes = [m for t, _, m in want if t == "/prediction/state" and b'"error":"clipped' in m]
+    st = open_log(run).table("/prediction/state")
+    clipped = (st["flags"] & topics.STATE_FLAGS["clipped"]) != 0
     data, _ = load_run(run)
     lo, _ = arm.pressure_range_kpa()
     assert np.min(lo) == 0.0 and data.measured.values.min() >= 0.0
     assert (data.measured.values == 0.0).any()  # vented chambers read exactly 0
-    assert rep["predictions_clipped"] == sum(b'"source":"measured"' in m for m in notes) == 0
+    measured = st["source"] == topics.SOURCE["measured"]
+    assert rep["predictions_clipped"] == int(np.count_nonzero(clipped & measured)) == 0
 
 
 def test_batch_size_does_not_change_the_bytes() -> None:
@@ -65,6 +70,15 @@ def test_batch_size_does_not_change_the_bytes() -> None:
         assert off == [0, len(items)]
         rows += items
     assert rows == whole
-    states = [d for t, d, _, _ in whole if t == "/prediction/state"]
-    assert b'"error":"measured pressures unknown' in states[11]
+    lay = Predictor(arm).state_layout
+    states = lay.unpack(b"".join(d for t, d, _, _ in whole if t == "/prediction/state"))
+    assert len(states) == 2 * n and list(states["source"][:2]) == [2, 1]
+    unknown = topics.STATE_FLAGS["pressure_unknown"]
+    assert not states["ok"][11] and states["flags"][11] == unknown  # row 5, measured
+    assert np.isnan(states["tip_mm"][11]).all() and states["ok"][10]
     assert sum(t == "/prediction/tip" for t, *_ in whole) == n - 1
+    # the reason goes to the event topic when it changes: row 5 says it, row 6 is ok again
+    events = [orjson.loads(d) for t, d, _, _ in whole if t == "/prediction/event"]
+    said = [(e["sample"], e["details"]["source"], e["details"]["state"]) for e in events]
+    assert (5, "measured", "unavailable") in said and (6, "measured", "ok") in said
+    assert any(e["message"] == "measured prediction: pressures unknown" for e in events)

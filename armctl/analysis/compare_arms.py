@@ -86,7 +86,7 @@ def _predicted(arm: Any, values: np.ndarray, segment_end: int | None) -> np.ndar
 
     if len(values) == 0:
         return np.zeros((0, 3))
-    kin = Predictor(arm, templates=False).kinematics(values)
+    kin = Predictor(arm).kinematics(values)
     if segment_end is None:
         pos = np.array(kin.tip, dtype=float)
     else:

@@ -9,12 +9,21 @@ describes every field; this module is the definition.
 
 Flags that were strings in format 1 are bit masks here:
 
-* ``channel_faults`` (one ``uint8`` per chamber): :data:`FAULT_BITS`.
+* ``channel_faults`` (one ``uint8`` per chamber): :data:`FAULT_BITS`;
+* ``ArmState.source``: :data:`SOURCE`; ``ArmState.flags``: :data:`STATE_FLAGS`.
+
+Where a ROS 2 / Foxglove type exists it is used under its well-known name (the tips are
+``foxglove_msgs/msg/PoseInFrame``, with ``builtin_interfaces/Time`` and ``geometry_msgs``
+nested), so Foxglove's 3D and plot panels recognise the topic.
+
+:func:`format1_table` gives the same columns from a format-1 log's JSON messages.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable
+from typing import Any
 
 from armctl.log.cdr import Field, Layout
 from armctl.log.writer import FORMAT  # noqa: F401 - the format these topics belong to
@@ -24,6 +33,14 @@ FAULT_BITS: dict[str, int] = {"overpressure": 0x01, "stuck": 0x02, "no_supply": 
 
 TOPIC_COMMAND = "/pressure/command"
 TOPIC_MEASURED = "/pressure/measured"
+TOPIC_STATE = "/prediction/state"
+TOPIC_TIP = "/prediction/tip"
+TOPIC_COMMANDED_TIP = "/prediction/commanded/tip"
+
+#: ``ArmState.source``: which pressures the state was predicted from
+SOURCE: dict[str, int] = {"measured": 1, "commanded": 2}
+#: ``ArmState.flags`` bits (the text behind them is on ``/prediction/event``)
+STATE_FLAGS: dict[str, int] = {"clipped": 0x01, "pressure_unknown": 0x02, "failed": 0x04}
 
 
 def pressure_command(n_channels: int) -> Layout:
@@ -57,6 +74,65 @@ def pressure_measured(n_channels: int) -> Layout:
             Field("confirmed", "bool", doc="false: no valid reply in time; kpa unknown"),
         ),
         doc="Pressures measured at one sample.",
+    )
+
+
+# -- the ROS 2 / Foxglove types, under their well-known names --------------------------
+TIME = Layout(
+    "builtin_interfaces/msg/Time", (Field("sec", "int32"), Field("nanosec", "uint32"))
+)
+POINT = Layout(
+    "geometry_msgs/msg/Point", tuple(Field(c, "float64") for c in "xyz")
+)
+QUATERNION = Layout(
+    "geometry_msgs/msg/Quaternion", tuple(Field(c, "float64") for c in "xyzw")
+)
+POSE = Layout(
+    "geometry_msgs/msg/Pose", (Field("position", POINT), Field("orientation", QUATERNION))
+)
+
+
+def pose_in_frame(frame_id: str = "base") -> Layout:
+    """``foxglove_msgs/msg/PoseInFrame`` (metres), ``frame_id`` the same in every message of
+    the topic (so that the messages keep one length)."""
+    return Layout(
+        "foxglove_msgs/msg/PoseInFrame",
+        (
+            Field("timestamp", TIME, doc="timestamp of pose"),
+            Field("frame_id", "string", doc="frame of reference", value=frame_id),
+            Field("pose", POSE, doc="pose in 3D space, m"),
+        ),
+        doc="A timestamped pose for an object or reference frame in 3D space",
+    )
+
+
+def arm_state(n_segments: int, n_chambers: int) -> Layout:
+    """``armctl/msg/ArmState``: the PCC state of an arm of ``n_segments`` segments and
+    ``n_chambers`` chambers predicted from one source's pressures at one sample; NaN
+    everywhere but the ids when ``ok`` is false."""
+    ns = n_segments
+    return Layout(
+        "armctl/msg/ArmState",
+        (
+            Field("sample", "uint64", doc="sample index from the run's start"),
+            Field("t_mono_ns", "int64", doc="host monotonic time of the sample, ns"),
+            Field("source", "uint8", doc="pressures predicted from: 1 measured, 2 commanded"),
+            Field("ok", "bool", doc="false: no prediction (flags say why)"),
+            Field(
+                "flags",
+                "uint8",
+                doc="bits: 1 clipped to the calibrated range, 2 pressures unknown, "
+                "4 kinematics failed (text on /prediction/event)",
+            ),
+            Field("tip_mm", "float64", 3, "predicted tip, mm, base frame"),
+            Field("kappa_per_mm", "float64", ns, "curvature per segment, 1/mm"),
+            Field("phi_rad", "float64", ns, "bending plane per segment, rad"),
+            Field("theta_rad", "float64", ns, "bending angle per segment, rad"),
+            Field("length_mm", "float64", ns, "backbone length per segment, mm"),
+            Field("chamber_lengths_mm", "float64", n_chambers, "per chamber, mm"),
+            Field("end_mm", "float64", 3 * ns, "segment end markers (x, y, z per segment), mm"),
+        ),
+        doc="The arm's predicted state at one sample.",
     )
 
 
@@ -108,14 +184,114 @@ def _format1_rows(objs: list, layout: Layout, n: int, measured: bool) -> list[tu
     return rows
 
 
+def _format1_state(o: Any, n_seg: int) -> dict[str, Any]:
+    """The columns of one format-1 ``armctl.ArmState`` (BadShape when it has another
+    shape). A state without its prediction (null tip, no segments) has ``ok`` false."""
+    from armctl.log import shapes
+
+    o = shapes.mapping(o, "ArmState")
+    source = SOURCE.get(o.get("source"))  # type: ignore[arg-type]
+    if source is None:
+        raise shapes.BadShape("source is neither measured nor commanded")
+    err = o.get("error")
+    err = err if isinstance(err, str) else ""
+    row: dict[str, Any] = {
+        "sample": shapes.integer(o.get("sample"), "sample", 0),
+        "t_mono_ns": shapes.integer(o.get("t_mono_ns", 0), "t_mono_ns"),
+        "source": source,
+    }
+    tip = shapes.vector(o.get("tip_mm"), 3, "tip_mm")
+    segs = o.get("segments")
+    if not isinstance(segs, list) or not segs or any(math.isnan(v) for v in tip):
+        row["ok"] = False
+        unknown = "unknown" in err
+        row["flags"] = STATE_FLAGS["pressure_unknown" if unknown else "failed"]
+        return row
+    if len(segs) != n_seg:
+        raise shapes.BadShape(f"segments is not a list of {n_seg}")
+    cols: dict[str, list[float]] = {k: [] for k in _SEGMENT_KEYS}
+    for seg in segs:
+        seg = shapes.mapping(seg, "segment")
+        for key, width in _SEGMENT_KEYS.items():
+            v = shapes.vector(seg.get(key) if width > 1 else [seg.get(key)], width, key)
+            cols[key].extend(v)
+    row.update(ok=True, flags=STATE_FLAGS["clipped"] if err.startswith("clipped") else 0)
+    row["tip_mm"] = tip
+    row.update(cols)
+    return row
+
+
+_SEGMENT_KEYS = {  # a format-1 segment's keys -> ArmState columns of that name, their width
+    "kappa_per_mm": 1,
+    "phi_rad": 1,
+    "theta_rad": 1,
+    "length_mm": 1,
+    "chamber_lengths_mm": 3,
+    "end_mm": 3,
+}
+
+
+def _format1_pose(o: Any, n_seg: int) -> dict[str, Any]:
+    """The columns of one format-1 ``foxglove.PoseInFrame``."""
+    from armctl.log import shapes
+
+    o = shapes.mapping(o, "PoseInFrame")
+    ts = shapes.mapping(o.get("timestamp"), "timestamp")
+    pose = shapes.mapping(o.get("pose"), "pose")
+    pos = shapes.mapping(pose.get("position"), "position")
+    rot = shapes.mapping(pose.get("orientation"), "orientation")
+    row: dict[str, Any] = {
+        "timestamp.sec": shapes.integer(ts.get("sec"), "sec"),
+        "timestamp.nanosec": shapes.integer(ts.get("nsec"), "nsec", 0),
+    }
+    for k, v in zip("xyz", shapes.vector([pos.get(k) for k in "xyz"], 3, "position"), strict=True):
+        row[f"pose.position.{k}"] = v
+    for k, v in zip(
+        "xyzw", shapes.vector([rot.get(k) for k in "xyzw"], 4, "orientation"), strict=True
+    ):
+        row[f"pose.orientation.{k}"] = v
+    return row
+
+
+def _state_segments(objs: list[Any]) -> int:
+    """The segment count of format-1 ArmStates (the first with segments; 1 if none has)."""
+    for o in objs:
+        if isinstance(o, dict) and isinstance(o.get("segments"), list) and o["segments"]:
+            return len(o["segments"])
+    return 1
+
+
+def _format1_rows(objs: list, layout: Layout, n: int, measured: bool) -> list[tuple]:
+    from armctl.log import shapes
+
+    rows = []
+    for o in objs:
+        try:
+            s, t, kpa = shapes.sample_row(o, "kpa", n)
+            if measured:
+                extra: tuple = (
+                    shapes.integer(o.get("lateness_ns", 0), "lateness_ns"),
+                    fault_masks(o.get("faults") or [], n),
+                    min(shapes.integer(o.get("retries", 0), "retries", 0), 0xFFFF),
+                    bool(o.get("confirmed", True)),
+                )
+            else:
+                extra = (shapes.integer(o.get("step_index", 0), "step_index"),)
+        except (shapes.BadShape, TypeError):
+            continue
+        rows.append((s, t, kpa, *extra))
+    return rows
+
+
 def format1_table(log: object, topic: str, schema_name: str):  # noqa: ANN201 - ndarray | None
-    """The columns of a format-1 (JSON) pressure topic, as :meth:`Log.table` gives a binary
-    one; None for any other JSON topic. Messages of the wrong shape are left out (counted in
-    the log's ``undecoded``)."""
+    """The columns of a format-1 (JSON) per-sample topic (pressures, states, tips), as
+    :meth:`Log.table` gives a binary one; None for any other JSON topic. Messages of the
+    wrong shape are left out (counted in the log's ``undecoded``)."""
+    if schema_name in ("armctl.ArmState", "foxglove.PoseInFrame"):
+        return _format1_dicts(log, topic, schema_name)
     import numpy as np
 
     from armctl.log.columns import table_dtype
-
     measured = schema_name == "armctl.PressureMeasured"
     if schema_name not in ("armctl.PressureCommand", "armctl.PressureMeasured"):
         return None
@@ -146,4 +322,35 @@ def format1_table(log: object, topic: str, schema_name: str):  # noqa: ANN201 - 
         out["confirmed"] = [r[6] for r in rows]
     else:
         out["step_index"] = [r[3] for r in rows]
+    return out
+
+
+def _format1_dicts(log: object, topic: str, schema_name: str):  # noqa: ANN201 - ndarray
+    """:func:`format1_table` of the states and tips: each message to a row of columns
+    (absent columns NaN: a state without its prediction)."""
+    import numpy as np
+
+    from armctl.log import shapes
+    from armctl.log.columns import table_dtype
+
+    times, objs = log.read_json([topic])[topic]  # type: ignore[attr-defined]
+    state = schema_name == "armctl.ArmState"
+    n_seg = _state_segments(objs) if state else 1
+    layout = arm_state(n_seg, 3 * n_seg) if state else pose_in_frame()
+    convert = _format1_state if state else _format1_pose
+    keep_t, rows = [], []
+    for t, o in zip(times, objs, strict=True):
+        try:
+            rows.append(convert(o, n_seg))
+        except (shapes.BadShape, TypeError, ValueError):
+            continue
+        keep_t.append(t)
+    log.undecoded += len(objs) - len(rows)  # type: ignore[attr-defined]
+    out = np.zeros(len(rows), dtype=table_dtype(layout))
+    out["log_time_ns"] = keep_t
+    for f in layout.fields:
+        if not rows:
+            break
+        gap = [math.nan] * f.count if f.count else math.nan  # a state without its prediction
+        out[f.name] = np.array([r.get(f.name, gap) for r in rows])
     return out

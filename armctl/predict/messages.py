@@ -2,28 +2,32 @@
 
 Per sample, in this order, all at the sample's log time:
 
-    /prediction/state           armctl.ArmState         source "commanded", then "measured"
-    /prediction/commanded/tip   foxglove.PoseInFrame    when the commanded prediction exists
-    /prediction/tip             foxglove.PoseInFrame    when the measured prediction exists
-    /tf                         foxglove.FrameTransforms  visual samples, measured, with backbone
-    /prediction/backbone        foxglove.SceneUpdate      the same samples
+    /prediction/state           armctl/msg/ArmState (CDR)   source commanded, then measured
+    /prediction/commanded/tip   foxglove_msgs/msg/PoseInFrame (CDR)  when that prediction exists
+    /prediction/tip             foxglove_msgs/msg/PoseInFrame (CDR)  when that prediction exists
+    /prediction/event           armctl.RunEvent (JSON)      when a source's clip note or its
+                                                            reason for no prediction changes
+    /tf                         foxglove.FrameTransforms    visual samples, measured
+    /prediction/backbone        foxglove.SceneUpdate        the same samples
+
+The binary messages are rows of numpy structured arrays laid out by
+:mod:`armctl.log.topics` (one definition per topic); the two JSON topics are dicts encoded by
+orjson (:func:`armctl.log.writer.encode_message`).
 
 Rules (the same for a run and for ``replay --predict-only``):
 
 * pressures outside the arm's calibrated range are clipped to it; a chamber clipped by more
-  than :data:`CLIP_NOTE_KPA` is named in ``ArmState.error`` and the row counts in
-  :attr:`Predictor.clipped` (measured rows); a reading from 0 down to
-  -:data:`VENTED_NOISE_KPA` kPa gauge (a vented chamber's sensor noise) is taken as 0 kPa;
+  than :data:`CLIP_NOTE_KPA` sets the state's ``clipped`` flag, its text goes to
+  ``/prediction/event`` when it changes, and the row counts in :attr:`Predictor.clipped`
+  (measured rows); a reading from 0 down to -:data:`VENTED_NOISE_KPA` kPa gauge (a vented
+  chamber's sensor noise) is taken as 0 kPa;
 * a row with an unknown (NaN) pressure, or whose kinematics fail, has no prediction: its state
-  says why (``tip_mm`` nulls, no segments) and no pose is written;
-* numbers are written at a fixed resolution (:data:`RESOLUTION`): lengths and positions in
-  mm to 0.1 um, positions in metres (Foxglove) to 0.1 um, backbone points to 1 um, angles
-  and quaternion components to 1e-9, curvature to 1e-12 /mm. That is far below what the
-  model or any marker can tell, and it lets the text of thousands of messages be rendered
-  at once from integer arrays (:class:`armctl.log.jsontext.Template`), byte for byte what
-  :func:`armctl.log.writer.encode_message` (orjson) writes for the same rounded message.
-  Rows the templates cannot hold (no prediction, a clip note, a huge or non-finite value)
-  are built as dicts and encoded by orjson.
+  has ``ok`` false, a flag saying why and NaN values, and no pose is written;
+* numbers are rounded to a fixed step (:data:`RESOLUTION`): lengths and positions in mm to
+  0.1 um, positions in metres (Foxglove) to 0.1 um, backbone points to 1 um, angles and
+  quaternion components to 1e-9, curvature to 1e-12 /mm. That is far below what the model
+  or any marker can tell; it makes a batch's numbers the same bytes as one sample's (a
+  vectorised sum may differ in its last bit) and keeps the JSON text short.
 """
 
 from __future__ import annotations
@@ -34,23 +38,26 @@ import numpy as np
 
 from armctl.geometry import quaternions, relative
 from armctl.log import foxglove as fx
-from armctl.log.jsontext import Slot, Template, render, rounded, split
-from armctl.log.mcap_file import message_headers
+from armctl.log import topics as lt
+from armctl.log.cdr import Layout
 from armctl.log.writer import encode_message
 
 VISUAL_RATE_HZ = 50.0  # cap on the 3D topics (backbone, /tf)
 CLIP_NOTE_KPA = 0.5  # clipping by less than this (sensor noise around 0 kPa) is not noted
 VENTED_NOISE_KPA = 2.0  # readings from 0 down to -this kPa gauge count as 0 kPa (noise)
 
+TOPIC_EVENT = "/prediction/event"
+#: topic -> schema name (binary topics: their layout's name, see :meth:`Predictor.layouts`)
 PREDICTION_TOPICS: dict[str, str] = {
-    "/prediction/state": "armctl.ArmState",
-    "/prediction/tip": "foxglove.PoseInFrame",
-    "/prediction/commanded/tip": "foxglove.PoseInFrame",
+    lt.TOPIC_STATE: "armctl/msg/ArmState",
+    lt.TOPIC_TIP: "foxglove_msgs/msg/PoseInFrame",
+    lt.TOPIC_COMMANDED_TIP: "foxglove_msgs/msg/PoseInFrame",
+    TOPIC_EVENT: "armctl.RunEvent",
     "/prediction/backbone": "foxglove.SceneUpdate",
     "/tf": "foxglove.FrameTransforms",
 }
-WHY_COMMANDED = "prediction failed"
-WHY_MEASURED = "measured pressures unknown or prediction failed"
+WHY_UNKNOWN = "pressures unknown"
+WHY_FAILED = "prediction failed"
 _BILLION = 1_000_000_000
 
 Item = tuple[str, bytes, int, Any]
@@ -65,6 +72,7 @@ class Kinematics(NamedTuple):
     """One batch of predictions (n rows); rows with ``ok`` False have no prediction."""
 
     ok: np.ndarray  # (n,) bool
+    finite: np.ndarray  # (n,) bool: every pressure known
     notes: list[str | None]  # clip note per row (None: nothing worth noting)
     noted: np.ndarray  # (n,) bool: the rows with a note
     lengths: np.ndarray  # (n, n_ch) chamber lengths (mm) of the clipped pressures
@@ -96,26 +104,19 @@ RESOLUTION = {
 }
 
 
-class Rendered(NamedTuple):
-    """One topic's messages for a batch: the row of each, their text (records when rendered
-    with a head) one after another and the n + 1 offsets."""
+class Encoded(NamedTuple):
+    """One topic's messages for a batch: the row of each, and the messages (a structured
+    array of fixed-size CDR messages, or a list of JSON bytes)."""
 
     rows: np.ndarray
-    body: bytes
-    offsets: np.ndarray
-
-
-Head = Any  # (topic, count) -> (channel id, first sequence number); None: no record headers
+    messages: np.ndarray | list[bytes]
 
 
 class Predictor:
     """Predictions of an arm and their encoded messages, for batches of samples."""
 
-    def __init__(self, arm: Any, *, templates: bool = True) -> None:
-        """``templates=False``: every message built as a dict and encoded by orjson, one by
-        one (the reference the templates are tested against; slow)."""
+    def __init__(self, arm: Any) -> None:
         self.arm = arm
-        self.use_templates = templates
         lo, hi = arm.pressure_range_kpa()
         self.lo = np.asarray(lo, dtype=float)
         self.hi = np.asarray(hi, dtype=float)
@@ -125,7 +126,17 @@ class Predictor:
         self.clipped = 0  # measured rows whose clip was noted
         self.unknown = 0  # measured rows without a prediction (NaN pressure)
         self.errors = 0  # predictions that could not be computed (kinematics, backbone)
-        self._templates: dict[tuple[Any, ...], Template] = {}  # by message kind, on first use
+        self.state_layout = lt.arm_state(self.n_seg, int(arm.n_chambers))
+        self.pose_layout = lt.pose_in_frame("base")
+        self._said: dict[str, str | None] = {"commanded": None, "measured": None}  # last text
+
+    def layouts(self) -> dict[str, Layout]:
+        """The binary prediction topics and their layouts (the rest are JSON)."""
+        return {
+            lt.TOPIC_STATE: self.state_layout,
+            lt.TOPIC_TIP: self.pose_layout,
+            lt.TOPIC_COMMANDED_TIP: self.pose_layout,
+        }
 
     # ------------------------------------------------------------------ numbers
     def _notes(
@@ -185,6 +196,7 @@ class Predictor:
         notes, noted = self._notes(p, q, finite)
         return Kinematics(
             ok=finite & (ok if at is None else ok[at]),
+            finite=finite,
             notes=notes,
             noted=noted,
             lengths=lengths if at is None else lengths[at],
@@ -232,32 +244,31 @@ class Predictor:
         visual: np.ndarray,
     ) -> tuple[list[Item], list[int]]:
         """Every prediction message of n samples: ``(items, offsets)``, row i's messages are
-        ``items[offsets[i]:offsets[i + 1]]`` (topic, JSON bytes, log time, None)."""
-        got = self.render(samples, t_mono_ns, wall_ns, cmd_kpa, measured_kpa, visual)
+        ``items[offsets[i]:offsets[i + 1]]`` (topic, message bytes, log time, None)."""
+        got = self.messages(samples, t_mono_ns, wall_ns, cmd_kpa, measured_kpa, visual)
         wall = np.asarray(wall_ns, dtype=np.int64).reshape(-1).tolist()
         per_row: list[list[Item]] = [[] for _ in wall]
         for topic in _ROW_ORDER:  # a row's messages in this order, topic by topic
             r = got[topic]
-            for row, data in zip(r.rows.tolist(), split(r.body, r.offsets), strict=True):
+            msgs = r.messages
+            if isinstance(msgs, np.ndarray):
+                body, size = msgs.tobytes(), msgs.dtype.itemsize
+                datas = [body[i : i + size] for i in range(0, len(body), size)]
+            else:
+                datas = msgs
+            for row, data in zip(r.rows.tolist(), datas, strict=True):
                 per_row[row].append((topic, data, wall[row], None))
         items: list[Item] = []
         offsets = [0]
-        for msgs in per_row:
-            items.extend(msgs)
+        for one in per_row:
+            items.extend(one)
             offsets.append(len(items))
         return items, offsets
 
-    def render(self, *batch: np.ndarray, head: Head = None) -> dict[str, Rendered]:
-        """The messages of :meth:`encode` (same arguments) by topic, each topic's text in
-        one piece (bulk writers: ``replay --predict-only``). With ``head`` (a function of
-        (topic, count) giving (channel id, first sequence number)) each message is an MCAP
-        Message record, ready for :meth:`armctl.log.writer.LogWriter.write_record_groups`."""
-        return {topic: job.run() for topic, job in self.prepare(*batch, head=head).items()}
-
-    def prepare(self, *batch: np.ndarray, head: Head = None) -> dict[str, Job]:
-        """:meth:`render` in two steps: the predictions and every number now, the text when
-        each topic's :meth:`Job.run` is called (the C renderer releases the GIL, so a bulk
-        writer renders one batch in a thread while it predicts the next)."""
+    def messages(self, *batch: np.ndarray) -> dict[str, Encoded]:
+        """The messages of :meth:`encode` (same arguments) by topic, each topic's in one
+        piece (bulk writers: ``replay --predict-only`` hands them to
+        :meth:`armctl.log.writer.LogWriter.write_message_groups`)."""
         samples, t_mono_ns, wall_ns, cmd_kpa, measured_kpa, visual = batch
         samples = np.asarray(samples, dtype=np.int64).reshape(-1)
         t_mono = np.asarray(t_mono_ns, dtype=np.int64).reshape(-1)
@@ -276,200 +287,156 @@ class Predictor:
         self.errors += int(np.count_nonzero(~kc.ok)) + int(np.count_nonzero(~km.ok))
         self.clipped += int(np.count_nonzero(km.ok & km.noted))
         sec, nsec = np.divmod(wall, _BILLION)
-        stamp = np.stack([sec, nsec], axis=1)
-        ids = np.stack([samples, t_mono], axis=1)
         out = {
-            "/prediction/state": self._states(kc, km, ids, wall, head),
-            "/prediction/commanded/tip": self._tips("/prediction/commanded/tip", kc, stamp, wall,
-                                                    head),
-            "/prediction/tip": self._tips("/prediction/tip", km, stamp, wall, head),
-        }  # fmt: skip
+            lt.TOPIC_STATE: self._states(kc, km, samples, t_mono),
+            lt.TOPIC_COMMANDED_TIP: self._tips(kc, sec, nsec),
+            lt.TOPIC_TIP: self._tips(km, sec, nsec),
+            TOPIC_EVENT: self._events(kc, km, samples, t_mono),
+        }
         if len(vrows) and pts is not None:
-            out["/tf"] = self._tf(km.frames[vrows], vrows, stamp[vrows], wall[vrows], head)
+            out["/tf"] = self._tf(km.frames[vrows], vrows, sec[vrows], nsec[vrows])
             out["/prediction/backbone"] = self._scenes(
-                pts, vrows, np.concatenate([stamp[vrows], samples[vrows, None]], axis=1),
-                wall[vrows], head,
-            )  # fmt: skip
-        else:
-            out["/tf"] = out["/prediction/backbone"] = Job(
-                "", [], np.zeros(0, bool), None, np.zeros(0, np.int64), None
+                pts, vrows, sec[vrows], nsec[vrows], samples[vrows]
             )
-        return out  # fmt: skip
+        else:
+            out["/tf"] = out["/prediction/backbone"] = Encoded(np.zeros(0, np.int64), [])
+        return out
 
     # one topic each ----------------------------------------------------------------
     def _states(
-        self, kc: Kinematics, km: Kinematics, ids: np.ndarray, wall: np.ndarray, head: Head
-    ) -> Job:
+        self, kc: Kinematics, km: Kinematics, samples: np.ndarray, t_mono: np.ndarray
+    ) -> Encoded:
         """Two ArmStates per row (commanded, then measured), rows in order."""
-        n, ns = len(ids), self.n_seg
-        srcs = ((kc, "commanded", WHY_COMMANDED), (km, "measured", WHY_MEASURED))
-        items, values = [], []
-        for k, source, _ in srcs:
-            mm = np.concatenate(
-                [k.tip]
-                + [
-                    np.concatenate(
-                        [
-                            k.length[:, s : s + 1],
-                            k.chamber_lengths[:, 3 * s : 3 * s + 3],
-                            k.ends[:, s],
-                        ],
-                        axis=1,
-                    )  # fmt: skip
-                    for s in range(ns)
-                ],
-                axis=1,
-            )
-            rad = np.stack([k.phi, k.theta], axis=2).reshape(n, 2 * ns)
-            groups = {"i": ids, "mm": mm, "rad": rad, "k": k.kappa}
-            tpl = self._template(("state", source), lambda s=source: _state_skeleton(s, ns))
-            items.append((tpl, groups))
-            values.append(groups)
-        plain = np.empty(2 * n, dtype=bool)
-        for t, (k, _, _) in enumerate(srcs):
-            plain[t::2] = k.ok & ~k.noted
+        n, ns = len(samples), self.n_seg
+        a = self.state_layout.empty(2 * n)
+        for j, (k, source) in enumerate(((kc, "commanded"), (km, "measured"))):
+            v = a[j::2]
+            v["sample"] = samples
+            v["t_mono_ns"] = t_mono
+            v["source"] = lt.SOURCE[source]
+            v["ok"] = k.ok
+            flags = np.where(k.noted & k.ok, lt.STATE_FLAGS["clipped"], 0)
+            flags |= np.where(~k.finite, lt.STATE_FLAGS["pressure_unknown"], 0)
+            flags |= np.where(k.finite & ~k.ok, lt.STATE_FLAGS["failed"], 0)
+            v["flags"] = flags
+            bad = ~k.ok[:, None]
 
-        def one(j: int) -> bytes:
-            r, t = divmod(j, 2)
-            k, source, why = srcs[t]
-            g = values[t]
-            sample, tm = int(ids[r, 0]), int(ids[r, 1])
-            if not k.ok[r]:
-                return encode_message(_state(sample, tm, source, None, why))
-            mm = rounded(g["mm"][r], MM_DECIMALS).tolist()
-            rad = rounded(g["rad"][r], ANGLE_DECIMALS).tolist()
-            ka = rounded(g["k"][r], KAPPA_DECIMALS).tolist()
-            segs = [
-                _segment(ka[s], rad[2 * s], rad[2 * s + 1], mm[3 + 7 * s : 10 + 7 * s])
-                for s in range(ns)
-            ]
-            return encode_message(_state(sample, tm, source, (mm[:3], segs, k.notes[r]), why))
+            def put(name: str, x: np.ndarray, decimals: int, v: np.ndarray = v) -> None:
+                v[name] = np.where(bad, np.nan, np.round(x, decimals))
 
-        rows = np.repeat(np.arange(n, dtype=np.int64), 2)
-        plain &= self.use_templates
-        return _topic("/prediction/state", items, plain, one, rows, np.repeat(wall, 2), head)
+            put("tip_mm", k.tip, MM_DECIMALS)
+            put("kappa_per_mm", k.kappa, KAPPA_DECIMALS)
+            put("phi_rad", k.phi, ANGLE_DECIMALS)
+            put("theta_rad", k.theta, ANGLE_DECIMALS)
+            put("length_mm", k.length, MM_DECIMALS)
+            put("chamber_lengths_mm", k.chamber_lengths, MM_DECIMALS)
+            put("end_mm", k.ends.reshape(n, 3 * ns), MM_DECIMALS)
+        return Encoded(np.repeat(np.arange(n, dtype=np.int64), 2), a)
 
-    def _tips(
-        self, topic: str, k: Kinematics, stamp: np.ndarray, wall: np.ndarray, head: Head
-    ) -> Job:
+    def _tips(self, k: Kinematics, sec: np.ndarray, nsec: np.ndarray) -> Encoded:
         """PoseInFrame of the rows with a prediction: tip in metres, end orientation."""
         rows = np.flatnonzero(k.ok)
-        pos = k.tip[rows] * fx.MM_TO_M
-        quat = quaternions(k.frames[rows, -1])
-        st = stamp[rows]
-        tpl = self._template(("pose",), _pose_skeleton)
+        a = self.pose_layout.empty(len(rows))
+        a["timestamp.sec"] = sec[rows]
+        a["timestamp.nanosec"] = nsec[rows]
+        pos = np.round(k.tip[rows] * fx.MM_TO_M, M_DECIMALS)
+        quat = np.round(quaternions(k.frames[rows, -1]), QUAT_DECIMALS)
+        for c, name in enumerate("xyz"):
+            a[f"pose.position.{name}"] = pos[:, c]
+        for c, name in enumerate("xyzw"):
+            a[f"pose.orientation.{name}"] = quat[:, c]
+        return Encoded(rows, a)
 
-        def one(r: int) -> bytes:
-            s = st[r].tolist()
-            p = rounded(pos[r], M_DECIMALS).tolist()
-            q = rounded(quat[r], QUAT_DECIMALS).tolist()
-            return encode_message(_pose_msg({"sec": s[0], "nsec": s[1]}, p, q))
+    def _events(
+        self, kc: Kinematics, km: Kinematics, samples: np.ndarray, t_mono: np.ndarray
+    ) -> Encoded:
+        """``/prediction/event`` where a source's text (its clip note, why it has no
+        prediction, or none) differs from the row before (the last batch's last row)."""
+        found: list[tuple[int, int, bytes]] = []  # (row, source order, message)
+        for j, (k, source) in enumerate(((kc, "commanded"), (km, "measured"))):
+            quiet = k.ok & ~k.noted
+            last = self._said[source]
+            # rows worth a look: the first, every row with text, and every change of quiet
+            look = ~quiet
+            look[0] = True
+            look[1:] |= quiet[1:] != quiet[:-1]
+            for r in np.flatnonzero(look).tolist():
+                if quiet[r]:
+                    text = None
+                elif not k.finite[r]:
+                    text = WHY_UNKNOWN
+                elif not k.ok[r]:
+                    text = WHY_FAILED
+                else:
+                    text = k.notes[r]
+                if text == last:
+                    continue
+                last = text
+                found.append((r, j, self._event(samples[r], t_mono[r], source, text)))
+            self._said[source] = last
+        found.sort(key=lambda f: (f[0], f[1]))
+        return Encoded(np.array([f[0] for f in found], np.int64), [f[2] for f in found])
 
-        items = [(tpl, {"i": st, "m": pos, "q": quat})]
-        plain = np.full(len(rows), self.use_templates)
-        return _topic(topic, items, plain, one, rows, wall[rows], head)
+    @staticmethod
+    def _event(sample: Any, t_mono: Any, source: str, text: str | None) -> bytes:
+        state = (
+            "ok" if text is None else "clipped" if text.startswith("clipped") else "unavailable"
+        )
+        return encode_message(
+            {
+                "t_mono_ns": int(t_mono),
+                "event": "prediction",
+                "sample": int(sample),
+                "level": "info" if state == "ok" else "warning",
+                "message": f"{source} prediction: " + (text or "ok"),
+                "details": {"source": source, "state": state},
+            }
+        )
 
     def _tf(
-        self, frames: np.ndarray, rows: np.ndarray, stamp: np.ndarray, wall: np.ndarray,
-        head: Head,
-    ) -> Job:  # fmt: skip
+        self, frames: np.ndarray, rows: np.ndarray, sec: np.ndarray, nsec: np.ndarray
+    ) -> Encoded:
         """FrameTransforms base -> s1_end -> s2_end ... (metres) of the visual rows."""
         ns = self.n_seg
         rel = [frames[:, 0]] + [relative(frames[:, j - 1], frames[:, j]) for j in range(1, ns)]
-        tr = np.concatenate([m[:, :3, 3] * fx.MM_TO_M for m in rel], axis=1)
-        rot = np.concatenate([quaternions(m) for m in rel], axis=1)
+        tr = np.round(
+            np.stack([m[:, :3, 3] for m in rel], axis=1) * fx.MM_TO_M, M_DECIMALS
+        ).tolist()
+        rot = np.round(np.stack([quaternions(m) for m in rel], axis=1), QUAT_DECIMALS).tolist()
         names = self.frame_names
         parents = ["base", *names[:-1]]
-        tpl = self._template(("tf",), lambda: _tf_skeleton(parents, names))
-
-        def one(r: int) -> bytes:
-            s = stamp[r].tolist()
-            t = rounded(tr[r], M_DECIMALS).reshape(ns, 3).tolist()
-            q = rounded(rot[r], QUAT_DECIMALS).reshape(ns, 4).tolist()
-            return encode_message(_tf_msg({"sec": s[0], "nsec": s[1]}, parents, names, t, q))
-
-        items = [(tpl, {"i": np.tile(stamp, (1, ns)), "m": tr, "q": rot})]
-        return _topic("/tf", items, np.full(len(rows), self.use_templates), one, rows, wall, head)
+        msgs = [
+            encode_message(_tf_msg({"sec": s, "nsec": ns_}, parents, names, t, q))
+            for s, ns_, t, q in zip(sec.tolist(), nsec.tolist(), tr, rot, strict=True)
+        ]
+        return Encoded(rows, msgs)
 
     def _scenes(
-        self, pts: np.ndarray, rows: np.ndarray, ints: np.ndarray, wall: np.ndarray, head: Head
-    ) -> Job:
-        """SceneUpdate with the backbone line strip (metres, 1 um) of the visual rows;
-        ``ints`` per row: sec, nsec, sample."""
-        m, kp, _ = pts.shape
-        flat = pts.reshape(m, 3 * kp)
-        tpl = self._template(("scene", kp), lambda: _scene_skeleton(kp))
-
-        def one(r: int) -> bytes:
-            s, ns_, sample = ints[r].tolist()
-            p = rounded(flat[r], BACKBONE_DECIMALS).reshape(kp, 3).tolist()
-            return encode_message(_scene_msg({"sec": s, "nsec": ns_}, str(sample), p))
-
-        items = [(tpl, {"i": ints, "p": flat})]
-        plain = np.full(m, self.use_templates)
-        return _topic("/prediction/backbone", items, plain, one, rows, wall, head)
-
-    def _template(self, key: tuple[Any, ...], make: Any) -> Template:
-        tpl = self._templates.get(key)
-        if tpl is None:
-            tpl = self._templates[key] = Template(make())
-        return tpl
+        self, pts: np.ndarray, rows: np.ndarray, sec: np.ndarray, nsec: np.ndarray,
+        samples: np.ndarray,
+    ) -> Encoded:  # fmt: skip
+        """SceneUpdate with the backbone line strip (metres, 1 um) of the visual rows."""
+        flat = np.round(pts, BACKBONE_DECIMALS).tolist()
+        msgs = [
+            encode_message(_scene_msg({"sec": s, "nsec": ns_}, str(sample), p))
+            for s, ns_, sample, p in zip(
+                sec.tolist(), nsec.tolist(), samples.tolist(), flat, strict=True
+            )
+        ]
+        return Encoded(rows, msgs)
 
 
 _ROW_ORDER = (
-    "/prediction/state",
-    "/prediction/commanded/tip",
-    "/prediction/tip",
+    lt.TOPIC_STATE,
+    lt.TOPIC_COMMANDED_TIP,
+    lt.TOPIC_TIP,
+    TOPIC_EVENT,
     "/tf",
     "/prediction/backbone",
 )
 
 
 # ---------------------------------------------------------------------- message builders
-# One builder per message: called with Slots they make the templates, with numbers the
-# messages of the rows the templates cannot hold; so both write the same keys in one order.
-def _segment(kappa: Any, phi: Any, theta: Any, mm7: list[Any]) -> dict[str, Any]:
-    """One segment of an ArmState; ``mm7``: length, 3 chamber lengths, end (x, y, z)."""
-    return {
-        "kappa_per_mm": kappa,
-        "phi_rad": phi,
-        "theta_rad": theta,
-        "length_mm": mm7[0],
-        "chamber_lengths_mm": mm7[1:4],
-        "end_mm": mm7[4:7],
-    }
-
-
-def _state(sample: int, t: int, source: str, st: Any, why: str) -> dict[str, Any]:
-    if st is None:
-        return {
-            "sample": sample,
-            "t_mono_ns": t,
-            "source": source,
-            "tip_mm": [None, None, None],
-            "segments": [],
-            "error": why,
-        }
-    return {
-        "sample": sample,
-        "t_mono_ns": t,
-        "source": source,
-        "tip_mm": st[0],
-        "segments": st[1],
-        "error": st[2],
-    }
-
-
-def _state_skeleton(source: str, n_seg: int) -> dict[str, Any]:
-    mm = [Slot("mm", c, MM_DECIMALS) for c in range(3 + 7 * n_seg)]
-    segs = [
-        _segment(Slot("k", s, KAPPA_DECIMALS), Slot("rad", 2 * s, ANGLE_DECIMALS),
-                 Slot("rad", 2 * s + 1, ANGLE_DECIMALS), mm[3 + 7 * s : 10 + 7 * s])
-        for s in range(n_seg)
-    ]  # fmt: skip
-    return _state(Slot("i", 0), Slot("i", 1), source, (mm[:3], segs, None), "")  # type: ignore[arg-type]
-
-
 def _xyz(v: list[Any]) -> dict[str, Any]:
     return {"x": v[0], "y": v[1], "z": v[2]}
 
@@ -478,129 +445,29 @@ def _xyzw(v: list[Any]) -> dict[str, Any]:
     return {"x": v[0], "y": v[1], "z": v[2], "w": v[3]}
 
 
-def _pose_msg(stamp: dict[str, Any], pos: list[Any], quat: list[Any]) -> dict[str, Any]:
-    return {
-        "timestamp": stamp,
-        "frame_id": "base",
-        "pose": {"position": _xyz(pos), "orientation": _xyzw(quat)},
-    }
-
-
-def _pose_skeleton() -> dict[str, Any]:
-    return _pose_msg(
-        {"sec": Slot("i", 0), "nsec": Slot("i", 1)},
-        [Slot("m", c, M_DECIMALS) for c in range(3)],
-        [Slot("q", c, QUAT_DECIMALS) for c in range(4)],
-    )
-
-
 def _tf_msg(
-    stamp: Any, parents: list[str], children: list[str], tr: list[Any], rot: list[Any]
-) -> dict[str, Any]:
-    """``stamp``: one timestamp for every transform, or one per transform."""
-    stamps = stamp if isinstance(stamp, list) else [stamp] * len(children)
+    stamp: dict[str, Any], parents: list[str], children: list[str], tr: list[Any],
+    rot: list[Any],
+) -> dict[str, Any]:  # fmt: skip
     return {
         "transforms": [
             {
-                "timestamp": ts,
+                "timestamp": stamp,
                 "parent_frame_id": par,
                 "child_frame_id": child,
                 "translation": _xyz(t),
                 "rotation": _xyzw(q),
             }
-            for ts, par, child, t, q in zip(stamps, parents, children, tr, rot, strict=True)
+            for par, child, t, q in zip(parents, children, tr, rot, strict=True)
         ]
     }
 
 
-def _tf_skeleton(parents: list[str], children: list[str]) -> dict[str, Any]:
-    ns = len(children)
-    stamps = [{"sec": Slot("i", 2 * j), "nsec": Slot("i", 2 * j + 1)} for j in range(ns)]
-    tr = [[Slot("m", 3 * j + c, M_DECIMALS) for c in range(3)] for j in range(ns)]
-    rot = [[Slot("q", 4 * j + c, QUAT_DECIMALS) for c in range(4)] for j in range(ns)]
-    return _tf_msg(stamps, parents, children, tr, rot)
-
-
-def _scene_msg(stamp: dict[str, Any], sample: Any, pts: list[Any]) -> dict[str, Any]:
+def _scene_msg(stamp: dict[str, Any], sample: str, pts: list[Any]) -> dict[str, Any]:
     """foxglove.SceneUpdate: the backbone line strip (points in metres) of one sample."""
     scene = fx.scene_update_line_strip(0, [], metadata={"source": "measured"})
     entity = scene["entities"][0]
     entity["timestamp"] = stamp
     entity["metadata"].append({"key": "sample", "value": sample})
-    entity["lines"][0]["points"] = [_xyz(p) for p in pts]
+    entity["lines"][0]["points"] = [{"x": x, "y": y, "z": z} for x, y, z in pts]
     return scene
-
-
-def _scene_skeleton(k: int) -> dict[str, Any]:
-    pts = [[Slot("p", 3 * j + c, BACKBONE_DECIMALS) for c in range(3)] for j in range(k)]
-    stamp = {"sec": Slot("i", 0), "nsec": Slot("i", 1)}
-    return _scene_msg(stamp, Slot("i", 2, quoted=True), pts)
-
-
-# ---------------------------------------------------------------------- rendering
-class Job(NamedTuple):
-    """One topic's messages of a batch, numbers ready, text not yet rendered."""
-
-    topic: str
-    items: list[tuple[Template, dict[str, np.ndarray]]]
-    plain: np.ndarray  # per message: the template may write it
-    one: Any  # one(j): message j built as a dict, JSON bytes
-    rows: np.ndarray  # the row of each message
-    head: tuple[int, np.ndarray, np.ndarray] | None
-
-    def run(self) -> Rendered:
-        """The messages (see :func:`_topic`); safe in another thread."""
-        rows = np.asarray(self.rows, dtype=np.int64)
-        if not len(self.plain):
-            return Rendered(rows, b"", np.zeros(1, np.int64))
-        body, offs, bad = render(self.items, self.head)
-        redo = np.flatnonzero(bad | ~self.plain)
-        if len(redo):
-            body, offs = _patched(body, offs, redo.tolist(), self.one, self.head)
-        return Rendered(rows, body, offs)
-
-
-def _topic(
-    topic: str, items: list[tuple[Template, dict[str, np.ndarray]]], plain: np.ndarray,
-    one: Any, rows: np.ndarray, wall: np.ndarray, head: Head,
-) -> Job:  # fmt: skip
-    """The m messages of one topic (``items``: templates rendered row by row, see
-    :func:`armctl.log.jsontext.render`); message j is written by ``one(j)`` (a dict
-    through orjson) where it is not ``plain`` or the template could not hold a value.
-    ``head`` is asked for the sequence numbers now."""
-    m = len(plain)
-    h = None
-    if head is not None:
-        ch, seq0 = head(topic, m)
-        h = (ch, seq0 + np.arange(m, dtype=np.int64), wall)
-    return Job(topic, items, plain, one, rows, h)
-
-
-def _patched(
-    body: bytes, offs: np.ndarray, redo: list[int], one: Any,
-    head: tuple[int, np.ndarray, np.ndarray] | None,
-) -> tuple[bytes, np.ndarray]:  # fmt: skip
-    """``body`` with messages ``redo`` (ascending) replaced by ``one(j)``, framed like the
-    others."""
-    o = offs.tolist()
-    lens = np.diff(offs)
-    pieces: list[bytes] = []
-    done = 0  # messages already in pieces
-    for j in redo:
-        pieces.append(body[o[done] : o[j]])
-        data = one(j)
-        if head is not None:
-            data = _framed(head[0], head[1][j : j + 1], head[2][j : j + 1], [data])[0]
-        pieces.append(data)
-        lens[j] = len(data)
-        done = j + 1
-    pieces.append(body[o[done] :])
-    offsets = np.zeros(len(offs), dtype=np.int64)
-    np.cumsum(lens, out=offsets[1:])
-    return b"".join(pieces), offsets
-
-
-def _framed(ch: int, seq: np.ndarray, wall: np.ndarray, msgs: list[bytes]) -> list[bytes]:
-    """Each message with its MCAP Message record header in front."""
-    heads = message_headers(ch, seq, wall, np.fromiter(map(len, msgs), np.int64, len(msgs)))
-    return [h + d for h, d in zip(heads, msgs, strict=True)]

@@ -21,7 +21,7 @@ PREDICTION_PREFIXES = ("/prediction/", "/tf")
 BATCH = 8192
 CHUNK_BYTES = 2 << 20  # a run's 1 MiB halves what a cut file loses; a bulk copy has no cut:
 # half as many chunks to index and compress (9 % less time on the one-hour log)
-AHEAD = 2  # batches predicted and not yet written (memory: about 25 MB of text each)
+AHEAD = 2  # batches predicted and not yet written (memory: a few MB each)
 
 
 def arm_from_text(text: str, name: str) -> Any:
@@ -75,13 +75,15 @@ class _Rows:
 
     def write_all(self, w: Any, first_job: Any = None) -> int:
         """Every row's predictions, a batch at a time, to ``w``. This thread predicts; a
-        second one renders each batch's messages as MCAP records and writes them for all
+        second one frames each batch's messages as MCAP records and writes them for all
         topics at once (their chunks cut at the same rows), up to :data:`AHEAD` batches
         behind, so that neither waits for the other or for the compression. ``first_job()`` is
         the writing thread's first job (the copy of the recorded chunks, while the first
         batch is predicted). Returns the rows."""
         from collections import deque
         from concurrent.futures import Future, ThreadPoolExecutor
+
+        from armctl.log.framing import frame
 
         seq: dict[str, list[int]] = {}
 
@@ -93,10 +95,12 @@ class _Rows:
             seq[topic][1] += count
             return ch, first
 
-        def render_and_write(jobs: Any, sl: slice) -> None:
+        def frame_and_write(got: Any, heads: Any, sl: slice) -> None:
             wall = self.wall[sl]
-            got = {topic: job.run() for topic, job in jobs.items()}
-            groups = [(tp, g.body, g.offsets, wall[g.rows], g.rows) for tp, g in got.items()]
+            groups = []
+            for tp, g in got.items():
+                body, offsets = frame(*heads[tp], wall[g.rows], g.messages)
+                groups.append((tp, body, offsets, wall[g.rows], g.rows))
             w.write_record_groups(groups, len(wall))
 
         n = len(self.samples)
@@ -106,8 +110,9 @@ class _Rows:
                 behind.append(pool.submit(first_job))
             for a in range(0, n, self.batch):
                 sl = slice(a, a + self.batch)
-                jobs = self.pred.prepare(*self._batch(sl), head=head)
-                behind.append(pool.submit(render_and_write, jobs, sl))  # in order: one thread
+                got = self.pred.messages(*self._batch(sl))
+                heads = {tp: head(tp, len(g.rows)) for tp, g in got.items()}
+                behind.append(pool.submit(frame_and_write, got, heads, sl))  # in order
                 while len(behind) > AHEAD or (behind and behind[0].done()):
                     behind.popleft().result()  # (its exception, if any)
             while behind:
@@ -143,6 +148,17 @@ def _pred_meta(topic: str, arm: Any) -> dict[str, str]:
         "units": "m (Foxglove)",
         "arm": str(arm.source),
     }
+
+
+def _register_prediction(w: Any, pred: Any, topic: str, arm: Any) -> int:
+    """Register a prediction topic as the runner does: binary ones with their layout."""
+    from armctl.predict import PREDICTION_TOPICS
+
+    lay = pred.layouts().get(topic)
+    meta = _pred_meta(topic, arm)
+    if lay is not None:
+        return int(w.register_layout(topic, lay, metadata=meta))
+    return int(w.register(topic, PREDICTION_TOPICS[topic], metadata=meta))
 
 
 def _chunk_copy_plan(log: Any) -> list[tuple[Any, int]] | None:
@@ -255,12 +271,12 @@ def _predict_only(
         for info in sorted(topics.values(), key=lambda i: i.channel_id):
             tp = info.topic
             if tp in PREDICTION_TOPICS:
-                ids[tp] = w.register(tp, PREDICTION_TOPICS[tp], metadata=_pred_meta(tp, arm))
+                ids[tp] = _register_prediction(w, pred, tp, arm)
             elif not tp.startswith(PREDICTION_PREFIXES) or plan is not None:
                 ids[tp] = w.copy_channel(log, tp)  # its schema as stored (JSON or binary)
-        for tp, schema in PREDICTION_TOPICS.items():
+        for tp in PREDICTION_TOPICS:
             if tp not in ids:
-                w.register(tp, schema, metadata=_pred_meta(tp, arm))
+                _register_prediction(w, pred, tp, arm)
         if plan is not None and any(ids[i.topic] != i.channel_id for i in topics.values()):
             plan = None  # another writer's channel ids: copy message by message
         for a in log.attachments():

@@ -4,9 +4,10 @@
     /pressure/measured          armctl/msg/PressureMeasured  every sample, CDR
     /protocol/step              armctl.ProtocolStep      when a schedule segment starts
     /protocol/capture           armctl.Capture           at each capture mark
-    /prediction/state           armctl.ArmState          every sample, source commanded + measured
-    /prediction/tip             foxglove.PoseInFrame     tip from MEASURED pressures
-    /prediction/commanded/tip   foxglove.PoseInFrame     tip from commanded pressures
+    /prediction/state           armctl/msg/ArmState      every sample, commanded + measured, CDR
+    /prediction/tip             foxglove_msgs/msg/PoseInFrame  tip from MEASURED pressures, CDR
+    /prediction/commanded/tip   foxglove_msgs/msg/PoseInFrame  tip from commanded pressures, CDR
+    /prediction/event           armctl.RunEvent          a prediction's clip note / why none
     /prediction/backbone        foxglove.SceneUpdate     backbone line strip (measured)
     /tf                         foxglove.FrameTransforms base -> s1_end -> s2_end ... (measured)
     /log                        foxglove.Log             human-readable run events
@@ -87,18 +88,21 @@ class Publisher:
 
     def register(self) -> None:
         topics = dict(TOPICS)
+        binary = dict(self.binary)
         if self.predict:
             topics.update(PREDICTION_TOPICS)
+            assert self.predictor is not None
+            binary.update(self.predictor.layouts())
         for topic, schema in topics.items():
             meta = {"channels": ",".join(self.names)} if topic.startswith("/pressure") else None
-            if topic in self.binary:
-                self.log.register_layout(topic, self.binary[topic], metadata=meta)
-                continue
             if topic in ("/prediction/tip", "/prediction/backbone", "/tf"):
                 meta = {"source": "measured", "units": "m (Foxglove)"}
             elif topic == "/prediction/commanded/tip":
                 meta = {"source": "commanded", "units": "m (Foxglove)"}
-            self.log.register(topic, schema, metadata=meta)
+            if topic in binary:
+                self.log.register_layout(topic, binary[topic], metadata=meta)
+            else:
+                self.log.register(topic, schema, metadata=meta)
 
     # ------------------------------------------------------------------ per sample
     def write_sample(
