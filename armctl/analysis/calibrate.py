@@ -175,12 +175,14 @@ def calibrate(
     _distinct_outputs(
         {"--out": out, "--plot": plot, "--lengths-csv": lengths_csv, "source": source}
     )
+    from armctl.log.records import MAGIC
+
     src = Path(source)
     warnings: list[str] = []
     is_log = False
     try:
         with open(src, "rb") as fh:
-            is_log = fh.read(8) == b"\x89MCAP0\r\n"
+            is_log = fh.read(len(MAGIC)) == MAGIC
     except FileNotFoundError:
         raise InputError("file not found", file=str(src)) from None
     except OSError as e:
