@@ -1,10 +1,12 @@
 """Read what analysis and replay need from a run log, in one pass, as numpy arrays.
 
-Only the chunks of the topics asked for are decompressed; each topic is decoded in one
-orjson call (:meth:`armctl.log.reader.Log.read_json`).
+One path: every per-sample topic through :meth:`armctl.log.reader.Log.table` (binary
+records mapped onto numpy in format 2; the same columns decoded from JSON by orjson for
+format 1 logs), the protocol's steps and captures through :meth:`Log.read_json` (orjson).
+Only the chunks of the topics asked for are decompressed.
 
 Never modifies the log. A truncated or corrupt log yields what could be read, with
-``truncated``/``error`` set and ``skipped`` describing what is missing.
+``truncated``/``error`` set and ``notes`` saying what was skipped.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ TOPIC_STEP = "/protocol/step"
 TOPIC_CAPTURE = "/protocol/capture"
 TOPIC_STATE = "/prediction/state"
 TOPIC_MARKERS = "/markers/measured"
+SOURCE_MEASURED = 1  # ArmState.source of a prediction from the measured pressures
 
 
 @dataclass
@@ -67,138 +70,27 @@ class RunData:
 Columns = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # sample, t_mono, values, log t
 
 
-def _columns(
-    lt: list[int], objs: list[Any], key: str, keep: np.ndarray | None = None, t_default: Any = None
-) -> Columns:
-    """(sample, t_mono_ns, values, log time) of decoded messages (``keep``: a row mask)."""
-    if keep is not None:
-        objs = [o for o, k in zip(objs, keep.tolist(), strict=True) if k]
-        lt = [t for t, k in zip(lt, keep.tolist(), strict=True) if k]
-    s = np.array([o["sample"] for o in objs], dtype=np.int64)
-    if t_default is None:
-        t = np.array([o["t_mono_ns"] for o in objs], dtype=np.int64)
-    else:
-        t = np.array([o.get("t_mono_ns", t_default) for o in objs], dtype=np.int64)
-    v = np.array([o[key] for o in objs], dtype=float)  # None -> NaN
-    return s, t, v, np.array(lt, dtype=np.int64)
-
-
-def _state_columns(lt: list[int], objs: list[Any]) -> Columns:
-    """The measured tips of decoded ArmStates (null or empty ``tip_mm``: NaN); KeyError when
-    a measured state has no ``tip_mm`` key (cut before it: another key order)."""
-    rows = [i for i, o in enumerate(objs) if o.get("source") == "measured"]
-    mine = [objs[i] for i in rows]
-    nan3 = [None, None, None]
+def _columns(tb: np.ndarray, name: str) -> Columns:
+    """(sample, t_mono_ns, values (n, k), log time) of a table's rows."""
     return (
-        np.array([o["sample"] for o in mine], dtype=np.int64),
-        np.array([o.get("t_mono_ns", 0) for o in mine], dtype=np.int64),
-        np.array([o["tip_mm"] or nan3 for o in mine], dtype=float),
-        np.array(lt, dtype=np.int64)[rows] if rows else np.zeros(0, np.int64),
-    )
-
-
-def _rows_columns(rows: list[tuple[int, int, list[Any], int]], width: int = 0) -> Columns:
-    return (
-        np.array([r[0] for r in rows], dtype=np.int64),
-        np.array([r[1] for r in rows], dtype=np.int64),
-        np.array([r[2] for r in rows], dtype=float).reshape(len(rows), -1 if rows else width),
-        np.array([r[3] for r in rows], dtype=np.int64),
-    )
-
-
-def _columns_ok(cols: Columns, width: int | None) -> bool:
-    """A fast-path column set has the documented shape (else: row by row)."""
-    s, t, v, _ = cols
-    if not len(s):  # a topic not asked for (or empty): nothing to check
-        return True
-    if v.ndim != 2 or (width is not None and len(s) and v.shape[1] != width):
-        return False
-    if len(s) and (s.min() < 0 or np.abs(t).max() >= shapes.MAX_INT):
-        return False
-    return bool(np.isfinite(v[~np.isnan(v)]).all())
-
-
-def _markers_columns(lt: list[int], objs: list[Any]) -> dict[str, Columns] | None:
-    """Marker name -> columns when every message names the same markers in the same order
-    (the usual log) and has the documented shape; None otherwise (then message by message)."""
-    if not objs:
-        return {}
-    try:
-        names = [m["name"] for m in objs[0]["markers"]]
-        if not all(isinstance(n, str) for n in names) or len(set(names)) != len(names):
-            return None
-        if any([m["name"] for m in o["markers"]] != names for o in objs):
-            return None
-        k = len(names)
-        pos = np.array(
-            [[m["position_mm"] for m in o["markers"]] for o in objs], dtype=float
-        ).reshape(len(objs), k, 3)
-        s = np.array([o["sample"] for o in objs], dtype=np.int64)
-        t = np.array([o["t_mono_ns"] for o in objs], dtype=np.int64)
-    except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
-        return None
-    lts = np.array(lt, dtype=np.int64)
-    cols = {n: (s, t, pos[:, i, :], lts) for i, n in enumerate(names)}
-    if not all(_columns_ok(c, 3) for c in cols.values()):
-        return None
-    return cols
-
-
-def _table_columns(tb: np.ndarray, command: bool) -> tuple[Columns, np.ndarray]:
-    """(sample, t_mono_ns, kpa, log time) of a pressure topic's table, and its step indices
-    (commands; zeros for the measured topic)."""
-    cols = (
         tb["sample"].astype(np.int64),
         tb["t_mono_ns"].astype(np.int64),
-        np.ascontiguousarray(tb["kpa"], dtype=float),
+        np.ascontiguousarray(tb[name], dtype=float).reshape(len(tb), _width(tb, name)),
         tb["log_time_ns"].astype(np.int64),
     )
-    si = tb["step_index"].astype(np.int64) if command else np.zeros(len(tb), np.int64)
-    return cols, si
 
 
-def _rows_slowly(
-    decoded: Any, n_ch: int | None, tables: dict[str, Any] | None = None
-) -> tuple[Any, Columns, Columns, bool, int]:
-    """The columns message by message, each message's shape checked (armctl.log.shapes),
-    skipping (and counting) the malformed ones (binary topics come from ``tables``)."""
-    tables = tables or {}
-    cmd, steps, meas, state = [], [], [], []
-    final, bad = False, 0
-    for t, o in zip(*decoded(TOPIC_COMMAND), strict=True):
-        try:
-            si = shapes.integer(shapes.mapping(o, "command").get("step_index", 0), "step_index")
-            if si < 0:
-                final = True
-                continue
-            if n_ch is None:
-                n_ch = len(o.get("kpa") or ()) or None
-            s, tm, kpa = shapes.sample_row(o, "kpa", n_ch or 0)
-            cmd.append((s, tm, kpa, t))
-            steps.append(si)
-        except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
-            bad += 1
-    for t, o in zip(*decoded(TOPIC_MEASURED), strict=True):
-        try:
-            s, tm, kpa = shapes.sample_row(o, "kpa", n_ch or 0)
-            meas.append((s, tm, kpa, t))
-        except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
-            bad += 1
-    for t, o in zip(*decoded(TOPIC_STATE), strict=True):
-        try:
-            if shapes.mapping(o, "state").get("source") == "measured":
-                if o.get("tip_mm") is None:
-                    o = {**o, "tip_mm": [None, None, None]}
-                state.append((*shapes.sample_row(o, "tip_mm", 3, t_default=0), t))
-        except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
-            bad += 1
-    cmd_cols: Any = (_rows_columns(cmd), np.array(steps, dtype=np.int64))
-    if TOPIC_COMMAND in tables:
-        cols, si = tables[TOPIC_COMMAND]
-        final, keep = bool((si < 0).any()), si >= 0
-        cmd_cols = (tuple(c[keep] for c in cols), si[keep])
-    meas_cols = tables[TOPIC_MEASURED][0] if TOPIC_MEASURED in tables else _rows_columns(meas)
-    return (cmd_cols, meas_cols, _rows_columns(state), final, bad)
+def _width(tb: np.ndarray, name: str) -> int:
+    """The values per row of a table's column (a fixed array's length, else 1)."""
+    return int(np.prod(tb.dtype[name].shape, dtype=np.int64))
+
+
+def _in_range(tb: np.ndarray) -> np.ndarray:
+    """Rows whose sample and time fit the analysis' int64 arithmetic (a binary record's
+    ``sample`` is uint64; a format 1 message was checked when it was decoded)."""
+    s = tb["sample"]
+    t = tb["t_mono_ns"].astype(np.int64)
+    return (s < shapes.MAX_INT) & (np.abs(t) < shapes.MAX_INT)
 
 
 def _series(cols: Columns, width: int, extra: np.ndarray | None = None) -> tuple[Series, Any]:
@@ -223,6 +115,22 @@ def _series(cols: Columns, width: int, extra: np.ndarray | None = None) -> tuple
     return series, (None if extra is None else extra[idx])
 
 
+class _Reading:
+    """The tables of one log, the messages left out counted."""
+
+    def __init__(self, log: Any) -> None:
+        self.log = log
+        self.bad = 0
+
+    def table(self, topic: str) -> np.ndarray:
+        tb = self.log.table(topic)
+        ok = _in_range(tb)
+        if not ok.all():
+            self.bad += int(np.count_nonzero(~ok))
+            tb = tb[ok]
+        return tb
+
+
 def load_run(
     path: str | Path,
     *,
@@ -235,30 +143,12 @@ def load_run(
     """Read a log. Returns (RunData, the open reader). InputError if not an armctl log.
 
     ``log``: the log already opened (:func:`armctl.log.reader.open_log`) and not read yet.
-
-    The per-sample topics are first read through the compact layouts of
-    :mod:`armctl.log.fastjson` (no message decoded one by one); if any message does not fit
-    them, or anything else is not as the usual log has it, the log is read again from the
-    start the general way (each message decoded and checked), so the result never depends on
-    which way was taken."""
+    Messages of the wrong shape are left out and counted in ``notes``."""
     from armctl.log.reader import no_gc, open_log
 
     with no_gc():
         log = open_log(path) if log is None else log
-        if log.indexed:
-            try:
-                return _load_run(
-                    path, log, want_state, want_markers, want_measured, want_segment_ends, True
-                )
-            except _NoFast:
-                log = open_log(path)  # afresh: nothing read, warned or counted yet
-        return _load_run(
-            path, log, want_state, want_markers, want_measured, want_segment_ends, False
-        )
-
-
-class _NoFast(Exception):
-    """The compact layouts do not hold for this log: read it the general way."""
+        return _load_run(path, log, want_state, want_markers, want_measured, want_segment_ends)
 
 
 def _load_run(
@@ -268,193 +158,63 @@ def _load_run(
     want_markers: bool,
     want_measured: bool,
     want_ends: bool,
-    fast: bool,
 ) -> tuple[RunData, Any]:
-    from armctl.log import fastjson
-
     topics = log.topics()
     if TOPIC_COMMAND not in topics:
         what = "truncated before any pressure command" if log.truncated else "no /pressure/command"
         raise InputError(f"not an armctl run log ({what})", file=str(path))
     meta = log.metadata()
     run = meta.get("run", {})
-    wanted = [TOPIC_COMMAND, TOPIC_STEP, TOPIC_CAPTURE]
-    if want_measured:
-        wanted.append(TOPIC_MEASURED)
+    undecoded = log.undecoded
+    rd = _Reading(log)
+    cmd = rd.table(TOPIC_COMMAND)
+    si = cmd["step_index"].astype(np.int64)
+    keep = si >= 0
+    final = bool((~keep).any())
+    n_ch = _width(cmd, "kpa") if len(cmd) else (_n_channels(run) or 0)
+    command, step_arr = _series(_columns(cmd[keep], "kpa"), n_ch, si[keep])
+    measured = _series(_columns(_empty(cmd), "kpa"), n_ch)[0]
+    if want_measured and TOPIC_MEASURED in topics:
+        meas = rd.table(TOPIC_MEASURED)
+        if _width(meas, "kpa") == n_ch:
+            measured = _series(_columns(meas, "kpa"), n_ch)[0]
+        else:
+            rd.bad += len(meas)
+    tip: Series | None = None
+    ends: dict[str, Series] = {}
     if want_state and TOPIC_STATE in topics:
-        wanted.append(TOPIC_STATE)
+        tip, ends = _states(rd, want_ends)
+    markers: dict[str, Series] = {}
     if want_markers and TOPIC_MARKERS in topics:
-        wanted.append(TOPIC_MARKERS)
-    # the measured tip is all analysis needs of a state, unless the segment ends are asked for:
-    # decode up to its segments
-    # (and only the measured ones are decoded)
-    cut = not want_ends and TOPIC_STATE in wanted
-    # binary (format 2) pressure topics: read as columns, exactly as written
-    tables = {
-        t: _table_columns(log.table(t), t == TOPIC_COMMAND)
-        for t in (TOPIC_COMMAND, TOPIC_MEASURED)
-        if t in wanted and log.layout(t) is not None
-    }
-    wanted = [t for t in wanted if t not in tables]
-    specs: dict[str, Any] = {}
-    marker_names: list[list[str]] = []
-    if fast:
-
-        def fixed(layout: fastjson.Layout) -> Any:
-            return lambda _first: layout
-
-        def markers_spec(first: bytes) -> Any:
-            names = fastjson.marker_names(first)
-            if names is not None:
-                marker_names.append(names)
-            return fastjson.markers_layout(first)
-
-        if TOPIC_COMMAND in wanted:
-            specs[TOPIC_COMMAND] = fixed(fastjson.COMMANDS)
-        if TOPIC_MEASURED in wanted:
-            specs[TOPIC_MEASURED] = fixed(fastjson.MEASURED)
-        if cut:
-            specs[TOPIC_STATE] = fixed(fastjson.STATE_TIPS)
-        if TOPIC_MARKERS in wanted:
-            specs[TOPIC_MARKERS] = markers_spec
-    got, quick = log.read_columns(
-        wanted,
-        until={TOPIC_STATE: b',"segments":'} if cut else {},
-        having={TOPIC_STATE: b'"source":"measured"'} if cut else {},
-        fast=specs,
-    )
-    if any(v is None for v in quick.values()):
-        raise _NoFast
-    state_cols: Columns | None
-    if TOPIC_STATE in quick:
-        state_cols = quick[TOPIC_STATE]
-    else:
-        try:
-            state_cols = _state_columns(*got.get(TOPIC_STATE, ([], [])))
-            if cut and state_cols is not None and not len(state_cols[0]):
-                state_cols = None  # none found that way: look at every state
-        except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
-            state_cols = None
-        if cut and state_cols is None:  # another key order or spacing, an odd message: whole
-            got[TOPIC_STATE] = log.read_json([TOPIC_STATE])[TOPIC_STATE]
-    bad = log.undecoded
-
-    def decoded(topic: str) -> tuple[list[int], list[Any]]:
-        return got.get(topic, ([], []))
-
-    final = False
-    n_ch0 = _n_channels(run)
-    try:  # the fast path: whole columns at once
-        if TOPIC_COMMAND in tables:
-            cols, si = tables[TOPIC_COMMAND]
-            final = bool((si < 0).any())
-            keep = si >= 0
-            cmd_cols = (tuple(c[keep] for c in cols), si[keep])
-        elif TOPIC_COMMAND in quick:
-            s, t, si, v, lt = quick[TOPIC_COMMAND]
-            keep = si >= 0
-            if not keep.any():
-                raise _NoFast
-            final = bool((si < 0).any())
-            cmd_cols = ((s[keep], t[keep], v[keep], lt[keep]), si[keep])
-        else:
-            lt, objs = decoded(TOPIC_COMMAND)
-            si = np.array([o.get("step_index", 0) for o in objs], dtype=np.int64)
-            final = bool((si < 0).any())
-            keep = si >= 0
-            cmd_cols = (_columns(lt, objs, "kpa", keep), si[keep])
-        if TOPIC_MEASURED in tables:
-            meas_cols = tables[TOPIC_MEASURED][0]
-        elif TOPIC_MEASURED in quick:
-            s, t, v, lt = quick[TOPIC_MEASURED]
-            meas_cols = (s, t, v, lt)
-        else:
-            meas_cols = _columns(*decoded(TOPIC_MEASURED), "kpa")
-        if state_cols is None:
-            state_cols = _state_columns(*decoded(TOPIC_STATE))
-        if not (
-            _columns_ok(cmd_cols[0], n_ch0)
-            and _columns_ok(meas_cols, n_ch0 or cmd_cols[0][2].shape[-1])
-            and _columns_ok(state_cols, 3)
-        ):
-            raise ValueError("a message of the wrong shape")
-    except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
-        if fast:
-            raise _NoFast from None
-        cmd_cols = meas_cols = state_cols = None
-    if TOPIC_MARKERS in quick:
-        s, t, pos, lt = quick[TOPIC_MARKERS]
-        names = marker_names[0]
-        if len(set(names)) != len(names):
-            raise _NoFast
-        mark_fast: dict[str, Columns] | None = {
-            n: (s, t, pos[:, i, :], lt) for i, n in enumerate(names)
-        }
-        if not all(_columns_ok(c, 3) for c in mark_fast.values()):  # type: ignore[union-attr]
-            raise _NoFast
-    else:
-        mark_fast = _markers_columns(*decoded(TOPIC_MARKERS))
-        if fast and mark_fast is None:
-            raise _NoFast
-    mark_rows: dict[str, list[tuple[int, int, list[Any], int]]] = {}
-    for t, o in zip(*decoded(TOPIC_MARKERS), strict=True) if mark_fast is None else ():
-        try:
-            sm, tm, items = shapes.markers(o)
-            for name, pos in items:
-                mark_rows.setdefault(name, []).append((sm, tm, pos, t))
-        except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
-            bad += 1
-    end_rows: dict[str, list[tuple[int, int, list[Any], int]]] = {}
-    for t, o in zip(*decoded(TOPIC_STATE), strict=True) if want_ends else ():
-        try:
-            if o.get("source") != "measured":
-                continue
-            sm = shapes.integer(o.get("sample"), "sample", 0)
-            tm = shapes.integer(o.get("t_mono_ns", 0), "t_mono_ns")
-            for k, seg in enumerate(o.get("segments") or []):
-                end = shapes.mapping(seg, "segment").get("end_mm")
-                end = [np.nan] * 3 if end is None else shapes.vector(end, 3, "end_mm")
-                end_rows.setdefault(f"s{k + 1}_end", []).append((sm, tm, end, t))
-        except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
-            bad += 1
+        markers = _markers(rd)
+    got = log.read_json([TOPIC_STEP, TOPIC_CAPTURE])
     steps, captures = [], []
     for dest, topic, check in (
         (steps, TOPIC_STEP, shapes.step),
         (captures, TOPIC_CAPTURE, shapes.capture),
     ):
-        for o in decoded(topic)[1]:
+        for o in got.get(topic, ([], []))[1]:
             try:
                 dest.append(check(o))
             except shapes.BadShape:
-                bad += 1
-    if cmd_cols is None:  # an odd message somewhere: row by row, skipping what is wrong
-        cmd_cols, meas_cols, state_cols, final, n_bad = _rows_slowly(decoded, n_ch0, tables)
-        bad += n_bad
-    n_ch = n_ch0 or (cmd_cols[0][2].shape[1] if len(cmd_cols[0][0]) else 0)
-    command, step_arr = _series(cmd_cols[0], n_ch, cmd_cols[1])
-    measured_s, _ = _series(meas_cols, n_ch)
-    state_s, _ = _series(state_cols, 3)
-    rate = _rate(run, command, path)
+                rd.bad += 1
+    bad = rd.bad + log.undecoded - undecoded
     notes: list[str] = []
     if bad:
         notes.append(f"{bad} message(s) could not be decoded or had the wrong shape; skipped")
     notes += [f"damaged log: {w}" for w in log.warnings]
     data = RunData(
         path=str(path),
-        rate_hz=rate,
+        rate_hz=_rate(run, command, path),
         n_channels=n_ch,
         command=command,
         command_step=step_arr,
-        measured=measured_s,
+        measured=measured,
         steps=sorted(steps, key=lambda s: int(s.get("sample", 0))),
         captures=sorted(captures, key=lambda c: int(c.get("sample", 0))),
-        markers=(
-            {k: _series(_rows_columns(v), 3)[0] for k, v in mark_rows.items()}
-            if mark_fast is None
-            else {k: _series(c, 3)[0] for k, c in mark_fast.items()}
-        ),
-        predicted_tip=state_s if len(state_s) else None,
-        predicted_ends={k: _series(_rows_columns(v), 3)[0] for k, v in end_rows.items()},
+        markers=markers,
+        predicted_tip=tip if tip is not None and len(tip) else None,
+        predicted_ends=ends,
         metadata=meta,
         truncated=bool(log.truncated),
         error=log.error,
@@ -462,6 +222,139 @@ def _load_run(
         notes=notes,
     )
     return data, log
+
+
+def _empty(tb: np.ndarray) -> np.ndarray:
+    return tb[:0]
+
+
+def _states(rd: _Reading, want_ends: bool) -> tuple[Series, dict[str, Series]]:
+    """The measured tips (NaN where there is no prediction) and, with ``want_ends``, each
+    segment's predicted end ("s<k>_end")."""
+    tb = _json_states(rd) if rd.log.layout(TOPIC_STATE) is None else rd.table(TOPIC_STATE)
+    tb = tb[tb["source"] == SOURCE_MEASURED]
+    cols = _columns(tb, "tip_mm")
+    ok = tb["ok"].astype(bool)
+    if not ok.all():
+        cols[2][~ok] = np.nan
+    tip = _series(cols, 3)[0]
+    ends: dict[str, Series] = {}
+    if want_ends and len(tb) and "end_mm" in (tb.dtype.names or ()):
+        end = np.ascontiguousarray(tb["end_mm"], dtype=float).reshape(len(tb), -1, 3)
+        s, t, _, lt = cols
+        for k in range(end.shape[1]):
+            v = end[:, k, :].copy()
+            v[~ok] = np.nan
+            ends[f"s{k + 1}_end"] = _series((s, t, v, lt), 3)[0]
+    return tip, ends
+
+
+def _json_states(rd: _Reading) -> np.ndarray:
+    """The columns of JSON ArmStates (format 1 logs) that analysis reads: ``log_time_ns``,
+    ``sample``, ``t_mono_ns``, ``source``, ``ok``, ``tip_mm`` and ``end_mm``; a state of the
+    wrong shape is left out and counted."""
+    times, objs = rd.log.read_json([TOPIC_STATE])[TOPIC_STATE]
+    rows = []
+    n_seg = 0
+    nan3 = [np.nan] * 3
+    for lt, o in zip(times, objs, strict=True):
+        try:
+            o = shapes.mapping(o, "state")
+            if o.get("source") != "measured":
+                continue  # the commanded states: not read
+            s = shapes.integer(o.get("sample"), "sample", 0)
+            tm = shapes.integer(o.get("t_mono_ns", 0), "t_mono_ns")
+            tip = o.get("tip_mm")
+            tip = nan3 if not tip else shapes.vector(tip, 3, "tip_mm")
+            segs = o.get("segments") or []
+            if not isinstance(segs, list):
+                raise shapes.BadShape("segments is not a list")
+            ends = []
+            for seg in segs:
+                e = shapes.mapping(seg, "segment").get("end_mm")
+                ends.append(nan3 if e is None else shapes.vector(e, 3, "end_mm"))
+        except (shapes.BadShape, TypeError):
+            rd.bad += 1
+            continue
+        n_seg = max(n_seg, len(ends))
+        rows.append((lt, s, tm, tip, ends))
+    tb = np.zeros(
+        len(rows),
+        dtype=[
+            ("log_time_ns", "<i8"), ("sample", "<i8"), ("t_mono_ns", "<i8"), ("source", "u1"),
+            ("ok", "?"), ("tip_mm", "<f8", (3,)), ("end_mm", "<f8", (3 * max(n_seg, 1),)),
+        ],
+    )  # fmt: skip
+    if rows:
+        tb["log_time_ns"] = [r[0] for r in rows]
+        tb["sample"] = [r[1] for r in rows]
+        tb["t_mono_ns"] = [r[2] for r in rows]
+        tb["source"] = SOURCE_MEASURED
+        tb["ok"] = True
+        tb["tip_mm"] = [r[3] for r in rows]
+        ends = np.full((len(rows), max(n_seg, 1), 3), np.nan)
+        for i, r in enumerate(rows):
+            if r[4]:
+                ends[i, : len(r[4])] = r[4]
+        tb["end_mm"] = ends.reshape(len(rows), -1)
+    return tb if n_seg else tb[["log_time_ns", "sample", "t_mono_ns", "source", "ok", "tip_mm"]]
+
+
+def _markers(rd: _Reading) -> dict[str, Series]:
+    """Marker name -> positions (NaN where not seen)."""
+    return _json_markers(rd)
+
+
+# -- JSON markers (every log until markers are binary): decoded by orjson, then as columns
+def _json_markers(rd: _Reading) -> dict[str, Series]:
+    times, objs = rd.log.read_json([TOPIC_MARKERS])[TOPIC_MARKERS]
+    cols = _same_names_columns(times, objs)
+    if cols is None:  # names that change from message to message: message by message
+        rows: dict[str, list[tuple[int, int, list[float], int]]] = {}
+        for t, o in zip(times, objs, strict=True):
+            try:
+                sm, tm, items = shapes.markers(o)
+            except (shapes.BadShape, TypeError):
+                rd.bad += 1
+                continue
+            for name, p in items:
+                rows.setdefault(name, []).append((sm, tm, p, t))
+        cols = {
+            k: (
+                np.array([r[0] for r in v], dtype=np.int64),
+                np.array([r[1] for r in v], dtype=np.int64),
+                np.array([r[2] for r in v], dtype=float).reshape(len(v), 3),
+                np.array([r[3] for r in v], dtype=np.int64),
+            )
+            for k, v in rows.items()
+        }
+    return {k: _series(c, 3)[0] for k, c in cols.items()}
+
+
+def _same_names_columns(times: list[int], objs: list[Any]) -> dict[str, Columns] | None:
+    """Marker name -> columns when every message names the same markers in the same order
+    and has the documented shape (the usual log); None otherwise."""
+    if not objs:
+        return {}
+    try:
+        names = [m["name"] for m in objs[0]["markers"]]
+        if not all(isinstance(n, str) for n in names) or len(set(names)) != len(names):
+            return None
+        if any([m["name"] for m in o["markers"]] != names for o in objs):
+            return None
+        k = len(names)
+        pos = np.array(
+            [[m["position_mm"] for m in o["markers"]] for o in objs], dtype=float
+        ).reshape(len(objs), k, 3)
+        s = np.array([o["sample"] for o in objs], dtype=np.int64)
+        t = np.array([o["t_mono_ns"] for o in objs], dtype=np.int64)
+    except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
+        return None
+    finite = np.isfinite(pos[~np.isnan(pos)]).all()
+    if not finite or (len(s) and (s.min() < 0 or np.abs(t).max() >= shapes.MAX_INT)):
+        return None
+    lts = np.array(times, dtype=np.int64)
+    return {n: (s, t, pos[:, i, :], lts) for i, n in enumerate(names)}
 
 
 def _n_channels(run: dict[str, str]) -> int | None:
