@@ -61,6 +61,15 @@ class OutOfRangeError(InputError):
     """A value lies outside a calibrated or allowed range (never silently extrapolated)."""
 
 
+class CommandRejected(ArmctlError):
+    """A backend refused a command (out of its range: rejected, never clamped). Raised during
+    a run it is a fault, not the user's input: exit 1 through the safe state, log finished."""
+
+    def __init__(self, message: str, *, channel: int | None = None) -> None:
+        super().__init__(message)
+        self.channel = channel  # 0-based channel of the first refused value
+
+
 class BackendError(ArmctlError):
     """A pressure backend failed (timeout, lost port, board fault). Runs abort with exit 1."""
 

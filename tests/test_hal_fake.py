@@ -7,7 +7,7 @@ import time
 import numpy as np
 import pytest
 
-from armctl.errors import BackendError, InputError, OutOfRangeError
+from armctl.errors import BackendError, CommandRejected, InputError
 from armctl.hal.base import PressureBackend, Reading
 from armctl.hal.registry import (
     available_backends,
@@ -98,9 +98,9 @@ def test_fake_rejects_out_of_range_commands_never_clamps():
     b = create_backend("fake")
     b.open()
     for bad in (np.array([0, 0, 501.0, 0, 0, 0]), np.array([-1.0, 0, 0, 0, 0, 0])):
-        with pytest.raises(OutOfRangeError, match="rejected, never clamped"):
+        with pytest.raises(CommandRejected, match="rejected, never clamped"):
             b.exchange(bad)
-    with pytest.raises(OutOfRangeError):
+    with pytest.raises(CommandRejected):
         b.exchange(np.array([np.nan, 0, 0, 0, 0, 0]))
     with pytest.raises(BackendError, match="expected 6 commands"):
         b.exchange(np.zeros(5))

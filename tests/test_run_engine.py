@@ -22,6 +22,7 @@ from armctl.hal.fake import FakeBackend
 from armctl.hal.registry import create_backend
 from armctl.log.writer import LogWriter
 from armctl.model import load_arm
+from armctl.log import topics as lt
 from armctl.predict.messages import RESOLUTION
 from armctl.runner.clock import VirtualClock
 from armctl.runner.engine import run_schedule
@@ -71,15 +72,15 @@ def test_commands_steps_captures_predictions(tmp_path):
     assert len(states) == 2 * 31
     for st in states:
         k = st["sample"]
-        p = cmds[k]["kpa"] if st["source"] == "commanded" else np.clip(meas[k], lo, hi)
+        commanded = st["source"] == lt.SOURCE["commanded"]
+        p = cmds[k]["kpa"] if commanded else np.clip(meas[k], lo, hi)
         want = ARM.forward_pressures(p)
         np.testing.assert_allclose(st["tip_mm"], want.tip_mm, rtol=0, atol=HALF_STEP["mm"])
         np.testing.assert_allclose(
-            [s["theta_rad"] for s in st["segments"]], want.theta_rad, rtol=0,
-            atol=HALF_STEP["rad"],
+            st["theta_rad"], want.theta_rad, rtol=0, atol=HALF_STEP["rad"],
         )  # fmt: skip
     tips = [o for _, o in topics["/prediction/tip"]]
-    meas_states = [s for s in states if s["source"] == "measured"]
+    meas_states = [s for s in states if s["source"] == lt.SOURCE["measured"]]
     for tip, st in zip(tips, meas_states, strict=True):
         pos = tip["pose"]["position"]
         np.testing.assert_allclose(
@@ -343,7 +344,7 @@ def test_a_command_the_backend_refuses_mid_run_is_a_fault(tmp_path):
     # a hand-built schedule past the regulators' 500 kPa (compile_protocol would refuse it)
     sch = make_schedule([("up", A, 5), ("way up", [600.0, 0, 0, 0, 0, 0], 20)], max_kpa=900)
     res, path = _run(tmp_path, sch)
-    assert res.exit_code == 1 and res.reason.startswith("OutOfRangeError"), res.reason
+    assert res.exit_code == 1 and res.reason.startswith("command rejected: channel 1"), res.reason
     ok = [bool(np.all(sch.segments[1].command(j) <= 500)) for j in range(20)]
     assert res.samples == 5 + ok.index(False)  # the first refused command ends the run
     assert_safe_end(path, 1)

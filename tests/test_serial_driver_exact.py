@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from _hardware_helpers import ExpectedSerial
 
-from armctl.errors import BackendError, InputError, OutOfRangeError
+from armctl.errors import BackendError, CommandRejected, InputError
 from armctl.hal.itv0030 import Itv0030Backend
 from armctl.hal.rig import load_rig
 from armctl.wire import protocol as P
@@ -145,9 +145,9 @@ def test_board_error_reply_is_not_retried():
 def test_out_of_range_is_rejected_before_anything_is_sent():
     b, ser = make(handshake())
     b.open()
-    with pytest.raises(OutOfRangeError, match="never clamped"):
+    with pytest.raises(CommandRejected, match="never clamped"):
         b.exchange(np.array([0, 0, 0, 0, 0, 500.1]))
-    with pytest.raises(OutOfRangeError):
+    with pytest.raises(CommandRejected):
         b.exchange(np.array([0, 0, -0.1, 0, 0, 0]))
     ser.assert_all_used()  # nothing was written
 

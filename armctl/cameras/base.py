@@ -83,3 +83,12 @@ class CameraDevice(Protocol):
 
     def close(self) -> None:
         """Release the device. Never raises."""
+
+
+@runtime_checkable
+class FrameSource(Protocol):
+    """A run's camera observer seen from what measures its frames (the stereo tracker):
+    the resolved camera configuration and the listeners called with every frame."""
+
+    config: Any  # armctl.cameras.config.CameraConfig
+    frame_listeners: list[Any]  # fn(...) called on the observer's pairing thread

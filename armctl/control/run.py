@@ -25,6 +25,8 @@ import numpy as np
 
 from armctl.control.loop import LoopOutcome, LoopSettings, TipLoop
 from armctl.errors import EXIT_OK, InputError
+from armctl.runner.observers import MarkerSource
+from armctl.runner.session import LiveServer, RunSession, release, rig_file
 
 DEFAULT_RATE_HZ = 100.0
 DEFAULT_MAX_PRESSURE_KPA = 100.0  # interlock on measured pressure (as for protocols)
@@ -170,7 +172,7 @@ def make_tracker(kind: str, true_arm: Any, time_scale: float) -> Any:
         ta = load_true_arm(true_arm)
         return FakeTracker(ta, rate_hz=ta.config.tracker.rate_hz / time_scale)
     tr = make_run_tracker(k, true_arm)
-    if not hasattr(tr, "add_listener"):
+    if not isinstance(tr, MarkerSource):
         raise InputError(f"tracker {k!r} does not deliver live markers to a closed loop",
                          field="--tracker")
     return tr
@@ -197,7 +199,7 @@ def camera_setup(opts: GotoOptions) -> Any:
 
 def make_observers(opts: GotoOptions, time_scale: float, cameras: Any) -> tuple[list[Any], Any]:
     """(the run's observers before the loop, the tracker among them). The stereo tracker
-    comes with its camera observer (as in ``armctl run``: :mod:`armctl.runner.execute`)."""
+    comes with its camera observer (as in ``armctl run``: :mod:`armctl.runner.session`)."""
     from armctl.trackers import check_kind
 
     k = check_kind(opts.tracker)
@@ -207,11 +209,10 @@ def make_observers(opts: GotoOptions, time_scale: float, cameras: Any) -> tuple[
                              field="--cameras" if cameras.enabled else "--stereo")
         tracker = make_tracker(k, opts.true_arm, time_scale)
         return [tracker], tracker
-    from armctl.runner.execute import RunOptions, _make_observers
+    from armctl.runner.session import make_run_observers
 
-    observers = _make_observers(RunOptions(stereo=opts.stereo, true_arm=opts.true_arm), k,
-                                cameras)
-    return observers, next(o for o in observers if hasattr(o, "add_listener"))
+    observers = make_run_observers(cameras, k, true_arm=opts.true_arm, stereo=opts.stereo)
+    return observers, next(o for o in observers if isinstance(o, MarkerSource))
 
 
 def _load_arm(arm: Any) -> Any:
@@ -271,7 +272,8 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
     from armctl.hal.rig import load_rig
     from armctl.outputs import check_output
     from armctl.protocol.schedule import Schedule, Segment
-    from armctl.runner.execute import _check_out, default_out_path
+    from armctl.runner.session import check_out, check_time_scale
+    from armctl.runner.setup import default_out_path
 
     target = validate_target(target_mm)
     _number(opts.tolerance_mm, "--tolerance-mm", 0.0)
@@ -281,10 +283,7 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
     _number(opts.hold_s, "--hold-s", 0.0, lo_open=False)
     _number(opts.max_step_kpa, "--max-step-kpa", 0.0)
     _number(opts.max_correction_kpa, "--max-correction-kpa", 0.0)
-    ts = _number(opts.time_scale, "--time-scale", 0.0)
-    if ts < 1 and opts.backend != "fake":
-        raise InputError("a time scale below 1 is only allowed on the fake backend",
-                         field="--time-scale")
+    ts = check_time_scale(_number(opts.time_scale, "--time-scale", 0.0), opts.backend)
     if opts.max_pressure_kpa is not None:
         _number(opts.max_pressure_kpa, "--max-pressure-kpa", 0.0)
     arm = _load_arm(opts.arm)
@@ -299,7 +298,7 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
             f"{float(np.min(interlock)):g} kPa of the rig", field="--max-pressure-kpa")
     cameras = camera_setup(opts)
     out = Path(opts.out) if opts.out else default_out_path("goto", opts.runs_dir)
-    _check_out(out, opts.force, cameras.enabled)
+    check_out(out, opts.force, cameras.enabled)
     if opts.learn is not None:
         check_output(opts.learn, "--learn", force=opts.force, suffix=(".yaml", ".yml"))
     ik = arm.reach(target, tol_mm=min(0.01, 0.1 * float(opts.tolerance_mm)),
@@ -319,9 +318,7 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
         backend = create_backend(opts.backend, rig=rig, port=opts.port, options=bopts,
                                  n_channels=arm.n_chambers)
     except BaseException:
-        for obs in observers:
-            with contextlib.suppress(Exception):
-                obs.stop()
+        release(observers)
         raise
     n = max(1, int(round((opts.timeout_s + opts.hold_s) * ts * opts.rate_hz)))  # timeout
     zeros = np.zeros(arm.n_chambers)
@@ -342,45 +339,35 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
                     opts, bopts)
 
 
-def run_prepared(prep: Prepared) -> GotoResult:
+def run_prepared(prep: Prepared, live: LiveServer | None = None) -> GotoResult:
     """Run a prepared goto (the safe state is the runner's) and report."""
     from armctl import __version__
-    from armctl.log.writer import LogWriter
-    from armctl.runner.engine import run_schedule
-    from armctl.runner.execute import _rig_text
 
     opts = prep.opts
-    try:
-        log = LogWriter(prep.out, force=opts.force)  # with force: replaced when closed
-    except OSError as e:
-        raise InputError(f"cannot write {prep.out}: {e.strerror or e}", field="--out") from None
-    rig = _rig_text(prep.rig)
-    if rig is not None:
-        log.attach(f"rig/{rig[0]}", rig[1], "application/yaml")
-    meta = {
-        "command": "goto",
-        "target_mm": ",".join(f"{v:g}" for v in prep.loop.target),
-        "tolerance_mm": float(opts.tolerance_mm),
-        "max_iterations": int(opts.max_iterations),
-        "loop_step_kpa": float(prep.loop.s.max_step_kpa),  # per sample, within the slew limit
-        "tracker": getattr(prep.tracker, "name", "?"),
-        "time_scale": float(opts.time_scale),
-        "backend_options": prep.bopts,
-        "out": str(prep.out),
-        "command_line": " ".join(opts.command_line or sys.argv),
-        "armctl": __version__,
-    }
-    try:
-        result = run_schedule(
-            prep.schedule, prep.backend, arm=prep.arm, log=log,
-            observers=prep.observers, run_dir=prep.out.with_suffix(""),
-            run_meta=meta, install_signals=opts.install_signals, progress=opts.progress,
+    with RunSession(prep.out, given=opts.out is not None, force=opts.force,
+                    backend=prep.backend, observers=prep.observers, live=live) as session:
+        prep.out = session.out
+        rig = rig_file(prep.rig)
+        if rig is not None:
+            session.attach(f"rig/{rig[0]}", rig[1])
+        meta = {
+            "command": "goto",
+            "target_mm": ",".join(f"{v:g}" for v in prep.loop.target),
+            "tolerance_mm": float(opts.tolerance_mm),
+            "max_iterations": int(opts.max_iterations),
+            "loop_step_kpa": float(prep.loop.s.max_step_kpa),  # per sample, within the slew limit
+            "tracker": getattr(prep.tracker, "name", "?"),
+            "time_scale": float(opts.time_scale),
+            "backend_options": prep.bopts,
+            "out": str(prep.out),
+            "command_line": " ".join(opts.command_line or sys.argv),
+            "armctl": __version__,
+        }
+        result = session.run(
+            prep.schedule, arm=prep.arm, run_meta=meta, install_signals=opts.install_signals,
+            progress=opts.progress,
             options={"time_scale": float(opts.time_scale), "backend": opts.backend},
         )
-    except InputError:  # nothing moved (e.g. no such serial port): no log of a run never run
-        with contextlib.suppress(OSError):
-            prep.out.unlink()
-        raise
     outcome = prep.loop.outcome
     code, reason = result.exit_code, result.reason
     learned = None

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from armctl.errors import InputError
+from armctl.runner.observers import MarkerSource
 
 #: The closed loop's own pace (per sample), capped further by the slew limit in force
 DEFAULT_MAX_STEP_KPA = 2.0
@@ -125,7 +126,7 @@ def attach_loops(compiled: Any, observers: list[Any], time_scale: float) -> list
     sch = compiled.schedule
     if not any(s.kind == "goto" for s in sch.segments):
         return []
-    trackers = [o for o in observers if hasattr(o, "add_listener")]
+    trackers = [o for o in observers if isinstance(o, MarkerSource)]
     if not trackers:
         raise InputError(
             "goto and path steps need a live marker tracker (--tracker fake|stereo)",

@@ -16,7 +16,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from armctl.errors import OutOfRangeError
+from armctl.errors import CommandRejected
 
 
 @dataclass(slots=True)
@@ -32,14 +32,14 @@ class Reading:
 
 
 def reject_out_of_range(cmd: np.ndarray, ok: np.ndarray, max_kpa: np.ndarray) -> None:
-    """OutOfRangeError for the first channel whose ``ok`` mask is False (the safety contract:
+    """CommandRejected for the first channel whose ``ok`` mask is False (the safety contract:
     out-of-range commands are rejected, never clamped)."""
     if not ok.all():
         i = int(np.flatnonzero(~ok)[0])
-        raise OutOfRangeError(
+        raise CommandRejected(
             f"channel {i + 1}: {cmd[i]!r} kPa is outside 0..{max_kpa[i]:g} kPa "
             "(commands are rejected, never clamped)",
-            field="command_kpa",
+            channel=i,
         )
 
 

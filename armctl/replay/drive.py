@@ -27,7 +27,6 @@ limit is added (and between loops, from the last command back to the first).
 
 from __future__ import annotations
 
-import contextlib
 import json
 from pathlib import Path
 from typing import Any
@@ -449,6 +448,7 @@ def replay_log(
     install_signals: bool = True,
     command_line: list[str] | None = None,
     force: bool = False,
+    live: Any = None,
 ) -> dict[str, Any]:
     """Replay ``src`` (see the module doc). Returns the report (``armctl replay --json``).
 
@@ -456,7 +456,7 @@ def replay_log(
     before any file is created, in the dry run too: an InputError leaves no new file."""
     from armctl.hal.registry import backend_class, create_backend
     from armctl.outputs import check_output
-    from armctl.runner.execute import open_log_writer
+    from armctl.runner.session import RunSession
     from armctl.runner.setup import backend_options, default_tracker, free_out_path
     from armctl.trackers import make_tracker
 
@@ -488,50 +488,42 @@ def replay_log(
     check_pacing(be, plan)
     if dry_run:
         return plan_summary(plan)
-    from armctl.runner.engine import run_schedule
-
-    w, out_path = open_log_writer(out_path, out is not None, force)
     f = plan["facts"]
-    replay_meta = {
-        "source_path": str(src.resolve()),
-        "source_sha256": plan["source_sha256"],
-        "speed": f["replay_rate_hz"] / f["recorded_rate_hz"],
-        "start_s": "" if start_s is None else start_s,
-        "end_s": "" if end_s is None else end_s,
-        "loops": f["loops"],
-        "first_sample": f["first_sample"],
-        "last_sample": f["last_sample"],
-        "gaps_filled": f["gaps_filled"],
-        "source_truncated": plan["data"].truncated,
-        "limits_from": plan["limits"]["from"],
-    }
-    try:
+    lim = plan["limits"]
+    with RunSession(out_path, given=out is not None, force=force, backend=be,
+                    observers=[o for o in (obs,) if o], live=live) as session:  # fmt: skip
+        out_path = session.out
+        replay_meta = {
+            "source_path": str(src.resolve()),
+            "source_sha256": plan["source_sha256"],
+            "speed": f["replay_rate_hz"] / f["recorded_rate_hz"],
+            "start_s": "" if start_s is None else start_s,
+            "end_s": "" if end_s is None else end_s,
+            "loops": f["loops"],
+            "first_sample": f["first_sample"],
+            "last_sample": f["last_sample"],
+            "gaps_filled": f["gaps_filled"],
+            "source_truncated": plan["data"].truncated,
+            "limits_from": plan["limits"]["from"],
+        }
         for a in plan["log"].attachments():
             if not a.name.startswith("arm/"):
-                w.attach(a.name, a.data or b"", a.media_type, a.log_time_ns)
-        w.metadata("replay", replay_meta)
-    except BaseException:
-        w.close({"exit_code": "1", "reason": "replay setup failed"})
-        be.close()
-        raise
-    lim = plan["limits"]
-    run_meta = {
-        "replay_of": str(src.resolve()),
-        "replay_sha256": plan["source_sha256"],
-        "replay_speed": replay_meta["speed"],
-        # what a replay of this replay must know: the time scale it ran at, its limits
-        "time_scale": plan["protocol_time_scale"],
-        "max_slew_from": lim["max_slew_from"],
-        "command_line": " ".join(command_line or []),
-        "compile_warnings": list(plan["warnings"]),
-    }
-    try:
-        result = run_schedule(
+                session.attach(a.name, a.data or b"", a.media_type)
+        assert session.log is not None
+        session.log.metadata("replay", replay_meta)
+        run_meta = {
+            "replay_of": str(src.resolve()),
+            "replay_sha256": plan["source_sha256"],
+            "replay_speed": replay_meta["speed"],
+            # what a replay of this replay must know: the time scale it ran at, its limits
+            "time_scale": plan["protocol_time_scale"],
+            "max_slew_from": lim["max_slew_from"],
+            "command_line": " ".join(command_line or []),
+            "compile_warnings": list(plan["warnings"]),
+        }
+        result = session.run(
             plan["schedule"],
-            be,
             arm=the_arm,
-            log=w,
-            observers=[o for o in (obs,) if o],
             run_dir=out_path.parent,
             time_source=time_source,
             progress=progress,
@@ -539,11 +531,6 @@ def replay_log(
             run_meta=run_meta,
             install_signals=install_signals,
         )
-    except InputError:
-        # nothing moved (e.g. the serial port does not exist): no log of a replay that never was
-        with contextlib.suppress(OSError):
-            out_path.unlink()
-        raise
     rep = result.to_dict()
     rep.update(
         {

@@ -45,6 +45,7 @@ from armctl.errors import (
     EXIT_SIGINT,
     ArmctlError,
     BackendError,
+    CommandRejected,
     InputError,
     InterlockError,
     LogWriteFailed,
@@ -58,7 +59,7 @@ from armctl.runner.heap import fix_mmap_threshold
 from armctl.runner.lateness import LatenessStats
 from armctl.runner.logthread import LogThread, ProgressInfo
 from armctl.runner.messages import Capture, Event, Final, Kind, Sample, Step
-from armctl.runner.observers import Observer, RunClock, RunContext
+from armctl.runner.observers import Observer, ReportsWriteFailure, RunClock, RunContext, RunLog
 from armctl.runner.publish import PREDICTION_RATE_HZ, Publisher, channel_names
 from armctl.runner.realtime import raise_helper_threads, realtime_priority, restore_threads
 from armctl.runner.result import RunResult
@@ -116,9 +117,15 @@ def run_schedule(
     log closed (``run_status`` exit code 2) and the backend closed: nothing moved.
     """
     try:
+        if not isinstance(log, RunLog):
+            raise InputError(f"{type(log).__name__} is not a RunLog (armctl.runner.observers)",
+                             field="log")
         _check_compatible(schedule, backend, arm)
     except InputError as e:
         _close_quietly(log, backend, {"exit_code": EXIT_INVALID, "reason": f"invalid input: {e}"})
+        for obs in reversed(tuple(observers)):  # made at set-up, never started: still released
+            with contextlib.suppress(Exception):
+                obs.stop()
         raise
     runner = _Run(
         RunSpec(
@@ -157,7 +164,7 @@ class RunSpec:
     schedule: Schedule
     backend: PressureBackend
     arm: Any  # armctl.model.Arm, or None: no predictions
-    log: Any  # armctl.log.writer.LogWriter (or anything with its methods)
+    log: RunLog  # armctl.log.writer.LogWriter (or anything with its methods)
     observers: tuple[Observer, ...]
     run_dir: Path
     clock: Any  # armctl.runner.clock.LoopClock
@@ -167,6 +174,15 @@ class RunSpec:
     options: dict[str, Any]  # handed to observers (RunContext.options)
     prediction_rate_hz: float | None
     realtime: bool = False
+
+
+class _Refused(Exception):
+    """An InputError raised while setting up (before the first exchange): the run is
+    refused as invalid input (exit 2). The same error raised later is a fault (exit 1)."""
+
+    def __init__(self, error: InputError) -> None:
+        super().__init__(str(error))
+        self.error = error
 
 
 class _Run:
@@ -199,7 +215,6 @@ class _Run:
         self.t_first_ns: int | None = None
         self.t_end_ns: int | None = None
         self.last_command = np.zeros(schedule.n_channels)
-        self.started: list[Observer] = []
         self.moved = False  # set before the first exchange: from then on it is not "input"
         self.meta_written = False
         self.publisher: Publisher | None = None
@@ -220,7 +235,10 @@ class _Run:
                 gc.freeze()
                 gc.disable()
                 fix_mmap_threshold()  # big temporaries (camera frames) never fragment the heap
-                self._setup()
+                try:
+                    self._setup()
+                except InputError as e:  # before the first exchange: the user's input
+                    raise _Refused(e) from None
                 with realtime_priority(self.realtime) as rt_note:
                     if rt_note:
                         self.rt_notes.append(rt_note)
@@ -241,11 +259,10 @@ class _Run:
             exit_code, reason = EXIT_FAILED, f"backend fault: {e}"
         except (RunAborted, LogWriteFailed) as e:
             exit_code, reason = EXIT_FAILED, str(e)
-        except InputError as e:
-            if self.moved:  # e.g. a command the backend refuses mid-run: a fault
-                exit_code, reason = EXIT_FAILED, f"{type(e).__name__}: {e}"
-            else:  # e.g. the serial port does not exist: invalid input, nothing moved
-                exit_code, reason, input_error = EXIT_INVALID, f"invalid input: {e}", e
+        except CommandRejected as e:  # the backend refused a command: a fault of the run
+            exit_code, reason = EXIT_FAILED, f"command rejected: {e}"
+        except _Refused as e:  # e.g. the serial port does not exist: nothing moved
+            exit_code, reason, input_error = EXIT_INVALID, f"invalid input: {e.error}", e.error
         except ArmctlError as e:
             exit_code, reason = EXIT_FAILED, f"{type(e).__name__}: {e}"
         except Exception as e:  # noqa: BLE001 - every error ends in the safe state
@@ -312,9 +329,8 @@ class _Run:
             schedule=self.schedule,
             options=self.options,
         )
-        for obs in self.observers:
-            obs.start(ctx)
-            self.started.append(obs)
+        for obs in self.observers:  # the safe state stops every observer, started or not: one
+            obs.start(ctx)  # whose start() failed half-way (devices opened) is released too
         self.worker.realtime = self.realtime
         if isinstance(self.clock, MonotonicClock):
             self.worker.enable_yield(self.period_ns, self.clock.spin_ns)
@@ -373,7 +389,7 @@ class _Run:
         lateness = self.lateness.add
         observers = self.observers
         log = self.log
-        log_can_fail = hasattr(log, "failure")  # LogWriter: sticky write failures
+        log_can_fail = isinstance(log, ReportsWriteFailure)  # LogWriter: sticky failures
         SAMPLE, STEP, CAPTURE, EVENT = Kind.SAMPLE, Kind.STEP, Kind.CAPTURE, Kind.EVENT
 
         pending_captures: list[tuple[int, Any]] = []
@@ -508,7 +524,7 @@ class _Run:
                 self._emit(worker_ok, Event(Kind.EVENT, self.k, t_vent, name, lvl, text))
             self._emit(worker_ok, Final(Kind.FINAL, self.k, t_vent, zeros))
         # 3. observers
-        for obs in reversed(self.started):
+        for obs in reversed(self.observers):  # never-started ones too: they may hold devices
             try:
                 obs.stop()
             except BaseException as e:  # noqa: BLE001
@@ -555,7 +571,7 @@ class _Run:
         notes = self.rt_notes + notes
         if not self.moved:
             result.extra["nothing_commanded"] = True
-        failure = getattr(self.log, "failure", None)
+        failure = self.log.failure if isinstance(self.log, ReportsWriteFailure) else None
         if failure is not None:  # the CLI's first stderr line
             result.extra["log_failure"] = (
                 f"the log {result.log_path} could not be written: {failure}"

@@ -8,6 +8,7 @@ other way round). A non-None ``fault()`` aborts the run through the safe state (
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
@@ -26,9 +27,53 @@ class RunClock:
         return self.wall0_ns + (mono_ns - self.mono0_ns)
 
 
+@runtime_checkable
+class RunLog(Protocol):
+    """What a run writes to (:class:`armctl.log.writer.LogWriter`; thread-safe register and
+    write). The runner checks it once, before the run, and owns it from then on."""
+
+    path: Path
+
+    def register(
+        self,
+        topic: str,
+        schema_name: str,
+        schema: dict[str, Any] | None = None,
+        metadata: dict[str, str] | None = None,
+    ) -> int: ...
+
+    def write(
+        self, topic: str, obj: Any, log_time_ns: int, publish_time_ns: int | None = None
+    ) -> None: ...
+
+    def attach(
+        self, name: str, data: bytes, media_type: str, log_time_ns: int | None = None
+    ) -> None: ...
+
+    def metadata(self, name: str, values: dict[str, Any]) -> None: ...
+
+    def close(self, status: dict[str, Any] | None = None) -> None: ...
+
+
+@runtime_checkable
+class ReportsWriteFailure(Protocol):
+    """A log whose write failures are sticky (disk full, file-size limit): ``failure`` is None
+    until one happened. The loop checks it every sample and stops the run (exit 1)."""
+
+    failure: Any
+
+
+@runtime_checkable
+class MarkerSource(Protocol):
+    """A tracker that hands its measurements to a closed loop as they are logged:
+    ``fn(t_mono_ns, sample, names, positions (n_markers, 3) mm, NaN = not seen)``."""
+
+    def add_listener(self, fn: Callable[[int, int, list[str], np.ndarray], None]) -> None: ...
+
+
 @dataclass(slots=True)
 class RunContext:
-    log: Any  # armctl.log.writer.LogWriter (thread-safe register/write)
+    log: RunLog  # armctl.log.writer.LogWriter (thread-safe register/write)
     run_dir: Path  # folder for files that belong to this run (images, ...)
     clock: RunClock
     rate_hz: float

@@ -1,5 +1,5 @@
 """What ``armctl run`` and ``armctl replay`` set up the same way: the default log path, the
-default tracker and the fake rig's simulation speed."""
+default tracker, the fake rig's simulation speed, and the live steps a protocol may hold."""
 
 from __future__ import annotations
 
@@ -9,7 +9,20 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+from armctl.plugins import Registry
+
 DEFAULT_RUNS_DIR = Path("runs")
+
+#: Segment kinds whose command comes from a live controller (``Segment.live``), by the
+#: function that gives a compiled protocol's segments of that kind their controllers:
+#: ``attach(compiled, observers, time_scale) -> observers to add`` (replacing
+#: ``compiled.schedule``). Extendable through the entry point group ``armctl.live_steps``.
+LIVE_STEPS = Registry(
+    "armctl.live_steps",
+    {"goto": "armctl.control.steps:attach_loops"},
+    what="live step",
+    field="steps",
+)
 
 
 def slug(text: str) -> str:
@@ -28,7 +41,7 @@ def default_out_path(name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path
 def free_out_path(name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
     """:func:`default_out_path`, or with ``-2``, ``-3``, ... appended if that name is taken.
     The log writer creates it exclusively (O_EXCL); a name another process takes in between
-    is retried by :func:`armctl.runner.execute.open_log_writer`."""
+    is retried by :func:`armctl.runner.session.open_log_writer`."""
     from armctl.errors import InputError
 
     base = default_out_path(name, runs_dir)

@@ -288,11 +288,23 @@ def _start_pool(mf: Any) -> Any:
         return None
 
 
-def create_stereo_tracker(true_arm_path: Any = None) -> Any:
-    """The tracker registry's entry for ``stereo``: the run builds the live tracker itself
-    (:func:`armctl.runner.execute._add_stereo`), since it needs ``--stereo`` and the cameras."""
-    from armctl.errors import InputError
+class _StereoTrackerFactory:
+    """The tracker registry's entry for ``stereo`` (an ``armctl.trackers.FrameTrackerFactory``):
+    by name alone it refuses, since it needs ``--stereo`` and the run's cameras; the run
+    builds it with :meth:`from_frames`."""
 
-    raise InputError(
-        "--tracker stereo needs a run with --stereo stereo.yaml and cameras", field="--tracker"
-    )
+    def __call__(self, true_arm_path: Any = None) -> Any:
+        from armctl.errors import InputError
+
+        raise InputError(
+            "--tracker stereo needs a run with --stereo stereo.yaml and cameras",
+            field="--tracker",
+        )
+
+    def from_frames(self, stereo_path: str | Path, frames: Any, *, live: bool) -> Any:
+        tracker = StereoLiveTracker(stereo_path, live=live)
+        tracker.attach(frames)
+        return tracker
+
+
+create_stereo_tracker = _StereoTrackerFactory()
