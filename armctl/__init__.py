@@ -5,4 +5,21 @@ Units at every interface: mm, kPa, s, rad. Log times are int nanoseconds. Chambe
 segment-major: s1c1, s1c2, s1c3, s2c1, ...
 """
 
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from armctl.log.reader import open_log
+
 __version__ = "0.1.0"
+
+__all__ = ["__version__", "open_log"]
+
+
+def __getattr__(name: str) -> object:
+    """``armctl.open_log`` (:func:`armctl.log.reader.open_log`), imported on first use so that
+    ``import armctl`` stays cheap for the CLI."""
+    if name == "open_log":
+        from armctl.log.reader import open_log
+
+        return open_log
+    raise AttributeError(f"module 'armctl' has no attribute {name!r}")
