@@ -64,6 +64,4 @@ def element(field: str, index: int, length: int, *, chamber: bool = False) -> st
     for unit in UNIT_SUFFIXES:
         if field.endswith(unit) and len(field) > len(unit):
             return f"{field[: -len(unit)]}_{part}{unit}"
-    if field in ("kpa", "mm", "rad", "s", "ns", "px"):
-        return f"{part}_{field}"
     return f"{field}_{part}"

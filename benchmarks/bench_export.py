@@ -1,0 +1,118 @@
+"""Export and catalogue speed (issue 21), whole commands as subprocesses (start-up included).
+
+The log: bench_speed.py's one-hour 100 Hz run (about 360 000 samples; every topic a run
+writes: pressures, steps, captures, predictions, backbone, /tf, markers). Timed, best of
+``--repeat``:
+
+    armctl export LOG -o OUT --format parquet|mat|csv --force --json    samples/s
+    armctl export LOG -o OUT --topics /pressure/command,/pressure/measured,/protocol/step,
+        /protocol/capture (the per-sample tables and the steps)         samples/s
+    armctl runs DIR --json on 200 logs: cold (no index), warm (fresh index)   s
+
+Targets: Parquet >= 1 M samples/s, .mat and CSV >= 300 k samples/s; runs <= 2 s cold,
+<= 0.3 s warm. The 200 logs of the catalogue are copies of one short run log (a catalogue
+reads only summaries, so their length does not matter; each copy is its own file).
+
+    .venv/bin/python benchmarks/bench_export.py [--minutes 60] [--repeat 2]
+    .venv/bin/python benchmarks/bench_export.py --quick     # the demo run's log, 20 logs
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+sys.path.insert(0, str(ROOT))
+
+from bench_speed import run_log  # noqa: E402 - the one-hour log maker, shared
+
+PER_SAMPLE = "/pressure/command,/pressure/measured,/protocol/step,/protocol/capture"
+
+
+def _armctl(*args: str) -> tuple[float, dict]:
+    t = time.perf_counter()
+    p = subprocess.run(
+        [sys.executable, "-m", "armctl", *args, "--json"], capture_output=True, text=True
+    )
+    dt = time.perf_counter() - t
+    if p.returncode != 0:
+        raise SystemExit(f"armctl {' '.join(args)} failed ({p.returncode}): {p.stderr.strip()}")
+    return dt, json.loads(p.stdout)
+
+
+def _best(repeat: int, *args: str) -> tuple[float, dict]:
+    runs = [_armctl(*args) for _ in range(repeat)]
+    return min(runs, key=lambda r: r[0])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--minutes", type=float, default=60.0, help="log length [60]")
+    ap.add_argument("--repeat", type=int, default=2, help="runs per command, best kept [2]")
+    ap.add_argument("--logs", type=int, default=200, help="logs in the catalogue folder [200]")
+    ap.add_argument("--quick", action="store_true", help="the demo's log, 20 logs, one run each")
+    args = ap.parse_args()
+    if args.quick:
+        args.repeat, args.logs = 1, 20
+    with tempfile.TemporaryDirectory() as tmpname:
+        tmp = Path(tmpname)
+        log = tmp / "hour.mcap"
+        t = time.perf_counter()
+        if args.quick:  # the demo protocol on the fake rig (one repetition of the big log is
+            # 10 minutes long): the same commands, a few seconds
+            subprocess.run(
+                [sys.executable, "-m", "armctl", "run", str(ROOT / "protocols" / "demo.yaml"),
+                 "--time-scale", "0.1", "--out", str(log), "--json", "-q"],
+                check=True, capture_output=True,
+            )  # fmt: skip
+            n = _armctl("info", str(log))[1]["metadata"]["run_status"].get("samples", 0)
+        else:
+            n = run_log(log, args.minutes)
+        size = log.stat().st_size
+        print(f"log: {n} samples, {size / 1e6:.0f} MB, written in {time.perf_counter() - t:.0f} s")
+        print(f"machine: load average {os.getloadavg()[0]:.2f} (2 cores shared)")
+        for fmt in ("parquet", "mat", "csv"):
+            out = tmp / ("x.mat" if fmt == "mat" else f"out-{fmt}")
+            for label, extra in (("all topics", ()), ("per-sample + steps", ("--topics", PER_SAMPLE))):
+                dt, res = _best(
+                    args.repeat, "export", str(log), "-o", str(out), "--format", fmt,
+                    "--force", *extra,
+                )  # fmt: skip
+                target = 1e6 if fmt == "parquet" else 3e5
+                rate = res["samples"] / dt
+                print(
+                    f"export {fmt:<7} {label:<19} {dt:6.2f} s  {rate / 1e3:8.0f} k samples/s "
+                    f"({res['rows']} rows; target {target / 1e3:.0f} k: "
+                    f"{'met' if rate >= target else 'NOT met'})"
+                )
+        folder = tmp / "lab"
+        folder.mkdir()
+        small = log
+        if not args.quick:
+            small = tmp / "small.mcap"
+            run_log(small, 0.05)
+        for i in range(args.logs):
+            shutil.copyfile(small, folder / f"run-{i:03d}.mcap")
+        cold, res = _armctl("runs", str(folder))
+        warm, res2 = _best(max(2, args.repeat), "runs", str(folder))
+        assert res["count"] == res2["count"] == args.logs, (res["count"], res2["count"])
+        print(
+            f"runs on {args.logs} logs: cold {cold:.2f} s (target 2 s: "
+            f"{'met' if cold <= 2 else 'NOT met'}), warm {warm:.2f} s (target 0.3 s: "
+            f"{'met' if warm <= 0.3 else 'NOT met'}); logs read {res['logs_read']} then "
+            f"{res2['logs_read']}"
+        )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

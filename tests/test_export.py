@@ -1,0 +1,246 @@
+"""armctl export (issue 21): round trips through independent readers (DuckDB for Parquet,
+scipy.io.loadmat, the csv module), compared with the log's messages as mcap-ros2-support and
+orjson decode them; names, metadata, refusals."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _export_helpers import demo_run, independent_messages, tiny_log, truncated_copy
+from _run_helpers import armctl
+
+MATLAB_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,62}$")
+CHAMBERS = ["s1c1", "s1c2", "s1c3", "s2c1", "s2c2", "s2c3"]
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory) -> tuple[Path, dict]:
+    d = tmp_path_factory.mktemp("demo")
+    log = demo_run(d / "demo.mcap")
+    return log, independent_messages(log)
+
+
+def _t0(log: Path) -> int:
+    from armctl.log.reader import open_log
+
+    return int(open_log(log).metadata()["run"]["start_wall_ns"])
+
+
+def _close(a, b) -> None:
+    np.testing.assert_allclose(np.asarray(a, float), np.asarray(b, float), rtol=1e-12, atol=0,
+                               equal_nan=True)  # fmt: skip
+
+
+def test_parquet_round_trip_duckdb(demo, tmp_path) -> None:
+    import duckdb
+    log, ref = demo
+    out = tmp_path / "pq"
+    r = armctl("export", str(log), "-o", str(out), "--json")
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["ok"] and res["format"] == "parquet" and res["samples"] == len(ref["/pressure/measured"])
+    t0 = _t0(log)
+    pm = duckdb.sql(f"select * from '{out}/pressure_measured.parquet' order by log_time_ns")
+    cols = pm.columns
+    rows = pm.fetchnumpy()
+    assert cols[:2] == ["log_time_ns", "t_s"] and [f"{c}_kpa" for c in CHAMBERS] == cols[5:11]
+    want = ref["/pressure/measured"]
+    assert rows["log_time_ns"].tolist() == [t for t, _ in want]
+    _close(rows["t_s"], (np.array([t for t, _ in want]) - t0) / 1e9)
+    for i, c in enumerate(CHAMBERS):
+        _close(rows[f"{c}_kpa"], [m["kpa"][i] for _, m in want])
+        assert rows[f"{c}_faults"].tolist() == [m["channel_faults"][i] for _, m in want]
+    assert rows["sample"].tolist() == [m["sample"] for _, m in want]
+    assert rows["confirmed"].tolist() == [m["confirmed"] for _, m in want]
+    # a JSON topic, flattened wide: markers by name
+    mk = duckdb.sql(f"select * from '{out}/markers_measured.parquet' order by log_time_ns")
+    got = mk.fetchnumpy()
+    ms = ref["/markers/measured"]
+    for name in {m["name"] for _, o in ms for m in o["markers"]}:
+        for k, axis in enumerate("xyz"):
+            want_v = [next((m["position_mm"][k] if m["position_mm"] else np.nan)
+                           for m in o["markers"] if m["name"] == name) for _, o in ms]  # fmt: skip
+            _close(got[f"markers_{name}_position_{axis}_mm"], want_v)
+    # steps: each ends where the next starts
+    st = duckdb.sql(f"select * from '{out}/protocol_step.parquet' order by log_time_ns").fetchnumpy()
+    steps = ref["/protocol/step"]
+    assert st["label"].tolist() == [o["label"] for _, o in steps]
+    assert st["end_log_time_ns"][:-1].tolist() == st["log_time_ns"][1:].tolist()
+    # metadata: key-value metadata of every file
+    import pyarrow.parquet as pq
+
+    kv = pq.read_schema(out / "pressure_measured.parquet").metadata
+    meta = json.loads(kv[b"armctl"])
+    assert meta["source_sha256"] == hashlib.sha256(log.read_bytes()).hexdigest()
+    assert kv[b"protocol"] == b"demo" and meta["metadata"]["run"]["protocol"] == "demo"
+    assert meta["command_line"].startswith("armctl run")
+    assert meta["tables"]["pressure_measured"]["rows"] == len(want)
+
+
+def test_mat_round_trip_and_matlab_names(demo, tmp_path) -> None:
+    import scipy.io
+
+    from armctl.cli.export_cmd import export_logs
+
+    log, ref = demo
+    out = tmp_path / "run.mat"
+    res = export_logs([log], out, "mat", force=False)
+    assert res["runs"][0]["files"] == [str(out)]
+    m = scipy.io.loadmat(out, squeeze_me=True, struct_as_record=False)
+    names = [k for k in m if not k.startswith("__")]
+    assert "meta" in names and "pressure_command" in names
+    for name in names:
+        assert MATLAB_NAME.match(name), name
+        if name != "meta":
+            for field in m[name]._fieldnames:
+                assert MATLAB_NAME.match(field), (name, field)
+    pc = m["pressure_command"]
+    want = ref["/pressure/command"]
+    assert pc.log_time_ns.tolist() == [t for t, _ in want]
+    for i, c in enumerate(CHAMBERS):
+        _close(getattr(pc, f"{c}_kpa"), [o["kpa"][i] for _, o in want])
+    assert pc.step_index.tolist() == [o["step_index"] for _, o in want]
+    steps = m["protocol_step"]
+    assert list(steps.label) == [o["label"] for _, o in ref["/protocol/step"]]
+    assert m["meta"].protocol == "demo"
+    assert m["meta"].source_sha256 == hashlib.sha256(log.read_bytes()).hexdigest()
+
+
+def test_csv_round_trip_and_format1_log(tmp_path) -> None:
+    from armctl.cli.export_cmd import export_logs
+
+    log = tiny_log(tmp_path / "f1.mcap", n=30)
+    ref = independent_messages(log)
+    out = tmp_path / "csv"
+    export_logs([log], out, "csv", force=False)
+    with open(out / "pressure_measured.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    want = ref["/pressure/measured"]
+    assert [int(r["log_time_ns"]) for r in rows] == [t for t, _ in want]
+    for i, c in enumerate(CHAMBERS):
+        assert [float(r[f"{c}_kpa"]) for r in rows] == [o["kpa"][i] for _, o in want]
+    with open(out / "protocol_step.csv", newline="") as f:
+        steps = list(csv.DictReader(f))
+    assert [s["label"] for s in steps] == [o["label"] for _, o in ref["/protocol/step"]]
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["log_format"] == 1 and meta["protocol"] == "demo"
+
+
+def test_odd_protocol_name_and_folder_hive_layout(tmp_path) -> None:
+    import duckdb
+    from armctl.cli.export_cmd import export_logs
+
+    odd = "s-motion (v2), \"ä\" = 1/2"
+    src = tmp_path / "logs"
+    src.mkdir()
+    a = tiny_log(src / "2026 s-motion (v2)=x.mcap", protocol=odd, n=20)
+    b = tiny_log(src / "plain.mcap", n=30)
+    out = tmp_path / "lab"
+    res = export_logs([a, b], out, "parquet", force=False, folder=True)
+    runs = {r["run"] for r in res["runs"]}
+    assert runs == {"2026_s-motion_v2_x", "plain"}
+    q = duckdb.sql(
+        f"select run, count(*) from read_parquet('{out}/*/pressure_measured.parquet', "
+        "hive_partitioning=true) group by run order by run"
+    ).fetchall()
+    assert q == [("2026_s-motion_v2_x", 20), ("plain", 30)]
+    import pyarrow.parquet as pq
+
+    kv = pq.read_schema(out / "run=2026_s-motion_v2_x" / "protocol_step.parquet").metadata
+    assert kv[b"protocol"].decode() == odd and json.loads(kv[b"armctl"])["protocol"] == odd
+    mat = tmp_path / "odd.mat"
+    export_logs([a], mat, "mat", force=False)
+    import scipy.io
+
+    assert scipy.io.loadmat(mat, squeeze_me=True, struct_as_record=False)["meta"].protocol == odd
+
+
+def test_empty_topic_and_window(tmp_path) -> None:
+    import duckdb
+    from _log_helpers import write_sample_log
+
+    from armctl.cli.export_cmd import export_logs
+
+    log = tmp_path / "s.mcap"
+    write_sample_log(log, 60)
+    out = tmp_path / "pq"
+    res = export_logs([log], out, "parquet", force=False, start=0.1, end=0.3)
+    empty = duckdb.sql(f"select * from '{out}/never_written.parquet'")
+    assert empty.columns == ["log_time_ns", "t_s"] and empty.fetchall() == []
+    t = duckdb.sql(f"select t_s from '{out}/pressure_command.parquet'").fetchnumpy()["t_s"]
+    assert len(t) and t.min() >= 0.1 and t.max() <= 0.3
+    assert {x["name"]: x["rows"] for x in res["runs"][0]["tables"]}["never_written"] == 0
+    csv_out = tmp_path / "csv"
+    export_logs([log], csv_out, "csv", force=False, topics=["/never/written"])
+    assert (csv_out / "never_written.csv").read_text() == "log_time_ns,t_s\n"
+
+
+def test_truncated_log_exports_what_it_holds(demo, tmp_path) -> None:
+    log, ref = demo
+    cut = truncated_copy(log, tmp_path / "cut.mcap", 0.6)
+    out = tmp_path / "o"
+    r = armctl("export", str(cut), "-o", str(out), "--format", "csv", "--json")
+    assert r.returncode == 0, r.stderr
+    res = json.loads(r.stdout)
+    assert res["runs"][0]["truncated"] is True
+    n = res["samples"]
+    assert 0 < n <= len(ref["/pressure/measured"])
+    assert sum(t["rows"] for t in res["runs"][0]["tables"]) < sum(map(len, ref.values()))
+    with open(out / "pressure_measured.csv", newline="") as f:
+        rows = list(csv.DictReader(f))
+    full = dict(ref["/pressure/measured"])
+    for r_ in rows:
+        assert float(r_["s1c1_kpa"]) == pytest.approx(full[int(r_["log_time_ns"])]["kpa"][0])
+
+
+def test_existing_output_unknown_topic_and_big_mat_refused(demo, tmp_path, monkeypatch) -> None:
+    log, _ = demo
+    out = tmp_path / "o"
+    assert armctl("export", str(log), "-o", str(out), "--topics", "/protocol/step").returncode == 0
+    before = (out / "protocol_step.parquet").read_bytes()
+    r = armctl("export", str(log), "-o", str(out), "--topics", "/protocol/step")
+    assert r.returncode == 2 and "already exists" in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert (out / "protocol_step.parquet").read_bytes() == before
+    assert sorted(p.name for p in out.iterdir()) == ["protocol_step.parquet"]  # nothing left
+    r = armctl("export", str(log), "-o", str(out), "--topics", "/protocol/step", "--force")
+    assert r.returncode == 0
+    r = armctl("export", str(log), "-o", str(tmp_path / "n"), "--topics", "/no/such")
+    assert r.returncode == 2 and "/no/such" in r.stderr and "/pressure/measured" in r.stderr
+    assert not (tmp_path / "n").exists()
+    from armctl.errors import InputError
+    from armctl.export import mat_out
+    from armctl.export.job import plan_export
+
+    monkeypatch.setattr(mat_out, "MAX_VARIABLE_BYTES", 1000)
+    with pytest.raises(InputError, match="--format parquet"):
+        plan_export([log], tmp_path / "big.mat", "mat")
+    assert not (tmp_path / "big.mat").exists()
+
+
+def test_missing_pyarrow_is_one_line_and_heavy_imports_stay_out(demo, tmp_path) -> None:
+    log, _ = demo
+    code = (
+        "import sys; sys.modules['pyarrow'] = None; from armctl.cli.main import main; "
+        f"main(['export', {str(log)!r}, '-o', {str(tmp_path / 'x')!r}])"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines() == [
+        "armctl: error: --format: Parquet export needs pyarrow: pip install 'armctl[export]'"
+    ]
+    assert not (tmp_path / "x").exists()
+    code = (
+        "import sys; from armctl.cli.main import build_app; build_app(); "
+        "print(sorted(m for m in ('pyarrow', 'scipy', 'duckdb') if m in sys.modules))"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert r.returncode == 0 and r.stdout.strip() == "[]", r.stderr
