@@ -10,7 +10,7 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from armctl.log.reader import open_log
 
-__version__ = "0.1.0"
+from armctl.version import __version__
 
 __all__ = ["__version__", "open_log"]
 

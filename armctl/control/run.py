@@ -341,7 +341,7 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
 
 def run_prepared(prep: Prepared, live: LiveServer | None = None) -> GotoResult:
     """Run a prepared goto (the safe state is the runner's) and report."""
-    from armctl import __version__
+    from armctl.version import __version__
 
     opts = prep.opts
     with RunSession(prep.out, given=opts.out is not None, force=opts.force,

@@ -37,9 +37,9 @@ from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import orjson
 
-from armctl import __version__
 from armctl.errors import ArmctlError, WriteError
 from armctl.log.schemas import encode_schema, get_schema
+from armctl.version import __version__
 
 if TYPE_CHECKING:
     from armctl.log.cdr import Layout

@@ -37,7 +37,6 @@ from typing import Any
 
 import numpy as np
 
-from armctl import __version__
 from armctl.errors import (
     EXIT_FAILED,
     EXIT_INVALID,
@@ -64,6 +63,7 @@ from armctl.runner.publish import PREDICTION_RATE_HZ, Publisher, channel_names
 from armctl.runner.realtime import raise_helper_threads, realtime_priority, restore_threads
 from armctl.runner.result import RunResult
 from armctl.runner.signals import RunInterrupted, SignalGuard
+from armctl.version import __version__
 
 SWITCH_INTERVAL_S = 0.0001  # GIL hand-over while running (the default 5 ms would wreck p99)
 

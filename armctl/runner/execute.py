@@ -174,7 +174,7 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
 
 
 def _run_meta(prep: PreparedRun) -> dict[str, Any]:
-    from armctl import __version__
+    from armctl.version import __version__
 
     opts, compiled = prep.options, prep.compiled
     schedule, proto = compiled.schedule, compiled.protocol
