@@ -8,6 +8,7 @@ import numpy as np
 from _run_helpers import PROTOCOLS, armctl
 
 from armctl.hal.rig import load_rig
+from armctl.log import topics as lt
 from armctl.model import load_arm
 from armctl.predict import Predictor
 from armctl.sim.regulators import RegulatorBank
@@ -44,9 +45,12 @@ def test_readings_just_below_zero_are_not_clips_but_real_ones_are() -> None:
     s = np.arange(4)
     items, _ = pred.encode(s, s, 10**18 + s, np.zeros((4, 6)), p, np.zeros(4, dtype=bool))
     assert pred.clipped == 2
-    states = [d for t, d, _, _ in items if t == "/prediction/state" and b"measured" in d]
-    assert [b'"error":"clipped' in d for d in states] == [False, False, True, True]
-    assert b"s1c3 -6.00 kPa" in states[2]
+    st = pred.state_layout.unpack(b"".join(d for t, d, _, _ in items if t == lt.TOPIC_STATE))
+    measured = st[st["source"] == lt.SOURCE["measured"]]
+    clipped = (measured["flags"] & lt.STATE_FLAGS["clipped"]) != 0
+    assert clipped.tolist() == [False, False, True, True]
+    said = [json.loads(d)["message"] for t, d, _, _ in items if t == "/prediction/event"]
+    assert len(said) == 2 and "s1c3 -6.00 kPa" in said[0] and "s2c1" in said[1]
 
 
 def test_a_demo_run_reports_no_clipped_predictions(tmp_path) -> None:

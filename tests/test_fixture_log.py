@@ -13,6 +13,7 @@ from _float_helpers import OTHER_KERNELS, assert_close
 from _run_helpers import armctl
 
 from armctl.analysis.logdata import load_run
+from armctl.log import topics as lt
 from armctl.log.reader import open_log
 from armctl.predict.messages import RESOLUTION
 
@@ -83,10 +84,22 @@ def test_the_old_log_re_predicts_to_its_own_predictions(tmp_path: Path) -> None:
     new = {t: [o for _, _, o in open_log(out).iter_messages([t])] for t in topics}
     for t in topics:
         assert len(new[t]) == len(old[t]) > 40, t
-    for a, b in zip(old["/prediction/state"], new["/prediction/state"], strict=True):
-        assert (a["sample"], a["source"]) == (b["sample"], b["source"])
-        # written at 0.1 um since (RESOLUTION): within half a step of the old full doubles
-        np.testing.assert_allclose(b["tip_mm"], a["tip_mm"], rtol=0, atol=RESOLUTION["mm"] / 2)
+    # format 1 (JSON) and format 2 (CDR) give the same columns through Log.table
+    for t in ("/prediction/state", "/prediction/tip", "/prediction/commanded/tip"):
+        a, b = log.table(t), open_log(out).table(t)
+        assert a.dtype == b.dtype and len(a) == len(b), t
+        step = RESOLUTION["mm" if t.endswith("state") else "m"] / 2
+        for name in a.dtype.names:
+            if a[name].dtype.kind == "f":
+                # written at 0.1 um since (RESOLUTION): within half a step of the old doubles
+                np.testing.assert_allclose(b[name], a[name], rtol=0, atol=step, err_msg=name)
+            elif name == "flags":
+                # the old log noted -0.6 kPa readings as clips; a vented chamber's noise is
+                # not one since (VENTED_NOISE_KPA): four states, nothing else differs
+                clipped = lt.STATE_FLAGS["clipped"]
+                assert np.count_nonzero(a[name] == clipped) == 4 and not b[name].any()
+            else:
+                assert np.array_equal(a[name], b[name]), (t, name)
     for a, b in zip(old["/tf"], new["/tf"], strict=True):
         ta, tb = a["transforms"][-1]["translation"], b["transforms"][-1]["translation"]
         np.testing.assert_allclose(

@@ -20,7 +20,8 @@ REQUIRED = {
     "/pressure/command": "armctl/msg/PressureCommand",  # binary (log format 2)
     "/pressure/measured": "armctl/msg/PressureMeasured",
     "/protocol/step": "armctl.ProtocolStep",
-    "/prediction/tip": "foxglove.PoseInFrame",
+    "/prediction/state": "armctl/msg/ArmState",
+    "/prediction/tip": "foxglove_msgs/msg/PoseInFrame",  # the well-known ROS 2 name
     "/prediction/backbone": "foxglove.SceneUpdate",
     "/tf": "foxglove.FrameTransforms",
     "/log": "foxglove.Log",
@@ -71,7 +72,7 @@ def test_every_topic_reads_back_and_validates(run_log):
             errs = validation_errors(stored[topics[topic].schema_name], obj)
             assert not errs, (topic, errs[:3])
         else:
-            assert set(obj) == {f.name for f in lay.fields}, topic
+            assert set(obj) == {f.name for f in lay.members}, topic  # nested: pose.position
         counts[topic] += 1
     assert counts == {t: i.count for t, i in topics.items()}
     # the backbone is one entity with one line strip Foxglove can draw

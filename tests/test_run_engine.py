@@ -20,9 +20,9 @@ from _run_helpers import (
 from armctl.errors import InputError
 from armctl.hal.fake import FakeBackend
 from armctl.hal.registry import create_backend
+from armctl.log import topics as lt
 from armctl.log.writer import LogWriter
 from armctl.model import load_arm
-from armctl.log import topics as lt
 from armctl.predict.messages import RESOLUTION
 from armctl.runner.clock import VirtualClock
 from armctl.runner.engine import run_schedule
@@ -276,10 +276,17 @@ def test_unknown_and_out_of_range_measurements_never_crash(tmp_path):
     assert res.predictions_clipped == 10 and res.prediction_errors == 10
     validate_all(path)
     _, topics = read_log(path)
-    meas_states = [o for _, o in topics["/prediction/state"] if o["source"] == "measured"]
-    errors = [s["error"] or "" for s in meas_states]
-    assert sum(e.startswith("clipped to the calibrated range: s1c1 300.00") for e in errors) == 10
-    assert sum(s["tip_mm"] == [None, None, None] for s in meas_states) == 10
+    measured = lt.SOURCE["measured"]
+    meas_states = [o for _, o in topics["/prediction/state"] if o["source"] == measured]
+    clipped = [s for s in meas_states if s["flags"] & lt.STATE_FLAGS["clipped"]]
+    assert len(clipped) == 10 and all(s["ok"] for s in clipped)
+    unknown = [s for s in meas_states if s["flags"] & lt.STATE_FLAGS["pressure_unknown"]]
+    assert len(unknown) == 10 and all(not s["ok"] and math.isnan(s["tip_mm"][0]) for s in unknown)
+    # the text behind the flags is on /prediction/event, each time it changes (every sample)
+    said = [o["message"] for _, o in topics["/prediction/event"]]
+    assert sum(m.startswith("measured prediction: clipped to the calibrated range: s1c1 300.00")
+               for m in said) == 10  # fmt: skip
+    assert said.count("measured prediction: pressures unknown") == 10
     unknown = [o["kpa"][1] for _, o in topics["/pressure/measured"]]
     assert sum(math.isnan(v) for v in unknown) == 10  # NaN: not reported (log format 2)
 
