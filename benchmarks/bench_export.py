@@ -82,7 +82,8 @@ def main() -> int:
         print(f"machine: load average {os.getloadavg()[0]:.2f} (2 cores shared)")
         for fmt in ("parquet", "mat", "csv"):
             out = tmp / ("x.mat" if fmt == "mat" else f"out-{fmt}")
-            for label, extra in (("all topics", ()), ("per-sample + steps", ("--topics", PER_SAMPLE))):
+            cases = (("all topics", ()), ("per-sample + steps", ("--topics", PER_SAMPLE)))
+            for label, extra in cases:
                 dt, res = _best(
                     args.repeat, "export", str(log), "-o", str(out), "--format", fmt,
                     "--force", *extra,

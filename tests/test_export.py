@@ -46,7 +46,8 @@ def test_parquet_round_trip_duckdb(demo, tmp_path) -> None:
     r = armctl("export", str(log), "-o", str(out), "--json")
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
-    assert res["ok"] and res["format"] == "parquet" and res["samples"] == len(ref["/pressure/measured"])
+    assert res["ok"] and res["format"] == "parquet"
+    assert res["samples"] == len(ref["/pressure/measured"])
     t0 = _t0(log)
     pm = duckdb.sql(f"select * from '{out}/pressure_measured.parquet' order by log_time_ns")
     cols = pm.columns
@@ -70,7 +71,8 @@ def test_parquet_round_trip_duckdb(demo, tmp_path) -> None:
                            for m in o["markers"] if m["name"] == name) for _, o in ms]  # fmt: skip
             _close(got[f"markers_{name}_position_{axis}_mm"], want_v)
     # steps: each ends where the next starts
-    st = duckdb.sql(f"select * from '{out}/protocol_step.parquet' order by log_time_ns").fetchnumpy()
+    st = duckdb.sql(f"select * from '{out}/protocol_step.parquet' order by log_time_ns")
+    st = st.fetchnumpy()
     steps = ref["/protocol/step"]
     assert st["label"].tolist() == [o["label"] for _, o in steps]
     assert st["end_log_time_ns"][:-1].tolist() == st["log_time_ns"][1:].tolist()
@@ -136,6 +138,7 @@ def test_csv_round_trip_and_format1_log(tmp_path) -> None:
 
 def test_odd_protocol_name_and_folder_hive_layout(tmp_path) -> None:
     import duckdb
+
     from armctl.cli.export_cmd import export_logs
 
     odd = "s-motion (v2), \"ä\" = 1/2"
