@@ -182,3 +182,133 @@ def test_a_chunk_zstd_cannot_shrink_is_stored_uncompressed(tmp_path: Path) -> No
     with open(p, "rb") as f:  # mcap's own reader, CRCs checked
         got = [m.data for _s, _c, m in make_reader(f).iter_messages()]
     assert len(got) == 40 and all(len(d) == lay.length for d in got)
+
+
+# -- the prediction topics: nested types, constant strings, generated from the arm ----------
+def test_nested_types_align_each_primitive_from_the_end_of_the_header() -> None:
+    lay = topics.pose_in_frame("base")
+    off = {k: v - 4 for k, v in lay.offsets.items()}
+    # int32 sec at 0, uint32 nanosec at 4, the string's uint32 length at 8 and "base\0" at
+    # 12..16, then the first float64 aligned to 8 (24), seven doubles back to back
+    assert off["timestamp.sec"] == 0 and off["timestamp.nanosec"] == 4 and off["frame_id"] == 8
+    assert off["pose.position.x"] == 24 and off["pose.orientation.w"] == 24 + 6 * 8
+    assert lay.length == 4 + 24 + 7 * 8
+    data = lay.pack(**{"timestamp.sec": 7, "pose.orientation.w": 1.0})
+    assert data == cdr.HEADER + struct.pack("<iII5s7x7d", 7, 0, 5, b"base\0", *[0.0] * 6, 1.0)
+    # a longer frame name moves the doubles (still aligned to 8), the layout says where
+    assert topics.pose_in_frame("world_frame_x").offsets["pose.position.x"] - 4 == 32
+    assert "MSG: geometry_msgs/Quaternion" in lay.msg_text
+
+
+def test_parse_msg_reads_nested_types_and_fixed_strings_back() -> None:
+    for lay in (topics.pose_in_frame("base"), topics.arm_state(3, 9)):
+        back = cdr.parse_msg(lay.name, lay.msg_text)
+        assert back.offsets == lay.offsets and back.length == lay.length
+        assert back.strings == lay.strings and back.dtype() == lay.dtype()
+    # a string with no fixed value, an undefined nested type: not columns
+    text = topics.pose_in_frame().msg_text
+    for bad in (text.replace('; fixed: "base"', ""), text.split("=" * 80)[0]):
+        with pytest.raises(cdr.SchemaError):
+            cdr.parse_msg("foxglove_msgs/msg/PoseInFrame", bad)
+
+
+def _decoded_leaf(msg: object, path: str) -> object:
+    for part in path.split("."):
+        msg = getattr(msg, part)
+    return msg
+
+
+def _prediction_log(path: Path) -> None:
+    """A run's prediction topics through the runner's Publisher: known, unknown (NaN) and
+    clipped pressures, -0.0 commands."""
+    from types import SimpleNamespace
+
+    from armctl.hal.base import Reading
+    from armctl.model import load_arm
+    from armctl.runner.publish import Publisher
+
+    arm = load_arm(None)
+    w = LogWriter(path, chunk_size=4096)
+    pub = Publisher(w, arm, SimpleNamespace(n_channels=6, rate_hz=100.0))
+    pub.register()
+    rng = np.random.default_rng(5)
+    lo, hi = arm.pressure_range_kpa()
+    for i in range(120):
+        cmd = rng.uniform(lo, hi)
+        cmd[i % 6] = -0.0
+        meas = cmd + rng.normal(0, 0.3, 6)
+        if i % 9 == 0:
+            meas[2] = math.nan
+        if i % 13 == 0:
+            meas[4] = hi[4] + 10.0
+        t = 10**18 + i * 10_000_000
+        pub.write_sample(i, 5000 + i, t, 0, 0, cmd, Reading(meas, 5000 + i), True)
+    w.close({"exit_code": "0", "reason": "done"})
+
+
+def test_every_binary_topic_decodes_independently_to_the_tables_values(tmp_path: Path) -> None:
+    p = tmp_path / "pred.mcap"
+    _prediction_log(p)
+    log = open_log(p)
+    binary = {t: log.layout(t) for t in log.topics() if log.layout(t) is not None}
+    assert set(binary) >= {"/pressure/command", "/pressure/measured", topics.TOPIC_STATE,
+                           topics.TOPIC_TIP, topics.TOPIC_COMMANDED_TIP}  # fmt: skip
+    with open(p, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        decoded: dict[str, list] = {}
+        for _s, ch, _m, d in reader.iter_decoded_messages(topics=list(binary)):
+            decoded.setdefault(ch.topic, []).append(d)
+    checked = 0
+    for topic, lay in binary.items():
+        ours = log.table(topic)
+        assert len(ours) == len(decoded[topic]) == log.topics()[topic].count > 0, topic
+        for row, d in zip(ours, decoded[topic], strict=True):
+            for f in lay.fields:
+                got = _decoded_leaf(d, f.name)
+                if f.type in ("float64", "float32"):
+                    assert _same(np.atleast_1d(np.asarray(got, float)), np.atleast_1d(row[f.name]))
+                else:  # uint8[] decodes as bytes
+                    got = list(got) if isinstance(got, bytes) else got
+                    assert np.array_equal(np.asarray(got), row[f.name]), (topic, f.name)
+                checked += 1
+            for name, value in lay.strings.items():
+                assert _decoded_leaf(d, name) == value
+    assert checked > 5000
+    st = log.table(topics.TOPIC_STATE)
+    unknown = (st["flags"] & topics.STATE_FLAGS["pressure_unknown"]) != 0
+    assert unknown.sum() == 14 and np.isnan(st["tip_mm"][unknown]).all()  # NaN decoded too
+    assert not st["ok"][unknown].any() and st["ok"][~unknown].all()
+    # the commanded -0.0 went through the model: the tip of a -0.0 chamber is finite
+    assert np.isfinite(st["tip_mm"][~unknown]).all()
+
+
+def test_special_values_decode_independently(tmp_path: Path) -> None:
+    """NaN, +-0.0, infinities and the extremes, in nested and array fields alike."""
+    p = tmp_path / "special.mcap"
+    pose, state = topics.pose_in_frame(), topics.arm_state(2, 6)
+    w = LogWriter(p)
+    w.register_layout("/pose", pose)
+    w.register_layout("/state", state)
+    values = SPECIAL * 3
+    for i in range(len(SPECIAL)):
+        v = dict(zip((f.name for f in pose.fields[2:]), values[i : i + 7], strict=True))
+        w.write_encoded("/pose", pose.pack(**v), i)
+        a = state.empty(1)
+        a["tip_mm"] = values[i : i + 3]
+        a["end_mm"] = values[i + 1 : i + 7]
+        w.write_encoded("/state", a.tobytes(), i)
+    w.close({"exit_code": "0", "reason": "done"})
+    log = open_log(p)
+    with open(p, "rb") as f:
+        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        got = [(ch.topic, d) for _s, ch, _m, d in reader.iter_decoded_messages()]
+    tp, tst = log.table("/pose"), log.table("/state")
+    poses = [d for t, d in got if t == "/pose"]
+    states = [d for t, d in got if t == "/state"]
+    for row, d in zip(tp, poses, strict=True):
+        for f in pose.fields[2:]:
+            assert _same(np.array([_decoded_leaf(d, f.name)]), np.array([row[f.name]]))
+    for row, d in zip(tst, states, strict=True):
+        assert _same(np.array(d.tip_mm), row["tip_mm"]) and _same(np.array(d.end_mm), row["end_mm"])
+    assert len(poses) == len(states) == len(SPECIAL)
+    assert np.signbit(tp["pose.position.x"][1]) and math.isnan(tp["pose.position.x"][0])

@@ -82,7 +82,7 @@ def gather(raw: bytes | memoryview, offsets: np.ndarray, cid: int, layout: Layou
         (recs["_op"] == Opcode.MESSAGE)
         & (recs["_len"] == stride - 9)
         & (recs["_cid"] == cid)
-        & (recs["_cdr"] == np.void(HEADER))
+        & layout.valid_header(recs)  # the CDR header and the per-topic strings
     )
     bad = int(len(offsets) - len(offs) + np.count_nonzero(~ok))
     return (recs if ok.all() else recs[ok]), bad
