@@ -146,7 +146,32 @@ def test_a_rejected_command_is_its_own_error_not_input():
     assert e.value.channel == 4 and "never clamped" in str(e.value)
 
 
-def test_replay_leaves_no_log_when_nothing_moved(tmp_path):
+class NoPortBackend:
+    """The fake rig whose port turns out missing when the run opens it (nothing moves)."""
+
+    def __new__(cls):  # noqa: ANN204
+        from armctl.hal.fake import FakeBackend
+        from armctl.hal.rig import load_rig
+
+        class _NoPort(FakeBackend):
+            def open(self) -> None:
+                raise InputError("serial port /dev/ttyNOPE does not exist", field="--port")
+
+        return _NoPort(load_rig(None))
+
+
+def test_the_run_refusing_before_motion_leaves_no_log(tmp_path):
+    obs, live, out = Recorder(), Live(), tmp_path / "never.mcap"
+    with (
+        pytest.raises(InputError, match="does not exist"),
+        RunSession(out, given=True, force=False, backend=NoPortBackend(), observers=[obs],
+                   live=live) as s,
+    ):
+        s.run(_schedule(), arm=None, time_source=VirtualClock(), install_signals=False)
+    assert not out.exists() and obs.calls == ["stop"] and live.calls[-1] == "stop"
+
+
+def test_replay_refuses_a_missing_port_before_any_file(tmp_path):
     from armctl.replay.drive import replay_log
     from armctl.runner import execute_protocol
 
@@ -154,7 +179,7 @@ def test_replay_leaves_no_log_when_nothing_moved(tmp_path):
     execute_protocol(ROOT / "protocols" / "demo.yaml", out=src, tracker="none",
                      time_source=VirtualClock(), install_signals=False, predict=False)
     out = tmp_path / "replay.mcap"
-    with pytest.raises(InputError):  # the port does not exist: found when the run opens it
+    with pytest.raises(InputError, match="does not exist"):
         replay_log(src, backend="itv0030", port=str(tmp_path / "no-such-port"), out=out,
                    tracker="none", install_signals=False)
     assert not out.exists() and not list(tmp_path.glob("replay*"))
