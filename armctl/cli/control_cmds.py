@@ -13,6 +13,7 @@ from typing import Any
 import typer
 
 from armctl.cli.common import JSON_HELP, emit
+from armctl.cli.live_option import live_at_option, live_option, start_live_server
 from armctl.cli.progress import quiet_option, showing
 
 GOTO_HELP = """Put the tip at X Y Z (mm) with measured markers in the loop.
@@ -105,6 +106,8 @@ def register(app: typer.Typer) -> None:
             None, "--learn", help="Write the arm file corrected by what the loop observed."
         ),
         force: bool = typer.Option(False, "--force", help="Replace an existing --out/--learn."),
+        live: bool = live_option(),
+        live_at: str = live_at_option(),
         quiet: bool = quiet_option(),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
@@ -122,14 +125,15 @@ def register(app: typer.Typer) -> None:
             time_scale=time_scale, learn=learn, command_line=["armctl", *sys.argv[1:]],
         )
         prep = prepare([x, y, z], opts)
+        server = start_live_server(live, live_at, release=prep.observers)  # stopped by the run
         if showing(quiet):  # the bar's end is the timeout: ETA is an upper bound
             from armctl.cli.run_cmds import _RichProgress
 
             with _RichProgress(prep.schedule.max_samples, prep.loop.label) as bar:
                 prep.opts.progress = bar
-                res = run_prepared(prep)
+                res = run_prepared(prep, live=server)
         else:
-            res = run_prepared(prep)
+            res = run_prepared(prep, live=server)
         obj = res.to_dict()
         if not obj["ok"]:
             obj["error"] = obj["reason"]

@@ -12,6 +12,14 @@ from typing import Any
 import typer
 
 from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, finish_run, print_warnings, styled
+from armctl.cli.live_option import (
+    NO_BACKEND_HELP,
+    live_at_option,
+    live_option,
+    play_to_viewer,
+    print_playback,
+    start_live_server,
+)
 from armctl.cli.progress import quiet_option
 from armctl.keyvalue import parse_key_values
 
@@ -151,12 +159,33 @@ def register(app: typer.Typer) -> None:
         visual_rate: float = typer.Option(
             None, "--visual-rate", help="Predict-only: backbone and /tf rate in Hz [50]."
         ),
+        live: bool = live_option(),
+        live_at: str = live_at_option(),
+        no_backend: bool = typer.Option(False, "--no-backend", help=NO_BACKEND_HELP),
         quiet: bool = quiet_option(),
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         from armctl.errors import InputError
 
+        if no_backend:
+            if not live and live_at is None:
+                raise InputError("needs --live: it only plays the log to the live viewer",
+                                 field="--no-backend")
+            flags = (("--backend", backend != "fake"), ("--port", port is not None),
+                     ("--backend-opt", bool(backend_opt)), ("--rig", rig is not None),
+                     ("--loop", loop != 1), ("--dry-run", dry_run), ("--out", out is not None),
+                     ("--predict-only", predict_only), ("--arm", arm is not None),
+                     ("--tracker", tracker is not None), ("--true-arm", true_arm is not None),
+                     ("--no-predict", no_predict), ("--visual-rate", visual_rate is not None),
+                     ("--force", force))  # fmt: skip
+            rep = play_to_viewer(log, live_at, rate=rate, start_s=start, end_s=end,
+                                 not_applying=[flag for flag, used in flags if used])
+            finish_run(rep, as_json, print_playback)
+            return
+        if (predict_only or dry_run) and (live or live_at is not None):
+            mode = "--predict-only" if predict_only else "--dry-run"
+            raise InputError(f"does not apply to {mode} (no run to watch)", field="--live")
         if predict_only:
             # no hardware and no timing: refuse what would otherwise be silently ignored
             given = [
@@ -215,7 +244,9 @@ def register(app: typer.Typer) -> None:
 
             bar = _RichProgress(1, f"replay {log.name}")
             bar.progress.start()
+        server = None
         try:
+            server = start_live_server(live, live_at)  # stopped by the replay's session
             rep = replay_log(
                 log,
                 backend=backend,
@@ -235,8 +266,11 @@ def register(app: typer.Typer) -> None:
                 command_line=["armctl", *sys.argv[1:]],
                 progress=bar,
                 force=force,
+                live=server,
             )
         finally:
             if bar is not None:
                 bar.progress.stop()
+            if server is not None:  # also when the replay refused before its session
+                server.stop()
         finish_run(rep, as_json, _human)

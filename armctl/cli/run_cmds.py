@@ -20,6 +20,7 @@ from armctl.cli.common import (
     print_warnings,
     styled,
 )
+from armctl.cli.live_option import live_at_option, live_option, start_live_server
 from armctl.cli.progress import quiet_option
 from armctl.keyvalue import parse_key_values
 
@@ -224,6 +225,8 @@ def register(app: typer.Typer) -> None:
             help="Ask for real-time priority (SCHED_FIFO) for the loop; needs root or "
             "CAP_SYS_NICE, a note if refused.",
         ),
+        live: bool = live_option(),
+        live_at: str = live_at_option(),
         quiet: bool = quiet_option(),
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
@@ -253,6 +256,11 @@ def register(app: typer.Typer) -> None:
         if dry_run:
             from armctl.protocol import summarize
 
+            if live or live_at is not None:
+                from armctl.errors import InputError
+
+                raise InputError("does not apply to --dry-run (nothing runs)", field="--live")
+
             checked = check_run(protocol, opts)  # every option, as the run checks them
             summary = summarize(checked.compiled)
             summary["cameras"] = checked.cameras.meta()
@@ -264,12 +272,13 @@ def register(app: typer.Typer) -> None:
             from armctl.cli.common import console
 
             print_warnings(console(stderr=True), prep.compiled.warnings)
+        server = start_live_server(live, live_at, release=prep.observers)  # stopped by the run
         show = not quiet and sys.stderr.isatty()
         if show:
             sch = prep.compiled.schedule
             with _RichProgress(sch.max_samples, sch.name) as bar:
                 opts.progress = bar
-                result = start_prepared(prep)
+                result = start_prepared(prep, live=server)
         else:
-            result = start_prepared(prep)
+            result = start_prepared(prep, live=server)
         finish_run(result.to_dict(), as_json, _print_result)

@@ -19,6 +19,7 @@ from typing import Any
 from armctl.errors import InputError
 
 MIN_RATE, MAX_RATE = 0.1, 10.0  # the same speed range as ``replay --rate``
+SUBSCRIBE_GRACE_S = 0.2  # after the first subscription, before the first message
 
 
 @dataclass
@@ -81,11 +82,14 @@ def play(
     rate: float = 1.0,
     start_s: float | None = None,
     end_s: float | None = None,
+    wait: Any = None,
     clock: Any = time.monotonic_ns,
     sleep: Any = time.sleep,
 ) -> PlaybackResult:
     """Play ``log`` to ``live`` (a :class:`armctl.live.server.LiveServer`, or any LogSink).
-    ``start_s``/``end_s``: a window in seconds from the log's first message."""
+    ``start_s``/``end_s``: a window in seconds from the log's first message. ``wait``: called
+    once the channels are advertised, before the first message (e.g. until a viewer
+    subscribed: :meth:`LiveServer.wait_for_subscriber`); interruptible by the signals."""
     from armctl.runner.signals import RunInterrupted, SignalGuard
 
     rate = check_rate(rate)
@@ -99,6 +103,10 @@ def play(
     last = None
     with SignalGuard() as guard:
         try:
+            if wait is not None:
+                wait()
+                sleep(SUBSCRIBE_GRACE_S)  # the viewer's other subscriptions, sent at once
+                t_wall0 = clock()
             for m in log.iter_raw():
                 t = m.log_time_ns
                 if (lo is not None and t < lo) or (hi is not None and t > hi):

@@ -20,6 +20,7 @@ Steps, captures, warnings and the exit status go out as server status messages
 from __future__ import annotations
 
 import contextlib
+import logging
 import socket
 import threading
 import time
@@ -31,6 +32,7 @@ from armctl.live.status import ERROR, INFO, STATUS_TOPICS, WARNING, exit_status,
 
 SERVER_NAME = "armctl"
 LAYOUT_DOC = "docs/foxglove/armctl-layout.json"
+LINGER_S = 0.25  # at stop, for the SDK's queues to drain to subscribed clients
 MISSING_HINT = "--live needs the foxglove-sdk package: pip install 'armctl[live]'"
 
 
@@ -39,14 +41,48 @@ def _foxglove() -> Any:
         import foxglove
     except ImportError:
         raise InputError(MISSING_HINT, field=FLAG) from None
+    _quiet(foxglove)
     return foxglove
+
+
+def _quiet(foxglove: Any) -> None:
+    """The SDK prints client trouble (a viewer that vanished, a bad request) to stderr over
+    the run's own output; armctl keeps it quiet unless ``FOXGLOVE_LOG_LEVEL`` asks. The
+    SDK's setup calls ``logging.basicConfig`` when the root logger has no handler: a
+    placeholder handler keeps armctl's logging as it was."""
+    root = logging.getLogger()
+    placeholder = logging.NullHandler()
+    root.addHandler(placeholder)
+    try:
+        foxglove.set_log_level("CRITICAL")  # the SDK logs nothing at CRITICAL or above
+    finally:
+        root.removeHandler(placeholder)
+
+
+def _listener(foxglove: Any, subscribed: threading.Event) -> Any:
+    """The SDK's server listener: it only notes that a client subscribed (called from the
+    SDK's threads); every other callback is the SDK's do-nothing default."""
+
+    class Subscriptions(foxglove.websocket.ServerListener):
+        def on_subscribe(self, client: Any, channel: Any) -> None:
+            subscribed.set()
+
+    return Subscriptions()
 
 
 class LiveServer:
     """A running live view (see the module docstring). Made by :func:`start_live`."""
 
-    def __init__(self, foxglove: Any, context: Any, server: Any, address: LiveAddress) -> None:
+    def __init__(
+        self,
+        foxglove: Any,
+        context: Any,
+        server: Any,
+        address: LiveAddress,
+        subscribed: threading.Event | None = None,
+    ) -> None:
         self._fx = foxglove
+        self._subscribed = subscribed or threading.Event()
         self._context = context
         self._server = server
         self.address = address
@@ -126,6 +162,12 @@ class LiveServer:
     def on_close(self, status: dict[str, str]) -> None:
         self.status(*exit_status(status))
 
+    def wait_for_subscriber(self, poll_s: float = 0.1) -> None:
+        """Block until a client has subscribed to a channel (a playback with nobody watching
+        would be lost). Wakes every ``poll_s`` so signals reach the main thread."""
+        while not self._subscribed.wait(poll_s):
+            pass
+
     # ------------------------------------------------------------------ status, stop
     def status(self, message: str, level: str = INFO, status_id: str | None = None) -> None:
         """A line in Foxglove's problems panel (the same id replaces the previous line)."""
@@ -135,13 +177,17 @@ class LiveServer:
                                     id=status_id)
         self.statuses += 1
 
-    def stop(self) -> None:
-        """Close the channels and the server (the port is free when this returns).
-        Idempotent."""
+    def stop(self, linger_s: float = LINGER_S) -> None:
+        """Close the channels and the server (the port is free when this returns). Once a
+        client has subscribed, the SDK is first given ``linger_s`` to send what it holds
+        (the last samples, the exit status). Idempotent."""
         with self._lock:
             if self.stopped:
                 return
             self.stopped = True
+        if self._subscribed.is_set() and linger_s > 0:
+            time.sleep(linger_s)
+        with self._lock:
             channels, self._channels = list(self._channels.values()), {}
         for ch in channels:
             with contextlib.suppress(Exception):
@@ -177,12 +223,14 @@ def start_live(address: LiveAddress, *, name: str = SERVER_NAME) -> LiveServer:
     address this machine does not have)."""
     fx = _foxglove()
     context = fx.Context()
+    subscribed = threading.Event()
     try:
         server = fx.start_server(
             name=name,
             host=address.host,
             port=address.port,
             capabilities=[],  # read-only: no client publish, services, parameters, assets
+            server_listener=_listener(fx, subscribed),
             context=context,
         )
     except RuntimeError as e:
@@ -190,4 +238,4 @@ def start_live(address: LiveAddress, *, name: str = SERVER_NAME) -> LiveServer:
         if "in use" in why:
             why = f"port {address.port} is in use (another run or viewer?): pick another port"
         raise InputError(f"cannot serve on {address.url()}: {why}", field=FLAG) from None
-    return LiveServer(fx, context, server, address)
+    return LiveServer(fx, context, server, address, subscribed)
