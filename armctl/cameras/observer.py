@@ -34,6 +34,7 @@ from armctl.cameras.config import CamerasConfig, ResolvedCamera
 from armctl.cameras.pairing import Pair, Trigger, TriggerPairing
 from armctl.cameras.schemas import CAMERA_CLOCK, CAMERA_FRAME, CAMERA_TRIGGER
 from armctl.cameras.writer import FrameJob, FrameWriter, PreviewJob
+from armctl.log.foxglove import camera_calibration, compressed_image, log_message
 
 LATCH_PERIOD_S = 0.25
 LATCH_SLACK_NS = 200_000  # a latch call this much slower than the fastest is discarded
@@ -143,7 +144,7 @@ class CameraObserver:
             dev.open()
         filming = [d for d in self._devices if hasattr(d, "scene")]  # simulated cameras
         if filming and getattr(ctx, "arm", None) is not None:  # they film the true arm
-            from armctl.sim.truearm import load_true_arm
+            from armctl.sim.truearm import load_true_arm  # lazy: scipy, for fake cameras only
 
             self._arm = load_true_arm(self.true_arm_path)  # what the fake tracker sees too
             self._arm.positions(np.zeros(self._arm.n_chambers))  # warm up before the run
@@ -197,8 +198,6 @@ class CameraObserver:
                 "clock_source": s.clock_source,
             }
             if s.cfg.calibration is not None:
-                from armctl.log.foxglove import camera_calibration
-
                 cal = s.cfg.calibration
                 log.write(
                     f"/camera/{s.cfg.name}/calibration",
@@ -388,8 +387,6 @@ class CameraObserver:
             return
         self._last_warn[key] = now
         try:
-            from armctl.log.foxglove import log_message
-
             t = self._ctx.clock.wall_ns(time.monotonic_ns())
             self._ctx.log.write("/log", log_message(t, level, msg, name="armctl.cameras"), t)
         except Exception:  # noqa: BLE001
@@ -543,20 +540,44 @@ class CameraObserver:
                 return None
 
     def _handle(self, s: _Stream, fr: Frame, trig: _Trigger | None, t_fire: int | None) -> None:
-        ctx = self._ctx
+        """One frame received: counted, timed, shown to the listeners, written (file and
+        ``/camera/<name>/frame``), maybe previewed, and handed to the pairing."""
         name = s.cfg.name
         idx = s.counters.frames
         s.counters.frames += 1
         s.last_frame_ns = fr.t_receive_ns
-        # device frame counter gaps = frames the host never got
+        self._count_lost_blocks(s, fr)
+        t_frame, src, t_dev = self._frame_time(s, fr, t_fire)
+        self._check_free_run_gap(s, t_frame)
+        s.last_frame_t = t_frame
+        wall = self._ctx.clock.wall_ns(t_frame)
+        meta = self._frame_meta(s, fr, trig, idx, t_fire, t_dev, (t_frame, wall), src)
+        for listener in self.frame_listeners:
+            try:
+                listener(name, trig, fr.image)
+            except Exception as e:  # noqa: BLE001 - a listener must not stop the cameras
+                self._warn(f"listener:{name}", f"frame listener failed: {e}")
+        self._write_frame(s, fr, idx, meta, wall)
+        self._maybe_preview(s, fr, wall)
+        self._events.put(
+            ("frame", name, trig.trigger_id if trig else None, idx, fr.block_id, t_frame)
+        )
+
+    def _count_lost_blocks(self, s: _Stream, fr: Frame) -> None:
+        """Device frame counter gaps = frames the host never got: missed."""
         if fr.block_id is not None and s.last_block is not None and fr.block_id > s.last_block + 1:
             gap = fr.block_id - s.last_block - 1
             s.counters.missed += gap
             self._warn(
-                f"gap:{name}", f"camera {name}: {gap} frame(s) lost before block {fr.block_id}"
+                f"gap:{s.cfg.name}",
+                f"camera {s.cfg.name}: {gap} frame(s) lost before block {fr.block_id}",
             )
         if fr.block_id is not None:
             s.last_block = fr.block_id
+
+    def _frame_time(self, s: _Stream, fr: Frame, t_fire: int | None) -> tuple[int, str, int | None]:
+        """(host time of the frame, its source, the device time mapped to the host or None):
+        the device clock when the frame has timestamps, else the trigger, else receipt."""
         t_dev = None
         if fr.device_ticks is not None and s.fit is not None:
             if s.clock_source == "frame":
@@ -567,36 +588,48 @@ class CameraObserver:
             s.clock_source = "none"
             self._log_clock(s, fr.t_receive_ns, force=True)
             self._warn(
-                f"clock:{name}",
-                f"camera {name}: no device timestamps; frame times are host times",
+                f"clock:{s.cfg.name}",
+                f"camera {s.cfg.name}: no device timestamps; frame times are host times",
                 level="INFO",
                 every_s=0.0,
             )
         if t_dev is not None:
-            t_frame, src = t_dev, "device"
-        elif t_fire is not None:
-            t_frame, src = t_fire, "trigger"
-        else:
-            t_frame, src = fr.t_receive_ns, "receive"
-        if (
-            self.config.trigger == "free_run"
-            and s.last_frame_t is not None
-            and t_frame - s.last_frame_t > 1.5e9 / self.config.fps
-        ):
+            return t_dev, "device", t_dev
+        if t_fire is not None:
+            return t_fire, "trigger", None
+        return fr.t_receive_ns, "receive", None
+
+    def _check_free_run_gap(self, s: _Stream, t_frame: int) -> None:
+        """Free run: more than 1.5 frame periods since the last frame is late."""
+        cfg = self.config
+        if cfg.trigger != "free_run" or s.last_frame_t is None:
+            return
+        if t_frame - s.last_frame_t > 1.5e9 / cfg.fps:
             s.counters.late += 1
             self._warn(
-                f"late:{name}",
-                f"camera {name}: {(t_frame - s.last_frame_t) / 1e6:.1f} ms between frames "
-                f"(expected {1e3 / self.config.fps:.1f} ms)",
+                f"late:{s.cfg.name}",
+                f"camera {s.cfg.name}: {(t_frame - s.last_frame_t) / 1e6:.1f} ms between frames "
+                f"(expected {1e3 / cfg.fps:.1f} ms)",
             )
-        s.last_frame_t = t_frame
-        wall = ctx.clock.wall_ns(t_frame)
+
+    def _frame_meta(
+        self,
+        s: _Stream,
+        fr: Frame,
+        trig: _Trigger | None,
+        idx: int,
+        t_fire: int | None,
+        t_dev: int | None,
+        t_frame_wall: tuple[int, int],
+        src: str,
+    ) -> dict[str, Any]:
+        """The ``/camera/<name>/frame`` message (file, sha256, file_bytes: once written)."""
+        clock = self._ctx.clock
+        t_frame, wall = t_frame_wall
         st = s.settings
         h, w = fr.image.shape[:2]
-        ext = "png" if self.config.image_format == "png" else "tiff"
-        path = self._img_dir / name / f"{name}-{idx:06d}.{ext}"
-        meta = {
-            "camera": name,
+        return {
+            "camera": s.cfg.name,
             "serial": s.dev.info.serial,
             "frame_index": idx,
             "block_id": fr.block_id,
@@ -604,7 +637,7 @@ class CameraObserver:
             "label": trig.label if trig else None,
             "sample": trig.sample if trig else None,
             "t_receive_mono_ns": fr.t_receive_ns,
-            "t_receive_wall_ns": ctx.clock.wall_ns(fr.t_receive_ns),
+            "t_receive_wall_ns": clock.wall_ns(fr.t_receive_ns),
             "t_trigger_mono_ns": t_fire,
             "device_ticks": fr.device_ticks,
             "t_device_mono_ns": t_dev,
@@ -621,11 +654,14 @@ class CameraObserver:
             "file_bytes": None,
             "dropped": False,
         }
-        for listener in self.frame_listeners:
-            try:
-                listener(name, trig, fr.image)
-            except Exception as e:  # noqa: BLE001 - a listener must not stop the cameras
-                self._warn(f"listener:{name}", f"frame listener failed: {e}")
+
+    def _write_frame(
+        self, s: _Stream, fr: Frame, idx: int, meta: dict[str, Any], wall: int
+    ) -> None:
+        """Hand the image to the writer; when its queue is full, log the frame as dropped."""
+        name = s.cfg.name
+        ext = "png" if self.config.image_format == "png" else "tiff"
+        path = self._img_dir / name / f"{name}-{idx:06d}.{ext}"
         job = FrameJob(
             camera=name,
             image=fr.image,
@@ -635,36 +671,33 @@ class CameraObserver:
             meta=meta,
             log_time_ns=wall,
         )
-        writer = self._writer
-        if not writer.submit(job):
+        if not self._writer.submit(job):
             s.counters.files_dropped += 1
             meta["dropped"] = True
-            ctx.log.write(f"/camera/{name}/frame", meta, wall)
+            self._ctx.log.write(f"/camera/{name}/frame", meta, wall)
             self._warn(
                 "disk",
                 "disk cannot keep up: camera frames dropped (files not written)",
                 every_s=WARN_PERIOD_S,
             )
+
+    def _maybe_preview(self, s: _Stream, fr: Frame, wall: int) -> None:
+        """A preview at most every 1/rate_hz (receive time), when previews are on."""
         prev = self.config.preview
-        if (
-            prev is not None
-            and prev.rate_hz > 0
-            and fr.t_receive_ns - s.last_preview_ns >= 1e9 / prev.rate_hz
-        ):
-            s.last_preview_ns = fr.t_receive_ns
-            ok = writer.submit_preview(PreviewJob(name, fr.image, s.cfg.pixel_format, wall, wall))
-            if not ok and writer.load > 0.5:
-                self._warn("preview", "writer queue over half full: previews dropped")
-        self._events.put(
-            ("frame", name, trig.trigger_id if trig else None, idx, fr.block_id, t_frame)
-        )
+        if prev is None or prev.rate_hz <= 0:
+            return
+        if fr.t_receive_ns - s.last_preview_ns < 1e9 / prev.rate_hz:
+            return
+        s.last_preview_ns = fr.t_receive_ns
+        writer = self._writer
+        ok = writer.submit_preview(PreviewJob(s.cfg.name, fr.image, s.cfg.pixel_format, wall, wall))
+        if not ok and writer.load > 0.5:
+            self._warn("preview", "writer queue over half full: previews dropped")
 
     def _frame_written(self, job: FrameJob) -> None:
         self._ctx.log.write(f"/camera/{job.camera}/frame", job.meta, job.log_time_ns)
 
     def _preview_ready(self, job: PreviewJob, data: bytes) -> None:
-        from armctl.log.foxglove import compressed_image
-
         fmt = self.config.preview.format if self.config.preview else "png"
         self._ctx.log.write(
             f"/camera/{job.camera}/preview",
