@@ -157,15 +157,22 @@ def _table_info(plan: tb.TablePlan, cols: dict | None) -> dict[str, Any]:
 
 
 def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) -> dict[str, Any]:
-    from armctl.export.meta import export_meta
+    from concurrent.futures import ThreadPoolExecutor
+
+    from armctl.export.meta import export_meta, sha256_file
 
     t0 = tb.run_start_ns(j.log)
     infos = {p.name: _table_info(p, None) for p in j.plans}
-    meta = export_meta(j.log, infos, t0)
+    with ThreadPoolExecutor(1) as pool:  # hashing (no GIL) overlaps the first table's read
+        sha = pool.submit(sha256_file, Path(j.log.path))
+        first = tb.read_tables(j.log, j.plans[:1], window) if j.plans else {}
+        meta = export_meta(j.log, infos, t0, sha.result())
     mat_tables: dict[str, dict] = {}
     rows: dict[str, int] = {}
     for p in j.plans:
-        cols = tb.read_tables(j.log, [p], window)[p.name]
+        cols = first.pop(p.name, None)
+        if cols is None:
+            cols = tb.read_tables(j.log, [p], window)[p.name]
         rows[p.name] = len(cols["log_time_ns"])
         infos[p.name] = _table_info(p, cols)
         if job.fmt == "parquet":
@@ -184,7 +191,8 @@ def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) ->
     if job.fmt == "mat":
         from armctl.export import mat_out
 
-        mat_out.write(next(iter(j.files.values())), mat_tables, meta, force=job.force)
+        target = job.out / f"{j.run}.mat" if job.folder else job.out  # also a log of no topic
+        mat_out.write(target, mat_tables, meta, force=job.force)
     elif job.fmt == "csv" and j.meta_file is not None:
         from armctl.export import csv_out
 

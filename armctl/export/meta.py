@@ -22,8 +22,11 @@ def sha256_file(path: Path, block: int = 1 << 20) -> str:
     return h.hexdigest()
 
 
-def export_meta(log: Any, tables: dict[str, dict[str, Any]], t0_ns: int) -> dict[str, Any]:
-    """The metadata of one exported log; ``tables``: name -> {topic, schema, rows, columns}."""
+def export_meta(
+    log: Any, tables: dict[str, dict[str, Any]], t0_ns: int, sha256: str | None = None
+) -> dict[str, Any]:
+    """The metadata of one exported log; ``tables``: name -> {topic, schema, rows, columns};
+    ``sha256``: the log file's, when already computed (else read here)."""
     from armctl.cli.info_cmd import meta_value  # the metadata strings as the values they hold
 
     records = {
@@ -39,7 +42,7 @@ def export_meta(log: Any, tables: dict[str, dict[str, Any]], t0_ns: int) -> dict
     path = Path(log.path)
     return {
         "source": path.name,
-        "source_sha256": sha256_file(path),
+        "source_sha256": sha256 if sha256 is not None else sha256_file(path),
         "source_size_bytes": path.stat().st_size,
         "log_format": log.format,
         "truncated": bool(log.truncated),
