@@ -11,6 +11,7 @@ they never run.
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 import armctl
@@ -176,3 +177,13 @@ def test_nothing_below_cli_imports_cli() -> None:
         if _in_cli(target)
     ]
     assert not bad, "the library imports the CLI:\n  " + "\n  ".join(bad)
+
+
+def test_the_architecture_page_names_modules_that_exist() -> None:
+
+    root = PACKAGE.parent
+    text = (root / "docs" / "architecture.md").read_text(encoding="utf-8")
+    paths = set(re.findall(r"(?<![\w/.])((?:[a-z_]+/)+[a-z_]+\.py)", text))
+    assert len(paths) >= 15  # the page draws the rooms with their modules
+    missing = [p for p in sorted(paths) if not (PACKAGE / p).exists() and not (root / p).exists()]
+    assert not missing, f"docs/architecture.md names modules that do not exist: {missing}"
