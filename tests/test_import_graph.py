@@ -4,8 +4,9 @@ below armctl/cli/ imports armctl.cli.
 Every ``import`` and ``from ... import`` counts, at module level and inside functions alike
 (an import inside a function still ties the two modules together; it only hides the circle
 until the function runs). ``from pkg import name`` is an edge to ``pkg.name`` when that is a
-module, else to ``pkg`` (its ``__init__``). Imports under ``if TYPE_CHECKING:`` are left out:
-they never run.
+module, else to ``pkg`` (its ``__init__``); importing ``a.b.c`` is also an edge to the packages
+``a.b`` and ``a`` it runs first (unless the importer is inside them). Imports under
+``if TYPE_CHECKING:`` are left out: they never run.
 """
 
 from __future__ import annotations
@@ -68,9 +69,18 @@ def imported_modules(name: str, path: Path) -> dict[str, int]:
                 for a in node.names
             ]
         for t in targets:
-            if t in MODULES and t != name:
-                found.setdefault(t, node.lineno)
+            for m in (*_new_packages(name, t), t):
+                if m in MODULES and m != name:
+                    found.setdefault(m, node.lineno)
     return found
+
+
+def _new_packages(name: str, target: str) -> list[str]:
+    """The packages importing ``target`` runs first (``import a.b.c`` runs a/__init__.py and
+    a/b/__init__.py) that are not already running for ``name`` (its own parents)."""
+    own = {".".join(name.split(".")[:i]) for i in range(1, name.count(".") + 1)}
+    parts = target.split(".")
+    return [p for p in (".".join(parts[:i]) for i in range(1, len(parts))) if p not in own]
 
 
 GRAPH = {name: imported_modules(name, path) for name, path in MODULES.items()}
@@ -144,6 +154,9 @@ def test_the_graph_reader_sees_both_kinds_of_import() -> None:
     assert "armctl.cli.common" in GRAPH["armctl.cli.main"]
     # `from armctl.log import topics` names the module armctl.log.topics
     assert "armctl.log.topics" in GRAPH["armctl.runner.publish"]
+    # importing armctl.control.steps runs armctl/control/__init__.py first
+    assert _new_packages("armctl.protocol.compiler", "armctl.control.steps") == ["armctl.control"]
+    assert _new_packages("armctl.control.run", "armctl.control.steps") == []
 
 
 def test_the_circle_finder_finds_a_circle() -> None:
@@ -180,7 +193,6 @@ def test_nothing_below_cli_imports_cli() -> None:
 
 
 def test_the_architecture_page_names_modules_that_exist() -> None:
-
     root = PACKAGE.parent
     text = (root / "docs" / "architecture.md").read_text(encoding="utf-8")
     paths = set(re.findall(r"(?<![\w/.])((?:[a-z_]+/)+[a-z_]+\.py)", text))
