@@ -111,10 +111,10 @@ def hour_log(path: Path, n: int, rate_hz: float = 100.0) -> None:
         ("/pressure/measured", "armctl.PressureMeasured"),
         ("/protocol/step", "armctl.ProtocolStep"),
         ("/protocol/capture", "armctl.Capture"),
-        ("/prediction/state", "armctl.ArmState"),
         ("/markers/measured", "armctl.Markers"),
     ):
         w.register(tp, sc)
+    w.register_layout("/prediction/state", bp.state_layout)  # as a run writes it (CDR)
     w.metadata(
         "run",
         {

@@ -321,7 +321,9 @@ class Predictor:
             v["flags"] = flags
             bad = ~k.ok[:, None]
 
-            def put(name: str, x: np.ndarray, decimals: int, v: np.ndarray = v) -> None:
+            def put(
+                name: str, x: np.ndarray, decimals: int, v: np.ndarray = v, bad: Any = bad
+            ) -> None:
                 v[name] = np.where(bad, np.nan, np.round(x, decimals))
 
             put("tip_mm", k.tip, MM_DECIMALS)
@@ -399,16 +401,20 @@ class Predictor:
         """FrameTransforms base -> s1_end -> s2_end ... (metres) of the visual rows."""
         ns = self.n_seg
         rel = [frames[:, 0]] + [relative(frames[:, j - 1], frames[:, j]) for j in range(1, ns)]
-        tr = np.round(
-            np.stack([m[:, :3, 3] for m in rel], axis=1) * fx.MM_TO_M, M_DECIMALS
-        ).tolist()
-        rot = np.round(np.stack([quaternions(m) for m in rel], axis=1), QUAT_DECIMALS).tolist()
+        tr = np.round(np.stack([m[:, :3, 3] for m in rel], axis=1) * fx.MM_TO_M, M_DECIMALS)
+        rot = np.round(np.stack([quaternions(m) for m in rel], axis=1), QUAT_DECIMALS)
         names = self.frame_names
-        parents = ["base", *names[:-1]]
-        msgs = [
-            encode_message(_tf_msg({"sec": s, "nsec": ns_}, parents, names, t, q))
-            for s, ns_, t, q in zip(sec.tolist(), nsec.tolist(), tr, rot, strict=True)
-        ]
+        stamp: dict[str, Any] = {"sec": 0, "nsec": 0}
+        msg = _tf_msg(stamp, ["base", *names[:-1]], names, [[0.0] * 3] * ns, [[0.0] * 4] * ns)
+        slots = [(t["translation"], t["rotation"]) for t in msg["transforms"]]
+        msgs = []
+        for s, ns_, t, q in zip(sec.tolist(), nsec.tolist(), tr.tolist(), rot.tolist(),
+                                strict=True):  # fmt: skip
+            stamp["sec"], stamp["nsec"] = s, ns_  # one message at a time: filled, encoded
+            for (dt, dq), tj, qj in zip(slots, t, q, strict=True):
+                dt["x"], dt["y"], dt["z"] = tj
+                dq["x"], dq["y"], dq["z"], dq["w"] = qj
+            msgs.append(encode_message(msg))
         return Encoded(rows, msgs)
 
     def _scenes(
@@ -416,13 +422,20 @@ class Predictor:
         samples: np.ndarray,
     ) -> Encoded:  # fmt: skip
         """SceneUpdate with the backbone line strip (metres, 1 um) of the visual rows."""
-        flat = np.round(pts, BACKBONE_DECIMALS).tolist()
-        msgs = [
-            encode_message(_scene_msg({"sec": s, "nsec": ns_}, str(sample), p))
-            for s, ns_, sample, p in zip(
-                sec.tolist(), nsec.tolist(), samples.tolist(), flat, strict=True
-            )
-        ]
+        scene = fx.scene_update_line_strip(0, [], metadata={"source": "measured"})
+        entity = scene["entities"][0]
+        stamp = entity["timestamp"] = {"sec": 0, "nsec": 0}
+        tag = {"key": "sample", "value": ""}
+        entity["metadata"].append(tag)
+        line = entity["lines"][0]
+        msgs = []
+        points = np.round(pts, BACKBONE_DECIMALS).tolist()
+        for s, ns_, sample, p in zip(
+            sec.tolist(), nsec.tolist(), samples.tolist(), points, strict=True
+        ):
+            stamp["sec"], stamp["nsec"], tag["value"] = s, ns_, str(sample)
+            line["points"] = [{"x": x, "y": y, "z": z} for x, y, z in p]
+            msgs.append(encode_message(scene))
         return Encoded(rows, msgs)
 
 
@@ -461,13 +474,3 @@ def _tf_msg(
             for par, child, t, q in zip(parents, children, tr, rot, strict=True)
         ]
     }
-
-
-def _scene_msg(stamp: dict[str, Any], sample: str, pts: list[Any]) -> dict[str, Any]:
-    """foxglove.SceneUpdate: the backbone line strip (points in metres) of one sample."""
-    scene = fx.scene_update_line_strip(0, [], metadata={"source": "measured"})
-    entity = scene["entities"][0]
-    entity["timestamp"] = stamp
-    entity["metadata"].append({"key": "sample", "value": sample})
-    entity["lines"][0]["points"] = [{"x": x, "y": y, "z": z} for x, y, z in pts]
-    return scene

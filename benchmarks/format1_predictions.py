@@ -1,0 +1,81 @@
+"""The prediction messages as format-1 logs held them (JSON), for benchmarks that write the
+same run in both formats (a ``--before`` tree reads only format 1).
+
+:meth:`armctl.predict.Predictor.encode` gives format 2: ArmStates and tips as CDR, the clip
+notes on ``/prediction/event``. Format 1 had every one of them as JSON, the note in the
+state's ``error``, and no event topic.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import orjson
+
+from armctl.log import topics as lt
+
+_SOURCE = {v: k for k, v in lt.SOURCE.items()}
+#: the prediction topics of a format-1 log and their (JSON) schemas
+TOPICS = {
+    "/prediction/state": "armctl.ArmState",
+    "/prediction/tip": "foxglove.PoseInFrame",
+    "/prediction/commanded/tip": "foxglove.PoseInFrame",
+    "/prediction/backbone": "foxglove.SceneUpdate",
+    "/tf": "foxglove.FrameTransforms",
+}
+
+
+def _num(x: float) -> float | None:
+    return None if math.isnan(x) else x
+
+
+def _state(d: dict[str, Any], n_seg: int) -> dict[str, Any]:
+    out: dict[str, Any] = {
+        "sample": d["sample"], "t_mono_ns": d["t_mono_ns"], "source": _SOURCE[d["source"]],
+    }  # fmt: skip
+    if not d["ok"]:
+        why = "pressures unknown" if d["flags"] & lt.STATE_FLAGS["pressure_unknown"] else "failed"
+        return {**out, "tip_mm": [None] * 3, "segments": [], "error": why}
+    segs = [
+        {
+            "kappa_per_mm": d["kappa_per_mm"][s],
+            "phi_rad": d["phi_rad"][s],
+            "theta_rad": d["theta_rad"][s],
+            "length_mm": d["length_mm"][s],
+            "chamber_lengths_mm": d["chamber_lengths_mm"][3 * s : 3 * s + 3],
+            "end_mm": d["end_mm"][3 * s : 3 * s + 3],
+        }
+        for s in range(n_seg)
+    ]
+    clipped = d["flags"] & lt.STATE_FLAGS["clipped"]
+    return {**out, "tip_mm": [_num(x) for x in d["tip_mm"]], "segments": segs,
+            "error": "clipped to the calibrated range" if clipped else None}  # fmt: skip
+
+
+def _pose(d: dict[str, Any]) -> dict[str, Any]:
+    p, q = d["pose"]["position"], d["pose"]["orientation"]
+    return {
+        "timestamp": {"sec": d["timestamp"]["sec"], "nsec": d["timestamp"]["nanosec"]},
+        "frame_id": d["frame_id"],
+        "pose": {"position": p, "orientation": q},
+    }
+
+
+def as_format1(items: list[tuple[str, bytes, int, Any]], predictor: Any) -> list[tuple]:
+    """``Predictor.encode`` items with the binary ones as format-1 JSON (events dropped)."""
+    from armctl.log import cdr
+
+    lays = predictor.layouts()
+    n_seg = predictor.n_seg
+    out = []
+    for topic, data, t, pub in items:
+        lay = lays.get(topic)
+        if lay is None:
+            if not topic.endswith("/event"):
+                out.append((topic, data, t, pub))
+            continue
+        d = cdr.as_dicts(lay, lay.unpack(data))[0]
+        obj = _state(d, n_seg) if topic == lt.TOPIC_STATE else _pose(d)
+        out.append((topic, orjson.dumps(obj), t, pub))
+    return out
