@@ -277,33 +277,24 @@ def test_out_of_order_writes_come_back_in_log_time_order(tmp_path):
     assert [(topic, t, obj["t_mono_ns"]) for topic, t, obj in log.iter_messages("/late")] == late
 
 
-def test_read_json_having_decodes_only_matching_messages(tmp_path):
-    """``having`` keeps the messages holding the bytes (before the ``until`` cut), on the
-    indexed path and on a truncated file's streaming path, times paired with messages."""
+def test_read_json_pairs_times_with_messages_and_counts_the_undecodable(tmp_path):
+    """One orjson call per topic; a message that does not decode is left out and counted,
+    times stay paired with their messages, on the indexed and on the streaming path."""
     from armctl.log.writer import LogWriter
 
-    p = tmp_path / "states.mcap"
+    p = tmp_path / "events.mcap"
     w = LogWriter(p, chunk_size=4096)
-    w.register("/prediction/state", "armctl.ArmState")
+    w.register("/run/event", "armctl.RunEvent")
     for i in range(400):
-        for src in ("commanded", "measured"):
-            w.write(
-                "/prediction/state",
-                {"sample": i, "t_mono_ns": i, "source": src, "tip_mm": [i, 0.0, 1.0],
-                 "segments": [{"note": '"source":"measured"'}], "error": None},
-                T0 + i * 10_000_000 + (src == "measured"),
-            )
+        data = b"{broken" if i % 50 == 7 else b'{"t_mono_ns":%d,"event":"e"}' % i
+        w.write_encoded("/run/event", data, T0 + i * 10_000_000)
     w.close()
-    topic = "/prediction/state"
-    kw = {"until": {topic: b',"segments":'}, "having": {topic: b'"source":"measured"'}}
-    for path in (p, tmp_path / "cut.mcap"):
-        if path.name == "cut.mcap":  # no summary: the streaming path
-            path.write_bytes(p.read_bytes()[: p.stat().st_size * 3 // 4])
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(p.read_bytes()[: p.stat().st_size * 3 // 4])
+    for path in (p, cut):
         log = open_log(path)
-        times, objs = log.read_json([topic], **kw)[topic]
-        whole_t, whole = log.read_json([topic])[topic]
-        want = [(t, o) for t, o in zip(whole_t, whole, strict=True) if o["source"] == "measured"]
-        assert len(objs) == len(want) > 100
-        assert times == [t for t, _ in want]
-        assert objs == [{k: o[k] for k in ("sample", "t_mono_ns", "source", "tip_mm")}
-                        for _, o in want]
+        times, objs = log.read_json(["/run/event"])["/run/event"]
+        broken_read = [i for i in range(7, 400, 50) if T0 + i * 10_000_000 <= times[-1]]
+        assert len(objs) > 100 and log.undecoded == len(broken_read) > 0
+        assert all(t == T0 + o["t_mono_ns"] * 10_000_000 for t, o in zip(times, objs, strict=True))
+    assert len(open_log(p).read_json(["/run/event"])["/run/event"][1]) == 392

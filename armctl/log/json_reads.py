@@ -54,33 +54,13 @@ def loads_many(datas: list[bytes]) -> tuple[list[Any], int]:
     return objs, bad
 
 
-def projected(data: bytes, cut: bytes | None, having: bytes | None) -> bytes | None:
-    """One message up to ``cut`` (closed with "}"), or None when it does not hold
-    ``having`` (see ``Log.read_json``)."""
-    if cut is not None:
-        k = data.find(cut)
-        if k > 0:
-            data = data[:k] + b"}"
-    if having is not None and having not in data:
-        return None
-    return data
-
-
-def decode_topics(
-    messages: Iterable[Message],
-    topics: list[str],
-    until: dict[str, bytes],
-    having: dict[str, bytes],
-) -> tuple[Decoded, int]:
+def decode_topics(messages: Iterable[Message], topics: list[str]) -> tuple[Decoded, int]:
     """(topic -> (log times, objects), how many messages did not decode and are left out)."""
     times: dict[str, list[int]] = {t: [] for t in topics}
     datas: dict[str, list[bytes]] = {t: [] for t in topics}
     for m in messages:
-        got = projected(m.data, until.get(m.topic), having.get(m.topic))
-        if got is None:
-            continue
         times[m.topic].append(m.log_time_ns)
-        datas[m.topic].append(got)
+        datas[m.topic].append(m.data)
     out: Decoded = {}
     undecoded = 0
     with no_gc():

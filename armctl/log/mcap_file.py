@@ -202,6 +202,15 @@ class McapFileWriter:
         self._emit(MAGIC)
         self._emit(_record_bytes(Header(profile=profile, library=library)))
 
+    @property
+    def chunk_size(self) -> int:
+        return self._chunk_size
+
+    @property
+    def compression(self) -> str:
+        """``zstd`` (where it makes a chunk smaller) or ``""`` (none)."""
+        return self._compression
+
     # ------------------------------------------------------------------ data section
     def _emit(self, data: bytes | bytearray | memoryview) -> None:
         self._stream.write(data)
@@ -270,16 +279,22 @@ class McapFileWriter:
         np.cumsum(rec, out=offsets[1:])
         self.add_records(channel_id, b"".join(parts), offsets, log_times)
 
-    def add_records(self, channel_id: int, body: Any, offsets: Any, log_times: Any) -> None:
+    def add_records(
+        self, channel_id: int, body: Any, offsets: Any, log_times: Any, *, together: bool = True
+    ) -> None:
         """Append Message records already framed (``body``: n records one after another,
         ``offsets`` their n + 1 offsets in it, ``log_times`` theirs) to the channel's open
-        chunk; then every open chunk is closed if this one exceeds chunk_size."""
+        chunk; then every open chunk is closed if this one exceeds chunk_size (only this one
+        with ``together=False``: a finished log being re-chunked, see armctl.log.compact)."""
         import numpy as np
 
         buf = self._open[channel_id]
         buf.add_bulk(body, np.asarray(log_times, np.int64), np.asarray(offsets[:-1]))
         if buf.size >= self._chunk_size:
-            self.close_chunk()
+            if together:
+                self.close_chunk()
+            else:
+                self._close(channel_id, buf)
 
     def add_record_groups(self, groups: list[tuple[int, Any, Any, Any, Any]], n_rows: int) -> None:
         """Message records already framed, of several channels, for rows 0 .. n_rows - 1 (a
@@ -504,7 +519,9 @@ class McapFileWriter:
                             chunk_count=self._chunk_count,
                             message_start_time=self._start or 0,
                             message_end_time=self._end or 0,
-                            channel_message_counts=dict(self._counts),
+                            # channels with messages only (as mcap's writer does; doctor
+                            # calls a zero entry an unknown channel)
+                            channel_message_counts={c: n for c, n in self._counts.items() if n},
                         )
                     )
                 ],

@@ -316,38 +316,14 @@ class Log:
         """All ``(log_time_ns, obj)`` of one topic."""
         return [(t, obj) for _, t, obj in self.iter_messages([topic])]
 
-    def read_json(
-        self,
-        topics: Iterable[str],
-        *,
-        until: dict[str, bytes] | None = None,
-        having: dict[str, bytes] | None = None,
-    ) -> Decoded:
+    def read_json(self, topics: Iterable[str]) -> Decoded:
         """Bulk read and decode: topic -> (log times, decoded messages), each topic in the
         order :meth:`iter_raw` gives, every topic's messages decoded by one orjson call.
-        ``until[topic]``: decode each message only up to the first occurrence of these bytes
-        (e.g. ``b',"segments":'``), closing the object there (the caller checks the fields it
-        needs are there). ``having[topic]``: only the messages holding these bytes (before
-        the cut). Undecodable messages are left out (counted in ``self.undecoded``)."""
+        Undecodable messages are left out (counted in ``self.undecoded``)."""
         wanted = list(dict.fromkeys(topics))
-        out, bad = decode_topics(self.iter_raw(wanted), wanted, until or {}, having or {})
+        out, bad = decode_topics(self.iter_raw(wanted), wanted)
         self.undecoded += bad
         return out
-
-    def read_columns(
-        self,
-        topics: Iterable[str],
-        *,
-        until: dict[str, bytes] | None = None,
-        having: dict[str, bytes] | None = None,
-        fast: dict[str, Any] | None = None,
-    ) -> tuple[Decoded, dict[str, None]]:
-        """Transitional (until armctl.analysis.logdata reads through :meth:`table`): the
-        fixed-layout fast path is gone, so every topic of ``fast`` gets no columns (None:
-        the caller takes its general path) and the others are :meth:`read_json`'s."""
-        fast = fast or {}
-        general = [t for t in dict.fromkeys(topics) if t not in fast]
-        return self.read_json(general, until=until, having=having), dict.fromkeys(fast)
 
     # ----------------------------------------------------------------- binary topics
     @property

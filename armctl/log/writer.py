@@ -27,6 +27,7 @@ Writes after :meth:`LogWriter.close` are dropped and counted in ``dropped_after_
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import math
@@ -377,7 +378,7 @@ class LogWriter:
     ) -> None:
         """Message records of several topics for rows 0 .. n_rows - 1 (a batch of samples),
         already framed with the channel ids and the sequence numbers of :meth:`next_sequence`
-        (:class:`armctl.log.jsontext.Template` with ``head``): per topic ``(topic, body, n + 1
+        (:func:`armctl.log.framing.frame`): per topic ``(topic, body, n + 1
         offsets in it, n log times, n rows (ascending))``. The topics' chunks are cut at the
         same rows (:meth:`McapFileWriter.add_record_groups`)."""
         with self._lock:
@@ -489,6 +490,11 @@ class LogWriter:
                         self.failure = str(e)
                 if self.failure is not None:
                     self._output.abandon()  # keep what reached the disk: a truncated log
+        if self.failure is None:  # chunks cut small by the flushes: re-chunked once, atomically
+            from armctl.log.compact import compact
+
+            with contextlib.suppress(ArmctlError, OSError):  # else the log stays as written
+                compact(self.path, self._writer.chunk_size, self._writer.compression)
         for sink in self._sinks:
             try:
                 sink.on_close(record)

@@ -1,0 +1,118 @@
+"""The chunk policy of a finished log: no chunks smaller than readers like.
+
+While a run writes, every topic's open chunk is closed at least every ``flush_interval_s``
+(crash safety: a ``kill -9`` loses at most about a second). At 100 Hz that makes chunks of a
+few KiB, which MCAP tools flag (pymcap-cli doctor: ``SMALL_CHUNKS`` when at least
+:data:`SMALL_CHUNK_MIN_COUNT` chunks have a median uncompressed size below
+:data:`SMALL_CHUNK_BYTES`) and which cost every reader a record, an index entry and a
+decompression call each. When the writer closes a log whose chunks are that small,
+:func:`compact` rewrites it once: each topic's Message records, bytes unchanged, in chunks of
+up to the writer's chunk size (one topic per chunk, as written), compressed only where zstd
+makes them smaller; schemas, channels, attachments and metadata as they were, in the same
+order. The new file replaces the old one atomically; on any failure the old one stays.
+"""
+
+from __future__ import annotations
+
+import statistics
+from pathlib import Path
+from typing import Any
+
+SMALL_CHUNK_BYTES = 64 * 1024  # pymcap-cli doctor's advisory small-chunk median
+SMALL_CHUNK_MIN_COUNT = 10  # doctor looks at the median only from this many chunks
+
+
+def too_small(sizes: list[int]) -> bool:
+    """Chunks (their uncompressed sizes) that doctor would call small."""
+    return len(sizes) >= SMALL_CHUNK_MIN_COUNT and statistics.median(sizes) < SMALL_CHUNK_BYTES
+
+
+def compact(path: Path, chunk_size: int, compression: str = "zstd") -> bool:
+    """Rewrite the finished log ``path`` with bigger chunks if its chunks are too small and
+    ``chunk_size`` allows bigger ones; True if it was rewritten. Never raises for the log's
+    sake: a log it cannot re-chunk exactly (damaged, several topics in a chunk) is left as
+    it is."""
+    from armctl.log.reader import open_log
+
+    if chunk_size < SMALL_CHUNK_BYTES:
+        return False
+    log = open_log(path)
+    summary = log._summary
+    if not log.indexed or log.truncated or summary is None:
+        return False
+    if not too_small([ci.uncompressed_size for ci in summary.chunk_indexes]):
+        return False
+    if any(len(ci.message_index_offsets) != 1 for ci in summary.chunk_indexes):
+        return False
+    from armctl.outputs import OutputFile
+
+    out = OutputFile(path, force=True)  # a temporary file beside it, renamed on commit
+    try:
+        _rewrite(log, out.file, chunk_size, compression)
+    except Exception:  # noqa: BLE001 - anything unexpected: the log stays as written
+        out.discard()
+        return False
+    except BaseException:  # an interrupt: the log stays as written, nothing left behind
+        out.discard()
+        raise
+    out.commit()
+    return True
+
+
+def _rewrite(log: Any, f: Any, chunk_size: int, compression: str) -> None:
+    """The records of ``log`` into the file ``f``, re-chunked (ValueError if not exact)."""
+    import numpy as np
+
+    from armctl.log.mcap_file import McapFileWriter
+    from armctl.log.records import (
+        Opcode,
+        chunk_body,
+        decompressor,
+        mapped,
+        parse,
+        read_record,
+    )
+    from armctl.log.summary import message_index
+
+    summary = log._summary
+    w = McapFileWriter(
+        f, profile=log.profile, library=log.library, chunk_size=chunk_size,
+        compression=compression, background=True,
+    )  # fmt: skip
+    for sid in sorted(summary.schemas):
+        s = summary.schemas[sid]
+        if w.add_schema(s.name, s.encoding, bytes(s.data)) != sid:
+            raise ValueError("schema ids are not 1, 2, 3, ...")
+    for cid in sorted(summary.channels):
+        ch = summary.channels[cid]
+        if w.add_channel(ch.topic, ch.message_encoding, ch.schema_id, dict(ch.metadata)) != cid:
+            raise ValueError("channel ids are not 1, 2, 3, ...")
+    size = log.path.stat().st_size
+    decompress = decompressor()
+    places: dict[int, tuple[int, int]] = {  # offset -> (opcode, record length)
+        ci.chunk_start_offset: (Opcode.CHUNK, ci.chunk_length) for ci in summary.chunk_indexes
+    }
+    places.update({a.offset: (Opcode.ATTACHMENT, a.length) for a in summary.attachment_indexes})
+    places.update({x.offset: (Opcode.METADATA, x.length) for x in summary.metadata_indexes})
+    chunks = {ci.chunk_start_offset: ci for ci in summary.chunk_indexes}
+    with open(log.path, "rb") as fh, mapped(fh) as m:
+        for at in sorted(places):
+            opcode, length = places[at]
+            body = read_record(m, at, length, size, opcode)
+            if opcode == Opcode.ATTACHMENT:
+                a = parse(opcode, body)
+                w.add_attachment(a.create_time, a.log_time, a.name, a.media_type, bytes(a.data))
+                continue
+            if opcode == Opcode.METADATA:
+                md = parse(opcode, body)
+                w.add_metadata(md.name, dict(md.metadata))
+                continue
+            ci = chunks[at]
+            ((cid, ix_at),) = ci.message_index_offsets.items()
+            pairs = message_index(m, ix_at, size, cid)
+            raw = chunk_body(body, decompress)
+            offs = np.append(pairs[:, 1].astype(np.int64), len(raw))
+            if not len(pairs) or offs[0] != 0 or np.any(np.diff(offs) <= 0):
+                raise ValueError("a chunk that is not one run of its topic's records")
+            w.add_records(cid, raw, offs, pairs[:, 0].astype(np.int64), together=False)
+    w.finish()
