@@ -46,7 +46,15 @@ def test_the_recipes_run(tmp_path, monkeypatch, capsys) -> None:
     joined = ns["joined"]
     trials = ns["report"]["trials"]
     assert len(joined) == len({(t["label"], t["error_mm"]) for t in trials}) > 0
-    for t in trials:
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    pm = pq.read_table(tmp_path / "exported" / "pressure_measured.parquet")
+    sample = np.asarray(pm["sample"])
+    s1c1 = np.asarray(pm["s1c1_kpa"])
+    for t in trials:  # one trial per label here: each row is that trial's samples
         row = next(j for j in joined if j[0] == t["label"] and j[1] == t["error_mm"])
-        assert row[2] >= t["samples"][1] - t["samples"][0] + 1
+        inside = (sample >= t["samples"][0]) & (sample <= t["samples"][1])
+        assert row[2] == inside.sum() > 0
+        assert abs(row[3] - s1c1[inside].mean()) < 1e-9
     capsys.readouterr()

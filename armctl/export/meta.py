@@ -9,7 +9,8 @@ import time
 from pathlib import Path
 from typing import Any
 
-from armctl import __version__
+from armctl.log.meta_values import meta_value
+from armctl.version import __version__
 
 MAX_ATTACHED_TEXT = 1 << 20  # YAML attachments up to this size go in the metadata as text
 
@@ -27,8 +28,6 @@ def export_meta(
 ) -> dict[str, Any]:
     """The metadata of one exported log; ``tables``: name -> {topic, schema, rows, columns};
     ``sha256``: the log file's, when already computed (else read here)."""
-    from armctl.cli.info_cmd import meta_value  # the metadata strings as the values they hold
-
     records = {
         name: {k: meta_value(v) for k, v in rec.items()} for name, rec in log.metadata().items()
     }

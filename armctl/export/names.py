@@ -51,7 +51,8 @@ def run_name(stem: str) -> str:
     return name[:120]
 
 
-UNIT_SUFFIXES = ("_mm", "_kpa", "_rad", "_s", "_ns", "_px", "_m", "_deg", "_per_mm")
+# longest first: kappa_per_mm -> kappa_0_per_mm
+UNIT_SUFFIXES = ("_per_mm", "_mm", "_kpa", "_rad", "_ns", "_s", "_px", "_m", "_deg")
 XYZ = ("x", "y", "z")
 
 
