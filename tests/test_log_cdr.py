@@ -312,3 +312,36 @@ def test_special_values_decode_independently(tmp_path: Path) -> None:
         assert _same(np.array(d.tip_mm), row["tip_mm"]) and _same(np.array(d.end_mm), row["end_mm"])
     assert len(poses) == len(states) == len(SPECIAL)
     assert np.signbit(tp["pose.position.x"][1]) and math.isnan(tp["pose.position.x"][0])
+
+
+def test_foxglove_s_decoder_reads_the_prediction_topics(tmp_path: Path) -> None:
+    """@foxglove/rosmsg2-serialization (what Foxglove itself runs, tests/js/read.mjs) decodes
+    every message of the states and tips, the first one to the values of Log.table."""
+    from _log_helpers import run_js
+
+    p = tmp_path / "pred.mcap"
+    _prediction_log(p)
+    log = open_log(p)
+    out = run_js("read.mjs", str(p))
+    for topic in (topics.TOPIC_STATE, topics.TOPIC_TIP, topics.TOPIC_COMMANDED_TIP):
+        js = out["topics"][topic]
+        assert js["decode_errors"] == 0 and js["count"] == log.topics()[topic].count > 0
+        row = log.table(topic)[0]
+        for f in log.layout(topic).fields:
+            got = _decoded_leaf(_namespace(js["first"]), f.name)
+            want = row[f.name].tolist()
+            if f.type == "float64":
+                assert _same(np.atleast_1d(np.asarray(got, float)), np.atleast_1d(want)), f.name
+            else:
+                assert np.array_equal(np.asarray(got, dtype=np.asarray(want).dtype), want), f.name
+        if topic != topics.TOPIC_STATE:
+            assert js["first"]["frame_id"] == "base"
+
+
+def _namespace(d: object) -> object:
+    """A decoded JSON object as attributes (as mcap-ros2-support gives them)."""
+    from types import SimpleNamespace
+
+    if isinstance(d, dict):
+        return SimpleNamespace(**{k: _namespace(v) for k, v in d.items()})
+    return d
