@@ -17,8 +17,10 @@ predicts, writes every topic and calls observers' ``on_sample``.
 Safe state, on every exit path (normal end, exception, Ctrl-C, SIGTERM, SIGHUP, backend
 error, interlock, observer or log fault): ``backend.vent()`` (retried once), the zero command
 logged, observers stopped, the log thread drained, ``log.close(status)`` and
-``backend.close()``. run_schedule owns ``backend`` and ``log`` once called: it opens the
-backend (unless ``open_backend=False``) and always closes both.
+``backend.close()``. run_schedule owns ``backend``, ``log`` and the observers once called:
+it opens the backend and always closes both; every observer is stopped, also one whose
+``start()`` failed half-way or never came (they may hold devices made at set-up). The log
+is a :class:`armctl.runner.observers.RunLog`, checked once before anything else.
 """
 
 from __future__ import annotations
@@ -91,7 +93,7 @@ def run_schedule(
     backend: PressureBackend,
     *,
     arm: Any,
-    log: Any,
+    log: RunLog,
     observers: Sequence[Observer] = (),
     run_dir: str | Path | None = None,
     time_source: Any = None,
@@ -388,8 +390,7 @@ class _Run:
         put = worker.put
         lateness = self.lateness.add
         observers = self.observers
-        log = self.log
-        log_can_fail = isinstance(log, ReportsWriteFailure)  # LogWriter: sticky failures
+        failing = self.log if isinstance(self.log, ReportsWriteFailure) else None  # sticky
         SAMPLE, STEP, CAPTURE, EVENT = Kind.SAMPLE, Kind.STEP, Kind.CAPTURE, Kind.EVENT
 
         pending_captures: list[tuple[int, Any]] = []
@@ -461,8 +462,8 @@ class _Run:
                 raise BackendError(
                     f"fault flag(s) {', '.join(map(str, reading.faults))} at sample {k}"
                 )
-            if log_can_fail and log.failure is not None:
-                raise LogWriteFailed(f"the log could not be written: {log.failure}")
+            if failing is not None and failing.failure is not None:
+                raise LogWriteFailed(f"the log could not be written: {failing.failure}")
             if worker.fault is not None:
                 raise RunAborted(f"log fault: {worker.fault}")
             for obs in observers:
