@@ -36,6 +36,7 @@ TOPIC_MEASURED = "/pressure/measured"
 TOPIC_STATE = "/prediction/state"
 TOPIC_TIP = "/prediction/tip"
 TOPIC_COMMANDED_TIP = "/prediction/commanded/tip"
+TOPIC_MARKERS = "/markers/measured"
 
 #: ``ArmState.source``: which pressures the state was predicted from
 SOURCE: dict[str, int] = {"measured": 1, "commanded": 2}
@@ -134,6 +135,31 @@ def arm_state(n_segments: int, n_chambers: int) -> Layout:
         ),
         doc="The arm's predicted state at one sample.",
     )
+
+
+def markers(names: list[str], source: str) -> Layout:
+    """``armctl/msg/Markers``: the positions of the tracker's markers ``names`` (the same in
+    every message of the topic, as is ``source``), NaN for a marker not seen."""
+    k = len(names)
+    if not k or any("," in n or not n for n in names):
+        raise ValueError("marker names must be non-empty and free of commas")
+    return Layout(
+        "armctl/msg/Markers",
+        (
+            Field("sample", "uint64", doc="run sample the positions belong to"),
+            Field("t_mono_ns", "int64", doc="host monotonic time of the measurement, ns"),
+            Field("source", "string", doc="the tracker", value=source),
+            Field("names", "string", doc="the markers, comma-separated", value=",".join(names)),
+            Field("position_mm", "float64", 3 * k, "x, y, z per marker, mm; NaN: not seen"),
+            Field("residual_px", "float64", k, "reprojection residual per marker, px; NaN: none"),
+        ),
+        doc="Marker positions measured at one sample (tracker or cameras).",
+    )
+
+
+def marker_names(layout: Layout) -> list[str]:
+    """The marker names of an ``armctl/msg/Markers`` layout (the order of its columns)."""
+    return layout.strings["names"].split(",")
 
 
 def fault_masks(faults: Iterable[str], n_channels: int) -> list[int]:
@@ -289,6 +315,8 @@ def format1_table(log: object, topic: str, schema_name: str):  # noqa: ANN201 - 
     wrong shape are left out (counted in the log's ``undecoded``)."""
     if schema_name in ("armctl.ArmState", "foxglove.PoseInFrame"):
         return _format1_dicts(log, topic, schema_name)
+    if schema_name == "armctl.Markers":
+        return _format1_markers(log, topic)
     import numpy as np
 
     from armctl.log.columns import table_dtype
@@ -353,4 +381,72 @@ def _format1_dicts(log: object, topic: str, schema_name: str):  # noqa: ANN201 -
             break
         gap = [math.nan] * f.count if f.count else math.nan  # a state without its prediction
         out[f.name] = np.array([r.get(f.name, gap) for r in rows])
+    return out
+
+
+def markers_layout(log: Any, topic: str = TOPIC_MARKERS) -> Layout | None:
+    """The layout of a log's marker topic, whose :func:`marker_names` name the columns of
+    ``log.table(topic)``: format 2's as stored, format 1's from its JSON messages; None
+    when the log has no such topic."""
+    lay = log.layout(topic)
+    if lay is not None or topic not in log.topics():
+        return lay
+    return format1_markers_layout(log.read_json([topic])[topic][1])
+
+
+def format1_markers_layout(objs: list[Any]) -> Layout:
+    """The ``armctl/msg/Markers`` layout of format-1 (JSON) marker messages: every name
+    any message gives, in order of first appearance, and the first message's source."""
+    names: dict[str, None] = {}
+    source = ""
+    for o in objs:
+        if isinstance(o, dict) and isinstance(o.get("markers"), list):
+            source = source or str(o.get("source") or "")
+            for m in o["markers"]:
+                if isinstance(m, dict) and isinstance(m.get("name"), str) and m["name"]:
+                    names.setdefault(m["name"].replace(",", "_"), None)
+    return markers(list(names) or ["none"], source)
+
+
+def _format1_markers(log: object, topic: str):  # noqa: ANN201 - ndarray
+    """:func:`format1_table` of ``armctl.Markers``: a marker a message leaves out (or gives
+    as null) is NaN in that row."""
+    import numpy as np
+
+    from armctl.log import shapes
+    from armctl.log.columns import table_dtype
+
+    times, objs = log.read_json([topic])[topic]  # type: ignore[attr-defined]
+    layout = format1_markers_layout(objs)
+    at = {n: i for i, n in enumerate(marker_names(layout))}
+    k = len(at)
+    keep_t, ids, pos, res = [], [], [], []
+    for t, o in zip(times, objs, strict=True):
+        try:
+            o = shapes.mapping(o, "Markers")
+            s = shapes.integer(o.get("sample"), "sample", 0)
+            tm = shapes.integer(o.get("t_mono_ns", 0), "t_mono_ns")
+            p = np.full((k, 3), np.nan)
+            r = np.full(k, np.nan)
+            for m in o.get("markers") or []:
+                m = shapes.mapping(m, "marker")
+                i = at[str(m.get("name")).replace(",", "_")]
+                if m.get("position_mm") is not None:
+                    p[i] = shapes.vector(m["position_mm"], 3, "position_mm")
+                if isinstance(m.get("residual_px"), (int, float)):
+                    r[i] = float(m["residual_px"])
+        except (shapes.BadShape, KeyError, TypeError, ValueError):
+            continue
+        keep_t.append(t)
+        ids.append((s, tm))
+        pos.append(p.reshape(-1))
+        res.append(r)
+    log.undecoded += len(objs) - len(keep_t)  # type: ignore[attr-defined]
+    out = np.zeros(len(keep_t), dtype=table_dtype(layout))
+    if keep_t:
+        out["log_time_ns"] = keep_t
+        out["sample"] = [i[0] for i in ids]
+        out["t_mono_ns"] = [i[1] for i in ids]
+        out["position_mm"] = np.array(pos)
+        out["residual_px"] = np.array(res)
     return out
