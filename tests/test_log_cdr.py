@@ -345,3 +345,36 @@ def _namespace(d: object) -> object:
     if isinstance(d, dict):
         return SimpleNamespace(**{k: _namespace(v) for k, v in d.items()})
     return d
+
+
+def test_marker_topics_read_as_columns_with_their_names(tmp_path: Path) -> None:
+    """Log.table on a JSON marker topic: the fake tracker leaves unseen markers out, the
+    stereo tracker gives them as null; both become NaN in the marker's columns."""
+    p = tmp_path / "markers.mcap"
+    w = LogWriter(p)
+    w.register("/markers/measured", "armctl.Markers")
+    msgs = [
+        {"sample": 0, "t_mono_ns": 5, "source": "stereo", "markers": [
+            {"name": "s1_end", "position_mm": [1.0, -0.0, 3.0], "residual_px": 0.25, "seen": True},
+            {"name": "tip", "position_mm": None, "residual_px": None, "seen": False}]},
+        {"sample": 2, "t_mono_ns": 7, "source": "stereo", "markers": [
+            {"name": "tip", "position_mm": [4.0, 5.0, 6.5], "residual_px": 1.5, "seen": True}]},
+        {"sample": 3, "t_mono_ns": 9, "source": "stereo", "markers": "not a list"},
+    ]  # fmt: skip
+    for i, m in enumerate(msgs):
+        w.write("/markers/measured", m, 100 + i)
+    w.close({"exit_code": "0", "reason": "done"})
+    log = open_log(p)
+    t = log.table("/markers/measured")
+    lay = topics.markers_layout(log)
+    assert lay is not None and topics.marker_names(lay) == ["s1_end", "tip"]
+    assert lay.strings["source"] == "stereo"
+    # a message of the wrong shape is left out and counted
+    assert t["sample"].tolist() == [0, 2] and t["log_time_ns"].tolist() == [100, 101]
+    assert log.undecoded == 1
+    assert _same(t["position_mm"][0], [1.0, -0.0, 3.0, math.nan, math.nan, math.nan])
+    assert _same(t["position_mm"][1], [math.nan, math.nan, math.nan, 4.0, 5.0, 6.5])
+    assert _same(t["residual_px"][:2], np.array([[0.25, math.nan], [math.nan, 1.5]]))
+    # the same columns a binary marker topic would have
+    assert t.dtype.names == ("log_time_ns", *(f.name for f in lay.fields))
+    assert cdr.parse_msg(lay.name, lay.msg_text).strings == lay.strings
