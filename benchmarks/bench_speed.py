@@ -8,20 +8,26 @@ runner's Publisher), every prediction topic (armctl.predict, the runner's path: 
 tips every sample, backbone and /tf at 50 Hz) and 50 Hz true-arm markers (the fake
 tracker's messages). Settle holds end after their minimum settle time.
 
-The log is written twice, as log format 2 (what a run writes now: binary pressure topics)
-for this tree and as format 1 (JSON) for ``--before``, which may not read format 2; the
-sizes of both are printed. Then every command runs as a subprocess (start-up included), once
-with the code of ``--before`` (a git revision, extracted with ``git archive`` into a
-temporary folder) on the format-1 log and once with this working tree on the format-2 log,
-alternating, best of ``--repeat``:
+The log is written twice by this tree: as log format 2 (what a run writes now: binary
+per-sample topics) and as format 1 (JSON, the predictions as format 1 held them:
+format1_predictions.py) for ``--before``, which may not read format 2; the sizes of both are
+printed. ``--before`` is a git revision (extracted with ``git archive`` into a temporary
+folder, its C extensions built in place as ``pip install`` builds them) or a folder holding
+such a tree (e.g. ``git worktree add /tmp/before 39d8a2b``). Then every command runs as a subprocess (start-up included), once
+with the ``--before`` tree on the format-1 log and once with this working tree on the
+format-2 log, alternating, best of ``--repeat``:
 
     armctl replay LOG --predict-only --arm ARM --out X --json       samples/s
     armctl analyze LOG --json                                       samples/s
     armctl calibrate LOG -o X --json [--method tables]              samples/s
     armctl predict --pressures 40,0,0,0,50,0 --json                 s, vs python -c "import numpy"
 
-    .venv/bin/python benchmarks/bench_speed.py [--before main] [--minutes 60] [--repeat 2]
+    .venv/bin/python benchmarks/bench_speed.py [--before main|DIR] [--minutes 60] [--repeat 2]
     .venv/bin/python benchmarks/bench_speed.py --quick     # a smoke run of every command
+
+``calibrate`` runs the Fig. 5 tables path (``--method tables``) in every tree that has the
+option (older trees have only that path; the marker fit of issue 19 is timed by
+bench_identify.py).
 """
 
 from __future__ import annotations
@@ -74,8 +80,9 @@ def run_log(path: Path, minutes: float, fmt: int = 2) -> int:
             for g in s.segments
         )
 
-    one = length(schedule(1))
-    sched = schedule(max(1, int(np.ceil(minutes * 60 * 100 / one))))
+    # the protocol's other sweeps are fixed: only the first sweep grows with its repetitions
+    base, per_rep = length(schedule(1)), length(schedule(2)) - length(schedule(1))
+    sched = schedule(max(1, 1 + int(np.ceil((minutes * 60 * 100 - base) / per_rep))))
     rate = float(sched.rate_hz)
     cmds, steps, starts = [], [], []
     for si, seg in enumerate(sched.segments):
@@ -94,8 +101,10 @@ def run_log(path: Path, minutes: float, fmt: int = 2) -> int:
     k = np.arange(n)
     mono = (t0 + k * (1e9 / rate)).astype(np.int64)
     walls = 1_700_000_000_000_000_000 + (mono - t0)
+    from format1_predictions import TOPICS as FORMAT1_PREDICTIONS
+    from format1_predictions import as_format1
+
     from armctl.log import cdr
-    from armctl.predict import PREDICTION_TOPICS
     from armctl.runner.publish import TOPICS
 
     w = LogWriter(path)
@@ -104,7 +113,7 @@ def run_log(path: Path, minutes: float, fmt: int = 2) -> int:
         pub.register()
     else:  # format 1: every topic JSON, as older trees wrote it
         names = {"channels": ",".join(pub.names)}
-        for tp, sc in {**TOPICS, **PREDICTION_TOPICS}.items():
+        for tp, sc in {**TOPICS, **FORMAT1_PREDICTIONS}.items():
             w.register(tp, sc, metadata=names if tp.startswith("/pressure") else None)
     lay_c, lay_m = pub.binary["/pressure/command"], pub.binary["/pressure/measured"]
     zeros = [0] * sched.n_channels
@@ -161,7 +170,8 @@ def run_log(path: Path, minutes: float, fmt: int = 2) -> int:
                     },
                     wall,
                 )
-            for tp, data, t, _ in items[off[r] : off[r + 1]]:
+            row = items[off[r] : off[r + 1]]
+            for tp, data, t, _ in row if fmt == 2 else as_format1(row, pred):
                 w.write_encoded(tp, data, t)
             if i % 2 == 0:
                 w.write(
@@ -185,7 +195,12 @@ def run_log(path: Path, minutes: float, fmt: int = 2) -> int:
 
 def _tree(before: str, tmp: Path) -> Path:
     """The package at git revision ``before``, extracted into ``tmp/before``, with its C
-    extensions built in place when it has any (as ``pip install`` builds them)."""
+    extensions built in place when it has any (as ``pip install`` builds them); ``before``
+    a folder holding an ``armctl`` package: that folder, as it is."""
+    if (Path(before) / "armctl" / "__init__.py").is_file():
+        built = sorted(p.name.split(".")[0] for p in Path(before).glob("armctl/**/*.so"))
+        print(f"before: the tree in {before}, C extensions: {built}")
+        return Path(before)
     dest = tmp / "before"
     dest.mkdir()
     names = ["armctl"]
@@ -208,6 +223,12 @@ def _tree(before: str, tmp: Path) -> Path:
     return dest
 
 
+def _has_method(tree: Path) -> bool:
+    """Whether the tree's ``armctl calibrate`` has ``--method`` (issue 19)."""
+    _, r = _timed(tree, "-m", "armctl", "calibrate", "--help")
+    return "--method" in r.stdout
+
+
 def _timed(tree: Path, *args: str) -> tuple[float, subprocess.CompletedProcess]:
     env = {**os.environ, "PYTHONPATH": str(tree)}
     env.pop("PYTHONDONTWRITEBYTECODE", None)  # as installed: bytecode cached after a first run
@@ -218,11 +239,12 @@ def _timed(tree: Path, *args: str) -> tuple[float, subprocess.CompletedProcess]:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--before", default="main", help="git revision to compare with [main]")
+    ap.add_argument(
+        "--before", default="main", help="git revision or a folder with the tree [main]"
+    )
     ap.add_argument("--minutes", type=float, default=60.0, help="log length [60]")
     ap.add_argument("--repeat", type=int, default=2, help="runs per command, best kept [2]")
     ap.add_argument("--out", type=Path, default=None, help="keep the files here")
-    ap.add_argument("--log", type=Path, default=None, help="use this log (made by an earlier run)")
     ap.add_argument(
         "--commands", default="predict-only,analyze,calibrate,startup", help="what to time"
     )
@@ -237,18 +259,22 @@ def main() -> int:
     tmp = Path(tmpdir.name) if tmpdir is not None else args.out
     tmp.mkdir(parents=True, exist_ok=True)
     sys.path.insert(0, str(ROOT))
-    log = tmp / "hour.mcap" if args.log is None else args.log
+    log = tmp / "hour.mcap"
     log1 = tmp / "hour-format1.mcap"  # the same run as format 1, for a --before tree
     arm = ROOT / "armctl" / "data" / "default_arm.yaml"
-    t = time.perf_counter()
-    if args.log is None:
-        n = run_log(log, args.minutes)
-        run_log(log1, args.minutes, fmt=1)
+    if args.quick:  # extracting and building --before takes longer than the whole quick run
+        print("quick: 'before' is this tree too, on the same format-2 log (no extraction)")
+        trees = {"before": ROOT, "after": ROOT}
     else:
-        from armctl.analysis.logdata import load_run
-
-        n = len(load_run(log, want_state=False, want_markers=False)[0].command)
+        trees = {"before": _tree(args.before, tmp), "after": ROOT}
+    for f in (log, log1):
+        f.unlink(missing_ok=True)
+    t = time.perf_counter()
+    n = run_log(log, args.minutes)
+    if args.quick:
         log1 = log
+    else:
+        assert run_log(log1, args.minutes, fmt=1) == n
     print(
         f"log: {n} samples ({n / 100 / 60:.0f} min at 100 Hz), format 2 "
         f"{log.stat().st_size / 1e6:.0f} MB, format 1 {log1.stat().st_size / 1e6:.0f} MB "
@@ -263,11 +289,7 @@ def main() -> int:
         acc += i
     print(f"machine: a {steps // 1_000_000} M-step Python loop takes "
           f"{time.perf_counter() - t:.2f} s, load average {os.getloadavg()[0]:.2f}")  # fmt: skip
-    if args.quick:  # extracting and building --before takes longer than the whole quick run
-        print("quick: 'before' is this tree too (no git extraction, no build)")
-        trees = {"before": ROOT, "after": ROOT}
-    else:
-        trees = {"before": _tree(args.before, tmp), "after": ROOT}
+    tables = {tag: _has_method(tree) for tag, tree in trees.items()}
     cmds = {
         "predict-only": lambda tag: [
             "-m",
@@ -291,9 +313,7 @@ def main() -> int:
             str(tmp / f"cal-{tag}.yaml"),
             "--force",
             "--json",
-            # the Fig. 5 tables path, what older trees' calibrate does (the marker fit of issue
-            # 19 is timed by bench_identify.py)
-            *(["--method", "tables"] if tag == "after" or args.quick else []),
+            *(["--method", "tables"] if tables[tag] else []),  # the Fig. 5 tables path
         ],
     }
     wanted = set(args.commands.split(","))

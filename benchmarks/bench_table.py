@@ -6,7 +6,7 @@ values), then times, best of ``--repeat``, in this process:
 
     open_log(f2).table("/pressure/measured")        the columnar read, no parser
     open_log(f1).table("/pressure/measured")        format 1 through orjson (same columns)
-    load_run(f1) pressures                          format 1 through the fast JSON layouts
+    load_run(f2) pressures                          both topics as analysis gets them
 
 and prints samples/s, the ratios and both files' sizes.
 
@@ -94,14 +94,12 @@ def main() -> int:
         np.testing.assert_allclose(a["kpa"], b["kpa"], rtol=1e-15)
         t2 = best(lambda: open_log(f2).table("/pressure/measured"), args.repeat)
         t1 = best(lambda: open_log(f1).table("/pressure/measured"), args.repeat)
-        tl = best(
-            lambda: load_run(f1, want_state=False, want_markers=False), args.repeat
-        )
+        tl = best(lambda: load_run(f2, want_state=False, want_markers=False), args.repeat)
         print(f"format 2 table()            {n / t2:>12,.0f} samples/s ({t2:.3f} s)")
         print(f"format 1 table() (orjson)   {n / t1:>12,.0f} samples/s ({t1:.3f} s)  "
               f"format 2 is {t1 / t2:.1f}x faster")  # fmt: skip
-        print(f"format 1 load_run pressures {2 * n / tl:>12,.0f} samples/s (both topics, "
-              f"{tl:.3f} s; the JSON fast layouts)")  # fmt: skip
+        print(f"format 2 load_run pressures {2 * n / tl:>12,.0f} samples/s (both topics, "
+              f"{tl:.3f} s: table() of each, sorted by sample)")  # fmt: skip
     return 0
 
 

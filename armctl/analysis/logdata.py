@@ -19,6 +19,7 @@ import numpy as np
 
 from armctl.errors import InputError
 from armctl.log import shapes
+from armctl.log.topics import SOURCE
 
 TOPIC_COMMAND = "/pressure/command"
 TOPIC_MEASURED = "/pressure/measured"
@@ -26,7 +27,7 @@ TOPIC_STEP = "/protocol/step"
 TOPIC_CAPTURE = "/protocol/capture"
 TOPIC_STATE = "/prediction/state"
 TOPIC_MARKERS = "/markers/measured"
-SOURCE_MEASURED = 1  # ArmState.source of a prediction from the measured pressures
+SOURCE_MEASURED = SOURCE["measured"]  # ArmState.source of a prediction from measured kPa
 
 
 @dataclass
@@ -70,13 +71,20 @@ class RunData:
 Columns = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # sample, t_mono, values, log t
 
 
-def _columns(tb: np.ndarray, name: str) -> Columns:
-    """(sample, t_mono_ns, values (n, k), log time) of a table's rows."""
+def _columns(tb: np.ndarray, name: str, rows: np.ndarray | None = None) -> Columns:
+    """(sample, t_mono_ns, values (n, k), log time) of a table's ``rows`` (a mask; None: all),
+    each column taken alone (the table's rows are never copied whole)."""
+
+    def col(f: str, dtype: Any) -> np.ndarray:
+        c = tb[f] if rows is None else tb[f][rows]
+        return np.ascontiguousarray(c, dtype=dtype)
+
+    v = col(name, float)
     return (
-        tb["sample"].astype(np.int64),
-        tb["t_mono_ns"].astype(np.int64),
-        np.ascontiguousarray(tb[name], dtype=float).reshape(len(tb), _width(tb, name)),
-        tb["log_time_ns"].astype(np.int64),
+        col("sample", np.int64),
+        col("t_mono_ns", np.int64),
+        v.reshape(len(v), _width(tb, name)),
+        col("log_time_ns", np.int64),
     )
 
 
@@ -106,6 +114,8 @@ def _series(cols: Columns, width: int, extra: np.ndarray | None = None) -> tuple
             np.zeros(0, np.int64),
         )
         return empty, (None if extra is None else np.zeros(0, np.int64))
+    if n == 1 or bool((s[1:] > s[:-1]).all()):  # as written: in order, each sample once
+        return Series(s, t, v.reshape(n, width), lt), extra
     order = np.argsort(s, kind="stable")
     s = s[order]
     keep = np.ones(n, dtype=bool)
@@ -122,13 +132,12 @@ class _Reading:
         self.log = log
         self.bad = 0
 
-    def table(self, topic: str) -> np.ndarray:
+    def table(self, topic: str) -> tuple[np.ndarray, np.ndarray]:
+        """The topic's table and the mask of its rows in range (:func:`_in_range`)."""
         tb = self.log.table(topic)
         ok = _in_range(tb)
-        if not ok.all():
-            self.bad += int(np.count_nonzero(~ok))
-            tb = tb[ok]
-        return tb
+        self.bad += int(len(ok) - np.count_nonzero(ok))
+        return tb, ok
 
 
 def load_run(
@@ -167,19 +176,19 @@ def _load_run(
     run = meta.get("run", {})
     undecoded = log.undecoded
     rd = _Reading(log)
-    cmd = rd.table(TOPIC_COMMAND)
+    cmd, ok = rd.table(TOPIC_COMMAND)
     si = cmd["step_index"].astype(np.int64)
-    keep = si >= 0
-    final = bool((~keep).any())
+    final = bool((si[ok] < 0).any())
+    keep = ok & (si >= 0)
     n_ch = _width(cmd, "kpa") if len(cmd) else (_n_channels(run) or 0)
-    command, step_arr = _series(_columns(cmd[keep], "kpa"), n_ch, si[keep])
-    measured = _series(_columns(_empty(cmd), "kpa"), n_ch)[0]
+    command, step_arr = _series(_columns(cmd, "kpa", keep), n_ch, si[keep])
+    measured = _series(_columns(cmd, "kpa", np.zeros(len(cmd), bool)), n_ch)[0]
     if want_measured and TOPIC_MEASURED in topics:
-        meas = rd.table(TOPIC_MEASURED)
+        meas, ok = rd.table(TOPIC_MEASURED)
         if _width(meas, "kpa") == n_ch:
-            measured = _series(_columns(meas, "kpa"), n_ch)[0]
+            measured = _series(_columns(meas, "kpa", None if ok.all() else ok), n_ch)[0]
         else:
-            rd.bad += len(meas)
+            rd.bad += int(np.count_nonzero(ok))
     tip: Series | None = None
     ends: dict[str, Series] = {}
     if want_state and TOPIC_STATE in topics:
@@ -224,80 +233,25 @@ def _load_run(
     return data, log
 
 
-def _empty(tb: np.ndarray) -> np.ndarray:
-    return tb[:0]
-
-
 def _states(rd: _Reading, want_ends: bool) -> tuple[Series, dict[str, Series]]:
     """The measured tips (NaN where there is no prediction) and, with ``want_ends``, each
     segment's predicted end ("s<k>_end")."""
-    tb = _json_states(rd) if rd.log.layout(TOPIC_STATE) is None else rd.table(TOPIC_STATE)
-    tb = tb[tb["source"] == SOURCE_MEASURED]
-    cols = _columns(tb, "tip_mm")
-    ok = tb["ok"].astype(bool)
+    tb, rows = rd.table(TOPIC_STATE)
+    rows &= tb["source"] == SOURCE_MEASURED
+    cols = _columns(tb, "tip_mm", rows)
+    ok = tb["ok"][rows].astype(bool)
     if not ok.all():
         cols[2][~ok] = np.nan
     tip = _series(cols, 3)[0]
     ends: dict[str, Series] = {}
-    if want_ends and len(tb) and "end_mm" in (tb.dtype.names or ()):
-        end = np.ascontiguousarray(tb["end_mm"], dtype=float).reshape(len(tb), -1, 3)
+    if want_ends and rows.any():
+        end = np.ascontiguousarray(tb["end_mm"][rows], dtype=float).reshape(len(ok), -1, 3)
         s, t, _, lt = cols
         for k in range(end.shape[1]):
             v = end[:, k, :].copy()
             v[~ok] = np.nan
             ends[f"s{k + 1}_end"] = _series((s, t, v, lt), 3)[0]
     return tip, ends
-
-
-def _json_states(rd: _Reading) -> np.ndarray:
-    """The columns of JSON ArmStates (format 1 logs) that analysis reads: ``log_time_ns``,
-    ``sample``, ``t_mono_ns``, ``source``, ``ok``, ``tip_mm`` and ``end_mm``; a state of the
-    wrong shape is left out and counted."""
-    times, objs = rd.log.read_json([TOPIC_STATE])[TOPIC_STATE]
-    rows = []
-    n_seg = 0
-    nan3 = [np.nan] * 3
-    for lt, o in zip(times, objs, strict=True):
-        try:
-            o = shapes.mapping(o, "state")
-            if o.get("source") != "measured":
-                continue  # the commanded states: not read
-            s = shapes.integer(o.get("sample"), "sample", 0)
-            tm = shapes.integer(o.get("t_mono_ns", 0), "t_mono_ns")
-            tip = o.get("tip_mm")
-            tip = nan3 if not tip else shapes.vector(tip, 3, "tip_mm")
-            segs = o.get("segments") or []
-            if not isinstance(segs, list):
-                raise shapes.BadShape("segments is not a list")
-            ends = []
-            for seg in segs:
-                e = shapes.mapping(seg, "segment").get("end_mm")
-                ends.append(nan3 if e is None else shapes.vector(e, 3, "end_mm"))
-        except (shapes.BadShape, TypeError):
-            rd.bad += 1
-            continue
-        n_seg = max(n_seg, len(ends))
-        rows.append((lt, s, tm, tip, ends))
-    tb = np.zeros(
-        len(rows),
-        dtype=[
-            ("log_time_ns", "<i8"), ("sample", "<i8"), ("t_mono_ns", "<i8"), ("source", "u1"),
-            ("ok", "?"), ("tip_mm", "<f8", (3,)), ("end_mm", "<f8", (3 * max(n_seg, 1),)),
-        ],
-    )  # fmt: skip
-    if rows:
-        tb["log_time_ns"] = [r[0] for r in rows]
-        tb["sample"] = [r[1] for r in rows]
-        tb["t_mono_ns"] = [r[2] for r in rows]
-        tb["source"] = SOURCE_MEASURED
-        tb["ok"] = True
-        tb["tip_mm"] = [r[3] for r in rows]
-        ends = np.full((len(rows), max(n_seg, 1), 3), np.nan)
-        for i, r in enumerate(rows):
-            if r[4]:
-                ends[i, : len(r[4])] = r[4]
-        tb["end_mm"] = ends.reshape(len(rows), -1)
-    return tb if n_seg else tb[["log_time_ns", "sample", "t_mono_ns", "source", "ok", "tip_mm"]]
 
 
 def _markers(rd: _Reading) -> dict[str, Series]:

@@ -39,14 +39,7 @@ def _binary_sample(data: bytes, at: int) -> int:
 
 
 def _sample_of(data: bytes) -> int:
-    """The ``sample`` field of a JSON message (fast path for the writer's compact JSON)."""
-    if data.startswith(b'{"sample":'):
-        end = data.find(b",", 10)
-        if end > 10:
-            try:
-                return int(data[10:end])
-            except ValueError:
-                pass
+    """The ``sample`` field of a JSON message (format 1)."""
     return int(orjson.loads(data)["sample"])
 
 
