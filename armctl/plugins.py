@@ -12,8 +12,9 @@ the group (``pyproject.toml``)::
 
 Groups: ``armctl.backends`` (pressure backends, :mod:`armctl.hal.registry`), ``armctl.cameras``
 (camera backends, :mod:`armctl.cameras.registry`), ``armctl.trackers`` (marker trackers,
-:mod:`armctl.trackers`). Built-in names win over plugins of the same name. Entry points are
-looked up only when a name is not built in or the full list is asked for.
+:mod:`armctl.trackers`), ``armctl.live_steps`` (live segments such as closed-loop goto steps,
+:data:`armctl.runner.setup.LIVE_STEPS`). Built-in names win over plugins of the same name.
+Entry points are looked up only when a name is not built in or the full list is asked for.
 """
 
 from __future__ import annotations
