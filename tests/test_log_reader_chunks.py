@@ -19,7 +19,9 @@ from armctl.log.writer import LogWriter
 T0 = 1_700_000_000_000_000_000
 
 
-def _run_like(path: Path, *, chunk_size: int = 1 << 20, seconds: int = 30) -> list[tuple]:
+def _run_like(
+    path: Path, *, chunk_size: int = 1 << 20, seconds: int = 30, quiet: int = 0
+) -> list[tuple]:
     """A 100 Hz run's shape: per-sample binary and JSON topics, rare events, a flush every
     "second" (as the writer's timer does); returns what was written."""
     w = LogWriter(path, chunk_size=chunk_size)
@@ -28,6 +30,8 @@ def _run_like(path: Path, *, chunk_size: int = 1 << 20, seconds: int = 30) -> li
     w.register("/prediction/tip", "foxglove.PoseInFrame")
     w.register("/run/event", "armctl.RunEvent")
     w.register("/protocol/capture", "armctl.Capture")  # never written: no messages
+    for q in range(quiet):  # low-rate topics (a camera's clock, triggers, ...)
+        w.register(f"/quiet/{q}", "armctl.RunEvent")
     w.attach("rig/r.yaml", b"r: 1\n", "application/yaml")
     w.metadata("run", {"rate_hz": "100"})
     rng = np.random.default_rng(0)
@@ -44,6 +48,9 @@ def _run_like(path: Path, *, chunk_size: int = 1 << 20, seconds: int = 30) -> li
         ev = b'{"t_mono_ns":%d,"event":"step"}' % s
         w.write_encoded("/run/event", ev, t)
         written.append(("/run/event", t, ev))
+        for q in range(quiet):
+            w.write_encoded(f"/quiet/{q}", ev, t)
+            written.append((f"/quiet/{q}", t, ev))
         w.flush()
     w.close({"exit_code": "0", "reason": "done"})
     return written
@@ -58,7 +65,7 @@ def test_a_closed_run_log_has_no_small_chunks_and_the_same_messages(tmp_path: Pa
     assert not compact.too_small(sizes), sizes
     assert len(chunks) < 10 or statistics.median(sizes) >= compact.SMALL_CHUNK_BYTES
     assert all(len(c.message_index_offsets) == 1 for c in chunks)  # one topic per chunk
-    assert all(c.uncompressed_size <= (1 << 20) + 200 for c in chunks)
+    assert all(c.uncompressed_size <= 2 << 20 for c in chunks)
     for c in chunks:  # compressed only where that made the chunk smaller
         assert c.compression in ("zstd", "")
         assert c.compressed_size < c.uncompressed_size if c.compression else True
@@ -99,3 +106,15 @@ def test_a_log_that_cannot_be_rechunked_stays_as_it_is(tmp_path: Path) -> None:
     assert compact.compact(p, 1 << 20) is True  # the same log, finished: re-chunked
     assert not compact.too_small([c.uncompressed_size for c in open_log(p)._summary.chunk_indexes])
     assert sorted(q.name for q in tmp_path.iterdir()) == ["cut.mcap", "run.mcap"]
+
+
+def test_a_short_log_with_many_quiet_topics_has_no_small_chunks(tmp_path: Path) -> None:
+    p = tmp_path / "quiet.mcap"
+    written = _run_like(p, seconds=60, quiet=8)  # 9 topics with a small chunk each, 2 big
+    log = open_log(p)
+    sizes = [c.uncompressed_size for c in log._summary.chunk_indexes]
+    assert len(sizes) >= 10 and not compact.too_small(sizes), sorted(sizes)
+    assert sum(s < compact.SMALL_CHUNK_BYTES for s in sizes) == 9  # the quiet ones: whole
+    assert sorted((m.topic, m.log_time_ns, m.data) for m in log.iter_raw()) == sorted(written)
+    targets = compact.chunk_targets({1: 10 * compact.FLOOR, 2: 100, 3: 100, 4: 100}, 1 << 20)
+    assert targets[1] >= compact.FLOOR and 10 * compact.FLOOR / targets[1] == 4  # 4 > 3 small

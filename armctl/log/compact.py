@@ -7,24 +7,43 @@ few KiB, which MCAP tools flag (pymcap-cli doctor: ``SMALL_CHUNKS`` when at leas
 :data:`SMALL_CHUNK_BYTES`) and which cost every reader a record, an index entry and a
 decompression call each. When the writer closes a log whose chunks are that small,
 :func:`compact` rewrites it once: each topic's Message records, bytes unchanged, in chunks of
-up to the writer's chunk size (one topic per chunk, as written), compressed only where zstd
+up to the writer's chunk size (one topic per chunk, as written; in a short log with many
+low-rate topics the big topics' chunks are cut smaller, never below the threshold, so that
+the big chunks outnumber the small ones), compressed only where zstd
 makes them smaller; schemas, channels, attachments and metadata as they were, in the same
 order. The new file replaces the old one atomically; on any failure the old one stays.
 """
 
 from __future__ import annotations
 
+import math
 import statistics
 from pathlib import Path
 from typing import Any
 
 SMALL_CHUNK_BYTES = 64 * 1024  # pymcap-cli doctor's advisory small-chunk median
 SMALL_CHUNK_MIN_COUNT = 10  # doctor looks at the median only from this many chunks
+FLOOR = SMALL_CHUNK_BYTES + 8 * 1024  # no big topic's chunk is cut below this (a margin)
 
 
 def too_small(sizes: list[int]) -> bool:
     """Chunks (their uncompressed sizes) that doctor would call small."""
     return len(sizes) >= SMALL_CHUNK_MIN_COUNT and statistics.median(sizes) < SMALL_CHUNK_BYTES
+
+
+def chunk_targets(totals: dict[int, int], chunk_size: int) -> dict[int, int]:
+    """Per channel (its records' total bytes), the size its chunks close at: ``chunk_size``,
+    or less where a short log would otherwise hold as many small chunks (topics with little
+    data: one chunk each) as big ones; no chunk of a big topic is made small for that."""
+    pieces = {c: max(1, math.ceil(n / chunk_size)) for c, n in totals.items()}
+    n_small = sum(1 for n in totals.values() if n < FLOOR)
+    while sum(p for c, p in pieces.items() if totals[c] >= FLOOR) <= n_small:
+        can = [c for c, p in pieces.items() if totals[c] // (p + 1) >= FLOOR]
+        if not can:
+            break
+        c = max(can, key=lambda c: totals[c] / pieces[c])
+        pieces[c] += 1
+    return {c: math.ceil(n / pieces[c]) for c, n in totals.items()}
 
 
 def compact(path: Path, chunk_size: int, compression: str = "zstd") -> bool:
@@ -89,6 +108,13 @@ def _rewrite(log: Any, f: Any, chunk_size: int, compression: str) -> None:
             raise ValueError("channel ids are not 1, 2, 3, ...")
     size = log.path.stat().st_size
     decompress = decompressor()
+    totals: dict[int, int] = {}
+    for ci in summary.chunk_indexes:
+        (cid,) = ci.message_index_offsets
+        totals[cid] = totals.get(cid, 0) + ci.uncompressed_size
+    targets = chunk_targets(totals, chunk_size)
+    left = dict(totals)  # bytes of each channel not added yet
+    held = dict.fromkeys(totals, 0)  # bytes in each channel's open chunk
     places: dict[int, tuple[int, int]] = {  # offset -> (opcode, record length)
         ci.chunk_start_offset: (Opcode.CHUNK, ci.chunk_length) for ci in summary.chunk_indexes
     }
@@ -114,5 +140,11 @@ def _rewrite(log: Any, f: Any, chunk_size: int, compression: str) -> None:
             offs = np.append(pairs[:, 1].astype(np.int64), len(raw))
             if not len(pairs) or offs[0] != 0 or np.any(np.diff(offs) <= 0):
                 raise ValueError("a chunk that is not one run of its topic's records")
-            w.add_records(cid, raw, offs, pairs[:, 0].astype(np.int64), together=False)
+            w.add_records(cid, raw, offs, pairs[:, 0].astype(np.int64), alone=True)
+            left[cid] -= len(raw)
+            held[cid] += len(raw)
+            # closed at its target, unless what is left would make a small last chunk
+            if held[cid] >= targets[cid] and (left[cid] <= 0 or left[cid] >= FLOOR):
+                w.close_channel(cid)
+                held[cid] = 0
     w.finish()

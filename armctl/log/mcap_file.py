@@ -280,21 +280,25 @@ class McapFileWriter:
         self.add_records(channel_id, b"".join(parts), offsets, log_times)
 
     def add_records(
-        self, channel_id: int, body: Any, offsets: Any, log_times: Any, *, together: bool = True
+        self, channel_id: int, body: Any, offsets: Any, log_times: Any, *, alone: bool = False
     ) -> None:
         """Append Message records already framed (``body``: n records one after another,
         ``offsets`` their n + 1 offsets in it, ``log_times`` theirs) to the channel's open
-        chunk; then every open chunk is closed if this one exceeds chunk_size (only this one
-        with ``together=False``: a finished log being re-chunked, see armctl.log.compact)."""
+        chunk; then every open chunk is closed if this one exceeds chunk_size. ``alone``: the
+        caller closes the chunk (:meth:`close_channel`; a finished log being re-chunked, see
+        :mod:`armctl.log.compact`)."""
         import numpy as np
 
         buf = self._open[channel_id]
         buf.add_bulk(body, np.asarray(log_times, np.int64), np.asarray(offsets[:-1]))
-        if buf.size >= self._chunk_size:
-            if together:
-                self.close_chunk()
-            else:
-                self._close(channel_id, buf)
+        if not alone and buf.size >= self._chunk_size:
+            self.close_chunk()
+
+    def close_channel(self, channel_id: int) -> None:
+        """Compress and write this channel's open chunk alone (no-op when empty)."""
+        buf = self._open[channel_id]
+        if buf.size:
+            self._close(channel_id, buf)
 
     def add_record_groups(self, groups: list[tuple[int, Any, Any, Any, Any]], n_rows: int) -> None:
         """Message records already framed, of several channels, for rows 0 .. n_rows - 1 (a
