@@ -103,5 +103,5 @@ def test_the_old_log_re_predicts_to_its_own_predictions(tmp_path: Path) -> None:
     for a, b in zip(old["/tf"], new["/tf"], strict=True):
         ta, tb = a["transforms"][-1]["translation"], b["transforms"][-1]["translation"]
         np.testing.assert_allclose(
-            [tb[k] for k in "xyz"], [ta[k] for k in "xyz"], rtol=0, atol=RESOLUTION["m"] / 2
+            [tb[k] for k in "xyz"], [ta[k] for k in "xyz"], rtol=0, atol=RESOLUTION["tf_m"] / 2
         )

@@ -85,7 +85,7 @@ def test_commands_steps_captures_predictions(tmp_path):
         pos = tip["pose"]["position"]
         np.testing.assert_allclose(
             [pos["x"], pos["y"], pos["z"]], np.array(st["tip_mm"]) / 1000, rtol=0,
-            atol=RESOLUTION["m"],  # the same value on the same 0.1 um grid
+            atol=(RESOLUTION["m"] + RESOLUTION["mm"] / 1000) / 2,  # each within half its step
         )  # fmt: skip
     tf = topics["/tf"][0][1]["transforms"]
     assert [(t["parent_frame_id"], t["child_frame_id"]) for t in tf] == [

@@ -23,11 +23,13 @@ Rules (the same for a run and for ``replay --predict-only``):
   chamber's sensor noise) is taken as 0 kPa;
 * a row with an unknown (NaN) pressure, or whose kinematics fail, has no prediction: its state
   has ``ok`` false, a flag saying why and NaN values, and no pose is written;
-* numbers are rounded to a fixed step (:data:`RESOLUTION`): lengths and positions in mm to
-  0.1 um, positions in metres (Foxglove) to 0.1 um, backbone points to 1 um, angles and
-  quaternion components to 1e-9, curvature to 1e-12 /mm. That is far below what the model
-  or any marker can tell; it makes a batch's numbers the same bytes as one sample's (a
-  vectorised sum may differ in its last bit) and keeps the JSON text short.
+* numbers are rounded to a fixed step (:data:`RESOLUTION`): in the binary topics to powers
+  of two (lengths and positions 2**-14 mm = 0.06 um, tips in metres 2**-24 m, angles and
+  quaternion components 2**-30, curvature 2**-40 /mm), in the JSON ones to decimals (/tf
+  translations 0.1 um, backbone points 1 um, rotations 1e-9). That is far below what the
+  model or any marker can tell; it makes a batch's numbers the same bytes as one sample's (a
+  vectorised sum may differ in its last bit), leaves the binary values' low bits zero (which
+  compresses) and keeps the JSON text short.
 """
 
 from __future__ import annotations
@@ -87,21 +89,32 @@ class Kinematics(NamedTuple):
     # the arm has no marker offsets or sag)
 
 
-# decimals of each kind of number (see the module doc)
-MM_DECIMALS = 4
-M_DECIMALS = 7
-BACKBONE_DECIMALS = 6
-ANGLE_DECIMALS = 9
-QUAT_DECIMALS = 9
-KAPPA_DECIMALS = 12
+# The binary topics' steps are powers of two: a multiple of 2**-14 mm is a double whose low
+# mantissa bits are zero, which zstd stores in a fraction of the bytes a decimal step's
+# double takes (whose every bit looks random). The JSON topics round to decimals (short text).
+MM_BITS = 14  # 2**-14 mm = 0.061 um
+M_BITS = 24  # 2**-24 m = 0.060 um
+ANGLE_BITS = 30  # 2**-30 rad = 0.93e-9 rad (quaternion components too)
+KAPPA_BITS = 40  # 2**-40 /mm = 0.91e-12 /mm
+M_DECIMALS = 7  # JSON: /tf translations, m
+BACKBONE_DECIMALS = 6  # JSON: backbone points, m
+QUAT_DECIMALS = 9  # JSON: /tf rotations
 RESOLUTION = {
-    "mm": 10.0**-MM_DECIMALS,
-    "m": 10.0**-M_DECIMALS,
+    "mm": 2.0**-MM_BITS,
+    "m": 2.0**-M_BITS,
+    "rad": 2.0**-ANGLE_BITS,
+    "quaternion": 2.0**-ANGLE_BITS,
+    "kappa_per_mm": 2.0**-KAPPA_BITS,
+    "tf_m": 10.0**-M_DECIMALS,
+    "tf_quaternion": 10.0**-QUAT_DECIMALS,
     "backbone_m": 10.0**-BACKBONE_DECIMALS,
-    "rad": 10.0**-ANGLE_DECIMALS,
-    "quaternion": 10.0**-QUAT_DECIMALS,
-    "kappa_per_mm": 10.0**-KAPPA_DECIMALS,
 }
+
+
+def quantized(x: np.ndarray, bits: int) -> np.ndarray:
+    """``x`` rounded to the nearest multiple of 2**-bits (exact arithmetic: scaling by a
+    power of two loses nothing)."""
+    return np.round(np.asarray(x, dtype=float) * 2.0**bits) * 2.0**-bits
 
 
 class Encoded(NamedTuple):
@@ -322,17 +335,17 @@ class Predictor:
             bad = ~k.ok[:, None]
 
             def put(
-                name: str, x: np.ndarray, decimals: int, v: np.ndarray = v, bad: Any = bad
+                name: str, x: np.ndarray, bits: int, v: np.ndarray = v, bad: Any = bad
             ) -> None:
-                v[name] = np.where(bad, np.nan, np.round(x, decimals))
+                v[name] = np.where(bad, np.nan, quantized(x, bits))
 
-            put("tip_mm", k.tip, MM_DECIMALS)
-            put("kappa_per_mm", k.kappa, KAPPA_DECIMALS)
-            put("phi_rad", k.phi, ANGLE_DECIMALS)
-            put("theta_rad", k.theta, ANGLE_DECIMALS)
-            put("length_mm", k.length, MM_DECIMALS)
-            put("chamber_lengths_mm", k.chamber_lengths, MM_DECIMALS)
-            put("end_mm", k.ends.reshape(n, 3 * ns), MM_DECIMALS)
+            put("tip_mm", k.tip, MM_BITS)
+            put("kappa_per_mm", k.kappa, KAPPA_BITS)
+            put("phi_rad", k.phi, ANGLE_BITS)
+            put("theta_rad", k.theta, ANGLE_BITS)
+            put("length_mm", k.length, MM_BITS)
+            put("chamber_lengths_mm", k.chamber_lengths, MM_BITS)
+            put("end_mm", k.ends.reshape(n, 3 * ns), MM_BITS)
         return Encoded(np.repeat(np.arange(n, dtype=np.int64), 2), a)
 
     def _tips(self, k: Kinematics, sec: np.ndarray, nsec: np.ndarray) -> Encoded:
@@ -341,8 +354,8 @@ class Predictor:
         a = self.pose_layout.empty(len(rows))
         a["timestamp.sec"] = sec[rows]
         a["timestamp.nanosec"] = nsec[rows]
-        pos = np.round(k.tip[rows] * fx.MM_TO_M, M_DECIMALS)
-        quat = np.round(quaternions(k.frames[rows, -1]), QUAT_DECIMALS)
+        pos = quantized(k.tip[rows] * fx.MM_TO_M, M_BITS)
+        quat = quantized(quaternions(k.frames[rows, -1]), ANGLE_BITS)
         for c, name in enumerate("xyz"):
             a[f"pose.position.{name}"] = pos[:, c]
         for c, name in enumerate("xyzw"):
