@@ -16,8 +16,10 @@ order. The new file replaces the old one atomically; on any failure the old one 
 
 from __future__ import annotations
 
+import io
 import math
 import statistics
+import struct
 from pathlib import Path
 from typing import Any
 
@@ -51,14 +53,13 @@ def compact(path: Path, chunk_size: int, compression: str = "zstd") -> bool:
     ``chunk_size`` allows bigger ones; True if it was rewritten. Never raises for the log's
     sake: a log it cannot re-chunk exactly (damaged, several topics in a chunk) is left as
     it is."""
-    from armctl.log.reader import open_log
-
     if chunk_size < SMALL_CHUNK_BYTES:
         return False
-    log = open_log(path)
-    summary = log._summary
-    if not log.indexed or log.truncated or summary is None:
+    try:
+        log = _Finished(path)
+    except Exception:  # noqa: BLE001 - not a finished, indexed log: left as it is
         return False
+    summary = log.summary
     if not too_small([ci.uncompressed_size for ci in summary.chunk_indexes]):
         return False
     if any(len(ci.message_index_offsets) != 1 for ci in summary.chunk_indexes):
@@ -78,7 +79,36 @@ def compact(path: Path, chunk_size: int, compression: str = "zstd") -> bool:
     return True
 
 
-def _rewrite(log: Any, f: Any, chunk_size: int, compression: str) -> None:
+class _Finished:
+    """A finished log's header and summary, checked against the file (raises if not)."""
+
+    def __init__(self, path: Path) -> None:
+        from mcap.data_stream import ReadDataStream
+        from mcap.records import Header
+
+        from armctl.log.records import MAGIC, Opcode, read_record
+        from armctl.log.summary import check_index, is_indexed, read_summary
+
+        self.path = path
+        size = path.stat().st_size
+        with open(path, "rb") as f:
+            if f.read(len(MAGIC)) != MAGIC:
+                raise ValueError("not an MCAP file")
+            f.seek(size - len(MAGIC))
+            if f.read(len(MAGIC)) != MAGIC:
+                raise ValueError("not finished")
+            f.seek(len(MAGIC))
+            (n,) = struct.unpack("<Q", f.read(9)[1:])
+            body = read_record(f, len(MAGIC), 9 + n, size, Opcode.HEADER)
+            header = Header.read(ReadDataStream(io.BytesIO(body)))
+            self.profile, self.library = header.profile, header.library
+            self.summary = read_summary(f, size)
+            if not is_indexed(self.summary):
+                raise ValueError("no index")
+            check_index(self.summary, size)
+
+
+def _rewrite(log: _Finished, f: Any, chunk_size: int, compression: str) -> None:
     """The records of ``log`` into the file ``f``, re-chunked (ValueError if not exact)."""
     import numpy as np
 
@@ -93,7 +123,7 @@ def _rewrite(log: Any, f: Any, chunk_size: int, compression: str) -> None:
     )
     from armctl.log.summary import message_index
 
-    summary = log._summary
+    summary = log.summary
     w = McapFileWriter(
         f, profile=log.profile, library=log.library, chunk_size=chunk_size,
         compression=compression, background=True,
