@@ -105,7 +105,9 @@ def _client(port: int, mode: str) -> subprocess.Popen:
 
 
 # ---------------------------------------------------------------------- one case
-def run_case(rate_hz: float, seconds: float, mode: str, out_dir: Path) -> dict:
+def run_case(
+    rate_hz: float, seconds: float, mode: str, out_dir: Path, realtime: bool = False
+) -> dict:
     from armctl.hal.registry import create_backend
     from armctl.live import parse_address, start_live
     from armctl.log.writer import LogWriter
@@ -123,7 +125,7 @@ def run_case(rate_hz: float, seconds: float, mode: str, out_dir: Path) -> dict:
     load0 = os.getloadavg()[0]
     try:
         res = run_schedule(sch, create_backend("fake"), arm=load_arm(None), log=log,
-                           run_dir=out_dir)
+                           run_dir=out_dir, realtime=realtime)
         got = None
         if client is not None and mode == "subscribed":
             out, _ = client.communicate(timeout=30)
@@ -149,6 +151,8 @@ def run_case(rate_hz: float, seconds: float, mode: str, out_dir: Path) -> dict:
         "predictions_dropped": res.predictions_dropped,
         "live_messages": live.messages if live is not None else 0,
         "loadavg_1min_before": round(load0, 2),
+        "realtime": realtime,
+        "notes": res.extra.get("notes", []),
     }
     if got is not None:
         r["client"] = got
@@ -191,6 +195,8 @@ def main() -> int:
     ap.add_argument("--rates", default="100,1000", help="rates in Hz (100,1000)")
     ap.add_argument("--json", action="store_true", help="one JSON object on stdout")
     ap.add_argument("--quick", action="store_true", help="a few seconds: 1 s per case")
+    ap.add_argument("--realtime", action="store_true",
+                    help="the loop at SCHED_FIFO (needs root or CAP_SYS_NICE; a note if refused)")
     ap.add_argument("--client", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--mode", default="subscribed", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -202,7 +208,7 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="bench_live_") as tmp:
         for rate in (float(r) for r in args.rates.split(",") if r.strip()):
             for mode in ("off", "subscribed", "idle"):
-                cases.append(run_case(rate, args.seconds, mode, Path(tmp)))
+                cases.append(run_case(rate, args.seconds, mode, Path(tmp), args.realtime))
                 if not args.json:
                     _print(cases[-1])
     verdict = judge(cases)
@@ -224,6 +230,7 @@ def _print(c: dict) -> None:
         f"({100 * c['missed_fraction']:.3f} %); lateness p50 {c['lateness_p50_ms']:.3f} ms, "
         f"p99 {c['lateness_p99_ms']:.3f} ms, max {c['lateness_max_ms']:.3f} ms; "
         f"live messages {c['live_messages']}; load {c['loadavg_1min_before']}"
+        + (f"; notes: {'; '.join(c['notes'])}" if c.get("notes") else "")
     )
     if "client" in c:
         g = c["client"]

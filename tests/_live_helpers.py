@@ -26,7 +26,10 @@ def decode_frame(frame: bytes) -> tuple[int, int, bytes]:
 
 class LiveClient:
     def __init__(self, port: int, host: str = "127.0.0.1", timeout: float = 10.0) -> None:
-        self.ws = connect(f"ws://{host}:{port}", subprotocols=[SUBPROTOCOL], open_timeout=timeout)
+        self.ws = connect(  # a server that is gone never answers a close: do not wait long
+            f"ws://{host}:{port}", subprotocols=[SUBPROTOCOL], open_timeout=timeout,
+            close_timeout=0.5,
+        )
         self.ws.__enter__()
         self.server_info: dict[str, Any] = {}
         self.channels: dict[str, dict[str, Any]] = {}  # topic -> advertised channel
@@ -36,6 +39,7 @@ class LiveClient:
         self.texts: list[dict[str, Any]] = []  # every text message, in order
         self.arrivals: dict[str, list[int]] = {}  # topic -> monotonic ns of each frame
         self.closed = False
+        self.auto_subscribe = False  # subscribe to every channel as it is advertised
 
     # ------------------------------------------------------------------ reading
     def pump(self, timeout: float) -> bool:
@@ -61,6 +65,8 @@ class LiveClient:
         elif op == "advertise":
             for ch in obj["channels"]:
                 self.channels[ch["topic"]] = ch
+            if self.auto_subscribe:
+                self.subscribe([ch["topic"] for ch in obj["channels"]])
         elif op == "status":
             self.statuses.append(obj)
         return True
@@ -82,13 +88,17 @@ class LiveClient:
 
     # ------------------------------------------------------------------ asking
     def subscribe(self, topics: list[str] | None = None) -> None:
-        """Subscribe to ``topics`` (default every advertised one)."""
+        """Subscribe to ``topics`` (default every advertised one; each topic once)."""
         subs = []
+        done = set(self.by_sub.values())
         for topic in topics if topics is not None else list(self.channels):
+            if topic in done:
+                continue
             sid = len(self.by_sub) + 1
             self.by_sub[sid] = topic
             subs.append({"id": sid, "channelId": self.channels[topic]["id"]})
-        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+        if subs:
+            self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
 
     def send_json(self, obj: dict[str, Any]) -> None:
         self.ws.send(json.dumps(obj))

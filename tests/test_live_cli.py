@@ -61,17 +61,19 @@ def _logged(path, topic):
 
 
 def _subscribe_when_advertised(c: LiveClient) -> None:
+    """Subscribe to every channel, now and as the run registers more."""
+    c.auto_subscribe = True
     assert c.until(lambda: {"/pressure/measured", "/protocol/step"} <= set(c.channels))
     c.subscribe()
 
 
 @pytest.fixture(scope="module")
 def live_run(tmp_path_factory):
-    """One demo run on 0.0.0.0 (a non-loopback bind) watched by a client subscribed to
-    everything and a second one that vanishes mid-run without closing."""
+    """One demo run with fake cameras on 0.0.0.0 (a non-loopback bind) watched by a client
+    subscribed to everything and a second one that vanishes mid-run without closing."""
     out = tmp_path_factory.mktemp("live") / "run.mcap"
     proc = Proc("run", str(PROTOCOLS / "demo.yaml"), "--time-scale", "0.25", "--out", str(out),
-                "--live-at", "0.0.0.0:0", "--json")
+                "--cameras", "fake", "--live-at", "0.0.0.0:0", "--json")
     port = proc.port()
     a, gone = LiveClient(port), LiveClient(port)
     _subscribe_when_advertised(a)
@@ -99,6 +101,10 @@ def test_live_run_sends_the_logs_bytes_and_warns_on_a_network_bind(live_run):
     for topic, frames in a.frames.items():  # each topic: the log's messages from joining on
         want = _logged(live_run["out"], topic)
         assert frames == want[len(want) - len(frames):], topic
+    previews = [t for t in a.frames if t.startswith("/camera/") and t.endswith("/preview")]
+    assert previews, sorted(a.frames)  # the previews (at their rate), as the log got them
+    assert all(json.loads(p)["format"] in ("png", "jpeg") for t in previews
+               for _, p in a.frames[t])
     steps = [s for s in a.statuses if s.get("id") == "step"]
     assert steps and all(s["message"].startswith("step ") for s in steps)
     assert a.statuses[-1] == {"op": "status", "level": 0, "message": "run ended: exit 0 (done)",
@@ -119,6 +125,10 @@ def test_replay_no_backend_plays_the_whole_log_to_a_viewer(live_run):
     assert rc == 0, proc.err
     rep = json.loads(stdout)
     assert rep["mode"] == "live-playback" and rep["messages"] == open_log(src).message_count
+    row = next(ln for ln in (ROOT / "docs" / "json.md").read_text().splitlines()
+               if ln.startswith("| `replay --live --no-backend` |"))
+    keys = re.sub(r"\([^)]*\)", "", row.split("|")[2]).strip().strip("`").split(",")
+    assert set(rep) == {k.strip() for k in keys}  # the shape docs/json.md gives
     for topic in open_log(src).topics():
         assert c.frames.get(topic, []) == _logged(src, topic), topic
     assert c.statuses[-1]["message"] == "run ended: exit 0 (recorded: done)"
@@ -156,7 +166,7 @@ def test_port_in_use_is_exit_2_before_anything(tmp_path):
         s.close()
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and "--live: " in lines[0] and f"port {port} is in use" in lines[0]
+    assert len(lines) == 1 and "--live-at: " in lines[0] and f"port {port} is in use" in lines[0]
     assert not out.exists() and not out.parent.exists()  # no log: nothing ran
 
 

@@ -177,3 +177,15 @@ def test_port_is_free_after_stop():
     assert srv.port == port and not port_free(port)
     srv.stop()
     assert port_free(port)
+
+
+def test_status_lines_of_warnings_and_the_exit():
+    from armctl.live.status import exit_status, status_of
+
+    warn = b'{"event":"settle_timeout","level":"warning","message":"not settled in 1 s"}'
+    assert status_of("/run/event", warn) == (
+        "settle_timeout: not settled in 1 s", "warning", "event:settle_timeout")
+    assert status_of("/run/event", b'{"event":"start","level":"info","message":"x"}') is None
+    assert status_of("/pressure/measured", b"\x00\x01\x00\x00") is None
+    assert exit_status({"exit_code": "130", "reason": "SIGINT"}) == (
+        "run ended: exit 130 (SIGINT)", "error", "exit")

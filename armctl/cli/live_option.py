@@ -37,14 +37,17 @@ def start_live_server(live: bool, live_at: str | None, release: Any = ()) -> Any
     missing; then the observers in ``release`` (made at set-up, not started) are released."""
     if not live and live_at is None:
         return None
+    from armctl.errors import InputError
     from armctl.live import parse_address, start_live
 
     try:
         server = start_live(parse_address(live_at))
-    except BaseException:
+    except BaseException as e:
         from armctl.runner.session import release as release_observers
 
         release_observers(release)
+        if isinstance(e, InputError) and live_at is not None and e.field == "--live":
+            e.field = "--live-at"  # the flag the user typed
         raise
     announce(server)
     return server
@@ -97,7 +100,7 @@ def play_to_viewer(
     try:
         return play(
             recorded, server, rate=rate, start_s=start_s, end_s=end_s,
-            wait=server.wait_for_subscriber,
+            wait=server.wait_for_subscriber, url=server.url,
         ).to_dict()
     finally:
         server.stop()

@@ -83,20 +83,22 @@ def play(
     start_s: float | None = None,
     end_s: float | None = None,
     wait: Any = None,
+    url: str = "",
     clock: Any = time.monotonic_ns,
     sleep: Any = time.sleep,
 ) -> PlaybackResult:
     """Play ``log`` to ``live`` (a :class:`armctl.live.server.LiveServer`, or any LogSink).
     ``start_s``/``end_s``: a window in seconds from the log's first message. ``wait``: called
     once the channels are advertised, before the first message (e.g. until a viewer
-    subscribed: :meth:`LiveServer.wait_for_subscriber`); interruptible by the signals."""
+    subscribed: :meth:`LiveServer.wait_for_subscriber`); interruptible by the signals.
+    ``url``: where it is served, for the report."""
     from armctl.runner.signals import RunInterrupted, SignalGuard
 
     rate = check_rate(rate)
     first = log.start_ns
     lo = None if first is None or start_s is None else first + int(start_s * 1e9)
     hi = None if first is None or end_s is None else first + int(end_s * 1e9)
-    res = PlaybackResult(str(log.path), getattr(live, "url", ""), rate, 0, 0, 0.0, 0.0)
+    res = PlaybackResult(str(log.path), url, rate, 0, 0, 0.0, 0.0)
     res.topics = advertise(log, live)
     t_wall0 = clock()
     t_log0: int | None = None
