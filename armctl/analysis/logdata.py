@@ -255,60 +255,16 @@ def _states(rd: _Reading, want_ends: bool) -> tuple[Series, dict[str, Series]]:
 
 
 def _markers(rd: _Reading) -> dict[str, Series]:
-    """Marker name -> positions (NaN where not seen)."""
-    return _json_markers(rd)
+    """Marker name -> positions (NaN where not seen), the names those of the topic's layout
+    (:func:`armctl.log.topics.markers_layout`)."""
+    from armctl.log.topics import marker_names, markers_layout
 
-
-# -- JSON markers (every log until markers are binary): decoded by orjson, then as columns
-def _json_markers(rd: _Reading) -> dict[str, Series]:
-    times, objs = rd.log.read_json([TOPIC_MARKERS])[TOPIC_MARKERS]
-    cols = _same_names_columns(times, objs)
-    if cols is None:  # names that change from message to message: message by message
-        rows: dict[str, list[tuple[int, int, list[float], int]]] = {}
-        for t, o in zip(times, objs, strict=True):
-            try:
-                sm, tm, items = shapes.markers(o)
-            except (shapes.BadShape, TypeError):
-                rd.bad += 1
-                continue
-            for name, p in items:
-                rows.setdefault(name, []).append((sm, tm, p, t))
-        cols = {
-            k: (
-                np.array([r[0] for r in v], dtype=np.int64),
-                np.array([r[1] for r in v], dtype=np.int64),
-                np.array([r[2] for r in v], dtype=float).reshape(len(v), 3),
-                np.array([r[3] for r in v], dtype=np.int64),
-            )
-            for k, v in rows.items()
-        }
-    return {k: _series(c, 3)[0] for k, c in cols.items()}
-
-
-def _same_names_columns(times: list[int], objs: list[Any]) -> dict[str, Columns] | None:
-    """Marker name -> columns when every message names the same markers in the same order
-    and has the documented shape (the usual log); None otherwise."""
-    if not objs:
-        return {}
-    try:
-        names = [m["name"] for m in objs[0]["markers"]]
-        if not all(isinstance(n, str) for n in names) or len(set(names)) != len(names):
-            return None
-        if any([m["name"] for m in o["markers"]] != names for o in objs):
-            return None
-        k = len(names)
-        pos = np.array(
-            [[m["position_mm"] for m in o["markers"]] for o in objs], dtype=float
-        ).reshape(len(objs), k, 3)
-        s = np.array([o["sample"] for o in objs], dtype=np.int64)
-        t = np.array([o["t_mono_ns"] for o in objs], dtype=np.int64)
-    except (KeyError, TypeError, ValueError, AttributeError, OverflowError):
-        return None
-    finite = np.isfinite(pos[~np.isnan(pos)]).all()
-    if not finite or (len(s) and (s.min() < 0 or np.abs(t).max() >= shapes.MAX_INT)):
-        return None
-    lts = np.array(times, dtype=np.int64)
-    return {n: (s, t, pos[:, i, :], lts) for i, n in enumerate(names)}
+    lay = markers_layout(rd.log)
+    tb, rows = rd.table(TOPIC_MARKERS)
+    s, t, pos, lt = _columns(tb, "position_mm", None if rows.all() else rows)
+    pos = pos.reshape(len(s), _width(tb, "position_mm") // 3, 3)
+    names = marker_names(lay) if lay is not None and len(s) else []
+    return {n: _series((s, t, pos[:, i, :], lt), 3)[0] for i, n in enumerate(names)}
 
 
 def _n_channels(run: dict[str, str]) -> int | None:
