@@ -212,7 +212,8 @@ def _format1_rows(objs: list, layout: Layout, n: int, measured: bool) -> list[tu
 
 def _format1_state(o: Any, n_seg: int) -> dict[str, Any]:
     """The columns of one format-1 ``armctl.ArmState`` (BadShape when it has another
-    shape). A state without its prediction (null tip, no segments) has ``ok`` false."""
+    shape). A state without its prediction (null tip) has ``ok`` false; one without its
+    segments has NaN in their columns."""
     from armctl.log import shapes
 
     o = shapes.mapping(o, "ArmState")
@@ -228,10 +229,14 @@ def _format1_state(o: Any, n_seg: int) -> dict[str, Any]:
     }
     tip = shapes.vector(o.get("tip_mm"), 3, "tip_mm")
     segs = o.get("segments")
-    if not isinstance(segs, list) or not segs or any(math.isnan(v) for v in tip):
+    if any(math.isnan(v) for v in tip):
         row["ok"] = False
         unknown = "unknown" in err
         row["flags"] = STATE_FLAGS["pressure_unknown" if unknown else "failed"]
+        return row
+    row.update(ok=True, flags=STATE_FLAGS["clipped"] if err.startswith("clipped") else 0)
+    row["tip_mm"] = tip
+    if not isinstance(segs, list) or not segs:  # a tip alone (older writers): segments NaN
         return row
     if len(segs) != n_seg:
         raise shapes.BadShape(f"segments is not a list of {n_seg}")
@@ -241,8 +246,6 @@ def _format1_state(o: Any, n_seg: int) -> dict[str, Any]:
         for key, width in _SEGMENT_KEYS.items():
             v = shapes.vector(seg.get(key) if width > 1 else [seg.get(key)], width, key)
             cols[key].extend(v)
-    row.update(ok=True, flags=STATE_FLAGS["clipped"] if err.startswith("clipped") else 0)
-    row["tip_mm"] = tip
     row.update(cols)
     return row
 
