@@ -108,7 +108,7 @@ class Counted(NamedTuple):
     """A chunk's messages of one channel counted from its MessageIndex record (not read)."""
 
     channel_id: int
-    count: int
+    messages: int
     first_ns: int
     last_ns: int
 

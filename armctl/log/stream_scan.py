@@ -162,7 +162,7 @@ class StreamWalker:
                 return
             p, pending = pending, None
             if p.ok and index_complete and p.counts:
-                yield from (c for c in p.counts if c.count)
+                yield from (c for c in p.counts if c.messages)
             else:
                 yield from self._chunk(f, p.pos, None, p.length, decompress)
 
@@ -259,7 +259,7 @@ def scan(path: Path, warn: Warn) -> Scan:
             if isinstance(item, Message):
                 out.count(item.channel_id, 1, item.log_time_ns, item.log_time_ns)
             elif isinstance(item, Counted):
-                out.count(item.channel_id, item.count, item.first_ns, item.last_ns)
+                out.count(item.channel_id, item.messages, item.first_ns, item.last_ns)
             elif isinstance(item, MetadataRecord):
                 out.metadata[item.name] = item.metadata
             else:
