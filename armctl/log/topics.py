@@ -26,7 +26,6 @@ from collections.abc import Iterable
 from typing import Any
 
 from armctl.log.cdr import Field, Layout
-from armctl.log.writer import FORMAT  # noqa: F401 - the format these topics belong to
 
 #: ``channel_faults`` bits (the board's channel flags, armctl.wire.protocol CF_*)
 FAULT_BITS: dict[str, int] = {"overpressure": 0x01, "stuck": 0x02, "no_supply": 0x04, "other": 0x40}
