@@ -153,3 +153,22 @@ def test_fuzz_format_2_tables(good: Path, tmp_path: Path, data: st.DataObject) -
         _read_all(p)
     except InputError as e:
         assert str(e).startswith(str(p))
+
+
+def test_json_that_does_not_decode_is_left_out_and_counted(tmp_path: Path) -> None:
+    p = _write(tmp_path / "plain.mcap", compression="none")
+    log = open_log(p)
+    cid = log.topics()["/log"].channel_id
+    ci = next(c for c in log._summary.chunk_indexes if cid in c.message_index_offsets)
+    data = bytearray(p.read_bytes())
+    body = ci.chunk_start_offset + 9
+    data[body + 24 : body + 28] = bytes(4)  # the chunk's CRC: 0 (none)
+    clen = struct.unpack_from("<I", data, body + 28)[0]
+    first = body + 32 + clen + 8 + 31  # the first message's JSON
+    assert data[first : first + 1] == b"{"
+    data[first] = ord("x")
+    bad = tmp_path / "json.mcap"
+    bad.write_bytes(bytes(data))
+    log = open_log(bad)
+    got = [o["message"] for _, _, o in log.iter_messages(["/log"])]
+    assert got == [f"m{i}" for i in range(100, N, 100)] and log.undecoded == 1

@@ -32,6 +32,8 @@ from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import orjson
+
 from armctl.errors import InputError
 from armctl.log import summary as sm
 from armctl.log.json_reads import Decoded, decode_topics, loads, loads_many, no_gc
@@ -297,13 +299,18 @@ class Log:
     ) -> Iterator[tuple[str, int, Any]]:
         """``(topic, log_time_ns, decoded message)`` for the topics asked for (all if None):
         JSON as decoded by orjson, a binary (CDR) message as a dict of its fields (fixed
-        arrays as lists). A binary message of the wrong length is left out and counted in
-        ``undecoded``."""
+        arrays as lists). A binary message of the wrong length, or JSON that does not decode,
+        is left out and counted in ``undecoded``."""
         binary = self._binary_layouts()
         for m in self.iter_raw(topics):
             lay = binary.get(m.topic)
             if lay is None:
-                yield m.topic, m.log_time_ns, _loads(m.data)
+                try:
+                    obj = _loads(m.data)
+                except orjson.JSONDecodeError:  # damaged (a chunk without a CRC)
+                    self.undecoded += 1
+                    continue
+                yield m.topic, m.log_time_ns, obj
                 continue
             from armctl.log import cdr
 
