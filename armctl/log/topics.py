@@ -289,28 +289,6 @@ def _state_segments(objs: list[Any]) -> int:
     return 1
 
 
-def _format1_rows(objs: list, layout: Layout, n: int, measured: bool) -> list[tuple]:
-    from armctl.log import shapes
-
-    rows = []
-    for o in objs:
-        try:
-            s, t, kpa = shapes.sample_row(o, "kpa", n)
-            if measured:
-                extra: tuple = (
-                    shapes.integer(o.get("lateness_ns", 0), "lateness_ns"),
-                    fault_masks(o.get("faults") or [], n),
-                    min(shapes.integer(o.get("retries", 0), "retries", 0), 0xFFFF),
-                    bool(o.get("confirmed", True)),
-                )
-            else:
-                extra = (shapes.integer(o.get("step_index", 0), "step_index"),)
-        except (shapes.BadShape, TypeError):
-            continue
-        rows.append((s, t, kpa, *extra))
-    return rows
-
-
 def format1_table(log: object, topic: str, schema_name: str):  # noqa: ANN201 - ndarray | None
     """The columns of a format-1 (JSON) per-sample topic (pressures, states, tips), as
     :meth:`Log.table` gives a binary one; None for any other JSON topic. Messages of the

@@ -92,7 +92,8 @@ class _Rows:
             wall = self.wall[sl]
             groups = []
             for tp, g in got.items():
-                body, offsets = frame(*heads[tp], wall[g.rows], g.messages)
+                ch, first = heads[tp]
+                body, offsets = frame(ch, first, wall[g.rows], g.messages)
                 groups.append((tp, body, offsets, wall[g.rows], g.rows))
             w.write_record_groups(groups, len(wall))
 
