@@ -275,7 +275,7 @@ def save_figure(
 ) -> Path:
     """Save a matplotlib figure atomically, then close it (saved or not); the format is the
     suffix (PLOT_SUFFIXES)."""
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: matplotlib (~0.5 s), only when a figure is saved
 
     fmt = Path(path).suffix.lstrip(".").lower() or "png"
     try:

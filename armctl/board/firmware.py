@@ -8,8 +8,11 @@ section, like the Python emulator's.
 
 from __future__ import annotations
 
+import json
 import shutil
+import signal
 import subprocess
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -116,10 +119,6 @@ def harness_command(
 def serve(cmd: list[str], *, as_json: bool = False, info: dict | None = None) -> int:
     """Run the harness until it stops: its first line (the pty path) goes to stdout first
     (as JSON with ``as_json``), SIGTERM/SIGINT are passed on; returns its exit code."""
-    import json
-    import signal
-    import sys
-
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
 
     def forward(signum, frame) -> None:  # noqa: ARG001

@@ -15,6 +15,7 @@ from typing import Any
 
 from armctl.cameras.base import CameraError, CameraLost, DeviceInfo, Frame
 from armctl.cameras.config import ResolvedCamera
+from armctl.hal.portlock import claim_device
 
 _LOCK = threading.Lock()
 
@@ -35,6 +36,7 @@ _PIXEL = {
 
 def _pylon():
     try:
+        # lazy: pypylon, an optional dependency (Basler cameras only)
         from pypylon import genicam, pylon
     except ImportError as e:
         raise CameraError(
@@ -73,6 +75,7 @@ def _node(nodemap, *names: str):
             node = None
         if node is not None:
             try:
+                # lazy: pypylon, an optional dependency (Basler cameras only)
                 from pypylon import genicam
 
                 if genicam.IsAvailable(node):
@@ -84,8 +87,6 @@ def _node(nodemap, *names: str):
 
 class BaslerCamera:
     def __init__(self, cfg: ResolvedCamera, device: DeviceInfo) -> None:
-        from armctl.hal.portlock import claim_device
-
         self.cfg = cfg
         self.info = device
         # one camera, one process: claimed when matched (before any log exists), released

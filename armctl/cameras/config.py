@@ -282,6 +282,7 @@ def load_camera_config(
     path: str | Path | None, options: dict[str, str] | None = None
 ) -> CamerasConfig:
     """Load and validate ``path`` (None: the default pair), then apply ``--camera-opt``."""
+    # lazy: yaml, only when a camera config file is read
     from armctl.yamlio import parse_yaml, read_yaml_file, validate_data
 
     options = dict(options or {})

@@ -27,7 +27,18 @@ import numpy as np
 
 from armctl.cameras.base import CameraLost, DeviceInfo, Frame
 from armctl.cameras.config import ResolvedCamera
+from armctl.vision.board import load_board
 from armctl.vision.camera import BASELINE_MM, CameraModel, paper_rig
+from armctl.vision.render import (
+    REGISTRATION_BOARD,
+    Style,
+    board_poses,
+    draw_blobs,
+    marker_radius_px,
+    pose_matrix,
+    render_board,
+    vignetted_background,
+)
 
 N_LISTED = 2
 
@@ -47,16 +58,12 @@ def list_devices() -> list[DeviceInfo]:
 def rig_camera(cam_index: int, n_cams: int, width: int, height: int, K: tuple | None = None):
     """Camera ``cam_index`` of the fake rig (a CameraModel in the arm's base frame): the
     paper's pair at this resolution; more cameras continue the row ``BASELINE_MM`` apart."""
-    import numpy as _np
-
-    from armctl.vision.camera import CameraModel
-
     pair = paper_rig(width, height)
     c = pair[min(cam_index, 1)]
     t = c.t.copy()
     if cam_index > 1:  # further cameras continue the row along the image's x axis
-        t = t - _np.array([(cam_index - 1) * BASELINE_MM, 0.0, 0.0])
-    Km = _np.array(K, dtype=float).reshape(3, 3) if K is not None else c.K
+        t = t - np.array([(cam_index - 1) * BASELINE_MM, 0.0, 0.0])
+    Km = np.array(K, dtype=float).reshape(3, 3) if K is not None else c.K
     return CameraModel(width, height, Km, c.dist, c.R, t, c.name, c.serial)
 
 
@@ -88,8 +95,6 @@ def synth_image(
     with the index without ever wrapping, bright seed squares and, if given, the simulated
     arm's markers as round dark blobs at ``markers_px`` (radius ``radii_px``), with blur,
     vignetting and sensor noise seeded by (seed, index)."""
-    from armctl.vision.render import Style, draw_blobs, vignetted_background
-
     style = style if style is not None else Style()
     img = vignetted_background(width, height, 3 * index + 17 * seed, style.vignetting)
     rng = np.random.default_rng([seed, 7])
@@ -136,8 +141,6 @@ def board_frame(
     """Frame ``block`` of a fake camera filming the calibration board (uint8): the board at
     pose ``block % (n_views + 1)`` of :func:`armctl.vision.render.board_view_images`'s poses
     (the last one is the registration board), the same in every camera of the rig."""
-    from armctl.vision.render import REGISTRATION_BOARD, pose_matrix, render_board
-
     poses = _board_poses(spec, n_cams, width, height, n_views, seed)
     k = block % (len(poses) + 1)
     if k < len(poses):
@@ -152,8 +155,6 @@ def board_frame(
 @functools.lru_cache(maxsize=4)
 def _board_poses(spec, n_cams: int, width: int, height: int, n_views: int, seed: int):  # noqa: ANN001, ANN202
     """The board poses of :func:`board_frame` (spread over camera 0's view)."""
-    from armctl.vision.render import board_poses
-
     return board_poses(rig_camera(0, n_cams, width, height), spec, n_views, seed=seed)
 
 
@@ -167,8 +168,6 @@ class FakeCamera:
         self.opt = cfg.fake
         self.board = None  # a BoardSpec: film the calibration board instead of the arm
         if self.opt.board is not None:
-            from armctl.vision.board import load_board
-
             self.board = load_board(self.opt.board)
         serial = cfg.serial or f"FAKE-{index:04d}"
         self.info = DeviceInfo(
@@ -311,8 +310,6 @@ class FakeCamera:
         pts = self.scene()
         if pts is None:
             return None, None
-        from armctl.vision.render import Style, marker_radius_px
-
         cam = self._camera()
         pts = np.asarray(pts, dtype=float).reshape(-1, 3)
         return cam.project(pts), marker_radius_px(cam, pts, Style().marker_diameter_mm)

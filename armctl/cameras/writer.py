@@ -16,9 +16,11 @@ from __future__ import annotations
 import contextlib
 import errno
 import hashlib
+import io
 import os
 import queue
 import threading
+import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -181,8 +183,6 @@ class FrameWriter:
             yield job
 
     def _frame_loop(self) -> None:
-        import time
-
         for job in self._jobs(self._frames):
             t0 = time.perf_counter()
             try:
@@ -232,9 +232,7 @@ class FrameWriter:
     def encode_preview(self, image: np.ndarray, pixel_format: str) -> bytes:
         small = to_preview8(downscale(image, self.preview_factor), pixel_format)
         if self.preview_format == "jpeg":
-            import io
-
-            from PIL import Image
+            from PIL import Image  # lazy: Pillow, only for JPEG previews
 
             buf = io.BytesIO()
             Image.fromarray(small).save(buf, format="JPEG", quality=self.jpeg_quality)

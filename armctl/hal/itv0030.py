@@ -346,7 +346,7 @@ class Itv0030Backend:
             if self._factory is not None:
                 self.ser = self._factory(self.port, **kwargs)
             else:
-                import serial
+                import serial  # lazy: pyserial, only when a real port is opened
 
                 # exclusive: flock() on the device before pyserial changes its settings or
                 # flushes it, against a process that left no lock file

@@ -230,12 +230,12 @@ class RigConfig(_Strict):
         return self._source_text
 
     def max_kpa(self):
-        import numpy as np
+        import numpy as np  # lazy: numpy; a rig file is read and checked without it
 
         return np.array([c.max_kpa for c in self.channels], dtype=float)
 
     def min_kpa(self):
-        import numpy as np
+        import numpy as np  # lazy: numpy; a rig file is read and checked without it
 
         return np.array([c.min_kpa for c in self.channels], dtype=float)
 

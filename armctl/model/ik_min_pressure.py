@@ -49,7 +49,7 @@ def _sparse(arm):
 
 
 def _slsqp(arm, target: np.ndarray, p0: np.ndarray, lo: np.ndarray, hi: np.ndarray):
-    from scipy.optimize import minimize
+    from scipy.optimize import minimize  # lazy: scipy (~0.3 s), only for objective min-pressure
 
     sa = arm.single
     ones = np.ones(len(p0))

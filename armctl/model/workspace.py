@@ -344,7 +344,7 @@ def _section_xy(a, tips: np.ndarray, hollow: dict) -> None:
 
 
 def _disc(centre, radius: float, label: str):
-    from matplotlib.patches import Circle
+    from matplotlib.patches import Circle  # lazy: matplotlib (~0.5 s), only with --plot
 
     return Circle(centre, radius, facecolor=(1, 0, 0, 0.25), edgecolor="red", lw=1.0, label=label)
 
@@ -382,12 +382,12 @@ def plot(
     """Write a PNG (matplotlib, Agg): a 3-D view cut open with the hollow in red, the section
     through the hollow's reported slice seen from above, the xz projection, and the distance
     from the axis against height with the hollow shaded."""
-    import matplotlib
+    import matplotlib  # lazy: matplotlib (~0.5 s), only with --plot
 
-    from armctl.outputs import save_figure
+    from armctl.outputs import save_figure  # lazy: with the plot
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # after choosing the Agg backend
 
     path = Path(path)
     if path.suffix.lower() != ".png":

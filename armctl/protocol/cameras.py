@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from armctl.cameras.config import load_camera_config
 from armctl.errors import InputError
 from armctl.protocol.protocol_file import ProtocolFile
 from armctl.yamlio import _fmt_loc
@@ -94,6 +95,7 @@ def resolve_cameras(
     validated (no device is touched). Raises InputError."""
     spec = pf.model.cameras
     cli_opts = {str(k): str(v) for k, v in (camera_opts or {}).items()}
+    # lazy: the camera registry imports numpy; a protocol loads without it
     from armctl.cameras.registry import check_camera_kind
 
     kind = None if cameras is None else check_camera_kind(str(cameras))
@@ -140,13 +142,6 @@ def resolve_cameras(
 
 def _check(pf: ProtocolFile, setup: CameraSetup, from_protocol: set[str]) -> None:
     """Load the camera configuration; blame the option (or file) that breaks it."""
-    try:
-        from armctl.cameras.config import load_camera_config
-    except ImportError as e:  # pragma: no cover - the cameras are part of every build
-        raise InputError(
-            f"cameras are not available in this build ({e})", field="cameras"
-        ) from None
-
     try:
         load_camera_config(setup.config, setup.options)
         return

@@ -34,6 +34,8 @@ from typing import Any
 import numpy as np
 
 from armctl.errors import InputError
+from armctl.hal.rig import check_channels, load_rig
+from armctl.model import load_arm
 from armctl.protocol import chambers as ch
 from armctl.protocol import limits
 from armctl.protocol.drafts import Draft, StepInfo, n_samples
@@ -307,8 +309,6 @@ def _resolve_file(pf: ProtocolFile, rel: str, key: str, what: str) -> Path:
 def _load_arm(pf: ProtocolFile, arm: Any, arm_path: str | Path | None) -> Any:
     if arm is not None:
         return arm
-    from armctl.model import load_arm
-
     if arm_path is not None:
         return load_arm(arm_path)
     if pf.model.arm is not None:
@@ -317,8 +317,6 @@ def _load_arm(pf: ProtocolFile, arm: Any, arm_path: str | Path | None) -> Any:
 
 
 def _load_rig(pf: ProtocolFile, rig: Any, n_channels: int) -> Any:
-    from armctl.hal.rig import check_channels, load_rig
-
     if rig is not None and not isinstance(rig, (str, Path)):
         return check_channels(rig, n_channels)
     if rig is not None:

@@ -52,6 +52,7 @@ _LOOSE = {"kpa": PRESSURE, "target_kpa": PRESSURE, "max_pressure_kpa": PRESSURE}
 
 def protocol_json_schema() -> dict[str, Any]:
     """The JSON Schema (draft 2020-12) of a protocol file."""
+    # lazy: pydantic (~0.15 s), only when the schema is built
     from armctl.protocol.models import Protocol
 
     body = Protocol.model_json_schema()

@@ -283,6 +283,7 @@ class CamerasSpec(_Strict):
     @field_validator("backend")
     @classmethod
     def _known_backend(cls, v: str) -> str:
+        # lazy: the camera registry imports numpy; a protocol loads without it
         from armctl.cameras.registry import REGISTRY
 
         if v not in REGISTRY or v == "none":

@@ -13,6 +13,7 @@ replies, added latency, stuck channels, a hung board (``--die-after``), an abrup
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import random
 import select
@@ -24,6 +25,7 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from armctl.errors import InputError
+from armctl.hal.rig import load_rig
 
 SPIN_S = 0.0003  # replies due sooner than this are waited for by spinning, not by a timer
 EXIT_ABRUPT = 3  # exit code of --exit-after (os._exit, nothing cleaned up)
@@ -79,6 +81,7 @@ def _parse_tcp(text: str) -> tuple[str, int]:
 
 
 def _parse_channel_times(items: list[str], n: int, flag: str) -> list[tuple[int, float]]:
+    # lazy: pydantic and yaml (the fake backend's config), only for channel flags
     from armctl.hal.fake import channel_index
 
     out = []
@@ -98,7 +101,7 @@ def _parse_channel_times(items: list[str], n: int, flag: str) -> list[tuple[int,
 
 class _Pty:
     def __init__(self) -> None:
-        import pty
+        import pty  # lazy: POSIX only (--pty); --tcp works without it
         import tty
 
         self.master, self.slave = pty.openpty()
@@ -194,7 +197,7 @@ class Emulator:
     """The serving loop (single-threaded, select-based)."""
 
     def __init__(self, opts: EmulatorOptions) -> None:
-        from armctl.hal.rig import load_rig
+        # lazy: numpy with the board, once the options are checked
         from armctl.sim.board import Board
 
         opts.validate()
@@ -332,8 +335,6 @@ class Emulator:
 
 def run_emulator(opts: EmulatorOptions, out=None) -> int:
     """Start serving; the first line written to ``out`` (stdout) is the URL/device path."""
-    import json
-
     out = out or sys.stdout
     emu = Emulator(opts)
     emu.install_signal_handlers()  # before the URL goes out: a caller may signal at once

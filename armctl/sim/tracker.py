@@ -121,6 +121,7 @@ def make_tracker(kind: str, true_arm_path: str | Path | None = None) -> FakeTrac
     if kind == "none":
         return None
     if kind == "fake":
+        # lazy: the true arm pulls scipy (~0.8 s), only when a tracker is built
         from armctl.sim.truearm import load_true_arm
 
         return FakeTracker(load_true_arm(true_arm_path))
@@ -131,6 +132,7 @@ def make_tracker(kind: str, true_arm_path: str | Path | None = None) -> FakeTrac
 
 def create_fake_tracker(true_arm_path: str | Path | None = None) -> FakeTracker:
     """The ``fake`` entry of :data:`armctl.trackers.TRACKERS`."""
+    # lazy: the true arm pulls scipy (~0.8 s), only when a tracker is built
     from armctl.sim.truearm import load_true_arm
 
     return FakeTracker(load_true_arm(true_arm_path))

@@ -27,6 +27,7 @@ from typing import Any
 import numpy as np
 
 from armctl.errors import InputError
+from armctl.model import load_arm
 from armctl.sim.true_chambers import TrueChambers
 from armctl.sim.truearm_schema import (
     Ballooning,
@@ -38,6 +39,7 @@ from armctl.sim.truearm_schema import (
     TrueChamber,
     TrueSegment,
 )
+from armctl.yamlio import locate, parse_yaml, read_yaml_file, validate_data
 
 __all__ = [
     "DEFAULT_TRUE_ARM",
@@ -227,9 +229,6 @@ class TrueArm:
 def load_true_arm(path: str | Path | None = None) -> TrueArm:
     """Load a true-arm file (None -> the built-in ``armctl/data/true_arm.yaml``). Every problem
     is an InputError naming the file, line and field."""
-    from armctl.model import load_arm
-    from armctl.yamlio import locate, parse_yaml, read_yaml_file, validate_data
-
     p = Path(path) if path is not None else DEFAULT_TRUE_ARM
     file = str(p)
     data, marks = parse_yaml(read_yaml_file(p, "true-arm file"), file=file)

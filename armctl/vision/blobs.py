@@ -47,7 +47,7 @@ class MarkerFile(BaseModel):
 def load_marker_file(path: str | Path | None) -> MarkerFile:
     if path is None:
         return MarkerFile()
-    from armctl.yamlio import load_model
+    from armctl.yamlio import load_model  # lazy: yaml, only when a marker file is read
 
     return load_model(path, MarkerFile)
 
@@ -60,7 +60,7 @@ class Blobs:
 
 def _signal(img: np.ndarray, mf: MarkerFile) -> np.ndarray:
     """uint8 image where markers are brighter than their surroundings."""
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when blobs are detected
 
     if img.ndim == 3 and not isinstance(mf.color, str):
         bgr = np.asarray(mf.color[::-1], dtype=np.float32)
@@ -88,7 +88,7 @@ def detect_blobs(img: np.ndarray, mf: MarkerFile = MarkerFile()) -> Blobs:
     through the window's border, contrast-weighted centroid above a floor (sub-pixel),
     area and roundness (minor/major axis from the second moments) checked. A window with a
     second region in it (two markers touching or overlapping) is left out, not guessed."""
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when blobs are detected
 
     g = _signal(img, mf)
     h, w = g.shape
@@ -120,7 +120,7 @@ def _measure(
     patch: np.ndarray, x0: int, y0: int, mf: MarkerFile
 ) -> tuple[float, float, float] | None:
     """(x, y, radius) px of the one marker in a window, or None."""
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when blobs are detected
 
     ph, pw = patch.shape
     yy, xx = np.mgrid[0:ph, 0:pw].astype(np.float32)

@@ -86,7 +86,7 @@ def parse_squares(text: str) -> tuple[int, int]:
 
 @functools.lru_cache(maxsize=8)
 def cv_board(spec: BoardSpec) -> Any:
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when a board is drawn or found
 
     d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, spec.dictionary))
     b = cv2.aruco.CharucoBoard((spec.columns, spec.rows), spec.square_mm, spec.marker_mm, d)
@@ -97,7 +97,7 @@ def cv_board(spec: BoardSpec) -> Any:
 
 @functools.lru_cache(maxsize=8)
 def _detector(spec: BoardSpec) -> Any:
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when a board is drawn or found
 
     params = cv2.aruco.DetectorParameters()
     params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
@@ -108,7 +108,7 @@ def _detector(spec: BoardSpec) -> Any:
 def detect_board(spec: BoardSpec, image: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """Corner ids (n,), sub-pixel positions (n, 2) px and the number of ArUco markers seen.
     No board: empty arrays."""
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when a board is drawn or found
 
     img = image if image.ndim == 2 else cv2.cvtColor(image, cv2.COLOR_BGR2GRAY)
     if img.dtype != np.uint8:
@@ -137,13 +137,13 @@ def _square_px(pts: np.ndarray, ids: np.ndarray, spec: BoardSpec) -> float:
 
 
 def load_board(path: str | Path) -> BoardSpec:
-    from armctl.yamlio import load_model
+    from armctl.yamlio import load_model  # lazy: yaml, only when the file is read
 
     return load_model(path, BoardSpec)
 
 
 def board_yaml(spec: BoardSpec) -> str:
-    import yaml
+    import yaml  # lazy: yaml, only when the file is written
 
     head = (
         "# ChArUco calibration board (armctl stereo board). columns x rows squares, the order\n"

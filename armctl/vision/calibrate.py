@@ -10,6 +10,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -18,6 +19,7 @@ import numpy as np
 from armctl.errors import InputError
 from armctl.vision.board import BoardSpec, detect_board
 from armctl.vision.stereo_file import CameraCal, StereoFile, ViewResult
+from armctl.vision.triangulate import Stereo
 
 MIN_CORNERS = 6
 
@@ -45,8 +47,6 @@ class ViewPair:
 def view_digest(imgs: Sequence[np.ndarray]) -> str:
     """SHA-256 of a view pair's decoded pixels (shape, type and bytes of each image): the
     same view read from PNG, TIFF or a log's frame files has the same digest."""
-    import hashlib
-
     h = hashlib.sha256()
     for im in imgs:
         a = np.ascontiguousarray(im)
@@ -68,14 +68,14 @@ def detect_views(
 
 
 def _rt(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when images are processed
 
     R, _ = cv2.Rodrigues(np.asarray(x[:3], dtype=float))
     return R, np.asarray(x[3:6], dtype=float)
 
 
 def _rvec(R: np.ndarray) -> np.ndarray:
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when images are processed
 
     return cv2.Rodrigues(np.asarray(R, dtype=float))[0].ravel()
 
@@ -109,7 +109,7 @@ def calibrate_stereo(
     """The calibration (a :class:`StereoFile` without registration) and details (views seen
     by one camera only, the refined board poses). InputError if too few views show the board
     in both cameras or the image sizes differ."""
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when images are processed
 
     sizes = {v.size for v in views}
     if len(sizes) > 1:
@@ -193,6 +193,7 @@ def calibrate_stereo(
 
     x = x0
     if refine:
+        # lazy: scipy (~0.3 s), only for the bundle adjustment
         from scipy.optimize import least_squares
 
         sol = least_squares(
@@ -261,8 +262,6 @@ def register_arm(
     """``arm_from_camera0`` from a registration view: the board's pose there, composed with
     where the board sits in the arm's base frame (4x4, default identity: the board frame IS
     the arm frame)."""
-    from armctl.vision.triangulate import Stereo
-
     st = Stereo.from_file(sf)
     obj = sf.board.corners_mm() if sf.board else None
     common = _common(view)

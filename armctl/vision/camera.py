@@ -55,7 +55,7 @@ class CameraModel:
 
     def project(self, pts: np.ndarray) -> np.ndarray:
         """Pixels (n, 2) of world points (n, 3); points behind the camera give NaN."""
-        import cv2
+        import cv2  # lazy: cv2 (~0.2 s); the camera model is used without it
 
         pc = self.to_camera(pts)
         if len(pc) == 0:
@@ -82,7 +82,7 @@ class CameraModel:
 
 @functools.lru_cache(maxsize=8)
 def _rays(width: int, height: int, K: tuple, dist: tuple) -> np.ndarray:
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s); the camera model is used without it
 
     xx, yy = np.meshgrid(np.arange(width, dtype=np.float32), np.arange(height, dtype=np.float32))
     pts = np.stack([xx, yy], axis=-1).reshape(-1, 1, 2)

@@ -21,18 +21,24 @@ at most ``trigger_hz``, so the queue stays bounded and the pressure loop never w
 from __future__ import annotations
 
 import contextlib
+import multiprocessing
 import queue
 import threading
 from collections import deque
 from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from armctl.cameras.writer import lower_priority
 from armctl.errors import InputError
+from armctl.vision.blobs import detect_blobs
 from armctl.vision.scene import SCENE_TOPIC, annotations, calibration_messages, marker_scene
+from armctl.vision.stereo_file import load_stereo
 from armctl.vision.track import MarkerTracker, default_names, markers_record
+from armctl.vision.triangulate import Stereo
 
 MARKERS_TOPIC = "/markers/measured"
 
@@ -45,9 +51,6 @@ class StereoLiveTracker:
     trigger_timeout_s = 0.5  # a trigger whose pair never got measured is given up after this
 
     def __init__(self, stereo_path: str | Path, live: bool = True, queue_pairs: int = 4) -> None:
-        from armctl.vision.stereo_file import load_stereo
-        from armctl.vision.triangulate import Stereo
-
         self.stereo_path = Path(stereo_path)
         self.sf = load_stereo(stereo_path)
         self.live = live
@@ -217,8 +220,6 @@ class StereoLiveTracker:
 
     # ------------------------------------------------------------ worker
     def _work(self) -> None:
-        from armctl.cameras.writer import lower_priority
-
         lower_priority()  # like the frame writers: the control loop comes first
         while True:
             item = self._q.get()
@@ -267,8 +268,6 @@ def _wants(fn: Any) -> bool:
 
 def detect_images(a: np.ndarray, b: np.ndarray, mf: Any) -> tuple[np.ndarray, np.ndarray]:
     """Blob centres of a frame pair (runs in the helper process)."""
-    from armctl.vision.blobs import detect_blobs
-
     return detect_blobs(a, mf).px, detect_blobs(b, mf).px
 
 
@@ -276,9 +275,6 @@ def _start_pool(mf: Any) -> Any:
     """One helper process (spawned, so no thread of the run is forked) for the detection,
     warmed up before the run's first sample; None (detection in the worker thread) if it
     cannot start."""
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
-
     try:
         pool = ProcessPoolExecutor(1, mp_context=multiprocessing.get_context("spawn"))
         blank = np.zeros((16, 16), dtype=np.uint8)
@@ -294,8 +290,6 @@ class _StereoTrackerFactory:
     builds it with :meth:`from_frames`."""
 
     def __call__(self, true_arm_path: Any = None) -> Any:
-        from armctl.errors import InputError
-
         raise InputError(
             "--tracker stereo needs a run with --stereo stereo.yaml and cameras",
             field="--tracker",

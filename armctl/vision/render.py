@@ -31,7 +31,7 @@ class Style:
 def background(width: int, height: int, index: int = 0) -> np.ndarray:
     """A smooth grey gradient (uint8, 128..253) whose level shifts with ``index`` and bounces
     back (a triangle wave): it never wraps around, so no dark wedge appears."""
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when something is drawn
 
     return cv2.add(_gradient(width, height), _shift(index))
 
@@ -53,7 +53,7 @@ def _gradient(width: int, height: int) -> np.ndarray:
 
 def vignetted_background(width: int, height: int, index: int, amount: float) -> np.ndarray:
     """:func:`background` with vignetting (a new uint8 array from a cached base: cheap)."""
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when something is drawn
 
     return cv2.add(_vignetted(width, height, float(amount)), _shift(index))
 
@@ -95,7 +95,7 @@ def draw_blobs(
     """Anti-aliased filled discs into ``img`` (float32, (h, w) or (h, w, 3)), in place, each
     blurred by ``blur_px`` (Gaussian sigma) on its own patch; ``noise`` (grey levels, with
     ``rng``) adds sensor noise to those patches only."""
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when something is drawn
 
     h, w = img.shape[:2]
     for (u, v), r in zip(
@@ -134,7 +134,7 @@ def finish(
     """Blur (unless the blobs were blurred already), vignetting, noise and quantisation of a
     float32 rendering -> uint8. The noise comes from a small cached bank of fields (picked
     and shifted by ``rng``): cheap, and still different in every frame."""
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when something is drawn
 
     if blur and style.blur_px > 0:
         img = cv2.GaussianBlur(img, (0, 0), style.blur_px)
@@ -197,7 +197,7 @@ def render_board(
     margin_mm: float = 12.0,
 ) -> np.ndarray:
     """The board (with a white paper margin) at pose ``board -> world`` seen by ``cam``."""
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when something is drawn
 
     ppm = 8.0  # texture pixels per mm
     # pre-filter the texture to the pixel footprint at the board's distance (no aliasing)
@@ -234,7 +234,7 @@ def render_board(
 
 @functools.lru_cache(maxsize=16)
 def _texture(spec: BoardSpec, ppm: float, margin_mm: float, sigma: float) -> np.ndarray:
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when something is drawn
 
     w, h = spec.size_mm
     m = int(round(margin_mm * ppm))
@@ -262,7 +262,7 @@ def pose_matrix(pose: tuple[float, ...] | list[float]) -> np.ndarray:
 
 def rotation(rx_deg: float, ry_deg: float, rz_deg: float) -> np.ndarray:
     """Rotation matrix of a rotation vector given in degrees (Rodrigues)."""
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when something is drawn
 
     R, _ = cv2.Rodrigues(np.radians([rx_deg, ry_deg, rz_deg]).astype(float))
     return R

@@ -22,7 +22,7 @@ def _images(folder: Path) -> list[Path]:
 
 
 def load_image(path: Path) -> np.ndarray:
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when images are read
 
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
     if img is None:
@@ -66,7 +66,7 @@ def image_pairs(
 
 
 def _from_log(path: Path, cameras: list[str] | None) -> tuple[list, list[str], list[str]]:
-    from armctl.log.reader import open_log
+    from armctl.log.reader import open_log  # lazy: the log reader, only for frames from a log
     from armctl.vision.track import log_frames
 
     lf = log_frames(open_log(path), cameras)

@@ -76,13 +76,13 @@ class StereoFile(_Strict):
 
 
 def load_stereo(path: str | Path) -> StereoFile:
-    from armctl.yamlio import load_model
+    from armctl.yamlio import load_model  # lazy: yaml, only when the file is read
 
     return load_model(path, StereoFile)
 
 
 def stereo_yaml(sf: StereoFile) -> str:
-    import yaml
+    import yaml  # lazy: yaml, only when the file is written
 
     head = (
         "# Stereo calibration (armctl stereo calibrate). Camera 1 relative to camera 0:\n"

@@ -9,7 +9,9 @@ tracker and ``import-markers`` use, plus each marker's reprojection residual (px
 
 from __future__ import annotations
 
+import base64
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -17,8 +19,12 @@ from typing import Any
 import numpy as np
 
 from armctl.errors import InputError
-from armctl.vision.blobs import MarkerFile, detect_blobs
+from armctl.log.writer import encode_message
+from armctl.model import arm_from_text, load_arm
+from armctl.outputs import check_new_log
+from armctl.vision.blobs import MarkerFile, detect_blobs, load_marker_file
 from armctl.vision.scene import SCENE_TOPIC, annotations, marker_scene
+from armctl.vision.stereo_file import load_stereo
 from armctl.vision.triangulate import Stereo
 
 
@@ -106,6 +112,7 @@ class MarkerTracker:
         the base (the order along the arm). Some missing: the nearest previous position of
         each name within the gate (one-to-one; the base never moves), so a marker is never
         named by a guess; without a history only the base can be named."""
+        # lazy: scipy (~0.3 s), only when markers are named
         from scipy.optimize import linear_sum_assignment
 
         n = len(self.names)
@@ -258,7 +265,7 @@ def log_frames(log: Any, cameras: list[str] | None = None) -> LogFrames:
 
 
 def read_image(path: Path) -> np.ndarray | None:
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when images are read
 
     return cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
 
@@ -306,12 +313,9 @@ def track_log(
     """``armctl track``: write ``out`` = the log with ``/markers/measured`` from its frames
     (an existing ``out`` only with ``force``; InputError before any work otherwise).
     ``progress(done, total)`` is called after each frame pair."""
+    # lazy: the log reading, only for armctl track
     from armctl.analysis.logdata import load_run, sha256_of
     from armctl.analysis.markers import replace_markers
-    from armctl.log.writer import encode_message
-    from armctl.outputs import check_new_log
-    from armctl.vision.blobs import load_marker_file
-    from armctl.vision.stereo_file import load_stereo
 
     src, dst = check_new_log(out, log_path, "-o", force=force)
     sf = load_stereo(stereo_path)
@@ -339,8 +343,6 @@ def track_log(
     counts = {"pairs": len(lf.pairs), "tracked": 0, "incomplete_pairs": 0, "unreadable": 0}
     seen = dict.fromkeys(tracker.names, 0)
     res_all: list[float] = []
-    from concurrent.futures import ThreadPoolExecutor
-
     none = np.zeros((0, 2))
     with ThreadPoolExecutor(2) as pool:  # reading and detection in parallel, naming in order
         detected = pool.map(lambda fp: detect_pair(fp.files, mf), lf.pairs)
@@ -410,8 +412,6 @@ def track_log(
 def _log_arm(log: Any) -> Any:
     """The arm the run used (its ``arm/`` attachment), else the built-in one; None if
     neither can be read."""
-    from armctl.model import arm_from_text, load_arm
-
     try:
         for a in log.attachments():
             if a.name.startswith("arm/"):
@@ -424,9 +424,7 @@ def _log_arm(log: Any) -> Any:
 def _preview_scale(log: Any, lf: LogFrames) -> list[float]:
     """Per camera: preview width / frame width (annotations are drawn over the previews,
     the only images in the log); 1 without previews."""
-    import base64
-
-    import cv2
+    import cv2  # lazy: cv2 (~0.2 s), only when images are read
 
     out = []
     for n, (w, _) in zip(lf.cameras, lf.sizes, strict=True):

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from armctl.vision.camera import CameraModel
+from armctl.vision.camera import CameraModel, relative_pose
 from armctl.vision.stereo_file import StereoFile
 
 
@@ -27,8 +27,6 @@ class Stereo:
     @classmethod
     def from_models(cls, c0: CameraModel, c1: CameraModel) -> Stereo:
         """From two cameras posed in a common world frame (the arm's): exact truth."""
-        from armctl.vision.camera import relative_pose
-
         R, T = relative_pose(c0, c1)
         a = CameraModel(c0.width, c0.height, c0.K, c0.dist, name=c0.name, serial=c0.serial)
         b = CameraModel(c1.width, c1.height, c1.K, c1.dist, R, T, c1.name, c1.serial)
@@ -46,7 +44,7 @@ class Stereo:
         return self.cams[1].t
 
     def normalized(self, c: int, px: np.ndarray) -> np.ndarray:
-        import cv2
+        import cv2  # lazy: cv2 (~0.2 s), only when points are triangulated
 
         cam = self.cams[c]
         p = np.asarray(px, dtype=np.float64).reshape(-1, 1, 2)
@@ -73,7 +71,7 @@ class Stereo:
         self, px0: np.ndarray, px1: np.ndarray, refine: bool = True
     ) -> tuple[np.ndarray, np.ndarray]:
         """Points (n, 3) in camera 0's frame and their RMS reprojection residual (n,) px."""
-        import cv2
+        import cv2  # lazy: cv2 (~0.2 s), only when points are triangulated
 
         px0 = np.asarray(px0, dtype=float).reshape(-1, 2)
         px1 = np.asarray(px1, dtype=float).reshape(-1, 2)
