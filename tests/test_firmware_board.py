@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import subprocess
+from pathlib import Path
 
 import pytest
 from _hardware_helpers import PY, emulator
@@ -22,6 +23,18 @@ def board(*args: str, timeout: float = 120) -> tuple[subprocess.CompletedProcess
     return p, json.loads(p.stdout.strip().splitlines()[-1])
 
 
+def logged(path: Path) -> tuple[int, dict[str, str]]:
+    """(the /pressure/command messages, run_status) of a board test's log, read with mcap's
+    own reader."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        n = sum(ch.topic == "/pressure/command" for _s, ch, _m in reader.iter_messages())
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+    return n, meta["run_status"]
+
+
 def test_info_identifies_the_firmware():
     with emulator("--firmware") as emu:
         p, res = board("info", "--port", emu.url)
@@ -35,9 +48,10 @@ def test_info_identifies_the_firmware():
 
 
 @pytest.mark.slow
-def test_test_steps_every_channel_and_passes_on_the_firmware():
+def test_test_steps_every_channel_and_passes_on_the_firmware(tmp_path):
     with emulator("--firmware") as emu:
-        p, res = board("test", "--port", emu.url, "--hold-s", "0.5", "--max-kpa", "40")
+        p, res = board("test", "--port", emu.url, "--hold-s", "0.5", "--max-kpa", "40",
+                       "--out", str(tmp_path / "bringup.mcap"))
         _, after = board("info", "--port", emu.url)
     assert p.returncode == 0, p.stderr
     assert res["ok"] is True and res["tol_kpa"] == 10.0 and len(res["channels"]) == 6
@@ -47,14 +61,23 @@ def test_test_steps_every_channel_and_passes_on_the_firmware():
         assert 0.2 < c["response_s"] < 0.6  # tau 0.15 s: t90 about 0.35 s
         assert c["others_max_kpa"] < 2.0 and abs(c["vented_kpa"]) < 5.0
     assert all(c["setpoint_kpa"] == 0.0 for c in after["channels"])  # vented at the end
+    n, status = logged(tmp_path / "bringup.mcap")  # a run: 0.5 s hold + 0.5 s vent at 50 Hz
+    assert res["untested"] == [] and n == 6 * (25 + 25) + 1 and status["exit_code"] == "0"
 
 
-def test_test_fails_a_channel_whose_regulator_does_not_follow():
+def test_test_fails_a_channel_whose_regulator_does_not_follow(tmp_path):
     with emulator("--pty", "--stick", "s1c2", "--time-scale", "4") as emu:
-        p, res = board("test", "--port", emu.url, "--hold-s", "0.3")
+        p, res = board("test", "--port", emu.url, "--hold-s", "0.3",
+                       "--out", str(tmp_path / "bringup.mcap"))
     assert p.returncode == 1 and res["ok"] is False
     bad = [c["channel"] for c in res["channels"] if not c["ok"]]
-    assert bad == [2] and "monitor reached" in res["channels"][1]["problem"]
+    # the board flags the stuck regulator: the test stops there, as any run does (vented)
+    assert bad == [2] and res["channels"][0]["ok"] and res["untested"] == [3, 4, 5, 6]
+    problem = res["channels"][1]["problem"]
+    assert "ch2:no_supply" in problem or "monitor reached" in problem, problem
+    assert res["exit_code"] == 1 and res["out"] == str(tmp_path / "bringup.mcap")
+    n, status = logged(tmp_path / "bringup.mcap")
+    assert status["exit_code"] == "1" and status["vented"] == "true" and 30 < n < 6 * 30
 
 
 def test_flash_dry_run_prints_the_exact_avrdude_command(tmp_path):

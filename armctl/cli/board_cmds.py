@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import typer
 
-from armctl.cli.common import JSON_HELP, emit
+from armctl.cli.common import FORCE_HELP, JSON_HELP, emit
 
 PORT_HELP = "Serial port of the board (see 'armctl ports'), or the firmware simulator's pty."
 
@@ -68,15 +70,20 @@ def register(app: typer.Typer) -> None:
         ),
         rig: str | None = typer.Option(None, "--rig", help="Rig file (default: built-in)."),
         baud: int | None = typer.Option(None, "--baud", help="Line rate (default: the rig's)."),
+        out: Path | None = typer.Option(
+            None, "--out", help="MCAP log of the test [default: runs/<UTC time>-board-test.mcap]."
+        ),
+        force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         """Step each channel in turn to --max-kpa, check that its monitor follows (and that
-        no other channel moves), vent it. The first thing to run after wiring. Exit 1 if a
-        channel fails.
+        no other channel moves), vent it. The first thing to run after wiring. It is a run:
+        logged (--out), vented on every exit. Exit 1 if a channel fails or the run faults,
+        130/143 if interrupted.
 
-        JSON: {"ok", "port", "max_kpa", "hold_s", "tol_kpa", "channels": [{channel, name,
-        ok, target_kpa, reached_kpa, offset_kpa, response_s, others_max_kpa, vented_kpa,
-        problem}]}.
+        JSON: {"ok", "exit_code", "reason", "port", "max_kpa", "hold_s", "tol_kpa",
+        "channels": [{channel, name, ok, target_kpa, reached_kpa, offset_kpa, response_s,
+        others_max_kpa, vented_kpa, problem}], "untested": [channel, ...], "out"}.
         """
         from armctl.board.bringup import board_test
         from armctl.errors import EXIT_FAILED, InputError
@@ -90,7 +97,8 @@ def register(app: typer.Typer) -> None:
             raise InputError("must be 0.2..30 s", field="--hold-s")
         if tol_kpa is not None and not tol_kpa > 0.0:
             raise InputError("must be > 0", field="--tol-kpa")
-        res = board_test(port, the_rig, max_kpa=max_kpa, hold_s=hold_s, tol_kpa=tol_kpa, baud=baud)
+        res = board_test(port, the_rig, max_kpa=max_kpa, hold_s=hold_s, tol_kpa=tol_kpa,
+                         baud=baud, out=out, force=force)
 
         def human(con) -> None:  # noqa: ANN001
             from rich.table import Table
@@ -100,14 +108,21 @@ def register(app: typer.Typer) -> None:
                 t90 = "-" if c["response_s"] is None else f"{c['response_s']:.2f}"
                 t.add_row(
                     str(c["channel"]), c["name"], "pass" if c["ok"] else "FAIL",
-                    f"{c['reached_kpa']:.1f}", f"{c['offset_kpa']:+.1f}", t90, c["problem"],
+                    "-" if c["reached_kpa"] is None else f"{c['reached_kpa']:.1f}",
+                    "-" if c["offset_kpa"] is None else f"{c['offset_kpa']:+.1f}", t90,
+                    c["problem"],
                 )  # fmt: skip
             con.print(t)
+            if res["exit_code"] != 0:
+                con.print(f"test stopped: {res['reason']}", style="red")
+            if res["untested"]:
+                con.print(f"not tested: channel(s) {', '.join(map(str, res['untested']))}")
             con.print("all channels pass" if res["ok"] else "some channels FAIL")
+            con.print(f"log: {res['out']}")
 
         emit(res, as_json, human)
         if not res["ok"]:
-            raise typer.Exit(EXIT_FAILED)
+            raise typer.Exit(res["exit_code"] or EXIT_FAILED)
 
     @board_app.command("flash", short_help="Flash the firmware onto a Mega 2560 (avrdude).")
     def flash(
