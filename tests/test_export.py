@@ -39,6 +39,14 @@ def _close(a, b) -> None:
                                equal_nan=True)  # fmt: skip
 
 
+def _marker_positions(obj: dict) -> dict:
+    """{marker: [x, y, z] or None} of a markers message, JSON (format 1) or CDR."""
+    if "markers" in obj:
+        return {m["name"]: m["position_mm"] for m in obj["markers"]}
+    p = list(obj["position_mm"])
+    return {n: p[3 * i : 3 * i + 3] for i, n in enumerate(obj["names"].split(","))}
+
+
 def test_parquet_round_trip_duckdb(demo, tmp_path) -> None:
     import duckdb
     log, ref = demo
@@ -61,15 +69,16 @@ def test_parquet_round_trip_duckdb(demo, tmp_path) -> None:
         assert rows[f"{c}_faults"].tolist() == [m["channel_faults"][i] for _, m in want]
     assert rows["sample"].tolist() == [m["sample"] for _, m in want]
     assert rows["confirmed"].tolist() == [m["confirmed"] for _, m in want]
-    # a JSON topic, flattened wide: markers by name
+    # markers wide, by name (the JSON topic through Log.table's format 1 columns)
     mk = duckdb.sql(f"select * from '{out}/markers_measured.parquet' order by log_time_ns")
     got = mk.fetchnumpy()
     ms = ref["/markers/measured"]
-    for name in {m["name"] for _, o in ms for m in o["markers"]}:
+    seen = [_marker_positions(o) for _, o in ms]
+    assert {"tip", "s1_end"} <= set(seen[0])
+    for name in seen[0]:
         for k, axis in enumerate("xyz"):
-            want_v = [next((m["position_mm"][k] if m["position_mm"] else np.nan)
-                           for m in o["markers"] if m["name"] == name) for _, o in ms]  # fmt: skip
-            _close(got[f"markers_{name}_position_{axis}_mm"], want_v)
+            want_v = [np.nan if p[name] is None else p[name][k] for p in seen]
+            _close(got[f"{name}_position_{axis}_mm"], want_v)
     # steps: each ends where the next starts
     st = duckdb.sql(f"select * from '{out}/protocol_step.parquet' order by log_time_ns")
     st = st.fetchnumpy()
@@ -247,3 +256,67 @@ def test_missing_pyarrow_is_one_line_and_heavy_imports_stay_out(demo, tmp_path) 
     )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert r.returncode == 0 and r.stdout.strip() == "[]", r.stderr
+
+
+def test_csv_writers_agree_and_json_fast_path_is_the_general_one() -> None:
+    import copy
+    import csv as csvmod
+    import io
+
+    from armctl.export import csv_out, flatten
+
+    n = 7
+    s = np.empty(n, object)
+    s[:] = ["a,b", None, 'q"x', "line\nbreak", "plain", "", "é"]
+    cols = {
+        "i": np.array([1, 2, -3, 0, 5, 6, 2**62]),
+        "f": np.array([np.nan, -0.0, 1e-7, 0.1 + 0.2, 1e300, 5.0, -2.5]),
+        "b": np.array([True, False] * 3 + [True]),
+        "u": np.arange(n, dtype=np.uint8),
+        "s": s,
+    }
+    py = list(csvmod.reader(io.StringIO(csv_out.table_text(cols), newline="")))
+    ar = list(csvmod.reader(io.StringIO(csv_out.arrow_bytes(cols).decode(), newline="")))
+    assert py[0] == ar[0] == list(cols)
+    for a, b in zip(py[1:], ar[1:], strict=True):
+        if a[1] or b[1]:
+            assert float(a[1]) == float(b[1])
+            assert np.signbit(float(a[1])) == np.signbit(float(b[1]))
+        assert a[:1] + a[2:] == b[:1] + b[2:]
+    assert py[1][0] == "1" and py[1][1] == "" and py[2][4] == "" and py[4][4] == "line\nbreak"
+
+    base = {"sample": 1, "tags": {}, "pts": list(range(40)),
+            "markers": [{"name": "tip", "position_mm": [1.0, 2, 3]},
+                        {"name": "s1", "position_mm": [4, 5, 6]}]}  # fmt: skip
+
+    def variants(change):
+        objs = [copy.deepcopy(base) for _ in range(4)]
+        change(objs)
+        return objs
+
+    cases = [
+        variants(lambda o: o[1]["markers"][0].update(position_mm=None)),
+        variants(lambda o: o[2].update(tags={"a": "x"})),
+        variants(lambda o: o[3].update(markers=o[3]["markers"][:1])),
+        variants(lambda o: o[1].update(pts=[1, 2])),
+        variants(lambda o: o[1].update(sample=[1, 2])),
+        variants(lambda o: o[2]["markers"][0]["position_mm"].__setitem__(0, "a")),
+        variants(lambda o: o[1]["markers"][1].update(name="zz")),
+        [{"a": 1}, {"a": True}, {"b": None}],
+        [[1, 2], [3, 4]],
+    ]
+    for objs in cases:
+        fast, general = flatten.from_json(objs), flatten._generic(objs, ())
+        assert list(fast) == list(general)
+        for k in fast:
+            assert fast[k].dtype == general[k].dtype, k
+            assert np.array_equal(fast[k], general[k], equal_nan=fast[k].dtype.kind == "f"), k
+
+
+def test_an_empty_binary_topic_has_its_columns() -> None:
+    from armctl.export import flatten
+
+    empty = np.zeros(0, dtype=[("log_time_ns", "<i8"), ("kpa", "<f8", (6,)), ("ok", "?")])
+    cols = flatten.from_structured(empty, CHAMBERS, (), {"source": "x"})
+    assert list(cols) == ["log_time_ns", *[f"{c}_kpa" for c in CHAMBERS], "ok", "source"]
+    assert all(len(c) == 0 for c in cols.values()) and cols["s1c1_kpa"].dtype == np.float64

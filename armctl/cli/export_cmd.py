@@ -17,7 +17,7 @@ from armctl.cli.progress import CountBar, quiet_option, showing
 EXPORT_HELP = """Export a run log (or every .mcap log in a folder) as tables: one per topic,
 named after it (/pressure/measured -> pressure_measured), each with log_time_ns (int64) and
 t_s (seconds from the run's start); chamber columns by chamber and unit (s1c1_kpa, ...),
-markers wide (markers_tip_position_x_mm, ...), protocol steps with their end times.
+markers wide (tip_position_x_mm, ...), protocol steps with their end times.
 
 Formats: parquet (needs pyarrow: pip install 'armctl[export]'; OUT/<table>.parquet, a folder
 gives OUT/run=<name>/<table>.parquet for DuckDB/polars globs), mat (OUT.mat, one struct per

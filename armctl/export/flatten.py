@@ -4,7 +4,9 @@ Two sources, both generic (no topic is special-cased):
 
 - a numpy structured array (``Log.table``): each field a column; a fixed array field becomes
   one column per element, named by chamber when it has one element per chamber (``kpa`` ->
-  ``s1c1_kpa``, ``channel_faults`` -> ``s1c1_faults``), by x/y/z for 3-vectors, else by index;
+  ``s1c1_kpa``, ``channel_faults`` -> ``s1c1_faults``), by item when the layout names its items
+  (markers: ``tip_position_x_mm``, ``tip_residual_px``), by x/y/z for 3-vectors, else by index;
+  the layout's constant strings (a tracker's ``source``) become text columns;
 - decoded JSON messages: nested objects join their keys with ``_``; a short list of numbers
   becomes one column per element; a list of objects that each have a ``name`` (markers, tf
   frames) is keyed by that name (wide: ``markers_tip_position_x_mm``, one row per message);
@@ -31,7 +33,14 @@ MAX_EXPAND = 32  # longer lists stay one text column (a backbone's points, an im
 
 
 # ---------------------------------------------------------------- structured arrays
-def _element_names(field: str, shape: tuple[int, ...], channels: Sequence[str]) -> list[str]:
+def _element_names(
+    field: str, shape: tuple[int, ...], channels: Sequence[str], names: Sequence[str] = ()
+) -> list[str]:
+    k = len(names)
+    if len(shape) == 1 and k and shape[0] in (k, 3 * k):  # per named item (a marker)
+        if shape[0] == k:
+            return [f"{n}_{field}" for n in names]
+        return [element(f"{n}_{field}", j, 3) for n in names for j in range(3)]
     if len(shape) == 1 and channels and shape[0] == len(channels):
         base = field.removeprefix("channel_")
         return [f"{ch}_{base}" for ch in channels]
@@ -41,8 +50,16 @@ def _element_names(field: str, shape: tuple[int, ...], channels: Sequence[str]) 
     return names
 
 
-def from_structured(arr: np.ndarray, channels: Sequence[str] = ()) -> Columns:
-    """Every field of ``arr`` as 1-D columns (see the module doc); names are identifiers."""
+def from_structured(
+    arr: np.ndarray,
+    channels: Sequence[str] = (),
+    names: Sequence[str] = (),
+    constants: dict[str, str] | None = None,
+) -> Columns:
+    """Every field of ``arr`` as 1-D columns (see the module doc); names are identifiers.
+    ``names``: the items of the layout's ``names`` string (markers), which name the elements
+    of a field with one or three (x, y, z) values per item; ``constants``: the layout's other
+    constant strings, added as text columns."""
     out: Columns = {}
     taken: set[str] = set()
     n = len(arr)
@@ -52,10 +69,13 @@ def from_structured(arr: np.ndarray, channels: Sequence[str] = ()) -> Columns:
         if col.ndim == 1:
             out[unique(identifier(field, "f"), taken)] = np.ascontiguousarray(col)
             continue
-        names = _element_names(field, col.shape[1:], channels)
-        flat = col.reshape(n, -1)
-        for j, name in enumerate(names):
+        flat = col.reshape(n, int(np.prod(col.shape[1:])))  # (0, k) too: an empty topic
+        for j, name in enumerate(_element_names(field, col.shape[1:], channels, names)):
             out[unique(identifier(name, "f"), taken)] = np.ascontiguousarray(flat[:, j])
+    for key, value in (constants or {}).items():
+        text = np.empty(n, dtype=object)
+        text[:] = value
+        out[unique(identifier(key, "f"), taken)] = text
     return out
 
 
@@ -117,9 +137,7 @@ def _column(values: list[Any]) -> np.ndarray:
     return out
 
 
-def from_json(objs: Sequence[Any], reserved: Sequence[str] = ()) -> Columns:
-    """Columns of decoded JSON messages (see the module doc); ``reserved`` names (the time
-    columns) are not used for message fields."""
+def _generic(objs: Sequence[Any], reserved: Sequence[str]) -> Columns:
     flats = [flat_message(o) for o in objs]
     keys: dict[str, None] = {}
     for f in flats:
@@ -129,4 +147,116 @@ def from_json(objs: Sequence[Any], reserved: Sequence[str] = ()) -> Columns:
     for k in keys:
         name = unique(identifier(k, "f"), taken)
         out[name] = _column([f.get(k) for f in flats])
+    return out
+
+
+# -- the same flattening, compiled for the shape of a topic's first message ------------
+# Messages of one topic nearly always share one shape. For that shape, one generated
+# function returns every leaf and a signature (every list's and object's length, the names
+# of named lists): a message whose signature differs, or that does not fit (KeyError,
+# TypeError, IndexError), is flattened by _flat; a leaf whose values change kind (a number
+# that becomes a list) sends the whole topic to _flat. The columns are the same either way.
+class _Shape:
+    def __init__(self) -> None:
+        self.leaves: list[tuple[str, str, str]] = []  # (column key, expression, kind)
+        self.sig: list[str] = []  # expressions
+        self.ok = True
+
+    def walk(self, obj: Any, prefix: str, expr: str) -> None:
+        if isinstance(obj, dict):
+            self.sig.append(f"len({expr})")
+            for k, v in obj.items():
+                self.walk(v, f"{prefix}_{k}" if prefix else str(k), f"{expr}[{str(k)!r}]")
+        elif isinstance(obj, list):
+            n = len(obj)
+            self.sig.append(f"len({expr})")
+            if n > MAX_EXPAND:
+                self.leaves.append((prefix, expr, "json"))
+            elif all(_is_number(v) for v in obj):
+                per_chamber = "chamber" in prefix
+                for i in range(n):
+                    name = element(prefix, i, 0 if per_chamber else n, chamber=per_chamber)
+                    self.leaves.append((name, f"{expr}[{i}]", "num"))
+            elif all(isinstance(v, dict) for v in obj):
+                named = all(isinstance(v.get("name"), str) for v in obj)
+                for i, v in enumerate(obj):
+                    at = f"{expr}[{i}]"
+                    if named:
+                        self.sig.append(f"{at}['name']")
+                        rest = {k: x for k, x in v.items() if k != "name"}
+                        self.walk(rest, f"{prefix}_{v['name']}", at)
+                    else:
+                        self.sig.append(f"isinstance({at}.get('name'), str)")
+                        self.walk(v, f"{prefix}_{i}", at)
+            else:  # a short list of mixed values: rare, left to _flat
+                self.ok = False
+        else:
+            self.leaves.append((prefix or "value", expr, "scalar"))
+
+    def compile(self, first: Any) -> tuple[Any, tuple] | None:
+        self.walk(first, "", "o")
+        if not self.ok or not self.leaves:
+            return None
+        vals = ", ".join(e for _, e, _ in self.leaves)
+        sig = f"({', '.join(self.sig)},)" if self.sig else "()"
+        ns: dict[str, Any] = {}
+        exec(f"def f(o):\n    return ({vals},), {sig}\n", ns)  # expressions built above
+        fn = ns["f"]
+        return fn, fn(first)[1]
+
+
+_NUMBER_KINDS = {int, float, type(None)}
+
+
+def from_json(objs: Sequence[Any], reserved: Sequence[str] = ()) -> Columns:
+    """Columns of decoded JSON messages (see the module doc); ``reserved`` names (the time
+    columns) are not used for message fields."""
+    if not objs:
+        return {}
+    shape = _Shape()
+    got = shape.compile(objs[0])
+    if got is None:
+        return _generic(objs, reserved)
+    fn, sig0 = got
+    rows: list[Any] = []
+    slow: dict[int, dict[str, Any]] = {}
+    for i, o in enumerate(objs):
+        try:
+            v, sig = fn(o)
+            if sig == sig0:
+                rows.append(v)
+                continue
+        except (KeyError, TypeError, IndexError, AttributeError):
+            pass
+        rows.append(None)
+        slow[i] = flat_message(o)
+    keys = [k for k, _, _ in shape.leaves]
+    extra: dict[str, None] = {}
+    for f in slow.values():
+        extra.update((k, None) for k in f if k not in extra)
+    for k in keys:
+        extra.pop(k, None)
+    if slow:
+        blank = (None,) * len(keys)
+        cols = list(zip(*(blank if r is None else r for r in rows), strict=True))
+        cols = [
+            [f.get(k) if (f := slow.get(i)) is not None else v for i, v in enumerate(col)]
+            for k, col in zip(keys, cols, strict=True)
+        ]
+    else:
+        cols = [list(c) for c in zip(*rows, strict=True)]
+    taken = set(reserved)
+    out: Columns = {}
+    for (k, _, kind), values in zip(shape.leaves, cols, strict=True):
+        kinds = set(map(type, values))
+        if (kind == "num" and not kinds <= _NUMBER_KINDS) or (
+            kind == "scalar" and (list in kinds or dict in kinds)
+        ):
+            return _generic(objs, reserved)  # a leaf changed kind: the general path
+        if kind == "json":
+            values = [orjson.dumps(v).decode() if isinstance(v, list) else v for v in values]
+        out[unique(identifier(k, "f"), taken)] = _column(values)
+    for k in extra:
+        name = unique(identifier(k, "f"), taken)
+        out[name] = _column([slow[i].get(k) if i in slow else None for i in range(len(objs))])
     return out

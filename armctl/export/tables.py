@@ -94,6 +94,24 @@ def channels_of(log: Any, topic: str) -> list[str]:
     return [c for c in text.split(",") if c]
 
 
+MARKER_SCHEMAS = ("armctl.Markers", "armctl/msg/Markers")
+
+
+def _strings(log: Any, plan: TablePlan) -> tuple[list[str], dict[str, str]]:
+    """The constant strings of a per-sample topic's layout: its ``names`` (split at commas)
+    and the others; a format 1 marker topic's layout is derived from its messages."""
+    lay = log.layout(plan.topic)
+    if lay is None and plan.schema in MARKER_SCHEMAS:
+        from armctl.log.topics import markers_layout
+
+        lay = markers_layout(log, plan.topic)
+    if lay is None:
+        return [], {}
+    strings = dict(lay.strings)
+    names = [n for n in strings.pop("names", "").split(",") if n]
+    return names, strings
+
+
 def _with_time(times: np.ndarray, cols: flatten.Columns, t0: int) -> flatten.Columns:
     lt = np.asarray(times, dtype=np.int64)
     out: flatten.Columns = {"log_time_ns": lt, "t_s": (lt - np.int64(t0)) / 1e9}
@@ -129,7 +147,8 @@ def read_tables(
         except InputError:  # not a per-sample topic: JSON, read below
             json_topics.append(p.topic)
             continue
-        cols = flatten.from_structured(arr, channels_of(log, p.topic))
+        names, constants = _strings(log, p)
+        cols = flatten.from_structured(arr, channels_of(log, p.topic), names, constants)
         got[p.topic] = _with_time(cols.pop("log_time_ns"), cols, t0)
     if json_topics:
         for topic, (times, objs) in log.read_json(json_topics).items():
