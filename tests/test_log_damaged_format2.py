@@ -111,16 +111,22 @@ def test_a_damaged_index_is_read_front_to_back(good: Path, tmp_path: Path) -> No
     assert all(len(t) == N for t in got.values())  # every chunk is still there
 
 
-def test_a_record_that_is_not_its_topics_record_is_left_out(tmp_path: Path) -> None:
+def _first_plain_chunk(tmp_path: Path, topic: str) -> tuple[bytearray, int]:
+    """An uncompressed log's bytes with the CRC of ``topic``'s first chunk zeroed (none, so
+    damage inside shows), and where that chunk's first Message record starts."""
     p = _write(tmp_path / "plain.mcap", compression="none")
     log = open_log(p)
-    cid = log.topics()["/pressure/command"].channel_id
+    cid = log.topics()[topic].channel_id
     ci = next(c for c in log._summary.chunk_indexes if cid in c.message_index_offsets)
     data = bytearray(p.read_bytes())
     body = ci.chunk_start_offset + 9
     data[body + 24 : body + 28] = bytes(4)  # the chunk's CRC: 0 (none)
     clen = struct.unpack_from("<I", data, body + 28)[0]
-    records = body + 32 + clen + 8  # the chunk's first Message record (uncompressed)
+    return data, body + 32 + clen + 8  # after the compression name and the records' length
+
+
+def test_a_record_that_is_not_its_topics_record_is_left_out(tmp_path: Path) -> None:
+    data, records = _first_plain_chunk(tmp_path, "/pressure/command")
     rec_len = 31 + topics.pressure_command(3).length
     data[records + 2 * rec_len + 31] ^= 0xFF  # the third record's CDR header
     bad = tmp_path / "record.mcap"
@@ -156,15 +162,8 @@ def test_fuzz_format_2_tables(good: Path, tmp_path: Path, data: st.DataObject) -
 
 
 def test_json_that_does_not_decode_is_left_out_and_counted(tmp_path: Path) -> None:
-    p = _write(tmp_path / "plain.mcap", compression="none")
-    log = open_log(p)
-    cid = log.topics()["/log"].channel_id
-    ci = next(c for c in log._summary.chunk_indexes if cid in c.message_index_offsets)
-    data = bytearray(p.read_bytes())
-    body = ci.chunk_start_offset + 9
-    data[body + 24 : body + 28] = bytes(4)  # the chunk's CRC: 0 (none)
-    clen = struct.unpack_from("<I", data, body + 28)[0]
-    first = body + 32 + clen + 8 + 31  # the first message's JSON
+    data, records = _first_plain_chunk(tmp_path, "/log")
+    first = records + 31  # the first message's JSON
     assert data[first : first + 1] == b"{"
     data[first] = ord("x")
     bad = tmp_path / "json.mcap"
