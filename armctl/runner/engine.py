@@ -118,10 +118,15 @@ def run_schedule(
     observer's bad configuration) raises :class:`InputError` after the safe state, with the
     log closed (``run_status`` exit code 2) and the backend closed: nothing moved.
     """
+    observers = tuple(observers)
     try:
         if not isinstance(log, RunLog):
             raise InputError(f"{type(log).__name__} is not a RunLog (armctl.runner.observers)",
                              field="log")
+        odd = [type(o).__name__ for o in observers if not isinstance(o, Observer)]
+        if odd:
+            raise InputError(f"not run observers (armctl.runner.observers.Observer): {odd}",
+                             field="observers")
         _check_compatible(schedule, backend, arm)
     except InputError as e:
         _close_quietly(log, backend, {"exit_code": EXIT_INVALID, "reason": f"invalid input: {e}"})
