@@ -23,6 +23,9 @@ import struct
 from pathlib import Path
 from typing import Any
 
+from armctl.log.records import MAGIC, Opcode, chunk_body, decompressor, mapped, parse, read_record
+from armctl.log.summary import check_index, is_indexed, message_index, read_summary
+
 SMALL_CHUNK_BYTES = 64 * 1024  # pymcap-cli doctor's advisory small-chunk median
 SMALL_CHUNK_MIN_COUNT = 10  # doctor looks at the median only from this many chunks
 FLOOR = SMALL_CHUNK_BYTES + 8 * 1024  # no big topic's chunk is cut below this (a margin)
@@ -86,9 +89,6 @@ class _Finished:
         from mcap.data_stream import ReadDataStream
         from mcap.records import Header
 
-        from armctl.log.records import MAGIC, Opcode, read_record
-        from armctl.log.summary import check_index, is_indexed, read_summary
-
         self.path = path
         size = path.stat().st_size
         with open(path, "rb") as f:
@@ -113,15 +113,6 @@ def _rewrite(log: _Finished, f: Any, chunk_size: int, compression: str) -> None:
     import numpy as np
 
     from armctl.log.mcap_file import McapFileWriter
-    from armctl.log.records import (
-        Opcode,
-        chunk_body,
-        decompressor,
-        mapped,
-        parse,
-        read_record,
-    )
-    from armctl.log.summary import message_index
 
     summary = log.summary
     w = McapFileWriter(

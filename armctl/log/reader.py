@@ -36,8 +36,9 @@ import orjson
 
 from armctl.errors import InputError
 from armctl.log import summary as sm
+from armctl.log.indexed import indexed_messages
 from armctl.log.json_reads import Decoded, decode_topics, loads, loads_many, no_gc
-from armctl.log.records import MAGIC, Attachment, Message, TopicInfo, err
+from armctl.log.records import MAGIC, Attachment, Message, TopicInfo, attachment_of, err
 from armctl.log.stream_scan import Scan, StreamWalker, scan
 
 if TYPE_CHECKING:
@@ -265,8 +266,6 @@ class Log:
 
     def attachments(self) -> list[Attachment]:
         """Attachments with their data."""
-        from armctl.log.records import attachment_of
-
         read = self._seeking(lambda r: [attachment_of(a) for a in r.iter_attachments()])
         got = self._indexed_call("attachment index", read)
         if got is not None:
@@ -281,8 +280,6 @@ class Log:
     def iter_raw(self, topics: Iterable[str] | str | None = None) -> Iterator[Message]:
         """Undecoded messages (log-time order if indexed, else file order). Stops cleanly at
         the first unreadable record, setting ``truncated`` and ``error``."""
-        from armctl.log.indexed import indexed_messages
-
         wanted = {topics} if isinstance(topics, str) else (None if topics is None else set(topics))
         try:
             if self._indexed:

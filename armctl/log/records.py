@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import mmap
 import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -140,8 +141,6 @@ def err(e: BaseException) -> str:
 def mapped(f: Any) -> Iterator[Any]:
     """The file memory-mapped (seek and read as a file), or the file itself where it cannot
     be mapped (empty, a pipe): many small seeks and reads then cost no system call."""
-    import mmap
-
     try:
         m = mmap.mmap(f.fileno(), 0, access=mmap.ACCESS_READ)
     except (OSError, ValueError, AttributeError, io.UnsupportedOperation):
