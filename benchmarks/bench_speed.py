@@ -13,9 +13,9 @@ per-sample topics) and as format 1 (JSON, the predictions as format 1 held them:
 format1_predictions.py) for ``--before``, which may not read format 2; the sizes of both are
 printed. ``--before`` is a git revision (extracted with ``git archive`` into a temporary
 folder, its C extensions built in place as ``pip install`` builds them) or a folder holding
-such a tree (e.g. ``git worktree add /tmp/before 39d8a2b``). Then every command runs as a subprocess (start-up included), once
-with the ``--before`` tree on the format-1 log and once with this working tree on the
-format-2 log, alternating, best of ``--repeat``:
+such a tree (e.g. ``git worktree add /tmp/before 39d8a2b``). Then every command runs as a
+subprocess (start-up included), once with the ``--before`` tree on the format-1 log and once
+with this working tree on the format-2 log, alternating, best of ``--repeat``:
 
     armctl replay LOG --predict-only --arm ARM --out X --json       samples/s
     armctl analyze LOG --json                                       samples/s
@@ -60,13 +60,14 @@ def run_log(path: Path, minutes: float, fmt: int = 2) -> int:
     """Write the benchmark log (see the module docstring); returns its sample count.
     ``fmt``: the log format, 2 (binary pressure topics, what a run writes now) or 1 (JSON
     pressure topics, what an older tree can read): the same run either way."""
+    from armctl.log.topics import markers
     from armctl.log.writer import LogWriter
     from armctl.model import load_arm
     from armctl.predict import Predictor
     from armctl.protocol.compiler import compile_protocol
     from armctl.protocol.loader import load_protocol
     from armctl.runner.publish import Publisher
-    from armctl.sim.tracker import MARKERS_TOPIC, markers_message
+    from armctl.sim.tracker import MARKERS_TOPIC, SOURCE, markers_record
     from armctl.sim.truearm import load_true_arm
 
     arm = load_arm(None)
@@ -117,7 +118,12 @@ def run_log(path: Path, minutes: float, fmt: int = 2) -> int:
             w.register(tp, sc, metadata=names if tp.startswith("/pressure") else None)
     lay_c, lay_m = pub.binary["/pressure/command"], pub.binary["/pressure/measured"]
     zeros = [0] * sched.n_channels
-    w.register(MARKERS_TOPIC, "armctl.Markers")
+    ta = load_true_arm(None)
+    lay_mk = markers(list(ta.names), SOURCE)
+    if fmt == 2:
+        w.register_layout(MARKERS_TOPIC, lay_mk)
+    else:
+        w.register(MARKERS_TOPIC, "armctl.Markers")
     w.attach("arm/default_arm.yaml", arm.source_text.encode(), "application/yaml")
     w.metadata(
         "run",
@@ -131,7 +137,6 @@ def run_log(path: Path, minutes: float, fmt: int = 2) -> int:
             "backend": "fake",
         },
     )
-    ta = load_true_arm(None)
     seg_at = {a: (si, m) for a, si, m in starts}
     pred = Predictor(arm)
     batch = 8192
@@ -173,12 +178,10 @@ def run_log(path: Path, minutes: float, fmt: int = 2) -> int:
             row = items[off[r] : off[r + 1]]
             for tp, data, t, _ in row if fmt == 2 else as_format1(row, pred):
                 w.write_encoded(tp, data, t)
-            if i % 2 == 0:
-                w.write(
-                    MARKERS_TOPIC,
-                    markers_message(i, int(mono[i]), "fake-tracker", ta.names, mk[r]),
-                    wall,
-                )
+            if i % 2 == 0 and fmt == 2:
+                w.write_encoded(MARKERS_TOPIC, markers_record(lay_mk, i, int(mono[i]), mk[r]), wall)
+            elif i % 2 == 0:
+                w.write(MARKERS_TOPIC, _format1_markers(i, int(mono[i]), ta.names, mk[r]), wall)
     if fmt == 2:
         pub.write_final(
             n, int(mono[-1]) + 10**7, int(walls[-1]) + 10**7, np.zeros(sched.n_channels)
@@ -191,6 +194,17 @@ def run_log(path: Path, minutes: float, fmt: int = 2) -> int:
         )
     w.close({"exit_code": "0", "reason": "done"})
     return n
+
+
+def _format1_markers(sample: int, t_mono_ns: int, names: list[str], pos: np.ndarray) -> dict:
+    """The fake tracker's ``armctl.Markers`` JSON message of format 1 (unseen ones left out)."""
+    seen = [(n, p) for n, p in zip(names, pos, strict=True) if np.isfinite(p).all()]
+    return {
+        "sample": sample,
+        "t_mono_ns": t_mono_ns,
+        "source": "fake-tracker",
+        "markers": [{"name": n, "position_mm": [float(v) for v in p]} for n, p in seen],
+    }
 
 
 def _tree(before: str, tmp: Path) -> Path:

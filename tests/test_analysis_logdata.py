@@ -82,6 +82,14 @@ def test_a_format_2_run_reads_as_the_ros2_decoder_reads_it(format2_run: Path) ->
     for k in range(n_seg):
         ends = [(d.sample, d.t_mono_ns, list(d.end_mm[3 * k : 3 * k + 3]), t) for t, d in states]
         _same(data.predicted_ends[f"s{k + 1}_end"], _first_of_each(ends))
+    marks = _decoded(format2_run, "/markers/measured")
+    names = marks[0][1].names.split(",")
+    assert sorted(data.markers) == sorted(names) and "tip" in names
+    for i, name in enumerate(names):
+        rows = [
+            (d.sample, d.t_mono_ns, list(d.position_mm[3 * i : 3 * i + 3]), t) for t, d in marks
+        ]
+        _same(data.markers[name], _first_of_each(rows))
     assert data.n_channels == 6 and data.rate_hz == 100.0 and data.complete_run
     assert len(data.captures) == 4 and not data.notes
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from armctl.errors import InputError
+from armctl.log import topics
 from armctl.sim.tracker import make_tracker
 from armctl.sim.truearm import DEFAULT_TRUE_ARM, load_true_arm
 
@@ -86,15 +87,17 @@ def test_make_tracker_kinds() -> None:
 
 
 class _Log:
+    """Keeps what the tracker writes: its binary topic's layout and messages."""
+
     def __init__(self) -> None:
-        self.msgs: list[tuple[str, dict, int]] = []
-        self.topics: dict[str, str] = {}
+        self.msgs: list[tuple[str, bytes, int]] = []
+        self.topics: dict[str, object] = {}
 
-    def register(self, topic, schema, metadata=None):  # noqa: ANN001
-        self.topics[topic] = schema
+    def register_layout(self, topic, layout, metadata=None):  # noqa: ANN001
+        self.topics[topic] = layout
 
-    def write(self, topic, obj, t):  # noqa: ANN001
-        self.msgs.append((topic, obj, t))
+    def write_encoded(self, topic, data, t):  # noqa: ANN001
+        self.msgs.append((topic, data, t))
 
 
 def test_tracker_observer_rate_and_positions(tmp_path: Path) -> None:
@@ -111,12 +114,16 @@ def test_tracker_observer_rate_and_positions(tmp_path: Path) -> None:
     for k in range(100):  # one second at 100 Hz
         tr.on_sample(k * 10_000_000, k, p, p)
     tr.stop()
-    assert log.topics == {"/markers/measured": "armctl.Markers"}
+    lay = log.topics["/markers/measured"]
+    assert list(log.topics) == ["/markers/measured"] and lay.name == "armctl/msg/Markers"
     assert tr.fault() is None
     assert len(log.msgs) == 25  # 25 Hz over 1 s
     tip = tr.true_arm.arm.forward_pressures(p).tip_mm
-    m = log.msgs[3][1]
+    m = lay.unpack(log.msgs[3][1])[0]
     assert m["sample"] == 12 and m["t_mono_ns"] == 120_000_000
-    got = {x["name"]: x["position_mm"] for x in m["markers"]}
-    np.testing.assert_allclose(got["tip"], tip, atol=1e-9)
+    names = topics.marker_names(lay)
+    assert names == list(tr.true_arm.names) and lay.strings["source"] == "fake-tracker"
+    got = m["position_mm"].reshape(-1, 3)[names.index("tip")]
+    np.testing.assert_allclose(got, tip, atol=1e-9)
+    assert np.isnan(m["residual_px"]).all()
     assert log.msgs[3][2] == 10**18 + 120_000_000  # log time = wall clock of the sample

@@ -90,8 +90,11 @@ def test_the_tracker_losing_the_tip_mid_loop_ends_in_the_safe_state(tmp_path):
     assert "lost the tip" in d["reason"]
     log, topics = assert_safe_end(out, 1)
     assert "lost the tip" in log.metadata()["run_status"]["reason"]
-    markers = [o for _, o in topics["/markers/measured"]]
-    assert any("tip" not in [m["name"] for m in o["markers"]] for o in markers)
+    from armctl.log.topics import marker_names, markers_layout
+
+    tip = marker_names(markers_layout(log)).index("tip")
+    seen = ~np.isnan(log.table("/markers/measured")["position_mm"][:, 3 * tip])
+    assert seen[0] and not seen.all()  # seen, then lost (NaN: not seen)
 
 
 def test_the_iteration_limit_is_exit_1_with_the_best_point(tmp_path):

@@ -286,10 +286,10 @@ def test_the_identification_protocol_runs_on_every_fixture(name: str, tmp_path: 
     ta = load_true_arm(true)
     # the logged markers are the fixture's true arm at the logged pressures (plus its noise)
     meas = {o["sample"]: np.array(o["kpa"], float) for _, o in topics["/pressure/measured"]}
-    marks = [o for _, o in topics["/markers/measured"]]
+    marks = log.table("/markers/measured")
     assert len(marks) > 20
     sd = ta.config.tracker.noise_sd_mm
     for m in marks[:: max(1, len(marks) // 20)]:
-        want = ta.positions(meas[m["sample"]])
-        got = np.array([x["position_mm"] for x in m["markers"]])
+        want = ta.positions(meas[int(m["sample"])])
+        got = m["position_mm"].reshape(-1, 3)
         assert np.abs(got - want).max() < 6 * sd + 1e-3

@@ -46,6 +46,14 @@ class RunLog(Protocol):
         self, topic: str, obj: Any, log_time_ns: int, publish_time_ns: int | None = None
     ) -> None: ...
 
+    def register_layout(
+        self, topic: str, layout: Any, metadata: dict[str, str] | None = None
+    ) -> int: ...  # a binary topic (armctl.log.cdr.Layout), log format 2
+
+    def write_encoded(
+        self, topic: str, data: bytes, log_time_ns: int, publish_time_ns: int | None = None
+    ) -> None: ...
+
     def attach(
         self, name: str, data: bytes, media_type: str, log_time_ns: int | None = None
     ) -> None: ...

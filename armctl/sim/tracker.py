@@ -3,8 +3,8 @@
 ``on_sample`` runs on the runner's log thread with every sample's MEASURED pressures; at the
 tracker rate (``tracker.rate_hz`` of the true-arm file, default 50 Hz) it computes the true
 arm's marker positions (each segment end and the tip), adds the tracker noise and writes one
-``armctl.Markers`` message. Marker times are the sample's host monotonic time, so analysis
-lines markers up with samples exactly.
+``armctl/msg/Markers`` message (a fixed-size CDR record, log format 2). Marker times are the
+sample's host monotonic time, so analysis lines markers up with samples exactly.
 """
 
 from __future__ import annotations
@@ -22,21 +22,18 @@ MARKERS_TOPIC = "/markers/measured"
 TRACKER_KINDS = ("none", "fake")
 
 
-def markers_message(
-    sample: int, t_mono_ns: int, source: str, names: list[str], pos: np.ndarray
-) -> dict[str, Any]:
-    """One ``armctl.Markers`` object; ``pos`` is (n_markers, 3) mm (NaN rows are left out)."""
-    markers = [
-        {"name": n, "position_mm": [float(v) for v in p]}
-        for n, p in zip(names, pos, strict=True)
-        if np.isfinite(p).all()
-    ]
-    return {
-        "sample": int(sample),
-        "t_mono_ns": int(t_mono_ns),
-        "source": source,
-        "markers": markers,
-    }
+SOURCE = "fake-tracker"
+
+
+def markers_record(layout: Any, sample: int, t_mono_ns: int, pos: np.ndarray) -> bytes:
+    """One ``armctl/msg/Markers`` message (log format 2, :func:`armctl.log.topics.markers`)
+    of ``layout``; ``pos`` is (n_markers, 3) mm, a row with a NaN is a marker not seen (all
+    NaN); no reprojection residual (NaN)."""
+    p = np.array(pos, dtype=float).reshape(-1, 3)
+    p[~np.isfinite(p).all(axis=1)] = np.nan
+    return layout.pack(
+        sample=int(sample), t_mono_ns=int(t_mono_ns), position_mm=p.reshape(-1), residual_px=np.nan
+    )
 
 
 class FakeTracker:
@@ -57,6 +54,7 @@ class FakeTracker:
         self.n_written = 0
         self._t0_ns: int | None = None
         self.listeners: list[Callable[[int, int, list[str], np.ndarray], None]] = []
+        self._layout: Any = None
 
     def add_listener(self, fn: Callable[[int, int, list[str], np.ndarray], None]) -> None:
         """Call ``fn(t_mono_ns, sample, names, positions (n_markers, 3) mm, NaN = not seen)``
@@ -73,7 +71,10 @@ class FakeTracker:
             "noise_sd_mm": f"{self.true_arm.config.tracker.noise_sd_mm:g}",
             "markers": ",".join(self.true_arm.names),
         }
-        ctx.log.register(MARKERS_TOPIC, "armctl.Markers", metadata=meta)
+        from armctl.log.topics import markers
+
+        self._layout = markers(list(self.true_arm.names), SOURCE)
+        ctx.log.register_layout(MARKERS_TOPIC, self._layout, metadata=meta)
 
     def on_capture(self, mono_ns: int, sample: int, label: str, tags: dict[str, Any]) -> None:
         return None  # the tracker films continuously; captures need nothing extra
@@ -100,8 +101,8 @@ class FakeTracker:
                 lose = self.true_arm.config.tracker.lose_tip_after_s
                 if lose is not None and mono_ns - (self._t0_ns or mono_ns) >= lose * 1e9:
                     pos[-1] = np.nan  # fault injection: the tip marker is no longer seen
-                msg = markers_message(sample, mono_ns, "fake-tracker", self.true_arm.names, pos)
-                self._ctx.log.write(MARKERS_TOPIC, msg, self._ctx.clock.wall_ns(mono_ns))
+                msg = markers_record(self._layout, sample, mono_ns, pos)
+                self._ctx.log.write_encoded(MARKERS_TOPIC, msg, self._ctx.clock.wall_ns(mono_ns))
                 self.n_written += 1
                 for fn in self.listeners:
                     fn(mono_ns, sample, self.true_arm.names, pos)
