@@ -233,3 +233,15 @@ def test_no_capability_probes_left_where_the_issue_named_them():
                                        "set_sample_period")
         ]
         assert not probes, (rel, probes)
+
+
+def test_a_non_observer_is_refused_before_anything_moves(tmp_path):
+    from armctl.log.reader import open_log
+    from armctl.runner.engine import run_schedule
+
+    backend = create_backend("fake")
+    with pytest.raises(InputError, match="not run observers.*object"):
+        run_schedule(_schedule(), backend, arm=None, log=LogWriter(tmp_path / "x.mcap"),
+                     observers=[Recorder(), object()], install_signals=False)
+    assert open_log(tmp_path / "x.mcap").metadata()["run_status"]["exit_code"] == "2"
+    assert backend.exchanges == 0
