@@ -187,5 +187,10 @@ def test_status_lines_of_warnings_and_the_exit():
         "settle_timeout: not settled in 1 s", "warning", "event:settle_timeout")
     assert status_of("/run/event", b'{"event":"start","level":"info","message":"x"}') is None
     assert status_of("/pressure/measured", b"\x00\x01\x00\x00") is None
+    cam = b'{"level":3,"message":"previews dropped","name":"armctl.cameras"}'
+    assert status_of("/log", cam) == (
+        "armctl.cameras: previews dropped", "warning", "log:armctl.cameras")
+    runner = b'{"level":4,"message":"interlock","name":"armctl.runner"}'
+    assert status_of("/log", runner) is None  # the same as its /run/event message
     assert exit_status({"exit_code": "130", "reason": "SIGINT"}) == (
         "run ended: exit 130 (SIGINT)", "error", "exit")

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from armctl.errors import InputError
+from armctl.runner.signals import RunInterrupted, SignalGuard
 
 MIN_RATE, MAX_RATE = 0.1, 10.0  # the same speed range as ``replay --rate``
 SUBSCRIBE_GRACE_S = 0.2  # after the first subscription, before the first message
@@ -92,8 +93,6 @@ def play(
     once the channels are advertised, before the first message (e.g. until a viewer
     subscribed: :meth:`LiveServer.wait_for_subscriber`); interruptible by the signals.
     ``url``: where it is served, for the report."""
-    from armctl.runner.signals import RunInterrupted, SignalGuard
-
     rate = check_rate(rate)
     first = log.start_ns
     lo = None if first is None or start_s is None else first + int(start_s * 1e9)

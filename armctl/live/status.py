@@ -3,7 +3,8 @@ protocol's step changes, captures, warnings and errors, and the exit status.
 
 Built from the log's own messages as they are written (:class:`armctl.live.server.LiveServer`
 sees every one): ``/protocol/step``, ``/protocol/capture``, ``/run/event`` (warning and error
-levels) and the log's closing ``run_status``.
+levels), ``/log`` lines at warning and above from other parts than the runner (cameras: the
+runner's own are its ``/run/event`` messages) and the log's closing ``run_status``.
 """
 
 from __future__ import annotations
@@ -12,9 +13,13 @@ from typing import Any
 
 import orjson
 
+from armctl.log.foxglove import LOG_LEVELS
+
 INFO, WARNING, ERROR = "info", "warning", "error"
 #: the topics whose messages become status lines (JSON topics of armctl.runner.publish)
-STATUS_TOPICS = frozenset({"/protocol/step", "/protocol/capture", "/run/event"})
+STATUS_TOPICS = frozenset({"/protocol/step", "/protocol/capture", "/run/event", "/log"})
+_FX_WARNING, _FX_ERROR = LOG_LEVELS["WARNING"], LOG_LEVELS["ERROR"]  # foxglove.Log levels
+RUNNER_LOG_NAME = "armctl.runner"  # its /log lines repeat its /run/event messages
 
 
 def status_of(topic: str, data: bytes) -> tuple[str, str, str] | None:
@@ -38,6 +43,13 @@ def status_of(topic: str, data: bytes) -> tuple[str, str, str] | None:
             INFO,
             "capture",
         )
+    if topic == "/log":
+        lvl = msg.get("level")
+        if not isinstance(lvl, int) or lvl < _FX_WARNING or msg.get("name") == RUNNER_LOG_NAME:
+            return None
+        who = msg.get("name") or "armctl"
+        return (f"{who}: {msg.get('message')}", WARNING if lvl < _FX_ERROR else ERROR,
+                f"log:{who}")
     if topic == "/run/event" and msg.get("level") in (WARNING, ERROR):
         return (
             f"{msg.get('event')}: {msg.get('message')}",
