@@ -1,6 +1,7 @@
 """The run log: one MCAP file per run, JSON messages with jsonschema schemas.
 
     w = LogWriter("runs/x.mcap")                        # creates parent folders
+    w.add_sink(sink)                                    # a LogSink sees it all (armctl.live)
     w.register("/pressure/command", "armctl.PressureCommand")
     w.write("/pressure/command", {...}, log_time_ns=t)  # thread-safe
     w.attach("protocol.yaml", text.encode(), "application/yaml")
