@@ -17,7 +17,11 @@ from typing import Any
 
 import numpy as np
 
+from armctl.analysis.identify_data import MIN_GROUPS, captures_from_log
+from armctl.analysis.marker_lengths import solve_lengths_batch
+from armctl.analysis.trial_windows import Window, marker_run
 from armctl.errors import InputError
+from armctl.model import load_arm
 
 
 def _chamber_index(name: str) -> tuple[int, int] | None:
@@ -35,8 +39,6 @@ def ident_from_log(
     """Identification data from a log's markers. Returns (IdentRecord, warnings). ``log``:
     the log already opened and not read yet (see :func:`armctl.analysis.logdata.load_run`)."""
     from armctl.analysis.calibration_fit import IdentRecord
-    from armctl.analysis.marker_lengths import solve_lengths_batch
-    from armctl.analysis.trial_windows import Window, marker_run
 
     # the commands, steps, captures and markers: the measured pressures play no part
     mr = marker_run(
@@ -163,7 +165,6 @@ def calibrate(
         read_lengths_csv,
         write_lengths_csv,
     )
-    from armctl.model import load_arm
     from armctl.outputs import PLOT_SUFFIXES, check_output, write_output
 
     # every output is checked before any work (a bad --plot must not fail after -o is written)
@@ -314,7 +315,6 @@ def _calibrate_markers(
     group is worse than with the base arm, unless ``force``."""
     from armctl.analysis.calibration_fit import arm_yaml
     from armctl.analysis.identify import header_for, identify, plot_identification, spec_dict
-    from armctl.analysis.identify_data import MIN_GROUPS, captures_from_log
     from armctl.outputs import write_output
 
     caps, warnings = captures_from_log(src, base, window_s=window_s, log=log, min_groups=MIN_GROUPS)

@@ -25,6 +25,7 @@ import numpy as np
 
 from armctl.analysis.csv_table import CsvRow, CsvTable
 from armctl.errors import InputError
+from armctl.model.calibration import Curve
 
 LENGTHS_COLUMNS = ("segment", "chamber", "pressure_kpa", "l1_mm", "l2_mm", "l3_mm")
 
@@ -252,8 +253,6 @@ def plot_fits(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from armctl.model.calibration import Curve
 
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.5, 4.0), dpi=110)
     colors: dict[int, str] = {}

@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 
+from armctl.analysis.location_error import group_key, group_name, group_stats, trials_from_arrays
+from armctl.analysis.trial_windows import assign_chambers, run_windows
 from armctl.errors import InputError
 
 __all__ = ["BUILTIN", "TIE_MM", "compare_arms"]
@@ -104,14 +106,7 @@ def compare_arms(
 ) -> dict[str, Any]:
     """Every arm's location error on one log, per capture group (see the module doc)."""
     from armctl.analysis.analyze import TIP_MARKER, _marker_error
-    from armctl.analysis.location_error import (
-        group_key,
-        group_name,
-        group_stats,
-        trials_from_arrays,
-    )
     from armctl.analysis.logdata import load_run
-    from armctl.analysis.trial_windows import assign_chambers, run_windows
 
     t0 = time.perf_counter()
     if not (np.isfinite(window_s) and window_s > 0):

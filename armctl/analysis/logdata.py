@@ -11,6 +11,7 @@ Never modifies the log. A truncated or corrupt log yields what could be read, wi
 
 from __future__ import annotations
 
+import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -19,7 +20,7 @@ import numpy as np
 
 from armctl.errors import InputError
 from armctl.log import shapes
-from armctl.log.topics import SOURCE
+from armctl.log.topics import SOURCE, marker_names, markers_layout
 
 TOPIC_COMMAND = "/pressure/command"
 TOPIC_MEASURED = "/pressure/measured"
@@ -257,8 +258,6 @@ def _states(rd: _Reading, want_ends: bool) -> tuple[Series, dict[str, Series]]:
 def _markers(rd: _Reading) -> dict[str, Series]:
     """Marker name -> positions (NaN where not seen), the names those of the topic's layout
     (:func:`armctl.log.topics.markers_layout`)."""
-    from armctl.log.topics import marker_names, markers_layout
-
     lay = markers_layout(rd.log)
     tb, rows = rd.table(TOPIC_MARKERS)
     s, t, pos, lt = _columns(tb, "position_mm", None if rows.all() else rows)
@@ -297,8 +296,6 @@ def _rate(run: dict[str, str], cmd: Series, path: str | Path) -> float:
 
 
 def sha256_of(path: str | Path) -> str:
-    import hashlib
-
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for block in iter(lambda: f.read(1 << 20), b""):

@@ -22,6 +22,9 @@ from typing import Any
 
 import numpy as np
 
+from armctl.analysis.marker_lengths import segment_marker_names
+from armctl.errors import InputError
+
 LEVEL_DECIMALS = 3  # commanded levels are grouped to 0.001 kPa
 
 
@@ -248,8 +251,6 @@ def marker_run(
     InputError saying what they are ``need``-ed for), the capture windows at the tracker's
     rate."""
     from armctl.analysis.logdata import load_run
-    from armctl.analysis.marker_lengths import segment_marker_names
-    from armctl.errors import InputError
 
     data, opened = load_run(path, want_state=False, want_measured=want_measured, log=log)
     warnings = list(data.notes)

@@ -14,6 +14,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+from armctl.errors import InputError
+
 #: (field, SQLite type, meaning): the columns ``--where`` and ``--sort`` may name
 FIELDS: tuple[tuple[str, str, str], ...] = (
     ("name", "TEXT", "file name without .mcap"),
@@ -63,7 +65,6 @@ def _int(text: str | None) -> int | None:
 
 def read_row(path: Path) -> dict[str, Any]:
     """One log's row (every field of :data:`FIELDS`); never raises for a bad file."""
-    from armctl.errors import InputError
     from armctl.log.reader import open_log
 
     st = path.stat()

@@ -17,6 +17,8 @@ from typing import Any
 
 import numpy as np
 
+from armctl.model import Arm, ArmConfig
+
 #: prior scale per parameter kind: a change of this size costs as much as 1 mm of residual
 PRIOR_MM = {"dead_length_mm": 3.0, "chamber_offset_mm": 1.0}
 
@@ -29,8 +31,6 @@ def _params(arm: Any) -> tuple[list[tuple[int, str]], np.ndarray]:
 
 def arm_with(arm: Any, keys: list[tuple[int, str]], values: np.ndarray) -> Any:
     """A copy of ``arm`` with the given segment parameters replaced."""
-    from armctl.model import Arm, ArmConfig
-
     cfg = arm.config.model_dump(mode="json")
     for (i, k), v in zip(keys, values, strict=True):
         cfg["segments"][i][k] = float(v)

@@ -26,7 +26,19 @@ import numpy as np
 from armctl.control.loop import LoopOutcome, LoopSettings, TipLoop
 from armctl.errors import EXIT_OK, InputError
 from armctl.runner.observers import MarkerSource
-from armctl.runner.session import LiveServer, RunSession, release, rig_file
+from armctl.runner.session import (
+    LiveServer,
+    RunSession,
+    check_out,
+    check_time_scale,
+    make_run_observers,
+    release,
+    rig_file,
+)
+from armctl.runner.setup import default_out_path
+from armctl.trackers import check_kind
+from armctl.trackers import make_tracker as make_run_tracker
+from armctl.version import __version__
 
 DEFAULT_RATE_HZ = 100.0
 DEFAULT_MAX_PRESSURE_KPA = 100.0  # interlock on measured pressure (as for protocols)
@@ -158,9 +170,6 @@ def make_tracker(kind: str, true_arm: Any, time_scale: float) -> Any:
     """The live marker tracker: an observer with ``add_listener`` (InputError if none). The
     fake tracker's rate follows ``time_scale`` (it films the sped-up simulated arm); the
     stereo one needs cameras and a stereo file (:func:`make_observers`)."""
-    from armctl.trackers import check_kind
-    from armctl.trackers import make_tracker as make_run_tracker
-
     k = check_kind(kind)
     if k == "none":
         raise InputError("goto needs a live marker tracker (--tracker fake|stereo)",
@@ -200,8 +209,6 @@ def camera_setup(opts: GotoOptions) -> Any:
 def make_observers(opts: GotoOptions, time_scale: float, cameras: Any) -> tuple[list[Any], Any]:
     """(the run's observers before the loop, the tracker among them). The stereo tracker
     comes with its camera observer (as in ``armctl run``: :mod:`armctl.runner.session`)."""
-    from armctl.trackers import check_kind
-
     k = check_kind(opts.tracker)
     if k != "stereo":
         if cameras.enabled or opts.stereo is not None:
@@ -209,8 +216,6 @@ def make_observers(opts: GotoOptions, time_scale: float, cameras: Any) -> tuple[
                              field="--cameras" if cameras.enabled else "--stereo")
         tracker = make_tracker(k, opts.true_arm, time_scale)
         return [tracker], tracker
-    from armctl.runner.session import make_run_observers
-
     observers = make_run_observers(cameras, k, true_arm=opts.true_arm, stereo=opts.stereo)
     return observers, next(o for o in observers if isinstance(o, MarkerSource))
 
@@ -272,8 +277,6 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
     from armctl.hal.rig import load_rig
     from armctl.outputs import check_output
     from armctl.protocol.schedule import Schedule, Segment
-    from armctl.runner.session import check_out, check_time_scale
-    from armctl.runner.setup import default_out_path
 
     target = validate_target(target_mm)
     _number(opts.tolerance_mm, "--tolerance-mm", 0.0)
@@ -341,8 +344,6 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
 
 def run_prepared(prep: Prepared, live: LiveServer | None = None) -> GotoResult:
     """Run a prepared goto (the safe state is the runner's) and report."""
-    from armctl.version import __version__
-
     opts = prep.opts
     with RunSession(prep.out, given=opts.out is not None, force=opts.force,
                     backend=prep.backend, observers=prep.observers, live=live) as session:

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from armctl.control.loop import LoopSettings, TipLoop
 from armctl.errors import InputError
 from armctl.runner.observers import MarkerSource
 
@@ -121,8 +122,6 @@ def attach_loops(compiled: Any, observers: list[Any], time_scale: float) -> list
     """Give every ``goto`` segment of ``compiled.schedule`` its live TipLoop (replacing the
     schedule); returns the loops (observers to add after the tracker). InputError when the
     run has no live tracker."""
-    from armctl.control.loop import LoopSettings, TipLoop
-
     sch = compiled.schedule
     if not any(s.kind == "goto" for s in sch.segments):
         return []

@@ -25,6 +25,7 @@ import math
 from collections.abc import Iterable
 from typing import Any
 
+from armctl.log import shapes
 from armctl.log.cdr import Field, Layout
 
 #: ``channel_faults`` bits (the board's channel flags, armctl.wire.protocol CF_*)
@@ -188,8 +189,6 @@ def fault_names(masks: Iterable[int]) -> list[str]:
 
 # -- format 1: the same columns from JSON messages (the one general orjson path) ----------
 def _format1_rows(objs: list, layout: Layout, n: int, measured: bool) -> list[tuple]:
-    from armctl.log import shapes
-
     rows = []
     for o in objs:
         try:
@@ -213,8 +212,6 @@ def _format1_state(o: Any, n_seg: int) -> dict[str, Any]:
     """The columns of one format-1 ``armctl.ArmState`` (BadShape when it has another
     shape). A state without its prediction (null tip) has ``ok`` false; one without its
     segments has NaN in their columns."""
-    from armctl.log import shapes
-
     o = shapes.mapping(o, "ArmState")
     source = SOURCE.get(o.get("source"))  # type: ignore[arg-type]
     if source is None:
@@ -261,8 +258,6 @@ _SEGMENT_KEYS = {  # a format-1 segment's keys -> ArmState columns of that name,
 
 def _format1_pose(o: Any, n_seg: int) -> dict[str, Any]:
     """The columns of one format-1 ``foxglove.PoseInFrame``."""
-    from armctl.log import shapes
-
     o = shapes.mapping(o, "PoseInFrame")
     ts = shapes.mapping(o.get("timestamp"), "timestamp")
     pose = shapes.mapping(o.get("pose"), "pose")
@@ -338,7 +333,6 @@ def _format1_dicts(log: object, topic: str, schema_name: str):  # noqa: ANN201 -
     (absent columns NaN: a state without its prediction)."""
     import numpy as np
 
-    from armctl.log import shapes
     from armctl.log.columns import table_dtype
 
     times, objs = log.read_json([topic])[topic]  # type: ignore[attr-defined]
@@ -393,7 +387,6 @@ def _format1_markers(log: object, topic: str):  # noqa: ANN201 - ndarray
     as null) is NaN in that row."""
     import numpy as np
 
-    from armctl.log import shapes
     from armctl.log.columns import table_dtype
 
     times, objs = log.read_json([topic])[topic]  # type: ignore[attr-defined]

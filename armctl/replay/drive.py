@@ -34,6 +34,10 @@ from typing import Any
 import numpy as np
 
 from armctl.errors import InputError
+from armctl.hal.base import Paced
+from armctl.replay.schedule import Recorded, schedule_from_recorded
+from armctl.runner.setup import backend_options, default_tracker, free_out_path
+from armctl.trackers import make_tracker
 
 RATE_MIN, RATE_MAX = 0.1, 10.0
 
@@ -109,8 +113,6 @@ def recorded_time_scale(data: Any) -> float:
 
 
 def _recorded(data: Any) -> Any:
-    from armctl.replay.schedule import Recorded
-
     steps = [s for s in data.steps if int(s.get("step_index", 0)) >= 0]
     return Recorded(
         sample=data.command.sample,
@@ -171,7 +173,6 @@ def plan_replay(
     envelope (:func:`check_envelope`) needs the backend and the arm besides."""
     from armctl.analysis.logdata import load_run, sha256_of, skipped_summary
     from armctl.hal.rig import load_rig
-    from armctl.replay.schedule import schedule_from_recorded
 
     speed = check_rate(rate)
     if loop < 1:
@@ -312,8 +313,6 @@ def check_envelope(plan: dict[str, Any], backend: str, arm: Any) -> None:
 def check_pacing(be: Any, plan: dict[str, Any]) -> None:
     """A paced backend (serial) must fit one exchange in the replay's sample period: checked
     here, before any file exists, as the runner would at its first sample."""
-    from armctl.hal.base import Paced
-
     if isinstance(be, Paced):
         be.set_sample_period(1.0 / float(plan["schedule"].rate_hz))
 
@@ -457,8 +456,6 @@ def replay_log(
     from armctl.hal.registry import backend_class, create_backend
     from armctl.outputs import check_output
     from armctl.runner.session import RunSession
-    from armctl.runner.setup import backend_options, default_tracker, free_out_path
-    from armctl.trackers import make_tracker
 
     src = Path(src)
     if out is not None:

@@ -11,11 +11,15 @@ Backbone (``/prediction/backbone``) and ``/tf`` are written at most at ``visual_
 from __future__ import annotations
 
 import time
+from collections import deque
+from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import orjson
+
+from armctl.errors import InputError
 
 PREDICTION_PREFIXES = ("/prediction/", "/tf")
 BATCH = 8192
@@ -73,9 +77,6 @@ class _Rows:
         behind, so that neither waits for the other or for the compression. ``first_job()`` is
         the writing thread's first job (the copy of the recorded chunks, while the first
         batch is predicted). Returns the rows."""
-        from collections import deque
-        from concurrent.futures import Future, ThreadPoolExecutor
-
         from armctl.log.framing import frame
 
         seq: dict[str, list[int]] = {}
@@ -216,8 +217,6 @@ def predict_only(
 ) -> dict[str, Any]:
     """Write ``out``: the source log with every prediction recomputed by ``arm``.
     ``source_sha256``: the source's, when known (else hashed in a thread meanwhile)."""
-    from concurrent.futures import ThreadPoolExecutor
-
     from armctl.analysis.logdata import sha256_of
     from armctl.log.reader import no_gc
 
@@ -238,7 +237,6 @@ def _predict_only(
     sha: Any = None,
 ) -> dict[str, Any]:
     from armctl.analysis.logdata import load_run, skipped_summary
-    from armctl.errors import InputError
     from armctl.log.writer import LogWriter
     from armctl.predict import PREDICTION_TOPICS, VISUAL_RATE_HZ, Predictor
 

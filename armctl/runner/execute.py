@@ -24,6 +24,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from armctl.errors import InputError
+from armctl.hal.registry import backend_class, create_backend
+from armctl.protocol import compile_protocol, load_protocol
 from armctl.runner.result import RunResult
 from armctl.runner.session import (
     LiveServer,
@@ -41,6 +43,7 @@ from armctl.runner.setup import (
     default_tracker,
     free_out_path,
 )
+from armctl.version import __version__
 
 if TYPE_CHECKING:
     from armctl.hal.base import PressureBackend
@@ -100,8 +103,6 @@ def compile_run(
     time_scale: float = 1.0,
 ) -> Any:
     """Load and compile a protocol (the dry run's work): an ``armctl.protocol`` Compiled."""
-    from armctl.protocol import compile_protocol, load_protocol
-
     proto = load_protocol(protocol)
     return compile_protocol(proto, arm_path=arm, rate_hz=rate_hz, time_scale=time_scale, rig=rig)
 
@@ -126,7 +127,6 @@ def check_run(protocol: str | Path, opts: RunOptions) -> CheckedRun:
     """Validate the protocol and every option, as the dry run and the run both do: the
     backend name first, then the time scale, the protocol, backend options and port,
     tracker, cameras and ``--out`` when given. InputError on any problem; nothing opens."""
-    from armctl.hal.registry import backend_class, create_backend
     from armctl.protocol.cameras import resolve_cameras
 
     backend_class(opts.backend)  # "unknown backend" before any rule about backends
@@ -174,8 +174,6 @@ def prepare_run(protocol: str | Path, opts: RunOptions) -> PreparedRun:
 
 
 def _run_meta(prep: PreparedRun) -> dict[str, Any]:
-    from armctl.version import __version__
-
     opts, compiled = prep.options, prep.compiled
     schedule, proto = compiled.schedule, compiled.protocol
     meta: dict[str, Any] = {

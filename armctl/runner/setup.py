@@ -9,7 +9,9 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
+from armctl.errors import InputError
 from armctl.plugins import Registry
+from armctl.trackers import REGISTRY, check_kind
 
 DEFAULT_RUNS_DIR = Path("runs")
 
@@ -42,8 +44,6 @@ def free_out_path(name: str, runs_dir: str | Path = DEFAULT_RUNS_DIR) -> Path:
     """:func:`default_out_path`, or with ``-2``, ``-3``, ... appended if that name is taken.
     The log writer creates it exclusively (O_EXCL); a name another process takes in between
     is retried by :func:`armctl.runner.session.open_log_writer`."""
-    from armctl.errors import InputError
-
     base = default_out_path(name, runs_dir)
     for path in _candidates(base):
         if not os.path.lexists(path):
@@ -60,8 +60,6 @@ def _candidates(base: Path) -> Iterator[Path]:
 def default_tracker(tracker: str | None, backend: str) -> str:
     """The tracker of a run or replay: ``tracker`` if given (checked, InputError), else
     ``fake`` on the fake backend (when this build has it) and ``none`` on hardware."""
-    from armctl.trackers import REGISTRY, check_kind
-
     if tracker is not None:
         return check_kind(tracker)
     return "fake" if backend == "fake" and "fake" in REGISTRY else "none"
