@@ -49,6 +49,11 @@ def _armctl(*args: str) -> tuple[float, dict]:
     return dt, json.loads(p.stdout)
 
 
+def _samples(log: Path) -> int:
+    topics = _armctl("info", str(log))[1]["topics"]
+    return next(t["count"] for t in topics if t["topic"] == "/pressure/measured")
+
+
 def _best(repeat: int, *args: str) -> tuple[float, dict]:
     runs = [_armctl(*args) for _ in range(repeat)]
     return min(runs, key=lambda r: r[0])
@@ -59,6 +64,7 @@ def main() -> int:
     ap.add_argument("--minutes", type=float, default=60.0, help="log length [60]")
     ap.add_argument("--repeat", type=int, default=2, help="runs per command, best kept [2]")
     ap.add_argument("--logs", type=int, default=200, help="logs in the catalogue folder [200]")
+    ap.add_argument("--log", type=Path, default=None, help="use this log (an earlier run's)")
     ap.add_argument("--quick", action="store_true", help="the demo's log, 20 logs, one run each")
     args = ap.parse_args()
     if args.quick:
@@ -67,14 +73,17 @@ def main() -> int:
         tmp = Path(tmpname)
         log = tmp / "hour.mcap"
         t = time.perf_counter()
-        if args.quick:  # the demo protocol on the fake rig (one repetition of the big log is
+        if args.log is not None:
+            log = args.log
+            n = _samples(log)
+        elif args.quick:  # the demo protocol on the fake rig (one repetition of the big log is
             # 10 minutes long): the same commands, a few seconds
             subprocess.run(
                 [sys.executable, "-m", "armctl", "run", str(ROOT / "protocols" / "demo.yaml"),
                  "--time-scale", "0.1", "--out", str(log), "--json", "-q"],
                 check=True, capture_output=True,
             )  # fmt: skip
-            n = _armctl("info", str(log))[1]["metadata"]["run_status"].get("samples", 0)
+            n = _samples(log)
         else:
             n = run_log(log, args.minutes)
         size = log.stat().st_size
