@@ -25,8 +25,11 @@ import math
 from collections.abc import Iterable
 from typing import Any
 
+import numpy as np
+
 from armctl.log import shapes
 from armctl.log.cdr import Field, Layout
+from armctl.log.columns import table_dtype
 
 #: ``channel_faults`` bits (the board's channel flags, armctl.wire.protocol CF_*)
 FAULT_BITS: dict[str, int] = {"overpressure": 0x01, "stuck": 0x02, "no_supply": 0x04, "other": 0x40}
@@ -292,9 +295,6 @@ def format1_table(log: object, topic: str, schema_name: str):  # noqa: ANN201 - 
         return _format1_dicts(log, topic, schema_name)
     if schema_name == "armctl.Markers":
         return _format1_markers(log, topic)
-    import numpy as np
-
-    from armctl.log.columns import table_dtype
     measured = schema_name == "armctl.PressureMeasured"
     if schema_name not in ("armctl.PressureCommand", "armctl.PressureMeasured"):
         return None
@@ -331,10 +331,6 @@ def format1_table(log: object, topic: str, schema_name: str):  # noqa: ANN201 - 
 def _format1_dicts(log: object, topic: str, schema_name: str):  # noqa: ANN201 - ndarray
     """:func:`format1_table` of the states and tips: each message to a row of columns
     (absent columns NaN: a state without its prediction)."""
-    import numpy as np
-
-    from armctl.log.columns import table_dtype
-
     times, objs = log.read_json([topic])[topic]  # type: ignore[attr-defined]
     state = schema_name == "armctl.ArmState"
     n_seg = _state_segments(objs) if state else 1
@@ -385,10 +381,6 @@ def format1_markers_layout(objs: list[Any]) -> Layout:
 def _format1_markers(log: object, topic: str):  # noqa: ANN201 - ndarray
     """:func:`format1_table` of ``armctl.Markers``: a marker a message leaves out (or gives
     as null) is NaN in that row."""
-    import numpy as np
-
-    from armctl.log.columns import table_dtype
-
     times, objs = log.read_json([topic])[topic]  # type: ignore[attr-defined]
     layout = format1_markers_layout(objs)
     at = {n: i for i, n in enumerate(marker_names(layout))}
