@@ -13,6 +13,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
+from armctl.errors import InputError
 from armctl.plugins import Registry
 
 TRACKERS: dict[str, str] = {
@@ -30,8 +31,6 @@ def tracker_kinds() -> tuple[str, ...]:
 
 def check_kind(kind: str) -> str:
     """The normalised tracker name; InputError (``--tracker``) if unknown."""
-    from armctl.errors import InputError
-
     k = (kind or "none").strip().lower()
     if k != "none" and k not in REGISTRY:
         raise InputError(
@@ -58,8 +57,6 @@ def make_frame_tracker(
 ) -> Any:
     """The ``--stereo`` observer of a run with cameras (``kind``'s registry entry, which must
     be a :class:`FrameTrackerFactory`)."""
-    from armctl.errors import InputError
-
     factory = REGISTRY.load(check_kind(kind))
     if not isinstance(factory, FrameTrackerFactory):
         raise InputError(f"tracker {kind!r} does not measure from camera frames",

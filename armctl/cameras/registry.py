@@ -14,6 +14,7 @@ from typing import Any, Protocol
 
 from armctl.cameras.base import CameraDevice, CameraError, DeviceInfo
 from armctl.cameras.config import CamerasConfig
+from armctl.errors import InputError
 from armctl.plugins import Registry
 
 CAMERA_BACKENDS: dict[str, str] = {
@@ -37,8 +38,6 @@ def camera_kinds() -> tuple[str, ...]:
 def check_camera_kind(kind: str | None) -> str:
     """The normalised camera kind (``None`` -> ``none``); InputError (``--cameras``) if it
     is not one of :func:`camera_kinds`."""
-    from armctl.errors import InputError
-
     k = (kind or "none").strip().lower()
     if k not in camera_kinds():
         raise InputError(

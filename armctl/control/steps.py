@@ -23,6 +23,7 @@ import numpy as np
 
 from armctl.control.loop import LoopSettings, TipLoop
 from armctl.errors import InputError
+from armctl.hal.rig import DEFAULT_MAX_SLEW_KPA_S
 from armctl.runner.observers import MarkerSource
 
 #: The closed loop's own pace (per sample), capped further by the slew limit in force
@@ -106,8 +107,6 @@ def _max_step(schedule: Any, time_scale: float) -> float:
     lim = schedule.meta.get("limits", {})
     slew = schedule.max_slew_kpa_s or lim.get("max_slew_kpa_s")
     if not slew:  # pragma: no cover - the compiler always sets one (protocol or rig)
-        from armctl.hal.rig import DEFAULT_MAX_SLEW_KPA_S
-
         slew = DEFAULT_MAX_SLEW_KPA_S
     return loop_max_step_kpa(
         DEFAULT_MAX_STEP_KPA,

@@ -14,11 +14,13 @@ parsed here and every mistake is an :class:`InputError` naming the option.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from armctl.errors import InputError
+from armctl.keyvalue import parse_key_values
 from armctl.plugins import Registry
 
 if TYPE_CHECKING:
@@ -47,8 +49,6 @@ def backend_class(name: str) -> type:
 
 def parse_backend_opts(items: Iterable[str] | None) -> dict[str, str]:
     """``["seed=3", "noise_kpa=0.5"]`` -> ``{"seed": "3", "noise_kpa": "0.5"}``."""
-    from armctl.keyvalue import parse_key_values
-
     return parse_key_values(items, OPT_FIELD)
 
 
@@ -117,8 +117,6 @@ def opt_int(lo: int | None = None, hi: int | None = None) -> Callable[[str], int
 
 
 def opt_float(lo: float | None = None, hi: float | None = None, lo_open: bool = False):
-    import math
-
     def parse(s: str) -> float:
         try:
             v = float(s)

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from armctl.errors import InputError
 from armctl.protocol.schedule import Schedule, Segment
 
 
@@ -192,8 +193,6 @@ def schedule_from_recorded(
     first = s0 if start_s is None else max(s0, s0 + int(np.ceil(start_s * rate_hz - 1e-9)))
     last = s_last if end_s is None else min(s_last, s0 + int(np.ceil(end_s * rate_hz - 1e-9)) - 1)
     if last < first:
-        from armctl.errors import InputError
-
         a = "the log's start" if start_s is None else f"--start {start_s:g} s"
         b = "the log's end" if end_s is None else f"--end {end_s:g} s"
         raise InputError(
