@@ -48,4 +48,7 @@ def write(
     kv.update({k: str(meta[k]) for k in FLAT_KEYS if meta.get(k) is not None})
     t = pa.table({k: _array(v) for k, v in cols.items()}).replace_schema_metadata(kv)
     with open_output(path, force=force, flag="-o") as f:
-        pq.write_table(t, f, compression="zstd")
+        # dictionary encoding only for text (labels repeat; measured floats do not: twice as
+        # fast and smaller without it)
+        text = [k for k, v in cols.items() if v.dtype == object]
+        pq.write_table(t, f, compression="zstd", use_dictionary=text)
