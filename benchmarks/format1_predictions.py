@@ -30,6 +30,14 @@ def _num(x: float) -> float | None:
     return None if math.isnan(x) else x
 
 
+def _r(v: Any, decimals: int) -> Any:
+    """Format 1's decimal steps (format 2 rounds to powers of two): 4 decimals for mm, 9
+    for rad and quaternions, 12 for curvature, 7 for metres."""
+    if isinstance(v, list):
+        return [round(x, decimals) for x in v]
+    return round(v, decimals)
+
+
 def _state(d: dict[str, Any], n_seg: int) -> dict[str, Any]:
     out: dict[str, Any] = {
         "sample": d["sample"], "t_mono_ns": d["t_mono_ns"], "source": _SOURCE[d["source"]],
@@ -39,22 +47,23 @@ def _state(d: dict[str, Any], n_seg: int) -> dict[str, Any]:
         return {**out, "tip_mm": [None] * 3, "segments": [], "error": why}
     segs = [
         {
-            "kappa_per_mm": d["kappa_per_mm"][s],
-            "phi_rad": d["phi_rad"][s],
-            "theta_rad": d["theta_rad"][s],
-            "length_mm": d["length_mm"][s],
-            "chamber_lengths_mm": d["chamber_lengths_mm"][3 * s : 3 * s + 3],
-            "end_mm": d["end_mm"][3 * s : 3 * s + 3],
+            "kappa_per_mm": _r(d["kappa_per_mm"][s], 12),
+            "phi_rad": _r(d["phi_rad"][s], 9),
+            "theta_rad": _r(d["theta_rad"][s], 9),
+            "length_mm": _r(d["length_mm"][s], 4),
+            "chamber_lengths_mm": _r(d["chamber_lengths_mm"][3 * s : 3 * s + 3], 4),
+            "end_mm": _r(d["end_mm"][3 * s : 3 * s + 3], 4),
         }
         for s in range(n_seg)
     ]
     clipped = d["flags"] & lt.STATE_FLAGS["clipped"]
-    return {**out, "tip_mm": [_num(x) for x in d["tip_mm"]], "segments": segs,
+    return {**out, "tip_mm": [_num(x) for x in _r(d["tip_mm"], 4)], "segments": segs,
             "error": "clipped to the calibrated range" if clipped else None}  # fmt: skip
 
 
 def _pose(d: dict[str, Any]) -> dict[str, Any]:
-    p, q = d["pose"]["position"], d["pose"]["orientation"]
+    p = {k: round(v, 7) for k, v in d["pose"]["position"].items()}
+    q = {k: round(v, 9) for k, v in d["pose"]["orientation"].items()}
     return {
         "timestamp": {"sec": d["timestamp"]["sec"], "nsec": d["timestamp"]["nanosec"]},
         "frame_id": d["frame_id"],
