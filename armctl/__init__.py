@@ -8,6 +8,7 @@ segment-major: s1c1, s1c2, s1c3, s2c1, ...
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
+    # lazy: registry-style attribute: import armctl stays cheap for the CLI
     from armctl.log.reader import open_log
 
 from armctl.version import __version__
@@ -19,6 +20,7 @@ def __getattr__(name: str) -> object:
     """``armctl.open_log`` (:func:`armctl.log.reader.open_log`), imported on first use so that
     ``import armctl`` stays cheap for the CLI."""
     if name == "open_log":
+        # lazy: registry-style attribute: import armctl stays cheap for the CLI
         from armctl.log.reader import open_log
 
         return open_log

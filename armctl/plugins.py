@@ -38,6 +38,7 @@ class Registry:
     def plugins(self) -> dict[str, Any]:
         """Installed entry points of the group (name -> EntryPoint), read once."""
         if self._plugins is None:
+            # lazy: the installed plugins are looked up on first use only
             from importlib.metadata import entry_points
 
             self._plugins = {

@@ -72,6 +72,7 @@ def analyze_log(
     """Location error per commanded group. ``marker`` is compared with the matching
     prediction: ``tip`` with the predicted tip, ``s<k>_end`` with segment k's predicted end.
     ``paper`` adds the paper's reported Fig. 6 values to the plot when they apply."""
+    # lazy: the log reading (orjson, the reader), only for a log
     from armctl.analysis.logdata import load_run
     from armctl.outputs import PLOT_SUFFIXES, check_output
 

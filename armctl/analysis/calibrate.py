@@ -38,6 +38,7 @@ def ident_from_log(
 ) -> tuple[Any, list[str]]:
     """Identification data from a log's markers. Returns (IdentRecord, warnings). ``log``:
     the log already opened and not read yet (see :func:`armctl.analysis.logdata.load_run`)."""
+    # lazy: the calibration fit (pydantic, yaml), only for a fit
     from armctl.analysis.calibration_fit import IdentRecord
 
     # the commands, steps, captures and markers: the measured pressures play no part
@@ -157,6 +158,7 @@ def calibrate(
     the library callers that reproduce Fig. 5)."""
     if method not in ("markers", "tables"):
         raise InputError(f"unknown method {method!r}: markers or tables", field="--method")
+    # lazy: the calibration fit (pydantic, yaml), only for a fit
     from armctl.analysis.calibration_fit import (
         arm_config_with_fits,
         arm_yaml,
@@ -176,7 +178,7 @@ def calibrate(
     _distinct_outputs(
         {"--out": out, "--plot": plot, "--lengths-csv": lengths_csv, "source": source}
     )
-    from armctl.log.records import MAGIC
+    from armctl.log.records import MAGIC  # lazy: the log records, only to tell a log from a CSV
 
     src = Path(source)
     warnings: list[str] = []
@@ -194,7 +196,7 @@ def calibrate(
     if is_log:
         log = None
         if base is None:
-            from armctl.log.reader import open_log
+            from armctl.log.reader import open_log  # lazy: the log reader, only for a log
             from armctl.replay.drive import _arm_for
 
             log = open_log(src)
@@ -313,6 +315,7 @@ def _calibrate_markers(
     """The log path: the whole model fitted to the markers, validated on held-out groups
     (armctl.analysis.identify). Refused (nothing written, ``refused`` true) when a held-out
     group is worse than with the base arm, unless ``force``."""
+    # lazy: the calibration fit, only for a fit
     from armctl.analysis.calibration_fit import arm_yaml
     from armctl.analysis.identify import header_for, identify, plot_identification, spec_dict
     from armctl.outputs import write_output

@@ -218,7 +218,7 @@ def read_lengths_csv(path: str | Path) -> IdentRecord:
 
 
 def write_lengths_csv(path: str | Path, rec: IdentRecord, force: bool = False) -> None:
-    from armctl.outputs import open_output
+    from armctl.outputs import open_output  # lazy: outputs, only when a file is written
 
     with open_output(path, force=force, text=True, flag="--lengths-csv") as f:
         w = csv.writer(f)
@@ -247,12 +247,12 @@ def plot_fits(
     """Fig. 5-like figure: length vs pressure and relative elongation. Raw points (every
     measured row) are small dots; the fitted table's knots are circles; the curve through them
     is the monotone PCHIP interpolant the model evaluates, not straight segments."""
-    import matplotlib
+    import matplotlib  # lazy: matplotlib (~0.5 s), only with --plot
 
-    from armctl.outputs import save_figure
+    from armctl.outputs import save_figure  # lazy: with the plot only
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: after choosing the Agg backend
 
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(9.5, 4.0), dpi=110)
     colors: dict[int, str] = {}
@@ -345,8 +345,9 @@ def arm_config_with_fits(
 def arm_yaml(path: str | Path, cfg: dict[str, Any], header: str) -> tuple[str, Any]:
     """(the arm YAML text, the Arm loaded back from it): InputError, before anything is
     written, when the fitted calibration is not a usable arm."""
-    import yaml
+    import yaml  # lazy: yaml, only when the arm file is written
 
+    # lazy: the arm (pydantic), only when the written file is checked
     from armctl.model import arm_from_text
 
     text = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
@@ -360,7 +361,7 @@ def arm_yaml(path: str | Path, cfg: dict[str, Any], header: str) -> tuple[str, A
 
 def write_arm_yaml(path: str | Path, cfg: dict[str, Any], header: str, force: bool = False) -> Any:
     """Write the arm YAML (validated by loading it back first); returns the Arm."""
-    from armctl.outputs import write_output
+    from armctl.outputs import write_output  # lazy: outputs, only when a file is written
 
     text, arm = arm_yaml(path, cfg, header)
     write_output(path, text, force=force, flag="--out")

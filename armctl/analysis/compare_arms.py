@@ -34,6 +34,7 @@ TIE_MM = 1e-3  # means closer than this are a tie (1 um: far below any marker)
 
 
 def _load_arms(arms: Sequence[str | Path], n_channels: int) -> list[tuple[str, Any]]:
+    # lazy: the arm (pydantic for an arm file), after the flags are checked
     from armctl.model import load_arm
 
     if len(arms) < 2:
@@ -84,7 +85,7 @@ def _better(labels: list[str], stats: list[dict[str, Any]]) -> str | None:
 
 def _predicted(arm: Any, values: np.ndarray, segment_end: int | None) -> np.ndarray:
     """(n, 3) predicted tip (or segment end) from measured pressures; NaN where none."""
-    from armctl.predict import Predictor
+    from armctl.predict import Predictor  # lazy: the predictor, only when arms are compared
 
     if len(values) == 0:
         return np.zeros((0, 3))
@@ -105,6 +106,7 @@ def compare_arms(
     marker: str = "tip",
 ) -> dict[str, Any]:
     """Every arm's location error on one log, per capture group (see the module doc)."""
+    # lazy: analyze pulls the log reading and the plots
     from armctl.analysis.analyze import TIP_MARKER, _marker_error
     from armctl.analysis.logdata import load_run
 

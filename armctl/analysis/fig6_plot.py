@@ -90,17 +90,17 @@ def plot_groups(
 ) -> None:
     """Write the plot (see the module doc). ``paper``: overlay the paper's values (the caller
     checks :func:`paper_comparable` first)."""
-    from armctl.outputs import save_figure
+    from armctl.outputs import save_figure  # lazy: with the plot only
 
     save_figure(fig6_figure(groups, title, paper=paper), path, force=force)
 
 
 def fig6_figure(groups: list[dict[str, Any]], title: str, *, paper: bool = False) -> Any:
     """The plot's matplotlib figure (drawn, not saved)."""
-    import matplotlib
+    import matplotlib  # lazy: matplotlib (~0.5 s), only with --plot
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: after choosing the Agg backend
 
     series = _series(groups)
     many = len(series) > 8

@@ -80,6 +80,7 @@ def captures_from_log(
 ):
     """(Captures, warnings) from a log with segment-end markers (see the module doc);
     InputError when fewer than ``min_groups`` capture groups have markers."""
+    # lazy: the location error (and its plots), only for marker data
     from armctl.analysis.location_error import Trial, group_key, group_name
 
     mr = marker_run(

@@ -154,6 +154,7 @@ def load_run(
 
     ``log``: the log already opened (:func:`armctl.log.reader.open_log`) and not read yet.
     Messages of the wrong shape are left out and counted in ``notes``."""
+    # lazy: the log reader (orjson), only when a log is read
     from armctl.log.reader import no_gc, open_log
 
     with no_gc():

@@ -27,7 +27,7 @@ def solve_lengths(
     Segments whose marker is unknown (and every later one) keep the guess. Returns
     (lengths_mm, residual_mm per segment).
     """
-    from scipy.optimize import least_squares
+    from scipy.optimize import least_squares  # lazy: scipy (~0.3 s), only when lengths are solved
 
     n_seg = int(arm.n_segments)
     lengths = np.array(guess_mm, dtype=float).copy()

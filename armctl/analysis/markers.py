@@ -92,7 +92,7 @@ def write_marker_csv(
     path: str | Path, rows: list[tuple[float, str, np.ndarray]], force: bool = False
 ) -> None:
     """Write rows (time_s, marker, xyz mm) in the documented format."""
-    from armctl.outputs import open_output
+    from armctl.outputs import open_output  # lazy: outputs, only when a file is written
 
     with open_output(path, force=force, text=True) as f:
         w = csv.writer(f)
@@ -138,6 +138,7 @@ def import_markers(
     """Write ``out``: the log with the CSV's frames as ``/markers/measured`` (see the module
     doc for the clock rule). The input log is only read. An existing ``/markers/measured``
     is replaced (its message count is reported)."""
+    # lazy: the log reading, after the flags are checked
     from armctl.analysis.logdata import load_run, sha256_of
     from armctl.log.writer import encode_message
     from armctl.outputs import check_new_log
@@ -239,7 +240,7 @@ def replace_markers(
     encoded ``armctl.Markers``), merged in time order; returns how many marker messages the
     input had (replaced). ``extra`` {topic: (schema name, msgs)} replaces further topics the
     same way. Shared by ``import-markers`` and ``track``."""
-    from armctl.analysis.logdata import TOPIC_MARKERS
+    from armctl.analysis.logdata import TOPIC_MARKERS  # lazy: the log reading, only on this path
     from armctl.log.writer import LogWriter
 
     extra = extra or {}

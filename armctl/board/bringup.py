@@ -118,6 +118,7 @@ class _Readings:
 
 def step_schedule(rig: RigConfig, max_kpa: float, n_hold: int, n_vent: int, rate_hz: float):
     """Each channel in turn: ``max_kpa`` for ``n_hold`` samples, then 0 kPa for ``n_vent``."""
+    # lazy: the runner's types, only for board test
     from armctl.protocol.schedule import Schedule, Segment
 
     n = rig.n_channels
@@ -186,6 +187,7 @@ def board_test(
     rig's full scale, every chamber vented on every exit. A board fault flag (a regulator
     without supply, stuck) stops it as it stops any run: that channel fails with the reason,
     the ones after it are listed as ``untested``."""
+    # lazy: the run session, only for board test
     from armctl.runner.session import RunSession, check_out, rig_file
     from armctl.runner.setup import free_out_path
 

@@ -29,6 +29,7 @@ def make_observer(
     devices (CameraError, exit 1, if a configured camera is not connected); the devices are
     opened by ``Observer.start``.
     """
+    # lazy: the camera registry imports numpy; import armctl.cameras stays light
     from armctl.cameras.registry import check_camera_kind
     from armctl.errors import InputError
 
@@ -39,6 +40,7 @@ def make_observer(
                 "--camera-config/--camera-opt given but --cameras is none", field="--cameras"
             )
         return None
+    # lazy: the camera config (yaml, numpy), only when cameras are made
     from armctl.cameras.config import load_camera_config
     from armctl.cameras.observer import CameraObserver
     from armctl.cameras.registry import create_cameras

@@ -94,7 +94,7 @@ class _Fake:
     """The synthetic cameras: one per configured camera, no bus."""
 
     def __init__(self) -> None:
-        from armctl.cameras import fake
+        from armctl.cameras import fake  # lazy: registry: a camera backend is imported when chosen
 
         self._fake = fake
         self.list_devices = fake.list_devices
@@ -108,7 +108,7 @@ def fake_backend() -> CameraBackend:
 
 
 def basler_backend() -> CameraBackend:
-    from armctl.cameras import basler
+    from armctl.cameras import basler  # lazy: registry: pypylon only when Basler cameras are chosen
 
     return SerialMatched("basler", basler.list_devices, basler.BaslerCamera)
 

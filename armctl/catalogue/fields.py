@@ -65,7 +65,7 @@ def _int(text: str | None) -> int | None:
 
 def read_row(path: Path) -> dict[str, Any]:
     """One log's row (every field of :data:`FIELDS`); never raises for a bad file."""
-    from armctl.log.reader import open_log
+    from armctl.log.reader import open_log  # lazy: the log reader, only when a log is opened
 
     st = path.stat()
     row: dict[str, Any] = dict.fromkeys(NAMES)

@@ -95,6 +95,7 @@ def learn_arm(
     force: bool = False,
 ) -> dict[str, Any]:
     """Fit ``observations`` [(pressures, tip), ...] and write the corrected arm file."""
+    # lazy: the calibration fit (pydantic, yaml), only with --learn
     from armctl.analysis.calibration_fit import write_arm_yaml
 
     p = np.array([o[0] for o in observations])

@@ -175,6 +175,7 @@ def make_tracker(kind: str, true_arm: Any, time_scale: float) -> Any:
         raise InputError("goto needs a live marker tracker (--tracker fake|stereo)",
                          field="--tracker")
     if k == "fake":
+        # lazy: the fake tracker's true arm pulls scipy, only with --tracker fake
         from armctl.sim.tracker import FakeTracker
         from armctl.sim.truearm import load_true_arm
 
@@ -190,6 +191,7 @@ def make_tracker(kind: str, true_arm: Any, time_scale: float) -> Any:
 def camera_setup(opts: GotoOptions) -> Any:
     """The cameras of a goto (``--cameras``, ``--camera-config``, ``--camera-opt``), checked
     as ``armctl run`` checks them (nothing opened)."""
+    # lazy: the camera config, only with cameras
     from armctl.cameras.config import load_camera_config
     from armctl.cameras.registry import check_camera_kind
     from armctl.protocol.cameras import CameraSetup
@@ -223,6 +225,7 @@ def make_observers(opts: GotoOptions, time_scale: float, cameras: Any) -> tuple[
 def _load_arm(arm: Any) -> Any:
     if arm is not None and not isinstance(arm, (str, Path)):
         return arm
+    # lazy: the arm (pydantic for an arm file), after the flags are checked
     from armctl.model import load_arm
 
     return load_arm(arm)
@@ -247,6 +250,7 @@ def max_step_from(opts: GotoOptions, rig: Any) -> tuple[float, float]:
     """(the loop's per-sample step, the slew limit in force): ``--max-step-kpa`` held to the
     rig file's ``default_max_slew_kpa_s`` at ``--rate`` (and ``--time-scale``, judged at
     protocol timing as for a protocol; :func:`armctl.control.steps.loop_max_step_kpa`)."""
+    # lazy: the closed loop's room imports the runner
     from armctl.control.steps import loop_max_step_kpa
 
     slew = float(rig.default_max_slew_kpa_s)
@@ -273,6 +277,7 @@ def settings_from(opts: GotoOptions, max_step_kpa: float | None = None) -> LoopS
 
 def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
     """Validate everything and build the run; InputError (nothing opened) on any problem."""
+    # lazy: the backend (and its rig file), after the flags are checked
     from armctl.hal.registry import create_backend
     from armctl.hal.rig import load_rig
     from armctl.outputs import check_output
@@ -373,7 +378,7 @@ def run_prepared(prep: Prepared, live: LiveServer | None = None) -> GotoResult:
     code, reason = result.exit_code, result.reason
     learned = None
     if opts.learn is not None and outcome.history:
-        from armctl.control.learn import learn_arm
+        from armctl.control.learn import learn_arm  # lazy: the calibration fit, only with --learn
 
         learned = learn_arm(prep.arm, prep.loop.observations, opts.learn, force=opts.force)
     run = result.to_dict()

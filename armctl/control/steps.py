@@ -131,7 +131,7 @@ def attach_loops(compiled: Any, observers: list[Any], time_scale: float) -> list
             field="--tracker",
         )
     arm = compiled.arm
-    from armctl.model.ik import warm
+    from armctl.model.ik import warm  # lazy: IK tables, only when a run has goto/path steps
 
     warm(arm)  # a loop primes the next one with IK during the run: nothing to build then
     lo, hi = (np.asarray(x, dtype=float) for x in arm.pressure_range_kpa())

@@ -49,7 +49,7 @@ def table_text(cols: dict[str, np.ndarray]) -> str:
 
 def arrow_bytes(cols: dict[str, np.ndarray]) -> bytes:
     """The same table through pyarrow's CSV writer (ImportError without pyarrow)."""
-    import pyarrow as pa
+    import pyarrow as pa  # lazy: pyarrow (~0.3 s), an optional dependency
     import pyarrow.csv as pacsv
 
     header = (",".join(cols) + "\n").encode("utf-8")

@@ -92,6 +92,7 @@ def _check_outputs(job: ExportJob) -> None:
                 seen.add(p)
                 check_output(p, "-o", force=job.force)
         if job.fmt == "mat":
+            # lazy: the .mat writer, only for --format mat
             from armctl.export.mat_out import check_size
 
             for p in j.plans:
@@ -108,12 +109,12 @@ def plan_export(
     folder: bool | None = None,
 ) -> ExportJob:
     """Open the logs, plan their tables, check every output (see the module doc)."""
-    from armctl.log.reader import open_log
+    from armctl.log.reader import open_log  # lazy: the log reader, only when a log is exported
 
     if fmt not in FORMATS:
         raise InputError(f"unknown format {fmt!r} (one of {', '.join(FORMATS)})", field="--format")
     if fmt == "parquet":
-        from armctl.export.parquet_out import require
+        from armctl.export.parquet_out import require  # lazy: pyarrow, only when needed
 
         require()
     folder = len(inputs) != 1 if folder is None else folder
@@ -157,8 +158,10 @@ def _table_info(plan: tb.TablePlan, cols: dict | None) -> dict[str, Any]:
 
 
 def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) -> dict[str, Any]:
+    # lazy: the worker pool, only for several logs
     from concurrent.futures import ThreadPoolExecutor
 
+    # lazy: the metadata, only when a log is exported
     from armctl.export.meta import export_meta, sha256_file
 
     t0 = tb.run_start_ns(j.log)
@@ -176,11 +179,11 @@ def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) ->
         rows[p.name] = len(cols["log_time_ns"])
         infos[p.name] = _table_info(p, cols)
         if job.fmt == "parquet":
-            from armctl.export import parquet_out
+            from armctl.export import parquet_out  # lazy: pyarrow, only for --format parquet
 
             parquet_out.write(j.files[p.name], cols, meta, p.name, force=job.force)
         elif job.fmt == "csv":
-            from armctl.export import csv_out
+            from armctl.export import csv_out  # lazy: pyarrow, only for --format csv
 
             csv_out.write(j.files[p.name], cols, force=job.force)
         else:
@@ -189,12 +192,12 @@ def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) ->
     meta["tables"] = infos
     meta["warnings"] = list(j.log.warnings)
     if job.fmt == "mat":
-        from armctl.export import mat_out
+        from armctl.export import mat_out  # lazy: scipy, only for --format mat
 
         target = job.out / f"{j.run}.mat" if job.folder else job.out  # also a log of no topic
         mat_out.write(target, mat_tables, meta, force=job.force)
     elif job.fmt == "csv" and j.meta_file is not None:
-        from armctl.export import csv_out
+        from armctl.export import csv_out  # lazy: pyarrow, only for --format csv
 
         csv_out.write_meta(j.meta_file, meta, force=job.force)
     files = sorted({str(f) for f in j.files.values()})

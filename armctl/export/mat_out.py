@@ -69,7 +69,7 @@ def _column(c: np.ndarray) -> np.ndarray:
 def write(
     path: Path, tables: dict[str, dict[str, np.ndarray]], meta: dict[str, Any], *, force: bool
 ) -> None:
-    import scipy.io
+    import scipy.io  # lazy: scipy (~0.3 s), only for .mat files
 
     for name, cols in tables.items():
         check_size(name, table_bytes(cols), str(meta.get("source")))

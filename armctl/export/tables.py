@@ -102,6 +102,7 @@ def _strings(log: Any, plan: TablePlan) -> tuple[list[str], dict[str, str]]:
     and the others; a format 1 marker topic's layout is derived from its messages."""
     lay = log.layout(plan.topic)
     if lay is None and plan.schema in MARKER_SCHEMAS:
+        # lazy: the topic layouts, only for marker tables
         from armctl.log.topics import markers_layout
 
         lay = markers_layout(log, plan.topic)

@@ -72,6 +72,7 @@ def parse_options(name: str, cls: type, options: Mapping[str, str]) -> dict[str,
 
 
 def resolve_rig(rig: RigConfig | str | Path | None, n_channels: int) -> RigConfig:
+    # lazy: the rig file (pydantic, yaml), only when a backend is made
     from armctl.hal.rig import RigConfig, check_channels, load_rig
 
     if isinstance(rig, RigConfig):

@@ -138,6 +138,6 @@ def play(
 
 def play_file(path: str | Path, live: Any, **kw: Any) -> PlaybackResult:
     """:func:`play` for a log file (InputError, exit 2: missing or not an MCAP file)."""
-    from armctl.log.reader import open_log
+    from armctl.log.reader import open_log  # lazy: the log reader, only for playback of a log
 
     return play(open_log(path), live, **kw)

@@ -38,7 +38,7 @@ MISSING_HINT = "--live needs the foxglove-sdk package: pip install 'armctl[live]
 
 def _foxglove() -> Any:
     try:
-        import foxglove
+        import foxglove  # lazy: foxglove's server, an optional dependency, only with --live
     except ImportError:
         raise InputError(MISSING_HINT, field=FLAG) from None
     _quiet(foxglove)
@@ -134,7 +134,7 @@ class LiveServer:
         message_encoding: str,
         metadata: dict[str, str],
     ) -> None:
-        from foxglove.channel import Channel
+        from foxglove.channel import Channel  # lazy: foxglove's server, only with --live
 
         with self._lock:
             if topic in self._channels or self.stopped:

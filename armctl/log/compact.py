@@ -67,7 +67,7 @@ def compact(path: Path, chunk_size: int, compression: str = "zstd") -> bool:
         return False
     if any(len(ci.message_index_offsets) != 1 for ci in summary.chunk_indexes):
         return False
-    from armctl.outputs import OutputFile
+    from armctl.outputs import OutputFile  # lazy: outputs, only when a log is rewritten
 
     out = OutputFile(path, force=True)  # a temporary file beside it, renamed on commit
     try:
@@ -86,6 +86,7 @@ class _Finished:
     """A finished log's header and summary, checked against the file (raises if not)."""
 
     def __init__(self, path: Path) -> None:
+        # lazy: the mcap package, only when a log is rewritten
         from mcap.data_stream import ReadDataStream
         from mcap.records import Header
 
@@ -110,8 +111,9 @@ class _Finished:
 
 def _rewrite(log: _Finished, f: Any, chunk_size: int, compression: str) -> None:
     """The records of ``log`` into the file ``f``, re-chunked (ValueError if not exact)."""
-    import numpy as np
+    import numpy as np  # lazy: numpy (~0.1 s), only when a log is rewritten
 
+    # lazy: the writer, only when a log is rewritten
     from armctl.log.mcap_file import McapFileWriter
 
     summary = log.summary

@@ -62,9 +62,9 @@ def pose(position_mm: Sequence[float], orientation: Sequence[float] = IDENTITY_Q
 
 def quaternion_from_matrix(m: Any) -> tuple[float, float, float, float]:
     """Unit quaternion (x, y, z, w) of the rotation part of a 3x3 or 4x4 matrix."""
-    import numpy as np
+    import numpy as np  # lazy: numpy (~0.1 s); plain lists need none
 
-    from armctl.geometry import quaternions
+    from armctl.geometry import quaternions  # lazy: numpy with the geometry, only for arrays
 
     x, y, z, w = quaternions(np.asarray(_aslist(m), dtype=float)[None])[0].tolist()
     return (x, y, z, w)
@@ -122,9 +122,9 @@ def frame_transform_from_matrix(t_ns: int, parent: str, child: str, m: Any) -> d
 
 def _relative(a: Any, b: Any) -> list[list[float]]:
     """inv(a) @ b for rigid 4x4 transforms (:func:`armctl.geometry.relative`)."""
-    import numpy as np
+    import numpy as np  # lazy: numpy (~0.1 s); plain lists need none
 
-    from armctl.geometry import relative
+    from armctl.geometry import relative  # lazy: numpy with the geometry, only for arrays
 
     return relative(np.asarray(a, dtype=float)[None], np.asarray(b, dtype=float)[None])[0].tolist()
 

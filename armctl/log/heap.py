@@ -26,7 +26,7 @@ def keep_freed_memory() -> bool:
     if _done:
         return True
     try:
-        import ctypes
+        import ctypes  # lazy: libc's mallopt, only when the heap is tuned
 
         mallopt = ctypes.CDLL(None).mallopt
     except (OSError, AttributeError):

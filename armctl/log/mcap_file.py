@@ -73,7 +73,7 @@ def _datasync(fd: int) -> None:
 def message_headers(channel_id: int, sequences: Any, log_times: Any, sizes: Any) -> list[bytes]:
     """The Message record header of each of n messages (publish time = log time) of
     ``sizes`` bytes, built with numpy for all at once."""
-    import numpy as np
+    import numpy as np  # lazy: numpy (~0.1 s); import armctl.log.mcap_file needs none
 
     sizes = np.asarray(sizes, dtype=np.int64)
     n = len(sizes)
@@ -119,7 +119,7 @@ class _OpenChunk:
 
     def add_bulk(self, body: Any, times: Any, offsets: Any) -> None:
         """Records ``body`` (kept as it is) with their log times and offsets in ``body``."""
-        import numpy as np
+        import numpy as np  # lazy: numpy (~0.1 s); import armctl.log.mcap_file needs none
 
         if self.times:
             self.parts.append((np.array(self.times, np.int64), np.array(self.offsets, np.int64)))
@@ -134,7 +134,7 @@ class _OpenChunk:
     def take(self) -> tuple[list[Any], int, Any]:
         """(record pieces, their size, message index as (k, 2) uint64 log time, offset); the
         chunk is emptied."""
-        import numpy as np
+        import numpy as np  # lazy: numpy (~0.1 s); import armctl.log.mcap_file needs none
 
         parts = self.parts
         if self.times or not parts:
@@ -168,7 +168,7 @@ class McapFileWriter:
         if compression not in ("zstd", ""):
             raise ValueError("compression must be 'zstd' or ''")
         if compression == "zstd":
-            import zstandard
+            import zstandard  # lazy: zstandard, only when chunks are compressed
 
             self._zstd = zstandard
             # level 1 (half the time of 3, about the same size on these JSON chunks) with a
@@ -264,7 +264,7 @@ class McapFileWriter:
         from ``first_sequence``) to its open chunk, the record headers assembled with numpy
         for all of them at once; the records are those :meth:`add_message` writes. Then
         every open chunk is closed if this one exceeds chunk_size."""
-        import numpy as np
+        import numpy as np  # lazy: numpy (~0.1 s); import armctl.log.mcap_file needs none
 
         n = len(data)
         if not n:
@@ -287,7 +287,7 @@ class McapFileWriter:
         chunk; then every open chunk is closed if this one exceeds chunk_size. ``alone``: the
         caller closes the chunk (:meth:`close_channel`; a finished log being re-chunked, see
         :mod:`armctl.log.compact`)."""
-        import numpy as np
+        import numpy as np  # lazy: numpy (~0.1 s); import armctl.log.mcap_file needs none
 
         buf = self._open[channel_id]
         buf.add_bulk(body, np.asarray(log_times, np.int64), np.asarray(offsets[:-1]))
@@ -306,7 +306,7 @@ class McapFileWriter:
         (m, ascending): each record's row)``. All open chunks close together at the first
         row where one of them reaches chunk_size, as with :meth:`add_message`, so that every
         chunk holds one slice of its channel's body (compressed in one piece)."""
-        import numpy as np
+        import numpy as np  # lazy: numpy (~0.1 s); import armctl.log.mcap_file needs none
 
         bounds = np.arange(n_rows + 1)
         cuts = []  # per group: its first record at each row (n_rows + 1), their offsets

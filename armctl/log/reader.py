@@ -44,7 +44,7 @@ from armctl.log.stream_scan import Scan, StreamWalker, scan
 if TYPE_CHECKING:
     import numpy as np
 
-    from armctl.log import cdr
+    from armctl.log import cdr  # lazy: numpy with the CDR decoder, only for binary topics
 
 _Counts = tuple[int, int | None, int | None]  # messages, first and last log time
 MAX_WARNINGS = 20  # warnings kept per log (the count of skipped parts is always exact)
@@ -79,6 +79,7 @@ class Log:
 
     # ----------------------------------------------------------------- opening
     def _open(self) -> None:
+        # lazy: the mcap package, only when the fast path cannot read the log
         from mcap.reader import SeekingReader
 
         try:
@@ -233,6 +234,7 @@ class Log:
         """``fn(SeekingReader)`` on the file, with the summary already read."""
 
         def call() -> Any:
+            # lazy: the mcap package, only when the fast path cannot read the log
             from mcap.reader import SeekingReader
 
             with open(self.path, "rb") as f:
@@ -309,7 +311,7 @@ class Log:
                     continue
                 yield m.topic, m.log_time_ns, obj
                 continue
-            from armctl.log import cdr
+            from armctl.log import cdr  # lazy: numpy with the CDR decoder, only for binary topics
 
             if len(m.data) != lay.length or bytes(m.data[:4]) != cdr.HEADER:
                 self.undecoded += 1
@@ -348,7 +350,7 @@ class Log:
             sch = recs.schemas.get(ch.schema_id)
             if ch.message_encoding != "cdr" or sch is None or sch.encoding != "ros2msg":
                 continue
-            from armctl.log import cdr
+            from armctl.log import cdr  # lazy: numpy with the CDR decoder, only for binary topics
 
             try:
                 out[ch.topic] = cdr.parse_msg(sch.name, bytes(sch.data).decode("utf-8"))
@@ -382,7 +384,7 @@ class Log:
         installed): ``pandas.DataFrame({k: list(t[k]) if t[k].ndim > 1 else t[k] for k in
         t.dtype.names})``. A topic that is neither is an InputError; damaged chunks are
         skipped with a warning."""
-        from armctl.log import columns
+        from armctl.log import columns  # lazy: numpy with the columns, only for tables
 
         lay = self.layout(topic)
         if lay is None:
@@ -396,6 +398,7 @@ class Log:
         return columns.from_messages(lay, items, self.warn)
 
     def _format1_table(self, topic: str) -> np.ndarray:
+        # lazy: numpy with the layouts, only for format-1 tables
         from armctl.log.topics import format1_table
 
         info = self.topics().get(topic)

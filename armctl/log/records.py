@@ -193,7 +193,7 @@ def chunk_body(body: bytes | memoryview, decompress: Any) -> bytes:
 def decompressor() -> Any:
     """``decompress(compression, data, size)`` for chunk bodies: "" and zstd (a zstd frame
     that claims another size than its chunk is refused before anything is allocated)."""
-    import zstandard
+    import zstandard  # lazy: zstandard, only for compressed chunks
 
     zstd = zstandard.ZstdDecompressor()
 
@@ -216,6 +216,7 @@ def decompressor() -> Any:
 
 def parse(opcode: int, body: bytes) -> Any:
     """A Schema, Channel, Attachment or Metadata record body as ``mcap.records`` reads it."""
+    # lazy: the mcap package, only for records it parses
     from mcap.data_stream import ReadDataStream
     from mcap.records import Attachment as RAttachment
     from mcap.records import Channel, Metadata, Schema

@@ -65,7 +65,7 @@ class StreamWalker:
         self._unknown: set[int] = set()
 
     def _add(self, opcode: int, body: bytes) -> None:
-        from mcap.exceptions import McapError
+        from mcap.exceptions import McapError  # lazy: the mcap package, only when a log is scanned
 
         rec = parse(opcode, body)
         if opcode == Opcode.SCHEMA:
@@ -87,7 +87,7 @@ class StreamWalker:
         self.warn(f"{what} at offset {pos} skipped: {err(e)}")
 
     def _messages(self, buf: bytes, pos: int, end: int) -> Iterator[Message]:
-        from mcap.exceptions import McapError
+        from mcap.exceptions import McapError  # lazy: the mcap package, only when a log is scanned
 
         unpack_rec, unpack_msg = REC.unpack_from, MESSAGE.unpack_from
         MSG = int(Opcode.MESSAGE)  # noqa: N806 - a plain int in the loop
@@ -142,12 +142,13 @@ class StreamWalker:
         n = alen // 16
         if not n:
             return Counted(cid, 0, 0, 0)
-        import numpy as np
+        import numpy as np  # lazy: numpy (~0.1 s), only when a log is scanned
 
         times = np.frombuffer(body, "<u8", count=2 * n, offset=6)[0::2]
         return Counted(cid, n, int(times.min()), int(times.max()))
 
     def __iter__(self) -> Iterator[StreamItem]:
+        # lazy: the mcap package, only when a log is scanned
         from mcap.exceptions import EndOfFile, InvalidMagic
 
         decompress = decompressor()

@@ -19,7 +19,7 @@ def read_summary(f: Any, size: int) -> Any:
     """The summary of the file ``f`` (``size`` bytes, ending with the magic): parsed here when
     plainly well formed (:func:`quick_summary`), else by mcap's ``SeekingReader`` (which
     raises on garbage where a footer would be). None when the file has no summary."""
-    from mcap.reader import SeekingReader
+    from mcap.reader import SeekingReader  # lazy: the mcap package, only when a summary is read
 
     try:
         return quick_summary(f, size)
@@ -55,7 +55,7 @@ def quick_summary(f: Any, size: int) -> Any:
     ChunkIndex records parsed by ``struct`` (the other records by mcap's own classes). Only
     for a summary whose every record is exactly as long as its fields, followed by the footer
     and the closing magic; anything else raises (ValueError), and the caller asks mcap."""
-    from mcap import records as R
+    from mcap import records as R  # lazy: the mcap package, only when a summary is read
     from mcap.data_stream import ReadDataStream
     from mcap.reader import FOOTER_SIZE
     from mcap.summary import Summary
@@ -118,7 +118,7 @@ def quick_summary(f: Any, size: int) -> Any:
 
 def _chunk_index(buf: bytes, body: int, nxt: int) -> Any:
     """The ChunkIndex record whose body is ``buf[body:nxt]`` (ValueError unless exact)."""
-    from mcap.records import ChunkIndex
+    from mcap.records import ChunkIndex  # lazy: the mcap package, only when a summary is read
 
     t0, t1, offset, clen, olen = CHUNK_INDEX.unpack_from(buf, body)
     at = body + CHUNK_INDEX.size
@@ -152,7 +152,7 @@ def _chunk_index(buf: bytes, body: int, nxt: int) -> Any:
 def message_index(f: Any, offset: int, size: int, cid: int | None = None) -> Any:
     """(n, 2) uint64 (log time, offset in the chunk) pairs of the MessageIndex record at
     ``offset`` (of channel ``cid`` if given). ValueError if it is not one or is damaged."""
-    import numpy as np
+    import numpy as np  # lazy: numpy (~0.1 s), only for the index arrays
 
     if offset < 0 or offset + MESSAGE_INDEX_HEAD.size > size:
         raise ValueError(f"message index at offset {offset} lies past the end of the file")

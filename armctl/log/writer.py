@@ -63,7 +63,7 @@ def _plain(o: Any) -> Any:
     if isinstance(o, (set, frozenset, tuple)):
         return list(o)
     if isinstance(o, bytes):
-        import base64
+        import base64  # lazy: only for attachments written as text
 
         return base64.b64encode(o).decode("ascii")
     raise TypeError(f"cannot log a value of type {type(o).__name__}")
@@ -147,8 +147,9 @@ class LogWriter:
     ) -> None:
         """``background``: compress chunks in a worker thread (bulk writers, see
         :class:`armctl.log.mcap_file.McapFileWriter`)."""
-        import mcap
+        import mcap  # lazy: the mcap package's version, only for the header
 
+        # lazy: the file writer, only when a log is opened
         from armctl.log.mcap_file import McapFileWriter
         from armctl.outputs import OutputFile
 
@@ -492,6 +493,7 @@ class LogWriter:
                 if self.failure is not None:
                     self._output.abandon()  # keep what reached the disk: a truncated log
         if self.failure is None:  # chunks cut small by the flushes: re-chunked once, atomically
+            # lazy: the compaction reads the log back: reader imports at close only
             from armctl.log.compact import compact
 
             with contextlib.suppress(ArmctlError, OSError):  # else the log stays as written

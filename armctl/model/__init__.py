@@ -10,6 +10,7 @@ from armctl.model.arm import Arm, Forward, arm_from_text, load_arm
 
 def __getattr__(name: str) -> Any:  # ArmConfig imports pydantic: only when asked for
     if name == "ArmConfig":
+        # lazy: pydantic (~0.15 s), only when ArmConfig is asked for
         from armctl.model.schema import ArmConfig
 
         return ArmConfig

@@ -43,6 +43,6 @@ def __getattr__(name: str) -> Any:
     mod = _WHERE.get(name)
     if mod is None:
         raise AttributeError(f"module 'armctl.protocol' has no attribute {name!r}")
-    import importlib
+    import importlib  # lazy: lazy attributes (PEP 562): import armctl.protocol loads no pydantic
 
     return getattr(importlib.import_module(mod), name)

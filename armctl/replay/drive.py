@@ -44,7 +44,7 @@ RATE_MIN, RATE_MAX = 0.1, 10.0
 
 def _protocol_limits(log: Any) -> dict[str, Any]:
     """``limits`` of the protocol attached to the log (best effort, {} if none)."""
-    import yaml
+    import yaml  # lazy: yaml, only for the recorded arm/rig attachments
 
     for a in log.attachments():
         name = a.name.lower()
@@ -126,6 +126,7 @@ def _recorded(data: Any) -> Any:
 
 
 def _arm_for(data: Any, log: Any, arm_path: str | Path | None) -> Any:
+    # lazy: the arm (pydantic for an arm file), after the flags are checked
     from armctl.model import load_arm
     from armctl.replay.predict_only import arm_from_text
 
@@ -171,6 +172,7 @@ def plan_replay(
 ) -> dict[str, Any]:
     """Read the log and build the replay schedule with its limits. Touches no hardware; the
     envelope (:func:`check_envelope`) needs the backend and the arm besides."""
+    # lazy: the log reading, after the flags are checked
     from armctl.analysis.logdata import load_run, sha256_of, skipped_summary
     from armctl.hal.rig import load_rig
 
@@ -267,6 +269,7 @@ def check_envelope(plan: dict[str, Any], backend: str, arm: Any) -> None:
     """Check everything the replay will send against the run's envelope (module
     armctl.replay.envelope): InputError naming the first offending sample. Adds the
     envelope, the protocol time scale and the peak slew to the plan."""
+    # lazy: the envelope check, only for a replay that drives a backend
     from armctl.replay import envelope as ev
 
     tau = ev.protocol_time_scale(plan["recorded_time_scale"], plan["speed"])
@@ -367,6 +370,7 @@ def _limits_report(plan: dict[str, Any]) -> dict[str, Any]:
 
 def timing_report(out: str | Path, plan: dict[str, Any]) -> dict[str, Any]:
     """Achieved sample times in the new log vs the schedule and vs the recording."""
+    # lazy: the log reading, after the flags are checked
     from armctl.analysis.logdata import load_run
 
     new, _ = load_run(out, want_state=False, want_markers=False, want_measured=False)
@@ -453,6 +457,7 @@ def replay_log(
 
     Every check that can refuse (options, the log, the envelope, the backend's pacing) runs
     before any file is created, in the dry run too: an InputError leaves no new file."""
+    # lazy: the backend, after the flags are checked
     from armctl.hal.registry import backend_class, create_backend
     from armctl.outputs import check_output
     from armctl.runner.session import RunSession

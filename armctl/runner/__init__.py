@@ -26,7 +26,7 @@ _WHERE = {
 
 def __getattr__(name: str) -> Any:
     if name in _WHERE:
-        import importlib
+        import importlib  # lazy: lazy attributes (PEP 562): import armctl.runner loads no engine
 
         return getattr(importlib.import_module(_WHERE[name]), name)
     raise AttributeError(f"module 'armctl.runner' has no attribute {name!r}")

@@ -127,6 +127,7 @@ def check_run(protocol: str | Path, opts: RunOptions) -> CheckedRun:
     """Validate the protocol and every option, as the dry run and the run both do: the
     backend name first, then the time scale, the protocol, backend options and port,
     tracker, cameras and ``--out`` when given. InputError on any problem; nothing opens."""
+    # lazy: the camera config, only when the run has cameras
     from armctl.protocol.cameras import resolve_cameras
 
     backend_class(opts.backend)  # "unknown backend" before any rule about backends

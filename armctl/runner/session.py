@@ -57,7 +57,7 @@ class LiveServer(Protocol):
 
 def check_out(out: Path, force: bool, cameras: bool = False) -> Path:
     """The log path (and, with cameras, its frame folder) follows armctl.outputs' rule."""
-    from armctl.outputs import check_output
+    from armctl.outputs import check_output  # lazy: outputs, only when a path is checked
 
     check_output(out, "--out", force=force, suffix=".mcap")
     frames = out.with_suffix("") / "cameras"
@@ -89,7 +89,7 @@ def check_time_scale(time_scale: Any, backend: str) -> float:
 def open_log_writer(out: Path, given: bool, force: bool = False) -> tuple[Any, Path]:
     """(LogWriter, its path). A given ``--out`` follows the output rule (``force``); a default
     name that another run created meanwhile (same millisecond) moves on to ``-2``, ``-3``..."""
-    from armctl.log.writer import LogWriter
+    from armctl.log.writer import LogWriter  # lazy: the MCAP writer, only once a log is opened
 
     if given:
         return LogWriter(out, force=force), out
@@ -111,8 +111,9 @@ def rig_file(rig: Any) -> tuple[str, bytes] | None:
     if src and src != "built-in" and Path(src).is_file():
         return Path(src).name, Path(src).read_bytes()
     with contextlib.suppress(Exception):
-        from importlib import resources
+        from importlib import resources  # lazy: the built-in rig file, only when it is attached
 
+        # lazy: the rig file's schema (pydantic), only for the built-in rig
         from armctl.hal.rig import BUILTIN_RIG
 
         return BUILTIN_RIG, resources.files("armctl").joinpath("data", BUILTIN_RIG).read_bytes()
@@ -137,12 +138,13 @@ def make_run_observers(
     fed by its frames (measuring live with ``--tracker stereo``, else logging the stereo
     calibrations) and the marker tracker, each made through its registry. InputError (and
     nothing left holding a device) on any problem."""
-    from armctl.cameras.base import FrameSource
+    from armctl.cameras.base import FrameSource  # lazy: the cameras, only when the run has some
     from armctl.trackers import make_frame_tracker, make_tracker
 
     observers: list[Any] = []
     if cameras.enabled:
         try:
+            # lazy: the cameras, only when the run has some
             from armctl.cameras import make_observer
         except ImportError as e:
             raise InputError(
@@ -229,6 +231,7 @@ class RunSession:
     def run(self, schedule: Schedule, *, arm: Any, **kwargs: Any) -> RunResult:
         """Run ``schedule`` (keywords: :func:`armctl.runner.engine.run_schedule`'s). Run-time
         faults are in the result; an InputError (nothing moved) leaves no log behind."""
+        # lazy: the engine, only when the session runs
         from armctl.runner.engine import run_schedule
 
         assert self.log is not None, "run inside the session"
