@@ -17,6 +17,7 @@ from typing import Any
 import numpy as np
 
 from armctl.errors import InputError
+from armctl.log.topics import markers
 
 MARKERS_TOPIC = "/markers/measured"
 TRACKER_KINDS = ("none", "fake")
@@ -71,8 +72,6 @@ class FakeTracker:
             "noise_sd_mm": f"{self.true_arm.config.tracker.noise_sd_mm:g}",
             "markers": ",".join(self.true_arm.names),
         }
-        from armctl.log.topics import markers
-
         self._layout = markers(list(self.true_arm.names), SOURCE)
         ctx.log.register_layout(MARKERS_TOPIC, self._layout, metadata=meta)
 
