@@ -109,3 +109,21 @@ def independent_messages(path: Path) -> dict[str, list[tuple[int, Any]]]:
                 value = orjson.loads(msg.data)
             out.setdefault(channel.topic, []).append((msg.log_time, value))
     return out
+
+
+def json_doc_keys(command: str) -> set[str]:
+    """The top-level keys of ``command``'s row in docs/json.md (the first backticked cell)."""
+    import re
+
+    doc = (ROOT / "docs" / "json.md").read_text()
+    row = next(ln for ln in doc.splitlines() if ln.startswith(f"| `{command}` |"))
+    cell = row.split("|")[2].strip().split("`")[1]
+    depth, part, parts = 0, "", []
+    for ch in cell + ",":
+        depth += ch in "{(" and 1 or (ch in "})" and -1 or 0)
+        if ch == "," and depth == 0:
+            parts.append(part)
+            part = ""
+        else:
+            part += ch
+    return {re.match(r"\s*(\w+)", p).group(1) for p in parts if p.strip()}  # type: ignore[union-attr]

@@ -14,7 +14,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _export_helpers import demo_run, independent_messages, tiny_log, truncated_copy
+from _export_helpers import (
+    demo_run,
+    independent_messages,
+    json_doc_keys,
+    tiny_log,
+    truncated_copy,
+)
 from _run_helpers import armctl
 
 MATLAB_NAME = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,62}$")
@@ -54,7 +60,7 @@ def test_parquet_round_trip_duckdb(demo, tmp_path) -> None:
     r = armctl("export", str(log), "-o", str(out), "--json")
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
-    assert res["ok"] and res["format"] == "parquet"
+    assert res["ok"] and res["format"] == "parquet" and set(res) == json_doc_keys("export")
     assert res["samples"] == len(ref["/pressure/measured"])
     t0 = _t0(log)
     pm = duckdb.sql(f"select * from '{out}/pressure_measured.parquet' order by log_time_ns")

@@ -9,7 +9,7 @@ import sqlite3
 from pathlib import Path
 
 import pytest
-from _export_helpers import tiny_log, truncated_copy
+from _export_helpers import json_doc_keys, tiny_log, truncated_copy
 from _run_helpers import armctl
 
 from armctl.catalogue import index, query
@@ -126,6 +126,8 @@ def test_runs_export_to_parquet_hive(lab) -> None:
                "--format", "parquet", "--json")  # fmt: skip
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
+    assert set(res) == json_doc_keys("runs") | {"export"}
+    assert set(res["export"]) == json_doc_keys("export")
     assert res["export"]["layout"] == "hive" and len(res["export"]["runs"]) == 2
     got = duckdb.sql(
         f"select run, count(*) from read_parquet('{out}/*/pressure_measured.parquet', "
