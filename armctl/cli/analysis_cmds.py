@@ -37,7 +37,7 @@ def _mm(v: float | None) -> str:
 
 
 def _levels_table(rep: dict[str, Any], con: Any) -> None:
-    from rich.table import Table
+    from rich.table import Table  # lazy: start-up: loaded only when this command runs
 
     t = Table(
         title=f"location error of the {rep['predicted']} ({rep['n_trials']} trials, "
@@ -79,7 +79,7 @@ def _levels_table(rep: dict[str, Any], con: Any) -> None:
 
 
 def _identify_human(rep: dict[str, Any], con: Any) -> None:
-    from rich.table import Table
+    from rich.table import Table  # lazy: start-up: loaded only when this command runs
 
     t = Table(
         title=f"tip error per capture group ({rep['captures']} captures, {rep['folds']} folds "
@@ -167,6 +167,7 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
+        # lazy: start-up: loaded only when this command runs
         from armctl.analysis.analyze import analyze_log
         from armctl.log.heap import keep_freed_memory
 
@@ -201,6 +202,7 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
+        # lazy: start-up: loaded only when this command runs
         from armctl.analysis.calibrate import calibrate as run_calibrate
         from armctl.log.heap import keep_freed_memory
 
@@ -232,6 +234,7 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
+        # lazy: start-up: loaded only when this command runs
         from armctl.analysis.markers import import_markers as run_import
 
         dest = out if out is not None else log.with_name(f"{log.stem}-markers.mcap")

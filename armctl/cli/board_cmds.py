@@ -33,13 +33,14 @@ def register(app: typer.Typer) -> None:
         "uptime_ms", "crc_errors", "last_error", "board_flags",
         "channels": [{channel, name, monitor_kpa, setpoint_kpa, flags}]}.
         """
+        # lazy: start-up: loaded only when this command runs
         from armctl.board.bringup import board_info
         from armctl.hal.rig import load_rig
 
         res = board_info(port, load_rig(rig), baud=baud)
 
         def human(con) -> None:  # noqa: ANN001
-            from rich.table import Table
+            from rich.table import Table  # lazy: start-up: loaded only when this command runs
 
             con.print(
                 f"board {res['board_id']} ({res['board_name'] or '?'}) on {port}, "
@@ -85,6 +86,7 @@ def register(app: typer.Typer) -> None:
         "channels": [{channel, name, ok, target_kpa, reached_kpa, offset_kpa, response_s,
         others_max_kpa, vented_kpa, problem}], "untested": [channel, ...], "out"}.
         """
+        # lazy: start-up: loaded only when this command runs
         from armctl.board.bringup import board_test
         from armctl.errors import EXIT_FAILED, InputError
         from armctl.hal.rig import load_rig
@@ -101,7 +103,7 @@ def register(app: typer.Typer) -> None:
                          baud=baud, out=out, force=force)
 
         def human(con) -> None:  # noqa: ANN001
-            from rich.table import Table
+            from rich.table import Table  # lazy: start-up: loaded only when this command runs
 
             t = Table("ch", "name", "result", "reached kPa", "offset kPa", "t90 s", "problem")
             for c in res["channels"]:
@@ -140,14 +142,16 @@ def register(app: typer.Typer) -> None:
 
         JSON: {"ok", "command": [...], "dry_run", "exit_code"}.
         """
-        import shutil
+        import shutil  # lazy: start-up: loaded only when this command runs
         import subprocess
         from pathlib import Path
 
+        # lazy: start-up: loaded only when this command runs
         from armctl.board.bringup import flash_command
         from armctl.errors import EXIT_FAILED, ArmctlError, InputError
 
         if hex_file is None:
+            # lazy: start-up: loaded only when this command runs
             from armctl.board import firmware as fw
 
             fw.build()
@@ -163,6 +167,7 @@ def register(app: typer.Typer) -> None:
             res = {"ok": True, "command": cmd, "dry_run": True, "exit_code": None}
             emit(res, as_json, lambda con: print(" ".join(cmd)))
             return
+        # lazy: start-up: loaded only when this command runs
         from armctl.hal.portlock import claim_port
 
         claim = claim_port(port)  # not while a run (or another flash) has the board
@@ -182,6 +187,7 @@ def register(app: typer.Typer) -> None:
 
 
 def _find_mega() -> str:
+    # lazy: start-up: loaded only when this command runs
     from armctl.cli.serial_cmds import list_ports
     from armctl.errors import InputError
 

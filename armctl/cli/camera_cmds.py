@@ -21,6 +21,7 @@ def register(app: typer.Typer) -> None:
         "backends": {name: {"available": bool, "error": str|null, "count": int}}}.
         Exit 1 if a backend asked for by name is unavailable.
         """
+        # lazy: start-up: loaded only when this command runs
         from armctl.cameras.base import CameraError
         from armctl.cameras.registry import REGISTRY, list_devices
         from armctl.errors import EXIT_FAILED, InputError
@@ -51,7 +52,7 @@ def register(app: typer.Typer) -> None:
         obj = {"ok": not failed, "cameras": found, "count": len(found), "backends": status}
 
         def human(con) -> None:  # noqa: ANN001
-            from rich.table import Table
+            from rich.table import Table  # lazy: start-up: loaded only when this command runs
 
             t = Table("backend", "serial", "model", "vendor", "name")
             for c in found:

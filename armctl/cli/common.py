@@ -20,7 +20,7 @@ FORCE_HELP = "Replace existing output files (atomically); without it an existing
 
 def _default(o: Any) -> Any:
     try:
-        import numpy as np
+        import numpy as np  # lazy: start-up: loaded only when this command runs
     except ImportError:  # pragma: no cover
         np = None
     if np is not None:
@@ -59,9 +59,9 @@ def console(stderr: bool = False):
     and print as they are ('[rep 1/2]', 'armctl[basler]'); style with ``style=`` or
     :func:`styled`. No highlighting, no re-wrapping of long text lines (soft wrap: the
     terminal wraps them), and wide tables when not writing to a terminal."""
-    import os
+    import os  # lazy: start-up: loaded only when this command runs
 
-    from rich.console import Console
+    from rich.console import Console  # lazy: start-up: loaded only when this command runs
 
     stream = sys.stderr if stderr else sys.stdout
     tty = hasattr(stream, "isatty") and stream.isatty()
@@ -71,7 +71,7 @@ def console(stderr: bool = False):
 
 def styled(*parts: str | tuple[str, str]):
     """A rich Text from plain strings and (text, style) pairs; no markup is parsed."""
-    from rich.text import Text
+    from rich.text import Text  # lazy: start-up: loaded only when this command runs
 
     return Text.assemble(*parts)
 
@@ -110,7 +110,7 @@ def finish_run(
     else:
         human(res, console(stderr=code != 0))
     if code != 0:
-        import typer
+        import typer  # lazy: start-up: loaded only when this command runs
 
         raise typer.Exit(code)
 

@@ -39,7 +39,7 @@ def _rows(t: Any, group: str, stats: list[dict[str, Any]], labels: list[str], be
 
 
 def _table(rep: dict[str, Any], con: Any) -> None:
-    from rich.table import Table
+    from rich.table import Table  # lazy: start-up: loaded only when this command runs
 
     labels = [a["label"] for a in rep["arms"]]
     t = Table(
@@ -87,6 +87,7 @@ def register(app: typer.Typer) -> None:
         ),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
+        # lazy: start-up: loaded only when this command runs
         from armctl.analysis.compare_arms import compare_arms as run_compare
 
         rep = run_compare(log, arm, window_s=window_s, marker=marker)

@@ -111,6 +111,7 @@ def register(app: typer.Typer) -> None:
         quiet: bool = quiet_option(),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
+        # lazy: start-up: loaded only when this command runs
         from armctl.control.run import GotoOptions, prepare, run_prepared
         from armctl.keyvalue import parse_key_values
 
@@ -127,6 +128,7 @@ def register(app: typer.Typer) -> None:
         prep = prepare([x, y, z], opts)
         server = start_live_server(live, live_at, release=prep.observers)  # stopped by the run
         if showing(quiet):  # the bar's end is the timeout: ETA is an upper bound
+            # lazy: start-up: loaded only when this command runs
             from armctl.cli.run_cmds import _RichProgress
 
             with _RichProgress(prep.schedule.max_samples, prep.loop.label) as bar:
@@ -140,6 +142,7 @@ def register(app: typer.Typer) -> None:
         if as_json:
             emit(obj, True)
         else:
+            # lazy: start-up: loaded only when this command runs
             from armctl.cli.common import console
 
             _human(obj)(console(stderr=not obj["ok"]))

@@ -6,9 +6,9 @@ import sys
 
 def main(argv: list[str] | None = None) -> None:
     """``python -m armctl.cli.emulate``: the ``armctl emulate`` command on its own."""
-    import typer
+    import typer  # lazy: start-up: loaded only when this command runs
 
-    from armctl.cli import serial_cmds
+    from armctl.cli import serial_cmds  # lazy: start-up: loaded only when this command runs
     from armctl.errors import ArmctlError
 
     app = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)

@@ -29,7 +29,7 @@ The run's metadata and the log's sha256 go with every export. See docs/analysis.
 def _split_topics(text: str | None) -> list[str] | None:
     if text is None:
         return None
-    from armctl.errors import InputError
+    from armctl.errors import InputError  # lazy: start-up: loaded only when this command runs
 
     topics = [t.strip() for t in text.split(",") if t.strip()]
     if not topics:
@@ -50,7 +50,7 @@ def export_logs(
     folder: bool | None = None,
 ) -> dict[str, Any]:
     """Plan (every check), then export with a progress bar when stderr is a terminal."""
-    from armctl.errors import InputError
+    from armctl.errors import InputError  # lazy: start-up: loaded only when this command runs
     from armctl.export.job import plan_export, run_export
     from armctl.export.tables import Window
 
@@ -98,6 +98,7 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
+        # lazy: start-up: loaded only when this command runs
         from armctl.export.job import find_logs
 
         logs, folder = find_logs(source)

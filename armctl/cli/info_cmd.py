@@ -43,7 +43,7 @@ def _int_or_none(text: str | None) -> int | None:
 
 def log_info(path: str | Path) -> dict[str, Any]:
     """The ``armctl info --json`` object for one log (stable shape, see docs/log-format.md)."""
-    from armctl.log.reader import open_log
+    from armctl.log.reader import open_log  # lazy: start-up: loaded only when this command runs
 
     log = open_log(path)
     topics = log.topics()
@@ -120,7 +120,7 @@ def log_info(path: str | Path) -> dict[str, Any]:
 
 
 def _human(info: dict[str, Any], con: Any) -> None:
-    from rich.markup import escape
+    from rich.markup import escape  # lazy: start-up: loaded only when this command runs
     from rich.table import Table
 
     state = ("TRUNCATED", "bold red") if info["truncated"] else "complete"

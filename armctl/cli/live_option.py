@@ -37,12 +37,13 @@ def start_live_server(live: bool, live_at: str | None, release: Any = ()) -> Any
     missing; then the observers in ``release`` (made at set-up, not started) are released."""
     if not live and live_at is None:
         return None
-    from armctl.errors import InputError
+    from armctl.errors import InputError  # lazy: start-up: loaded only when this command runs
     from armctl.live import parse_address, start_live
 
     try:
         server = start_live(parse_address(live_at))
     except BaseException as e:
+        # lazy: start-up: loaded only when this command runs
         from armctl.runner.session import release as release_observers
 
         release_observers(release)
@@ -57,7 +58,7 @@ def announce(server: Any) -> None:
     """The start lines on stderr (nothing without a server)."""
     if server is None:
         return
-    from armctl.cli.common import console
+    from armctl.cli.common import console  # lazy: start-up: loaded only when this command runs
 
     con = console(stderr=True)
     for line in server.start_lines():
@@ -81,7 +82,7 @@ def play_to_viewer(
 ) -> dict[str, Any]:
     """``replay LOG --live --no-backend``: the report of playing ``log`` to a new live
     server. ``not_applying``: flags given that a playback cannot honour (InputError)."""
-    from armctl.errors import InputError
+    from armctl.errors import InputError  # lazy: start-up: loaded only when this command runs
     from armctl.live.playback import check_rate, play
     from armctl.log.reader import open_log
 
@@ -94,7 +95,7 @@ def play_to_viewer(
     check_rate(rate)
     recorded = open_log(log)  # InputError (exit 2) for a missing or non-MCAP file
     server = start_live_server(True, live_at)
-    from armctl.cli.common import console
+    from armctl.cli.common import console  # lazy: start-up: loaded only when this command runs
 
     console(stderr=True).print("live: waiting for a viewer to subscribe (Ctrl-C to stop)")
     try:

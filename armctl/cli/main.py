@@ -39,21 +39,22 @@ COMMANDS: dict[str, tuple[str, ...]] = {
 COMMAND_OF = {word: module for module, words in COMMANDS.items() for word in words}
 
 if TYPE_CHECKING:
-    import typer
+    import typer  # lazy: typer (~0.1 s); a plain armctl predict never loads it
 
 
 def _click_exceptions() -> tuple[Any, Any, Any, Any]:
     """(Abort, Exit, ClickException, UsageError) of the installed typer."""
     try:  # typer < 0.29 depends on click
+        # lazy: typer's click; a plain armctl predict never loads it
         from click.exceptions import Abort, ClickException, Exit, UsageError
     except ImportError:  # typer >= 0.29 vendors its own copy of click
-        from typer import Abort, Exit
+        from typer import Abort, Exit  # lazy: typer >= 0.29's own click
         from typer._click.exceptions import ClickException, UsageError
     return Abort, Exit, ClickException, UsageError
 
 
 def _version(value: bool) -> None:
-    import typer
+    import typer  # lazy: typer (~0.1 s); a plain armctl predict never loads it
 
     if value:
         typer.echo(f"armctl {__version__}")
@@ -62,7 +63,7 @@ def _version(value: bool) -> None:
 
 def build_app(only: str | None = None) -> typer.Typer:
     """The CLI: every command, or only those of module ``only`` (see :data:`COMMAND_OF`)."""
-    import typer
+    import typer  # lazy: typer (~0.1 s); a plain armctl predict never loads it
 
     app = typer.Typer(
         name="armctl",
@@ -92,7 +93,7 @@ def build_app(only: str | None = None) -> typer.Typer:
 def _error_line(msg: str, as_json: bool, code: int) -> int:
     sys.stderr.write(f"armctl: error: {msg}\n")
     if as_json:
-        from armctl.cli.common import dumps
+        from armctl.cli.common import dumps  # lazy: the JSON helpers, only for an error with --json
 
         sys.stdout.write(dumps({"ok": False, "error": msg, "exit_code": code}) + "\n")
     return code
@@ -103,6 +104,7 @@ def main(argv: list[str] | None = None) -> None:
     as_json = "--json" in args
     if hasattr(signal, "SIGXFSZ"):  # a file-size limit is a write error (EFBIG), not death
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    # lazy: the fast predict path, ahead of typer
     from armctl.cli.predict_cmd import fast_args, fast_main
 
     fast = fast_args(args)

@@ -40,9 +40,9 @@ SHOW_HELP = "Show an arm description: geometry, calibrated ranges and calibratio
 
 def reach_cmd(x: float, y: float, z: float, arm_path: Path | None, tol_mm: float,
               starts: int, objective: str = "any") -> dict[str, Any]:
-    import math
+    import math  # lazy: start-up: loaded only when this command runs
 
-    from armctl.model.ik import OBJECTIVES
+    from armctl.model.ik import OBJECTIVES  # lazy: start-up: loaded only when this command runs
 
     for name, v in (("X", x), ("Y", y), ("Z", z)):
         if not math.isfinite(v):
@@ -82,7 +82,7 @@ def _human_reach(obj: dict[str, Any]):
 
 def workspace_cmd(samples: int, method: str, seed: int, plot: Path | None,
                   arm_path: Path | None, force: bool = False) -> dict[str, Any]:
-    from armctl.model import workspace
+    from armctl.model import workspace  # lazy: start-up: loaded only when this command runs
     from armctl.outputs import check_output
 
     if plot is not None:
@@ -106,8 +106,9 @@ def workspace_cmd(samples: int, method: str, seed: int, plot: Path | None,
 
 def _human_workspace(obj: dict[str, Any]):
     def show(con) -> None:
-        from rich.table import Table
+        from rich.table import Table  # lazy: start-up: loaded only when this command runs
 
+        # lazy: start-up: loaded only when this command runs
         from armctl.model.workspace import decimals
 
         u = obj["uncertainty_mm"]
@@ -167,7 +168,7 @@ def arm_show_cmd(arm_path: Path | None) -> dict[str, Any]:
 
 def _human_arm(obj: dict[str, Any]):
     def show(con) -> None:
-        from rich.table import Table
+        from rich.table import Table  # lazy: start-up: loaded only when this command runs
 
         con.print(f"arm {obj['name']} ({obj['source']}): {obj['n_segments']} segments, "
                   f"{obj['n_chambers']} chambers")

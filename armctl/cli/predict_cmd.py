@@ -52,7 +52,7 @@ def fast_main(opts: dict[str, Any]) -> None:
 
 
 def _load(arm_path: Path | None):
-    from armctl.model import load_arm
+    from armctl.model import load_arm  # lazy: start-up: loaded only when this command runs
 
     return load_arm(arm_path)
 
@@ -100,7 +100,7 @@ def predict_cmd(
 
 def _human_predict(obj: dict[str, Any]):
     def show(con) -> None:
-        from rich.table import Table
+        from rich.table import Table  # lazy: start-up: loaded only when this command runs
 
         x, y, z = obj["tip_mm"]
         con.print(f"tip_mm  x {x:.3f}  y {y:.3f}  z {z:.3f}   (arm: {obj['arm']['source']})")

@@ -29,7 +29,7 @@ class CountBar:
     """'LABEL [bar] done/total UNIT, elapsed' on stderr for work counted in items."""
 
     def __init__(self, total: int, label: str, unit: str) -> None:
-        from rich.console import Console
+        from rich.console import Console  # lazy: start-up: loaded only when this command runs
         from rich.progress import (
             BarColumn,
             MofNCompleteColumn,
@@ -60,7 +60,7 @@ class CountBar:
         self.progress.stop()
 
     def __call__(self, done: int, total: int) -> None:
-        import time
+        import time  # lazy: start-up: loaded only when this command runs
 
         self.progress.update(self.task, completed=done, total=max(1, total))
         now = time.monotonic()

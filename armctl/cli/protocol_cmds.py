@@ -32,12 +32,14 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
-        import json
+        import json  # lazy: start-up: loaded only when this command runs
         import sys
 
+        # lazy: start-up: loaded only when this command runs
         from armctl.protocol.json_schema import protocol_json_schema
 
         if out is not None:
+            # lazy: start-up: loaded only when this command runs
             from armctl.outputs import check_output, write_output
 
             check_output(out, "--out", force=force)

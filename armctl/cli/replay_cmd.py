@@ -166,7 +166,7 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
-        from armctl.errors import InputError
+        from armctl.errors import InputError  # lazy: start-up: loaded only when this command runs
 
         if no_backend:
             if not live and live_at is None:
@@ -212,6 +212,7 @@ def register(app: typer.Typer) -> None:
                     "timing: every recorded sample is re-predicted)",
                     field=given[0],
                 )
+            # lazy: start-up: loaded only when this command runs
             from armctl.log.heap import keep_freed_memory
             from armctl.log.reader import open_log
             from armctl.model import load_arm
@@ -236,10 +237,12 @@ def register(app: typer.Typer) -> None:
             rep = run_predict(log, dest, the_arm, visual_rate_hz=visual_rate, force=force)
             emit(rep, as_json, lambda con: _human(rep, con))
             return
+        # lazy: start-up: loaded only when this command runs
         from armctl.replay.drive import replay_log
 
         bar = None
         if not quiet and not dry_run and sys.stderr.isatty():
+            # lazy: start-up: loaded only when this command runs
             from armctl.cli.run_cmds import _RichProgress
 
             bar = _RichProgress(1, f"replay {log.name}")

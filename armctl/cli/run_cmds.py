@@ -41,7 +41,7 @@ def _fmt_ms(ns: int | None) -> str:
 
 
 def _print_summary(summary: dict[str, Any], con: Any) -> None:
-    from rich.table import Table
+    from rich.table import Table  # lazy: start-up: loaded only when this command runs
 
     name = summary.get("name") or summary.get("protocol") or "protocol"
     total = summary.get("total_duration_s", summary.get("max_duration_s"))
@@ -121,7 +121,7 @@ class _RichProgress:
     """Step label, bar, elapsed and ETA on stderr, refreshed from the log thread."""
 
     def __init__(self, total: int, name: str) -> None:
-        from rich.console import Console
+        from rich.console import Console  # lazy: start-up: loaded only when this command runs
         from rich.progress import BarColumn, Progress, TextColumn
 
         self.progress = Progress(
@@ -231,6 +231,7 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
+        # lazy: start-up: loaded only when this command runs
         from armctl.runner.execute import RunOptions, check_run, prepare_run, start_prepared
 
         opts = RunOptions(
@@ -254,9 +255,11 @@ def register(app: typer.Typer) -> None:
             command_line=["armctl", *sys.argv[1:]],
         )
         if dry_run:
+            # lazy: start-up: loaded only when this command runs
             from armctl.protocol import summarize
 
             if live or live_at is not None:
+                # lazy: start-up: loaded only when this command runs
                 from armctl.errors import InputError
 
                 raise InputError("does not apply to --dry-run (nothing runs)", field="--live")
@@ -269,6 +272,7 @@ def register(app: typer.Typer) -> None:
 
         prep = prepare_run(protocol, opts)
         if prep.compiled.warnings:  # the dry run's warnings, before anything moves
+            # lazy: start-up: loaded only when this command runs
             from armctl.cli.common import console
 
             print_warnings(console(stderr=True), prep.compiled.warnings)

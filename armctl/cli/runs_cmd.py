@@ -29,9 +29,9 @@ SHOWN = ("name", "start_utc", "duration_s", "protocol", "arm", "backend", "exit_
 
 def list_runs(folder: Path, where: str | None, sort: str | None) -> dict[str, Any]:
     """The ``armctl runs --json`` object."""
-    import time
+    import time  # lazy: start-up: loaded only when this command runs
 
-    from armctl.catalogue import index, query
+    from armctl.catalogue import index, query  # lazy: start-up: loaded only when this command runs
     from armctl.catalogue.fields import FIELDS
     from armctl.errors import InputError
 
@@ -57,7 +57,7 @@ def list_runs(folder: Path, where: str | None, sort: str | None) -> dict[str, An
 
 
 def _human(res: dict[str, Any], con: Any) -> None:
-    from rich.table import Table
+    from rich.table import Table  # lazy: start-up: loaded only when this command runs
 
     table = Table(*SHOWN, "state", box=None, pad_edge=False)
     for r in res["runs"]:
@@ -84,6 +84,7 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         res = list_runs(folder, where, sort)
         if export is not None:
+            # lazy: start-up: loaded only when this command runs
             from armctl.cli.export_cmd import export_logs
             from armctl.errors import InputError
 
@@ -95,6 +96,7 @@ def register(app: typer.Typer) -> None:
         if export is not None and not as_json:
             ex = res["export"]
             con_line = f"exported {len(ex['runs'])} run(s), {ex['rows']} rows -> {ex['out']}"
+            # lazy: start-up: loaded only when this command runs
             from armctl.cli.common import console
 
             console().print(con_line)

@@ -88,7 +88,7 @@ def register_emulate(app: typer.Typer) -> None:
         ),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
-        from armctl.errors import InputError
+        from armctl.errors import InputError  # lazy: start-up: loaded only when this command runs
 
         if pty and tcp is not None:
             raise InputError("choose one of --pty and --tcp", field="--tcp")
@@ -104,6 +104,7 @@ def register_emulate(app: typer.Typer) -> None:
             )
         if elf is not None or dac_log is not None:
             raise InputError("an ELF and --dac-log need --firmware", field="--firmware")
+        # lazy: start-up: loaded only when this command runs
         from armctl.sim.emulator import EmulatorOptions, run_emulator
 
         opts = EmulatorOptions(
@@ -144,9 +145,9 @@ def _emulate_firmware(
     stick: list[str],
     no_supply: list[str],
 ) -> int:
-    from pathlib import Path
+    from pathlib import Path  # lazy: start-up: loaded only when this command runs
 
-    from armctl.board import firmware as fw
+    from armctl.board import firmware as fw  # lazy: start-up: loaded only when this command runs
     from armctl.errors import InputError
     from armctl.hal.rig import load_rig
     from armctl.outputs import check_output
@@ -177,7 +178,7 @@ def _emulate_firmware(
 
 
 def list_ports() -> list[dict[str, Any]]:
-    from serial.tools import list_ports as lp
+    from serial.tools import list_ports as lp  # lazy: start-up: loaded only when this command runs
 
     out = []
     for p in sorted(lp.comports(), key=lambda p: p.device):

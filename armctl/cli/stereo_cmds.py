@@ -17,9 +17,9 @@ def _parse_pose(text: str | None) -> Any:
     """'x,y,z,rx,ry,rz' (mm, rotation vector in degrees) -> 4x4, or None."""
     if text is None:
         return None
-    import numpy as np
+    import numpy as np  # lazy: start-up: loaded only when this command runs
 
-    from armctl.cli.common import parse_floats
+    from armctl.cli.common import parse_floats  # lazy: start-up: loaded only when this command runs
     from armctl.vision.render import rotation
 
     v = parse_floats(text, "--board-in-arm", 6)
@@ -53,10 +53,10 @@ def register(app: typer.Typer) -> None:
         """Draw a ChArUco board to print, with its description (same name, .yaml).
 
         JSON: {"ok", "image", "board_file", "board": {...}, "size_mm", "image_px"}."""
-        import cv2
+        import cv2  # lazy: start-up: loaded only when this command runs
         from pydantic import ValidationError
 
-        from armctl.errors import InputError
+        from armctl.errors import InputError  # lazy: start-up: loaded only when this command runs
         from armctl.outputs import check_output, write_output
         from armctl.vision.board import BoardSpec, board_yaml, parse_squares
         from armctl.vision.png_dpi import with_dpi
@@ -126,7 +126,7 @@ def register(app: typer.Typer) -> None:
 
         JSON: {"ok", "out", "rms_px", "baseline_mm", "cameras", "views", "views_without_board",
         "views_in_one_camera", "n_views"}. Too few views: exit 2 with the count."""
-        from armctl.errors import InputError
+        from armctl.errors import InputError  # lazy: start-up: loaded only when this command runs
         from armctl.outputs import PLOT_SUFFIXES, check_output, write_output
         from armctl.vision.board import load_board
         from armctl.vision.calibrate import calibrate_stereo, detect_views, register_arm
@@ -200,6 +200,7 @@ def register(app: typer.Typer) -> None:
 
         JSON: {"ok", "mean_mm", "sd_mm", "max_mm", "min_mm", "n_pairs", "n_views",
         "views_without_board", "paper_table_i", "not_held_out", "warnings"}."""
+        # lazy: start-up: loaded only when this command runs
         from armctl.vision.board import load_board
         from armctl.vision.calibrate import detect_views
         from armctl.vision.check import stereo_check
@@ -216,7 +217,7 @@ def register(app: typer.Typer) -> None:
             print_warnings(console(stderr=True), res["warnings"])
 
         def human(con: Any) -> None:
-            from rich.table import Table
+            from rich.table import Table  # lazy: start-up: loaded only when this command runs
 
             t = Table(
                 title=f"stereo space error ({res['n_pairs']} corner pairs, {res['n_views']} views)"
@@ -249,6 +250,7 @@ def register(app: typer.Typer) -> None:
 
         JSON: {"ok", "out", "pairs", "tracked", "incomplete_pairs", "missing_files", "missing",
         "seen", "not_seen", "residual_px_mean", ...}."""
+        # lazy: start-up: loaded only when this command runs
         from armctl.vision.track import track_log
 
         dst = out if out is not None else log.with_name(log.stem + "-tracked.mcap")
@@ -272,7 +274,7 @@ def register(app: typer.Typer) -> None:
 
 
 def _pair(text: str | None, field: str) -> list[str] | None:
-    from armctl.errors import InputError
+    from armctl.errors import InputError  # lazy: start-up: loaded only when this command runs
 
     if text is None:
         return None
@@ -283,7 +285,7 @@ def _pair(text: str | None, field: str) -> list[str] | None:
 
 
 def _check_size(sf: Any, pairs: list, where: str) -> None:
-    from armctl.errors import InputError
+    from armctl.errors import InputError  # lazy: start-up: loaded only when this command runs
 
     if pairs:
         h, w = pairs[0][1][0].shape[:2]
@@ -296,10 +298,10 @@ def _check_size(sf: Any, pairs: list, where: str) -> None:
 
 
 def _plot_views(sf: Any, path: Path, force: bool) -> None:
-    import matplotlib
+    import matplotlib  # lazy: start-up: loaded only when this command runs
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: start-up: loaded only when this command runs
     import numpy as np
 
     names = [v.view for v in sf.views]
@@ -313,6 +315,6 @@ def _plot_views(sf: Any, path: Path, force: bool) -> None:
     ax.set_title(f"stereo calibration: overall {sf.rms_px:.3f} px")
     ax.legend()
     fig.tight_layout()
-    from armctl.outputs import save_figure
+    from armctl.outputs import save_figure  # lazy: start-up: loaded only when this command runs
 
     save_figure(fig, path, force=force)
