@@ -171,7 +171,7 @@ def test_the_run_refusing_before_motion_leaves_no_log(tmp_path):
     assert not out.exists() and obs.calls == ["stop"] and live.calls[-1] == "stop"
 
 
-def test_replay_refuses_a_missing_port_before_any_file(tmp_path):
+def test_replay_leaves_no_log_when_nothing_moved(tmp_path):
     from armctl.replay.drive import replay_log
     from armctl.runner import execute_protocol
 
@@ -179,9 +179,11 @@ def test_replay_refuses_a_missing_port_before_any_file(tmp_path):
     execute_protocol(ROOT / "protocols" / "demo.yaml", out=src, tracker="none",
                      time_source=VirtualClock(), install_signals=False, predict=False)
     out = tmp_path / "replay.mcap"
-    with pytest.raises(InputError, match="does not exist"):
-        replay_log(src, backend="itv0030", port=str(tmp_path / "no-such-port"), out=out,
-                   tracker="none", install_signals=False)
+    # /dev/null passes every check before the run (it exists, a character device): the run
+    # finds it is no serial port when it opens the backend, before the first exchange
+    with pytest.raises(InputError, match="/dev/null is not a serial port"):
+        replay_log(src, backend="itv0030", port="/dev/null", out=out, tracker="none",
+                   install_signals=False)
     assert not out.exists() and not list(tmp_path.glob("replay*"))
 
 
