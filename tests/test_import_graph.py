@@ -199,3 +199,53 @@ def test_the_architecture_page_names_modules_that_exist() -> None:
     assert len(paths) >= 15  # the page draws the rooms with their modules
     missing = [p for p in sorted(paths) if not (PACKAGE / p).exists() and not (root / p).exists()]
     assert not missing, f"docs/architecture.md names modules that do not exist: {missing}"
+
+
+def _imports_inside_functions(path: Path) -> list[tuple[int, int]]:
+    """(first line, last line) of every import statement inside a function body."""
+    tree = ast.parse(path.read_text(encoding="utf-8"), filename=str(path))
+    found: list[tuple[int, int]] = []
+
+    def walk(node: ast.AST, in_function: bool) -> None:
+        for child in ast.iter_child_nodes(node):
+            if _type_checking_only(child):
+                continue
+            if in_function and isinstance(child, (ast.Import, ast.ImportFrom)):
+                found.append((child.lineno, child.end_lineno or child.lineno))
+            walk(child, in_function or isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)))
+
+    walk(tree, False)
+    return found
+
+
+def unexplained_lazy_imports(path: Path) -> list[int]:
+    """Lines of imports inside functions without a reason: a comment on the statement, on the
+    line above it, or on the first statement of the run of imports it belongs to."""
+    lines = path.read_text(encoding="utf-8").splitlines()
+    spans = _imports_inside_functions(path)
+    ends = {last for _, last in spans}
+    explained: set[int] = set()
+    bad = []
+    for first, last in sorted(spans):
+        above = lines[first - 2].strip() if first > 1 else ""
+        own = any("#" in line for line in lines[first - 1 : last])
+        if own or above.startswith("#") or (first - 1 in ends and first - 1 in explained):
+            explained.add(last)
+        else:
+            bad.append(first)
+    return bad
+
+
+def test_an_import_inside_a_function_says_why() -> None:
+    # a known-good and a known-bad function, so that the rule itself can fail
+    sample = PACKAGE.parent / "tests" / "data" / "import_reasons_sample.py"
+    assert unexplained_lazy_imports(sample) == [15]
+    bad = [
+        f"{path.relative_to(PACKAGE.parent)}:{line}"
+        for path in MODULES.values()
+        for line in unexplained_lazy_imports(path)
+    ]
+    assert not bad, (
+        "imports inside functions need a one-line reason ('# lazy: scipy, only for a fit'), "
+        "else they belong at the top of the module:\n  " + "\n  ".join(bad)
+    )
