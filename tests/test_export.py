@@ -219,20 +219,30 @@ def test_truncated_log_exports_what_it_holds(demo, tmp_path) -> None:
         assert float(r_["s1c1_kpa"]) == pytest.approx(full[int(r_["log_time_ns"])]["kpa"][0])
 
 
-def test_existing_output_unknown_topic_and_big_mat_refused(demo, tmp_path, monkeypatch) -> None:
+def test_existing_output_unknown_topic_and_big_mat_refused(
+    demo, tmp_path, monkeypatch, capsys
+) -> None:
+    from armctl.cli.main import main
+
+    def cli(*args: str) -> int:  # the CLI in this process (the subprocess case is below)
+        with pytest.raises(SystemExit) as e:
+            main(list(args))
+        return int(e.value.code or 0)
+
     log, _ = demo
     out = tmp_path / "o"
-    assert armctl("export", str(log), "-o", str(out), "--topics", "/protocol/step").returncode == 0
+    assert cli("export", str(log), "-o", str(out), "--topics", "/protocol/step", "-q") == 0
     before = (out / "protocol_step.parquet").read_bytes()
     r = armctl("export", str(log), "-o", str(out), "--topics", "/protocol/step")
     assert r.returncode == 2 and "already exists" in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert (out / "protocol_step.parquet").read_bytes() == before
     assert sorted(p.name for p in out.iterdir()) == ["protocol_step.parquet"]  # nothing left
-    r = armctl("export", str(log), "-o", str(out), "--topics", "/protocol/step", "--force")
-    assert r.returncode == 0
-    r = armctl("export", str(log), "-o", str(tmp_path / "n"), "--topics", "/no/such")
-    assert r.returncode == 2 and "/no/such" in r.stderr and "/pressure/measured" in r.stderr
+    assert cli("export", str(log), "-o", str(out), "--topics", "/protocol/step", "--force") == 0
+    capsys.readouterr()
+    assert cli("export", str(log), "-o", str(tmp_path / "n"), "--topics", "/no/such") == 2
+    err = capsys.readouterr().err
+    assert "/no/such" in err and "/pressure/measured" in err and len(err.splitlines()) == 1
     assert not (tmp_path / "n").exists()
     from armctl.errors import InputError
     from armctl.export import mat_out
