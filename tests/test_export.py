@@ -179,6 +179,13 @@ def test_odd_protocol_name_and_folder_hive_layout(tmp_path) -> None:
     import scipy.io
 
     assert scipy.io.loadmat(mat, squeeze_me=True, struct_as_record=False)["meta"].protocol == odd
+    mats = tmp_path / "mats"
+    export_logs([a, b], mats, "mat", force=False, folder=True)
+    assert sorted(p.name for p in mats.iterdir()) == ["2026_s-motion_v2_x.mat", "plain.mat"]
+    csvs = tmp_path / "csvs"
+    export_logs([a, b], csvs, "csv", force=False, folder=True)
+    meta = json.loads((csvs / "run=2026_s-motion_v2_x" / "meta.json").read_text())
+    assert meta["protocol"] == odd and meta["source"] == a.name
 
 
 def test_empty_topic_and_window(tmp_path) -> None:
