@@ -11,8 +11,10 @@ What is compared (timestamps left out; predictions too, since their encoding cha
 log format 2 while their values do not depend on who orchestrates the run):
 
 - run (protocols/demo.yaml, virtual clock) and its replay: every ``/pressure/command`` and
-  ``/pressure/measured`` sample (kPa, rounded to 1e-6), every ``/run/event`` (name, level,
-  text, sample), ``/protocol/step`` and ``/protocol/capture`` message and the run's outcome.
+  ``/pressure/measured`` sample (kPa, rounded to 1e-6; read with ``load_run``, so the
+  pressure topics' encoding does not matter; the final safe-state zero is left out), every
+  ``/run/event`` (name, level, text, sample), ``/protocol/step`` and ``/protocol/capture``
+  message and the run's outcome.
   The fake rig's regulators run on the virtual clock here, so measured pressures repeat (the
   fake tracker's markers do not: on a virtual clock the log thread lags the loop by chance).
 - goto (real time: the closed loop races the log thread, so its later commands are not
@@ -55,11 +57,15 @@ def _messages(path: Path) -> dict[str, list]:
 
 
 def _summary(path: Path) -> dict[str, Any]:
+    from armctl.analysis.logdata import load_run
     from armctl.log.reader import open_log
 
-    msgs = _messages(path)
-    cmd = [[m["sample"], m["step_index"], _r(m["kpa"], 6)] for m in msgs["/pressure/command"]]
-    meas = [[m["sample"], _r(m["kpa"], 6)] for m in msgs["/pressure/measured"]]
+    msgs = _messages(path)  # the JSON topics; the pressures through load_run, whatever encoding
+    data, _ = load_run(path, want_state=False, want_markers=False)
+    cmd = [[int(k), int(i), _r(v, 6)] for k, i, v in
+           zip(data.command.sample, data.command_step, data.command.values, strict=True)]
+    meas = [[int(k), _r(v, 6)] for k, v in
+            zip(data.measured.sample, data.measured.values, strict=True)]
     events = [[m["event"], m["level"], m["message"], m["sample"]] for m in msgs["/run/event"]]
     steps = [{k: v for k, v in m.items() if k != "t_mono_ns"} for m in msgs["/protocol/step"]]
     caps = [{k: v for k, v in m.items() if k != "t_mono_ns"}
@@ -106,8 +112,10 @@ def make_summaries(tmp: Path) -> dict[str, Any]:
     assert RegulatorBank.__init__.__kwdefaults__["clock"] is time.monotonic
     goto_log = tmp / "goto.mcap"
     res = goto(GOTO_TARGET, out=goto_log, time_scale=0.25, rate_hz=200.0, install_signals=False)
+    from armctl.analysis.logdata import load_run
+
     msgs = _messages(goto_log)
-    first = [_r(m["kpa"], 6) for m in msgs["/pressure/command"][:10]]
+    first = [_r(v, 6) for v in load_run(goto_log, want_state=False)[0].command.values[:10]]
     return {
         "run": _summary(run_log),
         "replay": _summary(rep_log),
