@@ -7,6 +7,10 @@
     from armctl.runner import run_schedule          # a Schedule you built yourself (replay)
     result = run_schedule(schedule, backend, arm=arm, log=LogWriter(path), run_dir=folder)
 
+    from armctl.runner import RunSession            # the log, observers and backend around it
+    with RunSession(out, given=True, force=False, backend=backend) as session:
+        result = session.run(schedule, arm=arm)
+
 Names are imported lazily so ``import armctl.runner`` stays cheap.
 """
 
@@ -14,10 +18,11 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["RunResult", "execute_protocol", "run_schedule", "RunOptions"]
+__all__ = ["RunResult", "RunSession", "execute_protocol", "run_schedule", "RunOptions"]
 
 _WHERE = {
     "RunResult": "armctl.runner.result",
+    "RunSession": "armctl.runner.session",
     "run_schedule": "armctl.runner.engine",
     "execute_protocol": "armctl.runner.execute",
     "RunOptions": "armctl.runner.execute",
