@@ -15,7 +15,9 @@ printed. ``--before`` is a git revision (extracted with ``git archive`` into a t
 folder, its C extensions built in place as ``pip install`` builds them) or a folder holding
 such a tree (e.g. ``git worktree add /tmp/before 39d8a2b``). Then every command runs as a
 subprocess (start-up included), once with the ``--before`` tree on the format-1 log and once
-with this working tree on the format-2 log, alternating, best of ``--repeat``:
+with this working tree on the format-2 log, alternating, best of ``--repeat``; the
+samples/s by the processes' CPU time (user + system) are printed too, since a loaded machine
+stretches the wall clock:
 
     armctl replay LOG --predict-only --arm ARM --out X --json       samples/s
     armctl analyze LOG --json                                       samples/s
@@ -35,6 +37,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -244,11 +247,20 @@ def _has_method(tree: Path) -> bool:
 
 
 def _timed(tree: Path, *args: str) -> tuple[float, subprocess.CompletedProcess]:
+    """(wall-clock seconds, the finished process) of ``python ARGS`` with ``tree`` first on
+    the path; the process's CPU seconds (user + system) are kept in :data:`CPU_S`."""
     env = {**os.environ, "PYTHONPATH": str(tree)}
     env.pop("PYTHONDONTWRITEBYTECODE", None)  # as installed: bytecode cached after a first run
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     t = time.perf_counter()
     r = subprocess.run([PY, *args], capture_output=True, text=True, env=env, cwd=tree)
-    return time.perf_counter() - t, r
+    wall = time.perf_counter() - t
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    CPU_S[0] = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+    return wall, r
+
+
+CPU_S = [0.0]  # the last _timed process's CPU seconds (a loaded machine stretches the wall)
 
 
 def main() -> int:
@@ -259,6 +271,9 @@ def main() -> int:
     ap.add_argument("--minutes", type=float, default=60.0, help="log length [60]")
     ap.add_argument("--repeat", type=int, default=2, help="runs per command, best kept [2]")
     ap.add_argument("--out", type=Path, default=None, help="keep the files here")
+    ap.add_argument(
+        "--reuse", action="store_true", help="with --out: time the logs an earlier run left there"
+    )
     ap.add_argument(
         "--commands", default="predict-only,analyze,calibrate,startup", help="what to time"
     )
@@ -281,14 +296,20 @@ def main() -> int:
         trees = {"before": ROOT, "after": ROOT}
     else:
         trees = {"before": _tree(args.before, tmp), "after": ROOT}
-    for f in (log, log1):
-        f.unlink(missing_ok=True)
     t = time.perf_counter()
-    n = run_log(log, args.minutes)
+    if args.reuse and log.exists() and (args.quick or log1.exists()):
+        from armctl.log.reader import open_log
+
+        n = int(open_log(log).topics()["/pressure/measured"].count)
+        print(f"reusing the logs in {tmp}")
+    else:
+        for f in (log, log1):
+            f.unlink(missing_ok=True)
+        n = run_log(log, args.minutes)
+        if not args.quick:
+            assert run_log(log1, args.minutes, fmt=1) == n
     if args.quick:
         log1 = log
-    else:
-        assert run_log(log1, args.minutes, fmt=1) == n
     print(
         f"log: {n} samples ({n / 100 / 60:.0f} min at 100 Hz), format 2 "
         f"{log.stat().st_size / 1e6:.0f} MB, format 1 {log1.stat().st_size / 1e6:.0f} MB "
@@ -336,6 +357,7 @@ def main() -> int:
         if name not in wanted:
             continue
         best: dict[str, float] = {}
+        cpu: dict[str, float] = {}
         for _ in range(args.repeat):
             for tag, tree in trees.items():
                 for f in tmp.glob(f"*-{tag}.*"):
@@ -345,10 +367,13 @@ def main() -> int:
                     print(f"{name} ({tag}) failed: {r.stderr.strip()[:300]}")
                     return 1
                 best[tag] = min(best.get(tag, dt), dt)
+                cpu[tag] = min(cpu.get(tag, CPU_S[0]), CPU_S[0])
         results[name] = {tag: n / dt for tag, dt in best.items()}
+        results[f"{name} (cpu)"] = {tag: n / c for tag, c in cpu.items()}
         print(
             f"{name:13s} before {n / best['before']:>9,.0f} samples/s ({best['before']:.1f} s)"
             f"   after {n / best['after']:>9,.0f} samples/s ({best['after']:.1f} s)"
+            f"   by CPU time: before {n / cpu['before']:>9,.0f}, after {n / cpu['after']:>9,.0f}"
         )
     start: dict[str, float] = {}
     for _ in range((1 if args.quick else max(3, args.repeat)) if "startup" in wanted else 0):
