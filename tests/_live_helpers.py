@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import json
+import re
 import socket
 import struct
 import time
@@ -40,6 +41,7 @@ class LiveClient:
         self.arrivals: dict[str, list[int]] = {}  # topic -> monotonic ns of each frame
         self.closed = False
         self.auto_subscribe = False  # subscribe to every channel as it is advertised
+        self.resubscribed = 0
 
     # ------------------------------------------------------------------ reading
     def pump(self, timeout: float) -> bool:
@@ -69,6 +71,7 @@ class LiveClient:
                 self.subscribe([ch["topic"] for ch in obj["channels"]])
         elif op == "status":
             self.statuses.append(obj)
+            self._resubscribe(obj.get("message", ""))
         return True
 
     def until(self, cond: Any, timeout: float = 10.0) -> bool:
@@ -98,6 +101,20 @@ class LiveClient:
             self.by_sub[sid] = topic
             subs.append({"id": sid, "channelId": self.channels[topic]["id"]})
         if subs:
+            self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
+    def _resubscribe(self, message: str) -> None:
+        """foxglove-sdk 0.30 can answer a subscription sent right after the channel's
+        advertise with "Unknown channel ID: N" while the run registers more channels (a
+        race in the SDK, docs/running.md): ask again, as a user reconnecting would."""
+        m = re.fullmatch(r"Unknown channel ID: (\d+)", message)
+        if not m:
+            return
+        cid = int(m.group(1))
+        subs = [{"id": sid, "channelId": cid} for sid, topic in self.by_sub.items()
+                if self.channels.get(topic, {}).get("id") == cid]
+        if subs:
+            self.resubscribed += 1
             self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
 
     def send_json(self, obj: dict[str, Any]) -> None:

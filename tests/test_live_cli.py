@@ -177,3 +177,32 @@ def test_live_flags_that_cannot_apply_are_refused(tmp_path, live_run):
                str(tmp_path / "y.mcap"))
     assert r.returncode == 2 and "--out does not apply to --no-backend" in r.stderr
     assert not (tmp_path / "y.mcap").exists()
+
+
+def test_goto_live_serves_its_control_topics(tmp_path):
+    out = tmp_path / "goto.mcap"
+    proc = Proc("goto", "10", "0", "150", "--time-scale", "0.25", "--out", str(out),
+                "--live-at", "127.0.0.1:0", "--json")
+    c = LiveClient(proc.port())
+    _subscribe_when_advertised(c)
+    assert c.until(lambda: any(s.get("id") == "exit" for s in c.statuses), timeout=60)
+    rc, stdout = proc.wait()
+    c.close()
+    assert rc == 0 and json.loads(stdout)["ok"], proc.err
+    errors = c.frames.get("/control/error", [])
+    assert errors and errors == _logged(out, "/control/error")[-len(errors):]
+    assert c.statuses[-1]["message"] == "run ended: exit 0 (done)"
+
+
+def test_replay_live_on_the_fake_rig_serves_the_new_log(tmp_path, live_run):
+    out = tmp_path / "replayed.mcap"
+    proc = Proc("replay", str(live_run["out"]), "--rate", "1", "--out", str(out),
+                "--live-at", "127.0.0.1:0", "--json")
+    c = LiveClient(proc.port())
+    _subscribe_when_advertised(c)
+    assert c.until(lambda: any(s.get("id") == "exit" for s in c.statuses), timeout=60)
+    rc, _ = proc.wait()
+    c.close()
+    assert rc == 0, proc.err
+    got = c.frames["/pressure/command"]
+    assert got and got == _logged(out, "/pressure/command")[-len(got):]  # the new log's bytes
