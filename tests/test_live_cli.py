@@ -148,6 +148,7 @@ def test_sigint_during_a_live_run_is_safe_and_frees_the_port(tmp_path):
     assert rc == 130, proc.err
     assert_safe_end(out, 130)
     c.drain(0.2)
+    assert c.statuses[-1]["message"].startswith("run ended: exit 130"), c.statuses[-1]
     assert c.closed  # the server went away with the run
     assert port_free(port)
     assert not any("Traceback" in line for line in proc.err), proc.err
@@ -206,3 +207,15 @@ def test_replay_live_on_the_fake_rig_serves_the_new_log(tmp_path, live_run):
     assert rc == 0, proc.err
     got = c.frames["/pressure/command"]
     assert got and got == _logged(out, "/pressure/command")[-len(got):]  # the new log's bytes
+
+
+def test_without_foxglove_sdk_live_is_exit_2_with_the_install_hint(tmp_path):
+    out = tmp_path / "x.mcap"
+    code = ("import sys; sys.modules['foxglove'] = None; from armctl.cli.main import main; "
+            "sys.argv = ['armctl', *sys.argv[1:]]; main()")
+    r = subprocess.run([PY, "-c", code, "run", str(PROTOCOLS / "demo.yaml"), "--out", str(out),
+                        "--live"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip() == ("armctl: error: --live: needs the foxglove-sdk package: "
+                                "pip install 'armctl[live]'")
+    assert not out.exists()

@@ -33,7 +33,7 @@ from armctl.live.status import ERROR, INFO, STATUS_TOPICS, WARNING, exit_status,
 SERVER_NAME = "armctl"
 LAYOUT_DOC = "docs/foxglove/armctl-layout.json"
 LINGER_S = 0.25  # at stop, for the SDK's queues to drain to subscribed clients
-MISSING_HINT = "--live needs the foxglove-sdk package: pip install 'armctl[live]'"
+MISSING_HINT = "needs the foxglove-sdk package: pip install 'armctl[live]'"
 
 
 def _foxglove() -> Any:
