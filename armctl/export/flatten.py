@@ -240,7 +240,7 @@ def from_json(objs: Sequence[Any], reserved: Sequence[str] = ()) -> Columns:
         blank = (None,) * len(keys)
         cols = list(zip(*(blank if r is None else r for r in rows), strict=True))
         cols = [
-            [f.get(k) if (f := slow.get(i)) is not None else v for i, v in enumerate(col)]
+            [g.get(k) if (g := slow.get(i)) is not None else v for i, v in enumerate(col)]
             for k, col in zip(keys, cols, strict=True)
         ]
     else:

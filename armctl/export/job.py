@@ -21,12 +21,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from armctl.errors import InputError
 from armctl.export import tables as tb
+from armctl.export.meta import export_meta, sha256_file
 from armctl.export.names import run_name
 from armctl.outputs import check_output
 
@@ -95,8 +97,8 @@ def _check_outputs(job: ExportJob) -> None:
             # lazy: the .mat writer, only for --format mat
             from armctl.export.mat_out import check_size
 
-            for p in j.plans:
-                check_size(p.name, p.row_bytes * p.count, str(j.log.path))
+            for plan in j.plans:
+                check_size(plan.name, plan.row_bytes * plan.count, str(j.log.path))
 
 
 def plan_export(
@@ -158,12 +160,6 @@ def _table_info(plan: tb.TablePlan, cols: dict | None) -> dict[str, Any]:
 
 
 def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) -> dict[str, Any]:
-    # lazy: the worker pool, only for several logs
-    from concurrent.futures import ThreadPoolExecutor
-
-    # lazy: the metadata, only when a log is exported
-    from armctl.export.meta import export_meta, sha256_file
-
     t0 = tb.run_start_ns(j.log)
     infos = {p.name: _table_info(p, None) for p in j.plans}
     with ThreadPoolExecutor(1) as pool:  # hashing (no GIL) overlaps the first table's read

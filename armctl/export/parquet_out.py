@@ -30,7 +30,7 @@ def require() -> None:
 
 
 def _array(col: np.ndarray) -> Any:
-    import pyarrow as pa
+    import pyarrow as pa  # lazy: pyarrow (~0.3 s), an optional dependency (the export extra)
 
     if col.dtype == object:
         return pa.array(col.tolist(), type=pa.string())
@@ -40,7 +40,7 @@ def _array(col: np.ndarray) -> Any:
 def write(
     path: Path, cols: dict[str, np.ndarray], meta: dict[str, Any], table: str, *, force: bool
 ) -> None:
-    import pyarrow as pa
+    import pyarrow as pa  # lazy: pyarrow (~0.3 s), an optional dependency (the export extra)
     import pyarrow.parquet as pq
 
     info = meta["tables"][table]

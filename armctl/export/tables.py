@@ -21,6 +21,7 @@ import numpy as np
 from armctl.errors import InputError
 from armctl.export import flatten
 from armctl.export.names import table_name, unique
+from armctl.log.topics import markers_layout
 
 STEP_TOPIC = "/protocol/step"
 TIME_COLUMNS = ("log_time_ns", "t_s")
@@ -102,9 +103,6 @@ def _strings(log: Any, plan: TablePlan) -> tuple[list[str], dict[str, str]]:
     and the others; a format 1 marker topic's layout is derived from its messages."""
     lay = log.layout(plan.topic)
     if lay is None and plan.schema in MARKER_SCHEMAS:
-        # lazy: the topic layouts, only for marker tables
-        from armctl.log.topics import markers_layout
-
         lay = markers_layout(log, plan.topic)
     if lay is None:
         return [], {}
