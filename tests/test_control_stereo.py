@@ -13,6 +13,7 @@ from _vision_helpers import BOARD_IN_ARM, write_views
 
 from armctl.control import goto
 from armctl.errors import InputError
+from armctl.log.topics import marker_names, markers_layout
 
 W, H = 800, 600
 CAMS = {"width": str(W), "height": str(H)}
@@ -61,9 +62,9 @@ def test_goto_with_the_stereo_tracker_converges(stereo, tmp_path):
     assert errs[-1]["decision"] == "converged" and errs[-1]["error_norm_mm"] <= 0.5
     assert [e["error_norm_mm"] for e in errs] == pytest.approx(d["errors_mm"])
     # the loop's markers are the stereo tracker's, measured from the frames
-    markers = [o for _, o in topics["/markers/measured"]]
+    markers = log.table("/markers/measured")
     assert len(markers) >= sum(e["markers_averaged"] for e in errs)
-    assert {m["source"] for m in markers} == {"stereo"}
+    assert markers_layout(log).strings["source"] == "stereo"
     assert log.metadata()["stereo_tracker"]["pairs_written"] == str(len(markers))
     assert log.metadata()["run"]["tracker"] == "tracker-stereo"
     # the tip really is there: the simulated true arm at the final measured pressures
@@ -82,10 +83,10 @@ def test_a_tip_hidden_from_the_cameras_ends_in_the_safe_state(stereo, tmp_path):
     assert res.exit_code == 1 and not d["ok"]
     assert "lost the tip" in d["reason"]
     log, topics = assert_safe_end(out, 1)
-    markers = [o for _, o in topics["/markers/measured"]]
-    tip = [next(m for m in o["markers"] if m["name"] == "tip") for o in markers]
-    assert tip[0]["seen"] and not tip[-1]["seen"]  # seen, then not: never invented
-    assert tip[-1]["position_mm"] is None
+    i = marker_names(markers_layout(log)).index("tip")
+    tip = log.table("/markers/measured")["position_mm"][:, 3 * i : 3 * i + 3]
+    assert np.isfinite(tip[0]).all() and np.isnan(tip[-1]).all()  # seen, then not: never invented
+    assert np.isnan(log.table("/markers/measured")["residual_px"][-1, i])
 
 
 def test_protocol_goto_step_with_the_stereo_tracker(stereo, tmp_path):
@@ -103,7 +104,7 @@ def test_protocol_goto_step_with_the_stereo_tracker(stereo, tmp_path):
     log, topics = assert_safe_end(out, 0)
     errs = [o for _, o in topics["/control/error"]]
     assert errs[-1]["decision"] == "converged" and errs[-1]["error_norm_mm"] <= 0.5
-    assert {o["source"] for _, o in topics["/markers/measured"]} == {"stereo"}
+    assert markers_layout(log).strings["source"] == "stereo" and len(topics["/markers/measured"])
 
 
 @pytest.mark.parametrize(

@@ -13,6 +13,7 @@ from _vision_helpers import BOARD_IN_ARM, write_views
 
 from armctl.cameras.fake import rig_camera
 from armctl.errors import InputError
+from armctl.log.topics import marker_names, markers, markers_layout
 from armctl.vision.blobs import detect_blobs
 from armctl.vision.board import BoardSpec, board_yaml
 from armctl.vision.render import Style, render_markers
@@ -69,8 +70,11 @@ def test_run_track_analyze_matches_the_fake_tracker(run) -> None:
     assert res["pairs"] == 5 and res["tracked"] == 5 and res["missing_files"] == 0
     assert res["seen"] == {"base": 5, "s1_end": 5, "tip": 5}
     log = open_log(tmp / "t.mcap")
-    msgs = [o for _, o in log.messages("/markers/measured")]
-    assert len(msgs) == 5 and all(m["source"] == "stereo" for m in msgs)
+    lay = markers_layout(log)
+    assert lay is not None and lay.strings["source"] == "stereo"
+    assert marker_names(lay) == ["base", "s1_end", "tip"]
+    msgs = log.table("/markers/measured")
+    assert len(msgs) == 5
     # against the truth: the simulated true arm at the measured pressures the fake cameras
     # drew for each capture (the latest known then; the run's "fake_scene" metadata says which)
     from armctl.sim.truearm import load_true_arm
@@ -80,11 +84,10 @@ def test_run_track_analyze_matches_the_fake_tracker(run) -> None:
     drawn = json.loads(log.metadata()["fake_scene"]["drawn_sample_by_trigger"])
     trig = {o["sample"]: o["trigger_id"] for _, o in log.messages("/camera/trigger")}
     truth_sample = {s: drawn[str(t)] for s, t in trig.items()}
+    assert ((msgs["residual_px"] >= 0) & (msgs["residual_px"] < 0.5)).all()  # all seen
     for m in msgs:
-        assert [mk["name"] for mk in m["markers"]] == ["base", "s1_end", "tip"]
-        assert all(mk["seen"] and 0 <= mk["residual_px"] < 0.5 for mk in m["markers"])
-        got = np.array([mk["position_mm"] for mk in m["markers"]])
-        truth_kpa = np.array(kpa[truth_sample[m["sample"]]])
+        got = m["position_mm"].reshape(-1, 3)
+        truth_kpa = np.array(kpa[int(truth_sample[int(m["sample"])])])
         truth = np.vstack([np.zeros(3), true_arm.positions(truth_kpa)])
         assert np.linalg.norm(got - truth, axis=1).max() < 1.0
     # Fig. 6 from the stereo markers = Fig. 6 from the true markers of the same instants
@@ -93,25 +96,18 @@ def test_run_track_analyze_matches_the_fake_tracker(run) -> None:
     # window while the cameras see the capture's instant) agrees more loosely
     from armctl.analysis.logdata import load_run
     from armctl.analysis.markers import replace_markers
-    from armctl.log.writer import encode_message
 
     data, src = load_run(tmp / "run.mcap", want_state=False, want_markers=False)
     off = int(np.median(data.command.log_time_ns - data.command.t_mono_ns))
     truth_msgs = []
+    truth_lay = markers(["base", "s1_end", "tip"], "truth")
     for m in msgs:
-        pos = np.vstack([np.zeros(3), true_arm.positions(np.array(kpa[truth_sample[m["sample"]]]))])
-        rec = {
-            "sample": m["sample"],
-            "t_mono_ns": m["t_mono_ns"],
-            "source": "truth",
-            "markers": [
-                {"name": n, "position_mm": p.tolist()}
-                for n, p in zip(("base", "s1_end", "tip"), pos, strict=True)
-            ],
-        }
-        truth_msgs.append((m["t_mono_ns"] + off, encode_message(rec)))
+        kpa_m = np.array(kpa[truth_sample[int(m["sample"])]])
+        pos = np.vstack([np.zeros(3), true_arm.positions(kpa_m)])
+        rec = truth_lay.pack(sample=m["sample"], t_mono_ns=m["t_mono_ns"], position_mm=pos.ravel())
+        truth_msgs.append((int(m["t_mono_ns"]) + off, rec))
     replace_markers(
-        src, data, tmp / "truth.mcap", truth_msgs, tracker_meta={"tracker": "truth"},
+        src, data, tmp / "truth.mcap", truth_msgs, truth_lay, tracker_meta={"tracker": "truth"},
         attachments=[], record=("truth", {}), what="test",
     )  # fmt: skip
     truth_t = {lv["level_kpa"]: lv for lv in analyze_log(tmp / "truth.mcap")["groups"]}
@@ -285,9 +281,9 @@ def test_live_stereo_tracker_during_a_run(run, tmp_path) -> None:
     )
     assert res.exit_code == 0, res.reason
     log = open_log(tmp_path / "live.mcap")
-    msgs = [o for _, o in log.messages("/markers/measured")]
-    assert len(msgs) == 5 and all(m["source"] == "stereo" for m in msgs)
-    assert all(mk["seen"] for m in msgs for mk in m["markers"])
+    assert markers_layout(log).strings["source"] == "stereo"
+    msgs = log.table("/markers/measured")
+    assert len(msgs) == 5 and np.isfinite(msgs["position_mm"]).all()  # every marker seen
     cal = log.messages("/camera/right/calibration")
     assert len(cal) == 1 and abs(cal[0][1]["P"][3] / cal[0][1]["K"][0] + 48) < 1.0  # -B
     assert log.metadata()["stereo_tracker"]["pairs_written"] == "5"

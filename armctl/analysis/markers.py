@@ -11,7 +11,9 @@ CSV format (UTF-8, comma separated, one marker position per row)::
 * The header row is required; the five columns may come in any order, extra columns (e.g. a
   frame number) are ignored. Marker names are free text; analysis looks for ``tip`` (and
   ``s1_end``, ``s2_end`` ... for segment ends, as the fake tracker writes them).
-* Rows with the same ``time_s`` form one frame (one ``armctl.Markers`` message).
+* Rows with the same ``time_s`` form one frame (one ``armctl/msg/Markers`` message, its
+  markers named in the order they first appear in the file; a marker a frame leaves out is
+  not seen in it). Marker names may not contain commas.
 * Positions are in the arm's base frame, mm. An empty x/y/z cell means "marker not seen".
 
 Clock alignment: CSV time t (s) maps to the run's host monotonic clock as
@@ -33,6 +35,7 @@ import numpy as np
 
 from armctl.analysis.csv_table import CsvTable
 from armctl.errors import InputError
+from armctl.log.cdr import Layout
 
 REQUIRED = ("time_s", "marker", "x_mm", "y_mm", "z_mm")
 
@@ -68,6 +71,8 @@ def read_marker_csv(path: str | Path) -> MarkerTable:
         name = row.cell("marker")
         if not name:
             raise row.error("empty marker name", "marker")
+        if "," in name:
+            raise row.error(f"marker name {name!r} contains a comma", "marker")
         first = seen.setdefault((t, name), row.line)
         if first != row.line:
             raise row.error(
@@ -140,7 +145,7 @@ def import_markers(
     is replaced (its message count is reported)."""
     # lazy: the log reading, after the flags are checked
     from armctl.analysis.logdata import load_run, sha256_of
-    from armctl.log.writer import encode_message
+    from armctl.log.topics import markers
     from armctl.outputs import check_new_log
 
     if align_to not in ("capture", "start"):
@@ -167,22 +172,28 @@ def import_markers(
     times = np.array([f[0] for f in frames])
     t_mono, samples, inside = align(times, ref, offset_s, cmd.sample, cmd.t_mono_ns)
     wall_offset = int(np.median(cmd.log_time_ns - cmd.t_mono_ns))
+    order = list(dict.fromkeys(table.names))
+    at = {n: i for i, n in enumerate(order)}
+    layout = markers(order, source)  # names: non-empty, free of commas (read_marker_csv)
     msgs = []
     for (_, rows), tm, s, ok in zip(frames, t_mono, samples, inside, strict=True):
         if not ok:
             continue
-        markers = [
-            {"name": n, "position_mm": None if not np.isfinite(p).all() else [float(v) for v in p]}
-            for n, p in rows
-        ]
-        obj = {"sample": int(s), "t_mono_ns": int(tm), "source": source, "markers": markers}
-        msgs.append((int(tm) + wall_offset, encode_message(obj)))
+        pos = np.full((len(order), 3), np.nan)
+        for n, p in rows:
+            if np.isfinite(p).all():
+                pos[at[n]] = p
+        rec = layout.pack(
+            sample=int(s), t_mono_ns=int(tm), position_mm=pos.reshape(-1), residual_px=np.nan
+        )
+        msgs.append((int(tm) + wall_offset, rec))
     dropped = int((~inside).sum())
     replaced = replace_markers(
         log,
         data,
         dst,
         msgs,
+        layout,
         force=force,
         tracker_meta={
             "tracker": "import",
@@ -228,6 +239,7 @@ def replace_markers(
     data,  # noqa: ANN001 - its armctl.analysis.logdata.RunData
     dst: str | Path,
     msgs: list[tuple[int, bytes]],
+    layout: Layout,
     *,
     tracker_meta: dict[str, str],
     attachments: list[tuple[str, bytes, str]],
@@ -237,9 +249,9 @@ def replace_markers(
     force: bool = False,
 ) -> int:
     """Write ``dst``: a copy of ``log`` whose ``/markers/measured`` is ``msgs`` (log time ns,
-    encoded ``armctl.Markers``), merged in time order; returns how many marker messages the
-    input had (replaced). ``extra`` {topic: (schema name, msgs)} replaces further topics the
-    same way. Shared by ``import-markers`` and ``track``."""
+    ``armctl/msg/Markers`` CDR messages of ``layout``), merged in time order; returns how
+    many marker messages the input had (replaced). ``extra`` {topic: (schema name, msgs)}
+    replaces further JSON topics the same way. Shared by ``import-markers`` and ``track``."""
     from armctl.analysis.logdata import TOPIC_MARKERS  # lazy: the log reading, only on this path
     from armctl.log.writer import LogWriter
 
@@ -256,7 +268,7 @@ def replace_markers(
             if tp in replaced_topics:
                 continue
             w.copy_channel(log, tp)
-        w.register(TOPIC_MARKERS, "armctl.Markers", metadata=tracker_meta)
+        w.register_layout(TOPIC_MARKERS, layout, metadata=tracker_meta)
         for tp, (schema_name, _) in extra.items():
             w.register(tp, schema_name)
         for a in log.attachments():

@@ -4,9 +4,10 @@ The camera observer hands every frame of a capture step to :meth:`StereoLiveTrac
 (a non-blocking put into a bounded queue: when the tracker falls behind, frames are dropped
 and counted, the control loop and the cameras never wait). A worker thread pairs the two
 cameras' frames by trigger id, measures the markers (:class:`~armctl.vision.track.MarkerTracker`)
-and logs ``/markers/measured`` (as ``armctl track`` does) and ``/camera/<name>/annotations``
-(``foxglove.ImageAnnotations`` over the previews). With ``--stereo`` the run also logs
-``foxglove.CameraCalibration`` for each camera (:func:`armctl.vision.scene.calibration_messages`).
+and logs ``/markers/measured`` (``armctl/msg/Markers`` records, as ``armctl track`` does)
+and ``/camera/<name>/annotations`` (``foxglove.ImageAnnotations`` over the previews). With
+``--stereo`` the run also logs ``foxglove.CameraCalibration`` for each camera
+(:func:`armctl.vision.scene.calibration_messages`).
 
 Closed loop (``armctl goto --tracker stereo``, protocol ``goto``/``path`` steps): a listener
 added with :meth:`StereoLiveTracker.add_listener` gets every measurement as
@@ -34,6 +35,8 @@ import numpy as np
 
 from armctl.cameras.writer import lower_priority
 from armctl.errors import InputError
+from armctl.log.cdr import Layout
+from armctl.log.topics import markers
 from armctl.vision.blobs import detect_blobs
 from armctl.vision.scene import SCENE_TOPIC, annotations, calibration_messages, marker_scene
 from armctl.vision.stereo_file import load_stereo
@@ -58,6 +61,7 @@ class StereoLiveTracker:
         self.tracker = MarkerTracker(Stereo.from_file(self.sf), names=default_names())
         self._q: queue.Queue = queue.Queue(maxsize=2 * queue_pairs)
         self._ctx: Any = None
+        self._layout: Layout = markers(self.tracker.names, "stereo")
         self._thread: threading.Thread | None = None
         self._pending: dict[int, dict[str, Any]] = {}
         self._fault: str | None = None
@@ -134,9 +138,9 @@ class StereoLiveTracker:
                 ctx.log.write(topic, msg, now)
         if not self.live:
             return
-        ctx.log.register(
+        ctx.log.register_layout(
             MARKERS_TOPIC,
-            "armctl.Markers",
+            self._layout,
             metadata={
                 "tracker": "stereo",
                 "stereo": self.stereo_path.name,
@@ -242,9 +246,8 @@ class StereoLiveTracker:
                 r = self.tracker.from_blobs(px0, px1)
                 ctx = self._ctx
                 wall = ctx.clock.wall_ns(entry["t"])
-                ctx.log.write(
-                    MARKERS_TOPIC, markers_record(entry["sample"], entry["t"], "stereo", r), wall
-                )
+                rec = markers_record(self._layout, entry["sample"], entry["t"], r)
+                ctx.log.write_encoded(MARKERS_TOPIC, rec, wall)
                 ctx.log.write(SCENE_TOPIC, marker_scene(r, wall), wall)
                 for i, n in enumerate(self.cameras):
                     ctx.log.write(

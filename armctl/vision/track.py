@@ -2,9 +2,10 @@
 
 :class:`MarkerTracker` turns one frame pair into named marker positions in the arm's base
 frame. :func:`track_log` does it for every frame pair of a run (``/camera/<name>/frame``
-paired by ``/camera/trigger``) and writes ``/markers/measured`` in the schema the fake
-tracker and ``import-markers`` use, plus each marker's reprojection residual (px) and
-``seen``; markers not found are logged as not seen (``position_mm: null``), never invented.
+paired by ``/camera/trigger``) and writes ``/markers/measured`` as the fake tracker and
+``import-markers`` do (``armctl/msg/Markers`` CDR records, :func:`armctl.log.topics.markers`),
+with each marker's reprojection residual (px); markers not found are NaN (not seen), never
+invented.
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ from typing import Any
 import numpy as np
 
 from armctl.errors import InputError
+from armctl.log.cdr import Layout
+from armctl.log.topics import markers
 from armctl.log.writer import encode_message
 from armctl.model import arm_from_text, load_arm
 from armctl.outputs import check_new_log
@@ -165,20 +168,16 @@ def arm_reach_mm(arm: Any, margin: float = 1.1) -> list[float]:
     return [0.0, *(np.cumsum(steps) * margin + 5.0).tolist()]
 
 
-def markers_record(sample: int, t_mono_ns: int, source: str, r: TrackResult) -> dict[str, Any]:
-    """One ``armctl.Markers`` message; markers not seen are listed with ``position_mm: null``."""
-    out = []
-    for name, p, res in zip(r.names, r.position_mm, r.residual_px, strict=True):
-        seen = bool(np.isfinite(p).all())
-        out.append(
-            {
-                "name": name,
-                "position_mm": [float(v) for v in p] if seen else None,
-                "residual_px": round(float(res), 4) if seen else None,
-                "seen": seen,
-            }
-        )
-    return {"sample": int(sample), "t_mono_ns": int(t_mono_ns), "source": source, "markers": out}
+def markers_record(layout: Layout, sample: int, t_mono_ns: int, r: TrackResult) -> bytes:
+    """One ``armctl/msg/Markers`` message of ``layout`` (:func:`armctl.log.topics.markers`
+    of ``r.names``); a marker not seen is NaN in ``position_mm`` and ``residual_px``."""
+    p = np.array(r.position_mm, dtype=float).reshape(-1, 3)
+    seen = np.isfinite(p).all(axis=1)
+    p[~seen] = np.nan
+    res = np.where(seen, np.asarray(r.residual_px, dtype=float), np.nan)
+    return layout.pack(
+        sample=int(sample), t_mono_ns=int(t_mono_ns), position_mm=p.reshape(-1), residual_px=res
+    )
 
 
 # ----------------------------------------------------------------------------- logs
@@ -335,6 +334,7 @@ def track_log(
     cmd = data.command
     wall_offset = int(np.median(cmd.log_time_ns - cmd.t_mono_ns)) if len(cmd) else 0
     msgs: list[tuple[int, bytes]] = []
+    layout = markers(tracker.names, "stereo")
     scale = _preview_scale(log, lf)
     notes: dict[str, tuple[str, list[tuple[int, bytes]]]] = {
         f"/camera/{n}/annotations": ("foxglove.ImageAnnotations", []) for n in lf.cameras
@@ -357,9 +357,8 @@ def track_log(
                 if np.isfinite(p).all():
                     seen[n] += 1
                     res_all.append(float(rr))
-            rec = markers_record(fp.sample, fp.t_mono_ns, "stereo", r)
             wall = fp.t_mono_ns + wall_offset
-            msgs.append((wall, encode_message(rec)))
+            msgs.append((wall, markers_record(layout, fp.sample, fp.t_mono_ns, r)))
             notes[SCENE_TOPIC][1].append((wall, encode_message(marker_scene(r, wall))))
             for i, n in enumerate(lf.cameras):
                 ann = annotations(r, i, wall, scale[i])
@@ -371,6 +370,7 @@ def track_log(
         data,
         dst,
         msgs,
+        layout,
         tracker_meta={
             "tracker": "stereo",
             "stereo": Path(stereo_path).name,
