@@ -24,6 +24,8 @@ stretches the wall clock:
     armctl calibrate LOG -o X --json [--method tables]              samples/s
     armctl predict --pressures 40,0,0,0,50,0 --json                 s, vs python -c "import numpy"
 
+and, in this process, ``open_log(LOG).table("/pressure/measured")`` (samples/s, this tree).
+
     .venv/bin/python benchmarks/bench_speed.py [--before main|DIR] [--minutes 60] [--repeat 2]
     .venv/bin/python benchmarks/bench_speed.py --quick     # a smoke run of every command
 
@@ -263,6 +265,23 @@ def _timed(tree: Path, *args: str) -> tuple[float, subprocess.CompletedProcess]:
 CPU_S = [0.0]  # the last _timed process's CPU seconds (a loaded machine stretches the wall)
 
 
+def _table_speed(log: Path, n: int, repeat: int) -> dict[str, float]:
+    """``open_log(log).table("/pressure/measured")`` in this process, best of ``repeat``
+    (at least 3): samples/s by the wall clock and by CPU time."""
+    from armctl.log.reader import open_log
+
+    wall, cpu = [], []
+    for _ in range(max(3, repeat)):
+        t, c = time.perf_counter(), time.process_time()
+        got = open_log(log).table("/pressure/measured")
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    assert len(got) == n
+    print(f"table()       /pressure/measured {n / min(wall):>12,.0f} samples/s ({min(wall):.3f} s)"
+          f"   by CPU time {n / min(cpu):>12,.0f}")  # fmt: skip
+    return {"after": n / min(wall), "after (cpu)": n / min(cpu)}
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument(
@@ -275,7 +294,7 @@ def main() -> int:
         "--reuse", action="store_true", help="with --out: time the logs an earlier run left there"
     )
     ap.add_argument(
-        "--commands", default="predict-only,analyze,calibrate,startup", help="what to time"
+        "--commands", default="predict-only,analyze,calibrate,table,startup", help="what to time"
     )
     ap.add_argument(
         "--quick", action="store_true",
@@ -375,6 +394,8 @@ def main() -> int:
             f"   after {n / best['after']:>9,.0f} samples/s ({best['after']:.1f} s)"
             f"   by CPU time: before {n / cpu['before']:>9,.0f}, after {n / cpu['after']:>9,.0f}"
         )
+    if "table" in wanted:
+        results["table"] = _table_speed(log, n, args.repeat)
     start: dict[str, float] = {}
     for _ in range((1 if args.quick else max(3, args.repeat)) if "startup" in wanted else 0):
         for tag, argv in (
