@@ -15,8 +15,9 @@ subscribed one subscribes to every channel as it is advertised and measures, for
 sample's wall time); the idle one subscribes to everything and never reads a byte.
 Targets: 100 Hz 0 missed; 1 kHz <= 0.1 % missed; p99 lateness within 0.1 ms of the run
 without --live; the subscribed client gets >= 99 % of /pressure/measured at 100 Hz with
-<= 50 ms p99 latency; the idle client changes none of these. Figures depend on the
-machine's load (printed with them).
+<= 50 ms p99 latency; the idle client changes none of these. Last, the log thread's cost of
+handing one message to the server (nobody connected, one subscribed client). Figures depend
+on the machine's load (printed with them).
 """
 
 from __future__ import annotations
@@ -161,6 +162,36 @@ def run_case(
     return r
 
 
+def sink_cost(n: int) -> dict:
+    """The log thread's cost of handing one /pressure/measured-sized message to the server,
+    with nobody connected and with one subscribed client (a separate process)."""
+    from armctl.live import parse_address, start_live
+    from armctl.log import topics as lt
+
+    lay = lt.pressure_measured(6)
+    data = b"\x00\x01\x00\x00" + bytes(lay.length - 4)
+    live = start_live(parse_address("127.0.0.1:0"))
+    out = {}
+    try:
+        live.on_channel("/pressure/measured", lay.name, "ros2msg", lay.msg_text.encode(), "cdr",
+                        {})
+        for label in ("no_client", "subscribed"):
+            client = _client(live.port, "subscribed") if label == "subscribed" else None
+            time.sleep(0.3 if client else 0.0)  # its subscription is in
+            t = time.perf_counter()
+            for i in range(n):
+                live.on_message("/pressure/measured", data, i)
+            out[f"{label}_us_per_message"] = (time.perf_counter() - t) / n * 1e6
+            if client is not None:
+                live.on_close({"exit_code": "0"})
+                got, _ = client.communicate(timeout=30)
+                out["client_got"] = json.loads(got.strip().splitlines()[-1])["frames"]
+    finally:
+        live.stop()
+    out["messages"] = n
+    return out
+
+
 def judge(cases: list[dict]) -> list[str]:
     """The targets, each as a line "ok ..." or "MISSED ..."."""
     lines = []
@@ -211,11 +242,15 @@ def main() -> int:
                 cases.append(run_case(rate, args.seconds, mode, Path(tmp), args.realtime))
                 if not args.json:
                     _print(cases[-1])
+    cost = sink_cost(2000 if args.quick else 50_000)
     verdict = judge(cases)
     if args.json:
         print(json.dumps({"benchmark": "live", "cpu_count": os.cpu_count(), "cases": cases,
-                          "targets": verdict}))
+                          "sink_cost": cost, "targets": verdict}))
     else:
+        print(f"handing one message to the server: {cost['no_client_us_per_message']:.2f} us "
+              f"with no client, {cost['subscribed_us_per_message']:.2f} us with one subscribed "
+              f"client ({cost['messages']} messages)")
         print("\n".join(verdict))
     failed = [f"{c['rate_hz']:g} Hz {c['mode']}" for c in cases if c["exit_code"] != 0]
     if failed:
