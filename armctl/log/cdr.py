@@ -235,7 +235,19 @@ class Layout:
     def dtype(self, prefix: int = 0, stride: int | None = None) -> np.dtype:
         """The message as a structured dtype: field ``_cdr`` is the header, a string leaf is
         a void field ``_str:<path>`` (its bytes). ``prefix`` bytes come before the message
-        (an MCAP record header) and ``stride`` is the item size (default: prefix + length)."""
+        (an MCAP record header) and ``stride`` is the item size (default: prefix + length).
+        Built once per (prefix, stride)."""
+        key = (prefix, stride)
+        got = self._dtypes.get(key)
+        if got is None:
+            got = self._dtypes[key] = self._make_dtype(prefix, stride)
+        return got
+
+    @cached_property
+    def _dtypes(self) -> dict[tuple[int, int | None], np.dtype]:
+        return {}
+
+    def _make_dtype(self, prefix: int, stride: int | None) -> np.dtype:
         names = ["_cdr"]
         formats: list[Any] = ["V4"]
         offsets = [prefix]
