@@ -343,3 +343,27 @@ def test_an_empty_binary_topic_has_its_columns() -> None:
     cols = flatten.from_structured(empty, CHAMBERS, (), {"source": "x"})
     assert list(cols) == ["log_time_ns", *[f"{c}_kpa" for c in CHAMBERS], "ok", "source"]
     assert all(len(c) == 0 for c in cols.values()) and cols["s1c1_kpa"].dtype == np.float64
+
+
+def test_json_topics_read_in_batches_give_the_same_columns(demo, monkeypatch) -> None:
+    from armctl.export import flatten, tables
+    from armctl.log.reader import open_log
+
+    log = open_log(demo[0])
+    json_topics = [t for t in log.topics() if log.layout(t) is None]
+    whole = {t: tables.json_columns(log, t) for t in json_topics}
+    monkeypatch.setattr(tables, "JSON_BATCH", 3)
+    for t in json_topics:
+        times, cols = tables.json_columns(log, t)
+        assert times.tolist() == whole[t][0].tolist()
+        assert list(cols) == list(whole[t][1]), t
+        for k, v in cols.items():
+            w = whole[t][1][k]
+            assert v.dtype == w.dtype and np.array_equal(v, w, equal_nan=v.dtype.kind == "f")
+    objs = [{"a": 1}, {"a": 2}, {"a": "x"}, {"b": True}, {"a": 1.5}]
+    batches = [objs[:2], objs[2:3], objs[3:4], objs[4:]]
+    joined = flatten.concat([(len(b), flatten.from_json(b)) for b in batches])
+    once = flatten.from_json(objs)
+    assert list(joined) == list(once) == ["a", "b"]
+    assert joined["a"].tolist() == once["a"].tolist() == ["1", "2", "x", None, "1.5"]
+    assert np.array_equal(joined["b"], once["b"], equal_nan=True)

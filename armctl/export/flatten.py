@@ -260,3 +260,46 @@ def from_json(objs: Sequence[Any], reserved: Sequence[str] = ()) -> Columns:
         name = unique(identifier(k, "f"), taken)
         out[name] = _column([slow[i].get(k) if i in slow else None for i in range(len(objs))])
     return out
+
+
+# -- joining the columns of consecutive batches of one topic ---------------------------
+def _as_text(a: np.ndarray) -> np.ndarray:
+    out = np.empty(len(a), dtype=object)
+    if a.dtype.kind == "f":
+        out[:] = [None if v != v else orjson.dumps(v).decode() for v in a.tolist()]
+    else:
+        out[:] = [orjson.dumps(v).decode() for v in a.tolist()]
+    return out
+
+
+def _concat_column(parts: list[tuple[int, np.ndarray | None]]) -> np.ndarray:
+    present = [a for _, a in parts if a is not None]
+    missing = len(present) < len(parts)
+    kinds = {a.dtype.kind for a in present}
+    if "O" in kinds:  # text somewhere: text everywhere, as one batch would have it
+        return np.concatenate(
+            [
+                np.full(n, None, dtype=object) if a is None
+                else a if a.dtype == object else _as_text(a)
+                for n, a in parts
+            ]  # fmt: skip
+        )
+    if not missing and len({a.dtype for a in present}) == 1:
+        return np.concatenate(present)
+    if not missing and kinds == {"i"}:
+        return np.concatenate(present).astype(np.int64)
+    return np.concatenate(
+        [np.full(n, np.nan) if a is None else a.astype(np.float64) for n, a in parts]
+    )
+
+
+def concat(parts: list[tuple[int, Columns]]) -> Columns:
+    """The columns of consecutive batches (``(rows, columns)`` each) as one table: the union
+    of the columns in order of appearance, each typed as :func:`from_json` types the
+    values of every batch together (a column a batch lacks is missing there)."""
+    if len(parts) == 1:
+        return parts[0][1]
+    names: dict[str, None] = {}
+    for _, cols in parts:
+        names.update(dict.fromkeys(cols))
+    return {k: _concat_column([(n, cols.get(k)) for n, cols in parts]) for k in names}

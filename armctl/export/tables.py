@@ -21,6 +21,7 @@ import numpy as np
 from armctl.errors import InputError
 from armctl.export import flatten
 from armctl.export.names import table_name, unique
+from armctl.log.json_reads import loads_many, no_gc, try_loads
 from armctl.log.topics import markers_layout
 
 STEP_TOPIC = "/protocol/step"
@@ -128,6 +129,38 @@ def _step_ends(cols: flatten.Columns, end_ns: int | None, t0: int) -> None:
     cols["end_t_s"] = (ends - np.int64(t0)) / 1e9
 
 
+JSON_BATCH = 16384  # messages decoded and flattened at a time (memory: not a whole topic)
+
+
+def _decoded_part(log: Any, times: list[int], datas: list[bytes]) -> tuple[Any, flatten.Columns]:
+    with no_gc():
+        objs, bad = loads_many(datas)
+        if bad:  # keep times and objects paired: one by one
+            pairs = [(t, try_loads(d)) for t, d in zip(times, datas, strict=True)]
+            kept = [(t, o) for t, o in pairs if o is not None]
+            times, objs = [k[0] for k in kept], [k[1] for k in kept]
+            log.undecoded += bad
+        return np.asarray(times, dtype=np.int64), flatten.from_json(objs, TIME_COLUMNS)
+
+
+def json_columns(log: Any, topic: str) -> tuple[np.ndarray, flatten.Columns]:
+    """(log times, columns) of a JSON topic, decoded and flattened :data:`JSON_BATCH`
+    messages at a time and joined (:func:`armctl.export.flatten.concat`)."""
+    parts: list[tuple[Any, flatten.Columns]] = []
+    times: list[int] = []
+    datas: list[bytes] = []
+    for m in log.iter_raw([topic]):
+        times.append(m.log_time_ns)
+        datas.append(m.data)
+        if len(datas) >= JSON_BATCH:
+            parts.append(_decoded_part(log, times, datas))
+            times, datas = [], []
+    if datas or not parts:
+        parts.append(_decoded_part(log, times, datas))
+    all_times = np.concatenate([p[0] for p in parts])
+    return all_times, flatten.concat([(len(p[0]), p[1]) for p in parts])
+
+
 def _cut(cols: flatten.Columns, keep: np.ndarray | None) -> flatten.Columns:
     return cols if keep is None else {k: v[keep] for k, v in cols.items()}
 
@@ -149,10 +182,9 @@ def read_tables(
         names, constants = _strings(log, p)
         cols = flatten.from_structured(arr, channels_of(log, p.topic), names, constants)
         got[p.topic] = _with_time(cols.pop("log_time_ns"), cols, t0)
-    if json_topics:
-        for topic, (times, objs) in log.read_json(json_topics).items():
-            cols = flatten.from_json(objs, TIME_COLUMNS)
-            got[topic] = _with_time(np.asarray(times, dtype=np.int64), cols, t0)
+    for topic in json_topics:
+        times, cols = json_columns(log, topic)
+        got[topic] = _with_time(times, cols, t0)
     out: dict[str, flatten.Columns] = {}
     for i, p in enumerate(plans):
         cols = got[p.topic]
