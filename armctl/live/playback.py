@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from armctl.errors import InputError
+from armctl.log.reader import open_log
 from armctl.runner.signals import RunInterrupted, SignalGuard
 
 MIN_RATE, MAX_RATE = 0.1, 10.0  # the same speed range as ``replay --rate``
@@ -138,6 +139,4 @@ def play(
 
 def play_file(path: str | Path, live: Any, **kw: Any) -> PlaybackResult:
     """:func:`play` for a log file (InputError, exit 2: missing or not an MCAP file)."""
-    from armctl.log.reader import open_log  # lazy: the log reader, only for playback of a log
-
     return play(open_log(path), live, **kw)

@@ -41,6 +41,7 @@ import orjson
 
 from armctl.errors import ArmctlError, WriteError
 from armctl.log.schemas import encode_schema, get_schema
+from armctl.outputs import OutputFile
 from armctl.version import __version__
 
 if TYPE_CHECKING:
@@ -151,7 +152,6 @@ class LogWriter:
 
         # lazy: the file writer, only when a log is opened
         from armctl.log.mcap_file import McapFileWriter
-        from armctl.outputs import OutputFile
 
         if flush_interval_s <= 0:
             raise ValueError("flush_interval_s must be > 0")
