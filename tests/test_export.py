@@ -126,7 +126,7 @@ def test_mat_round_trip_and_matlab_names(demo, tmp_path) -> None:
         _close(getattr(pc, f"{c}_kpa"), [o["kpa"][i] for _, o in want])
     assert pc.step_index.tolist() == [o["step_index"] for _, o in want]
     steps = m["protocol_step"]
-    assert list(steps.label) == [o["label"] for _, o in ref["/protocol/step"]]
+    assert [s.rstrip() for s in steps.label] == [o["label"] for _, o in ref["/protocol/step"]]
     assert m["meta"].protocol == "demo"
     assert m["meta"].source_sha256 == hashlib.sha256(log.read_bytes()).hexdigest()
 

@@ -1,7 +1,9 @@
 """MATLAB .mat (v5) files through ``scipy.io.savemat``: one struct per table plus ``meta``.
 
-Columns are column vectors (``oned_as="column"``), text columns cell arrays of char, names
-long (up to 63 characters, :mod:`armctl.export.names`). MATLAB's v5 format holds at most
+Columns are column vectors (``oned_as="column"``), text columns char matrices (one row per
+row, padded with spaces: ``cellstr(S.protocol_step.label)`` in MATLAB), or cell arrays when a
+value is longer than 256 characters; names long (up to 63 characters,
+:mod:`armctl.export.names`). MATLAB's v5 format holds at most
 2 GiB in one variable, and scipy cannot write v7.3: a table bigger than that is refused
 before anything is written, pointing to Parquet or CSV.
 """
@@ -58,12 +60,22 @@ def _mat_value(v: Any) -> Any:
     return v
 
 
+MAX_CHAR_WIDTH = 256  # longer text (JSON of long lists, image bytes) stays a cell array
+
+
 def _column(c: np.ndarray) -> np.ndarray:
-    if c.dtype == object:
-        cell = np.empty(len(c), dtype=object)
-        cell[:] = ["" if s is None else s for s in c.tolist()]
-        return cell
-    return c
+    """A column as savemat writes it fast: text as a char matrix, one row per row padded
+    with spaces (a cell array of char costs scipy tens of microseconds per cell), unless
+    some value is longer than MAX_CHAR_WIDTH; a missing text is empty."""
+    if c.dtype != object:
+        return c
+    values = ["" if s is None else s for s in c.tolist()]
+    width = max(map(len, values), default=0)
+    if width <= MAX_CHAR_WIDTH:
+        return np.char.ljust(np.array(values, dtype=f"U{max(width, 1)}"), max(width, 1))
+    cell = np.empty(len(values), dtype=object)
+    cell[:] = values
+    return cell
 
 
 def write(
