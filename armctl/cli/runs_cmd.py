@@ -73,7 +73,7 @@ def _human(res: dict[str, Any], con: Any) -> None:
 def register(app: typer.Typer) -> None:
     @app.command("runs", help=RUNS_HELP, short_help="List a folder of run logs; filter; export.")
     def runs_cmd(
-        folder: Path = typer.Argument(Path("runs"), help="Folder of logs [default: runs]."),
+        folder: Path = typer.Argument(Path("runs"), help="Folder of logs."),
         where: str = typer.Option(None, "--where", help="SQL expression over the fields."),
         sort: str = typer.Option(None, "--sort", help="Sort by FIELD (-FIELD: descending)."),
         export: Path = typer.Option(None, "--export", help="Export the runs listed to OUT."),
