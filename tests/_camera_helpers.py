@@ -66,6 +66,26 @@ def _fields(obj: Any) -> dict[str, Any]:
     return out
 
 
+_T_SOURCE = {1: "device", 2: "trigger", 3: "receive"}  # as docs/log-format.md says
+_NONE_WHEN_NEGATIVE = (
+    "block_id", "trigger_id", "sample", "t_trigger_mono_ns", "device_ticks", "t_device_mono_ns",
+)  # fmt: skip
+
+
+def _camera_frame(d: dict[str, Any]) -> dict[str, Any]:
+    """A decoded ``armctl/msg/CameraFrame`` with its documented meaning: -1 is None, the
+    image file is the pattern with the frame index filled in, the SHA-256 as hex."""
+    out = dict(d)
+    for k in _NONE_WHEN_NEGATIVE:
+        out[k] = None if d[k] == -1 else d[k]
+    out["t_source"] = _T_SOURCE[d["t_source"]]
+    kept = not d["dropped"]
+    out["file"] = d["file_pattern"].format(frame_index=d["frame_index"]) if kept else None
+    out["sha256"] = bytes(d["sha256"]).hex() if kept else None
+    out["file_bytes"] = d["file_bytes"] if kept else None
+    return out
+
+
 def read_mcap(path: Path) -> tuple[list[tuple[str, int, dict[str, Any]]], dict[str, dict]]:
     """Messages (topic, log_time, decoded) and metadata, read with mcap's own reader: JSON
     with the json module, binary (CDR) topics with mcap-ros2-support (as dicts)."""
@@ -81,8 +101,10 @@ def read_mcap(path: Path) -> tuple[list[tuple[str, int, dict[str, Any]]], dict[s
             if channel.message_encoding == "cdr":
                 if channel.id not in decoders:
                     decoders[channel.id] = cdr.decoder_for("cdr", schema)
-                obj = decoders[channel.id](message.data)
-                msgs.append((channel.topic, message.log_time, _fields(obj)))
+                obj = _fields(decoders[channel.id](message.data))
+                if schema.name == "armctl/msg/CameraFrame":
+                    obj = _camera_frame(obj)
+                msgs.append((channel.topic, message.log_time, obj))
             else:
                 msgs.append((channel.topic, message.log_time, json.loads(message.data)))
         meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
@@ -101,6 +123,7 @@ def check_frames_at_captures(
     msgs, meta = read_mcap(log_path)
     captures = [o for t, _, o in msgs if t == "/protocol/capture"]
     frames = {c: [o for t, _, o in msgs if t == f"/camera/{c}/frame"] for c in cameras}
+    labels = {o["trigger_id"]: o["label"] for t, _, o in msgs if t == "/camera/trigger"}
     assert captures, "no capture marks in the log"
     base = Path(log_path).parent
     for cap in captures:
@@ -110,7 +133,7 @@ def check_frames_at_captures(
             ]
             assert near, f"camera {c}: no frame within {period_ns} ns of capture {cap}"
             f = near[0]
-            assert f["label"] == cap["label"]
+            assert labels[f["trigger_id"]] == cap["label"]
             assert f["file"] and not f["dropped"]
             p = base / f["file"]
             assert p.is_file(), p

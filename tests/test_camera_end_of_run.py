@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from armctl.cameras import make_observer
+from armctl.cameras.frame_messages import read_frames
 from armctl.log.reader import open_log
 from armctl.runner.observers import RunClock, RunContext
 from tests._camera_helpers import check_frames_at_captures, run_armctl, sha256_file
@@ -67,7 +68,7 @@ def test_last_capture_frames_are_in_the_log(tmp_path):
     log = open_log(out)
     assert not log.truncated
     pairs = [o for _, o in log.messages("/camera/trigger")]
-    frames = {c: [o for _, o in log.messages(f"/camera/{c}/frame")] for c in ("left", "right")}
+    frames = {c: read_frames(log, c) for c in ("left", "right")}
     status = log.metadata()["camera_status"]
     assert [q["label"] for q in pairs] == ["first", "last"]
     last = pairs[-1]
@@ -75,9 +76,9 @@ def test_last_capture_frames_are_in_the_log(tmp_path):
     assert {f["camera"]: f["status"] for f in last["frames"]} == {"left": "ok", "right": "ok"}
     for c in ("left", "right"):
         assert status[f"camera_{c}_missed"] == "0"
-        f = [x for x in frames[c] if x["label"] == "last"]
-        assert len(f) == 1 and f[0]["file"] and not f[0]["dropped"]
-        assert sha256_file(out.parent / f[0]["file"]) == f[0]["sha256"]
+        f = [x for x in frames[c] if x.label == "last"]
+        assert len(f) == 1 and f[0].file and not f[0].dropped
+        assert sha256_file(out.parent / f[0].file) == f[0].sha256
     assert status["camera_pairs_complete"] == "2"
 
 
@@ -90,6 +91,13 @@ class _Log:
 
     def register(self, *a, **k) -> None:
         pass
+
+    def register_layout(self, *a, **k) -> None:
+        pass
+
+    def write_encoded(self, topic, data, t) -> None:
+        with self._lock:
+            self.msgs.append((topic, data))
 
     def write(self, topic, msg, t) -> None:
         with self._lock:

@@ -53,7 +53,7 @@ def test_triggered_frames_at_every_capture(tmp_path):
     with open(out, "rb") as f:
         reader = make_reader(f)
         for schema, channel, message in reader.iter_messages():
-            if channel.topic.startswith("/camera/"):
+            if channel.topic.startswith("/camera/") and channel.message_encoding == "json":
                 jsonschema.validate(json.loads(message.data), json.loads(schema.data))
     frames = [o for t, _, o in msgs if t == "/camera/left/frame"]
     for f in frames:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from armctl.cameras.frame_messages import FrameInfo, read_frames
 from armctl.errors import InputError
 from armctl.log.reader import open_log
 from armctl.protocol import compile_protocol, loads_protocol
@@ -58,13 +59,10 @@ def _result(p) -> dict:
     return json.loads(lines[0])
 
 
-def _camera_frames(out: Path) -> dict[str, list[dict]]:
+def _camera_frames(out: Path) -> dict[str, list[FrameInfo]]:
     log = open_log(out)
     topics = [t for t in log.topics() if t.startswith("/camera/") and t.endswith("/frame")]
-    frames: dict[str, list[dict]] = {}
-    for topic, _t, obj in log.iter_messages(topics):
-        frames.setdefault(topic.split("/")[2], []).append(obj)
-    return frames
+    return {t.split("/")[2]: read_frames(log, t.split("/")[2]) for t in topics}
 
 
 def _line_of(path: Path, needle: str) -> int:
@@ -85,8 +83,8 @@ def test_protocol_cameras_record_frames_at_the_captures(tmp_path):
     frames = _camera_frames(out)
     assert set(frames) == {"left", "right"}  # the built-in pair
     for name, fs in frames.items():
-        assert [f["label"] for f in fs] == ["first", "second"], name
-        assert all(f["file"] and (out.parent / f["file"]).is_file() for f in fs)
+        assert [f.label for f in fs] == ["first", "second"], name
+        assert all(f.file and (out.parent / f.file).is_file() for f in fs)
     run = open_log(out).metadata()["run"]
     assert run["cameras"] == "fake"
     setup = json.loads(run["camera_setup"])
@@ -109,9 +107,9 @@ def test_config_relative_to_the_protocol_and_options_with_cli_override(tmp_path)
     assert p.returncode == 0, p.stderr
     frames = _camera_frames(out)
     assert set(frames) == {"top", "side"}
-    assert {f["width"] for f in frames["top"]} == {32}  # the command line wins
-    assert {f["width"] for f in frames["side"]} == {64}  # from the config's defaults
-    assert all(f["file"].endswith(".png") for fs in frames.values() for f in fs)  # protocol
+    assert {f.width for f in frames["top"]} == {32}  # the command line wins
+    assert {f.width for f in frames["side"]} == {64}  # from the config's defaults
+    assert all(f.file and f.file.endswith(".png") for fs in frames.values() for f in fs)
     log = open_log(out)
     assert not [t for t in log.topics() if t.endswith("/preview")]  # preview: off
     setup = json.loads(log.metadata()["run"]["camera_setup"])

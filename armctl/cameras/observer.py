@@ -31,10 +31,13 @@ import numpy as np
 from armctl.cameras.base import CameraDevice, CameraError, CameraLost, Frame
 from armctl.cameras.clock import ClockFit
 from armctl.cameras.config import CamerasConfig, ResolvedCamera
+from armctl.cameras.frame_messages import frame_record
 from armctl.cameras.pairing import Pair, Trigger, TriggerPairing
-from armctl.cameras.schemas import CAMERA_CLOCK, CAMERA_FRAME, CAMERA_TRIGGER
+from armctl.cameras.schemas import CAMERA_CLOCK, CAMERA_TRIGGER
 from armctl.cameras.writer import FrameJob, FrameWriter, PreviewJob
+from armctl.log.cdr import Layout
 from armctl.log.foxglove import camera_calibration, compressed_image, log_message
+from armctl.log.topics import camera_frame
 
 LATCH_PERIOD_S = 0.25
 LATCH_SLACK_NS = 200_000  # a latch call this much slower than the fastest is discarded
@@ -74,6 +77,7 @@ class _Stream:
     last_frame_t: int | None = None
     clock_source: str = "none"
     latch_best_ns: int = 1 << 62
+    file_pattern: str = ""  # its image files, relative to the log: {frame_index:06d}
 
 
 class CameraObserver:
@@ -85,6 +89,7 @@ class CameraObserver:
         self.config = config
         self._devices = devices
         self._streams: list[_Stream] = []
+        self._frame_layouts: dict[str, Layout] = {}  # camera -> its /camera/<name>/frame
         self._events: queue.Queue = queue.Queue()
         self._stop = threading.Event()
         # monotonic time (s) after which no grab waits any longer (set by stop())
@@ -162,7 +167,12 @@ class CameraObserver:
             self._streams.append(s)
             base = f"/camera/{rc.name}"
             meta = {"serial": dev.info.serial, "backend": self.backend, "model": dev.info.model}
-            log.register(f"{base}/frame", "armctl.CameraFrame", schema=CAMERA_FRAME, metadata=meta)
+            ext = "png" if cfg.image_format == "png" else "tiff"
+            folder = Path(os.path.relpath(self._img_dir / rc.name, log_dir)).as_posix()
+            s.file_pattern = f"{folder}/{rc.name}-{{frame_index:06d}}.{ext}"
+            lay = camera_frame(rc.name, dev.info.serial, rc.pixel_format, s.file_pattern)
+            self._frame_layouts[rc.name] = lay
+            log.register_layout(f"{base}/frame", lay, metadata=meta)
             log.register(f"{base}/clock", "armctl.CameraClock", schema=CAMERA_CLOCK, metadata=meta)
             if cfg.preview is not None:
                 log.register(f"{base}/preview", "foxglove.CompressedImage", metadata=meta)
@@ -623,7 +633,8 @@ class CameraObserver:
         t_frame_wall: tuple[int, int],
         src: str,
     ) -> dict[str, Any]:
-        """The ``/camera/<name>/frame`` message (file, sha256, file_bytes: once written)."""
+        """The ``/camera/<name>/frame`` fields (file, sha256, file_bytes: once written), as
+        a dict (:func:`armctl.cameras.frame_messages.frame_record` makes the record)."""
         clock = self._ctx.clock
         t_frame, wall = t_frame_wall
         st = s.settings
@@ -660,21 +671,20 @@ class CameraObserver:
     ) -> None:
         """Hand the image to the writer; when its queue is full, log the frame as dropped."""
         name = s.cfg.name
-        ext = "png" if self.config.image_format == "png" else "tiff"
-        path = self._img_dir / name / f"{name}-{idx:06d}.{ext}"
+        rel = s.file_pattern.format(frame_index=idx)
         job = FrameJob(
             camera=name,
             image=fr.image,
             pixel_format=s.cfg.pixel_format,
-            path=path,
-            rel=os.path.relpath(path, self._log_dir),
+            path=self._log_dir / rel,
+            rel=rel,
             meta=meta,
             log_time_ns=wall,
         )
         if not self._writer.submit(job):
             s.counters.files_dropped += 1
             meta["dropped"] = True
-            self._ctx.log.write(f"/camera/{name}/frame", meta, wall)
+            self._log_frame(name, meta, wall)
             self._warn(
                 "disk",
                 "disk cannot keep up: camera frames dropped (files not written)",
@@ -695,7 +705,12 @@ class CameraObserver:
             self._warn("preview", "writer queue over half full: previews dropped")
 
     def _frame_written(self, job: FrameJob) -> None:
-        self._ctx.log.write(f"/camera/{job.camera}/frame", job.meta, job.log_time_ns)
+        self._log_frame(job.camera, job.meta, job.log_time_ns)
+
+    def _log_frame(self, camera: str, meta: dict[str, Any], wall: int) -> None:
+        """``/camera/<camera>/frame``: the frame dict as an ``armctl/msg/CameraFrame`` record."""
+        rec = frame_record(self._frame_layouts[camera], meta)
+        self._ctx.log.write_encoded(f"/camera/{camera}/frame", rec, wall)
 
     def _preview_ready(self, job: PreviewJob, data: bytes) -> None:
         fmt = self.config.preview.format if self.config.preview else "png"

@@ -1,6 +1,7 @@
 """JSON schemas of the camera topics (registered by the camera observer, not by armctl.log).
 
-/camera/<name>/frame    armctl.CameraFrame   every frame the host received (file written or not)
+/camera/<name>/frame    armctl/msg/CameraFrame (binary: armctl.log.topics.camera_frame) every
+                        frame the host received (file written or not)
 /camera/<name>/clock    armctl.CameraClock   the device -> host clock mapping as it is refined
 /camera/trigger         armctl.CameraTrigger one per protocol capture mark: the paired frames
 /camera/<name>/preview  foxglove.CompressedImage (downscaled), /camera/<name>/calibration
@@ -36,38 +37,6 @@ def _obj(name: str, description: str, props: dict[str, Any]) -> dict[str, Any]:
         "additionalProperties": False,
     }
 
-
-CAMERA_FRAME = _obj(
-    "armctl.CameraFrame",
-    "One camera frame as received by the host. Times are int ns; *_mono_ns on the host "
-    "monotonic clock of the run, *_wall_ns epoch. file is relative to the log's folder.",
-    {
-        "camera": _STR,
-        "serial": _STR,
-        "frame_index": {**_INT, "description": "0-based count of frames received"},
-        "block_id": {**_INT_N, "description": "the device's frame counter (Basler BlockID)"},
-        "trigger_id": {**_INT_N, "description": "capture mark this frame answers, if triggered"},
-        "label": {**_STR_N, "description": "the capture step's label"},
-        "sample": {**_INT_N, "description": "run sample of the capture mark"},
-        "t_receive_mono_ns": _INT,
-        "t_receive_wall_ns": _INT,
-        "t_trigger_mono_ns": {**_INT_N, "description": "host time the software trigger fired"},
-        "device_ticks": {**_INT_N, "description": "device timestamp (null: none reported)"},
-        "t_device_mono_ns": {**_INT_N, "description": "device_ticks mapped to the host clock"},
-        "t_frame_mono_ns": {**_INT, "description": "best estimate of exposure start"},
-        "t_frame_wall_ns": _INT,
-        "t_source": _T_SOURCE,
-        "exposure_us": _NUM,
-        "gain_db": _NUM,
-        "width": _INT,
-        "height": _INT,
-        "pixel_format": _STR,
-        "file": {**_STR_N, "description": "image file relative to the log; null if dropped"},
-        "sha256": _STR_N,
-        "file_bytes": _INT_N,
-        "dropped": {"type": "boolean", "description": "file not written (writer queue full)"},
-    },
-)
 
 CAMERA_CLOCK = _obj(
     "armctl.CameraClock",

@@ -49,7 +49,7 @@ class FrameJob:
     pixel_format: str
     path: Path  # absolute
     rel: str  # relative to the log's folder
-    meta: dict[str, Any]  # the armctl.CameraFrame message, file fields filled in here
+    meta: dict[str, Any]  # the frame's /camera/<name>/frame fields, file ones filled in here
     log_time_ns: int
     done: Callable[[FrameJob, int, str], None] | None = None  # (job, nbytes, sha256)
 

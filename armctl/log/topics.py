@@ -165,6 +165,51 @@ def marker_names(layout: Layout) -> list[str]:
     return layout.strings["names"].split(",")
 
 
+#: ``CameraFrame.t_source``: where ``t_frame_mono_ns`` comes from
+FRAME_TIME_SOURCE: dict[str, int] = {"device": 1, "trigger": 2, "receive": 3}
+
+
+def camera_frame(camera: str, serial: str, pixel_format: str, file_pattern: str) -> Layout:
+    """``armctl/msg/CameraFrame``: one frame a camera delivered to the host (its image file
+    written or dropped). The text that is the same for every frame of the camera is fixed
+    (``file_pattern``: the image file relative to the log's folder, ``{frame_index:06d}``
+    standing for the frame's index); -1 in an id or time means "none"."""
+    return Layout(
+        "armctl/msg/CameraFrame",
+        (
+            Field("camera", "string", doc="the camera's name", value=camera),
+            Field("serial", "string", doc="the camera's serial number", value=serial),
+            Field("pixel_format", "string", doc="of the image file", value=pixel_format),
+            Field(
+                "file_pattern",
+                "string",
+                doc="image file relative to the log: {frame_index:06d} = this frame's index",
+                value=file_pattern,
+            ),
+            Field("frame_index", "uint64", doc="0-based count of frames received"),
+            Field("block_id", "int64", doc="the device's frame counter; -1: none"),
+            Field("trigger_id", "int64", doc="capture mark answered (/camera/trigger); -1: none"),
+            Field("sample", "int64", doc="run sample of the capture mark; -1: none"),
+            Field("t_receive_mono_ns", "int64", doc="host monotonic time received, ns"),
+            Field("t_receive_wall_ns", "int64", doc="the same, epoch ns"),
+            Field("t_trigger_mono_ns", "int64", doc="software trigger fired, ns; -1: none"),
+            Field("device_ticks", "int64", doc="device timestamp; -1: none reported"),
+            Field("t_device_mono_ns", "int64", doc="device_ticks on the host clock; -1: none"),
+            Field("t_frame_mono_ns", "int64", doc="best estimate of exposure start, ns"),
+            Field("t_frame_wall_ns", "int64", doc="the same, epoch ns"),
+            Field("t_source", "uint8", doc="t_frame from: 1 device clock, 2 trigger, 3 receipt"),
+            Field("dropped", "bool", doc="file not written (writer queue full)"),
+            Field("width", "uint32", doc="image width, px"),
+            Field("height", "uint32", doc="image height, px"),
+            Field("exposure_us", "float64", doc="exposure time in effect, us"),
+            Field("gain_db", "float64", doc="gain in effect, dB"),
+            Field("file_bytes", "uint64", doc="image file size; 0 when dropped"),
+            Field("sha256", "uint8", 32, "SHA-256 of the image file; zeros when dropped"),
+        ),
+        doc="One camera frame as received by the host.",
+    )
+
+
 def fault_masks(faults: Iterable[str], n_channels: int) -> list[int]:
     """Per-channel ``channel_faults`` from fault names like ``ch3:stuck`` (1-based); a name
     that is not ``chN:<known kind>`` sets the ``other`` bit of channel N (or of every channel

@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from armctl.cameras.frame_messages import FrameInfo, read_frames
 from armctl.errors import InputError
 from armctl.log.cdr import Layout
 from armctl.log.topics import markers
@@ -225,27 +226,27 @@ def log_frames(log: Any, cameras: list[str] | None = None) -> LogFrames:
     names = names[:2]
     serials = [topics[f"/camera/{n}/frame"].metadata.get("serial", "") for n in names]
     base = Path(log.path).parent
-    frames: dict[str, dict[int, dict]] = {n: {} for n in names}
+    frames: dict[str, dict[int, FrameInfo]] = {n: {} for n in names}
     sizes: list[tuple[int, int]] = [(0, 0), (0, 0)]
-    for topic, _, obj in log.iter_messages([f"/camera/{n}/frame" for n in names]):
-        n = topic.split("/")[2]
-        frames[n][int(obj["frame_index"])] = obj
-        sizes[names.index(n)] = (int(obj.get("width", 0)), int(obj.get("height", 0)))
+    for i, n in enumerate(names):
+        for info in read_frames(log, n):
+            frames[n][info.frame_index] = info
+            sizes[i] = (info.width, info.height)
     pairs: list[FramePair] = []
     missing: list[str] = []
     for _, _, trig in log.iter_messages(["/camera/trigger"]):
         files: list[Path | None] = []
         for n in names:
             fr = next((f for f in trig.get("frames", []) if f.get("camera") == n), None)
-            obj = (
+            got = (
                 frames[n].get(fr["frame_index"])
                 if fr and fr.get("frame_index") is not None
                 else None
             )
-            if obj is None or not obj.get("file"):
+            if got is None or not got.file:
                 files.append(None)
                 continue
-            path = base / obj["file"]
+            path = base / got.file
             if not path.is_file():
                 missing.append(str(path))
                 files.append(None)
