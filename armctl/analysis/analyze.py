@@ -18,8 +18,10 @@ import numpy as np
 
 from armctl.analysis.fig6_plot import paper_comparable, plot_groups
 from armctl.analysis.location_error import summarize_trials, trials_from_arrays
+from armctl.analysis.logdata import load_run
 from armctl.analysis.trial_windows import assign_chambers, run_windows, tracker_period_samples
 from armctl.errors import InputError
+from armctl.outputs import PLOT_SUFFIXES, check_output
 
 __all__ = ["TIP_MARKER", "analyze_log", "tracker_period_samples"]
 
@@ -72,10 +74,6 @@ def analyze_log(
     """Location error per commanded group. ``marker`` is compared with the matching
     prediction: ``tip`` with the predicted tip, ``s<k>_end`` with segment k's predicted end.
     ``paper`` adds the paper's reported Fig. 6 values to the plot when they apply."""
-    # lazy: the log reading (orjson, the reader), only for a log
-    from armctl.analysis.logdata import load_run
-    from armctl.outputs import PLOT_SUFFIXES, check_output
-
     if plot is not None:
         check_output(plot, "--plot", force=force, suffix=PLOT_SUFFIXES)
     if not (np.isfinite(window_s) and window_s > 0):

@@ -17,11 +17,15 @@ from typing import Any
 
 import numpy as np
 
+from armctl.analysis.calibration_fit import IdentRecord, arm_yaml
+from armctl.analysis.identify import header_for, identify, plot_identification, spec_dict
 from armctl.analysis.identify_data import MIN_GROUPS, captures_from_log
 from armctl.analysis.marker_lengths import solve_lengths_batch
 from armctl.analysis.trial_windows import Window, marker_run
 from armctl.errors import InputError
+from armctl.log.records import MAGIC
 from armctl.model import load_arm
+from armctl.outputs import PLOT_SUFFIXES, check_output, write_output
 
 
 def _chamber_index(name: str) -> tuple[int, int] | None:
@@ -38,9 +42,6 @@ def ident_from_log(
 ) -> tuple[Any, list[str]]:
     """Identification data from a log's markers. Returns (IdentRecord, warnings). ``log``:
     the log already opened and not read yet (see :func:`armctl.analysis.logdata.load_run`)."""
-    # lazy: the calibration fit (pydantic, yaml), only for a fit
-    from armctl.analysis.calibration_fit import IdentRecord
-
     # the commands, steps, captures and markers: the measured pressures play no part
     mr = marker_run(
         path, arm, window_s, log=log, want_measured=False, need="needed to derive chamber "
@@ -167,8 +168,6 @@ def calibrate(
         read_lengths_csv,
         write_lengths_csv,
     )
-    from armctl.outputs import PLOT_SUFFIXES, check_output, write_output
-
     # every output is checked before any work (a bad --plot must not fail after -o is written)
     check_output(out, "--out", force=force)
     if plot is not None:
@@ -178,8 +177,6 @@ def calibrate(
     _distinct_outputs(
         {"--out": out, "--plot": plot, "--lengths-csv": lengths_csv, "source": source}
     )
-    from armctl.log.records import MAGIC  # lazy: the log records, only to tell a log from a CSV
-
     src = Path(source)
     warnings: list[str] = []
     is_log = False
@@ -315,11 +312,6 @@ def _calibrate_markers(
     """The log path: the whole model fitted to the markers, validated on held-out groups
     (armctl.analysis.identify). Refused (nothing written, ``refused`` true) when a held-out
     group is worse than with the base arm, unless ``force``."""
-    # lazy: the calibration fit, only for a fit
-    from armctl.analysis.calibration_fit import arm_yaml
-    from armctl.analysis.identify import header_for, identify, plot_identification, spec_dict
-    from armctl.outputs import write_output
-
     caps, warnings = captures_from_log(src, base, window_s=window_s, log=log, min_groups=MIN_GROUPS)
     rep = identify(caps, base, gravity=gravity)
     full, space = rep.pop("_fit"), rep.pop("_space")

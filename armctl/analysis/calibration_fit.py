@@ -25,7 +25,9 @@ import numpy as np
 
 from armctl.analysis.csv_table import CsvRow, CsvTable
 from armctl.errors import InputError
+from armctl.model import arm_from_text
 from armctl.model.calibration import Curve
+from armctl.outputs import open_output, save_figure, write_output
 
 LENGTHS_COLUMNS = ("segment", "chamber", "pressure_kpa", "l1_mm", "l2_mm", "l3_mm")
 
@@ -218,8 +220,6 @@ def read_lengths_csv(path: str | Path) -> IdentRecord:
 
 
 def write_lengths_csv(path: str | Path, rec: IdentRecord, force: bool = False) -> None:
-    from armctl.outputs import open_output  # lazy: outputs, only when a file is written
-
     with open_output(path, force=force, text=True, flag="--lengths-csv") as f:
         w = csv.writer(f)
         w.writerow([*LENGTHS_COLUMNS, "repetition"])
@@ -248,8 +248,6 @@ def plot_fits(
     measured row) are small dots; the fitted table's knots are circles; the curve through them
     is the monotone PCHIP interpolant the model evaluates, not straight segments."""
     import matplotlib  # lazy: matplotlib (~0.5 s), only with --plot
-
-    from armctl.outputs import save_figure  # lazy: with the plot only
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # lazy: after choosing the Agg backend
@@ -347,9 +345,6 @@ def arm_yaml(path: str | Path, cfg: dict[str, Any], header: str) -> tuple[str, A
     written, when the fitted calibration is not a usable arm."""
     import yaml  # lazy: yaml, only when the arm file is written
 
-    # lazy: the arm (pydantic), only when the written file is checked
-    from armctl.model import arm_from_text
-
     text = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
     text += yaml.safe_dump(cfg, sort_keys=False, default_flow_style=None, width=100)
     try:
@@ -361,8 +356,6 @@ def arm_yaml(path: str | Path, cfg: dict[str, Any], header: str) -> tuple[str, A
 
 def write_arm_yaml(path: str | Path, cfg: dict[str, Any], header: str, force: bool = False) -> Any:
     """Write the arm YAML (validated by loading it back first); returns the Arm."""
-    from armctl.outputs import write_output  # lazy: outputs, only when a file is written
-
     text, arm = arm_yaml(path, cfg, header)
     write_output(path, text, force=force, flag="--out")
     return arm

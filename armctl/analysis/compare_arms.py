@@ -23,9 +23,13 @@ from typing import Any
 
 import numpy as np
 
+from armctl.analysis.analyze import TIP_MARKER, _marker_error
 from armctl.analysis.location_error import group_key, group_name, group_stats, trials_from_arrays
+from armctl.analysis.logdata import load_run
 from armctl.analysis.trial_windows import assign_chambers, run_windows
 from armctl.errors import InputError
+from armctl.model import load_arm
+from armctl.predict import Predictor
 
 __all__ = ["BUILTIN", "TIE_MM", "compare_arms"]
 
@@ -34,9 +38,6 @@ TIE_MM = 1e-3  # means closer than this are a tie (1 um: far below any marker)
 
 
 def _load_arms(arms: Sequence[str | Path], n_channels: int) -> list[tuple[str, Any]]:
-    # lazy: the arm (pydantic for an arm file), after the flags are checked
-    from armctl.model import load_arm
-
     if len(arms) < 2:
         raise InputError(
             f"give at least two arms to compare (got {len(arms)}): --arm A.yaml --arm B.yaml "
@@ -85,8 +86,6 @@ def _better(labels: list[str], stats: list[dict[str, Any]]) -> str | None:
 
 def _predicted(arm: Any, values: np.ndarray, segment_end: int | None) -> np.ndarray:
     """(n, 3) predicted tip (or segment end) from measured pressures; NaN where none."""
-    from armctl.predict import Predictor  # lazy: the predictor, only when arms are compared
-
     if len(values) == 0:
         return np.zeros((0, 3))
     kin = Predictor(arm).kinematics(values)
@@ -106,10 +105,6 @@ def compare_arms(
     marker: str = "tip",
 ) -> dict[str, Any]:
     """Every arm's location error on one log, per capture group (see the module doc)."""
-    # lazy: analyze pulls the log reading and the plots
-    from armctl.analysis.analyze import TIP_MARKER, _marker_error
-    from armctl.analysis.logdata import load_run
-
     t0 = time.perf_counter()
     if not (np.isfinite(window_s) and window_s > 0):
         raise InputError(f"must be > 0 s, got {window_s!r}", field="--window-s")

@@ -20,6 +20,8 @@ import textwrap
 from pathlib import Path
 from typing import Any
 
+from armctl.outputs import save_figure
+
 # The paper's Fig. 6 as its text reports it (S motion, five repetitions): the mean stays
 # below 5.8 mm up to 70 kPa (largest SD 0.59 mm at 60 kPa); 39.5 mm, SD 3.32 mm at 80 kPa.
 PAPER_FIG6 = {"below_mm_to_70": 5.8, "sd_60_mm": 0.59, "mean_80_mm": 39.5, "sd_80_mm": 3.32}
@@ -90,8 +92,6 @@ def plot_groups(
 ) -> None:
     """Write the plot (see the module doc). ``paper``: overlay the paper's values (the caller
     checks :func:`paper_comparable` first)."""
-    from armctl.outputs import save_figure  # lazy: with the plot only
-
     save_figure(fig6_figure(groups, title, paper=paper), path, force=force)
 
 

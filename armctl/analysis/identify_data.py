@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from armctl.analysis.location_error import Trial, group_key, group_name
 from armctl.analysis.trial_windows import assign_chambers, marker_run
 from armctl.errors import InputError
 
@@ -80,9 +81,6 @@ def captures_from_log(
 ):
     """(Captures, warnings) from a log with segment-end markers (see the module doc);
     InputError when fewer than ``min_groups`` capture groups have markers."""
-    # lazy: the location error (and its plots), only for marker data
-    from armctl.analysis.location_error import Trial, group_key, group_name
-
     mr = marker_run(
         path, arm, window_s, log=log, want_measured=True, need="the fit needs every segment-end "
         "marker"

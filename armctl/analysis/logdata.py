@@ -20,6 +20,7 @@ import numpy as np
 
 from armctl.errors import InputError
 from armctl.log import shapes
+from armctl.log.reader import no_gc, open_log
 from armctl.log.topics import SOURCE, marker_names, markers_layout
 
 TOPIC_COMMAND = "/pressure/command"
@@ -154,9 +155,6 @@ def load_run(
 
     ``log``: the log already opened (:func:`armctl.log.reader.open_log`) and not read yet.
     Messages of the wrong shape are left out and counted in ``notes``."""
-    # lazy: the log reader (orjson), only when a log is read
-    from armctl.log.reader import no_gc, open_log
-
     with no_gc():
         log = open_log(path) if log is None else log
         return _load_run(path, log, want_state, want_markers, want_measured, want_segment_ends)

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from armctl.analysis.logdata import TOPIC_MARKERS, load_run
 from armctl.analysis.marker_lengths import segment_marker_names
 from armctl.errors import InputError
 
@@ -250,8 +251,6 @@ def marker_run(
     methods): the chamber count checked against ``arm``, the markers present (else an
     InputError saying what they are ``need``-ed for), the capture windows at the tracker's
     rate."""
-    from armctl.analysis.logdata import load_run  # lazy: the log reading, only for a log
-
     data, opened = load_run(path, want_state=False, want_measured=want_measured, log=log)
     warnings = list(data.notes)
     if data.truncated:
@@ -277,8 +276,6 @@ def run_windows(data: Any, log: Any, markers: Any, window_s: float) -> tuple[lis
     """(capture windows, tracker period in samples) of a read run (``data``: RunData,
     ``log``: its reader), each window long enough to hold samples of ``markers`` (a Series)
     at the tracker's rate."""
-    from armctl.analysis.logdata import TOPIC_MARKERS  # lazy: the log reading, only on this path
-
     n_total = int(data.command.sample[-1]) + 1 if len(data.command) else 0
     info = log.topics().get(TOPIC_MARKERS)
     period = tracker_period_samples(

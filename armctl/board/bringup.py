@@ -16,6 +16,9 @@ import numpy as np
 
 from armctl.hal.itv0030 import Itv0030Backend
 from armctl.hal.rig import RigConfig
+from armctl.protocol.schedule import Schedule, Segment
+from armctl.runner.session import RunSession, check_out, rig_file
+from armctl.runner.setup import free_out_path
 from armctl.wire import protocol as P
 
 
@@ -118,9 +121,6 @@ class _Readings:
 
 def step_schedule(rig: RigConfig, max_kpa: float, n_hold: int, n_vent: int, rate_hz: float):
     """Each channel in turn: ``max_kpa`` for ``n_hold`` samples, then 0 kPa for ``n_vent``."""
-    # lazy: the runner's types, only for board test
-    from armctl.protocol.schedule import Schedule, Segment
-
     n = rig.n_channels
     segs = []
     zeros = np.zeros(n)
@@ -187,10 +187,6 @@ def board_test(
     rig's full scale, every chamber vented on every exit. A board fault flag (a regulator
     without supply, stuck) stops it as it stops any run: that channel fails with the reason,
     the ones after it are listed as ``untested``."""
-    # lazy: the run session, only for board test
-    from armctl.runner.session import RunSession, check_out, rig_file
-    from armctl.runner.setup import free_out_path
-
     tol = float(tol_kpa if tol_kpa is not None else rig.sim.fault_tol_fs * rig.max_kpa().min())
     names = [c.name or f"ch{i + 1}" for i, c in enumerate(rig.channels)]
     rate = 1.0 / float(period_s)

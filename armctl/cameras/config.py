@@ -30,6 +30,7 @@ from typing import Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
 from armctl.errors import InputError
+from armctl.yamlio import parse_yaml, read_yaml_file, validate_data
 
 PixelFormat = Literal[
     "Mono8", "Mono10", "Mono12", "Mono16", "RGB8", "BGR8",
@@ -282,9 +283,6 @@ def load_camera_config(
     path: str | Path | None, options: dict[str, str] | None = None
 ) -> CamerasConfig:
     """Load and validate ``path`` (None: the default pair), then apply ``--camera-opt``."""
-    # lazy: yaml, only when a camera config file is read
-    from armctl.yamlio import parse_yaml, read_yaml_file, validate_data
-
     options = dict(options or {})
     if path is None:
         data: dict[str, Any] = default_config().model_dump(exclude_unset=True)

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from armctl.errors import InputError
+from armctl.log.reader import open_log
 
 #: (field, SQLite type, meaning): the columns ``--where`` and ``--sort`` may name
 FIELDS: tuple[tuple[str, str, str], ...] = (
@@ -65,8 +66,6 @@ def _int(text: str | None) -> int | None:
 
 def read_row(path: Path) -> dict[str, Any]:
     """One log's row (every field of :data:`FIELDS`); never raises for a bad file."""
-    from armctl.log.reader import open_log  # lazy: the log reader, only when a log is opened
-
     st = path.stat()
     row: dict[str, Any] = dict.fromkeys(NAMES)
     row.update(name=path.stem, path=str(path), size_bytes=st.st_size, mtime_ns=st.st_mtime_ns)

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from armctl.analysis.calibration_fit import write_arm_yaml
 from armctl.model import Arm, ArmConfig
 
 #: prior scale per parameter kind: a change of this size costs as much as 1 mm of residual
@@ -95,9 +96,6 @@ def learn_arm(
     force: bool = False,
 ) -> dict[str, Any]:
     """Fit ``observations`` [(pressures, tip), ...] and write the corrected arm file."""
-    # lazy: the calibration fit (pydantic, yaml), only with --learn
-    from armctl.analysis.calibration_fit import write_arm_yaml
-
     p = np.array([o[0] for o in observations])
     y = np.array([o[1] for o in observations])
     fitted, report = fit_geometry(arm, p, y)

@@ -23,8 +23,17 @@ from typing import Any
 
 import numpy as np
 
+from armctl.cameras.config import load_camera_config
+from armctl.cameras.registry import check_camera_kind
 from armctl.control.loop import LoopOutcome, LoopSettings, TipLoop
+from armctl.control.steps import loop_max_step_kpa
 from armctl.errors import EXIT_OK, InputError
+from armctl.hal.registry import create_backend
+from armctl.hal.rig import load_rig
+from armctl.model import load_arm
+from armctl.outputs import check_output
+from armctl.protocol.cameras import CameraSetup
+from armctl.protocol.schedule import Schedule, Segment
 from armctl.runner.observers import MarkerSource
 from armctl.runner.session import (
     LiveServer,
@@ -191,11 +200,6 @@ def make_tracker(kind: str, true_arm: Any, time_scale: float) -> Any:
 def camera_setup(opts: GotoOptions) -> Any:
     """The cameras of a goto (``--cameras``, ``--camera-config``, ``--camera-opt``), checked
     as ``armctl run`` checks them (nothing opened)."""
-    # lazy: the camera config, only with cameras
-    from armctl.cameras.config import load_camera_config
-    from armctl.cameras.registry import check_camera_kind
-    from armctl.protocol.cameras import CameraSetup
-
     kind = check_camera_kind(opts.cameras or "none")
     cfg = None if opts.camera_config is None else Path(opts.camera_config)
     options = {str(k): str(v) for k, v in (opts.camera_opts or {}).items()}
@@ -225,9 +229,6 @@ def make_observers(opts: GotoOptions, time_scale: float, cameras: Any) -> tuple[
 def _load_arm(arm: Any) -> Any:
     if arm is not None and not isinstance(arm, (str, Path)):
         return arm
-    # lazy: the arm (pydantic for an arm file), after the flags are checked
-    from armctl.model import load_arm
-
     return load_arm(arm)
 
 
@@ -250,9 +251,6 @@ def max_step_from(opts: GotoOptions, rig: Any) -> tuple[float, float]:
     """(the loop's per-sample step, the slew limit in force): ``--max-step-kpa`` held to the
     rig file's ``default_max_slew_kpa_s`` at ``--rate`` (and ``--time-scale``, judged at
     protocol timing as for a protocol; :func:`armctl.control.steps.loop_max_step_kpa`)."""
-    # lazy: the closed loop's room imports the runner
-    from armctl.control.steps import loop_max_step_kpa
-
     slew = float(rig.default_max_slew_kpa_s)
     step = loop_max_step_kpa(
         float(opts.max_step_kpa),
@@ -277,12 +275,6 @@ def settings_from(opts: GotoOptions, max_step_kpa: float | None = None) -> LoopS
 
 def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
     """Validate everything and build the run; InputError (nothing opened) on any problem."""
-    # lazy: the backend (and its rig file), after the flags are checked
-    from armctl.hal.registry import create_backend
-    from armctl.hal.rig import load_rig
-    from armctl.outputs import check_output
-    from armctl.protocol.schedule import Schedule, Segment
-
     target = validate_target(target_mm)
     _number(opts.tolerance_mm, "--tolerance-mm", 0.0)
     _number(opts.max_iterations, "--max-iterations", 1, lo_open=False, integer=True)

@@ -24,6 +24,7 @@ import numpy as np
 from armctl.control.loop import LoopSettings, TipLoop
 from armctl.errors import InputError
 from armctl.hal.rig import DEFAULT_MAX_SLEW_KPA_S
+from armctl.model.ik import warm
 from armctl.runner.observers import MarkerSource
 
 #: The closed loop's own pace (per sample), capped further by the slew limit in force
@@ -131,8 +132,6 @@ def attach_loops(compiled: Any, observers: list[Any], time_scale: float) -> list
             field="--tracker",
         )
     arm = compiled.arm
-    from armctl.model.ik import warm  # lazy: IK tables, only when a run has goto/path steps
-
     warm(arm)  # a loop primes the next one with IK during the run: nothing to build then
     lo, hi = (np.asarray(x, dtype=float) for x in arm.pressure_range_kpa())
     hi = np.minimum(hi, np.asarray(sch.max_pressure_kpa, dtype=float))

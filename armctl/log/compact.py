@@ -25,6 +25,7 @@ from typing import Any
 
 from armctl.log.records import MAGIC, Opcode, chunk_body, decompressor, mapped, parse, read_record
 from armctl.log.summary import check_index, is_indexed, message_index, read_summary
+from armctl.outputs import OutputFile
 
 SMALL_CHUNK_BYTES = 64 * 1024  # pymcap-cli doctor's advisory small-chunk median
 SMALL_CHUNK_MIN_COUNT = 10  # doctor looks at the median only from this many chunks
@@ -67,8 +68,6 @@ def compact(path: Path, chunk_size: int, compression: str = "zstd") -> bool:
         return False
     if any(len(ci.message_index_offsets) != 1 for ci in summary.chunk_indexes):
         return False
-    from armctl.outputs import OutputFile  # lazy: outputs, only when a log is rewritten
-
     out = OutputFile(path, force=True)  # a temporary file beside it, renamed on commit
     try:
         _rewrite(log, out.file, chunk_size, compression)

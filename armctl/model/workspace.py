@@ -30,6 +30,7 @@ import numpy as np
 
 from armctl.errors import InputError
 from armctl.model.hollow import hollow_from_tips, refine_hollow
+from armctl.outputs import save_figure
 
 METHODS = ("random", "grid")
 
@@ -383,8 +384,6 @@ def plot(
     through the hollow's reported slice seen from above, the xz projection, and the distance
     from the axis against height with the hollow shaded."""
     import matplotlib  # lazy: matplotlib (~0.5 s), only with --plot
-
-    from armctl.outputs import save_figure  # lazy: with the plot
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt  # after choosing the Agg backend

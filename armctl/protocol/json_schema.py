@@ -18,6 +18,8 @@ from __future__ import annotations
 
 from typing import Any
 
+from armctl.protocol.models import Protocol
+
 SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
 SCHEMA_FILE = "protocol.schema.json"
 MODELINE = f"# yaml-language-server: $schema={SCHEMA_FILE}"
@@ -52,9 +54,6 @@ _LOOSE = {"kpa": PRESSURE, "target_kpa": PRESSURE, "max_pressure_kpa": PRESSURE}
 
 def protocol_json_schema() -> dict[str, Any]:
     """The JSON Schema (draft 2020-12) of a protocol file."""
-    # lazy: pydantic (~0.15 s), only when the schema is built
-    from armctl.protocol.models import Protocol
-
     body = Protocol.model_json_schema()
     for d in [body, *body.get("$defs", {}).values()]:
         props = d.get("properties", {})

@@ -33,9 +33,17 @@ from typing import Any
 
 import numpy as np
 
+from armctl.analysis.logdata import load_run, sha256_of, skipped_summary
 from armctl.errors import InputError
 from armctl.hal.base import Paced
+from armctl.hal.registry import backend_class, create_backend
+from armctl.hal.rig import load_rig
+from armctl.model import load_arm
+from armctl.outputs import check_output
+from armctl.replay import envelope as ev
+from armctl.replay.predict_only import arm_from_text
 from armctl.replay.schedule import Recorded, schedule_from_recorded
+from armctl.runner.session import RunSession
 from armctl.runner.setup import backend_options, default_tracker, free_out_path
 from armctl.trackers import make_tracker
 
@@ -126,10 +134,6 @@ def _recorded(data: Any) -> Any:
 
 
 def _arm_for(data: Any, log: Any, arm_path: str | Path | None) -> Any:
-    # lazy: the arm (pydantic for an arm file), after the flags are checked
-    from armctl.model import load_arm
-    from armctl.replay.predict_only import arm_from_text
-
     if arm_path is not None:
         return load_arm(arm_path)
     for a in log.attachments():
@@ -172,10 +176,6 @@ def plan_replay(
 ) -> dict[str, Any]:
     """Read the log and build the replay schedule with its limits. Touches no hardware; the
     envelope (:func:`check_envelope`) needs the backend and the arm besides."""
-    # lazy: the log reading, after the flags are checked
-    from armctl.analysis.logdata import load_run, sha256_of, skipped_summary
-    from armctl.hal.rig import load_rig
-
     speed = check_rate(rate)
     if loop < 1:
         raise InputError(f"must be >= 1, got {loop}", field="--loop")
@@ -269,9 +269,6 @@ def check_envelope(plan: dict[str, Any], backend: str, arm: Any) -> None:
     """Check everything the replay will send against the run's envelope (module
     armctl.replay.envelope): InputError naming the first offending sample. Adds the
     envelope, the protocol time scale and the peak slew to the plan."""
-    # lazy: the envelope check, only for a replay that drives a backend
-    from armctl.replay import envelope as ev
-
     tau = ev.protocol_time_scale(plan["recorded_time_scale"], plan["speed"])
     ev.check_time_scale(tau, backend, plan["recorded_time_scale"], plan["speed"], RATE_MIN)
     lo, hi = (np.asarray(x, dtype=float).reshape(-1) for x in arm.pressure_range_kpa())
@@ -370,9 +367,6 @@ def _limits_report(plan: dict[str, Any]) -> dict[str, Any]:
 
 def timing_report(out: str | Path, plan: dict[str, Any]) -> dict[str, Any]:
     """Achieved sample times in the new log vs the schedule and vs the recording."""
-    # lazy: the log reading, after the flags are checked
-    from armctl.analysis.logdata import load_run
-
     new, _ = load_run(out, want_state=False, want_markers=False, want_measured=False)
     sched = plan["schedule"]
     f = plan["facts"]
@@ -457,11 +451,6 @@ def replay_log(
 
     Every check that can refuse (options, the log, the envelope, the backend's pacing) runs
     before any file is created, in the dry run too: an InputError leaves no new file."""
-    # lazy: the backend, after the flags are checked
-    from armctl.hal.registry import backend_class, create_backend
-    from armctl.outputs import check_output
-    from armctl.runner.session import RunSession
-
     src = Path(src)
     if out is not None:
         check_output(out, "--out", force=force, suffix=".mcap")

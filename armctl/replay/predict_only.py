@@ -19,7 +19,13 @@ from typing import Any
 import numpy as np
 import orjson
 
+from armctl.analysis.logdata import load_run, sha256_of, skipped_summary
 from armctl.errors import InputError
+from armctl.log.framing import frame
+from armctl.log.reader import no_gc
+from armctl.log.writer import LogWriter
+from armctl.model import arm_from_text as _from_text
+from armctl.predict import PREDICTION_TOPICS, VISUAL_RATE_HZ, Predictor
 
 PREDICTION_PREFIXES = ("/prediction/", "/tf")
 BATCH = 8192
@@ -30,9 +36,6 @@ AHEAD = 2  # batches predicted and not yet written (memory: a few MB each)
 
 def arm_from_text(text: str, name: str) -> Any:
     """An Arm from YAML text (e.g. a log attachment). InputError names ``name``."""
-    # lazy: the arm (pydantic), only for a recorded arm
-    from armctl.model import arm_from_text as _from_text
-
     return _from_text(text, name)
 
 
@@ -78,9 +81,6 @@ class _Rows:
         behind, so that neither waits for the other or for the compression. ``first_job()`` is
         the writing thread's first job (the copy of the recorded chunks, while the first
         batch is predicted). Returns the rows."""
-        # lazy: the log framing, only when predictions are written
-        from armctl.log.framing import frame
-
         seq: dict[str, list[int]] = {}
 
         def head(topic: str, count: int) -> tuple[int, int]:
@@ -149,9 +149,6 @@ def _pred_meta(topic: str, arm: Any) -> dict[str, str]:
 
 def _register_prediction(w: Any, pred: Any, topic: str, arm: Any) -> int:
     """Register a prediction topic as the runner does: binary ones with their layout."""
-    # lazy: the predictor, only when predictions are written
-    from armctl.predict import PREDICTION_TOPICS
-
     lay = pred.layouts().get(topic)
     meta = _pred_meta(topic, arm)
     if lay is not None:
@@ -220,9 +217,6 @@ def predict_only(
 ) -> dict[str, Any]:
     """Write ``out``: the source log with every prediction recomputed by ``arm``.
     ``source_sha256``: the source's, when known (else hashed in a thread meanwhile)."""
-    from armctl.analysis.logdata import sha256_of  # lazy: the log reading, only on this path
-    from armctl.log.reader import no_gc
-
     with ThreadPoolExecutor(1, thread_name_prefix="armctl-sha256") as pool, no_gc():
         # hashlib releases the GIL: the hash costs no time beside the predictions
         sha = pool.submit(sha256_of, src) if source_sha256 is None else None
@@ -239,11 +233,6 @@ def _predict_only(
     force: bool,
     sha: Any = None,
 ) -> dict[str, Any]:
-    # lazy: the log reading, after the flags are checked
-    from armctl.analysis.logdata import load_run, skipped_summary
-    from armctl.log.writer import LogWriter
-    from armctl.predict import PREDICTION_TOPICS, VISUAL_RATE_HZ, Predictor
-
     t_start = time.perf_counter()
     data, log = load_run(src, want_state=False, want_markers=False)
     if data.n_channels != int(arm.n_chambers):

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING, Any
 from armctl.errors import InputError
 from armctl.hal.registry import backend_class, create_backend
 from armctl.protocol import compile_protocol, load_protocol
+from armctl.protocol.cameras import resolve_cameras
 from armctl.runner.result import RunResult
 from armctl.runner.session import (
     LiveServer,
@@ -127,9 +128,6 @@ def check_run(protocol: str | Path, opts: RunOptions) -> CheckedRun:
     """Validate the protocol and every option, as the dry run and the run both do: the
     backend name first, then the time scale, the protocol, backend options and port,
     tracker, cameras and ``--out`` when given. InputError on any problem; nothing opens."""
-    # lazy: the camera config, only when the run has cameras
-    from armctl.protocol.cameras import resolve_cameras
-
     backend_class(opts.backend)  # "unknown backend" before any rule about backends
     check_time_scale(opts.time_scale, opts.backend)
     compiled = compile_run(

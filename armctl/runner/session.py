@@ -32,10 +32,15 @@ from pathlib import Path
 from types import TracebackType
 from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
+from armctl.cameras.base import FrameSource
 from armctl.errors import ArmctlError, InputError
+from armctl.log.writer import LogWriter
+from armctl.outputs import check_output
+from armctl.runner.engine import run_schedule
 from armctl.runner.observers import Observer, RunLog
 from armctl.runner.result import RunResult
 from armctl.runner.setup import _candidates
+from armctl.trackers import make_frame_tracker, make_tracker
 
 if TYPE_CHECKING:
     from armctl.hal.base import PressureBackend
@@ -57,8 +62,6 @@ class LiveServer(Protocol):
 
 def check_out(out: Path, force: bool, cameras: bool = False) -> Path:
     """The log path (and, with cameras, its frame folder) follows armctl.outputs' rule."""
-    from armctl.outputs import check_output  # lazy: outputs, only when a path is checked
-
     check_output(out, "--out", force=force, suffix=".mcap")
     frames = out.with_suffix("") / "cameras"
     if cameras and not force and frames.exists():
@@ -89,8 +92,6 @@ def check_time_scale(time_scale: Any, backend: str) -> float:
 def open_log_writer(out: Path, given: bool, force: bool = False) -> tuple[Any, Path]:
     """(LogWriter, its path). A given ``--out`` follows the output rule (``force``); a default
     name that another run created meanwhile (same millisecond) moves on to ``-2``, ``-3``..."""
-    from armctl.log.writer import LogWriter  # lazy: the MCAP writer, only once a log is opened
-
     if given:
         return LogWriter(out, force=force), out
     for path in _candidates(out):
@@ -138,9 +139,6 @@ def make_run_observers(
     fed by its frames (measuring live with ``--tracker stereo``, else logging the stereo
     calibrations) and the marker tracker, each made through its registry. InputError (and
     nothing left holding a device) on any problem."""
-    from armctl.cameras.base import FrameSource  # lazy: the cameras, only when the run has some
-    from armctl.trackers import make_frame_tracker, make_tracker
-
     observers: list[Any] = []
     if cameras.enabled:
         try:
@@ -231,9 +229,6 @@ class RunSession:
     def run(self, schedule: Schedule, *, arm: Any, **kwargs: Any) -> RunResult:
         """Run ``schedule`` (keywords: :func:`armctl.runner.engine.run_schedule`'s). Run-time
         faults are in the result; an InputError (nothing moved) leaves no log behind."""
-        # lazy: the engine, only when the session runs
-        from armctl.runner.engine import run_schedule
-
         assert self.log is not None, "run inside the session"
         self._handed = True
         kwargs.setdefault("run_dir", self.run_dir)

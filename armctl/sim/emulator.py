@@ -25,7 +25,9 @@ from collections import deque
 from dataclasses import dataclass, field
 
 from armctl.errors import InputError
+from armctl.hal.fake import channel_index
 from armctl.hal.rig import load_rig
+from armctl.sim.board import Board
 
 SPIN_S = 0.0003  # replies due sooner than this are waited for by spinning, not by a timer
 EXIT_ABRUPT = 3  # exit code of --exit-after (os._exit, nothing cleaned up)
@@ -81,9 +83,6 @@ def _parse_tcp(text: str) -> tuple[str, int]:
 
 
 def _parse_channel_times(items: list[str], n: int, flag: str) -> list[tuple[int, float]]:
-    # lazy: pydantic and yaml (the fake backend's config), only for channel flags
-    from armctl.hal.fake import channel_index
-
     out = []
     for item in items:
         ch, _, at = item.partition("@")
@@ -197,9 +196,6 @@ class Emulator:
     """The serving loop (single-threaded, select-based)."""
 
     def __init__(self, opts: EmulatorOptions) -> None:
-        # lazy: numpy with the board, once the options are checked
-        from armctl.sim.board import Board
-
         opts.validate()
         self.opts = opts
         rig = load_rig(opts.rig)

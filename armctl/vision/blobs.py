@@ -23,6 +23,8 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
+from armctl.yamlio import load_model
+
 
 class MarkerFile(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
@@ -47,8 +49,6 @@ class MarkerFile(BaseModel):
 def load_marker_file(path: str | Path | None) -> MarkerFile:
     if path is None:
         return MarkerFile()
-    from armctl.yamlio import load_model  # lazy: yaml, only when a marker file is read
-
     return load_model(path, MarkerFile)
 
 

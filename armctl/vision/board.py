@@ -16,6 +16,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from armctl.errors import InputError
+from armctl.yamlio import load_model
 
 DICTIONARIES = (
     "DICT_4X4_50", "DICT_4X4_100", "DICT_4X4_250", "DICT_4X4_1000",
@@ -137,8 +138,6 @@ def _square_px(pts: np.ndarray, ids: np.ndarray, spec: BoardSpec) -> float:
 
 
 def load_board(path: str | Path) -> BoardSpec:
-    from armctl.yamlio import load_model  # lazy: yaml, only when the file is read
-
     return load_model(path, BoardSpec)
 
 

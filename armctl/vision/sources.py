@@ -7,6 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from armctl.errors import InputError
+from armctl.log.reader import open_log
+from armctl.vision.track import log_frames
 
 DEFAULT_NAMES = ("left", "right")  # the default camera pair's names (armctl.cameras.config)
 IMAGE_EXT = {".png", ".tif", ".tiff", ".bmp", ".jpg", ".jpeg", ".pgm"}
@@ -66,9 +68,6 @@ def image_pairs(
 
 
 def _from_log(path: Path, cameras: list[str] | None) -> tuple[list, list[str], list[str]]:
-    from armctl.log.reader import open_log  # lazy: the log reader, only for frames from a log
-    from armctl.vision.track import log_frames
-
     lf = log_frames(open_log(path), cameras)
     pairs = []
     for fp in lf.pairs:

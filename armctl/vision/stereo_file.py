@@ -14,6 +14,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from armctl.vision.board import BoardSpec
 from armctl.vision.camera import CameraModel
+from armctl.yamlio import load_model
 
 
 class _Strict(BaseModel):
@@ -76,8 +77,6 @@ class StereoFile(_Strict):
 
 
 def load_stereo(path: str | Path) -> StereoFile:
-    from armctl.yamlio import load_model  # lazy: yaml, only when the file is read
-
     return load_model(path, StereoFile)
 
 
