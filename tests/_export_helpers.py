@@ -89,9 +89,22 @@ def demo_run(out: Path) -> Path:
     return out
 
 
+def _ros2_fields(obj: Any, prefix: str = "") -> dict[str, Any]:
+    """A decoded ROS 2 message as {dotted field: value} (nested types flattened)."""
+    out: dict[str, Any] = {}
+    for k in obj.__slots__:
+        v = getattr(obj, k)
+        if hasattr(v, "__slots__"):
+            out.update(_ros2_fields(v, f"{prefix}{k}."))
+        else:
+            out[prefix + k] = v
+    return out
+
+
 def independent_messages(path: Path) -> dict[str, list[tuple[int, Any]]]:
     """topic -> [(log_time_ns, message)] decoded without armctl: CDR topics by
-    mcap-ros2-support (as dicts of fields), JSON topics by orjson."""
+    mcap-ros2-support (as dicts of fields, nested types as dotted names), JSON topics by
+    orjson."""
     from mcap.reader import make_reader
     from mcap_ros2.decoder import DecoderFactory
 
@@ -104,7 +117,7 @@ def independent_messages(path: Path) -> dict[str, list[tuple[int, Any]]]:
                 dec = ros2.decoder_for("cdr", schema)
                 assert dec is not None
                 obj = dec(msg.data)
-                value = {k: getattr(obj, k) for k in obj.__slots__}
+                value = _ros2_fields(obj)
             else:
                 value = orjson.loads(msg.data)
             out.setdefault(channel.topic, []).append((msg.log_time, value))

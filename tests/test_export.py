@@ -75,6 +75,31 @@ def test_parquet_round_trip_duckdb(demo, tmp_path) -> None:
         assert rows[f"{c}_faults"].tolist() == [m["channel_faults"][i] for _, m in want]
     assert rows["sample"].tolist() == [m["sample"] for _, m in want]
     assert rows["confirmed"].tolist() == [m["confirmed"] for _, m in want]
+    # every value of every binary topic, each field in its column(s)
+    from armctl.export import flatten
+    from armctl.export.names import identifier, table_name
+    from armctl.log.reader import open_log
+
+    lg = open_log(log)
+    binary = [t for t in lg.topics() if lg.layout(t) is not None]
+    assert {"/pressure/command", "/pressure/measured", "/prediction/state"} <= set(binary)
+    for topic in binary:
+        msgs = ref[topic]
+        file = out / f"{table_name(topic)}.parquet"
+        got_t = duckdb.sql(f"select * from '{file}' order by log_time_ns").fetchnumpy()
+        assert got_t["log_time_ns"].tolist() == [t for t, _ in msgs], topic
+        names = msgs[0][1].get("names", "").split(",") if "names" in msgs[0][1] else []
+        for field, first in msgs[0][1].items():
+            if isinstance(first, str):  # constant strings: text columns (names: the columns)
+                if field != "names":
+                    assert set(got_t[identifier(field)].tolist()) == {first}, (topic, field)
+                continue
+            if isinstance(first, (list, tuple, bytes)):  # uint8[n] decodes as bytes
+                cols = flatten._element_names(field, (len(first),), CHAMBERS, names)
+                for j, c in enumerate(cols):
+                    _close(got_t[identifier(c)], [m[field][j] for _, m in msgs])
+            else:
+                _close(got_t[identifier(field)], [m[field] for _, m in msgs])
     # markers wide, by name (the JSON topic through Log.table's format 1 columns)
     mk = duckdb.sql(f"select * from '{out}/markers_measured.parquet' order by log_time_ns")
     got = mk.fetchnumpy()
