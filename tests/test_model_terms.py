@@ -1,5 +1,6 @@
-"""The model's terms beyond PCC (armctl.model.terms): per-chamber curves, ballooning d(p),
-marker offsets, gravity sag. Old arm files never take the new path and predict as before."""
+"""The model's terms beyond PCC (armctl.model.terms): per-chamber curves, ballooning d(p) and
+its length loss, marker offsets, gravity sag. Old arm files never take the new path and
+predict as before."""
 
 from __future__ import annotations
 
@@ -40,6 +41,7 @@ def _terms_cfg() -> dict:
         seg["ballooning"] = {
             "pressure_kpa": [0, 40, 70, 80],
             "offset_mm": [d, d * 1.02, d * 1.06, d * 1.2],
+            "length_loss": [0.0, 0.004, 0.03, 0.09],
         }
         seg["marker_offset_mm"] = [0.5 * k, -0.3, 2.0 + k]
         seg["chamber_angles_deg"] = [92.0, 205.0, 333.0]
@@ -116,6 +118,17 @@ def test_terms_change_the_prediction_as_documented():
     fb, fa = base.forward_pressures(p), arm.forward_pressures(p)
     assert fa.theta_rad[0] == pytest.approx(0.5 * fb.theta_rad[0], rel=1e-12)
     assert fa.length_mm[0] == pytest.approx(fb.length_mm[0], rel=1e-12)
+    # a length loss of 10 % at 80 kPa: the mean elongation drops by 10 %, the bend does not
+    for seg in cfg["segments"]:
+        seg["ballooning"]["length_loss"] = [0.0, 0.1]
+    arm = arm_from_text(_yaml(cfg), "l.yaml")
+    q = p.copy()
+    q[1] = 40.0  # a second chamber below the highest: its elongation loses 10 % too
+    fq, fl = base.forward_pressures(q), arm.forward_pressures(q)
+    rest = float(np.mean(cfg["segments"][0]["rest_lengths_mm"]))
+    assert fl.length_mm[0] == pytest.approx(rest + 0.9 * (fq.length_mm[0] - rest), rel=1e-12)
+    assert fl.theta_rad[0] == pytest.approx(0.5 * fq.theta_rad[0], rel=1e-12)
+    assert fl.length_mm[1] == pytest.approx(fq.length_mm[1], rel=1e-12)  # segment 2 vented
     # a marker offset of 5 mm along the tip axis: the tip moves 5 mm along the end frame's z
     cfg = _base_cfg()
     cfg["segments"][-1]["marker_offset_mm"] = [0.0, 0.0, 5.0]
@@ -178,6 +191,9 @@ def test_per_chamber_curves_override_the_segments():
         (lambda s: s["ballooning"].update(offset_mm=[1.0, 2.0]), "starts at"),
         (lambda s: s["ballooning"].update(offset_mm=[s["chamber_offset_mm"], 1.0]), "decrease"),
         (lambda s: s["ballooning"].update(pressure_kpa=[0, 50]), "cover the range"),
+        (lambda s: s["ballooning"].update(length_loss=[0.1, 0.2]), "start at 0"),
+        (lambda s: s["ballooning"].update(length_loss=[0.0, 0.2, 0.3]), "length_loss has"),
+        (lambda s: s["ballooning"].update(length_loss=[0.0, 1.2]), "below 1"),
         (lambda s: s.update(marker_offset_mm=[0.0, 1.0]), "marker_offset_mm"),
         (lambda s: s.pop("chamber_calibration"), "needs calibration"),
     ],

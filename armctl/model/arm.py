@@ -19,9 +19,11 @@ from armctl.errors import InputError, OutOfRangeError
 from armctl.model import kinematics as kin
 from armctl.model.calibration import ArmCalibration, chamber_array
 from armctl.model.plain import ArmView
+from armctl.model.single import SingleArm
 from armctl.model.terms import ModelTerms
 
 if TYPE_CHECKING:
+    # lazy: pydantic (~0.15 s); the built-in arm is used without it
     from armctl.model.schema import ArmConfig
 
 BUILTIN = "built-in"
@@ -89,6 +91,7 @@ class Arm:
     def config(self) -> ArmConfig:
         """The validated description (the built-in arm's is validated here, once)."""
         if self._config is None:
+            # lazy: pydantic (~0.15 s); the built-in arm is used without it
             from armctl.model.schema import ArmConfig
             from armctl.yamlio import validate_data
 
@@ -123,8 +126,6 @@ class Arm:
     def single(self):
         """The pure-float model of this arm (:class:`armctl.model.single.SingleArm`)."""
         if getattr(self, "_single", None) is None:
-            from armctl.model.single import SingleArm
-
             self._single = SingleArm(self)
         return self._single
 
@@ -188,6 +189,15 @@ class Arm:
             return np.array(self.single.lengths(one))
         return self.calibration.lengths(p_kpa)
 
+    def _pressure_lengths(self, p: np.ndarray) -> np.ndarray:
+        """The lengths the kinematics take at checked pressures: the calibration's, less
+        the ballooning's length loss if any (armctl.model.terms; not part of
+        :meth:`lengths_from_pressures`, which stays the superposition its inverse inverts)."""
+        lengths = self.calibration.lengths(p, check=False)
+        if self.terms.loss_segments:
+            return self.terms.shorten(lengths, p)
+        return lengths
+
     def pressures_from_lengths(self, l_mm) -> np.ndarray:
         """Inverse of :meth:`lengths_from_pressures` (superposition model, Newton per
         segment); OutOfRangeError when a chamber would need a pressure outside its table."""
@@ -227,9 +237,9 @@ class Arm:
         """Forward kinematics from pressures (kPa) through the calibration."""
         one = self._one_pressures(p_kpa)
         if one is not None:
-            return self._forward_one(self.single.lengths(one), one)
+            return self._forward_one(self.single.effective_lengths(one), one)
         p = self.check_pressures(p_kpa)
-        return self.forward_lengths(self.calibration.lengths(p, check=False), _pressures=p)
+        return self.forward_lengths(self._pressure_lengths(p), _pressures=p)
 
     def tips_from_lengths(self, l_mm) -> np.ndarray:
         """Tip positions only (..., 3): the fast path for big batches."""
@@ -258,14 +268,14 @@ class Arm:
         flat = p.reshape(-1, self.n_chambers)
         active = self.terms.active
         if flat.shape[0] <= block:
-            lengths = self.calibration.lengths(flat, check=False)
+            lengths = self._pressure_lengths(flat)
             if active:
                 return self._tips(lengths, flat).reshape(p.shape[:-1] + (3,))
             return kin.tips_from_lengths(lengths, self.geometry).reshape(p.shape[:-1] + (3,))
         out = np.empty((flat.shape[0], 3))
         for s in range(0, flat.shape[0], block):
             part = flat[s : s + block]
-            lengths = self.calibration.lengths(part, check=False)
+            lengths = self._pressure_lengths(part)
             if active:
                 out[s : s + block] = self._tips(lengths, part, block)
             else:
@@ -297,6 +307,8 @@ class Arm:
             tip, jac = self.single.tip_and_jacobian_pressures(one)
             return np.array(tip), np.array(jac)
         lengths, block = self.calibration.lengths_and_jacobian(p_kpa, check=check)
+        if self.terms.loss_segments:
+            lengths, block = self.terms.shorten_block(lengths, block, np.asarray(p_kpa, float))
         if not self.terms.active:
             tip, jl = kin.tip_jacobian_lengths(lengths, self.geometry)
             shp = jl.shape[:-1] + (self.n_segments, 3)
@@ -338,6 +350,7 @@ class Arm:
     # -- inverse kinematics ------------------------------------------------------------
     def reach(self, target_mm, **kwargs):
         """Pressures for a tip target; see :func:`armctl.model.ik.solve`."""
+        # lazy: IK (~20 ms), only for reach; armctl predict starts without it
         from armctl.model.ik import solve
 
         return solve(self, target_mm, **kwargs)
@@ -423,11 +436,12 @@ def load_arm(path: str | Path | None = None) -> Arm:
     if path is None:
         text = builtin_arm_text()
         try:  # the shipped file is tested: parse it with libyaml (fast start-up) ...
-            import yaml
+            import yaml  # lazy: libyaml, only for the built-in arm's text
 
             marks: dict[Any, Any] = {}
             data = yaml.load(text, Loader=yaml.CSafeLoader)
         except (AttributeError, ImportError):  # ... or with the position-tracking loader
+            # lazy: the position-tracking loader, only without libyaml
             from armctl.yamlio import parse_yaml
 
             data, marks = parse_yaml(text, file=_BUILTIN_NAME)
@@ -436,12 +450,14 @@ def load_arm(path: str | Path | None = None) -> Arm:
         except (KeyError, TypeError, ValueError, AttributeError):  # not the shipped file
             arm = None
         if arm is None:
+            # lazy: pydantic (~0.15 s); the built-in arm is used without it
             from armctl.model.schema import ArmConfig
             from armctl.yamlio import validate_data
 
             arm = Arm(validate_data(data, marks, ArmConfig, file=_BUILTIN_NAME), BUILTIN, text)
         arm._raw = data
         return _checked(arm, None)
+    # lazy: pydantic (~0.15 s); the built-in arm is used without it
     from armctl.model.schema import ArmConfig
     from armctl.yamlio import loads_model, read_yaml_file
 
@@ -453,6 +469,7 @@ def load_arm(path: str | Path | None = None) -> Arm:
 
 def arm_from_text(text: str, source: str) -> Arm:
     """An arm from YAML text (e.g. a log attachment); ``source`` names it in errors."""
+    # lazy: pydantic (~0.15 s); the built-in arm is used without it
     from armctl.model.schema import ArmConfig
     from armctl.yamlio import parse_yaml, validate_data
 

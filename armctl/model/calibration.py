@@ -30,6 +30,7 @@ from typing import Any
 import numpy as np
 
 from armctl.errors import InputError, OutOfRangeError
+from armctl.model.plain import chamber_curves
 
 
 def pchip_slopes(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -192,6 +193,28 @@ class Pieces(_Knots):
         self.y = np.array([y0])
 
 
+_GRIDS: dict[bytes, tuple[float, int, np.ndarray]] = {}
+
+
+def _cell_grid(x: np.ndarray) -> tuple[float, int, np.ndarray]:
+    """(cell size, cell count, each cell's first interval) of a knot set: a function of the
+    knots alone, so kept per knot set (the identification fit builds thousands of arms whose
+    curves differ in values on the same knots)."""
+    key = x.tobytes()
+    hit = _GRIDS.get(key)
+    if hit is not None:
+        return hit
+    h = float(np.min(np.diff(x)))
+    lo, hi = float(x[0]), float(x[-1])
+    ncell = int(np.ceil((hi - lo) / h)) + 1
+    starts = lo + h * np.arange(ncell)
+    local = np.clip(np.searchsorted(x, starts, side="right") - 1, 0, x.size - 2)
+    if len(_GRIDS) > 1024:
+        _GRIDS.clear()
+    _GRIDS[key] = (h, ncell, local)
+    return h, ncell, local
+
+
 class CurveBank:
     """Many curves evaluated at once: ``eval(values)`` with values[..., i] on curve ``ids[i]``.
 
@@ -222,10 +245,7 @@ class CurveBank:
             if zero_at_origin:
                 co[:, 0] -= c.y[0]  # deltas from the 0 kPa value
             coefs.append(co)
-            h = float(np.min(np.diff(c.x)))
-            ncell = int(np.ceil((c.hi - c.lo) / h)) + 1
-            starts = c.lo + h * np.arange(ncell)
-            local = np.clip(np.searchsorted(c.x, starts, side="right") - 1, 0, nint - 1)
+            h, ncell, local = _cell_grid(c.x)
             lut_start.append(sum(len(u) for u in luts))
             luts.append(local + first)
             cell_lo.append(c.lo)
@@ -301,8 +321,6 @@ class ArmCalibration:
     def __init__(self, config, curve_cache: dict | None = None) -> None:  # config: ArmConfig
         """``curve_cache``: a dict kept by a caller that builds many arms differing in a few
         curves (the identification fit): built curves are reused by their tables."""
-        from armctl.model.plain import chamber_curves
-
         self.n_segments = len(config.segments)
         self.n_chambers = 3 * self.n_segments
         self.names = config.chamber_names()

@@ -111,6 +111,10 @@ class Ballooning(_Strict):
 
     pressure_kpa: list[float] = Field(min_length=2, description="strictly increasing, from 0 kPa")
     offset_mm: list[float] = Field(min_length=2, description="effective offset d(p), mm")
+    length_loss: list[float] | None = Field(
+        default=None,
+        description="fraction of the segment's mean elongation lost at each pressure (from 0)",
+    )
 
     @field_validator("pressure_kpa")
     @classmethod
@@ -128,12 +132,32 @@ class Ballooning(_Strict):
                 )
         return v
 
+    @field_validator("length_loss")
+    @classmethod
+    def _loss(cls, v: list[float] | None) -> list[float] | None:
+        if v is None:
+            return v
+        _check_finite(v, "length_loss")
+        if v[0] != 0.0:
+            raise ValueError(f"must start at 0 (no loss at 0 kPa), not {v[0]}")
+        for i in range(1, len(v)):
+            if v[i] < v[i - 1] or v[i] >= 1.0:
+                raise ValueError(
+                    f"must not decrease with pressure and stay below 1 (entry {i}: {v[i]})"
+                )
+        return v
+
     @model_validator(mode="after")
     def _same_size(self) -> Ballooning:
         if len(self.pressure_kpa) != len(self.offset_mm):
             raise ValueError(
                 f"pressure_kpa has {len(self.pressure_kpa)} points but offset_mm has "
                 f"{len(self.offset_mm)}"
+            )
+        if self.length_loss is not None and len(self.length_loss) != len(self.pressure_kpa):
+            raise ValueError(
+                f"pressure_kpa has {len(self.pressure_kpa)} points but length_loss has "
+                f"{len(self.length_loss)}"
             )
         return self
 

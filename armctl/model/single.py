@@ -110,6 +110,9 @@ class SingleArm:
         for i, k in enumerate(t.balloon_segments):
             self.balloon[k] = (float(t.offset0[k]), _Piecewise(t.balloon_curves[i], False))
         self.has_balloon = bool(t.balloon_segments)
+        self.loss: list[tuple[float, _Piecewise] | None] = [None] * self.n  # length loss
+        for i, k in enumerate(t.loss_segments):
+            self.loss[k] = (float(t.rest_mean[k]), _Piecewise(t.loss_curves[i], False))
         self.marker = [tuple(float(v) for v in row) for row in t.marker_mm]
         self.tip_offset = self.marker[-1] if t.has_markers else None
         self.sag = (t.sag_per_mm2, tuple(float(v) for v in t.sag_dir)) if t.has_sag else None
@@ -158,8 +161,41 @@ class SingleArm:
             ]
         return out
 
+    def effective_lengths(self, p) -> list[float]:
+        """The lengths the kinematics take at pressures p: with the ballooning's length
+        loss (armctl.model.terms), if any."""
+        out = self.lengths(p)
+        for k in range(self.n):
+            if self.loss[k] is not None:
+                self._shorten(out, p, k)
+        return out
+
+    def _shorten(self, out: list[float], p, k: int, block=None) -> None:
+        """The ballooning's length loss on segment k's lengths (and slopes) in place."""
+        loss = self.loss[k]
+        assert loss is not None
+        rest, curve = loss
+        i = 3 * k
+        j, pm = 0, p[i]  # the first maximum, as numpy's argmax
+        if p[i + 1] > pm:
+            j, pm = 1, p[i + 1]
+        if p[i + 2] > pm:
+            j, pm = 2, p[i + 2]
+        lam, dlam = curve.value_slope(pm)
+        excess = (out[i] + out[i + 1] + out[i + 2]) / 3.0 - rest
+        cut = lam * excess
+        out[i] -= cut
+        out[i + 1] -= cut
+        out[i + 2] -= cut
+        if block is not None:
+            d = [lam * (block[0][c] + block[1][c] + block[2][c]) / 3.0 for c in range(3)]
+            d[j] += dlam * excess
+            for row in block:
+                for c in range(3):
+                    row[c] -= d[c]
+
     def lengths_and_slopes(self, p):
-        """(lengths, per segment 3x3 d l / d p)."""
+        """(effective lengths, per segment 3x3 d l / d p): with the length loss, if any."""
         out, blocks = [], []
         for k in range(self.n):
             a = [self.act[3 * k + j].value_slope(p[3 * k + j]) for j in range(3)]
@@ -177,6 +213,8 @@ class SingleArm:
                     [q[0][1], q[1][1], a[2][1]],
                 ]
             )
+            if self.loss[k] is not None:
+                self._shorten(out, p, k, blocks[-1])
         return out, blocks
 
     # -- kinematics --------------------------------------------------------------------
@@ -366,5 +404,5 @@ class SingleArm:
 
     def tip_pressures(self, p) -> list[float]:
         if self.has_balloon:
-            return self.forward(self.lengths(p), self.scales(p), markers=False)[0]
+            return self.forward(self.effective_lengths(p), self.scales(p), markers=False)[0]
         return self.forward(self.lengths(p), markers=False)[0]

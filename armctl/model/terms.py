@@ -4,7 +4,10 @@
   against the segment's highest chamber pressure p = max_j p_j. The chambers' lengths fix
   d * u (u = theta (cos phi, sin phi), the arc coordinates of :mod:`armctl.model.kinematics`),
   so the segment bends by u = u_0 d / d(p), with u_0 the arc coordinates at the nominal d.
-  The mean length L is unchanged.
+  Optionally (``length_loss``, a second monotone table on the same knots) the swelling also
+  costs the segment a fraction lambda(p) of its mean elongation: every chamber of the segment
+  is shortened by lambda(p) (L_0 - L_rest), so L = L_rest + (1 - lambda(p)) (L_0 - L_rest)
+  and u is unchanged (a common change of the three lengths does not bend).
 * **Marker offsets**: the position of each segment-end marker in its segment-end frame (after
   the dead section); the last segment's is the tip point the model predicts.
 * **Gravity sag** (arm-wide): each marker point moves along a unit direction g (base frame) by
@@ -23,10 +26,10 @@ import numpy as np
 from armctl.model.calibration import Curve, CurveBank
 
 
-def _bank(curve: Curve, cache: dict | None) -> CurveBank:
+def _bank(curve: Curve, cache: dict | None, kind: str = "balloon") -> CurveBank:
     if cache is None:
         return CurveBank([curve], [0], False)
-    key = ("balloon", curve.x.tobytes(), curve.y.tobytes())
+    key = (kind, curve.x.tobytes(), curve.y.tobytes())
     bank = cache.get(key)
     if bank is None:
         bank = cache[key] = CurveBank([curve], [0], False)
@@ -48,6 +51,16 @@ class ModelTerms:
         # one bank per segment, evaluated on 1-D arrays of p_max (contiguous, fast)
         self.balloon_banks = [_bank(c, cache) for c in self.balloon_curves]
         self.offset0 = np.array([float(s.chamber_offset_mm) for s in segs])
+        # the ballooning's length loss lambda(p_max), per segment that has one
+        self.loss_segments = [
+            k for k in self.balloon_segments if segs[k].ballooning.length_loss is not None
+        ]
+        self.loss_curves = [
+            Curve(segs[k].ballooning.pressure_kpa, segs[k].ballooning.length_loss)
+            for k in self.loss_segments
+        ]
+        self.loss_banks = [_bank(c, cache, "loss") for c in self.loss_curves]
+        self.rest_mean = np.array([float(np.mean(s.rest_lengths_mm)) for s in segs])
         off = [s.marker_offset_mm for s in segs]
         self.has_markers = any(o is not None for o in off)
         self.marker_mm = np.array([o if o is not None else [0.0, 0.0, 0.0] for o in off], float)
@@ -81,6 +94,40 @@ class ModelTerms:
             np.maximum(pm, p[..., 3 * k + 2], out=pm)
             out[k] = self.offset0[k] / self.balloon_banks[i].eval(pm)
         return out
+
+    def shorten(self, lengths: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """The lengths (..., n_ch) with each loss segment's mean elongation cut by lambda(p)."""
+        if not self.loss_segments:
+            return lengths
+        out = np.array(lengths, dtype=float)
+        for i, k in enumerate(self.loss_segments):
+            sl = slice(3 * k, 3 * k + 3)
+            pm = p[..., sl].max(axis=-1)
+            lam = self.loss_banks[i].eval(pm)
+            cut = lam * (lengths[..., sl].mean(axis=-1) - self.rest_mean[k])
+            out[..., sl] -= cut[..., None]
+        return out
+
+    def shorten_block(self, lengths: np.ndarray, block: np.ndarray, p: np.ndarray):
+        """(shortened lengths, their d l / d p blocks (..., n_seg, 3, 3)) from the
+        superposition's: d cut / d p_k = lambda d mean / d p_k + lambda' (mean - rest) [k is
+        the argmax chamber]."""
+        if not self.loss_segments:
+            return lengths, block
+        out = np.array(lengths, dtype=float)
+        blk = np.array(block, dtype=float)
+        for i, k in enumerate(self.loss_segments):
+            sl = slice(3 * k, 3 * k + 3)
+            trio = p[..., sl]
+            j = np.argmax(trio, axis=-1)
+            pm = np.take_along_axis(trio, j[..., None], -1)[..., 0]
+            lam, dlam = self.loss_banks[i].eval(pm, derivative=True)
+            excess = lengths[..., sl].mean(axis=-1) - self.rest_mean[k]
+            out[..., sl] -= (lam * excess)[..., None]
+            dcut = lam[..., None] * block[..., k, :, :].mean(axis=-2)  # (..., 3) over p_k
+            dcut += (dlam * excess)[..., None] * (np.arange(3) == j[..., None])
+            blk[..., k, :, :] -= dcut[..., None, :]
+        return out, blk
 
     # -- markers and sag ------------------------------------------------------------------
     def markers(self, frames: np.ndarray) -> np.ndarray:
