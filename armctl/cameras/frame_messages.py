@@ -3,9 +3,10 @@ log formats.
 
 Format 2 logs hold ``armctl/msg/CameraFrame`` records (:func:`armctl.log.topics.camera_frame`):
 the image file is not a string per message but the topic's fixed ``file_pattern`` with the
-frame's index filled in, the SHA-256 32 bytes, "none" -1. Format 1 logs hold the JSON
-``armctl.CameraFrame`` (:data:`armctl.cameras.schemas.CAMERA_FRAME`). :func:`read_frames`
-gives the same :class:`FrameInfo` rows from either.
+frame's index filled in, the SHA-256 32 bytes, "none" -1. Format 1 logs hold JSON
+``armctl.CameraFrame`` messages (the same fields with ``file``, ``label`` and the SHA-256 as
+text, null for "none"). :func:`read_frames` gives the same :class:`FrameInfo` rows from
+either.
 """
 
 from __future__ import annotations
