@@ -33,6 +33,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 CHAMBERS = [f"s{s}c{c}" for s in (1, 2) for c in (1, 2, 3)]
+CAPTURE_WALL_S = 0.5  # a held-out capture's real duration (the rig's 0.5 s: 25 tracker samples)
 
 
 def random_poses(n: int, seed: int = 7) -> np.ndarray:
@@ -51,7 +52,10 @@ def random_poses(n: int, seed: int = 7) -> np.ndarray:
     return out
 
 
-def random_protocol(poses: np.ndarray) -> str:
+def random_protocol(poses: np.ndarray, capture_s: float = 0.5) -> str:
+    """The random poses as a protocol; ``capture_s``: each capture's duration in protocol
+    time (the full run scales it by 1 / --time-scale so a capture holds 0.5 s of tracker
+    samples, 25 at 50 Hz, as on the rig: a 1-sample capture measures the tracker's noise)."""
     lines = [
         "name: random-combined",
         "description: random combined poses (bench_identify.py)",
@@ -66,7 +70,8 @@ def random_protocol(poses: np.ndarray) -> str:
         lines += [
             f"  - {{kind: ramp, target_kpa: {{{tgt}}}, duration_s: 2.0}}",
             "  - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}",
-            f"  - {{kind: capture, label: pose {i}, tags: {{pose: {i}}}, duration_s: 0.5}}",
+            f"  - {{kind: capture, label: pose {i}, tags: {{pose: {i}}}, "
+            f"duration_s: {capture_s:g}}}",
             "  - {kind: vent, duration_s: 1.5}",
             "  - {kind: hold, duration_s: 1.5}",
         ]
@@ -81,18 +86,35 @@ def armctl(*args: str) -> dict:
     return json.loads(r.stdout)
 
 
-def evaluate(base, arm, caps) -> list[dict]:
+def evaluate(base, arm, caps, true_arm=None) -> list[dict]:
+    """Per group: base and identified arm's tip errors; with the true arm, the measurement
+    floor (its noiseless tip at the measured pressures against the measured mean tip: what
+    the marker and pressure noise of the group's samples alone cost)."""
     from armctl.analysis.identify_fit import group_stats, tip_errors
 
     if caps.n == 0:
         return []
     b = group_stats(tip_errors(base, caps), caps.groups)
     a = group_stats(tip_errors(arm, caps), caps.groups)
+    floor = None
+    if true_arm is not None:
+        tru = true_arm.positions(caps.pressures_kpa)[:, -1]
+        err = np.linalg.norm(tru - caps.mean_markers()[:, -1], axis=-1)
+        floor = group_stats(err, caps.groups)
     pmax = {}
     cmd = caps.pressures_kpa if caps.commanded_kpa is None else caps.commanded_kpa
     for g, p in zip(caps.groups, cmd.max(axis=1), strict=True):
         pmax[g] = max(pmax.get(g, 0.0), float(p))
-    return [{"group": g, "base": b[g], "identified": a[g], "max_kpa": pmax[g]} for g in b]
+    return [
+        {
+            "group": g,
+            "base": b[g],
+            "identified": a[g],
+            "floor_mm": None if floor is None else floor[g]["mean_mm"],
+            "max_kpa": pmax[g],
+        }
+        for g in b
+    ]
 
 
 def summary(rows: list[dict], fit_s: float) -> dict:
@@ -105,6 +127,7 @@ def summary(rows: list[dict], fit_s: float) -> dict:
         "worst_group_mean_mm": max(r["identified"]["mean_mm"] for r in rows),
         "worst_group_p95_mm": max(r["identified"]["p95_mm"] for r in rows),
         "groups_worse_than_base": worse,
+        "worst_group_floor_mm": max((r["floor_mm"] or 0.0) for r in rows),
         "fit_s": fit_s,
         "targets": {
             "80kPa_p95<=10": bool(per_cap_80) and max(per_cap_80) <= 10.0,
@@ -122,11 +145,12 @@ def run_full(
 ) -> dict:
     from armctl.analysis.identify_data import captures_from_log
     from armctl.model import load_arm
+    from armctl.sim.truearm import load_true_arm
 
     ta = ["--true-arm", true_arm] if true_arm else []
     logs = {}
     proto = tmp / "random.yaml"
-    proto.write_text(random_protocol(random_poses(n_random)))
+    proto.write_text(random_protocol(random_poses(n_random), CAPTURE_WALL_S / time_scale))
     for name, pr in (
         ("identification", ROOT / "protocols/identification.yaml"),
         ("s-motion", ROOT / "protocols/s-motion.yaml"),
@@ -146,7 +170,7 @@ def run_full(
     rows = []
     for name in ("s-motion", "random"):
         caps, _ = captures_from_log(logs[name], base)
-        rows += evaluate(base, arm, caps)
+        rows += evaluate(base, arm, caps, load_true_arm(true_arm or None))
     return {
         "true_arm": true_arm or "built-in",
         "fit_s": rep["fit_seconds"],
@@ -194,7 +218,7 @@ def run_quick(true_arm: str | None) -> dict:
     fit_s = time.perf_counter() - t0
     arm = rep["_fit"].arm
     test = [(p, f"random {i}") for i, p in enumerate(random_poses(20, seed=5))]
-    rows = evaluate(base, arm, caps_of(test, 3))
+    rows = evaluate(base, arm, caps_of(test, 3), ta)
     return {
         "true_arm": true_arm or "built-in",
         "fit_s": rep["fit_seconds"],
@@ -215,12 +239,17 @@ def print_result(res: dict) -> None:
         f"{res['calibrate_wall_s']:.1f} s with its validation); calibrate's own held-out "
         f"check: {check}"
     )
-    print(f"  {'group':44s} {'n':>3s}  {'base mean/p95/max mm':>22s}  {'identified':>22s}")
+    print(
+        f"  {'group':44s} {'n':>3s}  {'base mean/p95/max mm':>22s}  {'identified':>22s}"
+        f"  {'floor':>6s}"
+    )
     for r in res["rows"]:
         b, a = r["base"], r["identified"]
+        fl = r["floor_mm"]
         print(
             f"  {r['group'][:44]:44s} {b['n']:3d}  {b['mean_mm']:6.2f} {b['p95_mm']:6.2f} "
             f"{b['max_mm']:7.2f}   {a['mean_mm']:6.2f} {a['p95_mm']:6.2f} {a['max_mm']:7.2f}"
+            f"  {fl if fl is None else round(fl, 2)!s:>6s}"
         )
     s = res["summary"]
     print(

@@ -1,8 +1,9 @@
 # yaml-language-server: $schema=protocol.schema.json
 # Identification of the whole arm from its markers (docs/analysis.md, "The identification
-# protocol: why each pose"): 191 capture poses, single chambers, pairs, whole segments, both
-# segments together and mixed levels, 0-80 kPa. Every pose is captured after the measured
-# pressure settles (within 2 kPa for 0.5 s, at most 5 s), with the arm still for 0.5-1 s.
+# protocol: why each pose"): 200 capture poses, single chambers, pairs (even and
+# uneven), whole segments, both segments together and mixed levels, 0-80 kPa. Every pose
+# is captured after the measured pressure settles (within 2 kPa for 0.5 s, at most 5 s),
+# with the arm still for 0.5-1 s.
 #
 #   1. identification (50): the paper's II.C.1 design (Fig. 5): c1 of segment 1, then of
 #      segment 2, at 40-80 kPa, five repetitions each, vented between points. The repetitions
@@ -15,6 +16,7 @@
 #   6. two-segment (19): chambers of both segments together, bending the same way (C) or
 #      opposite ways (S, as in protocols/s-motion.yaml), 40-80 kPa.
 #   7. mixed (10 x 2): chambers of both segments at different levels, twice.
+#   8. uneven pairs (9): two chambers of a segment at unequal levels (d(p) across levels).
 #
 # At most about 29 minutes (every settle to its timeout), at least about 15.
 #   armctl run protocols/identification.yaml --dry-run
@@ -23,7 +25,8 @@ name: identification
 description: >-
   Marker-based identification of the whole arm: the paper's II.C.1 points (c1, 40-80 kPa,
   five repetitions), rest poses, every chamber alone on a staircase dense at high pressure,
-  pairs, whole segments, both segments together and mixed levels: 191 captures, 0-80 kPa.
+  pairs (even and uneven), whole segments, both segments together and mixed levels: 200
+  captures, 0-80 kPa.
 rate_hz: 100
 limits:
   max_pressure_kpa: 100
@@ -31,7 +34,7 @@ limits:
 metadata:
   paper_section: II.C.1
   figure: "5"
-  captures: 191
+  captures: 200
 steps:
   - kind: vent
     label: start vented
@@ -166,6 +169,55 @@ steps:
       - {kind: capture, label: mixed 10, tags: {pose: mixed, mixed: 10}, duration_s: 0.5}
       - {kind: vent, duration_s: 1.5}
       - {kind: hold, duration_s: 1.5}
+  # 8. two chambers of one segment at unequal levels: the lower one bends the segment
+  #    as much as its chamber's elongation over d(p) at the HIGHER pressure, which ties
+  #    d(p) at one level to d(p) at another (equal levels cannot: a common scale of a
+  #    level's elongation differences and of d(p) there moves no marker)
+  - {kind: ramp, target_kpa: {s1c1: 80, s1c2: 40}, duration_s: 2.0}
+  - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+  - {kind: capture, label: uneven pair 1, tags: {pose: uneven-pair, uneven: 1}, duration_s: 0.5}
+  - {kind: vent, duration_s: 1.5}
+  - {kind: hold, duration_s: 1.5}
+  - {kind: ramp, target_kpa: {s1c2: 80, s1c3: 60}, duration_s: 2.0}
+  - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+  - {kind: capture, label: uneven pair 2, tags: {pose: uneven-pair, uneven: 2}, duration_s: 0.5}
+  - {kind: vent, duration_s: 1.5}
+  - {kind: hold, duration_s: 1.5}
+  - {kind: ramp, target_kpa: {s1c3: 80, s1c1: 70}, duration_s: 2.0}
+  - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+  - {kind: capture, label: uneven pair 3, tags: {pose: uneven-pair, uneven: 3}, duration_s: 0.5}
+  - {kind: vent, duration_s: 1.5}
+  - {kind: hold, duration_s: 1.5}
+  - {kind: ramp, target_kpa: {s1c1: 77, s1c3: 50}, duration_s: 2.0}
+  - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+  - {kind: capture, label: uneven pair 4, tags: {pose: uneven-pair, uneven: 4}, duration_s: 0.5}
+  - {kind: vent, duration_s: 1.5}
+  - {kind: hold, duration_s: 1.5}
+  - {kind: ramp, target_kpa: {s2c1: 80, s2c2: 40}, duration_s: 2.0}
+  - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+  - {kind: capture, label: uneven pair 5, tags: {pose: uneven-pair, uneven: 5}, duration_s: 0.5}
+  - {kind: vent, duration_s: 1.5}
+  - {kind: hold, duration_s: 1.5}
+  - {kind: ramp, target_kpa: {s2c2: 80, s2c3: 60}, duration_s: 2.0}
+  - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+  - {kind: capture, label: uneven pair 6, tags: {pose: uneven-pair, uneven: 6}, duration_s: 0.5}
+  - {kind: vent, duration_s: 1.5}
+  - {kind: hold, duration_s: 1.5}
+  - {kind: ramp, target_kpa: {s2c3: 80, s2c1: 70}, duration_s: 2.0}
+  - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+  - {kind: capture, label: uneven pair 7, tags: {pose: uneven-pair, uneven: 7}, duration_s: 0.5}
+  - {kind: vent, duration_s: 1.5}
+  - {kind: hold, duration_s: 1.5}
+  - {kind: ramp, target_kpa: {s2c1: 77, s2c3: 50}, duration_s: 2.0}
+  - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+  - {kind: capture, label: uneven pair 8, tags: {pose: uneven-pair, uneven: 8}, duration_s: 0.5}
+  - {kind: vent, duration_s: 1.5}
+  - {kind: hold, duration_s: 1.5}
+  - {kind: ramp, target_kpa: {s2c2: 74, s2c1: 30}, duration_s: 2.0}
+  - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+  - {kind: capture, label: uneven pair 9, tags: {pose: uneven-pair, uneven: 9}, duration_s: 0.5}
+  - {kind: vent, duration_s: 1.5}
+  - {kind: hold, duration_s: 1.5}
   # 2. the vented arm again at the end (has anything crept?)
   - kind: repeat
     count: 3

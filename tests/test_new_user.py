@@ -106,7 +106,7 @@ def test_analyze_keeps_segments_apart(ident_log: Path, tmp: Path) -> None:
     assert len(singles) == 6 * 11 and all(g["n"] == 1 for g in singles)
     # at this speed a capture window may miss the 50 Hz tracker: such trials are skipped
     skipped = [w for w in rep["warnings"] if "skipped" in w]
-    assert sum(g["n"] for g in groups) == rep["n_trials"] == 191 - len(skipped) >= 170
+    assert sum(g["n"] for g in groups) == rep["n_trials"] == 200 - len(skipped) >= 178
     for g in paper:  # a group's trials are repetitions of one pose: they agree closely
         assert g["repeatability"]["rms_from_mean_mm"] < 5.0
     human = armctl("analyze", str(ident_log))

@@ -126,6 +126,17 @@ def test_identification_identifies_the_whole_arm(compiled):
         if o.sum() == 2 and len({int(i) // 3 for i in np.flatnonzero(o)}) == 1
     }
     assert len(pairs) == 6
+    # ... and at unequal levels in each segment, the higher at 80 kPa and below it: what
+    # ties d(p) at one level to d(p) at another (docs/analysis.md)
+    uneven = [
+        k
+        for k, o in zip(kpa, on, strict=True)
+        if o.sum() == 2 and len({int(i) // 3 for i in np.flatnonzero(o)}) == 1
+        and len(set(k[o].tolist())) == 2
+    ]
+    for s in (0, 1):
+        mine = [k[3 * s : 3 * s + 3] for k in uneven if k[3 * s : 3 * s + 3].any()]
+        assert len(mine) >= 4 and {float(k.max()) for k in mine} >= {80.0, 77.0}, s
     # a whole segment at once
     assert {tuple(np.flatnonzero(o)) for o in on if o.sum() == 3} >= {(0, 1, 2), (3, 4, 5)}
     # both segments pressurised together: at equal and at different levels, at 80 kPa too

@@ -19,6 +19,8 @@ from _run_helpers import (
     validate_all,
 )
 
+from armctl.log import topics as lt
+
 SHIPPED = sorted(PROTOCOLS.glob("*.yaml"))
 
 
@@ -79,7 +81,8 @@ def test_shipped_protocol_runs_end_to_end(tmp_path, protocol):
     assert states and len(states) % 2 == 0
     for st in states[:: max(1, len(states) // 60)]:
         k = st["sample"]
-        p = by_sample[k] if st["source"] == "commanded" else np.clip(meas[k], lo, hi)
+        commanded = st["source"] == lt.SOURCE["commanded"]  # uint8 in log format 2
+        p = by_sample[k] if commanded else np.clip(meas[k], lo, hi)
         want = arm.forward_pressures(p).tip_mm
         np.testing.assert_allclose(st["tip_mm"], want, rtol=0, atol=HALF_STEP["mm"])
     assert len(topics["/prediction/tip"]) == len(topics["/prediction/commanded/tip"])
@@ -101,7 +104,7 @@ def test_dry_run_touches_nothing(tmp_path):
     assert r.returncode == 0, r.stderr
     s = json.loads(r.stdout)
     assert s["protocol"] == "identification" and s["n_samples"] > 50_000
-    assert s["n_captures"] == 191 and s["total_duration_s"] > 500
+    assert s["n_captures"] == 200 and s["total_duration_s"] > 500
     assert not (tmp_path / "runs").exists()
     human = armctl("run", str(PROTOCOLS / "demo.yaml"), "--dry-run", cwd=tmp_path)
     assert human.returncode == 0 and "pressure envelope" in human.stdout

@@ -44,14 +44,14 @@ def spec_dict(spec: Any) -> dict[str, Any]:
         if s.name is not None:
             d["name"] = s.name
         d["chamber_offset_mm"] = float(s.chamber_offset_mm)
-        d["chamber_angles_deg"] = [round(float(a), 6) for a in s.chamber_angles_deg]
-        d["rest_lengths_mm"] = [round(float(v), 6) for v in s.rest_lengths_mm]
+        d["chamber_angles_deg"] = [round(float(a), 9) for a in s.chamber_angles_deg]
+        d["rest_lengths_mm"] = [round(float(v), 9) for v in s.rest_lengths_mm]
         d["dead_length_mm"] = float(s.dead_length_mm)
         d["chamber_calibration"] = [
             {
                 kind: {
                     "pressure_kpa": [float(x) for x in getattr(c, kind).pressure_kpa],
-                    "length_mm": [round(float(y), 6) for y in getattr(c, kind).length_mm],
+                    "length_mm": [round(float(y), 9) for y in getattr(c, kind).length_mm],
                 }
                 for kind in ("actuated", "passive")
             }
@@ -59,7 +59,7 @@ def spec_dict(spec: Any) -> dict[str, Any]:
         ]
         if s.ballooning is not None:
             off = [float(s.chamber_offset_mm)] + [
-                round(float(v), 6) for v in s.ballooning.offset_mm[1:]
+                round(float(v), 9) for v in s.ballooning.offset_mm[1:]
             ]
             for i in range(1, len(off)):  # rounding must not make it decrease
                 off[i] = max(off[i], off[i - 1])
@@ -67,8 +67,13 @@ def spec_dict(spec: Any) -> dict[str, Any]:
                 "pressure_kpa": [float(x) for x in s.ballooning.pressure_kpa],
                 "offset_mm": off,
             }
+            if s.ballooning.length_loss is not None:
+                loss = [0.0] + [round(float(v), 9) for v in s.ballooning.length_loss[1:]]
+                for i in range(1, len(loss)):  # rounding must not make it decrease
+                    loss[i] = max(loss[i], loss[i - 1])
+                d["ballooning"]["length_loss"] = loss
         if s.marker_offset_mm is not None:
-            d["marker_offset_mm"] = [round(float(v), 6) for v in s.marker_offset_mm]
+            d["marker_offset_mm"] = [round(float(v), 9) for v in s.marker_offset_mm]
         segs.append(d)
     out: dict[str, Any] = {"name": spec.name}
     if spec.description:
@@ -199,10 +204,10 @@ def plot_identification(caps: Captures, base: Any, full: FitResult, rows: list, 
     and the calibrated arm against the highest chamber pressure; per group: the calibrated
     arm's in-sample and held-out mean tip error against the base arm's; tip error against
     pressure."""
-    import matplotlib
+    import matplotlib  # lazy: matplotlib (~0.5 s), only with --plot
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # lazy: after choosing the Agg backend
 
     mean = caps.mean_markers()
     fitted = predict_markers(full.arm, caps.pressures_kpa)

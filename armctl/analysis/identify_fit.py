@@ -12,7 +12,8 @@ Parameters, per segment (bounds and weak priors from the base arm):
 * each chamber's actuated curve at the base arm's knots, as non-negative steps (so the table
   stays increasing) and its passive curve (the other chambers' length change);
 * the chamber angles (a twisted or uneven segment);
-* the ballooning d(p) / d at the knots, as non-negative steps from 1;
+* the ballooning d(p) / d at the knots, as non-negative steps from 1, and its length loss
+  lambda(p) (the fraction of the segment's mean elongation lost), non-negative steps from 0;
 * the segment-end marker's offset in the segment's end frame;
 * with ``gravity``: the arm's sag coefficient, signed along the base arm's sag direction
   (default -z; the file written has it positive with the direction flipped when negative).
@@ -29,6 +30,7 @@ the residual variance.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from types import SimpleNamespace
 from typing import Any
@@ -36,8 +38,10 @@ from typing import Any
 import numpy as np
 
 from armctl.analysis.identify_data import Captures
+from armctl.model import plain
 from armctl.model.arm import Arm
 from armctl.model.calibration import Curve
+from armctl.model.plain import chamber_curves
 
 NOISE_MM = 0.5  # the data's assumed per-axis SD, balancing priors against data
 F_SCALE_MM = 1.0  # soft-L1: residuals beyond ~1 mm count less than quadratically
@@ -47,6 +51,7 @@ PRIOR = {  # prior SD per kind of parameter
     "passive": 5.0,
     "angle": 10.0,
     "balloon": 0.3,
+    "loss": 0.03,
     "marker": 10.0,
     "gravity": 1e-3,
 }
@@ -98,8 +103,6 @@ class ParamSpace:
         self.bknots: list[np.ndarray] = []
         self.base_curves: list[list[tuple[np.ndarray, np.ndarray]]] = []
         spec = base.spec
-        from armctl.model.plain import chamber_curves
-
         for k, seg in enumerate(spec.segments):
             curves = chamber_curves(seg)
             acts = [Curve(c.actuated.pressure_kpa, c.actuated.length_mm) for c in curves]
@@ -160,6 +163,21 @@ class ParamSpace:
                     k,
                     (i,),
                     float(max(bv[i] - bv[i - 1], 0.0)),
+                    0.0,
+                )
+            bl = seg.ballooning
+            lv = (
+                Curve(bl.pressure_kpa, bl.length_loss)(bk)
+                if bl is not None and bl.length_loss is not None
+                else np.zeros(bk.size)
+            )
+            for i in range(1, bk.size):
+                self._add(
+                    f"{s}.length_loss_step_{bk[i]:g}kPa",
+                    "loss",
+                    k,
+                    (i,),
+                    float(max(lv[i] - lv[i - 1], 0.0)),
                     0.0,
                 )
             off = seg.marker_offset_mm or [0.0, 0.0, 0.0]
@@ -233,6 +251,7 @@ class ParamSpace:
         passive = [np.zeros((3, self.knots[k].size)) for k in range(n)]
         angles = [list(map(float, s.chamber_angles_deg)) for s in base.segments]
         balloon = [np.zeros(self.bknots[k].size) for k in range(n)]
+        loss = [np.zeros(self.bknots[k].size) for k in range(n)]
         marker = [[0.0, 0.0, 0.0] for _ in range(n)]
         sag = self.sag_base
         for p, v in zip(self.params, values, strict=True):
@@ -247,6 +266,8 @@ class ParamSpace:
                 angles[k][ix[0]] = float(v)
             elif p.kind == "balloon":
                 balloon[k][ix[0]] = v
+            elif p.kind == "loss":
+                loss[k][ix[0]] = v
             elif p.kind == "marker":
                 marker[k][ix[0]] = float(v)
             else:
@@ -269,10 +290,15 @@ class ParamSpace:
                 )
             d = float(s.chamber_offset_mm)
             ratio = 1.0 + np.cumsum(balloon[k])
+            lam = np.cumsum(loss[k])
             ball = None
-            if np.any(ratio != 1.0):
+            if np.any(ratio != 1.0) or np.any(lam != 0.0):
                 bk = [float(x) for x in self.bknots[k]]
-                ball = SimpleNamespace(pressure_kpa=bk, offset_mm=(d * ratio).tolist())
+                ball = SimpleNamespace(
+                    pressure_kpa=bk,
+                    offset_mm=(d * ratio).tolist(),
+                    length_loss=lam.tolist() if np.any(lam != 0.0) else None,
+                )
             segs.append(
                 SimpleNamespace(
                     name=s.name,
@@ -301,13 +327,9 @@ class _Spec(SimpleNamespace):
         )
 
     def segment_names(self) -> list[str]:
-        from armctl.model import plain
-
         return plain.segment_names(self.segments)
 
     def chamber_names(self) -> list[str]:
-        from armctl.model import plain
-
         return plain.chamber_names(len(self.segments))
 
 
@@ -326,9 +348,7 @@ def fit(
     max_nfev: int = 60,
 ) -> FitResult:
     """Fit the free parameters (all but the held ones) to the captures' marker samples."""
-    import time
-
-    from scipy.optimize import least_squares
+    from scipy.optimize import least_squares  # lazy: scipy (~0.3 s), only for a fit
 
     t0 = time.perf_counter()
     base = space.base_values()
