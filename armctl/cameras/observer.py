@@ -145,6 +145,20 @@ class CameraObserver:
         self._late_ns = int(
             (cfg.late_ms * 1e6) if cfg.late_ms is not None else 1e9 / max(ctx.rate_hz, 1e-9)
         )
+        self._open_devices(ctx)
+        self._register_topics(ctx.log, ctx.run_dir)
+        self._start_writer()
+        for s in self._streams:
+            s.dev.start(cfg.trigger, cfg.fps)
+            s.settings = {**s.cfg.settings(), **s.dev.settings()}
+            self._first_clock(s)
+        now = time.monotonic_ns()
+        self._log_setup(ctx, now)
+        self._start_threads(now)
+        self._started = True
+
+    def _open_devices(self, ctx) -> None:  # noqa: ANN001 - RunContext
+        """Open every camera; simulated ones film the true arm of the run."""
         for dev in self._devices:
             dev.open()
         filming = [d for d in self._devices if hasattr(d, "scene")]  # simulated cameras
@@ -155,10 +169,14 @@ class CameraObserver:
             self._arm.positions(np.zeros(self._arm.n_chambers))  # warm up before the run
             for dev in filming:
                 dev.scene = self._scene_points
-        log = ctx.log
-        log_dir = Path(getattr(log, "path", Path(ctx.run_dir) / "x")).parent
+
+    def _register_topics(self, log: Any, run_dir: Any) -> None:
+        """One stream per camera and the topics it writes (frames, clock, preview,
+        calibration), besides /camera/trigger and /log."""
+        cfg = self.config
+        log_dir = Path(getattr(log, "path", Path(run_dir) / "x")).parent
         self._log_dir = log_dir
-        self._img_dir = Path(ctx.run_dir) / "cameras"
+        self._img_dir = Path(run_dir) / "cameras"
         log.register("/camera/trigger", "armctl.CameraTrigger", schema=CAMERA_TRIGGER)
         log.register("/log", "foxglove.Log")
         for dev, rc in zip(self._devices, cfg.resolved(), strict=True):
@@ -178,6 +196,10 @@ class CameraObserver:
                 log.register(f"{base}/preview", "foxglove.CompressedImage", metadata=meta)
             if rc.calibration is not None:
                 log.register(f"{base}/calibration", "foxglove.CameraCalibration", metadata=meta)
+
+    def _start_writer(self) -> None:
+        """The frame writer's threads (files, SHA-256, frame messages, previews)."""
+        cfg = self.config
         prev = cfg.preview
         self._writer = FrameWriter(
             image_format=cfg.image_format,
@@ -193,11 +215,11 @@ class CameraObserver:
             jpeg_quality=prev.jpeg_quality if prev else 80,
         )
         self._writer.start()
-        for s in self._streams:
-            s.dev.start(cfg.trigger, cfg.fps)
-            s.settings = {**s.cfg.settings(), **s.dev.settings()}
-            self._first_clock(s)
-        now = time.monotonic_ns()
+
+    def _log_setup(self, ctx, now: int) -> None:  # noqa: ANN001 - RunContext
+        """Each camera's calibration (when it has one) and the ``cameras`` metadata record."""
+        cfg = self.config
+        log = ctx.log
         wall = ctx.clock.wall_ns(now)
         info = {}
         for s in self._streams:
@@ -236,6 +258,9 @@ class CameraObserver:
                 "cameras": info,
             },
         )
+
+    def _start_threads(self, now: int) -> None:
+        """The pairing thread, then one grab thread per camera."""
         self._pair_thread = threading.Thread(
             target=self._pair_loop, name="armctl-cam-pair", daemon=True
         )
@@ -246,7 +271,6 @@ class CameraObserver:
                 target=self._grab_loop, args=(s,), name=f"armctl-cam-grab:{s.cfg.name}", daemon=True
             )
             s.thread.start()
-        self._started = True
 
     def on_capture(self, mono_ns: int, sample: int, label: str, tags: dict[str, Any]) -> None:
         if self._arm is not None and self.config.trigger == "software":
