@@ -94,6 +94,11 @@ def test_parquet_round_trip_duckdb(demo, tmp_path) -> None:
                 if field != "names":
                     assert set(got_t[identifier(field)].tolist()) == {first}, (topic, field)
                 continue
+            if isinstance(first, bytes) and len(first) > 8 and len(first) not in (
+                len(CHAMBERS), len(names), 3 * len(names)
+            ):  # a digest (a frame's sha256): hex text
+                assert got_t[identifier(field)].tolist() == [m[field].hex() for _, m in msgs]
+                continue
             if isinstance(first, (list, tuple, bytes)):  # uint8[n] decodes as bytes
                 cols = flatten._element_names(field, (len(first),), CHAMBERS, names)
                 for j, c in enumerate(cols):
@@ -368,6 +373,10 @@ def test_an_empty_binary_topic_has_its_columns() -> None:
     cols = flatten.from_structured(empty, CHAMBERS, (), {"source": "x"})
     assert list(cols) == ["log_time_ns", *[f"{c}_kpa" for c in CHAMBERS], "ok", "source"]
     assert all(len(c) == 0 for c in cols.values()) and cols["s1c1_kpa"].dtype == np.float64
+    digests = np.zeros(2, dtype=[("frame_index", "<i8"), ("sha256", "u1", (32,))])
+    digests["sha256"][1] = np.frombuffer(hashlib.sha256(b"x").digest(), np.uint8)
+    cols = flatten.from_structured(digests, CHAMBERS)
+    assert cols["sha256"].tolist() == ["00" * 32, hashlib.sha256(b"x").hexdigest()]
 
 
 def test_json_topics_read_in_batches_give_the_same_columns(demo, monkeypatch) -> None:

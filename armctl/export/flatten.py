@@ -6,7 +6,8 @@ Two sources, both generic (no topic is special-cased):
   one column per element, named by chamber when it has one element per chamber (``kpa`` ->
   ``s1c1_kpa``, ``channel_faults`` -> ``s1c1_faults``), by item when the layout names its items
   (markers: ``tip_position_x_mm``, ``tip_residual_px``), by x/y/z for 3-vectors, else by index;
-  the layout's constant strings (a tracker's ``source``) become text columns;
+  the layout's constant strings (a tracker's ``source``) become text columns, and a longer
+  ``uint8`` array that is not per chamber or item (a frame's ``sha256``) one hex text column;
 - decoded JSON messages: nested objects join their keys with ``_``; a short list of numbers
   becomes one column per element; a list of objects that each have a ``name`` (markers, tf
   frames) is keyed by that name (wide: ``markers_tip_position_x_mm``, one row per message);
@@ -29,6 +30,7 @@ import orjson
 from armctl.export.names import element, identifier, unique
 
 Columns = dict[str, np.ndarray]
+MAX_BYTES_AS_COLUMNS = 8  # a longer uint8 array (not per chamber or item) is one hex column
 MAX_EXPAND = 32  # longer lists stay one text column (a backbone's points, an image's bytes)
 
 
@@ -70,6 +72,15 @@ def from_structured(
             out[unique(identifier(field, "f"), taken)] = np.ascontiguousarray(col)
             continue
         flat = col.reshape(n, int(np.prod(col.shape[1:])))  # (0, k) too: an empty topic
+        width = flat.shape[1]
+        if col.dtype.base == np.uint8 and width > MAX_BYTES_AS_COLUMNS and width not in (
+            len(channels), len(names), 3 * len(names)
+        ):  # a digest or raw bytes (a frame's sha256): one hex text column
+            text = np.ascontiguousarray(flat).tobytes().hex()
+            hexes = np.empty(n, dtype=object)
+            hexes[:] = [text[2 * width * i : 2 * width * (i + 1)] for i in range(n)]
+            out[unique(identifier(field, "f"), taken)] = hexes
+            continue
         for j, name in enumerate(_element_names(field, col.shape[1:], channels, names)):
             out[unique(identifier(name, "f"), taken)] = np.ascontiguousarray(flat[:, j])
     for key, value in (constants or {}).items():
