@@ -9,11 +9,15 @@ import math
 from pathlib import Path
 
 import numpy as np
+import pytest
+from _analysis_helpers import synthetic_log
 from _log_helpers import run_js
 from mcap.reader import make_reader
 from mcap_ros2.decoder import DecoderFactory
 
+from armctl.analysis.markers import import_markers
 from armctl.cameras.frame_messages import FrameInfo, frame_record, read_frames
+from armctl.errors import InputError
 from armctl.log import topics
 from armctl.log.reader import open_log
 from armctl.log.writer import LogWriter
@@ -171,3 +175,26 @@ def test_read_frames_gives_the_same_rows_from_both_formats(tmp_path: Path) -> No
     assert read_frames(open_log(p1), "left") == want
     assert read_frames(open_log(p2), "left") == want
     assert want[0].file == "cameras/left/left-000000.png" and want[2].file is None
+
+
+def test_import_markers_writes_the_binary_topic_in_the_csv_s_order(tmp_path: Path) -> None:
+    log = tmp_path / "run.mcap"
+    synthetic_log(log, n_samples=50, rate_hz=100.0)
+    csv = tmp_path / "m.csv"
+    csv.write_text("time_s,marker,x_mm,y_mm,z_mm\n0.0,tip,1,2,3\n0.0,s1_end,4,5,6\n"
+                   "0.1,s1_end,7,8,-0.0\n0.2,tip,,,\n")  # fmt: skip
+    out = tmp_path / "with.mcap"
+    import_markers(log, csv, out, align_to="start")
+    got = open_log(out)
+    lay = got.layout(topics.TOPIC_MARKERS)
+    assert lay is not None and topics.marker_names(lay) == ["tip", "s1_end"]
+    assert lay.strings["source"] == "csv" and got.format == 2
+    t = got.table(topics.TOPIC_MARKERS)
+    assert t["sample"].tolist() == [0, 10, 20]
+    assert _same(t["position_mm"], [[1, 2, 3, 4, 5, 6], [*NAN3, 7, 8, -0.0], [*NAN3, *NAN3]])
+    assert np.isnan(t["residual_px"]).all()  # a CSV has no residual
+    csv.write_text("time_s,marker,x_mm,y_mm,z_mm\n0.0,tip,1,2,3\n0.0,\"s1,end\",4,5,6\n")
+    with pytest.raises(InputError, match="comma") as e:
+        import_markers(log, csv, tmp_path / "bad.mcap", align_to="start")
+    assert (e.value.line, e.value.field) == (3, "marker")
+    assert not (tmp_path / "bad.mcap").exists()
