@@ -92,3 +92,11 @@ class FrameSource(Protocol):
 
     config: Any  # armctl.cameras.config.CameraConfig
     frame_listeners: list[Any]  # fn(...) called on the observer's pairing thread
+
+
+@runtime_checkable
+class FilmsScene(Protocol):
+    """A simulated camera (the fake backend) that draws the marker points ``scene()`` returns:
+    the camera observer hands it the true arm's points of the moment."""
+
+    scene: Any  # Callable[[], np.ndarray | None] | None

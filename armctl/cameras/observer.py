@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from armctl.cameras.base import CameraDevice, CameraError, CameraLost, Frame
+from armctl.cameras.base import CameraDevice, CameraError, CameraLost, FilmsScene, Frame
 from armctl.cameras.clock import ClockFit
 from armctl.cameras.config import CamerasConfig, ResolvedCamera
 from armctl.cameras.frame_messages import frame_record
@@ -161,7 +161,7 @@ class CameraObserver:
         """Open every camera; simulated ones film the true arm of the run."""
         for dev in self._devices:
             dev.open()
-        filming = [d for d in self._devices if hasattr(d, "scene")]  # simulated cameras
+        filming = [d for d in self._devices if isinstance(d, FilmsScene)]  # simulated cameras
         if filming and getattr(ctx, "arm", None) is not None:  # they film the true arm
             from armctl.sim.truearm import load_true_arm  # lazy: scipy, for fake cameras only
 

@@ -57,7 +57,7 @@ class ScheduleCursor:
     def command(self, sample: int = 0, last: np.ndarray | None = None) -> np.ndarray:
         """The current sample's command; a live (closed-loop) segment computes it from the
         sample index and the last command sent."""
-        live = getattr(self.seg, "live", None)
+        live = self.seg.live
         if live is None:
             return self.seg.command(self.j)
         return live.command(sample, last)
@@ -105,7 +105,7 @@ class ScheduleCursor:
         seg = self.seg
         self.j += 1
         j = self.j
-        live = getattr(seg, "live", None)
+        live = seg.live
         done = j >= seg.n_samples or (live is not None and live.done)
         if done and live is not None and not live.done:
             raise RunAborted(f"{seg.label}: not done within {seg.n_samples} samples")

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from armctl.runner.messages import Kind
+from armctl.runner.publish import Publisher
 from armctl.runner.realtime import LOG_THREAD_NAME, realtime_priority
 
 _STOP = object()
@@ -50,7 +51,7 @@ class LogThread:
 
     def __init__(
         self,
-        publisher: Any,
+        publisher: Publisher,
         observers: Sequence[Any],
         progress: Callable[[ProgressInfo], None] | None,
         *,
@@ -125,8 +126,8 @@ class LogThread:
     def stats(self) -> dict[str, int]:
         return {
             "predictions_dropped": self.predictions_dropped,
-            "predictions_clipped": int(getattr(self.publisher, "clipped", 0)),
-            "prediction_errors": int(getattr(self.publisher, "prediction_errors", 0)),
+            "predictions_clipped": int(self.publisher.clipped),
+            "prediction_errors": int(self.publisher.prediction_errors),
             "log_items": self.items,
             "max_backlog": self.max_backlog_seen,
         }
