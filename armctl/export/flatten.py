@@ -128,10 +128,12 @@ def flat_message(obj: Any) -> dict[str, Any]:
     return out
 
 
-def _column(values: list[Any]) -> np.ndarray:
-    kinds = {type(v) for v in values}
+def _column(values: list[Any], kinds: set[type] | None = None) -> np.ndarray:
+    """``values`` as one typed column (see the module doc); ``kinds``: their types, when
+    already known."""
+    kinds = set(map(type, values)) if kinds is None else set(kinds)
+    missing = type(None) in kinds
     kinds.discard(type(None))
-    missing = any(v is None for v in values)
     if kinds == {bool} and not missing:
         return np.array(values, dtype=bool)
     if kinds and kinds <= {int} and not missing:
@@ -140,7 +142,9 @@ def _column(values: list[Any]) -> np.ndarray:
         except OverflowError:
             return np.array(values, dtype=np.float64)
     if kinds and kinds <= {int, float, bool}:
-        return np.array([np.nan if v is None else float(v) for v in values], dtype=np.float64)
+        if not missing:  # one C-level conversion
+            return np.array(values, dtype=np.float64)
+        return np.array([np.nan if v is None else v for v in values], dtype=np.float64)
     if not kinds:  # nothing but missing values
         return np.full(len(values), np.nan)
     out = np.empty(len(values), dtype=object)
@@ -266,7 +270,8 @@ def from_json(objs: Sequence[Any], reserved: Sequence[str] = ()) -> Columns:
             return _generic(objs, reserved)  # a leaf changed kind: the general path
         if kind == "json":
             values = [orjson.dumps(v).decode() if isinstance(v, list) else v for v in values]
-        out[unique(identifier(k, "f"), taken)] = _column(values)
+            kinds = set(map(type, values))
+        out[unique(identifier(k, "f"), taken)] = _column(values, kinds)
     for k in extra:
         name = unique(identifier(k, "f"), taken)
         out[name] = _column([slow[i].get(k) if i in slow else None for i in range(len(objs))])
