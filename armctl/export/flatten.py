@@ -76,9 +76,9 @@ def from_structured(
         if col.dtype.base == np.uint8 and width > MAX_BYTES_AS_COLUMNS and width not in (
             len(channels), len(names), 3 * len(names)
         ):  # a digest or raw bytes (a frame's sha256): one hex text column
-            text = np.ascontiguousarray(flat).tobytes().hex()
+            digits = np.ascontiguousarray(flat).tobytes().hex()
             hexes = np.empty(n, dtype=object)
-            hexes[:] = [text[2 * width * i : 2 * width * (i + 1)] for i in range(n)]
+            hexes[:] = [digits[2 * width * i : 2 * width * (i + 1)] for i in range(n)]
             out[unique(identifier(field, "f"), taken)] = hexes
             continue
         for j, name in enumerate(_element_names(field, col.shape[1:], channels, names)):
