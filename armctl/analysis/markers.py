@@ -34,8 +34,12 @@ from pathlib import Path
 import numpy as np
 
 from armctl.analysis.csv_table import CsvTable
+from armctl.analysis.logdata import TOPIC_MARKERS, load_run, sha256_of
 from armctl.errors import InputError
 from armctl.log.cdr import Layout
+from armctl.log.topics import markers
+from armctl.log.writer import LogWriter
+from armctl.outputs import check_new_log, open_output
 
 REQUIRED = ("time_s", "marker", "x_mm", "y_mm", "z_mm")
 
@@ -97,8 +101,6 @@ def write_marker_csv(
     path: str | Path, rows: list[tuple[float, str, np.ndarray]], force: bool = False
 ) -> None:
     """Write rows (time_s, marker, xyz mm) in the documented format."""
-    from armctl.outputs import open_output  # lazy: outputs, only when a file is written
-
     with open_output(path, force=force, text=True) as f:
         w = csv.writer(f)
         w.writerow(REQUIRED)
@@ -143,11 +145,6 @@ def import_markers(
     """Write ``out``: the log with the CSV's frames as ``/markers/measured`` (see the module
     doc for the clock rule). The input log is only read. An existing ``/markers/measured``
     is replaced (its message count is reported)."""
-    # lazy: the log reading, after the flags are checked
-    from armctl.analysis.logdata import load_run, sha256_of
-    from armctl.log.topics import markers
-    from armctl.outputs import check_new_log
-
     if align_to not in ("capture", "start"):
         raise InputError(f"must be capture or start, got {align_to!r}", field="--align")
     if not math.isfinite(offset_s):
@@ -252,9 +249,6 @@ def replace_markers(
     ``armctl/msg/Markers`` CDR messages of ``layout``), merged in time order; returns how
     many marker messages the input had (replaced). ``extra`` {topic: (schema name, msgs)}
     replaces further JSON topics the same way. Shared by ``import-markers`` and ``track``."""
-    from armctl.analysis.logdata import TOPIC_MARKERS  # lazy: the log reading, only on this path
-    from armctl.log.writer import LogWriter
-
     extra = extra or {}
     stream = [(t, TOPIC_MARKERS, d) for t, d in msgs]
     stream += [(t, tp, d) for tp, (_, ms) in extra.items() for t, d in ms]

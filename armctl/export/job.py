@@ -30,6 +30,7 @@ from armctl.errors import InputError
 from armctl.export import tables as tb
 from armctl.export.meta import export_meta, sha256_file
 from armctl.export.names import run_name
+from armctl.log.reader import open_log
 from armctl.outputs import check_output
 
 FORMATS = ("parquet", "csv", "mat")
@@ -111,8 +112,6 @@ def plan_export(
     folder: bool | None = None,
 ) -> ExportJob:
     """Open the logs, plan their tables, check every output (see the module doc)."""
-    from armctl.log.reader import open_log  # lazy: the log reader, only when a log is exported
-
     if fmt not in FORMATS:
         raise InputError(f"unknown format {fmt!r} (one of {', '.join(FORMATS)})", field="--format")
     if fmt == "parquet":

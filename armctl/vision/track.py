@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from armctl.analysis.logdata import load_run, sha256_of
+from armctl.analysis.markers import replace_markers
 from armctl.cameras.frame_messages import FrameInfo, read_frames
 from armctl.errors import InputError
 from armctl.log.cdr import Layout
@@ -313,10 +315,6 @@ def track_log(
     """``armctl track``: write ``out`` = the log with ``/markers/measured`` from its frames
     (an existing ``out`` only with ``force``; InputError before any work otherwise).
     ``progress(done, total)`` is called after each frame pair."""
-    # lazy: the log reading, only for armctl track
-    from armctl.analysis.logdata import load_run, sha256_of
-    from armctl.analysis.markers import replace_markers
-
     src, dst = check_new_log(out, log_path, "-o", force=force)
     sf = load_stereo(stereo_path)
     mf = load_marker_file(marker_file)
