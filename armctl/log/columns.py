@@ -38,7 +38,20 @@ RECORD_PREFIX = MESSAGE_HEAD  # opcode u8, length u64, channel u16, sequence u32
 
 
 def record_dtype(layout: Layout) -> np.dtype:
-    """One Message record of ``layout``'s messages: the header fields, then the message."""
+    """One Message record of ``layout``'s messages: the header fields, then the message
+    (built once per layout)."""
+    got = _RECORD_DTYPES.get(layout)
+    if got is None:
+        got = _RECORD_DTYPES[layout] = _record_dtype(layout)
+    return got
+
+
+_RECORD_DTYPES: dict[Layout, np.dtype] = {}
+_TABLE_DTYPES: dict[Layout, np.dtype] = {}
+TABLE_PREFIX = 8  # a table row: log_time_ns, then the message's bytes (header included)
+
+
+def _record_dtype(layout: Layout) -> np.dtype:
     msg = layout.dtype(prefix=RECORD_PREFIX)
     own: Any = msg.fields  # a structured dtype: never None
     mine = list(own)
@@ -52,13 +65,34 @@ def record_dtype(layout: Layout) -> np.dtype:
 
 
 def table_dtype(layout: Layout) -> np.dtype:
-    """What :func:`gather` returns: ``log_time_ns`` (int64), then the layout's fields."""
-    fields: list[tuple[Any, ...]] = [("log_time_ns", "<i8")]
-    own: Any = layout.dtype().fields
-    for f in layout.fields:
-        base = np.dtype(own[f.name][0])
-        fields.append((f.name, base.base, base.shape) if base.shape else (f.name, base))
-    return np.dtype(fields)
+    """What :meth:`Log.table` returns: ``log_time_ns`` (int64), then the layout's fields,
+    each where it is in the message moved :data:`TABLE_PREFIX` bytes on (the CDR header, the
+    constant strings and the alignment gaps are padding that no field names). A chunk's
+    records therefore become table rows in one byte copy; built once per layout."""
+    got = _TABLE_DTYPES.get(layout)
+    if got is None:
+        own: Any = layout.dtype().fields
+        names, formats, offsets = ["log_time_ns"], ["<i8"], [0]
+        for f in layout.fields:
+            names.append(f.name)
+            formats.append(own[f.name][0])
+            offsets.append(TABLE_PREFIX + own[f.name][1])
+        got = _TABLE_DTYPES[layout] = np.dtype(
+            {
+                "names": names,
+                "formats": formats,
+                "offsets": offsets,
+                "itemsize": TABLE_PREFIX + layout.length,
+            }
+        )
+    return got
+
+
+def _rows_bytes(arr: np.ndarray) -> np.ndarray:
+    """The rows of a structured array as an (n, itemsize) uint8 array (a view when the array
+    is contiguous)."""
+    arr = np.ascontiguousarray(arr)
+    return arr.view(np.uint8).reshape(len(arr), arr.dtype.itemsize)
 
 
 def gather(raw: bytes | memoryview, offsets: np.ndarray, cid: int, layout: Layout) -> tuple:
@@ -92,12 +126,13 @@ def to_table(layout: Layout, parts: Iterable[np.ndarray]) -> np.ndarray:
     """Records of several chunks as one table in log-time order (ties keep file order)."""
     parts = [p for p in parts if len(p)]
     out = np.zeros(sum(len(p) for p in parts), dtype=table_dtype(layout))
+    rows = _rows_bytes(out)
     pos = 0
     for p in parts:
         n = len(p)
+        # the message bytes of each record as they are (one pass), then its log time
+        rows[pos : pos + n, TABLE_PREFIX:] = _rows_bytes(p)[:, RECORD_PREFIX:]
         out["log_time_ns"][pos : pos + n] = p["log_time_ns"]
-        for f in layout.fields:
-            out[f.name][pos : pos + n] = p[f.name]
         pos += n
     if len(out) > 1 and np.any(np.diff(out["log_time_ns"]) < 0):
         out = out[np.argsort(out["log_time_ns"], kind="stable")]
@@ -119,9 +154,9 @@ def from_messages(layout: Layout, items: Iterable[tuple[int, bytes]], warn: Call
             bad += 1
     arr = layout.unpack(b"".join(datas)) if datas else np.zeros(0, dtype=layout.dtype())
     out = np.zeros(len(arr), dtype=table_dtype(layout))
+    if len(arr):
+        _rows_bytes(out)[:, TABLE_PREFIX:] = _rows_bytes(arr)
     out["log_time_ns"] = np.asarray(times, dtype=np.int64)
-    for f in layout.fields:
-        out[f.name] = arr[f.name]
     if bad:
         warn(f"{layout.name}: {bad} message(s) of the wrong shape (length) left out")
     return out
