@@ -23,36 +23,22 @@ _NONE = -1
 _TIME_SOURCE_NAME = {v: k for k, v in FRAME_TIME_SOURCE.items()}
 
 
-def _or_none(v: Any) -> int:
-    return _NONE if v is None else int(v)
-
-
 def frame_record(layout: Layout, meta: dict[str, Any]) -> bytes:
     """One ``armctl/msg/CameraFrame`` message of ``layout`` from the observer's frame dict
-    (the format-1 fields: ``file``/``label`` are left out, the layout's pattern and the
-    trigger stand for them; ``sha256`` hex or None)."""
-    sha = meta.get("sha256")
-    return layout.pack(
-        frame_index=int(meta["frame_index"]),
-        block_id=_or_none(meta.get("block_id")),
-        trigger_id=_or_none(meta.get("trigger_id")),
-        sample=_or_none(meta.get("sample")),
-        t_receive_mono_ns=int(meta["t_receive_mono_ns"]),
-        t_receive_wall_ns=int(meta["t_receive_wall_ns"]),
-        t_trigger_mono_ns=_or_none(meta.get("t_trigger_mono_ns")),
-        device_ticks=_or_none(meta.get("device_ticks")),
-        t_device_mono_ns=_or_none(meta.get("t_device_mono_ns")),
-        t_frame_mono_ns=int(meta["t_frame_mono_ns"]),
-        t_frame_wall_ns=int(meta["t_frame_wall_ns"]),
-        t_source=FRAME_TIME_SOURCE[meta["t_source"]],
-        dropped=bool(meta.get("dropped")),
-        width=int(meta["width"]),
-        height=int(meta["height"]),
-        exposure_us=float(meta["exposure_us"]),
-        gain_db=float(meta["gain_db"]),
-        file_bytes=int(meta.get("file_bytes") or 0),
-        sha256=np.frombuffer(bytes.fromhex(sha), dtype=np.uint8) if sha else 0,
-    )
+    (the format-1 fields, one per numeric field of the layout: None is -1 for an id or time,
+    0 for a size; ``t_source`` by name; ``sha256`` hex or None). The dict's ``file`` and
+    ``label`` stay out: the layout's pattern and the trigger stand for them."""
+    a = layout.empty(1)
+    for f in layout.fields:
+        v = meta[f.name]
+        if f.name == "t_source":
+            v = FRAME_TIME_SOURCE[v]
+        elif f.name == "sha256":
+            v = np.frombuffer(bytes.fromhex(v), dtype=np.uint8) if v else 0
+        elif v is None:
+            v = _NONE if str(f.type).startswith("int") else 0
+        a[f.name] = v
+    return a.tobytes()
 
 
 @dataclass(frozen=True)
