@@ -47,7 +47,12 @@ FIELDS: tuple[tuple[str, str, str], ...] = (
     ("mtime_ns", "INTEGER", "file modification time, ns"),
 )
 NAMES = tuple(f[0] for f in FIELDS)
-OWN_RECORDS = ("log", "run", "run_status", "cameras", "camera_status")
+# the metadata records armctl writes itself (runner, cameras, trackers, replay, track,
+# import-markers); any other record is the lab's
+OWN_RECORDS = (
+    "log", "run", "run_status", "cameras", "camera_status", "fake_scene", "stereo_tracker",
+    "replay", "track", "import_markers",
+)  # fmt: skip
 
 
 def _utc(ns: int | None) -> str | None:

@@ -24,7 +24,9 @@ truncated, damaged, unreadable). Only each log's summary and metadata are read; 
 docs/analysis.md.
 """
 
-SHOWN = ("name", "start_utc", "duration_s", "protocol", "arm", "backend", "exit_code", "samples")
+SHOWN = (
+    "name", "start_utc", "duration_s", "protocol", "arm", "rig", "backend", "exit_code", "samples"
+)  # fmt: skip
 
 
 def list_runs(folder: Path, where: str | None, sort: str | None) -> dict[str, Any]:
@@ -59,10 +61,12 @@ def list_runs(folder: Path, where: str | None, sort: str | None) -> dict[str, An
 def _human(res: dict[str, Any], con: Any) -> None:
     from rich.table import Table  # lazy: start-up: loaded only when this command runs
 
-    table = Table(*SHOWN, "state", box=None, pad_edge=False)
+    table = Table(*SHOWN, "topics", "lab", "state", box=None, pad_edge=False)
     for r in res["runs"]:
         cells = ["-" if r[k] is None else str(r[k]) for k in SHOWN]
-        table.add_row(*cells, r["state"])
+        topics = str(len(r["topics"].split(","))) if r["topics"] else "-"
+        lab = "-" if r["lab"] in (None, "{}") else r["lab"]
+        table.add_row(*cells, topics, lab, r["state"])
     con.print(table)
     for r in res["runs"]:
         if r["state"] != "complete":
