@@ -18,7 +18,7 @@ from typing import Any
 from armctl.catalogue.fields import FIELDS, NAMES, read_row
 
 INDEX_NAME = ".armctl-runs.sqlite"
-VERSION = 1  # PRAGMA user_version of the index; another value: rebuilt
+VERSION = 2  # PRAGMA user_version of the index; another value: rebuilt (2: lab records)
 
 
 def _create(db: sqlite3.Connection) -> None:
