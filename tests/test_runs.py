@@ -75,8 +75,12 @@ def test_index_follows_the_folder(lab) -> None:
     assert [(r["name"], r["protocol"]) for r in res["runs"]] == [
         ("a", "s-motion"), ("c", "replaced"), ("new", "x")
     ]  # fmt: skip
+    with sqlite3.connect(lab / index.INDEX_NAME) as db:  # an index of another version
+        db.execute("PRAGMA user_version = 1")
+    assert list_runs(lab, None, None)["logs_read"] == 3
     (lab / index.INDEX_NAME).write_bytes(b"not sqlite at all" * 10)  # a damaged index: rebuilt
-    assert list_runs(lab, None, None)["count"] == 3
+    again = list_runs(lab, None, None)
+    assert again["count"] == 3 and again["logs_read"] == 3
 
 
 def test_damaged_truncated_and_foreign_files_are_listed(lab) -> None:
