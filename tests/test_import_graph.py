@@ -249,3 +249,42 @@ def test_an_import_inside_a_function_says_why() -> None:
         "imports inside functions need a one-line reason ('# lazy: scipy, only for a fit'), "
         "else they belong at the top of the module:\n  " + "\n  ".join(bad)
     )
+
+
+def _lazy_packages() -> dict[str, set[str]]:
+    """Packages whose ``__init__`` hands out names lazily (a module ``__getattr__``, PEP 562)
+    -> the names it defines itself."""
+    out: dict[str, set[str]] = {}
+    for name, path in MODULES.items():
+        if path.name != "__init__.py":
+            continue
+        body = ast.parse(path.read_text(encoding="utf-8")).body
+        if not any(isinstance(n, ast.FunctionDef) and n.name == "__getattr__" for n in body):
+            continue
+        own: set[str] = set()
+        for n in body:
+            if isinstance(n, (ast.FunctionDef, ast.ClassDef)):
+                own.add(n.name)
+            elif isinstance(n, (ast.Import, ast.ImportFrom)):
+                own.update((a.asname or a.name).split(".")[0] for a in n.names)
+            elif isinstance(n, ast.Assign):
+                own.update(t.id for t in n.targets if isinstance(t, ast.Name))
+        out[name] = own
+    return out
+
+
+def test_the_library_imports_names_from_the_modules_that_define_them() -> None:
+    # `from armctl.protocol import compile_protocol` runs the package's __getattr__, an import
+    # the graph cannot see (and a circle it cannot find): inside armctl, name the module
+    lazy = _lazy_packages()
+    assert {"armctl", "armctl.protocol", "armctl.runner"} <= set(lazy)
+    bad = []
+    for name, path in MODULES.items():
+        for node in _runtime_nodes(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and not node.level and node.module in lazy:
+                bad += [
+                    f"{name} (line {node.lineno}): from {node.module} import {a.name}"
+                    for a in node.names
+                    if f"{node.module}.{a.name}" not in MODULES and a.name not in lazy[node.module]
+                ]
+    assert not bad, "import these from their own modules:\n  " + "\n  ".join(bad)

@@ -256,7 +256,7 @@ def register(app: typer.Typer) -> None:
         )
         if dry_run:
             # lazy: start-up: loaded only when this command runs
-            from armctl.protocol import summarize
+            from armctl.protocol.summary import summarize
 
             if live or live_at is not None:
                 # lazy: start-up: loaded only when this command runs

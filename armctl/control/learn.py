@@ -18,7 +18,8 @@ from typing import Any
 import numpy as np
 
 from armctl.analysis.calibration_fit import write_arm_yaml
-from armctl.model import Arm, ArmConfig
+from armctl.model import Arm
+from armctl.model.schema import ArmConfig
 
 #: prior scale per parameter kind: a change of this size costs as much as 1 mm of residual
 PRIOR_MM = {"dead_length_mm": 3.0, "chamber_offset_mm": 1.0}

@@ -212,7 +212,7 @@ class StepCompiler:
         elif isinstance(st, SweepStep):
             compile_sweep(self, st, loc)
         elif isinstance(st, (GotoStep, PathStep)):
-            # lazy: the closed loop's room imports the runner, which imports this module
+            # lazy: the closed loop's room (and the runner it needs) only for goto/path steps
             from armctl.control.steps import compile_tip_step
 
             compile_tip_step(self, st, loc)

@@ -25,8 +25,9 @@ from typing import TYPE_CHECKING, Any
 
 from armctl.errors import InputError
 from armctl.hal.registry import backend_class, create_backend
-from armctl.protocol import compile_protocol, load_protocol
 from armctl.protocol.cameras import resolve_cameras
+from armctl.protocol.compiler import compile_protocol
+from armctl.protocol.loader import load_protocol
 from armctl.runner.result import RunResult
 from armctl.runner.session import (
     LiveServer,
