@@ -313,7 +313,7 @@ def test_prediction_rate_cap_at_high_rates(tmp_path):
     assert len(topics["/pressure/command"]) == 41  # every sample (+ the final zeros)
     samples = sorted({o["sample"] for _, o in topics["/prediction/state"]})
     assert samples == list(range(0, 40, 4))  # 400 Hz capped at 100 Hz: every 4th sample
-    assert len(topics["/prediction/backbone"]) == 5  # 3D topics at most 50 Hz
+    assert len(topics["/prediction/backbone"]) == 1  # 3D topics at most 10 Hz: sample 0 of 0.1 s
 
 
 class NoPortBackend(FakeBackend):

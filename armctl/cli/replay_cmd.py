@@ -157,7 +157,7 @@ def register(app: typer.Typer) -> None:
             False, "--no-predict", help="Replay without logging tip/backbone predictions."
         ),
         visual_rate: float = typer.Option(
-            None, "--visual-rate", help="Predict-only: backbone and /tf rate in Hz [50]."
+            None, "--visual-rate", help="Predict-only: backbone and /tf rate in Hz [10]."
         ),
         live: bool = live_option(),
         live_at: str = live_at_option(),

@@ -44,7 +44,10 @@ from armctl.log import topics as lt
 from armctl.log.cdr import Layout
 from armctl.log.writer import encode_message
 
-VISUAL_RATE_HZ = 50.0  # cap on the 3D topics (backbone, /tf)
+# cap on the 3D topics (backbone, /tf): they are for viewing, and the arm is slow (a chamber
+# fills in about a second); at 50 Hz they were a third of the log and three quarters of
+# replay --predict-only's time (docs/log-format.md, "Size"). replay --visual-rate raises it.
+VISUAL_RATE_HZ = 10.0
 CLIP_NOTE_KPA = 0.5  # clipping by less than this (sensor noise around 0 kPa) is not noted
 VENTED_NOISE_KPA = 2.0  # readings from 0 down to -this kPa gauge count as 0 kPa (noise)
 
