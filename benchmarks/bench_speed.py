@@ -40,6 +40,7 @@ import argparse
 import json
 import os
 import resource
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -221,6 +222,7 @@ def _tree(before: str, tmp: Path) -> Path:
         print(f"before: the tree in {before}, C extensions: {built}")
         return Path(before)
     dest = tmp / "before"
+    shutil.rmtree(dest, ignore_errors=True)  # an earlier run's extraction (--out)
     dest.mkdir()
     names = ["armctl"]
     has_setup = subprocess.run(

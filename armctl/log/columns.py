@@ -95,11 +95,17 @@ def _rows_bytes(arr: np.ndarray) -> np.ndarray:
     return arr.view(np.uint8).reshape(len(arr), arr.dtype.itemsize)
 
 
-def gather(raw: bytes | memoryview, offsets: np.ndarray, cid: int, layout: Layout) -> tuple:
+def gather(
+    raw: bytes | memoryview,
+    offsets: np.ndarray,
+    cid: int,
+    layout: Layout,
+    rd: np.dtype | None = None,
+) -> tuple:
     """``(records, bad)``: the records of channel ``cid`` at ``offsets`` of the decompressed
-    chunk ``raw`` as a structured array (``record_dtype``), and how many offsets did not hold
-    one (left out)."""
-    rd = record_dtype(layout)
+    chunk ``raw`` as a structured array (``rd``: ``record_dtype(layout)``, passed by a caller
+    that reads many chunks), and how many offsets did not hold one (left out)."""
+    rd = record_dtype(layout) if rd is None else rd
     buf = np.frombuffer(raw, dtype=np.uint8)
     offsets = np.asarray(offsets, dtype=np.int64)
     fits = (offsets >= 0) & (offsets + rd.itemsize <= len(buf))
@@ -172,6 +178,7 @@ def indexed_table(
     chunks.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
     decompress = decompressor()
     size = path.stat().st_size
+    rd = record_dtype(layout)
     parts = []
     bad = 0
     with open(path, "rb") as fh, mapped(fh) as f:
@@ -185,7 +192,7 @@ def indexed_table(
             except Exception as e:  # noqa: BLE001 - a damaged chunk: skip it, say so
                 warn(f"chunk at offset {ci.chunk_start_offset} skipped: {err(e)}")
                 continue
-            recs, b = gather(raw, pairs[:, 1].astype(np.int64), cid, layout)
+            recs, b = gather(raw, pairs[:, 1].astype(np.int64), cid, layout, rd)
             bad += b
             parts.append(recs)
     if bad:
