@@ -29,7 +29,7 @@ from collections import deque
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -262,11 +262,18 @@ class StereoLiveTracker:
                 return
 
 
+@runtime_checkable
+class WantsMarkers(Protocol):
+    """The owner of a marker listener that wants markers only at times (a TipLoop: while
+    its target is active)."""
+
+    def wants_markers(self) -> bool: ...
+
+
 def _wants(fn: Any) -> bool:
-    """Does a listener want markers now? Its owner's ``wants_markers()`` (a TipLoop: while
-    its target is active), else always."""
-    wants = getattr(getattr(fn, "__self__", None), "wants_markers", None)
-    return True if wants is None else bool(wants())
+    """Does a listener want markers now? Its owner's ``wants_markers()``, else always."""
+    owner = getattr(fn, "__self__", None)  # the object of a bound method
+    return not isinstance(owner, WantsMarkers) or bool(owner.wants_markers())
 
 
 def detect_images(a: np.ndarray, b: np.ndarray, mf: Any) -> tuple[np.ndarray, np.ndarray]:
