@@ -28,6 +28,7 @@ Writes after :meth:`LogWriter.close` are dropped and counted in ``dropped_after_
 
 from __future__ import annotations
 
+import base64
 import contextlib
 import errno
 import json
@@ -64,8 +65,6 @@ def _plain(o: Any) -> Any:
     if isinstance(o, (set, frozenset, tuple)):
         return list(o)
     if isinstance(o, bytes):
-        import base64  # lazy: only for attachments written as text
-
         return base64.b64encode(o).decode("ascii")
     raise TypeError(f"cannot log a value of type {type(o).__name__}")
 
