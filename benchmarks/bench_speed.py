@@ -53,19 +53,35 @@ ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
 
 
-def _protocol(tmp: Path, repetitions: int) -> Path:
+def _protocol(tmp: Path, repetitions: int, short: bool = False) -> Path:
+    """The identification protocol with ``repetitions`` of its first sweep; ``short``: that
+    sweep and the rest poses alone (--quick: about 10 000 samples, not the protocol's 16
+    minutes)."""
+    import yaml
+
     tmp.mkdir(parents=True, exist_ok=True)
     text = (ROOT / "protocols" / "identification.yaml").read_text()
     text = text.replace("repetitions: 5", f"repetitions: {repetitions}", 1)
+    if short:
+        doc = yaml.safe_load(text)
+        doc["steps"] = [
+            st
+            for st in doc["steps"]
+            if st.get("name") == "identification"
+            or st["kind"] == "vent"
+            or (st["kind"] == "repeat" and {x["kind"] for x in st["steps"]} <= {"hold", "capture"})
+        ]
+        text = yaml.safe_dump(doc, sort_keys=False)
     p = tmp / "identification-long.yaml"
     p.write_text(text)
     return p
 
 
-def run_log(path: Path, minutes: float, fmt: int = 2) -> int:
+def run_log(path: Path, minutes: float, fmt: int = 2, short: bool = False) -> int:
     """Write the benchmark log (see the module docstring); returns its sample count.
     ``fmt``: the log format, 2 (binary pressure topics, what a run writes now) or 1 (JSON
-    pressure topics, what an older tree can read): the same run either way."""
+    pressure topics, what an older tree can read): the same run either way. ``short``: the
+    protocol's first sweep alone (see :func:`_protocol`)."""
     from armctl.log.topics import markers
     from armctl.log.writer import LogWriter
     from armctl.model import load_arm
@@ -79,7 +95,7 @@ def run_log(path: Path, minutes: float, fmt: int = 2) -> int:
     arm = load_arm(None)
 
     def schedule(reps: int):
-        return compile_protocol(load_protocol(_protocol(path.parent, reps)), arm).schedule
+        return compile_protocol(load_protocol(_protocol(path.parent, reps, short)), arm).schedule
 
     def length(s) -> int:
         return sum(
@@ -326,7 +342,7 @@ def main() -> int:
     else:
         for f in (log, log1):
             f.unlink(missing_ok=True)
-        n = run_log(log, args.minutes)
+        n = run_log(log, args.minutes, short=args.quick)
         if not args.quick:
             assert run_log(log1, args.minutes, fmt=1) == n
     if args.quick:
