@@ -15,6 +15,7 @@ from typing import Any, Protocol, runtime_checkable
 
 from armctl.errors import InputError
 from armctl.plugins import Registry
+from armctl.runner.observers import Observer, not_an_observer
 
 TRACKERS: dict[str, str] = {
     "fake": "armctl.sim.tracker:create_fake_tracker",
@@ -69,4 +70,7 @@ def make_tracker(kind: str, true_arm_path: str | Path | None = None) -> Any:
     k = check_kind(kind)
     if k == "none":
         return None
-    return REGISTRY.load(k)(true_arm_path=true_arm_path)
+    tracker = REGISTRY.load(k)(true_arm_path=true_arm_path)
+    if not isinstance(tracker, Observer):  # a plugin's: said before anything opens
+        raise InputError(f"tracker {k!r}: {not_an_observer(tracker)}", field="--tracker")
+    return tracker

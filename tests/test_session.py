@@ -242,8 +242,21 @@ def test_a_non_observer_is_refused_before_anything_moves(tmp_path):
     from armctl.runner.engine import run_schedule
 
     backend = create_backend("fake")
-    with pytest.raises(InputError, match="not run observers.*object"):
+    with pytest.raises(InputError, match="object is not a run observer.*has no name, start"):
         run_schedule(_schedule(), backend, arm=None, log=LogWriter(tmp_path / "x.mcap"),
                      observers=[Recorder(), object()], install_signals=False)
     assert open_log(tmp_path / "x.mcap").metadata()["run_status"]["exit_code"] == "2"
     assert backend.exchanges == 0
+
+
+def test_what_a_refused_observer_lacks_is_named():
+    from armctl.runner.observers import Observer, not_an_observer
+
+    class Half:  # a plugin's tracker without name, fault() and the rest
+        def start(self, ctx) -> None: ...  # noqa: ANN001
+
+    assert not isinstance(Half(), Observer) and isinstance(Recorder(), Observer)
+    assert not_an_observer(Half()) == (
+        "Half is not a run observer (armctl.runner.observers.Observer): it has no name, "
+        "on_capture, on_sample, fault, stop"
+    )

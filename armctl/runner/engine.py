@@ -60,7 +60,14 @@ from armctl.runner.heap import fix_mmap_threshold
 from armctl.runner.lateness import LatenessStats
 from armctl.runner.logthread import LogThread, ProgressInfo
 from armctl.runner.messages import Capture, Event, Final, Kind, Sample, Step
-from armctl.runner.observers import Observer, ReportsWriteFailure, RunClock, RunContext, RunLog
+from armctl.runner.observers import (
+    Observer,
+    ReportsWriteFailure,
+    RunClock,
+    RunContext,
+    RunLog,
+    not_an_observer,
+)
 from armctl.runner.publish import PREDICTION_RATE_HZ, Publisher, channel_names
 from armctl.runner.realtime import raise_helper_threads, realtime_priority, restore_threads
 from armctl.runner.result import RunResult
@@ -123,10 +130,9 @@ def run_schedule(
         if not isinstance(log, RunLog):
             raise InputError(f"{type(log).__name__} is not a RunLog (armctl.runner.observers)",
                              field="log")
-        odd = [type(o).__name__ for o in observers if not isinstance(o, Observer)]
-        if odd:
-            raise InputError(f"not run observers (armctl.runner.observers.Observer): {odd}",
-                             field="observers")
+        for o in observers:
+            if not isinstance(o, Observer):
+                raise InputError(not_an_observer(o), field="observers")
         _check_compatible(schedule, backend, arm)
     except InputError as e:
         _close_quietly(log, backend, {"exit_code": EXIT_INVALID, "reason": f"invalid input: {e}"})

@@ -105,3 +105,12 @@ class Observer(Protocol):
     def fault(self) -> str | None: ...
 
     def stop(self) -> None: ...
+
+
+def not_an_observer(obj: Any) -> str:
+    """Why ``obj`` is refused as a run observer: the members of :class:`Observer` it lacks
+    (said once, at set-up, instead of failing mid-run)."""
+    members = ("name", "start", "on_capture", "on_sample", "fault", "stop")
+    missing = [m for m in members if m not in dir(obj)]
+    return (f"{type(obj).__name__} is not a run observer (armctl.runner.observers.Observer): "
+            f"it has no {', '.join(missing) or 'matching members'}")

@@ -45,6 +45,8 @@ class TinyDaqBackend:
 class _Counter:
     """A tracker that logs nothing, counts samples (shows the armctl.trackers group)."""
 
+    name = "tinytrack"  # every member of armctl.runner.observers.Observer
+
     def __init__(self) -> None:
         self.n = 0
 
