@@ -112,6 +112,7 @@ def plan_export(
     folder: bool | None = None,
 ) -> ExportJob:
     """Open the logs, plan their tables, check every output (see the module doc)."""
+    fmt = fmt.lower()
     if fmt not in FORMATS:
         raise InputError(f"unknown format {fmt!r} (one of {', '.join(FORMATS)})", field="--format")
     if fmt == "parquet":
