@@ -41,6 +41,7 @@ def calibration_messages(sf: Any, t_ns: int) -> list[tuple[str, dict[str, Any]]]
 def annotations(r: TrackResult, cam: int, t_ns: int, scale: float = 1.0) -> dict[str, Any]:
     """Every blob found (grey circles) and the named markers (coloured, labelled) of one
     camera, in the coordinates of an image ``scale`` times the frame's size."""
+
     def sc(v: float) -> float:  # a block-mean downscale by 1/scale: pixel centres move too
         return (v + 0.5) * scale - 0.5
 
