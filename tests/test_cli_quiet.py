@@ -19,8 +19,8 @@ from armctl.cli.progress import QUIET_HELP
 
 ROOT = Path(__file__).resolve().parents[1]
 #: the commands with a progress display (armctl.cli.progress): run, replay and goto show the
-#: runner's bar, track counts frame pairs
-PROGRESS_COMMANDS = ("run", "replay", "goto", "track")
+#: runner's bar, track counts frame pairs, export (and runs --export) count tables
+PROGRESS_COMMANDS = ("run", "replay", "goto", "track", "export", "runs")
 
 
 def _commands() -> dict[str, object]:

@@ -401,3 +401,14 @@ def test_json_topics_read_in_batches_give_the_same_columns(demo, monkeypatch) ->
     assert list(joined) == list(once) == ["a", "b"]
     assert joined["a"].tolist() == once["a"].tolist() == ["1", "2", "x", None, "1.5"]
     assert np.array_equal(joined["b"], once["b"], equal_nan=True)
+
+
+def test_export_counts_tables_on_a_terminal_and_q_hides_it(demo, tmp_path) -> None:
+    from _pty_helpers import on_a_terminal
+
+    log, _ = demo
+    args = ("export", str(log), "--format", "csv", "--json")
+    code, out, term = on_a_terminal(*args, "-o", "a", cwd=tmp_path)
+    assert code == 0 and json.loads(out)["ok"] and "tables" in term and "export" in term
+    code, out, term_q = on_a_terminal(*args, "-o", "b", "--quiet", cwd=tmp_path)
+    assert code == 0 and json.loads(out)["ok"] and "tables" not in term_q
