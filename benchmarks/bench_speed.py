@@ -5,8 +5,8 @@ repetitions per level as make ``--minutes`` (one hour: about 360 000 samples at 
 written the way a run on the fake rig writes it: the compiled schedule's commands, measured
 pressures (command + 0.2 kPa noise, clipped at 0), protocol steps and captures (the
 runner's Publisher), every prediction topic (armctl.predict, the runner's path: state and
-tips every sample, backbone and /tf at 50 Hz) and 50 Hz true-arm markers (the fake
-tracker's messages). Settle holds end after their minimum settle time.
+tips every sample, backbone and /tf at the runner's visual rate) and 50 Hz true-arm markers
+(the fake tracker's messages). Settle holds end after their minimum settle time.
 
 The log is written twice by this tree: as log format 2 (what a run writes now: binary
 per-sample topics) and as format 1 (JSON, the predictions as format 1 held them:
@@ -164,7 +164,8 @@ def run_log(path: Path, minutes: float, fmt: int = 2, short: bool = False) -> in
     batch = 8192
     for a in range(0, n, batch):
         sl = slice(a, min(n, a + batch))
-        items, off = pred.encode(k[sl], mono[sl], walls[sl], cmd[sl], meas[sl], k[sl] % 2 == 0)
+        visual = k[sl] % pub.visual_ratio == 0  # backbone and /tf at the runner's rate
+        items, off = pred.encode(k[sl], mono[sl], walls[sl], cmd[sl], meas[sl], visual)
         mk = ta.measure(meas[sl], rng)
         for r, i in enumerate(range(sl.start, sl.stop)):
             wall = int(walls[i])
