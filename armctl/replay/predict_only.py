@@ -160,11 +160,9 @@ def _chunk_copy_plan(log: Any) -> list[tuple[Any, int]] | None:
     """``(ChunkIndex, channel id)`` of every chunk holding a recorded (non-prediction) topic,
     in file order, when each such chunk holds one channel (logs written since issue 11);
     None otherwise (older logs: copied message by message)."""
-    summary = getattr(log, "_summary", None)
-    if not getattr(log, "_indexed", False) or summary is None:
+    if not log.indexed or log.truncated or log.skipped:  # damaged parts: never as stored
         return None
-    if log.truncated or getattr(log, "skipped", 0):  # damaged parts: never copied as stored
-        return None
+    summary = log._summary  # the chunk index (an indexed log always has it)
     names = {cid: ch.topic for cid, ch in summary.channels.items()}
     plan = []
     for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
