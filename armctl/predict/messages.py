@@ -43,6 +43,7 @@ from armctl.log import foxglove as fx
 from armctl.log import topics as lt
 from armctl.log.cdr import Layout
 from armctl.log.writer import encode_message
+from armctl.predict.skeleton import Skeleton
 
 # cap on the 3D topics (backbone, /tf): they are for viewing, and the arm is slow (a chamber
 # fills in about a second); at 50 Hz they were a third of the log and three quarters of
@@ -145,6 +146,8 @@ class Predictor:
         self.state_layout = lt.arm_state(self.n_seg, int(arm.n_chambers))
         self.pose_layout = lt.pose_in_frame("base")
         self._said: dict[str, str | None] = {"commanded": None, "measured": None}  # last text
+        self._tf_skeleton: Skeleton | None = None  # the visual messages' text, cut at numbers
+        self._scene_skeleton: Skeleton | None = None
 
     def layouts(self) -> dict[str, Layout]:
         """The binary prediction topics and their layouts (the rest are JSON)."""
@@ -415,44 +418,46 @@ class Predictor:
         self, frames: np.ndarray, rows: np.ndarray, sec: np.ndarray, nsec: np.ndarray
     ) -> Encoded:
         """FrameTransforms base -> s1_end -> s2_end ... (metres) of the visual rows."""
-        ns = self.n_seg
+        ns, m = self.n_seg, len(rows)
         rel = [frames[:, 0]] + [relative(frames[:, j - 1], frames[:, j]) for j in range(1, ns)]
-        tr = np.round(np.stack([m[:, :3, 3] for m in rel], axis=1) * fx.MM_TO_M, M_DECIMALS)
-        rot = np.round(np.stack([quaternions(m) for m in rel], axis=1), QUAT_DECIMALS)
-        names = self.frame_names
-        stamp: dict[str, Any] = {"sec": 0, "nsec": 0}
-        msg = _tf_msg(stamp, ["base", *names[:-1]], names, [[0.0] * 3] * ns, [[0.0] * 4] * ns)
-        slots = [(t["translation"], t["rotation"]) for t in msg["transforms"]]
-        msgs = []
-        for s, ns_, t, q in zip(sec.tolist(), nsec.tolist(), tr.tolist(), rot.tolist(),
-                                strict=True):  # fmt: skip
-            stamp["sec"], stamp["nsec"] = s, ns_  # one message at a time: filled, encoded
-            for (dt, dq), tj, qj in zip(slots, t, q, strict=True):
-                dt["x"], dt["y"], dt["z"] = tj
-                dq["x"], dq["y"], dq["z"], dq["w"] = qj
-            msgs.append(encode_message(msg))
-        return Encoded(rows, msgs)
+        tr = np.round(np.stack([m_[:, :3, 3] for m_ in rel], axis=1) * fx.MM_TO_M, M_DECIMALS)
+        rot = np.round(np.stack([quaternions(m_) for m_ in rel], axis=1), QUAT_DECIMALS)
+        if self._tf_skeleton is None:
+            mark = Skeleton.mark
+            stamp = {"sec": mark("sec"), "nsec": mark("nsec")}
+            names = self.frame_names
+            msg = _tf_msg(
+                stamp, ["base", *names[:-1]], names,
+                [[mark(f"t{j}{c}") for c in "xyz"] for j in range(ns)],
+                [[mark(f"q{j}{c}") for c in "xyzw"] for j in range(ns)],
+            )  # fmt: skip
+            slots = [f"t{j}{c}" for j in range(ns) for c in "xyz"]
+            slots += [f"q{j}{c}" for j in range(ns) for c in "xyzw"]
+            self._tf_skeleton = Skeleton(msg, ["sec", "nsec"], slots)
+        ints = np.stack([sec, nsec], axis=1)
+        floats = np.concatenate([tr.reshape(m, 3 * ns), rot.reshape(m, 4 * ns)], axis=1)
+        return Encoded(rows, self._tf_skeleton.render(ints, floats))
 
     def _scenes(
         self, pts: np.ndarray, rows: np.ndarray, sec: np.ndarray, nsec: np.ndarray,
         samples: np.ndarray,
     ) -> Encoded:  # fmt: skip
         """SceneUpdate with the backbone line strip (metres, 1 um) of the visual rows."""
-        scene = fx.scene_update_line_strip(0, [], metadata={"source": "measured"})
-        entity = scene["entities"][0]
-        stamp = entity["timestamp"] = {"sec": 0, "nsec": 0}
-        tag = {"key": "sample", "value": ""}
-        entity["metadata"].append(tag)
-        line = entity["lines"][0]
-        msgs = []
-        points = np.round(pts, BACKBONE_DECIMALS).tolist()
-        for s, ns_, sample, p in zip(
-            sec.tolist(), nsec.tolist(), samples.tolist(), points, strict=True
-        ):
-            stamp["sec"], stamp["nsec"], tag["value"] = s, ns_, str(sample)
-            line["points"] = [{"x": x, "y": y, "z": z} for x, y, z in p]
-            msgs.append(encode_message(scene))
-        return Encoded(rows, msgs)
+        if self._scene_skeleton is None:
+            mark = Skeleton.mark
+            scene = fx.scene_update_line_strip(0, [], metadata={"source": "measured"})
+            entity = scene["entities"][0]
+            entity["timestamp"] = {"sec": mark("sec"), "nsec": mark("nsec")}
+            entity["metadata"].append({"key": "sample", "value": Skeleton.text("sample")})
+            k = pts.shape[1]  # the arm's backbone points (fixed)
+            entity["lines"][0]["points"] = [
+                {c: mark(f"p{i}{c}") for c in "xyz"} for i in range(k)
+            ]
+            slots = [f"p{i}{c}" for i in range(k) for c in "xyz"]
+            self._scene_skeleton = Skeleton(scene, ["sec", "nsec", "sample"], slots)
+        ints = np.stack([sec, nsec, samples], axis=1)
+        points = np.round(pts, BACKBONE_DECIMALS).reshape(len(rows), -1)
+        return Encoded(rows, self._scene_skeleton.render(ints, points))
 
 
 _ROW_ORDER = (

@@ -1,0 +1,93 @@
+"""armctl.predict.skeleton: a batch rendered from the skeleton is, message for message, what
+orjson writes for the plain dict; the /tf messages are their reference encoding."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import orjson
+import pytest
+
+from armctl.log import foxglove as fx
+from armctl.log.writer import encode_message
+from armctl.model import load_arm
+from armctl.predict import Predictor
+from armctl.predict.skeleton import Skeleton
+
+SPECIAL = [0.0, -0.0, np.nan, np.inf, -np.inf, 1e-7, -2.5e-12, 123456789.0, 1e300, 0.1, 1 / 3]
+
+
+def _message(stamp: dict, values: dict, sample: object) -> dict:
+    """A nested message: a shared stamp (twice), numbers in lists and dicts, a tag string."""
+    return {
+        "a": [{"t": stamp, "v": {"x": values["x"], "y": values["y"]}}, {"t": stamp}],
+        "meta": [{"key": "sample", "value": sample}, {"key": "kind", "value": "n@"}],
+        "w": values["w"],
+        "empty": [],
+    }
+
+
+def _filled(row_i: np.ndarray, row_f: np.ndarray) -> dict:
+    stamp = {"sec": int(row_i[0]), "nsec": int(row_i[1])}
+    vals = dict(zip("xyw", row_f.tolist(), strict=True))
+    return _message(stamp, vals, str(int(row_i[2])))
+
+
+def test_a_rendered_batch_is_orjson_of_each_plain_dict() -> None:
+    mark = Skeleton.mark
+    msg = _message(
+        {"sec": mark("sec"), "nsec": mark("nsec")},
+        {c: mark(c) for c in "xyw"},
+        Skeleton.text("sample"),
+    )
+    sk = Skeleton(copy.deepcopy(msg), ["sec", "nsec", "sample"], ["x", "y", "w"])
+    rng = np.random.default_rng(5)
+    m = 300
+    ints = np.stack(
+        [rng.integers(0, 2**40, m), rng.integers(0, 10**9, m), np.arange(m) * 7], axis=1
+    )
+    floats = rng.normal(0, 1, (m, 3)) * 10.0 ** rng.integers(-9, 9, (m, 3))
+    floats[: len(SPECIAL), 0] = SPECIAL
+    floats[5:20, 1] = np.round(floats[5:20, 1], 6)
+    got = sk.render(ints, floats)
+    assert len(got) == m
+    for i in range(m):
+        assert got[i] == encode_message(_filled(ints[i], floats[i])), i
+    assert orjson.loads(got[2])["w"] is not None and orjson.loads(got[2])["a"][0]["v"]["x"] is None
+    # one message, and none
+    assert sk.render(ints[3:4], floats[3:4]) == [got[3]]
+    assert sk.render(ints[:0], floats[:0]) == []
+
+
+def test_a_skeleton_refuses_a_missing_slot() -> None:
+    with pytest.raises(ValueError, match="missing"):
+        Skeleton({"a": Skeleton.mark("x")}, ["x", "y"])
+
+
+def test_tf_messages_are_the_frames_in_metres_as_orjson_writes_them() -> None:
+    arm = load_arm(None)
+    rng = np.random.default_rng(3)
+    n = 40
+    lo, hi = arm.pressure_range_kpa()
+    cmd = rng.uniform(lo, hi, (n, arm.n_chambers))
+    s = np.arange(n)
+    wall = 1_700_000_000_987_654_321 + s * 10_000_000
+    got = Predictor(arm).messages(s, 1000 + s, wall, cmd, cmd, s % 4 == 0)["/tf"]
+    assert got.rows.tolist() == list(range(0, n, 4))
+    frames = arm.forward_pressures(cmd[got.rows]).frames
+    for r, f, data in zip(got.rows.tolist(), frames, got.messages, strict=True):
+        ref = fx.frame_transforms(int(wall[r]), fx.chain_transforms(f))  # full precision
+        obj = orjson.loads(data)
+        assert data == encode_message(obj)  # orjson's own text for the dict
+        assert len(obj["transforms"]) == len(ref["transforms"]) == arm.n_segments
+        for a, b in zip(obj["transforms"], ref["transforms"], strict=True):
+            assert list(a) == list(b) and a["timestamp"] == b["timestamp"]
+            assert (a["parent_frame_id"], a["child_frame_id"]) == (
+                b["parent_frame_id"], b["child_frame_id"],
+            )  # fmt: skip
+            ta = [a["translation"][c] for c in "xyz"]
+            np.testing.assert_allclose(ta, [b["translation"][c] for c in "xyz"], atol=6e-8)
+            qa = np.array([a["rotation"][c] for c in "xyzw"])
+            qb = np.array([b["rotation"][c] for c in "xyzw"])
+            assert min(np.abs(qa - qb).max(), np.abs(qa + qb).max()) < 2e-9
