@@ -75,11 +75,11 @@ Columns = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # sample, t_mon
 
 def _columns(tb: np.ndarray, name: str, rows: np.ndarray | None = None) -> Columns:
     """(sample, t_mono_ns, values (n, k), log time) of a table's ``rows`` (a mask; None: all),
-    each column taken alone (the table's rows are never copied whole)."""
+    each column taken alone (the table's rows are never copied whole; with ``rows`` None a
+    column of the table's type is a view of it)."""
 
     def col(f: str, dtype: Any) -> np.ndarray:
-        c = tb[f] if rows is None else tb[f][rows]
-        return np.ascontiguousarray(c, dtype=dtype)
+        return np.asarray(tb[f] if rows is None else tb[f][rows], dtype=dtype)
 
     v = col(name, float)
     return (

@@ -80,7 +80,9 @@ def tracker_period_samples(markers: Any, rate_hz: float, meta_rate_hz: str | Non
     except ValueError:
         hz = math.nan
     period = max(1, math.ceil(rate_hz / hz - 1e-9)) if math.isfinite(hz) and hz > 0 else 1
-    s = np.unique(np.asarray(markers.sample, dtype=np.int64))
+    s = np.asarray(markers.sample, dtype=np.int64)
+    if len(s) > 1 and not (s[1:] > s[:-1]).all():  # a Series is sorted, each sample once
+        s = np.unique(s)
     if len(s) > 1:
         period = max(period, int(np.ceil(np.quantile(np.diff(s), 0.99))))
     return period
