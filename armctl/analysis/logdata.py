@@ -197,7 +197,8 @@ def _load_run(
     if want_markers and TOPIC_MARKERS in topics:
         markers = _markers(rd)
     got = log.read_json([TOPIC_STEP, TOPIC_CAPTURE])
-    steps, captures = [], []
+    steps: list[dict[str, Any]] = []
+    captures: list[dict[str, Any]] = []
     for dest, topic, check in (
         (steps, TOPIC_STEP, shapes.step),
         (captures, TOPIC_CAPTURE, shapes.capture),
