@@ -60,12 +60,18 @@ def write_logs(d: Path, n: int) -> tuple[Path, Path]:
     return f1, f2
 
 
+CPU_S = [0.0]  # the last best()'s least CPU seconds (a loaded machine stretches the wall)
+
+
 def best(fn, repeat: int) -> float:  # noqa: ANN001
-    out = []
+    """The least wall-clock seconds of ``repeat`` calls (the least CPU seconds in CPU_S)."""
+    out, cpu = [], []
     for _ in range(repeat):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
         out.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    CPU_S[0] = min(cpu)
     return min(out)
 
 
@@ -93,9 +99,11 @@ def main() -> int:
         assert len(a) == len(b) == n and np.array_equal(a["sample"], b["sample"])
         np.testing.assert_allclose(a["kpa"], b["kpa"], rtol=1e-15)
         t2 = best(lambda: open_log(f2).table("/pressure/measured"), args.repeat)
+        c2 = CPU_S[0]
         t1 = best(lambda: open_log(f1).table("/pressure/measured"), args.repeat)
         tl = best(lambda: load_run(f2, want_state=False, want_markers=False), args.repeat)
-        print(f"format 2 table()            {n / t2:>12,.0f} samples/s ({t2:.3f} s)")
+        print(f"format 2 table()            {n / t2:>12,.0f} samples/s ({t2:.3f} s; by CPU time "
+              f"{n / c2:,.0f})")  # fmt: skip
         print(f"format 1 table() (orjson)   {n / t1:>12,.0f} samples/s ({t1:.3f} s)  "
               f"format 2 is {t1 / t2:.1f}x faster")  # fmt: skip
         print(f"format 2 load_run pressures {2 * n / tl:>12,.0f} samples/s (both topics, "
