@@ -7,12 +7,16 @@ For each true arm (the fake rig's built-in one by default; e.g. tests/data/true_
 1. runs protocols/identification.yaml on the fake rig (``armctl run --true-arm``), then
    ``armctl calibrate`` on its log (the fit's seconds are the command's own figure);
 2. runs protocols/s-motion.yaml and a protocol of N random combined poses (0-80 kPa on
-   several chambers of both segments at once, seeded) with the same true arm;
+   several chambers of both segments at once, seeded) with the same true arm; each random
+   capture holds 0.5 s of wall time whatever --time-scale (25 tracker samples at 50 Hz, as
+   on the rig: a capture of one or two samples measures the tracker's and the pressure
+   sensor's noise, up to 3 mm at 80 kPa, not the model);
 3. prints, per group of those held-out runs, the tip error of the base arm and of the
    identified arm (mean, p95, max, n; each capture's predicted tip at its mean measured
-   pressures against its mean measured tip marker, as ``analyze``), and the targets:
-   p95 <= 10 mm at 80 kPa (stretch 5.8), every group mean <= 3 mm and p95 <= 6 mm, never
-   worse than the base arm, the fit <= 30 s.
+   pressures against its mean measured tip marker, as ``analyze``), the measurement floor
+   (the true arm's own noiseless tip at the same measured pressures against the same mean
+   marker: what no model can beat), and the targets: p95 <= 10 mm at 80 kPa (stretch 5.8),
+   every group mean <= 3 mm and p95 <= 6 mm, never worse than the base arm, the fit <= 30 s.
 
 ``--quick`` (a few seconds, the suite's smoke test): no rig runs; the true arm is sampled
 directly at a small pose set (its marker noise included), fitted, and judged on 20 random

@@ -6,7 +6,8 @@
 3. the location error of each capture (the predicted tip at the capture's mean measured
    pressures against the mean tip marker, as ``armctl analyze``) with the paper's model (the
    built-in arm) and with the identified arm, per level: mean and SD over the repetitions,
-   next to the paper's Fig. 6 figures.
+   next to the paper's Fig. 6 figures and the measurement floor (the fake rig's true arm at
+   the same measured pressures against the same markers: the noise no model can beat).
 
 Writes experiments/out/fig6_identified.{png,md,json} and fig6_identified_arm.yaml.
 ``--quick``: both protocols ten times faster (fewer marker samples per capture).
@@ -28,6 +29,7 @@ def main() -> None:
     from armctl.analysis.identify_data import captures_from_log
     from armctl.analysis.identify_fit import tip_errors
     from armctl.model import load_arm
+    from armctl.sim.truearm import load_true_arm
 
     out = a.out
     out.mkdir(parents=True, exist_ok=True)
@@ -46,6 +48,8 @@ def main() -> None:
     cmd = caps.commanded_kpa if caps.commanded_kpa is not None else caps.pressures_kpa
     level = np.round(cmd.max(axis=1))
     e_paper, e_id = tip_errors(paper_arm, caps), tip_errors(arm, caps)
+    true_tip = load_true_arm().positions(caps.pressures_kpa)[:, -1]
+    e_floor = np.linalg.norm(true_tip - caps.mean_markers()[:, -1], axis=-1)
     rows, res = [], []
     for lv in sorted(set(level[level > 0])):
         sel = level == lv
@@ -56,10 +60,13 @@ def main() -> None:
             "paper_model_sd_mm": sample_sd(e_paper[sel].tolist()),
             "identified_mean_mm": float(e_id[sel].mean()),
             "identified_sd_mm": sample_sd(e_id[sel].tolist()),
+            "floor_mean_mm": float(e_floor[sel].mean()),
         }
         res.append(r)
         rows.append([f"{lv:g}", r["n"], *list(r.values())[2:]])
-    table = md_table(["level kPa", "n", "paper's model mean", "SD", "identified mean", "SD"], rows)
+    table = md_table(
+        ["level kPa", "n", "paper's model mean", "SD", "identified mean", "SD", "floor"], rows
+    )
     note = (
         f"Paper (Fig. 6, its model on its arm): below {PAPER['fig6_below_mm_to_70']} mm up to "
         f"70 kPa, {PAPER['fig6_80_mean_mm']} mm (SD {PAPER['fig6_80_sd_mm']}) at 80 kPa.\n"

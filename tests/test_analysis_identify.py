@@ -125,6 +125,42 @@ def test_known_arm_recovered_from_noiseless_markers(known):
         assert res.values[i] == space.base_values()[i]
 
 
+def test_the_ballooning_length_loss_is_fitted(known):
+    """A true arm whose segments lose 2 % of their mean elongation at 70 kPa and 5 % at 80.
+    Markers tell lambda(p) only through chambers of one segment at unequal levels, and then
+    only up to a common factor of (1 - lambda) that the chambers' own curves absorb; so the
+    test is the prediction: on unequal-level poses of both segments no fitted pose has, the
+    arm fitted with lambda is within 0.15 mm of the truth and beats the same fit without it."""
+    base, space, truth, _ = known
+    truth = truth.copy()
+    for i, p in enumerate(space.params):
+        if p.kind == "loss":
+            kn = space.bknots[p.segment][p.index[0]]
+            truth[i] = {70.0: 0.02, 80.0: 0.03}.get(float(kn), 0.0)
+    arm = Arm(space.spec(truth), "lossy")
+    assert arm.terms.loss_segments == [0, 1]
+    poses, groups = _poses()
+    extra, names = [], []
+    for s in (0, 3):  # uneven pairs, as protocols/identification.yaml has them
+        for j in range(3):
+            for hi, lo in ((80, 70), (80, 60), (70, 50)):
+                p = np.zeros(6)
+                p[s + j], p[s + (j + 1) % 3] = hi, lo
+                extra.append(p)
+                names.append(f"uneven c{s + j + 1} {hi}/{lo}")
+    caps = _captures(arm, np.vstack([poses, extra]), groups + names, 1, 0.0)
+    with_loss = fit(caps, space)
+    without = fit(caps, space, free=np.array([p.kind != "loss" for p in space.params]))
+    assert any(k.ballooning.length_loss for k in with_loss.spec.segments)
+    assert all(k.ballooning.length_loss is None for k in without.spec.segments)
+    test = np.array([[80, 55, 0, 0, 70, 35], [0, 72, 80, 80, 0, 50], [65, 0, 80, 20, 80, 60]])
+    want = arm.tips_from_pressures(test)
+    e_loss = np.linalg.norm(with_loss.arm.tips_from_pressures(test) - want, axis=-1)
+    e_none = np.linalg.norm(without.arm.tips_from_pressures(test) - want, axis=-1)
+    assert e_loss.max() < 0.15, e_loss
+    assert e_loss.max() < e_none.max(), (e_loss, e_none)
+
+
 def test_noise_gives_uncertainties_that_cover_the_truth(known):
     base, space, truth, arm = known
     poses, groups = _poses()
@@ -306,6 +342,8 @@ def test_fig6_redone_with_the_identified_model(tmp_path):
     assert set(levels) == {40.0, 50.0, 60.0, 70.0, 80.0}
     for lv in levels.values():
         assert lv["identified_mean_mm"] < lv["paper_model_mean_mm"]
+        # the true arm at the same measured pressures: the noise floor, below both models
+        assert 0.0 < lv["floor_mean_mm"] < lv["paper_model_mean_mm"]
     assert levels[80.0]["paper_model_mean_mm"] > 20.0  # the paper's model collapses there
     assert levels[80.0]["identified_mean_mm"] < 5.8
     assert (tmp_path / "fig6_identified.png").stat().st_size > 10_000

@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from armctl.analysis.identify_data import Captures
+from armctl.errors import InputError
 from armctl.model import plain
 from armctl.model.arm import Arm
 from armctl.model.calibration import Curve
@@ -171,14 +172,16 @@ class ParamSpace:
                 if bl is not None and bl.length_loss is not None
                 else np.zeros(bk.size)
             )
+            top = 0.9 / (bk.size - 1)  # bounded steps: lambda stays below 0.9 (lengths > 0)
             for i in range(1, bk.size):
                 self._add(
                     f"{s}.length_loss_step_{bk[i]:g}kPa",
                     "loss",
                     k,
                     (i,),
-                    float(max(lv[i] - lv[i - 1], 0.0)),
+                    min(float(max(lv[i] - lv[i - 1], 0.0)), top),
                     0.0,
+                    top,
                 )
             off = seg.marker_offset_mm or [0.0, 0.0, 0.0]
             for j, ax in enumerate("xyz"):
@@ -191,8 +194,11 @@ class ParamSpace:
             # signed along the base arm's direction (default -z): negative sags the other way
             self._add("gravity_per_mm2", "gravity", -1, (), self.sag_base, -np.inf)
 
-    def _add(self, name: str, kind: str, seg: int, index: tuple, base: float, lo: float) -> None:
-        self.params.append(Param(name, kind, seg, index, float(base), lo, np.inf))
+    def _add(
+        self, name: str, kind: str, seg: int, index: tuple, base: float, lo: float,
+        hi: float = np.inf,
+    ) -> None:
+        self.params.append(Param(name, kind, seg, index, float(base), lo, hi))
 
     @property
     def names(self) -> list[str]:
@@ -366,13 +372,17 @@ def fit(
     smooth = NOISE_MM * space.smoothness()
     sa, sb, ha, hb = space.step_pairs()
     cache: dict = {}
+    # where a failed trial step's markers are put: far from every measured one
+    caps_far = np.full(caps.samples_mm.shape[1:], 1e4)
 
     def residual(x: np.ndarray, idx: np.ndarray) -> np.ndarray:
         v = values.copy()
         v[idx] = x
         nfev[0] += 1
-        arm = Arm(space.spec(v), "fit", curve_cache=cache)
-        pred = predict_markers(arm, p)
+        try:
+            pred = predict_markers(Arm(space.spec(v), "fit", curve_cache=cache), p)
+        except InputError:  # a trial step far out (a chamber length <= 0): a cost to refuse
+            pred = np.broadcast_to(caps_far, (p.shape[0],) + caps_far.shape)
         r = (pred[rows, mk] - meas).ravel()
         logs = NOISE_MM * (np.log(v[sa] / ha) - np.log(v[sb] / hb)) / SMOOTH_SD["step"]
         return np.concatenate([r, NOISE_MM * (x - base[idx]) / prior[idx], smooth @ v, logs])
@@ -380,6 +390,7 @@ def fit(
     def run(idx: np.ndarray, x0: np.ndarray):
         x0 = np.clip(x0, lo[idx], hi[idx])
         x0 = np.where(x0 <= lo[idx], lo[idx] + 1e-9, x0)
+        x0 = np.where(x0 >= hi[idx], hi[idx] - 1e-9, x0)
         return least_squares(
             residual,
             x0,
