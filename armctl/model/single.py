@@ -85,6 +85,18 @@ def _mm3(a, b):
     )
 
 
+def _highest(p, k: int) -> tuple[int, float]:
+    """(chamber, pressure) of segment k's highest pressure: the first maximum, as numpy's
+    argmax (the batch path's choice, so both paths take the same chamber's slope)."""
+    i = 3 * k
+    j, pm = 0, p[i]
+    if p[i + 1] > pm:
+        j, pm = 1, p[i + 1]
+    if p[i + 2] > pm:
+        j, pm = 2, p[i + 2]
+    return j, pm
+
+
 class SingleArm:
     """Pure-float model of one arm (built from an :class:`~armctl.model.arm.Arm`)."""
 
@@ -124,12 +136,7 @@ class SingleArm:
         for k, bl in enumerate(self.balloon):
             if bl is None:
                 continue
-            i = 3 * k
-            j, pm = 0, p[i]  # the first maximum, as numpy's argmax
-            if p[i + 1] > pm:
-                j, pm = 1, p[i + 1]
-            if p[i + 2] > pm:
-                j, pm = 2, p[i + 2]
+            j, pm = _highest(p, k)
             d0, curve = bl
             dv, ddv = curve.value_slope(pm)
             sc = d0 / dv
@@ -176,11 +183,7 @@ class SingleArm:
         assert loss is not None
         rest, curve = loss
         i = 3 * k
-        j, pm = 0, p[i]  # the first maximum, as numpy's argmax
-        if p[i + 1] > pm:
-            j, pm = 1, p[i + 1]
-        if p[i + 2] > pm:
-            j, pm = 2, p[i + 2]
+        j, pm = _highest(p, k)
         lam, dlam = curve.value_slope(pm)
         excess = (out[i] + out[i + 1] + out[i + 2]) / 3.0 - rest
         cut = lam * excess
