@@ -96,17 +96,21 @@ class ModelTerms:
         return out
 
     def shorten(self, lengths: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """The lengths (..., n_ch) with each loss segment's mean elongation cut by lambda(p)."""
-        if not self.loss_segments:
-            return lengths
-        out = np.array(lengths, dtype=float)
+        """The lengths (..., n_ch) with each loss segment's mean elongation cut by lambda(p),
+        IN PLACE (the caller's fresh array from the calibration; returned)."""
         for i, k in enumerate(self.loss_segments):
-            sl = slice(3 * k, 3 * k + 3)
-            pm = p[..., sl].max(axis=-1)
-            lam = self.loss_banks[i].eval(pm)
-            cut = lam * (lengths[..., sl].mean(axis=-1) - self.rest_mean[k])
-            out[..., sl] -= cut[..., None]
-        return out
+            a, b, c = 3 * k, 3 * k + 1, 3 * k + 2
+            pm = np.maximum(p[..., a], p[..., b])
+            np.maximum(pm, p[..., c], out=pm)
+            cut = lengths[..., a] + lengths[..., b]
+            cut += lengths[..., c]
+            cut *= 1.0 / 3.0
+            cut -= self.rest_mean[k]
+            cut *= self.loss_banks[i].eval(pm)
+            lengths[..., a] -= cut
+            lengths[..., b] -= cut
+            lengths[..., c] -= cut
+        return lengths
 
     def shorten_block(self, lengths: np.ndarray, block: np.ndarray, p: np.ndarray):
         """(shortened lengths, their d l / d p blocks (..., n_seg, 3, 3)) from the
