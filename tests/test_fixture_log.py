@@ -77,7 +77,10 @@ def test_the_old_log_re_predicts_to_its_own_predictions(tmp_path: Path) -> None:
     arm = tmp_path / "arm.yaml"
     arm.write_bytes(att.data)
     out = tmp_path / "pred.mcap"
-    r = armctl("replay", str(LOG), "--predict-only", "--arm", str(arm), "--out", str(out), "--json")
+    r = armctl(
+        "replay", str(LOG), "--predict-only", "--arm", str(arm), "--out", str(out), "--json",
+        "--visual-rate", "50",  # the fixture's /tf rate (runs write 10 Hz since)
+    )  # fmt: skip
     assert r.returncode == 0, r.stderr
     topics = ["/prediction/state", "/prediction/tip", "/prediction/commanded/tip", "/tf"]
     old = {t: [o for _, _, o in log.iter_messages([t])] for t in topics}
