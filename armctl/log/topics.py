@@ -23,13 +23,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterable
+from itertools import repeat
 from typing import Any
 
 import numpy as np
 
-from armctl.log import shapes
+from armctl.log import json_columns
 from armctl.log.cdr import Field, Layout
 from armctl.log.columns import table_dtype
+from armctl.log.json_reads import no_gc
 
 #: ``channel_faults`` bits (the board's channel flags, armctl.wire.protocol CF_*)
 FAULT_BITS: dict[str, int] = {"overpressure": 0x01, "stuck": 0x02, "no_supply": 0x04, "other": 0x40}
@@ -236,62 +238,120 @@ def fault_names(masks: Iterable[int]) -> list[str]:
 
 
 # -- format 1: the same columns from JSON messages (the one general orjson path) ----------
-def _format1_rows(objs: list, layout: Layout, n: int, measured: bool) -> list[tuple]:
-    rows = []
-    for o in objs:
-        try:
-            s, t, kpa = shapes.sample_row(o, "kpa", n)
-            if measured:
-                extra: tuple = (
-                    shapes.integer(o.get("lateness_ns", 0), "lateness_ns"),
-                    fault_masks(o.get("faults") or [], n),
-                    min(shapes.integer(o.get("retries", 0), "retries", 0), 0xFFFF),
-                    bool(o.get("confirmed", True)),
-                )
-            else:
-                extra = (shapes.integer(o.get("step_index", 0), "step_index"),)
-        except (shapes.BadShape, TypeError):
-            continue
-        rows.append((s, t, kpa, *extra))
-    return rows
+# Each field of every message becomes one numpy column (armctl.log.json_columns), with a mask
+# of the messages where it has the documented shape; a message failing any field is left out.
+def _format1_keep(log: Any, layout: Layout, times: list[int], cols: dict, ok: np.ndarray):  # noqa: ANN202 - ndarray
+    """The table of the kept rows (``ok``) of ``cols``; the others counted as undecoded."""
+    log.undecoded += int(len(ok) - ok.sum())
+    out = np.zeros(int(ok.sum()), dtype=table_dtype(layout))
+    out["log_time_ns"] = np.asarray(times, dtype=np.int64)[ok]
+    for name, col in cols.items():
+        out[name] = np.asarray(col)[ok].reshape(out[name].shape)
+    return out
 
 
-def _format1_state(o: Any, n_seg: int) -> dict[str, Any]:
-    """The columns of one format-1 ``armctl.ArmState`` (BadShape when it has another
-    shape). A state without its prediction (null tip) has ``ok`` false; one without its
-    segments has NaN in their columns."""
-    o = shapes.mapping(o, "ArmState")
-    source = SOURCE.get(o.get("source"))  # type: ignore[arg-type]
-    if source is None:
-        raise shapes.BadShape("source is neither measured nor commanded")
-    err = o.get("error")
-    err = err if isinstance(err, str) else ""
-    row: dict[str, Any] = {
-        "sample": shapes.integer(o.get("sample"), "sample", 0),
-        "t_mono_ns": shapes.integer(o.get("t_mono_ns", 0), "t_mono_ns"),
+def _format1_pressures(log: Any, topic: str, measured: bool):  # noqa: ANN202 - ndarray
+    times, objs = log.read_json([topic])[topic]
+    objs, ok = json_columns.dicts(objs)
+    first = next((o["kpa"] for o in objs if isinstance(o.get("kpa"), list)), None)
+    n = len(first) if first is not None else 0
+    layout = (pressure_measured if measured else pressure_command)(max(n, 1))
+    cols: dict[str, Any] = {}
+    checks = [
+        ("sample", json_columns.integers(json_columns.column(objs, "sample"), 0)),
+        ("t_mono_ns", json_columns.integers(json_columns.column(objs, "t_mono_ns"))),
+        ("kpa", json_columns.vectors(json_columns.column(objs, "kpa"), n)),
+    ]
+    if measured:
+        checks += [
+            ("lateness_ns", json_columns.integers(json_columns.column(objs, "lateness_ns", 0))),
+            ("retries", json_columns.integers(json_columns.column(objs, "retries", 0), 0)),
+        ]
+    else:
+        checks.append(
+            ("step_index", json_columns.integers(json_columns.column(objs, "step_index", 0)))
+        )
+    for name, (col, good) in checks:
+        cols[name] = col
+        ok &= good
+    if n == 0:  # no message has pressures
+        ok[:] = False
+    if measured:
+        cols["retries"] = np.minimum(cols["retries"], 0xFFFF)
+        masks = np.zeros((len(objs), n), np.uint8)
+        for i in [i for i, o in enumerate(objs) if o.get("faults")]:
+            try:
+                masks[i] = fault_masks(objs[i]["faults"], n)
+            except (TypeError, ValueError):
+                ok[i] = False
+        cols["channel_faults"] = masks
+        cols["confirmed"] = [bool(o.get("confirmed", True)) for o in objs]
+    return _format1_keep(log, layout, times, cols, ok)
+
+
+def _sources(vals: list[Any]) -> np.ndarray:
+    """``ArmState.source`` codes of format-1 source names, 0 for anything else."""
+    try:
+        return np.array(list(map(SOURCE.get, vals, repeat(0, len(vals)))), np.uint8)
+    except TypeError:  # an unhashable value (a list, an object)
+        return np.array([SOURCE.get(v, 0) if type(v) is str else 0 for v in vals], np.uint8)
+
+
+def _format1_states(log: Any, topic: str):  # noqa: ANN202 - ndarray
+    """A state without its prediction (a null in its tip) has ``ok`` false and NaN columns;
+    one with a tip but no segments has NaN segment columns; one whose segments are not
+    ``n_seg`` of the documented shape is left out."""
+    times, objs = log.read_json([topic])[topic]
+    objs, ok = json_columns.dicts(objs)
+    n_seg = _state_segments(objs)
+    layout = arm_state(n_seg, 3 * n_seg)
+    n = len(objs)
+    source = _sources(json_columns.column(objs, "source"))
+    sample, ok_s = json_columns.integers(json_columns.column(objs, "sample"), 0)
+    t_mono, ok_t = json_columns.integers(json_columns.column(objs, "t_mono_ns", 0))
+    tip, ok_tip = json_columns.vectors(json_columns.column(objs, "tip_mm"), 3)
+    ok &= (source > 0) & ok_s & ok_t & ok_tip
+    pred = ~np.isnan(tip).any(axis=1)
+    tip[~pred] = np.nan
+    errs = json_columns.column(objs, "error")
+    said = [i for i, e in enumerate(errs) if e and type(e) is str]  # most states: None
+    clipped, unknown = np.zeros(n, bool), np.zeros(n, bool)
+    clipped[said] = [errs[i].startswith("clipped") for i in said]
+    unknown[said] = ["unknown" in errs[i] for i in said]
+    flags = np.where(
+        pred,
+        np.where(clipped, STATE_FLAGS["clipped"], 0),
+        np.where(unknown, STATE_FLAGS["pressure_unknown"], STATE_FLAGS["failed"]),
+    )
+    cols: dict[str, Any] = {
+        "sample": sample,
+        "t_mono_ns": t_mono,
         "source": source,
+        "ok": pred,
+        "flags": flags,
+        "tip_mm": tip,
     }
-    tip = shapes.vector(o.get("tip_mm"), 3, "tip_mm")
-    segs = o.get("segments")
-    if any(math.isnan(v) for v in tip):
-        row["ok"] = False
-        unknown = "unknown" in err
-        row["flags"] = STATE_FLAGS["pressure_unknown" if unknown else "failed"]
-        return row
-    row.update(ok=True, flags=STATE_FLAGS["clipped"] if err.startswith("clipped") else 0)
-    row["tip_mm"] = tip
-    if not isinstance(segs, list) or not segs:  # a tip alone (older writers): segments NaN
-        return row
-    if len(segs) != n_seg:
-        raise shapes.BadShape(f"segments is not a list of {n_seg}")
-    cols: dict[str, list[float]] = {k: [] for k in _SEGMENT_KEYS}
-    for seg in segs:
-        seg = shapes.mapping(seg, "segment")
-        for key, width in _SEGMENT_KEYS.items():
-            v = shapes.vector(seg.get(key) if width > 1 else [seg.get(key)], width, key)
-            cols[key].extend(v)
-    row.update(cols)
-    return row
+    want = pred & ok
+    segs = json_columns.column(objs, "segments")
+    full = np.array(
+        [i for i, s, w in zip(range(n), segs, want, strict=True) if w and type(s) is list and s],
+        dtype=np.intp,
+    )
+    right = np.fromiter((len(segs[i]) == n_seg for i in full), bool, len(full))
+    ok[full[~right]] = False
+    full = full[right]
+    flat, seg_ok = json_columns.dicts([s for i in full for s in segs[i]])
+    for key, width in _SEGMENT_KEYS.items():
+        vals = json_columns.column(flat, key)
+        got, good = (
+            json_columns.numbers(vals) if width == 1 else json_columns.vectors(vals, width)
+        )
+        seg_ok &= good
+        col = np.full((n, n_seg * width), np.nan)
+        col[full] = got.reshape(len(full), n_seg * width)
+        cols[key] = col
+    ok[full] &= seg_ok.reshape(len(full), n_seg).all(axis=1)
+    return _format1_keep(log, layout, times, cols, ok)
 
 
 _SEGMENT_KEYS = {  # a format-1 segment's keys -> ArmState columns of that name, their width
@@ -304,24 +364,27 @@ _SEGMENT_KEYS = {  # a format-1 segment's keys -> ArmState columns of that name,
 }
 
 
-def _format1_pose(o: Any, n_seg: int) -> dict[str, Any]:
-    """The columns of one format-1 ``foxglove.PoseInFrame``."""
-    o = shapes.mapping(o, "PoseInFrame")
-    ts = shapes.mapping(o.get("timestamp"), "timestamp")
-    pose = shapes.mapping(o.get("pose"), "pose")
-    pos = shapes.mapping(pose.get("position"), "position")
-    rot = shapes.mapping(pose.get("orientation"), "orientation")
-    row: dict[str, Any] = {
-        "timestamp.sec": shapes.integer(ts.get("sec"), "sec"),
-        "timestamp.nanosec": shapes.integer(ts.get("nsec"), "nsec", 0),
+def _format1_poses(log: Any, topic: str):  # noqa: ANN202 - ndarray
+    """``foxglove.PoseInFrame`` (a null coordinate is NaN)."""
+    times, objs = log.read_json([topic])[topic]
+    objs, ok = json_columns.dicts(objs)
+    ts, ok_ts = json_columns.dicts(json_columns.column(objs, "timestamp"))
+    pose, ok_pose = json_columns.dicts(json_columns.column(objs, "pose"))
+    pos, ok_pos = json_columns.dicts(json_columns.column(pose, "position"))
+    rot, ok_rot = json_columns.dicts(json_columns.column(pose, "orientation"))
+    ok &= ok_ts & ok_pose & ok_pos & ok_rot
+    checks = {
+        "timestamp.sec": json_columns.integers(json_columns.column(ts, "sec")),
+        "timestamp.nanosec": json_columns.integers(json_columns.column(ts, "nsec"), 0),
     }
-    for k, v in zip("xyz", shapes.vector([pos.get(k) for k in "xyz"], 3, "position"), strict=True):
-        row[f"pose.position.{k}"] = v
-    for k, v in zip(
-        "xyzw", shapes.vector([rot.get(k) for k in "xyzw"], 4, "orientation"), strict=True
-    ):
-        row[f"pose.orientation.{k}"] = v
-    return row
+    for k in "xyz":
+        checks[f"pose.position.{k}"] = json_columns.numbers([p.get(k) for p in pos])
+    for k in "xyzw":
+        checks[f"pose.orientation.{k}"] = json_columns.numbers([r.get(k) for r in rot])
+    for _, good in checks.values():
+        ok &= good
+    cols = {name: col for name, (col, _) in checks.items()}
+    return _format1_keep(log, pose_in_frame(), times, cols, ok)
 
 
 def _state_segments(objs: list[Any]) -> int:
@@ -333,70 +396,24 @@ def _state_segments(objs: list[Any]) -> int:
 
 
 def format1_table(log: object, topic: str, schema_name: str):  # noqa: ANN201 - ndarray | None
-    """The columns of a format-1 (JSON) per-sample topic (pressures, states, tips), as
-    :meth:`Log.table` gives a binary one; None for any other JSON topic. Messages of the
-    wrong shape are left out (counted in the log's ``undecoded``)."""
-    if schema_name in ("armctl.ArmState", "foxglove.PoseInFrame"):
-        return _format1_dicts(log, topic, schema_name)
+    """The columns of a format-1 (JSON) per-sample topic (pressures, states, tips, markers),
+    as :meth:`Log.table` gives a binary one; None for any other JSON topic. Messages of the
+    wrong shape are left out (counted in the log's ``undecoded``). Without cyclic garbage
+    collection: the decoded messages are freed before it resumes, so it never walks them."""
+    with no_gc():
+        return _format1_columns(log, topic, schema_name)
+
+
+def _format1_columns(log: object, topic: str, schema_name: str):  # noqa: ANN202 - ndarray | None
+    if schema_name == "armctl.ArmState":
+        return _format1_states(log, topic)
+    if schema_name == "foxglove.PoseInFrame":
+        return _format1_poses(log, topic)
     if schema_name == "armctl.Markers":
         return _format1_markers(log, topic)
-    measured = schema_name == "armctl.PressureMeasured"
-    if schema_name not in ("armctl.PressureCommand", "armctl.PressureMeasured"):
-        return None
-    times, objs = log.read_json([topic])[topic]  # type: ignore[attr-defined]
-    first = next((o for o in objs if isinstance(o, dict) and isinstance(o.get("kpa"), list)), None)
-    n = len(first["kpa"]) if first is not None else 0
-    layout = (pressure_measured if measured else pressure_command)(max(n, 1))
-    keep_t = []
-    rows = []
-    for t, o in zip(times, objs, strict=True):
-        got = _format1_rows([o], layout, n, measured)
-        if got:
-            keep_t.append(t)
-            rows.append(got[0])
-    log.undecoded += len(objs) - len(rows)  # type: ignore[attr-defined]
-    out = np.zeros(len(rows), dtype=table_dtype(layout))
-    if not rows:
-        return out
-    out["log_time_ns"] = keep_t
-    out["sample"] = [r[0] for r in rows]
-    out["t_mono_ns"] = [r[1] for r in rows]
-    out["kpa"] = np.array([r[2] for r in rows], dtype=float).reshape(len(rows), -1)
-    if measured:
-        out["lateness_ns"] = [r[3] for r in rows]
-        masks = np.array([r[4] for r in rows], dtype=np.uint8)
-        out["channel_faults"] = masks.reshape(len(rows), -1)
-        out["retries"] = [r[5] for r in rows]
-        out["confirmed"] = [r[6] for r in rows]
-    else:
-        out["step_index"] = [r[3] for r in rows]
-    return out
-
-
-def _format1_dicts(log: object, topic: str, schema_name: str):  # noqa: ANN201 - ndarray
-    """:func:`format1_table` of the states and tips: each message to a row of columns
-    (absent columns NaN: a state without its prediction)."""
-    times, objs = log.read_json([topic])[topic]  # type: ignore[attr-defined]
-    state = schema_name == "armctl.ArmState"
-    n_seg = _state_segments(objs) if state else 1
-    layout = arm_state(n_seg, 3 * n_seg) if state else pose_in_frame()
-    convert = _format1_state if state else _format1_pose
-    keep_t, rows = [], []
-    for t, o in zip(times, objs, strict=True):
-        try:
-            rows.append(convert(o, n_seg))
-        except (shapes.BadShape, TypeError, ValueError):
-            continue
-        keep_t.append(t)
-    log.undecoded += len(objs) - len(rows)  # type: ignore[attr-defined]
-    out = np.zeros(len(rows), dtype=table_dtype(layout))
-    out["log_time_ns"] = keep_t
-    for f in layout.fields:
-        if not rows:
-            break
-        gap = [math.nan] * f.count if f.count else math.nan  # a state without its prediction
-        out[f.name] = np.array([r.get(f.name, gap) for r in rows])
-    return out
+    if schema_name in ("armctl.PressureCommand", "armctl.PressureMeasured"):
+        return _format1_pressures(log, topic, schema_name == "armctl.PressureMeasured")
+    return None
 
 
 def markers_layout(log: Any, topic: str = TOPIC_MARKERS) -> Layout | None:
@@ -406,7 +423,8 @@ def markers_layout(log: Any, topic: str = TOPIC_MARKERS) -> Layout | None:
     lay = log.layout(topic)
     if lay is not None or topic not in log.topics():
         return lay
-    return format1_markers_layout(log.read_json([topic])[topic][1])
+    with no_gc():
+        return format1_markers_layout(log.read_json([topic])[topic][1])
 
 
 def format1_markers_layout(objs: list[Any]) -> Layout:
@@ -423,40 +441,51 @@ def format1_markers_layout(objs: list[Any]) -> Layout:
     return markers(list(names) or ["none"], source)
 
 
-def _format1_markers(log: object, topic: str):  # noqa: ANN201 - ndarray
+_NO_POSITION = [None, None, None]  # a marker given without a position: NaN, not refused
+
+
+def _residual(v: Any) -> float | None:
+    """A marker's ``residual_px``: NaN when it is not a number, None (the message is left
+    out) when it does not fit a float."""
+    if not isinstance(v, (int, float)):
+        return math.nan
+    try:
+        return float(v)
+    except OverflowError:
+        return None
+
+
+def _format1_markers(log: Any, topic: str):  # noqa: ANN202 - ndarray
     """:func:`format1_table` of ``armctl.Markers``: a marker a message leaves out (or gives
-    as null) is NaN in that row."""
-    times, objs = log.read_json([topic])[topic]  # type: ignore[attr-defined]
+    as null) is NaN in that row; a message with a marker of the wrong shape or no name is
+    left out."""
+    times, objs = log.read_json([topic])[topic]
+    objs, ok = json_columns.dicts(objs)
     layout = format1_markers_layout(objs)
-    at = {n: i for i, n in enumerate(marker_names(layout))}
-    k = len(at)
-    keep_t, ids, pos, res = [], [], [], []
-    for t, o in zip(times, objs, strict=True):
-        try:
-            o = shapes.mapping(o, "Markers")
-            s = shapes.integer(o.get("sample"), "sample", 0)
-            tm = shapes.integer(o.get("t_mono_ns", 0), "t_mono_ns")
-            p = np.full((k, 3), np.nan)
-            r = np.full(k, np.nan)
-            for m in o.get("markers") or []:
-                m = shapes.mapping(m, "marker")
-                i = at[str(m.get("name")).replace(",", "_")]
-                if m.get("position_mm") is not None:
-                    p[i] = shapes.vector(m["position_mm"], 3, "position_mm")
-                if isinstance(m.get("residual_px"), (int, float)):
-                    r[i] = float(m["residual_px"])
-        except (shapes.BadShape, KeyError, TypeError, ValueError):
-            continue
-        keep_t.append(t)
-        ids.append((s, tm))
-        pos.append(p.reshape(-1))
-        res.append(r)
-    log.undecoded += len(objs) - len(keep_t)  # type: ignore[attr-defined]
-    out = np.zeros(len(keep_t), dtype=table_dtype(layout))
-    if keep_t:
-        out["log_time_ns"] = keep_t
-        out["sample"] = [i[0] for i in ids]
-        out["t_mono_ns"] = [i[1] for i in ids]
-        out["position_mm"] = np.array(pos)
-        out["residual_px"] = np.array(res)
-    return out
+    at = {name: i for i, name in enumerate(marker_names(layout))}
+    n, k = len(objs), len(at)
+    sample, ok_s = json_columns.integers(json_columns.column(objs, "sample"), 0)
+    t_mono, ok_t = json_columns.integers(json_columns.column(objs, "t_mono_ns", 0))
+    lists = [o.get("markers") or [] for o in objs]
+    ok &= ok_s & ok_t & np.fromiter((type(m) is list for m in lists), bool, n)
+    lists = [m if type(m) is list else [] for m in lists]
+    owner = np.fromiter((i for i, ms in enumerate(lists) for _ in ms), np.intp)
+    flat, good = json_columns.dicts([m for ms in lists for m in ms])
+    slot = np.fromiter(
+        (at.get(str(m.get("name")).replace(",", "_"), -1) for m in flat), np.intp, len(flat)
+    )
+    given = json_columns.column(flat, "position_mm")
+    has_pos = np.fromiter((p is not None for p in given), bool, len(flat))
+    pos, ok_p = json_columns.vectors([_NO_POSITION if p is None else p for p in given], 3)
+    got = [_residual(m.get("residual_px")) for m in flat]
+    res = np.array([math.nan if r is None else r for r in got], dtype=float)
+    good &= (slot >= 0) & ok_p & np.fromiter((r is not None for r in got), bool, len(got))
+    ok[owner[~good]] = False
+    position = np.full((n, k, 3), np.nan)
+    residual = np.full((n, k), np.nan)
+    put = good & has_pos  # in message order: a repeated name keeps its last value
+    position[owner[put], slot[put]] = pos[put]
+    put = good & ~np.isnan(res)
+    residual[owner[put], slot[put]] = res[put]
+    cols = {"sample": sample, "t_mono_ns": t_mono, "position_mm": position, "residual_px": residual}
+    return _format1_keep(log, layout, times, cols, ok)
