@@ -16,6 +16,7 @@ column holding an odd value is checked value by value.
 from __future__ import annotations
 
 from itertools import chain, repeat
+from operator import itemgetter
 from typing import Any
 
 import numpy as np
@@ -107,4 +108,17 @@ def column(objs: list[dict[str, Any]], key: str, default: Any = None) -> list[An
     return list(map(dict.get, objs, repeat(key, len(objs)), repeat(default, len(objs))))
 
 
-__all__ = ["column", "dicts", "integers", "numbers", "vectors"]
+def columns(objs: list[dict[str, Any]], keys: dict[str, Any]) -> dict[str, list[Any]]:
+    """:func:`column` of each key (``keys``: key -> default) in one pass over the objects
+    when every object has every key (each pass over millions of objects is memory-bound)."""
+    if len(keys) > 1 and objs:
+        try:
+            got = list(zip(*map(itemgetter(*keys), objs), strict=True))
+        except KeyError:  # a key some object leaves out: one pass per key
+            pass
+        else:
+            return {k: list(v) for k, v in zip(keys, got, strict=True)}
+    return {k: column(objs, k, d) for k, d in keys.items()}
+
+
+__all__ = ["column", "columns", "dicts", "integers", "numbers", "vectors"]

@@ -39,7 +39,7 @@ def loads_many(datas: list[bytes]) -> tuple[list[Any], int]:
     if not datas:
         return [], 0
     try:
-        objs = orjson.loads(b"[" + b",".join(datas) + b"]")
+        objs = orjson.loads(_array(datas))
         if len(objs) == len(datas):
             return objs, 0
     except orjson.JSONDecodeError:
@@ -52,6 +52,13 @@ def loads_many(datas: list[bytes]) -> tuple[list[Any], int]:
         else:
             objs.append(o)
     return objs, bad
+
+
+def _array(datas: list[bytes]) -> bytes:
+    """The messages as one JSON array, built by one join (no copy of the whole)."""
+    if len(datas) == 1:
+        return b"[" + datas[0] + b"]"
+    return b",".join([b"[" + datas[0], *datas[1:-1], datas[-1] + b"]"])
 
 
 def decode_topics(messages: Iterable[Message], topics: list[str]) -> tuple[Decoded, int]:

@@ -306,14 +306,15 @@ def _format1_states(log: Any, topic: str):  # noqa: ANN202 - ndarray
     n_seg = _state_segments(objs)
     layout = arm_state(n_seg, 3 * n_seg)
     n = len(objs)
-    source = _sources(json_columns.column(objs, "source"))
-    sample, ok_s = json_columns.integers(json_columns.column(objs, "sample"), 0)
-    t_mono, ok_t = json_columns.integers(json_columns.column(objs, "t_mono_ns", 0))
-    tip, ok_tip = json_columns.vectors(json_columns.column(objs, "tip_mm"), 3)
+    got = json_columns.columns(objs, _STATE_KEYS)
+    source = _sources(got["source"])
+    sample, ok_s = json_columns.integers(got["sample"], 0)
+    t_mono, ok_t = json_columns.integers(got["t_mono_ns"])
+    tip, ok_tip = json_columns.vectors(got["tip_mm"], 3)
     ok &= (source > 0) & ok_s & ok_t & ok_tip
     pred = ~np.isnan(tip).any(axis=1)
     tip[~pred] = np.nan
-    errs = json_columns.column(objs, "error")
+    errs = got["error"]
     said = [i for i, e in enumerate(errs) if e and type(e) is str]  # most states: None
     clipped, unknown = np.zeros(n, bool), np.zeros(n, bool)
     clipped[said] = [errs[i].startswith("clipped") for i in said]
@@ -332,7 +333,7 @@ def _format1_states(log: Any, topic: str):  # noqa: ANN202 - ndarray
         "tip_mm": tip,
     }
     want = pred & ok
-    segs = json_columns.column(objs, "segments")
+    segs = got["segments"]
     full = np.array(
         [i for i, s, w in zip(range(n), segs, want, strict=True) if w and type(s) is list and s],
         dtype=np.intp,
@@ -341,8 +342,9 @@ def _format1_states(log: Any, topic: str):  # noqa: ANN202 - ndarray
     ok[full[~right]] = False
     full = full[right]
     flat, seg_ok = json_columns.dicts([s for i in full for s in segs[i]])
+    per_key = json_columns.columns(flat, dict.fromkeys(_SEGMENT_KEYS))
     for key, width in _SEGMENT_KEYS.items():
-        vals = json_columns.column(flat, key)
+        vals = per_key[key]
         got, good = (
             json_columns.numbers(vals) if width == 1 else json_columns.vectors(vals, width)
         )
@@ -354,6 +356,14 @@ def _format1_states(log: Any, topic: str):  # noqa: ANN202 - ndarray
     return _format1_keep(log, layout, times, cols, ok)
 
 
+_STATE_KEYS = {  # a format-1 ArmState's keys -> their value when absent
+    "sample": None,
+    "t_mono_ns": 0,
+    "source": None,
+    "tip_mm": None,
+    "error": None,
+    "segments": None,
+}
 _SEGMENT_KEYS = {  # a format-1 segment's keys -> ArmState columns of that name, their width
     "kappa_per_mm": 1,
     "phi_rad": 1,
