@@ -119,7 +119,9 @@ def test_states_odd_rows(tmp_path: Path) -> None:
     assert t["flags"].tolist() == [fl["clipped"], fl["pressure_unknown"], fl["failed"], 0, 0]
     np.testing.assert_array_equal(t["tip_mm"][1:3], np.full((2, 3), NAN))
     np.testing.assert_array_equal(t["tip_mm"][[0, 3, 4]], [[1.0, 2.0, 3.0]] * 3)
-    np.testing.assert_array_equal(t["kappa_per_mm"], [[0.1, 0.2], [NAN] * 2, [NAN] * 2, [NAN] * 2, [NAN, 0.2]])
+    np.testing.assert_array_equal(
+        t["kappa_per_mm"], [[0.1, 0.2], [NAN] * 2, [NAN] * 2, [NAN] * 2, [NAN, 0.2]]
+    )
     assert t["phi_rad"][0].tolist() == [0.5, 0.5]
     assert t["chamber_lengths_mm"][0].tolist() == [79.0, 80.0, 81.0] * 2
     assert t["end_mm"][0].tolist() == [1.0, 2.0, 3.1, 1.0, 2.0, 3.2]

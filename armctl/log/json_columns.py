@@ -47,9 +47,7 @@ def integers(vals: list[Any], lo: int = -shapes.MAX_INT) -> tuple[np.ndarray, np
             pass
         else:
             return a, (a >= lo) & (a < shapes.MAX_INT)
-    ok = np.fromiter(
-        (type(v) is int and lo <= v < shapes.MAX_INT for v in vals), bool, len(vals)
-    )
+    ok = np.fromiter((type(v) is int and lo <= v < shapes.MAX_INT for v in vals), bool, len(vals))
     return np.array([v if k else 0 for v, k in zip(vals, ok, strict=True)], np.int64), ok
 
 
@@ -79,6 +77,7 @@ def vectors(vals: list[Any], width: int) -> tuple[np.ndarray, np.ndarray]:
     n = len(vals)
     if width and set(map(type, vals)) == {list} and set(map(len, vals)) == {width}:
         types = set(map(type, chain.from_iterable(vals)))  # the usual column: one conversion
+        a: np.ndarray | None
         try:
             if types <= _FINITE_TYPES:
                 a = np.fromiter(chain.from_iterable(vals), float, n * width).reshape(n, width)
@@ -87,7 +86,7 @@ def vectors(vals: list[Any], width: int) -> tuple[np.ndarray, np.ndarray]:
         except OverflowError:  # an integer beyond float range
             a = None
         if a is not None:
-            ok = ~(np.abs(a) >= LIMIT).any(axis=1)
+            ok: np.ndarray = ~(np.abs(a) >= LIMIT).any(axis=1)
             if not ok.all():
                 a[~ok] = np.nan
             return a, ok
@@ -97,7 +96,7 @@ def vectors(vals: list[Any], width: int) -> tuple[np.ndarray, np.ndarray]:
         return out, shaped
     rows = vals if shaped.all() else [v for v, k in zip(vals, shaped, strict=True) if k]
     flat, ok = numbers(list(chain.from_iterable(rows)))
-    ok_rows = ok.reshape(-1, width).all(axis=1)
+    ok_rows = np.asarray(ok.reshape(-1, width).all(axis=1))
     out[shaped] = np.where(ok_rows[:, None], flat.reshape(-1, width), np.nan)
     shaped[shaped] = ok_rows
     return out, shaped

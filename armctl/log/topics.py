@@ -345,12 +345,10 @@ def _format1_states(log: Any, topic: str):  # noqa: ANN202 - ndarray
     per_key = json_columns.columns(flat, dict.fromkeys(_SEGMENT_KEYS))
     for key, width in _SEGMENT_KEYS.items():
         vals = per_key[key]
-        got, good = (
-            json_columns.numbers(vals) if width == 1 else json_columns.vectors(vals, width)
-        )
+        conv, good = json_columns.numbers(vals) if width == 1 else json_columns.vectors(vals, width)
         seg_ok &= good
         col = np.full((n, n_seg * width), np.nan)
-        col[full] = got.reshape(len(full), n_seg * width)
+        col[full] = conv.reshape(len(full), n_seg * width)
         cols[key] = col
     ok[full] &= seg_ok.reshape(len(full), n_seg).all(axis=1)
     return _format1_keep(log, layout, times, cols, ok)
