@@ -242,11 +242,17 @@ def fault_names(masks: Iterable[int]) -> list[str]:
 # of the messages where it has the documented shape; a message failing any field is left out.
 def _format1_keep(log: Any, layout: Layout, times: list[int], cols: dict, ok: np.ndarray):  # noqa: ANN202 - ndarray
     """The table of the kept rows (``ok``) of ``cols``; the others counted as undecoded."""
-    log.undecoded += int(len(ok) - ok.sum())
-    out = np.zeros(int(ok.sum()), dtype=table_dtype(layout))
-    out["log_time_ns"] = np.asarray(times, dtype=np.int64)[ok]
+    kept = int(ok.sum())
+    log.undecoded += len(ok) - kept
+    every = kept == len(ok)  # the usual case: no row to leave out, no copy to make
+
+    def rows(col: Any) -> np.ndarray:
+        return np.asarray(col) if every else np.asarray(col)[ok]
+
+    out = np.zeros(kept, dtype=table_dtype(layout))
+    out["log_time_ns"] = rows(np.asarray(times, dtype=np.int64))
     for name, col in cols.items():
-        out[name] = np.asarray(col)[ok].reshape(out[name].shape)
+        out[name] = rows(col).reshape(out[name].shape)
     return out
 
 
