@@ -9,14 +9,15 @@
 #      segment 2, at 40-80 kPa, five repetitions each, vented between points. The repetitions
 #      measure the marker noise and the arm's repeatability.
 #   2. rest (3 + 3): the vented arm at the start and at the end (rest lengths, marker offsets).
-#   3. single-chamber (66): each of the six chambers alone, a staircase up through
-#      10-80 kPa, dense from 60 kPa where ballooning sets in (60, 66, 70, 74, 77, 80).
+#   3. single-chamber (72): each of the six chambers alone, a staircase up through
+#      10-80 kPa, dense from 60 kPa where ballooning sets in (60, 66, 70, 74, 76, 78, 80).
 #   4. pairs (24): two chambers of one segment together, 30-80 kPa.
 #   5. whole-segment (6): all three chambers of a segment at once (elongation, no bend).
 #   6. two-segment (19): chambers of both segments together, bending the same way (C) or
 #      opposite ways (S, as in protocols/s-motion.yaml), 40-80 kPa.
-#   7. mixed (10 x 2): chambers of both segments at different levels, twice.
-#   8. uneven pairs (9): two chambers of a segment at unequal levels (d(p) across levels).
+#   7. mixed (10): chambers of both segments at different levels (once: a second pass of
+#      the same ten maps added least, so it became the 76-78 kPa captures of 3. and 8.).
+#   8. uneven pairs (13): two chambers of a segment at unequal levels (d(p) across levels).
 #
 # At most about 29 minutes (every settle to its timeout), at least about 15.
 #   armctl run protocols/identification.yaml --dry-run
@@ -65,7 +66,7 @@ steps:
   - kind: sweep
     name: single-chamber
     chambers: [s1c1, s1c2, s1c3, s2c1, s2c2, s2c3]
-    levels_kpa: [10, 20, 30, 40, 50, 60, 66, 70, 74, 77, 80]
+    levels_kpa: [10, 20, 30, 40, 50, 60, 66, 70, 74, 76, 78, 80]
     return: hold                # a staircase up, vented after 80 kPa: always from below
     rise_s: 0.5                 # 10 kPa steps at 20 kPa/s (the first 10 kPa too)
     settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}
@@ -113,9 +114,9 @@ steps:
     hold_s: 0.5
     vent_s: 1.5
     rest_s: 1.5
-  # 7. mixed levels on both segments (each segment balloons at its own pressure), twice
+  # 7. mixed levels on both segments (each segment balloons at its own pressure), once
   - kind: repeat
-    count: 2
+    count: 1
     steps:
       - {kind: ramp, target_kpa: {s1c1: 70, s1c2: 30, s2c3: 50}, duration_s: 2.0}
       - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
@@ -216,6 +217,26 @@ steps:
   - {kind: ramp, target_kpa: {s2c2: 74, s2c1: 30}, duration_s: 2.0}
   - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
   - {kind: capture, label: uneven pair 9, tags: {pose: uneven-pair, uneven: 9}, duration_s: 0.5}
+  - {kind: vent, duration_s: 1.5}
+  - {kind: hold, duration_s: 1.5}
+  - {kind: ramp, target_kpa: {s1c2: 78, s1c1: 45}, duration_s: 2.0}
+  - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+  - {kind: capture, label: uneven pair 10, tags: {pose: uneven-pair, uneven: 10}, duration_s: 0.5}
+  - {kind: vent, duration_s: 1.5}
+  - {kind: hold, duration_s: 1.5}
+  - {kind: ramp, target_kpa: {s1c3: 78, s1c2: 35}, duration_s: 2.0}
+  - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+  - {kind: capture, label: uneven pair 11, tags: {pose: uneven-pair, uneven: 11}, duration_s: 0.5}
+  - {kind: vent, duration_s: 1.5}
+  - {kind: hold, duration_s: 1.5}
+  - {kind: ramp, target_kpa: {s2c2: 78, s2c3: 45}, duration_s: 2.0}
+  - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+  - {kind: capture, label: uneven pair 12, tags: {pose: uneven-pair, uneven: 12}, duration_s: 0.5}
+  - {kind: vent, duration_s: 1.5}
+  - {kind: hold, duration_s: 1.5}
+  - {kind: ramp, target_kpa: {s2c3: 78, s2c2: 35}, duration_s: 2.0}
+  - {kind: hold, settle: {tol_kpa: 2.0, settle_s: 0.5, timeout_s: 5.0}}
+  - {kind: capture, label: uneven pair 13, tags: {pose: uneven-pair, uneven: 13}, duration_s: 0.5}
   - {kind: vent, duration_s: 1.5}
   - {kind: hold, duration_s: 1.5}
   # 2. the vented arm again at the end (has anything crept?)

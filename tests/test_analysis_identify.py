@@ -330,7 +330,8 @@ def test_calibrate_refuses_when_held_out_is_worse_than_the_base(rig_log):
 def test_fig6_redone_with_the_identified_model(tmp_path):
     """experiments/fig6_identified.py --quick: the shipped identification protocol on the fake
     rig, calibrate, then the S-motion (never fitted): better than the paper's model at every
-    level, and no collapse at 80 kPa."""
+    level, and no collapse at 80 kPa; the closed loop (goto with the identified arm) ends
+    no farther from its target than its open-loop start, within about 1 mm (2.5 at 80 kPa)."""
     r = subprocess.run(
         [sys.executable, str(ROOT / "experiments" / "fig6_identified.py"), "--quick", "--out",
          str(tmp_path)],
@@ -346,6 +347,13 @@ def test_fig6_redone_with_the_identified_model(tmp_path):
         assert 0.0 < lv["floor_mean_mm"] < lv["paper_model_mean_mm"]
     assert levels[80.0]["paper_model_mean_mm"] > 20.0  # the paper's model collapses there
     assert levels[80.0]["identified_mean_mm"] < 5.8
+    for k, lv in levels.items():  # the tracker's noise keeps some loops above 0.5 mm (the
+        # most at 80 kPa, where the tip moves ~5 mm per kPa of the pressure sensor's noise)
+        assert lv["closed_loop_mm"] <= lv["closed_loop_open_loop_mm"] + 1e-9
+        assert lv["closed_loop_mm"] < (2.5 if k == 80.0 else 1.2)
+        assert lv["closed_loop_stopped"] in ("converged", "stalled")
+    for lv in (70.0, 80.0):  # where the start is mm away, the loop corrects it
+        assert levels[lv]["closed_loop_mm"] < 0.5 * levels[lv]["closed_loop_open_loop_mm"]
     assert (tmp_path / "fig6_identified.png").stat().st_size > 10_000
     assert load_arm(tmp_path / "fig6_identified_arm.yaml").terms.active
 

@@ -119,6 +119,9 @@ def test_identification_identifies_the_whole_arm(compiled):
     for ch in range(6):
         levels = {float(k[ch]) for k, o in zip(kpa, on, strict=True) if o.sum() == 1 and o[ch]}
         assert len(levels) >= 10 and len({lv for lv in levels if lv >= 60}) >= 6, (ch, levels)
+        # the steepest part of the ballooning (a level settles ~1.3 kPa under its command):
+        # two levels between 76 and 79 kPa, 2 kPa apart (each gets a d(p) knot)
+        assert len({lv for lv in levels if 76 <= lv < 80}) >= 2, (ch, levels)
     # two chambers of one segment together, each pair of each segment
     pairs = {
         tuple(np.flatnonzero(o))
@@ -141,7 +144,7 @@ def test_identification_identifies_the_whole_arm(compiled):
     assert {tuple(np.flatnonzero(o)) for o in on if o.sum() == 3} >= {(0, 1, 2), (3, 4, 5)}
     # both segments pressurised together: at equal and at different levels, at 80 kPa too
     both = [(o, k) for o, k in zip(on, kpa, strict=True) if o[:3].any() and o[3:].any()]
-    assert len(both) >= 30
+    assert len(both) >= 25  # 19 two-segment + 10 mixed (once: docs/analysis.md)
     assert any(len(set(k[o].tolist())) > 2 for o, k in both)  # mixed levels
     assert any(k.max() == 80.0 for _, k in both)
     # repeats: some poses are captured several times (noise, repeatability)
@@ -160,10 +163,10 @@ def test_identification_staircases_rise_only(compiled):
     hysteretic arm is measured on one branch; it vents after each chamber's 80 kPa."""
     c = compiled["identification.yaml"]
     pts = _points(c, "single-chamber")
-    assert len(pts) == 6 * 11
+    assert len(pts) == 6 * 12
     assert {p.tags["direction"] for p in pts} == {"up"}
     for k in range(6):
-        run = pts[k * 11 : (k + 1) * 11]
+        run = pts[k * 12 : (k + 1) * 12]
         levels = [p.tags["level_kpa"] for p in run]
         assert levels == sorted(levels) and levels[-1] == 80
         assert len({tuple(p.tags["chambers"]) for p in run}) == 1
