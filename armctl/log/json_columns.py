@@ -32,9 +32,9 @@ _EMPTY: dict[str, Any] = {}
 def dicts(vals: list[Any]) -> tuple[list[dict[str, Any]], np.ndarray]:
     """The objects, a non-object replaced by ``{}`` (so that ``.get`` works on every row),
     and the mask of the rows that are objects."""
+    if set(map(type, vals)) <= {dict}:  # the usual case, without a Python loop
+        return vals, np.ones(len(vals), bool)
     ok = np.fromiter((type(v) is dict for v in vals), bool, len(vals))
-    if ok.all():
-        return vals, ok
     return [v if type(v) is dict else _EMPTY for v in vals], ok
 
 
