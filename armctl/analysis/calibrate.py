@@ -20,9 +20,11 @@ import numpy as np
 from armctl.analysis.calibration_fit import IdentRecord, arm_yaml
 from armctl.analysis.identify import header_for, identify, plot_identification, spec_dict
 from armctl.analysis.identify_data import MIN_GROUPS, captures_from_log
+from armctl.analysis.logdata import recorded_arm
 from armctl.analysis.marker_lengths import solve_lengths_batch
 from armctl.analysis.trial_windows import Window, marker_run
 from armctl.errors import InputError
+from armctl.log.reader import open_log
 from armctl.log.records import MAGIC
 from armctl.model import load_arm
 from armctl.outputs import PLOT_SUFFIXES, check_output, write_output
@@ -193,15 +195,8 @@ def calibrate(
     if is_log:
         log = None
         if base is None:
-            from armctl.log.reader import open_log  # lazy: the log reader, only for a log
-            from armctl.replay.drive import _arm_for
-
             log = open_log(src)
-
-            class _D:
-                path = str(src)
-
-            base = _arm_for(_D, log, None)
+            base = recorded_arm(log)
             if log.skipped:  # reading the arm found damage: read the log afresh
                 log = None
     if is_log and method == "markers":

@@ -22,6 +22,7 @@ from armctl.errors import InputError
 from armctl.log import shapes
 from armctl.log.reader import no_gc, open_log
 from armctl.log.topics import SOURCE, marker_names, markers_layout
+from armctl.model import Arm, arm_from_text, load_arm
 
 TOPIC_COMMAND = "/pressure/command"
 TOPIC_MEASURED = "/pressure/measured"
@@ -293,6 +294,21 @@ def _rate(run: dict[str, str], cmd: Series, path: str | Path) -> float:
     raise InputError(
         "cannot tell the log's sample rate (no run metadata, < 2 samples)", file=str(path)
     )
+
+
+def recorded_arm(log: Any, arm_path: str | Path | None = None) -> Arm:
+    """The arm a run used: ``arm_path`` if given, else the log's ``arm/`` attachment, else
+    the built-in arm (also when the attachment does not load: an InputError's text would
+    name the attachment, but a log must stay readable)."""
+    if arm_path is not None:
+        return load_arm(arm_path)
+    for a in log.attachments():
+        if a.name.startswith("arm/"):
+            try:
+                return arm_from_text(a.text(), f"{log.path}:{a.name}")
+            except InputError:
+                break
+    return load_arm(None)
 
 
 def sha256_of(path: str | Path) -> str:

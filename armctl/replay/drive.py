@@ -33,15 +33,13 @@ from typing import Any
 
 import numpy as np
 
-from armctl.analysis.logdata import load_run, sha256_of, skipped_summary
+from armctl.analysis.logdata import load_run, recorded_arm, sha256_of, skipped_summary
 from armctl.errors import InputError
 from armctl.hal.base import Paced
 from armctl.hal.registry import backend_class, create_backend
 from armctl.hal.rig import load_rig
-from armctl.model import load_arm
 from armctl.outputs import check_output
 from armctl.replay import envelope as ev
-from armctl.replay.predict_only import arm_from_text
 from armctl.replay.schedule import Recorded, schedule_from_recorded
 from armctl.runner.session import RunSession
 from armctl.runner.setup import backend_options, default_tracker, free_out_path
@@ -131,18 +129,6 @@ def _recorded(data: Any) -> Any:
         steps=steps,
         capture_samples={int(c.get("sample", 0)): c for c in data.captures},
     )
-
-
-def _arm_for(data: Any, log: Any, arm_path: str | Path | None) -> Any:
-    if arm_path is not None:
-        return load_arm(arm_path)
-    for a in log.attachments():
-        if a.name.startswith("arm/"):
-            try:
-                return arm_from_text(a.text(), f"{data.path}:{a.name}")
-            except InputError:
-                break
-    return load_arm(None)
 
 
 def _recorded_fake_time_scale(data: Any) -> float:
@@ -458,7 +444,7 @@ def replay_log(
     obs = make_tracker(default_tracker(tracker, backend), true_arm)  # options before the log
     plan = plan_replay(src, rate=rate, start_s=start_s, end_s=end_s, loop=loop, rig=rig)
     n_ch = plan["data"].n_channels
-    the_arm = _arm_for(plan["data"], plan["log"], arm)
+    the_arm = recorded_arm(plan["log"], arm)
     if int(the_arm.n_chambers) != n_ch:
         raise InputError(
             f"the log drives {n_ch} chambers but the arm has {the_arm.n_chambers}", field="--arm"

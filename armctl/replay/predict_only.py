@@ -24,7 +24,6 @@ from armctl.errors import InputError
 from armctl.log.framing import frame
 from armctl.log.reader import no_gc
 from armctl.log.writer import LogWriter
-from armctl.model import arm_from_text as _from_text
 from armctl.predict import PREDICTION_TOPICS, VISUAL_RATE_HZ, Predictor
 
 PREDICTION_PREFIXES = ("/prediction/", "/tf")
@@ -32,11 +31,6 @@ BATCH = 8192
 CHUNK_BYTES = 2 << 20  # a run's 1 MiB halves what a cut file loses; a bulk copy has no cut:
 # half as many chunks to index and compress (9 % less time on the one-hour log)
 AHEAD = 2  # batches predicted and not yet written (memory: a few MB each)
-
-
-def arm_from_text(text: str, name: str) -> Any:
-    """An Arm from YAML text (e.g. a log attachment). InputError names ``name``."""
-    return _from_text(text, name)
 
 
 def _binary_sample(data: bytes, at: int) -> int:

@@ -19,14 +19,13 @@ from typing import Any
 
 import numpy as np
 
-from armctl.analysis.logdata import load_run, sha256_of
+from armctl.analysis.logdata import load_run, recorded_arm, sha256_of
 from armctl.analysis.markers import replace_markers
 from armctl.cameras.frame_messages import FrameInfo, read_frames
 from armctl.errors import InputError
 from armctl.log.cdr import Layout
 from armctl.log.topics import markers
 from armctl.log.writer import encode_message
-from armctl.model import arm_from_text, load_arm
 from armctl.outputs import check_new_log
 from armctl.vision.blobs import MarkerFile, detect_blobs, load_marker_file
 from armctl.vision.scene import SCENE_TOPIC, annotations, marker_scene
@@ -412,10 +411,7 @@ def _log_arm(log: Any) -> Any:
     """The arm the run used (its ``arm/`` attachment), else the built-in one; None if
     neither can be read."""
     try:
-        for a in log.attachments():
-            if a.name.startswith("arm/"):
-                return arm_from_text(a.text(), a.name)
-        return load_arm(None)
+        return recorded_arm(log)
     except Exception:  # noqa: BLE001 - naming then works without the reach rule
         return None
 
