@@ -53,6 +53,7 @@ from armctl.errors import (
     RunAborted,
 )
 from armctl.hal.base import Paced, PressureBackend
+from armctl.model.arm import Arm
 from armctl.protocol.schedule import Schedule
 from armctl.runner.clock import MonotonicClock, as_clock
 from armctl.runner.cursor import ScheduleCursor
@@ -77,15 +78,15 @@ from armctl.version import __version__
 SWITCH_INTERVAL_S = 0.0001  # GIL hand-over while running (the default 5 ms would wreck p99)
 
 
-def _check_compatible(schedule: Schedule, backend: PressureBackend, arm: Any) -> None:
+def _check_compatible(schedule: Schedule, backend: PressureBackend, arm: Arm | None) -> None:
     n = schedule.n_channels
-    if int(getattr(backend, "n_channels", n)) != n:
+    if int(backend.n_channels) != n:
         raise InputError(
-            f"the schedule drives {n} chambers but backend {getattr(backend, 'name', '?')!r} "
+            f"the schedule drives {n} chambers but backend {backend.name!r} "
             f"has {backend.n_channels} channels",
             field="backend",
         )
-    if arm is not None and int(getattr(arm, "n_chambers", n)) != n:
+    if arm is not None and arm.n_chambers != n:
         raise InputError(
             f"the schedule drives {n} chambers but the arm has {arm.n_chambers}", field="arm"
         )
@@ -99,7 +100,7 @@ def run_schedule(
     schedule: Schedule,
     backend: PressureBackend,
     *,
-    arm: Any,
+    arm: Arm | None,
     log: RunLog,
     observers: Sequence[Observer] = (),
     run_dir: str | Path | None = None,
@@ -176,7 +177,7 @@ class RunSpec:
 
     schedule: Schedule
     backend: PressureBackend
-    arm: Any  # armctl.model.Arm, or None: no predictions
+    arm: Arm | None  # None: no predictions
     log: RunLog  # armctl.log.writer.LogWriter (or anything with its methods)
     observers: tuple[Observer, ...]
     run_dir: Path
@@ -317,9 +318,9 @@ class _Run:
             run_clock=self.run_clock,
         )
         if self.arm is not None:
-            text = getattr(self.arm, "source_text", None)
+            text = self.arm.source_text
             if text:
-                src = str(getattr(self.arm, "source", "arm"))
+                src = str(self.arm.source)
                 name = Path(src).name if src not in ("built-in", "") else "default_arm.yaml"
                 self.log.attach(f"arm/{name}", text.encode("utf-8"), "application/yaml")
         self.publisher.event(
@@ -362,7 +363,7 @@ class _Run:
         limits = self.schedule.meta.get("limits") or {}
         meta = {
             "armctl_version": __version__,
-            "backend": getattr(self.backend, "name", "?"),
+            "backend": self.backend.name,
             "backend_description": desc,
             "host": socket.gethostname(),
             "pid": os.getpid(),
@@ -381,8 +382,8 @@ class _Run:
             "max_slew_kpa_s": self.schedule.max_slew_kpa_s or "",
             "max_step_kpa": limits.get("max_step_kpa") or "",
             "max_slew_from": limits.get("max_slew_from") or "",
-            "observers": ",".join(getattr(o, "name", "?") for o in self.observers),
-            "arm": str(getattr(self.arm, "source", "")),
+            "observers": ",".join(o.name for o in self.observers),
+            "arm": "" if self.arm is None else str(self.arm.source),
         }
         meta.update(self.run_meta)
         self.log.metadata("run", meta)
@@ -480,7 +481,7 @@ class _Run:
             for obs in observers:
                 f = obs.fault()
                 if f:
-                    raise RunAborted(f"observer {getattr(obs, 'name', '?')!r} fault: {f}")
+                    raise RunAborted(f"observer {obs.name!r} fault: {f}")
 
             event = cur.advance(m, cmd, confirmed)
             if event is not None:
