@@ -103,7 +103,7 @@ def test_analyze_keeps_segments_apart(ident_log: Path, tmp: Path) -> None:
     assert all(1 <= g["n"] <= 5 for g in paper)
     assert {g["sweep"] for g in groups} >= {"identification", "single-chamber", "pairs"}
     singles = [g for g in groups if g["sweep"] == "single-chamber"]
-    assert len(singles) == 6 * 11 and all(g["n"] == 1 for g in singles)
+    assert len(singles) == 6 * 12 and all(g["n"] == 1 for g in singles)
     # at this speed a capture window may miss the 50 Hz tracker: such trials are skipped
     skipped = [w for w in rep["warnings"] if "skipped" in w]
     assert sum(g["n"] for g in groups) == rep["n_trials"] == 200 - len(skipped) >= 178
@@ -127,7 +127,7 @@ def test_analyze_segment_marker_compares_like_with_like(ident_log: Path) -> None
     # while segment 2 bends, segment 1 stays straight: its predicted end is the straight
     # segment 1 (76.1 mm + 8 mm dead section), wherever the tip goes
     s2_groups = [g for g in s1["groups"] if g["chambers"] == ["s2c1"]]
-    assert len(s2_groups) == 5 + 11  # the paper's points and the single-chamber staircase
+    assert len(s2_groups) == 5 + 12  # the paper's points and the single-chamber staircase
     for g in s2_groups:
         assert g["mean_predicted_mm"] == pytest.approx([0.0, 0.0, 84.1], abs=1.0)
     tips = [g["mean_predicted_mm"] for g in tip["groups"] if g["chambers"] == ["s2c1"]]
