@@ -351,7 +351,10 @@ def test_fig6_redone_with_the_identified_model(tmp_path):
         # most at 80 kPa, where the tip moves ~5 mm per kPa of the pressure sensor's noise)
         assert lv["closed_loop_mm"] <= lv["closed_loop_open_loop_mm"] + 1e-9
         assert lv["closed_loop_mm"] < (2.5 if k == 80.0 else 1.2)
-        assert lv["closed_loop_stopped"] in ("converged", "stalled")
+        # at 80 kPa the target sits on the workspace's edge (a chamber at its limit): the
+        # loop may end there as "nearest" (control/loop.py), by the noise of the run
+        ok = ("converged", "stalled", "nearest") if k == 80.0 else ("converged", "stalled")
+        assert lv["closed_loop_stopped"] in ok
     for lv in (70.0, 80.0):  # where the start is mm away, the loop corrects it
         assert levels[lv]["closed_loop_mm"] < 0.5 * levels[lv]["closed_loop_open_loop_mm"]
     assert (tmp_path / "fig6_identified.png").stat().st_size > 10_000
