@@ -10,11 +10,11 @@ parts ``damaged``; else ``complete``.
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 from typing import Any
 
 from armctl.errors import InputError
+from armctl.log.meta_values import int_or_none, utc_text
 from armctl.log.reader import open_log
 
 #: (field, SQLite type, meaning): the columns ``--where`` and ``--sort`` may name
@@ -55,20 +55,6 @@ OWN_RECORDS = (
 )  # fmt: skip
 
 
-def _utc(ns: int | None) -> str | None:
-    if ns is None:
-        return None
-    sec, frac = divmod(int(ns), 10**9)
-    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(sec)) + f".{frac // 10**6:03d}Z"
-
-
-def _int(text: str | None) -> int | None:
-    try:
-        return int(text) if text not in (None, "") else None
-    except ValueError:
-        return None
-
-
 def read_row(path: Path) -> dict[str, Any]:
     """One log's row (every field of :data:`FIELDS`); never raises for a bad file."""
     st = path.stat()
@@ -92,13 +78,13 @@ def read_row(path: Path) -> dict[str, Any]:
         state=state,
         error=err,
         start_ns=log.start_ns,
-        start_utc=_utc(log.start_ns),
+        start_utc=utc_text(log.start_ns),
         duration_s=round(log.duration_s, 6),
         protocol=run.get("protocol"),
         arm=run.get("arm"),
         rig=run.get("rig"),
         backend=run.get("backend"),
-        exit_code=_int(status.get("exit_code")),
+        exit_code=int_or_none(status.get("exit_code")),
         reason=status.get("reason"),
         samples=topics["/pressure/measured"].count if "/pressure/measured" in topics else 0,
         messages=sum(t.count for t in topics.values()),

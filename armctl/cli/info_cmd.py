@@ -7,14 +7,13 @@ mcap) are imported inside the command so ``armctl`` starts fast.
 from __future__ import annotations
 
 import json
-import time
 from pathlib import Path
 from typing import Any
 
 import typer
 
 from armctl.cli.common import JSON_HELP, emit, styled
-from armctl.log.meta_values import meta_value
+from armctl.log.meta_values import int_or_none, meta_value, utc_text
 
 INFO_HELP = """Summarise an MCAP run log: duration, topics (schema, count, rate), protocol,
 backend, exit status, attachments and metadata.
@@ -25,20 +24,6 @@ a file that is not MCAP exits 2.
 """
 
 NOT_FINISHED = "unknown (log not finished)"
-
-
-def _utc(ns: int | None) -> str | None:
-    if ns is None:
-        return None
-    sec, frac = divmod(int(ns), 10**9)
-    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(sec)) + f".{frac // 10**6:03d}Z"
-
-
-def _int_or_none(text: str | None) -> int | None:
-    try:
-        return int(text) if text not in (None, "") else None
-    except ValueError:
-        return None
 
 
 def log_info(path: str | Path) -> dict[str, Any]:
@@ -88,8 +73,8 @@ def log_info(path: str | Path) -> dict[str, Any]:
         "library": log.library,
         "start_ns": start,
         "end_ns": end,
-        "start_utc": _utc(start),
-        "end_utc": _utc(end),
+        "start_utc": utc_text(start),
+        "end_utc": utc_text(end),
         "duration_s": round(duration, 6),
         "message_count": n,
         "topics": topic_rows,
@@ -98,7 +83,7 @@ def log_info(path: str | Path) -> dict[str, Any]:
         "exit_status": exit_status,
         "exit_code": exit_code,
         "reason": reason,
-        "unconfirmed": _int_or_none((status or {}).get("unconfirmed")),
+        "unconfirmed": int_or_none((status or {}).get("unconfirmed")),
         "attachments": [
             {"name": a.name, "media_type": a.media_type, "size_bytes": a.size}
             for a in log.attachment_index()

@@ -1,10 +1,13 @@
 """Run metadata as values: the writer stores a metadata record's lists and dicts as JSON text
-and its numbers and booleans with ``str()``; :func:`meta_value` turns them back."""
+and its numbers and booleans with ``str()``; :func:`meta_value` turns them back;
+:func:`int_or_none` and :func:`utc_text` are the two other conversions ``info`` and ``runs``
+show."""
 
 from __future__ import annotations
 
 import json
 import math
+import time
 from typing import Any
 
 
@@ -29,3 +32,19 @@ def meta_value(text: str) -> Any:
         if str(v) == text and (kind is int or math.isfinite(v)):
             return v
     return text
+
+
+def int_or_none(text: str | None) -> int | None:
+    """A metadata integer, None when absent or not an integer."""
+    try:
+        return int(text) if text not in (None, "") else None
+    except ValueError:
+        return None
+
+
+def utc_text(ns: int | None) -> str | None:
+    """A log time (ns since the epoch) as ISO 8601 UTC to the millisecond."""
+    if ns is None:
+        return None
+    sec, frac = divmod(int(ns), 10**9)
+    return time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(sec)) + f".{frac // 10**6:03d}Z"
