@@ -105,8 +105,9 @@ def test_where_unknown_field_and_harmless_sql(lab) -> None:
     assert r.returncode == 2 and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
     assert "unknown field 'operator'" in r.stderr and "protocol, arm, rig" in r.stderr
-    list_runs(lab, None, None)
     db_path = lab / index.INDEX_NAME
+    assert not db_path.exists()  # a refusal leaves no file: the index is not written yet
+    list_runs(lab, None, None)
     for bad in (
         "1=1; DROP TABLE runs",
         "name in (select name from sqlite_master)",

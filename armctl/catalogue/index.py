@@ -49,6 +49,11 @@ def _connect(path: Path | None) -> sqlite3.Connection:
         return db
 
 
+def empty() -> sqlite3.Connection:
+    """An empty index in memory (to check a query before any file is touched)."""
+    return _connect(None)
+
+
 def index_path(folder: Path) -> Path | None:
     """Where the folder's index lives (None: the folder is not writable, index in memory)."""
     p = folder / INDEX_NAME

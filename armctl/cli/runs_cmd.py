@@ -39,6 +39,11 @@ def list_runs(folder: Path, where: str | None, sort: str | None) -> dict[str, An
 
     if not folder.is_dir():
         raise InputError("not a folder", file=str(folder))
+    probe = index.empty()  # a bad --where or --sort is refused before the index is written
+    try:
+        query.select(probe, None, where, sort)
+    finally:
+        probe.close()
     started = time.perf_counter()
     logs = sorted(p for p in folder.glob("*.mcap") if p.is_file())
     db, where_index, read = index.refresh(folder, logs)
