@@ -23,7 +23,7 @@ import numpy as np
 
 from armctl.log import shapes
 
-LIMIT = 1e300  # shapes.vector refuses magnitudes from here on (and infinities)
+LIMIT = shapes.LIMIT  # what shapes.vector refuses, checked a column at a time
 _FINITE_TYPES = {float, int}
 _NUMBER_TYPES = {float, int, type(None)}
 _EMPTY: dict[str, Any] = {}

@@ -15,6 +15,7 @@ import math
 from typing import Any
 
 MAX_INT = 2**62  # samples and nanosecond times fit numpy int64 with room to subtract
+LIMIT = 1e300  # a number's magnitude from here on (and infinity) is refused
 
 
 class BadShape(ValueError):
@@ -35,7 +36,7 @@ def vector(v: Any, width: int, name: str) -> list[float]:
     for x in v:
         if x is None:
             out.append(math.nan)
-        elif isinstance(x, (int, float)) and not isinstance(x, bool) and abs(x) < 1e300:
+        elif isinstance(x, (int, float)) and not isinstance(x, bool) and abs(x) < LIMIT:
             out.append(float(x))
         else:
             raise BadShape(f"{name} holds a value that is not a number")
