@@ -31,6 +31,8 @@ TOPIC_CAPTURE = "/protocol/capture"
 TOPIC_STATE = "/prediction/state"
 TOPIC_MARKERS = "/markers/measured"
 SOURCE_MEASURED = SOURCE["measured"]  # ArmState.source of a prediction from measured kPa
+_SERIES = ("sample", "t_mono_ns", "kpa")  # the columns read of /pressure/measured
+_STATE_FIELDS = ("sample", "t_mono_ns", "source", "ok", "tip_mm")  # of /prediction/state
 
 
 @dataclass
@@ -135,9 +137,10 @@ class _Reading:
         self.log = log
         self.bad = 0
 
-    def table(self, topic: str) -> tuple[np.ndarray, np.ndarray]:
-        """The topic's table and the mask of its rows in range (:func:`_in_range`)."""
-        tb = self.log.table(topic)
+    def table(self, topic: str, fields: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """The topic's table (``fields`` alone) and the mask of its rows in range
+        (:func:`_in_range`)."""
+        tb = self.log.table(topic, fields)
         ok = _in_range(tb)
         self.bad += int(len(ok) - np.count_nonzero(ok))
         return tb, ok
@@ -177,7 +180,7 @@ def _load_run(
     run = meta.get("run", {})
     undecoded = log.undecoded
     rd = _Reading(log)
-    cmd, ok = rd.table(TOPIC_COMMAND)
+    cmd, ok = rd.table(TOPIC_COMMAND, ("sample", "t_mono_ns", "step_index", "kpa"))
     si = cmd["step_index"].astype(np.int64)
     final = bool((si[ok] < 0).any())
     keep = ok & (si >= 0)
@@ -185,7 +188,7 @@ def _load_run(
     command, step_arr = _series(_columns(cmd, "kpa", keep), n_ch, si[keep])
     measured = _series(_columns(cmd, "kpa", np.zeros(len(cmd), bool)), n_ch)[0]
     if want_measured and TOPIC_MEASURED in topics:
-        meas, ok = rd.table(TOPIC_MEASURED)
+        meas, ok = rd.table(TOPIC_MEASURED, _SERIES)
         if _width(meas, "kpa") == n_ch:
             measured = _series(_columns(meas, "kpa", None if ok.all() else ok), n_ch)[0]
         else:
@@ -238,7 +241,7 @@ def _load_run(
 def _states(rd: _Reading, want_ends: bool) -> tuple[Series, dict[str, Series]]:
     """The measured tips (NaN where there is no prediction) and, with ``want_ends``, each
     segment's predicted end ("s<k>_end")."""
-    tb, rows = rd.table(TOPIC_STATE)
+    tb, rows = rd.table(TOPIC_STATE, _STATE_FIELDS + (("end_mm",) if want_ends else ()))
     rows &= tb["source"] == SOURCE_MEASURED
     cols = _columns(tb, "tip_mm", rows)
     ok = tb["ok"][rows].astype(bool)
@@ -260,7 +263,7 @@ def _markers(rd: _Reading) -> dict[str, Series]:
     """Marker name -> positions (NaN where not seen), the names those of the topic's layout
     (:func:`armctl.log.topics.markers_layout`)."""
     lay = markers_layout(rd.log)
-    tb, rows = rd.table(TOPIC_MARKERS)
+    tb, rows = rd.table(TOPIC_MARKERS, ("sample", "t_mono_ns", "position_mm"))
     s, t, pos, lt = _columns(tb, "position_mm", None if rows.all() else rows)
     pos = pos.reshape(len(s), _width(tb, "position_mm") // 3, 3)
     names = marker_names(lay) if lay is not None and len(s) else []

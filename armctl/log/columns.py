@@ -47,7 +47,7 @@ def record_dtype(layout: Layout) -> np.dtype:
 
 
 _RECORD_DTYPES: dict[Layout, np.dtype] = {}
-_TABLE_DTYPES: dict[Layout, np.dtype] = {}
+_TABLE_DTYPES: dict[tuple[Layout, tuple[str, ...] | None], np.dtype] = {}
 TABLE_PREFIX = 8  # a table row: log_time_ns, then the message's bytes (header included)
 
 
@@ -64,27 +64,39 @@ def _record_dtype(layout: Layout) -> np.dtype:
     )
 
 
-def table_dtype(layout: Layout) -> np.dtype:
+def table_dtype(layout: Layout, fields: tuple[str, ...] | None = None) -> np.dtype:
     """What :meth:`Log.table` returns: ``log_time_ns`` (int64), then the layout's fields,
     each where it is in the message moved :data:`TABLE_PREFIX` bytes on (the CDR header, the
     constant strings and the alignment gaps are padding that no field names). A chunk's
-    records therefore become table rows in one byte copy; built once per layout."""
-    got = _TABLE_DTYPES.get(layout)
+    records therefore become table rows in one byte copy; built once per layout.
+    ``fields`` (names of the layout's fields, in any order): a table of those fields alone,
+    packed (``log_time_ns`` first, then the fields in the layout's order), each column copied
+    on its own (what a reader that needs a few fields of a wide message asks for)."""
+    key = (layout, None if fields is None else tuple(fields))
+    got = _TABLE_DTYPES.get(key)
     if got is None:
         own: Any = layout.dtype().fields
-        names, formats, offsets = ["log_time_ns"], ["<i8"], [0]
-        for f in layout.fields:
-            names.append(f.name)
-            formats.append(own[f.name][0])
-            offsets.append(TABLE_PREFIX + own[f.name][1])
-        got = _TABLE_DTYPES[layout] = np.dtype(
-            {
-                "names": names,
-                "formats": formats,
-                "offsets": offsets,
-                "itemsize": TABLE_PREFIX + layout.length,
-            }
-        )
+        if fields is None:
+            names, formats, offsets = ["log_time_ns"], ["<i8"], [0]
+            for f in layout.fields:
+                names.append(f.name)
+                formats.append(own[f.name][0])
+                offsets.append(TABLE_PREFIX + own[f.name][1])
+            got = np.dtype(
+                {
+                    "names": names,
+                    "formats": formats,
+                    "offsets": offsets,
+                    "itemsize": TABLE_PREFIX + layout.length,
+                }
+            )
+        else:
+            unknown = set(fields) - {f.name for f in layout.fields}
+            if unknown:
+                raise KeyError(f"{layout.name} has no field {sorted(unknown)[0]!r}")
+            kept = [f.name for f in layout.fields if f.name in fields]
+            got = np.dtype([("log_time_ns", "<i8"), *((n, own[n][0]) for n in kept)])
+        _TABLE_DTYPES[key] = got
     return got
 
 
@@ -128,24 +140,64 @@ def gather(
     return (recs if ok.all() else recs[ok]), bad
 
 
-def to_table(layout: Layout, parts: Iterable[np.ndarray]) -> np.ndarray:
-    """Records of several chunks as one table in log-time order (ties keep file order)."""
+class _Filler:
+    """A table filled chunk by chunk: each chunk's records copied into their rows while the
+    chunk is still in the cache (no chunk is kept), the whole row's message bytes in one copy
+    for a full table, else each asked-for column on its own."""
+
+    def __init__(self, layout: Layout, fields: tuple[str, ...] | None, n: int) -> None:
+        self.dtype = table_dtype(layout, fields)
+        self.full = fields is None
+        self.out = np.empty(n, dtype=self.dtype)  # every byte of a row is written
+        self.names = [f for f in self.dtype.names or () if f != "log_time_ns"]
+        self.pos = 0
+
+    def add(self, recs: np.ndarray) -> None:
+        n = len(recs)
+        if not n:
+            return
+        a, b = self.pos, self.pos + n
+        if b > len(self.out):  # more than the message indexes promised (a stream read)
+            grown = np.zeros(max(b, 2 * len(self.out)), dtype=self.dtype)
+            grown[:a] = self.out[:a]
+            self.out = grown
+        out = self.out[a:b]
+        if self.full:  # the message bytes of each record as they are (one pass)
+            _rows_bytes(out)[:, TABLE_PREFIX:] = _rows_bytes(recs)[:, RECORD_PREFIX:]
+        else:
+            for name in self.names:
+                out[name] = recs[name]
+        out["log_time_ns"] = recs["log_time_ns"]
+        self.pos = b
+
+    def table(self) -> np.ndarray:
+        """The rows filled, in log-time order (ties keep file order)."""
+        out = self.out[: self.pos]
+        if len(out) > 1:
+            t = out["log_time_ns"]
+            if np.any(t[1:] < t[:-1]):
+                out = out[np.argsort(t, kind="stable")]
+        return out
+
+
+def to_table(
+    layout: Layout, parts: Iterable[np.ndarray], fields: tuple[str, ...] | None = None
+) -> np.ndarray:
+    """Records of several chunks as one table in log-time order (ties keep file order);
+    ``fields``: those columns alone (:func:`table_dtype`)."""
     parts = [p for p in parts if len(p)]
-    out = np.zeros(sum(len(p) for p in parts), dtype=table_dtype(layout))
-    rows = _rows_bytes(out)
-    pos = 0
+    fill = _Filler(layout, fields, sum(len(p) for p in parts))
     for p in parts:
-        n = len(p)
-        # the message bytes of each record as they are (one pass), then its log time
-        rows[pos : pos + n, TABLE_PREFIX:] = _rows_bytes(p)[:, RECORD_PREFIX:]
-        out["log_time_ns"][pos : pos + n] = p["log_time_ns"]
-        pos += n
-    if len(out) > 1 and np.any(np.diff(out["log_time_ns"]) < 0):
-        out = out[np.argsort(out["log_time_ns"], kind="stable")]
-    return out
+        fill.add(p)
+    return fill.table()
 
 
-def from_messages(layout: Layout, items: Iterable[tuple[int, bytes]], warn: Callable) -> Any:
+def from_messages(
+    layout: Layout,
+    items: Iterable[tuple[int, bytes]],
+    warn: Callable,
+    fields: tuple[str, ...] | None = None,
+) -> Any:
     """A table from ``(log_time_ns, message bytes)`` pairs (the stream reader's way, for a
     file without an index); messages of the wrong length are left out and counted."""
     times: list[int] = []
@@ -159,34 +211,52 @@ def from_messages(layout: Layout, items: Iterable[tuple[int, bytes]], warn: Call
         else:
             bad += 1
     arr = layout.unpack(b"".join(datas)) if datas else np.zeros(0, dtype=layout.dtype())
-    out = np.zeros(len(arr), dtype=table_dtype(layout))
+    full = np.zeros(len(arr), dtype=table_dtype(layout))
     if len(arr):
-        _rows_bytes(out)[:, TABLE_PREFIX:] = _rows_bytes(arr)
-    out["log_time_ns"] = np.asarray(times, dtype=np.int64)
+        _rows_bytes(full)[:, TABLE_PREFIX:] = _rows_bytes(arr)
+    full["log_time_ns"] = np.asarray(times, dtype=np.int64)
     if bad:
         warn(f"{layout.name}: {bad} message(s) of the wrong shape (length) left out")
+    if fields is None:
+        return full
+    out = np.empty(len(full), dtype=table_dtype(layout, fields))
+    for name in out.dtype.names or ():
+        out[name] = full[name]
     return out
 
 
 def indexed_table(
-    path: Path, summary: Any, topic: str, layout: Layout, warn: Callable[[str], None]
+    path: Path,
+    summary: Any,
+    topic: str,
+    layout: Layout,
+    warn: Callable[[str], None],
+    fields: tuple[str, ...] | None = None,
 ) -> np.ndarray:
     """Every message of the binary ``topic`` of a finished log as one table (see the module
-    docstring); a damaged chunk is skipped and reported through ``warn``."""
+    docstring); a damaged chunk is skipped and reported through ``warn``. ``fields``: those
+    columns alone (:func:`table_dtype`; the chunks are read all the same)."""
+    table_dtype(layout, fields)  # a field the layout lacks: KeyError, nothing read
     cid = next(c for c, ch in summary.channels.items() if ch.topic == topic)
     chunks = [ci for ci in summary.chunk_indexes if cid in ci.message_index_offsets]
     chunks.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
     decompress = decompressor()
     size = path.stat().st_size
     rd = record_dtype(layout)
-    parts = []
     bad = 0
     with open(path, "rb") as fh, mapped(fh) as f:
+        plan = []  # the message indexes first (small): the table's size, allocated once
         for ci in chunks:
             try:
                 pairs = message_index(f, ci.message_index_offsets[cid], size, cid)
-                if not len(pairs):
-                    continue
+            except Exception as e:  # noqa: BLE001 - a damaged chunk: skip it, say so
+                warn(f"chunk at offset {ci.chunk_start_offset} skipped: {err(e)}")
+                continue
+            if len(pairs):
+                plan.append((ci, pairs))
+        fill = _Filler(layout, fields, sum(len(p) for _, p in plan))
+        for ci, pairs in plan:
+            try:
                 record = read_record(f, ci.chunk_start_offset, ci.chunk_length, size, Opcode.CHUNK)
                 raw = chunk_body(record, decompress)
             except Exception as e:  # noqa: BLE001 - a damaged chunk: skip it, say so
@@ -194,10 +264,11 @@ def indexed_table(
                 continue
             recs, b = gather(raw, pairs[:, 1].astype(np.int64), cid, layout, rd)
             bad += b
-            parts.append(recs)
+            fill.add(recs)
+            del recs, raw  # the chunk's bytes go before the next is read
     if bad:
         warn(
             f"{topic}: {bad} message(s) of the wrong shape left out (not {layout.length}-byte "
             f"{layout.name} records)"
         )
-    return to_table(layout, parts)
+    return fill.table()

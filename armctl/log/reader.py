@@ -5,7 +5,9 @@
     log.topics()                         # {topic: TopicInfo(schema_name, count, first_ns, ...)}
     log.metadata()                       # {"run": {...}, "run_status": {...}}
     log.attachments()                    # [Attachment(name, media_type, data, ...)]
+    log.chunk_index()                    # [ChunkIndex(chunk_start_offset, ...)], file order
     log.table("/pressure/measured")      # numpy structured array: log_time_ns, sample, kpa...
+    log.table("/prediction/state", ["sample", "tip_mm"])   # those columns alone
     for topic, t_ns, obj in log.iter_messages(["/protocol/step"]):
         ...
 
@@ -189,6 +191,18 @@ class Log:
                 ch.topic, name, enc, ch.message_encoding, cid, meta, n, first, last
             )
         return out
+
+    def chunk_index(self) -> list[Any]:
+        """The chunk index of a log read through its index, in file order: the summary's
+        ``mcap.records.ChunkIndex`` records (``chunk_start_offset``, ``chunk_length``,
+        ``message_index_offsets`` {channel id: offset}, ``message_index_length``,
+        ``message_start_time``/``message_end_time``, ``compression``, sizes), a channel id
+        being :attr:`TopicInfo.channel_id`. [] when the log is read front to back (truncated,
+        or its index damaged: see :attr:`indexed`). The records are the reader's own: do not
+        modify them."""
+        if not self._indexed:
+            return []
+        return sorted(self._summary.chunk_indexes, key=lambda c: c.chunk_start_offset)
 
     @property
     def message_count(self) -> int:
@@ -375,27 +389,32 @@ class Log:
         """The fixed-size layout of a binary topic (None for JSON topics)."""
         return self._binary_layouts().get(topic)
 
-    def table(self, topic: str) -> np.ndarray:
+    def table(self, topic: str, fields: Iterable[str] | None = None) -> np.ndarray:
         """Every message of a per-sample topic as one numpy structured array in log-time
         order: ``log_time_ns`` (int64), then the message's fields (fixed arrays as (n, k)
         columns; e.g. ``t["kpa"]``, ``t["sample"]``). Binary topics are read without parsing
         (:mod:`armctl.log.columns`); the per-sample topics of format-1 logs (JSON) are decoded
-        by orjson into the same columns (:mod:`armctl.log.topics`). As pandas (where
-        installed): ``pandas.DataFrame({k: list(t[k]) if t[k].ndim > 1 else t[k] for k in
+        by orjson into the same columns (:mod:`armctl.log.topics`). ``fields``: only those
+        columns (and ``log_time_ns``), for a reader that needs a few fields of a wide message
+        (a KeyError names a field the topic does not have). As pandas (where installed):
+        ``pandas.DataFrame({k: list(t[k]) if t[k].ndim > 1 else t[k] for k in
         t.dtype.names})``. A topic that is neither is an InputError; damaged chunks are
         skipped with a warning."""
         from armctl.log import columns  # lazy: numpy with the columns, only for tables
 
+        want = None if fields is None else tuple(f for f in fields if f != "log_time_ns")
         lay = self.layout(topic)
         if lay is None:
-            return self._format1_table(topic)
+            got = self._format1_table(topic)
+            return got if want is None else _only(got, want)
+        columns.table_dtype(lay, want)  # a field the topic lacks: KeyError, nothing read
         if self._indexed:
             try:
-                return columns.indexed_table(self.path, self._summary, topic, lay, self.warn)
+                return columns.indexed_table(self.path, self._summary, topic, lay, self.warn, want)
             except Exception as e:  # noqa: BLE001 - a damaged index: read front to back
                 self._degrade("chunk index", e)
         items = ((m.log_time_ns, m.data) for m in self.iter_raw([topic]))
-        return columns.from_messages(lay, items, self.warn)
+        return columns.from_messages(lay, items, self.warn, want)
 
     def _format1_table(self, topic: str) -> np.ndarray:
         # lazy: numpy with the layouts, only for format-1 tables
@@ -416,6 +435,14 @@ class Log:
     def __repr__(self) -> str:
         state = "truncated" if self.truncated else "complete"
         return f"<Log {self.path} {state}>"
+
+
+def _only(table: np.ndarray, fields: tuple[str, ...]) -> np.ndarray:
+    """The ``log_time_ns`` column and ``fields`` of a table (KeyError for one it lacks)."""
+    missing = [f for f in fields if f not in (table.dtype.names or ())]
+    if missing:
+        raise KeyError(f"the table has no field {missing[0]!r}")
+    return table[["log_time_ns", *fields]]
 
 
 def open_log(path: str | Path) -> Log:

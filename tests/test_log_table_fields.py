@@ -1,0 +1,123 @@
+"""Log.table(topic, fields): a few columns of a wide per-sample topic, the same values as the
+whole table's, read the same ways (index, stream, damaged chunks, format 1); and
+Log.chunk_index(), the public chunk index of an indexed log."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from armctl.log import cdr, topics
+from armctl.log.reader import open_log
+from armctl.log.records import Opcode
+from armctl.log.writer import LogWriter
+
+FIXTURE = Path(__file__).parent / "fixtures" / "small_sweep.mcap"
+
+
+def _write(path: Path, n: int, *, chunk: int = 2048) -> np.ndarray:
+    """Both pressure topics in CDR, 6 channels; returns the kPa written (n, 6)."""
+    rng = np.random.default_rng(2)
+    kpa = rng.uniform(0, 80, (n, 6))
+    kpa[::5, 2] = math.nan
+    kpa[4] = [-0.0, math.inf, -math.inf, 5e-324, 0.0, 1.5]
+    w = LogWriter(path, chunk_size=chunk)
+    lc, lm = topics.pressure_command(6), topics.pressure_measured(6)
+    w.register_layout("/pressure/command", lc)
+    w.register_layout("/pressure/measured", lm)
+    for i in range(n):
+        t = 1_000 + i * 10_000_000
+        w.write_encoded("/pressure/command", lc.packer.pack(cdr.HEADER, i, t, i // 9, *kpa[i]), t)
+        data = lm.packer.pack(cdr.HEADER, i, t + 1, -i, *kpa[i], *[i % 3] * 6, i % 7, i % 2 == 0)
+        w.write_encoded("/pressure/measured", data, t)
+    w.close({"exit_code": "0", "reason": "done"})
+    return kpa
+
+
+def _bits(a: np.ndarray) -> np.ndarray:
+    """Doubles as their bytes (NaN, -0.0 and inf compared exactly)."""
+    return np.ascontiguousarray(a, "<f8").view("<u8")
+
+
+def _check_subset(log_path: Path, topic: str, fields: list[str]) -> np.ndarray:
+    full = open_log(log_path).table(topic)
+    part = open_log(log_path).table(topic, fields)
+    assert part.dtype.names == ("log_time_ns", *[f for f in full.dtype.names if f in fields])
+    assert len(part) == len(full) > 0
+    assert np.array_equal(part["log_time_ns"], full["log_time_ns"])
+    for f in fields:
+        if full[f].dtype.kind == "f":
+            assert np.array_equal(_bits(part[f]), _bits(full[f])), f
+        else:
+            assert np.array_equal(part[f], full[f]), f
+    return part
+
+
+def test_a_few_columns_hold_the_whole_tables_values(tmp_path: Path) -> None:
+    p = tmp_path / "f2.mcap"
+    kpa = _write(p, 1500)
+    # asked in another order: the table keeps the layout's order
+    part = _check_subset(p, "/pressure/measured", ["kpa", "sample", "retries"])
+    assert np.array_equal(_bits(part["kpa"]), _bits(kpa)) and part.itemsize == 8 + 8 + 48 + 2
+    assert np.array_equal(part["retries"], np.arange(1500) % 7)
+    _check_subset(p, "/pressure/command", ["step_index"])
+    with pytest.raises(KeyError, match="nope"):
+        open_log(p).table("/pressure/measured", ["sample", "nope"])
+
+
+def test_a_few_columns_of_a_truncated_and_of_a_damaged_log(tmp_path: Path) -> None:
+    p = tmp_path / "f2.mcap"
+    kpa = _write(p, 3000)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
+    log = open_log(cut)
+    assert log.truncated and not log.indexed and log.chunk_index() == []
+    part = log.table("/pressure/command", ["sample", "kpa"])
+    assert 0 < len(part) < 3000
+    assert np.array_equal(_bits(part["kpa"]), _bits(kpa[part["sample"].astype(int)]))
+    _check_subset(cut, "/pressure/command", ["kpa", "t_mono_ns"])
+    # one chunk of /pressure/measured garbled: skipped, the rest read, said so
+    log = open_log(p)
+    cid = log.topics()["/pressure/measured"].channel_id
+    ci = [c for c in log.chunk_index() if cid in c.message_index_offsets][2]
+    raw = bytearray(p.read_bytes())
+    mid = ci.chunk_start_offset + ci.chunk_length // 2
+    raw[mid : mid + 16] = b"\xaa" * 16
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(raw))
+    log = open_log(bad)
+    part = log.table("/pressure/measured", ["sample", "kpa"])
+    assert 0 < len(part) < 3000 and log.warnings
+    assert np.array_equal(_bits(part["kpa"]), _bits(kpa[part["sample"].astype(int)]))
+
+
+def test_a_few_columns_of_a_format_1_log() -> None:
+    log = open_log(FIXTURE)
+    assert log.format == 1
+    _check_subset(FIXTURE, "/pressure/measured", ["sample", "kpa"])
+    with pytest.raises(KeyError):
+        log.table("/pressure/command", ["sample", "nope"])
+
+
+def test_the_chunk_index_is_the_files_chunks_in_file_order(tmp_path: Path) -> None:
+    p = tmp_path / "f2.mcap"
+    _write(p, 2000)
+    log = open_log(p)
+    chunks = log.chunk_index()
+    ids = {t.channel_id for t in log.topics().values()}
+    offsets = [c.chunk_start_offset for c in chunks]
+    assert len(chunks) > 4 and offsets == sorted(offsets)
+    raw = p.read_bytes()
+    seen: set[int] = set()
+    for c in chunks:
+        assert raw[c.chunk_start_offset] == Opcode.CHUNK
+        for off in c.message_index_offsets.values():
+            assert raw[off] == Opcode.MESSAGE_INDEX
+        seen |= set(c.message_index_offsets)
+    assert seen == ids  # both topics' messages are in the chunks indexed
+    # the records are the reader's: a caller's copy of the list leaves the next call's intact
+    chunks.clear()
+    assert len(log.chunk_index()) == len(offsets)
