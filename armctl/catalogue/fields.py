@@ -15,7 +15,6 @@ from typing import Any
 
 from armctl.errors import InputError
 from armctl.log.meta_values import int_or_none, utc_text
-from armctl.log.reader import open_log
 
 #: (field, SQLite type, meaning): the columns ``--where`` and ``--sort`` may name
 FIELDS: tuple[tuple[str, str, str], ...] = (
@@ -57,6 +56,9 @@ OWN_RECORDS = (
 
 def read_row(path: Path) -> dict[str, Any]:
     """One log's row (every field of :data:`FIELDS`); never raises for a bad file."""
+    # lazy: the log reader (~0.05 s), only when a log is new or changed (not on a fresh index)
+    from armctl.log.reader import open_log
+
     st = path.stat()
     row: dict[str, Any] = dict.fromkeys(NAMES)
     row.update(name=path.stem, path=str(path), size_bytes=st.st_size, mtime_ns=st.st_mtime_ns)

@@ -1,7 +1,8 @@
 """``armctl export LOG.mcap|DIR -o OUT``: a run log's topics as Parquet, .mat or CSV tables.
 
 Thin layer over :mod:`armctl.export.job`; pyarrow and scipy are imported only when a table is
-written, so ``armctl --help`` does not load them.
+written, so ``armctl --help`` does not load them. A plain command line is read without typer
+(:func:`fast_args`, :mod:`armctl.cli.fast_args`): an export's start-up is numpy and pyarrow.
 """
 
 from __future__ import annotations
@@ -9,10 +10,19 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import typer
-
+from armctl.cli import fast_args as fa
 from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, styled
 from armctl.cli.progress import CountBar, quiet_option, showing
+
+_OPTIONS = {
+    "-o": ("out", Path, None),
+    "--out": ("out", Path, None),
+    "--format": ("fmt", str, "parquet"),
+    "--topics": ("topics", str, None),
+    "--start": ("start", float, None),
+    "--end": ("end", float, None),
+}
+_FLAGS = {"-q": "quiet", "--quiet": "quiet", "--force": "force", "--json": "as_json"}
 
 EXPORT_HELP = """Export a run log (or every .mcap log in a folder) as tables: one per topic,
 named after it (/pressure/measured -> pressure_measured), each with log_time_ns (int64) and
@@ -83,7 +93,48 @@ def _human(res: dict[str, Any], con: Any) -> None:
     )
 
 
-def register(app: typer.Typer) -> None:
+def export_main(
+    source: Path,
+    out: Path,
+    fmt: str,
+    topics: str | None,
+    start: float | None,
+    end: float | None,
+    quiet: bool,
+    force: bool,
+    as_json: bool,
+) -> None:
+    """The command, however its line was read (typer or :func:`fast_args`)."""
+    # lazy: start-up: loaded only when this command runs
+    from armctl.export.job import find_logs
+
+    logs, folder = find_logs(source)
+    res = export_logs(
+        logs,
+        out,
+        fmt,
+        force=force,
+        topics=_split_topics(topics),
+        start=start,
+        end=end,
+        quiet=quiet,
+        folder=folder,
+    )
+    emit(res, as_json, lambda con: _human(res, con))
+
+
+def fast_args(args: list[str]) -> dict[str, Any] | None:
+    """A plain ``armctl export`` line's arguments, or None to let typer read it."""
+    return fa.parse(args, "export", _OPTIONS, _FLAGS, [("source", None)], ("source", "out"))
+
+
+def fast_main(opts: dict[str, Any]) -> None:
+    export_main(**opts)
+
+
+def register(app: Any) -> None:
+    import typer  # lazy: typer only to build the CLI (a plain export line never loads it)
+
     @app.command("export", help=EXPORT_HELP, short_help="Export a log's topics as tables.")
     def export_cmd(
         source: Path = typer.Argument(..., help="A run log (.mcap) or a folder of logs."),
@@ -98,19 +149,4 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
-        # lazy: start-up: loaded only when this command runs
-        from armctl.export.job import find_logs
-
-        logs, folder = find_logs(source)
-        res = export_logs(
-            logs,
-            out,
-            fmt,
-            force=force,
-            topics=_split_topics(topics),
-            start=start,
-            end=end,
-            quiet=quiet,
-            folder=folder,
-        )
-        emit(res, as_json, lambda con: _human(res, con))
+        export_main(source, out, fmt, topics, start, end, quiet, force, as_json)

@@ -37,6 +37,12 @@ COMMANDS: dict[str, tuple[str, ...]] = {
     "armctl.cli.runs_cmd": ("runs",),
 }
 COMMAND_OF = {word: module for module, words in COMMANDS.items() for word in words}
+# commands whose module reads a plain command line without typer (fast_args, fast_main)
+FAST_PATHS = {
+    "predict": "armctl.cli.predict_cmd",
+    "export": "armctl.cli.export_cmd",
+    "runs": "armctl.cli.runs_cmd",
+}
 
 if TYPE_CHECKING:
     import typer  # lazy: typer (~0.1 s); a plain armctl predict never loads it
@@ -104,13 +110,13 @@ def main(argv: list[str] | None = None) -> None:
     as_json = "--json" in args
     if hasattr(signal, "SIGXFSZ"):  # a file-size limit is a write error (EFBIG), not death
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
-    # lazy: the fast predict path, ahead of typer
-    from armctl.cli.predict_cmd import fast_args, fast_main
-
-    fast = fast_args(args)
-    if fast is not None:  # a one-shot prediction: typer is not even imported
+    # the fast paths, ahead of typer: a plain predict, export or runs line never imports it
+    word = args[0] if args else ""
+    fast_cmd = importlib.import_module(FAST_PATHS[word]) if word in FAST_PATHS else None
+    fast = None if fast_cmd is None else fast_cmd.fast_args(args)
+    if fast is not None:  # typer is not even imported
         try:
-            fast_main(fast)
+            fast_cmd.fast_main(fast)
             code = 0
         except KeyboardInterrupt:
             code = _error_line("interrupted", as_json, EXIT_SIGINT)

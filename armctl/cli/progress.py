@@ -11,12 +11,12 @@ from __future__ import annotations
 import sys
 from typing import Any
 
-import typer
-
 QUIET_HELP = "No progress display (shown only when stderr is a terminal)."
 
 
 def quiet_option() -> Any:
+    import typer  # lazy: typer only to build the CLI (export and runs read plain lines without)
+
     return typer.Option(False, "--quiet", "-q", help=QUIET_HELP)
 
 

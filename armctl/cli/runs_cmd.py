@@ -1,7 +1,8 @@
 """``armctl runs [DIR]``: a folder of run logs as a table, filtered with SQL, exported.
 
 Thin layer over :mod:`armctl.catalogue`; the index beside the logs makes a second listing
-cheap. ``--export OUT --format F`` exports the logs listed (:mod:`armctl.export`).
+cheap. ``--export OUT --format F`` exports the logs listed (:mod:`armctl.export`). A plain
+command line is read without typer (:mod:`armctl.cli.fast_args`).
 """
 
 from __future__ import annotations
@@ -9,10 +10,17 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-import typer
-
+from armctl.cli import fast_args as fa
 from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, styled
 from armctl.cli.progress import quiet_option
+
+_OPTIONS = {
+    "--where": ("where", str, None),
+    "--sort": ("sort", str, None),
+    "--export": ("export", Path, None),
+    "--format": ("fmt", str, "parquet"),
+}
+_FLAGS = {"-q": "quiet", "--quiet": "quiet", "--force": "force", "--json": "as_json"}
 
 RUNS_HELP = """List the run logs (*.mcap) of a folder: name, start, duration, protocol, arm,
 rig, backend, exit code, samples, topics, lab metadata and the log's state (complete,
@@ -79,7 +87,49 @@ def _human(res: dict[str, Any], con: Any) -> None:
     con.print(f"{res['count']} run(s) in {res['folder']}")
 
 
-def register(app: typer.Typer) -> None:
+def runs_main(
+    folder: Path,
+    where: str | None,
+    sort: str | None,
+    export: Path | None,
+    fmt: str,
+    quiet: bool,
+    force: bool,
+    as_json: bool,
+) -> None:
+    """The command, however its line was read (typer or :func:`fast_args`)."""
+    res = list_runs(folder, where, sort)
+    if export is not None:
+        # lazy: start-up: loaded only when this command runs
+        from armctl.cli.export_cmd import export_logs
+        from armctl.errors import InputError
+
+        paths = [Path(r["path"]) for r in res["runs"] if r["state"] != "unreadable"]
+        if not paths:
+            raise InputError("no readable log is listed: nothing to export", field="--export")
+        res["export"] = export_logs(paths, export, fmt, force=force, quiet=quiet, folder=True)
+    emit(res, as_json, lambda con: _human(res, con))
+    if export is not None and not as_json:
+        ex = res["export"]
+        con_line = f"exported {len(ex['runs'])} run(s), {ex['rows']} rows -> {ex['out']}"
+        # lazy: start-up: loaded only when this command runs
+        from armctl.cli.common import console
+
+        console().print(con_line)
+
+
+def fast_args(args: list[str]) -> dict[str, Any] | None:
+    """A plain ``armctl runs`` line's arguments, or None to let typer read it."""
+    return fa.parse(args, "runs", _OPTIONS, _FLAGS, [("folder", Path("runs"))])
+
+
+def fast_main(opts: dict[str, Any]) -> None:
+    runs_main(**opts)
+
+
+def register(app: Any) -> None:
+    import typer  # lazy: typer only to build the CLI (a plain runs line never loads it)
+
     @app.command("runs", help=RUNS_HELP, short_help="List a folder of run logs; filter; export.")
     def runs_cmd(
         folder: Path = typer.Argument(Path("runs"), help="Folder of logs."),
@@ -91,21 +141,4 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
-        res = list_runs(folder, where, sort)
-        if export is not None:
-            # lazy: start-up: loaded only when this command runs
-            from armctl.cli.export_cmd import export_logs
-            from armctl.errors import InputError
-
-            paths = [Path(r["path"]) for r in res["runs"] if r["state"] != "unreadable"]
-            if not paths:
-                raise InputError("no readable log is listed: nothing to export", field="--export")
-            res["export"] = export_logs(paths, export, fmt, force=force, quiet=quiet, folder=True)
-        emit(res, as_json, lambda con: _human(res, con))
-        if export is not None and not as_json:
-            ex = res["export"]
-            con_line = f"exported {len(ex['runs'])} run(s), {ex['rows']} rows -> {ex['out']}"
-            # lazy: start-up: loaded only when this command runs
-            from armctl.cli.common import console
-
-            console().print(con_line)
+        runs_main(folder, where, sort, export, fmt, quiet, force, as_json)

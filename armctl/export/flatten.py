@@ -61,7 +61,8 @@ def from_structured(
     """Every field of ``arr`` as 1-D columns (see the module doc); names are identifiers.
     ``names``: the items of the layout's ``names`` string (markers), which name the elements
     of a field with one or three (x, y, z) values per item; ``constants``: the layout's other
-    constant strings, added as text columns."""
+    constant strings, added as text columns. The columns are strided views of ``arr``, not
+    copies (pyarrow reads them as they are, a chamber's ``flat[:, j]`` too)."""
     out: Columns = {}
     taken: set[str] = set()
     n = len(arr)
@@ -69,7 +70,7 @@ def from_structured(
     for field in arr.dtype.names:
         col = arr[field]
         if col.ndim == 1:
-            out[unique(identifier(field, "f"), taken)] = np.ascontiguousarray(col)
+            out[unique(identifier(field, "f"), taken)] = col
             continue
         flat = col.reshape(n, int(np.prod(col.shape[1:])))  # (0, k) too: an empty topic
         width = flat.shape[1]
@@ -82,7 +83,7 @@ def from_structured(
             out[unique(identifier(field, "f"), taken)] = hexes
             continue
         for j, name in enumerate(_element_names(field, col.shape[1:], channels, names)):
-            out[unique(identifier(name, "f"), taken)] = np.ascontiguousarray(flat[:, j])
+            out[unique(identifier(name, "f"), taken)] = flat[:, j]
     for key, value in (constants or {}).items():
         text = np.empty(n, dtype=object)
         text[:] = value

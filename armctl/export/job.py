@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -159,32 +159,56 @@ def _table_info(plan: tb.TablePlan, cols: dict | None) -> dict[str, Any]:
     return info
 
 
+def _write_table(job: ExportJob, path: Path, cols: dict, kv: dict[str, str]) -> None:
+    """One Parquet (``kv``: its key-value metadata) or CSV table, on the writer thread."""
+    if job.fmt == "parquet":
+        from armctl.export import parquet_out  # lazy: pyarrow, only for --format parquet
+
+        parquet_out.write(path, cols, kv, force=job.force)
+    else:
+        from armctl.export import csv_out  # lazy: pyarrow, only for --format csv
+
+        csv_out.write(path, cols, force=job.force)
+
+
+def _key_values(meta: dict[str, Any], table: str) -> dict[str, str]:
+    from armctl.export import parquet_out  # lazy: pyarrow, only for --format parquet
+
+    return parquet_out.key_values(meta, table)
+
+
 def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) -> dict[str, Any]:
     t0 = tb.run_start_ns(j.log)
     infos = {p.name: _table_info(p, None) for p in j.plans}
-    with ThreadPoolExecutor(1) as pool:  # hashing (no GIL) overlaps the first table's read
-        sha = pool.submit(sha256_file, Path(j.log.path))
-        first = tb.read_tables(j.log, j.plans[:1], window) if j.plans else {}
-        meta = export_meta(j.log, infos, t0, sha.result())
     mat_tables: dict[str, dict] = {}
     rows: dict[str, int] = {}
-    for p in j.plans:
-        cols = first.pop(p.name, None)
-        if cols is None:
+    meta: dict[str, Any] = {}
+    writing: Future | None = None
+    # two threads beside this one: the source's sha256 (needed by the first file's metadata)
+    # and the writer, which writes a table while the next one is read (hashing, zstd and the
+    # Parquet/CSV writers release the GIL; at most two tables are in memory)
+    with ThreadPoolExecutor(1) as hasher, ThreadPoolExecutor(1) as writer:
+        sha = hasher.submit(sha256_file, Path(j.log.path))
+        for p in j.plans:
             cols = tb.read_tables(j.log, [p], window)[p.name]
-        rows[p.name] = len(cols["log_time_ns"])
-        infos[p.name] = _table_info(p, cols)
-        if job.fmt == "parquet":
-            from armctl.export import parquet_out  # lazy: pyarrow, only for --format parquet
-
-            parquet_out.write(j.files[p.name], cols, meta, p.name, force=job.force)
-        elif job.fmt == "csv":
-            from armctl.export import csv_out  # lazy: pyarrow, only for --format csv
-
-            csv_out.write(j.files[p.name], cols, force=job.force)
-        else:
-            mat_tables[p.name] = cols
-        tick(1, 0)
+            rows[p.name] = len(cols["log_time_ns"])
+            infos[p.name] = _table_info(p, cols)
+            if not meta:
+                meta = export_meta(j.log, infos, t0, sha.result())
+            if job.fmt == "mat":
+                mat_tables[p.name] = cols
+                tick(1, 0)
+                continue
+            if writing is not None:
+                writing.result()
+                tick(1, 0)
+            kv = _key_values(meta, p.name) if job.fmt == "parquet" else {}
+            writing = writer.submit(_write_table, job, j.files[p.name], cols, kv)
+        if writing is not None:
+            writing.result()
+            tick(1, 0)
+        if not meta:  # a log of no topic
+            meta = export_meta(j.log, infos, t0, sha.result())
     meta["tables"] = infos
     meta["warnings"] = list(j.log.warnings)
     if job.fmt == "mat":

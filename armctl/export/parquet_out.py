@@ -37,15 +37,19 @@ def _array(col: np.ndarray) -> Any:
     return pa.array(col)
 
 
-def write(
-    path: Path, cols: dict[str, np.ndarray], meta: dict[str, Any], table: str, *, force: bool
-) -> None:
-    import pyarrow as pa  # lazy: pyarrow (~0.3 s), an optional dependency (the export extra)
-    import pyarrow.parquet as pq
-
+def key_values(meta: dict[str, Any], table: str) -> dict[str, str]:
+    """The key-value metadata of one table's file (built when the table is handed to the
+    writer: later tables do not change what an earlier file says)."""
     info = meta["tables"][table]
     kv = {"armctl": orjson.dumps(meta).decode(), "table": table, "topic": info["topic"]}
     kv.update({k: str(meta[k]) for k in FLAT_KEYS if meta.get(k) is not None})
+    return kv
+
+
+def write(path: Path, cols: dict[str, np.ndarray], kv: dict[str, str], *, force: bool) -> None:
+    import pyarrow as pa  # lazy: pyarrow (~0.3 s), an optional dependency (the export extra)
+    import pyarrow.parquet as pq
+
     t = pa.table({k: _array(v) for k, v in cols.items()}).replace_schema_metadata(kv)
     with open_output(path, force=force, flag="-o") as f:
         # dictionary encoding only for text (labels repeat; measured floats do not: twice as

@@ -1,0 +1,103 @@
+"""armctl export and armctl runs read a plain command line without typer (start-up): the
+options they read, the lines they leave to typer, the same result either way, and the
+modules a plain line never imports."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pyarrow.parquet as pq
+import pytest
+from _export_helpers import tiny_log
+
+from armctl.cli.export_cmd import fast_args as export_args
+from armctl.cli.main import build_app
+from armctl.cli.runs_cmd import fast_args as runs_args
+
+
+def test_plain_lines_are_read_and_odd_ones_left_to_typer() -> None:
+    got = export_args(["export", "x.mcap", "--topics", "/a,/b", "-o", "out", "--start=1.5",
+                       "--end", "2e1", "-q", "--force", "--json", "--format", "csv"])  # fmt: skip
+    assert got == {
+        "source": Path("x.mcap"), "out": Path("out"), "fmt": "csv", "topics": "/a,/b",
+        "start": 1.5, "end": 20.0, "quiet": True, "force": True, "as_json": True,
+    }  # fmt: skip
+    assert export_args(["export", "x.mcap", "--out", "o"]) == {
+        "source": Path("x.mcap"), "out": Path("o"), "fmt": "parquet", "topics": None,
+        "start": None, "end": None, "quiet": False, "force": False, "as_json": False,
+    }  # fmt: skip
+    for odd in (
+        ["export", "x.mcap"],  # -o missing: typer says so
+        ["export", "-o", "o"],  # the log missing
+        ["export", "x.mcap", "-o", "o", "--help"],
+        ["export", "x.mcap", "-o", "o", "--bogus"],
+        ["export", "x.mcap", "-o", "o", "--force", "--force"],
+        ["export", "x.mcap", "-o", "o", "--out", "p"],  # -o and --out: one option twice
+        ["export", "x.mcap", "y.mcap", "-o", "o"],
+        ["export", "x.mcap", "-o=o"],  # click reads -o=o as the value "=o"
+        ["export", "x.mcap", "-o", "o", "--start", "abc"],
+        ["export", "x.mcap", "-o", "o", "--start", "-1"],
+        ["export", "x.mcap", "-o", "o", "--start="],
+        ["export", "x.mcap", "-o", "o", "--topics"],
+        ["export", "x.mcap", "-qo", "o"],
+        ["export", "x.mcap", "-o", "o", "--", "y"],
+        ["run", "x.yaml"],
+        [],
+    ):
+        assert export_args(odd) is None, odd
+    assert runs_args(["runs"]) == {
+        "folder": Path("runs"), "where": None, "sort": None, "export": None, "fmt": "parquet",
+        "quiet": False, "force": False, "as_json": False,
+    }  # fmt: skip
+    got = runs_args(["runs", "lab", "--where", "protocol = 'a-b'", "--export", "o", "--json"])
+    assert got is not None and got["where"] == "protocol = 'a-b'" and got["export"] == Path("o")
+    assert runs_args(["runs", "lab", "--sort", "-start_ns"]) is None  # typer reads -FIELD
+
+
+def test_fast_and_typer_lines_give_the_same_export(tmp_path, capsys) -> None:
+    from armctl.cli.export_cmd import fast_main
+
+    log = tiny_log(tmp_path / "a.mcap")
+    line = ["export", str(log), "--format", "parquet", "--start", "0.1", "--json"]
+    fast_main(export_args([*line, "-o", str(tmp_path / "fast")]))
+    fast = json.loads(capsys.readouterr().out)
+    build_app("armctl.cli.export_cmd")(
+        args=[*line, "-o", str(tmp_path / "typer")], prog_name="armctl", standalone_mode=False
+    )
+    slow = json.loads(capsys.readouterr().out)
+    for res in (fast, slow):
+        res.pop("elapsed_s")
+        res.pop("out")
+        for r in res["runs"]:
+            r["files"] = [Path(f).name for f in r["files"]]
+            for t in r["tables"]:
+                t["file"] = Path(t["file"]).name
+    assert fast == slow and fast["rows"] > 0
+    for name in ("pressure_measured", "protocol_step", "protocol_capture"):
+        a = pq.read_table(tmp_path / "fast" / f"{name}.parquet")
+        b = pq.read_table(tmp_path / "typer" / f"{name}.parquet")
+        assert a.to_pydict() == b.to_pydict(), name
+
+
+@pytest.mark.parametrize("command", ["export", "runs"])
+def test_a_plain_line_never_imports_typer(tmp_path, command) -> None:
+    d = tmp_path / "lab"
+    d.mkdir()
+    log = tiny_log(d / "a.mcap")
+    args = (
+        [command, str(log), "-o", str(tmp_path / "out"), "--json"]
+        if command == "export"
+        else [command, str(d), "--json"]
+    )
+    code = (
+        "import sys\nfrom armctl.cli.main import main\ntry:\n"
+        f"    main({args!r})\nexcept SystemExit as e:\n    code = e.code\n"
+        "print(code, sorted(m for m in ('typer', 'pydantic', 'rich', 'scipy') "
+        "if m in sys.modules), file=sys.stderr)"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert json.loads(r.stdout)["ok"], r.stderr
+    assert r.stderr.strip().splitlines()[-1] == "0 []"
