@@ -78,11 +78,15 @@ Columns = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # sample, t_mon
 
 def _columns(tb: np.ndarray, name: str, rows: np.ndarray | None = None) -> Columns:
     """(sample, t_mono_ns, values (n, k), log time) of a table's ``rows`` (a mask; None: all),
-    each column taken alone (the table's rows are never copied whole; with ``rows`` None a
-    column of the table's type is a view of it)."""
+    each column taken alone as a contiguous array (searched many times later on; a uint64
+    ``sample`` is read as int64: :func:`_in_range` keeps it below 2**62)."""
+    sel = _rows(rows, len(tb))
 
     def col(f: str, dtype: Any) -> np.ndarray:
-        return np.asarray(tb[f] if rows is None else tb[f][rows], dtype=dtype)
+        a = tb[f]
+        if a.dtype == np.uint64 and dtype is np.int64:
+            a = a.view(np.int64)
+        return np.ascontiguousarray(a[sel], dtype=dtype)
 
     v = col(name, float)
     return (
@@ -91,6 +95,17 @@ def _columns(tb: np.ndarray, name: str, rows: np.ndarray | None = None) -> Colum
         v.reshape(len(v), _width(tb, name)),
         col("log_time_ns", np.int64),
     )
+
+
+def _rows(rows: np.ndarray | None, n: int) -> slice | np.ndarray:
+    """The index of the mask ``rows`` (None: all) of ``n`` rows: a slice where the rows are
+    all or a first run of them (the final safe-state command left out), else the mask."""
+    if rows is None:
+        return slice(None)
+    k = int(np.count_nonzero(rows))
+    if k == n or (k and rows[k - 1] and not rows[k:].any()):
+        return slice(0, k)
+    return rows
 
 
 def _width(tb: np.ndarray, name: str) -> int:
@@ -102,8 +117,11 @@ def _in_range(tb: np.ndarray) -> np.ndarray:
     """Rows whose sample and time fit the analysis' int64 arithmetic (a binary record's
     ``sample`` is uint64; a format 1 message was checked when it was decoded)."""
     s = tb["sample"]
-    t = tb["t_mono_ns"].astype(np.int64)
-    return (s < shapes.MAX_INT) & (np.abs(t) < shapes.MAX_INT)
+    t = np.asarray(tb["t_mono_ns"], dtype=np.int64)
+    lim = shapes.MAX_INT
+    if not len(s) or (s.max() < lim and -lim < t.min() and t.max() < lim):  # as written
+        return np.ones(len(s), dtype=bool)
+    return (s < lim) & (np.abs(t) < lim)
 
 
 def _series(cols: Columns, width: int, extra: np.ndarray | None = None) -> tuple[Series, Any]:
@@ -262,8 +280,8 @@ def _states(rd: _Reading, want_ends: bool) -> tuple[Series, dict[str, Series]]:
 def _markers(rd: _Reading) -> dict[str, Series]:
     """Marker name -> positions (NaN where not seen), the names those of the topic's layout
     (:func:`armctl.log.topics.markers_layout`)."""
-    lay = markers_layout(rd.log)
     tb, rows = rd.table(TOPIC_MARKERS, ("sample", "t_mono_ns", "position_mm"))
+    lay = markers_layout(rd.log)  # after the table: a format-1 log's is the table's
     s, t, pos, lt = _columns(tb, "position_mm", None if rows.all() else rows)
     pos = pos.reshape(len(s), _width(tb, "position_mm") // 3, 3)
     names = marker_names(lay) if lay is not None and len(s) else []

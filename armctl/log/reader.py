@@ -65,6 +65,9 @@ class Log:
         self.warnings: list[str] = []  # what was skipped (damaged chunks, records, index)
         self.skipped = 0  # how many damaged parts were skipped
         self.undecoded = 0  # messages read_json / iter_messages could not decode
+        # topic -> the layout a format-1 table was decoded into (its columns' names), kept by
+        # armctl.log.topics when it builds the table, so that nothing decodes the topic again
+        self.format1_layouts: dict[str, cdr.Layout] = {}
         self._indexed = False
         self._summary: Any = None
         self._scan: Scan | None = None

@@ -434,7 +434,7 @@ def markers_layout(log: Any, topic: str = TOPIC_MARKERS) -> Layout | None:
     """The layout of a log's marker topic, whose :func:`marker_names` name the columns of
     ``log.table(topic)``: format 2's as stored, format 1's from its JSON messages; None
     when the log has no such topic."""
-    lay = log.layout(topic)
+    lay = log.layout(topic) or log.format1_layouts.get(topic)  # the table's, once read
     if lay is not None or topic not in log.topics():
         return lay
     with no_gc():
@@ -475,7 +475,7 @@ def _format1_markers(log: Any, topic: str):  # noqa: ANN202 - ndarray
     left out."""
     times, objs = log.read_json([topic])[topic]
     objs, ok = json_columns.dicts(objs)
-    layout = format1_markers_layout(objs)
+    layout = log.format1_layouts[topic] = format1_markers_layout(objs)
     at = {name: i for i, name in enumerate(marker_names(layout))}
     n, k = len(objs), len(at)
     sample, ok_s = json_columns.integers(json_columns.column(objs, "sample"), 0)
