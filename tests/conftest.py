@@ -10,6 +10,10 @@ import pytest
 from hypothesis import HealthCheck, settings
 
 ROOT = Path(__file__).resolve().parents[1]
+# Some modules import `tests._x_helpers`: importable with `.venv/bin/pytest` too, not only
+# with `python -m pytest` (which puts the working directory on sys.path).
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
 
 # Shared, noisy 2-core machines: no per-example deadlines; CI gets a fixed, derandomized profile.
 settings.register_profile(

@@ -109,8 +109,11 @@ def test_calibration_from_markers_of_a_fake_rig_run(tmp_path: Path) -> None:
     text = text.replace("repetitions: 5", "repetitions: 1")
     proto.write_text(text)
     log = tmp_path / "ident.mcap"
-    res = run_protocol(proto, log, time_scale=0.05, true_arm=true)
-    assert res.exit_code == 0
+    # time scale 0.1, not 0.05: a 1 s hold is 10 samples at 100 Hz, and the fake regulators
+    # run 10x real time, so a loop woken late on a loaded 2-core machine neither empties a
+    # capture's hold nor jumps its pressures
+    res = run_protocol(proto, log, time_scale=0.1, true_arm=true)
+    assert res.exit_code == 0, res.reason
     rep = calibrate(log, tmp_path / "fit.yaml", lengths_csv=tmp_path / "derived.csv")
     arm = load_arm(None)
     for s, seg in enumerate(arm.config.segments):

@@ -37,7 +37,9 @@ def _result(p) -> dict:
 
 
 def test_run_with_fake_cameras(tmp_path):
-    p, out = _run(tmp_path, "--cameras", "fake")
+    # 20 Hz: "a frame within one sample period of its capture" is then 50 ms, which a grab
+    # thread woken late on a loaded 2-core machine still meets (10 ms at 100 Hz did not)
+    p, out = _run(tmp_path, "--cameras", "fake", rate_hz=20)
     assert p.returncode == 0, p.stderr
     res = _result(p)
     period = int(1e9 / res["rate_hz"])

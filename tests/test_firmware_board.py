@@ -49,20 +49,26 @@ def test_info_identifies_the_firmware():
 
 @pytest.mark.slow
 def test_test_steps_every_channel_and_passes_on_the_firmware(tmp_path):
+    """The library's board test (the CLI's `board test` is run as a process below, on the
+    emulator) at 20 Hz, not the CLI's 50 Hz: a loop woken 20 ms late on a loaded 2-core
+    machine skips a sample, and a channel with a skipped sample counts as stopped."""
+    from armctl.board.bringup import board_test
+    from armctl.hal.rig import load_rig
+
     with emulator("--firmware") as emu:
-        p, res = board("test", "--port", emu.url, "--hold-s", "0.5", "--max-kpa", "40",
-                       "--out", str(tmp_path / "bringup.mcap"))
+        res = board_test(emu.url, load_rig(None), max_kpa=40.0, hold_s=0.5, period_s=0.05,
+                         out=tmp_path / "bringup.mcap", install_signals=False)  # fmt: skip
         _, after = board("info", "--port", emu.url)
-    assert p.returncode == 0, p.stderr
+    assert res["exit_code"] == 0, res["reason"]
     assert res["ok"] is True and res["tol_kpa"] == 10.0 and len(res["channels"]) == 6
     for c in res["channels"]:
         assert c["ok"] and c["problem"] == ""
         assert abs(c["reached_kpa"] - 40.0) < 4.0 and abs(c["offset_kpa"]) < 4.0
-        assert 0.2 < c["response_s"] < 0.6  # tau 0.15 s: t90 about 0.35 s
+        assert 0.2 < c["response_s"] < 0.5  # tau 0.15 s: t90 about 0.35 s (in 50 ms steps)
         assert c["others_max_kpa"] < 2.0 and abs(c["vented_kpa"]) < 5.0
     assert all(c["setpoint_kpa"] == 0.0 for c in after["channels"])  # vented at the end
-    n, status = logged(tmp_path / "bringup.mcap")  # a run: 0.5 s hold + 0.5 s vent at 50 Hz
-    assert res["untested"] == [] and n == 6 * (25 + 25) + 1 and status["exit_code"] == "0"
+    n, status = logged(tmp_path / "bringup.mcap")  # a run: 0.5 s hold + 0.5 s vent at 20 Hz
+    assert res["untested"] == [] and n == 6 * (10 + 10) + 1 and status["exit_code"] == "0"
 
 
 def test_test_fails_a_channel_whose_regulator_does_not_follow(tmp_path):

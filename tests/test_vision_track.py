@@ -328,6 +328,10 @@ def test_fake_cameras_film_the_board_and_a_run_log_calibrates(run, tmp_path) -> 
     tmp = run["tmp"]
     opts = {"width": str(W), "height": str(H), "image_format": "png"}
     opts |= {"board": str(tmp / "board.yaml"), "board_views": "4"}
+    # a loaded 2-core machine may render and encode a frame pair seconds after its trigger:
+    # wait for every triggered frame (the default 0.5 s end-of-run grace and 2 s trigger
+    # timeout lost views, "3 of 3"); the run still ends as soon as the last pair is in
+    opts |= {"stop_grace_s": "20", "trigger_timeout_s": "20"}
     res = execute_protocol(
         tmp / "s.yaml",
         out=tmp_path / "boards.mcap",
