@@ -156,10 +156,9 @@ def _chunk_copy_plan(log: Any) -> list[tuple[Any, int]] | None:
     None otherwise (older logs: copied message by message)."""
     if not log.indexed or log.truncated or log.skipped:  # damaged parts: never as stored
         return None
-    summary = log._summary  # the chunk index (an indexed log always has it)
-    names = {cid: ch.topic for cid, ch in summary.channels.items()}
+    names = {info.channel_id: tp for tp, info in log.topics().items()}
     plan = []
-    for ci in sorted(summary.chunk_indexes, key=lambda c: c.chunk_start_offset):
+    for ci in log.chunk_index():  # in file order
         cids = list(ci.message_index_offsets)
         recorded = [c for c in cids if not names.get(c, "").startswith(PREDICTION_PREFIXES)]
         if not recorded:
