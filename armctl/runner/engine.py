@@ -76,6 +76,7 @@ from armctl.runner.signals import RunInterrupted, SignalGuard
 from armctl.version import __version__
 
 SWITCH_INTERVAL_S = 0.0001  # GIL hand-over while running (the default 5 ms would wreck p99)
+AUTO_REALTIME_HZ = 500.0  # from this rate the loop takes SCHED_FIFO by itself when permitted
 
 
 def _check_compatible(schedule: Schedule, backend: PressureBackend, arm: Arm | None) -> None:
@@ -112,6 +113,7 @@ def run_schedule(
     options: dict[str, Any] | None = None,
     prediction_rate_hz: float | None = PREDICTION_RATE_HZ,
     realtime: bool = False,
+    auto_realtime_hz: float | None = AUTO_REALTIME_HZ,
 ) -> RunResult:
     """Run ``schedule`` on ``backend``, logging to ``log``; return a :class:`RunResult`.
 
@@ -120,7 +122,10 @@ def run_schedule(
     ``progress(info)`` is called from the log thread about ten times a second.
     Predictions are logged every sample up to ``prediction_rate_hz`` (None: every sample
     whatever the rate), every n-th sample above it. ``run_meta`` is merged into the log's
-    ``run`` metadata. Never raises for run-time faults:
+    ``run`` metadata. ``realtime``: SCHED_FIFO for the loop and log threads (a note when the
+    OS refuses); without it a run at ``auto_realtime_hz`` or faster on the real clock takes
+    SCHED_FIFO when the OS permits it (None: never), else runs at normal priority with a
+    note. ``result.extra["scheduling"]`` says which. Never raises for run-time faults:
     they end up in ``result.exit_code``/``reason``. Invalid input found before the first
     exchange (an incompatible schedule/backend/arm, a serial port that does not exist, an
     observer's bad configuration) raises :class:`InputError` after the safe state, with the
@@ -156,6 +161,7 @@ def run_schedule(
             options=dict(options or {}),
             prediction_rate_hz=prediction_rate_hz,
             realtime=realtime,
+            auto_realtime_hz=auto_realtime_hz,
         )
     )
     if install_signals:
@@ -188,6 +194,7 @@ class RunSpec:
     options: dict[str, Any]  # handed to observers (RunContext.options)
     prediction_rate_hz: float | None
     realtime: bool = False
+    auto_realtime_hz: float | None = AUTO_REALTIME_HZ
 
 
 class _Refused(Exception):
@@ -203,7 +210,15 @@ class _Run:
     def __init__(self, spec: RunSpec) -> None:
         self.spec = spec
         self.prediction_rate_hz = spec.prediction_rate_hz
-        self.realtime = spec.realtime
+        self.asked_realtime = spec.realtime
+        self.auto_realtime = (
+            not spec.realtime
+            and spec.auto_realtime_hz is not None
+            and isinstance(spec.clock, MonotonicClock)
+            and float(spec.schedule.rate_hz) >= spec.auto_realtime_hz
+        )
+        self.realtime = spec.realtime or self.auto_realtime  # tried; see self.scheduling
+        self.scheduling: dict[str, Any] = {"policy": "normal", "why": "default"}
         self.rt_notes: list[str] = []
         self.helpers: list[tuple[int, int, Any]] = []
         self.schedule = schedule = spec.schedule
@@ -254,11 +269,19 @@ class _Run:
                 except InputError as e:  # before the first exchange: the user's input
                     raise _Refused(e) from None
                 with realtime_priority(self.realtime) as rt_note:
-                    if rt_note:
-                        self.rt_notes.append(rt_note)
-                    elif self.realtime:
+                    self._note_scheduling(rt_note)
+                    if self.realtime and not rt_note:
                         self.helpers = raise_helper_threads()
-                    self._loop()
+                    tuning = (
+                        self.clock.tune_thread() if isinstance(self.clock, MonotonicClock) else None
+                    )
+                    if tuning is not None:
+                        self.scheduling["tuning"] = list(tuning.applied)
+                    try:
+                        self._loop()
+                    finally:
+                        if tuning is not None:
+                            tuning.restore()
                 exit_code, reason = EXIT_OK, "done"
             finally:
                 if guard is not None:
@@ -347,7 +370,8 @@ class _Run:
             obs.start(ctx)  # whose start() failed half-way (devices opened) is released too
         self.worker.realtime = self.realtime
         if isinstance(self.clock, MonotonicClock):
-            self.worker.enable_yield(self.period_ns, self.clock.spin_ns)
+            self.clock.set_period(self.period_ns)
+            self.worker.enable_yield(self.period_ns, self.clock.max_spin_for(self.period_ns))
         self.worker.start()
 
     def _write_run_meta(self) -> None:
@@ -387,6 +411,26 @@ class _Run:
         }
         meta.update(self.run_meta)
         self.log.metadata("run", meta)
+
+    def _note_scheduling(self, refused: str | None) -> None:
+        """What the loop runs at (``result.extra["scheduling"]``, the log's run status);
+        a refused automatic SCHED_FIFO is a note, not a failure."""
+        why = "default"
+        if self.asked_realtime:
+            why = "asked (--realtime)"
+        elif self.auto_realtime:
+            why = f"automatic at >= {self.spec.auto_realtime_hz:g} Hz"
+        if self.realtime and not refused:
+            self.scheduling = {"policy": "SCHED_FIFO", "why": why}
+            if self.auto_realtime:
+                self.rt_notes.append(f"the loop runs at SCHED_FIFO ({why})")
+            return
+        self.scheduling = {"policy": "normal", "why": why}
+        if refused:
+            self.scheduling["refused"] = refused
+            if self.auto_realtime:
+                refused = f"{refused}: the loop runs at normal priority"
+            self.rt_notes.append(refused)
 
     # ------------------------------------------------------------------ the loop
     def _loop(self) -> None:
@@ -582,6 +626,9 @@ class _Run:
             error=err.splitlines()[-1] if err else None,
         )
         notes = self.rt_notes + notes
+        result.extra["scheduling"] = dict(self.scheduling)
+        if isinstance(self.clock, MonotonicClock) and self.clock.wakes:
+            result.extra["scheduling"]["max_spin_us"] = round(self.clock.max_spin_seen_ns / 1e3)
         if not self.moved:
             result.extra["nothing_commanded"] = True
         failure = self.log.failure if isinstance(self.log, ReportsWriteFailure) else None
@@ -593,6 +640,10 @@ class _Run:
             result.extra["notes"] = notes
         # 5. finish the log, 6. release the backend
         status = result.status()
+        status["scheduling"] = ", ".join(
+            f"{k} {'/'.join(v) if isinstance(v, list) else v}"
+            for k, v in result.extra["scheduling"].items()
+        )
         if notes:
             status["notes"] = "; ".join(notes)
         try:
