@@ -88,7 +88,11 @@ def live_run(tmp_path_factory):
 
 def test_live_run_sends_the_logs_bytes_and_warns_on_a_network_bind(live_run):
     assert live_run["rc"] == 0, live_run["err"]
-    assert json.loads(live_run["stdout"])["exit_code"] == 0  # --json's stdout stays clean
+    res = json.loads(live_run["stdout"])  # --json's stdout stays clean
+    assert res["exit_code"] == 0
+    assert res["live"]["url"] == f"ws://0.0.0.0:{live_run['port']}"  # where it was served
+    assert res["live"]["app_url"] and any(res["live"]["app_url"] in line
+                                          for line in live_run["err"])  # as the start line
     assert_safe_end(live_run["out"], 0)  # the vanished client cost the log nothing
     err = live_run["err"]
     assert err[0].startswith("warning: --live 0.0.0.0: ") and "anyone on that network" in err[0]
@@ -125,6 +129,7 @@ def test_replay_no_backend_plays_the_whole_log_to_a_viewer(live_run):
     assert rc == 0, proc.err
     rep = json.loads(stdout)
     assert rep["mode"] == "live-playback" and rep["messages"] == open_log(src).message_count
+    assert rep["live"]["url"] == rep["url"]
     row = next(ln for ln in (ROOT / "docs" / "json.md").read_text().splitlines()
                if ln.startswith("| `replay --live --no-backend` |"))
     keys = re.sub(r"\([^)]*\)", "", row.split("|")[2]).strip().strip("`").split(",")
@@ -190,6 +195,7 @@ def test_goto_live_serves_its_control_topics(tmp_path):
     rc, stdout = proc.wait()
     c.close()
     assert rc == 0 and json.loads(stdout)["ok"], proc.err
+    assert json.loads(stdout)["live"]["url"].startswith("ws://127.0.0.1:")
     errors = c.frames.get("/control/error", [])
     assert errors and errors == _logged(out, "/control/error")[-len(errors):]
     assert c.statuses[-1]["message"] == "run ended: exit 0 (done)"
@@ -202,9 +208,10 @@ def test_replay_live_on_the_fake_rig_serves_the_new_log(tmp_path, live_run):
     c = LiveClient(proc.port())
     _subscribe_when_advertised(c)
     assert c.until(lambda: any(s.get("id") == "exit" for s in c.statuses), timeout=60)
-    rc, _ = proc.wait()
+    rc, stdout = proc.wait()
     c.close()
     assert rc == 0, proc.err
+    assert json.loads(stdout)["live"]["url"].startswith("ws://127.0.0.1:")
     got = c.frames["/pressure/command"]
     assert got and got == _logged(out, "/pressure/command")[-len(got):]  # the new log's bytes
 

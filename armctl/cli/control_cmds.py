@@ -137,6 +137,7 @@ def register(app: typer.Typer) -> None:
         else:
             res = run_prepared(prep, live=server)
         obj = res.to_dict()
+        obj["live"] = server.describe() if server is not None else None  # where it was served
         if not obj["ok"]:
             obj["error"] = obj["reason"]
         if as_json:

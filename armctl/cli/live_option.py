@@ -99,10 +99,12 @@ def play_to_viewer(
 
     console(stderr=True).print("live: waiting for a viewer to subscribe (Ctrl-C to stop)")
     try:
-        return play(
+        rep = play(
             recorded, server, rate=rate, start_s=start_s, end_s=end_s,
             wait=server.wait_for_subscriber, url=server.url,
         ).to_dict()
+        rep["live"] = server.describe()  # the same field as a run's --json
+        return rep
     finally:
         server.stop()
 

@@ -276,4 +276,5 @@ def register(app: typer.Typer) -> None:
                 bar.progress.stop()
             if server is not None:  # also when the replay refused before its session
                 server.stop()
+        rep["live"] = server.describe() if server is not None else None  # where it was served
         finish_run(rep, as_json, _human)

@@ -285,4 +285,6 @@ def register(app: typer.Typer) -> None:
                 result = start_prepared(prep, live=server)
         else:
             result = start_prepared(prep, live=server)
-        finish_run(result.to_dict(), as_json, _print_result)
+        res = result.to_dict()
+        res["live"] = server.describe() if server is not None else None  # where it was served
+        finish_run(res, as_json, _print_result)

@@ -7,6 +7,6 @@ recorded log to it at its recorded timing (``replay --live --no-backend``);
 """
 
 from armctl.live.address import DEFAULT, LiveAddress, parse_address
-from armctl.live.server import LiveServer, start_live
+from armctl.live.server import LiveServer, live_field, start_live
 
-__all__ = ["DEFAULT", "LiveAddress", "LiveServer", "parse_address", "start_live"]
+__all__ = ["DEFAULT", "LiveAddress", "LiveServer", "live_field", "parse_address", "start_live"]

@@ -95,6 +95,7 @@ class LiveServer:
         }
         self._lock = threading.Lock()  # channels are made from more than one writing thread
         self.stopped = False
+        self._app_url: str | None = None
         self.messages = 0  # messages handed to the SDK
         self.statuses = 0
 
@@ -104,11 +105,18 @@ class LiveServer:
         return self.address.url(self.port)
 
     def app_url(self) -> str:
-        """The Foxglove web app opening this server, else the ws:// URL."""
-        url = None
-        with contextlib.suppress(Exception):
-            url = self._server.app_url()
-        return url or self.url
+        """The Foxglove web app opening this server, else the ws:// URL (asked once: also
+        known once the server has stopped)."""
+        if self._app_url is None:
+            url = None
+            with contextlib.suppress(Exception):
+                url = self._server.app_url()
+            self._app_url = url or self.url
+        return self._app_url
+
+    def describe(self) -> dict[str, str]:
+        """The ``live`` field of ``run``/``goto``/``replay --json``: where it was served."""
+        return {"url": self.url, "app_url": self.app_url()}
 
     def start_lines(self) -> list[str]:
         """What a run prints when the server is up: the URL, the layout, the warning of a
@@ -200,6 +208,11 @@ class LiveServer:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+def live_field(server: LiveServer | None) -> dict[str, str] | None:
+    """``{"url": ws://..., "app_url": ...}`` of a run's live server, None without one."""
+    return None if server is None else server.describe()
 
 
 def _wait_unbound(host: str, port: int, timeout_s: float = 2.0) -> None:
