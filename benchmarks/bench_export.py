@@ -4,10 +4,14 @@ The log: bench_speed.py's one-hour 100 Hz run (about 360 000 samples; every topi
 writes: pressures, steps, captures, predictions, backbone, /tf, markers). Timed, best of
 ``--repeat``:
 
-    armctl export LOG -o OUT --format parquet|mat|csv --force --json    samples/s
     armctl export LOG -o OUT --topics /pressure/command,/pressure/measured,/protocol/step,
         /protocol/capture (the per-sample tables and the steps)         samples/s
+    armctl export LOG -o OUT --format parquet|mat|csv --force --json    samples/s, rows/s
+    armctl export --help                                                s
     armctl runs DIR --json on 200 logs: cold (no index), warm (fresh index)   s
+
+samples/s is the run's samples (``/pressure/measured`` messages) over the whole command's
+wall time, and over its CPU time (every thread; on a shared machine the steadier figure).
 
 Targets: Parquet >= 1 M samples/s, .mat and CSV >= 300 k samples/s; runs <= 2 s cold,
 <= 0.3 s warm. The 200 logs of the catalogue are copies of one short run log (a catalogue
@@ -22,6 +26,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
 import subprocess
 import sys
@@ -38,25 +43,33 @@ from bench_speed import run_log  # noqa: E402 - the one-hour log maker, shared
 PER_SAMPLE = "/pressure/command,/pressure/measured,/protocol/step,/protocol/capture"
 
 
-def _armctl(*args: str) -> tuple[float, dict]:
-    t = time.perf_counter()
+def _cpu_children() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def _armctl(*args: str) -> tuple[float, float, dict]:
+    """(wall s, CPU s of the process and its threads, the --json result) of one command."""
+    c, t = _cpu_children(), time.perf_counter()
     p = subprocess.run(
         [sys.executable, "-m", "armctl", *args, "--json"], capture_output=True, text=True
     )
-    dt = time.perf_counter() - t
+    dt, cpu = time.perf_counter() - t, _cpu_children() - c
     if p.returncode != 0:
         raise SystemExit(f"armctl {' '.join(args)} failed ({p.returncode}): {p.stderr.strip()}")
-    return dt, json.loads(p.stdout)
+    return dt, cpu, json.loads(p.stdout)
 
 
 def _samples(log: Path) -> int:
-    topics = _armctl("info", str(log))[1]["topics"]
+    topics = _armctl("info", str(log))[2]["topics"]
     return next(t["count"] for t in topics if t["topic"] == "/pressure/measured")
 
 
-def _best(repeat: int, *args: str) -> tuple[float, dict]:
+def _best(repeat: int, *args: str) -> tuple[float, float, dict]:
+    """The fastest wall time of ``repeat`` runs, and the least CPU time (its own run)."""
     runs = [_armctl(*args) for _ in range(repeat)]
-    return min(runs, key=lambda r: r[0])
+    best = min(runs, key=lambda r: r[0])
+    return best[0], min(r[1] for r in runs), best[2]
 
 
 def main() -> int:
@@ -89,21 +102,33 @@ def main() -> int:
         size = log.stat().st_size
         print(f"log: {n} samples, {size / 1e6:.0f} MB, written in {time.perf_counter() - t:.0f} s")
         print(f"machine: load average {os.getloadavg()[0]:.2f} (2 cores shared)")
+        print(
+            "whole commands; samples/s = the run's samples / the command's wall time "
+            "(and / its CPU time, every thread); the target reads the wall figure"
+        )
         for fmt in ("parquet", "mat", "csv"):
             out = tmp / ("x.mat" if fmt == "mat" else f"out-{fmt}")
-            cases = (("all topics", ()), ("per-sample + steps", ("--topics", PER_SAMPLE)))
+            cases = (("per-sample + steps", ("--topics", PER_SAMPLE)), ("every topic", ()))
             for label, extra in cases:
-                dt, res = _best(
+                dt, cpu, res = _best(
                     args.repeat, "export", str(log), "-o", str(out), "--format", fmt,
                     "--force", *extra,
                 )  # fmt: skip
                 target = 1e6 if fmt == "parquet" else 3e5
                 rate = res["samples"] / dt
                 print(
-                    f"export {fmt:<7} {label:<19} {dt:6.2f} s  {rate / 1e3:8.0f} k samples/s "
-                    f"({res['rows']} rows; target {target / 1e3:.0f} k: "
-                    f"{'met' if rate >= target else 'NOT met'})"
+                    f"export {fmt:<7} {label:<19} {dt:6.2f} s wall {cpu:6.2f} s CPU  "
+                    f"{rate / 1e3:6.0f} k samples/s ({res['samples'] / cpu / 1e3:6.0f} k by CPU), "
+                    f"{res['rows'] / dt / 1e3:6.0f} k rows/s ({res['rows']} rows); target "
+                    f"{target / 1e3:.0f} k: {'met' if rate >= target else 'NOT met'}"
                 )
+        helps = []
+        for _ in range(max(2, args.repeat)):
+            c, t = _cpu_children(), time.perf_counter()
+            subprocess.run([sys.executable, "-m", "armctl", "export", "--help"],
+                           capture_output=True, check=True)  # fmt: skip
+            helps.append((time.perf_counter() - t, _cpu_children() - c))
+        print(f"armctl export --help: {min(helps)[0]:.2f} s wall, {min(helps)[1]:.2f} s CPU")
         folder = tmp / "lab"
         folder.mkdir()
         small = log
@@ -112,14 +137,14 @@ def main() -> int:
             run_log(small, 0.05)
         for i in range(args.logs):
             shutil.copyfile(small, folder / f"run-{i:03d}.mcap")
-        cold, res = _armctl("runs", str(folder))
-        warm, res2 = _best(max(2, args.repeat), "runs", str(folder))
+        cold, cold_cpu, res = _armctl("runs", str(folder))
+        warm, warm_cpu, res2 = _best(max(2, args.repeat), "runs", str(folder))
         assert res["count"] == res2["count"] == args.logs, (res["count"], res2["count"])
         print(
-            f"runs on {args.logs} logs: cold {cold:.2f} s (target 2 s: "
-            f"{'met' if cold <= 2 else 'NOT met'}), warm {warm:.2f} s (target 0.3 s: "
-            f"{'met' if warm <= 0.3 else 'NOT met'}); logs read {res['logs_read']} then "
-            f"{res2['logs_read']}"
+            f"runs on {args.logs} logs: cold {cold:.2f} s ({cold_cpu:.2f} s CPU; target 2 s: "
+            f"{'met' if cold <= 2 else 'NOT met'}), warm {warm:.2f} s ({warm_cpu:.2f} s CPU; "
+            f"target 0.3 s: {'met' if warm <= 0.3 else 'NOT met'}); logs read "
+            f"{res['logs_read']} then {res2['logs_read']}"
         )
     return 0
 

@@ -41,38 +41,66 @@ def _strings(col: np.ndarray) -> list[str]:
 
 def table_text(cols: dict[str, np.ndarray]) -> str:
     header = ",".join(cols)
-    if not cols or not len(next(iter(cols.values()))):
+    if _empty(cols):
         return header + "\n"
     rows = map(",".join, zip(*(_strings(c) for c in cols.values()), strict=True))
     return header + "\n" + "\n".join(rows) + "\n"
 
 
-def arrow_bytes(cols: dict[str, np.ndarray]) -> bytes:
-    """The same table through pyarrow's CSV writer (ImportError without pyarrow)."""
+ARROW_BATCH_ROWS = 65536  # rows formatted at a time (pyarrow's 1024: about 20 % slower)
+
+
+def _arrow_write(sink: Any, cols: dict[str, np.ndarray]) -> None:
+    """The rows (no header) through pyarrow's CSV writer into ``sink`` (a file or an Arrow
+    stream), batch by batch (ImportError without pyarrow)."""
     import pyarrow as pa  # lazy: pyarrow (~0.3 s), an optional dependency
     import pyarrow.csv as pacsv
 
-    header = (",".join(cols) + "\n").encode("utf-8")
-    if not cols or not len(next(iter(cols.values()))):
-        return header
     arrays = {
         k: pa.array(v.tolist(), type=pa.string()) if v.dtype == object
         else pa.array(v, from_pandas=v.dtype.kind == "f")  # NaN -> null: an empty field
         for k, v in cols.items()
     }  # fmt: skip
-    sink = pa.BufferOutputStream()
-    opts = pacsv.WriteOptions(include_header=False, quoting_style="needed")
+    opts = pacsv.WriteOptions(
+        include_header=False, quoting_style="needed", batch_size=ARROW_BATCH_ROWS
+    )
     pacsv.write_csv(pa.table(arrays), sink, opts)
-    return header + sink.getvalue().to_pybytes()
+
+
+def _header(cols: dict[str, np.ndarray]) -> bytes:
+    return (",".join(cols) + "\n").encode("utf-8")
+
+
+def _empty(cols: dict[str, np.ndarray]) -> bool:
+    return not cols or not len(next(iter(cols.values())))
+
+
+def arrow_bytes(cols: dict[str, np.ndarray]) -> bytes:
+    """The same table through pyarrow's CSV writer (ImportError without pyarrow)."""
+    import pyarrow as pa  # lazy: pyarrow (~0.3 s), an optional dependency
+
+    if _empty(cols):
+        return _header(cols)
+    sink = pa.BufferOutputStream()
+    _arrow_write(sink, cols)
+    return _header(cols) + sink.getvalue().to_pybytes()
 
 
 def write(path: Path, cols: dict[str, np.ndarray], *, force: bool) -> None:
+    """One table's file: through pyarrow straight into the file when it is installed."""
     try:
-        data = arrow_bytes(cols)
+        import pyarrow.csv  # noqa: F401  # lazy: pyarrow (~0.3 s), an optional dependency
     except ImportError:
-        data = table_text(cols).encode("utf-8")
+        arrow = False
+    else:
+        arrow = True
     with open_output(path, force=force, flag="-o") as f:
-        f.write(data)
+        if not arrow:
+            f.write(table_text(cols).encode("utf-8"))
+            return
+        f.write(_header(cols))
+        if not _empty(cols):
+            _arrow_write(f, cols)
 
 
 def write_meta(path: Path, meta: dict[str, Any], *, force: bool) -> None:
