@@ -160,7 +160,7 @@ def run_log(path: Path, minutes: float, fmt: int = 2, short: bool = False) -> in
         },
     )
     seg_at = {a: (si, m) for a, si, m in starts}
-    pred = Predictor(arm)
+    pred = Predictor(arm, every_sample=fmt == 1)  # format 1: tips, commanded states every sample
     batch = 8192
     for a in range(0, n, batch):
         sl = slice(a, min(n, a + batch))

@@ -85,12 +85,24 @@ def test_the_old_log_re_predicts_to_its_own_predictions(tmp_path: Path) -> None:
     topics = ["/prediction/state", "/prediction/tip", "/prediction/commanded/tip", "/tf"]
     old = {t: [o for _, _, o in log.iter_messages([t])] for t in topics}
     new = {t: [o for _, _, o in open_log(out).iter_messages([t])] for t in topics}
-    for t in topics:
-        assert len(new[t]) == len(old[t]) > 40, t
-    # format 1 (JSON) and format 2 (CDR) give the same columns through Log.table
+    assert len(new["/tf"]) == len(old["/tf"]) > 40
+    # format 1 (JSON) and format 2 (CDR) give the same columns through Log.table; the tips and
+    # the commanded states are written on the visual samples only since issue 20
+    clipped = lt.STATE_FLAGS["clipped"]
+    assert np.count_nonzero(log.table("/prediction/state")["flags"] == clipped) == 4
     for t in ("/prediction/state", "/prediction/tip", "/prediction/commanded/tip"):
         a, b = log.table(t), open_log(out).table(t)
-        assert a.dtype == b.dtype and len(a) == len(b), t
+        if t.endswith("state"):
+            assert np.count_nonzero(b["source"] == lt.SOURCE["measured"]) == len(a) // 2
+            kept = set(zip(b["sample"].tolist(), b["source"].tolist(), strict=True))
+            a = a[[k in kept for k in zip(a["sample"].tolist(), a["source"].tolist(), strict=True)]]
+        else:
+            assert set(b["log_time_ns"].tolist()) == set(new_visual := [
+                int(o["transforms"][0]["timestamp"]["sec"]) * 10**9
+                + int(o["transforms"][0]["timestamp"]["nsec"]) for o in new["/tf"]
+            ])  # fmt: skip
+            a = a[np.isin(a["log_time_ns"], new_visual)]
+        assert a.dtype == b.dtype and len(a) == len(b) > 40, t
         step = RESOLUTION["mm" if t.endswith("state") else "m"] / 2
         for name in a.dtype.names:
             if a[name].dtype.kind == "f":
@@ -99,8 +111,7 @@ def test_the_old_log_re_predicts_to_its_own_predictions(tmp_path: Path) -> None:
             elif name == "flags":
                 # the old log noted -0.6 kPa readings as clips; a vented chamber's noise is
                 # not one since (VENTED_NOISE_KPA): four states, nothing else differs
-                clipped = lt.STATE_FLAGS["clipped"]
-                assert np.count_nonzero(a[name] == clipped) == 4 and not b[name].any()
+                assert (a[name][a[name] != 0] == clipped).all() and not b[name].any()
             else:
                 assert np.array_equal(a[name], b[name]), (t, name)
     for a, b in zip(old["/tf"], new["/tf"], strict=True):

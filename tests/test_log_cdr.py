@@ -273,7 +273,7 @@ def test_every_binary_topic_decodes_independently_to_the_tables_values(tmp_path:
                 checked += 1
             for name, value in lay.strings.items():
                 assert _decoded_leaf(d, name) == value
-    assert checked > 5000
+    assert checked > 2500
     st = log.table(topics.TOPIC_STATE)
     unknown = (st["flags"] & topics.STATE_FLAGS["pressure_unknown"]) != 0
     assert unknown.sum() == 14 and np.isnan(st["tip_mm"][unknown]).all()  # NaN decoded too

@@ -48,6 +48,55 @@ def test_every_prediction_message_is_its_reference_encoding() -> None:
         e = got[topic]
         assert isinstance(e.messages, np.ndarray) and e.messages.dtype == lay.dtype()
         assert lay.valid_header(e.messages).all()
-    st = got[lt.TOPIC_STATE].messages
-    assert list(st["source"][:2]) == [lt.SOURCE["commanded"], lt.SOURCE["measured"]]
-    assert not st["ok"][9] and st["ok"].sum() == 2 * n - 1
+    # the measured state every sample, the commanded one (first) on the visual samples only
+    e = got[lt.TOPIC_STATE]
+    st = e.messages
+    c, m = lt.SOURCE["commanded"], lt.SOURCE["measured"]
+    assert e.rows.tolist() == [r for r in range(n) for _ in range(2 - r % 2)]
+    assert st["source"].tolist() == [x for r in range(n) for x in ([c, m] if r % 2 == 0 else [m])]
+    assert st["sample"].tolist() == e.rows.tolist()
+    assert not st["ok"][7] and st["ok"].sum() == n + n // 2 - 1  # row 4's measured state
+    for topic in (lt.TOPIC_TIP, lt.TOPIC_COMMANDED_TIP):  # tips: the visual samples only
+        assert got[topic].rows.tolist() == [r for r in range(0, n, 2) if topic != lt.TOPIC_TIP
+                                            or r != 4]  # fmt: skip
+
+
+class _Bytes:
+    """The messages' bytes, padding included; ``[mask]`` joins the chosen ones (a
+    fancy-indexed structured array would not copy the padding)."""
+
+    def __init__(self, a: np.ndarray) -> None:
+        self.rows = np.frombuffer(a.tobytes(), np.uint8).reshape(len(a), a.dtype.itemsize)
+
+    def __getitem__(self, mask: np.ndarray) -> bytes:
+        return self.rows[mask].tobytes()
+
+
+_records = _Bytes
+
+
+def test_every_sample_writes_the_older_layout() -> None:
+    """``every_sample``: the tips and the commanded states on every sample (benchmarks write
+    the older layout with it), the same numbers on the visual ones."""
+    arm = load_arm(None)
+    rng = np.random.default_rng(3)
+    n = 20
+    lo, hi = arm.pressure_range_kpa()
+    cmd = rng.uniform(lo, hi, (n, arm.n_chambers))
+    meas = cmd + rng.normal(0, 0.3, cmd.shape)
+    s = np.arange(n)
+    wall = 1_700_000_000_000_000_000 + s * 10_000_000
+    visual = s % 5 == 0
+    thin = Predictor(arm).messages(s, 1000 + s, wall, cmd, meas, visual)
+    full = Predictor(arm, every_sample=True).messages(s, 1000 + s, wall, cmd, meas, visual)
+    st = full[lt.TOPIC_STATE]
+    assert st.rows.tolist() == np.repeat(s, 2).tolist()
+    assert st.messages["source"].tolist() == [lt.SOURCE["commanded"], lt.SOURCE["measured"]] * n
+    for topic in (lt.TOPIC_TIP, lt.TOPIC_COMMANDED_TIP):
+        assert full[topic].rows.tolist() == s.tolist()
+        assert thin[topic].rows.tolist() == s[visual].tolist()
+        assert _records(full[topic].messages)[visual] == thin[topic].messages.tobytes()
+    keep = np.isin(st.rows, s[visual]) | (st.messages["source"] == lt.SOURCE["measured"])
+    assert _records(st.messages)[keep] == thin[lt.TOPIC_STATE].messages.tobytes()
+    for topic in ("/tf", "/prediction/backbone"):  # the 3D topics: the visual samples either way
+        assert full[topic].rows.tolist() == thin[topic].rows.tolist() == s[visual].tolist()

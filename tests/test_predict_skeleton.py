@@ -13,6 +13,7 @@ from armctl.log import foxglove as fx
 from armctl.log.writer import encode_message
 from armctl.model import load_arm
 from armctl.predict import Predictor
+from armctl.predict.messages import RESOLUTION
 from armctl.predict.skeleton import Skeleton
 
 SPECIAL = [0.0, -0.0, np.nan, np.inf, -np.inf, 1e-7, -2.5e-12, 123456789.0, 1e300, 0.1, 1 / 3]
@@ -87,10 +88,12 @@ def test_tf_messages_are_the_frames_in_metres_as_orjson_writes_them() -> None:
                 b["parent_frame_id"], b["child_frame_id"],
             )  # fmt: skip
             ta = [a["translation"][c] for c in "xyz"]
-            np.testing.assert_allclose(ta, [b["translation"][c] for c in "xyz"], atol=6e-8)
+            half = RESOLUTION["tf_m"] / 2 + 1e-8  # rounded to its step: within half of it
+            np.testing.assert_allclose(ta, [b["translation"][c] for c in "xyz"], atol=half)
             qa = np.array([a["rotation"][c] for c in "xyzw"])
             qb = np.array([b["rotation"][c] for c in "xyzw"])
-            assert min(np.abs(qa - qb).max(), np.abs(qa + qb).max()) < 2e-9
+            half = RESOLUTION["tf_quaternion"] / 2 + 1e-12
+            assert min(np.abs(qa - qb).max(), np.abs(qa + qb).max()) < half
 
 
 def _grid_values(rng: np.random.Generator, decimals: int) -> np.ndarray:

@@ -17,6 +17,7 @@ from armctl.cli import replay_cmd
 from armctl.log import topics
 from armctl.log.reader import open_log
 from armctl.model import load_arm
+from armctl.predict.messages import RESOLUTION
 from armctl.replay.predict_only import predict_only
 
 
@@ -52,7 +53,9 @@ def test_predict_only_matches_predict(tmp_path: Path, other_arm: Path) -> None:
     data, _ = load_run(src)
     new = _states(out)
     old = _states(src)
-    assert len(new) == 2000
+    # the measured state every sample, the commanded one on the visual samples (10 Hz)
+    assert sorted(k for k, src in new if src == "commanded") == list(range(0, 1000, 10))
+    assert sorted(k for k, src in new if src == "measured") == list(range(1000))
     idx = np.random.default_rng(0).choice(1000, 30, replace=False).tolist() + [0, 299, 300, 999]
     for k in idx:
         p = np.clip(data.measured.values[k], 0, 80)
@@ -71,9 +74,10 @@ def test_predict_only_matches_predict(tmp_path: Path, other_arm: Path) -> None:
             np.testing.assert_allclose(
                 got["end_mm"][3 * s : 3 * s + 3], ws["end_mm"], rtol=0, atol=HALF_STEP["mm"]
             )
-        wc = arm.predict_dict(data.command.values[k])
+        k_c = k - k % 10  # the commanded state of this sample's visual one
+        wc = arm.predict_dict(data.command.values[k_c])
         np.testing.assert_allclose(
-            new[(k, "commanded")]["tip_mm"], wc["tip_mm"], rtol=0, atol=HALF_STEP["mm"]
+            new[(k_c, "commanded")]["tip_mm"], wc["tip_mm"], rtol=0, atol=HALF_STEP["mm"]
         )
         # and it is a different arm from the recorded one
         assert np.linalg.norm(np.subtract(old[(k, "measured")]["tip_mm"], got["tip_mm"])) > 0.1
@@ -82,7 +86,7 @@ def test_predict_only_matches_predict(tmp_path: Path, other_arm: Path) -> None:
     assert log.topics()["/pressure/command"].count == 1000
     assert log.metadata()["replay"]["source_sha256"] == before
     assert any(a.name == "arm/other_arm.yaml" for a in log.attachments())
-    assert log.topics()["/prediction/tip"].count == 1000
+    assert log.topics()["/prediction/tip"].count == 100  # the visual samples
 
 
 def test_predict_only_cli(tmp_path: Path, other_arm: Path) -> None:
@@ -127,4 +131,7 @@ def test_predict_only_backbone_matches_the_model(tmp_path: Path, other_arm: Path
         p = np.clip(data.measured.values[k], 0, 80)
         want = np.asarray(arm.backbone_mm(arm.lengths_from_pressures(p))).reshape(-1, 3)
         got = np.array([[q["x"], q["y"], q["z"]] for q in ent["lines"][0]["points"]]) * 1e3
-        np.testing.assert_allclose(got, want, atol=1e-3)  # rounded to 1 um
+        # rounded to the backbone's step (10 um): within half of it
+        np.testing.assert_allclose(
+            got, want, rtol=0, atol=RESOLUTION["backbone_m"] * 1e3 / 2 + 1e-9
+        )

@@ -38,7 +38,7 @@ def test_a_run_and_predict_only_write_the_same_prediction_bytes(tmp_path: Path) 
     # small batches: the run predicts one sample at a time, predict-only many
     rep = predict_only(run, out, arm, source_sha256="x", batch=37)
     want, got = _predictions(run), _predictions(out)
-    assert len(want) > 300 and {t for t, _, _ in want} == set(PREDICTION_TOPICS) - {TOPIC_EVENT}
+    assert len(want) > 100 and {t for t, _, _ in want} == set(PREDICTION_TOPICS) - {TOPIC_EVENT}
     assert got == want
     # the fake rig's monitors never read below 0 kPa (the arm's range starts there): no clip
     # notes, none counted, in both
@@ -72,11 +72,12 @@ def test_batch_size_does_not_change_the_bytes() -> None:
     assert rows == whole
     lay = Predictor(arm).state_layout
     states = lay.unpack(b"".join(d for t, d, _, _ in whole if t == "/prediction/state"))
-    assert len(states) == 2 * n and list(states["source"][:2]) == [2, 1]
+    # measured every row, commanded (first) on the visual (even) rows
+    assert len(states) == n + n // 2 and list(states["source"][:3]) == [2, 1, 1]
     unknown = topics.STATE_FLAGS["pressure_unknown"]
-    assert not states["ok"][11] and states["flags"][11] == unknown  # row 5, measured
-    assert np.isnan(states["tip_mm"][11]).all() and states["ok"][10]
-    assert sum(t == "/prediction/tip" for t, *_ in whole) == n - 1
+    assert not states["ok"][8] and states["flags"][8] == unknown  # row 5, measured
+    assert np.isnan(states["tip_mm"][8]).all() and states["ok"][7]
+    assert sum(t == "/prediction/tip" for t, *_ in whole) == n // 2  # the visual rows
     # the reason goes to the event topic when it changes: row 5 says it, row 6 is ok again
     events = [orjson.loads(d) for t, d, _, _ in whole if t == "/prediction/event"]
     said = [(e["sample"], e["details"]["source"], e["details"]["state"]) for e in events]

@@ -78,14 +78,18 @@ def test_shipped_protocol_runs_end_to_end(tmp_path, protocol):
     meas = {o["sample"]: np.array(o["kpa"], float) for _, o in topics["/pressure/measured"]}
     lo, hi = arm.pressure_range_kpa()
     states = [o for _, o in topics["/prediction/state"]]
-    assert states and len(states) % 2 == 0
+    # the measured state every predicted sample, the commanded one on the visual samples
+    meas_k = [o["sample"] for o in states if o["source"] == lt.SOURCE["measured"]]
+    cmd_k = [o["sample"] for o in states if o["source"] == lt.SOURCE["commanded"]]
+    assert meas_k == sorted(set(meas_k)) and set(cmd_k) <= set(meas_k)
+    assert 0 < len(cmd_k) < len(meas_k)
     for st in states[:: max(1, len(states) // 60)]:
         k = st["sample"]
         commanded = st["source"] == lt.SOURCE["commanded"]  # uint8 in log format 2
         p = by_sample[k] if commanded else np.clip(meas[k], lo, hi)
         want = arm.forward_pressures(p).tip_mm
         np.testing.assert_allclose(st["tip_mm"], want, rtol=0, atol=HALF_STEP["mm"])
-    assert len(topics["/prediction/tip"]) == len(topics["/prediction/commanded/tip"])
+    assert len(topics["/prediction/tip"]) == len(topics["/prediction/commanded/tip"]) == len(cmd_k)
     assert topics["/prediction/backbone"] and topics["/tf"]
     line = topics["/prediction/backbone"][0][1]["entities"][0]["lines"][0]
     assert line["type"] == 0 and len(line["points"]) > 2 * 3

@@ -50,7 +50,7 @@ def test_commands_steps_captures_predictions(tmp_path):
     res, path = _run(tmp_path, sch, observers=[obs])
     assert res.exit_code == 0 and res.reason == "done"
     assert res.samples == 31 and res.missed == 0 and res.lateness_max_ns == 0
-    assert validate_all(path) > 31 * 4
+    assert validate_all(path) > 31 * 3  # command, measured, state, a few visual messages
     log, topics = assert_safe_end(path, 0)
     cmds = [c for c in commands(topics) if c["step_index"] >= 0]
     assert [c["sample"] for c in cmds] == list(range(31))
@@ -69,7 +69,11 @@ def test_commands_steps_captures_predictions(tmp_path):
     meas = {o["sample"]: np.array(o["kpa"], float) for _, o in topics["/pressure/measured"]}
     lo, hi = ARM.pressure_range_kpa()
     states = [o for _, o in topics["/prediction/state"]]
-    assert len(states) == 2 * 31
+    # the measured state every sample, the commanded one on the visual samples (10 Hz)
+    visual = list(range(0, 31, 10))
+    assert [(o["sample"], o["source"]) for o in states] == [
+        (k, src) for k in range(31) for src in ((2, 1) if k in visual else (1,))
+    ]
     for st in states:
         k = st["sample"]
         commanded = st["source"] == lt.SOURCE["commanded"]
@@ -79,9 +83,12 @@ def test_commands_steps_captures_predictions(tmp_path):
         np.testing.assert_allclose(
             st["theta_rad"], want.theta_rad, rtol=0, atol=HALF_STEP["rad"],
         )  # fmt: skip
-    tips = [o for _, o in topics["/prediction/tip"]]
+    tips = [o for _, o in topics["/prediction/tip"]]  # the visual samples only
     meas_states = [s for s in states if s["source"] == lt.SOURCE["measured"]]
-    for tip, st in zip(tips, meas_states, strict=True):
+    assert [int(t) for t, _ in topics["/prediction/tip"]] == [
+        int(t) for t, o in topics["/prediction/state"] if o["sample"] in visual and o["source"] == 1
+    ]
+    for tip, st in zip(tips, [meas_states[k] for k in visual], strict=True):
         pos = tip["pose"]["position"]
         np.testing.assert_allclose(
             [pos["x"], pos["y"], pos["z"]], np.array(st["tip_mm"]) / 1000, rtol=0,

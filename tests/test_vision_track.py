@@ -258,7 +258,7 @@ def test_foxglove_topics_are_valid_and_the_layout_shows_them(run) -> None:
         used |= {t for t, v in cfg.get("topics", {}).items() if v["visible"]}
         im = cfg.get("imageMode", {})
         used |= {im["imageTopic"], *im["annotations"]} if "imageTopic" in im else set()
-        used |= {p["value"].split(".")[0] for p in cfg.get("paths", [])}
+        used |= {p["value"].split(".")[0].split("{")[0] for p in cfg.get("paths", [])}  # {filter}
     assert used <= set(topics), used - set(topics)
 
 

@@ -2,13 +2,20 @@
 
 Per sample, in this order, all at the sample's log time:
 
-    /prediction/state           armctl/msg/ArmState (CDR)   source commanded, then measured
-    /prediction/commanded/tip   foxglove_msgs/msg/PoseInFrame (CDR)  when that prediction exists
-    /prediction/tip             foxglove_msgs/msg/PoseInFrame (CDR)  when that prediction exists
+    /prediction/state           armctl/msg/ArmState (CDR)   source commanded (visual samples
+                                                            only), then measured (every sample)
+    /prediction/commanded/tip   foxglove_msgs/msg/PoseInFrame (CDR)  visual samples, when that
+                                                            prediction exists
+    /prediction/tip             foxglove_msgs/msg/PoseInFrame (CDR)  the same
     /prediction/event           armctl.RunEvent (JSON)      when a source's clip note or its
                                                             reason for no prediction changes
     /tf                         foxglove.FrameTransforms    visual samples, measured
     /prediction/backbone        foxglove.SceneUpdate        the same samples
+
+The visual samples are those the caller marks (at most :data:`VISUAL_RATE_HZ` in a run): the
+tips exist for Foxglove's 3D panel (every sample's tip is the measured state's ``tip_mm``),
+and a commanded prediction is a function of ``/pressure/command`` and the recorded arm
+(docs/log-format.md, "Size").
 
 The binary messages are rows of numpy structured arrays laid out by
 :mod:`armctl.log.topics` (one definition per topic); the two JSON topics are dicts encoded by
@@ -24,9 +31,9 @@ Rules (the same for a run and for ``replay --predict-only``):
 * a row with an unknown (NaN) pressure, or whose kinematics fail, has no prediction: its state
   has ``ok`` false, a flag saying why and NaN values, and no pose is written;
 * numbers are rounded to a fixed step (:data:`RESOLUTION`): in the binary topics to powers
-  of two (lengths and positions 2**-14 mm = 0.06 um, tips in metres 2**-24 m, angles and
-  quaternion components 2**-30, curvature 2**-40 /mm), in the JSON ones to decimals (/tf
-  translations 0.1 um, backbone points 1 um, rotations 1e-9). That is far below what the
+  of two (lengths and positions 2**-10 mm = 0.98 um, tips in metres 2**-20 m, angles and
+  quaternion components 2**-20, curvature 2**-30 /mm), in the JSON ones to decimals (/tf
+  translations 1 um, backbone points 10 um, rotations 1e-7). That is far below what the
   model or any marker can tell; it makes a batch's numbers the same bytes as one sample's (a
   vectorised sum may differ in its last bit), leaves the binary values' low bits zero (which
   compresses) and keeps the JSON text short.
@@ -96,13 +103,15 @@ class Kinematics(NamedTuple):
 # The binary topics' steps are powers of two: a multiple of 2**-14 mm is a double whose low
 # mantissa bits are zero, which zstd stores in a fraction of the bytes a decimal step's
 # double takes (whose every bit looks random). The JSON topics round to decimals (short text).
-MM_BITS = 14  # 2**-14 mm = 0.061 um
-M_BITS = 24  # 2**-24 m = 0.060 um
-ANGLE_BITS = 30  # 2**-30 rad = 0.93e-9 rad (quaternion components too)
-KAPPA_BITS = 40  # 2**-40 /mm = 0.91e-12 /mm
-M_DECIMALS = 7  # JSON: /tf translations, m
-BACKBONE_DECIMALS = 6  # JSON: backbone points, m
-QUAT_DECIMALS = 9  # JSON: /tf rotations
+# About 1 um and 1 urad (issue 20: a thousandth of the model's location error, a
+# hundredth of the tip's jitter from 0.2 kPa sensor noise; finer steps only store noise).
+MM_BITS = 10  # 2**-10 mm = 0.98 um
+M_BITS = 20  # 2**-20 m = 0.95 um
+ANGLE_BITS = 20  # 2**-20 rad = 0.95e-6 rad (quaternion components too)
+KAPPA_BITS = 30  # 2**-30 /mm = 0.93e-9 /mm (over a 150 mm segment: 0.14e-6 rad)
+M_DECIMALS = 6  # JSON: /tf translations, m (1 um)
+BACKBONE_DECIMALS = 5  # JSON: backbone points, m (10 um: a line drawn in the 3D panel)
+QUAT_DECIMALS = 7  # JSON: /tf rotations
 RESOLUTION = {
     "mm": 2.0**-MM_BITS,
     "m": 2.0**-M_BITS,
@@ -132,8 +141,12 @@ class Encoded(NamedTuple):
 class Predictor:
     """Predictions of an arm and their encoded messages, for batches of samples."""
 
-    def __init__(self, arm: Any) -> None:
+    def __init__(self, arm: Any, *, every_sample: bool = False) -> None:
+        """``every_sample``: the tips and the commanded states on every sample too, as logs
+        before issue 20 held them (benchmarks that write that layout for comparison); a run
+        and ``replay --predict-only`` write them on the visual samples only."""
         self.arm = arm
+        self.every_sample = bool(every_sample)
         lo, hi = arm.pressure_range_kpa()
         self.lo = np.asarray(lo, dtype=float)
         self.hi = np.asarray(hi, dtype=float)
@@ -295,8 +308,9 @@ class Predictor:
         n = len(samples)
         kc = self.kinematics(cmd_kpa)
         km = self.kinematics(measured_kpa)
-        vis = np.asarray(visual, dtype=bool).reshape(n) & km.ok
-        vrows = np.flatnonzero(vis)
+        shown = np.asarray(visual, dtype=bool).reshape(n)
+        sparse = np.ones(n, dtype=bool) if self.every_sample else shown
+        vrows = np.flatnonzero(shown & km.ok)
         pts, bb_ok = self._backbone(km.lengths[vrows], km.frames[vrows])
         self.errors += int(np.count_nonzero(~bb_ok))
         vrows = vrows[bb_ok]
@@ -307,9 +321,9 @@ class Predictor:
         self.clipped += int(np.count_nonzero(km.ok & km.noted))
         sec, nsec = np.divmod(wall, _BILLION)
         out = {
-            lt.TOPIC_STATE: self._states(kc, km, samples, t_mono),
-            lt.TOPIC_COMMANDED_TIP: self._tips(kc, sec, nsec),
-            lt.TOPIC_TIP: self._tips(km, sec, nsec),
+            lt.TOPIC_STATE: self._states(kc, km, samples, t_mono, sparse),
+            lt.TOPIC_COMMANDED_TIP: self._tips(kc, sec, nsec, sparse),
+            lt.TOPIC_TIP: self._tips(km, sec, nsec, sparse),
             TOPIC_EVENT: self._events(kc, km, samples, t_mono),
         }
         if len(vrows) and pts is not None:
@@ -323,40 +337,56 @@ class Predictor:
 
     # one topic each ----------------------------------------------------------------
     def _states(
-        self, kc: Kinematics, km: Kinematics, samples: np.ndarray, t_mono: np.ndarray
+        self,
+        kc: Kinematics,
+        km: Kinematics,
+        samples: np.ndarray,
+        t_mono: np.ndarray,
+        sparse: np.ndarray,
     ) -> Encoded:
-        """Two ArmStates per row (commanded, then measured), rows in order."""
-        n, ns = len(samples), self.n_seg
-        a = self.state_layout.empty(2 * n)
-        for j, (k, source) in enumerate(((kc, "commanded"), (km, "measured"))):
-            v = a[j::2]
-            v["sample"] = samples
-            v["t_mono_ns"] = t_mono
-            v["source"] = lt.SOURCE[source]
-            v["ok"] = k.ok
-            flags = np.where(k.noted & k.ok, lt.STATE_FLAGS["clipped"], 0)
-            flags |= np.where(~k.finite, lt.STATE_FLAGS["pressure_unknown"], 0)
-            flags |= np.where(k.finite & ~k.ok, lt.STATE_FLAGS["failed"], 0)
-            v["flags"] = flags
-            bad = ~k.ok[:, None]
+        """The measured ArmState of every row and the commanded one of the ``sparse`` rows
+        (commanded first where a row has both), rows in order."""
+        rows_c = np.flatnonzero(sparse)
+        n_c, n = len(rows_c), len(samples)
+        # each message's place (per row: commanded, then measured); the fields are filled in
+        # place (a fancy-indexed copy of the records would leave their padding undefined)
+        pos_m = np.arange(n, dtype=np.int64) + np.searchsorted(rows_c, np.arange(n), "right")
+        pos_c = pos_m[rows_c] - 1
+        a = self.state_layout.empty(n_c + n)
+        rows = np.empty(n_c + n, np.int64)
+        rows[pos_c], rows[pos_m] = rows_c, np.arange(n)
+        for k, source, at, pos in ((kc, "commanded", rows_c, pos_c), (km, "measured", ..., pos_m)):
+            ok, finite, noted = k.ok[at], k.finite[at], k.noted[at]
+            flags = np.where(noted & ok, lt.STATE_FLAGS["clipped"], 0)
+            flags |= np.where(~finite, lt.STATE_FLAGS["pressure_unknown"], 0)
+            flags |= np.where(finite & ~ok, lt.STATE_FLAGS["failed"], 0)
+            bad = ~ok[:, None]
+            cols: dict[str, Any] = {
+                "sample": samples[at],
+                "t_mono_ns": t_mono[at],
+                "source": lt.SOURCE[source],
+                "ok": ok,
+                "flags": flags,
+                "tip_mm": (k.tip[at], MM_BITS),
+                "kappa_per_mm": (k.kappa[at], KAPPA_BITS),
+                "phi_rad": (k.phi[at], ANGLE_BITS),
+                "theta_rad": (k.theta[at], ANGLE_BITS),
+                "length_mm": (k.length[at], MM_BITS),
+                "chamber_lengths_mm": (k.chamber_lengths[at], MM_BITS),
+                "end_mm": (k.ends[at].reshape(len(ok), 3 * self.n_seg), MM_BITS),
+            }
+            for name, v in cols.items():
+                if isinstance(v, tuple):  # a prediction: rounded to its step, NaN if none
+                    v = np.where(bad, np.nan, quantized(*v))
+                a[name][pos] = v
+        return Encoded(rows, a)
 
-            def put(
-                name: str, x: np.ndarray, bits: int, v: np.ndarray = v, bad: Any = bad
-            ) -> None:
-                v[name] = np.where(bad, np.nan, quantized(x, bits))
-
-            put("tip_mm", k.tip, MM_BITS)
-            put("kappa_per_mm", k.kappa, KAPPA_BITS)
-            put("phi_rad", k.phi, ANGLE_BITS)
-            put("theta_rad", k.theta, ANGLE_BITS)
-            put("length_mm", k.length, MM_BITS)
-            put("chamber_lengths_mm", k.chamber_lengths, MM_BITS)
-            put("end_mm", k.ends.reshape(n, 3 * ns), MM_BITS)
-        return Encoded(np.repeat(np.arange(n, dtype=np.int64), 2), a)
-
-    def _tips(self, k: Kinematics, sec: np.ndarray, nsec: np.ndarray) -> Encoded:
-        """PoseInFrame of the rows with a prediction: tip in metres, end orientation."""
-        rows = np.flatnonzero(k.ok)
+    def _tips(
+        self, k: Kinematics, sec: np.ndarray, nsec: np.ndarray, sparse: np.ndarray
+    ) -> Encoded:
+        """PoseInFrame of the ``sparse`` rows with a prediction: tip in metres, end
+        orientation."""
+        rows = np.flatnonzero(k.ok & sparse)
         a = self.pose_layout.empty(len(rows))
         a["timestamp.sec"] = sec[rows]
         a["timestamp.nanosec"] = nsec[rows]
@@ -433,7 +463,8 @@ class Predictor:
             )  # fmt: skip
             slots = [f"t{j}{c}" for j in range(ns) for c in "xyz"]
             slots += [f"q{j}{c}" for j in range(ns) for c in "xyzw"]
-            self._tf_skeleton = Skeleton(msg, ["sec", "nsec"], slots)
+            decimals = [M_DECIMALS] * (3 * ns) + [QUAT_DECIMALS] * (4 * ns)
+            self._tf_skeleton = Skeleton(msg, ["sec", "nsec"], slots, decimals)
         ints = np.stack([sec, nsec], axis=1)
         floats = np.concatenate([tr.reshape(m, 3 * ns), rot.reshape(m, 4 * ns)], axis=1)
         return Encoded(rows, self._tf_skeleton.render(ints, floats))
@@ -454,7 +485,9 @@ class Predictor:
                 {c: mark(f"p{i}{c}") for c in "xyz"} for i in range(k)
             ]
             slots = [f"p{i}{c}" for i in range(k) for c in "xyz"]
-            self._scene_skeleton = Skeleton(scene, ["sec", "nsec", "sample"], slots)
+            self._scene_skeleton = Skeleton(
+                scene, ["sec", "nsec", "sample"], slots, BACKBONE_DECIMALS
+            )
         ints = np.stack([sec, nsec, samples], axis=1)
         points = np.round(pts, BACKBONE_DECIMALS).reshape(len(rows), -1)
         return Encoded(rows, self._scene_skeleton.render(ints, points))

@@ -4,18 +4,21 @@
     /pressure/measured          armctl/msg/PressureMeasured  every sample, CDR
     /protocol/step              armctl.ProtocolStep      when a schedule segment starts
     /protocol/capture           armctl.Capture           at each capture mark
-    /prediction/state           armctl/msg/ArmState      every sample, commanded + measured, CDR
-    /prediction/tip             foxglove_msgs/msg/PoseInFrame  tip from MEASURED pressures, CDR
-    /prediction/commanded/tip   foxglove_msgs/msg/PoseInFrame  tip from commanded pressures, CDR
+    /prediction/state           armctl/msg/ArmState      measured every sample, commanded on the
+                                                         visual samples, CDR
+    /prediction/tip             foxglove_msgs/msg/PoseInFrame  tip from MEASURED pressures,
+                                                         visual samples, CDR
+    /prediction/commanded/tip   foxglove_msgs/msg/PoseInFrame  tip from commanded pressures, ditto
     /prediction/event           armctl.RunEvent          a prediction's clip note / why none
     /prediction/backbone        foxglove.SceneUpdate     backbone line strip (measured)
     /tf                         foxglove.FrameTransforms base -> s1_end -> s2_end ... (measured)
     /log                        foxglove.Log             human-readable run events
     /run/event                  armctl.RunEvent          the same events, machine-readable
 
-Predictions (state, tips) are written every sample up to ``prediction_rate_hz`` (default
-``PREDICTION_RATE_HZ``; every n-th sample above it, n = ceil(rate / cap)), the 3D topics
-(backbone, /tf) at most at ``VISUAL_RATE_HZ``. Pressure topics are written every sample.
+Predictions (the measured state) are written every sample up to ``prediction_rate_hz``
+(default ``PREDICTION_RATE_HZ``; every n-th sample above it, n = ceil(rate / cap)); the tips,
+the commanded state and the 3D topics (backbone, /tf) on the visual samples, at most
+``VISUAL_RATE_HZ`` (docs/log-format.md, "Size"). Pressure topics are written every sample.
 The prediction messages (and their rules: clipping, notes, unknown pressures) come from
 :class:`armctl.predict.Predictor`, one sample at a time: the same bytes ``replay
 --predict-only`` writes for the whole log. Predictions never raise.
