@@ -1,8 +1,9 @@
 """One rig, one process (issue 24 §2b), with real processes: `armctl emulate --pty`, a first
 `armctl run` on its pty, and every other command that opens `--port` started while the first
-runs. They exit 2 with "PORT is in use (pid N)" before creating anything; the first run ends
-normally with every sample confirmed. A stale lock (dead pid) is taken over; a Basler camera
-(pylon's emulation) in use by one run is refused to a second."""
+runs (one as its own process, the rest in pytest's, also not the first run's). They exit 2
+with "PORT is in use (pid N)" before creating anything; the first run ends normally with
+every sample confirmed. A stale lock (dead pid) is taken over; a Basler camera (pylon's
+emulation) in use by one run is refused to a second."""
 
 from __future__ import annotations
 
@@ -54,6 +55,23 @@ def armctl(args: list[str], env: dict[str, str], cwd: Path) -> subprocess.Comple
     )
 
 
+def armctl_here(
+    args: list[str], locks: Path, cwd: Path, monkeypatch: pytest.MonkeyPatch, capsys
+) -> tuple[int, str, str]:
+    """The CLI in this process (pytest's: a process other than the first run's, as a second
+    `armctl` is): (exit code, stdout, stderr). Saves a Python start-up per refused command."""
+    from armctl.cli.main import main
+
+    capsys.readouterr()
+    with monkeypatch.context() as m:
+        m.setenv("ARMCTL_LOCK_DIR", str(locks))
+        m.chdir(cwd)
+        with pytest.raises(SystemExit) as e:
+            main(args)
+    out = capsys.readouterr()
+    return int(e.value.code or 0), out.out, out.err
+
+
 def wait_for(path: Path, proc: subprocess.Popen, timeout: float = 60.0) -> None:
     deadline = time.monotonic() + timeout
     while not path.exists():
@@ -70,7 +88,9 @@ def unconfirmed_in_log(out: Path) -> tuple[int, int]:
 
 
 @pytest.mark.slow
-def test_a_second_process_on_a_busy_port_is_refused_and_the_first_run_is_undisturbed(tmp_path):
+def test_a_second_process_on_a_busy_port_is_refused_and_the_first_run_is_undisturbed(
+    tmp_path, monkeypatch, capsys
+):
     locks = tmp_path / "locks"
     locks.mkdir()
     env = env_with_locks(locks)
@@ -79,14 +99,17 @@ def test_a_second_process_on_a_busy_port_is_refused_and_the_first_run_is_undistu
     work.mkdir()
     short = str(protocol(tmp_path, 1.0))
     recorded = tmp_path / "recorded.mcap"  # for replay: recorded on the fake rig in real time
-    p = armctl(["run", short, "--out", str(recorded), "-q"], env, tmp_path)
-    assert p.returncode == 0, p.stderr
+    from armctl.runner.execute import execute_protocol  # (in this process: no start-up)
+
+    assert execute_protocol(short, out=recorded, install_signals=False).exit_code == 0
     with emulator("--pty") as emu:
         port = emu.url
         by_id = tmp_path / "usb-Arduino_Mega_2560"  # another name of the same port
         by_id.symlink_to(port)
+        # a 15 s hold outlives the refused commands (one as its own process, the rest in
+        # this process): they took 9 s from the first's log at a load of 7 on 2 cores
         first = subprocess.Popen(
-            [PY, "-m", "armctl", "run", str(protocol(tmp_path, 25.0)), "--backend", "itv0030",
+            [PY, "-m", "armctl", "run", str(protocol(tmp_path, 15.0)), "--backend", "itv0030",
              "--port", port, "--out", str(first_out), "--json", "-q"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path,
         )  # fmt: skip
@@ -107,10 +130,10 @@ def test_a_second_process_on_a_busy_port_is_refused_and_the_first_run_is_undistu
                 ["board", "test", "--port", port],
                 ["board", "flash", "--port", port, "--hex", str(short)],
             ]  # fmt: skip
-            for args in commands:
-                p = armctl(args, env, work)
-                assert p.returncode == 2, (args, p.stdout, p.stderr)
-                assert p.stderr.strip().splitlines() == [f"armctl: error: --port: {busy}"], args
+            for args in commands:  # in this process; the one below as its own
+                code, out, err = armctl_here(args, locks, work, monkeypatch, capsys)
+                assert code == 2, (args, out, err)
+                assert err.strip().splitlines() == [f"armctl: error: --port: {busy}"], args
                 assert first.poll() is None, "the first run ended before the test could check"
             p = armctl(
                 ["run", short, "--backend", "itv0030", "--port", str(by_id), "--out", "s.mcap",
