@@ -42,6 +42,7 @@ FAST_PATHS = {
     "predict": "armctl.cli.predict_cmd",
     "export": "armctl.cli.export_cmd",
     "runs": "armctl.cli.runs_cmd",
+    "replay": "armctl.cli.replay_fast",  # a plain --predict-only line
 }
 
 if TYPE_CHECKING:

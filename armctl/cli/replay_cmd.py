@@ -11,7 +11,7 @@ from typing import Any
 
 import typer
 
-from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, finish_run, print_warnings, styled
+from armctl.cli.common import FORCE_HELP, JSON_HELP, finish_run, print_warnings, styled
 from armctl.cli.live_option import (
     NO_BACKEND_HELP,
     live_at_option,
@@ -21,6 +21,8 @@ from armctl.cli.live_option import (
     start_live_server,
 )
 from armctl.cli.progress import quiet_option
+from armctl.cli.replay_fast import predict_only_main, print_predict_only
+from armctl.cli.replay_fast import print_skipped as _skipped
 from armctl.keyvalue import parse_key_values
 
 REPLAY_HELP = """Replay a run log: send its recorded pressure commands again, with the recorded
@@ -66,16 +68,7 @@ def _human(rep: dict[str, Any], con: Any) -> None:
         _skipped(rep.get("skipped") or {}, con)
         return
     if rep.get("mode") == "predict-only":
-        con.print(
-            f"predict-only: {rep['samples']} samples re-predicted with {rep['arm']} "
-            f"({rep['samples_per_s']} samples/s)"
-        )
-        if rep["predictions_clipped"]:
-            con.print(
-                f"  {rep['predictions_clipped']} prediction(s) clipped to the calibrated range"
-            )
-        _skipped(rep.get("skipped") or {}, con)
-        con.print(f"  log: {rep['out']}")
+        print_predict_only(rep, con)
         return
     late = rep["lateness_ns"]
     ok = rep["exit_code"] == 0
@@ -98,29 +91,6 @@ def _human(rep: dict[str, Any], con: Any) -> None:
     print_warnings(con, rep.get("warnings"))
     _skipped(rep.get("skipped") or {}, con)
     con.print(f"  log: {rep['out']}")
-
-
-def _skipped(sk: dict[str, Any], con: Any) -> None:
-    if sk.get("truncated"):
-        con.print(
-            styled(
-                "  ",
-                ("source log truncated", "yellow"),
-                f" ({sk.get('error')}): replayed up to sample {sk.get('last_sample')}",
-            )
-        )
-        if sk.get("samples_after_last"):
-            con.print(
-                f"  skipped: {sk['samples_after_last']} planned sample(s) after the truncation"
-            )
-    if sk.get("missing_samples_inside"):
-        con.print(
-            f"  {sk['missing_samples_inside']} sample(s) missing inside the log: the "
-            "commands were interpolated across them"
-        )
-    for n in sk.get("notes") or []:
-        if sk.get("truncated") or "safe-state" not in n:
-            con.print(f"  note: {n}")
 
 
 def register(app: typer.Typer) -> None:
@@ -212,30 +182,7 @@ def register(app: typer.Typer) -> None:
                     "timing: every recorded sample is re-predicted)",
                     field=given[0],
                 )
-            # lazy: start-up: loaded only when this command runs
-            from armctl.log.heap import keep_freed_memory
-            from armctl.log.reader import open_log
-            from armctl.model import load_arm
-            from armctl.outputs import check_output
-            from armctl.replay.predict_only import predict_only as run_predict
-
-            if arm is None:
-                raise InputError(
-                    "--predict-only needs --arm FILE (the arm to predict with)", field="--arm"
-                )
-            dest = (
-                out
-                if out is not None
-                else log.with_name(f"{log.stem}-predicted-{Path(arm).stem}.mcap")
-            )
-            if dest.resolve() == log.resolve():
-                raise InputError("--out must not be the source log", field="--out")
-            check_output(dest, "--out", force=force, suffix=".mcap")
-            the_arm = load_arm(arm)
-            open_log(log)  # InputError (exit 2) for a missing or non-MCAP file
-            keep_freed_memory()
-            rep = run_predict(log, dest, the_arm, visual_rate_hz=visual_rate, force=force)
-            emit(rep, as_json, lambda con: _human(rep, con))
+            predict_only_main(log, arm, out, visual_rate, force, as_json)
             return
         # lazy: start-up: loaded only when this command runs
         from armctl.replay.drive import replay_log
