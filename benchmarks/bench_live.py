@@ -1,11 +1,19 @@
 """The live view's cost to the loop (issue 22), measured in one run of this script: each rate
 runs without --live, with one subscribed client, and with one connected client that never
-reads; the subscribed client's share of /pressure/measured and its sample-to-client latency.
+reads, in each scheduling; the subscribed client's share of /pressure/measured and its
+sample-to-client latency.
 
     .venv/bin/python benchmarks/bench_live.py              # 20 s per case at 100 Hz and 1 kHz
     .venv/bin/python benchmarks/bench_live.py --seconds 60
+    .venv/bin/python benchmarks/bench_live.py --sched default,realtime
     .venv/bin/python benchmarks/bench_live.py --json       # one JSON object
-    .venv/bin/python benchmarks/bench_live.py --quick      # a smoke run: 1 s per case
+    .venv/bin/python benchmarks/bench_live.py --quick      # a smoke run: 1 s per case, default
+
+Schedulings (--sched, all three by default): ``normal``, the loop at normal priority (as
+where SCHED_FIFO is not permitted: CI, a user without CAP_SYS_NICE); ``default``, what a run
+does by itself (SCHED_FIFO at >= 500 Hz when permitted, else normal); ``realtime``, as
+``--realtime`` (SCHED_FIFO at every rate when permitted). Each case prints the scheduling the
+run reports and the process's CPU use (CPU time over wall time, all threads).
 
 Each case is the real run loop (run_schedule, real monotonic clock, predictions on, fake rig)
 logging to an MCAP file; with --live the log is mirrored to a Foxglove WebSocket server
@@ -106,8 +114,11 @@ def _client(port: int, mode: str) -> subprocess.Popen:
 
 
 # ---------------------------------------------------------------------- one case
+SCHEDS = ("normal", "default", "realtime")
+
+
 def run_case(
-    rate_hz: float, seconds: float, mode: str, out_dir: Path, realtime: bool = False
+    rate_hz: float, seconds: float, mode: str, out_dir: Path, sched: str = "default"
 ) -> dict:
     from armctl.hal.registry import create_backend
     from armctl.live import parse_address, start_live
@@ -116,7 +127,7 @@ def run_case(
     from armctl.runner.engine import run_schedule
 
     sch = make_schedule(rate_hz, seconds)
-    path = out_dir / f"{mode}-{rate_hz:g}.mcap"
+    path = out_dir / f"{mode}-{sched}-{rate_hz:g}.mcap"
     log = LogWriter(path)
     live = client = None
     if mode != "off":
@@ -124,9 +135,12 @@ def run_case(
         live.attach(log)
         client = _client(live.port, "subscribed" if mode == "subscribed" else "idle")
     load0 = os.getloadavg()[0]
+    auto = {} if sched == "default" else {"auto_realtime_hz": None}
     try:
+        cpu0, wall0 = time.process_time(), time.perf_counter()
         res = run_schedule(sch, create_backend("fake"), arm=load_arm(None), log=log,
-                           run_dir=out_dir, realtime=realtime)
+                           run_dir=out_dir, realtime=sched == "realtime", **auto)
+        cpu, wall = time.process_time() - cpu0, time.perf_counter() - wall0
         got = None
         if client is not None and mode == "subscribed":
             out, _ = client.communicate(timeout=30)
@@ -152,7 +166,9 @@ def run_case(
         "predictions_dropped": res.predictions_dropped,
         "live_messages": live.messages if live is not None else 0,
         "loadavg_1min_before": round(load0, 2),
-        "realtime": realtime,
+        "sched": sched,
+        "scheduling": res.extra.get("scheduling", {}).get("policy", "?"),
+        "cpu_percent": round(100 * cpu / wall, 1) if wall > 0 else 0.0,
         "notes": res.extra.get("notes", []),
     }
     if got is not None:
@@ -195,28 +211,34 @@ def sink_cost(n: int) -> dict:
 def judge(cases: list[dict]) -> list[str]:
     """The targets, each as a line "ok ..." or "MISSED ..."."""
     lines = []
-    for rate in sorted({c["rate_hz"] for c in cases}):
-        by = {c["mode"]: c for c in cases if c["rate_hz"] == rate}
-        off = by["off"]
-        for mode in ("off", "subscribed", "idle"):
-            c = by[mode]
-            want = TARGET_MISSED.get(rate, 0.001)
-            ok = c["missed_fraction"] <= want
-            lines.append(f"{'ok' if ok else 'MISSED'}: {rate:g} Hz {mode}: missed "
-                         f"{100 * c['missed_fraction']:.3f} % (target <= {100 * want:.1f} %)")
-            if mode != "off":
-                d = c["lateness_p99_ms"] - off["lateness_p99_ms"]
-                lines.append(f"{'ok' if d <= TARGET_P99_DELTA_MS else 'MISSED'}: {rate:g} Hz "
-                             f"{mode}: p99 lateness {c['lateness_p99_ms']:.3f} ms, "
-                             f"{d:+.3f} ms vs without --live (target <= "
-                             f"+{TARGET_P99_DELTA_MS} ms)")
-        sub = by["subscribed"]
-        if rate == 100.0 and "client" in sub:
-            share, p99 = sub["client_share"], sub["client"]["latency_p99_ms"] or float("inf")
-            lines.append(f"{'ok' if share >= TARGET_SHARE else 'MISSED'}: 100 Hz client got "
-                         f"{100 * share:.2f} % of /pressure/measured (target >= 99 %)")
-            lines.append(f"{'ok' if p99 <= TARGET_LATENCY_P99_MS else 'MISSED'}: 100 Hz "
-                         f"sample-to-client p99 {p99:.2f} ms (target <= 50 ms)")
+    for sched in [s for s in SCHEDS if any(c["sched"] == s for c in cases)]:
+        for rate in sorted({c["rate_hz"] for c in cases if c["sched"] == sched}):
+            by = {c["mode"]: c for c in cases if c["rate_hz"] == rate and c["sched"] == sched}
+            lines += _judge_rate(rate, f"{sched} ({by['off']['scheduling']})", by)
+    return lines
+
+
+def _judge_rate(rate: float, sched: str, by: dict[str, dict]) -> list[str]:
+    lines = []
+    off = by["off"]
+    for mode in ("off", "subscribed", "idle"):
+        c = by[mode]
+        want = TARGET_MISSED.get(rate, 0.001)
+        ok = c["missed_fraction"] <= want
+        lines.append(f"{'ok' if ok else 'MISSED'}: {sched} {rate:g} Hz {mode}: missed "
+                     f"{100 * c['missed_fraction']:.3f} % (target <= {100 * want:.1f} %)")
+        if mode != "off":
+            d = c["lateness_p99_ms"] - off["lateness_p99_ms"]
+            lines.append(f"{'ok' if d <= TARGET_P99_DELTA_MS else 'MISSED'}: {sched} "
+                         f"{rate:g} Hz {mode}: p99 lateness {c['lateness_p99_ms']:.3f} ms, "
+                         f"{d:+.3f} ms vs without --live (target <= +{TARGET_P99_DELTA_MS} ms)")
+    sub = by["subscribed"]
+    if rate == 100.0 and "client" in sub:
+        share, p99 = sub["client_share"], sub["client"]["latency_p99_ms"] or float("inf")
+        lines.append(f"{'ok' if share >= TARGET_SHARE else 'MISSED'}: {sched} 100 Hz client "
+                     f"got {100 * share:.2f} % of /pressure/measured (target >= 99 %)")
+        lines.append(f"{'ok' if p99 <= TARGET_LATENCY_P99_MS else 'MISSED'}: {sched} 100 Hz "
+                     f"sample-to-client p99 {p99:.2f} ms (target <= 50 ms)")
     return lines
 
 
@@ -226,8 +248,11 @@ def main() -> int:
     ap.add_argument("--rates", default="100,1000", help="rates in Hz (100,1000)")
     ap.add_argument("--json", action="store_true", help="one JSON object on stdout")
     ap.add_argument("--quick", action="store_true", help="a few seconds: 1 s per case")
+    ap.add_argument("--sched", default=None,
+                    help="schedulings to run, of normal,default,realtime (all three; --quick: "
+                    "default)")
     ap.add_argument("--realtime", action="store_true",
-                    help="the loop at SCHED_FIFO (needs root or CAP_SYS_NICE; a note if refused)")
+                    help="only --sched realtime: SCHED_FIFO (root or CAP_SYS_NICE; else a note)")
     ap.add_argument("--client", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--mode", default="subscribed", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -235,13 +260,19 @@ def main() -> int:
         return client_main(args.client, args.mode)
     if args.quick:
         args.seconds = 1.0
+    sched = args.sched or ("default" if args.quick else ",".join(SCHEDS))
+    scheds = ["realtime"] if args.realtime else [s.strip() for s in sched.split(",")]
+    bad = [s for s in scheds if s not in SCHEDS]
+    if bad:
+        ap.error(f"--sched: unknown {', '.join(bad)} (of {', '.join(SCHEDS)})")
     cases = []
     with tempfile.TemporaryDirectory(prefix="bench_live_") as tmp:
         for rate in (float(r) for r in args.rates.split(",") if r.strip()):
-            for mode in ("off", "subscribed", "idle"):
-                cases.append(run_case(rate, args.seconds, mode, Path(tmp), args.realtime))
-                if not args.json:
-                    _print(cases[-1])
+            for sched in scheds:
+                for mode in ("off", "subscribed", "idle"):  # interleaved: the same load
+                    cases.append(run_case(rate, args.seconds, mode, Path(tmp), sched))
+                    if not args.json:
+                        _print(cases[-1])
     cost = sink_cost(2000 if args.quick else 50_000)
     verdict = judge(cases)
     if args.json:
@@ -252,7 +283,8 @@ def main() -> int:
               f"with no client, {cost['subscribed_us_per_message']:.2f} us with one subscribed "
               f"client ({cost['messages']} messages)")
         print("\n".join(verdict))
-    failed = [f"{c['rate_hz']:g} Hz {c['mode']}" for c in cases if c["exit_code"] != 0]
+    failed = [f"{c['sched']} {c['rate_hz']:g} Hz {c['mode']}" for c in cases
+              if c["exit_code"] != 0]
     if failed:
         print(f"runs failed: {', '.join(failed)}", file=sys.stderr)
         return 1
@@ -261,10 +293,12 @@ def main() -> int:
 
 def _print(c: dict) -> None:
     line = (
-        f"{c['rate_hz']:>6g} Hz {c['mode']:>10}: {c['samples']} samples, missed {c['missed']} "
+        f"{c['sched']:>8} ({c['scheduling']}) {c['rate_hz']:>6g} Hz {c['mode']:>10}: "
+        f"{c['samples']} samples, missed {c['missed']} "
         f"({100 * c['missed_fraction']:.3f} %); lateness p50 {c['lateness_p50_ms']:.3f} ms, "
         f"p99 {c['lateness_p99_ms']:.3f} ms, max {c['lateness_max_ms']:.3f} ms; "
-        f"live messages {c['live_messages']}; load {c['loadavg_1min_before']}"
+        f"CPU {c['cpu_percent']:.0f} %; live messages {c['live_messages']}; "
+        f"load {c['loadavg_1min_before']}"
         + (f"; notes: {'; '.join(c['notes'])}" if c.get("notes") else "")
     )
     if "client" in c:

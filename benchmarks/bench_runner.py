@@ -9,6 +9,9 @@ Each case runs the real run loop (run_schedule) with the real monotonic clock, l
 MCAP file with predictions on (the default prediction cap applies), on the fake rig; and, if
 the serial board emulator is available, at 100 Hz on the ``itv0030`` backend over a pty.
 Targets (issue 3): none missed at 100 Hz, <= 0.1 % missed at 1 kHz, p99 lateness <= 0.5 ms.
+At 500 Hz and above a run takes SCHED_FIFO by itself when permitted: those rates also run a
+``-normal`` case at normal priority (as where it is not permitted); each case prints the
+scheduling the run reports.
 Figures depend on the machine's load: the load average is printed with them.
 """
 
@@ -48,7 +51,8 @@ def make_schedule(rate_hz: float, seconds: float):
 
 
 def run_case(
-    name: str, rate_hz: float, seconds: float, backend, out_dir: Path, realtime: bool = False
+    name: str, rate_hz: float, seconds: float, backend, out_dir: Path, realtime: bool = False,
+    auto_realtime: bool = True,
 ) -> dict:
     from armctl.log.writer import LogWriter
     from armctl.model import load_arm
@@ -58,8 +62,10 @@ def run_case(
     path = out_dir / f"{name}.mcap"
     load0 = os.getloadavg()[0]
     t = time.perf_counter()
+    auto = {} if auto_realtime else {"auto_realtime_hz": None}
     res = run_schedule(
-        sch, backend, arm=load_arm(None), log=LogWriter(path), run_dir=out_dir, realtime=realtime
+        sch, backend, arm=load_arm(None), log=LogWriter(path), run_dir=out_dir, realtime=realtime,
+        **auto,
     )
     wall = time.perf_counter() - t
     total = res.samples + res.missed
@@ -79,6 +85,7 @@ def run_case(
         "lateness_max_ms": (res.lateness_max_ns or 0) / 1e6,
         "predictions_dropped": res.predictions_dropped,
         "realtime": realtime,
+        "scheduling": res.extra.get("scheduling", {}).get("policy", "?"),
         "notes": res.extra.get("notes", []),
         "wall_s": round(wall, 3),
         "log_bytes": path.stat().st_size,
@@ -135,10 +142,15 @@ def main() -> int:
         out_dir = Path(tmp)
         for rate in (float(r) for r in args.rates.split(",") if r.strip()):
             name = f"fake-{rate:g}Hz"
-            for rt in (False, True) if args.realtime else (False,):
-                case = name + ("-realtime" if rt else "")
+            variants = [("", False, True)]
+            if rate >= 500:
+                variants.append(("-normal", False, False))
+            if args.realtime:
+                variants.append(("-realtime", True, True))
+            for suffix, rt, auto in variants:
                 back = create_backend("fake")
-                results.append(run_case(case, rate, args.seconds, back, out_dir, realtime=rt))
+                results.append(run_case(name + suffix, rate, args.seconds, back, out_dir,
+                                        realtime=rt, auto_realtime=auto))
                 if not args.json:
                     _print(results[-1])
         if not args.no_serial:
@@ -181,7 +193,8 @@ def _print(r: dict) -> None:
         print(f"{r['case']:>20}: skipped ({r['skipped']})")
         return
     print(
-        f"{r['case']:>20}: {r['samples']} samples, missed {r['missed']} "
+        f"{r['case']:>20} ({r.get('scheduling', '?')}): {r['samples']} samples, "
+        f"missed {r['missed']} "
         f"({100 * r['missed_fraction']:.3f} %, target <= {100 * r['target_missed_fraction']:.1f} %"
         f" -> {'ok' if r['meets_missed_target'] else 'MISSED'}); lateness p50 "
         f"{r['lateness_p50_ms']:.3f} ms, p99 {r['lateness_p99_ms']:.3f} ms "
