@@ -82,22 +82,33 @@ def channel_names(n_channels: int) -> list[str]:
 
 
 class Kinematics(NamedTuple):
-    """One batch of predictions (n rows); rows with ``ok`` False have no prediction."""
+    """One batch of predictions (n rows); rows with ``ok`` False have no prediction.
+
+    ``ok``, ``finite``, ``notes`` and ``noted`` are per row; the predictions (``lengths`` to
+    ``ends``) are per computed row: row i's are at ``at[i]`` (:meth:`rows`), each run of
+    equal pressures computed once (``at`` None: row i's are at i)."""
 
     ok: np.ndarray  # (n,) bool
     finite: np.ndarray  # (n,) bool: every pressure known
     notes: list[str | None]  # clip note per row (None: nothing worth noting)
     noted: np.ndarray  # (n,) bool: the rows with a note
-    lengths: np.ndarray  # (n, n_ch) chamber lengths (mm) of the clipped pressures
-    tip: np.ndarray  # (n, 3) mm
-    frames: np.ndarray  # (n, n_seg, 4, 4) segment end frames in the base frame (mm)
-    kappa: np.ndarray  # (n, n_seg)
+    lengths: np.ndarray  # (m, n_ch) chamber lengths (mm) of the clipped pressures
+    tip: np.ndarray  # (m, 3) mm
+    frames: np.ndarray  # (m, n_seg, 4, 4) segment end frames in the base frame (mm)
+    kappa: np.ndarray  # (m, n_seg)
     phi: np.ndarray
     theta: np.ndarray
     length: np.ndarray
-    chamber_lengths: np.ndarray  # (n, n_ch)
-    ends: np.ndarray  # (n, n_seg, 3) predicted segment-end markers (the frames' origins when
+    chamber_lengths: np.ndarray  # (m, n_ch)
+    ends: np.ndarray  # (m, n_seg, 3) predicted segment-end markers (the frames' origins when
     # the arm has no marker offsets or sag)
+    at: np.ndarray | None = None  # (n,) each row's computed row; None: the same row
+
+    def rows(self, rows: Any) -> Any:
+        """The computed rows of ``rows`` (an index of rows: an array, a slice, ``...``)."""
+        if self.at is None:
+            return rows
+        return self.at[rows]
 
 
 # The binary topics' steps are powers of two: a multiple of 2**-14 mm is a double whose low
@@ -206,8 +217,10 @@ class Predictor:
         fw = arm.forward_pressures(good)
         return fw.chamber_lengths_mm, fw, ok
 
-    def kinematics(self, p_kpa: np.ndarray) -> Kinematics:
-        """Predictions for pressures (n, n_ch): clipped, noted, forward kinematics."""
+    def kinematics(self, p_kpa: np.ndarray, compact: bool = False) -> Kinematics:
+        """Predictions for pressures (n, n_ch): clipped, noted, forward kinematics.
+        ``compact``: the predictions of each run of equal rows once (:attr:`Kinematics.at`);
+        else one per row."""
         p = np.asarray(p_kpa, dtype=float).reshape(-1, len(self.lo))
         n = len(p)
         finite = np.isfinite(p).all(axis=1)
@@ -220,10 +233,11 @@ class Predictor:
         at = np.cumsum(new) - 1 if 2 * runs < n else None
         lengths, fw, ok = self._forward(q if at is None else q[new])
         m, ns = (n if at is None else runs), self.n_seg
+        expand = at is not None and not compact
 
         def rows(v: Any, *shape: int) -> np.ndarray:
             a = np.asarray(v, dtype=float).reshape(m, *shape)
-            return a if at is None else a[at]
+            return a[at] if expand else a
 
         notes, noted = self._notes(p, q, finite)
         return Kinematics(
@@ -231,7 +245,7 @@ class Predictor:
             finite=finite,
             notes=notes,
             noted=noted,
-            lengths=lengths if at is None else lengths[at],
+            lengths=rows(lengths, 3 * ns),
             tip=rows(fw.tip_mm, 3),
             frames=rows(fw.frames, ns, 4, 4),
             kappa=rows(fw.kappa_per_mm, ns),
@@ -240,6 +254,7 @@ class Predictor:
             length=rows(fw.length_mm, ns),
             chamber_lengths=rows(fw.chamber_lengths_mm, 3 * ns),
             ends=rows(fw.marker_points_mm, ns, 3),
+            at=None if expand else at,
         )
 
     def _backbone(
@@ -306,12 +321,13 @@ class Predictor:
         t_mono = np.asarray(t_mono_ns, dtype=np.int64).reshape(-1)
         wall = np.asarray(wall_ns, dtype=np.int64).reshape(-1)
         n = len(samples)
-        kc = self.kinematics(cmd_kpa)
-        km = self.kinematics(measured_kpa)
+        kc = self.kinematics(cmd_kpa, compact=True)  # commands hold: each run once
+        km = self.kinematics(measured_kpa, compact=True)
         shown = np.asarray(visual, dtype=bool).reshape(n)
         sparse = np.ones(n, dtype=bool) if self.every_sample else shown
         vrows = np.flatnonzero(shown & km.ok)
-        pts, bb_ok = self._backbone(km.lengths[vrows], km.frames[vrows])
+        vk = km.rows(vrows)
+        pts, bb_ok = self._backbone(km.lengths[vk], km.frames[vk])
         self.errors += int(np.count_nonzero(~bb_ok))
         vrows = vrows[bb_ok]
         if pts is not None:
@@ -327,7 +343,7 @@ class Predictor:
             TOPIC_EVENT: self._events(kc, km, samples, t_mono),
         }
         if len(vrows) and pts is not None:
-            out["/tf"] = self._tf(km.frames[vrows], vrows, sec[vrows], nsec[vrows])
+            out["/tf"] = self._tf(km.frames[km.rows(vrows)], vrows, sec[vrows], nsec[vrows])
             out["/prediction/backbone"] = self._scenes(
                 pts, vrows, sec[vrows], nsec[vrows], samples[vrows]
             )
@@ -357,6 +373,7 @@ class Predictor:
         rows[pos_c], rows[pos_m] = rows_c, np.arange(n)
         for k, source, at, pos in ((kc, "commanded", rows_c, pos_c), (km, "measured", ..., pos_m)):
             ok, finite, noted = k.ok[at], k.finite[at], k.noted[at]
+            ka = k.rows(at)  # their predictions' rows
             flags = np.where(noted & ok, lt.STATE_FLAGS["clipped"], 0)
             flags |= np.where(~finite, lt.STATE_FLAGS["pressure_unknown"], 0)
             flags |= np.where(finite & ~ok, lt.STATE_FLAGS["failed"], 0)
@@ -367,13 +384,13 @@ class Predictor:
                 "source": lt.SOURCE[source],
                 "ok": ok,
                 "flags": flags,
-                "tip_mm": (k.tip[at], MM_BITS),
-                "kappa_per_mm": (k.kappa[at], KAPPA_BITS),
-                "phi_rad": (k.phi[at], ANGLE_BITS),
-                "theta_rad": (k.theta[at], ANGLE_BITS),
-                "length_mm": (k.length[at], MM_BITS),
-                "chamber_lengths_mm": (k.chamber_lengths[at], MM_BITS),
-                "end_mm": (k.ends[at].reshape(len(ok), 3 * self.n_seg), MM_BITS),
+                "tip_mm": (k.tip[ka], MM_BITS),
+                "kappa_per_mm": (k.kappa[ka], KAPPA_BITS),
+                "phi_rad": (k.phi[ka], ANGLE_BITS),
+                "theta_rad": (k.theta[ka], ANGLE_BITS),
+                "length_mm": (k.length[ka], MM_BITS),
+                "chamber_lengths_mm": (k.chamber_lengths[ka], MM_BITS),
+                "end_mm": (k.ends[ka].reshape(len(ok), 3 * self.n_seg), MM_BITS),
             }
             for name, v in cols.items():
                 if isinstance(v, tuple):  # a prediction: rounded to its step, NaN if none
@@ -390,8 +407,9 @@ class Predictor:
         a = self.pose_layout.empty(len(rows))
         a["timestamp.sec"] = sec[rows]
         a["timestamp.nanosec"] = nsec[rows]
-        pos = quantized(k.tip[rows] * fx.MM_TO_M, M_BITS)
-        quat = quantized(quaternions(k.frames[rows, -1]), ANGLE_BITS)
+        kr = k.rows(rows)  # their predictions' rows
+        pos = quantized(k.tip[kr] * fx.MM_TO_M, M_BITS)
+        quat = quantized(quaternions(k.frames[kr, -1]), ANGLE_BITS)
         for c, name in enumerate("xyz"):
             a[f"pose.position.{name}"] = pos[:, c]
         for c, name in enumerate("xyzw"):
