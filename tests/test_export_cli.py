@@ -101,3 +101,25 @@ def test_a_plain_line_never_imports_typer(tmp_path, command) -> None:
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert json.loads(r.stdout)["ok"], r.stderr
     assert r.stderr.strip().splitlines()[-1] == "0 []"
+
+
+def test_a_failed_write_stops_the_export_with_its_error(tmp_path, monkeypatch) -> None:
+    from armctl.errors import LogWriteFailed
+    from armctl.export import job as jb
+    from armctl.export import parquet_out
+
+    log = tiny_log(tmp_path / "a.mcap")
+    real, calls = parquet_out.write, []
+
+    def write(path, cols, kv, *, force):
+        calls.append(path.name)
+        if len(calls) == 2:  # the writer thread's error reaches the command
+            raise LogWriteFailed("disk full")
+        real(path, cols, kv, force=force)
+
+    monkeypatch.setattr(parquet_out, "write", write)
+    job = jb.plan_export([log], tmp_path / "out", "parquet")
+    with pytest.raises(LogWriteFailed, match="disk full"):
+        jb.run_export(job)
+    files = sorted(p.name for p in (tmp_path / "out").iterdir())
+    assert len(job.logs[0].plans) == 3 and calls == files + [calls[1]] and len(files) == 1
