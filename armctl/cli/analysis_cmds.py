@@ -167,15 +167,9 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help=FORCE_HELP),
         as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
-        # lazy: start-up: loaded only when this command runs
-        from armctl.analysis.analyze import analyze_log
-        from armctl.log.heap import keep_freed_memory
+        from armctl.cli.analyze_fast import analyze_main  # lazy: start-up: when it runs
 
-        keep_freed_memory()
-        rep = analyze_log(
-            log, window_s=window_s, marker=marker, plot=plot, paper=paper, force=force
-        )
-        emit(rep, as_json, lambda con: _levels_table(rep, con))
+        analyze_main(log, plot, window_s, marker, paper, force, as_json, human=_levels_table)
 
     @app.command(
         "calibrate", help=CALIBRATE_HELP, short_help="Fit the pressure-to-length tables (Fig. 5)."

@@ -43,6 +43,7 @@ FAST_PATHS = {
     "export": "armctl.cli.export_cmd",
     "runs": "armctl.cli.runs_cmd",
     "replay": "armctl.cli.replay_fast",  # a plain --predict-only line
+    "analyze": "armctl.cli.analyze_fast",  # a plain --json line
 }
 
 if TYPE_CHECKING:
