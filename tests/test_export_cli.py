@@ -123,3 +123,19 @@ def test_a_failed_write_stops_the_export_with_its_error(tmp_path, monkeypatch) -
         jb.run_export(job)
     files = sorted(p.name for p in (tmp_path / "out").iterdir())
     assert len(job.logs[0].plans) == 3 and calls == files + [calls[1]] and len(files) == 1
+
+
+def test_sources_are_hashed_beside_the_start_up(tmp_path) -> None:
+    import hashlib
+
+    from armctl.export.meta import Hashes
+
+    a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    a.write_bytes(b"x" * 3_000_000)
+    b.write_bytes(b"y")
+    gone = tmp_path / "gone.mcap"
+    hashes = Hashes([a, gone])
+    assert hashes.get(a) == hashlib.sha256(a.read_bytes()).hexdigest()
+    assert hashes.get(b) == hashlib.sha256(b"y").hexdigest()  # not listed: hashed by get
+    with pytest.raises(FileNotFoundError):
+        hashes.get(gone)

@@ -58,8 +58,10 @@ def export_logs(
     end: float | None = None,
     quiet: bool = False,
     folder: bool | None = None,
+    hashes: Any = None,
 ) -> dict[str, Any]:
-    """Plan (every check), then export with a progress bar when stderr is a terminal."""
+    """Plan (every check), then export with a progress bar when stderr is a terminal;
+    ``hashes``: the sources' sha256 already being computed (:class:`armctl.export.meta.Hashes`)."""
     from armctl.errors import InputError  # lazy: start-up: loaded only when this command runs
     from armctl.export.job import plan_export, run_export
     from armctl.export.tables import Window
@@ -69,7 +71,7 @@ def export_logs(
             raise InputError("must be >= 0 (seconds from the run's start)", field=flag)
     if start is not None and end is not None and end < start:
         raise InputError(f"must not be before --start ({start})", field="--end")
-    job = plan_export(inputs, out, fmt, force=force, topics=topics, folder=folder)
+    job = plan_export(inputs, out, fmt, force=force, topics=topics, folder=folder, hashes=hashes)
     window = Window(start, end)
     if showing(quiet) and job.n_tables > 1:
         with CountBar(job.n_tables, "export", "tables") as bar:
@@ -104,9 +106,13 @@ def export_main(
     force: bool,
     as_json: bool,
 ) -> None:
-    """The command, however its line was read (typer or :func:`fast_args`)."""
-    # lazy: start-up: loaded only when this command runs
-    from armctl.export.job import find_logs
+    """The command, however its line was read (typer or :func:`fast_args`). A log's sha256
+    is computed from the start, beside the imports (numpy, pyarrow) and the checks."""
+    # lazy: start-up: loaded only when this command runs (the hashing before numpy and pyarrow)
+    from armctl.export.meta import Hashes
+
+    hashes = Hashes([source]) if source.is_file() else None
+    from armctl.export.job import find_logs  # lazy: start-up: numpy, the log reader
 
     logs, folder = find_logs(source)
     res = export_logs(
@@ -119,6 +125,7 @@ def export_main(
         end=end,
         quiet=quiet,
         folder=folder,
+        hashes=hashes,
     )
     emit(res, as_json, lambda con: _human(res, con))
 

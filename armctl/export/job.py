@@ -28,7 +28,7 @@ from typing import Any
 
 from armctl.errors import InputError
 from armctl.export import tables as tb
-from armctl.export.meta import export_meta, sha256_file
+from armctl.export.meta import Hashes, export_meta, sha256_file
 from armctl.export.names import run_name
 from armctl.log.reader import open_log
 from armctl.outputs import check_output
@@ -55,6 +55,7 @@ class ExportJob:
     logs: list[LogJob]
     folder: bool
     skipped: list[str] = field(default_factory=list)  # folder inputs that are not logs
+    hashes: Hashes | None = None  # sources already being hashed (else hashed per log)
 
     @property
     def n_tables(self) -> int:
@@ -110,8 +111,10 @@ def plan_export(
     force: bool = False,
     topics: list[str] | None = None,
     folder: bool | None = None,
+    hashes: Hashes | None = None,
 ) -> ExportJob:
-    """Open the logs, plan their tables, check every output (see the module doc)."""
+    """Open the logs, plan their tables, check every output (see the module doc); ``hashes``:
+    the sources' sha256, already being computed."""
     fmt = fmt.lower()
     if fmt not in FORMATS:
         raise InputError(f"unknown format {fmt!r} (one of {', '.join(FORMATS)})", field="--format")
@@ -120,7 +123,7 @@ def plan_export(
 
         require()
     folder = len(inputs) != 1 if folder is None else folder
-    job = ExportJob(fmt, out, force, [], folder)
+    job = ExportJob(fmt, out, force, [], folder, hashes=hashes)
     used: set[str] = set()
     for path in inputs:
         try:
@@ -188,7 +191,7 @@ def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) ->
     # and the writer, which writes a table while the next one is read (hashing, zstd and the
     # Parquet/CSV writers release the GIL; at most two tables are in memory)
     with ThreadPoolExecutor(1) as hasher, ThreadPoolExecutor(1) as writer:
-        sha = hasher.submit(sha256_file, Path(j.log.path))
+        sha = hasher.submit(job.hashes.get if job.hashes else sha256_file, Path(j.log.path))
         for p in j.plans:
             cols = tb.read_tables(j.log, [p], window)[p.name]
             rows[p.name] = len(cols["log_time_ns"])

@@ -5,7 +5,9 @@ the ``meta`` struct of a .mat file, ``meta.json`` beside CSV tables."""
 from __future__ import annotations
 
 import hashlib
+import threading
 import time
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
@@ -21,6 +23,38 @@ def sha256_file(path: Path, block: int = 1 << 20) -> str:
         while chunk := f.read(block):
             h.update(chunk)
     return h.hexdigest()
+
+
+class Hashes:
+    """The sha256 of some files, hashed in order on a thread started at once: hashlib releases
+    the GIL, so the hashing runs beside the command's imports and checks. The thread is a
+    daemon: a command refused meanwhile exits without waiting for it."""
+
+    def __init__(self, paths: Iterable[Path]) -> None:
+        self._paths = [Path(p) for p in paths]
+        self._done: dict[Path, str | None] = {}
+        self._cond = threading.Condition()
+        threading.Thread(target=self._run, name="sha256", daemon=True).start()
+
+    def _run(self) -> None:
+        for p in self._paths:
+            try:
+                h: str | None = sha256_file(p)
+            except OSError:  # hashed again by get(), which raises it where it is handled
+                h = None
+            with self._cond:
+                self._done[p] = h
+                self._cond.notify_all()
+
+    def get(self, path: Path) -> str:
+        """The file's sha256 (hashed here if it is not one of the paths)."""
+        path = Path(path)
+        if path not in self._paths:
+            return sha256_file(path)
+        with self._cond:
+            self._cond.wait_for(lambda: path in self._done)
+        got = self._done[path]
+        return got if got is not None else sha256_file(path)
 
 
 def export_meta(
