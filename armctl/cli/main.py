@@ -2,7 +2,8 @@
 
 Each command lives in its own module under ``armctl.cli`` exposing ``register(app)``; those
 modules import only typer at import time, so ``armctl --help`` starts fast; a plain
-``armctl predict`` does not import typer at all (:mod:`armctl.cli.predict_cmd`). ``main()``
+``armctl predict``, ``export`` or ``runs`` line does not import typer at all (:data:`FAST_PATHS`:
+the module's ``fast_args`` reads the line, or returns None to leave it to typer). ``main()``
 renders every expected error as one line (exit 2 for invalid input) and, when ``--json``
 was given, also as ``{"ok": false, "error": ..., "exit_code": N}`` on stdout.
 """
