@@ -104,3 +104,15 @@ def test_trial_without_markers_is_reported() -> None:
     assert len(trials) == 1 and trials[0].error_mm == pytest.approx(np.sqrt(3))
     assert len(warns) == 1 and "no tip markers" in warns[0]
     assert dropped == [ws[1]]
+
+
+def test_the_tracker_period_quantile_is_numpys_without_numpy_ma() -> None:
+    """tracker_period_samples' 99 % spacing: np.quantile's linear rule, rounded up, by one
+    partition (np.quantile would import numpy.ma at start-up)."""
+    from armctl.analysis.trial_windows import _ceil_quantile
+
+    rng = np.random.default_rng(4)
+    for n in (1, 2, 3, 7, 99, 100, 101, 1000, 4321):
+        for _ in range(50):
+            d = rng.integers(0, 6, n) * rng.integers(1, 3)
+            assert _ceil_quantile(d, 0.99) == int(np.ceil(np.quantile(d, 0.99))), (n, d)

@@ -84,8 +84,19 @@ def tracker_period_samples(markers: Any, rate_hz: float, meta_rate_hz: str | Non
     if len(s) > 1 and not (s[1:] > s[:-1]).all():  # a Series is sorted, each sample once
         s = np.unique(s)
     if len(s) > 1:
-        period = max(period, int(np.ceil(np.quantile(np.diff(s), 0.99))))
+        period = max(period, _ceil_quantile(np.diff(s), 0.99))
     return period
+
+
+def _ceil_quantile(d: np.ndarray, q: float) -> int:
+    """``ceil(np.quantile(d, q))`` of integers by one partition (np.quantile's linear rule;
+    np.quantile itself imports numpy.ma, ~10 ms of analyze's start-up)."""
+    k = q * (len(d) - 1)
+    lo = int(k)
+    hi = min(lo + 1, len(d) - 1)
+    part = np.partition(d, [lo, hi])
+    a, b = int(part[lo]), int(part[hi])
+    return math.ceil(a + (k - lo) * (b - a))
 
 
 def trial_windows(
