@@ -13,8 +13,10 @@ before anything is read or written. Layout of the output ``OUT``:
   every run at once with a glob, ``run`` becomes a column) | ``OUT/run=<name>/<table>.csv`` +
   ``meta.json`` | ``OUT/<name>.mat``.
 
-Parquet and CSV tables are written as soon as each is read (one table in memory at a time,
-besides the log's); a .mat file holds every table of its log and is written once.
+Parquet and CSV tables are written as soon as each is read, on a writer thread while the
+next one is read (two tables in memory at most, besides the log's); a .mat file holds
+every table of its log and is written once. The source's sha256 is hashed on a thread
+of its own (:class:`armctl.export.meta.Hashes` from the command's start).
 """
 
 from __future__ import annotations
