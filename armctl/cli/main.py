@@ -2,8 +2,9 @@
 
 Each command lives in its own module under ``armctl.cli`` exposing ``register(app)``; those
 modules import only typer at import time, so ``armctl --help`` starts fast; a plain
-``armctl predict``, ``export`` or ``runs`` line does not import typer at all (:data:`FAST_PATHS`:
-the module's ``fast_args`` reads the line, or returns None to leave it to typer). ``main()``
+line of a command in :data:`FAST_PATHS` (``predict``, ``export``, ``runs``, ...) does not import
+typer at all (the module's ``fast_args`` reads the line, or returns None to leave it to typer;
+``tests/test_cli_fast_paths.py``). ``main()``
 renders every expected error as one line (exit 2 for invalid input) and, when ``--json``
 was given, also as ``{"ok": false, "error": ..., "exit_code": N}`` on stdout.
 """
