@@ -7,6 +7,7 @@ the logs that neither the runner nor a replay ever sends faster than the limits.
 from __future__ import annotations
 
 import json
+import tempfile
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +19,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from armctl.log.reader import open_log
+from armctl.replay.drive import replay_log
+from armctl.runner.execute import execute_protocol
 
 SLOW_RAMP = """\
 name: slew50
@@ -37,10 +40,11 @@ def _write(tmp: Path, name: str, text: str) -> Path:
     return p
 
 
-def _run(protocol: Path, out: Path, *opts: str) -> dict:
-    r = armctl("run", str(protocol), "--out", str(out), "--json", "-q", *opts)
-    assert r.returncode == 0, r.stderr
-    return json.loads(r.stdout)
+def _run(protocol: Path, out: Path, time_scale: float = 1.0) -> None:
+    """A log to replay, recorded on the fake rig by the library's run in this process (what
+    `armctl run --time-scale` calls; the replays below are the CLI's)."""
+    res = execute_protocol(protocol, out=out, time_scale=time_scale, install_signals=False)
+    assert res.exit_code == 0, res.reason
 
 
 @pytest.fixture(scope="module")
@@ -50,7 +54,7 @@ def half_speed_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     tmp = tmp_path_factory.mktemp("half")
     proto = _write(tmp, "slew50.yaml", SLOW_RAMP.format(rate=100, ramp_s=0.8))
     out = tmp / "half.mcap"
-    _run(proto, out, "--time-scale", "0.5")
+    _run(proto, out, time_scale=0.5)
     return out
 
 
@@ -285,22 +289,24 @@ def protocols(draw: st.DrawFn) -> tuple[str, float]:
 @given(protocols(), st.sampled_from([0.5, 1.0, 3.0]))
 def test_no_run_or_replay_sends_faster_than_its_limits(tmp_path, case, rate):
     text, ts = case
-    d = tmp_path / f"p{abs(hash((text, ts, rate))) % 10**8}"
-    d.mkdir()
+    # a fresh folder per call: hypothesis replays a failing example (same text, same name)
+    d = Path(tempfile.mkdtemp(prefix="p", dir=tmp_path))
     proto = _write(d, "p.yaml", text)
     run_log = d / "run.mcap"
-    _run(proto, run_log, "--time-scale", str(ts))
+    # the library's run and replay (what `armctl run` / `armctl replay` call) in this
+    # process: the property is about what they send, not the CLI (tested above)
+    _run(proto, run_log, time_scale=ts)
     assert envelope_breaches(run_log) == [], text
     rep_log = d / "replay.mcap"
-    r = armctl("replay", str(run_log), "--rate", str(rate), "--out", str(rep_log), "--json", "-q")
-    assert r.returncode == 0, r.stderr
+    rep = replay_log(run_log, rate=rate, out=rep_log, install_signals=False)
+    assert rep["exit_code"] == 0, rep
     assert envelope_breaches(rep_log) == [], (text, ts, rate)
 
 
 def test_a_log_too_fast_for_any_rate_says_so(tmp_path):
     proto = _write(tmp_path, "slew50.yaml", SLOW_RAMP.format(rate=100, ramp_s=0.8))
     src = tmp_path / "fast.mcap"
-    _run(proto, src, "--time-scale", "0.05")
+    _run(proto, src, time_scale=0.05)
     r = armctl("replay", str(src), "--backend", "itv0030", "--port", "/dev/null", "--dry-run")
     assert r.returncode == 2
     assert "no --rate is slow enough (the lowest is 0.1): replay it on the fake backend" in r.stderr
