@@ -14,13 +14,17 @@ compressed bytes. It says how much a topic would gain from fewer messages (fewer
 and index entries) against smaller ones.
 
     .venv/bin/python benchmarks/bench_log_size.py [--minutes 60] [--log LOG] [--no-format1]
+        [--before 39d8a2b]      # also the same run as that tree's writer wrote format 1
     .venv/bin/python benchmarks/bench_log_size.py --quick      # a 30 s log, seconds
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import shutil
 import struct
+import subprocess
 import sys
 import tempfile
 import time
@@ -96,6 +100,35 @@ def breakdown(path: Path) -> dict:
     return {"size": len(data), "topics": {k: dict(v) for k, v in topics.items()}, "kinds": kinds}
 
 
+def before_log(rev: str, out: Path, protocol: Path) -> int:
+    """The same run as format 1 written by the tree at git revision ``rev`` (its armctl and
+    its bench_speed.run_log, given the protocol file this tree's run_log wrote; C extensions
+    not built: they wrote the same bytes as their Python fallbacks), e.g. 39d8a2b, whose
+    predictor wrote the 3D topics at 50 Hz and the tips every sample. Returns its sample
+    count."""
+    dest = out.parent / "before"
+    shutil.rmtree(dest, ignore_errors=True)
+    dest.mkdir(parents=True)
+    arch = subprocess.run(
+        ["git", "-C", str(ROOT), "archive", rev, "armctl", "benchmarks"],
+        capture_output=True, check=True,
+    ).stdout  # fmt: skip
+    subprocess.run(["tar", "-x", "-C", str(dest)], input=arch, check=True)
+    code = (
+        "import sys; from pathlib import Path; sys.path[:0] = [sys.argv[1] + '/benchmarks'];"
+        " import bench_speed as b; b._protocol = lambda tmp, reps: Path(sys.argv[2]);"
+        " print(b.run_log(Path(sys.argv[3]), 1.0, fmt=1))"
+    )  # every repetition count gives this protocol: the run of this tree's log
+    env = {**os.environ, "PYTHONPATH": str(dest)}
+    r = subprocess.run(
+        [sys.executable, "-c", code, str(dest), str(protocol), str(out)],
+        capture_output=True, text=True, env=env, cwd=dest,
+    )  # fmt: skip
+    if r.returncode != 0:
+        raise SystemExit(f"--before {rev}: {r.stderr.strip()[-500:]}")
+    return int(r.stdout.split()[-1])
+
+
 def show(title: str, got: dict) -> None:
     mb = 1e6
     size = got["size"]
@@ -127,6 +160,9 @@ def main() -> int:
     ap.add_argument("--log", type=Path, default=None, help="break down this log instead")
     ap.add_argument("--no-format1", action="store_true", help="skip writing the format-1 log")
     ap.add_argument("--out", type=Path, default=None, help="keep the logs here")
+    ap.add_argument(
+        "--before", default=None, help="also the same run as format 1 by this git revision"
+    )
     ap.add_argument("--quick", action="store_true", help="a 30 s log (a smoke run)")
     args = ap.parse_args()
     if args.log is not None:
@@ -141,8 +177,12 @@ def main() -> int:
 
     t = time.perf_counter()
     log2 = tmp / "hour.mcap"
+    for f in ("hour.mcap", "hour-format1.mcap", "hour-before.mcap"):  # an earlier run's (--out)
+        (tmp / f).unlink(missing_ok=True)
     n = run_log(log2, args.minutes, short=args.quick)
     print(f"format 2: {n} samples written in {time.perf_counter() - t:.0f} s")
+    protocol = tmp / "before-protocol.yaml"  # the protocol run_log wrote (for --before)
+    shutil.copyfile(tmp / "identification-long.yaml", protocol)
     got = breakdown(log2)
     show(f"format 2 ({n} samples)", got)
     if not args.no_format1:
@@ -152,6 +192,14 @@ def main() -> int:
         show(f"format 1, the same run ({n} samples)", breakdown(log1))
         print(f"\nformat 2 / format 1: {got['size'] / 1e6:.1f} MB / {s1 / 1e6:.1f} MB"
               f" = {got['size'] / s1:.3f}x")  # fmt: skip
+    if args.before:
+        log0 = tmp / "hour-before.mcap"
+        n0 = before_log(args.before, log0, protocol)
+        s0 = log0.stat().st_size
+        show(f"format 1 by {args.before}'s writer ({n0} samples)", breakdown(log0))
+        print(f"\nformat 2 / {args.before}'s format 1: {got['size'] / 1e6:.1f} MB /"
+              f" {s0 / 1e6:.1f} MB = {got['size'] / s0:.3f}x"
+              f" ({n0} samples there, {n} here)")  # fmt: skip
     if tmpdir is not None:
         tmpdir.cleanup()
     return 0

@@ -37,6 +37,7 @@ bench_identify.py).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import resource
@@ -125,7 +126,7 @@ def run_log(path: Path, minutes: float, fmt: int = 2, short: bool = False) -> in
     mono = (t0 + k * (1e9 / rate)).astype(np.int64)
     walls = 1_700_000_000_000_000_000 + (mono - t0)
     from format1_predictions import TOPICS as FORMAT1_PREDICTIONS
-    from format1_predictions import as_format1
+    from format1_predictions import as_format1, older_steps
 
     from armctl.log import cdr
     from armctl.runner.publish import TOPICS
@@ -165,7 +166,8 @@ def run_log(path: Path, minutes: float, fmt: int = 2, short: bool = False) -> in
     for a in range(0, n, batch):
         sl = slice(a, min(n, a + batch))
         visual = k[sl] % pub.visual_ratio == 0  # backbone and /tf at the runner's rate
-        items, off = pred.encode(k[sl], mono[sl], walls[sl], cmd[sl], meas[sl], visual)
+        with older_steps() if fmt == 1 else contextlib.nullcontext():  # as format 1 held them
+            items, off = pred.encode(k[sl], mono[sl], walls[sl], cmd[sl], meas[sl], visual)
         mk = ta.measure(meas[sl], rng)
         for r, i in enumerate(range(sl.start, sl.stop)):
             wall = int(walls[i])

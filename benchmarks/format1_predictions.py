@@ -8,7 +8,9 @@ state's ``error``, and no event topic.
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Iterator
 from typing import Any
 
 import orjson
@@ -24,6 +26,30 @@ TOPICS = {
     "/prediction/backbone": "foxglove.SceneUpdate",
     "/tf": "foxglove.FrameTransforms",
 }
+
+
+#: the steps predictions were rounded to before issue 20 (armctl.predict.messages names)
+OLDER_STEPS = {
+    "MM_BITS": 14, "M_BITS": 24, "ANGLE_BITS": 30, "KAPPA_BITS": 40,
+    "M_DECIMALS": 7, "BACKBONE_DECIMALS": 6, "QUAT_DECIMALS": 9,
+}  # fmt: skip
+
+
+@contextlib.contextmanager
+def older_steps() -> Iterator[None]:
+    """Predictions rounded to :data:`OLDER_STEPS` inside the block (a format-1 log as the
+    writers before issue 20 held it; a Predictor's /tf and backbone keep the decimals of
+    their first call)."""
+    from armctl.predict import messages
+
+    was = {k: getattr(messages, k) for k in OLDER_STEPS}
+    for k, v in OLDER_STEPS.items():
+        setattr(messages, k, v)
+    try:
+        yield
+    finally:
+        for k, v in was.items():
+            setattr(messages, k, v)
 
 
 def _num(x: float) -> float | None:

@@ -80,15 +80,13 @@ def test_every_sample_writes_the_older_layout() -> None:
     the older layout with it), the same numbers on the visual ones."""
     arm = load_arm(None)
     rng = np.random.default_rng(3)
-    n = 20
-    lo, hi = arm.pressure_range_kpa()
-    cmd = rng.uniform(lo, hi, (n, arm.n_chambers))
-    meas = cmd + rng.normal(0, 0.3, cmd.shape)
-    s = np.arange(n)
-    wall = 1_700_000_000_000_000_000 + s * 10_000_000
+    s = np.arange(20)
+    cmd = rng.uniform(*arm.pressure_range_kpa(), (len(s), arm.n_chambers))
+    batch = (s, 1000 + s, 10**18 + s * 10**7, cmd, cmd + rng.normal(0, 0.3, cmd.shape))
     visual = s % 5 == 0
-    thin = Predictor(arm).messages(s, 1000 + s, wall, cmd, meas, visual)
-    full = Predictor(arm, every_sample=True).messages(s, 1000 + s, wall, cmd, meas, visual)
+    thin = Predictor(arm).messages(*batch, visual)
+    full = Predictor(arm, every_sample=True).messages(*batch, visual)
+    n = len(s)
     st = full[lt.TOPIC_STATE]
     assert st.rows.tolist() == np.repeat(s, 2).tolist()
     assert st.messages["source"].tolist() == [lt.SOURCE["commanded"], lt.SOURCE["measured"]] * n
