@@ -177,3 +177,25 @@ def test_a_predictors_visual_messages_are_the_orjson_rendering() -> None:
     for topic in ("/tf", "/prediction/backbone"):
         assert len(got[topic].messages) == n // 3
         assert got[topic].messages == want[topic].messages, topic
+
+
+def test_deferred_text_renders_the_same_messages() -> None:
+    """Predictor(defer_text=True): /tf and the backbone come as Deferred (the numbers); their
+    render() is the text messages() writes otherwise, and encode() renders them itself."""
+    from armctl.predict.messages import Deferred
+
+    arm = load_arm(None)
+    rng = np.random.default_rng(8)
+    n = 50
+    lo, hi = arm.pressure_range_kpa()
+    cmd = rng.uniform(lo, hi, (n, arm.n_chambers))
+    s = np.arange(n)
+    args = (s, 1000 + s, 10**18 + s * 10_000_000, cmd, cmd, s % 5 == 0)
+    now = Predictor(arm).messages(*args)
+    later = Predictor(arm, defer_text=True).messages(*args)
+    for topic in ("/tf", "/prediction/backbone"):
+        job = later[topic].messages
+        assert isinstance(job, Deferred) and len(job.ints) == n // 5
+        assert job.render() == now[topic].messages
+        assert later[topic].rows.tolist() == now[topic].rows.tolist()
+    assert Predictor(arm, defer_text=True).encode(*args) == Predictor(arm).encode(*args)

@@ -141,23 +141,38 @@ def quantized(x: np.ndarray, bits: int) -> np.ndarray:
     return np.round(np.asarray(x, dtype=float) * 2.0**bits) * 2.0**-bits
 
 
+class Deferred(NamedTuple):
+    """JSON messages whose numbers are computed and whose text is not written yet
+    (``Predictor(defer_text=True)``: a bulk writer renders them on its writing thread)."""
+
+    skeleton: Skeleton
+    ints: np.ndarray
+    floats: np.ndarray
+
+    def render(self) -> list[bytes]:
+        return self.skeleton.render(self.ints, self.floats)
+
+
 class Encoded(NamedTuple):
     """One topic's messages for a batch: the row of each, and the messages (a structured
-    array of fixed-size CDR messages, or a list of JSON bytes)."""
+    array of fixed-size CDR messages, a list of JSON bytes, or JSON still to render)."""
 
     rows: np.ndarray
-    messages: np.ndarray | list[bytes]
+    messages: np.ndarray | list[bytes] | Deferred
 
 
 class Predictor:
     """Predictions of an arm and their encoded messages, for batches of samples."""
 
-    def __init__(self, arm: Any, *, every_sample: bool = False) -> None:
+    def __init__(self, arm: Any, *, every_sample: bool = False, defer_text: bool = False) -> None:
         """``every_sample``: the tips and the commanded states on every sample too, as logs
         before issue 20 held them (benchmarks that write that layout for comparison); a run
-        and ``replay --predict-only`` write them on the visual samples only."""
+        and ``replay --predict-only`` write them on the visual samples only.
+        ``defer_text``: :meth:`messages` gives ``/tf`` and the backbone as :class:`Deferred`
+        (their numbers; the text is written by ``.render()``, e.g. on a writing thread)."""
         self.arm = arm
         self.every_sample = bool(every_sample)
+        self.defer_text = bool(defer_text)  # /tf and backbone from messages() as Deferred
         lo, hi = arm.pressure_range_kpa()
         self.lo = np.asarray(lo, dtype=float)
         self.hi = np.asarray(hi, dtype=float)
@@ -302,7 +317,7 @@ class Predictor:
                 body, size = msgs.tobytes(), msgs.dtype.itemsize
                 datas = [body[i : i + size] for i in range(0, len(body), size)]
             else:
-                datas = msgs
+                datas = msgs.render() if isinstance(msgs, Deferred) else msgs
             for row, data in zip(r.rows.tolist(), datas, strict=True):
                 per_row[row].append((topic, data, wall[row], None))
         items: list[Item] = []
@@ -485,7 +500,7 @@ class Predictor:
             self._tf_skeleton = Skeleton(msg, ["sec", "nsec"], slots, decimals)
         ints = np.stack([sec, nsec], axis=1)
         floats = np.concatenate([tr.reshape(m, 3 * ns), rot.reshape(m, 4 * ns)], axis=1)
-        return Encoded(rows, self._tf_skeleton.render(ints, floats))
+        return Encoded(rows, self._text(self._tf_skeleton, ints, floats))
 
     def _scenes(
         self, pts: np.ndarray, rows: np.ndarray, sec: np.ndarray, nsec: np.ndarray,
@@ -508,7 +523,12 @@ class Predictor:
             )
         ints = np.stack([sec, nsec, samples], axis=1)
         points = np.round(pts, BACKBONE_DECIMALS).reshape(len(rows), -1)
-        return Encoded(rows, self._scene_skeleton.render(ints, points))
+        return Encoded(rows, self._text(self._scene_skeleton, ints, points))
+
+    def _text(self, sk: Skeleton, ints: np.ndarray, floats: np.ndarray) -> Any:
+        """The messages of a skeleton (or, with ``defer_text``, what renders them)."""
+        job = Deferred(sk, ints, floats)
+        return job if self.defer_text else job.render()
 
 
 _ROW_ORDER = (

@@ -25,6 +25,7 @@ from armctl.log.framing import frame
 from armctl.log.reader import no_gc
 from armctl.log.writer import LogWriter
 from armctl.predict import PREDICTION_TOPICS, VISUAL_RATE_HZ, Predictor
+from armctl.predict.messages import Deferred
 
 PREDICTION_PREFIXES = ("/prediction/", "/tf")
 BATCH = 8192
@@ -70,7 +71,8 @@ class _Rows:
 
     def write_all(self, w: Any, first_job: Any = None) -> int:
         """Every row's predictions, a batch at a time, to ``w``. This thread predicts; a
-        second one frames each batch's messages as MCAP records and writes them for all
+        second one writes the visual messages' text (:class:`Deferred`: the two cores
+        share the work), frames each batch's messages as MCAP records and writes them for all
         topics at once (their chunks cut at the same rows), up to :data:`AHEAD` batches
         behind, so that neither waits for the other or for the compression. ``first_job()`` is
         the writing thread's first job (the copy of the recorded chunks, while the first
@@ -90,7 +92,8 @@ class _Rows:
             groups = []
             for tp, g in got.items():
                 ch, first = heads[tp]
-                body, offsets = frame(ch, first, wall[g.rows], g.messages)
+                msgs = g.messages.render() if isinstance(g.messages, Deferred) else g.messages
+                body, offsets = frame(ch, first, wall[g.rows], msgs)
                 groups.append((tp, body, offsets, wall[g.rows], g.rows))
             w.write_record_groups(groups, len(wall))
 
@@ -235,7 +238,7 @@ def _predict_only(
     if not (np.isfinite(vis_rate) and vis_rate > 0):
         raise InputError(f"must be > 0 Hz, got {visual_rate_hz!r}", field="--visual-rate")
     visual_every = max(1, int(np.ceil(data.rate_hz / vis_rate - 1e-9)))
-    pred = Predictor(arm)
+    pred = Predictor(arm, defer_text=True)  # the visual text: written on the writing thread
     topics = log.topics()
     w = LogWriter(
         out, force=force, background=True, flush_interval_s=60.0, chunk_size=CHUNK_BYTES
