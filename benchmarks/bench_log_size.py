@@ -97,6 +97,8 @@ def breakdown(path: Path) -> dict:
         kinds[f"summary: {Opcode(op).name.lower()}"] += 9 + n
         at += 9 + n
     kinds["magic"] = 2 * len(MAGIC)
+    accounted = sum(t["disk"] for t in topics.values()) + sum(kinds.values())
+    assert accounted == len(data), f"{accounted} bytes accounted for, the file has {len(data)}"
     return {"size": len(data), "topics": {k: dict(v) for k, v in topics.items()}, "kinds": kinds}
 
 
