@@ -97,3 +97,27 @@ def test_a_plain_line_never_imports_typer_and_refuses_as_typer_does(log, tmp_pat
         assert len(lines) == 2 and lines[0].startswith("armctl: error:") and needle in lines[0]
         assert json.loads(r.stdout)["exit_code"] == 2 and "Traceback" not in r.stderr
     assert not (tmp_path / "q.mcap").exists()
+
+
+def test_the_fast_table_is_typers_replay_command() -> None:
+    """Every spelling the fast path reads is the typer option of the same name, kind and
+    default (a flag: a typer flag), and its positional is typer's argument: the two cannot
+    drift apart."""
+    import inspect
+
+    import typer
+
+    from armctl.cli import replay_fast
+
+    cmd = typer.main.get_command(build_app("armctl.cli.replay_cmd")).commands["replay"]
+    by_opt = {o: p for p in cmd.params for o in p.opts}
+    kinds = {n: a.annotation for n, a in inspect.signature(cmd.callback).parameters.items()}
+    for spelling, (name, kind, default) in replay_fast._OPTIONS.items():
+        p = by_opt[spelling]
+        assert (p.name, p.default, p.is_flag) == (name, default, False), spelling
+        assert kinds[name] in (kind, kind.__name__), spelling
+    for spelling, name in replay_fast._FLAGS.items():
+        p = by_opt[spelling]
+        assert (p.name, p.default, p.is_flag) == (name, False, True), spelling
+    args = [p for p in cmd.params if isinstance(p, typer.core.TyperArgument)]
+    assert [p.name for p in args] == ["log"]
