@@ -39,6 +39,39 @@ def armctl(*args: str, timeout: float = 120, **kw: Any) -> subprocess.CompletedP
     )
 
 
+def armctl_here(*args: str, cwd: str | Path | None = None) -> subprocess.CompletedProcess:
+    """``armctl ARGS`` through ``armctl.cli.main.main`` in this process, as a CompletedProcess
+    (returncode, stdout, stderr): for refusals and quick commands where the process is not
+    the point (it saves a Python start-up, ~0.5 s of CPU). An exception that escapes the CLI
+    is a traceback on stderr and exit 1, as in a subprocess. Not for runs that move or
+    signal (``run`` installs signal handlers): use :func:`armctl` there."""
+    import contextlib
+    import io
+    import traceback
+
+    from armctl.cli.main import main
+
+    # text streams with a .buffer, as sys.stdout has (binary writers use it)
+    out, err = (io.TextIOWrapper(io.BytesIO(), encoding="utf-8", write_through=True) for _ in "oe")
+    old = Path.cwd()
+    code = 0
+    try:
+        if cwd is not None:
+            os.chdir(cwd)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                main(list(args))
+            except SystemExit as e:
+                code = e.code if isinstance(e.code, int) else (0 if e.code is None else 1)
+            except Exception:  # noqa: BLE001 - what a subprocess would print
+                traceback.print_exc()
+                code = 1
+    finally:
+        os.chdir(old)
+    text = [f.buffer.getvalue().decode("utf-8") for f in (out, err)]  # type: ignore[attr-defined]
+    return subprocess.CompletedProcess(["armctl", *args], code, *text)
+
+
 def speed_args(protocol: Path) -> list[str]:
     ts, rate = SPEED.get(protocol.name, DEFAULT_SPEED)
     args = ["--time-scale", ts]

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 from _analysis_helpers import ROOT, synthetic_log
+from _run_helpers import armctl_here
 
 PY = os.environ.get("ARMCTL_TEST_PYTHON", sys.executable)
 
@@ -29,26 +30,28 @@ def _one_line_error(r: subprocess.CompletedProcess, *needles: str) -> None:
 
 
 def test_bad_inputs_exit_2_with_one_line(tmp_path: Path) -> None:
+    """In this process (the refusals are the CLI's; a subprocess's exit and stderr are
+    checked by the other tests of this file)."""
     txt = tmp_path / "notes.mcap"
     txt.write_text("hello\n")
-    _one_line_error(armctl("replay", str(txt)), str(txt), "not an MCAP file")
-    _one_line_error(armctl("analyze", str(txt)), str(txt))
+    _one_line_error(armctl_here("replay", str(txt)), str(txt), "not an MCAP file")
+    _one_line_error(armctl_here("analyze", str(txt)), str(txt))
     log = tmp_path / "run.mcap"
     synthetic_log(log, n_samples=200)
-    _one_line_error(armctl("replay", str(log), "--rate", "20"), "--rate")
+    _one_line_error(armctl_here("replay", str(log), "--rate", "20"), "--rate")
     bad = tmp_path / "m.csv"
     bad.write_text("time_s,marker,x_mm,y_mm,z_mm\n0,tip,1,2,x\n")
     _one_line_error(
-        armctl("import-markers", str(log), str(bad), "--align", "start"), f"{bad}:2", "z_mm"
+        armctl_here("import-markers", str(log), str(bad), "--align", "start"), f"{bad}:2", "z_mm"
     )
     lengths = tmp_path / "l.csv"
     lengths.write_text("segment,chamber,pressure_kpa,l1_mm,l2_mm,l3_mm\n1,1,-5,80,76,76\n")
     _one_line_error(
-        armctl("calibrate", str(lengths), "-o", str(tmp_path / "a.yaml")),
+        armctl_here("calibrate", str(lengths), "-o", str(tmp_path / "a.yaml")),
         f"{lengths}:2",
         "pressure_kpa",
     )
-    r = armctl("replay", str(txt), "--json")
+    r = armctl_here("replay", str(txt), "--json")
     assert r.returncode == 2 and json.loads(r.stdout)["ok"] is False
 
 

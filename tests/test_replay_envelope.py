@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from _analysis_helpers import synthetic_log
 from _hardware_helpers import emulator
-from _run_helpers import armctl
+from _run_helpers import armctl, armctl_here
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -106,8 +106,10 @@ def envelope_breaches(path: Path) -> list[str]:
 
 
 # -- the holes the issue found ------------------------------------------------------------
+# (the refusals through the CLI in this process, armctl_here; the emulated-board replay
+# below runs as its own process)
 def test_a_time_scaled_log_does_not_replay_faster_on_a_real_backend(half_speed_log: Path):
-    r = armctl(
+    r = armctl_here(
         "replay", str(half_speed_log), "--backend", "itv0030", "--port", "/dev/null", "--dry-run"
     )
     assert r.returncode == 2
@@ -117,7 +119,7 @@ def test_a_time_scaled_log_does_not_replay_faster_on_a_real_backend(half_speed_l
 
 
 def test_rate_10_is_refused_on_a_real_backend_and_reported_on_the_fake_one(half_speed_log):
-    r = armctl(
+    r = armctl_here(
         "replay",
         str(half_speed_log),
         "--rate",
@@ -131,7 +133,7 @@ def test_rate_10_is_refused_on_a_real_backend_and_reported_on_the_fake_one(half_
     )
     assert r.returncode == 2
     assert json.loads(r.stdout)["ok"] is False and "time scale 0.05" in r.stderr
-    r = armctl("replay", str(half_speed_log), "--rate", "10", "--dry-run", "--json")
+    r = armctl_here("replay", str(half_speed_log), "--rate", "10", "--dry-run", "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     # the dry run says what would be sent: 20x protocol time, the physical slew, the limit
@@ -176,7 +178,7 @@ def test_a_recorded_jump_is_refused_naming_the_first_offending_sample(tmp_path):
     log = tmp_path / "jump.mcap"
     synthetic_log(log, n_samples=300, shape="jump")
     out = tmp_path / "never.mcap"
-    r = armctl("replay", str(log), "--out", str(out), "--json")
+    r = armctl_here("replay", str(log), "--out", str(out), "--json")
     assert r.returncode == 2
     err = r.stderr.strip()
     assert err.count("\n") == 0, err
@@ -189,7 +191,7 @@ def test_a_recorded_jump_is_refused_naming_the_first_offending_sample(tmp_path):
 def test_without_a_recorded_slew_the_rigs_default_applies_with_a_warning(tmp_path):
     log = tmp_path / "sine.mcap"
     synthetic_log(log, n_samples=400)
-    r = armctl("replay", str(log), "--dry-run", "--json")
+    r = armctl_here("replay", str(log), "--dry-run", "--json")
     assert r.returncode == 0, r.stderr
     d = json.loads(r.stdout)
     assert d["limits"]["max_slew_kpa_s"] == 100.0
@@ -213,7 +215,7 @@ def test_a_narrower_arm_range_is_checked(half_speed_log, tmp_path):
     narrow.write_text(yaml.safe_dump(arm))
     _lo, hi = load_arm(narrow).pressure_range_kpa()
     assert float(np.max(hi)) == 30.0
-    r = armctl("replay", str(half_speed_log), "--arm", str(narrow), "--dry-run")
+    r = armctl_here("replay", str(half_speed_log), "--arm", str(narrow), "--dry-run")
     assert r.returncode == 2
     assert "s1c1 commanded 40 kPa, outside the arm's calibrated range 0..30 kPa" in r.stderr
 
@@ -224,7 +226,7 @@ def test_a_link_too_slow_for_the_rate_is_refused_before_any_file(tmp_path):
     _run(proto, src)
     out = tmp_path / "replayed.mcap"
     for extra in ([], ["--dry-run"]):
-        r = armctl(
+        r = armctl_here(
             "replay",
             str(src),
             "--backend",
@@ -307,6 +309,6 @@ def test_a_log_too_fast_for_any_rate_says_so(tmp_path):
     proto = _write(tmp_path, "slew50.yaml", SLOW_RAMP.format(rate=100, ramp_s=0.8))
     src = tmp_path / "fast.mcap"
     _run(proto, src, time_scale=0.05)
-    r = armctl("replay", str(src), "--backend", "itv0030", "--port", "/dev/null", "--dry-run")
+    r = armctl_here("replay", str(src), "--backend", "itv0030", "--port", "/dev/null", "--dry-run")
     assert r.returncode == 2
     assert "no --rate is slow enough (the lowest is 0.1): replay it on the fake backend" in r.stderr
