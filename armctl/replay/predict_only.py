@@ -28,7 +28,7 @@ from armctl.predict import PREDICTION_TOPICS, VISUAL_RATE_HZ, Predictor
 from armctl.predict.messages import Deferred
 
 PREDICTION_PREFIXES = ("/prediction/", "/tf")
-BATCH = 8192
+BATCH = 16384  # rows per batch: 8192 cost 3-5 % more CPU (per-batch numpy calls), 32768 no less
 CHUNK_BYTES = 2 << 20  # a run's 1 MiB halves what a cut file loses; a bulk copy has no cut:
 # half as many chunks to index and compress (9 % less time on the one-hour log)
 AHEAD = 2  # batches predicted and not yet written (memory: a few MB each)
