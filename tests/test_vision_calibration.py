@@ -1,4 +1,7 @@
-"""Stereo calibration on rendered board views whose truth is known (reduced resolution)."""
+"""Stereo calibration on rendered board views whose truth is known (reduced resolution).
+The calibration, one check and the board PNGs run as `armctl` processes; the other checks
+and the refusals through the CLI's main() in pytest's process (armctl_here: no Python and
+OpenCV start-up each)."""
 
 from __future__ import annotations
 
@@ -7,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _run_helpers import armctl
+from _run_helpers import armctl, armctl_here
 from _vision_helpers import BOARD_IN_ARM, write_views
 
 from armctl.cameras.fake import rig_camera
@@ -84,7 +87,7 @@ def test_bad_inputs_exit_2_with_one_line(bench, tmp_path) -> None:
     tmp = bench["tmp"]
     d0, d1 = tmp / "views" / "cam0", tmp / "views" / "cam1"
     # an existing output without --force
-    r = armctl(
+    r = armctl_here(
         "stereo",
         "calibrate",
         "--board",
@@ -102,7 +105,7 @@ def test_bad_inputs_exit_2_with_one_line(bench, tmp_path) -> None:
     for i, f in enumerate(sorted(d1.iterdir())):
         img = cv2.imread(str(f), 0)
         cv2.imwrite(str(odd / f.name), img if i else cv2.resize(img, (640, 480)))
-    r = armctl(
+    r = armctl_here(
         "stereo",
         "calibrate",
         "--board",
@@ -118,7 +121,7 @@ def test_bad_inputs_exit_2_with_one_line(bench, tmp_path) -> None:
     (tmp_path / "other.yaml").write_text(
         board_yaml(BoardSpec(columns=5, rows=4, dictionary="DICT_4X4_50"))
     )
-    r = armctl(
+    r = armctl_here(
         "stereo",
         "calibrate",
         "--board",
@@ -137,7 +140,7 @@ def test_bad_inputs_exit_2_with_one_line(bench, tmp_path) -> None:
     for f in sorted(d0.iterdir())[:2]:
         (few0 / f.name).write_bytes(f.read_bytes())
         (few1 / f.name).write_bytes((d1 / f.name).read_bytes())
-    r = armctl(
+    r = armctl_here(
         "stereo",
         "calibrate",
         "--board",
@@ -154,16 +157,16 @@ def test_bad_inputs_exit_2_with_one_line(bench, tmp_path) -> None:
 
 
 def test_board_command_writes_png_and_yaml(tmp_path) -> None:
-    r = armctl(
+    r = armctl_here(
         "stereo", "board", "-o", "b.png", "--squares", "6x4", "--dpi", "100", "--json", cwd=tmp_path
     )
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
     assert res["board"]["columns"] == 6 and res["board"]["rows"] == 4
     assert (tmp_path / "b.yaml").exists() and (tmp_path / "b.png").stat().st_size > 1000
-    r = armctl("stereo", "board", "-o", "b.png", cwd=tmp_path)
+    r = armctl_here("stereo", "board", "-o", "b.png", cwd=tmp_path)
     assert r.returncode == 2 and "--force" in r.stderr
-    r = armctl("stereo", "board", "-o", "c.png", "--squares", "7by5", cwd=tmp_path)
+    r = armctl_here("stereo", "board", "-o", "c.png", "--squares", "7by5", cwd=tmp_path)
     assert r.returncode == 2 and "--squares" in r.stderr
 
 
@@ -222,7 +225,9 @@ def test_png_dpi_rewrites_an_existing_phys_chunk() -> None:
 def test_check_on_the_calibration_views_warns_not_held_out(bench, tmp_path) -> None:
     tmp = bench["tmp"]
     d0, d1 = tmp / "views" / "cam0", tmp / "views" / "cam1"
-    r = armctl("stereo", "check", "--stereo", "stereo.yaml", str(d0), str(d1), "--json", cwd=tmp)
+    r = armctl_here(
+        "stereo", "check", "--stereo", "stereo.yaml", str(d0), str(d1), "--json", cwd=tmp
+    )
     assert r.returncode == 0, r.stderr
     res = json.loads(r.stdout)
     n_own = len(list(d0.iterdir()))
@@ -243,7 +248,7 @@ def test_check_on_the_calibration_views_warns_not_held_out(bench, tmp_path) -> N
         cv2.imwrite(str(t0 / "zz_held.tif"), cv2.imread(str(f), cv2.IMREAD_UNCHANGED))
         cv2.imwrite(str(t1 / "zz_held.tif"), cv2.imread(str(h1 / f.name), cv2.IMREAD_UNCHANGED))
         break
-    r = armctl("stereo", "check", "--stereo", str(tmp / "stereo.yaml"), str(t0), str(t1),
+    r = armctl_here("stereo", "check", "--stereo", str(tmp / "stereo.yaml"), str(t0), str(t1),
                "--json", cwd=tmp_path)  # fmt: skip
     res = json.loads(r.stdout)
     assert r.returncode == 0 and sorted(res["not_held_out"]) == sorted(
@@ -251,7 +256,7 @@ def test_check_on_the_calibration_views_warns_not_held_out(bench, tmp_path) -> N
     )
     assert "3 of 4" in res["warnings"][0]
     # held-out views: no warning
-    r = armctl("stereo", "check", "--stereo", "stereo.yaml", str(h0), str(h1), cwd=tmp)
+    r = armctl_here("stereo", "check", "--stereo", "stereo.yaml", str(h0), str(h1), cwd=tmp)
     assert r.returncode == 0 and "warning" not in r.stderr
 
 
@@ -263,7 +268,7 @@ def test_check_with_an_older_stereo_file_says_it_cannot_tell(bench, tmp_path) ->
         del v["sha256"]
     (tmp_path / "old.yaml").write_text(yaml.safe_dump(data))
     h0, h1 = bench["held"]
-    r = armctl("stereo", "check", "--stereo", "old.yaml", str(h0), str(h1), "--json",
+    r = armctl_here("stereo", "check", "--stereo", "old.yaml", str(h0), str(h1), "--json",
                cwd=tmp_path)  # fmt: skip
     res = json.loads(r.stdout)
     assert r.returncode == 0 and res["not_held_out"] == []
@@ -282,9 +287,9 @@ def _documented_keys(command: str) -> set[str]:
 def test_json_shapes_are_documented(bench) -> None:
     assert set(bench["res"]) == _documented_keys("stereo calibrate")
     h0, h1 = bench["held"]
-    r = armctl(
+    r = armctl_here(
         "stereo", "check", "--stereo", "stereo.yaml", str(h0), str(h1), "--json", cwd=bench["tmp"]
     )
     assert set(json.loads(r.stdout)) == _documented_keys("stereo check")
-    r = armctl("stereo", "board", "-o", "doc.png", "--dpi", "60", "--json", cwd=bench["tmp"])
+    r = armctl_here("stereo", "board", "-o", "doc.png", "--dpi", "60", "--json", cwd=bench["tmp"])
     assert set(json.loads(r.stdout)) == _documented_keys("stereo board")
