@@ -261,3 +261,21 @@ def rewrite(
         w.write_encoded(m.topic, change(m.topic, m.data, k), m.log_time_ns, m.publish_time_ns)
     w.close(log.metadata().get("run_status", {}))
     return dst
+
+
+def garble_chunk(
+    path: Path, topic: str, k: int, out: Path, *, at: int | None = None, n: int = 8
+) -> Path:
+    """A copy of the log ``path`` at ``out`` with ``n`` bytes of the ``k``-th chunk (file
+    order) holding ``topic`` overwritten: at ``at`` bytes into the chunk record, or its
+    middle."""
+    from armctl.log.reader import open_log
+
+    log = open_log(path)
+    cid = log.topics()[topic].channel_id
+    ci = [c for c in log.chunk_index() if cid in c.message_index_offsets][k]
+    raw = bytearray(path.read_bytes())
+    pos = ci.chunk_start_offset + (ci.chunk_length // 2 if at is None else at)
+    raw[pos : pos + n] = b"\xee" * n
+    out.write_bytes(bytes(raw))
+    return out

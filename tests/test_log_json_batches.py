@@ -8,6 +8,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from _log_helpers import garble_chunk
 
 from armctl.log import indexed
 from armctl.log.json_reads import decode_topics
@@ -111,15 +112,8 @@ def test_undecodable_messages_are_left_out_and_counted(tmp_path: Path) -> None:
 def test_a_damaged_chunk_is_skipped_once_with_a_warning(tmp_path: Path, where: str) -> None:
     p = tmp_path / "ooo.mcap"
     _overlapping(p)
-    log = open_log(p)
-    cid = log.topics()["/a"].channel_id
-    ci = [c for c in log.chunk_index() if cid in c.message_index_offsets][5]
-    raw = bytearray(p.read_bytes())
     # the middle of its data, or its uncompressed size (after opcode, length and two times)
-    at = ci.chunk_start_offset + (ci.chunk_length // 2 if where == "data" else 9 + 16)
-    raw[at : at + 8] = b"\xee" * 8
-    bad = tmp_path / "bad.mcap"
-    bad.write_bytes(bytes(raw))
+    bad = garble_chunk(p, "/a", 5, tmp_path / "bad.mcap", at=None if where == "data" else 25)
     log = open_log(bad)
     times, objs = log.read_json(["/a"])["/a"]
     assert 0 < len(objs) < 3000 and log.skipped == 1 and len(log.warnings) == 1, log.warnings

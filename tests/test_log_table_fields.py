@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _log_helpers import garble_chunk
 
 from armctl.log import cdr, topics
 from armctl.log.reader import open_log
@@ -80,15 +81,7 @@ def test_a_few_columns_of_a_truncated_and_of_a_damaged_log(tmp_path: Path) -> No
     assert np.array_equal(_bits(part["kpa"]), _bits(kpa[part["sample"].astype(int)]))
     _check_subset(cut, "/pressure/command", ["kpa", "t_mono_ns"])
     # one chunk of /pressure/measured garbled: skipped, the rest read, said so
-    log = open_log(p)
-    cid = log.topics()["/pressure/measured"].channel_id
-    ci = [c for c in log.chunk_index() if cid in c.message_index_offsets][2]
-    raw = bytearray(p.read_bytes())
-    mid = ci.chunk_start_offset + ci.chunk_length // 2
-    raw[mid : mid + 16] = b"\xaa" * 16
-    bad = tmp_path / "bad.mcap"
-    bad.write_bytes(bytes(raw))
-    log = open_log(bad)
+    log = open_log(garble_chunk(p, "/pressure/measured", 2, tmp_path / "bad.mcap", n=16))
     part = log.table("/pressure/measured", ["sample", "kpa"])
     assert 0 < len(part) < 3000 and log.warnings
     assert np.array_equal(_bits(part["kpa"]), _bits(kpa[part["sample"].astype(int)]))

@@ -26,11 +26,10 @@ from armctl.log.cdr import HEADER, Layout
 from armctl.log.records import (
     MESSAGE_HEAD,
     Opcode,
-    chunk_body,
     decompressor,
     err,
     mapped,
-    read_record,
+    read_chunk,
 )
 from armctl.log.summary import message_index
 
@@ -256,11 +255,8 @@ def indexed_table(
                 plan.append((ci, pairs))
         fill = _Filler(layout, fields, sum(len(p) for _, p in plan))
         for ci, pairs in plan:
-            try:
-                record = read_record(f, ci.chunk_start_offset, ci.chunk_length, size, Opcode.CHUNK)
-                raw = chunk_body(record, decompress)
-            except Exception as e:  # noqa: BLE001 - a damaged chunk: skip it, say so
-                warn(f"chunk at offset {ci.chunk_start_offset} skipped: {err(e)}")
+            raw = read_chunk(f, ci, size, decompress, warn)
+            if raw is None:
                 continue
             recs, b = gather(raw, pairs[:, 1].astype(np.int64), cid, layout, rd)
             bad += b

@@ -10,7 +10,7 @@ reported through ``warn`` (raised when ``warn`` is None).
 from __future__ import annotations
 
 import bisect
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Container, Iterator
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -20,11 +20,9 @@ from armctl.log.records import (
     REC,
     Message,
     Opcode,
-    chunk_body,
     decompressor,
-    err,
     mapped,
-    read_record,
+    read_chunk,
 )
 
 
@@ -43,38 +41,17 @@ def indexed_messages(
     ]
     chunks.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
     decompress = decompressor()
-    unpack_msg, unpack_rec = MESSAGE.unpack_from, REC.unpack_from
-    MSG = int(Opcode.MESSAGE)  # noqa: N806 - a plain int in the loop
     pending: list[tuple[int, int, int, int, int, int, bytes]] = []
     size = path.stat().st_size
     with open(path, "rb") as fh, mapped(fh) as f:
         for k, ci in enumerate(chunks):
-            try:
-                record = read_record(f, ci.chunk_start_offset, ci.chunk_length, size, Opcode.CHUNK)
-                raw = chunk_body(record, decompress)
-            except Exception as e:  # noqa: BLE001 - a damaged chunk: skip it, say so
-                if warn is None:
-                    raise
-                warn(f"chunk at offset {ci.chunk_start_offset} skipped: {err(e)}")
+            raw = read_chunk(f, ci, size, decompress, warn)
+            if raw is None:
                 continue
-            pos, end = 0, len(raw)
-            while pos < end:
-                if end - pos < 9:
-                    break
-                opcode, length = unpack_rec(raw, pos)
-                body = pos + 9
-                if body + length > end or (opcode == MSG and length < MESSAGE.size):
-                    if warn is not None:
-                        warn(f"chunk at offset {ci.chunk_start_offset}: a record runs past it")
-                    break
-                if opcode == MSG:
-                    cid, seq, lt, pt = unpack_msg(raw, body)
-                    if cid in ids:
-                        # ties in log time: in the order written (chunk offset, then place)
-                        at = ci.chunk_start_offset
-                        data = raw[body + MESSAGE.size : body + length]
-                        pending.append((lt, at, pos, cid, seq, pt, data))
-                pos = body + length
+            at = ci.chunk_start_offset
+            for pos, cid, seq, lt, pt, data in _messages(raw, at, ids, warn):
+                # ties in log time: in the order written (chunk offset, then place)
+                pending.append((lt, at, pos, cid, seq, pt, data))
             pending.sort()
             bound = chunks[k + 1].message_start_time if k + 1 < len(chunks) else None
             cut = len(pending) if bound is None else bisect.bisect_left(pending, (bound,))
@@ -128,11 +105,8 @@ def indexed_texts(
     bounds: dict[str, list[Any]] = {t: [] for t in wanted}
     with open(path, "rb") as fh, mapped(fh) as f:
         for ci in chunks:
-            try:
-                record = read_record(f, ci.chunk_start_offset, ci.chunk_length, size, Opcode.CHUNK)
-                raw = chunk_body(record, decompress)
-            except Exception as e:  # noqa: BLE001 - a damaged chunk: skip it, say so
-                warn(f"chunk at offset {ci.chunk_start_offset} skipped: {err(e)}")
+            raw = read_chunk(f, ci, size, decompress, warn)
+            if raw is None:
                 continue
             at = ci.chunk_start_offset
             got = _tiled(f, size, ci, raw, np) if len(ci.message_index_offsets) == 1 else None
@@ -196,10 +170,21 @@ def _tiled(f: Any, size: int, ci: Any, raw: bytes, np: Any) -> tuple | None:
 
 def _walk(raw: bytes, at: int, ids: dict[int, str], warn: Callable[[str], None]) -> list:
     """(log time, record offset, channel id, data) of the wanted messages of a chunk, walked
-    record by record (:func:`indexed_messages`' loop), in order of (time, offset)."""
+    record by record (:func:`_messages`), in order of (time, offset)."""
+    out = [(lt, pos, cid, data) for pos, cid, _, lt, _, data in _messages(raw, at, ids, warn)]
+    out.sort(key=lambda m: (m[0], m[1]))
+    return out
+
+
+def _messages(
+    raw: bytes, at: int, ids: Container[int], warn: Callable[[str], None] | None
+) -> Iterator[tuple[int, int, int, int, int, bytes]]:
+    """(record offset, channel id, sequence, log time, publish time, data) of every Message
+    record of a channel in ``ids`` in the decompressed chunk ``raw`` (at file offset ``at``),
+    in file order, one ``struct`` call a record; stops at a record that runs past the chunk
+    (reported through ``warn`` when given)."""
     unpack_msg, unpack_rec = MESSAGE.unpack_from, REC.unpack_from
     MSG = int(Opcode.MESSAGE)  # noqa: N806 - a plain int in the loop
-    out = []
     pos, end = 0, len(raw)
     while pos < end:
         if end - pos < 9:
@@ -207,15 +192,14 @@ def _walk(raw: bytes, at: int, ids: dict[int, str], warn: Callable[[str], None])
         opcode, length = unpack_rec(raw, pos)
         body = pos + 9
         if body + length > end or (opcode == MSG and length < MESSAGE.size):
-            warn(f"chunk at offset {at}: a record runs past it")
+            if warn is not None:
+                warn(f"chunk at offset {at}: a record runs past it")
             break
         if opcode == MSG:
-            cid, _, lt, _ = unpack_msg(raw, body)
+            cid, seq, lt, pt = unpack_msg(raw, body)
             if cid in ids:
-                out.append((lt, pos, cid, raw[body + MESSAGE.size : body + length]))
+                yield pos, cid, seq, lt, pt, raw[body + MESSAGE.size : body + length]
         pos = body + length
-    out.sort(key=lambda m: (m[0], m[1]))
-    return out
 
 
 def _in_order(keys: list, parts: list[bytes], bounds: list, np: Any) -> Texts:

@@ -15,7 +15,7 @@ import contextlib
 import io
 import mmap
 import struct
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any, NamedTuple
@@ -32,7 +32,6 @@ MESSAGE = struct.Struct("<HIQQ")  # Message body: channel, sequence, log time, p
 MESSAGE_HEAD = 9 + MESSAGE.size  # a Message record's bytes before its data (31)
 MESSAGE_INDEX_HEAD = struct.Struct("<BQHI")  # opcode, record length, channel, array bytes
 CHUNK_INDEX = struct.Struct("<QQQQI")  # start, end time; chunk offset, length; offsets size
-
 
 
 class Opcode(IntEnum):
@@ -188,6 +187,22 @@ def chunk_body(body: bytes | memoryview, decompress: Any) -> bytes:
     if crc and crc32(raw) != crc:
         raise ValueError("chunk CRC mismatch")
     return raw
+
+
+def read_chunk(
+    f: Any, ci: Any, size: int, decompress: Any, warn: Callable[[str], None] | None
+) -> bytes | None:
+    """The decompressed records of the chunk that ChunkIndex ``ci`` points at in ``f``
+    (``size`` bytes): :func:`read_record` and :func:`chunk_body`; a damaged chunk is None,
+    reported through ``warn`` (raised when ``warn`` is None)."""
+    try:
+        record = read_record(f, ci.chunk_start_offset, ci.chunk_length, size, Opcode.CHUNK)
+        return chunk_body(record, decompress)
+    except Exception as e:  # noqa: BLE001 - a damaged chunk: skip it, say so
+        if warn is None:
+            raise
+        warn(f"chunk at offset {ci.chunk_start_offset} skipped: {err(e)}")
+        return None
 
 
 def decompressor() -> Any:
