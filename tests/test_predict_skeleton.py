@@ -156,16 +156,21 @@ def test_the_numpy_rendering_is_the_orjson_rendering_for_every_slot_kind() -> No
     assert fast.render(ints[:0], floats[:0]) == []
 
 
+def _batch(seed: int, n: int, every: int, straight: int = 0) -> tuple:
+    """(arm, Predictor.messages' arguments): n random pressures in the calibrated range (the
+    first ``straight`` at 0 kPa), commanded = measured, every ``every``-th sample visual."""
+    arm = load_arm(None)
+    lo, hi = arm.pressure_range_kpa()
+    cmd = np.random.default_rng(seed).uniform(lo, hi, (n, arm.n_chambers))
+    cmd[:straight] = 0.0
+    s = np.arange(n)
+    return arm, (s, 1000 + s, 1_700_000_000_987_654_321 + s * 10_000_000, cmd, cmd, s % every == 0)
+
+
 def test_a_predictors_visual_messages_are_the_orjson_rendering() -> None:
     """/tf and the backbone of a batch: the numpy rendering gives orjson's bytes."""
-    arm = load_arm(None)
-    rng = np.random.default_rng(4)
-    n = 300
-    lo, hi = arm.pressure_range_kpa()
-    cmd = rng.uniform(lo, hi, (n, arm.n_chambers))
-    cmd[:20] = 0.0  # a straight arm: signed zeros and tiny numbers (1e-6 m and below)
-    s = np.arange(n)
-    args = (s, 1000 + s, 1_700_000_000_987_654_321 + s * 10_000_000, cmd, cmd, s % 3 == 0)
+    n = 300  # the first 20 straight: signed zeros and tiny numbers (1e-6 m and below)
+    arm, args = _batch(4, n, 3, straight=20)
     pred = Predictor(arm)
     got = pred.messages(*args)
     for sk in (pred._tf_skeleton, pred._scene_skeleton):
@@ -184,13 +189,8 @@ def test_deferred_text_renders_the_same_messages() -> None:
     render() is the text messages() writes otherwise, and encode() renders them itself."""
     from armctl.predict.messages import Deferred
 
-    arm = load_arm(None)
-    rng = np.random.default_rng(8)
     n = 50
-    lo, hi = arm.pressure_range_kpa()
-    cmd = rng.uniform(lo, hi, (n, arm.n_chambers))
-    s = np.arange(n)
-    args = (s, 1000 + s, 10**18 + s * 10_000_000, cmd, cmd, s % 5 == 0)
+    arm, args = _batch(8, n, 5)
     now = Predictor(arm).messages(*args)
     later = Predictor(arm, defer_text=True).messages(*args)
     for topic in ("/tf", "/prediction/backbone"):
