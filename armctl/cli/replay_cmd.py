@@ -223,5 +223,6 @@ def register(app: typer.Typer) -> None:
                 bar.progress.stop()
             if server is not None:  # also when the replay refused before its session
                 server.stop()
-        rep["live"] = server.describe() if server is not None else None  # where it was served
+        if not (dry_run or predict_only):  # a run's keys: where it was served (or null)
+            rep["live"] = server.describe() if server is not None else None
         finish_run(rep, as_json, _human)
