@@ -1,5 +1,7 @@
 """What a new user meets (issue 10): each case runs the real CLI in a subprocess and checks the
-corrected behaviour. The fake-rig logs are made once per module (sped up with --time-scale)."""
+corrected behaviour (refusals and --json queries through the CLI's main() in pytest's
+process, armctl_here: the same output without a Python start-up each). The fake-rig logs
+are made once per module (sped up with --time-scale)."""
 
 from __future__ import annotations
 
@@ -13,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _run_helpers import PROTOCOLS, PY, ROOT, armctl
+from _run_helpers import PROTOCOLS, PY, ROOT, armctl, armctl_here
 
 TINY = """\
 name: tiny
@@ -102,10 +104,13 @@ def test_analyze_keeps_segments_apart(ident_log: Path, tmp: Path) -> None:
     assert {tuple(g["chambers"]) for g in paper} == {("s1c1",), ("s2c1",)}
     assert all(1 <= g["n"] <= 5 for g in paper)
     assert {g["sweep"] for g in groups} >= {"identification", "single-chamber", "pairs"}
-    singles = [g for g in groups if g["sweep"] == "single-chamber"]
-    assert len(singles) == 6 * 12 and all(g["n"] == 1 for g in singles)
     # at this speed a capture window may miss the 50 Hz tracker: such trials are skipped
     skipped = [w for w in rep["warnings"] if "skipped" in w]
+    # each single-chamber trial is its own group (one per chamber and level), unless skipped
+    # (a loaded machine skipped one: 71 groups)
+    singles = [g for g in groups if g["sweep"] == "single-chamber"]
+    skipped_singles = [w for w in skipped if w.startswith("single-chamber")]
+    assert len(singles) == 6 * 12 - len(skipped_singles) and all(g["n"] == 1 for g in singles)
     assert sum(g["n"] for g in groups) == rep["n_trials"] == 200 - len(skipped) >= 178
     for g in paper:  # a group's trials are repetitions of one pose: they agree closely
         assert g["repeatability"]["rms_from_mean_mm"] < 5.0
@@ -147,9 +152,9 @@ def test_analyze_plot_with_paper_values(ident_log: Path, tmp: Path) -> None:
 
 # -- 2. workspace reaches its extremes --
 def test_workspace_includes_the_corners(tmp: Path) -> None:
-    straight = _json(armctl("predict", "--pressures", "80,80,80,80,80,80", "--json"))
+    straight = _json(armctl_here("predict", "--pressures", "80,80,80,80,80,80", "--json"))
     for seed in ("0", "1"):
-        ws = _json(armctl("workspace", "--samples", "3000", "--seed", seed, "--json"))
+        ws = _json(armctl_here("workspace", "--samples", "3000", "--seed", seed, "--json"))
         assert ws["outer_reach_radius_mm"] == pytest.approx(straight["tip_mm"][2], abs=1e-9)
         ex = ws["extremes"]["outer_reach"]
         assert ex["pressures_kpa"] == [80.0] * 6
@@ -196,15 +201,17 @@ def test_brackets_survive_dry_run_run_and_info(tmp: Path) -> None:
     ],
 )
 def test_dry_run_validates_every_option(args: list[str], field: str) -> None:
-    err = _error(armctl("run", str(PROTOCOLS / "demo.yaml"), "--dry-run", *args))
+    err = _error(armctl_here("run", str(PROTOCOLS / "demo.yaml"), "--dry-run", *args))
     assert field in err
 
 
 def test_replay_dry_run_validates_options(demo_log: Path) -> None:
     assert "unknown backend" in _error(
-        armctl("replay", str(demo_log), "--dry-run", "--backend", "faek")
+        armctl_here("replay", str(demo_log), "--dry-run", "--backend", "faek")
     )
-    assert "--tracker" in _error(armctl("replay", str(demo_log), "--dry-run", "--tracker", "x"))
+    assert "--tracker" in _error(
+        armctl_here("replay", str(demo_log), "--dry-run", "--tracker", "x")
+    )
 
 
 # -- 6. default log names never collide --
