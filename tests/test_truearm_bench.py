@@ -4,6 +4,7 @@ tests/data/true_arms/) load, and change the markers the way their files say."""
 from __future__ import annotations
 
 import json
+import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -271,16 +272,39 @@ def test_bad_true_arm_files_name_line_and_field(
     assert f"{path}:{line}" in r.stderr and not out.exists()
 
 
-@pytest.mark.parametrize("name", FIXTURES)
-def test_the_identification_protocol_runs_on_every_fixture(name: str, tmp_path: Path) -> None:
-    from tests._run_helpers import read_log, speed_args
+@pytest.fixture(scope="module")
+def fixture_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, subprocess.Popen]:
+    """`armctl run identification.yaml --true-arm F` for every fixture F, started together:
+    each run mostly waits for its samples' deadlines, so five at once take about as long as
+    one (each test waits for its own)."""
+    from tests._run_helpers import PY, ROOT, speed_args
 
+    tmp = tmp_path_factory.mktemp("truearm_runs")
     proto = PROTOCOLS / "identification.yaml"
-    out = tmp_path / f"{name}.mcap"
+    procs = {
+        name: subprocess.Popen(
+            [PY, "-m", "armctl", "run", str(proto), "--true-arm", str(DATA / f"{name}.yaml"),
+             *speed_args(proto), "-q", "--out", str(tmp / f"{name}.mcap")],
+            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+        )  # fmt: skip
+        for name in FIXTURES
+    }
+    yield procs
+    for p in procs.values():
+        if p.poll() is None:
+            p.kill()
+        p.communicate()
+
+
+@pytest.mark.parametrize("name", FIXTURES)
+def test_the_identification_protocol_runs_on_every_fixture(name: str, fixture_runs) -> None:
+    from tests._run_helpers import read_log
+
+    proc = fixture_runs[name]
+    _, stderr = proc.communicate(timeout=300)
+    assert proc.returncode == 0, stderr
+    out = Path(proc.args[proc.args.index("--out") + 1])
     true = DATA / f"{name}.yaml"
-    r = armctl("run", str(proto), "--true-arm", str(true), *speed_args(proto), "-q",
-               "--out", str(out))  # fmt: skip
-    assert r.returncode == 0, r.stderr
     log, topics = read_log(out)
     assert log.topics()["/markers/measured"].metadata["true_arm"] == str(true)
     ta = load_true_arm(true)
