@@ -1,33 +1,28 @@
-"""`armctl run --cameras ...` and `armctl cameras` as a user runs them (subprocesses)."""
+"""`armctl run --cameras ...` and `armctl cameras` as a user runs them (subprocesses; the
+refusals through the CLI in this process)."""
 
 from __future__ import annotations
 
 import json
+
+from _run_helpers import ROOT, armctl_here
 
 from tests._camera_helpers import check_frames_at_captures, read_mcap, run_armctl, write_protocol
 
 EMU = {"PYLON_CAMEMU": "2"}
 
 
-def _run(tmp_path, *extra, env=None, rate_hz=100, n_captures=3):
+def _run(tmp_path, *extra, env=None, rate_hz=100, n_captures=3, here=False):
+    """``armctl run`` of a capture protocol as a process (``here``: through the CLI in this
+    process, for refusals)."""
     proto = write_protocol(tmp_path, n_captures=n_captures, hold_s=0.4, rate_hz=rate_hz)
     out = tmp_path / "run.mcap"
-    p = run_armctl(
-        [
-            "run",
-            str(proto),
-            "--out",
-            str(out),
-            "--time-scale",
-            "0.75",
-            "--tracker",
-            "none",
-            "--json",
-            *extra,
-        ],
-        env=env,
-    )
-    return p, out
+    args = ["run", str(proto), "--out", str(out), "--time-scale", "0.75", "--tracker", "none",
+            "--json", *extra]  # fmt: skip
+    if here:
+        assert env is None
+        return armctl_here(*args, cwd=ROOT), out
+    return run_armctl(args, env=env), out
 
 
 def _result(p) -> dict:
@@ -75,12 +70,13 @@ def test_camera_loss_mid_run_exits_1_with_zero_command(tmp_path):
 def test_bad_camera_input_exits_2_and_nothing_moves(tmp_path):
     cfg = tmp_path / "cams.yaml"
     cfg.write_text("cameras:\n  - name: left\n    exposure_us: -5\n")
-    p, out = _run(tmp_path, "--cameras", "fake", "--camera-config", str(cfg))
+    # refused before anything opens: the CLI in this process (the runs above are processes)
+    p, out = _run(tmp_path, "--cameras", "fake", "--camera-config", str(cfg), here=True)
     assert p.returncode == 2
     err = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert len(err) == 1 and f"{cfg}:3" in err[0] and "exposure_us" in err[0], p.stderr
     assert not out.exists()
-    p, out = _run(tmp_path, "--cameras", "fake", "--camera-opt", "shutter=3")
+    p, out = _run(tmp_path, "--cameras", "fake", "--camera-opt", "shutter=3", here=True)
     assert p.returncode == 2 and "--camera-opt shutter" in p.stderr
     assert not out.exists()
 

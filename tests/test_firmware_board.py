@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 from _hardware_helpers import PY, emulator
+from _run_helpers import armctl_here
 
 from armctl.board import firmware as fw
 
@@ -108,7 +109,8 @@ def test_flash_dry_run_prints_the_exact_avrdude_command(tmp_path):
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(args, needle):
-    p, res = board(*args, timeout=60)
+    p = armctl_here("board", *args, "--json")  # in this process (the refusal is the CLI's)
+    res = json.loads(p.stdout.strip().splitlines()[-1])
     assert p.returncode == 2 and res["ok"] is False
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], p.stderr
