@@ -15,7 +15,6 @@ from typing import Any
 
 import orjson
 
-from armctl.log.indexed import Texts
 from armctl.log.records import Message
 
 Decoded = dict[str, tuple[list[int], list[Any]]]  # topic -> (log times, decoded messages)
@@ -81,44 +80,6 @@ def decode_topics(messages: Iterable[Message], topics: list[str]) -> tuple[Decod
                 undecoded += bad
             else:
                 out[t] = (times[t], objs)
-    return out, undecoded
-
-
-def decode_texts(texts: dict[str, Texts]) -> tuple[Decoded, int]:
-    """:func:`decode_topics` of messages read as :class:`armctl.log.indexed.Texts`: each
-    topic's parts joined into one JSON array, decoded by one orjson call (one by one only
-    when a message does not decode)."""
-    out: Decoded = {}
-    undecoded = 0
-    with no_gc():
-        for topic, tx in texts.items():
-            n = len(tx.times)
-            objs: list[Any] | None = None
-            if n:
-                try:
-                    objs = orjson.loads(_array(tx.parts))
-                except orjson.JSONDecodeError:
-                    objs = None
-                if objs is not None and len(objs) != n:  # a message held a comma list
-                    objs = None
-            else:
-                objs = []
-            if objs is not None:
-                out[topic] = (tx.times, objs)
-                continue
-            times: list[int] = []
-            objs = []
-            msgs = (
-                p[a:b] for p, bd in zip(tx.parts, tx.bounds, strict=True) for a, b in bd.tolist()
-            )
-            for lt, d in zip(tx.times, msgs, strict=True):
-                o = try_loads(d)
-                if o is None:
-                    undecoded += 1
-                else:
-                    times.append(lt)
-                    objs.append(o)
-            out[topic] = (times, objs)
     return out, undecoded
 
 

@@ -38,8 +38,8 @@ import orjson
 
 from armctl.errors import InputError
 from armctl.log import summary as sm
-from armctl.log.indexed import Texts, indexed_messages, indexed_texts
-from armctl.log.json_reads import Decoded, decode_texts, decode_topics, loads, loads_many, no_gc
+from armctl.log.indexed import indexed_messages
+from armctl.log.json_reads import Decoded, decode_topics, loads, loads_many, no_gc
 from armctl.log.records import MAGIC, Attachment, Message, TopicInfo, attachment_of, err
 from armctl.log.stream_scan import Scan, StreamWalker, scan
 
@@ -344,28 +344,9 @@ class Log:
         order :meth:`iter_raw` gives, every topic's messages decoded by one orjson call.
         Undecodable messages are left out (counted in ``self.undecoded``)."""
         wanted = list(dict.fromkeys(topics))
-        texts = self._indexed_texts(wanted)
-        if texts is not None:  # a finished log: a chunk at a time (indexed_texts)
-            out, bad = decode_texts(texts)
-        else:
-            out, bad = decode_topics(self.iter_raw(wanted), wanted)
+        out, bad = decode_topics(self.iter_raw(wanted), wanted)
         self.undecoded += bad
         return out
-
-    def _indexed_texts(self, wanted: list[str]) -> dict[str, Texts] | None:
-        """:func:`armctl.log.indexed.indexed_texts` of an indexed log, its warnings given
-        only when it succeeds; None (the caller reads through :meth:`iter_raw`) when the log
-        is not indexed or the read fails (as iter_raw would, it then reports the failure)."""
-        if not self._indexed:
-            return None
-        said: list[str] = []
-        try:
-            got = indexed_texts(self.path, self._summary, wanted, said.append)
-        except Exception:  # noqa: BLE001 - damage the chunk-wise read did not expect
-            return None
-        for w in said:
-            self.warn(w)
-        return got
 
     # ----------------------------------------------------------------- binary topics
     @property
