@@ -112,3 +112,18 @@ def test_no_automatic_realtime_when_turned_off_slow_or_virtual(tmp_path):
         assert "timer slack 1 ns" in res.extra["scheduling"]["tuning"]
     res, _ = _run(tmp_path, 2000.0, time_source=VirtualClock())  # no real time to keep
     assert res.extra["scheduling"] == {"policy": "normal", "why": "default"}
+
+
+def test_a_refused_automatic_sched_fifo_is_one_note_and_the_run_goes_on(tmp_path, monkeypatch):
+    def refuse(*_args):
+        raise PermissionError(1, "Operation not permitted")
+
+    monkeypatch.setattr(os, "sched_setscheduler", refuse)  # as for a user without CAP_SYS_NICE
+    res, path = _run(tmp_path, 1000.0)
+    sched = res.extra["scheduling"]
+    assert sched["policy"] == "normal" and "not permitted" in sched["refused"], sched
+    assert res.extra["notes"] == [
+        "realtime priority refused by the OS (Operation not permitted): the loop runs at "
+        "normal priority"
+    ]
+    assert "refused" in open_log(path).metadata()["run_status"]["scheduling"]

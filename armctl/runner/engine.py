@@ -592,8 +592,8 @@ class _Run:
             if self.worker.is_alive() and not self.worker.stop(timeout_s=30.0):
                 notes.append("log thread did not finish within 30 s")
             stats = self.worker.stats()
-            if self.worker.rt_note:
-                notes.append(f"log thread: {self.worker.rt_note}")
+            if self.worker.rt_note and not (self.auto_realtime and "refused" in self.scheduling):
+                notes.append(f"log thread: {self.worker.rt_note}")  # (one note when automatic)
             if self.worker.fault and "log fault" not in reason:
                 notes.append(f"log thread fault: {self.worker.fault}")
         if not self.meta_written:
