@@ -55,6 +55,11 @@ _LEAD = _words([t.lstrip(b"0").rjust(3, b"\0") if v else b"\0\0" + b"0" for v, t
                 enumerate(_TEXT3)])  # fmt: skip  # the leading group: "\0\0" "7"
 _TRIM = _words([t.rstrip(b"0").ljust(3, b"\0") for t in _TEXT3])  # the last: "07" "\0"
 _ZEROS3 = np.array([3] + [len(t) - len(t.rstrip(b"0")) for t in _TEXT3[1:]])  # trailing 0s
+# a fraction's group g: trimmed at [g] if no non-zero group follows it, else in full at
+# [1000 + g] (its trailing zeros then are not the fraction's)
+_GROUPS = np.uint64(1000)
+_TRIM_FULL = np.concatenate([_TRIM, _FULL])
+_ZEROS_TRIM = np.concatenate([_ZEROS3, np.zeros(1000, _ZEROS3.dtype)])
 
 
 def _mark(name: str, kind: str = "N") -> str:
@@ -140,8 +145,9 @@ def _grid_floats(x: np.ndarray, decimals: int) -> tuple[np.ndarray, np.ndarray] 
     zeros = np.zeros(n, np.intp)  # trailing zero digits
     for i in range(wf - 1, -1, -1):
         g = groups[i]
-        words[:, wi + i] = np.where(later, _FULL.take(g), _TRIM.take(g))
-        zeros += np.where(later, 0, _ZEROS3.take(g))
+        at = g + _GROUPS * later  # the group's text: trimmed (the last non-zero) or in full
+        words[:, wi + i] = _TRIM_FULL.take(at)
+        zeros += _ZEROS_TRIM.take(at)
         later |= g > 0
     chars[fr == 0, 4 * wi + 1] = _ZERO  # ".0"
     chars[:, 4 * wi] = _DOT
