@@ -39,12 +39,15 @@ def armctl(*args: str, timeout: float = 120, **kw: Any) -> subprocess.CompletedP
     )
 
 
-def armctl_here(*args: str, cwd: str | Path | None = None) -> subprocess.CompletedProcess:
+def armctl_here(
+    *args: str, cwd: str | Path | None = None, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess:
     """``armctl ARGS`` through ``armctl.cli.main.main`` in this process, as a CompletedProcess
     (returncode, stdout, stderr): for refusals and quick commands where the process is not
-    the point (it saves a Python start-up, ~0.5 s of CPU). An exception that escapes the CLI
-    is a traceback on stderr and exit 1, as in a subprocess. Not for runs that move or
-    signal (``run`` installs signal handlers): use :func:`armctl` there."""
+    the point (it saves a Python start-up, ~0.5 s of CPU). ``env``: variables set for the
+    call only. An exception that escapes the CLI is a traceback on stderr and exit 1, as in
+    a subprocess. Not for runs that move or signal (``run`` installs signal handlers): use
+    :func:`armctl` there."""
     import contextlib
     import io
     import traceback
@@ -54,8 +57,10 @@ def armctl_here(*args: str, cwd: str | Path | None = None) -> subprocess.Complet
     # text streams with a .buffer, as sys.stdout has (binary writers use it)
     out, err = (io.TextIOWrapper(io.BytesIO(), encoding="utf-8", write_through=True) for _ in "oe")
     old = Path.cwd()
+    saved = {k: os.environ.get(k) for k in env or {}}
     code = 0
     try:
+        os.environ.update(env or {})
         if cwd is not None:
             os.chdir(cwd)
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
@@ -68,6 +73,11 @@ def armctl_here(*args: str, cwd: str | Path | None = None) -> subprocess.Complet
                 code = 1
     finally:
         os.chdir(old)
+        for k, v in saved.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
     text = [f.buffer.getvalue().decode("utf-8") for f in (out, err)]  # type: ignore[attr-defined]
     return subprocess.CompletedProcess(["armctl", *args], code, *text)
 

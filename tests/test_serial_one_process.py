@@ -16,15 +16,17 @@ from pathlib import Path
 
 import pytest
 from _hardware_helpers import PY, emulator
+from _run_helpers import armctl_here
 
 from armctl.cli.info_cmd import log_info
 from armctl.log.reader import open_log
 
 # 10 Hz: a 70 ms exchange budget, so CPU contention on a shared machine leaves no sample
-# unconfirmed and any unconfirmed sample would be the second process's doing
+# unconfirmed and any unconfirmed sample would be the second process's doing (the busy-port
+# test's first run: 5 Hz, as a load of 5-7 on 2 cores left one unconfirmed at 10 Hz)
 PROTOCOL = """\
 name: long-hold
-rate_hz: 10
+rate_hz: {rate_hz:g}
 limits: {{max_pressure_kpa: 100, max_slew_kpa_s: 100, max_step_kpa: 5}}
 steps:
   - kind: ramp
@@ -39,9 +41,9 @@ steps:
 """
 
 
-def protocol(folder: Path, hold_s: float) -> Path:
-    p = folder / f"hold-{hold_s:g}.yaml"
-    p.write_text(PROTOCOL.format(hold_s=hold_s), encoding="utf-8")
+def protocol(folder: Path, hold_s: float, rate_hz: float = 10) -> Path:
+    p = folder / f"hold-{hold_s:g}-{rate_hz:g}hz.yaml"
+    p.write_text(PROTOCOL.format(hold_s=hold_s, rate_hz=rate_hz), encoding="utf-8")
     return p
 
 
@@ -53,23 +55,6 @@ def armctl(args: list[str], env: dict[str, str], cwd: Path) -> subprocess.Comple
     return subprocess.run(
         [PY, "-m", "armctl", *args], capture_output=True, text=True, timeout=120, env=env, cwd=cwd
     )
-
-
-def armctl_here(
-    args: list[str], locks: Path, cwd: Path, monkeypatch: pytest.MonkeyPatch, capsys
-) -> tuple[int, str, str]:
-    """The CLI in this process (pytest's: a process other than the first run's, as a second
-    `armctl` is): (exit code, stdout, stderr). Saves a Python start-up per refused command."""
-    from armctl.cli.main import main
-
-    capsys.readouterr()
-    with monkeypatch.context() as m:
-        m.setenv("ARMCTL_LOCK_DIR", str(locks))
-        m.chdir(cwd)
-        with pytest.raises(SystemExit) as e:
-            main(args)
-    out = capsys.readouterr()
-    return int(e.value.code or 0), out.out, out.err
 
 
 def wait_for(path: Path, proc: subprocess.Popen, timeout: float = 60.0) -> None:
@@ -88,9 +73,7 @@ def unconfirmed_in_log(out: Path) -> tuple[int, int]:
 
 
 @pytest.mark.slow
-def test_a_second_process_on_a_busy_port_is_refused_and_the_first_run_is_undisturbed(
-    tmp_path, monkeypatch, capsys
-):
+def test_a_second_process_on_a_busy_port_is_refused_and_the_first_run_is_undisturbed(tmp_path):
     locks = tmp_path / "locks"
     locks.mkdir()
     env = env_with_locks(locks)
@@ -106,10 +89,12 @@ def test_a_second_process_on_a_busy_port_is_refused_and_the_first_run_is_undistu
         port = emu.url
         by_id = tmp_path / "usb-Arduino_Mega_2560"  # another name of the same port
         by_id.symlink_to(port)
-        # a 15 s hold outlives the refused commands (one as its own process, the rest in
-        # this process): they took 9 s from the first's log at a load of 7 on 2 cores
+        # a 20 s hold at 5 Hz (110 samples) outlives the refused commands (one as its own
+        # process, the rest in this process): they took 9 s from the first's log at a load
+        # of 7 on 2 cores
+        long = str(protocol(tmp_path, 20.0, rate_hz=5))
         first = subprocess.Popen(
-            [PY, "-m", "armctl", "run", str(protocol(tmp_path, 15.0)), "--backend", "itv0030",
+            [PY, "-m", "armctl", "run", long, "--backend", "itv0030",
              "--port", port, "--out", str(first_out), "--json", "-q"],
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, cwd=tmp_path,
         )  # fmt: skip
@@ -131,9 +116,9 @@ def test_a_second_process_on_a_busy_port_is_refused_and_the_first_run_is_undistu
                 ["board", "flash", "--port", port, "--hex", str(short)],
             ]  # fmt: skip
             for args in commands:  # in this process; the one below as its own
-                code, out, err = armctl_here(args, locks, work, monkeypatch, capsys)
-                assert code == 2, (args, out, err)
-                assert err.strip().splitlines() == [f"armctl: error: --port: {busy}"], args
+                p = armctl_here(*args, cwd=work, env={"ARMCTL_LOCK_DIR": str(locks)})
+                assert p.returncode == 2, (args, p.stdout, p.stderr)
+                assert p.stderr.strip().splitlines() == [f"armctl: error: --port: {busy}"], args
                 assert first.poll() is None, "the first run ended before the test could check"
             p = armctl(
                 ["run", short, "--backend", "itv0030", "--port", str(by_id), "--out", "s.mcap",
