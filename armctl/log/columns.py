@@ -155,11 +155,7 @@ class _Filler:
         n = len(recs)
         if not n:
             return
-        a, b = self.pos, self.pos + n
-        if b > len(self.out):  # more than the message indexes promised (a stream read)
-            grown = np.zeros(max(b, 2 * len(self.out)), dtype=self.dtype)
-            grown[:a] = self.out[:a]
-            self.out = grown
+        a, b = self.pos, self.pos + n  # never past the rows the message indexes promised
         out = self.out[a:b]
         if self.full:  # the message bytes of each record as they are (one pass)
             _rows_bytes(out)[:, TABLE_PREFIX:] = _rows_bytes(recs)[:, RECORD_PREFIX:]
@@ -177,18 +173,6 @@ class _Filler:
             if np.any(t[1:] < t[:-1]):
                 out = out[np.argsort(t, kind="stable")]
         return out
-
-
-def to_table(
-    layout: Layout, parts: Iterable[np.ndarray], fields: tuple[str, ...] | None = None
-) -> np.ndarray:
-    """Records of several chunks as one table in log-time order (ties keep file order);
-    ``fields``: those columns alone (:func:`table_dtype`)."""
-    parts = [p for p in parts if len(p)]
-    fill = _Filler(layout, fields, sum(len(p) for p in parts))
-    for p in parts:
-        fill.add(p)
-    return fill.table()
 
 
 def from_messages(
