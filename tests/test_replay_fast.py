@@ -121,3 +121,21 @@ def test_the_fast_table_is_typers_replay_command() -> None:
         assert (p.name, p.default, p.is_flag) == (name, False, True), spelling
     args = [p for p in cmd.params if isinstance(p, typer.core.TyperArgument)]
     assert [p.name for p in args] == ["log"]
+
+
+def test_a_bad_arm_file_is_said_before_a_bad_log(tmp_path) -> None:
+    """The arm file is validated on a thread while the log is read: its error comes first,
+    as when the two were read one after the other; then the log's; nothing is written."""
+    bad_arm = tmp_path / "bad_arm.yaml"
+    bad_arm.write_text("segments: 3\n")
+    not_a_log = tmp_path / "notes.mcap"
+    not_a_log.write_text("not an MCAP file\n")
+    for log, arm, needle in (
+        (not_a_log, bad_arm, "bad_arm.yaml"),
+        (not_a_log, ARM, "notes.mcap"),
+    ):
+        out = tmp_path / "p.mcap"
+        r = _main(["replay", str(log), "--predict-only", "--arm", str(arm), "--out", str(out)])
+        lines = r.stderr.strip().splitlines()
+        assert lines[-1] == "2 []" and len(lines) == 2 and needle in lines[0], r.stderr
+        assert not out.exists()

@@ -52,7 +52,6 @@ def predict_only_main(
     # lazy: start-up: loaded only when this command runs
     from armctl.errors import InputError
     from armctl.log.heap import keep_freed_memory
-    from armctl.log.reader import open_log
     from armctl.model import load_arm
     from armctl.outputs import check_output
     from armctl.replay.predict_only import predict_only as run_predict
@@ -63,10 +62,10 @@ def predict_only_main(
     if dest.resolve() == log.resolve():
         raise InputError("--out must not be the source log", field="--out")
     check_output(dest, "--out", force=force, suffix=".mcap")
-    the_arm = load_arm(arm)
-    open_log(log)  # InputError (exit 2) for a missing or non-MCAP file
     keep_freed_memory()
-    rep = run_predict(log, dest, the_arm, visual_rate_hz=visual_rate, force=force)
+    # the arm file is validated on a thread while the log is read (InputError, exit 2, for
+    # a bad arm file first, then for a missing or non-MCAP log; nothing written either way)
+    rep = run_predict(log, dest, lambda: load_arm(arm), visual_rate_hz=visual_rate, force=force)
     emit(rep, as_json, lambda con: print_predict_only(rep, con))
 
 

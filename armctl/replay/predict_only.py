@@ -209,11 +209,15 @@ def predict_only(
     visual_rate_hz: float | None = None,
     force: bool = False,
 ) -> dict[str, Any]:
-    """Write ``out``: the source log with every prediction recomputed by ``arm``.
-    ``source_sha256``: the source's, when known (else hashed in a thread meanwhile)."""
-    with ThreadPoolExecutor(1, thread_name_prefix="armctl-sha256") as pool, no_gc():
+    """Write ``out``: the source log with every prediction recomputed by ``arm``: an arm,
+    or a function that loads one (called on a thread while the source is read; its error,
+    if any, is the one raised). ``source_sha256``: the source's, when known (else hashed in
+    a thread meanwhile)."""
+    with ThreadPoolExecutor(2, thread_name_prefix="armctl-predict-only") as pool, no_gc():
         # hashlib releases the GIL: the hash costs no time beside the predictions
         sha = pool.submit(sha256_of, src) if source_sha256 is None else None
+        if callable(arm):  # e.g. an arm file's validation (pydantic) beside reading the log
+            arm = pool.submit(arm)
         return _predict_only(src, out, arm, source_sha256 or "", batch, visual_rate_hz, force, sha)
 
 
@@ -228,7 +232,11 @@ def _predict_only(
     sha: Any = None,
 ) -> dict[str, Any]:
     t_start = time.perf_counter()
-    data, log = load_run(src, want_state=False, want_markers=False)
+    try:
+        data, log = load_run(src, want_state=False, want_markers=False)
+    finally:  # the arm's own error first (as before the log was read)
+        if isinstance(arm, Future):
+            arm = arm.result()
     if data.n_channels != int(arm.n_chambers):
         raise InputError(
             f"the log drives {data.n_channels} chambers but the arm has {arm.n_chambers}",
