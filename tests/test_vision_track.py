@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _pty_helpers import on_a_terminal
-from _run_helpers import armctl
+from _run_helpers import armctl, armctl_here
 from _vision_helpers import BOARD_IN_ARM, write_views
 
 from armctl.cameras.fake import rig_camera
@@ -118,8 +118,8 @@ def test_run_track_analyze_matches_the_fake_tracker(run) -> None:
         assert abs(truth_t[k]["mean_mm"] - stereo[k]["mean_mm"]) < 0.5, k
         assert abs(fake[k]["mean_mm"] - stereo[k]["mean_mm"]) < 4.0, k
     assert stereo[80.0]["mean_mm"] > 5 * stereo[50.0]["mean_mm"]  # the paper's 80 kPa jump
-    # an existing output is refused
-    r = armctl("track", "run.mcap", "--stereo", "stereo.yaml", "-o", "t.mcap", cwd=tmp)
+    # an existing output is refused (the CLI in this process)
+    r = armctl_here("track", "run.mcap", "--stereo", "stereo.yaml", "-o", "t.mcap", cwd=tmp)
     assert r.returncode == 2 and "--force" in r.stderr
 
 
@@ -164,7 +164,7 @@ def test_stereo_file_for_other_cameras_is_refused(run, tmp_path) -> None:
     text = (tmp / "stereo.yaml").read_text().replace("serial: ''", "serial: X-1", 1)
     text = text.replace("serial: ''", "serial: X-2", 1)
     (tmp_path / "other.yaml").write_text(text)
-    r = armctl(
+    r = armctl_here(
         "track", str(tmp / "run.mcap"), "--stereo", "other.yaml", "-o", "o.mcap", cwd=tmp_path
     )
     assert r.returncode == 2 and "made for cameras X-1, X-2" in r.stderr
@@ -316,7 +316,9 @@ def test_coloured_markers_are_found_by_colour() -> None:
 
 def test_calibrate_from_a_run_log_without_board_views_names_the_count(run) -> None:
     tmp = run["tmp"]
-    r = armctl("stereo", "calibrate", "--board", "board.yaml", "run.mcap", "-o", "s2.yaml", cwd=tmp)
+    r = armctl_here(
+        "stereo", "calibrate", "--board", "board.yaml", "run.mcap", "-o", "s2.yaml", cwd=tmp
+    )
     assert r.returncode == 2 and "0 of 5" in r.stderr and r.stderr.count("\n") == 1
     assert not (tmp / "s2.yaml").exists()
 
