@@ -1,5 +1,7 @@
 """``analyze`` and ``import-markers`` refusals: exit 2, one line, and no file left behind; the
-``--marker`` error names the valid markers (the last segment's end is ``tip``)."""
+``--marker`` error names the valid markers (the last segment's end is ``tip``). The refusals
+go through the CLI's main() in pytest's process (armctl_here); an accepted analyze runs as
+a process."""
 
 from __future__ import annotations
 
@@ -8,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _analysis_helpers import PROTOCOLS, injected_log, run_protocol, synthetic_log
-from _run_helpers import armctl
+from _run_helpers import armctl, armctl_here
 
 from armctl.analysis.markers import write_marker_csv
 
@@ -30,12 +32,12 @@ def _refused(r, *words: str) -> None:  # noqa: ANN001 - a CompletedProcess
 
 
 def test_marker_past_the_last_segment_end_names_tip(demo_log: Path) -> None:
-    r = armctl("analyze", str(demo_log), "--marker", "s2_end")
+    r = armctl_here("analyze", str(demo_log), "--marker", "s2_end")
     _refused(r, "--marker", "'tip'", "2-segment", "valid markers: tip, s1_end")
     assert "--tracker fake" not in r.stderr
-    r = armctl("analyze", str(demo_log), "--marker", "s5_end")
+    r = armctl_here("analyze", str(demo_log), "--marker", "s5_end")
     _refused(r, "2 segment(s)", "valid markers: tip, s1_end")
-    r = armctl("analyze", str(demo_log), "--marker", "elbow")
+    r = armctl_here("analyze", str(demo_log), "--marker", "elbow")
     _refused(r, "--marker", "'tip'", "s<k>_end")
     ok = armctl("analyze", str(demo_log), "--marker", "s1_end", "--json")
     assert ok.returncode == 0, ok.stderr
@@ -53,11 +55,11 @@ def test_analyze_refusals_leave_no_plot(tmp_path: Path, demo_log: Path) -> None:
         (["analyze", str(tmp_path / "missing.mcap")], "missing.mcap"),
     ]
     for args, word in cases:
-        r = armctl(*args, "--plot", str(d / "fig6.png"))
+        r = armctl_here(*args, "--plot", str(d / "fig6.png"))
         _refused(r, word)
         assert list(d.iterdir()) == [], args
     # a plot path that is no image is refused before the log is read
-    r = armctl("analyze", str(demo_log), "--plot", str(d / "fig6.txt"))
+    r = armctl_here("analyze", str(demo_log), "--plot", str(d / "fig6.txt"))
     _refused(r, "--plot")
     assert list(d.iterdir()) == []
 
@@ -80,6 +82,6 @@ def test_import_markers_refusals_leave_no_log(tmp_path: Path) -> None:
         ([str(log), str(good), "--align", "middle"], "--align"),
     ]
     for args, word in cases:
-        r = armctl("import-markers", *args, "-o", str(d / "with.mcap"))
+        r = armctl_here("import-markers", *args, "-o", str(d / "with.mcap"))
         _refused(r, word)
         assert list(d.iterdir()) == [], args

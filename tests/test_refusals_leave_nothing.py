@@ -1,7 +1,8 @@
 """An exit 2 leaves no new file, for every command that writes one (issue 24 §2): every
-check that can refuse runs before any file is created. Each case runs the real CLI in a
-scratch folder (default output names land there too) and compares the folder before and
-after, file by file, sizes and modification times included."""
+check that can refuse runs before any file is created. Each case runs the real CLI (its
+main(), in pytest's process: armctl_here) in a scratch folder (default output names land
+there too) and compares the folder before and after, file by file, sizes and modification
+times included."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ from pathlib import Path
 
 import pytest
 from _analysis_helpers import synthetic_log
-from _run_helpers import PROTOCOLS, armctl
+from _run_helpers import PROTOCOLS, armctl_here
 
 
 def _snapshot(root: Path) -> dict[str, tuple[int, int]]:
@@ -84,7 +85,7 @@ CASES = [
 def test_an_exit_2_leaves_no_new_file(tmp_path: Path, inputs: Path, argv: list[str]) -> None:
     args = [a.replace("{in}", str(inputs)) for a in argv]
     before_in, before = _snapshot(inputs), _snapshot(tmp_path)
-    r = armctl(*args, cwd=tmp_path, timeout=120)
+    r = armctl_here(*args, cwd=tmp_path)
     assert r.returncode == 2, (r.returncode, r.stderr[-2000:])
     assert r.stderr.startswith("armctl: error:") and r.stderr.count("\n") == 1, r.stderr
     assert _snapshot(tmp_path) == before, f"{args} left files behind"
