@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from _run_helpers import PROTOCOLS, PY, armctl
+from _run_helpers import PROTOCOLS, PY, armctl, armctl_here
 
 from armctl.errors import InputError
 from armctl.outputs import OutputFile, check_output, open_output, write_output
@@ -237,7 +237,7 @@ def test_no_writer_replaces_an_existing_file(work: Path, case: str) -> None:
     target.parent.mkdir(exist_ok=True)
     target.write_bytes(SENTINEL)
     before = set(os.listdir(work))
-    r = armctl(*args, "--json")
+    r = armctl_here(*args, "--json")  # the CLI in this process: refused before anything runs
     assert r.returncode == 2, (r.stdout, r.stderr)
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and str(target) in lines[0] and "already exists" in lines[0], lines
@@ -273,7 +273,7 @@ def test_force_replaces(work: Path, case: str) -> None:
 def test_a_plot_into_a_bad_folder_fails_before_any_work(work: Path) -> None:
     (work / "afile").write_text("")
     out = work / "never.yaml"
-    r = armctl(
+    r = armctl_here(
         "calibrate",
         str(work / "lengths.csv"),
         "-o",
