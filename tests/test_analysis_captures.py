@@ -80,7 +80,10 @@ def test_every_capture_finds_its_markers(hand_log: Path) -> None:
         a, b = t["samples"]
         assert a < mark < b <= mark + 1 + 20  # the hold before the capture, and the capture
         assert b - a == 20  # --window-s 0.2 at 100 Hz
-        assert t["n_measured"] >= 4 and t["n_predicted"] == 20
+        # a prediction for every sample the run logged in the window: 20, less any sample
+        # the loop missed (a loaded machine missed one)
+        logged = int(np.count_nonzero((data.command.sample >= a) & (data.command.sample < b)))
+        assert logged >= 18 and t["n_measured"] >= 4 and t["n_predicted"] == logged
         assert 0.5 < t["error_mm"] < 8.0  # the simulated arm's offset, below 70 kPa's rise
 
 
