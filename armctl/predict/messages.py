@@ -176,6 +176,8 @@ class Predictor:
         lo, hi = arm.pressure_range_kpa()
         self.lo = np.asarray(lo, dtype=float)
         self.hi = np.asarray(hi, dtype=float)
+        # readings in here are neither clipped nor noted (below 0: maybe vented noise)
+        self._quiet_lo = np.maximum(self.lo, 0.0)
         self.n_seg = int(arm.n_segments)
         self.names = channel_names(int(arm.n_chambers))
         self.frame_names = fx.segment_frame_names(self.n_seg)
@@ -238,8 +240,14 @@ class Predictor:
         else one per row."""
         p = np.asarray(p_kpa, dtype=float).reshape(-1, len(self.lo))
         n = len(p)
-        finite = np.isfinite(p).all(axis=1)
-        q = np.clip(np.where(finite[:, None], p, self.lo), self.lo, self.hi)
+        if bool(((p >= self._quiet_lo) & (p <= self.hi)).all()):  # nothing to clip or note
+            finite, q = np.ones(n, dtype=bool), p
+            notes: list[str | None] = [None] * n
+            noted = np.zeros(n, dtype=bool)
+        else:
+            finite = np.isfinite(p).all(axis=1)
+            q = np.clip(np.where(finite[:, None], p, self.lo), self.lo, self.hi)
+            notes, noted = self._notes(p, q, finite)
         # commands hold for many samples: each run of equal rows is computed once
         new = np.ones(n, dtype=bool)
         if n > 1:
@@ -254,7 +262,6 @@ class Predictor:
             a = np.asarray(v, dtype=float).reshape(m, *shape)
             return a[at] if expand else a
 
-        notes, noted = self._notes(p, q, finite)
         return Kinematics(
             ok=finite & (ok if at is None else ok[at]),
             finite=finite,

@@ -1,0 +1,50 @@
+"""Predictor.kinematics for batches: the compact form (each run of equal pressures once) picks
+the same predictions as the full one, and a batch with nothing to clip or note (its quick
+path) gives what the general path gives for the same rows."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from armctl.model import load_arm
+from armctl.predict import Predictor
+
+FIELDS = ("lengths", "tip", "frames", "kappa", "phi", "theta", "length", "chamber_lengths", "ends")
+
+
+def _held(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, n: int) -> np.ndarray:
+    """n commands holding each level for 25 samples."""
+    levels = rng.uniform(lo, hi, (-(-n // 25), len(lo)))
+    return np.repeat(levels, 25, axis=0)[:n]
+
+
+def test_the_compact_kinematics_pick_the_full_ones() -> None:
+    arm = load_arm(None)
+    lo, hi = arm.pressure_range_kpa()
+    p = _held(np.random.default_rng(1), lo, hi, 400)
+    p[30, 2] = np.nan  # an unknown reading: its own run
+    p[31:40] = hi + 5.0  # clipped: noted
+    pred = Predictor(arm)
+    full, small = pred.kinematics(p), pred.kinematics(p, compact=True)
+    assert full.at is None and small.at is not None and len(small.tip) < len(p) // 10
+    rows = np.arange(len(p))
+    for name in FIELDS:
+        np.testing.assert_array_equal(getattr(small, name)[small.rows(rows)], getattr(full, name))
+    for name in ("ok", "finite", "noted"):
+        np.testing.assert_array_equal(getattr(small, name), getattr(full, name))
+    assert small.notes == full.notes and small.notes[31] is not None and not small.ok[30]
+
+
+def test_a_batch_with_nothing_to_clip_is_the_general_paths_rows() -> None:
+    arm = load_arm(None)
+    lo, hi = arm.pressure_range_kpa()
+    p = _held(np.random.default_rng(2), lo, hi, 300)
+    p[:5] = lo  # the range's ends are inside it
+    p[5:10] = hi
+    quick = Predictor(arm).kinematics(p)
+    # one vented-noise reading (-1 kPa: taken as 0, not noted) sends the batch the general way
+    general = Predictor(arm).kinematics(np.concatenate([p, [np.minimum(lo, 0) - 1.0]]))
+    assert general.notes[-1] is None and not general.noted[-1]
+    for name in ("ok", "finite", "noted", *FIELDS):
+        np.testing.assert_array_equal(getattr(quick, name), getattr(general, name)[: len(p)])
+    assert quick.notes == general.notes[: len(p)] and quick.ok.all()
