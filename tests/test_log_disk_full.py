@@ -53,9 +53,9 @@ def _check_failed_run(r: subprocess.CompletedProcess, out: Path, why: str) -> No
 def test_file_size_limit_stops_the_run_through_the_safe_state(tmp_path: Path) -> None:
     out = tmp_path / "limited.mcap"
     r = _run(["run", str(PROTOCOLS / "demo.yaml"), "--out", str(out), "--json", "-q"],
-             limit=250_000)  # the first chunk (~1 s) fits, the second does not
+             limit=150_000)  # the first seconds' chunks (~40 KB each) fit, not the whole demo
     _check_failed_run(r, out, "File too large (EFBIG)")
-    assert out.stat().st_size <= 250_000
+    assert out.stat().st_size <= 150_000
 
 
 @contextlib.contextmanager
@@ -74,7 +74,7 @@ def tiny_disk(where: Path, size: str) -> Iterator[tuple[Path, int | None]]:
 
 
 def test_a_full_disk_stops_the_run_through_the_safe_state(tmp_path: Path) -> None:
-    with tiny_disk(tmp_path / "disk", "250k") as (disk, limit):
+    with tiny_disk(tmp_path / "disk", "150k") as (disk, limit):
         out = disk / "full.mcap"
         r = _run(["run", str(PROTOCOLS / "demo.yaml"), "--out", str(out), "--json", "-q"],
                  limit=limit)

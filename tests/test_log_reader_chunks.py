@@ -1,8 +1,9 @@
 """The chunk policy readers see (armctl.log.compact, armctl.log.mcap_file): a closed log has no
 chunks doctor would call small (pymcap-cli's SMALL_CHUNKS rule: a median uncompressed size
-below 64 KiB over at least 10 chunks), one topic per chunk, compression only where it makes a
-chunk smaller, statistics naming only channels with messages; the messages, metadata and
-attachments are exactly those written, and a log that cannot be re-chunked stays as it is."""
+below 64 KiB over at least 10 chunks), one topic per chunk (but the quiet topics of a short
+log, which share one), compression only where it makes a chunk smaller, statistics naming
+only channels with messages; the messages, metadata and attachments are exactly those
+written, and a log that cannot be re-chunked stays as it is."""
 
 from __future__ import annotations
 
@@ -118,3 +119,30 @@ def test_a_short_log_with_many_quiet_topics_has_no_small_chunks(tmp_path: Path) 
     assert sorted((m.topic, m.log_time_ns, m.data) for m in log.iter_raw()) == sorted(written)
     targets = compact.chunk_targets({1: 10 * compact.FLOOR, 2: 100, 3: 100, 4: 100}, 1 << 20)
     assert targets[1] >= compact.FLOOR and 10 * compact.FLOOR / targets[1] == 4  # 4 > 3 small
+
+
+def test_a_short_log_s_quiet_topics_share_one_chunk(tmp_path: Path) -> None:
+    """12 s: the two big topics cannot be cut into more chunks than the nine quiet ones
+    (each under FLOOR), so those share one chunk (a MessageIndex each): fewer than 10
+    chunks, the same messages, read by mcap (CRCs checked), @mcap/core and Log.table."""
+    from _log_helpers import run_js
+
+    p = tmp_path / "short.mcap"
+    written = _run_like(p, seconds=12, quiet=8)
+    log = open_log(p)
+    chunks = log.chunk_index()
+    assert not compact.too_small([c.uncompressed_size for c in chunks]) and len(chunks) < 10
+    ids = {i.channel_id: t for t, i in log.topics().items()}
+    shared = [c for c in chunks if len(c.message_index_offsets) > 1]
+    assert len(shared) == 1 and {ids[c] for c in shared[0].message_index_offsets} == {
+        "/run/event", *(f"/quiet/{q}" for q in range(8))
+    }
+    got = [(m.topic, m.log_time_ns, m.data) for m in log.iter_raw()]
+    assert sorted(got) == sorted(written) and len(got) == len(written)
+    assert [t for _, t, _ in got] == sorted(t for _, t, _ in written)  # log-time order
+    assert [m.sequence for m in log.iter_raw("/quiet/3")] == list(range(1, 13))
+    with open(p, "rb") as f:
+        n = sum(1 for _ in make_reader(f, validate_crcs=True).iter_messages())
+    assert n == len(written) and len(log.table("/pressure/command")) == 1200
+    counts = {t: v["count"] for t, v in run_js("read.mjs", str(p))["topics"].items()}
+    assert counts == {t: i.count for t, i in log.topics().items()}

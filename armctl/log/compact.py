@@ -9,8 +9,9 @@ decompression call each. When the writer closes a log whose chunks are that smal
 :func:`compact` rewrites it once: each topic's Message records, bytes unchanged, in chunks of
 up to the writer's chunk size (one topic per chunk, as written; in a short log with many
 low-rate topics the big topics' chunks are cut smaller, never below the threshold, so that
-the big chunks outnumber the small ones), compressed only where zstd
-makes them smaller; schemas, channels, attachments and metadata as they were, in the same
+the big chunks outnumber the small ones; where even that leaves them fewer, as in a run of a
+few seconds, the small topics share one chunk: :func:`quiet_channels`), compressed only where
+zstd makes them smaller; schemas, channels, attachments and metadata as they were, in the same
 order. The new file replaces the old one atomically; on any failure the old one stays.
 """
 
@@ -50,6 +51,23 @@ def chunk_targets(totals: dict[int, int], chunk_size: int) -> dict[int, int]:
         c = max(can, key=lambda c: totals[c] / pieces[c])
         pieces[c] += 1
     return {c: math.ceil(n / pieces[c]) for c, n in totals.items()}
+
+
+def quiet_channels(totals: dict[int, int], chunk_size: int) -> set[int]:
+    """The channels (their records' total bytes) that share one chunk: none, unless the
+    chunks of :func:`chunk_targets` would still be small (a short log with more quiet topics,
+    each under :data:`FLOOR`, than its big topics make chunks of it); then every quiet one.
+    A log without a big topic (a run of a second or two) keeps a chunk per topic: one chunk
+    of everything would leave nothing to read before a damaged or cut part."""
+    quiet = {c for c, n in totals.items() if n < FLOOR}
+    if len(quiet) == len(totals):
+        return set()
+    targets = chunk_targets(totals, chunk_size)
+    sizes = []
+    for c, n in totals.items():
+        k = max(1, math.ceil(n / targets[c]))
+        sizes += [n // k] * k
+    return quiet if too_small(sizes) else set()
 
 
 def compact(path: Path, chunk_size: int, compression: str = "zstd") -> bool:
@@ -134,7 +152,12 @@ def _rewrite(log: _Finished, f: Any, chunk_size: int, compression: str) -> None:
     for ci in summary.chunk_indexes:
         (cid,) = ci.message_index_offsets
         totals[cid] = totals.get(cid, 0) + ci.uncompressed_size
-    targets = chunk_targets(totals, chunk_size)
+    quiet = quiet_channels(totals, chunk_size)
+    shared = {c: n for c, n in totals.items() if c not in quiet}
+    if quiet:  # the quiet topics' one chunk counts as one small (or big) chunk
+        shared[-1] = sum(totals[c] for c in quiet)
+    targets = chunk_targets(shared, chunk_size)
+    group: list[tuple[int, bytes, Any, Any]] = []  # the quiet topics' records, in file order
     left = dict(totals)  # bytes of each channel not added yet
     held = dict.fromkeys(totals, 0)  # bytes in each channel's open chunk
     places: dict[int, tuple[int, int]] = {  # offset -> (opcode, record length)
@@ -162,8 +185,14 @@ def _rewrite(log: _Finished, f: Any, chunk_size: int, compression: str) -> None:
             offs = np.append(pairs[:, 1].astype(np.int64), len(raw))
             if not len(pairs) or offs[0] != 0 or np.any(np.diff(offs) <= 0):
                 raise ValueError("a chunk that is not one run of its topic's records")
-            w.add_records(cid, raw, offs, pairs[:, 0].astype(np.int64), alone=True)
             left[cid] -= len(raw)
+            if cid in quiet:
+                group.append((cid, raw, offs, pairs[:, 0].astype(np.int64)))
+                if not any(left[c] for c in quiet):  # the last of them: their chunk
+                    w.add_chunk_group(group)
+                    group = []
+                continue
+            w.add_records(cid, raw, offs, pairs[:, 0].astype(np.int64), alone=True)
             held[cid] += len(raw)
             # closed at its target, unless what is left would make a small last chunk
             if held[cid] >= targets[cid] and (left[cid] <= 0 or left[cid] >= FLOOR):

@@ -10,7 +10,8 @@ checked by mcap's reader (CRCs validated) and by the npm ``@mcap/core`` reader i
 
 Layout: magic, Header, then in the data section Schema/Channel records as they are registered
 (outside chunks, so a crash never loses them), zstd Chunks (one channel per chunk, so
-a reader decompresses only the topics it reads) each followed by its MessageIndex record,
+a reader decompresses only the topics it reads; :meth:`McapFileWriter.add_chunk_group` writes
+one of several, for a short log's quiet topics) each followed by its MessageIndex records,
 Attachment and Metadata records; DataEnd; the summary (schemas, channels, statistics,
 chunk/attachment/metadata indexes, summary offsets); Footer; magic.
 Not thread-safe: :class:`armctl.log.writer.LogWriter` holds the lock.
@@ -344,7 +345,7 @@ class McapFileWriter:
         """One channel per chunk: a reader decompresses only the topics it asks for."""
         pieces, size, index = buf.take()
         if self._pool is None:
-            self._emit_chunk(cid, size, index, self._pack(pieces))
+            self._emit_chunk({cid: index}, size, self._pack(pieces))
             return
         # zstd and crc32 release the GIL: the caller goes on encoding meanwhile
         self._pending.append((cid, size, index, self._pool.submit(self._pack, pieces)))
@@ -369,9 +370,36 @@ class McapFileWriter:
             return data, crc, ""
         return packed, crc, "zstd"
 
+    def add_chunk_group(self, parts: list[tuple[int, Any, Any, Any]]) -> None:
+        """One chunk holding the Message records of several channels (a finished short log's
+        quiet topics, :mod:`armctl.log.compact`), each channel with its MessageIndex record:
+        ``parts`` ``(channel id, body, offsets (n + 1), log times (n))``, records already
+        framed (a channel may have several parts). The records are laid out in order of log
+        time (ties: the order of ``parts``, then of the records)."""
+        import numpy as np  # lazy: numpy (~0.1 s); import armctl.log.mcap_file needs none
+
+        self.drain()
+        recs = []  # (log time, part, record): every record of every channel
+        for j, (_, body, offsets, times) in enumerate(parts):
+            view = memoryview(body)
+            offs = np.asarray(offsets, np.int64).tolist()
+            recs += [
+                (int(t), j, view[a:b])
+                for t, a, b in zip(np.asarray(times).tolist(), offs[:-1], offs[1:], strict=True)
+            ]
+        recs.sort(key=lambda r: (r[0], r[1]))  # stable: a channel's records stay in order
+        data = bytearray()
+        at: dict[int, list[tuple[int, int]]] = {cid: [] for cid, *_ in parts}
+        for t, j, rec in recs:
+            at[parts[j][0]].append((t, len(data)))
+            data += rec
+        packed = self._pack([bytes(data)])
+        indexes = {cid: np.array(pairs, dtype="<u8").reshape(-1, 2) for cid, pairs in at.items()}
+        self._emit_chunk(indexes, len(data), packed)
+
     def _emit_pending(self) -> None:
         cid, size, index, fut = self._pending.popleft()
-        self._emit_chunk(cid, size, index, fut.result())
+        self._emit_chunk({cid: index}, size, fut.result())
 
     def _writeback(self) -> None:
         """Start writing what is in the file to the disk (fdatasync in a worker), so that
@@ -391,12 +419,14 @@ class McapFileWriter:
             self._emit_pending()
 
     def _emit_chunk(
-        self, cid: int, size: int, index: Any, packed: tuple[Any, int, str]
+        self, indexes: dict[int, Any], size: int, packed: tuple[Any, int, str]
     ) -> None:
-        """The Chunk record (its header packed here, the data written as it is) and its
-        MessageIndex record."""
+        """The Chunk record (its header packed here, the data written as it is) and the
+        MessageIndex record of each of its channels (``indexes``: channel id -> (k, 2)
+        uint64 log time, offset; one channel but in a finished short log's quiet chunk)."""
         data, crc, compression = packed
-        start, end = int(index[:, 0].min()), int(index[:, 0].max())
+        start = min(int(ix[:, 0].min()) for ix in indexes.values())
+        end = max(int(ix[:, 0].max()) for ix in indexes.values())
         comp = compression.encode()
         head = _CHUNK_HEAD.pack(
             0x06, 8 + 8 + 8 + 4 + 4 + len(comp) + 8 + len(data), start, end, size, crc,
@@ -404,13 +434,17 @@ class McapFileWriter:
         ) + comp + struct.pack("<Q", len(data))  # fmt: skip
         chunk_start = self._pos
         chunk_length = len(head) + len(data)
-        index_start = chunk_start + chunk_length
-        k = len(index)
-        rec = _MSG_INDEX_HEAD.pack(7, 2 + 4 + 16 * k, cid, 16 * k) + index.tobytes()
-        self._counts[cid] += k
         self._emit(head)
         self._emit(data)
-        self._emit(rec)
+        index_offsets, index_length, n = {}, 0, 0
+        for cid, index in indexes.items():
+            k = len(index)
+            rec = _MSG_INDEX_HEAD.pack(7, 2 + 4 + 16 * k, cid, 16 * k) + index.tobytes()
+            index_offsets[cid] = self._pos
+            index_length += len(rec)
+            self._counts[cid] += k
+            n += k
+            self._emit(rec)
         if self._pool is not None and self._pos - self._synced >= _WRITEBACK_BYTES:
             self._writeback()
         self._add_chunk_index(
@@ -419,14 +453,14 @@ class McapFileWriter:
                 message_end_time=end,
                 chunk_start_offset=chunk_start,
                 chunk_length=chunk_length,
-                message_index_offsets={cid: index_start},
-                message_index_length=len(rec),
+                message_index_offsets=index_offsets,
+                message_index_length=index_length,
                 compression=compression,
                 compressed_size=len(data),
                 uncompressed_size=size,
             )
         )
-        self._message_count += k
+        self._message_count += n
         self._start = start if self._start is None else min(self._start, start)
         self._end = end if self._end is None else max(self._end, end)
 
