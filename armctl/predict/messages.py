@@ -399,7 +399,7 @@ class Predictor:
             flags = np.where(noted & ok, lt.STATE_FLAGS["clipped"], 0)
             flags |= np.where(~finite, lt.STATE_FLAGS["pressure_unknown"], 0)
             flags |= np.where(finite & ~ok, lt.STATE_FLAGS["failed"], 0)
-            bad = ~ok[:, None]
+            bad = None if ok.all() else ~ok[:, None]
             cols: dict[str, Any] = {
                 "sample": samples[at],
                 "t_mono_ns": t_mono[at],
@@ -416,7 +416,7 @@ class Predictor:
             }
             for name, v in cols.items():
                 if isinstance(v, tuple):  # a prediction: rounded to its step, NaN if none
-                    v = np.where(bad, np.nan, quantized(*v))
+                    v = quantized(*v) if bad is None else np.where(bad, np.nan, quantized(*v))
                 a[name][pos] = v
         return Encoded(rows, a)
 
