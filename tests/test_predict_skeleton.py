@@ -96,66 +96,6 @@ def test_tf_messages_are_the_frames_in_metres_as_orjson_writes_them() -> None:
             assert min(np.abs(qa - qb).max(), np.abs(qa + qb).max()) < half
 
 
-def _grid_values(rng: np.random.Generator, decimals: int) -> np.ndarray:
-    """Numbers on the grid of ``decimals`` at every magnitude it holds (1e-5 and the
-    notation's switch around it, whole numbers, the largest steps), signed zeros, NaN, +-inf."""
-    mags = np.arange(-decimals - 1, 16 - decimals)
-    x = rng.normal(0, 1, (len(mags), 60)) * 10.0 ** mags[:, None]
-    x = np.round(x.reshape(-1), decimals)
-    edges = [0.0, -0.0, np.nan, np.inf, -np.inf, 1e-5, -1e-5, 1.0, -1.0, 10.0**-decimals]
-    edges += [9 * 10.0**-decimals, 12345 * 10.0**-decimals, (10**15 - 1) * 10.0**-decimals]
-    x = np.concatenate([np.round(edges, decimals), x])
-    return x[~(np.abs(x) * 10.0**decimals >= 1e15)]  # the grid's range (NaN kept)
-
-
-def test_grid_floats_are_written_by_numpy_as_orjson_writes_them() -> None:
-    rng = np.random.default_rng(11)
-    for decimals in range(16):
-        x = _grid_values(rng, decimals)
-        sk = Skeleton({"v": Skeleton.mark("v")}, [], ["v"], decimals=decimals)
-        assert sk._fields(np.zeros((len(x), 0), np.int64), x[:, None]) is not None  # numpy's
-        got = sk.render(np.zeros((len(x), 0)), x[:, None])
-        want = [encode_message({"v": float(v)}) for v in x]
-        assert got == want, decimals
-
-
-def test_the_numpy_rendering_is_the_orjson_rendering_for_every_slot_kind() -> None:
-    """Ints of every width and sign (int64's ends), text slots, a slot used twice, floats
-    of two grids in one message; and a batch off its grid (orjson's numbers, same text)."""
-    mark = Skeleton.mark
-    msg = _message(
-        {"sec": mark("sec"), "nsec": mark("nsec")},
-        {c: mark(c) for c in "xyw"},
-        Skeleton.text("sample"),
-    )
-    fast = Skeleton(copy.deepcopy(msg), ["sec", "nsec", "sample"], ["x", "y", "w"], [6, 6, 9])
-    plain = Skeleton(copy.deepcopy(msg), ["sec", "nsec", "sample"], ["x", "y", "w"])
-    rng = np.random.default_rng(7)
-    m = 400
-    ints = np.stack(
-        [
-            rng.integers(-(2**63), 2**63 - 1, m, dtype=np.int64),
-            rng.integers(0, 10 ** rng.integers(1, 10, m)),
-            np.arange(m) * 7,
-        ],
-        axis=1,
-    )
-    ints[:4, 0] = [-(2**63), 2**63 - 1, 0, -1]
-    floats = np.stack(
-        [_grid_values(rng, 6)[:m], _grid_values(rng, 6)[-m:], _grid_values(rng, 9)[:m]], axis=1
-    )
-    assert fast._fields(ints, floats) is not None  # numpy's numbers
-    got = fast.render(ints, floats)
-    assert got == plain.render(ints, floats)
-    for i in (0, 1, 5, m - 1):
-        assert got[i] == encode_message(_filled(ints[i], floats[i]))
-    off = floats.copy()
-    off[3, 2] = 1 / 3  # not on the 1e-9 grid: this batch is formatted by orjson
-    assert fast._fields(ints, off) is None
-    assert fast.render(ints, off) == plain.render(ints, off)
-    assert fast.render(ints[:0], floats[:0]) == []
-
-
 def _batch(seed: int, n: int, every: int, straight: int = 0) -> tuple:
     """(arm, Predictor.messages' arguments): n random pressures in the calibrated range (the
     first ``straight`` at 0 kPa), commanded = measured, every ``every``-th sample visual."""
@@ -165,23 +105,6 @@ def _batch(seed: int, n: int, every: int, straight: int = 0) -> tuple:
     cmd[:straight] = 0.0
     s = np.arange(n)
     return arm, (s, 1000 + s, 1_700_000_000_987_654_321 + s * 10_000_000, cmd, cmd, s % every == 0)
-
-
-def test_a_predictors_visual_messages_are_the_orjson_rendering() -> None:
-    """/tf and the backbone of a batch: the numpy rendering gives orjson's bytes."""
-    n = 300  # the first 20 straight: signed zeros and tiny numbers (1e-6 m and below)
-    arm, args = _batch(4, n, 3, straight=20)
-    pred = Predictor(arm)
-    got = pred.messages(*args)
-    for sk in (pred._tf_skeleton, pred._scene_skeleton):
-        assert sk is not None and sk._decimals is not None  # the numpy path
-        sk._decimals = None  # orjson's numbers from here
-    again = Predictor(arm)
-    again._tf_skeleton, again._scene_skeleton = pred._tf_skeleton, pred._scene_skeleton
-    want = again.messages(*args)
-    for topic in ("/tf", "/prediction/backbone"):
-        assert len(got[topic].messages) == n // 3
-        assert got[topic].messages == want[topic].messages, topic
 
 
 def test_deferred_text_renders_the_same_messages() -> None:

@@ -503,8 +503,7 @@ class Predictor:
             )  # fmt: skip
             slots = [f"t{j}{c}" for j in range(ns) for c in "xyz"]
             slots += [f"q{j}{c}" for j in range(ns) for c in "xyzw"]
-            decimals = [M_DECIMALS] * (3 * ns) + [QUAT_DECIMALS] * (4 * ns)
-            self._tf_skeleton = Skeleton(msg, ["sec", "nsec"], slots, decimals)
+            self._tf_skeleton = Skeleton(msg, ["sec", "nsec"], slots)
         ints = np.stack([sec, nsec], axis=1)
         floats = np.concatenate([tr.reshape(m, 3 * ns), rot.reshape(m, 4 * ns)], axis=1)
         return Encoded(rows, self._text(self._tf_skeleton, ints, floats))
@@ -525,9 +524,7 @@ class Predictor:
                 {c: mark(f"p{i}{c}") for c in "xyz"} for i in range(k)
             ]
             slots = [f"p{i}{c}" for i in range(k) for c in "xyz"]
-            self._scene_skeleton = Skeleton(
-                scene, ["sec", "nsec", "sample"], slots, BACKBONE_DECIMALS
-            )
+            self._scene_skeleton = Skeleton(scene, ["sec", "nsec", "sample"], slots)
         ints = np.stack([sec, nsec, samples], axis=1)
         points = np.round(pts, BACKBONE_DECIMALS).reshape(len(rows), -1)
         return Encoded(rows, self._text(self._scene_skeleton, ints, points))
