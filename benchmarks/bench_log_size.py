@@ -116,6 +116,15 @@ def before_log(rev: str, out: Path, protocol: Path) -> int:
         capture_output=True, check=True,
     ).stdout  # fmt: skip
     subprocess.run(["tar", "-x", "-C", str(dest)], input=arch, check=True)
+    # that tree's log maker drew continuous readings; a run's are the rig's ADC codes: give it
+    # this tree's readings (the same values in both logs)
+    old_bench = dest / "benchmarks" / "bench_speed.py"
+    noisy = "    meas = np.clip(cmd + rng.normal(0, 0.2, cmd.shape), 0, None)\n"
+    text = old_bench.read_text()
+    if noisy in text:
+        ours = "    from bench_speed_now import readings\n    meas = readings(cmd, rng)\n"
+        old_bench.write_text(text.replace(noisy, ours))
+        shutil.copy(ROOT / "benchmarks" / "bench_speed.py", old_bench.with_stem("bench_speed_now"))
     code = (
         "import sys; from pathlib import Path; sys.path[:0] = [sys.argv[1] + '/benchmarks'];"
         " import bench_speed as b; b._protocol = lambda tmp, reps: Path(sys.argv[2]);"

@@ -3,10 +3,11 @@
 The log: the identification protocol (protocols/identification.yaml) with as many
 repetitions per level as make ``--minutes`` (one hour: about 360 000 samples at 100 Hz),
 written the way a run on the fake rig writes it: the compiled schedule's commands, measured
-pressures (command + 0.2 kPa noise, clipped at 0), protocol steps and captures (the
-runner's Publisher), every prediction topic (armctl.predict, the runner's path: state and
-tips every sample, backbone and /tf at the runner's visual rate) and 50 Hz true-arm markers
-(the fake tracker's messages). Settle holds end after their minimum settle time.
+pressures (command + 0.2 kPa noise, clipped at 0, read through the fake rig's 12-bit ADC),
+protocol steps and captures (the runner's Publisher), every prediction topic (armctl.predict,
+the runner's path: the measured state every sample; tips, the commanded state, backbone and
+/tf at the runner's visual rate) and 50 Hz true-arm markers (the fake tracker's messages).
+Settle holds end after their minimum settle time.
 
 The log is written twice by this tree: as log format 2 (what a run writes now: binary
 per-sample topics) and as format 1 (JSON, the predictions as format 1 held them:
@@ -52,6 +53,18 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
+
+
+def readings(cmd: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """The fake rig's readings of the pressures ``cmd`` (samples, channels): the pressure plus
+    0.2 kPa of monitor noise, through the rig's 12-bit ADC, as a run on the fake rig logs them
+    (the real board's readings are quantized too: 0.1 kPa steps)."""
+    from armctl.hal.rig import load_rig
+    from armctl.sim.regulators import RegulatorBank
+
+    bank = RegulatorBank(load_rig(None, cmd.shape[1]), noise_kpa=0.0)
+    bank.out_kpa = np.clip(cmd + rng.normal(0, 0.2, cmd.shape), 0, None)
+    return bank.measured_kpa()
 
 
 def _protocol(tmp: Path, repetitions: int, short: bool = False) -> Path:
@@ -120,7 +133,7 @@ def run_log(path: Path, minutes: float, fmt: int = 2, short: bool = False) -> in
     cmd = np.array(cmds)
     n = len(cmd)
     rng = np.random.default_rng(1)
-    meas = np.clip(cmd + rng.normal(0, 0.2, cmd.shape), 0, None)
+    meas = readings(cmd, rng)
     t0 = 10**12
     k = np.arange(n)
     mono = (t0 + k * (1e9 / rate)).astype(np.int64)
