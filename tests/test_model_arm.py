@@ -299,3 +299,19 @@ def test_builtin_plain_view_is_the_validated_model():
     ref = Arm(cfg, arm.source, arm.source_text)
     p = [40, 0, 0, 0, 50, 0]
     assert ref.predict_dict(p) == arm.predict_dict(p)
+
+
+def test_forward_without_frames_gives_the_same_points_and_arcs() -> None:
+    """forward_pressures(..., frames=False): no 4x4 frames, the tip, segment ends and arcs of
+    the frames path (to rounding); frames_from_lengths gives any rows' frames."""
+    arm = load_arm()
+    lo, hi = arm.pressure_range_kpa()
+    p = np.random.default_rng(3).uniform(lo, hi, (2, 50, arm.n_chambers))
+    full, light = arm.forward_pressures(p), arm.forward_pressures(p, frames=False)
+    assert light.frames is None and full.frames is not None
+    for name in ("tip_mm", "ends_mm", "kappa_per_mm", "phi_rad", "theta_rad", "length_mm",
+                 "chamber_lengths_mm", "marker_points_mm"):  # fmt: skip
+        want, got = getattr(full, name), getattr(light, name)
+        assert got.shape == want.shape, name
+        np.testing.assert_allclose(got, want, rtol=1e-13, atol=1e-12, err_msg=name)
+    np.testing.assert_array_equal(arm.frames_from_lengths(light.chamber_lengths_mm), full.frames)

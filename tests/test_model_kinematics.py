@@ -297,3 +297,25 @@ def test_backbone_many_rows_equal_the_same_rows_one_by_one():
         one = kin.backbone_points(base[i], GEOM3, 16)
         np.testing.assert_allclose(many[i], one, rtol=0, atol=1e-12)
     assert (many[:5, :, :2] == 0.0).all()
+
+
+@pytest.mark.parametrize(
+    "angles", [[[90, 210, 330]] * 3, [[90, 210, 330], [0, 100, 250], [10, 140, 260]]]
+)
+def test_segment_ends_are_the_chained_frames_origins(angles):
+    """The closed-form ends (no 4x4 matrices) and arcs are the frames' origins and the arc
+    coordinates, for 3 segments (a third segment takes the rotation product), any batch
+    shape, straight rows included."""
+    geom = kin.Geometry.build(D, DEAD, angles)
+    rng = np.random.default_rng(7)
+    ls = np.stack([_lengths(_random_segments(rng, 3)) for _ in range(60)]).reshape(3, 20, 9)
+    ls[0, 0] = 150.0  # exactly straight
+    arc, ends = kin.segment_ends(ls, geom)
+    length, ux, uy = kin.arc_coordinates(ls, geom)
+    frames = kin.chain(kin.segment_transforms(length, ux, uy, geom))
+    assert ends.shape == (3, 20, 3, 3) and arc.shape == (4, 3, 3, 20)
+    np.testing.assert_allclose(ends, frames[..., :3, 3], rtol=0, atol=1e-10)
+    for got, want in zip(arc, (length, ux, uy, ux * ux + uy * uy), strict=True):
+        np.testing.assert_allclose(np.moveaxis(got, 0, -1), want, rtol=1e-13, atol=1e-15)
+    straight = [[0, 0, 150 + DEAD[0]], [0, 0, 300 + DEAD[0] + DEAD[1]], [0, 0, 450 + sum(DEAD)]]
+    np.testing.assert_array_equal(ends[0, 0], straight)

@@ -28,8 +28,13 @@ def test_the_compact_kinematics_pick_the_full_ones() -> None:
     full, small = pred.kinematics(p), pred.kinematics(p, compact=True)
     assert full.at is None and small.at is not None and len(small.tip) < len(p) // 10
     rows = np.arange(len(p))
+    assert small.frames is None and full.frames is not None  # compact: frames when asked
     for name in FIELDS:
-        np.testing.assert_array_equal(getattr(small, name)[small.rows(rows)], getattr(full, name))
+        if name == "frames":
+            got = pred.frames(small, small.rows(rows))
+        else:
+            got = getattr(small, name)[small.rows(rows)]
+        np.testing.assert_array_equal(got, getattr(full, name))
     for name in ("ok", "finite", "noted"):
         np.testing.assert_array_equal(getattr(small, name), getattr(full, name))
     assert small.notes == full.notes and small.notes[31] is not None and not small.ok[30]

@@ -34,7 +34,9 @@ class Forward:
     """Forward kinematics of a batch (leading dims ``...``)."""
 
     tip_mm: np.ndarray  # (..., 3)
-    frames: np.ndarray  # (..., n_seg, 4, 4) end frame of each segment (after its dead section)
+    # (..., n_seg, 4, 4) end frame of each segment (after its dead section); None when asked
+    # for without frames (forward_*(..., frames=False): the points and arcs only)
+    frames: np.ndarray | None
     kappa_per_mm: np.ndarray  # (..., n_seg)
     phi_rad: np.ndarray  # (..., n_seg)
     theta_rad: np.ndarray  # (..., n_seg)
@@ -44,10 +46,14 @@ class Forward:
     # (..., n_seg, 3) the segment-end markers (marker offsets, gravity sag) when the arm has
     # such terms; None: the markers are the segment ends (the paper's model)
     markers_mm: np.ndarray | None = None
+    segment_ends_mm: np.ndarray | None = None  # (..., n_seg, 3) when there are no frames
 
     @property
     def ends_mm(self) -> np.ndarray:
         """End point of each segment (..., n_seg, 3)."""
+        if self.frames is None:
+            assert self.segment_ends_mm is not None
+            return self.segment_ends_mm
         return self.frames[..., :3, 3]
 
     @property
@@ -204,12 +210,17 @@ class Arm:
         return self.calibration.pressures(self.check_lengths(l_mm))
 
     # -- kinematics --------------------------------------------------------------------
-    def forward_lengths(self, l_mm, *, _pressures=None) -> Forward:
-        """Forward kinematics from chamber lengths (mm), any batch shape (..., n_ch)."""
+    def forward_lengths(self, l_mm, *, frames: bool = True, _pressures=None) -> Forward:
+        """Forward kinematics from chamber lengths (mm), any batch shape (..., n_ch).
+        ``frames=False``: no 4x4 frames (``Forward.frames`` None) where the arm's model needs
+        none (no marker or sag terms): the tip, segment ends and arcs in closed form, the
+        fast path for big batches (:meth:`frames_from_lengths` gives frames of some rows)."""
         one = self._one_lengths(l_mm)
         if one is not None:
             return self._forward_one(one, None)
         lengths = self.check_lengths(l_mm)
+        if not frames and not self.terms.active:
+            return self._forward_points(lengths, _pressures)
         length, ux, uy = kin.arc_coordinates(lengths, self.geometry)
         if np.any(length <= 0):
             raise InputError("chamber lengths give a non-positive arc length", field="lengths_mm")
@@ -219,11 +230,11 @@ class Arm:
                     ux[..., k] *= sc
                     uy[..., k] *= sc
         theta = np.sqrt(ux * ux + uy * uy)
-        frames = kin.chain(kin.segment_transforms(length, ux, uy, self.geometry))
-        markers = self.terms.markers(frames) if self.terms.active else None
+        ends = kin.chain(kin.segment_transforms(length, ux, uy, self.geometry))
+        markers = self.terms.markers(ends) if self.terms.active else None
         return Forward(
-            tip_mm=frames[..., -1, :3, 3].copy() if markers is None else markers[..., -1, :],
-            frames=frames,
+            tip_mm=ends[..., -1, :3, 3].copy() if markers is None else markers[..., -1, :],
+            frames=ends,
             kappa_per_mm=theta / length,
             phi_rad=np.arctan2(uy, ux),
             theta_rad=theta,
@@ -233,13 +244,45 @@ class Arm:
             markers_mm=markers,
         )
 
-    def forward_pressures(self, p_kpa) -> Forward:
-        """Forward kinematics from pressures (kPa) through the calibration."""
+    def _forward_points(self, lengths: np.ndarray, pressures: np.ndarray | None) -> Forward:
+        """:meth:`forward_lengths` without frames (an arm without model terms)."""
+        arc, ends = kin.segment_ends(lengths, self.geometry)
+        length, ux, uy, t2 = arc
+        if np.any(length <= 0):
+            raise InputError("chamber lengths give a non-positive arc length", field="lengths_mm")
+        theta = np.sqrt(t2)
+        order = tuple(range(1, length.ndim)) + (0,)  # (n_seg, ...) -> (..., n_seg)
+        return Forward(
+            tip_mm=ends[..., -1, :],
+            frames=None,
+            kappa_per_mm=(theta / length).transpose(order),
+            phi_rad=np.arctan2(uy, ux).transpose(order),
+            theta_rad=theta.transpose(order),
+            length_mm=length.transpose(order),
+            chamber_lengths_mm=lengths,
+            pressures_kpa=pressures,
+            segment_ends_mm=ends,
+        )
+
+    def frames_from_lengths(self, l_mm, *, _pressures=None) -> np.ndarray:
+        """The segment end frames (..., n_seg, 4, 4) of chamber lengths, as
+        ``forward_lengths(l_mm, _pressures=...).frames`` (the pressures: for ballooning)."""
+        lengths = self.check_lengths(l_mm)
+        if self.terms.active:
+            frames = self.forward_lengths(lengths, _pressures=_pressures).frames
+            assert frames is not None
+            return frames
+        length, ux, uy = kin.arc_coordinates(lengths, self.geometry)
+        return kin.chain(kin.segment_transforms(length, ux, uy, self.geometry))
+
+    def forward_pressures(self, p_kpa, *, frames: bool = True) -> Forward:
+        """Forward kinematics from pressures (kPa) through the calibration (``frames``: see
+        :meth:`forward_lengths`)."""
         one = self._one_pressures(p_kpa)
         if one is not None:
             return self._forward_one(self.single.effective_lengths(one), one)
         p = self.check_pressures(p_kpa)
-        return self.forward_lengths(self._pressure_lengths(p), _pressures=p)
+        return self.forward_lengths(self._pressure_lengths(p), frames=frames, _pressures=p)
 
     def tips_from_lengths(self, l_mm) -> np.ndarray:
         """Tip positions only (..., 3): the fast path for big batches."""

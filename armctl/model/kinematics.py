@@ -268,6 +268,91 @@ def _half_angle_sq(t2: np.ndarray):
     return q, ch
 
 
+def _arc_row(lt: np.ndarray, k: int, geom: Geometry, exact: bool = False):
+    """(L, u_x, u_y) of segment k, each (m,), from transposed chamber lengths lt (3 n_seg, m):
+    :func:`arc_coordinates` on contiguous rows (``exact``: its very numbers; else the mean
+    is a product by 1/3, which may differ in the last bit)."""
+    l1, l2, l3 = lt[3 * k], lt[3 * k + 1], lt[3 * k + 2]
+    d2 = l2 - l1
+    d3 = l3 - l1
+    c00, c01, c10, c11 = (float(v) for v in geom.diff_to_u[k].ravel())
+    if c00 == -c01 and c10 == c11:  # symmetric chambers (the default angles)
+        ux = (d2 - d3) * c00
+        uy = (d2 + d3) * c10
+    else:
+        ux = c00 * d2 + c01 * d3
+        uy = c10 * d2 + c11 * d3
+    length = l1 + l2
+    length += l3
+    if exact:
+        length /= 3.0
+    else:
+        length *= 1.0 / 3.0
+    if geom.mean_corr[k, 0] or geom.mean_corr[k, 1]:
+        length = length + geom.mean_corr[k, 0] * ux + geom.mean_corr[k, 1] * uy
+    return length, ux, uy
+
+
+def segment_ends(lengths: np.ndarray, geom: Geometry) -> tuple[np.ndarray, np.ndarray]:
+    """(arc, ends) of chamber lengths (..., 3 n_seg) without building a 4x4 frame:
+    ``arc`` (4, n_seg, ...) holds L, u_x, u_y and theta^2 of each segment, ``ends``
+    (..., n_seg, 3) the segment end points (after the dead sections) in the base frame.
+
+    The closed form of :func:`segment_transforms` and :func:`chain` on contiguous rows (one
+    (m,) array per coordinate): end_1 = t_1, end_k = end_(k-1) + Q_(k-1) t_k with Q_k = Q_(k-1)
+    R_k, R = I + a K + b K^2 as 9 entries (its product is taken only for a third segment on).
+    The same numbers as the frames' origins to rounding (~1e-13 mm)."""
+    lengths = np.asarray(lengths, dtype=float)
+    batch = lengths.shape[:-1]
+    n = geom.n_segments
+    lt = np.ascontiguousarray(lengths.reshape(-1, 3 * n).T)  # (3 n, m)
+    m = lt.shape[1]
+    arc = np.empty((4, n, m))
+    ends = np.empty((n, 3, m))
+    rot: list[Any] | None = None  # Q_(k-1) as 9 row-major entries (None: the identity)
+    for k in range(n):
+        length, ux, uy = _arc_row(lt, k, geom, exact=True)
+        t2 = ux * ux
+        t2 += uy * uy
+        q, ch = _half_angle_sq(t2)
+        a = q * ch
+        b = q * q
+        b *= 0.5
+        cz = b * t2
+        np.subtract(1.0, cz, out=cz)  # cos(theta)
+        dead = float(geom.dead_mm[k])
+        arm_ = length * b
+        if dead:
+            arm_ += dead * a
+        tz = length * a
+        if dead:
+            tz += dead * cz
+        t = (ux * arm_, uy * arm_, tz)
+        if rot is None:
+            ends[k] = t
+        else:
+            for i in range(3):
+                v = rot[3 * i] * t[0]
+                v += rot[3 * i + 1] * t[1]
+                v += rot[3 * i + 2] * t[2]
+                v += ends[k - 1, i]
+                ends[k, i] = v
+        if k < n - 1:  # the next segment's base rotation
+            bux, buy, aux, auy = b * ux, b * uy, a * ux, a * uy
+            r01 = -bux * uy
+            r = [1.0 - bux * ux, r01, aux, r01, 1.0 - buy * uy, auy, -aux, -auy, cz]
+            if rot is None:
+                rot = r
+            else:
+                rot = [
+                    rot[3 * i] * r[j] + rot[3 * i + 1] * r[3 + j] + rot[3 * i + 2] * r[6 + j]
+                    for i in range(3)
+                    for j in range(3)
+                ]
+        arc[0, k], arc[1, k], arc[2, k], arc[3, k] = length, ux, uy, t2
+    return arc.reshape((4, n) + batch), ends.transpose(2, 0, 1).reshape(batch + (n, 3))
+
+
 def _tips_block(
     lt: np.ndarray, geom: Geometry, scales: Any = None, tip_offset: Any = None, sag: Any = None
 ) -> np.ndarray:
@@ -280,22 +365,9 @@ def _tips_block(
     (c, g) moves the tip along the unit vector g by c r^2, r its distance from the axis g.
     """
     n = geom.n_segments
-    cm = geom.diff_to_u
     seg = []
     for k in range(n):
-        l1, l2, l3 = lt[3 * k], lt[3 * k + 1], lt[3 * k + 2]
-        d2 = l2 - l1
-        d3 = l3 - l1
-        c00, c01, c10, c11 = (float(v) for v in cm[k].ravel())
-        if c00 == -c01 and c10 == c11:  # symmetric chambers (the default angles)
-            ux = (d2 - d3) * c00
-            uy = (d2 + d3) * c10
-        else:
-            ux = c00 * d2 + c01 * d3
-            uy = c10 * d2 + c11 * d3
-        length = (l1 + l2 + l3) * (1.0 / 3.0)
-        if geom.mean_corr[k, 0] or geom.mean_corr[k, 1]:
-            length = length + geom.mean_corr[k, 0] * ux + geom.mean_corr[k, 1] * uy
+        length, ux, uy = _arc_row(lt, k, geom)
         if scales is not None and scales[k] is not None:
             ux = ux * scales[k]
             uy = uy * scales[k]

@@ -94,7 +94,9 @@ class Kinematics(NamedTuple):
     noted: np.ndarray  # (n,) bool: the rows with a note
     lengths: np.ndarray  # (m, n_ch) chamber lengths (mm) of the clipped pressures
     tip: np.ndarray  # (m, 3) mm
-    frames: np.ndarray  # (m, n_seg, 4, 4) segment end frames in the base frame (mm)
+    # (m, n_seg, 4, 4) segment end frames in the base frame (mm); None in the compact form
+    # of an arm without model terms (:meth:`Predictor.frames` builds the rows it is asked for)
+    frames: np.ndarray | None
     kappa: np.ndarray  # (m, n_seg)
     phi: np.ndarray
     theta: np.ndarray
@@ -216,10 +218,11 @@ class Predictor:
         return notes, noted
 
     def _forward(self, q: np.ndarray) -> tuple[np.ndarray, Any, np.ndarray]:
-        """(lengths, Forward, ok) for clipped pressures; rows that fail get NaN, ok False."""
+        """(lengths, Forward, ok) for clipped pressures; rows that fail get NaN, ok False.
+        The Forward has frames only where the arm's model needs them (:meth:`frames`)."""
         arm = self.arm  # forward_pressures: the one prediction path (the arm's every term)
         try:
-            fw = arm.forward_pressures(q)
+            fw = arm.forward_pressures(q, frames=False)
             return fw.chamber_lengths_mm, fw, np.ones(len(q), dtype=bool)
         except Exception:  # noqa: BLE001 - a prediction never raises: find the bad rows
             pass
@@ -231,13 +234,13 @@ class Predictor:
             except Exception:  # noqa: BLE001
                 ok[i] = False
                 good[i] = self.lo
-        fw = arm.forward_pressures(good)
+        fw = arm.forward_pressures(good, frames=False)
         return fw.chamber_lengths_mm, fw, ok
 
     def kinematics(self, p_kpa: np.ndarray, compact: bool = False) -> Kinematics:
         """Predictions for pressures (n, n_ch): clipped, noted, forward kinematics.
-        ``compact``: the predictions of each run of equal rows once (:attr:`Kinematics.at`);
-        else one per row."""
+        ``compact``: the predictions of each run of equal rows once (:attr:`Kinematics.at`),
+        the frames only when asked (:meth:`frames`); else one per row, frames included."""
         p = np.asarray(p_kpa, dtype=float).reshape(-1, len(self.lo))
         n = len(p)
         if bool(((p >= self._quiet_lo) & (p <= self.hi)).all()):  # nothing to clip or note
@@ -255,6 +258,9 @@ class Predictor:
         runs = int(np.count_nonzero(new))
         at = np.cumsum(new) - 1 if 2 * runs < n else None
         lengths, fw, ok = self._forward(q if at is None else q[new])
+        frames = fw.frames
+        if frames is None and not compact:
+            frames = self.arm.frames_from_lengths(lengths)
         m, ns = (n if at is None else runs), self.n_seg
         expand = at is not None and not compact
 
@@ -269,7 +275,7 @@ class Predictor:
             noted=noted,
             lengths=rows(lengths, 3 * ns),
             tip=rows(fw.tip_mm, 3),
-            frames=rows(fw.frames, ns, 4, 4),
+            frames=None if frames is None else rows(frames, ns, 4, 4),
             kappa=rows(fw.kappa_per_mm, ns),
             phi=rows(fw.phi_rad, ns),
             theta=rows(fw.theta_rad, ns),
@@ -278,6 +284,13 @@ class Predictor:
             ends=rows(fw.marker_points_mm, ns, 3),
             at=None if expand else at,
         )
+
+    def frames(self, k: Kinematics, computed: Any) -> np.ndarray:
+        """The segment end frames (r, n_seg, 4, 4) of ``k``'s computed rows ``computed``
+        (e.g. ``k.rows(rows)``)."""
+        if k.frames is not None:
+            return k.frames[computed]
+        return self.arm.frames_from_lengths(k.lengths[computed])
 
     def _backbone(
         self, lengths: np.ndarray, frames: np.ndarray
@@ -349,9 +362,10 @@ class Predictor:
         sparse = np.ones(n, dtype=bool) if self.every_sample else shown
         vrows = np.flatnonzero(shown & km.ok)
         vk = km.rows(vrows)
-        pts, bb_ok = self._backbone(km.lengths[vk], km.frames[vk])
+        vframes = self.frames(km, vk)
+        pts, bb_ok = self._backbone(km.lengths[vk], vframes)
         self.errors += int(np.count_nonzero(~bb_ok))
-        vrows = vrows[bb_ok]
+        vrows, vframes = vrows[bb_ok], vframes[bb_ok]
         if pts is not None:
             pts = pts[bb_ok]
         self.unknown += int(np.count_nonzero(~km.ok))
@@ -365,7 +379,7 @@ class Predictor:
             TOPIC_EVENT: self._events(kc, km, samples, t_mono),
         }
         if len(vrows) and pts is not None:
-            out["/tf"] = self._tf(km.frames[km.rows(vrows)], vrows, sec[vrows], nsec[vrows])
+            out["/tf"] = self._tf(vframes, vrows, sec[vrows], nsec[vrows])
             out["/prediction/backbone"] = self._scenes(
                 pts, vrows, sec[vrows], nsec[vrows], samples[vrows]
             )
@@ -431,7 +445,7 @@ class Predictor:
         a["timestamp.nanosec"] = nsec[rows]
         kr = k.rows(rows)  # their predictions' rows
         pos = quantized(k.tip[kr] * fx.MM_TO_M, M_BITS)
-        quat = quantized(quaternions(k.frames[kr, -1]), ANGLE_BITS)
+        quat = quantized(quaternions(self.frames(k, kr)[:, -1]), ANGLE_BITS)
         for c, name in enumerate("xyz"):
             a[f"pose.position.{name}"] = pos[:, c]
         for c, name in enumerate("xyzw"):
