@@ -293,6 +293,26 @@ def _arc_row(lt: np.ndarray, k: int, geom: Geometry, exact: bool = False):
     return length, ux, uy
 
 
+def _bend_row(length: np.ndarray, ux: np.ndarray, uy: np.ndarray, dead: float):
+    """(theta^2, a, b, cos theta, t_x, t_y, t_z) of one segment's rows (each (m,)): the
+    bending functions and the end point of :func:`segment_transforms`, from theta^2."""
+    t2 = ux * ux
+    t2 += uy * uy
+    q, ch = _half_angle_sq(t2)
+    a = q * ch
+    b = q * q
+    b *= 0.5
+    cz = b * t2
+    np.subtract(1.0, cz, out=cz)  # = cos(theta), absolute accuracy ~1e-16
+    m = length * b
+    if dead:
+        m += dead * a
+    tz = length * a
+    if dead:
+        tz += dead * cz
+    return t2, a, b, cz, ux * m, uy * m, tz
+
+
 def segment_ends(lengths: np.ndarray, geom: Geometry) -> tuple[np.ndarray, np.ndarray]:
     """(arc, ends) of chamber lengths (..., 3 n_seg) without building a 4x4 frame:
     ``arc`` (4, n_seg, ...) holds L, u_x, u_y and theta^2 of each segment, ``ends``
@@ -312,22 +332,7 @@ def segment_ends(lengths: np.ndarray, geom: Geometry) -> tuple[np.ndarray, np.nd
     rot: list[Any] | None = None  # Q_(k-1) as 9 row-major entries (None: the identity)
     for k in range(n):
         length, ux, uy = _arc_row(lt, k, geom, exact=True)
-        t2 = ux * ux
-        t2 += uy * uy
-        q, ch = _half_angle_sq(t2)
-        a = q * ch
-        b = q * q
-        b *= 0.5
-        cz = b * t2
-        np.subtract(1.0, cz, out=cz)  # cos(theta)
-        dead = float(geom.dead_mm[k])
-        arm_ = length * b
-        if dead:
-            arm_ += dead * a
-        tz = length * a
-        if dead:
-            tz += dead * cz
-        t = (ux * arm_, uy * arm_, tz)
+        t2, a, b, cz, *t = _bend_row(length, ux, uy, float(geom.dead_mm[k]))
         if rot is None:
             ends[k] = t
         else:
@@ -371,20 +376,8 @@ def _tips_block(
         if scales is not None and scales[k] is not None:
             ux = ux * scales[k]
             uy = uy * scales[k]
-        t2 = ux * ux + uy * uy
-        q, ch = _half_angle_sq(t2)
-        a = q * ch
-        b = q * q
-        b *= 0.5
-        cz = 1.0 - b * t2  # = cos(theta), absolute accuracy ~1e-16
-        dead = float(geom.dead_mm[k])
-        m = length * b
-        if dead:
-            m += dead * a
-        tz = length * a
-        if dead:
-            tz += dead * cz
-        seg.append((ux, uy, a, b, cz, ux * m, uy * m, tz))
+        _, a, b, cz, tx, ty, tz = _bend_row(length, ux, uy, float(geom.dead_mm[k]))
+        seg.append((ux, uy, a, b, cz, tx, ty, tz))
     if tip_offset is None:
         ux, uy, a, b, cz, vx, vy, vz = seg[-1]
         first = n - 2
