@@ -11,6 +11,7 @@ from armctl.log import topics as lt
 from armctl.log.writer import encode_message
 from armctl.model import load_arm
 from armctl.predict import Predictor
+from armctl.predict.messages import BACKBONE_POINTS
 
 
 def _scene_dict(sec: int, nsec: int, sample: int, pts: list) -> dict:
@@ -43,7 +44,7 @@ def test_every_prediction_message_is_its_reference_encoding() -> None:
         pts = [[q["x"], q["y"], q["z"]] for q in obj["entities"][0]["lines"][0]["points"]]
         sec, nsec = divmod(int(wall[r]), 10**9)
         assert data == encode_message(_scene_dict(sec, nsec, r, pts))
-        assert len(pts) == 35
+        assert len(pts) == 1 + 2 * (BACKBONE_POINTS + 1)  # base, two sections and their ends
     for topic, lay in p.layouts().items():
         e = got[topic]
         assert isinstance(e.messages, np.ndarray) and e.messages.dtype == lay.dtype()

@@ -17,7 +17,7 @@ from armctl.cli import replay_cmd
 from armctl.log import topics
 from armctl.log.reader import open_log
 from armctl.model import load_arm
-from armctl.predict.messages import RESOLUTION
+from armctl.predict.messages import BACKBONE_POINTS, RESOLUTION
 from armctl.replay.predict_only import predict_only
 
 
@@ -129,7 +129,8 @@ def test_predict_only_backbone_matches_the_model(tmp_path: Path, other_arm: Path
         k = int({m["key"]: m["value"] for m in ent["metadata"]}["sample"])
         assert k % 5 == 0
         p = np.clip(data.measured.values[k], 0, 80)
-        want = np.asarray(arm.backbone_mm(arm.lengths_from_pressures(p))).reshape(-1, 3)
+        want = np.asarray(arm.backbone_mm(arm.lengths_from_pressures(p), BACKBONE_POINTS))
+        want = want.reshape(-1, 3)
         got = np.array([[q["x"], q["y"], q["z"]] for q in ent["lines"][0]["points"]]) * 1e3
         # rounded to the backbone's step (10 um): within half of it
         np.testing.assert_allclose(

@@ -122,6 +122,9 @@ MM_BITS = 10  # 2**-10 mm = 0.98 um
 M_BITS = 20  # 2**-20 m = 0.95 um
 ANGLE_BITS = 20  # 2**-20 rad = 0.95e-6 rad (quaternion components too)
 KAPPA_BITS = 30  # 2**-30 /mm = 0.93e-9 /mm (over a 150 mm segment: 0.14e-6 rad)
+#: backbone points per bending section in /prediction/backbone (a view, not a measurement):
+#: a 100 mm section bent 90 deg is drawn in chords of 11.25 deg, about 0.3 mm inside its arc
+BACKBONE_POINTS = 8
 M_DECIMALS = 6  # JSON: /tf translations, m (1 um)
 BACKBONE_DECIMALS = 5  # JSON: backbone points, m (10 um: a line drawn in the 3D panel)
 QUAT_DECIMALS = 7  # JSON: /tf rotations
@@ -300,13 +303,15 @@ class Predictor:
         if not len(lengths):
             return None, np.zeros(0, dtype=bool)
         try:
-            pts = np.asarray(self.arm.backbone_mm(lengths, frames=frames), dtype=float)
+            pts = self.arm.backbone_mm(lengths, BACKBONE_POINTS, frames=frames)
+            pts = np.asarray(pts, dtype=float)
             ok = np.ones(len(lengths), dtype=bool)
         except Exception:  # noqa: BLE001
             rows, ok = [], np.ones(len(lengths), dtype=bool)
             for i in range(len(lengths)):
                 try:
-                    rows.append(np.asarray(self.arm.backbone_mm(lengths[i : i + 1]))[0])
+                    one = self.arm.backbone_mm(lengths[i : i + 1], BACKBONE_POINTS)
+                    rows.append(np.asarray(one)[0])
                 except Exception:  # noqa: BLE001
                     ok[i] = False
             if not rows:
