@@ -78,7 +78,11 @@ def envelope_breaches(path: Path) -> list[str]:
     limits allow (an independent reading of the rules, from the log alone): slew judged at
     protocol timing (times min(time_scale, 1)), venting exempt, one-sample set jumps up to
     max_step_kpa accepted, no sample above max_pressure_kpa."""
-    run, s, kpa, steps = _commands(path)
+    return breaches(*_commands(path))
+
+
+def breaches(run: dict, s: np.ndarray, kpa: np.ndarray, steps: dict[int, str]) -> list[str]:
+    """:func:`envelope_breaches` of a log's commands (see :func:`_commands`)."""
     rate = float(run["rate_hz"])
     ts = min(float(run.get("time_scale") or 1.0), 1.0)
     slew = float(run["max_slew_kpa_s"])
@@ -95,14 +99,48 @@ def envelope_breaches(path: Path) -> list[str]:
         kind = kinds[k] if k >= 0 else "?"
         gap = int(s[i] - prev_s)
         d = np.abs(kpa[i] - prev)
+        # steps that began since the last sample sent: when a loaded machine skipped the first
+        # samples of a set or a vent, its jump lands on the next sample sent (a vent's fall
+        # stays a fall, exempt as venting is)
+        began = {kinds[j] for j in range(int(np.searchsorted(starts, prev_s, "right")), k + 1)}
+        if "vent" in began:
+            d = np.where(kpa[i] < prev, 0.0, d)
         if kind != "vent" and d.max() > 1e-6:
-            jump_ok = step is not None and gap == 1 and kind == "set"
-            if step is not None and d.max() / gap > step + 1e-6:
-                out.append(f"sample {s[i]}: {d.max() / gap:g} kPa in one sample")
+            jump_ok = step is not None and ((gap == 1 and kind == "set") or "set" in began)
+            one = d.max() if "set" in began else d.max() / gap  # a set's jump is one sample's
+            if step is not None and one > step + 1e-6:
+                out.append(f"sample {s[i]}: {one:g} kPa in one sample")
             if not jump_ok and d.max() / gap * rate * ts > slew * (1 + 1e-6) + 1e-6 * rate:
                 out.append(f"sample {s[i]} ({kind}): {d.max() / gap * rate:g} kPa/s")
         prev_s, prev = int(s[i]), kpa[i]
     return out
+
+
+def test_the_envelope_check_flags_what_breaks_the_limits_and_not_skipped_samples():
+    """The log-only checker: a jump inside a hold, a ramp too fast, a set above max_step are
+    breaches; a set's or a vent's jump that lands one sample late (the loop skipped the step's
+    first sample) is not."""
+    run = {"rate_hz": 100, "max_slew_kpa_s": 100.0, "max_step_kpa": 20.0,
+           "max_pressure_kpa": "[80.0]"}  # fmt: skip
+    steps = {0: "ramp", 10: "set", 20: "hold", 30: "vent", 40: "ramp"}
+
+    def check(samples: list[int], kpa: list[float]) -> list[str]:
+        return breaches(run, np.array(samples), np.array(kpa, float)[:, None], steps)
+
+    ramp = [float(k) for k in range(10)]  # 1 kPa a sample = 100 kPa/s: the limit
+    assert check(list(range(10)), ramp) == []
+    assert check([*range(10), 10], [*ramp, 25.0]) == []  # the set's jump (16 kPa)
+    assert check([*range(10), 11], [*ramp, 25.0]) == []  # ... one sample late
+    assert check([*range(10), 10], [*ramp, 35.0]) == ["sample 10: 26 kPa in one sample"]
+    assert check([*range(10), 11], [*ramp, 35.0]) == ["sample 11: 26 kPa in one sample"]
+    set_then = [*range(10), 10, 21, 22]
+    assert check(set_then, [*ramp, 25.0, 25.0, 30.0]) == ["sample 22 (hold): 500 kPa/s"]
+    vented = [*range(10), 10, 29, 41]  # the vent (30-39) skipped: its fall lands in the ramp
+    assert check(vented, [*ramp, 25.0, 25.0, 1.0]) == []
+    assert check(vented, [*ramp, 25.0, 25.0, 45.0]) == ["sample 41 (ramp): 166.667 kPa/s"]
+    assert check(list(range(5)), [0.0, 2.0, 4.0, 6.0, 8.0]) == [
+        f"sample {k} (ramp): 200 kPa/s" for k in range(1, 5)
+    ]
 
 
 # -- the holes the issue found ------------------------------------------------------------
