@@ -58,6 +58,9 @@ def armctl_here(
     out, err = (io.TextIOWrapper(io.BytesIO(), encoding="utf-8", write_through=True) for _ in "oe")
     old = Path.cwd()
     saved = {k: os.environ.get(k) for k in env or {}}
+    # main() installs the command line's signal handlers: pytest's own come back after it
+    sigs = [signal.SIGINT, signal.SIGTERM, getattr(signal, "SIGHUP", None)]
+    handlers = {s: signal.getsignal(s) for s in sigs if s is not None}
     code = 0
     try:
         os.environ.update(env or {})
@@ -72,6 +75,8 @@ def armctl_here(
                 traceback.print_exc()
                 code = 1
     finally:
+        for sig, handler in handlers.items():
+            signal.signal(sig, handler)
         os.chdir(old)
         for k, v in saved.items():
             if v is None:

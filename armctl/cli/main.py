@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 
 from armctl import __version__
 from armctl.errors import EXIT_INVALID, EXIT_SIGHUP, EXIT_SIGINT, EXIT_SIGTERM, ArmctlError
+from armctl.runner.signals import install_after_run_handler
 
 # every command module -> the first words of the commands it registers. `armctl --help`
 # registers them all, in this order; a command line builds only the module of its first word
@@ -114,6 +115,7 @@ def main(argv: list[str] | None = None) -> None:
     as_json = "--json" in args
     if hasattr(signal, "SIGXFSZ"):  # a file-size limit is a write error (EFBIG), not death
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
+    install_after_run_handler()  # a second Ctrl-C after a run's own cannot cut its end short
     # the fast paths, ahead of typer: a plain predict, export or runs line never imports it
     word = args[0] if args else ""
     fast_cmd = importlib.import_module(FAST_PATHS[word]) if word in FAST_PATHS else None

@@ -5,11 +5,16 @@ the deadline sleep, so the loop stops within a sample). Once the run enters its 
 disarms the guard with one attribute store (no call, so no signal handler can run between
 the ``finally:`` and the store); later signals are only recorded, so a second Ctrl-C cannot
 cut the vent short. Outside the main thread nothing is installed (signals only reach it).
+
+The command line (``armctl.cli.main``) installs :func:`after_run_handler` first: the guard
+restores it when the run returns, so a second signal that comes after the guard, while the
+command still finishes (the session, the result, the exit), is recorded only as well.
 """
 
 from __future__ import annotations
 
 import contextlib
+import os
 import signal
 import threading
 from typing import Any
@@ -19,6 +24,31 @@ from armctl.errors import EXIT_SIGHUP, EXIT_SIGINT, EXIT_SIGTERM
 EXIT_BY_SIGNAL: dict[int, int] = {signal.SIGINT: EXIT_SIGINT, signal.SIGTERM: EXIT_SIGTERM}
 if hasattr(signal, "SIGHUP"):
     EXIT_BY_SIGNAL[signal.SIGHUP] = EXIT_SIGHUP
+
+
+#: signals that ended a run of this process (read by :func:`after_run_handler`)
+ENDED_BY: list[int] = []
+
+
+def after_run_handler(signum: int, frame: object) -> None:
+    """The command line's handler outside a run: once a signal has ended a run, later ones
+    are recorded only (that run's command is finishing on its way to exit 130/143/129);
+    otherwise the usual: KeyboardInterrupt for SIGINT, the default action for the others."""
+    if ENDED_BY:
+        ENDED_BY.append(signum)
+        return
+    if signum == signal.SIGINT:
+        raise KeyboardInterrupt
+    signal.signal(signum, signal.SIG_DFL)
+    os.kill(os.getpid(), signum)
+
+
+def install_after_run_handler() -> None:
+    """:func:`after_run_handler` for every exit signal (main thread only; the CLI's start)."""
+    if threading.current_thread() is threading.main_thread():
+        for sig in EXIT_BY_SIGNAL:
+            with contextlib.suppress(ValueError, OSError):
+                signal.signal(sig, after_run_handler)
 
 
 class RunInterrupted(BaseException):  # noqa: N818 - like KeyboardInterrupt, not an Exception
@@ -49,6 +79,7 @@ class SignalGuard:
         self.received.append(signum)
         if self.armed:
             self.armed = False  # one exception per run; later signals are recorded only
+            ENDED_BY.append(signum)
             raise RunInterrupted(signum)
 
     def __enter__(self) -> SignalGuard:
