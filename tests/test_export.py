@@ -357,7 +357,16 @@ def test_csv_writers_agree_and_json_fast_path_is_the_general_one() -> None:
         variants(lambda o: o[1]["markers"][1].update(name="zz")),
         [{"a": 1}, {"a": True}, {"b": None}],
         [[1, 2], [3, 4]],
-    ]
+        # shapes that alternate (a protocol step's tags), lists of text kept as JSON text
+        [{"a": 1, "t": {"x": 1}}, {"a": 2, "t": {"y": "q", "ch": ["s1c1"]}},
+         {"a": 3, "t": {"x": 2}}, {"a": 4, "t": {"y": "r", "ch": ["s2c1", "s2c2"]}},
+         {"a": 5, "t": {"y": "s", "ch": ["s1c2"]}}, {"t": {"x": 3}, "a": 6}],
+        [{"c": ["a", "b"]}, {"c": [1, 2]}],  # a list of text, then of numbers
+        [{"c": ["a", "b"]}, {"c": [{"x": 1}, {"x": 2}]}],  # ... then of objects
+        [{"c": ["a", 1]}, {"c": {"x": 1, "y": 2}}, {"c": "ab"}],
+        [{"a_b": 1, "a": {"b": 2}}, {"a_b": 3, "a": {"b": 4}}],  # two leaves, one key
+        [{f"k{i}": i, "n": i} for i in range(flatten.MAX_SHAPES + 5)],  # past MAX_SHAPES
+    ]  # fmt: skip
     for objs in cases:
         fast, general = flatten.from_json(objs), flatten._generic(objs, ())
         assert list(fast) == list(general)

@@ -166,17 +166,18 @@ def _generic(objs: Sequence[Any], reserved: Sequence[str]) -> Columns:
     return out
 
 
-# -- the same flattening, compiled for the shape of a topic's first message ------------
-# Messages of one topic nearly always share one shape. For that shape, one generated
-# function returns every leaf and a signature (every list's and object's length, the names
-# of named lists): a message whose signature differs, or that does not fit (KeyError,
-# TypeError, IndexError), is flattened by _flat; a leaf whose values change kind (a number
+# -- the same flattening, compiled for each shape of a topic's messages ----------------
+# Messages of one topic come in a few shapes (a protocol step's tags: about 8 in a long
+# protocol). For each shape, one generated function returns every leaf and a signature
+# (every list's and object's length, the names of named lists); a message is tried against
+# the shape of the message before it, then the others, and a message that fits none
+# (another signature, or KeyError, TypeError, IndexError) compiles its own shape, up to
+# MAX_SHAPES; past that it is flattened by _flat. A leaf whose values change kind (a number
 # that becomes a list) sends the whole topic to _flat. The columns are the same either way.
 class _Shape:
     def __init__(self) -> None:
         self.leaves: list[tuple[str, str, str]] = []  # (column key, expression, kind)
         self.sig: list[str] = []  # expressions
-        self.ok = True
 
     def walk(self, obj: Any, prefix: str, expr: str) -> None:
         if isinstance(obj, dict):
@@ -204,14 +205,14 @@ class _Shape:
                     else:
                         self.sig.append(f"isinstance({at}.get('name'), str)")
                         self.walk(v, f"{prefix}_{i}", at)
-            else:  # a short list of mixed values: rare, left to _flat
-                self.ok = False
+            else:  # a short list of text or mixed values: its JSON text, as _flat has it
+                self.leaves.append((prefix, expr, "json"))
         else:
             self.leaves.append((prefix or "value", expr, "scalar"))
 
     def compile(self, first: Any) -> tuple[Any, tuple] | None:
         self.walk(first, "", "o")
-        if not self.ok or not self.leaves:
+        if not self.leaves:
             return None
         vals = ", ".join(e for _, e, _ in self.leaves)
         sig = f"({', '.join(self.sig)},)" if self.sig else "()"
@@ -224,58 +225,110 @@ class _Shape:
 _NUMBER_KINDS = {int, float, type(None)}
 
 
+MAX_SHAPES = 32  # shapes compiled per batch of a topic (a protocol step's tags: about 8)
+_FITS = (KeyError, TypeError, IndexError, AttributeError)  # a message that is not the shape
+
+
+class _Compiled:
+    """One compiled shape and the messages that have it: their leaves, their row numbers."""
+
+    def __init__(self, shape: _Shape, fn: Any, sig: tuple) -> None:
+        self.fn, self.sig = fn, sig
+        self.leaves = shape.leaves
+        # a key that two leaves flatten to holds the later leaf's value, as in _flat
+        self.pos = {k: i for i, (k, _, _) in enumerate(shape.leaves)}
+        self.rows: list[tuple] = []
+        self.at: list[int] = []
+
+    def take(self, o: Any) -> tuple | None:
+        try:
+            v, sig = self.fn(o)
+        except _FITS:
+            return None
+        return v if sig == self.sig else None
+
+
+def _dumped(v: Any) -> bool:
+    """Whether _flat keeps ``v`` (a leaf's value) as one value: a list as its JSON text."""
+    if not isinstance(v, list):
+        return not isinstance(v, dict)
+    if len(v) > MAX_EXPAND or (v and isinstance(v[0], str)):  # a long list, a list of text
+        return True
+    return not (all(_is_number(x) for x in v) or all(isinstance(x, dict) for x in v))
+
+
+def _compiled(o: Any) -> _Compiled | None:
+    shape = _Shape()
+    got = shape.compile(o)
+    return None if got is None else _Compiled(shape, *got)
+
+
 def from_json(objs: Sequence[Any], reserved: Sequence[str] = ()) -> Columns:
     """Columns of decoded JSON messages (see the module doc); ``reserved`` names (the time
     columns) are not used for message fields."""
     if not objs:
         return {}
-    shape = _Shape()
-    got = shape.compile(objs[0])
-    if got is None:
-        return _generic(objs, reserved)
-    fn, sig0 = got
-    rows: list[Any] = []
+    shapes: list[_Compiled] = []
     slow: dict[int, dict[str, Any]] = {}
+    keys: dict[str, None] = {}  # in order of first appearance, as _generic has them
+    last: _Compiled | None = None
+    tried = 0  # shapes compiled (or found not compilable)
     for i, o in enumerate(objs):
-        try:
-            v, sig = fn(o)
-            if sig == sig0:
-                rows.append(v)
-                continue
-        except (KeyError, TypeError, IndexError, AttributeError):
-            pass
-        rows.append(None)
-        slow[i] = flat_message(o)
-    keys = [k for k, _, _ in shape.leaves]
-    extra: dict[str, None] = {}
-    for f in slow.values():
-        extra.update((k, None) for k in f if k not in extra)
-    for k in keys:
-        extra.pop(k, None)
-    if slow:
-        blank = (None,) * len(keys)
-        cols = list(zip(*(blank if r is None else r for r in rows), strict=True))
-        cols = [
-            [g.get(k) if (g := slow.get(i)) is not None else v for i, v in enumerate(col)]
-            for k, col in zip(keys, cols, strict=True)
-        ]
-    else:
-        cols = [list(c) for c in zip(*rows, strict=True)]
+        hit, v = None, None
+        if last is not None:
+            v = last.take(o)
+            hit = last if v is not None else None
+        if hit is None:
+            for s in shapes:
+                if s is not last and (v := s.take(o)) is not None:
+                    hit = s
+                    break
+        if hit is None and tried < MAX_SHAPES:
+            tried += 1
+            if (hit := _compiled(o)) is not None:
+                shapes.append(hit)
+                keys.update(dict.fromkeys(hit.pos))
+                v = hit.take(o)
+        if hit is None or v is None:
+            slow[i] = f = flat_message(o)
+            keys.update(dict.fromkeys(f))
+            continue
+        hit.rows.append(v)
+        hit.at.append(i)
+        last = hit
+    # each shape's leaves as columns; a leaf whose values changed kind (a number that became
+    # a list) sends the whole topic to the general path
+    by_shape: list[tuple[_Compiled, list[list[Any]]]] = []
+    for s in shapes:
+        if not s.rows:
+            continue
+        cols = [list(c) for c in zip(*s.rows, strict=True)]
+        for (_, _, kind), values in zip(s.leaves, cols, strict=True):
+            kinds = set(map(type, values))
+            if (
+                (kind == "num" and not kinds <= _NUMBER_KINDS)
+                or (kind == "scalar" and (list in kinds or dict in kinds))
+                or (kind == "json" and (dict in kinds or not all(map(_dumped, values))))
+            ):
+                return _generic(objs, reserved)
+            if kind == "json":
+                values[:] = [orjson.dumps(x).decode() if isinstance(x, list) else x for x in values]
+        by_shape.append((s, cols))
+    n = len(objs)
     taken = set(reserved)
     out: Columns = {}
-    for (k, _, kind), values in zip(shape.leaves, cols, strict=True):
-        kinds = set(map(type, values))
-        if (kind == "num" and not kinds <= _NUMBER_KINDS) or (
-            kind == "scalar" and (list in kinds or dict in kinds)
-        ):
-            return _generic(objs, reserved)  # a leaf changed kind: the general path
-        if kind == "json":
-            values = [orjson.dumps(v).decode() if isinstance(v, list) else v for v in values]
-            kinds = set(map(type, values))
-        out[unique(identifier(k, "f"), taken)] = _column(values, kinds)
-    for k in extra:
-        name = unique(identifier(k, "f"), taken)
-        out[name] = _column([slow[i].get(k) if i in slow else None for i in range(len(objs))])
+    for k in keys:
+        parts = [(s.at, cols[s.pos[k]]) for s, cols in by_shape if k in s.pos]
+        if len(parts) == 1 and len(parts[0][0]) == n:
+            values = parts[0][1]  # every message has this shape
+        else:
+            values = [None] * n
+            for at, col in parts:
+                for i, x in zip(at, col, strict=True):
+                    values[i] = x
+            for i, f in slow.items():
+                values[i] = f.get(k)
+        out[unique(identifier(k, "f"), taken)] = _column(values)
     return out
 
 
