@@ -130,6 +130,30 @@ def test_parquet_round_trip_duckdb(demo, tmp_path) -> None:
     assert kv[b"protocol"] == b"demo" and meta["metadata"]["run"]["protocol"] == "demo"
     assert meta["command_line"].startswith("armctl run")
     assert meta["tables"]["pressure_measured"]["rows"] == len(want)
+    col = pq.ParquetFile(out / "pressure_measured.parquet").metadata.row_group(0).column(0)
+    assert col.path_in_schema == "log_time_ns" and "DELTA_BINARY_PACKED" in col.encodings
+
+
+def test_parquet_integer_columns_delta_encoded_keep_their_extremes(tmp_path) -> None:
+    import duckdb
+
+    from armctl.export import parquet_out
+
+    cols = {
+        "i": np.array([2**63 - 1, -(2**63), 0, 7, -1]),
+        "u": np.array([2**64 - 1, 0, 5, 2**63, 1], dtype=np.uint64),
+        "b": np.array([0, 255, 1, 2, 3], dtype=np.uint8),
+        "k": np.array([2**31 - 1, -(2**31), 0, 1, 2], dtype=np.int32),
+        "f": np.array([0.5, np.nan, -0.0, 1e300, 2.0]),
+    }
+    parquet_out.write(tmp_path / "x.parquet", cols, {}, force=False)
+    got = duckdb.sql(f"select * from '{tmp_path / 'x.parquet'}'").fetchnumpy()
+    for k in "iubk":
+        assert got[k].tolist() == cols[k].tolist(), k
+    _close(got["f"], cols["f"])
+    assert parquet_out.encodings(cols)["column_encoding"] == dict.fromkeys(
+        "iubk", "DELTA_BINARY_PACKED"
+    )
 
 
 def test_mat_round_trip_and_matlab_names(demo, tmp_path) -> None:

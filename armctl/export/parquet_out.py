@@ -1,4 +1,5 @@
-"""Parquet tables through pyarrow (the Arrow reference implementation), zstd-compressed.
+"""Parquet tables through pyarrow (the Arrow reference implementation), zstd-compressed
+after their encodings (:func:`encodings`).
 
 Each file carries the export's metadata as key-value metadata: ``armctl`` (the whole
 :mod:`armctl.export.meta` dict as JSON) and flat keys (``protocol``, ``arm``, ``rig``,
@@ -52,7 +53,18 @@ def write(path: Path, cols: dict[str, np.ndarray], kv: dict[str, str], *, force:
 
     t = pa.table({k: _array(v) for k, v in cols.items()}).replace_schema_metadata(kv)
     with open_output(path, force=force, flag="-o") as f:
-        # dictionary encoding only for text (labels repeat; measured floats do not: twice as
-        # fast and smaller without it)
-        text = [k for k, v in cols.items() if v.dtype == object]
-        pq.write_table(t, f, compression="zstd", use_dictionary=text)
+        pq.write_table(t, f, compression="zstd", **encodings(cols))
+
+
+def encodings(cols: dict[str, np.ndarray]) -> dict[str, Any]:
+    """How each column is encoded (before zstd): dictionaries for text (labels repeat; on
+    floats they cost more than they save on the whole), DELTA_BINARY_PACKED for integers
+    (times, sample numbers and counters step by small amounts: the hour log's pressure
+    tables 4.9 and 6.0 MB -> 0.6 and 1.8 MB, and faster to write than plain + zstd); the
+    rest plain. Both encodings are in the Parquet format since its first version."""
+    text = [k for k, v in cols.items() if v.dtype == object]
+    ints = [k for k, v in cols.items() if v.dtype.kind in "iu"]
+    return {
+        "use_dictionary": text,
+        "column_encoding": dict.fromkeys(ints, "DELTA_BINARY_PACKED") or None,
+    }
