@@ -122,3 +122,44 @@ def test_deferred_text_renders_the_same_messages() -> None:
         assert job.render() == now[topic].messages
         assert later[topic].rows.tolist() == now[topic].rows.tolist()
     assert Predictor(arm, defer_text=True).encode(*args) == Predictor(arm).encode(*args)
+
+
+def test_spliced_text_joins_each_message_after_its_prefix() -> None:
+    """Skeleton.spliced: the sizes are the rendered messages' lengths; join(prefix) writes each
+    message after its prefix row (one copy), join() the messages alone; an empty piece (two
+    slots side by side) and an empty batch work too."""
+    mark = Skeleton.mark
+    sk = Skeleton({"a": [mark("i"), mark("x")], "b": mark("y")}, ["i"], ["x", "y"])
+    rng = np.random.default_rng(11)
+    m = 57
+    ints = rng.integers(-(2**62), 2**62, (m, 1))
+    floats = rng.normal(0, 1, (m, 2)) * 10.0 ** rng.integers(-12, 12, (m, 2))
+    floats[: len(SPECIAL), 1] = SPECIAL
+    msgs = sk.render(ints, floats)
+    sp = sk.spliced(ints, floats)
+    assert len(sp) == m and sp.sizes.tolist() == [len(x) for x in msgs]
+    pre = rng.integers(0, 256, (m, 5)).astype(np.uint8)
+    assert sp.join(pre) == b"".join(bytes(p) + x for p, x in zip(pre, msgs, strict=True))
+    assert sp.join() == b"".join(msgs)
+    with pytest.raises(ValueError, match="prefix row"):
+        sp.join(pre[:-1])
+    assert sk.spliced(ints[:0], floats[:0]).join(pre[:0]) == b""
+    side = Skeleton([mark("i"), mark("x")], ["i"], ["x"])  # the piece between them: ","
+    assert side.render(ints[:2], floats[:2, :1]) == [
+        encode_message([int(ints[i, 0]), float(floats[i, 0])]) for i in range(2)
+    ]
+
+
+def test_spliced_text_frames_as_its_messages_do() -> None:
+    """armctl.log.framing.frame: JSON text still spliced gives the records (headers, sizes,
+    offsets) of the same messages as a list of bytes."""
+    from armctl.log.framing import frame
+
+    n = 40
+    arm, args = _batch(9, n, 3)
+    job = Predictor(arm, defer_text=True).messages(*args)["/prediction/backbone"].messages
+    times = args[2][: len(job.ints)]
+    body, offsets = frame(7, 2**32 - 3, times, job.spliced())  # sequence numbers wrap
+    ref_body, ref_offsets = frame(7, 2**32 - 3, times, job.render())
+    assert body == ref_body
+    assert offsets.tolist() == ref_offsets.tolist() and offsets[-1] == len(body)

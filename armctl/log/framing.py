@@ -2,7 +2,9 @@
 
 The prediction room hands over messages; the log room makes the records: a fixed-size binary
 topic's messages (a structured array, :mod:`armctl.log.cdr`) are framed by one numpy
-assignment, JSON messages (a list of bytes) with :func:`armctl.log.mcap_file.message_headers`.
+assignment, JSON messages (a list of bytes) with :func:`armctl.log.mcap_file.message_headers`,
+JSON text not yet joined (:class:`armctl.predict.skeleton.Spliced`) by writing the headers
+as the prefixes of its one copy.
 Both give ``(body, offsets)`` for :meth:`armctl.log.writer.LogWriter.write_record_groups`.
 """
 
@@ -16,10 +18,13 @@ from armctl.log.mcap_file import message_headers
 
 _OPCODE_MESSAGE = 0x05
 _FIXED = 2 + 4 + 8 + 8  # channel, sequence, log time, publish time: the record length's rest
+_HEAD = np.dtype(
+    [("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"), ("log", "<u8"), ("pub", "<u8")]
+)  # a Message record's header (31 bytes, packed)
 
 
 def frame(
-    channel_id: int, first_sequence: int, log_times: Any, messages: np.ndarray | list[bytes]
+    channel_id: int, first_sequence: int, log_times: Any, messages: np.ndarray | list[bytes] | Any
 ) -> tuple[bytes, np.ndarray]:
     """``(body, offsets)``: the m messages as Message records (publish time = log time,
     sequence numbers from ``first_sequence``), and the m + 1 record offsets in ``body``."""
@@ -28,13 +33,7 @@ def frame(
     seq = (first_sequence + np.arange(m, dtype=np.int64)) & 0xFFFFFFFF
     if isinstance(messages, np.ndarray):
         size = messages.dtype.itemsize
-        rec = np.zeros(
-            m,
-            dtype=np.dtype(
-                [("op", "u1"), ("len", "<u8"), ("ch", "<u2"), ("seq", "<u4"),
-                 ("log", "<u8"), ("pub", "<u8"), ("msg", f"V{size}")]
-            ),
-        )  # fmt: skip
+        rec = np.zeros(m, dtype=np.dtype([*_HEAD.descr, ("msg", f"V{size}")]))
         rec["op"] = _OPCODE_MESSAGE
         rec["len"] = _FIXED + size
         rec["ch"] = channel_id
@@ -43,6 +42,18 @@ def frame(
         rec["pub"] = times
         rec["msg"] = np.ascontiguousarray(messages).view(np.dtype(("V", size)))
         return rec.tobytes(), np.arange(m + 1, dtype=np.int64) * rec.dtype.itemsize
+    if not isinstance(messages, list):  # Spliced: its sizes, and join(the headers)
+        sizes = np.asarray(messages.sizes, dtype=np.int64)
+        head = np.zeros(m, dtype=_HEAD)
+        head["op"] = _OPCODE_MESSAGE
+        head["len"] = _FIXED + sizes
+        head["ch"] = channel_id
+        head["seq"] = seq
+        head["log"] = times
+        head["pub"] = times
+        offsets = np.zeros(m + 1, dtype=np.int64)
+        np.cumsum(sizes + _HEAD.itemsize, out=offsets[1:])
+        return messages.join(head.view(np.uint8).reshape(m, _HEAD.itemsize)), offsets
     sizes = np.fromiter(map(len, messages), np.int64, m)
     heads = message_headers(channel_id, seq, times, sizes)
     parts: list[bytes] = [b""] * (2 * m)

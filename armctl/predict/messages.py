@@ -50,7 +50,7 @@ from armctl.log import foxglove as fx
 from armctl.log import topics as lt
 from armctl.log.cdr import Layout
 from armctl.log.writer import encode_message
-from armctl.predict.skeleton import Skeleton
+from armctl.predict.skeleton import Skeleton, Spliced
 
 # cap on the 3D topics (backbone, /tf): they are for viewing, and the arm is slow (a chamber
 # fills in about a second); at 50 Hz they were a third of the log and three quarters of
@@ -156,6 +156,11 @@ class Deferred(NamedTuple):
 
     def render(self) -> list[bytes]:
         return self.skeleton.render(self.ints, self.floats)
+
+    def spliced(self) -> Spliced:
+        """The text laid out, to be joined in one copy (a bulk writer's framing:
+        :func:`armctl.log.framing.frame`)."""
+        return self.skeleton.spliced(self.ints, self.floats)
 
 
 class Encoded(NamedTuple):

@@ -92,7 +92,7 @@ class _Rows:
             groups = []
             for tp, g in got.items():
                 ch, first = heads[tp]
-                msgs = g.messages.render() if isinstance(g.messages, Deferred) else g.messages
+                msgs = g.messages.spliced() if isinstance(g.messages, Deferred) else g.messages
                 body, offsets = frame(ch, first, wall[g.rows], msgs)
                 groups.append((tp, body, offsets, wall[g.rows], g.rows))
             w.write_record_groups(groups, len(wall))
