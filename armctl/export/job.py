@@ -13,8 +13,9 @@ before anything is read or written. Layout of the output ``OUT``:
   every run at once with a glob, ``run`` becomes a column) | ``OUT/run=<name>/<table>.csv`` +
   ``meta.json`` | ``OUT/<name>.mat``.
 
-Parquet and CSV tables are written as soon as each is read, on a writer thread while the
-next one is read (two tables in memory at most, besides the log's); a .mat file holds
+Tables are read per-sample ones first, the biggest first (:func:`read_order`); Parquet and
+CSV tables are written as soon as each is read, on :data:`WRITERS` writer threads while the
+next ones are read (three tables in memory at most, besides the log's); a .mat file holds
 every table of its log and is written once. The source's sha256 is hashed on a thread
 of its own (:class:`armctl.export.meta.Hashes` from the command's start).
 """
@@ -23,7 +24,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -165,7 +166,7 @@ def _table_info(plan: tb.TablePlan, cols: dict | None) -> dict[str, Any]:
 
 
 def _write_table(job: ExportJob, path: Path, cols: dict, kv: dict[str, str]) -> None:
-    """One Parquet (``kv``: its key-value metadata) or CSV table, on the writer thread."""
+    """One Parquet (``kv``: its key-value metadata) or CSV table, on a writer thread."""
     if job.fmt == "parquet":
         from armctl.export import parquet_out  # lazy: pyarrow, only for --format parquet
 
@@ -182,19 +183,41 @@ def _key_values(meta: dict[str, Any], table: str) -> dict[str, str]:
     return parquet_out.key_values(meta, table)
 
 
+def read_order(plans: list[tb.TablePlan]) -> list[tb.TablePlan]:
+    """The order the tables are read in: per-sample (fixed-layout) tables first, the biggest
+    first, then the JSON topics, the longest first. A big table's write (GIL-free: pyarrow,
+    zstd) then runs beside the reading of the rest, and the write left when the last table
+    is read is a small one. The files and the result keep the plan's order."""
+    binary = sorted((p for p in plans if p.row_bytes), key=lambda p: -p.row_bytes * p.count)
+    return binary + sorted((p for p in plans if not p.row_bytes), key=lambda p: -p.count)
+
+
+WRITERS = 2  # writer threads: the tables being written at once (each one in memory)
+
+
 def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) -> dict[str, Any]:
     t0 = tb.run_start_ns(j.log)
     infos = {p.name: _table_info(p, None) for p in j.plans}
     mat_tables: dict[str, dict] = {}
     rows: dict[str, int] = {}
     meta: dict[str, Any] = {}
-    writing: Future | None = None
-    # two threads beside this one: the source's sha256 (needed by the first file's metadata)
-    # and the writer, which writes a table while the next one is read (hashing, zstd and the
-    # Parquet/CSV writers release the GIL; at most two tables are in memory)
-    with ThreadPoolExecutor(1) as hasher, ThreadPoolExecutor(1) as writer:
+    writing: list[Future] = []
+
+    def written(at_most: int) -> None:  # wait until at most ``at_most`` writes are pending
+        while len(writing) > at_most:
+            wait(writing, return_when=FIRST_COMPLETED)
+            for f in [f for f in writing if f.done()]:
+                writing.remove(f)
+                f.result()  # a write's error, raised here
+                tick(1, 0)
+
+    # the source's sha256 (needed by the first file's metadata) on a thread of its own, the
+    # writes on WRITERS more: each table is handed to a writer as soon as it is read, while
+    # the next ones are read (hashing, zstd and the Parquet/CSV writers release the GIL; at
+    # most WRITERS tables wait to be written besides the one being read)
+    with ThreadPoolExecutor(1) as hasher, ThreadPoolExecutor(WRITERS) as writer:
         sha = hasher.submit(job.hashes.get if job.hashes else sha256_file, Path(j.log.path))
-        for p in j.plans:
+        for p in read_order(j.plans):
             cols = tb.read_tables(j.log, [p], window)[p.name]
             rows[p.name] = len(cols["log_time_ns"])
             infos[p.name] = _table_info(p, cols)
@@ -204,14 +227,11 @@ def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) ->
                 mat_tables[p.name] = cols
                 tick(1, 0)
                 continue
-            if writing is not None:
-                writing.result()
-                tick(1, 0)
+            written(WRITERS - 1)
             kv = _key_values(meta, p.name) if job.fmt == "parquet" else {}
-            writing = writer.submit(_write_table, job, j.files[p.name], cols, kv)
-        if writing is not None:
-            writing.result()
-            tick(1, 0)
+            writing.append(writer.submit(_write_table, job, j.files[p.name], cols, kv))
+            del cols
+        written(0)
         if not meta:  # a log of no topic
             meta = export_meta(j.log, infos, t0, sha.result())
     meta["tables"] = infos
@@ -220,7 +240,8 @@ def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) ->
         from armctl.export import mat_out  # lazy: scipy, only for --format mat
 
         target = job.out / f"{j.run}.mat" if job.folder else job.out  # also a log of no topic
-        mat_out.write(target, mat_tables, meta, force=job.force)
+        in_order = {p.name: mat_tables[p.name] for p in j.plans}
+        mat_out.write(target, in_order, meta, force=job.force)
     elif job.fmt == "csv" and j.meta_file is not None:
         from armctl.export import csv_out  # lazy: pyarrow, only for --format csv
 
