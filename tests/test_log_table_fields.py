@@ -114,3 +114,51 @@ def test_the_chunk_index_is_the_files_chunks_in_file_order(tmp_path: Path) -> No
     # the records are the reader's: a caller's copy of the list leaves the next call's intact
     chunks.clear()
     assert len(log.chunk_index()) == len(offsets)
+
+
+def _check_columns(log_path: Path, topic: str, fields: list[str] | None) -> dict:
+    """Log.columns: the table's columns, the same values, each its own contiguous array."""
+    full = open_log(log_path).table(topic, fields)
+    cols = open_log(log_path).columns(topic, fields)
+    assert list(cols) == list(full.dtype.names)
+    for f, col in cols.items():
+        assert col.flags.c_contiguous and col.dtype == full[f].dtype, f
+        assert col.shape == full[f].shape, f
+        same = _bits(col) == _bits(full[f]) if col.dtype.kind == "f" else col == full[f]
+        assert np.all(same), f
+    return cols
+
+
+def test_columns_are_the_tables_columns_each_its_own_array(tmp_path: Path) -> None:
+    p = tmp_path / "f2.mcap"
+    kpa = _write(p, 2500)
+    cols = _check_columns(p, "/pressure/measured", ["kpa", "sample", "confirmed"])
+    assert np.array_equal(_bits(cols["kpa"]), _bits(kpa)) and len(cols["sample"]) == 2500
+    _check_columns(p, "/pressure/command", None)  # every field
+    cut = tmp_path / "cut.mcap"  # read as a stream
+    cut.write_bytes(p.read_bytes()[: p.stat().st_size // 2])
+    assert 0 < len(_check_columns(cut, "/pressure/command", ["kpa"])["kpa"]) < 2500
+    bad = garble_chunk(p, "/pressure/measured", 1, tmp_path / "bad.mcap", n=16)
+    got = _check_columns(bad, "/pressure/measured", ["sample", "kpa"])
+    assert 0 < len(got["sample"]) < 2500
+    assert np.array_equal(_bits(got["kpa"]), _bits(kpa[got["sample"].astype(int)]))
+    _check_columns(FIXTURE, "/pressure/measured", ["sample", "kpa"])  # format 1
+    with pytest.raises(KeyError, match="nope"):
+        open_log(p).columns("/pressure/measured", ["nope"])
+
+
+def test_columns_come_in_log_time_order(tmp_path: Path) -> None:
+    """Messages written out of log-time order: every column sorted by it, as the table's
+    rows are."""
+    p = tmp_path / "late.mcap"
+    lc = topics.pressure_command(6)
+    w = LogWriter(p, chunk_size=1024)
+    w.register_layout("/pressure/command", lc)
+    times = np.random.default_rng(4).permutation(300) * 1000
+    for i, t in enumerate(times.tolist()):
+        w.write_encoded("/pressure/command", lc.packer.pack(cdr.HEADER, i, t, 0, *[i] * 6), t)
+    w.close({"exit_code": "0", "reason": "done"})
+    cols = _check_columns(p, "/pressure/command", ["sample", "kpa"])
+    order = np.argsort(times, kind="stable")
+    assert np.array_equal(cols["log_time_ns"], times[order])
+    assert np.array_equal(cols["sample"], order) and np.array_equal(cols["kpa"][:, 3], order)

@@ -74,13 +74,15 @@ class RunData:
 
 
 Columns = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # sample, t_mono, values, log t
+Table = dict[str, np.ndarray]  # a topic's columns (Log.columns): each its own contiguous array
 
 
-def _columns(tb: np.ndarray, name: str, rows: np.ndarray | None = None) -> Columns:
+def _columns(tb: Table, name: str, rows: np.ndarray | None = None) -> Columns:
     """(sample, t_mono_ns, values (n, k), log time) of a table's ``rows`` (a mask; None: all),
-    each column taken alone as a contiguous array (searched many times later on; a uint64
-    ``sample`` is read as int64: :func:`_in_range` keeps it below 2**62)."""
-    sel = _rows(rows, len(tb))
+    each a contiguous array (searched many times later on; a view of the column where the
+    rows are all or a first run of them; a uint64 ``sample`` is read as int64:
+    :func:`_in_range` keeps it below 2**62)."""
+    sel = _rows(rows, len(tb["sample"]))
 
     def col(f: str, dtype: Any) -> np.ndarray:
         a = tb[f]
@@ -108,12 +110,12 @@ def _rows(rows: np.ndarray | None, n: int) -> slice | np.ndarray:
     return rows
 
 
-def _width(tb: np.ndarray, name: str) -> int:
+def _width(tb: Table, name: str) -> int:
     """The values per row of a table's column (a fixed array's length, else 1)."""
-    return int(np.prod(tb.dtype[name].shape, dtype=np.int64))
+    return int(np.prod(tb[name].shape[1:], dtype=np.int64))
 
 
-def _in_range(tb: np.ndarray) -> np.ndarray:
+def _in_range(tb: Table) -> np.ndarray:
     """Rows whose sample and time fit the analysis' int64 arithmetic (a binary record's
     ``sample`` is uint64; a format 1 message was checked when it was decoded)."""
     s = tb["sample"]
@@ -155,10 +157,11 @@ class _Reading:
         self.log = log
         self.bad = 0
 
-    def table(self, topic: str, fields: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
-        """The topic's table (``fields`` alone) and the mask of its rows in range
+    def table(self, topic: str, fields: tuple[str, ...]) -> tuple[Table, np.ndarray]:
+        """The topic's columns (``fields`` and ``log_time_ns``: :meth:`Log.columns`, no table
+        built between the chunks and the arrays) and the mask of its rows in range
         (:func:`_in_range`)."""
-        tb = self.log.table(topic, fields)
+        tb = self.log.columns(topic, fields)
         ok = _in_range(tb)
         self.bad += int(len(ok) - np.count_nonzero(ok))
         return tb, ok
@@ -202,9 +205,9 @@ def _load_run(
     si = cmd["step_index"].astype(np.int64)
     final = bool((si[ok] < 0).any())
     keep = ok & (si >= 0)
-    n_ch = _width(cmd, "kpa") if len(cmd) else (_n_channels(run) or 0)
+    n_ch = _width(cmd, "kpa") if len(si) else (_n_channels(run) or 0)
     command, step_arr = _series(_columns(cmd, "kpa", keep), n_ch, si[keep])
-    measured = _series(_columns(cmd, "kpa", np.zeros(len(cmd), bool)), n_ch)[0]
+    measured = _series(_columns(cmd, "kpa", np.zeros(len(si), bool)), n_ch)[0]
     if want_measured and TOPIC_MEASURED in topics:
         meas, ok = rd.table(TOPIC_MEASURED, _SERIES)
         if _width(meas, "kpa") == n_ch:

@@ -142,12 +142,20 @@ def gather(
 class _Filler:
     """A table filled chunk by chunk: each chunk's records copied into their rows while the
     chunk is still in the cache (no chunk is kept), the whole row's message bytes in one copy
-    for a full table, else each asked-for column on its own."""
+    for a full table, else each asked-for column on its own. ``columns``: no table, each
+    column an array of its own (:meth:`columns`), filled straight from the records."""
 
-    def __init__(self, layout: Layout, fields: tuple[str, ...] | None, n: int) -> None:
+    def __init__(
+        self, layout: Layout, fields: tuple[str, ...] | None, n: int, columns: bool = False
+    ) -> None:
         self.dtype = table_dtype(layout, fields)
-        self.full = fields is None
-        self.out = np.empty(n, dtype=self.dtype)  # every byte of a row is written
+        self.full = fields is None and not columns
+        self.cols: dict[str, np.ndarray] | None = None
+        if columns:
+            dt: Any = self.dtype.fields  # a structured dtype: never None
+            self.cols = {k: np.empty((n, *dt[k][0].shape), dt[k][0].base) for k in dt}
+        else:
+            self.out = np.empty(n, dtype=self.dtype)  # every byte of a row is written
         self.names = [f for f in self.dtype.names or () if f != "log_time_ns"]
         self.pos = 0
 
@@ -156,6 +164,11 @@ class _Filler:
         if not n:
             return
         a, b = self.pos, self.pos + n  # never past the rows the message indexes promised
+        if self.cols is not None:  # one strided read per field, into its own array
+            for name, col in self.cols.items():
+                col[a:b] = recs[name]
+            self.pos = b
+            return
         out = self.out[a:b]
         if self.full:  # the message bytes of each record as they are (one pass)
             _rows_bytes(out)[:, TABLE_PREFIX:] = _rows_bytes(recs)[:, RECORD_PREFIX:]
@@ -165,14 +178,21 @@ class _Filler:
         out["log_time_ns"] = recs["log_time_ns"]
         self.pos = b
 
-    def table(self) -> np.ndarray:
-        """The rows filled, in log-time order (ties keep file order)."""
-        out = self.out[: self.pos]
-        if len(out) > 1:
-            t = out["log_time_ns"]
-            if np.any(t[1:] < t[:-1]):
-                out = out[np.argsort(t, kind="stable")]
+    def table(self) -> Any:
+        """The rows filled, in log-time order (ties keep file order): a table, or with
+        ``columns`` a dict of the columns."""
+        out: Any = self.out if self.cols is None else self.cols
+        out = out[: self.pos] if self.cols is None else {k: v[: self.pos] for k, v in out.items()}
+        t = out["log_time_ns"]
+        if len(t) > 1 and np.any(t[1:] < t[:-1]):
+            order = np.argsort(t, kind="stable")
+            out = out[order] if self.cols is None else {k: v[order] for k, v in out.items()}
         return out
+
+
+def split(table: np.ndarray) -> dict[str, np.ndarray]:
+    """A table's columns, each its own contiguous array (what ``Log.columns`` gives)."""
+    return {k: np.ascontiguousarray(table[k]) for k in table.dtype.names or ()}
 
 
 def from_messages(
@@ -215,10 +235,12 @@ def indexed_table(
     layout: Layout,
     warn: Callable[[str], None],
     fields: tuple[str, ...] | None = None,
-) -> np.ndarray:
+    columns: bool = False,
+) -> Any:
     """Every message of the binary ``topic`` of a finished log as one table (see the module
     docstring); a damaged chunk is skipped and reported through ``warn``. ``fields``: those
-    columns alone (:func:`table_dtype`; the chunks are read all the same)."""
+    columns alone (:func:`table_dtype`; the chunks are read all the same). ``columns``: the
+    table's columns as a dict of arrays, each copied once from the chunks."""
     table_dtype(layout, fields)  # a field the layout lacks: KeyError, nothing read
     cid = next(c for c, ch in summary.channels.items() if ch.topic == topic)
     chunks = [ci for ci in summary.chunk_indexes if cid in ci.message_index_offsets]
@@ -237,7 +259,7 @@ def indexed_table(
                 continue
             if len(pairs):
                 plan.append((ci, pairs))
-        fill = _Filler(layout, fields, sum(len(p) for _, p in plan))
+        fill = _Filler(layout, fields, sum(len(p) for _, p in plan), columns)
         for ci, pairs in plan:
             raw = read_chunk(f, ci, size, decompress, warn)
             if raw is None:

@@ -403,6 +403,18 @@ class Log:
         ``pandas.DataFrame({k: list(t[k]) if t[k].ndim > 1 else t[k] for k in
         t.dtype.names})``. A topic that is neither is an InputError; damaged chunks are
         skipped with a warning."""
+        return self._table(topic, fields, False)
+
+    def columns(self, topic: str, fields: Iterable[str] | None = None) -> dict[str, np.ndarray]:
+        """The columns of :meth:`table` (``log_time_ns`` and ``fields``) as a dict, each its
+        own contiguous array: a binary topic of a finished log is copied once from its
+        chunks into them, with no table between (bulk readers, :mod:`armctl.analysis`)."""
+        from armctl.log import columns  # lazy: numpy with the columns, only for tables
+
+        got = self._table(topic, fields, True)
+        return got if isinstance(got, dict) else columns.split(got)
+
+    def _table(self, topic: str, fields: Iterable[str] | None, as_columns: bool) -> Any:
         from armctl.log import columns  # lazy: numpy with the columns, only for tables
 
         want = None if fields is None else tuple(f for f in fields if f != "log_time_ns")
@@ -413,7 +425,9 @@ class Log:
         columns.table_dtype(lay, want)  # a field the topic lacks: KeyError, nothing read
         if self._indexed:
             try:
-                return columns.indexed_table(self.path, self._summary, topic, lay, self.warn, want)
+                return columns.indexed_table(
+                    self.path, self._summary, topic, lay, self.warn, want, as_columns
+                )
             except Exception as e:  # noqa: BLE001 - a damaged index: read front to back
                 self._degrade("chunk index", e)
         items = ((m.log_time_ns, m.data) for m in self.iter_raw([topic]))

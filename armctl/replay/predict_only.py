@@ -53,9 +53,11 @@ class _Rows:
     def __init__(self, data: Any, pred: Any, visual_every: int, batch: int) -> None:
         cs = data.command.sample
         ms = data.measured.sample
-        pos = np.minimum(np.searchsorted(cs, ms), max(len(cs) - 1, 0))
-        has = (cs[pos] == ms) if len(cs) else np.zeros(len(ms), dtype=bool)
+        pos: Any = np.minimum(np.searchsorted(cs, ms), max(len(cs) - 1, 0))
+        has: Any = (cs[pos] == ms) if len(cs) else np.zeros(len(ms), dtype=bool)
         pos = pos[has]
+        if len(pos) and has.all() and pos[-1] - pos[0] == len(pos) - 1:  # a run: views
+            has, pos = slice(None), slice(int(pos[0]), int(pos[-1]) + 1)
         self.samples = ms[has]
         self.t_mono = data.command.t_mono_ns[pos]
         self.wall = data.measured.log_time_ns[has]
