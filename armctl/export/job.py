@@ -22,9 +22,9 @@ of its own (:class:`armctl.export.meta.Hashes` from the command's start).
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -195,28 +195,53 @@ def read_order(plans: list[tb.TablePlan]) -> list[tb.TablePlan]:
 WRITERS = 2  # writer threads: the tables being written at once (each one in memory)
 
 
+class _Task(threading.Thread):
+    """``fn(*args)`` on a thread of its own; :meth:`result` waits for it and raises what it
+    raised (a thread, not concurrent.futures: its import, with logging's, is 10 ms of an
+    export's start-up)."""
+
+    def __init__(self, fn: Callable[..., Any], *args: Any) -> None:
+        super().__init__(name=getattr(fn, "__name__", "task"), daemon=True)
+        self.fn, self.args = fn, args
+        self.value: Any = None
+        self.error: BaseException | None = None
+        self.start()
+
+    def run(self) -> None:
+        try:
+            self.value = self.fn(*self.args)
+        except BaseException as e:  # noqa: BLE001 - raised again by result()
+            self.error = e
+
+    def result(self) -> Any:
+        self.join()
+        if self.error is not None:
+            raise self.error
+        return self.value
+
+
 def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) -> dict[str, Any]:
     t0 = tb.run_start_ns(j.log)
     infos = {p.name: _table_info(p, None) for p in j.plans}
     mat_tables: dict[str, dict] = {}
     rows: dict[str, int] = {}
     meta: dict[str, Any] = {}
-    writing: list[Future] = []
+    writing: list[_Task] = []  # in the order handed over (the biggest table first)
 
     def written(at_most: int) -> None:  # wait until at most ``at_most`` writes are pending
         while len(writing) > at_most:
-            wait(writing, return_when=FIRST_COMPLETED)
-            for f in [f for f in writing if f.done()]:
-                writing.remove(f)
-                f.result()  # a write's error, raised here
-                tick(1, 0)
+            done = next((w for w in writing if not w.is_alive()), writing[0])
+            writing.remove(done)
+            done.result()  # a write's error, raised here
+            tick(1, 0)
 
     # the source's sha256 (needed by the first file's metadata) on a thread of its own, the
     # writes on WRITERS more: each table is handed to a writer as soon as it is read, while
     # the next ones are read (hashing, zstd and the Parquet/CSV writers release the GIL; at
-    # most WRITERS tables wait to be written besides the one being read)
-    with ThreadPoolExecutor(1) as hasher, ThreadPoolExecutor(WRITERS) as writer:
-        sha = hasher.submit(job.hashes.get if job.hashes else sha256_file, Path(j.log.path))
+    # most WRITERS tables wait to be written besides the one being read). Every path out
+    # waits for the writes (no file is left half-written by a thread cut off at exit).
+    sha = _Task(job.hashes.get if job.hashes else sha256_file, Path(j.log.path))
+    try:
         for p in read_order(j.plans):
             cols = tb.read_tables(j.log, [p], window)[p.name]
             rows[p.name] = len(cols["log_time_ns"])
@@ -229,11 +254,14 @@ def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) ->
                 continue
             written(WRITERS - 1)
             kv = _key_values(meta, p.name) if job.fmt == "parquet" else {}
-            writing.append(writer.submit(_write_table, job, j.files[p.name], cols, kv))
+            writing.append(_Task(_write_table, job, j.files[p.name], cols, kv))
             del cols
         written(0)
-        if not meta:  # a log of no topic
-            meta = export_meta(j.log, infos, t0, sha.result())
+    finally:
+        for w in [sha, *writing]:
+            w.join()
+    if not meta:  # a log of no topic
+        meta = export_meta(j.log, infos, t0, sha.result())
     meta["tables"] = infos
     meta["warnings"] = list(j.log.warnings)
     if job.fmt == "mat":
