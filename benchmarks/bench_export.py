@@ -12,6 +12,9 @@ writes: pressures, steps, captures, predictions, backbone, /tf, markers). Timed,
 
 samples/s is the run's samples (``/pressure/measured`` messages) over the whole command's
 wall time, and over its CPU time (every thread; on a shared machine the steadier figure).
+The commands run with their bytecode cached, as an installed package has it (an environment
+that sets ``PYTHONDONTWRITEBYTECODE`` makes every command compile armctl's modules first,
+about 0.06 s more: ``--no-pyc`` keeps it); a small export in each format, not timed, first.
 
 Targets: Parquet >= 1 M samples/s, .mat and CSV >= 300 k samples/s; runs <= 2 s cold,
 <= 0.3 s warm. The 200 logs of the catalogue are copies of one short run log (a catalogue
@@ -48,11 +51,14 @@ def _cpu_children() -> float:
     return ru.ru_utime + ru.ru_stime
 
 
+ENV = dict(os.environ)  # the commands' environment (see --no-pyc)
+
+
 def _armctl(*args: str) -> tuple[float, float, dict]:
     """(wall s, CPU s of the process and its threads, the --json result) of one command."""
     c, t = _cpu_children(), time.perf_counter()
     p = subprocess.run(
-        [sys.executable, "-m", "armctl", *args, "--json"], capture_output=True, text=True
+        [sys.executable, "-m", "armctl", *args, "--json"], capture_output=True, text=True, env=ENV
     )
     dt, cpu = time.perf_counter() - t, _cpu_children() - c
     if p.returncode != 0:
@@ -79,7 +85,14 @@ def main() -> int:
     ap.add_argument("--logs", type=int, default=200, help="logs in the catalogue folder [200]")
     ap.add_argument("--log", type=Path, default=None, help="use this log (an earlier run's)")
     ap.add_argument("--quick", action="store_true", help="the demo's log, 20 logs, one run each")
+    ap.add_argument(
+        "--no-pyc",
+        action="store_true",
+        help="keep PYTHONDONTWRITEBYTECODE if set: every command compiles armctl's modules",
+    )
     args = ap.parse_args()
+    if not args.no_pyc:  # bytecode cached, as an installed package has it
+        ENV.pop("PYTHONDONTWRITEBYTECODE", None)
     if args.quick:
         args.repeat, args.logs = 1, 20
     with tempfile.TemporaryDirectory() as tmpname:
@@ -102,6 +115,16 @@ def main() -> int:
         size = log.stat().st_size
         print(f"log: {n} samples, {size / 1e6:.0f} MB, written in {time.perf_counter() - t:.0f} s")
         print(f"machine: load average {os.getloadavg()[0]:.2f} (2 cores shared)")
+        pyc = "PYTHONDONTWRITEBYTECODE" not in ENV
+        print(
+            "bytecode: "
+            + ("cached, as an installed package has it" if pyc else "compiled by every command")
+        )
+        # a small export in each format first (not timed): bytecode written, log in the cache
+        for fmt in ("parquet", "mat", "csv"):
+            warm = tmp / ("warm.mat" if fmt == "mat" else f"warm-{fmt}")
+            _armctl("export", str(log), "-o", str(warm), "--format", fmt, "--topics",
+                    "/protocol/capture", "--force")  # fmt: skip
         print(
             "whole commands; samples/s = the run's samples / the command's wall time "
             "(and / its CPU time, every thread); the target reads the wall figure"
@@ -126,7 +149,7 @@ def main() -> int:
         for _ in range(max(2, args.repeat)):
             c, t = _cpu_children(), time.perf_counter()
             subprocess.run([sys.executable, "-m", "armctl", "export", "--help"],
-                           capture_output=True, check=True)  # fmt: skip
+                           capture_output=True, check=True, env=ENV)  # fmt: skip
             helps.append((time.perf_counter() - t, _cpu_children() - c))
         print(f"armctl export --help: {min(helps)[0]:.2f} s wall, {min(helps)[1]:.2f} s CPU")
         folder = tmp / "lab"
