@@ -410,14 +410,17 @@ class Predictor:
         (commanded first where a row has both), rows in order."""
         rows_c = np.flatnonzero(sparse)
         n_c, n = len(rows_c), len(samples)
-        # each message's place (per row: commanded, then measured); the fields are filled in
-        # place (a fancy-indexed copy of the records would leave their padding undefined)
+        # each message's place (per row: commanded, then measured); each source's messages
+        # are filled field by field in order (zeroed padding), then put in their places as
+        # whole records (bytes: padding included), every place once
         pos_m = np.arange(n, dtype=np.int64) + np.searchsorted(rows_c, np.arange(n), "right")
         pos_c = pos_m[rows_c] - 1
-        a = self.state_layout.empty(n_c + n)
+        a = np.empty(n_c + n, dtype=self.state_layout.dtype())
+        whole = np.dtype(("V", a.dtype.itemsize))
         rows = np.empty(n_c + n, np.int64)
         rows[pos_c], rows[pos_m] = rows_c, np.arange(n)
         for k, source, at, pos in ((kc, "commanded", rows_c, pos_c), (km, "measured", ..., pos_m)):
+            part = self.state_layout.empty(len(pos))
             ok, finite, noted = k.ok[at], k.finite[at], k.noted[at]
             ka = k.rows(at)  # their predictions' rows
             flags = np.where(noted & ok, lt.STATE_FLAGS["clipped"], 0)
@@ -441,7 +444,8 @@ class Predictor:
             for name, v in cols.items():
                 if isinstance(v, tuple):  # a prediction: rounded to its step, NaN if none
                     v = quantized(*v) if bad is None else np.where(bad, np.nan, quantized(*v))
-                a[name][pos] = v
+                part[name] = v
+            a.view(whole)[pos] = part.view(whole)
         return Encoded(rows, a)
 
     def _tips(
