@@ -274,15 +274,20 @@ def from_json(objs: Sequence[Any], reserved: Sequence[str] = ()) -> Columns:
     last: _Compiled | None = None
     tried = 0  # shapes compiled (or found not compilable)
     for i, o in enumerate(objs):
+        if last is not None:  # the shape of the message before (inline: the common case)
+            try:
+                v, sig = last.fn(o)
+            except _FITS:
+                sig = None
+            if sig == last.sig:
+                last.rows.append(v)
+                last.at.append(i)
+                continue
         hit, v = None, None
-        if last is not None:
-            v = last.take(o)
-            hit = last if v is not None else None
-        if hit is None:
-            for s in shapes:
-                if s is not last and (v := s.take(o)) is not None:
-                    hit = s
-                    break
+        for s in shapes:
+            if s is not last and (v := s.take(o)) is not None:
+                hit = s
+                break
         if hit is None and tried < MAX_SHAPES:
             tried += 1
             if (hit := _compiled(o)) is not None:
@@ -298,11 +303,12 @@ def from_json(objs: Sequence[Any], reserved: Sequence[str] = ()) -> Columns:
         last = hit
     # each shape's leaves as columns; a leaf whose values changed kind (a number that became
     # a list) sends the whole topic to the general path
-    by_shape: list[tuple[_Compiled, list[list[Any]]]] = []
+    by_shape: list[tuple[_Compiled, list[list[Any]], list[set[type]]]] = []
     for s in shapes:
         if not s.rows:
             continue
         cols = [list(c) for c in zip(*s.rows, strict=True)]
+        col_kinds = []
         for (_, _, kind), values in zip(s.leaves, cols, strict=True):
             kinds = set(map(type, values))
             if (
@@ -311,24 +317,27 @@ def from_json(objs: Sequence[Any], reserved: Sequence[str] = ()) -> Columns:
                 or (kind == "json" and (dict in kinds or not all(map(_dumped, values))))
             ):
                 return _generic(objs, reserved)
-            if kind == "json":
+            if kind == "json" and list in kinds:
                 values[:] = [orjson.dumps(x).decode() if isinstance(x, list) else x for x in values]
-        by_shape.append((s, cols))
+                kinds = set(map(type, values))
+            col_kinds.append(kinds)
+        by_shape.append((s, cols, col_kinds))
     n = len(objs)
     taken = set(reserved)
     out: Columns = {}
     for k in keys:
-        parts = [(s.at, cols[s.pos[k]]) for s, cols in by_shape if k in s.pos]
-        if len(parts) == 1 and len(parts[0][0]) == n:
-            values = parts[0][1]  # every message has this shape
+        parts = [(s.at, cols[s.pos[k]], ks[s.pos[k]]) for s, cols, ks in by_shape if k in s.pos]
+        kinds: set[type] | None = None
+        if len(parts) == 1 and len(parts[0][0]) == n:  # every message has this shape
+            values, kinds = parts[0][1], parts[0][2]
         else:
             values = [None] * n
-            for at, col in parts:
+            for at, col, _ in parts:
                 for i, x in zip(at, col, strict=True):
                     values[i] = x
             for i, f in slow.items():
                 values[i] = f.get(k)
-        out[unique(identifier(k, "f"), taken)] = _column(values)
+        out[unique(identifier(k, "f"), taken)] = _column(values, kinds)
     return out
 
 
