@@ -33,7 +33,7 @@ def frame(
     seq = (first_sequence + np.arange(m, dtype=np.int64)) & 0xFFFFFFFF
     if isinstance(messages, np.ndarray):
         size = messages.dtype.itemsize
-        rec = np.zeros(m, dtype=np.dtype([*_HEAD.descr, ("msg", f"V{size}")]))
+        rec = np.empty(m, dtype=np.dtype([*_HEAD.descr, ("msg", f"V{size}")]))  # every byte set
         rec["op"] = _OPCODE_MESSAGE
         rec["len"] = _FIXED + size
         rec["ch"] = channel_id
@@ -44,7 +44,7 @@ def frame(
         return rec.tobytes(), np.arange(m + 1, dtype=np.int64) * rec.dtype.itemsize
     if not isinstance(messages, list):  # Spliced: its sizes, and join(the headers)
         sizes = np.asarray(messages.sizes, dtype=np.int64)
-        head = np.zeros(m, dtype=_HEAD)
+        head = np.empty(m, dtype=_HEAD)  # every byte set
         head["op"] = _OPCODE_MESSAGE
         head["len"] = _FIXED + sizes
         head["ch"] = channel_id
