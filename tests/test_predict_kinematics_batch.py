@@ -1,4 +1,4 @@
-"""Predictor.kinematics for batches: the compact form (each set of equal pressures once) picks
+"""Predictor.kinematics for batches: the compact form (each run of equal pressures once) picks
 the same predictions as the full one, and a batch with nothing to clip or note (its quick
 path) gives what the general path gives for the same rows."""
 
@@ -53,41 +53,3 @@ def test_a_batch_with_nothing_to_clip_is_the_general_paths_rows() -> None:
     for name in ("ok", "finite", "noted", *FIELDS):
         np.testing.assert_array_equal(getattr(quick, name), getattr(general, name)[: len(p)])
     assert quick.notes == general.notes[: len(p)] and quick.ok.all()
-
-
-def test_pressures_that_come_back_are_computed_once() -> None:
-    """Equal rows anywhere in a batch (a level held, left and come back to; ADC readings)
-    are computed once: the compact rows are the distinct pressures, and pick the full ones."""
-    arm = load_arm(None)
-    lo, hi = arm.pressure_range_kpa()
-    rng = np.random.default_rng(3)
-    p = _held(rng, lo, hi, 400)[rng.permutation(400)]  # 16 levels in no order
-    p[7] = -0.0 * p[7]  # -0.0 is not 0.0's bits: a row of its own (the same predictions)
-    pred = Predictor(arm)
-    full, small = pred.kinematics(p), pred.kinematics(p, compact=True)
-    assert small.at is not None and len(small.tip) == 17 and full.at is None
-    rows = np.arange(len(p))
-    for name in FIELDS:
-        if name == "frames":
-            got = pred.frames(small, small.rows(rows))
-        else:
-            got = getattr(small, name)[small.rows(rows)]
-        np.testing.assert_array_equal(got, getattr(full, name))
-
-
-def test_distinct_rows_are_equal_bit_for_bit() -> None:
-    from armctl.predict.messages import _distinct_rows
-
-    q = np.array([[1.0, 2.0], [0.0, 1.0], [1.0, 2.0], [-0.0, 1.0], [0.0, 1.0], [2.0, 1.0]])
-    first, at = _distinct_rows(q)
-    assert sorted(first.tolist()) == [0, 1, 3, 5]  # each set's first row
-    np.testing.assert_array_equal(q[first][at].view(np.uint64), q.view(np.uint64))
-    assert at[0] == at[2] and at[1] == at[4] and len({at[1], at[3], at[5]}) == 3
-    # two different rows of one hash (the mix of x and y cancels): no sets, all computed
-    mix = 0x9E3779B97F4A7C15
-    x = np.array([1.0, 3.0])
-    bx = [int(b) for b in x.view(np.uint64)]
-    y = (bx[1] * mix ^ bx[0] * mix ^ 5) & (2**64 - 1)  # row 1's y: row 0's hash
-    a = np.array([[x[0], 0.0], [x[1], 0.0]])
-    a.view(np.uint64)[:, 1] = [5, y]
-    assert _distinct_rows(a) is None

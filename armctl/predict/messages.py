@@ -85,7 +85,7 @@ class Kinematics(NamedTuple):
     """One batch of predictions (n rows); rows with ``ok`` False have no prediction.
 
     ``ok``, ``finite``, ``notes`` and ``noted`` are per row; the predictions (``lengths`` to
-    ``ends``) are per computed row: row i's are at ``at[i]`` (:meth:`rows`), each set of
+    ``ends``) are per computed row: row i's are at ``at[i]`` (:meth:`rows`), each run of
     equal pressures computed once (``at`` None: row i's are at i)."""
 
     ok: np.ndarray  # (n,) bool
@@ -138,30 +138,6 @@ RESOLUTION = {
     "tf_quaternion": 10.0**-QUAT_DECIMALS,
     "backbone_m": 10.0**-BACKBONE_DECIMALS,
 }
-
-
-_MIX = np.uint64(0x9E3779B97F4A7C15)  # an odd 64-bit constant: mixes the columns' bits
-
-
-def _distinct_rows(q: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-    """``(first, at)``: the first row of each set of rows of ``q`` (n, k) that are equal bit
-    for bit, and each row's set (``q[first][at]`` is ``q``); None if two different rows
-    share a hash (then every row is computed)."""
-    bits = np.ascontiguousarray(q, dtype=np.float64).view(np.uint64)
-    h = bits[:, 0].copy()
-    for c in range(1, bits.shape[1]):
-        h *= _MIX  # wraps around (uint64)
-        h ^= bits[:, c]
-    order = np.argsort(h, kind="stable")  # stable: a set's first row comes first
-    hs = h[order]
-    new = np.ones(len(h), dtype=bool)
-    new[1:] = hs[1:] != hs[:-1]
-    first = order[new]
-    at = np.empty(len(h), dtype=np.intp)
-    at[order] = np.cumsum(new) - 1
-    if not np.array_equal(bits[first][at], bits):
-        return None
-    return first, at
 
 
 def quantized(x: np.ndarray, bits: int) -> np.ndarray:
@@ -271,7 +247,7 @@ class Predictor:
 
     def kinematics(self, p_kpa: np.ndarray, compact: bool = False) -> Kinematics:
         """Predictions for pressures (n, n_ch): clipped, noted, forward kinematics.
-        ``compact``: the predictions of each set of equal rows once (:attr:`Kinematics.at`),
+        ``compact``: the predictions of each run of equal rows once (:attr:`Kinematics.at`),
         the frames only when asked (:meth:`frames`); else one per row, frames included."""
         p = np.asarray(p_kpa, dtype=float).reshape(-1, len(self.lo))
         n = len(p)
@@ -283,15 +259,17 @@ class Predictor:
             finite = np.isfinite(p).all(axis=1)
             q = np.clip(np.where(finite[:, None], p, self.lo), self.lo, self.hi)
             notes, noted = self._notes(p, q, finite)
-        # pressures repeat (commands hold for many samples, and come back to the same levels;
-        # the ADC's readings take few values): each distinct row is computed once
-        got = _distinct_rows(q) if n > 1 else None
-        first, at = got if got is not None and 2 * len(got[0]) < n else (None, None)
-        lengths, fw, ok = self._forward(q if first is None else q[first])
+        # commands hold for many samples: each run of equal rows is computed once
+        new = np.ones(n, dtype=bool)
+        if n > 1:
+            new[1:] = (q[1:] != q[:-1]).any(axis=1)
+        runs = int(np.count_nonzero(new))
+        at = np.cumsum(new) - 1 if 2 * runs < n else None
+        lengths, fw, ok = self._forward(q if at is None else q[new])
         frames = fw.frames
         if frames is None and not compact:
             frames = self.arm.frames_from_lengths(lengths)
-        m, ns = (n if first is None else len(first)), self.n_seg
+        m, ns = (n if at is None else runs), self.n_seg
         expand = at is not None and not compact
 
         def rows(v: Any, *shape: int) -> np.ndarray:
@@ -388,7 +366,7 @@ class Predictor:
         t_mono = np.asarray(t_mono_ns, dtype=np.int64).reshape(-1)
         wall = np.asarray(wall_ns, dtype=np.int64).reshape(-1)
         n = len(samples)
-        kc = self.kinematics(cmd_kpa, compact=True)  # each distinct pressure once
+        kc = self.kinematics(cmd_kpa, compact=True)  # commands hold: each run once
         km = self.kinematics(measured_kpa, compact=True)
         shown = np.asarray(visual, dtype=bool).reshape(n)
         sparse = np.ones(n, dtype=bool) if self.every_sample else shown
@@ -449,27 +427,23 @@ class Predictor:
             flags |= np.where(~finite, lt.STATE_FLAGS["pressure_unknown"], 0)
             flags |= np.where(finite & ~ok, lt.STATE_FLAGS["failed"], 0)
             bad = None if ok.all() else ~ok[:, None]
-            # fewer computed rows than messages: each rounded once, then picked (the same)
-            once = k.at is not None and len(k.tip) < len(ok)
             cols: dict[str, Any] = {
                 "sample": samples[at],
                 "t_mono_ns": t_mono[at],
                 "source": lt.SOURCE[source],
                 "ok": ok,
                 "flags": flags,
-                "tip_mm": (k.tip, MM_BITS),
-                "kappa_per_mm": (k.kappa, KAPPA_BITS),
-                "phi_rad": (k.phi, ANGLE_BITS),
-                "theta_rad": (k.theta, ANGLE_BITS),
-                "length_mm": (k.length, MM_BITS),
-                "chamber_lengths_mm": (k.chamber_lengths, MM_BITS),
-                "end_mm": (k.ends.reshape(len(k.ends), 3 * self.n_seg), MM_BITS),
+                "tip_mm": (k.tip[ka], MM_BITS),
+                "kappa_per_mm": (k.kappa[ka], KAPPA_BITS),
+                "phi_rad": (k.phi[ka], ANGLE_BITS),
+                "theta_rad": (k.theta[ka], ANGLE_BITS),
+                "length_mm": (k.length[ka], MM_BITS),
+                "chamber_lengths_mm": (k.chamber_lengths[ka], MM_BITS),
+                "end_mm": (k.ends[ka].reshape(len(ok), 3 * self.n_seg), MM_BITS),
             }
             for name, v in cols.items():
                 if isinstance(v, tuple):  # a prediction: rounded to its step, NaN if none
-                    x, step = v
-                    v = quantized(x, step)[ka] if once else quantized(x[ka], step)
-                    v = v if bad is None else np.where(bad, np.nan, v)
+                    v = quantized(*v) if bad is None else np.where(bad, np.nan, quantized(*v))
                 part[name] = v
             a.view(whole)[pos] = part.view(whole)
         return Encoded(rows, a)
