@@ -103,7 +103,8 @@ def test_a_plain_line_never_imports_typer(tmp_path, command) -> None:
     assert r.stderr.strip().splitlines()[-1] == "0 []"
 
 
-def test_a_failed_write_stops_the_export_with_its_error(tmp_path, monkeypatch) -> None:
+@pytest.mark.parametrize("writers", [1, 2])
+def test_a_failed_write_stops_the_export_with_its_error(tmp_path, monkeypatch, writers) -> None:
     from armctl.errors import LogWriteFailed
     from armctl.export import job as jb
     from armctl.export import parquet_out
@@ -118,11 +119,18 @@ def test_a_failed_write_stops_the_export_with_its_error(tmp_path, monkeypatch) -
         real(path, cols, kv, force=force)
 
     monkeypatch.setattr(parquet_out, "write", write)
+    monkeypatch.setattr(jb, "WRITERS", writers)
     job = jb.plan_export([log], tmp_path / "out", "parquet")
     with pytest.raises(LogWriteFailed, match="disk full"):
         jb.run_export(job)
     files = sorted(p.name for p in (tmp_path / "out").iterdir())
-    assert len(job.logs[0].plans) == 3 and calls == files + [calls[1]] and len(files) == 1
+    assert len(job.logs[0].plans) == 3 and calls[1] not in files
+    if writers == 1:  # one at a time: nothing is handed out after the failed write
+        assert calls == files + [calls[1]] and len(files) == 1
+    else:  # the third may have started beside the failed one: whole files, nothing temporary
+        assert set(files) <= set(calls) and len(files) in (1, 2)
+        for f in files:
+            assert pq.read_table(tmp_path / "out" / f).num_rows >= 0
 
 
 def test_sources_are_hashed_beside_the_start_up(tmp_path) -> None:
@@ -139,3 +147,27 @@ def test_sources_are_hashed_beside_the_start_up(tmp_path) -> None:
     assert hashes.get(b) == hashlib.sha256(b"y").hexdigest()  # not listed: hashed by get
     with pytest.raises(FileNotFoundError):
         hashes.get(gone)
+
+
+def test_per_sample_tables_are_read_first_the_biggest_first(tmp_path) -> None:
+    from armctl.export.job import plan_export, read_order, run_export
+    from armctl.export.tables import TablePlan
+
+    plans = [
+        TablePlan("protocol_step", "/protocol/step", "armctl.ProtocolStep", 3000, 0),
+        TablePlan("pressure_command", "/pressure/command", "c", 100, 84),
+        TablePlan("pressure_measured", "/pressure/measured", "m", 100, 93),
+        TablePlan("protocol_capture", "/protocol/capture", "armctl.Capture", 5000, 0),
+    ]
+    got = [p.name for p in read_order(plans)]
+    assert got == ["pressure_measured", "pressure_command", "protocol_capture", "protocol_step"]
+    # the result and a .mat file keep the plan's order
+    log = tiny_log(tmp_path / "a.mcap")
+    job = plan_export([log], tmp_path / "x.mat", "mat")
+    names = [p.name for p in job.logs[0].plans]
+    res = run_export(job)
+    assert [t["name"] for t in res["runs"][0]["tables"]] == names
+    import scipy.io
+
+    fields = [k for k in scipy.io.whosmat(tmp_path / "x.mat") if k[0] != "meta"]
+    assert [f[0] for f in fields] == names

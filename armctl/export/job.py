@@ -200,11 +200,14 @@ class _Task(threading.Thread):
     raised (a thread, not concurrent.futures: its import, with logging's, is 10 ms of an
     export's start-up)."""
 
-    def __init__(self, fn: Callable[..., Any], *args: Any) -> None:
+    def __init__(
+        self, fn: Callable[..., Any], *args: Any, ended: threading.Condition | None = None
+    ) -> None:
         super().__init__(name=getattr(fn, "__name__", "task"), daemon=True)
-        self.fn, self.args = fn, args
+        self.fn, self.args, self.ended = fn, args, ended
         self.value: Any = None
         self.error: BaseException | None = None
+        self.finished = False  # set (then ``ended`` notified) when fn has returned or raised
         self.start()
 
     def run(self) -> None:
@@ -212,6 +215,14 @@ class _Task(threading.Thread):
             self.value = self.fn(*self.args)
         except BaseException as e:  # noqa: BLE001 - raised again by result()
             self.error = e
+        finally:
+            self.args = ()  # the table goes as soon as it is written
+            if self.ended is None:
+                self.finished = True
+            else:
+                with self.ended:
+                    self.finished = True
+                    self.ended.notify_all()
 
     def result(self) -> Any:
         self.join()
@@ -227,13 +238,20 @@ def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) ->
     rows: dict[str, int] = {}
     meta: dict[str, Any] = {}
     writing: list[_Task] = []  # in the order handed over (the biggest table first)
+    ended = threading.Condition()
 
-    def written(at_most: int) -> None:  # wait until at most ``at_most`` writes are pending
-        while len(writing) > at_most:
-            done = next((w for w in writing if not w.is_alive()), writing[0])
-            writing.remove(done)
-            done.result()  # a write's error, raised here
-            tick(1, 0)
+    def written(at_most: int) -> None:
+        """Every finished write taken (its error raised here, before any more work is handed
+        out); then wait until at most ``at_most`` writes are pending."""
+        while True:
+            for w in [w for w in writing if w.finished]:
+                writing.remove(w)
+                w.result()
+                tick(1, 0)
+            if len(writing) <= at_most:
+                return
+            with ended:
+                ended.wait_for(lambda: any(w.finished for w in writing))
 
     # the source's sha256 (needed by the first file's metadata) on a thread of its own, the
     # writes on WRITERS more: each table is handed to a writer as soon as it is read, while
@@ -254,7 +272,7 @@ def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) ->
                 continue
             written(WRITERS - 1)
             kv = _key_values(meta, p.name) if job.fmt == "parquet" else {}
-            writing.append(_Task(_write_table, job, j.files[p.name], cols, kv))
+            writing.append(_Task(_write_table, job, j.files[p.name], cols, kv, ended=ended))
             del cols
         written(0)
     finally:
