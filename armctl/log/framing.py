@@ -33,24 +33,13 @@ def frame(
     seq = (first_sequence + np.arange(m, dtype=np.int64)) & 0xFFFFFFFF
     if isinstance(messages, np.ndarray):
         size = messages.dtype.itemsize
-        rec = np.empty(m, dtype=np.dtype([*_HEAD.descr, ("msg", f"V{size}")]))  # every byte set
-        rec["op"] = _OPCODE_MESSAGE
-        rec["len"] = _FIXED + size
-        rec["ch"] = channel_id
-        rec["seq"] = seq
-        rec["log"] = times
-        rec["pub"] = times
+        rec_dtype = np.dtype([*_HEAD.descr, ("msg", f"V{size}")])
+        rec = _headers(rec_dtype, channel_id, seq, times, size)
         rec["msg"] = np.ascontiguousarray(messages).view(np.dtype(("V", size)))
         return rec.tobytes(), np.arange(m + 1, dtype=np.int64) * rec.dtype.itemsize
     if not isinstance(messages, list):  # Spliced: its sizes, and join(the headers)
         sizes = np.asarray(messages.sizes, dtype=np.int64)
-        head = np.empty(m, dtype=_HEAD)  # every byte set
-        head["op"] = _OPCODE_MESSAGE
-        head["len"] = _FIXED + sizes
-        head["ch"] = channel_id
-        head["seq"] = seq
-        head["log"] = times
-        head["pub"] = times
+        head = _headers(_HEAD, channel_id, seq, times, sizes)
         offsets = np.zeros(m + 1, dtype=np.int64)
         np.cumsum(sizes + _HEAD.itemsize, out=offsets[1:])
         return messages.join(head.view(np.uint8).reshape(m, _HEAD.itemsize)), offsets
@@ -63,3 +52,16 @@ def frame(
     if m:
         np.cumsum(sizes + len(heads[0]), out=offsets[1:])
     return b"".join(parts), offsets
+
+
+def _headers(dtype: np.dtype, channel_id: int, seq: Any, times: Any, sizes: Any) -> np.ndarray:
+    """Records of ``dtype`` (the header's fields first) with their headers filled in, for
+    messages of ``sizes`` bytes; every other byte is the caller's to set."""
+    rec = np.empty(len(seq), dtype=dtype)
+    rec["op"] = _OPCODE_MESSAGE
+    rec["len"] = _FIXED + np.asarray(sizes, dtype=np.int64)
+    rec["ch"] = channel_id
+    rec["seq"] = seq
+    rec["log"] = times
+    rec["pub"] = times
+    return rec
