@@ -2,12 +2,13 @@
 
 Two sources, both generic (no topic is special-cased):
 
-- a numpy structured array (``Log.table``): each field a column; a fixed array field becomes
-  one column per element, named by chamber when it has one element per chamber (``kpa`` ->
-  ``s1c1_kpa``, ``channel_faults`` -> ``s1c1_faults``), by item when the layout names its items
-  (markers: ``tip_position_x_mm``, ``tip_residual_px``), by x/y/z for 3-vectors, else by index;
-  the layout's constant strings (a tracker's ``source``) become text columns, and a longer
-  ``uint8`` array that is not per chamber or item (a frame's ``sha256``) one hex text column;
+- a numpy structured array (``Log.table``) or its fields (``Log.columns``): each field a
+  column; a fixed array field becomes one column per element, named by chamber when it has
+  one element per chamber (``kpa`` -> ``s1c1_kpa``, ``channel_faults`` -> ``s1c1_faults``),
+  by item when the layout names its items (markers: ``tip_position_x_mm``,
+  ``tip_residual_px``), by x/y/z for 3-vectors, else by index; the layout's constant strings
+  (a tracker's ``source``) become text columns, and a longer ``uint8`` array that is not per
+  chamber or item (a frame's ``sha256``) one hex text column;
 - decoded JSON messages: nested objects join their keys with ``_``; a short list of numbers
   becomes one column per element; a list of objects that each have a ``name`` (markers, tf
   frames) is keyed by that name (wide: ``markers_tip_position_x_mm``, one row per message);
@@ -21,7 +22,7 @@ NaN), bool when every value is a boolean, else text (an object array of ``str``/
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -53,22 +54,27 @@ def _element_names(
 
 
 def from_structured(
-    arr: np.ndarray,
+    arr: np.ndarray | Mapping[str, np.ndarray],
     channels: Sequence[str] = (),
     names: Sequence[str] = (),
     constants: dict[str, str] | None = None,
 ) -> Columns:
-    """Every field of ``arr`` as 1-D columns (see the module doc); names are identifiers.
-    ``names``: the items of the layout's ``names`` string (markers), which name the elements
-    of a field with one or three (x, y, z) values per item; ``constants``: the layout's other
-    constant strings, added as text columns. The columns are strided views of ``arr``, not
-    copies (pyarrow reads them as they are, a chamber's ``flat[:, j]`` too)."""
+    """Every field of ``arr`` (a structured array, or its fields as ``Log.columns`` gives
+    them) as 1-D columns (see the module doc); names are identifiers. ``names``: the items of
+    the layout's ``names`` string (markers), which name the elements of a field with one or
+    three (x, y, z) values per item; ``constants``: the layout's other constant strings, added
+    as text columns. The columns are views of ``arr``, not copies (pyarrow reads them as they
+    are, a chamber's strided ``flat[:, j]`` too)."""
     out: Columns = {}
     taken: set[str] = set()
-    n = len(arr)
-    assert arr.dtype.names is not None
-    for field in arr.dtype.names:
-        col = arr[field]
+    fields: Mapping[str, np.ndarray]
+    if isinstance(arr, np.ndarray):
+        assert arr.dtype.names is not None
+        fields = {f: arr[f] for f in arr.dtype.names}
+    else:
+        fields = arr
+    n = len(next(iter(fields.values()))) if fields else 0
+    for field, col in fields.items():
         if col.ndim == 1:
             out[unique(identifier(field, "f"), taken)] = col
             continue

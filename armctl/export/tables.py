@@ -3,7 +3,7 @@
 Every topic is one table named after it (:func:`armctl.export.names.table_name`); each starts
 with ``log_time_ns`` (int64, exact) and ``t_s`` (float64, seconds from the run's start: the
 ``run`` metadata's ``start_wall_ns``, else the first message). Per-sample topics (the binary
-ones, and the pressure topics of format 1 logs) are read as columns by ``Log.table``; every
+ones, and the pressure topics of format 1 logs) are read as columns by ``Log.columns``; every
 other topic is JSON, read in one pass and flattened (:mod:`armctl.export.flatten`).
 
 The protocol-step table also says when each step ends (``end_log_time_ns``, ``end_t_s``: the
@@ -175,7 +175,7 @@ def read_tables(
     got: dict[str, flatten.Columns] = {}
     for p in plans:
         try:
-            arr = log.table(p.topic)
+            arr = log.columns(p.topic)  # each field its own array: pyarrow takes them as they are
         except InputError:  # not a per-sample topic: JSON, read below
             json_topics.append(p.topic)
             continue
