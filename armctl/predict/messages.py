@@ -373,6 +373,7 @@ class Predictor:
         vrows = np.flatnonzero(shown & km.ok)
         vk = km.rows(vrows)
         vframes = self.frames(km, vk)
+        tip_frames = vframes if sparse is shown else None  # the measured tips' rows too
         pts, bb_ok = self._backbone(km.lengths[vk], vframes)
         self.errors += int(np.count_nonzero(~bb_ok))
         vrows, vframes = vrows[bb_ok], vframes[bb_ok]
@@ -385,7 +386,7 @@ class Predictor:
         out = {
             lt.TOPIC_STATE: self._states(kc, km, samples, t_mono, sparse),
             lt.TOPIC_COMMANDED_TIP: self._tips(kc, sec, nsec, sparse),
-            lt.TOPIC_TIP: self._tips(km, sec, nsec, sparse),
+            lt.TOPIC_TIP: self._tips(km, sec, nsec, sparse, tip_frames),
             TOPIC_EVENT: self._events(kc, km, samples, t_mono),
         }
         if len(vrows) and pts is not None:
@@ -449,17 +450,20 @@ class Predictor:
         return Encoded(rows, a)
 
     def _tips(
-        self, k: Kinematics, sec: np.ndarray, nsec: np.ndarray, sparse: np.ndarray
-    ) -> Encoded:
+        self, k: Kinematics, sec: np.ndarray, nsec: np.ndarray, sparse: np.ndarray,
+        frames: np.ndarray | None = None,
+    ) -> Encoded:  # fmt: skip
         """PoseInFrame of the ``sparse`` rows with a prediction: tip in metres, end
-        orientation."""
+        orientation (``frames``: those rows' segment frames, when already built)."""
         rows = np.flatnonzero(k.ok & sparse)
         a = self.pose_layout.empty(len(rows))
         a["timestamp.sec"] = sec[rows]
         a["timestamp.nanosec"] = nsec[rows]
         kr = k.rows(rows)  # their predictions' rows
         pos = quantized(k.tip[kr] * fx.MM_TO_M, M_BITS)
-        quat = quantized(quaternions(self.frames(k, kr)[:, -1]), ANGLE_BITS)
+        if frames is None:
+            frames = self.frames(k, kr)
+        quat = quantized(quaternions(frames[:, -1]), ANGLE_BITS)
         for c, name in enumerate("xyz"):
             a[f"pose.position.{name}"] = pos[:, c]
         for c, name in enumerate("xyzw"):
