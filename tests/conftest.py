@@ -28,8 +28,85 @@ settings.load_profile("ci" if os.environ.get("CI") else "armctl")
 os.environ.setdefault("ARMCTL_TEST_PYTHON", sys.executable)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _own_lock_dir(tmp_path_factory: pytest.TempPathFactory):
+    """Port and camera locks (armctl.hal.portlock) in this session's own directory, unless
+    ARMCTL_LOCK_DIR is set: two test sessions (xdist workers, or another checkout's suite on
+    the same machine) never see each other's locks on the pylon emulation's camera serials.
+    Tests of the lock directory itself set or unset the variable with monkeypatch."""
+    if os.environ.get("ARMCTL_LOCK_DIR"):
+        yield
+        return
+    os.environ["ARMCTL_LOCK_DIR"] = str(tmp_path_factory.mktemp("locks"))
+    yield
+    os.environ.pop("ARMCTL_LOCK_DIR", None)
+
+
 @pytest.fixture(params=("emulator", "firmware"))
 def board_target(request) -> str:
     """The board a driver-vs-board test runs against: the Python emulator, or the firmware
     in simavr (``armctl emulate --firmware``); see _hardware_helpers.target_emulator."""
     return request.param
+
+
+# ---------------------------------------------------------------- pytest-xdist (scripts/test)
+# scripts/test runs the suite on workers (`-n`, `--dist loadgroup`). Each module is one
+# xdist group, so its module-scoped fixtures (a run's log made once, read by many tests) are
+# made once and on one worker. The modules that time real things (pty links, simavr, live
+# WebSocket ports, pylon's Basler emulation, the run loop's lateness and real-time priority,
+# port and camera locks, terminals) form ONE group: they run one after another on one worker,
+# never two of them at once, while the other worker runs the rest.
+TIMED_GROUP = "timed"
+TIMED_MODULES = (
+    "test_serial_*.py",
+    "test_firmware_*.py",
+    "test_live_*.py",
+    "test_camera_basler.py",
+    "test_camera_run.py",
+    "test_camera_observer.py",
+    "test_cli_quiet.py",
+    "test_run_lateness.py",
+    "test_run_engine.py",
+    "test_runner_clock.py",
+    "test_replay_timing.py",
+    "test_run_signals_after.py",
+    "test_hal_portlock.py",
+    "test_port_paths.py",
+    "test_wire_board.py",
+)
+# The longest modules start first, so the run's tail is short ones (after the timed group; the
+# order of a --durations=0 run at 69a7a6a, 152 s down to 22 s per module on one process).
+FIRST_MODULES = (
+    "test_analysis_identify.py",
+    "test_new_user.py",
+    "test_benchmarks_quick.py",
+    "test_truearm_bench.py",
+    "test_analysis_experiments.py",
+    "test_run_cli.py",
+    "test_control_stereo.py",
+    "test_vision_track.py",
+)
+
+
+def _is_timed(path: Path) -> bool:
+    import fnmatch
+
+    return any(fnmatch.fnmatch(path.name, pat) for pat in TIMED_MODULES)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    if not hasattr(config, "workerinput"):
+        return  # not an xdist worker: pytest's own order, no groups
+
+    def rank(item: pytest.Item) -> tuple[int, int]:
+        name = item.path.name
+        if _is_timed(item.path):
+            return (0, 0)
+        if name in FIRST_MODULES:
+            return (1, FIRST_MODULES.index(name))
+        return (2, 0)
+
+    for item in items:
+        group = TIMED_GROUP if _is_timed(item.path) else item.path.name
+        item.add_marker(pytest.mark.xdist_group(group))
+    items.sort(key=rank)  # stable: collection order within a rank
