@@ -64,6 +64,19 @@ def hand_log(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return log
 
 
+def _missed_samples(log: Path) -> set[int]:
+    """The samples the run's loop skipped: a "missed" event at sample k says "N sample(s)
+    missed" for k - N .. k - 1 (armctl.runner.engine)."""
+    from armctl.log.reader import open_log
+
+    out: set[int] = set()
+    for _t, _ts, m in open_log(log).iter_messages(topics=["/run/event"]):
+        if m["event"] == "missed":
+            n = int(m["message"].split(" sample(s) missed")[0])
+            out.update(range(m["sample"] - n, m["sample"]))
+    return out
+
+
 def test_every_capture_finds_its_markers(hand_log: Path) -> None:
     data, _ = load_run(hand_log)
     n_captures = sum(reps for _, reps in POINTS)
@@ -75,15 +88,18 @@ def test_every_capture_finds_its_markers(hand_log: Path) -> None:
     rep = analyze_log(hand_log)
     assert rep["n_trials"] == n_captures
     assert not [w for w in rep["warnings"] if "skipped" in w or "no marker" in w]
+    skipped = _missed_samples(hand_log)
     assert rep["tracker_period_samples"] >= 4
     for t, mark in zip(rep["trials"], marks, strict=True):
         a, b = t["samples"]
         assert a < mark < b <= mark + 1 + 20  # the hold before the capture, and the capture
         assert b - a == 20  # --window-s 0.2 at 100 Hz
-        # a prediction for every sample the run logged in the window: 20, less any sample
-        # the loop missed (a loaded machine missed one)
+        # a prediction for every sample the run logged in the window: the window's 20 less
+        # the samples the loop missed there (its "missed" events; a loaded machine misses some)
         logged = int(np.count_nonzero((data.command.sample >= a) & (data.command.sample < b)))
-        assert logged >= 18 and t["n_measured"] >= 4 and t["n_predicted"] == logged
+        missed = len(skipped & set(range(a, b)))
+        assert logged + missed == 20 and logged >= 10
+        assert t["n_measured"] >= 4 and t["n_predicted"] == logged
         assert 0.5 < t["error_mm"] < 8.0  # the simulated arm's offset, below 70 kPa's rise
 
 

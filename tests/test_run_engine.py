@@ -170,9 +170,13 @@ def test_settle_hold_ends_early_when_measured_settles(tmp_path):
     _, topics = read_log(path)
     steps = {o["label"]: o["sample"] for _, o in topics["/protocol/step"]}
     assert 4 + 3 <= steps["after"] < 4 + 400
-    assert res.samples == steps["after"] + 4
+    # samples the loop skipped (missed, on a loaded machine) still take their places
+    assert res.samples + res.missed == steps["after"] + 4
     meas = {o["sample"]: np.array(o["kpa"]) for _, o in topics["/pressure/measured"]}
-    last3 = [meas[k] for k in range(steps["after"] - 3, steps["after"])]
+    # the streak that ended the hold: the last 3 samples measured before "after" (a missed
+    # sample leaves the streak as it is: armctl.runner.cursor)
+    last3 = [meas[k] for k in sorted(k for k in meas if k < steps["after"])[-3:]]
+    assert len(last3) == 3
     assert all(np.all(np.abs(m - np.array(A)) <= 3.0) for m in last3)
     assert any(o["event"] == "settled" for _, o in topics["/run/event"])
 

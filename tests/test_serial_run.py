@@ -1,6 +1,6 @@
-"""`armctl run protocols/demo.yaml --backend itv0030 --port <pty>` end to end, clean and at
-1 % byte corruption, against the emulator in its own process; and a board that vanishes
-mid-run (safe-state path: exit 1, one clear message, log finished)."""
+"""`armctl run protocols/demo.yaml --backend itv0030 --port <pty>` end to end, clean, at 2 %
+byte corruption and at 5 % dropped replies, against the emulator in its own process; and a
+board that vanishes mid-run (safe-state path: exit 1, one clear message, log finished)."""
 
 from __future__ import annotations
 
@@ -54,9 +54,8 @@ def test_demo_runs_end_to_end_on_the_serial_backend(tmp_path):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "fault", [("--corrupt-rate", "0.01"), ("--corrupt-rate", "0.02"), ("--drop-rate", "0.05")]
-)
+# corruption at 2 % (1 % proved nothing 2 % does not: one real-time demo run less) and drops
+@pytest.mark.parametrize("fault", [("--corrupt-rate", "0.02"), ("--drop-rate", "0.05")])
 def test_demo_completes_on_a_noisy_link_with_default_options(tmp_path, fault):
     out = tmp_path / "noisy.mcap"
     with emulator("--pty", *fault, "--seed", "7") as emu:
