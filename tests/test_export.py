@@ -263,8 +263,18 @@ def test_empty_topic_and_window(tmp_path) -> None:
 
 
 def test_truncated_log_exports_what_it_holds(demo, tmp_path) -> None:
+    from armctl.log.reader import open_log
+
     log, ref = demo
-    cut = truncated_copy(log, tmp_path / "cut.mcap", 0.6)
+    # cut just after the first chunk of measured pressures (where it lies in the file
+    # depends on the run's timing: a fixed fraction sometimes kept none of them)
+    lg = open_log(log)
+    cid = lg.topics()["/pressure/measured"].channel_id
+    first = next(c for c in lg.chunk_index() if cid in c.message_index_offsets)
+    size = log.stat().st_size
+    end = first.chunk_start_offset + first.chunk_length + 64
+    assert end < size - 1000  # the summary at least is lost
+    cut = truncated_copy(log, tmp_path / "cut.mcap", end / size)
     out = tmp_path / "o"
     r = armctl("export", str(cut), "-o", str(out), "--format", "csv", "--json")
     assert r.returncode == 0, r.stderr
