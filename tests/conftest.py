@@ -88,6 +88,13 @@ FIRST_MODULES = (
 )
 
 
+# Under xdist the rest of the suite yields the CPU to the timed group: a worker's process
+# takes this nice value at its first untimed test (its subprocesses inherit it). The group
+# is the first unit handed out, so its worker runs it before any untimed test; a nice value
+# is never lowered again, so the timed tests always run at the normal priority.
+UNTIMED_NICE = 10
+
+
 def _is_timed(path: Path) -> bool:
     import fnmatch
 
@@ -110,3 +117,13 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         group = TIMED_GROUP if _is_timed(item.path) else item.path.name
         item.add_marker(pytest.mark.xdist_group(group))
     items.sort(key=rank)  # stable: collection order within a rank
+
+
+def pytest_runtest_setup(item: pytest.Item) -> None:
+    if hasattr(item.config, "workerinput") and not _is_timed(item.path):
+        try:
+            now = os.nice(0)
+            if now < UNTIMED_NICE:
+                os.nice(UNTIMED_NICE - now)
+        except OSError:  # not permitted: the suite runs on at its priority
+            pass
