@@ -8,6 +8,7 @@ import numpy as np
 
 from armctl.model import load_arm
 from armctl.predict import Predictor
+from armctl.predict.messages import Kinematics
 
 FIELDS = ("lengths", "tip", "frames", "kappa", "phi", "theta", "length", "chamber_lengths", "ends")
 
@@ -16,6 +17,17 @@ def _held(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, n: int) -> n
     """n commands holding each level for 25 samples."""
     levels = rng.uniform(lo, hi, (-(-n // 25), len(lo)))
     return np.repeat(levels, 25, axis=0)[:n]
+
+
+def _picks_the_full_rows(pred: Predictor, small: Kinematics, full: Kinematics) -> None:
+    """Every row's predictions of the compact form are the full form's."""
+    rows = np.arange(len(full.ok))
+    for name in FIELDS:
+        if name == "frames":
+            got = pred.frames(small, small.rows(rows))
+        else:
+            got = getattr(small, name)[small.rows(rows)]
+        np.testing.assert_array_equal(got, getattr(full, name))
 
 
 def test_the_compact_kinematics_pick_the_full_ones() -> None:
@@ -27,14 +39,8 @@ def test_the_compact_kinematics_pick_the_full_ones() -> None:
     pred = Predictor(arm)
     full, small = pred.kinematics(p), pred.kinematics(p, compact=True)
     assert full.at is None and small.at is not None and len(small.tip) < len(p) // 10
-    rows = np.arange(len(p))
     assert small.frames is None and full.frames is not None  # compact: frames when asked
-    for name in FIELDS:
-        if name == "frames":
-            got = pred.frames(small, small.rows(rows))
-        else:
-            got = getattr(small, name)[small.rows(rows)]
-        np.testing.assert_array_equal(got, getattr(full, name))
+    _picks_the_full_rows(pred, small, full)
     for name in ("ok", "finite", "noted"):
         np.testing.assert_array_equal(getattr(small, name), getattr(full, name))
     assert small.notes == full.notes and small.notes[31] is not None and not small.ok[30]
@@ -53,3 +59,17 @@ def test_a_batch_with_nothing_to_clip_is_the_general_paths_rows() -> None:
     for name in ("ok", "finite", "noted", *FIELDS):
         np.testing.assert_array_equal(getattr(quick, name), getattr(general, name)[: len(p)])
     assert quick.notes == general.notes[: len(p)] and quick.ok.all()
+
+
+def test_compact_kinematics_keep_runs_that_save_a_quarter() -> None:
+    """Runs of 60 % of the rows: the compact form computes them once (it picks only the rows
+    written); the full form computes every row (spreading values back would cost more)."""
+    arm = load_arm(None)
+    lo, hi = arm.pressure_range_kpa()
+    rng = np.random.default_rng(4)
+    p = np.concatenate([np.repeat(rng.uniform(lo, hi, (120, len(lo))), 2, axis=0),
+                        rng.uniform(lo, hi, (60, len(lo)))])  # fmt: skip
+    pred = Predictor(arm)
+    full, small = pred.kinematics(p), pred.kinematics(p, compact=True)
+    assert full.at is None and small.at is not None and len(small.tip) == 180
+    _picks_the_full_rows(pred, small, full)

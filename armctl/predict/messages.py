@@ -264,7 +264,9 @@ class Predictor:
         if n > 1:
             new[1:] = (q[1:] != q[:-1]).any(axis=1)
         runs = int(np.count_nonzero(new))
-        at = np.cumsum(new) - 1 if 2 * runs < n else None
+        # worth it when a quarter of the rows go (compact: only the rows written are picked),
+        # half of them (the full form spreads every value back over every row)
+        at = np.cumsum(new) - 1 if (4 * runs < 3 * n if compact else 2 * runs < n) else None
         lengths, fw, ok = self._forward(q if at is None else q[new])
         frames = fw.frames
         if frames is None and not compact:
