@@ -50,12 +50,15 @@ def board_target(request) -> str:
 
 
 # ---------------------------------------------------------------- pytest-xdist (scripts/test)
-# scripts/test runs the suite on workers (`-n`, `--dist loadgroup`). Each module is one
-# xdist group, so its module-scoped fixtures (a run's log made once, read by many tests) are
-# made once and on one worker. The modules that time real things (pty links, simavr, live
-# WebSocket ports, pylon's Basler emulation, the run loop's lateness and real-time priority,
-# port and camera locks, terminals) form ONE group: they run one after another on one worker,
-# never two of them at once, while the other worker runs the rest.
+# The modules that time real things (pty links, simavr, live WebSocket ports, pylon's Basler
+# emulation, camera triggers, the run loop's lateness and real-time priority, port and camera
+# locks, terminals) are marked `timed`. scripts/test runs the rest on xdist workers (`-n`,
+# `--dist loadgroup`) and then the timed tests in one process, alone: beside the CPU-heavy
+# modules on a loaded 2-core machine they lost samples (a pty demo 341 of 841 unconfirmed, a
+# firmware DAC update), and a lower priority for the rest starved its fast fake-rig runs.
+# Under xdist each module is one group, so its module-scoped fixtures (a run's log made once,
+# read by many tests) are made once, on one worker; timed modules, if run there, are one
+# group (one at a time).
 TIMED_GROUP = "timed"
 TIMED_MODULES = (
     "test_serial_*.py",
@@ -88,20 +91,17 @@ FIRST_MODULES = (
 )
 
 
-# Under xdist the rest of the suite yields the CPU to the timed group: a worker's process
-# takes this nice value at its first untimed test (its subprocesses inherit it). The group
-# is the first unit handed out, so its worker runs it before any untimed test; a nice value
-# is never lowered again, so the timed tests always run at the normal priority.
-UNTIMED_NICE = 10
-
-
 def _is_timed(path: Path) -> bool:
     import fnmatch
 
     return any(fnmatch.fnmatch(path.name, pat) for pat in TIMED_MODULES)
 
 
+@pytest.hookimpl(tryfirst=True)  # before `-m` deselects by the marker
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if _is_timed(item.path):
+            item.add_marker(pytest.mark.timed)
     if not hasattr(config, "workerinput"):
         return  # not an xdist worker: pytest's own order, no groups
 
@@ -117,13 +117,3 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
         group = TIMED_GROUP if _is_timed(item.path) else item.path.name
         item.add_marker(pytest.mark.xdist_group(group))
     items.sort(key=rank)  # stable: collection order within a rank
-
-
-def pytest_runtest_setup(item: pytest.Item) -> None:
-    if hasattr(item.config, "workerinput") and not _is_timed(item.path):
-        try:
-            now = os.nice(0)
-            if now < UNTIMED_NICE:
-                os.nice(UNTIMED_NICE - now)
-        except OSError:  # not permitted: the suite runs on at its priority
-            pass
