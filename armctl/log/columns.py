@@ -181,13 +181,13 @@ class _Filler:
     def table(self) -> Any:
         """The rows filled, in log-time order (ties keep file order): a table, or with
         ``columns`` a dict of the columns."""
-        out: Any = self.out if self.cols is None else self.cols
-        out = out[: self.pos] if self.cols is None else {k: v[: self.pos] for k, v in out.items()}
-        t = out["log_time_ns"]
+        rows: Any = slice(self.pos)
+        t = (self.out if self.cols is None else self.cols)["log_time_ns"][rows]
         if len(t) > 1 and np.any(t[1:] < t[:-1]):
-            order = np.argsort(t, kind="stable")
-            out = out[order] if self.cols is None else {k: v[order] for k, v in out.items()}
-        return out
+            rows = np.argsort(t, kind="stable")  # within the filled rows
+        if self.cols is None:
+            return self.out[rows]
+        return {k: v[rows] for k, v in self.cols.items()}
 
 
 def split(table: np.ndarray) -> dict[str, np.ndarray]:
