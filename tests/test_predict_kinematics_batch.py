@@ -13,6 +13,12 @@ from armctl.predict.messages import Kinematics
 FIELDS = ("lengths", "tip", "frames", "kappa", "phi", "theta", "length", "chamber_lengths", "ends")
 
 
+def _same(got: np.ndarray, want: np.ndarray) -> None:
+    """Predictions of the same rows through numpy in batches of other sizes: equal to rounding
+    (another length may take another SIMD kernel's tail), NaN where the other has NaN."""
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
 def _held(rng: np.random.Generator, lo: np.ndarray, hi: np.ndarray, n: int) -> np.ndarray:
     """n commands holding each level for 25 samples."""
     levels = rng.uniform(lo, hi, (-(-n // 25), len(lo)))
@@ -27,7 +33,7 @@ def _picks_the_full_rows(pred: Predictor, small: Kinematics, full: Kinematics) -
             got = pred.frames(small, small.rows(rows))
         else:
             got = getattr(small, name)[small.rows(rows)]
-        np.testing.assert_array_equal(got, getattr(full, name))
+        _same(got, getattr(full, name))
 
 
 def test_the_compact_kinematics_pick_the_full_ones() -> None:
@@ -56,8 +62,10 @@ def test_a_batch_with_nothing_to_clip_is_the_general_paths_rows() -> None:
     # one vented-noise reading (-1 kPa: taken as 0, not noted) sends the batch the general way
     general = Predictor(arm).kinematics(np.concatenate([p, [np.minimum(lo, 0) - 1.0]]))
     assert general.notes[-1] is None and not general.noted[-1]
-    for name in ("ok", "finite", "noted", *FIELDS):
+    for name in ("ok", "finite", "noted"):
         np.testing.assert_array_equal(getattr(quick, name), getattr(general, name)[: len(p)])
+    for name in FIELDS:
+        _same(getattr(quick, name), getattr(general, name)[: len(p)])
     assert quick.notes == general.notes[: len(p)] and quick.ok.all()
 
 
