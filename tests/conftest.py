@@ -58,7 +58,8 @@ def board_target(request) -> str:
 # firmware DAC update), and a lower priority for the rest starved its fast fake-rig runs.
 # Under xdist each module is one group, so its module-scoped fixtures (a run's log made once,
 # read by many tests) are made once, on one worker; timed modules, if run there, are one
-# group (one at a time).
+# group (one at a time). A single test of another module may carry @pytest.mark.timed itself
+# (it then runs in the timed pass).
 TIMED_GROUP = "timed"
 TIMED_MODULES = (
     "test_serial_*.py",

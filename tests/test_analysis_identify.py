@@ -327,6 +327,8 @@ def test_calibrate_refuses_when_held_out_is_worse_than_the_base(rig_log):
     assert rep["worse_groups"] and rep["written"] and out.exists()
 
 
+@pytest.mark.timed  # goto runs on the real clock: beside the xdist workers (load 4-5) a loop
+# once ran to its iteration limit within its error bounds; scripts/test runs it alone
 def test_fig6_redone_with_the_identified_model(tmp_path):
     """experiments/fig6_identified.py --quick: the shipped identification protocol on the fake
     rig, calibrate, then the S-motion (never fitted): better than the paper's model at every
