@@ -65,7 +65,7 @@ def test_fast_and_typer_lines_give_the_same_report(log, capsys) -> None:
 def test_a_refusal_is_one_line_and_typer_is_never_imported(log, tmp_path) -> None:
     code = (
         "import sys; from armctl.cli.main import main; sys.argv = ['armctl', *sys.argv[1:]]\n"
-        "try:\n    main()\nfinally:\n    print('typer' in sys.modules, file=sys.stderr)"
+        "try:\n    main(sys.argv[1:])\nfinally:\n    print('typer' in sys.modules, file=sys.stderr)"
     )
     ok = subprocess.run(
         [sys.executable, "-c", code, "analyze", str(log), "--json"],
