@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,7 @@ from _analysis_helpers import injected_log, synthetic_log
 from typer.testing import CliRunner
 
 from armctl.analysis.analyze import analyze_log
-from armctl.analysis.logdata import load_run, sha256_of
+from armctl.analysis.logdata import load_run
 from armctl.analysis.markers import import_markers, read_marker_csv, write_marker_csv
 from armctl.errors import InputError
 
@@ -34,7 +35,7 @@ def test_csv_errors_name_line_and_field(tmp_path: Path) -> None:
 def test_import_aligns_to_the_start_with_offset(tmp_path: Path) -> None:
     log = tmp_path / "run.mcap"
     synthetic_log(log, n_samples=300, rate_hz=100.0)
-    before = sha256_of(log)
+    before = hashlib.sha256(Path(log).read_bytes()).hexdigest()
     rows = []
     for i in range(-5, 40):  # 10 Hz frames from -0.5 s to 3.9 s (some outside the log)
         rows.append((i / 10, "tip", np.array([i, 0.0, 100.0])))
@@ -43,7 +44,8 @@ def test_import_aligns_to_the_start_with_offset(tmp_path: Path) -> None:
     write_marker_csv(csv, rows)
     out = tmp_path / "with.mcap"
     rep = import_markers(log, csv, out, align_to="start", offset_s=0.25)
-    assert sha256_of(log) == before  # the input is never modified
+    # the input is never modified
+    assert hashlib.sha256(Path(log).read_bytes()).hexdigest() == before
     data, _ = load_run(out)
     tip = data.markers["tip"]
     # CSV t -> sample round((t + 0.25) * 100); frames from -0.25 s to 2.99 s are inside

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -12,7 +13,7 @@ from _analysis_helpers import synthetic_log
 from _log_helpers import HALF_STEP
 from typer.testing import CliRunner
 
-from armctl.analysis.logdata import load_run, sha256_of
+from armctl.analysis.logdata import load_run
 from armctl.cli import replay_cmd
 from armctl.log import topics
 from armctl.log.reader import open_log
@@ -44,11 +45,11 @@ def _states(path: Path) -> dict[tuple[int, str], np.void]:
 def test_predict_only_matches_predict(tmp_path: Path, other_arm: Path) -> None:
     src = tmp_path / "run.mcap"
     synthetic_log(src, n_samples=1000, predictions=True, seed=4)
-    before = sha256_of(src)
+    before = hashlib.sha256(Path(src).read_bytes()).hexdigest()
     out = tmp_path / "repredicted.mcap"
     arm = load_arm(other_arm)
     rep = predict_only(src, out, arm, source_sha256=before, batch=300)  # batch edges inside
-    assert sha256_of(src) == before
+    assert hashlib.sha256(Path(src).read_bytes()).hexdigest() == before
     assert rep["samples"] == 1000
     data, _ = load_run(src)
     new = _states(out)

@@ -11,7 +11,6 @@ Never modifies the log. A truncated or corrupt log yields what could be read, wi
 
 from __future__ import annotations
 
-import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -333,14 +332,6 @@ def recorded_arm(log: Any, arm_path: str | Path | None = None) -> Arm:
             except InputError:
                 break
     return load_arm(None)
-
-
-def sha256_of(path: str | Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
 
 
 def skipped_summary(data: RunData) -> dict[str, Any]:

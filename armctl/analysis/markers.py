@@ -34,7 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from armctl.analysis.csv_table import CsvTable
-from armctl.analysis.logdata import TOPIC_MARKERS, load_run, sha256_of
+from armctl.analysis.logdata import TOPIC_MARKERS, load_run
+from armctl.digest import sha256_file
 from armctl.errors import InputError
 from armctl.log.cdr import Layout
 from armctl.log.topics import markers
@@ -203,7 +204,7 @@ def import_markers(
             "import_markers",
             {
                 "source_path": str(src.resolve()),
-                "source_sha256": sha256_of(src),
+                "source_sha256": sha256_file(src),
                 "csv": str(Path(csv_path).resolve()),
                 "align": align_to,
                 "offset_s": f"{offset_s:g}",

@@ -29,9 +29,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from armctl.digest import sha256_file
 from armctl.errors import InputError
 from armctl.export import tables as tb
-from armctl.export.meta import Hashes, export_meta, sha256_file
+from armctl.export.meta import Hashes, export_meta
 from armctl.export.names import run_name
 from armctl.log.reader import open_log
 from armctl.outputs import check_output

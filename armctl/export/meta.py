@@ -4,25 +4,17 @@ the ``meta`` struct of a .mat file, ``meta.json`` beside CSV tables."""
 
 from __future__ import annotations
 
-import hashlib
 import threading
 import time
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
+from armctl.digest import sha256_file
 from armctl.log.meta_values import meta_value
 from armctl.version import __version__
 
 MAX_ATTACHED_TEXT = 1 << 20  # YAML attachments up to this size go in the metadata as text
-
-
-def sha256_file(path: Path, block: int = 1 << 20) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        while chunk := f.read(block):
-            h.update(chunk)
-    return h.hexdigest()
 
 
 class Hashes:

@@ -51,7 +51,14 @@ def write(path: Path, cols: dict[str, np.ndarray], kv: dict[str, str], *, force:
     import pyarrow as pa  # lazy: pyarrow (~0.3 s), an optional dependency (the export extra)
     import pyarrow.parquet as pq
 
-    t = pa.table({k: _array(v) for k, v in cols.items()}).replace_schema_metadata(kv)
+    arrays = {k: _array(v) for k, v in cols.items()}
+    # numbers and flags are never null (a missing number is NaN): no definition levels to
+    # write for them, ~10 % of a pressure table's write; text may be
+    schema = pa.schema(
+        [pa.field(k, a.type, nullable=cols[k].dtype == object) for k, a in arrays.items()],
+        metadata=kv,
+    )
+    t = pa.table(arrays, schema=schema)
     with open_output(path, force=force, flag="-o") as f:
         pq.write_table(t, f, compression="zstd", **encodings(cols))
 

@@ -33,7 +33,8 @@ from typing import Any
 
 import numpy as np
 
-from armctl.analysis.logdata import load_run, recorded_arm, sha256_of, skipped_summary
+from armctl.analysis.logdata import load_run, recorded_arm, skipped_summary
+from armctl.digest import sha256_file
 from armctl.errors import InputError
 from armctl.hal.base import Paced
 from armctl.hal.registry import backend_class, create_backend
@@ -181,7 +182,7 @@ def plan_replay(
             file=str(p),
         )
     the_rig = load_rig(rig, n_channels=data.n_channels)
-    sha = sha256_of(p)
+    sha = sha256_file(p)
     limits = recorded_limits(data, log)
     warnings: list[str] = []
     if limits["max_slew_kpa_s"] is None:

@@ -19,7 +19,8 @@ from typing import Any
 import numpy as np
 import orjson
 
-from armctl.analysis.logdata import load_run, sha256_of, skipped_summary
+from armctl.analysis.logdata import load_run, skipped_summary
+from armctl.digest import sha256_file
 from armctl.errors import InputError
 from armctl.log.framing import frame
 from armctl.log.reader import no_gc
@@ -217,7 +218,7 @@ def predict_only(
     a thread meanwhile)."""
     with ThreadPoolExecutor(2, thread_name_prefix="armctl-predict-only") as pool, no_gc():
         # hashlib releases the GIL: the hash costs no time beside the predictions
-        sha = pool.submit(sha256_of, src) if source_sha256 is None else None
+        sha = pool.submit(sha256_file, src) if source_sha256 is None else None
         if callable(arm):  # e.g. an arm file's validation (pydantic) beside reading the log
             arm = pool.submit(arm)
         return _predict_only(src, out, arm, source_sha256 or "", batch, visual_rate_hz, force, sha)

@@ -19,9 +19,10 @@ from typing import Any
 
 import numpy as np
 
-from armctl.analysis.logdata import load_run, recorded_arm, sha256_of
+from armctl.analysis.logdata import load_run, recorded_arm
 from armctl.analysis.markers import replace_markers
 from armctl.cameras.frame_messages import FrameInfo, read_frames
+from armctl.digest import sha256_file
 from armctl.errors import InputError
 from armctl.log.cdr import Layout
 from armctl.log.topics import markers
@@ -381,7 +382,7 @@ def track_log(
             "track",
             {
                 "source_path": str(src.resolve()),
-                "source_sha256": sha256_of(src),
+                "source_sha256": sha256_file(src),
                 "stereo": str(Path(stereo_path).resolve()),
                 "pairs": str(counts["pairs"]),
                 "missing_files": str(len(lf.missing)),
