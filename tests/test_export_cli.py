@@ -119,7 +119,7 @@ def test_a_failed_write_stops_the_export_with_its_error(tmp_path, monkeypatch, w
         real(path, cols, kv, force=force)
 
     monkeypatch.setattr(parquet_out, "write", write)
-    monkeypatch.setattr(jb, "WRITERS", writers)
+    monkeypatch.setattr(jb, "WORKERS", writers)
     job = jb.plan_export([log], tmp_path / "out", "parquet")
     with pytest.raises(LogWriteFailed, match="disk full"):
         jb.run_export(job)
