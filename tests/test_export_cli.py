@@ -171,3 +171,47 @@ def test_per_sample_tables_are_read_first_the_biggest_first(tmp_path) -> None:
 
     fields = [k for k in scipy.io.whosmat(tmp_path / "x.mat") if k[0] != "meta"]
     assert [f[0] for f in fields] == names
+
+
+CTRL_C = """
+import json, os, signal, sys, threading, time
+from pathlib import Path
+from armctl.export import job as jb, parquet_out
+jb.WORKERS = 1
+real, calls = parquet_out.write, []
+started, release = threading.Event(), threading.Event()
+
+def write(path, cols, kv, *, force):
+    calls.append(path.name)
+    started.set()
+    release.wait(10)  # the first write is under way when Ctrl-C comes
+    real(path, cols, kv, force=force)
+
+def ctrl_c():
+    started.wait(10)
+    os.kill(os.getpid(), signal.SIGINT)
+    time.sleep(0.3)
+    release.set()
+
+parquet_out.write = write
+job = jb.plan_export([Path(sys.argv[1])], Path(sys.argv[2]), "parquet")
+threading.Thread(target=ctrl_c).start()
+try:
+    jb.run_export(job)
+    got = "finished"
+except KeyboardInterrupt:
+    got = "interrupted"
+print(json.dumps({"got": got, "calls": calls, "tables": len(job.logs[0].plans)}))
+"""
+
+
+def test_ctrl_c_ends_the_write_under_way_and_begins_none(tmp_path) -> None:
+    log, out = tiny_log(tmp_path / "a.mcap"), tmp_path / "out"
+    r = subprocess.run(
+        [sys.executable, "-c", CTRL_C, str(log), str(out)], capture_output=True, text=True
+    )
+    res = json.loads(r.stdout)
+    assert res["got"] == "interrupted" and res["tables"] == 3, r.stderr
+    files = sorted(p.name for p in out.iterdir())
+    assert files == res["calls"] and len(files) == 1  # the one under way, whole; none after
+    assert pq.read_table(out / files[0]).num_rows > 0

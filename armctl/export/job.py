@@ -227,10 +227,11 @@ class _Task(threading.Thread):
 def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) -> dict[str, Any]:
     """One log's tables, taken in :func:`read_order` by :data:`WORKERS` threads: each reads a
     table, then writes it (Parquet, CSV; a .mat file holds every table and is written here
-    once they are all read) and takes the next. The first error stops the taking; the tables
-    being written meanwhile end as whole files, and every path out (an error, Ctrl-C) waits for
-    them: no file is left half-written by a thread cut off at exit. The source's sha256 (every
-    file's metadata has it) is hashed on a thread of its own from the command's start."""
+    once they are all read) and takes the next. The first error (or Ctrl-C) stops the taking
+    and any write not yet begun; the tables being written meanwhile end as whole files, and
+    every path out waits for them: no file is left half-written by a thread cut off at exit.
+    The source's sha256 (every file's metadata has it) is hashed on a thread of its own from
+    the command's start."""
     t0 = tb.run_start_ns(j.log)
     planned = {p.name: _table_info(p, None) for p in j.plans}
     infos = dict(planned)
@@ -252,6 +253,8 @@ def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) ->
 
     def one(p: tb.TablePlan) -> None:
         cols = tb.read_tables(j.log, [p], window)[p.name]
+        if stop.is_set():  # an error elsewhere, or Ctrl-C: no file begun after it
+            return
         rows[p.name] = len(cols["log_time_ns"])
         infos[p.name] = info = _table_info(p, cols)
         if job.fmt == "mat":
