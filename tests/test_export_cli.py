@@ -119,7 +119,8 @@ def test_a_failed_write_stops_the_export_with_its_error(tmp_path, monkeypatch, w
         real(path, cols, kv, force=force)
 
     monkeypatch.setattr(parquet_out, "write", write)
-    monkeypatch.setattr(jb, "WORKERS", writers)
+    monkeypatch.setattr(jb, "WRITERS", writers)
+    monkeypatch.setattr(jb, "SMALL_WRITERS", 0)
     job = jb.plan_export([log], tmp_path / "out", "parquet")
     with pytest.raises(LogWriteFailed, match="disk full"):
         jb.run_export(job)
@@ -177,7 +178,7 @@ CTRL_C = """
 import json, os, signal, sys, threading, time
 from pathlib import Path
 from armctl.export import job as jb, parquet_out
-jb.WORKERS = 1
+jb.WRITERS, jb.SMALL_WRITERS = 1, 0
 real, calls = parquet_out.write, []
 started, release = threading.Event(), threading.Event()
 

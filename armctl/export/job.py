@@ -13,16 +13,16 @@ before anything is read or written. Layout of the output ``OUT``:
   every run at once with a glob, ``run`` becomes a column) | ``OUT/run=<name>/<table>.csv`` +
   ``meta.json`` | ``OUT/<name>.mat``.
 
-Tables are taken per-sample ones first, the biggest first (:func:`read_order`), by
-:data:`WORKERS` threads that each read a table and write it (Parquet, CSV) before taking the
-next: two tables in memory at most, besides the log's; a .mat file holds every table of its
-log and is written once they are read. The source's sha256 is hashed on a thread of its own
-(:class:`armctl.export.meta.Hashes` from the command's start).
+Tables are read per-sample ones first, the biggest first (:func:`read_order`); Parquet and
+CSV tables are written as soon as each is read, on writer threads while the next ones are
+read (:data:`WRITERS` big tables waiting at most, and :data:`SMALL_WRITERS` small ones
+beside them, besides the one being read); a .mat file holds every table of its log and is
+written once. The source's sha256 is hashed on a thread
+of its own (:class:`armctl.export.meta.Hashes` from the command's start).
 """
 
 from __future__ import annotations
 
-import queue
 import threading
 import time
 from collections.abc import Callable
@@ -186,15 +186,17 @@ def _key_values(meta: dict[str, Any], table: str) -> dict[str, str]:
 
 
 def read_order(plans: list[tb.TablePlan]) -> list[tb.TablePlan]:
-    """The order the tables are taken in: per-sample (fixed-layout) tables first, the biggest
-    first, then the JSON topics, the longest first. The two biggest are then read side by side
-    (zstd and numpy's copies release the GIL) from the start, and what is left when the last
-    table is read is a small one. The files and the result keep the plan's order."""
+    """The order the tables are read in: per-sample (fixed-layout) tables first, the biggest
+    first, then the JSON topics, the longest first. A big table's write (GIL-free: pyarrow,
+    zstd) then runs beside the reading of the rest, and the write left when the last table
+    is read is a small one. The files and the result keep the plan's order."""
     binary = sorted((p for p in plans if p.row_bytes), key=lambda p: -p.row_bytes * p.count)
     return binary + sorted((p for p in plans if not p.row_bytes), key=lambda p: -p.count)
 
 
-WORKERS = 2  # tables read and written at once, each by a thread of its own (and in memory)
+WRITERS = 2  # writes of big tables pending at once (each one in memory)
+SMALL_TABLE_BYTES = 8 << 20  # a table under this is handed over beside them, up to
+SMALL_WRITERS = 2  # this many more writes (the step and capture tables: main never waits)
 
 
 class _Task(threading.Thread):
@@ -202,11 +204,14 @@ class _Task(threading.Thread):
     raised (a thread, not concurrent.futures: its import, with logging's, is 10 ms of an
     export's start-up)."""
 
-    def __init__(self, fn: Callable[..., Any], *args: Any) -> None:
+    def __init__(
+        self, fn: Callable[..., Any], *args: Any, ended: threading.Condition | None = None
+    ) -> None:
         super().__init__(name=getattr(fn, "__name__", "task"), daemon=True)
-        self.fn, self.args = fn, args
+        self.fn, self.args, self.ended = fn, args, ended
         self.value: Any = None
         self.error: BaseException | None = None
+        self.finished = False  # set (then ``ended`` notified) when fn has returned or raised
         self.start()
 
     def run(self) -> None:
@@ -215,7 +220,13 @@ class _Task(threading.Thread):
         except BaseException as e:  # noqa: BLE001 - raised again by result()
             self.error = e
         finally:
-            self.args = ()
+            self.args = ()  # the table goes as soon as it is written
+            if self.ended is None:
+                self.finished = True
+            else:
+                with self.ended:
+                    self.finished = True
+                    self.ended.notify_all()
 
     def result(self) -> Any:
         self.join()
@@ -225,74 +236,58 @@ class _Task(threading.Thread):
 
 
 def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) -> dict[str, Any]:
-    """One log's tables, taken in :func:`read_order` by :data:`WORKERS` threads: each reads a
-    table, then writes it (Parquet, CSV; a .mat file holds every table and is written here
-    once they are all read) and takes the next. The first error (or Ctrl-C) stops the taking
-    and any write not yet begun; the tables being written meanwhile end as whole files, and
-    every path out waits for them: no file is left half-written by a thread cut off at exit.
-    The source's sha256 (every file's metadata has it) is hashed on a thread of its own from
-    the command's start."""
     t0 = tb.run_start_ns(j.log)
-    planned = {p.name: _table_info(p, None) for p in j.plans}
-    infos = dict(planned)
+    infos = {p.name: _table_info(p, None) for p in j.plans}
     mat_tables: dict[str, dict] = {}
     rows: dict[str, int] = {}
-    todo = read_order(j.plans)
-    taking = threading.Lock()
-    done: queue.SimpleQueue[BaseException | None] = queue.SimpleQueue()
-    stop = threading.Event()
-    sha = _Task(job.hashes.get if job.hashes else sha256_file, Path(j.log.path))
-    base: dict[str, Any] = {}  # the metadata every file shares (built once, by the first)
+    meta: dict[str, Any] = {}
+    writing: list[_Task] = []  # in the order handed over (the biggest table first)
+    ended = threading.Condition()
 
-    def shared_meta() -> dict[str, Any]:
-        digest = sha.result()
-        with taking:
-            if not base:
-                base.update(export_meta(j.log, planned, t0, digest))
-            return base
-
-    def one(p: tb.TablePlan) -> None:
-        cols = tb.read_tables(j.log, [p], window)[p.name]
-        if stop.is_set():  # an error elsewhere, or Ctrl-C: no file begun after it
-            return
-        rows[p.name] = len(cols["log_time_ns"])
-        infos[p.name] = info = _table_info(p, cols)
-        if job.fmt == "mat":
-            mat_tables[p.name] = cols
-            return
-        # each file says what it holds: every table planned, its own rows and columns (the
-        # same whichever thread wrote which table first)
-        meta = {**shared_meta(), "tables": {**planned, p.name: info}}
-        kv = _key_values(meta, p.name) if job.fmt == "parquet" else {}
-        _write_table(job, j.files[p.name], cols, kv)
-
-    def worker() -> None:
-        while not stop.is_set():
-            with taking:
-                if not todo:
-                    return
-                p = todo.pop(0)
-            try:
-                one(p)
-            except BaseException as e:  # noqa: BLE001 - raised again by the command
-                stop.set()
-                done.put(e)
+    def written(at_most: int) -> None:
+        """Every finished write taken (its error raised here, before any more work is handed
+        out); then wait until at most ``at_most`` writes are pending."""
+        while True:
+            for w in [w for w in writing if w.finished]:
+                writing.remove(w)
+                w.result()
+                tick(1, 0)
+            if len(writing) <= at_most:
                 return
-            done.put(None)
+            with ended:
+                ended.wait_for(lambda: any(w.finished for w in writing))
 
-    n = len(todo)
-    workers = [_Task(worker) for _ in range(min(WORKERS, n))]
+    # the source's sha256 (needed by the first file's metadata) on a thread of its own, the
+    # writes on threads of their own: each table is handed to a writer as soon as it is read,
+    # while the next ones are read here (hashing, zstd and the Parquet/CSV writers release
+    # the GIL; the reads hold it most of the time, so one reader: two readers side by side
+    # took as long, and the biggest table's write began later). At most WRITERS big tables
+    # wait to be written, SMALL_WRITERS small ones beside them. Every path out waits for the
+    # writes (no file is left half-written by a thread cut off at exit).
+    sha = _Task(job.hashes.get if job.hashes else sha256_file, Path(j.log.path))
     try:
-        for _ in range(n):
-            error = done.get()
-            if error is not None:
-                raise error
-            tick(1, 0)
+        for p in read_order(j.plans):
+            cols = tb.read_tables(j.log, [p], window)[p.name]
+            rows[p.name] = len(cols["log_time_ns"])
+            infos[p.name] = _table_info(p, cols)
+            if not meta:
+                meta = export_meta(j.log, infos, t0, sha.result())
+            if job.fmt == "mat":
+                mat_tables[p.name] = cols
+                tick(1, 0)
+                continue
+            small = sum(c.nbytes for c in cols.values()) < SMALL_TABLE_BYTES
+            written(WRITERS + (SMALL_WRITERS if small else 0) - 1)
+            kv = _key_values(meta, p.name) if job.fmt == "parquet" else {}
+            writing.append(_Task(_write_table, job, j.files[p.name], cols, kv, ended=ended))
+            del cols
+        written(0)
     finally:
-        stop.set()
-        for w in [sha, *workers]:
+        for w in [sha, *writing]:
             w.join()
-    meta = {**(base or export_meta(j.log, planned, t0, sha.result())), "tables": infos}
+    if not meta:  # a log of no topic
+        meta = export_meta(j.log, infos, t0, sha.result())
+    meta["tables"] = infos
     meta["warnings"] = list(j.log.warnings)
     if job.fmt == "mat":
         from armctl.export import mat_out  # lazy: scipy, only for --format mat
