@@ -151,8 +151,9 @@ def test_parquet_integer_columns_delta_encoded_keep_their_extremes(tmp_path) -> 
     for k in "iubk":
         assert got[k].tolist() == cols[k].tolist(), k
     _close(got["f"], cols["f"])
+    # 32- and 64-bit integers delta-encoded; 8-bit flags plain (as small under zstd)
     assert parquet_out.encodings(cols)["column_encoding"] == dict.fromkeys(
-        "iubk", "DELTA_BINARY_PACKED"
+        "iuk", "DELTA_BINARY_PACKED"
     )
 
 

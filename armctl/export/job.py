@@ -205,14 +205,19 @@ class _Task(threading.Thread):
     export's start-up)."""
 
     def __init__(
-        self, fn: Callable[..., Any], *args: Any, ended: threading.Condition | None = None
+        self,
+        fn: Callable[..., Any],
+        *args: Any,
+        ended: threading.Condition | None = None,
+        start: bool = True,
     ) -> None:
         super().__init__(name=getattr(fn, "__name__", "task"), daemon=True)
         self.fn, self.args, self.ended = fn, args, ended
         self.value: Any = None
         self.error: BaseException | None = None
         self.finished = False  # set (then ``ended`` notified) when fn has returned or raised
-        self.start()
+        if start:
+            self.start()
 
     def run(self) -> None:
         try:
@@ -279,12 +284,16 @@ def _export_log(job: ExportJob, j: LogJob, window: tb.Window, tick: Progress) ->
             small = sum(c.nbytes for c in cols.values()) < SMALL_TABLE_BYTES
             written(WRITERS + (SMALL_WRITERS if small else 0) - 1)
             kv = _key_values(meta, p.name) if job.fmt == "parquet" else {}
-            writing.append(_Task(_write_table, job, j.files[p.name], cols, kv, ended=ended))
+            # listed before it starts: a Ctrl-C between the two cannot leave a write unwaited
+            w = _Task(_write_table, job, j.files[p.name], cols, kv, ended=ended, start=False)
+            writing.append(w)
+            w.start()
             del cols
         written(0)
     finally:
         for w in [sha, *writing]:
-            w.join()
+            if w.ident is not None:  # started
+                w.join()
     if not meta:  # a log of no topic
         meta = export_meta(j.log, infos, t0, sha.result())
     meta["tables"] = infos

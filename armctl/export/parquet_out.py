@@ -65,12 +65,14 @@ def write(path: Path, cols: dict[str, np.ndarray], kv: dict[str, str], *, force:
 
 def encodings(cols: dict[str, np.ndarray]) -> dict[str, Any]:
     """How each column is encoded (before zstd): dictionaries for text (labels repeat; on
-    floats they cost more than they save on the whole), DELTA_BINARY_PACKED for integers
-    (times, sample numbers and counters step by small amounts: the hour log's pressure
-    tables 4.9 and 6.0 MB -> 0.6 and 1.8 MB, and faster to write than plain + zstd); the
-    rest plain. Both encodings are in the Parquet format since its first version."""
+    floats they cost more than they save on the whole), DELTA_BINARY_PACKED for 32- and
+    64-bit integers (times, sample numbers and counters step by small amounts: the hour
+    log's pressure tables 4.9 and 6.0 MB -> 0.6 and 1.8 MB, and faster to write than plain +
+    zstd); the rest plain (a chamber's fault flags and retry counts, 8 and 16 bits, mostly
+    zero: plain + zstd is as small and writes in half the time). Both encodings are in the
+    Parquet format since its first version."""
     text = [k for k, v in cols.items() if v.dtype == object]
-    ints = [k for k, v in cols.items() if v.dtype.kind in "iu"]
+    ints = [k for k, v in cols.items() if v.dtype.kind in "iu" and v.dtype.itemsize >= 4]
     return {
         "use_dictionary": text,
         "column_encoding": dict.fromkeys(ints, "DELTA_BINARY_PACKED") or None,
