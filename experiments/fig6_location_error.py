@@ -123,12 +123,12 @@ def main() -> int:
     if stereo_info is not None:
         result["stereo"] = {k: v for k, v in stereo_info.items() if k != "text"}
     if args.arm:
-        from armctl.analysis.logdata import sha256_of
+        from armctl.digest import sha256_file
         from armctl.model import load_arm
         from armctl.replay.predict_only import predict_only
 
         re_log = out / "fig6_s_motion_repredicted.mcap"
-        predict_only(log, re_log, load_arm(args.arm), source_sha256=sha256_of(log), force=True)
+        predict_only(log, re_log, load_arm(args.arm), source_sha256=sha256_file(log), force=True)
         rep2 = analyze_log(re_log)
         rows2 = [
             [f"{lv['level_kpa']:g}", lv["n"], lv["mean_mm"], lv["sd_mm"], lv["max_mm"]]
