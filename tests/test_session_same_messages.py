@@ -33,6 +33,8 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 REFERENCE = ROOT / "tests" / "data" / "session_messages_39d8a2b.json"
 GOTO_TARGET = [-10.0, 5.0, 170.0]
@@ -131,6 +133,8 @@ def make_summaries(tmp: Path) -> dict[str, Any]:
     }
 
 
+@pytest.mark.timed  # goto runs on the real clock: beside the xdist workers (load 2-4) its loop
+# once did not converge in a fresh clone's CI; scripts/test runs it alone
 def test_run_replay_goto_logs_hold_the_messages_they_held_before(tmp_path: Path) -> None:
     ref = json.loads(REFERENCE.read_text())
     got = json.loads(json.dumps(make_summaries(tmp_path)))  # tuples -> lists, as stored
