@@ -22,6 +22,13 @@ reads only summaries, so their length does not matter; each copy is its own file
 
     .venv/bin/python benchmarks/bench_export.py [--minutes 60] [--repeat 2]
     .venv/bin/python benchmarks/bench_export.py --quick     # the demo run's log, 20 logs
+    .venv/bin/python benchmarks/bench_export.py --log LOG --before 92fc37c --pairs 20
+
+``--before REV|DIR`` (a git revision, extracted as ``bench_speed.py`` does, or a folder holding
+a tree) then times the per-sample exports of each format in ``--pairs`` alternating pairs,
+that tree's command then this tree's, and prints the best and median of both and their
+ratio: on a shared VM whose speed changes from minute to minute (up to 2x here) a best of
+consecutive runs measures the minute; alternating pairs compare the code.
 """
 
 from __future__ import annotations
@@ -41,7 +48,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "benchmarks"))
 sys.path.insert(0, str(ROOT))
 
-from bench_speed import run_log  # noqa: E402 - the one-hour log maker, shared
+from bench_speed import _tree, run_log  # noqa: E402 - the log maker, shared
 
 PER_SAMPLE = "/pressure/command,/pressure/measured,/protocol/step,/protocol/capture"
 
@@ -54,12 +61,14 @@ def _cpu_children() -> float:
 ENV = dict(os.environ)  # the commands' environment (see --no-pyc)
 
 
-def _armctl(*args: str) -> tuple[float, float, dict]:
-    """(wall s, CPU s of the process and its threads, the --json result) of one command."""
+def _armctl(*args: str, tree: Path = ROOT) -> tuple[float, float, dict]:
+    """(wall s, CPU s of the process and its threads, the --json result) of one command, run
+    with ``tree``'s armctl (this one by default)."""
     c, t = _cpu_children(), time.perf_counter()
     p = subprocess.run(
-        [sys.executable, "-m", "armctl", *args, "--json"], capture_output=True, text=True, env=ENV
-    )
+        [sys.executable, "-m", "armctl", *args, "--json"],
+        capture_output=True, text=True, env={**ENV, "PYTHONPATH": str(tree)}, cwd=tree,
+    )  # fmt: skip
     dt, cpu = time.perf_counter() - t, _cpu_children() - c
     if p.returncode != 0:
         raise SystemExit(f"armctl {' '.join(args)} failed ({p.returncode}): {p.stderr.strip()}")
@@ -78,6 +87,33 @@ def _best(repeat: int, *args: str) -> tuple[float, float, dict]:
     return best[0], min(r[1] for r in runs), best[2]
 
 
+def _alternate(before: Path, log: Path, tmp: Path, pairs: int) -> None:
+    """The per-sample exports of each format, ``pairs`` times: ``before``'s command, then
+    this tree's; best and median wall and CPU of both, and after / before."""
+    for fmt in ("parquet", "mat", "csv"):
+        out = tmp / ("alt.mat" if fmt == "mat" else f"alt-{fmt}")
+        line = ("export", str(log), "-o", str(out), "--format", fmt, "--force",
+                "--topics", PER_SAMPLE)  # fmt: skip
+        got: dict[str, list[tuple[float, float]]] = {"before": [], "now": []}
+        samples = 0
+        for _ in range(pairs):
+            for name, tree in (("before", before), ("now", ROOT)):
+                dt, cpu, res = _armctl(*line, tree=tree)
+                got[name].append((dt, cpu))
+                samples = res["samples"]
+        stats = {}
+        for name, runs in got.items():
+            walls, cpus = sorted(r[0] for r in runs), sorted(r[1] for r in runs)
+            stats[name] = (walls[0], walls[len(walls) // 2], cpus[0], cpus[len(cpus) // 2])
+        b, n = stats["before"], stats["now"]
+        print(
+            f"alternating {fmt:<7} {pairs} pairs: before best {b[0]:.3f} s, median {b[1]:.3f} s "
+            f"(CPU {b[2]:.2f} / {b[3]:.2f} s); now best {n[0]:.3f} s, median {n[1]:.3f} s "
+            f"(CPU {n[2]:.2f} / {n[3]:.2f} s); now / before: best {n[0] / b[0]:.2f}, median "
+            f"{n[1] / b[1]:.2f}; {samples / n[0] / 1e3:.0f} k samples/s by now's best"
+        )
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=60.0, help="log length [60]")
@@ -85,6 +121,8 @@ def main() -> int:
     ap.add_argument("--logs", type=int, default=200, help="logs in the catalogue folder [200]")
     ap.add_argument("--log", type=Path, default=None, help="use this log (an earlier run's)")
     ap.add_argument("--quick", action="store_true", help="the demo's log, 20 logs, one run each")
+    ap.add_argument("--before", default=None, help="a git revision or a tree: alternate with it")
+    ap.add_argument("--pairs", type=int, default=10, help="alternating pairs with --before [10]")
     ap.add_argument(
         "--no-pyc",
         action="store_true",
@@ -129,6 +167,8 @@ def main() -> int:
             "whole commands; samples/s = the run's samples / the command's wall time "
             "(and / its CPU time, every thread); the target reads the wall figure"
         )
+        if args.before is not None:
+            _alternate(_tree(args.before, tmp), log, tmp, args.pairs)
         for fmt in ("parquet", "mat", "csv"):
             out = tmp / ("x.mat" if fmt == "mat" else f"out-{fmt}")
             cases = (("per-sample + steps", ("--topics", PER_SAMPLE)), ("every topic", ()))
