@@ -24,6 +24,11 @@ reads only summaries, so their length does not matter; each copy is its own file
     .venv/bin/python benchmarks/bench_export.py --quick     # the demo run's log, 20 logs
     .venv/bin/python benchmarks/bench_export.py --log LOG --before 92fc37c --pairs 20
 
+``--as-run``: the log re-chunked first as a run's close leaves it (``armctl.log.compact``: a
+run's chunks are cut every second, so its writer re-chunks the finished log; the quiet topics,
+steps and captures among them, then sit in one chunk or two instead of bench_speed.py's one
+per megabyte of the busiest topic); with ``--log``, a copy of it.
+
 ``--before REV|DIR`` (a git revision, extracted as ``bench_speed.py`` does, or a folder holding
 a tree) then times the per-sample exports of each format in ``--pairs`` alternating pairs,
 that tree's command then this tree's, and prints the best and median of both and their
@@ -121,6 +126,7 @@ def main() -> int:
     ap.add_argument("--logs", type=int, default=200, help="logs in the catalogue folder [200]")
     ap.add_argument("--log", type=Path, default=None, help="use this log (an earlier run's)")
     ap.add_argument("--quick", action="store_true", help="the demo's log, 20 logs, one run each")
+    ap.add_argument("--as-run", action="store_true", help="re-chunk the log as a run's close does")
     ap.add_argument("--before", default=None, help="a git revision or a tree: alternate with it")
     ap.add_argument("--pairs", type=int, default=10, help="alternating pairs with --before [10]")
     ap.add_argument(
@@ -150,8 +156,23 @@ def main() -> int:
             n = _samples(log)
         else:
             n = run_log(log, args.minutes)
+        if args.as_run:
+            from armctl.log.compact import compact
+
+            if log.parent != tmp:  # --log: a copy, the file itself stays as it is
+                shutil.copyfile(log, tmp / "as-run.mcap")
+                log = tmp / "as-run.mcap"
+            compact(log, 1 << 20, always=True)  # the writer's chunk size
         size = log.stat().st_size
-        print(f"log: {n} samples, {size / 1e6:.0f} MB, written in {time.perf_counter() - t:.0f} s")
+        with open(log, "rb") as f:  # the layout, as mcap's own reader sees it
+            from mcap.reader import make_reader
+
+            chunks = len(make_reader(f).get_summary().chunk_indexes)
+        print(
+            f"log: {n} samples, {size / 1e6:.0f} MB, {chunks} chunks"
+            f"{' (re-chunked as a run leaves it)' if args.as_run else ''}, "
+            f"written in {time.perf_counter() - t:.0f} s"
+        )
         print(f"machine: load average {os.getloadavg()[0]:.2f} (2 cores shared)")
         pyc = "PYTHONDONTWRITEBYTECODE" not in ENV
         print(

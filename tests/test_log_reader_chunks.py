@@ -146,3 +146,14 @@ def test_a_short_log_s_quiet_topics_share_one_chunk(tmp_path: Path) -> None:
     assert n == len(written) and len(log.table("/pressure/command")) == 1200
     counts = {t: v["count"] for t, v in run_js("read.mjs", str(p))["topics"].items()}
     assert counts == {t: i.count for t, i in log.topics().items()}
+
+
+def test_always_rechunks_a_log_whose_chunks_are_not_small(tmp_path: Path) -> None:
+    p = tmp_path / "run.mcap"
+    _run_like(p, chunk_size=16_384, seconds=4)
+    assert compact.compact(p, 1 << 20) is True  # as the writer's close does
+    before = [(m.topic, m.log_time_ns, m.data) for m in open_log(p).iter_raw()]
+    assert compact.compact(p, 1 << 20) is False  # nothing small left: as it is
+    assert compact.compact(p, 1 << 18, always=True) is True  # rewritten all the same
+    assert [(m.topic, m.log_time_ns, m.data) for m in open_log(p).iter_raw()] == before
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["run.mcap"]

@@ -70,11 +70,14 @@ def quiet_channels(totals: dict[int, int], chunk_size: int) -> set[int]:
     return quiet if too_small(sizes) else set()
 
 
-def compact(path: Path, chunk_size: int, compression: str = "zstd") -> bool:
+def compact(
+    path: Path, chunk_size: int, compression: str = "zstd", *, always: bool = False
+) -> bool:
     """Rewrite the finished log ``path`` with bigger chunks if its chunks are too small and
-    ``chunk_size`` allows bigger ones; True if it was rewritten. Never raises for the log's
-    sake: a log it cannot re-chunk exactly (damaged, several topics in a chunk) is left as
-    it is."""
+    ``chunk_size`` allows bigger ones (``always``: whatever their size, as a run's close
+    leaves its log: ``benchmarks/bench_export.py --as-run``); True if it was rewritten.
+    Never raises for the log's sake: a log it cannot re-chunk exactly (damaged, several
+    topics in a chunk) is left as it is."""
     if chunk_size < SMALL_CHUNK_BYTES:
         return False
     try:
@@ -82,7 +85,7 @@ def compact(path: Path, chunk_size: int, compression: str = "zstd") -> bool:
     except Exception:  # noqa: BLE001 - not a finished, indexed log: left as it is
         return False
     summary = log.summary
-    if not too_small([ci.uncompressed_size for ci in summary.chunk_indexes]):
+    if not always and not too_small([ci.uncompressed_size for ci in summary.chunk_indexes]):
         return False
     if any(len(ci.message_index_offsets) != 1 for ci in summary.chunk_indexes):
         return False
