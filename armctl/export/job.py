@@ -17,8 +17,8 @@ Tables are read per-sample ones first, the biggest first (:func:`read_order`); P
 CSV tables are written as soon as each is read, on writer threads while the next ones are
 read (:data:`WRITERS` big tables waiting at most, and :data:`SMALL_WRITERS` small ones
 beside them, besides the one being read); a .mat file holds every table of its log and is
-written once. The source's sha256 is hashed on a thread
-of its own (:class:`armctl.export.meta.Hashes` from the command's start).
+written once. The source's sha256 is hashed on a thread of its own
+(:class:`armctl.export.meta.Hashes` from the command's start).
 """
 
 from __future__ import annotations
