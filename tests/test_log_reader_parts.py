@@ -57,6 +57,41 @@ def test_armctl_open_log_is_the_reader_and_import_armctl_stays_cheap(tmp_path: P
     assert r.returncode == 0, r.stderr
 
 
+def test_header_and_metadata_read_as_mcaps_reader_has_them_without_it(tmp_path: Path) -> None:
+    """Opening a finished log and reading its metadata read the Header and Metadata records
+    where the summary says, with mcap's record classes but not its reader (its import is
+    ~8 ms of an export's start); the same values as mcap's SeekingReader, and a header cut
+    short is a ValueError."""
+    from mcap.reader import FOOTER_SIZE, SeekingReader
+
+    from armctl.log.summary import FOOTER_SIZE as OURS
+
+    assert OURS == FOOTER_SIZE
+    p = tmp_path / "x.mcap"
+    _write(p)
+    code = (
+        "import sys\nfrom armctl.log.reader import open_log\n"
+        f"log = open_log({str(p)!r}); meta = log.metadata()\n"
+        "print(log.profile, log.library, sorted(meta), 'mcap.reader' in sys.modules)"
+    )
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    with open(p, "rb") as f:
+        mr = SeekingReader(f)
+        header = mr.get_header()
+        theirs = {m.name: dict(m.metadata) for m in mr.iter_metadata()}
+    log = open_log(p)
+    assert (log.profile, log.library) == (header.profile, header.library)
+    assert log.metadata() == theirs and theirs
+    assert r.stdout.split()[-1] == "False", r.stdout  # mcap's reader not imported
+    with open(p, "rb") as f:
+        assert records.read_header(f, p.stat().st_size).library == header.library
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(p.read_bytes()[:20])  # the magic and part of the header
+    with open(cut, "rb") as f, pytest.raises(ValueError):
+        records.read_header(f, cut.stat().st_size)
+
+
 def test_stream_items_are_typed_and_name_their_channel(tmp_path: Path) -> None:
     p = tmp_path / "x.mcap"
     _write(p)

@@ -117,12 +117,18 @@ def test_the_chunk_index_is_the_files_chunks_in_file_order(tmp_path: Path) -> No
 
 
 def _check_columns(log_path: Path, topic: str, fields: list[str] | None) -> dict:
-    """Log.columns: the table's columns, the same values, each its own contiguous array."""
+    """Log.columns: the table's columns, the same values, each its own array; an array
+    field column-major (each element's column contiguous)."""
     full = open_log(log_path).table(topic, fields)
     cols = open_log(log_path).columns(topic, fields)
     assert list(cols) == list(full.dtype.names)
     for f, col in cols.items():
-        assert col.flags.c_contiguous and col.dtype == full[f].dtype, f
+        assert col.dtype == full[f].dtype, f
+        if col.ndim == 1:
+            assert col.flags.c_contiguous, f
+        else:
+            assert col.strides[0] == col.itemsize, f  # an element's values side by side
+            assert all(col[:, j].flags.c_contiguous for j in range(col.shape[1])), f
         assert col.shape == full[f].shape, f
         same = _bits(col) == _bits(full[f]) if col.dtype.kind == "f" else col == full[f]
         assert np.all(same), f

@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from armctl.cli import collector
 from armctl.cli import fast_args as fa
 from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, styled
 from armctl.cli.progress import CountBar, quiet_option, showing
@@ -72,6 +73,7 @@ def export_logs(
     if start is not None and end is not None and end < start:
         raise InputError(f"must not be before --start ({start})", field="--end")
     job = plan_export(inputs, out, fmt, force=force, topics=topics, folder=folder, hashes=hashes)
+    collector.settled()  # numpy, pyarrow, the logs' summaries: no collection scans them again
     window = Window(start, end)
     if showing(quiet) and job.n_tables > 1:
         with CountBar(job.n_tables, "export", "tables") as bar:

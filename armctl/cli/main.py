@@ -18,6 +18,7 @@ import sys
 from typing import TYPE_CHECKING, Any, NoReturn
 
 from armctl import __version__
+from armctl.cli import collector
 from armctl.errors import EXIT_INVALID, EXIT_SIGHUP, EXIT_SIGINT, EXIT_SIGTERM, ArmctlError
 from armctl.runner.signals import install_after_run_handler
 
@@ -148,9 +149,14 @@ def main(argv: list[str] | None = None) -> None:
     install_after_run_handler()  # a second Ctrl-C after a run's own cannot cut its end short
     # the fast paths, ahead of typer: a plain predict, export or runs line never imports it
     word = args[0] if args else ""
-    fast_cmd = importlib.import_module(FAST_PATHS[word]) if word in FAST_PATHS else None
+    fast_cmd = None
+    if word in FAST_PATHS:
+        collector.pause()  # until the command's imports are done (armctl.cli.collector)
+        fast_cmd = importlib.import_module(FAST_PATHS[word])
     fast = None if fast_cmd is None else fast_cmd.fast_args(args)
-    if fast is not None:  # typer is not even imported
+    if fast is None:
+        collector.resume()  # typer's line: collected as usual
+    else:  # typer is not even imported
         try:
             fast_cmd.fast_main(fast)
             code = 0
@@ -161,6 +167,7 @@ def main(argv: list[str] | None = None) -> None:
         except BrokenPipeError:  # the reader of stdout has gone (`| head`): nothing to say
             code = 1
         if argv is not None:  # called as a function (tests): return to the caller
+            collector.resume()
             sys.stdout.flush()
             sys.exit(code)
         _end_fast(code)

@@ -63,8 +63,8 @@ def from_structured(
     them) as 1-D columns (see the module doc); names are identifiers. ``names``: the items of
     the layout's ``names`` string (markers), which name the elements of a field with one or
     three (x, y, z) values per item; ``constants``: the layout's other constant strings, added
-    as text columns. The columns are views of ``arr``, not copies (pyarrow reads them as they
-    are, a chamber's strided ``flat[:, j]`` too)."""
+    as text columns. The columns are views of ``arr``, not copies (a chamber's ``flat[:, j]``
+    of ``Log.columns`` is contiguous: a writer takes it as it is)."""
     out: Columns = {}
     taken: set[str] = set()
     fields: Mapping[str, np.ndarray]

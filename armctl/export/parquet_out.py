@@ -31,11 +31,20 @@ def require() -> None:
 
 
 def _array(col: np.ndarray) -> Any:
+    """One column as an Arrow array. Numbers are wrapped as they are (their buffer, no copy:
+    a chamber's column of ``Log.columns`` is contiguous), flags packed into Arrow's bitmap;
+    not through ``pa.array``'s NumPy converter, which imports ``numpy.ma`` (~16 ms of an
+    export's start-up, holding the GIL) and copies. Text (object) through ``pa.array``."""
     import pyarrow as pa  # lazy: pyarrow (~0.3 s), an optional dependency (the export extra)
 
     if col.dtype == object:
         return pa.array(col.tolist(), type=pa.string())
-    return pa.array(col)
+    if col.ndim != 1 or col.dtype.kind not in "biuf" or not col.dtype.isnative:
+        return pa.array(col)  # not a column of armctl's tables: the converter
+    col = np.ascontiguousarray(col)
+    data = np.packbits(col, bitorder="little") if col.dtype.kind == "b" else col
+    kind = pa.from_numpy_dtype(col.dtype)
+    return pa.Array.from_buffers(kind, len(col), [None, pa.py_buffer(data)])
 
 
 def key_values(meta: dict[str, Any], table: str) -> dict[str, str]:

@@ -153,7 +153,7 @@ class _Filler:
         self.cols: dict[str, np.ndarray] | None = None
         if columns:
             dt: Any = self.dtype.fields  # a structured dtype: never None
-            self.cols = {k: np.empty((n, *dt[k][0].shape), dt[k][0].base) for k in dt}
+            self.cols = {k: _empty_column(n, dt[k][0]) for k in dt}
         else:
             self.out = np.empty(n, dtype=self.dtype)  # every byte of a row is written
         self.names = [f for f in self.dtype.names or () if f != "log_time_ns"]
@@ -187,12 +187,35 @@ class _Filler:
             rows = np.argsort(t, kind="stable")  # within the filled rows
         if self.cols is None:
             return self.out[rows]
-        return {k: v[rows] for k, v in self.cols.items()}
+        if isinstance(rows, slice):
+            return {k: v[rows] for k, v in self.cols.items()}
+        return {k: column_major(v[rows]) for k, v in self.cols.items()}
+
+
+def _empty_column(n: int, dt: np.dtype) -> np.ndarray:
+    """An uninitialized column of ``n`` values of ``dt`` (a field's dtype; ``(k,)``-shaped
+    for an array field): (n, k) and column-major, each element's values contiguous."""
+    if not dt.shape:
+        return np.empty(n, dt)
+    return np.moveaxis(np.empty((*dt.shape, n), dt.base), -1, 0)
+
+
+def column_major(a: np.ndarray) -> np.ndarray:
+    """``a`` (n values, each a scalar or an array) as :meth:`Log.columns` gives a column:
+    contiguous, and for an array field, ``(n, k)`` with each element's column (a chamber's
+    ``[:, j]``) contiguous: a view of a ``(k, n)`` array. A writer of columnar files (Parquet,
+    Arrow, .mat) then takes every element's column as it is, with no strided copy."""
+    if a.ndim == 1:
+        return np.ascontiguousarray(a)
+    out = _empty_column(len(a), np.dtype((a.dtype, a.shape[1:])))
+    out[...] = a
+    return out
 
 
 def split(table: np.ndarray) -> dict[str, np.ndarray]:
-    """A table's columns, each its own contiguous array (what ``Log.columns`` gives)."""
-    return {k: np.ascontiguousarray(table[k]) for k in table.dtype.names or ()}
+    """A table's columns, each its own array (:func:`column_major`: what ``Log.columns``
+    gives)."""
+    return {k: column_major(table[k]) for k in table.dtype.names or ()}
 
 
 def from_messages(

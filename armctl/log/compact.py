@@ -17,14 +17,21 @@ order. The new file replaces the old one atomically; on any failure the old one 
 
 from __future__ import annotations
 
-import io
 import math
 import statistics
-import struct
 from pathlib import Path
 from typing import Any
 
-from armctl.log.records import MAGIC, Opcode, chunk_body, decompressor, mapped, parse, read_record
+from armctl.log.records import (
+    MAGIC,
+    Opcode,
+    chunk_body,
+    decompressor,
+    mapped,
+    parse,
+    read_header,
+    read_record,
+)
 from armctl.log.summary import check_index, is_indexed, message_index, read_summary
 from armctl.outputs import OutputFile
 
@@ -106,10 +113,6 @@ class _Finished:
     """A finished log's header and summary, checked against the file (raises if not)."""
 
     def __init__(self, path: Path) -> None:
-        # lazy: the mcap package, only when a log is rewritten
-        from mcap.data_stream import ReadDataStream
-        from mcap.records import Header
-
         self.path = path
         size = path.stat().st_size
         with open(path, "rb") as f:
@@ -118,10 +121,7 @@ class _Finished:
             f.seek(size - len(MAGIC))
             if f.read(len(MAGIC)) != MAGIC:
                 raise ValueError("not finished")
-            f.seek(len(MAGIC))
-            (n,) = struct.unpack("<Q", f.read(9)[1:])
-            body = read_record(f, len(MAGIC), 9 + n, size, Opcode.HEADER)
-            header = Header.read(ReadDataStream(io.BytesIO(body)))
+            header = read_header(f, size)
             self.profile, self.library = header.profile, header.library
             self.summary = read_summary(f, size)
             if not is_indexed(self.summary):

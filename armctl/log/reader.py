@@ -30,6 +30,7 @@ and a damaged index makes the reader fall back to reading the file front to back
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -40,7 +41,18 @@ from armctl.errors import InputError
 from armctl.log import summary as sm
 from armctl.log.indexed import indexed_messages
 from armctl.log.json_reads import Decoded, decode_topics, loads, loads_many, no_gc
-from armctl.log.records import MAGIC, Attachment, Message, TopicInfo, attachment_of, err
+from armctl.log.records import (
+    MAGIC,
+    Attachment,
+    Message,
+    Opcode,
+    TopicInfo,
+    attachment_of,
+    err,
+    parse,
+    read_header,
+    read_record,
+)
 from armctl.log.stream_scan import Scan, StreamWalker, scan
 
 if TYPE_CHECKING:
@@ -84,9 +96,6 @@ class Log:
 
     # ----------------------------------------------------------------- opening
     def _open(self) -> None:
-        # lazy: the mcap package, only when the fast path cannot read the log
-        from mcap.reader import SeekingReader
-
         try:
             size = self.path.stat().st_size
             with open(self.path, "rb") as f:
@@ -96,7 +105,7 @@ class Log:
                 tail = f.read(len(MAGIC))
                 f.seek(0)
                 try:
-                    header = SeekingReader(f).get_header()
+                    header = read_header(f, size)
                     self.profile, self.library = header.profile, header.library
                 except Exception as e:  # noqa: BLE001 - a file cut inside its header
                     self.truncated, self.error = True, f"header: {err(e)}"
@@ -247,28 +256,35 @@ class Log:
                     out[s.name] = obj
         return out
 
-    def _seeking(self, fn: Callable[[Any], Any]) -> Callable[[], Any]:
-        """``fn(SeekingReader)`` on the file, with the summary already read."""
-
-        def call() -> Any:
-            # lazy: the mcap package, only when the fast path cannot read the log
-            from mcap.reader import SeekingReader
-
-            with open(self.path, "rb") as f:
-                r = SeekingReader(f)
-                r._summary = self._summary  # reuse the summary already read
-                return fn(r)
-
-        return call
-
     def metadata(self) -> dict[str, dict[str, str]]:
         """Metadata records by name (a later record of the same name wins)."""
-        read = self._seeking(lambda r: {m.name: dict(m.metadata) for m in r.iter_metadata()})
-        got = self._indexed_call("metadata index", read)
+        got = self._indexed_call("metadata index", self._indexed_metadata)
         if got is not None:
             return got
         assert self._scan is not None
         return {k: dict(v) for k, v in self._scan.metadata.items()}
+
+    def _indexed_records(self, opcode: int) -> list[Any]:
+        """The Metadata or Attachment records the summary's index points at, read where it
+        says (each record's kind and length checked before use), as ``mcap.records`` has
+        them: no ``SeekingReader`` (its import is ~8 ms of an export's start)."""
+        indexes = (
+            self._summary.metadata_indexes
+            if opcode == Opcode.METADATA
+            else self._summary.attachment_indexes
+        )
+        with open(self.path, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            return [
+                parse(opcode, read_record(f, ix.offset, ix.length, size, opcode))
+                for ix in indexes
+            ]
+
+    def _indexed_metadata(self) -> dict[str, dict[str, str]]:
+        return {m.name: dict(m.metadata) for m in self._indexed_records(Opcode.METADATA)}
+
+    def _indexed_attachments(self) -> list[Attachment]:
+        return [attachment_of(a) for a in self._indexed_records(Opcode.ATTACHMENT)]
 
     def attachment_index(self) -> list[Attachment]:
         """Attachments without their data (name, media type, size, times)."""
@@ -285,8 +301,7 @@ class Log:
 
     def attachments(self) -> list[Attachment]:
         """Attachments with their data."""
-        read = self._seeking(lambda r: [attachment_of(a) for a in r.iter_attachments()])
-        got = self._indexed_call("attachment index", read)
+        got = self._indexed_call("attachment index", self._indexed_attachments)
         if got is not None:
             return got
         assert self._scan is not None
@@ -407,8 +422,11 @@ class Log:
 
     def columns(self, topic: str, fields: Iterable[str] | None = None) -> dict[str, np.ndarray]:
         """The columns of :meth:`table` (``log_time_ns`` and ``fields``) as a dict, each its
-        own contiguous array: a binary topic of a finished log is copied once from its
-        chunks into them, with no table between (bulk readers, :mod:`armctl.analysis`)."""
+        own array; an array field's (``kpa``: (n, 6)) column-major, each element's column
+        (a chamber's ``[:, j]``) contiguous, as columnar files and writers want them
+        (:func:`armctl.log.columns.column_major`). A binary topic of a finished log is
+        copied once from its chunks into them, with no table between (bulk readers,
+        :mod:`armctl.analysis`, :mod:`armctl.export`)."""
         from armctl.log import columns  # lazy: numpy with the columns, only for tables
 
         got = self._table(topic, fields, True)

@@ -230,16 +230,31 @@ def decompressor() -> Any:
 
 
 def parse(opcode: int, body: bytes) -> Any:
-    """A Schema, Channel, Attachment or Metadata record body as ``mcap.records`` reads it."""
+    """A Header, Schema, Channel, Attachment or Metadata record body as ``mcap.records``
+    reads it."""
     # lazy: the mcap package, only for records it parses
     from mcap.data_stream import ReadDataStream
     from mcap.records import Attachment as RAttachment
-    from mcap.records import Channel, Metadata, Schema
+    from mcap.records import Channel, Header, Metadata, Schema
 
     classes: dict[int, Any] = {
+        Opcode.HEADER: Header,
         Opcode.SCHEMA: Schema,
         Opcode.CHANNEL: Channel,
         Opcode.ATTACHMENT: RAttachment,
         Opcode.METADATA: Metadata,
     }
     return classes[opcode].read(ReadDataStream(io.BytesIO(body)))
+
+
+def read_header(f: Any, size: int) -> Any:
+    """The Header record right after the magic of the file ``f`` (``size`` bytes), as
+    ``mcap.records.Header`` (``profile``, ``library``); ValueError (or mcap's own error on
+    garbage inside it) when the file is cut or damaged there. The magic is the caller's
+    to check."""
+    f.seek(len(MAGIC))
+    head = f.read(REC.size)
+    if len(head) != REC.size:
+        raise ValueError("the file ends inside its header")
+    _, n = REC.unpack(head)
+    return parse(Opcode.HEADER, read_record(f, len(MAGIC), REC.size + n, size, Opcode.HEADER))

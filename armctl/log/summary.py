@@ -14,16 +14,19 @@ from typing import Any
 
 from armctl.log.records import CHUNK_INDEX, MAGIC, MESSAGE_INDEX_HEAD, REC, Opcode, mapped
 
+FOOTER_SIZE = 1 + 8 + 8 + 8 + 4  # a Footer record: opcode, length, two offsets, a CRC
+
 
 def read_summary(f: Any, size: int) -> Any:
     """The summary of the file ``f`` (``size`` bytes, ending with the magic): parsed here when
     plainly well formed (:func:`quick_summary`), else by mcap's ``SeekingReader`` (which
     raises on garbage where a footer would be). None when the file has no summary."""
-    from mcap.reader import SeekingReader  # lazy: the mcap package, only when a summary is read
-
     try:
         return quick_summary(f, size)
     except Exception:  # noqa: BLE001 - anything unusual: mcap's own reader decides
+        # lazy: mcap's reader, only for a summary out of the ordinary
+        from mcap.reader import SeekingReader
+
         f.seek(0)
         return SeekingReader(f).get_summary()
 
@@ -57,7 +60,6 @@ def quick_summary(f: Any, size: int) -> Any:
     and the closing magic; anything else raises (ValueError), and the caller asks mcap."""
     from mcap import records as R  # lazy: the mcap package, only when a summary is read
     from mcap.data_stream import ReadDataStream
-    from mcap.reader import FOOTER_SIZE
     from mcap.summary import Summary
 
     f.seek(size - FOOTER_SIZE - len(MAGIC))
