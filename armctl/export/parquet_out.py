@@ -68,8 +68,14 @@ def write(path: Path, cols: dict[str, np.ndarray], kv: dict[str, str], *, force:
         metadata=kv,
     )
     t = pa.table(arrays, schema=schema)
+    # built in Arrow's own memory, then written in one call: pyarrow writing into a Python
+    # file calls its write() ~700 times for an hour's pressure table, each call waiting for
+    # the GIL, held by the thread reading the next table (up to the 5 ms switch interval):
+    # 3.4 s instead of 0.1 s beside a busy thread. The file is a few MB (zstd).
+    sink = pa.BufferOutputStream()
+    pq.write_table(t, sink, compression="zstd", **encodings(cols))
     with open_output(path, force=force, flag="-o") as f:
-        pq.write_table(t, f, compression="zstd", **encodings(cols))
+        f.write(sink.getvalue())
 
 
 def encodings(cols: dict[str, np.ndarray]) -> dict[str, Any]:
