@@ -100,11 +100,25 @@ def test_parquet_round_trip_duckdb(demo, tmp_path) -> None:
                 assert got_t[identifier(field)].tolist() == [m[field].hex() for _, m in msgs]
                 continue
             if isinstance(first, (list, tuple, bytes)):  # uint8[n] decodes as bytes
-                cols = flatten._element_names(field, (len(first),), CHAMBERS, names)
+                doc = next(f.doc for f in lg.layout(topic).fields if f.name == field)
+                cols = flatten._element_names(field, (len(first),), CHAMBERS, names, doc)
                 for j, c in enumerate(cols):
                     _close(got_t[identifier(c)], [m[field][j] for _, m in msgs])
             else:
                 _close(got_t[identifier(field)], [m[field] for _, m in msgs])
+    # per-segment arrays by segment, never by chamber (six segment-end coordinates of a
+    # two-segment arm are not six chambers): the values where the schema says they are
+    st = duckdb.sql(f"select * from '{out}/prediction_state.parquet' order by log_time_ns")
+    got_st, states = st.fetchnumpy(), ref["/prediction/state"]
+    assert not [c for c in st.columns if c.endswith("_end_mm") or c.startswith("kappa_")]
+    for seg in range(2):
+        _close(got_st[f"s{seg + 1}_kappa_per_mm"], [m["kappa_per_mm"][seg] for _, m in states])
+        for k, axis in enumerate("xyz"):
+            want_end = [m["end_mm"][3 * seg + k] for _, m in states]
+            _close(got_st[f"s{seg + 1}_end_{axis}_mm"], want_end)
+    assert [f"{c}_chamber_lengths_mm" for c in CHAMBERS] == [
+        c for c in st.columns if c.endswith("chamber_lengths_mm")
+    ]
     # markers wide, by name (the JSON topic through Log.table's format 1 columns)
     mk = duckdb.sql(f"select * from '{out}/markers_measured.parquet' order by log_time_ns")
     got = mk.fetchnumpy()
@@ -204,6 +218,12 @@ def test_csv_round_trip_and_format1_log(tmp_path) -> None:
     assert [s["label"] for s in steps] == [o["label"] for _, o in ref["/protocol/step"]]
     meta = json.loads((out / "meta.json").read_text())
     assert meta["log_format"] == 1 and meta["protocol"] == "demo"
+    # a format 1 log's states: per-segment arrays by segment, as a format 2 log's
+    fix = Path(__file__).parent / "fixtures" / "small_sweep.mcap"
+    export_logs([fix], tmp_path / "f1s", "csv", force=False, topics=["/prediction/state"])
+    header = (tmp_path / "f1s" / "prediction_state.csv").read_text().splitlines()[0].split(",")
+    assert {"s1_end_x_mm", "s2_end_z_mm", "s2_kappa_per_mm"} <= set(header)
+    assert not [h for h in header if h.endswith("_end_mm") or h.startswith("kappa_")]
 
 
 def test_odd_protocol_name_and_folder_hive_layout(tmp_path) -> None:

@@ -3,7 +3,9 @@
 Two sources, both generic (no topic is special-cased):
 
 - a numpy structured array (``Log.table``) or its fields (``Log.columns``): each field a
-  column; a fixed array field becomes one column per element, named by chamber when it has
+  column; a fixed array field becomes one column per element, named by segment when the
+  layout's doc says it has one value (or one x, y, z) per segment (``s1_kappa_per_mm``,
+  ``s1_end_x_mm``), else by chamber when it has
   one element per chamber (``kpa`` -> ``s1c1_kpa``, ``channel_faults`` -> ``s1c1_faults``),
   by item when the layout names its items (markers: ``tip_position_x_mm``,
   ``tip_residual_px``), by x/y/z for 3-vectors, else by index; the layout's constant strings
@@ -29,6 +31,7 @@ import numpy as np
 import orjson
 
 from armctl.export.names import element, identifier, unique
+from armctl.log.topics import PER_SEGMENT, PER_SEGMENT_XYZ
 
 Columns = dict[str, np.ndarray]
 MAX_BYTES_AS_COLUMNS = 8  # a longer uint8 array (not per chamber or item) is one hex column
@@ -37,8 +40,17 @@ MAX_EXPAND = 32  # longer lists stay one text column (a backbone's points, an im
 
 # ---------------------------------------------------------------- structured arrays
 def _element_names(
-    field: str, shape: tuple[int, ...], channels: Sequence[str], names: Sequence[str] = ()
+    field: str,
+    shape: tuple[int, ...],
+    channels: Sequence[str],
+    names: Sequence[str] = (),
+    doc: str = "",
 ) -> list[str]:
+    if len(shape) == 1 and PER_SEGMENT in doc:  # the layout says: one (x, y, z) per segment
+        if PER_SEGMENT_XYZ in doc and shape[0] % 3 == 0:
+            per = [f"s{i + 1}_{field}" for i in range(shape[0] // 3)]
+            return [element(p, j, 3) for p in per for j in range(3)]
+        return [f"s{i + 1}_{field}" for i in range(shape[0])]
     k = len(names)
     if len(shape) == 1 and k and shape[0] in (k, 3 * k):  # per named item (a marker)
         if shape[0] == k:
@@ -58,13 +70,16 @@ def from_structured(
     channels: Sequence[str] = (),
     names: Sequence[str] = (),
     constants: dict[str, str] | None = None,
+    docs: Mapping[str, str] | None = None,
 ) -> Columns:
     """Every field of ``arr`` (a structured array, or its fields as ``Log.columns`` gives
     them) as 1-D columns (see the module doc); names are identifiers. ``names``: the items of
     the layout's ``names`` string (markers), which name the elements of a field with one or
     three (x, y, z) values per item; ``constants``: the layout's other constant strings, added
-    as text columns. The columns are views of ``arr``, not copies (a chamber's ``flat[:, j]``
-    of ``Log.columns`` is contiguous: a writer takes it as it is)."""
+    as text columns; ``docs``: the layout's field docs (a field one value or one x, y, z per
+    segment, :data:`armctl.log.topics.PER_SEGMENT`, is named by segment, ``s1_kappa_per_mm``,
+    ``s1_end_x_mm``, never by chamber). The columns are views of ``arr``, not copies (a
+    chamber's ``flat[:, j]`` of ``Log.columns`` is contiguous: a writer takes it as it is)."""
     out: Columns = {}
     taken: set[str] = set()
     fields: Mapping[str, np.ndarray]
@@ -88,7 +103,8 @@ def from_structured(
             hexes[:] = [digits[2 * width * i : 2 * width * (i + 1)] for i in range(n)]
             out[unique(identifier(field, "f"), taken)] = hexes
             continue
-        for j, name in enumerate(_element_names(field, col.shape[1:], channels, names)):
+        doc = (docs or {}).get(field, "")
+        for j, name in enumerate(_element_names(field, col.shape[1:], channels, names, doc)):
             out[unique(identifier(name, "f"), taken)] = flat[:, j]
     for key, value in (constants or {}).items():
         text = np.empty(n, dtype=object)

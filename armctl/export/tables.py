@@ -99,17 +99,19 @@ def channels_of(log: Any, topic: str) -> list[str]:
 MARKER_SCHEMAS = ("armctl.Markers", "armctl/msg/Markers")
 
 
-def _strings(log: Any, plan: TablePlan) -> tuple[list[str], dict[str, str]]:
-    """The constant strings of a per-sample topic's layout: its ``names`` (split at commas)
-    and the others; a format 1 marker topic's layout is derived from its messages."""
-    lay = log.layout(plan.topic)
+def _described(log: Any, plan: TablePlan) -> tuple[list[str], dict[str, str], dict[str, str]]:
+    """What a per-sample topic's layout says of its fields: its constant strings' ``names``
+    (split at commas), the other constant strings, and each field's doc (what its elements
+    are: :func:`armctl.export.flatten.from_structured`). A format 1 topic's layout is the one
+    its table was read with (markers: derived from the messages)."""
+    lay = log.layout(plan.topic) or log.format1_layouts.get(plan.topic)
     if lay is None and plan.schema in MARKER_SCHEMAS:
         lay = markers_layout(log, plan.topic)
     if lay is None:
-        return [], {}
+        return [], {}, {}
     strings = dict(lay.strings)
     names = [n for n in strings.pop("names", "").split(",") if n]
-    return names, strings
+    return names, strings, {f.name: f.doc for f in lay.fields}
 
 
 def _with_time(times: np.ndarray, cols: flatten.Columns, t0: int) -> flatten.Columns:
@@ -179,8 +181,8 @@ def read_tables(
         except InputError:  # not a per-sample topic: JSON, read below
             json_topics.append(p.topic)
             continue
-        names, constants = _strings(log, p)
-        cols = flatten.from_structured(arr, channels_of(log, p.topic), names, constants)
+        names, constants, docs = _described(log, p)
+        cols = flatten.from_structured(arr, channels_of(log, p.topic), names, constants, docs)
         got[p.topic] = _with_time(cols.pop("log_time_ns"), cols, t0)
     for topic in json_topics:
         times, cols = json_columns(log, topic)

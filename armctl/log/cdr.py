@@ -335,7 +335,9 @@ def parse_msg(name: str, text: str) -> Layout:
     """The :class:`Layout` of a ros2msg schema text of fixed-size fields: primitives, fixed
     arrays, nested types defined in the text (``MSG: pkg/Name`` sections) and strings whose
     comment gives their constant value (``# fixed: "base"``, as :class:`Layout` writes them).
-    Comments, blank lines and default values are ignored. SchemaError for anything else
+    A primitive field's comment is its ``doc`` (what :class:`Field` writes there: units,
+    meaning, what its elements are); other comments, blank lines and default values are
+    ignored. SchemaError for anything else
     (other strings, sequences, constants, undefined types): such a topic is not read as
     columns."""
     sections: dict[str, str] = {}
@@ -390,8 +392,8 @@ def parse_msg(name: str, text: str) -> Layout:
             if not n.isdigit():
                 raise SchemaError(f"{name}: {field_name} is not a fixed-size array")
             count = int(n)
-        if typ in PRIMITIVES:
-            return Field(field_name, typ, count)
+        if typ in PRIMITIVES:  # the comment is the field's doc, as msg_line wrote it
+            return Field(field_name, typ, count, comment.strip())
         ref = typ if "/" in typ else f"{package}/{typ}"
         ref = _short(ref)
         if ref not in sections:

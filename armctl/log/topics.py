@@ -33,6 +33,10 @@ from armctl.log.cdr import Field, Layout
 from armctl.log.columns import table_dtype
 from armctl.log.json_reads import no_gc
 
+#: a field's doc naming what its elements are, for a reader that names them (the export's
+#: columns: ``s1_end_x_mm``, ``s1_kappa_per_mm``; not per chamber, however many there are)
+PER_SEGMENT = "per segment"
+PER_SEGMENT_XYZ = "x, y, z per segment"
 #: ``channel_faults`` bits (the board's channel flags, armctl.wire.protocol CF_*)
 FAULT_BITS: dict[str, int] = {"overpressure": 0x01, "stuck": 0x02, "no_supply": 0x04, "other": 0x40}
 
@@ -136,7 +140,7 @@ def arm_state(n_segments: int, n_chambers: int) -> Layout:
             Field("theta_rad", "float64", ns, "bending angle per segment, rad"),
             Field("length_mm", "float64", ns, "backbone length per segment, mm"),
             Field("chamber_lengths_mm", "float64", n_chambers, "per chamber, mm"),
-            Field("end_mm", "float64", 3 * ns, "segment end markers (x, y, z per segment), mm"),
+            Field("end_mm", "float64", 3 * ns, f"segment end markers ({PER_SEGMENT_XYZ}), mm"),
         ),
         doc="The arm's predicted state at one sample.",
     )
@@ -310,7 +314,8 @@ def _format1_states(log: Any, topic: str):  # noqa: ANN202 - ndarray
     times, objs = log.read_json([topic])[topic]
     objs, ok = json_columns.dicts(objs)
     n_seg = _state_segments(objs)
-    layout = arm_state(n_seg, 3 * n_seg)
+    # kept with the log: its docs name the export's columns (armctl.export.tables)
+    layout = log.format1_layouts[topic] = arm_state(n_seg, 3 * n_seg)
     n = len(objs)
     got = json_columns.columns(objs, _STATE_KEYS)
     source = _sources(got["source"])
