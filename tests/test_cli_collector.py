@@ -26,6 +26,19 @@ def collecting():
         gc.disable()
 
 
+def _gc_seen_by(monkeypatch, module, name: str) -> list[tuple[bool, int]]:
+    """The collector's state (on, objects frozen) each time ``module.name`` is called."""
+    seen: list[tuple[bool, int]] = []
+    real = getattr(module, name)
+
+    def spy(*a, **k):
+        seen.append((gc.isenabled(), gc.get_freeze_count()))
+        return real(*a, **k)
+
+    monkeypatch.setattr(module, name, spy)
+    return seen
+
+
 def test_pause_then_settled_freezes_and_collects_again(collecting) -> None:
     collector.pause()
     assert not gc.isenabled()
@@ -52,17 +65,24 @@ def test_an_export_reads_with_start_up_frozen_and_main_restores_it(
     from armctl.export import job
 
     log = tiny_log(tmp_path / "a.mcap")
-    seen: list[tuple[bool, int]] = []
-    run_export = job.run_export
-
-    def spy(*a, **k):
-        seen.append((gc.isenabled(), gc.get_freeze_count()))
-        return run_export(*a, **k)
-
-    monkeypatch.setattr(job, "run_export", spy)
+    seen = _gc_seen_by(monkeypatch, job, "run_export")
     with pytest.raises(SystemExit) as done:
         main(["export", str(log), "-o", str(tmp_path / "out"), "--format", "csv", "--json"])
     assert done.value.code == 0
     assert seen and seen[0][0] and seen[0][1] > collecting  # collecting, start-up frozen
     assert gc.isenabled() and gc.get_freeze_count() == collecting  # as before main
     assert (tmp_path / "out" / "pressure_measured.csv").is_file()
+
+
+def test_runs_lists_with_the_collector_on_and_main_restores_it(
+    collecting, tmp_path, monkeypatch
+) -> None:
+    from armctl.cli import runs_cmd
+    from armctl.cli.main import main
+
+    tiny_log(tmp_path / "a.mcap")
+    seen = _gc_seen_by(monkeypatch, runs_cmd, "list_runs")
+    with pytest.raises(SystemExit) as done:
+        main(["runs", str(tmp_path), "--json"])
+    assert done.value.code == 0 and seen and seen[0][0] and seen[0][1] > collecting
+    assert gc.isenabled() and gc.get_freeze_count() == collecting

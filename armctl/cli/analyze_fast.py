@@ -15,6 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from armctl.cli import collector
 from armctl.cli import fast_args as fa
 from armctl.cli.common import emit
 
@@ -53,6 +54,7 @@ def analyze_main(
     from armctl.analysis.analyze import analyze_log
     from armctl.log.heap import keep_freed_memory
 
+    collector.settled()  # the imports done: collecting resumes (armctl.cli.collector)
     keep_freed_memory()
     rep = analyze_log(log, window_s=window_s, marker=marker, plot=plot, paper=paper, force=force)
     emit(rep, as_json, None if human is None else (lambda con: human(rep, con)))

@@ -6,8 +6,10 @@ ms of an hour's Parquet export, a twentieth of it, on the thread every other ste
 :func:`pause` (``main``, before a fast path's first import) stops collecting; the command
 calls :func:`settled` once its imports are done: the objects alive then are frozen
 (``gc.freeze``: no later collection scans them) and collecting resumes, for the command's
-own objects (a folder of logs is read one log at a time). :func:`resume` undoes both, for a
-caller that goes on (tests calling ``main`` in-process).
+own objects (a folder of logs is read one log at a time). ``export``, ``runs``,
+``replay --predict-only`` and ``analyze`` settle; ``predict`` ends within milliseconds,
+paused. :func:`resume` undoes both, for a caller that goes on (tests calling ``main``
+in-process; a line left to typer).
 """
 
 from __future__ import annotations

@@ -166,8 +166,10 @@ def main(argv: list[str] | None = None) -> None:
             code = _error_line(str(e), as_json, e.exit_code)
         except BrokenPipeError:  # the reader of stdout has gone (`| head`): nothing to say
             code = 1
+        finally:
+            if argv is not None:  # called as a function (tests): its collector as it was
+                collector.resume()
         if argv is not None:  # called as a function (tests): return to the caller
-            collector.resume()
             sys.stdout.flush()
             sys.exit(code)
         _end_fast(code)

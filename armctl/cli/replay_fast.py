@@ -14,6 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from armctl.cli import collector
 from armctl.cli import fast_args as fa
 from armctl.cli.common import emit
 
@@ -56,6 +57,7 @@ def predict_only_main(
     from armctl.outputs import check_output
     from armctl.replay.predict_only import predict_only as run_predict
 
+    collector.settled()  # the imports done: collecting resumes (armctl.cli.collector)
     if arm is None:
         raise InputError("--predict-only needs --arm FILE (the arm to predict with)", field="--arm")
     dest = out if out is not None else log.with_name(f"{log.stem}-predicted-{Path(arm).stem}.mcap")

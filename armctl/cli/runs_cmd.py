@@ -10,6 +10,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from armctl.cli import collector
 from armctl.cli import fast_args as fa
 from armctl.cli.common import FORCE_HELP, JSON_HELP, emit, styled
 from armctl.cli.progress import quiet_option
@@ -98,6 +99,7 @@ def runs_main(
     as_json: bool,
 ) -> None:
     """The command, however its line was read (typer or :func:`fast_args`)."""
+    collector.settled()  # one log's summary after another: collected as usual
     res = list_runs(folder, where, sort)
     if export is not None:
         # lazy: start-up: loaded only when this command runs
