@@ -83,6 +83,9 @@ def test_header_and_metadata_read_as_mcaps_reader_has_them_without_it(tmp_path: 
     log = open_log(p)
     assert (log.profile, log.library) == (header.profile, header.library)
     assert log.metadata() == theirs and theirs
+    mine = log.metadata()  # read once; each call a copy the caller may change
+    next(iter(mine.values()))["x"] = "changed"
+    assert log.metadata() == theirs
     assert r.stdout.split()[-1] == "False", r.stdout  # mcap's reader not imported
     with open(p, "rb") as f:
         assert records.read_header(f, p.stat().st_size).library == header.library

@@ -80,6 +80,7 @@ class Log:
         # topic -> the layout a format-1 table was decoded into (its columns' names), kept by
         # armctl.log.topics when it builds the table, so that nothing decodes the topic again
         self.format1_layouts: dict[str, cdr.Layout] = {}
+        self._metadata: dict[str, dict[str, str]] | None = None  # metadata(), once read
         self._indexed = False
         self._summary: Any = None
         self._scan: Scan | None = None
@@ -257,12 +258,15 @@ class Log:
         return out
 
     def metadata(self) -> dict[str, dict[str, str]]:
-        """Metadata records by name (a later record of the same name wins)."""
-        got = self._indexed_call("metadata index", self._indexed_metadata)
-        if got is not None:
-            return got
-        assert self._scan is not None
-        return {k: dict(v) for k, v in self._scan.metadata.items()}
+        """Metadata records by name (a later record of the same name wins); read once, a
+        copy each call (an export asks for them once per table)."""
+        if self._metadata is None:
+            got = self._indexed_call("metadata index", self._indexed_metadata)
+            if got is None:
+                assert self._scan is not None
+                got = self._scan.metadata
+            self._metadata = {k: dict(v) for k, v in got.items()}
+        return {k: dict(v) for k, v in self._metadata.items()}
 
     def _indexed_records(self, opcode: int) -> list[Any]:
         """The Metadata or Attachment records the summary's index points at, read where it
