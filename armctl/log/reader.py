@@ -280,8 +280,7 @@ class Log:
         with open(self.path, "rb") as f:
             size = os.fstat(f.fileno()).st_size
             return [
-                parse(opcode, read_record(f, ix.offset, ix.length, size, opcode))
-                for ix in indexes
+                parse(opcode, read_record(f, ix.offset, ix.length, size, opcode)) for ix in indexes
             ]
 
     def _indexed_metadata(self) -> dict[str, dict[str, str]]:
