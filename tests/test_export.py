@@ -397,6 +397,10 @@ def test_csv_writers_agree_and_json_fast_path_is_the_general_one() -> None:
             "markers": [{"name": "tip", "position_mm": [1.0, 2, 3]},
                         {"name": "s1", "position_mm": [4, 5, 6]}]}  # fmt: skip
 
+    def scene(n):
+        points = [{"x": float(i), "y": 2.0 * i} for i in range(n)]
+        return {"e": [{"id": "b", "l": [{"p": points, "c": {"r": 1.0}}]}], "t": {"s": 1}}
+
     def variants(change):
         objs = [copy.deepcopy(base) for _ in range(4)]
         change(objs)
@@ -421,6 +425,13 @@ def test_csv_writers_agree_and_json_fast_path_is_the_general_one() -> None:
         [{"c": ["a", 1]}, {"c": {"x": 1, "y": 2}}, {"c": "ab"}],
         [{"a_b": 1, "a": {"b": 2}}, {"a_b": 3, "a": {"b": 4}}],  # two leaves, one key
         [{f"k{i}": i, "n": i} for i in range(flatten.MAX_SHAPES + 5)],  # past MAX_SHAPES
+        # deep containers (a scene's entities, lines, points), each bound once in the
+        # compiled shape: one that changes kind, length or goes missing below the first
+        [scene(2), scene(3), scene(2), scene(1)],  # a list's length
+        [scene(2), {"e": {"l": []}}, scene(2), {"e": [{"l": []}]}, scene(2)],  # a kind, a gap
+        [scene(2), {"e": [{"id": "b", "l": [{"p": [{"x": 1.0}, {"x": 2.0, "y": 3.0}],
+                                                "c": {"r": 1.0}}]}], "t": {"s": 1}}],
+        [scene(2), {"e": [{"l": [{"p": 5}]}]}],  # a list that becomes a number: _flat
     ]  # fmt: skip
     for objs in cases:
         fast, general = flatten.from_json(objs), flatten._generic(objs, ())

@@ -191,35 +191,49 @@ def _generic(objs: Sequence[Any], reserved: Sequence[str]) -> Columns:
 # -- the same flattening, compiled for each shape of a topic's messages ----------------
 # Messages of one topic come in a few shapes (a protocol step's tags: about 8 in a long
 # protocol). For each shape, one generated function returns every leaf and a signature
-# (every list's and object's length, the names of named lists); a message is tried against
-# the shape of the message before it, then the others, and a message that fits none
-# (another signature, or KeyError, TypeError, IndexError) compiles its own shape, up to
-# MAX_SHAPES; past that it is flattened by _flat. A leaf whose values change kind (a number
-# that becomes a list) sends the whole topic to _flat. The columns are the same either way.
+# (every list's and object's length, the names of named lists), each container bound to a
+# local once (a scene's 80 leaves, six levels deep: 2x faster than a walk from the root per
+# leaf); a message is tried against the shape of the message before it, then the others,
+# and a message that fits none (another signature, or KeyError, TypeError, IndexError)
+# compiles its own shape, up to MAX_SHAPES; past that it is flattened by _flat. A leaf whose
+# values change kind (a number that becomes a list) sends the whole topic to _flat. The
+# columns are the same either way.
 class _Shape:
     def __init__(self) -> None:
         self.leaves: list[tuple[str, str, str]] = []  # (column key, expression, kind)
         self.sig: list[str] = []  # expressions
+        self.lines: list[str] = []  # the function's body before its return: one per container
+
+    def _node(self, expr: str) -> str:
+        """A container's expression bound to a local once (each leaf below it one subscript
+        from there, not a walk from the message's root: a scene's 80 leaves six deep)."""
+        if expr.isidentifier():  # the message itself, or a container already bound
+            return expr
+        name = f"v{len(self.lines)}"
+        self.lines.append(f"    {name} = {expr}")
+        return name
 
     def walk(self, obj: Any, prefix: str, expr: str) -> None:
         if isinstance(obj, dict):
-            self.sig.append(f"len({expr})")
+            e = self._node(expr)
+            self.sig.append(f"len({e})")
             for k, v in obj.items():
-                self.walk(v, f"{prefix}_{k}" if prefix else str(k), f"{expr}[{str(k)!r}]")
+                self.walk(v, f"{prefix}_{k}" if prefix else str(k), f"{e}[{str(k)!r}]")
         elif isinstance(obj, list):
             n = len(obj)
-            self.sig.append(f"len({expr})")
+            e = self._node(expr)
+            self.sig.append(f"len({e})")
             if n > MAX_EXPAND:
-                self.leaves.append((prefix, expr, "json"))
+                self.leaves.append((prefix, e, "json"))
             elif all(_is_number(v) for v in obj):
                 per_chamber = "chamber" in prefix
                 for i in range(n):
                     name = element(prefix, i, 0 if per_chamber else n, chamber=per_chamber)
-                    self.leaves.append((name, f"{expr}[{i}]", "num"))
+                    self.leaves.append((name, f"{e}[{i}]", "num"))
             elif all(isinstance(v, dict) for v in obj):
                 named = all(isinstance(v.get("name"), str) for v in obj)
                 for i, v in enumerate(obj):
-                    at = f"{expr}[{i}]"
+                    at = self._node(f"{e}[{i}]")
                     if named:
                         self.sig.append(f"{at}['name']")
                         rest = {k: x for k, x in v.items() if k != "name"}
@@ -228,7 +242,7 @@ class _Shape:
                         self.sig.append(f"isinstance({at}.get('name'), str)")
                         self.walk(v, f"{prefix}_{i}", at)
             else:  # a short list of text or mixed values: its JSON text, as _flat has it
-                self.leaves.append((prefix, expr, "json"))
+                self.leaves.append((prefix, e, "json"))
         else:
             self.leaves.append((prefix or "value", expr, "scalar"))
 
@@ -238,8 +252,9 @@ class _Shape:
             return None
         vals = ", ".join(e for _, e, _ in self.leaves)
         sig = f"({', '.join(self.sig)},)" if self.sig else "()"
+        body = "".join(line + "\n" for line in self.lines)
         ns: dict[str, Any] = {}
-        exec(f"def f(o):\n    return ({vals},), {sig}\n", ns)  # expressions built above
+        exec(f"def f(o):\n{body}    return ({vals},), {sig}\n", ns)  # expressions built above
         fn = ns["f"]
         return fn, fn(first)[1]
 
