@@ -104,9 +104,10 @@ def _described(log: Any, plan: TablePlan) -> tuple[list[str], dict[str, str], di
     (split at commas), the other constant strings, and each field's doc (what its elements
     are: :func:`armctl.export.flatten.from_structured`). A format 1 topic's layout is the one
     its table was read with (markers: derived from the messages)."""
-    lay = log.layout(plan.topic) or log.format1_layouts.get(plan.topic)
-    if lay is None and plan.schema in MARKER_SCHEMAS:
+    if plan.schema in MARKER_SCHEMAS:  # the stored layout, or one derived from the messages
         lay = markers_layout(log, plan.topic)
+    else:
+        lay = log.layout(plan.topic) or log.format1_layouts.get(plan.topic)
     if lay is None:
         return [], {}, {}
     strings = dict(lay.strings)

@@ -265,18 +265,13 @@ class Log:
             if got is None:
                 assert self._scan is not None
                 got = self._scan.metadata
-            self._metadata = {k: dict(v) for k, v in got.items()}
+            self._metadata = got  # never changed here: each caller gets a copy
         return {k: dict(v) for k, v in self._metadata.items()}
 
-    def _indexed_records(self, opcode: int) -> list[Any]:
-        """The Metadata or Attachment records the summary's index points at, read where it
-        says (each record's kind and length checked before use), as ``mcap.records`` has
+    def _indexed_records(self, opcode: int, indexes: list[Any]) -> list[Any]:
+        """The Metadata or Attachment records the summary's ``indexes`` point at, read where
+        they say (each record's kind and length checked before use), as ``mcap.records`` has
         them: no ``SeekingReader`` (its import is ~8 ms of an export's start)."""
-        indexes = (
-            self._summary.metadata_indexes
-            if opcode == Opcode.METADATA
-            else self._summary.attachment_indexes
-        )
         with open(self.path, "rb") as f:
             size = os.fstat(f.fileno()).st_size
             return [
@@ -284,10 +279,16 @@ class Log:
             ]
 
     def _indexed_metadata(self) -> dict[str, dict[str, str]]:
-        return {m.name: dict(m.metadata) for m in self._indexed_records(Opcode.METADATA)}
+        return {
+            m.name: dict(m.metadata)
+            for m in self._indexed_records(Opcode.METADATA, self._summary.metadata_indexes)
+        }
 
     def _indexed_attachments(self) -> list[Attachment]:
-        return [attachment_of(a) for a in self._indexed_records(Opcode.ATTACHMENT)]
+        return [
+            attachment_of(a)
+            for a in self._indexed_records(Opcode.ATTACHMENT, self._summary.attachment_indexes)
+        ]
 
     def attachment_index(self) -> list[Attachment]:
         """Attachments without their data (name, media type, size, times)."""
