@@ -5,10 +5,19 @@ Each ``benchmarks/bench_*.py`` is found by glob (benchmarks added later are incl
 run as ``python bench_x.py --quick`` in a subprocess of this interpreter (the venv's), two
 at a time: it must exit 0, print no traceback and print its figures. These are smoke runs:
 the figures of a quick run on a loaded machine mean nothing and are not judged here.
+
+The benchmarks start on pool threads while this worker goes on with other tests, some of
+which change ``os.environ`` (an in-process ``armctl`` sets ``OPENBLAS_NUM_THREADS``; test
+helpers set and restore variables). A child started with the parent's live environment
+(``env=None``: ``execv`` reads the C ``environ`` array in the shared memory of a vfork) can
+find that array reallocated under it, and its exec fails with EFAULT, "Bad address" (a CI
+run failed so; a thread spawning beside a thread calling ``setenv`` fails about one spawn in
+two). Each benchmark gets a copy of the environment taken before the pool starts.
 """
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -23,10 +32,11 @@ TIMEOUT_S = 120  # per benchmark: a hang fails instead of blocking the suite
 NUMBER = re.compile(r"(?<![\w.])[-+]?\d+(?:[.,]\d+)*(?:\.\d+)?(?:e[-+]?\d+)?")
 
 
-def _run(script: Path) -> subprocess.CompletedProcess:
+def _run(script: Path, env: dict[str, str]) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, str(script), "--quick"],
         cwd=ROOT,
+        env=env,
         capture_output=True,
         text=True,
         timeout=TIMEOUT_S,
@@ -43,8 +53,9 @@ def runs(request) -> dict[str, Future]:
         for item in request.session.items
         if item.module.__name__ == here and hasattr(item, "callspec")
     ]
+    env = dict(os.environ)  # a snapshot: see the module's docstring
     pool = ThreadPoolExecutor(2)
-    futures = {s.name: pool.submit(_run, s) for s in wanted}
+    futures = {s.name: pool.submit(_run, s, env) for s in wanted}
     yield futures
     pool.shutdown(wait=True, cancel_futures=True)
 
