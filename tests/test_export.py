@@ -144,12 +144,23 @@ def test_parquet_round_trip_duckdb(demo, tmp_path) -> None:
     assert kv[b"protocol"] == b"demo" and meta["metadata"]["run"]["protocol"] == "demo"
     assert meta["command_line"].startswith("armctl run")
     assert meta["tables"]["pressure_measured"]["rows"] == len(want)
-    col = pq.ParquetFile(out / "pressure_measured.parquet").metadata.row_group(0).column(0)
-    assert col.path_in_schema == "log_time_ns" and "DELTA_BINARY_PACKED" in col.encodings
+    # written for old readers too (parquet_out.writer_options): format 1.0, PLAIN numbers,
+    # dictionaries for text only, zstd
+    for name in ("pressure_measured", "protocol_step"):
+        m = pq.ParquetFile(out / f"{name}.parquet").metadata
+        assert m.format_version == "1.0", name
+        for i in range(m.num_columns):
+            col = m.row_group(0).column(i)
+            assert col.compression == "ZSTD", col.path_in_schema
+            text = col.physical_type == "BYTE_ARRAY"
+            want = {"PLAIN", "RLE"} | ({"PLAIN_DICTIONARY"} if text else set())
+            assert set(col.encodings) <= want, (name, col)
+            assert text or "PLAIN" in col.encodings, (name, col)
 
 
-def test_parquet_integer_columns_delta_encoded_keep_their_extremes(tmp_path) -> None:
+def test_parquet_integer_columns_keep_their_extremes(tmp_path) -> None:
     import duckdb
+    import pyarrow.parquet as pq
 
     from armctl.export import parquet_out
 
@@ -158,17 +169,24 @@ def test_parquet_integer_columns_delta_encoded_keep_their_extremes(tmp_path) -> 
         "u": np.array([2**64 - 1, 0, 5, 2**63, 1], dtype=np.uint64),
         "b": np.array([0, 255, 1, 2, 3], dtype=np.uint8),
         "k": np.array([2**31 - 1, -(2**31), 0, 1, 2], dtype=np.int32),
+        "w": np.array([2**32 - 1, 0, 1, 2**31, 3], dtype=np.uint32),
         "f": np.array([0.5, np.nan, -0.0, 1e300, 2.0]),
+        "t": np.array([True, False, True, True, False]),
     }
     parquet_out.write(tmp_path / "x.parquet", cols, {}, force=False)
     got = duckdb.sql(f"select * from '{tmp_path / 'x.parquet'}'").fetchnumpy()
-    for k in "iubk":
+    for k in "iubkwt":
         assert got[k].tolist() == cols[k].tolist(), k
     _close(got["f"], cols["f"])
-    # 32- and 64-bit integers delta-encoded; 8-bit flags plain (as small under zstd)
-    assert parquet_out.encodings(cols)["column_encoding"] == dict.fromkeys(
-        "iuk", "DELTA_BINARY_PACKED"
-    )
+    # format 1.0 has no unsigned 32-bit type: the column is a signed 64-bit one, every value
+    # as it was
+    back = pq.read_table(tmp_path / "x.parquet")
+    assert str(back.schema.field("w").type) == "int64"
+    assert back.column("w").to_pylist() == cols["w"].tolist()
+    # flags bit-packed (PLAIN), not RLE-encoded as format 2.x writes them
+    m = pq.ParquetFile(tmp_path / "x.parquet").metadata.row_group(0)
+    flags = next(m.column(i) for i in range(m.num_columns) if m.column(i).path_in_schema == "t")
+    assert "PLAIN" in flags.encodings and flags.physical_type == "BOOLEAN"
 
 
 def test_mat_round_trip_and_matlab_names(demo, tmp_path) -> None:

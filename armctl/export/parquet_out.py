@@ -1,5 +1,5 @@
-"""Parquet tables through pyarrow (the Arrow reference implementation), zstd-compressed
-after their encodings (:func:`encodings`).
+"""Parquet tables through pyarrow (the Arrow reference implementation), written for every
+reader of the last years, MATLAB's among them (:func:`writer_options`).
 
 Each file carries the export's metadata as key-value metadata: ``armctl`` (the whole
 :mod:`armctl.export.meta` dict as JSON) and flat keys (``protocol``, ``arm``, ``rig``,
@@ -71,24 +71,28 @@ def write(path: Path, cols: dict[str, np.ndarray], kv: dict[str, str], *, force:
     # built in Arrow's own memory, then written in one call: pyarrow writing into a Python
     # file calls its write() ~700 times for an hour's pressure table, each call waiting for
     # the GIL, held by the thread reading the next table (up to the 5 ms switch interval):
-    # 3.4 s instead of 0.1 s beside a busy thread. The file is a few MB (zstd).
+    # 3.4 s instead of 0.1 s beside a busy thread. The file is ~10 MB for an hour's table.
     sink = pa.BufferOutputStream()
-    pq.write_table(t, sink, compression="zstd", **encodings(cols))
+    pq.write_table(t, sink, **writer_options(cols))
     with open_output(path, force=force, flag="-o") as f:
         f.write(sink.getvalue())
 
 
-def encodings(cols: dict[str, np.ndarray]) -> dict[str, Any]:
-    """How each column is encoded (before zstd): dictionaries for text (labels repeat; on
-    floats they cost more than they save on the whole), DELTA_BINARY_PACKED for 32- and
-    64-bit integers (times, sample numbers and counters step by small amounts: the hour
-    log's pressure tables 4.9 and 6.0 MB -> 0.6 and 1.8 MB, and faster to write than plain +
-    zstd); the rest plain (a chamber's fault flags and retry counts, 8 and 16 bits, mostly
-    zero: plain + zstd is as small and writes in half the time). Both encodings are in the
-    Parquet format since its first version."""
-    text = [k for k, v in cols.items() if v.dtype == object]
-    ints = [k for k, v in cols.items() if v.dtype.kind in "iu" and v.dtype.itemsize >= 4]
+def writer_options(cols: dict[str, np.ndarray]) -> dict[str, Any]:
+    """What every table is written with, chosen for old readers as well as new ones: MATLAB's
+    ``parquetread`` (R2019a+) runs on the Arrow C++ library of its release, and pyarrow's
+    newer defaults are unreadable there. Checked by reading an hour log's whole export back
+    with pyarrow releases of every year since 2019 (docs/analysis.md, *Which readers read
+    the files*): Arrow C++ 3.0 (January 2021) and later read every table; 0.13 (April 2019),
+    1.0 and 2.0 the per-sample numeric ones (pressures, predicted states).
+
+    - Parquet format version 1.0: booleans bit-packed (2.x writes them RLE-encoded, which
+      Arrow C++ 6.0 cannot read), unsigned 32-bit integers as INT64;
+    - numbers PLAIN: no DELTA_BINARY_PACKED (Arrow C++ reads it since 6.0; it made the
+      pressure tables 4x smaller);
+    - text dictionary-encoded (labels repeat), everything zstd-compressed."""
     return {
-        "use_dictionary": text,
-        "column_encoding": dict.fromkeys(ints, "DELTA_BINARY_PACKED") or None,
+        "version": "1.0",
+        "compression": "zstd",
+        "use_dictionary": [k for k, v in cols.items() if v.dtype == object],
     }
