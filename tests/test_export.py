@@ -144,18 +144,16 @@ def test_parquet_round_trip_duckdb(demo, tmp_path) -> None:
     assert kv[b"protocol"] == b"demo" and meta["metadata"]["run"]["protocol"] == "demo"
     assert meta["command_line"].startswith("armctl run")
     assert meta["tables"]["pressure_measured"]["rows"] == len(want)
-    # written for old readers too (parquet_out.writer_options): format 1.0, PLAIN numbers,
-    # dictionaries for text only, zstd
+    # written for old readers too (parquet_out.WRITER_OPTIONS): format 1.0, every column
+    # PLAIN (RLE: the definition levels of text), no dictionary page, zstd
     for name in ("pressure_measured", "protocol_step"):
         m = pq.ParquetFile(out / f"{name}.parquet").metadata
         assert m.format_version == "1.0", name
         for i in range(m.num_columns):
             col = m.row_group(0).column(i)
             assert col.compression == "ZSTD", col.path_in_schema
-            text = col.physical_type == "BYTE_ARRAY"
-            want = {"PLAIN", "RLE"} | ({"PLAIN_DICTIONARY"} if text else set())
-            assert set(col.encodings) <= want, (name, col)
-            assert text or "PLAIN" in col.encodings, (name, col)
+            assert "PLAIN" in col.encodings and set(col.encodings) <= {"PLAIN", "RLE"}, col
+            assert not col.has_dictionary_page, col.path_in_schema
 
 
 def test_parquet_integer_columns_keep_their_extremes(tmp_path) -> None:

@@ -1,5 +1,5 @@
-"""Parquet tables through pyarrow (the Arrow reference implementation), written for every
-reader of the last years, MATLAB's among them (:func:`writer_options`).
+"""Parquet tables through pyarrow (the Arrow reference implementation), written for old
+readers as well as new ones, MATLAB's among them (:data:`WRITER_OPTIONS`).
 
 Each file carries the export's metadata as key-value metadata: ``armctl`` (the whole
 :mod:`armctl.export.meta` dict as JSON) and flat keys (``protocol``, ``arm``, ``rig``,
@@ -19,6 +19,20 @@ from armctl.outputs import open_output
 
 INSTALL = "pip install 'armctl[export]'"
 FLAT_KEYS = ("protocol", "arm", "rig", "source", "source_sha256")
+
+# What every table is written with, chosen for old readers as well as new ones: MATLAB's
+# ``parquetread`` (R2019a+) runs on the Arrow C++ library of its release, and pyarrow's newer
+# defaults are unreadable there. Checked by reading an hour log's whole export back with
+# pyarrow releases since 2019 (docs/analysis.md, "Which readers read the files"): Arrow C++
+# 1.0 (July 2020) and later read every table, 0.13 (April 2019) the tables without text
+# (pressures, predicted states).
+# - Parquet format version 1.0: flags bit-packed (2.x writes them RLE-encoded, which Arrow
+#   C++ 6.0 cannot read), unsigned 32-bit integers as INT64;
+# - every column PLAIN: no DELTA_BINARY_PACKED (Arrow C++ reads it since 6.0; it made the
+#   pressure tables 4x smaller), no dictionaries (before 3.0, a dictionary-encoded column
+#   beside others made the whole file unreadable; zstd shrinks repeated labels as well);
+# - zstd.
+WRITER_OPTIONS: dict[str, Any] = {"version": "1.0", "compression": "zstd", "use_dictionary": False}
 
 
 def require() -> None:
@@ -71,28 +85,8 @@ def write(path: Path, cols: dict[str, np.ndarray], kv: dict[str, str], *, force:
     # built in Arrow's own memory, then written in one call: pyarrow writing into a Python
     # file calls its write() ~700 times for an hour's pressure table, each call waiting for
     # the GIL, held by the thread reading the next table (up to the 5 ms switch interval):
-    # 3.4 s instead of 0.1 s beside a busy thread. The file is ~10 MB for an hour's table.
+    # 3.4 s instead of 0.1 s beside a busy thread. An hour's table is 5-6 MB.
     sink = pa.BufferOutputStream()
-    pq.write_table(t, sink, **writer_options(cols))
+    pq.write_table(t, sink, **WRITER_OPTIONS)
     with open_output(path, force=force, flag="-o") as f:
         f.write(sink.getvalue())
-
-
-def writer_options(cols: dict[str, np.ndarray]) -> dict[str, Any]:
-    """What every table is written with, chosen for old readers as well as new ones: MATLAB's
-    ``parquetread`` (R2019a+) runs on the Arrow C++ library of its release, and pyarrow's
-    newer defaults are unreadable there. Checked by reading an hour log's whole export back
-    with pyarrow releases of every year since 2019 (docs/analysis.md, *Which readers read
-    the files*): Arrow C++ 3.0 (January 2021) and later read every table; 0.13 (April 2019),
-    1.0 and 2.0 the per-sample numeric ones (pressures, predicted states).
-
-    - Parquet format version 1.0: booleans bit-packed (2.x writes them RLE-encoded, which
-      Arrow C++ 6.0 cannot read), unsigned 32-bit integers as INT64;
-    - numbers PLAIN: no DELTA_BINARY_PACKED (Arrow C++ reads it since 6.0; it made the
-      pressure tables 4x smaller);
-    - text dictionary-encoded (labels repeat), everything zstd-compressed."""
-    return {
-        "version": "1.0",
-        "compression": "zstd",
-        "use_dictionary": [k for k, v in cols.items() if v.dtype == object],
-    }
