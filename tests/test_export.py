@@ -145,15 +145,36 @@ def test_parquet_round_trip_duckdb(demo, tmp_path) -> None:
     assert meta["command_line"].startswith("armctl run")
     assert meta["tables"]["pressure_measured"]["rows"] == len(want)
     # written for old readers too (parquet_out.WRITER_OPTIONS): format 1.0, every column
-    # PLAIN (RLE: the definition levels of text), no dictionary page, zstd
+    # PLAIN (RLE: the definition levels of text), no dictionary page; the demo's columns are
+    # all small (under 64 KiB): uncompressed
     for name in ("pressure_measured", "protocol_step"):
         m = pq.ParquetFile(out / f"{name}.parquet").metadata
         assert m.format_version == "1.0", name
         for i in range(m.num_columns):
             col = m.row_group(0).column(i)
-            assert col.compression == "ZSTD", col.path_in_schema
+            assert col.compression == "UNCOMPRESSED", col.path_in_schema
             assert "PLAIN" in col.encodings and set(col.encodings) <= {"PLAIN", "RLE"}, col
             assert not col.has_dictionary_page, col.path_in_schema
+
+
+def test_parquet_big_columns_zstd_small_ones_uncompressed(tmp_path) -> None:
+    import pyarrow.parquet as pq
+
+    from armctl.export import parquet_out
+
+    n = parquet_out.SMALL_COLUMN_BYTES // 8  # int64s: exactly the limit
+    cols = {
+        "big": np.arange(n, dtype=np.int64),  # 64 KiB: zstd
+        "small": np.arange(n, dtype=np.int16),  # 16 KiB: stored as it is
+        "text": np.array(["ramp", None, "hold"] * (n // 3) + ["vent"] * (n % 3), dtype=object),
+    }
+    parquet_out.write(tmp_path / "x.parquet", cols, {}, force=False)
+    m = pq.ParquetFile(tmp_path / "x.parquet").metadata.row_group(0)
+    got = {m.column(i).path_in_schema: m.column(i).compression for i in range(m.num_columns)}
+    assert got == {"big": "ZSTD", "small": "UNCOMPRESSED", "text": "UNCOMPRESSED"}
+    back = pq.read_table(tmp_path / "x.parquet")
+    assert back.column("big").to_pylist() == cols["big"].tolist()
+    assert back.column("text").to_pylist() == cols["text"].tolist()
 
 
 def test_parquet_integer_columns_keep_their_extremes(tmp_path) -> None:

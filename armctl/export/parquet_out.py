@@ -31,8 +31,17 @@ FLAT_KEYS = ("protocol", "arm", "rig", "source", "source_sha256")
 # - every column PLAIN: no DELTA_BINARY_PACKED (Arrow C++ reads it since 6.0; it made the
 #   pressure tables 4x smaller), no dictionaries (before 3.0, a dictionary-encoded column
 #   beside others made the whole file unreadable; zstd shrinks repeated labels as well);
-# - zstd.
-WRITER_OPTIONS: dict[str, Any] = {"version": "1.0", "compression": "zstd", "use_dictionary": False}
+# - zstd, but for a column under SMALL_COLUMN_BYTES, stored uncompressed: zstd saves at most
+#   a few kB there, and a page it cannot shrink (a short run's few labels) is stored as it is
+#   under the codec's name, which Arrow C++ before 3.0 fails to decompress (the 8 s demo's
+#   export: 5 of 13 tables read by Arrow 1.0 and 2.0 with zstd everywhere, 13 of 13 so).
+WRITER_OPTIONS: dict[str, Any] = {"version": "1.0", "use_dictionary": False}
+SMALL_COLUMN_BYTES = 64 << 10
+
+
+def compression(arrays: dict[str, Any]) -> dict[str, str]:
+    """Each column's codec (see :data:`WRITER_OPTIONS`)."""
+    return {k: "none" if a.nbytes < SMALL_COLUMN_BYTES else "zstd" for k, a in arrays.items()}
 
 
 def require() -> None:
@@ -87,6 +96,6 @@ def write(path: Path, cols: dict[str, np.ndarray], kv: dict[str, str], *, force:
     # the GIL, held by the thread reading the next table (up to the 5 ms switch interval):
     # 3.4 s instead of 0.1 s beside a busy thread. An hour's table is 5-6 MB.
     sink = pa.BufferOutputStream()
-    pq.write_table(t, sink, **WRITER_OPTIONS)
+    pq.write_table(t, sink, compression=compression(arrays), **WRITER_OPTIONS)
     with open_output(path, force=force, flag="-o") as f:
         f.write(sink.getvalue())
