@@ -113,9 +113,11 @@ def make_summaries(tmp: Path) -> dict[str, Any]:
         RegulatorBank.__init__.__kwdefaults__.update(saved)
     assert RegulatorBank.__init__.__kwdefaults__["clock"] is time.monotonic
     goto_log = tmp / "goto.mcap"
-    # real time, 4x fast, the fake tracker's noise: at the default 0.5 mm the loop stalled
-    # once in 20 (errors 0.55-0.93 mm from iteration 5 on: "the error stopped shrinking");
-    # at 1 mm it converges, and what is compared below does not depend on when
+    # real time, 4x fast, the fake rig's scatter between iterations (0.6-1.2 mm at nearly the
+    # same command: its regulators' dead band and hysteresis, most likely; the tracker's noise
+    # over 40 markers is ~0.1 mm): at the default 0.5 mm the loop stalled once in 20 (errors
+    # 0.55-0.93 mm from iteration 5 on: "the error stopped shrinking"); at 1 mm it
+    # converges, and what is compared below does not depend on when
     res = goto(GOTO_TARGET, out=goto_log, time_scale=0.25, rate_hz=200.0, tolerance_mm=1.0,
                install_signals=False)  # fmt: skip
     from armctl.analysis.logdata import load_run
