@@ -1,8 +1,8 @@
 """Export and catalogue speed (issue 21), whole commands as subprocesses (start-up included).
 
 The log: bench_speed.py's one-hour 100 Hz run (about 360 000 samples; every topic a run
-writes: pressures, steps, captures, predictions, backbone, /tf, markers). Timed, best of
-``--repeat``:
+writes: pressures, steps, captures, predictions, backbone, /tf, markers). Timed, best and
+median of ``--repeat`` runs (the target is judged on both):
 
     armctl export LOG -o OUT --topics /pressure/command,/pressure/measured,/protocol/step,
         /protocol/capture (the per-sample tables and the steps)         samples/s
@@ -16,11 +16,12 @@ The commands run with their bytecode cached, as an installed package has it (an 
 that sets ``PYTHONDONTWRITEBYTECODE`` makes every command compile armctl's modules first,
 about 0.06 s more: ``--no-pyc`` keeps it); a small export in each format, not timed, first.
 
-Targets: Parquet >= 1 M samples/s, .mat and CSV >= 300 k samples/s; runs <= 2 s cold,
-<= 0.3 s warm. The 200 logs of the catalogue are copies of one short run log (a catalogue
+Targets: Parquet >= 1 M samples/s, .mat and CSV >= 300 k samples/s (read on the per-sample
+tables and the steps; every topic adds the JSON 3D topics, backbone and /tf, whose decoding
+takes most of that line's time); runs <= 2 s cold, <= 0.3 s warm. The 200 logs of the catalogue are copies of one short run log (a catalogue
 reads only summaries, so their length does not matter; each copy is its own file).
 
-    .venv/bin/python benchmarks/bench_export.py [--minutes 60] [--repeat 2]
+    .venv/bin/python benchmarks/bench_export.py [--minutes 60] [--repeat 5]
     .venv/bin/python benchmarks/bench_export.py --quick     # the demo run's log, 20 logs
     .venv/bin/python benchmarks/bench_export.py --log LOG --before 92fc37c --pairs 20
 
@@ -43,6 +44,7 @@ import json
 import os
 import resource
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -85,11 +87,12 @@ def _samples(log: Path) -> int:
     return next(t["count"] for t in topics if t["topic"] == "/pressure/measured")
 
 
-def _best(repeat: int, *args: str) -> tuple[float, float, dict]:
-    """The fastest wall time of ``repeat`` runs, and the least CPU time (its own run)."""
+def _best(repeat: int, *args: str) -> tuple[float, float, dict, float]:
+    """The fastest wall time of ``repeat`` runs, the least CPU time (its own run), the
+    fastest run's result and the median wall time."""
     runs = [_armctl(*args) for _ in range(repeat)]
     best = min(runs, key=lambda r: r[0])
-    return best[0], min(r[1] for r in runs), best[2]
+    return best[0], min(r[1] for r in runs), best[2], statistics.median(r[0] for r in runs)
 
 
 def _alternate(before: Path, log: Path, tmp: Path, pairs: int) -> None:
@@ -122,7 +125,7 @@ def _alternate(before: Path, log: Path, tmp: Path, pairs: int) -> None:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=60.0, help="log length [60]")
-    ap.add_argument("--repeat", type=int, default=2, help="runs per command, best kept [2]")
+    ap.add_argument("--repeat", type=int, default=5, help="runs per command: best and median [5]")
     ap.add_argument("--logs", type=int, default=200, help="logs in the catalogue folder [200]")
     ap.add_argument("--log", type=Path, default=None, help="use this log (an earlier run's)")
     ap.add_argument("--quick", action="store_true", help="the demo's log, 20 logs, one run each")
@@ -194,17 +197,19 @@ def main() -> int:
             out = tmp / ("x.mat" if fmt == "mat" else f"out-{fmt}")
             cases = (("per-sample + steps", ("--topics", PER_SAMPLE)), ("every topic", ()))
             for label, extra in cases:
-                dt, cpu, res = _best(
+                dt, cpu, res, med = _best(
                     args.repeat, "export", str(log), "-o", str(out), "--format", fmt,
                     "--force", *extra,
                 )  # fmt: skip
                 target = 1e6 if fmt == "parquet" else 3e5
-                rate = res["samples"] / dt
+                rate, rate_med = res["samples"] / dt, res["samples"] / med
                 print(
                     f"export {fmt:<7} {label:<19} {dt:6.2f} s wall {cpu:6.2f} s CPU  "
                     f"{rate / 1e3:6.0f} k samples/s ({res['samples'] / cpu / 1e3:6.0f} k by CPU), "
                     f"{res['rows'] / dt / 1e3:6.0f} k rows/s ({res['rows']} rows); target "
-                    f"{target / 1e3:.0f} k: {'met' if rate >= target else 'NOT met'}"
+                    f"{target / 1e3:.0f} k: {'met' if rate >= target else 'NOT met'}; median of "
+                    f"{args.repeat} {med:.2f} s, {rate_med / 1e3:.0f} k: "
+                    f"{'met' if rate_med >= target else 'NOT met'}"
                 )
         helps = []
         for _ in range(max(2, args.repeat)):
@@ -222,7 +227,7 @@ def main() -> int:
         for i in range(args.logs):
             shutil.copyfile(small, folder / f"run-{i:03d}.mcap")
         cold, cold_cpu, res = _armctl("runs", str(folder))
-        warm, warm_cpu, res2 = _best(max(2, args.repeat), "runs", str(folder))
+        warm, warm_cpu, res2, _ = _best(max(2, args.repeat), "runs", str(folder))
         assert res["count"] == res2["count"] == args.logs, (res["count"], res2["count"])
         print(
             f"runs on {args.logs} logs: cold {cold:.2f} s ({cold_cpu:.2f} s CPU; target 2 s: "

@@ -55,6 +55,7 @@ def _marker_positions(obj: dict) -> dict:
 
 def test_parquet_round_trip_duckdb(demo, tmp_path) -> None:
     import duckdb
+
     log, ref = demo
     out = tmp_path / "pq"
     r = armctl("export", str(log), "-o", str(out), "--json")
@@ -94,8 +95,10 @@ def test_parquet_round_trip_duckdb(demo, tmp_path) -> None:
                 if field != "names":
                     assert set(got_t[identifier(field)].tolist()) == {first}, (topic, field)
                 continue
-            if isinstance(first, bytes) and len(first) > 8 and len(first) not in (
-                len(CHAMBERS), len(names), 3 * len(names)
+            if (
+                isinstance(first, bytes)
+                and len(first) > 8
+                and len(first) not in (len(CHAMBERS), len(names), 3 * len(names))
             ):  # a digest (a frame's sha256): hex text
                 assert got_t[identifier(field)].tolist() == [m[field].hex() for _, m in msgs]
                 continue
@@ -268,7 +271,7 @@ def test_odd_protocol_name_and_folder_hive_layout(tmp_path) -> None:
 
     from armctl.cli.export_cmd import export_logs
 
-    odd = "s-motion (v2), \"ä\" = 1/2"
+    odd = 's-motion (v2), "ä" = 1/2'
     src = tmp_path / "logs"
     src.mkdir()
     a = tiny_log(src / "2026 s-motion (v2)=x.mcap", protocol=odd, n=20)
