@@ -18,8 +18,9 @@ about 0.06 s more: ``--no-pyc`` keeps it); a small export in each format, not ti
 
 Targets: Parquet >= 1 M samples/s, .mat and CSV >= 300 k samples/s (read on the per-sample
 tables and the steps; every topic adds the JSON 3D topics, backbone and /tf, whose decoding
-takes most of that line's time); runs <= 2 s cold, <= 0.3 s warm. The 200 logs of the catalogue are copies of one short run log (a catalogue
-reads only summaries, so their length does not matter; each copy is its own file).
+takes most of that line's time); runs <= 2 s cold, <= 0.3 s warm. The 200 logs of the
+catalogue are copies of one short run log (a catalogue reads only summaries, so their length
+does not matter; each copy is its own file).
 
     .venv/bin/python benchmarks/bench_export.py [--minutes 60] [--repeat 5]
     .venv/bin/python benchmarks/bench_export.py --quick     # the demo run's log, 20 logs

@@ -79,6 +79,26 @@ def test_bad_true_arm_file_names_line_and_field(tmp_path: Path) -> None:
     assert e.value.line == 2 and "width_kpa" in (e.value.field or "")
 
 
+@pytest.mark.parametrize(
+    ("pressures", "says"),
+    [
+        ("[5, 50, 80]", "must start at 0 kPa"),
+        ("[0, 50, 50]", "must be strictly increasing (entry 2"),
+        ("[0, .nan, 80]", "pressure_kpa[1] is not finite"),
+    ],
+)
+def test_bad_ballooning_table_pressures(tmp_path: Path, pressures: str, says: str) -> None:
+    # the pressure checks the arm file has (armctl.model.checks), on the true arm's table
+    text = (
+        "ballooning:\n  law: table\n  table:\n"
+        f"    pressure_kpa: {pressures}\n    offset_growth: [0, 0.01, 0.05]\n"
+    )
+    with pytest.raises(InputError) as e:
+        load_true_arm(_write(tmp_path, text))
+    assert says in str(e.value), str(e.value)
+    assert "pressure_kpa" in (e.value.field or ""), e.value.field
+
+
 def test_make_tracker_kinds() -> None:
     assert make_tracker("none", None) is None
     assert make_tracker("fake", DEFAULT_TRUE_ARM).name == "tracker-fake"

@@ -13,6 +13,7 @@ import math
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from armctl.model import plain
+from armctl.model.checks import check_finite, check_pressure_knots
 from armctl.model.plain import DEFAULT_ANGLES_DEG
 
 
@@ -20,28 +21,12 @@ class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
 
 
-def _check_finite(values: list[float], what: str) -> None:
-    for i, v in enumerate(values):
-        if not math.isfinite(v):
-            raise ValueError(f"{what}[{i}] is not finite")
-
-
 def _check_positive_lengths(values: list[float], what: str) -> list[float]:
-    _check_finite(values, what)
+    check_finite(values, what)
     for i, x in enumerate(values):
         if not x > 0:
             raise ValueError(f"entry {i} ({x}) must be a positive length")
     return values
-
-
-def _check_pressure_knots(v: list[float]) -> list[float]:
-    _check_finite(v, "pressure_kpa")
-    if v[0] != 0.0:
-        raise ValueError("must start at 0 kPa (the vented state every run returns to)")
-    for i in range(1, len(v)):
-        if not v[i] > v[i - 1]:
-            raise ValueError(f"must be strictly increasing (entry {i}: {v[i]} <= {v[i - 1]})")
-    return v
 
 
 class CurveTable(_Strict):
@@ -53,7 +38,7 @@ class CurveTable(_Strict):
     @field_validator("pressure_kpa")
     @classmethod
     def _pressures(cls, v: list[float]) -> list[float]:
-        return _check_pressure_knots(v)
+        return check_pressure_knots(v)
 
     @field_validator("length_mm")
     @classmethod
@@ -119,7 +104,7 @@ class Ballooning(_Strict):
     @field_validator("pressure_kpa")
     @classmethod
     def _pressures(cls, v: list[float]) -> list[float]:
-        return _check_pressure_knots(v)
+        return check_pressure_knots(v)
 
     @field_validator("offset_mm")
     @classmethod
@@ -137,7 +122,7 @@ class Ballooning(_Strict):
     def _loss(cls, v: list[float] | None) -> list[float] | None:
         if v is None:
             return v
-        _check_finite(v, "length_loss")
+        check_finite(v, "length_loss")
         if v[0] != 0.0:
             raise ValueError(f"must start at 0 (no loss at 0 kPa), not {v[0]}")
         for i in range(1, len(v)):
@@ -181,7 +166,7 @@ class GravitySag(_Strict):
     @field_validator("direction")
     @classmethod
     def _unit(cls, v: list[float]) -> list[float]:
-        _check_finite(v, "direction")
+        check_finite(v, "direction")
         n = math.sqrt(sum(x * x for x in v))
         if not n > 0:
             raise ValueError("must be a non-zero vector")
@@ -218,7 +203,7 @@ class SegmentConfig(_Strict):
     @classmethod
     def _marker(cls, v: list[float] | None) -> list[float] | None:
         if v is not None:
-            _check_finite(v, "marker_offset_mm")
+            check_finite(v, "marker_offset_mm")
         return v
 
     @model_validator(mode="after")
@@ -259,7 +244,7 @@ class SegmentConfig(_Strict):
     @field_validator("chamber_angles_deg")
     @classmethod
     def _angles(cls, v: list[float]) -> list[float]:
-        _check_finite(v, "chamber_angles_deg")
+        check_finite(v, "chamber_angles_deg")
         # the three chambers must span the plane: (cos, sin) differences not collinear
         c = [math.cos(math.radians(a)) for a in v]
         s = [math.sin(math.radians(a)) for a in v]

@@ -15,25 +15,11 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
+from armctl.model.checks import check_finite, check_pressure_knots
+
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid")
-
-
-def _finite(values: list[float], what: str) -> None:
-    for i, v in enumerate(values):
-        if not math.isfinite(v):
-            raise ValueError(f"{what}[{i}] is not finite")
-
-
-def _strictly_increasing_from_zero(v: list[float]) -> list[float]:
-    _finite(v, "pressure_kpa")
-    if v[0] != 0.0:
-        raise ValueError("must start at 0 kPa")
-    for i in range(1, len(v)):
-        if not v[i] > v[i - 1]:
-            raise ValueError(f"must be strictly increasing (entry {i}: {v[i]} <= {v[i - 1]})")
-    return v
 
 
 def _non_decreasing(v: list[float], what: str) -> None:
@@ -58,12 +44,12 @@ class BallooningTable(_Strict):
     @field_validator("pressure_kpa")
     @classmethod
     def _pressures(cls, v: list[float]) -> list[float]:
-        return _strictly_increasing_from_zero(v)
+        return check_pressure_knots(v)
 
     @field_validator("offset_growth")
     @classmethod
     def _growth(cls, v: list[float]) -> list[float]:
-        _finite(v, "offset_growth")
+        check_finite(v, "offset_growth")
         if min(v) < 0:
             raise ValueError("must be >= 0 (a chamber does not shrink towards the axis)")
         _non_decreasing(v, "offset_growth")
@@ -74,7 +60,7 @@ class BallooningTable(_Strict):
     def _loss(cls, v: list[float] | None) -> list[float] | None:
         if v is None:
             return v
-        _finite(v, "length_loss")
+        check_finite(v, "length_loss")
         if min(v) < 0 or max(v) >= 1:
             raise ValueError("must lie in 0 <= loss < 1")
         _non_decreasing(v, "length_loss")
@@ -136,7 +122,7 @@ class GravitySag(_Strict):
 def _xyz(v: list[float]) -> list[float]:
     if len(v) != 3:
         raise ValueError("expected 3 values (x, y, z in mm)")
-    _finite(v, "offset")
+    check_finite(v, "offset")
     return v
 
 
@@ -181,12 +167,12 @@ class ChamberCurve(_Strict):
     @field_validator("pressure_kpa")
     @classmethod
     def _pressures(cls, v: list[float]) -> list[float]:
-        return _strictly_increasing_from_zero(v)
+        return check_pressure_knots(v)
 
     @field_validator("length_mm")
     @classmethod
     def _lengths(cls, v: list[float]) -> list[float]:
-        _finite(v, "length_mm")
+        check_finite(v, "length_mm")
         if not v[0] > 0:
             raise ValueError("lengths must be positive")
         for i in range(1, len(v)):
