@@ -1,6 +1,6 @@
-"""armctl export (issue 21): round trips through independent readers (DuckDB for Parquet,
-scipy.io.loadmat, the csv module), compared with the log's messages as mcap-ros2-support and
-orjson decode them; names, metadata, refusals."""
+"""armctl export (issue 21): round trips through independent readers (DuckDB and polars for
+Parquet, scipy.io.loadmat, the csv module), compared with the log's messages as
+mcap-ros2-support and orjson decode them; names, metadata, refusals."""
 
 from __future__ import annotations
 
@@ -158,6 +158,22 @@ def test_parquet_round_trip_duckdb(demo, tmp_path) -> None:
             assert col.compression == "UNCOMPRESSED", col.path_in_schema
             assert "PLAIN" in col.encodings and set(col.encodings) <= {"PLAIN", "RLE"}, col
             assert not col.has_dictionary_page, col.path_in_schema
+    # polars (its own Parquet reader, in Rust) reads every table as DuckDB does
+    import polars as pl
+
+    for t in res["runs"][0]["tables"]:
+        got = pl.read_parquet(t["file"])
+        ref_t = duckdb.sql(f"select * from '{t['file']}'")
+        assert got.columns == ref_t.columns and got.height == t["rows"], t["name"]
+        if t["rows"]:
+            for name, a in ref_t.fetchnumpy().items():
+                b = got[name].to_numpy()
+                if a.dtype.kind in "fiub":
+                    _close(b, a)
+                else:
+                    assert [None if v is None else str(v) for v in b.tolist()] == [
+                        None if v is None else str(v) for v in a.tolist()
+                    ], (t["name"], name)
 
 
 def test_parquet_big_columns_zstd_small_ones_uncompressed(tmp_path) -> None:

@@ -22,7 +22,7 @@ def _blocks() -> list[str]:
 
 def test_the_recipes_run(tmp_path, monkeypatch, capsys) -> None:
     blocks = _blocks()
-    assert len(blocks) == 3
+    assert len(blocks) == 4
     (tmp_path / "runs").mkdir()
     log = demo_run(tmp_path / "runs" / "demo.mcap")
     export_logs([log], tmp_path / "exported", "parquet", force=False)
@@ -57,4 +57,11 @@ def test_the_recipes_run(tmp_path, monkeypatch, capsys) -> None:
         inside = (sample >= t["samples"][0]) & (sample <= t["samples"][1])
         assert row[2] == inside.sum() > 0
         assert abs(row[3] - s1c1[inside].mean()) < 1e-9
+    exec(blocks[3], ns)  # polars, the same folder
+    got = ns["per_run_pl"]
+    assert got["run"].to_list() == ["a", "b", "c"]
+    assert got["samples"].to_list() == [30, 20, 25]
+    assert got["peak_s1c1_kpa"].to_list() == [
+        max(float(i) / 4 for i in range(n)) for n in (30, 20, 25)
+    ]
     capsys.readouterr()
