@@ -7,6 +7,8 @@ median of ``--repeat`` runs (the target is judged on both):
     armctl export LOG -o OUT --topics /pressure/command,/pressure/measured,/protocol/step,
         /protocol/capture (the per-sample tables and the steps)         samples/s
     armctl export LOG -o OUT --format parquet|mat|csv --force --json    samples/s, rows/s
+    the per-sample Parquet export / the same command on the captures alone (its fixed cost:
+        start-up, imports, the log's summary and sha256), alternated        ratio
     armctl export --help                                                s
     armctl runs DIR --json on 200 logs: cold (no index), warm (fresh index)   s
 
@@ -123,6 +125,27 @@ def _alternate(before: Path, log: Path, tmp: Path, pairs: int) -> None:
         )
 
 
+def _startup_ratio(log: Path, out: Path, repeat: int, samples: int) -> None:
+    """The per-sample Parquet export against the same command on the log's smallest table
+    (``/protocol/capture``: the start-up, the imports, the log's summary and its sha256, next
+    to nothing read), alternated ``repeat`` times: a ratio measured in one run, which the VM's
+    speed of the minute moves far less than either time."""
+    small, full = [], []
+    for _ in range(repeat):
+        small.append(_armctl("export", str(log), "-o", str(out), "--force", "--topics",
+                             "/protocol/capture")[0])  # fmt: skip
+        full.append(_armctl("export", str(log), "-o", str(out), "--force", "--topics",
+                            PER_SAMPLE)[0])  # fmt: skip
+    s, e = statistics.median(small), statistics.median(full)
+    need = samples / 1e6
+    print(
+        f"fixed cost: the captures alone (--topics /protocol/capture) median {s:.3f} s of "
+        f"{repeat}; the per-sample Parquet export alternated with it median {e:.3f} s = "
+        f"{e / s:.2f}x; 1 M samples/s here needs {need:.3f} s, a fixed cost of "
+        f"{need / (e / s):.3f} s at this ratio"
+    )
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--minutes", type=float, default=60.0, help="log length [60]")
@@ -212,6 +235,7 @@ def main() -> int:
                     f"{args.repeat} {med:.2f} s, {rate_med / 1e3:.0f} k: "
                     f"{'met' if rate_med >= target else 'NOT met'}"
                 )
+        _startup_ratio(log, tmp / "ratio-parquet", max(3, args.repeat), n)
         helps = []
         for _ in range(max(2, args.repeat)):
             c, t = _cpu_children(), time.perf_counter()
