@@ -534,6 +534,45 @@ def test_json_topics_read_in_batches_give_the_same_columns(demo, monkeypatch) ->
     assert np.array_equal(joined["b"], once["b"], equal_nan=True)
 
 
+@pytest.mark.parametrize("batch", [16384, 5])
+@pytest.mark.parametrize("window", [(0.2, 0.6), "between 3D", (None, 0.5), (0.7, None)])
+def test_a_window_gives_the_whole_tables_rows_in_it(demo, monkeypatch, batch, window) -> None:
+    # --start/--end read only the window's chunks (Log.columns and iter_raw with a span) but
+    # for the steps, and a JSON topic of at most JSON_BATCH messages (read whole: the log's
+    # columns); the tables are the whole log's tables cut to the window, whatever is
+    # skipped. The demo run lasts 0.9 s; batch=5: the 3D topics (9 messages) count as big,
+    # and the window "between 3D" (between their first two messages, 10 Hz) holds samples
+    # but none of their messages (their columns all the same)
+    from armctl.export import tables
+    from armctl.log.reader import open_log
+
+    log = open_log(demo[0])
+    plans = tables.plan_tables(log)
+    whole = tables.read_tables(log, plans)
+    if window == "between 3D":
+        first, second = whole["tf"]["t_s"][:2].tolist()
+        window = (first + 0.001, second - 0.001)
+    monkeypatch.setattr(tables, "JSON_BATCH", batch)
+    lo, hi = (
+        (-np.inf if window[0] is None else window[0]),
+        (np.inf if window[1] is None else window[1]),
+    )
+    got = tables.read_tables(open_log(demo[0]), plans, tables.Window(*window))
+    assert list(got) == list(whole)
+    n = len(whole["pressure_measured"]["t_s"])
+    assert 0 < len(got["pressure_measured"]["t_s"]) < n  # a window inside the run
+    for name, cols in whole.items():
+        if name == "protocol_step":  # a step is kept while it lasts into the window
+            keep = (cols["end_t_s"] >= lo) & (cols["t_s"] <= hi)
+        else:
+            keep = (cols["t_s"] >= lo) & (cols["t_s"] <= hi)
+        assert list(got[name]) == list(cols), name
+        for k, v in cols.items():
+            g, w = got[name][k], v[keep]
+            assert g.dtype == w.dtype, (name, k)
+            assert np.array_equal(g, w, equal_nan=g.dtype.kind == "f"), (name, k)
+
+
 def test_export_counts_tables_on_a_terminal_and_q_hides_it(demo, tmp_path) -> None:
     from _pty_helpers import on_a_terminal
 

@@ -168,3 +168,45 @@ def test_columns_come_in_log_time_order(tmp_path: Path) -> None:
     order = np.argsort(times, kind="stable")
     assert np.array_equal(cols["log_time_ns"], times[order])
     assert np.array_equal(cols["sample"], order) and np.array_equal(cols["kpa"][:, 3], order)
+
+
+def test_a_span_gives_its_rows_and_reads_only_its_chunks(tmp_path: Path) -> None:
+    # table, columns and iter_raw with span=(lo, hi): the rows whose log time is in it, the
+    # whole table's values; the chunks outside it are not read: one garbled there goes
+    # unnoticed (read without the span, it is skipped with a warning)
+    p = tmp_path / "p.mcap"
+    _write(p, 600)  # 6 s at 100 Hz, chunks of 2 kB
+    full = open_log(p).table("/pressure/measured")
+    t = full["log_time_ns"]
+    span = (int(t[200]), int(t[399]))  # both ends included
+    part = open_log(p).table("/pressure/measured", span=span)
+    assert np.array_equal(part["log_time_ns"], t[200:400])
+    for f in full.dtype.names:
+        a, b = full[f][200:400], part[f]
+        assert np.array_equal(_bits(b), _bits(a)) if a.dtype.kind == "f" else np.array_equal(b, a)
+    cols = open_log(p).columns("/pressure/command", span=span)
+    whole = open_log(p).columns("/pressure/command")
+    assert cols.keys() == whole.keys()
+    for k, v in whole.items():
+        assert (
+            np.array_equal(_bits(cols[k]), _bits(v[200:400]))
+            if v.dtype.kind == "f"
+            else (np.array_equal(cols[k], v[200:400]))
+        ), k
+        assert cols[k].flags.f_contiguous or cols[k].ndim == 1, k  # as Log.columns gives them
+    got = [m.log_time_ns for m in open_log(p).iter_raw("/pressure/measured", span=span)]
+    assert got == t[200:400].tolist()
+    assert len(open_log(p).table("/pressure/measured", span=(0, int(t[0]) - 1))) == 0
+
+    log = open_log(p)
+    cid = log.topics()["/pressure/measured"].channel_id
+    chunks = [c for c in log.chunk_index() if cid in c.message_index_offsets]
+    before = [k for k, c in enumerate(chunks) if c.message_end_time < span[0]]
+    assert len(before) >= 2 and len(chunks) > len(before) + 2  # the log has chunks on both sides
+    bad = garble_chunk(p, "/pressure/measured", before[-1], tmp_path / "bad.mcap", n=16)
+    windowed = open_log(bad)
+    assert windowed.table("/pressure/measured", span=span).tobytes() == part.tobytes()
+    assert windowed.warnings == []
+    whole_bad = open_log(bad)
+    assert len(whole_bad.table("/pressure/measured")) < len(full)
+    assert any("skipped" in w for w in whole_bad.warnings), whole_bad.warnings

@@ -26,6 +26,7 @@ from armctl.log.topics import markers_layout
 
 STEP_TOPIC = "/protocol/step"
 TIME_COLUMNS = ("log_time_ns", "t_s")
+SPARE_NS = 1_000_000  # a window's span of log times, widened (Window.span)
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,16 @@ class TablePlan:
 class Window:
     start_s: float | None = None
     end_s: float | None = None
+
+    def span(self, t0_ns: int) -> tuple[int, int] | None:
+        """The log times (ns, both ends included) that hold every message :meth:`mask`
+        keeps, with 1 ms to spare (``t_s`` is a float): the reader skips the chunks outside
+        it. None: no window."""
+        if self.start_s is None and self.end_s is None:
+            return None
+        lo = -(2**63) if self.start_s is None else t0_ns + int(self.start_s * 1e9) - SPARE_NS
+        hi = 2**64 if self.end_s is None else t0_ns + int(self.end_s * 1e9) + SPARE_NS
+        return lo, hi
 
     def mask(self, t_s: np.ndarray) -> np.ndarray | None:
         if self.start_s is None and self.end_s is None:
@@ -146,13 +157,16 @@ def _decoded_part(log: Any, times: list[int], datas: list[bytes]) -> tuple[Any, 
         return np.asarray(times, dtype=np.int64), flatten.from_json(objs, TIME_COLUMNS)
 
 
-def json_columns(log: Any, topic: str) -> tuple[np.ndarray, flatten.Columns]:
-    """(log times, columns) of a JSON topic, decoded and flattened :data:`JSON_BATCH`
-    messages at a time and joined (:func:`armctl.export.flatten.concat`)."""
+def json_columns(
+    log: Any, topic: str, span: tuple[int, int] | None = None
+) -> tuple[np.ndarray, flatten.Columns]:
+    """(log times, columns) of a JSON topic (its messages in ``span``, as ``Log.iter_raw``
+    takes it), decoded and flattened :data:`JSON_BATCH` messages at a time and joined
+    (:func:`armctl.export.flatten.concat`)."""
     parts: list[tuple[Any, flatten.Columns]] = []
     times: list[int] = []
     datas: list[bytes] = []
-    for m in log.iter_raw([topic]):
+    for m in log.iter_raw([topic], span=span):
         times.append(m.log_time_ns)
         datas.append(m.data)
         if len(datas) >= JSON_BATCH:
@@ -177,8 +191,12 @@ def read_tables(
     json_topics = []
     got: dict[str, flatten.Columns] = {}
     for p in plans:
+        # only the window's chunks are read, but for the steps: a step begun before the
+        # window is kept while it lasts into it, and each step ends where the next begins
+        span = None if p.topic == STEP_TOPIC else window.span(t0)
         try:
-            arr = log.columns(p.topic)  # each field its own array: pyarrow takes them as they are
+            # each field its own array: pyarrow takes them as they are
+            arr = log.columns(p.topic, span=span)
         except InputError:  # not a per-sample topic: JSON, read below
             json_topics.append(p.topic)
             continue
@@ -186,7 +204,16 @@ def read_tables(
         cols = flatten.from_structured(arr, channels_of(log, p.topic), names, constants, docs)
         got[p.topic] = _with_time(cols.pop("log_time_ns"), cols, t0)
     for topic in json_topics:
-        times, cols = json_columns(log, topic)
+        # a JSON table's columns are its messages' (their union): a small topic (the steps,
+        # captures, events) is read whole, so a window keeps the log's columns; a big one (a
+        # long run's 3D topics: messages of one shape) only in the window, unless the window
+        # holds none of its messages
+        span = window.span(t0)
+        if topic == STEP_TOPIC or log.topics()[topic].count <= JSON_BATCH:
+            span = None
+        times, cols = json_columns(log, topic, span)
+        if span is not None and not len(times):
+            times, cols = json_columns(log, topic)  # its columns, no row of the window
         got[topic] = _with_time(times, cols, t0)
     out: dict[str, flatten.Columns] = {}
     for i, p in enumerate(plans):

@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from armctl.log.cdr import HEADER, Layout
+from armctl.log.indexed import Span, overlaps
 from armctl.log.records import (
     MESSAGE_HEAD,
     Opcode,
@@ -251,6 +252,21 @@ def from_messages(
     return out
 
 
+def in_span(got: Any, span: Span | None) -> Any:
+    """The rows of a table (or of :meth:`Log.columns`' dict) whose ``log_time_ns`` is in
+    ``span`` (ns, both ends included; None: all of them, as they are)."""
+    if span is None:
+        return got
+    t = got["log_time_ns"]
+    keep = (t >= span[0]) & (t <= span[1])
+    if keep.all():
+        return got
+    if isinstance(got, dict):
+        return {k: column_major(v[keep]) for k, v in got.items()}
+    # whole rows, their padding (the CDR header's place) too: every byte stays defined
+    return _rows_bytes(got)[keep].reshape(-1).view(got.dtype)
+
+
 def indexed_table(
     path: Path,
     summary: Any,
@@ -259,14 +275,18 @@ def indexed_table(
     warn: Callable[[str], None],
     fields: tuple[str, ...] | None = None,
     columns: bool = False,
+    span: Span | None = None,
 ) -> Any:
     """Every message of the binary ``topic`` of a finished log as one table (see the module
     docstring); a damaged chunk is skipped and reported through ``warn``. ``fields``: those
     columns alone (:func:`table_dtype`; the chunks are read all the same). ``columns``: the
-    table's columns as a dict of arrays, each copied once from the chunks."""
+    table's columns as a dict of arrays, each copied once from the chunks. ``span``: only the
+    rows whose log time is in it; the chunks outside it are not read."""
     table_dtype(layout, fields)  # a field the layout lacks: KeyError, nothing read
     cid = next(c for c, ch in summary.channels.items() if ch.topic == topic)
-    chunks = [ci for ci in summary.chunk_indexes if cid in ci.message_index_offsets]
+    chunks = [
+        ci for ci in summary.chunk_indexes if cid in ci.message_index_offsets and overlaps(ci, span)
+    ]
     chunks.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
     decompress = decompressor()
     size = path.stat().st_size
@@ -296,4 +316,4 @@ def indexed_table(
             f"{topic}: {bad} message(s) of the wrong shape left out (not {layout.length}-byte "
             f"{layout.name} records)"
         )
-    return fill.table()
+    return in_span(fill.table(), span)

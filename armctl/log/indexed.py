@@ -1,10 +1,11 @@
 """Messages of a finished log read through its index, in log-time order (ties in file order).
 
-Only the chunks the chunk index says can hold wanted topics are read, in order of their start
-time; Message records are parsed with one ``struct.unpack_from`` each and only the wanted ones
-are sliced out. Overlapping chunks (a late writer stamping the past) are merged: a message is
-released once no chunk still to be read can start before it. A damaged chunk is skipped and
-reported through ``warn`` (raised when ``warn`` is None).
+Only the chunks the chunk index says can hold wanted topics (and, given a ``span`` of log
+times, messages of that span) are read, in order of their start time; Message records are
+parsed with one ``struct.unpack_from`` each and only the wanted ones are sliced out.
+Overlapping chunks (a late writer stamping the past) are merged: a message is released once
+no chunk still to be read can start before it. A damaged chunk is skipped and reported
+through ``warn`` (raised when ``warn`` is None).
 """
 
 from __future__ import annotations
@@ -24,9 +25,21 @@ from armctl.log.records import (
     read_chunk,
 )
 
+Span = tuple[int, int]  # log times, ns, both ends included
+
+
+def overlaps(ci: Any, span: Span | None) -> bool:
+    """Whether the chunk of ChunkIndex ``ci`` can hold a message whose log time is in
+    ``span`` (ns, both ends included; None: every chunk)."""
+    return span is None or (ci.message_end_time >= span[0] and ci.message_start_time <= span[1])
+
 
 def indexed_messages(
-    path: Path, summary: Any, wanted: set[str] | None, warn: Callable[[str], None] | None = None
+    path: Path,
+    summary: Any,
+    wanted: set[str] | None,
+    warn: Callable[[str], None] | None = None,
+    span: Span | None = None,
 ) -> Iterator[Message]:
     names: dict[int, tuple[str, str]] = {}
     for cid, ch in summary.channels.items():
@@ -36,8 +49,10 @@ def indexed_messages(
     chunks = [
         ci
         for ci in summary.chunk_indexes
-        if not ci.message_index_offsets or any(c in ids for c in ci.message_index_offsets)
+        if (not ci.message_index_offsets or any(c in ids for c in ci.message_index_offsets))
+        and overlaps(ci, span)
     ]
+    lo, hi = span if span is not None else (-(2**63), 2**64)
     chunks.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
     decompress = decompressor()
     unpack_msg, unpack_rec = MESSAGE.unpack_from, REC.unpack_from
@@ -61,7 +76,7 @@ def indexed_messages(
                     break
                 if opcode == MSG:
                     cid, seq, lt, pt = unpack_msg(raw, body)
-                    if cid in ids:
+                    if cid in ids and lo <= lt <= hi:
                         # ties in log time: in the order written (chunk offset, then place)
                         at = ci.chunk_start_offset
                         data = raw[body + MESSAGE.size : body + length]

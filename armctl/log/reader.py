@@ -39,7 +39,7 @@ import orjson
 
 from armctl.errors import InputError
 from armctl.log import summary as sm
-from armctl.log.indexed import indexed_messages
+from armctl.log.indexed import Span, indexed_messages
 from armctl.log.json_reads import Decoded, decode_topics, loads, loads_many, no_gc
 from armctl.log.records import (
     MAGIC,
@@ -315,16 +315,21 @@ class Log:
         return next((a for a in self.attachments() if a.name == name), None)
 
     # ----------------------------------------------------------------- messages
-    def iter_raw(self, topics: Iterable[str] | str | None = None) -> Iterator[Message]:
-        """Undecoded messages (log-time order if indexed, else file order). Stops cleanly at
-        the first unreadable record, setting ``truncated`` and ``error``."""
+    def iter_raw(
+        self, topics: Iterable[str] | str | None = None, *, span: Span | None = None
+    ) -> Iterator[Message]:
+        """Undecoded messages (log-time order if indexed, else file order). ``span``: only
+        those whose log time is in it (ns, both ends included); a finished log's chunks
+        outside it are not read. Stops cleanly at the first unreadable record, setting
+        ``truncated`` and ``error``."""
         wanted = {topics} if isinstance(topics, str) else (None if topics is None else set(topics))
         try:
             if self._indexed:
-                yield from indexed_messages(self.path, self._summary, wanted, self.warn)
+                yield from indexed_messages(self.path, self._summary, wanted, self.warn, span)
                 return
             walker = StreamWalker(self.path, topics=wanted, want_data=True, warn=self.warn)
-            yield from (m for m in walker if isinstance(m, Message))
+            lo, hi = span if span is not None else (-(2**63), 2**64)
+            yield from (m for m in walker if isinstance(m, Message) and lo <= m.log_time_ns <= hi)
         except Exception as e:  # noqa: BLE001 - truncated or corrupt data: stop cleanly
             self.truncated = True
             self.error = self.error or err(e)
@@ -411,7 +416,9 @@ class Log:
         """The fixed-size layout of a binary topic (None for JSON topics)."""
         return self._binary_layouts().get(topic)
 
-    def table(self, topic: str, fields: Iterable[str] | None = None) -> np.ndarray:
+    def table(
+        self, topic: str, fields: Iterable[str] | None = None, *, span: Span | None = None
+    ) -> np.ndarray:
         """Every message of a per-sample topic as one numpy structured array in log-time
         order: ``log_time_ns`` (int64), then the message's fields (fixed arrays as (n, k)
         columns; e.g. ``t["kpa"]``, ``t["sample"]``). Binary topics are read without parsing
@@ -421,38 +428,43 @@ class Log:
         (a KeyError names a field the topic does not have). As pandas (where installed):
         ``pandas.DataFrame({k: list(t[k]) if t[k].ndim > 1 else t[k] for k in
         t.dtype.names})``. A topic that is neither is an InputError; damaged chunks are
-        skipped with a warning."""
-        return self._table(topic, fields, False)
+        skipped with a warning. ``span``: only the rows whose log time is in it (ns, both
+        ends included); a finished log's chunks outside it are not read."""
+        return self._table(topic, fields, False, span)
 
-    def columns(self, topic: str, fields: Iterable[str] | None = None) -> dict[str, np.ndarray]:
+    def columns(
+        self, topic: str, fields: Iterable[str] | None = None, *, span: Span | None = None
+    ) -> dict[str, np.ndarray]:
         """The columns of :meth:`table` (``log_time_ns`` and ``fields``) as a dict, each its
         own array; an array field's (``kpa``: (n, 6)) column-major, each element's column
         (a chamber's ``[:, j]``) contiguous, as columnar files and writers want them
         (:func:`armctl.log.columns.column_major`). A binary topic of a finished log is
         copied once from its chunks into them, with no table between (bulk readers,
-        :mod:`armctl.analysis`, :mod:`armctl.export`)."""
+        :mod:`armctl.analysis`, :mod:`armctl.export`). ``span``: as :meth:`table`'s."""
         from armctl.log import columns  # lazy: numpy with the columns, only for tables
 
-        got = self._table(topic, fields, True)
+        got = self._table(topic, fields, True, span)
         return got if isinstance(got, dict) else columns.split(got)
 
-    def _table(self, topic: str, fields: Iterable[str] | None, as_columns: bool) -> Any:
+    def _table(
+        self, topic: str, fields: Iterable[str] | None, as_columns: bool, span: Span | None
+    ) -> Any:
         from armctl.log import columns  # lazy: numpy with the columns, only for tables
 
         want = None if fields is None else tuple(f for f in fields if f != "log_time_ns")
         lay = self.layout(topic)
         if lay is None:
             got = self._format1_table(topic)
-            return got if want is None else _only(got, want)
+            return columns.in_span(got if want is None else _only(got, want), span)
         columns.table_dtype(lay, want)  # a field the topic lacks: KeyError, nothing read
         if self._indexed:
             try:
                 return columns.indexed_table(
-                    self.path, self._summary, topic, lay, self.warn, want, as_columns
+                    self.path, self._summary, topic, lay, self.warn, want, as_columns, span
                 )
             except Exception as e:  # noqa: BLE001 - a damaged index: read front to back
                 self._degrade("chunk index", e)
-        items = ((m.log_time_ns, m.data) for m in self.iter_raw([topic]))
+        items = ((m.log_time_ns, m.data) for m in self.iter_raw([topic], span=span))
         return columns.from_messages(lay, items, self.warn, want)
 
     def _format1_table(self, topic: str) -> np.ndarray:
