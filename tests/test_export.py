@@ -402,6 +402,29 @@ def test_existing_output_unknown_topic_and_big_mat_refused(
     assert not (tmp_path / "big.mat").exists()
 
 
+@pytest.mark.parametrize(
+    ("flag", "value"), [("--start", "nan"), ("--start", "inf"), ("--end", "-1"), ("--end", "nan")]
+)
+def test_a_window_bound_that_is_not_a_time_is_refused(demo, tmp_path, flag, value) -> None:
+    # typer's path (nan, inf) and the fast line reader's (-1): one line, exit 2, nothing out
+    r = armctl("export", str(demo[0]), "-o", str(tmp_path / "o"), flag, value)
+    assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1 and flag in r.stderr, r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_windows_span_stays_in_int64() -> None:
+    from armctl.export.tables import Window
+
+    t0 = 1_800_000_000_000_000_000
+    assert Window(1.5, 2.5).span(t0) == (t0 + 1_499_000_000, t0 + 2_501_000_000)
+    assert Window().span(t0) is None
+    assert Window(None, 1e300).span(t0) == (-(2**63), 2**63 - 1)
+    assert Window(1e300, None).span(t0) == (2**63 - 1, 2**63 - 1)
+    lo, hi = Window(float("nan"), None).span(t0)  # what mask keeps of it: nothing
+    assert lo > hi
+
+
 def test_missing_pyarrow_is_one_line_and_heavy_imports_stay_out(demo, tmp_path) -> None:
     log, _ = demo
     code = (

@@ -7,6 +7,7 @@ written, so ``armctl --help`` does not load them. A plain command line is read w
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -68,8 +69,11 @@ def export_logs(
     from armctl.export.tables import Window
 
     for flag, v in (("--start", start), ("--end", end)):
-        if v is not None and v < 0:
-            raise InputError("must be >= 0 (seconds from the run's start)", field=flag)
+        if v is not None and not 0 <= v < math.inf:  # NaN fails it too
+            raise InputError(
+                f"must be a finite number of seconds >= 0 from the run's start, not {v}",
+                field=flag,
+            )
     if start is not None and end is not None and end < start:
         raise InputError(f"must not be before --start ({start})", field="--end")
     job = plan_export(inputs, out, fmt, force=force, topics=topics, folder=folder, hashes=hashes)

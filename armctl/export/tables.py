@@ -38,19 +38,30 @@ class TablePlan:
     row_bytes: int  # bytes per row when known from a fixed layout, else 0
 
 
+def _ns(t0_ns: int, s: float | None, spare: int, default: int) -> int:
+    """``t0_ns`` + ``s`` seconds + ``spare`` ns, within int64 (``s`` None: ``default``)."""
+    if s is None:
+        return default
+    off = int(min(max(s * 1e9, -9.2e18), 9.2e18))  # inf and 1e300 too
+    return min(max(t0_ns + off + spare, -(2**63)), 2**63 - 1)
+
+
 @dataclass(frozen=True)
 class Window:
     start_s: float | None = None
     end_s: float | None = None
 
     def span(self, t0_ns: int) -> tuple[int, int] | None:
-        """The log times (ns, both ends included) that hold every message :meth:`mask`
-        keeps, with 1 ms to spare (``t_s`` is a float): the reader skips the chunks outside
-        it. None: no window."""
+        """The log times (ns, both ends included, within int64) that hold every message
+        :meth:`mask` keeps, with 1 ms to spare (``t_s`` is a float): the reader skips the
+        chunks outside it. None: no window; a NaN bound, which :meth:`mask` keeps nothing
+        of, an empty span."""
         if self.start_s is None and self.end_s is None:
             return None
-        lo = -(2**63) if self.start_s is None else t0_ns + int(self.start_s * 1e9) - SPARE_NS
-        hi = 2**64 if self.end_s is None else t0_ns + int(self.end_s * 1e9) + SPARE_NS
+        if self.start_s != self.start_s or self.end_s != self.end_s:  # NaN
+            return (1, 0)
+        lo = _ns(t0_ns, self.start_s, -SPARE_NS, -(2**63))
+        hi = _ns(t0_ns, self.end_s, SPARE_NS, 2**63 - 1)
         return lo, hi
 
     def mask(self, t_s: np.ndarray) -> np.ndarray | None:

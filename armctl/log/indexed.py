@@ -52,7 +52,7 @@ def indexed_messages(
         if (not ci.message_index_offsets or any(c in ids for c in ci.message_index_offsets))
         and overlaps(ci, span)
     ]
-    lo, hi = span if span is not None else (-(2**63), 2**64)
+    lo, hi = span if span is not None else (-(2**63), 2**63 - 1)
     chunks.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
     decompress = decompressor()
     unpack_msg, unpack_rec = MESSAGE.unpack_from, REC.unpack_from
