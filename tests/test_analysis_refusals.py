@@ -1,5 +1,6 @@
-"""``analyze`` and ``import-markers`` refusals: exit 2, one line, and no file left behind; the
-``--marker`` error names the valid markers (the last segment's end is ``tip``). The refusals
+"""``analyze``, ``import-markers``, ``calibrate`` and ``compare-arms`` refusals: exit 2, one
+line, and no file left behind; the ``--marker`` error names the valid markers (the last
+segment's end is ``tip``). The refusals
 go through the CLI's main() in pytest's process (armctl_here); an accepted analyze runs as
 a process."""
 
@@ -85,3 +86,18 @@ def test_import_markers_refusals_leave_no_log(tmp_path: Path) -> None:
         r = armctl_here("import-markers", *args, "-o", str(d / "with.mcap"))
         _refused(r, word)
         assert list(d.iterdir()) == [], args
+
+
+@pytest.mark.parametrize("value", ["nan", "inf", "-inf", "0"])
+def test_calibrate_and_compare_arms_refuse_a_window_that_is_not_a_time(
+    tmp_path: Path, demo_log: Path, value: str
+) -> None:
+    # a sweep of hostile numbers found calibrate's --window-s nan/inf a traceback; the three
+    # commands now share one check (trial_windows.check_window_s), made before the log is read
+    out = tmp_path / "cal.yaml"
+    r = armctl_here("calibrate", str(demo_log), "--window-s", value, "--out", str(out))
+    _refused(r, "--window-s", "must be > 0 s")
+    assert not out.exists()
+    arm = str(Path(__file__).parents[1] / "armctl" / "data" / "default_arm.yaml")
+    r = armctl_here("compare-arms", str(demo_log), "--arm", arm, "--arm", arm, "--window-s", value)
+    _refused(r, "--window-s", "must be > 0 s")

@@ -75,8 +75,10 @@ def test_existing_out_and_bad_input_exit_2_without_moving(tmp_path):
     r = armctl("goto", "0", "0", "150", "--out", str(out), "--json")
     assert r.returncode == 2 and "already exists" in r.stderr
     assert json.loads(r.stdout)["ok"] is False and out.read_bytes() == b"x"
+    # --rate: 1e300 Hz never ended, 1e-300 Hz raised, before the loop rate had its bounds
     for args in (["0", "0", "abc"], ["0", "0"], ["0", "0", "150", "--tolerance-mm", "-1"],
-                 ["0", "0", "150", "--tracker", "laser"]):
+                 ["0", "0", "150", "--tracker", "laser"], ["0", "0", "150", "--rate", "1e300"],
+                 ["0", "0", "150", "--rate", "1e-300"]):
         r = armctl("goto", *args, "--out", str(tmp_path / "new.mcap"))
         assert r.returncode == 2, (args, r.stderr)
         assert r.stderr.startswith("armctl: error:") and "Traceback" not in r.stderr

@@ -76,6 +76,8 @@ def test_predict_human_output_has_the_tip():
         (["--pressures", "-5,0,0,0,0,0"], InputError, "negative"),
         (["--pressures", "0,0,0,0,0,81"], OutOfRangeError, "s2c3"),
         (["--lengths", "80,80,0,90,90,90"], InputError, "positive"),
+        # overflowed the kinematics (math domain error) before MAX_LENGTH_MM
+        (["--lengths", "1e300,80,80,90,90,90"], InputError, "up to 1e+06 mm"),
         ([], InputError, "exactly one"),
         (["--pressures", "0,0,0,0,0,0", "--lengths", "1,1,1,1,1,1"], InputError, "exactly one"),
     ],

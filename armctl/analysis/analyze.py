@@ -14,12 +14,15 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from armctl.analysis.fig6_plot import paper_comparable, plot_groups
 from armctl.analysis.location_error import summarize_trials, trials_from_arrays
 from armctl.analysis.logdata import load_run
-from armctl.analysis.trial_windows import assign_chambers, run_windows, tracker_period_samples
+from armctl.analysis.trial_windows import (
+    assign_chambers,
+    check_window_s,
+    run_windows,
+    tracker_period_samples,
+)
 from armctl.errors import InputError
 from armctl.outputs import PLOT_SUFFIXES, check_output
 
@@ -76,8 +79,7 @@ def analyze_log(
     ``paper`` adds the paper's reported Fig. 6 values to the plot when they apply."""
     if plot is not None:
         check_output(plot, "--plot", force=force, suffix=PLOT_SUFFIXES)
-    if not (np.isfinite(window_s) and window_s > 0):
-        raise InputError(f"must be > 0 s, got {window_s!r}", field="--window-s")
+    check_window_s(window_s)
     t0 = time.perf_counter()
     end = re.fullmatch(r"s(\d+)_end", marker)
     if marker != TIP_MARKER and end is None:

@@ -22,7 +22,7 @@ from armctl.analysis.identify import header_for, identify, plot_identification, 
 from armctl.analysis.identify_data import MIN_GROUPS, captures_from_log
 from armctl.analysis.logdata import recorded_arm
 from armctl.analysis.marker_lengths import solve_lengths_batch
-from armctl.analysis.trial_windows import Window, marker_run
+from armctl.analysis.trial_windows import Window, check_window_s, marker_run
 from armctl.errors import InputError
 from armctl.log.reader import open_log
 from armctl.log.records import MAGIC
@@ -161,6 +161,7 @@ def calibrate(
     the library callers that reproduce Fig. 5)."""
     if method not in ("markers", "tables"):
         raise InputError(f"unknown method {method!r}: markers or tables", field="--method")
+    check_window_s(window_s)
     # lazy: the calibration fit (pydantic, yaml), only for a fit
     from armctl.analysis.calibration_fit import (
         arm_config_with_fits,

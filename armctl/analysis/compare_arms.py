@@ -26,7 +26,7 @@ import numpy as np
 from armctl.analysis.analyze import TIP_MARKER, _marker_error
 from armctl.analysis.location_error import group_key, group_name, group_stats, trials_from_arrays
 from armctl.analysis.logdata import load_run
-from armctl.analysis.trial_windows import assign_chambers, run_windows
+from armctl.analysis.trial_windows import assign_chambers, check_window_s, run_windows
 from armctl.errors import InputError
 from armctl.model import load_arm
 from armctl.predict import Predictor
@@ -106,8 +106,7 @@ def compare_arms(
 ) -> dict[str, Any]:
     """Every arm's location error on one log, per capture group (see the module doc)."""
     t0 = time.perf_counter()
-    if not (np.isfinite(window_s) and window_s > 0):
-        raise InputError(f"must be > 0 s, got {window_s!r}", field="--window-s")
+    check_window_s(window_s)
     end = re.fullmatch(r"s(\d+)_end", marker)
     if marker != TIP_MARKER and end is None:
         raise InputError(

@@ -29,6 +29,14 @@ from armctl.errors import InputError
 LEVEL_DECIMALS = 3  # commanded levels are grouped to 0.001 kPa
 
 
+def check_window_s(window_s: float) -> float:
+    """``--window-s`` (analyze, compare-arms, calibrate): a finite time > 0 s, else
+    InputError."""
+    if not (np.isfinite(window_s) and window_s > 0):
+        raise InputError(f"must be > 0 s, got {window_s!r}", field="--window-s")
+    return float(window_s)
+
+
 @dataclass
 class Window:
     start: int

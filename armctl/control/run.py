@@ -33,6 +33,7 @@ from armctl.hal.rig import load_rig
 from armctl.model import load_arm
 from armctl.outputs import check_output
 from armctl.protocol.cameras import CameraSetup
+from armctl.protocol.models import MAX_RATE_HZ
 from armctl.protocol.schedule import Schedule, Segment
 from armctl.runner.observers import MarkerSource
 from armctl.runner.session import (
@@ -50,6 +51,7 @@ from armctl.trackers import make_tracker as make_run_tracker
 from armctl.version import __version__
 
 DEFAULT_RATE_HZ = 100.0
+MIN_RATE_HZ = 1.0  # the loop's sample rate, at least (the tracker runs at tens of Hz)
 DEFAULT_MAX_PRESSURE_KPA = 100.0  # interlock on measured pressure (as for protocols)
 
 
@@ -140,7 +142,15 @@ class GotoResult:
         }
 
 
-def _number(v: Any, name: str, lo: float, *, lo_open: bool = True, integer: bool = False):
+def _number(
+    v: Any,
+    name: str,
+    lo: float,
+    *,
+    lo_open: bool = True,
+    integer: bool = False,
+    hi: float | None = None,
+):
     try:
         x = int(v) if integer else float(v)
     except (TypeError, ValueError):
@@ -151,6 +161,8 @@ def _number(v: Any, name: str, lo: float, *, lo_open: bool = True, integer: bool
     if bad:
         raise InputError(f"must be {'above' if lo_open else 'at least'} {lo:g}, got {v!r}",
                          field=name)
+    if hi is not None and x > hi:
+        raise InputError(f"must be at most {hi:g}, got {v!r}", field=name)
     return x
 
 
@@ -278,7 +290,8 @@ def prepare(target_mm: Any, opts: GotoOptions) -> Prepared:
     target = validate_target(target_mm)
     _number(opts.tolerance_mm, "--tolerance-mm", 0.0)
     _number(opts.max_iterations, "--max-iterations", 1, lo_open=False, integer=True)
-    _number(opts.rate_hz, "--rate", 0.0)
+    # a loop rate a run can keep (a protocol's limits): 1e300 Hz never ended, 1e-300 Hz raised
+    _number(opts.rate_hz, "--rate", MIN_RATE_HZ, lo_open=False, hi=MAX_RATE_HZ)
     _number(opts.timeout_s, "--timeout-s", 0.0)
     _number(opts.hold_s, "--hold-s", 0.0, lo_open=False)
     _number(opts.max_step_kpa, "--max-step-kpa", 0.0)

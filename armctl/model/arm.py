@@ -8,7 +8,6 @@ fwd.tip_mm, fwd.frames, fwd.theta_rad, ...
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -27,6 +26,9 @@ if TYPE_CHECKING:
     from armctl.model.schema import ArmConfig
 
 BUILTIN = "built-in"
+# a chamber length at most this (a kilometre: no soft arm's; far beyond, the kinematics
+# overflow: 1e300 mm was a math domain error instead of exit 2)
+MAX_LENGTH_MM = 1e6
 
 
 @dataclass(frozen=True)
@@ -117,12 +119,12 @@ class Arm:
 
     def check_lengths(self, l_mm, field: str = "lengths_mm") -> np.ndarray:
         lengths = chamber_array(l_mm, self.chamber_names, "chamber lengths", field, InputError)
-        bad = ~(np.isfinite(lengths) & (lengths > 0))
+        bad = ~(np.isfinite(lengths) & (lengths > 0) & (lengths <= MAX_LENGTH_MM))
         if bad.any():
             idx = np.argwhere(bad)[0]
             raise InputError(
                 f"{self.chamber_names[int(idx[-1])]} length {lengths[tuple(idx)]:g} mm must be a "
-                "positive finite number",
+                f"positive finite number up to {MAX_LENGTH_MM:g} mm",
                 field=field,
             )
         return lengths
@@ -165,7 +167,7 @@ class Arm:
         if one is None:
             return None
         for v in one:
-            if not (0.0 < v < math.inf):
+            if not (0.0 < v <= MAX_LENGTH_MM):  # also false for NaN: the array path says why
                 return None
         return one
 
