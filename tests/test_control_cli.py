@@ -84,3 +84,14 @@ def test_existing_out_and_bad_input_exit_2_without_moving(tmp_path):
         assert r.stderr.startswith("armctl: error:") and "Traceback" not in r.stderr
         assert len(r.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "new.mcap").exists()
+
+
+def test_a_whole_number_too_big_for_a_float_check_is_a_number_or_refused():
+    # --max-iterations 1e20 was a TypeError in np.isfinite (an int beyond int64); big is
+    # allowed (the timeout bounds the loop), beyond a float is one line
+    from armctl.control.run import _number
+    from armctl.errors import InputError
+
+    assert _number(10**20, "--max-iterations", 1, lo_open=False, integer=True) == 10**20
+    with pytest.raises(InputError, match="must be a number"):
+        _number(10**400, "--max-iterations", 1, lo_open=False, integer=True)

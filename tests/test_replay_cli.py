@@ -39,6 +39,22 @@ def test_bad_inputs_exit_2_with_one_line(tmp_path: Path) -> None:
     log = tmp_path / "run.mcap"
     synthetic_log(log, n_samples=200)
     _one_line_error(armctl_here("replay", str(log), "--rate", "20"), "--rate")
+    # a sweep of hostile numbers: a billion loops were planned one by one (never ended),
+    # a visual rate of 1e-300 Hz overflowed
+    _one_line_error(armctl_here("replay", str(log), "--dry-run", "--loop", "10**9"), "--loop")
+    _one_line_error(
+        armctl_here("replay", str(log), "--dry-run", "--loop", "1000000000"), "--loop", "10000"
+    )
+    arm = str(Path(__file__).parents[1] / "armctl" / "data" / "default_arm.yaml")
+    _one_line_error(
+        armctl_here(
+            "replay", str(log), "--predict-only", "--arm", arm, "--visual-rate", "1e-300",
+            "--out", str(tmp_path / "p.mcap"),
+        ),
+        "--visual-rate",
+        "0.01 Hz",
+    )  # fmt: skip
+    assert not (tmp_path / "p.mcap").exists()
     bad = tmp_path / "m.csv"
     bad.write_text("time_s,marker,x_mm,y_mm,z_mm\n0,tip,1,2,x\n")
     _one_line_error(

@@ -153,11 +153,12 @@ def _number(
 ):
     try:
         x = int(v) if integer else float(v)
-    except (TypeError, ValueError):
+        finite = bool(np.isfinite(float(x)))  # an int too big for a float: OverflowError
+    except (TypeError, ValueError, OverflowError):
         raise InputError(f"must be a number, got {v!r}", field=name) from None
     if integer and x != v:
         raise InputError(f"must be a whole number, got {v!r}", field=name)
-    bad = not np.isfinite(x) or (x <= lo if lo_open else x < lo)
+    bad = not finite or (x <= lo if lo_open else x < lo)
     if bad:
         raise InputError(f"must be {'above' if lo_open else 'at least'} {lo:g}, got {v!r}",
                          field=name)

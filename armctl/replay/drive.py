@@ -143,6 +143,9 @@ def _recorded_fake_time_scale(data: Any) -> float:
     return ts if np.isfinite(ts) and ts > 0 and desc.get("backend") == "fake" else 1.0
 
 
+MAX_LOOPS = 10_000  # --loop at most: a longer replay is a longer window
+
+
 def check_rate(rate: float) -> float:
     r = float(rate)
     if not (np.isfinite(r) and RATE_MIN <= r <= RATE_MAX):
@@ -164,8 +167,8 @@ def plan_replay(
     """Read the log and build the replay schedule with its limits. Touches no hardware; the
     envelope (:func:`check_envelope`) needs the backend and the arm besides."""
     speed = check_rate(rate)
-    if loop < 1:
-        raise InputError(f"must be >= 1, got {loop}", field="--loop")
+    if not 1 <= loop <= MAX_LOOPS:  # each loop is planned (1e9 loops never ended)
+        raise InputError(f"must be 1 to {MAX_LOOPS}, got {loop}", field="--loop")
     for name, v in (("--start", start_s), ("--end", end_s)):
         if v is not None and not (np.isfinite(v) and v >= 0):
             raise InputError(f"must be a time >= 0 s, got {v!r}", field=name)

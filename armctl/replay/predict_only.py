@@ -28,6 +28,7 @@ from armctl.log.writer import LogWriter
 from armctl.predict import PREDICTION_TOPICS, VISUAL_RATE_HZ, Predictor
 from armctl.predict.messages import Deferred
 
+MIN_VISUAL_RATE_HZ = 0.01  # --visual-rate at least (1e-300 Hz overflowed the sample step)
 PREDICTION_PREFIXES = ("/prediction/", "/tf")
 BATCH = 16384  # rows per batch: 8192 cost 3-5 % more CPU (per-batch numpy calls), 32768 no less
 CHUNK_BYTES = 2 << 20  # a run's 1 MiB halves what a cut file loses; a bulk copy has no cut:
@@ -246,8 +247,11 @@ def _predict_only(
             field="--arm",
         )
     vis_rate = VISUAL_RATE_HZ if visual_rate_hz is None else float(visual_rate_hz)
-    if not (np.isfinite(vis_rate) and vis_rate > 0):
-        raise InputError(f"must be > 0 Hz, got {visual_rate_hz!r}", field="--visual-rate")
+    if not (np.isfinite(vis_rate) and vis_rate >= MIN_VISUAL_RATE_HZ):  # NaN fails it too
+        raise InputError(
+            f"must be a finite rate of at least {MIN_VISUAL_RATE_HZ:g} Hz, got {visual_rate_hz!r}",
+            field="--visual-rate",
+        )
     visual_every = max(1, int(np.ceil(data.rate_hz / vis_rate - 1e-9)))
     pred = Predictor(arm, defer_text=True)  # the visual text: written on the writing thread
     topics = log.topics()
