@@ -203,6 +203,12 @@ def test_loop_url_opens_but_no_board_answers():
     ("args", "needle"),
     [
         (["--corrupt-rate", "2"], "--corrupt-rate: 2.0 is not a fraction"),
+        # a sweep of hostile numbers: these ran (nan noise fed NaN to the ADC)
+        (["--noise-kpa", "nan"], "--noise-kpa: must be a number from 0 to 9000"),
+        (["--noise-kpa", "-1"], "--noise-kpa: must be a number from 0 to 9000"),
+        (["--latency-ms", "inf"], "--latency-ms: must be a number from 0 to 1e+06"),
+        (["--boot-ms", "1e300"], "--boot-ms: must be a number from 0 to 1e+06"),
+        (["--time-scale", "inf"], "--time-scale: must be above 0 and at most 1000"),
         (["--stick", "9"], "--stick: channel '9' is not 1..6"),
         (["--pty", "--tcp", "nohost"], "choose one of --pty and --tcp"),
         (["--firmware", "--corrupt-rate", "0.1"], "--corrupt-rate: not available with --firmware"),

@@ -168,6 +168,12 @@ def test_board_command_writes_png_and_yaml(tmp_path) -> None:
     assert r.returncode == 2 and "--force" in r.stderr
     r = armctl_here("stereo", "board", "-o", "c.png", "--squares", "7by5", cwd=tmp_path)
     assert r.returncode == 2 and "--squares" in r.stderr
+    # a marker too small to print (OpenCV's assertion, a traceback before): one line
+    for small in (["--marker-mm", "1e-300"], ["--marker-mm", "0.5", "--square-mm", "1"]):
+        r = armctl_here("stereo", "board", "-o", "d.png", *small, cwd=tmp_path)
+        assert r.returncode == 2 and "Traceback" not in r.stderr, r.stderr
+        assert "needs at least 14 px" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    assert not (tmp_path / "d.png").exists()
 
 
 @pytest.mark.parametrize("dpi", [100, 300])

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import random
 import select
@@ -31,6 +32,10 @@ from armctl.sim.board import Board
 
 SPIN_S = 0.0003  # replies due sooner than this are waited for by spinning, not by a timer
 EXIT_ABRUPT = 3  # exit code of --exit-after (os._exit, nothing cleaned up)
+# at most: --latency-ms and --boot-ms (1000 s), --noise-kpa (ten times an ITV0030's
+# full scale), --time-scale (a board a thousand times slower)
+LIMITS = {"latency_ms": 1e6, "boot_ms": 1e6, "noise_kpa": 9000.0}
+MAX_TIME_SCALE = 1000.0
 
 
 @dataclass
@@ -60,19 +65,28 @@ class EmulatorOptions:
                 raise InputError(
                     f"{v} is not a fraction in 0..1", field="--" + name.replace("_", "-")
                 )
-        for name in ("latency_ms", "boot_ms"):
-            if getattr(self, name) < 0:
-                raise InputError("must be >= 0", field="--" + name.replace("_", "-"))
+        # finite (a sweep of hostile numbers: nan, inf and 1e300 ran, a noise of nan fed NaN
+        # to the ADC, a negative noise was taken)
+        for name, most in LIMITS.items():
+            v = getattr(self, name)
+            if v is not None and not 0 <= v <= most:
+                raise InputError(
+                    f"must be a number from 0 to {most:g}, got {v}",
+                    field="--" + name.replace("_", "-"),
+                )
         for name in ("die_after", "exit_after"):
             v = getattr(self, name)
-            if v is not None and v < 0:
+            if v is not None and not 0 <= v < math.inf:
                 raise InputError("must be >= 0 seconds", field="--" + name.replace("_", "-"))
         if not 300 <= self.baud <= 4_000_000:
             raise InputError(f"{self.baud} is not a usable baud rate", field="--baud")
         if self.watchdog_ms is not None and not 20 <= self.watchdog_ms <= 60000:
             raise InputError("must be 20..60000 ms", field="--watchdog-ms")
-        if self.time_scale <= 0:
-            raise InputError("must be > 0", field="--time-scale")
+        if not 0 < self.time_scale <= MAX_TIME_SCALE:
+            raise InputError(
+                f"must be above 0 and at most {MAX_TIME_SCALE:g}, got {self.time_scale}",
+                field="--time-scale",
+            )
 
 
 def _parse_tcp(text: str) -> tuple[str, int]:

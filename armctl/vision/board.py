@@ -26,6 +26,9 @@ DICTIONARIES = (
 )  # fmt: skip
 
 
+MIN_PX_PER_CELL = 2  # a printed marker's pixels per cell of its grid, at least
+
+
 class BoardSpec(BaseModel):
     """What ``board.yaml`` holds."""
 
@@ -49,6 +52,16 @@ class BoardSpec(BaseModel):
         n_markers = self.columns * self.rows // 2 + 1
         if n_markers > int(self.dictionary.rsplit("_", 1)[1]):
             raise ValueError(f"{self.dictionary} has too few markers for this board")
+        # the printed marker: at least MIN_PX_PER_CELL pixels per cell of its grid (its bits
+        # and a one-cell border); OpenCV cannot draw a smaller one (a traceback before)
+        cells = int(self.dictionary.split("_")[1].split("X")[0]) + 2
+        px = self.marker_mm * self.dpi / 25.4
+        if px < MIN_PX_PER_CELL * cells:
+            raise ValueError(
+                f"a {self.marker_mm:g} mm marker is {px:.1f} px at {self.dpi} dpi; a "
+                f"{self.dictionary} marker needs at least {MIN_PX_PER_CELL * cells} px "
+                f"({MIN_PX_PER_CELL} per cell): a bigger marker_mm or a higher dpi"
+            )
         return self
 
     @property
