@@ -194,6 +194,24 @@ def test_bad_values_name_line_and_field(tmp_path):
         assert e.line is not None and "\n" not in str(e)
 
 
+def test_numbers_the_model_cannot_compute_with_are_refused(tmp_path):
+    # a sweep of hostile numbers: each of these was a math domain error or a lookup grid of
+    # 1e302 cells (ValueError: Maximum allowed size exceeded) instead of one line, exit 2
+    y = TWO_SEG_YAML
+    cases = [
+        (y.replace("chamber_offset_mm: 9.0", "chamber_offset_mm: 1e-300"), "chamber_offset_mm"),
+        (y.replace("rest_lengths_mm: [90.0, 90.0, 90.0]", "rest_lengths_mm: [1e300, 90.0, 90.0]"),
+         "at most 1e+06 mm"),
+        (y.replace("pressure_kpa: [0, 30, 60]", "pressure_kpa: [0, 1e-300, 60]"), "0.01 kPa apart"),
+        (y.replace("pressure_kpa: [0, 30, 60]", "pressure_kpa: [0, 30, 1e300]"), "within 1000 kPa"),
+        (y.replace("[90.0, 99.0, 130.0]", "[90.0, 99.0, 1e300]"), "at most 1e+06 mm"),
+    ]  # fmt: skip
+    for text, needle in cases:
+        assert text != y
+        e = _err(tmp_path, text)
+        assert needle in str(e) and e.line is not None and "\n" not in str(e), str(e)
+
+
 def test_missing_field_and_broken_yaml(tmp_path):
     e = _err(tmp_path, TWO_SEG_YAML.replace("    dead_length_mm: 8.0\n", ""))
     assert "dead_length_mm" in str(e) and e.field.startswith("segments[1]")

@@ -17,6 +17,7 @@ import numpy as np
 from armctl.errors import InputError, OutOfRangeError
 from armctl.model import kinematics as kin
 from armctl.model.calibration import ArmCalibration, chamber_array
+from armctl.model.checks import MAX_LENGTH_MM
 from armctl.model.plain import ArmView
 from armctl.model.single import SingleArm
 from armctl.model.terms import ModelTerms
@@ -26,9 +27,6 @@ if TYPE_CHECKING:
     from armctl.model.schema import ArmConfig
 
 BUILTIN = "built-in"
-# a chamber length at most this (a kilometre: no soft arm's; far beyond, the kinematics
-# overflow: 1e300 mm was a math domain error instead of exit 2)
-MAX_LENGTH_MM = 1e6
 
 
 @dataclass(frozen=True)

@@ -13,20 +13,18 @@ import math
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
 
 from armctl.model import plain
-from armctl.model.checks import check_finite, check_pressure_knots
+from armctl.model.checks import (
+    MAX_LENGTH_MM,
+    MIN_OFFSET_MM,
+    check_finite,
+    check_lengths,
+    check_pressure_knots,
+)
 from armctl.model.plain import DEFAULT_ANGLES_DEG
 
 
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-
-
-def _check_positive_lengths(values: list[float], what: str) -> list[float]:
-    check_finite(values, what)
-    for i, x in enumerate(values):
-        if not x > 0:
-            raise ValueError(f"entry {i} ({x}) must be a positive length")
-    return values
 
 
 class CurveTable(_Strict):
@@ -43,7 +41,7 @@ class CurveTable(_Strict):
     @field_validator("length_mm")
     @classmethod
     def _lengths(cls, v: list[float]) -> list[float]:
-        return _check_positive_lengths(v, "length_mm")
+        return check_lengths(v, "length_mm")
 
     @model_validator(mode="after")
     def _same_size(self) -> CurveTable:
@@ -109,7 +107,7 @@ class Ballooning(_Strict):
     @field_validator("offset_mm")
     @classmethod
     def _offsets(cls, v: list[float]) -> list[float]:
-        _check_positive_lengths(v, "offset_mm")
+        check_lengths(v, "offset_mm")
         for i in range(1, len(v)):
             if v[i] < v[i - 1]:
                 raise ValueError(
@@ -175,12 +173,16 @@ class GravitySag(_Strict):
 
 class SegmentConfig(_Strict):
     name: str | None = Field(default=None, description="label, default s1, s2, ...")
-    chamber_offset_mm: float = Field(gt=0, description="d: centre line to chamber (outer wall)")
+    chamber_offset_mm: float = Field(
+        ge=MIN_OFFSET_MM, le=MAX_LENGTH_MM, description="d: centre line to chamber (outer wall)"
+    )
     chamber_angles_deg: list[float] = Field(
         default_factory=lambda: list(DEFAULT_ANGLES_DEG), min_length=3, max_length=3
     )
     rest_lengths_mm: list[float] = Field(min_length=3, max_length=3)
-    dead_length_mm: float = Field(ge=0, description="rigid section after the bending section")
+    dead_length_mm: float = Field(
+        ge=0, le=MAX_LENGTH_MM, description="rigid section after the bending section"
+    )
     calibration: Calibration | None = Field(
         default=None, description="the segment's curves (every chamber); see chamber_calibration"
     )
@@ -239,7 +241,7 @@ class SegmentConfig(_Strict):
     @field_validator("rest_lengths_mm")
     @classmethod
     def _rest(cls, v: list[float]) -> list[float]:
-        return _check_positive_lengths(v, "rest_lengths_mm")
+        return check_lengths(v, "rest_lengths_mm")
 
     @field_validator("chamber_angles_deg")
     @classmethod
