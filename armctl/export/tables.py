@@ -21,6 +21,7 @@ import numpy as np
 from armctl.errors import InputError
 from armctl.export import flatten
 from armctl.export.names import table_name, unique
+from armctl.log.indexed import ALL_TIMES
 from armctl.log.json_reads import loads_many, no_gc, try_loads
 from armctl.log.topics import markers_layout
 
@@ -43,7 +44,7 @@ def _ns(t0_ns: int, s: float | None, spare: int, default: int) -> int:
     if s is None:
         return default
     off = int(min(max(s * 1e9, -9.2e18), 9.2e18))  # inf and 1e300 too
-    return min(max(t0_ns + off + spare, -(2**63)), 2**63 - 1)
+    return min(max(t0_ns + off + spare, ALL_TIMES[0]), ALL_TIMES[1])
 
 
 @dataclass(frozen=True)
@@ -60,8 +61,8 @@ class Window:
             return None
         if self.start_s != self.start_s or self.end_s != self.end_s:  # NaN
             return (1, 0)
-        lo = _ns(t0_ns, self.start_s, -SPARE_NS, -(2**63))
-        hi = _ns(t0_ns, self.end_s, SPARE_NS, 2**63 - 1)
+        lo = _ns(t0_ns, self.start_s, -SPARE_NS, ALL_TIMES[0])
+        hi = _ns(t0_ns, self.end_s, SPARE_NS, ALL_TIMES[1])
         return lo, hi
 
     def mask(self, t_s: np.ndarray) -> np.ndarray | None:
@@ -199,15 +200,15 @@ def read_tables(
     """table name -> columns for every plan, in plan order; ``progress(done, total)`` after
     each table."""
     t0 = run_start_ns(log)
+    # only the window's chunks are read, but for the steps: a step begun before the window
+    # is kept while it lasts into it, and each step ends where the next begins
+    span = window.span(t0)
     json_topics = []
     got: dict[str, flatten.Columns] = {}
     for p in plans:
-        # only the window's chunks are read, but for the steps: a step begun before the
-        # window is kept while it lasts into it, and each step ends where the next begins
-        span = None if p.topic == STEP_TOPIC else window.span(t0)
         try:
             # each field its own array: pyarrow takes them as they are
-            arr = log.columns(p.topic, span=span)
+            arr = log.columns(p.topic, span=None if p.topic == STEP_TOPIC else span)
         except InputError:  # not a per-sample topic: JSON, read below
             json_topics.append(p.topic)
             continue
@@ -219,11 +220,9 @@ def read_tables(
         # captures, events) is read whole, so a window keeps the log's columns; a big one (a
         # long run's 3D topics: messages of one shape) only in the window, unless the window
         # holds none of its messages
-        span = window.span(t0)
-        if topic == STEP_TOPIC or log.topics()[topic].count <= JSON_BATCH:
-            span = None
-        times, cols = json_columns(log, topic, span)
-        if span is not None and not len(times):
+        whole = topic == STEP_TOPIC or log.topics()[topic].count <= JSON_BATCH
+        times, cols = json_columns(log, topic, None if whole else span)
+        if span is not None and not whole and not len(times):
             times, cols = json_columns(log, topic)  # its columns, no row of the window
         got[topic] = _with_time(times, cols, t0)
     out: dict[str, flatten.Columns] = {}

@@ -26,6 +26,7 @@ from armctl.log.records import (
 )
 
 Span = tuple[int, int]  # log times, ns, both ends included
+ALL_TIMES: Span = (-(2**63), 2**63 - 1)  # every int64 log time
 
 
 def overlaps(ci: Any, span: Span | None) -> bool:
@@ -52,7 +53,7 @@ def indexed_messages(
         if (not ci.message_index_offsets or any(c in ids for c in ci.message_index_offsets))
         and overlaps(ci, span)
     ]
-    lo, hi = span if span is not None else (-(2**63), 2**63 - 1)
+    lo, hi = span if span is not None else ALL_TIMES
     chunks.sort(key=lambda c: (c.message_start_time, c.chunk_start_offset))
     decompress = decompressor()
     unpack_msg, unpack_rec = MESSAGE.unpack_from, REC.unpack_from

@@ -39,7 +39,7 @@ import orjson
 
 from armctl.errors import InputError
 from armctl.log import summary as sm
-from armctl.log.indexed import Span, indexed_messages
+from armctl.log.indexed import ALL_TIMES, Span, indexed_messages
 from armctl.log.json_reads import Decoded, decode_topics, loads, loads_many, no_gc
 from armctl.log.records import (
     MAGIC,
@@ -328,7 +328,7 @@ class Log:
                 yield from indexed_messages(self.path, self._summary, wanted, self.warn, span)
                 return
             walker = StreamWalker(self.path, topics=wanted, want_data=True, warn=self.warn)
-            lo, hi = span if span is not None else (-(2**63), 2**63 - 1)
+            lo, hi = span if span is not None else ALL_TIMES
             yield from (m for m in walker if isinstance(m, Message) and lo <= m.log_time_ns <= hi)
         except Exception as e:  # noqa: BLE001 - truncated or corrupt data: stop cleanly
             self.truncated = True
