@@ -593,7 +593,10 @@ def test_a_window_gives_the_whole_tables_rows_in_it(demo, monkeypatch, batch, wi
         for k, v in cols.items():
             g, w = got[name][k], v[keep]
             assert g.dtype == w.dtype, (name, k)
-            assert np.array_equal(g, w, equal_nan=g.dtype.kind == "f"), (name, k)
+            if g.dtype.kind == "f":  # t_s and end_t_s are computed: a tolerance
+                _close(g, w)
+            else:
+                assert np.array_equal(g, w), (name, k)
 
 
 def test_export_counts_tables_on_a_terminal_and_q_hides_it(demo, tmp_path) -> None:
